@@ -1,0 +1,45 @@
+# agv_graph_control: developer and CI entry points. Every target but `clean`
+# depends on the pinned virtual environment .venv (built once; rebuilt only
+# when requirements.txt or the packaging files change).
+
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.agv-installed
+DEMO_DURATION ?= 40
+PYTEST_ARGS ?= -q --timeout=300
+
+.PHONY: venv demo test bench figures clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml resource/agv_graph_control $(wildcard resource/lib/*)
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
+	@# An editable install skips data_files: lay out what ros2 run / ros2 launch
+	@# look for by hand (links, so that edits stay live).
+	mkdir -p $(VENV)/share/ament_index/resource_index/packages $(VENV)/lib/agv_graph_control $(VENV)/share/agv_graph_control
+	cp resource/agv_graph_control $(VENV)/share/ament_index/resource_index/packages/agv_graph_control
+	for f in resource/lib/*; do ln -sfn "$(CURDIR)/$$f" $(VENV)/lib/agv_graph_control/; done
+	for f in package.xml launch config; do ln -sfn "$(CURDIR)/$$f" $(VENV)/share/agv_graph_control/; done
+	$(VPY) -c "import rclpy, numpy, scipy, yaml, agv_graph_control"
+	touch $@
+
+demo: venv
+	$(VENV)/bin/agv run --duration $(DEMO_DURATION)
+
+# pytest exits 5 when it collects no test; anything else non-zero is a failure.
+test: venv
+	$(VPY) -m pytest $(PYTEST_ARGS) test/; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+bench: venv
+	@set -e; for script in benchmarks/bench_*.py; do \
+	    echo "== $$script"; $(VPY) $$script; done
+
+figures: venv
+	$(VPY) -m agv_graph_control.plot.figures docs/figures
+
+clean:
+	rm -rf $(VENV) build *.egg-info

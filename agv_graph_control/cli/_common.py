@@ -1,0 +1,98 @@
+"""Helpers shared by the ``agv`` subcommands: errors, JSON output, progress bars."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+
+class UsageError(Exception):
+    """A user error: printed as ``agv: error: ...`` and exit code 2."""
+
+
+def fail(message: str, as_json: bool = False, **payload) -> int:
+    """Report a user error (stderr, and as JSON on stdout when JSON was asked) and return 2."""
+    if as_json:
+        print(json.dumps({"error": message, **payload}, default=_jsonable))
+    print(f"agv: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _jsonable(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def print_json(obj) -> None:
+    """Print one JSON object (numpy scalars and arrays allowed)."""
+    print(json.dumps(obj, default=_jsonable, indent=2))
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, shown only for a terminal and for runs longer than a second."""
+
+    def __init__(self, label: str, enabled: bool = True, stream=None):
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.enabled = enabled and self.stream.isatty()
+        self.start = time.monotonic()
+        self.shown = False
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled or time.monotonic() - self.start < 1.0:
+            return
+        width = 30
+        filled = int(round(width * min(max(fraction, 0.0), 1.0)))
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}%")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            self.stream.write("\r" + " " * (len(self.label) + 42) + "\r")
+            self.stream.flush()
+
+
+def add_batch_arguments(parser, starts: int = 100, duration: float = 60.0) -> None:
+    """The options every batch simulation shares: --starts, --seed, --duration, --json."""
+    parser.add_argument("--starts", type=int, default=starts, metavar="N",
+                        help=f"number of random initial conditions, a third on the fins (default {starts})")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    parser.add_argument("--duration", type=float, default=duration, metavar="T",
+                        help=f"simulated time per run (default {duration:g})")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def check_batch_arguments(args) -> str | None:
+    """A message if --starts/--duration are out of range, else None."""
+    if args.starts < 1:
+        return f"--starts must be at least 1 (got {args.starts})"
+    if not np.isfinite(args.duration) or args.duration <= 0:
+        return f"--duration must be a positive number of time units (got {args.duration})"
+    return None
+
+
+def print_summary(title: str, summary: dict, elapsed: float | None = None) -> None:
+    """The human-readable summary of a batch simulation."""
+    print(title)
+    print(f"  runs                {summary['runs']}")
+    print(f"  collisions          {summary['collisions']}")
+    print(f"  min separation      {summary['min_separation']:.6g}")
+    print(f"  Lyapunov increases  {summary['lyapunov_increases']}")
+    if summary.get("cycle"):
+        print(f"  last lap            {''.join(summary['cycle'])}")
+        print(f"                      ({summary['runs_with_cycle']} of {summary['runs']} runs; "
+              f"{summary['runs_without_cycle']} not yet periodic)")
+        print(f"  period              {summary['period']:.9g}  (spread {summary['period_spread']:.3g})")
+    else:
+        print("  last lap            none: no run has settled into a repeating docking cycle")
+    if elapsed is not None:
+        print(f"  wall time           {elapsed:.2f} s")

@@ -1,0 +1,60 @@
+"""The ``agv`` command: one entry point, one module per subcommand.
+
+Each subcommand module exposes ``register(subparsers)``, which adds its parser
+and sets ``func`` (a callable taking the parsed namespace and returning the
+exit code). Subcommand modules import heavy dependencies (rclpy, matplotlib)
+only inside their handlers, so that ``agv --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: (module, help) in the order ``agv --help`` lists them.
+SUBCOMMAND_MODULES = (
+    "agv_graph_control.cli.simulate",
+    "agv_graph_control.cli.cspace",
+    "agv_graph_control.cli.word",
+    "agv_graph_control.cli.run",
+    "agv_graph_control.cli.monitor",
+    "agv_graph_control.cli.plot",
+    "agv_graph_control.cli.bench",
+    "agv_graph_control.cli.graph",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="agv",
+        description="Safe cooperative AGV traffic control on guide-path graphs "
+        "(Ghrist & Koditschek), as a math core, simulators and ROS 2 nodes.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # a subcommand not shipped in this build
+            if exc.name == name:
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

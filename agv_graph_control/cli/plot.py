@@ -1,0 +1,174 @@
+"""``agv plot``: pictures of graphs, of the configuration space, of fields and of recorded runs.
+
+Every picture is written as PNG and SVG (``--out PATH``; the extension is
+optional) or opened in a window (``--show``, where a display exists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+_FIELD_KINDS = ("circulating", "pattern", "navigate")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "plot", help="draw graphs, the configuration space, fields and recorded runs",
+        description="Draw a picture as PNG and SVG (--out) or in a window (--show).")
+    sub = parser.add_subparsers(dest="plot_command", metavar="PICTURE")
+
+    def common(p, default_out):
+        p.add_argument("--out", default=default_out, metavar="PATH",
+                       help=f"output name; PATH.png and PATH.svg are written (default: {default_out})")
+        p.add_argument("--show", action="store_true", help="open a window instead of writing files")
+        p.add_argument("--dpi", type=int, default=130, help="PNG resolution (default 130)")
+        p.set_defaults(func=_handle)
+
+    p = sub.add_parser("graph", help="a guide-path graph in its planar embedding",
+                       description="Draw a guide-path graph: edges with their direction, vertices, "
+                       "stations (the graph's stations, else its leaves).")
+    p.add_argument("--graph", default="Y", metavar="FILE",
+                   help="'Y' (default), a YAML or Open-RMF file, or a bundled layout name")
+    p.add_argument("--level", default=None, help="Open-RMF level to import")
+    common(p, "graph")
+
+    p = sub.add_parser("cspace", help="the configuration space in R^3: disc of six cells with six fins",
+                       description="The configuration space of two AGVs on the Y-graph embedded in R^3 "
+                       "(Theorem thm_Space): the punctured hexagonal disc D of six cells and the "
+                       "six triangular fins on the branch lines.")
+    p.add_argument("--elev", type=float, default=30.0, help="view elevation in degrees")
+    p.add_argument("--azim", type=float, default=-75.0, help="view azimuth in degrees")
+    common(p, "cspace")
+
+    p = sub.add_parser("cells", help="coordinates on D and the twelve docking zones",
+                       description="The coordinate system on D (six squares glued along the axes, "
+                       "branch lines, lines |x| = |y|) and the twelve docking zones on its boundary.")
+    common(p, "cells")
+
+    p = sub.add_parser("field", help="a field on D and the fins with simulated orbits",
+                       description="Draw a field on the disc D and on the fins, with simulated "
+                       "orbits over it and the docking zones they touch, in order. KIND is "
+                       "circulating, pattern WORD (e.g. '(x1)(y1)') or navigate GOAL "
+                       "(e.g. 'x=e1:0.6,y=e3:0.3').")
+    p.add_argument("kind", metavar="KIND", help="circulating | pattern | navigate")
+    p.add_argument("argument", nargs="?", default=None, metavar="WORD|GOAL",
+                   help="the word of 'pattern' or the goal of 'navigate'")
+    p.add_argument("--start", action="append", default=None, metavar="x=EDGE:DIST,y=EDGE:DIST",
+                   help="an orbit start (repeatable); default: three starts, one of them on a fin")
+    p.add_argument("--no-orbits", action="store_true", help="draw the field only")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated time of each orbit (default 24 for circulating, 40 otherwise)")
+    common(p, "field")
+
+    p = sub.add_parser("run", help="a recorded run: orbit, separation and Phi over time",
+                       description="Draw a run recorded with 'agv monitor --record FILE': its orbit in "
+                       "the configuration space, separation and Phi over time, protective stops "
+                       "and docking events.")
+    p.add_argument("recording", metavar="RECORDING", help="the recording file (JSON lines)")
+    common(p, "run")
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def _fail(message: str) -> int:
+    print(f"agv plot: {message}", file=sys.stderr)
+    return 2
+
+
+def make_field(kind: str, argument: str | None):
+    """The field named on the command line.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, a missing or bad word/goal, or a field that this
+        build does not provide.
+    """
+    if kind == "circulating":
+        if argument is not None:
+            raise ValueError(f"'circulating' takes no argument, got {argument!r}")
+        from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
+
+        return CirculatingFlow(), "circulating flow"
+    if kind == "navigate":
+        if not argument:
+            raise ValueError("'navigate' needs a goal, e.g. agv plot field navigate x=e1:0.6,y=e3:0.3")
+        from agv_graph_control.ygraph.navigation import NavigationField
+
+        f = NavigationField.from_string(argument)
+        return f, f"navigation field to {f.goal}"
+    if kind == "pattern":
+        if not argument:
+            raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y1)'")
+        try:
+            from agv_graph_control.grammar import pattern_field
+        except ModuleNotFoundError as exc:
+            if exc.name != "agv_graph_control.grammar.pattern_field":
+                raise
+            raise ValueError("pattern fields are not available in this build "
+                             "(agv_graph_control.grammar.pattern_field is missing); "
+                             "'circulating' and 'navigate' are") from None
+        f = pattern_field.pattern_field(argument)
+        return f, f"pattern field of {argument}"
+    raise ValueError(f"unknown field kind {kind!r}; expected one of {', '.join(_FIELD_KINDS)}")
+
+
+def _handle(args: argparse.Namespace) -> int:
+    if args.dpi <= 0:
+        return _fail(f"--dpi {args.dpi}: must be a positive integer, e.g. 130")
+    from agv_graph_control.plot import _mpl
+
+    if args.show:
+        try:
+            _mpl.enable_show()
+        except RuntimeError as exc:
+            return _fail(str(exc))
+    else:
+        try:
+            _mpl.output_paths(args.out)
+        except ValueError as exc:
+            return _fail(str(exc))
+    what = args.plot_command
+    try:
+        fig = _build(what, args)
+    except ValueError as exc:  # includes GraphError, RecordingError, WordError
+        return _fail(str(exc))
+    except OSError as exc:
+        return _fail(f"cannot read {exc.filename}: {exc.strerror}")
+    if args.show:
+        _mpl.show()
+        return 0
+    png, svg = _mpl.save_figure(fig, args.out, dpi=args.dpi)
+    print(f"wrote {png} and {svg}")
+    return 0
+
+
+def _build(what: str, args):
+    if what == "graph":
+        from agv_graph_control.graph import load_graph
+        from agv_graph_control.plot.graph_plot import plot_graph
+
+        graph = load_graph(args.graph, level=args.level)
+        return plot_graph(graph)
+    if what == "cspace":
+        from agv_graph_control.plot.cspace_plot import plot_cspace
+
+        return plot_cspace(elev=args.elev, azim=args.azim)
+    if what == "cells":
+        from agv_graph_control.plot.cspace_plot import plot_cells
+
+        return plot_cells()
+    if what == "field":
+        from agv_graph_control.plot.field_plot import parse_start, plot_field
+
+        field, title = make_field(args.kind, args.argument)
+        duration = args.duration if args.duration is not None else (24.0 if args.kind == "circulating" else 40.0)
+        if not duration > 0 or duration > 1e4:
+            raise ValueError(f"--duration {duration}: must be in (0, 10000] time units")
+        starts = [] if args.no_orbits else (None if args.start is None else [parse_start(s) for s in args.start])
+        return plot_field(field, starts=starts, duration=duration, title=title)
+    if what == "run":
+        from agv_graph_control.plot.run_plot import plot_run
+
+        return plot_run(args.recording)
+    raise ValueError(f"unknown picture {what!r}")

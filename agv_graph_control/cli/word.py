@@ -1,0 +1,118 @@
+"""``agv word analyze WORD``: explain a word of the docking grammar (MATH.md sections 2 and 7)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+
+def analyze(text) -> tuple[dict, int]:
+    """Analysis of a word as a JSON-ready dict, and the exit code (0, or 2 for a bad word).
+
+    Keys: ``word`` (canonical, or the text as given if it does not parse), ``input``,
+    ``parsed``, ``monotone``, ``reason``, ``orientation`` (+1 ccw, -1 cw, 0), ``suggestions``,
+    ``gaps`` (supremal gaps, radians), ``gaps_pi_over_6``, ``largest_gap``,
+    ``centre_gaps_pi_over_6`` (the paper's rule, for comparison), ``wd_winding0``, ``wd_winding1``,
+    ``winding`` (0 or 1), ``signed_winding``, ``tie``, ``j_star`` (the arc a winding 0 cycle
+    routes the other way).
+    """
+    from agv_graph_control.grammar.gap_angles import analyze_gaps, centre_gaps
+    from agv_graph_control.grammar.words import WordError, check_monotone, format_word, parse_word
+
+    out = {"input": text, "word": text, "parsed": False, "monotone": False, "reason": "",
+           "orientation": 0, "suggestions": [], "gaps": None, "gaps_pi_over_6": None,
+           "largest_gap": None, "centre_gaps_pi_over_6": None, "wd_winding0": None,
+           "wd_winding1": None, "winding": None, "signed_winding": None, "tie": None, "j_star": None}
+    try:
+        letters = parse_word(text)
+    except WordError as exc:
+        out["reason"] = str(exc)
+        return out, 2
+    rep = check_monotone(letters)
+    out.update(word=format_word(letters), parsed=True, monotone=rep.monotone, reason=rep.reason,
+               orientation=rep.orientation, suggestions=list(rep.suggestions))
+    if not rep.monotone:
+        return out, 2
+    g = analyze_gaps(letters, rep.orientation)
+    unit = math.pi / 6.0
+    out.update(gaps=[gj * unit for gj in g.gaps], gaps_pi_over_6=list(g.gaps), largest_gap=g.largest * unit,
+               centre_gaps_pi_over_6=list(centre_gaps(letters, rep.orientation)),
+               wd_winding0=g.wd_winding0, wd_winding1=g.wd_winding1, winding=g.winding,
+               signed_winding=g.signed_winding, tie=g.tie, j_star=g.j_star)
+    return out, 0
+
+
+def _angle(units: int) -> str:
+    """An angle in units of pi/6 written as a multiple of pi."""
+    from fractions import Fraction
+
+    f = Fraction(units, 6)
+    if f == 0:
+        return "0"
+    num = "" if f.numerator == 1 else str(f.numerator)
+    return f"{num}pi" if f.denominator == 1 else f"{num}pi/{f.denominator}"
+
+
+def format_text(out: dict) -> str:
+    """Human-readable report of :func:`analyze`."""
+    from agv_graph_control.grammar.words import parse_word
+    from agv_graph_control.grammar.symbols import SYMBOLS
+
+    lines = [f"word: {out['word']}"]
+    if not out["parsed"]:
+        lines.append(f"error: {out['reason']}")
+        return "\n".join(lines)
+    lines.append(f"monotone: {'yes' if out['monotone'] else 'no'} ({out['reason']})")
+    if not out["monotone"]:
+        return "\n".join(lines)
+    way = {1: "counterclockwise", -1: "clockwise"}[out["orientation"]]
+    lines.append(f"orientation: {way}" + (" (two letters: either way)" if len(out["gaps_pi_over_6"]) == 2 else ""))
+    letters = parse_word(out["word"])
+    n = len(letters)
+    lines.append("supremal gaps (trailing end of one zone to leading end of the next):")
+    for j, g in enumerate(out["gaps_pi_over_6"]):
+        lines.append(f"  {SYMBOLS[letters[j]]} -> {SYMBOLS[letters[(j + 1) % n]]}: {_angle(g)}")
+    lines.append(f"largest gap G = {_angle(max(out['gaps_pi_over_6']))}")
+    lines.append(f"W_d (passages through v0 per cycle): winding 0: {out['wd_winding0']}, winding +-1: "
+                 f"{out['wd_winding1']}")
+    if out["tie"]:
+        choice = f"tie (G = pi); the controller uses winding {out['winding']}"
+    elif out["winding"] == 0:
+        choice = (f"winding 0 (G > pi: the arc {SYMBOLS[letters[out['j_star']]]} -> "
+                  f"{SYMBOLS[letters[(out['j_star'] + 1) % n]]} is routed the other way)")
+    else:
+        choice = "winding +-1 (G < pi)"
+    lines.append(f"W_d-optimal winding: {choice}")
+    return "\n".join(lines)
+
+
+def _handle_analyze(args) -> int:
+    text = " ".join(args.word)
+    out, code = analyze(text)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    elif code == 0:
+        print(format_text(out))
+    else:
+        if out["parsed"]:
+            print(f"word: {out['word']}", file=sys.stdout)
+        print(f"agv word analyze: {out['reason']}", file=sys.stderr)
+    return code
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "word", help="explain a word of the docking grammar",
+        description="Words of the docking grammar: twelve symbols (x1) (x1y2) (y2) (x3y2) (x3) (x3y1) "
+                    "(y1) (x2y1) (x2) (x2y3) (y3) (x1y3) in their cyclic order.")
+    sub = parser.add_subparsers(dest="word_command", metavar="ACTION")
+    p = sub.add_parser(
+        "analyze", help="canonical form, monotonicity, gap angles, W_d and the optimal winding",
+        description="Print the canonical word, whether it is monotone (and why), its supremal gap "
+                    "angles, W_d for winding 0 and +-1 and the W_d-optimal winding. Exit 2 for a word "
+                    "that does not parse or is not monotone.")
+    p.add_argument("word", nargs="+", help="the word, e.g. '(x1)(y2)(x3y2)' or x1 y2 x3y2")
+    p.add_argument("--json", action="store_true", help="print a JSON object instead of text")
+    p.set_defaults(func=_handle_analyze)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])

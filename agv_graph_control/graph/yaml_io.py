@@ -1,0 +1,155 @@
+"""Loading guide-path graphs: the built-in Y-graph, the native YAML format, Open-RMF nav graphs.
+
+Native format (documented in ``docs/single.md``)::
+
+    name: demo                 # optional
+    vertices:                  # NAME: [x, y]
+      A: [0.0, 0.0]
+      B: [2.0, 0.0]
+    edges:                     # NAME: [TAIL, HEAD] | [TAIL, HEAD, LENGTH] | {tail, head, length, points}
+      ab: [A, B]
+      loop: {tail: B, head: B, length: 3.0}
+
+Lengths default to the planar length of the edge's polyline (tail, ``points``..., head).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Mapping
+
+import yaml
+
+from .guide_path import GraphError, GuidePathGraph, ygraph
+from .open_rmf import from_open_rmf, is_open_rmf
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a mapping with a repeated key (PyYAML keeps the last silently)."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise GraphError(f"name '{key}' appears twice in one mapping (line "
+                             f"{key_node.start_mark.line + 1}); names must be unique")
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                 _construct_mapping)
+
+
+def _edge_items(edges) -> list:
+    if isinstance(edges, Mapping):
+        items = []
+        for name, spec in edges.items():
+            if isinstance(spec, Mapping):
+                if "name" in spec and str(spec["name"]) != str(name):
+                    raise GraphError(f"edge '{name}' also carries name '{spec['name']}'; drop one")
+                items.append({"name": name, **spec})
+            elif isinstance(spec, (list, tuple)) and len(spec) in (2, 3):
+                items.append((name, *spec))
+            else:
+                raise GraphError(f"edge '{name}': write [TAIL, HEAD], [TAIL, HEAD, LENGTH] or "
+                                 f"{{tail: ..., head: ..., length: ...}}, got {spec!r}")
+        return items
+    if isinstance(edges, list):
+        return edges
+    raise GraphError("'edges' must be a mapping NAME: [TAIL, HEAD(, LENGTH)] or a list of "
+                     "{name, tail, head(, length)}")
+
+
+def graph_from_dict(data, allow_disconnected: bool = False, level: str | None = None,
+                    source: str = "") -> GuidePathGraph:
+    """Build a graph from parsed YAML (native or Open-RMF)."""
+    where = f" in {source}" if source else ""
+    if not isinstance(data, Mapping):
+        raise GraphError(f"a graph file must be a mapping with 'vertices' and 'edges' (or an "
+                         f"Open-RMF 'levels' nav graph){where}, got {type(data).__name__}")
+    if is_open_rmf(data):
+        return from_open_rmf(data, level=level, allow_disconnected=allow_disconnected)
+    unknown = set(data) - {"name", "vertices", "edges", "description"}
+    if unknown:
+        raise GraphError(f"unknown top-level keys {sorted(unknown)}{where}; a native graph has "
+                         "name, description, vertices, edges (an Open-RMF nav graph has levels)")
+    for key in ("vertices", "edges"):
+        if key not in data:
+            raise GraphError(f"the graph{where} has no '{key}'; a native graph needs "
+                             "'vertices' (NAME: [x, y]) and 'edges' (NAME: [TAIL, HEAD])")
+    return GuidePathGraph(data["vertices"], _edge_items(data["edges"]),
+                          name=data.get("name", ""), allow_disconnected=allow_disconnected)
+
+
+def bundled_graph_dirs() -> list[Path]:
+    """Folders searched for a graph given by bare name (``demo`` -> ``demo.yaml``)."""
+    here = Path(__file__).resolve().parents[2] / "config" / "graphs"
+    share = Path(sys.prefix) / "share" / "agv_graph_control" / "config" / "graphs"
+    return [d for d in (here, share) if d.is_dir()]
+
+
+def read_graph_file(path, allow_disconnected: bool = False,
+                    level: str | None = None) -> GuidePathGraph:
+    """Load a graph from a YAML file (native or Open-RMF, detected from its keys)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise GraphError(f"graph file '{path}' not found; give 'Y' for the built-in Y-graph, a "
+                         "YAML path, or the name of a bundled layout") from None
+    except OSError as exc:
+        raise GraphError(f"cannot read graph file '{path}': {exc.strerror}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except GraphError as exc:
+        raise GraphError(f"{path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise GraphError(f"{path} is not valid YAML: {exc}") from None
+    try:
+        graph = graph_from_dict(data, allow_disconnected=allow_disconnected, level=level)
+    except GraphError as exc:
+        raise GraphError(f"{path}: {exc}") from None
+    if not graph.name:
+        graph.name = p.stem
+    return graph
+
+
+def load_graph(spec, allow_disconnected: bool = False, level: str | None = None) -> GuidePathGraph:
+    """Load a guide-path graph.
+
+    Parameters
+    ----------
+    spec : str, path, mapping or GuidePathGraph
+        ``"Y"`` for the built-in Y-graph; a YAML path (native format or an Open-RMF nav graph,
+        detected from its ``levels`` key); the bare name of a layout in ``config/graphs``;
+        an already parsed mapping; or a graph (returned as is).
+    allow_disconnected : bool
+        Accept a disconnected graph instead of refusing it.
+    level : str, optional
+        Open-RMF level to import when the file has several.
+
+    Raises
+    ------
+    GraphError
+        With a message naming the offending item.
+    """
+    if isinstance(spec, GuidePathGraph):
+        return spec
+    if isinstance(spec, Mapping):
+        return graph_from_dict(spec, allow_disconnected=allow_disconnected, level=level)
+    text = os.fspath(spec)
+    if text.strip().upper() == "Y":
+        return ygraph()
+    p = Path(text)
+    if not p.exists() and p.suffix == "" and os.sep not in text:
+        for d in bundled_graph_dirs():
+            cand = d / f"{text}.yaml"
+            if cand.is_file():
+                p = cand
+                break
+    return read_graph_file(p, allow_disconnected=allow_disconnected, level=level)

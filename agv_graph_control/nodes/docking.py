@@ -1,0 +1,93 @@
+"""Docking events from sampled configurations (pure numpy, no rclpy).
+
+The supervisor sees the configuration only at its samples. A single-dock
+symbol (x i) or (y j) lasts a time of order 1, but a double dock (x i y j) is a
+point of the boundary: on the limit cycle the corner |x| = |y| >= 1 - tol is
+passed in a time of about 2 tol, shorter than a control period. So between two
+samples in the same cell D_ij the detector also checks whether the straight
+segment joining them meets the docking corner [1 - tol, 1]^2, and reports
+(x i y j) at the time the segment enters it (flagged ``inferred``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, docked_symbol
+
+
+class DockingEvent(NamedTuple):
+    """A grammar symbol entered at time ``t``."""
+
+    t: float
+    index: int
+    inferred: bool
+
+    @property
+    def symbol(self) -> str:
+        return SYMBOLS[self.index]
+
+
+def segment_enters_box(p0, p1, lo: float, hi: float = 1.0) -> float | None:
+    """Parameter s in [0, 1] where the segment p0 -> p1 first meets the square [lo, hi]^2.
+
+    None when it does not meet it (Liang-Barsky clipping).
+    """
+    s_in, s_out = 0.0, 1.0
+    for k in range(2):
+        d = p1[k] - p0[k]
+        for edge, sign in ((lo, -1.0), (hi, 1.0)):
+            # Inside the half-plane sign * (p - edge) <= 0.
+            q = sign * (edge - p0[k])
+            pd = sign * d
+            if pd == 0.0:
+                if q < 0.0:
+                    return None
+                continue
+            s = q / pd
+            if pd < 0.0:
+                s_in = max(s_in, s)
+            else:
+                s_out = min(s_out, s)
+    return s_in if s_in <= s_out else None
+
+
+class DockingDetector:
+    """Turns a stream of configurations (t, ix, a, iy, b) into docking events.
+
+    Parameters
+    ----------
+    tol : float
+        Docking tolerance: an AGV is docked at v_i when on e_i at distance >= 1 - tol.
+    """
+
+    def __init__(self, tol: float = DOCK_TOL):
+        self.tol = float(tol)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous sample."""
+        self._prev = None
+        self.last = -1
+
+    def update(self, t: float, ix: int, a: float, iy: int, b: float) -> list[DockingEvent]:
+        """Feed one sample; return the symbols entered since the previous one, in order."""
+        events = []
+        k = int(docked_symbol(ix, a, iy, b, self.tol))
+        prev = self._prev
+        if prev is not None:
+            t0, ix0, a0, iy0, b0, k0 = prev
+            same_cell = ix == ix0 and iy == iy0 and ix != 0 and iy != 0 and ix != iy
+            double = int(docked_symbol(ix, 1.0, iy, 1.0, self.tol)) if same_cell else -1
+            if same_cell and k != double and k0 != double:
+                s = segment_enters_box((a0, b0), (a, b), 1.0 - self.tol)
+                if s is not None:
+                    events.append(DockingEvent(t0 + s * (t - t0), double, True))
+                    self.last = double
+        if k == -1:
+            self.last = -1
+        elif k != self.last:
+            events.append(DockingEvent(t, k, False))
+            self.last = k
+        self._prev = (t, ix, a, iy, b, k)
+        return events

@@ -1,0 +1,270 @@
+"""Vehicle kinematics on a guide-path graph, command validation and the state file.
+
+Pure Python (no rclpy): the vehicle node is a thin adapter over this module.
+
+A vehicle is at ``(edge, position)``, the distance from the edge's tail, and
+moves with a commanded `Motion`: a signed speed along one edge (positive
+towards the head) and, optionally, the edge to continue on when it reaches the
+vertex it is heading for, with the speed to leave that vertex at.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+
+#: Positions this close to an end of an edge count as "at the vertex".
+AT_VERTEX_TOL = 1e-9
+
+
+class CommandError(ValueError):
+    """A command the vehicle refuses; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A commanded motion.
+
+    Attributes
+    ----------
+    edge : str
+        Edge to move along (the current edge, or an edge incident to the
+        vertex the vehicle is at).
+    speed : float
+        Signed speed along ``edge``, positive towards its head, edge lengths per second.
+    next_edge : str or None
+        Edge to take on reaching the vertex the motion heads for; None: stop there.
+    next_speed : float
+        Signed speed along ``next_edge`` (it must point away from that vertex).
+    """
+
+    edge: str
+    speed: float
+    next_edge: str | None = None
+    next_speed: float = 0.0
+
+
+def _finite(value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise CommandError(f"{what} {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise CommandError(f"{what} is {v}; a speed must be a finite number")
+    return v
+
+
+def motion_from_lists(names, velocities) -> Motion:
+    """Read a `Motion` from a command's name and velocity lists (``JointState`` layout).
+
+    ``names = [edge]`` or ``[edge, next_edge]``; ``velocities`` of the same length.
+
+    Raises
+    ------
+    CommandError
+        On a wrong length, an empty name or a non-finite speed.
+    """
+    names = list(names)
+    velocities = list(velocities)
+    if len(names) not in (1, 2):
+        raise CommandError(f"a command names 1 edge (or 2: edge, next edge), got {len(names)}: {names}")
+    if len(velocities) != len(names):
+        raise CommandError(f"a command needs one velocity per edge name: {len(names)} names "
+                           f"{names} but {len(velocities)} velocities")
+    if any(not str(n) for n in names):
+        raise CommandError(f"a command has an empty edge name: {names}")
+    speed = _finite(velocities[0], f"speed on {names[0]}")
+    if len(names) == 1:
+        return Motion(str(names[0]), speed)
+    return Motion(str(names[0]), speed, str(names[1]), _finite(velocities[1], f"speed on {names[1]}"))
+
+
+class VehicleKinematics:
+    """One AGV moving along the edges of a guide-path graph.
+
+    Parameters
+    ----------
+    graph : agv_graph_control.graph.GuidePathGraph
+        The guide-path graph.
+    edge : str
+        Initial edge.
+    position : float
+        Initial distance from the edge's tail, in ``[0, length]``.
+    max_speed : float
+        Speed limit (> 0); commanded speeds are saturated at it.
+    """
+
+    def __init__(self, graph, edge: str, position: float, max_speed: float):
+        self.graph = graph
+        edge, position = graph.check_position(edge, position)
+        self.edge = edge
+        self.position = float(position)
+        self.max_speed = float(max_speed)
+        self.velocity = 0.0
+        #: The edge the vehicle was on before it last crossed a vertex.
+        self.previous_edge: str | None = None
+        self.motion: Motion | None = None
+
+    # ------------------------------------------------------------------ geometry
+    def vertex(self) -> str | None:
+        """The vertex the vehicle is at, None in the interior of its edge."""
+        e = self.graph.edge(self.edge)
+        if self.position <= AT_VERTEX_TOL:
+            return e.tail
+        if self.position >= e.length - AT_VERTEX_TOL:
+            return e.head
+        return None
+
+    def _heading_vertex(self, edge: str, speed: float) -> str | None:
+        e = self.graph.edge(edge)
+        if speed < 0.0:
+            return e.tail
+        if speed > 0.0:
+            return e.head
+        return None
+
+    def _check_leaves(self, edge: str, speed: float, vertex: str, what: str) -> None:
+        e = self.graph.edge(edge)
+        if vertex not in (e.tail, e.head):
+            raise CommandError(f"{what} '{edge}' cannot be reached: it does not touch vertex "
+                               f"'{vertex}' (edges at '{vertex}': "
+                               f"{', '.join(self.graph.edges_at(vertex))})")
+        if e.tail == vertex and speed < 0.0 or e.head == vertex and speed > 0.0:
+            sign = "positive" if e.tail == vertex else "negative"
+            raise CommandError(f"{what} '{edge}' leaves vertex '{vertex}' only with a {sign} "
+                               f"speed (positive is towards the head '{e.head}'), got {speed:g}")
+
+    # ------------------------------------------------------------------ commands
+    def validate(self, motion: Motion) -> Motion:
+        """Check that the vehicle can carry out ``motion`` from where it is.
+
+        A command computed just before the vehicle crossed a vertex names the
+        edge it has left and, as next edge, the one it is on: its continuation
+        is returned in that case.
+
+        Raises
+        ------
+        CommandError
+            Unknown edge, an edge the vehicle cannot reach, a next edge that does
+            not leave the vertex the motion heads for, or a speed that does not
+            leave its vertex.
+        """
+        for name in (motion.edge, motion.next_edge):
+            if name is not None and name not in self.graph.edges:
+                raise CommandError(f"unknown edge '{name}' (edges of this graph: "
+                                   f"{', '.join(self.graph.edge_names)})")
+        if (motion.edge != self.edge and motion.edge == self.previous_edge
+                and motion.next_edge == self.edge):
+            motion = Motion(motion.next_edge, motion.next_speed)
+        if motion.edge != self.edge:
+            here = self.vertex()
+            if here is None:
+                raise CommandError(f"edge '{motion.edge}' cannot be reached: the vehicle is inside "
+                                   f"edge '{self.edge}' at {self.position:.6g}, not at a vertex")
+            self._check_leaves(motion.edge, motion.speed, here, "edge")
+        if motion.next_edge is not None:
+            e = self.graph.edge(motion.edge)
+            ahead = self._heading_vertex(motion.edge, motion.speed)
+            if ahead is None:
+                # Standing still: a next edge is fine if it leaves either end.
+                ends = (e.tail, e.head)
+                if not any(motion.next_edge in self.graph.edges_at(v) for v in ends):
+                    raise CommandError(f"next edge '{motion.next_edge}' touches neither end of "
+                                       f"'{motion.edge}' ({e.tail}, {e.head})")
+            else:
+                self._check_leaves(motion.next_edge, motion.next_speed, ahead, "next edge")
+        return motion
+
+    def command(self, motion: Motion) -> Motion:
+        """Validate ``motion`` and make it the current motion (see `validate`)."""
+        self.motion = self.validate(motion)
+        return self.motion
+
+    def stop(self) -> None:
+        """Drop the current motion (a protective stop)."""
+        self.motion = None
+        self.velocity = 0.0
+
+    # ------------------------------------------------------------------ integration
+    def _clip(self, v: float) -> float:
+        return max(-self.max_speed, min(self.max_speed, v))
+
+    def step(self, dt: float) -> str | None:
+        """Advance by ``dt`` seconds with the current motion, saturated at ``max_speed``.
+
+        Returns
+        -------
+        str or None
+            The vertex crossed during the step (onto the next edge), if any.
+        """
+        m = self.motion
+        if m is None or dt <= 0.0:
+            self.velocity = 0.0
+            return None
+        if m.edge != self.edge:
+            # Leaving the vertex we are at onto another edge (validated).
+            here = self.vertex()
+            e = self.graph.edge(m.edge)
+            self.previous_edge, self.edge = self.edge, m.edge
+            self.position = 0.0 if here == e.tail else e.length
+        length = self.graph.edge(self.edge).length
+        v = self._clip(m.speed)
+        target = self.position + v * dt
+        if 0.0 <= target <= length:
+            self.position = target
+            self.velocity = v
+            return None
+        # The vertex ahead is reached within the step.
+        end = 0.0 if target < 0.0 else length
+        t_hit = abs(end - self.position) / abs(v)
+        self.position = end
+        vertex = self.vertex()
+        if m.next_edge is None:
+            self.velocity = 0.0
+            return None
+        e2 = self.graph.edge(m.next_edge)
+        v2 = self._clip(m.next_speed)
+        start = 0.0 if vertex == e2.tail else e2.length
+        self.previous_edge, self.edge = self.edge, m.next_edge
+        self.position = min(max(start + v2 * (dt - t_hit), 0.0), e2.length)
+        self.velocity = v2
+        self.motion = Motion(m.next_edge, m.next_speed)
+        return vertex
+
+
+# ---------------------------------------------------------------------- state file
+def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
+    """Write the vehicle's position to ``path`` atomically (write, then rename).
+
+    It survives the death of the process at any instant (not a power loss: no fsync).
+    """
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump({"agv_id": agv_id, "edge": edge, "position": position}, f)
+    os.replace(tmp, path)
+
+
+def load_state(path: str, graph) -> tuple[str, float] | None:
+    """Read a position saved by `save_state`; None when the file does not exist.
+
+    Raises
+    ------
+    ValueError
+        When the file is unreadable or names a position off the graph.
+    """
+    if not path or not os.path.exists(path):
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+        edge, position = str(data["edge"]), float(data["position"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"state file {path} is unreadable ({exc}); delete it to start from "
+                         "initial_edge/initial_position") from None
+    try:
+        return graph.check_position(edge, position)
+    except ValueError as exc:
+        raise ValueError(f"state file {path} holds a position off the graph: {exc}; delete it "
+                         "or give the graph it was written for") from None

@@ -1,0 +1,234 @@
+"""Supervisor modes: from the ``mode`` parameter to a controller over the math core.
+
+Pure Python (no rclpy). The supervisor's loop knows only the `Controller`
+interface: positions in, one `Motion` per AGV out. Adding a mode is one
+`register_mode` call with a factory ``factory(params) -> Controller``, where
+``params`` is a dict of the supervisor's parameters (``graph``, ``agv_ids``,
+``goal``, ``dock_tol`` ...). A `ConfigurationField` of the Y-graph (two AGVs)
+plugs in through `YFieldController`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from agv_graph_control.nodes.docking import DockingDetector, DockingEvent
+from agv_graph_control.nodes.kinematics import Motion
+
+
+class ModeError(ValueError):
+    """A mode, its goal or its graph is unusable; the message says what would be right."""
+
+
+@dataclass
+class ControlOutput:
+    """What a controller returns for one control step.
+
+    Attributes
+    ----------
+    motions : list of Motion
+        One per AGV, in ``agv_ids`` order, unscaled (the supervisor scales them).
+    events : list of DockingEvent
+        Grammar symbols entered since the previous step.
+    separation_rate : float or None
+        d(separation)/dt under ``motions`` (None where the controller cannot say).
+    """
+
+    motions: list
+    events: list
+    separation_rate: float | None = None
+
+
+class Controller:
+    """Interface of a supervisor mode (see the module docstring)."""
+
+    #: Number of AGVs the mode controls, None for any.
+    n_agvs: int | None = None
+    #: Topic (std_msgs/String, latched) the supervisor forwards to `set_goal`, None for none.
+    goal_topic: str | None = None
+
+    def step(self, t: float, positions) -> ControlOutput:
+        """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``."""
+        raise NotImplementedError
+
+    def separation(self, positions) -> float:
+        """Smallest along-graph distance between two AGVs."""
+        raise NotImplementedError
+
+    def status(self, positions) -> dict:
+        """Configuration-space state for the ``/agv/cspace`` topic (JSON-serializable)."""
+        return {}
+
+    def set_goal(self, text: str) -> None:
+        """Accept a goal (mode-specific text); raise `ModeError` if it is malformed."""
+        raise ModeError(f"mode {type(self).__name__} takes no goal")
+
+
+def _y_indices(graph) -> dict:
+    """Map the Y-graph's edge names to the indices 1, 2, 3; refuse any other graph."""
+    names = sorted(graph.edges)
+    ok = names == ["e1", "e2", "e3"] and all(graph.edges[n].tail == "v0" for n in names)
+    if not ok:
+        raise ModeError("this mode needs the Y-graph (graph: Y): edges e1, e2, e3 from the "
+                        f"central vertex v0; got edges {', '.join(names)}")
+    return {n: int(n[1]) for n in names}
+
+
+def _nonzero(value: float) -> float:
+    return float(value) if math.isfinite(value) else 0.0
+
+
+class YFieldController(Controller):
+    """Two AGVs (x, y) on the Y-graph driven by a `ConfigurationField`.
+
+    Parameters
+    ----------
+    field : agv_graph_control.ygraph.field.ConfigurationField
+        The field (its `observe` is called on every step).
+    graph : GuidePathGraph
+        Must be the Y-graph.
+    dock_tol : float
+        Docking tolerance of the event detector.
+    """
+
+    n_agvs = 2
+
+    def __init__(self, field, graph, dock_tol: float):
+        self.field = field
+        self.graph = graph
+        self.index = _y_indices(graph)
+        self.detector = DockingDetector(dock_tol)
+
+    def configuration(self, positions):
+        """(ix, a, iy, b) of two positions, with index 0 at v0."""
+        from agv_graph_control.ygraph.configuration import normalize
+
+        (ex, dx), (ey, dy) = positions
+        ix, a, iy, b = normalize(self.index[ex], dx, self.index[ey], dy)
+        return int(ix), float(a), int(iy), float(b)
+
+    def step(self, t, positions) -> ControlOutput:
+        ix, a, iy, b = self.configuration(positions)
+        self.field.observe(t, ix, a, iy, b)
+        # One vectorized call: the configuration, then x moved to v0, then y moved to v0,
+        # which give the edge (and speed) to continue on after reaching v0.
+        cix = np.array([ix, 0, ix])
+        ca = np.array([a, 0.0, a])
+        ciy = np.array([iy, iy, 0])
+        cb = np.array([b, b, 0.0])
+        held = self.field.mode
+        mode = None if held is None else np.broadcast_to(held, (3,))
+        if ix == 0 and iy == 0:
+            raise ModeError("collision: both AGVs are at v0")
+        v = self.field.velocity(cix, ca, ciy, cb, mode=mode)
+        mx = self._motion(positions[0][0], ix, v.da[0], v.exit_x[0], v.da[1], v.exit_x[1],
+                          lookahead=iy != 0)
+        my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
+                          lookahead=ix != 0)
+        events = self.detector.update(t, ix, a, iy, b)
+        return ControlOutput([mx, my], events, self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
+
+    @staticmethod
+    def _motion(edge, i, d, exit_i, d_at_v0, exit_at_v0, lookahead) -> Motion:
+        d = _nonzero(d)
+        if i == 0:
+            if d > 0.0 and exit_i:
+                return Motion(f"e{int(exit_i)}", d)
+            return Motion(edge, 0.0)
+        if d < 0.0 and lookahead and exit_at_v0 and d_at_v0 > 0.0:
+            return Motion(f"e{i}", d, f"e{int(exit_at_v0)}", _nonzero(d_at_v0))
+        return Motion(f"e{i}", d)
+
+    @staticmethod
+    def _separation_rate(ix, a, iy, b, da, db) -> float:
+        if ix == iy and ix != 0:
+            return float(np.sign(a - b) * (da - db))
+        return float(da + db)
+
+    def separation(self, positions) -> float:
+        from agv_graph_control.ygraph.configuration import separation
+
+        return float(separation(*self.configuration(positions)))
+
+    def status(self, positions) -> dict:
+        from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
+        from agv_graph_control.ygraph.configuration import cell_name, classify, is_fin
+        from agv_graph_control.ygraph.homeomorphism import F_inverse
+
+        ix, a, iy, b = self.configuration(positions)
+        fin = bool(is_fin(ix, iy))
+        if fin:
+            r = theta = None
+        else:
+            r, theta = (float(v) for v in F_inverse(ix, a, iy, b))
+        phi = float(self.field.lyapunov(ix, a, iy, b))
+        k = int(docked_symbol(ix, a, iy, b, self.detector.tol))
+        mode = self.field.mode
+        return {
+            "cell": cell_name(classify(ix, a, iy, b)),
+            "fin": fin,
+            "r": r,
+            "theta": theta,
+            "Phi": phi if math.isfinite(phi) else None,
+            "separation": float(self.separation(positions)),
+            "symbol": SYMBOLS[k] if k >= 0 else None,
+            "field_mode": None if mode is None else int(np.asarray(mode).ravel()[0]),
+        }
+
+
+class NavigateController(YFieldController):
+    """`YFieldController` of the navigation field; goal ``"x=e1:0.5 y=e2:0.5"`` style text."""
+
+    goal_topic = "/agv/nav_goal"
+
+    def __init__(self, graph, dock_tol: float, goal: str):
+        self._graph, self._tol = graph, dock_tol
+        super().__init__(self._make(goal), graph, dock_tol)
+
+    @staticmethod
+    def _make(goal: str):
+        from agv_graph_control.ygraph.navigation import NavigationField
+
+        if not goal:
+            raise ModeError("mode navigate needs a goal: set the supervisor parameter 'goal' "
+                            "(or publish on /agv/nav_goal) to the two goal positions, e.g. "
+                            "'e1:0.5 e2:0.5'")
+        try:
+            return NavigationField.from_string(goal)
+        except ValueError as exc:
+            raise ModeError(f"navigation goal {goal!r}: {exc}") from None
+
+    def set_goal(self, text: str) -> None:
+        self.field = self._make(text)
+
+
+#: name -> factory(params) -> Controller.
+MODES: dict[str, Callable[[dict], Controller]] = {}
+
+
+def register_mode(name: str, factory: Callable[[dict], Controller]) -> None:
+    """Make ``mode: NAME`` available to the supervisor."""
+    MODES[name] = factory
+
+
+def make_controller(mode: str, params: dict) -> Controller:
+    """The controller of ``mode``; `ModeError` naming the known modes otherwise."""
+    try:
+        factory = MODES[mode]
+    except KeyError:
+        raise ModeError(f"unknown mode {mode!r}; known modes: {', '.join(sorted(MODES))}") from None
+    return factory(params)
+
+
+def _circulating(params: dict) -> Controller:
+    from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
+
+    return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"])
+
+
+register_mode("circulating", _circulating)
+register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", "")))

@@ -1,0 +1,77 @@
+"""Topic names and QoS of the ROS system: the contract of docs/ros.md (pure Python).
+
+QoS names used here: ``sensor`` (best effort, volatile, keep last 5), ``command``
+(reliable, volatile, keep last 1), ``event`` (reliable, transient local, keep
+last 100), ``latched`` (reliable, transient local, keep last 1), ``diagnostics``
+(reliable, volatile, keep last 10: what diagnostic_aggregator and rqt expect).
+"""
+
+from __future__ import annotations
+
+import re
+
+#: Valid AGV ids: they become topic name tokens.
+AGV_ID_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+CSPACE = "/agv/cspace"
+EVENTS = "/agv/events"
+MARKERS = "/agv/markers"
+DIAGNOSTICS = "/diagnostics"
+NAV_GOAL = "/agv/nav_goal"
+# Reserved for the scheduler node.
+WORD_GOAL = "/agv/word_goal"
+SCHEDULER_JOBS = "/agv/scheduler/jobs"
+SCHEDULER_STATUS = "/agv/scheduler/status"
+
+
+def state_topic(agv_id: str) -> str:
+    """The vehicle's state: ``/agv/<id>/state``."""
+    return f"/agv/{agv_id}/state"
+
+
+def command_topic(agv_id: str) -> str:
+    """The vehicle's command: ``/agv/<id>/cmd``."""
+    return f"/agv/{agv_id}/cmd"
+
+
+def status_topic(agv_id: str) -> str:
+    """The vehicle's status (JSON): ``/agv/<id>/status``."""
+    return f"/agv/{agv_id}/status"
+
+
+def check_agv_id(agv_id: str) -> str:
+    """Return ``agv_id`` if it can name topics; ValueError saying what is allowed otherwise."""
+    if not AGV_ID_PATTERN.match(str(agv_id)):
+        raise ValueError(f"agv_id {agv_id!r}: must start with a letter and contain only letters, "
+                         "digits and '_' (it becomes part of the topic /agv/<id>/state)")
+    return str(agv_id)
+
+
+#: (topic, type, QoS name, publisher, meaning): the table of docs/ros.md.
+TOPIC_TABLE = (
+    ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor", "vehicle",
+     "position of AGV <id>: name=[edge], position=[distance from the edge's tail], "
+     "velocity=[signed speed, + towards the head]; at rate_hz"),
+    ("/agv/<id>/cmd", "sensor_msgs/msg/JointState", "command", "supervisor",
+     "motion for AGV <id>: name=[edge] or [edge, next edge], velocity=[signed speed] or "
+     "[speed, speed on the next edge]; one per received state"),
+    ("/agv/<id>/status", "std_msgs/msg/String", "latched", "vehicle",
+     "JSON: moving / waiting / protective_stop, reason, refused command count and last refusal"),
+    (CSPACE, "std_msgs/msg/String", "latched", "supervisor",
+     "JSON: configuration-space state (cell or fin, r, theta, Phi, separation, symbol), "
+     "positions, protective stop reason and count; at the supervisor's rate_hz"),
+    (EVENTS, "std_msgs/msg/String", "event", "supervisor",
+     "JSON per docking event: symbol entered, its index k, time t (s since start), inferred"),
+    (MARKERS, "visualization_msgs/msg/MarkerArray", "latched", "supervisor",
+     "the graph (edges, vertices) and the AGVs for RViz, frame 'map'"),
+    (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "supervisor, vehicle",
+     "standard diagnostics, 1 Hz: stops, separation, state ages, refused commands"),
+    (NAV_GOAL, "std_msgs/msg/String", "latched", "user",
+     "goal of mode navigate, 'x=EDGE:DIST,y=EDGE:DIST'"),
+    (WORD_GOAL, "std_msgs/msg/String", "latched", "scheduler",
+     "word goal of mode pattern (reserved for the scheduler)"),
+    (SCHEDULER_JOBS, "std_msgs/msg/String", "event", "user",
+     "submitted jobs (reserved for the scheduler)"),
+    (SCHEDULER_STATUS, "std_msgs/msg/String", "latched", "scheduler",
+     "JSON progress and refusals (reserved for the scheduler)"),
+)

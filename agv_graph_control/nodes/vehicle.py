@@ -1,0 +1,187 @@
+"""The ``vehicle`` node: one AGV moving along the edges of a guide-path graph."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.kinematics import (CommandError, VehicleKinematics, load_state,
+                                                 motion_from_lists, save_state)
+
+DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
+
+Integrates the commanded velocity along its edge (saturated at max_speed), takes
+the commanded next edge at a vertex, publishes its state at rate_hz, refuses
+malformed commands (counted), stops after command_timeout without a valid
+command, and saves its position to state_file on every step.
+
+usage: vehicle [--help] --ros-args [-r __node:=NAME] [-p NAME:=VALUE ...] [--params-file FILE]
+
+parameters (read at start-up):
+  agv_id            string  AGV id, topic token (default x)
+  graph             string  'Y' or a graph YAML path (default Y)
+  initial_edge      string  start edge (default e1); ignored when state_file exists
+  initial_position  double  start distance from the edge's tail (default 0.5)
+  max_speed         double  speed limit, edge lengths per second, (0, 100] (default 1.0)
+  rate_hz           double  integration and state rate, [1, 2000] (default 50)
+  command_timeout   double  seconds without a valid command before a protective stop,
+                            (0, 3600] (default 0.5)
+  state_file        string  JSON file holding the position ('' = none)
+
+topics: publishes /agv/<id>/state (JointState), /agv/<id>/status (String JSON),
+/diagnostics; subscribes /agv/<id>/cmd (JointState). See docs/ros.md.
+"""
+
+
+class VehicleNode(Node):
+    """Thin ROS adapter over `agv_graph_control.nodes.kinematics.VehicleKinematics`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("vehicle", **kwargs)
+        from agv_graph_control.graph import load_graph
+
+        self.agv_id = topics.check_agv_id(declare(self, "agv_id", "x", "AGV id (topic token)"))
+        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
+        edge = declare(self, "initial_edge", "e1", "start edge (unless state_file exists)")
+        position = declare(self, "initial_position", 0.5, "start distance from the edge's tail",
+                           lo=0.0, hi=1e9)
+        self.max_speed = declare(self, "max_speed", 1.0, "speed limit (edge lengths per second)",
+                                 lo=1e-6, hi=100.0)
+        self.rate_hz = declare(self, "rate_hz", 50.0, "integration and state rate (Hz)",
+                               lo=1.0, hi=2000.0)
+        self.command_timeout = declare(self, "command_timeout", 0.5,
+                                       "seconds without a valid command before a protective stop",
+                                       lo=1e-3, hi=3600.0)
+        self.state_file = declare(self, "state_file", "", "JSON file persisting the position")
+        refuse_changes(self)
+        self.graph = load_graph(spec)
+        self.resumed = False
+        saved = load_state(self.state_file, self.graph)
+        if saved is not None:
+            edge, position = saved
+            self.resumed = True
+            self.get_logger().info(f"resuming from {self.state_file}: {edge}:{position:.6g}")
+        else:
+            try:
+                edge, position = self.graph.check_position(edge, position)
+            except ValueError as exc:
+                raise ValueError(f"initial_edge/initial_position: {exc}") from None
+        self.kin = VehicleKinematics(self.graph, edge, position, self.max_speed)
+
+        self.refused = 0
+        self.accepted = 0
+        self.last_refusal = None
+        self.mode = "waiting"
+        self.reason = "no command received yet"
+        self._last_cmd = None
+        self._last_tick = time.monotonic()
+        self._status_text = None
+
+        self.state_pub = self.create_publisher(JointState, topics.state_topic(self.agv_id), QOS["sensor"])
+        self.status_pub = self.create_publisher(String, topics.status_topic(self.agv_id), QOS["latched"])
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        self.create_subscription(JointState, topics.command_topic(self.agv_id), self.on_command,
+                                 QOS["command"])
+        self.create_timer(1.0 / self.rate_hz, self.tick)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self._save()
+        self.publish_status(force=True)
+        self.get_logger().info(f"AGV {self.agv_id} at {self.kin.edge}:{self.kin.position:.6g} on graph "
+                               f"{self.graph.name or spec}, max_speed {self.max_speed:g}, "
+                               f"{self.rate_hz:g} Hz")
+
+    # ------------------------------------------------------------------ commands
+    def on_command(self, msg: JointState) -> None:
+        try:
+            self.kin.command(motion_from_lists(msg.name, msg.velocity))
+        except CommandError as exc:
+            self.refused += 1
+            self.last_refusal = str(exc)
+            self.get_logger().warning(f"refused command #{self.refused}: {exc}; keeping the last "
+                                      "valid motion", throttle_duration_sec=1.0)
+            self.publish_status()
+            return
+        self.accepted += 1
+        self._last_cmd = time.monotonic()
+        if self.mode != "moving":
+            if self.mode == "protective_stop":
+                self.get_logger().info("valid command received: resuming")
+            self.mode, self.reason = "moving", None
+            self.publish_status()
+
+    # ------------------------------------------------------------------ integration
+    def tick(self) -> None:
+        now = time.monotonic()
+        dt = min(now - self._last_tick, 5.0 / self.rate_hz)
+        self._last_tick = now
+        if self.mode == "moving" and now - self._last_cmd > self.command_timeout:
+            self.kin.stop()
+            self.mode = "protective_stop"
+            self.reason = f"no valid command for {self.command_timeout:g} s"
+            self.get_logger().warning(f"protective stop: {self.reason}")
+            self.publish_status()
+        self.kin.step(dt)
+        self._save()
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.agv_id
+        msg.name = [self.kin.edge]
+        msg.position = [self.kin.position]
+        msg.velocity = [self.kin.velocity]
+        self.state_pub.publish(msg)
+
+    def _save(self) -> None:
+        if self.state_file:
+            save_state(self.state_file, self.agv_id, self.kin.edge, self.kin.position)
+
+    # ------------------------------------------------------------------ reporting
+    def status(self) -> dict:
+        return {"agv_id": self.agv_id, "state": self.mode, "reason": self.reason,
+                "edge": self.kin.edge, "position": self.kin.position,
+                "commands": self.accepted, "refused": self.refused,
+                "last_refusal": self.last_refusal, "resumed": self.resumed}
+
+    def publish_status(self, force: bool = False) -> None:
+        d = self.status()
+        key = json.dumps({k: d[k] for k in ("state", "reason", "refused", "last_refusal")})
+        if force or key != self._status_text:
+            self._status_text = key
+            self.status_pub.publish(String(data=json.dumps(d)))
+
+    def publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        st.name = f"agv_graph_control/vehicle/{self.agv_id}"
+        st.hardware_id = self.agv_id
+        if self.mode == "protective_stop":
+            st.level, st.message = DiagnosticStatus.WARN, f"protective stop: {self.reason}"
+        elif self.refused:
+            st.level, st.message = DiagnosticStatus.WARN, f"{self.refused} command(s) refused"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, self.mode
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in self.status().items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+        self.publish_status(force=True)
+
+    def close(self) -> None:
+        """Save the final position (called on shutdown)."""
+        self._save()
+
+
+def main(args=None) -> int:
+    """Entry point of the ``vehicle`` executable."""
+    return main_for(VehicleNode, DESCRIPTION, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,411 @@
+"""Event-exact integration of a field on the configuration space as a semiflow.
+
+Between events the field is smooth: the integrator holds the edges of both
+AGVs, the smooth piece (which side of |x| = |y|) and the hybrid mode fixed, and
+takes classical Runge-Kutta 4 steps of at most ``max_step``. Every surface
+where the field switches or the state jumps is an *event*, located by
+regula-falsi (Illinois) on the step length, each trial a Runge-Kutta step from
+the step's start, to ``event_tol`` in the guard value:
+
+* an AGV reaching v0 (it then leaves on the edge the field names; if the field
+  does not move it off the vertex it waits there);
+* the line |x| = |y| (the piece changes; on a fin this is a collision, which
+  ends the run);
+* an AGV reaching the end of its edge (its outward speed is saturated at 0, the
+  AGV waits at the dock), and the moment the field lets it go again;
+* the docking threshold 1 - dock_tol (a grammar symbol is entered or left);
+* the zeros of the field's own :meth:`~ConfigurationField.guard` (switching
+  surfaces of hybrid controllers), after which the mode is updated.
+
+Runs are independent and vectorized: each keeps its own time, so a batch of
+10,000 starts costs little more than one run per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+
+from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
+from agv_graph_control.ygraph.configuration import is_fin, normalize, separation
+from agv_graph_control.ygraph.field import ConfigurationField
+
+_G_XV, _G_YV, _G_DIAG, _G_XEND, _G_YEND, _G_XDOCK, _G_YDOCK, _G_XHOLD, _G_YHOLD = range(9)
+_N_FIXED = 9
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of :func:`simulate` for n runs.
+
+    Attributes
+    ----------
+    t : ndarray (n,)
+        Time each run ended (``duration`` unless it collided).
+    ix, a, iy, b : ndarray (n,)
+        Final configurations.
+    mode : ndarray (n,)
+        Final hybrid modes.
+    events : list of list of (float, int)
+        Per run, the docking events: (time, symbol index entered), in order.
+    passages : list of list of (float, str, int, int)
+        Per run, the passages through v0: (time, "x" or "y", edge arrived on, edge left on).
+    min_separation : ndarray (n,)
+        Minimum along-graph separation seen (at every step end and event).
+    collided : ndarray of bool (n,)
+        Runs whose separation reached 0.
+    lyapunov_increases : ndarray of int (n,)
+        Number of steps where the field's Lyapunov function rose by more than 1e-9.
+    steps : int
+        Integration iterations taken (all runs together).
+    trajectory : list of ndarray or None
+        With ``record=True``, per run an array of rows (t, ix, a, iy, b, mode).
+    """
+
+    t: np.ndarray
+    ix: np.ndarray
+    a: np.ndarray
+    iy: np.ndarray
+    b: np.ndarray
+    mode: np.ndarray
+    events: list
+    passages: list
+    min_separation: np.ndarray
+    collided: np.ndarray
+    lyapunov_increases: np.ndarray
+    steps: int = 0
+    trajectory: list | None = dc_field(default=None)
+
+
+class _Evaluator:
+    """Field evaluation with the edges, the piece, the mode and the holds fixed during a step.
+
+    An AGV is *held* when at the step's start it is at the end of its edge and
+    the field pushes it outward (it waits at the dock), or it waits at v0
+    because the field does not move it off the vertex: its speed is 0 for the
+    whole step. The saturation is decided once per step, not at the
+    Runge-Kutta stages, so that every step integrates one smooth field.
+    """
+
+    def __init__(self, fld: ConfigurationField):
+        self.field = fld
+
+    def raw(self, ix, a, iy, b, side, mode):
+        v = self.field.evaluate(ix, a, iy, b, side, mode)
+        return np.asarray(v.da, float), np.asarray(v.db, float), v
+
+    def holds(self, ix, a, iy, b, side, mode):
+        da, db, _ = self.raw(ix, a, iy, b, side, mode)
+        hold_x = ((a >= 1.0) & (da > 0)) | ((ix == 0) & (da <= 0))
+        hold_y = ((b >= 1.0) & (db > 0)) | ((iy == 0) & (db <= 0))
+        return hold_x, hold_y, da, db
+
+    def piece(self, ix, iy, side, mode, hold_x, hold_y):
+        """The smooth field of one step, (a, b) -> (da, db), with the holds applied."""
+        f = self.field.piece(ix, iy, side, mode)
+        free_x = np.where(hold_x, 0.0, 1.0)
+        free_y = np.where(hold_y, 0.0, 1.0)
+
+        def rate(a, b):
+            da, db = f(a, b)
+            return da * free_x, db * free_y
+        return rate
+
+    @staticmethod
+    def rk4(rate, a, b, h):
+        k1a, k1b = rate(a, b)
+        k2a, k2b = rate(a + 0.5 * h * k1a, b + 0.5 * h * k1b)
+        k3a, k3b = rate(a + 0.5 * h * k2a, b + 0.5 * h * k2b)
+        k4a, k4b = rate(a + h * k3a, b + h * k3b)
+        return (a + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a),
+                b + h / 6.0 * (k1b + 2 * k2b + 2 * k3b + k4b))
+
+
+def _guards(ev: _Evaluator, ix, a, iy, b, side, mode, hold_x, hold_y, ref, dock_tol):
+    """Guard values; an event is a guard going from > 0 to <= 0.
+
+    ``ref`` holds the signs of the sign-change guards at the start of the step
+    (the docking thresholds and the field's own guards), so that a crossing in
+    either direction shows as a fall through 0. A held AGV's guard is its raw
+    outward speed at the dock (the hold ends when it turns inward) or its
+    negated raw speed at v0 (the wait ends when the field moves it off).
+    """
+    n = a.shape[0]
+    big = np.inf
+    g = np.full((n, ref.shape[1]), big)
+    g[:, _G_XV] = np.where((ix != 0) & ~hold_x, a, big)
+    g[:, _G_YV] = np.where((iy != 0) & ~hold_y, b, big)
+    g[:, _G_DIAG] = np.where((ix != 0) | (iy != 0), side * (a - b), big)
+    g[:, _G_XEND] = np.where(~hold_x & (ix != 0), 1.0 - a, big)
+    g[:, _G_YEND] = np.where(~hold_y & (iy != 0), 1.0 - b, big)
+    g[:, _G_XDOCK] = ref[:, _G_XDOCK] * (a - (1.0 - dock_tol))
+    g[:, _G_YDOCK] = ref[:, _G_YDOCK] * (b - (1.0 - dock_tol))
+    if hold_x.any() or hold_y.any():
+        da, db, _ = ev.raw(ix, a, iy, b, side, mode)
+        g[:, _G_XHOLD] = np.where(hold_x, np.where(ix == 0, -da, da), big)
+        g[:, _G_YHOLD] = np.where(hold_y, np.where(iy == 0, -db, db), big)
+    if ref.shape[1] > _N_FIXED:
+        fg = ev.field.guard(ix, a, iy, b, mode)
+        g[:, _N_FIXED:] = ref[:, _N_FIXED:] * np.asarray(fg, float).reshape(n, -1)
+    return g
+
+
+def _signs(values):
+    s = np.sign(values)
+    return np.where(s == 0, 1.0, s)
+
+
+def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol: float = DOCK_TOL,
+             max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
+             mode=None, t0: float = 0.0, max_iterations: int | None = None,
+             progress=None) -> SimulationResult:
+    """Integrate a field from one or many initial configurations.
+
+    Parameters
+    ----------
+    fld : ConfigurationField
+        The field (or hybrid controller).
+    ix, a, iy, b : array_like
+        Initial configurations (n of them, or scalars for one run).
+    duration : float
+        Integration time.
+    dock_tol : float
+        An AGV is docked when its distance to the leaf vertex is below this.
+    max_step : float
+        Largest Runge-Kutta step.
+    event_tol : float
+        Guard-value tolerance of the event location.
+    record : bool
+        Keep every step's state in ``trajectory``.
+    mode : array_like, optional
+        Initial hybrid modes (default: ``fld.initial_mode``).
+    t0 : float
+        Start time (passed to the field's switching law).
+    max_iterations : int, optional
+        Safety bound on the loop (default: generous multiple of duration / max_step).
+    progress : callable, optional
+        Called now and then with the fraction of the duration all runs have passed.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    ix, a, iy, b = (np.array(v).ravel() for v in normalize(ix, a, iy, b))
+    a = a.astype(float)
+    b = b.astype(float)
+    n = a.shape[0]
+    if np.any((ix == 0) & (iy == 0)):
+        raise ValueError("an initial configuration is the collision x = y = v0")
+    if np.any(is_fin(ix, iy) & (a == b)):
+        raise ValueError("an initial configuration has both AGVs at the same point of one edge (a collision)")
+    ev = _Evaluator(fld)
+    mode = np.array(fld.initial_mode(ix, a, iy, b) if mode is None else mode, dtype=np.int64).ravel()
+    mode = np.broadcast_to(mode, (n,)).copy()
+    side = np.asarray(fld.default_side(ix, a, iy, b, mode), dtype=np.int64).ravel().copy()
+    t = np.full(n, float(t0))
+    t_end = float(t0) + float(duration)
+    alive = np.ones(n, dtype=bool)
+    collided = np.zeros(n, dtype=bool)
+    events: list = [[] for _ in range(n)]
+    passages: list = [[] for _ in range(n)]
+    traj = [[] for _ in range(n)] if record else None
+    sep_min = separation(ix, a, iy, b).astype(float)
+    lyap = np.asarray(fld.lyapunov(ix, a, iy, b, mode), float).ravel()
+    lyap = np.broadcast_to(lyap, (n,)).copy()
+    lyap_up = np.zeros(n, dtype=np.int64)
+    sym = docked_symbol(ix, a, iy, b, dock_tol).ravel()
+    for k in np.nonzero(sym >= 0)[0]:
+        events[k].append((float(t[k]), int(sym[k])))
+    fg0 = fld.guard(ix, a, iy, b, mode)
+    n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
+    if max_iterations is None:
+        max_iterations = int(20 * duration / max_step) + 100000
+    iterations = 0
+
+    def leave_vertex(sel):
+        """AGVs at v0 that the field moves off the vertex take the edge it names."""
+        nonlocal ix, iy
+        for who in ("x", "y"):
+            at = sel & ((ix == 0) if who == "x" else (iy == 0))
+            if not at.any():
+                continue
+            k = np.nonzero(at)[0]
+            s = np.full(k.shape, -1 if who == "x" else 1)
+            _, _, v = ev.raw(ix[k], a[k], iy[k], b[k], s, mode[k])
+            speed = np.asarray(v.da if who == "x" else v.db, float)
+            ex = np.asarray(v.exit_x if who == "x" else v.exit_y)
+            go = speed > 0
+            if np.any(go & (ex == 0)):
+                raise RuntimeError(f"field {fld.name!r} moves {who} off v0 without naming an exit edge")
+            for kk, e in zip(k[go], ex[go]):
+                if who == "x":
+                    ix[kk] = e
+                else:
+                    iy[kk] = e
+                if passages[kk] and passages[kk][-1][0] == t[kk] and passages[kk][-1][1] == who \
+                        and passages[kk][-1][3] == 0:
+                    passages[kk][-1] = passages[kk][-1][:3] + (int(e),)
+                else:
+                    passages[kk].append((float(t[kk]), who, 0, int(e)))
+            side[k[go]] = s[go]
+
+    leave_vertex(alive.copy())
+    while True:
+        act = alive & (t < t_end - 1e-13)
+        if not act.any():
+            break
+        iterations += 1
+        if progress is not None and iterations % 50 == 0:
+            progress(float((np.min(np.where(alive, t, t_end)) - t0) / max(duration, 1e-300)))
+        if iterations > max_iterations:
+            raise RuntimeError(f"simulation of {fld.name!r} did not finish in {max_iterations} iterations")
+        k = np.nonzero(act)[0]
+        kix, ka, kiy, kb, ks, km = ix[k], a[k], iy[k], b[k], side[k], mode[k]
+        h = np.minimum(max_step, t_end - t[k])
+        ref = np.ones((k.size, n_guards))
+        ref[:, _G_XDOCK] = _signs(ka - (1.0 - dock_tol))
+        ref[:, _G_YDOCK] = _signs(kb - (1.0 - dock_tol))
+        if n_guards > _N_FIXED:
+            ref[:, _N_FIXED:] = _signs(np.asarray(fld.guard(kix, ka, kiy, kb, km), float).reshape(k.size, -1))
+        hx, hy, _, _ = ev.holds(kix, ka, kiy, kb, ks, km)
+        g0 = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
+        a1, b1 = ev.rk4(ev.piece(kix, kiy, ks, km, hx, hy), ka, kb, h)
+        g1 = _guards(ev, kix, a1, kiy, b1, ks, km, hx, hy, ref, dock_tol)
+        crossed = (g0 > 0) & (g1 <= 0)
+        hit = crossed.any(axis=1)
+        if hit.any():
+            j = np.nonzero(hit)[0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = np.where(crossed[j], g0[j] / (g0[j] - g1[j]), np.inf)
+            which = np.argmin(frac, axis=1)
+            rows = np.arange(j.size)
+            lo = np.zeros(j.size)
+            hi = np.ones(j.size)
+            glo = g0[j, which]
+            ghi = g1[j, which]
+            s = np.clip(frac[rows, which], 0.0, 1.0)
+            ja, jb = a1[j], b1[j]
+            side_lo = np.zeros(j.size)
+            rate_j = ev.piece(kix[j], kiy[j], ks[j], km[j], hx[j], hy[j])
+            for _ in range(60):
+                ta, tb = ev.rk4(rate_j, ka[j], kb[j], h[j] * s)
+                gs = _guards(ev, kix[j], ta, kiy[j], tb, ks[j], km[j], hx[j], hy[j], ref[j], dock_tol)[rows, which]
+                ja, jb = ta, tb
+                done = (np.abs(gs) <= event_tol) | (hi - lo <= 1e-15)
+                if done.all():
+                    break
+                pos = gs > 0
+                # Illinois regula falsi: halve the retained end's value when it is kept twice.
+                lo = np.where(pos, s, lo)
+                glo_new = np.where(pos, gs, glo)
+                hi = np.where(pos, hi, s)
+                ghi_new = np.where(pos, ghi, gs)
+                ghi_new = np.where(pos & (side_lo > 0), ghi_new * 0.5, ghi_new)
+                glo_new = np.where(~pos & (side_lo < 0), glo_new * 0.5, glo_new)
+                side_lo = np.where(pos, 1, -1)
+                glo, ghi = glo_new, ghi_new
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    s_new = lo + (hi - lo) * glo / (glo - ghi)
+                s = np.where(done, s, np.where(np.isfinite(s_new), np.clip(s_new, lo, hi), 0.5 * (lo + hi)))
+            a1[j] = ja
+            b1[j] = jb
+            h[j] = h[j] * s
+        # accept the step
+        t[k] = t[k] + h
+        a[k] = np.clip(a1, 0.0, 1.0)
+        b[k] = np.clip(b1, 0.0, 1.0)
+        kix, kiy = ix[k], iy[k]
+        # snap located events onto their surfaces and apply the transitions
+        ka, kb = a[k], b[k]
+        gnow = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
+        tol = 1e-9
+        xv = (kix != 0) & (gnow[:, _G_XV] <= tol)
+        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol)
+        for sel, who in ((xv, "x"), (yv, "y")):
+            for kk in k[sel]:
+                old = int(ix[kk] if who == "x" else iy[kk])
+                passages[kk].append((float(t[kk]), who, old, 0))
+        a[k[xv]] = 0.0
+        ix[k[xv]] = 0
+        b[k[yv]] = 0.0
+        iy[k[yv]] = 0
+        both = (ix[k] == 0) & (iy[k] == 0)
+        diag = (gnow[:, _G_DIAG] <= tol) & ~xv & ~yv
+        fin_hit = diag & is_fin(kix, kiy)
+        coll = both | fin_hit
+        if coll.any():
+            collided[k[coll]] = True
+            alive[k[coll]] = False
+        flip = diag & ~fin_hit
+        side[k[flip]] = -side[k[flip]]
+        a[k[(gnow[:, _G_XEND] <= tol)]] = 1.0
+        b[k[(gnow[:, _G_YEND] <= tol)]] = 1.0
+        side[k[xv]] = -1
+        side[k[yv]] = 1
+        # hybrid switching law, then vertices left
+        newmode = np.asarray(fld.update_mode(t[k], mode[k], ix[k], a[k], iy[k], b[k]), dtype=np.int64)
+        mode[k] = np.broadcast_to(newmode, k.shape)
+        stepped = np.zeros(n, dtype=bool)
+        stepped[k] = True
+        leave_vertex(stepped & alive)
+        # observations of the accepted state
+        sep = separation(ix[k], a[k], iy[k], b[k])
+        sep_min[k] = np.minimum(sep_min[k], np.where(coll, 0.0, sep))
+        ly = np.asarray(fld.lyapunov(ix[k], a[k], iy[k], b[k], mode[k]), float)
+        ly = np.broadcast_to(ly, k.shape)
+        up = np.isfinite(ly) & np.isfinite(lyap[k]) & (ly > lyap[k] + 1e-9)
+        lyap_up[k[up]] += 1
+        lyap[k] = ly
+        sym_new = docked_symbol(ix[k], a[k], iy[k], b[k], dock_tol)
+        changed = (sym_new != sym[k]) & (sym_new >= 0)
+        for kk, sn in zip(k[changed], sym_new[changed]):
+            events[kk].append((float(t[kk]), int(sn)))
+        sym[k] = sym_new
+        if record:
+            for kk in k:
+                traj[kk].append((t[kk], ix[kk], a[kk], iy[kk], b[kk], mode[kk]))
+    trajectory = None
+    if record:
+        trajectory = [np.array(rows, dtype=float).reshape(-1, 6) for rows in traj]
+    return SimulationResult(t=t, ix=ix, a=a, iy=iy, b=b, mode=mode, events=events, passages=passages,
+                            min_separation=sep_min, collided=collided, lyapunov_increases=lyap_up,
+                            steps=iterations, trajectory=trajectory)
+
+
+def last_lap(events, min_repeats: int = 2):
+    """The docking cycle an event sequence has settled into.
+
+    Parameters
+    ----------
+    events : list of (float, int)
+        Docking events (time, symbol) of one run.
+    min_repeats : int
+        How many consecutive repetitions of the cycle the tail must show.
+
+    Returns
+    -------
+    cycle : list of int or None
+        The shortest block of symbols the tail of the sequence repeats, ending
+        with the last event; None if the tail shows no repetition.
+    period : float or None
+        Time between the last two entries of the cycle's last symbol at the same
+        position (one lap).
+    """
+    syms = [s for _, s in events]
+    times = [t for t, _ in events]
+    n = len(syms)
+    for p in range(1, n // min_repeats + 1):
+        tail = syms[n - p:]
+        if all(syms[n - (r + 1) * p: n - r * p] == tail for r in range(min_repeats)):
+            period = times[n - 1] - times[n - 1 - p]
+            return tail, period
+    return None, None
+
+
+def canonical_rotation(cycle):
+    """Rotate a cycle of symbol indices so that it starts at its smallest symbol."""
+    if not cycle:
+        return cycle
+    i = int(np.argmin(cycle))
+    return list(cycle[i:]) + list(cycle[:i])

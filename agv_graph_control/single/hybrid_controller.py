@@ -1,0 +1,226 @@
+"""The latched hybrid edge-point-field controller (paper eq_hybrid, MATH.md section 8).
+
+One edge point field per state of G: on each block position ``(B_k, k)`` and on every other
+reachable edge. The field of state ``S`` has its goal inside the edge of ``S`` and is scaled so
+that ``Phi_S <= alpha`` exactly on the capture ball ``d <= rho_S`` around the goal, which lies
+inside the domain of the field of ``G(S)``: each field prepares the next. The controller runs
+the field of its current state and, once ``Phi_S <= alpha``, switches to the field of ``G(S)``.
+The switch is latched: the state only moves forward, so the AGV cannot chatter back when
+``Phi_S`` rises again on its way out. The edge transitions are then exactly the G-iterates
+(the paper's Proposition "hybrid").
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .edge_point_field import EdgePointField, prepares
+from .graph_controller import GraphController, State
+from .language import BlockError
+
+
+class Command(NamedTuple):
+    """What the controller commands at one position.
+
+    Attributes
+    ----------
+    edge : str
+        Edge the command applies to: the AGV's edge, or at a vertex the edge to leave on.
+    speed : float
+        Signed ``d(dist)/dt`` on ``edge`` (+ = toward its head).
+    vertex : str or None
+        The vertex the AGV is at, None inside an edge.
+    state : State
+        Active discrete state (after any switch at this call).
+    goal : tuple (str, float)
+        Goal of the active field.
+    lyapunov : float
+        Active field's ``Phi`` at the position.
+    switched : bool
+        The latched switch to ``G(state)`` fired at this call.
+    reinitialized : bool
+        The position was outside the active field's domain (the AGV was moved by hand); the
+        state was reset from the AGV's edge.
+    """
+
+    edge: str
+    speed: float
+    vertex: str | None
+    state: State
+    goal: tuple
+    lyapunov: float
+    switched: bool
+    reinitialized: bool
+
+
+class HybridController:
+    """Single-AGV hybrid controller realizing a block on any guide-path graph.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+    block : str or sequence of str
+        The pattern, a closed legal cycle (see `parse_block`; ``EDGE@DIST`` sets a goal).
+    speed : float
+        Cruise speed (length unit per second).
+    alpha : float
+        Switching level, ``0 < alpha < 1``.
+    capture : float
+        Capture radius as a fraction of the distance from a goal to the nearer end of its
+        edge, ``0 < capture < 1``.
+    goal_fraction : float
+        Default goal position as a fraction of the edge length, ``0 < goal_fraction < 1``.
+    ramp : float, optional
+        Goal distance below which fields slow down; default each field's capture radius.
+    vertex_tol : float
+        Distance from an end at which the AGV counts as at the vertex.
+
+    Raises
+    ------
+    BlockError
+        Bad block (see `parse_block`).
+    ValueError
+        A parameter out of range, with the allowed range.
+    """
+
+    def __init__(self, graph, block, speed: float = 1.0, alpha: float = 0.5,
+                 capture: float = 0.5, goal_fraction: float = 0.5, ramp: float | None = None,
+                 vertex_tol: float = 1e-9):
+        for name, val in (("alpha", alpha), ("capture", capture), ("goal_fraction", goal_fraction)):
+            if not 0.0 < float(val) < 1.0:
+                raise ValueError(f"{name} must lie strictly between 0 and 1, got {val}")
+        if not float(speed) > 0.0 or not math.isfinite(float(speed)):
+            raise ValueError(f"speed must be a positive number, got {speed}")
+        if ramp is not None and not float(ramp) > 0.0:
+            raise ValueError(f"ramp must be positive, got {ramp}")
+        self.graph = graph
+        self.G = GraphController(graph, block)
+        self.alpha = float(alpha)
+        self.vertex_tol = float(vertex_tol)
+        states = [State(e, k) for k, e in enumerate(self.G.block)]
+        states += [State(e, -1) for e in graph.edge_names
+                   if e in self.G.partition.level_of and self.G.partition.level_of[e] > 0]
+        self.states = states
+        goal, rho = {}, {}
+        for s in states:
+            length = graph.edges[s.edge].length
+            g = self.G.goals[s.phase] if s.phase >= 0 else None
+            goal[s] = goal_fraction * length if g is None else g
+            rho[s] = capture * min(goal[s], length - goal[s])
+        self.capture_radius = rho
+        pred: dict[State, list[State]] = {s: [] for s in states}
+        for s in states:
+            pred[self.G.successor(s)].append(s)
+        self.fields: dict[State, EdgePointField] = {}
+        for s in states:
+            e = graph.edges[s.edge]
+            splits = {}
+            for f in graph.edge_names:
+                fe = graph.edges[f]
+                if f == s.edge or {fe.tail, fe.head} != {e.tail, e.head}:
+                    continue
+                # a split point on a parallel edge, clear of the capture ball of any
+                # predecessor on it (that ball must lie in this field's domain)
+                balls = [(goal[p] - rho[p], goal[p] + rho[p]) for p in pred[s] if p.edge == f]
+                if balls:
+                    lo, hi = balls[0]
+                    splits[f] = 0.5 * lo if lo > fe.length - hi else 0.5 * (hi + fe.length)
+            self.fields[s] = EdgePointField(
+                graph, s.edge, goal=goal[s], speed=speed, scale=self.alpha / rho[s],
+                ramp=rho[s] if ramp is None else ramp, splits=splits)
+        for s in states:
+            nxt = self.G.successor(s)
+            if nxt != s and not prepares(self.fields[s], self.fields[nxt], self.alpha):
+                raise AssertionError(f"field of {tuple(s)} does not prepare field of {tuple(nxt)}")
+        self.state: State | None = None
+        self.observed: list[str] = []
+        self.switches: list[tuple[State, State]] = []
+
+    # ------------------------------------------------------------------ discrete state
+    @property
+    def field(self) -> EdgePointField:
+        """The active edge point field."""
+        if self.state is None:
+            raise RuntimeError("the controller has no state yet: call reset(edge, dist) first")
+        return self.fields[self.state]
+
+    def reset(self, edge: str, dist: float | None = None) -> State:
+        """Start from an AGV on ``edge``; the state is G's initial state for that edge.
+
+        Raises `BlockError` if the block cannot be reached from ``edge``.
+        """
+        self.state = self.G.initial_state(edge)
+        self.observed = [edge]
+        self.switches = []
+        return self.state
+
+    def switch(self) -> bool:
+        """Move to ``G(state)`` (the latched switch); False when ``G(state) == state``."""
+        nxt = self.G.successor(self.state)
+        if nxt == self.state:
+            return False
+        self.switches.append((self.state, nxt))
+        self.state = nxt
+        return True
+
+    def observe(self, edge: str, dist: float) -> bool:
+        """Update the latched state at a position; True when the switch fired."""
+        if self.state is None:
+            self.reset(edge, dist)
+        if not self.observed or self.observed[-1] != edge:
+            self.observed.append(edge)
+        phi = float(self.field.lyapunov(edge, dist))
+        if phi <= self.alpha:
+            return self.switch()
+        return False
+
+    def expected(self) -> list[str]:
+        """The G-iterates as long as the observed excursion."""
+        if not self.observed:
+            return []
+        return self.G.edge_orbit(self.observed[0], len(self.observed))
+
+    # ------------------------------------------------------------------ continuous part
+    def command(self, edge: str, dist: float) -> Command:
+        """Observe the AGV at ``(edge, dist)`` and return the commanded motion.
+
+        At a vertex the command names the edge to leave on (the active field's goal edge when
+        the vertex is one of its ends) and the signed speed on it.
+        """
+        self.graph.check_position(edge, dist, tol=max(self.vertex_tol, 1e-9))
+        reinit = False
+        if self.state is None:
+            self.reset(edge, dist)
+        elif not bool(self.field.in_domain(edge, dist)):
+            vertex = self.graph.vertex_at(edge, dist, self.vertex_tol)
+            if vertex is None or self.field.exit_edge(vertex) is None:
+                self.state = self.G.initial_state(edge)
+                reinit = True
+        switched = self.observe(edge, dist)
+        f = self.field
+        vertex = self.graph.vertex_at(edge, dist, self.vertex_tol)
+        out_edge, at = edge, dist
+        if vertex is not None:
+            exit_edge = f.exit_edge(vertex)
+            if exit_edge is not None and exit_edge != edge:
+                out_edge = exit_edge
+                e = self.graph.edges[exit_edge]
+                at = 0.0 if e.tail == vertex else e.length
+        speed = float(f.velocity(out_edge, at))
+        if math.isnan(speed):
+            raise AssertionError(f"position ({edge}, {dist}) outside the active field's domain")
+        return Command(out_edge, speed, vertex, self.state, (f.edge, f.goal),
+                       float(f.lyapunov(out_edge, at)), switched, reinit)
+
+    def describe(self) -> dict:
+        """JSON-ready block, levels, unreachable part and the fields' goals and radii."""
+        out = self.G.describe()
+        out["alpha"] = self.alpha
+        out["fields"] = [{"edge": s.edge, "phase": s.phase, "goal": self.fields[s].goal,
+                          "capture_radius": self.capture_radius[s],
+                          "successor": list(self.G.successor(s))} for s in self.states]
+        return out
+
+
+__all__ = ["Command", "HybridController", "BlockError", "State"]

@@ -1,0 +1,180 @@
+"""Configurations of two AGVs on the Y-graph in intrinsic coordinates.
+
+A configuration (x, y) is given by four arrays ``ix, a, iy, b``: the edge
+index of x (1, 2, 3; 0 when x is at the central vertex v0), its distance
+``a = |x|`` from v0, and the same for y (MATH.md section 0). Every function
+broadcasts over arrays.
+
+The unfinned part D = {iota(x) != iota(y)} is made of six cells D_ij, coded
+0..5 in the counterclockwise order of the disc sectors of the homeomorphism F
+(MATH.md section 1.1). The six fins {iota(x) = iota(y) = i} are coded
+``6 + 2 (i - 1) + s`` with ``s = 0`` where |x| < |y| and ``s = 1`` where
+|y| < |x|.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Distances below this are snapped to the vertex v0 (index undefined).
+VERTEX_TOL = 1e-12
+
+#: The cells of D in disc-sector order n = 0..5: (iota(x), iota(y), sigma).
+SECTOR_CELLS = ((1, 2, +1), (3, 2, -1), (3, 1, +1), (2, 1, -1), (2, 3, +1), (1, 3, -1))
+
+#: Names of the twelve cell codes.
+CELL_NAMES = ("D12", "D32", "D31", "D21", "D23", "D13",
+              "fin1", "fin1", "fin2", "fin2", "fin3", "fin3")
+
+_SECTOR_OF = np.full((4, 4), -1, dtype=np.int64)
+for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
+    _SECTOR_OF[_i, _j] = _n
+
+
+def red(k):
+    """Reduce an integer (array) to the edge indices {1, 2, 3}: ((k - 1) mod 3) + 1."""
+    return (np.asarray(k) - 1) % 3 + 1
+
+
+_NEXT = np.array([0, 2, 3, 1], dtype=np.int64)
+_PREV = np.array([0, 3, 1, 2], dtype=np.int64)
+
+
+def next_edge(i):
+    """red(i + 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
+    return _NEXT[np.asarray(i, dtype=np.int64)]
+
+
+def prev_edge(i):
+    """red(i - 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
+    return _PREV[np.asarray(i, dtype=np.int64)]
+
+
+def third(i, j):
+    """The third edge index, 6 - i - j."""
+    return 6 - np.asarray(i) - np.asarray(j)
+
+
+def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
+    """Snap AGVs within ``tol`` of v0 to the vertex (index 0) and return int/float arrays.
+
+    Parameters
+    ----------
+    ix, iy : array_like of int
+        Edge indices in {0, 1, 2, 3}.
+    a, b : array_like of float
+        Distances from v0, in [0, 1].
+    tol : float
+        Snapping tolerance.
+
+    Returns
+    -------
+    ix, a, iy, b : ndarray
+        Broadcast arrays with ``ix = 0`` exactly where ``a = 0``.
+    """
+    ix, a, iy, b = np.broadcast_arrays(np.asarray(ix, dtype=np.int64), np.asarray(a, dtype=float),
+                                       np.asarray(iy, dtype=np.int64), np.asarray(b, dtype=float))
+    a = np.where(a < tol, 0.0, a)
+    b = np.where(b < tol, 0.0, b)
+    ix = np.where(a == 0.0, 0, ix)
+    iy = np.where(b == 0.0, 0, iy)
+    return ix, a, iy, b
+
+
+def is_fin(ix, iy):
+    """True where both AGVs are on the interior of one edge."""
+    ix = np.asarray(ix)
+    return (ix == np.asarray(iy)) & (ix != 0)
+
+
+def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
+    """True where the two AGVs occupy the same point (the diagonal Delta)."""
+    ix, a, iy, b = normalize(ix, a, iy, b, tol)
+    return ((ix == 0) & (iy == 0)) | (is_fin(ix, iy) & (np.abs(a - b) <= tol))
+
+
+def separation(ix, a, iy, b):
+    """Along-graph distance between the AGVs: | |x| - |y| | on a fin, |x| + |y| otherwise."""
+    ix, a, iy, b = normalize(ix, a, iy, b)
+    return np.where(is_fin(ix, iy), np.abs(a - b), a + b)
+
+
+def sigma(ix, iy):
+    """Orientation of the cell: +1 where iota(y) = iota(x) + 1, -1 where iota(x) = iota(y) + 1.
+
+    Zero on fins and where an AGV is at v0 (the cell is then decided by the
+    direction of motion).
+    """
+    ix = np.asarray(ix)
+    iy = np.asarray(iy)
+    on_edges = (ix != 0) & (iy != 0) & (ix != iy)
+    return np.where(on_edges & (iy == next_edge(ix)), 1, np.where(on_edges, -1, 0))
+
+
+def classify(ix, a, iy, b):
+    """Cell code of each configuration (see the module docstring).
+
+    A configuration on a branch line (one AGV at v0) belongs to two cells; it is
+    reported in the one counterclockwise of the line (the cell the circulating
+    flow enters). The collision has code -1.
+    """
+    ix, a, iy, b = normalize(ix, a, iy, b)
+    code = np.full(ix.shape, -1, dtype=np.int64)
+    fin = is_fin(ix, iy)
+    code = np.where(fin, 6 + 2 * (ix - 1) + (a > b), code)
+    cell = (~fin) & (ix != 0) & (iy != 0)
+    code = np.where(cell, _SECTOR_OF[ix, iy], code)
+    # x at v0, y on e_j: the counterclockwise cell is D_{j+1, j}; y at v0, x on e_i: D_{i, i+1}.
+    xv = (ix == 0) & (iy != 0)
+    code = np.where(xv, _SECTOR_OF[red(iy + 1), np.where(xv, iy, 1)], code)
+    yv = (iy == 0) & (ix != 0)
+    code = np.where(yv, _SECTOR_OF[np.where(yv, ix, 1), red(ix + 1)], code)
+    return code
+
+
+def cell_name(code) -> str:
+    """Human name of a cell code: ``"D12"`` .. ``"D13"``, ``"fin1"`` .. ``"fin3"``, or ``"collision"``."""
+    code = int(code)
+    return CELL_NAMES[code] if 0 <= code < 12 else "collision"
+
+
+def fin_order(code) -> str | None:
+    """For a fin code, which AGV is nearer v0: ``"|x|<|y|"`` or ``"|y|<|x|"``; None for cells."""
+    code = int(code)
+    if code < 6:
+        return None
+    return "|x|<|y|" if (code - 6) % 2 == 0 else "|y|<|x|"
+
+
+def parse_position(text: str) -> tuple[int, float]:
+    """Parse ``"e2:0.4"`` (edge e2, distance 0.4 from v0) or ``"v0"`` into (index, distance).
+
+    Raises
+    ------
+    ValueError
+        With a message saying what is wrong and what is expected.
+    """
+    s = str(text).strip()
+    if s.lower() == "v0":
+        return 0, 0.0
+    if ":" not in s:
+        raise ValueError(f"position {text!r}: expected EDGE:DIST such as 'e1:0.5' (EDGE is e1, e2 or e3) "
+                         "or 'v0' for the central vertex")
+    edge, dist = s.split(":", 1)
+    edge = edge.strip().lower()
+    if edge not in ("e1", "e2", "e3"):
+        raise ValueError(f"position {text!r}: unknown edge {edge!r}; the Y-graph has edges e1, e2, e3")
+    try:
+        d = float(dist)
+    except ValueError:
+        raise ValueError(f"position {text!r}: distance {dist!r} is not a number") from None
+    if not np.isfinite(d) or d < 0.0 or d > 1.0:
+        raise ValueError(f"position {text!r}: distance {d} is outside [0, 1] (0 is v0, 1 is the dock v{edge[1]})")
+    if d == 0.0:
+        return 0, 0.0
+    return int(edge[1]), d
+
+
+def format_position(index: int, dist: float) -> str:
+    """Inverse of :func:`parse_position`."""
+    return "v0" if int(index) == 0 or dist == 0.0 else f"e{int(index)}:{float(dist):.6g}"

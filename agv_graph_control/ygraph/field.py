@@ -1,0 +1,123 @@
+"""Common interface of every field (and hybrid controller) on the configuration space."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import NamedTuple
+
+import numpy as np
+
+from .configuration import normalize
+
+
+class FieldValue(NamedTuple):
+    """Intrinsic velocities of a field at configurations.
+
+    Attributes
+    ----------
+    da, db : ndarray
+        d|x|/dt and d|y|/dt; positive is away from v0.
+    exit_x, exit_y : ndarray of int
+        Where an AGV is at v0 and moves off it, the edge it leaves on; 0 elsewhere.
+    """
+
+    da: np.ndarray
+    db: np.ndarray
+    exit_x: np.ndarray
+    exit_y: np.ndarray
+
+
+class ConfigurationField(ABC):
+    """A field, possibly hybrid, on the configuration space C of two AGVs on the Y-graph.
+
+    The field is a pure function :meth:`evaluate` of the configuration, of the
+    smooth piece ``side`` (+1: the |y| < |x| formula, -1: the |x| < |y| one; an
+    integrator holds it fixed during a step) and of an integer discrete ``mode``
+    (the latched state of a hybrid controller; always 0 for a plain field).
+
+    Modes are explicit arrays so that a batch of independent runs can be
+    simulated at once: :meth:`initial_mode` gives the mode to start in,
+    :meth:`update_mode` the latched switching law, applied by the simulator after
+    every accepted step and at every located :meth:`guard` zero. For a single
+    live system (the ROS supervisor) :meth:`observe` and :meth:`velocity` keep the
+    mode inside the object.
+    """
+
+    #: Short name used in logs and CLI output.
+    name = "field"
+
+    def __init__(self) -> None:
+        self._held_mode = None
+
+    @abstractmethod
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        """Intrinsic velocities at normalized configurations, for the given piece and mode."""
+
+    def piece(self, ix, iy, side, mode):
+        """The field on one smooth piece, as a function (a, b) -> (da, db).
+
+        The edges, the side of |x| = |y| and the mode are held fixed; the
+        returned function must accept distances slightly outside [0, 1] (the
+        Runge-Kutta stages of a step that an event will shorten). The default
+        evaluates :meth:`evaluate`; fields override it with a faster closed form.
+        """
+        def rate(a, b):
+            v = self.evaluate(ix, a, iy, b, side, mode)
+            return v.da, v.db
+        return rate
+
+    def initial_mode(self, ix, a, iy, b):
+        """Discrete mode to start in (default 0)."""
+        return np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape, dtype=np.int64)
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        """The latched switching law: the mode after observing the configurations at time t."""
+        return mode
+
+    def guard(self, ix, a, iy, b, mode):
+        """Switching functions of shape (..., m) whose sign changes the integrator locates, or None."""
+        return None
+
+    def lyapunov(self, ix, a, iy, b, mode=None):
+        """The field's Lyapunov function (for its current goal), NaN where it has none."""
+        return np.full(np.broadcast(np.asarray(a), np.asarray(b)).shape, np.nan)
+
+    def default_side(self, ix, a, iy, b, mode):
+        """The smooth piece a configuration is in; on |x| = |y|, the side the field moves it to."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        side = np.where(a > b, 1, -1)
+        tie = a == b
+        if np.any(tie):
+            up = self.evaluate(ix, a, iy, b, np.ones_like(side), mode)
+            lo = self.evaluate(ix, a, iy, b, -np.ones_like(side), mode)
+            normal = (up.db - up.da) + (lo.db - lo.da)  # > 0: moves into |x| < |y|
+            side = np.where(tie, np.where(normal > 0, -1, 1), side)
+        return side
+
+    def velocity(self, ix, a, iy, b, side=None, mode=None) -> FieldValue:
+        """Intrinsic velocities; ``mode`` defaults to the one held by :meth:`observe`."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        if mode is None:
+            held = self._held_mode
+            mode = held if held is not None and np.shape(held) == a.shape else self.initial_mode(ix, a, iy, b)
+        if side is None:
+            side = self.default_side(ix, a, iy, b, mode)
+        return self.evaluate(ix, a, iy, b, np.broadcast_to(side, a.shape), np.broadcast_to(mode, a.shape))
+
+    def observe(self, t, ix, a, iy, b) -> None:
+        """Update the held mode of a live system from its observed configuration."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        held = self._held_mode
+        if held is None or np.shape(held) != a.shape:
+            self._held_mode = self.initial_mode(ix, a, iy, b)
+        else:
+            self._held_mode = self.update_mode(t, held, ix, a, iy, b)
+
+    @property
+    def mode(self):
+        """The mode held for a live system (None before the first :meth:`observe`)."""
+        return self._held_mode
+
+    def reset(self) -> None:
+        """Forget the held mode."""
+        self._held_mode = None

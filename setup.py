@@ -1,0 +1,45 @@
+"""ament_python package ``agv_graph_control`` (colcon build, or pip install)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "agv_graph_control"
+#: Node executables: ``ros2 run agv_graph_control <name>``.
+NODES = ("vehicle", "supervisor", "monitor", "scheduler")
+
+
+def files(pattern):
+    """Return the files (not folders) matching ``pattern``, sorted."""
+    from os.path import isfile
+    return sorted(p for p in glob(pattern) if isfile(p))
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "benchmarks", "benchmarks.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/launch", files("launch/*_launch.py")),
+        ("share/" + PACKAGE + "/config", files("config/*.yaml")),
+        ("share/" + PACKAGE + "/config/graphs", files("config/graphs/*")),
+        # pip ignores setup.cfg's install_scripts: these wrappers give the
+        # pip route the lib/<package>/<executable> layout that ros2 run needs.
+        ("lib/" + PACKAGE, ["resource/lib/" + name for name in NODES]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="agv_graph_control maintainers",
+    maintainer_email="agv-graph-control@example.org",
+    description="Safe cooperative AGV traffic control on guide-path graphs "
+    "(Ghrist & Koditschek): math core, simulators and ROS 2 nodes.",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    entry_points={
+        "console_scripts": [
+            "agv = agv_graph_control.cli.main:main",
+        ] + ["%s = agv_graph_control.nodes.%s:main" % (name, name) for name in NODES],
+    },
+)

@@ -1,0 +1,31 @@
+"""``agv graph show``: listing and refusals (exit 2, message on stderr or in the JSON)."""
+
+import json
+
+from agv_graph_control.cli.main import main
+
+
+def test_show_demo_json(capsys):
+    assert main(["graph", "show", "demo", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["ok"] is True
+    assert {v["name"]: v["degree"] for v in info["vertices"]}["hub"] == 5
+    assert {e["name"]: e["length"] for e in info["edges"]}["spur_w"] == 2.0
+    assert len(info["components"]) == 1
+
+
+def test_show_text(capsys):
+    assert main(["graph", "show", "Y"]) == 0
+    out = capsys.readouterr().out
+    assert "4 vertices, 3 edges" in out and "e2  v0 -> v2  length 1" in out
+
+
+def test_refusal_exit_2(tmp_path, capsys):
+    p = tmp_path / "bad.yaml"
+    p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B, -2]}\n")
+    assert main(["graph", "show", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "edge 'ab' has length -2.0" in err
+    assert main(["graph", "show", str(p), "--json"]) == 2
+    got = json.loads(capsys.readouterr().out)
+    assert got["ok"] is False and "edge 'ab' has length -2.0" in got["error"]
