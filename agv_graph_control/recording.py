@@ -265,7 +265,11 @@ def read_recording(path: str | os.PathLike) -> Recording:
     """
     path = os.fspath(path)
     with open(path, encoding="utf-8") as fh:
-        return parse_lines(fh, source=path)
+        try:
+            return parse_lines(fh, source=path)
+        except UnicodeDecodeError:
+            raise RecordingError(f"{path}: not a UTF-8 text file; a recording is JSON lines as written "
+                                 "by 'agv monitor --record FILE'") from None
 
 
 def parse_lines(lines: Iterable[str], source: str = "<recording>") -> Recording:

@@ -248,8 +248,11 @@ def test_parse_goal_and_distance():
     g = parse_goal(" x=e1:0.6 , y=e3:0.3 ")
     assert (g.ix, g.a, g.iy, g.b) == (1, 0.6, 3, 0.3)
     assert str(g) == "x=e1:0.6,y=e3:0.3"
-    for bad in ("x=e1:0.6", "x=e1:0.6,x=e2:0.3", "e1:0.6,e3:0.3", "x=e1:0.6,z=e2:0.1"):
-        with pytest.raises(ValueError, match="x=EDGE:DIST|both x and y"):
+    for same in ("x=e1:0.6 y=e3:0.3", "y=e3:0.3;x=e1:0.6", "e1:0.6 e3:0.3", "e1:0.6,e3:0.3"):
+        assert parse_goal(same) == g
+    for bad in ("x=e1:0.6", "x=e1:0.6,x=e2:0.3", "e1:0.6", "x=e1:0.6,z=e2:0.1",
+                "e1:0.6 e3:0.3 e2:0.1", ""):
+        with pytest.raises(ValueError, match="x=EDGE:DIST"):
             parse_goal(bad)
     assert float(goal_distance(1, 0.5, 3, 0.3, g)) == pytest.approx(0.1)
     assert float(goal_distance(2, 0.1, 3, 0.35, g)) == pytest.approx(0.7)

@@ -100,8 +100,10 @@ def make_field(kind: str, argument: str | None):
     if kind == "pattern":
         if not argument:
             raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y1)'")
+        import importlib
+
         try:
-            from agv_graph_control.grammar import pattern_field
+            pattern_field = importlib.import_module("agv_graph_control.grammar.pattern_field")
         except ModuleNotFoundError as exc:
             if exc.name != "agv_graph_control.grammar.pattern_field":
                 raise

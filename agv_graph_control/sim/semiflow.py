@@ -320,8 +320,10 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         ka, kb = a[k], b[k]
         gnow = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
         tol = 1e-9
-        xv = (kix != 0) & (gnow[:, _G_XV] <= tol)
-        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol)
+        # a guard counts only if the state came to it during this step (not one just left)
+        came = crossed | (g0 > tol)
+        xv = (kix != 0) & (gnow[:, _G_XV] <= tol) & came[:, _G_XV]
+        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol) & came[:, _G_YV]
         for sel, who in ((xv, "x"), (yv, "y")):
             for kk in k[sel]:
                 old = int(ix[kk] if who == "x" else iy[kk])
@@ -331,7 +333,7 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         b[k[yv]] = 0.0
         iy[k[yv]] = 0
         both = (ix[k] == 0) & (iy[k] == 0)
-        diag = (gnow[:, _G_DIAG] <= tol) & ~xv & ~yv
+        diag = (gnow[:, _G_DIAG] <= tol) & came[:, _G_DIAG] & ~xv & ~yv
         fin_hit = diag & is_fin(kix, kiy)
         coll = both | fin_hit
         if coll.any():

@@ -42,6 +42,11 @@ class Command(NamedTuple):
     reinitialized : bool
         The position was outside the active field's domain (the AGV was moved by hand); the
         state was reset from the AGV's edge.
+    next_edge : str or None
+        Edge to continue on at the vertex ``edge`` heads for (the field's goal edge), None
+        when the motion heads for the goal.
+    next_speed : float
+        Signed speed on ``next_edge`` at that vertex (equal in size to the arrival speed).
     """
 
     edge: str
@@ -52,6 +57,8 @@ class Command(NamedTuple):
     lyapunov: float
     switched: bool
     reinitialized: bool
+    next_edge: str | None = None
+    next_speed: float = 0.0
 
 
 class HybridController:
@@ -210,8 +217,16 @@ class HybridController:
         speed = float(f.velocity(out_edge, at))
         if math.isnan(speed):
             raise AssertionError(f"position ({edge}, {dist}) outside the active field's domain")
+        next_edge, next_speed = None, 0.0
+        if out_edge != f.edge and speed != 0.0:
+            oe = self.graph.edges[out_edge]
+            ahead = oe.head if speed > 0 else oe.tail
+            if f.exit_edge(ahead) is not None:
+                ge = self.graph.edges[f.edge]
+                next_edge = f.edge
+                next_speed = float(f.velocity(f.edge, 0.0 if ge.tail == ahead else ge.length))
         return Command(out_edge, speed, vertex, self.state, (f.edge, f.goal),
-                       float(f.lyapunov(out_edge, at)), switched, reinit)
+                       float(f.lyapunov(out_edge, at)), switched, reinit, next_edge, next_speed)
 
     def describe(self) -> dict:
         """JSON-ready block, levels, unreachable part and the fields' goals and radii."""

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import normalize, parse_position
+from agv_graph_control.ygraph.configuration import SECTOR_CELLS, normalize, parse_position
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
@@ -299,26 +299,29 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
 
 
 def parse_goal(text: str) -> NavigationGoal:
-    """Parse and validate ``"x=EDGE:DIST,y=EDGE:DIST"`` (e.g. ``"x=e1:0.6,y=e3:0.3"``).
+    """Parse and validate a goal pair.
+
+    Accepted forms: ``"x=e1:0.6,y=e3:0.3"`` (commas, semicolons or spaces between the
+    parts, in any order) or two bare positions ``"e1:0.6 e3:0.3"`` (x first).
 
     Raises
     ------
     ValueError
         On a malformed string or a goal :func:`validate_goal` refuses.
     """
+    usage = "expected 'x=EDGE:DIST,y=EDGE:DIST', e.g. 'x=e1:0.6,y=e3:0.3'"
+    items = [t for t in str(text).replace(",", " ").replace(";", " ").split() if t]
+    if len(items) == 2 and all("=" not in t for t in items):
+        return validate_goal(items[0], items[1])
     parts = {}
-    for item in str(text).replace(";", ",").split(","):
-        item = item.strip()
-        if not item:
-            continue
+    for item in items:
         key, sep, value = item.partition("=")
         key = key.strip().lower()
         if not sep or key not in ("x", "y") or key in parts:
-            raise ValueError(f"goal {text!r}: expected 'x=EDGE:DIST,y=EDGE:DIST', "
-                             "e.g. 'x=e1:0.6,y=e3:0.3'")
+            raise ValueError(f"goal {text!r}: {usage}")
         parts[key] = value.strip()
     if set(parts) != {"x", "y"}:
-        raise ValueError(f"goal {text!r}: both x and y are needed, as in 'x=e1:0.6,y=e3:0.3'")
+        raise ValueError(f"goal {text!r}: both x and y are needed; {usage}")
     return validate_goal(parts["x"], parts["y"])
 
 
@@ -346,6 +349,12 @@ _ANGLE_X_AT_V0 = np.array([np.nan, BRANCH_ANGLE_X_AT_V0[1], BRANCH_ANGLE_X_AT_V0
                            BRANCH_ANGLE_X_AT_V0[3]])
 _ANGLE_Y_AT_V0 = np.array([np.nan, BRANCH_ANGLE_Y_AT_V0[1], BRANCH_ANGLE_Y_AT_V0[2],
                            BRANCH_ANGLE_Y_AT_V0[3]])
+# Sector number and orientation of the cell D_ij, indexed [i, j] (-1 / 0 off the cells).
+_SECTOR = np.full((4, 4), -1, dtype=np.int64)
+_SIGMA = np.zeros((4, 4), dtype=np.int64)
+for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
+    _SECTOR[_i, _j] = _n
+    _SIGMA[_i, _j] = _s
 
 
 class NavigationField(ConfigurationField):
@@ -362,29 +371,62 @@ class NavigationField(ConfigurationField):
         The goal pair, e.g. ``"e1:0.6"`` and ``"e3:0.3"``; see :func:`validate_goal`.
     k : float
         Exponent kappa of the navigation function (> 0; 3 by default).
+    max_speed : float, optional
+        If given, the gradient is rescaled by the positive factor
+        ``max_speed / max(|v|_inf, slow_below)``: both AGVs move at most at ``max_speed``,
+        exactly at it while the gradient's speed is above ``slow_below``, and near the goal
+        the field is the gradient times ``max_speed / slow_below``. A positive rescaling
+        changes only the speed along orbits: the orbits, the monotonicity of Phi and the
+        arrival are those of the gradient. None (default) is the pure gradient.
+    slow_below : float
+        See ``max_speed`` (> 0).
+    arrival_tol : float
+        Product distance to the goal counted as arrival; :meth:`guard` makes the
+        simulator locate the moment it is reached.
 
     Raises
     ------
     ValueError
-        For a goal :func:`validate_goal` refuses or a non-positive ``k``.
+        For a goal :func:`validate_goal` refuses or a bad parameter.
     """
 
     name = "navigate"
 
-    def __init__(self, goal_x, goal_y, k: float = 3):
+    def __init__(self, goal_x, goal_y, k: float = 3, *, max_speed: float | None = None,
+                 slow_below: float = 0.1, arrival_tol: float = ARRIVAL_TOL):
         k = float(k)
         if not math.isfinite(k) or k <= 0.0:
             raise ValueError(f"navigation exponent k={k}: must be a positive number (3 is the default)")
+        if max_speed is not None:
+            max_speed = float(max_speed)
+            if not math.isfinite(max_speed) or max_speed <= 0.0:
+                raise ValueError(f"max_speed={max_speed}: must be a positive number, or None "
+                                 "for the pure gradient")
+        slow_below = float(slow_below)
+        if not math.isfinite(slow_below) or slow_below <= 0.0:
+            raise ValueError(f"slow_below={slow_below}: must be a positive number (default 0.1)")
+        arrival_tol = float(arrival_tol)
+        if not math.isfinite(arrival_tol) or not 0.0 < arrival_tol < 1.0:
+            raise ValueError(f"arrival_tol={arrival_tol}: must be in (0, 1), e.g. 1e-3")
         super().__init__()
         self.k = k
+        self.max_speed = max_speed
+        self.slow_below = slow_below
+        self.arrival_tol = arrival_tol
         self.goal = validate_goal(goal_x, goal_y)
         self.goal_q = self.goal.q
 
     @classmethod
-    def from_string(cls, text: str, k: float = 3) -> "NavigationField":
-        """Build from ``"x=EDGE:DIST,y=EDGE:DIST"``."""
+    def from_string(cls, text: str, k: float = 3, **kwargs) -> "NavigationField":
+        """Build from ``"x=EDGE:DIST,y=EDGE:DIST"``; keywords as for the constructor."""
         g = parse_goal(text)
-        return cls((g.ix, g.a), (g.iy, g.b), k)
+        return cls((g.ix, g.a), (g.iy, g.b), k, **kwargs)
+
+    def _rescale(self, da, db):
+        if self.max_speed is None:
+            return da, db
+        c = self.max_speed / np.maximum(np.maximum(np.abs(da), np.abs(db)), self.slow_below)
+        return da * c, db * c
 
     def _fin_parts(self, ix, a, iy, b):
         """Near/far distances and the attaching branch angle on fins."""
@@ -426,7 +468,52 @@ class NavigationField(ConfigurationField):
             d_near, d_far = fin_field(near, far, angle, self.goal_q, self.k)
             da[fin] = np.where(x_near, d_near, d_far)
             db[fin] = np.where(x_near, d_far, d_near)
+        da, db = self._rescale(da, db)
         return FieldValue(da, db, exit_x, exit_y)
+
+    def piece(self, ix, iy, side, mode):
+        """The field on one smooth piece, continued analytically past its ends.
+
+        With the edges and the side held, the cell formula of F^-1 and of the
+        push-forward is evaluated without snapping to v0, so a Runge-Kutta stage at a
+        slightly negative distance sees the field of the cell across the branch line
+        (F is real-analytic there in the unfolded chart), not a vertex rule.
+        """
+        ix = np.asarray(ix, dtype=np.int64)
+        iy = np.asarray(iy, dtype=np.int64)
+        side = np.asarray(side)
+        fin = (ix == iy) & (ix != 0)
+        cell = (ix != 0) & (iy != 0) & ~fin
+        if not np.all(fin | cell):
+            # an AGV waits at v0 during this step: the vertex rule of evaluate applies
+            return super().piece(ix, iy, side, mode)
+        n = _SECTOR[ix, iy]
+        sig = _SIGMA[ix, iy]
+        lower = side < 0
+        fin_angle = np.where(lower, _ANGLE_X_AT_V0[np.clip(ix, 1, 3)],
+                             _ANGLE_Y_AT_V0[np.clip(ix, 1, 3)])
+        goal_q, k = self.goal_q, self.k
+
+        def rate(a, b):
+            a = np.asarray(a, dtype=float)
+            b = np.asarray(b, dtype=float)
+            phi = np.arctan2(b, a)
+            theta = n * (np.pi / 3) + np.where(sig > 0, (2.0 / 3.0) * phi,
+                                               np.pi / 3 - (2.0 / 3.0) * phi)
+            r = np.where(lower, b, a)
+            rdot, thetadot = disc_field(r, theta, goal_q, k)
+            q = a * a + b * b
+            with np.errstate(divide="ignore", invalid="ignore"):
+                da = np.where(lower, rdot * a / b - 1.5 * sig * thetadot * q / b, rdot)
+                db = np.where(lower, rdot, rdot * b / a + 1.5 * sig * thetadot * q / a)
+            if np.any(fin):
+                near = np.where(lower, a, b)
+                far = np.where(lower, b, a)
+                d_near, d_far = fin_field(near, far, fin_angle, goal_q, k)
+                da = np.where(fin, np.where(lower, d_near, d_far), da)
+                db = np.where(fin, np.where(lower, d_far, d_near), db)
+            return self._rescale(da, db)
+        return rate
 
     def lyapunov(self, ix, a, iy, b, mode=None):
         """The navigation function Phi in [0, 1] (1 at collisions and on the boundary)."""
@@ -442,9 +529,14 @@ class NavigationField(ConfigurationField):
             out[fin] = fin_potential(near, far, angle, self.goal_q, self.k)
         return out
 
-    def arrived(self, ix, a, iy, b, tol: float = ARRIVAL_TOL):
-        """True where the configuration is within product distance ``tol`` of the goal."""
-        return arrived(ix, a, iy, b, self.goal, tol)
+    def guard(self, ix, a, iy, b, mode):
+        """``goal distance - arrival_tol``: its zero is the arrival, located by the simulator."""
+        return (goal_distance(ix, a, iy, b, self.goal) - self.arrival_tol)[..., None]
+
+    def arrived(self, ix, a, iy, b, tol: float | None = None):
+        """True where the configuration is within product distance ``tol`` (default
+        ``arrival_tol``) of the goal."""
+        return arrived(ix, a, iy, b, self.goal, self.arrival_tol if tol is None else tol)
 
     def goal_distance(self, ix, a, iy, b):
         """Product distance to the goal (see :func:`goal_distance`)."""

@@ -1,0 +1,576 @@
+"""Blocking-zone control, the industry baseline: a reactive zone controller and its optimum.
+
+Zones. The junction zone J holds v0 and every point within ``junction_radius``
+of it; each edge beyond J is one zone (or ``segments`` equal zones). At most
+one AGV holds a zone. An AGV enters only a free zone and holds it until it has
+wholly left it. Deadlock-free reservation order: J is reserved only together
+with the zone the AGV leaves it by, so no AGV ever waits inside J; an AGV that
+must wait stops ``margin`` before the zone it waits for; and when each AGV
+needs the edge the other one sits on (a swap), x yields to y by stepping onto
+the third edge (the siding) first.
+
+Sequencing. The controller realizes a word letter by letter. In the zone of
+letter w_p it waits the dwell tau (the AGV not docked meanwhile moves towards
+its next goal); then the AGVs docked in w_p that are not docked at the same
+vertex in w_{p+1} leave together, and the AGVs docked in w_{p+1} wait at a
+gate ``gate`` before their dock and dock together once every leaving AGV is
+off its dock. So no zone other than w_{p+1} is touched in between. An AGV that
+is not docked in w_{p+1} parks at the gate of its next dock, unless the other
+AGV needs that edge, in which case it parks just outside J on a free edge.
+
+:class:`BlockingZoneController` is the live controller (``observe`` then
+``velocity``, like every field); :func:`simulate_blocking_zones` runs it exactly
+on a grid (speeds 0 or 1, every distance of the problem on the grid, so every
+event is on a grid time) and checks the zone rule, the separation and the
+realized word at every step. :func:`zone_optimum` is the best period any zone
+controller could achieve (the bound search with the zone rule added).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agv_graph_control.grammar.symbols import SYMBOLS, symbol_docks
+from agv_graph_control.grammar.words import format_word, parse_word
+from agv_graph_control.ygraph.configuration import normalize
+from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+from .cspace_grid import YGrid, steps_of
+from .time_optimal import BoundResult, base_grid, time_optimal_bound
+
+#: Zone id of the junction zone.
+JUNCTION = 0
+
+_SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
+
+
+class ZoneLayout:
+    """The blocking zones of the Y-graph: J (radius ``radius``) and ``segments`` zones per edge beyond it."""
+
+    def __init__(self, radius: float, segments: int = 1, tol: float = 1e-9):
+        if not 0 <= radius < 1:
+            raise ValueError(f"junction radius must be in [0, 1) edge lengths, got {radius}")
+        if segments < 1:
+            raise ValueError(f"segments per edge must be >= 1, got {segments}")
+        self.radius, self.segments, self.tol = float(radius), int(segments), tol
+        self.bounds = [self.radius + j * (1.0 - self.radius) / segments for j in range(segments)]
+
+    def zone(self, edge: int, dist: float) -> int:
+        """Zone id of a point: 0 for J, 1 + (edge - 1) segments + s for segment s of an edge."""
+        if edge == 0 or dist <= self.radius + self.tol:
+            return JUNCTION
+        s = sum(1 for b in self.bounds[1:] if dist > b + self.tol)
+        return 1 + (edge - 1) * self.segments + s
+
+    def crossings(self, edge: int, d0: float, d1: float):
+        """Zone entries on a straight leg of ``edge`` from d0 to d1: list of (distance along the leg, zone)."""
+        tol = self.tol
+        out = []
+        if d1 > d0:
+            for b in self.bounds:
+                if d0 - tol <= b < d1 - tol:
+                    out.append((b - d0, self.zone(edge, b + 10 * tol)))
+        elif d1 < d0:
+            for b in reversed(self.bounds):
+                if d1 - tol <= b < d0 - tol:
+                    out.append((d0 - b, self.zone(edge, b)))
+        return out
+
+
+@dataclass
+class _Route:
+    """Where an AGV is going: legs (edge, d0, d1) and how far along them it may go now."""
+
+    legs: list
+    stop: float
+    target: tuple
+
+    @property
+    def length(self) -> float:
+        return sum(abs(d1 - d0) for _, d0, d1 in self.legs)
+
+
+def _legs(pos, target):
+    e, d = pos
+    te, td = target
+    if e == 0 or e == te:
+        return [(te, d, td)] if abs(td - d) > 0 else []
+    return [(e, d, 0.0), (te, 0.0, td)]
+
+
+def _advance(route: _Route, step: float):
+    """Position after moving ``step`` along the route."""
+    for e, d0, d1 in route.legs:
+        L = abs(d1 - d0)
+        if step <= L:
+            d = d0 + math.copysign(step, d1 - d0)
+            return (e, d) if d > 0 else (0, 0.0)
+        step -= L
+    e, _, d1 = route.legs[-1]
+    return (e, d1)
+
+
+class BlockingZoneController(ConfigurationField):
+    """The reactive blocking-zone controller for a word (a live controller with latched reservations).
+
+    Parameters
+    ----------
+    word : str or sequence of int
+        The word to realize, e.g. ``"(x1)(y1)"``.
+    dwell : float
+        tau, the least time in each letter's zone.
+    separation : float
+        delta; the junction radius must be at least delta (then one zone per edge keeps the
+        AGVs delta apart).
+    junction_radius : float
+        Radius of J along each edge.
+    segments : int
+        Zones per edge beyond J.
+    speed : float
+        Speed limit, edge lengths per time unit.
+    gate, margin : float
+        Distance before a dock where an AGV waits to dock, and before a zone where it waits for it.
+    dock_tol : float
+        An AGV is docked at v_i when at distance >= 1 - dock_tol on e_i.
+    tol : float
+        Position tolerance of the controller's comparisons.
+    slow_distance : float
+        Within this distance of its stop point an AGV slows down linearly (never below
+        10 % of ``speed``); 0 for bang-bang speeds (the exact grid simulation).
+
+    Notes
+    -----
+    The discrete state (word phase, entry time of the current zone, reserved zones,
+    latched siding) lives in the object: call :meth:`observe` at every tick, then
+    :meth:`velocity`. It is not a batch field: :meth:`evaluate` follows the plan made by
+    the last :meth:`observe` for one system.
+    """
+
+    name = "blocking_zones"
+
+    def __init__(self, word, dwell: float = 0.0, separation: float = 0.1, junction_radius: float = 0.1,
+                 segments: int = 1, speed: float = 1.0, gate: float = 0.02, margin: float = 0.02,
+                 dock_tol: float = 1e-3, tol: float = 1e-6, slow_distance: float = 0.0):
+        super().__init__()
+        self.letters = parse_word(word)
+        if len(set(self.letters)) != len(self.letters):
+            raise ValueError(f"word {format_word(self.letters)} repeats a letter; blocking-zone control "
+                             "realizes words of distinct letters")
+        if junction_radius < separation:
+            raise ValueError(f"junction radius {junction_radius:g} is below the separation {separation:g}: "
+                             "one AGV in J and one just outside it could then be closer than delta; use a "
+                             f"radius >= {separation:g}")
+        if dwell < 0 or speed <= 0:
+            raise ValueError(f"dwell must be >= 0 and speed > 0, got dwell {dwell}, speed {speed}")
+        if not dock_tol < gate < 1 - junction_radius:
+            raise ValueError(f"gate {gate:g} must lie between the docking tolerance {dock_tol:g} and the "
+                             f"edge length beyond J ({1 - junction_radius:g})")
+        self.layout = ZoneLayout(junction_radius, segments, tol)
+        self.dwell, self.separation, self.speed = float(dwell), float(separation), float(speed)
+        self.gate, self.margin, self.dock_tol, self.tol = gate, margin, dock_tol, tol
+        self.slow_distance = slow_distance
+        self.docks = [symbol_docks(k) for k in self.letters]
+        self.reset()
+
+    # ----------------------------------------------------------------- state
+    def reset(self) -> None:
+        super().reset()
+        self.phase = None          # index of the letter last reached
+        self.t_enter = 0.0         # when its zone was entered
+        self.entries = []          # (time, letter index) of every zone entry
+        self.violations = []       # (time, symbol) of zones touched out of order
+        self.ahead = [set(), set()]
+        self.siding = [0, 0]
+        self.routes = [None, None]
+        self._pos = None
+        self._symbol = -1
+
+    def held(self, v: int) -> set:
+        """Zones held by AGV v (0 = x, 1 = y): the one it is in and those it reserved."""
+        e, d = self._pos[v]
+        return {self.layout.zone(e, d)} | self.ahead[v]
+
+    def _dock(self, pos) -> int:
+        e, d = pos
+        return e if e and d >= 1.0 - self.dock_tol else 0
+
+    def _next_dock(self, v: int, start: int):
+        """Edge of the first dock of AGV v in the letters after index ``start`` (cyclically)."""
+        n = len(self.letters)
+        for j in range(1, n + 1):
+            e = self.docks[(start + j) % n][v]
+            if e:
+                return e
+        return None
+
+    # --------------------------------------------------------------- observe
+    def observe(self, t, ix, a, iy, b) -> None:
+        """Update the phase, the reservations and the plan from the configuration at time t."""
+        ix, a, iy, b = (np.asarray(z).reshape(()) for z in normalize(ix, a, iy, b))
+        pos = [(int(ix), float(a)), (int(iy), float(b))]
+        self._pos = pos
+        sym = self._symbol_at(pos)
+        self._symbol = sym
+        n = len(self.letters)
+        if self.phase is None:
+            self.phase = self.letters.index(sym) if sym in self.letters else -1
+            self.t_enter = t
+            if sym in self.letters:
+                self.entries.append((t, self.phase))
+        elif sym >= 0:
+            nxt = (self.phase + 1) % n
+            if sym == self.letters[nxt]:
+                self.phase, self.t_enter = nxt, t
+                self.entries.append((t, nxt))
+            elif self.phase < 0 or sym != self.letters[self.phase]:
+                self.violations.append((t, sym))
+        self._plan(t)
+
+    def _symbol_at(self, pos) -> int:
+        return _SYMBOL_OF.get((self._dock(pos[0]), self._dock(pos[1])), -1)
+
+    def _plan(self, t) -> None:
+        n = len(self.letters)
+        p = self.phase
+        cur = self.letters[p] if p >= 0 else -1
+        nxt = (p + 1) % n
+        want = self.docks[nxt]
+        dwelling = cur >= 0 and self._symbol == cur and t - self.t_enter < self.dwell - self.tol
+        pos = self._pos
+        lay = self.layout
+        dock_now = [self._dock(pos[0]), self._dock(pos[1])]
+        leaving = [dock_now[v] != 0 and dock_now[v] != want[v] for v in (0, 1)]
+
+        def in_edge_zone(v):
+            return lay.zone(*pos[v]) != JUNCTION
+
+        targets = [None, None]
+        for v in (0, 1):
+            if leaving[v] and dwelling:
+                targets[v] = pos[v]  # the dwell is not over: stay docked
+            elif want[v]:
+                targets[v] = (want[v], 1.0)
+        # Dockers wait at the gate until every leaving AGV is off its dock, and dock together.
+        dockers = [v for v in (0, 1) if want[v] and dock_now[v] != want[v]]
+        may_dock = not dwelling and not any(leaving)
+        if len(dockers) == 2:
+            may_dock &= all(pos[v][0] == want[v] and pos[v][1] >= 1.0 - self.gate - self.tol for v in (0, 1))
+        if not may_dock:
+            for v in dockers:
+                targets[v] = (want[v], 1.0 - self.gate)
+        # Swap: each docker sits on the edge the other one needs; x yields onto the siding.
+        if len(dockers) == 2 and all(in_edge_zone(v) for v in (0, 1)) \
+                and pos[0][0] == want[1] and pos[1][0] == want[0]:
+            self.siding[0] = 6 - pos[0][0] - pos[1][0]
+        for v in (0, 1):
+            if self.siding[v]:
+                o = 1 - v
+                if want[v] and in_edge_zone(o) and pos[o][0] == want[v]:
+                    targets[v] = self._park_on(v, self.siding[v])
+                else:
+                    self.siding[v] = 0
+        # An AGV not docked in the next letter parks at the gate of its next dock, or, if the
+        # other AGV needs that edge, just outside J on an edge the other one does not need.
+        for v in (0, 1):
+            if targets[v] is not None:
+                continue
+            o = 1 - v
+            excluded = {want[o]}
+            if pos[v][0] == want[o] and pos[o][0]:
+                excluded.add(pos[o][0])  # it must vacate the other's goal edge, not swap into its edge
+            desired = self._next_dock(v, nxt)
+            if desired is not None and desired not in excluded:
+                targets[v] = (desired, 1.0 - self.gate)
+            else:
+                free = [e for e in ((pos[v][0],) if pos[v][0] else ()) + (1, 2, 3) if e not in excluded]
+                targets[v] = self._park_on(v, free[0])
+
+        # Reservations ahead are renewed every tick; inside J only the exit zone is kept.
+        for v in (0, 1):
+            if lay.zone(*pos[v]) == JUNCTION:
+                self.ahead[v] = {z for z in self.ahead[v] if z != JUNCTION}
+            else:
+                self.ahead[v] = set()
+        for v in (1, 0):  # y reserves first
+            self.routes[v] = self._route(v, targets[v])
+
+    def _park_on(self, v: int, edge: int):
+        e, d = self._pos[v]
+        r = self.layout.radius
+        if e == edge and d > r + self.tol:
+            return (edge, min(d, 1.0 - self.gate))
+        return (edge, r + self.margin)
+
+    def _route(self, v: int, target) -> _Route:
+        """Route of AGV v to its target, and how far it may go: up to a zone it does not hold."""
+        pos = self._pos[v]
+        legs = _legs(pos, target)
+        # An AGV inside J leaves it by the zone it reserved on entry.
+        if self.ahead[v] and self.layout.zone(*pos) == JUNCTION:
+            exit_zone = next(iter(self.ahead[v]))
+            exit_edge = (exit_zone - 1) // self.layout.segments + 1
+            if not legs or legs[-1][0] != exit_edge:
+                target = (exit_edge, self.layout.radius + self.margin)
+                legs = _legs(pos, target)
+        route = _Route(legs, 0.0, target)
+        held_o = self.held(1 - v)
+        crossings = []
+        off = 0.0
+        for e, d0, d1 in legs:
+            crossings += [(off + c, z) for c, z in self.layout.crossings(e, d0, d1)]
+            off += abs(d1 - d0)
+        stop = off
+        mine = self.held(v)
+        for i, (c, z) in enumerate(crossings):
+            if z in mine:
+                continue
+            need = {z}
+            if z == JUNCTION and i + 1 < len(crossings):
+                need.add(crossings[i + 1][1])
+            if need & held_o or c - self.margin > self.tol:
+                stop = max(0.0, c - self.margin)
+                break
+            self.ahead[v] |= need
+            mine |= need
+        route.stop = stop
+        return route
+
+    # --------------------------------------------------------------- velocity
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        """Velocities towards the stop points planned by the last :meth:`observe`."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        da, db = np.zeros(a.shape), np.zeros(a.shape)
+        ex, ey = np.zeros(a.shape, dtype=np.int64), np.zeros(a.shape, dtype=np.int64)
+        if self.routes[0] is None:
+            return FieldValue(da, db, ex, ey)
+        for v, (dv, ev) in enumerate(((da, ex), (db, ey))):
+            route = self.routes[v]
+            if not route.legs or route.stop <= self.tol:
+                continue
+            e, d0, d1 = route.legs[0]
+            speed = self.speed
+            if self.slow_distance > 0:
+                speed *= min(1.0, max(0.1, route.stop / self.slow_distance))
+            dv[...] = math.copysign(speed, d1 - d0)
+            if d0 == 0:
+                ev[...] = e
+        return FieldValue(da, db, ex, ey)
+
+    def velocity(self, ix, a, iy, b, side=None, mode=None) -> FieldValue:
+        """Velocities of the live system (after :meth:`observe`)."""
+        return self.evaluate(ix, a, iy, b, None, None)
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact simulation on a grid
+
+
+@dataclass
+class ZoneRun:
+    """One exact run of the reactive blocking-zone controller.
+
+    Attributes
+    ----------
+    word : str
+    junction_radius : float
+    steps_per_edge : int
+        Grid resolution (every event is on a time multiple of 1/steps_per_edge).
+    realized : bool
+        The zone sequence, after the first entry into the first letter's zone, is the
+        word repeated, each visit lasting at least the dwell, for ``laps`` laps.
+    period : float or None
+        Time between the last two entries into the first letter's zone.
+    periods : list of float
+        Every lap time measured.
+    reason : str
+    min_separation : float
+        Least along-graph distance between the AGVs over the run.
+    zone_conflicts : int
+        Steps at which both AGVs were in one zone (0 unless the controller is wrong).
+    deadlock : bool
+        Nothing moved for longer than the dwell plus one time unit outside a dwell.
+    visits : list of (int, float, float)
+        (symbol, start, end) of every docking-zone visit.
+    """
+
+    word: str
+    junction_radius: float
+    steps_per_edge: int
+    realized: bool
+    period: float | None
+    periods: list
+    reason: str
+    min_separation: float
+    zone_conflicts: int
+    deadlock: bool
+    visits: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"word": self.word, "junction_radius": self.junction_radius,
+                "steps_per_edge": self.steps_per_edge, "realized": self.realized, "period": self.period,
+                "periods": self.periods, "reason": self.reason, "min_separation": self.min_separation,
+                "zone_conflicts": self.zone_conflicts, "deadlock": self.deadlock}
+
+
+def _sep_steps(px, py) -> int:
+    (ex, kx), (ey, ky) = px, py
+    if ex == ey and ex > 0:
+        return abs(kx - ky)
+    return kx + ky
+
+
+def simulate_blocking_zones(word, dwell: float = 0.0, separation: float = 0.1, junction_radius: float = 0.1,
+                            *, segments: int = 1, steps_per_edge: int | None = None, laps: int = 3,
+                            start=((1, 0.5), (2, 0.5)), max_time: float | None = None) -> ZoneRun:
+    """Run the reactive blocking-zone controller exactly on a grid and check what it realizes.
+
+    Parameters
+    ----------
+    word : str or sequence of int
+    dwell, separation, junction_radius : float
+        tau, delta and the radius of J (all on the grid).
+    segments : int
+        Zones per edge beyond J.
+    steps_per_edge : int or None
+        Grid resolution n; default the coarsest grid (>= 20) holding every distance of the problem.
+    laps : int
+        Laps to check after the first entry into the first letter's zone.
+    start : ((edge, dist), (edge, dist))
+        Start positions of x and y (edge 0 = at v0).
+    max_time : float or None
+        Give up after this time (default: generous for the word).
+
+    Returns
+    -------
+    ZoneRun
+    """
+    letters = parse_word(word)
+    text = format_word(letters)
+    dists = [separation, dwell, junction_radius, start[0][1], start[1][1]]
+    n = steps_per_edge or base_grid(dists, minimum=20)
+    for v, what in zip(dists, ("separation", "dwell", "junction radius", "start of x", "start of y")):
+        steps_of(v, n, what)
+    h = 1.0 / n
+    ctrl = BlockingZoneController(letters, dwell, separation, junction_radius, segments,
+                                  gate=h, margin=h, dock_tol=h / 4, tol=h / 4)
+    lay = ctrl.layout
+    sep_min_steps = steps_of(separation, n, "separation")
+    pos = [(int(e) if d > 0 else 0, int(round(d * n))) for e, d in start]
+    if _sep_steps(pos[0], pos[1]) < sep_min_steps:
+        raise ValueError(f"start positions are closer than the separation {separation:g}")
+    if max_time is None:
+        max_time = (laps + 3) * (len(letters) * (dwell + 4.0) + 4.0)
+
+    def dock(p):
+        return p[0] if p[1] == n else 0
+
+    def zone_of(p, q=None):
+        if q is None or q == p:
+            return lay.zone(p[0], p[1] * h)
+        e = max(p[0], q[0])
+        return lay.zone(e, max(p[1], q[1]) * h)
+
+    visits = []  # [symbol, start, end]
+
+    def label(t, s):
+        if visits and visits[-1][0] == s:
+            return
+        if visits:
+            visits[-1][2] = t
+        visits.append([s, t, t])
+
+    min_sep = _sep_steps(pos[0], pos[1])
+    conflicts = 0
+    idle_since = 0.0
+    deadlock = False
+    step = 0
+    first = letters[0]
+    while True:
+        t = step * h
+        label(t, _SYMBOL_OF.get((dock(pos[0]), dock(pos[1])), -1))
+        entries = [vv[1] for vv in visits if vv[0] == first]
+        if len(entries) >= laps + 2 or t > max_time:
+            break
+        ctrl.observe(t, pos[0][0], pos[0][1] * h, pos[1][0], pos[1][1] * h)
+        new = []
+        for v in (0, 1):
+            route = ctrl.routes[v]
+            if route.legs and route.stop >= h - ctrl.tol:
+                e, d = _advance(route, h)
+                new.append((e if d > 0 else 0, int(round(d * n))))
+            else:
+                new.append(pos[v])
+
+        def safe(q):
+            if _sep_steps(q[0], q[1]) < sep_min_steps:
+                return False
+            ex, ey = max(pos[0][0], q[0][0]), max(pos[1][0], q[1][0])
+            if ex == ey and ex > 0:
+                before = np.sign(pos[0][1] - pos[1][1])
+                after = np.sign(q[0][1] - q[1][1])
+                return before == after
+            return True
+
+        if not safe(new):
+            new = [pos[0], new[1]]  # x yields
+            if not safe(new):
+                new = list(pos)
+        if zone_of(pos[0], new[0]) == zone_of(pos[1], new[1]) or zone_of(new[0]) == zone_of(new[1]):
+            conflicts += 1
+        interior = _SYMBOL_OF.get((dock(pos[0]) if new[0] == pos[0] else 0,
+                                   dock(pos[1]) if new[1] == pos[1] else 0), -1)
+        label(t, interior)
+        moved = new != pos
+        dwelling = ctrl.phase is not None and ctrl.phase >= 0 and \
+            ctrl._symbol == letters[ctrl.phase] and t - ctrl.t_enter < dwell
+        if moved or dwelling:
+            idle_since = t + h
+        elif t + h - idle_since > dwell + 1.0:
+            deadlock = True
+            break
+        pos = new
+        min_sep = min(min_sep, _sep_steps(pos[0], pos[1]))
+        step += 1
+    visits[-1][2] = step * h
+    docked = [(int(s), float(a), float(b)) for s, a, b in visits if s >= 0]
+    return _judge(text, letters, junction_radius, n, dwell, laps, docked, min_sep * h, conflicts,
+                  deadlock, ctrl)
+
+
+def _judge(text, letters, radius, n, dwell, laps, docked, min_sep, conflicts, deadlock, ctrl) -> ZoneRun:
+    """Check the zone visits against the word and measure the lap times."""
+    kw = dict(word=text, junction_radius=radius, steps_per_edge=n, min_separation=min_sep,
+              zone_conflicts=conflicts, deadlock=deadlock, visits=docked)
+    h = 1.0 / n
+    first = [i for i, (s, _, _) in enumerate(docked) if s == letters[0]]
+    if deadlock:
+        where = f" after {docked[-1][2]:g} time units" if docked else ""
+        return ZoneRun(realized=False, period=None, periods=[], reason=f"deadlock{where}", **kw)
+    if len(first) < 2:
+        return ZoneRun(realized=False, period=None, periods=[],
+                       reason=f"never completed a lap of {text}", **kw)
+    seq = docked[first[0]:first[-1]]
+    nl = len(letters)
+    for j, (s, a, b) in enumerate(seq):
+        if s != letters[j % nl]:
+            return ZoneRun(realized=False, period=None, periods=[],
+                           reason=f"touched {SYMBOLS[s]} at t = {a:g} where {SYMBOLS[letters[j % nl]]} was "
+                                  "due", **kw)
+        if b - a < dwell - h / 4:
+            return ZoneRun(realized=False, period=None, periods=[],
+                           reason=f"stayed {b - a:g} < tau = {dwell:g} in {SYMBOLS[s]} at t = {a:g}", **kw)
+    times = [docked[i][1] for i in first]
+    periods = [round(b - a, 12) for a, b in zip(times, times[1:])]
+    realized = len(periods) >= laps
+    reason = (f"realized {len(periods)} laps; zone visits in word order, each >= tau" if realized else
+              f"only {len(periods)} of {laps} laps within the time limit")
+    return ZoneRun(realized=realized, period=periods[-1], periods=periods, reason=reason, **kw)
+
+
+def zone_optimum(word, dwell: float = 0.0, separation: float = 0.1, junction_radius: float = 0.1,
+                 **kwargs) -> BoundResult:
+    """The best period any blocking-zone controller could achieve: T* with the zone rule added."""
+    return time_optimal_bound(word, dwell, separation, junction_radius=junction_radius, **kwargs)

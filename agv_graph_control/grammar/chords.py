@@ -1,0 +1,363 @@
+"""The chord-switching hybrid controller: paper eq_Controller with the corrections of MATH.md section 4.
+
+A monotone word w_0 .. w_{n-1} is realized in the disc model as a sequence of
+*chords*: chord j runs from the dock of letter j-1 to the dock q_j of letter j.
+Each chord is a tuned field (eq_PushCycle with a general angular law, see
+:mod:`.tuned_cycle`) whose radius profile f_j equals the travel radius away from
+q_j and rises to the dock at q_j, so u = R/f_j is logistic and the chord's
+Lyapunov function V_j = |R/f_j - 1| is monotone (E9: the paper's distance to the
+cycle is not shown to be). The discrete state is latched and complete: every
+configuration has exactly one mode, and a mode changes only on the events below,
+each of which can happen once per chord, so there is no chattering.
+
+Modes (``phase`` of letter j):
+
+* ``travel``: move along chord j. Angular speed omega in the chord's direction,
+  slowed linearly to 0 within ``approach_width`` of q_j (so q_j's angle is an
+  attracting equilibrium); while an AGV is still near its previous dock
+  (R > ``gate_radius``) and q_j is not near, the angle is held so the pair backs
+  straight out of the dock (a corner is left along its diagonal, so no
+  single-dock symbol flickers). Arc targets: f_j rises to 1 at q_j. Corner
+  targets: f_j rises only to ``align_radius`` < 1 - dock tolerance.
+* ``plunge`` (corner targets): entered when the angle error is below
+  ``align_tol``; the pair moves radially into the corner, both AGVs reaching the
+  docking threshold together (the approach is the diagonal |x| = |y| of the cell).
+* ``dwell``: entered when ``docked_symbol`` equals w_j; the docked AGV(s) are held
+  at the dock (R pushed to 1, saturated) for ``dwell`` time units, then the mode is
+  ``travel`` toward letter j+1. If the pair is pushed off the dock meanwhile, the
+  mode falls back to ``travel`` toward the same letter.
+* ``entry``: on a fin (both AGVs on one edge, outside the disc model) the
+  circulating flow takes the pair into D without collision; there the controller
+  chooses the letter whose dock is nearest along its chord.
+
+Chord directions and docking points follow the W_d-optimal winding (MATH.md
+section 7): all chords turn in the word's orientation, except, for winding 0, the
+chord from w_{j*} to w_{j*+1} (the largest supremal gap), which turns the other way
+at ``return_radius``. A single-dock (arc) letter docks at its zone centre shifted
+by ``arc_offset`` away from the branch line (to the leading side, or the trailing
+side for letter j*), which realizes W_d = 12 - G for winding 0 and 6 for winding 1.
+
+Modes are int64: ``phase + 4 letter + 64 round(t_dwell_start / 1e-6)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from agv_graph_control.grammar.gap_angles import analyze_gaps
+from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, docked_symbol
+from agv_graph_control.grammar.tuned_cycle import (saturate_at_boundary, smooth_bump, smooth_bump_derivative,
+                                                   tuned_radial_rate)
+from agv_graph_control.grammar.words import Word, parse_monotone
+from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
+from agv_graph_control.ygraph.configuration import is_fin, normalize
+from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+from agv_graph_control.ygraph.homeomorphism import F_inverse
+from agv_graph_control.ygraph.pushforward import push_forward
+
+TWO_PI = 2.0 * np.pi
+
+PHASE_TRAVEL, PHASE_PLUNGE, PHASE_DWELL, PHASE_ENTRY = 0, 1, 2, 3
+PHASE_NAMES = ("travel", "plunge", "dwell", "entry")
+_LETTER_STRIDE = 4
+_TIME_STRIDE = 64
+#: Resolution of the dwell start time stored in a mode.
+TIME_QUANTUM = 1e-6
+
+
+def encode_mode(phase, letter, t_start=0.0):
+    """Pack (phase, letter index, dwell start time) into an int64 mode."""
+    ticks = np.round(np.asarray(t_start, float) / TIME_QUANTUM).astype(np.int64)
+    return (np.asarray(phase, np.int64) + _LETTER_STRIDE * np.asarray(letter, np.int64)
+            + _TIME_STRIDE * ticks)
+
+
+def decode_mode(mode):
+    """Unpack an int64 mode into (phase, letter index, dwell start time)."""
+    mode = np.asarray(mode, np.int64)
+    base = np.mod(mode, _TIME_STRIDE)
+    ticks = np.floor_divide(mode, _TIME_STRIDE)
+    return base % _LETTER_STRIDE, base // _LETTER_STRIDE, ticks * TIME_QUANTUM
+
+
+@dataclass(frozen=True)
+class ChordParameters:
+    """Shape, speed and dwell of the chord controller (all explicit, for tuning).
+
+    Attributes
+    ----------
+    omega : float
+        Angular speed along a chord, rad per time unit.
+    radius : float
+        Travel radius of the chords (disc model), < 1 - dock tolerance.
+    return_radius : float
+        Travel radius of the chord a winding 0 word routes the other way.
+    align_radius : float
+        Radius where a corner approach waits for the angle to align.
+    radial_gain : float
+        Gain of the logistic radial law on a chord.
+    plunge_gain : float
+        Rate of the radial motion into a dock and of the hold at the dock.
+    approach_width : float
+        Angle (rad) within which the angular speed falls linearly to 0 at the dock.
+    bump_width : float
+        Angle (rad) over which a chord's radius rises from the travel radius to the dock.
+    gate_radius, gate_width : float
+        Away from the target, the angle is held for R >= gate_radius and free for
+        R <= gate_radius - gate_width.
+    align_tol : float
+        Angle error (rad) below which a corner approach plunges.
+    release_tol : float
+        Angle error (rad) above which a plunge is abandoned (the pair was pushed).
+    arc_offset : float
+        Offset (rad) of a single-dock letter's docking point from its zone centre.
+    dwell : float
+        Time each docking is held (time units); 0 leaves at the next update.
+    """
+
+    omega: float = 0.5
+    radius: float = 0.85
+    return_radius: float = 0.6
+    align_radius: float = 0.99
+    radial_gain: float = 2.0
+    plunge_gain: float = 3.0
+    approach_width: float = 0.025
+    bump_width: float = 0.2
+    gate_radius: float = 0.995
+    gate_width: float = 0.02
+    align_tol: float = 1e-13
+    release_tol: float = 1e-9
+    arc_offset: float = np.pi / 12.0
+    dwell: float = 1.0
+
+    def validate(self) -> None:
+        """Raise ValueError, naming the parameter and its valid range, if a value is out of range."""
+        checks = [
+            ("omega", 0.0 < self.omega <= 10.0, "in (0, 10]"),
+            ("radius", 0.05 <= self.radius < 1.0 - 2 * DOCK_TOL, f"in [0.05, {1 - 2 * DOCK_TOL})"),
+            ("return_radius", 0.05 <= self.return_radius < 1.0 - 2 * DOCK_TOL,
+             f"in [0.05, {1 - 2 * DOCK_TOL})"),
+            ("align_radius", max(self.radius, self.return_radius) <= self.align_radius < 1.0 - DOCK_TOL,
+             f"in [max(radius, return_radius), {1 - DOCK_TOL})"),
+            ("radial_gain", 0.0 < self.radial_gain <= 50.0, "in (0, 50]"),
+            ("plunge_gain", 0.0 < self.plunge_gain <= 50.0, "in (0, 50]"),
+            ("approach_width", 0.0 < self.approach_width <= self.bump_width, "in (0, bump_width]"),
+            ("bump_width", 0.0 < self.bump_width < np.pi / 12.0, f"in (0, pi/12 = {np.pi / 12:.4f})"),
+            ("gate_radius", 1.0 - 10 * DOCK_TOL <= self.gate_radius < 1.0 - DOCK_TOL,
+             f"in [{1 - 10 * DOCK_TOL}, {1 - DOCK_TOL})"),
+            ("gate_width", 0.0 < self.gate_width < self.gate_radius - max(self.radius, self.return_radius),
+             "in (0, gate_radius - radius)"),
+            ("align_tol", 0.0 < self.align_tol <= 1e-10, "in (0, 1e-10]"),
+            ("release_tol", self.align_tol < self.release_tol <= 1e-3, "in (align_tol, 1e-3]"),
+            ("arc_offset", self.bump_width <= self.arc_offset <= np.pi / 6.0 - self.bump_width,
+             "in [bump_width, pi/6 - bump_width]"),
+            ("dwell", 0.0 <= self.dwell < 1e6, "in [0, 1e6)"),
+        ]
+        for name, ok, rng in checks:
+            if not (ok and np.isfinite(getattr(self, name))):
+                raise ValueError(f"chord parameter {name} = {getattr(self, name)!r} is out of range; "
+                                 f"it must be {rng}")
+
+    def as_dict(self) -> dict:
+        """The parameters as a plain dict."""
+        return asdict(self)
+
+
+def _wrap_forward(raw, back):
+    """Angle ``raw`` wrapped into (-back, 2 pi - back]."""
+    return np.mod(raw + back, TWO_PI) - back
+
+
+class ChordController(ConfigurationField):
+    """The chord-switching hybrid controller realizing one monotone word (see the module docstring).
+
+    Parameters
+    ----------
+    word : str, sequence of int or Word
+        A monotone word; a bad one raises :class:`~agv_graph_control.grammar.words.WordError`.
+    winding : int, optional
+        0 or 1; by default the W_d-optimal winding (1 for a tie).
+    parameters : ChordParameters, optional
+    **overrides
+        Replace single parameters, e.g. ``dwell=2.0``.
+    """
+
+    name = "pattern"
+
+    def __init__(self, word, winding: int | None = None, parameters: ChordParameters | None = None,
+                 **overrides):
+        super().__init__()
+        p = parameters or ChordParameters()
+        if overrides:
+            unknown = sorted(set(overrides) - set(ChordParameters.__dataclass_fields__))
+            if unknown:
+                raise ValueError(f"unknown chord parameter(s) {unknown}; known: "
+                                 f"{sorted(ChordParameters.__dataclass_fields__)}")
+            p = ChordParameters(**{**p.as_dict(), **overrides})
+        p.validate()
+        self.params = p
+        self.word = word if isinstance(word, Word) else parse_monotone(word)
+        self.gaps = analyze_gaps(self.word.letters, self.word.orientation)
+        if winding is None:
+            winding = self.gaps.winding
+        if winding not in (0, 1):
+            raise ValueError(f"winding must be 0 or 1 (the sign is the word's orientation), got {winding!r}")
+        self.winding = int(winding)
+        letters = np.asarray(self.word.letters, np.int64)
+        n = letters.size
+        o = self.word.orientation
+        j_star = self.gaps.j_star
+        self.letters = letters
+        self.corner = letters % 2 == 1
+        offset = np.full(n, o * p.arc_offset)
+        direction = np.full(n, o, dtype=np.int64)
+        base = np.full(n, p.radius)
+        if self.winding == 0:
+            offset[j_star] = -o * p.arc_offset
+            back = (j_star + 1) % n
+            direction[back] = -o
+            base[back] = p.return_radius
+        #: Docking angle of each letter (disc model), in [0, 2 pi).
+        self.dock_angles = np.mod(letters * (np.pi / 6.0) + np.where(self.corner, 0.0, offset), TWO_PI)
+        #: Direction (+1 ccw, -1 cw) of the chord that ends at each letter.
+        self.directions = direction
+        #: Travel radius of the chord that ends at each letter.
+        self.base_radius = base
+        self.peak_radius = np.where(self.corner, p.align_radius, 1.0)
+        self._fins = CirculatingFlow()
+
+    # -- geometry ---------------------------------------------------------------------------------
+    @property
+    def text(self) -> str:
+        """Canonical spelling of the word."""
+        return self.word.text
+
+    def angle_error(self, theta, letter):
+        """Remaining angle d from theta to the dock of ``letter`` along its chord, in (-w, 2 pi - w]."""
+        s = self.directions[letter]
+        return _wrap_forward(s * (self.dock_angles[letter] - theta), self.params.bump_width)
+
+    def nearest_letter(self, theta):
+        """For each angle, the letter whose dock is reached first along its own chord."""
+        theta = np.asarray(theta, float)
+        d = self.angle_error(theta[..., None], np.arange(self.letters.size))
+        return np.argmin(d, axis=-1).astype(np.int64)
+
+    def chord_radius(self, d, letter):
+        """f_j as a function of the remaining angle d, and df/dd."""
+        p = self.params
+        lo, hi = self.base_radius[letter], self.peak_radius[letter]
+        z = d / p.bump_width
+        return lo + (hi - lo) * smooth_bump(z), (hi - lo) * smooth_bump_derivative(z) / p.bump_width
+
+    def disc_field(self, R, theta, phase, letter):
+        """(Rdot, thetadot) of mode (phase, letter) at disc points (R, theta), saturated at R = 1."""
+        p = self.params
+        s = self.directions[letter]
+        d = self.angle_error(theta, letter)
+        g = np.clip(d / p.approach_width, -1.0, 1.0)
+        travel = (phase == PHASE_TRAVEL) | (phase == PHASE_ENTRY)
+        near = np.abs(d) <= p.bump_width
+        gate = np.where(near, 1.0, np.clip((p.gate_radius - R) / p.gate_width, 0.0, 1.0))
+        thetadot = s * p.omega * g * np.where(travel, gate, 1.0)
+        f, df_dd = self.chord_radius(d, letter)
+        fdot = df_dd * (-s * thetadot)
+        rdot = np.where(travel, tuned_radial_rate(R, f, fdot, p.radial_gain), p.plunge_gain * (1.0 - R))
+        return saturate_at_boundary(R, rdot), thetadot
+
+    def _effective(self, theta, mode):
+        phase, letter, _ = decode_mode(mode)
+        letter = np.clip(letter, 0, self.letters.size - 1)
+        entry = phase == PHASE_ENTRY
+        if np.any(entry):
+            letter = np.where(entry, self.nearest_letter(np.where(np.isfinite(theta), theta, 0.0)), letter)
+        return phase, letter
+
+    # -- ConfigurationField -----------------------------------------------------------------------
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
+        fin = is_fin(ix, iy)
+        R, theta = F_inverse(ix, a, iy, b)
+        ok = np.isfinite(R)
+        R0, th0 = np.where(ok, R, 0.5), np.where(ok, theta, 0.0)
+        phase, letter = self._effective(th0, mode)
+        rdot, thetadot = self.disc_field(R0, th0, phase, letter)
+        da, db, ex, ey = push_forward(ix, a, iy, b, np.where(ok, rdot, 0.0), np.where(ok, thetadot, 0.0),
+                                      side=side)
+        if np.any(fin):
+            v = self._fins.evaluate(ix, a, iy, b, side, np.zeros_like(mode))
+            da, db = np.where(fin, v.da, da), np.where(fin, v.db, db)
+            ex, ey = np.where(fin, v.exit_x, ex), np.where(fin, v.exit_y, ey)
+        return FieldValue(da, db, ex, ey)
+
+    def initial_mode(self, ix, a, iy, b):
+        """``entry`` on the fins; elsewhere ``travel`` toward the nearest letter (or ``dwell`` if docked there)."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = encode_mode(np.full(a.shape, PHASE_ENTRY), np.zeros(a.shape, np.int64))
+        return self.update_mode(0.0, mode, ix, a, iy, b)
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        """The latched switching law (module docstring); ``t`` is the time of the observation."""
+        p = self.params
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
+        t = np.broadcast_to(np.asarray(t, float), a.shape)
+        phase, letter, t0 = decode_mode(mode)
+        letter = np.clip(letter, 0, self.letters.size - 1)
+        fin = is_fin(ix, iy)
+        R, theta = F_inverse(ix, a, iy, b)
+        th0 = np.where(np.isfinite(theta), theta, 0.0)
+        phase = np.where(fin, PHASE_ENTRY, phase)
+        enter = (phase == PHASE_ENTRY) & ~fin
+        letter = np.where(enter, self.nearest_letter(th0), letter)
+        phase = np.where(enter, PHASE_TRAVEL, phase)
+        sym = docked_symbol(ix, a, iy, b)
+        on_target = sym == self.letters[letter]
+        err = np.abs(self.angle_error(th0, letter))
+        corner = self.corner[letter]
+        new_phase = phase.copy()
+        new_letter = letter.copy()
+        new_t0 = t0.copy()
+        travel = phase == PHASE_TRAVEL
+        plunge = phase == PHASE_PLUNGE
+        dwell = phase == PHASE_DWELL
+        arrive = (travel | plunge) & on_target
+        new_phase = np.where(arrive, PHASE_DWELL, new_phase)
+        new_t0 = np.where(arrive, t, new_t0)
+        new_phase = np.where(travel & ~arrive & corner & (err <= p.align_tol), PHASE_PLUNGE, new_phase)
+        new_phase = np.where(plunge & ~arrive & (err > p.release_tol), PHASE_TRAVEL, new_phase)
+        pushed_off = dwell & ~on_target
+        new_phase = np.where(pushed_off, PHASE_TRAVEL, new_phase)
+        done = dwell & on_target & (t - t0 >= p.dwell - 0.5 * TIME_QUANTUM)
+        new_phase = np.where(done, PHASE_TRAVEL, new_phase)
+        new_letter = np.where(done, (letter + 1) % self.letters.size, new_letter)
+        new_t0 = np.where(new_phase == PHASE_DWELL, new_t0, 0.0)
+        return encode_mode(new_phase, new_letter, new_t0)
+
+    def lyapunov(self, ix, a, iy, b, mode=None):
+        """V_j = |R/f_j - 1| while travelling along chord j; NaN while plunging, docked or on a fin."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        if mode is None:
+            mode = self.initial_mode(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
+        R, theta = F_inverse(ix, a, iy, b)
+        ok = np.isfinite(R)
+        th0 = np.where(ok, theta, 0.0)
+        phase, letter = self._effective(th0, mode)
+        f, _ = self.chord_radius(self.angle_error(th0, letter), letter)
+        travel = ok & (phase == PHASE_TRAVEL)
+        return np.where(travel, np.abs(np.where(ok, R, 1.0) / f - 1.0), np.nan)
+
+    # -- reporting --------------------------------------------------------------------------------
+    def describe_mode(self, mode, t=None) -> dict:
+        """A held mode as a dict: ``phase``, ``letter`` (index), ``target`` (symbol), ``dwell_left``."""
+        phase, letter, t0 = (int(np.asarray(v).ravel()[0]) if i < 2 else float(np.asarray(v).ravel()[0])
+                             for i, v in enumerate(decode_mode(mode)))
+        letter = min(max(letter, 0), self.letters.size - 1)
+        out = {"phase": PHASE_NAMES[phase], "letter": letter, "target": SYMBOLS[int(self.letters[letter])]}
+        if phase == PHASE_DWELL and t is not None:
+            out["dwell_left"] = max(0.0, self.params.dwell - (float(t) - t0))
+        return out

@@ -1,0 +1,289 @@
+"""The ``monitor`` node: a live terminal view of the AGV system (also ``agv monitor``)."""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import sys
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare
+
+_RATE_WINDOW = 2.0
+
+
+class _Rate:
+    """Message rate over the last few seconds."""
+
+    def __init__(self):
+        self.times = collections.deque()
+
+    def tick(self, now: float) -> None:
+        self.times.append(now)
+        while self.times and now - self.times[0] > _RATE_WINDOW:
+            self.times.popleft()
+
+    def hz(self, now: float) -> float:
+        while self.times and now - self.times[0] > _RATE_WINDOW:
+            self.times.popleft()
+        if len(self.times) < 2:
+            return 0.0
+        return (len(self.times) - 1) / max(self.times[-1] - self.times[0], 1e-9)
+
+
+class MonitorNode(Node):
+    """Collects states, configuration-space state, events and statuses.
+
+    Parameters
+    ----------
+    recorder : agv_graph_control.recording.RunRecorder, optional
+        Where to write every received record (JSON lines).
+    **kwargs
+        Passed to ``Node`` (``context=``, ``parameter_overrides=``).
+    """
+
+    def __init__(self, recorder=None, **kwargs):
+        super().__init__("monitor", **kwargs)
+        from agv_graph_control.graph import load_graph
+
+        self.agv_ids = [topics.check_agv_id(i) for i in
+                        declare(self, "agv_ids", ["x", "y"], "AGV ids to show")]
+        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
+        self.graph = load_graph(spec)
+        self.recorder = recorder
+        self.t0 = time.monotonic()
+        self.states = {i: None for i in self.agv_ids}
+        self.status = {i: None for i in self.agv_ids}
+        self.rates = {i: _Rate() for i in self.agv_ids}
+        self.cspace_rate = _Rate()
+        self.cspace = None
+        self.events = []
+        self.min_separation = math.inf
+        self.stop_active = None
+        self.vehicle_stops = {i: 0 for i in self.agv_ids}
+        self.create_subscription(String, topics.CSPACE, self.on_cspace, QOS["latched"])
+        self.create_subscription(String, topics.EVENTS, self.on_event, QOS["event"])
+        for i in self.agv_ids:
+            self.create_subscription(JointState, topics.state_topic(i),
+                                     lambda m, i=i: self.on_state(i, m), QOS["sensor"])
+            self.create_subscription(String, topics.status_topic(i),
+                                     lambda m, i=i: self.on_status(i, m), QOS["latched"])
+
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def _record(self, kind, data) -> None:
+        if self.recorder is not None:
+            self.recorder.write(kind, self.now(), data)
+
+    def on_state(self, agv_id: str, msg: JointState) -> None:
+        if len(msg.name) != 1 or len(msg.position) != 1:
+            return
+        vel = float(msg.velocity[0]) if msg.velocity else 0.0
+        self.states[agv_id] = (msg.name[0], float(msg.position[0]), vel)
+        self.rates[agv_id].tick(time.monotonic())
+        known = [s for s in self.states.values() if s is not None]
+        if len(known) == len(self.agv_ids) and len(known) > 1:
+            try:
+                for k in range(len(known)):
+                    for m in range(k + 1, len(known)):
+                        d = self.graph.distance(known[k][:2], known[m][:2])
+                        self.min_separation = min(self.min_separation, float(d))
+            except ValueError:
+                pass
+        self._record("vehicle_state", {"agv_id": agv_id, "edge": msg.name[0],
+                                       "position": float(msg.position[0]), "velocity": vel})
+
+    def on_status(self, agv_id: str, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        old = self.status[agv_id]
+        if d.get("state") == "protective_stop" and (old is None or old.get("state") != "protective_stop"):
+            self.vehicle_stops[agv_id] += 1
+        self.status[agv_id] = d
+
+    def on_cspace(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        self.cspace = d
+        self.cspace_rate.tick(time.monotonic())
+        stop = d.get("stop")
+        active = stop is not None and not str(stop).startswith("waiting")
+        if active != bool(self.stop_active):
+            self._record("protective_stop", {"reason": stop or "", "active": active})
+            self.stop_active = stop if active else None
+        if "cell" in d:
+            self._record("cspace", {"cell": d.get("cell"), "r": d.get("r"), "theta": d.get("theta"),
+                                    "phi": d.get("Phi"), "separation": d.get("separation"),
+                                    "symbol": d.get("symbol")})
+
+    def on_event(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        self.events.append(d)
+        self._record("event", {"symbol": d.get("symbol"), "index": d.get("index"),
+                               "inferred": d.get("inferred"), "supervisor_t": d.get("t")})
+
+    # ------------------------------------------------------------------ views
+    def snapshot(self) -> dict:
+        """Everything the monitor knows, JSON-serializable."""
+        now = time.monotonic()
+        cs = self.cspace or {}
+        return {
+            "t": round(self.now(), 3),
+            "agvs": {i: {"edge": s[0], "position": s[1], "velocity": s[2],
+                         "rate_hz": round(self.rates[i].hz(now), 2),
+                         "status": (self.status[i] or {}).get("state"),
+                         "refused": (self.status[i] or {}).get("refused", 0)}
+                     if s is not None else None for i, s in self.states.items()},
+            "cspace": self.cspace,
+            "cspace_rate_hz": round(self.cspace_rate.hz(now), 2),
+            "separation": cs.get("separation"),
+            "min_separation_seen": None if math.isinf(self.min_separation) else self.min_separation,
+            "stop": cs.get("stop"),
+            "supervisor_stops": cs.get("stops", 0),
+            "vehicle_stops": dict(self.vehicle_stops),
+            "events": len(self.events),
+            "word": "".join(e.get("symbol", "") for e in self.events[-12:]),
+        }
+
+    def ready(self) -> bool:
+        """True once a configuration-space state and every vehicle's state have arrived."""
+        return self.cspace is not None and all(s is not None for s in self.states.values())
+
+    def render(self, width: int = 30) -> str:
+        """The terminal view (plain text)."""
+        snap = self.snapshot()
+        cs = snap["cspace"] or {}
+        lines = [f"agv_graph_control monitor   t={snap['t']:.1f} s   mode={cs.get('mode', '?')}"]
+        marks = {}
+        for i, s in self.states.items():
+            if s is not None:
+                marks.setdefault(s[0], []).append((s[1], i))
+        for name, e in self.graph.edges.items():
+            if len(self.graph.edges) > 8 and name not in marks:
+                continue
+            bar = ["-"] * width
+            for pos, i in marks.get(name, []):
+                bar[min(width - 1, max(0, int(pos / e.length * (width - 1) + 0.5)))] = i[0]
+            lines.append(f"  {name:>5} {e.tail:>4} |{''.join(bar)}| {e.head}")
+        for i, a in snap["agvs"].items():
+            if a is None:
+                lines.append(f"  {i}: no state yet")
+            else:
+                lines.append(f"  {i}: {a['edge']}:{a['position']:.3f}  v={a['velocity']:+.3f}  "
+                             f"{a['rate_hz']:.0f} Hz  {a['status'] or '?'}  refused={a['refused']}")
+        fmt = lambda v, p=3: "-" if v is None else f"{v:.{p}f}"  # noqa: E731
+        lines.append(f"  cell {cs.get('cell', '-')}  r={fmt(cs.get('r'))}  theta={fmt(cs.get('theta'))}  "
+                     f"Phi={fmt(cs.get('Phi'))}  separation={fmt(cs.get('separation'))} "
+                     f"(min {fmt(snap['min_separation_seen'])})  symbol {cs.get('symbol') or '-'}")
+        lines.append(f"  stop: {snap['stop'] or 'none'}   protective stops: {snap['supervisor_stops']}"
+                     f"   cspace {snap['cspace_rate_hz']:.0f} Hz")
+        lines.append(f"  events: {snap['events']}   last: {snap['word'] or '-'}")
+        return "\n".join(lines)
+
+
+def run(args, ros_args=None) -> int:
+    """Run the monitor with parsed ``args``; returns the exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    if args.refresh <= 0 or (args.timeout is not None and args.timeout <= 0):
+        print("--refresh and --timeout must be positive numbers of seconds", file=sys.stderr)
+        return 2
+    ids = [s.strip() for s in args.agv_ids.split(",") if s.strip()]
+    try:
+        for i in ids:
+            topics.check_agv_id(i)
+    except ValueError as exc:
+        print(f"--agv-ids: {exc}", file=sys.stderr)
+        return 2
+    recorder = None
+    if args.record:
+        from agv_graph_control.recording import RunRecorder
+
+        recorder = RunRecorder(args.record, {"source": "agv monitor", "agv_ids": ids, "graph": args.graph})
+    context = rclpy.Context()
+    rclpy.init(args=ros_args, context=context)
+    node = None
+    executor = SingleThreadedExecutor(context=context)
+    code = 0
+    try:
+        node = MonitorNode(recorder=recorder, context=context,
+                           parameter_overrides=[Parameter("agv_ids", value=ids),
+                                                Parameter("graph", value=args.graph)])
+        executor.add_node(node)
+        start = time.monotonic()
+        next_draw = start
+        tty = sys.stdout.isatty() and not args.json
+        while context.ok():
+            executor.spin_once(timeout_sec=0.02)
+            now = time.monotonic()
+            if args.once:
+                if node.ready():
+                    print(json.dumps(node.snapshot()) if args.json else node.render(), flush=True)
+                    break
+                if now - start > args.timeout:
+                    print(f"monitor: nothing heard from {'/agv/cspace' if node.cspace is None else 'every vehicle'}"
+                          f" within {args.timeout:g} s (is the system running on ROS_DOMAIN_ID "
+                          "this shell uses?)", file=sys.stderr)
+                    code = 1
+                    break
+                continue
+            if args.duration is not None and now - start >= args.duration:
+                break
+            if now >= next_draw:
+                next_draw = now + 1.0 / args.refresh
+                if args.json:
+                    print(json.dumps(node.snapshot()), flush=True)
+                elif tty:
+                    print("\x1b[H\x1b[2J" + node.render(), flush=True)
+                else:
+                    print(node.render() + "\n", flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"monitor: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if recorder is not None:
+            recorder.close()
+    return code
+
+
+DESCRIPTION = "monitor: live terminal view of the AGV system (agv_graph_control); see docs/ros.md."
+
+
+def main(args=None) -> int:
+    """Entry point of the ``monitor`` executable (ROS arguments after --ros-args)."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv if args is None else args)
+    parser = argparse.ArgumentParser(prog="monitor", description=DESCRIPTION)
+    from agv_graph_control.cli.monitor import add_arguments
+
+    add_arguments(parser)
+    ns = parser.parse_args(remove_ros_args(args=argv)[1:])
+    return run(ns, ros_args=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

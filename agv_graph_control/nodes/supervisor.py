@@ -1,0 +1,317 @@
+"""The ``supervisor`` node: the configuration-space controller of all AGVs."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.kinematics import Motion
+from agv_graph_control.nodes.modes import MODES, ModeError, make_controller
+
+DESCRIPTION = """supervisor: configuration-space traffic controller (agv_graph_control).
+
+On every vehicle state it forms the configuration, evaluates the mode's field,
+scales it by one common factor so that no AGV exceeds max_speed, and commands
+that vehicle. A stale state or a separation under min_separation makes a
+protective stop of every vehicle (reported on /agv/cspace and /diagnostics);
+it resumes when the cause is gone.
+
+usage: supervisor [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
+
+parameters (read at start-up):
+  mode            string    controller: %s (default circulating)
+  graph           string    'Y' or a graph YAML path (default Y)
+  agv_ids         string[]  AGV ids, in the mode's order (x, y) (default [x, y])
+  max_speed       double    speed limit of every AGV, (0, 100] (default 1.0)
+  rate_hz         double    watchdog and /agv/cspace rate, [1, 2000] (default 50)
+  state_timeout   double    a state older than this is stale, s (default 0.5)
+  min_separation  double    protective stop below this along-graph distance (default 0.05)
+  dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
+  goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
+  marker_rate_hz  double    /agv/markers rate (default 5)
+
+topics: subscribes /agv/<id>/state; publishes /agv/<id>/cmd, /agv/cspace,
+/agv/events, /agv/markers, /diagnostics. See docs/ros.md.
+"""
+
+_COLORS = ((0.85, 0.2, 0.15), (0.15, 0.35, 0.85), (0.1, 0.6, 0.2), (0.7, 0.5, 0.1))
+
+
+class SupervisorNode(Node):
+    """Thin ROS adapter over a `agv_graph_control.nodes.modes.Controller`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("supervisor", **kwargs)
+        from agv_graph_control.graph import load_graph
+        from agv_graph_control.grammar.symbols import DOCK_TOL
+
+        self.mode = declare(self, "mode", "circulating", f"controller ({', '.join(sorted(MODES))})")
+        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
+        self.agv_ids = [topics.check_agv_id(i) for i in
+                        declare(self, "agv_ids", ["x", "y"], "AGV ids in the mode's order")]
+        self.max_speed = declare(self, "max_speed", 1.0, "speed limit of every AGV", lo=1e-6, hi=100.0)
+        self.rate_hz = declare(self, "rate_hz", 50.0, "watchdog and /agv/cspace rate (Hz)",
+                               lo=1.0, hi=2000.0)
+        self.state_timeout = declare(self, "state_timeout", 0.5, "stale-state timeout (s)",
+                                     lo=1e-3, hi=3600.0)
+        self.min_separation = declare(self, "min_separation", 0.05,
+                                      "protective stop below this separation", lo=0.0, hi=1e9)
+        dock_tol = declare(self, "dock_tol", DOCK_TOL, "docking tolerance (edge lengths)",
+                           lo=1e-9, hi=0.5)
+        goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")
+        marker_rate = declare(self, "marker_rate_hz", 5.0, "/agv/markers rate (Hz)", lo=0.1, hi=100.0)
+        refuse_changes(self)
+        if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
+            raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
+        self.graph = load_graph(spec)
+        params = {"graph": self.graph, "agv_ids": list(self.agv_ids), "dock_tol": dock_tol,
+                  "goal": goal, "max_speed": self.max_speed}
+        try:
+            self.controller = make_controller(self.mode, params)
+        except ModeError as exc:
+            raise ValueError(f"mode {self.mode!r}: {exc}") from None
+        n = self.controller.n_agvs
+        if n is not None and len(self.agv_ids) != n:
+            raise ValueError(f"mode {self.mode!r} drives {n} AGVs; agv_ids has {len(self.agv_ids)}: "
+                             f"{self.agv_ids}")
+        if goal and self.controller.goal_topic is None:
+            raise ValueError(f"mode {self.mode!r} takes no goal; leave 'goal' empty")
+
+        self.t0 = time.monotonic()
+        self.latest = {i: None for i in self.agv_ids}     # id -> (edge, dist, receipt time)
+        self.stop_reason = "waiting for the state of every vehicle"
+        self.stops = 0
+        self.events = []
+        self.scale = 1.0
+        self.min_sep_seen = math.inf
+        self.steps = 0
+        self.last_goal_error = None
+
+        self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
+                         for i in self.agv_ids}
+        for i in self.agv_ids:
+            self.create_subscription(JointState, topics.state_topic(i),
+                                     lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
+        self.cspace_pub = self.create_publisher(String, topics.CSPACE, QOS["latched"])
+        self.events_pub = self.create_publisher(String, topics.EVENTS, QOS["event"])
+        self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, QOS["latched"])
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        if self.controller.goal_topic:
+            self.create_subscription(String, self.controller.goal_topic, self.on_goal, QOS["latched"])
+            if goal:
+                self._set_goal(goal)
+        self.create_timer(1.0 / self.rate_hz, self.watchdog)
+        self.create_timer(1.0 / marker_rate, self.publish_markers)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f"mode {self.mode} on graph {self.graph.name or spec}, AGVs "
+                               f"{', '.join(self.agv_ids)}, min_separation {self.min_separation:g}")
+
+    # ------------------------------------------------------------------ goals
+    def _set_goal(self, text: str) -> None:
+        try:
+            self.controller.set_goal(text)
+            self.last_goal_error = None
+            self.get_logger().info(f"goal set: {text}")
+        except ModeError as exc:
+            self.last_goal_error = str(exc)
+            self.get_logger().error(f"goal refused: {exc}")
+
+    def on_goal(self, msg: String) -> None:
+        self._set_goal(msg.data)
+
+    # ------------------------------------------------------------------ control
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def positions(self):
+        return [(self.latest[i][0], self.latest[i][1]) for i in self.agv_ids]
+
+    def _cause(self, now_mono: float) -> str | None:
+        missing = [i for i in self.agv_ids if self.latest[i] is None]
+        if missing:
+            return f"waiting for the state of {', '.join(missing)}"
+        stale = [i for i in self.agv_ids if now_mono - self.latest[i][2] > self.state_timeout]
+        if stale:
+            return f"state of {', '.join(stale)} stale (older than {self.state_timeout:g} s)"
+        return None
+
+    def _set_stop(self, reason: str | None) -> None:
+        if reason == self.stop_reason:
+            return
+        if reason is None:
+            self.get_logger().info(f"resuming (was: {self.stop_reason})")
+        elif not reason.startswith("waiting"):
+            if self.stop_reason is None or self.stop_reason.startswith("waiting"):
+                self.stops += 1
+            self.get_logger().warning(f"protective stop of all vehicles: {reason}")
+        self.stop_reason = reason
+        self.publish_cspace()
+
+    def on_state(self, agv_id: str, msg: JointState) -> None:
+        if len(msg.name) != 1 or len(msg.position) != 1:
+            self.get_logger().warning(f"malformed state from {agv_id}: name {list(msg.name)}, "
+                                      f"position {list(msg.position)}", throttle_duration_sec=1.0)
+            return
+        edge, dist = msg.name[0], float(msg.position[0])
+        if edge not in self.graph.edges or not math.isfinite(dist):
+            self.get_logger().warning(f"state of {agv_id} is off the graph: {edge}:{dist}",
+                                      throttle_duration_sec=1.0)
+            return
+        self.latest[agv_id] = (edge, dist, time.monotonic())
+        self.control(agv_id)
+
+    def control(self, agv_id: str) -> None:
+        """One control step, triggered by the state of ``agv_id``; commands that vehicle."""
+        now_mono = time.monotonic()
+        reason = self._cause(now_mono)
+        out = None
+        recovering = False
+        if reason is None:
+            positions = self.positions()
+            sep = self.controller.separation(positions)
+            self.min_sep_seen = min(self.min_sep_seen, sep)
+            try:
+                out = self.controller.step(now_mono - self.t0, positions)
+            except ModeError as exc:
+                reason = str(exc)
+            else:
+                if sep < self.min_separation:
+                    reason = f"separation {sep:.4g} below min_separation {self.min_separation:g}"
+                    recovering = out.separation_rate is not None and out.separation_rate > 0.0
+                for ev in out.events:
+                    self.publish_event(ev)
+        self._set_stop(reason)
+        self.steps += 1
+        k = self.agv_ids.index(agv_id)
+        if out is None or (reason is not None and not recovering):
+            if self.latest[agv_id] is not None:
+                self.send(agv_id, Motion(self.latest[agv_id][0], 0.0))
+            return
+        self.scale = self._scale(out.motions)
+        self.send(agv_id, out.motions[k], self.scale)
+
+    def _scale(self, motions) -> float:
+        top = max((max(abs(m.speed), abs(m.next_speed)) for m in motions), default=0.0)
+        return 1.0 if top <= self.max_speed else self.max_speed / top
+
+    def send(self, agv_id: str, m: Motion, scale: float = 1.0) -> None:
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        if m.next_edge is None:
+            msg.name, msg.velocity = [m.edge], [m.speed * scale]
+        else:
+            msg.name, msg.velocity = [m.edge, m.next_edge], [m.speed * scale, m.next_speed * scale]
+        self.cmd_pubs[agv_id].publish(msg)
+
+    # ------------------------------------------------------------------ reporting
+    def publish_event(self, ev) -> None:
+        d = {"symbol": ev.symbol, "index": int(ev.index), "t": round(float(ev.t), 6),
+             "inferred": bool(ev.inferred), "n": len(self.events) + 1}
+        self.events.append(d)
+        self.events_pub.publish(String(data=json.dumps(d)))
+        self.get_logger().info(f"docked {ev.symbol} at t={ev.t:.3f}")
+
+    def watchdog(self) -> None:
+        reason = self._cause(time.monotonic())
+        if reason is not None:
+            self._set_stop(reason)
+        elif self.stop_reason is not None and self.stop_reason.startswith(("state of", "waiting")):
+            self._set_stop(None)
+        self.publish_cspace()
+
+    def cspace(self) -> dict:
+        d = {"t": round(self.now(), 6), "mode": self.mode, "agv_ids": self.agv_ids,
+             "positions": {i: (None if v is None else [v[0], v[1]]) for i, v in self.latest.items()},
+             "stop": self.stop_reason, "stops": self.stops, "events": len(self.events),
+             "last_symbol": self.events[-1]["symbol"] if self.events else None,
+             "scale": self.scale,
+             "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
+             "min_separation": self.min_separation}
+        if all(v is not None for v in self.latest.values()):
+            try:
+                d.update(self.controller.status(self.positions()))
+            except (ModeError, ValueError) as exc:
+                d["error"] = str(exc)
+        return d
+
+    def publish_cspace(self) -> None:
+        self.cspace_pub.publish(String(data=json.dumps(self.cspace())))
+
+    def publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        st.name = "agv_graph_control/supervisor"
+        st.hardware_id = "supervisor"
+        if self.stop_reason is None:
+            st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
+        elif self.stop_reason.startswith("waiting"):
+            st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
+        else:
+            st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"
+        now_mono = time.monotonic()
+        values = {"mode": self.mode, "stops": self.stops, "events": len(self.events),
+                  "scale": self.scale, "min_separation": self.min_separation,
+                  "min_separation_seen": self.min_sep_seen, "control_steps": self.steps}
+        for i, v in self.latest.items():
+            values[f"state_age_{i}"] = "never" if v is None else f"{now_mono - v[2]:.4f}"
+        if self.last_goal_error:
+            values["goal_error"] = self.last_goal_error
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+    def publish_markers(self) -> None:
+        arr = MarkerArray()
+        stamp = self.get_clock().now().to_msg()
+
+        def marker(ns, mid, mtype, scale, rgb):
+            m = Marker()
+            m.header.frame_id = "map"
+            m.header.stamp = stamp
+            m.ns, m.id, m.type, m.action = ns, mid, mtype, Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = scale
+            m.color = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0)
+            return m
+
+        edges = marker("graph", 0, Marker.LINE_LIST, 0.02, (0.5, 0.5, 0.5))
+        for e in self.graph.edges.values():
+            pts = e.points
+            for p, q in zip(pts[:-1], pts[1:]):
+                edges.points += [Point(x=float(p[0]), y=float(p[1])), Point(x=float(q[0]), y=float(q[1]))]
+        verts = marker("graph", 1, Marker.SPHERE_LIST, 0.06, (0.2, 0.2, 0.2))
+        verts.points = [Point(x=float(x), y=float(y)) for x, y in self.graph.vertices.values()]
+        arr.markers = [edges, verts]
+        for k, i in enumerate(self.agv_ids):
+            v = self.latest[i]
+            if v is None:
+                continue
+            xy = self.graph.position_xy(v[0], v[1])
+            body = marker("agv", k, Marker.SPHERE, 0.12, _COLORS[k % len(_COLORS)])
+            body.pose.position = Point(x=float(xy[0]), y=float(xy[1]), z=0.06)
+            label = marker("agv_label", k, Marker.TEXT_VIEW_FACING, 0.1, (0.0, 0.0, 0.0))
+            label.pose.position = Point(x=float(xy[0]), y=float(xy[1]), z=0.2)
+            label.text = i
+            arr.markers += [body, label]
+        self.marker_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    """Entry point of the ``supervisor`` executable."""
+    return main_for(SupervisorNode, DESCRIPTION % ", ".join(sorted(MODES)), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

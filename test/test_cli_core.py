@@ -1,0 +1,82 @@
+"""`agv cspace` and `agv simulate circulating`."""
+
+import json
+import math
+
+import pytest
+
+from agv_graph_control.cli.main import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize("x, y, cell, r, theta", [
+    ("e1:0.5", "e2:0.25", "D12", 0.5, 0.309098),
+    ("e3:0.3", "e2:0.9", "D32", 0.9, 1.261698),
+    ("v0", "e1:0.7", "D21", 0.7, math.pi),
+    ("e2:0.6", "v0", "D23", 0.6, 4 * math.pi / 3),
+    ("e1:1.0", "e3:0.4", "D13", 1.0, 6.029514),
+])
+def test_cspace_json(capsys, x, y, cell, r, theta):
+    code, out, _ = run(capsys, "cspace", "--x", x, "--y", y, "--json")
+    assert code == 0
+    rep = json.loads(out)
+    assert rep["cell"] == cell
+    assert rep["r"] == pytest.approx(r, abs=1e-6) and rep["theta"] == pytest.approx(theta, abs=1e-6)
+    assert 0 <= rep["theta"] < 2 * math.pi
+    assert rep["phi"] == pytest.approx(1 - r)
+
+
+def test_cspace_fin_and_symbol(capsys):
+    code, out, _ = run(capsys, "cspace", "--x", "e2:0.3", "--y", "e2:0.6", "--json")
+    rep = json.loads(out)
+    assert code == 0 and rep["cell"] == "fin2" and rep["separation"] == pytest.approx(0.3)
+    assert rep["phi"] == pytest.approx(0.7) and rep["symbol"] is None and rep["r"] is None
+    code, out, _ = run(capsys, "cspace", "--x", "e1:1", "--y", "e2:0.9995", "--json")
+    assert json.loads(out)["symbol"] == "(x1y2)"
+    code, out, _ = run(capsys, "cspace", "--x", "e3:1", "--y", "v0", "--json")
+    assert json.loads(out)["symbol"] == "(x3)"
+
+
+@pytest.mark.parametrize("x, y, words", [
+    ("e4:0.2", "e1:0.3", "unknown edge"),
+    ("e1:1.5", "e2:0.3", "outside [0, 1]"),
+    ("e1:abc", "e2:0.3", "not a number"),
+    ("e1", "e2:0.3", "EDGE:DIST"),
+    ("v0", "v0", "collision"),
+    ("e2:0.4", "e2:0.4", "collision"),
+])
+def test_cspace_refuses_bad_input(capsys, x, y, words):
+    code, out, err = run(capsys, "cspace", "--x", x, "--y", y)
+    assert code == 2 and words in err
+
+
+def test_cspace_human_output(capsys):
+    code, out, _ = run(capsys, "cspace", "--x", "e1:0.5", "--y", "e2:0.25")
+    assert code == 0 and "D12" in out and "0.309098" in out
+
+
+def test_simulate_circulating_json(capsys):
+    code, out, _ = run(capsys, "simulate", "circulating", "--starts", "30", "--seed", "2",
+                       "--duration", "60", "--json")
+    assert code == 0
+    rep = json.loads(out)
+    for key in ("runs", "collisions", "min_separation", "lyapunov_increases", "cycle", "period"):
+        assert key in rep
+    assert rep["runs"] == 30 and rep["collisions"] == 0 and rep["lyapunov_increases"] == 0
+    assert rep["cycle"] == ["(x1)", "(x1y2)", "(y2)", "(x3y2)", "(x3)", "(x3y1)",
+                            "(y1)", "(x2y1)", "(x2)", "(x2y3)", "(y3)", "(x1y3)"]
+    assert rep["period"] == pytest.approx(12.0, abs=1e-3)
+
+
+def test_simulate_circulating_human_and_errors(capsys):
+    code, out, _ = run(capsys, "simulate", "circulating", "--starts", "5", "--duration", "30")
+    assert code == 0 and "collisions          0" in out and "(x1)(x1y2)" in out
+    code, out, err = run(capsys, "simulate", "circulating", "--starts", "0")
+    assert code == 2 and "--starts" in err
+    code, out, err = run(capsys, "simulate", "circulating", "--duration", "-1", "--json")
+    assert code == 2 and "duration" in json.loads(out)["error"]
