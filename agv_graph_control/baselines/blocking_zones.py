@@ -249,9 +249,7 @@ class BlockingZoneController(ConfigurationField):
 
         targets = [None, None]
         for v in (0, 1):
-            if leaving[v] and dwelling:
-                targets[v] = pos[v]  # the dwell is not over: stay docked
-            elif want[v]:
+            if want[v]:
                 targets[v] = (want[v], 1.0)
         # Dockers wait at the gate until every leaving AGV is off its dock, and dock together.
         dockers = [v for v in (0, 1) if want[v] and dock_now[v] != want[v]]
@@ -288,6 +286,9 @@ class BlockingZoneController(ConfigurationField):
                 free = [e for e in ((pos[v][0],) if pos[v][0] else ()) + (1, 2, 3) if e not in excluded]
                 targets[v] = self._park_on(v, free[0])
 
+        for v in (0, 1):
+            if leaving[v] and dwelling:
+                targets[v] = pos[v]  # the dwell is not over: stay docked
         # Reservations ahead are renewed every tick; inside J only the exit zone is kept.
         for v in (0, 1):
             if lay.zone(*pos[v]) == JUNCTION:
