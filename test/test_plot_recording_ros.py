@@ -55,7 +55,8 @@ def test_recorded_ros_run_reads_back_and_plots(tmp_path):
     for s in vs.values():
         assert ((s["position"] >= 0) & (s["position"] <= 1 + 1e-9)).all()
     cells = set(rec.cspace_series()["cell"])
-    assert "fin1" in cells and cells & {"D12", "D32", "D31", "D21", "D23", "D13"}  # demo starts on e1
+    d_cells = {"D12", "D32", "D31", "D21", "D23", "D13"}
+    assert cells <= d_cells | {"fin1", "fin2", "fin3"} and len(cells & d_cells) >= 3
 
     fig = plot_run(rec)
     assert [k for _, k in fig.agv_run["docks"]] == [r["index"] for r in rec.of_kind("event")]

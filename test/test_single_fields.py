@@ -122,3 +122,20 @@ def test_prepares_is_refused_when_the_goal_is_outside_the_domain():
     assert not prepares(fa, fc, 0.25)
     # a level set so large that it reaches vertex 2, the far end of b, is not inside N(a)
     assert not prepares(fb, fa, 0.6)
+
+
+def test_scalar_and_vectorized_evaluation_agree():
+    rng = np.random.default_rng(4)
+    for g, f in _fields(rng, 10):
+        names = np.array(g.edge_names)
+        ei = rng.integers(len(names), size=50)
+        d = rng.uniform(0, 1, 50) * g.lengths[ei]
+        d[:5] = 0.0
+        d[5:10] = g.lengths[ei[5:10]]
+        vec = f.velocity(names[ei], d)
+        sca = np.array([f.velocity(str(n), float(x)) for n, x in zip(names[ei], d)])
+        np.testing.assert_array_equal(np.isnan(vec), np.isnan(sca))
+        np.testing.assert_allclose(vec[~np.isnan(vec)], sca[~np.isnan(sca)], rtol=1e-15)
+        np.testing.assert_allclose(f.lyapunov(names[ei], d),
+                                   [f.lyapunov(str(n), float(x)) for n, x in zip(names[ei], d)],
+                                   rtol=1e-15)

@@ -242,7 +242,12 @@ class BlockingZoneController(ConfigurationField):
         pos = self._pos
         lay = self.layout
         dock_now = [self._dock(pos[0]), self._dock(pos[1])]
-        leaving = [dock_now[v] != 0 and dock_now[v] != want[v] for v in (0, 1)]
+        was = self.docks[p] if p >= 0 else (0, 0)
+        # An AGV docked at the same vertex in both letters must still undock and redock when the
+        # other one moves from one dock to another: else the zone of it alone is touched between.
+        moves_dock = [was[v] != 0 and want[v] != 0 and was[v] != want[v] for v in (0, 1)]
+        redock = [was[v] != 0 and was[v] == want[v] and moves_dock[1 - v] for v in (0, 1)]
+        leaving = [dock_now[v] != 0 and (dock_now[v] != want[v] or redock[v]) for v in (0, 1)]
 
         def in_edge_zone(v):
             return lay.zone(*pos[v]) != JUNCTION
@@ -252,7 +257,7 @@ class BlockingZoneController(ConfigurationField):
             if want[v]:
                 targets[v] = (want[v], 1.0)
         # Dockers wait at the gate until every leaving AGV is off its dock, and dock together.
-        dockers = [v for v in (0, 1) if want[v] and dock_now[v] != want[v]]
+        dockers = [v for v in (0, 1) if want[v] and (dock_now[v] != want[v] or redock[v])]
         may_dock = not dwelling and not any(leaving)
         if len(dockers) == 2:
             may_dock &= all(pos[v][0] == want[v] and pos[v][1] >= 1.0 - self.gate - self.tol for v in (0, 1))

@@ -99,19 +99,19 @@ def make_field(kind: str, argument: str | None):
         return f, f"navigation field to {f.goal}"
     if kind == "pattern":
         if not argument:
-            raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y1)'")
+            raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y2)(x3)'")
         import importlib
 
         try:
-            pattern_field = importlib.import_module("agv_graph_control.grammar.pattern_field")
+            chords = importlib.import_module("agv_graph_control.grammar.chords")
         except ModuleNotFoundError as exc:
-            if exc.name != "agv_graph_control.grammar.pattern_field":
+            if exc.name != "agv_graph_control.grammar.chords":
                 raise
             raise ValueError("pattern fields are not available in this build "
-                             "(agv_graph_control.grammar.pattern_field is missing); "
+                             "(agv_graph_control.grammar.chords is missing); "
                              "'circulating' and 'navigate' are") from None
-        f = pattern_field.pattern_field(argument)
-        return f, f"pattern field of {argument}"
+        f = chords.ChordController(argument)
+        return f, f"pattern field of the word {argument}"
     raise ValueError(f"unknown field kind {kind!r}; expected one of {', '.join(_FIELD_KINDS)}")
 
 

@@ -52,17 +52,25 @@ from agv_graph_control.grammar.tuned_cycle import (saturate_at_boundary, smooth_
                                                    tuned_radial_rate)
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
-from agv_graph_control.ygraph.configuration import is_fin, normalize
+from agv_graph_control.ygraph.configuration import SECTOR_CELLS, is_fin, normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
 
 TWO_PI = 2.0 * np.pi
 
-PHASE_TRAVEL, PHASE_PLUNGE, PHASE_DWELL, PHASE_ENTRY = 0, 1, 2, 3
-PHASE_NAMES = ("travel", "plunge", "dwell", "entry")
-_LETTER_STRIDE = 4
-_TIME_STRIDE = 64
+_SECTOR = np.zeros((4, 4), dtype=np.int64)
+_SIGMA = np.zeros((4, 4), dtype=np.int64)
+for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
+    _SECTOR[_i, _j] = _n
+    _SIGMA[_i, _j] = _s
+
+PHASE_TRAVEL, PHASE_PLUNGE, PHASE_DWELL, PHASE_ENTRY, PHASE_DEPART = 0, 1, 2, 3, 4
+PHASE_NAMES = ("travel", "plunge", "dwell", "entry", "depart")
+_LETTER_STRIDE = 8
+_TIME_STRIDE = 128
+#: A held side of |x| = |y| this far on the wrong side of the line is ignored (see ``_side``).
+_SIDE_SLACK = 1e-9
 #: Resolution of the dwell start time stored in a mode.
 TIME_QUANTUM = 1e-6
 
@@ -104,9 +112,11 @@ class ChordParameters:
         Angle (rad) within which the angular speed falls linearly to 0 at the dock.
     bump_width : float
         Angle (rad) over which a chord's radius rises from the travel radius to the dock.
-    gate_radius, gate_width : float
-        Away from the target, the angle is held for R >= gate_radius and free for
-        R <= gate_radius - gate_width.
+    depart_gain : float
+        Rate of the radial motion out of a dock (the angle held) down to the chord's radius.
+    depart_tol : float
+        A departure ends when R <= (1 + depart_tol) f_j; a travelling pair pushed above
+        (1 + 2 depart_tol) f_j departs again.
     align_tol : float
         Angle error (rad) below which a corner approach plunges.
     release_tol : float
@@ -125,8 +135,8 @@ class ChordParameters:
     plunge_gain: float = 3.0
     approach_width: float = 0.025
     bump_width: float = 0.2
-    gate_radius: float = 0.995
-    gate_width: float = 0.02
+    depart_gain: float = 5.0
+    depart_tol: float = 0.002
     align_tol: float = 1e-13
     release_tol: float = 1e-9
     arc_offset: float = np.pi / 12.0
@@ -145,10 +155,9 @@ class ChordParameters:
             ("plunge_gain", 0.0 < self.plunge_gain <= 50.0, "in (0, 50]"),
             ("approach_width", 0.0 < self.approach_width <= self.bump_width, "in (0, bump_width]"),
             ("bump_width", 0.0 < self.bump_width < np.pi / 12.0, f"in (0, pi/12 = {np.pi / 12:.4f})"),
-            ("gate_radius", 1.0 - 10 * DOCK_TOL <= self.gate_radius < 1.0 - DOCK_TOL,
-             f"in [{1 - 10 * DOCK_TOL}, {1 - DOCK_TOL})"),
-            ("gate_width", 0.0 < self.gate_width < self.gate_radius - max(self.radius, self.return_radius),
-             "in (0, gate_radius - radius)"),
+            ("depart_gain", 0.0 < self.depart_gain <= 50.0, "in (0, 50]"),
+            ("depart_tol", 0.0 < self.depart_tol and (1 + 2 * self.depart_tol) * self.align_radius < 1 - DOCK_TOL,
+             "in (0, ((1 - dock tolerance)/align_radius - 1)/2)"),
             ("align_tol", 0.0 < self.align_tol <= 1e-10, "in (0, 1e-10]"),
             ("release_tol", self.align_tol < self.release_tol <= 1e-3, "in (align_tol, 1e-3]"),
             ("arc_offset", self.bump_width <= self.arc_offset <= np.pi / 6.0 - self.bump_width,
@@ -163,6 +172,17 @@ class ChordParameters:
     def as_dict(self) -> dict:
         """The parameters as a plain dict."""
         return asdict(self)
+
+
+def _side(side, a, b):
+    """The held side of |x| = |y|, unless the state is clearly on the other side.
+
+    An integrator that started a step on the line with the wrong held side would
+    otherwise integrate the other piece's formula off the line.
+    """
+    side = np.broadcast_to(np.asarray(side), np.shape(a))
+    wrong = side * (np.asarray(a) - np.asarray(b)) < -_SIDE_SLACK
+    return np.where(wrong, -side, side)
 
 
 def _wrap_forward(raw, back):
@@ -259,12 +279,12 @@ class ChordController(ConfigurationField):
         d = self.angle_error(theta, letter)
         g = np.clip(d / p.approach_width, -1.0, 1.0)
         travel = (phase == PHASE_TRAVEL) | (phase == PHASE_ENTRY)
-        near = np.abs(d) <= p.bump_width
-        gate = np.where(near, 1.0, np.clip((p.gate_radius - R) / p.gate_width, 0.0, 1.0))
-        thetadot = s * p.omega * g * np.where(travel, gate, 1.0)
+        depart = phase == PHASE_DEPART
+        thetadot = np.where(depart, 0.0, s * p.omega * g)
         f, df_dd = self.chord_radius(d, letter)
         fdot = df_dd * (-s * thetadot)
-        rdot = np.where(travel, tuned_radial_rate(R, f, fdot, p.radial_gain), p.plunge_gain * (1.0 - R))
+        rdot = np.where(travel, tuned_radial_rate(R, f, fdot, p.radial_gain),
+                        np.where(depart, -p.depart_gain * (R - f), p.plunge_gain * (1.0 - R)))
         return saturate_at_boundary(R, rdot), thetadot
 
     def _effective(self, theta, mode):
@@ -285,6 +305,7 @@ class ChordController(ConfigurationField):
         R0, th0 = np.where(ok, R, 0.5), np.where(ok, theta, 0.0)
         phase, letter = self._effective(th0, mode)
         rdot, thetadot = self.disc_field(R0, th0, phase, letter)
+        side = _side(side, a, b)
         da, db, ex, ey = push_forward(ix, a, iy, b, np.where(ok, rdot, 0.0), np.where(ok, thetadot, 0.0),
                                       side=side)
         if np.any(fin):
@@ -292,6 +313,57 @@ class ChordController(ConfigurationField):
             da, db = np.where(fin, v.da, da), np.where(fin, v.db, db)
             ex, ey = np.where(fin, v.exit_x, ex), np.where(fin, v.exit_y, ey)
         return FieldValue(da, db, ex, ey)
+
+    def piece(self, ix, iy, side, mode):
+        """The field of one step, continued analytically past the step's branch line.
+
+        For two AGVs on two edges, the cell formulas of F^-1 and of the push-forward are
+        used without snapping to v0, so that a Runge-Kutta stage at a slightly negative
+        distance sees the field of the cell across the branch line, not the vertex rule.
+        Fins use the circulating flow's piece; an AGV at v0 uses :meth:`evaluate`.
+        """
+        ix = np.asarray(ix, np.int64)
+        iy = np.asarray(iy, np.int64)
+        side = np.broadcast_to(np.asarray(side), ix.shape)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), ix.shape)
+        fin = (ix == iy) & (ix != 0)
+        cell = (ix != 0) & (iy != 0) & ~fin
+        other = ~(fin | cell)
+        n = _SECTOR[ix, iy]
+        sig = _SIGMA[ix, iy]
+        phase, letter, _ = decode_mode(mode)
+        letter = np.clip(letter, 0, self.letters.size - 1)
+        fin_rate = self._fins.piece(ix[fin], iy[fin], side[fin], mode[fin]) if fin.any() else None
+
+        def rate(a, b):
+            a = np.broadcast_to(np.asarray(a, float), ix.shape)
+            b = np.broadcast_to(np.asarray(b, float), ix.shape)
+            lower = _side(side, a, b) < 0
+            phi = np.arctan2(b, a)
+            theta = np.mod(n * (np.pi / 3.0) + np.where(sig > 0, (2.0 / 3.0) * phi, np.pi / 3.0 - (2.0 / 3.0) * phi),
+                           TWO_PI)
+            R = np.where(lower, b, a)
+            ph = phase
+            le = letter
+            if np.any(phase == PHASE_ENTRY):
+                le = np.where(phase == PHASE_ENTRY, self.nearest_letter(theta), letter)
+            rdot, thetadot = self.disc_field(R, theta, ph, le)
+            q = a * a + b * b
+            with np.errstate(divide="ignore", invalid="ignore"):
+                da = np.where(lower, rdot * a / b - 1.5 * sig * thetadot * q / b, rdot)
+                db = np.where(lower, rdot, rdot * b / a + 1.5 * sig * thetadot * q / a)
+            if fin_rate is not None:
+                fa, fb = fin_rate(a[fin], b[fin])
+                da = np.array(da)
+                db = np.array(db)
+                da[fin], db[fin] = fa, fb
+            if other.any():
+                v = self.evaluate(ix[other], a[other], iy[other], b[other], side[other], mode[other])
+                da = np.array(da)
+                db = np.array(db)
+                da[other], db[other] = v.da, v.db
+            return da, db
+        return rate
 
     def initial_mode(self, ix, a, iy, b):
         """``entry`` on the fins; elsewhere ``travel`` toward the nearest letter (or ``dwell`` if docked there)."""
@@ -309,36 +381,44 @@ class ChordController(ConfigurationField):
         letter = np.clip(letter, 0, self.letters.size - 1)
         fin = is_fin(ix, iy)
         R, theta = F_inverse(ix, a, iy, b)
+        R = np.where(np.isfinite(R), R, 1.0)
         th0 = np.where(np.isfinite(theta), theta, 0.0)
         phase = np.where(fin, PHASE_ENTRY, phase)
         enter = (phase == PHASE_ENTRY) & ~fin
         letter = np.where(enter, self.nearest_letter(th0), letter)
-        phase = np.where(enter, PHASE_TRAVEL, phase)
+        phase = np.where(enter, PHASE_DEPART, phase)
         sym = docked_symbol(ix, a, iy, b)
         on_target = sym == self.letters[letter]
-        err = np.abs(self.angle_error(th0, letter))
+        # a finished dwell moves on to the next letter first, so the tests below see its chord
+        dwell = phase == PHASE_DWELL
+        pushed_off = dwell & ~on_target
+        done = dwell & on_target & (t - t0 >= p.dwell - 0.5 * TIME_QUANTUM)
+        letter = np.where(done, (letter + 1) % self.letters.size, letter)
+        phase = np.where(done, PHASE_DEPART, np.where(pushed_off, PHASE_DEPART, phase))
+        on_target = sym == self.letters[letter]
+        d = self.angle_error(th0, letter)
+        f, _ = self.chord_radius(d, letter)
+        u = R / f
         corner = self.corner[letter]
         new_phase = phase.copy()
-        new_letter = letter.copy()
-        new_t0 = t0.copy()
-        travel = phase == PHASE_TRAVEL
+        new_t0 = np.where(phase == PHASE_DWELL, t0, 0.0)
+        depart = phase == PHASE_DEPART
+        new_phase = np.where(depart & (u <= 1.0 + p.depart_tol), PHASE_TRAVEL, new_phase)
+        travel = (phase == PHASE_TRAVEL) | (new_phase == PHASE_TRAVEL) & depart
+        new_phase = np.where((phase == PHASE_TRAVEL) & (u > 1.0 + 2.0 * p.depart_tol) & ~on_target,
+                             PHASE_DEPART, new_phase)
         plunge = phase == PHASE_PLUNGE
-        dwell = phase == PHASE_DWELL
         arrive = (travel | plunge) & on_target
         new_phase = np.where(arrive, PHASE_DWELL, new_phase)
         new_t0 = np.where(arrive, t, new_t0)
-        new_phase = np.where(travel & ~arrive & corner & (err <= p.align_tol), PHASE_PLUNGE, new_phase)
-        new_phase = np.where(plunge & ~arrive & (err > p.release_tol), PHASE_TRAVEL, new_phase)
-        pushed_off = dwell & ~on_target
-        new_phase = np.where(pushed_off, PHASE_TRAVEL, new_phase)
-        done = dwell & on_target & (t - t0 >= p.dwell - 0.5 * TIME_QUANTUM)
-        new_phase = np.where(done, PHASE_TRAVEL, new_phase)
-        new_letter = np.where(done, (letter + 1) % self.letters.size, new_letter)
+        new_phase = np.where(travel & ~arrive & (new_phase == PHASE_TRAVEL) & corner
+                             & (np.abs(d) <= p.align_tol), PHASE_PLUNGE, new_phase)
+        new_phase = np.where(plunge & ~arrive & (np.abs(d) > p.release_tol), PHASE_TRAVEL, new_phase)
         new_t0 = np.where(new_phase == PHASE_DWELL, new_t0, 0.0)
-        return encode_mode(new_phase, new_letter, new_t0)
+        return encode_mode(new_phase, letter, new_t0)
 
     def lyapunov(self, ix, a, iy, b, mode=None):
-        """V_j = |R/f_j - 1| while travelling along chord j; NaN while plunging, docked or on a fin."""
+        """V_j = |R/f_j - 1| while departing or travelling along chord j; NaN when plunging, docked, on a fin."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
             mode = self.initial_mode(ix, a, iy, b)
@@ -348,8 +428,8 @@ class ChordController(ConfigurationField):
         th0 = np.where(ok, theta, 0.0)
         phase, letter = self._effective(th0, mode)
         f, _ = self.chord_radius(self.angle_error(th0, letter), letter)
-        travel = ok & (phase == PHASE_TRAVEL)
-        return np.where(travel, np.abs(np.where(ok, R, 1.0) / f - 1.0), np.nan)
+        chord = ok & ((phase == PHASE_TRAVEL) | (phase == PHASE_DEPART))
+        return np.where(chord, np.abs(np.where(ok, R, 1.0) / f - 1.0), np.nan)
 
     # -- reporting --------------------------------------------------------------------------------
     def describe_mode(self, mode, t=None) -> dict:

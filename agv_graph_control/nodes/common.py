@@ -58,6 +58,22 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def plain_args(argv):
+    """The arguments outside ``--ros-args ... [--]`` (without argv[0]); None if the ROS ones are bad.
+
+    A bad ROS argument is reported on stderr with what is accepted there.
+    """
+    from rclpy.utilities import remove_ros_args
+
+    try:
+        return remove_ros_args(args=argv)[1:]
+    except Exception as exc:  # rclpy raises its own UnknownROSArgsError / RCLError
+        print(f"bad ROS argument(s) {exc}: after --ros-args give -p NAME:=VALUE, --params-file FILE, "
+              "-r FROM:=TO or --log-level LEVEL (end them with -- before other options)",
+              file=sys.stderr)
+        return None
+
+
 def main_for(node_class, description: str, argv=None) -> int:
     """Run one node: ``--help`` text, ROS arguments, clean Ctrl-C, clear start-up errors.
 
@@ -65,10 +81,11 @@ def main_for(node_class, description: str, argv=None) -> int:
     argument (the message says which and what is allowed).
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    from rclpy.utilities import remove_ros_args
 
     argv = list(sys.argv if argv is None else argv)
-    plain = remove_ros_args(args=argv)[1:]
+    plain = plain_args(argv)
+    if plain is None:
+        return 2
     if any(a in ("-h", "--help") for a in plain):
         print(description)
         return 0

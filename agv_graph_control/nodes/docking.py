@@ -7,6 +7,12 @@ passed in a time of about 2 tol, shorter than a control period. So between two
 samples in the same cell D_ij the detector also checks whether the straight
 segment joining them meets the docking corner [1 - tol, 1]^2, and reports
 (x i y j) at the time the segment enters it (flagged ``inferred``).
+
+With ``monotone_radius`` (true for the circulating flow, along which
+r = max(|x|, |y|) never decreases on D), a pass between two samples of one cell
+from "x docked at v_i" straight to "y docked at v_j" is also a double dock: the
+path crosses |x| = |y| at a value >= the smaller sampled r >= 1 - tol. It is
+reported at the interpolated crossing of |x| = |y|.
 """
 
 from __future__ import annotations
@@ -59,10 +65,13 @@ class DockingDetector:
     ----------
     tol : float
         Docking tolerance: an AGV is docked at v_i when on e_i at distance >= 1 - tol.
+    monotone_radius : bool
+        The field never decreases r = max(|x|, |y|) on D (see the module docstring).
     """
 
-    def __init__(self, tol: float = DOCK_TOL):
+    def __init__(self, tol: float = DOCK_TOL, monotone_radius: bool = False):
         self.tol = float(tol)
+        self.monotone_radius = bool(monotone_radius)
         self.reset()
 
     def reset(self) -> None:
@@ -81,6 +90,9 @@ class DockingDetector:
             double = int(docked_symbol(ix, 1.0, iy, 1.0, self.tol)) if same_cell else -1
             if same_cell and k != double and k0 != double:
                 s = segment_enters_box((a0, b0), (a, b), 1.0 - self.tol)
+                if s is None and self.monotone_radius and self._swapped(k0, k, ix, iy):
+                    d0, d1 = a0 - b0, a - b
+                    s = d0 / (d0 - d1) if d0 != d1 else 0.5
                 if s is not None:
                     events.append(DockingEvent(t0 + s * (t - t0), double, True))
                     self.last = double
@@ -91,3 +103,10 @@ class DockingDetector:
             self.last = k
         self._prev = (t, ix, a, iy, b, k)
         return events
+
+    @staticmethod
+    def _swapped(k0: int, k1: int, ix: int, iy: int) -> bool:
+        """True when k0 docks only one AGV of the cell D_{ix,iy} and k1 only the other."""
+        x_only = int(docked_symbol(ix, 1.0, iy, 0.5))
+        y_only = int(docked_symbol(ix, 0.5, iy, 1.0))
+        return {k0, k1} == {x_only, y_only}

@@ -93,15 +93,18 @@ class YFieldController(Controller):
         Must be the Y-graph.
     dock_tol : float
         Docking tolerance of the event detector.
+    monotone_radius : bool
+        The field never decreases max(|x|, |y|) on D (lets the detector infer
+        double docks passed between samples; see `agv_graph_control.nodes.docking`).
     """
 
     n_agvs = 2
 
-    def __init__(self, field, graph, dock_tol: float):
+    def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False):
         self.field = field
         self.graph = graph
         self.index = _y_indices(graph)
-        self.detector = DockingDetector(dock_tol)
+        self.detector = DockingDetector(dock_tol, monotone_radius)
 
     def configuration(self, positions):
         """(ix, a, iy, b) of two positions, with index 0 at v0."""
@@ -181,7 +184,7 @@ class YFieldController(Controller):
 
 
 class NavigateController(YFieldController):
-    """`YFieldController` of the navigation field; goal ``"x=e1:0.5 y=e2:0.5"`` style text."""
+    """`YFieldController` of the navigation field; goal text ``"x=e1:0.6,y=e3:0.3"``."""
 
     goal_topic = "/agv/nav_goal"
 
@@ -196,7 +199,7 @@ class NavigateController(YFieldController):
         if not goal:
             raise ModeError("mode navigate needs a goal: set the supervisor parameter 'goal' "
                             "(or publish on /agv/nav_goal) to the two goal positions, e.g. "
-                            "'e1:0.5 e2:0.5'")
+                            "'x=e1:0.6,y=e3:0.3'")
         try:
             return NavigationField.from_string(goal)
         except ValueError as exc:
@@ -227,7 +230,8 @@ def make_controller(mode: str, params: dict) -> Controller:
 def _circulating(params: dict) -> Controller:
     from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
 
-    return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"])
+    # On D, r = L(r0, t) along the circulating flow (MATH.md 5.1): never decreasing.
+    return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True)
 
 
 register_mode("circulating", _circulating)

@@ -218,7 +218,11 @@ def run(args, ros_args=None) -> int:
 
         recorder = RunRecorder(args.record, {"source": "agv monitor", "agv_ids": ids, "graph": args.graph})
     context = rclpy.Context()
-    rclpy.init(args=ros_args, context=context)
+    try:
+        rclpy.init(args=ros_args, context=context)
+    except Exception as exc:  # malformed --ros-args
+        print(f"monitor: cannot start: {exc}", file=sys.stderr)
+        return 2
     node = None
     executor = SingleThreadedExecutor(context=context)
     code = 0
@@ -274,14 +278,16 @@ DESCRIPTION = "monitor: live terminal view of the AGV system (agv_graph_control)
 
 def main(args=None) -> int:
     """Entry point of the ``monitor`` executable (ROS arguments after --ros-args)."""
-    from rclpy.utilities import remove_ros_args
+    from agv_graph_control.cli.monitor import add_arguments
+    from agv_graph_control.nodes.common import plain_args
 
     argv = list(sys.argv if args is None else args)
     parser = argparse.ArgumentParser(prog="monitor", description=DESCRIPTION)
-    from agv_graph_control.cli.monitor import add_arguments
-
     add_arguments(parser)
-    ns = parser.parse_args(remove_ros_args(args=argv)[1:])
+    plain = plain_args(argv)
+    if plain is None:
+        return 2
+    ns = parser.parse_args(plain)
     return run(ns, ros_args=argv)
 
 

@@ -92,7 +92,9 @@ def save_figure(fig, out: str | os.PathLike, dpi: int = 130) -> tuple[str, str]:
     if folder:
         os.makedirs(folder, exist_ok=True)
     fig.savefig(png, dpi=dpi, bbox_inches="tight")
-    fig.savefig(svg, bbox_inches="tight")
+    # A fixed salt and no date keep regenerated SVGs byte-identical (clean diffs of docs/figures).
+    with matplotlib.rc_context({"svg.hashsalt": "agv_graph_control"}):
+        fig.savefig(svg, bbox_inches="tight", metadata={"Date": None})
     return png, svg
 
 

@@ -132,6 +132,13 @@ def fin_field_grid(field, edge: int, nearer: str, n: int = 9):
     return far, near, np.asarray(v.da, float), np.asarray(v.db, float)
 
 
+def _is_hybrid(field) -> bool:
+    """True for fields with a latched discrete mode (their own switching law)."""
+    from agv_graph_control.ygraph.field import ConfigurationField
+
+    return type(field).update_mode is not ConfigurationField.update_mode
+
+
 def _draw_disc_frame(ax):
     th = np.linspace(0, 2 * math.pi, 361)
     ax.plot(np.cos(th), np.sin(th), color="black", lw=1.2)
@@ -202,8 +209,9 @@ def plot_field(field, starts=None, duration: float = 24.0, title: str | None = N
     speed = np.hypot(grid["U"], grid["V"])
     with np.errstate(invalid="ignore", divide="ignore"):
         U, V = grid["U"] / speed, grid["V"] / speed  # directions only: speeds vary over decades
-    ax.streamplot(grid["x"], grid["y"], U, V, density=density, color="#6a6a6a", linewidth=0.6,
-                  arrowsize=0.8, broken_streamlines=True, zorder=2)
+    hybrid = _is_hybrid(field)
+    ax.streamplot(grid["x"], grid["y"], U, V, density=density, color="#9a9a9a" if hybrid else "#6a6a6a",
+                  linewidth=0.6, arrowsize=0.8, broken_streamlines=True, zorder=2)
     colors = ["C0", "C3", "C2", "C1", "C4", "C5", "C6"]
     for j, o in enumerate(orbits):
         c = colors[j % len(colors)]
@@ -269,6 +277,9 @@ def plot_field(field, starts=None, duration: float = 24.0, title: str | None = N
         fax.set_ylim(-0.03, 1.03)
         fax.set_aspect("equal")
         fax.tick_params(labelsize=6.5, length=2)
+    if hybrid:
+        fig.text(0.5, 0.045, "Hybrid field: the grey directions are those of each point's initial mode; "
+                 "the orbits switch modes as they go.", fontsize=8.5, ha="center", color="#444444")
     fig.text(0.5, 0.01, "Grey: the field's direction (disc: streamlines; fins: arrows in (far, near) coordinates). "
              "Coloured: simulated orbits (dot: start, square: end; star: where a docking zone is touched; "
              "numbers: order of touching, at the zone).\n"

@@ -86,8 +86,25 @@ class EdgePointField:
                              f"both ends of '{edge}'")
 
     # ------------------------------------------------------------------ geometry
+    def _route_scalar(self, k: int, d: float):
+        if k == self.edge_index:
+            return k, d, abs(d - self.goal), math.copysign(1.0, self.goal - d) if d != self.goal else 0.0
+        L = float(self.graph.lengths[k])
+        vt, vh, m = float(self._via_tail[k]), float(self._via_head[k]), float(self._split[k])
+        if not math.isnan(m):
+            if d == m:
+                return k, d, math.nan, math.nan
+            return (k, d, d + vt, -1.0) if d < m else (k, d, (L - d) + vh, 1.0)
+        if math.isfinite(vt):
+            return (k, d, d + vt, -1.0) if d < L else (k, d, math.nan, math.nan)
+        if math.isfinite(vh):
+            return (k, d, (L - d) + vh, 1.0) if d > 0.0 else (k, d, math.nan, math.nan)
+        return k, d, math.nan, math.nan
+
     def _route(self, edge, dist):
         """(ei, d, goal distance, direction); goal distance NaN outside the domain."""
+        if isinstance(edge, str) and isinstance(dist, (float, int)):
+            return self._route_scalar(self.graph.edge_index(edge), float(dist))
         ei = np.asarray(self.graph.edge_index(edge))
         d = np.asarray(dist, dtype=float)
         ei, d = np.broadcast_arrays(ei, d)
@@ -120,6 +137,8 @@ class EdgePointField:
 
     def speed_at(self, d):
         """Speed as a function of the goal distance ``d``."""
+        if isinstance(d, float):
+            return self.speed * min(1.0, d / self.ramp)
         return self.speed * np.minimum(1.0, np.asarray(d, dtype=float) / self.ramp)
 
     def velocity(self, edge, dist):

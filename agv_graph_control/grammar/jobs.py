@@ -1,0 +1,186 @@
+"""The grammar scheduler's job queue (pure Python; the ``scheduler`` node adapts it to topics).
+
+A job is a monotone word and a number of repetitions. The queue follows the
+supervisor's docking events: a repetition is complete when the events have
+spelled the whole word, in order, from its first letter (so a pattern entered
+in any phase is counted from the first full spelling; transient symbols of a
+word change reset the count of the current spelling, never the completed
+repetitions). When a job has its repetitions the next one starts; when the
+queue runs out the last word stays the goal (the AGVs keep cycling it) and the
+queue reports itself idle.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+from agv_graph_control.grammar.symbols import SYMBOLS, symbol_index
+from agv_graph_control.grammar.words import Word, WordError, parse_monotone
+
+#: Largest number of repetitions a job may ask for.
+MAX_REPETITIONS = 1_000_000
+
+
+class JobError(ValueError):
+    """A job that cannot be queued; the message says what is wrong and what would be right."""
+
+
+@dataclass
+class Job:
+    """A word to realize ``repetitions`` times.
+
+    Attributes
+    ----------
+    id : int
+        Sequence number in the queue (1, 2, ...).
+    word : Word
+        The parsed monotone word.
+    repetitions : int
+        How many full spellings of the word complete the job.
+    done : int
+        Repetitions completed so far.
+    """
+
+    id: int
+    word: Word
+    repetitions: int
+    done: int = 0
+    progress: int = field(default=0, repr=False)  # letters of the current spelling seen
+
+    def as_dict(self) -> dict:
+        return {"id": self.id, "word": self.word.text, "repetitions": self.repetitions, "done": self.done,
+                "letters_seen": self.progress}
+
+
+def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
+    """Parse a job: ``WORD``, ``WORD*N``, ``N*WORD``, or JSON ``{"word": ..., "repetitions": N}``.
+
+    Raises
+    ------
+    WordError
+        For a word that does not parse or is not monotone (with the grammar's message).
+    JobError
+        For a malformed job or a bad repetition count.
+    """
+    s = str(text).strip()
+    if not s:
+        raise JobError("empty job: send a monotone word such as '(x1)(y1)', optionally with a count "
+                       "'(x1)(y1)*3' or JSON {\"word\": \"(x1)(y1)\", \"repetitions\": 3}")
+    reps = default_repetitions
+    if s.startswith("{"):
+        try:
+            obj = json.loads(s)
+        except json.JSONDecodeError as exc:
+            raise JobError(f"job {s!r} is not valid JSON ({exc.msg}); expected "
+                           "{\"word\": \"(x1)(y1)\", \"repetitions\": 3}") from None
+        if not isinstance(obj, dict) or "word" not in obj:
+            raise JobError(f"job {s!r}: a JSON job needs a \"word\" key, e.g. {{\"word\": \"(x1)(y1)\"}}")
+        word_text = obj["word"]
+        reps = obj.get("repetitions", default_repetitions)
+        if isinstance(reps, bool) or not isinstance(reps, int):
+            raise JobError(f"job {s!r}: \"repetitions\" must be a whole number, got {reps!r}")
+    else:
+        word_text = s
+        # "x" cannot mark a count: "x1 y1 x2" is the word (x1)(y1)(x2).
+        head, star, tail = s.rpartition("*")
+        if star and tail.strip().isdigit():
+            word_text, reps = head.strip(), int(tail.strip())
+        elif star:
+            head, _, tail = s.partition("*")
+            if not head.strip().isdigit():
+                raise JobError(f"job {s!r}: write the count as WORD*N or N*WORD, e.g. '(x1)(y1)*3'")
+            word_text, reps = tail.strip(), int(head.strip())
+    if not 1 <= reps <= MAX_REPETITIONS:
+        raise JobError(f"job {s!r}: repetitions must be between 1 and {MAX_REPETITIONS}, got {reps}")
+    return parse_monotone(word_text), reps
+
+
+class JobQueue:
+    """Queue of jobs driven by docking events.
+
+    Parameters
+    ----------
+    default_repetitions : int
+        Repetitions of a job submitted without a count.
+    """
+
+    def __init__(self, default_repetitions: int = 1):
+        if not 1 <= default_repetitions <= MAX_REPETITIONS:
+            raise JobError(f"default_repetitions must be between 1 and {MAX_REPETITIONS}")
+        self.default_repetitions = default_repetitions
+        self.pending: list[Job] = []
+        self.current: Job | None = None
+        self.finished: list[Job] = []
+        self.refused = 0
+        self._next_id = 1
+
+    def submit(self, text: str) -> Job:
+        """Queue a job; start it at once if nothing is running. Raises WordError or JobError."""
+        try:
+            word, reps = parse_job(text, self.default_repetitions)
+        except (WordError, JobError):
+            self.refused += 1
+            raise
+        job = Job(self._next_id, word, reps)
+        self._next_id += 1
+        if self.current is None or self.idle:
+            if self.current is not None:
+                self.finished.append(self.current)
+            self.current = job
+        else:
+            self.pending.append(job)
+        return job
+
+    @property
+    def idle(self) -> bool:
+        """True when the current job is complete and nothing is pending (its word stays the goal)."""
+        return self.current is not None and self.current.done >= self.current.repetitions and not self.pending
+
+    @property
+    def goal(self) -> Word | None:
+        """The word the AGVs should realize now."""
+        return None if self.current is None else self.current.word
+
+    def on_event(self, symbol) -> list[str]:
+        """Follow one docking event (symbol name or index); return what changed.
+
+        Returns
+        -------
+        list of str
+            ``"repetition"`` when a repetition completed, ``"job_done"`` when the
+            current job completed, ``"next_job"`` when the goal changed.
+        """
+        k = symbol_index(symbol) if isinstance(symbol, str) else int(symbol)
+        if not 0 <= k < len(SYMBOLS):
+            raise ValueError(f"symbol index {k} out of range 0..11")
+        job = self.current
+        if job is None or job.done >= job.repetitions:
+            return []
+        letters = job.word.letters
+        changes = []
+        if k == letters[job.progress]:
+            job.progress += 1
+        else:
+            job.progress = 1 if k == letters[0] else 0
+        if job.progress == len(letters):
+            job.progress = 0
+            job.done += 1
+            changes.append("repetition")
+            if job.done >= job.repetitions:
+                changes.append("job_done")
+                if self.pending:
+                    self.finished.append(job)
+                    self.current = self.pending.pop(0)
+                    changes.append("next_job")
+        return changes
+
+    def status(self) -> dict:
+        """JSON-ready progress: current job, pending jobs, finished count, refusals, idle."""
+        return {
+            "current": None if self.current is None else self.current.as_dict(),
+            "pending": [j.as_dict() for j in self.pending],
+            "finished": [j.as_dict() for j in self.finished],
+            "refused": self.refused,
+            "idle": self.idle,
+        }

@@ -1,0 +1,143 @@
+"""The ``scheduler`` node: a queue of word jobs for the supervisor's ``pattern`` mode."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from agv_graph_control.grammar.jobs import JobError, JobQueue
+from agv_graph_control.grammar.words import WordError
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+
+DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
+
+Keeps a queue of jobs, each a monotone word and a number of repetitions, from its
+parameters and at run time from /agv/scheduler/jobs. Publishes the current word
+goal on /agv/word_goal (latched) for the supervisor's pattern mode, follows the
+supervisor's docking events on /agv/events, counts completed repetitions,
+advances the queue and publishes its progress on /agv/scheduler/status (latched
+JSON). A bad job is refused there with the grammar's message; the running job
+continues and nothing queued is lost. When the queue runs out the last word stays
+the goal and the status says idle.
+
+usage: scheduler [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
+
+parameters (read at start-up):
+  jobs                 string[]  initial queue, e.g. ['(x1)(y1)*2', '(x1y2)(x2y1)']
+                                 (count as WORD*N; default: empty, wait for jobs)
+  default_repetitions  int       repetitions of a job given without a count, [1, 1000000] (default 1)
+  status_period        double    seconds between periodic status messages, [0.05, 3600] (default 1.0)
+
+a job (parameter entry or message on /agv/scheduler/jobs): 'WORD', 'WORD*N', 'N*WORD'
+or JSON {"word": "(x1)(y1)", "repetitions": 3}; one message may hold several jobs
+separated by ';' or new lines.
+"""
+
+
+#: Reliable and volatile: compatible with the supervisor's transient-local event
+#: publisher, but a late-joining scheduler gets no history it would miscount.
+EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+class SchedulerNode(Node):
+    """Thin ROS adapter over `agv_graph_control.grammar.jobs.JobQueue`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("scheduler", **kwargs)
+        jobs = self.declare_parameter(
+            "jobs", Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="initial job queue: words with optional counts, e.g. '(x1)(y1)*2'",
+                                read_only=True)).value or []
+        reps = declare(self, "default_repetitions", 1, "repetitions of a job given without a count",
+                       lo=1, hi=1_000_000)
+        period = declare(self, "status_period", 1.0, "seconds between periodic status messages",
+                         lo=0.05, hi=3600.0)
+        refuse_changes(self)
+        self.queue = JobQueue(reps)
+        self.last_refusal = None
+        self.last_event = None
+        self.started = time.monotonic()
+        for text in jobs:
+            try:
+                self.queue.submit(text)
+            except (WordError, JobError) as exc:
+                raise ValueError(f"parameter jobs: {exc}") from None
+        self.goal_pub = self.create_publisher(String, topics.WORD_GOAL, QOS["latched"])
+        self.status_pub = self.create_publisher(String, topics.SCHEDULER_STATUS, QOS["latched"])
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENTS_QOS)
+        self.create_subscription(String, topics.SCHEDULER_JOBS, self.on_jobs, QOS["event"])
+        self.create_timer(period, self.publish_status)
+        self.published_goal = None
+        self.publish_goal()
+        self.publish_status()
+        if self.queue.goal is None:
+            self.get_logger().info(f"no jobs yet; send one on {topics.SCHEDULER_JOBS}, e.g. '(x1)(y1)*2'")
+
+    def publish_goal(self) -> None:
+        goal = self.queue.goal
+        if goal is None or goal.text == self.published_goal:
+            return
+        self.goal_pub.publish(String(data=goal.text))
+        self.published_goal = goal.text
+        job = self.queue.current
+        self.get_logger().info(f"word goal {goal.text} (job {job.id}, {job.repetitions} repetitions)")
+
+    def publish_status(self) -> None:
+        st = self.queue.status()
+        st["goal"] = self.published_goal
+        st["last_refusal"] = self.last_refusal
+        st["last_event"] = self.last_event
+        st["uptime"] = round(time.monotonic() - self.started, 3)
+        self.status_pub.publish(String(data=json.dumps(st)))
+
+    def on_jobs(self, msg: String) -> None:
+        texts = [t.strip() for t in msg.data.replace(";", "\n").splitlines() if t.strip()]
+        if not texts:
+            texts = [""]
+        for text in texts:
+            try:
+                job = self.queue.submit(text)
+            except (WordError, JobError) as exc:
+                self.last_refusal = {"job": text, "error": str(exc),
+                                     "suggestions": list(getattr(exc, "suggestions", []))}
+                self.get_logger().warning(f"refused job {text!r}: {exc}")
+            else:
+                self.get_logger().info(f"queued job {job.id}: {job.word.text} x{job.repetitions}")
+        self.publish_goal()
+        self.publish_status()
+
+    def on_event(self, msg: String) -> None:
+        try:
+            event = json.loads(msg.data)
+            symbol = event["symbol"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            self.get_logger().warning(f"ignoring malformed docking event {msg.data!r}")
+            return
+        try:
+            changes = self.queue.on_event(symbol)
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring docking event {msg.data!r}: {exc}")
+            return
+        self.last_event = symbol
+        if changes:
+            if "repetition" in changes:
+                self.get_logger().info(f"repetition complete ({', '.join(changes)})")
+            if "next_job" in changes:
+                self.publish_goal()
+            self.publish_status()
+
+
+def main(args=None) -> int:
+    return main_for(SchedulerNode, DESCRIPTION, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,127 @@
+"""Packaging: package.xml, pins, and the install layout ``ros2 run`` needs (pip route too)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PKG = "agv_graph_control"
+EXECUTABLES = ("vehicle", "supervisor", "monitor", "scheduler")
+
+
+def _shipped(exe: str) -> bool:
+    return importlib.util.find_spec(f"{PKG}.nodes.{exe}") is not None
+
+
+def _have_rclpy() -> bool:
+    return importlib.util.find_spec("rclpy") is not None
+
+
+def test_package_xml_is_format_3_with_the_runtime_dependencies():
+    root = ET.parse(os.path.join(REPO, "package.xml")).getroot()
+    assert root.tag == "package" and root.get("format") == "3"
+    assert root.findtext("name") == PKG
+    deps = {e.text for e in root.findall("exec_depend")}
+    for d in ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "diagnostic_msgs",
+              "visualization_msgs", "python3-numpy", "python3-scipy", "python3-yaml",
+              "python3-matplotlib"):
+        assert d in deps, d
+    assert "python3-pytest" in {e.text for e in root.findall("test_depend")}
+    assert root.find("export/build_type").text == "ament_python"
+
+
+def test_every_requirement_is_pinned():
+    lines = [ln.split("#")[0].strip() for ln in open(os.path.join(REPO, "requirements.txt"))]
+    reqs = [ln for ln in lines if ln]
+    assert reqs
+    for r in reqs:
+        assert re.fullmatch(r"[A-Za-z0-9_.\-]+==[0-9][A-Za-z0-9.]*", r), r
+
+
+def test_ci_script_runs_make_test_strictly():
+    path = os.path.join(REPO, ".ci", "run")
+    text = open(path).read()
+    assert text.startswith("#!/usr/bin/env bash\n")
+    assert "set -euo pipefail" in text and "make test" in text
+    assert os.access(path, os.X_OK)
+
+
+def test_setup_cfg_puts_scripts_where_colcon_expects():
+    text = open(os.path.join(REPO, "setup.cfg")).read()
+    assert "script_dir=$base/lib/agv_graph_control" in text
+    assert "install_scripts=$base/lib/agv_graph_control" in text
+
+
+def _check_layout(prefix: str, env: dict) -> None:
+    from ament_index_python.packages import get_package_prefix
+
+    marker = os.path.join(prefix, "share", "ament_index", "resource_index", "packages", PKG)
+    assert os.path.isfile(marker), marker
+    saved = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = prefix
+    try:
+        assert os.path.realpath(get_package_prefix(PKG)) == os.path.realpath(prefix)
+    finally:
+        if saved is None:
+            os.environ.pop("AMENT_PREFIX_PATH")
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = saved
+    for exe in EXECUTABLES:
+        path = os.path.join(prefix, "lib", PKG, exe)
+        assert os.path.isfile(path) and os.access(path, os.X_OK), path
+        if not _shipped(exe):
+            continue
+        res = subprocess.run([path, "--help"], capture_output=True, text=True, timeout=60, env=env)
+        assert res.returncode == 0, res.stderr
+        assert exe in res.stdout
+        res = subprocess.run([path, "--ros-args", "-p", "no_such_param_file_check:=1", "--bogus"],
+                             capture_output=True, text=True, timeout=60, env=env)
+        assert res.returncode == 2, (res.stdout, res.stderr)
+
+
+@pytest.mark.skipif(not _have_rclpy() or sys.prefix == sys.base_prefix,
+                    reason="needs the project venv (make venv)")
+def test_venv_has_the_ros2_run_layout():
+    """`make venv` (editable install) lays out lib/<pkg>/<exe> and the ament index marker."""
+    _check_layout(sys.prefix, dict(os.environ))
+    share = os.path.join(sys.prefix, "share", PKG)
+    for item in ("package.xml", "launch", "config"):
+        assert os.path.exists(os.path.join(share, item)), item
+
+
+@pytest.mark.skipif(not _have_rclpy(), reason="needs rclpy (make venv)")
+def test_pip_install_gives_the_ros2_run_layout(tmp_path):
+    """A plain (non-editable) pip install into a fresh prefix: the data_files route."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for item in ("setup.py", "setup.cfg", "package.xml"):
+        shutil.copy(os.path.join(REPO, item), src / item)
+    for item in ("resource", "launch", "config", PKG):
+        shutil.copytree(os.path.join(REPO, item), src / item,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    prefix = tmp_path / "prefix"
+    res = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                          "--no-build-isolation", "--disable-pip-version-check",
+                          "--no-warn-script-location", "--prefix", str(prefix), str(src)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    share = prefix / "share" / PKG
+    assert (share / "package.xml").is_file()
+    assert (share / "config" / "circulating.yaml").is_file()
+    assert list((share / "launch").glob("*_launch.py"))
+    site = next(prefix.glob("lib/python*/site-packages"))
+    # The wrappers fall back to `python3` on PATH when the prefix has no Python of its own.
+    env = dict(os.environ, PYTHONPATH=str(site),
+               PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
+    _check_layout(str(prefix), env)
+    out = subprocess.run([str(prefix / "lib" / PKG / "vehicle"), "--help"], capture_output=True,
+                         text=True, timeout=60, env=env)
+    assert "agv_id" in out.stdout

@@ -1,0 +1,105 @@
+"""Over ROS: one AGV on the demo layout realizes its block (supervisor ``mode: single``).
+
+The vehicle and supervisor nodes run in this process, each test with its own Context, domain
+id and log folder; every wait is bounded.
+"""
+
+import json
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from agv_graph_control.nodes.common import QOS  # noqa: E402
+from agv_graph_control.nodes.modes import MODES  # noqa: E402
+from agv_graph_control.nodes.supervisor import SupervisorNode  # noqa: E402
+from agv_graph_control.nodes.vehicle import VehicleNode  # noqa: E402
+from agv_graph_control.single import supervisor_mode  # noqa: E402
+
+DEMO = str(Path(__file__).resolve().parents[1] / "config" / "graphs" / "demo.yaml")
+BLOCK = "spur_n,top,right,spur_e,b,a"
+
+
+@pytest.fixture
+def ros(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "log"))
+    if "single" not in MODES:
+        supervisor_mode.register()
+    ctx = Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    try:
+        yield ctx, ex, nodes
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _spin_until(ex, pred, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+        if pred():
+            return True
+    return False
+
+
+def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
+    ctx, ex, nodes = ros
+    vehicle = VehicleNode(context=ctx, parameter_overrides=[
+        Parameter("agv_id", value="x"), Parameter("graph", value=DEMO),
+        Parameter("initial_edge", value="spur_w"), Parameter("initial_position", value=0.3),
+        Parameter("max_speed", value=3.0), Parameter("rate_hz", value=100.0)])
+    nodes.append(vehicle)
+    sup = SupervisorNode(context=ctx, parameter_overrides=[
+        Parameter("mode", value="single"), Parameter("graph", value=DEMO),
+        Parameter("agv_ids", value=["x"]), Parameter("goal", value=BLOCK),
+        Parameter("max_speed", value=3.0)])
+    nodes.append(sup)
+    probe = rclpy.create_node("probe", context=ctx)
+    nodes.append(probe)
+    last, events = {}, []
+    probe.create_subscription(String, "/agv/cspace", lambda m: last.update(json.loads(m.data)),
+                              QOS["latched"])
+    probe.create_subscription(String, "/agv/events", lambda m: events.append(json.loads(m.data)),
+                              QOS["event"])
+    pub = probe.create_publisher(String, "/agv/pattern", QOS["latched"])
+    for n in (vehicle, sup, probe):
+        ex.add_node(n)
+
+    # spur_w, then its G-iterates: d b a, then the block twice round (>= 16 letters)
+    assert _spin_until(ex, lambda: last.get("letters", 0) >= 16, 40.0), last
+    assert last["block"] == BLOCK.split(",")
+    assert last["observed"][:4] == ["spur_w", "d", "b", "a"]
+    assert last["observed"] == last["expected"] and last["match"] is True
+    assert last["stop"] is None
+    assert len(events) >= 15 and events[0]["symbol"].startswith("goal spur_w@")
+
+    # a new block at run time: the orbit restarts from the AGV's edge and follows the new G
+    pub.publish(String(data="c,bottom,left,d"))
+    assert _spin_until(ex, lambda: last.get("block") == ["c", "bottom", "left", "d"]
+                       and last.get("letters", 0) >= 8, 40.0), last
+    assert last["observed"] == last["expected"] and last["match"] is True
+    assert set(last["observed"][-4:]) == {"c", "bottom", "left", "d"}
+
+
+def test_bad_block_refused_at_start(ros):
+    ctx, ex, nodes = ros
+    with pytest.raises(ValueError, match=r"mode 'single': block 'a,spur_e': .*edges 'a' and "
+                                         r"'spur_e' do not meet"):
+        SupervisorNode(context=ctx, parameter_overrides=[
+            Parameter("mode", value="single"), Parameter("graph", value=DEMO),
+            Parameter("agv_ids", value=["x"]), Parameter("goal", value="a,spur_e")])

@@ -1,0 +1,77 @@
+"""``agv simulate single``: JSON keys, exit codes, refusals."""
+
+import json
+
+import pytest
+
+from agv_graph_control.cli.main import main
+
+
+def _json(capsys, argv):
+    code = main(argv)
+    return code, json.loads(capsys.readouterr().out)
+
+
+def test_demo_layout_json(capsys):
+    code, out = _json(capsys, ["simulate", "single", "--graph", "demo", "--pattern",
+                               "spur_n,top,right,spur_e,b,a", "--start", "spur_w:0.3", "--json"])
+    assert code == 0
+    assert out["match"] is True and out["edges"] == out["expected"]
+    assert out["edges"][:4] == ["spur_w", "d", "b", "a"]
+    assert out["levels"] == [["spur_n", "top", "right", "spur_e", "b", "a"],
+                             ["c", "d", "diag"], ["bottom", "left", "spur_w"]]
+    assert out["realizes"] is True and out["lyapunov_increases"] == 0
+    assert len(out["visits"]) == len(out["edges"]) - 1
+    assert out["unreachable"] == []
+
+
+def test_y_graph_repeated_edge_block_from_a_vertex(capsys):
+    code, out = _json(capsys, ["simulate", "single", "--pattern", "e1@0.9,e2@0.9,e1@0.9,e3@0.9",
+                               "--start", "v2", "--letters", "9", "--json"])
+    assert code == 0
+    assert out["start"] == {"edge": "e2", "dist": 1.0}
+    assert out["edges"] == ["e2", "e1", "e3", "e1", "e2", "e1", "e3", "e1", "e2"]
+    # goals at 0.9, capture radius 0.5 * 0.1: the first visit comes from v2, the others from v0
+    assert out["visits"][0]["dist"] == pytest.approx(0.95)
+    assert all(v["dist"] == pytest.approx(0.85) for v in out["visits"][1:])
+
+
+def test_open_rmf_graph(capsys):
+    code, out = _json(capsys, ["simulate", "single", "--graph", "config/graphs/open_rmf_example.yaml",
+                               "--pattern", "junction-pantry,pantry-office,office-L1_v2,junction-L1_v2",
+                               "--start", "charger", "--json", "--samples", "0.5"])
+    assert code == 0 and out["match"]
+    assert out["edges"][:2] == ["junction-charger", "junction-pantry"]
+    assert len(out["samples"]["t"]) == len(out["samples"]["x"]) > 10
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--pattern", "e1,e4"], "pattern refused: block letter 'e4': unknown edge 'e4'"),
+    (["--graph", "demo", "--pattern", "a,top,spur_e"],
+     "pattern refused: edges 'top' and 'spur_e' do not meet"),
+    (["--graph", "demo", "--pattern", "a,top,right"],
+     "its last edge 'right' and its first edge 'a' do not meet"),
+    (["--pattern", "e1,e2", "--alpha", "2"], "alpha must lie strictly between 0 and 1"),
+    (["--pattern", "e1,e2", "--start", "e3:7"], "start refused: distance 7.0 is off edge 'e3'"),
+    (["--graph", "nope.yaml", "--pattern", "e1"], "graph refused: graph file 'nope.yaml' not found"),
+    (["--pattern", "e1,e2", "--duration", "-1"], "--duration must be positive"),
+])
+def test_refusals_exit_2(capsys, argv, message):
+    assert main(["simulate", "single", *argv]) == 2
+    assert message in capsys.readouterr().err
+    code, out = _json(capsys, ["simulate", "single", *argv, "--json"])
+    assert code == 2 and out["ok"] is False and message in out["error"]
+
+
+def test_unreachable_start_is_reported(tmp_path, capsys):
+    p = tmp_path / "two.yaml"
+    p.write_text("vertices: {A: [0, 0], B: [1, 0], C: [5, 0], D: [6, 0]}\n"
+                 "edges: {ab: [A, B], cd: [C, D]}\n")
+    assert main(["simulate", "single", "--graph", str(p), "--pattern", "ab"]) == 2
+    assert "disconnected" in capsys.readouterr().err
+    assert main(["simulate", "single", "--graph", str(p), "--allow-disconnected",
+                 "--pattern", "ab", "--start", "cd:0.5"]) == 2
+    assert "block cannot be reached (edges cd)" in capsys.readouterr().err
+    code, out = _json(capsys, ["simulate", "single", "--graph", str(p), "--allow-disconnected",
+                               "--pattern", "ab", "--start", "ab:0.1", "--json"])
+    assert code == 0 and out["unreachable"] == ["cd"]
