@@ -8,6 +8,7 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.agv-installed
 DEMO_DURATION ?= 40
 PYTEST_ARGS ?= -q --timeout=300
+TESTS ?= test/
 
 .PHONY: venv demo test bench figures clean
 
@@ -30,8 +31,9 @@ demo: venv
 	$(VENV)/bin/agv run --duration $(DEMO_DURATION)
 
 # pytest exits 5 when it collects no test; anything else non-zero is a failure.
+# One file: make test TESTS=test/test_packaging.py
 test: venv
-	$(VPY) -m pytest $(PYTEST_ARGS) test/; rc=$$?; \
+	$(VPY) -m pytest $(PYTEST_ARGS) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 bench: venv

@@ -8,7 +8,7 @@ from scipy.optimize import root
 
 from agv_graph_control.ygraph.homeomorphism import F, F_inverse
 from agv_graph_control.ygraph.navigation import (
-    NavigationField, disc_field, disc_gradient, disc_potential, fin_field, fin_potential,
+    BRANCH_ANGLE_X_AT_V0, BRANCH_ANGLE_Y_AT_V0, FinGoalModel, NavigationField, disc_field, disc_gradient, disc_potential, fin_field, fin_potential,
     goal_distance, parse_goal, ray_potential, saddle_point, validate_goal)
 
 GOALS = [("e1:0.6", "e3:0.3"), ("e2:0.5", "e1:0.25"), ("e3:0.9", "e2:0.1"),
@@ -225,14 +225,106 @@ def test_vertex_rule_leaves_on_thetadot_side():
         assert np.allclose(dth[moving], tdot[moving] * dt, rtol=1e-4, atol=1e-12)
 
 
+def test_piece_matches_velocity_and_continues_across_branch_lines():
+    field = NavigationField("e1:0.6", "e3:0.3", max_speed=1.0)
+    rng = np.random.default_rng(8)
+    ix, a, iy, b = _random_unfinned(rng, 400)
+    fin_e = rng.integers(1, 4, 100)
+    ix = np.concatenate([ix, fin_e, [0, 2]])
+    iy = np.concatenate([iy, fin_e, [2, 0]])
+    a = np.concatenate([a, rng.uniform(0.01, 0.49, 100), [0.0, 0.4]])
+    b = np.concatenate([b, rng.uniform(0.51, 1.0, 100), [0.5, 0.0]])
+    side = np.where(a > b, 1, -1)
+    v = field.velocity(ix, a, iy, b, side=side)
+    da, db = field.piece(ix, iy, side, 0)(a, b)
+    assert np.allclose(da, v.da, rtol=1e-12, atol=1e-12)
+    assert np.allclose(db, v.db, rtol=1e-12, atol=1e-12)
+    # Past the branch line "x = v0, y on e2" the D32 piece is the D12 field, x's sign flipped.
+    eps, bb = 1e-4, np.linspace(0.1, 0.9, 9)
+    da_c, db_c = field.piece(np.full(9, 3), np.full(9, 2), np.full(9, -1), 0)(np.full(9, -eps), bb)
+    w = field.velocity(1, eps, 2, bb, side=-1)
+    assert np.allclose(da_c, -w.da, rtol=1e-10)
+    assert np.allclose(db_c, w.db, rtol=1e-10)
+
+
+# ---------------------------------------------------------------- goals on a fin
+
+FIN_GOALS = [("e2:0.3", "e2:0.6"), ("e1:0.8", "e1:0.2"), ("e3:0.05", "e3:0.9"), ("e1:0.5", "e1:0.55")]
+
+
+@pytest.mark.parametrize("goal", FIN_GOALS)
+def test_fin_goal_potential(goal):
+    field = NavigationField(*goal)
+    m = field.fin_model
+    g = field.goal
+    assert m is not None and g.on_fin
+    assert m.near_is_x == (g.a < g.b)
+    assert m.theta_seam == (BRANCH_ANGLE_X_AT_V0 if m.near_is_x else BRANCH_ANGLE_Y_AT_V0)[g.ix]
+    assert float(field.lyapunov(g.ix, g.a, g.iy, g.b)) == pytest.approx(0.0, abs=1e-15)
+    rng = np.random.default_rng(12)
+    # Phi in [0, 1] on D, on every fin; 1 on the rim, at the collision and on the fin diagonals
+    ix, a, iy, b = _random_unfinned(rng, 3000)
+    phi = field.lyapunov(ix, a, iy, b)
+    assert np.all((phi > 0) & (phi <= 1))
+    e = rng.integers(1, 4, 3000)
+    fa, fb = rng.uniform(0.001, 1, 3000), rng.uniform(0.001, 1, 3000)
+    fb = np.where(np.abs(fa - fb) < 1e-6, fb * 0.5, fb)
+    phi = field.lyapunov(e, fa, e, fb)
+    assert np.all((phi >= 0) & (phi <= 1))
+    assert np.allclose(field.lyapunov(1, 1.0, 2, b), 1.0) and np.allclose(field.lyapunov(3, a, 1, 1.0), 1.0)
+    t = rng.uniform(0.01, 0.99, 200)
+    assert np.allclose(field.lyapunov(g.ix, t, g.ix, t * (1 + 1e-12)), 1.0, atol=1e-9)
+    # continuity on the seam: the goal fin meets D
+    near0 = (0, 0.0, g.ix, t) if m.near_is_x else (g.ix, t, 0, 0.0)
+    near_eps = (g.ix, 1e-9, g.ix, t) if m.near_is_x else (g.ix, t, g.ix, 1e-9)
+    assert np.allclose(field.lyapunov(*near0), field.lyapunov(*near_eps), atol=1e-7)
+    # on the seam the near AGV leaves v0 into the goal's fin
+    v = field.velocity(*near0)
+    speed, exit_ = (v.da, v.exit_x) if m.near_is_x else (v.db, v.exit_y)
+    assert np.all(speed > 0) and np.all(exit_ == g.ix)
+
+
+@pytest.mark.parametrize("goal", FIN_GOALS[:2])
+def test_fin_goal_d_flow_meets_the_seam_transversally(goal):
+    """On both sides of the seam thetadot points at it, with the kink slope of w."""
+    m = FinGoalModel(validate_goal(*goal))
+    r = np.linspace(0.05, 0.95, 19)
+    for d in (1e-3, -1e-3):
+        _, tdot = m.disc_field(r, np.full(19, m.theta_seam + d))
+        assert np.all(np.sign(tdot) == -np.sign(d))
+        assert np.all(np.abs(tdot) > 0.1 * m.B(r)[0] / r ** 2)
+
+
+@pytest.mark.parametrize("goal", FIN_GOALS[:3])
+def test_fin_goal_critical_points(goal):
+    """One critical point in D (the saddle), one on the goal fin (the goal)."""
+    field = NavigationField(*goal)
+    m = field.fin_model
+    # D: |grad Psi| on a fine polar grid has its only near-zero at the saddle
+    rr, tt = np.meshgrid(np.linspace(0.01, 0.99, 197), np.linspace(0, 2 * np.pi, 720, endpoint=False))
+    rdot, tdot = m.disc_field(rr, tt)
+    speed = np.hypot(rdot, rr * tdot)
+    i = np.unravel_index(np.argmin(speed), speed.shape)
+    r_s, t_s, _ = field.saddle()
+    assert abs(rr[i] - r_s) < 0.01 and abs((tt[i] - t_s + np.pi) % (2 * np.pi) - np.pi) < 0.01
+    far_from_saddle = np.hypot(rr - r_s, ((tt - t_s + np.pi) % (2 * np.pi) - np.pi)) > 0.05
+    assert np.min(speed[far_from_saddle]) > 1e-4
+    # the goal fin: |grad Phi_T| vanishes only at the goal
+    tt2, uu = np.meshgrid(np.linspace(0.01, 0.99, 197), np.linspace(0.0, 0.99, 199))
+    d_near, d_far = m.fin_field(uu * tt2, tt2)
+    sp = np.hypot(d_near, d_far)
+    away = np.hypot(tt2 - m.t_g, uu - m.u_g) > 0.05
+    assert np.min(sp[away]) > 1e-4
+
+
 # ---------------------------------------------------------------- goals
 
 @pytest.mark.parametrize("gx_,gy_,words", [
     ("v0", "v0", "collision"),
     ("e2:0.4", "e2:0.4", "collision"),
-    ("e1:0.3", "e1:0.6", "both AGVs on e1"),
     ("v0", "e1:0.5", "at v0"),
     ("e3:0.4", "v0", "at v0"),
+    ("e3:0.4", "e1:1e-14", "at v0"),
     ("e1:1.0", "e2:0.5", "end of its edge"),
     ("e1:0.5", "e2:1", "below 1"),
     ("e4:0.5", "e2:0.5", "unknown edge"),

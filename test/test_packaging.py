@@ -108,7 +108,8 @@ def test_pip_install_gives_the_ros2_run_layout(tmp_path):
         shutil.copytree(os.path.join(REPO, item), src / item,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     prefix = tmp_path / "prefix"
-    res = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+    # --ignore-installed: never uninstall the copy in the running environment.
+    res = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--ignore-installed",
                           "--no-build-isolation", "--disable-pip-version-check",
                           "--no-warn-script-location", "--prefix", str(prefix), str(src)],
                          capture_output=True, text=True, timeout=300)

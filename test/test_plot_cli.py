@@ -54,6 +54,7 @@ def test_graph_from_a_yaml_file(tmp_path):
 
 @pytest.mark.parametrize("argv, fragment", [
     (["field", "navigate"], "'navigate' needs a goal"),
+    (["field", "pattern"], "'pattern' needs a word"),
     (["field", "navigate", "x=e1:0.6,y=e1:0.3"], "puts both AGVs on e1"),
     (["field", "circulating", "extra"], "'circulating' takes no argument"),
     (["field", "swirl"], "unknown field kind 'swirl'"),
@@ -74,11 +75,18 @@ def test_bad_input_exits_2_with_a_reason(tmp_path, monkeypatch, capsys, argv, fr
     assert not any(p.suffix == ".png" for p in tmp_path.iterdir())
 
 
-def test_pattern_field_is_drawn_or_refused_clearly(tmp_path, capsys):
+def test_pattern_field_is_drawn(tmp_path):
     out = str(tmp_path / "pattern")
-    rc = main(["plot", "field", "pattern", "(x1)(y2)(x3)", "--duration", "20", "--out", out])
-    if rc == 0:
-        _check_images(out)
-    else:
-        assert rc == 2
-        assert "pattern fields are not available" in capsys.readouterr().err
+    assert main(["plot", "field", "pattern", "(x1)(y2)(x3)", "--duration", "20",
+                 "--start", "x=e1:0.3,y=e2:0.2", "--out", out]) == 0
+    _check_images(out)
+
+
+@pytest.mark.parametrize("word, fragment", [
+    ("(x1)(x1)", "is not monotone"),
+    ("(x9)", "(x9)"),
+])
+def test_bad_pattern_word_exits_2(tmp_path, capsys, word, fragment):
+    assert main(["plot", "field", "pattern", word, "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("agv plot: ") and fragment in err

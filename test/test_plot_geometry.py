@@ -219,3 +219,32 @@ def test_circulating_orbit_passes_the_zones_in_the_figure_order():
             off = _angdiff(math.atan2(ey, ex), k * PI / 6)
             assert abs(off) <= (PI / 6 if k % 2 == 0 else 0.05) + 1e-6
     assert orbits[1]["fin"][0] and not orbits[1]["fin"][-1]  # the fin start leaves its fin
+
+
+def test_graph_picture_geometry():
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.plot.graph_plot import graph_geometry
+
+    for spec in ("Y", "open_rmf_example"):
+        g = load_graph(spec)
+        geo_g = graph_geometry(g)
+        assert [e["name"] for e in geo_g["edges"]] == list(g.edges)
+        for e in geo_g["edges"]:
+            edge = g.edges[e["name"]]
+            np.testing.assert_allclose(e["xy"][0], g.vertices[edge.tail], atol=1e-12)
+            np.testing.assert_allclose(e["xy"][-1], g.vertices[edge.head], atol=1e-12)
+            np.testing.assert_allclose(e["mid"], g.position_xy(e["name"], 0.5 * edge.length))
+            assert np.hypot(*e["direction"]) == pytest.approx(1.0)
+        assert geo_g["stations"] == [v for v in g.vertices if g.degree(v) == 1]
+    assert graph_geometry(load_graph("Y"))["stations"] == ["v1", "v2", "v3"]
+
+
+def test_pattern_orbit_docks_the_word_in_order():
+    from agv_graph_control.cli.plot import make_field
+    from agv_graph_control.plot.field_plot import simulate_orbits
+
+    field, _ = make_field("pattern", "(x1)(y2)(x3)")
+    (o,) = simulate_orbits(field, [(1, 0.3, 2, 0.2)], 30.0)
+    ks = [k for _, k in o["events"]]
+    assert len(ks) >= 6
+    assert ks == [(0, 2, 4)[i % 3] for i in range(len(ks))]  # (x1) (y2) (x3) (x1) ...

@@ -1,11 +1,12 @@
 """Over ROS: one AGV on the demo layout realizes its block (supervisor ``mode: single``).
 
-The vehicle and supervisor nodes run in this process, each test with its own Context, domain
-id and log folder; every wait is bounded.
+The first tests run the vehicle and supervisor nodes in this process (their own Context); the
+last one starts them as processes, as a user would. The domain id, discovery range and log
+folder come from the ``ros_env`` fixture (conftest.py); every wait is bounded and every process
+is ended by its PID.
 """
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -26,13 +27,12 @@ from agv_graph_control.single import supervisor_mode  # noqa: E402
 
 DEMO = str(Path(__file__).resolve().parents[1] / "config" / "graphs" / "demo.yaml")
 BLOCK = "spur_n,top,right,spur_e,b,a"
+#: Whether nodes/modes.py itself registers the mode (needed by the supervisor executable).
+REGISTERED_BY_MODES = "single" in MODES
 
 
 @pytest.fixture
-def ros(tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "log"))
+def ros(ros_env):
     if "single" not in MODES:
         supervisor_mode.register()
     ctx = Context()
@@ -103,3 +103,22 @@ def test_bad_block_refused_at_start(ros):
         SupervisorNode(context=ctx, parameter_overrides=[
             Parameter("mode", value="single"), Parameter("graph", value=DEMO),
             Parameter("agv_ids", value=["x"]), Parameter("goal", value="a,spur_e")])
+
+
+@pytest.mark.skipif(not REGISTERED_BY_MODES, reason="agv_graph_control/nodes/modes.py does not "
+                    "register mode 'single' yet (see agv_graph_control.single.supervisor_mode)")
+def test_supervisor_and_vehicle_processes_run_mode_single(processes, ros_probe):
+    ros_probe.subscribe(String, "/agv/cspace", "latched")
+    processes.node("vehicle", "vehicle_x", {"agv_id": "x", "graph": DEMO, "initial_edge": "bottom",
+                                            "initial_position": 3.0, "max_speed": 3.0})
+    sup = processes.node("supervisor", "supervisor", {
+        "mode": "single", "graph": DEMO, "agv_ids": ["x"], "goal": BLOCK, "max_speed": 3.0})
+
+    def enough():
+        got = ros_probe.json("/agv/cspace")
+        return got and got[-1].get("letters", 0) >= 10 and got[-1]
+
+    last = ros_probe.wait_for(enough, 60.0, "10 observed edges on /agv/cspace")
+    assert sup.poll() is None, processes.log(sup)
+    assert last["observed"][:3] == ["bottom", "c", "b"]
+    assert last["observed"] == last["expected"] and last["match"] is True

@@ -195,3 +195,24 @@ def test_run_config_reading(tmp_path):
         read_config(bad)
     with pytest.raises(ConfigError, match="bundled configs: .*circulating"):
         find_config("no_such_config")
+
+
+@pytest.mark.parametrize("mode, word", [("pattern", "(x1)(y2)(x3y2)"), ("blocking_zones", "(x1)(y1)")])
+def test_word_modes_wait_for_a_word_and_refuse_bad_ones(Y, mode, word):
+    c = make_controller(mode, {"graph": Y, "dock_tol": 1e-3, "goal": "", "max_speed": 1.0})
+    assert c.goal_topic == "/agv/word_goal"
+    pos = [("e1", 0.5), ("e2", 0.25)]
+    with pytest.raises(ModeError, match="^waiting for a word goal"):
+        c.step(0.0, pos)
+    with pytest.raises(ModeError, match=r"word '\(x1\)\(x1\)' refused by mode " + mode):
+        c.set_goal("(x1)(x1)")
+    c.set_goal(word)
+    out = c.step(0.0, pos)
+    assert len(out.motions) == 2 and all(math.isfinite(m.speed) for m in out.motions)
+    assert out.separation == pytest.approx(0.75)
+
+
+def test_single_mode_is_registered_lazily():
+    from agv_graph_control.nodes.modes import MODES
+
+    assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)

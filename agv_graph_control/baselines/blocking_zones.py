@@ -291,6 +291,24 @@ class BlockingZoneController(ConfigurationField):
                 free = [e for e in ((pos[v][0],) if pos[v][0] else ()) + (1, 2, 3) if e not in excluded]
                 targets[v] = self._park_on(v, free[0])
 
+        # Two AGVs on one edge whose routes cross (a fin): the inner one steps aside first.
+        e = pos[0][0]
+        if e and e == pos[1][0]:
+            inner = 0 if pos[0][1] < pos[1][1] else 1
+            outer = 1 - inner
+            ti, to = targets[inner], targets[outer]
+            crosses = (ti[0] == e and ti[1] > pos[outer][1]) or to[0] != e or to[1] < pos[inner][1]
+            if crosses:
+                targets[inner] = (self._free_edge(inner, (e, to[0])), lay.radius + self.margin)
+        # No AGV waits inside J: one there whose way out is held (only after a start inside J)
+        # leaves by a free edge zone.
+        for v in (0, 1):
+            o = 1 - v
+            if lay.zone(*pos[v]) == JUNCTION and not self.ahead[v]:
+                legs = _legs(pos[v], targets[v])
+                out = [z for e2, d0, d1 in legs for _, z in lay.crossings(e2, d0, d1)]
+                if out and out[0] in self.held(o):
+                    targets[v] = (self._free_edge(v, (pos[o][0], targets[o][0])), lay.radius + self.margin)
         for v in (0, 1):
             if leaving[v] and dwelling:
                 targets[v] = pos[v]  # the dwell is not over: stay docked
@@ -302,6 +320,14 @@ class BlockingZoneController(ConfigurationField):
                 self.ahead[v] = set()
         for v in (1, 0):  # y reserves first
             self.routes[v] = self._route(v, targets[v])
+
+    def _free_edge(self, v: int, avoid) -> int:
+        """An edge whose first zone beyond J the other AGV does not hold, avoiding ``avoid`` if possible."""
+        held_o = self.held(1 - v)
+        lay = self.layout
+        ok = [e for e in (1, 2, 3) if lay.zone(e, lay.radius + 2 * self.margin) not in held_o]
+        best = [e for e in ok if e not in avoid]
+        return (best or ok or [e for e in (1, 2, 3) if e not in avoid])[0]
 
     def _park_on(self, v: int, edge: int):
         e, d = self._pos[v]
@@ -467,6 +493,10 @@ def simulate_blocking_zones(word, dwell: float = 0.0, separation: float = 0.1, j
     pos = [(int(e) if d > 0 else 0, int(round(d * n))) for e, d in start]
     if _sep_steps(pos[0], pos[1]) < sep_min_steps:
         raise ValueError(f"start positions are closer than the separation {separation:g}")
+    if lay.zone(pos[0][0], pos[0][1] * h) == lay.zone(pos[1][0], pos[1][1] * h):
+        raise ValueError(f"start positions x = e{pos[0][0]}:{start[0][1]:g}, y = e{pos[1][0]}:{start[1][1]:g} "
+                         "are in one blocking zone; a zone controller starts with the AGVs in different "
+                         "zones")
     if max_time is None:
         max_time = (laps + 3) * (len(letters) * (dwell + 4.0) + 4.0)
 

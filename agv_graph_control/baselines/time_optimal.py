@@ -65,15 +65,19 @@ class BoundResult:
     junction_radius : float or None
         None for T*; otherwise the zone optimum for that junction radius.
     t_star : float or None
-        The value on the finest grid; None when the word is degenerate or infeasible.
+        The converged value: the grid value when the last grids agree, the limit when the grid
+        values fall linearly in h (an optimum approached but not attained, as with blocking
+        zones), else the finest grid value; None when the word is degenerate or infeasible.
     degenerate : bool
     feasible : bool
     change : float or None
-        |value(finest) - value(previous grid)|: how far from converged the value is.
+        |value(finest) - value(previous grid)|.
     grids : list of GridValue
         Every grid searched, coarse to fine.
     reason : str
         One sentence: degenerate because ..., infeasible because ..., or how converged.
+    convergence : str
+        "exact", "linear", "not converged" or "single" (see :func:`extrapolate`).
     """
 
     word: str
@@ -86,6 +90,7 @@ class BoundResult:
     change: float | None
     grids: list = field(default_factory=list)
     reason: str = ""
+    convergence: str = ""
 
     def as_dict(self) -> dict:
         return {
@@ -93,7 +98,7 @@ class BoundResult:
             "junction_radius": self.junction_radius, "t_star": self.t_star,
             "degenerate": self.degenerate, "feasible": self.feasible, "change": self.change,
             "grids": [{"steps_per_edge": g.n, "period": g.period, "states": g.states} for g in self.grids],
-            "reason": self.reason,
+            "convergence": self.convergence, "reason": self.reason,
         }
 
 
@@ -226,13 +231,20 @@ def grid_period(letters, dwell: float, separation: float, n: int, junction_radiu
     return GridValue(n, steps, nstates, len(src) + len(cs))
 
 
-def base_grid(values, minimum: int = 10) -> int:
-    """Fewest steps per edge (>= minimum, a multiple of it) whose grid holds every value exactly."""
-    for n in range(minimum, 100 * minimum + 1, minimum):
+def base_grid(values, minimum: int = 10, maximum: int = 80) -> int:
+    """Fewest steps per edge (a multiple of ``minimum``, at most ``maximum``) whose grid holds every value.
+
+    Raises
+    ------
+    ValueError
+        If no such grid exists (the values need a finer grid than the search can afford).
+    """
+    for n in range(minimum, maximum + 1, minimum):
         if all(abs(v * n - round(v * n)) < 1e-9 for v in values):
             return n
-    raise ValueError(f"values {values} need a grid finer than 1/{100 * minimum}; round them to a "
-                     "few decimals")
+    raise ValueError(f"values {', '.join(f'{v:g}' for v in values)} are not all multiples of one grid step "
+                     f"1/n with n <= {maximum}; use multiples of {1 / maximum:g} (for example 0.1, 0.05, "
+                     "0.025)")
 
 
 def common_corner(letters) -> tuple[int, int] | None:
@@ -250,7 +262,7 @@ def common_corner(letters) -> tuple[int, int] | None:
 
 
 def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
-                       junction_radius: float | None = None, segments: int = 1, levels: int = 2,
+                       junction_radius: float | None = None, segments: int = 1, levels: int = 3,
                        base_steps: int | None = None, tol: float = 1e-9,
                        max_period: float = MAX_PERIOD) -> BoundResult:
     """T*(word), or with ``junction_radius`` the best period under the blocking-zone rule.
@@ -268,7 +280,8 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
     segments : int
         Blocking zones per edge outside the junction.
     levels : int
-        Number of nested grids n0, 2 n0, ... searched (>= 2 gives a convergence figure).
+        Number of nested grids n0, 2 n0, ... searched (>= 2 gives a convergence figure,
+        >= 3 lets a linearly converging value be extrapolated).
     base_steps : int or None
         n0; default the coarsest grid (>= 10 steps per edge) holding tau, delta and the radius.
     tol : float
@@ -314,15 +327,43 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
                         f"and shrinks to 0; with tau = {dwell:g} only the dwell remains "
                         f"({grids[-1].period:g} on the finest grid)"), **kw)
     values = [g.period for g in grids]
-    change = abs(values[-1] - values[-2]) if len(values) > 1 and values[-2] is not None else None
-    converged = change is not None and change <= tol
-    if change is None:
-        reason = f"one grid only (h = 1/{grids[-1].n}); no convergence figure"
-    elif converged:
-        reason = (f"converged: the same value on grids h = " +
-                  ", ".join(f"1/{g.n}" for g in grids))
+    value, change, how = extrapolate(values, tol)
+    hs = ", ".join(f"1/{g.n}" for g in grids)
+    if how == "exact":
+        reason = f"converged: the same value on grids h = {hs}"
+    elif how == "linear":
+        reason = (f"limit of grid values {', '.join(f'{v:g}' for v in values)} (h = {hs}), which fall "
+                  f"by exactly half as much at each halving of h; the limit is approached, not attained")
+    elif how == "single":
+        reason = f"one grid only (h = {hs}); no convergence figure"
     else:
-        reason = (f"not converged: {values[-2]:g} at h = 1/{grids[-2].n}, {values[-1]:g} at "
-                  f"h = 1/{grids[-1].n} (grid values are upper bounds and decrease towards the optimum)")
-    return BoundResult(t_star=values[-1], degenerate=False, feasible=True, change=change,
-                       reason=reason, **kw)
+        reason = (f"not converged: grid values {', '.join(f'{v:g}' for v in values)} (h = {hs}); grid "
+                  "values are upper bounds and fall towards the optimum")
+    return BoundResult(t_star=value, degenerate=False, feasible=True, change=change,
+                       reason=reason, convergence=how, **kw)
+
+
+def extrapolate(values, tol: float = 1e-9):
+    """The limit of grid values on nested grids h, h/2, h/4, ... and how it was obtained.
+
+    Returns
+    -------
+    value : float
+        The finest value if the last two agree ("exact"), the Richardson limit
+        v_k - (v_{k-1} - v_k) if the last three fall linearly in h ("linear"), else the finest
+        value ("not converged"; "single" for one value).
+    change : float or None
+        |v_k - v_{k-1}|.
+    how : str
+    """
+    v = [float(x) for x in values]
+    if len(v) < 2:
+        return v[-1], None, "single"
+    change = abs(v[-1] - v[-2])
+    if change <= tol:
+        return v[-1], change, "exact"
+    if len(v) >= 3:
+        c1, c2 = v[-3] - v[-2], v[-2] - v[-1]
+        if c2 > 0 and abs(c1 - 2 * c2) <= tol:
+            return round(v[-1] - c2, 12), change, "linear"
+    return v[-1], change, "not converged"

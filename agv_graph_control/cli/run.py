@@ -246,6 +246,7 @@ def run_system(config: Path, duration: float | None, *, show: bool = True, recor
         "safety_violated": bool(violated),
         "failure": failure,
         "logs": str(logs),
+        "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
     }
 

@@ -46,7 +46,7 @@ class NavigationRuns:
     t: np.ndarray
 
 
-def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float = 0.02,
+def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | None = None,
                    chunk: float = 5.0, progress=None) -> NavigationRuns:
     """Simulate a navigation field until every run arrives, collides or reaches ``duration``.
 
@@ -62,8 +62,8 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float = 0.
         Initial configurations.
     duration : float
         Longest simulated time per run.
-    max_step : float
-        Largest integration step.
+    max_step : float, optional
+        Largest integration step (default: ``field.step_limit()``).
     chunk : float
         Simulated time between checks for arrival.
     progress : callable, optional
@@ -76,6 +76,8 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float = 0.
     from agv_graph_control.sim.semiflow import simulate
     from agv_graph_control.ygraph.configuration import normalize, separation
 
+    if max_step is None:
+        max_step = field.step_limit()
     ix, a, iy, b = (np.array(v).ravel() for v in normalize(ix, a, iy, b))
     a, b = a.astype(float), b.astype(float)
     n = a.size
@@ -94,13 +96,11 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float = 0.
         h = min(chunk, duration - now)
         res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, record=True, t0=now)
         for j, k in enumerate(act):
-            tr = res.trajectory[j]
-            if tr.shape[0]:
+            if res.mode[j] == 1:
+                tr = res.trajectory[j]
                 d = field.goal_distance(tr[:, 1].astype(np.int64), tr[:, 2], tr[:, 3].astype(np.int64), tr[:, 4])
-                hit = np.nonzero(d <= tol * (1 + 1e-9))[0]
-                if hit.size:
-                    arrived[k] = True
-                    arrival_time[k] = tr[hit[0], 0]
+                arrived[k] = True
+                arrival_time[k] = tr[np.nonzero(d <= tol * (1 + 1e-9))[0][0], 0]
         ix[act], a[act], iy[act], b[act] = res.ix, res.a, res.iy, res.b
         t[act] = res.t
         collided[act] = res.collided
@@ -115,19 +115,17 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float = 0.
 def saddle_distance(field, ix, a, iy, b):
     """Distance in the disc from each configuration on D to the saddle (NaN on fins)."""
     from agv_graph_control.ygraph.homeomorphism import F_inverse
-    from agv_graph_control.ygraph.navigation import saddle_point
 
-    r_s, t_s, _ = saddle_point(field.goal_q, field.k)
+    r_s, t_s, _ = field.saddle()
     r, t = F_inverse(ix, a, iy, b)
     return np.hypot(r * np.cos(t) - r_s * math.cos(t_s), r * np.sin(t) - r_s * math.sin(t_s))
 
 
-def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None) -> dict:
+def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None,
+                         start_separation=None) -> dict:
     """The JSON summary: ``runs``, ``arrived``, ``collisions``, ``min_separation``,
     ``max_arrival_time`` (None if no run arrived) and the rest documented in docs/navigation.md."""
-    from agv_graph_control.ygraph.navigation import saddle_point
-
-    r_s, t_s, phi_s = saddle_point(field.goal_q, field.k)
+    r_s, t_s, phi_s = field.saddle()
     stuck = ~runs.arrived & ~runs.collided
     ds = saddle_distance(field, runs.ix[stuck], runs.a[stuck], runs.iy[stuck], runs.b[stuck])
     times = runs.arrival_time[runs.arrived]
@@ -141,6 +139,7 @@ def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None)
         "not_arrived_near_saddle": int(np.count_nonzero(np.nan_to_num(ds, nan=np.inf) < 1e-3)),
         "collisions": int(np.count_nonzero(runs.collided)),
         "min_separation": float(np.min(runs.min_separation)),
+        "min_start_separation": None if start_separation is None else float(np.min(start_separation)),
         "lyapunov_increases": int(np.sum(runs.lyapunov_increases)),
         "max_arrival_time": float(np.max(times)) if times.size else None,
         "median_arrival_time": float(np.median(times)) if times.size else None,
@@ -169,7 +168,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-speed", type=float, default=None, metavar="V",
                    help="rescale the gradient so that no AGV moves faster than V (same orbits; "
                         "default: the pure gradient)")
-    p.add_argument("--max-step", type=float, default=0.02, help="largest integration step (default 0.02)")
+    p.add_argument("--max-step", type=float, default=None,
+                   help="largest integration step (default: min(0.02, 1/rate), rate = the field's "
+                        "contraction rate at the goal)")
     p.set_defaults(func=run)
 
 
@@ -180,20 +181,31 @@ def run(args) -> int:
     msg = check_batch_arguments(args)
     if msg:
         return fail(msg, args.json)
-    if not (0 < args.max_step <= 0.5):
+    if args.max_step is not None and not (0 < args.max_step <= 0.5):
         return fail(f"--max-step must be in (0, 0.5] (got {args.max_step})", args.json)
+    if not (0 < args.tol < 1):
+        return fail(f"--tol must be in (0, 1), e.g. 1e-3 (got {args.tol})", args.json)
+    if not (args.k > 0 and math.isfinite(args.k)):
+        return fail(f"--k must be a positive number, e.g. 3 (got {args.k})", args.json)
+    if args.max_speed is not None and not (args.max_speed > 0 and math.isfinite(args.max_speed)):
+        return fail(f"--max-speed must be a positive speed (got {args.max_speed})", args.json)
     try:
         field = NavigationField.from_string(args.goal, args.k, max_speed=args.max_speed,
                                             arrival_tol=args.tol)
     except ValueError as exc:
         return fail(str(exc), args.json)
+    max_step = field.step_limit() if args.max_step is None else args.max_step
     ix, a, iy, b = random_starts(args.starts, args.seed)
     bar = ProgressBar("simulating", enabled=not args.json)
     start = time.monotonic()
-    runs = run_navigation(field, ix, a, iy, b, args.duration, max_step=args.max_step, progress=bar)
+    runs = run_navigation(field, ix, a, iy, b, args.duration, max_step=max_step, progress=bar)
     bar.close()
+    from agv_graph_control.ygraph.configuration import separation
+
     summary = summarize_navigation(field, runs, {"field": "navigate", "duration": args.duration,
-                                                 "seed": args.seed, "max_speed": args.max_speed})
+                                                 "seed": args.seed, "max_speed": args.max_speed,
+                                                 "max_step": max_step},
+                                   start_separation=separation(ix, a, iy, b))
     if args.json:
         print_json(summary)
     else:
@@ -204,7 +216,8 @@ def run(args) -> int:
         print(f"  not arrived         {summary['not_arrived']}  "
               f"({summary['not_arrived_near_saddle']} of them within 1e-3 of the saddle)")
         print(f"  collisions          {summary['collisions']}")
-        print(f"  min separation      {summary['min_separation']:.6g}")
+        print(f"  min separation      {summary['min_separation']:.6g}  "
+              f"(smallest at a start: {summary['min_start_separation']:.6g})")
         print(f"  Phi increases       {summary['lyapunov_increases']}")
         if summary["max_arrival_time"] is not None:
             print(f"  arrival time        median {summary['median_arrival_time']:.6g}, "

@@ -70,17 +70,15 @@ def run(args) -> int:
         return _fail(args, f"pattern refused: {exc}")
     except ValueError as exc:
         return _fail(args, str(exc))
+    text = args.start or graph.vertex_names[0]
     try:
-        start = graph.parse_position(args.start or graph.vertex_names[0])
-        if args.start is None or ":" not in args.start:
-            # a vertex: start on its incident edge of least level
-            vertex = graph.vertex_at(*start) if args.start is None or args.start in graph.vertices \
-                else None
-            if vertex is not None:
-                cands = [e for e in graph.edges_at(vertex) if e in ctrl.G.partition.level_of]
-                if cands:
-                    e = min(cands, key=ctrl.G.partition.level_of.get)
-                    start = (e, 0.0 if graph.edges[e].tail == vertex else graph.edges[e].length)
+        start = graph.parse_position(text)
+        if text in graph.vertices:
+            # a vertex: start on its incident edge of least level (the field points into it)
+            cands = [e for e in graph.edges_at(text) if e in ctrl.G.partition.level_of]
+            if cands:
+                e = min(cands, key=ctrl.G.partition.level_of.get)
+                start = (e, 0.0 if graph.edges[e].tail == text else graph.edges[e].length)
         ctrl.G.level(start[0])
     except (GraphError, BlockError) as exc:
         return _fail(args, f"start refused: {exc}")

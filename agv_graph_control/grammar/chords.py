@@ -8,27 +8,34 @@ q_j and rises to the dock at q_j, so u = R/f_j is logistic and the chord's
 Lyapunov function V_j = |R/f_j - 1| is monotone (E9: the paper's distance to the
 cycle is not shown to be). The discrete state is latched and complete: every
 configuration has exactly one mode, and a mode changes only on the events below,
-each of which can happen once per chord, so there is no chattering.
+each of which can happen once per chord (departure ends once, travel ends at the
+dock or at the corner alignment, a dwell ends once), so there is no chattering.
 
 Modes (``phase`` of letter j):
 
+* ``depart``: the angle is held and R falls to the chord's radius f_j (the pair
+  backs straight out of its previous dock; a corner is left along its diagonal,
+  so no single-dock symbol flickers), until R <= (1 + ``depart_tol``) f_j.
 * ``travel``: move along chord j. Angular speed omega in the chord's direction,
-  slowed linearly to 0 within ``approach_width`` of q_j (so q_j's angle is an
-  attracting equilibrium); while an AGV is still near its previous dock
-  (R > ``gate_radius``) and q_j is not near, the angle is held so the pair backs
-  straight out of the dock (a corner is left along its diagonal, so no
-  single-dock symbol flickers). Arc targets: f_j rises to 1 at q_j. Corner
-  targets: f_j rises only to ``align_radius`` < 1 - dock tolerance.
+  slowed to 0 as omega tanh(d / ``approach_width``) near q_j (so q_j's angle is an
+  attracting equilibrium); Rdot makes u = R/f_j logistic, so R <= f_j up to
+  ``depart_tol`` and nothing but q_j can be docked. Arc targets: f_j rises to 1
+  at q_j. Corner targets: f_j rises only to ``align_radius`` < 1 - dock tolerance.
 * ``plunge`` (corner targets): entered when the angle error is below
   ``align_tol``; the pair moves radially into the corner, both AGVs reaching the
   docking threshold together (the approach is the diagonal |x| = |y| of the cell).
 * ``dwell``: entered when ``docked_symbol`` equals w_j; the docked AGV(s) are held
   at the dock (R pushed to 1, saturated) for ``dwell`` time units, then the mode is
-  ``travel`` toward letter j+1. If the pair is pushed off the dock meanwhile, the
-  mode falls back to ``travel`` toward the same letter.
+  ``depart`` toward letter j+1. If the pair is pushed off the dock meanwhile, the
+  mode falls back to ``depart``/``travel`` toward the same letter.
 * ``entry``: on a fin (both AGVs on one edge, outside the disc model) the
   circulating flow takes the pair into D without collision; there the controller
   chooses the letter whose dock is nearest along its chord.
+
+The chord's Lyapunov function is Psi_j = V_j + |d_j|, the paper's funnel
+Psi^j = Phi^j + distance to the chord's end with the exact V_j in place of Phi^j
+(d_j is the remaining angle to q_j, which the angular law drives to 0
+monotonically); it is reported while departing and travelling, NaN otherwise.
 
 Chord directions and docking points follow the W_d-optimal winding (MATH.md
 section 7): all chords turn in the word's orientation, except, for winding 0, the
@@ -37,7 +44,7 @@ at ``return_radius``. A single-dock (arc) letter docks at its zone centre shifte
 by ``arc_offset`` away from the branch line (to the leading side, or the trailing
 side for letter j*), which realizes W_d = 12 - G for winding 0 and 6 for winding 1.
 
-Modes are int64: ``phase + 4 letter + 64 round(t_dwell_start / 1e-6)``.
+Modes are int64: ``phase + 8 letter + 128 round(t_dwell_start / 1e-6)``.
 """
 
 from __future__ import annotations
@@ -48,29 +55,21 @@ import numpy as np
 
 from agv_graph_control.grammar.gap_angles import analyze_gaps
 from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, docked_symbol
-from agv_graph_control.grammar.tuned_cycle import (saturate_at_boundary, smooth_bump, smooth_bump_derivative,
-                                                   tuned_radial_rate)
+from agv_graph_control.grammar.tuned_cycle import (SECTOR, SIGMA, cell_angle, saturate_at_boundary, smooth_bump,
+                                                   smooth_bump_derivative, state_side, tuned_radial_rate)
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, is_fin, normalize
+from agv_graph_control.ygraph.configuration import is_fin, normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
 
 TWO_PI = 2.0 * np.pi
 
-_SECTOR = np.zeros((4, 4), dtype=np.int64)
-_SIGMA = np.zeros((4, 4), dtype=np.int64)
-for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
-    _SECTOR[_i, _j] = _n
-    _SIGMA[_i, _j] = _s
-
 PHASE_TRAVEL, PHASE_PLUNGE, PHASE_DWELL, PHASE_ENTRY, PHASE_DEPART = 0, 1, 2, 3, 4
 PHASE_NAMES = ("travel", "plunge", "dwell", "entry", "depart")
 _LETTER_STRIDE = 8
 _TIME_STRIDE = 128
-#: A held side of |x| = |y| this far on the wrong side of the line is ignored (see ``_side``).
-_SIDE_SLACK = 1e-9
 #: Resolution of the dwell start time stored in a mode.
 TIME_QUANTUM = 1e-6
 
@@ -158,8 +157,8 @@ class ChordParameters:
             ("depart_gain", 0.0 < self.depart_gain <= 50.0, "in (0, 50]"),
             ("depart_tol", 0.0 < self.depart_tol and (1 + 2 * self.depart_tol) * self.align_radius < 1 - DOCK_TOL,
              "in (0, ((1 - dock tolerance)/align_radius - 1)/2)"),
-            ("align_tol", 0.0 < self.align_tol <= 1e-10, "in (0, 1e-10]"),
-            ("release_tol", self.align_tol < self.release_tol <= 1e-3, "in (align_tol, 1e-3]"),
+            ("align_tol", 0.0 < self.align_tol <= 1e-3, "in (0, 1e-3]"),
+            ("release_tol", self.align_tol < self.release_tol <= 0.1, "in (align_tol, 0.1]"),
             ("arc_offset", self.bump_width <= self.arc_offset <= np.pi / 6.0 - self.bump_width,
              "in [bump_width, pi/6 - bump_width]"),
             ("dwell", 0.0 <= self.dwell < 1e6, "in [0, 1e6)"),
@@ -173,16 +172,21 @@ class ChordParameters:
         """The parameters as a plain dict."""
         return asdict(self)
 
+    @classmethod
+    def for_live_control(cls, **overrides) -> "ChordParameters":
+        """Parameters for a controller sampled at a finite rate (e.g. a 20 Hz ROS supervisor).
 
-def _side(side, a, b):
-    """The held side of |x| = |y|, unless the state is clearly on the other side.
-
-    An integrator that started a step on the line with the wrong held side would
-    otherwise integrate the other piece's formula off the line.
-    """
-    side = np.broadcast_to(np.asarray(side), np.shape(a))
-    wrong = side * (np.asarray(a) - np.asarray(b)) < -_SIDE_SLACK
-    return np.where(wrong, -side, side)
+        The default ``approach_width`` gives the corner alignment a rate omega /
+        approach_width = 20 per time unit and ``align_tol`` = 1e-13 suits an event-exact
+        integrator; at a control period dt the alignment rate must stay well below 1/dt
+        and the angle error of measured poses is far above 1e-13. This preset uses
+        ``approach_width`` = 0.1 (rate 5) and ``align_tol`` = 1e-4, ``release_tol`` = 1e-2;
+        the single-dock state the plunge then passes through lasts ~1e-3 time units,
+        below a 20 Hz sample.
+        """
+        base = dict(approach_width=0.1, align_tol=1e-4, release_tol=1e-2)
+        base.update(overrides)
+        return cls(**base)
 
 
 def _wrap_forward(raw, back):
@@ -272,15 +276,22 @@ class ChordController(ConfigurationField):
         z = d / p.bump_width
         return lo + (hi - lo) * smooth_bump(z), (hi - lo) * smooth_bump_derivative(z) / p.bump_width
 
-    def disc_field(self, R, theta, phase, letter):
+    def angular_rate(self, theta, phase, letter):
+        """thetadot of mode (phase, letter): omega tanh(d / approach_width) along the chord, 0 when departing."""
+        p = self.params
+        d = self.angle_error(theta, letter)
+        return np.where(phase == PHASE_DEPART, 0.0,
+                        self.directions[letter] * p.omega * np.tanh(d / p.approach_width))
+
+    def disc_field(self, R, theta, phase, letter, thetadot=None):
         """(Rdot, thetadot) of mode (phase, letter) at disc points (R, theta), saturated at R = 1."""
         p = self.params
+        if thetadot is None:
+            thetadot = self.angular_rate(theta, phase, letter)
         s = self.directions[letter]
         d = self.angle_error(theta, letter)
-        g = np.clip(d / p.approach_width, -1.0, 1.0)
         travel = (phase == PHASE_TRAVEL) | (phase == PHASE_ENTRY)
         depart = phase == PHASE_DEPART
-        thetadot = np.where(depart, 0.0, s * p.omega * g)
         f, df_dd = self.chord_radius(d, letter)
         fdot = df_dd * (-s * thetadot)
         rdot = np.where(travel, tuned_radial_rate(R, f, fdot, p.radial_gain),
@@ -304,8 +315,9 @@ class ChordController(ConfigurationField):
         ok = np.isfinite(R)
         R0, th0 = np.where(ok, R, 0.5), np.where(ok, theta, 0.0)
         phase, letter = self._effective(th0, mode)
-        rdot, thetadot = self.disc_field(R0, th0, phase, letter)
-        side = _side(side, a, b)
+        thetadot = self.angular_rate(th0, phase, letter)
+        side = state_side(a, b, SIGMA[ix, iy], thetadot, ix, iy)
+        rdot, thetadot = self.disc_field(R0, th0, phase, letter, thetadot)
         da, db, ex, ey = push_forward(ix, a, iy, b, np.where(ok, rdot, 0.0), np.where(ok, thetadot, 0.0),
                                       side=side)
         if np.any(fin):
@@ -315,11 +327,14 @@ class ChordController(ConfigurationField):
         return FieldValue(da, db, ex, ey)
 
     def piece(self, ix, iy, side, mode):
-        """The field of one step, continued analytically past the step's branch line.
+        """The field of one step, continued analytically past the step's branch line and |x| = |y|.
 
         For two AGVs on two edges, the cell formulas of F^-1 and of the push-forward are
         used without snapping to v0, so that a Runge-Kutta stage at a slightly negative
         distance sees the field of the cell across the branch line, not the vertex rule.
+        The side of |x| = |y| is fixed at the first evaluation, which the integrator makes
+        at the step's start: the side the state is on, or on the line the side the motion
+        enters (``side`` is not trusted: a step that starts on the line may hold either).
         Fins use the circulating flow's piece; an AGV at v0 uses :meth:`evaluate`.
         """
         ix = np.asarray(ix, np.int64)
@@ -329,25 +344,52 @@ class ChordController(ConfigurationField):
         fin = (ix == iy) & (ix != 0)
         cell = (ix != 0) & (iy != 0) & ~fin
         other = ~(fin | cell)
-        n = _SECTOR[ix, iy]
-        sig = _SIGMA[ix, iy]
+        n = SECTOR[ix, iy]
+        sig = SIGMA[ix, iy]
         phase, letter, _ = decode_mode(mode)
         letter = np.clip(letter, 0, self.letters.size - 1)
         fin_rate = self._fins.piece(ix[fin], iy[fin], side[fin], mode[fin]) if fin.any() else None
+        held = {}
+        p = self.params
+        entry = phase == PHASE_ENTRY
+        any_entry = bool(np.any(entry))
+        # per-run constants of the chord (the inline form of disc_field, for speed)
+        s_dir = self.directions[letter].astype(float)
+        target = self.dock_angles[letter]
+        lo = self.base_radius[letter]
+        span = self.peak_radius[letter] - lo
+        depart = phase == PHASE_DEPART
+        travel = (phase == PHASE_TRAVEL) | entry
+        omega_s = np.where(depart, 0.0, s_dir * p.omega)
+        bw, aw = p.bump_width, p.approach_width
 
         def rate(a, b):
             a = np.broadcast_to(np.asarray(a, float), ix.shape)
             b = np.broadcast_to(np.asarray(b, float), ix.shape)
-            lower = _side(side, a, b) < 0
-            phi = np.arctan2(b, a)
-            theta = np.mod(n * (np.pi / 3.0) + np.where(sig > 0, (2.0 / 3.0) * phi, np.pi / 3.0 - (2.0 / 3.0) * phi),
-                           TWO_PI)
+            theta = cell_angle(a, b, n, sig)
+            if any_entry:
+                le = np.where(entry, self.nearest_letter(theta), letter)
+                thetadot = self.angular_rate(theta, phase, le)
+            else:
+                d = np.mod(s_dir * (target - theta) + bw, TWO_PI) - bw
+                thetadot = omega_s * np.tanh(d / aw)
+            if "lower" not in held:
+                # The first evaluation is at the step's start: the piece is the side the state is on
+                # there (or enters, on the line), continued analytically for the rest of the step.
+                held["lower"] = state_side(a, b, sig, thetadot, ix, iy) < 0
+            lower = held["lower"]
             R = np.where(lower, b, a)
-            ph = phase
-            le = letter
-            if np.any(phase == PHASE_ENTRY):
-                le = np.where(phase == PHASE_ENTRY, self.nearest_letter(theta), letter)
-            rdot, thetadot = self.disc_field(R, theta, ph, le)
+            if any_entry:
+                rdot, thetadot = self.disc_field(R, theta, phase, le, thetadot)
+            else:
+                z = d / bw
+                inside = np.abs(z) < 1.0
+                w = 1.0 - z * z
+                f = lo + span * np.where(inside, w * w * w, 0.0)
+                fdot = span * np.where(inside, -6.0 * z * w * w, 0.0) / bw * (-s_dir * thetadot)
+                rdot = np.where(travel, p.radial_gain * R * (1.0 - R / f) + R * fdot / f,
+                                np.where(depart, -p.depart_gain * (R - f), p.plunge_gain * (1.0 - R)))
+                rdot = np.where(R >= 1.0, np.minimum(rdot, 0.0), rdot)
             q = a * a + b * b
             with np.errstate(divide="ignore", invalid="ignore"):
                 da = np.where(lower, rdot * a / b - 1.5 * sig * thetadot * q / b, rdot)
@@ -366,10 +408,15 @@ class ChordController(ConfigurationField):
         return rate
 
     def initial_mode(self, ix, a, iy, b):
-        """``entry`` on the fins; elsewhere ``travel`` toward the nearest letter (or ``dwell`` if docked there)."""
+        """``entry`` on the fins; elsewhere ``depart`` or ``travel`` toward the nearest letter.
+
+        A pair that starts docked at that letter starts its dwell at the first
+        :meth:`update_mode` (which knows the time).
+        """
         ix, a, iy, b = normalize(ix, a, iy, b)
         mode = encode_mode(np.full(a.shape, PHASE_ENTRY), np.zeros(a.shape, np.int64))
-        return self.update_mode(0.0, mode, ix, a, iy, b)
+        phase, letter, _ = decode_mode(self.update_mode(0.0, mode, ix, a, iy, b))
+        return encode_mode(np.where(phase == PHASE_DWELL, PHASE_TRAVEL, phase), letter)
 
     def update_mode(self, t, mode, ix, a, iy, b):
         """The latched switching law (module docstring); ``t`` is the time of the observation."""
@@ -418,7 +465,13 @@ class ChordController(ConfigurationField):
         return encode_mode(new_phase, letter, new_t0)
 
     def lyapunov(self, ix, a, iy, b, mode=None):
-        """V_j = |R/f_j - 1| while departing or travelling along chord j; NaN when plunging, docked, on a fin."""
+        """Psi_j = |R/f_j - 1| + |d_j| on chord j (departing or travelling); NaN plunging, docked, on a fin.
+
+        This is the paper's funnel Psi^j = Phi^j + distance to the chord's end, with the
+        exact cycle Lyapunov function V_j = |R/f_j - 1| (non-increasing: u = R/f_j is
+        logistic) in place of Phi^j, and the remaining angle |d_j| to the dock
+        (non-increasing: the angular law drives d_j to 0 monotonically).
+        """
         ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
             mode = self.initial_mode(ix, a, iy, b)
@@ -427,9 +480,10 @@ class ChordController(ConfigurationField):
         ok = np.isfinite(R)
         th0 = np.where(ok, theta, 0.0)
         phase, letter = self._effective(th0, mode)
-        f, _ = self.chord_radius(self.angle_error(th0, letter), letter)
+        d = self.angle_error(th0, letter)
+        f, _ = self.chord_radius(d, letter)
         chord = ok & ((phase == PHASE_TRAVEL) | (phase == PHASE_DEPART))
-        return np.where(chord, np.abs(np.where(ok, R, 1.0) / f - 1.0), np.nan)
+        return np.where(chord, np.abs(np.where(ok, R, 1.0) / f - 1.0) + np.abs(d), np.nan)
 
     # -- reporting --------------------------------------------------------------------------------
     def describe_mode(self, mode, t=None) -> dict:

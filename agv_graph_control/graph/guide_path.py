@@ -97,8 +97,8 @@ class GuidePathGraph:
                  allow_disconnected: bool = False):
         self.name = str(name or "")
         if not isinstance(vertices, Mapping) or not vertices:
-            raise GraphError("a guide-path graph needs at least one vertex: give 'vertices' as "
-                             "a mapping NAME: [x, y]")
+            raise GraphError("'vertices' must be a non-empty mapping NAME: [x, y], got "
+                             f"{vertices!r}"[:200])
         self.vertices: dict[str, tuple[float, float]] = {}
         for vname, xy in vertices.items():
             vname = str(vname)
@@ -358,9 +358,10 @@ class GuidePathGraph:
         return edge, min(max(d, 0.0), e.length)
 
     def parse_position(self, text: str) -> tuple[str, float]:
-        """Parse ``"EDGE:DIST"`` (distance from the edge's tail) or ``"VERTEX"``.
+        """Parse ``"EDGE:DIST"`` (distance from the edge's tail), ``"VERTEX"`` or ``"EDGE"``.
 
-        A vertex is returned as its first incident edge at distance 0 (tail) or length (head).
+        A vertex is returned as its first incident edge at distance 0 (tail) or length (head);
+        an edge name alone means its midpoint.
         """
         text = str(text).strip()
         if ":" in text:

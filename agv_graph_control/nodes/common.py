@@ -32,6 +32,13 @@ def declare(node, name, default, description, *, lo=None, hi=None, read_only=Tru
     ``InvalidParameterValueException``, which `main` reports.
     """
     desc = ParameterDescriptor(description=description, read_only=read_only)
+    if isinstance(default, float):
+        # Accept an integer for a double parameter (rate_hz:=50), as users write it.
+        from rclpy.parameter import Parameter
+
+        given = node._parameter_overrides.get(name)
+        if given is not None and given.type_ == Parameter.Type.INTEGER:
+            node._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
     if lo is not None:
         if isinstance(default, bool):
             raise TypeError("no range for a bool parameter")
@@ -103,11 +110,17 @@ def main_for(node_class, description: str, argv=None) -> int:
     code = 0
     try:
         node = node_class()
+        # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
+        # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        print(f"{node_class.__name__}: refused to start: {exc}", file=sys.stderr)
+        hint = ""
+        if "of type 'BOOL'" in str(exc) and "expecting type 'STRING'" in str(exc):
+            hint = (" (YAML reads y, n, yes, no, on, off, true, false as booleans: quote the value, "
+                    "e.g. -p agv_id:=\"'y'\")")
+        print(f"{node_class.__name__}: refused to start: {exc}{hint}", file=sys.stderr)
         code = 2
     finally:
         if node is not None:

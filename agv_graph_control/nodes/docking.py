@@ -17,6 +17,7 @@ reported at the interpolated crossing of |x| = |y|.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, docked_symbol
@@ -58,6 +59,13 @@ def segment_enters_box(p0, p1, lo: float, hi: float = 1.0) -> float | None:
     return s_in if s_in <= s_out else None
 
 
+@lru_cache(maxsize=None)
+def _cell_symbols(ix: int, iy: int) -> tuple[int, int, int]:
+    """(x i y j, x i alone, y j alone) for the cell D_ij."""
+    return (int(docked_symbol(ix, 1.0, iy, 1.0)), int(docked_symbol(ix, 1.0, iy, 0.5)),
+            int(docked_symbol(ix, 0.5, iy, 1.0)))
+
+
 class DockingDetector:
     """Turns a stream of configurations (t, ix, a, iy, b) into docking events.
 
@@ -87,10 +95,10 @@ class DockingDetector:
         if prev is not None:
             t0, ix0, a0, iy0, b0, k0 = prev
             same_cell = ix == ix0 and iy == iy0 and ix != 0 and iy != 0 and ix != iy
-            double = int(docked_symbol(ix, 1.0, iy, 1.0, self.tol)) if same_cell else -1
+            double, x_only, y_only = _cell_symbols(ix, iy) if same_cell else (-1, -1, -1)
             if same_cell and k != double and k0 != double:
                 s = segment_enters_box((a0, b0), (a, b), 1.0 - self.tol)
-                if s is None and self.monotone_radius and self._swapped(k0, k, ix, iy):
+                if s is None and self.monotone_radius and {k0, k} == {x_only, y_only}:
                     d0, d1 = a0 - b0, a - b
                     s = d0 / (d0 - d1) if d0 != d1 else 0.5
                 if s is not None:
@@ -103,10 +111,3 @@ class DockingDetector:
             self.last = k
         self._prev = (t, ix, a, iy, b, k)
         return events
-
-    @staticmethod
-    def _swapped(k0: int, k1: int, ix: int, iy: int) -> bool:
-        """True when k0 docks only one AGV of the cell D_{ix,iy} and k1 only the other."""
-        x_only = int(docked_symbol(ix, 1.0, iy, 0.5))
-        y_only = int(docked_symbol(ix, 0.5, iy, 1.0))
-        return {k0, k1} == {x_only, y_only}

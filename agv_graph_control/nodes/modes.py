@@ -34,12 +34,15 @@ class ControlOutput:
         One per AGV, in ``agv_ids`` order, unscaled (the supervisor scales them).
     events : list of DockingEvent
         Grammar symbols entered since the previous step.
+    separation : float
+        Smallest along-graph distance between two AGVs at the step's positions.
     separation_rate : float or None
         d(separation)/dt under ``motions`` (None where the controller cannot say).
     """
 
     motions: list
     events: list
+    separation: float
     separation_rate: float | None = None
 
 
@@ -107,12 +110,14 @@ class YFieldController(Controller):
         self.detector = DockingDetector(dock_tol, monotone_radius)
 
     def configuration(self, positions):
-        """(ix, a, iy, b) of two positions, with index 0 at v0."""
-        from agv_graph_control.ygraph.configuration import normalize
+        """(ix, a, iy, b) of two positions, with index 0 at v0 (scalar `normalize`)."""
+        from agv_graph_control.ygraph.configuration import VERTEX_TOL
 
         (ex, dx), (ey, dy) = positions
-        ix, a, iy, b = normalize(self.index[ex], dx, self.index[ey], dy)
-        return int(ix), float(a), int(iy), float(b)
+        a, b = float(dx), float(dy)
+        ix = 0 if a < VERTEX_TOL else self.index[ex]
+        iy = 0 if b < VERTEX_TOL else self.index[ey]
+        return ix, (0.0 if ix == 0 else a), iy, (0.0 if iy == 0 else b)
 
     def step(self, t, positions) -> ControlOutput:
         ix, a, iy, b = self.configuration(positions)
@@ -133,7 +138,8 @@ class YFieldController(Controller):
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
                           lookahead=ix != 0)
         events = self.detector.update(t, ix, a, iy, b)
-        return ControlOutput([mx, my], events, self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
+        return ControlOutput([mx, my], events, self._separation(ix, a, iy, b),
+                             self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
 
     @staticmethod
     def _motion(edge, i, d, exit_i, d_at_v0, exit_at_v0, lookahead) -> Motion:
@@ -152,10 +158,14 @@ class YFieldController(Controller):
             return float(np.sign(a - b) * (da - db))
         return float(da + db)
 
-    def separation(self, positions) -> float:
+    @staticmethod
+    def _separation(ix, a, iy, b) -> float:
         from agv_graph_control.ygraph.configuration import separation
 
-        return float(separation(*self.configuration(positions)))
+        return float(separation(ix, a, iy, b))
+
+    def separation(self, positions) -> float:
+        return self._separation(*self.configuration(positions))
 
     def status(self, positions) -> dict:
         from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
@@ -209,6 +219,72 @@ class NavigateController(YFieldController):
         self.field = self._make(text)
 
 
+class WordFieldController(YFieldController):
+    """`YFieldController` of a field built from a word goal (modes ``pattern``, ``blocking_zones``).
+
+    The word comes from the ``goal`` parameter or, at run time, from ``/agv/word_goal``;
+    until a word is known every step raises a `ModeError` starting with "waiting", which
+    the supervisor reports as waiting (zero commands, not a protective stop).
+    """
+
+    goal_topic = "/agv/word_goal"
+
+    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str):
+        self._make_field, self._mode = make_field, mode
+        self.index = _y_indices(graph)
+        self.graph = graph
+        self.detector = DockingDetector(dock_tol)
+        self.field = None
+        if goal:
+            self.set_goal(goal)
+
+    def set_goal(self, text: str) -> None:
+        try:
+            field = self._make_field(text)
+        except ValueError as exc:
+            raise ModeError(f"word {text!r} refused by mode {self._mode}: {exc}") from None
+        self.field = field
+        self.detector.reset()
+
+    def step(self, t, positions) -> ControlOutput:
+        if self.field is None:
+            raise ModeError(f"waiting for a word goal (parameter 'goal' or topic {self.goal_topic})")
+        return super().step(t, positions)
+
+    def status(self, positions) -> dict:
+        if self.field is None:
+            return {"separation": self.separation(positions), "word": None}
+        d = super().status(positions)
+        word = getattr(self.field, "text", None)
+        d["word"] = word if isinstance(word, str) else None
+        return d
+
+
+def _pattern(params: dict) -> Controller:
+    from agv_graph_control.grammar.pattern_field import PatternField
+
+    return WordFieldController(PatternField, params["graph"], params["dock_tol"], params.get("goal", ""),
+                               "pattern")
+
+
+def _blocking_zones(params: dict) -> Controller:
+    from agv_graph_control.baselines.blocking_zones import BlockingZoneController
+
+    def make(word):
+        return BlockingZoneController(word, speed=float(params.get("max_speed", 1.0)),
+                                      dock_tol=float(params["dock_tol"]))
+
+    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
+                               "blocking_zones")
+
+
+def _single(params: dict) -> Controller:
+    # Imported here: agv_graph_control.single.supervisor_mode imports this module.
+    from agv_graph_control.single.supervisor_mode import make_single_controller
+
+    return make_single_controller(params)
+
+
 #: name -> factory(params) -> Controller.
 MODES: dict[str, Callable[[dict], Controller]] = {}
 
@@ -236,3 +312,6 @@ def _circulating(params: dict) -> Controller:
 
 register_mode("circulating", _circulating)
 register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", "")))
+register_mode("pattern", _pattern)
+register_mode("blocking_zones", _blocking_zones)
+register_mode("single", _single)

@@ -152,13 +152,22 @@ class MonitorNode(Node):
             "cspace": self.cspace,
             "cspace_rate_hz": round(self.cspace_rate.hz(now), 2),
             "separation": cs.get("separation"),
-            "min_separation_seen": None if math.isinf(self.min_separation) else self.min_separation,
+            "min_separation_seen": self.min_separation_seen(),
             "stop": cs.get("stop"),
             "supervisor_stops": cs.get("stops", 0),
             "vehicle_stops": dict(self.vehicle_stops),
             "events": len(self.events),
             "word": "".join(e.get("symbol", "") for e in self.events[-12:]),
         }
+
+    def min_separation_seen(self):
+        """Smallest separation seen: on the state topics here, or by the supervisor (every step)."""
+        seen = [self.min_separation]
+        sup = (self.cspace or {}).get("min_separation_seen")
+        if sup is not None:
+            seen.append(float(sup))
+        m = min(seen)
+        return None if math.isinf(m) else m
 
     def ready(self) -> bool:
         """True once a configuration-space state and every vehicle's state have arrived."""
@@ -233,12 +242,16 @@ def run(args, ros_args=None) -> int:
         executor.add_node(node)
         start = time.monotonic()
         next_draw = start
+        ready_at = None
         tty = sys.stdout.isatty() and not args.json
         while context.ok():
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
             if args.once:
-                if node.ready():
+                # One second after everything was heard, so that the rates mean something.
+                if node.ready() and ready_at is None:
+                    ready_at = now
+                if ready_at is not None and (now - ready_at >= 1.0 or now - start > args.timeout):
                     print(json.dumps(node.snapshot()) if args.json else node.render(), flush=True)
                     break
                 if now - start > args.timeout:

@@ -34,7 +34,8 @@ parameters (read at start-up):
   graph           string    'Y' or a graph YAML path (default Y)
   agv_ids         string[]  AGV ids, in the mode's order (x, y) (default [x, y])
   max_speed       double    speed limit of every AGV, (0, 100] (default 1.0)
-  rate_hz         double    watchdog and /agv/cspace rate, [1, 2000] (default 50)
+  rate_hz         double    stale-state watchdog rate, [1, 2000] (default 50)
+  cspace_rate_hz  double    /agv/cspace rate, [0.1, 1000] (default 20)
   state_timeout   double    a state older than this is stale, s (default 0.5)
   min_separation  double    protective stop below this along-graph distance (default 0.05)
   dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
@@ -61,8 +62,9 @@ class SupervisorNode(Node):
         self.agv_ids = [topics.check_agv_id(i) for i in
                         declare(self, "agv_ids", ["x", "y"], "AGV ids in the mode's order")]
         self.max_speed = declare(self, "max_speed", 1.0, "speed limit of every AGV", lo=1e-6, hi=100.0)
-        self.rate_hz = declare(self, "rate_hz", 50.0, "watchdog and /agv/cspace rate (Hz)",
+        self.rate_hz = declare(self, "rate_hz", 50.0, "stale-state watchdog rate (Hz)",
                                lo=1.0, hi=2000.0)
+        cspace_rate = declare(self, "cspace_rate_hz", 20.0, "/agv/cspace rate (Hz)", lo=0.1, hi=1000.0)
         self.state_timeout = declare(self, "state_timeout", 0.5, "stale-state timeout (s)",
                                      lo=1e-3, hi=3600.0)
         self.min_separation = declare(self, "min_separation", 0.05,
@@ -112,6 +114,7 @@ class SupervisorNode(Node):
             if goal:
                 self._set_goal(goal)
         self.create_timer(1.0 / self.rate_hz, self.watchdog)
+        self.create_timer(1.0 / cspace_rate, self.publish_cspace)
         self.create_timer(1.0 / marker_rate, self.publish_markers)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(f"mode {self.mode} on graph {self.graph.name or spec}, AGVs "
@@ -169,23 +172,25 @@ class SupervisorNode(Node):
                                       throttle_duration_sec=1.0)
             return
         self.latest[agv_id] = (edge, dist, time.monotonic())
-        self.control(agv_id)
+        self.control(agv_id, msg.header.stamp)
 
-    def control(self, agv_id: str) -> None:
-        """One control step, triggered by the state of ``agv_id``; commands that vehicle."""
+    def control(self, agv_id: str, stamp=None) -> None:
+        """One control step, triggered by the state of ``agv_id``; commands that vehicle.
+
+        The command's header stamp is ``stamp``, that of the state it answers.
+        """
         now_mono = time.monotonic()
         reason = self._cause(now_mono)
         out = None
         recovering = False
         if reason is None:
-            positions = self.positions()
-            sep = self.controller.separation(positions)
-            self.min_sep_seen = min(self.min_sep_seen, sep)
             try:
-                out = self.controller.step(now_mono - self.t0, positions)
+                out = self.controller.step(now_mono - self.t0, self.positions())
             except ModeError as exc:
                 reason = str(exc)
             else:
+                sep = out.separation
+                self.min_sep_seen = min(self.min_sep_seen, sep)
                 if sep < self.min_separation:
                     reason = f"separation {sep:.4g} below min_separation {self.min_separation:g}"
                     recovering = out.separation_rate is not None and out.separation_rate > 0.0
@@ -196,18 +201,18 @@ class SupervisorNode(Node):
         k = self.agv_ids.index(agv_id)
         if out is None or (reason is not None and not recovering):
             if self.latest[agv_id] is not None:
-                self.send(agv_id, Motion(self.latest[agv_id][0], 0.0))
+                self.send(agv_id, Motion(self.latest[agv_id][0], 0.0), stamp=stamp)
             return
         self.scale = self._scale(out.motions)
-        self.send(agv_id, out.motions[k], self.scale)
+        self.send(agv_id, out.motions[k], self.scale, stamp)
 
     def _scale(self, motions) -> float:
         top = max((max(abs(m.speed), abs(m.next_speed)) for m in motions), default=0.0)
         return 1.0 if top <= self.max_speed else self.max_speed / top
 
-    def send(self, agv_id: str, m: Motion, scale: float = 1.0) -> None:
+    def send(self, agv_id: str, m: Motion, scale: float = 1.0, stamp=None) -> None:
         msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         if m.next_edge is None:
             msg.name, msg.velocity = [m.edge], [m.speed * scale]
         else:
@@ -226,9 +231,8 @@ class SupervisorNode(Node):
         reason = self._cause(time.monotonic())
         if reason is not None:
             self._set_stop(reason)
-        elif self.stop_reason is not None and self.stop_reason.startswith(("state of", "waiting")):
+        elif self.stop_reason is not None and self.stop_reason.startswith(("state of", "waiting for the state")):
             self._set_stop(None)
-        self.publish_cspace()
 
     def cspace(self) -> dict:
         d = {"t": round(self.now(), 6), "mode": self.mode, "agv_ids": self.agv_ids,

@@ -18,6 +18,7 @@ EVENTS = "/agv/events"
 MARKERS = "/agv/markers"
 DIAGNOSTICS = "/diagnostics"
 NAV_GOAL = "/agv/nav_goal"
+PATTERN = "/agv/pattern"
 # Reserved for the scheduler node.
 WORD_GOAL = "/agv/word_goal"
 SCHEDULER_JOBS = "/agv/scheduler/jobs"
@@ -59,7 +60,7 @@ TOPIC_TABLE = (
      "JSON: moving / waiting / protective_stop, reason, refused command count and last refusal"),
     (CSPACE, "std_msgs/msg/String", "latched", "supervisor",
      "JSON: configuration-space state (cell or fin, r, theta, Phi, separation, symbol), "
-     "positions, protective stop reason and count; at the supervisor's rate_hz"),
+     "positions, protective stop reason and count; at cspace_rate_hz and on every stop/resume"),
     (EVENTS, "std_msgs/msg/String", "event", "supervisor",
      "JSON per docking event: symbol entered, its index k, time t (s since start), inferred"),
     (MARKERS, "visualization_msgs/msg/MarkerArray", "latched", "supervisor",
@@ -68,6 +69,7 @@ TOPIC_TABLE = (
      "standard diagnostics, 1 Hz: stops, separation, state ages, refused commands"),
     (NAV_GOAL, "std_msgs/msg/String", "latched", "user",
      "goal of mode navigate, 'x=EDGE:DIST,y=EDGE:DIST'"),
+    (PATTERN, "std_msgs/msg/String", "latched", "user", "block of mode single, e.g. 'a,b,c'"),
     (WORD_GOAL, "std_msgs/msg/String", "latched", "scheduler",
      "word goal of mode pattern (reserved for the scheduler)"),
     (SCHEDULER_JOBS, "std_msgs/msg/String", "event", "user",

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import collections
 import json
 import sys
 import time
+
+import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -84,6 +87,8 @@ class VehicleNode(Node):
         self._last_cmd = None
         self._last_tick = time.monotonic()
         self._status_text = None
+        # (receipt time, state-to-command latency) of the last accepted commands.
+        self._latency = collections.deque(maxlen=2000)
 
         self.state_pub = self.create_publisher(JointState, topics.state_topic(self.agv_id), QOS["sensor"])
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agv_id), QOS["latched"])
@@ -111,6 +116,9 @@ class VehicleNode(Node):
             return
         self.accepted += 1
         self._last_cmd = time.monotonic()
+        sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if sent:
+            self._latency.append((self._last_cmd, (self.get_clock().now().nanoseconds - sent) * 1e-9))
         if self.mode != "moving":
             if self.mode == "protective_stop":
                 self.get_logger().info("valid command received: resuming")
@@ -147,7 +155,24 @@ class VehicleNode(Node):
         return {"agv_id": self.agv_id, "state": self.mode, "reason": self.reason,
                 "edge": self.kin.edge, "position": self.kin.position,
                 "commands": self.accepted, "refused": self.refused,
-                "last_refusal": self.last_refusal, "resumed": self.resumed}
+                "last_refusal": self.last_refusal, "resumed": self.resumed,
+                **self.command_stats()}
+
+    def command_stats(self, window: float = 5.0) -> dict:
+        """Rate of accepted commands and their state-to-command latency over the last ``window`` s.
+
+        The latency is measured from the stamp of the state a command answers
+        (the supervisor copies it into the command's header) to its receipt here.
+        """
+        now = time.monotonic()
+        recent = [(t, lat) for t, lat in self._latency if now - t <= window]
+        if len(recent) < 2:
+            return {"cmd_rate_hz": 0.0, "cmd_latency_ms_p50": None, "cmd_latency_ms_p99": None}
+        lat = np.array([v for _, v in recent]) * 1e3
+        span = recent[-1][0] - recent[0][0]
+        return {"cmd_rate_hz": round((len(recent) - 1) / span, 3) if span > 0 else 0.0,
+                "cmd_latency_ms_p50": round(float(np.percentile(lat, 50)), 4),
+                "cmd_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
 
     def publish_status(self, force: bool = False) -> None:
         d = self.status()

@@ -42,36 +42,40 @@ def plot_cspace(elev: float = 30.0, azim: float = -75.0, show_grid: bool = True)
 
     fig = new_figure((9.0, 7.6))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
+    # Painter's order for a view from above (elev > 0): fins below D, D, fins above D, then labels.
+    ax.computed_zorder = elev <= 0
     names = geo.cell_names()
+    cells = [np.column_stack([geo.cell_polygon(n), np.zeros(4)]) for n in range(6)]
+    ax.add_collection3d(Poly3DCollection(cells, facecolor=CELL_COLORS, edgecolor="#444444", lw=0.8,
+                                         alpha=0.85, zorder=2))
     for n in range(6):
-        poly = geo.cell_polygon(n)
-        verts = np.column_stack([poly, np.zeros(4)])
-        ax.add_collection3d(Poly3DCollection([verts], facecolor=CELL_COLORS[n], edgecolor="#444444",
-                                             lw=0.8, alpha=0.9))
         lx, ly = _cell_label_point(n)
         ax.text(float(lx), float(ly), 0.0, names[n], ha="center", va="center", fontsize=11,
                 fontweight="bold", zorder=10)
     if show_grid:
         lines = [np.column_stack([g["X"], g["Y"], np.zeros_like(g["X"])]) for g in geo.cell_grid_lines()]
-        ax.add_collection3d(Line3DCollection(lines, colors="#777777", lw=0.4, alpha=0.7))
-    for f in geo.fin_attachments():
-        tri = geo.fin_triangle(f["angle"], f["up"])
-        color = EDGE_COLORS[f["edge"]]
-        ax.add_collection3d(Poly3DCollection([tri], facecolor=color, edgecolor=color, lw=1.0, alpha=0.45))
-        ax.plot(*tri[[0, 2]].T, "--", color=COLLISION_COLOR, lw=2.0, zorder=9)  # the diagonal |x| = |y|
-        c = tri.mean(axis=0) + np.array([0.0, 0.0, 0.1 * f["up"]])
-        near = "x" if f["nearer"] == "x" else "y"
-        ax.text(*c, f"fin{f['edge']}\n|{near}|<|{'y' if near == 'x' else 'x'}|", ha="center", va="center",
-                fontsize=8, color=color, fontweight="bold", zorder=11,
-                bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.6})
+        ax.add_collection3d(Line3DCollection(lines, colors="#777777", lw=0.4, alpha=0.7, zorder=3))
+    for up in (-1.0, 1.0):
+        fins = [f for f in geo.fin_attachments() if f["up"] == up]
+        tris = [geo.fin_triangle(f["angle"], f["up"]) for f in fins]
+        colors = [EDGE_COLORS[f["edge"]] for f in fins]
+        ax.add_collection3d(Poly3DCollection(tris, facecolor=colors, edgecolor=colors, lw=1.0, alpha=0.5,
+                                             zorder=1 if up < 0 else 4))
+        for f, tri, color in zip(fins, tris, colors):
+            ax.plot(*tri[[0, 2]].T, "--", color=COLLISION_COLOR, lw=2.0, zorder=1.5 if up < 0 else 5)
+            c = tri.mean(axis=0) + np.array([0.0, 0.0, 0.1 * f["up"]])
+            near = f["nearer"]
+            ax.text(*c, f"fin{f['edge']}\n|{near}|<|{'y' if near == 'x' else 'x'}|", ha="center",
+                    va="center", fontsize=8, color=color, fontweight="bold", zorder=11,
+                    bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.6})
     for bl in geo.branch_lines():
         ex, ey = geo.hexagon_point(1.0, bl["angle"])
-        ax.plot([0, float(ex)], [0, float(ey)], [0, 0], color="black", lw=1.6)
+        ax.plot([0, float(ex)], [0, float(ey)], [0, 0], color="black", lw=1.6, zorder=3.5)
         ax.text(1.2 * float(ex), 1.2 * float(ey), 0.0, bl["label"], ha="center", va="center", fontsize=9,
                 bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.5}, zorder=12)
     ax.scatter([0], [0], [0], s=70, facecolor="white", edgecolor=COLLISION_COLOR, linewidth=1.8, zorder=12)
     bx, by = geo.hexagon_boundary()
-    ax.plot(bx, by, np.zeros_like(bx), color="black", lw=1.2)
+    ax.plot(bx, by, np.zeros_like(bx), color="black", lw=1.2, zorder=3.5)
     ax.set_xlim(-1.15, 1.15)
     ax.set_ylim(-1.15, 1.15)
     ax.set_zlim(-1.05, 1.05)

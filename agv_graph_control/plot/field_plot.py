@@ -198,7 +198,9 @@ def plot_field(field, starts=None, duration: float = 24.0, title: str | None = N
     ax = fig.add_axes([0.04, 0.06, 0.56, 0.86])
     _draw_disc_frame(ax)
     grid = disc_field_grid(field)
-    if np.any(np.isfinite(grid["phi"])):
+    hybrid = _is_hybrid(field)
+    # A hybrid field's Lyapunov function belongs to its current mode: no single picture of it.
+    if not hybrid and np.any(np.isfinite(grid["phi"])):
         levels = np.linspace(0.0, 1.0, 11)
         cs = ax.contourf(grid["x"], grid["y"], grid["phi"], levels=levels, cmap="Greys", alpha=0.22,
                          zorder=0)
@@ -209,13 +211,14 @@ def plot_field(field, starts=None, duration: float = 24.0, title: str | None = N
     speed = np.hypot(grid["U"], grid["V"])
     with np.errstate(invalid="ignore", divide="ignore"):
         U, V = grid["U"] / speed, grid["V"] / speed  # directions only: speeds vary over decades
-    hybrid = _is_hybrid(field)
     ax.streamplot(grid["x"], grid["y"], U, V, density=density, color="#9a9a9a" if hybrid else "#6a6a6a",
                   linewidth=0.6, arrowsize=0.8, broken_streamlines=True, zorder=2)
     colors = ["C0", "C3", "C2", "C1", "C4", "C5", "C6"]
     for j, o in enumerate(orbits):
         c = colors[j % len(colors)]
-        ax.plot(o["X"], o["Y"], "-", color=c, lw=1.8, zorder=4)
+        # The first orbit (the numbered one) is drawn on top of the others.
+        ax.plot(o["X"], o["Y"], "-", color=c, lw=2.2 if j == 0 else 1.5, alpha=1.0 if j == 0 else 0.75,
+                zorder=4.5 if j == 0 else 4)
         first = np.nonzero(np.isfinite(o["X"]))[0]
         start_on_fin = bool(o["fin"][0])
         if not start_on_fin:
@@ -227,7 +230,7 @@ def plot_field(field, starts=None, duration: float = 24.0, title: str | None = N
         for m, ((te, k), (ex, ey)) in enumerate(zip(o["events"], o["event_xy"])):
             if m >= max_marked_events:
                 break
-            ax.plot(ex, ey, "*", color=c, ms=10, mec="black", mew=0.5, zorder=9)
+            ax.plot(ex, ey, "*", color=c, ms=10, mec="black", mew=0.5, zorder=9.5 if j == 0 else 9)
             numbers.setdefault(k, []).append(str(m + 1))
         if j < numbered_orbits:
             # Numbers sit inside the disc at the zone's angle (an arc's centre, a corner's own angle).

@@ -51,7 +51,8 @@ def generate(outdir: str, recording: str | None = None, log=print) -> list:
     except ValueError as exc:
         log(f"skipped the pattern figure: {exc}")
     else:
-        emit(plot_field(field, duration=60.0, title=f"The limit cycle of the {title}"), "pattern")
+        emit(plot_field(field, starts=["x=e1:0.3,y=e2:0.2", "x=e2:0.3,y=e2:0.6"], duration=40.0,
+                        title=f"The limit cycle of the {title}"), "pattern")
     if recording:
         emit(plot_run(recording), "run")
     return written

@@ -32,8 +32,6 @@ from agv_graph_control.ygraph.configuration import SECTOR_CELLS, is_fin, normali
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 
 TWO_PI = 2.0 * math.pi
-#: Circumradius of the hexagon whose edge midpoints are at distance 1.
-HEX_VERTEX_RADIUS = 1.0 / math.cos(math.pi / 6.0)
 
 
 def cell_names() -> list:

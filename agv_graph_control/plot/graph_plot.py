@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._mpl import EDGE_COLORS, new_figure
@@ -42,6 +44,26 @@ def graph_geometry(graph, samples: int = 60):
     return {"edges": edges, "vertices": dict(graph.vertices), "stations": stations}
 
 
+def _free_direction(edges, vertex) -> float:
+    """Angle pointing into the widest gap between the edges at a vertex (where its label goes)."""
+    angles = []
+    for e in edges:
+        for end, sl in ((e["tail"], slice(0, 2)), (e["head"], slice(-1, -3, -1))):
+            if end == vertex:
+                p = e["xy"][sl]
+                d = p[1] - p[0]
+                if np.hypot(*d) > 0:
+                    angles.append(math.atan2(d[1], d[0]))
+    if not angles:
+        return math.pi / 4
+    a = np.sort(np.mod(angles, 2 * math.pi))
+    gaps = np.diff(np.r_[a, a[0] + 2 * math.pi])
+    k = int(np.argmax(gaps))
+    if len(a) == 1:
+        return float(a[0] + math.pi)
+    return float(a[k] + 0.5 * gaps[k])
+
+
 def plot_graph(graph=None, ax=None, title: str | None = None, positions=None):
     """Draw a guide-path graph: edges (with their direction, tail to head), vertices, stations.
 
@@ -80,15 +102,25 @@ def plot_graph(graph=None, ax=None, title: str | None = None, positions=None):
         ax.annotate("", xy=m + 0.6 * off * t, xytext=m - 0.6 * off * t,
                     arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.5, "mutation_scale": 22}, zorder=2)
         normal = np.array([-t[1], t[0]])
-        ax.text(*(m + 1.3 * off * normal), e["name"], color=color, fontsize=12, ha="center",
-                va="center", fontweight="bold", zorder=4)
+        if abs(normal[1]) >= abs(normal[0]):
+            ha, va = "center", ("bottom" if normal[1] > 0 else "top")
+        else:
+            ha, va = ("left" if normal[0] > 0 else "right"), "center"
+        big = len(geo["edges"]) <= 6 and len(e["name"]) <= 4
+        ax.text(*(m + 0.8 * off * normal), e["name"], color=color, fontsize=12 if big else 8.5, ha=ha,
+                va=va, fontweight="bold", zorder=5, bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 0.2})
     stations = set(geo["stations"])
     for v, (x, y) in geo["vertices"].items():
         if v in stations:
             ax.plot(x, y, "s", ms=13, mfc="white", mec="black", mew=1.8, zorder=3)
         else:
             ax.plot(x, y, "o", ms=9, color="black", zorder=3)
-        ax.text(x + off, y + off, v, fontsize=12, ha="left", va="bottom", zorder=4)
+        ang = _free_direction(geo["edges"], v)
+        d = np.array([math.cos(ang), math.sin(ang)])
+        ha = "left" if d[0] > 0.3 else ("right" if d[0] < -0.3 else "center")
+        va = "bottom" if d[1] > 0.3 else ("top" if d[1] < -0.3 else "center")
+        ax.text(x + 0.9 * off * d[0], y + 0.9 * off * d[1], v, ha=ha, va=va, zorder=4,
+                fontsize=12 if len(geo["vertices"]) <= 8 else 8.5)
     if positions:
         for k, (agv, (edge, dist)) in enumerate(positions.items()):
             p = np.asarray(graph.position_xy(edge, dist))

@@ -48,7 +48,8 @@ def run_geometry(recording):
         if k is not None:
             docks.append((float(rec["t"]), k))
         else:
-            other.append((float(rec["t"]), str(rec.get("text", rec.get("symbol", "")))))
+            text = rec.get("text") or rec.get("symbol") or "event"
+            other.append((float(rec["t"]), str(text)))
     return {"cspace": {**cs, "X": X, "Y": Y, "fin": fin}, "docks": docks, "other_events": other,
             "stops": recording.protective_stops(), "vehicles": recording.vehicle_series()}
 

@@ -153,7 +153,8 @@ class HybridController:
         return self.fields[self.state]
 
     def reset(self, edge: str, dist: float | None = None) -> State:
-        """Start from an AGV on ``edge``; the state is G's initial state for that edge.
+        """Start from an AGV on ``edge``; the state is G's initial state for that edge (it
+        does not depend on ``dist``).
 
         Raises `BlockError` if the block cannot be reached from ``edge``.
         """

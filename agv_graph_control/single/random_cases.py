@@ -44,3 +44,42 @@ def random_block(rng, graph, max_len=6, tries=200):
         if m == 1 or (seq[-1] != seq[0] and graph.share_vertex(seq[-1], seq[0])):
             return seq
     return [names[0]]
+
+
+def check_random_cases(n_pairs: int = 2000, seed: int = 0, starts: int = 2) -> dict:
+    """Check G and the hybrid controller on random (graph, block) pairs; raise on a failure.
+
+    For each pair: every edge's G-orbit is legal and ends in the block; ``starts`` hybrid runs
+    from random positions give edge sequences equal to the G-iterates, without a Lyapunov
+    increase. Also counts the pairs where the paper's literal bound ``j <= M_p`` leaves the
+    least legal successor undefined for some edge (MATH.md E14).
+    """
+    from .graph_controller import GraphController, check_orbit
+    from .hybrid_controller import HybridController
+    from .simulate import simulate_single
+
+    rng = np.random.default_rng(seed)
+    out = {"pairs": 0, "literal_bound_undefined": 0, "orbits": 0, "hybrid_runs": 0}
+    for _ in range(n_pairs):
+        g = random_graph(rng, int(rng.integers(2, 10)), int(rng.integers(0, 6)),
+                         parallel=int(rng.integers(0, 2)), loops=int(rng.integers(0, 2)))
+        block = random_block(rng, g)
+        G = GraphController(g, block)
+        out["pairs"] += 1
+        lv = G.partition.levels
+        out["literal_bound_undefined"] += any(
+            min(j for j, f in enumerate(lv[p - 1]) if g.share_vertex(e, f)) + 1 > len(lv[p])
+            for p in range(1, len(lv)) for e in lv[p])
+        for e in g.edges:
+            check_orbit(G, e, 3)
+            out["orbits"] += 1
+        h = HybridController(g, block)
+        for _ in range(starts):
+            e = g.edge_names[int(rng.integers(len(g.edges)))]
+            r = simulate_single(g, None, (e, float(rng.uniform(0, g.edges[e].length))),
+                                controller=h)
+            if not (r.match and r.lyapunov_increases == 0 and (r.realizes or G.M == 1)):
+                raise AssertionError(f"hybrid run on block {block} from {e}: {r.edges} "
+                                     f"!= {r.expected}")
+            out["hybrid_runs"] += 1
+    return out

@@ -82,7 +82,8 @@ class SingleModeController(Controller):
             events.append(GoalVisit(t, int(prev.phase), False,
                                     f"goal {prev.edge}@{self.hybrid.fields[prev].goal:.6g}"))
         motion = Motion(c.edge, c.speed, c.next_edge, c.next_speed if c.next_edge else 0.0)
-        return ControlOutput([motion], events, None)
+        return ControlOutput(motions=[motion], events=events, separation=math.inf,
+                             separation_rate=None)
 
     def separation(self, positions) -> float:
         """One AGV: nothing to collide with."""

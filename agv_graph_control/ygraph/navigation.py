@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, normalize, parse_position
+from agv_graph_control.ygraph.configuration import SECTOR_CELLS, VERTEX_TOL, normalize, parse_position
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
@@ -181,6 +181,13 @@ def fin_field(near, far, angle, goal_q, k=3):
     return d_near, d_far
 
 
+def _fin_extension_field(near, far, p, dp):
+    """Negative gradient of ``1 - (1 - P(far)) (1 - near/far)`` given P and P' at far."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = near / far
+        return -(1.0 - p) / far, -dp * (1.0 - ratio) + (1.0 - p) * ratio / far
+
+
 def saddle_point(goal_q, k=3):
     """The saddle of phi, on the ray opposite the goal.
 
@@ -220,6 +227,11 @@ class NavigationGoal(NamedTuple):
     b: float
     r: float
     theta: float
+
+    @property
+    def on_fin(self) -> bool:
+        """True for a goal with both AGVs on one edge."""
+        return self.ix == self.iy
 
     @property
     def q(self) -> tuple[float, float]:
@@ -266,11 +278,15 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
     Raises
     ------
     ValueError
-        If the goal is a collision, puts both AGVs on one edge, puts an AGV at v0 or at
-        the end of its edge. The message says what is wrong and what is accepted.
+        If the goal is a collision, puts an AGV at v0 or at the end of its edge. The
+        message says what is wrong and what is accepted. Goals with both AGVs on one edge
+        (a fin) are accepted; their disc coordinates are NaN.
     """
     ix, a = _as_position(goal_x, "x")
     iy, b = _as_position(goal_y, "y")
+    # a distance the configuration code snaps to v0 is v0
+    ix, a = (0, 0.0) if a < VERTEX_TOL else (ix, a)
+    iy, b = (0, 0.0) if b < VERTEX_TOL else (iy, b)
     text = f"goal x={'v0' if ix == 0 else f'e{ix}:{a:g}'}, y={'v0' if iy == 0 else f'e{iy}:{b:g}'}"
     if ix == 0 and iy == 0:
         raise ValueError(f"{text} is the collision x = y = v0; put the two AGVs on two "
@@ -278,11 +294,6 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
     if ix == iy and a == b:
         raise ValueError(f"{text} is a collision (both AGVs at the same point); put the two "
                          "AGVs on two different edges, e.g. x=e1:0.6,y=e3:0.3")
-    if ix == iy:
-        other = [e for e in (1, 2, 3) if e != ix]
-        raise ValueError(f"{text} puts both AGVs on e{ix} (a fin); the navigation function "
-                         "covers goals with the AGVs on different edges only: move one AGV "
-                         f"to e{other[0]} or e{other[1]}")
     if ix == 0 or iy == 0:
         who = "x" if ix == 0 else "y"
         raise ValueError(f"{text} puts AGV {who} at v0: the goal then lies on a branch line and "
@@ -294,6 +305,8 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
         raise ValueError(f"{text} puts AGV {who} at the end of its edge: the navigation function "
                          "equals 1 on the whole boundary |x| = 1 or |y| = 1, so no goal there "
                          f"is a minimum; give {who} a distance below 1, e.g. 0.95")
+    if ix == iy:
+        return NavigationGoal(ix, a, iy, b, math.nan, math.nan)
     r, theta = F_inverse(ix, a, iy, b)
     return NavigationGoal(ix, a, iy, b, float(r), float(theta))
 
@@ -342,6 +355,129 @@ def arrived(ix, a, iy, b, goal: NavigationGoal, tol: float = ARRIVAL_TOL):
 
 
 # --------------------------------------------------------------------------------------
+# Goals on a fin
+# --------------------------------------------------------------------------------------
+
+def _cap(t, t0, low):
+    """A C^1 cap on [0, 1]: ``low`` at 0, maximum 1 at t0 (and only there), 0 at 1.
+
+    Two parabolas, ``1 - (1 - low) ((t0 - t)/t0)^2`` below t0 and ``1 - ((t - t0)/(1 - t0))^2``
+    above. Returns the value and the derivative.
+    """
+    t = np.asarray(t, dtype=float)
+    below = t <= t0
+    v_lo = (t0 - t) / t0
+    v_hi = (t - t0) / (1.0 - t0)
+    val = np.where(below, 1.0 - (1.0 - low) * v_lo ** 2, 1.0 - v_hi ** 2)
+    der = np.where(below, 2.0 * (1.0 - low) * v_lo / t0, -2.0 * v_hi / (1.0 - t0))
+    return val, der
+
+
+class FinGoalModel:
+    """Navigation function for a goal with both AGVs on one edge e_i (a goal on a fin).
+
+    Write s < t for the distances of the AGV nearer v0 and of the farther one, and
+    u = s/t. The goal fin T is glued to D along the seam R, the branch line where the
+    near AGV is at v0 and the far one on e_i (disc angle theta_R). With psi = the angle
+    counterclockwise from theta_R:
+
+    * on T: ``Phi = 1 - B(t) C(u)``;
+    * on D: ``Phi = 1 - c0 B(r) w(psi)``, with ``c0 = C(0) = 1 - u_g/2``, so it meets
+      Phi_T on R (this c0 keeps the well of C at the goal no narrower than u_g).
+
+    ``B`` (a C^1 cap, see :func:`_cap`) is 0 at t = 0 and t = 1 and has its only maximum
+    1 at the goal's t_g. ``C`` rises from c0 at u = 0 to its only maximum 1 at the goal's
+    u_g and falls to 0 at u = 1 (the fin diagonal). ``w = 1 - kappa g(psi)`` has a kinked
+    maximum 1 on R and its only minimum at psi_m = pi + 0.3 (not a branch line).
+
+    The critical points are the goal (a minimum, on T) and one saddle at (t_g, theta_R +
+    psi_m) in D. The D flow meets R transversally from both sides, in finite time; on R
+    the near AGV leaves v0 into the fin. Phi is 1 on the fin diagonal, at t = 0 (the
+    collision x = y = v0) and on the rim.
+    """
+
+    KAPPA = 0.5
+    PSI_MIN = math.pi + 0.3
+
+    def __init__(self, goal: NavigationGoal):
+        self.edge = goal.ix
+        self.near_is_x = goal.a < goal.b
+        s_g, t_g = min(goal.a, goal.b), max(goal.a, goal.b)
+        self.t_g, self.u_g = t_g, s_g / t_g
+        self.c0_target = 1.0 - 0.5 * self.u_g
+        self.theta_seam = (BRANCH_ANGLE_X_AT_V0 if self.near_is_x else BRANCH_ANGLE_Y_AT_V0)[self.edge]
+        self.c0, self.dc0 = (float(v) for v in self.C(0.0))
+
+    def B(self, t):
+        """B(t) and B'(t)."""
+        return _cap(t, self.t_g, 0.0)
+
+    def C(self, u):
+        """C(u) and C'(u)."""
+        return _cap(u, self.u_g, self.c0_target)
+
+    def psi(self, theta, center=None):
+        """Angle ccw from the seam, continued from the sheet of ``center`` (default theta)."""
+        theta = np.asarray(theta, dtype=float)
+        center = theta if center is None else np.asarray(center, dtype=float)
+        pc = np.mod(center - self.theta_seam, 2 * np.pi)
+        return pc + (np.mod(theta - center + np.pi, 2 * np.pi) - np.pi)
+
+    def w(self, psi):
+        """w(psi) and w'(psi)."""
+        psi = np.asarray(psi, dtype=float)
+        pm, k = self.PSI_MIN, self.KAPPA
+        first = psi <= pm
+        c1, c2 = np.pi / (2 * pm), np.pi / (2 * (2 * np.pi - pm))
+        g = np.where(first, np.sin(c1 * psi), np.sin(c2 * (2 * np.pi - psi)))
+        dg = np.where(first, c1 * np.cos(c1 * psi), -c2 * np.cos(c2 * (2 * np.pi - psi)))
+        return 1.0 - k * g, -k * dg
+
+    def disc_value(self, r, theta, center=None):
+        """Phi on D at polar disc coordinates."""
+        return 1.0 - self.c0 * self.B(r)[0] * self.w(self.psi(theta, center))[0]
+
+    def disc_field(self, r, theta, center=None):
+        """(rdot, thetadot) = minus the disc-metric gradient of Phi on D."""
+        r = np.asarray(r, dtype=float)
+        b, db = self.B(r)
+        w, dw = self.w(self.psi(theta, center))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            thetadot = np.where(r > 0, self.c0 * b * dw / (r * r), 0.0)
+        return self.c0 * db * w, thetadot
+
+    def ray(self, s, angle):
+        """Phi on D along a ray, and its radial derivative."""
+        b, db = self.B(s)
+        w, _ = self.w(self.psi(angle))
+        return 1.0 - self.c0 * b * w, -self.c0 * db * w
+
+    def fin_value(self, near, far):
+        """Phi on the goal fin T."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 1.0 - self.B(far)[0] * self.C(near / far)[0]
+
+    def fin_field(self, near, far):
+        """Minus the Euclidean gradient of Phi_T in (near, far)."""
+        b, db = self.B(far)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = near / far
+            c, dc = self.C(u)
+            return b * dc / far, db * c - b * dc * u / far
+
+    def seam_field(self, far):
+        """Speeds on R: the near AGV leaves v0 into the fin, the far one moves along e_i."""
+        b, db = self.B(far)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(far > 0, b * self.dc0 / far, 0.0), self.c0 * db
+
+    def saddle(self):
+        """(r, theta, Phi) of the saddle."""
+        theta = float(np.mod(self.theta_seam + self.PSI_MIN, 2 * np.pi))
+        return self.t_g, theta, float(self.disc_value(self.t_g, theta))
+
+
+# --------------------------------------------------------------------------------------
 # The field on the configuration space
 # --------------------------------------------------------------------------------------
 
@@ -360,10 +496,12 @@ for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
 class NavigationField(ConfigurationField):
     """Gradient field of the navigation function, pushed into intrinsic velocities.
 
-    On D it is the push-forward (MATH.md section 3) of ``-grad phi`` in the disc metric;
-    on the fins the negative gradient of the corrected fin extension. Phi never increases
-    along orbits, no orbit reaches the collision set, and every orbit off the saddle's
-    stable manifold (the disc ray opposite the goal, a curve) tends to the goal.
+    For a goal on D (the AGVs on different edges): on D the push-forward (MATH.md
+    section 3) of ``-grad phi`` in the disc metric, on the fins the negative gradient of
+    the corrected fin extension. For a goal on a fin (both AGVs on one edge) the
+    construction of :class:`FinGoalModel`, with the same fin extension on the other five
+    fins. Phi never increases along orbits, no orbit reaches the collision set, and every
+    orbit off the saddle's stable manifold (a curve in D) tends to the goal.
 
     Parameters
     ----------
@@ -378,8 +516,12 @@ class NavigationField(ConfigurationField):
         the field is the gradient times ``max_speed / slow_below``. A positive rescaling
         changes only the speed along orbits: the orbits, the monotonicity of Phi and the
         arrival are those of the gradient. None (default) is the pure gradient.
-    slow_below : float
-        See ``max_speed`` (> 0).
+    slow_below : float, optional
+        See ``max_speed`` (> 0). By default ``min(max_speed, max(0.1, lam * max_speed / 25))``
+        with lam the largest eigenvalue modulus of the gradient's Jacobian at the goal
+        (:meth:`goal_rate`): near the goal the rescaled field then contracts at a rate of
+        at most ``max(lam, 25)``, and it is never slower than the gradient where the
+        gradient is below ``max_speed``.
     arrival_tol : float
         Product distance to the goal counted as arrival; :meth:`guard` makes the
         simulator locate the moment it is reached.
@@ -393,7 +535,7 @@ class NavigationField(ConfigurationField):
     name = "navigate"
 
     def __init__(self, goal_x, goal_y, k: float = 3, *, max_speed: float | None = None,
-                 slow_below: float = 0.1, arrival_tol: float = ARRIVAL_TOL):
+                 slow_below: float | None = None, arrival_tol: float = ARRIVAL_TOL):
         k = float(k)
         if not math.isfinite(k) or k <= 0.0:
             raise ValueError(f"navigation exponent k={k}: must be a positive number (3 is the default)")
@@ -402,9 +544,11 @@ class NavigationField(ConfigurationField):
             if not math.isfinite(max_speed) or max_speed <= 0.0:
                 raise ValueError(f"max_speed={max_speed}: must be a positive number, or None "
                                  "for the pure gradient")
-        slow_below = float(slow_below)
-        if not math.isfinite(slow_below) or slow_below <= 0.0:
-            raise ValueError(f"slow_below={slow_below}: must be a positive number (default 0.1)")
+        if slow_below is not None:
+            slow_below = float(slow_below)
+            if not math.isfinite(slow_below) or slow_below <= 0.0:
+                raise ValueError(f"slow_below={slow_below}: must be a positive number, or None "
+                                 "for the default")
         arrival_tol = float(arrival_tol)
         if not math.isfinite(arrival_tol) or not 0.0 < arrival_tol < 1.0:
             raise ValueError(f"arrival_tol={arrival_tol}: must be in (0, 1), e.g. 1e-3")
@@ -415,6 +559,34 @@ class NavigationField(ConfigurationField):
         self.arrival_tol = arrival_tol
         self.goal = validate_goal(goal_x, goal_y)
         self.goal_q = self.goal.q
+        #: The construction for a goal on a fin (None for a goal on D).
+        self.fin_model = FinGoalModel(self.goal) if self.goal.on_fin else None
+        if max_speed is not None and slow_below is None:
+            self.slow_below = min(max_speed, max(0.1, self.goal_rate() * max_speed / 25.0))
+
+    def step_limit(self) -> float:
+        """A fixed integration step that resolves the contraction at the goal:
+        ``min(0.02, 1 / rate)``, rate = :meth:`goal_rate` times the rescaling there."""
+        rate = self.goal_rate()
+        if self.max_speed is not None:
+            rate *= self.max_speed / self.slow_below
+        return min(0.02, 1.0 / rate)
+
+    def goal_rate(self, h: float = 1e-6) -> float:
+        """Largest eigenvalue modulus of the gradient field's Jacobian at the goal, in (|x|, |y|)."""
+        g = self.goal
+        side = np.array([-1 if g.a < g.b else 1])
+        rate = self.piece(np.array([g.ix]), np.array([g.iy]), side, 0)
+        saved, self.max_speed = self.max_speed, None
+        try:
+            jac = np.empty((2, 2))
+            for j, (ea, eb) in enumerate(((h, 0.0), (0.0, h))):
+                up = rate(np.array([g.a + ea]), np.array([g.b + eb]))
+                lo = rate(np.array([g.a - ea]), np.array([g.b - eb]))
+                jac[:, j] = [(up[0][0] - lo[0][0]) / (2 * h), (up[1][0] - lo[1][0]) / (2 * h)]
+        finally:
+            self.max_speed = saved
+        return float(np.max(np.abs(np.linalg.eigvals(jac))))
 
     @classmethod
     def from_string(cls, text: str, k: float = 3, **kwargs) -> "NavigationField":
@@ -428,24 +600,69 @@ class NavigationField(ConfigurationField):
         c = self.max_speed / np.maximum(np.maximum(np.abs(da), np.abs(db)), self.slow_below)
         return da * c, db * c
 
-    def _fin_parts(self, ix, a, iy, b):
-        """Near/far distances and the attaching branch angle on fins."""
-        x_near = a < b
-        near = np.where(x_near, a, b)
-        far = np.where(x_near, b, a)
+    # -- the pieces of Phi, for a goal on D or on a fin --------------------------------
+
+    def _disc_polar(self, r, theta, center):
+        if self.fin_model is None:
+            return disc_field(r, theta, self.goal_q, self.k)
+        return self.fin_model.disc_field(r, theta, center)
+
+    def _disc_value(self, r, theta, center):
+        if self.fin_model is None:
+            return disc_potential(r * np.cos(theta), r * np.sin(theta), self.goal_q, self.k)
+        return self.fin_model.disc_value(r, theta, center)
+
+    def _ray(self, s, angle):
+        if self.fin_model is None:
+            return ray_potential(s, angle, self.goal_q, self.k)
+        return self.fin_model.ray(s, angle)
+
+    def _goal_fin(self, ix, iy, x_near):
+        """Where a fin configuration lies on the goal's fin (fin goals only)."""
+        m = self.fin_model
+        if m is None:
+            return np.zeros(np.shape(ix), dtype=bool)
+        return (ix == m.edge) & (iy == m.edge) & (x_near == m.near_is_x)
+
+    def _seam(self, ix, iy):
+        """Where the goal fin's near AGV is at v0 and the far one on its edge."""
+        m = self.fin_model
+        if m is None:
+            return np.zeros(np.shape(ix), dtype=bool)
+        if m.near_is_x:
+            return (ix == 0) & (iy == m.edge)
+        return (iy == 0) & (ix == m.edge)
+
+    @staticmethod
+    def _cell_center(ix, iy, theta):
+        """Angle at the middle of a cell's sector (theta itself on a branch line)."""
+        n = _SECTOR[ix, iy]
+        return np.where(n >= 0, n * (np.pi / 3) + np.pi / 6, theta)
+
+    def _fin_velocity(self, ix, iy, near, far, x_near):
+        """(d near/dt, d far/dt) on fins: the goal fin's gradient or the fin extension."""
         edge = np.clip(ix, 1, 3)
         angle = np.where(x_near, _ANGLE_X_AT_V0[edge], _ANGLE_Y_AT_V0[edge])
-        return x_near, near, far, angle
+        p, dp = self._ray(far, angle)
+        d_near, d_far = _fin_extension_field(near, far, p, dp)
+        goal_fin = self._goal_fin(ix, iy, x_near)
+        if np.any(goal_fin):
+            g_near, g_far = self.fin_model.fin_field(near, far)
+            d_near = np.where(goal_fin, g_near, d_near)
+            d_far = np.where(goal_fin, g_far, d_far)
+        return d_near, d_far
 
     def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
         """Intrinsic velocities at normalized configurations.
 
         ``side`` selects the push-forward piece on D; on a fin the piece is fixed by which
         AGV is nearer v0 (fins never reach |x| = |y|). The collision, where the disc
-        gradient vanishes, gets zero velocity.
+        gradient vanishes, gets zero velocity. For a goal on a fin, an AGV at v0 on the
+        seam of the goal's fin leaves into that fin.
         """
         fin = (ix == iy) & (ix != 0) & (a != b)
-        disc = (ix != iy) | ((ix == 0) & (iy == 0))
+        seam = self._seam(ix, iy)
+        disc = ((ix != iy) | ((ix == 0) & (iy == 0))) & ~seam
         da = np.zeros(a.shape)
         db = np.zeros(a.shape)
         exit_x = np.zeros(a.shape, dtype=np.int64)
@@ -454,8 +671,9 @@ class NavigationField(ConfigurationField):
         if np.any(disc):
             r, theta = F_inverse(ix[disc], a[disc], iy[disc], b[disc])
             ok = np.isfinite(r) & (r > 0)
-            rdot, thetadot = disc_field(np.where(ok, r, 0.5), np.where(ok, theta, 0.0),
-                                        self.goal_q, self.k)
+            r, theta = np.where(ok, r, 0.5), np.where(ok, theta, 0.0)
+            center = self._cell_center(ix[disc], iy[disc], theta)
+            rdot, thetadot = self._disc_polar(r, theta, center)
             rdot = np.where(ok, rdot, 0.0)
             thetadot = np.where(ok, thetadot, 0.0)
             sd = np.broadcast_to(np.asarray(side), a.shape)[disc]
@@ -464,10 +682,23 @@ class NavigationField(ConfigurationField):
             da[disc], db[disc], exit_x[disc], exit_y[disc] = pda, pdb, pex, pey
 
         if np.any(fin):
-            x_near, near, far, angle = self._fin_parts(ix[fin], a[fin], iy[fin], b[fin])
-            d_near, d_far = fin_field(near, far, angle, self.goal_q, self.k)
+            x_near = a[fin] < b[fin]
+            near = np.where(x_near, a[fin], b[fin])
+            far = np.where(x_near, b[fin], a[fin])
+            d_near, d_far = self._fin_velocity(ix[fin], iy[fin], near, far, x_near)
             da[fin] = np.where(x_near, d_near, d_far)
             db[fin] = np.where(x_near, d_far, d_near)
+
+        if np.any(seam):
+            m = self.fin_model
+            far = b[seam] if m.near_is_x else a[seam]
+            d_near, d_far = m.seam_field(far)
+            if m.near_is_x:
+                da[seam], db[seam] = d_near, d_far
+                exit_x[seam] = np.where(d_near > 0, m.edge, 0)
+            else:
+                db[seam], da[seam] = d_near, d_far
+                exit_y[seam] = np.where(d_near > 0, m.edge, 0)
         da, db = self._rescale(da, db)
         return FieldValue(da, db, exit_x, exit_y)
 
@@ -479,20 +710,16 @@ class NavigationField(ConfigurationField):
         slightly negative distance sees the field of the cell across the branch line
         (F is real-analytic there in the unfolded chart), not a vertex rule.
         """
-        ix = np.asarray(ix, dtype=np.int64)
-        iy = np.asarray(iy, dtype=np.int64)
-        side = np.asarray(side)
+        ix, iy, side = np.broadcast_arrays(np.asarray(ix, dtype=np.int64),
+                                           np.asarray(iy, dtype=np.int64), np.asarray(side))
         fin = (ix == iy) & (ix != 0)
         cell = (ix != 0) & (iy != 0) & ~fin
-        if not np.all(fin | cell):
-            # an AGV waits at v0 during this step: the vertex rule of evaluate applies
-            return super().piece(ix, iy, side, mode)
+        # where an AGV waits at v0 during the step, the vertex rule of evaluate applies
+        vertex = ~(fin | cell)
         n = _SECTOR[ix, iy]
         sig = _SIGMA[ix, iy]
         lower = side < 0
-        fin_angle = np.where(lower, _ANGLE_X_AT_V0[np.clip(ix, 1, 3)],
-                             _ANGLE_Y_AT_V0[np.clip(ix, 1, 3)])
-        goal_q, k = self.goal_q, self.k
+        center = n * (np.pi / 3) + np.pi / 6
 
         def rate(a, b):
             a = np.asarray(a, dtype=float)
@@ -501,7 +728,7 @@ class NavigationField(ConfigurationField):
             theta = n * (np.pi / 3) + np.where(sig > 0, (2.0 / 3.0) * phi,
                                                np.pi / 3 - (2.0 / 3.0) * phi)
             r = np.where(lower, b, a)
-            rdot, thetadot = disc_field(r, theta, goal_q, k)
+            rdot, thetadot = self._disc_polar(r, theta, center)
             q = a * a + b * b
             with np.errstate(divide="ignore", invalid="ignore"):
                 da = np.where(lower, rdot * a / b - 1.5 * sig * thetadot * q / b, rdot)
@@ -509,10 +736,17 @@ class NavigationField(ConfigurationField):
             if np.any(fin):
                 near = np.where(lower, a, b)
                 far = np.where(lower, b, a)
-                d_near, d_far = fin_field(near, far, fin_angle, goal_q, k)
+                d_near, d_far = self._fin_velocity(ix, iy, near, far, lower)
                 da = np.where(fin, np.where(lower, d_near, d_far), da)
                 db = np.where(fin, np.where(lower, d_far, d_near), db)
-            return self._rescale(da, db)
+            da, db = self._rescale(da, db)
+            if np.any(vertex):
+                v = self.velocity(ix[vertex], np.clip(a[vertex], 0.0, None), iy[vertex],
+                                  np.clip(b[vertex], 0.0, None), side=side[vertex])
+                da = np.array(da, dtype=float)
+                db = np.array(db, dtype=float)
+                da[vertex], db[vertex] = v.da, v.db
+            return da, db
         return rate
 
     def lyapunov(self, ix, a, iy, b, mode=None):
@@ -523,15 +757,54 @@ class NavigationField(ConfigurationField):
         out = np.ones(a.shape)
         if np.any(disc):
             r, theta = F_inverse(ix[disc], a[disc], iy[disc], b[disc])
-            out[disc] = disc_potential(r * np.cos(theta), r * np.sin(theta), self.goal_q, self.k)
+            out[disc] = self._disc_value(r, theta, self._cell_center(ix[disc], iy[disc], theta))
         if np.any(fin):
-            _, near, far, angle = self._fin_parts(ix[fin], a[fin], iy[fin], b[fin])
-            out[fin] = fin_potential(near, far, angle, self.goal_q, self.k)
+            fix, fiy = ix[fin], iy[fin]
+            x_near = a[fin] < b[fin]
+            near = np.where(x_near, a[fin], b[fin])
+            far = np.where(x_near, b[fin], a[fin])
+            edge = np.clip(fix, 1, 3)
+            angle = np.where(x_near, _ANGLE_X_AT_V0[edge], _ANGLE_Y_AT_V0[edge])
+            p, _ = self._ray(far, angle)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                val = 1.0 - (1.0 - p) * (1.0 - near / far)
+            goal_fin = self._goal_fin(fix, fiy, x_near)
+            if np.any(goal_fin):
+                val = np.where(goal_fin, self.fin_model.fin_value(near, far), val)
+            out[fin] = val
         return out
 
+    def saddle(self):
+        """``(r, theta, Phi)`` of the saddle, the only critical point besides the goal."""
+        if self.fin_model is not None:
+            return self.fin_model.saddle()
+        return saddle_point(self.goal_q, self.k)
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        """Latch arrival: mode 0 = on the way, 1 = has come within ``arrival_tol`` of the goal.
+
+        The mode only records arrival (for the simulator's event and the supervisor's
+        report); the field itself does not depend on it.
+        """
+        near = goal_distance(ix, a, iy, b, self.goal) <= self.arrival_tol * (1.0 + 1e-9)
+        return np.where(near, 1, np.asarray(mode)).astype(np.int64)
+
+    def initial_mode(self, ix, a, iy, b):
+        """1 where a configuration starts within ``arrival_tol`` of the goal, else 0."""
+        return self.update_mode(0.0, np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape,
+                                              dtype=np.int64), ix, a, iy, b)
+
     def guard(self, ix, a, iy, b, mode):
-        """``goal distance - arrival_tol``: its zero is the arrival, located by the simulator."""
-        return (goal_distance(ix, a, iy, b, self.goal) - self.arrival_tol)[..., None]
+        """``goal distance - arrival_tol`` before arrival (mode 0): its zero is the arrival,
+        located by the simulator; constant afterwards, so no event repeats."""
+        g = goal_distance(ix, a, iy, b, self.goal) - self.arrival_tol
+        return np.where(np.asarray(mode) == 0, g, 1.0)[..., None]
+
+    @property
+    def has_arrived(self) -> bool | None:
+        """For a live system: whether the goal has been reached (None before any observe)."""
+        m = self.mode
+        return None if m is None else bool(np.all(np.asarray(m) == 1))
 
     def arrived(self, ix, a, iy, b, tol: float | None = None):
         """True where the configuration is within product distance ``tol`` (default

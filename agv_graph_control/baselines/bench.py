@@ -1,0 +1,216 @@
+"""The pattern benchmark: T*, our pattern fields and blocking-zone control, word by word.
+
+For each word: the bound T* (:mod:`.time_optimal`), the period of our pattern
+field at the speed limit (:mod:`.pattern_period`), and for each junction radius
+the reactive blocking-zone controller (:mod:`.blocking_zones`, run exactly on
+nested grids, its gate and margin one grid step) and the zone optimum (the
+bound with the zone rule). Grid values are reported with their limit when
+they converge; the zone loss ``optimum - T*`` is also given in units of
+``2 r - delta``, the cost of one junction hand-over.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from agv_graph_control.grammar.symbols import symbol_docks
+from agv_graph_control.grammar.words import WordError, check_monotone, format_word, parse_word
+
+from .blocking_zones import simulate_blocking_zones
+from .time_optimal import extrapolate, time_optimal_bound
+
+#: Junction radii of the benchmark.
+RADII = (0.1, 0.3)
+
+#: Target of the time-tuned patterns: within this factor of T*.
+TARGET = 1.05
+
+#: The benchmark's words (lengths 2 to 6, both windings, hand-overs and swaps); the same as
+#: ``benchmarks/words.txt``.
+DEFAULT_WORDS = (
+    "(x1)(y1)", "(x1y2)(x2y1)", "(x1)(x3y2)", "(x1)(y2)", "(x1y2)(x3y1)", "(y2)(x3)",
+    "(x1)(x3)(x2)", "(x1y2)(x3y1)(x2y3)", "(x2y3)(x3y1)(x1y2)", "(x1)(x1y2)(y2)", "(x1)(y2)(x2)",
+    "(x1)(y2)(y1)(x2)", "(x1)(x3y2)(y1)(x2y3)", "(x2y3)(y1)(x3y2)(x1)",
+    "(x1)(y2)(x3)(y1)(x2)", "(x1y2)(x3y2)(x3y1)(x2y1)(x2y3)",
+    "(x1)(y2)(x3)(y1)(x2)(y3)", "(y3)(x2)(y1)(x3)(y2)(x1)", "(x1y2)(x3y2)(x3y1)(x2y1)(x2y3)(x1y3)",
+    "(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)(y1)(x2y1)(x2)(x2y3)(y3)(x1y3)",
+)
+
+
+def read_words(path: str) -> list[str]:
+    """Words of a file, one per line (blank lines and ``#`` comments skipped), checked.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and line of the first word that does not parse or repeats a letter.
+    """
+    words = []
+    with open(path, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            text = line.split("#", 1)[0].strip()
+            if not text:
+                continue
+            try:
+                letters = parse_word(text)
+            except WordError as exc:
+                raise ValueError(f"{path}:{lineno}: {exc}") from None
+            if len(set(letters)) != len(letters):
+                raise ValueError(f"{path}:{lineno}: word {format_word(letters)} repeats a letter; a "
+                                 "benchmark word visits each docking zone once per period")
+            words.append(format_word(letters))
+    if not words:
+        raise ValueError(f"{path}: no words (one word per line, such as (x1)(y1))")
+    return words
+
+
+def docks_per_lap(letters) -> tuple[int, int]:
+    """Docking visits of x and of y in one lap: the runs of letters docking that AGV at one vertex.
+
+    An AGV docked at one vertex through the whole word never arrives, so it counts 0.
+    """
+    out = []
+    for v in (0, 1):
+        at = [symbol_docks(k)[v] for k in letters]
+        out.append(sum(1 for j in range(len(at)) if at[j] and at[j] != at[j - 1]))
+    return out[0], out[1]
+
+
+def _ratio(a, b):
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def _reactive(word, tau, delta, r, levels):
+    """Reactive zone controller on nested grids: (limit, grid values, realized, reason, min separation)."""
+    runs = []
+    n0 = 20
+    for i in range(levels):
+        run = simulate_blocking_zones(word, tau, delta, r, steps_per_edge=n0 * 2 ** i)
+        runs.append(run)
+        if not run.realized:
+            return None, [], False, run.reason, run.min_separation
+    value, _, how = extrapolate([run.period for run in runs])
+    return (value, [(run.steps_per_edge, run.period) for run in runs], True,
+            f"{how}; {runs[-1].reason}", min(run.min_separation for run in runs))
+
+
+def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: int = 3,
+               pattern: bool = True) -> dict:
+    """One benchmark row (a JSON-ready dict) for a word; see the module docstring for the columns."""
+    letters = parse_word(word)
+    text = format_word(letters)
+    rep = check_monotone(letters)
+    t0 = time.monotonic()
+    bound = time_optimal_bound(letters, tau, delta, levels=levels)
+    t_star = bound.t_star
+    row = {
+        "word": text, "length": len(letters), "monotone": rep.monotone, "orientation": rep.orientation,
+        "tau": tau, "separation": delta,
+        "t_star": t_star, "degenerate": bound.degenerate, "t_star_convergence": bound.convergence,
+        "t_star_change": bound.change, "t_star_reason": bound.reason,
+        "t_star_grids": [(g.n, g.period) for g in bound.grids],
+    }
+    if rep.monotone:
+        from agv_graph_control.grammar.gap_angles import analyze_gaps
+
+        row["winding"] = analyze_gaps(letters, rep.orientation).signed_winding
+    if pattern and rep.monotone:
+        from .pattern_period import pattern_period
+
+        pat = pattern_period(letters, tau)
+        row.update(ours_sim=pat.period if pat.realized else None, ours_sim_own_speed=pat.period_sim,
+                   ours_max_speed=pat.max_speed, ours_min_separation=pat.min_separation,
+                   ours_reason=pat.reason)
+    else:
+        row.update(ours_sim=None, ours_sim_own_speed=None, ours_max_speed=None, ours_min_separation=None,
+                   ours_reason="not run (--no-pattern)" if rep.monotone else
+                   "not monotone: the pattern fields realize monotone words only")
+    zones = {}
+    for r in radii:
+        opt = time_optimal_bound(letters, tau, delta, junction_radius=r, levels=levels)
+        if r >= delta:
+            reactive, grid, ok, why, sep = _reactive(letters, tau, delta, r, levels)
+        else:
+            reactive, grid, ok, why, sep = None, [], False, (
+                f"junction radius {r:g} < separation {delta:g}: one zone per edge does not keep the "
+                "AGVs delta apart"), None
+        loss = None if opt.t_star is None or t_star is None else opt.t_star - t_star
+        unit = 2 * r - delta
+        zones[f"{r:g}"] = {
+            "reactive": reactive, "optimum": opt.t_star, "reactive_realized": ok, "reactive_reason": why,
+            "reactive_grids": grid, "reactive_min_separation": sep,
+            "optimum_convergence": opt.convergence, "optimum_grids": [(g.n, g.period) for g in opt.grids],
+            "optimum_loss": loss,
+            "loss_in_handovers": None if loss is None or unit <= 0 else round(loss / unit, 6),
+            "reactive_over_optimum": _ratio(reactive, opt.t_star),
+            "reactive_over_t_star": _ratio(reactive, t_star),
+            "optimum_over_t_star": _ratio(opt.t_star, t_star),
+        }
+    row["zones"] = zones
+    ours = row["ours_sim"]
+    row["ours_over_t_star"] = _ratio(ours, t_star)
+    dx, dy = docks_per_lap(letters)
+    row["docks_per_lap"] = {"x": dx, "y": dy}
+
+    def rate(period):
+        return None if period is None else {"x": dx / period, "y": dy / period}
+
+    row["visits_per_time"] = {"t_star": rate(t_star), "ours_sim": rate(ours),
+                              **{f"reactive_{k}": rate(z["reactive"]) for k, z in zones.items()}}
+    row["within_target"] = None if ours is None or t_star is None else ours <= TARGET * t_star
+    row["seconds"] = round(time.monotonic() - t0, 2)
+    return row
+
+
+def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: int = 3,
+                pattern: bool = True, progress=None) -> list[dict]:
+    """Benchmark rows for many words (``progress(i, n, word)`` is called before each)."""
+    rows = []
+    for i, w in enumerate(words):
+        if progress:
+            progress(i, len(words), w)
+        rows.append(bench_word(w, tau, delta, radii, levels, pattern))
+    return rows
+
+
+def _f(v, digits=3):
+    if v is None:
+        return "-"
+    if isinstance(v, float) and math.isfinite(v):
+        return f"{v:.{digits}f}".rstrip("0").rstrip(".") if digits else f"{v:g}"
+    return str(v)
+
+
+def format_table(rows, radii=RADII) -> str:
+    """The benchmark as a markdown table (periods in time units, ratios to T*)."""
+    head = ["word", "winding", "T*", "ours (sim)", "ours/T*"]
+    for r in radii:
+        head += [f"zones r={r:g} reactive", "optimum", "loss/(2r-d)"]
+    head += ["docks/time x, y at T*"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        t = row["t_star"]
+        cells = [f"`{row['word']}`", _f(row.get("winding")), "degenerate" if row["degenerate"] else _f(t), _f(row["ours_sim"]),
+                 _f(row["ours_over_t_star"])]
+        for r in radii:
+            z = row["zones"][f"{r:g}"]
+            cells += [_f(z["reactive"]) if z["reactive_realized"] else "not realized", _f(z["optimum"]),
+                      _f(z["loss_in_handovers"], 2)]
+        v = row["visits_per_time"]["t_star"]
+        cells.append("-" if v is None else f"{v['x']:.3f}, {v['y']:.3f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def explain(row) -> str | None:
+    """Why a row misses the target (ours > 1.05 T*), in one sentence; None if it does not."""
+    if row["degenerate"]:
+        return "degenerate word: no positive T* to compare with"
+    if row["ours_sim"] is None:
+        return row["ours_reason"]
+    if row["within_target"]:
+        return None
+    return (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.2f} T*: the pattern cycle keeps the pair "
+            f"at least {row['ours_min_separation']:.2f} apart (T* runs at the separation "
+            f"{row['separation']:g}) and pauses for every dwell where T* overlaps dwell and travel")

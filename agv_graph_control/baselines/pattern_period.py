@@ -1,0 +1,140 @@
+"""The period of a pattern field's limit cycle, at the speed limit of the bound T*.
+
+A field on the configuration space fixes the *path* of the pair; the time it
+takes along it depends on the field's speed. The bound T* allows each AGV 1
+edge length per time unit. The fastest retiming of a path that keeps the
+dwell holds is: every dwell hold as simulated (the pattern pauses there for
+tau), every other piece at full speed, so a piece costs the larger of the two
+AGVs' travels (the L-infinity length in (|x|, |y|), an AGV passing v0 travelling
+|x| in plus |x| out). This is the period of the same field scaled in time by a
+positive factor (same orbits, same docking sequence, same separations),
+which is the "speed scaling near the cycle" tuning pushed to its limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class PatternPeriod:
+    """The measured lap of a pattern field.
+
+    Attributes
+    ----------
+    word : str
+    realized : bool
+        The last laps docked exactly the word (up to rotation).
+    period_sim : float or None
+        Lap time with the field's own speeds.
+    period : float or None
+        Lap time retimed to the speed limit 1 (dwell holds kept).
+    dwell_time : float or None
+        Time of the lap spent in dwell holds.
+    max_speed : float or None
+        Largest AGV speed of the field on the lap (its own time scale).
+    min_separation : float
+        Least along-graph separation of the whole run.
+    reason : str
+    """
+
+    word: str
+    realized: bool
+    period_sim: float | None
+    period: float | None
+    dwell_time: float | None
+    max_speed: float | None
+    min_separation: float
+    reason: str
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def travel(ix0, a0, ix1, a1):
+    """Along-graph distance between consecutive samples of one AGV (through v0 when the edge changes)."""
+    same = (ix0 == ix1) | (ix0 == 0) | (ix1 == 0)
+    return np.where(same, np.abs(a1 - a0), a0 + a1)
+
+
+def retimed_lap(trajectory, t0: float, t1: float, in_dwell):
+    """Lap time of trajectory rows (t, ix, a, iy, b, mode) on [t0, t1] retimed to speed 1.
+
+    Parameters
+    ----------
+    trajectory : ndarray (m, 6)
+    t0, t1 : float
+        Start and end of the lap (sample times).
+    in_dwell : callable
+        ``in_dwell(mode_array) -> bool array``: the samples whose step is a dwell hold.
+
+    Returns
+    -------
+    period, dwell_time, max_speed : float
+    """
+    tr = np.asarray(trajectory, float)
+    sel = (tr[:, 0] >= t0 - 1e-12) & (tr[:, 0] <= t1 + 1e-12)
+    seg = tr[sel]
+    t, ix, a, iy, b, mode = seg.T
+    dt = np.diff(t)
+    dx = travel(ix[:-1], a[:-1], ix[1:], a[1:])
+    dy = travel(iy[:-1], b[:-1], iy[1:], b[1:])
+    hold = np.asarray(in_dwell(mode[:-1].astype(np.int64)), bool)
+    move = np.maximum(dx, dy)
+    period = float(np.sum(np.where(hold, np.maximum(dt, move), move)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.where(dt > 0, move / dt, 0.0)
+    return period, float(np.sum(dt[hold])), float(np.max(speed, initial=0.0))
+
+
+def pattern_period(word, dwell: float, *, duration: float | None = None, start=((1, 0.5), (2, 0.5)),
+                   max_step: float = 0.02) -> PatternPeriod:
+    """Simulate the pattern field of a word and measure its lap at the speed limit 1.
+
+    Parameters
+    ----------
+    word : str
+        A monotone word.
+    dwell : float
+        tau, the hold at each dock.
+    duration : float or None
+        Simulated time (default: long enough for the cycle to settle and repeat).
+    start : ((edge, dist), (edge, dist))
+    max_step : float
+        Largest integration step.
+
+    Returns
+    -------
+    PatternPeriod
+    """
+    from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.grammar.words import parse_monotone
+    from agv_graph_control.sim.semiflow import simulate
+
+    w = parse_monotone(word)
+    fld = PatternField(w, dwell=dwell)
+    if duration is None:
+        duration = 40.0 + 4.0 * len(w) * (dwell + 3.0)
+    (ex, a), (ey, b) = start
+    res = simulate(fld, ex, a, ey, b, duration, record=True, max_step=max_step)
+    events = debounce_events(res.events[0])
+    sep = float(res.min_separation[0])
+    n = len(w)
+    if bool(res.collided[0]) or len(events) < 3 * n + 1:
+        return PatternPeriod(w.text, False, None, None, None, None, sep,
+                             "collided" if res.collided[0] else
+                             f"only {len(events)} docking events in {duration:g} time units")
+    last = events[-(2 * n + 1):]
+    cycle = [k for _, k in last[-n:]]
+    repeated = [k for _, k in last[1:n + 1]] == cycle
+    if not (repeated and same_cycle(cycle, w)):
+        return PatternPeriod(w.text, False, None, None, None, None, sep,
+                             f"the last laps docked {cycle}, not the word")
+    t0, t1 = last[-n - 1][0], last[-1][0]
+    period, hold, vmax = retimed_lap(res.trajectory[0], t0, t1,
+                                     lambda m: decode_mode(m)[0] == PHASE_DWELL)
+    return PatternPeriod(w.text, True, t1 - t0, period, hold, vmax, sep,
+                         f"lap of {n} dockings, retimed to speed 1 with the dwell holds kept")

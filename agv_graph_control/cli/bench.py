@@ -1,0 +1,81 @@
+"""``agv bench patterns``: T*, our pattern periods and blocking-zone control, side by side."""
+
+from __future__ import annotations
+
+import sys
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "bench", help="benchmarks (T*, pattern periods, blocking zones)",
+        description="Benchmarks of the math core.")
+    kinds = parser.add_subparsers(dest="bench", metavar="BENCH")
+    p = kinds.add_parser(
+        "patterns", help="T*, our pattern period and blocking-zone periods for each word",
+        description="For each word: the time-optimal bound T* (exact grid search, with its convergence), "
+                    "the period of our pattern field at speed limit 1 (simulation), and, for each junction "
+                    "radius, the reactive blocking-zone controller and the best any zone controller could "
+                    "do. Periods are in edge-length time units (speed limit 1).")
+    p.add_argument("--words", metavar="FILE",
+                   help="one word per line ('#' comments allowed); default: the built-in benchmark words "
+                        "(benchmarks/words.txt)")
+    p.add_argument("--tau", type=float, default=0.5, help="dwell per letter (default 0.5)")
+    p.add_argument("--separation", type=float, default=0.1,
+                   help="least along-graph distance delta between the AGVs (default 0.1)")
+    p.add_argument("--radii", type=float, nargs="+", default=None, metavar="R",
+                   help="junction radii of the blocking zones (default 0.1 0.3)")
+    p.add_argument("--levels", type=int, default=3,
+                   help="nested grids per search (h = 1/10, 1/20, ...; default 3)")
+    p.add_argument("--no-pattern", action="store_true", help="skip the pattern-field simulations (fast)")
+    p.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    p.set_defaults(func=run_patterns)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def run_patterns(args) -> int:
+    from agv_graph_control.baselines.bench import DEFAULT_WORDS, RADII, bench_words, explain, format_table
+    from agv_graph_control.baselines.time_optimal import base_grid
+    from agv_graph_control.cli._common import fail, print_json
+
+    radii = tuple(args.radii) if args.radii else RADII
+    if not args.tau >= 0:
+        return fail(f"--tau must be >= 0, got {args.tau}", args.json)
+    if not 0 < args.separation < 1:
+        return fail(f"--separation must be in (0, 1) edge lengths, got {args.separation}", args.json)
+    bad = [r for r in radii if not 0 <= r < 1]
+    if bad:
+        return fail(f"--radii must be in [0, 1) edge lengths, got {bad}", args.json)
+    if not 1 <= args.levels <= 4:
+        return fail(f"--levels must be 1..4 (each level doubles the grid), got {args.levels}", args.json)
+    try:
+        base_grid([args.tau, args.separation, *radii])
+    except ValueError as exc:
+        return fail(f"--tau, --separation and --radii must lie on a common grid: {exc}", args.json)
+    if args.words:
+        from agv_graph_control.baselines.bench import read_words
+        try:
+            words = read_words(args.words)
+        except OSError as exc:
+            return fail(f"cannot read --words {args.words}: {exc.strerror}", args.json)
+        except ValueError as exc:
+            return fail(str(exc), args.json)
+    else:
+        words = list(DEFAULT_WORDS)
+
+    def progress(i, n, w):
+        if sys.stderr.isatty():
+            print(f"[{i + 1}/{n}] {w}", file=sys.stderr)
+
+    rows = bench_words(words, args.tau, args.separation, radii, args.levels, not args.no_pattern, progress)
+    if args.json:
+        print_json(rows)
+        return 0
+    print(f"tau = {args.tau:g}, delta = {args.separation:g}, speed limit 1 (periods in time units)")
+    print(format_table(rows, radii))
+    notes = [(row["word"], explain(row)) for row in rows]
+    notes = [(w, e) for w, e in notes if e]
+    if notes and not args.no_pattern:
+        print("\nMissing the 5 % target:")
+        for w, e in notes:
+            print(f"  {w}: {e}")
+    return 0

@@ -1,0 +1,208 @@
+"""The field the supervisor's ``pattern`` mode runs: a word, a dwell time, and word changes at run time.
+
+:class:`PatternField` is a :class:`~agv_graph_control.ygraph.field.ConfigurationField`
+whose discrete state (the latched mode of the chord controller,
+:mod:`.chords`) says which letter the pair is heading for, and whether it is
+departing, travelling, plunging into a corner or docked. Live use (one pair of
+AGVs)::
+
+    field = PatternField("(x1)(y2)(x3y2)", dwell=2.0)
+    every tick:  field.observe(t, ix, a, iy, b)        # latch the mode from the measured pose
+                 v = field.velocity(ix, a, iy, b)        # FieldValue(da, db, exit_x, exit_y)
+    at any time: field.set_word("(x1y2)(x2y1)")          # WordError if not monotone; the old word stays
+
+``observe`` expects the time ``t`` (seconds, any origin, non-decreasing) and
+the configuration in the array conventions of ``docs/ARCHITECTURE.md``
+(scalars for one pair). After :meth:`PatternField.set_word` the next
+``observe`` chooses, from wherever the AGVs are, the letter of the new word
+whose dock is nearest along its chord, and goes there first: the switch needs
+no stop and no particular place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
+                                              decode_mode)
+from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
+from agv_graph_control.grammar.words import Word, parse_monotone
+from agv_graph_control.ygraph.configuration import normalize
+from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+#: Docking events held for less than this (time units) are dropped by :func:`debounce_events`.
+MIN_HOLD = 1e-9
+
+
+def debounce_events(events, min_hold: float = MIN_HOLD):
+    """Drop docking events that another event follows within ``min_hold``.
+
+    When both AGVs reach a double dock together, their docking thresholds are
+    crossed a few floating-point units apart, and an event-exact integrator
+    records the single-dock symbol of the first for a time of order 1e-15. Such
+    an event is an artefact, not a docking; this keeps the last event of every
+    such burst.
+
+    Parameters
+    ----------
+    events : list of (float, int)
+        (time, symbol) of one run, in time order.
+    min_hold : float
+        Shortest time a symbol must be held to count.
+
+    Returns
+    -------
+    list of (float, int)
+    """
+    out = []
+    for i, (t, k) in enumerate(events):
+        if i + 1 < len(events) and events[i + 1][0] - t < min_hold:
+            continue
+        if out and out[-1][1] == k:
+            continue
+        out.append((t, k))
+    return out
+
+
+def observed_cycle(events, min_repeats: int = 2):
+    """The docking cycle a run settled into, after :func:`debounce_events`.
+
+    Returns
+    -------
+    cycle : list of int or None
+        Symbols of the last lap (see ``sim.semiflow.last_lap``).
+    period : float or None
+        Its duration.
+    """
+    from agv_graph_control.sim.semiflow import last_lap
+
+    return last_lap(debounce_events(events), min_repeats=min_repeats)
+
+
+def same_cycle(cycle, word) -> bool:
+    """True if ``cycle`` (symbol indices) is ``word`` up to a rotation."""
+    if cycle is None:
+        return False
+    letters = tuple(word.letters if isinstance(word, Word) else parse_monotone(word).letters)
+    cycle = tuple(int(k) for k in cycle)
+    n = len(letters)
+    return len(cycle) == n and any(cycle[i:] + cycle[:i] == letters for i in range(n))
+
+
+class PatternField(ConfigurationField):
+    """A monotone word realized as an attracting cycle, changeable at run time.
+
+    Parameters
+    ----------
+    word : str or Word
+        The pattern, e.g. ``"(x1)(y2)(x3y2)"``; a bad word raises
+        :class:`~agv_graph_control.grammar.words.WordError` (its message says why and
+        offers close monotone words).
+    dwell : float
+        Time each docking is held (time units of the field; seconds on the robots).
+    winding : int, optional
+        0 or 1; by default the W_d-optimal winding of each word (1 for a tie).
+    parameters : ChordParameters, optional
+        Shape and speed (``omega``, ``radius``, ...); ``dwell`` overrides its dwell.
+    """
+
+    name = "pattern"
+
+    def __init__(self, word, dwell: float = 1.0, winding: int | None = None,
+                 parameters: ChordParameters | None = None):
+        super().__init__()
+        self._winding = winding
+        base = parameters or ChordParameters()
+        self._params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
+        self._params.validate()
+        self.controller = ChordController(word, winding=winding, parameters=self._params)
+        #: Incremented by every successful :meth:`set_word`.
+        self.word_version = 0
+
+    # -- the word -----------------------------------------------------------------------------------
+    @property
+    def word(self) -> Word:
+        """The current word."""
+        return self.controller.word
+
+    @property
+    def text(self) -> str:
+        """Canonical spelling of the current word."""
+        return self.controller.text
+
+    @property
+    def dwell(self) -> float:
+        """Dwell time per docking."""
+        return self._params.dwell
+
+    def set_word(self, word, winding: int | None = None) -> Word:
+        """Switch to a new word; the next :meth:`observe` re-enters it from the current configuration.
+
+        Raises
+        ------
+        WordError
+            If the word does not parse or is not monotone; the current word is kept.
+        """
+        ctrl = ChordController(word, winding=self._winding if winding is None else winding,
+                               parameters=self._params)
+        self.controller = ctrl
+        self.word_version += 1
+        self._held_mode = None
+        return ctrl.word
+
+    def set_dwell(self, dwell: float) -> None:
+        """Change the dwell time (takes effect at once, also for a docking in progress)."""
+        params = ChordParameters(**{**self._params.as_dict(), "dwell": float(dwell)})
+        params.validate()
+        self._params = params
+        mode = self._held_mode
+        ctrl = ChordController(self.controller.word, winding=self.controller.winding, parameters=params)
+        self.controller = ctrl
+        self._held_mode = mode
+
+    # -- ConfigurationField, delegated --------------------------------------------------------------
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        return self.controller.evaluate(ix, a, iy, b, side, mode)
+
+    def piece(self, ix, iy, side, mode):
+        return self.controller.piece(ix, iy, side, mode)
+
+    def initial_mode(self, ix, a, iy, b):
+        return self.controller.initial_mode(ix, a, iy, b)
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        return self.controller.update_mode(t, mode, ix, a, iy, b)
+
+    def lyapunov(self, ix, a, iy, b, mode=None):
+        return self.controller.lyapunov(ix, a, iy, b, mode)
+
+    def default_side(self, ix, a, iy, b, mode):
+        return self.controller.default_side(ix, a, iy, b, mode)
+
+    # -- live status --------------------------------------------------------------------------------
+    def status(self, t=None, ix=None, a=None, iy=None, b=None) -> dict:
+        """What the held mode means, for logs and status topics.
+
+        Keys: ``word``, ``dwell``, ``winding``, ``phase`` (travel, depart, plunge, dwell,
+        entry, or ``"none"`` before the first observe), ``letter`` (index into the word),
+        ``target`` (its symbol), ``dwell_left`` (while docked, if ``t`` is given) and,
+        if the configuration is given, ``docked`` (the symbol docked now, or None).
+        """
+        out = {"word": self.text, "dwell": self.dwell, "winding": self.controller.winding}
+        mode = self._held_mode
+        if mode is None:
+            out.update(phase="none", letter=None, target=None)
+        else:
+            out.update(self.controller.describe_mode(mode, t))
+        if a is not None:
+            k = int(np.asarray(docked_symbol(*normalize(ix, a, iy, b))).ravel()[0])
+            out["docked"] = SYMBOLS[k] if k >= 0 else None
+        return out
+
+    def is_docked_phase(self) -> bool:
+        """True while the held mode is a dwell (the target letter is docked)."""
+        mode = self._held_mode
+        return mode is not None and int(np.asarray(decode_mode(mode)[0]).ravel()[0]) == PHASE_DWELL
+
+
+__all__ = ["PatternField", "debounce_events", "observed_cycle", "same_cycle", "MIN_HOLD", "PHASE_NAMES"]

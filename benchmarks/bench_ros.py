@@ -1,0 +1,174 @@
+"""Benchmark of the ROS system: control rate, state-to-command latency, CPU per node.
+
+Runs the circulating system (vehicles x, y and the supervisor, each its own
+process, on an isolated ROS_DOMAIN_ID with localhost discovery) at each rate
+and measures, over a window after a warm-up:
+
+* the achieved state and command rates per vehicle (commands counted by a
+  probe subscriber and by the vehicle itself);
+* the state-to-command latency, median and p99, as the vehicle sees it: from
+  the stamp of the state a command answers (copied into the command's header by
+  the supervisor) to the command's receipt;
+* the CPU time of each node process (``/proc/<pid>/stat``), in % of one core.
+
+Usage: ``python benchmarks/bench_ros.py [--rates 50 200] [--window 10] [--json]``.
+Targets (issue 3): 200 Hz held within 1 %, p99 latency <= 2 ms on loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+NODES = (("vehicle", "vehicle_x", {"agv_id": "x", "initial_edge": "e1", "initial_position": 0.2}),
+         ("vehicle", "vehicle_y", {"agv_id": "y", "initial_edge": "e1", "initial_position": 0.6}),
+         ("supervisor", "supervisor", {"mode": "circulating", "min_separation": 0.1}))
+
+
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _start(kind, name, params, rate, log_dir):
+    args = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args", "-r", f"__node:={name}",
+            "-p", f"rate_hz:={float(rate)}"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:='{v}'" if isinstance(v, str) else f"{k}:={v}"]
+    log = open(os.path.join(log_dir, f"{name}.log"), "w")
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            start_new_session=True), log
+
+
+def measure(rate: float, warmup: float, window: float) -> dict:
+    """Run the system at ``rate`` Hz and return the measured figures."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.common import QOS
+
+    log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-")
+    procs = [(_start(k, n, p, rate, log_dir), n) for k, n, p in NODES]
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = rclpy.create_node("bench_probe", context=ctx)
+    counts = {}
+    status = {}
+    lock = threading.Lock()
+    counting = threading.Event()
+
+    def counter(topic):
+        counts[topic] = 0
+
+        def cb(_msg):
+            if counting.is_set():
+                with lock:
+                    counts[topic] += 1
+        return cb
+
+    for i in "xy":
+        node.create_subscription(JointState, f"/agv/{i}/state", counter(f"{i}/state"), QOS["sensor"])
+        node.create_subscription(JointState, f"/agv/{i}/cmd", counter(f"{i}/cmd"), QOS["command"])
+        node.create_subscription(String, f"/agv/{i}/status",
+                                 lambda m, i=i: status.__setitem__(i, json.loads(m.data)), QOS["latched"])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
+                          daemon=True)
+    th.start()
+    try:
+        time.sleep(warmup)
+        cpu0 = {n: _cpu_seconds(p.pid) for (p, _), n in procs}
+        counting.set()
+        t0 = time.monotonic()
+        time.sleep(window)
+        counting.clear()
+        elapsed = time.monotonic() - t0
+        cpu1 = {n: _cpu_seconds(p.pid) for (p, _), n in procs}
+        time.sleep(1.2)  # one more status (they are refreshed every second)
+        alive = {n: p.poll() is None for (p, _), n in procs}
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for (p, log), _ in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for (p, log), _ in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+            log.close()
+    out = {"rate_hz": rate, "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
+           "cpu_percent": {n: round(100.0 * (cpu1[n] - cpu0[n]) / elapsed, 1) for n in cpu0}}
+    for i in "xy":
+        st = status.get(i, {})
+        out[i] = {"state_hz": round(counts[f"{i}/state"] / elapsed, 2),
+                  "cmd_hz_probe": round(counts[f"{i}/cmd"] / elapsed, 2),
+                  "cmd_hz_vehicle": st.get("cmd_rate_hz"),
+                  "latency_ms_p50": st.get("cmd_latency_ms_p50"),
+                  "latency_ms_p99": st.get("cmd_latency_ms_p99"),
+                  "refused": st.get("refused")}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0])
+    ap.add_argument("--warmup", type=float, default=3.0)
+    ap.add_argument("--window", type=float, default=10.0)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    if args.window < 5.0 or args.warmup <= 0 or any(r <= 0 or r > 2000 for r in args.rates):
+        print("--window >= 5 s (the vehicles' latency window), --warmup > 0, rates in (0, 2000]",
+              file=sys.stderr)
+        return 2
+    from domain_coordinator import domain_id
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    load = os.getloadavg()[0]
+    results = []
+    with contextlib.ExitStack() as stack:
+        if "ROS_DOMAIN_ID" not in os.environ:
+            os.environ["ROS_DOMAIN_ID"] = str(stack.enter_context(domain_id()))
+        for r in args.rates:
+            results.append(measure(r, args.warmup, args.window))
+    if args.json:
+        print(json.dumps({"load_average_1min": load, "results": results}))
+        return 0
+    print(f"ROS system benchmark (loopback, {os.cpu_count()} cores, window {args.window:g} s)")
+    print(f"load average before the run: {load:.2f} (1 min)")
+    print(f"{'rate':>6} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
+          f"{'lat p50 ms':>10} {'lat p99 ms':>10}")
+    for res in results:
+        for i in "xy":
+            d = res[i]
+            held = 100.0 * d["cmd_hz_probe"] / res["rate_hz"]
+            p50 = "-" if d["latency_ms_p50"] is None else f"{d['latency_ms_p50']:.3f}"
+            p99 = "-" if d["latency_ms_p99"] is None else f"{d['latency_ms_p99']:.3f}"
+            vc = "-" if d["cmd_hz_vehicle"] is None else f"{d['cmd_hz_vehicle']:.2f}"
+            print(f"{res['rate_hz']:6.0f} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
+                  f"{held:6.2f}% {vc:>11} {p50:>10} {p99:>10}")
+        cpu = ", ".join(f"{n} {v:.1f}%" for n, v in res["cpu_percent"].items())
+        print(f"{'':6} CPU (% of one core): {cpu}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""The time-optimal bound T*(word) and the blocking-zone optimum, against hand-derived values."""
+
+from __future__ import annotations
+
+import pytest
+
+from agv_graph_control.baselines.cspace_grid import YGrid
+from agv_graph_control.baselines.time_optimal import (common_corner, extrapolate, grid_period,
+                                                      time_optimal_bound)
+from agv_graph_control.grammar.words import parse_word
+
+FULL = "(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)(y1)(x2y1)(x2)(x2y3)(y3)(x1y3)"
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.5])
+def test_full_word_is_the_circulating_limit_cycle(tau):
+    res = time_optimal_bound(FULL, tau, 0.1, levels=2)
+    assert res.t_star == pytest.approx(12 + 6 * tau, abs=1e-12)
+    assert res.convergence == "exact" and not res.degenerate
+
+
+@pytest.mark.parametrize("tau,delta", [(0.0, 0.1), (0.5, 0.2), (1.0, 0.1)])
+def test_hand_over_x1_y1(tau, delta):
+    res = time_optimal_bound("(x1)(y1)", tau, delta, levels=2)
+    assert res.t_star == pytest.approx(4 + 2 * delta + 2 * tau, abs=1e-12)
+
+
+@pytest.mark.parametrize("tau,delta", [(0.0, 0.1), (0.5, 0.1), (0.5, 0.2)])
+def test_swap_uses_the_third_edge_as_siding(tau, delta):
+    res = time_optimal_bound("(x1y2)(x2y1)", tau, delta, levels=2)
+    assert res.t_star == pytest.approx(4 + 4 * delta + 2 * tau, abs=1e-12)
+
+
+def test_rotation_and_spelling_do_not_matter():
+    a = time_optimal_bound("(x1y2)(x2y1)", 0.5, 0.1, levels=1).t_star
+    b = time_optimal_bound("x2y1 x1y2", 0.5, 0.1, levels=1).t_star
+    assert a == b
+
+
+def test_grid_values_are_nested_upper_bounds():
+    # Zone optimum of the hand-over: 4 + 4 r + 2 tau, approached from above by 2 h.
+    res = time_optimal_bound("(x1)(y1)", 0.5, 0.1, junction_radius=0.1, levels=3)
+    values = [g.period for g in res.grids]
+    assert values == pytest.approx([5.6, 5.5, 5.45], abs=1e-12)
+    assert res.convergence == "linear"
+    assert res.t_star == pytest.approx(4 + 4 * 0.1 + 1.0, abs=1e-12)
+
+
+def test_zone_optimum_never_beats_the_bound():
+    for word in ("(x1)(y1)", "(x1y2)(x2y1)", "(x1)(x3y2)"):
+        free = grid_period(parse_word(word), 0.5, 0.1, 20)
+        zoned = grid_period(parse_word(word), 0.5, 0.1, 20, junction_radius=0.3)
+        assert zoned.steps >= free.steps
+
+
+def test_zone_swap_loss_matches_hand_count():
+    # The swap needs four junction hand-overs per period, each costing 2 r - delta.
+    r, delta, tau = 0.3, 0.1, 0.5
+    res = time_optimal_bound("(x1y2)(x2y1)", tau, delta, junction_radius=r)
+    assert res.t_star == pytest.approx(4 + 4 * delta + 2 * tau + 4 * (2 * r - delta), abs=1e-9)
+
+
+@pytest.mark.parametrize("word", ["(x1)(y2)", "(x1)(x1y2)(y2)", "(y3)(x2y3)"])
+def test_degenerate_words_are_reported_not_valued(word):
+    res = time_optimal_bound(word, 0.0, 0.1, levels=2)
+    assert res.degenerate and res.t_star is None
+    assert "degenerate" in res.reason
+    assert common_corner(parse_word(word)) is not None
+    # The grid optimum at tau = 0 is a fixed number of steps: it halves with h.
+    g = [grid_period(parse_word(word), 0.0, 0.1, n) for n in (10, 20)]
+    assert g[0].steps == g[1].steps
+
+
+@pytest.mark.parametrize("word", ["(x1)(y1)", "(x1)(y3)(x3)", "(x1)(x3y2)"])
+def test_non_degenerate_words_have_no_common_corner(word):
+    assert common_corner(parse_word(word)) is None
+    assert not time_optimal_bound(word, 0.0, 0.1, levels=1).degenerate
+
+
+def test_extrapolate():
+    assert extrapolate([5.2, 5.2]) == (5.2, 0.0, "exact")
+    v, c, how = extrapolate([6.2, 6.0, 5.9])
+    assert how == "linear" and v == pytest.approx(5.8)
+    assert extrapolate([6.0, 5.7, 5.6])[2] == "not converged"
+
+
+def test_grid_keeps_separation_and_zone_rule():
+    g = YGrid(10, 2, junction_steps=3)
+    px, py = g.configs[:, 0], g.configs[:, 1]
+    assert (g.separation(px, py) >= 2).all()
+    assert (g.zone_of(px) != g.zone_of(py)).all()
+    fx, fy = g.configs[g.moves[:, 0]].T
+    tx, ty = g.configs[g.moves[:, 1]].T
+    assert (g.zone_of(fx, tx) != g.zone_of(fy, ty)).all()
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(separation=0.0), "separation"),
+    (dict(dwell=-1.0), "dwell"),
+    (dict(separation=0.123), "multiples of one grid step"),
+])
+def test_bad_parameters_are_refused_with_a_reason(kwargs, match):
+    args = dict(word="(x1)(y1)", dwell=0.5, separation=0.1)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        time_optimal_bound(args.pop("word"), levels=1, **args)
+
+
+def test_repeated_letter_is_refused():
+    with pytest.raises(ValueError, match="repeats"):
+        time_optimal_bound("(x1)(y1)(x1)", 0.0, 0.1)

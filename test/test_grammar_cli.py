@@ -1,0 +1,87 @@
+"""`agv word analyze` and the bad-word paths of `agv simulate pattern`."""
+
+import json
+import math
+
+import pytest
+
+from agv_graph_control.cli.main import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_analyze_json_keys_and_values(capsys):
+    code, out, _ = run(capsys, "word", "analyze", "x1 y2 x3y2", "--json")
+    assert code == 0
+    rep = json.loads(out)
+    for key in ("word", "monotone", "reason", "gaps", "wd_winding0", "wd_winding1", "winding"):
+        assert key in rep
+    assert rep["word"] == "(x1)(y2)(x3y2)" and rep["monotone"] is True
+    assert rep["gaps_pi_over_6"] == [4, 2, 10]
+    assert rep["gaps"] == pytest.approx([4 * math.pi / 6, 2 * math.pi / 6, 10 * math.pi / 6])
+    assert (rep["wd_winding0"], rep["wd_winding1"], rep["winding"]) == (2, 6, 0)
+    assert rep["tie"] is False and rep["orientation"] == 1
+
+
+def test_analyze_tie_reports_the_controllers_winding(capsys):
+    code, out, _ = run(capsys, "word", "analyze", "(x1y2)(x2y1)", "--json")
+    rep = json.loads(out)
+    assert code == 0 and rep["tie"] is True and rep["winding"] == 1
+    assert rep["wd_winding0"] == rep["wd_winding1"] == 6
+
+
+def test_analyze_text(capsys):
+    code, out, _ = run(capsys, "word", "analyze", "(x1)(y1)")
+    assert code == 0
+    assert "word: (x1)(y1)" in out
+    assert "largest gap G = 4pi/3" in out
+    assert "winding 0: 4, winding +-1: 6" in out
+    assert "W_d-optimal winding: winding 0" in out
+
+
+def test_analyze_non_monotone_exits_2_with_reason(capsys):
+    code, out, err = run(capsys, "word", "analyze", "(x1)(y2)(y1)(x3)")
+    assert code == 2
+    assert "not monotone" in err and "(x3)" in err and "close to it" in err
+    code, out, _ = run(capsys, "word", "analyze", "(x1)(y2)(y1)(x3)", "--json")
+    rep = json.loads(out)
+    assert code == 2 and rep["monotone"] is False and rep["parsed"] is True
+    assert "(x3)" in rep["reason"] and rep["suggestions"]
+    assert rep["winding"] is None
+
+
+def test_analyze_unparsable_exits_2(capsys):
+    code, out, err = run(capsys, "word", "analyze", "(x1)(q9)")
+    assert code == 2 and "cannot read the letter" in err
+    code, out, _ = run(capsys, "word", "analyze", "(x2y2)(x1)", "--json")
+    rep = json.loads(out)
+    assert code == 2 and rep["parsed"] is False and "cannot share a dock" in rep["reason"]
+
+
+def test_simulate_pattern_refuses_bad_words(capsys):
+    code, out, err = run(capsys, "simulate", "pattern", "--word", "x1 x3 y2 y1", "--json")
+    assert code == 2
+    rep = json.loads(out)
+    assert "not monotone" in rep["error"] and rep["monotone"] is False and rep["suggestions"]
+    assert "not monotone" in err
+    code, _, err = run(capsys, "simulate", "pattern", "--word", "(x1)")
+    assert code == 2 and "at least 2 letters" in err
+    code, _, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y2)", "--dwell", "-1")
+    assert code == 2 and "dwell" in err
+
+
+def test_simulate_pattern_json(capsys):
+    code, out, _ = run(capsys, "simulate", "pattern", "--word", "(x1)(x1y2)", "--starts", "3",
+                       "--duration", "30", "--json")
+    rep = json.loads(out)
+    assert code == 0
+    for key in ("runs", "collisions", "min_separation", "lyapunov_increases", "cycle", "period", "word"):
+        assert key in rep
+    assert rep["word"] == "(x1)(x1y2)" and rep["runs"] == 3 and rep["collisions"] == 0
+    assert rep["cycle"] == ["(x1)", "(x1y2)"] and rep["matches_word"] is True
+    assert rep["runs_with_cycle"] == 3 and rep["lyapunov_increases"] == 0
+    assert 5.0 < rep["period"] < 8.0

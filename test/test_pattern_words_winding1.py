@@ -1,0 +1,19 @@
+"""Words whose W_d-optimal winding is +-1 (and ties, where the controller uses winding 1)."""
+
+import pytest
+
+from test_pattern_words import check_word
+
+WORDS = [
+    ("(x1y2)(x2y1)", 1, 50.0),                        # tie
+    ("(x1)(y2)(y1)(x2)", 1, 55.0),                    # tie, length 4
+    ("(x1y2)(x3y1)(x2y3)", 1, 60.0),
+    ("(x1)(x3y2)(y1)(x2y3)", 1, 60.0),
+    ("(x1y2)(x3)(x2y1)(y3)(x1y3)", 1, 70.0),
+    ("(x1)(y2)(x3)(y1)(x2)(y3)", 1, 60.0),
+]
+
+
+@pytest.mark.parametrize("word, winding, duration", WORDS)
+def test_winding_one_words(word, winding, duration):
+    check_word(word, winding, duration)

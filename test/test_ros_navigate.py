@@ -1,0 +1,89 @@
+"""Over ROS: the supervisor's navigate mode reaches a goal pair set by parameter, then two
+set at run time on the goal topic, the last one on a fin (isolated domain, bounded waits,
+every process ended)."""
+
+from __future__ import annotations
+
+import pytest
+
+from agv_graph_control.ygraph.configuration import separation
+from agv_graph_control.ygraph.navigation import parse_goal
+
+pytestmark = pytest.mark.timeout(120)
+
+GOAL_TOPIC = "/agv/nav_goal"
+
+
+def _latest(probe, who):
+    msgs = probe.get(f"/agv/{who}/state")
+    return (msgs[-1][1].name[0], float(msgs[-1][1].position[0])) if msgs else None
+
+
+def _goal_error(probe, text):
+    """Product distance of the latest x and y states to the goal ``text``."""
+    g = parse_goal(text)
+    sx, sy = _latest(probe, "x"), _latest(probe, "y")
+    if sx is None or sy is None:
+        return float("inf")
+    dx = abs(sx[1] - g.a) if sx[0] == f"e{g.ix}" else sx[1] + g.a
+    dy = abs(sy[1] - g.b) if sy[0] == f"e{g.iy}" else sy[1] + g.b
+    return max(dx, dy)
+
+
+def _separations(probe):
+    merged = sorted([(t, "x", m) for t, m in probe.get("/agv/x/state")]
+                    + [(t, "y", m) for t, m in probe.get("/agv/y/state")], key=lambda r: r[0])
+    last, out = {}, []
+    for _, who, m in merged:
+        last[who] = (int(m.name[0][1]) if m.position[0] > 0 else 0, float(m.position[0]))
+        if len(last) == 2:
+            out.append(float(separation(last["x"][0], last["x"][1], last["y"][0], last["y"][1])))
+    return out
+
+
+def _arrived(probe):
+    got = probe.json("/agv/cspace")
+    return bool(got) and got[-1].get("field_mode") == 1
+
+
+def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    probe = ros_probe
+    for i in "xy":
+        probe.subscribe(JointState, f"/agv/{i}/state", "sensor")
+    probe.subscribe(String, "/agv/cspace", "latched")
+    goal_a = "x=e1:0.6,y=e3:0.3"
+    goal_b = "x=e2:0.5,y=e1:0.25"   # x must cross v0 and y change edge
+    for i, (edge, pos) in (("x", ("e1", 0.2)), ("y", ("e2", 0.5))):
+        processes.node("vehicle", f"vehicle_{i}", {"agv_id": i, "graph": "Y", "initial_edge": edge,
+                                                   "initial_position": pos, "rate_hz": 50.0,
+                                                   "command_timeout": 1.0})
+    processes.node("supervisor", "supervisor", {"mode": "navigate", "goal": goal_a, "rate_hz": 50.0,
+                                                "min_separation": 0.02, "max_speed": 1.0})
+
+    probe.wait_for(lambda: _goal_error(probe, goal_a) < 2e-3, 40.0, f"arrival at {goal_a}")
+    probe.wait_for(lambda: _arrived(probe), 5.0, "the supervisor's arrival report (field_mode 1)")
+    status = probe.json("/agv/cspace")[-1]
+    assert status["mode"] == "navigate" and status["stop"] is None
+    assert status["Phi"] < 1e-4
+
+    pub = probe.publisher(String, GOAL_TOPIC, "latched")
+    probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "the supervisor's goal subscription")
+    pub.publish(String(data=goal_b))
+    probe.wait_for(lambda: not _arrived(probe), 5.0, "the new goal to be taken (arrival cleared)")
+    probe.wait_for(lambda: _goal_error(probe, goal_b) < 2e-3, 40.0, f"arrival at {goal_b}")
+    probe.wait_for(lambda: _arrived(probe), 5.0, "the arrival report for the topic goal")
+
+    # a goal on a fin: both AGVs on e2, x nearer v0 (x goes in, y follows onto e2, x re-enters)
+    goal_c = "x=e2:0.3,y=e2:0.6"
+    pub.publish(String(data=goal_c))
+    probe.wait_for(lambda: not _arrived(probe), 5.0, "the fin goal to be taken")
+    probe.wait_for(lambda: _goal_error(probe, goal_c) < 2e-3, 60.0, f"arrival at {goal_c}")
+    probe.wait_for(lambda: _arrived(probe), 5.0, "the arrival report for the fin goal")
+
+    seps = _separations(probe)
+    assert len(seps) > 100
+    assert min(seps) > 0.02
+    assert all(s["stops"] == 0 for s in probe.json("/agv/cspace")[-5:])

@@ -1,0 +1,267 @@
+"""Multi-process integration tests of the ROS system (isolated domain, bounded waits).
+
+Each node runs as its own OS process; a probe node in the test process listens
+on the documented topics. Every process is ended by its PID in teardown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from agv_graph_control.ygraph.configuration import separation
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def _y_sep(sx, sy) -> float:
+    (ex, dx), (ey, dy) = sx, sy
+    return float(separation(int(ex[1]), dx, int(ey[1]), dy))
+
+
+class SeparationWatch:
+    """Pairs the latest x and y states seen on the state topics into separations."""
+
+    def __init__(self, probe):
+        self.probe = probe
+
+    def values(self) -> list[float]:
+        merged = sorted([(t, "x", m) for t, m in self.probe.get("/agv/x/state")]
+                        + [(t, "y", m) for t, m in self.probe.get("/agv/y/state")],
+                        key=lambda r: r[0])
+        last, out = {}, []
+        for _, who, m in merged:
+            last[who] = (m.name[0], m.position[0])
+            if len(last) == 2:
+                out.append(_y_sep(last["x"], last["y"]))
+        return out
+
+
+def _consecutive(ks) -> bool:
+    return all((k1 - k0) % 12 == 1 for k0, k1 in zip(ks, ks[1:]))
+
+
+def _listen(probe, ids=("x", "y")):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    for i in ids:
+        probe.subscribe(JointState, f"/agv/{i}/state", "sensor")
+        probe.subscribe(String, f"/agv/{i}/status", "latched")
+    probe.subscribe(String, "/agv/events", "event")
+    probe.subscribe(String, "/agv/cspace", "latched")
+
+
+def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, tmp_path):
+    _listen(ros_probe)
+    duration = 24.0
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating",
+                          "--duration", str(duration), "--json", "--log-dir", str(tmp_path),
+                          "--record", str(tmp_path / "run.jsonl")],
+                         capture_output=True, text=True, timeout=duration + 60)
+    assert res.returncode == 0, res.stderr + res.stdout
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    ks = [e["index"] for e in ros_probe.json("/agv/events")]
+    assert len(ks) >= 13, ks
+    assert _consecutive(ks), ks
+    assert set(ks) == set(range(12))
+    assert summary["docking_events"] == len(ks)
+    assert not summary["safety_violated"] and summary["protective_stops"] == 0
+    seps = SeparationWatch(ros_probe).values()
+    assert len(seps) > 100
+    assert min(seps) >= summary["min_separation_allowed"]
+    # The summary also counts the supervisor's view of every control step since the start.
+    assert summary["min_separation_allowed"] <= summary["min_separation"] <= min(seps) + 0.05
+    from agv_graph_control.recording import read_recording
+
+    rec = read_recording(tmp_path / "run.jsonl")
+    assert [label for _, label in rec.events()] == [e["symbol"] for e in ros_probe.json("/agv/events")]
+    assert set(rec.agv_ids()) == {"x", "y"}
+
+
+def _state(probe, who):
+    msgs = probe.get(f"/agv/{who}/state")
+    return msgs[-1][1] if msgs else None
+
+
+def _stopped_since(probe, who, t0):
+    """True when every state of ``who`` received in the last 0.2 s (and after t0) has speed 0."""
+    now = time.monotonic()
+    recent = [m for t, m in probe.get(f"/agv/{who}/state") if t > max(t0, now - 0.2)]
+    return len(recent) >= 3 and all(m.velocity[0] == 0.0 for m in recent)
+
+
+def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tmp_path):
+    _listen(ros_probe)
+    state_timeout, command_timeout, min_sep = 0.3, 0.5, 0.1
+    files = {i: str(tmp_path / f"{i}.json") for i in "xy"}
+    vparams = {i: {"agv_id": i, "graph": "Y", "initial_edge": "e1", "initial_position": p,
+                   "rate_hz": 50.0, "command_timeout": command_timeout, "state_file": files[i]}
+               for i, p in (("x", 0.2), ("y", 0.6))}
+    sparams = {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": state_timeout,
+               "min_separation": min_sep, "rate_hz": 50.0}
+    processes.node("vehicle", "vehicle_x", vparams["x"])
+    py = processes.node("vehicle", "vehicle_y", vparams["y"])
+    sup = processes.node("supervisor", "supervisor", sparams)
+    probe = ros_probe
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= 3, 25.0, "three docking events")
+
+    # The monitor, as a script would use it.
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "monitor", "--once",
+                          "--json", "--timeout", "15"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    snap = json.loads(res.stdout)
+    assert set(snap["agvs"]) == {"x", "y"}
+    assert all(a["rate_hz"] > 10.0 and a["status"] == "moving" for a in snap["agvs"].values())
+    assert snap["cspace"]["mode"] == "circulating" and snap["stop"] is None
+    assert snap["events"] >= 3
+
+    # Kill y: the supervisor stops x within its stale-state timeout.
+    processes.end(py, signal.SIGKILL)
+    t_kill = time.monotonic()
+    probe.wait_for(lambda: "stale" in str((probe.json("/agv/cspace") or [{}])[-1].get("stop")),
+                   3.0, "the supervisor's stale-state stop")
+    probe.wait_for(lambda: _stopped_since(probe, "x", t_kill), 3.0, "x to stop")
+    t_stop = min(t for t, m in probe.get("/agv/x/state") if t > t_kill and m.velocity[0] == 0.0)
+    assert t_stop - t_kill <= state_timeout + 0.4
+    stop = probe.json("/agv/cspace")[-1]
+    assert "y" in stop["stop"] and stop["stops"] >= 1
+    x_hold = _state(probe, "x").position[0]
+    time.sleep(0.5)
+    assert _state(probe, "x").position[0] == x_hold
+    with open(files["y"]) as f:
+        saved = json.load(f)
+
+    # Restart y: it resumes from its state file and the pattern resumes.
+    n_before = len(probe.get("/agv/y/state"))
+    n_events = len(probe.get("/agv/events"))
+    processes.node("vehicle", "vehicle_y", vparams["y"])
+    probe.wait_for(lambda: len(probe.get("/agv/y/state")) > n_before, 10.0, "y's first state")
+    first = probe.get("/agv/y/state")[n_before][1]
+    assert first.name[0] == saved["edge"]
+    assert first.position[0] == pytest.approx(saved["position"], abs=1e-12)
+    probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stop"] is None, 5.0, "resume")
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= n_events + 4, 15.0,
+                   "four docking events after the restart")
+    ks = [e["index"] for e in probe.json("/agv/events")[n_events:]]
+    assert _consecutive(ks[1:]), ks
+    seps = SeparationWatch(probe).values()
+    assert min(seps) >= min_sep
+
+    # Kill the supervisor: every vehicle stops within command_timeout.
+    processes.end(sup, signal.SIGKILL)
+    t_kill = time.monotonic()
+    for who in "xy":
+        probe.wait_for(lambda who=who: _stopped_since(probe, who, t_kill), 5.0, f"{who} to stop")
+        t_stop = min(t for t, m in probe.get(f"/agv/{who}/state")
+                     if t > t_kill and m.velocity[0] == 0.0)
+        assert t_stop - t_kill <= command_timeout + 0.4
+        probe.wait_for(lambda who=who: probe.json(f"/agv/{who}/status")[-1]["state"] == "protective_stop",
+                       2.0, f"{who}'s protective-stop status")
+        assert "no valid command" in probe.json(f"/agv/{who}/status")[-1]["reason"]
+
+
+def test_malformed_commands_are_refused_and_counted(ros_probe, processes):
+    from sensor_msgs.msg import JointState
+
+    probe = ros_probe
+    _listen(probe, ids=("z",))
+    pz = processes.node("vehicle", "vehicle_z", {"agv_id": "z", "initial_edge": "e1",
+                                                 "initial_position": 0.5, "command_timeout": 1.0})
+    pub = probe.publisher(JointState, "/agv/z/cmd", "command")
+    probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "the vehicle's subscription")
+
+    def send(names, vel):
+        pub.publish(JointState(name=names, velocity=vel))
+
+    def status():
+        got = probe.json("/agv/z/status")
+        return got[-1] if got else {}
+
+    probe.wait_for(lambda: status().get("state") == "waiting", 10.0, "the vehicle's status")
+    bad = [(["e1"], [math.nan], "finite"), (["e7"], [0.2], "unknown edge 'e7'"),
+           (["e2"], [0.2], "not at a vertex"), (["e1", "e2"], [0.2], "one velocity per edge")]
+    for n, (names, vel, words) in enumerate(bad, 1):
+        send(names, vel)
+        probe.wait_for(lambda n=n: status().get("refused") == n, 5.0, f"refusal #{n}")
+        assert words in status()["last_refusal"]
+    assert pz.poll() is None
+    assert _state(probe, "z").position[0] == 0.5  # nothing moved
+
+    send(["e1"], [0.5])
+    probe.wait_for(lambda: status().get("state") == "moving", 5.0, "moving")
+    probe.wait_for(lambda: _state(probe, "z").position[0] > 0.55, 5.0, "motion")
+    # A malformed command keeps the last valid motion.
+    send(["e1"], [math.inf])
+    probe.wait_for(lambda: status().get("refused") == 5, 5.0, "refusal #5")
+    p0 = _state(probe, "z").position[0]
+    probe.wait_for(lambda: _state(probe, "z").position[0] > p0, 2.0, "motion kept")
+    probe.wait_for(lambda: status().get("state") == "protective_stop", 5.0, "the timeout stop")
+    assert "no valid command for 1 s" in status()["reason"]
+    assert pz.poll() is None
+
+
+@pytest.mark.parametrize("kind, params, words", [
+    ("vehicle", {"rate_hz": 0.0}, "rate_hz out of range"),
+    ("vehicle", {"max_speed": -1.0}, "max_speed out of range"),
+    ("vehicle", {"initial_edge": "e9"}, "unknown edge 'e9'"),
+    ("vehicle", {"initial_position": 1.5}, "off edge 'e1'"),
+    ("vehicle", {"graph": "/no/such/graph.yaml"}, "graph.yaml"),
+    ("vehicle", {"agv_id": "1x"}, "must start with a letter"),
+    ("supervisor", {"mode": "bogus"}, "known modes: blocking_zones, circulating, navigate"),
+    ("supervisor", {"agv_ids": ["x"]}, "drives 2 AGVs"),
+    ("supervisor", {"mode": "navigate", "goal": "x=e1:3,y=e2:0.5"}, "navigation goal"),
+])
+def test_bad_parameters_are_refused_with_a_clear_message(ros_env, kind, params, words):
+    args = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args"]
+    for k, v in params.items():
+        v = "[" + ",".join(f"'{x}'" for x in v) + "]" if isinstance(v, list) else \
+            f"'{v}'" if isinstance(v, str) else v
+        args += ["-p", f"{k}:={v}"]
+    res = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert words in res.stderr
+
+
+def test_runner_refuses_a_bad_config(ros_env, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot_x:\n  ros__parameters: {agv_id: x}\n")
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(bad),
+                          "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert "must start with one of vehicle" in res.stderr
+
+
+def test_runner_forwards_sigterm_and_ends_every_child(ros_env, tmp_path):
+    import os
+
+    p = subprocess.Popen([sys.executable, "-m", "agv_graph_control.cli.main", "run", "--json",
+                          "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        started = {tmp_path / "vehicle_x.log": "AGV x at", tmp_path / "vehicle_y.log": "AGV y at",
+                   tmp_path / "supervisor.log": "mode circulating"}
+        deadline = time.monotonic() + 30.0
+        while not all(f.exists() and line in f.read_text() for f, line in started.items()):
+            assert time.monotonic() < deadline, "the nodes did not start within 30 s"
+            time.sleep(0.1)
+        time.sleep(1.0)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=5)
+    assert p.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["ended_by"] == "signal SIGTERM"
+    assert set(summary["pids"]) == {"vehicle_x", "vehicle_y", "supervisor"}
+    for pid in summary["pids"].values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
