@@ -44,8 +44,21 @@ def machine() -> str:
 def page(rows, tau, delta, seconds, command) -> str:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     missed = [(r["word"], explain(r)) for r in rows if explain(r)]
-    ties = [r["word"] for r in rows if r["t_star"] is not None and all(
+    valued = [r for r in rows if r["t_star"] is not None]
+    ties = [r["word"] for r in valued if all(
         z["optimum"] is not None and abs(z["optimum"] - r["t_star"]) < 1e-9 for z in r["zones"].values())]
+    whole, other, behind = [], [], []
+    for r in valued:
+        ks = [z["loss_in_handovers"] for z in r["zones"].values()]
+        if r["word"] in ties or any(k is None for k in ks):
+            pass
+        elif len(set(ks)) == 1 and abs(ks[0] - round(ks[0])) < 1e-6:
+            whole.append((r["word"], ks[0]))
+        else:
+            other.append((r["word"], ", ".join(f"{k:g}" for k in ks)))
+        for rad, z in r["zones"].items():
+            if z["reactive"] is not None and z["optimum"] is not None and z["reactive"] > z["optimum"] + 1e-9:
+                behind.append((r["word"], rad, z["reactive"], z["optimum"]))
     out = [
         "# Benchmarks: T*, time-tuned patterns and blocking-zone control",
         "",
@@ -74,18 +87,47 @@ def page(rows, tau, delta, seconds, command) -> str:
         "",
         format_table(rows, RADII),
         "",
-        "## Findings",
+        "## Findings (computed from the table)",
         "",
-        f"* Zone control ties T\\* at both radii on {len(ties)} of {len(rows)} words: "
-        + ", ".join(f"`{w}`" for w in ties) + ".",
-        "* Elsewhere the zone optimum loses exactly an integer number k of junction hand-overs, "
-        "k (2 r - delta), the same k at both radii (column loss/(2r-d)); the reactive controller reaches "
-        "the zone optimum in the limit of a vanishing gate and margin.",
+        f"* Zone control ties T\\* at every radius on {len(ties)} of {len(valued)} valued words: "
+        + (", ".join(f"`{w}`" for w in ties) or "none") + ".",
+        f"* The zone optimum loses the same whole number k of junction hand-overs, k (2 r - delta), at "
+        f"every radius on {len(whole)} more words: " + (", ".join(f"`{w}` (k = {k:g})" for w, k in whole)
+                                                        or "none") + ".",
+        "* Words where the loss is not k (2 r - delta) with one k for all radii: "
+        + (", ".join(f"`{w}` ({ks})" for w, ks in other) or "none") + ".",
+        "* The reactive controller reaches the zone optimum (limit of vanishing gate and margin) on "
+        f"{len(valued) - len({b[0] for b in behind})} of {len(valued)} valued words; it stays above it on "
+        + (", ".join(f"`{w}` (r = {r}: {a:g} vs {b:g})" for w, r, a, b in behind) or "none") + ".",
+        f"* Our pattern is within {100 * (TARGET - 1):.0f} % of T\\* on "
+        f"{sum(bool(r['within_target']) for r in rows)} of {len(valued)} valued words.",
+        "",
     ]
     if missed:
         out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*", ""]
         out += [f"* `{w}`: {why}" for w, why in missed]
-    out += ["", "Raw rows (JSON) are printed by `agv bench patterns --json`.", ""]
+    out += ["", "## How it is computed", "",
+            "* The bound: states are (grid configuration, letter last visited, dwell spent in the current "
+            "zone); one joint step (each AGV at most one grid step, 1/n edge lengths) costs 1/n time units, "
+            "so a breadth-first search is a time-optimal search. A lap is a closed walk that re-enters the "
+            "first letter's zone; all its entry states are searched at once (bit sets). A configuration is "
+            "kept if the AGVs are at least delta apart along the graph (and, for the zone optimum, in "
+            "different zones); a move is kept if they do not pass each other on an edge. A zone visit "
+            "counts from the first instant in the zone to the last, and must last at least tau. Grid "
+            "motions are real motions, so every grid value bounds T* from above; grids are nested, so the "
+            "values fall (or stay) as h halves. Words whose letters share a corner (such as (x1)(y2)) have "
+            "an optimum of a fixed number of grid steps at tau = 0 on every grid: they are degenerate.",
+            "* Blocking zones: J = the points within r of v0, one zone per edge beyond it; J is reserved "
+            "only together with the zone the AGV leaves it by (nobody waits inside J), a waiting AGV stops "
+            "one margin before the zone, x steps onto the third edge when the AGVs must swap edges, and the "
+            "AGVs leave and reach docks together where the word needs it. Every run checks the zone rule, "
+            "the separation and the word at every step.",
+            "* Our pattern: the chord controller of the grammar (winding chosen by W_d), with the chord "
+            "travel radius tried at its default, 0.3 and delta; the fastest safe one is reported.",
+            "",
+            "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`, about 15 "
+            "minutes on 2 cores), or any subset with `agv bench patterns --words FILE [--tau T] "
+            "[--separation D] [--radii R ...] [--no-pattern] [--json]`.", ""]
     return "\n".join(out)
 
 
@@ -96,19 +138,27 @@ def main(argv=None) -> int:
     parser.add_argument("--separation", type=float, default=0.1)
     parser.add_argument("--out", default=os.path.join(REPO, "docs", "benchmarks.md"))
     parser.add_argument("--json", dest="json_out", default=None, help="also write the rows as JSON here")
+    parser.add_argument("--from-json", default=None,
+                        help="re-render the page from rows written by --json (no computation)")
     args = parser.parse_args(argv)
-    words = read_words(args.words)
-    t0 = time.monotonic()
-    rows = bench_words(words, args.tau, args.separation,
-                       progress=lambda i, n, w: print(f"[{i + 1}/{n}] {w}", file=sys.stderr, flush=True))
-    seconds = time.monotonic() - t0
+    if args.from_json:
+        with open(args.from_json, encoding="utf-8") as fh:
+            data = json.load(fh)
+        rows, seconds = data["rows"], data["seconds"]
+        args.tau, args.separation = rows[0]["tau"], rows[0]["separation"]
+    else:
+        words = read_words(args.words)
+        t0 = time.monotonic()
+        rows = bench_words(words, args.tau, args.separation,
+                           progress=lambda i, n, w: print(f"[{i + 1}/{n}] {w}", file=sys.stderr, flush=True))
+        seconds = time.monotonic() - t0
     print(format_table(rows, RADII))
-    command = "make bench" if not argv else "python benchmarks/bench_patterns.py " + " ".join(argv)
+    command = "make bench"
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(page(rows, args.tau, args.separation, seconds, command))
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=1)
+            json.dump({"rows": rows, "seconds": seconds}, fh, indent=1)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 
 from agv_graph_control.baselines.cspace_grid import YGrid
-from agv_graph_control.baselines.time_optimal import (common_corner, extrapolate, grid_period,
+from agv_graph_control.baselines.time_optimal import (common_corner, extrapolate, grid_period, optimal_schedule,
                                                       time_optimal_bound)
+from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_word
 
 FULL = "(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)(y1)(x2y1)(x2)(x2y3)(y3)(x1y3)"
@@ -109,3 +110,71 @@ def test_bad_parameters_are_refused_with_a_reason(kwargs, match):
 def test_repeated_letter_is_refused():
     with pytest.raises(ValueError, match="repeats"):
         time_optimal_bound("(x1)(y1)(x1)", 0.0, 0.1)
+
+
+def _check_lap(lap, letters, tau, delta, n):
+    """Independent check of a lap: speed limit, separation, the word's zones in order, the dwell."""
+    h = 1.0 / n
+    names = {(1, 0): "(x1)", (2, 0): "(x2)", (3, 0): "(x3)", (0, 1): "(y1)", (0, 2): "(y2)", (0, 3): "(y3)"}
+    for i in (1, 2, 3):
+        for j in (1, 2, 3):
+            if i != j:
+                names[(i, j)] = f"(x{i}y{j})"
+
+    def gap(p, q):
+        (e, a), (f, b) = p, q
+        return abs(a - b) if e == f and e else a + b
+
+    def dock(p):
+        return p[0] if abs(p[1] - 1.0) < 1e-12 else 0
+
+    assert lap[0] == lap[-1]
+    timeline = []  # (zone name or None, duration)
+    for (x0, y0), (x1, y1) in zip(lap, lap[1:]):
+        for p, q in ((x0, x1), (y0, y1)):
+            assert gap(p, q) <= h + 1e-12  # one step at most, through v0 if the edge changes
+        assert gap(x1, y1) >= delta - 1e-12
+        ex, ey = max(x0[0], x1[0]), max(y0[0], y1[0])
+        if ex == ey and ex:
+            assert (x0[1] - y0[1]) * (x1[1] - y1[1]) > 0  # they do not pass each other
+        timeline.append((names.get((dock(x0), dock(y0))), 0.0))
+        held = (dock(x0) if x0 == x1 else 0, dock(y0) if y0 == y1 else 0)
+        timeline.append((names.get(held), h))
+    visits = []
+    for zone, dt in timeline:
+        if visits and visits[-1][0] == zone:
+            visits[-1][1] += dt
+        else:
+            visits.append([zone, dt])
+    if len(visits) > 1 and visits[0][0] == visits[-1][0]:  # the lap may start inside a visit
+        visits[0][1] += visits.pop()[1]
+    seq = [(z, d) for z, d in visits if z is not None]
+    word = [SYMBOLS[k] for k in letters]
+    start = [z for z, _ in seq].index(word[0])
+    seq = seq[start:] + seq[:start]
+    assert [z for z, _ in seq] == word
+    assert all(d >= tau - 1e-9 for _, d in seq)
+
+
+@pytest.mark.parametrize("word,tau,delta,expect", [
+    ("(x1)(y1)", 0.5, 0.1, 5.2), ("(x1y2)(x2y1)", 0.5, 0.1, 5.4), ("(x1)(y2)(x3)(y1)(x2)(y3)", 0.5, 0.1, None),
+    ("(x2y3)(y1)(x3y2)(x1)", 0.0, 0.2, None), (FULL, 0.5, 0.1, 15.0)])
+def test_optimal_lap_passes_an_independent_check(word, tau, delta, expect):
+    n = 10
+    lap = optimal_schedule(word, tau, delta, n)
+    steps = grid_period(parse_word(word), tau, delta, n).steps
+    assert len(lap) - 1 == steps
+    if expect is not None:
+        assert steps / n == pytest.approx(expect)
+    _check_lap(lap, parse_word(word), tau, delta, n)
+
+
+def test_zone_optimal_lap_keeps_one_agv_per_zone():
+    r, n = 0.3, 10
+    lap = optimal_schedule("(x1)(y1)", 0.5, 0.1, n, junction_radius=r)
+
+    def zone(p):
+        return 0 if p[1] <= r + 1e-12 else p[0]
+
+    assert all(zone(x) != zone(y) for x, y in lap)
+    _check_lap(lap, parse_word("(x1)(y1)"), 0.5, 0.1, n)

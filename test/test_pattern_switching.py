@@ -7,7 +7,6 @@ from agv_graph_control.grammar.chords import (PHASE_DEPART, PHASE_DWELL, PHASE_E
                                               ChordController, ChordParameters, decode_mode, encode_mode)
 from agv_graph_control.grammar.pattern_field import (PatternField, debounce_events, observed_cycle,
                                                      same_cycle)
-from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate

@@ -55,7 +55,7 @@ def test_graph_from_a_yaml_file(tmp_path):
 @pytest.mark.parametrize("argv, fragment", [
     (["field", "navigate"], "'navigate' needs a goal"),
     (["field", "pattern"], "'pattern' needs a word"),
-    (["field", "navigate", "x=e1:0.6,y=e1:0.3"], "puts both AGVs on e1"),
+    (["field", "navigate", "x=e1:0.3,y=e1:0.3"], "collision"),
     (["field", "circulating", "extra"], "'circulating' takes no argument"),
     (["field", "swirl"], "unknown field kind 'swirl'"),
     (["field", "circulating", "--start", "x=e1:2,y=e2:0.1"], "outside [0, 1]"),

@@ -122,6 +122,19 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
     assert snap["cspace"]["mode"] == "circulating" and snap["stop"] is None
     assert snap["events"] >= 3
 
+    # Diagnostics and markers, as rqt and RViz would see them.
+    from diagnostic_msgs.msg import DiagnosticArray
+    from visualization_msgs.msg import MarkerArray
+
+    probe.subscribe(DiagnosticArray, "/diagnostics", "diagnostics")
+    probe.subscribe(MarkerArray, "/agv/markers", "latched")
+    names = lambda: {st.name for _, m in probe.get("/diagnostics") for st in m.status}  # noqa: E731
+    probe.wait_for(lambda: {"agv_graph_control/supervisor", "agv_graph_control/vehicle/x",
+                            "agv_graph_control/vehicle/y"} <= names(), 5.0, "diagnostics of every node")
+    probe.wait_for(lambda: probe.get("/agv/markers"), 5.0, "markers")
+    labels = {mk.text for mk in probe.get("/agv/markers")[-1][1].markers if mk.ns == "agv_label"}
+    assert labels == {"x", "y"}
+
     # Kill y: the supervisor stops x within its stale-state timeout.
     processes.end(py, signal.SIGKILL)
     t_kill = time.monotonic()
@@ -139,13 +152,14 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
         saved = json.load(f)
 
     # Restart y: it resumes from its state file and the pattern resumes.
-    n_before = len(probe.get("/agv/y/state"))
     n_events = len(probe.get("/agv/events"))
-    processes.node("vehicle", "vehicle_y", vparams["y"])
-    probe.wait_for(lambda: len(probe.get("/agv/y/state")) > n_before, 10.0, "y's first state")
-    first = probe.get("/agv/y/state")[n_before][1]
-    assert first.name[0] == saved["edge"]
-    assert first.position[0] == pytest.approx(saved["position"], abs=1e-12)
+    py = processes.node("vehicle", "vehicle_y", vparams["y"])
+    # Its log says where it resumed (the probe may discover its state publisher only after
+    # the supervisor has moved it on, so the first state the probe sees is no proof).
+    resumed = f"resuming from {files['y']}: {saved['edge']}:{saved['position']:.6g}"
+    probe.wait_for(lambda: resumed in processes.log(py), 10.0, f"the log line {resumed!r}")
+    probe.wait_for(lambda: probe.json("/agv/y/status") and probe.json("/agv/y/status")[-1]["resumed"],
+                   5.0, "y's status saying it resumed")
     probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stop"] is None, 5.0, "resume")
     probe.wait_for(lambda: len(probe.get("/agv/events")) >= n_events + 4, 15.0,
                    "four docking events after the restart")

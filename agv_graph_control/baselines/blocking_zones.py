@@ -175,6 +175,11 @@ class BlockingZoneController(ConfigurationField):
         self.docks = [symbol_docks(k) for k in self.letters]
         self.reset()
 
+    @property
+    def text(self) -> str:
+        """Canonical spelling of the word."""
+        return format_word(self.letters)
+
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
         super().reset()
@@ -372,23 +377,34 @@ class BlockingZoneController(ConfigurationField):
 
     # --------------------------------------------------------------- velocity
     def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
-        """Velocities towards the stop points planned by the last :meth:`observe`."""
+        """Velocities towards the stop points planned by the last :meth:`observe`.
+
+        Where a configuration has an AGV at v0 that the plan routes through v0 (as the
+        supervisor asks, to continue a motion past the vertex), the AGV leaves on its
+        route's next edge if its stop point lies beyond v0.
+        """
         ix, a, iy, b = normalize(ix, a, iy, b)
         da, db = np.zeros(a.shape), np.zeros(a.shape)
         ex, ey = np.zeros(a.shape, dtype=np.int64), np.zeros(a.shape, dtype=np.int64)
         if self.routes[0] is None:
             return FieldValue(da, db, ex, ey)
-        for v, (dv, ev) in enumerate(((da, ex), (db, ey))):
+        for v, (dv, ev, idx) in enumerate(((da, ex, ix), (db, ey, iy))):
             route = self.routes[v]
             if not route.legs or route.stop <= self.tol:
                 continue
-            e, d0, d1 = route.legs[0]
             speed = self.speed
             if self.slow_distance > 0:
                 speed *= min(1.0, max(0.1, route.stop / self.slow_distance))
+            e, d0, d1 = route.legs[0]
             dv[...] = math.copysign(speed, d1 - d0)
             if d0 == 0:
                 ev[...] = e
+            elif len(route.legs) > 1:
+                # the AGV placed at v0: it continues on the second leg if allowed past v0
+                beyond = route.stop > abs(d1 - d0) + self.tol
+                at_v0 = idx == 0
+                dv[at_v0] = speed if beyond else 0.0
+                ev[at_v0] = route.legs[1][0] if beyond else 0
         return FieldValue(da, db, ex, ey)
 
     def velocity(self, ix, a, iy, b, side=None, mode=None) -> FieldValue:

@@ -38,6 +38,8 @@ class PatternPeriod:
     min_separation : float
         Least along-graph separation of the whole run.
     reason : str
+    parameters : dict
+        The chord parameters that differ from the defaults.
     """
 
     word: str
@@ -48,6 +50,7 @@ class PatternPeriod:
     max_speed: float | None
     min_separation: float
     reason: str
+    parameters: dict = None
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -90,7 +93,7 @@ def retimed_lap(trajectory, t0: float, t1: float, in_dwell):
 
 
 def pattern_period(word, dwell: float, *, duration: float | None = None, start=((1, 0.5), (2, 0.5)),
-                   max_step: float = 0.02) -> PatternPeriod:
+                   max_step: float = 0.02, parameters: dict | None = None) -> PatternPeriod:
     """Simulate the pattern field of a word and measure its lap at the speed limit 1.
 
     Parameters
@@ -104,18 +107,22 @@ def pattern_period(word, dwell: float, *, duration: float | None = None, start=(
     start : ((edge, dist), (edge, dist))
     max_step : float
         Largest integration step.
+    parameters : dict or None
+        Chord parameters to change from their defaults (``grammar.chords.ChordParameters``).
 
     Returns
     -------
     PatternPeriod
     """
-    from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+    from agv_graph_control.grammar.chords import PHASE_DWELL, ChordParameters, decode_mode
     from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.grammar.words import parse_monotone
     from agv_graph_control.sim.semiflow import simulate
 
     w = parse_monotone(word)
-    fld = PatternField(w, dwell=dwell)
+    parameters = dict(parameters or {})
+    fld = PatternField(w, dwell=dwell,
+                       parameters=ChordParameters(**{**ChordParameters().as_dict(), **parameters}))
     if duration is None:
         duration = 40.0 + 4.0 * len(w) * (dwell + 3.0)
     (ex, a), (ey, b) = start
@@ -126,15 +133,53 @@ def pattern_period(word, dwell: float, *, duration: float | None = None, start=(
     if bool(res.collided[0]) or len(events) < 3 * n + 1:
         return PatternPeriod(w.text, False, None, None, None, None, sep,
                              "collided" if res.collided[0] else
-                             f"only {len(events)} docking events in {duration:g} time units")
+                             f"only {len(events)} docking events in {duration:g} time units", parameters)
     last = events[-(2 * n + 1):]
     cycle = [k for _, k in last[-n:]]
     repeated = [k for _, k in last[1:n + 1]] == cycle
     if not (repeated and same_cycle(cycle, w)):
         return PatternPeriod(w.text, False, None, None, None, None, sep,
-                             f"the last laps docked {cycle}, not the word")
+                             f"the last laps docked {cycle}, not the word", parameters)
     t0, t1 = last[-n - 1][0], last[-1][0]
     period, hold, vmax = retimed_lap(res.trajectory[0], t0, t1,
                                      lambda m: decode_mode(m)[0] == PHASE_DWELL)
     return PatternPeriod(w.text, True, t1 - t0, period, hold, vmax, sep,
-                         f"lap of {n} dockings, retimed to speed 1 with the dwell holds kept")
+                         f"lap of {n} dockings, retimed to speed 1 with the dwell holds kept", parameters)
+
+
+def tuned_pattern_period(word, dwell: float, separation: float, radii=None, **kwargs) -> PatternPeriod:
+    """The fastest safe pattern lap over chord travel radii (the chord shape tuned per word).
+
+    The chords' travel radius R bounds the separation from below on D (sep = |x| + |y| >=
+    max(|x|, |y|) = R), so radii below ``separation`` are not tried. Candidates: the default
+    chord parameters, then travel radius 0.3 and ``separation`` (both for the chords and the
+    return chord of a winding 0 word). The fastest candidate that realizes the word with
+    separation >= delta is returned; its ``reason`` lists what the others gave.
+    """
+    from agv_graph_control.grammar.chords import ChordParameters
+
+    default = ChordParameters().radius
+    radii = radii if radii is not None else sorted({default, 0.3, separation}, reverse=True)
+    tried, best = [], None
+    for r in radii:
+        if r < separation:
+            continue
+        params = {} if r == default else {"radius": r, "return_radius": min(r, ChordParameters().return_radius)
+                                          if r > ChordParameters().return_radius else r}
+        try:
+            res = pattern_period(word, dwell, parameters=params, **kwargs)
+        except ValueError as exc:  # a radius the chord controller refuses
+            tried.append(f"radius {r:g}: refused ({exc})")
+            continue
+        ok = res.realized and res.min_separation >= separation - 1e-9
+        tried.append(f"radius {r:g}: " + (f"{res.period:.3f}" if ok else
+                                         res.reason if not res.realized else
+                                         f"separation {res.min_separation:.3f} < {separation:g}"))
+        if ok and (best is None or res.period < best.period):
+            best = res
+    summary = "; ".join(tried)
+    if best is None:
+        return PatternPeriod(str(word), False, None, None, None, None, float("nan"),
+                             f"no chord radius realized the word safely ({summary})", {})
+    best.reason = f"{best.reason}; chord travel radius tried: {summary}"
+    return best

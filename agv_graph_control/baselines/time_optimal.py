@@ -119,6 +119,8 @@ def _product_graph(grid: YGrid, letters, dwell_steps: int):
         Transitions that stay inside one lap.
     close_src, close_dst : ndarray
         Transitions that enter the first letter's zone (they close a lap).
+    state_config : ndarray
+        The grid configuration of each state.
     """
     nl = len(letters)
     D = dwell_steps
@@ -179,20 +181,38 @@ def _product_graph(grid: YGrid, letters, dwell_steps: int):
     src = np.concatenate(out_src)
     dst = np.concatenate(out_dst)
     close = np.concatenate(out_close).astype(bool)
-    return nstates, src[~close], dst[~close], src[close], dst[close]
+    state_config = np.repeat(np.arange(len(width)), width)
+    return nstates, src[~close], dst[~close], src[close], dst[close], state_config
 
 
-def _shortest_lap(nstates, src, dst, close_src, close_dst, max_steps: int) -> int | None:
-    """Fewest steps of a closed walk entry state -> ... -> the same entry state, over all entry states."""
+def _csr(nstates, src, dst):
+    order = np.argsort(src, kind="stable")
+    src_sorted, dst_sorted = src[order], dst[order]
+    return np.searchsorted(src_sorted, np.arange(nstates + 1)), src_sorted, dst_sorted
+
+
+def _out_edges(indptr, active):
+    starts, stops = indptr[active], indptr[active + 1]
+    counts = stops - starts
+    return np.repeat(starts - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(counts.sum())
+
+
+def _shortest_lap(nstates, src, dst, close_src, close_dst, max_steps: int):
+    """Fewest steps of a closed walk entry state -> ... -> the same entry state, over all entry states.
+
+    Returns
+    -------
+    steps : int or None
+    entry, last : int or None
+        The entry state of an optimal lap and the state its closing transition leaves from.
+    """
     if len(close_dst) == 0:
-        return None
+        return None, None, None
     entries, bit_of_close = np.unique(close_dst, return_inverse=True)
     nbits = len(entries)
     words = (nbits + 63) // 64
     one = np.uint64(1)
-    order = np.argsort(src, kind="stable")
-    src_sorted, dst_sorted = src[order], dst[order]
-    indptr = np.searchsorted(src_sorted, np.arange(nstates + 1))
+    indptr, src_sorted, dst_sorted = _csr(nstates, src, dst)
     frontier = np.zeros((words, nstates), dtype=np.uint64)
     bits = np.arange(nbits)
     frontier[bits // 64, entries] |= one << (bits % 64).astype(np.uint64)
@@ -200,14 +220,14 @@ def _shortest_lap(nstates, src, dst, close_src, close_dst, max_steps: int) -> in
     cw = bit_of_close // 64
     cb = (bit_of_close % 64).astype(np.uint64)
     for t in range(max_steps):
-        if np.any((frontier[cw, close_src] >> cb) & one):
-            return t + 1
+        hit = np.flatnonzero((frontier[cw, close_src] >> cb) & one)
+        if len(hit):
+            k = hit[0]
+            return t + 1, int(close_dst[k]), int(close_src[k])
         active = np.flatnonzero(frontier.any(axis=0))
         if len(active) == 0:
-            return None
-        starts, stops = indptr[active], indptr[active + 1]
-        counts = stops - starts
-        e = np.repeat(starts - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(counts.sum())
+            return None, None, None
+        e = _out_edges(indptr, active)
         es, ed = src_sorted[e], dst_sorted[e]
         new = np.zeros_like(frontier)
         for w in range(words):
@@ -215,7 +235,31 @@ def _shortest_lap(nstates, src, dst, close_src, close_dst, max_steps: int) -> in
         new &= ~visited
         visited |= new
         frontier = new
-    return None
+    return None, None, None
+
+
+def _path(nstates, src, dst, start: int, goal: int, max_steps: int):
+    """States of a shortest walk from ``start`` to ``goal`` (breadth-first, first-arrival parents)."""
+    indptr, src_sorted, dst_sorted = _csr(nstates, src, dst)
+    parent = np.full(nstates, -1, dtype=np.int64)
+    parent[start] = start
+    frontier = np.array([start])
+    for _ in range(max_steps):
+        if parent[goal] >= 0:
+            break
+        e = _out_edges(indptr, frontier)
+        es, ed = src_sorted[e], dst_sorted[e]
+        fresh = parent[ed] < 0
+        ed, es = ed[fresh], es[fresh]
+        ed, first = np.unique(ed, return_index=True)
+        parent[ed] = es[first]
+        frontier = ed
+        if len(frontier) == 0:
+            return None
+    path = [goal]
+    while path[-1] != start:
+        path.append(int(parent[path[-1]]))
+    return path[::-1]
 
 
 def grid_period(letters, dwell: float, separation: float, n: int, junction_radius: float | None = None,
@@ -226,9 +270,38 @@ def grid_period(letters, dwell: float, separation: float, n: int, junction_radiu
     D = int(math.ceil(dwell * n - 1e-9))
     grid = YGrid(n, sep, jr, segments)
     letters = _rotate_to_smallest_zone(tuple(letters), grid)
-    nstates, src, dst, cs, cd = _product_graph(grid, letters, D)
-    steps = _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
+    nstates, src, dst, cs, cd, _ = _product_graph(grid, letters, D)
+    steps, _, _ = _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
     return GridValue(n, steps, nstates, len(src) + len(cs))
+
+
+def optimal_schedule(word, dwell: float, separation: float, n: int, junction_radius: float | None = None,
+                     segments: int = 1, max_period: float = MAX_PERIOD):
+    """One optimal lap on the grid of ``n`` steps per edge, as positions at times 0, 1/n, 2/n, ...
+
+    Returns
+    -------
+    list of ((edge, dist), (edge, dist)) or None
+        Positions of x and y (edge 0 at v0) at every grid time of the lap, the first and
+        the last equal (the lap closes); None if there is no lap within ``max_period``.
+    """
+    letters = parse_word(word)
+    sep = steps_of(separation, n, "separation")
+    jr = None if junction_radius is None else steps_of(junction_radius, n, "junction radius")
+    D = int(math.ceil(dwell * n - 1e-9))
+    grid = YGrid(n, sep, jr, segments)
+    letters = _rotate_to_smallest_zone(tuple(letters), grid)
+    nstates, src, dst, cs, cd, state_config = _product_graph(grid, letters, D)
+    steps, entry, last = _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
+    if steps is None:
+        return None
+    states = _path(nstates, src, dst, entry, last, steps) + [entry]
+    out = []
+    for st in states:
+        px, py = grid.configs[state_config[st]]
+        out.append(((int(grid.edge[px]), float(grid.dist[px] / n)),
+                    (int(grid.edge[py]), float(grid.dist[py] / n))))
+    return out
 
 
 def base_grid(values, minimum: int = 10, maximum: int = 80) -> int:

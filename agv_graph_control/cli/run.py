@@ -237,7 +237,8 @@ def run_system(config: Path, duration: float | None, *, show: bool = True, recor
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),
         "docking_events": len(events),
-        "word": "".join(s or "" for s in events),
+        # grammar symbols concatenate into a word; other events (single mode) are listed
+        "word": ("" if all(str(s).startswith("(") for s in events) else " ").join(str(s or "") for s in events),
         "min_separation": min_seen,
         "min_separation_allowed": min_sep,
         "protective_stops": snap["supervisor_stops"],

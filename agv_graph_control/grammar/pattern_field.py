@@ -174,6 +174,11 @@ class PatternField(ConfigurationField):
         return self.controller.update_mode(t, mode, ix, a, iy, b)
 
     def lyapunov(self, ix, a, iy, b, mode=None):
+        """The chord Lyapunov function Psi_j; ``mode`` defaults to the held mode of a live system."""
+        if mode is None and self._held_mode is not None:
+            shape = np.broadcast(np.asarray(a), np.asarray(b)).shape
+            if np.shape(self._held_mode) == shape:
+                mode = self._held_mode
         return self.controller.lyapunov(ix, a, iy, b, mode)
 
     def default_side(self, ix, a, iy, b, mode):

@@ -13,8 +13,9 @@ E12). This module implements the corrected construction instead:
   line the fin is attached to, and its Euclidean gradient in (s, t).
 
 Phi takes values in [0, 1]: 1 on the boundary (an AGV at the end of its edge), at the
-collision x = y = v0 and on the fin diagonals, 0 only at the goal. Goals must have the
-two AGVs on different edges, both strictly inside their edges.
+collision x = y = v0 and on the fin diagonals, 0 only at the goal. A goal with both AGVs
+on one edge (on a fin, which the paper does not cover) uses :class:`FinGoalModel`
+instead. Goal AGVs must be strictly inside their edges (not at v0, not at the end).
 """
 
 from __future__ import annotations
