@@ -43,7 +43,7 @@ def _separations(probe):
 
 def _arrived(probe):
     got = probe.json("/agv/cspace")
-    return bool(got) and got[-1].get("field_mode") == 1
+    return bool(got) and got[-1].get("arrived") is True and got[-1].get("goal_distance", 1.0) < 2e-3
 
 
 def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
@@ -64,7 +64,7 @@ def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
                                                 "min_separation": 0.02, "max_speed": 1.0})
 
     probe.wait_for(lambda: _goal_error(probe, goal_a) < 2e-3, 40.0, f"arrival at {goal_a}")
-    probe.wait_for(lambda: _arrived(probe), 5.0, "the supervisor's arrival report (field_mode 1)")
+    probe.wait_for(lambda: _arrived(probe), 5.0, "the supervisor's arrival report")
     status = probe.json("/agv/cspace")[-1]
     assert status["mode"] == "navigate" and status["stop"] is None
     assert status["Phi"] < 1e-4

@@ -218,6 +218,13 @@ class NavigateController(YFieldController):
     def set_goal(self, text: str) -> None:
         self.field = self._make(text)
 
+    def status(self, positions) -> dict:
+        d = super().status(positions)
+        d["goal"] = str(self.field.goal)
+        d["goal_distance"] = float(self.field.goal_distance(*self.configuration(positions)))
+        d["arrived"] = bool(self.field.has_arrived)
+        return d
+
 
 class WordFieldController(YFieldController):
     """`YFieldController` of a field built from a word goal (modes ``pattern``, ``blocking_zones``).
