@@ -44,6 +44,7 @@ def machine() -> str:
 def page(rows, tau, delta, seconds, command) -> str:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     missed = [(r["word"], explain(r)) for r in rows if explain(r)]
+    degenerate = [r["word"] for r in rows if r["degenerate"]]
     valued = [r for r in rows if r["t_star"] is not None]
     ties = [r["word"] for r in valued if all(
         z["optimum"] is not None and abs(z["optimum"] - r["t_star"]) < 1e-9 for z in r["zones"].values())]
@@ -71,12 +72,16 @@ def page(rows, tau, delta, seconds, command) -> str:
         "Columns:",
         "",
         "* **T\\***: the shortest period of any motion realizing the word (exact search on nested grids "
-        "h = 1/10, 1/20, 1/40 of the configuration space times the word automaton; every value here "
-        "was the same on all three grids unless the page says otherwise). *degenerate*: the word's optimum "
-        "shrinks with the grid (its letters share a corner; only the dwell remains).",
-        "* **ours (sim)**: the pattern field (`grammar.pattern_field.PatternField`, its default chord "
-        "parameters) simulated event-exactly; its settled lap retimed to the speed limit (every dwell "
-        "hold kept, every other piece at full speed: `baselines.pattern_period`).",
+        "h = 1/10, 1/20, 1/40 of the configuration space times the word automaton). A plain value was the "
+        "same on all three grids; *(limit)* marks values that fell by exactly half as much at each halving "
+        "of h, given as their limit (an infimum, approached but not attained). *degenerate*: the word's "
+        "optimum shrinks with the grid (its letters share a corner; only the dwell remains).",
+        "* **ours (sim)**: the pattern field (`grammar.pattern_field.PatternField`) simulated "
+        "event-exactly, with the chord travel radius tuned per word (the default 0.85, 0.3 and delta "
+        "tried; the fastest that realizes the word with separation >= delta is kept); its settled lap "
+        "retimed to the speed limit (every dwell hold kept, every other piece at full speed: "
+        "`baselines.pattern_period`). The field docks within its docking tolerance 1e-3 of the vertex, "
+        "T\\* at the vertex, so ours can come out a few thousandths below T\\*.",
         "* **zones r reactive**: the reactive blocking-zone controller (`baselines.blocking_zones`) run "
         "exactly on grids h = 1/20, 1/40, 1/80 (gate and margin one step), and the limit of those periods.",
         "* **optimum**: the best period of any blocking-zone controller (the T\\* search with the zone rule), "
@@ -104,8 +109,11 @@ def page(rows, tau, delta, seconds, command) -> str:
         "",
     ]
     if missed:
-        out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*", ""]
+        out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*, and why", ""]
         out += [f"* `{w}`: {why}" for w, why in missed]
+    if degenerate:
+        out += ["", "Degenerate words (no positive T\\*, so no ratio): "
+                + ", ".join(f"`{w}`" for w in degenerate) + "."]
     out += ["", "## How it is computed", "",
             "* The bound: states are (grid configuration, letter last visited, dwell spent in the current "
             "zone); one joint step (each AGV at most one grid step, 1/n edge lengths) costs 1/n time units, "

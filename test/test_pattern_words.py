@@ -31,8 +31,8 @@ def lap_passages(result, run, first_letter):
     return sum(1 for p in result.passages[run] if t1 <= p[0] < t2)
 
 
-def check_word(word, winding, duration, starts=3, seed=4):
-    fld = PatternField(word, dwell=0.5)
+def check_word(word, winding, duration, starts=3, seed=4, forced=False):
+    fld = PatternField(word, dwell=0.5, winding=winding if forced else None)
     ctrl = fld.controller
     assert ctrl.winding == winding
     ix, a, iy, b = random_starts(starts, seed)

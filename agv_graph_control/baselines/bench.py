@@ -123,7 +123,7 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
                    ours_max_speed=pat.max_speed, ours_min_separation=pat.min_separation,
                    ours_dwell_time=pat.dwell_time, ours_parameters=pat.parameters, ours_reason=pat.reason)
         if not bound.degenerate and t_star is not None:
-            row["t_star_no_dwell"] = time_optimal_bound(letters, 0.0, delta, levels=min(levels, 2)).t_star
+            row["t_star_no_dwell"] = time_optimal_bound(letters, 0.0, delta, levels=levels).t_star
     else:
         row.update(ours_sim=None, ours_sim_own_speed=None, ours_max_speed=None, ours_min_separation=None,
                    ours_reason="not run (--no-pattern)" if rep.monotone else
@@ -193,8 +193,11 @@ def format_table(rows, radii=RADII) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         t = row["t_star"]
-        cells = [f"`{row['word']}`", _f(row.get("winding")), "degenerate" if row["degenerate"] else _f(t),
-                 _f(row["ours_sim"]), _f(row["ours_over_t_star"])]
+        t_cell = "degenerate" if row["degenerate"] else _f(t)
+        if row["t_star_convergence"] == "linear":
+            t_cell += " (limit)"
+        cells = [f"`{row['word']}`", _f(row.get("winding")), t_cell, _f(row["ours_sim"]),
+                 _f(row["ours_over_t_star"])]
         for r in radii:
             z = row["zones"][f"{r:g}"]
             cells += [_f(z["reactive"]) if z["reactive_realized"] else "not realized", _f(z["optimum"]),
@@ -208,19 +211,22 @@ def format_table(rows, radii=RADII) -> str:
 def explain(row) -> str | None:
     """Why a row misses the target (ours > 1.05 T*), with the measured split; None if it does not."""
     if row["degenerate"]:
-        return "degenerate word: no positive T* to compare with"
+        return None
     if row["ours_sim"] is None:
         return row["ours_reason"]
     if row["within_target"]:
         return None
     moving = row["ours_sim"] - row["ours_dwell_time"]
     t0 = row.get("t_star_no_dwell")
-    dwell_cost = None if t0 is None else row["t_star"] - t0
     text = (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.2f} T*. Travel: ours {moving:.3f} at full "
-            f"speed against T*(tau = 0) = {_f(t0)} (the pattern path keeps the pair >= "
-            f"{row['ours_min_separation']:.2f} apart and follows the chords of the disc model; the optimum "
-            f"runs at the separation {row['separation']:g} with both AGVs at full speed). Dwell: ours pauses "
-            f"{row['ours_dwell_time']:.3f}")
-    if dwell_cost is not None:
-        text += f", while T* spends only {dwell_cost:.3f} on the dwell (the other AGV travels meanwhile)"
-    return text + "."
+            f"speed against T*(tau = 0) = {_f(t0)}: the pattern keeps the pair >= "
+            f"{row['ours_min_separation']:.2f} apart and runs along the chords of the disc model, where the "
+            f"optimum runs at the separation {row['separation']:g} with both AGVs at full speed.")
+    tried = row["ours_reason"].split("chord travel radius tried: ", 1)
+    if len(tried) == 2:
+        text += f" Chord travel radii tried: {tried[1]}."
+    dwell_cost = None if t0 is None else row["t_star"] - t0
+    if dwell_cost is not None and row["ours_dwell_time"] > dwell_cost + 1e-6:
+        text += (f" Dwell: ours pauses {row['ours_dwell_time']:.3f} where T* spends {dwell_cost:.3f} on the "
+                 "dwell (the other AGV travels meanwhile).")
+    return text

@@ -29,6 +29,7 @@ controller could achieve (the bound search with the zone rule added).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,9 @@ from .time_optimal import BoundResult, base_grid, time_optimal_bound
 
 #: Zone id of the junction zone.
 JUNCTION = 0
+
+#: Zone entries and violations a live controller remembers.
+HISTORY = 1000
 
 _SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
 
@@ -185,8 +189,8 @@ class BlockingZoneController(ConfigurationField):
         super().reset()
         self.phase = None          # index of the letter last reached
         self.t_enter = 0.0         # when its zone was entered
-        self.entries = []          # (time, letter index) of every zone entry
-        self.violations = []       # (time, symbol) of zones touched out of order
+        self.entries = deque(maxlen=HISTORY)     # (time, letter index) of the last zone entries
+        self.violations = deque(maxlen=HISTORY)  # (time, symbol) of the last zones touched out of order
         self.ahead = [set(), set()]
         self.siding = [0, 0]
         self.routes = [None, None]

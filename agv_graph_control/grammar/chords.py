@@ -108,7 +108,7 @@ class ChordParameters:
     plunge_gain : float
         Rate of the radial motion into a dock and of the hold at the dock.
     approach_width : float
-        Angle (rad) within which the angular speed falls linearly to 0 at the dock.
+        Angle scale (rad) of the slow-down at the dock: thetadot = omega tanh(d / approach_width).
     bump_width : float
         Angle (rad) over which a chord's radius rises from the travel radius to the dock.
     depart_gain : float

@@ -159,7 +159,7 @@ def _signs(values):
 def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol: float = DOCK_TOL,
              max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
              mode=None, t0: float = 0.0, max_iterations: int | None = None,
-             progress=None) -> SimulationResult:
+             progress=None, min_hold: float = 1e-9) -> SimulationResult:
     """Integrate a field from one or many initial configurations.
 
     Parameters
@@ -186,6 +186,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         Safety bound on the loop (default: generous multiple of duration / max_step).
     progress : callable, optional
         Called now and then with the fraction of the duration all runs have passed.
+    min_hold : float
+        A docked symbol held for less than this before the next one is entered is
+        not reported (it is the rounding artefact of two simultaneous docks).
 
     Returns
     -------
@@ -261,6 +264,12 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         if iterations > max_iterations:
             raise RuntimeError(f"simulation of {fld.name!r} did not finish in {max_iterations} iterations")
         k = np.nonzero(act)[0]
+        # A step that starts on |x| = |y| (or past it, after a mode switch changed the field)
+        # takes the side the field moves it to.
+        on_line = (side[k] * (a[k] - b[k]) <= 0) & ~is_fin(ix[k], iy[k]) & (ix[k] != 0) & (iy[k] != 0)
+        if on_line.any():
+            kk = k[on_line]
+            side[kk] = np.asarray(fld.default_side(ix[kk], a[kk], iy[kk], b[kk], mode[kk])).ravel()
         kix, ka, kiy, kb, ks, km = ix[k], a[k], iy[k], b[k], side[k], mode[k]
         h = np.minimum(max_step, t_end - t[k])
         ref = np.ones((k.size, n_guards))
@@ -341,6 +350,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
             alive[k[coll]] = False
         flip = diag & ~fin_hit
         side[k[flip]] = -side[k[flip]]
+        mid = 0.5 * (a[k[flip]] + b[k[flip]])  # onto the line exactly: the next step starts there
+        a[k[flip]] = mid
+        b[k[flip]] = mid
         a[k[(gnow[:, _G_XEND] <= tol)]] = 1.0
         b[k[(gnow[:, _G_YEND] <= tol)]] = 1.0
         side[k[xv]] = -1
@@ -362,7 +374,13 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         sym_new = docked_symbol(ix[k], a[k], iy[k], b[k], dock_tol)
         changed = (sym_new != sym[k]) & (sym_new >= 0)
         for kk, sn in zip(k[changed], sym_new[changed]):
-            events[kk].append((float(t[kk]), int(sn)))
+            ev_k = events[kk]
+            if ev_k and t[kk] - ev_k[-1][0] < min_hold and len(ev_k) > 1:
+                # Both AGVs reaching a double dock cross their thresholds a few rounding
+                # units apart; the single dock seen in between is not a docking.
+                ev_k.pop()
+            if not ev_k or ev_k[-1][1] != sn:
+                ev_k.append((float(t[kk]), int(sn)))
         sym[k] = sym_new
         if record:
             for kk in k:
