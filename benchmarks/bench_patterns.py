@@ -133,9 +133,10 @@ def page(rows, tau, delta, seconds, command) -> str:
             "* Our pattern: the chord controller of the grammar (winding chosen by W_d), with the chord "
             "travel radius tried at its default, 0.3 and delta; the fastest safe one is reported.",
             "",
-            "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`, about 15 "
-            "minutes on 2 cores), or any subset with `agv bench patterns --words FILE [--tau T] "
-            "[--separation D] [--radii R ...] [--no-pattern] [--json]`.", ""]
+            "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`; the time of "
+            "this run is at the top), or any subset with `agv bench patterns --words FILE [--tau T] "
+            "[--separation D] [--radii R ...] [--no-pattern] [--json]`. The pattern column follows the "
+            "grammar's chord controller as it is when the page is generated.", ""]
     return "\n".join(out)
 
 

@@ -114,6 +114,7 @@ class JobQueue:
         self.finished: list[Job] = []
         self.refused = 0
         self._next_id = 1
+        self._last_symbol = -1
 
     def submit(self, text: str) -> Job:
         """Queue a job; start it at once if nothing is running. Raises WordError or JobError."""
@@ -155,7 +156,10 @@ class JobQueue:
         if not 0 <= k < len(SYMBOLS):
             raise ValueError(f"symbol index {k} out of range 0..11")
         job = self.current
-        if job is None or job.done >= job.repetitions:
+        repeated = k == self._last_symbol
+        self._last_symbol = k
+        if job is None or job.done >= job.repetitions or repeated:
+            # a repeated symbol is the same docking state (an AGV backed out and came back)
             return []
         letters = job.word.letters
         changes = []

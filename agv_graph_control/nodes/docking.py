@@ -75,17 +75,33 @@ class DockingDetector:
         Docking tolerance: an AGV is docked at v_i when on e_i at distance >= 1 - tol.
     monotone_radius : bool
         The field never decreases r = max(|x|, |y|) on D (see the module docstring).
+    min_hold : float
+        A single-dock symbol is reported (with its entry time) only once it has been
+        held this long; shorter visits are transients of sampled control, such as one
+        AGV of a pair reaching a double dock a sample before the other. Double docks
+        always count. Whatever min_hold, a symbol equal to the last one reported is
+        not reported again (a word never repeats a letter).
     """
 
-    def __init__(self, tol: float = DOCK_TOL, monotone_radius: bool = False):
+    def __init__(self, tol: float = DOCK_TOL, monotone_radius: bool = False, min_hold: float = 0.0):
         self.tol = float(tol)
         self.monotone_radius = bool(monotone_radius)
+        self.min_hold = float(min_hold)
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous sample."""
+        """Forget the previous sample and the last symbol reported."""
         self._prev = None
         self.last = -1
+        self.reported = -1
+        self._pending = None
+
+    def _report(self, events, ev: DockingEvent) -> None:
+        # A word never repeats a letter: re-entering the symbol reported last (an AGV that
+        # backs out of its dock and comes back) is the same docking state, not a new letter.
+        if ev.index != self.reported:
+            events.append(ev)
+            self.reported = ev.index
 
     def update(self, t: float, ix: int, a: float, iy: int, b: float) -> list[DockingEvent]:
         """Feed one sample; return the symbols entered since the previous one, in order."""
@@ -102,12 +118,26 @@ class DockingDetector:
                     d0, d1 = a0 - b0, a - b
                     s = d0 / (d0 - d1) if d0 != d1 else 0.5
                 if s is not None:
-                    events.append(DockingEvent(t0 + s * (t - t0), double, True))
+                    self._pending = None
+                    self._report(events, DockingEvent(t0 + s * (t - t0), double, True))
                     self.last = double
+        pending = self._pending
+        if pending is not None:
+            if k != pending.index:  # left before min_hold: a transient, not a docking
+                self._pending = None
+            elif t - pending.t >= self.min_hold:
+                self._pending = None
+                self._report(events, pending)
         if k == -1:
             self.last = -1
         elif k != self.last:
-            events.append(DockingEvent(t, k, False))
             self.last = k
+            ev = DockingEvent(t, k, False)
+            # Single docks must last min_hold; double docks are points of the boundary and
+            # may be seen for one sample only.
+            if k % 2 == 1 or self.min_hold <= 0.0:
+                self._report(events, ev)
+            else:
+                self._pending = ev
         self._prev = (t, ix, a, iy, b, k)
         return events

@@ -108,6 +108,17 @@ class VehicleKinematics:
         self.motion: Motion | None = None
 
     # ------------------------------------------------------------------ geometry
+    def displace(self, edge: str, position: float) -> None:
+        """Put the vehicle at (edge, position) at once (a perturbation: pushed, towed, slipped).
+
+        The current motion is dropped (the vehicle waits for a command that fits
+        where it now is). Raises ValueError naming what is wrong with the position.
+        """
+        edge, position = self.graph.check_position(edge, float(position))
+        self.edge, self.position = edge, float(position)
+        self.previous_edge = None
+        self.stop()
+
     def vertex(self) -> str | None:
         """The vertex the vehicle is at, None in the interior of its edge."""
         e = self.graph.edge(self.edge)

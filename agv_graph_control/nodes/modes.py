@@ -103,11 +103,11 @@ class YFieldController(Controller):
 
     n_agvs = 2
 
-    def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False):
+    def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0):
         self.field = field
         self.graph = graph
         self.index = _y_indices(graph)
-        self.detector = DockingDetector(dock_tol, monotone_radius)
+        self.detector = DockingDetector(dock_tol, monotone_radius, min_hold)
 
     def configuration(self, positions):
         """(ix, a, iy, b) of two positions, with index 0 at v0 (scalar `normalize`)."""
@@ -236,11 +236,11 @@ class WordFieldController(YFieldController):
 
     goal_topic = "/agv/word_goal"
 
-    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str):
+    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0):
         self._make_field, self._mode = make_field, mode
         self.index = _y_indices(graph)
         self.graph = graph
-        self.detector = DockingDetector(dock_tol)
+        self.detector = DockingDetector(dock_tol, min_hold=min_hold)
         self.field = None
         if goal:
             self.set_goal(goal)
@@ -268,10 +268,17 @@ class WordFieldController(YFieldController):
 
 
 def _pattern(params: dict) -> Controller:
+    from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
 
-    return WordFieldController(PatternField, params["graph"], params["dock_tol"], params.get("goal", ""),
-                               "pattern")
+    dwell = float(params.get("dwell", 1.0))
+
+    def make(word):
+        # Sampled control: the corner alignment must be slower than the control rate.
+        return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control())
+
+    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""), "pattern",
+                               min_hold=params.get("dock_min_hold", 0.0))
 
 
 def _blocking_zones(params: dict) -> Controller:
@@ -282,7 +289,7 @@ def _blocking_zones(params: dict) -> Controller:
                                       dock_tol=float(params["dock_tol"]))
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
-                               "blocking_zones")
+                               "blocking_zones", min_hold=params.get("dock_min_hold", 0.0))
 
 
 def _single(params: dict) -> Controller:
@@ -314,7 +321,8 @@ def _circulating(params: dict) -> Controller:
     from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
 
     # On D, r = L(r0, t) along the circulating flow (MATH.md 5.1): never decreasing.
-    return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True)
+    return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True,
+                            min_hold=params.get("dock_min_hold", 0.0))
 
 
 register_mode("circulating", _circulating)

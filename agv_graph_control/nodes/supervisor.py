@@ -73,12 +73,20 @@ class SupervisorNode(Node):
                            lo=1e-9, hi=0.5)
         goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")
         marker_rate = declare(self, "marker_rate_hz", 5.0, "/agv/markers rate (Hz)", lo=0.1, hi=100.0)
+        dwell = declare(self, "dwell", 1.0, "modes pattern and blocking_zones: time units an AGV stays "
+                        "docked for each letter", lo=0.0, hi=3600.0)
+        self.time_scale = declare(self, "time_scale", 1.0, "field time units per second: the field runs "
+                                  "this much faster than real time (speeds are still capped at max_speed)",
+                                  lo=0.01, hi=100.0)
+        min_hold = declare(self, "dock_min_hold", 0.05, "field time a single dock must last to be an event "
+                           "(shorter ones are sampling transients); keep it below dwell", lo=0.0, hi=60.0)
         refuse_changes(self)
         if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
         self.graph = load_graph(spec)
         params = {"graph": self.graph, "agv_ids": list(self.agv_ids), "dock_tol": dock_tol,
-                  "goal": goal, "max_speed": self.max_speed}
+                  "goal": goal, "max_speed": self.max_speed, "dwell": dwell,
+                  "dock_min_hold": min_hold}
         try:
             self.controller = make_controller(self.mode, params)
         except ModeError as exc:
@@ -185,7 +193,7 @@ class SupervisorNode(Node):
         recovering = False
         if reason is None:
             try:
-                out = self.controller.step(now_mono - self.t0, self.positions())
+                out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
             except ModeError as exc:
                 reason = str(exc)
             else:
@@ -207,8 +215,9 @@ class SupervisorNode(Node):
         self.send(agv_id, out.motions[k], self.scale, stamp)
 
     def _scale(self, motions) -> float:
-        top = max((max(abs(m.speed), abs(m.next_speed)) for m in motions), default=0.0)
-        return 1.0 if top <= self.max_speed else self.max_speed / top
+        # One common factor for all AGVs keeps the orbit in configuration space.
+        top = self.time_scale * max((max(abs(m.speed), abs(m.next_speed)) for m in motions), default=0.0)
+        return self.time_scale * (1.0 if top <= self.max_speed else self.max_speed / top)
 
     def send(self, agv_id: str, m: Motion, scale: float = 1.0, stamp=None) -> None:
         msg = JointState()

@@ -35,6 +35,11 @@ def command_topic(agv_id: str) -> str:
     return f"/agv/{agv_id}/cmd"
 
 
+def displace_topic(agv_id: str) -> str:
+    """Perturbations of the vehicle (tests and demos): ``/agv/<id>/displace``."""
+    return f"/agv/{agv_id}/displace"
+
+
 def status_topic(agv_id: str) -> str:
     """The vehicle's status (JSON): ``/agv/<id>/status``."""
     return f"/agv/{agv_id}/status"
@@ -56,6 +61,9 @@ TOPIC_TABLE = (
     ("/agv/<id>/cmd", "sensor_msgs/msg/JointState", "command", "supervisor",
      "motion for AGV <id>: name=[edge] or [edge, next edge], velocity=[signed speed] or "
      "[speed, speed on the next edge]; one per received state"),
+    ("/agv/<id>/displace", "sensor_msgs/msg/JointState", "command", "user",
+     "perturbation (tests, demos): the vehicle jumps to name=[edge], position=[distance from the "
+     "edge's tail] and waits for the next command; refused with a warning if not on the graph"),
     ("/agv/<id>/status", "std_msgs/msg/String", "latched", "vehicle",
      "JSON: moving / waiting / protective_stop, reason, refused command count and last refusal"),
     (CSPACE, "std_msgs/msg/String", "latched", "supervisor",

@@ -40,7 +40,8 @@ parameters (read at start-up):
   state_file        string  JSON file holding the position ('' = none)
 
 topics: publishes /agv/<id>/state (JointState), /agv/<id>/status (String JSON),
-/diagnostics; subscribes /agv/<id>/cmd (JointState). See docs/ros.md.
+/diagnostics; subscribes /agv/<id>/cmd (JointState) and /agv/<id>/displace (JointState:
+a perturbation, the vehicle jumps to name=[edge], position=[distance]). See docs/ros.md.
 """
 
 
@@ -95,6 +96,9 @@ class VehicleNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
         self.create_subscription(JointState, topics.command_topic(self.agv_id), self.on_command,
                                  QOS["command"])
+        self.create_subscription(JointState, topics.displace_topic(self.agv_id), self.on_displace,
+                                 QOS["command"])
+        self.displacements = 0
         self.create_timer(1.0 / self.rate_hz, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self._save()
@@ -124,6 +128,20 @@ class VehicleNode(Node):
                 self.get_logger().info("valid command received: resuming")
             self.mode, self.reason = "moving", None
             self.publish_status()
+
+    def on_displace(self, msg: JointState) -> None:
+        try:
+            if len(msg.name) != 1 or len(msg.position) != 1:
+                raise ValueError(f"a displacement names one edge and one position, got names {list(msg.name)} "
+                                 f"and positions {list(msg.position)}")
+            self.kin.displace(msg.name[0], msg.position[0])
+        except ValueError as exc:
+            self.get_logger().warning(f"refused displacement: {exc}")
+            return
+        self.displacements += 1
+        self._save()
+        self.get_logger().warning(f"displaced to {self.kin.edge}:{self.kin.position:.6g} "
+                                  f"(perturbation #{self.displacements})")
 
     # ------------------------------------------------------------------ integration
     def tick(self) -> None:
