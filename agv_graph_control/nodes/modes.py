@@ -285,8 +285,13 @@ def _blocking_zones(params: dict) -> Controller:
     from agv_graph_control.baselines.blocking_zones import BlockingZoneController
 
     def make(word):
-        return BlockingZoneController(word, speed=float(params.get("max_speed", 1.0)),
-                                      dock_tol=float(params["dock_tol"]))
+        # gate/margin/slow_distance: a sampled loop must not overshoot a gate or a zone boundary.
+        return BlockingZoneController(word, dwell=float(params.get("dwell", 0.0)),
+                                      separation=float(params.get("min_separation", 0.1)),
+                                      junction_radius=float(params.get("junction_radius", 0.1)),
+                                      speed=float(params.get("max_speed", 1.0)),
+                                      dock_tol=float(params["dock_tol"]), gate=0.05, margin=0.05,
+                                      slow_distance=0.1)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
                                "blocking_zones", min_hold=params.get("dock_min_hold", 0.0))
