@@ -19,7 +19,7 @@ MARKERS = "/agv/markers"
 DIAGNOSTICS = "/diagnostics"
 NAV_GOAL = "/agv/nav_goal"
 PATTERN = "/agv/pattern"
-# Reserved for the scheduler node.
+# The scheduler node.
 WORD_GOAL = "/agv/word_goal"
 SCHEDULER_JOBS = "/agv/scheduler/jobs"
 SCHEDULER_STATUS = "/agv/scheduler/status"
@@ -79,9 +79,9 @@ TOPIC_TABLE = (
      "goal of mode navigate, 'x=EDGE:DIST,y=EDGE:DIST'"),
     (PATTERN, "std_msgs/msg/String", "latched", "user", "block of mode single, e.g. 'a,b,c'"),
     (WORD_GOAL, "std_msgs/msg/String", "latched", "scheduler",
-     "word goal of mode pattern (reserved for the scheduler)"),
+     "word goal of modes pattern and blocking_zones, e.g. '(x1)(y2)(x3y2)'"),
     (SCHEDULER_JOBS, "std_msgs/msg/String", "event", "user",
-     "submitted jobs (reserved for the scheduler)"),
+     "jobs: 'WORD', 'WORD*N', 'N*WORD' or JSON {\"word\": ..., \"repetitions\": N}"),
     (SCHEDULER_STATUS, "std_msgs/msg/String", "latched", "scheduler",
-     "JSON progress and refusals (reserved for the scheduler)"),
+     "JSON: current, pending and finished jobs, refusals with the grammar's message, idle"),
 )
