@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agv_graph_control.cli.main import main
-from agv_graph_control.cli.simulate_navigate import run_navigation, saddle_distance
+from agv_graph_control.sim.navigation_batch import run_navigation, saddle_distance
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate
 from agv_graph_control.ygraph.configuration import is_fin

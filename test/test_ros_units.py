@@ -9,10 +9,10 @@ import pytest
 
 from agv_graph_control.graph import load_graph
 from agv_graph_control.grammar.symbols import SYMBOLS
-from agv_graph_control.nodes.docking import DockingDetector, segment_enters_box
-from agv_graph_control.nodes.kinematics import (CommandError, Motion, VehicleKinematics, load_state,
+from agv_graph_control.control.docking import DockingDetector, segment_enters_box
+from agv_graph_control.control.kinematics import (CommandError, Motion, VehicleKinematics, load_state,
                                                  motion_from_lists, save_state)
-from agv_graph_control.nodes.modes import ModeError, YFieldController, make_controller
+from agv_graph_control.control.modes import ModeError, YFieldController, make_controller
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow, exact_solution
 
 
@@ -213,6 +213,6 @@ def test_word_modes_wait_for_a_word_and_refuse_bad_ones(Y, mode, word):
 
 
 def test_single_mode_is_registered_lazily():
-    from agv_graph_control.nodes.modes import MODES
+    from agv_graph_control.control.modes import MODES
 
     assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)

@@ -100,3 +100,34 @@ def test_last_lap_finds_the_repeating_block():
     cycle, period = last_lap(ev)
     assert cycle == [0, 4, 8] and period == pytest.approx(3.0)
     assert last_lap([(0.0, 1), (1.0, 2)]) == (None, None)
+
+
+class EarlierGuard(ConfigurationField):
+    """x runs in on e1 at speed 3, y out on e2 at speed 1; when |y| reaches 0.2825 x stops.
+
+    The guard 0.2825^0.1 - |y|^0.1 falls steeply and then flattens, so over a long step
+    its secant estimate comes after x's arrival at v0, although the guard is reached first:
+    the integrator must notice and locate the guard instead.
+    """
+
+    name = "earlier guard"
+
+    def evaluate(self, ix, a, iy, b, side, mode):
+        z = 0 * np.asarray(a, float)
+        da = np.where(np.asarray(mode) == 0, -3.0, 0.0) + z
+        return FieldValue(da, 1.0 + z, 0 * z.astype(int), 0 * z.astype(int))
+
+    def guard(self, ix, a, iy, b, mode):
+        return (0.2825 ** 0.1 - np.maximum(np.asarray(b, float), 0.0) ** 0.1)[..., None]
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        return np.where(np.asarray(b) >= 0.2825 - 1e-12, 1, mode)
+
+
+def test_the_earliest_of_two_guards_is_located_first():
+    res = simulate(EarlierGuard(), 1, 0.9, 2, 0.01, 2.0, max_step=0.5, record=True)
+    assert not res.passages[0]                    # x stopped before v0
+    tr = res.trajectory[0]
+    stop = tr[np.argmin(np.abs(tr[:, 4] - 0.2825))]
+    assert stop[0] == pytest.approx(0.2725, abs=1e-9)     # y at 0.2825 after 0.2725 time units
+    assert res.a[0] == pytest.approx(0.9 - 3 * 0.2725, abs=1e-9)

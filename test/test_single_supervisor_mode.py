@@ -5,8 +5,8 @@ import math
 import pytest
 
 from agv_graph_control.graph import load_graph
-from agv_graph_control.nodes.kinematics import Motion
-from agv_graph_control.nodes.modes import ModeError
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.modes import ModeError
 from agv_graph_control.single.supervisor_mode import SingleModeController, make_single_controller
 
 

@@ -104,20 +104,43 @@ class PatternField(ConfigurationField):
         0 or 1; by default the W_d-optimal winding of each word (1 for a tie).
     parameters : ChordParameters, optional
         Shape and speed (``omega``, ``radius``, ...); ``dwell`` overrides its dwell.
+    tuning : {"chords", "time_optimal"}
+        ``"chords"`` (default): the chord controller. ``"time_optimal"``: the time-tuned field
+        (:class:`~agv_graph_control.grammar.time_tuned.TimeTunedField`): the word's time-optimal
+        lap tracked at speed <= 1, the chord controller away from it.
+    separation : float
+        delta of the time-optimal lap (``tuning="time_optimal"`` only), a multiple of 1/n for
+        some n <= 80.
     """
+
+    #: The values of ``tuning``.
+    TUNINGS = ("chords", "time_optimal")
 
     name = "pattern"
 
     def __init__(self, word, dwell: float = 1.0, winding: int | None = None,
-                 parameters: ChordParameters | None = None):
+                 parameters: ChordParameters | None = None, tuning: str = "chords",
+                 separation: float = 0.1):
         super().__init__()
+        if tuning not in self.TUNINGS:
+            raise ValueError(f"unknown tuning {tuning!r}; use one of {', '.join(self.TUNINGS)}")
+        self.tuning = tuning
+        self.separation = float(separation)
         self._winding = winding
         base = parameters or ChordParameters()
         self._params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
         self._params.validate()
-        self.controller = ChordController(word, winding=winding, parameters=self._params)
+        self.controller = self._controller(word, winding, self._params)
         #: Incremented by every successful :meth:`set_word`.
         self.word_version = 0
+
+    def _controller(self, word, winding, params):
+        if self.tuning == "time_optimal":
+            from agv_graph_control.grammar.time_tuned import TimeTunedField
+
+            return TimeTunedField(word, dwell=params.dwell, separation=self.separation, winding=winding,
+                                  parameters=params)
+        return ChordController(word, winding=winding, parameters=params)
 
     # -- the word -----------------------------------------------------------------------------------
     @property
@@ -143,8 +166,7 @@ class PatternField(ConfigurationField):
         WordError
             If the word does not parse or is not monotone; the current word is kept.
         """
-        ctrl = ChordController(word, winding=self._winding if winding is None else winding,
-                               parameters=self._params)
+        ctrl = self._controller(word, self._winding if winding is None else winding, self._params)
         self.controller = ctrl
         self.word_version += 1
         self._held_mode = None
@@ -156,7 +178,7 @@ class PatternField(ConfigurationField):
         params.validate()
         self._params = params
         mode = self._held_mode
-        ctrl = ChordController(self.controller.word, winding=self.controller.winding, parameters=params)
+        ctrl = self._controller(self.controller.word, self.controller.winding, params)
         self.controller = ctrl
         self._held_mode = mode
 
@@ -172,6 +194,9 @@ class PatternField(ConfigurationField):
 
     def update_mode(self, t, mode, ix, a, iy, b):
         return self.controller.update_mode(t, mode, ix, a, iy, b)
+
+    def guard(self, ix, a, iy, b, mode):
+        return self.controller.guard(ix, a, iy, b, mode)
 
     def lyapunov(self, ix, a, iy, b, mode=None):
         """The chord Lyapunov function Psi_j; ``mode`` defaults to the held mode of a live system."""
@@ -207,6 +232,8 @@ class PatternField(ConfigurationField):
     def is_docked_phase(self) -> bool:
         """True while the held mode is a dwell (the target letter is docked)."""
         mode = self._held_mode
+        if mode is not None and hasattr(self.controller, "is_docked_mode"):
+            return bool(np.asarray(self.controller.is_docked_mode(mode)).ravel()[0])
         return mode is not None and int(np.asarray(decode_mode(mode)[0]).ravel()[0]) == PHASE_DWELL
 
 

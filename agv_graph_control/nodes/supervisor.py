@@ -16,8 +16,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
-from agv_graph_control.nodes.kinematics import Motion
-from agv_graph_control.nodes.modes import MODES, ModeError, make_controller
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.modes import MODES, ModeError, make_controller
 
 DESCRIPTION = """supervisor: configuration-space traffic controller (agv_graph_control).
 
@@ -50,7 +50,7 @@ _COLORS = ((0.85, 0.2, 0.15), (0.15, 0.35, 0.85), (0.1, 0.6, 0.2), (0.7, 0.5, 0.
 
 
 class SupervisorNode(Node):
-    """Thin ROS adapter over a `agv_graph_control.nodes.modes.Controller`."""
+    """Thin ROS adapter over a `agv_graph_control.control.modes.Controller`."""
 
     def __init__(self, **kwargs):
         super().__init__("supervisor", **kwargs)

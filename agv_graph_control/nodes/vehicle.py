@@ -16,7 +16,7 @@ from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
-from agv_graph_control.nodes.kinematics import (CommandError, VehicleKinematics, load_state,
+from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, load_state,
                                                  motion_from_lists, save_state)
 
 DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
@@ -46,7 +46,7 @@ a perturbation, the vehicle jumps to name=[edge], position=[distance]). See docs
 
 
 class VehicleNode(Node):
-    """Thin ROS adapter over `agv_graph_control.nodes.kinematics.VehicleKinematics`."""
+    """Thin ROS adapter over `agv_graph_control.control.kinematics.VehicleKinematics`."""
 
     def __init__(self, **kwargs):
         super().__init__("vehicle", **kwargs)

@@ -156,6 +156,44 @@ def _signs(values):
     return np.where(s == 0, 1.0, s)
 
 
+def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
+    """Regula falsi (Illinois) on the step fraction for guard ``which`` of the rows ``sel``.
+
+    The guard is > 0 at fraction 0 (value ``g_lo``) and <= 0 at ``s_hi`` (value
+    ``g_hi``); every trial is a Runge-Kutta step of that fraction from the step's start.
+    Returns the fractions, and the states there.
+    """
+    n = int(np.count_nonzero(sel))
+    rows = np.arange(n)
+    lo = np.zeros(n)
+    hi = np.array(s_hi, dtype=float)
+    glo = np.array(g_lo, dtype=float)
+    ghi = np.array(g_hi, dtype=float)
+    s = np.clip(np.array(s0, dtype=float), 0.0, hi)
+    kept = np.zeros(n)
+    ta = tb = None
+    for _ in range(60):
+        ta, tb = step_to(sel, s)
+        gs = guards_at(sel, ta, tb)[rows, which]
+        done = (np.abs(gs) <= event_tol) | (hi - lo <= 1e-15)
+        if done.all():
+            break
+        pos = gs > 0
+        # Illinois: halve the value of an end that is kept twice in a row
+        lo = np.where(pos, s, lo)
+        glo_new = np.where(pos, gs, glo)
+        hi = np.where(pos, hi, s)
+        ghi_new = np.where(pos, ghi, gs)
+        ghi_new = np.where(pos & (kept > 0), ghi_new * 0.5, ghi_new)
+        glo_new = np.where(~pos & (kept < 0), glo_new * 0.5, glo_new)
+        kept = np.where(pos, 1, -1)
+        glo, ghi = glo_new, ghi_new
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_new = lo + (hi - lo) * glo / (glo - ghi)
+        s = np.where(done, s, np.where(np.isfinite(s_new), np.clip(s_new, lo, hi), 0.5 * (lo + hi)))
+    return s, ta, tb
+
+
 def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol: float = DOCK_TOL,
              max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
              mode=None, t0: float = 0.0, max_iterations: int | None = None,
@@ -289,37 +327,42 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
                 frac = np.where(crossed[j], g0[j] / (g0[j] - g1[j]), np.inf)
             which = np.argmin(frac, axis=1)
             rows = np.arange(j.size)
-            lo = np.zeros(j.size)
-            hi = np.ones(j.size)
-            glo = g0[j, which]
-            ghi = g1[j, which]
-            s = np.clip(frac[rows, which], 0.0, 1.0)
-            ja, jb = a1[j], b1[j]
-            side_lo = np.zeros(j.size)
             rate_j = ev.piece(kix[j], kiy[j], ks[j], km[j], hx[j], hy[j])
-            for _ in range(60):
-                ta, tb = ev.rk4(rate_j, ka[j], kb[j], h[j] * s)
-                gs = _guards(ev, kix[j], ta, kiy[j], tb, ks[j], km[j], hx[j], hy[j], ref[j], dock_tol)[rows, which]
-                ja, jb = ta, tb
-                done = (np.abs(gs) <= event_tol) | (hi - lo <= 1e-15)
-                if done.all():
+
+            def guards_at(sel, ta, tb):
+                jj = j[sel]
+                return _guards(ev, kix[jj], ta, kiy[jj], tb, ks[jj], km[jj], hx[jj], hy[jj], ref[jj], dock_tol)
+
+            def step_to(sel, frac_):
+                jj = j[sel]
+                piece = ev.piece(kix[jj], kiy[jj], ks[jj], km[jj], hx[jj], hy[jj]) if not sel.all() else rate_j
+                return ev.rk4(piece, ka[jj], kb[jj], h[jj] * frac_)
+
+            s_hi = np.ones(j.size)
+            g_hi = g1[j, which]
+            everyone = np.ones(j.size, dtype=bool)
+            s_loc, ja, jb = _locate(step_to, guards_at, everyone, which, g0[j, which], s_hi, g_hi,
+                                    np.clip(frac[rows, which], 0.0, 1.0), event_tol)
+            # The linear estimate may have picked a later guard: one that crossed before the
+            # located instant is located on [0, s] instead.
+            for _ in range(4):
+                gall = guards_at(everyone, ja, jb)
+                earlier = (g0[j] > 0) & (gall < -1e-9)
+                earlier[rows, which] = False
+                again = earlier.any(axis=1)
+                if not again.any():
                     break
-                pos = gs > 0
-                # Illinois regula falsi: halve the retained end's value when it is kept twice.
-                lo = np.where(pos, s, lo)
-                glo_new = np.where(pos, gs, glo)
-                hi = np.where(pos, hi, s)
-                ghi_new = np.where(pos, ghi, gs)
-                ghi_new = np.where(pos & (side_lo > 0), ghi_new * 0.5, ghi_new)
-                glo_new = np.where(~pos & (side_lo < 0), glo_new * 0.5, glo_new)
-                side_lo = np.where(pos, 1, -1)
-                glo, ghi = glo_new, ghi_new
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    s_new = lo + (hi - lo) * glo / (glo - ghi)
-                s = np.where(done, s, np.where(np.isfinite(s_new), np.clip(s_new, lo, hi), 0.5 * (lo + hi)))
+                    est = np.where(earlier, g0[j] / (g0[j] - gall), np.inf)
+                which = np.where(again, np.argmin(est, axis=1), which)
+                sel = again
+                s2, ja2, jb2 = _locate(step_to, guards_at, sel, which[sel], g0[j[sel], which[sel]], s_loc[sel],
+                                       gall[sel, which[sel]], np.clip(est[sel, which[sel]], 0, 1) * s_loc[sel],
+                                       event_tol)
+                s_loc[sel], ja[sel], jb[sel] = s2, ja2, jb2
             a1[j] = ja
             b1[j] = jb
-            h[j] = h[j] * s
+            h[j] = h[j] * s_loc
         # accept the step
         t[k] = t[k] + h
         a[k] = np.clip(a1, 0.0, 1.0)
@@ -353,8 +396,8 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         mid = 0.5 * (a[k[flip]] + b[k[flip]])  # onto the line exactly: the next step starts there
         a[k[flip]] = mid
         b[k[flip]] = mid
-        a[k[(gnow[:, _G_XEND] <= tol)]] = 1.0
-        b[k[(gnow[:, _G_YEND] <= tol)]] = 1.0
+        a[k[(gnow[:, _G_XEND] <= tol) & came[:, _G_XEND]]] = 1.0
+        b[k[(gnow[:, _G_YEND] <= tol) & came[:, _G_YEND]]] = 1.0
         side[k[xv]] = -1
         side[k[yv]] = 1
         # hybrid switching law, then vertices left

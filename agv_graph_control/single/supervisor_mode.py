@@ -1,6 +1,6 @@
 """Supervisor mode ``single``: one AGV on any graph under the latched hybrid controller.
 
-Pure Python (no rclpy): a `agv_graph_control.nodes.modes.Controller` over `HybridController`.
+Pure Python (no rclpy): a `agv_graph_control.control.modes.Controller` over `HybridController`.
 The block is the supervisor's ``goal`` parameter (``"a,b,c"``; ``EDGE@DIST`` sets a goal)
 and can be replaced at run time on ``/agv/pattern`` (std_msgs/String, latched). Each hybrid
 switch is reported on ``/agv/events`` as a goal visit; ``/agv/cspace`` carries the state, the
@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from agv_graph_control.nodes.kinematics import Motion
-from agv_graph_control.nodes.modes import ControlOutput, Controller, ModeError, register_mode
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.modes import ControlOutput, Controller, ModeError, register_mode
 
 from .hybrid_controller import HybridController
 from .language import BlockError

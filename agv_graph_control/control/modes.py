@@ -16,8 +16,8 @@ from typing import Callable
 
 import numpy as np
 
-from agv_graph_control.nodes.docking import DockingDetector, DockingEvent
-from agv_graph_control.nodes.kinematics import Motion
+from agv_graph_control.control.docking import DockingDetector, DockingEvent
+from agv_graph_control.control.kinematics import Motion
 
 
 class ModeError(ValueError):
@@ -98,7 +98,7 @@ class YFieldController(Controller):
         Docking tolerance of the event detector.
     monotone_radius : bool
         The field never decreases max(|x|, |y|) on D (lets the detector infer
-        double docks passed between samples; see `agv_graph_control.nodes.docking`).
+        double docks passed between samples; see `agv_graph_control.control.docking`).
     """
 
     n_agvs = 2

@@ -1,0 +1,506 @@
+"""Time-tuned pattern fields: a word's time-optimal lap as an attracting, phase-locked cycle.
+
+The reference lap gamma is one optimal lap of the bound T*(word)
+(:func:`agv_graph_control.baselines.time_optimal.optimal_schedule` on a grid of
+``n`` steps per edge): a closed, piecewise linear motion of the pair, each AGV
+at speed 0 or 1, at least delta apart, touching exactly the word's docking zones
+in order and staying in each for at least tau. It is cut into *segments* on which
+each AGV moves on one edge (its *frame*) at a constant signed speed v in
+{-1, 0, 1}; a segment where both stand still is a *pause* (a dwell hold).
+
+Near gamma the field is the phase-locked flow
+
+    q' = (1 - eps) v_j + k (gamma_j(u(q)) - q),   each AGV's speed capped at 1,
+
+on segment j, where u(q) is the segment parameter read off the moving AGVs'
+positions (so the flow is autonomous on a moving segment) and a pause is timed
+by the latched mode. On gamma the correction vanishes, so the cycle is traced
+at (1 - eps) of full speed: its period is T_n / (1 - eps) plus at most one
+integration step (or control tick) per pause, where T_n is the grid lap
+(T* for words whose bound is attained on the grid). The segment ends are
+switching surfaces (:meth:`TimeTunedField.guard`), located exactly by the
+integrator.
+
+Away from gamma the field is the chord controller of the word
+(:class:`~agv_graph_control.grammar.chords.ChordController`), which realizes the word
+safely from anywhere. The switch is latched with hysteresis: the tracking mode is
+left when the tracking error (the larger of the two AGVs' along-graph distances to
+their reference points) exceeds ``tube`` and entered when the configuration comes
+within ``entry`` of some point of gamma. With both below delta / 2, tracking
+keeps the AGVs more than delta - 2 tube apart.
+
+Modes: chord modes are the chord controller's (>= 0); a tracking mode is
+``-1 - j - S (ticks + 2)`` for segment j of S, ``ticks`` the start time of a pause
+in units of :data:`TIME_QUANTUM` (-1 while unknown, 0 for moving segments,
+:data:`CAPTURE` while the pair is moved onto the segment's start).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from agv_graph_control.grammar.chords import ChordController, ChordParameters
+from agv_graph_control.grammar.words import Word, parse_monotone
+from agv_graph_control.ygraph.configuration import normalize
+from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+#: Resolution of the pause start time stored in a tracking mode.
+TIME_QUANTUM = 1e-6
+
+#: ``ticks`` value of a tracking mode that is capturing: moving onto the start of its segment.
+CAPTURE = -2
+
+#: Default fraction of full speed left as control margin.
+DEFAULT_MARGIN = 0.02
+
+
+@functools.lru_cache(maxsize=64)
+def _schedule(letters: tuple, dwell: float, separation: float, n: int):
+    from agv_graph_control.baselines.time_optimal import optimal_schedule
+
+    return optimal_schedule(letters, dwell, separation, n)
+
+
+def grid_steps(dwell: float, separation: float, min_steps: int = 40) -> int:
+    """Steps per edge of the reference grid: the coarsest multiple of the separation's grid >= ``min_steps``.
+
+    The dwell is rounded up to the grid (the lap then holds each dock a little
+    longer than tau); the separation must lie on it.
+
+    Raises
+    ------
+    ValueError
+        If the separation is not a multiple of 1/n for some n <= 80.
+    """
+    from agv_graph_control.baselines.time_optimal import base_grid
+
+    if not 0 < separation < 1:
+        raise ValueError(f"separation delta must be in (0, 1) edge lengths, got {separation}")
+    if dwell < 0:
+        raise ValueError(f"dwell tau must be >= 0, got {dwell}")
+    base = base_grid([separation])
+    return base * max(1, math.ceil(min_steps / base))
+
+
+class ReferenceLap:
+    """The time-optimal lap of a word as segments of constant velocity.
+
+    Parameters
+    ----------
+    samples : list of ((edge, dist), (edge, dist))
+        Positions of x and y at grid times 0, 1/n, ..., the first equal to the last.
+    n : int
+        Steps per edge (a grid step takes 1/n time units at full speed).
+
+    Attributes
+    ----------
+    frame_x, frame_y : ndarray of int
+        Edge each AGV moves on in a segment (0: it stays at v0).
+    p0x, p0y : ndarray
+        Distances from v0 at the segment's start.
+    vx, vy : ndarray
+        Signed speeds (+1 away from v0) at full speed, in {-1, 0, 1}.
+    length : ndarray
+        Segment durations at full speed.
+    pause : ndarray of bool
+        Segments where both AGVs stand still.
+    period : float
+        Lap time at full speed.
+    """
+
+    def __init__(self, samples, n: int):
+        steps = []
+        for (p, q) in zip(samples[:-1], samples[1:]):
+            row = []
+            for who in (0, 1):
+                (e0, d0), (e1, d1) = p[who], q[who]
+                if e0 and e1 and e0 != e1:
+                    raise ValueError("a reference step jumps between edges")
+                frame = e0 or e1
+                v = int(round((d1 - d0) * n))
+                if abs(v) > 1:
+                    raise ValueError("a reference step is faster than the speed limit")
+                row += [frame, d0, v]
+            steps.append(row)
+        segs = []
+        for row in steps:
+            key = (row[0], row[2], row[3], row[5])
+            if segs and segs[-1][0] == key:
+                segs[-1][2] += 1
+            else:
+                segs.append([key, row, 1])
+        # the lap is cyclic: merge the last segment into the first when they continue each other
+        if len(segs) > 1 and segs[0][0] == segs[-1][0]:
+            last = segs.pop()
+            segs[0][1] = last[1]
+            segs[0][2] += last[2]
+        self.n = int(n)
+        self.frame_x = np.array([s[1][0] for s in segs], np.int64)
+        self.p0x = np.array([s[1][1] for s in segs], float)
+        self.vx = np.array([s[1][2] for s in segs], float)
+        self.frame_y = np.array([s[1][3] for s in segs], np.int64)
+        self.p0y = np.array([s[1][4] for s in segs], float)
+        self.vy = np.array([s[1][5] for s in segs], float)
+        self.length = np.array([s[2] for s in segs], float) / n
+        self.pause = (self.vx == 0) & (self.vy == 0)
+        self.period = float(self.length.sum())
+        from agv_graph_control.grammar.symbols import docked_symbol
+
+        self.start_symbol = np.asarray(docked_symbol(self.frame_x, self.p0x, self.frame_y, self.p0y)).ravel()
+        #: capture[k]: the segment where the lap's stay at symbol k begins (-1 if the lap has none).
+        self.capture = np.full(12, -1, np.int64)
+        prev = np.roll(self.start_symbol, 1)
+        for j in np.nonzero((self.start_symbol >= 0) & (self.start_symbol != prev))[0]:
+            self.capture[self.start_symbol[j]] = j
+        dx = (self.p0x >= 1.0) & (self.frame_x > 0)
+        dy = (self.p0y >= 1.0) & (self.frame_y > 0)
+        #: Segments that start docked with every docked AGV standing still (a dwell, as ``is_docked_mode``).
+        self.docked = (dx | dy) & ~(dx & (self.vx != 0)) & ~(dy & (self.vy != 0))
+
+    @property
+    def size(self) -> int:
+        """Number of segments."""
+        return int(self.length.size)
+
+    def frame_coordinates(self, j, ix, a, iy, b):
+        """Signed positions of x and y in the frames of segments j (negative: beyond v0 on another edge)."""
+        fx, fy = self.frame_x[j], self.frame_y[j]
+        px = np.where((fx == 0) | (ix == fx) | (ix == 0), a, -a)
+        py = np.where((fy == 0) | (iy == fy) | (iy == 0), b, -b)
+        return px, py
+
+    def parameter(self, j, px, py):
+        """Segment parameter u (time at full speed since the segment's start) read off the moving AGVs."""
+        vx, vy = self.vx[j], self.vy[j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ux = np.where(vx != 0, (px - self.p0x[j]) / np.where(vx != 0, vx, 1.0), 0.0)
+            uy = np.where(vy != 0, (py - self.p0y[j]) / np.where(vy != 0, vy, 1.0), 0.0)
+        both = (vx != 0) & (vy != 0)
+        return np.where(both, 0.5 * (ux + uy), ux + uy)
+
+    def tracking(self, j, ix, a, iy, b, hold_start=False):
+        """(u, clipped u, reference x, reference y, px, py, error) on segments j.
+
+        With ``hold_start`` (True where a run is being captured) the reference is the segment's start.
+        """
+        px, py = self.frame_coordinates(j, ix, a, iy, b)
+        u = self.parameter(j, px, py)
+        uc = np.where(hold_start, 0.0, np.clip(u, 0.0, self.length[j]))
+        rx = self.p0x[j] + self.vx[j] * uc
+        ry = self.p0y[j] + self.vy[j] * uc
+        err = np.maximum(np.abs(rx - px), np.abs(ry - py))
+        return u, uc, rx, ry, px, py, err
+
+    def nearest(self, ix, a, iy, b):
+        """Segment and error of the point of gamma nearest to each configuration (max of the two AGVs)."""
+        ix, a, iy, b = (np.asarray(v).ravel() for v in (ix, a, iy, b))
+        j = np.arange(self.size)[None, :]
+        *_, err = self.tracking(j, ix[:, None], a[:, None], iy[:, None], b[:, None])
+        best = np.argmin(err, axis=1)
+        return best, err[np.arange(err.shape[0]), best]
+
+
+def _encode(j, ticks, size):
+    return -1 - np.asarray(j, np.int64) - size * (np.asarray(ticks, np.int64) + 2)
+
+
+def _decode(mode, size):
+    m = -1 - np.asarray(mode, np.int64)
+    return np.mod(m, size), np.floor_divide(m, size) - 2
+
+
+class TimeTunedField(ConfigurationField):
+    """A monotone word realized near the period T*: tracking of its time-optimal lap, chords elsewhere.
+
+    Parameters
+    ----------
+    word : str or Word
+        A monotone word; degenerate words (all letters near one corner, no positive T*) run the
+        chord controller only.
+    dwell : float
+        tau, the least time in each letter's zone.
+    separation : float
+        delta, the least along-graph distance of the reference lap (a multiple of 1/n).
+    winding : int, optional
+        Winding of the chord controller (fallback).
+    parameters : ChordParameters, optional
+        Chord controller parameters (``dwell`` is overridden).
+    margin : float
+        eps: the lap is traced at (1 - eps) of full speed.
+    gain : float
+        k, rate (1 / time unit) of the correction toward the reference.
+    tube, entry : float, optional
+        Hysteresis radii (default 0.4 and 0.2 delta), 0 < entry < tube < delta / 2.
+    steps : int, optional
+        Reference grid (default :func:`grid_steps`).
+    """
+
+    name = "time_tuned"
+
+    def __init__(self, word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
+                 parameters: ChordParameters | None = None, margin: float = DEFAULT_MARGIN,
+                 gain: float = 8.0, tube: float | None = None, entry: float | None = None,
+                 steps: int | None = None):
+        super().__init__()
+        w = word if isinstance(word, Word) else parse_monotone(word)
+        base = parameters or ChordParameters()
+        params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
+        params.validate()
+        if not 0 <= margin < 1:
+            raise ValueError(f"margin eps must be in [0, 1), got {margin}")
+        if gain <= 0:
+            raise ValueError(f"gain k must be > 0, got {gain}")
+        tube = 0.4 * separation if tube is None else float(tube)
+        entry = 0.2 * separation if entry is None else float(entry)
+        if not 0 < entry < tube < 0.5 * separation:
+            raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation / 2 "
+                             f"({0.5 * separation:g}) so that tracking stays collision-free")
+        self.chords = ChordController(w, winding=winding, parameters=params)
+        self.dwell = float(dwell)
+        self.separation = float(separation)
+        self.margin = float(margin)
+        self.gain = float(gain)
+        self.tube, self.entry = tube, entry
+        from agv_graph_control.baselines.time_optimal import common_corner
+
+        self.degenerate = common_corner(tuple(w.letters)) is not None
+        self.reference = None
+        if not self.degenerate:
+            n = steps or grid_steps(dwell, separation)
+            samples = _schedule(tuple(int(k) for k in w.letters), float(dwell), float(separation), int(n))
+            if samples is None:
+                raise ValueError(f"no safe motion realizes {w.text} with delta = {separation:g}")
+            self.reference = ReferenceLap(samples, n)
+
+    # -- the word -----------------------------------------------------------------------------------
+    @property
+    def word(self) -> Word:
+        return self.chords.word
+
+    @property
+    def text(self) -> str:
+        return self.chords.text
+
+    @property
+    def winding(self) -> int:
+        return self.chords.winding
+
+    @property
+    def period(self) -> float | None:
+        """The lap time of the tracking mode on gamma, without pause release delays (None if degenerate)."""
+        return None if self.reference is None else self.reference.period / (1.0 - self.margin)
+
+    def is_tracking(self, mode):
+        """True where a mode is a tracking mode (on or near the time-optimal lap)."""
+        return np.asarray(mode, np.int64) < 0
+
+    def in_pause(self, mode):
+        """True where a mode tracks a pause of the lap (a dwell hold of both AGVs)."""
+        mode = np.asarray(mode, np.int64)
+        if self.reference is None:
+            return np.zeros(mode.shape, bool)
+        j, _ = _decode(mode, self.reference.size)
+        return (mode < 0) & self.reference.pause[j]
+
+    def is_docked_mode(self, mode):
+        """True where a mode holds the current letter docked: the chord's dwell, or a tracked segment
+        that starts docked with every docked AGV standing still."""
+        from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+
+        mode = np.asarray(mode, np.int64)
+        chord = decode_mode(np.where(mode >= 0, mode, 0))[0] == PHASE_DWELL
+        if self.reference is None:
+            return chord
+        j, ticks = _decode(np.where(mode < 0, mode, -1), self.reference.size)
+        return np.where(mode < 0, self.reference.docked[j] & (ticks != CAPTURE), chord)
+
+    # -- ConfigurationField -------------------------------------------------------------------------
+    def _track(self, ix, a, iy, b, mode):
+        ref = self.reference
+        j, ticks = _decode(mode, ref.size)
+        cap = ticks == CAPTURE
+        _, uc, rx, ry, px, py, _ = ref.tracking(j, ix, a, iy, b, cap)
+        s = np.where(cap, 0.0, 1.0 - self.margin)
+        wx = np.clip(s * ref.vx[j] + self.gain * (rx - px), -1.0, 1.0)
+        wy = np.clip(s * ref.vy[j] + self.gain * (ry - py), -1.0, 1.0)
+        fx, fy = ref.frame_x[j], ref.frame_y[j]
+        da = np.where((fx == 0) | (ix == fx) | (ix == 0), wx, -wx)
+        db = np.where((fy == 0) | (iy == fy) | (iy == 0), wy, -wy)
+        exit_x = np.where((ix == 0) & (da > 0), fx, 0)
+        exit_y = np.where((iy == 0) & (db > 0), fy, 0)
+        return da, db, exit_x, exit_y
+
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        ix, a, iy, b, side, mode = np.broadcast_arrays(np.asarray(ix), np.asarray(a, float), np.asarray(iy),
+                                                       np.asarray(b, float), np.asarray(side),
+                                                       np.asarray(mode, np.int64))
+        trk = mode < 0
+        if not trk.any():
+            return self.chords.evaluate(ix, a, iy, b, side, mode)
+        da, db, ex, ey = self._track(ix, a, iy, b, np.where(trk, mode, -1))
+        if trk.all():
+            return FieldValue(da, db, ex, ey)
+        c = ~trk
+        v = self.chords.evaluate(ix[c], a[c], iy[c], b[c], side[c], mode[c])
+        da, db, ex, ey = (np.array(x) for x in (da, db, ex, ey))
+        da[c], db[c], ex[c], ey[c] = v.da, v.db, v.exit_x, v.exit_y
+        return FieldValue(da, db, ex, ey)
+
+    def piece(self, ix, iy, side, mode):
+        """The chord controller's closed form in chord modes, the tracking law in tracking modes."""
+        mode = np.asarray(mode, np.int64)
+        trk = mode < 0
+        if not trk.any():
+            return self.chords.piece(ix, iy, side, mode)
+        if trk.all():
+            def rate(a, b):
+                return self._track(ix, a, iy, b, mode)[:2]
+            return rate
+        chord = self.chords.piece(ix[~trk], iy[~trk], side[~trk], mode[~trk])
+        ix_t, iy_t, m_t = ix[trk], iy[trk], mode[trk]
+
+        def mixed(a, b):
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            da, db = np.empty_like(a), np.empty_like(b)
+            da[trk], db[trk] = self._track(ix_t, a[trk], iy_t, b[trk], m_t)[:2]
+            da[~trk], db[~trk] = chord(a[~trk], b[~trk])
+            return da, db
+        return mixed
+
+    def default_side(self, ix, a, iy, b, mode):
+        """The chord controller's side in chord modes; the side the tracking law moves to otherwise."""
+        mode = np.asarray(mode, np.int64)
+        if not (mode < 0).any():
+            return self.chords.default_side(ix, a, iy, b, mode)
+        side = np.asarray(super().default_side(ix, a, iy, b, mode))
+        if (mode >= 0).any():
+            side = np.where(mode >= 0, self.chords.default_side(ix, a, iy, b, np.where(mode >= 0, mode, 0)), side)
+        return side
+
+    def guard(self, ix, a, iy, b, mode):
+        """The end of the tracked segment (L_j - u), 1 on pauses and in chord modes; shape (..., 1)."""
+        mode = np.asarray(mode, np.int64)
+        out = np.ones(np.broadcast(np.asarray(a), np.asarray(b), mode).shape, float)
+        if self.reference is None:
+            return out[..., None]
+        ref = self.reference
+        j, ticks = _decode(mode, ref.size)
+        u, *_ = ref.tracking(j, ix, a, iy, b)
+        out = np.where((mode < 0) & ~ref.pause[j] & (ticks != CAPTURE), ref.length[j] - u, out)
+        return out[..., None]
+
+    def initial_mode(self, ix, a, iy, b):
+        """Tracking (pause start unknown until the first update) within ``entry`` of gamma, else chords."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        shape = np.broadcast(a, b).shape
+        mode = np.asarray(self.chords.initial_mode(ix, a, iy, b), np.int64).reshape(shape)
+        if self.reference is None:
+            return mode
+        j, err = self.reference.nearest(*(np.broadcast_to(v, shape) for v in (ix, a, iy, b)))
+        j, err = j.reshape(shape), err.reshape(shape)
+        return np.where(err < self.entry, _encode(j, np.full(shape, -1), self.reference.size), mode)
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        """The latched switching law (module docstring).
+
+        Tracking: a moving segment ends when u reaches its length, a pause when its time
+        (length / (1 - eps)) has passed; a tracking error above ``tube`` hands over to the
+        chords. Chords: within ``entry`` of gamma, tracking starts at the nearest segment;
+        docked for the current letter (the chord's dwell), the pair is *captured*: the
+        docked AGV holds, the other moves along the graph to where gamma has it when its
+        stay at that dock begins, and tracking starts there (the full stay follows).
+        """
+        from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+        from agv_graph_control.grammar.symbols import docked_symbol
+
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        shape = np.broadcast(a, b, np.asarray(mode)).shape
+        ix, a, iy, b = (np.broadcast_to(v, shape).ravel() for v in (ix, a, iy, b))
+        mode = np.broadcast_to(np.asarray(mode, np.int64), shape).ravel().copy()
+        t = np.broadcast_to(np.asarray(t, float), shape).ravel()
+        if self.reference is None:
+            return np.asarray(self.chords.update_mode(t, mode, ix, a, iy, b), np.int64).reshape(shape)
+        ref, S = self.reference, self.reference.size
+        trk = np.nonzero(mode < 0)[0]
+        ch = np.nonzero(mode >= 0)[0]
+        if trk.size:
+            mode[trk] = self._update_tracking(t[trk], mode[trk], ix[trk], a[trk], iy[trk], b[trk])
+        if ch.size:
+            tt, cix, ca, ciy, cb = t[ch], ix[ch], a[ch], iy[ch], b[ch]
+            cm = np.asarray(self.chords.update_mode(tt, mode[ch], cix, ca, ciy, cb), np.int64)
+            jn, err = ref.nearest(cix, ca, ciy, cb)
+            tn = np.round(tt / TIME_QUANTUM)
+            new = np.where(err < self.entry, _encode(jn, np.where(ref.pause[jn], tn, 0), S), cm)
+            phase, letter, _ = decode_mode(cm)
+            sym = np.asarray(docked_symbol(cix, ca, ciy, cb)).ravel()
+            target = self.chords.letters[np.clip(letter, 0, self.chords.letters.size - 1)]
+            jc = ref.capture[np.where(sym >= 0, sym, 0)]
+            cap = (err >= self.entry) & (phase == PHASE_DWELL) & (sym == target) & (sym >= 0) & (jc >= 0)
+            mode[ch] = np.where(cap, _encode(jc, np.full(jc.shape, CAPTURE), S), new)
+        return mode.reshape(shape)
+
+    def _update_tracking(self, t, mode, ix, a, iy, b):
+        from agv_graph_control.grammar.symbols import docked_symbol
+
+        ref, S = self.reference, self.reference.size
+        j, ticks = _decode(mode, S)
+        tq = np.round(t / TIME_QUANTUM)
+        cap = ticks == CAPTURE
+        if cap.any():
+            err0 = ref.tracking(j, ix, a, iy, b, True)[-1]
+            caught = cap & (err0 < self.entry)
+            ticks = np.where(caught, np.where(ref.pause[j], tq, 0), ticks)
+            lost = cap & ~caught & (np.asarray(docked_symbol(ix, a, iy, b)).ravel() != ref.start_symbol[j])
+        else:
+            lost = np.zeros(mode.shape, bool)
+        cap = ticks == CAPTURE
+        hold = 1.0 / (1.0 - self.margin)
+        for _ in range(4):
+            u = ref.tracking(j, ix, a, iy, b)[0]
+            ticks = np.where(ref.pause[j] & (ticks == -1), tq, ticks)
+            done = ~cap & np.where(ref.pause[j],
+                                   (ticks >= 0) & (t - ticks * TIME_QUANTUM >= ref.length[j] * hold
+                                                   - 0.5 * TIME_QUANTUM),
+                                   u >= ref.length[j] - 1e-9)
+            if not done.any():
+                break
+            j = np.where(done, (j + 1) % S, j)
+            ticks = np.where(done, np.where(ref.pause[j], tq, 0), ticks)
+        err = ref.tracking(j, ix, a, iy, b)[-1]
+        new = _encode(j, np.where(cap | ref.pause[j], ticks, 0), S)
+        leave = lost | (~cap & (err > self.tube))
+        if leave.any():
+            cm = self.chords.initial_mode(ix, a, iy, b)
+            cm = self.chords.update_mode(t, cm, ix, a, iy, b)
+            new = np.where(leave, cm, new)
+        return new
+
+    def lyapunov(self, ix, a, iy, b, mode=None):
+        """The chord Lyapunov function in chord modes; NaN while tracking (no Lyapunov function there)."""
+        if mode is None:
+            return self.chords.lyapunov(ix, a, iy, b, None)
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), np.broadcast(a, b).shape)
+        out = np.asarray(self.chords.lyapunov(ix, a, iy, b, np.where(mode < 0, 0, mode)), float)
+        if self.reference is None or not (mode < 0).any():
+            return out
+        return np.where(mode < 0, np.nan, out)
+
+    def describe_mode(self, mode, t=None) -> dict:
+        """A held mode as a dict: ``phase`` ("track" or "pause" on the time-optimal lap, else the chord's)."""
+        m = int(np.asarray(mode).ravel()[0])
+        if m >= 0 or self.reference is None:
+            return self.chords.describe_mode(mode, t)
+        j, ticks = (int(v) for v in _decode(m, self.reference.size))
+        out = {"phase": "pause" if self.reference.pause[j] else "track", "letter": None, "target": None,
+               "segment": j}
+        if self.reference.pause[j] and t is not None and ticks >= 0:
+            left = self.reference.length[j] / (1.0 - self.margin) - (float(t) - ticks * TIME_QUANTUM)
+            out["dwell_left"] = max(0.0, left)
+        return out
+
+
+__all__ = ["TimeTunedField", "ReferenceLap", "grid_steps", "TIME_QUANTUM", "DEFAULT_MARGIN"]

@@ -1,0 +1,187 @@
+"""The ROS side of ``agv run``: node processes, the monitor node, the teardown.
+
+`run_system` starts every node of a run config as its own OS process, watches the
+system with a `MonitorNode` in this process (its own Context), ends everything in
+order and returns the summary; `agv_graph_control.cli.run` reads the config and
+prints the summary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from agv_graph_control.nodes.common import shutdown
+from agv_graph_control.nodes.monitor import MonitorNode
+
+
+@contextlib.contextmanager
+def ros_environment():
+    """Set an isolated ROS_DOMAIN_ID (unless one is set) and localhost-only discovery."""
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        if saved["ROS_DOMAIN_ID"] is None:
+            from domain_coordinator import domain_id
+
+            with domain_id() as did:
+                os.environ["ROS_DOMAIN_ID"] = str(did)
+                yield did
+        else:
+            yield int(saved["ROS_DOMAIN_ID"])
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+class Child:
+    """One node process with its log file."""
+
+    def __init__(self, name: str, kind: str, config: Path, log_dir: Path):
+        self.name, self.kind = name, kind
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "w", encoding="utf-8")
+        cmd = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args",
+               "-r", f"__node:={name}", "--params-file", str(config)]
+        # Own session: a terminal Ctrl-C reaches only the runner, which ends the children in order.
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def log_tail(self, n: int = 5) -> str:
+        try:
+            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    def close(self) -> None:
+        self._log.close()
+
+
+def stop_children(children, timeout: float = 5.0) -> None:
+    """SIGINT every child, wait up to ``timeout``, then SIGKILL what is left (by PID)."""
+    for c in children:
+        if c.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    for c in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        if c.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.kill()
+            c.proc.wait(timeout=5.0)
+        c.close()
+
+
+def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
+               *, show: bool = True, record: str | None = None, log_dir: str | None = None,
+               out=sys.stdout) -> dict:
+    """Start the system of ``config``, watch it, end it; return the summary dict.
+
+    ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.cli.run.read_config`);
+    ``ids``, ``graph`` and ``min_sep`` are the supervisor's, for the monitor node.
+    A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
+    """
+    logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-run-"))
+    logs.mkdir(parents=True, exist_ok=True)
+
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    recorder = None
+    if record:
+        from agv_graph_control.recording import RunRecorder
+
+        recorder = RunRecorder(record, {"source": "agv run", "config": str(config), "agv_ids": ids,
+                                        "graph": graph, "min_separation": min_sep})
+    children = []
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor(context=context)
+    node = None
+    failure = None
+    start = time.monotonic()
+    try:
+        node = MonitorNode(recorder=recorder, context=context,
+                           parameter_overrides=[Parameter("agv_ids", value=ids),
+                                                Parameter("graph", value=graph)])
+        executor.add_node(node)
+        children = [Child(name, kind, config, logs) for name, kind, _ in nodes]
+        start = time.monotonic()
+        tty = show and out.isatty()
+        next_draw = start
+        while stop["signal"] is None:
+            executor.spin_once(timeout_sec=0.02)
+            now = time.monotonic()
+            dead = [c for c in children if c.proc.poll() is not None]
+            if dead:
+                c = dead[0]
+                failure = (f"node {c.name} exited with code {c.proc.returncode} after "
+                           f"{now - start:.1f} s; its log ({c.log_path}) ends:\n{c.log_tail()}")
+                break
+            if duration is not None and now - start >= duration:
+                break
+            if show and now >= next_draw:
+                next_draw = now + (0.2 if tty else 1.0)
+                if tty:
+                    out.write("\x1b[H\x1b[2J" + node.render() + "\n")
+                else:
+                    snap = node.snapshot()
+                    cs = snap["cspace"] or {}
+                    pos = "  ".join(f"{i}={a['edge']}:{a['position']:.3f}" if a else f"{i}=?"
+                                    for i, a in snap["agvs"].items())
+                    out.write(f"t={snap['t']:5.1f}  {pos}  cell={cs.get('cell', '-')}  "
+                              f"sep={cs.get('separation', float('nan')) or 0:.3f}  "
+                              f"symbol={cs.get('symbol') or '-'}  events={snap['events']}  "
+                              f"stop={cs.get('stop') or 'none'}\n")
+                out.flush()
+        snap = node.snapshot()
+        events = [e.get("symbol") for e in node.events]
+    finally:
+        stop_children(children)
+        shutdown(node, executor, context)
+        if recorder is not None:
+            recorder.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    elapsed = time.monotonic() - start
+    min_seen = snap["min_separation_seen"]
+    violated = min_seen is not None and min_seen < min_sep
+    return {
+        "config": str(config),
+        "duration": round(elapsed, 3),
+        "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
+                    ("failure" if failure else "duration"),
+        "docking_events": len(events),
+        # grammar symbols concatenate into a word; other events (single mode) are listed
+        "word": ("" if all(str(s).startswith("(") for s in events) else " ").join(str(s or "") for s in events),
+        "min_separation": min_seen,
+        "min_separation_allowed": min_sep,
+        "protective_stops": snap["supervisor_stops"],
+        "vehicle_protective_stops": snap["vehicle_stops"],
+        "refused_commands": {i: (a or {}).get("refused", 0) for i, a in snap["agvs"].items()},
+        "safety_violated": bool(violated),
+        "failure": failure,
+        "logs": str(logs),
+        "pids": {c.name: c.proc.pid for c in children},
+        "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
+    }

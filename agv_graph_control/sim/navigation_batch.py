@@ -1,0 +1,151 @@
+"""Navigation-field batches: simulate to a goal pair, summarize (pure numpy, no CLI).
+
+`run_navigation` drives the semiflow simulator in chunks until every run arrives,
+collides or runs out of time; `summarize_navigation` gives what
+``agv simulate navigate --json`` prints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class NavigationRuns:
+    """Outcome of :func:`run_navigation` for n starts.
+
+    Attributes
+    ----------
+    arrived : ndarray of bool (n,)
+        Runs that came within the field's ``arrival_tol`` of the goal.
+    arrival_time : ndarray (n,)
+        Time of arrival (located as an event), NaN for runs that did not arrive.
+    collided : ndarray of bool (n,)
+        Runs whose separation reached 0.
+    min_separation : ndarray (n,)
+        Smallest along-graph separation along each run.
+    lyapunov_increases : ndarray of int (n,)
+        Steps where Phi rose by more than 1e-9.
+    ix, a, iy, b : ndarray (n,)
+        Final configurations (the arrival configuration for arrived runs).
+    t : ndarray (n,)
+        Time each run ended.
+    """
+
+    arrived: np.ndarray
+    arrival_time: np.ndarray
+    collided: np.ndarray
+    min_separation: np.ndarray
+    lyapunov_increases: np.ndarray
+    ix: np.ndarray
+    a: np.ndarray
+    iy: np.ndarray
+    b: np.ndarray
+    t: np.ndarray
+
+
+def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | None = None,
+                   chunk: float = 5.0, progress=None) -> NavigationRuns:
+    """Simulate a navigation field until every run arrives, collides or reaches ``duration``.
+
+    The semiflow simulator runs in chunks of ``chunk`` time units; runs that arrived or
+    collided leave the batch. Arrival is the zero of the field's guard
+    ``goal distance - arrival_tol``, which the simulator locates exactly, so the
+    arrival time is that of the step ending on it.
+
+    Parameters
+    ----------
+    field : agv_graph_control.ygraph.navigation.NavigationField
+    ix, a, iy, b : array_like
+        Initial configurations.
+    duration : float
+        Longest simulated time per run.
+    max_step : float, optional
+        Largest integration step (default: ``field.step_limit()``).
+    chunk : float
+        Simulated time between checks for arrival.
+    progress : callable, optional
+        Called with the fraction of ``duration`` done.
+
+    Returns
+    -------
+    NavigationRuns
+    """
+    from agv_graph_control.sim.semiflow import simulate
+    from agv_graph_control.ygraph.configuration import normalize, separation
+
+    if max_step is None:
+        max_step = field.step_limit()
+    ix, a, iy, b = (np.array(v).ravel() for v in normalize(ix, a, iy, b))
+    a, b = a.astype(float), b.astype(float)
+    n = a.size
+    tol = field.arrival_tol
+    arrived = field.goal_distance(ix, a, iy, b) <= tol
+    arrival_time = np.where(arrived, 0.0, np.nan)
+    collided = np.zeros(n, dtype=bool)
+    sep_min = np.asarray(separation(ix, a, iy, b), float).copy()
+    lyap_up = np.zeros(n, dtype=np.int64)
+    t = np.zeros(n)
+    now = 0.0
+    while now < duration - 1e-12:
+        act = np.nonzero(~arrived & ~collided)[0]
+        if act.size == 0:
+            break
+        h = min(chunk, duration - now)
+        res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, record=True, t0=now)
+        for j, k in enumerate(act):
+            if res.mode[j] == 1:
+                tr = res.trajectory[j]
+                d = field.goal_distance(tr[:, 1].astype(np.int64), tr[:, 2], tr[:, 3].astype(np.int64), tr[:, 4])
+                arrived[k] = True
+                arrival_time[k] = tr[np.nonzero(d <= tol * (1 + 1e-9))[0][0], 0]
+        ix[act], a[act], iy[act], b[act] = res.ix, res.a, res.iy, res.b
+        t[act] = res.t
+        collided[act] = res.collided
+        sep_min[act] = np.minimum(sep_min[act], res.min_separation)
+        lyap_up[act] += res.lyapunov_increases
+        now += h
+        if progress is not None:
+            progress(now / duration)
+    return NavigationRuns(arrived, arrival_time, collided, sep_min, lyap_up, ix, a, iy, b, t)
+
+
+def saddle_distance(field, ix, a, iy, b):
+    """Distance in the disc from each configuration on D to the saddle (NaN on fins)."""
+    from agv_graph_control.ygraph.homeomorphism import F_inverse
+
+    r_s, t_s, _ = field.saddle()
+    r, t = F_inverse(ix, a, iy, b)
+    return np.hypot(r * np.cos(t) - r_s * math.cos(t_s), r * np.sin(t) - r_s * math.sin(t_s))
+
+
+def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None,
+                         start_separation=None) -> dict:
+    """The JSON summary: ``runs``, ``arrived``, ``collisions``, ``min_separation``,
+    ``max_arrival_time`` (None if no run arrived) and the rest documented in docs/navigation.md."""
+    r_s, t_s, phi_s = field.saddle()
+    stuck = ~runs.arrived & ~runs.collided
+    ds = saddle_distance(field, runs.ix[stuck], runs.a[stuck], runs.iy[stuck], runs.b[stuck])
+    times = runs.arrival_time[runs.arrived]
+    out = {
+        "goal": str(field.goal),
+        "k": field.k,
+        "arrival_tol": field.arrival_tol,
+        "runs": int(runs.arrived.size),
+        "arrived": int(np.count_nonzero(runs.arrived)),
+        "not_arrived": int(np.count_nonzero(stuck)),
+        "not_arrived_near_saddle": int(np.count_nonzero(np.nan_to_num(ds, nan=np.inf) < 1e-3)),
+        "collisions": int(np.count_nonzero(runs.collided)),
+        "min_separation": float(np.min(runs.min_separation)),
+        "min_start_separation": None if start_separation is None else float(np.min(start_separation)),
+        "lyapunov_increases": int(np.sum(runs.lyapunov_increases)),
+        "max_arrival_time": float(np.max(times)) if times.size else None,
+        "median_arrival_time": float(np.median(times)) if times.size else None,
+        "saddle": {"r": r_s, "theta": t_s, "phi": phi_s},
+    }
+    if extra:
+        out.update(extra)
+    return out
