@@ -25,8 +25,9 @@ setup(
         ("share/" + PACKAGE + "/launch", files("launch/*_launch.py")),
         ("share/" + PACKAGE + "/config", files("config/*.yaml")),
         ("share/" + PACKAGE + "/config/graphs", files("config/graphs/*")),
-        # pip ignores setup.cfg's install_scripts: these wrappers give the
-        # pip route the lib/<package>/<executable> layout that ros2 run needs.
+        # The node executables of `ros2 run agv_graph_control <name>`: small wrappers in
+        # lib/<package>/, on both routes (pip ignores setup.cfg's install_scripts, so
+        # console scripts would land in bin/ there). Only `agv` is a console script.
         ("lib/" + PACKAGE, ["resource/lib/" + name for name in NODES]),
     ],
     install_requires=["setuptools"],
@@ -38,8 +39,6 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     entry_points={
-        "console_scripts": [
-            "agv = agv_graph_control.cli.main:main",
-        ] + ["%s = agv_graph_control.nodes.%s:main" % (name, name) for name in NODES],
+        "console_scripts": ["agv = agv_graph_control.cli.main:main"],
     },
 )

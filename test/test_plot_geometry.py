@@ -240,7 +240,7 @@ def test_graph_picture_geometry():
 
 
 def test_pattern_orbit_docks_the_word_in_order():
-    from agv_graph_control.cli.plot import make_field
+    from agv_graph_control.plot.fields import make_field
     from agv_graph_control.plot.field_plot import simulate_orbits
 
     field, _ = make_field("pattern", "(x1)(y2)(x3)")

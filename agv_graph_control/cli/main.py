@@ -12,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-#: (module, help) in the order ``agv --help`` lists them.
+#: Subcommand modules, in the order ``agv --help`` lists them.
 SUBCOMMAND_MODULES = (
     "agv_graph_control.cli.simulate",
     "agv_graph_control.cli.cspace",
@@ -33,13 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:  # a subcommand not shipped in this build
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 

@@ -1,26 +1,11 @@
-"""``agv monitor``: live terminal view of a running AGV system (ROS 2)."""
+"""``agv monitor``: live terminal view of a running AGV system (ROS 2).
+
+The options and the view are those of the ``monitor`` node (`agv_graph_control.nodes.monitor`).
+"""
 
 from __future__ import annotations
 
-import argparse
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``agv monitor`` and of the ``monitor`` executable."""
-    parser.add_argument("--once", action="store_true",
-                        help="print one snapshot as soon as every vehicle and the supervisor were "
-                        "heard, then exit (exit 1 after --timeout without them)")
-    parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
-    parser.add_argument("--timeout", type=float, default=10.0,
-                        help="with --once: seconds to wait for the system (default 10)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="stop after this many seconds (default: until Ctrl-C)")
-    parser.add_argument("--refresh", type=float, default=5.0,
-                        help="view refreshes per second (default 5)")
-    parser.add_argument("--record", metavar="FILE", default=None,
-                        help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
-    parser.add_argument("--agv-ids", default="x,y", help="comma-separated AGV ids (default x,y)")
-    parser.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
+import sys
 
 
 def _handler(args) -> int:
@@ -29,11 +14,24 @@ def _handler(args) -> int:
     return run(args)
 
 
+def _needs_ros(exc):
+    def handler(args) -> int:
+        print(f"agv monitor: error: needs ROS 2 (rclpy): {exc}; source ROS 2 Jazzy or use the "
+              "project's .venv (make venv)", file=sys.stderr)
+        return 2
+    return handler
+
+
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "monitor", help="live view of a running system (positions, separation, cell, events)",
         description="Live terminal view of the ROS 2 AGV system: positions, separation, current "
         "cell and symbol, last docking events, message rates. Listens on the ROS_DOMAIN_ID of "
         "this shell.")
+    try:
+        from agv_graph_control.nodes.monitor import add_arguments
+    except ImportError as exc:  # no rclpy here: the subcommand says so when used
+        parser.set_defaults(func=_needs_ros(exc))
+        return
     add_arguments(parser)
     parser.set_defaults(func=_handler)

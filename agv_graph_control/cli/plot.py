@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-_FIELD_KINDS = ("circulating", "pattern", "navigate")
+from agv_graph_control.plot.fields import FIELD_KINDS as _FIELD_KINDS
 
 
 def register(subparsers) -> None:
@@ -75,46 +75,6 @@ def _fail(message: str) -> int:
     return 2
 
 
-def make_field(kind: str, argument: str | None):
-    """The field named on the command line.
-
-    Raises
-    ------
-    ValueError
-        For an unknown kind, a missing or bad word/goal, or a field that this
-        build does not provide.
-    """
-    if kind == "circulating":
-        if argument is not None:
-            raise ValueError(f"'circulating' takes no argument, got {argument!r}")
-        from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
-
-        return CirculatingFlow(), "circulating flow"
-    if kind == "navigate":
-        if not argument:
-            raise ValueError("'navigate' needs a goal, e.g. agv plot field navigate x=e1:0.6,y=e3:0.3")
-        from agv_graph_control.ygraph.navigation import NavigationField
-
-        f = NavigationField.from_string(argument)
-        return f, f"navigation field to {f.goal}"
-    if kind == "pattern":
-        if not argument:
-            raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y2)(x3)'")
-        import importlib
-
-        try:
-            chords = importlib.import_module("agv_graph_control.grammar.chords")
-        except ModuleNotFoundError as exc:
-            if exc.name != "agv_graph_control.grammar.chords":
-                raise
-            raise ValueError("pattern fields are not available in this build "
-                             "(agv_graph_control.grammar.chords is missing); "
-                             "'circulating' and 'navigate' are") from None
-        f = chords.ChordController(argument)
-        return f, f"pattern field of the word {argument}"
-    raise ValueError(f"unknown field kind {kind!r}; expected one of {', '.join(_FIELD_KINDS)}")
-
-
 def _handle(args: argparse.Namespace) -> int:
     if args.dpi <= 0:
         return _fail(f"--dpi {args.dpi}: must be a positive integer, e.g. 130")
@@ -162,6 +122,8 @@ def _build(what: str, args):
         return plot_cells()
     if what == "field":
         from agv_graph_control.plot.field_plot import parse_start, plot_field
+
+        from agv_graph_control.plot.fields import make_field
 
         field, title = make_field(args.kind, args.argument)
         duration = args.duration if args.duration is not None else (24.0 if args.kind == "circulating" else 40.0)

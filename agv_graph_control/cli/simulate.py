@@ -18,11 +18,5 @@ def register(subparsers) -> None:
         description="Simulate a field or controller on the configuration space.")
     kinds = parser.add_subparsers(dest="kind", metavar="KIND")
     for name in KIND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(kinds)
+        importlib.import_module(name).register(kinds)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])

@@ -233,7 +233,8 @@ class TimeTunedField(ConfigurationField):
     gain : float
         k, rate (1 / time unit) of the correction toward the reference.
     tube, entry : float, optional
-        Hysteresis radii (default 0.4 and 0.2 delta), 0 < entry < tube < delta / 2.
+        Hysteresis radii (default 0.2 and 0.1 delta), 0 < entry < tube < delta / 2; tracking keeps the
+        AGVs at least delta - 2 tube apart.
     steps : int, optional
         Reference grid (default :func:`grid_steps`).
     """
@@ -253,8 +254,8 @@ class TimeTunedField(ConfigurationField):
             raise ValueError(f"margin eps must be in [0, 1), got {margin}")
         if gain <= 0:
             raise ValueError(f"gain k must be > 0, got {gain}")
-        tube = 0.4 * separation if tube is None else float(tube)
-        entry = 0.2 * separation if entry is None else float(entry)
+        tube = 0.2 * separation if tube is None else float(tube)
+        entry = 0.1 * separation if entry is None else float(entry)
         if not 0 < entry < tube < 0.5 * separation:
             raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation / 2 "
                              f"({0.5 * separation:g}) so that tracking stays collision-free")

@@ -25,20 +25,19 @@ QOS = {
 }
 
 
-def declare(node, name, default, description, *, lo=None, hi=None, read_only=True):
+def declare(node, name, default, description, *, lo=None, hi=None):
     """Declare a parameter with a descriptor (and a range for numbers); return its value.
 
     rclpy refuses an override outside the range with
-    ``InvalidParameterValueException``, which `main` reports.
+    ``InvalidParameterValueException``, which `main_for` reports. A double parameter
+    also accepts an integer (``rate_hz:=50``, as users write it): it is stored as a double.
+    The parameters are not read-only in the descriptor, so that a run-time change
+    reaches the node's own on-set callback, which says why it is refused
+    (see `refuse_changes`).
     """
-    desc = ParameterDescriptor(description=description, read_only=read_only)
-    if isinstance(default, float):
-        # Accept an integer for a double parameter (rate_hz:=50), as users write it.
-        from rclpy.parameter import Parameter
+    from rclpy.parameter import Parameter
 
-        given = node._parameter_overrides.get(name)
-        if given is not None and given.type_ == Parameter.Type.INTEGER:
-            node._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
+    desc = ParameterDescriptor(description=description)
     if lo is not None:
         if isinstance(default, bool):
             raise TypeError("no range for a bool parameter")
@@ -47,17 +46,62 @@ def declare(node, name, default, description, *, lo=None, hi=None, read_only=Tru
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
                                                             step=0.0)]
-    return node.declare_parameter(name, default, desc).value
+    if not isinstance(default, float):
+        return node.declare_parameter(name, default, desc).value
+    # A double: typed dynamically so that an integer override is accepted (rclpy checks the
+    # range of a double override itself), then checked here and stored as a double.
+    desc.dynamic_typing = True
+    value = node.declare_parameter(name, default, desc).value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"parameter {name}: expecting a number (double), got {value!r}")
+    value = float(value)
+    if lo is not None and not float(lo) <= value <= float(hi):
+        raise ValueError(f"parameter {name} out of range: {value:g} is not in [{float(lo):g}, "
+                         f"{float(hi):g}]")
+    result = node.set_parameters([Parameter(name, Parameter.Type.DOUBLE, value)])[0]
+    if not result.successful:
+        raise ValueError(f"parameter {name}: {result.reason}")
+    return value
 
 
-def refuse_changes(node):
-    """Refuse every run-time parameter change with a reason (all parameters are static)."""
+def refuse_changes(node, apply=None):
+    """Refuse run-time parameter changes with a reason (the parameters are read at start-up).
+
+    Register it after the last `declare`. ``apply``, optional, maps a parameter name to
+    ``f(value) -> str | None`` for the few parameters a node can change safely at run time:
+    it applies the value and returns None, or returns the reason for refusing it.
+    """
+    apply = dict(apply or {})
+
     def check(params):
-        names = ", ".join(p.name for p in params)
-        return SetParametersResult(successful=False,
-                                   reason=f"{names}: read at start-up only; restart the node "
-                                   "with the new value (--ros-args -p NAME:=VALUE)")
+        static = [p.name for p in params if p.name not in apply]
+        if static:
+            return SetParametersResult(
+                successful=False,
+                reason=f"{', '.join(static)}: read at start-up only; restart the node with the "
+                "new value (--ros-args -p NAME:=VALUE)")
+        for p in params:
+            why = apply[p.name](p.value)
+            if why:
+                return SetParametersResult(successful=False, reason=f"{p.name}: {why}")
+        return SetParametersResult(successful=True)
+
     node.add_on_set_parameters_callback(check)
+
+
+def shutdown(node=None, executor=None, context=None) -> None:
+    """End a node's ROS session: the executor, the node (its ``close()`` first), the context.
+
+    Every argument is optional; the shared teardown of `main_for`, the monitor and the runner.
+    """
+    if executor is not None:
+        executor.shutdown()
+    if node is not None:
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
 
 
 def stamp_seconds(stamp) -> float:
@@ -109,24 +153,25 @@ def main_for(node_class, description: str, argv=None) -> int:
     node = None
     code = 0
     try:
-        node = node_class()
-        # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
-        # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        hint = ""
-        if "of type 'BOOL'" in str(exc) and "expecting type 'STRING'" in str(exc):
-            hint = (" (YAML reads y, n, yes, no, on, off, true, false as booleans: quote the value, "
-                    "e.g. -p agv_id:=\"'y'\")")
-        print(f"{node_class.__name__}: refused to start: {exc}{hint}", file=sys.stderr)
-        code = 2
+        try:
+            node = node_class()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0
+        except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            hint = ""
+            if "of type 'BOOL'" in str(exc) and "expecting type 'STRING'" in str(exc):
+                hint = (" (YAML reads y, n, yes, no, on, off, true, false as booleans: quote the "
+                        "value, e.g. -p agv_id:=\"'y'\")")
+            print(f"{node_class.__name__}: refused to start: {exc}{hint}", file=sys.stderr)
+            return 2
+        # Started: from here on an exception is a bug of a callback, reported as such (the
+        # nodes turn the errors they expect into refusals or protective stops themselves).
+        try:
+            # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
+            # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shutdown(node)
     return code

@@ -14,9 +14,27 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare
+from agv_graph_control.nodes.common import QOS, declare, shutdown
 
 _RATE_WINDOW = 2.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the ``monitor`` executable and of ``agv monitor``."""
+    parser.add_argument("--once", action="store_true",
+                        help="print one snapshot as soon as every vehicle and the supervisor were "
+                        "heard, then exit (exit 1 after --timeout without them)")
+    parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
+    parser.add_argument("--timeout", type=float, default=10.0,
+                        help="with --once: seconds to wait for the system (default 10)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--refresh", type=float, default=5.0,
+                        help="view refreshes per second (default 5)")
+    parser.add_argument("--record", metavar="FILE", default=None,
+                        help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
+    parser.add_argument("--agv-ids", default="x,y", help="comma-separated AGV ids (default x,y)")
+    parser.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
 
 
 class _Rate:
@@ -277,10 +295,7 @@ def run(args, ros_args=None) -> int:
         print(f"monitor: {exc}", file=sys.stderr)
         code = 2
     finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        shutdown(node, executor, context)
         if recorder is not None:
             recorder.close()
     return code
@@ -291,7 +306,6 @@ DESCRIPTION = "monitor: live terminal view of the AGV system (agv_graph_control)
 
 def main(args=None) -> int:
     """Entry point of the ``monitor`` executable (ROS arguments after --ros-args)."""
-    from agv_graph_control.cli.monitor import add_arguments
     from agv_graph_control.nodes.common import plain_args
 
     argv = list(sys.argv if args is None else args)

@@ -54,8 +54,8 @@ class SchedulerNode(Node):
         super().__init__("scheduler", **kwargs)
         jobs = self.declare_parameter(
             "jobs", Parameter.Type.STRING_ARRAY,
-            ParameterDescriptor(description="initial job queue: words with optional counts, e.g. '(x1)(y1)*2'",
-                                read_only=True)).value or []
+            ParameterDescriptor(description="initial job queue: words with optional counts, "
+                                "e.g. '(x1)(y1)*2'")).value or []
         reps = declare(self, "default_repetitions", 1, "repetitions of a job given without a count",
                        lo=1, hi=1_000_000)
         period = declare(self, "status_period", 1.0, "seconds between periodic status messages",

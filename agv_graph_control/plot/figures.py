@@ -45,7 +45,7 @@ def generate(outdir: str, recording: str | None = None, log=print) -> list:
     nav = NavigationField.from_string(NAVIGATION_GOAL)
     emit(plot_field(nav, duration=40.0, title=f"Navigation field to the goal {nav.goal}"), "navigation")
     try:
-        from agv_graph_control.cli.plot import make_field
+        from agv_graph_control.plot.fields import make_field
 
         field, title = make_field("pattern", PATTERN_WORD)
     except ValueError as exc:
