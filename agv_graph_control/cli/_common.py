@@ -72,12 +72,39 @@ def add_batch_arguments(parser, starts: int = 100, duration: float = 60.0) -> No
 
 
 def check_batch_arguments(args) -> str | None:
-    """A message if --starts/--duration are out of range, else None."""
+    """A message if --starts/--duration (and --max-step, where the command has it) are out of range."""
     if args.starts < 1:
         return f"--starts must be at least 1 (got {args.starts})"
     if not np.isfinite(args.duration) or args.duration <= 0:
         return f"--duration must be a positive number of time units (got {args.duration})"
+    step = getattr(args, "max_step", None)
+    if step is not None and not (0 < step <= 0.5):
+        return f"--max-step must be in (0, 0.5] (got {step})"
     return None
+
+
+def run_batch(field, args, post=None):
+    """Simulate ``field`` from ``args.starts`` random starts (seed ``args.seed``) for ``args.duration``.
+
+    Shows a progress bar unless JSON was asked. ``post``, if given, maps the
+    SimulationResult before it is summarized. Returns (result, summary, wall seconds).
+    """
+    from agv_graph_control.sim.batch import random_starts, summarize
+    from agv_graph_control.sim.semiflow import simulate
+
+    ix, a, iy, b = random_starts(args.starts, args.seed)
+    bar = ProgressBar("simulating", enabled=not args.json)
+    start = time.monotonic()
+    try:
+        result = simulate(field, ix, a, iy, b, args.duration, max_step=getattr(args, "max_step", 0.02),
+                          progress=bar)
+    finally:
+        bar.close()
+    if post is not None:
+        result = post(result)
+    summary = summarize(result, {"field": getattr(field, "name", "field"), "duration": args.duration,
+                                 "seed": args.seed})
+    return result, summary, time.monotonic() - start
 
 
 def print_summary(title: str, summary: dict, elapsed: float | None = None) -> None:

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import time
-
-from agv_graph_control.cli._common import (ProgressBar, add_batch_arguments, check_batch_arguments, fail,
-                                           print_json, print_summary)
+from agv_graph_control.cli._common import (add_batch_arguments, check_batch_arguments, fail, print_json,
+                                           print_summary, run_batch)
 
 
 def register(subparsers) -> None:
@@ -20,24 +18,14 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agv_graph_control.sim.batch import random_starts, summarize
-    from agv_graph_control.sim.semiflow import simulate
     from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
 
     msg = check_batch_arguments(args)
     if msg:
         return fail(msg, args.json)
-    if not (0 < args.max_step <= 0.5):
-        return fail(f"--max-step must be in (0, 0.5] (got {args.max_step})", args.json)
-    ix, a, iy, b = random_starts(args.starts, args.seed)
-    bar = ProgressBar("simulating", enabled=not args.json)
-    start = time.monotonic()
-    result = simulate(CirculatingFlow(), ix, a, iy, b, args.duration, max_step=args.max_step, progress=bar)
-    bar.close()
-    summary = summarize(result, {"field": "circulating", "duration": args.duration, "seed": args.seed})
+    _, summary, elapsed = run_batch(CirculatingFlow(), args)
     if args.json:
         print_json(summary)
     else:
-        print_summary(f"circulating flow: {args.starts} starts, {args.duration:g} time units each",
-                      summary, time.monotonic() - start)
+        print_summary(f"circulating flow: {args.starts} starts, {args.duration:g} time units each", summary, elapsed)
     return 1 if summary["collisions"] else 0

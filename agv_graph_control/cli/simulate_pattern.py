@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
-from agv_graph_control.cli._common import (ProgressBar, add_batch_arguments, check_batch_arguments, fail,
-                                           print_json, print_summary)
+from agv_graph_control.cli._common import (add_batch_arguments, check_batch_arguments, fail, print_json,
+                                           print_summary, run_batch)
 
 
 def register(subparsers) -> None:
@@ -31,14 +30,10 @@ def run(args) -> int:
     from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.grammar.symbols import SYMBOLS
     from agv_graph_control.grammar.words import WordError
-    from agv_graph_control.sim.batch import random_starts, summarize
-    from agv_graph_control.sim.semiflow import simulate
 
     msg = check_batch_arguments(args)
     if msg:
         return fail(msg, args.json)
-    if not (0 < args.max_step <= 0.5):
-        return fail(f"--max-step must be in (0, 0.5] (got {args.max_step})", args.json)
     try:
         params = ChordParameters() if args.omega is None else ChordParameters(omega=args.omega)
         fld = PatternField(args.word, dwell=args.dwell, winding=args.winding, parameters=params)
@@ -48,13 +43,8 @@ def run(args) -> int:
     except ValueError as exc:
         return fail(str(exc), args.json, word=args.word)
     ctrl = fld.controller
-    ix, a, iy, b = random_starts(args.starts, args.seed)
-    bar = ProgressBar("simulating", enabled=not args.json)
-    start = time.monotonic()
-    result = simulate(fld, ix, a, iy, b, args.duration, max_step=args.max_step, progress=bar)
-    bar.close()
-    result = dataclasses.replace(result, events=[debounce_events(ev) for ev in result.events])
-    summary = summarize(result, {"field": "pattern", "duration": args.duration, "seed": args.seed})
+    _, summary, elapsed = run_batch(
+        fld, args, post=lambda r: dataclasses.replace(r, events=[debounce_events(ev) for ev in r.events]))
     letters = list(ctrl.word.letters)
     cycle = [SYMBOLS.index(s) for s in summary["cycle"]]
     matches = same_cycle(cycle, ctrl.word) if cycle else False
@@ -67,6 +57,6 @@ def run(args) -> int:
         print_json(summary)
     else:
         print_summary(f"pattern {ctrl.text} (winding {ctrl.winding}, dwell {fld.dwell:g}): {args.starts} starts, "
-                      f"{args.duration:g} time units each", summary, time.monotonic() - start)
+                      f"{args.duration:g} time units each", summary, elapsed)
         print(f"  realizes the word   {'yes' if matches else 'no'}")
     return 1 if summary["collisions"] else 0

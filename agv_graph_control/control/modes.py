@@ -267,11 +267,21 @@ class WordFieldController(YFieldController):
         return d
 
 
+def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
+    """Refuse a ``dock_min_hold`` that no single dock of ``dwell`` field time can last."""
+    hold = float(params.get("dock_min_hold", 0.0))
+    if hold > 0.0 and not hold < dwell:
+        raise ModeError(f"dock_min_hold {hold:g} is not below dwell {dwell:g}: in mode {mode} an AGV "
+                        f"stays docked about dwell for each letter, so no dock would count as an event; "
+                        "lower dock_min_hold or raise dwell")
+
+
 def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
 
     dwell = float(params.get("dwell", 1.0))
+    _check_min_hold(params, "pattern", dwell)
 
     def make(word):
         # Sampled control: the corner alignment must be slower than the control rate.
@@ -281,16 +291,32 @@ def _pattern(params: dict) -> Controller:
                                min_hold=params.get("dock_min_hold", 0.0))
 
 
+#: Gate of the blocking-zone controller in live control (edge lengths before a zone boundary).
+_BZ_GATE = 0.05
+
+
 def _blocking_zones(params: dict) -> Controller:
     from agv_graph_control.baselines.blocking_zones import BlockingZoneController
 
+    dwell = float(params.get("dwell", 0.0))
+    separation = float(params.get("min_separation", 0.1))
+    radius = float(params.get("junction_radius", 0.1))
+    # Checked here, at start-up, rather than when the first word arrives (and blamed on it).
+    if radius < separation:
+        raise ModeError(f"junction_radius {radius:g} is below min_separation {separation:g}: two "
+                        "AGVs just outside the junction zone on different edges would be closer than "
+                        f"min_separation; set junction_radius >= {separation:g} (or lower min_separation)")
+    if not float(params["dock_tol"]) < _BZ_GATE < 1.0 - radius:
+        raise ModeError(f"junction_radius {radius:g} leaves no room for the zone gate {_BZ_GATE:g} on an "
+                        f"edge of length 1 (with dock_tol {float(params['dock_tol']):g}); set "
+                        f"junction_radius below {1.0 - _BZ_GATE:g}")
+    _check_min_hold(params, "blocking_zones", dwell)
+
     def make(word):
         # gate/margin/slow_distance: a sampled loop must not overshoot a gate or a zone boundary.
-        return BlockingZoneController(word, dwell=float(params.get("dwell", 0.0)),
-                                      separation=float(params.get("min_separation", 0.1)),
-                                      junction_radius=float(params.get("junction_radius", 0.1)),
+        return BlockingZoneController(word, dwell=dwell, separation=separation, junction_radius=radius,
                                       speed=float(params.get("max_speed", 1.0)),
-                                      dock_tol=float(params["dock_tol"]), gate=0.05, margin=0.05,
+                                      dock_tol=float(params["dock_tol"]), gate=_BZ_GATE, margin=0.05,
                                       slow_distance=0.1)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
@@ -298,7 +324,7 @@ def _blocking_zones(params: dict) -> Controller:
 
 
 def _single(params: dict) -> Controller:
-    # Imported here: agv_graph_control.single.supervisor_mode imports this module.
+    # Imported when the mode is used, as the other factories import their fields.
     from agv_graph_control.single.supervisor_mode import make_single_controller
 
     return make_single_controller(params)

@@ -199,6 +199,11 @@ class SupervisorNode(Node):
                 out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
             except ModeError as exc:
                 reason = str(exc)
+            except (ValueError, AssertionError) as exc:
+                # A controller that cannot command this configuration: stop, keep running,
+                # resume when a later step succeeds.
+                reason = f"controller error ({type(exc).__name__}): {exc}"
+                self.get_logger().error(f"mode {self.mode}: {reason}", throttle_duration_sec=1.0)
             else:
                 sep = out.separation
                 self.min_sep_seen = min(self.min_sep_seen, sep)
@@ -257,7 +262,7 @@ class SupervisorNode(Node):
         if all(v is not None for v in self.latest.values()):
             try:
                 d.update(self.controller.status(self.positions()))
-            except (ModeError, ValueError) as exc:
+            except (ValueError, AssertionError) as exc:  # ModeError is a ValueError
                 d["error"] = str(exc)
         return d
 

@@ -20,6 +20,10 @@ from .graph_controller import GraphController, State
 from .language import BlockError
 
 
+class OutsideDomainError(ValueError):
+    """The AGV is where the active field gives no motion; the message says where."""
+
+
 class Command(NamedTuple):
     """What the controller commands at one position.
 
@@ -139,7 +143,9 @@ class HybridController:
         for s in states:
             nxt = self.G.successor(s)
             if nxt != s and not prepares(self.fields[s], self.fields[nxt], self.alpha):
-                raise AssertionError(f"field of {tuple(s)} does not prepare field of {tuple(nxt)}")
+                raise BlockError(f"the block cannot be realized with these fields: the field of "
+                                 f"{tuple(s)} does not prepare the field of {tuple(nxt)} (try other "
+                                 "goal points, EDGE@DIST)")
         self.state: State | None = None
         self.observed: list[str] = []
         self.switches: list[tuple[State, State]] = []
@@ -217,7 +223,8 @@ class HybridController:
                 at = 0.0 if e.tail == vertex else e.length
         speed = float(f.velocity(out_edge, at))
         if math.isnan(speed):
-            raise AssertionError(f"position ({edge}, {dist}) outside the active field's domain")
+            raise OutsideDomainError(f"position ({edge}, {dist:.6g}) is outside the domain of the "
+                                     f"active field (goal edge '{f.edge}'): no command from here")
         next_edge, next_speed = None, 0.0
         if out_edge != f.edge and speed != 0.0:
             oe = self.graph.edges[out_edge]

@@ -65,21 +65,29 @@ def parse_block(graph, spec) -> tuple[tuple[str, ...], tuple[float | None, ...]]
     Raises
     ------
     BlockError
-        Empty block, unknown edge, a letter repeated in place, two consecutive edges (or the
-        last and the first) that do not meet.
+        Empty block, an empty letter (``a,,b``), ``EDGE@`` without a goal, unknown edge, a
+        letter repeated in place, two consecutive edges (or the last and the first) that do
+        not meet.
     """
     if isinstance(spec, str):
         items = [s.strip() for s in spec.split(",")]
     else:
         items = [str(s).strip() for s in spec]
-    items = [s for s in items if s]
-    if not items:
-        raise BlockError("the block is empty: give the edges to visit in turn, e.g. "
-                         f"{','.join(graph.edge_names[:2])}")
+    example = ",".join(graph.edge_names[:2])
+    if not any(items):
+        raise BlockError(f"the block is empty: give the edges to visit in turn, e.g. {example}")
+    if not all(items):
+        k = items.index("")
+        raise BlockError(f"block letter {k + 1} of {len(items)} is empty (two commas in a row, or a "
+                         f"comma at an end): separate the edges by single commas, e.g. {example}")
     edges: list[str] = []
     goals: list[float | None] = []
     for item in items:
-        name, _, goal = item.partition("@")
+        name, at, goal = item.partition("@")
+        if at and not goal.strip():
+            raise BlockError(f"block letter '{item}': no goal after '@': give EDGE@DIST (the distance "
+                             f"from the edge's tail) or drop the '@'")
+        name, goal = name.strip(), goal.strip()
         try:
             pieces = graph.expand_edges([name])
             for p in pieces:

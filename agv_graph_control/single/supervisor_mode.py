@@ -15,7 +15,7 @@ from typing import NamedTuple
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import ControlOutput, Controller, ModeError, register_mode
 
-from .hybrid_controller import HybridController
+from .hybrid_controller import HybridController, OutsideDomainError
 from .language import BlockError
 
 #: Topic on which a new block is accepted at run time.
@@ -74,7 +74,7 @@ class SingleModeController(Controller):
         (edge, dist), = positions
         try:
             c = self.hybrid.command(edge, float(dist))
-        except BlockError as exc:  # the AGV is where the block cannot be reached
+        except (BlockError, OutsideDomainError) as exc:  # the AGV is where the block cannot be reached
             raise ModeError(str(exc)) from None
         events = []
         if c.switched:
