@@ -50,7 +50,7 @@ def test_batch_agrees_with_closed_form():
     for k in range(60):
         ex = exact_solution(ix[k], a[k], iy[k], b[k], 20.0)
         assert (int(res.ix[k]), int(res.iy[k])) == (ex[0], ex[2])
-        assert abs(res.a[k] - ex[1]) < 1e-6 and abs(res.b[k] - ex[3]) < 1e-6
+        assert abs(res.a[k] - ex[1]) < 1e-8 and abs(res.b[k] - ex[3]) < 1e-8
 
 
 @pytest.fixture(scope="module")
@@ -87,10 +87,12 @@ def test_summary_reports_the_cycle(long_batch):
 
 def test_limit_cycle_schedule_and_period():
     """From (x = v1, y = v0) symbol k is visited at t = k; 6 passages through v0 per period."""
-    res = simulate(FLOW, 1, 1.0, 0, 0.0, 24.0)
+    res = simulate(FLOW, 1, 1.0, 0, 0.0, 48.0)
     passes = [p for p in res.passages[0] if p[3] != 0]
     times = [p[0] for p in passes]
-    assert np.allclose(np.diff(times), 2.0, atol=1e-9)
+    assert np.allclose(np.diff(times), 2.0, atol=1e-11, rtol=0)
+    cycle, period = last_lap(res.events[0])
+    assert period == pytest.approx(12.0, abs=1e-11)
     assert sum(1 for t in times if 0 < t <= 12 + 1e-9) == 6
     # y visits v2 -> v1 -> v3 -> v2, x visits v1 -> v3 -> v2 -> v1
     x_edges = [p[3] for p in passes if p[1] == "x"]

@@ -257,6 +257,33 @@ def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
     os.replace(tmp, path)
 
 
+def check_state_file(path: str) -> None:
+    """Check that `save_state` can write ``path`` (its folder exists and is writable).
+
+    Raises
+    ------
+    ValueError
+        Saying what is wrong: a missing folder, a folder that is not writable, a path
+        that is a folder.
+    """
+    if not path:
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ValueError(f"state_file {path}: is a folder; give a file path, e.g. {os.path.join(path, 'x.json')}")
+    if not os.path.isdir(folder):
+        raise ValueError(f"state_file {path}: folder {folder} does not exist; create it or give a "
+                         "path in an existing folder ('' for no state file)")
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w", encoding="utf-8"):
+            pass
+        os.remove(tmp)
+    except OSError as exc:
+        raise ValueError(f"state_file {path}: cannot write in folder {folder} ({exc.strerror or exc}); "
+                         "give a writable path ('' for no state file)") from None
+
+
 def load_state(path: str, graph) -> tuple[str, float] | None:
     """Read a position saved by `save_state`; None when the file does not exist.
 

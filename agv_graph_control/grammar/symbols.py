@@ -73,9 +73,19 @@ def zone_interval(k: int) -> tuple[float, float]:
 
 
 def docked_symbol(ix, a, iy, b, tol: float = DOCK_TOL):
-    """The symbol docked at each configuration, -1 where no AGV is docked.
+    """The symbol docked at each configuration.
 
-    An AGV is docked at v_i when it is on e_i at distance >= 1 - tol from v0.
+    Parameters
+    ----------
+    ix, a, iy, b : array_like
+        Configurations.
+    tol : float
+        An AGV is docked at v_i when it is on e_i at distance >= 1 - tol from v0.
+
+    Returns
+    -------
+    ndarray of int
+        Symbol index k (at disc angle k pi/6), -1 where no AGV is docked.
     """
     ix, a, iy, b = normalize(ix, a, iy, b)
     dx = np.where(a >= 1.0 - tol, ix, 0)

@@ -16,15 +16,19 @@ from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
-from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, load_state,
-                                                 motion_from_lists, save_state)
+from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
+                                                   load_state, motion_from_lists, save_state)
+
+#: Shortest time between two writes of the state file while the vehicle moves (s).
+SAVE_PERIOD = 0.05
 
 DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
 
 Integrates the commanded velocity along its edge (saturated at max_speed), takes
 the commanded next edge at a vertex, publishes its state at rate_hz, refuses
 malformed commands (counted), stops after command_timeout without a valid
-command, and saves its position to state_file on every step.
+command, and saves its position to state_file when it changes (at most every
+0.05 s, and at shutdown; a failed write is warned about, the vehicle keeps running).
 
 usage: vehicle [--help] --ros-args [-r __node:=NAME] [-p NAME:=VALUE ...] [--params-file FILE]
 
@@ -37,7 +41,8 @@ parameters (read at start-up):
   rate_hz           double  integration and state rate, [1, 2000] (default 50)
   command_timeout   double  seconds without a valid command before a protective stop,
                             (0, 3600] (default 0.5)
-  state_file        string  JSON file holding the position ('' = none)
+  state_file        string  JSON file holding the position ('' = none); its folder must
+                            exist and be writable
 
 topics: publishes /agv/<id>/state (JointState), /agv/<id>/status (String JSON),
 /diagnostics; subscribes /agv/<id>/cmd (JointState) and /agv/<id>/displace (JointState:
@@ -67,6 +72,7 @@ class VehicleNode(Node):
         self.state_file = declare(self, "state_file", "", "JSON file persisting the position")
         refuse_changes(self)
         self.graph = load_graph(spec)
+        check_state_file(self.state_file)
         self.resumed = False
         saved = load_state(self.state_file, self.graph)
         if saved is not None:
@@ -99,9 +105,13 @@ class VehicleNode(Node):
         self.create_subscription(JointState, topics.displace_topic(self.agv_id), self.on_displace,
                                  QOS["command"])
         self.displacements = 0
+        self._saved = None          # (edge, position) last written to state_file
+        self._next_save = 0.0
+        self.save_errors = 0
+        self.last_save_error = None
         self.create_timer(1.0 / self.rate_hz, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
-        self._save()
+        self._save(force=True)
         self.publish_status(force=True)
         self.get_logger().info(f"AGV {self.agv_id} at {self.kin.edge}:{self.kin.position:.6g} on graph "
                                f"{self.graph.name or spec}, max_speed {self.max_speed:g}, "
@@ -139,7 +149,7 @@ class VehicleNode(Node):
             self.get_logger().warning(f"refused displacement: {exc}")
             return
         self.displacements += 1
-        self._save()
+        self._save(force=True)
         self.get_logger().warning(f"displaced to {self.kin.edge}:{self.kin.position:.6g} "
                                   f"(perturbation #{self.displacements})")
 
@@ -164,9 +174,29 @@ class VehicleNode(Node):
         msg.velocity = [self.kin.velocity]
         self.state_pub.publish(msg)
 
-    def _save(self) -> None:
-        if self.state_file:
-            save_state(self.state_file, self.agv_id, self.kin.edge, self.kin.position)
+    def _save(self, force: bool = False) -> None:
+        """Write the position to state_file if it changed, at most every SAVE_PERIOD (unless ``force``).
+
+        A failed write (disk full, folder removed) is counted and warned about (throttled);
+        the vehicle keeps running and the next change tries again.
+        """
+        if not self.state_file:
+            return
+        here = (self.kin.edge, self.kin.position)
+        now = time.monotonic()
+        if here == self._saved or (not force and now < self._next_save):
+            return
+        self._next_save = now + SAVE_PERIOD
+        try:
+            save_state(self.state_file, self.agv_id, *here)
+        except OSError as exc:
+            self.save_errors += 1
+            self.last_save_error = str(exc)
+            self.get_logger().warning(f"cannot save the position to {self.state_file} ({exc}); "
+                                      f"{self.save_errors} failed write(s), still running",
+                                      throttle_duration_sec=5.0)
+            return
+        self._saved = here
 
     # ------------------------------------------------------------------ reporting
     def status(self) -> dict:
@@ -174,6 +204,7 @@ class VehicleNode(Node):
                 "edge": self.kin.edge, "position": self.kin.position,
                 "commands": self.accepted, "refused": self.refused,
                 "last_refusal": self.last_refusal, "resumed": self.resumed,
+                "state_file_errors": self.save_errors,
                 **self.command_stats()}
 
     def command_stats(self, window: float = 5.0) -> dict:
@@ -218,7 +249,7 @@ class VehicleNode(Node):
 
     def close(self) -> None:
         """Save the final position (called on shutdown)."""
-        self._save()
+        self._save(force=True)
 
 
 def main(args=None) -> int:

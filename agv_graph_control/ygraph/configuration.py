@@ -82,19 +82,52 @@ def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
 
 
 def is_fin(ix, iy):
-    """True where both AGVs are on the interior of one edge."""
+    """True where both AGVs are on the interior of one edge (a fin).
+
+    Parameters
+    ----------
+    ix, iy : array_like of int
+        Edge indices (0 at v0).
+
+    Returns
+    -------
+    ndarray of bool
+    """
     ix = np.asarray(ix)
     return (ix == np.asarray(iy)) & (ix != 0)
 
 
 def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
-    """True where the two AGVs occupy the same point (the diagonal Delta)."""
+    """True where the two AGVs occupy the same point (the diagonal Delta).
+
+    Parameters
+    ----------
+    ix, a, iy, b : array_like
+        Configurations.
+    tol : float
+        Distances below ``tol`` count as v0; equal distances within ``tol`` on one edge collide.
+
+    Returns
+    -------
+    ndarray of bool
+    """
     ix, a, iy, b = normalize(ix, a, iy, b, tol)
     return ((ix == 0) & (iy == 0)) | (is_fin(ix, iy) & (np.abs(a - b) <= tol))
 
 
 def separation(ix, a, iy, b):
-    """Along-graph distance between the AGVs: | |x| - |y| | on a fin, |x| + |y| otherwise."""
+    """Along-graph distance between the AGVs.
+
+    Parameters
+    ----------
+    ix, a, iy, b : array_like
+        Configurations.
+
+    Returns
+    -------
+    ndarray
+        | |x| - |y| | where both are on one edge (a fin), |x| + |y| otherwise.
+    """
     ix, a, iy, b = normalize(ix, a, iy, b)
     return np.where(is_fin(ix, iy), np.abs(a - b), a + b)
 
@@ -114,9 +147,18 @@ def sigma(ix, iy):
 def classify(ix, a, iy, b):
     """Cell code of each configuration (see the module docstring).
 
-    A configuration on a branch line (one AGV at v0) belongs to two cells; it is
-    reported in the one counterclockwise of the line (the cell the circulating
-    flow enters). The collision has code -1.
+    Parameters
+    ----------
+    ix, a, iy, b : array_like
+        Configurations.
+
+    Returns
+    -------
+    ndarray of int
+        0..5 for the cells D12, D32, D31, D21, D23, D13; 6..11 for the fins; -1 for
+        the collision. A configuration on a branch line (one AGV at v0) belongs to two
+        cells; it is reported in the one counterclockwise of the line (the cell the
+        circulating flow enters).
     """
     ix, a, iy, b = normalize(ix, a, iy, b)
     code = np.full(ix.shape, -1, dtype=np.int64)

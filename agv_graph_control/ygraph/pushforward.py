@@ -70,10 +70,20 @@ def push_forward(ix, a, iy, b, rdot, thetadot, side=None, normalized=False):
 
 
 def pull_back(ix, a, iy, b, da, db):
-    """Disc velocities (rdot, thetadot) of intrinsic velocities on D (inverse of :func:`push_forward`).
+    """Disc velocities of intrinsic velocities on D (the inverse of :func:`push_forward`).
 
-    Defined where both AGVs are off v0 and |x| != |y| is not required (either
-    side's formula gives the same value on the line for fields that cross it).
+    Parameters
+    ----------
+    ix, a, iy, b : array_like
+        Configurations with both AGVs off v0 and on different edges.
+    da, db : array_like
+        d|x|/dt and d|y|/dt.
+
+    Returns
+    -------
+    rdot, thetadot : ndarray
+        On |x| = |y| either side's formula gives the same value for a field that
+        crosses the line (its normal component is continuous, MATH.md section 3).
     """
     ix, a, iy, b = normalize(ix, a, iy, b)
     s = sigma(ix, iy)
