@@ -20,7 +20,7 @@ REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 
 from agv_graph_control.baselines.bench import (RADII, TARGET, bench_words, explain,  # noqa: E402
-                                               format_table, read_words)
+                                               format_table, read_words, split)
 
 
 def machine() -> str:
@@ -44,8 +44,13 @@ def machine() -> str:
 def page(rows, tau, delta, seconds, command) -> str:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     missed = [(r["word"], explain(r)) for r in rows if explain(r)]
+    ratios = [r["ours_over_t_star"] for r in rows if r.get("ours_over_t_star")]
+    speeds = [r["ours_max_speed"] for r in rows if r.get("ours_max_speed") is not None and r["ours_tracking"]]
+    seps = [r["ours_min_separation"] for r in rows if r.get("ours_min_separation") is not None
+            and r["t_star"] is not None]
     degenerate = [r["word"] for r in rows if r["degenerate"]]
     valued = [r for r in rows if r["t_star"] is not None]
+    chords_within = sum(1 for r in valued if r.get("chords_over_t_star") and r["chords_over_t_star"] <= TARGET)
     ties = [r["word"] for r in valued if all(
         z["optimum"] is not None and abs(z["optimum"] - r["t_star"]) < 1e-9 for z in r["zones"].values())]
     whole, other, behind = [], [], []
@@ -76,12 +81,15 @@ def page(rows, tau, delta, seconds, command) -> str:
         "same on all three grids; *(limit)* marks values that fell by exactly half as much at each halving "
         "of h, given as their limit (an infimum, approached but not attained). *degenerate*: the word's "
         "optimum shrinks with the grid (its letters share a corner; only the dwell remains).",
-        "* **ours (sim)**: the pattern field (`grammar.pattern_field.PatternField`) simulated "
-        "event-exactly, with the chord travel radius tuned per word (the default 0.85, 0.3 and delta "
-        "tried; the fastest that realizes the word with separation >= delta is kept); its settled lap "
-        "retimed to the speed limit (every dwell hold kept, every other piece at full speed: "
-        "`baselines.pattern_period`). The field docks within its docking tolerance 1e-3 of the vertex, "
-        "T\\* at the vertex, so ours can come out a few thousandths below T\\*.",
+        "* **ours (sim)**: the time-tuned pattern field (`PatternField(word, dwell, "
+        "tuning=\"time_optimal\")`, `grammar.time_tuned`) simulated event-exactly from x = e1:0.5, "
+        "y = e2:0.5 (`sim.semiflow.simulate`, steps <= 0.02), its settled lap timed at the field's own "
+        "speeds: no retiming, every AGV's measured speed <= 1 (column *max speed*). The field tracks "
+        "the T\\* search's optimal lap on the grid h = 1/40 at (1 - eps) = 0.98 of full speed; degenerate "
+        "words run the chord controller (own speeds, which reach 2).",
+        "* **chords (retimed)**: for comparison, the chord controller (the default `PatternField`) with "
+        "its travel radius tuned per word (0.85, 0.3, delta tried), its settled lap retimed to the speed "
+        "limit (dwell holds kept, every other piece at full speed: `baselines.pattern_period`).",
         "* **zones r reactive**: the reactive blocking-zone controller (`baselines.blocking_zones`) run "
         "exactly on grids h = 1/20, 1/40, 1/80 (gate and margin one step), and the limit of those periods.",
         "* **optimum**: the best period of any blocking-zone controller (the T\\* search with the zone rule), "
@@ -104,13 +112,37 @@ def page(rows, tau, delta, seconds, command) -> str:
         "* The reactive controller reaches the zone optimum (limit of vanishing gate and margin) on "
         f"{len(valued) - len({b[0] for b in behind})} of {len(valued)} valued words; it stays above it on "
         + (", ".join(f"`{w}` (r = {r}: {a:g} vs {b:g})" for w, r, a, b in behind) or "none") + ".",
-        f"* Our pattern is within {100 * (TARGET - 1):.0f} % of T\\* on "
-        f"{sum(bool(r['within_target']) for r in rows)} of {len(valued)} valued words.",
+        f"* Our time-tuned pattern is within {100 * (TARGET - 1):.0f} % of T\\* on "
+        f"{sum(bool(r['within_target']) for r in rows)} of {len(valued)} valued words"
+        + (f" (ours/T\\* from {min(ratios):.4f} to {max(ratios):.4f})" if ratios else "") + "; the chord "
+        f"controller, retimed, on {chords_within}.",
+        f"* Largest AGV speed measured on our laps: {max(speeds):.4f}." if speeds else "",
+        f"* Least separation on our laps (valued words): {min(seps):.4f}." if seps else "",
         "",
+        "## Where our time goes",
+        "",
+        "ours / T\\* = grid x margin x pause releases: *grid* = T_n / T\\*, the optimal lap on the "
+        "reference grid h = 1/40 against the converged bound (above 1 only where T\\* is a limit); "
+        "*margin* = 1 / (1 - eps), the control margin; *pause releases* = ours / (T_n / (1 - eps)), a "
+        "pause (both AGVs holding a dwell) ends at the first integration step after its time is up.",
+        "",
+        "| word | T_n (h = 1/40) | grid | margin | pause releases | pauses' total delay | dwell pauses in the lap |",
+        "|---|---|---|---|---|---|---|",
     ]
+    for r in rows:
+        sp = split(r)
+        if sp is not None:
+            out.append(f"| `{r['word']}` | {r['ours_grid_lap']:g} | {sp['grid']:.4f} | {sp['margin']:.4f} | "
+                       f"{sp['pause_delay']:.4f} | {sp['pause_delay_time']:.4f} | {r['ours_dwell_time']:.3f} |")
+    out.append("")
     if missed:
         out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*, and why", ""]
         out += [f"* `{w}`: {why}" for w, why in missed]
+    else:
+        out += ["", f"No valued word misses the {100 * (TARGET - 1):.0f} % target. The price of reactivity that "
+                "remains is the margin eps (the field keeps 2 % of the speed to correct with) and the pause "
+                "releases; the price of the chord controller's safety and reactivity alone is the chords "
+                "column (its own lap, even retimed to full speed)."]
     if degenerate:
         out += ["", "Degenerate words (no positive T\\*, so no ratio): "
                 + ", ".join(f"`{w}`" for w in degenerate) + "."]
@@ -130,13 +162,20 @@ def page(rows, tau, delta, seconds, command) -> str:
             "one margin before the zone, x steps onto the third edge when the AGVs must swap edges, and the "
             "AGVs leave and reach docks together where the word needs it. Every run checks the zone rule, "
             "the separation and the word at every step.",
-            "* Our pattern: the chord controller of the grammar (winding chosen by W_d), with the chord "
-            "travel radius tried at its default, 0.3 and delta; the fastest safe one is reported.",
+            "* Our pattern: the time-tuned field. Its reference is one optimal lap of the T\\* search on "
+            "the grid h = 1/40 (`baselines.time_optimal.optimal_schedule`), cut into segments of constant "
+            "velocity; near it the field is q' = (1 - eps) v_j + k (gamma_j(u(q)) - q) (eps = 0.02, "
+            "k = 8, each speed capped at 1), the segment parameter u read off the moving AGVs, the "
+            "segment ends located as events, the pauses timed by the latched mode; away from it (tracking "
+            "error > 0.2 delta) the chord controller, which hands back within 0.1 delta of the lap or, "
+            "docked at a letter, captures the pair onto the lap's stay at that dock. The chords column is "
+            "the chord controller alone (winding chosen by W_d), travel radius tried at its default, 0.3 "
+            "and delta, the fastest safe one retimed.",
             "",
             "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`; the time of "
             "this run is at the top), or any subset with `agv bench patterns --words FILE [--tau T] "
-            "[--separation D] [--radii R ...] [--no-pattern] [--json]`. The pattern column follows the "
-            "grammar's chord controller as it is when the page is generated.", ""]
+            "[--separation D] [--radii R ...] [--no-pattern] [--json]`. The pattern columns follow the "
+            "code as it is when the page is generated.", ""]
     return "\n".join(out)
 
 

@@ -102,6 +102,23 @@ class RosProbe:
     def json(self, topic: str) -> list:
         return [json.loads(m.data) for _, m in self.get(topic)]
 
+    def separations(self, ids=("x", "y")) -> list:
+        """Y-graph separation after every state received on ``/agv/<id>/state`` of the two ids.
+
+        The probe must subscribe to both state topics first.
+        """
+        from agv_graph_control.ygraph.configuration import separation
+
+        merged = sorted([(t, who, m) for who in ids for t, m in self.get(f"/agv/{who}/state")],
+                        key=lambda r: r[0])
+        last, out = {}, []
+        for _, who, m in merged:
+            last[who] = (int(m.name[0][1]) if m.position[0] > 0 else 0, float(m.position[0]))
+            if len(last) == 2:
+                (ix, a), (iy, b) = last[ids[0]], last[ids[1]]
+                out.append(float(separation(ix, a, iy, b)))
+        return out
+
     def wait_for(self, predicate, timeout: float, what: str):
         """Poll ``predicate()`` until truthy; fail the test after ``timeout`` seconds."""
         deadline = time.monotonic() + timeout

@@ -126,3 +126,48 @@ def test_pip_install_gives_the_ros2_run_layout(tmp_path):
     out = subprocess.run([str(prefix / "lib" / PKG / "vehicle"), "--help"], capture_output=True,
                          text=True, timeout=60, env=env)
     assert "agv_id" in out.stdout
+
+
+def _imports(path: str) -> set[str]:
+    """Absolute module names imported anywhere in a file (relative imports resolved)."""
+    import ast
+
+    rel = os.path.relpath(path, REPO)[:-3].split(os.sep)
+    names = set()
+    for node in ast.walk(ast.parse(open(path, encoding="utf-8").read(), path)):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = rel[:-node.level]
+                base = ".".join(pkg + ([base] if base else []))
+            names.add(base)
+            names.update(f"{base}.{a.name}" for a in node.names)
+    return names
+
+
+def test_layers_only_nodes_import_rclpy_and_the_core_imports_neither_nodes_nor_cli():
+    """The brief's layering: a pure core, thin ROS nodes (the only rclpy users), the CLI on top."""
+    bad = []
+    for folder, _, files in os.walk(os.path.join(REPO, PKG)):
+        layer = os.path.relpath(folder, os.path.join(REPO, PKG)).split(os.sep)[0]
+        for f in files:
+            if not f.endswith(".py"):
+                continue
+            path = os.path.join(folder, f)
+            names = _imports(path)
+            ros = {n for n in names if n.split(".")[0] in ("rclpy", "rcl_interfaces", "std_msgs",
+                                                             "sensor_msgs", "geometry_msgs",
+                                                             "diagnostic_msgs", "visualization_msgs")}
+            if ros and layer != "nodes":
+                bad.append(f"{os.path.relpath(path, REPO)} imports {sorted(ros)}")
+            if layer not in ("nodes", "cli", "plot"):
+                up = {n for n in names if n.startswith((f"{PKG}.nodes", f"{PKG}.cli"))}
+                if up:
+                    bad.append(f"{os.path.relpath(path, REPO)} (core) imports {sorted(up)}")
+            if layer == "nodes":
+                up = {n for n in names if n.startswith(f"{PKG}.cli")}
+                if up:
+                    bad.append(f"{os.path.relpath(path, REPO)} imports the CLI {sorted(up)}")
+    assert not bad, "\n".join(bad)

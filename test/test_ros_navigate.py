@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import pytest
 
-from agv_graph_control.ygraph.configuration import separation
 from agv_graph_control.ygraph.navigation import parse_goal
 
 pytestmark = pytest.mark.timeout(120)
@@ -28,17 +27,6 @@ def _goal_error(probe, text):
     dx = abs(sx[1] - g.a) if sx[0] == f"e{g.ix}" else sx[1] + g.a
     dy = abs(sy[1] - g.b) if sy[0] == f"e{g.iy}" else sy[1] + g.b
     return max(dx, dy)
-
-
-def _separations(probe):
-    merged = sorted([(t, "x", m) for t, m in probe.get("/agv/x/state")]
-                    + [(t, "y", m) for t, m in probe.get("/agv/y/state")], key=lambda r: r[0])
-    last, out = {}, []
-    for _, who, m in merged:
-        last[who] = (int(m.name[0][1]) if m.position[0] > 0 else 0, float(m.position[0]))
-        if len(last) == 2:
-            out.append(float(separation(last["x"][0], last["x"][1], last["y"][0], last["y"][1])))
-    return out
 
 
 def _arrived(probe):
@@ -83,7 +71,7 @@ def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
     probe.wait_for(lambda: _goal_error(probe, goal_c) < 2e-3, 60.0, f"arrival at {goal_c}")
     probe.wait_for(lambda: _arrived(probe), 5.0, "the arrival report for the fin goal")
 
-    seps = _separations(probe)
+    seps = probe.separations()
     assert len(seps) > 100
     assert min(seps) > 0.02
     assert all(s["stops"] == 0 for s in probe.json("/agv/cspace")[-5:])

@@ -15,22 +15,10 @@ from std_msgs.msg import String  # noqa: E402
 
 from agv_graph_control.grammar.words import parse_monotone  # noqa: E402
 from agv_graph_control.nodes import topics  # noqa: E402
-from agv_graph_control.ygraph.configuration import separation  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 
 SPEED = 3.0  # field time units per second (time_scale), and the vehicles' speed limit
-
-
-def _separations(probe):
-    merged = sorted([(t, "x", m) for t, m in probe.get("/agv/x/state")]
-                    + [(t, "y", m) for t, m in probe.get("/agv/y/state")], key=lambda r: r[0])
-    last, out = {}, []
-    for _, who, m in merged:
-        last[who] = (int(m.name[0][1]) if m.position[0] > 0 else 0, float(m.position[0]))
-        if len(last) == 2:
-            out.append(float(separation(last["x"][0], last["x"][1], last["y"][0], last["y"][1])))
-    return out
 
 
 def _status(probe):
@@ -94,7 +82,7 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
         assert _spelled(symbols, w), (w, symbols)
     assert _spelled(symbols[:n_before], words[2], 1), symbols[:n_before]
     assert _spelled(symbols[n_before:], words[2], 1), symbols[n_before:]  # recovered after the push
-    seps = _separations(probe)
+    seps = probe.separations()
     assert seps and min(seps) > 0.01, min(seps)
     assert sched.poll() is None
     assert recovery < 90

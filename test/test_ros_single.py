@@ -23,18 +23,14 @@ from agv_graph_control.nodes.common import QOS  # noqa: E402
 from agv_graph_control.control.modes import MODES  # noqa: E402
 from agv_graph_control.nodes.supervisor import SupervisorNode  # noqa: E402
 from agv_graph_control.nodes.vehicle import VehicleNode  # noqa: E402
-from agv_graph_control.single import supervisor_mode  # noqa: E402
 
 DEMO = str(Path(__file__).resolve().parents[1] / "config" / "graphs" / "demo.yaml")
 BLOCK = "spur_n,top,right,spur_e,b,a"
-#: Whether control/modes.py itself registers the mode (needed by the supervisor executable).
-REGISTERED_BY_MODES = "single" in MODES
 
 
 @pytest.fixture
 def ros(ros_env):
-    if "single" not in MODES:
-        supervisor_mode.register()
+    assert "single" in MODES  # registered by agv_graph_control.control.modes itself
     ctx = Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -105,8 +101,6 @@ def test_bad_block_refused_at_start(ros):
             Parameter("agv_ids", value=["x"]), Parameter("goal", value="a,spur_e")])
 
 
-@pytest.mark.skipif(not REGISTERED_BY_MODES, reason="agv_graph_control/control/modes.py does not "
-                    "register mode 'single' yet (see agv_graph_control.single.supervisor_mode)")
 def test_supervisor_and_vehicle_processes_run_mode_single(processes, ros_probe):
     ros_probe.subscribe(String, "/agv/cspace", "latched")
     processes.node("vehicle", "vehicle_x", {"agv_id": "x", "graph": DEMO, "initial_edge": "bottom",

@@ -1,7 +1,10 @@
 """The pattern benchmark: T*, our pattern fields and blocking-zone control, word by word.
 
-For each word: the bound T* (:mod:`.time_optimal`), the period of our pattern
-field at the speed limit (:mod:`.pattern_period`), and for each junction radius
+For each word: the bound T* (:mod:`.time_optimal`), the period of our
+time-tuned pattern field simulated at its own speeds, every AGV at most 1
+(:func:`.pattern_period.time_tuned_period`), the chord controller's lap retimed
+to the speed limit for comparison (:func:`.pattern_period.tuned_pattern_period`),
+and for each junction radius
 the reactive blocking-zone controller (:mod:`.blocking_zones`, run exactly on
 nested grids, its gate and margin one grid step) and the zone optimum (the
 bound with the zone rule). Grid values are reported with their limit when
@@ -116,16 +119,19 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
 
         row["winding"] = analyze_gaps(letters, rep.orientation).signed_winding
     if pattern and rep.monotone:
-        from .pattern_period import tuned_pattern_period
+        from .pattern_period import time_tuned_period, tuned_pattern_period
 
+        lap = time_tuned_period(letters, tau, delta)
+        row.update(ours_sim=lap.period if lap.realized else None, ours_max_speed=lap.max_speed,
+                   ours_min_separation=lap.lap_separation, ours_run_min_separation=lap.min_separation,
+                   ours_dwell_time=lap.dwell_time, ours_tracking=lap.tracking, ours_grid_lap=lap.grid_lap,
+                   ours_margin=lap.margin, ours_steps_per_edge=lap.steps_per_edge, ours_reason=lap.reason)
         pat = tuned_pattern_period(letters, tau, delta)
-        row.update(ours_sim=pat.period if pat.realized else None, ours_sim_own_speed=pat.period_sim,
-                   ours_max_speed=pat.max_speed, ours_min_separation=pat.min_separation,
-                   ours_dwell_time=pat.dwell_time, ours_parameters=pat.parameters, ours_reason=pat.reason)
-        if not bound.degenerate and t_star is not None:
-            row["t_star_no_dwell"] = time_optimal_bound(letters, 0.0, delta, levels=levels).t_star
+        row.update(chords_retimed=pat.period if pat.realized else None, chords_own_speed=pat.period_sim,
+                   chords_max_speed=pat.max_speed, chords_min_separation=pat.min_separation,
+                   chords_dwell_time=pat.dwell_time, chords_parameters=pat.parameters, chords_reason=pat.reason)
     else:
-        row.update(ours_sim=None, ours_sim_own_speed=None, ours_max_speed=None, ours_min_separation=None,
+        row.update(ours_sim=None, ours_max_speed=None, ours_min_separation=None, chords_retimed=None,
                    ours_reason="not run (--no-pattern)" if rep.monotone else
                    "not monotone: the pattern fields realize monotone words only")
     zones = {}
@@ -152,6 +158,7 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
     row["zones"] = zones
     ours = row["ours_sim"]
     row["ours_over_t_star"] = _ratio(ours, t_star)
+    row["chords_over_t_star"] = _ratio(row["chords_retimed"], t_star)
     dx, dy = docks_per_lap(letters)
     row["docks_per_lap"] = {"x": dx, "y": dy}
 
@@ -186,7 +193,7 @@ def _f(v, digits=3):
 
 def format_table(rows, radii=RADII) -> str:
     """The benchmark as a markdown table (periods in time units, ratios to T*)."""
-    head = ["word", "winding", "T*", "ours (sim)", "ours/T*"]
+    head = ["word", "winding", "T*", "ours (sim)", "ours/T*", "max speed", "chords (retimed)", "chords/T*"]
     for r in radii:
         head += [f"zones r={r:g} reactive", "optimum", "loss/(2r-d)"]
     head += ["docks/time x, y at T*"]
@@ -197,7 +204,8 @@ def format_table(rows, radii=RADII) -> str:
         if row["t_star_convergence"] == "linear":
             t_cell += " (limit)"
         cells = [f"`{row['word']}`", _f(row.get("winding")), t_cell, _f(row["ours_sim"]),
-                 _f(row["ours_over_t_star"])]
+                 _f(row["ours_over_t_star"]), _f(row.get("ours_max_speed")), _f(row.get("chords_retimed")),
+                 _f(row.get("chords_over_t_star"))]
         for r in radii:
             z = row["zones"][f"{r:g}"]
             cells += [_f(z["reactive"]) if z["reactive_realized"] else "not realized", _f(z["optimum"]),
@@ -208,25 +216,33 @@ def format_table(rows, radii=RADII) -> str:
     return "\n".join(lines)
 
 
+def split(row) -> dict | None:
+    """Where the time of our lap goes, relative to T*: grid, margin and pause release factors.
+
+    ours / T* = (T_n / T*) (1 / (1 - eps)) (ours / (T_n / (1 - eps))): the reference lap's grid
+    excess over T*, the speed margin, and the delay of the pause releases (a pause ends at the
+    first integration step or control tick after its time is up). None unless the lap tracked the
+    reference.
+    """
+    if not row.get("ours_tracking") or row.get("t_star") is None or row.get("ours_sim") is None:
+        return None
+    nominal = row["ours_grid_lap"] / (1.0 - row["ours_margin"])
+    return {"grid": row["ours_grid_lap"] / row["t_star"], "margin": 1.0 / (1.0 - row["ours_margin"]),
+            "pause_delay": row["ours_sim"] / nominal, "pause_delay_time": row["ours_sim"] - nominal}
+
+
 def explain(row) -> str | None:
     """Why a row misses the target (ours > 1.05 T*), with the measured split; None if it does not."""
-    if row["degenerate"]:
+    if row["degenerate"] or row.get("t_star") is None:
         return None
     if row["ours_sim"] is None:
         return row["ours_reason"]
     if row["within_target"]:
         return None
-    moving = row["ours_sim"] - row["ours_dwell_time"]
-    t0 = row.get("t_star_no_dwell")
-    text = (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.2f} T*. Travel: ours {moving:.3f} at full "
-            f"speed against T*(tau = 0) = {_f(t0)}: the pattern keeps the pair >= "
-            f"{row['ours_min_separation']:.2f} apart and runs along the chords of the disc model, where the "
-            f"optimum runs at the separation {row['separation']:g} with both AGVs at full speed.")
-    tried = row["ours_reason"].split("chord travel radius tried: ", 1)
-    if len(tried) == 2:
-        text += f" Chord travel radii tried: {tried[1]}."
-    dwell_cost = None if t0 is None else row["t_star"] - t0
-    if dwell_cost is not None and row["ours_dwell_time"] > dwell_cost + 1e-6:
-        text += (f" Dwell: ours pauses {row['ours_dwell_time']:.3f} where T* spends {dwell_cost:.3f} on the "
-                 "dwell (the other AGV travels meanwhile).")
-    return text
+    parts = split(row)
+    if parts is None:
+        return (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.2f} T*: {row['ours_reason']}; the "
+                "chord controller runs the disc model's chords, not the time-optimal lap.")
+    return (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.3f} T* = grid {parts['grid']:.4f} x margin "
+            f"{parts['margin']:.4f} x pause releases {parts['pause_delay']:.4f}: the reference lap on grid "
+            f"h = 1/{row['ours_steps_per_edge']} is {row['ours_grid_lap']:g} against T* = {row['t_star']:g}.")

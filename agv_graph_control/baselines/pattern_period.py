@@ -183,3 +183,121 @@ def tuned_pattern_period(word, dwell: float, separation: float, radii=None, **kw
                              f"no chord radius realized the word safely ({summary})", {})
     best.reason = f"{best.reason}; chord travel radius tried: {summary}"
     return best
+
+
+@dataclass
+class TunedLap:
+    """The measured lap of the time-tuned pattern field, at the field's own speeds (no retiming).
+
+    Attributes
+    ----------
+    word : str
+    realized : bool
+        The last laps docked exactly the word (up to rotation).
+    period : float or None
+        Lap time as simulated.
+    max_speed : float or None
+        Largest AGV speed on the lap (along the graph, per time unit).
+    lap_separation : float or None
+        Least along-graph separation on the lap.
+    min_separation : float
+        Least separation of the whole run (from the start).
+    dwell_time : float or None
+        Time of the lap in pauses (both AGVs holding a dwell).
+    tracking : bool
+        The whole lap ran in the tracking mode (on the time-optimal lap), not the chord fallback.
+    grid_lap : float or None
+        T_n, the reference lap at full speed (the T* search's optimal lap on its grid).
+    margin : float
+        eps: the reference is traced at (1 - eps) of full speed.
+    steps_per_edge : int or None
+        n of the reference grid.
+    reason : str
+    """
+
+    word: str
+    realized: bool
+    period: float | None
+    max_speed: float | None
+    lap_separation: float | None
+    min_separation: float
+    dwell_time: float | None
+    tracking: bool
+    grid_lap: float | None
+    margin: float
+    steps_per_edge: int | None
+    reason: str
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: float | None = None,
+                      start=((1, 0.5), (2, 0.5)), max_step: float = 0.02) -> TunedLap:
+    """Simulate the time-tuned pattern field of a word and measure its settled lap at its own speeds.
+
+    The run starts at ``start`` (not on the reference lap): the chord controller brings the pair to
+    the lap, the tracking mode then runs it. Degenerate words run the chord controller only.
+
+    Parameters
+    ----------
+    word : str
+        A monotone word.
+    dwell, separation : float
+        tau and delta (the reference lap's).
+    duration : float or None
+        Simulated time (default: long enough to settle and repeat the lap three times).
+    start : ((edge, dist), (edge, dist))
+    max_step : float
+        Largest integration step.
+
+    Returns
+    -------
+    TunedLap
+    """
+    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.grammar.words import parse_monotone
+    from agv_graph_control.sim.semiflow import simulate
+    from agv_graph_control.ygraph.configuration import separation as sep_of
+
+    w = parse_monotone(word)
+    fld = PatternField(w, dwell=dwell, tuning="time_optimal", separation=separation)
+    ctrl = fld.controller
+    ref = ctrl.reference
+    n = len(w)
+    if duration is None:
+        lap = ctrl.period if ctrl.period is not None else 4.0 * n * (dwell + 3.0)
+        duration = 40.0 + 4.0 * n * (dwell + 3.0) + 3.0 * lap
+    (ex, a), (ey, b) = start
+    res = simulate(fld, ex, a, ey, b, duration, record=True, max_step=max_step)
+    events = debounce_events(res.events[0])
+    sep = float(res.min_separation[0])
+    common = dict(word=w.text, min_separation=sep, margin=ctrl.margin,
+                  grid_lap=None if ref is None else ref.period, steps_per_edge=None if ref is None else ref.n)
+    if bool(res.collided[0]) or len(events) < 3 * n + 1:
+        return TunedLap(realized=False, period=None, max_speed=None, lap_separation=None, dwell_time=None,
+                        tracking=False, reason="collided" if res.collided[0] else
+                        f"only {len(events)} docking events in {duration:g} time units", **common)
+    last = events[-(2 * n + 1):]
+    cycle = [k for _, k in last[-n:]]
+    if not ([k for _, k in last[1:n + 1]] == cycle and same_cycle(cycle, w)):
+        return TunedLap(realized=False, period=None, max_speed=None, lap_separation=None, dwell_time=None,
+                        tracking=False, reason=f"the last laps docked {cycle}, not the word", **common)
+    t0, t1 = last[-n - 1][0], last[-1][0]
+    tr = res.trajectory[0]
+    seg = tr[(tr[:, 0] >= t0 - 1e-12) & (tr[:, 0] <= t1 + 1e-12)]
+    t, ix, a, iy, b, mode = seg.T
+    ix, iy, mode = ix.astype(np.int64), iy.astype(np.int64), mode.astype(np.int64)
+    dt = np.diff(t)
+    move = np.maximum(travel(ix[:-1], a[:-1], ix[1:], a[1:]), travel(iy[:-1], b[:-1], iy[1:], b[1:]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.where(dt > 1e-12, move / dt, 0.0)
+    tracking = bool(np.all(ctrl.is_tracking(mode))) if ref is not None else False
+    dwell_time = float(np.sum(dt[np.asarray(ctrl.in_pause(mode[:-1]), bool)]))
+    how = (f"tracking the time-optimal lap of grid h = 1/{ref.n} (T_n = {ref.period:g}) at {1 - ctrl.margin:g} "
+           "of full speed" if tracking else
+           "chord controller (degenerate word: no time-optimal lap)" if ref is None else
+           "chord controller (the pair did not settle on the time-optimal lap)")
+    return TunedLap(realized=True, period=float(t1 - t0), max_speed=float(np.max(speed, initial=0.0)),
+                    lap_separation=float(np.min(sep_of(ix, a, iy, b))), dwell_time=dwell_time,
+                    tracking=tracking, reason=f"lap of {n} dockings at the field's own speeds; {how}", **common)

@@ -81,7 +81,12 @@ def grid_steps(dwell: float, separation: float, min_steps: int = 40) -> int:
         raise ValueError(f"separation delta must be in (0, 1) edge lengths, got {separation}")
     if dwell < 0:
         raise ValueError(f"dwell tau must be >= 0, got {dwell}")
-    base = base_grid([separation])
+    try:
+        base = base_grid([separation])
+    except ValueError:
+        raise ValueError(f"separation delta = {separation:g} is not a multiple of 1/n for any n <= 80, so the "
+                         "time-optimal lap cannot be computed; use a multiple of 0.0125 (such as 0.1 or "
+                         "0.05)") from None
     return base * max(1, math.ceil(min_steps / base))
 
 

@@ -137,7 +137,7 @@ class SupervisorNode(Node):
             self.controller.set_goal(text)
             self.last_goal_error = None
             self.get_logger().info(f"goal set: {text}")
-        except ModeError as exc:
+        except (ValueError, AssertionError) as exc:  # ModeError, or a mode's own check
             self.last_goal_error = str(exc)
             self.get_logger().error(f"goal refused: {exc}")
 

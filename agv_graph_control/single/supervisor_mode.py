@@ -13,7 +13,7 @@ import math
 from typing import NamedTuple
 
 from agv_graph_control.control.kinematics import Motion
-from agv_graph_control.control.modes import ControlOutput, Controller, ModeError, register_mode
+from agv_graph_control.control.modes import ControlOutput, Controller, ModeError
 
 from .hybrid_controller import HybridController, OutsideDomainError
 from .language import BlockError
@@ -108,11 +108,9 @@ class SingleModeController(Controller):
 
 
 def make_single_controller(params: dict) -> SingleModeController:
-    """Factory for `register_mode`: ``params`` holds ``graph``, ``goal`` (the block), ``max_speed``."""
+    """Factory of ``mode: single`` (registered by `agv_graph_control.control.modes`).
+
+    ``params`` holds ``graph``, ``goal`` (the block) and ``max_speed``.
+    """
     return SingleModeController(params["graph"], params.get("goal", ""),
                                 speed=float(params.get("max_speed", 1.0)))
-
-
-def register() -> None:
-    """Make ``mode: single`` available to the supervisor."""
-    register_mode("single", make_single_controller)

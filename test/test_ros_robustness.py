@@ -1,0 +1,319 @@
+"""Bad input to the ROS system is refused with a reason, and run-time errors do not kill a node.
+
+Config checks of ``agv run``, the vehicle's state file, start-up versus run-time errors of
+``main_for``, the supervisor's protective stop on a failing controller, start-up checks of the
+word modes, run-time parameter changes refused by the node's own reason, and malformed blocks
+of mode ``single``. Fast: nodes run in this process (their own Context) or exit at start-up.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from agv_graph_control.cli.run import ConfigError, read_config, run_settings
+from agv_graph_control.control.kinematics import Motion, check_state_file
+from agv_graph_control.control.modes import ModeError, make_controller
+from agv_graph_control.graph import load_graph
+from agv_graph_control.single.language import BlockError, parse_block
+
+pytestmark = pytest.mark.timeout(120)
+
+SUPERVISOR = "supervisor:\n  ros__parameters: {%s}\n"
+
+
+def _agv(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+# ---------------------------------------------------------------------- B5: agv run configs
+@pytest.mark.parametrize("params, words", [
+    ("graph: nope.yaml", r"node 'supervisor': graph 'nope.yaml'"),
+    ("agv_ids: ['x-1']", r"node 'supervisor': agv_ids: agv_id 'x-1': must start with a letter"),
+    ("agv_ids: [x, x]", r"agv_ids \['x', 'x'\]: give distinct ids"),
+    ("agv_ids: x", r"agv_ids 'x': give a list"),
+    ("min_separation: abc", r"node 'supervisor': min_separation 'abc': give a non-negative number"),
+    ("min_separation: -1.0", r"min_separation -1.0: give a non-negative number"),
+])
+def test_run_config_checks_the_supervisor_parameters(tmp_path, params, words):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SUPERVISOR % params)
+    with pytest.raises(ConfigError, match=words):
+        read_config(bad)
+
+
+def test_run_settings_take_the_common_parameters(tmp_path):
+    cfg = tmp_path / "ok.yaml"
+    cfg.write_text("/**:\n  ros__parameters: {graph: Y, min_separation: 1}\n" + SUPERVISOR % "agv_ids: [a, b]")
+    nodes, common = read_config(cfg)
+    s = run_settings(nodes, common, cfg)
+    assert s == {"node": "supervisor", "agv_ids": ["a", "b"], "graph": "Y", "min_separation": 1.0}
+
+
+@pytest.mark.parametrize("params", ["graph: nope.yaml", "agv_ids: ['x-1']", "min_separation: abc"])
+def test_agv_run_refuses_a_bad_config_without_a_traceback(tmp_path, params):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SUPERVISOR % params)
+    res = _agv("run", str(bad), "--duration", "1")
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith("agv run: error: config ") and "Traceback" not in res.stderr, res.stderr
+
+
+def test_agv_run_refuses_a_negative_duration_with_its_prefix():
+    res = _agv("run", "--duration", "-2")
+    assert res.returncode == 2
+    assert res.stderr.startswith("agv run: error: --duration -2.0: give a positive number"), res.stderr
+
+
+def test_agv_run_reports_a_value_error_of_the_run_as_a_refusal(monkeypatch, capsys):
+    pytest.importorskip("rclpy")
+    import argparse
+
+    from agv_graph_control.cli import run as cli_run
+    from agv_graph_control.nodes import runner
+
+    def refuse(*args, **kwargs):
+        raise ValueError("graph 'Q': no such graph")
+
+    monkeypatch.setattr(runner, "run_system", refuse)
+    monkeypatch.setenv("ROS_DOMAIN_ID", "0")  # no domain_coordinator lock needed
+    args = argparse.Namespace(config="circulating", duration=1.0, no_monitor=True, json=True,
+                              record=None, log_dir=None)
+    assert cli_run._handler(args) == 2
+    assert capsys.readouterr().err == "agv run: error: graph 'Q': no such graph\n"
+
+
+# ---------------------------------------------------------------------- B10: blocks of mode single
+@pytest.mark.parametrize("block, words", [
+    ("e1@", r"block letter 'e1@': no goal after '@'"),
+    ("e1,,e2", r"block letter 2 of 3 is empty"),
+    ("e1,e2,", r"block letter 3 of 3 is empty"),
+])
+def test_block_parser_refuses_a_missing_goal_and_an_empty_letter(block, words):
+    with pytest.raises(BlockError, match=words):
+        parse_block(load_graph("Y"), block)
+
+
+def test_mode_single_refuses_a_malformed_block():
+    with pytest.raises(ModeError, match=r"block 'e1,,e2': block letter 2 of 3 is empty"):
+        make_controller("single", {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": "e1,,e2"})
+    c = make_controller("single", {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": "e1,e2"})
+    with pytest.raises(ModeError, match="no goal after '@'"):
+        c.set_goal("e1@,e2")
+    assert c.pattern == "e1,e2"  # the running block is kept
+
+
+# ---------------------------------------------------------------------- B8: word modes at start-up
+def _word_params(**kw):
+    p = {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": "", "max_speed": 1.0, "dwell": 1.0,
+         "dock_min_hold": 0.05, "junction_radius": 0.1, "min_separation": 0.05}
+    p.update(kw)
+    return p
+
+
+def test_blocking_zones_refuses_a_junction_radius_below_min_separation_at_start_up():
+    with pytest.raises(ModeError, match=r"junction_radius 0.05 is below min_separation 0.1"):
+        make_controller("blocking_zones", _word_params(junction_radius=0.05, min_separation=0.1))
+
+
+@pytest.mark.parametrize("mode", ["pattern", "blocking_zones"])
+def test_word_modes_refuse_a_dock_min_hold_not_below_dwell(mode):
+    with pytest.raises(ModeError, match=r"dock_min_hold 0.5 is not below dwell 0.5.*lower dock_min_hold "
+                                        r"or raise dwell"):
+        make_controller(mode, _word_params(dwell=0.5, dock_min_hold=0.5))
+    assert make_controller(mode, _word_params(dwell=0.5, dock_min_hold=0.0)).field is None
+
+
+def test_supervisor_process_refuses_a_bad_junction_radius(ros_env):
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.nodes.supervisor", "--ros-args",
+                          "-p", "mode:=blocking_zones", "-p", "junction_radius:=0.05",
+                          "-p", "min_separation:=0.1"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert "SupervisorNode: refused to start: mode 'blocking_zones': junction_radius 0.05" in res.stderr
+
+
+# ---------------------------------------------------------------------- B6: state file
+def test_check_state_file(tmp_path):
+    check_state_file("")
+    check_state_file(str(tmp_path / "s.json"))
+    assert list(tmp_path.iterdir()) == []  # the probe file is removed
+    with pytest.raises(ValueError, match=r"folder /nonexistent/dir does not exist"):
+        check_state_file("/nonexistent/dir/s.json")
+    with pytest.raises(ValueError, match="is a folder"):
+        check_state_file(str(tmp_path))
+
+
+def test_vehicle_process_refuses_an_unwritable_state_file(ros_env):
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.nodes.vehicle", "--ros-args",
+                          "-p", "state_file:=/nonexistent/dir/s.json"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert "refused to start: state_file /nonexistent/dir/s.json: folder /nonexistent/dir does not " \
+           "exist" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+@pytest.fixture
+def ctx(ros_env):
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+    try:
+        yield context, nodes
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _vehicle(ctx, **params):
+    from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.vehicle import VehicleNode
+
+    context, nodes = ctx
+    node = VehicleNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    nodes.append(node)
+    return node
+
+
+def _move(node, seconds):
+    node.kin.command(Motion("e1", 0.5))
+    node.mode, node._last_cmd = "moving", time.monotonic() + 60.0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        node.tick()
+        time.sleep(0.002)
+
+
+def test_vehicle_saves_on_change_at_most_every_50_ms(ctx, tmp_path, monkeypatch):
+    from agv_graph_control.nodes import vehicle
+
+    path = tmp_path / "x.json"
+    node = _vehicle(ctx, state_file=str(path), initial_position=0.1, rate_hz=2000.0)
+    writes = []
+    real = vehicle.save_state
+    monkeypatch.setattr(vehicle, "save_state", lambda *a: (writes.append(a), real(*a)))
+    _move(node, 0.3)
+    assert 3 <= len(writes) <= 8, len(writes)  # ~ 0.3 s / 0.05 s, not one per tick
+    n = len(writes)
+    node.kin.stop()
+    for _ in range(20):
+        node.tick()
+    assert len(writes) <= n + 1  # standing still: nothing new to write
+    node.close()
+    saved = json.loads(path.read_text())
+    assert (saved["edge"], saved["position"]) == (node.kin.edge, node.kin.position)
+
+
+def test_vehicle_keeps_running_when_the_state_file_cannot_be_written(ctx, tmp_path, monkeypatch):
+    from agv_graph_control.nodes import vehicle
+
+    node = _vehicle(ctx, state_file=str(tmp_path / "x.json"), initial_position=0.1)
+
+    def full(*args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(vehicle, "save_state", full)
+    start = node.kin.position
+    _move(node, 0.2)
+    assert node.kin.position > start
+    assert node.save_errors >= 2 and "No space left" in node.last_save_error
+    assert node.status()["state_file_errors"] == node.save_errors
+    node.close()  # the final save fails too, without raising
+
+
+# ---------------------------------------------------------------------- B9: run-time parameter changes
+@pytest.mark.parametrize("kind, name, value", [("vehicle", "max_speed", 2.0), ("vehicle", "agv_id", "z"),
+                                               ("supervisor", "min_separation", 0.2),
+                                               ("scheduler", "status_period", 2.0)])
+def test_run_time_parameter_change_is_refused_with_the_nodes_reason(ctx, kind, name, value):
+    import importlib
+
+    from rclpy.parameter import Parameter
+
+    cls = {"vehicle": "VehicleNode", "supervisor": "SupervisorNode", "scheduler": "SchedulerNode"}[kind]
+    context, nodes = ctx
+    node = getattr(importlib.import_module(f"agv_graph_control.nodes.{kind}"), cls)(context=context)
+    nodes.append(node)
+    before = node.get_parameter(name).value
+    res = node.set_parameters([Parameter(name, value=value)])
+    assert len(res) == 1 and not res[0].successful
+    assert res[0].reason.startswith(f"{name}: read at start-up only; restart the node"), res[0].reason
+    assert node.get_parameter(name).value == before
+
+
+def test_integer_override_of_a_double_parameter_is_stored_as_a_double(ctx):
+    from rclpy.parameter import Parameter
+
+    node = _vehicle(ctx, rate_hz=100, max_speed=2)
+    assert node.rate_hz == 100.0 and node.max_speed == 2.0
+    p = node.get_parameter("rate_hz")
+    assert p.type_ == Parameter.Type.DOUBLE and p.value == 100.0
+
+
+@pytest.mark.parametrize("value, words", [(0, r"rate_hz out of range: 0 is not in \[1, 2000\]"),
+                                          ("fast", r"rate_hz: expecting a number \(double\), got 'fast'")])
+def test_bad_override_of_a_double_parameter_is_refused(ctx, value, words):
+    with pytest.raises(ValueError, match=words):
+        _vehicle(ctx, rate_hz=value)
+
+
+# ---------------------------------------------------------------------- B7: start-up vs run time
+def test_supervisor_turns_a_failing_controller_into_a_protective_stop(ctx):
+    from agv_graph_control.nodes.supervisor import SupervisorNode
+
+    context, nodes = ctx
+    node = SupervisorNode(context=context)
+    nodes.append(node)
+    now = time.monotonic()
+    node.latest = {"x": ("e1", 0.5, now), "y": ("e2", 0.25, now)}
+    real = node.controller.step
+    for exc in (ValueError("no field here"), AssertionError("broken invariant"), ModeError("bad goal")):
+        def fail(t, positions, exc=exc):
+            raise exc
+
+        node.controller.step = fail
+        node.control("x")  # does not raise
+        assert str(exc) in node.stop_reason
+    assert node.stop_reason == "bad goal"
+    assert node.stops == 1  # one stop, still active
+    node.controller.step = real
+    node.control("x")
+    assert node.stop_reason is None
+
+
+def _node_class(fail_at):
+    """A stand-in node for main_for: fails at start-up, or in a timer callback at run time."""
+    from rclpy.node import Node
+
+    class Boom(Node):
+        def __init__(self):
+            super().__init__("boom")
+            if fail_at == "start":
+                raise ValueError("bad parameter")
+            self.create_timer(0.01, self.tick)
+
+        def tick(self):
+            raise ValueError("a callback bug")
+
+    return Boom
+
+
+def test_main_for_separates_start_up_errors_from_run_time_errors(ros_env, capsys):
+    pytest.importorskip("rclpy")
+    from agv_graph_control.nodes.common import main_for
+
+    assert main_for(_node_class("start"), "help", ["boom"]) == 2
+    assert "Boom: refused to start: bad parameter" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="a callback bug"):
+        main_for(_node_class("run"), "help", ["boom"])
+    assert "refused to start" not in capsys.readouterr().err
