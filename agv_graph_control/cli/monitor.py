@@ -9,8 +9,10 @@ import sys
 
 
 def _handler(args) -> int:
-    from agv_graph_control.nodes.monitor import run
-
+    try:
+        from agv_graph_control.nodes.monitor import run
+    except ImportError as exc:  # no rclpy in this Python
+        return _needs_ros(exc)(args)
     return run(args)
 
 
@@ -28,10 +30,7 @@ def register(subparsers) -> None:
         description="Live terminal view of the ROS 2 AGV system: positions, separation, current "
         "cell and symbol, last docking events, message rates. Listens on the ROS_DOMAIN_ID of "
         "this shell.")
-    try:
-        from agv_graph_control.nodes.monitor import add_arguments
-    except ImportError as exc:  # no rclpy here: the subcommand says so when used
-        parser.set_defaults(func=_needs_ros(exc))
-        return
+    from agv_graph_control.nodes.monitor_args import add_arguments
+
     add_arguments(parser)
     parser.set_defaults(func=_handler)

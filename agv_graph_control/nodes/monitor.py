@@ -15,26 +15,9 @@ from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, shutdown
+from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
 
 _RATE_WINDOW = 2.0
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of the ``monitor`` executable and of ``agv monitor``."""
-    parser.add_argument("--once", action="store_true",
-                        help="print one snapshot as soon as every vehicle and the supervisor were "
-                        "heard, then exit (exit 1 after --timeout without them)")
-    parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
-    parser.add_argument("--timeout", type=float, default=10.0,
-                        help="with --once: seconds to wait for the system (default 10)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="stop after this many seconds (default: until Ctrl-C)")
-    parser.add_argument("--refresh", type=float, default=5.0,
-                        help="view refreshes per second (default 5)")
-    parser.add_argument("--record", metavar="FILE", default=None,
-                        help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
-    parser.add_argument("--agv-ids", default="x,y", help="comma-separated AGV ids (default x,y)")
-    parser.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
 
 
 class _Rate:

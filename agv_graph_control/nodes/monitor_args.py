@@ -1,0 +1,23 @@
+"""Options of the ``monitor`` executable and of ``agv monitor`` (no rclpy: ``agv --help`` stays fast)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the ``monitor`` executable and of ``agv monitor``."""
+    parser.add_argument("--once", action="store_true",
+                        help="print one snapshot as soon as every vehicle and the supervisor were "
+                        "heard, then exit (exit 1 after --timeout without them)")
+    parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
+    parser.add_argument("--timeout", type=float, default=10.0,
+                        help="with --once: seconds to wait for the system (default 10)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--refresh", type=float, default=5.0,
+                        help="view refreshes per second (default 5)")
+    parser.add_argument("--record", metavar="FILE", default=None,
+                        help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
+    parser.add_argument("--agv-ids", default="x,y", help="comma-separated AGV ids (default x,y)")
+    parser.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
