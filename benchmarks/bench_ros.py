@@ -9,7 +9,10 @@ and measures, over a window after a warm-up:
 * the state-to-command latency, median and p99, as the vehicle sees it: from
   the stamp of the state a command answers (copied into the command's header by
   the supervisor) to the command's receipt;
-* the CPU time of each node process (``/proc/<pid>/stat``), in % of one core.
+* the CPU time of each node process (``/proc/<pid>/stat``), in % of one core;
+* where the latency goes: the supervisor's own step (a state's receipt to its
+  command's publication, from the supervisor's diagnostics) and one transport
+  hop (a state's stamp to its receipt by the probe).
 
 Usage: ``python benchmarks/bench_ros.py [--rates 50 200] [--window 10] [--json]``.
 Targets (issue 3): 200 Hz held within 1 %, p99 latency <= 2 ms on loopback.
@@ -53,6 +56,7 @@ def measure(rate: float, warmup: float, window: float) -> dict:
     """Run the system at ``rate`` Hz and return the measured figures."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
@@ -77,8 +81,25 @@ def measure(rate: float, warmup: float, window: float) -> dict:
                     counts[topic] += 1
         return cb
 
+    supervisor_diag = {}
+    hop = []  # one-hop transport latency: a vehicle's state stamp to its receipt here (ms)
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == "agv_graph_control/supervisor":
+                supervisor_diag.update({kv.key: kv.value for kv in st.values})
+
+    def on_state(msg, count=None):
+        if counting.is_set():
+            sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            with lock:
+                hop.append((node.get_clock().now().nanoseconds - sent) * 1e-6)
+        count(msg)
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS["diagnostics"])
     for i in "xy":
-        node.create_subscription(JointState, f"/agv/{i}/state", counter(f"{i}/state"), QOS["sensor"])
+        node.create_subscription(JointState, f"/agv/{i}/state",
+                                 lambda m, c=counter(f"{i}/state"): on_state(m, c), QOS["sensor"])
         node.create_subscription(JointState, f"/agv/{i}/cmd", counter(f"{i}/cmd"), QOS["command"])
         node.create_subscription(String, f"/agv/{i}/status",
                                  lambda m, i=i: status.__setitem__(i, json.loads(m.data)), QOS["latched"])
@@ -115,7 +136,18 @@ def measure(rate: float, warmup: float, window: float) -> dict:
                 p.kill()
                 p.wait(timeout=5)
             log.close()
+    def num(v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return None
+
+    hop_ms = sorted(hop)
     out = {"rate_hz": rate, "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
+           "supervisor_step_ms_p50": num(supervisor_diag.get("step_latency_ms_p50")),
+           "supervisor_step_ms_p99": num(supervisor_diag.get("step_latency_ms_p99")),
+           "state_hop_ms_p50": round(hop_ms[len(hop_ms) // 2], 4) if hop_ms else None,
+           "state_hop_ms_p99": round(hop_ms[int(0.99 * (len(hop_ms) - 1))], 4) if hop_ms else None,
            "cpu_percent": {n: round(100.0 * (cpu1[n] - cpu0[n]) / elapsed, 1) for n in cpu0}}
     for i in "xy":
         st = status.get(i, {})
@@ -167,6 +199,13 @@ def main(argv=None) -> int:
                   f"{held:6.2f}% {vc:>11} {p50:>10} {p99:>10}")
         cpu = ", ".join(f"{n} {v:.1f}%" for n, v in res["cpu_percent"].items())
         print(f"{'':6} CPU (% of one core): {cpu}")
+
+        def ms(v):
+            return "-" if v is None else f"{v:.3f}"
+        print(f"{'':6} supervisor step (state received -> command published) p50 "
+              f"{ms(res['supervisor_step_ms_p50'])} ms, p99 {ms(res['supervisor_step_ms_p99'])} ms; "
+              f"one transport hop (state stamp -> probe) p50 {ms(res['state_hop_ms_p50'])} ms, "
+              f"p99 {ms(res['state_hop_ms_p99'])} ms")
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 
 import rclpy
@@ -166,6 +167,10 @@ def main_for(node_class, description: str, argv=None) -> int:
             return 2
         # Started: from here on an exception is a bug of a callback, reported as such (the
         # nodes turn the errors they expect into refusals or protective stops themselves).
+        # The objects built so far live as long as the process: moving them out of the
+        # collector's reach keeps its pauses (a latency spike in a control loop) short.
+        gc.collect()
+        gc.freeze()
         try:
             # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
             # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.

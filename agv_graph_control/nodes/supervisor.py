@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import sys
 import time
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from rclpy.node import Node
@@ -109,6 +111,7 @@ class SupervisorNode(Node):
         self.scale = 1.0
         self.min_sep_seen = math.inf
         self.steps = 0
+        self._step_latency = collections.deque(maxlen=2000)
         self.last_goal_error = None
 
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
@@ -182,8 +185,18 @@ class SupervisorNode(Node):
             self.get_logger().warning(f"state of {agv_id} is off the graph: {edge}:{dist}",
                                       throttle_duration_sec=1.0)
             return
+        t_in = time.perf_counter()
         self.latest[agv_id] = (edge, dist, time.monotonic())
         self.control(agv_id, msg.header.stamp)
+        self._step_latency.append(time.perf_counter() - t_in)
+
+    def step_latency_ms(self) -> dict:
+        """Median and p99 (ms) of the last steps from a state's receipt to its command's publication."""
+        if not self._step_latency:
+            return {"step_latency_ms_p50": None, "step_latency_ms_p99": None}
+        lat = np.fromiter(self._step_latency, float) * 1e3
+        return {"step_latency_ms_p50": round(float(np.percentile(lat, 50)), 4),
+                "step_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
 
     def control(self, agv_id: str, stamp=None) -> None:
         """One control step, triggered by the state of ``agv_id``; commands that vehicle.
@@ -282,7 +295,8 @@ class SupervisorNode(Node):
         now_mono = time.monotonic()
         values = {"mode": self.mode, "stops": self.stops, "events": len(self.events),
                   "scale": self.scale, "min_separation": self.min_separation,
-                  "min_separation_seen": self.min_sep_seen, "control_steps": self.steps}
+                  "min_separation_seen": self.min_sep_seen, "control_steps": self.steps,
+                  **self.step_latency_ms()}
         for i, v in self.latest.items():
             values[f"state_age_{i}"] = "never" if v is None else f"{now_mono - v[2]:.4f}"
         if self.last_goal_error:
