@@ -1,0 +1,142 @@
+"""The period a word's pattern realizes over ROS: the real system, run and measured.
+
+Starts the ROS system (two vehicle processes and the supervisor in mode ``pattern``)
+through ``agv run`` for a word, records what the monitor receives, and measures the
+settled lap from the supervisor's docking events. This module starts processes and
+reads their recording; it does not import rclpy (``agv run`` does, in its own process).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+from agv_graph_control.grammar.symbols import SYMBOLS
+from agv_graph_control.grammar.words import parse_monotone
+from agv_graph_control.recording import read_recording
+from agv_graph_control.sim.semiflow import last_lap
+
+
+@dataclass
+class RosPeriod:
+    """A word's lap measured over ROS.
+
+    Attributes
+    ----------
+    word : str
+        Canonical word.
+    period : float or None
+        Lap time in field time units (supervisor time times ``time_scale``); None if
+        the events did not settle into the word.
+    cycle : list of str
+        The last lap's docking symbols (rotated to start at the word's first letter
+        when it is the word).
+    matches : bool
+        The settled lap is the word.
+    laps : int
+        Complete spellings of the word seen.
+    safety_ok : bool
+        ``agv run`` saw no separation under the supervisor's minimum.
+    summary : dict
+        The ``agv run --json`` summary.
+    """
+
+    word: str
+    period: float | None
+    cycle: list
+    matches: bool
+    laps: int
+    safety_ok: bool
+    summary: dict
+
+
+def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_separation: float,
+                start_x=("e1", 0.3), start_y=("e2", 0.4), extra: dict | None = None) -> str:
+    """A ROS params file for the pattern system of one word (the runner's format)."""
+    sup = {"mode": "pattern", "agv_ids": ["x", "y"], "goal": word, "dwell": float(dwell),
+           "time_scale": float(time_scale), "max_speed": float(time_scale), "state_timeout": 0.5,
+           "min_separation": float(min_separation), "dock_tol": 0.001, "dock_min_hold": min(0.05, 0.5 * dwell)}
+    sup.update(extra or {})
+    common = {"graph": "Y", "max_speed": float(time_scale), "rate_hz": float(rate_hz)}
+
+    def section(name, params):
+        return {name: {"ros__parameters": params}}
+
+    doc = {}
+    doc.update(section("/**", common))
+    doc.update(section("vehicle_x", {"agv_id": "x", "initial_edge": start_x[0],
+                                     "initial_position": float(start_x[1]), "command_timeout": 0.5}))
+    doc.update(section("vehicle_y", {"agv_id": "y", "initial_edge": start_y[0],
+                                     "initial_position": float(start_y[1]), "command_timeout": 0.5}))
+    doc.update(section("supervisor", sup))
+    return json.dumps(doc, indent=1)  # JSON is YAML
+
+
+def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, time_scale: float = 1.0,
+                       rate_hz: float = 50.0, min_separation: float = 0.02, extra: dict | None = None,
+                       timeout: float | None = None) -> RosPeriod:
+    """Run the ROS system on ``word`` for ``duration`` seconds and measure its settled lap.
+
+    Parameters
+    ----------
+    word : str
+        A monotone word.
+    dwell : float
+        Dwell per letter (field time units).
+    duration : float
+        Wall-clock seconds of the run.
+    time_scale : float
+        Field time units per second (the vehicles' speed limit is set to it, so the
+        field is not slowed down).
+    rate_hz : float
+        Vehicle state rate (each state triggers one control step).
+    min_separation : float
+        The supervisor's protective-stop separation.
+    extra : dict, optional
+        More supervisor parameters.
+    timeout : float, optional
+        Hard limit on the run (default duration + 90 s).
+
+    Returns
+    -------
+    RosPeriod
+
+    Raises
+    ------
+    RuntimeError
+        If ``agv run`` fails (its output is in the message).
+    """
+    w = parse_monotone(word)
+    with tempfile.TemporaryDirectory(prefix="agv-ros-period-") as tmp:
+        cfg = os.path.join(tmp, "pattern.yaml")
+        rec = os.path.join(tmp, "run.jsonl")
+        with open(cfg, "w") as f:
+            f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra))
+        cmd = [sys.executable, "-m", "agv_graph_control.cli.main", "run", cfg, "--duration", str(duration),
+               "--record", rec, "--no-monitor", "--json", "--log-dir", os.path.join(tmp, "logs")]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout or duration + 90,
+                             stdin=subprocess.DEVNULL)
+        if res.returncode not in (0, 1):
+            raise RuntimeError(f"agv run failed (exit {res.returncode}): {res.stderr[-2000:]}")
+        summary = json.loads(res.stdout.strip().splitlines()[-1])
+        recording = read_recording(rec)
+    events = [(float(r["supervisor_t"]), int(r["index"])) for r in recording.records
+              if r.get("kind") == "event" and "supervisor_t" in r and "index" in r]
+    letters = list(w.letters)
+    cycle, period = last_lap(events)
+    matches = bool(cycle) and sorted(cycle) == sorted(letters) and len(cycle) == len(letters)
+    if matches:
+        i = cycle.index(letters[0])
+        rotated = cycle[i:] + cycle[:i]
+        matches = rotated == letters
+        cycle = rotated
+    syms = [k for _, k in events]
+    n = len(letters)
+    laps = sum(1 for i in range(len(syms) - n + 1) if syms[i:i + n] == letters)
+    return RosPeriod(word=w.text, period=float(period) * 1.0 if (matches and period) else None,
+                     cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps,
+                     safety_ok=not summary.get("safety_violated", False), summary=summary)

@@ -1,0 +1,35 @@
+"""A word's period measured over ROS (the real processes) agrees with the event-exact simulation."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from agv_graph_control.baselines.ros_period import measure_ros_period, params_file  # noqa: E402
+from agv_graph_control.grammar.chords import ChordParameters  # noqa: E402
+from agv_graph_control.grammar.pattern_field import PatternField, debounce_events  # noqa: E402
+from agv_graph_control.sim.semiflow import last_lap, simulate  # noqa: E402
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def test_params_file_is_a_runner_config():
+    import yaml
+
+    doc = yaml.safe_load(params_file("(x1)(y1)", 0.5, 2.0, 50.0, 0.02))
+    assert set(doc) == {"/**", "vehicle_x", "vehicle_y", "supervisor"}
+    sup = doc["supervisor"]["ros__parameters"]
+    assert sup["mode"] == "pattern" and sup["goal"] == "(x1)(y1)" and sup["time_scale"] == 2.0
+
+
+def test_ros_period_matches_simulation(ros_env):
+    word, dwell = "(x1)(x1y2)", 0.5
+    ros = measure_ros_period(word, dwell=dwell, duration=25.0, time_scale=3.0)
+    assert ros.matches and ros.laps >= 3 and ros.safety_ok, ros
+    # the same controller (the supervisor's live-control parameters), simulated event-exactly
+    f = PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control())
+    res = simulate(f, 1, 0.3, 2, 0.4, 80.0)
+    cycle, sim_period = last_lap(debounce_events(res.events[0]))
+    assert sorted(cycle) == [0, 1]
+    assert ros.period == pytest.approx(sim_period, rel=0.10)
