@@ -86,7 +86,7 @@ def page(rows, tau, delta, seconds, command) -> str:
         "y = e2:0.5 (`sim.semiflow.simulate`, steps <= 0.02), its settled lap timed at the field's own "
         "speeds: no retiming, every AGV's measured speed <= 1 (column *max speed*). The field tracks "
         "the T\\* search's optimal lap on the grid h = 1/40 at (1 - eps) = 0.98 of full speed; degenerate "
-        "words run the chord controller (own speeds, which reach 2).",
+        "words run the chord controller, slowed to speed <= 1 (both speeds scaled by one factor).",
         "* **chords (retimed)**: for comparison, the chord controller (the default `PatternField`) with "
         "its travel radius tuned per word (0.85, 0.3, delta tried), its settled lap retimed to the speed "
         "limit (dwell holds kept, every other piece at full speed: `baselines.pattern_period`).",
@@ -133,7 +133,7 @@ def page(rows, tau, delta, seconds, command) -> str:
         sp = split(r)
         if sp is not None:
             out.append(f"| `{r['word']}` | {r['ours_grid_lap']:g} | {sp['grid']:.4f} | {sp['margin']:.4f} | "
-                       f"{sp['pause_delay']:.4f} | {sp['pause_delay_time']:.4f} | {r['ours_dwell_time']:.3f} |")
+                       f"{sp['pause_delay']:.4f} | {round(sp['pause_delay_time'], 4) + 0.0:.4f} | {r['ours_dwell_time']:.3f} |")
     out.append("")
     if missed:
         out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*, and why", ""]

@@ -23,7 +23,8 @@ integrator.
 
 Away from gamma the field is the chord controller of the word
 (:class:`~agv_graph_control.grammar.chords.ChordController`), which realizes the word
-safely from anywhere. The switch is latched with hysteresis: the tracking mode is
+safely from anywhere, slowed where needed so that neither AGV exceeds speed 1 (both
+speeds scaled by one factor: the same orbits, so the same dockings and separations). The switch is latched with hysteresis: the tracking mode is
 left when the tracking error (the larger of the two AGVs' along-graph distances to
 their reference points) exceeds ``tube`` and entered when the configuration comes
 within ``entry`` of some point of gamma. With both below delta / 2, tracking
@@ -208,6 +209,13 @@ class ReferenceLap:
         return best, err[np.arange(err.shape[0]), best]
 
 
+def _capped(da, db):
+    """Scale both speeds by one positive factor so that neither exceeds 1 (same orbits, slower time)."""
+    da, db = np.asarray(da, float), np.asarray(db, float)
+    f = np.maximum(1.0, np.maximum(np.abs(da), np.abs(db)))
+    return da / f, db / f
+
+
 def _encode(j, ticks, size):
     return -1 - np.asarray(j, np.int64) - size * (np.asarray(ticks, np.int64) + 2)
 
@@ -345,22 +353,28 @@ class TimeTunedField(ConfigurationField):
                                                        np.asarray(mode, np.int64))
         trk = mode < 0
         if not trk.any():
-            return self.chords.evaluate(ix, a, iy, b, side, mode)
+            v = self.chords.evaluate(ix, a, iy, b, side, mode)
+            return FieldValue(*_capped(v.da, v.db), v.exit_x, v.exit_y)
         da, db, ex, ey = self._track(ix, a, iy, b, np.where(trk, mode, -1))
         if trk.all():
             return FieldValue(da, db, ex, ey)
         c = ~trk
         v = self.chords.evaluate(ix[c], a[c], iy[c], b[c], side[c], mode[c])
         da, db, ex, ey = (np.array(x) for x in (da, db, ex, ey))
-        da[c], db[c], ex[c], ey[c] = v.da, v.db, v.exit_x, v.exit_y
+        da[c], db[c] = _capped(v.da, v.db)
+        ex[c], ey[c] = v.exit_x, v.exit_y
         return FieldValue(da, db, ex, ey)
 
     def piece(self, ix, iy, side, mode):
-        """The chord controller's closed form in chord modes, the tracking law in tracking modes."""
+        """The chord controller's closed form (speeds capped) in chord modes, the tracking law otherwise."""
         mode = np.asarray(mode, np.int64)
         trk = mode < 0
         if not trk.any():
-            return self.chords.piece(ix, iy, side, mode)
+            chord_only = self.chords.piece(ix, iy, side, mode)
+
+            def capped(a, b):
+                return _capped(*chord_only(a, b))
+            return capped
         if trk.all():
             def rate(a, b):
                 return self._track(ix, a, iy, b, mode)[:2]
@@ -372,7 +386,7 @@ class TimeTunedField(ConfigurationField):
             a, b = np.asarray(a, float), np.asarray(b, float)
             da, db = np.empty_like(a), np.empty_like(b)
             da[trk], db[trk] = self._track(ix_t, a[trk], iy_t, b[trk], m_t)[:2]
-            da[~trk], db[~trk] = chord(a[~trk], b[~trk])
+            da[~trk], db[~trk] = _capped(*chord(a[~trk], b[~trk]))
             return da, db
         return mixed
 
