@@ -262,16 +262,23 @@ def _path(nstates, src, dst, start: int, goal: int, max_steps: int):
     return path[::-1]
 
 
-def grid_period(letters, dwell: float, separation: float, n: int, junction_radius: float | None = None,
-                segments: int = 1, max_period: float = MAX_PERIOD) -> GridValue:
-    """The optimal period on one grid of ``n`` steps per edge (steps None if none within max_period)."""
+def _lap_search(letters, dwell, separation, n, junction_radius, segments, max_period):
+    """The product graph of one grid and the word, and its shortest lap."""
     sep = steps_of(separation, n, "separation")
     jr = None if junction_radius is None else steps_of(junction_radius, n, "junction radius")
     D = int(math.ceil(dwell * n - 1e-9))
     grid = YGrid(n, sep, jr, segments)
     letters = _rotate_to_smallest_zone(tuple(letters), grid)
-    nstates, src, dst, cs, cd, _ = _product_graph(grid, letters, D)
-    steps, _, _ = _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
+    graph = _product_graph(grid, letters, D)
+    nstates, src, dst, cs, cd, _ = graph
+    return grid, graph, _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
+
+
+def grid_period(letters, dwell: float, separation: float, n: int, junction_radius: float | None = None,
+                segments: int = 1, max_period: float = MAX_PERIOD) -> GridValue:
+    """The optimal period on one grid of ``n`` steps per edge (steps None if none within max_period)."""
+    _, (nstates, src, _, cs, _, _), (steps, _, _) = _lap_search(letters, dwell, separation, n, junction_radius,
+                                                                segments, max_period)
     return GridValue(n, steps, nstates, len(src) + len(cs))
 
 
@@ -285,14 +292,8 @@ def optimal_schedule(word, dwell: float, separation: float, n: int, junction_rad
         Positions of x and y (edge 0 at v0) at every grid time of the lap, the first and
         the last equal (the lap closes); None if there is no lap within ``max_period``.
     """
-    letters = parse_word(word)
-    sep = steps_of(separation, n, "separation")
-    jr = None if junction_radius is None else steps_of(junction_radius, n, "junction radius")
-    D = int(math.ceil(dwell * n - 1e-9))
-    grid = YGrid(n, sep, jr, segments)
-    letters = _rotate_to_smallest_zone(tuple(letters), grid)
-    nstates, src, dst, cs, cd, state_config = _product_graph(grid, letters, D)
-    steps, entry, last = _shortest_lap(nstates, src, dst, cs, cd, int(max_period * n))
+    grid, (nstates, src, dst, cs, cd, state_config), (steps, entry, last) = _lap_search(
+        parse_word(word), dwell, separation, n, junction_radius, segments, max_period)
     if steps is None:
         return None
     states = _path(nstates, src, dst, entry, last, steps) + [entry]
