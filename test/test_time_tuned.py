@@ -126,12 +126,20 @@ def test_reference_lap_segments_and_mode_encoding():
     assert np.array_equal(jj, j) and np.array_equal(tt, ticks)
 
 
-def test_degenerate_word_keeps_the_chord_controller():
+def test_degenerate_word_keeps_the_chord_controller_slowed_to_speed_one():
     fld = TimeTunedField("(x1)(y2)", TAU, DELTA)
     assert fld.degenerate and fld.reference is None and fld.period is None
-    res = simulate(fld, [1], [0.5], [2], [0.5], 30.0)
+    res = simulate(fld, [1], [0.5], [2], [0.5], 30.0, record=True)
     cycle, _ = observed_cycle(res.events[0])
     assert same_cycle(cycle, fld.word) and res.mode[0] >= 0
+    tr = res.trajectory[0]
+    t, ix, a, iy, b = tr[:, 0], tr[:, 1].astype(int), tr[:, 2], tr[:, 3].astype(int), tr[:, 4]
+    dt = np.diff(t)
+    move = np.maximum(travel(ix[:-1], a[:-1], ix[1:], a[1:]), travel(iy[:-1], b[:-1], iy[1:], b[1:]))
+    ok = dt > 1e-9
+    speed = move[ok] / dt[ok]
+    # the chord controller alone reaches speed 2 on this word; here it is scaled down to 1
+    assert speed.max() <= 1.0 + 1e-9 and speed.max() > 0.9
 
 
 def test_bad_input_is_refused_with_what_would_be_right():
