@@ -232,38 +232,85 @@ class WordFieldController(YFieldController):
     The word comes from the ``goal`` parameter or, at run time, from ``/agv/word_goal``;
     until a word is known every step raises a `ModeError` starting with "waiting", which
     the supervisor reports as waiting (zero commands, not a protective stop).
+
+    With ``build_in_background`` a new word's field is built in a worker thread (the
+    time-tuned field runs a time-optimal search, up to a second): the word is checked at
+    once (a bad word is refused by `set_goal`), the previous word keeps running until the
+    new field is ready, and it is swapped in at the next step, without stopping.
     """
 
     goal_topic = "/agv/word_goal"
 
-    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0):
+    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0,
+                 check_word=None, build_in_background: bool = False):
         self._make_field, self._mode = make_field, mode
+        self._check_word = check_word
         self.index = _y_indices(graph)
         self.graph = graph
         self.detector = DockingDetector(dock_tol, min_hold=min_hold)
         self.field = None
+        self.pending_word = None
+        self.goal_error = None
+        self._future = None
+        self._pool = None
+        if build_in_background:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{mode}-build")
         if goal:
             self.set_goal(goal)
+            if self._future is not None:  # the start-up word: wait for it (errors refuse the start)
+                self._swap(wait=True)
 
     def set_goal(self, text: str) -> None:
         try:
-            field = self._make_field(text)
+            if self._check_word is not None:
+                self._check_word(text)
+            if self._pool is None:
+                self._install(self._make_field(text))
+                return
         except ValueError as exc:
             raise ModeError(f"word {text!r} refused by mode {self._mode}: {exc}") from None
+        self.pending_word = text
+        self._future = self._pool.submit(self._make_field, text)
+
+    def _install(self, field) -> None:
         self.field = field
         self.detector.reset()
 
+    def _swap(self, wait: bool = False) -> None:
+        fut = self._future
+        if fut is None or not (wait or fut.done()):
+            return
+        self._future = None
+        word, self.pending_word = self.pending_word, None
+        try:
+            field = fut.result()
+        except ValueError as exc:
+            self.goal_error = f"word {word!r} refused by mode {self._mode}: {exc}"
+            if wait:
+                raise ModeError(self.goal_error) from None
+            return
+        self.goal_error = None
+        self._install(field)
+
     def step(self, t, positions) -> ControlOutput:
+        self._swap()
         if self.field is None:
+            if self.pending_word is not None:
+                raise ModeError(f"waiting for the field of the word {self.pending_word} to be built")
             raise ModeError(f"waiting for a word goal (parameter 'goal' or topic {self.goal_topic})")
         return super().step(t, positions)
 
     def status(self, positions) -> dict:
         if self.field is None:
-            return {"separation": self.separation(positions), "word": None}
-        d = super().status(positions)
-        word = getattr(self.field, "text", None)
-        d["word"] = word if isinstance(word, str) else None
+            d = {"separation": self.separation(positions), "word": None}
+        else:
+            d = super().status(positions)
+            word = getattr(self.field, "text", None)
+            d["word"] = word if isinstance(word, str) else None
+        d["pending_word"] = self.pending_word
+        d["goal_error"] = self.goal_error
         return d
 
 
@@ -279,16 +326,37 @@ def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
 def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
+    from agv_graph_control.grammar.words import parse_monotone
 
     dwell = float(params.get("dwell", 1.0))
     _check_min_hold(params, "pattern", dwell)
+    tuning = str(params.get("tuning", "chords"))
+    if tuning not in PatternField.TUNINGS:
+        raise ModeError(f"tuning {tuning!r}: use one of {', '.join(PatternField.TUNINGS)}")
+    separation = float(params.get("pattern_separation", 0.1))
+    if tuning == "time_optimal":
+        from agv_graph_control.grammar.time_tuned import grid_steps
+
+        try:
+            grid_steps(dwell, separation)
+        except ValueError as exc:
+            raise ModeError(f"pattern_separation: {exc}") from None
+        # The tuned lap keeps separation >= delta; tracking may dip to 0.6 delta before the
+        # chords take over: the protective stop must sit below that.
+        if float(params.get("min_separation", 0.0)) > 0.5 * separation:
+            raise ModeError(f"min_separation {params['min_separation']:g} is above half the pattern "
+                            f"separation {separation:g}: the time-tuned lap keeps the AGVs "
+                            f"{separation:g} apart and tracking may come to 0.6 of it; lower "
+                            "min_separation or raise pattern_separation")
 
     def make(word):
         # Sampled control: the corner alignment must be slower than the control rate.
-        return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control())
+        return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
+                            separation=separation)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""), "pattern",
-                               min_hold=params.get("dock_min_hold", 0.0))
+                               min_hold=params.get("dock_min_hold", 0.0), check_word=parse_monotone,
+                               build_in_background=tuning == "time_optimal")
 
 
 #: Gate of the blocking-zone controller in live control (edge lengths before a zone boundary).

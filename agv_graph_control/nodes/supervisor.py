@@ -77,6 +77,11 @@ class SupervisorNode(Node):
         marker_rate = declare(self, "marker_rate_hz", 5.0, "/agv/markers rate (Hz)", lo=0.1, hi=100.0)
         dwell = declare(self, "dwell", 1.0, "modes pattern and blocking_zones: time units an AGV stays "
                         "docked for each letter", lo=0.0, hi=3600.0)
+        tuning = declare(self, "tuning", "chords", "mode pattern: 'chords' (the chord-switching controller) "
+                         "or 'time_optimal' (tracks the word's time-optimal lap; use rate_hz 200)")
+        pattern_separation = declare(self, "pattern_separation", 0.1, "mode pattern, tuning time_optimal: "
+                                     "the separation delta the tuned lap keeps (a multiple of 0.0125)",
+                                     lo=0.0125, hi=0.5)
         junction_radius = declare(self, "junction_radius", 0.1, "mode blocking_zones: the junction zone "
                                   "reaches this far along each edge (>= min_separation)", lo=0.0, hi=0.99)
         self.time_scale = declare(self, "time_scale", 1.0, "field time units per second: the field runs "
@@ -91,7 +96,8 @@ class SupervisorNode(Node):
         params = {"graph": self.graph, "agv_ids": list(self.agv_ids), "dock_tol": dock_tol,
                   "goal": goal, "max_speed": self.max_speed, "dwell": dwell,
                   "dock_min_hold": min_hold, "junction_radius": junction_radius,
-                  "min_separation": self.min_separation}
+                  "min_separation": self.min_separation, "tuning": tuning,
+                  "pattern_separation": pattern_separation}
         try:
             self.controller = make_controller(self.mode, params)
         except ModeError as exc:
