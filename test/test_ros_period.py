@@ -33,3 +33,17 @@ def test_ros_period_matches_simulation(ros_env):
     cycle, sim_period = last_lap(debounce_events(res.events[0]))
     assert sorted(cycle) == [0, 1]
     assert ros.period == pytest.approx(sim_period, rel=0.10)
+
+
+def test_time_tuned_pattern_over_ros_keeps_its_simulated_period(ros_env):
+    """Tuning time_optimal over ROS at 200 Hz: the lap stays within 3 % of the simulated one."""
+    word, dwell, delta = "(x1)(y1)", 0.5, 0.1
+    ros = measure_ros_period(word, dwell=dwell, duration=25.0, rate_hz=200.0, min_separation=0.05,
+                             extra={"tuning": "time_optimal", "pattern_separation": delta})
+    assert ros.matches and ros.laps >= 3 and ros.safety_ok, ros
+    assert ros.summary["min_separation"] >= 0.05
+    f = PatternField(word, dwell=dwell, tuning="time_optimal", separation=delta)
+    res = simulate(f, 1, 0.3, 2, 0.4, 60.0)
+    cycle, sim_period = last_lap(debounce_events(res.events[0]))
+    assert sorted(cycle) == [0, 6]
+    assert ros.period == pytest.approx(sim_period, rel=0.03)

@@ -183,6 +183,29 @@ def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels
     return rows
 
 
+def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None) -> None:
+    """Measure each valued word's lap over ROS (mode pattern, tuning time_optimal, 200 Hz).
+
+    Adds ``ours_ros`` (the settled lap in time units, None if the run did not settle
+    into the word), ``ours_ros_over_t_star``, ``ours_ros_over_sim`` and
+    ``ours_ros_min_separation`` to each row with a T*.
+    """
+    from agv_graph_control.baselines.ros_period import measure_ros_period
+
+    todo = [row for row in rows if row.get("t_star") is not None]
+    for i, row in enumerate(todo):
+        if progress is not None:
+            progress(i, len(todo), f"{row['word']} over ROS")
+        res = measure_ros_period(row["word"], dwell=tau, duration=duration, rate_hz=200.0,
+                                 min_separation=0.5 * delta,
+                                 extra={"tuning": "time_optimal", "pattern_separation": delta})
+        row["ours_ros"] = res.period
+        row["ours_ros_over_t_star"] = _ratio(res.period, row["t_star"])
+        row["ours_ros_over_sim"] = _ratio(res.period, row.get("ours_sim"))
+        row["ours_ros_min_separation"] = res.summary.get("min_separation")
+        row["ours_ros_safety_ok"] = res.safety_ok
+
+
 def _f(v, digits=3):
     if v is None:
         return "-"
@@ -193,7 +216,10 @@ def _f(v, digits=3):
 
 def format_table(rows, radii=RADII) -> str:
     """The benchmark as a markdown table (periods in time units, ratios to T*)."""
+    ros = any("ours_ros" in row for row in rows)
     head = ["word", "winding", "T*", "ours (sim)", "ours/T*", "max speed", "chords (retimed)", "chords/T*"]
+    if ros:
+        head += ["ours (ROS)", "ROS/T*", "ROS/sim"]
     for r in radii:
         head += [f"zones r={r:g} reactive", "optimum", "loss/(2r-d)"]
     head += ["docks/time x, y at T*"]
@@ -206,6 +232,8 @@ def format_table(rows, radii=RADII) -> str:
         cells = [f"`{row['word']}`", _f(row.get("winding")), t_cell, _f(row["ours_sim"]),
                  _f(row["ours_over_t_star"]), _f(row.get("ours_max_speed")), _f(row.get("chords_retimed")),
                  _f(row.get("chords_over_t_star"))]
+        if ros:
+            cells += [_f(row.get("ours_ros")), _f(row.get("ours_ros_over_t_star")), _f(row.get("ours_ros_over_sim"))]
         for r in radii:
             z = row["zones"][f"{r:g}"]
             cells += [_f(z["reactive"]) if z["reactive_realized"] else "not realized", _f(z["optimum"]),

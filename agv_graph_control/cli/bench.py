@@ -27,6 +27,11 @@ def register(subparsers) -> None:
     p.add_argument("--levels", type=int, default=3,
                    help="nested grids per search (h = 1/10, 1/20, ...; default 3)")
     p.add_argument("--no-pattern", action="store_true", help="skip the pattern-field simulations (fast)")
+    p.add_argument("--ros", action="store_true",
+                   help="also run each valued word over ROS (vehicle and supervisor processes, mode pattern, "
+                        "tuning time_optimal, 200 Hz) and measure its settled lap")
+    p.add_argument("--ros-duration", type=float, default=40.0,
+                   help="seconds of each ROS run (default 40)")
     p.add_argument("--json", action="store_true", help="print a JSON list of rows")
     p.set_defaults(func=run_patterns)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
@@ -66,7 +71,13 @@ def run_patterns(args) -> int:
         if sys.stderr.isatty():
             print(f"[{i + 1}/{n}] {w}", file=sys.stderr)
 
+    if args.ros and not args.ros_duration >= 10:
+        return fail(f"--ros-duration must be at least 10 s (a few laps), got {args.ros_duration}", args.json)
     rows = bench_words(words, args.tau, args.separation, radii, args.levels, not args.no_pattern, progress)
+    if args.ros:
+        from agv_graph_control.baselines.bench import add_ros_periods
+
+        add_ros_periods(rows, args.tau, args.separation, args.ros_duration, progress)
     if args.json:
         print_json(rows)
         return 0
