@@ -80,3 +80,14 @@ def test_simulate_circulating_human_and_errors(capsys):
     assert code == 2 and "--starts" in err
     code, out, err = run(capsys, "simulate", "circulating", "--duration", "-1", "--json")
     assert code == 2 and "duration" in json.loads(out)["error"]
+
+
+def test_simulate_pattern_time_tuned(capsys):
+    code, out, _ = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
+                       "--starts", "4", "--duration", "40", "--json")
+    rep = json.loads(out)
+    assert code == 0 and rep["matches_word"] and rep["collisions"] == 0 and rep["tuning"] == "time_optimal"
+    assert rep["period"] == pytest.approx(5.2 / 0.98, rel=0.01)  # T* = 5.2 at 98 % speed
+    code, out, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
+                         "--separation", "0.11", "--starts", "1")
+    assert code == 2 and "multiple of 0.0125" in err

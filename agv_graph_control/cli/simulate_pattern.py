@@ -21,6 +21,11 @@ def register(subparsers) -> None:
     p.add_argument("--omega", type=float, default=None, help="angular speed along the chords (default 0.5)")
     p.add_argument("--winding", type=int, choices=(0, 1), default=None,
                    help="force winding 0 or 1 (default: the W_d-optimal one, 1 for a tie)")
+    p.add_argument("--tuning", choices=("chords", "time_optimal"), default="chords",
+                   help="chords: the chord-switching controller (default); time_optimal: track the word's "
+                        "time-optimal lap (the chords take over away from it)")
+    p.add_argument("--separation", type=float, default=0.1,
+                   help="with --tuning time_optimal: the separation delta the lap keeps (default 0.1)")
     p.add_argument("--max-step", type=float, default=0.02, help="largest integration step (default 0.02)")
     p.set_defaults(func=run)
 
@@ -36,7 +41,8 @@ def run(args) -> int:
         return fail(msg, args.json)
     try:
         params = ChordParameters() if args.omega is None else ChordParameters(omega=args.omega)
-        fld = PatternField(args.word, dwell=args.dwell, winding=args.winding, parameters=params)
+        fld = PatternField(args.word, dwell=args.dwell, winding=args.winding, parameters=params,
+                           tuning=args.tuning, separation=args.separation)
     except WordError as exc:
         return fail(str(exc), args.json, word=exc.canonical or args.word, monotone=False,
                     suggestions=exc.suggestions)
@@ -52,7 +58,7 @@ def run(args) -> int:
         i = cycle.index(letters[0])
         summary["cycle"] = [SYMBOLS[k] for k in cycle[i:] + cycle[:i]]
     summary.update(word=ctrl.text, winding=ctrl.winding, signed_winding=ctrl.winding * ctrl.word.orientation,
-                   dwell=fld.dwell, omega=ctrl.params.omega, matches_word=bool(matches))
+                   dwell=fld.dwell, omega=params.omega, tuning=args.tuning, matches_word=bool(matches))
     if args.json:
         print_json(summary)
     else:
