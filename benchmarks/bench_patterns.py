@@ -1,7 +1,7 @@
 """Regenerate docs/benchmarks.md: T*, our pattern periods and blocking-zone control for benchmarks/words.txt.
 
 Run by ``make bench`` (``.venv/bin/python benchmarks/bench_patterns.py``); options:
-``--tau T --separation D --out FILE --json FILE``. Prints the table and writes the
+``--tau T --separation D --out FILE --json FILE --ros-words FILE --ros-duration S``. Prints the table and writes the
 markdown page with the machine it ran on.
 """
 
@@ -39,6 +39,25 @@ def machine() -> str:
     return (f"{platform.system()} {platform.release()} on {platform.machine()}, {cpu}, "
             f"{os.cpu_count()} logical CPUs; Python {platform.python_version()}, numpy {numpy.__version__}, "
             f"scipy {scipy.__version__}")
+
+
+def ros_findings(rows) -> list:
+    """The findings line of the ROS column, if any word was run over ROS."""
+    ros = [r for r in rows if "ours_ros" in r]
+    if not ros:
+        return []
+    ok = [r for r in ros if r.get("ours_ros") is not None]
+    out = [f"* Over ROS, {len(ok)} of {len(ros)} words settled into the word"]
+    if ok:
+        lo = min(r["ours_ros_over_sim"] for r in ok)
+        hi = max(r["ours_ros_over_sim"] for r in ok)
+        lt = min(r["ours_ros_over_t_star"] for r in ok)
+        ht = max(r["ours_ros_over_t_star"] for r in ok)
+        seps = [r["ours_ros_min_separation"] for r in ok if r.get("ours_ros_min_separation") is not None]
+        out[0] += (f"; their laps are {lo:.3f} to {hi:.3f} times the simulated ones ({lt:.3f} to {ht:.3f} T\*)"
+                   + (f", least separation seen {min(seps):.3f}" if seps else ""))
+    out[0] += "."
+    return out
 
 
 def page(rows, tau, delta, seconds, command) -> str:
@@ -87,6 +106,10 @@ def page(rows, tau, delta, seconds, command) -> str:
         "speeds: no retiming, every AGV's measured speed <= 1 (column *max speed*). The field tracks "
         "the T\\* search's optimal lap on the grid h = 1/40 at (1 - eps) = 0.98 of full speed; degenerate "
         "words run the chord controller, slowed to speed <= 1 (both speeds scaled by one factor).",
+        "* **ours (ROS)** (words of `benchmarks/ros_words.txt`; `-` for the others): the same field run by "
+        "the real system, vehicle and supervisor processes over ROS 2 (mode `pattern`, `tuning: "
+        "time_optimal`, 200 Hz, `baselines.ros_period`), its settled lap measured from the supervisor's "
+        "docking events; *ROS/sim* compares it with the simulated lap (target: within a further 3 %).",
         "* **chords (retimed)**: for comparison, the chord controller (the default `PatternField`) with "
         "its travel radius tuned per word (0.85, 0.3, delta tried), its settled lap retimed to the speed "
         "limit (dwell holds kept, every other piece at full speed: `baselines.pattern_period`).",
@@ -102,6 +125,7 @@ def page(rows, tau, delta, seconds, command) -> str:
         "",
         "## Findings (computed from the table)",
         "",
+        *ros_findings(rows),
         f"* Zone control ties T\\* at every radius on {len(ties)} of {len(valued)} valued words: "
         + (", ".join(f"`{w}`" for w in ties) or "none") + ".",
         f"* The zone optimum loses the same whole number k of junction hand-overs, k (2 r - delta), at "
@@ -186,6 +210,9 @@ def main(argv=None) -> int:
     parser.add_argument("--separation", type=float, default=0.1)
     parser.add_argument("--out", default=os.path.join(REPO, "docs", "benchmarks.md"))
     parser.add_argument("--json", dest="json_out", default=None, help="also write the rows as JSON here")
+    parser.add_argument("--ros-words", default=os.path.join(HERE, "ros_words.txt"),
+                        help="words also run over ROS (mode pattern, tuning time_optimal, 200 Hz); '' for none")
+    parser.add_argument("--ros-duration", type=float, default=35.0, help="seconds of each ROS run")
     parser.add_argument("--from-json", default=None,
                         help="re-render the page from rows written by --json (no computation)")
     args = parser.parse_args(argv)
@@ -199,6 +226,13 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         rows = bench_words(words, args.tau, args.separation,
                            progress=lambda i, n, w: print(f"[{i + 1}/{n}] {w}", file=sys.stderr, flush=True))
+        if args.ros_words:
+            from agv_graph_control.baselines.bench import add_ros_periods
+            from agv_graph_control.grammar.words import canonical
+
+            wanted = {canonical(w) for w in read_words(args.ros_words)}
+            add_ros_periods([r for r in rows if r["word"] in wanted], args.tau, args.separation, args.ros_duration,
+                            progress=lambda i, n, w: print(f"[ROS {i + 1}/{n}] {w}", file=sys.stderr, flush=True))
         seconds = time.monotonic() - t0
     print(format_table(rows, RADII))
     command = "make bench"

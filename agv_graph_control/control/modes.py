@@ -11,6 +11,7 @@ plugs in through `YFieldController`.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Callable
 
@@ -46,7 +47,7 @@ class ControlOutput:
     separation_rate: float | None = None
 
 
-class Controller:
+class Controller(ABC):
     """Interface of a supervisor mode (see the module docstring)."""
 
     #: Number of AGVs the mode controls, None for any.
@@ -54,13 +55,13 @@ class Controller:
     #: Topic (std_msgs/String, latched) the supervisor forwards to `set_goal`, None for none.
     goal_topic: str | None = None
 
+    @abstractmethod
     def step(self, t: float, positions) -> ControlOutput:
         """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def separation(self, positions) -> float:
         """Smallest along-graph distance between two AGVs."""
-        raise NotImplementedError
 
     def status(self, positions) -> dict:
         """Configuration-space state for the ``/agv/cspace`` topic (JSON-serializable)."""
