@@ -51,7 +51,22 @@ class ConfigurationField(ABC):
 
     @abstractmethod
     def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
-        """Intrinsic velocities at normalized configurations, for the given piece and mode."""
+        """Intrinsic velocities on one smooth piece.
+
+        Parameters
+        ----------
+        ix, a, iy, b : ndarray
+            Configurations; the indices are authoritative (0 at v0), the distances may
+            lie slightly outside [0, 1] at Runge-Kutta stages.
+        side : ndarray of int
+            +1 for the formula of |y| < |x|, -1 for that of |x| < |y|.
+        mode : ndarray of int
+            The hybrid controller's latched mode (0 for a plain field).
+
+        Returns
+        -------
+        FieldValue
+        """
 
     def piece(self, ix, iy, side, mode):
         """The field on one smooth piece, as a function (a, b) -> (da, db).
@@ -71,11 +86,40 @@ class ConfigurationField(ABC):
         return np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape, dtype=np.int64)
 
     def update_mode(self, t, mode, ix, a, iy, b):
-        """The latched switching law: the mode after observing the configurations at time t."""
+        """The latched switching law.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time of the observation.
+        mode : ndarray of int
+            The modes held so far.
+        ix, a, iy, b : ndarray
+            The configurations observed.
+
+        Returns
+        -------
+        ndarray of int
+            The modes to hold from now on.
+        """
         return mode
 
     def guard(self, ix, a, iy, b, mode):
-        """Switching functions of shape (..., m) whose sign changes the integrator locates, or None."""
+        """Switching functions the integrator locates exactly.
+
+        Parameters
+        ----------
+        ix, a, iy, b : ndarray
+            Configurations.
+        mode : ndarray of int
+            Their modes.
+
+        Returns
+        -------
+        ndarray of shape (..., m) or None
+            Values whose sign changes are switching surfaces (then :meth:`update_mode`
+            is applied at the located instant); None for a field without any.
+        """
         return None
 
     def lyapunov(self, ix, a, iy, b, mode=None):
