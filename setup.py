@@ -40,5 +40,8 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": ["agv = agv_graph_control.cli.main:main"],
+        # The fixture agv_system and the markers ros/slow in every pytest session
+        # (agv_graph_control.testing, docs/testing.md).
+        "pytest11": ["agv_graph_control = agv_graph_control.testing.pytest_plugin"],
     },
 )

@@ -162,7 +162,7 @@ def test_layers_only_nodes_import_rclpy_and_the_core_imports_neither_nodes_nor_c
                                                              "diagnostic_msgs", "visualization_msgs")}
             if ros and layer != "nodes":
                 bad.append(f"{os.path.relpath(path, REPO)} imports {sorted(ros)}")
-            if layer not in ("nodes", "cli", "plot"):
+            if layer not in ("nodes", "cli", "plot", "testing"):
                 up = {n for n in names if n.startswith((f"{PKG}.nodes", f"{PKG}.cli"))}
                 if up:
                     bad.append(f"{os.path.relpath(path, REPO)} (core) imports {sorted(up)}")
@@ -170,4 +170,7 @@ def test_layers_only_nodes_import_rclpy_and_the_core_imports_neither_nodes_nor_c
                 up = {n for n in names if n.startswith(f"{PKG}.cli")}
                 if up:
                     bad.append(f"{os.path.relpath(path, REPO)} imports the CLI {sorted(up)}")
+            # testing/ is the top layer (docs/ARCHITECTURE.md): nothing in the package imports it.
+            if layer != "testing" and any(n.startswith(f"{PKG}.testing") for n in names):
+                bad.append(f"{os.path.relpath(path, REPO)} imports the testing layer")
     assert not bad, "\n".join(bad)

@@ -112,3 +112,19 @@ def test_process_group_ends_its_processes_when_the_block_raises(tmp_path):
             p.wait_for_log("ready", 30.0)
             raise KeyboardInterrupt
     assert _gone(p.pid)
+
+
+def test_every_starter_of_node_processes_uses_this_client():
+    """One implementation (issue 12): the runner, the ROS period measurement, the ROS benchmark,
+    the testing API and the test fixtures start and stop processes only through the client."""
+    import ast
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    users = ["agv_graph_control/nodes/runner.py", "agv_graph_control/baselines/ros_period.py",
+             "benchmarks/bench_ros.py", "agv_graph_control/testing/agv_system.py", "test/conftest.py"]
+    for rel in users:
+        tree = ast.parse(open(os.path.join(repo, rel), encoding="utf-8").read())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        assert "subprocess" not in names, rel
+        assert "agv_graph_control.process_client" in names, rel

@@ -1,0 +1,347 @@
+"""``SystemProbe``: a test-side rclpy node that watches and drives a running AGV system.
+
+Public through `agv_graph_control.testing`. The probe runs in its own rclpy Context (so
+that it coexists with any other node in the process), spins itself in a background
+thread, and subscribes to the documented topics (docs/ros.md): every vehicle's state and
+status, ``/agv/cspace``, ``/agv/events`` and ``/agv/scheduler/status``. Every wait has a
+deadline and raises `TimeoutError` naming what was seen instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+import time
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from agv_graph_control.control.stamped_state import StampedState, separation_at_common_time
+from agv_graph_control.graph import load_graph
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS
+from agv_graph_control.process_client import wait_until
+
+#: The topic each mode reads its run-time goal from (``set_goal``); test_testing_api checks
+#: it against the controllers' own ``goal_topic``.
+GOAL_TOPICS = {"navigate": topics.NAV_GOAL, "single": topics.PATTERN,
+               "pattern": topics.WORD_GOAL, "blocking_zones": topics.WORD_GOAL}
+#: Seconds `publish_job`, `set_goal` and `displace` wait for a subscriber by default.
+SUBSCRIBER_TIMEOUT = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Stop:
+    """One protective stop seen by the probe.
+
+    Attributes
+    ----------
+    source : str
+        ``"supervisor"`` (from ``/agv/cspace``) or the AGV id (from its status).
+    reason : str
+        The stop reason as published.
+    t : float
+        Receipt time (``time.monotonic()``).
+    """
+
+    source: str
+    reason: str
+    t: float
+
+
+def _json_object(text: str) -> dict | None:
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _stamp_seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class SystemProbe(Node):
+    """Watch and drive the AGV system on the documented topics.
+
+    Parameters
+    ----------
+    agv_ids : sequence of str
+        The AGVs whose state and status topics to subscribe to.
+    graph : str
+        ``"Y"`` or a graph YAML path (for the separations).
+    mode : str, optional
+        The supervisor's mode, for `set_goal` (default: read from ``/agv/cspace``).
+    domain_id : int, optional
+        The ROS domain of the probe's own Context (default: ``ROS_DOMAIN_ID``).
+    node_name : str
+        The probe's node name.
+
+    Notes
+    -----
+    Call `close` when done (`agv_graph_control.testing.AgvSystem` does). ``check``, if set
+    to a callable, is called on every poll of every wait and may raise to end it early
+    (the system uses it to report a node process that died).
+    """
+
+    def __init__(self, agv_ids: Sequence[str] = ("x", "y"), graph: str = "Y", mode: str | None = None,
+                 *, domain_id: int | None = None, node_name: str = "system_probe"):
+        self.agv_ids = [topics.check_agv_id(i) for i in agv_ids]
+        self.graph = load_graph(graph)
+        self.mode = mode
+        self.check: Callable[[], None] | None = None
+        context = rclpy.Context()
+        rclpy.init(args=[], context=context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            super().__init__(node_name, context=context)
+        except BaseException:
+            rclpy.try_shutdown(context=context)
+            raise
+        self._lock = threading.Lock()
+        self._messages: dict[str, list] = {}
+        self._probe_publishers: dict[str, object] = {}
+        self._latest: dict[str, StampedState] = {}
+        self._min_separation: float | None = None
+        self._separations: list[float] = []
+        self._stops: list[Stop] = []
+        self._stopped: dict[str, bool] = {}
+        for i in self.agv_ids:
+            self.subscribe(JointState, topics.state_topic(i), "sensor",
+                           lambda m, i=i: self._on_state(i, m))
+            self.subscribe(String, topics.status_topic(i), "latched", lambda m, i=i: self._on_status(i, m))
+        self.subscribe(String, topics.CSPACE, "latched", self._on_cspace)
+        self.subscribe(String, topics.EVENTS, "event")
+        self.subscribe(String, topics.SCHEDULER_STATUS, "latched")
+        self._probe_executor = SingleThreadedExecutor(context=context)
+        self._probe_executor.add_node(self)
+        self._closing = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f"{node_name}-spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._closing.is_set() and self.context.ok():
+            self._probe_executor.spin_once(timeout_sec=0.05)
+
+    # ------------------------------------------------------------------ raw topics
+    def subscribe(self, msg_type, topic: str, qos: str, callback=None) -> None:
+        """Record every message of ``topic`` as ``(receipt time, message)`` (see `get`).
+
+        ``qos`` names a profile of `agv_graph_control.nodes.common.QOS`. Subscribing twice to
+        one topic is a no-op. ``callback(msg)``, optional, runs after the message is recorded.
+        """
+        with self._lock:
+            if topic in self._messages:
+                return
+            self._messages[topic] = []
+
+        def on_message(msg, topic=topic):
+            with self._lock:
+                self._messages[topic].append((time.monotonic(), msg))
+            if callback is not None:
+                callback(msg)
+
+        self.create_subscription(msg_type, topic, on_message, QOS[qos])
+
+    def publisher(self, msg_type, topic: str, qos: str):
+        """A publisher on ``topic`` (one per topic, kept)."""
+        if topic not in self._probe_publishers:
+            self._probe_publishers[topic] = self.create_publisher(msg_type, topic, QOS[qos])
+        return self._probe_publishers[topic]
+
+    def get(self, topic: str) -> list:
+        """``[(receipt time, message)]`` received on ``topic`` so far."""
+        with self._lock:
+            return list(self._messages.get(topic, []))
+
+    def json(self, topic: str) -> list:
+        """The JSON objects received on a String ``topic`` (anything else is skipped)."""
+        return [d for d in (_json_object(m.data) for _, m in self.get(topic)) if d is not None]
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_state(self, agv_id: str, msg: JointState) -> None:
+        if len(msg.name) != 1 or len(msg.position) != 1:
+            return
+        state = StampedState(agv_id, msg.name[0], float(msg.position[0]),
+                             float(msg.velocity[0]) if msg.velocity else 0.0, _stamp_seconds(msg.header.stamp))
+        with self._lock:
+            self._latest[agv_id] = state
+            states = {i: self._latest[i] for i in self.agv_ids if i in self._latest}
+        if len(states) < 2 or len(states) < len(self.agv_ids):
+            return
+        try:
+            d = float(separation_at_common_time(states, self.graph))
+        except (KeyError, ValueError):  # a state off the graph: not a separation
+            return
+        with self._lock:
+            self._separations.append(d)
+            if self._min_separation is None or d < self._min_separation:
+                self._min_separation = d
+
+    def _on_status(self, agv_id: str, msg: String) -> None:
+        d = _json_object(msg.data) or {}
+        self._note_stop(agv_id, d.get("state") == "protective_stop", d.get("reason"))
+
+    def _on_cspace(self, msg: String) -> None:
+        d = _json_object(msg.data) or {}
+        stop = d.get("stop")
+        self._note_stop("supervisor", stop is not None and not str(stop).startswith("waiting"), stop)
+
+    def _note_stop(self, source: str, active: bool, reason) -> None:
+        with self._lock:
+            if active and not self._stopped.get(source):
+                self._stops.append(Stop(source, str(reason or ""), time.monotonic()))
+            self._stopped[source] = active
+
+    # ------------------------------------------------------------------ views
+    def events(self) -> list[dict]:
+        """The docking events received on ``/agv/events`` (JSON objects with a ``symbol``), in order."""
+        return [e for e in self.json(topics.EVENTS) if "symbol" in e]
+
+    def symbols(self) -> list[str]:
+        """The docking symbols received so far, in order."""
+        return [str(e["symbol"]) for e in self.events()]
+
+    def cspace(self) -> dict | None:
+        """The latest configuration-space state (``/agv/cspace``), or None before the first."""
+        got = self.json(topics.CSPACE)
+        return got[-1] if got else None
+
+    def states(self) -> dict[str, StampedState]:
+        """The latest stamped state of each AGV heard from."""
+        with self._lock:
+            return dict(self._latest)
+
+    def positions(self) -> dict[str, tuple[str, float]]:
+        """The latest ``(edge, distance from the edge's tail)`` of each AGV heard from."""
+        return {i: (s.edge, s.position) for i, s in self.states().items()}
+
+    def min_separation(self) -> float | None:
+        """The least along-graph separation seen, from stamped states brought to one time.
+
+        Evaluated on every state received: the latest state of every AGV, each moved with
+        its velocity to the newest stamp among them
+        (`agv_graph_control.control.stamped_state.separation_at_common_time`). None until a
+        state of every AGV has arrived.
+        """
+        with self._lock:
+            return self._min_separation
+
+    def separations(self) -> list[float]:
+        """Every separation `min_separation` has taken the least of, in order of receipt."""
+        with self._lock:
+            return list(self._separations)
+
+    def stops(self) -> list[Stop]:
+        """The protective stops seen, in order: the supervisor's and each vehicle's own."""
+        with self._lock:
+            return list(self._stops)
+
+    def statuses(self) -> dict[str, dict]:
+        """The latest status (JSON) of each vehicle heard from."""
+        out = {}
+        for i in self.agv_ids:
+            got = self.json(topics.status_topic(i))
+            if got:
+                out[i] = got[-1]
+        return out
+
+    def scheduler_status(self) -> dict | None:
+        """The latest ``/agv/scheduler/status``, or None."""
+        got = self.json(topics.SCHEDULER_STATUS)
+        return got[-1] if got else None
+
+    def describe(self) -> str:
+        """What the probe has seen, in one line (the text of every `TimeoutError`)."""
+        syms = self.symbols()
+        shown = " ".join(syms[-12:]) + (f" (last 12 of {len(syms)})" if len(syms) > 12 else "")
+        cs = self.cspace()
+        cs_text = "none" if cs is None else (f"cell {cs.get('cell', '-')}, stop {cs.get('stop')!r}, "
+                                             f"stops {cs.get('stops', 0)}")
+        pos = self.positions()
+        states = ", ".join(f"{i} {pos[i][0]}:{pos[i][1]:.3f}" if i in pos else f"{i} none"
+                           for i in self.agv_ids)
+        sep = self.min_separation()
+        return (f"{len(syms)} docking events [{shown}]; cspace {cs_text}; states {states}; "
+                f"min separation {'-' if sep is None else f'{sep:.4f}'}; stops {len(self.stops())}")
+
+    # ------------------------------------------------------------------ waits
+    def wait_for(self, predicate: Callable[[], object], timeout: float, what: str):
+        """Poll ``predicate()`` until truthy and return its value; TimeoutError after ``timeout`` s."""
+        return wait_until(predicate, timeout, what, self.describe, check=self.check)
+
+    def wait_for_events(self, n: int, timeout: float) -> list[str]:
+        """Wait until ``n`` docking events have arrived; return every symbol so far, in order."""
+        return self.wait_for(lambda: len(s := self.symbols()) >= n and s, timeout,
+                             f"{n} docking events")
+
+    def wait_for_symbol(self, symbol: str, timeout: float, after: int = 0) -> int:
+        """Wait for a docking event ``symbol`` at or after position ``after`` of the event list.
+
+        Returns its position in `symbols` (so ``after=len(probe.symbols())`` waits for a
+        new one).
+        """
+        def found():
+            syms = self.symbols()
+            for k in range(after, len(syms)):
+                if syms[k] == symbol:
+                    return k + 1  # truthy even for position 0
+            return None
+
+        return self.wait_for(found, timeout, f"docking symbol {symbol} (event {after} on)") - 1
+
+    def wait_for_cspace(self, timeout: float) -> dict:
+        """Wait for a configuration-space state; return it."""
+        return self.wait_for(self.cspace, timeout, "a configuration-space state on /agv/cspace")
+
+    def wait_ready(self, timeout: float) -> None:
+        """Wait until every AGV's state and a configuration-space state have arrived."""
+        self.wait_for(lambda: self.cspace() is not None and set(self.agv_ids) <= set(self.states()),
+                      timeout, f"the states of {', '.join(self.agv_ids)} and /agv/cspace")
+
+    # ------------------------------------------------------------------ sending
+    def _send(self, msg_type, topic: str, qos: str, msg, timeout: float) -> None:
+        pub = self.publisher(msg_type, topic, qos)
+        self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a subscriber on {topic}")
+        pub.publish(msg)
+
+    def publish_job(self, text: str, timeout: float = SUBSCRIBER_TIMEOUT) -> None:
+        """Queue a job on ``/agv/scheduler/jobs`` (``WORD``, ``WORD*N``, or JSON); needs a scheduler."""
+        self._send(String, topics.SCHEDULER_JOBS, "event", String(data=str(text)), timeout)
+
+    def set_goal(self, text: str, timeout: float = SUBSCRIBER_TIMEOUT) -> None:
+        """Send the supervisor's mode a goal: ``navigate`` ``x=e1:0.6,y=e3:0.3``, ``single``
+        a block ``a,b,c``, ``pattern``/``blocking_zones`` a word."""
+        mode = self.mode or self.wait_for_cspace(timeout).get("mode")
+        if mode not in GOAL_TOPICS:
+            raise ValueError(f"mode {mode!r} takes no goal; modes with a goal: {', '.join(sorted(GOAL_TOPICS))}")
+        self._send(String, GOAL_TOPICS[mode], "latched", String(data=str(text)), timeout)
+
+    def displace(self, agv_id: str, position: str, timeout: float = SUBSCRIBER_TIMEOUT) -> None:
+        """Move AGV ``agv_id`` to ``"EDGE:DIST"`` at once (a perturbation, ``/agv/<id>/displace``)."""
+        edge, dist = self.graph.parse_position(position)
+        self._send(JointState, topics.displace_topic(topics.check_agv_id(agv_id)), "command",
+                   JointState(name=[edge], position=[float(dist)]), timeout)
+
+    # ------------------------------------------------------------------ end
+    def close(self) -> None:
+        """Stop spinning, destroy the node and shut its Context down (idempotent)."""
+        if self._closing.is_set():
+            return
+        self._closing.set()
+        self._thread.join(timeout=5.0)
+        self._probe_executor.shutdown()
+        self.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "SystemProbe":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,235 @@
+"""The public testing API (`agv_graph_control.testing`) and its pytest plugin.
+
+The first tests need no ROS; the ``ros`` ones start the bundled circulating system, and the
+last ones run pytest on a user's test file written outside the repository (the issue's
+"done when"): it passes, leaves no process behind, fails with a readable message when the
+system cannot dock, and cleans up on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import re
+import signal
+import sys
+import textwrap
+import time
+
+import pytest
+
+from agv_graph_control.cli.run import ConfigError, find_config, read_config
+from agv_graph_control.process_client import NodeProcess, wait_until
+from agv_graph_control.testing import AgvSystem, merge_overrides
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+# ---------------------------------------------------------------------- no ROS
+def test_the_plugin_is_an_installed_pytest11_entry_point(pytestconfig):
+    eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group="pytest11")}
+    assert eps.get("agv_graph_control") == "agv_graph_control.testing.pytest_plugin"
+    assert pytestconfig.pluginmanager.has_plugin("agv_graph_control")
+    names = {line.split(":")[0] for line in pytestconfig.getini("markers")}
+    assert {"ros", "slow"} <= names
+
+
+def test_merge_overrides_applies_per_node_and_common_parameters():
+    nodes, common = read_config(find_config("circulating"))
+    doc = merge_overrides(nodes, common, {"supervisor": {"min_separation": 0.2}, "/**": {"rate_hz": 100.0}})
+    assert doc["supervisor"]["ros__parameters"]["min_separation"] == 0.2
+    assert doc["supervisor"]["ros__parameters"]["mode"] == "circulating"  # the rest is kept
+    assert doc["/**"]["ros__parameters"] == {"graph": "Y", "max_speed": 1.0, "rate_hz": 100.0}
+    assert nodes[2][2]["min_separation"] == 0.1  # the config read is not changed
+
+
+@pytest.mark.parametrize("overrides, words", [
+    ({"supervisr": {"min_separation": 0.2}}, r"the config has no node 'supervisr'; its nodes: vehicle_x, "
+                                             r"vehicle_y, supervisor \(or '/\*\*' for every node\)"),
+    ({"supervisor": 0.2}, r"overrides\['supervisor'\]: give a mapping of parameter names to values"),
+])
+def test_merge_overrides_refuses_what_it_cannot_apply(overrides, words):
+    nodes, common = read_config(find_config("circulating"))
+    with pytest.raises(ValueError, match=words):
+        merge_overrides(nodes, common, overrides)
+
+
+def test_agv_system_checks_config_and_overrides_before_starting_anything(tmp_path):
+    with pytest.raises(ConfigError, match=r"config 'no_such_cell' not found: .* circulating"):
+        AgvSystem("no_such_cell")
+    with pytest.raises(ConfigError, match=r"circulating.yaml with overrides \{'supervisor': \{'min_separation': "
+                                          r"'abc'\}\}: node 'supervisor': min_separation 'abc'"):
+        AgvSystem("circulating", overrides={"supervisor": {"min_separation": "abc"}}, log_dir=tmp_path / "s")
+    system = AgvSystem("circulating", overrides={"supervisor": {"min_separation": 0.2}}, log_dir=tmp_path / "ok")
+    assert system.settings == {"node": "supervisor", "agv_ids": ["x", "y"], "graph": "Y", "min_separation": 0.2}
+    assert system.mode == "circulating" and system.processes is None and system.pids == {}
+    system.stop()  # never started: nothing to end
+
+
+def test_goal_topics_of_the_probe_are_the_controllers_own():
+    pytest.importorskip("rclpy")
+    from agv_graph_control.control.modes import MODES, make_controller
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.system_probe import GOAL_TOPICS
+
+    params = {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": "", "max_speed": 1.0, "dwell": 1.0,
+              "dock_min_hold": 0.05, "junction_radius": 0.1, "min_separation": 0.05}
+    goals = {"navigate": {"goal": "x=e1:0.6,y=e3:0.3"},
+             "single": {"graph": load_graph("demo"), "goal": "spur_n,top,right,spur_e,b,a"}}
+    topics = {}
+    for mode in MODES:
+        topic = make_controller(mode, {**params, **goals.get(mode, {})}).goal_topic
+        if topic:
+            topics[mode] = topic
+    assert topics == GOAL_TOPICS
+
+
+# ---------------------------------------------------------------------- ROS
+@pytest.mark.ros
+def test_agv_system_runs_the_circulating_config_and_ends_every_process():
+    with AgvSystem("circulating") as system:
+        pids, log_dir = dict(system.pids), system.log_dir
+        assert set(pids) == {"vehicle_x", "vehicle_y", "supervisor"}
+        assert set(system.logs) == set(pids) and "mode circulating" in system.log("supervisor")
+        symbols = system.probe.wait_for_events(3, timeout=90)
+        assert len(symbols) >= 3 and symbols == system.probe.symbols()[:len(symbols)]
+        k = system.probe.wait_for_symbol(symbols[1], timeout=1)
+        assert k == 1
+        assert system.probe.min_separation() >= 0.1
+        assert set(system.probe.positions()) == {"x", "y"}
+        assert system.probe.cspace()["mode"] == "circulating"
+        with pytest.raises(TimeoutError, match=r"timed out after 0.5 s waiting for docking symbol \(nope\) "
+                                               r"\(event 0 on\); seen: \d+ docking events \["):
+            system.probe.wait_for_symbol("(nope)", timeout=0.5)
+    assert all(_gone(pid) for pid in pids.values())
+    assert not log_dir.exists()  # its own temporary folder, removed after a clean run
+
+
+@pytest.mark.ros
+def test_a_node_that_dies_ends_the_wait_at_once_naming_it(tmp_path):
+    with AgvSystem("circulating", log_dir=tmp_path) as system:
+        system.probe.wait_for_events(1, timeout=90)
+        os.kill(system.pids["vehicle_y"], signal.SIGKILL)
+        t0 = time.monotonic()
+        with pytest.raises(RuntimeError, match=r"node vehicle_y \(pid \d+\) exited with code -9; its log "):
+            system.probe.wait_for_events(1000, timeout=60)
+        assert time.monotonic() - t0 < 10.0
+        # On purpose: stopped and started again, the system goes on.
+        system.stop_node("vehicle_y")
+        n = len(system.probe.symbols())
+        system.restart_node("vehicle_y")
+        system.probe.wait_for_events(n + 2, timeout=90)
+    assert (tmp_path / "vehicle_y.1.log").is_file()
+
+
+USER_TEST = '''
+import json, os
+
+def test_my_cell(agv_system):
+    sys = agv_system("circulating")
+    open(os.environ["PIDS_FILE"], "a").write(json.dumps(list(sys.pids.values())) + "\\n")
+    symbols = sys.probe.wait_for_events(6, timeout=60)
+    assert len(symbols) >= 6 and sys.probe.min_separation() >= 0.1
+
+def test_my_cell_that_cannot_dock(agv_system):
+    sys = agv_system("circulating", overrides={"/**": {"max_speed": 0.001}})
+    open(os.environ["PIDS_FILE"], "a").write(json.dumps(list(sys.pids.values())) + "\\n")
+    sys.probe.wait_for_events(6, timeout=10)
+'''
+
+
+def _pids(path) -> list[int]:
+    import json
+
+    return [pid for line in path.read_text().splitlines() for pid in json.loads(line)]
+
+
+@pytest.mark.ros
+def test_a_users_test_file_outside_the_repository_passes_fails_readably_and_cleans_up(tmp_path):
+    user = tmp_path / "usertest"
+    user.mkdir()
+    (user / "test_my_cell.py").write_text(USER_TEST)
+    pids_file = tmp_path / "pids"
+    env = dict(os.environ, PIDS_FILE=str(pids_file))
+    env.pop("ROS_DOMAIN_ID", None)
+    p = NodeProcess("user_pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                    "test_my_cell.py"], tmp_path / "pytest.log", env=env, cwd=user)
+    try:
+        code = p.wait(timeout=240)
+    finally:
+        p.stop()
+    out = p.log()
+    assert code == 1, out
+    assert re.search(r"1 failed, 1 passed", out), out
+    # The failure says what was awaited and what was seen, and the probe's and nodes' view.
+    assert "TimeoutError: timed out after 10 s waiting for 6 docking events; seen: 0 docking events []" in out
+    assert "agv_system 0: circulating.yaml" in out and "--- supervisor" in out
+    pids = _pids(pids_file)
+    assert len(pids) == 6 and all(_gone(pid) for pid in pids)
+
+
+INTERRUPTED_TEST = '''
+import json, os
+
+def test_waits_long(agv_system):
+    sys = agv_system("circulating")
+    open(os.environ["PIDS_FILE"], "w").write(json.dumps(list(sys.pids.values())) + "\\n")
+    sys.probe.wait_for_events(10000, timeout=600)
+'''
+
+
+@pytest.mark.ros
+def test_ctrl_c_of_a_users_test_run_ends_every_process(tmp_path):
+    user = tmp_path / "usertest"
+    user.mkdir()
+    (user / "test_interrupted.py").write_text(INTERRUPTED_TEST)
+    pids_file = tmp_path / "pids"
+    p = NodeProcess("user_pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                    "test_interrupted.py"], tmp_path / "pytest.log",
+                    env=dict(os.environ, PIDS_FILE=str(pids_file)), cwd=user)
+    try:
+        wait_until(lambda: pids_file.exists() and pids_file.read_text().endswith("\n"), 120,
+                   "the user's system to start", p.log_tail)
+        pids = _pids(pids_file)
+        assert all(not _gone(pid) for pid in pids)
+        p.send_signal(signal.SIGINT)
+        code = p.wait(timeout=60)
+    finally:
+        p.stop()
+    assert code == 2 and "KeyboardInterrupt" in p.log(), p.log()
+    assert all(_gone(pid) for pid in pids)
+
+
+BUSY_TEST = '''
+import os
+
+def test_busy_loops_run_beside_the_session():
+    me = os.getpid()
+    children = []
+    for task in os.listdir(f"/proc/{me}/task"):
+        children += open(f"/proc/{me}/task/{task}/children").read().split()
+    busy = [int(c) for c in children if b"while True" in open(f"/proc/{c}/cmdline", "rb").read()]
+    assert len(busy) == 2
+    open(os.environ["PIDS_FILE"], "w").write(" ".join(map(str, busy)))
+'''
+
+
+def test_the_busy_loops_option_starts_and_ends_its_processes_by_pid(tmp_path):
+    (tmp_path / "test_busy.py").write_text(BUSY_TEST)
+    pids_file = tmp_path / "pids"
+    p = NodeProcess("user_pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                    "--agv-busy-loops", "2", "test_busy.py"], tmp_path / "pytest.log",
+                    env=dict(os.environ, PIDS_FILE=str(pids_file)), cwd=tmp_path)
+    try:
+        code = p.wait(timeout=120)
+    finally:
+        p.stop()
+    assert code == 0, p.log()
+    pids = [int(x) for x in pids_file.read_text().split()]
+    assert len(pids) == 2 and all(_gone(pid) for pid in pids)
