@@ -8,9 +8,13 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.agv-installed
 DEMO_DURATION ?= 40
 PYTEST_ARGS ?= -q --timeout=300
-TESTS ?= test/
+TESTS ?= test/ examples/
+# The quick tier: no ROS processes, no long CPU-bound test (markers: setup.cfg, docs/testing.md).
+FAST_MARKERS ?= not ros and not slow
+# The stress tier: the ROS tests with this many busy loops beside them.
+STRESS_BUSY_LOOPS ?= 2
 
-.PHONY: venv demo test bench figures clean
+.PHONY: venv demo test test-fast test-stress bench figures clean
 
 venv: $(STAMP)
 
@@ -35,6 +39,15 @@ demo: venv
 test: venv
 	$(VPY) -m pytest $(PYTEST_ARGS) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+# The edit loop: the pure core only (docs/testing.md has the measured time).
+test-fast: venv
+	$(VPY) -m pytest $(PYTEST_ARGS) -m "$(FAST_MARKERS)" $(TESTS)
+
+# The ROS tests on a loaded machine: STRESS_BUSY_LOOPS busy processes beside them (the
+# pytest plugin's --agv-busy-loops starts them and ends them by PID).
+test-stress: venv
+	$(VPY) -m pytest $(PYTEST_ARGS) -m ros --agv-busy-loops $(STRESS_BUSY_LOOPS) $(TESTS)
 
 bench: venv
 	@set -e; for script in benchmarks/bench_*.py; do \

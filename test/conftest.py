@@ -1,27 +1,34 @@
-"""Shared test fixtures: an isolated ROS 2 environment and a probe node for integration tests.
+"""Shared fixtures of the package's own tests: thin wrappers over `agv_graph_control.testing`.
 
-Tests that start ROS use the ``ros_env`` fixture (one free ROS_DOMAIN_ID for
-the session, localhost-only discovery, logs in a temporary folder, set in
-``os.environ`` before any child starts) and ``ros_probe`` (an rclpy node in its
-own Context, spun in a thread, that records what it hears). They are skipped
-when rclpy is not importable (for example under the system Python before
-``make venv``).
+* ``ros_env``: one free ROS_DOMAIN_ID for the session, localhost-only discovery, ROS logs in
+  a temporary folder, set in ``os.environ`` before any child starts;
+* ``ros_probe``: a `SystemProbe` (an rclpy node in its own Context, spun in a thread) on
+  that domain, for tests that start their own nodes;
+* ``processes``: a `ProcessGroup` whose every process is ended by its PID at teardown.
+
+The fixture ``agv_system`` (a whole run config) comes from the package's pytest plugin.
+Tests using these fixtures are marked ``ros``; they are skipped when rclpy is not
+importable (for example under the system Python before ``make venv``).
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import signal
-import subprocess
-import sys
-import threading
-import time
 
 import pytest
 
+from agv_graph_control.process_client import NodeProcess, ProcessGroup
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: Fixtures that start ROS: a test using one is marked ``ros``.
+ROS_FIXTURES = {"ros_env", "ros_probe", "processes", "agv_system"}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.ros)
 
 
 def _have_rclpy() -> bool:
@@ -55,153 +62,36 @@ def ros_env(tmp_path_factory):
                     os.environ[k] = v
 
 
-class RosProbe:
-    """A test-side rclpy node: subscribe, publish, wait with deadlines."""
-
-    def __init__(self):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = rclpy.create_node("test_probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.lock = threading.Lock()
-        self.messages: dict[str, list] = {}
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def subscribe(self, msg_type, topic: str, qos: str):
-        """Record (receipt time, message) of ``topic`` under ``self.messages[topic]``."""
-        from agv_graph_control.nodes.common import QOS
-
-        self.messages.setdefault(topic, [])
-
-        def cb(msg, topic=topic):
-            with self.lock:
-                self.messages[topic].append((time.monotonic(), msg))
-
-        self.node.create_subscription(msg_type, topic, cb, QOS[qos])
-
-    def publisher(self, msg_type, topic: str, qos: str):
-        from agv_graph_control.nodes.common import QOS
-
-        return self.node.create_publisher(msg_type, topic, QOS[qos])
-
-    def get(self, topic: str) -> list:
-        with self.lock:
-            return list(self.messages.get(topic, []))
-
-    def json(self, topic: str) -> list:
-        return [json.loads(m.data) for _, m in self.get(topic)]
-
-    def separations(self, ids=("x", "y")) -> list:
-        """Y-graph separation after every state received on ``/agv/<id>/state`` of the two ids.
-
-        The probe must subscribe to both state topics first.
-        """
-        from agv_graph_control.ygraph.configuration import separation
-
-        merged = sorted([(t, who, m) for who in ids for t, m in self.get(f"/agv/{who}/state")],
-                        key=lambda r: r[0])
-        last, out = {}, []
-        for _, who, m in merged:
-            last[who] = (int(m.name[0][1]) if m.position[0] > 0 else 0, float(m.position[0]))
-            if len(last) == 2:
-                (ix, a), (iy, b) = last[ids[0]], last[ids[1]]
-                out.append(float(separation(ix, a, iy, b)))
-        return out
-
-    def wait_for(self, predicate, timeout: float, what: str):
-        """Poll ``predicate()`` until truthy; fail the test after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-
-    def close(self):
-        self._stop.set()
-        self.thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
-
-
 @pytest.fixture
 def ros_probe(ros_env):
-    probe = RosProbe()
+    """A `SystemProbe` for AGVs x and y on the session's domain (``subscribe`` more topics at will)."""
+    from agv_graph_control.testing import SystemProbe
+
+    probe = SystemProbe(("x", "y"), node_name="test_probe")
     try:
         yield probe
     finally:
         probe.close()
 
 
-class Processes:
-    """Processes started by one test; every one is ended by its own PID at teardown."""
-
-    def __init__(self, log_dir):
-        self.log_dir = log_dir
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, args, name: str, **kwargs) -> subprocess.Popen:
-        log = open(os.path.join(self.log_dir, f"{name}.{len(self.procs)}.log"), "w")
-        p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, **kwargs)
-        p.log_path = log.name
-        p.log_file = log
-        self.procs.append(p)
-        return p
-
-    def node(self, kind: str, name: str, params: dict) -> subprocess.Popen:
-        """Start ``agv_graph_control.nodes.<kind>`` as node ``name`` with ``-p`` parameters."""
-        args = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args",
-                "-r", f"__node:={name}"]
-        for k, v in params.items():
-            if isinstance(v, str):
-                v = f"'{v}'"  # quoted: YAML would read Y or 1x as another type
-            elif isinstance(v, bool):
-                v = str(v).lower()
-            elif isinstance(v, list):
-                v = "[" + ",".join(f"'{x}'" for x in v) + "]"
-            args += ["-p", f"{k}:={v}"]
-        return self.start(args, name)
+class Processes(ProcessGroup):
+    """The processes one test starts (`ProcessGroup`), with the names the tests use."""
 
     @staticmethod
-    def log(p) -> str:
-        p.log_file.flush()
-        with open(p.log_path, encoding="utf-8", errors="replace") as f:
-            return f.read()
+    def log(p: NodeProcess) -> str:
+        return p.log()
 
-    def end(self, p, sig=signal.SIGINT, timeout: float = 10.0) -> int:
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(sig)
-            try:
-                p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5.0)
-        return p.returncode
+    @staticmethod
+    def end(p: NodeProcess, sig=signal.SIGINT, timeout: float = 10.0) -> int:
+        return p.stop(sig, timeout)
 
-    def close(self):
-        for p in self.procs:
-            self.end(p)
-            p.log_file.close()
+    def close(self) -> None:
+        self.stop_all(timeout=10.0)
 
 
 @pytest.fixture
 def processes(ros_env, tmp_path):
-    procs = Processes(str(tmp_path))
+    procs = Processes(tmp_path)
     try:
         yield procs
     finally:

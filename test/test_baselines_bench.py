@@ -80,6 +80,7 @@ def test_retimed_lap_is_the_larger_travel():
     assert travel(np.array(1), 0.2, np.array(2), 0.7) == pytest.approx(0.9)
 
 
+@pytest.mark.slow
 def test_pattern_lap_is_measured_and_not_below_the_bound():
     res = pattern_period("(x1)(x3y2)", 0.5)
     assert res.realized and res.min_separation > 0.1

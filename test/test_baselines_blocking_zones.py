@@ -36,6 +36,7 @@ def _check_visits(run, letters, tau):
         assert b - a >= tau - 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("radius", [0.1, 0.3])
 def test_sampled_monotone_words_are_realized_safely(radius):
     tau, delta = 0.5, 0.1
@@ -68,6 +69,7 @@ def test_reactive_never_beats_the_zone_optimum_on_its_grid(word, radius):
     assert run.period >= best.period - 1e-12 >= free.period - 1e-12
 
 
+@pytest.mark.slow
 def test_zones_tie_where_the_agvs_never_share_an_edge_and_lose_on_hand_overs():
     tau, delta = 0.5, 0.1
     word = "(x1)(y2)(x3)(y1)(x2)(y3)"
@@ -115,6 +117,7 @@ def _euler(ctrl, start, duration, dt):
     return syms, conflicts
 
 
+@pytest.mark.slow
 def test_live_controller_with_finite_ticks():
     word = parse_word("(x1y2)(x2y1)")
     ctrl = BlockingZoneController(word, dwell=0.5, separation=0.1, junction_radius=0.3,

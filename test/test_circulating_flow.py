@@ -44,6 +44,7 @@ def test_integrator_matches_exact_solution(x0, y0, t, x1, y1):
     assert abs(res.a[0] - ex[1]) < 1e-6 and abs(res.b[0] - ex[3]) < 1e-6
 
 
+@pytest.mark.slow
 def test_batch_agrees_with_closed_form():
     ix, a, iy, b = random_starts(60, seed=11)
     res = simulate(FLOW, ix, a, iy, b, 20.0)
@@ -59,6 +60,7 @@ def long_batch():
     return (ix, a, iy, b), simulate(FLOW, ix, a, iy, b, 80.0)
 
 
+@pytest.mark.slow
 def test_random_starts_never_collide_and_phi_never_increases(long_batch):
     (ix, a, iy, b), res = long_batch
     assert np.count_nonzero(is_fin(ix, iy)) >= 100
@@ -69,6 +71,7 @@ def test_random_starts_never_collide_and_phi_never_increases(long_batch):
     assert np.all(res.min_separation >= rho0 - 1e-9)
 
 
+@pytest.mark.slow
 def test_late_docking_sequence_is_the_figure_order(long_batch):
     _, res = long_batch
     for ev in res.events:
@@ -77,6 +80,7 @@ def test_late_docking_sequence_is_the_figure_order(long_batch):
         assert period == pytest.approx(12.0, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_summary_reports_the_cycle(long_batch):
     _, res = long_batch
     s = summarize(res)
@@ -85,6 +89,7 @@ def test_summary_reports_the_cycle(long_batch):
     assert s["period"] == pytest.approx(12.0, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_limit_cycle_schedule_and_period():
     """From (x = v1, y = v0) symbol k is visited at t = k; 6 passages through v0 per period."""
     res = simulate(FLOW, 1, 1.0, 0, 0.0, 48.0)
@@ -100,6 +105,7 @@ def test_limit_cycle_schedule_and_period():
     assert x_edges[:3] == [3, 2, 1] and y_edges[:3] == [2, 1, 3]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r0, expected", [(0.01, 13.797), (0.1, 12.653), (0.5, 12.133),
                                           (0.9, 12.016), (0.99, 12.0015), (1.0, 12.0)])
 def test_first_lap_return_times(r0, expected):
@@ -142,6 +148,7 @@ def test_phi_rate_on_d():
     assert np.allclose(((phi1 - phi0) / h)[ok], (phi0 * (phi0 - 1))[ok], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_separation_is_not_monotone_but_bounded():
     res = simulate(FLOW, 1, 0.5, 2, 0.25, 12.0, record=True)
     tr = res.trajectory[0]

@@ -60,6 +60,7 @@ def test_cspace_human_output(capsys):
     assert code == 0 and "D12" in out and "0.309098" in out
 
 
+@pytest.mark.slow
 def test_simulate_circulating_json(capsys):
     code, out, _ = run(capsys, "simulate", "circulating", "--starts", "30", "--seed", "2",
                        "--duration", "60", "--json")
@@ -73,6 +74,7 @@ def test_simulate_circulating_json(capsys):
     assert rep["period"] == pytest.approx(12.0, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_simulate_circulating_human_and_errors(capsys):
     code, out, _ = run(capsys, "simulate", "circulating", "--starts", "5", "--duration", "30")
     assert code == 0 and "collisions          0" in out and "(x1)(x1y2)" in out
@@ -82,6 +84,7 @@ def test_simulate_circulating_human_and_errors(capsys):
     assert code == 2 and "duration" in json.loads(out)["error"]
 
 
+@pytest.mark.slow
 def test_simulate_pattern_time_tuned(capsys):
     code, out, _ = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
                        "--starts", "4", "--duration", "40", "--json")

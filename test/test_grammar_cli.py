@@ -74,6 +74,7 @@ def test_simulate_pattern_refuses_bad_words(capsys):
     assert code == 2 and "dwell" in err
 
 
+@pytest.mark.slow
 def test_simulate_pattern_json(capsys):
     code, out, _ = run(capsys, "simulate", "pattern", "--word", "(x1)(x1y2)", "--starts", "3",
                        "--duration", "30", "--json")

@@ -59,6 +59,7 @@ def test_bump_profile_values_and_overlap_check():
         BumpProfile([0.0, 0.3], 1.05, width=0.2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word", ["(x1)(y2)(x3)(y1)(x2)(y3)", "(x1)(x3)(x2)", "(y3)(x2)(y1)(x3)"])
 def test_plain_tuned_cycle_docks_a_single_dock_word(word):
     fld = word_cycle(word, omega=0.5)

@@ -18,6 +18,7 @@ GOALS = [("e1:0.6", "e3:0.3"), ("e2:0.5", "e1:0.25"), ("e3:0.9", "e2:0.1"), ("e1
 FIN_GOALS = [("e2:0.3", "e2:0.6"), ("e1:0.8", "e1:0.2"), ("e3:0.05", "e3:0.9")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("goal", GOALS + FIN_GOALS)
 def test_random_starts_arrive_safely(goal):
     """A third of the starts on fins: all arrive, none collides, Phi never rises."""
@@ -33,6 +34,7 @@ def test_random_starts_arrive_safely(goal):
     assert np.all(runs.arrival_time > 0)
 
 
+@pytest.mark.slow
 def test_pure_gradient_arrives_and_phi_monotone_along_samples():
     field = NavigationField("e1:0.6", "e3:0.3")
     ix, a, iy, b = random_starts(12, seed=3)
@@ -46,6 +48,7 @@ def test_pure_gradient_arrives_and_phi_monotone_along_samples():
         assert np.all((phi >= 0) & (phi < 1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("goal", FIN_GOALS[:2])
 def test_fin_goal_pure_gradient_enters_the_goal_fin(goal):
     field = NavigationField(*goal)
@@ -58,6 +61,7 @@ def test_fin_goal_pure_gradient_enters_the_goal_fin(goal):
     assert np.all((runs.a < runs.b) == (g.a < g.b))
 
 
+@pytest.mark.slow
 def test_rescaled_field_has_the_same_orbits():
     slow = NavigationField("e2:0.5", "e1:0.25")
     fast = NavigationField("e2:0.5", "e1:0.25", max_speed=1.0)
@@ -82,6 +86,7 @@ def test_paper_fin_example_exits():
     assert not res.collided.any()
 
 
+@pytest.mark.slow
 def test_fin_exit_time_bound():
     """The near AGV runs in at speed >= 1 - Phi_fin(0): exit by |x0| / (1 - Phi_fin(0))."""
     field = NavigationField("e2:0.4", "e3:0.8")
@@ -104,6 +109,7 @@ def test_fin_exit_time_bound():
         assert t_exit <= bound[k]
 
 
+@pytest.mark.slow
 def test_stable_manifold_of_the_saddle():
     """Starts on the disc ray opposite the goal flow into the saddle (the exceptional set)."""
     field = NavigationField("e1:0.6", "e3:0.3")
@@ -149,6 +155,7 @@ def test_cli_short_duration_reports_not_arrived(capsys):
     assert out["arrived"] + out["not_arrived"] == 6 and out["not_arrived"] > 0
 
 
+@pytest.mark.slow
 def test_cli_fin_goal(capsys):
     code = main(["simulate", "navigate", "--goal", "x=e2:0.3,y=e2:0.6", "--starts", "6",
                  "--max-speed", "1", "--duration", "60", "--json"])

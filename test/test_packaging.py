@@ -87,6 +87,7 @@ def _check_layout(prefix: str, env: dict) -> None:
         assert res.returncode == 2, (res.stdout, res.stderr)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _have_rclpy() or sys.prefix == sys.base_prefix,
                     reason="needs the project venv (make venv)")
 def test_venv_has_the_ros2_run_layout():
@@ -97,6 +98,7 @@ def test_venv_has_the_ros2_run_layout():
         assert os.path.exists(os.path.join(share, item)), item
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _have_rclpy(), reason="needs rclpy (make venv)")
 def test_pip_install_gives_the_ros2_run_layout(tmp_path):
     """A plain (non-editable) pip install into a fresh prefix: the data_files route."""

@@ -52,6 +52,7 @@ def test_chords_of_a_winding_zero_word():
     assert c.base_radius[0] == c.params.return_radius
 
 
+@pytest.mark.slow
 def test_dwell_is_held_and_adds_to_the_period():
     periods = {}
     for dwell in (0.5, 2.0):
@@ -76,6 +77,7 @@ def test_dwell_is_held_and_adds_to_the_period():
     assert periods[2.0] - periods[0.5] == pytest.approx(3.0, abs=0.05)
 
 
+@pytest.mark.slow
 def test_word_change_at_run_time_without_stop_or_collision():
     fld = PatternField("(x1)(y2)(x3y2)", dwell=0.5)
     ix, a, iy, b = random_starts(4, 11)
@@ -100,6 +102,7 @@ def test_bad_word_keeps_the_current_word():
     assert fld.text == "(x1)(y2)" and fld.mode == mode and fld.word_version == 0
 
 
+@pytest.mark.slow
 def test_perturbation_is_rejected():
     fld = PatternField("(x1)(y2)(x3)(y1)(x2)(y3)", dwell=0.5)
     res = simulate(fld, [1], [0.5], [2], [0.3], 50.0, max_step=0.02)
@@ -142,6 +145,7 @@ def test_live_interface_observe_velocity_status():
     assert fld.mode is None and fld.word_version == 1
 
 
+@pytest.mark.slow
 def test_lyapunov_is_monotone_along_chords_and_nan_when_docked():
     c = ChordController("(x1)(y1)")
     res = simulate(c, [3], [0.7], [1], [0.2], 30.0, max_step=0.02, record=True)

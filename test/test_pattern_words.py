@@ -48,6 +48,7 @@ def check_word(word, winding, duration, starts=3, seed=4, forced=False):
         assert lap_passages(res, run, ctrl.word.letters[0]) == expected_wd
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word, winding, duration", WORDS)
 def test_winding_zero_words(word, winding, duration):
     check_word(word, winding, duration)

@@ -14,6 +14,7 @@ WORDS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word, winding, duration", WORDS)
 def test_winding_one_words(word, winding, duration):
     check_word(word, winding, duration)

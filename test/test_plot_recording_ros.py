@@ -1,14 +1,14 @@
 """Recording round trip through ROS: `agv run --record` writes a run that reads back whole and plots.
 
-Starts the circulating demo (every node its own process) on a private ROS_DOMAIN_ID with
-localhost-only discovery, for a few seconds, then reads the recording back.
+Starts the circulating demo (every node its own process) on the session's ROS_DOMAIN_ID
+(``ros_env``) with localhost-only discovery until a probe has seen three docking events,
+ends it with SIGINT, then reads the recording back.
 """
 
 import importlib.util
 import json
 import os
 import signal
-import subprocess
 import sys
 
 import pytest
@@ -22,25 +22,19 @@ from agv_graph_control.plot.run_plot import plot_run  # noqa: E402
 from agv_graph_control.plot._mpl import save_figure  # noqa: E402
 from agv_graph_control.recording import read_recording  # noqa: E402
 
-RUN_SECONDS = 14.0
 
-
-def test_recorded_ros_run_reads_back_and_plots(tmp_path):
+def test_recorded_ros_run_reads_back_and_plots(ros_probe, processes, tmp_path, monkeypatch):
+    monkeypatch.setenv("MPLBACKEND", "Agg")
     record = tmp_path / "run.jsonl"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 70), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(tmp_path / "roslog"), ROS_HOME=str(tmp_path / "roshome"), MPLBACKEND="Agg")
-    cmd = [sys.executable, "-m", "agv_graph_control.cli.main", "run", "--duration", str(RUN_SECONDS),
-           "--record", str(record), "--json", "--log-dir", str(tmp_path / "logs")]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=RUN_SECONDS + 40)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=10)
-    assert proc.returncode == 0, err[-2000:]
-    summary = json.loads(out.strip().splitlines()[-1])
+    runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", "--record",
+                              str(record), "--json", "--log-dir", str(tmp_path / "logs")], "agv_run")
+    # Until three docking events and enough states (not a fixed duration), then Ctrl-C.
+    ros_probe.wait_for(lambda: len(ros_probe.events()) >= 3 and len(ros_probe.get("/agv/x/state")) > 60
+                       and len(ros_probe.get("/agv/cspace")) > 60, 120.0,
+                       "three docking events, 60 states of x and 60 configuration-space states")
+    assert processes.end(runner, signal.SIGINT, timeout=30.0) == 0, processes.log(runner)
+    out = processes.log(runner)
+    summary = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
 
     rec = read_recording(record)
     assert rec.header["source"] == "agv run" and rec.header["agv_ids"] == ["x", "y"]

@@ -58,15 +58,24 @@ def _listen(probe, ids=("x", "y")):
     probe.subscribe(String, "/agv/cspace", "latched")
 
 
-def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, tmp_path):
+def _summary(log: str) -> dict:
+    """The ``agv run --json`` summary: the last line of its output that is a JSON object."""
+    for line in reversed(log.strip().splitlines()):
+        if line.startswith("{"):
+            return json.loads(line)
+    raise AssertionError(f"no JSON summary in the runner's output:\n{log[-2000:]}")
+
+
+def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, processes, tmp_path):
     _listen(ros_probe)
-    duration = 24.0
-    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating",
-                          "--duration", str(duration), "--json", "--log-dir", str(tmp_path),
-                          "--record", str(tmp_path / "run.jsonl")],
-                         capture_output=True, text=True, timeout=duration + 60)
-    assert res.returncode == 0, res.stderr + res.stdout
-    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating",
+                              "--json", "--log-dir", str(tmp_path / "logs"),
+                              "--record", str(tmp_path / "run.jsonl")], "agv_run")
+    # Until 13 docking events (a whole lap and one more) instead of a fixed duration.
+    ros_probe.wait_for(lambda: len(ros_probe.events()) >= 13, 120.0, "13 docking events")
+    assert processes.end(runner, signal.SIGINT, timeout=30.0) == 0, processes.log(runner)
+    summary = _summary(processes.log(runner))
+    assert summary["ended_by"] == "signal SIGINT"
     ks = [e["index"] for e in ros_probe.json("/agv/events")]
     assert len(ks) >= 13, ks
     assert _consecutive(ks), ks
@@ -270,7 +279,6 @@ def test_runner_forwards_sigterm_and_ends_every_child(ros_env, tmp_path):
         while not all(f.exists() and line in f.read_text() for f, line in started.items()):
             assert time.monotonic() < deadline, "the nodes did not start within 30 s"
             time.sleep(0.1)
-        time.sleep(1.0)
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
     finally:

@@ -99,6 +99,7 @@ def test_agv_system_runs_the_circulating_config_and_ends_every_process():
         assert set(system.logs) == set(pids) and "mode circulating" in system.log("supervisor")
         symbols = system.probe.wait_for_events(3, timeout=90)
         assert len(symbols) >= 3 and symbols == system.probe.symbols()[:len(symbols)]
+        assert len(system.probe.wait_for_events(0, timeout=0.1)) >= 3  # what is there, at once
         k = system.probe.wait_for_symbol(symbols[1], timeout=1)
         assert k == 1
         assert system.probe.min_separation() >= 0.1
@@ -233,3 +234,22 @@ def test_the_busy_loops_option_starts_and_ends_its_processes_by_pid(tmp_path):
     assert code == 0, p.log()
     pids = [int(x) for x in pids_file.read_text().split()]
     assert len(pids) == 2 and all(_gone(pid) for pid in pids)
+
+
+@pytest.mark.slow
+def test_the_quick_tier_selects_no_test_that_starts_ros():
+    """`-m "not ros and not slow"` (make test-fast) leaves out every test that starts ROS processes."""
+    import subprocess
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    res = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+                          "-m", "not ros and not slow", "test", "examples"], cwd=repo, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    ids = [line for line in res.stdout.splitlines() if "::" in line]
+    assert len(ids) > 300
+    ros_files = ("examples/", "test/test_ros_system.py", "test/test_ros_pattern.py", "test/test_ros_navigate.py",
+                 "test/test_ros_scheduler.py", "test/test_ros_single.py", "test/test_plot_recording_ros.py",
+                 "test/test_ros_period.py::test_ros", "test/test_ros_period.py::test_time_tuned")
+    assert not [i for i in ids if i.startswith(ros_files)]
+    assert not [i for i in ids if "test_testing_api.py::test_a_users_test_file" in i]

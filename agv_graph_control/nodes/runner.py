@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -24,6 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from agv_graph_control.nodes.common import shutdown
 from agv_graph_control.nodes.monitor import MonitorNode
+from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
 @contextlib.contextmanager
@@ -48,45 +48,18 @@ def ros_environment():
                 os.environ[k] = v
 
 
-class Child:
-    """One node process with its log file."""
+class Child(NodeProcess):
+    """One node process of a run config, its log in ``log_dir/<name>.log`` (the shared process client)."""
 
     def __init__(self, name: str, kind: str, config: Path, log_dir: Path):
-        self.name, self.kind = name, kind
-        self.log_path = log_dir / f"{name}.log"
-        self._log = open(self.log_path, "w", encoding="utf-8")
-        cmd = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args",
-               "-r", f"__node:={name}", "--params-file", str(config)]
+        self.kind = kind
         # Own session: a terminal Ctrl-C reaches only the runner, which ends the children in order.
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
-
-    def log_tail(self, n: int = 5) -> str:
-        try:
-            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(lines[-n:])
-
-    def close(self) -> None:
-        self._log.close()
+        super().__init__(name, node_command(kind, name, params_file=config), log_dir / f"{name}.log")
 
 
 def stop_children(children, timeout: float = 5.0) -> None:
     """SIGINT every child, wait up to ``timeout``, then SIGKILL what is left (by PID)."""
-    for c in children:
-        if c.proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                c.proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    for c in children:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        if c.proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                c.proc.kill()
-            c.proc.wait(timeout=5.0)
-        c.close()
+    stop_all(children, timeout)
 
 
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,

@@ -278,8 +278,11 @@ class SystemProbe(Node):
 
     def wait_for_events(self, n: int, timeout: float) -> list[str]:
         """Wait until ``n`` docking events have arrived; return every symbol so far, in order."""
-        return self.wait_for(lambda: len(s := self.symbols()) >= n and s, timeout,
-                             f"{n} docking events")
+        def enough():
+            syms = self.symbols()
+            return (syms,) if len(syms) >= n else None  # truthy also for n = 0
+
+        return self.wait_for(enough, timeout, f"{n} docking events")[0]
 
     def wait_for_symbol(self, symbol: str, timeout: float, after: int = 0) -> int:
         """Wait for a docking event ``symbol`` at or after position ``after`` of the event list.
