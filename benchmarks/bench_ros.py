@@ -24,12 +24,12 @@ import argparse
 import contextlib
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
 import time
+
+from agv_graph_control.process_client import ProcessGroup
 
 NODES = (("vehicle", "vehicle_x", {"agv_id": "x", "initial_edge": "e1", "initial_position": 0.2}),
          ("vehicle", "vehicle_y", {"agv_id": "y", "initial_edge": "e1", "initial_position": 0.6}),
@@ -40,16 +40,6 @@ def _cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _start(kind, name, params, rate, log_dir):
-    args = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args", "-r", f"__node:={name}",
-            "-p", f"rate_hz:={float(rate)}"]
-    for k, v in params.items():
-        args += ["-p", f"{k}:='{v}'" if isinstance(v, str) else f"{k}:={v}"]
-    log = open(os.path.join(log_dir, f"{name}.log"), "w")
-    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True), log
 
 
 def measure(rate: float, warmup: float, window: float) -> dict:
@@ -63,7 +53,8 @@ def measure(rate: float, warmup: float, window: float) -> dict:
     from agv_graph_control.nodes.common import QOS
 
     log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-")
-    procs = [(_start(k, n, p, rate, log_dir), n) for k, n, p in NODES]
+    group = ProcessGroup(log_dir)
+    procs = [(group.node(k, n, {"rate_hz": float(rate), **p}), n) for k, n, p in NODES]
     ctx = rclpy.Context()
     rclpy.init(args=[], context=ctx)
     node = rclpy.create_node("bench_probe", context=ctx)
@@ -111,31 +102,22 @@ def measure(rate: float, warmup: float, window: float) -> dict:
     th.start()
     try:
         time.sleep(warmup)
-        cpu0 = {n: _cpu_seconds(p.pid) for (p, _), n in procs}
+        cpu0 = {n: _cpu_seconds(p.pid) for p, n in procs}
         counting.set()
         t0 = time.monotonic()
         time.sleep(window)
         counting.clear()
         elapsed = time.monotonic() - t0
-        cpu1 = {n: _cpu_seconds(p.pid) for (p, _), n in procs}
+        cpu1 = {n: _cpu_seconds(p.pid) for p, n in procs}
         time.sleep(1.2)  # one more status (they are refreshed every second)
-        alive = {n: p.poll() is None for (p, _), n in procs}
+        alive = {n: p.poll() is None for p, n in procs}
     finally:
         stop.set()
         th.join(timeout=5)
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        for (p, log), _ in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for (p, log), _ in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
-            log.close()
+        group.stop_all(timeout=10.0)
     def num(v):
         try:
             return float(v)

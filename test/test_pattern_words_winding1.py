@@ -20,6 +20,7 @@ def test_winding_one_words(word, winding, duration):
     check_word(word, winding, duration)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word, winding, duration", [
     ("(x1y2)(x3y1)(x2y3)", 0, 70.0),                  # winding 0 forced: W_d = 12 - G = 8
     ("(x1)(x1y2)", 1, 45.0),                          # winding 1 forced: W_d = 6

@@ -28,6 +28,7 @@ def _check_images(stem):
     assert "<svg" in text and len(text) > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv, stem", [
     (["graph"], "graph"),
     (["cspace"], "cspace"),
@@ -75,6 +76,7 @@ def test_bad_input_exits_2_with_a_reason(tmp_path, monkeypatch, capsys, argv, fr
     assert not any(p.suffix == ".png" for p in tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_pattern_field_is_drawn(tmp_path):
     out = str(tmp_path / "pattern")
     assert main(["plot", "field", "pattern", "(x1)(y2)(x3)", "--duration", "20",

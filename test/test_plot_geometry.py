@@ -204,6 +204,7 @@ def test_disc_velocity_inverts_the_push_forward():
     np.testing.assert_allclose(thdot, 0.5, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_circulating_orbit_passes_the_zones_in_the_figure_order():
     from agv_graph_control.plot.field_plot import simulate_orbits
     from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
@@ -239,6 +240,7 @@ def test_graph_picture_geometry():
     assert graph_geometry(load_graph("Y"))["stations"] == ["v1", "v2", "v3"]
 
 
+@pytest.mark.slow
 def test_pattern_orbit_docks_the_word_in_order():
     from agv_graph_control.plot.fields import make_field
     from agv_graph_control.plot.field_plot import simulate_orbits

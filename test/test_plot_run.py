@@ -42,6 +42,7 @@ def _record_simulated_run(path, duration=16.0):
     return o, written
 
 
+@pytest.mark.slow
 def test_run_picture_geometry(tmp_path):
     path = tmp_path / "run.jsonl"
     orbit, docks = _record_simulated_run(path)
@@ -63,6 +64,7 @@ def test_run_picture_geometry(tmp_path):
     assert fig.agv_run["docks"] == docks
 
 
+@pytest.mark.slow
 def test_agv_plot_run_writes_images(tmp_path, capsys):
     path = tmp_path / "run.jsonl"
     _record_simulated_run(path, duration=8.0)

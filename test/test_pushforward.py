@@ -88,6 +88,7 @@ def test_pull_back_inverts_push_forward():
     assert np.allclose(r2[keep], rd[keep]) and np.allclose(t2[keep], tdot[keep])
 
 
+@pytest.mark.slow
 def test_rotation_field_integrates_to_the_exact_disc_solution():
     """rdot = r(1-r), thetadot = 0.5 pushed forward and integrated with vertex events (MATH.md 3)."""
     field = DiscField(lambda r, th: (r * (1 - r), 0.5 + 0 * r))

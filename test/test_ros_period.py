@@ -25,7 +25,7 @@ def test_params_file_is_a_runner_config():
 
 def test_ros_period_matches_simulation(ros_env):
     word, dwell = "(x1)(x1y2)", 0.5
-    ros = measure_ros_period(word, dwell=dwell, duration=25.0, time_scale=3.0)
+    ros = measure_ros_period(word, dwell=dwell, duration=90.0, time_scale=3.0, until_laps=4)
     assert ros.matches and ros.laps >= 3 and ros.safety_ok, ros
     # the same controller (the supervisor's live-control parameters), simulated event-exactly
     f = PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control())
@@ -38,8 +38,8 @@ def test_ros_period_matches_simulation(ros_env):
 def test_time_tuned_pattern_over_ros_keeps_its_simulated_period(ros_env):
     """Tuning time_optimal over ROS at 200 Hz: the lap stays within 3 % of the simulated one."""
     word, dwell, delta = "(x1)(y1)", 0.5, 0.1
-    ros = measure_ros_period(word, dwell=dwell, duration=25.0, rate_hz=200.0, min_separation=0.05,
-                             extra={"tuning": "time_optimal", "pattern_separation": delta})
+    ros = measure_ros_period(word, dwell=dwell, duration=90.0, rate_hz=200.0, min_separation=0.05,
+                             extra={"tuning": "time_optimal", "pattern_separation": delta}, until_laps=4)
     assert ros.matches and ros.laps >= 3 and ros.safety_ok, ros
     assert ros.summary["min_separation"] >= 0.05
     f = PatternField(word, dwell=dwell, tuning="time_optimal", separation=delta)

@@ -18,6 +18,7 @@ def _random_start(rng, g):
     return e.name, d
 
 
+@pytest.mark.slow
 def test_random_graphs_blocks_and_starts_follow_G():
     rng = np.random.default_rng(11)
     runs = 0
@@ -113,6 +114,7 @@ def test_sampled_command_loop_follows_G_on_the_demo_layout():
         assert seen == ctrl.G.edge_orbit(start[0], len(seen)), start
 
 
+@pytest.mark.slow
 def test_sampled_command_loop_follows_G_on_random_graphs():
     rng = np.random.default_rng(5)
     for _ in range(25):

@@ -114,7 +114,9 @@ def test_agv_system_runs_the_circulating_config_and_ends_every_process():
 
 @pytest.mark.ros
 def test_a_node_that_dies_ends_the_wait_at_once_naming_it(tmp_path):
-    with AgvSystem("circulating", log_dir=tmp_path) as system:
+    # y keeps a state file, so that started again it resumes where it stopped.
+    with AgvSystem("circulating", {"vehicle_y": {"state_file": str(tmp_path / "y.json")}},
+                   log_dir=tmp_path) as system:
         system.probe.wait_for_events(1, timeout=90)
         os.kill(system.pids["vehicle_y"], signal.SIGKILL)
         t0 = time.monotonic()

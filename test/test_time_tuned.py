@@ -44,6 +44,7 @@ def _last_lap(res, n):
     return [k for _, k in last[-n:]], [k for _, k in last[1:n + 1]], last[-n - 1][0], last[-1][0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word, t_star", WORDS)
 def test_period_within_five_percent_of_t_star_at_true_speed(word, t_star):
     fld = TimeTunedField(word, TAU, DELTA)
@@ -80,6 +81,7 @@ def test_each_zone_is_held_for_the_dwell():
     assert min(d for _, d in held) >= TAU - 0.02
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word", ["(x1)(y1)", "(x1y2)(x2y1)", "(x1)(y2)(x3)(y1)(x2)(y3)"])
 def test_word_realized_from_random_starts_including_fins(word):
     fld = TimeTunedField(word, TAU, DELTA)
@@ -96,6 +98,7 @@ def test_word_realized_from_random_starts_including_fins(word):
         assert period == pytest.approx(fld.period, abs=0.05)
 
 
+@pytest.mark.slow
 def test_recovery_after_a_displacement():
     fld = TimeTunedField("(x1)(y2)(x2)", TAU, DELTA)
     res = simulate(fld, *_on_lap(fld), 7.0)

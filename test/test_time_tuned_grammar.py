@@ -24,6 +24,7 @@ WORDS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word", WORDS)
 def test_grammar_words_safe_and_realized(word):
     fld = TimeTunedField(word, 0.5, 0.1)

@@ -1,7 +1,8 @@
 """The period a word's pattern realizes over ROS: the real system, run and measured.
 
 Starts the ROS system (two vehicle processes and the supervisor in mode ``pattern``)
-through ``agv run`` for a word, records what the monitor receives, and measures the
+through ``agv run`` for a word (with the shared process client,
+`agv_graph_control.process_client`), records what the monitor receives, and measures the
 settled lap from the supervisor's docking events. This module starts processes and
 reads their recording; it does not import rclpy (``agv run`` does, in its own process).
 """
@@ -10,14 +11,14 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
+import signal
 import sys
 import tempfile
 from dataclasses import dataclass
 
 from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_monotone
-from agv_graph_control.recording import read_recording
+from agv_graph_control.process_client import NodeProcess, wait_until
 from agv_graph_control.sim.semiflow import last_lap
 
 
@@ -76,9 +77,33 @@ def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_
     return json.dumps(doc, indent=1)  # JSON is YAML
 
 
+def _recorded_events(path: str) -> list[tuple[float, int]]:
+    """``[(supervisor time, symbol index)]`` of the events in a recording (also one still written)."""
+    out = []
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return out
+    for line in lines[1:]:
+        try:
+            r = json.loads(line)
+        except ValueError:  # the line being written
+            continue
+        if isinstance(r, dict) and r.get("kind") == "event" and "supervisor_t" in r and "index" in r:
+            out.append((float(r["supervisor_t"]), int(r["index"])))
+    return out
+
+
+def _laps(symbols: list[int], letters: list[int]) -> int:
+    """How many times ``letters`` appears in ``symbols`` (a complete spelling of the word)."""
+    n = len(letters)
+    return sum(1 for i in range(len(symbols) - n + 1) if symbols[i:i + n] == letters)
+
+
 def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, time_scale: float = 1.0,
                        rate_hz: float = 50.0, min_separation: float = 0.02, extra: dict | None = None,
-                       timeout: float | None = None) -> RosPeriod:
+                       timeout: float | None = None, until_laps: int | None = None) -> RosPeriod:
     """Run the ROS system on ``word`` for ``duration`` seconds and measure its settled lap.
 
     Parameters
@@ -100,6 +125,9 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         More supervisor parameters.
     timeout : float, optional
         Hard limit on the run (default duration + 90 s).
+    until_laps : int, optional
+        End the run (SIGINT, as Ctrl-C) as soon as the word has been spelled this many
+        times; ``duration`` is then the deadline. Default: run for ``duration``.
 
     Returns
     -------
@@ -118,15 +146,26 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
             f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra))
         cmd = [sys.executable, "-m", "agv_graph_control.cli.main", "run", cfg, "--duration", str(duration),
                "--record", rec, "--no-monitor", "--json", "--log-dir", os.path.join(tmp, "logs")]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout or duration + 90,
-                             stdin=subprocess.DEVNULL)
-        if res.returncode not in (0, 1):
-            raise RuntimeError(f"agv run failed (exit {res.returncode}): {res.stderr[-2000:]}")
-        summary = json.loads(res.stdout.strip().splitlines()[-1])
-        recording = read_recording(rec)
-    events = [(float(r["supervisor_t"]), int(r["index"])) for r in recording.records
-              if r.get("kind") == "event" and "supervisor_t" in r and "index" in r]
-    letters = list(w.letters)
+        letters = list(w.letters)
+        runner = NodeProcess("agv_run", cmd, os.path.join(tmp, "agv_run.log"))
+        try:
+            if until_laps is not None:
+                wait_until(lambda: runner.poll() is not None
+                           or _laps([k for _, k in _recorded_events(rec)], letters) >= until_laps,
+                           timeout or duration + 90, f"{until_laps} laps of {w.text} over ROS",
+                           lambda: f"{_laps([k for _, k in _recorded_events(rec)], letters)} laps")
+                code = runner.stop(signal.SIGINT, timeout=30.0)
+            else:
+                wait_until(lambda: runner.poll() is not None, timeout or duration + 90, "the end of agv run",
+                           lambda: f"its output ends:\n{runner.log_tail()}")
+                code = runner.wait()
+        finally:
+            runner.stop()
+        out = runner.log()
+        if code not in (0, 1):
+            raise RuntimeError(f"agv run failed (exit {code}): {out[-2000:]}")
+        summary = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+        events = _recorded_events(rec)
     cycle, period = last_lap(events)
     matches = bool(cycle) and sorted(cycle) == sorted(letters) and len(cycle) == len(letters)
     if matches:
@@ -134,9 +173,7 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         rotated = cycle[i:] + cycle[:i]
         matches = rotated == letters
         cycle = rotated
-    syms = [k for _, k in events]
-    n = len(letters)
-    laps = sum(1 for i in range(len(syms) - n + 1) if syms[i:i + n] == letters)
+    laps = _laps([k for _, k in events], letters)
     return RosPeriod(word=w.text, period=float(period) * 1.0 if (matches and period) else None,
                      cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps,
                      safety_ok=not summary.get("safety_violated", False), summary=summary)
