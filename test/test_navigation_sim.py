@@ -74,6 +74,7 @@ def test_rescaled_field_has_the_same_orbits():
     assert np.all(np.maximum(np.abs(v.da), np.abs(v.db)) <= 1.0 + 1e-12)
 
 
+@pytest.mark.slow
 def test_paper_fin_example_exits():
     """MATH.md 6.2: the paper's colliding fin start leaves the fin at t = 1.2008, |y| = 0.5829."""
     field = NavigationField("e1:0.05", "e2:0.30")
@@ -126,6 +127,7 @@ def test_stable_manifold_of_the_saddle():
 
 # ---------------------------------------------------------------- CLI
 
+@pytest.mark.slow
 def test_cli_json(capsys):
     code = main(["simulate", "navigate", "--goal", "x=e1:0.6,y=e3:0.3", "--starts", "9",
                  "--seed", "2", "--max-speed", "1", "--duration", "60", "--json"])

@@ -43,6 +43,7 @@ def test_each_picture_is_written(tmp_path, capsys, argv, stem):
     assert f"wrote {out}.png and {out}.svg" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_graph_from_a_yaml_file(tmp_path):
     path = tmp_path / "h.yaml"
     path.write_text("name: H\nvertices: {a: [0, 0], b: [1, 0], c: [0, 1], d: [1, 1], e: [0.5, 0.5]}\n"

@@ -223,6 +223,7 @@ def test_busy_loops_run_beside_the_session():
 '''
 
 
+@pytest.mark.slow
 def test_the_busy_loops_option_starts_and_ends_its_processes_by_pid(tmp_path):
     (tmp_path / "test_busy.py").write_text(BUSY_TEST)
     pids_file = tmp_path / "pids"

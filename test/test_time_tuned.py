@@ -68,6 +68,7 @@ def test_period_within_five_percent_of_t_star_at_true_speed(word, t_star):
     assert np.all(mode < 0)
 
 
+@pytest.mark.slow
 def test_each_zone_is_held_for_the_dwell():
     fld = TimeTunedField("(x1)(y2)(x2)", TAU, DELTA)
     res = simulate(fld, *_on_lap(fld), 2 * fld.period, record=True)
@@ -129,6 +130,7 @@ def test_reference_lap_segments_and_mode_encoding():
     assert np.array_equal(jj, j) and np.array_equal(tt, ticks)
 
 
+@pytest.mark.slow
 def test_degenerate_word_keeps_the_chord_controller_slowed_to_speed_one():
     fld = TimeTunedField("(x1)(y2)", TAU, DELTA)
     assert fld.degenerate and fld.reference is None and fld.period is None
@@ -156,6 +158,7 @@ def test_bad_input_is_refused_with_what_would_be_right():
         PatternField("(x1)(y1)", 0.5, tuning="fastest")
 
 
+@pytest.mark.slow
 def test_pattern_field_option_live_interface_and_word_change():
     fld = PatternField("(x1)(y1)", dwell=TAU, tuning="time_optimal", separation=DELTA)
     assert fld.controller.name == "time_tuned"
