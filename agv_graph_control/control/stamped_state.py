@@ -1,0 +1,152 @@
+"""Stamped vehicle states and the separation of AGVs brought to one time (pure numpy, no rclpy).
+
+A vehicle's state is only true at its ``stamp``: by the time another node compares it with
+the state of another vehicle, both have moved. Every node that judges safety (the
+supervisor, the vehicles' own protective stop, the monitor, the recording and the runner's
+summary) therefore uses the one function `separation_at_common_time`: it brings every state
+to one time ``t`` along its edge with its velocity and returns the least along-graph
+distance between two AGVs, as a lower bound.
+
+Bringing a state forward is clamped conservatively: a vehicle extrapolated past the end of
+its edge is put at that vertex with a *slack* (the distance it may have gone beyond it,
+on any edge), and every pairwise distance is lowered by both slacks. A bound on the
+difference of the vehicles' clocks widens each state by ``|velocity| * clock_bound``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+#: Tolerance (edge length units) of a position at an end of its edge, as `GuidePathGraph.check_position`.
+POSITION_TOL = 1e-9
+
+
+class StateError(ValueError):
+    """A state message that cannot be a vehicle's state; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class StampedState:
+    """Where one AGV was, how fast it moved, and when.
+
+    Attributes
+    ----------
+    agv_id : str
+        The AGV.
+    edge : str
+        Its edge.
+    position : float
+        Distance from the edge's tail, in ``[0, length]``.
+    velocity : float
+        Signed speed along the edge (positive towards the head), edge lengths per second.
+    stamp : float
+        Time of the state (s, the vehicle's clock, ``header.stamp``).
+    """
+
+    agv_id: str
+    edge: str
+    position: float
+    velocity: float
+    stamp: float
+
+    def age(self, now: float) -> float:
+        """Seconds from the stamp to ``now`` (negative for a stamp in the future)."""
+        return float(now) - self.stamp
+
+
+def state_from_fields(agv_id: str, names, positions, velocities, stamp: float, graph) -> StampedState:
+    """Read and check a state in the ``JointState`` layout of ``/agv/<id>/state``.
+
+    Parameters
+    ----------
+    agv_id : str
+        The AGV the state belongs to.
+    names, positions, velocities : sequences
+        ``[edge]``, ``[distance from the tail]``, ``[signed speed]`` (``velocities`` may be
+        empty: speed 0).
+    stamp : float
+        ``header.stamp`` in seconds.
+    graph : GuidePathGraph
+
+    Raises
+    ------
+    StateError
+        A wrong number of entries, an unknown edge, a position off its edge (outside
+        ``[0, length]``), a speed or stamp that is not finite, or a zero stamp.
+    """
+    names, positions, velocities = list(names), list(positions), list(velocities)
+    if len(names) != 1 or len(positions) != 1 or len(velocities) > 1:
+        raise StateError(f"a state names 1 edge, 1 position and at most 1 velocity; got names {names}, "
+                         f"positions {positions}, velocities {velocities}")
+    edge = str(names[0])
+    if edge not in graph.edges:
+        raise StateError(f"unknown edge '{edge}' (edges: {', '.join(graph.edge_names[:16])})")
+    length = graph.edges[edge].length
+    try:
+        d = float(positions[0])
+        v = float(velocities[0]) if velocities else 0.0
+        s = float(stamp)
+    except (TypeError, ValueError):
+        raise StateError(f"a state's position, velocity and stamp must be numbers; got {positions}, "
+                         f"{velocities}, {stamp!r}") from None
+    if not (math.isfinite(d) and -POSITION_TOL <= d <= length + POSITION_TOL):
+        raise StateError(f"position {d!r} is off edge '{edge}': it must lie in [0, {length:g}]")
+    if not math.isfinite(v):
+        raise StateError(f"velocity {v!r} on '{edge}' is not a finite number")
+    if not math.isfinite(s) or s <= 0.0:
+        raise StateError(f"stamp {s!r}: a state needs a positive, finite header.stamp")
+    return StampedState(str(agv_id), edge, min(max(d, 0.0), length), v, s)
+
+
+def bring_to_time(state: StampedState, graph, t: float, clock_bound: float = 0.0) -> tuple[str, float, float]:
+    """Where ``state`` is at time ``t``, moving on along its edge with its velocity.
+
+    Returns
+    -------
+    (edge, position, slack)
+        The position clamped into the edge and the slack: how far the AGV may be from it
+        (the extrapolation beyond the end of the edge, plus ``|velocity| * clock_bound``).
+    """
+    length = graph.edges[state.edge].length
+    target = state.position + state.velocity * (float(t) - state.stamp)
+    clamped = min(max(target, 0.0), length)
+    return state.edge, clamped, abs(target - clamped) + abs(state.velocity) * float(clock_bound)
+
+
+def separation_at_common_time(states: Mapping[str, StampedState], graph, t: float | None = None,
+                              *, clock_bound: float = 0.0) -> float:
+    """Least along-graph distance between two AGVs, every state brought to one time.
+
+    Parameters
+    ----------
+    states : mapping agv_id -> StampedState
+        The latest state of each AGV.
+    graph : GuidePathGraph
+    t : float, optional
+        The common time (s, the stamps' clock). Default: the newest stamp.
+    clock_bound : float
+        Bound (s) on the difference between the clocks that stamped the states.
+
+    Returns
+    -------
+    float
+        A lower bound on the least pairwise distance at ``t`` (0 when two AGVs may touch);
+        ``inf`` for fewer than two states.
+    """
+    items = list(states.values())
+    if len(items) < 2:
+        return math.inf
+    if t is None:
+        t = max(s.stamp for s in items)
+    brought = [bring_to_time(s, graph, t, clock_bound) for s in items]
+    i, j = np.triu_indices(len(brought), k=1)
+    edges = np.array([b[0] for b in brought], dtype=object)
+    pos = np.array([b[1] for b in brought])
+    slack = np.array([b[2] for b in brought])
+    d = np.atleast_1d(graph.distance((graph.edge_index(list(edges[i])), pos[i]),
+                                     (graph.edge_index(list(edges[j])), pos[j])))
+    return float(max(0.0, float(np.min(d - slack[i] - slack[j]))))

@@ -1,0 +1,73 @@
+"""Stamped states: checks of a state message and the separation of states brought to one time."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from agv_graph_control.control.stamped_state import (StampedState, StateError, bring_to_time,
+                                                     separation_at_common_time, state_from_fields)
+from agv_graph_control.graph import load_graph
+
+
+@pytest.fixture(scope="module")
+def Y():
+    return load_graph("Y")
+
+
+@pytest.mark.parametrize("position", [5.0, -3.0, 1e300, float("nan"), float("inf")])
+def test_a_position_off_its_edge_is_refused(Y, position):
+    with pytest.raises(StateError, match=r"off edge 'e1': it must lie in \[0, 1\]"):
+        state_from_fields("x", ["e1"], [position], [0.0], 10.0, Y)
+
+
+@pytest.mark.parametrize("names, positions, velocities, stamp, words", [
+    (["e9"], [0.5], [0.0], 1.0, "unknown edge 'e9'"),
+    (["e1", "e2"], [0.5], [0.0], 1.0, "a state names 1 edge"),
+    (["e1"], [0.5], [float("nan")], 1.0, "velocity nan on 'e1' is not a finite number"),
+    (["e1"], [0.5], [0.0], 0.0, "a state needs a positive, finite header.stamp"),
+])
+def test_malformed_states_are_refused_with_the_reason(Y, names, positions, velocities, stamp, words):
+    with pytest.raises(StateError, match=words):
+        state_from_fields("x", names, positions, velocities, stamp, Y)
+
+
+def test_a_good_state_is_read_and_clipped_onto_its_edge(Y):
+    s = state_from_fields("x", ["e2"], [1.0 + 1e-12], [], 3.5, Y)
+    assert s == StampedState("x", "e2", 1.0, 0.0, 3.5)
+    assert s.age(4.0) == pytest.approx(0.5)
+
+
+def test_states_are_brought_to_the_newest_stamp(Y):
+    # x stamped 0.2 s before y, moving towards y at 0.5: at y's stamp it is 0.1 closer.
+    states = {"x": StampedState("x", "e1", 0.2, 0.5, 10.0), "y": StampedState("y", "e1", 0.6, 0.0, 10.2)}
+    assert separation_at_common_time(states, Y) == pytest.approx(0.3)
+    # The latest-state separation (0.4) would be wrong; at an explicit later time it is smaller still.
+    assert separation_at_common_time(states, Y, t=10.4) == pytest.approx(0.2)
+
+
+def test_extrapolation_past_a_vertex_is_conservative(Y):
+    # x reaches v0 after 0.1 s and may go on onto any edge: at t+0.3 it is within 0.2 of v0.
+    x = StampedState("x", "e1", 0.1, -1.0, 0.0)
+    assert bring_to_time(x, Y, 0.3) == ("e1", 0.0, pytest.approx(0.2))
+    y = StampedState("y", "e2", 0.5, 0.0, 0.3)
+    assert separation_at_common_time({"x": x, "y": y}, Y) == pytest.approx(0.3)
+    assert separation_at_common_time({"x": x, "y": StampedState("y", "e2", 0.1, 0.0, 0.3)}, Y) == 0.0
+
+
+def test_clock_bound_widens_moving_states(Y):
+    states = {"x": StampedState("x", "e1", 0.5, 1.0, 1.0), "y": StampedState("y", "e2", 0.5, 0.0, 1.0)}
+    assert separation_at_common_time(states, Y) == pytest.approx(1.0)
+    assert separation_at_common_time(states, Y, clock_bound=0.1) == pytest.approx(0.9)
+
+
+def test_fewer_than_two_states_have_no_separation(Y):
+    assert separation_at_common_time({}, Y) == math.inf
+    assert separation_at_common_time({"x": StampedState("x", "e1", 0.5, 0.0, 1.0)}, Y) == math.inf
+
+
+def test_three_states_give_the_least_pair(Y):
+    states = {"a": StampedState("a", "e1", 0.5, 0.0, 1.0), "b": StampedState("b", "e2", 0.5, 0.0, 1.0),
+              "c": StampedState("c", "e3", 0.2, 0.0, 1.0)}
+    assert separation_at_common_time(states, Y) == pytest.approx(0.7)
