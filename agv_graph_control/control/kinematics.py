@@ -106,6 +106,13 @@ class VehicleKinematics:
         #: The edge the vehicle was on before it last crossed a vertex.
         self.previous_edge: str | None = None
         self.motion: Motion | None = None
+        #: Movement authority the vehicle holds (see `accept`, `follow`), its speed per route
+        #: edge and the vehicle's speed along the route (negative: moving against it).
+        self.authority = None
+        self.route_speeds: list[float] = []
+        self.route_speed = 0.0
+        #: A newer authority could not be taken: brake until one is.
+        self.brake_request = False
 
     # ------------------------------------------------------------------ geometry
     def displace(self, edge: str, position: float) -> None:
@@ -118,6 +125,7 @@ class VehicleKinematics:
         self.edge, self.position = edge, float(position)
         self.previous_edge = None
         self.stop()
+        self.authority, self.route_speed = None, 0.0
 
     def vertex(self) -> str | None:
         """The vertex the vehicle is at, None in the interior of its edge."""
@@ -245,6 +253,126 @@ class VehicleKinematics:
         return vertex
 
 
+    # ------------------------------------------------------------------ movement authority
+    def _speed_along(self, authority, s: float) -> float:
+        k, _, _ = authority.point_at(s)
+        seg = authority.segments[k]
+        if seg.edge == self.edge:
+            return self.velocity * seg.direction
+        return abs(self.velocity)  # at the vertex where the route leaves this edge
+
+    def accept(self, authority, speeds, deceleration: float) -> None:
+        """Hold ``authority`` with the signed ``speeds`` per route edge (the command's velocities).
+
+        Raises
+        ------
+        AuthorityError
+            The vehicle is not on the route, cannot stop within it at ``deceleration`` from
+            its speed, or a speed points against its route edge.
+        """
+        from agv_graph_control.control.movement_authority import TOL, AuthorityError, stopping_distance
+
+        if len(speeds) != len(authority.segments):
+            raise AuthorityError(f"a command needs one speed per route edge: {len(authority.segments)} "
+                                 f"edges, {len(speeds)} speeds")
+        for seg, v in zip(authority.segments, speeds):
+            if v * seg.direction < 0.0 or (seg.direction == 0 and v != 0.0):
+                raise AuthorityError(f"speed {v:g} on '{seg.edge}' points against its route "
+                                     f"({seg.start:.6g} -> {seg.end:.6g})")
+        s = authority.locate(self.graph, self.edge, self.position)
+        if s is None:
+            raise AuthorityError(f"the route {', '.join(f'{g.edge}:{g.start:.4g}->{g.end:.4g}' for g in authority.segments)} "
+                                 f"does not cover the vehicle at {self.edge}:{self.position:.6g}")
+        w = self._speed_along(authority, s)
+        stop = stopping_distance(abs(w), deceleration)
+        if (w > 0.0 and s + stop > authority.length + TOL) or (w < 0.0 and s - stop < -TOL):
+            raise AuthorityError(f"the vehicle cannot stop within the route: {stop:.4g} to stop at speed "
+                                 f"{abs(w):.4g}, route ends {authority.length - s if w > 0 else s:.4g} away")
+        self.authority = authority
+        self.route_speeds = [abs(float(v)) for v in speeds]
+        self.route_speed = w
+
+    @property
+    def held_stamp(self) -> float:
+        """Stamp of the authority held (0 for none): reported in every state."""
+        return 0.0 if self.authority is None else self.authority.stamp
+
+    def offer(self, authority, speeds, now: float, deceleration: float) -> str | None:
+        """Consider a received authority at time ``now`` (the vehicle's clock).
+
+        Returns None when it is taken; otherwise why not: ``"outdated"`` (not newer than
+        the held one: a duplicate or a reordered message), ``"expired"``, or the reason
+        `accept` gives, in which case the vehicle brakes until a newer authority is taken
+        (the supervisor's latest intent does not fit where the vehicle is).
+        """
+        from agv_graph_control.control.movement_authority import AuthorityError
+
+        if self.authority is not None and authority.stamp <= self.authority.stamp:
+            return "outdated"
+        if now >= authority.expiry:
+            return "expired"
+        try:
+            self.accept(authority, speeds, deceleration)
+        except AuthorityError as exc:
+            self.brake_request = True
+            return str(exc)
+        self.brake_request = False
+        return None
+
+    def authority_valid(self, now: float) -> bool:
+        """True while an authority is held, unexpired at ``now``, and no brake is requested."""
+        return self.authority is not None and now < self.authority.expiry and not self.brake_request
+
+    def follow(self, dt: float, deceleration: float, go: bool = True) -> str | None:
+        """Advance ``dt`` seconds along the held authority's route.
+
+        With ``go`` the vehicle runs at its route edge's commanded speed (saturated at
+        max_speed), capped so that it can always stop at ``deceleration`` before the limit;
+        without ``go`` (authority expired, no command, protective stop) it brakes. It slows
+        down at ``deceleration`` at most, speeds up at once, and never leaves the route.
+
+        Returns
+        -------
+        str or None
+            The vertex crossed onto the next route edge, if any.
+        """
+        a = self.authority
+        if a is None or dt <= 0.0:
+            if a is None:
+                self.velocity = self.route_speed = 0.0
+            return None
+        s = a.locate(self.graph, self.edge, self.position)
+        if s is None:  # put elsewhere (a displacement): nothing to follow
+            self.authority, self.velocity, self.route_speed = None, 0.0, 0.0
+            return None
+        w = self.route_speed
+        k, _, _ = a.point_at(s)
+        target = min(self.route_speeds[k], self.max_speed) if go else 0.0
+        remaining = a.length - s
+        if w < 0.0:
+            w_new = min(0.0, w + deceleration * dt)
+        else:
+            if math.isinf(deceleration):
+                cap = remaining / dt
+            else:
+                ad = deceleration * dt
+                cap = -ad + math.sqrt(ad * ad + 2.0 * deceleration * remaining)
+            wanted = min(target, cap)
+            w_new = wanted if wanted >= w else max(wanted, w - deceleration * dt)
+        s_new = s + w_new * dt
+        if s_new >= a.length or s_new <= 0.0:
+            s_new, w_new = min(max(s_new, 0.0), a.length), 0.0
+        k2, edge, d = a.point_at(s_new)
+        crossed = None
+        if edge != self.edge:
+            crossed = self.graph.vertex_at(edge, d)
+            self.previous_edge = self.edge
+        self.edge, self.position = edge, d
+        self.velocity = w_new * a.segments[k2].direction
+        self.route_speed = w_new
+        return crossed
+
+
 # ---------------------------------------------------------------------- state file
 def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
     """Write the vehicle's position to ``path`` atomically (write, then rename).
@@ -284,13 +412,14 @@ def check_state_file(path: str) -> None:
                          "give a writable path ('' for no state file)") from None
 
 
-def load_state(path: str, graph) -> tuple[str, float] | None:
+def load_state(path: str, graph, agv_id: str | None = None) -> tuple[str, float] | None:
     """Read a position saved by `save_state`; None when the file does not exist.
 
     Raises
     ------
     ValueError
-        When the file is unreadable or names a position off the graph.
+        When the file is unreadable, names a position off the graph or, given ``agv_id``,
+        was written by another AGV.
     """
     if not path or not os.path.exists(path):
         return None
@@ -298,9 +427,14 @@ def load_state(path: str, graph) -> tuple[str, float] | None:
         with open(path, encoding="utf-8") as f:
             data = json.load(f)
         edge, position = str(data["edge"]), float(data["position"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        owner = data.get("agv_id")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"state file {path} is unreadable ({exc}); delete it to start from "
                          "initial_edge/initial_position") from None
+    if agv_id is not None and owner != agv_id:
+        raise ValueError(f"state file {path} belongs to AGV {owner!r}, not to {agv_id!r}: give each "
+                         "vehicle its own state_file (or delete this one to start from "
+                         "initial_edge/initial_position)")
     try:
         return graph.check_position(edge, position)
     except ValueError as exc:

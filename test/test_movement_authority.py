@@ -1,0 +1,216 @@
+"""Movement authorities: message layout, routes, clipping, the vehicle's braking, the ledger,
+and separation under random delay, loss, duplication and reordering (a pure simulation)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from agv_graph_control.control.kinematics import Motion, VehicleKinematics
+from agv_graph_control.control.movement_authority import (AuthorityError, AuthorityLedger, MovementAuthority,
+                                                          Segment, authority_from_lists, grant,
+                                                          region_distance, route_speeds, separating_speed,
+                                                          stopping_distance)
+from agv_graph_control.control.stamped_state import StampedState, separation_at_common_time
+from agv_graph_control.graph import load_graph
+
+DECEL = 8.0
+
+
+@pytest.fixture(scope="module")
+def Y():
+    return load_graph("Y")
+
+
+def test_stopping_distance():
+    assert stopping_distance(1.0, 8.0) == pytest.approx(1 / 16)
+    assert stopping_distance(0.5, math.inf) == 0.0
+
+
+def test_authority_round_trips_through_the_message_lists(Y):
+    a = MovementAuthority((Segment("e1", 0.5, 0.0), Segment("e3", 0.0, 0.2)), 12.5, 0.4)
+    names, positions, effort = a.to_lists()
+    assert (names, positions, effort) == (["e1", "e3"], [0.5, 0.0, 0.0, 0.2], [0.4])
+    b = authority_from_lists(names, positions, effort, 12.5, Y)
+    assert b == a and b.expiry == pytest.approx(12.9) and b.limit == ("e3", 0.2)
+    assert b.length == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize("names, positions, effort, words", [
+    (["e1"], [], [0.4], "carries no movement authority"),
+    (["e1"], [0.1], [0.4], "2 positions \\(from, to\\) per route edge"),
+    (["e1"], [0.1, 0.5], [], "validity as effort"),
+    (["e1"], [0.1, 0.5], [float("nan")], "validity nan"),
+    (["e1"], [0.1, 5.0], [0.4], "route distance 5.0 is off edge 'e1'"),
+    (["e1", "e2"], [0.1, 0.5, 0.0, 0.3], [0.4], "'e1' and 'e2' do not join"),
+    (["e1", "e2", "e3"], [0.1, 0.0, 0.0, 1.0, 1.0, 0.0], [0.4], "1 to 2 route edges"),
+])
+def test_malformed_authorities_are_refused(Y, names, positions, effort, words):
+    with pytest.raises(AuthorityError, match=words):
+        authority_from_lists(names, positions, effort, 1.0, Y)
+
+
+def _state(i, edge, pos, vel=0.0, stamp=1.0):
+    return StampedState(i, edge, pos, vel, stamp)
+
+
+def test_grant_runs_through_the_junction_when_the_other_agv_is_far(Y):
+    a, m = grant(Y, _state("x", "e1", 0.5, -1.0), Motion("e1", -1.0, "e3", 1.0), {"y": [("e2", 0.2, 0.2)]},
+                 0.05, 0.5, DECEL, 1.0)
+    assert a.segments == (Segment("e1", 0.5, 0.0), Segment("e3", 0.0, pytest.approx(0.0625)))
+    assert m.next_edge == "e3" and route_speeds(a, m) == [-1.0, 1.0]
+
+
+def test_grant_stops_short_of_another_claim(Y):
+    # y 0.02 from v0 on e2: x may come no closer than 0.05 to it, so it stops 0.03 before v0.
+    a, m = grant(Y, _state("x", "e1", 0.5, -1.0), Motion("e1", -1.0, "e3", 1.0), {"y": [("e2", 0.02, 0.02)]},
+                 0.05, 0.5, DECEL, 1.0)
+    assert a.segments == (Segment("e1", 0.5, pytest.approx(0.03)),)
+    assert m.next_edge is None
+    assert region_distance(Y, a.intervals(), [("e2", 0.02, 0.02)]) == pytest.approx(0.05)
+
+
+def test_grant_below_min_separation_allows_only_moving_away(Y):
+    claim = {"y": [("e1", 0.52, 0.52)]}
+    towards, _ = grant(Y, _state("x", "e1", 0.5), Motion("e1", 1.0), claim, 0.05, 0.5, DECEL, 1.0)
+    assert towards.length == pytest.approx(0.0, abs=1e-8)
+    away, _ = grant(Y, _state("x", "e1", 0.5), Motion("e1", -1.0), claim, 0.05, 0.5, DECEL, 1.0)
+    assert away.length == pytest.approx(0.5)  # to v0: the motion names no next edge
+
+
+def test_vehicle_stops_at_or_before_the_limit_and_brakes_at_its_deceleration(Y):
+    k = VehicleKinematics(Y, "e1", 0.1, max_speed=1.0)
+    a = MovementAuthority((Segment("e1", 0.1, 0.6),), 1.0, 10.0)
+    assert k.offer(a, [1.0], 1.0, DECEL) is None
+    trace = []
+    for _ in range(400):
+        k.follow(0.005, DECEL)
+        trace.append((k.position, k.velocity))
+    assert max(p for p, _ in trace) <= 0.6 + 1e-12
+    assert k.position == pytest.approx(0.6, abs=1e-3) and k.velocity == 0.0
+    speeds = [v for _, v in trace]
+    assert max(speeds) == pytest.approx(1.0)
+    # Braking from 1.0 takes at least 1/DECEL seconds: no faster than the deceleration.
+    drops = [a - b for a, b in zip(speeds[:-1], speeds[1:])]
+    assert max(drops[:-1]) <= DECEL * 0.005 + 1e-9
+
+
+def test_vehicle_brakes_within_its_stopping_distance_without_go(Y):
+    k = VehicleKinematics(Y, "e2", 0.1, max_speed=1.0)
+    k.offer(MovementAuthority((Segment("e2", 0.1, 1.0),), 1.0, 10.0), [1.0], 1.0, DECEL)
+    for _ in range(50):
+        k.follow(0.005, DECEL)
+    start = k.position
+    assert k.velocity == pytest.approx(1.0)
+    while k.velocity > 0:
+        k.follow(0.005, DECEL, go=False)
+    assert k.position - start <= stopping_distance(1.0, DECEL) + 0.005
+
+
+def test_vehicle_takes_only_newer_unexpired_authorities_that_cover_it(Y):
+    k = VehicleKinematics(Y, "e1", 0.5, max_speed=1.0)
+    a = MovementAuthority((Segment("e1", 0.5, 0.9),), 2.0, 0.5)
+    assert k.offer(a, [1.0], 2.1, DECEL) is None and k.held_stamp == 2.0
+    assert k.offer(a, [1.0], 2.1, DECEL) == "outdated"
+    assert k.offer(MovementAuthority((Segment("e1", 0.5, 0.9),), 1.5, 0.5), [1.0], 2.1, DECEL) == "outdated"
+    assert k.offer(MovementAuthority((Segment("e1", 0.5, 0.9),), 3.0, 0.5), [1.0], 3.6, DECEL) == "expired"
+    why = k.offer(MovementAuthority((Segment("e2", 0.2, 0.9),), 3.0, 0.5), [1.0], 3.1, DECEL)
+    assert "does not cover the vehicle at e1:0.5" in why and k.brake_request
+    assert not k.authority_valid(3.1)
+    assert "points against its route" in k.offer(MovementAuthority((Segment("e1", 0.5, 0.9),), 3.0, 0.5),
+                                                 [-1.0], 3.1, DECEL)
+
+
+def test_ledger_claims_the_reachable_part_and_forgets_the_rest(Y):
+    led = AuthorityLedger()
+    a1 = MovementAuthority((Segment("e1", 0.2, 0.6),), 1.0, 0.5)
+    a2 = MovementAuthority((Segment("e1", 0.3, 0.7),), 1.02, 0.5)
+    led.record(a1)
+    led.record(a2)
+    s = _state("x", "e1", 0.35, 1.0, 1.04)
+    # It holds a1 (at 0.35, moving on): the part of a1 ahead, and all of a2 (it may still take it).
+    claim = led.claim(Y, s, 1.0)
+    assert ("e1", 0.35, 0.35) in claim and ("e1", pytest.approx(0.35), 0.6) in claim and ("e1", 0.3, 0.7) in claim
+    led.update(s, 1.02)
+    assert list(led.granted) == [1.02]
+    assert led.claim(Y, s, 7.0) is None  # an authority it did not grant: unknown
+
+
+def test_separating_speed_moves_apart(Y):
+    assert separating_speed(Y, "e1", 0.5, [("e1", 0.6)], 0, 0.3) == -0.3
+    assert separating_speed(Y, "e1", 0.6, [("e1", 0.5)], 1, 0.3) == 0.3
+    assert separating_speed(Y, "e1", 0.5, [("e1", 0.5)], 0, 0.3) == -0.3
+    assert separating_speed(Y, "e1", 0.5, [("e1", 0.5)], 1, 0.3) == 0.3
+    assert separating_speed(Y, "e1", 0.1, [("e2", 0.1)], 0, 0.3) == 0.3
+
+
+# ---------------------------------------------------------------------- a faulty network, simulated
+class _Net:
+    """Messages delayed (with jitter), lost, duplicated and reordered."""
+
+    def __init__(self, rng, loss, delay):
+        self.rng, self.loss, self.delay = rng, loss, delay
+        self.queue = []
+
+    def send(self, t, dest, msg):
+        if self.rng.random() < self.loss:
+            return
+        for _ in range(2 if self.rng.random() < 0.1 else 1):
+            self.queue.append((t + self.rng.uniform(0.0, self.delay), dest, msg))
+
+    def due(self, t):
+        ready = [m for m in self.queue if m[0] <= t]
+        self.queue = [m for m in self.queue if m[0] > t]
+        self.rng.shuffle(ready)
+        return ready
+
+
+@pytest.mark.parametrize("seed, loss, delay", [(1, 0.0, 0.0), (2, 0.3, 0.1), (3, 0.8, 0.25), (4, 0.3, 0.6)])
+def test_separation_holds_for_an_adversarial_controller_on_a_faulty_network(Y, seed, loss, delay):
+    """The controller drives the AGVs at each other at full speed; authorities keep them apart."""
+    rng = random.Random(seed)
+    m, validity, dt, rate = 0.05, 0.3, 0.002, 0.02
+    veh = {"x": VehicleKinematics(Y, "e1", 0.6, 1.0), "y": VehicleKinematics(Y, "e2", 0.6, 1.0)}
+    ledgers = {i: AuthorityLedger() for i in veh}
+    latest = {}
+    net = _Net(rng, loss, delay)
+    least = math.inf
+    t, next_state = 1.0, 1.0
+    for _ in range(int(6.0 / dt)):
+        t += dt
+        for _, dest, msg in net.due(t):
+            if dest == "supervisor":
+                i, st, held = msg
+                if i in latest and st.stamp <= latest[i][0].stamp:
+                    continue
+                latest[i] = (st, held)
+                ledgers[i].update(st, held)
+                if len(latest) < 2:
+                    continue
+                j = "y" if i == "x" else "x"
+                claims = {j: ledgers[j].claim(Y, *latest[j])}
+                if claims[j] is None:
+                    continue
+                # Adversarial: towards the other AGV through v0 (x: e1 -> e2, y: e2 -> e1), reversing at times.
+                sign = -1.0 if (t % 2.0) < 1.6 else 1.0
+                motion = Motion(st.edge, sign, ("e2" if i == "x" else "e1") if sign < 0 else None, 1.0)
+                if st.position <= 1e-9 and st.edge in ("e1", "e2"):
+                    motion = Motion("e2" if i == "x" else "e1", 1.0)
+                a, mo = grant(Y, st, motion, claims, m, validity, DECEL, 1.0)
+                ledgers[i].record(a)
+                net.send(t, i, (a, route_speeds(a, mo)))
+            else:
+                a, speeds = msg
+                veh[dest].offer(a, speeds, t, DECEL)
+        for i, k in veh.items():
+            k.follow(dt, DECEL, go=k.authority_valid(t))
+        if t >= next_state:
+            next_state += rate
+            for i, k in veh.items():
+                net.send(t, "supervisor", (i, StampedState(i, k.edge, k.position, k.velocity, t), k.held_stamp))
+        true = separation_at_common_time({i: StampedState(i, k.edge, k.position, 0.0, t) for i, k in veh.items()}, Y)
+        least = min(least, true)
+    assert least >= m - 1e-9, least
+    assert least < 0.2  # they did come close: the controller pushed them together
