@@ -5,7 +5,8 @@ A recording is a text file whose first line is a header object
 whose every further line is a record ``{"kind": KIND, "t": SECONDS, ...data}``.
 The kinds the monitor writes are
 
-* ``vehicle_state``: ``agv_id``, ``edge``, ``position``, ``velocity``;
+* ``vehicle_state``: ``agv_id``, ``edge``, ``position``, ``velocity`` (and, since the
+  stamped states of issue 10, ``stamp``: the state's ``header.stamp`` in seconds);
 * ``cspace``: ``cell``, ``r``, ``theta``, ``phi``, ``separation``, ``symbol``;
 * ``event``: ``symbol`` and/or ``text``;
 * ``protective_stop``: ``reason``, ``active``.
@@ -192,6 +193,25 @@ class Recording:
             for key in ("t", "position", "velocity"):
                 s[key] = np.asarray(s[key], dtype=float)
         return out
+
+    def least_separation(self, graph) -> float | None:
+        """Least separation of the AGVs from the stamped ``vehicle_state`` records.
+
+        Each state is compared at its own stamp with the other AGVs' states nearest in
+        time (`agv_graph_control.control.stamped_state.SeparationWatch`, the function the
+        supervisor, the monitor and the runner's summary use). None when the records carry
+        no stamps or name fewer than two AGVs.
+        """
+        from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
+
+        watch = SeparationWatch(graph)
+        for r in self.of_kind("vehicle_state"):
+            stamp = r.get("stamp")
+            if stamp is None or r["edge"] not in graph.edges or not math.isfinite(_num(r["position"])):
+                continue
+            watch.add(StampedState(str(r["agv_id"]), r["edge"], _num(r["position"]),
+                                   0.0 if math.isnan(_num(r["velocity"])) else _num(r["velocity"]), float(stamp)))
+        return None if math.isinf(watch.least) else float(watch.least)
 
     def cspace_series(self) -> dict:
         """Configuration-space series from the ``cspace`` records.

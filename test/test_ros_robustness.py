@@ -186,8 +186,13 @@ def _vehicle(ctx, **params):
 
 
 def _move(node, seconds):
-    node.kin.command(Motion("e1", 0.5))
-    node.mode, node._last_cmd = "moving", time.monotonic() + 60.0
+    # The vehicle moves only on a movement authority (issue 10): one along e1, valid for a minute.
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    here = node.kin.position
+    assert node.kin.offer(MovementAuthority((Segment("e1", here, 1.0),), node.clock(), 60.0), [0.5],
+                          node.clock(), node.deceleration) is None
+    node._last_cmd = time.monotonic() + 60.0
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         node.tick()
@@ -272,10 +277,16 @@ def test_supervisor_turns_a_failing_controller_into_a_protective_stop(ctx):
     from agv_graph_control.nodes.supervisor import SupervisorNode
 
     context, nodes = ctx
+    from builtin_interfaces.msg import Time
+
+    from agv_graph_control.control.stamped_state import StampedState
+
     node = SupervisorNode(context=context)
     nodes.append(node)
-    now = time.monotonic()
-    node.latest = {"x": ("e1", 0.5, now), "y": ("e2", 0.25, now)}
+    now, stamp = time.monotonic(), node.clock()
+    header = Time(sec=int(stamp), nanosec=int((stamp % 1) * 1e9))
+    node.latest = {"x": (StampedState("x", "e1", 0.5, 0.0, stamp), 0.0, header, now),
+                   "y": (StampedState("y", "e2", 0.25, 0.0, stamp), 0.0, header, now)}
     real = node.controller.step
     for exc in (ValueError("no field here"), AssertionError("broken invariant"), ModeError("bad goal")):
         def fail(t, positions, exc=exc):

@@ -187,6 +187,8 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
 
 
 def test_malformed_commands_are_refused_and_counted(ros_probe, processes):
+    # Since issue 10 a command carries a movement authority (position = route, effort = [validity],
+    # header.stamp = the state it answers): the cases below give one where the fault is elsewhere.
     from sensor_msgs.msg import JointState
 
     probe = ros_probe
@@ -196,33 +198,42 @@ def test_malformed_commands_are_refused_and_counted(ros_probe, processes):
     pub = probe.publisher(JointState, "/agv/z/cmd", "command")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "the vehicle's subscription")
 
-    def send(names, vel):
-        pub.publish(JointState(name=names, velocity=vel))
+    def send(names, vel, route, validity=5.0):
+        msg = JointState(name=names, velocity=vel, position=route, effort=[validity])
+        msg.header.stamp = _state(probe, "z").header.stamp  # answers the latest state
+        pub.publish(msg)
 
     def status():
         got = probe.json("/agv/z/status")
         return got[-1] if got else {}
 
     probe.wait_for(lambda: status().get("state") == "waiting", 10.0, "the vehicle's status")
-    bad = [(["e1"], [math.nan], "finite"), (["e7"], [0.2], "unknown edge 'e7'"),
-           (["e2"], [0.2], "not at a vertex"), (["e1", "e2"], [0.2], "one velocity per edge")]
-    for n, (names, vel, words) in enumerate(bad, 1):
-        send(names, vel)
+    probe.wait_for(lambda: probe.get("/agv/z/state"), 10.0, "the vehicle's state")
+    bad = [(["e1"], [math.nan], [0.5, 1.0], "finite"), (["e7"], [0.2], [0.5, 1.0], "unknown route edge 'e7'"),
+           (["e1", "e2"], [0.2], [0.5, 0.0, 0.0, 0.5], "one velocity per edge"),
+           (["e1"], [0.2], [], "carries no movement authority")]
+    for n, (names, vel, route, words) in enumerate(bad, 1):
+        send(names, vel, route)
         probe.wait_for(lambda n=n: status().get("refused") == n, 5.0, f"refusal #{n}")
         assert words in status()["last_refusal"]
+    # A route that does not cover the vehicle is not taken (it was "not at a vertex" before).
+    send(["e2"], [0.2], [0.2, 0.9])
+    probe.wait_for(lambda: status().get("not_covering") == 1, 5.0, "the authority not taken")
+    assert "does not cover the vehicle at e1:0.5" in status()["last_refusal"]
     assert pz.poll() is None
     assert _state(probe, "z").position[0] == 0.5  # nothing moved
 
-    send(["e1"], [0.5])
+    send(["e1"], [0.5], [0.5, 1.0])
     probe.wait_for(lambda: status().get("state") == "moving", 5.0, "moving")
     probe.wait_for(lambda: _state(probe, "z").position[0] > 0.55, 5.0, "motion")
     # A malformed command keeps the last valid motion.
-    send(["e1"], [math.inf])
+    send(["e1"], [math.inf], [0.5, 1.0])
     probe.wait_for(lambda: status().get("refused") == 5, 5.0, "refusal #5")
     p0 = _state(probe, "z").position[0]
     probe.wait_for(lambda: _state(probe, "z").position[0] > p0, 2.0, "motion kept")
     probe.wait_for(lambda: status().get("state") == "protective_stop", 5.0, "the timeout stop")
     assert "no valid command for 1 s" in status()["reason"]
+    assert _state(probe, "z").position[0] <= 1.0
     assert pz.poll() is None
 
 

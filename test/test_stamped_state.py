@@ -71,3 +71,19 @@ def test_three_states_give_the_least_pair(Y):
     states = {"a": StampedState("a", "e1", 0.5, 0.0, 1.0), "b": StampedState("b", "e2", 0.5, 0.0, 1.0),
               "c": StampedState("c", "e3", 0.2, 0.0, 1.0)}
     assert separation_at_common_time(states, Y) == pytest.approx(0.7)
+
+
+def test_separation_watch_compares_states_nearest_in_time(Y):
+    from agv_graph_control.control.stamped_state import SeparationWatch
+
+    w = SeparationWatch(Y)
+    assert w.add(StampedState("x", "e1", 0.5, -1.0, 1.0)) == math.inf
+    # y's state arrives late, but each is compared at its own stamp with x's nearest state.
+    for k in range(1, 5):
+        w.add(StampedState("x", "e1", 0.5 - 0.1 * k, -1.0, 1.0 + 0.1 * k))
+    assert w.add(StampedState("y", "e2", 0.3, 0.0, 1.05)) == pytest.approx(0.3 + 0.45)
+    assert w.least == pytest.approx(0.75)
+    # x's newest state (0.1 from v0 at t=1.4) against y's only state: extrapolating y (at rest) is exact.
+    assert w.add(StampedState("x", "e1", 0.05, -1.0, 1.45)) == pytest.approx(0.35)
+    assert w.least == pytest.approx(0.35)
+    assert w.add(StampedState("x", "e1", 0.05, -1.0, 1.45)) == math.inf  # a duplicate is not counted

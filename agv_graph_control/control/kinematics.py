@@ -385,6 +385,36 @@ def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
     os.replace(tmp, path)
 
 
+def lock_state_file(path: str, agv_id: str):
+    """Hold ``path + '.lock'`` exclusively for as long as the returned file is open.
+
+    Two vehicles given one state file would resume at one position (a collision made by
+    software): the second one is refused. The lock ends with the process, however it ends.
+
+    Raises
+    ------
+    ValueError
+        When another process holds the lock (the message names it).
+    """
+    import fcntl
+
+    lock_path = f"{path}.lock"
+    f = open(lock_path, "a+", encoding="utf-8")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise ValueError(f"state_file {path} is in use by {holder}: give each vehicle its own "
+                         "state_file") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"vehicle {agv_id} (pid {os.getpid()})")
+    f.flush()
+    return f
+
+
 def check_state_file(path: str) -> None:
     """Check that `save_state` can write ``path`` (its folder exists and is writable).
 

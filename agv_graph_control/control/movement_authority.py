@@ -35,6 +35,12 @@ MAX_ROUTE_EDGES = 2
 MAX_VALIDITY = 60.0
 #: Tolerance of positions at the end of an edge and on a route (edge length units).
 TOL = 1e-9
+#: Default braking deceleration of a vehicle (edge lengths per s^2): it stops from speed 1 in 1/16.
+DEFAULT_DECELERATION = 8.0
+#: Default validity of an authority after the stamp of the state it answers (s).
+DEFAULT_VALIDITY = 0.5
+#: Default least along-graph distance between two AGVs (supervisor and vehicles).
+DEFAULT_MIN_SEPARATION = 0.05
 
 
 class AuthorityError(ValueError):

@@ -150,3 +150,45 @@ def separation_at_common_time(states: Mapping[str, StampedState], graph, t: floa
     d = np.atleast_1d(graph.distance((graph.edge_index(list(edges[i])), pos[i]),
                                      (graph.edge_index(list(edges[j])), pos[j])))
     return float(max(0.0, float(np.min(d - slack[i] - slack[j]))))
+
+
+class SeparationWatch:
+    """The least separation of a run, each state compared with the others' nearest in time.
+
+    Comparing a state with another AGV's *latest* state can mean extrapolating it over a
+    long gap when messages are delayed (and, past a vertex, conservatively); here each new
+    state is compared, at its own stamp, with the state of every other AGV whose stamp is
+    nearest to it, so that every pair is judged over at most about one state period.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+    history : int
+        States kept per AGV.
+    clock_bound : float
+        As in `separation_at_common_time`.
+    """
+
+    def __init__(self, graph, history: int = 64, clock_bound: float = 0.0):
+        import collections
+
+        self.graph = graph
+        self.clock_bound = float(clock_bound)
+        self.history: dict = collections.defaultdict(lambda: collections.deque(maxlen=history))
+        self.least = math.inf
+
+    def add(self, state: StampedState) -> float:
+        """Record ``state``; return its least separation to the other AGVs (inf if none yet)."""
+        own = self.history[state.agv_id]
+        if own and state.stamp <= own[-1].stamp:
+            return math.inf
+        own.append(state)
+        best = math.inf
+        for agv_id, states in self.history.items():
+            if agv_id == state.agv_id or not states:
+                continue
+            near = min(states, key=lambda s: abs(s.stamp - state.stamp))
+            best = min(best, separation_at_common_time({state.agv_id: state, agv_id: near}, self.graph,
+                                                       t=state.stamp, clock_bound=self.clock_bound))
+        self.least = min(self.least, best)
+        return best

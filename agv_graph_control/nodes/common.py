@@ -20,6 +20,9 @@ def _profile(reliability, durability, depth):
 QOS = {
     "sensor": _profile(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 5),
     "command": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 1),
+    # The vehicle's side of /agv/<id>/cmd: a deep queue, so that a flood of bad commands
+    # cannot push the supervisor's out before the vehicle reads them (it drops the bad ones).
+    "command_queue": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 100),
     "event": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 100),
     "latched": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 1),
     "diagnostics": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),

@@ -66,6 +66,9 @@ class MonitorNode(Node):
         self.cspace_rate = _Rate()
         self.cspace = None
         self.events = []
+        from agv_graph_control.control.stamped_state import SeparationWatch
+
+        self.separation_watch = SeparationWatch(self.graph)
         self.min_separation = math.inf
         self.stop_active = None
         self.vehicle_stops = {i: 0 for i in self.agv_ids}
@@ -85,22 +88,21 @@ class MonitorNode(Node):
             self.recorder.write(kind, self.now(), data)
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1:
+        from agv_graph_control.control.stamped_state import StateError, state_from_fields
+        from agv_graph_control.nodes.common import stamp_seconds
+
+        try:
+            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
+                                   stamp_seconds(msg.header.stamp), self.graph)
+        except StateError:
             return
-        vel = float(msg.velocity[0]) if msg.velocity else 0.0
-        self.states[agv_id] = (msg.name[0], float(msg.position[0]), vel)
+        self.states[agv_id] = (st.edge, st.position, st.velocity)
         self.rates[agv_id].tick(time.monotonic())
-        known = [s for s in self.states.values() if s is not None]
-        if len(known) == len(self.agv_ids) and len(known) > 1:
-            try:
-                for k in range(len(known)):
-                    for m in range(k + 1, len(known)):
-                        d = self.graph.distance(known[k][:2], known[m][:2])
-                        self.min_separation = min(self.min_separation, float(d))
-            except ValueError:
-                pass
-        self._record("vehicle_state", {"agv_id": agv_id, "edge": msg.name[0],
-                                       "position": float(msg.position[0]), "velocity": vel})
+        # Each state against the others' nearest in time: the true least separation.
+        self.separation_watch.add(st)
+        self.min_separation = self.separation_watch.least
+        self._record("vehicle_state", {"agv_id": agv_id, "edge": st.edge, "position": st.position,
+                                       "velocity": st.velocity, "stamp": st.stamp})
 
     def on_status(self, agv_id: str, msg: String) -> None:
         try:

@@ -17,17 +17,29 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
+from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
+                                                          DEFAULT_VALIDITY, AuthorityLedger, grant,
+                                                          route_speeds, separating_speed)
+from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
+                                                     state_from_fields)
+
+#: Speed of the recovery from a separation under min_separation, as a fraction of max_speed.
+RECOVERY_SPEED = 0.5
 
 DESCRIPTION = """supervisor: configuration-space traffic controller (agv_graph_control).
 
 On every vehicle state it forms the configuration, evaluates the mode's field,
 scales it by one common factor so that no AGV exceeds max_speed, and commands
-that vehicle. A stale state or a separation under min_separation makes a
-protective stop of every vehicle (reported on /agv/cspace and /diagnostics);
-it resumes when the cause is gone.
+that vehicle with a movement authority: a route cut where it would come closer
+than min_separation to any region another AGV may still reach, valid for
+authority_validity after the state's stamp. So the AGVs stay apart whatever the
+timing. A state older than state_timeout (by its stamp, or by its arrival) makes
+a protective stop of every vehicle; a separation under min_separation (a vehicle
+pushed onto another) is recovered by moving the AGVs apart; both are reported on
+/agv/cspace and /diagnostics, and the mode resumes when the cause is gone.
 
 usage: supervisor [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
@@ -38,8 +50,10 @@ parameters (read at start-up):
   max_speed       double    speed limit of every AGV, (0, 100] (default 1.0)
   rate_hz         double    stale-state watchdog rate, [1, 2000] (default 50)
   cspace_rate_hz  double    /agv/cspace rate, [0.1, 1000] (default 20)
-  state_timeout   double    a state older than this is stale, s (default 0.5)
-  min_separation  double    protective stop below this along-graph distance (default 0.05)
+  state_timeout   double    a state older than this (stamp or arrival) is stale, s (default 0.5)
+  min_separation  double    least along-graph distance kept between AGVs (default 0.05)
+  authority_validity double seconds an authority is valid after its state's stamp (default 0.5)
+  deceleration    double    the vehicles' braking deceleration, sizes the routes (default 8)
   dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
   goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
   marker_rate_hz  double    /agv/markers rate (default 5)
@@ -69,8 +83,14 @@ class SupervisorNode(Node):
         cspace_rate = declare(self, "cspace_rate_hz", 20.0, "/agv/cspace rate (Hz)", lo=0.1, hi=1000.0)
         self.state_timeout = declare(self, "state_timeout", 0.5, "stale-state timeout (s)",
                                      lo=1e-3, hi=3600.0)
-        self.min_separation = declare(self, "min_separation", 0.05,
-                                      "protective stop below this separation", lo=0.0, hi=1e9)
+        self.min_separation = declare(self, "min_separation", DEFAULT_MIN_SEPARATION,
+                                      "least along-graph distance kept between AGVs", lo=0.0, hi=1e9)
+        self.validity = declare(self, "authority_validity", DEFAULT_VALIDITY,
+                                "seconds a movement authority is valid after its state's stamp",
+                                lo=1e-3, hi=60.0)
+        self.deceleration = declare(self, "deceleration", DEFAULT_DECELERATION,
+                                    "the vehicles' braking deceleration (edge lengths per s^2)",
+                                    lo=1e-3, hi=1e6)
         dock_tol = declare(self, "dock_tol", DOCK_TOL, "docking tolerance (edge lengths)",
                            lo=1e-9, hi=0.5)
         goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")
@@ -110,8 +130,14 @@ class SupervisorNode(Node):
             raise ValueError(f"mode {self.mode!r} takes no goal; leave 'goal' empty")
 
         self.t0 = time.monotonic()
-        self.latest = {i: None for i in self.agv_ids}     # id -> (edge, dist, receipt time)
+        # id -> (StampedState, stamp of the authority it holds, header stamp, receipt time)
+        self.latest = {i: None for i in self.agv_ids}
+        self.ledgers = {i: AuthorityLedger() for i in self.agv_ids}
+        self.watch = SeparationWatch(self.graph)
+        self.refused_states = 0
+        self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"
+        self._stop_kind = self.stop_reason
         self.stops = 0
         self.events = []
         self.scale = 1.0
@@ -158,41 +184,69 @@ class SupervisorNode(Node):
         return time.monotonic() - self.t0
 
     def positions(self):
-        return [(self.latest[i][0], self.latest[i][1]) for i in self.agv_ids]
+        return [(self.latest[i][0].edge, self.latest[i][0].position) for i in self.agv_ids]
 
-    def _cause(self, now_mono: float) -> str | None:
+    def clock(self) -> float:
+        """Now on the clock that stamps the states (s)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def states(self) -> dict:
+        return {i: v[0] for i, v in self.latest.items() if v is not None}
+
+    def _cause(self, now_mono: float, now: float | None = None) -> tuple[str, str] | None:
+        """(kind, reason) of a protective stop for missing or stale states, or None."""
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
-            return f"waiting for the state of {', '.join(missing)}"
-        stale = [i for i in self.agv_ids if now_mono - self.latest[i][2] > self.state_timeout]
-        if stale:
-            return f"state of {', '.join(stale)} stale (older than {self.state_timeout:g} s)"
+            return "waiting", f"waiting for the state of {', '.join(missing)}"
+        now = self.clock() if now is None else now
+        old = [i for i in self.agv_ids if self.latest[i][0].age(now) > self.state_timeout]
+        if old:
+            return "stale", f"state of {', '.join(old)} stale (stamp older than {self.state_timeout:g} s)"
+        late = [i for i in self.agv_ids if now_mono - self.latest[i][3] > self.state_timeout]
+        if late:
+            return "stale", (f"state of {', '.join(late)} stale (none arrived for {self.state_timeout:g} s: "
+                             "arrival watchdog)")
         return None
 
-    def _set_stop(self, reason: str | None) -> None:
+    def _set_stop(self, reason: str | None, kind: str | None = None) -> None:
+        """Enter, change or end a protective stop; a new kind of reason is logged once, then throttled."""
         if reason == self.stop_reason:
             return
+        kind = reason if kind is None else kind
         if reason is None:
             self.get_logger().info(f"resuming (was: {self.stop_reason})")
         elif not reason.startswith("waiting"):
             if self.stop_reason is None or self.stop_reason.startswith("waiting"):
                 self.stops += 1
-            self.get_logger().warning(f"protective stop of all vehicles: {reason}")
-        self.stop_reason = reason
-        self.publish_cspace()
+            if kind != self._stop_kind:
+                self.get_logger().warning(f"protective stop of all vehicles: {reason}")
+            else:
+                self.get_logger().warning(f"protective stop of all vehicles: {reason}",
+                                          throttle_duration_sec=5.0)
+        changed = kind != self._stop_kind or (reason is None) != (self.stop_reason is None)
+        self.stop_reason, self._stop_kind = reason, kind
+        if changed:
+            self.publish_cspace()
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1:
-            self.get_logger().warning(f"malformed state from {agv_id}: name {list(msg.name)}, "
-                                      f"position {list(msg.position)}", throttle_duration_sec=1.0)
-            return
-        edge, dist = msg.name[0], float(msg.position[0])
-        if edge not in self.graph.edges or not math.isfinite(dist):
-            self.get_logger().warning(f"state of {agv_id} is off the graph: {edge}:{dist}",
+        try:
+            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
+                                   stamp_seconds(msg.header.stamp), self.graph)
+        except StateError as exc:
+            self.refused_states += 1
+            self.get_logger().warning(f"refused state of {agv_id} (#{self.refused_states}): {exc}",
                                       throttle_duration_sec=1.0)
             return
+        old = self.latest[agv_id]
+        if old is not None and st.stamp <= old[0].stamp:
+            self.outdated_states += 1  # a duplicate or a reordered state
+            return
+        held = float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
         t_in = time.perf_counter()
-        self.latest[agv_id] = (edge, dist, time.monotonic())
+        self.latest[agv_id] = (st, held, msg.header.stamp, time.monotonic())
+        self.ledgers[agv_id].update(st, held)
+        self.watch.add(st)
+        self.min_sep_seen = self.watch.least
         self.control(agv_id, msg.header.stamp)
         self._step_latency.append(time.perf_counter() - t_in)
 
@@ -204,55 +258,93 @@ class SupervisorNode(Node):
         return {"step_latency_ms_p50": round(float(np.percentile(lat, 50)), 4),
                 "step_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
 
+    def separation(self) -> float:
+        """Least separation of the latest states, brought to the newest stamp."""
+        return separation_at_common_time(self.states(), self.graph)
+
     def control(self, agv_id: str, stamp=None) -> None:
         """One control step, triggered by the state of ``agv_id``; commands that vehicle.
 
-        The command's header stamp is ``stamp``, that of the state it answers.
+        The command's header stamp is ``stamp``, that of the state it answers; the
+        authority expires ``authority_validity`` after it.
         """
         now_mono = time.monotonic()
-        reason = self._cause(now_mono)
-        out = None
-        recovering = False
-        if reason is None:
-            try:
-                out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
-            except ModeError as exc:
-                reason = str(exc)
-            except (ValueError, AssertionError) as exc:
-                # A controller that cannot command this configuration: stop, keep running,
-                # resume when a later step succeeds.
-                reason = f"controller error ({type(exc).__name__}): {exc}"
-                self.get_logger().error(f"mode {self.mode}: {reason}", throttle_duration_sec=1.0)
-            else:
-                sep = out.separation
-                self.min_sep_seen = min(self.min_sep_seen, sep)
-                if sep < self.min_separation:
-                    reason = f"separation {sep:.4g} below min_separation {self.min_separation:g}"
-                    recovering = out.separation_rate is not None and out.separation_rate > 0.0
-                for ev in out.events:
-                    self.publish_event(ev)
-        self._set_stop(reason)
-        self.steps += 1
+        cause = self._cause(now_mono)
         k = self.agv_ids.index(agv_id)
-        if out is None or (reason is not None and not recovering):
-            if self.latest[agv_id] is not None:
-                self.send(agv_id, Motion(self.latest[agv_id][0], 0.0), stamp=stamp)
-            return
-        self.scale = self._scale(out.motions)
-        self.send(agv_id, out.motions[k], self.scale, stamp)
+        motion = None
+        if cause is None:
+            sep = self.separation()
+            if sep < self.min_separation:
+                cause = ("separation", f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
+                         "moving the AGVs apart")
+                st = self.latest[agv_id][0]
+                others = [(s.edge, s.position) for i, s in self.states().items() if i != agv_id]
+                motion = Motion(st.edge, separating_speed(self.graph, st.edge, st.position, others, k,
+                                                          RECOVERY_SPEED * self.max_speed))
+            else:
+                try:
+                    out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
+                except ModeError as exc:
+                    cause = ("waiting" if str(exc).startswith("waiting") else "mode", str(exc))
+                except (ValueError, AssertionError) as exc:
+                    # A controller that cannot command this configuration: stop, keep running,
+                    # resume when a later step succeeds.
+                    cause = ("controller error", f"controller error ({type(exc).__name__}): {exc}")
+                    self.get_logger().error(f"mode {self.mode}: {cause[1]}", throttle_duration_sec=1.0)
+                else:
+                    for ev in out.events:
+                        self.publish_event(ev)
+                    self.scale = self._scale(out.motions)
+                    m = out.motions[k]
+                    motion = Motion(m.edge, m.speed * self.scale, m.next_edge, m.next_speed * self.scale)
+        if cause is None:
+            self._set_stop(None)
+        else:
+            self._set_stop(cause[1], cause[0])
+        self.steps += 1
+        if self.latest[agv_id] is not None:
+            self.command(agv_id, motion, stamp)
 
     def _scale(self, motions) -> float:
         # One common factor for all AGVs keeps the orbit in configuration space.
         top = self.time_scale * max((max(abs(m.speed), abs(m.next_speed)) for m in motions), default=0.0)
         return self.time_scale * (1.0 if top <= self.max_speed else self.max_speed / top)
 
-    def send(self, agv_id: str, m: Motion, scale: float = 1.0, stamp=None) -> None:
+    def command(self, agv_id: str, motion: Motion | None, stamp=None) -> None:
+        """Grant ``agv_id`` the authority for ``motion`` (None: stand still) and send it.
+
+        While another AGV holds an authority this supervisor did not grant (after a
+        restart, or a spoofed command), its reach is unknown: the others get standstill
+        authorities only (the route they need to brake on).
+        """
+        st, _, header_stamp, _ = self.latest[agv_id]
+        claims = {}
+        for j in self.agv_ids:
+            if j == agv_id or self.latest[j] is None:
+                continue
+            c = self.ledgers[j].claim(self.graph, self.latest[j][0], self.latest[j][1])
+            if c is None:
+                motion = None
+                c = [(self.latest[j][0].edge, self.latest[j][0].position, self.latest[j][0].position)]
+            claims[j] = c
+        if motion is None:
+            motion = Motion(st.edge, 0.0)
+        try:
+            authority, motion = grant(self.graph, st, motion, claims, self.min_separation, self.validity,
+                                      self.deceleration, self.max_speed)
+        except ValueError as exc:  # a motion the vehicle cannot start from where it is
+            self.get_logger().error(f"mode {self.mode}: motion {motion} for {agv_id}: {exc}",
+                                    throttle_duration_sec=1.0)
+            authority, motion = grant(self.graph, st, Motion(st.edge, 0.0), claims, self.min_separation,
+                                      self.validity, self.deceleration, self.max_speed)
+        self.ledgers[agv_id].record(authority)
+        self.send(agv_id, authority, motion, stamp if stamp is not None else header_stamp)
+
+    def send(self, agv_id: str, authority, motion: Motion, stamp) -> None:
         msg = JointState()
-        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
-        if m.next_edge is None:
-            msg.name, msg.velocity = [m.edge], [m.speed * scale]
-        else:
-            msg.name, msg.velocity = [m.edge, m.next_edge], [m.speed * scale, m.next_speed * scale]
+        msg.header.stamp = stamp
+        msg.name, msg.position, msg.effort = authority.to_lists()
+        msg.velocity = route_speeds(authority, motion)
         self.cmd_pubs[agv_id].publish(msg)
 
     # ------------------------------------------------------------------ reporting
@@ -264,25 +356,30 @@ class SupervisorNode(Node):
         self.get_logger().info(f"docked {ev.symbol} at t={ev.t:.3f}")
 
     def watchdog(self) -> None:
-        reason = self._cause(time.monotonic())
-        if reason is not None:
-            self._set_stop(reason)
-        elif self.stop_reason is not None and self.stop_reason.startswith(("state of", "waiting for the state")):
+        cause = self._cause(time.monotonic())
+        if cause is not None:
+            self._set_stop(cause[1], cause[0])
+        elif self._stop_kind == "stale" or (self.stop_reason or "").startswith("waiting for the state"):
             self._set_stop(None)
 
     def cspace(self) -> dict:
         d = {"t": round(self.now(), 6), "mode": self.mode, "agv_ids": self.agv_ids,
-             "positions": {i: (None if v is None else [v[0], v[1]]) for i, v in self.latest.items()},
+             "positions": {i: (None if v is None else [v[0].edge, v[0].position])
+                           for i, v in self.latest.items()},
              "stop": self.stop_reason, "stops": self.stops, "events": len(self.events),
              "last_symbol": self.events[-1]["symbol"] if self.events else None,
              "scale": self.scale,
              "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
-             "min_separation": self.min_separation}
+             "min_separation": self.min_separation,
+             "refused_states": self.refused_states}
         if all(v is not None for v in self.latest.values()):
             try:
                 d.update(self.controller.status(self.positions()))
             except (ValueError, AssertionError) as exc:  # ModeError is a ValueError
                 d["error"] = str(exc)
+            # The separation of the states brought to one time (not of the latest positions).
+            sep = self.separation()
+            d["separation"] = None if math.isinf(sep) else sep
         return d
 
     def publish_cspace(self) -> None:
@@ -303,8 +400,11 @@ class SupervisorNode(Node):
                   "scale": self.scale, "min_separation": self.min_separation,
                   "min_separation_seen": self.min_sep_seen, "control_steps": self.steps,
                   **self.step_latency_ms()}
+        now = self.clock()
         for i, v in self.latest.items():
-            values[f"state_age_{i}"] = "never" if v is None else f"{now_mono - v[2]:.4f}"
+            values[f"state_age_{i}"] = "never" if v is None else f"{v[0].age(now):.4f}"
+            values[f"state_arrival_age_{i}"] = "never" if v is None else f"{now_mono - v[3]:.4f}"
+        values["refused_states"] = self.refused_states
         if self.last_goal_error:
             values["goal_error"] = self.last_goal_error
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
@@ -339,7 +439,7 @@ class SupervisorNode(Node):
             v = self.latest[i]
             if v is None:
                 continue
-            xy = self.graph.position_xy(v[0], v[1])
+            xy = self.graph.position_xy(v[0].edge, v[0].position)
             body = marker("agv", k, Marker.SPHERE, 0.12, _COLORS[k % len(_COLORS)])
             body.pose.position = Point(x=float(xy[0]), y=float(xy[1]), z=0.06)
             label = marker("agv_label", k, Marker.TEXT_VIEW_FACING, 0.1, (0.0, 0.0, 0.0))

@@ -4,49 +4,78 @@ from __future__ import annotations
 
 import collections
 import json
+import math
+import re
 import sys
 import time
 
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
-                                                   load_state, motion_from_lists, save_state)
+                                                   load_state, lock_state_file, motion_from_lists, save_state)
+from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
+                                                          AuthorityError, authority_from_lists,
+                                                          point_to_region, region_distance, stopping_distance)
+from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
+#: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
+DISCOVERY_PERIOD = 1.0
+_STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
 DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
 
-Integrates the commanded velocity along its edge (saturated at max_speed), takes
-the commanded next edge at a vertex, publishes its state at rate_hz, refuses
-malformed commands (counted), stops after command_timeout without a valid
-command, and saves its position to state_file when it changes (at most every
+Moves only on a movement authority: every command names a route (at most 2 edges)
+with its limit and an expiry (the stamp of the state it answers plus a validity).
+The vehicle takes an authority only if it is newer than the one it holds, unexpired,
+and covers where it is; it runs at the commanded speed (saturated at max_speed),
+braking at `deceleration` so that it stops at or before the limit (stopping
+distance v^2 / (2 deceleration)), and brakes when the authority expires or no valid
+command arrived for command_timeout. It also listens to the other vehicles' states
+and makes its own protective stop when the separation predicted from their stamped
+states would fall below min_separation within its stopping distance, whatever its
+commands say. Malformed commands are counted and dropped (the held command and
+authority stay). It saves its position to state_file when it changes (at most every
 0.05 s, and at shutdown; a failed write is warned about, the vehicle keeps running).
 
 usage: vehicle [--help] --ros-args [-r __node:=NAME] [-p NAME:=VALUE ...] [--params-file FILE]
 
 parameters (read at start-up):
-  agv_id            string  AGV id, topic token (default x)
-  graph             string  'Y' or a graph YAML path (default Y)
-  initial_edge      string  start edge (default e1); ignored when state_file exists
-  initial_position  double  start distance from the edge's tail (default 0.5)
-  max_speed         double  speed limit, edge lengths per second, (0, 100] (default 1.0)
-  rate_hz           double  integration and state rate, [1, 2000] (default 50)
-  command_timeout   double  seconds without a valid command before a protective stop,
-                            (0, 3600] (default 0.5)
-  state_file        string  JSON file holding the position ('' = none); its folder must
-                            exist and be writable
+  agv_id            string    AGV id, topic token (default x)
+  graph             string    'Y' or a graph YAML path (default Y)
+  initial_edge      string    start edge (default e1); ignored when state_file exists
+  initial_position  double    start distance from the edge's tail (default 0.5)
+  max_speed         double    speed limit, edge lengths per second, (0, 100] (default 1.0)
+  deceleration      double    braking deceleration, edge lengths/s^2 (default 8: from speed
+                              1 the vehicle stops within 1/16)
+  rate_hz           double    integration and state rate, [1, 2000] (default 50)
+  command_timeout   double    arrival watchdog: seconds without a valid command before a
+                              protective stop, (0, 3600] (default 0.5)
+  min_separation    double    the vehicle's own protective stop (default 0.05): keep it at
+                              or below the supervisor's
+  peers             string[]  ids of the other vehicles to watch (default: every
+                              /agv/<id>/state topic found in the domain)
+  clock_bound       double    bound on the clock difference to the peers, s (default 0.005)
+  peer_timeout      double    a silent peer is extrapolated for at most this long, s
+                              (default 1.0; its own authority expires sooner)
+  state_file        string    JSON file holding the position ('' = none); its folder must
+                              exist and be writable; one vehicle per file, and the file's
+                              agv_id must be this vehicle's
 
-topics: publishes /agv/<id>/state (JointState), /agv/<id>/status (String JSON),
-/diagnostics; subscribes /agv/<id>/cmd (JointState) and /agv/<id>/displace (JointState:
-a perturbation, the vehicle jumps to name=[edge], position=[distance]). See docs/ros.md.
+topics: publishes /agv/<id>/state (JointState; effort=[stamp of the authority held]),
+/agv/<id>/status (String JSON), /diagnostics; subscribes /agv/<id>/cmd (JointState with
+the authority), /agv/<peer>/state, and /agv/<id>/displace (JointState: a perturbation,
+the vehicle jumps to name=[edge], position=[distance]). See docs/ros.md.
 """
 
 
@@ -64,17 +93,30 @@ class VehicleNode(Node):
                            lo=0.0, hi=1e9)
         self.max_speed = declare(self, "max_speed", 1.0, "speed limit (edge lengths per second)",
                                  lo=1e-6, hi=100.0)
+        self.deceleration = declare(self, "deceleration", DEFAULT_DECELERATION,
+                                    "braking deceleration (edge lengths per s^2); stopping distance "
+                                    "v^2 / (2 deceleration)", lo=1e-3, hi=1e6)
         self.rate_hz = declare(self, "rate_hz", 50.0, "integration and state rate (Hz)",
                                lo=1.0, hi=2000.0)
         self.command_timeout = declare(self, "command_timeout", 0.5,
                                        "seconds without a valid command before a protective stop",
                                        lo=1e-3, hi=3600.0)
+        self.min_separation = declare(self, "min_separation", DEFAULT_MIN_SEPARATION,
+                                      "own protective stop below this predicted separation", lo=0.0, hi=1e9)
+        self.clock_bound = declare(self, "clock_bound", 0.005, "bound on the clock difference to the "
+                                   "peers (s)", lo=0.0, hi=60.0)
+        self.peer_timeout = declare(self, "peer_timeout", 1.0, "longest extrapolation of a silent "
+                                    "peer's state (s)", lo=0.0, hi=3600.0)
+        peers = self.declare_parameter(
+            "peers", Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="ids of the other vehicles (default: discovered)")).value
         self.state_file = declare(self, "state_file", "", "JSON file persisting the position")
         refuse_changes(self)
         self.graph = load_graph(spec)
         check_state_file(self.state_file)
+        self._lock = lock_state_file(self.state_file, self.agv_id) if self.state_file else None
         self.resumed = False
-        saved = load_state(self.state_file, self.graph)
+        saved = load_state(self.state_file, self.graph, self.agv_id)
         if saved is not None:
             edge, position = saved
             self.resumed = True
@@ -86,14 +128,20 @@ class VehicleNode(Node):
                 raise ValueError(f"initial_edge/initial_position: {exc}") from None
         self.kin = VehicleKinematics(self.graph, edge, position, self.max_speed)
 
-        self.refused = 0
+        self.refused = 0           # malformed commands (dropped)
+        self.outdated = 0          # duplicates and reordered commands (dropped)
+        self.expired = 0           # authorities expired on arrival (dropped)
+        self.unfit = 0             # authorities that do not cover the vehicle (it brakes)
         self.accepted = 0
         self.last_refusal = None
         self.mode = "waiting"
         self.reason = "no command received yet"
+        self.protective_stops = 0
         self._last_cmd = None
         self._last_tick = time.monotonic()
         self._status_text = None
+        self._status_counts = None
+        self._status_time = 0.0
         # (receipt time, state-to-command latency) of the last accepted commands.
         self._latency = collections.deque(maxlen=2000)
 
@@ -101,9 +149,14 @@ class VehicleNode(Node):
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agv_id), QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
         self.create_subscription(JointState, topics.command_topic(self.agv_id), self.on_command,
-                                 QOS["command"])
+                                 QOS["command_queue"])
         self.create_subscription(JointState, topics.displace_topic(self.agv_id), self.on_displace,
                                  QOS["command"])
+        self.peer_states = {}
+        self._peer_subs = {}
+        self.discover_peers = not peers
+        for i in peers or []:
+            self._watch(topics.check_agv_id(i))
         self.displacements = 0
         self._saved = None          # (edge, position) last written to state_file
         self._next_save = 0.0
@@ -111,33 +164,122 @@ class VehicleNode(Node):
         self.last_save_error = None
         self.create_timer(1.0 / self.rate_hz, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
+        if self.discover_peers:
+            self.create_timer(DISCOVERY_PERIOD, self.discover)
         self._save(force=True)
         self.publish_status(force=True)
         self.get_logger().info(f"AGV {self.agv_id} at {self.kin.edge}:{self.kin.position:.6g} on graph "
                                f"{self.graph.name or spec}, max_speed {self.max_speed:g}, "
-                               f"{self.rate_hz:g} Hz")
+                               f"deceleration {self.deceleration:g} (stops from max_speed within "
+                               f"{stopping_distance(self.max_speed, self.deceleration):.4g}), "
+                               f"{self.rate_hz:g} Hz, peers "
+                               f"{', '.join(peers) if peers else 'discovered'}")
+
+    def clock(self) -> float:
+        """Now on the clock that stamps the states (s)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ peers
+    def _watch(self, agv_id: str) -> None:
+        if agv_id == self.agv_id or agv_id in self._peer_subs:
+            return
+        self.peer_states[agv_id] = None
+        self._peer_subs[agv_id] = self.create_subscription(
+            JointState, topics.state_topic(agv_id), lambda m, i=agv_id: self.on_peer_state(i, m), QOS["sensor"])
+        self.get_logger().info(f"watching peer {agv_id}")
+
+    def discover(self) -> None:
+        """Watch every other vehicle's state topic in the domain (``peers`` empty)."""
+        for name, _types in self.get_topic_names_and_types():
+            m = _STATE_TOPIC.match(name)
+            if m:
+                self._watch(m.group(1))
+
+    def on_peer_state(self, agv_id: str, msg: JointState) -> None:
+        try:
+            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
+                                   stamp_seconds(msg.header.stamp), self.graph)
+        except StateError:
+            return
+        old = self.peer_states.get(agv_id)
+        if old is None or st.stamp > old.stamp:
+            self.peer_states[agv_id] = st
+
+    def peer_hazard(self, now: float, dt: float, go: bool) -> str | None:
+        """Why the vehicle must stop for a peer now, or None.
+
+        The vehicle's path until it could stop (its speed next step, at most the commanded
+        one, then braking) is compared with where each peer may be until then (its stamped
+        state moved on with its velocity, widened by the clock bound; a silent peer for at
+        most peer_timeout). Stop if that would bring them under min_separation and closer
+        than they are: moving away from a peer is always allowed.
+        """
+        if not self.peer_states:
+            return None
+        kin = self.kin
+        a = kin.authority
+        target = 0.0
+        if go and a is not None:
+            s = a.locate(self.graph, kin.edge, kin.position)
+            if s is not None:
+                k, _, _ = a.point_at(s)
+                target = min(kin.route_speeds[k], self.max_speed)
+        w = max(abs(kin.route_speed), target)
+        t_stop = w / self.deceleration
+        here = [(kin.edge, kin.position, kin.position)]
+        path = here
+        if a is not None and w > 0.0:
+            s = a.locate(self.graph, kin.edge, kin.position)
+            if s is not None:
+                reach = stopping_distance(w, self.deceleration) + w * dt
+                path = a.intervals(s, s + reach) if kin.route_speed >= 0.0 else a.intervals(s - reach, s)
+        for i, st in self.peer_states.items():
+            if st is None:
+                continue
+            end = min(now + t_stop + dt, st.stamp + self.peer_timeout)
+            begin = min(now, end)
+            e0, p0, k0 = bring_to_time(st, self.graph, begin, self.clock_bound)
+            _, p1, k1 = bring_to_time(st, self.graph, end, self.clock_bound)
+            region = [(e0, min(p0, p1), max(p0, p1))]
+            slack = max(k0, k1)
+            ahead = region_distance(self.graph, path, region) - slack
+            now_d = point_to_region(self.graph, kin.edge, kin.position, region) - slack
+            if ahead < self.min_separation and ahead < now_d - 1e-9:
+                return (f"peer {i} too close: predicted separation {max(ahead, 0.0):.4g} below "
+                        f"min_separation {self.min_separation:g} within the stopping distance")
+        return None
 
     # ------------------------------------------------------------------ commands
     def on_command(self, msg: JointState) -> None:
         try:
-            self.kin.command(motion_from_lists(msg.name, msg.velocity))
-        except CommandError as exc:
+            motion_from_lists(msg.name, msg.velocity)
+            authority = authority_from_lists(msg.name, msg.position, msg.effort,
+                                             stamp_seconds(msg.header.stamp), self.graph)
+        except (CommandError, AuthorityError) as exc:
             self.refused += 1
             self.last_refusal = str(exc)
             self.get_logger().warning(f"refused command #{self.refused}: {exc}; keeping the last "
-                                      "valid motion", throttle_duration_sec=1.0)
+                                      "valid command and authority", throttle_duration_sec=1.0)
+            self.publish_status()
+            return
+        why = self.kin.offer(authority, list(msg.velocity), self.clock(), self.deceleration)
+        if why == "outdated":
+            self.outdated += 1
+            return
+        if why == "expired":
+            self.expired += 1
+            self.get_logger().warning(f"authority expired on arrival ({self.expired} so far): commands "
+                                      "come later than their validity", throttle_duration_sec=5.0)
+            return
+        if why is not None:
+            self.unfit += 1
+            self.last_refusal = why
+            self.get_logger().info(f"authority not taken, braking: {why}", throttle_duration_sec=1.0)
             self.publish_status()
             return
         self.accepted += 1
         self._last_cmd = time.monotonic()
-        sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if sent:
-            self._latency.append((self._last_cmd, (self.get_clock().now().nanoseconds - sent) * 1e-9))
-        if self.mode != "moving":
-            if self.mode == "protective_stop":
-                self.get_logger().info("valid command received: resuming")
-            self.mode, self.reason = "moving", None
-            self.publish_status()
+        self._latency.append((self._last_cmd, self.clock() - authority.stamp))
 
     def on_displace(self, msg: JointState) -> None:
         try:
@@ -154,24 +296,53 @@ class VehicleNode(Node):
                                   f"(perturbation #{self.displacements})")
 
     # ------------------------------------------------------------------ integration
+    def _set_mode(self, mode: str, reason: str | None) -> None:
+        if (mode, reason) == (self.mode, self.reason):
+            return
+        kind_changed = mode != self.mode or (reason or "")[:12] != (self.reason or "")[:12]
+        if mode == "protective_stop" and self.mode != "protective_stop":
+            self.protective_stops += 1
+            self.get_logger().warning(f"protective stop: {reason}")
+        elif mode == "moving" and self.mode == "protective_stop":
+            self.get_logger().info(f"resuming (was: {self.reason})")
+        elif kind_changed and mode == "protective_stop":
+            self.get_logger().warning(f"protective stop: {reason}", throttle_duration_sec=1.0)
+        self.mode, self.reason = mode, reason
+        self.publish_status()
+
     def tick(self) -> None:
-        now = time.monotonic()
-        dt = min(now - self._last_tick, 5.0 / self.rate_hz)
-        self._last_tick = now
-        if self.mode == "moving" and now - self._last_cmd > self.command_timeout:
-            self.kin.stop()
-            self.mode = "protective_stop"
-            self.reason = f"no valid command for {self.command_timeout:g} s"
-            self.get_logger().warning(f"protective stop: {self.reason}")
-            self.publish_status()
-        self.kin.step(dt)
+        mono = time.monotonic()
+        dt = min(mono - self._last_tick, 5.0 / self.rate_hz)
+        self._last_tick = mono
+        now = self.clock()
+        kin = self.kin
+        fresh = self._last_cmd is not None and mono - self._last_cmd <= self.command_timeout
+        go = kin.authority_valid(now) and fresh
+        hazard = self.peer_hazard(now, dt, go)
+        if hazard is not None:
+            self._set_mode("protective_stop", hazard)
+            go = False
+        elif kin.authority is None:
+            if self.mode != "waiting" or self._last_cmd is not None:
+                self._set_mode("waiting", "no movement authority (waiting for a command that covers "
+                               f"{kin.edge}:{kin.position:.4g})")
+        elif go:
+            self._set_mode("moving", None)
+        elif not fresh:
+            self._set_mode("protective_stop", f"no valid command for {self.command_timeout:g} s")
+        elif kin.brake_request:
+            self._set_mode("moving", "braking: the latest authority does not cover the vehicle")
+        else:
+            self._set_mode("protective_stop", "movement authority expired")
+        kin.follow(dt, self.deceleration, go)
         self._save()
         msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(now * 1e9), 1_000_000_000)
         msg.header.frame_id = self.agv_id
-        msg.name = [self.kin.edge]
-        msg.position = [self.kin.position]
-        msg.velocity = [self.kin.velocity]
+        msg.name = [kin.edge]
+        msg.position = [kin.position]
+        msg.velocity = [kin.velocity]
+        msg.effort = [kin.held_stamp]
         self.state_pub.publish(msg)
 
     def _save(self, force: bool = False) -> None:
@@ -200,10 +371,16 @@ class VehicleNode(Node):
 
     # ------------------------------------------------------------------ reporting
     def status(self) -> dict:
+        a = self.kin.authority
         return {"agv_id": self.agv_id, "state": self.mode, "reason": self.reason,
                 "edge": self.kin.edge, "position": self.kin.position,
-                "commands": self.accepted, "refused": self.refused,
+                "commands": self.accepted, "refused": self.refused, "outdated": self.outdated,
+                "expired": self.expired, "not_covering": self.unfit,
                 "last_refusal": self.last_refusal, "resumed": self.resumed,
+                "protective_stops": self.protective_stops,
+                "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
+                                                     "edges": a.edges},
+                "peers": sorted(self.peer_states),
                 "state_file_errors": self.save_errors,
                 **self.command_stats()}
 
@@ -224,10 +401,17 @@ class VehicleNode(Node):
                 "cmd_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
 
     def publish_status(self, force: bool = False) -> None:
+        """Publish the status on a change of state or reason, and of the counts at most every 0.1 s.
+
+        A flood of bad commands must not become a flood of statuses.
+        """
         d = self.status()
-        key = json.dumps({k: d[k] for k in ("state", "reason", "refused", "last_refusal")})
-        if force or key != self._status_text:
-            self._status_text = key
+        key = json.dumps({k: d[k] for k in ("state", "reason")})
+        counts = (d["refused"], d["not_covering"], d["last_refusal"])
+        now = time.monotonic()
+        if force or key != self._status_text or (counts != self._status_counts
+                                                  and now - self._status_time >= 0.1):
+            self._status_text, self._status_counts, self._status_time = key, counts, now
             self.status_pub.publish(String(data=json.dumps(d)))
 
     def publish_diagnostics(self) -> None:
@@ -248,8 +432,11 @@ class VehicleNode(Node):
         self.publish_status(force=True)
 
     def close(self) -> None:
-        """Save the final position (called on shutdown)."""
+        """Save the final position and release the state file (called on shutdown)."""
         self._save(force=True)
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
 
 def main(args=None) -> int:

@@ -1,0 +1,312 @@
+"""Safety of the ROS system whatever the timing (issue 10).
+
+Movement authorities and the vehicles' own protective stop over ROS: a spoofed command
+flood with no supervisor, a displacement onto the other AGV, a flood of NaN commands,
+the time-tuned pattern at 200 Hz on a machine made busy by the test itself; and the
+supervisor's and vehicle's checks of states, state files and log throttling. Waits are
+for events, with deadlines; every process is ended by its PID.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
+from agv_graph_control.graph import load_graph
+
+pytestmark = pytest.mark.timeout(300)
+
+Y = load_graph("Y")
+
+
+# ---------------------------------------------------------------------- in-process checks
+@pytest.fixture
+def ctx(ros_env):
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+    try:
+        yield context, nodes
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _node(ctx, cls_name, **params):
+    import importlib
+
+    from rclpy.parameter import Parameter
+
+    module = "vehicle" if cls_name == "VehicleNode" else "supervisor"
+    cls = getattr(importlib.import_module(f"agv_graph_control.nodes.{module}"), cls_name)
+    context, nodes = ctx
+    node = cls(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    nodes.append(node)
+    return node
+
+
+def _state_msg(node, edge, position, velocity=0.0, stamp=None):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=[edge], position=[position], velocity=[velocity], effort=[0.0])
+    s = node.clock() if stamp is None else stamp
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(s * 1e9), 1_000_000_000)
+    return msg
+
+
+@pytest.mark.parametrize("position", [5.0, -3.0, 1e300])
+def test_supervisor_refuses_a_state_off_its_edge(ctx, position):
+    sup = _node(ctx, "SupervisorNode")
+    sup.on_state("x", _state_msg(sup, "e1", position))
+    assert sup.latest["x"] is None and sup.refused_states == 1
+    sup.on_state("x", _state_msg(sup, "e1", 0.5))
+    sup.on_state("y", _state_msg(sup, "e2", 0.5))
+    assert sup.latest["x"][0].position == 0.5 and sup.min_sep_seen == pytest.approx(1.0)
+
+
+def test_supervisor_ignores_a_reordered_state(ctx):
+    sup = _node(ctx, "SupervisorNode")
+    now = sup.clock()
+    sup.on_state("x", _state_msg(sup, "e1", 0.5, stamp=now))
+    sup.on_state("x", _state_msg(sup, "e1", 0.4, stamp=now - 0.1))
+    assert sup.latest["x"][0].position == 0.5 and sup.outdated_states == 1
+
+
+class _Logger:
+    def __init__(self):
+        self.calls = []
+
+    def _log(self, level, msg, **kw):
+        self.calls.append((level, msg, kw.get("throttle_duration_sec")))
+
+    def info(self, msg, **kw):
+        self._log("info", msg, **kw)
+
+    def warning(self, msg, **kw):
+        self._log("warning", msg, **kw)
+
+    def error(self, msg, **kw):
+        self._log("error", msg, **kw)
+
+
+def test_separation_stop_logs_its_reason_once_then_throttles(ctx):
+    sup = _node(ctx, "SupervisorNode")
+    log = _Logger()
+    sup.get_logger = lambda: log
+    sup.on_state("x", _state_msg(sup, "e1", 0.5))
+    for k in range(50):  # y creeps: the separation, and so the reason's text, changes every step
+        sup.on_state("y", _state_msg(sup, "e1", 0.52 + 1e-4 * k))
+    stops = [c for c in log.calls if c[0] == "warning" and "protective stop" in c[1]]
+    assert stops and "below min_separation" in stops[0][1]
+    assert sum(1 for c in stops if c[2] is None) == 1, stops[:3]
+    assert sup.stops == 1
+
+
+def test_vehicle_refuses_a_foreign_state_file(ros_env, tmp_path):
+    path = tmp_path / "x.json"
+    path.write_text(json.dumps({"agv_id": "y", "edge": "e1", "position": 0.3}))
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.nodes.vehicle", "--ros-args",
+                          "-p", "agv_id:=x", "-p", f"state_file:={path}"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert f"state file {path} belongs to AGV 'y', not to 'x'" in res.stderr
+
+
+def test_two_vehicles_refuse_one_state_file(ctx, tmp_path):
+    path = str(tmp_path / "s.json")
+    first = _node(ctx, "VehicleNode", agv_id="x", state_file=path)
+    with pytest.raises(ValueError, match=r"state_file .*s.json is in use by vehicle x \(pid \d+\): give each "
+                                         r"vehicle its own state_file"):
+        _node(ctx, "VehicleNode", agv_id="y", state_file=path)
+    first.close()
+    _node(ctx, "VehicleNode", agv_id="x", state_file=path)  # free again once the first has closed
+
+
+# ---------------------------------------------------------------------- over ROS
+def _listen(probe, ids=("x", "y")):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    for i in ids:
+        probe.subscribe(JointState, f"/agv/{i}/state", "sensor")
+        probe.subscribe(String, f"/agv/{i}/status", "latched")
+    probe.subscribe(String, "/agv/events", "event")
+    probe.subscribe(String, "/agv/cspace", "latched")
+
+
+def _stamped(probe, ids=("x", "y")):
+    """Every state the probe heard, as StampedState, in stamp order."""
+    from agv_graph_control.nodes.common import stamp_seconds
+
+    out = [StampedState(i, m.name[0], m.position[0], m.velocity[0], stamp_seconds(m.header.stamp))
+           for i in ids for _, m in probe.get(f"/agv/{i}/state")]
+    return sorted(out, key=lambda s: s.stamp)
+
+
+def _least_separation(probe, ids=("x", "y")) -> float:
+    watch = SeparationWatch(Y)
+    for s in _stamped(probe, ids):
+        watch.add(s)
+    return watch.least
+
+
+def _status(probe, who):
+    got = probe.json(f"/agv/{who}/status")
+    return got[-1] if got else {}
+
+
+def _latest(probe, who):
+    msgs = probe.get(f"/agv/{who}/state")
+    return msgs[-1][1] if msgs else None
+
+
+def _vehicles(processes, starts, **extra):
+    for i, (edge, pos) in starts.items():
+        processes.node("vehicle", f"vehicle_{i}", {"agv_id": i, "initial_edge": edge, "initial_position": pos,
+                                                    "rate_hz": 50.0, **extra})
+
+
+def test_spoofed_command_flood_cannot_drive_one_agv_into_another(ros_probe, processes):
+    """No supervisor; valid commands with a forged authority drive x at y at 250 Hz."""
+    from sensor_msgs.msg import JointState
+
+    probe = ros_probe
+    _listen(probe)
+    _vehicles(processes, {"x": ("e1", 0.3), "y": ("e1", 0.6)}, command_timeout=1.0)
+    probe.wait_for(lambda: "y" in _status(probe, "x").get("peers", []) and _latest(probe, "y"), 20.0,
+                   "x to discover y")
+    pub = probe.publisher(JointState, "/agv/x/cmd", "command")
+    probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "x's command subscription")
+    end = time.monotonic() + 4.0
+    sent = 0
+    while time.monotonic() < end:
+        st = _latest(probe, "x")
+        msg = JointState(name=["e1"], velocity=[1.0], position=[st.position[0], 1.0], effort=[5.0])
+        msg.header.stamp = st.header.stamp
+        pub.publish(msg)
+        sent += 1
+        time.sleep(0.004)
+    assert sent > 200
+    xs = [m.position[0] for _, m in probe.get("/agv/x/state")]
+    assert max(xs) > 0.45, "the spoofed commands did move x"
+    least = _least_separation(probe)
+    assert least >= 0.05 - 1e-9, least
+    stops = [s for s in probe.json("/agv/x/status") if s["state"] == "protective_stop"]
+    assert stops and "peer y too close" in stops[0]["reason"]
+
+
+def _system(processes, starts=None, **sup):
+    starts = starts or {"x": ("e1", 0.2), "y": ("e1", 0.6)}
+    _vehicles(processes, starts, command_timeout=0.5)
+    processes.node("supervisor", "supervisor", {"mode": "circulating", "agv_ids": ["x", "y"],
+                                                "state_timeout": 0.5, "min_separation": 0.05, **sup})
+
+
+def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes):
+    from sensor_msgs.msg import JointState
+
+    probe = ros_probe
+    _listen(probe)
+    _system(processes)
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= 2, 40.0, "two docking events")
+    pub = probe.publisher(JointState, "/agv/x/displace", "command")
+    probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "x's displacement subscription")
+    y = _latest(probe, "y")
+    pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
+    push_stamp = probe.node.get_clock().now().nanoseconds * 1e-9
+    probe.wait_for(lambda: any("moving the AGVs apart" in str(c.get("stop")) for c in probe.json("/agv/cspace")),
+                   10.0, "the supervisor's recovery")
+    n = len(probe.get("/agv/events"))
+    probe.wait_for(lambda: probe.json("/agv/cspace")[-1].get("stop") is None, 30.0,
+                   "the end of the recovery (no one moved a vehicle)")
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= n + 2, 40.0, "docking again")
+    # Once apart, they were never brought back under min_separation.
+    watch = SeparationWatch(Y)
+    apart = False
+    for s in _stamped(probe):
+        d = watch.add(s)
+        if s.stamp > push_stamp + 0.5 and d >= 0.05:
+            apart = True
+        if apart:
+            assert d >= 0.05 - 1e-9 or math.isinf(d), (s, d)
+    assert apart
+
+
+def test_nan_command_flood_does_not_push_out_the_supervisors_commands(ros_probe, processes):
+    from sensor_msgs.msg import JointState
+
+    probe = ros_probe
+    _listen(probe)
+    _system(processes)
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= 1, 40.0, "a docking event")
+    pub = probe.publisher(JointState, "/agv/x/cmd", "command")
+    probe.wait_for(lambda: pub.get_subscription_count() >= 2, 10.0, "x's command subscriptions")
+    before = {i: _status(probe, i) for i in "xy"}
+    n_events = len(probe.get("/agv/events"))
+    stop = threading.Event()
+    sent = [0]
+
+    def flood():
+        msg = JointState(name=["e1"], velocity=[math.nan], position=[0.0, 1.0], effort=[0.5])
+        while not stop.is_set():
+            for _ in range(10):
+                pub.publish(msg)
+                sent[0] += 1
+            time.sleep(0.01)
+
+    t = threading.Thread(target=flood, daemon=True)
+    t0 = time.monotonic()
+    t.start()
+    try:
+        probe.wait_for(lambda: len(probe.get("/agv/events")) >= n_events + 2, 40.0, "docking during the flood")
+        time.sleep(1.0)  # a second more of flood, for the counts
+    finally:
+        stop.set()
+        t.join(timeout=5.0)
+    span = time.monotonic() - t0
+    assert sent[0] / span > 300, f"flood of {sent[0] / span:.0f} commands/s only"
+    probe.wait_for(lambda: _status(probe, "x").get("refused", 0) > before["x"].get("refused", 0) + 100, 5.0,
+                   "x's refusal count")
+    after = {i: _status(probe, i) for i in "xy"}
+    took = {i: after[i]["commands"] - before[i]["commands"] for i in "xy"}
+    # x takes about as many of the supervisor's commands as y, which is not flooded.
+    assert took["x"] >= 0.7 * took["y"] > 0, took
+    assert _least_separation(probe) >= 0.05 - 1e-9
+
+
+def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env, tmp_path):
+    """The issue's first case: (x1)(y1), time_optimal, pattern_separation 0.1, min_separation 0.05, 200 Hz."""
+    from agv_graph_control.baselines.ros_period import params_file
+    from agv_graph_control.recording import read_recording
+
+    cfg = tmp_path / "pattern.yaml"
+    cfg.write_text(params_file("(x1)(y1)", 0.5, 1.0, 200.0, 0.05,
+                               extra={"tuning": "time_optimal", "pattern_separation": 0.1}))
+    rec = tmp_path / "run.jsonl"
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),
+                              "--duration", "25", "--record", str(rec), "--no-monitor", "--json",
+                              "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=200)
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait(timeout=10)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    least = read_recording(rec).least_separation(Y)
+    assert least is not None and least >= 0.05 - 1e-9, least
+    assert not summary["safety_violated"] and summary["min_separation"] >= 0.05 - 1e-9, summary
+    assert summary["docking_events"] >= 2, summary
