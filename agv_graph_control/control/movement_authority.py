@@ -29,6 +29,8 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
+from agv_graph_control.control.stamped_state import tables
+
 #: Most edges a route may name (the edge being travelled and the next one).
 MAX_ROUTE_EDGES = 2
 #: Longest validity a vehicle accepts (s).
@@ -228,23 +230,22 @@ def authority_from_lists(names, positions, effort, stamp: float, graph) -> Movem
 
 
 # ---------------------------------------------------------------------- regions on the graph
-def _vertex_to_interval(graph, u: str, interval) -> float:
+def _vertex_to_interval(tab, v: int, interval) -> float:
     f, lo, hi = interval
-    e = graph.edges[f]
-    D = graph.vertex_distances()
-    ui = graph.vertex_index(u)
-    return float(min(D[ui, graph.vertex_index(e.tail)] + lo, D[ui, graph.vertex_index(e.head)] + e.length - hi))
+    t, h, length = tab.ends[f]
+    return min(tab.D[v][t] + lo, tab.D[v][h] + length - hi)
 
 
 def point_to_region(graph, edge: str, position: float, region) -> float:
     """Along-graph distance from (edge, position) to a region (list of (edge, lo, hi)); inf if empty."""
-    e = graph.edges[edge]
+    tab = tables(graph)
+    t, h, length = tab.ends[edge]
     best = math.inf
     for f, lo, hi in region:
         if f == edge:
             best = min(best, max(0.0, lo - position, position - hi))
-        best = min(best, position + _vertex_to_interval(graph, e.tail, (f, lo, hi)),
-                   e.length - position + _vertex_to_interval(graph, e.head, (f, lo, hi)))
+        best = min(best, position + _vertex_to_interval(tab, t, (f, lo, hi)),
+                   length - position + _vertex_to_interval(tab, h, (f, lo, hi)))
     return best
 
 
@@ -268,15 +269,16 @@ def forbidden_intervals(graph, region, radius: float) -> dict:
     out: dict = {}
     if radius <= 0.0 or not region:
         return out
-    for name, e in graph.edges.items():
+    tab = tables(graph)
+    for name, (t, h, length) in tab.ends.items():
         spans = []
         for f, lo, hi in region:
-            dt = _vertex_to_interval(graph, e.tail, (f, lo, hi))
-            dh = _vertex_to_interval(graph, e.head, (f, lo, hi))
+            dt = _vertex_to_interval(tab, t, (f, lo, hi))
+            dh = _vertex_to_interval(tab, h, (f, lo, hi))
             if dt < radius:
                 spans.append((-1.0, radius - dt))
             if dh < radius:
-                spans.append((e.length - (radius - dh), e.length + 1.0))
+                spans.append((length - (radius - dh), length + 1.0))
             if f == name:
                 spans.append((lo - radius, hi + radius))
         if spans:
@@ -529,7 +531,7 @@ def separating_speed(graph, edge: str, position: float, others, rank: int, speed
     eps = min(1e-3, 0.25 * length)
 
     def dist(p):
-        return min(graph.distance((edge, p), o) for o in others)
+        return min(tables(graph).distance(edge, p, *o) for o in others)
 
     here = dist(position)
     gains = {}

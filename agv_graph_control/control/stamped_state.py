@@ -102,6 +102,43 @@ def state_from_fields(agv_id: str, names, positions, velocities, stamp: float, g
     return StampedState(str(agv_id), edge, min(max(d, 0.0), length), v, s)
 
 
+class GraphTables:
+    """Plain-Python lookup tables of a graph for scalar distances in control loops.
+
+    `GuidePathGraph.distance` is vectorized; for the few positions of one control step its
+    array set-up costs more than the arithmetic, so the loops use these tables instead.
+    """
+
+    def __init__(self, graph):
+        self.vidx = {v: k for k, v in enumerate(graph.vertex_names)}
+        self.D = graph.vertex_distances().tolist()
+        self.ends = {n: (self.vidx[e.tail], self.vidx[e.head], float(e.length)) for n, e in graph.edges.items()}
+
+    def distance(self, e1: str, d1: float, e2: str, d2: float) -> float:
+        """Shortest along-graph distance between (e1, d1) and (e2, d2)."""
+        t1, h1, l1 = self.ends[e1]
+        t2, h2, l2 = self.ends[e2]
+        D = self.D
+        best = abs(d1 - d2) if e1 == e2 else math.inf
+        a, b = l1 - d1, l2 - d2
+        return min(best, d1 + D[t1][t2] + d2, d1 + D[t1][h2] + b, a + D[h1][t2] + d2, a + D[h1][h2] + b)
+
+    def vertex_to_point(self, v: int, e: str, d: float) -> float:
+        t, h, length = self.ends[e]
+        return min(self.D[v][t] + d, self.D[v][h] + length - d)
+
+
+_TABLES: dict = {}
+
+
+def tables(graph) -> GraphTables:
+    """The `GraphTables` of ``graph`` (built once per graph object)."""
+    t = _TABLES.get(id(graph))
+    if t is None or t[0] is not graph:
+        t = _TABLES[id(graph)] = (graph, GraphTables(graph))
+    return t[1]
+
+
 def bring_to_time(state: StampedState, graph, t: float, clock_bound: float = 0.0) -> tuple[str, float, float]:
     """Where ``state`` is at time ``t``, moving on along its edge with its velocity.
 
@@ -111,7 +148,7 @@ def bring_to_time(state: StampedState, graph, t: float, clock_bound: float = 0.0
         The position clamped into the edge and the slack: how far the AGV may be from it
         (the extrapolation beyond the end of the edge, plus ``|velocity| * clock_bound``).
     """
-    length = graph.edges[state.edge].length
+    length = tables(graph).ends[state.edge][2]
     target = state.position + state.velocity * (float(t) - state.stamp)
     clamped = min(max(target, 0.0), length)
     return state.edge, clamped, abs(target - clamped) + abs(state.velocity) * float(clock_bound)
@@ -143,13 +180,12 @@ def separation_at_common_time(states: Mapping[str, StampedState], graph, t: floa
     if t is None:
         t = max(s.stamp for s in items)
     brought = [bring_to_time(s, graph, t, clock_bound) for s in items]
-    i, j = np.triu_indices(len(brought), k=1)
-    edges = np.array([b[0] for b in brought], dtype=object)
-    pos = np.array([b[1] for b in brought])
-    slack = np.array([b[2] for b in brought])
-    d = np.atleast_1d(graph.distance((graph.edge_index(list(edges[i])), pos[i]),
-                                     (graph.edge_index(list(edges[j])), pos[j])))
-    return float(max(0.0, float(np.min(d - slack[i] - slack[j]))))
+    tab = tables(graph)
+    best = math.inf
+    for k, (e1, p1, k1) in enumerate(brought):
+        for e2, p2, k2 in brought[k + 1:]:
+            best = min(best, tab.distance(e1, p1, e2, p2) - k1 - k2)
+    return float(max(0.0, best))
 
 
 class SeparationWatch:

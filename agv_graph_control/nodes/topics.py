@@ -1,7 +1,8 @@
 """Topic names and QoS of the ROS system: the contract of docs/ros.md (pure Python).
 
 QoS names used here: ``sensor`` (best effort, volatile, keep last 5), ``command``
-(reliable, volatile, keep last 1), ``event`` (reliable, transient local, keep
+(reliable, volatile, keep last 1; the vehicle subscribes with ``command_queue``, keep
+last 100, so that a flood of bad commands cannot push out a good one), ``event`` (reliable, transient local, keep
 last 100), ``latched`` (reliable, transient local, keep last 1), ``diagnostics``
 (reliable, volatile, keep last 10: what diagnostic_aggregator and rqt expect).
 """
@@ -57,15 +58,20 @@ def check_agv_id(agv_id: str) -> str:
 TOPIC_TABLE = (
     ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor", "vehicle",
      "position of AGV <id>: name=[edge], position=[distance from the edge's tail], "
-     "velocity=[signed speed, + towards the head]; at rate_hz"),
-    ("/agv/<id>/cmd", "sensor_msgs/msg/JointState", "command", "supervisor",
-     "motion for AGV <id>: name=[edge] or [edge, next edge], velocity=[signed speed] or "
-     "[speed, speed on the next edge]; one per received state"),
+     "velocity=[signed speed, + towards the head], effort=[stamp (s) of the movement authority "
+     "it holds, 0 for none]; header.stamp = when it was there; at rate_hz"),
+    ("/agv/<id>/cmd", "sensor_msgs/msg/JointState", "command (vehicle: command_queue)", "supervisor",
+     "motion and movement authority for AGV <id>: name=[edge] or [edge, next edge] (the route), "
+     "velocity=[signed speed per route edge], position=[from, to per route edge: the route runs "
+     "along name[k] from position[2k] to position[2k+1], the last 'to' is the limit], "
+     "effort=[validity s]; header.stamp = stamp of the state it answers, expiry = stamp + validity; "
+     "one per received state"),
     ("/agv/<id>/displace", "sensor_msgs/msg/JointState", "command", "user",
      "perturbation (tests, demos): the vehicle jumps to name=[edge], position=[distance from the "
      "edge's tail] and waits for the next command; refused with a warning if not on the graph"),
     ("/agv/<id>/status", "std_msgs/msg/String", "latched", "vehicle",
-     "JSON: moving / waiting / protective_stop, reason, refused command count and last refusal"),
+     "JSON: moving / waiting / protective_stop, reason, counts of commands taken, refused, "
+     "outdated, expired and not covering the vehicle, the authority held, the peers watched"),
     (CSPACE, "std_msgs/msg/String", "latched", "supervisor",
      "JSON: configuration-space state (cell or fin, r, theta, Phi, separation, symbol), "
      "positions, protective stop reason and count; at cspace_rate_hz and on every stop/resume"),
