@@ -11,6 +11,7 @@
 vehicle_x:
   ros__parameters:
     agv_id: "x"
+    min_separation: 0.02  # the vehicle's own protective stop, at the supervisor's
     initial_edge: "e1"
     initial_position: 0.3
     command_timeout: 0.5
@@ -18,6 +19,7 @@ vehicle_x:
 vehicle_y:
   ros__parameters:
     agv_id: "y"
+    min_separation: 0.02  # the vehicle's own protective stop, at the supervisor's
     initial_edge: "e2"
     initial_position: 0.4
     command_timeout: 0.5

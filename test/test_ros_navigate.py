@@ -47,7 +47,7 @@ def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
     for i, (edge, pos) in (("x", ("e1", 0.2)), ("y", ("e2", 0.5))):
         processes.node("vehicle", f"vehicle_{i}", {"agv_id": i, "graph": "Y", "initial_edge": edge,
                                                    "initial_position": pos, "rate_hz": 50.0,
-                                                   "command_timeout": 1.0})
+                                                   "command_timeout": 1.0, "min_separation": 0.02})
     processes.node("supervisor", "supervisor", {"mode": "navigate", "goal": goal_a, "rate_hz": 50.0,
                                                 "min_separation": 0.02, "max_speed": 1.0})
 

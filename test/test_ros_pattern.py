@@ -42,7 +42,8 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
     probe.subscribe(String, topics.WORD_GOAL, "latched")
     jobs = probe.publisher(String, topics.SCHEDULER_JOBS, "event")
     displace = probe.publisher(JointState, topics.displace_topic("x"), "command")
-    common = {"graph": "Y", "max_speed": SPEED, "rate_hz": 50.0}
+    # The vehicles' own protective stop (issue 10) at the supervisor's min_separation.
+    common = {"graph": "Y", "max_speed": SPEED, "rate_hz": 50.0, "min_separation": 0.01}
     processes.node("vehicle", "vehicle_x", {**common, "agv_id": "x", "initial_edge": "e1",
                                             "initial_position": 0.3, "command_timeout": 0.5})
     processes.node("vehicle", "vehicle_y", {**common, "agv_id": "y", "initial_edge": "e1",

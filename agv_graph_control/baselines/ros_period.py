@@ -68,10 +68,13 @@ def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_
 
     doc = {}
     doc.update(section("/**", common))
+    # The vehicles' own protective stop at the supervisor's min_separation (not above it).
     doc.update(section("vehicle_x", {"agv_id": "x", "initial_edge": start_x[0],
-                                     "initial_position": float(start_x[1]), "command_timeout": 0.5}))
+                                     "initial_position": float(start_x[1]), "command_timeout": 0.5,
+                                     "min_separation": float(min_separation)}))
     doc.update(section("vehicle_y", {"agv_id": "y", "initial_edge": start_y[0],
-                                     "initial_position": float(start_y[1]), "command_timeout": 0.5}))
+                                     "initial_position": float(start_y[1]), "command_timeout": 0.5,
+                                     "min_separation": float(min_separation)}))
     doc.update(section("supervisor", sup))
     return json.dumps(doc, indent=1)  # JSON is YAML
 

@@ -111,7 +111,17 @@ class GraphTables:
 
     def __init__(self, graph):
         self.vidx = {v: k for k, v in enumerate(graph.vertex_names)}
-        self.D = graph.vertex_distances().tolist()
+        # All-pairs shortest paths by Floyd-Warshall in numpy: guide-path graphs are small, and
+        # a node's first control step should not wait for scipy to be imported.
+        n = len(graph.vertex_names)
+        D = np.full((n, n), math.inf)
+        np.fill_diagonal(D, 0.0)
+        for e in graph.edges.values():
+            t, h = self.vidx[e.tail], self.vidx[e.head]
+            D[t, h] = D[h, t] = min(D[t, h], float(e.length))
+        for k in range(n):
+            np.minimum(D, D[:, k:k + 1] + D[k:k + 1, :], out=D)
+        self.D = D.tolist()
         self.ends = {n: (self.vidx[e.tail], self.vidx[e.head], float(e.length)) for n, e in graph.edges.items()}
 
     def distance(self, e1: str, d1: float, e2: str, d2: float) -> float:

@@ -24,7 +24,7 @@ from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, 
                                                           DEFAULT_VALIDITY, AuthorityLedger, grant,
                                                           route_speeds, separating_speed)
 from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
-                                                     state_from_fields)
+                                                     state_from_fields, tables)
 
 #: Speed of the recovery from a separation under min_separation, as a fraction of max_speed.
 RECOVERY_SPEED = 0.5
@@ -134,6 +134,7 @@ class SupervisorNode(Node):
         self.latest = {i: None for i in self.agv_ids}
         self.ledgers = {i: AuthorityLedger() for i in self.agv_ids}
         self.watch = SeparationWatch(self.graph)
+        tables(self.graph)  # built now, not in the first control step
         self.refused_states = 0
         self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"

@@ -25,7 +25,7 @@ from agv_graph_control.control.kinematics import (CommandError, VehicleKinematic
 from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
                                                           AuthorityError, authority_from_lists,
                                                           point_to_region, region_distance, stopping_distance)
-from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields
+from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields, tables
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
@@ -127,6 +127,7 @@ class VehicleNode(Node):
             except ValueError as exc:
                 raise ValueError(f"initial_edge/initial_position: {exc}") from None
         self.kin = VehicleKinematics(self.graph, edge, position, self.max_speed)
+        tables(self.graph)  # built now, not in the first control step
 
         self.refused = 0           # malformed commands (dropped)
         self.outdated = 0          # duplicates and reordered commands (dropped)
