@@ -73,17 +73,40 @@ def test_three_states_give_the_least_pair(Y):
     assert separation_at_common_time(states, Y) == pytest.approx(0.7)
 
 
-def test_separation_watch_compares_states_nearest_in_time(Y):
+def test_separation_watch_judges_each_state_at_its_own_stamp(Y):
     from agv_graph_control.control.stamped_state import SeparationWatch
 
     w = SeparationWatch(Y)
-    assert w.add(StampedState("x", "e1", 0.5, -1.0, 1.0)) == math.inf
-    # y's state arrives late, but each is compared at its own stamp with x's nearest state.
-    for k in range(1, 5):
-        w.add(StampedState("x", "e1", 0.5 - 0.1 * k, -1.0, 1.0 + 0.1 * k))
+    for k in range(5):  # x runs towards v0 on e1: 0.5 at t=1.0 ... 0.1 at t=1.4
+        assert w.add(StampedState("x", "e1", 0.5 - 0.1 * k, -1.0, 1.0 + 0.1 * k)) == math.inf
+    # y's state arrives late: it is judged against x interpolated at its stamp (0.45 at 1.05).
     assert w.add(StampedState("y", "e2", 0.3, 0.0, 1.05)) == pytest.approx(0.3 + 0.45)
-    assert w.least == pytest.approx(0.75)
-    # x's newest state (0.1 from v0 at t=1.4) against y's only state: extrapolating y (at rest) is exact.
-    assert w.add(StampedState("x", "e1", 0.05, -1.0, 1.45)) == pytest.approx(0.35)
+    # x's next state is newer than everything y said: not judged yet (no extrapolation) ...
+    assert w.add(StampedState("x", "e1", 0.05, -1.0, 1.45)) == math.inf
+    # ... until y's next state: then every x state since y's previous one is judged against y.
+    assert w.add(StampedState("y", "e2", 0.3, 0.0, 1.5)) == pytest.approx(0.35)
     assert w.least == pytest.approx(0.35)
-    assert w.add(StampedState("x", "e1", 0.05, -1.0, 1.45)) == math.inf  # a duplicate is not counted
+    assert w.add(StampedState("y", "e2", 0.3, 0.0, 1.5)) == math.inf  # a duplicate is not counted
+
+
+def test_separation_watch_interpolates_through_a_vertex(Y):
+    from agv_graph_control.control.stamped_state import SeparationWatch, position_between
+
+    a, b = StampedState("x", "e1", 0.02, -1.0, 2.0), StampedState("x", "e3", 0.02, 1.0, 2.04)
+    assert position_between(a, b, 2.02, Y) == ("e1", pytest.approx(0.0), 0.0)
+    assert position_between(a, b, 2.03, Y) == ("e3", pytest.approx(0.01), 0.0)
+    w = SeparationWatch(Y)
+    w.add(a)
+    w.add(b)
+    # y 0.1 up e2 when x is at v0: exactly 0.1 (extrapolating x's first state would say 0.08).
+    assert w.add(StampedState("y", "e2", 0.1, 0.0, 2.02)) == pytest.approx(0.1)
+
+
+def test_separation_watch_takes_a_silent_agv_where_it_was(Y):
+    from agv_graph_control.control.stamped_state import SILENT_AFTER, SeparationWatch
+
+    w = SeparationWatch(Y)
+    w.add(StampedState("y", "e1", 0.6, 0.5, 1.0))
+    w.add(StampedState("x", "e1", 0.4, 0.0, 1.0 + SILENT_AFTER / 2))
+    assert w.least == math.inf
+    assert w.add(StampedState("x", "e1", 0.5, 0.0, 1.0 + SILENT_AFTER)) == pytest.approx(0.1)

@@ -198,43 +198,102 @@ def separation_at_common_time(states: Mapping[str, StampedState], graph, t: floa
     return float(max(0.0, best))
 
 
-class SeparationWatch:
-    """The least separation of a run, each state compared with the others' nearest in time.
+#: A vehicle silent for this long (s) is taken to stand where its last state put it.
+SILENT_AFTER = 0.5
 
-    Comparing a state with another AGV's *latest* state can mean extrapolating it over a
-    long gap when messages are delayed (and, past a vertex, conservatively); here each new
-    state is compared, at its own stamp, with the state of every other AGV whose stamp is
-    nearest to it, so that every pair is judged over at most about one state period.
+
+def position_between(a: StampedState, b: StampedState, t: float, graph) -> tuple[str, float, float]:
+    """Where an AGV was at ``t`` between two of its states (``a.stamp <= t <= b.stamp``).
+
+    Interpolated at constant speed along the path from ``a`` to ``b`` (through the vertex
+    their edges share when they differ). Returns (edge, position, slack); the slack is 0
+    unless the two states do not share an edge or a vertex (a jump, such as a displacement),
+    where the AGV is put at ``a`` with the distance to ``b`` as slack.
+    """
+    tab = tables(graph)
+    span = b.stamp - a.stamp
+    f = 0.0 if span <= 0.0 else min(max((t - a.stamp) / span, 0.0), 1.0)
+    if a.edge == b.edge:
+        return a.edge, a.position + f * (b.position - a.position), 0.0
+    ta, ha, la = tab.ends[a.edge]
+    tb, hb, lb = tab.ends[b.edge]
+    for va, da in ((ta, a.position), (ha, la - a.position)):
+        for vb, db in ((tb, b.position), (hb, lb - b.position)):
+            if va == vb:
+                u = f * (da + db)
+                if u <= da:
+                    return a.edge, (a.position - u) if va == ta else (a.position + u), 0.0
+                w = u - da
+                return b.edge, w if vb == tb else lb - w, 0.0
+    return a.edge, a.position, tab.distance(a.edge, a.position, b.edge, b.position)
+
+
+class SeparationWatch:
+    """The least separation of a run from every state of every AGV, judged at its own stamp.
+
+    Comparing a state with another AGV's *latest* state means extrapolating over however long
+    that one was delayed (and, past a vertex, conservatively). Here each state is compared at
+    its own stamp with the other AGV's position interpolated between its two states around
+    that stamp, as soon as both have arrived; so the minimum is the true one of the sampled
+    trajectories. An AGV silent for `SILENT_AFTER` seconds is taken where it last was.
 
     Parameters
     ----------
     graph : GuidePathGraph
     history : int
         States kept per AGV.
-    clock_bound : float
-        As in `separation_at_common_time`.
     """
 
-    def __init__(self, graph, history: int = 64, clock_bound: float = 0.0):
+    def __init__(self, graph, history: int = 256):
         import collections
 
         self.graph = graph
-        self.clock_bound = float(clock_bound)
         self.history: dict = collections.defaultdict(lambda: collections.deque(maxlen=history))
         self.least = math.inf
 
+    def _at(self, states, t: float):
+        """(edge, position, slack) of the AGV with ``states`` at ``t``, or None if not yet known."""
+        if not states or t < states[0].stamp:
+            return None
+        last = states[-1]
+        if t >= last.stamp:
+            if t == last.stamp or t - last.stamp >= SILENT_AFTER:
+                return last.edge, last.position, 0.0
+            return None
+        lo, hi = 0, len(states) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if states[mid].stamp <= t:
+                lo = mid
+            else:
+                hi = mid
+        return position_between(states[lo], states[hi], t, self.graph)
+
+    def _pair(self, p, q) -> float:
+        return max(0.0, tables(self.graph).distance(p[0], p[1], q[0], q[1]) - p[2] - q[2])
+
     def add(self, state: StampedState) -> float:
-        """Record ``state``; return its least separation to the other AGVs (inf if none yet)."""
+        """Record ``state``; return the least separation judged with it (inf if none could be yet)."""
         own = self.history[state.agv_id]
         if own and state.stamp <= own[-1].stamp:
             return math.inf
+        prev = own[-1] if own else None
         own.append(state)
+        here = (state.edge, state.position, 0.0)
         best = math.inf
         for agv_id, states in self.history.items():
             if agv_id == state.agv_id or not states:
                 continue
-            near = min(states, key=lambda s: abs(s.stamp - state.stamp))
-            best = min(best, separation_at_common_time({state.agv_id: state, agv_id: near}, self.graph,
-                                                       t=state.stamp, clock_bound=self.clock_bound))
+            other = self._at(states, state.stamp)
+            if other is not None:
+                best = min(best, self._pair(here, other))
+            if prev is not None:
+                # The other's states since our previous one, against our path between the two.
+                for q in reversed(states):
+                    if q.stamp <= prev.stamp:
+                        break
+                    if q.stamp < state.stamp:
+                        best = min(best, self._pair((q.edge, q.position, 0.0),
+                                                    position_between(prev, state, q.stamp, self.graph)))
         self.least = min(self.least, best)
         return best
