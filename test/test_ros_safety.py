@@ -134,6 +134,27 @@ def test_two_vehicles_refuse_one_state_file(ctx, tmp_path):
     _node(ctx, "VehicleNode", agv_id="x", state_file=path)  # free again once the first has closed
 
 
+def test_vehicle_stops_for_a_peer_ahead_but_not_for_one_moving_away(ctx):
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    veh = _node(ctx, "VehicleNode", agv_id="x", initial_edge="e1", initial_position=0.3)
+    now = veh.clock()
+    veh.kin.offer(MovementAuthority((Segment("e1", 0.3, 1.0),), now, 5.0), [1.0], now, veh.deceleration)
+    veh.kin.velocity = veh.kin.route_speed = 1.0
+    # Following at 0.1, the peer as fast: never closer than 0.1 while braking.
+    veh.peer_states = {"y": StampedState("y", "e1", 0.4, 1.0, now)}
+    assert veh.peer_hazard(now, 0.02, True) is None
+    # The same peer standing: braking from 1 takes 1/16, the separation would fall under 0.05.
+    veh.peer_states = {"y": StampedState("y", "e1", 0.4, 0.0, now)}
+    assert "peer y too close" in veh.peer_hazard(now, 0.02, True)
+    # Far enough ahead: no stop.
+    veh.peer_states = {"y": StampedState("y", "e1", 0.45, 0.0, now)}
+    assert veh.peer_hazard(now, 0.02, True) is None
+    # Too close already, but moving away from it: allowed.
+    veh.peer_states = {"y": StampedState("y", "e1", 0.28, 0.0, now)}
+    assert veh.peer_hazard(now, 0.02, True) is None
+
+
 # ---------------------------------------------------------------------- over ROS
 def _listen(probe, ids=("x", "y")):
     from sensor_msgs.msg import JointState

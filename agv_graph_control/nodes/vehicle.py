@@ -23,12 +23,13 @@ from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_change
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
 from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
-                                                          AuthorityError, authority_from_lists,
-                                                          point_to_region, region_distance, stopping_distance)
+                                                          AuthorityError, authority_from_lists, stopping_distance)
 from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields, tables
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
+#: Instants at which the vehicle's own protective stop compares its braking motion with a peer's.
+PEER_SAMPLES = 8
 #: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
 DISCOVERY_PERIOD = 1.0
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
@@ -209,43 +210,50 @@ class VehicleNode(Node):
     def peer_hazard(self, now: float, dt: float, go: bool) -> str | None:
         """Why the vehicle must stop for a peer now, or None.
 
-        The vehicle's path until it could stop (its speed next step, at most the commanded
-        one, then braking) is compared with where each peer may be until then (its stamped
-        state moved on with its velocity, widened by the clock bound; a silent peer for at
-        most peer_timeout). Stop if that would bring them under min_separation and closer
-        than they are: moving away from a peer is always allowed.
+        The vehicle's motion until it could stop (one more step at its next speed, at most
+        the commanded one, then braking at `deceleration`, within its route) is compared,
+        instant by instant, with each peer's stamped state moved on with its velocity (a
+        silent peer for at most peer_timeout), widened by the clock bound and, past a vertex,
+        by the overshoot. Stop if the separation would fall under min_separation and below
+        what it is now: moving away from a peer is always allowed.
         """
         if not self.peer_states:
             return None
         kin = self.kin
         a = kin.authority
+        s = None if a is None else a.locate(self.graph, kin.edge, kin.position)
         target = 0.0
-        if go and a is not None:
-            s = a.locate(self.graph, kin.edge, kin.position)
-            if s is not None:
-                k, _, _ = a.point_at(s)
-                target = min(kin.route_speeds[k], self.max_speed)
-        w = max(abs(kin.route_speed), target)
-        t_stop = w / self.deceleration
-        here = [(kin.edge, kin.position, kin.position)]
-        path = here
-        if a is not None and w > 0.0:
-            s = a.locate(self.graph, kin.edge, kin.position)
-            if s is not None:
-                reach = stopping_distance(w, self.deceleration) + w * dt
-                path = a.intervals(s, s + reach) if kin.route_speed >= 0.0 else a.intervals(s - reach, s)
+        if go and s is not None:
+            k, _, _ = a.point_at(s)
+            target = min(kin.route_speeds[k], self.max_speed)
+        w = max(kin.route_speed, target) if kin.route_speed >= 0.0 else kin.route_speed
+        t_stop = dt + abs(w) / self.deceleration
+        samples = PEER_SAMPLES
+        taus = [t_stop * j / samples for j in range(samples + 1)]
+        tab = tables(self.graph)
+        if s is None or w == 0.0:
+            mine = [(kin.edge, kin.position)] * len(taus)
+        else:
+            sign = 1.0 if w > 0.0 else -1.0
+            v = abs(w)
+            mine = []
+            for tau in taus:
+                braking = max(0.0, tau - dt)
+                travel = v * min(tau, dt) + v * braking - 0.5 * self.deceleration * braking * braking
+                _, e, d = a.point_at(s + sign * max(0.0, min(travel, v * dt + v * v / (2 * self.deceleration))))
+                mine.append((e, d))
         for i, st in self.peer_states.items():
             if st is None:
                 continue
-            end = min(now + t_stop + dt, st.stamp + self.peer_timeout)
-            begin = min(now, end)
-            e0, p0, k0 = bring_to_time(st, self.graph, begin, self.clock_bound)
-            _, p1, k1 = bring_to_time(st, self.graph, end, self.clock_bound)
-            region = [(e0, min(p0, p1), max(p0, p1))]
-            slack = max(k0, k1)
-            ahead = region_distance(self.graph, path, region) - slack
-            now_d = point_to_region(self.graph, kin.edge, kin.position, region) - slack
-            if ahead < self.min_separation and ahead < now_d - 1e-9:
+            # Sampling: between two instants the pair may come closer by half their relative travel.
+            step = (abs(w) + abs(st.velocity)) * t_stop / samples / 2.0
+            dist = []
+            for tau, (e, d) in zip(taus, mine):
+                pe, pp, slack = bring_to_time(st, self.graph, min(now + tau, st.stamp + self.peer_timeout),
+                                              self.clock_bound)
+                dist.append(tab.distance(e, d, pe, pp) - slack)
+            ahead = min(dist[1:]) - step
+            if ahead < self.min_separation and ahead < dist[0] - 1e-9:
                 return (f"peer {i} too close: predicted separation {max(ahead, 0.0):.4g} below "
                         f"min_separation {self.min_separation:g} within the stopping distance")
         return None
