@@ -213,4 +213,15 @@ def test_separation_holds_for_an_adversarial_controller_on_a_faulty_network(Y, s
         true = separation_at_common_time({i: StampedState(i, k.edge, k.position, 0.0, t) for i, k in veh.items()}, Y)
         least = min(least, true)
     assert least >= m - 1e-9, least
-    assert least < 0.2  # they did come close: the controller pushed them together
+    assert least < 0.3  # they did come close (from 1.2): the controller pushed them together
+
+
+def test_route_speeds_follow_the_route_also_for_a_turn_onto_the_same_edge(Y):
+    # The navigation field turns at v0 back onto the edge it came from.
+    st = _state("x", "e2", 0.5, 1.0)
+    a, m = grant(Y, st, Motion("e2", -0.1, "e2", 0.7), {}, 0.05, 0.5, DECEL, 1.0)
+    assert [s.edge for s in a.segments] == ["e2", "e2"] and a.segments[1].start == 0.0
+    assert route_speeds(a, m) == [-0.1, 0.7]
+    # A point route (at a station, told to go on) stands.
+    a, m = grant(Y, _state("x", "e1", 1.0), Motion("e1", 0.5), {}, 0.05, 0.5, DECEL, 1.0)
+    assert a.length == 0.0 and route_speeds(a, m) == [0.0]

@@ -460,15 +460,21 @@ def grant(graph, state, motion, claims: Mapping[str, list], min_separation: floa
 
 
 def route_speeds(authority: MovementAuthority, motion) -> list[float]:
-    """Signed speed per route edge for the command's velocity list."""
+    """Signed speed per route edge for the command's velocity list.
+
+    The first route edge gets the motion's speed, a second one its next speed (the next edge
+    may be the same edge, a turn at a vertex); a point of a route gets 0, and so does a speed
+    that would point against its route edge.
+    """
     out = []
-    for seg in authority.segments:
-        if seg.edge == motion.edge:
-            out.append(float(motion.speed))
-        elif seg.edge == motion.next_edge:
-            out.append(float(motion.next_speed))
+    for k, seg in enumerate(authority.segments):
+        if k == 0 and seg.edge == motion.edge:
+            v = float(motion.speed)
+        elif k >= 1 and seg.edge == motion.next_edge:
+            v = float(motion.next_speed)
         else:
-            out.append(float(motion.speed) if seg.direction == 0 else abs(motion.speed) * seg.direction)
+            v = abs(float(motion.speed)) * seg.direction
+        out.append(v if v * seg.direction > 0.0 else 0.0)
     return out
 
 
