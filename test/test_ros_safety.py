@@ -61,7 +61,7 @@ def _state_msg(node, edge, position, velocity=0.0, stamp=None):
     from sensor_msgs.msg import JointState
 
     msg = JointState(name=[edge], position=[position], velocity=[velocity], effort=[0.0])
-    s = node.clock() if stamp is None else stamp
+    s = (node.get_clock().now().nanoseconds * 1e-9) if stamp is None else stamp
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(s * 1e9), 1_000_000_000)
     return msg
 
@@ -71,8 +71,9 @@ def test_supervisor_refuses_a_state_off_its_edge(ctx, position):
     sup = _node(ctx, "SupervisorNode")
     sup.on_state("x", _state_msg(sup, "e1", position))
     assert sup.latest["x"] is None and sup.refused_states == 1
-    sup.on_state("x", _state_msg(sup, "e1", 0.5))
-    sup.on_state("y", _state_msg(sup, "e2", 0.5))
+    now = sup.clock()
+    sup.on_state("x", _state_msg(sup, "e1", 0.5, stamp=now))
+    sup.on_state("y", _state_msg(sup, "e2", 0.5, stamp=now))
     assert sup.latest["x"][0].position == 0.5 and sup.min_sep_seen == pytest.approx(1.0)
 
 
@@ -153,6 +154,22 @@ def test_vehicle_stops_for_a_peer_ahead_but_not_for_one_moving_away(ctx):
     # Too close already, but moving away from it: allowed.
     veh.peer_states = {"y": StampedState("y", "e1", 0.28, 0.0, now)}
     assert veh.peer_hazard(now, 0.02, True) is None
+
+
+def test_monitor_judges_separation_at_the_states_stamps(ctx):
+    from agv_graph_control.nodes.monitor import MonitorNode
+
+    context, nodes = ctx
+    mon = MonitorNode(context=context)
+    nodes.append(mon)
+    t = 1000.0
+    for k in range(5):  # x towards v0: e1:0.5 at t ... e1:0.1 at t + 0.4
+        mon.on_state("x", _state_msg(mon, "e1", 0.5 - 0.1 * k, -1.0, stamp=t + 0.1 * k))
+    # y's state stamped t + 0.05 arrives late: x was at 0.45 then, not at 0.1 (latest states: 0.4).
+    mon.on_state("y", _state_msg(mon, "e2", 0.3, 0.0, stamp=t + 0.05))
+    assert mon.min_separation == pytest.approx(0.75)
+    mon.on_state("x", _state_msg(mon, "e9", 0.3, stamp=t + 0.5))  # off the graph: refused
+    assert mon.states["x"][:2] == ("e1", pytest.approx(0.1))
 
 
 # ---------------------------------------------------------------------- over ROS
