@@ -290,8 +290,7 @@ def test_nan_command_flood_does_not_push_out_the_supervisors_commands(ros_probe,
     _system(processes)
     probe.wait_for(lambda: len(probe.get("/agv/events")) >= 1, 40.0, "a docking event")
     pub = probe.publisher(JointState, "/agv/x/cmd", "command")
-    probe.wait_for(lambda: pub.get_subscription_count() >= 2, 10.0, "x's command subscriptions")
-    before = {i: _status(probe, i) for i in "xy"}
+    probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "x's command subscription")
     n_events = len(probe.get("/agv/events"))
     stop = threading.Event()
     sent = [0]
@@ -313,14 +312,22 @@ def test_nan_command_flood_does_not_push_out_the_supervisors_commands(ros_probe,
     finally:
         stop.set()
         t.join(timeout=5.0)
-    span = time.monotonic() - t0
-    assert sent[0] / span > 300, f"flood of {sent[0] / span:.0f} commands/s only"
-    probe.wait_for(lambda: _status(probe, "x").get("refused", 0) > before["x"].get("refused", 0) + 100, 5.0,
-                   "x's refusal count")
-    after = {i: _status(probe, i) for i in "xy"}
-    took = {i: after[i]["commands"] - before[i]["commands"] for i in "xy"}
-    # x takes about as many of the supervisor's commands as y, which is not flooded.
-    assert took["x"] >= 0.7 * took["y"] > 0, took
+    t1 = time.monotonic()
+    assert sent[0] / (t1 - t0) > 300, f"flood of {sent[0] / (t1 - t0):.0f} commands/s only"
+    # Statuses come at 1 Hz: wait for one after the flood, then compare the rates of taken commands.
+    for i in "xy":
+        probe.wait_for(lambda i=i: any(t > t1 for t, _ in probe.get(f"/agv/{i}/status")), 5.0, f"{i}'s status")
+
+    def rate(i):
+        got = [(t, json.loads(m.data)) for t, m in probe.get(f"/agv/{i}/status")]
+        a = max((r for r in got if r[0] <= t0), key=lambda r: r[0])
+        b = min((r for r in got if r[0] > t1), key=lambda r: r[0])
+        return (b[1]["commands"] - a[1]["commands"]) / (b[0] - a[0]), b[1]["refused"] - a[1]["refused"]
+
+    (rx, refused_x), (ry, _) = rate("x"), rate("y")
+    assert refused_x > 100, refused_x
+    # x, flooded, takes about as many of the supervisor's commands as y, which is not.
+    assert rx >= 0.7 * ry > 0, (rx, ry)
     assert _least_separation(probe) >= 0.05 - 1e-9
 
 
