@@ -144,6 +144,7 @@ class VehicleNode(Node):
         self._status_text = None
         self._status_counts = None
         self._status_time = 0.0
+        self._counts_changed = False
         # (receipt time, state-to-command latency) of the last accepted commands.
         self._latency = collections.deque(maxlen=2000)
 
@@ -269,7 +270,7 @@ class VehicleNode(Node):
             self.last_refusal = str(exc)
             self.get_logger().warning(f"refused command #{self.refused}: {exc}; keeping the last "
                                       "valid command and authority", throttle_duration_sec=1.0)
-            self.publish_status()
+            self._counts_changed = True  # published by the next tick: a refusal must stay cheap
             return
         why = self.kin.offer(authority, list(msg.velocity), self.clock(), self.deceleration)
         if why == "outdated":
@@ -284,7 +285,7 @@ class VehicleNode(Node):
             self.unfit += 1
             self.last_refusal = why
             self.get_logger().info(f"authority not taken, braking: {why}", throttle_duration_sec=1.0)
-            self.publish_status()
+            self._counts_changed = True
             return
         self.accepted += 1
         self._last_cmd = time.monotonic()
@@ -344,6 +345,9 @@ class VehicleNode(Node):
         else:
             self._set_mode("protective_stop", "movement authority expired")
         kin.follow(dt, self.deceleration, go)
+        if self._counts_changed and mono - self._status_time >= 0.1:
+            self._counts_changed = False
+            self.publish_status()
         self._save()
         msg = JointState()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(now * 1e9), 1_000_000_000)
