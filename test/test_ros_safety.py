@@ -261,7 +261,9 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
     probe.wait_for(lambda: len(probe.get("/agv/events")) >= 2, 40.0, "two docking events")
     pub = probe.publisher(JointState, "/agv/x/displace", "command")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "x's displacement subscription")
-    y = _latest(probe, "y")
+    # Onto y while it is docked (standing): x lands exactly on it, at the end of a dead end.
+    y = probe.wait_for(lambda: (_latest(probe, "y").velocity[0] == 0.0 and _latest(probe, "y").position[0] > 0.99
+                                and _latest(probe, "y")), 30.0, "y docked")
     pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
     push_stamp = probe.node.get_clock().now().nanoseconds * 1e-9
     probe.wait_for(lambda: any("moving the AGVs apart" in str(c.get("stop")) for c in probe.json("/agv/cspace")),
@@ -359,3 +361,12 @@ def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env
         travelled = sum(abs(b - a) for a, b, ea, eb in zip(series["position"][:-1], series["position"][1:],
                                                            series["edge"][:-1], series["edge"][1:]) if ea == eb)
         assert travelled > 0.5, (i, travelled)
+
+
+def test_recovery_moves_one_agv_at_a_time_off_a_dead_end(ctx):
+    sup = _node(ctx, "SupervisorNode")
+    now = sup.clock()
+    sup.on_state("x", _state_msg(sup, "e2", 1.0, stamp=now))
+    sup.on_state("y", _state_msg(sup, "e2", 1.0, stamp=now))
+    assert "moving the AGVs apart" in sup.stop_reason
+    assert sup._separating_speed("x") < 0.0 and sup._separating_speed("y") == 0.0

@@ -278,10 +278,7 @@ class SupervisorNode(Node):
             if sep < self.min_separation:
                 cause = ("separation", f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
                          "moving the AGVs apart")
-                st = self.latest[agv_id][0]
-                others = [(s.edge, s.position) for i, s in self.states().items() if i != agv_id]
-                motion = Motion(st.edge, separating_speed(self.graph, st.edge, st.position, others, k,
-                                                          RECOVERY_SPEED * self.max_speed))
+                motion = Motion(self.latest[agv_id][0].edge, self._separating_speed(agv_id))
             else:
                 try:
                     out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
@@ -305,6 +302,22 @@ class SupervisorNode(Node):
         self.steps += 1
         if self.latest[agv_id] is not None:
             self.command(agv_id, motion, stamp)
+
+    def _separating_speed(self, agv_id: str) -> float:
+        """Recovery: the first AGV (in agv_ids order) that can move away from the others does.
+
+        One at a time: two AGVs pushed onto one point at a dead end would otherwise leave it
+        side by side.
+        """
+        states = self.states()
+        speed = RECOVERY_SPEED * self.max_speed
+        for k, i in enumerate(self.agv_ids):
+            st = states[i]
+            others = [(s.edge, s.position) for j, s in states.items() if j != i]
+            v = separating_speed(self.graph, st.edge, st.position, others, k, speed)
+            if v != 0.0:
+                return v if i == agv_id else 0.0
+        return 0.0
 
     def _scale(self, motions) -> float:
         # One common factor for all AGVs keeps the orbit in configuration space.
