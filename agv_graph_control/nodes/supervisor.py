@@ -136,6 +136,7 @@ class SupervisorNode(Node):
         self.watch = SeparationWatch(self.graph)
         tables(self.graph)  # built now, not in the first control step
         self.refused_states = 0
+        self._last_log = {}
         self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"
         self._stop_kind = self.stop_reason
@@ -187,6 +188,14 @@ class SupervisorNode(Node):
     def positions(self):
         return [(self.latest[i][0].edge, self.latest[i][0].position) for i in self.agv_ids]
 
+    def _due(self, key: str, period: float) -> bool:
+        """True at most every ``period`` seconds per ``key`` (rclpy's throttle costs a frame inspection per call)."""
+        now = time.monotonic()
+        if now - self._last_log.get(key, -math.inf) < period:
+            return False
+        self._last_log[key] = now
+        return True
+
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
         return self.get_clock().now().nanoseconds * 1e-9
@@ -220,10 +229,10 @@ class SupervisorNode(Node):
             if self.stop_reason is None or self.stop_reason.startswith("waiting"):
                 self.stops += 1
             if kind != self._stop_kind:
+                self._last_log["stop"] = time.monotonic()
                 self.get_logger().warning(f"protective stop of all vehicles: {reason}")
-            else:
-                self.get_logger().warning(f"protective stop of all vehicles: {reason}",
-                                          throttle_duration_sec=5.0)
+            elif self._due("stop", 5.0):
+                self.get_logger().warning(f"protective stop of all vehicles (still): {reason}")
         changed = kind != self._stop_kind or (reason is None) != (self.stop_reason is None)
         self.stop_reason, self._stop_kind = reason, kind
         if changed:
@@ -235,8 +244,8 @@ class SupervisorNode(Node):
                                    stamp_seconds(msg.header.stamp), self.graph)
         except StateError as exc:
             self.refused_states += 1
-            self.get_logger().warning(f"refused state of {agv_id} (#{self.refused_states}): {exc}",
-                                      throttle_duration_sec=1.0)
+            if self._due("refused_state", 1.0):
+                self.get_logger().warning(f"refused state of {agv_id} (#{self.refused_states}): {exc}")
             return
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
@@ -288,7 +297,8 @@ class SupervisorNode(Node):
                     # A controller that cannot command this configuration: stop, keep running,
                     # resume when a later step succeeds.
                     cause = ("controller error", f"controller error ({type(exc).__name__}): {exc}")
-                    self.get_logger().error(f"mode {self.mode}: {cause[1]}", throttle_duration_sec=1.0)
+                    if self._due("controller", 1.0):
+                        self.get_logger().error(f"mode {self.mode}: {cause[1]}")
                 else:
                     for ev in out.events:
                         self.publish_event(ev)

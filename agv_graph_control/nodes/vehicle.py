@@ -28,6 +28,8 @@ from agv_graph_control.control.stamped_state import StateError, bring_to_time, s
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
+#: Most commands taken in one wake-up of the command subscription (see `VehicleNode.on_command`).
+DRAIN_LIMIT = 200
 #: Instants at which the vehicle's own protective stop compares its braking motion with a peer's.
 PEER_SAMPLES = 8
 #: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
@@ -145,14 +147,15 @@ class VehicleNode(Node):
         self._status_counts = None
         self._status_time = 0.0
         self._counts_changed = False
+        self._last_log = {}
         # (receipt time, state-to-command latency) of the last accepted commands.
         self._latency = collections.deque(maxlen=2000)
 
         self.state_pub = self.create_publisher(JointState, topics.state_topic(self.agv_id), QOS["sensor"])
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agv_id), QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
-        self.create_subscription(JointState, topics.command_topic(self.agv_id), self.on_command,
-                                 QOS["command_queue"])
+        self._cmd_sub = self.create_subscription(JointState, topics.command_topic(self.agv_id),
+                                                 self.on_command, QOS["command_queue"])
         self.create_subscription(JointState, topics.displace_topic(self.agv_id), self.on_displace,
                                  QOS["command"])
         self.peer_states = {}
@@ -177,6 +180,18 @@ class VehicleNode(Node):
                                f"{stopping_distance(self.max_speed, self.deceleration):.4g}), "
                                f"{self.rate_hz:g} Hz, peers "
                                f"{', '.join(peers) if peers else 'discovered'}")
+
+    def _due(self, key: str, period: float) -> bool:
+        """True at most every ``period`` seconds per ``key``.
+
+        rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call
+        (about a millisecond): too slow for a path a flood of messages takes.
+        """
+        now = time.monotonic()
+        if now - self._last_log.get(key, -math.inf) < period:
+            return False
+        self._last_log[key] = now
+        return True
 
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
@@ -261,6 +276,25 @@ class VehicleNode(Node):
 
     # ------------------------------------------------------------------ commands
     def on_command(self, msg: JointState) -> None:
+        """Take ``msg`` and every command queued behind it.
+
+        The executor hands over one message per wake-up, which is too slow for a flood: junk
+        queued in front of the supervisor's commands would delay them past their validity.
+        So each wake-up drains the queue (at most `DRAIN_LIMIT` messages).
+        """
+        self.take_command(msg)
+        for _ in range(DRAIN_LIMIT):
+            try:
+                with self._cmd_sub.handle:
+                    got = self._cmd_sub.handle.take_message(JointState, False)
+            except Exception:  # rclpy's InvalidHandle at shutdown, or an RCLError
+                return
+            if got is None:
+                return
+            self.take_command(got[0])
+
+    def take_command(self, msg: JointState) -> None:
+        """Check one command and offer its authority to the kinematics (counted either way)."""
         try:
             motion_from_lists(msg.name, msg.velocity)
             authority = authority_from_lists(msg.name, msg.position, msg.effort,
@@ -268,8 +302,9 @@ class VehicleNode(Node):
         except (CommandError, AuthorityError) as exc:
             self.refused += 1
             self.last_refusal = str(exc)
-            self.get_logger().warning(f"refused command #{self.refused}: {exc}; keeping the last "
-                                      "valid command and authority", throttle_duration_sec=1.0)
+            if self._due("refused", 1.0):
+                self.get_logger().warning(f"refused command #{self.refused}: {exc}; keeping the last "
+                                          "valid command and authority")
             self._counts_changed = True  # published by the next tick: a refusal must stay cheap
             return
         why = self.kin.offer(authority, list(msg.velocity), self.clock(), self.deceleration)
@@ -278,13 +313,15 @@ class VehicleNode(Node):
             return
         if why == "expired":
             self.expired += 1
-            self.get_logger().warning(f"authority expired on arrival ({self.expired} so far): commands "
-                                      "come later than their validity", throttle_duration_sec=5.0)
+            if self._due("expired", 5.0):
+                self.get_logger().warning(f"authority expired on arrival ({self.expired} so far): commands "
+                                          "come later than their validity")
             return
         if why is not None:
             self.unfit += 1
             self.last_refusal = why
-            self.get_logger().info(f"authority not taken, braking: {why}", throttle_duration_sec=1.0)
+            if self._due("unfit", 1.0):
+                self.get_logger().info(f"authority not taken, braking: {why}")
             self._counts_changed = True
             return
         self.accepted += 1
