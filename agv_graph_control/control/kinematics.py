@@ -281,8 +281,9 @@ class VehicleKinematics:
                                      f"({seg.start:.6g} -> {seg.end:.6g})")
         s = authority.locate(self.graph, self.edge, self.position)
         if s is None:
-            raise AuthorityError(f"the route {', '.join(f'{g.edge}:{g.start:.4g}->{g.end:.4g}' for g in authority.segments)} "
-                                 f"does not cover the vehicle at {self.edge}:{self.position:.6g}")
+            route = ", ".join(f"{g.edge}:{g.start:.4g}->{g.end:.4g}" for g in authority.segments)
+            raise AuthorityError(f"the route {route} does not cover the vehicle at "
+                                 f"{self.edge}:{self.position:.6g}")
         w = self._speed_along(authority, s)
         stop = stopping_distance(abs(w), deceleration)
         if (w > 0.0 and s + stop > authority.length + TOL) or (w < 0.0 and s - stop < -TOL):
