@@ -264,10 +264,12 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
     # Onto y while it is docked (standing): x lands exactly on it, at the end of a dead end.
     y = probe.wait_for(lambda: (_latest(probe, "y").velocity[0] == 0.0 and _latest(probe, "y").position[0] > 0.99
                                 and _latest(probe, "y")), 30.0, "y docked")
+    stops = probe.json("/agv/cspace")[-1]["stops"]
     pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
     push_stamp = probe.node.get_clock().now().nanoseconds * 1e-9
-    probe.wait_for(lambda: any("moving the AGVs apart" in str(c.get("stop")) for c in probe.json("/agv/cspace")),
-                   10.0, "the supervisor's recovery")
+    # The recovery may be over before the probe reads its reason (a latched topic keeps the
+    # last message): the stop count says that it happened.
+    probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stops"] > stops, 10.0, "the supervisor's recovery")
     n = len(probe.get("/agv/events"))
     probe.wait_for(lambda: probe.json("/agv/cspace")[-1].get("stop") is None, 30.0,
                    "the end of the recovery (no one moved a vehicle)")

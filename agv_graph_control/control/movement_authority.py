@@ -37,8 +37,14 @@ MAX_ROUTE_EDGES = 2
 MAX_VALIDITY = 60.0
 #: Tolerance of positions at the end of an edge and on a route (edge length units).
 TOL = 1e-9
-#: Default braking deceleration of a vehicle (edge lengths per s^2): it stops from speed 1 in 1/16.
-DEFAULT_DECELERATION = 8.0
+#: Default stopping distance from max_speed (edge lengths): the default deceleration is
+#: ``max_speed**2 / (2 * DEFAULT_STOPPING_DISTANCE)``, 8 edge lengths/s^2 at max_speed 1.
+DEFAULT_STOPPING_DISTANCE = 1.0 / 16.0
+
+
+def default_deceleration(max_speed: float) -> float:
+    """The deceleration that stops a vehicle from ``max_speed`` within `DEFAULT_STOPPING_DISTANCE`."""
+    return max_speed * max_speed / (2.0 * DEFAULT_STOPPING_DISTANCE)
 #: Default validity of an authority after the stamp of the state it answers (s).
 DEFAULT_VALIDITY = 0.5
 #: Default least along-graph distance between two AGVs (supervisor and vehicles).

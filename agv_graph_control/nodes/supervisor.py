@@ -20,8 +20,8 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
-from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
-                                                          DEFAULT_VALIDITY, AuthorityLedger, grant,
+from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
+                                                          DEFAULT_VALIDITY, AuthorityLedger, default_deceleration, grant,
                                                           route_speeds, separating_speed)
 from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
                                                      state_from_fields, tables)
@@ -53,7 +53,8 @@ parameters (read at start-up):
   state_timeout   double    a state older than this (stamp or arrival) is stale, s (default 0.5)
   min_separation  double    least along-graph distance kept between AGVs (default 0.05)
   authority_validity double seconds an authority is valid after its state's stamp (default 0.5)
-  deceleration    double    the vehicles' braking deceleration, sizes the routes (default 8)
+  deceleration    double    the vehicles' braking deceleration, sizes the routes (default 0:
+                            the one that stops them from max_speed within 1/16)
   dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
   goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
   marker_rate_hz  double    /agv/markers rate (default 5)
@@ -88,9 +89,10 @@ class SupervisorNode(Node):
         self.validity = declare(self, "authority_validity", DEFAULT_VALIDITY,
                                 "seconds a movement authority is valid after its state's stamp",
                                 lo=1e-3, hi=60.0)
-        self.deceleration = declare(self, "deceleration", DEFAULT_DECELERATION,
-                                    "the vehicles' braking deceleration (edge lengths per s^2)",
-                                    lo=1e-3, hi=1e6)
+        self.deceleration = declare(self, "deceleration", 0.0,
+                                    "the vehicles' braking deceleration (edge lengths per s^2); 0: the "
+                                    "one that stops them from max_speed within 1/16", lo=0.0,
+                                    hi=1e6) or default_deceleration(self.max_speed)
         dock_tol = declare(self, "dock_tol", DOCK_TOL, "docking tolerance (edge lengths)",
                            lo=1e-9, hi=0.5)
         goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")

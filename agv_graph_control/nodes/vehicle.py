@@ -22,8 +22,9 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
-from agv_graph_control.control.movement_authority import (DEFAULT_DECELERATION, DEFAULT_MIN_SEPARATION,
-                                                          AuthorityError, authority_from_lists, stopping_distance)
+from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
+                                                          AuthorityError, authority_from_lists, default_deceleration,
+                                                          stopping_distance)
 from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields, tables
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -59,8 +60,8 @@ parameters (read at start-up):
   initial_edge      string    start edge (default e1); ignored when state_file exists
   initial_position  double    start distance from the edge's tail (default 0.5)
   max_speed         double    speed limit, edge lengths per second, (0, 100] (default 1.0)
-  deceleration      double    braking deceleration, edge lengths/s^2 (default 8: from speed
-                              1 the vehicle stops within 1/16)
+  deceleration      double    braking deceleration, edge lengths/s^2 (default 0: the one
+                              that stops it from max_speed within 1/16, 8 at max_speed 1)
   rate_hz           double    integration and state rate, [1, 2000] (default 50)
   command_timeout   double    arrival watchdog: seconds without a valid command before a
                               protective stop, (0, 3600] (default 0.5)
@@ -96,9 +97,10 @@ class VehicleNode(Node):
                            lo=0.0, hi=1e9)
         self.max_speed = declare(self, "max_speed", 1.0, "speed limit (edge lengths per second)",
                                  lo=1e-6, hi=100.0)
-        self.deceleration = declare(self, "deceleration", DEFAULT_DECELERATION,
+        self.deceleration = declare(self, "deceleration", 0.0,
                                     "braking deceleration (edge lengths per s^2); stopping distance "
-                                    "v^2 / (2 deceleration)", lo=1e-3, hi=1e6)
+                                    "v^2 / (2 deceleration); 0: stop from max_speed within 1/16",
+                                    lo=0.0, hi=1e6) or default_deceleration(self.max_speed)
         self.rate_hz = declare(self, "rate_hz", 50.0, "integration and state rate (Hz)",
                                lo=1.0, hi=2000.0)
         self.command_timeout = declare(self, "command_timeout", 0.5,
