@@ -102,6 +102,53 @@ def state_from_fields(agv_id: str, names, positions, velocities, stamp: float, g
     return StampedState(str(agv_id), edge, min(max(d, 0.0), length), v, s)
 
 
+class GraphTables:
+    """Plain-Python lookup tables of a graph for scalar distances in control loops.
+
+    `GuidePathGraph.distance` is vectorized; for the few positions of one control step its
+    array set-up costs more than the arithmetic, so the loops use these tables instead.
+    """
+
+    def __init__(self, graph):
+        self.vidx = {v: k for k, v in enumerate(graph.vertex_names)}
+        # All-pairs shortest paths by Floyd-Warshall in numpy: guide-path graphs are small, and
+        # a node's first control step should not wait for scipy to be imported.
+        n = len(graph.vertex_names)
+        D = np.full((n, n), math.inf)
+        np.fill_diagonal(D, 0.0)
+        for e in graph.edges.values():
+            t, h = self.vidx[e.tail], self.vidx[e.head]
+            D[t, h] = D[h, t] = min(D[t, h], float(e.length))
+        for k in range(n):
+            np.minimum(D, D[:, k:k + 1] + D[k:k + 1, :], out=D)
+        self.D = D.tolist()
+        self.ends = {n: (self.vidx[e.tail], self.vidx[e.head], float(e.length)) for n, e in graph.edges.items()}
+
+    def distance(self, e1: str, d1: float, e2: str, d2: float) -> float:
+        """Shortest along-graph distance between (e1, d1) and (e2, d2)."""
+        t1, h1, l1 = self.ends[e1]
+        t2, h2, l2 = self.ends[e2]
+        D = self.D
+        best = abs(d1 - d2) if e1 == e2 else math.inf
+        a, b = l1 - d1, l2 - d2
+        return min(best, d1 + D[t1][t2] + d2, d1 + D[t1][h2] + b, a + D[h1][t2] + d2, a + D[h1][h2] + b)
+
+    def vertex_to_point(self, v: int, e: str, d: float) -> float:
+        t, h, length = self.ends[e]
+        return min(self.D[v][t] + d, self.D[v][h] + length - d)
+
+
+_TABLES: dict = {}
+
+
+def tables(graph) -> GraphTables:
+    """The `GraphTables` of ``graph`` (built once per graph object)."""
+    t = _TABLES.get(id(graph))
+    if t is None or t[0] is not graph:
+        t = _TABLES[id(graph)] = (graph, GraphTables(graph))
+    return t[1]
+
+
 def bring_to_time(state: StampedState, graph, t: float, clock_bound: float = 0.0) -> tuple[str, float, float]:
     """Where ``state`` is at time ``t``, moving on along its edge with its velocity.
 
@@ -111,7 +158,7 @@ def bring_to_time(state: StampedState, graph, t: float, clock_bound: float = 0.0
         The position clamped into the edge and the slack: how far the AGV may be from it
         (the extrapolation beyond the end of the edge, plus ``|velocity| * clock_bound``).
     """
-    length = graph.edges[state.edge].length
+    length = tables(graph).ends[state.edge][2]
     target = state.position + state.velocity * (float(t) - state.stamp)
     clamped = min(max(target, 0.0), length)
     return state.edge, clamped, abs(target - clamped) + abs(state.velocity) * float(clock_bound)
@@ -143,10 +190,110 @@ def separation_at_common_time(states: Mapping[str, StampedState], graph, t: floa
     if t is None:
         t = max(s.stamp for s in items)
     brought = [bring_to_time(s, graph, t, clock_bound) for s in items]
-    i, j = np.triu_indices(len(brought), k=1)
-    edges = np.array([b[0] for b in brought], dtype=object)
-    pos = np.array([b[1] for b in brought])
-    slack = np.array([b[2] for b in brought])
-    d = np.atleast_1d(graph.distance((graph.edge_index(list(edges[i])), pos[i]),
-                                     (graph.edge_index(list(edges[j])), pos[j])))
-    return float(max(0.0, float(np.min(d - slack[i] - slack[j]))))
+    tab = tables(graph)
+    best = math.inf
+    for k, (e1, p1, k1) in enumerate(brought):
+        for e2, p2, k2 in brought[k + 1:]:
+            best = min(best, tab.distance(e1, p1, e2, p2) - k1 - k2)
+    return float(max(0.0, best))
+
+
+#: A vehicle silent for this long (s) is taken to stand where its last state put it.
+SILENT_AFTER = 0.5
+
+
+def position_between(a: StampedState, b: StampedState, t: float, graph) -> tuple[str, float, float]:
+    """Where an AGV was at ``t`` between two of its states (``a.stamp <= t <= b.stamp``).
+
+    Interpolated at constant speed along the path from ``a`` to ``b`` (through the vertex
+    their edges share when they differ). Returns (edge, position, slack); the slack is 0
+    unless the two states do not share an edge or a vertex (a jump, such as a displacement),
+    where the AGV is put at ``a`` with the distance to ``b`` as slack.
+    """
+    tab = tables(graph)
+    span = b.stamp - a.stamp
+    f = 0.0 if span <= 0.0 else min(max((t - a.stamp) / span, 0.0), 1.0)
+    if a.edge == b.edge:
+        return a.edge, a.position + f * (b.position - a.position), 0.0
+    ta, ha, la = tab.ends[a.edge]
+    tb, hb, lb = tab.ends[b.edge]
+    for va, da in ((ta, a.position), (ha, la - a.position)):
+        for vb, db in ((tb, b.position), (hb, lb - b.position)):
+            if va == vb:
+                u = f * (da + db)
+                if u <= da:
+                    return a.edge, (a.position - u) if va == ta else (a.position + u), 0.0
+                w = u - da
+                return b.edge, w if vb == tb else lb - w, 0.0
+    return a.edge, a.position, tab.distance(a.edge, a.position, b.edge, b.position)
+
+
+class SeparationWatch:
+    """The least separation of a run from every state of every AGV, judged at its own stamp.
+
+    Comparing a state with another AGV's *latest* state means extrapolating over however long
+    that one was delayed (and, past a vertex, conservatively). Here each state is compared at
+    its own stamp with the other AGV's position interpolated between its two states around
+    that stamp, as soon as both have arrived; so the minimum is the true one of the sampled
+    trajectories. An AGV silent for `SILENT_AFTER` seconds is taken where it last was.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+    history : int
+        States kept per AGV.
+    """
+
+    def __init__(self, graph, history: int = 256):
+        import collections
+
+        self.graph = graph
+        self.history: dict = collections.defaultdict(lambda: collections.deque(maxlen=history))
+        self.least = math.inf
+
+    def _at(self, states, t: float):
+        """(edge, position, slack) of the AGV with ``states`` at ``t``, or None if not yet known."""
+        if not states or t < states[0].stamp:
+            return None
+        last = states[-1]
+        if t >= last.stamp:
+            if t == last.stamp or t - last.stamp >= SILENT_AFTER:
+                return last.edge, last.position, 0.0
+            return None
+        lo, hi = 0, len(states) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if states[mid].stamp <= t:
+                lo = mid
+            else:
+                hi = mid
+        return position_between(states[lo], states[hi], t, self.graph)
+
+    def _pair(self, p, q) -> float:
+        return max(0.0, tables(self.graph).distance(p[0], p[1], q[0], q[1]) - p[2] - q[2])
+
+    def add(self, state: StampedState) -> float:
+        """Record ``state``; return the least separation judged with it (inf if none could be yet)."""
+        own = self.history[state.agv_id]
+        if own and state.stamp <= own[-1].stamp:
+            return math.inf
+        prev = own[-1] if own else None
+        own.append(state)
+        here = (state.edge, state.position, 0.0)
+        best = math.inf
+        for agv_id, states in self.history.items():
+            if agv_id == state.agv_id or not states:
+                continue
+            other = self._at(states, state.stamp)
+            if other is not None:
+                best = min(best, self._pair(here, other))
+            if prev is not None:
+                # The other's states since our previous one, against our path between the two.
+                for q in reversed(states):
+                    if q.stamp <= prev.stamp:
+                        break
+                    if q.stamp < state.stamp:
+                        best = min(best, self._pair((q.edge, q.position, 0.0),
+                                                    position_between(prev, state, q.stamp, self.graph)))
+        self.least = min(self.least, best)
+        return best
