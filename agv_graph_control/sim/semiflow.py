@@ -2,10 +2,19 @@
 
 Between events the field is smooth: the integrator holds the edges of both
 AGVs, the smooth piece (which side of |x| = |y|) and the hybrid mode fixed, and
-takes classical Runge-Kutta 4 steps of at most ``max_step``. Every surface
+takes classical Runge-Kutta 4 steps of at most ``max_step``. Every step's error
+is controlled: the stages of RK4 and the field at the step's end give an
+embedded third-order solution, and a step is accepted only if the two differ by
+at most ``error_tol`` times the scale ``max(|x|, |y|)`` plus ``relative_tol``
+times the step's own displacement; otherwise it is retried shorter. The second
+term keeps the numerical increment within ``relative_tol`` of the exact one, so
+a Lyapunov function that falls along the exact orbit falls along the computed
+one, and a stiff field (a large Lipschitz constant, such as the navigation field
+on a fin near a dock) gets steps short enough to follow it. Every surface
 where the field switches or the state jumps is an *event*, located by
 regula-falsi (Illinois) on the step length, each trial a Runge-Kutta step from
-the step's start, to ``event_tol`` in the guard value:
+the step's start, to ``event_tol`` times the scale in the guard value; the error
+of a step cut short by an event is that of the shortened step:
 
 * an AGV reaching v0 (it then leaves on the edge the field names; if the field
   does not move it off the vertex it waits there);
@@ -17,8 +26,11 @@ the step's start, to ``event_tol`` in the guard value:
 * the zeros of the field's own :meth:`~ConfigurationField.guard` (switching
   surfaces of hybrid controllers), after which the mode is updated.
 
-Runs are independent and vectorized: each keeps its own time, so a batch of
-10,000 starts costs little more than one run per step.
+Runs are independent and vectorized: each keeps its own time and its own step,
+so a batch of 10,000 starts costs little more than one run per step. The work
+of every run is bounded: a run whose error control asks for a step below
+``min_step``, or that has taken ``max_steps`` steps, ends as *stalled*
+(:attr:`SimulationResult.stalled`), and the others go on.
 """
 
 from __future__ import annotations
@@ -30,6 +42,13 @@ import numpy as np
 from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
 from agv_graph_control.ygraph.configuration import is_fin, normalize, separation
 from agv_graph_control.ygraph.field import ConfigurationField
+
+#: Default local error per step, relative to the scale max(|x|, |y|) (see :func:`simulate`).
+ERROR_TOL = 1e-9
+#: Default local error per step, relative to the step's displacement.
+RELATIVE_TOL = 1e-3
+#: Default shortest step the error control may ask for before a run stalls.
+MIN_STEP = 1e-12
 
 _G_XV, _G_YV, _G_DIAG, _G_XEND, _G_YEND, _G_XDOCK, _G_YDOCK, _G_XHOLD, _G_YHOLD = range(9)
 _N_FIXED = 9
@@ -61,6 +80,13 @@ class SimulationResult:
         Integration iterations taken (all runs together).
     trajectory : list of ndarray or None
         With ``record=True``, per run an array of rows (t, ix, a, iy, b, mode).
+    stalled : ndarray of bool (n,)
+        Runs ended early because the error control asked for a step below ``min_step``
+        or the run took ``max_steps`` steps (their ``t`` is where they stopped).
+    run_steps : ndarray of int (n,)
+        Accepted steps of each run.
+    rejected_steps : int
+        Steps retried shorter by the error control (all runs together).
     """
 
     t: np.ndarray
@@ -76,6 +102,9 @@ class SimulationResult:
     lyapunov_increases: np.ndarray
     steps: int = 0
     trajectory: list | None = dc_field(default=None)
+    stalled: np.ndarray | None = dc_field(default=None)
+    run_steps: np.ndarray | None = dc_field(default=None)
+    rejected_steps: int = 0
 
 
 class _Evaluator:
@@ -120,6 +149,25 @@ class _Evaluator:
         k4a, k4b = rate(a + h * k3a, b + h * k3b)
         return (a + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a),
                 b + h / 6.0 * (k1b + 2 * k2b + 2 * k3b + k4b))
+
+    @classmethod
+    def rk4_error(cls, rate, a, b, h):
+        """An RK4 step and its error estimate.
+
+        The embedded solution with weights (1/6, 1/3, 1/3, 0, 1/6) on the stages
+        k1..k4 and k5 = the field at the step's end is of order 3, so
+        ``h/6 |k4 - k5|`` (the larger of the two components) estimates the local
+        error of the third-order solution, an upper bound for RK4's.
+        """
+        k1a, k1b = rate(a, b)
+        k2a, k2b = rate(a + 0.5 * h * k1a, b + 0.5 * h * k1b)
+        k3a, k3b = rate(a + 0.5 * h * k2a, b + 0.5 * h * k2b)
+        k4a, k4b = rate(a + h * k3a, b + h * k3b)
+        a1 = a + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
+        b1 = b + h / 6.0 * (k1b + 2 * k2b + 2 * k3b + k4b)
+        k5a, k5b = rate(a1, b1)
+        err = np.maximum(np.abs(h / 6.0 * (k4a - k5a)), np.abs(h / 6.0 * (k4b - k5b)))
+        return a1, b1, np.where(np.isfinite(err), err, np.inf)
 
 
 def _guards(ev: _Evaluator, ix, a, iy, b, side, mode, hold_x, hold_y, ref, dock_tol):
@@ -197,7 +245,9 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
 def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol: float = DOCK_TOL,
              max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
              mode=None, t0: float = 0.0, max_iterations: int | None = None,
-             progress=None, min_hold: float = 1e-9) -> SimulationResult:
+             progress=None, min_hold: float = 1e-9, error_tol: float = ERROR_TOL,
+             relative_tol: float = RELATIVE_TOL, min_step: float = MIN_STEP,
+             max_steps: int | None = None) -> SimulationResult:
     """Integrate a field from one or many initial configurations.
 
     Parameters
@@ -213,7 +263,8 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
     max_step : float
         Largest Runge-Kutta step.
     event_tol : float
-        Guard-value tolerance of the event location.
+        Guard-value tolerance of the event location, relative to the scale
+        ``max(|x|, |y|)`` of the configuration.
     record : bool
         Keep every step's state in ``trajectory``.
     mode : array_like, optional
@@ -221,12 +272,22 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
     t0 : float
         Start time (passed to the field's switching law).
     max_iterations : int, optional
-        Safety bound on the loop (default: generous multiple of duration / max_step).
+        If given, raise RuntimeError after this many iterations (each iteration takes
+        one step of every run still going).
     progress : callable, optional
         Called now and then with the fraction of the duration all runs have passed.
     min_hold : float
         A docked symbol held for less than this before the next one is entered is
         not reported (it is the rounding artefact of two simultaneous docks).
+    error_tol : float
+        Local error allowed per step, relative to the scale ``max(|x|, |y|)``.
+    relative_tol : float
+        Local error allowed per step, relative to the step's displacement (added to
+        the ``error_tol`` term).
+    min_step : float
+        A run whose error control asks for a shorter step than this stalls.
+    max_steps : int, optional
+        Steps allowed per run before it stalls (default: 20 duration / max_step + 100000).
 
     Returns
     -------
@@ -240,6 +301,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         raise ValueError("an initial configuration is the collision x = y = v0")
     if np.any(is_fin(ix, iy) & (a == b)):
         raise ValueError("an initial configuration has both AGVs at the same point of one edge (a collision)")
+    if not (max_step > 0 and min_step >= 0 and error_tol > 0 and relative_tol >= 0):
+        raise ValueError(f"max_step {max_step} and error_tol {error_tol} must be positive, min_step {min_step} "
+                         f"and relative_tol {relative_tol} non-negative")
     ev = _Evaluator(fld)
     mode = np.array(fld.initial_mode(ix, a, iy, b) if mode is None else mode, dtype=np.int64).ravel()
     mode = np.broadcast_to(mode, (n,)).copy()
@@ -248,6 +312,10 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
     t_end = float(t0) + float(duration)
     alive = np.ones(n, dtype=bool)
     collided = np.zeros(n, dtype=bool)
+    stalled = np.zeros(n, dtype=bool)
+    run_steps = np.zeros(n, dtype=np.int64)
+    h_next = np.full(n, float(max_step))
+    rejected = 0
     events: list = [[] for _ in range(n)]
     passages: list = [[] for _ in range(n)]
     traj = [[] for _ in range(n)] if record else None
@@ -260,8 +328,8 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         events[k].append((float(t[k]), int(sym[k])))
     fg0 = fld.guard(ix, a, iy, b, mode)
     n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
-    if max_iterations is None:
-        max_iterations = int(20 * duration / max_step) + 100000
+    if max_steps is None:
+        max_steps = int(20 * duration / max_step) + 100000
     iterations = 0
 
     def leave_vertex(sel):
@@ -299,8 +367,15 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         iterations += 1
         if progress is not None and iterations % 50 == 0:
             progress(float((np.min(np.where(alive, t, t_end)) - t0) / max(duration, 1e-300)))
-        if iterations > max_iterations:
+        if max_iterations is not None and iterations > max_iterations:
             raise RuntimeError(f"simulation of {fld.name!r} did not finish in {max_iterations} iterations")
+        over = act & (run_steps >= max_steps)
+        if over.any():
+            stalled[over] = True
+            alive[over] = False
+            act = act & ~over
+            if not act.any():
+                continue
         k = np.nonzero(act)[0]
         # A step that starts on |x| = |y| (or past it, after a mode switch changed the field)
         # takes the side the field moves it to.
@@ -309,7 +384,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
             kk = k[on_line]
             side[kk] = np.asarray(fld.default_side(ix[kk], a[kk], iy[kk], b[kk], mode[kk])).ravel()
         kix, ka, kiy, kb, ks, km = ix[k], a[k], iy[k], b[k], side[k], mode[k]
-        h = np.minimum(max_step, t_end - t[k])
+        # tolerances scale with the configuration's distance from the collision x = y = v0
+        scale = np.minimum(np.maximum(ka, kb), 1.0)
+        h_cap = np.minimum(max_step, t_end - t[k])
         ref = np.ones((k.size, n_guards))
         ref[:, _G_XDOCK] = _signs(ka - (1.0 - dock_tol))
         ref[:, _G_YDOCK] = _signs(kb - (1.0 - dock_tol))
@@ -317,52 +394,111 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
             ref[:, _N_FIXED:] = _signs(np.asarray(fld.guard(kix, ka, kiy, kb, km), float).reshape(k.size, -1))
         hx, hy, _, _ = ev.holds(kix, ka, kiy, kb, ks, km)
         g0 = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
-        a1, b1 = ev.rk4(ev.piece(kix, kiy, ks, km, hx, hy), ka, kb, h)
-        g1 = _guards(ev, kix, a1, kiy, b1, ks, km, hx, hy, ref, dock_tol)
-        crossed = (g0 > 0) & (g1 <= 0)
-        hit = crossed.any(axis=1)
-        if hit.any():
-            j = np.nonzero(hit)[0]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                frac = np.where(crossed[j], g0[j] / (g0[j] - g1[j]), np.inf)
-            which = np.argmin(frac, axis=1)
-            rows = np.arange(j.size)
+
+        def attempt(j, hj):
+            """One error-controlled try of the rows ``j`` (indices into k) with steps ``hj``."""
             rate_j = ev.piece(kix[j], kiy[j], ks[j], km[j], hx[j], hy[j])
-
-            def guards_at(sel, ta, tb):
-                jj = j[sel]
-                return _guards(ev, kix[jj], ta, kiy[jj], tb, ks[jj], km[jj], hx[jj], hy[jj], ref[jj], dock_tol)
-
-            def step_to(sel, frac_):
-                jj = j[sel]
-                piece = ev.piece(kix[jj], kiy[jj], ks[jj], km[jj], hx[jj], hy[jj]) if not sel.all() else rate_j
-                return ev.rk4(piece, ka[jj], kb[jj], h[jj] * frac_)
-
-            s_hi = np.ones(j.size)
-            g_hi = g1[j, which]
-            everyone = np.ones(j.size, dtype=bool)
-            s_loc, ja, jb = _locate(step_to, guards_at, everyone, which, g0[j, which], s_hi, g_hi,
-                                    np.clip(frac[rows, which], 0.0, 1.0), event_tol)
-            # The linear estimate may have picked a later guard: one that crossed before the
-            # located instant is located on [0, s] instead.
-            for _ in range(4):
-                gall = guards_at(everyone, ja, jb)
-                earlier = (g0[j] > 0) & (gall < -1e-9)
-                earlier[rows, which] = False
-                again = earlier.any(axis=1)
-                if not again.any():
-                    break
+            a1, b1, err = ev.rk4_error(rate_j, ka[j], kb[j], hj)
+            g1 = _guards(ev, kix[j], a1, kiy[j], b1, ks[j], km[j], hx[j], hy[j], ref[j], dock_tol)
+            crossed = (g0[j] > 0) & (g1 <= 0)
+            hit = crossed.any(axis=1)
+            frac = np.ones(j.size)
+            if hit.any():
+                jh = j[hit]
+                g0h, g1h, hh = g0[jh], g1[hit], hj[hit]
+                etol = event_tol * scale[jh]
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    est = np.where(earlier, g0[j] / (g0[j] - gall), np.inf)
-                which = np.where(again, np.argmin(est, axis=1), which)
-                sel = again
-                s2, ja2, jb2 = _locate(step_to, guards_at, sel, which[sel], g0[j[sel], which[sel]], s_loc[sel],
-                                       gall[sel, which[sel]], np.clip(est[sel, which[sel]], 0, 1) * s_loc[sel],
-                                       event_tol)
-                s_loc[sel], ja[sel], jb[sel] = s2, ja2, jb2
-            a1[j] = ja
-            b1[j] = jb
-            h[j] = h[j] * s_loc
+                    est = np.where(crossed[hit], g0h / (g0h - g1h), np.inf)
+                which = np.argmin(est, axis=1)
+                rows = np.arange(jh.size)
+                rate_h = ev.piece(kix[jh], kiy[jh], ks[jh], km[jh], hx[jh], hy[jh])
+
+                def guards_at(sel, ta, tb):
+                    jj = jh[sel]
+                    return _guards(ev, kix[jj], ta, kiy[jj], tb, ks[jj], km[jj], hx[jj], hy[jj], ref[jj],
+                                   dock_tol)
+
+                def step_to(sel, frac_):
+                    jj = jh[sel]
+                    piece = rate_h if sel.all() else ev.piece(kix[jj], kiy[jj], ks[jj], km[jj], hx[jj], hy[jj])
+                    return ev.rk4(piece, ka[jj], kb[jj], hh[sel] * frac_)
+
+                everyone = np.ones(jh.size, dtype=bool)
+                s_loc, ja, jb = _locate(step_to, guards_at, everyone, which, g0h[rows, which], np.ones(jh.size),
+                                        g1h[rows, which], np.clip(est[rows, which], 0.0, 1.0), etol)
+                # The linear estimate may have picked a later guard: one that crossed before the
+                # located instant is located on [0, s] instead.
+                for _ in range(4):
+                    gall = guards_at(everyone, ja, jb)
+                    earlier = (g0h > 0) & (gall < -1e-9 * scale[jh][:, None])
+                    earlier[rows, which] = False
+                    again = earlier.any(axis=1)
+                    if not again.any():
+                        break
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        est2 = np.where(earlier, g0h / (g0h - gall), np.inf)
+                    which = np.where(again, np.argmin(est2, axis=1), which)
+                    sel = again
+                    s2, ja2, jb2 = _locate(step_to, guards_at, sel, which[sel], g0h[sel, which[sel]], s_loc[sel],
+                                           gall[sel, which[sel]],
+                                           np.clip(est2[sel, which[sel]], 0, 1) * s_loc[sel], etol[sel])
+                    s_loc[sel], ja[sel], jb[sel] = s2, ja2, jb2
+                # the error of the step actually taken: the one cut short at the event
+                ea, eb, e_err = ev.rk4_error(rate_h, ka[jh], kb[jh], hh * s_loc)
+                a1, b1, err = np.array(a1), np.array(b1), np.array(err)
+                a1[hit], b1[hit], err[hit] = ja, jb, e_err
+                frac[hit] = s_loc
+            disp = np.maximum(np.abs(a1 - ka[j]), np.abs(b1 - kb[j]))
+            allowed = error_tol * scale[j] + relative_tol * disp
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(err > 0, err / allowed, 0.0)
+            return a1, b1, frac, crossed, ratio
+
+        # error-controlled steps: rows whose step is rejected are retried shorter
+        a1 = np.empty(k.size)
+        b1 = np.empty(k.size)
+        frac = np.ones(k.size)
+        crossed = np.zeros((k.size, n_guards), dtype=bool)
+        h_try = np.minimum(h_next[k], h_cap)
+        h = h_try.copy()
+        done = np.zeros(k.size, dtype=bool)
+        stall = np.zeros(k.size, dtype=bool)
+        todo = np.arange(k.size)
+        for _ in range(60):
+            ra, rb, rf, rc, ratio = attempt(todo, h_try[todo])
+            ok = ratio <= 1.0
+            acc = todo[ok]
+            a1[acc], b1[acc], frac[acc], crossed[acc] = ra[ok], rb[ok], rf[ok], rc[ok]
+            h[acc] = h_try[acc]
+            with np.errstate(divide="ignore"):
+                grow = np.minimum(4.0, 0.9 * np.where(ratio[ok] > 0, ratio[ok], 1e-300) ** -0.25)
+            proposed = np.minimum(max_step, h_try[acc] * grow)
+            # a step cut to the end of the duration says nothing against the step held so far
+            capped = h_try[acc] >= h_cap[acc]
+            h_next[k[acc]] = np.where(capped, np.maximum(proposed, h_next[k[acc]]), proposed)
+            done[acc] = True
+            bad = todo[~ok]
+            if bad.size == 0:
+                break
+            rejected += bad.size
+            shrink = np.clip(0.9 * ratio[~ok] ** -0.25, 0.1, 0.5)
+            h_try[bad] = h_try[bad] * rf[~ok] * shrink
+            low = h_try[bad] < min_step
+            stall[bad[low]] = True
+            todo = bad[~low]
+            if todo.size == 0:
+                break
+        stall |= ~done
+        if stall.any():
+            stalled[k[stall]] = True
+            alive[k[stall]] = False
+        keep = ~stall
+        k, a1, b1, frac, crossed, h, g0, ref = (v[keep] for v in (k, a1, b1, frac, crossed, h, g0, ref))
+        kix, ka, kiy, kb, ks, km, hx, hy, scale = (v[keep] for v in (kix, ka, kiy, kb, ks, km, hx, hy, scale))
+        if k.size == 0:
+            continue
+        h = h * frac
+        run_steps[k] += 1
         # accept the step
         t[k] = t[k] + h
         a[k] = np.clip(a1, 0.0, 1.0)
@@ -371,11 +507,11 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         # snap located events onto their surfaces and apply the transitions
         ka, kb = a[k], b[k]
         gnow = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
-        tol = 1e-9
+        tol = (1e-9 * scale)[:, None]
         # a guard counts only if the state came to it during this step (not one just left)
         came = crossed | (g0 > tol)
-        xv = (kix != 0) & (gnow[:, _G_XV] <= tol) & came[:, _G_XV]
-        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol) & came[:, _G_YV]
+        xv = (kix != 0) & (gnow[:, _G_XV] <= tol[:, 0]) & came[:, _G_XV]
+        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol[:, 0]) & came[:, _G_YV]
         for sel, who in ((xv, "x"), (yv, "y")):
             for kk in k[sel]:
                 old = int(ix[kk] if who == "x" else iy[kk])
@@ -385,7 +521,7 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         b[k[yv]] = 0.0
         iy[k[yv]] = 0
         both = (ix[k] == 0) & (iy[k] == 0)
-        diag = (gnow[:, _G_DIAG] <= tol) & came[:, _G_DIAG] & ~xv & ~yv
+        diag = (gnow[:, _G_DIAG] <= tol[:, 0]) & came[:, _G_DIAG] & ~xv & ~yv
         fin_hit = diag & is_fin(kix, kiy)
         coll = both | fin_hit
         if coll.any():
@@ -396,8 +532,8 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         mid = 0.5 * (a[k[flip]] + b[k[flip]])  # onto the line exactly: the next step starts there
         a[k[flip]] = mid
         b[k[flip]] = mid
-        a[k[(gnow[:, _G_XEND] <= tol) & came[:, _G_XEND]]] = 1.0
-        b[k[(gnow[:, _G_YEND] <= tol) & came[:, _G_YEND]]] = 1.0
+        a[k[(gnow[:, _G_XEND] <= tol[:, 0]) & came[:, _G_XEND]]] = 1.0
+        b[k[(gnow[:, _G_YEND] <= tol[:, 0]) & came[:, _G_YEND]]] = 1.0
         side[k[xv]] = -1
         side[k[yv]] = 1
         # hybrid switching law, then vertices left
@@ -433,7 +569,8 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         trajectory = [np.array(rows, dtype=float).reshape(-1, 6) for rows in traj]
     return SimulationResult(t=t, ix=ix, a=a, iy=iy, b=b, mode=mode, events=events, passages=passages,
                             min_separation=sep_min, collided=collided, lyapunov_increases=lyap_up,
-                            steps=iterations, trajectory=trajectory)
+                            steps=iterations, trajectory=trajectory, stalled=stalled, run_steps=run_steps,
+                            rejected_steps=rejected)
 
 
 def last_lap(events, min_repeats: int = 2):

@@ -82,6 +82,27 @@ def _lam(z, t):
     return np.log1p(z * np.expm1(t))
 
 
+def _crossing_time(near, far):
+    """Time at which a type B (or D) segment reaches |x| = |y|.
+
+    The AGV nearer v0 runs out at ``near + Lam(far, s)`` while the other one follows
+    the logistic ``L(far, s)``. With ``z = far (e^s - 1)`` both are closed forms,
+    ``Lam = ln(1 + z)`` and ``L = (z + far)/(1 + z)``, and the crossing is the root of
+    ``h(z) = (1 + z) ln(1 + z) - z + near (1 + z) - far``: h is increasing, h(0) =
+    near - far <= 0 and h(e - 1) = 1 + near e - far >= 0, so the root lies in
+    [0, e - 1] whatever the start (for small starting distances the crossing time
+    ``ln(1 + z/far)`` is long, e.g. 7.3 for far = 1e-6).
+    """
+    if near >= far:
+        return 0.0
+
+    def h(z):
+        return (1.0 + z) * np.log1p(z) - z + near * (1.0 + z) - far
+
+    z = brentq(h, 0.0, np.e - 1.0, xtol=1e-16, rtol=4 * np.finfo(float).eps)
+    return float(np.log1p(z / far))
+
+
 def exact_solution(ix: int, a: float, iy: int, b: float, t: float):
     """The closed-form solution of the circulating flow from one start (MATH.md 5.1).
 
@@ -111,14 +132,13 @@ def exact_solution(ix: int, a: float, iy: int, b: float, t: float):
             iy = int(v.exit_y)
         da, db = float(v.da), float(v.db)
         if side < 0 and da < 0:      # type A: x inward, y logistic
-            tstar = np.log((np.expm1(a) + b) / b)
+            tstar = np.log1p(np.expm1(a) / b)
             h = min(remaining, tstar)
             a, b = a - _lam(b, h), _logistic(b, h)
             if h == tstar:
                 a, ix = 0.0, 0
         elif side < 0:               # type B: x outward, y logistic, until |x| = |y|
-            g = lambda s: a + _lam(b, s) - _logistic(b, s)
-            tstar = brentq(g, 0.0, 2.0, xtol=1e-15) if g(2.0) > 0 else np.inf
+            tstar = _crossing_time(a, b)
             h = min(remaining, tstar)
             a, b = a + _lam(b, h), _logistic(b, h)
             if h == tstar:
@@ -127,14 +147,13 @@ def exact_solution(ix: int, a: float, iy: int, b: float, t: float):
                     raise RuntimeError("collision")
                 b = np.nextafter(a, 0.0)  # cross to |y| < |x|: now type C
         elif db < 0:                 # type C: y inward, x logistic
-            tstar = np.log((np.expm1(b) + a) / a)
+            tstar = np.log1p(np.expm1(b) / a)
             h = min(remaining, tstar)
             a, b = _logistic(a, h), b - _lam(a, h)
             if h == tstar:
                 b, iy = 0.0, 0
         else:                        # type D: y outward, x logistic, until |x| = |y|
-            g = lambda s: b + _lam(a, s) - _logistic(a, s)
-            tstar = brentq(g, 0.0, 2.0, xtol=1e-15) if g(2.0) > 0 else np.inf
+            tstar = _crossing_time(b, a)
             h = min(remaining, tstar)
             a, b = _logistic(a, h), b + _lam(a, h)
             if h == tstar:
