@@ -199,12 +199,13 @@ class NavigateController(YFieldController):
 
     goal_topic = "/agv/nav_goal"
 
-    def __init__(self, graph, dock_tol: float, goal: str):
+    def __init__(self, graph, dock_tol: float, goal: str, min_separation: float = 0.0):
         self._graph, self._tol = graph, dock_tol
+        # goals closer than the protective-stop distance are refused (issue 11)
+        self.min_separation = float(min_separation)
         super().__init__(self._make(goal), graph, dock_tol)
 
-    @staticmethod
-    def _make(goal: str):
+    def _make(self, goal: str):
         from agv_graph_control.ygraph.navigation import NavigationField
 
         if not goal:
@@ -212,7 +213,7 @@ class NavigateController(YFieldController):
                             "(or publish on /agv/nav_goal) to the two goal positions, e.g. "
                             "'x=e1:0.6,y=e3:0.3'")
         try:
-            return NavigationField.from_string(goal)
+            return NavigationField.from_string(goal, min_separation=self.min_separation)
         except ValueError as exc:
             raise ModeError(f"navigation goal {goal!r}: {exc}") from None
 
@@ -426,7 +427,8 @@ def _circulating(params: dict) -> Controller:
 
 
 register_mode("circulating", _circulating)
-register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", "")))
+register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", ""),
+                                                       p.get("min_separation", 0.0)))
 register_mode("pattern", _pattern)
 register_mode("blocking_zones", _blocking_zones)
 register_mode("single", _single)

@@ -1,16 +1,19 @@
 """Navigation-field batches: simulate to a goal pair, summarize (pure numpy, no CLI).
 
 `run_navigation` drives the semiflow simulator in chunks until every run arrives,
-collides or runs out of time; `summarize_navigation` gives what
+collides, stalls or runs out of time; `summarize_navigation` gives what
 ``agv simulate navigate --json`` prints.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
 
 import numpy as np
+
+#: Integration steps allowed per run before it stalls (see :func:`run_navigation`).
+MAX_STEPS_PER_RUN = 200_000
 
 
 @dataclass
@@ -33,6 +36,11 @@ class NavigationRuns:
         Final configurations (the arrival configuration for arrived runs).
     t : ndarray (n,)
         Time each run ended.
+    stalled : ndarray of bool (n,)
+        Runs stopped before arriving because they used their step budget or the
+        error control asked for a step below the simulator's ``min_step``.
+    steps : ndarray of int (n,)
+        Integration steps each run took.
     """
 
     arrived: np.ndarray
@@ -45,11 +53,13 @@ class NavigationRuns:
     iy: np.ndarray
     b: np.ndarray
     t: np.ndarray
+    stalled: np.ndarray = dc_field(default=None)
+    steps: np.ndarray = dc_field(default=None)
 
 
 def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | None = None,
-                   chunk: float = 5.0, progress=None) -> NavigationRuns:
-    """Simulate a navigation field until every run arrives, collides or reaches ``duration``.
+                   chunk: float = 5.0, progress=None, max_steps: int = MAX_STEPS_PER_RUN) -> NavigationRuns:
+    """Simulate a navigation field until every run arrives, collides, stalls or reaches ``duration``.
 
     The semiflow simulator runs in chunks of ``chunk`` time units; runs that arrived or
     collided leave the batch. Arrival is the zero of the field's guard
@@ -69,6 +79,10 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | No
         Simulated time between checks for arrival.
     progress : callable, optional
         Called with the fraction of ``duration`` done.
+    max_steps : int
+        Integration steps allowed per run (over all chunks): a run that has not
+        arrived by then stalls, so the work of any goal is bounded (a goal whose well
+        is very stiff needs tiny steps everywhere near it).
 
     Returns
     -------
@@ -88,14 +102,17 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | No
     collided = np.zeros(n, dtype=bool)
     sep_min = np.asarray(separation(ix, a, iy, b), float).copy()
     lyap_up = np.zeros(n, dtype=np.int64)
+    stalled = np.zeros(n, dtype=bool)
+    steps = np.zeros(n, dtype=np.int64)
     t = np.zeros(n)
     now = 0.0
     while now < duration - 1e-12:
-        act = np.nonzero(~arrived & ~collided)[0]
+        act = np.nonzero(~arrived & ~collided & ~stalled)[0]
         if act.size == 0:
             break
         h = min(chunk, duration - now)
-        res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, record=True, t0=now)
+        res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, record=True, t0=now,
+                       max_steps=max_steps - steps[act])
         for j, k in enumerate(act):
             if res.mode[j] == 1:
                 tr = res.trajectory[j]
@@ -105,12 +122,14 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | No
         ix[act], a[act], iy[act], b[act] = res.ix, res.a, res.iy, res.b
         t[act] = res.t
         collided[act] = res.collided
+        stalled[act] = res.stalled & ~arrived[act]
+        steps[act] += res.run_steps
         sep_min[act] = np.minimum(sep_min[act], res.min_separation)
         lyap_up[act] += res.lyapunov_increases
         now += h
         if progress is not None:
             progress(now / duration)
-    return NavigationRuns(arrived, arrival_time, collided, sep_min, lyap_up, ix, a, iy, b, t)
+    return NavigationRuns(arrived, arrival_time, collided, sep_min, lyap_up, ix, a, iy, b, t, stalled, steps)
 
 
 def saddle_distance(field, ix, a, iy, b):
@@ -124,9 +143,11 @@ def saddle_distance(field, ix, a, iy, b):
 
 def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None,
                          start_separation=None) -> dict:
-    """The JSON summary: ``runs``, ``arrived``, ``collisions``, ``min_separation``,
-    ``max_arrival_time`` (None if no run arrived) and the rest documented in docs/navigation.md."""
+    """The JSON summary: ``runs``, ``arrived``, ``stalled`` (runs that used their step budget),
+    ``collisions``, ``min_separation``, ``max_arrival_time`` (None if no run arrived) and the
+    rest documented in docs/navigation.md."""
     r_s, t_s, phi_s = field.saddle()
+    stalled = np.zeros(runs.arrived.shape, bool) if runs.stalled is None else runs.stalled
     stuck = ~runs.arrived & ~runs.collided
     ds = saddle_distance(field, runs.ix[stuck], runs.a[stuck], runs.iy[stuck], runs.b[stuck])
     times = runs.arrival_time[runs.arrived]
@@ -138,6 +159,8 @@ def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None,
         "arrived": int(np.count_nonzero(runs.arrived)),
         "not_arrived": int(np.count_nonzero(stuck)),
         "not_arrived_near_saddle": int(np.count_nonzero(np.nan_to_num(ds, nan=np.inf) < 1e-3)),
+        "stalled": int(np.count_nonzero(stalled)),
+        "max_steps_per_run": None if runs.steps is None else int(np.max(runs.steps, initial=0)),
         "collisions": int(np.count_nonzero(runs.collided)),
         "min_separation": float(np.min(runs.min_separation)),
         "min_start_separation": None if start_separation is None else float(np.min(start_separation)),

@@ -286,8 +286,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         the ``error_tol`` term).
     min_step : float
         A run whose error control asks for a shorter step than this stalls.
-    max_steps : int, optional
-        Steps allowed per run before it stalls (default: 20 duration / max_step + 100000).
+    max_steps : int or array_like of int, optional
+        Steps allowed per run (or for each run) before it stalls (default: 20 duration /
+        max_step + 100000).
 
     Returns
     -------
@@ -330,6 +331,7 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
     n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
     if max_steps is None:
         max_steps = int(20 * duration / max_step) + 100000
+    max_steps = np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (n,))
     iterations = 0
 
     def leave_vertex(sel):

@@ -240,7 +240,7 @@ class NavigationGoal(NamedTuple):
         return (self.r * math.cos(self.theta), self.r * math.sin(self.theta))
 
     def __str__(self) -> str:
-        return f"x=e{self.ix}:{self.a:g},y=e{self.iy}:{self.b:g}"
+        return f"x=e{self.ix}:{self.a:.10g},y=e{self.iy}:{self.b:.10g}"
 
 
 def _as_position(value, name):
@@ -264,13 +264,33 @@ def _as_position(value, name):
     return index, dist
 
 
-def validate_goal(goal_x, goal_y) -> NavigationGoal:
+def _apart(ix, a, iy, b, min_separation):
+    """A goal like (ix, a, iy, b) with the AGVs ``min_separation`` apart, as text."""
+    if ix == iy:
+        near, far = min(a, b), max(a, b)
+        if near + min_separation <= 0.95:
+            far = near + min_separation
+        else:
+            near = max(far - min_separation, 0.0)
+        a, b = (near, far) if a < b else (far, near)
+    else:
+        a, b = (v * min_separation / (a + b) for v in (a, b))
+    return f"x=e{ix}:{a:.6g},y=e{iy}:{b:.6g}"
+
+
+def validate_goal(goal_x, goal_y, min_separation: float = 0.0) -> NavigationGoal:
     """Check a goal pair and return it with its disc coordinates.
 
     Parameters
     ----------
     goal_x, goal_y : str or tuple
         ``"e1:0.6"`` or ``(1, 0.6)`` for each AGV.
+    min_separation : float
+        Smallest along-graph distance between the goal's AGVs (the separation the
+        system keeps, e.g. the supervisor's ``min_separation``). Closer goals are
+        refused: the field's well at the goal contracts at a rate of about 2 / sep^2
+        (a fin goal 1e-7 apart needs steps of 5e-15), and the supervisor would stop
+        the AGVs before they got there.
 
     Returns
     -------
@@ -279,16 +299,17 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
     Raises
     ------
     ValueError
-        If the goal is a collision, puts an AGV at v0 or at the end of its edge. The
-        message says what is wrong and what is accepted. Goals with both AGVs on one edge
-        (a fin) are accepted; their disc coordinates are NaN.
+        If the goal is a collision, puts an AGV at v0 or at the end of its edge, or has
+        the AGVs closer than ``min_separation``. The message says what is wrong and what
+        is accepted. Goals with both AGVs on one edge (a fin) are accepted; their disc
+        coordinates are NaN.
     """
     ix, a = _as_position(goal_x, "x")
     iy, b = _as_position(goal_y, "y")
     # a distance the configuration code snaps to v0 is v0
     ix, a = (0, 0.0) if a < VERTEX_TOL else (ix, a)
     iy, b = (0, 0.0) if b < VERTEX_TOL else (iy, b)
-    text = f"goal x={'v0' if ix == 0 else f'e{ix}:{a:g}'}, y={'v0' if iy == 0 else f'e{iy}:{b:g}'}"
+    text = f"goal x={'v0' if ix == 0 else f'e{ix}:{a:.10g}'}, y={'v0' if iy == 0 else f'e{iy}:{b:.10g}'}"
     if ix == 0 and iy == 0:
         raise ValueError(f"{text} is the collision x = y = v0; put the two AGVs on two "
                          "different edges, e.g. x=e1:0.6,y=e3:0.3")
@@ -306,17 +327,27 @@ def validate_goal(goal_x, goal_y) -> NavigationGoal:
         raise ValueError(f"{text} puts AGV {who} at the end of its edge: the navigation function "
                          "equals 1 on the whole boundary |x| = 1 or |y| = 1, so no goal there "
                          f"is a minimum; give {who} a distance below 1, e.g. 0.95")
+    sep = abs(a - b) if ix == iy else a + b
+    if sep < min_separation:
+        stiff = (f", and the goal's well would contract at a rate of about 2/sep^2 = {2.0 / sep ** 2:.3g} "
+                 "per time unit" if ix == iy else "")
+        raise ValueError(f"{text} has the AGVs {sep:.6g} apart along the graph, closer than the separation "
+                         f"{min_separation:g} the system keeps (min_separation): the supervisor would stop "
+                         f"them before the goal{stiff}; give a goal with them at least {min_separation:g} "
+                         f"apart, e.g. {_apart(ix, a, iy, b, min_separation)}")
     if ix == iy:
         return NavigationGoal(ix, a, iy, b, math.nan, math.nan)
     r, theta = F_inverse(ix, a, iy, b)
     return NavigationGoal(ix, a, iy, b, float(r), float(theta))
 
 
-def parse_goal(text: str) -> NavigationGoal:
+def parse_goal(text: str, min_separation: float = 0.0) -> NavigationGoal:
     """Parse and validate a goal pair.
 
     Accepted forms: ``"x=e1:0.6,y=e3:0.3"`` (commas, semicolons or spaces between the
     parts, in any order) or two bare positions ``"e1:0.6 e3:0.3"`` (x first).
+
+    ``min_separation`` is passed to :func:`validate_goal`.
 
     Raises
     ------
@@ -326,7 +357,7 @@ def parse_goal(text: str) -> NavigationGoal:
     usage = "expected 'x=EDGE:DIST,y=EDGE:DIST', e.g. 'x=e1:0.6,y=e3:0.3'"
     items = [t for t in str(text).replace(",", " ").replace(";", " ").split() if t]
     if len(items) == 2 and all("=" not in t for t in items):
-        return validate_goal(items[0], items[1])
+        return validate_goal(items[0], items[1], min_separation)
     parts = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -336,7 +367,7 @@ def parse_goal(text: str) -> NavigationGoal:
         parts[key] = value.strip()
     if set(parts) != {"x", "y"}:
         raise ValueError(f"goal {text!r}: both x and y are needed; {usage}")
-    return validate_goal(parts["x"], parts["y"])
+    return validate_goal(parts["x"], parts["y"], min_separation)
 
 
 def goal_distance(ix, a, iy, b, goal: NavigationGoal):
@@ -526,6 +557,9 @@ class NavigationField(ConfigurationField):
     arrival_tol : float
         Product distance to the goal counted as arrival; :meth:`guard` makes the
         simulator locate the moment it is reached.
+    min_separation : float
+        Goals with the AGVs closer than this along the graph are refused (see
+        :func:`validate_goal`); 0 accepts every goal that is not a collision.
 
     Raises
     ------
@@ -536,7 +570,8 @@ class NavigationField(ConfigurationField):
     name = "navigate"
 
     def __init__(self, goal_x, goal_y, k: float = 3, *, max_speed: float | None = None,
-                 slow_below: float | None = None, arrival_tol: float = ARRIVAL_TOL):
+                 slow_below: float | None = None, arrival_tol: float = ARRIVAL_TOL,
+                 min_separation: float = 0.0):
         k = float(k)
         if not math.isfinite(k) or k <= 0.0:
             raise ValueError(f"navigation exponent k={k}: must be a positive number (3 is the default)")
@@ -558,7 +593,11 @@ class NavigationField(ConfigurationField):
         self.max_speed = max_speed
         self.slow_below = slow_below
         self.arrival_tol = arrival_tol
-        self.goal = validate_goal(goal_x, goal_y)
+        min_separation = float(min_separation)
+        if not math.isfinite(min_separation) or not 0.0 <= min_separation < 1.0:
+            raise ValueError(f"min_separation={min_separation}: must be in [0, 1), e.g. 0.05")
+        self.min_separation = min_separation
+        self.goal = validate_goal(goal_x, goal_y, min_separation)
         self.goal_q = self.goal.q
         #: The construction for a goal on a fin (None for a goal on D).
         self.fin_model = FinGoalModel(self.goal) if self.goal.on_fin else None
@@ -592,7 +631,7 @@ class NavigationField(ConfigurationField):
     @classmethod
     def from_string(cls, text: str, k: float = 3, **kwargs) -> "NavigationField":
         """Build from ``"x=EDGE:DIST,y=EDGE:DIST"``; keywords as for the constructor."""
-        g = parse_goal(text)
+        g = parse_goal(text, kwargs.get("min_separation", 0.0))
         return cls((g.ix, g.a), (g.iy, g.b), k, **kwargs)
 
     def _rescale(self, da, db):
