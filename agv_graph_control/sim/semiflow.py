@@ -209,7 +209,10 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
 
     The guard is > 0 at fraction 0 (value ``g_lo``) and <= 0 at ``s_hi`` (value
     ``g_hi``); every trial is a Runge-Kutta step of that fraction from the step's start.
-    Returns the fractions, and the states there.
+    Returns the fractions, and the states there: on the surface or just past it (the
+    guard in [-event_tol, 0]), never before it, so that the next step does not meet the
+    same crossing again (a state left a rounding unit before a docking threshold was
+    located there again and again, in steps of 1e-16).
     """
     n = int(np.count_nonzero(sel))
     rows = np.arange(n)
@@ -223,7 +226,7 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
     for _ in range(60):
         ta, tb = step_to(sel, s)
         gs = guards_at(sel, ta, tb)[rows, which]
-        done = (np.abs(gs) <= event_tol) | (hi - lo <= 1e-15)
+        done = ((gs <= 0) & (gs >= -event_tol)) | (hi - lo <= 1e-15)
         if done.all():
             break
         pos = gs > 0
@@ -239,6 +242,15 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
         with np.errstate(divide="ignore", invalid="ignore"):
             s_new = lo + (hi - lo) * glo / (glo - ghi)
         s = np.where(done, s, np.where(np.isfinite(s_new), np.clip(s_new, lo, hi), 0.5 * (lo + hi)))
+    before = gs > 0
+    if before.any():
+        # still before the surface: take the end of the bracket past it
+        sub = sel.copy()
+        sub[sel] = before
+        s = np.where(before, hi, s)
+        pa, pb = step_to(sub, s[before])
+        ta, tb = np.array(ta), np.array(tb)
+        ta[before], tb[before] = pa, pb
     return s, ta, tb
 
 
