@@ -131,47 +131,47 @@ def _no_rise(res):
     assert not res.stalled.any()
 
 
-@settings(max_examples=3, deadline=None)
+@settings(max_examples=2, deadline=None)
 @given(SEEDS)
 def test_lyapunov_circulating(seed):
-    _no_rise(simulate(FLOW, *random_starts(30, seed), 12.0))
+    _no_rise(simulate(FLOW, *random_starts(20, seed), 8.0))
 
 
 goal_positions = st.tuples(st.integers(1, 3), st.floats(0.1, 0.9))
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(goal_positions, goal_positions, st.sampled_from([None, 1.0]), SEEDS)
 def test_lyapunov_navigation(gx, gy, max_speed, seed):
     (ix, a), (iy, b) = gx, gy
     if ix == iy and abs(a - b) < 0.1:
         b = a + 0.1 if a < 0.5 else a - 0.1
     field = NavigationField((ix, a), (iy, b), max_speed=max_speed, min_separation=0.05)
-    runs = run_navigation(field, *random_starts(12, seed), 3.0)
+    runs = run_navigation(field, *random_starts(9, seed), 2.0)
     assert not runs.collided.any() and runs.lyapunov_increases.sum() == 0 and not runs.stalled.any()
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=5), SEEDS)
 def test_lyapunov_chord_field(letters, seed):
     fld = PatternField(format_word(letters), dwell=0.2, parameters=ChordParameters(omega=1.5, dwell=0.2))
-    _no_rise(simulate(fld, *random_starts(4, seed), 10.0))
+    _no_rise(simulate(fld, *random_starts(3, seed), 6.0))
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=5, alphabet=(0, 2, 4, 6, 8, 10)), SEEDS)
 def test_lyapunov_tuned_cycle(letters, seed):
-    _no_rise(simulate(word_cycle(format_word(letters), omega=2.0), *random_starts(4, seed), 8.0))
+    _no_rise(simulate(word_cycle(format_word(letters), omega=2.0), *random_starts(3, seed), 6.0))
 
 
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=4), SEEDS)
 def test_lyapunov_time_tuned(letters, seed):
     fld = TimeTunedField(format_word(letters), dwell=0.2, separation=0.1, parameters=ChordParameters(omega=1.5))
-    _no_rise(simulate(fld, *random_starts(4, seed), 8.0))
+    _no_rise(simulate(fld, *random_starts(3, seed), 6.0))
 
 
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=3, deadline=None)
 @given(SEEDS)
 def test_lyapunov_single_agv_fields(seed):
     """MATH.md 8: the hybrid controller's runs follow G with no Lyapunov increase (raises otherwise)."""

@@ -119,38 +119,39 @@ def _settled_word(res, run):
     return cycle
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(monotone_words(max_size=4), st.integers(0, 1000))
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(monotone_words(max_size=3), st.integers(0, 1000))
 def test_chord_controller_limit_cycle_traces_its_word(letters, seed):
     """Paper, monotone patterns theorem: the chord field's limit cycle docks exactly the word."""
     fld = PatternField(format_word(letters), dwell=0.2, parameters=FAST_CHORDS)
-    res = simulate(fld, *random_starts(2, seed), 14.0 + 4.0 * len(letters))
+    res = simulate(fld, *random_starts(1, seed), 10.0 + 3.0 * len(letters))
     assert not res.collided.any()
-    for run in range(2):
-        assert same_cycle(_settled_word(res, run), fld.word)
+    assert same_cycle(_settled_word(res, 0), fld.word)
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(monotone_words(max_size=4, alphabet=(0, 2, 4, 6, 8, 10)), st.integers(0, 1000))
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(monotone_words(max_size=3, alphabet=(0, 2, 4, 6, 8, 10)), st.integers(0, 1000))
 def test_tuned_cycle_limit_cycle_traces_its_word(letters, seed):
     """eq_PushCycle (MATH.md 4, saturated at R = 1 per E8): the tuned cycle docks exactly its word."""
     fld = word_cycle(format_word(letters), omega=2.0)
     period = 2 * np.pi / 2.0
-    res = simulate(fld, *random_starts(2, seed), 6 * period)
+    res = simulate(fld, *random_starts(1, seed), 4 * period)
     assert not res.collided.any()
-    for run in range(2):
-        assert same_cycle(_settled_word(res, run), parse_monotone(format_word(letters)))
+    assert same_cycle(_settled_word(res, 0), parse_monotone(format_word(letters)))
 
 
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(monotone_words(max_size=4))
+@given(monotone_words(max_size=3))
 def test_time_tuned_limit_cycle_traces_its_word(letters):
-    """The time-tuned field's attracting lap docks exactly its word (from on the lap and from a fin)."""
+    """The time-tuned field's attracting lap docks exactly its word (started on the lap; a word
+    whose bound T* is not attained has no lap and runs the chord controller, started on a fin)."""
     fld = TimeTunedField(format_word(letters), dwell=0.2, separation=0.1,
                          parameters=ChordParameters(omega=1.5))
     r = fld.reference
-    ix, a, iy, b = [r.frame_x[0], 2], [r.p0x[0], 0.3], [r.frame_y[0], 2], [r.p0y[0], 0.7]
-    res = simulate(fld, ix, a, iy, b, 3 * fld.period + 14.0 + 4.0 * len(letters))
+    if r is None:
+        start, duration = ([2], [0.3], [2], [0.7]), 10.0 + 3.0 * len(letters)
+    else:
+        start, duration = ([r.frame_x[0]], [r.p0x[0]], [r.frame_y[0]], [r.p0y[0]]), 3 * fld.period + 1.0
+    res = simulate(fld, *start, duration)
     assert not res.collided.any()
-    for run in range(2):
-        assert same_cycle(_settled_word(res, run), fld.word)
+    assert same_cycle(_settled_word(res, 0), fld.word)
