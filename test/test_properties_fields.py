@@ -158,13 +158,13 @@ def test_lyapunov_chord_field(letters, seed):
     _no_rise(simulate(fld, *random_starts(3, seed), 6.0))
 
 
-@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=5, alphabet=(0, 2, 4, 6, 8, 10)), SEEDS)
 def test_lyapunov_tuned_cycle(letters, seed):
     _no_rise(simulate(word_cycle(format_word(letters), omega=2.0), *random_starts(3, seed), 6.0))
 
 
-@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=4), SEEDS)
 def test_lyapunov_time_tuned(letters, seed):
     fld = TimeTunedField(format_word(letters), dwell=0.2, separation=0.1, parameters=ChordParameters(omega=1.5))

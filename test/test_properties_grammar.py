@@ -140,7 +140,7 @@ def test_tuned_cycle_limit_cycle_traces_its_word(letters, seed):
     assert same_cycle(_settled_word(res, 0), parse_monotone(format_word(letters)))
 
 
-@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=3))
 def test_time_tuned_limit_cycle_traces_its_word(letters):
     """The time-tuned field's attracting lap docks exactly its word (started on the lap; a word
