@@ -1,0 +1,38 @@
+# A loop with spurs: a 30 m x 10 m rectangular loop (80 m around) with six docks on 3 m
+# spurs, three off the bottom side and three off the top side. Stations are the six leaves.
+# Lengths in metres (the planar lengths of the drawing).
+name: loop_spurs
+vertices:
+  c0: [0.0, 0.0]
+  c1: [30.0, 0.0]
+  c2: [30.0, 10.0]
+  c3: [0.0, 10.0]
+  b0: [7.5, 0.0]
+  b1: [15.0, 0.0]
+  b2: [22.5, 0.0]
+  t0: [7.5, 10.0]
+  t1: [15.0, 10.0]
+  t2: [22.5, 10.0]
+  dock_b0: [7.5, -3.0]
+  dock_b1: [15.0, -3.0]
+  dock_b2: [22.5, -3.0]
+  dock_t0: [7.5, 13.0]
+  dock_t1: [15.0, 13.0]
+  dock_t2: [22.5, 13.0]
+edges:
+  bottom0: [c0, b0]
+  bottom1: [b0, b1]
+  bottom2: [b1, b2]
+  bottom3: [b2, c1]
+  right: [c1, c2]
+  top0: [c2, t2]
+  top1: [t2, t1]
+  top2: [t1, t0]
+  top3: [t0, c3]
+  left: [c3, c0]
+  spur_b0: [b0, dock_b0]
+  spur_b1: [b1, dock_b1]
+  spur_b2: [b2, dock_b2]
+  spur_t0: [t0, dock_t0]
+  spur_t1: [t1, dock_t1]
+  spur_t2: [t2, dock_t2]

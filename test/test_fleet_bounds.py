@@ -1,0 +1,106 @@
+"""Upper bounds on fleet throughput and the lower bound on an order's time, on cases done by hand."""
+
+import math
+
+import numpy as np
+import pytest
+
+from agv_graph_control.fleet.bounds import (dead_end_branch, order_time_lower_bound, rest_to_rest_time,
+                                            throughput_bound, uniform_pairs)
+from agv_graph_control.graph import GuidePathGraph, load_graph, ygraph
+
+
+def test_rest_to_rest_time_with_and_without_acceleration_limit():
+    assert rest_to_rest_time(10.0, 1.0) == pytest.approx(10.0)
+    assert rest_to_rest_time(10.0, 1.0, 0.5) == pytest.approx(12.0)  # d/v + v/a
+    assert rest_to_rest_time(1.0, 1.0, 0.5) == pytest.approx(2 * math.sqrt(2))  # never reaches v
+    np.testing.assert_allclose(rest_to_rest_time(np.array([0.0, 2.0]), 1.0, 0.5), [0.0, 4.0])
+
+
+def test_order_time_lower_bound_on_the_y_graph():
+    g = ygraph()
+    # From e1:0.5 to v2 (1.5), dwell, v2 to v3 (2), dwell: 1.5 + 0.5 + 2 + 0.5.
+    assert order_time_lower_bound(g, ("e1", 0.5), "v2", "v3", 1.0, 0.5) == pytest.approx(4.5)
+    assert order_time_lower_bound(g, ("e2", 1.0), "v2", "v3", 2.0, 0.0) == pytest.approx(1.0)
+
+
+def test_one_way_edge_lengthens_the_order_bound():
+    g = GuidePathGraph({"a": (0, 0), "b": (3, 0), "c": (3, 4)},
+                       [("ab", "a", "b"), ("bc", "b", "c"), ("ca", "c", "a")])
+    assert order_time_lower_bound(g, ("ab", 0.0), "b", "a", 1.0, 0.0) == pytest.approx(6.0)
+    g.one_way = frozenset({"ab"})
+    # b -> a now goes round by c: 4 + 5; the AGV at a reaches b along ab (3).
+    assert order_time_lower_bound(g, ("ab", 0.0), "b", "a", 1.0, 0.0) == pytest.approx(12.0)
+
+
+def test_single_edge_one_agv_is_bounded_by_its_own_cycle():
+    g = GuidePathGraph({"A": (0, 0), "B": (10, 0)}, [("ab", "A", "B")])
+    b = throughput_bound(g, ["A", "B"], 1, speed=1.0, separation=1.0, dwell=1.0)
+    # Each order: 10 of travel and 2 of dwell.
+    assert b.no_interaction == pytest.approx(1 / 12)
+    assert b.flow == pytest.approx(1 / 12, rel=1e-6)
+    assert b.upper_bound == pytest.approx(1 / 12)
+    assert b.mean_order_time == pytest.approx(12.0)
+
+
+def test_single_edge_many_agvs_is_bounded_by_the_stations():
+    g = GuidePathGraph({"A": (0, 0), "B": (10, 0)}, [("ab", "A", "B")])
+    b = throughput_bound(g, ["A", "B"], 100, speed=1.0, separation=1.0, dwell=1.0)
+    # Each station is visited once per order, for tau + delta / v = 2.
+    assert b.stations == pytest.approx(0.5)
+    assert b.flow == pytest.approx(0.5, rel=1e-6)
+    assert b.upper_bound == pytest.approx(0.5) and b.binding in ("stations", "flow")
+
+
+def test_y_graph_dead_end_branches_bind_at_high_fleet_size():
+    g = ygraph()
+    assert dead_end_branch(g, "v1") == (1.0, g.edge_index("e1"))
+    assert dead_end_branch(g, "v0") is None
+    b = throughput_bound(g, ["v1", "v2", "v3"], 50, speed=1.0, separation=0.1, dwell=0.5)
+    # Each station: 2/3 lambda dwells; at best one entry per two dwells (a drop followed by a
+    # pick at the same dock), each entry holding the 1-long branch for 2 * 1 + 0.1:
+    # lambda (1/3 * 2.1 + 2/3 * 0.5) <= 1.
+    assert b.flow == pytest.approx(3 / 3.1, rel=1e-6)
+    assert b.binding == "flow"
+    assert b.stations == pytest.approx(1 / ((2 / 3) * 0.6))
+    assert b.no_interaction == pytest.approx(50 / 3)
+
+
+def test_lane_capacity_binds_on_a_long_bridge():
+    # Two stars joined by a 1-long bridge; all orders cross it one way or the other. Docks on
+    # 0.5-long spurs (their branches allow 4 / (2 * 0.5 + 0.5) = 2.67 orders per unit time).
+    verts = {"l": (0, 0), "r": (1, 0), "l1": (-0.3, 0.4), "l2": (-0.3, -0.4), "r1": (1.3, 0.4),
+             "r2": (1.3, -0.4)}
+    edges = [("bridge", "l", "r"), ("a", "l", "l1"), ("b", "l", "l2"), ("c", "r", "r1"), ("d", "r", "r2")]
+    g = GuidePathGraph(verts, edges)
+    pairs = np.zeros((4, 4))
+    pairs[0, 2] = pairs[1, 3] = pairs[2, 0] = pairs[3, 1] = 0.25  # always across
+    b = throughput_bound(g, ["l1", "l2", "r1", "r2"], 1000, speed=1.0, separation=0.5, dwell=0.0,
+                         pairs=pairs)
+    # Each order crosses the bridge once (empty trips need not): lambda * 0.5 <= 1.
+    assert b.flow == pytest.approx(2.0, rel=1e-6)
+    assert b.binding == "flow"
+
+
+def test_bounds_are_monotone_in_fleet_size_and_flow_never_above_the_others():
+    g = load_graph("warehouse")
+    st = [v for v in g.vertices if g.degree(v) == 1]
+    last = 0.0
+    for n in (1, 4, 16, 64, 256):
+        b = throughput_bound(g, st, n, 1.0, 1.0, 2.0, acceleration=0.5)
+        assert b.flow <= min(b.no_interaction, b.stations) * (1 + 1e-6)
+        assert b.upper_bound >= last - 1e-9
+        last = b.upper_bound
+    # At 256 AGVs the loading docks' 3 m branches bind: 2/15 lambda dwells of 2 and at least
+    # 1/15 lambda entries of 2 * 3 + 1 at each: lambda <= 15 / 11 (rack docks: 2.5 m, 15 / 10).
+    assert b.binding == "flow" and b.upper_bound == pytest.approx(15 / 11, rel=1e-6)
+
+
+def test_refuses_bad_input():
+    g = ygraph()
+    with pytest.raises(ValueError, match="two stations"):
+        uniform_pairs(1)
+    with pytest.raises(ValueError, match="probability matrix"):
+        throughput_bound(g, ["v1", "v2"], 2, 1.0, 0.1, 0.5, pairs=np.ones((2, 2)))
+    with pytest.raises(ValueError, match="speed > 0"):
+        throughput_bound(g, ["v1", "v2"], 0, 1.0, 0.1, 0.5)
