@@ -16,7 +16,8 @@ Lanes are directed; a guide-path edge is undirected, so the lanes between one pa
 (either direction) become one edge, its tail the first lane's start. The edge length is the
 planar distance. Vertex names: the ``name`` attribute, or ``LEVEL_vINDEX`` when it is empty
 (a repeated name gets ``#INDEX`` appended). Edge names: ``TAIL-HEAD``. The other vertex
-attributes are kept in ``graph.vertex_info``.
+attributes are kept in ``graph.vertex_info``. A pair of vertices joined by a lane in one
+direction only is a one-way edge (``graph.one_way``, travelled from tail to head).
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ def from_open_rmf(data: Mapping, level: str | None = None,
         coords[name] = xy
         info[name] = {"index": k, **{str(a): b for a, b in attrs.items() if a != "name"}}
     edges: dict[frozenset, tuple[str, str, str]] = {}
+    directions: dict[frozenset, set] = {}
     for k, lane in enumerate(lanes):
         if not isinstance(lane, (list, tuple)) or len(lane) < 2:
             raise GraphError(f"lane {k} of level '{level}' must be [i, j, {{...}}], got {lane!r}")
@@ -108,6 +110,7 @@ def from_open_rmf(data: Mapping, level: str | None = None,
             raise GraphError(f"lane {k} of level '{level}' has length 0: vertices {i} ('{a}') and "
                              f"{j} ('{b}') are at the same point")
         key = frozenset((i, j))
+        directions.setdefault(key, set()).add((i, j))
         if key not in edges:
             edges[key] = (f"{a}-{b}", a, b)
     if not edges:
@@ -119,5 +122,7 @@ def from_open_rmf(data: Mapping, level: str | None = None,
                            name=str(data.get("building_name") or level),
                            allow_disconnected=allow_disconnected)
     graph.vertex_info = {n: info[n] for n in kept}
+    graph.stations = ()
+    graph.one_way = frozenset(edges[k][0] for k, d in directions.items() if len(d) == 1)
     graph.source_level = level
     return graph

@@ -9,6 +9,8 @@ Native format (documented in ``docs/single.md``)::
     edges:                     # NAME: [TAIL, HEAD] | [TAIL, HEAD, LENGTH] | {tail, head, length, points}
       ab: [A, B]
       loop: {tail: B, head: B, length: 3.0}
+    stations: [A]              # optional: declared stations (default: the leaves)
+    one_way: [ab]              # optional: edges travelled only from tail to head
 
 Lengths default to the planar length of the edge's polyline (tail, ``points``..., head).
 """
@@ -74,16 +76,37 @@ def graph_from_dict(data, allow_disconnected: bool = False, level: str | None = 
                          f"Open-RMF 'levels' nav graph){where}, got {type(data).__name__}")
     if is_open_rmf(data):
         return from_open_rmf(data, level=level, allow_disconnected=allow_disconnected)
-    unknown = set(data) - {"name", "vertices", "edges", "description"}
+    unknown = set(data) - {"name", "vertices", "edges", "description", "stations", "one_way"}
     if unknown:
         raise GraphError(f"unknown top-level keys {sorted(unknown)}{where}; a native graph has "
-                         "name, description, vertices, edges (an Open-RMF nav graph has levels)")
+                         "name, description, vertices, edges, stations, one_way (an Open-RMF nav "
+                         "graph has levels)")
     for key in ("vertices", "edges"):
         if key not in data:
             raise GraphError(f"the graph{where} has no '{key}'; a native graph needs "
                              "'vertices' (NAME: [x, y]) and 'edges' (NAME: [TAIL, HEAD])")
-    return GuidePathGraph(data["vertices"], _edge_items(data["edges"]),
-                          name=data.get("name", ""), allow_disconnected=allow_disconnected)
+    graph = GuidePathGraph(data["vertices"], _edge_items(data["edges"]),
+                           name=data.get("name", ""), allow_disconnected=allow_disconnected)
+    graph.stations = _name_list(data.get("stations"), "stations", "vertex", graph.vertices, where)
+    one_way = _name_list(data.get("one_way"), "one_way", "edge", graph.edges, where)
+    graph.one_way = frozenset(one_way)
+    return graph
+
+
+def _name_list(value, key: str, kind: str, known, where: str) -> tuple[str, ...]:
+    """A list of known vertex or edge names (the ``stations`` and ``one_way`` keys)."""
+    if value is None:
+        return ()
+    if not isinstance(value, list) or not all(isinstance(v, (str, int)) for v in value):
+        raise GraphError(f"'{key}'{where} must be a list of {kind} names, got {value!r}"[:200])
+    names = tuple(str(v) for v in value)
+    for n in names:
+        if n not in known:
+            raise GraphError(f"'{key}'{where} names unknown {kind} '{n}'; every entry must be a "
+                             f"{kind} of the graph")
+    if len(set(names)) != len(names):
+        raise GraphError(f"'{key}'{where} lists a {kind} twice; list each once")
+    return names
 
 
 def bundled_graph_dirs() -> list[Path]:

@@ -1,0 +1,218 @@
+"""A fleet layout: a guide-path graph seen as a transport network (docs/FLEET.md section 1).
+
+Directed arcs: arc ``2 e`` runs along edge ``e`` from its tail to its head, arc ``2 e + 1`` from
+its head to its tail; a one-way edge has only its forward arc. Distances and routes are along
+the graph on the allowed arcs (`scipy.sparse.csgraph`), so a one-way lane makes them asymmetric.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agv_graph_control.graph import GraphError, GuidePathGraph, load_graph
+
+
+class LayoutError(ValueError):
+    """A layout, or a fleet on it, is refused; the message says what is wrong and what is right."""
+
+
+@dataclass(frozen=True)
+class FleetLimits:
+    """Why a fleet of a given size is (or is not) admissible on a layout.
+
+    Attributes
+    ----------
+    max_agvs : int
+        The largest admissible fleet: one AGV fewer than there are stations (0 if refused).
+    reasons : tuple of str
+        Why the layout is refused for every fleet size (empty when it is admissible).
+    """
+
+    max_agvs: int
+    reasons: tuple[str, ...]
+
+
+class FleetLayout:
+    """Stations, one-way lanes, junctions and routing tables of a guide-path graph.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph or str
+        The graph, or anything `load_graph` accepts (a path, a bundled name, ``"Y"``).
+        Declared stations are ``graph.stations``; without them the stations are the leaves.
+        One-way edges are ``graph.one_way`` (travelled from tail to head).
+
+    Attributes
+    ----------
+    tail, head, length : ndarray, shape (E,)
+        Edge ends (vertex indices) and lengths.
+    one_way : ndarray of bool, shape (E,)
+    degree : ndarray of int, shape (V,)
+    stations : ndarray of int, shape (S,)
+        Station vertices.
+    station_edge : ndarray of int, shape (S,)
+        The dead-end spur of each station (the edge at a station of degree 1), -1 elsewhere.
+    junctions : ndarray of int
+        Vertices of degree >= 3.
+    distance : ndarray, shape (V, V)
+        Shortest along-graph distance from vertex u to vertex w on allowed arcs (inf: unreachable).
+    next_edge : ndarray of int, shape (V, V)
+        First edge of a shortest route from u to w (-1 when u == w or w is unreachable).
+    """
+
+    def __init__(self, graph):
+        if not isinstance(graph, GuidePathGraph):
+            graph = load_graph(graph)
+        self.graph = graph
+        self.name = graph.name or "layout"
+        self.vertex_names = graph.vertex_names
+        self.edge_names = graph.edge_names
+        self.n_vertices = len(graph.vertex_names)
+        self.n_edges = len(graph.edge_names)
+        self.tail = graph.tail_index.copy()
+        self.head = graph.head_index.copy()
+        self.length = graph.lengths.copy()
+        one_way = frozenset(getattr(graph, "one_way", ()) or ())
+        self.one_way = np.array([n in one_way for n in graph.edge_names], dtype=bool)
+        self.degree = np.bincount(np.concatenate([self.tail, self.head]),
+                                  minlength=self.n_vertices)
+        declared = tuple(getattr(graph, "stations", ()) or ())
+        self.declared_stations = bool(declared)
+        if declared:
+            stations = [graph.vertex_index(s) for s in declared]
+        else:
+            stations = [int(v) for v in np.flatnonzero(self.degree == 1)]
+        self.stations = np.array(stations, dtype=int)
+        self.station_names = tuple(graph.vertex_names[v] for v in self.stations)
+        self.station_of_vertex = np.full(self.n_vertices, -1, dtype=int)
+        self.station_of_vertex[self.stations] = np.arange(len(self.stations))
+        self.station_edge = np.array([self._spur(v) for v in self.stations], dtype=int)
+        self.junctions = np.flatnonzero(self.degree >= 3)
+        self.is_junction = self.degree >= 3
+        self.is_spur = np.zeros(self.n_edges, dtype=bool)
+        self.is_spur[self.station_edge[self.station_edge >= 0]] = True
+        self._routing()
+
+    # ------------------------------------------------------------------ construction
+    def _spur(self, v: int) -> int:
+        if self.degree[v] != 1:
+            return -1
+        return int(np.flatnonzero((self.tail == v) | (self.head == v))[0])
+
+    def arcs(self):
+        """Allowed arcs as arrays ``(arc, source vertex, target vertex, length)``."""
+        e = np.arange(self.n_edges)
+        fwd = (2 * e, self.tail, self.head, self.length)
+        back = ~self.one_way
+        bwd = (2 * e[back] + 1, self.head[back], self.tail[back], self.length[back])
+        return tuple(np.concatenate([f, b]) for f, b in zip(fwd, bwd))
+
+    def _routing(self) -> None:
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import shortest_path
+
+        arc, src, dst, ln = self.arcs()
+        n = self.n_vertices
+        # Parallel arcs: keep the shortest one per (source, target).
+        order = np.lexsort((ln, dst, src))
+        src, dst, ln, arc = src[order], dst[order], ln[order], arc[order]
+        first = np.ones(len(src), dtype=bool)
+        first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+        src, dst, ln, arc = src[first], dst[first], ln[first], arc[first]
+        self.arc_of_pair = {(int(u), int(w)): int(a) for u, w, a in zip(src, dst, arc)}
+        mat = csr_matrix((ln, (src, dst)), shape=(n, n))
+        # Distances *to* every target: shortest paths on the reversed graph; its predecessor of
+        # u (source w) is the vertex after u on a shortest route from u to w.
+        dist_rev, pred_rev = shortest_path(mat.T.tocsr(), method="D", directed=True,
+                                           return_predecessors=True)
+        self.distance = dist_rev.T.copy()
+        nxt = pred_rev.T  # nxt[u, w] = vertex after u towards w (-9999 if none)
+        edge_of = np.full((n, n), -1, dtype=np.int64)
+        edge_of[src, dst] = arc // 2
+        ok = nxt >= 0
+        self.next_vertex = np.where(ok, nxt, -1).astype(np.int64)
+        rows = np.broadcast_to(np.arange(n)[:, None], (n, n))
+        self.next_edge = np.where(ok, edge_of[rows, np.where(ok, nxt, 0)], -1)
+
+    # ------------------------------------------------------------------ queries
+    def route(self, u: int, w: int) -> list[int]:
+        """Vertex sequence of a shortest route from vertex ``u`` to vertex ``w`` (both included)."""
+        if not math.isfinite(self.distance[u, w]):
+            raise LayoutError(f"vertex '{self.vertex_names[w]}' cannot be reached from "
+                              f"'{self.vertex_names[u]}' along the allowed lanes")
+        path = [int(u)]
+        while path[-1] != w:
+            path.append(int(self.next_vertex[path[-1], w]))
+        return path
+
+    def arc_between(self, u: int, w: int) -> int:
+        """The (shortest) allowed arc from vertex ``u`` to the adjacent vertex ``w``."""
+        return self.arc_of_pair[(int(u), int(w))]
+
+    def station_distances(self) -> np.ndarray:
+        """Along-graph distances between stations, shape (S, S)."""
+        return self.distance[np.ix_(self.stations, self.stations)]
+
+    def station_index(self, name: str) -> int:
+        """Index (into `stations`) of the station called ``name``; `LayoutError` otherwise."""
+        try:
+            v = self.graph.vertex_index(str(name))
+        except GraphError:
+            v = -1
+        if v < 0 or self.station_of_vertex[v] < 0:
+            shown = ", ".join(self.station_names[:12])
+            raise LayoutError(f"'{name}' is not a station of layout '{self.name}' (stations: "
+                              f"{shown}{', ...' if len(self.station_names) > 12 else ''})")
+        return int(self.station_of_vertex[v])
+
+    def limits(self, separation: float) -> FleetLimits:
+        """The fleet-size limit and the reasons that refuse the layout (docs/FLEET.md 1.2).
+
+        Parameters
+        ----------
+        separation : float
+            The separation delta (> 0).
+        """
+        reasons = []
+        s = len(self.stations)
+        if s < 2:
+            reasons.append(f"the layout has {s} station(s); transport orders need at least 2 "
+                           "(declare 'stations' or add dead-end spurs)")
+        short = np.flatnonzero(self.length < 2.0 * separation - 1e-9)
+        if short.size:
+            names = ", ".join(f"{self.edge_names[k]} ({self.length[k]:g})" for k in short[:6])
+            reasons.append(f"edge(s) {names} are shorter than twice the separation "
+                           f"{2 * separation:g}; junction regions of radius delta must not "
+                           "overlap (use a smaller --separation or longer edges)")
+        if s >= 2:
+            d = self.station_distances()
+            bad = np.argwhere(~np.isfinite(d))
+            if bad.size:
+                a, b = bad[0]
+                reasons.append(f"station '{self.station_names[b]}' cannot be reached from "
+                               f"'{self.station_names[a]}' along the allowed lanes; every "
+                               "station must be reachable from every other")
+        not_spur = [n for n, e in zip(self.station_names, self.station_edge) if e < 0]
+        if not_spur:
+            reasons.append(f"station(s) {', '.join(not_spur[:6])} are not dead ends (degree "
+                           "1): an AGV docked there would block a through lane; put stations "
+                           "on spurs")
+        return FleetLimits(0 if reasons else max(s - 1, 0), tuple(reasons))
+
+    def refusal(self, agvs: int, separation: float) -> str | None:
+        """Why ``agvs`` AGVs at separation ``separation`` are refused here, or None."""
+        lim = self.limits(separation)
+        if lim.reasons:
+            return f"layout '{self.name}' is refused: " + "; ".join(lim.reasons)
+        if agvs < 1 or agvs > lim.max_agvs:
+            return (f"{agvs} AGVs on layout '{self.name}': the fleet size must be 1 to "
+                    f"{lim.max_agvs} (one fewer than its {len(self.stations)} stations, so that "
+                    "a docked AGV can always be sent to a free station)")
+        return None
+
+    def __repr__(self) -> str:
+        return (f"FleetLayout({self.name!r}, {self.n_vertices} vertices, {self.n_edges} edges, "
+                f"{len(self.stations)} stations, {len(self.junctions)} junctions)")
