@@ -86,14 +86,14 @@ def test_bounds_are_monotone_in_fleet_size_and_flow_never_above_the_others():
     g = load_graph("warehouse")
     st = [v for v in g.vertices if g.degree(v) == 1]
     last = 0.0
-    for n in (1, 4, 16, 64, 256):
+    for n in (1, 4, 16, 64, 512):
         b = throughput_bound(g, st, n, 1.0, 1.0, 2.0, acceleration=0.5)
         assert b.flow <= min(b.no_interaction, b.stations) * (1 + 1e-6)
         assert b.upper_bound >= last - 1e-9
         last = b.upper_bound
-    # At 256 AGVs the loading docks' 3 m branches bind: 2/15 lambda dwells of 2 and at least
-    # 1/15 lambda entries of 2 * 3 + 1 at each: lambda <= 15 / 11 (rack docks: 2.5 m, 15 / 10).
-    assert b.binding == "flow" and b.upper_bound == pytest.approx(15 / 11, rel=1e-6)
+    # At 512 AGVs the network binds: below what the loading docks' 3 m branches allow (2/54
+    # lambda dwells of 2 and at least 1/54 lambda entries of 2 * 3 + 1 at each: 54 / 11).
+    assert b.binding == "flow" and b.upper_bound < 54 / 11 < b.stations
 
 
 def test_refuses_bad_input():

@@ -12,7 +12,7 @@ def leaves(graph):
     return [v for v in graph.vertices if graph.degree(v) == 1]
 
 
-@pytest.mark.parametrize("name, edges, stations", [("warehouse", 38, 15), ("loop_spurs", 16, 6),
+@pytest.mark.parametrize("name, edges, stations", [("warehouse", 94, 54), ("loop_spurs", 36, 16),
                                                    ("open_rmf_example", 6, 2)])
 def test_shipped_layouts_load_by_name_with_docks_on_spurs(name, edges, stations):
     graph = load_graph(name)
@@ -27,13 +27,14 @@ def test_shipped_layouts_load_by_name_with_docks_on_spurs(name, edges, stations)
         assert 2.0 <= graph.lengths.min() and graph.lengths.max() <= 30.0
 
 
-def test_warehouse_aisles_are_8_m_and_loop_is_80_m():
+def test_warehouse_aisles_are_6_m_segments_8_m_apart_and_loop_is_104_m():
     w = load_graph("warehouse")
-    assert w.edges["aisle2_1"].length == pytest.approx(8.0)
-    assert w.edges["front0"].length == pytest.approx(6.0)
+    assert w.edges["aisle2_1"].length == pytest.approx(6.0)
+    assert w.edges["front0"].length == pytest.approx(8.0)
+    assert w.edges["spur3_2e"].length == pytest.approx(2.5)
     loop = load_graph("loop_spurs")
     ring = [e for e in loop.edges if not e.startswith("spur")]
-    assert sum(loop.edges[e].length for e in ring) == pytest.approx(80.0)
+    assert sum(loop.edges[e].length for e in ring) == pytest.approx(104.0)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -93,10 +94,11 @@ def test_discretization_cells_at_least_delta_and_vertices_kept():
     D = graph.vertex_distances()
     to0 = dg.distances_to(0)
     np.testing.assert_allclose(to0[:len(graph.vertices)], D[:, 0])
-    # A 6 m cross-aisle at delta 2.5 has two cells of 3 m.
-    nodes = dg_nodes = discretize(graph, 2.5).edge_nodes[graph.edge_index("front0")]
-    assert nodes.size == 3
-    del dg_nodes
+    # An 8 m cross-aisle at delta 2.5 has three cells of 8/3 m.
+    coarse = discretize(graph, 2.5)
+    nodes = coarse.edge_nodes[graph.edge_index("front0")]
+    assert nodes.size == 4
+    assert coarse.length(nodes[0], nodes[1]) == pytest.approx(8 / 3)
 
 
 def test_discretization_lists_nodes_closer_than_delta_as_conflicts():
@@ -127,8 +129,9 @@ def test_discretization_one_way_edges_move_forward_only():
 def test_locate_and_cell_position_agree():
     graph = load_graph("loop_spurs")
     dg = discretize(graph, 1.0)
-    e = graph.edge_index("left")  # 10 m: ten cells of 1 m
+    e = graph.edge_index("south0")  # 4.25 m: four cells of 1.0625 m
     u, v, f = dg.locate(e, 3.3)
-    assert f == pytest.approx(0.3)
-    assert dg.cell_position(u, v, 0.3 * dg.length(u, v)) == (e, pytest.approx(3.3))
-    assert dg.nearest_node(e, 3.3) == u
+    assert f == pytest.approx(3.3 / 1.0625 - 3)
+    assert dg.cell_position(u, v, f * dg.length(u, v)) == (e, pytest.approx(3.3))
+    assert dg.nearest_node(e, 3.3) == u and dg.nearest_node(e, 3.2) == u
+    assert dg.nearest_node(e, 3.9) == v
