@@ -1,0 +1,402 @@
+"""The field method: lanes, junction regions and acyclic route reservations (docs/FLEET.md 4).
+
+Each AGV is docked (at a station, no reservation) or in flight along a reserved route to its
+goal station. Speeds come from the following field (`fleet.lanes`) with the budgets: the AGV
+ahead along the route, the goal, the stop line before a junction it is not admitted to, and
+the virtual platoon gap behind the first AGV of its junction pair (`fleet.junction`). A route
+is granted only while the union of the reserved directed lanes stays acyclic and consistent in
+direction, which makes waiting acyclic (Lemma 5); a freeze bounds every wait (Theorem 1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .junction import JunctionRegions
+from .lanes import barrier_speed, horizon
+from .layout import FleetLayout
+from .simulator import Command, FleetMethod, FleetSettings, FleetState
+
+#: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
+ATTEMPTS_PER_STEP = 6
+#: Look-ahead hops along a route beyond the current edge.
+HOPS = 3
+
+
+class FieldMethod(FleetMethod):
+    """Junction regions with the Y-graph navigation function, following field, reservations.
+
+    Parameters
+    ----------
+    attempts_per_step : int
+        Reservation attempts per control step.
+    """
+
+    name = "field"
+
+    def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP):
+        self.attempts_per_step = int(attempts_per_step)
+
+    # ------------------------------------------------------------------ setup
+    def reset(self, layout: FleetLayout, state: FleetState, settings: FleetSettings) -> None:
+        from scipy.sparse import csr_matrix  # noqa: F401  (fail early if scipy is missing)
+
+        self.layout = lay = layout
+        self.settings = settings
+        n = state.n
+        self.n = n
+        self.radius = settings.separation
+        self.look = settings.separation + horizon(settings.separation, settings.max_speed,
+                                                  settings.max_acceleration, settings.time_step)
+        cap = lay.n_vertices + 2
+        self.route_e = np.full((n, cap), -1, dtype=int)
+        self.route_v = np.full((n, cap + 1), -1, dtype=int)
+        self.route_cum = np.zeros((n, cap + 1))  # distance from the route's start to vertex k
+        self.route_len = np.zeros(n, dtype=int)  # number of edges
+        self.k = np.zeros(n, dtype=int)
+        self.forward = np.zeros(n, dtype=bool)
+        self.in_flight = np.zeros(n, dtype=bool)
+        self.route_arcs_store: list[np.ndarray] = [np.zeros(0, dtype=int)] * n
+        self.arc_count = np.zeros(2 * lay.n_edges, dtype=int)
+        self.holder = np.full(lay.n_vertices, -1, dtype=int)  # station vertex -> AGV
+        here = state.at_vertex()
+        self.holder[here] = np.arange(n)
+        self.docked_at = here.copy()
+        self.override = np.full(n, -1, dtype=int)
+        self.request_time = np.full(n, np.inf)
+        self.tried_version = np.full(n, -1, dtype=int)
+        self.grant_time = np.zeros(n)
+        self.version = 0
+        self.regions = JunctionRegions(lay.n_vertices, n, self.radius)
+        d = lay.station_distances()
+        longest = float(np.max(d[np.isfinite(d)])) if d.size else 0.0
+        self.fair_wait = 0.5 * (2.0 * longest / settings.max_speed + 2.0 * settings.dwell)
+        arc, src, dst, _ = lay.arcs()
+        self.arc_src = np.zeros(2 * lay.n_edges, dtype=int)
+        self.arc_dst = np.zeros(2 * lay.n_edges, dtype=int)
+        self.arc_src[arc], self.arc_dst[arc] = src, dst
+        self.arc_allowed = np.zeros(2 * lay.n_edges, dtype=bool)
+        self.arc_allowed[arc] = True
+        self.arc_len = np.concatenate([lay.length, lay.length])[
+            np.argsort(np.concatenate([2 * np.arange(lay.n_edges), 2 * np.arange(lay.n_edges) + 1]))]
+        self.spur_arc = np.repeat(lay.is_spur, 2)
+        self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
+                      "freezes": 0, "admissions": 0}
+        self._frozen = False
+
+    # ------------------------------------------------------------------ reservations
+    def _route_arcs(self, verts) -> np.ndarray:
+        lay = self.layout
+        return np.array([lay.arc_between(u, w) for u, w in zip(verts[:-1], verts[1:])], dtype=int)
+
+    def _consistent(self, arcs: np.ndarray) -> bool:
+        """Direction consistency and acyclicity of the reserved union with ``arcs`` (4.3)."""
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        core = arcs[~self.spur_arc[arcs]]
+        if np.any(self.arc_count[core ^ 1] > 0):
+            return False
+        held = np.flatnonzero((self.arc_count > 0) & ~self.spur_arc)
+        union = np.union1d(held, core)
+        if union.size < 2:
+            return True
+        nv = self.layout.n_vertices
+        mat = csr_matrix((np.ones(union.size), (self.arc_src[union], self.arc_dst[union])),
+                         shape=(nv, nv))
+        ncomp, _ = connected_components(mat, directed=True, connection="strong")
+        return ncomp == nv
+
+    def _detour(self, start: int, goal: int):
+        """Shortest route avoiding arcs whose opposite is reserved (None if there is none)."""
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        lay = self.layout
+        ok = self.arc_allowed & ~((self.arc_count[np.arange(2 * lay.n_edges) ^ 1] > 0)
+                                  & ~self.spur_arc)
+        arcs = np.flatnonzero(ok)
+        nv = lay.n_vertices
+        mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])),
+                         shape=(nv, nv))
+        dist, pred = dijkstra(mat, directed=True, indices=start, return_predecessors=True)
+        if not math.isfinite(dist[goal]):
+            return None
+        path = [goal]
+        while path[-1] != start:
+            path.append(int(pred[path[-1]]))
+        return path[::-1]
+
+    def _grant(self, i: int, verts, arcs, t: float) -> None:
+        lay = self.layout
+        m = len(arcs)
+        self.route_v[i, :m + 1] = verts
+        self.route_e[i, :m] = arcs // 2
+        self.route_e[i, m:] = -1
+        self.route_cum[i, :m + 1] = np.concatenate([[0.0], np.cumsum(lay.length[arcs // 2])])
+        self.route_len[i] = m
+        self.k[i] = 0
+        self.forward[i] = (arcs[0] % 2) == 0
+        self.arc_count[arcs] += 1
+        self.route_arcs_store[i] = arcs
+        self.in_flight[i] = True
+        self.holder[verts[-1]] = i
+        self.grant_time[i] = t
+        self.request_time[i] = np.inf
+        self.version += 1
+        self.stats["grants"] += 1
+
+    def _target(self, state: FleetState) -> np.ndarray:
+        return np.where(self.override >= 0, self.override, state.goal)
+
+    def _try(self, i: int, goal: int, t: float) -> bool:
+        lay = self.layout
+        if self.holder[goal] >= 0 and self.holder[goal] != i:
+            return False
+        start = int(self.docked_at[i])
+        verts = lay.route(start, goal)
+        arcs = self._route_arcs(verts)
+        if not self._consistent(arcs):
+            verts = self._detour(start, goal)
+            if verts is None:
+                return False
+            arcs = self._route_arcs(verts)
+            if not self._consistent(arcs):
+                return False
+            self.stats["detours"] += 1
+        self._grant(i, verts, arcs, t)
+        return True
+
+    def _free_station(self, i: int) -> int:
+        lay = self.layout
+        free = lay.stations[self.holder[lay.stations] < 0]
+        if free.size == 0:
+            return -1
+        d = lay.distance[self.docked_at[i], free]
+        return int(free[np.argmin(d)])
+
+    def _reservations(self, t: float, state: FleetState) -> None:
+        """Grant route reservations to docked AGVs (docs/FLEET.md 4.3, with the freeze)."""
+        target = self._target(state)
+        docked = ~self.in_flight
+        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+        newly = want & ~np.isfinite(self.request_time)
+        self.request_time[newly] = t
+        self.request_time[~want] = np.inf
+        waiting = np.flatnonzero(want)
+        if waiting.size == 0:
+            self._frozen = False
+            return
+        flight_age = np.where(self.in_flight, t - self.grant_time, 0.0)
+        if np.any(flight_age > 2.0 * self.fair_wait):
+            # Freeze: no grant until the AGVs in flight too long have arrived.
+            if not self._frozen:
+                self.stats["freezes"] += 1
+            self._frozen = True
+            return
+        evicted = waiting[self.override[waiting] >= 0]
+        normal = waiting[self.override[waiting] < 0]
+        normal = normal[np.lexsort((normal, self.request_time[normal]))]
+        oldest_frozen = bool(normal.size) and t - self.request_time[normal[0]] > self.fair_wait
+        if oldest_frozen:
+            # Freeze: only the oldest request (and the evictions it needs) may be granted.
+            normal = normal[:1]
+            if not self._frozen:
+                self.stats["freezes"] += 1
+        self._frozen = oldest_frozen
+        attempts = 0
+        for i in np.concatenate([evicted, normal]):
+            if attempts >= self.attempts_per_step:
+                break
+            i = int(i)
+            g = int(target[i])
+            h = int(self.holder[g])
+            if h >= 0 and h != i:
+                if self.override[i] >= 0:
+                    # The free station it was sent to has been taken meanwhile: another one.
+                    f = self._free_station(i)
+                    if f >= 0:
+                        self.override[i] = f
+                    continue
+                if not self.in_flight[h] and not state.dwelling[h] and self.docked_at[h] == g \
+                        and self.override[h] < 0:
+                    tg = int(target[h])
+                    other = int(self.holder[tg]) if tg >= 0 else -1
+                    stuck = tg < 0 or (other >= 0 and other != h and not self.in_flight[other])
+                    if stuck or oldest_frozen:
+                        f = self._free_station(h)
+                        if f >= 0:
+                            self.override[h] = f
+                            self.stats["evictions"] += 1
+                continue
+            if self.tried_version[i] == self.version:
+                continue
+            attempts += 1
+            if not self._try(i, g, t):
+                self.tried_version[i] = self.version
+                self.stats["refused_attempts"] += 1
+
+    # ------------------------------------------------------------------ progress
+    def _progress(self, state: FleetState) -> None:
+        """Advance route indices after vertex transitions; release arcs, stations, regions."""
+        lay = self.layout
+        fl = np.flatnonzero(self.in_flight)
+        if fl.size == 0:
+            return
+        moved = fl[state.edge[fl] != self.route_e[fl, self.k[fl]]]
+        for i in moved:
+            i = int(i)
+            while state.edge[i] != self.route_e[i, self.k[i]] and self.k[i] < self.route_len[i]:
+                k = int(self.k[i])
+                arc = self.route_arcs_store[i][k]
+                self.arc_count[arc] -= 1
+                v = int(self.route_v[i, k + 1])
+                self.regions.passed(i, v)
+                if k == 0:
+                    s0 = int(self.route_v[i, 0])
+                    if self.holder[s0] == i:
+                        self.holder[s0] = -1
+                self.k[i] = k + 1
+                self.version += 1
+            k = int(self.k[i])
+            self.forward[i] = (self.route_arcs_store[i][k] % 2) == 0
+        # Release regions R past the junction.
+        beh = fl[self.regions.behind[fl] >= 0]
+        if beh.size:
+            past = np.where(self.forward[beh], state.dist[beh],
+                            lay.length[state.edge[beh]] - state.dist[beh])
+            for i in beh[past >= self.radius - 1e-12]:
+                self.regions.release(int(i), int(self.regions.behind[i]))
+        # Arrivals at the route's end.
+        here = state.at_vertex()
+        end = self.route_v[fl, self.route_len[fl]]
+        arrived = fl[(here[fl] == end) & (self.k[fl] == self.route_len[fl] - 1)]
+        for i in arrived:
+            i = int(i)
+            k = int(self.k[i])
+            self.arc_count[self.route_arcs_store[i][k]] -= 1
+            for v in (self.regions.ahead[i], self.regions.behind[i]):
+                if v >= 0:
+                    self.regions.release(i, int(v))
+            if k == 0:
+                s0 = int(self.route_v[i, 0])
+                if self.holder[s0] == i:
+                    self.holder[s0] = -1
+            self.in_flight[i] = False
+            self.docked_at[i] = int(self.route_v[i, self.route_len[i]])
+            if self.override[i] == self.docked_at[i]:
+                self.override[i] = -1
+            self.route_len[i] = 0
+            self.version += 1
+
+    # ------------------------------------------------------------------ motion
+    def _coordinate(self, state: FleetState, i: int, v: int) -> float:
+        """Signed coordinate of AGV ``i`` along its route through junction ``v`` (4.2)."""
+        lay = self.layout
+        e = int(state.edge[i])
+        along = float(state.dist[i] if self.forward[i] else lay.length[e] - state.dist[i])
+        if self.regions.behind[i] == v:
+            return along
+        k = int(self.k[i])
+        ahead = np.flatnonzero(self.route_v[i, k + 1:self.route_len[i] + 1] == v)
+        m = k + 1 + int(ahead[0])
+        to_next = lay.length[e] - along
+        return -(to_next + float(self.route_cum[i, m] - self.route_cum[i, k + 1]))
+
+    def _budgets(self, state: FleetState, fl: np.ndarray):
+        """Budgets of the AGVs ``fl`` in flight, and the junction each should request (or -1)."""
+        lay, s = self.layout, self.settings
+        index = state.index
+        k = self.k[fl]
+        e = state.edge[fl]
+        fwd = self.forward[fl]
+        d = state.dist[fl]
+        to_next = np.where(fwd, lay.length[e] - d, d)
+        route_len = self.route_len[fl]
+        budget = to_next + self.route_cum[fl, route_len] - self.route_cum[fl, k + 1]
+        lead = index.neighbour_on_edge(fl, fwd)
+        has = lead >= 0
+        gap = np.where(has, np.abs(state.dist[np.maximum(lead, 0)] - d), np.inf)
+        budget = np.minimum(budget, gap - s.separation)
+        adm = self.regions.ahead[fl]
+        reach = to_next.copy()
+        blocked = has.copy()      # an AGV ahead on this edge shadows everything beyond it
+        stopped = np.zeros(fl.size, dtype=bool)
+        request = np.full(fl.size, -1, dtype=int)
+        last_col = self.route_e.shape[1] - 1
+        for h in range(HOPS):
+            col = k + 1 + h
+            live = (col <= route_len) & (reach - self.radius <= self.look)
+            if not live.any():
+                break
+            vk = self.route_v[fl, np.minimum(col, last_col)]
+            # Stop line of the first junction ahead it is not admitted to; it may request it
+            # only when it holds no other admission ahead (one at a time).
+            need = live & lay.is_junction[np.maximum(vk, 0)] \
+                & (adm != vk) & ~stopped
+            budget = np.where(need, np.minimum(budget, reach - self.radius), budget)
+            request = np.where(need & (adm < 0), vk, request)
+            stopped |= need
+            go = live & (col < route_len) & ~blocked
+            if not go.any():
+                break
+            ne = np.maximum(self.route_e[fl, np.minimum(col, last_col)], 0)
+            at_tail = lay.tail[ne] == vk
+            who = np.where(at_tail, index.first[ne], index.last[ne])
+            wd = state.dist[np.maximum(who, 0)]
+            far = np.where(at_tail, wd, lay.length[ne] - wd)
+            found = go & (who >= 0)
+            budget = np.where(found, np.minimum(budget, reach + far - s.separation), budget)
+            blocked |= found
+            reach = np.where(go, reach + lay.length[ne], np.inf)
+        # The second of a pair keeps the virtual platoon gap until it has passed v.
+        reg = self.regions
+        sel = np.flatnonzero(adm >= 0)
+        if sel.size:
+            sel = sel[reg.second[adm[sel]] == fl[sel]]
+            for j in sel:
+                v = int(adm[j])
+                p = int(reg.first[v])
+                gapv = self._coordinate(state, p, v) - self._coordinate(state, int(fl[j]), v)
+                budget[j] = min(budget[j], gapv - s.separation)
+        # Only the front AGV of an edge may request (the one behind waits for it).
+        front = (lead < 0) | (reg.ahead[np.maximum(lead, 0)] == request) | (request < 0)
+        request = np.where(front, request, -1)
+        return budget, request
+
+    def command(self, t: float, state: FleetState) -> Command:
+        s = self.settings
+        self._progress(state)
+        self._reservations(t, state)
+        n = self.n
+        speed = np.zeros(n)
+        nxt = np.full(n, -1, dtype=int)
+        fl = np.flatnonzero(self.in_flight & ~state.dwelling)
+        if fl.size == 0:
+            return Command(speed, nxt)
+        budget, request = self._budgets(state, fl)
+        ask = np.flatnonzero(request >= 0)
+        if ask.size:
+            agents, verts = fl[ask], request[ask]
+            self.regions.request(agents, verts, t)
+            admitted = self.regions.admit(
+                agents, verts, lambda i, v: self._coordinate(state, i, v), state.edge)
+            if admitted:
+                self.stats["admissions"] += len(admitted)
+                budget, _ = self._budgets(state, fl)
+        v_now = np.abs(state.speed[fl])
+        v_new = barrier_speed(v_now, budget, s.max_speed, s.max_acceleration, s.time_step)
+        fwd = self.forward[fl]
+        speed[fl] = np.where(fwd, v_new, -v_new)
+        k = self.k[fl]
+        ke = np.minimum(k + 1, self.route_e.shape[1] - 1)
+        nxt[fl] = np.where(k + 1 < self.route_len[fl], self.route_e[fl, ke], -1)
+        return Command(speed, nxt)
+
+    def statistics(self) -> dict:
+        out = dict(self.stats)
+        out["junction_decisions"] = self.regions.decisions
+        out["y_field_decisions"] = self.regions.y_decisions
+        return out
