@@ -9,6 +9,7 @@ KIND_MODULES = (
     "agv_graph_control.cli.simulate_pattern",
     "agv_graph_control.cli.simulate_single",
     "agv_graph_control.cli.simulate_navigate",
+    "agv_graph_control.cli.simulate_fleet",
 )
 
 

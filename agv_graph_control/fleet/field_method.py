@@ -21,6 +21,8 @@ from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 #: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
 ATTEMPTS_PER_STEP = 6
+#: Longest detour accepted instead of waiting, as a multiple of the shortest route.
+DETOUR_FACTOR = 1.5
 #: Look-ahead hops along a route beyond the current edge.
 HOPS = 3
 
@@ -59,6 +61,8 @@ class FieldMethod(FleetMethod):
         self.forward = np.zeros(n, dtype=bool)
         self.in_flight = np.zeros(n, dtype=bool)
         self.route_arcs_store: list[np.ndarray] = [np.zeros(0, dtype=int)] * n
+        self.route_a = np.full((n, cap), -1, dtype=int)
+        self.cycle_cap = lay.cycle_capacity(settings.separation)
         self.arc_count = np.zeros(2 * lay.n_edges, dtype=int)
         self.holder = np.full(lay.n_vertices, -1, dtype=int)  # station vertex -> AGV
         here = state.at_vertex()
@@ -92,13 +96,20 @@ class FieldMethod(FleetMethod):
         return np.array([lay.arc_between(u, w) for u, w in zip(verts[:-1], verts[1:])], dtype=int)
 
     def _consistent(self, arcs: np.ndarray) -> bool:
-        """Direction consistency and acyclicity of the reserved union with ``arcs`` (4.3)."""
+        """Direction consistency and the cycle capacity of the reserved union (4.3).
+
+        No arc of the route may have its opposite reserved, and every strongly connected set
+        of reserved lanes (with the route added) may be used by at most `cycle_cap` AGVs in
+        flight (their remaining routes), the route's AGV included.
+        """
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
         core = arcs[~self.spur_arc[arcs]]
         if np.any(self.arc_count[core ^ 1] > 0):
             return False
+        if self.cycle_cap is None:
+            return True  # a tree: no cycle can form
         held = np.flatnonzero((self.arc_count > 0) & ~self.spur_arc)
         union = np.union1d(held, core)
         if union.size < 2:
@@ -106,8 +117,25 @@ class FieldMethod(FleetMethod):
         nv = self.layout.n_vertices
         mat = csr_matrix((np.ones(union.size), (self.arc_src[union], self.arc_dst[union])),
                          shape=(nv, nv))
-        ncomp, _ = connected_components(mat, directed=True, connection="strong")
-        return ncomp == nv
+        ncomp, labels = connected_components(mat, directed=True, connection="strong")
+        if ncomp == nv:
+            return True  # acyclic
+        sizes = np.bincount(labels, minlength=ncomp)
+        fl = np.flatnonzero(self.in_flight)
+        cols = np.arange(self.route_a.shape[1])
+        mask = (cols[None, :] >= self.k[fl, None]) & (cols[None, :] < self.route_len[fl, None])
+        rem = self.route_a[fl][mask]
+        owner = np.repeat(fl, mask.sum(axis=1))
+        keep = ~self.spur_arc[rem]
+        rem, owner = rem[keep], owner[keep]
+        ls, ld = labels[self.arc_src[rem]], labels[self.arc_dst[rem]]
+        inside = (ls == ld) & (sizes[ls] > 1)
+        pairs = np.unique(owner[inside] * ncomp + ls[inside])
+        count = np.bincount(pairs % ncomp, minlength=ncomp)
+        cl, cd = labels[self.arc_src[core]], labels[self.arc_dst[core]]
+        mine = np.unique(cl[(cl == cd) & (sizes[cl] > 1)])
+        count[mine] += 1
+        return bool(count.max(initial=0) <= self.cycle_cap)
 
     def _detour(self, start: int, goal: int):
         """Shortest route avoiding arcs whose opposite is reserved (None if there is none)."""
@@ -141,6 +169,8 @@ class FieldMethod(FleetMethod):
         self.forward[i] = (arcs[0] % 2) == 0
         self.arc_count[arcs] += 1
         self.route_arcs_store[i] = arcs
+        self.route_a[i, :m] = arcs
+        self.route_a[i, m:] = -1
         self.in_flight[i] = True
         self.holder[verts[-1]] = i
         self.grant_time[i] = t
@@ -163,7 +193,8 @@ class FieldMethod(FleetMethod):
             if verts is None:
                 return False
             arcs = self._route_arcs(verts)
-            if not self._consistent(arcs):
+            longer = lay.length[arcs // 2].sum() / max(lay.distance[start, goal], 1e-12)
+            if longer > DETOUR_FACTOR or not self._consistent(arcs):
                 return False
             self.stats["detours"] += 1
         self._grant(i, verts, arcs, t)

@@ -95,6 +95,7 @@ class FleetLayout:
         self.is_spur = np.zeros(self.n_edges, dtype=bool)
         self.is_spur[self.station_edge[self.station_edge >= 0]] = True
         self._routing()
+        self.girth = self._girth()
 
     # ------------------------------------------------------------------ construction
     def _spur(self, v: int) -> int:
@@ -136,6 +137,46 @@ class FleetLayout:
         self.next_vertex = np.where(ok, nxt, -1).astype(np.int64)
         rows = np.broadcast_to(np.arange(n)[:, None], (n, n))
         self.next_edge = np.where(ok, edge_of[rows, np.where(ok, nxt, 0)], -1)
+
+    def _girth(self) -> float:
+        """Length of the shortest cycle of the undirected graph (inf for a tree).
+
+        For every root s and every edge (u, w) not in the shortest-path tree of s,
+        ``d(s, u) + l + d(s, w)`` is the length of a closed walk containing a cycle, and for s
+        on a shortest cycle one of them is that cycle; parallel edges give ``l1 + l2``.
+        """
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import shortest_path
+
+        n = self.n_vertices
+        best = math.inf
+        pairs = {}
+        for k, (u, w) in enumerate(zip(self.tail, self.head)):
+            key = (min(u, w), max(u, w))
+            if key in pairs:
+                best = min(best, self.length[k] + self.length[pairs[key]])
+                if self.length[k] < self.length[pairs[key]]:
+                    pairs[key] = k
+            else:
+                pairs[key] = k
+        keep = np.array(sorted(pairs.values()), dtype=int)
+        if keep.size == 0:
+            return best
+        u, w, ln = self.tail[keep], self.head[keep], self.length[keep]
+        mat = csr_matrix((ln, (u, w)), shape=(n, n))
+        dist, pred = shortest_path(mat, method="D", directed=False, return_predecessors=True)
+        tree = (pred[:, w] == u[None, :]) | (pred[:, u] == w[None, :])
+        cand = dist[:, u] + ln[None, :] + dist[:, w]
+        cand = np.where(tree | ~np.isfinite(cand), np.inf, cand)
+        return float(min(best, cand.min(initial=math.inf)))
+
+    def cycle_capacity(self, separation: float) -> int | None:
+        """Most AGVs in flight whose routes may share a strongly connected set of reserved
+        lanes: the largest integer below girth / (3 delta) (docs/FLEET.md 4.3); None: no
+        cycle (a tree), no bound."""
+        if not math.isfinite(self.girth):
+            return None
+        return max(int(math.ceil(self.girth / (3.0 * separation))) - 1, 0)
 
     # ------------------------------------------------------------------ queries
     def route(self, u: int, w: int) -> list[int]:

@@ -163,7 +163,7 @@ class PositionIndex:
         return np.where(ok, self.order[rr], -1)
 
     def closest_pairs(self, threshold: float):
-        """Least pairwise along-graph distance, and the pairs closer than ``threshold``.
+        """Least pairwise along-graph distance, and neighbouring pairs closer than ``threshold``.
 
         Exact when every edge is at least ``threshold`` long (a shorter path then passes at
         most one vertex): gaps between consecutive AGVs on an edge, and at each vertex the two
@@ -174,6 +174,9 @@ class PositionIndex:
         least : float
             inf with fewer than two AGVs.
         pairs : list of (int, int)
+            Neighbours (consecutive on an edge, or the two nearest at a vertex) closer than
+            ``threshold``, each as (smaller index, larger index); there is one whenever any
+            pair is closer than ``threshold``.
         """
         lay = self.layout
         least = math.inf
@@ -186,7 +189,7 @@ class PositionIndex:
         if gaps.size:
             least = float(gaps.min())
             for k in np.flatnonzero(gaps < threshold):
-                pairs.append((int(order[k]), int(order[k + 1])))
+                pairs.append(tuple(sorted((int(order[k]), int(order[k + 1])))))
         occ = np.flatnonzero(self.count > 0)
         vert = np.concatenate([lay.tail[occ], lay.head[occ]])
         d = np.concatenate([sd[self.start[occ]], lay.length[occ] - sd[self.stop[occ] - 1]])

@@ -1,0 +1,139 @@
+"""``agv simulate fleet``: N AGVs with lifelong transport orders on a guide-path graph."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from ._common import fail, print_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "fleet", help="N AGVs with lifelong transport orders on any layout (docs/FLEET.md)",
+        description="Simulate a fleet of N AGVs on a guide-path graph with a closed stream of "
+        "transport orders, under one of the fleet methods, in the common simulator with its "
+        "collision, deadlock and livelock checks (docs/FLEET.md). Exit 0 when the run was "
+        "safe and live, 1 when it had a collision, a deadlock or a livelock, 2 on a refused "
+        "graph, fleet size, station, order or parameter.")
+    parser.add_argument("--graph", required=True, metavar="FILE|NAME",
+                        help="a YAML layout (native or Open-RMF) or a bundled name such as "
+                        "'warehouse', 'loop_spurs', 'demo'")
+    parser.add_argument("--level", default=None, help="Open-RMF level to import")
+    parser.add_argument("--agvs", type=int, required=True, metavar="N", help="fleet size")
+    parser.add_argument("--orders", default="random:0", metavar="random:SEED|FILE",
+                        help="order stream: uniform random pairs of stations (default "
+                        "random:0), or a YAML file with 'orders: [[PICK, DROP], ...]' or "
+                        "'agvs: [[S1, S2, ...], ...]'")
+    parser.add_argument("--duration", type=float, default=600.0, metavar="T",
+                        help="simulated time in seconds (default 600)")
+    parser.add_argument("--method", default="field",
+                        help="field (default), zones, prioritized or pibt")
+    parser.add_argument("--separation", type=float, default=1.0, metavar="D",
+                        help="least along-graph distance between AGVs, delta (default 1 m)")
+    parser.add_argument("--dwell", type=float, default=2.0, metavar="T",
+                        help="dwell at each pick and drop station (default 2 s)")
+    parser.add_argument("--speed", type=float, default=1.0, help="v_max (default 1 m/s)")
+    parser.add_argument("--acceleration", type=float, default=0.5,
+                        help="acceleration limit (default 0.5 m/s^2; 0: none)")
+    parser.add_argument("--time-step", type=float, default=0.1, help="step (default 0.1 s)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the start stations (default 0)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.set_defaults(func=run)
+
+
+def _pair_frequencies(spec, layout):
+    """Probabilities of (pick, drop) pairs of an order file (None: uniform)."""
+    import numpy as np
+
+    if spec.kind == "random":
+        return None
+    s = len(layout.stations)
+    p = np.zeros((s, s))
+    if spec.kind == "pairs":
+        for a, b in spec.pairs:
+            p[a, b] += 1
+    else:
+        for seq in spec.sequences:
+            for k in range(0, len(seq), 2):
+                p[seq[k], seq[k + 1]] += 1
+    return p / p.sum()
+
+
+def run(args) -> int:
+    from agv_graph_control.fleet import (FleetLayout, FleetSettings, LayoutError, OrderError,
+                                         Simulator, make_method, parse_orders)
+    from agv_graph_control.graph import GraphError, load_graph
+
+    as_json = args.json
+    for name in ("duration", "separation", "speed", "time_step"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            return fail(f"--{name.replace('_', '-')} must be a positive number, got {value}",
+                        as_json)
+    if not (math.isfinite(args.dwell) and args.dwell >= 0):
+        return fail(f"--dwell must be >= 0, got {args.dwell}", as_json)
+    if not (math.isfinite(args.acceleration) and args.acceleration >= 0):
+        return fail(f"--acceleration must be >= 0 (0: no limit), got {args.acceleration}",
+                    as_json)
+    try:
+        layout = FleetLayout(load_graph(args.graph, level=args.level))
+    except GraphError as exc:
+        return fail(f"graph refused: {exc}", as_json)
+    try:
+        method = make_method(args.method)
+    except ValueError as exc:
+        return fail(str(exc), as_json)
+    settings = FleetSettings(separation=args.separation, max_speed=args.speed,
+                             max_acceleration=args.acceleration or None, dwell=args.dwell,
+                             time_step=args.time_step, duration=args.duration, seed=args.seed)
+    why = layout.refusal(args.agvs, args.separation)
+    if why is not None:
+        return fail(why, as_json)
+    try:
+        spec = parse_orders(args.orders, layout, args.agvs)
+    except OrderError as exc:
+        return fail(f"orders refused: {exc}", as_json)
+    try:
+        sim = Simulator(layout, method, args.agvs, spec, settings)
+    except (LayoutError, OrderError) as exc:
+        return fail(str(exc), as_json)
+    result = sim.run()
+    result.upper_bound_throughput = _upper_bound(layout, args, spec)
+    out = result.as_dict()
+    if as_json:
+        print_json(out)
+    else:
+        _print(out)
+    bad = result.collisions > 0 or result.deadlock or result.livelock
+    return 1 if bad else 0
+
+
+def _upper_bound(layout, args, spec):
+    from agv_graph_control.fleet.bounds import throughput_bound
+
+    bound = throughput_bound(layout.graph, layout.station_names, args.agvs, args.speed,
+                             args.separation, args.dwell, args.acceleration or None,
+                             pairs=_pair_frequencies(spec, layout))
+    return float(bound.upper_bound)
+
+
+def _print(out: dict) -> None:
+    def num(v, fmt="{:.3f}"):
+        return "-" if v is None else fmt.format(v)
+
+    lines = [
+        f"fleet: {out['agvs']} AGVs, method {out['method']}, layout {out['layout']}, "
+        f"{out['duration']:g} s simulated in {out['wall_time']:.1f} s",
+        f"  orders completed  {out['orders_completed']}",
+        f"  throughput        {num(out['throughput'], '{:.4f}')} orders/s after warm-up "
+        f"{out['warmup']:.0f} s (upper bound {num(out['upper_bound_throughput'], '{:.4f}')})",
+        f"  mean order time   {num(out['mean_order_time'], '{:.1f}')} s "
+        f"(max {num(out['max_order_time'], '{:.1f}')} s), max wait {out['max_wait']:.1f} s",
+        f"  collisions        {out['collisions']}, least separation "
+        f"{num(out['min_separation'])} (delta {out['separation']:g})",
+        f"  deadlock          {'YES' if out['deadlock'] else 'no'}, livelock "
+        f"{'YES' if out['livelock'] else 'no'} (window {out['window']:.0f} s)",
+    ]
+    print("\n".join(lines), file=sys.stdout)

@@ -1,0 +1,253 @@
+"""The common fleet simulator: integration, orders, checks, metrics, registry (docs/FLEET.md 3)."""
+
+import numpy as np
+import pytest
+
+from agv_graph_control.fleet import (METHODS, Command, FleetLayout, FleetMethod,
+                                     FleetMethodError, FleetSettings, LayoutError, OrderError,
+                                     Perturbation, PositionIndex, Simulator, make_method,
+                                     register_method)
+from agv_graph_control.fleet.orders import OrderBook, orders_from_dict, parse_orders
+from agv_graph_control.graph import graph_from_dict
+
+from test_fleet_layout import ring_with_spurs
+
+
+class Greedy(FleetMethod):
+    """Drives every AGV at full speed along a shortest route, ignoring the others."""
+
+    name = "greedy"
+
+    def reset(self, layout, state, settings):
+        self.lay = layout
+
+    def command(self, t, st):
+        lay = self.lay
+        n = st.n
+        speed, nxt = np.zeros(n), np.full(n, -1)
+        for i in range(n):
+            g = st.goal[i]
+            if g < 0:
+                continue
+            e = st.edge[i]
+            via_tail = st.dist[i] + lay.distance[lay.tail[e], g]
+            via_head = lay.length[e] - st.dist[i] + lay.distance[lay.head[e], g]
+            fwd = via_head < via_tail - 1e-9 or (
+                abs(via_head - via_tail) <= 1e-9 and st.dist[i] < lay.length[e] / 2)
+            u = lay.head[e] if fwd else lay.tail[e]
+            speed[i] = 1.0 if fwd else -1.0
+            nxt[i] = lay.next_edge[u, g] if u != g else -1
+        return Command(speed, nxt)
+
+
+class Still(FleetMethod):
+    name = "still"
+
+    def reset(self, layout, state, settings):
+        pass
+
+    def command(self, t, st):
+        return Command(np.zeros(st.n), np.full(st.n, -1))
+
+
+class Shuttle(Greedy):
+    """Moves back and forth on the first edge of its route: motion without progress."""
+
+    name = "shuttle"
+
+    def command(self, t, st):
+        cmd = super().command(t, st)
+        phase = 1.0 if int(t / 3.0) % 2 == 0 else -1.0
+        return Command(np.where(st.goal >= 0, cmd.speed * phase, 0.0), np.full(st.n, -1))
+
+
+def settings(**kw):
+    base = dict(duration=60.0, max_acceleration=None, dwell=1.0)
+    base.update(kw)
+    return FleetSettings(**base)
+
+
+def test_one_agv_completes_orders_no_faster_than_the_lower_bound():
+    lay = FleetLayout(ring_with_spurs())
+    spec = orders_from_dict({"agvs": [["sa", "sc", "sb", "sd"]]}, lay, 1)
+    sim = Simulator(lay, Greedy(), 1, spec, settings(duration=100.0))
+    res = sim.run()
+    # sa -> sc -> sb -> sd -> sa ...: each order is 12 m of travel plus two dwells, after the
+    # empty leg to its pick.
+    assert res.orders_completed >= 3
+    assert min(sim.orders.order_times) >= 12.0 + 2 * 1.0 - 1e-6
+    assert res.collisions == 0 and not res.deadlock and not res.livelock
+
+
+def test_collisions_are_detected_for_a_method_that_ignores_the_others():
+    lay = FleetLayout(ring_with_spurs())
+    spec = orders_from_dict({"agvs": [["sa", "sc"], ["sc", "sa"]]}, lay, 2)
+    res = Simulator(lay, Greedy(), 2, spec, settings(duration=40.0, seed=3)).run()
+    assert res.collisions >= 1
+    assert res.min_separation < 1.0
+
+
+def test_closest_pairs_matches_brute_force_graph_distances():
+    rng = np.random.default_rng(5)
+    lay = FleetLayout("warehouse")
+    g = lay.graph
+    for _ in range(20):
+        n = 30
+        edge = rng.integers(lay.n_edges, size=n)
+        dist = rng.uniform(0, 1, size=n) * lay.length[edge]
+        idx = PositionIndex(lay, edge, dist)
+        least, pairs = idx.closest_pairs(1.5)
+        d = g.distance((edge[:, None], dist[:, None]), (edge[None, :], dist[None, :]))
+        d[np.arange(n), np.arange(n)] = np.inf
+        # Every reported pair is closer than the threshold, and there is one whenever some
+        # pair is (neighbours along the graph: on one edge, or the two nearest at a vertex).
+        assert all(d[i, j] < 1.5 for i, j in pairs)
+        assert bool(pairs) == bool(np.any(d < 1.5))
+        if d.min() < min(lay.length):
+            assert least == pytest.approx(d.min())
+
+
+def test_neighbour_on_edge_in_both_directions():
+    lay = FleetLayout(ring_with_spurs())
+    e = lay.graph.edge_index("ab")
+    edge = np.array([e, e, e, lay.graph.edge_index("bc")])
+    dist = np.array([1.0, 3.0, 2.0, 1.0])
+    idx = PositionIndex(lay, edge, dist)
+    agents = np.arange(4)
+    assert list(idx.neighbour_on_edge(agents, np.ones(4, bool))) == [2, -1, 1, -1]
+    assert list(idx.neighbour_on_edge(agents, np.zeros(4, bool))) == [-1, 2, 0, -1]
+    assert idx.first[e] == 0 and idx.last[e] == 1
+
+
+def test_a_method_that_never_moves_is_reported_deadlocked():
+    lay = FleetLayout(ring_with_spurs())
+    res = Simulator(lay, Still(), 2, "random:1", settings(duration=30.0, window=10.0)).run()
+    assert res.deadlock and res.orders_completed == 0
+    assert res.max_wait == pytest.approx(30.0, abs=0.2)
+
+
+def test_motion_without_progress_is_reported_as_livelock():
+    lay = FleetLayout(ring_with_spurs())
+    res = Simulator(lay, Shuttle(), 1, "random:2", settings(duration=40.0, window=15.0)).run()
+    assert res.livelock and not res.deadlock
+
+
+def test_acceleration_limit_and_speed_limit_are_applied():
+    lay = FleetLayout(ring_with_spurs())
+    s = settings(max_acceleration=0.5, max_speed=0.8)
+    sim = Simulator(lay, Greedy(), 1, "random:0", s)
+    speeds = []
+    for _ in range(100):
+        sim.step()
+        speeds.append(abs(sim.state.speed[0]))
+    dv = np.abs(np.diff(speeds))
+    assert max(speeds) <= 0.8 + 1e-12
+    # Changes beyond a dt happen only where the simulator stops the AGV at a vertex.
+    assert np.all((dv <= 0.5 * 0.1 + 1e-12) | (np.array(speeds[1:]) == 0.0))
+
+
+def test_perturbation_stops_an_agv():
+    lay = FleetLayout(ring_with_spurs())
+    p = Perturbation(agv=0, start=0.0, duration=5.0, speed_factor=0.0)
+    sim = Simulator(lay, Greedy(), 1, "random:0", settings(), perturbations=[p])
+    start = (sim.state.edge[0], sim.state.dist[0])
+    for _ in range(49):
+        sim.step()
+    assert (sim.state.edge[0], sim.state.dist[0]) == start
+    for _ in range(20):
+        sim.step()
+    assert (sim.state.edge[0], sim.state.dist[0]) != start
+
+
+class Wrong(Greedy):
+    name = "wrong"
+
+    def command(self, t, st):
+        cmd = super().command(t, st)
+        lay = self.lay
+        va = st.vertex_ahead()
+        bad = [int(np.flatnonzero((lay.tail != v) & (lay.head != v))[0]) for v in va]
+        return Command(cmd.speed, np.array(bad))
+
+
+def test_rule_breaking_method_raises():
+    lay = FleetLayout(ring_with_spurs())
+    sim = Simulator(lay, Wrong(), 1, orders_from_dict({"agvs": [["sa", "sb"]]}, lay, 1),
+                    settings())
+    with pytest.raises(FleetMethodError, match="does not touch it"):
+        for _ in range(100):
+            sim.step()
+
+
+def test_driving_backwards_on_a_one_way_edge_raises():
+    lay = FleetLayout(ring_with_spurs(one_way=["ab", "bc", "cd", "da"]))
+
+    class Back(Still):
+        def command(self, t, st):
+            return Command(np.full(st.n, -1.0), np.full(st.n, -1))
+    spec = orders_from_dict({"agvs": [["sb", "sc"]]}, lay, 1)
+    sim = Simulator(lay, Back(), 1, spec, settings(seed=0))
+    sim.state.edge[0] = lay.graph.edge_index("ab")
+    sim.state.dist[0] = 2.0
+    with pytest.raises(FleetMethodError, match="one-way"):
+        sim.step()
+
+
+def test_assignment_is_optimal_for_the_first_orders():
+    lay = FleetLayout(ring_with_spurs())
+    spec = orders_from_dict({"orders": [["sb", "sd"], ["sa", "sc"]]}, lay, 2)
+    starts = np.array([lay.station_index("sa"), lay.station_index("sb")])
+    book = OrderBook(lay, spec, starts)
+    # The AGV at sa takes the order picking at sa, the one at sb the one at sb.
+    assert book.goal[0] == lay.stations[lay.station_index("sa")]
+    assert book.goal[1] == lay.stations[lay.station_index("sb")]
+
+
+def test_order_parsing_refuses_bad_input(tmp_path):
+    lay = FleetLayout(ring_with_spurs())
+    with pytest.raises(OrderError, match="random:SEED"):
+        parse_orders("random:x", lay, 2)
+    with pytest.raises(OrderError, match="not found"):
+        parse_orders(str(tmp_path / "none.yaml"), lay, 2)
+    with pytest.raises(OrderError, match="not a station"):
+        orders_from_dict({"orders": [["sa", "a"]]}, lay, 2)
+    with pytest.raises(OrderError, match="must differ"):
+        orders_from_dict({"orders": [["sa", "sa"]]}, lay, 2)
+    with pytest.raises(OrderError, match="one station sequence per AGV"):
+        orders_from_dict({"agvs": [["sa", "sb"]]}, lay, 2)
+    f = tmp_path / "o.yaml"
+    f.write_text("orders:\n  - [sa, sc]\n  - [sb, sd]\n")
+    assert parse_orders(str(f), lay, 2).pairs == (
+        (lay.station_index("sa"), lay.station_index("sc")),
+        (lay.station_index("sb"), lay.station_index("sd")))
+
+
+def test_simulator_refuses_instances_the_layout_refuses():
+    lay = FleetLayout(ring_with_spurs())
+    with pytest.raises(LayoutError, match="1 to 3"):
+        Simulator(lay, Greedy(), 4, "random:0", settings())
+
+
+def test_registry_lists_the_four_methods_and_accepts_more():
+    assert set(METHODS) >= {"field", "zones", "prioritized", "pibt"}
+    assert make_method("field").name == "field"
+    with pytest.raises(ValueError, match="unknown fleet method"):
+        make_method("teleport")
+    register_method("greedy_test", "test_fleet_simulator:Greedy")
+    try:
+        assert make_method("greedy_test").name == "greedy"
+    finally:
+        METHODS.pop("greedy_test")
+    with pytest.raises(ValueError, match="module:ClassName"):
+        register_method("x", "nocolon")
+
+
+def test_throughput_counts_after_the_warm_up_and_records_a_trajectory():
+    lay = FleetLayout(ring_with_spurs())
+    sim = Simulator(lay, Greedy(), 1, "random:4", settings(duration=200.0), record_every=1.0)
+    res = sim.run()
+    assert res.warmup_reached and res.warmup < 100.0
+    after = sum(t > res.warmup for t in sim.orders.completed_times)
+    assert res.throughput == pytest.approx(after / (200.0 - res.warmup))
+    assert len(res.trajectory["t"]) == pytest.approx(200, abs=1)
+    assert "trajectory" not in res.as_dict()
