@@ -73,7 +73,7 @@ class FieldMethod(FleetMethod):
         self.tried_version = np.full(n, -1, dtype=int)
         self.grant_time = np.zeros(n)
         self.version = 0
-        self.regions = JunctionRegions(lay.n_vertices, n, self.radius)
+        self.regions = JunctionRegions(lay.n_vertices, n, self.radius, self.radius + self.look)
         d = lay.station_distances()
         longest = float(np.max(d[np.isfinite(d)])) if d.size else 0.0
         self.fair_wait = 0.5 * (2.0 * longest / settings.max_speed + 2.0 * settings.dwell)

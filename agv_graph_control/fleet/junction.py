@@ -4,7 +4,8 @@ The region of a junction v (degree >= 3) is the set of points within R = delta o
 admitted AGVs approaching v on different edges use three branches of the star at v: their two
 incoming edges and the outgoing one (two distinct outgoing edges are identified, which only
 shortens distances). That star is the paper's Y-graph: the first-admitted AGV's incoming edge
-is e1, the other's e2, the outgoing edge e3, distances scaled by 1/R. The two passage orders
+is e1, the other's e2, the outgoing edge e3, distances divided by the reach of admission
+requests (R plus the look-ahead, so that they lie in (0, 1]). The two passage orders
 are the two fin goals on e3 (x far, y near, or the reverse), and the pair passes in the order
 whose navigation function Phi (`agv_graph_control.ygraph.navigation.NavigationField`, the
 package's one implementation) is lower at its configuration; Phi is summed over both
@@ -20,7 +21,7 @@ import numpy as np
 
 from agv_graph_control.ygraph.navigation import NavigationField
 
-#: Fin goals (distances on e3, scaled by 1/R) of the two passage orders.
+#: Fin goals (scaled distances on e3) of the two passage orders.
 FAR, NEAR = 0.7, 0.35
 #: Resolution of the tabulated decision (grid points per unit of scaled distance).
 TABLE_POINTS = 64
@@ -82,8 +83,10 @@ class JunctionRegions:
         The AGV yielded at its last decided junction; it goes first at the next one.
     """
 
-    def __init__(self, n_vertices: int, agvs: int, radius: float):
+    def __init__(self, n_vertices: int, agvs: int, radius: float, scale: float | None = None):
         self.radius = float(radius)
+        #: Length mapped onto the Y-graph's unit edge (the reach of admission requests).
+        self.scale = float(scale or radius)
         self.first = np.full(n_vertices, -1, dtype=int)
         self.second = np.full(n_vertices, -1, dtype=int)
         self.ahead = np.full(agvs, -1, dtype=int)
@@ -159,7 +162,7 @@ class JunctionRegions:
                 i_first = bool(self.overtaken[i])
             else:
                 self.y_decisions += 1
-                i_first = not bool(x_passes_first(-sp, -si, self.radius))
+                i_first = not bool(x_passes_first(-sp, -si, self.scale))
             if i_first:
                 self.first[v], self.second[v] = i, p
                 self.overtaken[p] = True

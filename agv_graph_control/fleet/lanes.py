@@ -63,7 +63,8 @@ def barrier_speed(speed, budget, max_speed: float, accel: float | None, dt: floa
     # v' dt + B(v') = B(v' + accel dt): fit v' + accel dt into the budget.
     cap = largest_speed_within(beta, accel, dt) - step
     out = np.minimum(np.minimum(cap, v + step), max_speed)
-    return np.maximum(out, 0.0)
+    # No harder than the limit allows (equal up to rounding when the budget held before).
+    return np.maximum(out, np.maximum(v - step, 0.0))
 
 
 def horizon(separation: float, max_speed: float, accel: float | None, dt: float) -> float:

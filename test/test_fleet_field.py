@@ -1,0 +1,141 @@
+"""The field method: barrier, Y-graph passage order, reservations, safety and liveness (docs/FLEET.md 4)."""
+
+import numpy as np
+import pytest
+
+from agv_graph_control.fleet import FleetLayout, FleetSettings, Perturbation, Simulator
+from agv_graph_control.fleet import junction as junction_module
+from agv_graph_control.fleet.field_method import FieldMethod
+from agv_graph_control.fleet.junction import (JunctionRegions, decision_table,
+                                              passage_potentials, x_passes_first)
+from agv_graph_control.fleet.lanes import barrier_speed, braking_distance, largest_speed_within
+from agv_graph_control.fleet.orders import orders_from_dict
+from agv_graph_control.ygraph import navigation
+
+from test_fleet_layout import ring_with_spurs
+
+
+def test_braking_distance_recursion_and_inverse():
+    a, dt = 0.5, 0.1
+    v = np.linspace(0.0, 2.0, 401)
+    b = braking_distance(v, a, dt)
+    assert np.allclose(braking_distance(v + a * dt, a, dt), v * dt + b)
+    beta = np.linspace(0.0, 3.0, 301)
+    w = largest_speed_within(beta, a, dt)
+    assert np.all(braking_distance(w, a, dt) <= beta + 1e-12)
+    assert np.all(braking_distance(w + 1e-6, a, dt) > beta)
+
+
+def test_barrier_lemma_1_keeps_the_stopping_distance_inside_the_budget():
+    rng = np.random.default_rng(1)
+    a, dt, vmax = 0.5, 0.1, 1.0
+    for _ in range(2000):
+        v = rng.uniform(0, vmax)
+        budget = braking_distance(v, a, dt) + rng.uniform(0, 2.0) * rng.integers(0, 2)
+        v2 = float(barrier_speed(v, budget, vmax, a, dt))
+        assert v - a * dt - 1e-9 <= v2 <= min(v + a * dt, vmax) + 1e-12
+        assert v2 * dt + braking_distance(v2, a, dt) <= budget + 1e-9
+
+
+def test_without_acceleration_limit_the_barrier_stops_within_one_step():
+    assert barrier_speed(1.0, 0.05, 1.0, None, 0.1) == pytest.approx(0.5)
+    assert barrier_speed(1.0, -0.3, 1.0, None, 0.1) == 0.0
+
+
+def test_the_junction_order_comes_from_the_packages_navigation_function():
+    assert junction_module.NavigationField is navigation.NavigationField
+    a = np.array([0.2, 0.7, 0.45])
+    b = np.array([0.6, 0.3, 0.5])
+    px, py = passage_potentials(a, b)
+    direct = navigation.NavigationField((3, 0.7), (3, 0.35))
+    one = np.ones(3, dtype=int)
+    assert np.allclose(px, direct.lyapunov(one, a, 2 * one, b) + direct.lyapunov(2 * one, a, one, b))
+    assert np.array_equal(x_passes_first(a, b, 1.0), px <= py)
+
+
+def test_the_closer_agv_passes_first_and_the_rule_is_symmetric():
+    tab = decision_table()
+    assert np.allclose(tab, -tab.T, atol=1e-12)
+    d = np.linspace(0.05, 0.98, 20)
+    for x in d:
+        for y in d:
+            if abs(x - y) > 0.05:
+                assert bool(x_passes_first(x, y, 1.0)) == (x < y)
+    # On the boundary of the star (Phi = 1 for both orders) the tie goes to x, admitted first.
+    assert x_passes_first(1.0, 0.1, 1.0)
+
+
+def test_regions_admit_two_and_order_the_pair():
+    reg = JunctionRegions(n_vertices=3, agvs=4, radius=1.0)
+    edge = np.array([10, 11, 12, 10])
+    coord = {0: -0.9, 1: -0.3, 2: -0.5, 3: -0.95}
+    agents = np.array([0, 1, 2])
+    reg.request(agents, np.array([0, 0, 0]), t=0.0)
+    got = reg.admit(agents, np.array([0, 0, 0]), lambda i, v: coord[i], edge)
+    assert got == [0, 1]  # two slots, oldest requests (ties by index)
+    assert reg.first[0] == 1 and reg.second[0] == 0  # AGV 1 is closer: it goes first
+    assert reg.overtaken[0] and reg.y_decisions == 1
+    reg.passed(1, 0)
+    reg.release(1, 0)
+    assert reg.first[0] == 0 and reg.second[0] == -1 and reg.occupancy(0) == 1
+
+
+def run_checked(layout, agvs, orders="random:0", duration=120.0, seed=0, perturbations=(),
+                **kw):
+    """Run the field method, checking the reservation invariants of 4.3 at every step."""
+    s = FleetSettings(duration=duration, seed=seed, **kw)
+    m = FieldMethod()
+    sim = Simulator(layout, m, agvs, orders, s, perturbations)
+    for _ in range(int(round(duration / s.time_step))):
+        sim.step()
+        reserved = np.flatnonzero((m.arc_count > 0) & ~m.spur_arc)
+        assert not np.any(m.arc_count[reserved ^ 1] > 0), "opposite arcs reserved"
+        assert np.all(m.arc_count >= 0)
+        assert np.all(m.regions.occupancy(np.arange(layout.n_vertices)) <= 2)
+        held = m.holder[layout.stations]
+        assert np.all(np.bincount(held[held >= 0], minlength=agvs) <= 2)
+        docked = np.flatnonzero(~m.in_flight)
+        assert np.all(m.holder[m.docked_at[docked]] == docked)
+    return sim.result(), m
+
+
+@pytest.mark.parametrize("name,agvs", [("demo", 2), ("loop_spurs", 6), ("warehouse", 10)])
+def test_shipped_layouts_safe_and_live(name, agvs):
+    res, m = run_checked(FleetLayout(name), agvs, "random:3", duration=150.0)
+    assert res.collisions == 0
+    assert res.min_separation is None or res.min_separation >= 1.0 - 1e-9
+    assert not res.deadlock and not res.livelock
+    assert res.orders_completed >= 1
+    assert m.stats["grants"] >= agvs
+
+
+def test_one_way_ring_with_full_fleet():
+    lay = FleetLayout(ring_with_spurs(one_way=["ab", "bc", "cd", "da"]))
+    res, m = run_checked(lay, 3, "random:1", duration=150.0)
+    assert res.collisions == 0 and not res.deadlock
+    assert res.orders_completed >= 5
+
+
+def test_swap_of_two_stations_completes():
+    lay = FleetLayout(ring_with_spurs())
+    spec = orders_from_dict({"agvs": [["sb", "sa"], ["sa", "sb"], ["sc", "sd"]]}, lay, 3)
+    res, m = run_checked(lay, 3, spec, duration=150.0, seed=2)
+    assert res.collisions == 0 and not res.deadlock
+    assert res.orders_completed >= 3
+
+
+def test_perturbed_agvs_stay_separated_and_orders_still_complete():
+    lay = FleetLayout("warehouse")
+    rng = np.random.default_rng(4)
+    pert = [Perturbation(int(rng.integers(8)), float(rng.uniform(0, 100)),
+                         float(rng.uniform(1, 15)), float(rng.choice([0.0, 0.3])))
+            for _ in range(15)]
+    res, _ = run_checked(lay, 8, "random:5", duration=150.0, perturbations=pert)
+    assert res.collisions == 0 and not res.deadlock
+    assert res.orders_completed >= 1
+
+
+def test_without_acceleration_limit_safe_too():
+    res, _ = run_checked(FleetLayout("loop_spurs"), 5, "random:2", duration=120.0,
+                         max_acceleration=None)
+    assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
