@@ -20,7 +20,9 @@ from .layout import FleetLayout
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 #: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
-ATTEMPTS_PER_STEP = 6
+ATTEMPTS_PER_STEP = 3
+#: Detour searches per step (each a Dijkstra, O(E log V)).
+DETOURS_PER_STEP = 1
 #: Longest detour accepted instead of waiting, as a multiple of the shortest route.
 DETOUR_FACTOR = 1.5
 #: Look-ahead hops along a route beyond the current edge.
@@ -52,7 +54,7 @@ class FieldMethod(FleetMethod):
         self.radius = settings.separation
         self.look = settings.separation + horizon(settings.separation, settings.max_speed,
                                                   settings.max_acceleration, settings.time_step)
-        cap = lay.n_vertices + 2
+        cap = min(lay.n_vertices, 32) + HOPS + 3  # grown on demand in _grant
         self.route_e = np.full((n, cap), -1, dtype=int)
         self.route_v = np.full((n, cap + 1), -1, dtype=int)
         self.route_cum = np.zeros((n, cap + 1))  # distance from the route's start to vertex k
@@ -107,7 +109,9 @@ class FieldMethod(FleetMethod):
 
         core = arcs[~self.spur_arc[arcs]]
         if np.any(self.arc_count[core ^ 1] > 0):
+            self._why = "direction"
             return False
+        self._why = "capacity"
         if self.cycle_cap is None:
             return True  # a tree: no cycle can form
         held = np.flatnonzero((self.arc_count > 0) & ~self.spur_arc)
@@ -115,8 +119,12 @@ class FieldMethod(FleetMethod):
         if union.size < 2:
             return True
         nv = self.layout.n_vertices
-        mat = csr_matrix((np.ones(union.size), (self.arc_src[union], self.arc_dst[union])),
-                         shape=(nv, nv))
+        src = self.arc_src[union]
+        order = np.argsort(src, kind="stable")
+        indptr = np.zeros(nv + 1, dtype=np.int32)
+        np.cumsum(np.bincount(src, minlength=nv), out=indptr[1:])
+        mat = csr_matrix((np.ones(union.size), self.arc_dst[union][order].astype(np.int32),
+                          indptr), shape=(nv, nv))
         ncomp, labels = connected_components(mat, directed=True, connection="strong")
         if ncomp == nv:
             return True  # acyclic
@@ -157,9 +165,22 @@ class FieldMethod(FleetMethod):
             path.append(int(pred[path[-1]]))
         return path[::-1]
 
+    def _grow(self, m: int) -> None:
+        """Widen the route arrays to hold a route of ``m`` edges (plus the look-ahead)."""
+        cap = self.route_e.shape[1]
+        if m + HOPS + 3 <= cap:
+            return
+        extra = max(cap, m + HOPS + 3 - cap)
+        pad = ((0, 0), (0, extra))
+        self.route_e = np.pad(self.route_e, pad, constant_values=-1)
+        self.route_a = np.pad(self.route_a, pad, constant_values=-1)
+        self.route_v = np.pad(self.route_v, pad, constant_values=-1)
+        self.route_cum = np.pad(self.route_cum, pad)
+
     def _grant(self, i: int, verts, arcs, t: float) -> None:
         lay = self.layout
         m = len(arcs)
+        self._grow(m)
         self.route_v[i, :m + 1] = verts
         self.route_e[i, :m] = arcs // 2
         self.route_e[i, m:] = -1
@@ -189,6 +210,9 @@ class FieldMethod(FleetMethod):
         verts = lay.route(start, goal)
         arcs = self._route_arcs(verts)
         if not self._consistent(arcs):
+            if self._why != "direction" or self._detours_left <= 0:
+                return False
+            self._detours_left -= 1
             verts = self._detour(start, goal)
             if verts is None:
                 return False
@@ -238,6 +262,7 @@ class FieldMethod(FleetMethod):
                 self.stats["freezes"] += 1
         self._frozen = oldest_frozen
         attempts = 0
+        self._detours_left = DETOURS_PER_STEP
         for i in np.concatenate([evicted, normal]):
             if attempts >= self.attempts_per_step:
                 break

@@ -1,0 +1,99 @@
+"""Speed of the fleet simulator with the field method (docs/FLEET.md section 6).
+
+Prints, measured on this machine (one core, one process):
+
+1. 200 AGVs on a 1,000-edge layout (a 20 x 20 grid of 6 m aisles with 240 dock spurs): the
+   simulated time per second of wall time (the real-time factor) and the time per step;
+2. the time per step against N from 10 to 500 on a 1,680-edge layout (24 x 24 grid, a dock
+   on every vertex), with a least-squares line through the points and its R^2.
+
+Usage: ``python benchmarks/fleet_perf.py [--json] [--duration T] [--sizes 10,20,...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from agv_graph_control.fleet import FleetLayout, FleetSettings, Simulator
+from agv_graph_control.fleet.field_method import FieldMethod
+from agv_graph_control.graph import GuidePathGraph
+
+
+def grid_layout(rows: int, cols: int, spurs: int | None = None, spacing: float = 6.0,
+                spur: float = 3.0) -> GuidePathGraph:
+    """A grid of two-way aisles with ``spurs`` dead-end docks (default: one per vertex)."""
+    verts, edges = {}, []
+    for r in range(rows):
+        for c in range(cols):
+            verts[f"v{r}_{c}"] = (c * spacing, r * spacing)
+    for r in range(rows):
+        for c in range(cols):
+            if c + 1 < cols:
+                edges.append((f"h{r}_{c}", f"v{r}_{c}", f"v{r}_{c + 1}"))
+            if r + 1 < rows:
+                edges.append((f"u{r}_{c}", f"v{r}_{c}", f"v{r + 1}_{c}"))
+    cells = [(r, c) for r in range(rows) for c in range(cols)]
+    if spurs is not None:
+        pick = np.random.default_rng(0).permutation(len(cells))[:spurs]
+        cells = [cells[k] for k in sorted(pick)]
+    for r, c in cells:
+        verts[f"d{r}_{c}"] = (c * spacing + spur / 1.4142, r * spacing + spur / 1.4142)
+        edges.append((f"s{r}_{c}", f"v{r}_{c}", f"d{r}_{c}", spur))
+    return GuidePathGraph(verts, edges, name=f"grid{rows}x{cols}")
+
+
+def measure(layout: FleetLayout, agvs: int, duration: float, warm: float = 10.0) -> dict:
+    """Wall time per step of the field method after ``warm`` simulated seconds."""
+    settings = FleetSettings(duration=duration + warm, seed=1)
+    sim = Simulator(layout, FieldMethod(), agvs, "random:1", settings)
+    warm_steps = int(round(warm / settings.time_step))
+    for _ in range(warm_steps):
+        sim.step()
+    steps = int(round(duration / settings.time_step))
+    t0 = time.process_time()
+    for _ in range(steps):
+        sim.step()
+    cpu = time.process_time() - t0
+    res = sim.result()
+    return {"agvs": agvs, "edges": layout.n_edges, "steps": steps, "cpu_s": cpu,
+            "step_ms": 1e3 * cpu / steps, "real_time_factor": duration / cpu,
+            "orders_completed": res.orders_completed, "collisions": res.collisions}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0,
+                        help="simulated seconds measured per point (default 60)")
+    parser.add_argument("--sizes", default="10,20,50,100,200,350,500")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    big = FleetLayout(grid_layout(20, 20, spurs=240))
+    head = measure(big, 200, args.duration)
+    scale = FleetLayout(grid_layout(24, 24))
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = [measure(scale, n, args.duration / 2) for n in sizes]
+    n = np.array([r["agvs"] for r in rows], dtype=float)
+    y = np.array([r["step_ms"] for r in rows])
+    slope, icpt = np.polyfit(n, y, 1)
+    r2 = 1.0 - np.sum((y - (slope * n + icpt)) ** 2) / np.sum((y - y.mean()) ** 2)
+    out = {"headline": head, "scaling_layout_edges": scale.n_edges, "scaling": rows,
+           "fit_ms_per_agv": slope, "fit_intercept_ms": icpt, "fit_r2": r2}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"200 AGVs on {head['edges']} edges: {head['step_ms']:.2f} ms per 0.1 s step, "
+          f"{head['real_time_factor']:.1f}x real time (CPU time of one process)")
+    print(f"step time against N on {scale.n_edges} edges:")
+    for r in rows:
+        print(f"  N = {r['agvs']:4d}: {r['step_ms']:7.2f} ms per step, "
+              f"{r['real_time_factor']:6.1f}x real time, {r['collisions']} collisions")
+    print(f"least-squares line: {icpt:.2f} ms + {slope * 1e3:.2f} us per AGV (R^2 = {r2:.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
