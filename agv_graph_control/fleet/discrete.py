@@ -83,18 +83,18 @@ class DeltaGraph:
 
     def cell_position(self, u: int, v: int, s: float) -> tuple[int, float]:
         """Position at distance ``s`` from node ``u`` along the cell ``u -> v``."""
-        e, du = self._on_common_edge(u, v)
-        _, dv = self._on_common_edge(v, u)
+        e, du, dv = self._cells[(u, v)]
         frac = min(max(s / self.arc_length[(u, v)], 0.0), 1.0)
         return e, du + frac * (dv - du)
 
     def _on_common_edge(self, u: int, v: int) -> tuple[int, float]:
         """The edge of cell ``u - v`` and the distance of ``u`` on it."""
-        e = self._cell_edge[(u, v)]
-        nodes = self.edge_nodes[e]
-        k = int(np.flatnonzero(nodes == u)[0])
-        length = self.graph.lengths[e]
-        return e, length * k / (nodes.size - 1)
+        e, du, _ = self._cells[(u, v)]
+        return e, du
+
+    def cell(self, u: int, v: int) -> tuple[int, float, float]:
+        """``(edge index, distance of u, distance of v)`` of the cell between adjacent nodes."""
+        return self._cells[(u, v)]
 
     def locate(self, edge: int, dist: float) -> tuple[int, int, float]:
         """The cell holding a position: ``(tail-side node, head-side node, fraction from the first)``."""
@@ -153,6 +153,7 @@ def discretize(graph: GuidePathGraph, delta: float) -> DeltaGraph:
     moves: set[tuple[int, int]] = set()
     one_way = getattr(graph, "one_way", frozenset())
     cell_edge: dict[tuple[int, int], int] = {}
+    cells: dict[tuple[int, int], tuple[int, float, float]] = {}
     for e, (length, t, h) in enumerate(zip(graph.lengths, graph.tail_index, graph.head_index)):
         k = max(1, int(np.floor(length / delta + 1e-9)))
         ids = [int(t)]
@@ -164,11 +165,14 @@ def discretize(graph: GuidePathGraph, delta: float) -> DeltaGraph:
         ids.append(int(h))
         edge_nodes.append(np.asarray(ids, dtype=int))
         cell = float(length) / k
-        for a, b in zip(ids[:-1], ids[1:]):
+        for j, (a, b) in enumerate(zip(ids[:-1], ids[1:])):
             # Parallel edges of one cell each share their end nodes: keep the shorter cell.
             if (a, b) not in arcs or arcs[(a, b)] > cell:
                 arcs[(a, b)] = arcs[(b, a)] = cell
                 cell_edge[(a, b)] = cell_edge[(b, a)] = e
+                da, db = float(length) * j / k, float(length) * (j + 1) / k
+                cells[(a, b)] = (e, da, db)
+                cells[(b, a)] = (e, db, da)
             moves.add((a, b))
             if graph.edge_names[e] not in one_way:
                 moves.add((b, a))
@@ -208,5 +212,6 @@ def discretize(graph: GuidePathGraph, delta: float) -> DeltaGraph:
     object.__setattr__(dg, "_matrix", matrix)
     object.__setattr__(dg, "_reverse", reverse)
     object.__setattr__(dg, "_cell_edge", cell_edge)
+    object.__setattr__(dg, "_cells", cells)
     object.__setattr__(dg, "_dist_cache", {})
     return dg

@@ -1,0 +1,175 @@
+"""PIBT (Okumura et al., AIJ 2022) on the graph discretized at delta, executed with node holds.
+
+Priority inheritance with backtracking, one step at a time: the AGVs that must decide their next
+node (those standing on a node, or about to reach their last granted node) are taken in order
+of priority; each tries its candidate nodes (its successors and staying, nearest to its goal
+first, ties at random); a candidate occupied by an undecided AGV j makes j inherit the priority
+and decide first, with the asker's node and staying excluded; if j finds no node, the asker
+tries its next candidate. Priorities age: an AGV's priority is the time since it last reached a
+goal (plus a random tie-break), so every AGV eventually becomes the highest (rotating
+priorities; Okumura et al. Thm. 1 under biconnectivity).
+
+Adaptations to continuous execution (`fleet.peer_execution`): a decided move becomes a hold of
+the target node, appended after the holds already on it; an AGV may enter a node that is
+being vacated (following) only when its holder is already moving out with its own next node
+granted, or decided to move out in this round; a move into the current node of an AGV on the
+decision stack is refused (no rotations: a cycle of followers would wait for each other in
+execution). Dead-end spurs: an AGV enters a station's spur only when the spur is empty and the
+station is its goal, and does not stop at the spur's base while another AGV is inside (so the
+one inside can always get out). These keep the execution's waiting relation acyclic (no
+deadlock of the execution); PIBT's own reachability guarantee needs biconnected graphs, which
+layouts with spurs are not: it is measured, not proven, here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .discrete import discretize
+from .peer_execution import HoldExecutor
+from .simulator import Command, FleetMethod, FleetSettings, FleetState
+
+
+class PibtMethod(FleetMethod):
+    """PIBT with aging priorities on the delta-discretization (module docstring)."""
+
+    name = "pibt"
+
+    def __init__(self, seed: int = 0, lookahead: int = 3):
+        self.seed = int(seed)
+        self.lookahead = int(lookahead)
+
+    def reset(self, layout, state: FleetState, settings: FleetSettings) -> None:
+        self.layout = layout
+        self.settings = settings
+        self.dg = dg = discretize(layout.graph, settings.separation)
+        self.rng = np.random.default_rng([settings.seed, self.seed, 17])
+        starts = [dg.nearest_node(int(e), float(d)) for e, d in zip(state.edge, state.dist)]
+        self.exe = HoldExecutor(dg, settings, state.n, starts)
+        self.last_goal_time = np.zeros(state.n)
+        self.tiebreak = self.rng.uniform(0.0, 1.0, state.n)
+        self.prev_goal = state.goal.copy()
+        # Spurs: the nodes of each station's edge except its base end.
+        self.spur_of_node = np.full(dg.n_nodes, -1, dtype=int)
+        self.spur_leaf, self.spur_base = [], []
+        for s, (v, e) in enumerate(zip(layout.stations, layout.station_edge)):
+            if e < 0:
+                self.spur_leaf.append(int(v))
+                self.spur_base.append(-1)
+                continue
+            nodes = dg.edge_nodes[e]
+            if nodes[0] != v:
+                nodes = nodes[::-1]
+            self.spur_of_node[nodes[:-1]] = len(self.spur_leaf)
+            self.spur_leaf.append(int(v))
+            self.spur_base.append(int(nodes[-1]))
+        self.base_spurs: dict[int, list[int]] = {}
+        for s, b in enumerate(self.spur_base):
+            if b >= 0:
+                self.base_spurs.setdefault(b, []).append(s)
+        self.decisions = 0
+        self.rounds = 0
+
+    # ------------------------------------------------------------------ PIBT
+    def _to_goal(self, goal: int) -> np.ndarray:
+        return self.dg.distances_to(goal)
+
+    def command(self, t: float, state: FleetState) -> Command:
+        exe = self.exe
+        exe.update(state)
+        reached = (self.prev_goal >= 0) & (state.goal != self.prev_goal)
+        self.last_goal_time[reached] = t
+        self.prev_goal = state.goal.copy()
+        active = (state.goal >= 0) & ~state.dwelling
+        if active.any():
+            rem = np.array([exe.remaining(i) for i in range(state.n)])
+            if rem[active].min() <= 1 and rem.max() < self.lookahead:
+                self._round(t, state)
+        return exe.command(state)
+
+    def _round(self, t: float, state: FleetState) -> None:
+        """One synchronous PIBT step from the planned configuration (every AGV's last node)."""
+        exe = self.exe
+        self.rounds += 1
+        n = state.n
+        cur = np.array([exe.planned_end(i) for i in range(n)])
+        self._cur = cur
+        self._at = {int(cur[i]): i for i in range(n)}
+        self._decided = np.full(n, -2, dtype=int)  # -2 undecided, else the chosen node
+        self._reserved: dict[int, int] = {}
+        self._goal = np.where(state.goal >= 0, state.goal, cur)
+        self._users: dict[int, set] = {}
+        for i in range(n):
+            s = int(self.spur_of_node[cur[i]])
+            if s >= 0:
+                self._users.setdefault(s, set()).add(i)
+        prio = (t - self.last_goal_time) + self.tiebreak
+        prio = np.where((state.goal >= 0) & ~state.dwelling, prio, -1.0)
+        for i in np.flatnonzero(state.dwelling | (state.goal < 0)):
+            self._decided[i] = cur[i]  # docked for the dwell, or idle: stays
+            self._reserved[int(cur[i])] = int(i)
+        for i in sorted(range(n), key=lambda k: -prio[k]):
+            if self._decided[i] == -2:
+                self._pibt(int(i), set(), pushed_by=-1)
+        for i in range(n):
+            c = int(self._decided[i])
+            if c >= 0 and c != cur[i]:
+                exe.add(int(i), c, float(self.rounds))
+                self.decisions += 1
+
+    def _blocked(self, i: int, c: int, stack: set) -> bool:
+        """Can AGV i not take node c in this step (apart from an undecided occupant)?"""
+        if c in self._reserved and self._reserved[c] != i:
+            return True
+        here = int(self._cur[i])
+        if c != here and any(self._cur[a] == c for a in stack):
+            return True  # no rotations: the move would close a cycle of followers
+        s = int(self.spur_of_node[c])
+        if s >= 0 and self.spur_of_node[here] != s:
+            if self.spur_leaf[s] != self._goal[i]:
+                return True
+            if any(u != i for u in self._users.get(s, ())):
+                return True
+        for s2 in self.base_spurs.get(c, ()):
+            if self.spur_leaf[s2] == self._goal[i] and any(u != i for u in self._users.get(s2, ())):
+                return True
+        return False
+
+    def _pibt(self, i: int, stack: set, pushed_by: int) -> bool:
+        here = int(self._cur[i])
+        to_goal = self._to_goal(int(self._goal[i]))
+        cands = list(self.dg.successors[here])
+        if pushed_by < 0:
+            cands.append(here)
+        noise = self.rng.uniform(0.0, 1e-3, len(cands))
+        order = np.argsort([to_goal[c] + noise[k] for k, c in enumerate(cands)], kind="stable")
+        stack = stack | {i}
+        for k in order:
+            c = int(cands[k])
+            if self._blocked(i, c, stack):
+                continue
+            if c == here:
+                self._decided[i] = here
+                self._reserved[here] = i
+                return True
+            j = self._at.get(c, -1)
+            if j >= 0 and j != i:
+                if self._decided[j] == -2:
+                    self._reserved[c] = i
+                    self._decided[i] = c
+                    if self._pibt(j, stack, pushed_by=i):
+                        return True
+                    self._reserved[c] = j  # j stays where it is
+                    self._decided[i] = -2
+                    continue
+                if self._decided[j] == self._cur[j]:
+                    continue
+            self._reserved[c] = i
+            self._decided[i] = c
+            return True
+        self._decided[i] = here
+        self._reserved.setdefault(here, i)
+        return False
+
+    def statistics(self) -> dict:
+        return {"decisions": self.decisions, "rounds": self.rounds, "cells": self.dg.n_nodes}

@@ -1,0 +1,88 @@
+"""The peers (blocking zones, prioritized planning, PIBT) in the common fleet simulator."""
+
+import numpy as np
+import pytest
+
+from agv_graph_control.fleet import FleetLayout, FleetSettings, Perturbation, Simulator, make_method, simulate
+from agv_graph_control.fleet.bounds import throughput_bound
+from agv_graph_control.fleet.discrete import discretize
+from agv_graph_control.fleet.peer_execution import HoldExecutor
+
+PEERS = ("zones", "prioritized", "pibt")
+
+
+@pytest.fixture(scope="module")
+def layouts():
+    return {name: FleetLayout(name) for name in ("warehouse", "loop_spurs", "open_rmf_example")}
+
+
+@pytest.mark.parametrize("method", PEERS)
+@pytest.mark.parametrize("name, agvs", [("warehouse", 4), ("loop_spurs", 3), ("open_rmf_example", 1)])
+def test_peer_completes_orders_without_collision_or_deadlock(layouts, method, name, agvs):
+    r = simulate(layouts[name], method, agvs, orders="random:1", duration=240.0, seed=1)
+    assert r.method == method
+    assert r.collisions == 0
+    assert r.min_separation is None or r.min_separation >= 1.0 - 1e-9
+    assert not r.deadlock
+    assert r.orders_completed >= agvs
+
+
+@pytest.mark.parametrize("method", PEERS)
+def test_peer_is_safe_and_recovers_under_perturbations(layouts, method):
+    perturb = (Perturbation(0, 20.0, 15.0, 0.0), Perturbation(1, 30.0, 30.0, 0.25),
+               Perturbation(2, 50.0, 10.0, 0.0))
+    r = simulate(layouts["warehouse"], method, 5, orders="random:2", duration=240.0, seed=2,
+                 perturbations=perturb)
+    assert r.collisions == 0 and not r.deadlock
+    assert r.orders_completed >= 5
+
+
+@pytest.mark.parametrize("method", PEERS)
+def test_peer_throughput_is_below_the_upper_bound(layouts, method):
+    lay = layouts["loop_spurs"]
+    s = FleetSettings()
+    r = simulate(lay, method, 4, orders="random:3", duration=300.0, seed=3)
+    b = throughput_bound(lay.graph, lay.station_names, 4, s.max_speed, s.separation, s.dwell,
+                         s.max_acceleration)
+    assert 0 < r.throughput <= b.upper_bound
+
+
+def test_hold_executor_grants_holds_in_key_order(layouts):
+    lay = layouts["loop_spurs"]
+    dg = discretize(lay.graph, 1.0)
+    a, b = int(lay.stations[0]), int(lay.stations[1])
+    exe = HoldExecutor(dg, FleetSettings(), 2, [a, b])
+    node = int(dg.edge_nodes[lay.graph.edge_index("south3")][2])
+    exe.add(0, node, 5.0)
+    exe.add(1, node, 2.0)
+    assert exe.holder(node) == 1 and exe.pending(node) == 2
+    assert exe.granted(1, 1) and not exe.granted(0, 1)
+    exe._release(1, 1)
+    assert exe.granted(0, 1)
+
+
+def test_zones_hold_exclusive_blocks(layouts):
+    lay = layouts["warehouse"]
+    sim = Simulator(lay, make_method("zones"), 6, "random:4", FleetSettings(duration=120, seed=4))
+    m = sim.method
+    for _ in range(600):
+        sim.step()
+        held = {}
+        for i, tr in enumerate(m.trip):
+            zs = [m.dock_zone[i]] if tr is None else tr.zones[tr.first:tr.last + 1]
+            for z in zs:
+                assert held.setdefault(int(z), i) == i, "a zone is held by two AGVs"
+        assert (m.arc_count >= 0).all()
+    assert sim.result().collisions == 0
+
+
+def test_prioritized_reservation_table_has_no_overlap(layouts):
+    lay = layouts["warehouse"]
+    sim = Simulator(lay, make_method("prioritized"), 6, "random:5", FleetSettings(duration=120, seed=5))
+    for _ in range(900):
+        sim.step()
+    table = sim.method.table
+    for items in table.items:
+        for (s1, e1, a1), (s2, e2, a2) in zip(items[:-1], items[1:]):
+            assert s1 <= s2 and (e1 <= s2 or a1 == a2)
+    assert sim.method.statistics()["plans"] >= 6
