@@ -25,6 +25,8 @@ ATTEMPTS_PER_STEP = 3
 DETOURS_PER_STEP = 1
 #: Longest detour accepted instead of waiting, as a multiple of the shortest route.
 DETOUR_FACTOR = 1.5
+#: Orient the layout's cycles one way when routes get at most this much longer on average.
+MAX_STRETCH = 2.5
 #: Look-ahead hops along a route beyond the current edge.
 HOPS = 3
 
@@ -40,13 +42,27 @@ class FieldMethod(FleetMethod):
 
     name = "field"
 
-    def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP):
+    def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto"):
+        if orientation not in ("auto", "none"):
+            raise ValueError(f"orientation={orientation!r}: choose 'auto' (one-way circulation "
+                             "on the layout's cycles where it pays) or 'none'")
         self.attempts_per_step = int(attempts_per_step)
+        self.orientation = orientation
 
     # ------------------------------------------------------------------ setup
     def reset(self, layout: FleetLayout, state: FleetState, settings: FleetSettings) -> None:
         from scipy.sparse import csr_matrix  # noqa: F401  (fail early if scipy is missing)
 
+        self.oriented_edges = 0
+        self.route_stretch = 1.0
+        if self.orientation == "auto":
+            from .orientation import orient
+
+            direction, cost, two_way = orient(layout)
+            if direction is not None and cost <= MAX_STRETCH * two_way:
+                layout = FleetLayout(layout.graph, direction=direction)
+                self.oriented_edges = int(np.count_nonzero(direction != layout.one_way))
+                self.route_stretch = cost / two_way if two_way > 0 else 1.0
         self.layout = lay = layout
         self.settings = settings
         n = state.n
@@ -224,12 +240,15 @@ class FieldMethod(FleetMethod):
         self._grant(i, verts, arcs, t)
         return True
 
-    def _free_station(self, i: int) -> int:
+    def _free_station(self, i: int, towards: int = -1) -> int:
+        """The free station nearest to AGV ``i`` (by way of it, towards ``towards``), or -1."""
         lay = self.layout
         free = lay.stations[self.holder[lay.stations] < 0]
         if free.size == 0:
             return -1
         d = lay.distance[self.docked_at[i], free]
+        if towards >= 0:
+            d = d + lay.distance[free, towards]
         return int(free[np.argmin(d)])
 
     def _reservations(self, t: float, state: FleetState) -> None:
@@ -272,7 +291,7 @@ class FieldMethod(FleetMethod):
             if h >= 0 and h != i:
                 if self.override[i] >= 0:
                     # The free station it was sent to has been taken meanwhile: another one.
-                    f = self._free_station(i)
+                    f = self._free_station(i, int(state.goal[i]))
                     if f >= 0:
                         self.override[i] = f
                     continue
@@ -280,9 +299,9 @@ class FieldMethod(FleetMethod):
                         and self.override[h] < 0:
                     tg = int(target[h])
                     other = int(self.holder[tg]) if tg >= 0 else -1
-                    stuck = tg < 0 or (other >= 0 and other != h and not self.in_flight[other])
+                    stuck = tg < 0 or (other >= 0 and other != h)
                     if stuck or oldest_frozen:
-                        f = self._free_station(h)
+                        f = self._free_station(h, tg)
                         if f >= 0:
                             self.override[h] = f
                             self.stats["evictions"] += 1
@@ -453,6 +472,8 @@ class FieldMethod(FleetMethod):
 
     def statistics(self) -> dict:
         out = dict(self.stats)
+        out["oriented_edges"] = self.oriented_edges
+        out["route_stretch"] = self.route_stretch
         out["junction_decisions"] = self.regions.decisions
         out["y_field_decisions"] = self.regions.y_decisions
         return out

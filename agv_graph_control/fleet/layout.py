@@ -44,12 +44,18 @@ class FleetLayout:
         The graph, or anything `load_graph` accepts (a path, a bundled name, ``"Y"``).
         Declared stations are ``graph.stations``; without them the stations are the leaves.
         One-way edges are ``graph.one_way`` (travelled from tail to head).
+    direction : array of int, shape (E,), optional
+        Overrides the travel directions: +1 tail to head only, -1 head to tail only, 0 both
+        (`fleet.orientation` computes one). Default: from ``graph.one_way``.
 
     Attributes
     ----------
     tail, head, length : ndarray, shape (E,)
         Edge ends (vertex indices) and lengths.
     one_way : ndarray of bool, shape (E,)
+        Travelled from tail to head only (as declared by the graph).
+    direction : ndarray of int, shape (E,)
+        +1 tail to head only, -1 head to tail only, 0 both ways.
     degree : ndarray of int, shape (V,)
     stations : ndarray of int, shape (S,)
         Station vertices.
@@ -63,7 +69,7 @@ class FleetLayout:
         First edge of a shortest route from u to w (-1 when u == w or w is unreachable).
     """
 
-    def __init__(self, graph):
+    def __init__(self, graph, direction=None):
         if not isinstance(graph, GuidePathGraph):
             graph = load_graph(graph)
         self.graph = graph
@@ -77,6 +83,14 @@ class FleetLayout:
         self.length = graph.lengths.copy()
         one_way = frozenset(getattr(graph, "one_way", ()) or ())
         self.one_way = np.array([n in one_way for n in graph.edge_names], dtype=bool)
+        if direction is None:
+            self.direction = self.one_way.astype(np.int8)
+        else:
+            self.direction = np.asarray(direction, dtype=np.int8).copy()
+            if self.direction.shape != (len(graph.edge_names),) or \
+                    np.any(np.abs(self.direction) > 1) or np.any(self.one_way & (self.direction != 1)):
+                raise LayoutError("direction must give -1, 0 or +1 for every edge and keep the "
+                                  "declared one-way edges forward")
         self.degree = np.bincount(np.concatenate([self.tail, self.head]),
                                   minlength=self.n_vertices)
         declared = tuple(getattr(graph, "stations", ()) or ())
@@ -106,8 +120,9 @@ class FleetLayout:
     def arcs(self):
         """Allowed arcs as arrays ``(arc, source vertex, target vertex, length)``."""
         e = np.arange(self.n_edges)
-        fwd = (2 * e, self.tail, self.head, self.length)
-        back = ~self.one_way
+        ok = self.direction >= 0
+        fwd = (2 * e[ok], self.tail[ok], self.head[ok], self.length[ok])
+        back = self.direction <= 0
         bwd = (2 * e[back] + 1, self.head[back], self.tail[back], self.length[back])
         return tuple(np.concatenate([f, b]) for f, b in zip(fwd, bwd))
 
