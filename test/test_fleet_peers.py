@@ -86,3 +86,12 @@ def test_prioritized_reservation_table_has_no_overlap(layouts):
         for (s1, e1, a1), (s2, e2, a2) in zip(items[:-1], items[1:]):
             assert s1 <= s2 and (e1 <= s2 or a1 == a2)
     assert sim.method.statistics()["plans"] >= 6
+
+
+@pytest.mark.parametrize("method", ["prioritized", "pibt"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, seed):
+    # Regression: a plan inserted before a granted hold (prioritized) put two AGVs on one node.
+    r = simulate(layouts["loop_spurs"], method, 5, orders=f"random:{seed}", duration=200.0, seed=seed)
+    assert r.extra["hold_violations"] == 0
+    assert r.collisions == 0 and not r.deadlock

@@ -1,4 +1,5 @@
-"""``agv bench patterns``: T*, our pattern periods and blocking-zone control, side by side."""
+"""``agv bench patterns``: T*, our pattern periods and blocking-zone control, side by side;
+``agv bench fleet``: the fleet methods against fleet size, with the throughput upper bound."""
 
 from __future__ import annotations
 
@@ -34,7 +35,79 @@ def register(subparsers) -> None:
                    help="seconds of each ROS run (default 40)")
     p.add_argument("--json", action="store_true", help="print a JSON list of rows")
     p.set_defaults(func=run_patterns)
+    f = kinds.add_parser(
+        "fleet", help="fleet methods against fleet size, with the throughput upper bound",
+        description="Run every method (the field method and its peers: blocking zones, prioritized "
+                    "planning, PIBT) on the same instances of each layout (random:SEED orders, seeds "
+                    "0..S-1) and print throughput (mean and spread over the seeds), order times, waits, "
+                    "protective stops, least separation, collisions, deadlocks and the upper bound.")
+    f.add_argument("--graph", action="append", required=True, metavar="FILE",
+                   help="a layout: YAML or Open-RMF file, or a bundled name (repeatable)")
+    f.add_argument("--agvs", default="2,4,8,16,32",
+                   help="comma-separated fleet sizes (default 2,4,8,16,32; sizes above a layout's "
+                        "limit are reported as refused)")
+    f.add_argument("--methods", default="field,zones,prioritized,pibt",
+                   help="comma-separated methods (default field,zones,prioritized,pibt)")
+    f.add_argument("--seeds", type=int, default=5, help="seeds per instance (default 5)")
+    f.add_argument("--duration", type=float, default=600.0, help="simulated seconds per run (default 600)")
+    f.add_argument("--separation", type=float, default=None, help="delta in metres (default 1)")
+    f.add_argument("--dwell", type=float, default=None, help="dwell at each station in seconds (default 2)")
+    f.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    f.set_defaults(func=run_fleet)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def run_fleet(args) -> int:
+    from dataclasses import replace
+
+    from agv_graph_control.cli._common import fail, print_json
+    from agv_graph_control.fleet.simulator import METHODS, FleetSettings
+    from agv_graph_control.graph import GraphError
+
+    try:
+        from agv_graph_control.fleet.benchmark import (bench_fleet, compare, format_comparison,
+                                                       format_table, parse_int_list)
+
+        agvs = parse_int_list(args.agvs, "--agvs")
+    except ValueError as exc:
+        return fail(str(exc), args.json)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if not methods or unknown:
+        return fail(f"--methods: unknown {unknown or methods}; choose from {', '.join(METHODS)}", args.json)
+    if not 1 <= args.seeds <= 100:
+        return fail(f"--seeds must be 1..100, got {args.seeds}", args.json)
+    settings = FleetSettings(duration=args.duration)
+    over = {k: v for k, v in (("separation", args.separation), ("dwell", args.dwell)) if v is not None}
+    try:
+        settings = replace(settings, **over).validated()
+    except ValueError as exc:
+        return fail(str(exc), args.json)
+    from agv_graph_control.fleet.layout import FleetLayout
+
+    layouts = []
+    for g in args.graph:
+        try:
+            layouts.append(FleetLayout(g))
+        except (GraphError, ValueError) as exc:
+            return fail(f"--graph {g}: {exc}", args.json)
+
+    def progress(text):
+        if sys.stderr.isatty():
+            print(text, file=sys.stderr)
+
+    rows = bench_fleet(layouts, agvs, methods, args.seeds, settings, progress)
+    if args.json:
+        print_json(rows)
+        return 0
+    print(f"delta = {settings.separation:g} m, v_max = {settings.max_speed:g} m/s, "
+          f"a_max = {settings.max_acceleration} m/s^2, dwell = {settings.dwell:g} s, "
+          f"{settings.duration:g} s per run, seeds 0..{args.seeds - 1}")
+    print(format_table(rows))
+    if "field" in methods:
+        print()
+        print(format_comparison(compare(rows)))
+    return 0
 
 
 def run_patterns(args) -> int:

@@ -64,6 +64,8 @@ class HoldExecutor:
         for i, s in enumerate(start_nodes):
             self.queue[int(s)].append((-np.inf, i))
         self.releases = 0
+        #: Steps at which an AGV stood on a node it did not hold (a planner bug; 0 expected).
+        self.violations = 0
 
     # ------------------------------------------------------------------ holds
     def add(self, i: int, node: int, key: float) -> None:
@@ -159,6 +161,9 @@ class HoldExecutor:
         for i in range(n):
             k = int(self.pos[i])
             path = self.path[i]
+            if not self.granted(i, k):
+                self.violations += 1  # never expected: an AGV on a node it does not hold
+                continue
             if k >= len(path) - 1 or not self.granted(i, k + 1):
                 continue
             e, d = int(state.edge[i]), float(state.dist[i])

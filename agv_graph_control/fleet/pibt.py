@@ -172,4 +172,5 @@ class PibtMethod(FleetMethod):
         return False
 
     def statistics(self) -> dict:
-        return {"decisions": self.decisions, "rounds": self.rounds, "cells": self.dg.n_nodes}
+        return {"decisions": self.decisions, "rounds": self.rounds, "cells": self.dg.n_nodes,
+                "hold_violations": self.exe.violations}

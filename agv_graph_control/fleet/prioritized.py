@@ -11,7 +11,9 @@ Li et al. AAAI 2021): the AGVs waiting at their station for a new trip are taken
 priority (the longest waiting first: aging priorities, so no AGV waits behind others for ever)
 and each plans its whole trip to its goal station by space-time A* within a window of
 ``window`` ticks, avoiding every interval in the table; found paths are added to the table,
-the others wait for the next round. A trip is planned only to a goal station nobody holds; an
+the others wait for the next round. Execution runs ahead of plan time whenever its holds are
+granted, so a new interval is never put before a hold that is already granted (its AGV may be
+there already). A trip is planned only to a goal station nobody holds; an
 AGV whose goal is held by a docked AGV that waits itself is sent to a free station first.
 
 Execution (`fleet.peer_execution`): each interval is a hold keyed by its start tick, so the
@@ -123,6 +125,14 @@ class PrioritizedMethod(FleetMethod):
         def h(node):
             return h_dist[node] / per_tick
 
+        queue = self.exe.queue
+
+        def after_granted(node, start):
+            # A new hold may not overtake a granted one: its AGV may already be there (ADG
+            # execution runs ahead of plan time whenever it can).
+            q = queue[node]
+            return not q or q[0][1] == i or start > q[0][0]
+
         limit = t0 + self.window
         # State: (node, tick of arrival); the AGV holds `node` from `entered` on.
         start_state = (start, t0)
@@ -155,7 +165,8 @@ class PrioritizedMethod(FleetMethod):
                 nxt = (q, t + c)
                 if nxt in came:
                     continue
-                if not (table.free(node, t, t + c, i) and table.free(q, t, t + c, i)):
+                if not (table.free(node, t, t + c, i) and table.free(q, t, t + c, i)
+                        and after_granted(q, t)):
                     continue
                 came[nxt] = here
                 heapq.heappush(frontier, (t + c + h(q), t + c, q))
@@ -239,4 +250,5 @@ class PrioritizedMethod(FleetMethod):
 
     def statistics(self) -> dict:
         return {"plans": self.planned, "failed_attempts": self.failed, "detours": self.detours,
-                "rounds": self.rounds, "cells": self.dg.n_nodes}
+                "rounds": self.rounds, "cells": self.dg.n_nodes,
+                "hold_violations": self.exe.violations}
