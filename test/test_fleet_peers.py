@@ -95,3 +95,15 @@ def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, 
     r = simulate(layouts["loop_spurs"], method, 5, orders=f"random:{seed}", duration=200.0, seed=seed)
     assert r.extra["hold_violations"] == 0
     assert r.collisions == 0 and not r.deadlock
+
+
+def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
+    lay = layouts["loop_spurs"]
+    sim = Simulator(lay, make_method("zones"), 3, "random:0", FleetSettings(duration=60, seed=0))
+    m = sim.method
+    # girth 104 m (the loop), h = reach + delta/2 + 4 cells: fewer AGVs than girth / h.
+    assert m.cycle_cap == int(np.ceil(104.0 / m.hold_max)) - 1
+    assert 0 < m.cycle_cap < 104.0 / m.hold_max
+    plain = Simulator(lay, make_method("zones", orientation="none"), 3, "random:0",
+                      FleetSettings(duration=60, seed=0)).method
+    assert plain.oriented_edges == 0 and m.oriented_edges > 0

@@ -69,6 +69,11 @@ class DeltaGraph:
         """Shortest cell length."""
         return float(min(self.arc_length.values()))
 
+    @property
+    def max_cell(self) -> float:
+        """Longest cell length."""
+        return float(max(self.arc_length.values()))
+
     def length(self, u: int, v: int) -> float:
         """Length of the cell between adjacent nodes ``u`` and ``v``."""
         return self.arc_length[(u, v)]

@@ -13,15 +13,20 @@ free; a junction block only together with the zones up to the next lane segment 
 AGV ever stops inside a junction block); it stops delta / 2 before the first zone it does not
 hold; and releases a zone once its ball has left it.
 
-Deadlock avoidance (reservation, banker's-style): a docked AGV may start a trip only when its
-route reservation is granted: its goal station is free (nobody docked at it, going to it or
-still leaving its spur), no lane of the route is reserved in the opposite direction (no
-head-on meeting) and the union of the reserved directed lanes stays acyclic. Then every AGV
-waits only for AGVs further along the topological order of that DAG, so the last one can
-always move; a request waiting longer than a freeze time stops all other grants until it is
-granted; an AGV whose goal is held by a docked AGV that waits itself is sent to a free station
-first (one exists: N <= S - 1). Same admission rule as the field method (docs/FLEET.md 4.3), so
-the comparison isolates the junction: here a junction block admits one AGV at a time.
+Deadlock avoidance (reservation, banker's-style, Reveliotis/Fanti): the layout's cycles are
+oriented one way as the field method orients them (`fleet.orientation`, where routes stretch
+at most 2.5x); a docked AGV may start a trip only when its route reservation is granted: its
+goal station is free (nobody docked at it, going to it or still leaving its spur), no lane of
+the route is reserved in the opposite direction (no head-on meeting), and every strongly
+connected set of reserved lanes is used by at most ``ceil(girth / h) - 1`` AGVs in flight,
+h the longest stretch of zones one AGV holds or waits for (its ball, its claims ahead, one
+junction block). A cycle of waiting AGVs would hold every zone of a directed cycle of the
+reserved lanes (each waits for the zone right after its own), at least girth long, so it needs
+more AGVs than that: **no deadlock**. A request waiting longer than a freeze time stops all
+other grants until it is granted; an AGV whose goal is held by a docked AGV that waits itself
+is sent to a free station first (one exists: N <= S - 1). The rules are the field method's
+(docs/FLEET.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
+junction block admits one AGV at a time.
 """
 
 from __future__ import annotations
@@ -33,7 +38,12 @@ import numpy as np
 
 from .discrete import discretize
 from .lanes import barrier_speed, horizon
+from .layout import FleetLayout
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
+
+#: Orient the layout's cycles one way (as the field method does) when routes get at most this
+#: much longer on average.
+MAX_STRETCH = 2.5
 
 
 @dataclass
@@ -59,12 +69,32 @@ class ZonesMethod(FleetMethod):
 
     name = "zones"
 
+    def __init__(self, orientation: str = "auto"):
+        if orientation not in ("auto", "none"):
+            raise ValueError(f"orientation={orientation!r}: choose 'auto' (the field method's "
+                             "one-way circulation where it pays) or 'none'")
+        self.orientation = orientation
+
     def reset(self, layout, state: FleetState, settings: FleetSettings) -> None:
+        self.oriented_edges = 0
+        if self.orientation == "auto":
+            from .orientation import orient
+
+            direction, cost, two_way = orient(layout)
+            if direction is not None and cost <= MAX_STRETCH * two_way:
+                layout = FleetLayout(layout.graph, direction=direction)
+                self.oriented_edges = int(np.count_nonzero(direction != layout.one_way))
         self.layout = lay = layout
         self.settings = s = settings
         self.dg = dg = discretize(lay.graph, s.separation)
         self.half = 0.5 * s.separation
-        self.reach = self.half + horizon(s.separation, s.max_speed, s.max_acceleration, s.time_step) + 0.5
+        self.reach = self.half + horizon(s.separation, s.max_speed, s.max_acceleration, s.time_step) + 0.2
+        # Longest stretch of zones an AGV in flight holds or waits for: the ball behind (half
+        # delta, rounded to a cell), the claims ahead (reach, rounded to a cell) and one
+        # junction block (two cells).
+        self.hold_max = self.reach + self.half + 4.0 * dg.max_cell
+        self.cycle_cap = (None if not math.isfinite(lay.girth)
+                          else max(int(math.ceil(lay.girth / self.hold_max)) - 1, 0))
         # Zone of every cell: the junction's block next to a junction, else its own.
         V = lay.n_vertices
         self.zone_of_cell: dict[tuple[int, int], int] = {}
@@ -140,25 +170,41 @@ class ZonesMethod(FleetMethod):
                      arcs=arcs)
 
     # ------------------------------------------------------------------ reservations
-    def _acyclic_with(self, arcs) -> bool:
+    def _capacity_ok(self, i: int, arcs) -> bool:
+        """Every strongly connected set of reserved lanes (the route added) is used by at
+        most `cycle_cap` AGVs in flight, this one included (module docstring)."""
+        if self.cycle_cap is None or not arcs:
+            return True
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
         lay = self.layout
         used = np.flatnonzero(self.arc_count > 0)
         allarcs = np.unique(np.concatenate([used, np.asarray(arcs, dtype=int)]))
-        if allarcs.size == 0:
-            return True
         e = allarcs // 2
         fwd = allarcs % 2 == 0
         src = np.where(fwd, lay.tail[e], lay.head[e])
         dst = np.where(fwd, lay.head[e], lay.tail[e])
-        verts = np.unique(np.concatenate([src, dst]))
-        idx = {int(v): k for k, v in enumerate(verts)}
-        m = coo_matrix((np.ones(len(src)), ([idx[int(v)] for v in src], [idx[int(v)] for v in dst])),
-                       shape=(len(verts), len(verts)))
-        ncomp, _ = connected_components(m, directed=True, connection="strong")
-        return ncomp == len(verts)
+        nv = lay.n_vertices
+        m = coo_matrix((np.ones(len(src)), (src, dst)), shape=(nv, nv)).tocsr()
+        ncomp, labels = connected_components(m, directed=True, connection="strong")
+        if ncomp == nv:
+            return True  # acyclic
+        sizes = np.bincount(labels, minlength=ncomp)
+        count = np.zeros(ncomp, dtype=int)
+        owners = [(k, [a for a, _ in tr.arcs]) for k, tr in enumerate(self.trip) if tr is not None]
+        owners.append((i, list(arcs)))
+        for _, own in owners:
+            own = np.asarray(own, dtype=int)
+            if own.size == 0:
+                continue
+            oe = own // 2
+            of = own % 2 == 0
+            ls = labels[np.where(of, lay.tail[oe], lay.head[oe])]
+            ld = labels[np.where(of, lay.head[oe], lay.tail[oe])]
+            comps = np.unique(ls[(ls == ld) & (sizes[ls] > 1)])
+            count[comps] += 1
+        return bool(count.max(initial=0) <= self.cycle_cap)
 
     def _route(self, start: int, goal: int):
         """A shortest route, else a shortest one avoiding lanes reserved the other way."""
@@ -196,7 +242,7 @@ class ZonesMethod(FleetMethod):
             return False
         trip = self._build_trip(start, goal, verts)
         arcs = [a for a, _ in trip.arcs]
-        if any(self.arc_count[a ^ 1] > 0 for a in arcs) or not self._acyclic_with(arcs):
+        if any(self.arc_count[a ^ 1] > 0 for a in arcs) or not self._capacity_ok(i, arcs):
             return False
         for a in arcs:
             self.arc_count[a] += 1
@@ -354,4 +400,5 @@ class ZonesMethod(FleetMethod):
 
     def statistics(self) -> dict:
         return {"grants": self.grants, "refused_attempts": self.refusals, "detours": self.detours,
-                "freezes": self.freezes, "zones": int(self.n_zones)}
+                "freezes": self.freezes, "zones": int(self.n_zones), "cycle_cap": self.cycle_cap,
+                "oriented_edges": self.oriented_edges}
