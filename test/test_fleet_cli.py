@@ -18,10 +18,10 @@ def _json(capsys, argv):
 
 def test_field_run_json(capsys):
     code, out = _json(capsys, ["simulate", "fleet", "--graph", "loop_spurs", "--agvs", "4",
-                               "--duration", "120", "--orders", "random:2", "--json"])
+                               "--duration", "300", "--orders", "random:2", "--json"])
     assert code == 0
     assert KEYS <= set(out)
-    assert out["method"] == "field" and out["agvs"] == 4 and out["duration"] == pytest.approx(120)
+    assert out["method"] == "field" and out["agvs"] == 4 and out["duration"] == pytest.approx(300)
     assert out["collisions"] == 0 and out["deadlock"] is False and out["livelock"] is False
     assert out["orders_completed"] >= 1
     assert 0 < out["throughput"] <= out["upper_bound_throughput"]

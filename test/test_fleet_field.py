@@ -139,3 +139,41 @@ def test_without_acceleration_limit_safe_too():
     res, _ = run_checked(FleetLayout("loop_spurs"), 5, "random:2", duration=120.0,
                          max_acceleration=None)
     assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
+
+
+def test_depth_first_orientation_is_strongly_connected_and_keeps_bridges_two_way():
+    from agv_graph_control.fleet.orientation import depth_first_orientation, station_cost
+
+    lay = FleetLayout(ring_with_spurs())
+    direction, bridge = depth_first_orientation(lay)
+    names = lay.edge_names
+    assert {names[e] for e in np.flatnonzero(bridge)} == {"pa", "pb", "pc", "pd"}
+    assert np.all(direction[bridge] == 0) and np.all(direction[~bridge] != 0)
+    oriented = FleetLayout(lay.graph, direction=direction)
+    assert np.all(np.isfinite(oriented.station_distances()))
+    assert station_cost(lay, direction) == pytest.approx(
+        oriented.station_distances()[~np.eye(4, dtype=bool)].mean())
+
+
+def test_circulation_is_used_where_it_pays_and_keeps_stations_reachable():
+    from agv_graph_control.fleet.orientation import orient
+
+    lay = FleetLayout("warehouse")
+    direction, cost, two_way = orient(lay)
+    assert direction is not None and two_way <= cost < 2.5 * two_way
+    assert np.all(np.isfinite(FleetLayout(lay.graph, direction=direction).station_distances()))
+    assert orient(FleetLayout("Y"))[0] is None  # a tree: nothing to orient
+    m = FieldMethod()
+    Simulator(lay, m, 4, "random:0", FleetSettings(duration=1.0))
+    assert m.oriented_edges > 0 and m.route_stretch == pytest.approx(cost / two_way)
+    assert np.any(m.layout.direction == -1) or np.any(m.layout.direction == 1)
+
+
+def test_two_way_mode_is_safe_and_live_too():
+    s = FleetSettings(duration=150.0, seed=1)
+    res = Simulator(FleetLayout("loop_spurs"), FieldMethod(orientation="none"), 6, "random:4",
+                    s).run()
+    assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
+    assert res.extra["oriented_edges"] == 0
+    with pytest.raises(ValueError, match="orientation"):
+        FieldMethod(orientation="sideways")

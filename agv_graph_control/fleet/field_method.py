@@ -60,9 +60,10 @@ class FieldMethod(FleetMethod):
 
             direction, cost, two_way = orient(layout)
             if direction is not None and cost <= MAX_STRETCH * two_way:
-                layout = FleetLayout(layout.graph, direction=direction)
+                oriented = FleetLayout(layout.graph, direction=direction)
                 self.oriented_edges = int(np.count_nonzero(direction != layout.one_way))
                 self.route_stretch = cost / two_way if two_way > 0 else 1.0
+                layout = oriented
         self.layout = lay = layout
         self.settings = settings
         n = state.n
