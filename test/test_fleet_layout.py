@@ -77,7 +77,9 @@ def test_open_rmf_one_direction_lane_is_one_way():
 def test_girth_and_cycle_capacity():
     lay = FleetLayout(ring_with_spurs())
     assert lay.girth == pytest.approx(16.0)
-    assert lay.cycle_capacity(1.0) == 5  # largest integer below 16 / 3
+    # Edge weights 4 - 2 (both ends junctions): the least cycle weighs 8, capacity 7.
+    assert lay.cycle_capacity(1.0) == 7
+    assert lay.cycle_capacity(2.0) == 0  # weights 2 - 2 = 0: no AGV on a cycle of waiting
     tree = FleetLayout("Y")
     assert math.isinf(tree.girth) and tree.cycle_capacity(0.1) is None
     demo = FleetLayout("demo")

@@ -109,7 +109,7 @@ class FleetLayout:
         self.is_spur = np.zeros(self.n_edges, dtype=bool)
         self.is_spur[self.station_edge[self.station_edge >= 0]] = True
         self._routing()
-        self.girth = self._girth()
+        self.girth = self.shortest_cycle(self.length)
 
     # ------------------------------------------------------------------ construction
     def _spur(self, v: int) -> int:
@@ -153,8 +153,8 @@ class FleetLayout:
         rows = np.broadcast_to(np.arange(n)[:, None], (n, n))
         self.next_edge = np.where(ok, edge_of[rows, np.where(ok, nxt, 0)], -1)
 
-    def _girth(self) -> float:
-        """Length of the shortest cycle of the undirected graph (inf for a tree).
+    def shortest_cycle(self, weight) -> float:
+        """Least total ``weight`` (>= 0 per edge) of a cycle of the undirected graph (inf: a tree).
 
         For every root s and every edge (u, w) not in the shortest-path tree of s,
         ``d(s, u) + l + d(s, w)`` is the length of a closed walk containing a cycle, and for s
@@ -164,21 +164,23 @@ class FleetLayout:
         from scipy.sparse.csgraph import shortest_path
 
         n = self.n_vertices
+        weight = np.asarray(weight, dtype=float)
         best = math.inf
         pairs = {}
         for k, (u, w) in enumerate(zip(self.tail, self.head)):
             key = (min(u, w), max(u, w))
             if key in pairs:
-                best = min(best, self.length[k] + self.length[pairs[key]])
-                if self.length[k] < self.length[pairs[key]]:
+                best = min(best, weight[k] + weight[pairs[key]])
+                if weight[k] < weight[pairs[key]]:
                     pairs[key] = k
             else:
                 pairs[key] = k
         keep = np.array(sorted(pairs.values()), dtype=int)
         if keep.size == 0:
             return best
-        u, w, ln = self.tail[keep], self.head[keep], self.length[keep]
-        mat = csr_matrix((ln, (u, w)), shape=(n, n))
+        u, w, ln = self.tail[keep], self.head[keep], weight[keep]
+        # Zero weights would read as "no edge" in a sparse matrix: shift them by a hair.
+        mat = csr_matrix((np.maximum(ln, 1e-12), (u, w)), shape=(n, n))
         dist, pred = shortest_path(mat, method="D", directed=False, return_predecessors=True)
         tree = (pred[:, w] == u[None, :]) | (pred[:, u] == w[None, :])
         cand = dist[:, u] + ln[None, :] + dist[:, w]
@@ -187,11 +189,15 @@ class FleetLayout:
 
     def cycle_capacity(self, separation: float) -> int | None:
         """Most AGVs in flight whose routes may share a strongly connected set of reserved
-        lanes: the largest integer below girth / (3 delta) (docs/FLEET.md 4.3); None: no
-        cycle (a tree), no bound."""
+        lanes (docs/FLEET.md 4.3, condition 3): the largest integer below the least cycle
+        weight with edge weights ``length / delta - (number of its ends that are junctions)``
+        (>= 0 on an admitted layout, edges >= 2 delta); None for a tree (no bound needed)."""
         if not math.isfinite(self.girth):
             return None
-        return max(int(math.ceil(self.girth / (3.0 * separation))) - 1, 0)
+        ends = self.is_junction[self.tail].astype(float) + self.is_junction[self.head]
+        weight = np.maximum(self.length / separation - ends, 0.0)
+        g = self.shortest_cycle(weight)
+        return max(int(math.ceil(g - 1e-9)) - 1, 0)
 
     # ------------------------------------------------------------------ queries
     def route(self, u: int, w: int) -> list[int]:

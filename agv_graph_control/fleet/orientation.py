@@ -132,17 +132,50 @@ def orient(layout: FleetLayout):
             direction, cost = cand, c
     if not math.isfinite(cost):
         return None, math.inf, two_way
+    # Local search: reverse the directed cycle closed by an edge and the shortest way back
+    # (reversing a directed cycle keeps every vertex reachable from every other).
     improved = True
     while improved and budget > 0:
         improved = False
         for e in free:
             if budget <= 0:
                 break
+            cycle = _cycle_through(layout, direction, int(e))
+            if cycle is None:
+                continue
             budget -= 1
-            direction[e] = -direction[e]
+            direction[cycle] = -direction[cycle]
             c = station_cost(layout, direction)
             if c < cost - 1e-9:
                 cost, improved = c, True
             else:
-                direction[e] = -direction[e]
+                direction[cycle] = -direction[cycle]
     return direction, cost, two_way
+
+
+def _cycle_through(layout: FleetLayout, direction, e: int):
+    """Edges of the directed cycle made of edge ``e`` and a shortest way back (None if none)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    if direction[e] == 0:
+        return None
+    u, v = (layout.tail[e], layout.head[e]) if direction[e] > 0 else (layout.head[e], layout.tail[e])
+    fwd, back = direction > 0, direction < 0
+    idx = np.arange(layout.n_edges)
+    keep_f, keep_b = fwd & (idx != e), back & (idx != e)
+    src = np.concatenate([layout.tail[keep_f], layout.head[keep_b]])
+    dst = np.concatenate([layout.head[keep_f], layout.tail[keep_b]])
+    eid = np.concatenate([idx[keep_f], idx[keep_b]])
+    n = layout.n_vertices
+    mat = csr_matrix((layout.length[eid], (src, dst)), shape=(n, n))
+    dist, pred = dijkstra(mat, directed=True, indices=int(v), return_predecessors=True)
+    if not math.isfinite(dist[u]):
+        return None
+    pair = {(int(a), int(b)): int(k) for a, b, k in zip(src, dst, eid)}
+    out, w = [e], int(u)
+    while w != v:
+        p = int(pred[w])
+        out.append(pair[(p, w)])
+        w = p
+    return np.array(out, dtype=int)
