@@ -251,3 +251,16 @@ def test_throughput_counts_after_the_warm_up_and_records_a_trajectory():
     assert res.throughput == pytest.approx(after / (200.0 - res.warmup))
     assert len(res.trajectory["t"]) == pytest.approx(200, abs=1)
     assert "trajectory" not in res.as_dict()
+
+
+def test_random_perturbations_and_settings_validation():
+    from agv_graph_control.fleet.simulator import random_perturbations
+
+    ps = random_perturbations(np.random.default_rng(0), 5, 100.0, 30, longest=10.0)
+    assert len(ps) == 30
+    assert all(0 <= p.agv < 5 and 0 <= p.start <= 100 and 0.5 <= p.duration <= 10.0
+               and p.speed_factor in (0.0, 0.25, 0.5) for p in ps)
+    with pytest.raises(ValueError, match="separation"):
+        FleetSettings(separation=0.0).validated()
+    with pytest.raises(ValueError, match="max_acceleration"):
+        FleetSettings(max_acceleration=-1.0).validated()
