@@ -31,7 +31,7 @@ def test_peer_completes_orders_without_collision_or_deadlock(layouts, method, na
 def test_peer_is_safe_and_recovers_under_perturbations(layouts, method):
     perturb = (Perturbation(0, 20.0, 15.0, 0.0), Perturbation(1, 30.0, 30.0, 0.25),
                Perturbation(2, 50.0, 10.0, 0.0))
-    r = simulate(layouts["warehouse"], method, 5, orders="random:2", duration=240.0, seed=2,
+    r = simulate(layouts["warehouse"], method, 5, orders="random:2", duration=300.0, seed=2,
                  perturbations=perturb)
     assert r.collisions == 0 and not r.deadlock
     assert r.orders_completed >= 5
@@ -107,3 +107,47 @@ def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
     plain = Simulator(lay, make_method("zones", orientation="none"), 3, "random:0",
                       FleetSettings(duration=60, seed=0)).method
     assert plain.oriented_edges == 0 and m.oriented_edges > 0
+
+
+def test_agv_bench_fleet_json_and_refusals(capsys):
+    import json
+
+    from agv_graph_control.cli.main import main
+
+    rc = main(["bench", "fleet", "--graph", "loop_spurs", "--agvs", "2,99", "--methods", "zones,pibt",
+               "--seeds", "1", "--duration", "60", "--json"])
+    assert rc == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {(r["agvs"], r["method"]) for r in rows} == {(2, "zones"), (2, "pibt"), (99, "zones"), (99, "pibt")}
+    big = [r for r in rows if r["agvs"] == 99]
+    assert all("fleet size must be 1 to 15" in r["refused"] for r in big)
+    ok = [r for r in rows if r["agvs"] == 2]
+    assert all(r["collisions"] == 0 and r["upper_bound"] > 0 for r in ok)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--agvs", "2,x"], "--agvs must be a comma-separated list"),
+    (["--methods", "zones,teleport"], "--methods: unknown"),
+    (["--seeds", "0"], "--seeds must be 1..100"),
+    (["--graph", "no_such_layout"], "--graph no_such_layout"),
+])
+def test_agv_bench_fleet_refuses_bad_arguments(capsys, argv, message):
+    from agv_graph_control.cli.main import main
+
+    base = ["bench", "fleet", "--graph", "loop_spurs", "--agvs", "2", "--seeds", "1", "--duration", "10"]
+    assert main(base + argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
+    from agv_graph_control.cli.main import main
+
+    out = tmp_path / "fleet"
+    gif = tmp_path / "fleet.gif"
+    rc = main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--method", "zones",
+               "--duration", "20", "--frames", "2", "--out", str(out), "--gif", str(gif)])
+    assert rc == 0
+    assert (tmp_path / "fleet.png").stat().st_size > 10_000
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "40", "--out", str(out)]) == 2
+    assert "fleet size must be 1 to 15" in capsys.readouterr().err

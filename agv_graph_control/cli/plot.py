@@ -67,6 +67,20 @@ def register(subparsers) -> None:
                        "and docking events.")
     p.add_argument("recording", metavar="RECORDING", help="the recording file (JSON lines)")
     common(p, "run")
+    p = sub.add_parser("fleet", help="a fleet run: layout, AGVs, routes, junction regions (and a GIF)",
+                       description="Simulate a fleet run (agv simulate fleet's simulator) and draw it: "
+                       "the layout with its junction regions (discs of radius delta) and stations, "
+                       "the AGVs and their routes to their goals, at several instants; --gif also "
+                       "writes the run as an animation (needs Pillow).")
+    p.add_argument("--graph", default="warehouse", metavar="FILE",
+                   help="a YAML or Open-RMF file, or a bundled layout name (default warehouse)")
+    p.add_argument("--agvs", type=int, default=8, help="fleet size (default 8)")
+    p.add_argument("--method", default="field", help="field | zones | prioritized | pibt (default field)")
+    p.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start stations and orders (default 0)")
+    p.add_argument("--frames", type=int, default=4, help="snapshots in the picture (default 4)")
+    p.add_argument("--gif", default=None, metavar="PATH", help="also write the run as a GIF")
+    common(p, "fleet")
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
@@ -131,8 +145,32 @@ def _build(what: str, args):
             raise ValueError(f"--duration {duration}: must be in (0, 10000] time units")
         starts = [] if args.no_orbits else (None if args.start is None else [parse_start(s) for s in args.start])
         return plot_field(field, starts=starts, duration=duration, title=title)
+    if what == "fleet":
+        return _fleet(args)
     if what == "run":
         from agv_graph_control.plot.run_plot import plot_run
 
         return plot_run(args.recording)
     raise ValueError(f"unknown picture {what!r}")
+
+
+def _fleet(args):
+    from agv_graph_control.fleet import FleetLayout, FleetSettings, Simulator, make_method
+    from agv_graph_control.plot.fleet_plot import animate_fleet_run, plot_fleet_run
+
+    if not 1 <= args.frames <= 8:
+        raise ValueError(f"--frames {args.frames}: must be 1..8")
+    if not 0 < args.duration <= 3600:
+        raise ValueError(f"--duration {args.duration}: must be in (0, 3600] seconds")
+    layout = FleetLayout(args.graph)
+    method = make_method(args.method)
+    settings = FleetSettings(duration=args.duration, seed=args.seed)
+    sim = Simulator(layout, method, args.agvs, f"random:{args.seed}", settings, record_every=1.0)
+    result = sim.run()
+    fig = plot_fleet_run(layout, result, settings.separation, frames=args.frames)
+    if args.gif:
+        try:
+            print(f"wrote {animate_fleet_run(layout, result, args.gif, settings.separation)}")
+        except RuntimeError as exc:
+            print(f"agv plot: {exc}", file=sys.stderr)
+    return fig

@@ -130,6 +130,10 @@ class ZonesMethod(FleetMethod):
         self.leaving = {}  # station vertex -> AGV still on its spur
         self.request_since = np.full(n, np.nan)
         self.grants = self.refusals = self.detours = self.freezes = 0
+        # Reservations change only when a trip is granted, a lane released or an AGV docks:
+        # a refused request is tried again only after such a change.
+        self.version = 0
+        self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
         self.freeze_after = (2.0 * self.D / s.max_speed + 2.0 * s.dwell) / 2.0
 
@@ -231,7 +235,8 @@ class ZonesMethod(FleetMethod):
     def _station_free(self, v: int, i: int) -> bool:
         if self.goal_of.get(v, i) != i or self.leaving.get(v, i) != i:
             return False
-        return not any(self.docked_at[k] == v for k in range(len(self.docked_at)) if k != i)
+        at = np.flatnonzero(self.docked_at == v)
+        return bool(np.all(at == i))
 
     def _try_grant(self, i: int, goal: int) -> bool:
         start = int(self.docked_at[i])
@@ -246,6 +251,7 @@ class ZonesMethod(FleetMethod):
             return False
         for a in arcs:
             self.arc_count[a] += 1
+        self.version += 1
         self.trip[i] = trip
         self.goal_of[goal] = i
         self.leaving[start] = i
@@ -283,16 +289,20 @@ class ZonesMethod(FleetMethod):
             self.freezes += 1
         for i in want:
             goal = int(state.goal[i])
-            held_by_docked = any(self.docked_at[k] == goal for k in range(n) if k != i)
-            if held_by_docked and t - self.request_since[i] > 2.0 * self.settings.dwell + 1.0:
-                # Its goal is taken by a docked AGV: go to a free station meanwhile.
-                alt = self._free_station(i, int(self.docked_at[i]))
-                if alt >= 0:
-                    goal = alt
             if frozen and i != oldest:
                 blocker = [k for k in want if self.docked_at[k] == int(state.goal[oldest])]
                 if i not in blocker:
                     continue
+            held_by_docked = bool(np.any((self.docked_at == goal) & (np.arange(n) != i)))
+            late = held_by_docked and t - self.request_since[i] > 2.0 * self.settings.dwell + 1.0
+            if self.tried[i] == (self.version, goal, late):
+                continue  # nothing changed since its last refusal
+            self.tried[i] = (self.version, goal, late)
+            if late:
+                # Its goal is taken by a docked AGV: go to a free station meanwhile.
+                alt = self._free_station(i, int(self.docked_at[i]))
+                if alt >= 0:
+                    goal = alt
             if self._try_grant(i, goal):
                 if goal != int(state.goal[i]):
                     self.detours += 1
@@ -371,9 +381,11 @@ class ZonesMethod(FleetMethod):
         while tr.arcs and tr.offset[tr.arcs[0][1] + 1] <= s_now - 1e-9:
             a, _ = tr.arcs.pop(0)
             self.arc_count[a] -= 1
+            self.version += 1
         start = tr.vertices[0]
         if self.leaving.get(start) == i and s_now >= tr.offset[1] + self.half:
             del self.leaving[start]
+            self.version += 1
 
     def _arrivals(self, state: FleetState) -> None:
         here = state.at_vertex()
@@ -397,6 +409,7 @@ class ZonesMethod(FleetMethod):
                 if self.leaving.get(start) == i:
                     del self.leaving[start]
                 self.trip[i] = None
+                self.version += 1
 
     def statistics(self) -> dict:
         return {"grants": self.grants, "refused_attempts": self.refusals, "detours": self.detours,

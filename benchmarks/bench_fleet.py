@@ -1,0 +1,195 @@
+"""Regenerate docs/fleet.md: throughput against fleet size for every fleet method on the shipped layouts.
+
+Run by ``make bench`` (``.venv/bin/python benchmarks/bench_fleet.py``). Every method (field,
+zones, prioritized, pibt) runs in the common simulator on the same instances (layout, N,
+``random:SEED`` orders, start stations, seeds 0..S-1) with the default settings of
+`FleetSettings`; the table gives the mean over the seeds with the spread, the upper bound of
+`fleet.bounds`, and the targets of the issue. Options: ``--seeds S --duration T --out FILE
+--json FILE --figure PATH --layouts NAME:N1,N2,... ...`` (``--quick``: 2 seeds, short runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)
+
+from agv_graph_control.fleet.benchmark import (DEFAULT_METHODS, bench_fleet, compare,  # noqa: E402
+                                               format_comparison, format_table)
+from agv_graph_control.fleet.simulator import FleetSettings  # noqa: E402
+
+#: Layouts and fleet sizes of the committed page (each layout up to its limit).
+DEFAULT_LAYOUTS = ("warehouse:2,8,32", "loop_spurs:2,8,15", "open_rmf_example:1")
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numpy
+    import scipy
+
+    return (f"{platform.system()} {platform.release()} on {platform.machine()}, {cpu}, "
+            f"{os.cpu_count()} logical CPUs; Python {platform.python_version()}, numpy {numpy.__version__}, "
+            f"scipy {scipy.__version__}")
+
+
+def findings(rows, comp) -> list[str]:
+    """The targets, measured: where they hold and where they are missed, by how much."""
+    out = []
+    for c in comp:
+        lay, per, limit = c["layout"], c["per_n"], c["limit"]
+        if not per:
+            continue
+        worse = [p for p in per if p["field_over_best_peer"] is not None and p["field_over_best_peer"] < 1.0]
+        if worse:
+            out.append(f"* **{lay}**: field is below the best peer at N = "
+                       + ", ".join(f"{p['agvs']} ({p['best_peer']}: field/peer = {p['field_over_best_peer']:.2f})"
+                                   for p in worse) + ".")
+        else:
+            out.append(f"* **{lay}**: field is at least the best peer at every measured N "
+                       f"(lowest ratio {min(p['field_over_best_peer'] for p in per if p['field_over_best_peer']):.2f})."
+                       if any(p["field_over_best_peer"] for p in per) else f"* **{lay}**: no peer ratio.")
+        top = per[-1]
+        if top["field_over_zones"] is not None:
+            verdict = "meets" if top["field_over_zones"] >= 1.3 else "misses"
+            out.append(f"  At the highest measured density (N = {top['agvs']}, limit {limit}) field/zones = "
+                       f"{top['field_over_zones']:.2f}: {verdict} the 1.3x target.")
+        low = [p for p in per if limit and p["agvs"] < limit / 2 and p["field_over_bound"] is not None]
+        if low:
+            bad = [p for p in low if p["field_over_bound"] < 0.8]
+            if bad:
+                out.append("  Below half the limit field reaches " + ", ".join(
+                    f"{p['field_over_bound']:.0%} of the bound at N = {p['agvs']}" for p in bad)
+                    + " (target: within 20 %).")
+            else:
+                out.append("  Below half the limit field is within 20 % of the upper bound at every measured N.")
+    bad = [r for r in rows if not r.get("refused") and (r["collisions"] or r["deadlocks"])]
+    if bad:
+        out.append("* Collisions or deadlocks: " + "; ".join(
+            f"{r['layout']} N={r['agvs']} {r['method']}: {r['collisions']} collisions, {r['deadlocks']} deadlocks"
+            for r in bad) + ".")
+    else:
+        out.append("* No collision and no deadlock in any run of any method.")
+    over = [r for r in rows if not r.get("refused") and r.get("over_bound")]
+    if over:
+        out.append("* ABOVE THE UPPER BOUND (a bug): " + ", ".join(
+            f"{r['layout']} N={r['agvs']} {r['method']}" for r in over))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--layouts", nargs="+", default=list(DEFAULT_LAYOUTS), metavar="NAME:N1,N2",
+                    help="layouts with their fleet sizes (default: %(default)s)")
+    ap.add_argument("--methods", default=",".join(DEFAULT_METHODS))
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet.md"))
+    ap.add_argument("--json", default=os.path.join(HERE, "fleet_results.json"))
+    ap.add_argument("--figure", default=os.path.join(REPO, "docs", "figures", "fleet_throughput"))
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the rows of --json already measured with the same settings")
+    ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.seeds, args.duration = 2, 200.0
+    settings = FleetSettings(duration=args.duration)
+    methods = [m for m in args.methods.split(",") if m]
+    done = []
+    if args.resume and os.path.exists(args.json):
+        with open(args.json, encoding="utf-8") as fh:
+            old = json.load(fh)
+        if old.get("duration") == args.duration and old.get("seeds") == args.seeds:
+            done = old["rows"]
+    t0 = time.perf_counter()
+    rows = []
+    for spec in args.layouts:
+        name, _, ns = spec.partition(":")
+        agvs = [int(x) for x in ns.split(",") if x]
+        for n in agvs:
+            for m in methods:
+                have = [r for r in done if r["layout_spec"] == name and r["agvs"] == n and r["method"] == m]
+                if have:
+                    rows.append(have[0])
+                    continue
+                new = bench_fleet([name], [n], [m], args.seeds, settings,
+                                  progress=lambda s: print(s, flush=True))
+                for r in new:
+                    r["layout_spec"] = name
+                rows.extend(new)
+                with open(args.json, "w", encoding="utf-8") as fh:
+                    json.dump({"duration": args.duration, "seeds": args.seeds, "rows": rows + [
+                        r for r in done if r not in rows]}, fh, indent=1)
+    comp = compare(rows)
+    table = format_table(rows)
+    ctable = format_comparison(comp)
+    print(table)
+    print(ctable)
+    from agv_graph_control.plot import _mpl
+    from agv_graph_control.plot.fleet_plot import plot_throughput
+
+    fig = plot_throughput(rows)
+    png, _ = _mpl.save_figure(fig, args.figure)
+    rel = os.path.relpath(png, os.path.dirname(args.out))
+    s = settings
+    page = [
+        "# Fleet benchmark: throughput against fleet size",
+        "",
+        "Generated by `make bench` (`benchmarks/bench_fleet.py`); do not edit by hand. Every method runs in",
+        "the common simulator (`agv_graph_control/fleet/simulator.py`) on the same instances: layout, fleet",
+        "size N, order stream `random:SEED` (uniform over ordered pairs of distinct stations, closed system,",
+        "N orders in flight, assignment by `linear_sum_assignment`), start stations, seeds "
+        f"0..{args.seeds - 1}; the same collision, deadlock and livelock checks (docs/FLEET.md section 3).",
+        f"Settings: delta = {s.separation:g} m, v_max = {s.max_speed:g} m/s, a_max = {s.max_acceleration} m/s², "
+        f"dwell = {s.dwell:g} s, step {s.time_step:g} s, {args.duration:g} s per run; throughput counts the orders "
+        "completed after the warm-up (every AGV has completed two orders, at most half the run).",
+        "",
+        "Methods: **field** (docs/FLEET.md), **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
+        "blocks and lane segments claimed ahead along the route, released behind, same route reservations,",
+        "one-way circulation and cycle-capacity rule as field, with the zones' own hold length), **prioritized**",
+        "(`fleet/prioritized.py`: space-time reservation table on the delta-grid, planning rounds, execution",
+        "by an action dependency graph), **pibt** (`fleet/pibt.py`: PIBT with aging priorities on the delta-grid,",
+        "executed by an action dependency graph). The upper bound is the least of the no-interaction, station",
+        "and multicommodity-flow bounds of `fleet/bounds.py` (lane capacity v/delta, station capacity, dead-end",
+        "branches, fleet size).",
+        "",
+        f"![throughput against N]({rel})",
+        "",
+        "## Measured",
+        "",
+        table,
+        "",
+        "## The targets",
+        "",
+        ctable,
+        "",
+        *findings(rows, comp),
+        "",
+        f"Measured on {machine()}, {datetime.date.today().isoformat()}, in {time.perf_counter() - t0:.0f} s of "
+        "wall time for the runs not resumed (the machine was shared with other jobs).",
+        "",
+    ]
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(page))
+    print(f"wrote {args.out} and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
