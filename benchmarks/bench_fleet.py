@@ -145,6 +145,16 @@ def main(argv=None) -> int:
 
     fig = plot_throughput(rows)
     png, _ = _mpl.save_figure(fig, args.figure)
+    # One recorded run as a picture: the field method with 12 AGVs on the warehouse.
+    from agv_graph_control.fleet import FleetLayout, Simulator, make_method
+    from agv_graph_control.plot.fleet_plot import plot_fleet_run
+
+    lay = FleetLayout("warehouse")
+    run = Simulator(lay, make_method("field"), 12, "random:0", FleetSettings(duration=90.0),
+                    record_every=1.0).run()
+    run_png, _ = _mpl.save_figure(plot_fleet_run(lay, run, frames=3),
+                                  os.path.join(os.path.dirname(args.figure), "fleet_run"))
+    run_rel = os.path.relpath(run_png, os.path.dirname(args.out))
     rel = os.path.relpath(png, os.path.dirname(args.out))
     s = settings
     page = [
@@ -169,6 +179,12 @@ def main(argv=None) -> int:
         "branches, fleet size).",
         "",
         f"![throughput against N]({rel})",
+        "",
+        f"![a recorded run]({run_rel})",
+        "",
+        "A recorded run (`agv plot fleet --graph warehouse --agvs 12 --method field --duration 90`): the",
+        "junction regions (discs of radius delta), the stations (squares), the AGVs and their shortest",
+        "routes to their goals (stars).",
         "",
         "## Measured",
         "",

@@ -122,10 +122,11 @@ def plot_fleet_run(layout, result, separation: float = 1.0, frames: int = 4):
         ax = fig.add_subplot(1, frames, k + 1)
         plot_fleet_frame(layout, tr["edge"][j], tr["dist"][j], tr["goal"][j], separation, ax=ax,
                          title=f"t = {tr['t'][j]:.0f} s")
-        if k:
-            leg = ax.get_legend()
-            if leg is not None:
-                leg.remove()
+        leg = ax.get_legend()
+        if leg is not None:
+            handles, labels = ax.get_legend_handles_labels()
+            leg.remove()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False, fontsize=9)
     fig.suptitle(f"{result.method} on {layout.name}: {result.agvs} AGVs, {result.orders_completed} "
                  f"orders in {result.duration:.0f} s, {result.collisions} collisions, least "
                  f"separation {result.min_separation if result.min_separation is not None else float('nan'):.2f} m",
