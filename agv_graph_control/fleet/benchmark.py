@@ -110,11 +110,11 @@ def bench_fleet(graphs, agvs_list, methods=DEFAULT_METHODS, seeds=5,
         layout = g if isinstance(g, FleetLayout) else FleetLayout(g)
         for n in agvs_list:
             why = layout.refusal(n, settings.separation)
-            bound = None
+            bound = order_bound = None
             if why is None:
                 b = throughput_bound(layout.graph, layout.station_names, n, settings.max_speed,
                                      settings.separation, settings.dwell, settings.max_acceleration)
-                bound = b.upper_bound
+                bound, order_bound = b.upper_bound, b.mean_order_time
             for m in methods:
                 runs = []
                 for seed in range(seeds):
@@ -131,6 +131,8 @@ def bench_fleet(graphs, agvs_list, methods=DEFAULT_METHODS, seeds=5,
                         break
                 row = summarize_runs(runs, bound)
                 row["limit"] = layout.limits(settings.separation).max_agvs
+                # Least mean order time: loaded leg rest to rest plus both dwells (fleet.bounds).
+                row["order_time_lower_bound"] = order_bound
                 rows.append(row)
     return rows
 
@@ -166,21 +168,22 @@ def compare(rows: list[dict]) -> list[dict]:
 def format_table(rows: list[dict]) -> str:
     """Markdown table: one line per (layout, N, method)."""
     head = ("| layout | N | method | throughput (orders/s) | spread (min-max) | upper bound | "
-            "mean / max order time (s) | max wait (s) | protective stops | least sep. (m) | "
-            "collisions | deadlocks |")
-    lines = [head, "|" + "---|" * 12]
+            "mean / max order time (s) | order time bound (s) | max wait (s) | protective stops | "
+            "least sep. (m) | collisions | deadlocks |")
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         if r.get("refused"):
-            lines.append(f"| {r['layout']} | {r['agvs']} | {r['method']} | refused | | | | | | | | |")
+            lines.append(f"| {r['layout']} | {r['agvs']} | {r['method']} | refused | | | | | | | | | |")
             continue
         ub = "" if r["upper_bound"] is None else f"{r['upper_bound']:.4f}"
         mot = "-" if r["mean_order_time"] is None else f"{r['mean_order_time']:.1f}"
         mx = "-" if r["max_order_time"] is None else f"{r['max_order_time']:.1f}"
         sep = "-" if r["min_separation"] is None else f"{r['min_separation']:.2f}"
+        ob = "-" if r.get("order_time_lower_bound") is None else f"{r['order_time_lower_bound']:.1f}"
         lines.append(
             f"| {r['layout']} | {r['agvs']} | {r['method']} | {r['throughput']:.4f} ± "
             f"{r['throughput_std']:.4f} | {r['throughput_min']:.4f}-{r['throughput_max']:.4f} | {ub} | "
-            f"{mot} / {mx} | {r['max_wait']:.1f} | {r['protective_stops']:.1f} | {sep} | "
+            f"{mot} / {mx} | {ob} | {r['max_wait']:.1f} | {r['protective_stops']:.1f} | {sep} | "
             f"{r['collisions']} | {r['deadlocks']} |")
     return "\n".join(lines)
 
