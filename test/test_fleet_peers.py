@@ -99,12 +99,14 @@ def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, 
 
 def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
     lay = layouts["loop_spurs"]
-    sim = Simulator(lay, make_method("zones"), 3, "random:0", FleetSettings(duration=60, seed=0))
+    import agv_graph_control.fleet.benchmark  # noqa: F401  (registers zones_oneway)
+
+    sim = Simulator(lay, make_method("zones_oneway"), 3, "random:0", FleetSettings(duration=60, seed=0))
     m = sim.method
     # girth 104 m (the loop), h = reach + delta/2 + 4 cells: fewer AGVs than girth / h.
     assert m.cycle_cap == int(np.ceil(104.0 / m.hold_max)) - 1
     assert 0 < m.cycle_cap < 104.0 / m.hold_max
-    plain = Simulator(lay, make_method("zones", orientation="none"), 3, "random:0",
+    plain = Simulator(lay, make_method("zones"), 3, "random:0",
                       FleetSettings(duration=60, seed=0)).method
     assert plain.oriented_edges == 0 and m.oriented_edges > 0
 

@@ -47,7 +47,8 @@ def register(subparsers) -> None:
                    help="comma-separated fleet sizes (default 2,4,8,16,32; sizes above a layout's "
                         "limit are reported as refused)")
     f.add_argument("--methods", default="field,zones,prioritized,pibt",
-                   help="comma-separated methods (default field,zones,prioritized,pibt)")
+                   help="comma-separated methods (default field,zones,prioritized,pibt; also "
+                        "zones_oneway: blocking zones on the field method's one-way circulation)")
     f.add_argument("--seeds", type=int, default=5, help="seeds per instance (default 5)")
     f.add_argument("--duration", type=float, default=600.0, help="simulated seconds per run (default 600)")
     f.add_argument("--separation", type=float, default=None, help="delta in metres (default 1)")
@@ -61,12 +62,12 @@ def run_fleet(args) -> int:
     from dataclasses import replace
 
     from agv_graph_control.cli._common import fail, print_json
+    from agv_graph_control.fleet.benchmark import (bench_fleet, compare, format_comparison,
+                                                   format_table, parse_int_list)
     from agv_graph_control.fleet.simulator import METHODS, FleetSettings
     from agv_graph_control.graph import GraphError
 
     try:
-        from agv_graph_control.fleet.benchmark import (bench_fleet, compare, format_comparison,
-                                                       format_table, parse_int_list)
 
         agvs = parse_int_list(args.agvs, "--agvs")
     except ValueError as exc:

@@ -18,12 +18,15 @@ import numpy as np
 
 from .bounds import throughput_bound
 from .layout import FleetLayout, LayoutError
-from .simulator import FleetSettings, simulate
+from .simulator import METHODS, FleetSettings, register_method, simulate
+
+if "zones_oneway" not in METHODS:
+    register_method("zones_oneway", "agv_graph_control.fleet.zones:OneWayZonesMethod")
 
 #: Methods compared by default (the registry's names).
-DEFAULT_METHODS = ("field", "zones", "prioritized", "pibt")
+DEFAULT_METHODS = ("field", "zones", "zones_oneway", "prioritized", "pibt")
 #: Peers (every method but the field method).
-PEERS = ("zones", "prioritized", "pibt")
+PEERS = ("zones", "zones_oneway", "prioritized", "pibt")
 
 
 def parse_int_list(text: str, what: str) -> list[int]:

@@ -13,9 +13,9 @@ free; a junction block only together with the zones up to the next lane segment 
 AGV ever stops inside a junction block); it stops delta / 2 before the first zone it does not
 hold; and releases a zone once its ball has left it.
 
-Deadlock avoidance (reservation, banker's-style, Reveliotis/Fanti): the layout's cycles are
-oriented one way as the field method orients them (`fleet.orientation`, where routes stretch
-at most 2.5x); a docked AGV may start a trip only when its route reservation is granted: its
+Deadlock avoidance (reservation, banker's-style, Reveliotis/Fanti): routes are shortest paths
+on the two-way lanes (``zones``) or on the field method's one-way circulation of the layout's
+cycles (``zones_oneway``, `fleet.orientation`, where routes stretch at most 2.5x); a docked AGV may start a trip only when its route reservation is granted: its
 goal station is free (nobody docked at it, going to it or still leaving its spur), no lane of
 the route is reserved in the opposite direction (no head-on meeting), and every strongly
 connected set of reserved lanes is used by at most ``ceil(girth / h) - 1`` AGVs in flight,
@@ -69,10 +69,10 @@ class ZonesMethod(FleetMethod):
 
     name = "zones"
 
-    def __init__(self, orientation: str = "auto"):
+    def __init__(self, orientation: str = "none"):
         if orientation not in ("auto", "none"):
-            raise ValueError(f"orientation={orientation!r}: choose 'auto' (the field method's "
-                             "one-way circulation where it pays) or 'none'")
+            raise ValueError(f"orientation={orientation!r}: choose 'none' (two-way lanes, shortest "
+                             "routes) or 'auto' (the field method's one-way circulation where it pays)")
         self.orientation = orientation
 
     def reset(self, layout, state: FleetState, settings: FleetSettings) -> None:
@@ -415,3 +415,14 @@ class ZonesMethod(FleetMethod):
         return {"grants": self.grants, "refused_attempts": self.refusals, "detours": self.detours,
                 "freezes": self.freezes, "zones": int(self.n_zones), "cycle_cap": self.cycle_cap,
                 "oriented_edges": self.oriented_edges}
+
+
+class OneWayZonesMethod(ZonesMethod):
+    """Blocking zones on the field method's one-way circulation (``orientation='auto'``): the
+    same routes and reservation rules as the field method, so that the comparison isolates
+    the junction (one AGV per junction block here, two in a junction region there)."""
+
+    name = "zones_oneway"
+
+    def __init__(self):
+        super().__init__(orientation="auto")
