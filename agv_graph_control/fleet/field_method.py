@@ -88,7 +88,10 @@ class FieldMethod(FleetMethod):
         self.holder[here] = np.arange(n)
         self.docked_at = here.copy()
         self.override = np.full(n, -1, dtype=int)
-        self.request_time = np.full(n, np.inf)
+        # Start of each AGV's current order leg (its goal since then): the age the freeze uses,
+        # kept through evictions so that a leg cannot be postponed for ever.
+        self.leg_goal = state.goal.copy()
+        self.leg_time = np.zeros(n)
         self.tried_version = np.full(n, -1, dtype=int)
         self.grant_time = np.zeros(n)
         self.version = 0
@@ -212,7 +215,6 @@ class FieldMethod(FleetMethod):
         self.in_flight[i] = True
         self.holder[verts[-1]] = i
         self.grant_time[i] = t
-        self.request_time[i] = np.inf
         self.version += 1
         self.stats["grants"] += 1
 
@@ -257,9 +259,9 @@ class FieldMethod(FleetMethod):
         target = self._target(state)
         docked = ~self.in_flight
         want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
-        newly = want & ~np.isfinite(self.request_time)
-        self.request_time[newly] = t
-        self.request_time[~want] = np.inf
+        changed = state.goal != self.leg_goal
+        self.leg_goal[changed] = state.goal[changed]
+        self.leg_time[changed] = t
         waiting = np.flatnonzero(want)
         if waiting.size == 0:
             self._frozen = False
@@ -271,16 +273,21 @@ class FieldMethod(FleetMethod):
                 self.stats["freezes"] += 1
             self._frozen = True
             return
-        evicted = waiting[self.override[waiting] >= 0]
-        normal = waiting[self.override[waiting] < 0]
-        normal = normal[np.lexsort((normal, self.request_time[normal]))]
-        oldest_frozen = bool(normal.size) and t - self.request_time[normal[0]] > self.fair_wait
+        waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
+        oldest = int(waiting[0])
+        oldest_frozen = t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
         if oldest_frozen:
-            # Freeze: only the oldest request (and the evictions it needs) may be granted.
-            normal = normal[:1]
+            # Freeze: only the oldest leg (and the evictions it needs, and evictions under
+            # way) may be granted; the oldest itself goes straight for its goal.
+            self.override[oldest] = -1
+            target[oldest] = state.goal[oldest]
             if not self._frozen:
                 self.stats["freezes"] += 1
         self._frozen = oldest_frozen
+        evicted = waiting[(self.override[waiting] >= 0)]
+        normal = waiting[self.override[waiting] < 0]
+        if oldest_frozen:
+            normal = normal[normal == oldest]
         attempts = 0
         self._detours_left = DETOURS_PER_STEP
         for i in np.concatenate([evicted, normal]):
@@ -297,7 +304,7 @@ class FieldMethod(FleetMethod):
                         self.override[i] = f
                     continue
                 if not self.in_flight[h] and not state.dwelling[h] and self.docked_at[h] == g \
-                        and self.override[h] < 0:
+                        and self.override[h] < 0 and not (oldest_frozen and h == oldest):
                     tg = int(target[h])
                     other = int(self.holder[tg]) if tg >= 0 else -1
                     stuck = tg < 0 or (other >= 0 and other != h)

@@ -53,8 +53,8 @@ class FleetSettings:
     seed : int
         Seed of the start stations (and of the order stream unless the orders give one).
     window : float or None
-        W, the deadlock and livelock window (s); None: 3 (2 D / v_max + 2 tau), D the largest
-        distance between stations (the longest order, empty leg plus loaded leg, three times).
+        W, the deadlock and livelock window (s); None: 5 (2 D / v_max + 2 tau), D the largest
+        distance between stations (five times the longest order, empty leg plus loaded leg).
     """
 
     separation: float = 1.0
@@ -378,10 +378,10 @@ def docked_positions(layout: FleetLayout, stations: np.ndarray):
 
 
 def default_window(layout: FleetLayout, settings: FleetSettings) -> float:
-    """W = 3 (2 D / v_max + 2 tau), D the largest along-graph distance between stations."""
+    """W = 5 (2 D / v_max + 2 tau), D the largest along-graph distance between stations."""
     d = layout.station_distances()
     big = float(np.max(d[np.isfinite(d)])) if d.size else 0.0
-    return 3.0 * (2.0 * big / settings.max_speed + 2.0 * settings.dwell)
+    return 5.0 * (2.0 * big / settings.max_speed + 2.0 * settings.dwell)
 
 
 class Simulator:
