@@ -98,7 +98,7 @@ def main(argv=None) -> int:
                     help="layouts with their fleet sizes (default: %(default)s)")
     ap.add_argument("--methods", default=",".join(DEFAULT_METHODS))
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--duration", type=float, default=400.0)
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet.md"))
     ap.add_argument("--json", default=os.path.join(HERE, "fleet_results.json"))
     ap.add_argument("--figure", default=os.path.join(REPO, "docs", "figures", "fleet_throughput"))
