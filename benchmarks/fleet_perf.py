@@ -7,7 +7,8 @@ Prints, measured on this machine (one core, one process):
 2. the time per step against N from 10 to 500 on a 1,680-edge layout (24 x 24 grid, a dock
    on every vertex), with a least-squares line through the points and its R^2.
 
-Usage: ``python benchmarks/fleet_perf.py [--json] [--duration T] [--sizes 10,20,...]``.
+Usage: ``python benchmarks/fleet_perf.py [--json] [--duration T] [--warm T] [--sizes 10,...]
+[--part headline|scaling|both]``. Times are CPU times of the process (``time.process_time``).
 """
 
 from __future__ import annotations
@@ -68,30 +69,46 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0,
                         help="simulated seconds measured per point (default 60)")
+    parser.add_argument("--warm", type=float, default=10.0,
+                        help="simulated seconds run before each measurement (default 10)")
     parser.add_argument("--sizes", default="10,20,50,100,200,350,500")
+    parser.add_argument("--part", choices=("headline", "scaling", "both"), default="both",
+                        help="measure only the 200-AGV headline or only the scaling series")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    big = FleetLayout(grid_layout(20, 20, spurs=240))
-    head = measure(big, 200, args.duration)
-    scale = FleetLayout(grid_layout(24, 24))
-    sizes = [int(s) for s in args.sizes.split(",")]
-    rows = [measure(scale, n, args.duration / 2) for n in sizes]
-    n = np.array([r["agvs"] for r in rows], dtype=float)
-    y = np.array([r["step_ms"] for r in rows])
-    slope, icpt = np.polyfit(n, y, 1)
-    r2 = 1.0 - np.sum((y - (slope * n + icpt)) ** 2) / np.sum((y - y.mean()) ** 2)
-    out = {"headline": head, "scaling_layout_edges": scale.n_edges, "scaling": rows,
-           "fit_ms_per_agv": slope, "fit_intercept_ms": icpt, "fit_r2": r2}
+    out = {}
+    if args.part != "scaling":
+        big = FleetLayout(grid_layout(20, 20, spurs=240))
+        out["headline"] = measure(big, 200, args.duration, args.warm)
+    if args.part != "headline":
+        scale = FleetLayout(grid_layout(24, 24))
+        sizes = [int(s) for s in args.sizes.split(",")]
+        rows = [measure(scale, n, args.duration / 2, args.warm) for n in sizes]
+        out.update(scaling_layout_edges=scale.n_edges, scaling=rows)
+        if len(rows) >= 2:
+            n = np.array([r["agvs"] for r in rows], dtype=float)
+            y = np.array([r["step_ms"] for r in rows])
+            slope, icpt = np.polyfit(n, y, 1)
+            r2 = 1.0 - np.sum((y - (slope * n + icpt)) ** 2) / np.sum((y - y.mean()) ** 2)
+            out.update(fit_ms_per_agv=slope, fit_intercept_ms=icpt, fit_r2=r2)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f"200 AGVs on {head['edges']} edges: {head['step_ms']:.2f} ms per 0.1 s step, "
-          f"{head['real_time_factor']:.1f}x real time (CPU time of one process)")
-    print(f"step time against N on {scale.n_edges} edges:")
+    head = out.get("headline")
+    if head:
+        print(f"200 AGVs on {head['edges']} edges: {head['step_ms']:.2f} ms per 0.1 s step, "
+              f"{head['real_time_factor']:.1f}x real time (CPU time of one process)")
+    if "scaling" not in out:
+        return 0
+    rows, slope, icpt, r2 = out["scaling"], out.get("fit_ms_per_agv"), out.get(
+        "fit_intercept_ms"), out.get("fit_r2")
+    print(f"step time against N on {out['scaling_layout_edges']} edges:")
     for r in rows:
         print(f"  N = {r['agvs']:4d}: {r['step_ms']:7.2f} ms per step, "
               f"{r['real_time_factor']:6.1f}x real time, {r['collisions']} collisions")
-    print(f"least-squares line: {icpt:.2f} ms + {slope * 1e3:.2f} us per AGV (R^2 = {r2:.3f})")
+    if slope is not None:
+        print(f"least-squares line: {icpt:.2f} ms + {slope * 1e3:.2f} us per AGV "
+              f"(R^2 = {r2:.3f})")
     return 0
 
 

@@ -56,13 +56,21 @@ class FieldMethod(FleetMethod):
         self.oriented_edges = 0
         self.route_stretch = 1.0
         if self.orientation == "auto":
-            from .orientation import orient
+            # Computed once per layout object (a benchmark runs many instances on one layout).
+            cached = getattr(layout, "_circulation", None)
+            if cached is None:
+                from .orientation import orient
 
-            direction, cost, two_way = orient(layout)
-            if direction is not None and cost <= MAX_STRETCH * two_way:
-                oriented = FleetLayout(layout.graph, direction=direction)
-                self.oriented_edges = int(np.count_nonzero(direction != layout.one_way))
-                self.route_stretch = cost / two_way if two_way > 0 else 1.0
+                direction, cost, two_way = orient(layout)
+                oriented = None
+                if direction is not None and cost <= MAX_STRETCH * two_way:
+                    oriented = FleetLayout(layout.graph, direction=direction)
+                cached = (oriented, cost / two_way if two_way > 0 else 1.0)
+                layout._circulation = cached
+            oriented, stretch = cached
+            if oriented is not None:
+                self.oriented_edges = int(np.count_nonzero(oriented.direction != layout.one_way))
+                self.route_stretch = stretch
                 layout = oriented
         self.layout = lay = layout
         self.settings = settings
