@@ -105,13 +105,16 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true",
                     help="keep the rows of --json already measured with the same settings")
     ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
+    ap.add_argument("--page-only", action="store_true",
+                    help="write the page from the rows of --json measured with the same settings, "
+                         "running nothing (a missing row is left out)")
     args = ap.parse_args(argv)
     if args.quick:
         args.seeds, args.duration = 2, 200.0
     settings = FleetSettings(duration=args.duration)
     methods = [m for m in args.methods.split(",") if m]
     done = []
-    if args.resume and os.path.exists(args.json):
+    if (args.resume or args.page_only) and os.path.exists(args.json):
         with open(args.json, encoding="utf-8") as fh:
             old = json.load(fh)
         if old.get("duration") == args.duration and old.get("seeds") == args.seeds:
@@ -126,6 +129,8 @@ def main(argv=None) -> int:
                 have = [r for r in done if r["layout_spec"] == name and r["agvs"] == n and r["method"] == m]
                 if have:
                     rows.append(have[0])
+                    continue
+                if args.page_only:
                     continue
                 new = bench_fleet([name], [n], [m], args.seeds, settings,
                                   progress=lambda s: print(s, flush=True))
