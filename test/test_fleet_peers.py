@@ -153,3 +153,12 @@ def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "40", "--out", str(out)]) == 2
     assert "fleet size must be 1 to 15" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method, factor", [("zones", 2.0), ("prioritized", 1.0), ("pibt", 1.0)])
+def test_peers_refuse_edges_too_short_for_their_grid(layouts, method, factor):
+    lay = layouts["loop_spurs"]  # shortest edge 3 m (the spurs)
+    m = make_method(method)
+    assert m.refusal(lay, 2, FleetSettings(separation=1.0)) is None
+    why = m.refusal(lay, 2, FleetSettings(separation=3.1 / factor))
+    assert why and "shorter than" in why and method in why

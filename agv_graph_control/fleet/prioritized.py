@@ -91,6 +91,14 @@ class PrioritizedMethod(FleetMethod):
         self.window = int(window)
         self.expansions = int(expansions)
 
+    def refusal(self, layout, agvs: int, settings: FleetSettings) -> str | None:
+        """Edges shorter than delta are refused (cells of the delta-grid must be at least delta long)."""
+        short = np.flatnonzero(layout.length < 1.0 * settings.separation - 1e-9)
+        if short.size:
+            return (f"{self.name}: edge '{layout.edge_names[short[0]]}' is shorter than "
+                    f"{1.0 * settings.separation:g} (cells of the delta-grid must be at least delta long)")
+        return None
+
     def reset(self, layout, state: FleetState, settings: FleetSettings) -> None:
         self.layout = layout
         self.settings = settings

@@ -75,6 +75,14 @@ class ZonesMethod(FleetMethod):
                              "routes) or 'auto' (the field method's one-way circulation where it pays)")
         self.orientation = orientation
 
+    def refusal(self, layout, agvs: int, settings: FleetSettings) -> str | None:
+        """Edges shorter than twice delta are refused (junction blocks must reach delta into every edge)."""
+        short = np.flatnonzero(layout.length < 2.0 * settings.separation - 1e-9)
+        if short.size:
+            return (f"{self.name}: edge '{layout.edge_names[short[0]]}' is shorter than "
+                    f"{2.0 * settings.separation:g} (junction blocks must reach delta into every edge)")
+        return None
+
     def reset(self, layout, state: FleetState, settings: FleetSettings) -> None:
         self.oriented_edges = 0
         if self.orientation == "auto":
