@@ -210,7 +210,8 @@ def main(argv=None) -> int:
         *findings(rows, comp),
         "",
         "The safety campaign on seeded random layouts (collisions and deadlocks per method) is",
-        "`benchmarks/fleet_campaign.py`, its last result `docs/fleet_campaign.md`.",
+        "`benchmarks/fleet_campaign.py`, its last result `docs/fleet_campaign.md`; the peers, the bounds",
+        "and their proofs: `docs/fleet_peers.md`.",
         "",
         f"Measured on {machine()}, {datetime.date.today().isoformat()}, in {time.perf_counter() - t0:.0f} s of "
         "wall time for the runs not resumed (the machine was shared with other jobs).",
