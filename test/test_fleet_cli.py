@@ -62,3 +62,13 @@ def test_unknown_station_in_orders_file_exit_2(tmp_path, capsys):
     code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
                                "--orders", str(f), "--json"])
     assert code == 2 and "'hub' is not a station" in out["error"]
+
+
+def test_finite_order_file_completes_and_leaves_the_fleet_idle(tmp_path, capsys):
+    f = tmp_path / "pairs.yaml"
+    f.write_text("orders:\n  - [dock_n, dock_e]\n  - [charger, dock_n]\n  - [dock_e, charger]\n")
+    code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
+                               "--orders", str(f), "--duration", "200", "--json"])
+    assert code == 0
+    assert out["orders_completed"] == 3
+    assert out["deadlock"] is False and out["livelock"] is False
