@@ -140,6 +140,9 @@ def main(argv=None) -> int:
                 with open(args.json, "w", encoding="utf-8") as fh:
                     json.dump({"duration": args.duration, "seeds": args.seeds, "rows": rows + [
                         r for r in done if r not in rows]}, fh, indent=1)
+    spec_order = [s.partition(":")[0] for s in args.layouts]
+    rows.sort(key=lambda r: (spec_order.index(r["layout_spec"]), r["agvs"],
+                             methods.index(r["method"]) if r["method"] in methods else 99))
     comp = compare(rows)
     table = format_table(rows)
     ctable = format_comparison(comp)
