@@ -216,8 +216,11 @@ def main(argv=None) -> int:
         "`benchmarks/fleet_campaign.py`, its last result `docs/fleet_campaign.md`; the peers, the bounds",
         "and their proofs: `docs/fleet_peers.md`.",
         "",
-        f"Measured on {machine()}, {datetime.date.today().isoformat()}, in {time.perf_counter() - t0:.0f} s of "
-        "wall time for the runs not resumed (the machine was shared with other jobs).",
+        f"Measured on {machine()}, {datetime.date.today().isoformat()}"
+        + (" (page rebuilt from the measured rows; the runs were cut by a time limit, rows not "
+           "measured are left out)." if args.page_only else
+           f", in {time.perf_counter() - t0:.0f} s of wall time for the runs not resumed (the machine "
+           "was shared with other jobs)."),
         "",
     ]
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
