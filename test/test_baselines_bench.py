@@ -35,7 +35,8 @@ def test_bench_json(tmp_path, capsys):
     assert set(hand["zones"]) == {"0.1", "0.3"}
     for r, z in hand["zones"].items():
         assert z["reactive"] >= z["optimum"] - 1e-9 >= hand["t_star"] - 1e-9
-    assert degenerate["degenerate"] and degenerate["t_star"] is None
+    assert degenerate["degenerate"] and degenerate["t_star"] == pytest.approx(2 * 0.5)
+    assert degenerate["t_star_convergence"] == "infimum" and degenerate["t_star_attained"] is False
     assert hand["visits_per_time"]["t_star"] == pytest.approx({"x": 1 / 5.2, "y": 1 / 5.2})
 
 

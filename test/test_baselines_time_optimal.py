@@ -62,9 +62,10 @@ def test_zone_swap_loss_matches_hand_count():
 
 
 @pytest.mark.parametrize("word", ["(x1)(y2)", "(x1)(x1y2)(y2)", "(y3)(x2y3)"])
-def test_degenerate_words_are_reported_not_valued(word):
+def test_degenerate_words_are_reported_with_their_infimum(word):
+    # T* of a degenerate word is n tau (issue 11, bug 4: it used to be reported as None)
     res = time_optimal_bound(word, 0.0, 0.1, levels=2)
-    assert res.degenerate and res.t_star is None
+    assert res.degenerate and res.t_star == 0.0 and res.convergence == "infimum"
     assert "degenerate" in res.reason
     assert common_corner(parse_word(word)) is not None
     # The grid optimum at tau = 0 is a fixed number of steps: it halves with h.
@@ -178,3 +179,15 @@ def test_zone_optimal_lap_keeps_one_agv_per_zone():
 
     assert all(zone(x) != zone(y) for x, y in lap)
     _check_lap(lap, parse_word("(x1)(y1)"), 0.5, 0.1, n)
+
+
+@pytest.mark.parametrize("word, attained", [("(x1)(y2)", False), ("(x1)(x1y2)(y2)", False), ("(x1)(x1y2)", True)])
+def test_degenerate_infimum_is_n_tau_and_says_whether_attained(word, attained):
+    res = time_optimal_bound(word, 0.5, 0.1)
+    n = len(parse_word(word))
+    assert res.degenerate and res.t_star == pytest.approx(n * 0.5) and res.attained is attained
+    # the grid values are upper bounds that fall towards (or equal) n tau
+    periods = [g.period for g in res.grids]
+    assert all(p >= n * 0.5 - 1e-12 for p in periods) and periods == sorted(periods, reverse=True)
+    assert ("not attained" in res.reason) is (not attained)
+    assert res.as_dict()["attained"] is attained

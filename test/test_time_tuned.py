@@ -12,6 +12,7 @@ import pytest
 
 from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
 from agv_graph_control.grammar.symbols import docked_symbol
+from agv_graph_control.grammar.lap_refinement import SWAP
 from agv_graph_control.grammar.time_tuned import CAPTURE, ReferenceLap, TimeTunedField, _decode, _encode
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.baselines.pattern_period import travel
@@ -45,7 +46,7 @@ def _last_lap(res, n):
 
 
 @pytest.mark.parametrize("word, t_star", WORDS)
-def test_period_within_five_percent_of_t_star_at_true_speed(word, t_star):
+def test_period_within_one_percent_of_t_star_at_true_speed(word, t_star):
     fld = TimeTunedField(word, TAU, DELTA)
     n = len(fld.word.letters)
     res = simulate(fld, *_on_lap(fld), 2 * fld.period + 1.0, record=True)
@@ -53,7 +54,9 @@ def test_period_within_five_percent_of_t_star_at_true_speed(word, t_star):
     cycle, before, t0, t1 = _last_lap(res, n)
     assert same_cycle(cycle, fld.word) and before == cycle
     period = t1 - t0
-    assert t_star <= period <= 1.05 * t_star, period
+    # full speed on the lap (no margin), exact pause releases, the refined lap where T* is a limit
+    assert t_star - 1e-9 <= period <= 1.01 * t_star, period
+    assert period == pytest.approx(fld.period, abs=1e-9)
     # the measured lap: every speed <= 1, separation >= delta, the whole lap in the tracking mode
     tr = res.trajectory[0]
     lap = tr[(tr[:, 0] >= t0) & (tr[:, 0] <= t1)]
@@ -126,20 +129,24 @@ def test_reference_lap_segments_and_mode_encoding():
     assert np.array_equal(jj, j) and np.array_equal(tt, ticks)
 
 
-def test_degenerate_word_keeps_the_chord_controller_slowed_to_speed_one():
-    fld = TimeTunedField("(x1)(y2)", TAU, DELTA)
-    assert fld.degenerate and fld.reference is None and fld.period is None
+@pytest.mark.parametrize("word, n_letters", [("(x1)(y2)", 2), ("(x1)(x1y2)(y2)", 3)])
+def test_degenerate_word_holds_the_corner_for_the_dwell(word, n_letters):
+    # formerly the chord controller ran these words (lap 5.42 for (x1)(y2)); now the corner lap
+    fld = TimeTunedField(word, TAU, DELTA)
+    assert fld.degenerate and fld.period == pytest.approx(n_letters * (TAU + SWAP))
     res = simulate(fld, [1], [0.5], [2], [0.5], 30.0, record=True)
-    cycle, _ = observed_cycle(res.events[0])
-    assert same_cycle(cycle, fld.word) and res.mode[0] >= 0
+    cycle, lap = observed_cycle(res.events[0])
+    assert same_cycle(cycle, fld.word) and res.mode[0] < 0
+    # the lap is the dwell itself plus one swap per letter, against T* = n tau (an infimum)
+    assert lap == pytest.approx(n_letters * (TAU + SWAP), abs=1e-9)
     tr = res.trajectory[0]
     t, ix, a, iy, b = tr[:, 0], tr[:, 1].astype(int), tr[:, 2], tr[:, 3].astype(int), tr[:, 4]
     dt = np.diff(t)
     move = np.maximum(travel(ix[:-1], a[:-1], ix[1:], a[1:]), travel(iy[:-1], b[:-1], iy[1:], b[1:]))
     ok = dt > 1e-9
-    speed = move[ok] / dt[ok]
-    # the chord controller alone reaches speed 2 on this word; here it is scaled down to 1
-    assert speed.max() <= 1.0 + 1e-9 and speed.max() > 0.9
+    # (1e-6: an AGV reaching its dock is snapped onto it, up to 1e-9, at the end of a short step)
+    assert (move[ok] / dt[ok]).max() <= 1.0 + 1e-6
+    assert res.lyapunov_increases[0] == 0 and not res.collided[0]
 
 
 def test_bad_input_is_refused_with_what_would_be_right():

@@ -3,8 +3,8 @@
 The words and starts of ``test_pattern_words.py`` / ``test_pattern_words_winding1.py`` (three
 random starts, one on a fin, seed 4): no collision, separation above 0.05, the debounced docking
 sequence ends in the word repeated; and each run settles on the time-tuned lap (the tracking
-mode, period T_n / (1 - eps) within one integration step per pause), except degenerate words,
-which keep the chord controller.
+mode, period T_n / (1 - eps) to 1e-6: pauses end at their exact time), degenerate words included
+(their corner lap).
 """
 
 from __future__ import annotations
@@ -35,9 +35,5 @@ def test_grammar_words_safe_and_realized(word):
     for run in range(3):
         cycle, period = observed_cycle(res.events[run])
         assert same_cycle(cycle, fld.word), (run, cycle)
-        if fld.degenerate:
-            assert res.mode[run] >= 0
-        else:
-            assert res.mode[run] < 0
-            pauses = int(fld.reference.pause.sum())
-            assert fld.period - 1e-6 <= period <= fld.period + 0.02 * pauses + 1e-6
+        assert res.mode[run] < 0
+        assert period == pytest.approx(fld.period, abs=1e-6)

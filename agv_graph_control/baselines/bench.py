@@ -111,6 +111,7 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
         "word": text, "length": len(letters), "monotone": rep.monotone, "orientation": rep.orientation,
         "tau": tau, "separation": delta,
         "t_star": t_star, "degenerate": bound.degenerate, "t_star_convergence": bound.convergence,
+        "t_star_attained": bound.attained,
         "t_star_change": bound.change, "t_star_reason": bound.reason,
         "t_star_grids": [(g.n, g.period) for g in bound.grids],
     }

@@ -20,7 +20,10 @@ motions, so every grid value is an upper bound of T*; the grids are nested
 (n, 2n, 4n, ...), so the values do not increase, and the search reports them
 all with the last change. A word whose value shrinks with the grid at tau = 0
 (the period is a fixed number of steps however fine the grid) is degenerate:
-its motions can be made arbitrarily small, so it has no positive T*.
+its motions can be made arbitrarily small, so only the dwell remains: its T* is
+n tau for n letters (the visits of a lap are disjoint and each lasts tau), an
+infimum that no lap attains when two consecutive letters dock different AGVs
+(one must leave its dock before the other reaches its own).
 """
 
 from __future__ import annotations
@@ -67,7 +70,8 @@ class BoundResult:
     t_star : float or None
         The converged value: the grid value when the last grids agree, the limit when the grid
         values fall linearly in h (an optimum approached but not attained, as with blocking
-        zones), else the finest grid value; None when the word is degenerate or infeasible.
+        zones), n tau for a degenerate word of n letters (its infimum), else the finest grid
+        value; None when the word is infeasible.
     degenerate : bool
     feasible : bool
     change : float or None
@@ -77,7 +81,11 @@ class BoundResult:
     reason : str
         One sentence: degenerate because ..., infeasible because ..., or how converged.
     convergence : str
-        "exact", "linear", "not converged" or "single" (see :func:`extrapolate`).
+        "exact", "linear", "not converged" or "single" (see :func:`extrapolate`); "infimum" for a
+        degenerate word (T* = n tau, see :func:`time_optimal_bound`).
+    attained : bool
+        Whether some motion has period exactly ``t_star``: False for a limit ("linear") and for a
+        degenerate word whose grid laps stay above n tau.
     """
 
     word: str
@@ -91,6 +99,7 @@ class BoundResult:
     grids: list = field(default_factory=list)
     reason: str = ""
     convergence: str = ""
+    attained: bool = True
 
     def as_dict(self) -> dict:
         return {
@@ -98,7 +107,7 @@ class BoundResult:
             "junction_radius": self.junction_radius, "t_star": self.t_star,
             "degenerate": self.degenerate, "feasible": self.feasible, "change": self.change,
             "grids": [{"steps_per_edge": g.n, "period": g.period, "states": g.states} for g in self.grids],
-            "convergence": self.convergence, "reason": self.reason,
+            "convergence": self.convergence, "attained": self.attained, "reason": self.reason,
         }
 
 
@@ -383,7 +392,7 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
     kw = dict(word=text, dwell=dwell, separation=separation, junction_radius=junction_radius, grids=grids)
 
     if grids[0].steps is None:
-        return BoundResult(t_star=None, degenerate=False, feasible=False, change=None,
+        return BoundResult(t_star=None, degenerate=False, feasible=False, change=None, attained=False,
                            reason=f"no safe motion realizes {text} within period {max_period:g} "
                                   f"(delta = {separation:g}" +
                                   (f", junction radius {junction_radius:g})" if junction_radius is not None
@@ -393,13 +402,23 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
         g0 = [grid_period(letters, 0.0, separation, n0 * 2 ** i, junction_radius, segments, max_period)
               for i in range(2)]
         if g0[1].steps is not None and g0[1].steps <= g0[0].steps:
+            # Every visit lasts >= tau and the visits of one lap are disjoint, so T >= n tau; the
+            # corner motions of fixed step count come within any distance of it (h -> 0).
+            inf = len(letters) * dwell
+            finest = grids[-1].period
+            attained = abs(finest - inf) <= tol
             return BoundResult(
-                t_star=None, degenerate=True, feasible=True, change=None,
+                t_star=inf, degenerate=True, feasible=True, change=abs(finest - grids[-2].period)
+                if len(grids) > 1 else None, attained=attained, convergence="infimum",
                 reason=(f"degenerate: every letter of {text} is docked near the corner x = v{corner[0]}, "
                         f"y = v{corner[1]}, so at tau = 0 the optimum is {g0[0].steps} grid steps on every "
                         f"grid ({g0[0].period:g} at h = 1/{g0[0].n}, {g0[1].period:g} at h = 1/{g0[1].n}) "
-                        f"and shrinks to 0; with tau = {dwell:g} only the dwell remains "
-                        f"({grids[-1].period:g} on the finest grid)"), **kw)
+                        f"and shrinks to 0; with tau = {dwell:g} only the dwell remains: T* = "
+                        f"{len(letters)} x tau = {inf:g}, " +
+                        ("attained (the grid lap holds each letter for exactly tau)" if attained else
+                         f"the infimum, not attained (grid values "
+                         f"{', '.join(f'{g.period:g}' for g in grids)} fall towards it; a lap must leave one "
+                         "dock before reaching the other)")), **kw)
     values = [g.period for g in grids]
     value, change, how = extrapolate(values, tol)
     hs = ", ".join(f"1/{g.n}" for g in grids)
@@ -414,7 +433,7 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
         reason = (f"not converged: grid values {', '.join(f'{v:g}' for v in values)} (h = {hs}); grid "
                   "values are upper bounds and fall towards the optimum")
     return BoundResult(t_star=value, degenerate=False, feasible=True, change=change,
-                       reason=reason, convergence=how, **kw)
+                       reason=reason, convergence=how, attained=how != "linear", **kw)
 
 
 def extrapolate(values, tol: float = 1e-9):

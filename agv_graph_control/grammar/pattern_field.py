@@ -198,6 +198,12 @@ class PatternField(ConfigurationField):
     def guard(self, ix, a, iy, b, mode):
         return self.controller.guard(ix, a, iy, b, mode)
 
+    def next_switch_time(self, t, mode):
+        """The controller's next clock-timed switch (``inf`` for none); see ``sim.semiflow``."""
+        nxt = getattr(self.controller, "next_switch_time", None)
+        mode = np.asarray(mode, np.int64)
+        return np.full(mode.shape, np.inf) if nxt is None else nxt(t, mode)
+
     def lyapunov(self, ix, a, iy, b, mode=None):
         """The chord Lyapunov function Psi_j; ``mode`` defaults to the held mode of a live system."""
         if mode is None and self._held_mode is not None:

@@ -44,6 +44,7 @@ import math
 import numpy as np
 
 from agv_graph_control.grammar.chords import ChordController, ChordParameters
+from agv_graph_control.grammar.lap_refinement import SWAP, corner_lap, retime_lap
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
@@ -54,8 +55,9 @@ TIME_QUANTUM = 1e-6
 #: ``ticks`` value of a tracking mode that is capturing: moving onto the start of its segment.
 CAPTURE = -2
 
-#: Default fraction of full speed left as control margin.
-DEFAULT_MARGIN = 0.02
+#: Default fraction of full speed left as control margin: none (the correction is transverse, so the
+#: lap itself is traced at full speed; docs/grammar.md, "The margin").
+DEFAULT_MARGIN = 0.0
 
 
 @functools.lru_cache(maxsize=64)
@@ -143,18 +145,30 @@ class ReferenceLap:
             last = segs.pop()
             segs[0][1] = last[1]
             segs[0][2] += last[2]
-        self.n = int(n)
-        self.frame_x = np.array([s[1][0] for s in segs], np.int64)
-        self.p0x = np.array([s[1][1] for s in segs], float)
-        self.vx = np.array([s[1][2] for s in segs], float)
-        self.frame_y = np.array([s[1][3] for s in segs], np.int64)
-        self.p0y = np.array([s[1][4] for s in segs], float)
-        self.vy = np.array([s[1][5] for s in segs], float)
-        self.length = np.array([s[2] for s in segs], float) / n
-        self.pause = (self.vx == 0) & (self.vy == 0)
-        self.period = float(self.length.sum())
+        self._set(n, [s[1][0] for s in segs], [s[1][1] for s in segs], [s[1][2] for s in segs],
+                  [s[1][3] for s in segs], [s[1][4] for s in segs], [s[1][5] for s in segs],
+                  np.array([s[2] for s in segs], float) / n)
+
+    @classmethod
+    def from_segments(cls, frame_x, p0x, vx, frame_y, p0y, vy, length, n: int = 0) -> "ReferenceLap":
+        """A lap given by its segments (frames, start distances, signed speeds <= 1, durations)."""
+        lap = cls.__new__(cls)
+        lap._set(n, frame_x, p0x, vx, frame_y, p0y, vy, length)
+        return lap
+
+    def _set(self, n, frame_x, p0x, vx, frame_y, p0y, vy, length):
         from agv_graph_control.grammar.symbols import docked_symbol
 
+        self.n = int(n)
+        self.frame_x = np.asarray(frame_x, np.int64)
+        self.p0x = np.asarray(p0x, float)
+        self.vx = np.asarray(vx, float)
+        self.frame_y = np.asarray(frame_y, np.int64)
+        self.p0y = np.asarray(p0y, float)
+        self.vy = np.asarray(vy, float)
+        self.length = np.asarray(length, float)
+        self.pause = (self.vx == 0) & (self.vy == 0)
+        self.period = float(self.length.sum())
         self.start_symbol = np.asarray(docked_symbol(self.frame_x, self.p0x, self.frame_y, self.p0y)).ravel()
         #: capture[k]: the segment where the lap's stay at symbol k begins (-1 if the lap has none).
         self.capture = np.full(12, -1, np.int64)
@@ -165,6 +179,14 @@ class ReferenceLap:
         dy = (self.p0y >= 1.0) & (self.frame_y > 0)
         #: Segments that start docked with every docked AGV standing still (a dwell, as ``is_docked_mode``).
         self.docked = (dx | dy) & ~(dx & (self.vx != 0)) & ~(dy & (self.vy != 0))
+
+    def separation(self) -> float:
+        """Least along-graph separation of the lap (at the segment ends; it is linear in between)."""
+        out = np.inf
+        for p0x, p0y in ((self.p0x, self.p0y), (self.p0x + self.vx * self.length, self.p0y + self.vy * self.length)):
+            same = (self.frame_x == self.frame_y) & (self.frame_x > 0)
+            out = min(out, float(np.min(np.where(same, np.abs(p0x - p0y), p0x + p0y))))
+        return out
 
     @property
     def size(self) -> int:
@@ -257,7 +279,7 @@ class TimeTunedField(ConfigurationField):
     def __init__(self, word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
                  parameters: ChordParameters | None = None, margin: float = DEFAULT_MARGIN,
                  gain: float = 8.0, tube: float | None = None, entry: float | None = None,
-                 steps: int | None = None):
+                 steps: int | None = None, refine: bool = True):
         super().__init__()
         w = word if isinstance(word, Word) else parse_monotone(word)
         base = parameters or ChordParameters()
@@ -280,14 +302,20 @@ class TimeTunedField(ConfigurationField):
         self.tube, self.entry = tube, entry
         from agv_graph_control.baselines.time_optimal import common_corner
 
-        self.degenerate = common_corner(tuple(w.letters)) is not None
-        self.reference = None
-        if not self.degenerate:
+        corner = common_corner(tuple(w.letters))
+        self.degenerate = corner is not None
+        self.grid_period = None
+        if self.degenerate:
+            self.reference = ReferenceLap.from_segments(*corner_lap(w.letters, float(dwell), corner))
+        else:
             n = steps or grid_steps(dwell, separation)
             samples = _schedule(tuple(int(k) for k in w.letters), float(dwell), float(separation), int(n))
             if samples is None:
                 raise ValueError(f"no safe motion realizes {w.text} with delta = {separation:g}")
-            self.reference = ReferenceLap(samples, n)
+            grid = ReferenceLap(samples, n)
+            self.grid_period = grid.period
+            fine = retime_lap(grid, float(dwell), float(separation)) if refine else None
+            self.reference = grid if fine is None else ReferenceLap.from_segments(*fine, n=n)
 
     # -- the word -----------------------------------------------------------------------------------
     @property
@@ -498,8 +526,39 @@ class TimeTunedField(ConfigurationField):
             new = np.where(leave, cm, new)
         return new
 
+    def next_switch_time(self, t, mode):
+        """When the switching law next changes the mode by the clock alone: the end of a tracked pause.
+
+        The integrator does not step past it (``sim.semiflow``), so a pause is released at its
+        exact end; ``inf`` where no timed switch is pending.
+        """
+        mode = np.asarray(mode, np.int64)
+        out = np.full(mode.shape, np.inf)
+        if self.reference is None:
+            return out
+        j, ticks = _decode(mode, self.reference.size)
+        timed = (mode < 0) & self.reference.pause[j] & (ticks >= 0)
+        end = ticks * TIME_QUANTUM + self.reference.length[j] / (1.0 - self.margin)
+        return np.where(timed, end, out)
+
+    def tracking_error(self, ix, a, iy, b, mode):
+        """V: the larger of the two AGVs' distances to their reference points (to the segment start while
+        capturing); NaN in chord modes."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), np.broadcast(a, b).shape)
+        if self.reference is None:
+            return np.full(mode.shape, np.nan)
+        j, ticks = _decode(np.where(mode < 0, mode, -1), self.reference.size)
+        err = self.reference.tracking(j, ix, a, iy, b, ticks == CAPTURE)[-1]
+        return np.where(mode < 0, err, np.nan)
+
     def lyapunov(self, ix, a, iy, b, mode=None):
-        """The chord Lyapunov function in chord modes; NaN while tracking (no Lyapunov function there)."""
+        """Psi_j of the chords in chord modes (>= 0); V - 2 while capturing, V - 4 while tracking.
+
+        V (:meth:`tracking_error`, at most 2) never rises along the tracking flow nor at a segment
+        switch (docs/grammar.md, "The margin"); the offsets make every hand-over chords -> capture
+        -> tracking a fall, so the one function never rises on a run that is not disturbed.
+        """
         if mode is None:
             return self.chords.lyapunov(ix, a, iy, b, None)
         ix, a, iy, b = normalize(ix, a, iy, b)
@@ -507,7 +566,9 @@ class TimeTunedField(ConfigurationField):
         out = np.asarray(self.chords.lyapunov(ix, a, iy, b, np.where(mode < 0, 0, mode)), float)
         if self.reference is None or not (mode < 0).any():
             return out
-        return np.where(mode < 0, np.nan, out)
+        _, ticks = _decode(np.where(mode < 0, mode, -1), self.reference.size)
+        v = self.tracking_error(ix, a, iy, b, mode) - np.where(ticks == CAPTURE, 2.0, 4.0)
+        return np.where(mode < 0, v, out)
 
     def describe_mode(self, mode, t=None) -> dict:
         """A held mode as a dict: ``phase`` ("track" or "pause" on the time-optimal lap, else the chord's)."""

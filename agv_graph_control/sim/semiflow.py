@@ -15,7 +15,9 @@ the step's start, to ``event_tol`` in the guard value:
   AGV waits at the dock), and the moment the field lets it go again;
 * the docking threshold 1 - dock_tol (a grammar symbol is entered or left);
 * the zeros of the field's own :meth:`~ConfigurationField.guard` (switching
-  surfaces of hybrid controllers), after which the mode is updated.
+  surfaces of hybrid controllers), after which the mode is updated;
+* the instants a field's optional ``next_switch_time(t, mode)`` names (switches
+  timed by the clock, such as the end of a dwell): no step passes one.
 
 Runs are independent and vectorized: each keeps its own time, so a batch of
 10,000 starts costs little more than one run per step.
@@ -260,6 +262,7 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         events[k].append((float(t[k]), int(sym[k])))
     fg0 = fld.guard(ix, a, iy, b, mode)
     n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
+    clock = getattr(fld, "next_switch_time", None)
     if max_iterations is None:
         max_iterations = int(20 * duration / max_step) + 100000
     iterations = 0
@@ -310,6 +313,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
             side[kk] = np.asarray(fld.default_side(ix[kk], a[kk], iy[kk], b[kk], mode[kk])).ravel()
         kix, ka, kiy, kb, ks, km = ix[k], a[k], iy[k], b[k], side[k], mode[k]
         h = np.minimum(max_step, t_end - t[k])
+        if clock is not None:  # a step ends at the field's next clock-timed switch, not past it
+            ts = np.asarray(clock(t[k], mode[k]), float).ravel()
+            h = np.where((ts > t[k] + 1e-12) & (ts < t[k] + h), ts - t[k], h)
         ref = np.ones((k.size, n_guards))
         ref[:, _G_XDOCK] = _signs(ka - (1.0 - dock_tol))
         ref[:, _G_YDOCK] = _signs(kb - (1.0 - dock_tol))
