@@ -1,8 +1,8 @@
 """Regenerate docs/benchmarks.md: T*, our pattern periods and blocking-zone control for benchmarks/words.txt.
 
 Run by ``make bench`` (``.venv/bin/python benchmarks/bench_patterns.py``); options:
-``--tau T --separation D --out FILE --json FILE --ros-words FILE --ros-duration S``. Prints the table and writes the
-markdown page with the machine it ran on.
+``--tau T --separation D --out FILE --json FILE --ros-words FILE --ros-duration S --ros-from JSON...
+--chords-from PAGE``. Prints the table and writes the markdown page with the machine it ran on.
 """
 
 from __future__ import annotations
@@ -21,6 +21,47 @@ sys.path.insert(0, REPO)
 
 from agv_graph_control.baselines.bench import (RADII, TARGET, bench_words, explain,  # noqa: E402
                                                format_table, read_words, split)
+
+ROS_KEYS = ("ours_ros", "ours_ros_over_t_star", "ours_ros_min_separation", "ours_ros_safety_ok")
+
+
+def merge_ros(rows, paths) -> None:
+    """Take the ROS columns of each word from JSON rows written by ``agv bench patterns --ros --json``."""
+    for path in paths:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+        for old in data.get("rows", data) if isinstance(data, dict) else data:
+            for row in rows:
+                if row["word"] == old["word"] and "ours_ros" in old:
+                    row.update({k: old.get(k) for k in ROS_KEYS})
+                    row["ours_ros_over_sim"] = (None if old.get("ours_ros") is None or row.get("ours_sim") is None
+                                                else old["ours_ros"] / row["ours_sim"])
+
+
+def chords_from_page(rows, path) -> str:
+    """Fill the chord column from an earlier page's table (the chord controller unchanged); its date."""
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    date = next((ln.split(" on ", 1)[1].split(" in ")[0] for ln in text.splitlines() if ln.startswith("Generated")),
+                "an earlier run")
+    head = None
+    for line in text.splitlines():
+        if not line.startswith("|"):
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells[0] == "word":
+            head = cells
+            continue
+        if head is None or not cells[0].startswith("`") or "chords (retimed)" not in head:
+            continue
+        word = cells[0].strip("`")
+        val = cells[head.index("chords (retimed)")]
+        for row in rows:
+            if row["word"] == word and val not in ("-", ""):
+                row["chords_retimed"] = float(val)
+                row["chords_over_t_star"] = None if row["t_star"] is None else float(val) / row["t_star"]
+                row["chords_reason"] = f"from the benchmark page of {date}"
+    return date
 
 
 def machine() -> str:
@@ -60,15 +101,17 @@ def ros_findings(rows) -> list:
     return out
 
 
-def page(rows, tau, delta, seconds, command) -> str:
+def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) -> str:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     missed = [(r["word"], explain(r)) for r in rows if explain(r)]
     ratios = [r["ours_over_t_star"] for r in rows if r.get("ours_over_t_star")]
     speeds = [r["ours_max_speed"] for r in rows if r.get("ours_max_speed") is not None and r["ours_tracking"]]
     seps = [r["ours_min_separation"] for r in rows if r.get("ours_min_separation") is not None
             and r["t_star"] is not None]
-    degenerate = [r["word"] for r in rows if r["degenerate"]]
-    valued = [r for r in rows if r["t_star"] is not None]
+    recov = [r["ours_recovery"] for r in rows if r.get("ours_recovery") is not None]
+    lyap = sum(r.get("ours_lyapunov_increases") or 0 for r in rows)
+    degenerate = [r for r in rows if r["degenerate"]]
+    valued = [r for r in rows if r["t_star"] is not None and not r["degenerate"]]
     chords_within = sum(1 for r in valued if r.get("chords_over_t_star") and r["chords_over_t_star"] <= TARGET)
     ties = [r["word"] for r in valued if all(
         z["optimum"] is not None and abs(z["optimum"] - r["t_star"]) < 1e-9 for z in r["zones"].values())]
@@ -84,6 +127,9 @@ def page(rows, tau, delta, seconds, command) -> str:
         for rad, z in r["zones"].items():
             if z["reactive"] is not None and z["optimum"] is not None and z["reactive"] > z["optimum"] + 1e-9:
                 behind.append((r["word"], rad, z["reactive"], z["optimum"]))
+    zone_cells = [(r, rad, z) for r in rows for rad, z in r["zones"].items() if z.get("ours_over_optimum")]
+    above = [(r["word"], rad, z) for r, rad, z in zone_cells if z["ours_over_optimum"] > 1.0 + 1e-9]
+    worst = max((z["ours_over_optimum"] for _, _, z in zone_cells), default=None)
     out = [
         "# Benchmarks: T*, time-tuned patterns and blocking-zone control",
         "",
@@ -98,25 +144,36 @@ def page(rows, tau, delta, seconds, command) -> str:
         "* **T\\***: the shortest period of any motion realizing the word (exact search on nested grids "
         "h = 1/10, 1/20, 1/40 of the configuration space times the word automaton). A plain value was the "
         "same on all three grids; *(limit)* marks values that fell by exactly half as much at each halving "
-        "of h, given as their limit (an infimum, approached but not attained). *degenerate*: the word's "
-        "optimum shrinks with the grid (its letters share a corner; only the dwell remains).",
+        "of h, given as their limit (an infimum, approached but not attained). *(infimum)*: a degenerate "
+        "word (its letters share a corner, so only the dwell remains): T\\* = n tau for n letters, the "
+        "infimum, not attained (a lap must leave one dock before reaching the next); its grid values "
+        "fall towards it.",
         "* **ours (sim)**: the time-tuned pattern field (`PatternField(word, dwell, "
         "tuning=\"time_optimal\")`, `grammar.time_tuned`) simulated event-exactly from x = e1:0.5, "
         "y = e2:0.5 (`sim.semiflow.simulate`, steps <= 0.02), its settled lap timed at the field's own "
         "speeds: no retiming, every AGV's measured speed <= 1 (column *max speed*). The field tracks "
-        "the T\\* search's optimal lap on the grid h = 1/40 at (1 - eps) = 0.98 of full speed; degenerate "
-        "words run the chord controller, slowed to speed <= 1 (both speeds scaled by one factor).",
+        "the T\\* search's optimal lap on the grid h = 1/40, retimed off the grid where that is faster "
+        "(`grammar.lap_refinement`), at full speed (no margin, eps = 0); degenerate words track their "
+        "corner lap (each dock held tau, moves of 2.5 docking tolerances between letters). "
+        f"Lyapunov increases on these runs: {lyap}.",
+        "* **recovery**: x displaced 0.3 toward v0 from the settled lap (where x is farthest from v0): the "
+        "time until the pair is back on the lap for good (tracking, error <= 1e-4), "
+        "`baselines.pattern_period.recovery_time`.",
         "* **ours (ROS)** (words of `benchmarks/ros_words.txt`; `-` for the others): the same field run by "
         "the real system, vehicle and supervisor processes over ROS 2 (mode `pattern`, `tuning: "
         "time_optimal`, 200 Hz, `baselines.ros_period`), its settled lap measured from the supervisor's "
-        "docking events; *ROS/sim* compares it with the simulated lap (target: within a further 3 %).",
+        "docking events; *ROS/sim* compares it with the simulated lap."
+        + (f" {ros_note}" if ros_note else ""),
         "* **chords (retimed)**: for comparison, the chord controller (the default `PatternField`) with "
         "its travel radius tuned per word (0.85, 0.3, delta tried), its settled lap retimed to the speed "
-        "limit (dwell holds kept, every other piece at full speed: `baselines.pattern_period`).",
+        "limit (dwell holds kept, every other piece at full speed: `baselines.pattern_period`)"
+        + (f"; taken from the page of {chords_date} (the chord controller has not changed since)."
+           if chords_date else "."),
         "* **zones r reactive**: the reactive blocking-zone controller (`baselines.blocking_zones`) run "
         "exactly on grids h = 1/20, 1/40, 1/80 (gate and margin one step), and the limit of those periods.",
         "* **optimum**: the best period of any blocking-zone controller (the T\\* search with the zone rule), "
-        "a limit approached from above.",
+        "a limit approached from above (for a degenerate word, the same infimum n tau).",
+        "* **ours / zone optimum**: our simulated lap against that optimum.",
         "* **loss/(2r-d)**: (zone optimum - T\\*) / (2 r - delta), the number of junction hand-overs the "
         "zone rule costs per period.",
         "* **docks/time**: docking visits per time unit of each AGV at T\\*.",
@@ -126,6 +183,20 @@ def page(rows, tau, delta, seconds, command) -> str:
         "## Findings (computed from the table)",
         "",
         *ros_findings(rows),
+        f"* Our time-tuned pattern is within {100 * (TARGET - 1):.0f} % of T\\* on "
+        f"{sum(bool(r['within_target']) for r in valued)} of {len(valued)} valued words and on "
+        f"{sum(bool(r['within_target']) for r in degenerate)} of {len(degenerate)} degenerate ones"
+        + (f" (ours/T\\* from {min(ratios):.4f} to {max(ratios):.4f})" if ratios else "") + "; the chord "
+        f"controller, retimed, on {chords_within} valued words.",
+        (f"* Ours against the zone optimum: at most {worst:.4f}; " if worst is not None else "* ")
+        + ("ours <= the zone optimum at every radius on every word." if not above else
+           f"ours <= the zone optimum on {len(zone_cells) - len(above)} of {len(zone_cells)} (word, radius) "
+           "pairs; above it: " + ", ".join(f"`{w}` (r = {rad}: {z['ours_over_optimum']:.4f}, the optimum "
+                                          f"{z['optimum']:g} being an infimum that no lap attains)"
+                                          for w, rad, z in above) + "."),
+        f"* Recovery from the displacement: {min(recov):.2f} to {max(recov):.2f} time units." if recov else "",
+        f"* Largest AGV speed measured on our laps: {max(speeds):.4f}." if speeds else "",
+        f"* Least separation on our laps (valued words): {min(seps):.4f}." if seps else "",
         f"* Zone control ties T\\* at every radius on {len(ties)} of {len(valued)} valued words: "
         + (", ".join(f"`{w}`" for w in ties) or "none") + ".",
         f"* The zone optimum loses the same whole number k of junction hand-overs, k (2 r - delta), at "
@@ -136,40 +207,38 @@ def page(rows, tau, delta, seconds, command) -> str:
         "* The reactive controller reaches the zone optimum (limit of vanishing gate and margin) on "
         f"{len(valued) - len({b[0] for b in behind})} of {len(valued)} valued words; it stays above it on "
         + (", ".join(f"`{w}` (r = {r}: {a:g} vs {b:g})" for w, r, a, b in behind) or "none") + ".",
-        f"* Our time-tuned pattern is within {100 * (TARGET - 1):.0f} % of T\\* on "
-        f"{sum(bool(r['within_target']) for r in rows)} of {len(valued)} valued words"
-        + (f" (ours/T\\* from {min(ratios):.4f} to {max(ratios):.4f})" if ratios else "") + "; the chord "
-        f"controller, retimed, on {chords_within}.",
-        f"* Largest AGV speed measured on our laps: {max(speeds):.4f}." if speeds else "",
-        f"* Least separation on our laps (valued words): {min(seps):.4f}." if seps else "",
         "",
         "## Where our time goes",
         "",
-        "ours / T\\* = grid x margin x pause releases: *grid* = T_n / T\\*, the optimal lap on the "
-        "reference grid h = 1/40 against the converged bound (above 1 only where T\\* is a limit); "
-        "*margin* = 1 / (1 - eps), the control margin; *pause releases* = ours / (T_n / (1 - eps)), a "
-        "pause (both AGVs holding a dwell) ends at the first integration step after its time is up.",
+        "ours / T\\* = grid x refinement x margin x pause releases: *grid* = T_n / T\\*, the optimal lap on "
+        "the reference grid h = 1/40 against the converged bound (above 1 only where T\\* is a limit); "
+        "*refinement* = T_ref / T_n, the lap retimed off the grid (a corner swap then costs 2.5 docking "
+        "tolerances instead of a grid step); *margin* = 1 / (1 - eps) = 1 (no margin); *pause releases* = "
+        "ours / T_ref: a pause ends at its exact time (the integrator steps onto it). For a degenerate word "
+        "T_n is its corner lap.",
         "",
-        "| word | T_n (h = 1/40) | grid | margin | pause releases | pauses' total delay | dwell pauses in the lap |",
-        "|---|---|---|---|---|---|---|",
+        "| word | T_n (h = 1/40) | T_ref | grid | refinement | margin | pause releases | ours - T_ref |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         sp = split(r)
         if sp is not None:
-            out.append(f"| `{r['word']}` | {r['ours_grid_lap']:g} | {sp['grid']:.4f} | {sp['margin']:.4f} | "
-                       f"{sp['pause_delay']:.4f} | {round(sp['pause_delay_time'], 4) + 0.0:.4f} | {r['ours_dwell_time']:.3f} |")
+            grid_lap = r["ours_grid_lap"] if r.get("ours_grid_lap") is not None else r["ours_reference_lap"]
+            out.append(f"| `{r['word']}` | {grid_lap:g} | {r['ours_reference_lap']:.4f} | {sp['grid']:.4f} | "
+                       f"{sp['refinement']:.4f} | {sp['margin']:.4f} | {sp['pause_delay']:.6f} | "
+                       f"{sp['pause_delay_time']:.1e} |")
     out.append("")
     if missed:
         out += ["", f"## Words where our pattern misses {100 * (TARGET - 1):.0f} % of T\\*, and why", ""]
         out += [f"* `{w}`: {why}" for w, why in missed]
     else:
-        out += ["", f"No valued word misses the {100 * (TARGET - 1):.0f} % target. The price of reactivity that "
-                "remains is the margin eps (the field keeps 2 % of the speed to correct with) and the pause "
-                "releases; the price of the chord controller's safety and reactivity alone is the chords "
-                "column (its own lap, even retimed to full speed)."]
+        out += ["", f"No word misses the {100 * (TARGET - 1):.0f} % target. What remains above T\\* is the "
+                "corner swap (2.5 docking tolerances, 0.0025, per swap) where T\\* is a limit or an infimum; "
+                "the price of the chord controller's safety and reactivity alone is the chords column (its "
+                "own lap, even retimed to full speed)."]
     if degenerate:
-        out += ["", "Degenerate words (no positive T\\*, so no ratio): "
-                + ", ".join(f"`{w}`" for w in degenerate) + "."]
+        out += ["", "Degenerate words (T\\* = n tau, an infimum): "
+                + ", ".join(f"`{r['word']}` ({r['t_star']:g})" for r in degenerate) + "."]
     out += ["", "## How it is computed", "",
             "* The bound: states are (grid configuration, letter last visited, dwell spent in the current "
             "zone); one joint step (each AGV at most one grid step, 1/n edge lengths) costs 1/n time units, "
@@ -180,7 +249,8 @@ def page(rows, tau, delta, seconds, command) -> str:
             "counts from the first instant in the zone to the last, and must last at least tau. Grid "
             "motions are real motions, so every grid value bounds T* from above; grids are nested, so the "
             "values fall (or stay) as h halves. Words whose letters share a corner (such as (x1)(y2)) have "
-            "an optimum of a fixed number of grid steps at tau = 0 on every grid: they are degenerate.",
+            "an optimum of a fixed number of grid steps at tau = 0 on every grid: they are degenerate, and "
+            "their T\\* is n tau (the visits of a lap are disjoint, each lasts tau).",
             "* Blocking zones: J = the points within r of v0, one zone per edge beyond it; J is reserved "
             "only together with the zone the AGV leaves it by (nobody waits inside J), a waiting AGV stops "
             "one margin before the zone, x steps onto the third edge when the AGVs must swap edges, and the "
@@ -188,18 +258,20 @@ def page(rows, tau, delta, seconds, command) -> str:
             "the separation and the word at every step.",
             "* Our pattern: the time-tuned field. Its reference is one optimal lap of the T\\* search on "
             "the grid h = 1/40 (`baselines.time_optimal.optimal_schedule`), cut into segments of constant "
-            "velocity; near it the field is q' = (1 - eps) v_j + k (gamma_j(u(q)) - q) (eps = 0.02, "
-            "k = 8, each speed capped at 1), the segment parameter u read off the moving AGVs, the "
-            "segment ends located as events, the pauses timed by the latched mode; away from it (tracking "
-            "error > 0.2 delta) the chord controller, which hands back within 0.1 delta of the lap or, "
-            "docked at a letter, captures the pair onto the lap's stay at that dock. The chords column is "
+            "velocity and retimed by a linear program with the same combinatorics "
+            "(`grammar.lap_refinement.retime_lap`); near it the field is q' = v_j + k (gamma_j(u(q)) - q) "
+            "(k = 8, each speed capped at 1), the segment parameter u read off the moving AGVs, so the "
+            "correction is transverse and the lap itself runs at full speed; the segment ends are located "
+            "as events and the pauses end at their exact time; away from it (tracking error > 0.2 delta) "
+            "the chord controller, which hands back within 0.1 delta of the lap or, docked at a letter, "
+            "captures the pair onto the lap's stay at that dock. The chords column is "
             "the chord controller alone (winding chosen by W_d), travel radius tried at its default, 0.3 "
             "and delta, the fastest safe one retimed.",
             "",
             "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`; the time of "
             "this run is at the top), or any subset with `agv bench patterns --words FILE [--tau T] "
-            "[--separation D] [--radii R ...] [--no-pattern] [--json]`. The pattern columns follow the "
-            "code as it is when the page is generated.", ""]
+            "[--separation D] [--radii R ...] [--no-pattern] [--ros] [--json]`. The pattern columns follow "
+            "the code as it is when the page is generated.", ""]
     return "\n".join(out)
 
 
@@ -215,6 +287,11 @@ def main(argv=None) -> int:
     parser.add_argument("--ros-duration", type=float, default=35.0, help="seconds of each ROS run")
     parser.add_argument("--from-json", default=None,
                         help="re-render the page from rows written by --json (no computation)")
+    parser.add_argument("--ros-from", nargs="*", default=[],
+                        help="take the ROS columns from JSON rows of `agv bench patterns --ros --json` runs")
+    parser.add_argument("--ros-note", default=None, help="a sentence on how the ROS column was measured")
+    parser.add_argument("--chords-from", default=None,
+                        help="take the chord column from an earlier benchmark page instead of running it")
     args = parser.parse_args(argv)
     if args.from_json:
         with open(args.from_json, encoding="utf-8") as fh:
@@ -224,7 +301,7 @@ def main(argv=None) -> int:
     else:
         words = read_words(args.words)
         t0 = time.monotonic()
-        rows = bench_words(words, args.tau, args.separation,
+        rows = bench_words(words, args.tau, args.separation, chords=args.chords_from is None,
                            progress=lambda i, n, w: print(f"[{i + 1}/{n}] {w}", file=sys.stderr, flush=True))
         if args.ros_words:
             from agv_graph_control.baselines.bench import add_ros_periods
@@ -234,10 +311,13 @@ def main(argv=None) -> int:
             add_ros_periods([r for r in rows if r["word"] in wanted], args.tau, args.separation, args.ros_duration,
                             progress=lambda i, n, w: print(f"[ROS {i + 1}/{n}] {w}", file=sys.stderr, flush=True))
         seconds = time.monotonic() - t0
+    chords_date = chords_from_page(rows, args.chords_from) if args.chords_from else None
+    if args.ros_from:
+        merge_ros(rows, args.ros_from)
     print(format_table(rows, RADII))
     command = "make bench"
     with open(args.out, "w", encoding="utf-8") as fh:
-        fh.write(page(rows, args.tau, args.separation, seconds, command))
+        fh.write(page(rows, args.tau, args.separation, seconds, command, chords_date, args.ros_note))
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"rows": rows, "seconds": seconds}, fh, indent=1)

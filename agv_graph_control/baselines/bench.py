@@ -27,7 +27,7 @@ from .time_optimal import extrapolate, time_optimal_bound
 RADII = (0.1, 0.3)
 
 #: Target of the time-tuned patterns: within this factor of T*.
-TARGET = 1.05
+TARGET = 1.01
 
 #: The benchmark's words (lengths 2 to 6, both windings, hand-overs and swaps); the same as
 #: ``benchmarks/words.txt``.
@@ -99,8 +99,11 @@ def _reactive(word, tau, delta, r, levels):
 
 
 def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: int = 3,
-               pattern: bool = True) -> dict:
-    """One benchmark row (a JSON-ready dict) for a word; see the module docstring for the columns."""
+               pattern: bool = True, chords: bool = True) -> dict:
+    """One benchmark row (a JSON-ready dict) for a word; see the module docstring for the columns.
+
+    ``chords=False`` skips the chord controller's column (its ``chords_*`` keys are None).
+    """
     letters = parse_word(word)
     text = format_word(letters)
     rep = check_monotone(letters)
@@ -127,10 +130,16 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
                    ours_min_separation=lap.lap_separation, ours_run_min_separation=lap.min_separation,
                    ours_dwell_time=lap.dwell_time, ours_tracking=lap.tracking, ours_grid_lap=lap.grid_lap,
                    ours_margin=lap.margin, ours_steps_per_edge=lap.steps_per_edge, ours_reason=lap.reason)
-        pat = tuned_pattern_period(letters, tau, delta)
-        row.update(chords_retimed=pat.period if pat.realized else None, chords_own_speed=pat.period_sim,
-                   chords_max_speed=pat.max_speed, chords_min_separation=pat.min_separation,
-                   chords_dwell_time=pat.dwell_time, chords_parameters=pat.parameters, chords_reason=pat.reason)
+        row.update(ours_reference_lap=lap.reference_lap, ours_lyapunov_increases=lap.lyapunov_increases,
+                   ours_recovery=lap.recovery, ours_recovery_separation=lap.recovery_separation)
+        if chords:
+            pat = tuned_pattern_period(letters, tau, delta)
+            row.update(chords_retimed=pat.period if pat.realized else None, chords_own_speed=pat.period_sim,
+                       chords_max_speed=pat.max_speed, chords_min_separation=pat.min_separation,
+                       chords_dwell_time=pat.dwell_time, chords_parameters=pat.parameters,
+                       chords_reason=pat.reason)
+        else:
+            row.update(chords_retimed=None, chords_reason="not run")
     else:
         row.update(ours_sim=None, ours_max_speed=None, ours_min_separation=None, chords_retimed=None,
                    ours_reason="not run (--no-pattern)" if rep.monotone else
@@ -158,6 +167,8 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
         }
     row["zones"] = zones
     ours = row["ours_sim"]
+    for z in zones.values():
+        z["ours_over_optimum"] = _ratio(ours, z["optimum"])
     row["ours_over_t_star"] = _ratio(ours, t_star)
     row["chords_over_t_star"] = _ratio(row["chords_retimed"], t_star)
     dx, dy = docks_per_lap(letters)
@@ -174,13 +185,13 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
 
 
 def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: int = 3,
-                pattern: bool = True, progress=None) -> list[dict]:
+                pattern: bool = True, progress=None, chords: bool = True) -> list[dict]:
     """Benchmark rows for many words (``progress(i, n, word)`` is called before each)."""
     rows = []
     for i, w in enumerate(words):
         if progress:
             progress(i, len(words), w)
-        rows.append(bench_word(w, tau, delta, radii, levels, pattern))
+        rows.append(bench_word(w, tau, delta, radii, levels, pattern, chords))
     return rows
 
 
@@ -215,30 +226,40 @@ def _f(v, digits=3):
     return str(v)
 
 
+def t_star_cell(row) -> str:
+    """T* as the table prints it: the value, marked *(limit)* or *(infimum)* where it is not attained."""
+    t = row["t_star"]
+    if t is None:
+        return "degenerate" if row["degenerate"] else "-"
+    cell = _f(t)
+    if row["t_star_convergence"] == "linear":
+        cell += " (limit)"
+    elif row["degenerate"]:
+        cell += " (infimum)" if not row.get("t_star_attained", False) else " (degenerate)"
+    return cell
+
+
 def format_table(rows, radii=RADII) -> str:
-    """The benchmark as a markdown table (periods in time units, ratios to T*)."""
+    """The benchmark as a markdown table (periods in time units, ratios to T* and to the zone optimum)."""
     ros = any("ours_ros" in row for row in rows)
-    head = ["word", "winding", "T*", "ours (sim)", "ours/T*", "max speed", "chords (retimed)", "chords/T*"]
+    head = ["word", "winding", "T*", "ours (sim)", "ours/T*", "max speed", "recovery", "chords (retimed)",
+            "chords/T*"]
     if ros:
         head += ["ours (ROS)", "ROS/T*", "ROS/sim"]
     for r in radii:
-        head += [f"zones r={r:g} reactive", "optimum", "loss/(2r-d)"]
+        head += [f"zones r={r:g} reactive", "optimum", "ours / zone optimum", "loss/(2r-d)"]
     head += ["docks/time x, y at T*"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
-        t = row["t_star"]
-        t_cell = "degenerate" if row["degenerate"] else _f(t)
-        if row["t_star_convergence"] == "linear":
-            t_cell += " (limit)"
-        cells = [f"`{row['word']}`", _f(row.get("winding")), t_cell, _f(row["ours_sim"]),
-                 _f(row["ours_over_t_star"]), _f(row.get("ours_max_speed")), _f(row.get("chords_retimed")),
-                 _f(row.get("chords_over_t_star"))]
+        cells = [f"`{row['word']}`", _f(row.get("winding")), t_star_cell(row), _f(row["ours_sim"]),
+                 _f(row["ours_over_t_star"], 4), _f(row.get("ours_max_speed")), _f(row.get("ours_recovery"), 2),
+                 _f(row.get("chords_retimed")), _f(row.get("chords_over_t_star"))]
         if ros:
             cells += [_f(row.get("ours_ros")), _f(row.get("ours_ros_over_t_star")), _f(row.get("ours_ros_over_sim"))]
         for r in radii:
             z = row["zones"][f"{r:g}"]
             cells += [_f(z["reactive"]) if z["reactive_realized"] else "not realized", _f(z["optimum"]),
-                      _f(z["loss_in_handovers"], 2)]
+                      _f(z.get("ours_over_optimum"), 4), _f(z["loss_in_handovers"], 2)]
         v = row["visits_per_time"]["t_star"]
         cells.append("-" if v is None else f"{v['x']:.3f}, {v['y']:.3f}")
         lines.append("| " + " | ".join(cells) + " |")
@@ -246,23 +267,25 @@ def format_table(rows, radii=RADII) -> str:
 
 
 def split(row) -> dict | None:
-    """Where the time of our lap goes, relative to T*: grid, margin and pause release factors.
+    """Where the time of our lap goes, relative to T*: grid, refinement, margin and pause release factors.
 
-    ours / T* = (T_n / T*) (1 / (1 - eps)) (ours / (T_n / (1 - eps))): the reference lap's grid
-    excess over T*, the speed margin, and the delay of the pause releases (a pause ends at the
-    first integration step or control tick after its time is up). None unless the lap tracked the
-    reference.
+    ours / T* = (T_n / T*) (T_ref / T_n) (1 / (1 - eps)) (ours / (T_ref / (1 - eps))): the grid lap's
+    excess over T*, the retiming off the grid (``grammar.lap_refinement``), the speed margin, and
+    the pause releases (a pause ends at its exact time; the factor measures what remains). None
+    unless the lap tracked the reference; for a degenerate word the grid factors are the corner lap's.
     """
     if not row.get("ours_tracking") or row.get("t_star") is None or row.get("ours_sim") is None:
         return None
-    nominal = row["ours_grid_lap"] / (1.0 - row["ours_margin"])
-    return {"grid": row["ours_grid_lap"] / row["t_star"], "margin": 1.0 / (1.0 - row["ours_margin"]),
+    ref = row.get("ours_reference_lap") or row["ours_grid_lap"]
+    grid = row["ours_grid_lap"] if row.get("ours_grid_lap") is not None else ref
+    nominal = ref / (1.0 - row["ours_margin"])
+    return {"grid": grid / row["t_star"], "refinement": ref / grid, "margin": 1.0 / (1.0 - row["ours_margin"]),
             "pause_delay": row["ours_sim"] / nominal, "pause_delay_time": row["ours_sim"] - nominal}
 
 
 def explain(row) -> str | None:
-    """Why a row misses the target (ours > 1.05 T*), with the measured split; None if it does not."""
-    if row["degenerate"] or row.get("t_star") is None:
+    """Why a row misses the target (ours > 1.01 T*), with the measured split; None if it does not."""
+    if row.get("t_star") is None:
         return None
     if row["ours_sim"] is None:
         return row["ours_reason"]
@@ -272,6 +295,6 @@ def explain(row) -> str | None:
     if parts is None:
         return (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.2f} T*: {row['ours_reason']}; the "
                 "chord controller runs the disc model's chords, not the time-optimal lap.")
-    return (f"ours {row['ours_sim']:.3f} = {row['ours_over_t_star']:.3f} T* = grid {parts['grid']:.4f} x margin "
-            f"{parts['margin']:.4f} x pause releases {parts['pause_delay']:.4f}: the reference lap on grid "
-            f"h = 1/{row['ours_steps_per_edge']} is {row['ours_grid_lap']:g} against T* = {row['t_star']:g}.")
+    return (f"ours {row['ours_sim']:.4f} = {row['ours_over_t_star']:.4f} T* = grid {parts['grid']:.4f} x "
+            f"refinement {parts['refinement']:.4f} x margin {parts['margin']:.4f} x pause releases "
+            f"{parts['pause_delay']:.4f}.")

@@ -205,13 +205,23 @@ class TunedLap:
     dwell_time : float or None
         Time of the lap in pauses (both AGVs holding a dwell).
     tracking : bool
-        The whole lap ran in the tracking mode (on the time-optimal lap), not the chord fallback.
+        The whole lap ran in the tracking mode (on the reference lap), not the chord fallback.
     grid_lap : float or None
-        T_n, the reference lap at full speed (the T* search's optimal lap on its grid).
+        T_n, the T* search's optimal lap on its grid at full speed (None for a degenerate word).
+    reference_lap : float or None
+        The lap the field tracks: T_n retimed off the grid (``grammar.lap_refinement``), or the
+        corner lap of a degenerate word.
     margin : float
         eps: the reference is traced at (1 - eps) of full speed.
     steps_per_edge : int or None
         n of the reference grid.
+    lyapunov_increases : int
+        Steps of the run where the field's Lyapunov function rose by more than 1e-9.
+    recovery : float or None
+        Time from a displacement of x (0.3 toward v0, from the settled lap) until the pair is back
+        on the lap for good (tracking, error <= :data:`RECOVERED`); None if not measured or not back.
+    recovery_separation : float or None
+        Least separation of the displaced run.
     reason : str
     """
 
@@ -227,17 +237,66 @@ class TunedLap:
     margin: float
     steps_per_edge: int | None
     reason: str
+    reference_lap: float | None = None
+    lyapunov_increases: int = 0
+    recovery: float | None = None
+    recovery_separation: float | None = None
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
 
 
+#: Tracking error below which a displaced pair counts as back on the lap (1e-3 of delta = 0.1).
+RECOVERED = 1e-4
+
+#: Displacement of x (toward v0) for the recovery time.
+DISPLACEMENT = 0.3
+
+
+def recovery_time(fld, state, duration: float, max_step: float = 0.02):
+    """Displace x by :data:`DISPLACEMENT` toward v0 from ``state`` and time its return to the lap.
+
+    Parameters
+    ----------
+    fld : PatternField
+        A time-tuned pattern field.
+    state : sequence
+        (t, ix, a, iy, b, mode): a trajectory row on the lap, x at least :data:`DISPLACEMENT` from v0.
+    duration : float
+
+    Returns
+    -------
+    recovery : float or None
+        Time after which every sample is in the tracking mode with error <= :data:`RECOVERED`
+        (None if the run does not end so).
+    min_separation : float
+    collided : bool
+    """
+    from agv_graph_control.sim.semiflow import simulate
+
+    ctrl = fld.controller
+    t0, ix, a, iy, b, mode = state
+    out = simulate(fld, [int(ix)], [max(0.0, a - DISPLACEMENT)], [int(iy)], [b], duration, mode=[int(mode)],
+                   t0=float(t0), record=True, max_step=max_step)
+    tr = out.trajectory[0]
+    t, tix, ta, tiy, tb, tm = tr.T
+    err = np.asarray(ctrl.tracking_error(tix.astype(np.int64), ta, tiy.astype(np.int64), tb, tm.astype(np.int64)),
+                     float)
+    bad = ~(np.isfinite(err) & (err <= RECOVERED))
+    if bad[-1]:
+        return None, float(out.min_separation[0]), bool(out.collided[0])
+    last_bad = np.flatnonzero(bad)
+    back = t[last_bad[-1] + 1] if last_bad.size else t[0]
+    return float(back - t0), float(out.min_separation[0]), bool(out.collided[0])
+
+
 def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: float | None = None,
-                      start=((1, 0.5), (2, 0.5)), max_step: float = 0.02) -> TunedLap:
+                      start=((1, 0.5), (2, 0.5)), max_step: float = 0.02, recovery: bool = True) -> TunedLap:
     """Simulate the time-tuned pattern field of a word and measure its settled lap at its own speeds.
 
     The run starts at ``start`` (not on the reference lap): the chord controller brings the pair to
-    the lap, the tracking mode then runs it. Degenerate words run the chord controller only.
+    the lap, the tracking mode then runs it. A run that has not settled on the lap after
+    ``duration`` is repeated once four times as long.
 
     Parameters
     ----------
@@ -246,10 +305,12 @@ def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: 
     dwell, separation : float
         tau and delta (the reference lap's).
     duration : float or None
-        Simulated time (default: long enough to settle and repeat the lap three times).
+        Simulated time (default: 20 plus three laps).
     start : ((edge, dist), (edge, dist))
     max_step : float
         Largest integration step.
+    recovery : bool
+        Also measure the recovery time from a displacement (:func:`recovery_time`).
 
     Returns
     -------
@@ -265,15 +326,21 @@ def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: 
     ctrl = fld.controller
     ref = ctrl.reference
     n = len(w)
+    lap = ctrl.period
     if duration is None:
-        lap = ctrl.period if ctrl.period is not None else 4.0 * n * (dwell + 3.0)
-        duration = 40.0 + 4.0 * n * (dwell + 3.0) + 3.0 * lap
+        duration = 20.0 + 3.0 * lap
     (ex, a), (ey, b) = start
-    res = simulate(fld, ex, a, ey, b, duration, record=True, max_step=max_step)
-    events = debounce_events(res.events[0])
+    common = dict(word=w.text, margin=ctrl.margin, grid_lap=ctrl.grid_period, reference_lap=ref.period,
+                  steps_per_edge=ref.n or None)
+    for attempt in range(2):
+        res = simulate(fld, ex, a, ey, b, duration, record=True, max_step=max_step)
+        events = debounce_events(res.events[0])
+        settled = len(events) >= 3 * n + 1 and not res.collided[0] and res.mode[0] < 0
+        if settled or attempt:
+            break
+        duration *= 4.0
     sep = float(res.min_separation[0])
-    common = dict(word=w.text, min_separation=sep, margin=ctrl.margin,
-                  grid_lap=None if ref is None else ref.period, steps_per_edge=None if ref is None else ref.n)
+    common.update(min_separation=sep, lyapunov_increases=int(res.lyapunov_increases[0]))
     if bool(res.collided[0]) or len(events) < 3 * n + 1:
         return TunedLap(realized=False, period=None, max_speed=None, lap_separation=None, dwell_time=None,
                         tracking=False, reason="collided" if res.collided[0] else
@@ -292,12 +359,24 @@ def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: 
     move = np.maximum(travel(ix[:-1], a[:-1], ix[1:], a[1:]), travel(iy[:-1], b[:-1], iy[1:], b[1:]))
     with np.errstate(divide="ignore", invalid="ignore"):
         speed = np.where(dt > 1e-12, move / dt, 0.0)
-    tracking = bool(np.all(ctrl.is_tracking(mode))) if ref is not None else False
+    tracking = bool(np.all(ctrl.is_tracking(mode)))
     dwell_time = float(np.sum(dt[np.asarray(ctrl.in_pause(mode[:-1]), bool)]))
-    how = (f"tracking the time-optimal lap of grid h = 1/{ref.n} (T_n = {ref.period:g}) at {1 - ctrl.margin:g} "
-           "of full speed" if tracking else
-           "chord controller (degenerate word: no time-optimal lap)" if ref is None else
-           "chord controller (the pair did not settle on the time-optimal lap)")
+    if ctrl.degenerate:
+        how = f"the corner lap of a degenerate word ({ref.period:g}: each dock held tau, moves of a swap)"
+    else:
+        how = (f"tracking the time-optimal lap of grid h = 1/{ref.n} (T_n = {ctrl.grid_period:g}"
+               + (f", retimed off the grid to {ref.period:g}" if ref.period < ctrl.grid_period - 1e-9 else "")
+               + f") at {1 - ctrl.margin:g} of full speed")
+    if not tracking:
+        how = "chord controller (the pair did not settle on the time-optimal lap)"
+    rec = rec_sep = None
+    if recovery and tracking:
+        far = int(np.argmax(np.where(ix > 0, a, -1.0)))  # where x is farthest from v0 on the lap
+        if a[far] >= DISPLACEMENT:
+            rec, rec_sep, collided = recovery_time(fld, seg[far], 10.0 + 2.0 * lap, max_step)
+            if collided:
+                rec = None
     return TunedLap(realized=True, period=float(t1 - t0), max_speed=float(np.max(speed, initial=0.0)),
                     lap_separation=float(np.min(sep_of(ix, a, iy, b))), dwell_time=dwell_time,
-                    tracking=tracking, reason=f"lap of {n} dockings at the field's own speeds; {how}", **common)
+                    tracking=tracking, recovery=rec, recovery_separation=rec_sep,
+                    reason=f"lap of {n} dockings at the field's own speeds; {how}", **common)

@@ -6,8 +6,8 @@ of steps per lap: typically a *corner swap*, one AGV leaving its dock while the
 other reaches its own on another edge, which takes one step h because the two
 may not be docked at once. :func:`retime_lap` keeps the lap's combinatorics
 (each segment's edges, directions of motion, which AGV is docked or at v0, the
-order of the two AGVs on a shared edge) and solves a linear program for the
-segment durations and positions: speeds <= 1, separation >= delta at every
+order of the two AGVs on a shared edge, each AGV's speed 0 or 1 as on the grid)
+and solves a linear program for the segment durations and positions: separation >= delta at every
 segment end (it is linear in between), every visit >= tau, and an AGV not docked
 at least :data:`SWAP` from its dock. The swap then costs :data:`SWAP` instead of h.
 
@@ -67,7 +67,7 @@ def retime_lap(lap, dwell: float, separation: float, swap: float = SWAP):
     Parameters
     ----------
     lap : ReferenceLap
-        A grid lap (speeds in {-1, 0, 1}).
+        A grid lap (speeds in {-1, 0, 1}; the retimed lap keeps each AGV's speed in every segment).
     dwell, separation : float
         tau (least visit) and delta (least separation).
     swap : float
@@ -101,8 +101,9 @@ def retime_lap(lap, dwell: float, separation: float, swap: float = SWAP):
             k = (j + 1) % S
             if sgn[j] == 0:
                 bounds[D[j]] = (0.0, 0.0)
-            A_ub.append(row([(D[j], 1.0), (L[j], -1.0)]))  # speed <= 1
-            b_ub.append(0.0)
+            else:  # full speed, as on the grid lap
+                A_eq.append(row([(D[j], 1.0), (L[j], -1.0)]))
+                b_eq.append(0.0)
             if frame[j] == frame[k]:
                 A_eq.append(row([(P[k], 1.0), (P[j], -1.0), (D[j], -sgn[j])]))
                 b_eq.append(0.0)

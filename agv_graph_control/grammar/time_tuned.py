@@ -203,11 +203,10 @@ class ReferenceLap:
     def parameter(self, j, px, py):
         """Segment parameter u (time at full speed since the segment's start) read off the moving AGVs."""
         vx, vy = self.vx[j], self.vy[j]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ux = np.where(vx != 0, (px - self.p0x[j]) / np.where(vx != 0, vx, 1.0), 0.0)
-            uy = np.where(vy != 0, (py - self.p0y[j]) / np.where(vy != 0, vy, 1.0), 0.0)
-        both = (vx != 0) & (vy != 0)
-        return np.where(both, 0.5 * (ux + uy), ux + uy)
+        mx, my = vx != 0, vy != 0
+        ux = (px - self.p0x[j]) / np.where(mx, vx, 1.0) * mx
+        uy = (py - self.p0y[j]) / np.where(my, vy, 1.0) * my
+        return np.where(mx & my, 0.5 * (ux + uy), ux + uy)
 
     def tracking(self, j, ix, a, iy, b, hold_start=False):
         """(u, clipped u, reference x, reference y, px, py, error) on segments j.
@@ -563,8 +562,12 @@ class TimeTunedField(ConfigurationField):
             return self.chords.lyapunov(ix, a, iy, b, None)
         ix, a, iy, b = normalize(ix, a, iy, b)
         mode = np.broadcast_to(np.asarray(mode, np.int64), np.broadcast(a, b).shape)
-        out = np.asarray(self.chords.lyapunov(ix, a, iy, b, np.where(mode < 0, 0, mode)), float)
-        if self.reference is None or not (mode < 0).any():
+        trk = mode < 0
+        if trk.all():
+            out = np.zeros(mode.shape)
+        else:
+            out = np.asarray(self.chords.lyapunov(ix, a, iy, b, np.where(trk, 0, mode)), float)
+        if self.reference is None or not trk.any():
             return out
         _, ticks = _decode(np.where(mode < 0, mode, -1), self.reference.size)
         v = self.tracking_error(ix, a, iy, b, mode) - np.where(ticks == CAPTURE, 2.0, 4.0)
