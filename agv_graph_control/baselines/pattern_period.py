@@ -218,8 +218,9 @@ class TunedLap:
     lyapunov_increases : int
         Steps of the run where the field's Lyapunov function rose by more than 1e-9.
     recovery : float or None
-        Time from a displacement of x (0.3 toward v0, from the settled lap) until the pair is back
-        on the lap for good (tracking, error <= :data:`RECOVERED`); None if not measured or not back.
+        Time from a displacement of x (0.3 toward v0, from the settled lap, off the lap: see
+        :func:`displacement_start`) until the pair is back on the lap for good (tracking, error <=
+        :data:`RECOVERED`); None if not measured or not back.
     recovery_separation : float or None
         Least separation of the displaced run.
     reason : str
@@ -251,6 +252,22 @@ RECOVERED = 1e-4
 
 #: Displacement of x (toward v0) for the recovery time.
 DISPLACEMENT = 0.3
+
+
+def displacement_start(ctrl, rows, separation: float):
+    """The lap sample to displace for :func:`recovery_time`: x farthest from v0 whose displaced
+    configuration is off the lap (farther than the tube from every point of it) and at least delta / 2
+    from y; None if there is none."""
+    t, ix, a, iy, b, mode = np.asarray(rows, float).T
+    ix, iy = ix.astype(np.int64), iy.astype(np.int64)
+    a2 = np.maximum(a - DISPLACEMENT, 0.0)
+    _, err = ctrl.reference.nearest(ix, a2, iy, b)
+    from agv_graph_control.ygraph.configuration import separation as sep_of
+
+    ok = (ix > 0) & (a >= DISPLACEMENT) & (err > ctrl.tube) & (sep_of(ix, a2, iy, b) >= 0.5 * separation)
+    if not ok.any():
+        return None
+    return rows[int(np.argmax(np.where(ok, a, -1.0)))]
 
 
 def recovery_time(fld, state, duration: float, max_step: float = 0.02):
@@ -371,9 +388,9 @@ def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: 
         how = "chord controller (the pair did not settle on the time-optimal lap)"
     rec = rec_sep = None
     if recovery and tracking:
-        far = int(np.argmax(np.where(ix > 0, a, -1.0)))  # where x is farthest from v0 on the lap
-        if a[far] >= DISPLACEMENT:
-            rec, rec_sep, collided = recovery_time(fld, seg[far], 10.0 + 2.0 * lap, max_step)
+        row = displacement_start(ctrl, seg, separation)
+        if row is not None:
+            rec, rec_sep, collided = recovery_time(fld, row, 10.0 + 2.0 * lap, max_step)
             if collided:
                 rec = None
     return TunedLap(realized=True, period=float(t1 - t0), max_speed=float(np.max(speed, initial=0.0)),
