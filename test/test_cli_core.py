@@ -87,7 +87,7 @@ def test_simulate_pattern_time_tuned(capsys):
                        "--starts", "4", "--duration", "40", "--json")
     rep = json.loads(out)
     assert code == 0 and rep["matches_word"] and rep["collisions"] == 0 and rep["tuning"] == "time_optimal"
-    assert rep["period"] == pytest.approx(5.2 / 0.98, rel=0.01)  # T* = 5.2 at 98 % speed
+    assert rep["period"] == pytest.approx(5.2, abs=1e-6)  # T* = 5.2 at full speed (no margin since issue 13)
     code, out, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
                          "--separation", "0.11", "--starts", "1")
     assert code == 2 and "multiple of 0.0125" in err

@@ -293,8 +293,12 @@ def recovery_time(fld, state, duration: float, max_step: float = 0.02):
 
     ctrl = fld.controller
     t0, ix, a, iy, b, mode = state
-    out = simulate(fld, [int(ix)], [max(0.0, a - DISPLACEMENT)], [int(iy)], [b], duration, mode=[int(mode)],
-                   t0=float(t0), record=True, max_step=max_step)
+    a = max(0.0, a - DISPLACEMENT)
+    # the switching law sees the displaced pair first (as a live system's next observe does)
+    mode = np.asarray(fld.update_mode(float(t0), np.array([int(mode)]), np.array([int(ix)]), np.array([a]),
+                                      np.array([int(iy)]), np.array([b])), np.int64).ravel()
+    out = simulate(fld, [int(ix)], [a], [int(iy)], [b], duration, mode=mode, t0=float(t0), record=True,
+                   max_step=max_step)
     tr = out.trajectory[0]
     t, tix, ta, tiy, tb, tm = tr.T
     err = np.asarray(ctrl.tracking_error(tix.astype(np.int64), ta, tiy.astype(np.int64), tb, tm.astype(np.int64)),
