@@ -267,8 +267,8 @@ class TimeTunedField(ConfigurationField):
     gain : float
         k, rate (1 / time unit) of the correction toward the reference.
     tube, entry : float, optional
-        Hysteresis radii (default 0.2 and 0.1 delta), 0 < entry < tube < delta / 2; tracking keeps the
-        AGVs at least delta - 2 tube apart.
+        Hysteresis radii (default 0.2 and 0.1 delta; 0.45 and 0.4 delta for a degenerate word's corner
+        lap), 0 < entry < tube < delta / 2; tracking keeps the AGVs at least delta - 2 tube apart.
     steps : int, optional
         Reference grid (default :func:`grid_steps`).
     """
@@ -288,8 +288,13 @@ class TimeTunedField(ConfigurationField):
             raise ValueError(f"margin eps must be in [0, 1), got {margin}")
         if gain <= 0:
             raise ValueError(f"gain k must be > 0, got {gain}")
-        tube = 0.2 * separation if tube is None else float(tube)
-        entry = 0.1 * separation if entry is None else float(entry)
+        from agv_graph_control.baselines.time_optimal import common_corner
+
+        corner = common_corner(tuple(w.letters))
+        # The corner lap keeps the AGVs near two different leaves (about 2 apart): a wide tube is as
+        # safe, and it takes over where the chord controller's corner approach is slow.
+        tube = (0.45 if corner else 0.2) * separation if tube is None else float(tube)
+        entry = (0.4 if corner else 0.1) * separation if entry is None else float(entry)
         if not 0 < entry < tube < 0.5 * separation:
             raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation / 2 "
                              f"({0.5 * separation:g}) so that tracking stays collision-free")
@@ -299,10 +304,9 @@ class TimeTunedField(ConfigurationField):
         self.margin = float(margin)
         self.gain = float(gain)
         self.tube, self.entry = tube, entry
-        from agv_graph_control.baselines.time_optimal import common_corner
-
-        corner = common_corner(tuple(w.letters))
         self.degenerate = corner is not None
+        #: (i, j): the corner x = v_i, y = v_j of a degenerate word (None otherwise).
+        self.corner = corner
         self.grid_period = None
         if self.degenerate:
             self.reference = ReferenceLap.from_segments(*corner_lap(w.letters, float(dwell), corner))
@@ -486,6 +490,12 @@ class TimeTunedField(ConfigurationField):
             target = self.chords.letters[np.clip(letter, 0, self.chords.letters.size - 1)]
             jc = ref.capture[np.where(sym >= 0, sym, 0)]
             cap = (err >= self.entry) & (phase == PHASE_DWELL) & (sym == target) & (sym >= 0) & (jc >= 0)
+            if self.corner is not None:
+                # corner lap: on their corner edges both AGVs move straight to its first stay
+                # (each toward its own leaf, so their separation only grows)
+                on = (err >= self.entry) & (cix == self.corner[0]) & (ciy == self.corner[1])
+                jc = np.where(on, 0, jc)
+                cap = cap | on
             mode[ch] = np.where(cap, _encode(jc, np.full(jc.shape, CAPTURE), S), new)
         return mode.reshape(shape)
 
@@ -501,6 +511,8 @@ class TimeTunedField(ConfigurationField):
             caught = cap & (err0 < self.entry)
             ticks = np.where(caught, np.where(ref.pause[j], tq, 0), ticks)
             lost = cap & ~caught & (np.asarray(docked_symbol(ix, a, iy, b)).ravel() != ref.start_symbol[j])
+            if self.corner is not None:
+                lost &= ~((ix == self.corner[0]) & (iy == self.corner[1]))
         else:
             lost = np.zeros(mode.shape, bool)
         cap = ticks == CAPTURE
