@@ -115,3 +115,15 @@ def test_displaced_agv_returns_to_the_lap_and_the_bench_times_it():
     back, sep, collided = recovery_time(fld, state, 20.0)
     assert not collided and back is not None and back > 0.0
     assert RECOVERED < 0.01 * DELTA
+
+
+def test_degenerate_word_displaced_from_its_corner_returns():
+    # x pushed 0.3 off its dock at (x1)(x1y2)(y2): the chord controller's corner approach used to stall
+    # (x 0.94, y 0.99, no docking for 40 time units); on the corner edges the pair is captured directly
+    fld = PatternField("(x1)(x1y2)(y2)", dwell=TAU, tuning="time_optimal", separation=DELTA)
+    r = fld.controller.reference
+    fld.observe(0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0])
+    state = (0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0], int(fld.mode))
+    back, sep, collided = recovery_time(fld, state, 20.0)
+    assert not collided and back is not None and back < 3.0
+    assert sep > 1.0  # near two different leaves the whole time
