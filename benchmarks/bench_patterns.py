@@ -97,7 +97,9 @@ def ros_findings(rows) -> list:
         seps = [r["ours_ros_min_separation"] for r in ok if r.get("ours_ros_min_separation") is not None]
         out[0] += (f"; their laps are {lo:.3f} to {hi:.3f} times the simulated ones ({lt:.3f} to {ht:.3f} T\*)"
                    + (f", least separation seen {min(seps):.3f}" if seps else ""))
-    out[0] += "."
+    out[0] += "; per word (least separation, supervisor safety check): " + ", ".join(
+        f"`{r['word']}` ({r['ours_ros_min_separation']:.3f}, {'ok' if r.get('ours_ros_safety_ok') else 'violated'})"
+        for r in ros if r.get("ours_ros_min_separation") is not None) + "."
     return out
 
 
