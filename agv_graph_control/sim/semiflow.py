@@ -24,7 +24,9 @@ of a step cut short by an event is that of the shortened step:
   AGV waits at the dock), and the moment the field lets it go again;
 * the docking threshold 1 - dock_tol (a grammar symbol is entered or left);
 * the zeros of the field's own :meth:`~ConfigurationField.guard` (switching
-  surfaces of hybrid controllers), after which the mode is updated.
+  surfaces of hybrid controllers), after which the mode is updated;
+* the instants a field's optional ``next_switch_time(t, mode)`` names (switches
+  timed by the clock, such as the end of a dwell): no step passes one.
 
 Runs are independent and vectorized: each keeps its own time and its own step,
 so a batch of 10,000 starts costs little more than one run per step. The work
@@ -341,6 +343,7 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         events[k].append((float(t[k]), int(sym[k])))
     fg0 = fld.guard(ix, a, iy, b, mode)
     n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
+    clock = getattr(fld, "next_switch_time", None)
     if max_steps is None:
         max_steps = int(20 * duration / max_step) + 100000
     max_steps = np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (n,))
@@ -401,6 +404,9 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
         # tolerances scale with the configuration's distance from the collision x = y = v0
         scale = np.minimum(np.maximum(ka, kb), 1.0)
         h_cap = np.minimum(max_step, t_end - t[k])
+        if clock is not None:  # a step ends at the field's next clock-timed switch, not past it
+            ts = np.asarray(clock(t[k], mode[k]), float).ravel()
+            h_cap = np.where((ts > t[k] + 1e-12) & (ts < t[k] + h_cap), ts - t[k], h_cap)
         ref = np.ones((k.size, n_guards))
         ref[:, _G_XDOCK] = _signs(ka - (1.0 - dock_tol))
         ref[:, _G_YDOCK] = _signs(kb - (1.0 - dock_tol))
