@@ -43,13 +43,15 @@ def test_analyze_text(capsys):
     assert "W_d-optimal winding: winding 0" in out
 
 
-def test_analyze_non_monotone_exits_2_with_reason(capsys):
+def test_analyze_non_monotone_reports_the_reason(capsys):
+    # A non-monotone word that is realizable through the fins exits 0 (it used to exit 2, when
+    # only monotone words could be realized); a non-realizable one still exits 2.
     code, out, err = run(capsys, "word", "analyze", "(x1)(y2)(y1)(x3)")
-    assert code == 2
-    assert "not monotone" in err and "(x3)" in err and "close to it" in err
+    assert code == 0
+    assert "not monotone" in out and "(x3)" in out and "close to it" in out
     code, out, _ = run(capsys, "word", "analyze", "(x1)(y2)(y1)(x3)", "--json")
     rep = json.loads(out)
-    assert code == 2 and rep["monotone"] is False and rep["parsed"] is True
+    assert code == 0 and rep["monotone"] is False and rep["parsed"] is True
     assert "(x3)" in rep["reason"] and rep["suggestions"]
     assert rep["winding"] is None
 

@@ -15,15 +15,23 @@ def analyze(text) -> tuple[dict, int]:
     ``gaps`` (supremal gaps, radians), ``gaps_pi_over_6``, ``largest_gap``,
     ``centre_gaps_pi_over_6`` (the paper's rule, for comparison), ``wd_winding0``, ``wd_winding1``,
     ``winding`` (0 or 1), ``signed_winding``, ``tie``, ``j_star`` (the arc a winding 0 cycle
-    routes the other way).
+    routes the other way), and on the full configuration space (disc and fins, docs/grammar.md
+    "Which words can be realized"): ``realizable``, ``crossings`` (fewest self-crossings on the
+    disc, each jumped over in a fin), ``route`` (the fins the construction's cycle uses, its
+    jumps and docking angles; null if not realizable), ``obstruction`` (why not, null if
+    realizable), ``obstruction_suggestions``. A realizable word exits 0 (monotone or not); the
+    gap fields are those of monotone words only (null otherwise).
     """
+    from agv_graph_control.grammar import realizability
     from agv_graph_control.grammar.gap_angles import analyze_gaps, centre_gaps
     from agv_graph_control.grammar.words import WordError, check_monotone, format_word, parse_word
 
     out = {"input": text, "word": text, "parsed": False, "monotone": False, "reason": "",
            "orientation": 0, "suggestions": [], "gaps": None, "gaps_pi_over_6": None,
            "largest_gap": None, "centre_gaps_pi_over_6": None, "wd_winding0": None,
-           "wd_winding1": None, "winding": None, "signed_winding": None, "tie": None, "j_star": None}
+           "wd_winding1": None, "winding": None, "signed_winding": None, "tie": None, "j_star": None,
+           "realizable": False, "crossings": None, "route": None, "obstruction": None,
+           "obstruction_suggestions": []}
     try:
         letters = parse_word(text)
     except WordError as exc:
@@ -32,8 +40,12 @@ def analyze(text) -> tuple[dict, int]:
     rep = check_monotone(letters)
     out.update(word=format_word(letters), parsed=True, monotone=rep.monotone, reason=rep.reason,
                orientation=rep.orientation, suggestions=list(rep.suggestions))
+    real = realizability.analyze(letters)
+    out.update(realizable=real.realizable, crossings=real.crossings, route=real.route(),
+               obstruction=real.obstruction.message if real.obstruction else None,
+               obstruction_suggestions=list(real.obstruction.suggestions) if real.obstruction else [])
     if not rep.monotone:
-        return out, 2
+        return out, 0 if real.realizable else 2
     g = analyze_gaps(letters, rep.orientation)
     unit = math.pi / 6.0
     out.update(gaps=[gj * unit for gj in g.gaps], gaps_pi_over_6=list(g.gaps), largest_gap=g.largest * unit,
@@ -64,6 +76,7 @@ def format_text(out: dict) -> str:
         lines.append(f"error: {out['reason']}")
         return "\n".join(lines)
     lines.append(f"monotone: {'yes' if out['monotone'] else 'no'} ({out['reason']})")
+    lines.extend(_realizability_lines(out))
     if not out["monotone"]:
         return "\n".join(lines)
     way = {1: "counterclockwise", -1: "clockwise"}[out["orientation"]]
@@ -87,6 +100,23 @@ def format_text(out: dict) -> str:
     return "\n".join(lines)
 
 
+def _realizability_lines(out: dict) -> list[str]:
+    """The lines on realizability through the fins (docs/grammar.md "Which words can be realized")."""
+    if not out["realizable"]:
+        return [f"realizable: no ({out['obstruction']})"]
+    route = out["route"]
+    if out["monotone"]:
+        return ["realizable: yes (monotone: a cycle on the disc, no fin needed)"]
+    exact = "" if route["crossings_exact"] else " at most"
+    lines = [f"realizable: yes, through the fins (a cycle docking it on the disc boundary crosses itself"
+             f"{exact} {out['crossings']} time(s); each crossing is jumped over in a fin)",
+             f"route: fins {', '.join(route['fins'])}"]
+    for jump in route["jumps"]:
+        lines.append(f"  arcs {jump['arcs'][0]} and {jump['arcs'][1]} cross: jumped in {jump['fin']} "
+                     f"({jump['step']})")
+    return lines
+
+
 def _handle_analyze(args) -> int:
     text = " ".join(args.word)
     out, code = analyze(text)
@@ -97,7 +127,10 @@ def _handle_analyze(args) -> int:
     else:
         if out["parsed"]:
             print(f"word: {out['word']}", file=sys.stdout)
-        print(f"agv word analyze: {out['reason']}", file=sys.stderr)
+        reason = out["obstruction"] if out["obstruction"] else out["reason"]
+        print(f"agv word analyze: {reason}", file=sys.stderr)
+        if out["obstruction_suggestions"]:
+            print(f"realizable words close to it: {', '.join(out['obstruction_suggestions'])}", file=sys.stderr)
     return code
 
 
@@ -108,10 +141,12 @@ def register(subparsers) -> None:
                     "(y1) (x2y1) (x2) (x2y3) (y3) (x1y3) in their cyclic order.")
     sub = parser.add_subparsers(dest="word_command", metavar="ACTION")
     p = sub.add_parser(
-        "analyze", help="canonical form, monotonicity, gap angles, W_d and the optimal winding",
-        description="Print the canonical word, whether it is monotone (and why), its supremal gap "
-                    "angles, W_d for winding 0 and +-1 and the W_d-optimal winding. Exit 2 for a word "
-                    "that does not parse or is not monotone.")
+        "analyze", help="canonical form, monotonicity, realizability, gap angles, W_d and the optimal winding",
+        description="Print the canonical word, whether it is monotone (and why), whether it is "
+                    "realizable on the full configuration space (through the fins: which fins its "
+                    "cycle uses, or why it cannot be realized), and for monotone words the supremal "
+                    "gap angles, W_d for winding 0 and +-1 and the W_d-optimal winding. Exit 2 for a "
+                    "word that does not parse or is not realizable.")
     p.add_argument("word", nargs="+", help="the word, e.g. '(x1)(y2)(x3y2)' or x1 y2 x3y2")
     p.add_argument("--json", action="store_true", help="print a JSON object instead of text")
     p.set_defaults(func=_handle_analyze)
