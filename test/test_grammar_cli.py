@@ -65,11 +65,12 @@ def test_analyze_unparsable_exits_2(capsys):
 
 
 def test_simulate_pattern_refuses_bad_words(capsys):
-    code, out, err = run(capsys, "simulate", "pattern", "--word", "x1 x3 y2 y1", "--json")
+    # a word that is not monotone runs through the fins now; one that is not realizable is refused
+    code, out, err = run(capsys, "simulate", "pattern", "--word", "x1y2 x3 x1y2 y1", "--json")
     assert code == 2
     rep = json.loads(out)
-    assert "not monotone" in rep["error"] and rep["monotone"] is False and rep["suggestions"]
-    assert "not monotone" in err
+    assert "not realizable" in rep["error"] and rep["monotone"] is False and rep["suggestions"]
+    assert "not realizable" in err
     code, _, err = run(capsys, "simulate", "pattern", "--word", "(x1)")
     assert code == 2 and "at least 2 letters" in err
     code, _, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y2)", "--dwell", "-1")

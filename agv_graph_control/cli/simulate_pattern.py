@@ -10,11 +10,13 @@ from agv_graph_control.cli._common import (add_batch_arguments, check_batch_argu
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "pattern", help="a docking pattern (word) realized by the chord-switching controller",
-        description="Simulate the pattern field of a monotone word (MATH.md sections 4 and 7) event-exactly "
-                    "from N random starts, a third of them on the fins, and report collisions, the minimum "
-                    "separation, Lyapunov increases (of the chord Lyapunov functions), the docking cycle of "
-                    "the last lap and its period. Exit 2 for a word that does not parse or is not monotone.")
+        "pattern", help="a docking pattern (word) realized as an attracting cycle",
+        description="Simulate the pattern field of a realizable word event-exactly from N random starts, a "
+                    "third of them on the fins, and report collisions, the minimum separation, Lyapunov "
+                    "increases, the docking cycle of the last lap and its period. A monotone word runs on the "
+                    "chord-switching controller (MATH.md sections 4 and 7), any other realizable word on the fin "
+                    "controller (docs/grammar.md, 'Patterns through the fins'). Exit 2 for a word that does not "
+                    "parse or is not realizable.")
     p.add_argument("--word", required=True, help="the word, e.g. '(x1)(y2)(x3y2)'")
     add_batch_arguments(p, starts=50, duration=100.0)
     p.add_argument("--dwell", type=float, default=0.5, help="time each docking is held (default 0.5)")
@@ -40,6 +42,13 @@ def run(args) -> int:
     if msg:
         return fail(msg, args.json)
     try:
+        from agv_graph_control.grammar.words import is_monotone, parse_word
+
+        letters = parse_word(args.word)
+        if not is_monotone(letters) and (args.winding is not None or args.omega is not None):
+            return fail("--winding and --omega shape the chord controller of monotone words; "
+                        f"{args.word!r} is not monotone and runs on the fin controller: leave them out",
+                        args.json, word=args.word)
         params = ChordParameters() if args.omega is None else ChordParameters(omega=args.omega)
         fld = PatternField(args.word, dwell=args.dwell, winding=args.winding, parameters=params,
                            tuning=args.tuning, separation=args.separation)
@@ -53,16 +62,33 @@ def run(args) -> int:
         fld, args, post=lambda r: dataclasses.replace(r, events=[debounce_events(ev) for ev in r.events]))
     letters = list(ctrl.word.letters)
     cycle = [SYMBOLS.index(s) for s in summary["cycle"]]
+    # a word that repeats a shorter one, such as (x1)(y1)(x1)(y1), shows as its root in the events
+    repeats = len(letters) // len(cycle) if cycle and len(letters) % len(cycle) == 0 else 1
+    if repeats > 1 and same_cycle(cycle * repeats, ctrl.word):
+        cycle = cycle * repeats
+        summary["period"] = summary["period"] * repeats if summary["period"] is not None else None
     matches = same_cycle(cycle, ctrl.word) if cycle else False
     if matches:  # print the lap starting where the word starts
         i = cycle.index(letters[0])
         summary["cycle"] = [SYMBOLS[k] for k in cycle[i:] + cycle[:i]]
-    summary.update(word=ctrl.text, winding=ctrl.winding, signed_winding=ctrl.winding * ctrl.word.orientation,
-                   dwell=fld.dwell, omega=params.omega, tuning=args.tuning, matches_word=bool(matches))
+    fins = ctrl.word.orientation == 0
+    if fins:  # not monotone: the fin controller; its winding is the reference cycle's, signed
+        summary.update(word=ctrl.text, winding=abs(ctrl.winding), signed_winding=ctrl.winding, dwell=fld.dwell,
+                       omega=None, tuning="fins", controller="fins", matches_word=bool(matches),
+                       reference=ctrl.summary())
+    else:
+        summary.update(word=ctrl.text, winding=ctrl.winding, signed_winding=ctrl.winding * ctrl.word.orientation,
+                       dwell=fld.dwell, omega=params.omega, tuning=args.tuning, controller="chords"
+                       if args.tuning == "chords" else "time_optimal", matches_word=bool(matches))
     if args.json:
         print_json(summary)
     else:
-        print_summary(f"pattern {ctrl.text} (winding {ctrl.winding}, dwell {fld.dwell:g}): {args.starts} starts, "
+        how = f"through the fins, winding {ctrl.winding}" if fins else f"winding {ctrl.winding}"
+        print_summary(f"pattern {ctrl.text} ({how}, dwell {fld.dwell:g}): {args.starts} starts, "
                       f"{args.duration:g} time units each", summary, elapsed)
+        if fins:
+            ref = summary["reference"]
+            print(f"  reference cycle     {ref['waypoints']} waypoints on the grid 1/5, fins {', '.join(ref['fins'])}, "
+                  f"period on it {ref['cycle_period']:.4g}")
         print(f"  realizes the word   {'yes' if matches else 'no'}")
     return 1 if summary["collisions"] else 0

@@ -26,7 +26,7 @@ import numpy as np
 from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
                                               decode_mode)
 from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
-from agv_graph_control.grammar.words import Word, parse_monotone
+from agv_graph_control.grammar.words import Word, is_monotone, parse_monotone, parse_word
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 
@@ -83,21 +83,25 @@ def same_cycle(cycle, word) -> bool:
     """True if ``cycle`` (symbol indices) is ``word`` up to a rotation."""
     if cycle is None:
         return False
-    letters = tuple(word.letters if isinstance(word, Word) else parse_monotone(word).letters)
+    letters = tuple(word.letters if isinstance(word, Word) else parse_word(word))
     cycle = tuple(int(k) for k in cycle)
     n = len(letters)
     return len(cycle) == n and any(cycle[i:] + cycle[:i] == letters for i in range(n))
 
 
 class PatternField(ConfigurationField):
-    """A monotone word realized as an attracting cycle, changeable at run time.
+    """A realizable word realized as an attracting cycle, changeable at run time.
+
+    Monotone words run on the chord controller (or, time-tuned, on their time-optimal lap);
+    realizable words that are not monotone run on the fin controller
+    (:class:`~agv_graph_control.grammar.fin_patterns.FinPatternField`, whatever the tuning).
 
     Parameters
     ----------
     word : str or Word
-        The pattern, e.g. ``"(x1)(y2)(x3y2)"``; a bad word raises
+        The pattern, e.g. ``"(x1)(y2)(x3y2)"`` or ``"(x1)(y2)(y1)(x3)"``; a bad word raises
         :class:`~agv_graph_control.grammar.words.WordError` (its message says why and
-        offers close monotone words).
+        offers close realizable words).
     dwell : float
         Time each docking is held (time units of the field; seconds on the robots).
     winding : int, optional
@@ -110,7 +114,7 @@ class PatternField(ConfigurationField):
         lap tracked at speed <= 1, the chord controller away from it.
     separation : float
         delta of the time-optimal lap (``tuning="time_optimal"`` only), a multiple of 1/n for
-        some n <= 80.
+        some n <= 80; the fin controller's cycle keeps 0.2, so there it must be at most 0.2.
     """
 
     #: The values of ``tuning``.
@@ -135,6 +139,12 @@ class PatternField(ConfigurationField):
         self.word_version = 0
 
     def _controller(self, word, winding, params):
+        letters = word.letters if isinstance(word, Word) else parse_word(word)
+        if not is_monotone(letters):
+            # not monotone: through the fins, if realizable at all (WordError with the obstruction)
+            from agv_graph_control.grammar.fin_patterns import FinPatternField
+
+            return FinPatternField(letters, dwell=params.dwell, separation=self.separation)
         if self.tuning == "time_optimal":
             from agv_graph_control.grammar.time_tuned import TimeTunedField
 
@@ -164,7 +174,7 @@ class PatternField(ConfigurationField):
         Raises
         ------
         WordError
-            If the word does not parse or is not monotone; the current word is kept.
+            If the word does not parse or is not realizable; the current word is kept.
         """
         ctrl = self._controller(word, self._winding if winding is None else winding, self._params)
         self.controller = ctrl

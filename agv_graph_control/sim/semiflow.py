@@ -467,8 +467,12 @@ def last_lap(events, min_repeats: int = 2):
 
 
 def canonical_rotation(cycle):
-    """Rotate a cycle of symbol indices so that it starts at its smallest symbol."""
+    """Rotate a cycle of symbol indices to its lexicographically least rotation.
+
+    For distinct symbols that is the rotation starting at the smallest one; with a repeated
+    symbol (words through the fins) it is still one rotation per cyclic word.
+    """
     if not cycle:
         return cycle
-    i = int(np.argmin(cycle))
-    return list(cycle[i:]) + list(cycle[:i])
+    c = list(cycle)
+    return min(c[i:] + c[:i] for i in range(len(c)))

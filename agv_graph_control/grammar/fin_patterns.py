@@ -1,0 +1,475 @@
+"""A controller for every realizable word: an embedded reference cycle through the fins, tracked exactly.
+
+The reference cycle of a word is a simple cycle of the cubical grid of the full
+configuration space (``grammar.realizability_grid``, mesh h = 1/m): an embedded closed
+curve of C that docks exactly the word's letters in order; where the word is not
+monotone it jumps through fins (one AGV steps onto the other's edge behind it and
+back). Each grid edge is a straight motion: one AGV steps h along its edge, or both
+step at once.
+
+The hybrid field (modes latched, :class:`FinPatternField`):
+
+| phase | motion | left when |
+|---|---|---|
+| ``entry`` | the circulating flow (``ygraph.circulating_flow``): off every fin in time < 1, no collision, towards the boundary of D, round it | within ``CAPTURE_DISTANCE`` of a docked waypoint P_e of the cycle on D |
+| ``capture`` | straight to P_e, slowing down within ``CAPTURE_RADIUS`` | at P_e (``ARRIVE_TOL``) |
+| ``track`` j | straight from waypoint P_j to P_{j+1} at constant velocity: each AGV towards its target position along the graph, the one with the longer way at ``speed`` | at P_{j+1} (a located guard, or the vertex event) |
+| ``pause`` j | held at the first waypoint of a docking, for ``dwell`` | after ``dwell`` |
+
+Lyapunov-type function (``lyapunov``): Phi of the circulating flow during entry
+(1 - max(|x|, |y|) on D, 1 - | |x| - |y| | on fins; never increases), NaN during the short capture, and during tracking the tracking error
+e = |d_x - d_x^0 c| + |d_y - d_y^0 c| (d the along-graph distances to the segment's
+target, d^0 the segment's, c = d_lead / d_lead^0), which the segment's constant velocity
+keeps constant; it is 0 on the cycle. A tracking error above ``reentry_error``
+(a disturbance) hands back to entry.
+
+Safety: along a grid edge the separation is linear (the AGVs never pass each other or
+v0 inside an edge), so on the cycle it is at least h, the smallest distance between two
+grid positions. Entry keeps the circulating flow's guarantee (no collision, separation at
+least 1 - Phi at the start), capture moves less than ``CAPTURE_DISTANCE`` from a docked
+waypoint (where the separation is at least 1).
+
+Double docks: with a positive docking tolerance tol the docked square of a corner
+[1 - tol, 1]^2 meets the undocked part of C in one point, so no embedded curve enters and
+leaves it without a single dock in between. Like the chord controller, the cycle enters
+and leaves each corner along the corner's diagonal (an extra waypoint at distance
+``CORNER_LEG`` from the corner on both edges): there, and only there, its two visits of
+that short leg coincide in C.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from agv_graph_control.grammar import realizability
+from agv_graph_control.grammar.realizability_grid import build_grid, docking_sequence, find_cycle
+from agv_graph_control.grammar.symbols import SYMBOLS, DOCK_TOL
+from agv_graph_control.grammar.words import Word, WordError, format_word, parse_word
+from agv_graph_control.grammar.words import orientation as word_orientation
+from agv_graph_control.ygraph.configuration import is_fin, normalize
+from agv_graph_control.ygraph.configuration import separation as pair_separation
+from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+PHASE_ENTRY, PHASE_CAPTURE, PHASE_TRACK, PHASE_PAUSE = 0, 1, 2, 3
+PHASE_NAMES = ("entry", "capture", "track", "pause")
+
+#: Distance from a double dock of the waypoint the cycle enters and leaves it through.
+CORNER_LEG = 4 * DOCK_TOL
+
+#: Points per edge of the grid the reference cycle is found on (mesh 0.2).
+GRID_POINTS = 5
+
+#: Capture ends within this product distance of the entry waypoint.
+ARRIVE_TOL = 1e-10
+
+#: Entry hands over to capture within this product distance of a docked waypoint on D.
+CAPTURE_DISTANCE = 0.03
+
+#: Within this distance of the capture waypoint, capture slows down in proportion (rate speed / radius).
+CAPTURE_RADIUS = 0.05
+
+#: Ticks of the pause start time in a mode.
+TICK = 1e-6
+
+
+class WordNotRealizable(WordError):
+    """A word no cycle of the full configuration space can spell (``str()`` says why)."""
+
+
+def parse_realizable(text) -> tuple:
+    """Parse a word and require it to be realizable (``grammar.realizability``).
+
+    Raises
+    ------
+    WordError
+        If the word does not parse, or :class:`WordNotRealizable` with the obstruction and
+        realizable words close to it as ``suggestions``.
+    """
+    letters = parse_word(text)
+    ok, obstruction = realizability.decide(letters)
+    if not ok:
+        rep = realizability.analyze(letters)
+        raise WordNotRealizable(rep.obstruction.message, text if isinstance(text, str) else format_word(letters),
+                                format_word(letters), rep.obstruction.suggestions)
+    return letters
+
+
+@lru_cache(maxsize=64)
+def reference_cycle(letters: tuple, m: int, seed: int = 0):
+    """The grid cycle of a word (cached): waypoints ``(ix, a, iy, b)`` as an (L, 4) array.
+
+    Tries meshes m, m + 1, ..., m + 3 until the randomized search finds a cycle.
+
+    Raises
+    ------
+    ValueError
+        If none is found (the search proves nothing in that case; a finer mesh may help).
+    """
+    for mm in range(m, m + 4):
+        grid = build_grid(mm)
+        cycle, _ = find_cycle(grid, letters, attempts=3000, seed=seed)
+        if cycle is not None:
+            assert tuple(docking_sequence(grid, cycle)) in {letters[i:] + letters[:i] for i in range(len(letters))}
+            return np.array(grid.configs[cycle], dtype=float), mm
+    raise ValueError(f"no embedded grid cycle found for {format_word(letters)} on meshes 1/{m}..1/{m + 3}")
+
+
+def _geodesic(i, d, ti, td):
+    """Along-graph distance from (edge i, distance d) to (ti, td) and the signed speed direction.
+
+    Returns ``dist, direction, exit``: direction +1 (away from v0) or -1 (towards it), and
+    the edge to leave v0 on (ti) when at v0.
+    """
+    same = (i == ti) | (i == 0) | (ti == 0)
+    dist = np.where(same, np.abs(d - td), d + td)
+    direction = np.where(same, np.sign(td - d), -1.0)
+    return dist, direction
+
+
+class FinPatternField(ConfigurationField):
+    """A realizable word as an attracting limit cycle on the full configuration space.
+
+    Parameters
+    ----------
+    word : str or sequence of int
+        Any realizable word (monotone or not); a word that is not raises
+        :class:`WordNotRealizable` with the obstruction.
+    dwell : float
+        Time each docking is held (>= 0).
+    separation : float
+        Separation the cycle must keep, at most 0.2: the grid mesh is h = 1 / GRID_POINTS = 0.2,
+        and the cycle keeps at least h.
+    speed : float
+        Speed of the faster AGV on the cycle (> 0).
+    reentry_error : float
+        Tracking error above which the pair re-enters through the circulating flow.
+    seed : int
+        Seed of the cycle search (the cycle is a deterministic function of word, mesh, seed).
+    """
+
+    name = "fin_pattern"
+
+    def __init__(self, word, dwell: float = 0.5, separation: float = 0.2, speed: float = 1.0,
+                 reentry_error: float = 0.02, seed: int = 0):
+        super().__init__()
+        from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
+
+        self.letters = parse_realizable(word)
+        self.text = format_word(self.letters)
+        #: The word (orientation 0 unless monotone; see ``grammar.words.orientation``).
+        self.word = Word(self.letters, word_orientation(self.letters))
+        for name, value, low in (("dwell", dwell, 0.0), ("separation", separation, 0.0), ("speed", speed, 0.0),
+                                 ("reentry_error", reentry_error, 0.0)):
+            if not math.isfinite(float(value)) or float(value) < low or (low == 0.0 and name != "dwell"
+                                                                        and float(value) <= 0.0):
+                raise ValueError(f"{name}={value}: must be a {'non-negative' if name == 'dwell' else 'positive'} "
+                                 "number")
+        if separation > 0.2:
+            raise ValueError(f"separation={separation}: at most 0.2 (the cycle through the fins keeps the "
+                             "separation 0.2 of its grid)")
+        self.dwell = float(dwell)
+        self.speed = float(speed)
+        self.reentry_error = float(reentry_error)
+        m = GRID_POINTS
+        grid_points, self.mesh = reference_cycle(self.letters, m, int(seed))
+        self.waypoints = self._with_corner_legs(grid_points)
+        L = len(self.waypoints)
+        self.n_waypoints = L
+        W = self.waypoints
+        self.wx, self.wa = W[:, 0].astype(np.int64), W[:, 1]
+        self.wy, self.wb = W[:, 2].astype(np.int64), W[:, 3]
+        nx = np.roll(np.arange(L), -1)
+        self._next = nx
+        # segment j runs from waypoint j to waypoint j + 1
+        self.len_x, _ = _geodesic(self.wx, self.wa, self.wx[nx], self.wa[nx])
+        self.len_y, _ = _geodesic(self.wy, self.wb, self.wy[nx], self.wb[nx])
+        self.lead_x = self.len_x >= self.len_y
+        _, dir_x = _geodesic(self.wx, self.wa, self.wx[nx], self.wa[nx])
+        _, dir_y = _geodesic(self.wy, self.wb, self.wy[nx], self.wb[nx])
+        longest = np.maximum(self.len_x, self.len_y)
+        #: Constant velocities (d|x|/dt, d|y|/dt) on each segment.
+        self.vel_x = dir_x * self.speed * self.len_x / longest
+        self.vel_y = dir_y * self.speed * self.len_y / longest
+        sym = self._symbols(W)
+        prev = np.roll(sym, 1)
+        #: Waypoints where a docking starts (held for ``dwell``).
+        self.pause_at = (sym >= 0) & (sym != prev)
+        self.min_separation = float(np.min(pair_separation(self.wx, self.wa, self.wy, self.wb)))
+        # capture waypoints: docked, on D (the circulating flow passes next to them)
+        on_d = (self.wx != self.wy) & (self.wx > 0) & (self.wy > 0)
+        self.capture_points = np.flatnonzero(on_d & (np.maximum(self.wa, self.wb) >= 1.0) & (sym >= 0))
+        self.entry = int(self.capture_points[0])
+        self.circulating = CirculatingFlow()
+        #: Winding number of the reference cycle about the puncture (counterclockwise positive).
+        self.winding = self._winding()
+        self.period = float(np.sum(np.maximum(self.len_x, self.len_y)) / self.speed
+                            + self.dwell * np.count_nonzero(self.pause_at))
+
+    # -- the cycle --------------------------------------------------------------------------------
+    @staticmethod
+    def _symbols(W):
+        from agv_graph_control.grammar.symbols import docked_symbol
+
+        return np.asarray(docked_symbol(W[:, 0].astype(int), W[:, 1], W[:, 2].astype(int), W[:, 3], tol=1e-9))
+
+    @staticmethod
+    def _with_corner_legs(W):
+        """Insert a waypoint on the diagonal next to each double dock, between it and undocked neighbours."""
+        sym = FinPatternField._symbols(W)
+        out = []
+        L = len(W)
+        for j in range(L):
+            out.append(W[j])
+            k = (j + 1) % L
+            for corner, other in ((j, k), (k, j)):
+                if sym[corner] >= 0 and sym[corner] % 2 == 1 and sym[other] < 0:
+                    leg = W[corner].copy()
+                    leg[1] -= CORNER_LEG
+                    leg[3] -= CORNER_LEG
+                    out.append(leg)
+        return np.array(out)
+
+    def _winding(self) -> int:
+        """Turns of the reference cycle about the puncture (a fin waypoint counts at its branch line)."""
+        from agv_graph_control.ygraph.homeomorphism import F_inverse
+
+        W = self.waypoints
+        ix, a, iy, b = W[:, 0].astype(int), W[:, 1], W[:, 2].astype(int), W[:, 3]
+        fin = (ix == iy) & (ix > 0)
+        # a fin point sits over the branch line where its nearer AGV is at v0
+        px, pa = np.where(fin & (a < b), 0, ix), np.where(fin & (a < b), 0.0, a)
+        py, pb = np.where(fin & (b < a), 0, iy), np.where(fin & (b < a), 0.0, b)
+        _, theta = F_inverse(px, pa, py, pb)
+        d = np.diff(np.append(theta, theta[0]))
+        d = (d + np.pi) % (2 * np.pi) - np.pi
+        return int(round(float(np.sum(d)) / (2 * np.pi)))
+
+    @property
+    def fins_used(self) -> tuple:
+        """Names of the fins the reference cycle passes through (``realizability.fin_name`` style)."""
+        names = set()
+        fin = (self.wx == self.wy) & (self.wx > 0)
+        for j in np.flatnonzero(fin):
+            i = int(self.wx[j])
+            names.add(f"fin{i} (|x|<|y|)" if self.wa[j] < self.wb[j] else f"fin{i} (|y|<|x|)")
+        return tuple(sorted(names))
+
+    # -- modes ------------------------------------------------------------------------------------
+    def _encode(self, phase, j, ticks=0):
+        return (np.asarray(phase, np.int64) + 4 * np.asarray(j, np.int64)
+                + 4 * self.n_waypoints * np.asarray(ticks, np.int64))
+
+    def _decode(self, mode):
+        mode = np.asarray(mode, np.int64)
+        L4 = 4 * self.n_waypoints
+        return mode % 4, (mode % L4) // 4, mode // L4
+
+    def initial_mode(self, ix, a, iy, b):
+        shape = np.broadcast(np.asarray(a), np.asarray(b)).shape
+        return np.broadcast_to(self._encode(PHASE_ENTRY, self.entry), shape).copy()
+
+    def _target(self, phase, j):
+        """Target waypoint index: j (entry: unused; capture, pause), j + 1 (track)."""
+        return np.where(phase == PHASE_TRACK, self._next[j], j)
+
+    def _distances(self, ix, a, iy, b, tgt):
+        dx, sx = _geodesic(ix, a, self.wx[tgt], self.wa[tgt])
+        dy, sy = _geodesic(iy, b, self.wy[tgt], self.wb[tgt])
+        return dx, sx, dy, sy
+
+    def tracking_error(self, ix, a, iy, b, mode):
+        """Tracking error on segment j (track and pause phases), NaN in the other phases."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        phase, j, _ = self._decode(np.broadcast_to(mode, a.shape))
+        tgt = self._target(phase, j)
+        dx, _, dy, _ = self._distances(ix, a, iy, b, tgt)
+        lx, ly = self.len_x[j], self.len_y[j]
+        lead = self.lead_x[j]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = np.where(lead, dx / lx, dy / ly)
+            err = np.abs(dx - lx * c) + np.abs(dy - ly * c)
+        err = np.where(phase == PHASE_PAUSE, np.maximum(dx, dy), err)
+        return np.where(phase >= PHASE_TRACK, err, np.nan)
+
+    # -- the field --------------------------------------------------------------------------------
+    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+        ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        shape = np.broadcast(ix, a, iy, b, np.asarray(mode)).shape
+        ix, a, iy, b = (np.broadcast_to(v, shape) for v in (ix, a, iy, b))
+        phase, j, _ = self._decode(np.broadcast_to(mode, shape))
+        tgt = self._target(phase, j)
+        dx, sx, dy, sy = self._distances(ix, a, iy, b, tgt)
+        # capture (starts within CAPTURE_DISTANCE < CAPTURE_RADIUS): linear towards the waypoint,
+        # continuous there, so a step may end past it without a reversal
+        gain = self.speed / CAPTURE_RADIUS
+        da = gain * sx * dx
+        db = gain * sy * dy
+        # track: the segment's constant velocity (exact straight motion; the guard ends it)
+        track = phase == PHASE_TRACK
+        # an AGV left a rounding error short of v0 on its old edge first finishes the way in
+        nxt = self._next[j]
+        wrong_x = (ix != 0) & (self.wx[nxt] != 0) & (ix != self.wx[nxt])
+        wrong_y = (iy != 0) & (self.wy[nxt] != 0) & (iy != self.wy[nxt])
+        da = np.where(track, np.where(wrong_x, -np.abs(self.vel_x[j]), self.vel_x[j]), da)
+        db = np.where(track, np.where(wrong_y, -np.abs(self.vel_y[j]), self.vel_y[j]), db)
+        moving = phase != PHASE_PAUSE
+        da = np.where(moving, da, 0.0)
+        db = np.where(moving, db, 0.0)
+        exit_x = np.where((ix == 0) & (da > 0), self.wx[tgt], 0)
+        exit_y = np.where((iy == 0) & (db > 0), self.wy[tgt], 0)
+        nav = phase == PHASE_ENTRY
+        if np.any(nav):
+            v = self.circulating.evaluate(ix[nav], a[nav], iy[nav], b[nav], np.broadcast_to(side, shape)[nav],
+                                          np.zeros(int(np.count_nonzero(nav)), np.int64))
+            da = np.array(da, float)
+            db = np.array(db, float)
+            exit_x = np.array(exit_x)
+            exit_y = np.array(exit_y)
+            da[nav], db[nav] = v.da, v.db
+            exit_x[nav], exit_y[nav] = v.exit_x, v.exit_y
+        return FieldValue(da, db, exit_x, exit_y)
+
+    def piece(self, ix, iy, side, mode):
+        """Closed form on one step: constants (track, pause), linear (capture), the circulating flow (entry)."""
+        ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
+        shape = np.broadcast(ix, iy, np.asarray(mode)).shape
+        ix, iy = np.broadcast_to(ix, shape), np.broadcast_to(iy, shape)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), shape)
+        phase, j, _ = self._decode(mode)
+        tgt = self._target(phase, j)
+        nxt = self._next[j]
+        wrong_x = (ix != 0) & (self.wx[nxt] != 0) & (ix != self.wx[nxt])
+        wrong_y = (iy != 0) & (self.wy[nxt] != 0) & (iy != self.wy[nxt])
+        vx = np.where(phase == PHASE_TRACK, np.where(wrong_x, -np.abs(self.vel_x[j]), self.vel_x[j]), 0.0)
+        vy = np.where(phase == PHASE_TRACK, np.where(wrong_y, -np.abs(self.vel_y[j]), self.vel_y[j]), 0.0)
+        cap = phase == PHASE_CAPTURE
+        gain = self.speed / CAPTURE_RADIUS
+        tx, ta, ty, tb = self.wx[tgt], self.wa[tgt], self.wy[tgt], self.wb[tgt]
+        same_x = (ix == tx) | (ix == 0) | (tx == 0)
+        same_y = (iy == ty) | (iy == 0) | (ty == 0)
+        entry = phase == PHASE_ENTRY
+        circ = self.circulating.piece(ix, iy, np.broadcast_to(side, shape), mode) if np.any(entry) else None
+
+        def rate(a, b):
+            da = np.where(cap, gain * np.where(same_x, ta - a, -(a + ta)), vx)
+            db = np.where(cap, gain * np.where(same_y, tb - b, -(b + tb)), vy)
+            if circ is not None:
+                ca, cb = circ(a, b)
+                da = np.where(entry, ca, da)
+                db = np.where(entry, cb, db)
+            return da, db
+        return rate
+
+    def guard(self, ix, a, iy, b, mode):
+        """Zero at the end of a segment: the leading AGV's signed distance to its target position."""
+        ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        shape = np.broadcast(ix, a, iy, b, np.asarray(mode)).shape
+        ix, a, iy, b = (np.broadcast_to(v, shape) for v in (ix, a, iy, b))
+        phase, j, _ = self._decode(np.broadcast_to(mode, shape))
+        tgt = self._target(phase, j)
+        lead = np.where(phase == PHASE_TRACK, self.lead_x[j], True)
+        # signed coordinate along the leader's own motion: positive before its target, negative after
+        ti = np.where(lead, self.wx[tgt], self.wy[tgt])
+        td = np.where(lead, self.wa[tgt], self.wb[tgt])
+        i = np.where(lead, ix, iy)
+        d = np.where(lead, a, b)
+        on = (i == ti) & (ti > 0)
+        g = np.where(on, td - d, 1.0)
+        src = np.where(lead, self.wa[j], self.wb[j])
+        g = np.where(on & (src > td), -g, g)
+        g = np.where(phase == PHASE_TRACK, g, 1.0)
+        return g[..., None]
+
+    def update_mode(self, t, mode, ix, a, iy, b):
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
+        phase, j, ticks = self._decode(mode)
+        t = np.broadcast_to(np.asarray(t, float), a.shape)
+        new = mode.copy()
+        tgt = self._target(phase, j)
+        dx, _, dy, _ = self._distances(ix, a, iy, b, tgt)
+        at_target = np.maximum(dx, dy) <= ARRIVE_TOL
+        # entry -> capture at the nearest docked waypoint, once within CAPTURE_DISTANCE of it
+        entry = phase == PHASE_ENTRY
+        if np.any(entry):
+            cp = self.capture_points
+            ex, _ = _geodesic(ix[..., None], a[..., None], self.wx[cp], self.wa[cp])
+            ey, _ = _geodesic(iy[..., None], b[..., None], self.wy[cp], self.wb[cp])
+            d = np.maximum(ex, ey)
+            best = np.argmin(d, axis=-1)
+            near = entry & (np.min(d, axis=-1) <= CAPTURE_DISTANCE) & ~is_fin(ix, iy)
+            new = np.where(near, self._encode(PHASE_CAPTURE, cp[best]), new)
+        # capture -> track from the capture waypoint
+        cap_done = (phase == PHASE_CAPTURE) & at_target
+        new = np.where(cap_done, self._next_of(j, t, first=True), new)
+        # track -> next segment, or a pause at a docking
+        # the leader has arrived: at its target position, or, for a target at v0, at the vertex
+        # itself (the vertex event has changed its index), never just next to it
+        nxt = self._next[j]
+        done_x = np.where(self.wx[nxt] == 0, ix == 0, dx <= 1e-8)
+        done_y = np.where(self.wy[nxt] == 0, iy == 0, dy <= 1e-8)
+        seg_done = (phase == PHASE_TRACK) & np.where(self.lead_x[j], done_x, done_y)
+        new = np.where(seg_done, self._next_of(self._next[j], t, first=True), new)
+        # pause -> track
+        pause_done = (phase == PHASE_PAUSE) & (t - ticks * TICK >= self.dwell - 1e-12)
+        new = np.where(pause_done, self._encode(PHASE_TRACK, j), new)
+        # disturbed: back to entry
+        err = self.tracking_error(ix, a, iy, b, new)
+        lost = np.isfinite(err) & (err > self.reentry_error)
+        new = np.where(lost, self._encode(PHASE_ENTRY, self.entry), new)
+        return new.astype(np.int64)
+
+    def _next_of(self, k, t, first):
+        """Mode on arriving at waypoint k: a pause if a docking starts there, else tracking segment k."""
+        pause = self.pause_at[k] & (self.dwell > 0)
+        ticks = np.round(np.asarray(t) / TICK).astype(np.int64)
+        return np.where(pause, self._encode(PHASE_PAUSE, k, ticks), self._encode(PHASE_TRACK, k))
+
+    def lyapunov(self, ix, a, iy, b, mode=None):
+        """The circulating flow's Phi during entry, NaN during capture, the tracking error on the cycle."""
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        if mode is None:
+            mode = self._held_mode if self._held_mode is not None else self.initial_mode(ix, a, iy, b)
+        mode = np.broadcast_to(mode, a.shape)
+        phase, _, _ = self._decode(mode)
+        out = self.tracking_error(ix, a, iy, b, mode)
+        nav = phase == PHASE_ENTRY
+        if np.any(nav):
+            out = np.array(out, float)
+            out[nav] = self.circulating.lyapunov(ix[nav], a[nav], iy[nav], b[nav])
+        return out
+
+    def default_side(self, ix, a, iy, b, mode):
+        ix, a, iy, b = normalize(ix, a, iy, b)
+        phase = self._decode(np.broadcast_to(mode, a.shape))[0]
+        return np.where(phase == PHASE_ENTRY, self.circulating.default_side(ix, a, iy, b, mode),
+                        np.where(a > b, 1, -1))
+
+    # -- descriptions -----------------------------------------------------------------------------
+    def describe_mode(self, mode, t=None) -> dict:
+        """Phase, waypoint and (in a pause, with ``t``) the dwell left, for status reports."""
+        phase, j, ticks = (int(np.asarray(v).ravel()[0]) for v in self._decode(mode))
+        out = {"phase": PHASE_NAMES[phase], "waypoint": j, "waypoints": self.n_waypoints}
+        if phase == PHASE_PAUSE and t is not None:
+            out["dwell_left"] = max(0.0, self.dwell - (float(t) - ticks * TICK))
+        return out
+
+    def is_docked_mode(self, mode):
+        """True in a pause (a docking being held)."""
+        return self._decode(mode)[0] == PHASE_PAUSE
+
+    def summary(self) -> dict:
+        """What the reference cycle is: mesh, waypoints, fins used, period on the cycle, separation."""
+        return {"word": self.text, "mesh": 1.0 / self.mesh, "waypoints": self.n_waypoints,
+                "fins": list(self.fins_used), "cycle_period": self.period,
+                "cycle_min_separation": self.min_separation,
+                "fin_waypoints": int(np.count_nonzero(is_fin(self.wx, self.wy)))}
+
+
+__all__ = ["FinPatternField", "WordNotRealizable", "parse_realizable", "reference_cycle", "PHASE_NAMES",
+           "SYMBOLS"]

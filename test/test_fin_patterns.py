@@ -1,0 +1,119 @@
+"""The fin controller (grammar.fin_patterns): any realizable word as an attracting cycle through the fins."""
+
+import json
+
+import numpy as np
+import pytest
+
+from agv_graph_control.cli.main import main
+from agv_graph_control.grammar.fin_patterns import (PHASE_ENTRY, PHASE_TRACK, FinPatternField, WordNotRealizable,
+                                                    parse_realizable)
+from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+from agv_graph_control.grammar.realizability_grid import build_grid, docking_sequence, is_simple_cycle
+from agv_graph_control.grammar.symbols import docked_symbol
+from agv_graph_control.grammar.words import WordError, parse_word
+from agv_graph_control.sim.batch import random_starts
+from agv_graph_control.sim.semiflow import last_lap, simulate
+from agv_graph_control.ygraph.configuration import is_fin, separation
+
+WORD = "(x1)(y2)(y1)(x3)"
+
+
+@pytest.fixture(scope="module")
+def field():
+    return FinPatternField(WORD, dwell=0.5)
+
+
+def test_reference_cycle_is_embedded_docks_the_word_and_uses_a_fin(field):
+    grid = build_grid(field.mesh)
+    index = {tuple(c): v for v, c in enumerate(grid.configs)}
+    on_grid = [index[tuple(w)] for w in field.waypoints if tuple(w) in index]
+    # every waypoint is a grid vertex except the diagonal legs next to double docks
+    assert len(on_grid) == field.n_waypoints
+    assert is_simple_cycle(grid, on_grid)
+    seq = docking_sequence(grid, on_grid)
+    assert same_cycle(seq, parse_word(WORD))
+    assert field.fins_used and np.any(is_fin(field.wx, field.wy))
+    assert field.min_separation >= 0.2 - 1e-12
+    assert field.summary()["cycle_period"] == pytest.approx(field.period)
+
+
+def test_double_docks_get_a_diagonal_leg():
+    f = FinPatternField("(x1y2)(x3y1)(x3y2)(x2y1)", dwell=0.0)
+    sym = np.asarray(docked_symbol(f.wx, f.wa, f.wy, f.wb, tol=1e-9))
+    for j in np.flatnonzero((sym >= 0) & (sym % 2 == 1)):
+        for k in ((j - 1) % f.n_waypoints, (j + 1) % f.n_waypoints):
+            # a corner's neighbour on the cycle is docked, or the leg on its diagonal
+            assert sym[k] >= 0 or (f.wa[k] == pytest.approx(1 - 0.004) and f.wb[k] == pytest.approx(1 - 0.004))
+
+
+def _run(f, n=10, duration=40.0, seed=5):
+    ix, a, iy, b = random_starts(n, seed)
+    return (ix, a, iy, b), simulate(f, ix, a, iy, b, duration=duration, max_step=0.05)
+
+
+def test_every_start_settles_on_the_word_safely(field):
+    starts, r = _run(field)
+    assert np.any(is_fin(starts[0], starts[2]))  # some starts on fins
+    assert not r.collided.any()
+    assert int(np.sum(r.lyapunov_increases)) == 0
+    letters = parse_word(WORD)
+    for ev in r.events:
+        cycle, period = last_lap(debounce_events(ev))
+        assert cycle is not None and same_cycle(cycle, letters)
+        # each pause ends at the first step (at most 0.05) after its dwell
+        pauses = int(np.count_nonzero(field.pause_at))
+        assert field.period - 1e-9 <= period <= field.period + 0.05 * pauses + 1e-9
+    # on the cycle (tracking), the pair stays at least the grid's 0.2 apart
+    phase = r.mode % 4
+    assert np.all(phase == PHASE_TRACK) or np.all(phase >= PHASE_TRACK)
+    assert np.all(separation(r.ix, r.a, r.iy, r.b) >= 0.2 - 1e-9)
+
+
+def test_a_displaced_pair_re_enters_and_recovers(field):
+    _, r = _run(field, n=4, duration=20.0, seed=2)
+    ix, a, iy, b, mode = r.ix.copy(), r.a.copy(), r.iy.copy(), r.b.copy(), r.mode.copy()
+    # push x elsewhere on its edge (or onto e2), keep the latched mode
+    a = np.where(ix > 0, np.clip(a * 0.5 + 0.05, 0.01, 0.99), a)
+    clash = is_fin(ix, iy) & (np.abs(a - b) < 0.05)
+    a = np.where(clash, np.clip(b + 0.1, 0, 0.99), a)
+    r2 = simulate(field, ix, a, iy, b, duration=40.0, max_step=0.05, mode=mode)
+    assert not r2.collided.any()
+    assert np.any(r2.mode % 4 >= PHASE_TRACK)
+    for ev in r2.events:
+        cycle, _ = last_lap(debounce_events(ev))
+        assert same_cycle(cycle, parse_word(WORD))
+
+
+def test_refusals():
+    with pytest.raises(WordNotRealizable, match="not realizable") as exc:
+        parse_realizable("(x1y2)(x3)(x1y2)(y1)")
+    assert exc.value.suggestions
+    with pytest.raises(ValueError, match="at most 0.2"):
+        FinPatternField(WORD, separation=0.3)
+    with pytest.raises(ValueError, match="dwell"):
+        FinPatternField(WORD, dwell=-1)
+
+
+def test_pattern_field_runs_non_monotone_words_on_the_fins():
+    pf = PatternField(WORD, dwell=0.5)
+    assert isinstance(pf.controller, FinPatternField)
+    pf.observe(0.0, 1, 0.5, 2, 0.5)
+    assert pf.status()["phase"] == "entry"
+    with pytest.raises(WordError):
+        pf.set_word("(x1y2)(x3)(x1y2)(y1)")
+    assert pf.text == WORD
+    pf.set_word("(x1)(y2)(x3y2)")
+    assert not isinstance(pf.controller, FinPatternField)
+
+
+def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
+    code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--starts", "6", "--duration", "45",
+                 "--seed", "3", "--max-step", "0.05", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0 and rep["controller"] == "fins" and rep["collisions"] == 0
+    assert rep["lyapunov_increases"] == 0 and rep["matches_word"] is True
+    assert rep["cycle"] == ["(x1)", "(y1)", "(x1)", "(y1)"]
+    assert rep["reference"]["fins"] and rep["period"] == pytest.approx(rep["reference"]["cycle_period"], abs=0.2)
+    code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--winding", "1", "--json"])
+    assert code == 2 and "fin controller" in json.loads(capsys.readouterr().out)["error"]
