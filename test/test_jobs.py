@@ -25,7 +25,8 @@ def test_parse_job(text, word, reps):
     ('{"repetitions": 2}', JobError, '"word"'),
     ('{"word": "(x1)", "repetitions": 1.5}', JobError, "whole number"),
     ("{not json", JobError, "not valid JSON"),
-    ("(x1)(y2)(x1y2)(y1)", WordError, "not monotone"),
+    # not monotone is fine now (through the fins); a double dock twice is not realizable
+    ("(x1y2)(y1)(x1y2)(x3)", WordError, "not realizable"),
     ("(x9)", WordError, ""),
 ])
 def test_parse_job_refusals(text, err, words):
@@ -50,7 +51,7 @@ def test_queue_advances_and_keeps_pending_jobs_on_refusal():
     q.submit("(x1)(y1)")
     q.submit("(x1y2)(x2y1)*2")
     with pytest.raises(WordError):
-        q.submit("(x1)(y2)(x1y2)(y1)")
+        q.submit("(x1y2)(y1)(x1y2)(x3)")  # a double dock twice: not realizable
     assert q.refused == 1 and len(q.pending) == 1
     assert q.on_event(0) == [] and q.on_event(6) == ["repetition", "job_done", "next_job"]
     assert q.goal.text == "(x1y2)(x2y1)"
@@ -65,3 +66,8 @@ def test_submit_after_idle_starts_at_once():
     assert q.idle
     q.submit("(x2)(y2)")
     assert q.goal.text == "(x2)(y2)" and not q.idle
+
+
+def test_a_word_through_the_fins_is_a_job():
+    job = parse_job("(x1)(y2)(y1)(x3)*2")
+    assert job[0].letters == (0, 2, 6, 4) and job[0].orientation == 0 and job[1] == 2

@@ -95,8 +95,9 @@ def test_bad_word_keeps_the_current_word():
     fld = PatternField("(x1)(y2)", dwell=0.5)
     fld.observe(0.0, 1, 0.5, 2, 0.3)
     mode = fld.mode
-    with pytest.raises(WordError, match="not monotone"):
-        fld.set_word("(x1)(y2)(y1)(x3)")
+    # a non-monotone word is realizable through the fins now; a double dock twice is not
+    with pytest.raises(WordError, match="not realizable"):
+        fld.set_word("(x1y2)(y1)(x1y2)(x3)")
     assert fld.text == "(x1)(y2)" and fld.mode == mode and fld.word_version == 0
 
 

@@ -83,7 +83,7 @@ def test_pattern_field_is_drawn(tmp_path):
 
 
 @pytest.mark.parametrize("word, fragment", [
-    ("(x1)(x1)", "is not monotone"),
+    ("(x1)(x1)", "twice in a row"),
     ("(x9)", "(x9)"),
 ])
 def test_bad_pattern_word_exits_2(tmp_path, capsys, word, fragment):

@@ -56,11 +56,11 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
     probe.wait_for(lambda: jobs.get_subscription_count() > 0 and displace.get_subscription_count() > 0,
                    30, "the scheduler and vehicle subscriptions")
     # run time: a bad word is refused, a good one is queued behind the others
-    jobs.publish(String(data="(x1)(y2)(x1y2)(y1)"))
+    jobs.publish(String(data="(x1y2)(y1)(x1y2)(x3)"))
     jobs.publish(String(data="(x1)(y2)(x3y2)*2"))
     st = probe.wait_for(lambda: (s := _status(probe)) and s.get("last_refusal") and len(s["pending"]) >= 1
                         and s, 20, "the refusal and the queued word")
-    assert "not monotone" in st["last_refusal"]["error"]
+    assert "not realizable" in st["last_refusal"]["error"]
     words.append("(x1)(y2)(x3y2)")
 
     def finished():

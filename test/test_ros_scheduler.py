@@ -41,12 +41,12 @@ def test_scheduler_counts_advances_and_refuses(ros_probe, processes):
     assert st["finished"][0]["word"] == "(x1)(y1)" and st["finished"][0]["done"] == 2
     assert st["current"]["word"] == "(x1y2)(x2y1)"
 
-    # a non-monotone word at run time is refused with the grammar's message; nothing is lost
-    jobs.publish(String(data="(x1)(y2)(x3)(y1)(x2)(x1y2)"))
+    # a word that is not realizable at run time is refused with the grammar's message; nothing is lost
+    jobs.publish(String(data="(x1y2)(y2)(x3)(x1y2)(x2)"))
     jobs.publish(String(data="(x1)(x3)(x2)*3"))
     st = probe.wait_for(lambda: (s := _status(probe)) and s["last_refusal"] and s["pending"] and s, 10,
                         "the refusal and the queued job")
-    assert "not monotone" in st["last_refusal"]["error"]
+    assert "not realizable" in st["last_refusal"]["error"]
     assert st["last_refusal"]["suggestions"]
     assert st["current"]["word"] == "(x1y2)(x2y1)" and st["pending"][0]["word"] == "(x1)(x3)(x2)"
     assert st["pending"][0]["repetitions"] == 3 and st["refused"] == 1
@@ -54,6 +54,6 @@ def test_scheduler_counts_advances_and_refuses(ros_probe, processes):
 
 
 def test_scheduler_refuses_a_bad_job_parameter(processes, ros_env):
-    proc = processes.node("scheduler", "scheduler", {"jobs": ["(x1)(y2)(x1y2)(y1)"]})
+    proc = processes.node("scheduler", "scheduler", {"jobs": ["(x1y2)(y1)(x1y2)(x3)"]})
     assert proc.wait(timeout=30) == 2
-    assert "not monotone" in processes.log(proc)
+    assert "not realizable" in processes.log(proc)

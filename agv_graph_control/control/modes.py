@@ -327,7 +327,7 @@ def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
 def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
-    from agv_graph_control.grammar.words import parse_monotone
+    from agv_graph_control.grammar.words import parse_realizable
 
     dwell = float(params.get("dwell", 1.0))
     _check_min_hold(params, "pattern", dwell)
@@ -356,7 +356,7 @@ def _pattern(params: dict) -> Controller:
                             separation=separation)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""), "pattern",
-                               min_hold=params.get("dock_min_hold", 0.0), check_word=parse_monotone,
+                               min_hold=params.get("dock_min_hold", 0.0), check_word=parse_realizable,
                                build_in_background=tuning == "time_optimal")
 
 

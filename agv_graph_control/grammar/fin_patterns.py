@@ -49,6 +49,7 @@ from agv_graph_control.grammar.realizability_grid import build_grid, docking_seq
 from agv_graph_control.grammar.symbols import SYMBOLS, DOCK_TOL
 from agv_graph_control.grammar.words import Word, WordError, format_word, parse_word
 from agv_graph_control.grammar.words import orientation as word_orientation
+from agv_graph_control.grammar.words import parse_realizable as words_parse_realizable
 from agv_graph_control.ygraph.configuration import is_fin, normalize
 from agv_graph_control.ygraph.configuration import separation as pair_separation
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
@@ -80,21 +81,20 @@ class WordNotRealizable(WordError):
 
 
 def parse_realizable(text) -> tuple:
-    """Parse a word and require it to be realizable (``grammar.realizability``).
+    """Parse a word and require it to be realizable (``grammar.words.parse_realizable``); its letters.
 
     Raises
     ------
-    WordError
-        If the word does not parse, or :class:`WordNotRealizable` with the obstruction and
-        realizable words close to it as ``suggestions``.
+    WordNotRealizable
+        With the obstruction, and realizable words close to it as ``suggestions``; a
+        :class:`WordError` if it does not parse.
     """
-    letters = parse_word(text)
-    ok, obstruction = realizability.decide(letters)
-    if not ok:
-        rep = realizability.analyze(letters)
-        raise WordNotRealizable(rep.obstruction.message, text if isinstance(text, str) else format_word(letters),
-                                format_word(letters), rep.obstruction.suggestions)
-    return letters
+    try:
+        return words_parse_realizable(text).letters
+    except WordError as exc:
+        if exc.canonical is None:
+            raise
+        raise WordNotRealizable(str(exc), exc.word, exc.canonical, exc.suggestions) from None
 
 
 @lru_cache(maxsize=64)

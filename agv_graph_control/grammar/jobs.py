@@ -1,6 +1,6 @@
 """The grammar scheduler's job queue (pure Python; the ``scheduler`` node adapts it to topics).
 
-A job is a monotone word and a number of repetitions. The queue follows the
+A job is a realizable word (monotone, or through the fins) and a number of repetitions. The queue follows the
 supervisor's docking events: a repetition is complete when the events have
 spelled the whole word, in order, from its first letter (so a pattern entered
 in any phase is counted from the first full spelling; transient symbols of a
@@ -16,7 +16,7 @@ import json
 from dataclasses import dataclass, field
 
 from agv_graph_control.grammar.symbols import SYMBOLS, symbol_index
-from agv_graph_control.grammar.words import Word, WordError, parse_monotone
+from agv_graph_control.grammar.words import Word, WordError, parse_realizable
 
 #: Largest number of repetitions a job may ask for.
 MAX_REPETITIONS = 1_000_000
@@ -35,7 +35,7 @@ class Job:
     id : int
         Sequence number in the queue (1, 2, ...).
     word : Word
-        The parsed monotone word.
+        The parsed word (realizable: monotone, or through the fins).
     repetitions : int
         How many full spellings of the word complete the job.
     done : int
@@ -59,7 +59,7 @@ def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
     Raises
     ------
     WordError
-        For a word that does not parse or is not monotone (with the grammar's message).
+        For a word that does not parse or is not realizable (with the grammar's message).
     JobError
         For a malformed job or a bad repetition count.
     """
@@ -93,7 +93,7 @@ def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
             word_text, reps = tail.strip(), int(head.strip())
     if not 1 <= reps <= MAX_REPETITIONS:
         raise JobError(f"job {s!r}: repetitions must be between 1 and {MAX_REPETITIONS}, got {reps}")
-    return parse_monotone(word_text), reps
+    return parse_realizable(word_text), reps
 
 
 class JobQueue:
