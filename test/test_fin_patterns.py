@@ -117,3 +117,17 @@ def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
     assert rep["reference"]["fins"] and rep["period"] == pytest.approx(rep["reference"]["cycle_period"], abs=0.2)
     code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--winding", "1", "--json"])
     assert code == 2 and "fin controller" in json.loads(capsys.readouterr().out)["error"]
+
+
+def test_plot_field_pattern_draws_the_cycle_through_the_fins(tmp_path, capsys):
+    out = str(tmp_path / "fins")
+    assert main(["plot", "field", "pattern", WORD, "--duration", "15", "--out", out]) == 0
+    assert (tmp_path / "fins.png").stat().st_size > 10000 and (tmp_path / "fins.svg").exists()
+    from agv_graph_control.plot.fin_pattern_plot import FIN_COLOR, cycle_points, plot_fin_pattern
+
+    f = FinPatternField(WORD)
+    ix, a, iy, b = cycle_points(f)
+    assert np.any(is_fin(ix, iy)) and (ix[0], a[0], iy[0], b[0]) == (ix[-1], a[-1], iy[-1], b[-1])
+    fig = plot_fin_pattern(f)
+    ax = fig.axes[0]
+    assert any(line.get_color() == FIN_COLOR for line in ax.get_lines())

@@ -130,6 +130,14 @@ def _build(what: str, args):
         if not duration > 0 or duration > 1e4:
             raise ValueError(f"--duration {duration}: must be in (0, 10000] time units")
         starts = [] if args.no_orbits else (None if args.start is None else [parse_start(s) for s in args.start])
+        if args.kind == "pattern" and field.word.orientation == 0:
+            # not monotone: the cycle through the fins, in the three-dimensional picture of C
+            from agv_graph_control.plot.field_plot import DEFAULT_STARTS, simulate_orbits
+            from agv_graph_control.plot.fin_pattern_plot import plot_fin_pattern
+
+            starts = DEFAULT_STARTS if starts is None else starts
+            orbits = simulate_orbits(field, [parse_start(s) if isinstance(s, str) else s for s in starts], duration)
+            return plot_fin_pattern(field.controller, title=title, orbits=orbits)
         return plot_field(field, starts=starts, duration=duration, title=title)
     if what == "run":
         from agv_graph_control.plot.run_plot import plot_run

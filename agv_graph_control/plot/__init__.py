@@ -8,6 +8,7 @@ pyplot, so it renders headless and displays in notebooks; write it with
 * :func:`plot_cspace`: the configuration space of two AGVs on the Y-graph in R^3.
 * :func:`plot_cells`: the coordinates on D and the twelve docking zones.
 * :func:`plot_field`: a field on D and the fins, with simulated orbits.
+* :func:`plot_fin_pattern`: a word's cycle through the fins in the three-dimensional picture of C.
 * :func:`plot_run`: a recorded run (``agv monitor --record``).
 
 The geometry behind the pictures (numpy only) is in :mod:`.geometry`.
@@ -23,6 +24,7 @@ _EXPORTS = {
     "plot_cspace": "cspace_plot",
     "plot_cells": "cspace_plot",
     "plot_field": "field_plot",
+    "plot_fin_pattern": "fin_pattern_plot",
     "simulate_orbits": "field_plot",
     "parse_start": "field_plot",
     "plot_run": "run_plot",
