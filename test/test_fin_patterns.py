@@ -131,3 +131,15 @@ def test_plot_field_pattern_draws_the_cycle_through_the_fins(tmp_path, capsys):
     fig = plot_fin_pattern(f)
     ax = fig.axes[0]
     assert any(line.get_color() == FIN_COLOR for line in ax.get_lines())
+
+
+def test_supervisor_pattern_mode_accepts_a_word_through_the_fins():
+    from agv_graph_control.control.modes import ModeError, make_controller
+    from agv_graph_control.graph import load_graph
+
+    params = {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": WORD, "max_speed": 1.0, "dwell": 0.5,
+              "dock_min_hold": 0.05, "min_separation": 0.05}
+    c = make_controller("pattern", params)
+    assert c.goal_error is None
+    with pytest.raises(ModeError, match="not realizable"):
+        make_controller("pattern", {**params, "goal": "(x1y2)(y1)(x1y2)(x3)"})
