@@ -111,7 +111,7 @@ def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
     code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--starts", "6", "--duration", "45",
                  "--seed", "3", "--max-step", "0.05", "--json"])
     rep = json.loads(capsys.readouterr().out)
-    assert code == 0 and rep["controller"] == "fins" and rep["collisions"] == 0
+    assert code == 0 and rep["controller"] == "fins" and rep["tuning"] == "chords" and rep["collisions"] == 0
     assert rep["lyapunov_increases"] == 0 and rep["matches_word"] is True
     assert rep["cycle"] == ["(x1)", "(y1)", "(x1)", "(y1)"]
     assert rep["reference"]["fins"] and rep["period"] == pytest.approx(rep["reference"]["cycle_period"], abs=0.2)
@@ -143,3 +143,21 @@ def test_supervisor_pattern_mode_accepts_a_word_through_the_fins():
     assert c.goal_error is None
     with pytest.raises(ModeError, match="not realizable"):
         make_controller("pattern", {**params, "goal": "(x1y2)(y1)(x1y2)(x3)"})
+
+
+def test_time_optimal_tuning_tracks_the_optimal_lap():
+    f = FinPatternField(WORD, dwell=0.5, separation=0.1, tuning="time_optimal")
+    # the lap of the grid h = 1/40 (6.05; T* = 6.0, docs/grammar.md)
+    assert f.tuned and f.mesh == 40 and f.period == pytest.approx(6.05, abs=1e-9)
+    assert f.min_separation >= 0.1 - 1e-12
+    ix, a, iy, b = random_starts(4, 8)
+    r = simulate(f, ix, a, iy, b, duration=40.0, max_step=0.05)
+    assert not r.collided.any() and int(np.sum(r.lyapunov_increases)) == 0
+    for ev in r.events:
+        cycle, period = last_lap(debounce_events(ev))
+        assert same_cycle(cycle, parse_word(WORD)) and period == pytest.approx(6.05, abs=0.06)
+    # a repeated letter: the search takes distinct letters only, so the grid cycle runs
+    g = FinPatternField("(x1)(y1)(x1)(y1)", tuning="time_optimal")
+    assert not g.tuned and g.embedded and g.mesh == 5
+    with pytest.raises(ValueError, match="tuning"):
+        FinPatternField(WORD, tuning="fast")

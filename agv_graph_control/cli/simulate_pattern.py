@@ -74,7 +74,7 @@ def run(args) -> int:
     fins = ctrl.word.orientation == 0
     if fins:  # not monotone: the fin controller; its winding is the reference cycle's, signed
         summary.update(word=ctrl.text, winding=abs(ctrl.winding), signed_winding=ctrl.winding, dwell=fld.dwell,
-                       omega=None, tuning="fins", controller="fins", matches_word=bool(matches),
+                       omega=None, tuning=args.tuning, controller="fins", matches_word=bool(matches),
                        reference=ctrl.summary())
     else:
         summary.update(word=ctrl.text, winding=ctrl.winding, signed_winding=ctrl.winding * ctrl.word.orientation,

@@ -117,6 +117,72 @@ def reference_cycle(letters: tuple, m: int, seed: int = 0):
     raise ValueError(f"no embedded grid cycle found for {format_word(letters)} on meshes 1/{m}..1/{m + 3}")
 
 
+@lru_cache(maxsize=32)
+def time_optimal_waypoints(letters: tuple, dwell: float, separation: float, n: int = 40):
+    """The time-optimal lap of a word as waypoints, if it is an embedded cycle (cached).
+
+    Returns
+    -------
+    (waypoints, holds, n, embedded) or None
+        ``waypoints`` (L, 4): the lap's configurations where the motion changes (each
+        stretch between two is one straight move); ``holds`` (L,): time stood still at each;
+        ``embedded``: False if the lap passes a configuration twice (it often goes into a dock
+        and back out the same way) or uses both diagonals of a grid square. None for a word
+        with a repeated letter (the search takes distinct letters only) or no lap.
+    """
+    from agv_graph_control.baselines.time_optimal import optimal_schedule
+
+    if len(set(letters)) != len(letters):
+        return None
+    lap = optimal_schedule(letters, dwell, separation, n)
+    if lap is None:
+        return None
+    pts = np.array([(px[0], px[1], py[0], py[1]) for px, py in lap], dtype=float)[:-1]
+    keys = [tuple(np.round(p, 9)) for p in pts]
+    L = len(pts)
+    # unfolded signed step of each AGV along its path: +1 out, -1 in, 0 still
+    def step(k, c):
+        i0, d0, i1, d1 = pts[k, c], pts[k, c + 1], pts[(k + 1) % L, c], pts[(k + 1) % L, c + 1]
+        return int(np.sign(round((d1 - d0) * n))) if (i0 == i1 or i0 == 0 or i1 == 0) else 99
+
+    moves = [(step(k, 0), step(k, 2)) for k in range(L)]
+    squares = set()
+    seen = set()
+    embedded = True
+    for k in range(L):
+        if moves[k] == (0, 0):
+            continue
+        key = keys[k]
+        embedded &= key not in seen
+        seen.add(key)
+        if moves[k][0] and moves[k][1]:
+            p, q = pts[k], pts[(k + 1) % L]
+            sq = (min(p[1], q[1]), min(p[3], q[3]), int(max(p[0], q[0])), int(max(p[2], q[2])))
+            embedded &= sq not in squares
+            squares.add(sq)
+    # waypoints: where the move changes (or passes v0, or stops)
+    wp, holds = [], []
+    for k in range(L):
+        prev = moves[k - 1]
+        at_v0 = pts[k, 0] == 0 or pts[k, 2] == 0
+        if moves[k] != prev or at_v0 or k == 0:
+            if moves[k] == (0, 0) and wp and np.allclose(wp[-1], pts[k]):
+                holds[-1] += 1.0 / n
+                continue
+            wp.append(pts[k])
+            holds.append(1.0 / n if moves[k] == (0, 0) else 0.0)
+        elif moves[k] == (0, 0):
+            holds[-1] += 1.0 / n
+    W = np.array(wp)
+    H = np.array(holds)
+    # merge a stand-still that wraps around the lap's start into the last waypoint
+    if len(W) > 1 and np.allclose(W[0], W[-1]):
+        H[-1] += H[0]
+        W, H = W[1:], H[1:]
+        W, H = np.roll(W, 1, axis=0), np.roll(H, 1)
+    return W, H, n, bool(embedded)
+
+
 def _geodesic(i, d, ti, td):
     """Along-graph distance from (edge i, distance d) to (ti, td) and the signed speed direction.
 
@@ -148,12 +214,22 @@ class FinPatternField(ConfigurationField):
         Tracking error above which the pair re-enters through the circulating flow.
     seed : int
         Seed of the cycle search (the cycle is a deterministic function of word, mesh, seed).
+    tuning : {"grid", "time_optimal"}
+        ``"grid"`` (default): the embedded grid cycle of mesh 0.2 above. ``"time_optimal"``: the
+        word's time-optimal lap (``baselines.time_optimal.optimal_schedule``, grid 1/40,
+        separation ``separation``, dwell ``dwell``), its standing-still stretches as pauses; it
+        need not be embedded (``embedded``: it often retraces its way into and out of a dock;
+        the hybrid modes keep the two passages apart). A word with a repeated letter (which that
+        search does not take) keeps the grid cycle, with ``tuned`` False.
     """
 
     name = "fin_pattern"
 
+    #: The values of ``tuning``.
+    TUNINGS = ("grid", "time_optimal")
+
     def __init__(self, word, dwell: float = 0.5, separation: float = 0.2, speed: float = 1.0,
-                 reentry_error: float = 0.02, seed: int = 0):
+                 reentry_error: float = 0.02, seed: int = 0, tuning: str = "grid"):
         super().__init__()
         from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
 
@@ -170,12 +246,24 @@ class FinPatternField(ConfigurationField):
         if separation > 0.2:
             raise ValueError(f"separation={separation}: at most 0.2 (the cycle through the fins keeps the "
                              "separation 0.2 of its grid)")
+        if tuning not in self.TUNINGS:
+            raise ValueError(f"unknown tuning {tuning!r}; use one of {', '.join(self.TUNINGS)}")
         self.dwell = float(dwell)
         self.speed = float(speed)
         self.reentry_error = float(reentry_error)
-        m = GRID_POINTS
-        grid_points, self.mesh = reference_cycle(self.letters, m, int(seed))
-        self.waypoints = self._with_corner_legs(grid_points)
+        self.separation = float(separation)
+        lap = time_optimal_waypoints(self.letters, self.dwell, self.separation) if tuning == "time_optimal" else None
+        #: True when the reference is the time-optimal lap.
+        self.tuned = lap is not None
+        #: False when the reference lap passes a configuration twice (see :func:`time_optimal_waypoints`).
+        self.embedded = True
+        if lap is not None:
+            grid_points, holds, self.mesh, self.embedded = lap
+            # the lap's own stand-stills are the dwells (speed scales the moves only)
+            self.waypoints = grid_points
+        else:
+            grid_points, self.mesh = reference_cycle(self.letters, GRID_POINTS, int(seed))
+            self.waypoints = self._with_corner_legs(grid_points)
         L = len(self.waypoints)
         self.n_waypoints = L
         W = self.waypoints
@@ -195,8 +283,13 @@ class FinPatternField(ConfigurationField):
         self.vel_y = dir_y * self.speed * self.len_y / longest
         sym = self._symbols(W)
         prev = np.roll(sym, 1)
-        #: Waypoints where a docking starts (held for ``dwell``).
-        self.pause_at = (sym >= 0) & (sym != prev)
+        if self.tuned:
+            #: Time held at each waypoint (a docking's start on the grid cycle; the stand-stills of the lap).
+            self.hold = holds
+        else:
+            self.hold = np.where((sym >= 0) & (sym != prev), self.dwell, 0.0)
+        #: Waypoints with a hold.
+        self.pause_at = self.hold > 0
         self.min_separation = float(np.min(pair_separation(self.wx, self.wa, self.wy, self.wb)))
         # capture waypoints: docked, on D (the circulating flow passes next to them)
         on_d = (self.wx != self.wy) & (self.wx > 0) & (self.wy > 0)
@@ -205,8 +298,7 @@ class FinPatternField(ConfigurationField):
         self.circulating = CirculatingFlow()
         #: Winding number of the reference cycle about the puncture (counterclockwise positive).
         self.winding = self._winding()
-        self.period = float(np.sum(np.maximum(self.len_x, self.len_y)) / self.speed
-                            + self.dwell * np.count_nonzero(self.pause_at))
+        self.period = float(np.sum(np.maximum(self.len_x, self.len_y)) / self.speed + np.sum(self.hold))
 
     # -- the cycle --------------------------------------------------------------------------------
     @staticmethod
@@ -416,7 +508,7 @@ class FinPatternField(ConfigurationField):
         seg_done = (phase == PHASE_TRACK) & np.where(self.lead_x[j], done_x, done_y)
         new = np.where(seg_done, self._next_of(self._next[j], t, first=True), new)
         # pause -> track
-        pause_done = (phase == PHASE_PAUSE) & (t - ticks * TICK >= self.dwell - 1e-12)
+        pause_done = (phase == PHASE_PAUSE) & (t - ticks * TICK >= self.hold[j] - 1e-12)
         new = np.where(pause_done, self._encode(PHASE_TRACK, j), new)
         # disturbed: back to entry
         err = self.tracking_error(ix, a, iy, b, new)
@@ -426,7 +518,7 @@ class FinPatternField(ConfigurationField):
 
     def _next_of(self, k, t, first):
         """Mode on arriving at waypoint k: a pause if a docking starts there, else tracking segment k."""
-        pause = self.pause_at[k] & (self.dwell > 0)
+        pause = self.pause_at[k]
         ticks = np.round(np.asarray(t) / TICK).astype(np.int64)
         return np.where(pause, self._encode(PHASE_PAUSE, k, ticks), self._encode(PHASE_TRACK, k))
 
@@ -456,7 +548,7 @@ class FinPatternField(ConfigurationField):
         phase, j, ticks = (int(np.asarray(v).ravel()[0]) for v in self._decode(mode))
         out = {"phase": PHASE_NAMES[phase], "waypoint": j, "waypoints": self.n_waypoints}
         if phase == PHASE_PAUSE and t is not None:
-            out["dwell_left"] = max(0.0, self.dwell - (float(t) - ticks * TICK))
+            out["dwell_left"] = max(0.0, float(self.hold[j]) - (float(t) - ticks * TICK))
         return out
 
     def is_docked_mode(self, mode):
@@ -465,7 +557,7 @@ class FinPatternField(ConfigurationField):
 
     def summary(self) -> dict:
         """What the reference cycle is: mesh, waypoints, fins used, period on the cycle, separation."""
-        return {"word": self.text, "mesh": 1.0 / self.mesh, "waypoints": self.n_waypoints,
+        return {"word": self.text, "tuned": self.tuned, "embedded": self.embedded, "mesh": 1.0 / self.mesh, "waypoints": self.n_waypoints,
                 "fins": list(self.fins_used), "cycle_period": self.period,
                 "cycle_min_separation": self.min_separation,
                 "fin_waypoints": int(np.count_nonzero(is_fin(self.wx, self.wy)))}

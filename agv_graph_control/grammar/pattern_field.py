@@ -94,7 +94,8 @@ class PatternField(ConfigurationField):
 
     Monotone words run on the chord controller (or, time-tuned, on their time-optimal lap);
     realizable words that are not monotone run on the fin controller
-    (:class:`~agv_graph_control.grammar.fin_patterns.FinPatternField`, whatever the tuning).
+    (:class:`~agv_graph_control.grammar.fin_patterns.FinPatternField`: its embedded grid cycle, or
+    with ``tuning="time_optimal"`` the word's time-optimal lap).
 
     Parameters
     ----------
@@ -144,7 +145,8 @@ class PatternField(ConfigurationField):
             # not monotone: through the fins, if realizable at all (WordError with the obstruction)
             from agv_graph_control.grammar.fin_patterns import FinPatternField
 
-            return FinPatternField(letters, dwell=params.dwell, separation=self.separation)
+            return FinPatternField(letters, dwell=params.dwell, separation=self.separation,
+                                  tuning="time_optimal" if self.tuning == "time_optimal" else "grid")
         if self.tuning == "time_optimal":
             from agv_graph_control.grammar.time_tuned import TimeTunedField
 
