@@ -44,10 +44,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from agv_graph_control.grammar import realizability
 from agv_graph_control.grammar.realizability_grid import build_grid, docking_sequence, find_cycle
-from agv_graph_control.grammar.symbols import SYMBOLS, DOCK_TOL
-from agv_graph_control.grammar.words import Word, WordError, format_word, parse_word
+from agv_graph_control.grammar.symbols import DOCK_TOL
+from agv_graph_control.grammar.words import Word, WordError, format_word
 from agv_graph_control.grammar.words import orientation as word_orientation
 from agv_graph_control.grammar.words import parse_realizable as words_parse_realizable
 from agv_graph_control.ygraph.configuration import is_fin, normalize
@@ -498,7 +497,7 @@ class FinPatternField(ConfigurationField):
             new = np.where(near, self._encode(PHASE_CAPTURE, cp[best]), new)
         # capture -> track from the capture waypoint
         cap_done = (phase == PHASE_CAPTURE) & at_target
-        new = np.where(cap_done, self._next_of(j, t, first=True), new)
+        new = np.where(cap_done, self._next_of(j, t), new)
         # track -> next segment, or a pause at a docking
         # the leader has arrived: at its target position, or, for a target at v0, at the vertex
         # itself (the vertex event has changed its index), never just next to it
@@ -506,7 +505,7 @@ class FinPatternField(ConfigurationField):
         done_x = np.where(self.wx[nxt] == 0, ix == 0, dx <= 1e-8)
         done_y = np.where(self.wy[nxt] == 0, iy == 0, dy <= 1e-8)
         seg_done = (phase == PHASE_TRACK) & np.where(self.lead_x[j], done_x, done_y)
-        new = np.where(seg_done, self._next_of(self._next[j], t, first=True), new)
+        new = np.where(seg_done, self._next_of(self._next[j], t), new)
         # pause -> track
         pause_done = (phase == PHASE_PAUSE) & (t - ticks * TICK >= self.hold[j] - 1e-12)
         new = np.where(pause_done, self._encode(PHASE_TRACK, j), new)
@@ -516,7 +515,7 @@ class FinPatternField(ConfigurationField):
         new = np.where(lost, self._encode(PHASE_ENTRY, self.entry), new)
         return new.astype(np.int64)
 
-    def _next_of(self, k, t, first):
+    def _next_of(self, k, t):
         """Mode on arriving at waypoint k: a pause if a docking starts there, else tracking segment k."""
         pause = self.pause_at[k]
         ticks = np.round(np.asarray(t) / TICK).astype(np.int64)
@@ -563,5 +562,5 @@ class FinPatternField(ConfigurationField):
                 "fin_waypoints": int(np.count_nonzero(is_fin(self.wx, self.wy)))}
 
 
-__all__ = ["FinPatternField", "WordNotRealizable", "parse_realizable", "reference_cycle", "PHASE_NAMES",
-           "SYMBOLS"]
+__all__ = ["FinPatternField", "WordNotRealizable", "parse_realizable", "reference_cycle", "time_optimal_waypoints",
+           "PHASE_NAMES"]
