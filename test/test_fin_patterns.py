@@ -161,3 +161,35 @@ def test_time_optimal_tuning_tracks_the_optimal_lap():
     assert not g.tuned and g.embedded and g.mesh == 5
     with pytest.raises(ValueError, match="tuning"):
         FinPatternField(WORD, tuning="fast")
+
+
+def test_live_sampled_control_at_20_hz_realizes_the_word():
+    # the supervisor's use: observe + velocity once per tick, the command held over the tick
+    pf = PatternField(WORD, dwell=0.5)
+    ix, a, iy, b, t, dt = 1, 0.5, 2, 0.5, 0.0, 0.05
+    events, last, phases = [], -1, []
+    for _ in range(int(40 / dt)):
+        if a <= 1e-12:
+            a, ix = 0.0, 0
+        if b <= 1e-12:
+            b, iy = 0.0, 0
+        pf.observe(t, ix, a, iy, b)
+        phases.append(pf.status()["phase"])
+        v = pf.velocity(ix, a, iy, b)
+        da, db = float(np.ravel(v.da)[0]), float(np.ravel(v.db)[0])
+        if ix == 0 and da > 0:
+            ix = int(np.ravel(v.exit_x)[0])
+        if iy == 0 and db > 0:
+            iy = int(np.ravel(v.exit_y)[0])
+        a, b = min(1.0, max(0.0, a + da * dt)), min(1.0, max(0.0, b + db * dt))
+        assert (abs(a - b) if ix == iy and ix else a + b) > 0.15
+        t += dt
+        s = int(np.ravel(docked_symbol(ix, a, iy, b))[0])
+        if s >= 0 and s != last:
+            events.append((t, s))
+        last = s
+    cycle, period = last_lap(debounce_events(events, min_hold=0.06))
+    assert same_cycle(cycle, parse_word(WORD)) and period == pytest.approx(8.2, abs=0.2)
+    # once on the cycle it stays there: no re-entry
+    first = phases.index("track")
+    assert "entry" not in phases[first:]

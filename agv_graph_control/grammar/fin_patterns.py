@@ -13,14 +13,14 @@ The hybrid field (modes latched, :class:`FinPatternField`):
 |---|---|---|
 | ``entry`` | the circulating flow (``ygraph.circulating_flow``): off every fin in time < 1, no collision, towards the boundary of D, round it | within ``CAPTURE_DISTANCE`` of a docked waypoint P_e of the cycle on D |
 | ``capture`` | straight to P_e, slowing down within ``CAPTURE_RADIUS`` | at P_e (``ARRIVE_TOL``) |
-| ``track`` j | straight from waypoint P_j to P_{j+1} at constant velocity: each AGV towards its target position along the graph, the one with the longer way at ``speed`` | at P_{j+1} (a located guard, or the vertex event) |
+| ``track`` j | straight from waypoint P_j to P_{j+1}: the leader (the longer way) at ``speed``, the follower at its own speed plus ``FOLLOW_GAIN`` times its lag behind the leader's progress | at P_{j+1} (a located guard, or the vertex event) |
 | ``pause`` j | held at the first waypoint of a docking, for ``dwell`` | after ``dwell`` |
 
 Lyapunov-type function (``lyapunov``): Phi of the circulating flow during entry
-(1 - max(|x|, |y|) on D, 1 - | |x| - |y| | on fins; never increases), NaN during the short capture, and during tracking the tracking error
-e = |d_x - d_x^0 c| + |d_y - d_y^0 c| (d the along-graph distances to the segment's
-target, d^0 the segment's, c = d_lead / d_lead^0), which the segment's constant velocity
-keeps constant; it is 0 on the cycle. A tracking error above ``reentry_error``
+(1 - max(|x|, |y|) on D, 1 - | |x| - |y| | on fins; never increases), NaN during the short
+capture, and during tracking the tracking error e = |r_f - r_lead len_f / len_lead| (r the
+remaining way of each AGV along the segment), which decays at rate ``FOLLOW_GAIN``; it is 0
+on the cycle. A tracking error above ``reentry_error``
 (a disturbance) hands back to entry.
 
 Safety: along a grid edge the separation is linear (the AGVs never pass each other or
@@ -65,11 +65,14 @@ GRID_POINTS = 5
 #: Capture ends within this product distance of the entry waypoint.
 ARRIVE_TOL = 1e-10
 
+#: Rate at which tracking pulls the follower onto the segment (per time unit).
+FOLLOW_GAIN = 5.0
+
 #: Entry hands over to capture within this product distance of a docked waypoint on D.
 CAPTURE_DISTANCE = 0.03
 
 #: Within this distance of the capture waypoint, capture slows down in proportion (rate speed / radius).
-CAPTURE_RADIUS = 0.05
+CAPTURE_RADIUS = 0.1
 
 #: Ticks of the pause start time in a mode.
 TICK = 1e-6
@@ -228,7 +231,7 @@ class FinPatternField(ConfigurationField):
     TUNINGS = ("grid", "time_optimal")
 
     def __init__(self, word, dwell: float = 0.5, separation: float = 0.2, speed: float = 1.0,
-                 reentry_error: float = 0.02, seed: int = 0, tuning: str = "grid"):
+                 reentry_error: float = 0.1, seed: int = 0, tuning: str = "grid"):
         super().__init__()
         from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
 
@@ -371,17 +374,49 @@ class FinPatternField(ConfigurationField):
         dy, sy = _geodesic(iy, b, self.wy[tgt], self.wb[tgt])
         return dx, sx, dy, sy
 
+    def _track(self, ix, iy, j, a, b):
+        """Track-phase velocities on segment j and the tracking error, as functions of (a, b).
+
+        Each AGV's remaining way r = dir (target - position) is linear along the segment (it
+        runs on one edge and v0). The leader moves at its constant velocity; the follower at
+        its own plus ``FOLLOW_GAIN`` times its lag behind the point the leader's progress
+        puts it at, so the tracking error e = |r_f - r_lead len_f / len_lead| decays at that
+        rate (0 on the cycle). A follower that stands still is held at its position.
+        """
+        nxt = self._next[j]
+        out = []
+        for who, i, pos in (("x", ix, a), ("y", iy, b)):
+            w_i, w_d = (self.wx, self.wa) if who == "x" else (self.wy, self.wb)
+            vel = self.vel_x[j] if who == "x" else self.vel_y[j]
+            length = self.len_x[j] if who == "x" else self.len_y[j]
+            direction = np.sign(vel)
+            wrong = (i != 0) & (w_i[nxt] != 0) & (i != w_i[nxt])
+            r = direction * (w_d[nxt] - pos)
+            out.append((vel, length, direction, wrong, r, w_d[nxt] - pos))
+        (vx, lx, sx, wx, rx, hx), (vy, ly, sy, wy, ry, hy) = out
+        lead = self.lead_x[j]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(lead, ly / lx, lx / ly)
+        r_lead = np.where(lead, rx, ry)
+        lag_y = ry - r_lead * ratio
+        lag_x = rx - r_lead * ratio
+        k = FOLLOW_GAIN
+        fy = np.where(sy != 0, vy + sy * k * lag_y, k * hy)
+        fx = np.where(sx != 0, vx + sx * k * lag_x, k * hx)
+        da = np.where(lead, vx, fx)
+        db = np.where(lead, fy, vy)
+        da = np.where(wx, -np.maximum(np.abs(vx), 0.2 * self.speed), da)
+        db = np.where(wy, -np.maximum(np.abs(vy), 0.2 * self.speed), db)
+        err = np.where(lead, np.where(sy != 0, np.abs(lag_y), np.abs(hy)), np.where(sx != 0, np.abs(lag_x), np.abs(hx)))
+        return da, db, err
+
     def tracking_error(self, ix, a, iy, b, mode):
         """Tracking error on segment j (track and pause phases), NaN in the other phases."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         phase, j, _ = self._decode(np.broadcast_to(mode, a.shape))
         tgt = self._target(phase, j)
         dx, _, dy, _ = self._distances(ix, a, iy, b, tgt)
-        lx, ly = self.len_x[j], self.len_y[j]
-        lead = self.lead_x[j]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = np.where(lead, dx / lx, dy / ly)
-            err = np.abs(dx - lx * c) + np.abs(dy - ly * c)
+        _, _, err = self._track(ix, iy, j, a, b)
         err = np.where(phase == PHASE_PAUSE, np.maximum(dx, dy), err)
         return np.where(phase >= PHASE_TRACK, err, np.nan)
 
@@ -399,14 +434,11 @@ class FinPatternField(ConfigurationField):
         gain = self.speed / CAPTURE_RADIUS
         da = gain * sx * dx
         db = gain * sy * dy
-        # track: the segment's constant velocity (exact straight motion; the guard ends it)
+        # track: the leader at the segment's constant velocity, the follower held to it
         track = phase == PHASE_TRACK
-        # an AGV left a rounding error short of v0 on its old edge first finishes the way in
-        nxt = self._next[j]
-        wrong_x = (ix != 0) & (self.wx[nxt] != 0) & (ix != self.wx[nxt])
-        wrong_y = (iy != 0) & (self.wy[nxt] != 0) & (iy != self.wy[nxt])
-        da = np.where(track, np.where(wrong_x, -np.abs(self.vel_x[j]), self.vel_x[j]), da)
-        db = np.where(track, np.where(wrong_y, -np.abs(self.vel_y[j]), self.vel_y[j]), db)
+        ta, tb, _ = self._track(ix, iy, j, a, b)
+        da = np.where(track, ta, da)
+        db = np.where(track, tb, db)
         moving = phase != PHASE_PAUSE
         da = np.where(moving, da, 0.0)
         db = np.where(moving, db, 0.0)
@@ -432,11 +464,7 @@ class FinPatternField(ConfigurationField):
         mode = np.broadcast_to(np.asarray(mode, np.int64), shape)
         phase, j, _ = self._decode(mode)
         tgt = self._target(phase, j)
-        nxt = self._next[j]
-        wrong_x = (ix != 0) & (self.wx[nxt] != 0) & (ix != self.wx[nxt])
-        wrong_y = (iy != 0) & (self.wy[nxt] != 0) & (iy != self.wy[nxt])
-        vx = np.where(phase == PHASE_TRACK, np.where(wrong_x, -np.abs(self.vel_x[j]), self.vel_x[j]), 0.0)
-        vy = np.where(phase == PHASE_TRACK, np.where(wrong_y, -np.abs(self.vel_y[j]), self.vel_y[j]), 0.0)
+        track = phase == PHASE_TRACK
         cap = phase == PHASE_CAPTURE
         gain = self.speed / CAPTURE_RADIUS
         tx, ta, ty, tb = self.wx[tgt], self.wa[tgt], self.wy[tgt], self.wb[tgt]
@@ -446,6 +474,9 @@ class FinPatternField(ConfigurationField):
         circ = self.circulating.piece(ix, iy, np.broadcast_to(side, shape), mode) if np.any(entry) else None
 
         def rate(a, b):
+            vx, vy, _ = self._track(ix, iy, j, a, b)
+            vx = np.where(track, vx, 0.0)
+            vy = np.where(track, vy, 0.0)
             da = np.where(cap, gain * np.where(same_x, ta - a, -(a + ta)), vx)
             db = np.where(cap, gain * np.where(same_y, tb - b, -(b + tb)), vy)
             if circ is not None:
@@ -502,8 +533,11 @@ class FinPatternField(ConfigurationField):
         # the leader has arrived: at its target position, or, for a target at v0, at the vertex
         # itself (the vertex event has changed its index), never just next to it
         nxt = self._next[j]
-        done_x = np.where(self.wx[nxt] == 0, ix == 0, dx <= 1e-8)
-        done_y = np.where(self.wy[nxt] == 0, iy == 0, dy <= 1e-8)
+        # (or passed: a sampled live system sees the end a tick late)
+        rx = np.sign(self.vel_x[j]) * (self.wa[nxt] - a)
+        ry = np.sign(self.vel_y[j]) * (self.wb[nxt] - b)
+        done_x = np.where(self.wx[nxt] == 0, (ix == 0) | (dx <= 1e-9), (ix == self.wx[nxt]) & (rx <= 1e-8))
+        done_y = np.where(self.wy[nxt] == 0, (iy == 0) | (dy <= 1e-9), (iy == self.wy[nxt]) & (ry <= 1e-8))
         seg_done = (phase == PHASE_TRACK) & np.where(self.lead_x[j], done_x, done_y)
         new = np.where(seg_done, self._next_of(self._next[j], t), new)
         # pause -> track
