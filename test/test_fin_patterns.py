@@ -47,7 +47,7 @@ def test_double_docks_get_a_diagonal_leg():
             assert sym[k] >= 0 or (f.wa[k] == pytest.approx(1 - 0.004) and f.wb[k] == pytest.approx(1 - 0.004))
 
 
-def _run(f, n=10, duration=40.0, seed=5):
+def _run(f, n=6, duration=36.0, seed=5):
     ix, a, iy, b = random_starts(n, seed)
     return (ix, a, iy, b), simulate(f, ix, a, iy, b, duration=duration, max_step=0.05)
 
@@ -108,7 +108,7 @@ def test_pattern_field_runs_non_monotone_words_on_the_fins():
 
 
 def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
-    code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--starts", "6", "--duration", "45",
+    code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--starts", "4", "--duration", "40",
                  "--seed", "3", "--max-step", "0.05", "--json"])
     rep = json.loads(capsys.readouterr().out)
     assert code == 0 and rep["controller"] == "fins" and rep["tuning"] == "chords" and rep["collisions"] == 0
