@@ -193,3 +193,8 @@ def test_live_sampled_control_at_20_hz_realizes_the_word():
     # once on the cycle it stays there: no re-entry
     first = phases.index("track")
     assert "entry" not in phases[first:]
+
+
+def test_time_optimal_tuning_falls_back_when_the_lap_docks_only_on_fins():
+    f = FinPatternField("(x1)(y1)(y2)(x2)", dwell=0.5, separation=0.1, tuning="time_optimal")
+    assert not f.tuned and f.mesh == 5 and len(f.capture_points) > 0

@@ -175,14 +175,28 @@ def time_optimal_waypoints(letters: tuple, dwell: float, separation: float, n: i
             holds.append(1.0 / n if moves[k] == (0, 0) else 0.0)
         elif moves[k] == (0, 0):
             holds[-1] += 1.0 / n
-    W = np.array(wp)
-    H = np.array(holds)
+    # drop a waypoint equal to its successor (a zero-length move), keeping its hold
+    keep_w, keep_h = [], []
+    for p_, h_ in zip(wp, holds):
+        if keep_w and np.allclose(keep_w[-1], p_):
+            keep_h[-1] += h_
+            continue
+        keep_w.append(p_)
+        keep_h.append(h_)
+    W = np.array(keep_w)
+    H = np.array(keep_h)
     # merge a stand-still that wraps around the lap's start into the last waypoint
     if len(W) > 1 and np.allclose(W[0], W[-1]):
         H[-1] += H[0]
         W, H = W[1:], H[1:]
         W, H = np.roll(W, 1, axis=0), np.roll(H, 1)
     return W, H, n, bool(embedded)
+
+
+def _docked_on_d(W):
+    """Waypoints on D (AGVs on different edges, off v0) with an AGV docked."""
+    on_d = (W[:, 0] != W[:, 2]) & (W[:, 0] > 0) & (W[:, 2] > 0)
+    return on_d & (np.maximum(W[:, 1], W[:, 3]) >= 1.0)
 
 
 def _geodesic(i, d, ti, td):
@@ -222,7 +236,8 @@ class FinPatternField(ConfigurationField):
         separation ``separation``, dwell ``dwell``), its standing-still stretches as pauses; it
         need not be embedded (``embedded``: it often retraces its way into and out of a dock;
         the hybrid modes keep the two passages apart). A word with a repeated letter (which that
-        search does not take) keeps the grid cycle, with ``tuned`` False.
+        search does not take), or whose lap docks only on fin edges (entry captures at a docked
+        waypoint on D), keeps the grid cycle, with ``tuned`` False.
     """
 
     name = "fin_pattern"
@@ -255,10 +270,12 @@ class FinPatternField(ConfigurationField):
         self.reentry_error = float(reentry_error)
         self.separation = float(separation)
         lap = time_optimal_waypoints(self.letters, self.dwell, self.separation) if tuning == "time_optimal" else None
-        #: True when the reference is the time-optimal lap.
-        self.tuned = lap is not None
         #: False when the reference lap passes a configuration twice (see :func:`time_optimal_waypoints`).
         self.embedded = True
+        if lap is not None and not np.any(_docked_on_d(lap[0])):
+            lap = None  # entry captures at a docked waypoint on D; a lap docking only on fins has none
+        #: True when the reference is the time-optimal lap.
+        self.tuned = lap is not None
         if lap is not None:
             grid_points, holds, self.mesh, self.embedded = lap
             # the lap's own stand-stills are the dwells (speed scales the moves only)
