@@ -16,10 +16,17 @@ import json
 from dataclasses import dataclass, field
 
 from agv_graph_control.grammar.symbols import SYMBOLS, symbol_index
-from agv_graph_control.grammar.words import Word, WordError, parse_monotone
+from agv_graph_control.grammar.words import MAX_WORD_CHARS, Word, WordError, parse_monotone
 
 #: Largest number of repetitions a job may ask for.
 MAX_REPETITIONS = 1_000_000
+#: Most characters of one job: a word of MAX_WORD_CHARS with its count or JSON around it.
+MAX_JOB_CHARS = MAX_WORD_CHARS + 100
+#: Most characters of one message of jobs, and most jobs in it.
+MAX_MESSAGE_CHARS = 16_384
+MAX_JOBS_PER_MESSAGE = 64
+#: Most jobs waiting in the queue (a full queue refuses new jobs until one finishes).
+MAX_PENDING = 1000
 
 
 class JobError(ValueError):
@@ -64,6 +71,10 @@ def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
         For a malformed job or a bad repetition count.
     """
     s = str(text).strip()
+    if len(s) > MAX_JOB_CHARS:
+        raise JobError(f"job of {len(s)} characters ({s[:24]!r}...): at most {MAX_JOB_CHARS} are "
+                       "read; a job is one monotone word (at most 12 letters) and a count, e.g. "
+                       "'(x1)(y1)*3'")
     if not s:
         raise JobError("empty job: send a monotone word such as '(x1)(y1)', optionally with a count "
                        "'(x1)(y1)*3' or JSON {\"word\": \"(x1)(y1)\", \"repetitions\": 3}")
@@ -96,6 +107,27 @@ def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
     return parse_monotone(word_text), reps
 
 
+def split_jobs(text: str) -> list[str]:
+    """The jobs of one message: separated by ';' or new lines (an empty message is one empty job).
+
+    Raises
+    ------
+    JobError
+        If the message is longer than ``MAX_MESSAGE_CHARS`` or holds more than
+        ``MAX_JOBS_PER_MESSAGE`` jobs: nothing of it is queued.
+    """
+    text = str(text)
+    if len(text) > MAX_MESSAGE_CHARS:
+        raise JobError(f"message of {len(text)} characters ({text[:24]!r}...) refused: at most "
+                       f"{MAX_MESSAGE_CHARS} characters per message; a job is one monotone word (at "
+                       "most 12 letters) and a count, e.g. '(x1)(y1)*3'")
+    jobs = [t.strip() for t in text.replace(";", "\n").splitlines() if t.strip()]
+    if len(jobs) > MAX_JOBS_PER_MESSAGE:
+        raise JobError(f"message of {len(jobs)} jobs refused: at most {MAX_JOBS_PER_MESSAGE} jobs per "
+                       "message; send the rest in further messages")
+    return jobs or [""]
+
+
 class JobQueue:
     """Queue of jobs driven by docking events.
 
@@ -123,6 +155,10 @@ class JobQueue:
         except (WordError, JobError):
             self.refused += 1
             raise
+        if len(self.pending) >= MAX_PENDING:
+            self.refused += 1
+            raise JobError(f"job {str(text).strip()!r} refused: {MAX_PENDING} jobs are already waiting; "
+                           "send it again when one has finished")
         job = Job(self._next_id, word, reps)
         self._next_id += 1
         if self.current is None or self.idle:

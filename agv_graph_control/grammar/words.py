@@ -14,7 +14,6 @@ blanks and commas separate letters; inside brackets they do not.
 
 from __future__ import annotations
 
-import itertools
 import re
 from typing import NamedTuple
 
@@ -22,6 +21,13 @@ from .symbols import SYMBOLS
 
 #: Fewest letters a pattern word may have.
 MIN_LETTERS = 2
+#: Most letters a word may have: a monotone word has at most 12 (distinct letters); a longer one
+#: is still analyzed (what is out of order, the nearest monotone words) up to this length.
+MAX_LETTERS = 48
+#: Most characters of a word's text: every letter spelled out with blanks fits many times over.
+#: Both bounds keep the work per word (a message on /agv/word_goal or /agv/scheduler/jobs)
+#: small, so that no input can hold up a control loop.
+MAX_WORD_CHARS = 1000
 
 _NAME_TO_INDEX = {name: k for k, name in enumerate(SYMBOLS)}
 _PART = re.compile(r"([xy])([0-9]+)")
@@ -106,8 +112,17 @@ def parse_word(text) -> tuple[int, ...]:
         bad = [k for k in letters if not 0 <= k < len(SYMBOLS)]
         if bad:
             raise WordError(f"word {text!r}: symbol indices must be in 0..11, got {bad}", str(text))
+        if len(letters) > MAX_LETTERS:
+            raise WordError(f"word of {len(letters)} letters: at most {MAX_LETTERS} letters are read "
+                            "(a monotone word has at most 12, one per docking symbol)",
+                            f"{len(letters)} symbol indices")
         source = format_word(letters) if letters else str(text)
     else:
+        if len(text) > MAX_WORD_CHARS:
+            raise WordError(f"word of {len(text)} characters ({text[:24]!r}...): at most "
+                            f"{MAX_WORD_CHARS} characters and {MAX_LETTERS} letters are read (a "
+                            "monotone word has at most 12 letters, one per docking symbol, e.g. "
+                            "(x1)(y2)(x3y2))", text[:MAX_WORD_CHARS])
         source = text
         s = text.strip()
         letters = []
@@ -129,6 +144,9 @@ def parse_word(text) -> tuple[int, ...]:
             m = re.compile(r"[^\s,;()]+").match(s, pos)
             letters.append(_symbol_from_text(m.group(0), text))
             pos = m.end()
+        if len(letters) > MAX_LETTERS:
+            raise WordError(f"word {text[:40]!r}...: {len(letters)} letters; at most {MAX_LETTERS} are "
+                            "read (a monotone word has at most 12, one per docking symbol)", text)
         letters = tuple(letters)
     if len(letters) < MIN_LETTERS:
         raise WordError(
@@ -174,15 +192,94 @@ def is_monotone(letters) -> bool:
     return orientation(letters) != 0
 
 
+def _monotone_transitions(direction: int):
+    """Transition table of the automaton that accepts the monotone subsequences of one orientation.
+
+    A word is cyclically increasing when, read from its first letter, it is one
+    increasing run ``A`` or two, ``A`` then ``B``, with every letter of ``B`` below the
+    first letter of ``A`` (``direction`` -1: the same on the mirrored indices 11 - k,
+    i.e. clockwise). A state is ``(run, first, last)``; ``None`` is the empty
+    subsequence. Returns ``{state: {letter: next state}}`` over every reachable state.
+    """
+    size = len(SYMBOLS)
+    table = {None: {}}
+    for v in range(size):
+        table[None][v] = (0, v, v)
+    for first in range(size):
+        for last in range(size):
+            for run in (0, 1):
+                moves = {}
+                for v in range(size):
+                    if run == 0 and v > last:
+                        moves[v] = (0, first, v)
+                    elif v < first and (run == 0 or v > last):
+                        moves[v] = (1, first, v)
+                table[(run, first, last)] = moves
+    if direction < 0:
+        def mirror(state):
+            return None if state is None else (state[0], size - 1 - state[1], size - 1 - state[2])
+        table = {mirror(state): {size - 1 - v: mirror(nxt) for v, nxt in moves.items()}
+                 for state, moves in table.items()}
+    return table
+
+
+_TRANSITIONS = tuple(_monotone_transitions(d) for d in (1, -1))
+
+
 def _longest_monotone_subsequence(letters):
-    """A largest set of positions whose letters, kept in word order, form a monotone word."""
+    """A largest set of positions whose letters, kept in word order, form a monotone word.
+
+    Dynamic programming over the positions and the state of the two automata of
+    `_monotone_transitions` (counterclockwise and clockwise): O(n) work per state,
+    i.e. O(n * 12^2) in all. Of all largest sets it returns the first in
+    lexicographic order of the positions.
+
+    Parameters
+    ----------
+    letters : sequence of int
+        Symbol indices.
+
+    Returns
+    -------
+    tuple of int
+        Increasing positions into ``letters`` (every single letter is a monotone
+        subsequence of one, so for a non-empty word it holds at least one position).
+    """
+    letters = tuple(int(k) for k in letters)
     n = len(letters)
-    for size in range(n, 0, -1):
-        for keep in itertools.combinations(range(n), size):
-            sub = tuple(letters[i] for i in keep)
-            if size < MIN_LETTERS or is_monotone(sub):
-                return keep
-    return ()
+    if n == 0:
+        return ()
+    # best[d][i][state]: most letters a subsequence of letters[i:] can add from ``state``.
+    best = []
+    for table in _TRANSITIONS:
+        rows = [None] * (n + 1)
+        rows[n] = dict.fromkeys(table, 0)
+        for i in range(n - 1, -1, -1):
+            after = rows[i + 1]
+            v = letters[i]
+            row = {}
+            for state, moves in table.items():
+                skip = after[state]
+                nxt = moves.get(v)
+                row[state] = max(skip, 1 + after[nxt]) if nxt is not None else skip
+            rows[i] = row
+        best.append(rows)
+    size = max(rows[0][None] for rows in best)
+    # Greedy reconstruction, the smallest position first, over both orientations at once.
+    current = [(d, None) for d in range(2) if best[d][0][None] == size]
+    keep, start = [], 0
+    for remaining in range(size, 0, -1):
+        for j in range(start, n):
+            taken = []
+            for d, state in current:
+                nxt = _TRANSITIONS[d][state].get(letters[j])
+                if nxt is not None and 1 + best[d][j + 1][nxt] == remaining:
+                    taken.append((d, nxt))
+            if taken:
+                keep.append(j)
+                current, start = taken, j + 1
+                break
+    return tuple(keep)
 
 
 def nearest_monotone(letters, limit: int = 5) -> list[tuple[int, ...]]:
@@ -218,13 +315,15 @@ def nearest_monotone(letters, limit: int = 5) -> list[tuple[int, ...]]:
         start = cand.index(letters[0]) if letters[0] in cand else 0
         found.append(cand[start:] + cand[:start])
 
+    # One move or one drop leaves n - 1 or n letters: never monotone beyond 12 distinct ones.
+    near = n <= len(SYMBOLS) + 1
     # Reordering one letter keeps every requested docking, so it comes first.
-    for i in range(n):
+    for i in range(n if near else 0):
         rest = letters[:i] + letters[i + 1:]
         for j in range(n):
             if j != i:
                 add(rest[:j] + (letters[i],) + rest[j:])
-    for i in range(n):
+    for i in range(n if near else 0):
         add(letters[:i] + letters[i + 1:])
     if not found:
         keep = _longest_monotone_subsequence(letters)

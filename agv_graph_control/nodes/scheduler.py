@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from agv_graph_control.grammar.jobs import JobError, JobQueue
+from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
@@ -37,7 +37,8 @@ parameters (read at start-up):
 
 a job (parameter entry or message on /agv/scheduler/jobs): 'WORD', 'WORD*N', 'N*WORD'
 or JSON {"word": "(x1)(y1)", "repetitions": 3}; one message may hold several jobs
-separated by ';' or new lines.
+separated by ';' or new lines (at most 64 jobs and 16384 characters per message, 1100
+per job, 1000 jobs waiting: beyond that the message or job is refused with the reason).
 """
 
 
@@ -98,17 +99,25 @@ class SchedulerNode(Node):
         st["uptime"] = round(time.monotonic() - self.started, 3)
         self.status_pub.publish(String(data=json.dumps(st)))
 
+    def _refuse(self, text: str, exc: Exception) -> None:
+        self.last_refusal = {"job": text if len(text) <= 80 else text[:77] + "...", "error": str(exc),
+                             "suggestions": list(getattr(exc, "suggestions", []))}
+        self.get_logger().warning(f"refused job {self.last_refusal['job']!r}: {exc}",
+                                  throttle_duration_sec=1.0)
+
     def on_jobs(self, msg: String) -> None:
-        texts = [t.strip() for t in msg.data.replace(";", "\n").splitlines() if t.strip()]
-        if not texts:
-            texts = [""]
+        try:
+            texts = split_jobs(msg.data)
+        except JobError as exc:
+            self.queue.refused += 1
+            self._refuse(msg.data, exc)
+            self.publish_status()
+            return
         for text in texts:
             try:
                 job = self.queue.submit(text)
             except (WordError, JobError) as exc:
-                self.last_refusal = {"job": text, "error": str(exc),
-                                     "suggestions": list(getattr(exc, "suggestions", []))}
-                self.get_logger().warning(f"refused job {text!r}: {exc}")
+                self._refuse(text, exc)
             else:
                 self.get_logger().info(f"queued job {job.id}: {job.word.text} x{job.repetitions}")
         self.publish_goal()
