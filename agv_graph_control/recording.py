@@ -285,6 +285,9 @@ def parse_lines(lines: Iterable[str], source: str = "<recording>") -> Recording:
             obj = json.loads(text)
         except json.JSONDecodeError as exc:
             raise RecordingError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
+        except RecursionError:
+            raise RecordingError(f"{where}: nested too deeply to read; a record is a flat JSON object "
+                                 "such as {\"kind\": \"event\", \"t\": 1.0, ...}") from None
         if not isinstance(obj, dict):
             raise RecordingError(f"{where}: expected a JSON object, got {type(obj).__name__}")
         kind = obj.get("kind")

@@ -9,6 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+#: Largest --dpi: print quality is 300 to 600; beyond this a figure's pixels exhaust the memory.
+MAX_DPI = 1200
+
 from agv_graph_control.plot.fields import FIELD_KINDS as _FIELD_KINDS
 
 
@@ -22,7 +25,7 @@ def register(subparsers) -> None:
         p.add_argument("--out", default=default_out, metavar="PATH",
                        help=f"output name; PATH.png and PATH.svg are written (default: {default_out})")
         p.add_argument("--show", action="store_true", help="open a window instead of writing files")
-        p.add_argument("--dpi", type=int, default=130, help="PNG resolution (default 130)")
+        p.add_argument("--dpi", type=int, default=130, help=f"PNG resolution, 1 to {MAX_DPI} (default 130)")
         p.set_defaults(func=_handle)
 
     p = sub.add_parser("graph", help="a guide-path graph in its planar embedding",
@@ -76,8 +79,8 @@ def _fail(message: str) -> int:
 
 
 def _handle(args: argparse.Namespace) -> int:
-    if args.dpi <= 0:
-        return _fail(f"--dpi {args.dpi}: must be a positive integer, e.g. 130")
+    if not 0 < args.dpi <= MAX_DPI:
+        return _fail(f"--dpi {args.dpi}: must be an integer from 1 to {MAX_DPI}, e.g. 130 (300 for print)")
     from agv_graph_control.plot import _mpl
 
     if args.show:
@@ -100,7 +103,14 @@ def _handle(args: argparse.Namespace) -> int:
     if args.show:
         _mpl.show()
         return 0
-    png, svg = _mpl.save_figure(fig, args.out, dpi=args.dpi)
+    try:
+        png, svg = _mpl.save_figure(fig, args.out, dpi=args.dpi)
+    except MemoryError:
+        return _fail(f"not enough memory to draw the picture at --dpi {args.dpi}; give a smaller --dpi, "
+                     "e.g. 130")
+    except OSError as exc:
+        return _fail(f"cannot write {exc.filename or args.out}: {exc.strerror or exc}; give --out in a "
+                     "writable folder")
     print(f"wrote {png} and {svg}")
     return 0
 

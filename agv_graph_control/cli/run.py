@@ -12,8 +12,13 @@ part of the name before the first ``_`` is its executable (``vehicle_x`` ->
 
 from __future__ import annotations
 
+import ast
+import difflib
+import functools
+import importlib.util
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -54,7 +59,10 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
 
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"cannot read config {path}: it is not UTF-8 text (byte {exc.start}: "
+                          f"{exc.reason}); give a ROS params file (YAML, UTF-8)") from None
+    except (OSError, yaml.YAMLError, RecursionError) as exc:
         raise ConfigError(f"cannot read config {path}: {exc}") from None
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"config {path}: expected a ROS params file, a mapping of node names "
@@ -79,6 +87,178 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
         raise ConfigError(f"config {path}: no supervisor node; add a 'supervisor' section")
     run_settings(nodes, common, path)
     return nodes, common
+
+
+#: Parameters every rclpy node declares itself.
+_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+#: Strings that the ROS params-file parser (YAML 1.1) reads as booleans unless quoted.
+_ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false False FALSE on On ON off Off OFF"
+                          .split())
+
+
+@functools.lru_cache(maxsize=None)
+def known_parameters(kind: str) -> frozenset:
+    """Parameter names the node executable ``kind`` declares.
+
+    Read from its source (every ``declare(self, "NAME", ...)`` and
+    ``self.declare_parameter("NAME", ...)``), so that a new parameter is known as soon
+    as a node declares it; test_cli_errors checks the list against a running node.
+    """
+    spec = importlib.util.find_spec(f"agv_graph_control.nodes.{kind}")
+    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
+    names = set(_BUILTIN_PARAMETERS)
+    for call in ast.walk(tree):
+        if not isinstance(call, ast.Call):
+            continue
+        f = call.func
+        if isinstance(f, ast.Name) and f.id == "declare" and len(call.args) >= 2:
+            arg = call.args[1]
+        elif isinstance(f, ast.Attribute) and f.attr == "declare_parameter" and call.args:
+            arg = call.args[0]
+        else:
+            continue
+        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+            names.add(arg.value)
+    return frozenset(names)
+
+
+def _nearest(name: str, known) -> str:
+    close = difflib.get_close_matches(str(name), sorted(known), n=1, cutoff=0.5)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
+def check_parameters(nodes, common: dict, path) -> None:
+    """Refuse parameters no node of the config declares (a misspelling would run on the default).
+
+    Raises
+    ------
+    ConfigError
+        Naming the node, the unknown parameter and the nearest known one.
+    """
+    for name, kind, params in nodes:
+        known = known_parameters(kind)
+        for key in params:
+            if key not in known:
+                raise ConfigError(f"config {path}: node {name!r}: unknown parameter {key!r}; "
+                                  f"{_nearest(key, known)}a {kind} has: {', '.join(sorted(known - _BUILTIN_PARAMETERS))}")
+    known = frozenset().union(*(known_parameters(k) for _, k, _ in nodes))
+    for key in common:
+        if key not in known:
+            raise ConfigError(f"config {path}: '/**': parameter {key!r} is declared by none of the "
+                              f"nodes ({', '.join(sorted({k for _, k, _ in nodes}))}); "
+                              f"{_nearest(key, known)}known: {', '.join(sorted(known - _BUILTIN_PARAMETERS))}")
+
+
+def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
+    """Check, before anything starts, that the vehicles fit the supervisor and each other.
+
+    Every AGV id of the supervisor has exactly one vehicle and every vehicle's id is the
+    supervisor's; no two vehicles share a state file; every start position (the state
+    file's, if it exists) is on the graph, and any two are at least ``min_separation``
+    apart; ``min_separation`` is not longer than the shortest edge.
+
+    Returns
+    -------
+    list of dict
+        Per vehicle: ``node``, ``agv_id``, ``edge``, ``position``, ``state_file``.
+
+    Raises
+    ------
+    ConfigError
+        Saying which nodes and values are wrong and what would be right.
+    """
+    from agv_graph_control.control.kinematics import load_state
+    from agv_graph_control.graph import load_graph
+
+    graph = load_graph(settings["graph"])
+    min_sep, ids = settings["min_separation"], settings["agv_ids"]
+    where = f"config {path}"
+    shortest = min(e.length for e in graph.edges.values())
+    if min_sep > shortest:
+        raise ConfigError(f"{where}: min_separation {min_sep:g} is longer than the shortest edge "
+                          f"({shortest:g}) of graph {settings['graph']!r}: no two AGVs could pass each "
+                          f"other's ends; give at most {shortest:g}")
+    vehicles = []
+    for name, kind, params in nodes:
+        if kind != "vehicle":
+            continue
+
+        def get(key, default, params=params):
+            return params[key] if key in params else common.get(key, default)
+
+        agv_id = get("agv_id", "x")
+        if isinstance(agv_id, bool):
+            raise ConfigError(f"{where}: node {name!r}: agv_id is read as the boolean {agv_id} (YAML "
+                              "reads yes, no, on, off, true, false unquoted as booleans); quote the "
+                              "id, e.g. agv_id: 'y'")
+        agv_id = str(agv_id)
+        if agv_id not in ids:
+            raise ConfigError(f"{where}: node {name!r} has agv_id {agv_id!r}, but the supervisor drives "
+                              f"{', '.join(ids)}: it would never be commanded and the supervisor would "
+                              f"wait for the others forever; set agv_id to one of {', '.join(ids)} or "
+                              f"add {agv_id!r} to the supervisor's agv_ids")
+        state_file = str(get("state_file", "") or "")
+        try:
+            saved = load_state(state_file, graph)
+            edge, position = saved if saved is not None else graph.check_position(
+                str(get("initial_edge", "e1")), float(get("initial_position", 0.5)))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}: node {name!r}: start position: {exc}") from None
+        vehicles.append({"node": name, "agv_id": agv_id, "edge": edge, "position": float(position),
+                         "state_file": state_file, "from_state_file": saved is not None})
+    for agv_id in ids:
+        mine = [v["node"] for v in vehicles if v["agv_id"] == agv_id]
+        if len(mine) != 1:
+            raise ConfigError(f"{where}: the supervisor drives {agv_id!r}, but "
+                              f"{'no vehicle has' if not mine else ', '.join(mine) + ' all have'} "
+                              f"agv_id {agv_id!r}; give exactly one vehicle node (e.g. vehicle_{agv_id}) "
+                              f"agv_id {agv_id!r}")
+    files = {}
+    for v in vehicles:
+        if v["state_file"]:
+            key = os.path.realpath(v["state_file"])
+            if key in files:
+                raise ConfigError(f"{where}: nodes {files[key]!r} and {v['node']!r} share the state_file "
+                                  f"{v['state_file']}: both would resume at one position (a collision); "
+                                  "give each vehicle its own file")
+            files[key] = v["node"]
+    for k, v in enumerate(vehicles):
+        for w in vehicles[k + 1:]:
+            d = float(graph.distance((v["edge"], v["position"]), (w["edge"], w["position"])))
+            if d < min_sep or d == 0.0:
+                src = lambda u: (f" (from its state file {u['state_file']})"  # noqa: E731
+                                 if u["from_state_file"] else "")
+                raise ConfigError(
+                    f"{where}: {v['node']} starts at {v['edge']}:{v['position']:g}{src(v)} and "
+                    f"{w['node']} at {w['edge']}:{w['position']:g}{src(w)}, {d:.4g} apart"
+                    f"{' (a collision)' if d == 0.0 else ''}, under min_separation {min_sep:g}; "
+                    f"start them at least {min_sep:g} apart")
+    return vehicles
+
+
+def node_params_yaml(nodes, common: dict) -> str:
+    """The config as the node processes read it: strings the ROS parser would take for booleans quoted.
+
+    PyYAML (the runner's reader) reads ``[x, y]`` as two strings, the ROS params-file
+    parser reads the ``y`` as a boolean; writing the file the nodes read with such
+    strings quoted makes both read the same values.
+    """
+    import yaml
+
+    class Dumper(yaml.SafeDumper):
+        pass
+
+    def represent_str(dumper, value):
+        style = "'" if value in _ROS_BOOLEANS else None
+        return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+    Dumper.add_representer(str, represent_str)
+    data = {}
+    if common:
+        data["/**"] = {"ros__parameters": dict(common)}
+    for name, _, params in nodes:
+        data[name] = {"ros__parameters": dict(params)}
+    return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
 
 
 def run_settings(nodes, common: dict, path) -> dict:
@@ -140,7 +320,8 @@ def _print_summary(s: dict, out) -> None:
     out.write(f"  protective stops  supervisor {s['protective_stops']}, vehicles "
               f"{s['vehicle_protective_stops']}\n")
     out.write(f"  refused commands  {s['refused_commands']}\n")
-    out.write(f"  logs              {s['logs']} (ROS_DOMAIN_ID {s['domain_id']})\n")
+    logs = s["logs"] or "removed (the run ended well; --log-dir DIR keeps them)"
+    out.write(f"  logs              {logs} (ROS_DOMAIN_ID {s['domain_id']})\n")
     if s["failure"]:
         out.write(f"  FAILURE: {s['failure']}\n")
     out.write(f"  safety            {'VIOLATED' if s['safety_violated'] else 'ok'}\n")
@@ -155,6 +336,9 @@ def _handler(args) -> int:
         config = find_config(args.config)
         nodes, common = read_config(config)
         settings = run_settings(nodes, common, config)
+        check_parameters(nodes, common, config)
+        check_system(nodes, common, settings, config)
+        check_output_paths(args.record, args.log_dir)
     except ConfigError as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
@@ -165,15 +349,44 @@ def _handler(args) -> int:
             summary = run_system(config, nodes, settings["agv_ids"], settings["graph"],
                                  settings["min_separation"], args.duration,
                                  show=not args.no_monitor and not args.json,
-                                 record=args.record, log_dir=args.log_dir)
-    except ValueError as exc:  # what the checks above cannot see (e.g. the monitor refusing)
+                                 record=args.record, log_dir=args.log_dir,
+                                 node_params=node_params_yaml(nodes, common))
+    except (ValueError, OSError) as exc:  # what the checks above cannot see (e.g. the monitor refusing)
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(summary))
     else:
         _print_summary(summary, sys.stdout)
+    if summary.get("refused_to_start") and not summary["safety_violated"]:
+        print(f"agv run: error: a node refused to start: {summary['failure']}", file=sys.stderr)
+        return 2
     return 1 if summary["safety_violated"] or summary["failure"] else 0
+
+
+def check_output_paths(record: str | None, log_dir: str | None) -> None:
+    """Refuse, before anything starts, a recording or log folder that cannot be written."""
+    if record:
+        folder = os.path.dirname(os.path.abspath(record))
+        if os.path.isdir(record):
+            raise ConfigError(f"--record {record}: is a folder; give a file path, e.g. "
+                              f"{os.path.join(record, 'run.jsonl')}")
+        if not os.path.isdir(folder):
+            raise ConfigError(f"--record {record}: folder {folder} does not exist; create it or give a "
+                              "file in an existing folder")
+        if not os.access(folder, os.W_OK):
+            raise ConfigError(f"--record {record}: folder {folder} is not writable; give a file in a "
+                              "writable folder")
+    if log_dir:
+        try:
+            os.makedirs(log_dir, exist_ok=True)
+            probe = os.path.join(log_dir, f".agv-write-test-{os.getpid()}")
+            with open(probe, "w", encoding="utf-8"):
+                pass
+            os.remove(probe)
+        except OSError as exc:
+            raise ConfigError(f"--log-dir {log_dir}: cannot write there ({exc.strerror or exc}); give a "
+                              "writable folder (it is created if missing)") from None
 
 
 def register(subparsers) -> None:
@@ -182,7 +395,9 @@ def register(subparsers) -> None:
         description="Start every node of CONFIG as its own process on an isolated ROS_DOMAIN_ID "
         "(unless one is set) with localhost-only discovery, show the monitor, and print a summary "
         "at the end. Exit 1 if safety was violated (separation under min_separation) or a node "
-        "died, 2 for a bad config.")
+        "died, 2 for a bad config (checked before start: unknown parameters, vehicles that do not "
+        "match the supervisor's agv_ids, shared state files, start positions under min_separation) "
+        "or a node that refused to start.")
     parser.add_argument("config", nargs="?", default=None,
                         help=f"ROS params file, or a bundled config name (default {DEFAULT_CONFIG})")
     parser.add_argument("--duration", type=float, default=None,
@@ -191,5 +406,6 @@ def register(subparsers) -> None:
                         help="write states, cspace, events and stops to FILE (JSON lines)")
     parser.add_argument("--no-monitor", action="store_true", help="do not show the live view")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs (default: a new temp folder)")
+    parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs, kept (default: a new temp folder, removed after a run that "
+                        "ended well, kept and named in the summary after a failure or a violation)")
     parser.set_defaults(func=_handler)

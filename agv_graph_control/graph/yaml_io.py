@@ -76,7 +76,9 @@ def graph_from_dict(data, allow_disconnected: bool = False, level: str | None = 
         return from_open_rmf(data, level=level, allow_disconnected=allow_disconnected)
     unknown = set(data) - {"name", "vertices", "edges", "description"}
     if unknown:
-        raise GraphError(f"unknown top-level keys {sorted(unknown)}{where}; a native graph has "
+        names = sorted(map(str, unknown))
+        shown = str([k[:40] for k in names[:5]]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        raise GraphError(f"unknown top-level keys {shown}{where}; a native graph has "
                          "name, description, vertices, edges (an Open-RMF nav graph has levels)")
     for key in ("vertices", "edges"):
         if key not in data:
@@ -102,6 +104,11 @@ def read_graph_file(path, allow_disconnected: bool = False,
     except FileNotFoundError:
         raise GraphError(f"graph file '{path}' not found; give 'Y' for the built-in Y-graph, a "
                          "YAML path, or the name of a bundled layout") from None
+    except UnicodeDecodeError as exc:
+        raise GraphError(f"graph file '{path}' is not UTF-8 text (byte {exc.start}: {exc.reason}); give "
+                         "a YAML graph file (native or Open-RMF) or 'Y'") from None
+    except IsADirectoryError:
+        raise GraphError(f"graph file '{path}' is a folder; give a YAML graph file or 'Y'") from None
     except OSError as exc:
         raise GraphError(f"cannot read graph file '{path}': {exc.strerror}") from None
     try:
@@ -110,6 +117,9 @@ def read_graph_file(path, allow_disconnected: bool = False,
         raise GraphError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         raise GraphError(f"{path} is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise GraphError(f"{path}: nested too deeply to read; a graph file is a mapping with "
+                         "'vertices' and 'edges' (see docs/single.md)") from None
     try:
         graph = graph_from_dict(data, allow_disconnected=allow_disconnected, level=level)
     except GraphError as exc:

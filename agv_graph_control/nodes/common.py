@@ -2,13 +2,65 @@
 
 from __future__ import annotations
 
+import ctypes
 import gc
+import os
+import signal
 import sys
+import threading
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+#: Set by the runner (`agv_graph_control.nodes.runner`) in the environment of every node it
+#: starts: its process id, and the read end of a pipe whose only writer is the runner.
+RUNNER_PID_ENV = "AGV_RUNNER_PID"
+RUNNER_PIPE_ENV = "AGV_RUNNER_PIPE"
+_PR_SET_PDEATHSIG = 1
+
+
+def watch_runner(log=None) -> bool:
+    """End this process cleanly when the runner that started it dies, however it dies.
+
+    Three independent ways, since a SIGKILLed runner cannot end its children itself:
+    a parent-death signal (Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)``), a check that the
+    runner did not die before that was set, and a thread that waits for the end of the
+    runner's pipe. Each sends this process SIGTERM, which rclpy turns into a clean
+    shutdown (`main_for`: the node's ``close()``, e.g. the vehicle's last saved position).
+    Does nothing outside the runner (no `RUNNER_PID_ENV`). Returns True if it watches.
+    """
+    pid = os.environ.pop(RUNNER_PID_ENV, None)
+    fd = os.environ.pop(RUNNER_PIPE_ENV, None)
+    if pid is None:
+        return False
+
+    def end(why: str) -> None:
+        if log is not None:
+            log(f"{why}: stopping and exiting")
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the pipe still works
+        pass
+    if os.getppid() != int(pid):
+        end(f"the runner (pid {pid}) ended before this node started")
+        return True
+    if fd is not None:
+        def wait_for_eof(fd=int(fd)):
+            try:
+                while os.read(fd, 1):
+                    pass
+            except OSError:
+                pass
+            end(f"the runner (pid {pid}) is gone")
+
+        threading.Thread(target=wait_for_eof, name="runner-watch", daemon=True).start()
+    return True
 
 
 def _profile(reliability, durability, depth):
@@ -132,7 +184,8 @@ def main_for(node_class, description: str, argv=None) -> int:
     Returns the exit code: 0 after a clean shutdown, 2 for a bad parameter or
     argument (the message says which and what is allowed).
     """
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                                  ParameterException)
 
     argv = list(sys.argv if argv is None else argv)
     plain = plain_args(argv)
@@ -158,7 +211,8 @@ def main_for(node_class, description: str, argv=None) -> int:
             node = node_class()
         except (KeyboardInterrupt, ExternalShutdownException):
             return 0
-        except (ValueError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        except (ValueError, TypeError, OSError, RecursionError, InvalidParameterValueException,
+                InvalidParameterTypeException, ParameterException) as exc:
             hint = ""
             if "of type 'BOOL'" in str(exc) and "expecting type 'STRING'" in str(exc):
                 hint = (" (YAML reads y, n, yes, no, on, off, true, false as booleans: quote the "
@@ -171,6 +225,7 @@ def main_for(node_class, description: str, argv=None) -> int:
         # collector's reach keeps its pauses (a latency spike in a control loop) short.
         gc.collect()
         gc.freeze()
+        watch_runner(node.get_logger().warning)
         try:
             # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
             # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.

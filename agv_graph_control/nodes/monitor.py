@@ -19,6 +19,41 @@ from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (t
 
 _RATE_WINDOW = 2.0
 
+_NUMBER = (int, float)
+#: Field -> accepted types (besides null) of the JSON objects on each topic the monitor reads.
+#: A message that is not a JSON object, or has a field of another type, is counted and skipped.
+_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stops": int,
+                  "events": int, "scale": _NUMBER, "r": _NUMBER, "theta": _NUMBER, "Phi": _NUMBER,
+                  "separation": _NUMBER, "min_separation_seen": _NUMBER, "min_separation": _NUMBER,
+                  "last_symbol": str}
+_EVENT_FIELDS = {"symbol": str, "index": int, "t": _NUMBER, "inferred": bool, "n": int}
+_STATUS_FIELDS = {"state": str, "reason": str, "refused": int, "agv_id": str}
+
+
+def json_object(text: str, fields: dict, required=()) -> tuple[dict | None, str | None]:
+    """Parse a JSON message that must be an object; return ``(object, None)`` or ``(None, why)``.
+
+    ``fields`` maps a key to the types its value may have (null is always allowed, bool
+    is not a number); keys in ``required`` must be present and not null.
+    """
+    try:
+        d = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        return None, f"not JSON ({type(exc).__name__})"
+    if not isinstance(d, dict):
+        return None, f"a JSON {type(d).__name__}, not an object"
+    for key in required:
+        if d.get(key) is None:
+            return None, f"no {key!r}"
+    for key, types in fields.items():
+        v = d.get(key)
+        if v is None:
+            continue
+        if (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,))) \
+                or not isinstance(v, types):
+            return None, f"{key!r} is {v!r}"
+    return d, None
+
 
 class _Rate:
     """Message rate over the last few seconds."""
@@ -69,6 +104,8 @@ class MonitorNode(Node):
         self.min_separation = math.inf
         self.stop_active = None
         self.vehicle_stops = {i: 0 for i in self.agv_ids}
+        #: Skipped messages per topic (not a JSON object, or a field of the wrong type).
+        self.malformed = collections.Counter()
         self.create_subscription(String, topics.CSPACE, self.on_cspace, QOS["latched"])
         self.create_subscription(String, topics.EVENTS, self.on_event, QOS["event"])
         for i in self.agv_ids:
@@ -102,10 +139,18 @@ class MonitorNode(Node):
         self._record("vehicle_state", {"agv_id": agv_id, "edge": msg.name[0],
                                        "position": float(msg.position[0]), "velocity": vel})
 
+    def _parse(self, topic: str, msg: String, fields: dict, required=()) -> dict | None:
+        d, why = json_object(msg.data, fields, required)
+        if d is None:
+            self.malformed[topic] += 1
+            text = msg.data if len(msg.data) <= 60 else msg.data[:57] + "..."
+            self.get_logger().warning(f"skipped a malformed message on {topic} ({why}): {text!r}; "
+                                      f"{self.malformed[topic]} so far", throttle_duration_sec=5.0)
+        return d
+
     def on_status(self, agv_id: str, msg: String) -> None:
-        try:
-            d = json.loads(msg.data)
-        except ValueError:
+        d = self._parse(topics.status_topic(agv_id), msg, _STATUS_FIELDS)
+        if d is None:
             return
         old = self.status[agv_id]
         if d.get("state") == "protective_stop" and (old is None or old.get("state") != "protective_stop"):
@@ -113,9 +158,8 @@ class MonitorNode(Node):
         self.status[agv_id] = d
 
     def on_cspace(self, msg: String) -> None:
-        try:
-            d = json.loads(msg.data)
-        except ValueError:
+        d = self._parse(topics.CSPACE, msg, _CSPACE_FIELDS)
+        if d is None:
             return
         self.cspace = d
         self.cspace_rate.tick(time.monotonic())
@@ -130,9 +174,8 @@ class MonitorNode(Node):
                                     "symbol": d.get("symbol")})
 
     def on_event(self, msg: String) -> None:
-        try:
-            d = json.loads(msg.data)
-        except ValueError:
+        d = self._parse(topics.EVENTS, msg, _EVENT_FIELDS, required=("symbol",))
+        if d is None:
             return
         self.events.append(d)
         self._record("event", {"symbol": d.get("symbol"), "index": d.get("index"),
@@ -158,6 +201,7 @@ class MonitorNode(Node):
             "supervisor_stops": cs.get("stops", 0),
             "vehicle_stops": dict(self.vehicle_stops),
             "events": len(self.events),
+            "malformed_messages": dict(self.malformed),
             "word": "".join(e.get("symbol", "") for e in self.events[-12:]),
         }
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,8 +23,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from agv_graph_control.nodes.common import shutdown
+from agv_graph_control.nodes.common import RUNNER_PID_ENV, RUNNER_PIPE_ENV, shutdown
 from agv_graph_control.nodes.monitor import MonitorNode
+
+#: A child that exits with this code refused to start (a bad parameter: `main_for`).
+REFUSED_TO_START = 2
 
 
 @contextlib.contextmanager
@@ -51,15 +55,21 @@ def ros_environment():
 class Child:
     """One node process with its log file."""
 
-    def __init__(self, name: str, kind: str, config: Path, log_dir: Path):
+    def __init__(self, name: str, kind: str, config: Path, log_dir: Path, parent_pipe: int | None = None):
         self.name, self.kind = name, kind
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "w", encoding="utf-8")
         cmd = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args",
                "-r", f"__node:={name}", "--params-file", str(config)]
+        # The child ends itself when this process dies, even by SIGKILL (main_for: a
+        # parent-death signal, and the end of a pipe whose only writer is this process).
+        env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
+        if parent_pipe is not None:
+            env[RUNNER_PIPE_ENV] = str(parent_pipe)
         # Own session: a terminal Ctrl-C reaches only the runner, which ends the children in order.
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True, env=env,
+                                     pass_fds=() if parent_pipe is None else (parent_pipe,))
 
     def log_tail(self, n: int = 5) -> str:
         try:
@@ -91,15 +101,23 @@ def stop_children(children, timeout: float = 5.0) -> None:
 
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
-               out=sys.stdout) -> dict:
+               out=sys.stdout, node_params: str | None = None) -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.cli.run.read_config`);
     ``ids``, ``graph`` and ``min_sep`` are the supervisor's, for the monitor node.
+    ``node_params``, optional, is the params-file text the nodes read instead of ``config``
+    (written into the log folder). The log folder is ``log_dir`` if given (kept), else a new
+    temporary folder, removed after a run that ended well and kept after a failure or a
+    violation (the summary's ``logs`` says where, or None when removed).
     A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
     """
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-run-"))
     logs.mkdir(parents=True, exist_ok=True)
+    params_path = config
+    if node_params is not None:
+        params_path = logs / "params.yaml"
+        params_path.write_text(node_params, encoding="utf-8")
 
     stop = {"signal": None}
 
@@ -114,18 +132,22 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         recorder = RunRecorder(record, {"source": "agv run", "config": str(config), "agv_ids": ids,
                                         "graph": graph, "min_separation": min_sep})
     children = []
+    watch_read, watch_write = os.pipe()
     context = rclpy.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = SingleThreadedExecutor(context=context)
     node = None
     failure = None
+    refused = False
     start = time.monotonic()
     try:
         node = MonitorNode(recorder=recorder, context=context,
                            parameter_overrides=[Parameter("agv_ids", value=ids),
                                                 Parameter("graph", value=graph)])
         executor.add_node(node)
-        children = [Child(name, kind, config, logs) for name, kind, _ in nodes]
+        children = [Child(name, kind, params_path, logs, watch_read) for name, kind, _ in nodes]
+        os.close(watch_read)
+        watch_read = None
         start = time.monotonic()
         tty = show and out.isatty()
         next_draw = start
@@ -137,6 +159,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                 c = dead[0]
                 failure = (f"node {c.name} exited with code {c.proc.returncode} after "
                            f"{now - start:.1f} s; its log ({c.log_path}) ends:\n{c.log_tail()}")
+                refused = c.proc.returncode == REFUSED_TO_START
                 break
             if duration is not None and now - start >= duration:
                 break
@@ -158,6 +181,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         events = [e.get("symbol") for e in node.events]
     finally:
         stop_children(children)
+        for fd in (watch_read, watch_write):
+            if fd is not None:
+                os.close(fd)
         shutdown(node, executor, context)
         if recorder is not None:
             recorder.close()
@@ -166,6 +192,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     elapsed = time.monotonic() - start
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
+    kept = bool(log_dir) or violated or failure is not None
+    if not kept:
+        shutil.rmtree(logs, ignore_errors=True)
     return {
         "config": str(config),
         "duration": round(elapsed, 3),
@@ -181,7 +210,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         "refused_commands": {i: (a or {}).get("refused", 0) for i, a in snap["agvs"].items()},
         "safety_violated": bool(violated),
         "failure": failure,
-        "logs": str(logs),
+        "refused_to_start": refused,
+        "logs": str(logs) if kept else None,
         "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
     }

@@ -1,0 +1,239 @@
+"""Bad input to the CLI and to ``agv run`` configs: exit 2 with what is wrong and what would be right.
+
+Everything here is refused before any ROS process starts (fast); the few in-process ROS checks
+use their own Context.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from agv_graph_control.cli.main import main
+from agv_graph_control.cli.run import (ConfigError, check_output_paths, check_parameters, check_system,
+                                       known_parameters, node_params_yaml, read_config, run_settings)
+
+pytestmark = pytest.mark.timeout(120)
+
+VEHICLES = """
+vehicle_x:
+  ros__parameters: {agv_id: x, initial_edge: e1, initial_position: 0.2%s}
+vehicle_y:
+  ros__parameters: {agv_id: y, initial_edge: e2, initial_position: 0.6%s}
+supervisor:
+  ros__parameters: {agv_ids: [x, y], min_separation: 0.1%s}
+"""
+
+
+def _config(tmp_path, x="", y="", sup="", head=""):
+    path = tmp_path / "run.yaml"
+    path.write_text(head + VEHICLES % (x, y, sup))
+    return path
+
+
+def _check(path):
+    nodes, common = read_config(path)
+    settings = run_settings(nodes, common, path)
+    check_parameters(nodes, common, path)
+    return check_system(nodes, common, settings, path)
+
+
+def _refused(capsys, *argv):
+    code = main(list(argv))
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err
+    return err
+
+
+@pytest.fixture
+def not_utf8(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("name: gr\xfcn\nvertices: {A: [0, 0]}\n".encode("latin-1"))
+    return str(path)
+
+
+def test_a_file_that_is_not_utf8_is_refused_by_every_command(capsys, not_utf8):
+    assert "is not UTF-8 text" in _refused(capsys, "graph", "show", not_utf8)
+    assert "is not UTF-8 text" in _refused(capsys, "simulate", "single", "--graph", not_utf8,
+                                            "--pattern", "a")
+    assert "it is not UTF-8 text" in _refused(capsys, "run", not_utf8, "--duration", "1")
+    assert "is not UTF-8 text" in _refused(capsys, "plot", "graph", "--graph", not_utf8)
+
+
+def test_a_graph_nested_too_deeply_is_refused(capsys, tmp_path):
+    path = tmp_path / "deep.yaml"
+    path.write_text("[" * 100_000)
+    assert "nested too deeply" in _refused(capsys, "graph", "show", str(path))
+
+
+def test_plot_run_of_a_line_nested_too_deeply_is_refused(capsys, tmp_path):
+    path = tmp_path / "deep.jsonl"
+    path.write_text("[" * 100_000 + "\n")
+    assert "line 1: nested too deeply" in _refused(capsys, "plot", "run", str(path), "--out",
+                                                    str(tmp_path / "p"))
+
+
+@pytest.mark.parametrize("dpi", ["100000", "0", "-3"])
+def test_plot_refuses_a_dpi_out_of_range(capsys, tmp_path, dpi):
+    err = _refused(capsys, "plot", "cells", "--dpi", dpi, "--out", str(tmp_path / "c"))
+    assert f"--dpi {dpi}: must be an integer from 1 to 1200" in err
+    assert not (tmp_path / "c.png").exists()
+
+
+def test_agv_run_refuses_output_paths_it_cannot_write(capsys, tmp_path):
+    assert "folder /nonexistent does not exist" in _refused(capsys, "run", "--record", "/nonexistent/r.jsonl")
+    assert "--log-dir /proc/x: cannot write there" in _refused(capsys, "run", "--log-dir", "/proc/x")
+    assert "is a folder" in _refused(capsys, "run", "--record", str(tmp_path))
+    check_output_paths(str(tmp_path / "r.jsonl"), str(tmp_path / "new" / "logs"))
+    assert (tmp_path / "new" / "logs").is_dir()
+
+
+def test_a_misspelled_parameter_is_refused_naming_the_nearest_known_one(tmp_path):
+    with pytest.raises(ConfigError, match=r"node 'supervisor': unknown parameter 'min_separaton'; "
+                                          r"did you mean 'min_separation'\?"):
+        _check(_config(tmp_path, sup=", min_separaton: 0.2"))
+    with pytest.raises(ConfigError, match=r"node 'vehicle_y': unknown parameter 'comand_timeout'; "
+                                          r"did you mean 'command_timeout'\?"):
+        _check(_config(tmp_path, y=", comand_timeout: 0.2"))
+    with pytest.raises(ConfigError, match=r"'/\*\*': parameter 'max_sped' is declared by none.*"
+                                          r"did you mean 'max_speed'\?"):
+        _check(_config(tmp_path, head="/**:\n  ros__parameters: {max_sped: 1.0}\n"))
+    _check(_config(tmp_path, head="/**:\n  ros__parameters: {max_speed: 1.0, graph: 'Y'}\n"))
+
+
+def test_agv_run_refuses_a_misspelled_parameter_with_exit_2(capsys, tmp_path):
+    err = _refused(capsys, "run", str(_config(tmp_path, sup=", min_separaton: 0.2")), "--duration", "1")
+    assert "did you mean 'min_separation'?" in err
+
+
+def test_vehicles_must_match_the_supervisors_agv_ids(tmp_path):
+    path = tmp_path / "z.yaml"
+    path.write_text(VEHICLES.replace("agv_id: y,", "agv_id: z,") % ("", "", ""))
+    with pytest.raises(ConfigError, match=r"node 'vehicle_y' has agv_id 'z', but the supervisor drives "
+                                          r"x, y: .* wait for the others forever"):
+        _check(path)
+    path.write_text((VEHICLES % ("", "", "")).split("vehicle_y")[0] + "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+    with pytest.raises(ConfigError, match=r"drives 'y', but no vehicle has agv_id 'y'"):
+        _check(path)
+    path.write_text(VEHICLES.replace("agv_id: y,", "agv_id: x,") % ("", "", ""))
+    with pytest.raises(ConfigError, match=r"vehicle_x, vehicle_y all have agv_id 'x'"):
+        _check(path)
+
+
+def test_an_agv_id_read_as_a_boolean_is_refused_saying_how_to_quote_it(tmp_path):
+    path = tmp_path / "yes.yaml"
+    path.write_text(VEHICLES.replace("agv_id: y,", "agv_id: yes,") % ("", "", ""))
+    with pytest.raises(ConfigError, match=r"agv_id is read as the boolean True .* quote the id, "
+                                          r"e\.g\. agv_id: 'y'"):
+        _check(path)
+
+
+def test_two_vehicles_with_one_state_file_are_refused(tmp_path):
+    f = tmp_path / "pos.json"
+    with pytest.raises(ConfigError, match=r"nodes 'vehicle_x' and 'vehicle_y' share the state_file"):
+        _check(_config(tmp_path, x=f", state_file: '{f}'", y=f", state_file: '{tmp_path}/./pos.json'"))
+
+
+@pytest.mark.parametrize("x, y, words", [
+    ("e1, initial_position: 0.2", "e1, initial_position: 0.2", r"0 apart \(a collision\)"),
+    ("e1, initial_position: 0.2", "e1, initial_position: 0.25", r"0.05 apart, under min_separation 0.1"),
+    ("e1, initial_position: 0.02", "e2, initial_position: 0.03", r"0.05 apart"),
+])
+def test_start_positions_under_min_separation_are_refused(tmp_path, x, y, words):
+    path = tmp_path / "near.yaml"
+    path.write_text(VEHICLES.replace("e1, initial_position: 0.2%s", x + "%s")
+                    .replace("e2, initial_position: 0.6%s", y + "%s") % ("", "", ""))
+    with pytest.raises(ConfigError, match=words):
+        _check(path)
+
+
+def test_the_start_position_of_a_state_file_is_checked(tmp_path):
+    f = tmp_path / "y.json"
+    f.write_text(json.dumps({"agv_id": "y", "edge": "e1", "position": 0.21}))
+    with pytest.raises(ConfigError, match=r"vehicle_y at e1:0.21 \(from its state file .*y.json\)"):
+        _check(_config(tmp_path, y=f", state_file: '{f}'"))
+
+
+def test_a_min_separation_longer_than_an_edge_is_refused(tmp_path):
+    path = tmp_path / "far.yaml"
+    path.write_text(VEHICLES.replace("min_separation: 0.1", "min_separation: 1.5") % ("", "", ""))
+    with pytest.raises(ConfigError, match=r"min_separation 1.5 is longer than the shortest edge \(1\)"):
+        _check(path)
+
+
+def test_every_bundled_config_passes_the_checks():
+    from agv_graph_control.cli.run import config_dirs
+
+    configs = [c for d in config_dirs()[:1] for c in sorted(d.glob("*.yaml"))]
+    assert len(configs) >= 5
+    for c in configs:
+        assert _check(c)
+
+
+@pytest.fixture
+def context(ros_env):
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+
+    ctx = Context()
+    nodes = []
+    yield ctx, nodes
+    for n in nodes:
+        n.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_the_nodes_read_unquoted_ids_of_the_hint_as_strings(context, tmp_path):
+    # The ROS params parser reads an unquoted y as a boolean; the runner's rewrite quotes it.
+    import rclpy
+
+    ctx, nodes = context
+    path = tmp_path / "hint.yaml"
+    path.write_text("vehicle_y:\n  ros__parameters: {agv_id: y}\n"
+                    "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+    nodes_cfg, common = read_config(path)
+    assert run_settings(nodes_cfg, common, path)["agv_ids"] == ["x", "y"]
+    rewritten = tmp_path / "params.yaml"
+    rewritten.write_text(node_params_yaml(nodes_cfg, common))
+    rclpy.init(args=["--ros-args", "--params-file", str(rewritten)], context=ctx)
+    sup = rclpy.create_node("supervisor", context=ctx)
+    veh = rclpy.create_node("vehicle_y", context=ctx)
+    nodes += [sup, veh]
+    assert sup.declare_parameter("agv_ids", ["a"]).value == ["x", "y"]
+    assert veh.declare_parameter("agv_id", "x").value == "y"
+
+
+@pytest.mark.parametrize("kind", ["vehicle", "supervisor", "scheduler"])
+def test_known_parameters_are_what_a_running_node_declares(context, kind):
+    import importlib
+
+    import rclpy
+
+    ctx, nodes = context
+    rclpy.init(args=[], context=ctx)
+    module = importlib.import_module(f"agv_graph_control.nodes.{kind}")
+    node_class = next(v for k, v in vars(module).items() if k.endswith("Node") and k != "Node"
+                      and getattr(v, "__module__", "") == module.__name__)
+    node = node_class(context=ctx)
+    nodes.append(node)
+    declared = set(node._parameters)
+    assert known_parameters(kind) >= declared
+    assert known_parameters(kind) - declared <= {"start_type_description_service"}
+
+
+@pytest.mark.parametrize("error", [TypeError("a bad type"), OSError(13, "Permission denied")])
+def test_main_for_gives_exit_2_for_any_start_up_refusal(ros_env, capsys, error):
+    pytest.importorskip("rclpy")
+    from rclpy.node import Node
+
+    from agv_graph_control.nodes.common import main_for
+
+    class Refusing(Node):
+        def __init__(self):
+            super().__init__("refusing")
+            raise error
+
+    assert main_for(Refusing, "help", ["refusing"]) == 2
+    assert "Refusing: refused to start:" in capsys.readouterr().err
