@@ -1,0 +1,101 @@
+"""The runner's process faults: kill -9 of the runner ends every node; refusals; log folders.
+
+ROS processes are started (isolated domain, every process ended by PID); run under the heavy lock.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+pytestmark = pytest.mark.timeout(240)
+
+AGV = [sys.executable, "-m", "agv_graph_control.cli.main"]
+
+
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) processes whose parent is ``pid``."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(entry))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _wait(predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def test_kill_9_of_the_runner_ends_every_node(processes, tmp_path):
+    logs = tmp_path / "logs"
+    runner = processes.start(AGV + ["run", "circulating", "--no-monitor", "--log-dir", str(logs)], "runner")
+    kids = _wait(lambda: len(k := _children(runner.pid)) == 3 and k, 60, "the runner's three nodes")
+
+    def started():
+        texts = [p.read_text(errors="replace") for p in logs.glob("*.log")]
+        return len(texts) == 3 and all("[INFO]" in t for t in texts)
+
+    _wait(started, 90, "every node to start")
+    os.kill(runner.pid, signal.SIGKILL)
+    runner.wait(timeout=10)
+    try:
+        _wait(lambda: not any(_alive(k) for k in kids), 30, "the nodes to end after the runner died")
+    finally:
+        for k in kids:  # only if the test failed: end what the runner left behind, by PID
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+    vehicle_log = (logs / "vehicle_x.log").read_text(errors="replace")
+    assert "Traceback" not in vehicle_log
+
+
+def test_a_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("vehicle_x:\n  ros__parameters: {agv_id: x, max_speed: 0.0}\n"
+                   "vehicle_y:\n  ros__parameters: {agv_id: y, initial_position: 0.9}\n"
+                   "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    p = processes.start(AGV + ["run", str(cfg), "--no-monitor", "--json", "--duration", "60"], "bad", env=env)
+    assert p.wait(timeout=120) == 2
+    log = processes.log(p)
+    assert "agv run: error: a node refused to start: node vehicle_x exited with code 2" in log
+    assert "max_speed out of range" in log
+    summary = json.loads(next(line for line in log.splitlines() if line.startswith("{")))
+    assert summary["logs"] and os.path.isdir(summary["logs"])
+    assert summary["logs"].startswith(str(tmp_path))
+
+
+def test_the_temporary_log_folder_of_a_good_run_is_removed(processes, tmp_path):
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    p = processes.start(AGV + ["run", "circulating", "--no-monitor", "--json", "--duration", "4"], "ok", env=env)
+    assert p.wait(timeout=120) == 0, processes.log(p)
+    summary = json.loads(next(line for line in processes.log(p).splitlines() if line.startswith("{")))
+    assert summary["logs"] is None and not summary["failure"]
+    assert not list(tmp_path.glob("agv-run-*"))
