@@ -34,6 +34,22 @@ def register(subparsers) -> None:
                    help="seconds of each ROS run (default 40)")
     p.add_argument("--json", action="store_true", help="print a JSON list of rows")
     p.set_defaults(func=run_patterns)
+
+    p = kinds.add_parser(
+        "faults", help="every mode under every fault, over ROS: separation, stops, recovery",
+        description="The fault campaign (docs/reliability.md): for each mode x fault one short ROS run "
+                    "through the fault relay; least true separation, violations, protective stops, time "
+                    "to stop and to recover, throughput loss against the fault-free run. About 25 s per "
+                    "run. Results are merged into --results, and --doc is rewritten from all of them.")
+    p.add_argument("--modes", default="", help="comma list of modes (default: all: circulating, pattern, "
+                   "blocking_zones)")
+    p.add_argument("--faults", default="", help="comma list of faults (default: all; see docs/reliability.md)")
+    p.add_argument("--results", default="benchmarks/faults.json", metavar="FILE",
+                   help="JSON file the runs are merged into (default benchmarks/faults.json; '' for none)")
+    p.add_argument("--doc", default="", metavar="FILE",
+                   help="write the report (e.g. docs/reliability.md) from every run in --results")
+    p.add_argument("--json", action="store_true", help="print the rows of this campaign as JSON")
+    p.set_defaults(func=run_faults)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
@@ -89,4 +105,44 @@ def run_patterns(args) -> int:
         print("\nMissing the 5 % target:")
         for w, e in notes:
             print(f"  {w}: {e}")
+    return 0
+
+
+def run_faults(args) -> int:
+    """``agv bench faults``: the fault campaign."""
+    import json
+    from pathlib import Path
+
+    from agv_graph_control import faults as fm
+
+    try:
+        from agv_graph_control.nodes import fault_campaign as fc
+    except ImportError as exc:
+        print(f"agv bench faults: needs the ROS 2 Python packages ({exc}); run it with .venv/bin/agv "
+              "(make venv)", file=sys.stderr)
+        return 2
+    try:
+        modes = [m for m in (s.strip() for s in args.modes.split(",")) if m] or list(fc.MODES)
+        bad = [m for m in modes if m not in fc.MODES]
+        if bad:
+            raise fm.FaultError(f"unknown mode(s) {', '.join(bad)}; known: {', '.join(fc.MODES)}")
+        faults = fm.select(args.faults, fm.FAULTS_BY_NAME, "fault")
+    except fm.FaultError as exc:
+        print(f"agv bench faults: {exc}", file=sys.stderr)
+        return 2
+    results = Path(args.results) if args.results else None
+    log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
+    from agv_graph_control.nodes.runner import ros_environment
+
+    with ros_environment():
+        rows = fc.run_campaign(modes, faults, results, log=log)
+    mine = [r for r in rows if r["mode"] in modes and r["fault"] in {f.name for f in faults}]
+    if args.doc:
+        Path(args.doc).write_text(fm.report_markdown(rows, list(fc.MODES), "make faults"), encoding="utf-8")
+        log(f"wrote {args.doc}")
+    if args.json:
+        print(json.dumps(mine))
+    else:
+        names = [f.name for f in faults]
+        print(fm.markdown_table({(r["mode"], r["fault"]): r for r in mine}, modes, names))
     return 0

@@ -339,6 +339,7 @@ def _handler(args) -> int:
         check_parameters(nodes, common, config)
         check_system(nodes, common, settings, config)
         check_output_paths(args.record, args.log_dir)
+        remaps = parse_remaps(args.remap, [n for n, _, _ in nodes])
     except ConfigError as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
@@ -350,7 +351,7 @@ def _handler(args) -> int:
                                  settings["min_separation"], args.duration,
                                  show=not args.no_monitor and not args.json,
                                  record=args.record, log_dir=args.log_dir,
-                                 node_params=node_params_yaml(nodes, common))
+                                 node_params=node_params_yaml(nodes, common), remaps=remaps)
     except (ValueError, OSError) as exc:  # what the checks above cannot see (e.g. the monitor refusing)
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
@@ -362,6 +363,20 @@ def _handler(args) -> int:
         print(f"agv run: error: a node refused to start: {summary['failure']}", file=sys.stderr)
         return 2
     return 1 if summary["safety_violated"] or summary["failure"] else 0
+
+
+def parse_remaps(rules, names) -> dict:
+    """``NODE:FROM:=TO`` rules (``--remap``) as ``{node: [FROM:=TO, ...]}``, checked."""
+    out = {}
+    for rule in rules or ():
+        node, sep, mapping = str(rule).partition(":")
+        src, eq, dst = mapping.partition(":=")
+        if not sep or not eq or not src or not dst:
+            raise ConfigError(f"--remap {rule!r}: write NODE:FROM:=TO, e.g. supervisor:/agv/x/cmd:=/agv/x/cmd_raw")
+        if node not in names:
+            raise ConfigError(f"--remap {rule!r}: no node {node!r} in the config; nodes: {', '.join(names)}")
+        out.setdefault(node, []).append(f"{src}:={dst}")
+    return out
 
 
 def check_output_paths(record: str | None, log_dir: str | None) -> None:
@@ -406,6 +421,9 @@ def register(subparsers) -> None:
                         help="write states, cspace, events and stops to FILE (JSON lines)")
     parser.add_argument("--no-monitor", action="store_true", help="do not show the live view")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
+                        help="remap a topic of one node (repeatable), e.g. to put a fault relay "
+                        "between two nodes: supervisor:/agv/x/cmd:=/agv/x/cmd_raw")
     parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs, kept (default: a new temp folder, removed after a run that "
                         "ended well, kept and named in the summary after a failure or a violation)")
     parser.set_defaults(func=_handler)

@@ -55,12 +55,15 @@ def ros_environment():
 class Child:
     """One node process with its log file."""
 
-    def __init__(self, name: str, kind: str, config: Path, log_dir: Path, parent_pipe: int | None = None):
+    def __init__(self, name: str, kind: str, config: Path, log_dir: Path, parent_pipe: int | None = None,
+                 remaps=()):
         self.name, self.kind = name, kind
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "w", encoding="utf-8")
         cmd = [sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--ros-args",
                "-r", f"__node:={name}", "--params-file", str(config)]
+        for rule in remaps:
+            cmd += ["-r", rule]
         # The child ends itself when this process dies, even by SIGKILL (main_for: a
         # parent-death signal, and the end of a pipe whose only writer is this process).
         env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
@@ -101,13 +104,14 @@ def stop_children(children, timeout: float = 5.0) -> None:
 
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
-               out=sys.stdout, node_params: str | None = None) -> dict:
+               out=sys.stdout, node_params: str | None = None, remaps=None) -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.cli.run.read_config`);
     ``ids``, ``graph`` and ``min_sep`` are the supervisor's, for the monitor node.
     ``node_params``, optional, is the params-file text the nodes read instead of ``config``
-    (written into the log folder). The log folder is ``log_dir`` if given (kept), else a new
+    (written into the log folder). ``remaps``, optional, maps a node name to ROS remapping
+    rules ``FROM:=TO`` for it (e.g. a fault relay between two nodes). The log folder is ``log_dir`` if given (kept), else a new
     temporary folder, removed after a run that ended well and kept after a failure or a
     violation (the summary's ``logs`` says where, or None when removed).
     A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
@@ -145,7 +149,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                            parameter_overrides=[Parameter("agv_ids", value=ids),
                                                 Parameter("graph", value=graph)])
         executor.add_node(node)
-        children = [Child(name, kind, params_path, logs, watch_read) for name, kind, _ in nodes]
+        children = [Child(name, kind, params_path, logs, watch_read, (remaps or {}).get(name, ()))
+                    for name, kind, _ in nodes]
         os.close(watch_read)
         watch_read = None
         start = time.monotonic()

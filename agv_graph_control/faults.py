@@ -1,0 +1,400 @@
+"""Fault models for tests and benchmarks (pure Python): faulty links, the fault catalogue, metrics.
+
+Nothing on the product path imports this module. The ROS relay
+(`agv_graph_control.nodes.fault_relay`) passes chosen topics through a `FaultyLink`;
+the campaign (`agv_graph_control.nodes.fault_campaign`, ``make faults``, ``agv bench
+faults``) applies every fault of `FAULTS` to every mode and summarizes each run with
+`run_metrics`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import random
+from dataclasses import dataclass, field, fields
+
+
+class FaultError(ValueError):
+    """A fault specification that cannot be used; the message says what would be right."""
+
+
+@dataclass(frozen=True)
+class LinkFault:
+    """What a faulty link does to each message.
+
+    Attributes
+    ----------
+    drop : float
+        Probability that a message is lost, in [0, 1].
+    delay : float
+        Fixed delay of every message (s), >= 0.
+    jitter : float
+        Extra delay drawn uniformly from [0, jitter] per message (s), >= 0; messages
+        can overtake each other (a reordering) when it exceeds their spacing.
+    duplicate : float
+        Probability that a message is delivered twice, in [0, 1].
+    reorder : float
+        Probability that a message is held back until after the next one, in [0, 1].
+    freeze : bool
+        Deliver nothing while set (the messages are lost).
+    """
+
+    drop: float = 0.0
+    delay: float = 0.0
+    jitter: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    freeze: bool = False
+
+    def __post_init__(self):
+        for name in ("drop", "duplicate", "reorder"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                raise FaultError(f"link fault {name} {v!r}: give a probability in [0, 1]")
+        for name in ("delay", "jitter"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= 60):
+                raise FaultError(f"link fault {name} {v!r}: give seconds in [0, 60]")
+        if not isinstance(self.freeze, bool):
+            raise FaultError(f"link fault freeze {self.freeze!r}: give true or false")
+
+    @classmethod
+    def from_dict(cls, d) -> "LinkFault":
+        """Read a fault from a mapping such as ``{"drop": 0.3, "delay": 0.1}``; unknown keys refused."""
+        if not isinstance(d, dict):
+            raise FaultError(f"link fault {d!r}: give a JSON object, e.g. {{\"drop\": 0.3, \"delay\": 0.1}}")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise FaultError(f"link fault: unknown key(s) {unknown}; known: {', '.join(sorted(names))}")
+        return cls(**d)
+
+    @property
+    def passes_through(self) -> bool:
+        """True when every message goes out at once, unchanged."""
+        return self == LinkFault()
+
+
+class FaultyLink:
+    """A link that applies a `LinkFault` to a stream of messages.
+
+    ``push(now, message)`` takes a message that arrived at time ``now`` (s);
+    ``due(now)`` returns, in delivery order, the messages whose delivery time has come.
+
+    Parameters
+    ----------
+    fault : LinkFault
+    seed : int
+        Seed of the link's own random generator (runs are reproducible).
+    """
+
+    def __init__(self, fault: LinkFault = LinkFault(), seed: int = 0):
+        self.fault = fault
+        self.rng = random.Random(seed)
+        self._queue = []          # (delivery time, sequence, message)
+        self._held = None         # a message held back for a reordering
+        self._seq = 0
+        self.received = self.delivered = self.dropped = self.duplicated = self.reordered = 0
+
+    def set_fault(self, fault: LinkFault) -> None:
+        """Change the fault; messages already queued keep their delivery times."""
+        self.fault = fault
+
+    def _schedule(self, now: float, message) -> None:
+        f = self.fault
+        t = now + f.delay + (self.rng.uniform(0.0, f.jitter) if f.jitter > 0 else 0.0)
+        heapq.heappush(self._queue, (t, self._seq, message))
+        self._seq += 1
+
+    def push(self, now: float, message) -> None:
+        """Take one message arriving at ``now``."""
+        self.received += 1
+        f = self.fault
+        if f.freeze or (f.drop > 0 and self.rng.random() < f.drop):
+            self.dropped += 1
+            return
+        copies = 2 if f.duplicate > 0 and self.rng.random() < f.duplicate else 1
+        self.duplicated += copies - 1
+        if self._held is not None:
+            held, self._held = self._held, None
+            for _ in range(copies):
+                self._schedule(now, message)
+            self._schedule(now, held)
+            return
+        if f.reorder > 0 and self.rng.random() < f.reorder:
+            self.reordered += 1
+            self._held = message
+            return
+        for _ in range(copies):
+            self._schedule(now, message)
+
+    def due(self, now: float) -> list:
+        """Messages to deliver at ``now``, in order."""
+        out = []
+        while self._queue and self._queue[0][0] <= now:
+            out.append(heapq.heappop(self._queue)[2])
+        self.delivered += len(out)
+        return out
+
+    def next_due(self) -> float | None:
+        """Delivery time of the next queued message, or None."""
+        return self._queue[0][0] if self._queue else None
+
+    def counts(self) -> dict:
+        return {"received": self.received, "delivered": self.delivered, "dropped": self.dropped,
+                "duplicated": self.duplicated, "reordered": self.reordered}
+
+
+# ---------------------------------------------------------------------- the campaign's faults
+@dataclass(frozen=True)
+class Fault:
+    """One fault of the campaign.
+
+    Attributes
+    ----------
+    name : str
+        Short name (a column of docs/reliability.md).
+    kind : str
+        ``none``, ``busy`` (``count`` busy-loop processes), ``link`` (the relay applies
+        ``link`` to the command and state topics of every AGV), ``freeze`` (SIGSTOP of
+        ``target``, SIGCONT after ``duration``), ``kill`` (SIGKILL of ``target``),
+        ``flood`` (spoofed commands on /agv/x/cmd), ``perturb`` (x displaced onto y).
+    duration : float
+        How long the fault lasts (s); kills and perturbations are instants.
+    """
+
+    name: str
+    kind: str
+    description: str
+    duration: float = 0.0
+    count: int = 0
+    link: LinkFault = field(default_factory=LinkFault)
+    target: str = ""
+
+
+#: Seconds a lasting fault is applied (busy loops, loss, delay, flood).
+FAULT_SECONDS = 6.0
+#: The freezes of the issue: 2 s.
+FREEZE_SECONDS = 2.0
+
+FAULTS = (
+    Fault("none", "none", "no fault (the reference run)"),
+    Fault("busy1", "busy", "1 busy-loop process", FAULT_SECONDS, count=1),
+    Fault("busy2", "busy", "2 busy-loop processes", FAULT_SECONDS, count=2),
+    Fault("loss30", "link", "30 % loss of commands and states", FAULT_SECONDS, link=LinkFault(drop=0.3)),
+    Fault("loss80", "link", "80 % loss of commands and states", FAULT_SECONDS, link=LinkFault(drop=0.8)),
+    Fault("delay100", "link", "100 ms + 0-30 ms jitter each way", FAULT_SECONDS,
+          link=LinkFault(delay=0.1, jitter=0.03)),
+    Fault("delay250", "link", "250 ms + 0-50 ms jitter each way", FAULT_SECONDS,
+          link=LinkFault(delay=0.25, jitter=0.05)),
+    Fault("freeze_sup", "freeze", "SIGSTOP of the supervisor for 2 s", FREEZE_SECONDS, target="supervisor"),
+    Fault("freeze_veh", "freeze", "SIGSTOP of vehicle x for 2 s", FREEZE_SECONDS, target="vehicle_x"),
+    Fault("kill_veh", "kill", "kill -9 of vehicle x", target="vehicle_x"),
+    Fault("kill_sup", "kill", "kill -9 of the supervisor", target="supervisor"),
+    Fault("kill_runner", "kill", "kill -9 of the runner (agv run)", target="runner"),
+    Fault("flood", "flood", "spoofed valid commands at 250/s and NaN commands at 1000/s on /agv/x/cmd",
+          FAULT_SECONDS),
+    Fault("perturb", "perturb", "x displaced onto y's position"),
+)
+FAULTS_BY_NAME = {f.name: f for f in FAULTS}
+
+
+def select(names, catalogue: dict, what: str) -> list:
+    """The entries of ``catalogue`` named in the comma list ``names`` (all if empty), checked."""
+    if not names:
+        return list(catalogue.values())
+    out = []
+    for n in (s.strip() for s in str(names).split(",")):
+        if not n:
+            continue
+        if n not in catalogue:
+            raise FaultError(f"unknown {what} {n!r}; known: {', '.join(catalogue)}")
+        out.append(catalogue[n])
+    if not out:
+        raise FaultError(f"no {what} given; known: {', '.join(catalogue)}")
+    return out
+
+
+# ---------------------------------------------------------------------- metrics
+def true_separations(graph, states: dict, pair=("x", "y"), max_gap: float = 0.05):
+    """Separation of two AGVs on their own stamped states, brought to common instants.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+    states : dict
+        AGV id -> list of ``(stamp, edge, position, velocity)`` as the vehicle published
+        them (stamps in seconds of the vehicles' clock), in any order.
+    pair : tuple of str
+    max_gap : float
+        A state of one AGV is paired with the other's state nearest in stamp, if within
+        ``max_gap`` s; the nearer one's position is moved to the common stamp with its
+        velocity, clamped to its edge.
+
+    Returns
+    -------
+    list of (stamp, separation)
+        Sorted by stamp.
+    """
+    import bisect
+
+    a, b = (sorted(states.get(i, [])) for i in pair)
+    if not a or not b:
+        return []
+    tb = [s[0] for s in b]
+    out = []
+    for t, edge, pos, vel in a:
+        k = bisect.bisect_left(tb, t)
+        best = min((j for j in (k - 1, k) if 0 <= j < len(b)), key=lambda j: abs(tb[j] - t))
+        if abs(tb[best] - t) > max_gap:
+            continue
+        s_t, e2, p2, v2 = b[best]
+        length = graph.edges[e2].length
+        p2 = min(max(p2 + v2 * (t - s_t), 0.0), length)
+        try:
+            d = float(graph.distance((edge, pos), (e2, p2)))
+        except ValueError:
+            continue
+        out.append((t, d))
+    return out
+
+
+def violation_episodes(separations, min_separation: float) -> int:
+    """Number of separate intervals in which the separation is below ``min_separation``."""
+    n, below = 0, False
+    for _, d in separations:
+        if d < min_separation and not below:
+            n += 1
+        below = d < min_separation
+    return n
+
+
+def run_metrics(separations, min_separation: float, events, stops, fault_start: float,
+                fault_end: float, run_end: float, motion=None) -> dict:
+    """One run of the campaign, summarized.
+
+    Parameters
+    ----------
+    separations : list of (t, separation)
+        From `true_separations`, ``t`` on the campaign's clock.
+    events : list of float
+        Times of docking events.
+    stops : list of float
+        Times a protective stop began (supervisor or vehicle).
+    fault_start, fault_end, run_end : float
+        When the fault began and ended, when the measurement ended.
+    motion : list of (t, speed)
+        Largest speed of any AGV at each sample (to see a stop without a report).
+
+    Returns
+    -------
+    dict
+        ``least_separation``, ``violations``, ``protective_stops`` (after the fault began),
+        ``time_to_stop`` (from the fault's start to the first protective stop or standstill
+        of every AGV, None if there was none), ``time_to_recover`` (from the fault's end to
+        the next docking event, None if there was none), ``events_after`` and
+        ``event_rate`` (docking events per second from the fault's start to the end).
+    """
+    least = min((d for _, d in separations), default=None)
+    after = [t for t in stops if t >= fault_start]
+    standstill = None
+    for t, speed in motion or ():
+        if t >= fault_start and speed == 0.0:
+            standstill = t
+            break
+    first_stop = min([t for t in (after[:1] + ([standstill] if standstill is not None else []))],
+                     default=None)
+    recovered = next((t for t in sorted(events) if t >= fault_end), None)
+    span = max(run_end - fault_start, 1e-9)
+    n_after = sum(1 for t in events if t >= fault_start)
+    return {
+        "least_separation": None if least is None else round(least, 4),
+        "violations": violation_episodes(separations, min_separation),
+        "protective_stops": len(after),
+        "time_to_stop": None if first_stop is None else round(first_stop - fault_start, 3),
+        "time_to_recover": None if recovered is None else round(recovered - fault_end, 3),
+        "events_after": n_after,
+        "event_rate": round(n_after / span, 4),
+    }
+
+
+def throughput_loss(rate: float, reference: float | None) -> float | None:
+    """Loss of docking-event rate against the fault-free run, in percent (negative: a gain)."""
+    if not reference:
+        return None
+    return round(100.0 * (1.0 - rate / reference), 1)
+
+
+def markdown_table(rows, modes, faults) -> str:
+    """The table of docs/reliability.md: one line per mode x fault."""
+    head = ("| mode | fault | runs | least true separation | violations | protective stops | "
+            "time to stop (s) | time to recover (s) | throughput loss |")
+    lines = [head, "|" + "---|" * 9]
+    fmt = lambda v, spec="": "-" if v is None else format(v, spec)  # noqa: E731
+    for m in modes:
+        for f in faults:
+            r = rows.get((m, f))
+            if r is None:
+                continue
+            loss = r.get("throughput_loss")
+            lines.append(
+                f"| {m} | {f} | {r['runs']} | {fmt(r['least_separation'], '.4f')} "
+                f"(min {r['min_separation']:g}) | {r['violations']} | {r['protective_stops']} | "
+                f"{fmt(r['time_to_stop'], '.2f')} | {fmt(r['time_to_recover'], '.2f')} | "
+                f"{'-' if loss is None else f'{loss:.0f} %'} |")
+    return "\n".join(lines)
+
+
+def report_markdown(rows, modes, command: str) -> str:
+    """docs/reliability.md: how the campaign runs, and its table."""
+    by_cell = {(r["mode"], r["fault"]): r for r in rows}
+    modes = [m for m in modes if any(k[0] == m for k in by_cell)]
+    names = [f.name for f in FAULTS]
+    total = sum(r.get("violations") or 0 for r in rows)
+    errors = [r for r in rows if r.get("error")]
+    when = sorted(r.get("measured_at", "") for r in rows)
+    faults_text = "\n".join(f"| {f.name} | {f.description} | "
+                            f"{f'{f.duration:g} s' if f.duration else 'an instant'} |" for f in FAULTS)
+    lines = [
+        "# Reliability under faults",
+        "",
+        f"Measured by `{command}` ({len(rows)} runs, {when[0] if when else '-'} to {when[-1] if when else '-'} "
+        "UTC, on the shared 2-core machine with other work running). Regenerate with `make faults`",
+        "(or a subset: `agv bench faults --modes pattern --faults none,loss30`).",
+        "",
+        "## How a run goes",
+        "",
+        "`agv run` starts the two vehicles and the supervisor of the mode, with the supervisor's",
+        "commands and the vehicles' states remapped through a fault relay",
+        "(`agv_graph_control.nodes.fault_relay`, started by the campaign, never by `agv run` itself):",
+        "`/agv/<id>/cmd_raw -> /agv/<id>/cmd` and `/agv/<id>/state_raw -> /agv/<id>/state`. With no",
+        "fault the relay forwards every message at once (one extra hop, in every run, the reference",
+        "included). The campaign waits for the first docking event, runs 2 s more, applies the fault,",
+        f"and measures for {12:g} s from the fault's start. Its own node reads the vehicles' stamped",
+        "states before the relay (`state_raw`): the true positions.",
+        "",
+        "| fault | what | how long |",
+        "|---|---|---|",
+        faults_text,
+        "",
+        "Columns: **least true separation**: the least along-graph distance of the two AGVs over",
+        "the whole run, from their own stamped states brought to common instants (each state of x",
+        "paired with the state of y nearest in stamp, moved to x's stamp with y's velocity; states",
+        "come at 50 Hz, so the pairing is within 10 ms, 0.01 edge lengths at full speed);",
+        "**violations**: separate intervals with the separation under `min_separation`;",
+        "**protective stops**: stops begun after the fault's start (supervisor and vehicles);",
+        "**time to stop**: from the fault's start to the first protective stop or to the moment",
+        "both AGVs are at rest or gone (`-`: none); **time to recover**: from the fault's end to",
+        "the next docking event (`-`: none in the window); **throughput loss**: docking events",
+        "per second in the window against the fault-free run of the mode (negative: more events).",
+        "",
+        f"Total violations: **{total}**" + (f"; runs that did not start: {len(errors)}" if errors else "") + ".",
+        "",
+        markdown_table({k: v for k, v in by_cell.items()}, modes, names),
+        "",
+    ]
+    if errors:
+        lines += ["Runs that failed to start: " + "; ".join(f"{r['mode']} x {r['fault']}: {r['error']}"
+                                                        for r in errors), ""]
+    return "\n".join(lines)
