@@ -10,7 +10,7 @@ DEMO_DURATION ?= 40
 PYTEST_ARGS ?= -q --timeout=300
 TESTS ?= test/
 
-.PHONY: venv demo test bench figures clean
+.PHONY: venv demo test bench faults figures clean
 
 venv: $(STAMP)
 
@@ -39,6 +39,15 @@ test: venv
 bench: venv
 	@set -e; for script in benchmarks/bench_*.py; do \
 	    echo "== $$script"; $(VPY) $$script; done
+
+# The fault campaign (docs/reliability.md): one mode per piece, each under the shared lock
+# when there is one (at most ~6 min a piece), merged into benchmarks/faults.json.
+FAULT_MODES ?= circulating pattern blocking_zones
+LOCK := $(shell test -e /tmp/agv-heavy.lock && echo "flock /tmp/agv-heavy.lock")
+faults: venv
+	@set -e; for mode in $(FAULT_MODES); do \
+	    echo "== faults: $$mode"; $(LOCK) timeout 480 $(VENV)/bin/agv bench faults --modes $$mode \
+	        --results benchmarks/faults.json --doc docs/reliability.md; done
 
 figures: venv
 	$(VPY) -m agv_graph_control.plot.figures docs/figures

@@ -260,18 +260,22 @@ def true_separations(graph, states: dict, pair=("x", "y"), max_gap: float = 0.05
     return out
 
 
-def violation_episodes(separations, min_separation: float) -> int:
-    """Number of separate intervals in which the separation is below ``min_separation``."""
+def violation_episodes(separations, min_separation: float, imposed_until: float | None = None) -> int:
+    """Number of separate intervals in which the separation is below ``min_separation``.
+
+    An interval that begins before ``imposed_until`` is not counted (the fault itself made
+    it, e.g. a perturbation that puts one AGV onto the other).
+    """
     n, below = 0, False
-    for _, d in separations:
-        if d < min_separation and not below:
+    for t, d in separations:
+        if d < min_separation and not below and (imposed_until is None or t >= imposed_until):
             n += 1
         below = d < min_separation
     return n
 
 
 def run_metrics(separations, min_separation: float, events, stops, fault_start: float,
-                fault_end: float, run_end: float, motion=None) -> dict:
+                fault_end: float, run_end: float, motion=None, imposed_until: float | None = None) -> dict:
     """One run of the campaign, summarized.
 
     Parameters
@@ -286,6 +290,8 @@ def run_metrics(separations, min_separation: float, events, stops, fault_start: 
         When the fault began and ended, when the measurement ended.
     motion : list of (t, speed)
         Largest speed of any AGV at each sample (to see a stop without a report).
+    imposed_until : float, optional
+        Violations beginning before this time are the fault's own (`violation_episodes`).
 
     Returns
     -------
@@ -310,7 +316,7 @@ def run_metrics(separations, min_separation: float, events, stops, fault_start: 
     n_after = sum(1 for t in events if t >= fault_start)
     return {
         "least_separation": None if least is None else round(least, 4),
-        "violations": violation_episodes(separations, min_separation),
+        "violations": violation_episodes(separations, min_separation, imposed_until),
         "protective_stops": len(after),
         "time_to_stop": None if first_stop is None else round(first_stop - fault_start, 3),
         "time_to_recover": None if recovered is None else round(recovered - fault_end, 3),
@@ -382,7 +388,8 @@ def report_markdown(rows, modes, command: str) -> str:
         "the whole run, from their own stamped states brought to common instants (each state of x",
         "paired with the state of y nearest in stamp, moved to x's stamp with y's velocity; states",
         "come at 50 Hz, so the pairing is within 10 ms, 0.01 edge lengths at full speed);",
-        "**violations**: separate intervals with the separation under `min_separation`;",
+        "**violations**: separate intervals with the separation under `min_separation` (for",
+        "`perturb`, not the one the displacement itself makes: it starts at separation 0);",
         "**protective stops**: stops begun after the fault's start (supervisor and vehicles);",
         "**time to stop**: from the fault's start to the first protective stop or to the moment",
         "both AGVs are at rest or gone (`-`: none); **time to recover**: from the fault's end to",

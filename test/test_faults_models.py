@@ -80,7 +80,7 @@ def test_true_separation_brings_the_states_to_common_instants():
 
 def test_metrics_of_a_run():
     seps = [(0.0, 0.5), (1.0, 0.04), (1.1, 0.03), (1.2, 0.2), (2.0, 0.01), (3.0, 0.3)]
-    assert violation_episodes(seps, 0.05) == 2
+    assert violation_episodes(seps, 0.05) == 2 and violation_episodes(seps, 0.05, imposed_until=1.05) == 1
     m = run_metrics(seps, 0.05, events=[0.5, 4.0, 5.0], stops=[0.2, 1.5], fault_start=1.0, fault_end=3.0,
                     run_end=6.0, motion=[(1.4, 0.0)])
     assert m == {"least_separation": 0.01, "violations": 2, "protective_stops": 1, "time_to_stop": 0.4,

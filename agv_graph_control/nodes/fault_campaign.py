@@ -49,7 +49,9 @@ AGV_IDS = ("x", "y")
 def cell_config(mode: str) -> str:
     """The run config of one mode (a ROS params file)."""
     sup = {"agv_ids": list(AGV_IDS), **MODES[mode]}
-    lines = ["/**:", "  ros__parameters:", "    graph: 'Y'", "    max_speed: 1.0", "    rate_hz: 50.0"]
+    # min_separation for every node: the supervisor's, and the vehicles' own protective stop
+    lines = ["/**:", "  ros__parameters:", "    graph: 'Y'", "    max_speed: 1.0", "    rate_hz: 50.0",
+             f"    min_separation: {MODES[mode]['min_separation']}"]
     for agv, (edge, pos) in zip(AGV_IDS, STARTS.get(mode, DEFAULT_STARTS)):
         lines += [f"vehicle_{agv}:", "  ros__parameters:", f"    agv_id: '{agv}'",
                   f"    initial_edge: {edge}", f"    initial_position: {pos}", "    command_timeout: 0.5"]
@@ -230,6 +232,7 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
                                *remap_args()],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                               start_new_session=True, text=True)
+    kids = {}
     result = {"mode": mode, "fault": fault.name, "runs": 1,
               "min_separation": MODES[mode]["min_separation"], "error": None}
     try:
@@ -298,9 +301,11 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
         watch.spin_for(max(0.0, run_end - time.monotonic()))
         seps = fm.true_separations(graph, watch.states, AGV_IDS)
         stopped = _stopped_at(watch, fault_start, run_end)
+        # The perturbation itself puts x onto y: that episode is the fault's, not the system's.
         result.update(fm.run_metrics(seps, result["min_separation"], watch.events, watch.stops,
                                      fault_start, fault_end, run_end,
-                                     motion=[] if stopped is None else [(stopped, 0.0)]))
+                                     motion=[] if stopped is None else [(stopped, 0.0)],
+                                     imposed_until=fault_start + 0.5 if fault.kind == "perturb" else None))
         before = [d for t, d in seps if t < fault_start]
         result["least_separation_before"] = None if not before else round(min(before), 4)
         if fault.kind == "flood":
@@ -318,8 +323,13 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
         except subprocess.TimeoutExpired:
             runner.kill()
             out, _ = runner.communicate()
-        for name, pid in _children(runner.pid).items():  # a runner killed by the fault leaves none
-            _signal(pid, signal.SIGKILL)
+        for pid in kids.values():  # what a runner killed by the fault left behind (none, if they end)
+            if os.path.exists(f"/proc/{pid}") and pid not in _children(os.getpid()).values():
+                with open(f"/proc/{pid}/stat") as f:
+                    alive = f.read().rsplit(")", 1)[1].split()[0] != "Z"
+                if alive:
+                    result["left_running"] = result.get("left_running", 0) + 1
+                    _signal(pid, signal.SIGKILL)
         relay.send_signal(signal.SIGINT)
         try:
             relay.wait(timeout=10)
