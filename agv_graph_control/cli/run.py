@@ -339,7 +339,7 @@ def _handler(args) -> int:
         check_parameters(nodes, common, config)
         check_system(nodes, common, settings, config)
         check_output_paths(args.record, args.log_dir)
-        remaps = parse_remaps(args.remap, [n for n, _, _ in nodes])
+        remaps = parse_remaps(getattr(args, "remap", ()), [n for n, _, _ in nodes])
     except ConfigError as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
