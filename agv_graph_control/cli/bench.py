@@ -132,10 +132,20 @@ def run_faults(args) -> int:
         return 2
     results = Path(args.results) if args.results else None
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
+    import signal
+
     from agv_graph_control.nodes.runner import ros_environment
 
-    with ros_environment():
-        rows = fc.run_campaign(modes, faults, results, log=log)
+    def on_term(signum, frame):  # a timeout's SIGTERM: end the run's processes, keep what was measured
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        with ros_environment():
+            rows = fc.run_campaign(modes, faults, results, log=log)
+    except KeyboardInterrupt:
+        log("agv bench faults: interrupted; the runs measured so far are in " + str(results))
+        return 130
     mine = [r for r in rows if r["mode"] in modes and r["fault"] in {f.name for f in faults}]
     if args.doc:
         Path(args.doc).write_text(fm.report_markdown(rows, list(fc.MODES), "make faults"), encoding="utf-8")

@@ -188,27 +188,25 @@ class _Watch:
 
 
 def _stopped_at(watch: _Watch, start: float, end: float) -> float | None:
-    """First time after ``start`` at which every AGV is at rest or silent (its process gone)."""
-    states = {i: sorted(watch.states[i]) for i in AGV_IDS}
-    merged = sorted((s[0], i, k) for i in AGV_IDS for k, s in enumerate(states[i]) if start <= s[0] <= end)
-    latest = {}
+    """When every AGV came to a lasting stop after ``start``: at rest or silent (its process
+    gone) from then to ``end``; None if one still moves at the end (or never stopped)."""
+    times = []
     for i in AGV_IDS:
-        before = [k for k, s in enumerate(states[i]) if s[0] < start]
-        latest[i] = before[-1] if before else None
-
-    def resting(i, t):
-        k = latest[i]
-        if k is None:
-            return False
-        s = states[i][k]
-        nxt = states[i][k + 1][0] if k + 1 < len(states[i]) else math.inf
-        return s[3] == 0.0 or (nxt - s[0] > SILENT and t + SILENT < end)
-
-    for t, i, k in merged:
-        latest[i] = k
-        if all(resting(j, t) for j in AGV_IDS):
-            return t
-    return None
+        states = sorted(s for s in watch.states[i] if s[0] <= end)
+        moving = [k for k, s in enumerate(states) if s[3] != 0.0 and s[0] >= start]
+        if not states:
+            return None
+        if not moving:
+            times.append(start)
+            continue
+        k = moving[-1]
+        if k + 1 < len(states):
+            times.append(states[k + 1][0])          # its first state at rest after the last motion
+        elif end - states[k][0] > SILENT:
+            times.append(states[k][0])              # silent since: the vehicle is gone
+        else:
+            return None
+    return max(times)
 
 
 def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
@@ -300,7 +298,7 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
         run_end = fault_start + WINDOW
         watch.spin_for(max(0.0, run_end - time.monotonic()))
         seps = fm.true_separations(graph, watch.states, AGV_IDS)
-        stopped = _stopped_at(watch, fault_start, run_end)
+        stopped = _stopped_at(watch, fault_start, run_end) if fault.kind != "none" else None
         # The perturbation itself puts x onto y: that episode is the fault's, not the system's.
         result.update(fm.run_metrics(seps, result["min_separation"], watch.events, watch.stops,
                                      fault_start, fault_end, run_end,
