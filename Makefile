@@ -14,7 +14,7 @@ FAST_MARKERS ?= not ros and not slow
 # The stress tier: the ROS tests with this many busy loops beside them.
 STRESS_BUSY_LOOPS ?= 2
 
-.PHONY: venv demo test test-fast test-stress bench figures clean
+.PHONY: venv demo test test-fast test-stress bench faults figures clean
 
 venv: $(STAMP)
 
@@ -52,6 +52,15 @@ test-stress: venv
 bench: venv
 	@set -e; for script in benchmarks/bench_*.py; do \
 	    echo "== $$script"; $(VPY) $$script; done
+
+# The fault campaign (docs/reliability.md): one mode per piece, each under the shared lock
+# when there is one (at most ~6 min a piece), merged into benchmarks/faults.json.
+FAULT_MODES ?= circulating pattern blocking_zones
+LOCK := $(shell test -e /tmp/agv-heavy.lock && echo "flock /tmp/agv-heavy.lock")
+faults: venv
+	@set -e; for mode in $(FAULT_MODES); do \
+	    echo "== faults: $$mode"; $(LOCK) timeout 480 $(VENV)/bin/agv bench faults --modes $$mode \
+	        --results benchmarks/faults.json --doc docs/reliability.md; done
 
 figures: venv
 	$(VPY) -m agv_graph_control.plot.figures docs/figures
