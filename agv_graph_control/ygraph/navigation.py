@@ -266,15 +266,17 @@ def _as_position(value, name):
 
 def _apart(ix, a, iy, b, min_separation):
     """A goal like (ix, a, iy, b) with the AGVs ``min_separation`` apart, as text."""
+    # a little more than min_separation, so that the 6-digit text is still far enough apart
+    target = min_separation * (1.0 + 1e-3) + 1e-5
     if ix == iy:
         near, far = min(a, b), max(a, b)
-        if near + min_separation <= 0.95:
-            far = near + min_separation
+        if near + target <= 0.95:
+            far = near + target
         else:
-            near = max(far - min_separation, 0.0)
+            near = max(far - target, 0.0)
         a, b = (near, far) if a < b else (far, near)
     else:
-        a, b = (v * min_separation / (a + b) for v in (a, b))
+        a, b = (v * target / (a + b) for v in (a, b))
     return f"x=e{ix}:{a:.6g},y=e{iy}:{b:.6g}"
 
 
