@@ -64,7 +64,8 @@ def test_analyze_of_a_long_word_is_fast(word):
     t = time.monotonic()
     out, code = analyze(word)
     assert time.monotonic() - t < 5.0
-    assert code == 2 and out["parsed"] and not out["monotone"]
+    # a non-monotone word is refused (exit 2) unless the fins realize it (exit 0, issue 14)
+    assert out["parsed"] and not out["monotone"] and code == (0 if out["realizable"] else 2)
 
 
 def test_a_word_longer_than_the_bounds_is_refused_with_the_reason():

@@ -485,6 +485,15 @@ class ChordController(ConfigurationField):
         chord = ok & ((phase == PHASE_TRAVEL) | (phase == PHASE_DEPART))
         return np.where(chord, np.abs(np.where(ok, R, 1.0) / f - 1.0) + np.abs(d), np.nan)
 
+    def next_switch_time(self, t, mode):
+        """When the switching law next changes the mode by the clock alone: the end of a dwell.
+
+        ``inf`` where no dwell is pending. The integrator does not step past it
+        (``sim.semiflow``), so a dwell lasts exactly ``dwell`` whatever the step size.
+        """
+        phase, _, t0 = decode_mode(mode)
+        return np.where(phase == PHASE_DWELL, t0 + self.params.dwell, np.inf)
+
     # -- reporting --------------------------------------------------------------------------------
     def describe_mode(self, mode, t=None) -> dict:
         """A held mode as a dict: ``phase``, ``letter`` (index), ``target`` (symbol), ``dwell_left``."""

@@ -281,8 +281,11 @@ def _chord_crossings(angles) -> list[tuple[int, int]]:
 def _all_orders(letters):
     """Every assignment of an order to the visits of each repeated single-dock letter."""
     reps = [k for k in sorted(set(letters)) if k % 2 == 0 and letters.count(k) > 1]
-    choices = [list(itertools.permutations(range(letters.count(k)))) for k in reps]
-    return reps, choices
+    # count before listing: a letter repeated 12 times has 12! orders (no memory holds them)
+    total = math.prod(math.factorial(letters.count(k)) for k in reps)
+    if total > EXACT_ORDERINGS:
+        return reps, None
+    return reps, [list(itertools.permutations(range(letters.count(k)))) for k in reps]
 
 
 def crossing_number(letters) -> tuple[int, bool, np.ndarray]:
@@ -304,8 +307,7 @@ def crossing_number(letters) -> tuple[int, bool, np.ndarray]:
     """
     letters = tuple(int(k) for k in letters)
     reps, choices = _all_orders(letters)
-    total = math.prod(len(c) for c in choices) if choices else 1
-    if total <= EXACT_ORDERINGS:
+    if choices is not None:
         best = None
         for combo in itertools.product(*choices) if choices else [()]:
             orders = dict(zip(reps, combo))
