@@ -266,7 +266,7 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
                                 and _latest(probe, "y")), 30.0, "y docked")
     stops = probe.json("/agv/cspace")[-1]["stops"]
     pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
-    push_stamp = probe.node.get_clock().now().nanoseconds * 1e-9
+    push_stamp = probe.get_clock().now().nanoseconds * 1e-9
     # The recovery may be over before the probe reads its reason (a latched topic keeps the
     # last message): the stop count says that it happened.
     probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stops"] > stops, 10.0, "the supervisor's recovery")
