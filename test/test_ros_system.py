@@ -192,7 +192,9 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
         assert t_stop - t_kill <= command_timeout + 0.4
         probe.wait_for(lambda who=who: probe.json(f"/agv/{who}/status")[-1]["state"] == "protective_stop",
                        2.0, f"{who}'s protective-stop status")
-        assert "no valid command" in probe.json(f"/agv/{who}/status")[-1]["reason"]
+        # Whichever runs out first (the authority's validity or command_timeout) names the stop.
+        reason = probe.json(f"/agv/{who}/status")[-1]["reason"]
+        assert "no valid command" in reason or "movement authority expired" in reason, reason
 
 
 def test_malformed_commands_are_refused_and_counted(ros_probe, processes):
