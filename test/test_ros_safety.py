@@ -262,14 +262,23 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
     pub = probe.publisher(JointState, "/agv/x/displace", "command")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 10.0, "x's displacement subscription")
     # Onto y while it is docked (standing): x lands exactly on it, at the end of a dead end.
-    y = probe.wait_for(lambda: (_latest(probe, "y").velocity[0] == 0.0 and _latest(probe, "y").position[0] > 0.99
-                                and _latest(probe, "y")), 30.0, "y docked")
-    stops = probe.json("/agv/cspace")[-1]["stops"]
-    pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
-    push_stamp = probe.get_clock().now().nanoseconds * 1e-9
+    # On a busy machine y may have left before the displacement arrives (then nothing is in
+    # conflict): try again at y's next dock, until the supervisor has had to stop.
     # The recovery may be over before the probe reads its reason (a latched topic keeps the
     # last message): the stop count says that it happened.
-    probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stops"] > stops, 10.0, "the supervisor's recovery")
+    stops = probe.json("/agv/cspace")[-1]["stops"]
+    for attempt in range(6):
+        y = probe.wait_for(lambda: (_latest(probe, "y").velocity[0] == 0.0 and _latest(probe, "y").position[0] > 0.99
+                                    and _latest(probe, "y")), 30.0, "y docked")
+        pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
+        push_stamp = probe.get_clock().now().nanoseconds * 1e-9
+        try:
+            probe.wait_for(lambda: probe.json("/agv/cspace")[-1]["stops"] > stops, 5.0,
+                           "the supervisor's recovery")
+            break
+        except TimeoutError:
+            if attempt == 5:
+                raise
     n = len(probe.get("/agv/events"))
     probe.wait_for(lambda: probe.json("/agv/cspace")[-1].get("stop") is None, 30.0,
                    "the end of the recovery (no one moved a vehicle)")
