@@ -8,6 +8,9 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.agv-installed
 DEMO_DURATION ?= 40
 PYTEST_ARGS ?= -q --timeout=300
+# Test processes (pytest-xdist): one per core of the 2-core CI machine. Every ROS test has its own
+# ROS_DOMAIN_ID per worker session, so workers never see each other's nodes. PYTEST_WORKERS=0: one process.
+PYTEST_WORKERS ?= 2
 TESTS ?= test/ examples/
 # The quick tier: no ROS processes, no long CPU-bound test (markers: setup.cfg, docs/testing.md).
 FAST_MARKERS ?= not ros and not slow
@@ -37,7 +40,7 @@ demo: venv
 # pytest exits 5 when it collects no test; anything else non-zero is a failure.
 # One file: make test TESTS=test/test_packaging.py
 test: venv
-	$(VPY) -m pytest $(PYTEST_ARGS) $(TESTS); rc=$$?; \
+	$(VPY) -m pytest $(PYTEST_ARGS) -n $(PYTEST_WORKERS) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The edit loop: the pure core only (docs/testing.md has the measured time).
