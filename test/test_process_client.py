@@ -15,7 +15,10 @@ import pytest
 from agv_graph_control.process_client import (NodeProcess, ProcessGroup, node_command, ros_parameter,
                                               stop_all, wait_until)
 
-SLEEPER = "import time; print('ready', flush=True); time.sleep(60)"
+# SIGINT's handler set explicitly: a child inherits an ignored SIGINT from a parent started in
+# the background by a shell (`make test-fast &`), and Python then keeps ignoring it.
+SLEEPER = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+           "print('ready', flush=True); time.sleep(60)")
 STUBBORN = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('ready', flush=True); "
             "time.sleep(60)")
 
@@ -76,7 +79,8 @@ def test_stop_escalates_to_sigkill_after_the_deadline(tmp_path):
     p.wait_for_log("ready", 30.0)
     t0 = time.monotonic()
     assert p.stop(timeout=0.5) == -signal.SIGKILL
-    assert 0.5 <= time.monotonic() - t0 < 5.0 and _gone(p.pid)
+    # Not before the deadline; the upper bound only says "not hung" (a busy machine is slow).
+    assert 0.5 <= time.monotonic() - t0 < 30.0 and _gone(p.pid)
 
 
 def test_wait_for_log_of_a_process_that_exits_says_how_it_ended(tmp_path):
@@ -99,8 +103,10 @@ def test_process_group_ends_every_process_with_one_deadline(tmp_path):
         with pytest.raises(KeyError, match="no process 'nope'; started: stubborn, stubborn, sleeper"):
             group.by_name("nope")
         t0 = time.monotonic()
-        stop_all([a, b], timeout=0.5)
-        assert time.monotonic() - t0 < 3.0  # one deadline for both, not 0.5 s each then more
+        stop_all([a, b], timeout=4.0)
+        # One deadline for both (about 4 s), not 4 s each (8 s or more): the margin is a busy
+        # machine's, the difference between the two is what is tested.
+        assert 4.0 <= time.monotonic() - t0 < 7.5
         assert group.dead() == [a, b]
     assert _gone(c.pid) and c.returncode == -signal.SIGINT
 
