@@ -259,7 +259,7 @@ def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) ->
             "AGVs leave and reach docks together where the word needs it. Every run checks the zone rule, "
             "the separation and the word at every step.",
             "* Our pattern: the time-tuned field. Its reference is one optimal lap of the T\\* search on "
-            "the grid h = 1/40 (`baselines.time_optimal.optimal_schedule`), cut into segments of constant "
+            "the grid h = 1/40 (`plan.time_optimal.optimal_schedule`), cut into segments of constant "
             "velocity and retimed by a linear program with the same combinatorics "
             "(`grammar.lap_refinement.retime_lap`); near it the field is q' = v_j + k (gamma_j(u(q)) - q) "
             "(k = 8, each speed capped at 1), the segment parameter u read off the moving AGVs, so the "

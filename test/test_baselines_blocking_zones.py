@@ -10,7 +10,7 @@ import pytest
 
 from agv_graph_control.baselines.blocking_zones import (JUNCTION, BlockingZoneController, ZoneLayout,
                                                         simulate_blocking_zones, zone_optimum)
-from agv_graph_control.baselines.time_optimal import grid_period, time_optimal_bound
+from agv_graph_control.plan.time_optimal import grid_period, time_optimal_bound
 from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
 from agv_graph_control.grammar.words import format_word, is_monotone, parse_word
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from agv_graph_control.baselines.cspace_grid import YGrid
-from agv_graph_control.baselines.time_optimal import (common_corner, extrapolate, grid_period, optimal_schedule,
+from agv_graph_control.plan.cspace_grid import YGrid
+from agv_graph_control.plan.time_optimal import (common_corner, extrapolate, grid_period, optimal_schedule,
                                                       time_optimal_bound)
 from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_word

@@ -13,6 +13,7 @@ from agv_graph_control.control.docking import DockingDetector, segment_enters_bo
 from agv_graph_control.control.kinematics import (CommandError, Motion, VehicleKinematics, load_state,
                                                  motion_from_lists, save_state)
 from agv_graph_control.control.modes import ModeError, YFieldController, make_controller
+from agv_graph_control.nodes.topics import goal_topic
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow, exact_solution
 
 
@@ -200,7 +201,7 @@ def test_run_config_reading(tmp_path):
 @pytest.mark.parametrize("mode, word", [("pattern", "(x1)(y2)(x3y2)"), ("blocking_zones", "(x1)(y1)")])
 def test_word_modes_wait_for_a_word_and_refuse_bad_ones(Y, mode, word):
     c = make_controller(mode, {"graph": Y, "dock_tol": 1e-3, "goal": "", "max_speed": 1.0})
-    assert c.goal_topic == "/agv/word_goal"
+    assert goal_topic(c.goal_kind) == "/agv/word_goal"
     pos = [("e1", 0.5), ("e2", 0.25)]
     with pytest.raises(ModeError, match="^waiting for a word goal"):
         c.step(0.0, pos)

@@ -7,14 +7,15 @@ import pytest
 from agv_graph_control.graph import load_graph
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import ModeError
-from agv_graph_control.single.supervisor_mode import SingleModeController, make_single_controller
+from agv_graph_control.control.single_mode import SingleModeController, make_single_controller
+from agv_graph_control.nodes.topics import goal_topic
 
 
 def test_step_status_and_events():
     g = load_graph("demo")
     c = make_single_controller({"graph": g, "goal": "spur_n,top,right,spur_e,b,a",
                                 "max_speed": 2.0, "dock_tol": 1e-3, "agv_ids": ["x"]})
-    assert c.n_agvs == 1 and c.goal_topic == "/agv/pattern"
+    assert c.n_agvs == 1 and goal_topic(c.goal_kind) == "/agv/pattern"
     assert c.separation([("a", 1.0)]) == math.inf
     out = c.step(0.0, [("spur_w", 0.3)])
     # spur_w (level 2): its goal is the midpoint 1.0, ahead toward the head

@@ -77,6 +77,7 @@ def test_goal_topics_of_the_probe_are_the_controllers_own():
     from agv_graph_control.control.modes import MODES, make_controller
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.system_probe import GOAL_TOPICS
+    from agv_graph_control.nodes.topics import goal_topic
 
     params = {"graph": load_graph("Y"), "dock_tol": 1e-3, "goal": "", "max_speed": 1.0, "dwell": 1.0,
               "dock_min_hold": 0.05, "junction_radius": 0.1, "min_separation": 0.05}
@@ -84,7 +85,7 @@ def test_goal_topics_of_the_probe_are_the_controllers_own():
              "single": {"graph": load_graph("demo"), "goal": "spur_n,top,right,spur_e,b,a"}}
     topics = {}
     for mode in MODES:
-        topic = make_controller(mode, {**params, **goals.get(mode, {})}).goal_topic
+        topic = goal_topic(make_controller(mode, {**params, **goals.get(mode, {})}).goal_kind)
         if topic:
             topics[mode] = topic
     assert topics == GOAL_TOPICS

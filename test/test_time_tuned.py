@@ -1,7 +1,7 @@
 """The time-tuned pattern field: period near T*, the word realized safely from anywhere, recovery.
 
 T* values (tau = 0.5, delta = 0.1) are those of ``docs/benchmarks.md`` (the exact search of
-``baselines.time_optimal``): every one here is attained on the grids 1/10..1/40 except
+``plan.time_optimal``): every one here is attained on the grids 1/10..1/40 except
 (x1)(y2)(y1)(x2), whose T* = 6 is a limit (6.05 on the grid 1/40 the field tracks).
 """
 

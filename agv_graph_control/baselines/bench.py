@@ -21,7 +21,7 @@ from agv_graph_control.grammar.symbols import symbol_docks
 from agv_graph_control.grammar.words import WordError, check_monotone, format_word, parse_word
 
 from .blocking_zones import simulate_blocking_zones
-from .time_optimal import extrapolate, time_optimal_bound
+from agv_graph_control.plan.time_optimal import extrapolate, time_optimal_bound
 
 #: Junction radii of the benchmark.
 RADII = (0.1, 0.3)

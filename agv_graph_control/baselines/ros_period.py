@@ -16,10 +16,10 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
+from agv_graph_control.grammar.cycles import last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_monotone
 from agv_graph_control.process_client import NodeProcess, wait_until
-from agv_graph_control.sim.semiflow import last_lap
 
 
 @dataclass

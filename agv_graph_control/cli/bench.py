@@ -129,7 +129,7 @@ def run_fleet(args) -> int:
 
 def run_patterns(args) -> int:
     from agv_graph_control.baselines.bench import DEFAULT_WORDS, RADII, bench_words, explain, format_table
-    from agv_graph_control.baselines.time_optimal import base_grid
+    from agv_graph_control.plan.time_optimal import base_grid
     from agv_graph_control.cli._common import fail, print_json
 
     radii = tuple(args.radii) if args.radii else RADII

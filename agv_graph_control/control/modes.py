@@ -17,59 +17,10 @@ from typing import Callable
 
 import numpy as np
 
-from agv_graph_control.control.docking import DockingDetector, DockingEvent
+# The interface lives below this module (control.single_mode implements it too); re-exported.
+from agv_graph_control.control.controller import ControlOutput, Controller, GoalKind, ModeError  # noqa: F401
+from agv_graph_control.control.docking import DockingDetector, DockingEvent  # noqa: F401
 from agv_graph_control.control.kinematics import Motion
-
-
-class ModeError(ValueError):
-    """A mode, its goal or its graph is unusable; the message says what would be right."""
-
-
-@dataclass
-class ControlOutput:
-    """What a controller returns for one control step.
-
-    Attributes
-    ----------
-    motions : list of Motion
-        One per AGV, in ``agv_ids`` order, unscaled (the supervisor scales them).
-    events : list of DockingEvent
-        Grammar symbols entered since the previous step.
-    separation : float
-        Smallest along-graph distance between two AGVs at the step's positions.
-    separation_rate : float or None
-        d(separation)/dt under ``motions`` (None where the controller cannot say).
-    """
-
-    motions: list
-    events: list
-    separation: float
-    separation_rate: float | None = None
-
-
-class Controller(ABC):
-    """Interface of a supervisor mode (see the module docstring)."""
-
-    #: Number of AGVs the mode controls, None for any.
-    n_agvs: int | None = None
-    #: Topic (std_msgs/String, latched) the supervisor forwards to `set_goal`, None for none.
-    goal_topic: str | None = None
-
-    @abstractmethod
-    def step(self, t: float, positions) -> ControlOutput:
-        """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``."""
-
-    @abstractmethod
-    def separation(self, positions) -> float:
-        """Smallest along-graph distance between two AGVs."""
-
-    def status(self, positions) -> dict:
-        """Configuration-space state for the ``/agv/cspace`` topic (JSON-serializable)."""
-        return {}
-
-    def set_goal(self, text: str) -> None:
-        """Accept a goal (mode-specific text); raise `ModeError` if it is malformed."""
-        raise ModeError(f"mode {type(self).__name__} takes no goal")
 
 
 def _y_indices(graph) -> dict:
@@ -197,7 +148,7 @@ class YFieldController(Controller):
 class NavigateController(YFieldController):
     """`YFieldController` of the navigation field; goal text ``"x=e1:0.6,y=e3:0.3"``."""
 
-    goal_topic = "/agv/nav_goal"
+    goal_kind = GoalKind.NAVIGATION
 
     def __init__(self, graph, dock_tol: float, goal: str, min_separation: float = 0.0):
         self._graph, self._tol = graph, dock_tol
@@ -210,7 +161,7 @@ class NavigateController(YFieldController):
 
         if not goal:
             raise ModeError("mode navigate needs a goal: set the supervisor parameter 'goal' "
-                            "(or publish on /agv/nav_goal) to the two goal positions, e.g. "
+                            "(or send a navigation goal at run time) to the two goal positions, e.g. "
                             "'x=e1:0.6,y=e3:0.3'")
         try:
             return NavigationField.from_string(goal, min_separation=self.min_separation)
@@ -231,7 +182,7 @@ class NavigateController(YFieldController):
 class WordFieldController(YFieldController):
     """`YFieldController` of a field built from a word goal (modes ``pattern``, ``blocking_zones``).
 
-    The word comes from the ``goal`` parameter or, at run time, from ``/agv/word_goal``;
+    The word comes from the ``goal`` parameter or, at run time, as a goal of kind `GoalKind.WORD`;
     until a word is known every step raises a `ModeError` starting with "waiting", which
     the supervisor reports as waiting (zero commands, not a protective stop).
 
@@ -241,7 +192,7 @@ class WordFieldController(YFieldController):
     new field is ready, and it is swapped in at the next step, without stopping.
     """
 
-    goal_topic = "/agv/word_goal"
+    goal_kind = GoalKind.WORD
 
     def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0,
                  check_word=None, build_in_background: bool = False):
@@ -301,7 +252,7 @@ class WordFieldController(YFieldController):
         if self.field is None:
             if self.pending_word is not None:
                 raise ModeError(f"waiting for the field of the word {self.pending_word} to be built")
-            raise ModeError(f"waiting for a word goal (parameter 'goal' or topic {self.goal_topic})")
+            raise ModeError("waiting for a word goal (parameter 'goal' or a word goal at run time)")
         return super().step(t, positions)
 
     def status(self, positions) -> dict:
@@ -328,7 +279,7 @@ def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
 def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
-    from agv_graph_control.grammar.words import parse_realizable
+    from agv_graph_control.grammar.realizability import parse_realizable
 
     dwell = float(params.get("dwell", 1.0))
     _check_min_hold(params, "pattern", dwell)
@@ -366,7 +317,7 @@ _BZ_GATE = 0.05
 
 
 def _blocking_zones(params: dict) -> Controller:
-    from agv_graph_control.baselines.blocking_zones import BlockingZoneController
+    from agv_graph_control.control.blocking_zones import BlockingZoneController
 
     dwell = float(params.get("dwell", 0.0))
     separation = float(params.get("min_separation", 0.1))
@@ -395,7 +346,7 @@ def _blocking_zones(params: dict) -> Controller:
 
 def _single(params: dict) -> Controller:
     # Imported when the mode is used, as the other factories import their fields.
-    from agv_graph_control.single.supervisor_mode import make_single_controller
+    from agv_graph_control.control.single_mode import make_single_controller
 
     return make_single_controller(params)
 

@@ -435,7 +435,7 @@ def grant(graph, state, motion, claims: Mapping[str, list], min_separation: floa
         distance; it is cut where it would come closer than ``min_separation`` to a claim
         (or, when the vehicle is already closer, closer than it is).
     """
-    from agv_graph_control.control.kinematics import Motion
+    from agv_graph_control.control.motion import Motion
 
     u = min(abs(motion.speed), max_speed)
     v = min(abs(state.velocity), max_speed)

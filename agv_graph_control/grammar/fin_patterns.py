@@ -48,7 +48,7 @@ from agv_graph_control.grammar.realizability_grid import build_grid, docking_seq
 from agv_graph_control.grammar.symbols import DOCK_TOL
 from agv_graph_control.grammar.words import Word, WordError, format_word
 from agv_graph_control.grammar.words import orientation as word_orientation
-from agv_graph_control.grammar.words import parse_realizable as words_parse_realizable
+from agv_graph_control.grammar.realizability import parse_realizable as words_parse_realizable
 from agv_graph_control.ygraph.configuration import is_fin, normalize
 from agv_graph_control.ygraph.configuration import separation as pair_separation
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
@@ -83,7 +83,7 @@ class WordNotRealizable(WordError):
 
 
 def parse_realizable(text) -> tuple:
-    """Parse a word and require it to be realizable (``grammar.words.parse_realizable``); its letters.
+    """Parse a word and require it to be realizable (``grammar.realizability.parse_realizable``); its letters.
 
     Raises
     ------
@@ -132,7 +132,7 @@ def time_optimal_waypoints(letters: tuple, dwell: float, separation: float, n: i
         and back out the same way) or uses both diagonals of a grid square. None for a word
         with a repeated letter (the search takes distinct letters only) or no lap.
     """
-    from agv_graph_control.baselines.time_optimal import optimal_schedule
+    from agv_graph_control.plan.time_optimal import optimal_schedule
 
     if len(set(letters)) != len(letters):
         return None

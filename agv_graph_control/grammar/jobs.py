@@ -15,8 +15,9 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
+from agv_graph_control.grammar.realizability import parse_realizable
 from agv_graph_control.grammar.symbols import SYMBOLS, symbol_index
-from agv_graph_control.grammar.words import MAX_WORD_CHARS, Word, WordError, parse_realizable
+from agv_graph_control.grammar.words import MAX_WORD_CHARS, Word, WordError
 
 #: Largest number of repetitions a job may ask for.
 MAX_REPETITIONS = 1_000_000

@@ -1,6 +1,6 @@
 """Reference laps off the grid: the continuous retiming of a grid lap, and the corner lap of a degenerate word.
 
-A grid lap (:func:`agv_graph_control.baselines.time_optimal.optimal_schedule`) moves
+A grid lap (:func:`agv_graph_control.plan.time_optimal.optimal_schedule`) moves
 both AGVs in steps of h = 1/n. Where T* is a limit, the grid costs a fixed number
 of steps per lap: typically a *corner swap*, one AGV leaving its dock while the
 other reaches its own on another edge, which takes one step h because the two

@@ -25,43 +25,11 @@ import numpy as np
 
 from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
                                               decode_mode)
+from agv_graph_control.grammar.cycles import MIN_HOLD, debounce_events, last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
 from agv_graph_control.grammar.words import Word, is_monotone, parse_monotone, parse_word
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
-
-#: Docking events held for less than this (time units) are dropped by :func:`debounce_events`.
-MIN_HOLD = 1e-9
-
-
-def debounce_events(events, min_hold: float = MIN_HOLD):
-    """Drop docking events that another event follows within ``min_hold``.
-
-    When both AGVs reach a double dock together, their docking thresholds are
-    crossed a few floating-point units apart, and an event-exact integrator
-    records the single-dock symbol of the first for a time of order 1e-15. Such
-    an event is an artefact, not a docking; this keeps the last event of every
-    such burst.
-
-    Parameters
-    ----------
-    events : list of (float, int)
-        (time, symbol) of one run, in time order.
-    min_hold : float
-        Shortest time a symbol must be held to count.
-
-    Returns
-    -------
-    list of (float, int)
-    """
-    out = []
-    for i, (t, k) in enumerate(events):
-        if i + 1 < len(events) and events[i + 1][0] - t < min_hold:
-            continue
-        if out and out[-1][1] == k:
-            continue
-        out.append((t, k))
-    return out
 
 
 def observed_cycle(events, min_repeats: int = 2):
@@ -70,12 +38,10 @@ def observed_cycle(events, min_repeats: int = 2):
     Returns
     -------
     cycle : list of int or None
-        Symbols of the last lap (see ``sim.semiflow.last_lap``).
+        Symbols of the last lap (see `agv_graph_control.grammar.cycles.last_lap`).
     period : float or None
         Its duration.
     """
-    from agv_graph_control.sim.semiflow import last_lap
-
     return last_lap(debounce_events(events), min_repeats=min_repeats)
 
 

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .symbols import SYMBOLS, symbol_docks
-from .words import format_word, is_monotone
+from .words import Word, WordError, format_word, is_monotone, orientation, parse_word
 
 #: Most orderings of repeated single-dock letters searched exhaustively by :func:`crossing_number`.
 EXACT_ORDERINGS = 40320
@@ -489,3 +489,26 @@ def count_cyclic_classes_by_enumeration(n: int) -> dict:
     out["realizable_non_monotone"] = out["realizable"] - out["monotone"]
     out["not_realizable"] = out["total"] - out["realizable"]
     return out
+
+
+def parse_realizable(text) -> Word:
+    """Parse a word and require it to be realizable on the full configuration space.
+
+    Monotone words and every other word in which no double dock occurs twice
+    (this module, docs/grammar.md "Which words can be realized"). The
+    returned :class:`Word` has orientation +1 or -1 if the word is monotone, 0 otherwise
+    (it then runs through the fins).
+
+    Raises
+    ------
+    WordError
+        If it does not parse, or is not realizable (the message gives the obstruction;
+        ``suggestions`` realizable words close to it).
+    """
+    letters = parse_word(text)
+    ok, _ = decide(letters)
+    if not ok:
+        obstruction = analyze(letters).obstruction
+        raise WordError(obstruction.message, text if isinstance(text, str) else format_word(letters),
+                        format_word(letters), obstruction.suggestions)
+    return Word(letters, orientation(letters))

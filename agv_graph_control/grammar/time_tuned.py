@@ -1,7 +1,7 @@
 """Time-tuned pattern fields: a word's time-optimal lap as an attracting, phase-locked cycle.
 
 The reference lap gamma is one optimal lap of the bound T*(word)
-(:func:`agv_graph_control.baselines.time_optimal.optimal_schedule` on a grid of
+(:func:`agv_graph_control.plan.time_optimal.optimal_schedule` on a grid of
 ``n`` steps per edge): a closed, piecewise linear motion of the pair, each AGV
 at speed 0 or 1, at least delta apart, touching exactly the word's docking zones
 in order and staying in each for at least tau. It is cut into *segments* on which
@@ -62,7 +62,7 @@ DEFAULT_MARGIN = 0.0
 
 @functools.lru_cache(maxsize=64)
 def _schedule(letters: tuple, dwell: float, separation: float, n: int):
-    from agv_graph_control.baselines.time_optimal import optimal_schedule
+    from agv_graph_control.plan.time_optimal import optimal_schedule
 
     return optimal_schedule(letters, dwell, separation, n)
 
@@ -78,7 +78,7 @@ def grid_steps(dwell: float, separation: float, min_steps: int = 40) -> int:
     ValueError
         If the separation is not a multiple of 1/n for some n <= 80.
     """
-    from agv_graph_control.baselines.time_optimal import base_grid
+    from agv_graph_control.plan.time_optimal import base_grid
 
     if not 0 < separation < 1:
         raise ValueError(f"separation delta must be in (0, 1) edge lengths, got {separation}")
@@ -288,7 +288,7 @@ class TimeTunedField(ConfigurationField):
             raise ValueError(f"margin eps must be in [0, 1), got {margin}")
         if gain <= 0:
             raise ValueError(f"gain k must be > 0, got {gain}")
-        from agv_graph_control.baselines.time_optimal import common_corner
+        from agv_graph_control.plan.time_optimal import common_corner
 
         corner = common_corner(tuple(w.letters))
         # The corner lap keeps the AGVs near two different leaves (about 2 apart): a wide tube is as

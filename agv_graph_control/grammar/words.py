@@ -425,28 +425,3 @@ def parse_monotone(text) -> Word:
         raise WordError(rep.reason, text if isinstance(text, str) else format_word(letters),
                         format_word(letters), rep.suggestions)
     return Word(letters, rep.orientation)
-
-
-def parse_realizable(text) -> Word:
-    """Parse a word and require it to be realizable on the full configuration space.
-
-    Monotone words and every other word in which no double dock occurs twice
-    (``grammar.realizability``, docs/grammar.md "Which words can be realized"). The
-    returned :class:`Word` has orientation +1 or -1 if the word is monotone, 0 otherwise
-    (it then runs through the fins).
-
-    Raises
-    ------
-    WordError
-        If it does not parse, or is not realizable (the message gives the obstruction;
-        ``suggestions`` realizable words close to it).
-    """
-    from .realizability import analyze, decide
-
-    letters = parse_word(text)
-    ok, _ = decide(letters)
-    if not ok:
-        obstruction = analyze(letters).obstruction
-        raise WordError(obstruction.message, text if isinstance(text, str) else format_word(letters),
-                        format_word(letters), obstruction.suggestions)
-    return Word(letters, orientation(letters))

@@ -128,7 +128,7 @@ class SupervisorNode(Node):
         if n is not None and len(self.agv_ids) != n:
             raise ValueError(f"mode {self.mode!r} drives {n} AGVs; agv_ids has {len(self.agv_ids)}: "
                              f"{self.agv_ids}")
-        if goal and self.controller.goal_topic is None:
+        if goal and self.controller.goal_kind is None:
             raise ValueError(f"mode {self.mode!r} takes no goal; leave 'goal' empty")
 
         self.t0 = time.monotonic()
@@ -159,8 +159,9 @@ class SupervisorNode(Node):
         self.events_pub = self.create_publisher(String, topics.EVENTS, QOS["event"])
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
-        if self.controller.goal_topic:
-            self.create_subscription(String, self.controller.goal_topic, self.on_goal, QOS["latched"])
+        if self.controller.goal_kind is not None:
+            self.create_subscription(String, topics.goal_topic(self.controller.goal_kind), self.on_goal,
+                                     QOS["latched"])
             if goal:
                 self._set_goal(goal)
         self.create_timer(1.0 / self.rate_hz, self.watchdog)

@@ -29,7 +29,7 @@ from agv_graph_control.nodes.common import QOS
 from agv_graph_control.process_client import wait_until
 
 #: The topic each mode reads its run-time goal from (``set_goal``); test_testing_api checks
-#: it against the controllers' own ``goal_topic``.
+#: it against the topics of the controllers' own ``goal_kind``.
 GOAL_TOPICS = {"navigate": topics.NAV_GOAL, "single": topics.PATTERN,
                "pattern": topics.WORD_GOAL, "blocking_zones": topics.WORD_GOAL}
 #: Seconds `publish_job`, `set_goal` and `displace` wait for a subscriber by default.

@@ -26,6 +26,15 @@ SCHEDULER_JOBS = "/agv/scheduler/jobs"
 SCHEDULER_STATUS = "/agv/scheduler/status"
 
 
+#: The topic of each kind of run-time goal (`agv_graph_control.control.controller.GoalKind`).
+GOAL_TOPICS = {"navigation": NAV_GOAL, "word": WORD_GOAL, "block": PATTERN}
+
+
+def goal_topic(kind) -> str | None:
+    """The topic (std_msgs/String, latched) a controller's goal ``kind`` arrives on; None for none."""
+    return None if kind is None else GOAL_TOPICS[getattr(kind, "value", kind)]
+
+
 def state_topic(agv_id: str) -> str:
     """The vehicle's state: ``/agv/<id>/state``."""
     return f"/agv/{agv_id}/state"

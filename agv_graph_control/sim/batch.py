@@ -6,8 +6,9 @@ from collections import Counter
 
 import numpy as np
 
+from agv_graph_control.grammar.cycles import canonical_rotation, last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS
-from agv_graph_control.sim.semiflow import SimulationResult, canonical_rotation, last_lap
+from agv_graph_control.sim.semiflow import SimulationResult
 
 
 def random_starts(n: int, seed: int = 0, fin_fraction: float = 1.0 / 3.0):

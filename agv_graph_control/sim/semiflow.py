@@ -41,6 +41,7 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
+from agv_graph_control.grammar.cycles import canonical_rotation, last_lap  # noqa: F401  (re-exported)
 from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
 from agv_graph_control.ygraph.configuration import is_fin, normalize, separation
 from agv_graph_control.ygraph.field import ConfigurationField
@@ -591,45 +592,3 @@ def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol
                             min_separation=sep_min, collided=collided, lyapunov_increases=lyap_up,
                             steps=iterations, trajectory=trajectory, stalled=stalled, run_steps=run_steps,
                             rejected_steps=rejected)
-
-
-def last_lap(events, min_repeats: int = 2):
-    """The docking cycle an event sequence has settled into.
-
-    Parameters
-    ----------
-    events : list of (float, int)
-        Docking events (time, symbol) of one run.
-    min_repeats : int
-        How many consecutive repetitions of the cycle the tail must show.
-
-    Returns
-    -------
-    cycle : list of int or None
-        The shortest block of symbols the tail of the sequence repeats, ending
-        with the last event; None if the tail shows no repetition.
-    period : float or None
-        Time between the last two entries of the cycle's last symbol at the same
-        position (one lap).
-    """
-    syms = [s for _, s in events]
-    times = [t for t, _ in events]
-    n = len(syms)
-    for p in range(1, n // min_repeats + 1):
-        tail = syms[n - p:]
-        if all(syms[n - (r + 1) * p: n - r * p] == tail for r in range(min_repeats)):
-            period = times[n - 1] - times[n - 1 - p]
-            return tail, period
-    return None, None
-
-
-def canonical_rotation(cycle):
-    """Rotate a cycle of symbol indices to its lexicographically least rotation.
-
-    For distinct symbols that is the rotation starting at the smallest one; with a repeated
-    symbol (words through the fins) it is still one rotation per cyclic word.
-    """
-    if not cycle:
-        return cycle
-    c = list(cycle)
-    return min(c[i:] + c[:i] for i in range(len(c)))

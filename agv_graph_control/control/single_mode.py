@@ -1,9 +1,9 @@
 """Supervisor mode ``single``: one AGV on any graph under the latched hybrid controller.
 
-Pure Python (no rclpy): a `agv_graph_control.control.modes.Controller` over `HybridController`.
-The block is the supervisor's ``goal`` parameter (``"a,b,c"``; ``EDGE@DIST`` sets a goal)
-and can be replaced at run time on ``/agv/pattern`` (std_msgs/String, latched). Each hybrid
-switch is reported on ``/agv/events`` as a goal visit; ``/agv/cspace`` carries the state, the
+Pure Python (no rclpy): a `agv_graph_control.control.controller.Controller` over
+`HybridController`. The block is the supervisor's ``goal`` parameter (``"a,b,c"``;
+``EDGE@DIST`` sets a goal) and can be replaced at run time (a goal of kind
+`GoalKind.BLOCK`, on ``/agv/pattern``: docs/ros.md). Each hybrid switch is reported on ``/agv/events`` as a goal visit; ``/agv/cspace`` carries the state, the
 observed excursion, the G-iterates and whether they agree.
 """
 
@@ -12,14 +12,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from agv_graph_control.control.controller import ControlOutput, Controller, GoalKind, ModeError
 from agv_graph_control.control.kinematics import Motion
-from agv_graph_control.control.modes import ControlOutput, Controller, ModeError
-
-from .hybrid_controller import HybridController, OutsideDomainError
-from .language import BlockError
-
-#: Topic on which a new block is accepted at run time.
-PATTERN_TOPIC = "/agv/pattern"
+from agv_graph_control.single.hybrid_controller import HybridController, OutsideDomainError
+from agv_graph_control.single.language import BlockError
 
 #: How many observed letters ``status`` reports (the most recent ones).
 STATUS_LETTERS = 64
@@ -47,7 +43,7 @@ class SingleModeController(Controller):
     """
 
     n_agvs = 1
-    goal_topic = PATTERN_TOPIC
+    goal_kind = GoalKind.BLOCK
 
     def __init__(self, graph, pattern: str, speed: float = 1.0):
         self.graph = graph
@@ -58,7 +54,7 @@ class SingleModeController(Controller):
     def _make(self, pattern: str) -> HybridController:
         if not pattern or not str(pattern).strip():
             raise ModeError("mode single needs a block: set the supervisor parameter 'goal' (or "
-                            f"publish on {PATTERN_TOPIC}) to the edges to visit in turn, a "
+                            "send a block at run time) to the edges to visit in turn, a "
                             f"closed legal cycle such as '{','.join(self.graph.edge_names[:2])}'")
         try:
             return HybridController(self.graph, str(pattern), speed=self.speed)
