@@ -26,9 +26,6 @@ PENDING = {
     ("launch/agv_launch.py", "agv_graph_control.cli.run"):
         "the run-config reader (find_config, read_config) lives in cli/run.py, which another "
         "branch was rewriting when this check was written; it moves below nodes/ after the merge",
-    ("agv_graph_control/baselines/ros_period.py", "subprocess: agv_graph_control.cli.main"):
-        "measure_ros_period starts `agv run` (its summary and recording); it is to start the node "
-        "processes and a recording monitor itself through process_client",
     ("agv_graph_control/nodes/fault_campaign.py", "subprocess: agv_graph_control.cli.main"):
         "the fault campaign starts `agv run` with subprocess.Popen (a fifth process starter); it is to "
         "run the system through nodes.runner / process_client, or move above cli as measuring code",

@@ -1,25 +1,30 @@
 """The period a word's pattern realizes over ROS: the real system, run and measured.
 
-Starts the ROS system (two vehicle processes and the supervisor in mode ``pattern``)
-through ``agv run`` for a word (with the shared process client,
-`agv_graph_control.process_client`), records what the monitor receives, and measures the
-settled lap from the supervisor's docking events. This module starts processes and
-reads their recording; it does not import rclpy (``agv run`` does, in its own process).
+Starts the ROS system for a word (two vehicle processes, the supervisor in mode
+``pattern``, and a ``monitor`` process that records what it receives) with the shared
+process client (`agv_graph_control.process_client`), on a domain of its own, and measures
+the settled lap from the supervisor's docking events and the least separation from the
+recorded stamped states (`agv_graph_control.recording.Recording.least_separation`, the
+function ``agv run``'s summary uses). This module starts node processes and reads their
+recording; it imports neither rclpy nor the CLI.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import signal
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 
 from agv_graph_control.grammar.cycles import last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_monotone
-from agv_graph_control.process_client import NodeProcess, wait_until
+from agv_graph_control.graph import load_graph
+from agv_graph_control.process_client import ProcessGroup, wait_until
+from agv_graph_control.recording import read_recording
 
 
 @dataclass
@@ -41,9 +46,12 @@ class RosPeriod:
     laps : int
         Complete spellings of the word seen.
     safety_ok : bool
-        ``agv run`` saw no separation under the supervisor's minimum.
+        The recorded states came no closer than the supervisor's minimum separation.
     summary : dict
-        The ``agv run --json`` summary.
+        ``min_separation`` (least recorded, None without two stamped AGVs),
+        ``min_separation_allowed``, ``safety_violated``, ``docking_events``, ``duration``
+        (seconds run) and ``ended_by`` (``"laps"`` or ``"duration"``), the keys of
+        ``agv run --json`` that a period measurement needs.
     """
 
     word: str
@@ -104,6 +112,21 @@ def _laps(symbols: list[int], letters: list[int]) -> int:
     return sum(1 for i in range(len(symbols) - n + 1) if symbols[i:i + n] == letters)
 
 
+@contextlib.contextmanager
+def _own_domain():
+    """An isolated ROS_DOMAIN_ID (unless one is set) and localhost-only discovery, for the children."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" in env:
+        yield env
+        return
+    from domain_coordinator import domain_id
+
+    with domain_id() as did:
+        env["ROS_DOMAIN_ID"] = str(did)
+        yield env
+
+
 def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, time_scale: float = 1.0,
                        rate_hz: float = 50.0, min_separation: float = 0.02, extra: dict | None = None,
                        timeout: float | None = None, until_laps: int | None = None) -> RosPeriod:
@@ -129,8 +152,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
     timeout : float, optional
         Hard limit on the run (default duration + 90 s).
     until_laps : int, optional
-        End the run (SIGINT, as Ctrl-C) as soon as the word has been spelled this many
-        times; ``duration`` is then the deadline. Default: run for ``duration``.
+        End the run (SIGINT to every process, by PID) as soon as the word has been spelled
+        this many times; ``duration`` is then the deadline. Default: run for ``duration``.
 
     Returns
     -------
@@ -139,36 +162,54 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
     Raises
     ------
     RuntimeError
-        If ``agv run`` fails (its output is in the message).
+        If a node process exits before the end (its log tail is in the message).
     """
     w = parse_monotone(word)
-    with tempfile.TemporaryDirectory(prefix="agv-ros-period-") as tmp:
+    letters = list(w.letters)
+    with tempfile.TemporaryDirectory(prefix="agv-ros-period-") as tmp, _own_domain() as env:
         cfg = os.path.join(tmp, "pattern.yaml")
         rec = os.path.join(tmp, "run.jsonl")
         with open(cfg, "w") as f:
             f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra))
-        cmd = [sys.executable, "-m", "agv_graph_control.cli.main", "run", cfg, "--duration", str(duration),
-               "--record", rec, "--no-monitor", "--json", "--log-dir", os.path.join(tmp, "logs")]
-        letters = list(w.letters)
-        runner = NodeProcess("agv_run", cmd, os.path.join(tmp, "agv_run.log"))
+        group = ProcessGroup(os.path.join(tmp, "logs"), env=env)
+        ended_by = "duration"
         try:
-            if until_laps is not None:
-                wait_until(lambda: runner.poll() is not None
-                           or _laps([k for _, k in _recorded_events(rec)], letters) >= until_laps,
-                           timeout or duration + 90, f"{until_laps} laps of {w.text} over ROS",
-                           lambda: f"{_laps([k for _, k in _recorded_events(rec)], letters)} laps")
-                code = runner.stop(signal.SIGINT, timeout=30.0)
-            else:
-                wait_until(lambda: runner.poll() is not None, timeout or duration + 90, "the end of agv run",
-                           lambda: f"its output ends:\n{runner.log_tail()}")
-                code = runner.wait()
+            monitor = group.start([*_monitor_command(rec), "--ros-args", "-r", "__node:=monitor"], "monitor")
+            for name, kind in (("vehicle_x", "vehicle"), ("vehicle_y", "vehicle"), ("supervisor", "supervisor")):
+                group.node(kind, name, params_file=cfg)
+            start = time.monotonic()
+
+            def laps() -> int:
+                return _laps([k for _, k in _recorded_events(rec)], letters)
+
+            def done() -> bool:
+                if group.dead():
+                    return True
+                if until_laps is not None and laps() >= until_laps:
+                    return True
+                return time.monotonic() - start >= duration
+
+            wait_until(done, timeout or duration + 90, f"{until_laps or 'the'} laps of {w.text} over ROS",
+                       lambda: f"{laps()} laps")
+            dead = group.dead()
+            if dead:
+                p = dead[0]
+                raise RuntimeError(f"node {p.name} exited with code {p.returncode} after "
+                                   f"{time.monotonic() - start:.1f} s: {p.log_tail(20)}")
+            if until_laps is not None and laps() >= until_laps:
+                ended_by = "laps"
+            elapsed = time.monotonic() - start
         finally:
-            runner.stop()
-        out = runner.log()
-        if code not in (0, 1):
-            raise RuntimeError(f"agv run failed (exit {code}): {out[-2000:]}")
-        summary = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+            group.stop_all()
+        if not os.path.exists(rec):
+            raise RuntimeError(f"the recording monitor wrote nothing (exit {monitor.returncode}): "
+                               f"{monitor.log_tail(20)}")
         events = _recorded_events(rec)
+        least = read_recording(rec).least_separation(load_graph("Y"))
+    violated = least is not None and least < min_separation
+    summary = {"min_separation": least, "min_separation_allowed": float(min_separation),
+               "safety_violated": bool(violated), "docking_events": len(events),
+               "duration": round(elapsed, 3), "ended_by": ended_by}
     cycle, period = last_lap(events)
     matches = bool(cycle) and sorted(cycle) == sorted(letters) and len(cycle) == len(letters)
     if matches:
@@ -176,7 +217,13 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         rotated = cycle[i:] + cycle[:i]
         matches = rotated == letters
         cycle = rotated
-    laps = _laps([k for _, k in events], letters)
-    return RosPeriod(word=w.text, period=float(period) * 1.0 if (matches and period) else None,
-                     cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps,
-                     safety_ok=not summary.get("safety_violated", False), summary=summary)
+    laps_seen = _laps([k for _, k in events], letters)
+    return RosPeriod(word=w.text, period=float(period) if (matches and period) else None,
+                     cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps_seen,
+                     safety_ok=not violated, summary=summary)
+
+
+def _monitor_command(record: str) -> list[str]:
+    """The ``monitor`` executable recording to ``record`` (its options come before --ros-args)."""
+    return [sys.executable, "-m", "agv_graph_control.nodes.monitor", "--record", record, "--json",
+            "--refresh", "1", "--agv-ids", "x,y", "--graph", "Y"]
