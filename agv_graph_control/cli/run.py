@@ -12,15 +12,16 @@ part of the name before the first ``_`` is its executable (``vehicle_x`` ->
 
 from __future__ import annotations
 
-import ast
 import difflib
-import functools
-import importlib.util
 import json
 import math
 import os
 import sys
 from pathlib import Path
+
+# The parameters each node declares: its typed settings (test_cli_errors checks a running node).
+from agv_graph_control.control.settings import BUILTIN_PARAMETERS as _BUILTIN_PARAMETERS
+from agv_graph_control.control.settings import SupervisorSettings, known_parameters  # noqa: F401  (re-exported)
 
 #: Executables the runner can start.
 NODE_KINDS = ("vehicle", "supervisor", "scheduler")
@@ -89,37 +90,9 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
     return nodes, common
 
 
-#: Parameters every rclpy node declares itself.
-_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 #: Strings that the ROS params-file parser (YAML 1.1) reads as booleans unless quoted.
 _ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false False FALSE on On ON off Off OFF"
                           .split())
-
-
-@functools.lru_cache(maxsize=None)
-def known_parameters(kind: str) -> frozenset:
-    """Parameter names the node executable ``kind`` declares.
-
-    Read from its source (every ``declare(self, "NAME", ...)`` and
-    ``self.declare_parameter("NAME", ...)``), so that a new parameter is known as soon
-    as a node declares it; test_cli_errors checks the list against a running node.
-    """
-    spec = importlib.util.find_spec(f"agv_graph_control.nodes.{kind}")
-    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
-    names = set(_BUILTIN_PARAMETERS)
-    for call in ast.walk(tree):
-        if not isinstance(call, ast.Call):
-            continue
-        f = call.func
-        if isinstance(f, ast.Name) and f.id == "declare" and len(call.args) >= 2:
-            arg = call.args[1]
-        elif isinstance(f, ast.Attribute) and f.attr == "declare_parameter" and call.args:
-            arg = call.args[0]
-        else:
-            continue
-        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
-            names.add(arg.value)
-    return frozenset(names)
 
 
 def _nearest(name: str, known) -> str:
@@ -282,7 +255,8 @@ def run_settings(nodes, common: dict, path) -> dict:
         return sup[key] if key in sup else common.get(key, default)
 
     where = f"config {path}: node {name!r}"
-    ids = get("agv_ids", ["x", "y"])
+    defaults = SupervisorSettings()
+    ids = get("agv_ids", list(defaults.agv_ids))
     if not isinstance(ids, list) or not ids:
         raise ConfigError(f"{where}: agv_ids {ids!r}: give a list of AGV ids, e.g. [x, y]")
     try:
@@ -291,12 +265,12 @@ def run_settings(nodes, common: dict, path) -> dict:
         raise ConfigError(f"{where}: agv_ids: {exc}") from None
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{where}: agv_ids {ids}: give distinct ids")
-    graph = str(get("graph", "Y"))
+    graph = str(get("graph", defaults.graph))
     try:
         load_graph(graph)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{where}: graph {graph!r}: {exc}") from None
-    raw = get("min_separation", 0.05)
+    raw = get("min_separation", defaults.min_separation)
     try:
         if isinstance(raw, bool):
             raise ValueError

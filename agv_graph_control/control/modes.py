@@ -269,7 +269,7 @@ class WordFieldController(YFieldController):
 
 def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
     """Refuse a ``dock_min_hold`` that no single dock of ``dwell`` field time can last."""
-    hold = float(params.get("dock_min_hold", 0.0))
+    hold = float(params["dock_min_hold"])
     if hold > 0.0 and not hold < dwell:
         raise ModeError(f"dock_min_hold {hold:g} is not below dwell {dwell:g}: in mode {mode} an AGV "
                         f"stays docked about dwell for each letter, so no dock would count as an event; "
@@ -281,12 +281,12 @@ def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.pattern_field import PatternField
     from agv_graph_control.grammar.realizability import parse_realizable
 
-    dwell = float(params.get("dwell", 1.0))
+    dwell = float(params["dwell"])
     _check_min_hold(params, "pattern", dwell)
-    tuning = str(params.get("tuning", "chords"))
+    tuning = str(params["tuning"])
     if tuning not in PatternField.TUNINGS:
         raise ModeError(f"tuning {tuning!r}: use one of {', '.join(PatternField.TUNINGS)}")
-    separation = float(params.get("pattern_separation", 0.1))
+    separation = float(params["pattern_separation"])
     if tuning == "time_optimal":
         from agv_graph_control.grammar.time_tuned import grid_steps
 
@@ -296,7 +296,7 @@ def _pattern(params: dict) -> Controller:
             raise ModeError(f"pattern_separation: {exc}") from None
         # The tuned lap keeps separation >= delta; tracking may dip to 0.6 delta before the
         # chords take over: the protective stop must sit below that.
-        if float(params.get("min_separation", 0.0)) > 0.5 * separation:
+        if float(params["min_separation"]) > 0.5 * separation:
             raise ModeError(f"min_separation {params['min_separation']:g} is above half the pattern "
                             f"separation {separation:g}: the time-tuned lap keeps the AGVs "
                             f"{separation:g} apart and tracking may come to 0.6 of it; lower "
@@ -307,8 +307,8 @@ def _pattern(params: dict) -> Controller:
         return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
                             separation=separation)
 
-    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""), "pattern",
-                               min_hold=params.get("dock_min_hold", 0.0), check_word=parse_realizable,
+    return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
+                               min_hold=params["dock_min_hold"], check_word=parse_realizable,
                                build_in_background=tuning == "time_optimal")
 
 
@@ -319,14 +319,20 @@ _BZ_GATE = 0.05
 def _blocking_zones(params: dict) -> Controller:
     from agv_graph_control.control.blocking_zones import BlockingZoneController
 
-    dwell = float(params.get("dwell", 0.0))
-    separation = float(params.get("min_separation", 0.1))
-    radius = float(params.get("junction_radius", 0.1))
+    dwell = float(params["dwell"])
+    min_separation = float(params["min_separation"])
+    # The design separation of the zone layout, apart from the safety threshold min_separation.
+    separation = float(params["zone_separation"])
+    radius = float(params["junction_radius"])
     # Checked here, at start-up, rather than when the first word arrives (and blamed on it).
-    if radius < separation:
-        raise ModeError(f"junction_radius {radius:g} is below min_separation {separation:g}: two "
+    if radius < min_separation:
+        raise ModeError(f"junction_radius {radius:g} is below min_separation {min_separation:g}: two "
                         "AGVs just outside the junction zone on different edges would be closer than "
-                        f"min_separation; set junction_radius >= {separation:g} (or lower min_separation)")
+                        f"min_separation; set junction_radius >= {min_separation:g} (or lower min_separation)")
+    if radius < separation:
+        raise ModeError(f"junction_radius {radius:g} is below zone_separation {separation:g}, the separation "
+                        f"the zone layout is designed for; set junction_radius >= {separation:g} (or lower "
+                        "zone_separation)")
     if not float(params["dock_tol"]) < _BZ_GATE < 1.0 - radius:
         raise ModeError(f"junction_radius {radius:g} leaves no room for the zone gate {_BZ_GATE:g} on an "
                         f"edge of length 1 (with dock_tol {float(params['dock_tol']):g}); set "
@@ -336,12 +342,12 @@ def _blocking_zones(params: dict) -> Controller:
     def make(word):
         # gate/margin/slow_distance: a sampled loop must not overshoot a gate or a zone boundary.
         return BlockingZoneController(word, dwell=dwell, separation=separation, junction_radius=radius,
-                                      speed=float(params.get("max_speed", 1.0)),
+                                      speed=float(params["max_speed"]),
                                       dock_tol=float(params["dock_tol"]), gate=_BZ_GATE, margin=0.05,
                                       slow_distance=0.1)
 
-    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
-                               "blocking_zones", min_hold=params.get("dock_min_hold", 0.0))
+    return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"],
+                               "blocking_zones", min_hold=params["dock_min_hold"])
 
 
 def _single(params: dict) -> Controller:
@@ -361,12 +367,18 @@ def register_mode(name: str, factory: Callable[[dict], Controller]) -> None:
 
 
 def make_controller(mode: str, params: dict) -> Controller:
-    """The controller of ``mode``; `ModeError` naming the known modes otherwise."""
+    """The controller of ``mode``; `ModeError` naming the known modes otherwise.
+
+    A parameter missing from ``params`` takes its default from
+    `agv_graph_control.control.settings.SupervisorSettings` (the one place defaults are written).
+    """
+    from agv_graph_control.control.settings import SupervisorSettings
+
     try:
         factory = MODES[mode]
     except KeyError:
         raise ModeError(f"unknown mode {mode!r}; known modes: {', '.join(sorted(MODES))}") from None
-    return factory(params)
+    return factory({**SupervisorSettings().mode_params(), **params})
 
 
 def _circulating(params: dict) -> Controller:
@@ -374,12 +386,11 @@ def _circulating(params: dict) -> Controller:
 
     # On D, r = L(r0, t) along the circulating flow (MATH.md 5.1): never decreasing.
     return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True,
-                            min_hold=params.get("dock_min_hold", 0.0))
+                            min_hold=params["dock_min_hold"])
 
 
 register_mode("circulating", _circulating)
-register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", ""),
-                                                       p.get("min_separation", 0.0)))
+register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p["goal"], p["min_separation"]))
 register_mode("pattern", _pattern)
 register_mode("blocking_zones", _blocking_zones)
 register_mode("single", _single)

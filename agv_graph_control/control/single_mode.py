@@ -108,5 +108,4 @@ def make_single_controller(params: dict) -> SingleModeController:
 
     ``params`` holds ``graph``, ``goal`` (the block) and ``max_speed``.
     """
-    return SingleModeController(params["graph"], params.get("goal", ""),
-                                speed=float(params.get("max_speed", 1.0)))
+    return SingleModeController(params["graph"], params["goal"], speed=float(params["max_speed"]))

@@ -120,6 +120,27 @@ def declare(node, name, default, description, *, lo=None, hi=None):
     return value
 
 
+def declare_settings(node, settings_class):
+    """Declare every parameter of ``settings_class`` (`agv_graph_control.control.settings`) on
+    ``node`` with its descriptor and range (`declare`); return the typed settings.
+
+    A ``string[]`` parameter whose default is empty is declared by type (rclpy cannot infer
+    the type of an empty list); its value is then an empty tuple when unset.
+    """
+    from rclpy.parameter import Parameter
+
+    values = {}
+    for spec in settings_class.specs():
+        text = spec.description.replace("`", "") + (f" ({spec.unit})" if spec.unit else "")
+        if spec.type_name == "string[]" and not spec.default:
+            values[spec.name] = node.declare_parameter(
+                spec.name, Parameter.Type.STRING_ARRAY, ParameterDescriptor(description=text)).value or ()
+        else:
+            default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+            values[spec.name] = declare(node, spec.name, default, text, lo=spec.lo, hi=spec.hi)
+    return settings_class.from_values(values)
+
+
 def refuse_changes(node, apply=None):
     """Refuse run-time parameter changes with a reason (the parameters are read at start-up).
 

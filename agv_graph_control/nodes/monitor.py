@@ -13,8 +13,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from agv_graph_control.control.settings import MonitorSettings
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, shutdown
+from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
 
 _RATE_WINDOW = 2.0
@@ -89,10 +90,10 @@ class MonitorNode(Node):
         super().__init__("monitor", **kwargs)
         from agv_graph_control.graph import load_graph
 
-        self.agv_ids = [topics.check_agv_id(i) for i in
-                        declare(self, "agv_ids", ["x", "y"], "AGV ids to show")]
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        self.graph = load_graph(spec)
+        # Its parameters: control.settings.MonitorSettings.
+        st = self.settings = declare_settings(self, MonitorSettings)
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        self.graph = load_graph(st.graph)
         self.recorder = recorder
         self.t0 = time.monotonic()
         self.states = {i: None for i in self.agv_ids}

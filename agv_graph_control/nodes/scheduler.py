@@ -5,16 +5,15 @@ from __future__ import annotations
 import json
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from agv_graph_control.control.settings import SchedulerSettings, help_text
 from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
 
 DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
 
@@ -29,11 +28,7 @@ the goal and the status says idle.
 
 usage: scheduler [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  jobs                 string[]  initial queue, e.g. ['(x1)(y1)*2', '(x1y2)(x2y1)']
-                                 (count as WORD*N; default: empty, wait for jobs)
-  default_repetitions  int       repetitions of a job given without a count, [1, 1000000] (default 1)
-  status_period        double    seconds between periodic status messages, [0.05, 3600] (default 1.0)
+%s
 
 a job (parameter entry or message on /agv/scheduler/jobs): 'WORD', 'WORD*N', 'N*WORD'
 or JSON {"word": "(x1)(y1)", "repetitions": 3}; one message may hold several jobs
@@ -53,14 +48,9 @@ class SchedulerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("scheduler", **kwargs)
-        jobs = self.declare_parameter(
-            "jobs", Parameter.Type.STRING_ARRAY,
-            ParameterDescriptor(description="initial job queue: words with optional counts, "
-                                "e.g. '(x1)(y1)*2'")).value or []
-        reps = declare(self, "default_repetitions", 1, "repetitions of a job given without a count",
-                       lo=1, hi=1_000_000)
-        period = declare(self, "status_period", 1.0, "seconds between periodic status messages",
-                         lo=0.05, hi=3600.0)
+        # Every parameter: control.settings.SchedulerSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, SchedulerSettings)
+        jobs, reps, period = list(st.jobs), st.default_repetitions, st.status_period
         refuse_changes(self)
         self.queue = JobQueue(reps)
         self.last_refusal = None
@@ -145,7 +135,7 @@ class SchedulerNode(Node):
 
 
 def main(args=None) -> int:
-    return main_for(SchedulerNode, DESCRIPTION, args)
+    return main_for(SchedulerNode, DESCRIPTION % help_text(SchedulerSettings), args)
 
 
 if __name__ == "__main__":

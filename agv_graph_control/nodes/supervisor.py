@@ -17,12 +17,12 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
-from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
-                                                          DEFAULT_VALIDITY, AuthorityLedger, default_deceleration, grant,
+from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
                                                           route_speeds, separating_speed)
+from agv_graph_control.control.settings import SupervisorSettings, help_text
 from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
                                                      state_from_fields, tables)
 
@@ -43,21 +43,9 @@ pushed onto another) is recovered by moving the AGVs apart; both are reported on
 
 usage: supervisor [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  mode            string    controller: %s (default circulating)
-  graph           string    'Y' or a graph YAML path (default Y)
-  agv_ids         string[]  AGV ids, in the mode's order (x, y) (default [x, y])
-  max_speed       double    speed limit of every AGV, (0, 100] (default 1.0)
-  rate_hz         double    stale-state watchdog rate, [1, 2000] (default 50)
-  cspace_rate_hz  double    /agv/cspace rate, [0.1, 1000] (default 20)
-  state_timeout   double    a state older than this (stamp or arrival) is stale, s (default 0.5)
-  min_separation  double    least along-graph distance kept between AGVs (default 0.05)
-  authority_validity double seconds an authority is valid after its state's stamp (default 0.5)
-  deceleration    double    the vehicles' braking deceleration, sizes the routes (default 0:
-                            the one that stops them from max_speed within 1/16)
-  dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
-  goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
-  marker_rate_hz  double    /agv/markers rate (default 5)
+modes: %s
+
+%s
 
 topics: subscribes /agv/<id>/state; publishes /agv/<id>/cmd, /agv/cspace,
 /agv/events, /agv/markers, /diagnostics. See docs/ros.md.
@@ -72,54 +60,20 @@ class SupervisorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("supervisor", **kwargs)
         from agv_graph_control.graph import load_graph
-        from agv_graph_control.grammar.symbols import DOCK_TOL
 
-        self.mode = declare(self, "mode", "circulating", f"controller ({', '.join(sorted(MODES))})")
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        self.agv_ids = [topics.check_agv_id(i) for i in
-                        declare(self, "agv_ids", ["x", "y"], "AGV ids in the mode's order")]
-        self.max_speed = declare(self, "max_speed", 1.0, "speed limit of every AGV", lo=1e-6, hi=100.0)
-        self.rate_hz = declare(self, "rate_hz", 50.0, "stale-state watchdog rate (Hz)",
-                               lo=1.0, hi=2000.0)
-        cspace_rate = declare(self, "cspace_rate_hz", 20.0, "/agv/cspace rate (Hz)", lo=0.1, hi=1000.0)
-        self.state_timeout = declare(self, "state_timeout", 0.5, "stale-state timeout (s)",
-                                     lo=1e-3, hi=3600.0)
-        self.min_separation = declare(self, "min_separation", DEFAULT_MIN_SEPARATION,
-                                      "least along-graph distance kept between AGVs", lo=0.0, hi=1e9)
-        self.validity = declare(self, "authority_validity", DEFAULT_VALIDITY,
-                                "seconds a movement authority is valid after its state's stamp",
-                                lo=1e-3, hi=60.0)
-        self.deceleration = declare(self, "deceleration", 0.0,
-                                    "the vehicles' braking deceleration (edge lengths per s^2); 0: the "
-                                    "one that stops them from max_speed within 1/16", lo=0.0,
-                                    hi=1e6) or default_deceleration(self.max_speed)
-        dock_tol = declare(self, "dock_tol", DOCK_TOL, "docking tolerance (edge lengths)",
-                           lo=1e-9, hi=0.5)
-        goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")
-        marker_rate = declare(self, "marker_rate_hz", 5.0, "/agv/markers rate (Hz)", lo=0.1, hi=100.0)
-        dwell = declare(self, "dwell", 1.0, "modes pattern and blocking_zones: time units an AGV stays "
-                        "docked for each letter", lo=0.0, hi=3600.0)
-        tuning = declare(self, "tuning", "chords", "mode pattern: 'chords' (the chord-switching controller) "
-                         "or 'time_optimal' (tracks the word's time-optimal lap; use rate_hz 200)")
-        pattern_separation = declare(self, "pattern_separation", 0.1, "mode pattern, tuning time_optimal: "
-                                     "the separation delta the tuned lap keeps (a multiple of 0.0125)",
-                                     lo=0.0125, hi=0.5)
-        junction_radius = declare(self, "junction_radius", 0.1, "mode blocking_zones: the junction zone "
-                                  "reaches this far along each edge (>= min_separation)", lo=0.0, hi=0.99)
-        self.time_scale = declare(self, "time_scale", 1.0, "field time units per second: the field runs "
-                                  "this much faster than real time (speeds are still capped at max_speed)",
-                                  lo=0.01, hi=100.0)
-        min_hold = declare(self, "dock_min_hold", 0.05, "field time a single dock must last to be an event "
-                           "(shorter ones are sampling transients); keep it below dwell", lo=0.0, hi=60.0)
+        # Every parameter: control.settings.SupervisorSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, SupervisorSettings)
+        self.mode, spec, goal = st.mode, st.graph, st.goal
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        self.max_speed, self.rate_hz, self.state_timeout = st.max_speed, st.rate_hz, st.state_timeout
+        cspace_rate, marker_rate = st.cspace_rate_hz, st.marker_rate_hz
+        self.min_separation, self.validity, self.time_scale = st.min_separation, st.authority_validity, st.time_scale
+        self.deceleration = st.deceleration or default_deceleration(self.max_speed)
         refuse_changes(self)
         if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
         self.graph = load_graph(spec)
-        params = {"graph": self.graph, "agv_ids": list(self.agv_ids), "dock_tol": dock_tol,
-                  "goal": goal, "max_speed": self.max_speed, "dwell": dwell,
-                  "dock_min_hold": min_hold, "junction_radius": junction_radius,
-                  "min_separation": self.min_separation, "tuning": tuning,
-                  "pattern_separation": pattern_separation}
+        params = {**st.mode_params(), "graph": self.graph, "agv_ids": list(self.agv_ids)}
         try:
             self.controller = make_controller(self.mode, params)
         except ModeError as exc:
@@ -478,7 +432,7 @@ class SupervisorNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``supervisor`` executable."""
-    return main_for(SupervisorNode, DESCRIPTION % ", ".join(sorted(MODES)), args)
+    return main_for(SupervisorNode, DESCRIPTION % (", ".join(sorted(MODES)), help_text(SupervisorSettings)), args)
 
 
 if __name__ == "__main__":

@@ -12,19 +12,17 @@ import time
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
-from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
-                                                          AuthorityError, authority_from_lists, default_deceleration,
+from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
+from agv_graph_control.control.settings import VehicleSettings, help_text
 from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields, tables
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -54,27 +52,7 @@ authority stay). It saves its position to state_file when it changes (at most ev
 
 usage: vehicle [--help] --ros-args [-r __node:=NAME] [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  agv_id            string    AGV id, topic token (default x)
-  graph             string    'Y' or a graph YAML path (default Y)
-  initial_edge      string    start edge (default e1); ignored when state_file exists
-  initial_position  double    start distance from the edge's tail (default 0.5)
-  max_speed         double    speed limit, edge lengths per second, (0, 100] (default 1.0)
-  deceleration      double    braking deceleration, edge lengths/s^2 (default 0: the one
-                              that stops it from max_speed within 1/16, 8 at max_speed 1)
-  rate_hz           double    integration and state rate, [1, 2000] (default 50)
-  command_timeout   double    arrival watchdog: seconds without a valid command before a
-                              protective stop, (0, 3600] (default 0.5)
-  min_separation    double    the vehicle's own protective stop (default 0.05): keep it at
-                              or below the supervisor's
-  peers             string[]  ids of the other vehicles to watch (default: every
-                              /agv/<id>/state topic found in the domain)
-  clock_bound       double    bound on the clock difference to the peers, s (default 0.005)
-  peer_timeout      double    a silent peer is extrapolated for at most this long, s
-                              (default 1.0; its own authority expires sooner)
-  state_file        string    JSON file holding the position ('' = none); its folder must
-                              exist and be writable; one vehicle per file, and the file's
-                              agv_id must be this vehicle's
+%s
 
 topics: publishes /agv/<id>/state (JointState; effort=[stamp of the authority held]),
 /agv/<id>/status (String JSON), /diagnostics; subscribes /agv/<id>/cmd (JointState with
@@ -90,32 +68,14 @@ class VehicleNode(Node):
         super().__init__("vehicle", **kwargs)
         from agv_graph_control.graph import load_graph
 
-        self.agv_id = topics.check_agv_id(declare(self, "agv_id", "x", "AGV id (topic token)"))
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        edge = declare(self, "initial_edge", "e1", "start edge (unless state_file exists)")
-        position = declare(self, "initial_position", 0.5, "start distance from the edge's tail",
-                           lo=0.0, hi=1e9)
-        self.max_speed = declare(self, "max_speed", 1.0, "speed limit (edge lengths per second)",
-                                 lo=1e-6, hi=100.0)
-        self.deceleration = declare(self, "deceleration", 0.0,
-                                    "braking deceleration (edge lengths per s^2); stopping distance "
-                                    "v^2 / (2 deceleration); 0: stop from max_speed within 1/16",
-                                    lo=0.0, hi=1e6) or default_deceleration(self.max_speed)
-        self.rate_hz = declare(self, "rate_hz", 50.0, "integration and state rate (Hz)",
-                               lo=1.0, hi=2000.0)
-        self.command_timeout = declare(self, "command_timeout", 0.5,
-                                       "seconds without a valid command before a protective stop",
-                                       lo=1e-3, hi=3600.0)
-        self.min_separation = declare(self, "min_separation", DEFAULT_MIN_SEPARATION,
-                                      "own protective stop below this predicted separation", lo=0.0, hi=1e9)
-        self.clock_bound = declare(self, "clock_bound", 0.005, "bound on the clock difference to the "
-                                   "peers (s)", lo=0.0, hi=60.0)
-        self.peer_timeout = declare(self, "peer_timeout", 1.0, "longest extrapolation of a silent "
-                                    "peer's state (s)", lo=0.0, hi=3600.0)
-        peers = self.declare_parameter(
-            "peers", Parameter.Type.STRING_ARRAY,
-            ParameterDescriptor(description="ids of the other vehicles (default: discovered)")).value
-        self.state_file = declare(self, "state_file", "", "JSON file persisting the position")
+        # Every parameter: control.settings.VehicleSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, VehicleSettings)
+        self.agv_id = topics.check_agv_id(st.agv_id)
+        spec, edge, position, peers = st.graph, st.initial_edge, st.initial_position, list(st.peers)
+        self.max_speed, self.rate_hz, self.command_timeout = st.max_speed, st.rate_hz, st.command_timeout
+        self.deceleration = st.deceleration or default_deceleration(self.max_speed)
+        self.min_separation, self.clock_bound, self.peer_timeout = st.min_separation, st.clock_bound, st.peer_timeout
+        self.state_file = st.state_file
         refuse_changes(self)
         self.graph = load_graph(spec)
         check_state_file(self.state_file)
@@ -493,7 +453,7 @@ class VehicleNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``vehicle`` executable."""
-    return main_for(VehicleNode, DESCRIPTION, args)
+    return main_for(VehicleNode, DESCRIPTION % help_text(VehicleSettings), args)
 
 
 if __name__ == "__main__":
