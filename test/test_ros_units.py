@@ -203,8 +203,8 @@ def test_word_modes_wait_for_a_word_and_refuse_bad_ones(Y, mode, word):
     c = make_controller(mode, {"graph": Y, "dock_tol": 1e-3, "goal": "", "max_speed": 1.0})
     assert goal_topic(c.goal_kind) == "/agv/word_goal"
     pos = [("e1", 0.5), ("e2", 0.25)]
-    with pytest.raises(ModeError, match="^waiting for a word goal"):
-        c.step(0.0, pos)
+    waiting = c.step(0.0, pos)  # zero motions and why: the supervisor waits, no protective stop
+    assert waiting.waiting.startswith("waiting for a word goal") and all(m.speed == 0.0 for m in waiting.motions)
     with pytest.raises(ModeError, match=r"word '\(x1\)\(x1\)' refused by mode " + mode):
         c.set_goal("(x1)(x1)")
     c.set_goal(word)
@@ -217,3 +217,4 @@ def test_single_mode_is_registered_lazily():
     from agv_graph_control.control.modes import MODES
 
     assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)
+

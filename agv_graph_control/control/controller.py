@@ -41,12 +41,17 @@ class ControlOutput:
         Smallest along-graph distance between two AGVs at the step's positions.
     separation_rate : float or None
         d(separation)/dt under ``motions`` (None where the controller cannot say).
+    waiting : str or None
+        Why the controller cannot command yet (its goal is missing or being built): the
+        supervisor then sends zero commands and reports ``StopKind.WAITING_FOR_GOAL``, not a
+        protective stop. None when ``motions`` are to be run.
     """
 
     motions: list
     events: list
     separation: float
     separation_rate: float | None = None
+    waiting: str | None = None
 
 
 class Controller(ABC):

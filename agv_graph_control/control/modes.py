@@ -183,8 +183,8 @@ class WordFieldController(YFieldController):
     """`YFieldController` of a field built from a word goal (modes ``pattern``, ``blocking_zones``).
 
     The word comes from the ``goal`` parameter or, at run time, as a goal of kind `GoalKind.WORD`;
-    until a word is known every step raises a `ModeError` starting with "waiting", which
-    the supervisor reports as waiting (zero commands, not a protective stop).
+    until a word is known every step returns a `ControlOutput` that is ``waiting`` (zero
+    motions), which the supervisor reports as waiting (zero commands, not a protective stop).
 
     With ``build_in_background`` a new word's field is built in a worker thread (the
     time-tuned field runs a time-optimal search, up to a second): the word is checked at
@@ -251,8 +251,11 @@ class WordFieldController(YFieldController):
         self._swap()
         if self.field is None:
             if self.pending_word is not None:
-                raise ModeError(f"waiting for the field of the word {self.pending_word} to be built")
-            raise ModeError("waiting for a word goal (parameter 'goal' or a word goal at run time)")
+                why = f"waiting for the field of the word {self.pending_word} to be built"
+            else:
+                why = "waiting for a word goal (parameter 'goal' or a word goal at run time)"
+            return ControlOutput([Motion(e, 0.0) for e, _ in positions], [], self.separation(positions),
+                                 0.0, waiting=why)
         return super().step(t, positions)
 
     def status(self, positions) -> dict:

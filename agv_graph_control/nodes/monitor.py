@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.settings import MonitorSettings
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
@@ -23,7 +24,7 @@ _RATE_WINDOW = 2.0
 _NUMBER = (int, float)
 #: Field -> accepted types (besides null) of the JSON objects on each topic the monitor reads.
 #: A message that is not a JSON object, or has a field of another type, is counted and skipped.
-_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stops": int,
+_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stop_kind": str, "stops": int,
                   "events": int, "scale": _NUMBER, "r": _NUMBER, "theta": _NUMBER, "Phi": _NUMBER,
                   "separation": _NUMBER, "min_separation_seen": _NUMBER, "min_separation": _NUMBER,
                   "last_symbol": str}
@@ -167,7 +168,7 @@ class MonitorNode(Node):
         self.cspace = d
         self.cspace_rate.tick(time.monotonic())
         stop = d.get("stop")
-        active = stop is not None and not str(stop).startswith("waiting")
+        active = StopKind.is_protective(d.get("stop_kind"), stop)
         if active != bool(self.stop_active):
             self._record("protective_stop", {"reason": stop or "", "active": active})
             self.stop_active = stop if active else None

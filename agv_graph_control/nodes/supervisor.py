@@ -23,6 +23,7 @@ from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
                                                           route_speeds, separating_speed)
 from agv_graph_control.control.settings import SupervisorSettings, help_text
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
                                                      state_from_fields, tables)
 
@@ -95,7 +96,7 @@ class SupervisorNode(Node):
         self._last_log = {}
         self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"
-        self._stop_kind = self.stop_reason
+        self._stop_kind = StopKind.WAITING
         self.stops = 0
         self.events = []
         self.scale = 1.0
@@ -160,30 +161,31 @@ class SupervisorNode(Node):
     def states(self) -> dict:
         return {i: v[0] for i, v in self.latest.items() if v is not None}
 
-    def _cause(self, now_mono: float, now: float | None = None) -> tuple[str, str] | None:
+    def _cause(self, now_mono: float, now: float | None = None) -> tuple[StopKind, str] | None:
         """(kind, reason) of a protective stop for missing or stale states, or None."""
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
-            return "waiting", f"waiting for the state of {', '.join(missing)}"
+            return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
         now = self.clock() if now is None else now
         old = [i for i in self.agv_ids if self.latest[i][0].age(now) > self.state_timeout]
         if old:
-            return "stale", f"state of {', '.join(old)} stale (stamp older than {self.state_timeout:g} s)"
+            return StopKind.STALE, f"state of {', '.join(old)} stale (stamp older than {self.state_timeout:g} s)"
         late = [i for i in self.agv_ids if now_mono - self.latest[i][3] > self.state_timeout]
         if late:
-            return "stale", (f"state of {', '.join(late)} stale (none arrived for {self.state_timeout:g} s: "
+            return StopKind.STALE, (f"state of {', '.join(late)} stale (none arrived for {self.state_timeout:g} s: "
                              "arrival watchdog)")
         return None
 
-    def _set_stop(self, reason: str | None, kind: str | None = None) -> None:
-        """Enter, change or end a protective stop; a new kind of reason is logged once, then throttled."""
+    def _set_stop(self, reason: str | None, kind: StopKind | None = None) -> None:
+        """Enter, change or end a stop (``kind`` None with ``reason`` None: running); a protective
+        stop of a new kind is logged once, then throttled."""
         if reason == self.stop_reason:
             return
-        kind = reason if kind is None else kind
         if reason is None:
+            kind = None
             self.get_logger().info(f"resuming (was: {self.stop_reason})")
-        elif not reason.startswith("waiting"):
-            if self.stop_reason is None or self.stop_reason.startswith("waiting"):
+        elif not kind.waiting:
+            if self.stop_reason is None or self._stop_kind.waiting:
                 self.stops += 1
             if kind != self._stop_kind:
                 self._last_log["stop"] = time.monotonic()
@@ -242,26 +244,29 @@ class SupervisorNode(Node):
         if cause is None:
             sep = self.separation()
             if sep < self.min_separation:
-                cause = ("separation", f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
+                cause = (StopKind.SEPARATION, f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
                          "moving the AGVs apart")
                 motion = Motion(self.latest[agv_id][0].edge, self._separating_speed(agv_id))
             else:
                 try:
                     out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
                 except ModeError as exc:
-                    cause = ("waiting" if str(exc).startswith("waiting") else "mode", str(exc))
+                    cause = (StopKind.MODE, str(exc))
                 except (ValueError, AssertionError) as exc:
                     # A controller that cannot command this configuration: stop, keep running,
                     # resume when a later step succeeds.
-                    cause = ("controller error", f"controller error ({type(exc).__name__}): {exc}")
+                    cause = (StopKind.CONTROLLER, f"controller error ({type(exc).__name__}): {exc}")
                     if self._due("controller", 1.0):
                         self.get_logger().error(f"mode {self.mode}: {cause[1]}")
                 else:
                     for ev in out.events:
                         self.publish_event(ev)
-                    self.scale = self._scale(out.motions)
-                    m = out.motions[k]
-                    motion = Motion(m.edge, m.speed * self.scale, m.next_edge, m.next_speed * self.scale)
+                    if out.waiting is not None:  # zero commands (a standstill authority), no stop
+                        cause = (StopKind.WAITING_FOR_GOAL, out.waiting)
+                    else:
+                        self.scale = self._scale(out.motions)
+                        m = out.motions[k]
+                        motion = Motion(m.edge, m.speed * self.scale, m.next_edge, m.next_speed * self.scale)
         if cause is None:
             self._set_stop(None)
         else:
@@ -340,14 +345,15 @@ class SupervisorNode(Node):
         cause = self._cause(time.monotonic())
         if cause is not None:
             self._set_stop(cause[1], cause[0])
-        elif self._stop_kind == "stale" or (self.stop_reason or "").startswith("waiting for the state"):
+        elif self._stop_kind in (StopKind.STALE, StopKind.WAITING):
             self._set_stop(None)
 
     def cspace(self) -> dict:
         d = {"t": round(self.now(), 6), "mode": self.mode, "agv_ids": self.agv_ids,
              "positions": {i: (None if v is None else [v[0].edge, v[0].position])
                            for i, v in self.latest.items()},
-             "stop": self.stop_reason, "stops": self.stops, "events": len(self.events),
+             "stop": self.stop_reason, "stop_kind": None if self._stop_kind is None else self._stop_kind.value,
+             "stops": self.stops, "events": len(self.events),
              "last_symbol": self.events[-1]["symbol"] if self.events else None,
              "scale": self.scale,
              "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
@@ -372,7 +378,7 @@ class SupervisorNode(Node):
         st.hardware_id = "supervisor"
         if self.stop_reason is None:
             st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
-        elif self.stop_reason.startswith("waiting"):
+        elif self._stop_kind.waiting:
             st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
         else:
             st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"

@@ -23,6 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.stamped_state import StampedState, separation_at_common_time
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS
@@ -191,7 +192,7 @@ class SystemProbe(Node):
     def _on_cspace(self, msg: String) -> None:
         d = _json_object(msg.data) or {}
         stop = d.get("stop")
-        self._note_stop("supervisor", stop is not None and not str(stop).startswith("waiting"), stop)
+        self._note_stop("supervisor", StopKind.is_protective(d.get("stop_kind"), stop), stop)
 
     def _note_stop(self, source: str, active: bool, reason) -> None:
         with self._lock:

@@ -1,0 +1,45 @@
+"""Why the supervisor is not running its mode: typed stop kinds (pure Python, no rclpy).
+
+The supervisor publishes its stop on ``/agv/cspace`` as ``stop`` (the reason, for people)
+and ``stop_kind`` (a `StopKind` value, for programs): the monitor, the probe and the
+diagnostics tell waiting from a protective stop by the kind, not by the reason's wording.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class StopKind(str, enum.Enum):
+    """The kinds of stop of the supervisor (the value is what ``stop_kind`` carries)."""
+
+    #: Not every vehicle's state has arrived yet: zero commands, not a protective stop.
+    WAITING = "waiting"
+    #: The mode waits for its goal (a word not given or still being built): zero commands.
+    WAITING_FOR_GOAL = "waiting for goal"
+    #: A vehicle's state is older than ``state_timeout`` (stamp or arrival): protective stop.
+    STALE = "stale"
+    #: Two AGVs closer than ``min_separation`` (a displacement): the AGVs are moved apart.
+    SEPARATION = "separation"
+    #: The mode cannot command this configuration (its `ModeError`): protective stop.
+    MODE = "mode"
+    #: A controller failed (a ValueError of its own): protective stop, resumed when a step succeeds.
+    CONTROLLER = "controller error"
+
+    @property
+    def waiting(self) -> bool:
+        """True for the kinds that are waiting, not a protective stop."""
+        return self in (StopKind.WAITING, StopKind.WAITING_FOR_GOAL)
+
+    @classmethod
+    def is_protective(cls, kind, reason=None) -> bool:
+        """Whether a published stop (``stop_kind`` and ``stop`` of ``/agv/cspace``) is a protective stop.
+
+        No reason means no stop; an unknown or missing kind counts as protective (fail safe).
+        """
+        if reason is None and kind is None:
+            return False
+        try:
+            return not cls(kind).waiting
+        except ValueError:
+            return True
