@@ -9,10 +9,6 @@ import time
 import numpy as np
 
 
-class UsageError(Exception):
-    """A user error: printed as ``agv: error: ...`` and exit code 2."""
-
-
 def fail(message: str, as_json: bool = False, **payload) -> int:
     """Report a user error (stderr, and as JSON on stdout when JSON was asked) and return 2."""
     if as_json:

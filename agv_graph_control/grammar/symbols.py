@@ -56,22 +56,6 @@ def symbol_docks(k: int) -> tuple[int, int]:
     return int(dx), int(dy)
 
 
-def is_double(k) -> np.ndarray:
-    """True for the double-dock symbols (x i y j), which are points of the boundary."""
-    return np.asarray(k) % 2 == 1
-
-
-def zone_interval(k: int) -> tuple[float, float]:
-    """The docking zone of symbol k as an angle interval (start, end), ccw.
-
-    A point symbol has start == end; an arc is open at both ends.
-    """
-    c = float(symbol_angle(k))
-    if k % 2 == 1:
-        return c, c
-    return c - np.pi / 6.0, c + np.pi / 6.0
-
-
 def docked_symbol(ix, a, iy, b, tol: float = DOCK_TOL):
     """The symbol docked at each configuration.
 
@@ -92,7 +76,3 @@ def docked_symbol(ix, a, iy, b, tol: float = DOCK_TOL):
     dy = np.where(b >= 1.0 - tol, iy, 0)
     return _TABLE[dx, dy]
 
-
-def format_symbols(ks) -> str:
-    """Concatenate symbols, like ``"(x1)(x1y2)(y2)"``."""
-    return "".join(SYMBOLS[int(k)] for k in ks)

@@ -22,6 +22,28 @@ class GraphError(ValueError):
     """A guide-path graph, or a position on it, is malformed; the message names the item."""
 
 
+def read_edge_dist(text: str, example: str = "e1:0.5") -> tuple[str, float]:
+    """Split ``"EDGE:DIST"`` into (edge name, distance): the one reader of that syntax.
+
+    Used by `GuidePathGraph.parse_position` (any graph) and
+    `agv_graph_control.ygraph.configuration.parse_position` (the Y-graph), which check the edge
+    and the distance each on its own graph.
+
+    Raises
+    ------
+    ValueError
+        If there is no ``:`` or the distance is not a number (``example`` shows the form).
+    """
+    edge, sep, d = str(text).strip().rpartition(":")
+    if not sep:
+        raise ValueError(f"write EDGE:DIST, e.g. {example}")
+    try:
+        dist = float(d)
+    except ValueError:
+        raise ValueError(f"the distance {d!r} is not a number; write EDGE:DIST, e.g. {example}") from None
+    return edge.strip(), dist
+
+
 @dataclass(frozen=True)
 class Edge:
     """A guide-path edge.
@@ -365,13 +387,10 @@ class GuidePathGraph:
         """
         text = str(text).strip()
         if ":" in text:
-            ename, _, d = text.rpartition(":")
             try:
-                dist = float(d)
-            except ValueError:
-                raise GraphError(f"cannot read position {text!r}: the distance {d!r} is not a "
-                                 "number; write EDGE:DIST, e.g. "
-                                 f"{self.edge_names[0]}:0.5") from None
+                ename, dist = read_edge_dist(text, example=f"{self.edge_names[0]}:0.5")
+            except ValueError as exc:
+                raise GraphError(f"cannot read position {text!r}: {exc}") from None
             return self.check_position(ename, dist)
         if text in self.vertices:
             en = self._incident[text][0]

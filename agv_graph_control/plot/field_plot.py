@@ -21,22 +21,10 @@ def parse_start(text: str):
     ValueError
         With what is wrong and an example of what is accepted.
     """
-    from agv_graph_control.ygraph.configuration import is_collision, parse_position
+    from agv_graph_control.ygraph.configuration import is_collision, parse_position, split_pair
 
-    parts = {}
-    for item in str(text).replace(";", ",").split(","):
-        item = item.strip()
-        if not item:
-            continue
-        key, sep, value = item.partition("=")
-        key = key.strip().lower()
-        if not sep or key not in ("x", "y") or key in parts:
-            raise ValueError(f"start {text!r}: expected 'x=EDGE:DIST,y=EDGE:DIST', e.g. 'x=e1:0.5,y=e2:0.25' "
-                             "(EDGE is e1, e2 or e3, or write v0)")
-        parts[key] = parse_position(value)
-    if set(parts) != {"x", "y"}:
-        raise ValueError(f"start {text!r}: both x and y are needed, as in 'x=e1:0.5,y=e2:0.25'")
-    (ix, a), (iy, b) = parts["x"], parts["y"]
+    x, y = split_pair(text, "start")
+    (ix, a), (iy, b) = parse_position(x), parse_position(y)
     if bool(is_collision(ix, a, iy, b)):
         raise ValueError(f"start {text!r} is a collision (both AGVs at one point); separate them, "
                          "e.g. 'x=e1:0.5,y=e2:0.25'")

@@ -191,30 +191,64 @@ def fin_order(code) -> str | None:
 def parse_position(text: str) -> tuple[int, float]:
     """Parse ``"e2:0.4"`` (edge e2, distance 0.4 from v0) or ``"v0"`` into (index, distance).
 
+    The text is split by the one ``EDGE:DIST`` reader, `agv_graph_control.graph.read_edge_dist`
+    (as `GuidePathGraph.parse_position` does); here the edge must be e1, e2 or e3 and the
+    distance in [0, 1]. Case is ignored.
+
     Raises
     ------
     ValueError
         With a message saying what is wrong and what is expected.
     """
-    s = str(text).strip()
-    if s.lower() == "v0":
+    from agv_graph_control.graph import read_edge_dist
+
+    s = str(text).strip().lower()
+    if s == "v0":
         return 0, 0.0
     if ":" not in s:
         raise ValueError(f"position {text!r}: expected EDGE:DIST such as 'e1:0.5' (EDGE is e1, e2 or e3) "
                          "or 'v0' for the central vertex")
-    edge, dist = s.split(":", 1)
-    edge = edge.strip().lower()
+    try:
+        edge, d = read_edge_dist(s, example="e1:0.5")
+    except ValueError as exc:
+        raise ValueError(f"position {text!r}: {exc}") from None
     if edge not in ("e1", "e2", "e3"):
         raise ValueError(f"position {text!r}: unknown edge {edge!r}; the Y-graph has edges e1, e2, e3")
-    try:
-        d = float(dist)
-    except ValueError:
-        raise ValueError(f"position {text!r}: distance {dist!r} is not a number") from None
     if not np.isfinite(d) or d < 0.0 or d > 1.0:
         raise ValueError(f"position {text!r}: distance {d} is outside [0, 1] (0 is v0, 1 is the dock v{edge[1]})")
     if d == 0.0:
         return 0, 0.0
     return int(edge[1]), d
+
+
+#: What `split_pair` accepts.
+PAIR_USAGE = "expected 'x=EDGE:DIST,y=EDGE:DIST' (EDGE is e1, e2 or e3, or write v0), e.g. 'x=e1:0.6,y=e3:0.3'"
+
+
+def split_pair(text: str, what: str = "goal") -> tuple[str, str]:
+    """The position texts of x and y in ``"x=EDGE:DIST,y=EDGE:DIST"``, for `parse_position`.
+
+    Commas, semicolons or spaces between the parts, in any order; or two bare positions
+    ``"e1:0.6 e3:0.3"`` (x first). The one parser of a pair: navigation goals, plot starts.
+
+    Raises
+    ------
+    ValueError
+        ``"{what} {text!r}: ..."`` with what is expected.
+    """
+    items = [t for t in str(text).replace(",", " ").replace(";", " ").split() if t]
+    if len(items) == 2 and all("=" not in t for t in items):
+        return items[0], items[1]
+    parts = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip().lower()
+        if not sep or key not in ("x", "y") or key in parts:
+            raise ValueError(f"{what} {text!r}: {PAIR_USAGE}")
+        parts[key] = value.strip()
+    if set(parts) != {"x", "y"}:
+        raise ValueError(f"{what} {text!r}: both x and y are needed; {PAIR_USAGE}")
+    return parts["x"], parts["y"]
 
 
 def format_position(index: int, dist: float) -> str:

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, VERTEX_TOL, normalize, parse_position
+from agv_graph_control.ygraph.configuration import SECTOR_CELLS, VERTEX_TOL, normalize, parse_position, split_pair
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
@@ -356,20 +356,8 @@ def parse_goal(text: str, min_separation: float = 0.0) -> NavigationGoal:
     ValueError
         On a malformed string or a goal :func:`validate_goal` refuses.
     """
-    usage = "expected 'x=EDGE:DIST,y=EDGE:DIST', e.g. 'x=e1:0.6,y=e3:0.3'"
-    items = [t for t in str(text).replace(",", " ").replace(";", " ").split() if t]
-    if len(items) == 2 and all("=" not in t for t in items):
-        return validate_goal(items[0], items[1], min_separation)
-    parts = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip().lower()
-        if not sep or key not in ("x", "y") or key in parts:
-            raise ValueError(f"goal {text!r}: {usage}")
-        parts[key] = value.strip()
-    if set(parts) != {"x", "y"}:
-        raise ValueError(f"goal {text!r}: both x and y are needed; {usage}")
-    return validate_goal(parts["x"], parts["y"], min_separation)
+    x, y = split_pair(text, "goal")
+    return validate_goal(x, y, min_separation)
 
 
 def goal_distance(ix, a, iy, b, goal: NavigationGoal):
