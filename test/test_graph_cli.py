@@ -8,7 +8,7 @@ from agv_graph_control.cli.main import main
 def test_show_demo_json(capsys):
     assert main(["graph", "show", "demo", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["ok"] is True
+    assert "error" not in info
     assert {v["name"]: v["degree"] for v in info["vertices"]}["hub"] == 5
     assert {e["name"]: e["length"] for e in info["edges"]}["spur_w"] == 2.0
     assert len(info["components"]) == 1
@@ -28,4 +28,4 @@ def test_refusal_exit_2(tmp_path, capsys):
     assert "edge 'ab' has length -2.0" in err
     assert main(["graph", "show", str(p), "--json"]) == 2
     got = json.loads(capsys.readouterr().out)
-    assert got["ok"] is False and "edge 'ab' has length -2.0" in got["error"]
+    assert set(got) == {"error"} and "edge 'ab' has length -2.0" in got["error"]

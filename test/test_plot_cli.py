@@ -73,7 +73,8 @@ def test_bad_input_exits_2_with_a_reason(tmp_path, monkeypatch, capsys, argv, fr
     monkeypatch.chdir(tmp_path)
     assert main(["plot", *argv]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("agv plot: ") and fragment in err
+    # the one prefix, argparse's form: agv <command>: error: (README, CLI conventions)
+    assert err.startswith(f"agv plot {argv[0]}: error: ") and fragment in err
     assert not any(p.suffix == ".png" for p in tmp_path.iterdir())
 
 
@@ -92,4 +93,4 @@ def test_pattern_field_is_drawn(tmp_path):
 def test_bad_pattern_word_exits_2(tmp_path, capsys, word, fragment):
     assert main(["plot", "field", "pattern", word, "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("agv plot: ") and fragment in err
+    assert err.startswith("agv plot field: error: ") and fragment in err

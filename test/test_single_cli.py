@@ -60,7 +60,7 @@ def test_refusals_exit_2(capsys, argv, message):
     assert main(["simulate", "single", *argv]) == 2
     assert message in capsys.readouterr().err
     code, out = _json(capsys, ["simulate", "single", *argv, "--json"])
-    assert code == 2 and out["ok"] is False and message in out["error"]
+    assert code == 2 and set(out) == {"error"} and message in out["error"]
 
 
 def test_unreachable_start_is_reported(tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextvars
 import json
 import sys
 import time
@@ -9,11 +10,26 @@ import time
 import numpy as np
 
 
+#: The running subcommand (its argparse ``prog``, e.g. ``"agv simulate single"``): set by
+#: `agv_graph_control.cli.main.main` before the handler runs, so that every error names it.
+COMMAND = contextvars.ContextVar("agv_command", default="agv")
+
+
+def error(message: str) -> None:
+    """Print a user error the one way: ``agv <command>: error: MESSAGE`` on stderr (argparse's form)."""
+    print(f"{COMMAND.get()}: error: {message}", file=sys.stderr)
+
+
+def json_error(message: str, **payload) -> None:
+    """Print the one JSON error object, ``{"error": MESSAGE, ...}``, on stdout."""
+    print(json.dumps({"error": message, **payload}, default=_jsonable))
+
+
 def fail(message: str, as_json: bool = False, **payload) -> int:
     """Report a user error (stderr, and as JSON on stdout when JSON was asked) and return 2."""
     if as_json:
-        print(json.dumps({"error": message, **payload}, default=_jsonable))
-    print(f"agv: error: {message}", file=sys.stderr)
+        json_error(message, **payload)
+    error(message)
     return 2
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import sys
 
+from agv_graph_control.cli._common import error
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -20,13 +22,14 @@ def register(subparsers) -> None:
     p.add_argument("--words", metavar="FILE",
                    help="one word per line ('#' comments allowed); default: the built-in benchmark words "
                         "(benchmarks/words.txt)")
-    p.add_argument("--tau", type=float, default=0.5, help="dwell per letter (default 0.5)")
+    p.add_argument("--dwell", "--tau", dest="tau", type=float, default=0.5,
+                   help="dwell per letter, tau (default 0.5; --tau is the old name)")
     p.add_argument("--separation", type=float, default=0.1,
                    help="least along-graph distance delta between the AGVs (default 0.1)")
     p.add_argument("--radii", type=float, nargs="+", default=None, metavar="R",
                    help="junction radii of the blocking zones (default 0.1 0.3)")
-    p.add_argument("--levels", type=int, default=3,
-                   help="nested grids per search (h = 1/10, 1/20, ...; default 3)")
+    p.add_argument("--grid-levels", "--levels", dest="levels", type=int, default=3,
+                   help="nested grids per search (h = 1/10, 1/20, ...; default 3; --levels is the old name)")
     p.add_argument("--no-pattern", action="store_true", help="skip the pattern-field simulations (fast)")
     p.add_argument("--ros", action="store_true",
                    help="also run each valued word over ROS (vehicle and supervisor processes, mode pattern, "
@@ -134,18 +137,19 @@ def run_patterns(args) -> int:
 
     radii = tuple(args.radii) if args.radii else RADII
     if not args.tau >= 0:
-        return fail(f"--tau must be >= 0, got {args.tau}", args.json)
+        return fail(f"--dwell (--tau) must be >= 0, got {args.tau}", args.json)
     if not 0 < args.separation < 1:
         return fail(f"--separation must be in (0, 1) edge lengths, got {args.separation}", args.json)
     bad = [r for r in radii if not 0 <= r < 1]
     if bad:
         return fail(f"--radii must be in [0, 1) edge lengths, got {bad}", args.json)
     if not 1 <= args.levels <= 4:
-        return fail(f"--levels must be 1..4 (each level doubles the grid), got {args.levels}", args.json)
+        return fail(f"--grid-levels (--levels) must be 1..4 (each level doubles the grid), got {args.levels}",
+                    args.json)
     try:
         base_grid([args.tau, args.separation, *radii])
     except ValueError as exc:
-        return fail(f"--tau, --separation and --radii must lie on a common grid: {exc}", args.json)
+        return fail(f"--dwell, --separation and --radii must lie on a common grid: {exc}", args.json)
     if args.words:
         from agv_graph_control.baselines.bench import read_words
         try:
@@ -192,8 +196,7 @@ def run_faults(args) -> int:
     try:
         from agv_graph_control.nodes import fault_campaign as fc
     except ImportError as exc:
-        print(f"agv bench faults: needs the ROS 2 Python packages ({exc}); run it with .venv/bin/agv "
-              "(make venv)", file=sys.stderr)
+        error(f"needs the ROS 2 Python packages ({exc}); run it with .venv/bin/agv (make venv)")
         return 2
     try:
         modes = [m for m in (s.strip() for s in args.modes.split(",")) if m] or list(fc.MODES)
@@ -202,7 +205,7 @@ def run_faults(args) -> int:
             raise fm.FaultError(f"unknown mode(s) {', '.join(bad)}; known: {', '.join(fc.MODES)}")
         faults = fm.select(args.faults, fm.FAULTS_BY_NAME, "fault")
     except fm.FaultError as exc:
-        print(f"agv bench faults: {exc}", file=sys.stderr)
+        error(str(exc))
         return 2
     results = Path(args.results) if args.results else None
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))

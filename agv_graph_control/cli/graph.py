@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from agv_graph_control.cli._common import fail
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -47,14 +49,10 @@ def _show(args) -> int:
         graph = load_graph(args.file, allow_disconnected=args.allow_disconnected,
                            level=args.level)
     except GraphError as exc:
-        if args.json:
-            print(json.dumps({"ok": False, "error": str(exc)}))
-        else:
-            print(f"agv graph show: refused: {exc}", file=sys.stderr)
-        return 2
+        return fail(f"refused: {exc}", args.json)
     info = describe(graph)
     if args.json:
-        print(json.dumps({"ok": True, **info}, indent=2))
+        print(json.dumps(info, indent=2))
         return 0
     print(f"graph {info['name'] or '(unnamed)'}: {len(info['vertices'])} vertices, "
           f"{len(info['edges'])} edges, total length {info['total_length']:g}")

@@ -34,7 +34,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    _name_commands(parser)
     return parser
+
+
+def _name_commands(parser: argparse.ArgumentParser) -> None:
+    """Give every (sub)subcommand's namespace its ``prog`` (``agv simulate single``), for errors."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                child.set_defaults(_agv_command=child.prog)
+                _name_commands(child)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 2
+    from agv_graph_control.cli._common import COMMAND
+
+    COMMAND.set(getattr(args, "_agv_command", parser.prog))
     try:
         return int(func(args) or 0)
     except KeyboardInterrupt:

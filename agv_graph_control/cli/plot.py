@@ -12,6 +12,7 @@ import sys
 #: Largest --dpi: print quality is 300 to 600; beyond this a figure's pixels exhaust the memory.
 MAX_DPI = 1200
 
+from agv_graph_control.cli._common import error
 from agv_graph_control.plot.fields import FIELD_KINDS as _FIELD_KINDS
 
 
@@ -88,7 +89,7 @@ def register(subparsers) -> None:
 
 
 def _fail(message: str) -> int:
-    print(f"agv plot: {message}", file=sys.stderr)
+    error(message)
     return 2
 
 
@@ -190,5 +191,5 @@ def _fleet(args):
         try:
             print(f"wrote {animate_fleet_run(layout, result, args.gif, settings.separation)}")
         except RuntimeError as exc:
-            print(f"agv plot: {exc}", file=sys.stderr)
+            error(str(exc))
     return fig

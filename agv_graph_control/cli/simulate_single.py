@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from agv_graph_control.cli._common import fail
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -41,11 +43,7 @@ def register(subparsers) -> None:
 
 
 def _fail(args, message: str) -> int:
-    if args.json:
-        print(json.dumps({"ok": False, "error": message}))
-    else:
-        print(f"agv simulate single: {message}", file=sys.stderr)
-    return 2
+    return fail(message, args.json)
 
 
 def run(args) -> int:
@@ -84,7 +82,7 @@ def run(args) -> int:
         return _fail(args, f"start refused: {exc}")
     run_ = simulate_single(graph, None, start, duration=args.duration, letters=args.letters,
                            sample_dt=args.samples, controller=ctrl)
-    out = {"ok": True, "graph": graph.name, "block": list(ctrl.G.block),
+    out = {"graph": graph.name, "block": list(ctrl.G.block),
            "start": {"edge": start[0], "dist": start[1]},
            "levels": [list(lv) for lv in ctrl.G.partition.levels],
            "unreachable": list(ctrl.G.unreachable), **run_.to_dict()}

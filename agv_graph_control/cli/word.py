@@ -6,6 +6,8 @@ import json
 import math
 import sys
 
+from agv_graph_control.cli._common import error
+
 
 def analyze(text) -> tuple[dict, int]:
     """Analysis of a word as a JSON-ready dict, and the exit code (0, or 2 for a bad word).
@@ -128,7 +130,7 @@ def _handle_analyze(args) -> int:
         if out["parsed"]:
             print(f"word: {out['word']}", file=sys.stdout)
         reason = out["obstruction"] if out["obstruction"] else out["reason"]
-        print(f"agv word analyze: {reason}", file=sys.stderr)
+        error(reason)
         if out["obstruction_suggestions"]:
             print(f"realizable words close to it: {', '.join(out['obstruction_suggestions'])}", file=sys.stderr)
     return code
