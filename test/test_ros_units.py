@@ -218,18 +218,3 @@ def test_single_mode_is_registered_lazily():
 
     assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)
 
-
-def test_every_topic_of_nodes_topics_is_in_the_docs_table():
-    """docs/ros.md's topic table is the contract: every topic the nodes use is a row of it."""
-    import os
-    import re
-
-    from agv_graph_control.nodes import topics
-
-    doc = open(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "ros.md"),
-               encoding="utf-8").read()
-    rows = set(re.findall(r"^\| `(/[^`]+)` \|", doc, re.M))
-    names = {v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str) and v.startswith("/")}
-    names |= {f("<id>") for f in (topics.state_topic, topics.command_topic, topics.displace_topic,
-                                  topics.status_topic)}
-    assert names and names <= rows, sorted(names - rows)

@@ -85,3 +85,10 @@ def test_blocking_zones_design_separation_is_apart_from_the_safety_threshold():
                                                        junction_radius=0.06))
     with pytest.raises(ModeError, match=r"junction_radius 0.05 is below min_separation 0.1"):
         make_controller("blocking_zones", _word_params(min_separation=0.1, junction_radius=0.05))
+
+
+def test_agv_run_checks_names_with_the_settings():
+    from agv_graph_control.cli import run
+
+    assert run.known_parameters("supervisor") == known_parameters("supervisor")
+    assert run._BUILTIN_PARAMETERS == BUILTIN_PARAMETERS  # written twice until cli/run.py settles

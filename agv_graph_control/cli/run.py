@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 # The parameters each node declares: its typed settings (test_cli_errors checks a running node).
-from agv_graph_control.control.settings import BUILTIN_PARAMETERS as _BUILTIN_PARAMETERS
 from agv_graph_control.control.settings import SupervisorSettings, known_parameters  # noqa: F401  (re-exported)
 
 #: Executables the runner can start.
@@ -90,6 +89,8 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
     return nodes, common
 
 
+#: Parameters every rclpy node declares itself.
+_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 #: Strings that the ROS params-file parser (YAML 1.1) reads as booleans unless quoted.
 _ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false False FALSE on On ON off Off OFF"
                           .split())

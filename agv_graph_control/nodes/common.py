@@ -229,6 +229,7 @@ def main_for(node_class, description: str, argv=None) -> int:
         print(f"cannot start: {exc}", file=sys.stderr)
         return 2
     node = None
+    code = 0
     try:
         try:
             node = node_class()
@@ -257,4 +258,4 @@ def main_for(node_class, description: str, argv=None) -> int:
             pass
     finally:
         shutdown(node)
-    return 0
+    return code

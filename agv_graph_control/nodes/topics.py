@@ -61,3 +61,42 @@ def check_agv_id(agv_id: str) -> str:
         raise ValueError(f"agv_id {agv_id!r}: must start with a letter and contain only letters, "
                          "digits and '_' (it becomes part of the topic /agv/<id>/state)")
     return str(agv_id)
+
+
+#: (topic, type, QoS name, publisher, meaning): the table of docs/ros.md.
+TOPIC_TABLE = (
+    ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor", "vehicle",
+     "position of AGV <id>: name=[edge], position=[distance from the edge's tail], "
+     "velocity=[signed speed, + towards the head], effort=[stamp (s) of the movement authority "
+     "it holds, 0 for none]; header.stamp = when it was there; at rate_hz"),
+    ("/agv/<id>/cmd", "sensor_msgs/msg/JointState", "command (vehicle: command_queue)", "supervisor",
+     "motion and movement authority for AGV <id>: name=[edge] or [edge, next edge] (the route), "
+     "velocity=[signed speed per route edge], position=[from, to per route edge: the route runs "
+     "along name[k] from position[2k] to position[2k+1], the last 'to' is the limit], "
+     "effort=[validity s]; header.stamp = stamp of the state it answers, expiry = stamp + validity; "
+     "one per received state"),
+    ("/agv/<id>/displace", "sensor_msgs/msg/JointState", "command", "user",
+     "perturbation (tests, demos): the vehicle jumps to name=[edge], position=[distance from the "
+     "edge's tail] and waits for the next command; refused with a warning if not on the graph"),
+    ("/agv/<id>/status", "std_msgs/msg/String", "latched", "vehicle",
+     "JSON: moving / waiting / protective_stop, reason, counts of commands taken, refused, "
+     "outdated, expired and not covering the vehicle, the authority held, the peers watched"),
+    (CSPACE, "std_msgs/msg/String", "latched", "supervisor",
+     "JSON: configuration-space state (cell or fin, r, theta, Phi, separation, symbol), "
+     "positions, protective stop reason and count; at cspace_rate_hz and on every stop/resume"),
+    (EVENTS, "std_msgs/msg/String", "event", "supervisor",
+     "JSON per docking event: symbol entered, its index k, time t (s since start), inferred"),
+    (MARKERS, "visualization_msgs/msg/MarkerArray", "latched", "supervisor",
+     "the graph (edges, vertices) and the AGVs for RViz, frame 'map'"),
+    (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "supervisor, vehicle",
+     "standard diagnostics, 1 Hz: stops, separation, state ages, refused commands"),
+    (NAV_GOAL, "std_msgs/msg/String", "latched", "user",
+     "goal of mode navigate, 'x=EDGE:DIST,y=EDGE:DIST'"),
+    (PATTERN, "std_msgs/msg/String", "latched", "user", "block of mode single, e.g. 'a,b,c'"),
+    (WORD_GOAL, "std_msgs/msg/String", "latched", "scheduler",
+     "word goal of modes pattern and blocking_zones, e.g. '(x1)(y2)(x3y2)'"),
+    (SCHEDULER_JOBS, "std_msgs/msg/String", "event", "user",
+     "jobs: 'WORD', 'WORD*N', 'N*WORD' or JSON {\"word\": ..., \"repetitions\": N}"),
+    (SCHEDULER_STATUS, "std_msgs/msg/String", "latched", "scheduler",
+     "JSON: current, pending and finished jobs, refusals with the grammar's message, idle"),
+)
