@@ -217,4 +217,3 @@ def test_single_mode_is_registered_lazily():
     from agv_graph_control.control.modes import MODES
 
     assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)
-
