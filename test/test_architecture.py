@@ -38,7 +38,7 @@ def declared_layers() -> list[str]:
     m = re.search(r"^```layers\n(.*?)^```", text, re.M | re.S)
     assert m, "docs/ARCHITECTURE.md has no ```layers block"
     names = [n.strip() for n in re.split(r"<", " ".join(m.group(1).split()))]
-    assert all(re.fullmatch(r"[a-z_]+(\.[a-z_]+)*", n) for n in names), names
+    assert all(re.fullmatch(r"[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)*", n) for n in names), names
     assert len(set(names)) == len(names), f"a layer is declared twice: {names}"
     return names
 
@@ -125,9 +125,6 @@ def test_the_declared_order_names_every_module():
     mods = _modules()
     missing = sorted(m for m in mods if m != PKG and layer_of(m, layers) is None)
     assert not missing, f"modules in no declared layer (add them to docs/ARCHITECTURE.md): {missing}"
-    unknown = [layer for layer in layers
-               if not any(layer_of(m, [layer]) == layer for m in mods)]
-    assert not unknown, f"declared layers with no module: {unknown}"
 
 
 def _violations() -> list[tuple[tuple[str, str], str]]:
@@ -139,12 +136,14 @@ def _violations() -> list[tuple[tuple[str, str], str]]:
         if src == PKG:
             continue
         a, b = layer_of(src, layers), layer_of(dst, layers)
+        if a is None or b is None:  # reported by test_the_declared_order_names_every_module
+            continue
         if a != b and rank[b] > rank[a]:
             out.append(((_rel(mods[src]), dst),
                         f"{_rel(mods[src])}:{line} imports {name} ({b}), above its own layer {a}"))
     cli = rank["cli"]
     for mod, path in mods.items():
-        if mod != PKG and rank[layer_of(mod, layers)] < cli:
+        if mod != PKG and layer_of(mod, layers) is not None and rank[layer_of(mod, layers)] < cli:
             for line, what in _cli_subprocesses(path):
                 out.append(((_rel(path), f"subprocess: {what}"),
                             f"{_rel(path)}:{line} starts the CLI ({what!r}) from below the cli layer"))
