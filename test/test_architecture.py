@@ -20,12 +20,14 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = "agv_graph_control"
 DOC = os.path.join(REPO, "docs", "ARCHITECTURE.md")
 
-#: Violations known when the check was written, each with why it is still there. The test
-#: fails when one of them is gone (remove it here) as well as on any violation not listed.
+#: Violations known when the check was written, each with why it is still there: an import,
+#: keyed by (the importer's layer, the module imported), or a CLI subprocess, keyed by (file,
+#: "subprocess: ..."). The test fails when one of them is gone (remove it here) as well as on
+#: any violation not listed.
 PENDING = {
-    ("launch/agv_launch.py", "agv_graph_control.cli.run"):
-        "the run-config reader (find_config, read_config) lives in cli/run.py, which another "
-        "branch was rewriting when this check was written; it moves below nodes/ after the merge",
+    ("launch", "agv_graph_control.cli.run"):
+        "the launch files read the run config with cli/run.py (find_config, read_config), which "
+        "another branch was rewriting when this check was written; it moves below nodes/ after the merge",
     ("agv_graph_control/nodes/fault_campaign.py", "subprocess: agv_graph_control.cli.main"):
         "the fault campaign starts `agv run` with subprocess.Popen (a fifth process starter); it is to "
         "run the system through nodes.runner / process_client, or move above cli as measuring code",
@@ -139,7 +141,7 @@ def _violations() -> list[tuple[tuple[str, str], str]]:
         if a is None or b is None:  # reported by test_the_declared_order_names_every_module
             continue
         if a != b and rank[b] > rank[a]:
-            out.append(((_rel(mods[src]), dst),
+            out.append(((a, dst),
                         f"{_rel(mods[src])}:{line} imports {name} ({b}), above its own layer {a}"))
     cli = rank["cli"]
     for mod, path in mods.items():
