@@ -17,59 +17,10 @@ from typing import Callable
 
 import numpy as np
 
-from agv_graph_control.control.docking import DockingDetector, DockingEvent
+# The interface lives below this module (control.single_mode implements it too); re-exported.
+from agv_graph_control.control.controller import ControlOutput, Controller, GoalKind, ModeError  # noqa: F401
+from agv_graph_control.control.docking import DockingDetector, DockingEvent  # noqa: F401
 from agv_graph_control.control.kinematics import Motion
-
-
-class ModeError(ValueError):
-    """A mode, its goal or its graph is unusable; the message says what would be right."""
-
-
-@dataclass
-class ControlOutput:
-    """What a controller returns for one control step.
-
-    Attributes
-    ----------
-    motions : list of Motion
-        One per AGV, in ``agv_ids`` order, unscaled (the supervisor scales them).
-    events : list of DockingEvent
-        Grammar symbols entered since the previous step.
-    separation : float
-        Smallest along-graph distance between two AGVs at the step's positions.
-    separation_rate : float or None
-        d(separation)/dt under ``motions`` (None where the controller cannot say).
-    """
-
-    motions: list
-    events: list
-    separation: float
-    separation_rate: float | None = None
-
-
-class Controller(ABC):
-    """Interface of a supervisor mode (see the module docstring)."""
-
-    #: Number of AGVs the mode controls, None for any.
-    n_agvs: int | None = None
-    #: Topic (std_msgs/String, latched) the supervisor forwards to `set_goal`, None for none.
-    goal_topic: str | None = None
-
-    @abstractmethod
-    def step(self, t: float, positions) -> ControlOutput:
-        """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``."""
-
-    @abstractmethod
-    def separation(self, positions) -> float:
-        """Smallest along-graph distance between two AGVs."""
-
-    def status(self, positions) -> dict:
-        """Configuration-space state for the ``/agv/cspace`` topic (JSON-serializable)."""
-        return {}
-
-    def set_goal(self, text: str) -> None:
-        """Accept a goal (mode-specific text); raise `ModeError` if it is malformed."""
-        raise ModeError(f"mode {type(self).__name__} takes no goal")
 
 
 def _y_indices(graph) -> dict:
@@ -197,7 +148,7 @@ class YFieldController(Controller):
 class NavigateController(YFieldController):
     """`YFieldController` of the navigation field; goal text ``"x=e1:0.6,y=e3:0.3"``."""
 
-    goal_topic = "/agv/nav_goal"
+    goal_kind = GoalKind.NAVIGATION
 
     def __init__(self, graph, dock_tol: float, goal: str, min_separation: float = 0.0):
         self._graph, self._tol = graph, dock_tol
@@ -210,7 +161,7 @@ class NavigateController(YFieldController):
 
         if not goal:
             raise ModeError("mode navigate needs a goal: set the supervisor parameter 'goal' "
-                            "(or publish on /agv/nav_goal) to the two goal positions, e.g. "
+                            "(or send a navigation goal at run time) to the two goal positions, e.g. "
                             "'x=e1:0.6,y=e3:0.3'")
         try:
             return NavigationField.from_string(goal, min_separation=self.min_separation)
@@ -231,9 +182,9 @@ class NavigateController(YFieldController):
 class WordFieldController(YFieldController):
     """`YFieldController` of a field built from a word goal (modes ``pattern``, ``blocking_zones``).
 
-    The word comes from the ``goal`` parameter or, at run time, from ``/agv/word_goal``;
-    until a word is known every step raises a `ModeError` starting with "waiting", which
-    the supervisor reports as waiting (zero commands, not a protective stop).
+    The word comes from the ``goal`` parameter or, at run time, as a goal of kind `GoalKind.WORD`;
+    until a word is known every step returns a `ControlOutput` that is ``waiting`` (zero
+    motions), which the supervisor reports as waiting (zero commands, not a protective stop).
 
     With ``build_in_background`` a new word's field is built in a worker thread (the
     time-tuned field runs a time-optimal search, up to a second): the word is checked at
@@ -241,7 +192,7 @@ class WordFieldController(YFieldController):
     new field is ready, and it is swapped in at the next step, without stopping.
     """
 
-    goal_topic = "/agv/word_goal"
+    goal_kind = GoalKind.WORD
 
     def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0,
                  check_word=None, build_in_background: bool = False):
@@ -300,8 +251,11 @@ class WordFieldController(YFieldController):
         self._swap()
         if self.field is None:
             if self.pending_word is not None:
-                raise ModeError(f"waiting for the field of the word {self.pending_word} to be built")
-            raise ModeError(f"waiting for a word goal (parameter 'goal' or topic {self.goal_topic})")
+                why = f"waiting for the field of the word {self.pending_word} to be built"
+            else:
+                why = "waiting for a word goal (parameter 'goal' or a word goal at run time)"
+            return ControlOutput([Motion(e, 0.0) for e, _ in positions], [], self.separation(positions),
+                                 0.0, waiting=why)
         return super().step(t, positions)
 
     def status(self, positions) -> dict:
@@ -318,7 +272,7 @@ class WordFieldController(YFieldController):
 
 def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
     """Refuse a ``dock_min_hold`` that no single dock of ``dwell`` field time can last."""
-    hold = float(params.get("dock_min_hold", 0.0))
+    hold = float(params["dock_min_hold"])
     if hold > 0.0 and not hold < dwell:
         raise ModeError(f"dock_min_hold {hold:g} is not below dwell {dwell:g}: in mode {mode} an AGV "
                         f"stays docked about dwell for each letter, so no dock would count as an event; "
@@ -328,14 +282,14 @@ def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
 def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.chords import ChordParameters
     from agv_graph_control.grammar.pattern_field import PatternField
-    from agv_graph_control.grammar.words import parse_realizable
+    from agv_graph_control.grammar.realizability import parse_realizable
 
-    dwell = float(params.get("dwell", 1.0))
+    dwell = float(params["dwell"])
     _check_min_hold(params, "pattern", dwell)
-    tuning = str(params.get("tuning", "chords"))
+    tuning = str(params["tuning"])
     if tuning not in PatternField.TUNINGS:
         raise ModeError(f"tuning {tuning!r}: use one of {', '.join(PatternField.TUNINGS)}")
-    separation = float(params.get("pattern_separation", 0.1))
+    separation = float(params["pattern_separation"])
     if tuning == "time_optimal":
         from agv_graph_control.grammar.time_tuned import grid_steps
 
@@ -345,7 +299,7 @@ def _pattern(params: dict) -> Controller:
             raise ModeError(f"pattern_separation: {exc}") from None
         # The tuned lap keeps separation >= delta; tracking may dip to 0.6 delta before the
         # chords take over: the protective stop must sit below that.
-        if float(params.get("min_separation", 0.0)) > 0.5 * separation:
+        if float(params["min_separation"]) > 0.5 * separation:
             raise ModeError(f"min_separation {params['min_separation']:g} is above half the pattern "
                             f"separation {separation:g}: the time-tuned lap keeps the AGVs "
                             f"{separation:g} apart and tracking may come to 0.6 of it; lower "
@@ -356,8 +310,8 @@ def _pattern(params: dict) -> Controller:
         return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
                             separation=separation)
 
-    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""), "pattern",
-                               min_hold=params.get("dock_min_hold", 0.0), check_word=parse_realizable,
+    return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
+                               min_hold=params["dock_min_hold"], check_word=parse_realizable,
                                build_in_background=tuning == "time_optimal")
 
 
@@ -366,16 +320,22 @@ _BZ_GATE = 0.05
 
 
 def _blocking_zones(params: dict) -> Controller:
-    from agv_graph_control.baselines.blocking_zones import BlockingZoneController
+    from agv_graph_control.control.blocking_zones import BlockingZoneController
 
-    dwell = float(params.get("dwell", 0.0))
-    separation = float(params.get("min_separation", 0.1))
-    radius = float(params.get("junction_radius", 0.1))
+    dwell = float(params["dwell"])
+    min_separation = float(params["min_separation"])
+    # The design separation of the zone layout, apart from the safety threshold min_separation.
+    separation = float(params["zone_separation"])
+    radius = float(params["junction_radius"])
     # Checked here, at start-up, rather than when the first word arrives (and blamed on it).
-    if radius < separation:
-        raise ModeError(f"junction_radius {radius:g} is below min_separation {separation:g}: two "
+    if radius < min_separation:
+        raise ModeError(f"junction_radius {radius:g} is below min_separation {min_separation:g}: two "
                         "AGVs just outside the junction zone on different edges would be closer than "
-                        f"min_separation; set junction_radius >= {separation:g} (or lower min_separation)")
+                        f"min_separation; set junction_radius >= {min_separation:g} (or lower min_separation)")
+    if radius < separation:
+        raise ModeError(f"junction_radius {radius:g} is below zone_separation {separation:g}, the separation "
+                        f"the zone layout is designed for; set junction_radius >= {separation:g} (or lower "
+                        "zone_separation)")
     if not float(params["dock_tol"]) < _BZ_GATE < 1.0 - radius:
         raise ModeError(f"junction_radius {radius:g} leaves no room for the zone gate {_BZ_GATE:g} on an "
                         f"edge of length 1 (with dock_tol {float(params['dock_tol']):g}); set "
@@ -385,17 +345,17 @@ def _blocking_zones(params: dict) -> Controller:
     def make(word):
         # gate/margin/slow_distance: a sampled loop must not overshoot a gate or a zone boundary.
         return BlockingZoneController(word, dwell=dwell, separation=separation, junction_radius=radius,
-                                      speed=float(params.get("max_speed", 1.0)),
+                                      speed=float(params["max_speed"]),
                                       dock_tol=float(params["dock_tol"]), gate=_BZ_GATE, margin=0.05,
                                       slow_distance=0.1)
 
-    return WordFieldController(make, params["graph"], params["dock_tol"], params.get("goal", ""),
-                               "blocking_zones", min_hold=params.get("dock_min_hold", 0.0))
+    return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"],
+                               "blocking_zones", min_hold=params["dock_min_hold"])
 
 
 def _single(params: dict) -> Controller:
     # Imported when the mode is used, as the other factories import their fields.
-    from agv_graph_control.single.supervisor_mode import make_single_controller
+    from agv_graph_control.control.single_mode import make_single_controller
 
     return make_single_controller(params)
 
@@ -410,12 +370,18 @@ def register_mode(name: str, factory: Callable[[dict], Controller]) -> None:
 
 
 def make_controller(mode: str, params: dict) -> Controller:
-    """The controller of ``mode``; `ModeError` naming the known modes otherwise."""
+    """The controller of ``mode``; `ModeError` naming the known modes otherwise.
+
+    A parameter missing from ``params`` takes its default from
+    `agv_graph_control.control.settings.SupervisorSettings` (the one place defaults are written).
+    """
+    from agv_graph_control.control.settings import SupervisorSettings
+
     try:
         factory = MODES[mode]
     except KeyError:
         raise ModeError(f"unknown mode {mode!r}; known modes: {', '.join(sorted(MODES))}") from None
-    return factory(params)
+    return factory({**SupervisorSettings().mode_params(), **params})
 
 
 def _circulating(params: dict) -> Controller:
@@ -423,12 +389,11 @@ def _circulating(params: dict) -> Controller:
 
     # On D, r = L(r0, t) along the circulating flow (MATH.md 5.1): never decreasing.
     return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True,
-                            min_hold=params.get("dock_min_hold", 0.0))
+                            min_hold=params["dock_min_hold"])
 
 
 register_mode("circulating", _circulating)
-register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p.get("goal", ""),
-                                                       p.get("min_separation", 0.0)))
+register_mode("navigate", lambda p: NavigateController(p["graph"], p["dock_tol"], p["goal"], p["min_separation"]))
 register_mode("pattern", _pattern)
 register_mode("blocking_zones", _blocking_zones)
 register_mode("single", _single)

@@ -13,8 +13,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from agv_graph_control.control.settings import MonitorSettings
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, shutdown
+from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
 
 _RATE_WINDOW = 2.0
@@ -22,7 +24,7 @@ _RATE_WINDOW = 2.0
 _NUMBER = (int, float)
 #: Field -> accepted types (besides null) of the JSON objects on each topic the monitor reads.
 #: A message that is not a JSON object, or has a field of another type, is counted and skipped.
-_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stops": int,
+_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stop_kind": str, "stops": int,
                   "events": int, "scale": _NUMBER, "r": _NUMBER, "theta": _NUMBER, "Phi": _NUMBER,
                   "separation": _NUMBER, "min_separation_seen": _NUMBER, "min_separation": _NUMBER,
                   "last_symbol": str}
@@ -89,10 +91,10 @@ class MonitorNode(Node):
         super().__init__("monitor", **kwargs)
         from agv_graph_control.graph import load_graph
 
-        self.agv_ids = [topics.check_agv_id(i) for i in
-                        declare(self, "agv_ids", ["x", "y"], "AGV ids to show")]
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        self.graph = load_graph(spec)
+        # Its parameters: control.settings.MonitorSettings.
+        st = self.settings = declare_settings(self, MonitorSettings)
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        self.graph = load_graph(st.graph)
         self.recorder = recorder
         self.t0 = time.monotonic()
         self.states = {i: None for i in self.agv_ids}
@@ -166,7 +168,7 @@ class MonitorNode(Node):
         self.cspace = d
         self.cspace_rate.tick(time.monotonic())
         stop = d.get("stop")
-        active = stop is not None and not str(stop).startswith("waiting")
+        active = StopKind.is_protective(d.get("stop_kind"), stop)
         if active != bool(self.stop_active):
             self._record("protective_stop", {"reason": stop or "", "active": active})
             self.stop_active = stop if active else None

@@ -17,12 +17,13 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
-from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
-                                                          DEFAULT_VALIDITY, AuthorityLedger, default_deceleration, grant,
+from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
                                                           route_speeds, separating_speed)
+from agv_graph_control.control.settings import SupervisorSettings, help_text
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
                                                      state_from_fields, tables)
 
@@ -43,21 +44,9 @@ pushed onto another) is recovered by moving the AGVs apart; both are reported on
 
 usage: supervisor [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  mode            string    controller: %s (default circulating)
-  graph           string    'Y' or a graph YAML path (default Y)
-  agv_ids         string[]  AGV ids, in the mode's order (x, y) (default [x, y])
-  max_speed       double    speed limit of every AGV, (0, 100] (default 1.0)
-  rate_hz         double    stale-state watchdog rate, [1, 2000] (default 50)
-  cspace_rate_hz  double    /agv/cspace rate, [0.1, 1000] (default 20)
-  state_timeout   double    a state older than this (stamp or arrival) is stale, s (default 0.5)
-  min_separation  double    least along-graph distance kept between AGVs (default 0.05)
-  authority_validity double seconds an authority is valid after its state's stamp (default 0.5)
-  deceleration    double    the vehicles' braking deceleration, sizes the routes (default 0:
-                            the one that stops them from max_speed within 1/16)
-  dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
-  goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
-  marker_rate_hz  double    /agv/markers rate (default 5)
+modes: %s
+
+%s
 
 topics: subscribes /agv/<id>/state; publishes /agv/<id>/cmd, /agv/cspace,
 /agv/events, /agv/markers, /diagnostics. See docs/ros.md.
@@ -72,54 +61,20 @@ class SupervisorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("supervisor", **kwargs)
         from agv_graph_control.graph import load_graph
-        from agv_graph_control.grammar.symbols import DOCK_TOL
 
-        self.mode = declare(self, "mode", "circulating", f"controller ({', '.join(sorted(MODES))})")
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        self.agv_ids = [topics.check_agv_id(i) for i in
-                        declare(self, "agv_ids", ["x", "y"], "AGV ids in the mode's order")]
-        self.max_speed = declare(self, "max_speed", 1.0, "speed limit of every AGV", lo=1e-6, hi=100.0)
-        self.rate_hz = declare(self, "rate_hz", 50.0, "stale-state watchdog rate (Hz)",
-                               lo=1.0, hi=2000.0)
-        cspace_rate = declare(self, "cspace_rate_hz", 20.0, "/agv/cspace rate (Hz)", lo=0.1, hi=1000.0)
-        self.state_timeout = declare(self, "state_timeout", 0.5, "stale-state timeout (s)",
-                                     lo=1e-3, hi=3600.0)
-        self.min_separation = declare(self, "min_separation", DEFAULT_MIN_SEPARATION,
-                                      "least along-graph distance kept between AGVs", lo=0.0, hi=1e9)
-        self.validity = declare(self, "authority_validity", DEFAULT_VALIDITY,
-                                "seconds a movement authority is valid after its state's stamp",
-                                lo=1e-3, hi=60.0)
-        self.deceleration = declare(self, "deceleration", 0.0,
-                                    "the vehicles' braking deceleration (edge lengths per s^2); 0: the "
-                                    "one that stops them from max_speed within 1/16", lo=0.0,
-                                    hi=1e6) or default_deceleration(self.max_speed)
-        dock_tol = declare(self, "dock_tol", DOCK_TOL, "docking tolerance (edge lengths)",
-                           lo=1e-9, hi=0.5)
-        goal = declare(self, "goal", "", "goal of the mode (mode-specific text)")
-        marker_rate = declare(self, "marker_rate_hz", 5.0, "/agv/markers rate (Hz)", lo=0.1, hi=100.0)
-        dwell = declare(self, "dwell", 1.0, "modes pattern and blocking_zones: time units an AGV stays "
-                        "docked for each letter", lo=0.0, hi=3600.0)
-        tuning = declare(self, "tuning", "chords", "mode pattern: 'chords' (the chord-switching controller) "
-                         "or 'time_optimal' (tracks the word's time-optimal lap; use rate_hz 200)")
-        pattern_separation = declare(self, "pattern_separation", 0.1, "mode pattern, tuning time_optimal: "
-                                     "the separation delta the tuned lap keeps (a multiple of 0.0125)",
-                                     lo=0.0125, hi=0.5)
-        junction_radius = declare(self, "junction_radius", 0.1, "mode blocking_zones: the junction zone "
-                                  "reaches this far along each edge (>= min_separation)", lo=0.0, hi=0.99)
-        self.time_scale = declare(self, "time_scale", 1.0, "field time units per second: the field runs "
-                                  "this much faster than real time (speeds are still capped at max_speed)",
-                                  lo=0.01, hi=100.0)
-        min_hold = declare(self, "dock_min_hold", 0.05, "field time a single dock must last to be an event "
-                           "(shorter ones are sampling transients); keep it below dwell", lo=0.0, hi=60.0)
+        # Every parameter: control.settings.SupervisorSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, SupervisorSettings)
+        self.mode, spec, goal = st.mode, st.graph, st.goal
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        self.max_speed, self.rate_hz, self.state_timeout = st.max_speed, st.rate_hz, st.state_timeout
+        cspace_rate, marker_rate = st.cspace_rate_hz, st.marker_rate_hz
+        self.min_separation, self.validity, self.time_scale = st.min_separation, st.authority_validity, st.time_scale
+        self.deceleration = st.deceleration or default_deceleration(self.max_speed)
         refuse_changes(self)
         if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
         self.graph = load_graph(spec)
-        params = {"graph": self.graph, "agv_ids": list(self.agv_ids), "dock_tol": dock_tol,
-                  "goal": goal, "max_speed": self.max_speed, "dwell": dwell,
-                  "dock_min_hold": min_hold, "junction_radius": junction_radius,
-                  "min_separation": self.min_separation, "tuning": tuning,
-                  "pattern_separation": pattern_separation}
+        params = {**st.mode_params(), "graph": self.graph, "agv_ids": list(self.agv_ids)}
         try:
             self.controller = make_controller(self.mode, params)
         except ModeError as exc:
@@ -128,7 +83,7 @@ class SupervisorNode(Node):
         if n is not None and len(self.agv_ids) != n:
             raise ValueError(f"mode {self.mode!r} drives {n} AGVs; agv_ids has {len(self.agv_ids)}: "
                              f"{self.agv_ids}")
-        if goal and self.controller.goal_topic is None:
+        if goal and self.controller.goal_kind is None:
             raise ValueError(f"mode {self.mode!r} takes no goal; leave 'goal' empty")
 
         self.t0 = time.monotonic()
@@ -141,7 +96,7 @@ class SupervisorNode(Node):
         self._last_log = {}
         self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"
-        self._stop_kind = self.stop_reason
+        self._stop_kind = StopKind.WAITING
         self.stops = 0
         self.events = []
         self.scale = 1.0
@@ -159,8 +114,9 @@ class SupervisorNode(Node):
         self.events_pub = self.create_publisher(String, topics.EVENTS, QOS["event"])
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
-        if self.controller.goal_topic:
-            self.create_subscription(String, self.controller.goal_topic, self.on_goal, QOS["latched"])
+        if self.controller.goal_kind is not None:
+            self.create_subscription(String, topics.goal_topic(self.controller.goal_kind), self.on_goal,
+                                     QOS["latched"])
             if goal:
                 self._set_goal(goal)
         self.create_timer(1.0 / self.rate_hz, self.watchdog)
@@ -205,30 +161,31 @@ class SupervisorNode(Node):
     def states(self) -> dict:
         return {i: v[0] for i, v in self.latest.items() if v is not None}
 
-    def _cause(self, now_mono: float, now: float | None = None) -> tuple[str, str] | None:
+    def _cause(self, now_mono: float, now: float | None = None) -> tuple[StopKind, str] | None:
         """(kind, reason) of a protective stop for missing or stale states, or None."""
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
-            return "waiting", f"waiting for the state of {', '.join(missing)}"
+            return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
         now = self.clock() if now is None else now
         old = [i for i in self.agv_ids if self.latest[i][0].age(now) > self.state_timeout]
         if old:
-            return "stale", f"state of {', '.join(old)} stale (stamp older than {self.state_timeout:g} s)"
+            return StopKind.STALE, f"state of {', '.join(old)} stale (stamp older than {self.state_timeout:g} s)"
         late = [i for i in self.agv_ids if now_mono - self.latest[i][3] > self.state_timeout]
         if late:
-            return "stale", (f"state of {', '.join(late)} stale (none arrived for {self.state_timeout:g} s: "
+            return StopKind.STALE, (f"state of {', '.join(late)} stale (none arrived for {self.state_timeout:g} s: "
                              "arrival watchdog)")
         return None
 
-    def _set_stop(self, reason: str | None, kind: str | None = None) -> None:
-        """Enter, change or end a protective stop; a new kind of reason is logged once, then throttled."""
+    def _set_stop(self, reason: str | None, kind: StopKind | None = None) -> None:
+        """Enter, change or end a stop (``kind`` None with ``reason`` None: running); a protective
+        stop of a new kind is logged once, then throttled."""
         if reason == self.stop_reason:
             return
-        kind = reason if kind is None else kind
         if reason is None:
+            kind = None
             self.get_logger().info(f"resuming (was: {self.stop_reason})")
-        elif not reason.startswith("waiting"):
-            if self.stop_reason is None or self.stop_reason.startswith("waiting"):
+        elif not kind.waiting:
+            if self.stop_reason is None or self._stop_kind.waiting:
                 self.stops += 1
             if kind != self._stop_kind:
                 self._last_log["stop"] = time.monotonic()
@@ -287,26 +244,29 @@ class SupervisorNode(Node):
         if cause is None:
             sep = self.separation()
             if sep < self.min_separation:
-                cause = ("separation", f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
+                cause = (StopKind.SEPARATION, f"separation {sep:.4g} below min_separation {self.min_separation:g}: "
                          "moving the AGVs apart")
                 motion = Motion(self.latest[agv_id][0].edge, self._separating_speed(agv_id))
             else:
                 try:
                     out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
                 except ModeError as exc:
-                    cause = ("waiting" if str(exc).startswith("waiting") else "mode", str(exc))
+                    cause = (StopKind.MODE, str(exc))
                 except (ValueError, AssertionError) as exc:
                     # A controller that cannot command this configuration: stop, keep running,
                     # resume when a later step succeeds.
-                    cause = ("controller error", f"controller error ({type(exc).__name__}): {exc}")
+                    cause = (StopKind.CONTROLLER, f"controller error ({type(exc).__name__}): {exc}")
                     if self._due("controller", 1.0):
                         self.get_logger().error(f"mode {self.mode}: {cause[1]}")
                 else:
                     for ev in out.events:
                         self.publish_event(ev)
-                    self.scale = self._scale(out.motions)
-                    m = out.motions[k]
-                    motion = Motion(m.edge, m.speed * self.scale, m.next_edge, m.next_speed * self.scale)
+                    if out.waiting is not None:  # zero commands (a standstill authority), no stop
+                        cause = (StopKind.WAITING_FOR_GOAL, out.waiting)
+                    else:
+                        self.scale = self._scale(out.motions)
+                        m = out.motions[k]
+                        motion = Motion(m.edge, m.speed * self.scale, m.next_edge, m.next_speed * self.scale)
         if cause is None:
             self._set_stop(None)
         else:
@@ -385,14 +345,15 @@ class SupervisorNode(Node):
         cause = self._cause(time.monotonic())
         if cause is not None:
             self._set_stop(cause[1], cause[0])
-        elif self._stop_kind == "stale" or (self.stop_reason or "").startswith("waiting for the state"):
+        elif self._stop_kind in (StopKind.STALE, StopKind.WAITING):
             self._set_stop(None)
 
     def cspace(self) -> dict:
         d = {"t": round(self.now(), 6), "mode": self.mode, "agv_ids": self.agv_ids,
              "positions": {i: (None if v is None else [v[0].edge, v[0].position])
                            for i, v in self.latest.items()},
-             "stop": self.stop_reason, "stops": self.stops, "events": len(self.events),
+             "stop": self.stop_reason, "stop_kind": None if self._stop_kind is None else self._stop_kind.value,
+             "stops": self.stops, "events": len(self.events),
              "last_symbol": self.events[-1]["symbol"] if self.events else None,
              "scale": self.scale,
              "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
@@ -417,7 +378,7 @@ class SupervisorNode(Node):
         st.hardware_id = "supervisor"
         if self.stop_reason is None:
             st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
-        elif self.stop_reason.startswith("waiting"):
+        elif self._stop_kind.waiting:
             st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
         else:
             st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"
@@ -477,7 +438,7 @@ class SupervisorNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``supervisor`` executable."""
-    return main_for(SupervisorNode, DESCRIPTION % ", ".join(sorted(MODES)), args)
+    return main_for(SupervisorNode, DESCRIPTION % (", ".join(sorted(MODES)), help_text(SupervisorSettings)), args)
 
 
 if __name__ == "__main__":

@@ -23,13 +23,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.stamped_state import StampedState, separation_at_common_time
+from agv_graph_control.control.stops import StopKind
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS
 from agv_graph_control.process_client import wait_until
 
 #: The topic each mode reads its run-time goal from (``set_goal``); test_testing_api checks
-#: it against the controllers' own ``goal_topic``.
+#: it against the topics of the controllers' own ``goal_kind``.
 GOAL_TOPICS = {"navigate": topics.NAV_GOAL, "single": topics.PATTERN,
                "pattern": topics.WORD_GOAL, "blocking_zones": topics.WORD_GOAL}
 #: Seconds `publish_job`, `set_goal` and `displace` wait for a subscriber by default.
@@ -191,7 +192,7 @@ class SystemProbe(Node):
     def _on_cspace(self, msg: String) -> None:
         d = _json_object(msg.data) or {}
         stop = d.get("stop")
-        self._note_stop("supervisor", stop is not None and not str(stop).startswith("waiting"), stop)
+        self._note_stop("supervisor", StopKind.is_protective(d.get("stop_kind"), stop), stop)
 
     def _note_stop(self, source: str, active: bool, reason) -> None:
         with self._lock:
