@@ -108,9 +108,26 @@ def test_bad_parameters_are_refused_with_a_reason(kwargs, match):
         time_optimal_bound(args.pop("word"), levels=1, **args)
 
 
-def test_repeated_letter_is_refused():
-    with pytest.raises(ValueError, match="repeats"):
+def test_a_letter_twice_in_a_row_is_refused():
+    # cyclically the last letter (x1) is followed by the first: one stay, not two dockings
+    with pytest.raises(ValueError, match="twice in a row"):
         time_optimal_bound("(x1)(y1)(x1)", 0.0, 0.1)
+
+
+def test_repeated_letters_are_searched():
+    # the automaton tracks the position in the word: a word repeated twice costs two laps of it
+    one = time_optimal_bound("(x1)(y1)", 0.5, 0.1, levels=1).t_star
+    assert time_optimal_bound("(x1)(y1)(x1)(y1)", 0.5, 0.1, levels=1).t_star == pytest.approx(2 * one)
+    lap = optimal_schedule("(x1)(y2)(x1)(y3)", 0.5, 0.1, 10)
+    w = parse_word("(x1)(y2)(x1)(y3)")
+    passed = 0
+    for r in range(len(w)):  # the check reads the lap from the first (x1) it meets: either rotation
+        try:
+            _check_lap(lap, w[r:] + w[:r], 0.5, 0.1, 10)
+            passed += 1
+        except AssertionError:
+            pass
+    assert passed >= 1
 
 
 def _check_lap(lap, letters, tau, delta, n):

@@ -156,9 +156,6 @@ def test_time_optimal_tuning_tracks_the_optimal_lap():
     for ev in r.events:
         cycle, period = last_lap(debounce_events(ev))
         assert same_cycle(cycle, parse_word(WORD)) and period == pytest.approx(6.05, abs=0.06)
-    # a repeated letter: the search takes distinct letters only, so the grid cycle runs
-    g = FinPatternField("(x1)(y1)(x1)(y1)", tuning="time_optimal")
-    assert not g.tuned and g.embedded and g.mesh == 5
     with pytest.raises(ValueError, match="tuning"):
         FinPatternField(WORD, tuning="fast")
 
@@ -195,6 +192,38 @@ def test_live_sampled_control_at_20_hz_realizes_the_word():
     assert "entry" not in phases[first:]
 
 
-def test_time_optimal_tuning_falls_back_when_the_lap_docks_only_on_fins():
+def _settles(f, starts, duration, period, letters):
+    """Every start realizes the word (its last 2n events: a rotation twice), lap time = period."""
+    ix, a, iy, b = starts
+    r = simulate(f, ix, a, iy, b, duration=duration, max_step=0.05)
+    assert not r.collided.any() and int(np.sum(r.lyapunov_increases)) == 0
+    n = len(letters)
+    for ev in r.events:
+        ev = debounce_events(ev)
+        tail = [s for _, s in ev[-2 * n:]]
+        assert any(tail == (list(letters[i:]) + list(letters[:i])) * 2 for i in range(n)), tail
+        assert ev[-1][0] - ev[-1 - n][0] == pytest.approx(period, abs=1e-6)
+
+
+def test_a_cycle_with_no_docked_waypoint_on_d_is_entered_over_a_bridge():
+    # sweep failure (benchmarks/bench_fin_sweep.py): the grid cycle of (x1)(x2)(y2)(y1) docks on fin
+    # edges and with the other AGV at v0 only, so entry had no capture point (IndexError)
+    f = FinPatternField("(x1)(x2)(y2)(y1)", dwell=0.5)
+    assert f.bridged and f.capture_points.tolist() == [f.n_cycle]
+    q, p = f.n_cycle, int(f._next[f.n_cycle])
+    assert max(f.wa[q], f.wb[q]) == 1.0 and f.wx[q] != f.wy[q] and p < f.n_cycle
+    # the bridge moves one AGV straight in along its edge onto the cycle
+    assert (f.wx[q], f.wy[q]) == (f.wx[p], f.wy[p]) and (f.wa[q] == f.wa[p]) != (f.wb[q] == f.wb[p])
+    assert f.summary()["waypoints"] == f.n_cycle and f.period == pytest.approx(12.0, abs=1e-9)
+    _settles(f, random_starts(4, 5), 40.0, f.period, parse_word("(x1)(x2)(y2)(y1)"))
+
+
+def test_time_optimal_tuning_reaches_laps_that_dock_only_on_fins_and_repeated_letters():
+    # (x1)(y1)(y2)(x2): its optimal lap docks only on fin edges (10.6 % above T* on the grid cycle
+    # before the bridge); now the lap itself, T* = 10.2, exactly (pauses end at next_switch_time)
     f = FinPatternField("(x1)(y1)(y2)(x2)", dwell=0.5, separation=0.1, tuning="time_optimal")
-    assert not f.tuned and f.mesh == 5 and len(f.capture_points) > 0
+    assert f.tuned and f.bridged and f.period == pytest.approx(10.2, abs=1e-9)
+    _settles(f, random_starts(3, 2), 40.0, 10.2, parse_word("(x1)(y1)(y2)(x2)"))
+    # a repeated letter: the T* search tracks positions in the word; (x1)(y1) twice costs 2 x 5.2
+    g = FinPatternField("(x1)(y1)(x1)(y1)", dwell=0.5, separation=0.1, tuning="time_optimal")
+    assert g.tuned and g.period == pytest.approx(10.4, abs=1e-9)

@@ -121,6 +121,11 @@ def _rotate_to_smallest_zone(letters, grid: YGrid):
 def _product_graph(grid: YGrid, letters, dwell_steps: int):
     """States and transitions of the grid times the word automaton.
 
+    The automaton's state is a position in the word: outside every zone, the position p of
+    the letter last visited; in a zone, the position j of the letter being visited (one of
+    the occurrences of the zone's symbol, so a letter may repeat) and the dwell d spent there
+    (capped at D). Entering a zone from position p is allowed only if the zone is letter p + 1.
+
     Returns
     -------
     nstates : int
@@ -131,28 +136,30 @@ def _product_graph(grid: YGrid, letters, dwell_steps: int):
     state_config : ndarray
         The grid configuration of each state.
     """
+    letters = tuple(letters)
     nl = len(letters)
     D = dwell_steps
-    pos = np.full(len(SYMBOLS) + 1, -2, dtype=np.int64)  # -2: a zone outside the word
-    pos[-1] = -1  # index -1 (no zone) maps to "none"
-    pos[list(letters)] = np.arange(nl)
-
-    q_of_config = pos[grid.zone_symbol]
-    allowed = q_of_config != -2
-    none_cfg = q_of_config == -1
-    # State numbering: a config outside every zone has one state per "last letter" p;
-    # a config in the zone of letter q has one state per dwell count d = 0..D.
-    width = np.where(none_cfg, nl, D + 1)
+    mult = np.zeros(len(SYMBOLS) + 1, dtype=np.int64)  # occurrences of each symbol (index -1: no zone)
+    rank = np.zeros(nl, dtype=np.int64)  # rank of position j among the occurrences of its symbol
+    for j, k in enumerate(letters):
+        rank[j] = mult[k]
+        mult[k] += 1
+    in_word = mult > 0
+    in_word[-1] = True  # no zone
+    sym = grid.zone_symbol
+    allowed = in_word[sym]
+    none_cfg = sym == -1
+    # State numbering: a config outside every zone has one state per "last position" p;
+    # a config in the zone of a symbol has one state per (occurrence, dwell count d = 0..D).
+    width = np.where(none_cfg, nl, mult[sym] * (D + 1))
     width = np.where(allowed, width, 0)
     base = np.r_[0, np.cumsum(width)[:-1]]
     nstates = int(width.sum())
 
     c1, c2 = grid.moves[:, 0], grid.moves[:, 1]
-    q1, q2 = q_of_config[c1], q_of_config[c2]
-    qi = pos[grid.move_symbol]
-    ok = (q1 != -2) & (q2 != -2) & (qi != -2)
-    c1, c2, q1, q2, qi = c1[ok], c2[ok], q1[ok], q2[ok], qi[ok]
-    nxt1 = (q1 + 1) % nl
+    s1, s2, si = sym[c1], sym[c2], grid.move_symbol
+    ok = allowed[c1] & allowed[c2] & in_word[si]
+    c1, c2, s1, s2, si = c1[ok], c2[ok], s1[ok], s2[ok], si[ok]
 
     out_src, out_dst, out_close = [], [], []
 
@@ -161,31 +168,37 @@ def _product_graph(grid: YGrid, letters, dwell_steps: int):
         out_dst.append(d[sel])
         out_close.append(np.broadcast_to(close, sel.shape)[sel])
 
-    # From a configuration outside every zone (the interior of such a move is outside too).
-    a = q1 == -1
-    for p in range(nl):
-        stay = a & (q2 == -1)
-        emit(stay, base[c1] + p, base[c2] + p, np.zeros_like(stay))
-    enter = a & (q2 >= 0)
-    emit(enter, base[c1] + (q2 - 1) % nl, base[c2] + 0, q2 == 0)
+    def zone_state(c, j, d):
+        return base[c] + rank[j] * (D + 1) + d
 
-    # From a configuration in the zone of letter q1, for each dwell count d.
-    z = q1 >= 0
-    for d in range(D + 1):
-        s = base[c1] + d
-        d1 = min(D, d + 1)
-        held = z & (qi == q1)
-        emit(held & (q2 == q1), s, base[c2] + d1, np.zeros_like(held))
-        if d1 >= D:
-            emit(held & (q2 == -1), s, base[c2] + q1, np.zeros_like(held))
-            emit(held & (q2 == nxt1), s, base[c2] + 0, q2 == 0)
-        if d >= D:
-            left = z & (qi == -1)
-            emit(left & (q2 == -1), s, base[c2] + q1, np.zeros_like(left))
-            emit(left & (q2 == nxt1), s, base[c2] + 0, q2 == 0)
-            # Entering the next zone already during the move (an AGV leaves a double dock).
-            moved = z & (qi == nxt1) & (q2 == qi)
-            emit(moved, s, base[c2] + min(D, 1), qi == 0)
+    # From a configuration outside every zone (the interior of such a move is outside too).
+    a = s1 == -1
+    for p in range(nl):
+        q = (p + 1) % nl
+        emit(a & (s2 == -1), base[c1] + p, base[c2] + p, np.zeros(len(c1), bool))
+        emit(a & (s2 == letters[q]), base[c1] + p, zone_state(c2, q, 0), np.full(len(c1), q == 0))
+
+    # From a configuration in the zone of the letter at position j, for each dwell count d.
+    for j in range(nl):
+        q = (j + 1) % nl
+        z = s1 == letters[j]
+        closes = np.full(len(c1), q == 0)
+        never = np.zeros(len(c1), bool)
+        for d in range(D + 1):
+            s = zone_state(c1, j, d)
+            d1 = min(D, d + 1)
+            held = z & (si == letters[j])
+            emit(held & (s2 == letters[j]), s, zone_state(c2, j, d1), never)
+            if d1 >= D:
+                emit(held & (s2 == -1), s, base[c2] + j, never)
+                emit(held & (s2 == letters[q]), s, zone_state(c2, q, 0), closes)
+            if d >= D:
+                left = z & (si == -1)
+                emit(left & (s2 == -1), s, base[c2] + j, never)
+                emit(left & (s2 == letters[q]), s, zone_state(c2, q, 0), closes)
+                # Entering the next zone already during the move (an AGV leaves a double dock).
+                moved = z & (si == letters[q]) & (s2 == si)
+                emit(moved, s, zone_state(c2, q, min(D, 1)), closes)
 
     src = np.concatenate(out_src)
     dst = np.concatenate(out_dst)
@@ -381,9 +394,12 @@ def time_optimal_bound(word, dwell: float = 0.0, separation: float = 0.1, *,
         raise ValueError(f"separation delta must be in (0, 1) edge lengths, got {separation}")
     if junction_radius is not None and not 0 <= junction_radius < 1:
         raise ValueError(f"junction radius must be in [0, 1) edge lengths, got {junction_radius}")
-    if len(set(letters)) != len(letters):
-        raise ValueError(f"word {format_word(letters)} repeats a letter; a period visits each zone of a "
-                         "word once (use distinct letters)")
+    n = len(letters)
+    twice = [i for i in range(n) if letters[i] == letters[(i + 1) % n]]
+    if twice:
+        raise ValueError(f"word {format_word(letters)} has {format_word([letters[twice[0]]])} twice in a row "
+                         "(read cyclically: the last letter is followed by the first); consecutive letters must "
+                         "differ, since one stay in a zone is one docking")
     vals = [separation, dwell] + ([junction_radius] if junction_radius is not None else [])
     n0 = base_steps or base_grid(vals)
     grids = [grid_period(letters, dwell, separation, n0 * 2 ** i, junction_radius, segments, max_period)

@@ -134,8 +134,6 @@ def time_optimal_waypoints(letters: tuple, dwell: float, separation: float, n: i
     """
     from agv_graph_control.baselines.time_optimal import optimal_schedule
 
-    if len(set(letters)) != len(letters):
-        return None
     lap = optimal_schedule(letters, dwell, separation, n)
     if lap is None:
         return None
@@ -197,6 +195,51 @@ def _docked_on_d(W):
     """Waypoints on D (AGVs on different edges, off v0) with an AGV docked."""
     on_d = (W[:, 0] != W[:, 2]) & (W[:, 0] > 0) & (W[:, 2] > 0)
     return on_d & (np.maximum(W[:, 1], W[:, 3]) >= 1.0)
+
+
+def _add_bridge(W, holds):
+    """A bridge onto a cycle with no docked waypoint on D: ``(W, holds, bridge)``.
+
+    ``bridge`` is None when the cycle has a docked waypoint on D. Otherwise it is ``(Q, p)``:
+    Q is a cycle waypoint P = (i, a, j, b) on D (AGVs on different edges, off v0; the middle of a
+    segment through D is made a waypoint first if no waypoint is on D) with the AGV farther from
+    v0 moved out to its dock, and p the index of P. The bridge segment Q -> P moves that AGV
+    straight in along its edge while the other stands: the separation grows from Q's (>= 1) to P's
+    and nothing is docked after Q. ``W`` and ``holds`` (None for the grid cycle) come back with the
+    inserted waypoint, if any.
+    """
+    W = np.asarray(W, float)
+    if np.any(_docked_on_d(W)):
+        return W, holds, None
+    on_d = (W[:, 0] != W[:, 2]) & (W[:, 0] > 0) & (W[:, 2] > 0)
+    if not np.any(on_d):
+        L = len(W)
+        for k in range(L):
+            p, q = W[k], W[(k + 1) % L]
+            mid = []
+            for c in (0, 2):
+                if p[c] == q[c]:
+                    mid += [p[c], 0.5 * (p[c + 1] + q[c + 1])]
+                else:  # one end at v0 (a segment never passes v0 inside)
+                    e = max(p[c], q[c])
+                    mid += [e, 0.5 * (p[c + 1] + q[c + 1])]
+            mid = np.array(mid)
+            if mid[0] != mid[2] and mid[0] > 0 and mid[2] > 0 and mid[1] > 0 and mid[3] > 0:
+                W = np.insert(W, k + 1, mid, axis=0)
+                if holds is not None:
+                    holds = np.insert(np.asarray(holds, float), k + 1, 0.0)
+                break
+        else:
+            raise ValueError("the reference cycle never passes D with both AGVs off v0; entry cannot reach it")
+        on_d = (W[:, 0] != W[:, 2]) & (W[:, 0] > 0) & (W[:, 2] > 0)
+    cand = np.flatnonzero(on_d)
+    p = int(cand[np.argmax(np.maximum(W[cand, 1], W[cand, 3]))])
+    q = W[p].copy()
+    if q[1] >= q[3]:
+        q[1] = 1.0
+    else:
+        q[3] = 1.0
+    return W, holds, (q, p)
 
 
 def _geodesic(i, d, ti, td):
@@ -272,8 +315,6 @@ class FinPatternField(ConfigurationField):
         lap = time_optimal_waypoints(self.letters, self.dwell, self.separation) if tuning == "time_optimal" else None
         #: False when the reference lap passes a configuration twice (see :func:`time_optimal_waypoints`).
         self.embedded = True
-        if lap is not None and not np.any(_docked_on_d(lap[0])):
-            lap = None  # entry captures at a docked waypoint on D; a lap docking only on fins has none
         #: True when the reference is the time-optimal lap.
         self.tuned = lap is not None
         if lap is not None:
@@ -283,12 +324,21 @@ class FinPatternField(ConfigurationField):
         else:
             grid_points, self.mesh = reference_cycle(self.letters, GRID_POINTS, int(seed))
             self.waypoints = self._with_corner_legs(grid_points)
-        L = len(self.waypoints)
+            holds = None
+        # Entry captures at a docked waypoint on D (the circulating flow passes next to it). A cycle
+        # that docks only on fin edges or with the other AGV at v0 has none: it gets a *bridge*, one
+        # waypoint Q docked on D outside the cycle and a straight segment from Q onto the cycle.
+        self.waypoints, holds, bridge = _add_bridge(self.waypoints, holds)
+        #: Waypoints of the cycle (the bridge waypoint, if any, is the last of the arrays below).
+        self.n_cycle = L_cycle = len(self.waypoints)
+        W = self.waypoints if bridge is None else np.vstack([self.waypoints, bridge[0][None, :]])
+        L = len(W)
         self.n_waypoints = L
-        W = self.waypoints
         self.wx, self.wa = W[:, 0].astype(np.int64), W[:, 1]
         self.wy, self.wb = W[:, 2].astype(np.int64), W[:, 3]
-        nx = np.roll(np.arange(L), -1)
+        nx = np.roll(np.arange(L_cycle), -1)
+        if bridge is not None:
+            nx = np.append(nx, bridge[1])
         self._next = nx
         # segment j runs from waypoint j to waypoint j + 1
         self.len_x, _ = _geodesic(self.wx, self.wa, self.wx[nx], self.wa[nx])
@@ -300,24 +350,29 @@ class FinPatternField(ConfigurationField):
         #: Constant velocities (d|x|/dt, d|y|/dt) on each segment.
         self.vel_x = dir_x * self.speed * self.len_x / longest
         self.vel_y = dir_y * self.speed * self.len_y / longest
-        sym = self._symbols(W)
+        sym = self._symbols(W[:L_cycle])
         prev = np.roll(sym, 1)
         if self.tuned:
             #: Time held at each waypoint (a docking's start on the grid cycle; the stand-stills of the lap).
-            self.hold = holds
+            hold = holds
         else:
-            self.hold = np.where((sym >= 0) & (sym != prev), self.dwell, 0.0)
+            hold = np.where((sym >= 0) & (sym != prev), self.dwell, 0.0)
+        self.hold = np.append(hold, np.zeros(L - L_cycle))
         #: Waypoints with a hold.
         self.pause_at = self.hold > 0
-        self.min_separation = float(np.min(pair_separation(self.wx, self.wa, self.wy, self.wb)))
-        # capture waypoints: docked, on D (the circulating flow passes next to them)
-        on_d = (self.wx != self.wy) & (self.wx > 0) & (self.wy > 0)
-        self.capture_points = np.flatnonzero(on_d & (np.maximum(self.wa, self.wb) >= 1.0) & (sym >= 0))
+        c = slice(0, L_cycle)
+        self.min_separation = float(np.min(pair_separation(self.wx[c], self.wa[c], self.wy[c], self.wb[c])))
+        # capture waypoints: docked, on D (the circulating flow passes next to them), or the bridge's
+        self.capture_points = (np.flatnonzero(_docked_on_d(W[:L_cycle])) if bridge is None
+                               else np.array([L_cycle]))
+        #: The capture waypoint entry heads for after a disturbance (the first one).
         self.entry = int(self.capture_points[0])
+        #: True when entry reaches the cycle over a bridge (no docked waypoint of the cycle on D).
+        self.bridged = bridge is not None
         self.circulating = CirculatingFlow()
         #: Winding number of the reference cycle about the puncture (counterclockwise positive).
         self.winding = self._winding()
-        self.period = float(np.sum(np.maximum(self.len_x, self.len_y)) / self.speed + np.sum(self.hold))
+        self.period = float(np.sum(np.maximum(self.len_x[c], self.len_y[c])) / self.speed + np.sum(self.hold[c]))
 
     # -- the cycle --------------------------------------------------------------------------------
     @staticmethod
@@ -362,7 +417,7 @@ class FinPatternField(ConfigurationField):
     def fins_used(self) -> tuple:
         """Names of the fins the reference cycle passes through (``realizability.fin_name`` style)."""
         names = set()
-        fin = (self.wx == self.wy) & (self.wx > 0)
+        fin = (self.wx == self.wy) & (self.wx > 0) & (np.arange(self.n_waypoints) < self.n_cycle)
         for j in np.flatnonzero(fin):
             i = int(self.wx[j])
             names.add(f"fin{i} (|x|<|y|)" if self.wa[j] < self.wb[j] else f"fin{i} (|y|<|x|)")
@@ -566,6 +621,14 @@ class FinPatternField(ConfigurationField):
         new = np.where(lost, self._encode(PHASE_ENTRY, self.entry), new)
         return new.astype(np.int64)
 
+    def next_switch_time(self, t, mode):
+        """The end of the current pause (absolute time; ``inf`` outside pauses).
+
+        The integrator does not step past it (``sim.semiflow``), so a pause lasts exactly its hold.
+        """
+        phase, j, ticks = self._decode(np.asarray(mode, np.int64))
+        return np.where(phase == PHASE_PAUSE, ticks * TICK + self.hold[j], np.inf)
+
     def _next_of(self, k, t):
         """Mode on arriving at waypoint k: a pause if a docking starts there, else tracking segment k."""
         pause = self.pause_at[k]
@@ -607,10 +670,11 @@ class FinPatternField(ConfigurationField):
 
     def summary(self) -> dict:
         """What the reference cycle is: mesh, waypoints, fins used, period on the cycle, separation."""
-        return {"word": self.text, "tuned": self.tuned, "embedded": self.embedded, "mesh": 1.0 / self.mesh, "waypoints": self.n_waypoints,
+        return {"word": self.text, "tuned": self.tuned, "embedded": self.embedded, "mesh": 1.0 / self.mesh, "waypoints": self.n_cycle,
+                "bridged": self.bridged,
                 "fins": list(self.fins_used), "cycle_period": self.period,
                 "cycle_min_separation": self.min_separation,
-                "fin_waypoints": int(np.count_nonzero(is_fin(self.wx, self.wy)))}
+                "fin_waypoints": int(np.count_nonzero(is_fin(self.wx[:self.n_cycle], self.wy[:self.n_cycle])))}
 
 
 __all__ = ["FinPatternField", "WordNotRealizable", "parse_realizable", "reference_cycle", "time_optimal_waypoints",
