@@ -51,7 +51,7 @@ def test_bench_text_table(tmp_path, capsys):
 
 @pytest.mark.parametrize("text,args,match", [
     ("(x1)(x4)\n", [], "w.txt:1: .*v4"),
-    ("(x1)(y1)(x1)\n", [], "repeats a letter"),
+    ("(x1)(y1)(x1)\n", [], "twice in a row"),
     ("(x1)(y1)\n", ["--tau", "-1"], "--tau"),
     ("(x1)(y1)\n", ["--separation", "0.123"], "common grid"),
 ])
@@ -89,3 +89,14 @@ def test_pattern_lap_is_measured_and_not_below_the_bound():
     # a few thousandths on each docking, never more.
     assert res.period >= 5.0 - 0.01
     assert res.dwell_time == pytest.approx(1.0, abs=1e-6)
+
+
+def test_bench_row_of_a_word_through_the_fins_with_a_repeated_letter():
+    # not monotone, (x1) twice: read from a word file, T* searched, the time-tuned fin controller's lap
+    from agv_graph_control.baselines.bench import bench_word, fin_tuned_period
+
+    row = bench_word("(x1)(y2)(x1)(y3)", 0.5, 0.1, radii=(), levels=1, pattern=False)
+    assert row["t_star"] == pytest.approx(5.0) and row["ours_sim"] is None
+    ours = fin_tuned_period(parse_word("(x1)(y2)(x1)(y3)"), 0.5, 0.1, duration=26.0)
+    assert ours["ours_sim"] == pytest.approx(5.0, abs=1e-6)
+    assert ours["ours_lyapunov_increases"] == 0 and ours["ours_min_separation"] >= 0.1 - 1e-12

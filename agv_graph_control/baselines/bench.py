@@ -47,7 +47,8 @@ def read_words(path: str) -> list[str]:
     Raises
     ------
     ValueError
-        Naming the file and line of the first word that does not parse or repeats a letter.
+        Naming the file and line of the first word that does not parse or has a letter twice in a row
+        (letters may repeat otherwise: T* and the fin controller take them).
     """
     words = []
     with open(path, encoding="utf-8") as fh:
@@ -59,9 +60,11 @@ def read_words(path: str) -> list[str]:
                 letters = parse_word(text)
             except WordError as exc:
                 raise ValueError(f"{path}:{lineno}: {exc}") from None
-            if len(set(letters)) != len(letters):
-                raise ValueError(f"{path}:{lineno}: word {format_word(letters)} repeats a letter; a "
-                                 "benchmark word visits each docking zone once per period")
+            twice = [i for i in range(len(letters)) if letters[i] == letters[(i + 1) % len(letters)]]
+            if twice:
+                raise ValueError(f"{path}:{lineno}: word {format_word(letters)} has "
+                                 f"{format_word([letters[twice[0]]])} twice in a row (read cyclically: the last "
+                                 "letter is followed by the first); consecutive letters must differ")
             words.append(format_word(letters))
     if not words:
         raise ValueError(f"{path}: no words (one word per line, such as (x1)(y1))")
@@ -96,6 +99,42 @@ def _reactive(word, tau, delta, r, levels):
     value, _, how = extrapolate([run.period for run in runs])
     return (value, [(run.steps_per_edge, run.period) for run in runs], True,
             f"{how}; {runs[-1].reason}", min(run.min_separation for run in runs))
+
+
+def fin_realizable(letters) -> bool:
+    """Realizable (``grammar.realizability.decide``)."""
+    from agv_graph_control.grammar.realizability import decide
+
+    return bool(decide(letters)[0])
+
+
+def fin_tuned_period(letters, tau: float, delta: float, duration: float = 60.0) -> dict:
+    """The time-tuned fin controller's settled lap from x = e1:0.5, y = e2:0.5 (a word that is not monotone).
+
+    ``FinPatternField(word, dwell=tau, separation=delta, tuning="time_optimal")`` simulated event-exactly
+    (max step 0.02); the lap is the time of the last n docking events once the last 2n spell the word
+    twice (None if they do not). Returns the ``ours_*`` keys of a benchmark row.
+    """
+    import numpy as np
+
+    from agv_graph_control.grammar.fin_patterns import FinPatternField
+    from agv_graph_control.grammar.pattern_field import debounce_events
+    from agv_graph_control.sim.semiflow import simulate
+
+    f = FinPatternField(letters, dwell=tau, separation=delta, tuning="time_optimal")
+    r = simulate(f, 1, 0.5, 2, 0.5, duration, max_step=0.02)
+    ev = debounce_events(r.events[0])
+    n = len(letters)
+    tail = [s for _, s in ev[-2 * n:]]
+    ok = len(tail) == 2 * n and any(tail == (list(letters[i:]) + list(letters[:i])) * 2 for i in range(n))
+    period = ev[-1][0] - ev[-1 - n][0] if ok else None
+    return {"ours_sim": period, "ours_max_speed": float(f.speed), "ours_min_separation": f.min_separation,
+            "ours_run_min_separation": float(np.min(r.min_separation)),
+            "ours_lyapunov_increases": int(np.sum(r.lyapunov_increases)),
+            "ours_reason": ("the time-tuned fin controller (grammar.fin_patterns, tuning time_optimal): "
+                            + ("its lap" if f.tuned else "the grid cycle") + (", entered over a bridge" if f.bridged
+                                                                              else "")
+                            + ("" if ok else "; did not settle into the word in the run"))}
 
 
 def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: int = 3,
@@ -140,14 +179,20 @@ def bench_word(word, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels: 
                        chords_reason=pat.reason)
         else:
             row.update(chords_retimed=None, chords_reason="not run")
+    elif pattern and fin_realizable(letters):
+        row.update(fin_tuned_period(letters, tau, delta), chords_retimed=None,
+                   chords_reason="not monotone: no chord controller")
     else:
         row.update(ours_sim=None, ours_max_speed=None, ours_min_separation=None, chords_retimed=None,
-                   ours_reason="not run (--no-pattern)" if rep.monotone else
-                   "not monotone: the pattern fields realize monotone words only")
+                   ours_reason="not run (--no-pattern)" if rep.monotone or not pattern else
+                   "not realizable (a double dock twice: grammar.realizability)")
     zones = {}
     for r in radii:
         opt = time_optimal_bound(letters, tau, delta, junction_radius=r, levels=levels)
-        if r >= delta:
+        if len(set(letters)) < len(letters):
+            reactive, grid, ok, why, sep = None, [], False, (
+                "a repeated letter: the blocking-zone controller takes distinct letters only"), None
+        elif r >= delta:
             reactive, grid, ok, why, sep = _reactive(letters, tau, delta, r, levels)
         else:
             reactive, grid, ok, why, sep = None, [], False, (
