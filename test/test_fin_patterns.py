@@ -227,3 +227,19 @@ def test_time_optimal_tuning_reaches_laps_that_dock_only_on_fins_and_repeated_le
     # a repeated letter: the T* search tracks positions in the word; (x1)(y1) twice costs 2 x 5.2
     g = FinPatternField("(x1)(y1)(x1)(y1)", dwell=0.5, separation=0.1, tuning="time_optimal")
     assert g.tuned and g.period == pytest.approx(10.4, abs=1e-9)
+
+
+def test_when_the_grid_search_gives_up_the_time_optimal_lap_is_tracked(monkeypatch):
+    # sweep failure: no grid cycle of (x1y2)(x2y3)(y2)(y3)(x3y2)(x1y3) on meshes 1/5..1/8 in 3000
+    # attempts each (79 s, ValueError). The randomized search proves nothing when it fails; the field
+    # now tracks the word's time-optimal lap at separation 0.2 instead (here the failure is forced)
+    from agv_graph_control.grammar import fin_patterns
+
+    def gives_up(letters, m, seed=0, **kw):
+        raise ValueError("no embedded grid cycle found (forced)")
+
+    monkeypatch.setattr(fin_patterns, "reference_cycle", gives_up)
+    f = FinPatternField(WORD, dwell=0.5)
+    assert f.reference == "time-optimal lap (no grid cycle found)" and not f.tuned
+    assert f.min_separation >= 0.2 - 1e-12 and f.summary()["reference"] == f.reference
+    _settles(f, random_starts(3, 4), 40.0, f.period, parse_word(WORD))

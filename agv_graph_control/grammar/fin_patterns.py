@@ -99,24 +99,35 @@ def parse_realizable(text) -> tuple:
         raise WordNotRealizable(str(exc), exc.word, exc.canonical, exc.suggestions) from None
 
 
+#: Random restarts of the grid cycle search per mesh (``reference_cycle``).
+SEARCH_ATTEMPTS = 600
+
+#: Meshes 1/m ... 1/(m + SEARCH_MESHES - 1) the grid cycle search tries.
+SEARCH_MESHES = 2
+
+
 @lru_cache(maxsize=64)
-def reference_cycle(letters: tuple, m: int, seed: int = 0):
+def reference_cycle(letters: tuple, m: int, seed: int = 0, attempts: int = SEARCH_ATTEMPTS,
+                    meshes: int = SEARCH_MESHES):
     """The grid cycle of a word (cached): waypoints ``(ix, a, iy, b)`` as an (L, 4) array.
 
-    Tries meshes m, m + 1, ..., m + 3 until the randomized search finds a cycle.
+    Tries meshes m, m + 1, ... (``meshes`` of them), ``attempts`` random restarts each, until
+    the randomized search finds a cycle.
 
     Raises
     ------
     ValueError
-        If none is found (the search proves nothing in that case; a finer mesh may help).
+        If none is found (the search proves nothing in that case; a finer mesh or more attempts
+        may help; :class:`FinPatternField` then tracks the word's time-optimal lap instead).
     """
-    for mm in range(m, m + 4):
+    for mm in range(m, m + meshes):
         grid = build_grid(mm)
-        cycle, _ = find_cycle(grid, letters, attempts=3000, seed=seed)
+        cycle, _ = find_cycle(grid, letters, attempts=attempts, seed=seed)
         if cycle is not None:
             assert tuple(docking_sequence(grid, cycle)) in {letters[i:] + letters[:i] for i in range(len(letters))}
             return np.array(grid.configs[cycle], dtype=float), mm
-    raise ValueError(f"no embedded grid cycle found for {format_word(letters)} on meshes 1/{m}..1/{m + 3}")
+    raise ValueError(f"no embedded grid cycle found for {format_word(letters)} on meshes 1/{m}..1/{m + meshes - 1} "
+                     f"in {attempts} attempts each")
 
 
 @lru_cache(maxsize=32)
@@ -317,14 +328,25 @@ class FinPatternField(ConfigurationField):
         self.embedded = True
         #: True when the reference is the time-optimal lap.
         self.tuned = lap is not None
+        #: What the field tracks: "grid cycle", "time-optimal lap" (tuning), or "time-optimal lap
+        #: (no grid cycle found)" (the randomized grid search gave up: the lap of separation 0.2).
+        self.reference = "time-optimal lap" if lap is not None else "grid cycle"
+        if lap is None:
+            try:
+                grid_points, self.mesh = reference_cycle(self.letters, GRID_POINTS, int(seed))
+                self.waypoints = self._with_corner_legs(grid_points)
+                holds = None
+            except ValueError as exc:
+                # the search proves nothing when it fails; the T* search always has a lap for a
+                # realizable word, tracked like a tuned one (separation 0.2, as the grid cycle's)
+                lap = time_optimal_waypoints(self.letters, self.dwell, 0.2)
+                if lap is None:
+                    raise ValueError(f"{exc}, and no time-optimal lap at separation 0.2") from None
+                self.reference = "time-optimal lap (no grid cycle found)"
         if lap is not None:
             grid_points, holds, self.mesh, self.embedded = lap
             # the lap's own stand-stills are the dwells (speed scales the moves only)
             self.waypoints = grid_points
-        else:
-            grid_points, self.mesh = reference_cycle(self.letters, GRID_POINTS, int(seed))
-            self.waypoints = self._with_corner_legs(grid_points)
-            holds = None
         # Entry captures at a docked waypoint on D (the circulating flow passes next to it). A cycle
         # that docks only on fin edges or with the other AGV at v0 has none: it gets a *bridge*, one
         # waypoint Q docked on D outside the cycle and a straight segment from Q onto the cycle.
@@ -352,7 +374,7 @@ class FinPatternField(ConfigurationField):
         self.vel_y = dir_y * self.speed * self.len_y / longest
         sym = self._symbols(W[:L_cycle])
         prev = np.roll(sym, 1)
-        if self.tuned:
+        if holds is not None:
             #: Time held at each waypoint (a docking's start on the grid cycle; the stand-stills of the lap).
             hold = holds
         else:
@@ -670,7 +692,7 @@ class FinPatternField(ConfigurationField):
 
     def summary(self) -> dict:
         """What the reference cycle is: mesh, waypoints, fins used, period on the cycle, separation."""
-        return {"word": self.text, "tuned": self.tuned, "embedded": self.embedded, "mesh": 1.0 / self.mesh, "waypoints": self.n_cycle,
+        return {"word": self.text, "tuned": self.tuned, "reference": self.reference, "embedded": self.embedded, "mesh": 1.0 / self.mesh, "waypoints": self.n_cycle,
                 "bridged": self.bridged,
                 "fins": list(self.fins_used), "cycle_period": self.period,
                 "cycle_min_separation": self.min_separation,
