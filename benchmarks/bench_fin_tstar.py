@@ -144,16 +144,24 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=60.0)
     p.add_argument("--json", default=os.path.join(HERE, "fin_tstar.json"))
     p.add_argument("--write-docs", action="store_true")
+    p.add_argument("--from-json", action="store_true", help="only print (and write) the table of --json")
     args = p.parse_args(argv)
     rows = []
-    for w in read_words(args.words):
+    if args.from_json:
+        with open(args.json, encoding="utf-8") as fh:
+            data = json.load(fh)
+        rows = data["rows"]
+        args.starts = data["starts"]
+    for w in [] if args.from_json else read_words(args.words):
         row = bench(w, args.tau, args.separation, args.starts, args.duration)
         rows.append(row)
         print(f"{row['word']:45s} T* {row['t_star']:g}  grid {_f(row['grid']['period'])}  "
               f"tuned {_f(row['tuned']['period'])} ({_f(row['tuned']['over_t_star'], 3)})  {row['seconds']} s",
               flush=True)
-    with open(args.json, "w", encoding="utf-8") as fh:
-        json.dump({"tau": args.tau, "separation": args.separation, "starts": args.starts, "rows": rows}, fh, indent=1)
+    if not args.from_json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"tau": args.tau, "separation": args.separation, "starts": args.starts, "rows": rows}, fh,
+                      indent=1)
     text = table(rows, args.tau, args.separation, args.starts, args.duration)
     print(text)
     if args.write_docs:

@@ -318,8 +318,17 @@ def main(argv=None) -> int:
         merge_ros(rows, args.ros_from)
     print(format_table(rows, RADII))
     command = "make bench"
+    text = page(rows, args.tau, args.separation, seconds, command, chords_date, args.ros_note)
+    # keep the section benchmarks/bench_fin_tstar.py writes (T* of words that are not monotone)
+    if os.path.exists(args.out):
+        with open(args.out, encoding="utf-8") as fh:
+            old = fh.read()
+        head = "## T\\* of words that are not monotone (the fin controller)"
+        if head in old and "<!-- fin-tstar:end -->" in old:
+            keep = old[old.index(head):old.index("<!-- fin-tstar:end -->") + len("<!-- fin-tstar:end -->")]
+            text = text.rstrip("\n") + "\n\n" + keep + "\n"
     with open(args.out, "w", encoding="utf-8") as fh:
-        fh.write(page(rows, args.tau, args.separation, seconds, command, chords_date, args.ros_note))
+        fh.write(text)
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"rows": rows, "seconds": seconds}, fh, indent=1)
