@@ -29,6 +29,10 @@ grid positions. Entry keeps the circulating flow's guarantee (no collision, sepa
 least 1 - Phi at the start), capture moves less than ``CAPTURE_DISTANCE`` from a docked
 waypoint (where the separation is at least 1).
 
+Bridge: a cycle with no docked waypoint on D (it docks only on fin edges, or with the other
+AGV at v0) is entered over one extra waypoint Q docked on D and a straight in-edge segment from
+Q onto the cycle (:func:`_add_bridge`); the cycle never returns to Q.
+
 Double docks: with a positive docking tolerance tol the docked square of a corner
 [1 - tol, 1]^2 meets the undocked part of C in one point, so no embedded curve enters and
 leaves it without a single dock in between. Like the chord controller, the cycle enters
@@ -140,8 +144,8 @@ def time_optimal_waypoints(letters: tuple, dwell: float, separation: float, n: i
         ``waypoints`` (L, 4): the lap's configurations where the motion changes (each
         stretch between two is one straight move); ``holds`` (L,): time stood still at each;
         ``embedded``: False if the lap passes a configuration twice (it often goes into a dock
-        and back out the same way) or uses both diagonals of a grid square. None for a word
-        with a repeated letter (the search takes distinct letters only) or no lap.
+        and back out the same way) or uses both diagonals of a grid square. None if there is no
+        lap (letters may repeat: the search tracks the position in the word).
     """
     from agv_graph_control.baselines.time_optimal import optimal_schedule
 
@@ -289,9 +293,10 @@ class FinPatternField(ConfigurationField):
         word's time-optimal lap (``baselines.time_optimal.optimal_schedule``, grid 1/40,
         separation ``separation``, dwell ``dwell``), its standing-still stretches as pauses; it
         need not be embedded (``embedded``: it often retraces its way into and out of a dock;
-        the hybrid modes keep the two passages apart). A word with a repeated letter (which that
-        search does not take), or whose lap docks only on fin edges (entry captures at a docked
-        waypoint on D), keeps the grid cycle, with ``tuned`` False.
+        the hybrid modes keep the two passages apart). Letters may repeat; a lap with no docked
+        waypoint on D (it docks only on fin edges) is entered over a bridge (``bridged``).
+        With ``"grid"``, a word whose randomized grid search gives up tracks its time-optimal lap
+        at separation 0.2 (``reference``).
     """
 
     name = "fin_pattern"
