@@ -243,8 +243,10 @@ def main(argv=None) -> int:
         out = f"{base}.shard{i}.json"
         data = load(out)
     if not args.report:
-        # the fin controller's words first (the new controller), then the chord controller's
-        todo = sorted(words, key=lambda w: (is_monotone(w), len(w)))
+        # round robin over the lengths, each in its sample's order: wherever a run stops, every length
+        # has a seeded random sub-sample done (the first k of a seeded sample are one too)
+        groups = [[w for w in words if len(w) == n] for n in lengths]
+        todo = [g[k] for k in range(max(map(len, groups))) for g in groups if k < len(g)]
         if args.fins_only:
             todo = [w for w in todo if not is_monotone(w)]
         if args.shard:
