@@ -54,17 +54,18 @@ def _wait(predicate, timeout, what):
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
-def test_kill_9_of_the_runner_ends_every_node(processes, tmp_path):
+def test_kill_9_of_the_runner_ends_every_node(processes, ros_probe, tmp_path):
+    """Each node makes a visible protective stop ("runner lost"), then exits without a Traceback."""
+    from agv_graph_control.nodes import topics
+
     logs = tmp_path / "logs"
     runner = processes.start(AGV + ["run", "circulating", "--no-monitor", "--log-dir", str(logs)], "runner")
     kids = _wait(lambda: len(k := _children(runner.pid)) == 3 and k, 60, "the runner's three nodes")
-
-    def started():
-        texts = [p.read_text(errors="replace") for p in logs.glob("*.log")]
-        return len(texts) == 3 and all("[INFO]" in t for t in texts)
-
-    _wait(started, 90, "every node to start")
+    # Moving, and heard by the probe (its subscriptions matched), before the kill.
+    ros_probe.wait_for(lambda: all(s.velocity != 0.0 for s in ros_probe.states().values())
+                       and len(ros_probe.states()) == 2, 90, "both vehicles moving")
     os.kill(runner.pid, signal.SIGKILL)
+    killed = time.monotonic()
     runner.wait(timeout=10)
     try:
         _wait(lambda: not any(_alive(k) for k in kids), 30, "the nodes to end after the runner died")
@@ -72,8 +73,20 @@ def test_kill_9_of_the_runner_ends_every_node(processes, tmp_path):
         for k in kids:  # only if the test failed: end what the runner left behind, by PID
             if _alive(k):
                 os.kill(k, signal.SIGKILL)
-    vehicle_log = (logs / "vehicle_x.log").read_text(errors="replace")
-    assert "Traceback" not in vehicle_log
+    for name in ("vehicle_x", "vehicle_y", "supervisor"):
+        log = (logs / f"{name}.log").read_text(errors="replace")
+        assert "Traceback" not in log, log
+        assert "runner lost" in log, log
+    for agv in ("x", "y"):
+        # The vehicle's last status: a protective stop naming the lost runner ...
+        statuses = [d for d in ros_probe.json(topics.status_topic(agv))]
+        assert statuses and statuses[-1]["state"] == "protective_stop", statuses[-1:]
+        assert "runner lost" in statuses[-1]["reason"]
+        # ... and its last state: at rest.
+        states = [m for t, m in ros_probe.get(topics.state_topic(agv)) if t >= killed]
+        assert states and states[-1].velocity[0] == 0.0, states[-1:]
+    stops = [d.get("stop") or "" for d in ros_probe.json(topics.CSPACE)]
+    assert any("runner lost" in s for s in stops), stops[-3:]
 
 
 def test_a_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp_path):

@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -20,36 +21,72 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 RUNNER_PID_ENV = "AGV_RUNNER_PID"
 RUNNER_PIPE_ENV = "AGV_RUNNER_PIPE"
 _PR_SET_PDEATHSIG = 1
+#: The parent-death signal of a node the runner started (`watch_runner`). Not SIGTERM: Linux
+#: sends it when the runner's *thread* that started the node exits, and while a SIGKILLed
+#: runner's other threads are still being torn down the node is briefly re-parented to one of
+#: them, so ``getppid()`` cannot tell a lost runner from a SIGTERM sent by someone else.
+PARENT_DEATH_SIGNAL = signal.SIGUSR1
 
 
-def watch_runner(log=None) -> bool:
-    """End this process cleanly when the runner that started it dies, however it dies.
+#: Longest time a node takes for its stop before it exits (`main_for`): a vehicle brakes to
+#: rest (1/8 s from full speed at the default deceleration) and publishes it.
+HALT_TIMEOUT = 2.0
+#: Time a node keeps spinning after its stop, so that its last messages leave the process.
+HALT_FLUSH = 0.2
+
+
+class HaltRequest:
+    """Why a running node must stop and exit (the first reason wins); set from any thread.
+
+    `main_for` polls it between callbacks, so the node's ROS context stays valid for its
+    protective stop: a signal never shuts the context down under the executor.
+    """
+
+    def __init__(self):
+        self.reason = None
+        self._event = threading.Event()
+
+    def request(self, reason: str) -> bool:
+        """Ask for the stop; True if this is the first request (its reason is kept)."""
+        if self._event.is_set():
+            return False
+        self.reason = reason
+        self._event.set()
+        return True
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
+def watch_runner(request, log=None) -> int | None:
+    """Ask for this node's stop (``request(reason)``) when the runner that started it dies.
 
     Three independent ways, since a SIGKILLed runner cannot end its children itself:
-    a parent-death signal (Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)``), a check that the
-    runner did not die before that was set, and a thread that waits for the end of the
-    runner's pipe. Each sends this process SIGTERM, which rclpy turns into a clean
-    shutdown (`main_for`: the node's ``close()``, e.g. the vehicle's last saved position).
-    Does nothing outside the runner (no `RUNNER_PID_ENV`). Returns True if it watches.
+    a parent-death signal (Linux ``prctl(PR_SET_PDEATHSIG, PARENT_DEATH_SIGNAL)``, which
+    `main_for` turns into a request naming the lost runner; its handler must be in place
+    before this is called), a check that the runner did not die
+    before that was set, and a thread that waits for the end of the runner's pipe. The
+    node then makes its protective stop and exits cleanly (`main_for`). Does nothing
+    outside the runner (no `RUNNER_PID_ENV`). Returns the runner's pid if it watches, else None.
     """
     pid = os.environ.pop(RUNNER_PID_ENV, None)
     fd = os.environ.pop(RUNNER_PIPE_ENV, None)
     if pid is None:
-        return False
+        return None
+    pid = int(pid)
 
     def end(why: str) -> None:
-        if log is not None:
-            log(f"{why}: stopping and exiting")
-        os.kill(os.getpid(), signal.SIGTERM)
+        if request(why) and log is not None:
+            log(f"{why}: protective stop, then exit")
 
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        libc.prctl(_PR_SET_PDEATHSIG, int(PARENT_DEATH_SIGNAL), 0, 0, 0)
     except (OSError, AttributeError):  # not Linux: the pipe still works
         pass
-    if os.getppid() != int(pid):
-        end(f"the runner (pid {pid}) ended before this node started")
-        return True
+    if os.getppid() != pid:
+        end(f"runner lost: the runner (pid {pid}) ended before this node started")
+        return pid
     if fd is not None:
         def wait_for_eof(fd=int(fd)):
             try:
@@ -57,10 +94,10 @@ def watch_runner(log=None) -> bool:
                     pass
             except OSError:
                 pass
-            end(f"the runner (pid {pid}) is gone")
+            end(f"runner lost: the runner (pid {pid}) is gone")
 
         threading.Thread(target=wait_for_eof, name="runner-watch", daemon=True).start()
-    return True
+    return pid
 
 
 def _profile(reliability, durability, depth):
@@ -181,14 +218,67 @@ def plain_args(argv):
         return None
 
 
-def main_for(node_class, description: str, argv=None) -> int:
-    """Run one node: ``--help`` text, ROS arguments, clean Ctrl-C, clear start-up errors.
+def _spin_until(executor, done, timeout: float | None) -> None:
+    """Spin ``executor`` until ``done()`` or ``timeout`` seconds (None: no limit)."""
+    end = None if timeout is None else time.monotonic() + timeout
+    while not done() and (end is None or time.monotonic() < end):
+        executor.spin_once(timeout_sec=0.05)
 
+
+def halt_node(node, executor, reason: str) -> None:
+    """A node's stop before it exits: ``node.halt(reason)``, then spin until ``node.halted()``.
+
+    A node without ``halt`` just exits. The vehicle brakes to rest and publishes its
+    protective stop; the supervisor commands standstill and publishes its stop reason.
+    Bounded by `HALT_TIMEOUT`, then `HALT_FLUSH` more for the last messages.
+    """
+    halt = getattr(node, "halt", None)
+    if halt is None:
+        return
+    halt(reason)
+    halted = getattr(node, "halted", lambda: True)
+    _spin_until(executor, halted, HALT_TIMEOUT)
+    if not halted():
+        node.get_logger().error(f"stop before exit not completed within {HALT_TIMEOUT:g} s; exiting")
+    flush_end = time.monotonic() + HALT_FLUSH
+    _spin_until(executor, lambda: time.monotonic() >= flush_end, None)
+
+
+def _install_stop_signals(request, runner_pid):
+    """SIGINT and SIGTERM ask for a stop (`HaltRequest`) instead of shutting rclpy down.
+
+    rclpy's own handlers shut the context down from the signal, under a running executor:
+    the executor then fails building its wait set (``RCLError: ... context is not valid``,
+    a Traceback) and the node cannot publish its stop. `PARENT_DEATH_SIGNAL` asks for the
+    stop naming the lost runner (``runner_pid``). Returns the previous handlers (empty
+    outside the main thread, where handlers cannot be set).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def on_signal(signum, _frame):
+        if signum == PARENT_DEATH_SIGNAL:
+            request.request(f"runner lost: the runner (pid {runner_pid}) is gone (parent-death signal)")
+        else:
+            request.request(f"{signal.Signals(signum).name} received")
+
+    sigs = (signal.SIGINT, signal.SIGTERM) + ((PARENT_DEATH_SIGNAL,) if runner_pid is not None else ())
+    return {s: signal.signal(s, on_signal) for s in sigs}
+
+
+def main_for(node_class, description: str, argv=None) -> int:
+    """Run one node: ``--help`` text, ROS arguments, clean stop and exit, clear start-up errors.
+
+    Ctrl-C (SIGINT), SIGTERM and the death of the runner that started the node all end it
+    the same way: the node's stop (`halt_node`: a vehicle brakes to rest and reports a
+    protective stop with the reason), then the ordered shutdown (executor, node, context).
     Returns the exit code: 0 after a clean shutdown, 2 for a bad parameter or
     argument (the message says which and what is allowed).
     """
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterException)
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     argv = list(sys.argv if argv is None else argv)
     plain = plain_args(argv)
@@ -203,11 +293,15 @@ def main_for(node_class, description: str, argv=None) -> int:
               file=sys.stderr)
         return 2
     try:
-        rclpy.init(args=argv)
+        # No rclpy signal handlers: Ctrl-C before the node runs is a KeyboardInterrupt, after
+        # it a stop request (`_install_stop_signals`).
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # malformed --ros-args (bad params file, bad remap)
         print(f"cannot start: {exc}", file=sys.stderr)
         return 2
     node = None
+    executor = None
+    saved = {}
     code = 0
     try:
         try:
@@ -228,13 +322,22 @@ def main_for(node_class, description: str, argv=None) -> int:
         # collector's reach keeps its pauses (a latency spike in a control loop) short.
         gc.collect()
         gc.freeze()
-        watch_runner(node.get_logger().warning)
+        request = HaltRequest()
+        saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
+        watch_runner(request.request, node.get_logger().warning)
+        # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
+        # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         try:
-            # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
-            # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
-            rclpy.spin(node)
+            _spin_until(executor, request.is_set, None)
+            if request.reason is not None:
+                node.get_logger().warning(f"stopping: {request.reason}")
+                halt_node(node, executor, request.reason)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
     finally:
-        shutdown(node)
+        for s, h in saved.items():
+            signal.signal(s, h)
+        shutdown(node, executor)
     return code

@@ -149,6 +149,7 @@ class SupervisorNode(Node):
         self.steps = 0
         self._step_latency = collections.deque(maxlen=2000)
         self.last_goal_error = None
+        self._halt = None  # why the node stops before it exits (`halt`)
 
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
                          for i in self.agv_ids}
@@ -207,6 +208,8 @@ class SupervisorNode(Node):
 
     def _cause(self, now_mono: float, now: float | None = None) -> tuple[str, str] | None:
         """(kind, reason) of a protective stop for missing or stale states, or None."""
+        if self._halt is not None:
+            return "halt", self._halt
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
             return "waiting", f"waiting for the state of {', '.join(missing)}"
@@ -372,6 +375,19 @@ class SupervisorNode(Node):
         msg.name, msg.position, msg.effort = authority.to_lists()
         msg.velocity = route_speeds(authority, motion)
         self.cmd_pubs[agv_id].publish(msg)
+
+    def halt(self, reason: str) -> None:
+        """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop of
+        every vehicle with ``reason``, published, and a standstill authority to each."""
+        self._halt = f"{reason}: stopping every vehicle before exit"
+        self._set_stop(self._halt, "halt")
+        for i in self.agv_ids:
+            if self.latest[i] is not None:
+                self.command(i, None)
+
+    def halted(self) -> bool:
+        """True once `halt` has published its stop and commands (it does both at once)."""
+        return self._halt is not None
 
     # ------------------------------------------------------------------ reporting
     def publish_event(self, ev) -> None:

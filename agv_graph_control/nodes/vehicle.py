@@ -166,6 +166,8 @@ class VehicleNode(Node):
         for i in peers or []:
             self._watch(topics.check_agv_id(i))
         self.displacements = 0
+        self._halt = None           # why the node stops before it exits (`halt`)
+        self._halted = False        # at rest, and that state published, since the halt
         self._saved = None          # (edge, position) last written to state_file
         self._next_save = 0.0
         self.save_errors = 0
@@ -367,8 +369,11 @@ class VehicleNode(Node):
         kin = self.kin
         fresh = self._last_cmd is not None and mono - self._last_cmd <= self.command_timeout
         go = kin.authority_valid(now) and fresh
-        hazard = self.peer_hazard(now, dt, go)
-        if hazard is not None:
+        hazard = None if self._halt is not None else self.peer_hazard(now, dt, go)
+        if self._halt is not None:
+            self._set_mode("protective_stop", f"{self._halt}: braking to rest before exit")
+            go = False
+        elif hazard is not None:
             self._set_mode("protective_stop", hazard)
             go = False
         elif kin.authority is None:
@@ -396,6 +401,8 @@ class VehicleNode(Node):
         msg.velocity = [kin.velocity]
         msg.effort = [kin.held_stamp]
         self.state_pub.publish(msg)
+        if self._halt is not None and kin.velocity == 0.0:
+            self._halted = True
 
     def _save(self, force: bool = False) -> None:
         """Write the position to state_file if it changed, at most every SAVE_PERIOD (unless ``force``).
@@ -482,6 +489,15 @@ class VehicleNode(Node):
         arr.status = [st]
         self.diag_pub.publish(arr)
         self.publish_status(force=True)
+
+    def halt(self, reason: str) -> None:
+        """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop
+        with ``reason`` (e.g. "runner lost"), braking at `deceleration` whatever the commands."""
+        self._halt = reason
+
+    def halted(self) -> bool:
+        """True once the vehicle is at rest after `halt` and has published that state."""
+        return self._halted
 
     def close(self) -> None:
         """Save the final position and release the state file (called on shutdown)."""
