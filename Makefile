@@ -53,14 +53,18 @@ bench: venv
 	@set -e; for script in benchmarks/bench_*.py; do \
 	    echo "== $$script"; $(VPY) $$script; done
 
-# The fault campaign (docs/reliability.md): one mode per piece, each under the shared lock
-# when there is one (at most ~6 min a piece), merged into benchmarks/faults.json.
-FAULT_MODES ?= circulating pattern blocking_zones
+# The fault campaign (docs/reliability.md): one mode and one run of its cells per piece, each under
+# the shared lock when there is one (at most ~6 min a piece), added to benchmarks/faults.json.
+# FAULT_RUNS=2 runs every cell twice; FAULT_FRESH=1 first drops the stored runs of those modes.
+FAULT_MODES ?= circulating pattern blocking_zones navigate single
+FAULT_RUNS ?= 1
+FAULT_FRESH ?=
 LOCK := $(shell test -e /tmp/agv-heavy.lock && echo "flock /tmp/agv-heavy.lock")
 faults: venv
-	@set -e; for mode in $(FAULT_MODES); do \
-	    echo "== faults: $$mode"; $(LOCK) timeout 480 $(VENV)/bin/agv bench faults --modes $$mode \
-	        --results benchmarks/faults.json --doc docs/reliability.md; done
+	@set -e; for run in $$(seq 1 $(FAULT_RUNS)); do for mode in $(FAULT_MODES); do \
+	    fresh=""; if [ -n "$(FAULT_FRESH)" ] && [ $$run -eq 1 ]; then fresh="--fresh"; fi; \
+	    echo "== faults: $$mode (run $$run of $(FAULT_RUNS))"; $(LOCK) timeout 480 $(VENV)/bin/agv bench faults \
+	        --modes $$mode $$fresh --results benchmarks/faults.json --doc docs/reliability.md; done; done
 
 figures: venv
 	$(VPY) -m agv_graph_control.plot.figures docs/figures

@@ -332,10 +332,36 @@ def throughput_loss(rate: float, reference: float | None) -> float | None:
     return round(100.0 * (1.0 - rate / reference), 1)
 
 
+def aggregate(samples: list) -> dict:
+    """One cell of the campaign from its runs (the dicts of `run_metrics`, plus ``error``).
+
+    Returns ``runs`` (runs that started), ``least_separation`` (least over the runs; None for
+    one AGV), ``violations`` (sum), ``protective_stops`` (mean per run), ``time_to_stop``
+    (worst run; None if no run stopped), ``time_to_recover`` (worst of the runs that
+    recovered), ``not_recovered`` (runs with no event after the fault's end), ``event_rate``
+    (mean) and ``errors`` (runs that did not start).
+    """
+    ok = [r for r in samples if not r.get("error")]
+    seps = [r["least_separation"] for r in ok if r.get("least_separation") is not None]
+    stops = [r["time_to_stop"] for r in ok if r.get("time_to_stop") is not None]
+    rec = [r["time_to_recover"] for r in ok if r.get("time_to_recover") is not None]
+    return {
+        "runs": len(ok),
+        "least_separation": min(seps) if seps else None,
+        "violations": sum(int(r.get("violations") or 0) for r in ok),
+        "protective_stops": round(sum(r.get("protective_stops") or 0 for r in ok) / len(ok), 1) if ok else None,
+        "time_to_stop": max(stops) if stops else None,
+        "time_to_recover": max(rec) if rec else None,
+        "not_recovered": len(ok) - len(rec),
+        "event_rate": round(sum(r.get("event_rate") or 0.0 for r in ok) / len(ok), 4) if ok else 0.0,
+        "errors": [r["error"] for r in samples if r.get("error")],
+    }
+
+
 def markdown_table(rows, modes, faults) -> str:
-    """The table of docs/reliability.md: one line per mode x fault."""
-    head = ("| mode | fault | runs | least true separation | violations | protective stops | "
-            "time to stop (s) | time to recover (s) | throughput loss |")
+    """The table of docs/reliability.md: one line per mode x fault (cells of `aggregate`)."""
+    head = ("| mode | fault | runs | least true separation | violations | protective stops (mean) | "
+            "time to stop (s, worst) | time to recover (s, worst) | throughput loss |")
     lines = [head, "|" + "---|" * 9]
     fmt = lambda v, spec="": "-" if v is None else format(v, spec)  # noqa: E731
     for m in modes:
@@ -344,66 +370,97 @@ def markdown_table(rows, modes, faults) -> str:
             if r is None:
                 continue
             loss = r.get("throughput_loss")
+            if r.get("least_separation") is None and r.get("min_separation") is None:
+                sep = "n/a (one AGV)"
+            else:
+                sep = f"{fmt(r['least_separation'], '.4f')} (min {r['min_separation']:g})"
+            rec = fmt(r["time_to_recover"], ".2f")
+            if r.get("not_recovered") and r.get("runs"):
+                rec += f" ({r['not_recovered']} of {r['runs']} runs: no event)" if r["time_to_recover"] is not None \
+                    else ""
+            stops = r["protective_stops"]
             lines.append(
-                f"| {m} | {f} | {r['runs']} | {fmt(r['least_separation'], '.4f')} "
-                f"(min {r['min_separation']:g}) | {r['violations']} | {r['protective_stops']} | "
-                f"{fmt(r['time_to_stop'], '.2f')} | {fmt(r['time_to_recover'], '.2f')} | "
+                f"| {m} | {f} | {r['runs']} | {sep} | {r['violations']} | "
+                f"{fmt(stops, 'g')} | {fmt(r['time_to_stop'], '.2f')} | {rec} | "
                 f"{'-' if loss is None else f'{loss:.0f} %'} |")
     return "\n".join(lines)
 
 
-def report_markdown(rows, modes, command: str) -> str:
-    """docs/reliability.md: how the campaign runs, and its table."""
+#: Text of docs/reliability.md around the table (``{...}`` filled by `report_markdown`).
+REPORT_HEAD = """# Reliability under faults
+
+Measured by `{command}` ({runs} runs in {cells} cells, {first} to {last} UTC, commit(s) {commits},
+on the shared 2-core machine with other work running). Regenerate with `make faults`
+(`make faults FAULT_MODES=navigate FAULT_RUNS=2`, or one cell:
+`agv bench faults --modes pattern --faults none,loss30 --runs 2`).
+
+## How a run goes
+
+`agv run` starts the vehicles and the supervisor of the mode, with the supervisor's commands and
+the vehicles' states remapped through a fault relay (`agv_graph_control.nodes.fault_relay`,
+started by the campaign, never by `agv run` itself): `/agv/<id>/cmd_raw -> /agv/<id>/cmd` and
+`/agv/<id>/state_raw -> /agv/<id>/state`. With no fault the relay forwards every message at once
+(one extra hop, in every run, the reference included). The campaign waits for the first event
+of the mode, runs {warmup:g} s more, applies the fault, and measures for {window:g} s from the
+fault's start. Its own node reads the vehicles' stamped states before the relay
+(`state_raw`): the true positions. Every cell is run `runs` times (each run a fresh system);
+the figures of a cell are over its runs: the least separation of all, the sum of the
+violations, the mean of the stops, the worst time to stop and to recover, and the mean event
+rate.
+
+The modes (each as its bundled demo config, 50 Hz, max_speed 1, command_timeout 0.5 s,
+state_timeout 0.3 s, authorities valid 0.5 s, braking at 8 edge lengths/s^2, i.e. within 1/16):
+
+| mode | system | its events (throughput) |
+|---|---|---|
+{modes_text}
+
+| fault | what | how long |
+|---|---|---|
+{faults_text}
+
+Columns: **least true separation**: the least along-graph distance of the two AGVs over
+the whole run, from their own stamped states brought to common instants (each state of x
+paired with the state of y nearest in stamp, moved to x's stamp with y's velocity; states
+come at 50 Hz, so the pairing is within 10 ms, 0.01 edge lengths at full speed; `n/a` for
+the one AGV of mode single, which has nothing to collide with);
+**violations**: separate intervals with the separation under `min_separation` (for
+`perturb`, not the one the displacement itself makes: it starts at separation 0);
+**protective stops**: stops begun after the fault's start (supervisor and vehicles), mean per run;
+**time to stop**: from the fault's start to the first protective stop, or to the moment
+from which every AGV stays at rest or gone to the end of the window (`-`: neither), the worst run;
+**time to recover**: from the fault's end to the next event of the mode (`-`: none in the
+window), the worst run that recovered; **throughput loss**: events per second in the window
+against the fault-free runs of the mode (negative: more events), from the mean rates.
+"""
+
+
+def report_markdown(rows, modes, command: str, mode_text: dict | None = None,
+                    warmup: float = 2.0, window: float = 12.0) -> str:
+    """docs/reliability.md: how the campaign runs, and its table (``rows``: cells of `aggregate`
+    with ``mode``, ``fault``, ``min_separation`` and ``samples``)."""
     by_cell = {(r["mode"], r["fault"]): r for r in rows}
     modes = [m for m in modes if any(k[0] == m for k in by_cell)]
     names = [f.name for f in FAULTS]
     total = sum(r.get("violations") or 0 for r in rows)
-    errors = [r for r in rows if r.get("error")]
-    when = sorted(r.get("measured_at", "") for r in rows)
+    errors = [(r["mode"], r["fault"], e) for r in rows for e in r.get("errors") or ()]
+    samples = [s for r in rows for s in r.get("samples") or [r]]
+    when = sorted(s.get("measured_at", "") for s in samples if s.get("measured_at"))
+    commits = sorted({s.get("commit") for s in samples if s.get("commit")})
     faults_text = "\n".join(f"| {f.name} | {f.description} | "
                             f"{f'{f.duration:g} s' if f.duration else 'an instant'} |" for f in FAULTS)
+    modes_text = "\n".join(f"| {m} | {(mode_text or {}).get(m, ('', ''))[0]} | "
+                           f"{(mode_text or {}).get(m, ('', ''))[1]} |" for m in modes)
+    runs = sum(r.get("runs") or 0 for r in rows)
     lines = [
-        "# Reliability under faults",
-        "",
-        f"Measured by `{command}` ({len(rows)} runs, {when[0] if when else '-'} to {when[-1] if when else '-'} "
-        "UTC, on the shared 2-core machine with other work running). Regenerate with `make faults`",
-        "(or a subset: `agv bench faults --modes pattern --faults none,loss30`).",
-        "",
-        "## How a run goes",
-        "",
-        "`agv run` starts the two vehicles and the supervisor of the mode, with the supervisor's",
-        "commands and the vehicles' states remapped through a fault relay",
-        "(`agv_graph_control.nodes.fault_relay`, started by the campaign, never by `agv run` itself):",
-        "`/agv/<id>/cmd_raw -> /agv/<id>/cmd` and `/agv/<id>/state_raw -> /agv/<id>/state`. With no",
-        "fault the relay forwards every message at once (one extra hop, in every run, the reference",
-        "included). The campaign waits for the first docking event, runs 2 s more, applies the fault,",
-        "and measures for 12 s from the fault's start (one run per cell: the figures of one cell",
-        "are one sample, the throughput of a window of about ten docking events). Its own node reads the vehicles' stamped",
-        "states before the relay (`state_raw`): the true positions.",
-        "",
-        "| fault | what | how long |",
-        "|---|---|---|",
-        faults_text,
-        "",
-        "Columns: **least true separation**: the least along-graph distance of the two AGVs over",
-        "the whole run, from their own stamped states brought to common instants (each state of x",
-        "paired with the state of y nearest in stamp, moved to x's stamp with y's velocity; states",
-        "come at 50 Hz, so the pairing is within 10 ms, 0.01 edge lengths at full speed);",
-        "**violations**: separate intervals with the separation under `min_separation` (for",
-        "`perturb`, not the one the displacement itself makes: it starts at separation 0);",
-        "**protective stops**: stops begun after the fault's start (supervisor and vehicles);",
-        "**time to stop**: from the fault's start to the first protective stop, or to the moment",
-        "from which both AGVs stay at rest or gone to the end of the window (`-`: neither);",
-        "**time to recover**: from the fault's end to",
-        "the next docking event (`-`: none in the window); **throughput loss**: docking events",
-        "per second in the window against the fault-free run of the mode (negative: more events).",
-        "",
+        REPORT_HEAD.format(command=command, runs=runs, cells=len(rows), first=when[0] if when else "-",
+                           last=when[-1] if when else "-", commits=", ".join(commits) or "-",
+                           warmup=warmup, window=window, modes_text=modes_text, faults_text=faults_text),
         f"Total violations: **{total}**" + (f"; runs that did not start: {len(errors)}" if errors else "") + ".",
         "",
-        markdown_table({k: v for k, v in by_cell.items()}, modes, names),
+        markdown_table(by_cell, modes, names),
         "",
     ]
     if errors:
-        lines += ["Runs that failed to start: " + "; ".join(f"{r['mode']} x {r['fault']}: {r['error']}"
-                                                        for r in errors), ""]
+        lines += ["Runs that failed to start: " + "; ".join(f"{m} x {f}: {e}" for m, f, e in errors), ""]
     return "\n".join(lines)

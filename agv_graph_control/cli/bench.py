@@ -63,7 +63,11 @@ def register(subparsers) -> None:
                     "to stop and to recover, throughput loss against the fault-free run. About 25 s per "
                     "run. Results are merged into --results, and --doc is rewritten from all of them.")
     p.add_argument("--modes", default="", help="comma list of modes (default: all: circulating, pattern, "
-                   "blocking_zones)")
+                   "blocking_zones, navigate, single)")
+    p.add_argument("--runs", type=int, default=1, help="runs of each cell, added to those in --results "
+                   "(default 1)")
+    p.add_argument("--fresh", action="store_true", help="first drop the runs stored in --results for the "
+                   "cells measured now (after a change of the product)")
     p.add_argument("--faults", default="", help="comma list of faults (default: all; see docs/reliability.md)")
     p.add_argument("--results", default="benchmarks/faults.json", metavar="FILE",
                    help="JSON file the runs are merged into (default benchmarks/faults.json; '' for none)")
@@ -201,6 +205,8 @@ def run_faults(args) -> int:
         if bad:
             raise fm.FaultError(f"unknown mode(s) {', '.join(bad)}; known: {', '.join(fc.MODES)}")
         faults = fm.select(args.faults, fm.FAULTS_BY_NAME, "fault")
+        if not 1 <= args.runs <= 100:
+            raise fm.FaultError(f"--runs {args.runs}: give 1 to 100 runs per cell")
     except fm.FaultError as exc:
         print(f"agv bench faults: {exc}", file=sys.stderr)
         return 2
@@ -216,13 +222,14 @@ def run_faults(args) -> int:
     signal.signal(signal.SIGTERM, on_term)
     try:
         with ros_environment():
-            rows = fc.run_campaign(modes, faults, results, log=log)
+            rows = fc.run_campaign(modes, faults, results, log=log, runs=args.runs, fresh=args.fresh)
     except KeyboardInterrupt:
         log("agv bench faults: interrupted; the runs measured so far are in " + str(results))
         return 130
     mine = [r for r in rows if r["mode"] in modes and r["fault"] in {f.name for f in faults}]
     if args.doc:
-        Path(args.doc).write_text(fm.report_markdown(rows, list(fc.MODES), "make faults"), encoding="utf-8")
+        Path(args.doc).write_text(fm.report_markdown(rows, list(fc.MODES), "make faults", fc.MODE_TEXT,
+                                                     fc.WARMUP, fc.WINDOW), encoding="utf-8")
         log(f"wrote {args.doc}")
     if args.json:
         print(json.dumps(mine))
