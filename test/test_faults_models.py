@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from agv_graph_control.faults import (FAULTS, FaultError, FaultyLink, LinkFault, markdown_table, report_markdown,
+from agv_graph_control.faults import (FAULTS, FaultError, FaultyLink, LinkFault, aggregate, markdown_table,
+                                      report_markdown,
                                       run_metrics, select, throughput_loss, true_separations,
                                       violation_episodes)
 from agv_graph_control.graph import load_graph
@@ -88,10 +89,35 @@ def test_metrics_of_a_run():
     assert throughput_loss(0.3, 0.4) == 25.0 and throughput_loss(0.3, None) is None
 
 
-def test_the_report_has_one_line_per_run():
-    row = {"mode": "pattern", "fault": "none", "runs": 1, "least_separation": 0.2, "min_separation": 0.05,
-           "violations": 0, "protective_stops": 0, "time_to_stop": None, "time_to_recover": 0.4,
-           "throughput_loss": 0.0, "measured_at": "2026-12-15T08:00:00Z"}
-    table = markdown_table({("pattern", "none"): row}, ["pattern"], ["none"])
-    assert table.splitlines()[2] == "| pattern | none | 1 | 0.2000 (min 0.05) | 0 | 0 | - | 0.40 | 0 % |"
-    assert "Total violations: **0**" in report_markdown([row], ["pattern"], "make faults")
+def test_a_cell_summarizes_its_runs():
+    runs = [{"least_separation": 0.2, "violations": 0, "protective_stops": 2, "time_to_stop": 0.3,
+             "time_to_recover": 1.0, "event_rate": 0.5},
+            {"least_separation": 0.1, "violations": 1, "protective_stops": 1, "time_to_stop": 0.5,
+             "time_to_recover": None, "event_rate": 0.3},
+            {"error": "no docking event within 90 s of the start"}]
+    cell = aggregate(runs)
+    assert cell == {"runs": 2, "least_separation": 0.1, "violations": 1, "protective_stops": 1.5,
+                    "time_to_stop": 0.5, "time_to_recover": 1.0, "not_recovered": 1, "event_rate": 0.4,
+                    "errors": ["no docking event within 90 s of the start"]}
+    one_agv = aggregate([{"least_separation": None, "violations": 0, "protective_stops": 0,
+                          "time_to_stop": None, "time_to_recover": None, "event_rate": 0.2}])
+    assert one_agv["least_separation"] is None and one_agv["not_recovered"] == 1
+
+
+def test_the_report_has_one_line_per_cell():
+    row = {"mode": "pattern", "fault": "none", "runs": 2, "least_separation": 0.2, "min_separation": 0.05,
+           "violations": 0, "protective_stops": 0.5, "time_to_stop": None, "time_to_recover": 0.4,
+           "not_recovered": 1, "throughput_loss": 0.0,
+           "samples": [{"measured_at": "2026-12-15T08:00:00Z", "commit": "abc1234"}]}
+    single = {"mode": "single", "fault": "none", "runs": 1, "least_separation": None, "min_separation": None,
+              "violations": 0, "protective_stops": 0, "time_to_stop": None, "time_to_recover": 2.0,
+              "not_recovered": 0, "throughput_loss": 0.0, "samples": []}
+    table = markdown_table({("pattern", "none"): row, ("single", "none"): single}, ["pattern", "single"],
+                           ["none"])
+    assert table.splitlines()[2] == ("| pattern | none | 2 | 0.2000 (min 0.05) | 0 | 0.5 | - | "
+                                     "0.40 (1 of 2 runs: no event) | 0 % |")
+    assert table.splitlines()[3] == "| single | none | 1 | n/a (one AGV) | 0 | 0 | - | 2.00 | 0 % |"
+    doc = report_markdown([row, single], ["pattern", "single"], "make faults",
+                          {"pattern": ("two AGVs", "docking events")})
+    assert "Total violations: **0**" in doc and "commit(s) abc1234" in doc
+    assert "| pattern | two AGVs | docking events |" in doc
