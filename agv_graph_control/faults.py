@@ -435,6 +435,13 @@ against the fault-free runs of the mode (negative: more events), from the mean r
 """
 
 
+def _provenance(mode: str, samples: list) -> str:
+    when = sorted(s.get("measured_at", "") for s in samples if s.get("measured_at"))
+    commits = sorted({s.get("commit") or "-" for s in samples})
+    span = f"{when[0]} to {when[-1]}" if when else "-"
+    return f"| {mode} | {len(samples)} | {span} | {', '.join(commits)} |"
+
+
 def report_markdown(rows, modes, command: str, mode_text: dict | None = None,
                     warmup: float = 2.0, window: float = 12.0) -> str:
     """docs/reliability.md: how the campaign runs, and its table (``rows``: cells of `aggregate`
@@ -456,6 +463,13 @@ def report_markdown(rows, modes, command: str, mode_text: dict | None = None,
         REPORT_HEAD.format(command=command, runs=runs, cells=len(rows), first=when[0] if when else "-",
                            last=when[-1] if when else "-", commits=", ".join(commits) or "-",
                            warmup=warmup, window=window, modes_text=modes_text, faults_text=faults_text),
+        "When and on what each mode was measured (`commit`: the checkout's, `+` with local changes;",
+        "`-`: before the campaign recorded it):",
+        "",
+        "| mode | runs | measured (UTC) | commit |",
+        "|---|---|---|---|",
+        *(_provenance(m, [s for r in rows if r["mode"] == m for s in r.get("samples") or [r]]) for m in modes),
+        "",
         f"Total violations: **{total}**" + (f"; runs that did not start: {len(errors)}" if errors else "") + ".",
         "",
         markdown_table(by_cell, modes, names),
