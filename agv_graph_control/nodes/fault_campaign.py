@@ -411,6 +411,10 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
         watch.close()
     summary = next((json.loads(line) for line in (out or "").splitlines() if line.startswith("{")), None)
     result["runner_exit"] = runner.returncode
+    if runner.returncode not in (0, 1) and fault.name != "kill_runner":
+        # A teardown that failed: keep what the runner and the nodes said last (the logs go away).
+        result["runner_output_tail"] = (out or "")[-1500:]
+        result["log_tails"] = {f.stem: f.read_text(errors="replace")[-1500:] for f in sorted(logs.glob("*.log"))}
     result["runner_min_separation"] = None if summary is None else summary.get("min_separation")
     log(f"  {mode:>14} x {fault.name:<11} {time.monotonic() - began:5.1f} s, least separation {result.get('least_separation')}, "
         f"violations {result.get('violations')}, stops {result.get('protective_stops')}, "
