@@ -370,8 +370,9 @@ def markdown_table(rows, modes, faults) -> str:
             if r is None:
                 continue
             loss = r.get("throughput_loss")
+            viol = r["violations"]
             if r.get("least_separation") is None and r.get("min_separation") is None:
-                sep = "n/a (one AGV)"
+                sep, viol = "n/a (one AGV)", "n/a"  # nothing to collide with: no count that could fail
             else:
                 sep = f"{fmt(r['least_separation'], '.4f')} (min {r['min_separation']:g})"
             rec = fmt(r["time_to_recover"], ".2f")
@@ -380,7 +381,7 @@ def markdown_table(rows, modes, faults) -> str:
                     else ""
             stops = r["protective_stops"]
             lines.append(
-                f"| {m} | {f} | {r['runs']} | {sep} | {r['violations']} | "
+                f"| {m} | {f} | {r['runs']} | {sep} | {viol} | "
                 f"{fmt(stops, 'g')} | {fmt(r['time_to_stop'], '.2f')} | {rec} | "
                 f"{'-' if loss is None else f'{loss:.0f} %'} |")
     return "\n".join(lines)
@@ -470,7 +471,11 @@ def report_markdown(rows, modes, command: str, mode_text: dict | None = None,
         "|---|---|---|---|",
         *(_provenance(m, [s for r in rows if r["mode"] == m for s in r.get("samples") or [r]]) for m in modes),
         "",
-        f"Total violations: **{total}**" + (f"; runs that did not start: {len(errors)}" if errors else "") + ".",
+        f"Total violations: **{total}**"
+        + (f" (in the {sum(1 for r in rows if r.get('min_separation') is not None)} cells with two AGVs; "
+           "mode single has one AGV, nothing to collide with)" if any(r.get("min_separation") is None
+                                                                    for r in rows) else "")
+        + (f"; runs that did not start: {len(errors)}" if errors else "") + ".",
         "",
         markdown_table(by_cell, modes, names),
         "",

@@ -116,7 +116,7 @@ def test_the_report_has_one_line_per_cell():
                            ["none"])
     assert table.splitlines()[2] == ("| pattern | none | 2 | 0.2000 (min 0.05) | 0 | 0.5 | - | "
                                      "0.40 (1 of 2 runs: no event) | 0 % |")
-    assert table.splitlines()[3] == "| single | none | 1 | n/a (one AGV) | 0 | 0 | - | 2.00 | 0 % |"
+    assert table.splitlines()[3] == "| single | none | 1 | n/a (one AGV) | n/a | 0 | - | 2.00 | 0 % |"
     doc = report_markdown([row, single], ["pattern", "single"], "make faults",
                           {"pattern": ("two AGVs", "docking events")})
     assert "Total violations: **0**" in doc and "commit(s) abc1234" in doc
