@@ -172,12 +172,12 @@ def main(argv=None) -> int:
         "the common simulator (`agv_graph_control/fleet/simulator.py`) on the same instances: layout, fleet",
         "size N, order stream `random:SEED` (uniform over ordered pairs of distinct stations, closed system,",
         "N orders in flight, assignment by `linear_sum_assignment`), start stations, seeds "
-        f"0..{args.seeds - 1}; the same collision, deadlock and livelock checks (docs/FLEET.md section 3).",
+        f"0..{args.seeds - 1}; the same collision, deadlock and livelock checks (docs/fleet_design.md section 3).",
         f"Settings: delta = {s.separation:g} m, v_max = {s.max_speed:g} m/s, a_max = {s.max_acceleration} m/s², "
         f"dwell = {s.dwell:g} s, step {s.time_step:g} s, {args.duration:g} s per run; throughput counts the orders "
         "completed after the warm-up (every AGV has completed two orders, at most half the run).",
         "",
-        "Methods: **field** (docs/FLEET.md); **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
+        "Methods: **field** (docs/fleet_design.md); **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
         "blocks and lane segments claimed ahead along the route and released behind, shortest routes on the",
         "two-way lanes, route reservations with direction consistency and a cycle-capacity rule computed from",
         "the zones' own hold length); **zones_oneway** (the same zones on the field method's one-way",

@@ -1,4 +1,4 @@
-"""Speed of the fleet simulator with the field method (docs/FLEET.md section 6).
+"""Speed of the fleet simulator with the field method (docs/fleet_design.md section 6).
 
 Prints, measured on this machine (one core, one process):
 

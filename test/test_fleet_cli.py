@@ -1,4 +1,4 @@
-"""``agv simulate fleet``: JSON, exit codes, refusals (docs/FLEET.md 1.2 and 3)."""
+"""``agv simulate fleet``: JSON, exit codes, refusals (docs/fleet_design.md 1.2 and 3)."""
 
 import json
 

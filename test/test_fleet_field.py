@@ -1,4 +1,4 @@
-"""The field method: barrier, Y-graph passage order, reservations, safety and liveness (docs/FLEET.md 4)."""
+"""The field method: barrier, Y-graph passage order, reservations, safety and liveness (docs/fleet_design.md 4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Fleet layouts: stations, one-way lanes, routing tables, girth, refusals (docs/FLEET.md 1)."""
+"""Fleet layouts: stations, one-way lanes, routing tables, girth, refusals (docs/fleet_design.md 1)."""
 
 import math
 

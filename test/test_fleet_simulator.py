@@ -1,4 +1,4 @@
-"""The common fleet simulator: integration, orders, checks, metrics, registry (docs/FLEET.md 3)."""
+"""The common fleet simulator: integration, orders, checks, metrics, registry (docs/fleet_design.md 3)."""
 
 import numpy as np
 import pytest

@@ -10,10 +10,10 @@ from ._common import fail, print_json
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "fleet", help="N AGVs with lifelong transport orders on any layout (docs/FLEET.md)",
+        "fleet", help="N AGVs with lifelong transport orders on any layout (docs/fleet_design.md)",
         description="Simulate a fleet of N AGVs on a guide-path graph with a closed stream of "
         "transport orders, under one of the fleet methods, in the common simulator with its "
-        "collision, deadlock and livelock checks (docs/FLEET.md). Exit 0 when the run was "
+        "collision, deadlock and livelock checks (docs/fleet_design.md). Exit 0 when the run was "
         "safe and live, 1 when it had a collision, a deadlock or a livelock, 2 on a refused "
         "graph, fleet size, station, order or parameter.")
     parser.add_argument("--graph", required=True, metavar="FILE|NAME",

@@ -1,4 +1,4 @@
-"""N AGVs on a guide-path graph with lifelong transport orders (docs/FLEET.md).
+"""N AGVs on a guide-path graph with lifelong transport orders (docs/fleet_design.md).
 
 `layout` (stations, one-way lanes, routing tables, refusals), `orders` (the order stream and
 assignment), `simulator` (the common simulator, the `FleetMethod` interface and the method

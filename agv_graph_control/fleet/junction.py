@@ -1,4 +1,4 @@
-"""Junction regions: at most two AGVs, ordered by the Y-graph navigation function (docs/FLEET.md 4.2).
+"""Junction regions: at most two AGVs, ordered by the Y-graph navigation function (docs/fleet_design.md 4.2).
 
 The region of a junction v (degree >= 3) is the set of points within R = delta of v. Two
 admitted AGVs approaching v on different edges use three branches of the star at v: their two

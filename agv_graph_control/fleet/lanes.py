@@ -1,4 +1,4 @@
-"""Lanes: the following field, a barrier on the free distance ahead (docs/FLEET.md 4.1).
+"""Lanes: the following field, a barrier on the free distance ahead (docs/fleet_design.md 4.1).
 
 Every AGV in flight gets a *budget* beta, the distance it may still cover before it must have
 stopped (gap to the AGV ahead minus delta, distance to a stop line or to its goal). The speed
@@ -37,7 +37,7 @@ def largest_speed_within(budget, accel: float | None, dt: float):
 
 
 def barrier_speed(speed, budget, max_speed: float, accel: float | None, dt: float):
-    """The following field: the largest admissible speed for the step (docs/FLEET.md Lemma 1).
+    """The following field: the largest admissible speed for the step (docs/fleet_design.md Lemma 1).
 
     Parameters
     ----------
@@ -71,7 +71,7 @@ def horizon(separation: float, max_speed: float, accel: float | None, dt: float)
     """Look-ahead distance beyond delta that covers every budget an AGV can need.
 
     ``B(v_max + accel dt) + v_max dt`` plus a step of margin: an obstacle first seen at this
-    distance still leaves the braking distance (docs/FLEET.md 4.1).
+    distance still leaves the braking distance (docs/fleet_design.md 4.1).
     """
     extra = float(braking_distance(max_speed + (accel or 0.0) * dt, accel, dt))
     return extra + 2.0 * max_speed * dt

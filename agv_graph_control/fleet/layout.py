@@ -1,4 +1,4 @@
-"""A fleet layout: a guide-path graph seen as a transport network (docs/FLEET.md section 1).
+"""A fleet layout: a guide-path graph seen as a transport network (docs/fleet_design.md section 1).
 
 Directed arcs: arc ``2 e`` runs along edge ``e`` from its tail to its head, arc ``2 e + 1`` from
 its head to its tail; a one-way edge has only its forward arc. Distances and routes are along
@@ -189,7 +189,7 @@ class FleetLayout:
 
     def cycle_capacity(self, separation: float) -> int | None:
         """Most AGVs in flight whose routes may share a strongly connected set of reserved
-        lanes (docs/FLEET.md 4.3, condition 3): the largest integer below the least cycle
+        lanes (docs/fleet_design.md 4.3, condition 3): the largest integer below the least cycle
         weight with edge weights ``length / delta - (number of its ends that are junctions)``
         (>= 0 on an admitted layout, edges >= 2 delta); None for a tree (no bound needed)."""
         if not math.isfinite(self.girth):
@@ -231,7 +231,7 @@ class FleetLayout:
         return int(self.station_of_vertex[v])
 
     def limits(self, separation: float) -> FleetLimits:
-        """The fleet-size limit and the reasons that refuse the layout (docs/FLEET.md 1.2).
+        """The fleet-size limit and the reasons that refuse the layout (docs/fleet_design.md 1.2).
 
         Parameters
         ----------

@@ -1,4 +1,4 @@
-"""Lifelong transport orders: a closed system with N orders in flight (docs/FLEET.md section 2).
+"""Lifelong transport orders: a closed system with N orders in flight (docs/fleet_design.md section 2).
 
 An order is a pair (pick station, drop station), with a dwell at each. Three sources:
 

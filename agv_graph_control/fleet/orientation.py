@@ -1,7 +1,7 @@
 """A one-way orientation of a layout's cycles: circulation instead of head-on meetings.
 
 On a two-way lane two AGVs that travel in opposite directions must never be on it at once,
-so a fleet that reserves routes waits for every such conflict (docs/FLEET.md 4.3). Robbins'
+so a fleet that reserves routes waits for every such conflict (docs/fleet_design.md 4.3). Robbins'
 theorem: the edges of a 2-edge-connected graph can be oriented so that every vertex reaches
 every other; a depth-first search gives one (tree edges away from the root, the others
 towards it). Bridges (spurs, dead-end corridors) keep both directions. The orientation is then

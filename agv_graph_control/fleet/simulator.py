@@ -1,4 +1,4 @@
-"""The common fleet simulator every method runs in (docs/FLEET.md sections 3 and 7).
+"""The common fleet simulator every method runs in (docs/fleet_design.md sections 3 and 7).
 
 State arrays, one entry per AGV: ``edge`` (index), ``dist`` (from the edge's tail), ``speed``
 (signed: positive towards the head). Each fixed step of length ``dt`` the method returns a
@@ -321,7 +321,7 @@ def make_method(name: str, **kwargs) -> FleetMethod:
 
 @dataclass
 class FleetResult:
-    """Metrics of one run (docs/FLEET.md section 7; the JSON of ``agv simulate fleet``)."""
+    """Metrics of one run (docs/fleet_design.md section 7; the JSON of ``agv simulate fleet``)."""
 
     method: str
     layout: str
@@ -575,7 +575,7 @@ class Simulator:
         return self.result(time.perf_counter() - t0)
 
     def result(self, wall_time: float = 0.0) -> FleetResult:
-        """The metrics so far (docs/FLEET.md section 7)."""
+        """The metrics so far (docs/fleet_design.md section 7)."""
         st, s, ob = self.state, self.settings, self.orders
         t_end = st.t
         # Warm-up: until every AGV has completed two orders, but at most half the run.

@@ -25,7 +25,7 @@ reserved lanes (each waits for the zone right after its own), at least girth lon
 more AGVs than that: **no deadlock**. A request waiting longer than a freeze time stops all
 other grants until it is granted; an AGV whose goal is held by a docked AGV that waits itself
 is sent to a free station first (one exists: N <= S - 1). The rules are the field method's
-(docs/FLEET.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
+(docs/fleet_design.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
 junction block admits one AGV at a time.
 """
 
