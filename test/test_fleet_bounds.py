@@ -104,3 +104,31 @@ def test_refuses_bad_input():
         throughput_bound(g, ["v1", "v2"], 2, 1.0, 0.1, 0.5, pairs=np.ones((2, 2)))
     with pytest.raises(ValueError, match="speed > 0"):
         throughput_bound(g, ["v1", "v2"], 0, 1.0, 0.1, 0.5)
+
+
+def test_empty_trips_from_the_last_drop_tighten_the_bound_exactly_as_computed_by_hand():
+    g = GuidePathGraph({"A": (0, 0), "B": (10, 0)}, [("ab", "A", "B")])
+    free = throughput_bound(g, ["A", "B"], 1, speed=1.0, separation=1.0, dwell=1.0)
+    b = throughput_bound(g, ["A", "B"], 1, speed=1.0, separation=1.0, dwell=1.0,
+                         empty_trips="from_drop")
+    # After a drop at A the next pick is A or B with probability 1/2: an empty trip of 10 half
+    # of the time, so an order keeps the AGV busy for 12 + 5.
+    assert b.mean_cycle_time == pytest.approx(17.0) and free.mean_cycle_time == pytest.approx(12.0)
+    assert b.no_interaction == pytest.approx(1 / 17)
+    assert b.flow == pytest.approx(1 / 17, rel=1e-6)
+    assert b.upper_bound < free.upper_bound
+    with pytest.raises(ValueError, match="empty_trips"):
+        throughput_bound(g, ["A", "B"], 1, 1.0, 1.0, 1.0, empty_trips="nearest")
+
+
+def test_empty_trips_from_the_last_drop_bound_a_simulated_run():
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.simulator import simulate
+
+    lay = FleetLayout("demo")
+    b = throughput_bound(lay.graph, lay.station_names, 1, 1.0, 1.0, 2.0, 0.5, empty_trips="from_drop")
+    r = simulate(lay, "field", 1, orders="random:3", duration=400.0)
+    # One AGV alone: it realizes its own cycle, at most the bound (a few orders of slack).
+    assert 0 < r.throughput <= b.upper_bound * 1.25
+    assert b.upper_bound < throughput_bound(lay.graph, lay.station_names, 1, 1.0, 1.0, 2.0,
+                                            0.5).upper_bound

@@ -163,10 +163,27 @@ def test_circulation_is_used_where_it_pays_and_keeps_stations_reachable():
     assert direction is not None and two_way <= cost < 2.5 * two_way
     assert np.all(np.isfinite(FleetLayout(lay.graph, direction=direction).station_distances()))
     assert orient(FleetLayout("Y"))[0] is None  # a tree: nothing to orient
-    m = FieldMethod()
+    m = FieldMethod(orientation="circulate")
     Simulator(lay, m, 4, "random:0", FleetSettings(duration=1.0))
     assert m.oriented_edges > 0 and m.route_stretch == pytest.approx(cost / two_way)
     assert np.any(m.layout.direction == -1) or np.any(m.layout.direction == 1)
+    # auto: two-way lanes at low density, the circulation above CIRCULATE_ABOVE per station.
+    from agv_graph_control.fleet.field_method import CIRCULATE_ABOVE
+
+    sparse, dense = FieldMethod(), FieldMethod()
+    Simulator(lay, sparse, 4, "random:0", FleetSettings(duration=1.0))
+    Simulator(lay, dense, int(CIRCULATE_ABOVE * len(lay.stations)) + 1, "random:0",
+              FleetSettings(duration=1.0))
+    assert sparse.statistics()["orientation"] == "none" and sparse.oriented_edges == 0
+    assert dense.statistics()["orientation"] == "circulate" and dense.oriented_edges > 0
+
+
+def test_hybrid_mode_takes_circulation_routes_and_stays_safe():
+    s = FleetSettings(duration=150.0, seed=2)
+    res = Simulator(FleetLayout("loop_spurs"), FieldMethod(orientation="hybrid"), 6, "random:2",
+                    s).run()
+    assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
+    assert res.extra["orientation"] == "hybrid"
 
 
 def test_two_way_mode_is_safe_and_live_too():

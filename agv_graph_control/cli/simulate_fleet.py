@@ -115,7 +115,10 @@ def _upper_bound(layout, args, spec):
 
     bound = throughput_bound(layout.graph, layout.station_names, args.agvs, args.speed,
                              args.separation, args.dwell, args.acceleration or None,
-                             pairs=_pair_frequencies(spec, layout))
+                             pairs=_pair_frequencies(spec, layout),
+                             # random:SEED: the AGV that completes an order takes the next one
+                             # (fleet/orders.py), its empty trip starts at its last drop.
+                             empty_trips="from_drop" if spec.kind == "random" else "free")
     return float(bound.upper_bound)
 
 

@@ -115,8 +115,11 @@ def bench_fleet(graphs, agvs_list, methods=DEFAULT_METHODS, seeds=5,
             why = layout.refusal(n, settings.separation)
             bound = order_bound = None
             if why is None:
+                # random:SEED orders: each order's empty trip starts at the last drop of the
+                # AGV that takes it (fleet/orders.py), the tighter of the bounds of fleet.bounds.
                 b = throughput_bound(layout.graph, layout.station_names, n, settings.max_speed,
-                                     settings.separation, settings.dwell, settings.max_acceleration)
+                                     settings.separation, settings.dwell, settings.max_acceleration,
+                                     empty_trips="from_drop")
                 bound, order_bound = b.upper_bound, b.mean_order_time
             for m in methods:
                 runs = []

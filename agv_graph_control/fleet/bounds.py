@@ -24,6 +24,18 @@ bound on the long-run completed orders per unit time lambda of any controller:
   plus the acceleration overhead of each loaded trip) plus the dwell, per unit time, is at
   most N (Little's law). Maximize lambda.
 
+Empty trips (``empty_trips``): ``"free"`` lets any empty AGV take any pick (the relaxation of
+the fleet background: empty travel can be near 0 with a perfect assignment). ``"from_drop"`` is
+the closed system as `fleet.orders` runs it for ``random:SEED``: an order is released when one
+completes, and the only idle AGV is the one that just completed, so every order's empty trip
+runs from the previous drop station to a pick drawn independently from the pick distribution
+(zero when they coincide). Each AGV's successive orders are then independent, and by
+renewal-reward its long-run rate is at most ``1 / E[T(d(drop', pick)) + T(d(pick, drop)) + 2
+tau]``, ``drop'`` from the drop marginal; the flow LP gets one commodity of empty trips per drop
+station with these fixed destinations instead of the one free commodity. Both are valid upper
+bounds of their order protocol; ``"from_drop"`` is the tighter one and the one to compare the
+simulator's random orders with (at low N about 1.5 times tighter on the shipped layouts).
+
 The reported bound is the least of the three (the LP is never above the other two, up to the
 LP's own tolerance, since it contains both constraints).
 """
@@ -135,7 +147,12 @@ class ThroughputBound:
     binding : str
         Name of the least: ``'no_interaction'``, ``'stations'`` or ``'flow'``.
     mean_order_time : float
-        ``E[T(d(pick, drop)) + 2 tau]``, the least mean time an order keeps an AGV busy.
+        ``E[T(d(pick, drop)) + 2 tau]``, the least mean time of an order from its pick.
+    mean_cycle_time : float
+        The least mean time an order keeps an AGV busy: ``mean_order_time`` plus the mean
+        empty trip (0 with ``empty_trips="free"``).
+    empty_trips : str
+        ``"free"`` or ``"from_drop"`` (module docstring).
     """
 
     no_interaction: float
@@ -144,6 +161,8 @@ class ThroughputBound:
     upper_bound: float
     binding: str
     mean_order_time: float
+    mean_cycle_time: float = 0.0
+    empty_trips: str = "free"
 
     def as_dict(self) -> dict:
         """Plain dict (for JSON)."""
@@ -160,7 +179,8 @@ def uniform_pairs(n_stations: int) -> np.ndarray:
 
 def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, separation: float,
                      dwell: float, acceleration: float | None = None,
-                     pairs: np.ndarray | None = None) -> ThroughputBound:
+                     pairs: np.ndarray | None = None,
+                     empty_trips: str = "free") -> ThroughputBound:
     """Upper bound on the throughput of ``agvs`` AGVs on ``graph`` (module docstring).
 
     Parameters
@@ -177,6 +197,10 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
     pairs : ndarray, shape (S, S), optional
         ``pairs[i, j]`` = probability that an order picks at ``stations[i]`` and drops at
         ``stations[j]``; default `uniform_pairs`.
+    empty_trips : {"free", "from_drop"}
+        Where empty trips go (module docstring): ``"free"``, any AGV may take any pick;
+        ``"from_drop"``, the simulator's closed system with random orders (the AGV that
+        completes an order takes the next one, its pick drawn independently).
 
     Returns
     -------
@@ -192,11 +216,20 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
         raise ValueError(f"pairs must be an {S} x {S} probability matrix")
     if not (speed > 0 and separation > 0 and dwell >= 0 and agvs >= 1):
         raise ValueError("need speed > 0, separation > 0, dwell >= 0 and agvs >= 1")
+    if empty_trips not in ("free", "from_drop"):
+        raise ValueError(f"empty_trips={empty_trips!r}: choose 'free' (any AGV takes any pick) "
+                         "or 'from_drop' (the AGV that completes an order takes the next one)")
     sidx = np.array([graph.vertex_index(s) for s in stations])
     D = directed_vertex_distances(graph)[np.ix_(sidx, sidx)]
     travel = rest_to_rest_time(D, speed, acceleration)
     mean_order = float(np.sum(P * (travel + 2.0 * dwell)))
-    no_interaction = agvs / mean_order if mean_order > 0 else math.inf
+    # Empty trips with fixed ends (from_drop): rate Q[s, t] = P(drop = s) P(pick = t), s != t.
+    Q = np.outer(P.sum(axis=0), P.sum(axis=1))
+    np.fill_diagonal(Q, 0.0)
+    if empty_trips == "free":
+        Q = np.zeros_like(Q)
+    mean_cycle = mean_order + float(np.sum(Q * travel))
+    no_interaction = agvs / mean_cycle if mean_cycle > 0 else math.inf
     visits = P.sum(axis=1) + P.sum(axis=0)
     per_visit = dwell + separation / speed
     stations_bound = float(1.0 / (visits.max() * per_visit))
@@ -209,7 +242,7 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
     arc_to = np.concatenate([heads, tails])
     arc_len = np.concatenate([graph.lengths, graph.lengths])
     A = 2 * E
-    C = S + 1
+    C = S + 1 if empty_trips == "free" else 2 * S
     nvar = 1 + C * A
 
     def var(c, a):
@@ -226,8 +259,12 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
         if c < S:
             net[sidx[c]] += pick_rate[c]
             np.add.at(net, sidx, -P[c])
-        else:
+        elif empty_trips == "free":
             np.add.at(net, sidx, drop_rate - pick_rate)
+        else:
+            # Empty trips from drop station c - S to every pick station, fixed rates Q.
+            net[sidx[c - S]] += Q[c - S].sum()
+            np.add.at(net, sidx, -Q[c - S])
         for a in range(A):
             rows += [r + arc_from[a], r + arc_to[a]]
             cols += [var(c, a), var(c, a)]
@@ -298,7 +335,7 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
     # Fleet size: travel time of all flow, acceleration overhead of loaded trips, dwell.
     overhead = 0.0
     if acceleration is not None and math.isfinite(acceleration):
-        overhead = float(np.sum(P * (travel - D / speed)))
+        overhead = float(np.sum((P + Q) * (travel - D / speed)))
     for c in range(C):
         for a in range(A):
             rows.append(r)
@@ -327,4 +364,5 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
     bounds = {"no_interaction": no_interaction, "stations": stations_bound, "flow": flow}
     binding = min(bounds, key=bounds.get)
     return ThroughputBound(no_interaction=no_interaction, stations=stations_bound, flow=flow,
-                           upper_bound=float(bounds[binding]), binding=binding, mean_order_time=mean_order)
+                           upper_bound=float(bounds[binding]), binding=binding, mean_order_time=mean_order,
+                           mean_cycle_time=mean_cycle, empty_trips=empty_trips)

@@ -1,4 +1,4 @@
-"""The field method: lanes, junction regions and acyclic route reservations (docs/FLEET.md 4).
+"""The field method: lanes, junction regions and acyclic route reservations (docs/fleet_design.md 4).
 
 Each AGV is docked (at a station, no reservation) or in flight along a reserved route to its
 goal station. Speeds come from the following field (`fleet.lanes`) with the budgets: the AGV
@@ -27,6 +27,11 @@ DETOURS_PER_STEP = 1
 DETOUR_FACTOR = 1.5
 #: Orient the layout's cycles one way when routes get at most this much longer on average.
 MAX_STRETCH = 2.5
+#: The freeze time T_f as a multiple of the longest order 2 D / v_max + 2 tau (4.3).
+FAIRNESS = 1.0
+#: orientation="auto" circulates one way when N exceeds this fraction of the stations (measured
+#: crossover on the shipped layouts, docs/fleet_design.md 4.4); below it every lane is two-way.
+CIRCULATE_ABOVE = 0.4
 #: Look-ahead hops along a route beyond the current edge.
 HOPS = 3
 
@@ -42,10 +47,17 @@ class FieldMethod(FleetMethod):
 
     name = "field"
 
-    def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto"):
-        if orientation not in ("auto", "none"):
-            raise ValueError(f"orientation={orientation!r}: choose 'auto' (one-way circulation "
-                             "on the layout's cycles where it pays) or 'none'")
+    def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto",
+                 fairness: float = FAIRNESS):
+        if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
+            raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
+                             "longest order, a positive number (default {FAIRNESS})")
+        self.fairness = float(fairness)
+        if orientation not in ("auto", "circulate", "hybrid", "none"):
+            raise ValueError(f"orientation={orientation!r}: choose 'auto' (the one-way "
+                             "circulation above CIRCULATE_ABOVE AGVs per station, else two-way), "
+                             "'circulate' (the circulation where it pays), 'hybrid' (shortest "
+                             "routes, the circulation's when they conflict) or 'none' (two-way)")
         self.attempts_per_step = int(attempts_per_step)
         self.orientation = orientation
 
@@ -55,7 +67,13 @@ class FieldMethod(FleetMethod):
 
         self.oriented_edges = 0
         self.route_stretch = 1.0
-        if self.orientation == "auto":
+        self.circulation = None
+        mode = self.orientation
+        if mode == "auto":
+            dense = state.n > CIRCULATE_ABOVE * len(layout.stations)
+            mode = "circulate" if dense else "none"
+        self.mode = mode
+        if mode in ("circulate", "hybrid"):
             # Computed once per layout object (a benchmark runs many instances on one layout).
             cached = getattr(layout, "_circulation", None)
             if cached is None:
@@ -71,7 +89,10 @@ class FieldMethod(FleetMethod):
             if oriented is not None:
                 self.oriented_edges = int(np.count_nonzero(oriented.direction != layout.one_way))
                 self.route_stretch = stretch
-                layout = oriented
+                if mode == "circulate":
+                    layout = oriented
+                else:
+                    self.circulation = oriented
         self.layout = lay = layout
         self.settings = settings
         n = state.n
@@ -106,7 +127,7 @@ class FieldMethod(FleetMethod):
         self.regions = JunctionRegions(lay.n_vertices, n, self.radius, self.radius + self.look)
         d = lay.station_distances()
         longest = float(np.max(d[np.isfinite(d)])) if d.size else 0.0
-        self.fair_wait = 0.5 * (2.0 * longest / settings.max_speed + 2.0 * settings.dwell)
+        self.fair_wait = self.fairness * (2.0 * longest / settings.max_speed + 2.0 * settings.dwell)
         arc, src, dst, _ = lay.arcs()
         self.arc_src = np.zeros(2 * lay.n_edges, dtype=int)
         self.arc_dst = np.zeros(2 * lay.n_edges, dtype=int)
@@ -117,12 +138,12 @@ class FieldMethod(FleetMethod):
             np.argsort(np.concatenate([2 * np.arange(lay.n_edges), 2 * np.arange(lay.n_edges) + 1]))]
         self.spur_arc = np.repeat(lay.is_spur, 2)
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
-                      "freezes": 0, "admissions": 0}
+                      "freezes": 0, "admissions": 0, "circulation_routes": 0}
         self._frozen = False
 
     # ------------------------------------------------------------------ reservations
-    def _route_arcs(self, verts) -> np.ndarray:
-        lay = self.layout
+    def _route_arcs(self, verts, lay=None) -> np.ndarray:
+        lay = lay or self.layout
         return np.array([lay.arc_between(u, w) for u, w in zip(verts[:-1], verts[1:])], dtype=int)
 
     def _consistent(self, arcs: np.ndarray) -> bool:
@@ -236,6 +257,15 @@ class FieldMethod(FleetMethod):
         start = int(self.docked_at[i])
         verts = lay.route(start, goal)
         arcs = self._route_arcs(verts)
+        if not self._consistent(arcs) and self._why == "direction" and self.circulation is not None:
+            # Hybrid: the shortest route meets a reservation head-on; the circulation's route
+            # (consistent with every other circulation route) instead, if it is consistent now.
+            verts = self.circulation.route(start, goal)
+            arcs = self._route_arcs(verts, self.circulation)
+            if self._consistent(arcs):
+                self.stats["circulation_routes"] += 1
+                self._grant(i, verts, arcs, t)
+                return True
         if not self._consistent(arcs):
             if self._why != "direction" or self._detours_left <= 0:
                 return False
@@ -263,7 +293,7 @@ class FieldMethod(FleetMethod):
         return int(free[np.argmin(d)])
 
     def _reservations(self, t: float, state: FleetState) -> None:
-        """Grant route reservations to docked AGVs (docs/FLEET.md 4.3, with the freeze)."""
+        """Grant route reservations to docked AGVs (docs/fleet_design.md 4.3, with the freeze)."""
         target = self._target(state)
         docked = ~self.in_flight
         want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
@@ -488,6 +518,7 @@ class FieldMethod(FleetMethod):
 
     def statistics(self) -> dict:
         out = dict(self.stats)
+        out["orientation"] = self.mode
         out["oriented_edges"] = self.oriented_edges
         out["route_stretch"] = self.route_stretch
         out["junction_decisions"] = self.regions.decisions
