@@ -27,7 +27,7 @@ from agv_graph_control.fleet.benchmark import (DEFAULT_METHODS, bench_fleet, com
 from agv_graph_control.fleet.simulator import FleetSettings  # noqa: E402
 
 #: Layouts and fleet sizes of the committed page (each layout up to its limit).
-DEFAULT_LAYOUTS = ("warehouse:2,8,32", "loop_spurs:2,8,15", "open_rmf_example:1")
+DEFAULT_LAYOUTS = ("warehouse:2,8,20,53", "loop_spurs:2,8,15", "open_rmf_example:1")
 
 
 def machine() -> str:
@@ -105,6 +105,8 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true",
                     help="keep the rows of --json already measured with the same settings")
     ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
+    ap.add_argument("--minutes", type=float, default=None,
+                    help="start no new row after this many minutes (run the rest with --resume)")
     ap.add_argument("--page-only", action="store_true",
                     help="write the page from the rows of --json measured with the same settings, "
                          "running nothing (a missing row is left out)")
@@ -120,6 +122,7 @@ def main(argv=None) -> int:
         if old.get("duration") == args.duration and old.get("seeds") == args.seeds:
             done = old["rows"]
     t0 = time.perf_counter()
+    skipped = False
     rows = []
     for spec in args.layouts:
         name, _, ns = spec.partition(":")
@@ -132,6 +135,9 @@ def main(argv=None) -> int:
                     continue
                 if args.page_only:
                     continue
+                if args.minutes is not None and time.perf_counter() - t0 > 60.0 * args.minutes:
+                    skipped = True
+                    continue
                 new = bench_fleet([name], [n], [m], args.seeds, settings,
                                   progress=lambda s: print(s, flush=True))
                 for r in new:
@@ -140,6 +146,9 @@ def main(argv=None) -> int:
                 with open(args.json, "w", encoding="utf-8") as fh:
                     json.dump({"duration": args.duration, "seeds": args.seeds, "rows": rows + [
                         r for r in done if r not in rows]}, fh, indent=1)
+    if skipped:
+        print(f"time budget of {args.minutes:g} minutes spent; continue with --resume", flush=True)
+        return 0
     spec_order = [s.partition(":")[0] for s in args.layouts]
     rows.sort(key=lambda r: (spec_order.index(r["layout_spec"]), r["agvs"],
                              methods.index(r["method"]) if r["method"] in methods else 99))

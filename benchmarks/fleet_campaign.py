@@ -3,17 +3,18 @@
 Instance k (seed k): a random layout of 10 to 300 edges (`fleet.random_layouts`: grids of aisles
 with spurs, rings with chords and spurs, random planar graphs), a fleet size N drawn
 log-uniformly from 2 to the layout's limit, the order stream ``random:k``, and random
-perturbations (stops and slow-downs of random AGVs, `simulator.random_perturbations`). The
-field method runs on every instance, each peer on every ``--peer-every``-th. A run is screened
-with a deadlock (and livelock) window W = ``--window`` s; a flagged run is run again for
-``--confirm`` times longer with the simulator's own window (3 (2 D / v_max + 2 tau)) and is
-counted as a deadlock (livelock) only if that run flags it too. Collisions are counted in
-every run at every step.
+perturbations (stops and slow-downs of random AGVs, `simulator.random_perturbations`). Every
+instance gets a short run (``--duration``) of the field method in which collisions are counted
+and the invariants of its deadlock proof are checked after every step
+(`FieldMethod.invariant_violations`); every ``--long-every``-th instance also a long run of 1.2
+times the simulator's deadlock window W = 5 (2 D / v_max + 2 tau), which sees a deadlock or a
+livelock by the definition of docs/fleet_design.md 3. The peers get short runs on every
+``--peer-every``-th instance.
 
-    .venv/bin/python benchmarks/fleet_campaign.py --minutes 5 [--start K] [--json FILE] [--out FILE]
+    .venv/bin/python benchmarks/fleet_campaign.py --minutes 5 [--resume] [--json FILE] [--out FILE]
 
-Runs instances until the time budget is spent and prints (and writes) the counts: instances,
-collisions, deadlocks, livelocks, errors, orders completed, per method.
+With ``--resume`` it continues the campaign stored in the JSON (from its next seed, adding to
+its counts), so that a long campaign runs in pieces under the shared lock.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ import numpy as np  # noqa: E402
 
 from agv_graph_control.fleet.layout import FleetLayout, LayoutError  # noqa: E402
 from agv_graph_control.fleet.random_layouts import random_layout  # noqa: E402
-from agv_graph_control.fleet.simulator import (FleetSettings, Simulator, make_method,  # noqa: E402
-                                               random_perturbations)
+from agv_graph_control.fleet.simulator import (FleetSettings, Simulator, default_window,  # noqa: E402
+                                               make_method, random_perturbations)
 
 METHODS = ("field", "zones", "prioritized", "pibt")
 
@@ -55,42 +56,75 @@ def instance(k: int, duration: float):
     return layout, n, perturb
 
 
-def run(layout, method, n, k, settings, perturb):
-    sim = Simulator(layout, make_method(method), n, f"random:{k}", settings, perturb)
-    return sim.run()
+def run(layout, method, n, k, settings, perturb, check_invariants=False):
+    """One run; with ``check_invariants`` (field method) the invariants of docs/fleet_design.md
+    4.3 are checked after every step. Returns the result and the violations found."""
+    m = make_method(method)
+    sim = Simulator(layout, m, n, f"random:{k}", settings, perturb)
+    bad: list[str] = []
+    steps = int(round(settings.duration / settings.time_step))
+    for _ in range(steps):
+        sim.step()
+        if check_invariants:
+            v = m.invariant_violations()
+            if v:
+                bad.append(f"t={sim.state.t:.1f}: " + "; ".join(v))
+    return sim.result(), bad
 
 
-def write_report(args, stats, examples, sizes, refused, done, k) -> None:
-    """Write the JSON and the markdown page of the campaign so far."""
+def new_stats():
+    return {"instances": 0, "collision_runs": 0, "collisions": 0, "invariant_runs": 0,
+            "long_runs": 0, "deadlocks": 0, "livelocks": 0, "errors": 0, "orders": 0,
+            "agv_seconds": 0.0, "min_separation": math.inf}
+
+
+def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, first=0) -> None:
+    """Write the JSON (the state a ``--resume`` continues from) and the markdown page."""
     import copy
 
     stats = copy.deepcopy(stats)
-    for s in stats.values():
-        if not math.isfinite(s["min_separation"]):
-            s["min_separation"] = None
-    summary = {"first_seed": args.start, "last_seed": k - 1, "instances": done, "refused_instances": refused,
-               "duration": args.duration, "window": args.window, "minutes": args.minutes,
+    for st in stats.values():
+        if not math.isfinite(st["min_separation"]):
+            st["min_separation"] = None
+    summary = {"first_seed": first, "last_seed": k - 1, "next_seed": k, "instances": done,
+               "refused_instances": refused, "duration": args.duration,
+               "long_every": args.long_every, "peer_every": args.peer_every,
+               "minutes": round(minutes, 2),
                "edges": [int(min(sizes["edges"], default=0)), int(max(sizes["edges"], default=0))],
                "agvs": [int(min(sizes["agvs"], default=0)), int(max(sizes["agvs"], default=0))],
-               "methods": stats, "examples": examples}
+               "sizes": sizes, "methods": stats, "examples": examples}
     with open(args.json, "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=1)
+        json.dump(summary, fh)
+    f = stats.get("field", new_stats())
     lines = ["# Fleet safety campaign", "",
-             "Generated by `benchmarks/fleet_campaign.py` (not part of `make bench`: it runs as long as its",
-             f"time budget). Seeded random instances {args.start}..{k - 1}: random layouts of "
-             f"{summary['edges'][0]} to {summary['edges'][1]} edges (grids of aisles with spurs, rings with chords",
-             f"and spurs, random planar graphs), N from {summary['agvs'][0]} to {summary['agvs'][1]} (log-uniform "
-             "from 2 to each layout's limit), random orders and 0 to 3 random perturbations (stops and",
-             f"slow-downs) per instance, {args.duration:g} s per run. Screening deadlock window {args.window:g} s; "
-             f"a flagged run (deadlock or livelock) is rerun {args.confirm:g} times longer with the simulator's window",
-             f"and counted only if flagged again. {done} instances in {args.minutes:g} minutes (the target of the issue is 10,000;",
-             f"{refused} drawn instances were refused by the layout limits).", "",
-             "| method | runs | runs with collisions | collisions | deadlocks (confirmed / flagged) | livelocks | errors | orders | least separation (m) |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for m, s in stats.items():
-        sep = "-" if s["min_separation"] is None else f"{s['min_separation']:.3f}"
-        lines.append(f"| {m} | {s['instances']} | {s['collision_runs']} | {s['collisions']} | "
-                     f"{s['deadlocks']} / {s['flagged']} | {s['livelocks']} | {s['errors']} | {s['orders']} | {sep} |")
+             "Generated by `benchmarks/fleet_campaign.py` (not part of `make bench`; it runs in resumable",
+             "pieces under the shared lock: `flock /tmp/agv-heavy.lock .venv/bin/python benchmarks/fleet_campaign.py",
+             "--minutes 5 --resume`). Instance k (seed k): a random layout (`fleet/random_layouts.py`: grids of",
+             "aisles with spurs, rings with chords and spurs, random planar graphs), N log-uniform from 2 to the",
+             "layout's limit, orders `random:k`, 0 to 3 random stops and slow-downs. Default settings",
+             "(delta = 1 m, v_max = 1 m/s, a = 0.5 m/s^2, tau = 2 s, dt = 0.1 s).", "",
+             f"* **{done} instances** (seeds {first}..{k - 1}; {refused} drawn instances refused by the layout",
+             f"  limits), layouts of {summary['edges'][0]} to {summary['edges'][1]} edges, N from "
+             f"{summary['agvs'][0]} to {summary['agvs'][1]}; {minutes:.0f} minutes of CPU. The target of the",
+             "  issue is 10,000 instances." + (" Met." if done >= 10_000 else f" Missed: {done} of 10,000 (time)."),
+             f"* **Short runs** ({args.duration:g} s, every instance): collisions counted at every step, and for",
+             "  the field method the invariants its deadlock proof rests on (docs/fleet_design.md 4.3: no lane",
+             "  reserved both ways, the cycle capacity of the reserved lanes, at most two AGVs per junction",
+             "  region, every AGV in flight holds its goal) checked after every step.",
+             f"* **Long runs** (every {args.long_every}-th instance, field method): 1.2 times the deadlock window",
+             "  W = 5 (2 D / v_max + 2 tau) of the simulator, D the largest station distance, so that a deadlock",
+             "  or a livelock (docs/fleet_design.md 3) would be seen.",
+             f"* Peers: short runs on every {args.peer_every}-th instance (collisions, errors).", "",
+             "| method | short runs | runs with collisions | collisions | runs with invariant violations | long runs | deadlocks | livelocks | errors | orders | least separation (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m, st in stats.items():
+        sep = "-" if st["min_separation"] is None else f"{st['min_separation']:.3f}"
+        inv = st["invariant_runs"] if m == "field" else "-"
+        lng = st["long_runs"] if m == "field" else "-"
+        dl = st["deadlocks"] if m == "field" else "-"
+        ll = st["livelocks"] if m == "field" else "-"
+        lines.append(f"| {m} | {st['instances']} | {st['collision_runs']} | {st['collisions']} | {inv} | "
+                     f"{lng} | {dl} | {ll} | {st['errors']} | {st['orders']} | {sep} |")
     lines.append("")
     for m, ex in examples.items():
         if ex:
@@ -100,35 +134,67 @@ def write_report(args, stats, examples, sizes, refused, done, k) -> None:
     lines.append("")
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
-    if done == -1:
-        print("\n".join(lines))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--minutes", type=float, default=5.0, help="time budget (default 5)")
+    ap.add_argument("--minutes", type=float, default=5.0, help="time budget of this piece (default 5)")
     ap.add_argument("--start", type=int, default=0, help="first instance seed (default 0)")
-    ap.add_argument("--count", type=int, default=10_000, help="most instances (default 10000)")
-    ap.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run (default 120)")
-    ap.add_argument("--window", type=float, default=60.0, help="screening deadlock window W in s (default 60)")
-    ap.add_argument("--confirm", type=float, default=4.0,
-                    help="a flagged run is rerun this many times longer with the default window (default 4)")
-    ap.add_argument("--peer-every", type=int, default=4, help="run the peers on every k-th instance (default 4)")
+    ap.add_argument("--count", type=int, default=10_000, help="most instances in all (default 10000)")
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of a short run (default 60)")
+    ap.add_argument("--long-every", type=int, default=10,
+                    help="a long run (1.2 deadlock windows) on every k-th instance (default 10)")
+    ap.add_argument("--peer-every", type=int, default=10, help="run the peers on every k-th instance (default 10)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--json", default=os.path.join(HERE, "fleet_campaign.json"))
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet_campaign.md"))
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the campaign stored in --json (next seed, counts added)")
     args = ap.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
-    settings = FleetSettings(duration=args.duration, window=args.window)
-    stats = {m: {"instances": 0, "collision_runs": 0, "collisions": 0, "deadlocks": 0, "flagged": 0,
-                 "livelocks": 0, "errors": 0, "orders": 0, "agv_seconds": 0.0, "min_separation": math.inf}
-             for m in methods}
+    settings = FleetSettings(duration=args.duration)
+    stats = {m: new_stats() for m in methods}
     examples: dict[str, list] = {m: [] for m in methods}
     sizes = {"edges": [], "agvs": []}
     refused = 0
-    t_end = time.monotonic() + 60.0 * args.minutes
-    k = args.start
+    k = first = args.start
     done = 0
+    minutes = 0.0
+    if args.resume and os.path.exists(args.json):
+        with open(args.json, encoding="utf-8") as fh:
+            old = json.load(fh)
+        for key in ("duration", "long_every", "peer_every"):
+            if old.get(key) != getattr(args, key):
+                raise SystemExit(f"--resume: the stored campaign ran with --{key.replace('_', '-')} "
+                                 f"{old.get(key)}, not {getattr(args, key)}; give the same or a new --json")
+        for m, st in old["methods"].items():
+            if m in stats:
+                st["min_separation"] = math.inf if st["min_separation"] is None else st["min_separation"]
+                stats[m] = st
+        examples.update({m: e for m, e in old["examples"].items() if m in examples})
+        sizes = old.get("sizes", sizes)
+        refused, done, minutes = old["refused_instances"], old["instances"], old.get("minutes", 0.0)
+        k, first = old["next_seed"], old["first_seed"]
+    cpu0 = time.process_time()
+    t_end = time.monotonic() + 60.0 * args.minutes
+
+    def record(m, st, r, layout, n, kk, bad=()):
+        st["orders"] += r.orders_completed
+        st["agv_seconds"] += n * r.duration
+        if r.min_separation is not None:
+            st["min_separation"] = min(st["min_separation"], r.min_separation)
+        if r.collisions:
+            st["collision_runs"] += 1
+            st["collisions"] += r.collisions
+            if len(examples[m]) < 5:
+                examples[m].append({"instance": kk, "edges": layout.n_edges, "agvs": n,
+                                    "collisions": r.collisions})
+        if bad:
+            st["invariant_runs"] += 1
+            if len(examples[m]) < 5:
+                examples[m].append({"instance": kk, "edges": layout.n_edges, "agvs": n,
+                                    "invariant": bad[0]})
+
     while time.monotonic() < t_end and done < args.count:
         try:
             layout, n, perturb = instance(k, args.duration)
@@ -143,51 +209,42 @@ def main(argv=None) -> int:
         sizes["edges"].append(layout.n_edges)
         sizes["agvs"].append(n)
         for m in methods:
-            if m != "field" and (done % args.peer_every):
+            if m != "field" and (k % args.peer_every):
                 continue
-            if time.monotonic() >= t_end:
-                break
             st = stats[m]
             st["instances"] += 1
             try:
-                r = run(layout, m, n, k, replace(settings, seed=k), perturb)
+                r, bad = run(layout, m, n, k, replace(settings, seed=k), perturb,
+                             check_invariants=(m == "field"))
+                record(m, st, r, layout, n, k, bad)
+                if m == "field" and k % args.long_every == 0:
+                    w = default_window(layout, settings)
+                    long = replace(settings, seed=k, duration=1.2 * w)
+                    perturb_long = random_perturbations(np.random.default_rng([k, 7]), n, long.duration,
+                                                        count=len(perturb))
+                    r2, _ = run(layout, m, n, k, long, perturb_long)
+                    st["long_runs"] += 1
+                    record(m, st, r2, layout, n, k)
+                    st["deadlocks"] += int(r2.deadlock)
+                    st["livelocks"] += int(r2.livelock)
+                    if (r2.deadlock or r2.livelock) and len(examples[m]) < 5:
+                        examples[m].append({"instance": k, "edges": layout.n_edges, "agvs": n,
+                                            "deadlock": r2.deadlock, "livelock": r2.livelock})
             except Exception:  # noqa: BLE001 - every failure of a method is counted and shown
                 st["errors"] += 1
                 if len(examples[m]) < 5:
                     examples[m].append({"instance": k, "error": traceback.format_exc(limit=3)})
-                continue
-            st["orders"] += r.orders_completed
-            st["agv_seconds"] += n * r.duration
-            if r.min_separation is not None:
-                st["min_separation"] = min(st["min_separation"], r.min_separation)
-            if r.collisions:
-                st["collision_runs"] += 1
-                st["collisions"] += r.collisions
-                if len(examples[m]) < 5:
-                    examples[m].append({"instance": k, "edges": layout.n_edges, "agvs": n,
-                                        "collisions": r.collisions})
-            if r.deadlock or r.livelock:
-                st["flagged"] += 1
-                long = replace(settings, seed=k, duration=args.duration * args.confirm, window=None)
-                try:
-                    r2 = run(layout, m, n, k, long, perturb)
-                    confirmed, live = r2.deadlock, r2.livelock
-                except Exception:  # noqa: BLE001
-                    confirmed, live = True, False
-                st["livelocks"] += int(live)
-                if confirmed:
-                    st["deadlocks"] += 1
-                    if len(examples[m]) < 5:
-                        examples[m].append({"instance": k, "edges": layout.n_edges, "agvs": n,
-                                            "deadlock": True})
         done += 1
         k += 1
-        write_report(args, stats, examples, sizes, refused, done, k)
-        if done % 10 == 0:
+        if done % 20 == 0:
+            write_report(args, stats, examples, sizes, refused, done, k,
+                         minutes + (time.process_time() - cpu0) / 60.0, first)
+        if done % 100 == 0:
             print(f"{done} instances (seed {k - 1}): " + "; ".join(
                 f"{m} {s['instances']} runs, {s['collision_runs']} with collisions, {s['deadlocks']} deadlocks"
                 for m, s in stats.items()), flush=True)
-    write_report(args, stats, examples, sizes, refused, done, k)
+    write_report(args, stats, examples, sizes, refused, done, k,
+                 minutes + (time.process_time() - cpu0) / 60.0, first)
     with open(args.out, encoding="utf-8") as fh:
         print(fh.read())
     return 0

@@ -23,6 +23,8 @@ from .simulator import METHODS, FleetSettings, register_method, simulate
 if "zones_oneway" not in METHODS:
     register_method("zones_oneway", "agv_graph_control.fleet.zones:OneWayZonesMethod")
 
+#: Bounds computed in this process, by (layout, N, settings): the flow LP takes seconds.
+_BOUNDS: dict = {}
 #: Methods compared by default (the registry's names).
 DEFAULT_METHODS = ("field", "zones", "zones_oneway", "prioritized", "pibt")
 #: Peers (every method but the field method).
@@ -117,9 +119,14 @@ def bench_fleet(graphs, agvs_list, methods=DEFAULT_METHODS, seeds=5,
             if why is None:
                 # random:SEED orders: each order's empty trip starts at the last drop of the
                 # AGV that takes it (fleet/orders.py), the tighter of the bounds of fleet.bounds.
-                b = throughput_bound(layout.graph, layout.station_names, n, settings.max_speed,
-                                     settings.separation, settings.dwell, settings.max_acceleration,
-                                     empty_trips="from_drop")
+                key = (layout.name, layout.n_edges, n, settings.max_speed, settings.separation,
+                       settings.dwell, settings.max_acceleration)
+                if key not in _BOUNDS:
+                    _BOUNDS[key] = throughput_bound(
+                        layout.graph, layout.station_names, n, settings.max_speed,
+                        settings.separation, settings.dwell, settings.max_acceleration,
+                        empty_trips="from_drop")
+                b = _BOUNDS[key]
                 bound, order_bound = b.upper_bound, b.mean_order_time
             for m in methods:
                 runs = []

@@ -516,6 +516,33 @@ class FieldMethod(FleetMethod):
         nxt[fl] = np.where(k + 1 < self.route_len[fl], self.route_e[fl, ke], -1)
         return Command(speed, nxt)
 
+    def invariant_violations(self) -> list[str]:
+        """The invariants the proofs of docs/fleet_design.md 4.3 rest on, checked now.
+
+        Returns the violated ones (empty when all hold): no lane reserved in both directions
+        (condition 2), at most ``cycle_cap`` AGVs in flight with remaining arcs in any strongly
+        connected set of reserved lanes (condition 3), non-negative arc counts, at most two AGVs
+        per junction region (a second only with a first), and every AGV in flight holding its
+        goal station. Costs one strong-components pass, O(V + E + N K).
+        """
+        out = []
+        if np.any(self.arc_count < 0):
+            out.append("an arc reservation count is negative")
+        core = np.flatnonzero((self.arc_count > 0) & ~self.spur_arc)
+        both = core[self.arc_count[core ^ 1] > 0]
+        if both.size:
+            out.append(f"lanes reserved in both directions: edges {sorted(set((both // 2).tolist()))[:5]}")
+        elif not self._consistent(np.zeros(0, dtype=int)):
+            out.append(f"more than {self.cycle_cap} AGVs in flight on a cycle of reserved lanes")
+        reg = self.regions
+        if np.any((reg.second >= 0) & (reg.first < 0)):
+            out.append("a junction region has a second AGV without a first")
+        fl = np.flatnonzero(self.in_flight)
+        goal = self.route_v[fl, self.route_len[fl]]
+        if np.any(self.holder[goal] != fl):
+            out.append("an AGV in flight does not hold its goal station")
+        return out
+
     def statistics(self) -> dict:
         out = dict(self.stats)
         out["orientation"] = self.mode
