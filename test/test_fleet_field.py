@@ -194,3 +194,18 @@ def test_two_way_mode_is_safe_and_live_too():
     assert res.extra["oriented_edges"] == 0
     with pytest.raises(ValueError, match="orientation"):
         FieldMethod(orientation="sideways")
+
+
+def test_invariant_check_holds_along_a_run_and_sees_a_broken_reservation():
+    lay = FleetLayout("loop_spurs")
+    m = FieldMethod(orientation="none")
+    sim = Simulator(lay, m, 6, "random:5", FleetSettings(duration=60.0, seed=5))
+    for _ in range(600):
+        sim.step()
+        assert m.invariant_violations() == []
+    assert m.stats["grants"] > 0
+    # A lane reserved both ways (what condition 2 forbids) is reported.
+    e = int(np.flatnonzero(~m.spur_arc[::2])[0])
+    m.arc_count[2 * e] += 1
+    m.arc_count[2 * e + 1] += 1
+    assert any("both directions" in v for v in m.invariant_violations())
