@@ -143,7 +143,9 @@ class ZonesMethod(FleetMethod):
         self.version = 0
         self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        self.freeze_after = (2.0 * self.D / s.max_speed + 2.0 * s.dwell) / 2.0
+        # The same freeze time as the field method (FAIRNESS = 1 longest order): at 1/2 the freeze
+        # serialized both methods at high density (docs/fleet_design.md 6).
+        self.freeze_after = 1.0 * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
 
     # ------------------------------------------------------------------ zones
     def _dock_zone(self, v: int) -> int:
