@@ -103,7 +103,8 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
              "aisles with spurs, rings with chords and spurs, random planar graphs), N log-uniform from 2 to the",
              "layout's limit, orders `random:k`, 0 to 3 random stops and slow-downs. Default settings",
              "(delta = 1 m, v_max = 1 m/s, a = 0.5 m/s^2, tau = 2 s, dt = 0.1 s).", "",
-             f"* **{done} instances** (seeds {first}..{k - 1}; {refused} drawn instances refused by the layout",
+             f"* **{done} instances** (seeds {first if isinstance(first, str) else f'{first}..{k - 1}'}; "
+             f"{refused} drawn instances refused by the layout",
              f"  limits), layouts of {summary['edges'][0]} to {summary['edges'][1]} edges, N from "
              f"{summary['agvs'][0]} to {summary['agvs'][1]}; {minutes:.0f} minutes of CPU. The target of the",
              "  issue is 10,000 instances." + (" Met." if done >= 10_000 else f" Missed: {done} of 10,000 (time)."),
@@ -136,6 +137,42 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
         fh.write("\n".join(lines))
 
 
+def merge(args) -> int:
+    """Sum campaigns run as parallel pieces (distinct seeds) into one JSON and one page."""
+    parts = []
+    for path in args.merge:
+        with open(path, encoding="utf-8") as fh:
+            parts.append(json.load(fh))
+    for key in ("duration", "long_every", "peer_every"):
+        if len({p.get(key) for p in parts}) != 1:
+            raise SystemExit(f"--merge: the campaigns differ in {key}; merge only like with like")
+    args.duration, args.long_every, args.peer_every = (parts[0][k] for k in
+                                                       ("duration", "long_every", "peer_every"))
+    stats: dict = {}
+    examples: dict = {}
+    sizes = {"edges": [], "agvs": []}
+    for p in parts:
+        for m, st in p["methods"].items():
+            acc = stats.setdefault(m, new_stats())
+            for key, v in st.items():
+                if key == "min_separation":
+                    if v is not None:
+                        acc[key] = min(acc[key], v)
+                else:
+                    acc[key] += v
+        for m, ex in p["examples"].items():
+            examples.setdefault(m, []).extend(ex)
+        for key in sizes:
+            sizes[key].extend(p["sizes"][key])
+    seeds = ", ".join(f"{p['first_seed']}..{p['last_seed']}" for p in parts)
+    write_report(args, stats, examples, sizes, sum(p["refused_instances"] for p in parts),
+                 sum(p["instances"] for p in parts), parts[0]["next_seed"],
+                 sum(p["minutes"] for p in parts), seeds)
+    with open(args.out, encoding="utf-8") as fh:
+        print(fh.read())
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=5.0, help="time budget of this piece (default 5)")
@@ -150,7 +187,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet_campaign.md"))
     ap.add_argument("--resume", action="store_true",
                     help="continue the campaign stored in --json (next seed, counts added)")
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="write the page (--out) and --json from the sum of these campaigns "
+                         "(pieces run in parallel with distinct --start seeds), running nothing")
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge(args)
     methods = [m for m in args.methods.split(",") if m]
     settings = FleetSettings(duration=args.duration)
     stats = {m: new_stats() for m in methods}
