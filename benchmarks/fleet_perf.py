@@ -65,6 +65,33 @@ def measure(layout: FleetLayout, agvs: int, duration: float, warm: float = 10.0)
             "orders_completed": res.orders_completed, "collisions": res.collisions}
 
 
+def plot_scaling(out: dict, figure: str) -> int:
+    """Step time against N with the least-squares line (PNG and SVG at ``figure``)."""
+    from agv_graph_control.plot._mpl import new_figure, save_figure
+
+    rows = out["scaling"]
+    n = np.array([r["agvs"] for r in rows], dtype=float)
+    y = np.array([r["step_ms"] for r in rows])
+    fig = new_figure((5.0, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(n, y, "o-", label="field method, measured")
+    if out.get("fit_ms_per_agv") is not None:
+        xs = np.linspace(0, n.max(), 50)
+        ax.plot(xs, out["fit_intercept_ms"] + out["fit_ms_per_agv"] * xs, "k--", lw=1,
+                label=f"least squares (R$^2$ = {out['fit_r2']:.2f})")
+    ax.axhline(5.0, color="r", lw=0.8, ls=":", label="20x real time (5 ms per 0.1 s step)")
+    ax.set_xlabel("AGVs N")
+    ax.set_ylabel("CPU time per step (ms)")
+    ax.set_title(f"step time against N, {out['scaling_layout_edges']} edges", fontsize=10)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    png, _ = save_figure(fig, figure)
+    print(f"wrote {png}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0,
@@ -75,7 +102,15 @@ def main() -> int:
     parser.add_argument("--part", choices=("headline", "scaling", "both"), default="both",
                         help="measure only the 200-AGV headline or only the scaling series")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--plot-from", metavar="JSON",
+                        help="draw the step time against N from the --json output of a scaling "
+                             "run (into --figure), running nothing")
+    parser.add_argument("--figure", default="docs/figures/fleet_step_time",
+                        help="figure path without extension (default docs/figures/fleet_step_time)")
     args = parser.parse_args()
+    if args.plot_from:
+        with open(args.plot_from, encoding="utf-8") as fh:
+            return plot_scaling(json.load(fh), args.figure)
     out = {}
     if args.part != "scaling":
         big = FleetLayout(grid_layout(20, 20, spurs=240))
