@@ -264,3 +264,17 @@ def test_random_perturbations_and_settings_validation():
         FleetSettings(separation=0.0).validated()
     with pytest.raises(ValueError, match="max_acceleration"):
         FleetSettings(max_acceleration=-1.0).validated()
+
+
+def test_rounding_of_a_stopping_speed_does_not_carry_an_agv_past_its_vertex():
+    # Regression (benchmark, warehouse, 20 AGVs, seed 1): an AGV braking from -0.05 m/s to a
+    # stop at a vertex kept -2e-15 m/s (v - a dt + a dt in floating point), crept 1e-16 m past
+    # the vertex and was sent onto the edge its method meant for the other end: a
+    # FleetMethodError at t = 270.4 s. Now such speeds are zero and such overshoots are rounding.
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.simulator import FleetSettings, Simulator, make_method
+
+    sim = Simulator(FleetLayout("warehouse"), make_method("prioritized"), 20, "random:1",
+                    FleetSettings(duration=275.0, seed=1))
+    res = sim.run()
+    assert res.collisions == 0 and res.duration == pytest.approx(275.0)

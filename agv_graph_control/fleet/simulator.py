@@ -453,6 +453,9 @@ class Simulator:
         if s.max_acceleration is not None:
             dv = s.max_acceleration * dt
             v = np.clip(v, st.speed - dv, st.speed + dv)
+        # v - dv + dv is not always v in floating point: a speed of 1e-15 left over from a stop
+        # would creep past a vertex by 1e-16 m. Such speeds are zero.
+        v = np.where(np.abs(v) < 1e-12, 0.0, v)
         v = np.where(st.stopped, v * factor, v)
         v = np.where(st.stopped & (factor == 0.0), 0.0, v)
         v[st.dwelling] = 0.0
@@ -487,6 +490,9 @@ class Simulator:
         st, lay = self.state, self.layout
         for _ in range(8):
             ln = lay.length[st.edge]
+            # Overshoots within the tolerance of a vertex are rounding: the AGV is at the vertex.
+            st.dist = np.where((st.dist < 0.0) & (st.dist >= -AT_VERTEX_TOL), 0.0, st.dist)
+            st.dist = np.where((st.dist > ln) & (st.dist <= ln + AT_VERTEX_TOL), ln, st.dist)
             over = (st.dist > ln) | (st.dist < 0.0)
             if not over.any():
                 return
