@@ -56,7 +56,9 @@ def barrier_speed(speed, budget, max_speed: float, accel: float | None, dt: floa
         held at the previous step).
     """
     v = np.maximum(np.asarray(speed, dtype=float), 0.0)
-    beta = np.asarray(budget, dtype=float) - 1e-9
+    # A margin below the simulator's vertex tolerance (1e-9): a budget that ends at a vertex
+    # (a goal) must leave the AGV within that tolerance of it, whatever the rounding.
+    beta = np.asarray(budget, dtype=float) - 5e-10
     if accel is None:
         return np.clip(beta / dt, 0.0, max_speed)
     step = accel * dt

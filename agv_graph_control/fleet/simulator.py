@@ -453,9 +453,9 @@ class Simulator:
         if s.max_acceleration is not None:
             dv = s.max_acceleration * dt
             v = np.clip(v, st.speed - dv, st.speed + dv)
-        # v - dv + dv is not always v in floating point: a speed of 1e-15 left over from a stop
-        # would creep past a vertex by 1e-16 m. Such speeds are zero.
-        v = np.where(np.abs(v) < 1e-12, 0.0, v)
+        # v - dv + dv is not always v in floating point: a commanded stop could leave 1e-15 m/s
+        # after the acceleration clip and creep past a vertex by 1e-16 m. A stop is a stop.
+        v = np.where((v_cmd == 0.0) & (np.abs(v) < 1e-12), 0.0, v)
         v = np.where(st.stopped, v * factor, v)
         v = np.where(st.stopped & (factor == 0.0), 0.0, v)
         v[st.dwelling] = 0.0
