@@ -27,7 +27,7 @@ from agv_graph_control.fleet.benchmark import (DEFAULT_METHODS, bench_fleet, com
 from agv_graph_control.fleet.simulator import FleetSettings  # noqa: E402
 
 #: Layouts and fleet sizes of the committed page (each layout up to its limit).
-DEFAULT_LAYOUTS = ("warehouse:2,8,32", "loop_spurs:2,8,15", "open_rmf_example:1")
+DEFAULT_LAYOUTS = ("warehouse:2,8,20,53", "loop_spurs:2,8,15", "open_rmf_example:1")
 
 
 def machine() -> str:
@@ -105,6 +105,8 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true",
                     help="keep the rows of --json already measured with the same settings")
     ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
+    ap.add_argument("--minutes", type=float, default=None,
+                    help="start no new row after this many minutes (run the rest with --resume)")
     ap.add_argument("--page-only", action="store_true",
                     help="write the page from the rows of --json measured with the same settings, "
                          "running nothing (a missing row is left out)")
@@ -120,6 +122,7 @@ def main(argv=None) -> int:
         if old.get("duration") == args.duration and old.get("seeds") == args.seeds:
             done = old["rows"]
     t0 = time.perf_counter()
+    skipped = False
     rows = []
     for spec in args.layouts:
         name, _, ns = spec.partition(":")
@@ -132,6 +135,9 @@ def main(argv=None) -> int:
                     continue
                 if args.page_only:
                     continue
+                if args.minutes is not None and time.perf_counter() - t0 > 60.0 * args.minutes:
+                    skipped = True
+                    continue
                 new = bench_fleet([name], [n], [m], args.seeds, settings,
                                   progress=lambda s: print(s, flush=True))
                 for r in new:
@@ -140,6 +146,9 @@ def main(argv=None) -> int:
                 with open(args.json, "w", encoding="utf-8") as fh:
                     json.dump({"duration": args.duration, "seeds": args.seeds, "rows": rows + [
                         r for r in done if r not in rows]}, fh, indent=1)
+    if skipped:
+        print(f"time budget of {args.minutes:g} minutes spent; continue with --resume", flush=True)
+        return 0
     spec_order = [s.partition(":")[0] for s in args.layouts]
     rows.sort(key=lambda r: (spec_order.index(r["layout_spec"]), r["agvs"],
                              methods.index(r["method"]) if r["method"] in methods else 99))
@@ -172,12 +181,12 @@ def main(argv=None) -> int:
         "the common simulator (`agv_graph_control/fleet/simulator.py`) on the same instances: layout, fleet",
         "size N, order stream `random:SEED` (uniform over ordered pairs of distinct stations, closed system,",
         "N orders in flight, assignment by `linear_sum_assignment`), start stations, seeds "
-        f"0..{args.seeds - 1}; the same collision, deadlock and livelock checks (docs/FLEET.md section 3).",
+        f"0..{args.seeds - 1}; the same collision, deadlock and livelock checks (docs/fleet_design.md section 3).",
         f"Settings: delta = {s.separation:g} m, v_max = {s.max_speed:g} m/s, a_max = {s.max_acceleration} m/s², "
         f"dwell = {s.dwell:g} s, step {s.time_step:g} s, {args.duration:g} s per run; throughput counts the orders "
         "completed after the warm-up (every AGV has completed two orders, at most half the run).",
         "",
-        "Methods: **field** (docs/FLEET.md); **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
+        "Methods: **field** (docs/fleet_design.md); **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
         "blocks and lane segments claimed ahead along the route and released behind, shortest routes on the",
         "two-way lanes, route reservations with direction consistency and a cycle-capacity rule computed from",
         "the zones' own hold length); **zones_oneway** (the same zones on the field method's one-way",
@@ -186,8 +195,13 @@ def main(argv=None) -> int:
         "by an action dependency graph); **pibt** (`fleet/pibt.py`: synchronous PIBT steps with aging priorities",
         "on the delta-grid, executed by an action dependency graph). The upper bound is the least of the",
         "no-interaction, station and multicommodity-flow bounds of `fleet/bounds.py` (lane capacity v/delta,",
-        "station capacity, dead-end branches, fleet size); the order time bound is the loaded leg rest to",
-        "rest plus both dwells (the measured order time also holds the empty leg to the pick).",
+        "station capacity, dead-end branches, fleet size) with `empty_trips=\"from_drop\"`: in this closed",
+        "system the AGV that completes an order takes the next one, so every order's empty trip starts at",
+        "that AGV's last drop (1.8 to 1.9 times lower than letting empty trips be free, docs/fleet_peers.md);",
+        "the order time bound is the loaded leg rest to rest plus both dwells (the measured order time also",
+        "holds the empty leg to the pick). The field method runs with its defaults (`orientation=\"auto\"`:",
+        "two-way lanes up to 0.4 AGVs per station, the one-way circulation above; freeze time one longest",
+        "order). Where the field method loses time, measured: docs/fleet_design.md section 6.",
         "",
         "Protocol deviation: the background asks for a window of at least 20 orders per AGV after a",
         "warm-up of two orders per AGV. With orders of 90 to 150 s that is about an hour of simulated time",

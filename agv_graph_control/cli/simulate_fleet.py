@@ -10,10 +10,10 @@ from ._common import fail, print_json
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "fleet", help="N AGVs with lifelong transport orders on any layout (docs/FLEET.md)",
+        "fleet", help="N AGVs with lifelong transport orders on any layout (docs/fleet_design.md)",
         description="Simulate a fleet of N AGVs on a guide-path graph with a closed stream of "
         "transport orders, under one of the fleet methods, in the common simulator with its "
-        "collision, deadlock and livelock checks (docs/FLEET.md). Exit 0 when the run was "
+        "collision, deadlock and livelock checks (docs/fleet_design.md). Exit 0 when the run was "
         "safe and live, 1 when it had a collision, a deadlock or a livelock, 2 on a refused "
         "graph, fleet size, station, order or parameter.")
     parser.add_argument("--graph", required=True, metavar="FILE|NAME",
@@ -115,7 +115,10 @@ def _upper_bound(layout, args, spec):
 
     bound = throughput_bound(layout.graph, layout.station_names, args.agvs, args.speed,
                              args.separation, args.dwell, args.acceleration or None,
-                             pairs=_pair_frequencies(spec, layout))
+                             pairs=_pair_frequencies(spec, layout),
+                             # random:SEED: the AGV that completes an order takes the next one
+                             # (fleet/orders.py), its empty trip starts at its last drop.
+                             empty_trips="from_drop" if spec.kind == "random" else "free")
     return float(bound.upper_bound)
 
 

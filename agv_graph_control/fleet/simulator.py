@@ -1,4 +1,4 @@
-"""The common fleet simulator every method runs in (docs/FLEET.md sections 3 and 7).
+"""The common fleet simulator every method runs in (docs/fleet_design.md sections 3 and 7).
 
 State arrays, one entry per AGV: ``edge`` (index), ``dist`` (from the edge's tail), ``speed``
 (signed: positive towards the head). Each fixed step of length ``dt`` the method returns a
@@ -321,7 +321,7 @@ def make_method(name: str, **kwargs) -> FleetMethod:
 
 @dataclass
 class FleetResult:
-    """Metrics of one run (docs/FLEET.md section 7; the JSON of ``agv simulate fleet``)."""
+    """Metrics of one run (docs/fleet_design.md section 7; the JSON of ``agv simulate fleet``)."""
 
     method: str
     layout: str
@@ -453,6 +453,9 @@ class Simulator:
         if s.max_acceleration is not None:
             dv = s.max_acceleration * dt
             v = np.clip(v, st.speed - dv, st.speed + dv)
+        # v - dv + dv is not always v in floating point: a commanded stop could leave 1e-15 m/s
+        # after the acceleration clip and creep past a vertex by 1e-16 m. A stop is a stop.
+        v = np.where((v_cmd == 0.0) & (np.abs(v) < 1e-12), 0.0, v)
         v = np.where(st.stopped, v * factor, v)
         v = np.where(st.stopped & (factor == 0.0), 0.0, v)
         v[st.dwelling] = 0.0
@@ -487,6 +490,9 @@ class Simulator:
         st, lay = self.state, self.layout
         for _ in range(8):
             ln = lay.length[st.edge]
+            # Overshoots within the tolerance of a vertex are rounding: the AGV is at the vertex.
+            st.dist = np.where((st.dist < 0.0) & (st.dist >= -AT_VERTEX_TOL), 0.0, st.dist)
+            st.dist = np.where((st.dist > ln) & (st.dist <= ln + AT_VERTEX_TOL), ln, st.dist)
             over = (st.dist > ln) | (st.dist < 0.0)
             if not over.any():
                 return
@@ -575,7 +581,7 @@ class Simulator:
         return self.result(time.perf_counter() - t0)
 
     def result(self, wall_time: float = 0.0) -> FleetResult:
-        """The metrics so far (docs/FLEET.md section 7)."""
+        """The metrics so far (docs/fleet_design.md section 7)."""
         st, s, ob = self.state, self.settings, self.orders
         t_end = st.t
         # Warm-up: until every AGV has completed two orders, but at most half the run.

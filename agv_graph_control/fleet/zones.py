@@ -25,7 +25,7 @@ reserved lanes (each waits for the zone right after its own), at least girth lon
 more AGVs than that: **no deadlock**. A request waiting longer than a freeze time stops all
 other grants until it is granted; an AGV whose goal is held by a docked AGV that waits itself
 is sent to a free station first (one exists: N <= S - 1). The rules are the field method's
-(docs/FLEET.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
+(docs/fleet_design.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
 junction block admits one AGV at a time.
 """
 
@@ -143,7 +143,9 @@ class ZonesMethod(FleetMethod):
         self.version = 0
         self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        self.freeze_after = (2.0 * self.D / s.max_speed + 2.0 * s.dwell) / 2.0
+        # The same freeze time as the field method (FAIRNESS = 1 longest order): at 1/2 the freeze
+        # serialized both methods at high density (docs/fleet_design.md 6).
+        self.freeze_after = 1.0 * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
 
     # ------------------------------------------------------------------ zones
     def _dock_zone(self, v: int) -> int:
