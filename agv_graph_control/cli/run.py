@@ -334,6 +334,18 @@ def _handler(args) -> int:
         return 2
     try:
         config = find_config(args.config)
+    except ConfigError as exc:
+        print(f"agv run: error: {exc}", file=sys.stderr)
+        return 2
+    from agv_graph_control.cli import run_fleet
+
+    if run_fleet.is_fleet_config(config):  # a fleet config (docs/fleet.md, "The fleet over ROS 2")
+        return run_fleet.handle(args, config)
+    if getattr(args, "vehicles_per_process", None) is not None:
+        print("agv run: error: --vehicles-per-process applies to fleet configs (a top-level 'fleet:' "
+              "section, e.g. config/fleet_demo.yaml)", file=sys.stderr)
+        return 2
+    try:
         nodes, common = read_config(config)
         settings = run_settings(nodes, common, config)
         check_parameters(nodes, common, config)
@@ -426,4 +438,7 @@ def register(subparsers) -> None:
                         "between two nodes: supervisor:/agv/x/cmd:=/agv/x/cmd_raw")
     parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs, kept (default: a new temp folder, removed after a run that "
                         "ended well, kept and named in the summary after a failure or a violation)")
+    parser.add_argument("--vehicles-per-process", type=int, default=None, metavar="K",
+                        help="fleet configs: run K vehicle nodes per process on a multi-threaded "
+                        "executor (default: the config's vehicles_per_process)")
     parser.set_defaults(func=_handler)

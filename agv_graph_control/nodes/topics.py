@@ -91,3 +91,35 @@ TOPIC_TABLE = (
     (SCHEDULER_STATUS, "std_msgs/msg/String", "latched", "scheduler",
      "JSON: current, pending and finished jobs, refusals with the grammar's message, idle"),
 )
+
+# The fleet (docs/ros.md, "The fleet"): traffic supervisor, dispatcher, orders.
+FLEET_ORDERS = "/fleet/orders"
+FLEET_ORDER_REQUEST = "/fleet/order_request"
+FLEET_ORDER_REPLY = "/fleet/order_reply"
+FLEET_ORDER_STATUS = "/fleet/order_status"
+FLEET_ASSIGNMENTS = "/fleet/assignments"
+FLEET_PROGRESS = "/fleet/progress"
+FLEET_STATUS = "/fleet/status"
+FLEET_REPORT_SERVICE = "/fleet/report"
+
+#: (topic, type, QoS name, publisher, meaning) of the fleet: the table of docs/ros.md.
+FLEET_TOPIC_TABLE = (
+    (FLEET_ORDERS, "std_msgs/msg/String", "command (subscriber: volatile, reliable)", "user",
+     "JSON order {\"pick\": STATION, \"drop\": STATION, \"id\": optional}, a list of them, or "
+     "{\"cancel\": ID}; the answer goes to /fleet/order_reply"),
+    (FLEET_ORDER_REQUEST, "std_msgs/msg/String", "command", "user",
+     "the request half of the order service: the same JSON with a \"request_id\""),
+    (FLEET_ORDER_REPLY, "std_msgs/msg/String", "event", "dispatcher",
+     "JSON {\"request_id\", \"accepted\", \"order\", \"state\", \"reason\"} per order received"),
+    (FLEET_ORDER_STATUS, "std_msgs/msg/String", "latched", "dispatcher",
+     "JSON: counts per state and the latest orders with state, AGV, reason and history"),
+    (FLEET_ASSIGNMENTS, "std_msgs/msg/String", "latched", "dispatcher",
+     "JSON {\"seq\", \"agvs\": {id: {order, pick, drop, stage} or null}}"),
+    (FLEET_PROGRESS, "std_msgs/msg/String", "event", "traffic",
+     "JSON per order event: agv, order, event (arrived, picked, done), stage, station, t"),
+    (FLEET_STATUS, "std_msgs/msg/String", "latched", "traffic",
+     "JSON at 2 Hz: started, per AGV (order, stage, goal, station, edge, position, state_age), "
+     "control loop rate, step and state-to-command latency percentiles"),
+    (FLEET_REPORT_SERVICE, "std_srvs/srv/Trigger", "service", "dispatcher",
+     "the queue as JSON in the response's message"),
+)

@@ -1,0 +1,318 @@
+"""Transport orders of the ROS fleet: validation, assignment, states, persistence (pure Python).
+
+The dispatcher node (`agv_graph_control.nodes.dispatcher`) is a thin adapter over
+`OrderQueue`. An order is ``(pick station, drop station)``; its state is one of
+`ORDER_STATES`:
+
+``queued`` (accepted, no AGV yet) -> ``assigned`` (an AGV drives to the pick station) ->
+``picking`` (dwelling at the pick station) -> ``carrying`` (picked, driving to the drop
+station and dwelling there) -> ``done``; or ``failed`` with the reason (cancelled, its AGV
+silent for longer than ``agv_timeout``). An impossible order (unknown station, pick equal to
+drop, drop unreachable from pick) is refused at submission with the reason and never
+queued.
+
+Assignment is the simulator's (`agv_graph_control.fleet.orders.OrderBook`): the queued
+orders go to the idle AGVs by `scipy.optimize.linear_sum_assignment` on the along-graph
+distance from each AGV's station to each pick station.
+
+Persistence: the whole queue (orders, states, history, the stream's position) is one JSON
+file written atomically (write, then rename) on every change, so that a restarted dispatcher
+loses nothing: it reloads the file and publishes the same assignments again.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from agv_graph_control.fleet.layout import FleetLayout, LayoutError
+
+#: The states of an order, in their order.
+ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
+#: States of an order that holds an AGV.
+ACTIVE = ("assigned", "picking", "carrying")
+#: Version of the queue file.
+FILE_VERSION = 1
+
+
+class OrderRefused(ValueError):
+    """An order that cannot be carried out; the message says why and what would be right."""
+
+
+@dataclass
+class TransportOrder:
+    """One order and its history (``[state, time]`` pairs)."""
+
+    order_id: str
+    pick: str
+    drop: str
+    state: str = "queued"
+    agv: str | None = None
+    reason: str | None = None
+    submitted: float = 0.0
+    history: list = field(default_factory=list)
+
+    def set(self, state: str, t: float, reason: str | None = None) -> None:
+        self.state = state
+        if reason is not None:
+            self.reason = reason
+        self.history.append([state, round(float(t), 3)])
+
+
+def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
+    """``(pick, drop, client id)`` of a submitted order, checked against the layout.
+
+    Parameters
+    ----------
+    data : dict or str
+        ``{"pick": STATION, "drop": STATION, "id": optional}`` or its JSON text.
+
+    Raises
+    ------
+    OrderRefused
+        Malformed JSON, a missing field, an unknown station (the stations are listed), pick
+        equal to drop, or a drop station that cannot be reached from the pick station.
+    """
+    if isinstance(data, (str, bytes)):
+        try:
+            data = json.loads(data)
+        except ValueError as exc:
+            raise OrderRefused(f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}") from None
+    if not isinstance(data, dict) or "pick" not in data or "drop" not in data:
+        raise OrderRefused(f"an order is {{\"pick\": STATION, \"drop\": STATION}} (optionally \"id\"), got "
+                           f"{json.dumps(data)[:120]}")
+    pick, drop = str(data["pick"]), str(data["drop"])
+    for what, name in (("pick", pick), ("drop", drop)):
+        try:
+            layout.station_index(name)
+        except LayoutError as exc:
+            raise OrderRefused(f"{what}: {exc}") from None
+    if pick == drop:
+        raise OrderRefused(f"pick and drop are the same station '{pick}': give two different stations")
+    u, w = layout.graph.vertex_index(pick), layout.graph.vertex_index(drop)
+    if not math.isfinite(layout.distance[u, w]):
+        raise OrderRefused(f"drop station '{drop}' cannot be reached from pick station '{pick}' along the "
+                           "allowed lanes (one-way edges)")
+    cid = data.get("id")
+    return pick, drop, None if cid is None else str(cid)
+
+
+class OrderQueue:
+    """The dispatcher's orders: submission, assignment, progress, persistence.
+
+    Parameters
+    ----------
+    layout : FleetLayout
+    agv_ids : sequence of str
+    path : str, optional
+        The queue file ('' or None: not persisted). Loaded if it exists.
+    stream : str, optional
+        ``random:SEED``: generate orders (uniform over ordered pairs of distinct stations, as
+        ``agv simulate fleet --orders random:SEED``) so that ``in_flight`` generated orders
+        are always queued or active (a closed system).
+    in_flight : int
+        See ``stream``.
+    agv_timeout : float
+        An active order fails when its AGV has not been seen for this long (s).
+    """
+
+    def __init__(self, layout: FleetLayout, agv_ids, path: str | None = None, stream: str | None = None,
+                 in_flight: int = 0, agv_timeout: float = 30.0):
+        self.layout = layout
+        self.ids = list(agv_ids)
+        self.path = path or None
+        self.orders: dict[str, TransportOrder] = {}
+        self.next_id = 1
+        self.generated = 0
+        self.stream_seed = None
+        if stream:
+            kind, _, seed = str(stream).partition(":")
+            if kind != "random":
+                raise ValueError(f"stream {stream!r}: give random:SEED (or '' for none)")
+            try:
+                self.stream_seed = int(seed or 0)
+            except ValueError:
+                raise ValueError(f"stream {stream!r}: the seed must be an integer, e.g. random:1") from None
+        self.in_flight = int(in_flight)
+        self.agv_timeout = float(agv_timeout)
+        self.refused = 0
+        self.resumed = False
+        if self.path and os.path.exists(self.path):
+            self._load()
+            self.resumed = True
+        self._rng = None
+
+    # ------------------------------------------------------------------ persistence
+    def _load(self) -> None:
+        try:
+            with open(self.path, encoding="utf-8") as f:
+                data = json.load(f)
+            if data.get("version") != FILE_VERSION:
+                raise ValueError(f"version {data.get('version')!r}, expected {FILE_VERSION}")
+            self.orders = {o["order_id"]: TransportOrder(**o) for o in data["orders"]}
+            self.next_id = int(data["next_id"])
+            self.generated = int(data.get("generated", 0))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"queue file {self.path} is unreadable ({exc}); move it away to start with "
+                             "an empty queue") from None
+        for o in self.orders.values():
+            if o.state not in ORDER_STATES:
+                raise ValueError(f"queue file {self.path}: order {o.order_id} has unknown state {o.state!r}")
+
+    def save(self) -> None:
+        """Write the queue atomically (no-op without a path); OSError propagates."""
+        if not self.path:
+            return
+        data = {"version": FILE_VERSION, "next_id": self.next_id, "generated": self.generated,
+                "orders": [asdict(o) for o in self.orders.values()]}
+        tmp = f"{self.path}.tmp{os.getpid()}"
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(data, f)
+        os.replace(tmp, self.path)
+
+    # ------------------------------------------------------------------ submission
+    def submit(self, data, t: float) -> TransportOrder:
+        """Queue an order; `OrderRefused` with the reason for an impossible one."""
+        try:
+            pick, drop, cid = parse_order(data, self.layout)
+        except OrderRefused:
+            self.refused += 1
+            raise
+        oid = cid or f"o{self.next_id}"
+        if oid in self.orders:
+            self.refused += 1
+            raise OrderRefused(f"order id {oid!r} is already taken (state {self.orders[oid].state}); give "
+                               "a new id or none")
+        self.next_id += 1
+        o = TransportOrder(oid, pick, drop, submitted=round(float(t), 3))
+        o.set("queued", t)
+        self.orders[oid] = o
+        return o
+
+    def cancel(self, order_id: str, t: float) -> TransportOrder:
+        """Fail an order that is not finished ("cancelled"); `OrderRefused` if unknown or finished."""
+        o = self.orders.get(str(order_id))
+        if o is None:
+            raise OrderRefused(f"no order {order_id!r} to cancel")
+        if o.state in ("done", "failed"):
+            raise OrderRefused(f"order {order_id!r} is already {o.state}")
+        o.set("failed", t, "cancelled by request")
+        return o
+
+    def _stream(self, t: float) -> bool:
+        if self.stream_seed is None:
+            return False
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.stream_seed)
+            n = len(self.layout.station_names)
+            for _ in range(self.generated):  # replay to where the stream was (a restart)
+                self._rng.integers(n)
+                self._rng.integers(n - 1)
+        live = sum(1 for o in self.orders.values()
+                   if o.order_id.startswith("g") and o.state not in ("done", "failed"))
+        st = self.layout.station_names
+        added = False
+        s = len(st)
+        while live < self.in_flight:
+            p = int(self._rng.integers(s))
+            d = int(self._rng.integers(s - 1))
+            d += d >= p
+            self.generated += 1
+            oid = f"g{self.generated}"
+            o = TransportOrder(oid, st[p], st[d], submitted=round(float(t), 3))
+            o.set("queued", t)
+            self.orders[oid] = o
+            live += 1
+            added = True
+        return added
+
+    # ------------------------------------------------------------------ progress
+    def active_order(self, agv: str) -> TransportOrder | None:
+        for o in self.orders.values():
+            if o.agv == agv and o.state in ACTIVE:
+                return o
+        return None
+
+    def on_progress(self, event: dict, t: float) -> bool:
+        """Apply an event of the traffic supervisor; True if a state changed.
+
+        Events (``agv``, ``order``, ``event``, ``stage``): ``arrived`` at the pick station
+        (stage ``picking``) -> picking; ``picked`` -> carrying; ``done`` -> done. Stale and
+        repeated events change nothing (a state is never set back).
+        """
+        o = self.orders.get(str(event.get("order")))
+        if o is None or o.agv != event.get("agv") or o.state not in ACTIVE:
+            return False
+        kind = event.get("event")
+        target = {"arrived": "picking" if event.get("stage") == "picking" else None,
+                  "picked": "carrying", "done": "done"}.get(kind)
+        if target is None or ORDER_STATES.index(target) <= ORDER_STATES.index(o.state):
+            return False
+        o.set(target, t)
+        return True
+
+    def check_agvs(self, last_seen: dict, t: float) -> bool:
+        """Fail the active orders of AGVs not seen for ``agv_timeout`` s; True if any failed."""
+        changed = False
+        for o in self.orders.values():
+            if o.state in ACTIVE:
+                seen = last_seen.get(o.agv)
+                if seen is not None and t - seen > self.agv_timeout:
+                    o.set("failed", t, f"AGV {o.agv} silent for {t - seen:.0f} s (agv_timeout "
+                          f"{self.agv_timeout:g} s)")
+                    changed = True
+        return changed
+
+    def assign(self, stations: dict, t: float) -> bool:
+        """Give queued orders to idle AGVs (``stations``: agv -> station it is docked at, or None).
+
+        Returns True if anything changed (a generated order or an assignment).
+        """
+        changed = self._stream(t)
+        busy = {o.agv for o in self.orders.values() if o.state in ACTIVE}
+        idle = [a for a in self.ids if a not in busy and stations.get(a)]
+        queued = [o for o in self.orders.values() if o.state == "queued"]
+        if not idle or not queued:
+            return changed
+        from scipy.optimize import linear_sum_assignment
+
+        g = self.layout.graph
+        rows = [g.vertex_index(stations[a]) for a in idle]
+        cols = [g.vertex_index(o.pick) for o in queued]
+        cost = self.layout.distance[np.ix_(rows, cols)]
+        cost = np.where(np.isfinite(cost), cost, 1e12)
+        # Older orders first: a small penalty per place in the queue keeps the assignment FIFO-fair.
+        cost = cost + 1e-3 * np.arange(len(queued))[None, :]
+        r, c = linear_sum_assignment(cost)
+        for i, j in zip(r, c):
+            o = queued[j]
+            o.agv = idle[i]
+            o.set("assigned", t)
+        return True
+
+    # ------------------------------------------------------------------ views
+    def assignments(self) -> dict:
+        """agv -> ``{order, pick, drop, stage}`` (stage ``to_pick`` or ``to_drop``), or None."""
+        out = {a: None for a in self.ids}
+        for o in self.orders.values():
+            if o.state in ACTIVE and o.agv in out:
+                out[o.agv] = {"order": o.order_id, "pick": o.pick, "drop": o.drop,
+                              "stage": "to_drop" if o.state == "carrying" else "to_pick"}
+        return out
+
+    def counts(self) -> dict:
+        c = {s: 0 for s in ORDER_STATES}
+        for o in self.orders.values():
+            c[o.state] += 1
+        return c
+
+    def snapshot(self, limit: int = 200) -> dict:
+        """The queue for the status topic: counts, and the latest ``limit`` orders."""
+        items = list(self.orders.values())[-limit:]
+        return {"counts": self.counts(), "refused": self.refused, "generated": self.generated,
+                "orders": [{"id": o.order_id, "pick": o.pick, "drop": o.drop, "state": o.state,
+                            "agv": o.agv, "reason": o.reason, "history": o.history} for o in items]}

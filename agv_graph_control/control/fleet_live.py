@@ -1,0 +1,425 @@
+"""The fleet controller on live stamped states: the ROS traffic supervisor's pure core.
+
+The traffic supervisor (`agv_graph_control.nodes.traffic`) runs the *same* fleet method the
+simulator runs (`agv_graph_control.fleet.simulator.METHODS`, default ``field``); this module
+is the adapter between that method and the ROS world, in place of the simulator:
+
+* every control step it builds a `FleetState` from the latest stamped state of every AGV
+  (positions as stamped, never extrapolated: another AGV only ever is further along its
+  route than its last state says, so the budgets of the following field stay conservative),
+  runs the orders exactly as the simulator does (arrival at the goal station, the dwell, the
+  next leg) and asks the method for a `Command`;
+* it turns each AGV's command (a signed speed along its edge and the edge to take at the
+  vertex ahead) into a `Motion` and grants it as a *movement authority*
+  (`agv_graph_control.control.movement_authority.grant`) against the claims of the other
+  AGVs, so that two AGVs stay at least ``min_separation`` apart for any delay, loss or
+  reordering of messages and any stall of the supervisor: a vehicle that hears nothing
+  stops within the authority it holds. ``min_separation`` is set below the fleet's
+  separation delta: the field keeps delta in the nominal timing, the authorities keep
+  ``min_separation`` whatever the timing.
+
+Orders come from outside (the dispatcher): `assign` gives an AGV an order (pick and drop
+stations and the stage it is at); `step` returns the order events (arrived, picked, done)
+for the dispatcher.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.movement_authority import (AuthorityLedger, MovementAuthority,
+                                                          grant, route_speeds)
+from agv_graph_control.control.stamped_state import StampedState, tables
+from agv_graph_control.fleet.layout import FleetLayout, LayoutError
+from agv_graph_control.fleet.simulator import (FleetSettings, FleetState, default_window,
+                                               make_method)
+
+#: A position this close (m) to an end of its edge counts as at that vertex.
+SNAP_TOL = 1e-3
+#: Below this speed (m/s) an AGV at its goal counts as arrived.
+ARRIVE_SPEED = 1e-3
+#: Stages of an AGV's order.
+STAGES = ("to_pick", "picking", "to_drop", "dropping")
+
+
+class FleetStartError(RuntimeError):
+    """The fleet cannot start yet (a state missing, an AGV not docked at a station)."""
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """Settings of the live fleet controller.
+
+    Attributes
+    ----------
+    fleet : FleetSettings
+        The fleet method's settings (separation delta, v_max, acceleration, dwell, time
+        step = the control period).
+    min_separation : float
+        The movement authorities' floor (m): below the fleet separation, so that the
+        authorities intervene only when the timing is off.
+    validity : float
+        Seconds an authority is valid after the stamp of the state it answers.
+    deceleration : float
+        The vehicles' braking deceleration (m/s^2), at least the fleet's acceleration limit.
+    state_timeout : float
+        A state older than this (s) is taken as standing still (its AGV is not commanded).
+    method : str
+        The fleet method (a name of ``fleet.simulator.METHODS``).
+    """
+
+    fleet: FleetSettings = field(default_factory=FleetSettings)
+    min_separation: float = 0.8
+    validity: float = 0.5
+    deceleration: float = 2.0
+    state_timeout: float = 0.5
+    method: str = "field"
+
+    def validated(self) -> "LiveSettings":
+        """Check every field; `ValueError` naming the bad one and the right range."""
+        f = self.fleet.validated()
+        if not (0.0 < self.min_separation <= f.separation):
+            raise ValueError(f"min_separation {self.min_separation!r}: give a positive distance at most "
+                             f"the fleet separation {f.separation:g}")
+        if not (0.0 < self.validity <= 60.0):
+            raise ValueError(f"validity {self.validity!r}: give seconds in (0, 60]")
+        accel = f.max_acceleration or 0.0
+        if not (math.isfinite(self.deceleration) and self.deceleration >= accel and self.deceleration > 0):
+            raise ValueError(f"deceleration {self.deceleration!r}: give at least the fleet's acceleration "
+                             f"limit {accel:g} m/s^2")
+        if not (self.state_timeout > 0.0):
+            raise ValueError(f"state_timeout {self.state_timeout!r}: give a positive number of seconds")
+        return self
+
+
+@dataclass
+class Order:
+    """The order an AGV carries out: ids and station vertices, and its stage."""
+
+    order_id: str
+    pick: int
+    drop: int
+    stage: str = "to_pick"
+
+
+@dataclass
+class Grant:
+    """One AGV's command of one step: its authority, the motion and the route speeds."""
+
+    agv_id: str
+    authority: MovementAuthority
+    motion: Motion
+    speeds: list
+    state: StampedState
+
+
+@dataclass
+class StepResult:
+    """What one control step produced."""
+
+    grants: list
+    events: list
+    step_time: float
+
+
+class LiveFleet:
+    """A fleet method driving live AGVs through movement authorities.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+        The layout's graph (the vehicles' graph: edge names are the topics' names).
+    agv_ids : sequence of str
+    settings : LiveSettings
+
+    Raises
+    ------
+    LayoutError
+        The layout or the method refuses the fleet (the message says why).
+    """
+
+    def __init__(self, graph, agv_ids, settings: LiveSettings | None = None):
+        self.settings = s = (settings or LiveSettings()).validated()
+        self.graph = graph
+        self.layout = FleetLayout(graph)
+        self.ids = list(agv_ids)
+        self.n = n = len(self.ids)
+        self.slot = {a: k for k, a in enumerate(self.ids)}
+        why = self.layout.refusal(n, s.fleet.separation)
+        self.method = make_method(s.method)
+        if why is None:
+            why = self.method.refusal(self.layout, n, s.fleet)
+        if why is not None:
+            raise LayoutError(why)
+        self.edge_index = {name: k for k, name in enumerate(self.layout.edge_names)}
+        self.vertex_index = {name: k for k, name in enumerate(self.layout.vertex_names)}
+        self.orders: list[Order | None] = [None] * n
+        self.finished: set = set()                   # order ids done here (never taken again)
+        self.goal = np.full(n, -1, dtype=int)
+        self.dwelling = np.zeros(n, dtype=bool)
+        self.dwell_end = np.zeros(n)
+        self.ledgers = {a: AuthorityLedger() for a in self.ids}
+        self.answered = {a: 0.0 for a in self.ids}   # stamp of the last state answered
+        self.started = False
+        self.t0 = 0.0
+        self.docked = np.full(n, -1, dtype=int)      # station vertex each AGV last docked at
+        self.steps = 0
+        self.window = default_window(self.layout, s.fleet)
+        tables(graph)
+
+    # ------------------------------------------------------------------ set-up
+    def _arrays(self, states):
+        edge = np.empty(self.n, dtype=int)
+        dist = np.empty(self.n)
+        speed = np.empty(self.n)
+        lay = self.layout
+        for k, a in enumerate(self.ids):
+            st = states[a][0]
+            e = self.edge_index[st.edge]
+            d = float(st.position)
+            if d <= SNAP_TOL:
+                d = 0.0
+            elif d >= lay.length[e] - SNAP_TOL:
+                d = float(lay.length[e])
+            edge[k], dist[k], speed[k] = e, d, float(st.velocity)
+        return edge, dist, speed
+
+    def start_refusal(self, states) -> str | None:
+        """Why the fleet cannot start from ``states`` (agv_id -> (StampedState, held)), or None."""
+        missing = [a for a in self.ids if states.get(a) is None]
+        if missing:
+            return f"waiting for the states of {', '.join(missing)}"
+        edge, dist, _ = self._arrays(states)
+        state = FleetState(self.layout, self.settings.fleet, edge, dist)
+        here = state.at_vertex()
+        off = [a for a, v in zip(self.ids, here)
+               if v < 0 or self.layout.station_of_vertex[v] < 0]
+        if off:
+            return (f"AGV(s) {', '.join(off)} not docked at a station: the fleet starts with every AGV "
+                    "docked at its own station (move them there, or delete their state files)")
+        if len(set(here.tolist())) < self.n:
+            return "two AGVs are docked at one station"
+        return None
+
+    def start(self, t: float, states) -> None:
+        """Reset the method from ``states`` (every AGV docked at its own station).
+
+        Raises
+        ------
+        FleetStartError
+            Saying why it cannot start (`start_refusal`).
+        """
+        why = self.start_refusal(states)
+        if why is not None:
+            raise FleetStartError(why)
+        edge, dist, speed = self._arrays(states)
+        state = FleetState(self.layout, self.settings.fleet, edge, dist)
+        state.goal[:] = self.goal
+        self.docked = state.at_vertex().copy()
+        self.method.reset(self.layout, state, self.settings.fleet)
+        self.t0 = float(t)
+        self.started = True
+
+    # ------------------------------------------------------------------ orders
+    def station(self, name: str) -> int:
+        """Vertex index of station ``name``; `LayoutError` listing stations if it is none."""
+        return int(self.layout.stations[self.layout.station_index(name)])
+
+    def assign(self, agv_id: str, order_id: str | None, pick: str | None = None, drop: str | None = None,
+               stage: str = "to_pick") -> None:
+        """Give ``agv_id`` an order (or none: ``order_id`` None).
+
+        The AGV's own progress wins over a stale assignment of the same order: a stage is
+        never set back.
+        """
+        k = self.slot[agv_id]
+        cur = self.orders[k]
+        if order_id is None:
+            if cur is not None and not self.dwelling[k]:
+                self.orders[k] = None
+                self.goal[k] = -1
+            return
+        if order_id in self.finished:
+            return
+        if stage not in STAGES:
+            raise ValueError(f"stage {stage!r}: one of {', '.join(STAGES)}")
+        if cur is not None and cur.order_id == order_id:
+            if self.dwelling[k] or STAGES.index(stage) <= STAGES.index(cur.stage):
+                return
+            cur.stage = stage
+        else:
+            if cur is not None and self.dwelling[k]:
+                return  # finish the dwell of the current order first
+            cur = self.orders[k] = Order(order_id, self.station(pick), self.station(drop), stage)
+        if cur.stage in ("picking", "dropping"):
+            cur.stage = "to_pick" if cur.stage == "picking" else "to_drop"  # dwell again
+        self.goal[k] = cur.pick if cur.stage == "to_pick" else cur.drop
+
+    def order_of(self, agv_id: str) -> Order | None:
+        return self.orders[self.slot[agv_id]]
+
+    def _orders(self, t: float, state: FleetState) -> list:
+        """Dwell ends and arrivals, as the simulator runs them; the events."""
+        events = []
+        lay = self.layout
+        for k in np.flatnonzero(self.dwelling & (t >= self.dwell_end)):
+            self.dwelling[k] = False
+            o = self.orders[k]
+            if o is None:
+                continue
+            if o.stage == "picking":
+                o.stage = "to_drop"
+                self.goal[k] = o.drop
+                events.append(self._event(k, o, "picked", o.pick, t))
+            elif o.stage == "dropping":
+                events.append(self._event(k, o, "done", o.drop, t))
+                self.finished.add(o.order_id)
+                self.orders[k] = None
+                self.goal[k] = -1
+        here = state.at_vertex()
+        for k in np.flatnonzero(here >= 0):
+            if lay.station_of_vertex[here[k]] >= 0 and abs(state.speed[k]) <= ARRIVE_SPEED:
+                self.docked[k] = here[k]
+        arrive = np.flatnonzero(~self.dwelling & (self.goal >= 0) & (here == self.goal)
+                                & (np.abs(state.speed) <= ARRIVE_SPEED))
+        for k in arrive:
+            o = self.orders[k]
+            self.dwelling[k] = True
+            self.dwell_end[k] = t + self.settings.fleet.dwell
+            o.stage = "picking" if o.stage == "to_pick" else "dropping"
+            events.append(self._event(k, o, "arrived", int(here[k]), t))
+        return events
+
+    def _event(self, k: int, o: Order, kind: str, vertex: int, t: float) -> dict:
+        return {"agv": self.ids[k], "order": o.order_id, "event": kind, "stage": o.stage,
+                "station": self.layout.vertex_names[vertex], "t": round(t - self.t0, 3)}
+
+    # ------------------------------------------------------------------ control
+    def step(self, t: float, states, now_state_time: float | None = None) -> StepResult:
+        """One control step at time ``t`` (s, the states' clock).
+
+        Parameters
+        ----------
+        states : mapping agv_id -> (StampedState, held stamp)
+            The latest state of every AGV and the stamp of the authority it reports holding.
+        now_state_time : float, optional
+            Now on the states' clock (default ``t``): a state older than ``state_timeout``
+            is not answered.
+
+        Returns
+        -------
+        StepResult
+            The grants for the AGVs whose state is new since the last step, and the order
+            events.
+        """
+        c0 = time.perf_counter()
+        s = self.settings
+        now = t if now_state_time is None else now_state_time
+        for a in self.ids:
+            st, held = states[a]
+            self.ledgers[a].update(st, held)
+        edge, dist, speed = self._arrays(states)
+        for k, a in enumerate(self.ids):
+            if now - states[a][0].stamp > s.state_timeout:
+                speed[k] = 0.0  # silent: taken to stand where it was
+        state = FleetState(self.layout, s.fleet, edge, dist)
+        state.speed[:] = speed
+        state.t = round(t - self.t0, 6)
+        events = self._orders(t, state)
+        state.goal[:] = self.goal
+        state.dwelling[:] = self.dwelling
+        cmd = self.method.command(state.t, state)
+        self.steps += 1
+        grants = []
+        for k, a in enumerate(self.ids):
+            st, held = states[a]
+            if st.stamp <= self.answered[a] or now - st.stamp > s.state_timeout:
+                continue
+            self.answered[a] = st.stamp
+            motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
+            grants.append(self._grant(a, st, motion, states))
+        return StepResult(grants, events, time.perf_counter() - c0)
+
+    def _motion(self, k: int, st: StampedState, speed: float, nxt: int) -> Motion:
+        if self.dwelling[k] or speed == 0.0:
+            return Motion(st.edge, 0.0)
+        lay = self.layout
+        if nxt < 0:
+            return Motion(st.edge, speed)
+        e = self.edge_index[st.edge]
+        vertex = lay.head[e] if speed > 0 else lay.tail[e]
+        nspeed = abs(speed) if lay.tail[nxt] == vertex else -abs(speed)
+        return Motion(st.edge, speed, lay.edge_names[nxt], nspeed)
+
+    def claims(self, agv_id: str, states, reach: float) -> dict:
+        """The claims of the other AGVs that may come within ``reach`` of ``agv_id``'s position.
+
+        A claim is left out only when the triangle inequality proves it farther than
+        ``reach`` (its extent around its AGV's position bounded from its intervals' ends).
+        A claim the ledger cannot bound (an authority another supervisor granted) is the
+        AGV's whole reach at full speed for the validity: its position widened below.
+        """
+        tab = tables(self.graph)
+        st = states[agv_id][0]
+        out = {}
+        for b in self.ids:
+            if b == agv_id:
+                continue
+            sb, held = states[b]
+            c = self.ledgers[b].claim(self.graph, sb, held)
+            d = tab.distance(st.edge, st.position, sb.edge, sb.position)
+            if c is None:
+                # Unknown authority held: this AGV may be anywhere it could reach at v_max.
+                c = [(sb.edge, sb.position, sb.position)]
+                d -= self.settings.fleet.max_speed * (self.settings.validity + 60.0)
+            else:
+                ext = 0.0
+                for e, lo, hi in c:
+                    ext = max(ext, max(tab.distance(sb.edge, sb.position, e, lo),
+                                       tab.distance(sb.edge, sb.position, e, hi)) + 0.5 * (hi - lo))
+                d -= ext
+            if d <= reach:
+                out[b] = c
+        return out
+
+    def _grant(self, a: str, st: StampedState, motion: Motion, states) -> Grant:
+        s = self.settings
+        v = s.fleet.max_speed
+        reach = v * s.validity + v * v / (2.0 * s.deceleration) + 2 * abs(st.velocity) * s.validity \
+            + s.min_separation + 1e-6
+        claims = self.claims(a, states, reach)
+        try:
+            authority, motion = grant(self.graph, st, motion, claims, s.min_separation, s.validity,
+                                      s.deceleration, v)
+        except ValueError:
+            # A motion that cannot start from the stamped position (it crossed a vertex since
+            # the method looked): stand still this step.
+            authority, motion = grant(self.graph, st, Motion(st.edge, 0.0), claims, s.min_separation,
+                                      s.validity, s.deceleration, v)
+        self.ledgers[a].record(authority)
+        return Grant(a, authority, motion, route_speeds(authority, motion), st)
+
+    # ------------------------------------------------------------------ reporting
+    def agv_status(self, k: int) -> dict:
+        o = self.orders[k]
+        dv = int(self.docked[k])
+        return {"order": None if o is None else o.order_id, "stage": None if o is None else o.stage,
+                "goal": None if self.goal[k] < 0 else self.layout.vertex_names[self.goal[k]],
+                "station": None if dv < 0 else self.layout.vertex_names[dv],
+                "dwelling": bool(self.dwelling[k])}
+
+    def statistics(self) -> dict:
+        return dict(self.method.statistics())
+
+
+def live_settings(**kwargs) -> LiveSettings:
+    """`LiveSettings` from flat keyword arguments (fleet fields and live fields mixed)."""
+    fleet_keys = set(FleetSettings.__dataclass_fields__)
+    fleet = replace(FleetSettings(), **{k: v for k, v in kwargs.items() if k in fleet_keys})
+    live = {k: v for k, v in kwargs.items() if k not in fleet_keys}
+    return LiveSettings(fleet=fleet, **live).validated()

@@ -1,0 +1,194 @@
+"""The ``dispatcher`` node: transport orders of the fleet, their assignment and states."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from agv_graph_control.control.dispatch import OrderQueue, OrderRefused
+from agv_graph_control.fleet.layout import FleetLayout
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+
+DESCRIPTION = """dispatcher: transport orders of the fleet (agv_graph_control).
+
+Takes orders {"pick": STATION, "drop": STATION, "id": optional} on /fleet/orders (a
+JSON String, volatile: `ros2 topic pub` works) and on the request/reply pair
+/fleet/order_request -> /fleet/order_reply (the same JSON with a "request_id"; the
+reply says accepted or the reason of the refusal). {"cancel": ID} fails an order.
+Impossible orders (unknown station, pick = drop, drop unreachable) are refused with
+the reason. Queued orders go to idle AGVs by linear_sum_assignment on the along-graph
+distance to the pick station; states: queued, assigned, picking, carrying, done,
+failed (with the reason). The queue is persisted to queue_file on every change: a
+restarted dispatcher loses nothing. The service /fleet/report (std_srvs/Trigger)
+returns the queue as JSON.
+
+usage: dispatcher [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
+
+parameters (read at start-up):
+  agv_ids      string[]  the AGVs (default a0, a1)
+  graph        string    the layout (default warehouse)
+  queue_file   string    JSON file persisting the queue ('' = none; its folder must exist)
+  stream       string    'random:SEED' generates orders (closed system), '' none (default '')
+  in_flight    integer   generated orders kept queued or active (default 0)
+  agv_timeout  double    an active order fails when its AGV is silent this long, s (default 30)
+
+topics: subscribes /fleet/orders, /fleet/order_request, /fleet/progress, /fleet/status;
+publishes /fleet/assignments, /fleet/order_status, /fleet/order_reply, /diagnostics;
+service /fleet/report. See docs/ros.md.
+"""
+
+
+class DispatcherNode(Node):
+    """Thin ROS adapter over `agv_graph_control.control.dispatch.OrderQueue`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("dispatcher", **kwargs)
+        from agv_graph_control.control.kinematics import check_state_file
+        from agv_graph_control.graph import load_graph
+
+        ids = declare(self, "agv_ids", ["a0", "a1"], "the AGVs")
+        spec = declare(self, "graph", "warehouse", "the layout (graph YAML path or bundled name)")
+        path = declare(self, "queue_file", "", "JSON file persisting the queue ('' = none)")
+        stream = declare(self, "stream", "", "'random:SEED' generates orders, '' none")
+        in_flight = declare(self, "in_flight", 0, "generated orders kept queued or active", lo=0, hi=100000)
+        timeout = declare(self, "agv_timeout", 30.0, "an active order fails when its AGV is silent this "
+                          "long (s)", lo=0.1, hi=1e6)
+        refuse_changes(self)
+        self.agv_ids = [topics.check_agv_id(i) for i in ids]
+        check_state_file(path)  # the same checks: folder exists and is writable
+        self.layout = FleetLayout(load_graph(spec))
+        self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, in_flight, timeout)
+        if self.queue.resumed:
+            c = self.queue.counts()
+            self.get_logger().info(f"resuming from {path}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+        self.stations = {}
+        self.last_seen = {}
+        self.seq = 0
+        self.save_errors = 0
+        self._assigned = None
+        self.assign_pub = self.create_publisher(String, topics.FLEET_ASSIGNMENTS, QOS["latched"])
+        self.status_pub = self.create_publisher(String, topics.FLEET_ORDER_STATUS, QOS["latched"])
+        self.reply_pub = self.create_publisher(String, topics.FLEET_ORDER_REPLY, QOS["event"])
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        self.create_subscription(String, topics.FLEET_ORDERS, self.on_orders, QOS["command_queue"])
+        self.create_subscription(String, topics.FLEET_ORDER_REQUEST, self.on_orders, QOS["command_queue"])
+        self.create_subscription(String, topics.FLEET_PROGRESS, self.on_progress, QOS["event"])
+        self.create_subscription(String, topics.FLEET_STATUS, self.on_traffic, QOS["latched"])
+        self.create_service(Trigger, topics.FLEET_REPORT_SERVICE, self.on_report)
+        self.create_timer(0.5, self.tick)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.changed(force=True)
+        self.get_logger().info(f"dispatcher for {len(self.agv_ids)} AGVs on {self.layout.name}, "
+                               f"{len(self.layout.stations)} stations, queue file {path or '(none)'}, "
+                               f"stream {stream or '(none)'}")
+
+    # ------------------------------------------------------------------ inputs
+    def on_orders(self, msg: String) -> None:
+        t = time.time()
+        try:
+            data = json.loads(msg.data)
+        except ValueError as exc:
+            self._reply(None, False, None, f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}")
+            return
+        items = data if isinstance(data, list) else [data]
+        for item in items:
+            rid = item.get("request_id") if isinstance(item, dict) else None
+            try:
+                if isinstance(item, dict) and "cancel" in item:
+                    o = self.queue.cancel(item["cancel"], t)
+                else:
+                    o = self.queue.submit(item, t)
+            except OrderRefused as exc:
+                self.get_logger().warning(f"order refused: {exc}")
+                self._reply(rid, False, item.get("id") if isinstance(item, dict) else None, str(exc))
+                continue
+            self.get_logger().info(f"order {o.order_id} {o.pick} -> {o.drop}: {o.state}")
+            self._reply(rid, True, o.order_id, o.reason, o.state)
+        self.changed()
+
+    def _reply(self, rid, ok: bool, order, reason, state=None) -> None:
+        self.reply_pub.publish(String(data=json.dumps({"request_id": rid, "accepted": ok, "order": order,
+                                                       "state": state, "reason": reason})))
+
+    def on_progress(self, msg: String) -> None:
+        try:
+            ev = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(ev, dict) and self.queue.on_progress(ev, time.time()):
+            o = self.queue.orders[str(ev["order"])]
+            self.get_logger().info(f"order {o.order_id} ({o.agv}): {o.state}")
+            self.changed()
+
+    def on_traffic(self, msg: String) -> None:
+        try:
+            data = json.loads(msg.data)
+            agvs = data["agvs"] if data.get("started") else {}
+        except (ValueError, KeyError, TypeError, AttributeError):
+            return
+        self.stations = {a: (d.get("station") if d.get("order") is None and not d.get("dwelling") else None)
+                         for a, d in agvs.items()}
+        self.last_seen = {a: d.get("last_seen") for a, d in agvs.items() if d.get("last_seen")}
+
+    def on_report(self, request, response):
+        response.success = True
+        response.message = json.dumps(self.queue.snapshot(limit=100000))
+        return response
+
+    # ------------------------------------------------------------------ assignment
+    def tick(self) -> None:
+        t = time.time()
+        changed = self.queue.check_agvs(self.last_seen, t)
+        changed |= self.queue.assign(self.stations, t)
+        if changed:
+            # Taken until the traffic supervisor reports again (no AGV gets two orders).
+            for a, v in self.queue.assignments().items():
+                if v is not None:
+                    self.stations[a] = None
+            self.changed()
+
+    def changed(self, force: bool = False) -> None:
+        """Persist the queue, publish the order status and (if they changed) the assignments."""
+        try:
+            self.queue.save()
+        except OSError as exc:
+            self.save_errors += 1
+            self.get_logger().warning(f"cannot save the queue to {self.queue.path} ({exc}); "
+                                      f"{self.save_errors} failed write(s), still running",
+                                      throttle_duration_sec=5.0)
+        table = self.queue.assignments()
+        if force or table != self._assigned:
+            self._assigned = table
+            self.seq += 1
+            self.assign_pub.publish(String(data=json.dumps({"seq": self.seq, "agvs": table})))
+        self.status_pub.publish(String(data=json.dumps(self.queue.snapshot())))
+
+    def publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        st.name = "agv_graph_control/dispatcher"
+        st.hardware_id = "dispatcher"
+        c = self.queue.counts()
+        st.level = DiagnosticStatus.WARN if self.save_errors else DiagnosticStatus.OK
+        st.message = ", ".join(f"{k} {v}" for k, v in c.items())
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        st.values.append(KeyValue(key="refused", value=str(self.queue.refused)))
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    """Entry point of the ``dispatcher`` executable."""
+    return main_for(DispatcherNode, DESCRIPTION, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""The fleet monitor: a node that watches a running fleet (the runner's summary, the tests).
+
+It subscribes to every AGV's state (the least separation of the run, judged from the
+stamped states by `SeparationWatch`, the one separation function of the package), to every
+vehicle's status (protective stops, summed over restarts), to the traffic supervisor's
+status and to the dispatcher's order status and reply topics. It runs in its own
+Context, spun in a thread of its own, so that a caller can simply read `snapshot`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from agv_graph_control.control.stamped_state import StampedState, SeparationWatch
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, stamp_seconds
+
+
+class FleetMonitor(Node):
+    """Watch a fleet on the documented topics (docs/ros.md, "The fleet").
+
+    Parameters
+    ----------
+    agv_ids : sequence of str
+    graph : GuidePathGraph
+    node_name : str
+    """
+
+    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor"):
+        self.agv_ids = list(agv_ids)
+        self.graph = graph
+        context = rclpy.Context()
+        rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            super().__init__(node_name, context=context)
+        except BaseException:
+            rclpy.try_shutdown(context=context)
+            raise
+        self._lock = threading.Lock()
+        self.watch = SeparationWatch(graph)
+        self.states: dict = {}
+        self.visits: dict = {a: [] for a in self.agv_ids}   # stations where an AGV stood still
+        self.stops: dict = {a: 0 for a in self.agv_ids}     # protective stops, summed over restarts
+        self._stop_base: dict = {a: 0 for a in self.agv_ids}
+        self._stop_last: dict = {a: 0 for a in self.agv_ids}
+        self.vehicle_status: dict = {}
+        self.traffic: dict | None = None
+        self.orders: dict | None = None
+        self.replies: list = []
+        self.progress: list = []
+        self.state_count = 0
+        self._vertex_of = {}
+        for name, e in graph.edges.items():
+            self._vertex_of[name] = (e.tail, e.head, float(e.length))
+        for a in self.agv_ids:
+            self.create_subscription(JointState, topics.state_topic(a), lambda m, a=a: self._on_state(a, m),
+                                     QOS["sensor"])
+            self.create_subscription(String, topics.status_topic(a), lambda m, a=a: self._on_status(a, m),
+                                     QOS["latched"])
+        self.create_subscription(String, topics.FLEET_STATUS, self._on_traffic, QOS["latched"])
+        self.create_subscription(String, topics.FLEET_ORDER_STATUS, self._on_orders, QOS["latched"])
+        self.create_subscription(String, topics.FLEET_ORDER_REPLY, self._on_reply, QOS["event"])
+        self.create_subscription(String, topics.FLEET_PROGRESS, self._on_progress, QOS["event"])
+        self.order_pub = self.create_publisher(String, topics.FLEET_ORDERS, QOS["command"])
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self)
+        self._closing = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f"{node_name}-spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._closing.is_set() and self.context.ok():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_state(self, a: str, msg: JointState) -> None:
+        if len(msg.name) != 1 or len(msg.position) != 1 or msg.name[0] not in self._vertex_of:
+            return
+        st = StampedState(a, msg.name[0], float(msg.position[0]),
+                          float(msg.velocity[0]) if msg.velocity else 0.0, stamp_seconds(msg.header.stamp))
+        with self._lock:
+            self.state_count += 1
+            self.states[a] = st
+            self.watch.add(st)
+            tail, head, length = self._vertex_of[st.edge]
+            v = tail if st.position <= 1e-3 else head if st.position >= length - 1e-3 else None
+            if v is not None and abs(st.velocity) <= 1e-3:
+                seen = self.visits[a]
+                if not seen or seen[-1][0] != v:
+                    seen.append((v, time.time()))
+
+    def _on_status(self, a: str, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        n = int(d.get("protective_stops", 0) or 0)
+        with self._lock:
+            if n < self._stop_last[a]:       # a restarted vehicle counts from 0 again
+                self._stop_base[a] += self._stop_last[a]
+            self._stop_last[a] = n
+            self.stops[a] = self._stop_base[a] + n
+            self.vehicle_status[a] = d
+
+    def _on_traffic(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        with self._lock:
+            self.traffic = d
+
+    def _on_orders(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        with self._lock:
+            self.orders = d
+
+    def _on_reply(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        with self._lock:
+            self.replies.append(d)
+
+    def _on_progress(self, msg: String) -> None:
+        try:
+            d = json.loads(msg.data)
+        except ValueError:
+            return
+        with self._lock:
+            self.progress.append(d)
+
+    # ------------------------------------------------------------------ reading
+    def submit(self, orders) -> None:
+        """Publish orders (a dict or a list of dicts) on /fleet/orders."""
+        self.order_pub.publish(String(data=json.dumps(orders)))
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            least = self.watch.least
+            orders = self.orders or {}
+            counts = orders.get("counts", {})
+            return {"min_separation": None if math.isinf(least) else float(least),
+                    "protective_stops": int(sum(self.stops.values())),
+                    "protective_stops_per_agv": dict(self.stops),
+                    "orders": counts, "orders_completed": int(counts.get("done", 0)),
+                    "orders_failed": int(counts.get("failed", 0)),
+                    "orders_refused": int(orders.get("refused", 0) or 0),
+                    "traffic": self.traffic, "states": self.state_count,
+                    "agvs_seen": sorted(self.states)}
+
+    def order_list(self) -> list:
+        with self._lock:
+            return list((self.orders or {}).get("orders", []))
+
+    def visits_of(self, a: str) -> list:
+        with self._lock:
+            return list(self.visits[a])
+
+    def close(self) -> None:
+        self._closing.set()
+        self._thread.join(timeout=5.0)
+        self._executor.shutdown()
+        self.destroy_node()
+        rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,183 @@
+"""The ROS side of ``agv run FLEET_CONFIG``: the fleet's processes, the monitor, the summary.
+
+`plan` turns a checked fleet spec (`agv_graph_control.cli.run_fleet.read_fleet_config`)
+into the params file the nodes read and the command line of every process: the traffic
+supervisor, the dispatcher, and the vehicles (one process each, or K vehicle nodes per
+process on a multi-threaded executor, `agv_graph_control.nodes.vehicles`). `run_fleet`
+starts them, watches them with a `FleetMonitor`, ends them by PID and returns the summary.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from agv_graph_control.nodes.common import RUNNER_PID_ENV, RUNNER_PIPE_ENV
+from agv_graph_control.process_client import NodeProcess, node_command, stop_all
+
+
+def vehicle_params(spec: dict, agv_id: str, start: str, state_dir: Path) -> dict:
+    """The parameters of one vehicle node (docked at station ``start``)."""
+    from agv_graph_control.graph import load_graph
+
+    f = spec["fleet"]
+    graph = load_graph(str(f["graph"]))
+    edge = next(n for n, e in graph.edges.items() if start in (e.tail, e.head))
+    e = graph.edges[edge]
+    return {"agv_id": agv_id, "initial_edge": edge,
+            "initial_position": 0.0 if e.tail == start else float(e.length),
+            "state_file": str(state_dir / f"state_{agv_id}.json"),
+            "max_speed": float(f["max_speed"]), "deceleration": float(f["deceleration"]),
+            "rate_hz": float(f["vehicle_rate"]), "command_timeout": float(f["command_timeout"]),
+            "min_separation": float(f["vehicle_min_separation"])}
+
+
+def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
+    """Write ``workdir/fleet_params.yaml``; return it and ``[(process name, command line)]``."""
+    import yaml
+
+    f, o, ids = spec["fleet"], spec["orders"], spec["ids"]
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    common = {"graph": str(f["graph"])}
+    data = {"/**": {"ros__parameters": common}}
+    data["traffic"] = {"ros__parameters": {
+        "agv_ids": ids, "method": str(f["method"]), "separation": float(f["separation"]),
+        "min_separation": float(f["min_separation"]), "max_speed": float(f["max_speed"]),
+        "max_acceleration": float(f["max_acceleration"]), "deceleration": float(f["deceleration"]),
+        "dwell": float(f["dwell"]), "control_rate": float(f["control_rate"]),
+        "validity": float(f["validity"]), "state_timeout": float(f["state_timeout"])}}
+    data["dispatcher"] = {"ros__parameters": {
+        "agv_ids": ids, "queue_file": str(workdir / "queue.json"), "stream": str(o["stream"] or ""),
+        "in_flight": int(o["in_flight"]), "agv_timeout": float(o["agv_timeout"])}}
+    names = []
+    for a, s in zip(ids, spec["starts"]):
+        name = f"vehicle_{a}"
+        names.append(name)
+        data[name] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
+    params = workdir / "fleet_params.yaml"
+
+    class Dumper(yaml.SafeDumper):
+        def ignore_aliases(self, data):  # the ROS params-file parser refuses YAML aliases
+            return True
+
+    params.write_text(yaml.dump(data, Dumper=Dumper, sort_keys=False), encoding="utf-8")
+    procs = [("traffic", node_command("traffic", "traffic", params_file=params)),
+             ("dispatcher", node_command("dispatcher", "dispatcher", params_file=params))]
+    k = int(f["vehicles_per_process"])
+    if k <= 1:
+        procs += [(n, node_command("vehicle", n, params_file=params)) for n in names]
+    else:
+        for j in range(0, len(names), k):
+            group = names[j:j + k]
+            procs.append((f"vehicles_{j // k}", vehicle_host_command(group, params)))
+    return params, procs
+
+
+def vehicle_host_command(names, params: Path) -> list[str]:
+    """The command line of a process hosting the vehicle nodes ``names``."""
+    return [sys.executable, "-m", "agv_graph_control.nodes.vehicles", "--nodes", ",".join(names),
+            "--ros-args", "--params-file", str(params)]
+
+
+def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir: str | None = None,
+              out=sys.stdout) -> dict:
+    """Start the fleet of ``spec``, watch it, end it; the summary dict."""
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+
+    logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-fleet-"))
+    logs.mkdir(parents=True, exist_ok=True)
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    children: list[NodeProcess] = []
+    watch_read, watch_write = os.pipe()
+    monitor = None
+    failure = None
+    start = time.monotonic()
+    snap = {}
+    try:
+        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])))
+        params, procs = plan(spec, logs)
+        env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid()), RUNNER_PIPE_ENV: str(watch_read)})
+        for name, args in procs:
+            children.append(NodeProcess(name, args, logs / f"{name}.log", env=env, pass_fds=(watch_read,)))
+        os.close(watch_read)
+        watch_read = None
+        submitted = False
+        start = time.monotonic()
+        next_draw = start
+        while stop["signal"] is None:
+            time.sleep(0.05)
+            now = time.monotonic()
+            dead = [c for c in children if c.proc.poll() is not None]
+            if dead:
+                c = dead[0]
+                failure = (f"node {c.name} exited with code {c.proc.returncode} after {now - start:.1f} s; "
+                           f"its log ({c.log_path}) ends:\n{c.log_tail()}")
+                break
+            snap = monitor.snapshot()
+            started = bool((snap["traffic"] or {}).get("started"))
+            if started and not submitted and spec["orders"]["list"] and \
+                    monitor.count_subscribers("/fleet/orders") > 0:
+                monitor.submit([{"pick": p, "drop": d} for p, d in spec["orders"]["list"]])
+                submitted = True
+            if duration is not None and now - start >= duration:
+                break
+            if show and now >= next_draw:
+                next_draw = now + 2.0
+                tr = snap["traffic"] or {}
+                ms = snap["min_separation"]
+                out.write(f"t={now - start:6.1f}  {'running' if started else 'starting: ' + str(tr.get('reason'))}"
+                          f"  orders {snap['orders']}  least sep {'-' if ms is None else f'{ms:.3f}'}"
+                          f"  stops {snap['protective_stops']}  loop {tr.get('control_rate_hz', 0)} Hz\n")
+                out.flush()
+        snap = monitor.snapshot()
+    finally:
+        stop_all(children, 10.0)
+        for fd in (watch_read, watch_write):
+            if fd is not None:
+                os.close(fd)
+        if monitor is not None:
+            monitor.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    elapsed = time.monotonic() - start
+    f = spec["fleet"]
+    least = snap.get("min_separation")
+    violated = least is not None and least < float(f["min_separation"]) - 1e-9
+    kept = bool(log_dir) or violated or failure is not None
+    if not kept:
+        shutil.rmtree(logs, ignore_errors=True)
+    tr = snap.get("traffic") or {}
+    done = snap.get("orders_completed", 0)
+    return {
+        "config": spec["config"], "layout": spec["layout"], "agvs": len(spec["ids"]),
+        "method": f["method"], "vehicles_per_process": int(f["vehicles_per_process"]),
+        "duration": round(elapsed, 3),
+        "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
+                    ("failure" if failure else "duration"),
+        "orders_completed": done, "orders_failed": snap.get("orders_failed", 0),
+        "orders_refused": snap.get("orders_refused", 0), "orders": snap.get("orders", {}),
+        "throughput": done / elapsed if elapsed > 0 else 0.0,
+        "min_separation": least, "min_separation_allowed": float(f["min_separation"]),
+        "separation": float(f["separation"]),
+        "protective_stops": snap.get("protective_stops", 0),
+        "protective_stops_per_agv": snap.get("protective_stops_per_agv", {}),
+        "safety_violated": bool(violated), "failure": failure,
+        "control_loop": {k: tr.get(k) for k in ("control_rate_hz", "step_ms_p50", "step_ms_p99",
+                                                 "state_to_command_ms_p50", "state_to_command_ms_p99")},
+        "started": bool(tr.get("started")),
+        "logs": str(logs) if kept else None,
+        "pids": {c.name: c.proc.pid for c in children},
+        "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
+    }

@@ -1,0 +1,257 @@
+"""The ``traffic`` node: the fleet traffic supervisor (one region: the whole layout)."""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
+from agv_graph_control.control.stamped_state import StateError, state_from_fields
+from agv_graph_control.fleet.layout import LayoutError
+from agv_graph_control.nodes import topics
+from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+
+DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
+
+Runs the fleet controller of `agv simulate fleet` (the same method object, default
+'field': lanes, junction regions with the Y-graph navigation function, route
+reservations) on the AGVs' stamped states, every 1/control_rate s, and sends each AGV
+a movement authority granted against the other AGVs' claims, so that any two stay
+min_separation apart whatever the delays. Takes orders from the dispatcher
+(/fleet/assignments), runs the dwell at the pick and drop stations, reports progress
+(/fleet/progress). Starts when every AGV is docked at its own station.
+
+usage: traffic [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
+
+parameters (read at start-up):
+  agv_ids           string[]  the AGVs (default a0, a1)
+  graph             string    the layout: a graph YAML path or a bundled name (default warehouse)
+  method            string    fleet method (default field)
+  separation        double    fleet separation delta, m (default 1.0)
+  min_separation    double    the authorities' floor, m, at most separation (default 0.8)
+  max_speed         double    v_max, m/s (default 1.0)
+  max_acceleration  double    the method's acceleration limit, m/s^2 (default 0.5)
+  deceleration      double    the vehicles' braking deceleration, m/s^2 (default 2.0)
+  dwell             double    dwell at pick and drop, s (default 2.0)
+  control_rate      double    control steps per second (default 10; the method's time step)
+  validity          double    authority validity after the state's stamp, s (default 0.5)
+  state_timeout     double    an older state is not answered, s (default 0.5)
+
+topics: subscribes /agv/<id>/state, /fleet/assignments; publishes /agv/<id>/cmd,
+/fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
+"""
+
+
+class TrafficNode(Node):
+    """Thin ROS adapter over `agv_graph_control.control.fleet_live.LiveFleet`."""
+
+    def __init__(self, **kwargs):
+        super().__init__("traffic", **kwargs)
+        from agv_graph_control.graph import load_graph
+
+        ids = declare(self, "agv_ids", ["a0", "a1"], "the AGVs")
+        spec = declare(self, "graph", "warehouse", "the layout (graph YAML path or bundled name)")
+        method = declare(self, "method", "field", "fleet method (fleet.simulator.METHODS)")
+        sep = declare(self, "separation", 1.0, "fleet separation delta (m)", lo=1e-6, hi=1e6)
+        min_sep = declare(self, "min_separation", 0.8, "movement authorities' floor (m)", lo=1e-6, hi=1e6)
+        vmax = declare(self, "max_speed", 1.0, "v_max (m/s)", lo=1e-6, hi=100.0)
+        accel = declare(self, "max_acceleration", 0.5, "the method's acceleration limit (m/s^2)",
+                        lo=1e-6, hi=1e6)
+        decel = declare(self, "deceleration", 2.0, "the vehicles' braking deceleration (m/s^2)",
+                        lo=1e-6, hi=1e6)
+        dwell = declare(self, "dwell", 2.0, "dwell at pick and drop (s)", lo=0.0, hi=3600.0)
+        self.rate = declare(self, "control_rate", 10.0, "control steps per second", lo=0.5, hi=200.0)
+        validity = declare(self, "validity", 0.5, "authority validity (s)", lo=1e-3, hi=60.0)
+        timeout = declare(self, "state_timeout", 0.5, "older states are not answered (s)", lo=1e-3, hi=3600.0)
+        refuse_changes(self)
+        self.agv_ids = [topics.check_agv_id(i) for i in ids]
+        if len(set(self.agv_ids)) != len(self.agv_ids):
+            raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids")
+        self.graph = load_graph(spec)
+        try:
+            settings = live_settings(separation=sep, max_speed=vmax, max_acceleration=accel,
+                                     dwell=dwell, time_step=1.0 / self.rate, min_separation=min_sep,
+                                     validity=validity, deceleration=decel, state_timeout=timeout,
+                                     method=method)
+            self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
+        except LayoutError as exc:
+            raise ValueError(f"the fleet is refused: {exc}") from None
+        self.latest = {i: None for i in self.agv_ids}   # id -> (StampedState, held, header stamp, mono)
+        self.last_seen = {i: None for i in self.agv_ids}
+        self.refused_states = 0
+        self.start_reason = "waiting for the states of every AGV"
+        self._last_log = {}
+        self._step_times = collections.deque(maxlen=1000)
+        self._latency = collections.deque(maxlen=4000)   # state receipt -> command publication (s)
+        self._periods = collections.deque(maxlen=1000)
+        self._last_step = None
+        self.events = 0
+        self.assignment_seq = None
+        self.assignments = {}
+        self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
+                         for i in self.agv_ids}
+        for i in self.agv_ids:
+            self.create_subscription(JointState, topics.state_topic(i),
+                                     lambda m, i=i: self.on_state(i, m), QOS["sensor"])
+        self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
+        self.progress_pub = self.create_publisher(String, topics.FLEET_PROGRESS, QOS["event"])
+        self.status_pub = self.create_publisher(String, topics.FLEET_STATUS, QOS["latched"])
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        self.create_timer(1.0 / self.rate, self.step)
+        self.create_timer(0.5, self.publish_status)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or spec}, method "
+                               f"{method}, separation {sep:g} m (authorities {min_sep:g} m), "
+                               f"{self.rate:g} Hz")
+
+    def _due(self, key: str, period: float) -> bool:
+        now = time.monotonic()
+        if now - self._last_log.get(key, -math.inf) < period:
+            return False
+        self._last_log[key] = now
+        return True
+
+    def clock(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ inputs
+    def on_state(self, agv_id: str, msg: JointState) -> None:
+        try:
+            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
+                                   stamp_seconds(msg.header.stamp), self.graph)
+        except StateError as exc:
+            self.refused_states += 1
+            if self._due("state", 1.0):
+                self.get_logger().warning(f"refused state of {agv_id}: {exc}")
+            return
+        old = self.latest[agv_id]
+        if old is not None and st.stamp <= old[0].stamp:
+            return
+        held = float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
+        self.latest[agv_id] = (st, held, msg.header.stamp, time.perf_counter())
+        self.last_seen[agv_id] = time.time()
+
+    def on_assignments(self, msg: String) -> None:
+        try:
+            data = json.loads(msg.data)
+            self._apply(data["agvs"])
+            self.assignments = data["agvs"]
+            self.assignment_seq = data.get("seq")
+        except (ValueError, KeyError, TypeError, AttributeError, LayoutError) as exc:
+            self.get_logger().warning(f"refused assignments: {exc}")
+
+    def _apply(self, table) -> None:
+        """Give the fleet the dispatcher's orders (idempotent: applied again every step, so
+        that an order that arrived during a dwell is taken when the dwell ends)."""
+        for agv, a in table.items():
+                if agv not in self.fleet.slot:
+                    continue
+                if a is None:
+                    self.fleet.assign(agv, None)
+                else:
+                    self.fleet.assign(agv, str(a["order"]), str(a["pick"]), str(a["drop"]),
+                                      str(a.get("stage", "to_pick")))
+
+    # ------------------------------------------------------------------ control
+    def step(self) -> None:
+        mono = time.perf_counter()
+        if self._last_step is not None:
+            self._periods.append(mono - self._last_step)
+        self._last_step = mono
+        states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
+        now = self.clock()
+        if not self.fleet.started:
+            why = self.fleet.start_refusal(states)
+            if why is None:
+                try:
+                    self.fleet.start(now, states)
+                except FleetStartError as exc:
+                    why = str(exc)
+            if why is not None:
+                self.start_reason = why
+                if self._due("start", 5.0):
+                    self.get_logger().info(f"not started: {why}")
+                return
+            self.start_reason = None
+            self.get_logger().info("every AGV docked at its own station: the fleet starts")
+        try:
+            self._apply(self.assignments)
+        except (ValueError, KeyError, TypeError, AttributeError, LayoutError):
+            pass  # reported when it arrived
+        result = self.fleet.step(now, states)
+        for g in result.grants:
+            msg = JointState()
+            msg.header.stamp = self.latest[g.agv_id][2]
+            msg.name, msg.position, msg.effort = g.authority.to_lists()
+            msg.velocity = g.speeds
+            self.cmd_pubs[g.agv_id].publish(msg)
+        t_pub = time.perf_counter()
+        for g in result.grants:
+            self._latency.append(t_pub - self.latest[g.agv_id][3])
+        for ev in result.events:
+            self.events += 1
+            self.progress_pub.publish(String(data=json.dumps(ev)))
+        self._step_times.append(time.perf_counter() - mono)
+
+    # ------------------------------------------------------------------ reporting
+    def loop_stats(self) -> dict:
+        def pct(q, xs):
+            return None if not xs else round(float(np.percentile(np.fromiter(xs, float), q)) * 1e3, 3)
+
+        per = list(self._periods)
+        return {"control_rate_hz": round(len(per) / sum(per), 3) if per and sum(per) > 0 else 0.0,
+                "step_ms_p50": pct(50, self._step_times), "step_ms_p99": pct(99, self._step_times),
+                "state_to_command_ms_p50": pct(50, self._latency),
+                "state_to_command_ms_p99": pct(99, self._latency)}
+
+    def status(self) -> dict:
+        now = self.clock()
+        agvs = {}
+        for k, i in enumerate(self.agv_ids):
+            v = self.latest[i]
+            d = self.fleet.agv_status(k)
+            if v is not None:
+                d.update(edge=v[0].edge, position=round(v[0].position, 4),
+                         velocity=round(v[0].velocity, 4), state_age=round(now - v[0].stamp, 3))
+            d["last_seen"] = self.last_seen[i]
+            agvs[i] = d
+        return {"started": self.fleet.started, "reason": self.start_reason, "steps": self.fleet.steps,
+                "events": self.events, "agvs": agvs, **self.loop_stats(),
+                "method": self.fleet.statistics()}
+
+    def publish_status(self) -> None:
+        self.status_pub.publish(String(data=json.dumps(self.status())))
+
+    def publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        st.name = "agv_graph_control/traffic"
+        st.hardware_id = "traffic"
+        if not self.fleet.started:
+            st.level, st.message = DiagnosticStatus.WARN, f"not started: {self.start_reason}"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, f"{self.fleet.steps} steps"
+        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method")}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in flat.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    """Entry point of the ``traffic`` executable."""
+    return main_for(TrafficNode, DESCRIPTION, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
