@@ -1,0 +1,176 @@
+"""The ROS fleet's pure core: the live fleet controller over simulated vehicles, the order queue."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agv_graph_control.control.dispatch import OrderQueue, OrderRefused, parse_order
+from agv_graph_control.control.fleet_live import LiveFleet, live_settings
+from agv_graph_control.control.kinematics import VehicleKinematics
+from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
+from agv_graph_control.fleet.layout import FleetLayout, LayoutError
+from agv_graph_control.fleet.simulator import docked_positions, start_stations
+from agv_graph_control.graph import load_graph
+
+
+def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None):
+    """LiveFleet driving `VehicleKinematics` vehicles with commands delayed by ``delay`` s.
+
+    ``stall``: (start, length) of a stall of the supervisor (no control step at all).
+    Returns (done events, least separation, fleet, queue).
+    """
+    g = load_graph("warehouse")
+    ids = [f"a{i}" for i in range(agvs)]
+    fleet = LiveFleet(g, ids, live_settings())
+    lay = fleet.layout
+    edge, dist = docked_positions(lay, start_stations(lay, agvs, seed))
+    veh = {a: VehicleKinematics(g, lay.edge_names[edge[k]], float(dist[k]), 1.0) for k, a in enumerate(ids)}
+    queue = OrderQueue(lay, ids, stream=f"random:{order_seed}", in_flight=agvs)
+    t = 1000.0
+    watch = SeparationWatch(g)
+    states = {a: (StampedState(a, v.edge, v.position, 0.0, t), 0.0) for a, v in veh.items()}
+    fleet.start(t, states)
+    pending, done = [], []
+    per_step = int(round(0.1 / vehicle_dt))
+    for step in range(int(duration / vehicle_dt)):
+        t = round(t + vehicle_dt, 6)
+        for a, v in veh.items():
+            v.follow(vehicle_dt, 2.0, v.authority_valid(t))
+            states[a] = (StampedState(a, v.edge, v.position, v.velocity, t), v.held_stamp)
+            watch.add(states[a][0])
+        for td, gr in [p for p in pending if p[0] <= t]:
+            veh[gr.agv_id].offer(gr.authority, gr.speeds, t, 2.0)
+        pending = [p for p in pending if p[0] > t]
+        if stall and stall[0] <= t - 1000.0 < stall[0] + stall[1]:
+            continue
+        if step % per_step == 0:
+            stations = {a: fleet.agv_status(k)["station"] if fleet.order_of(a) is None else None
+                        for k, a in enumerate(ids)}
+            queue.assign(stations, t)
+            for a, o in queue.assignments().items():
+                if o is not None:
+                    fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
+            res = fleet.step(t, states)
+            pending += [(t + delay, gr) for gr in res.grants]
+            for ev in res.events:
+                queue.on_progress(ev, t)
+                if ev["event"] == "done":
+                    done.append(ev)
+    return done, watch.least, fleet, queue
+
+
+def test_live_fleet_completes_orders_and_keeps_the_separation_with_delayed_commands():
+    done, least, fleet, queue = run_live(agvs=6, duration=150.0, delay=0.03)
+    assert len(done) >= 3
+    assert least >= fleet.settings.min_separation - 1e-9
+    # The queue saw every order through its states, in order, on the AGV that did it.
+    finished = [o for o in queue.orders.values() if o.state == "done"]
+    assert len(finished) == len(done)
+    for o in finished:
+        assert [s for s, _ in o.history] == ["queued", "assigned", "picking", "carrying", "done"]
+    assert {(e["order"], e["agv"]) for e in done} == {(o.order_id, o.agv) for o in finished}
+
+
+def test_a_stalled_supervisor_stops_the_fleet_within_its_authorities():
+    # The supervisor sends nothing for 5 s in mid-run: the vehicles stop on their
+    # authorities (no separation below the floor), and the fleet carries on afterwards.
+    done, least, fleet, _ = run_live(agvs=6, duration=120.0, delay=0.2, stall=(40.0, 5.0))
+    assert least >= fleet.settings.min_separation - 1e-9
+    assert len(done) >= 1
+
+
+def test_the_fleet_refuses_what_the_layout_refuses():
+    g = load_graph("warehouse")
+    with pytest.raises(LayoutError, match="stations"):
+        LiveFleet(g, [f"a{i}" for i in range(60)], live_settings())
+    with pytest.raises(ValueError, match="min_separation"):
+        live_settings(min_separation=2.0)
+
+
+def test_start_needs_every_agv_docked_at_its_own_station():
+    g = load_graph("warehouse")
+    fleet = LiveFleet(g, ["a0", "a1"], live_settings())
+    assert "waiting for the states of a1" in fleet.start_refusal(
+        {"a0": (StampedState("a0", "spur0_1e", 2.5, 0.0, 1.0), 0.0)})
+    mid = {"a0": (StampedState("a0", "spur0_1e", 1.0, 0.0, 1.0), 0.0),
+           "a1": (StampedState("a1", "spur0_1w", 2.5, 0.0, 1.0), 0.0)}
+    assert "not docked at a station" in fleet.start_refusal(mid)
+
+
+# ---------------------------------------------------------------------- the order queue
+@pytest.fixture(scope="module")
+def layout():
+    return FleetLayout(load_graph("warehouse"))
+
+
+def test_impossible_orders_are_refused_with_the_reason(layout):
+    with pytest.raises(OrderRefused, match="not JSON"):
+        parse_order("{pick", layout)
+    with pytest.raises(OrderRefused, match="pick"):
+        parse_order({"drop": "dock0"}, layout)
+    with pytest.raises(OrderRefused, match="nowhere"):
+        parse_order({"pick": "nowhere", "drop": "dock0"}, layout)
+    with pytest.raises(OrderRefused, match="same station"):
+        parse_order({"pick": "dock0", "drop": "dock0"}, layout)
+    assert parse_order({"pick": "dock0", "drop": "r0_1e", "id": 7}, layout) == ("dock0", "r0_1e", "7")
+
+
+def test_queue_states_assignment_and_a_restart_that_loses_nothing(layout, tmp_path):
+    path = str(tmp_path / "queue.json")
+    q = OrderQueue(layout, ["a0", "a1"], path)
+    o1 = q.submit(json.dumps({"pick": "r0_1e", "drop": "dock0"}), 1.0)
+    o2 = q.submit({"pick": "r5_4w", "drop": "dock5", "id": "mine"}, 1.0)
+    with pytest.raises(OrderRefused, match="already taken"):
+        q.submit({"pick": "r5_4w", "drop": "dock5", "id": "mine"}, 1.0)
+    # a0 docked next to r0_1e, a1 next to r5_4w: the assignment follows the distances.
+    assert q.assign({"a0": "r0_1w", "a1": "r5_4e"}, 2.0)
+    assert (o1.agv, o2.agv) == ("a0", "a1")
+    assert q.assignments()["a0"] == {"order": o1.order_id, "pick": "r0_1e", "drop": "dock0",
+                                     "stage": "to_pick"}
+    assert q.on_progress({"agv": "a0", "order": o1.order_id, "event": "arrived", "stage": "picking"}, 3.0)
+    assert q.on_progress({"agv": "a0", "order": o1.order_id, "event": "picked"}, 4.0)
+    assert not q.on_progress({"agv": "a1", "order": o1.order_id, "event": "done"}, 4.5)  # not its AGV
+    assert q.assignments()["a0"]["stage"] == "to_drop"
+    q.cancel("mine", 5.0)
+    q.save()
+    # A restart: the same orders, states and histories.
+    r = OrderQueue(layout, ["a0", "a1"], path)
+    assert r.resumed
+    assert {k: (o.state, o.agv, o.reason, o.history) for k, o in r.orders.items()} == \
+        {k: (o.state, o.agv, o.reason, o.history) for k, o in q.orders.items()}
+    assert r.orders["mine"].state == "failed" and r.orders["mine"].reason == "cancelled by request"
+    assert r.on_progress({"agv": "a0", "order": o1.order_id, "event": "done"}, 6.0)
+    assert r.orders[o1.order_id].state == "done"
+    assert r.submit({"pick": "dock1", "drop": "dock2"}, 7.0).order_id == "o3"
+
+
+def test_silent_agvs_fail_their_orders_with_the_reason(layout):
+    q = OrderQueue(layout, ["a0"], agv_timeout=10.0)
+    o = q.submit({"pick": "dock1", "drop": "dock2"}, 0.0)
+    q.assign({"a0": "dock0"}, 0.0)
+    assert not q.check_agvs({"a0": 0.0}, 5.0)
+    assert q.check_agvs({"a0": 0.0}, 11.0)
+    assert o.state == "failed" and "silent" in o.reason
+
+
+def test_the_order_stream_replays_after_a_restart(layout, tmp_path):
+    path = str(tmp_path / "q.json")
+    q = OrderQueue(layout, ["a0", "a1"], path, stream="random:4", in_flight=2)
+    q.assign({}, 0.0)
+    first = [(o.pick, o.drop) for o in q.orders.values()]
+    for o in list(q.orders.values()):
+        o.set("done", 1.0)
+    q.assign({}, 1.0)
+    q.save()
+    r = OrderQueue(layout, ["a0", "a1"], path, stream="random:4", in_flight=2)
+    for o in list(r.orders.values()):
+        o.set("done", 2.0)
+    r.assign({}, 2.0)
+    ref = OrderQueue(layout, ["a0", "a1"], stream="random:4", in_flight=6)
+    ref.assign({}, 0.0)
+    assert [(o.pick, o.drop) for o in r.orders.values()] == [(o.pick, o.drop) for o in ref.orders.values()]
+    assert [(o.pick, o.drop) for o in r.orders.values()][:2] == first
+    assert np.all([o.order_id.startswith("g") for o in r.orders.values()])
