@@ -1,0 +1,113 @@
+"""The fleet over ROS 2, real processes: 8 AGVs, traffic supervisor, dispatcher, a vehicle killed.
+
+One system of 8 AGVs on the warehouse layout: six vehicles three to a process (the
+multi-threaded host) and two as processes of their own (both routes), the traffic
+supervisor and the dispatcher. Orders go in on /fleet/orders; an impossible one is
+refused with the reason; one single-process vehicle is killed (SIGKILL) and restarted
+from its state file while it carries out an order. Asserted: no two AGVs ever closer than
+the authorities' floor (judged from the stamped states), every order done, and each done
+order's AGV seen standing at its pick station and then at its drop station.
+"""
+
+from __future__ import annotations
+
+import signal
+
+import pytest
+
+from agv_graph_control.process_client import wait_until
+
+pytestmark = pytest.mark.ros
+
+
+def _short_orders(layout, starts, count):
+    """One short order per AGV: the nearest free station as pick, the nearest free one to it as drop."""
+    lay = layout
+    taken = set(starts)
+    out = []
+    for s in starts[:count]:
+        u = lay.graph.vertex_index(s)
+        free = [n for n in lay.station_names if n not in taken]
+        pick = min(free, key=lambda n: lay.distance[u, lay.graph.vertex_index(n)])
+        taken.add(pick)
+        free = [n for n in lay.station_names if n not in taken]
+        p = lay.graph.vertex_index(pick)
+        drop = min(free, key=lambda n: lay.distance[p, lay.graph.vertex_index(n)])
+        taken.add(drop)
+        out.append({"pick": pick, "drop": drop})
+    return out
+
+
+def test_eight_agvs_orders_done_safely_and_a_vehicle_killed_and_restarted(processes, tmp_path):
+    import yaml
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.process_client import node_command
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump({"fleet": {"graph": "warehouse", "agvs": 8, "seed": 0, "dwell": 1.0,
+                                             "vehicles_per_process": 3}}))
+    spec = read_fleet_config(cfg)
+    params, procs = plan(spec, tmp_path / "run")
+    names = [f"vehicle_{a}" for a in spec["ids"]]
+    graph = load_graph("warehouse")
+    layout = FleetLayout(graph)
+    monitor = FleetMonitor(spec["ids"], graph, node_name="test_fleet_monitor")
+    try:
+        processes.start(node_command("traffic", "traffic", params_file=params), "traffic")
+        processes.start(node_command("dispatcher", "dispatcher", params_file=params), "dispatcher")
+        processes.start(vehicle_host_command(names[0:3], params), "vehicles_0")
+        processes.start(vehicle_host_command(names[3:6], params), "vehicles_1")
+        for n in names[6:]:
+            processes.start(node_command("vehicle", n, params_file=params), n)
+
+        killed = set()
+
+        def check():
+            dead = [p for p in processes.dead() if p.pid not in killed]
+            if dead:
+                raise AssertionError(f"{dead[0].name} died:\n{dead[0].log_tail(20)}")
+
+        wait_until(lambda: (monitor.snapshot()["traffic"] or {}).get("started"), 60.0,
+                   "the traffic supervisor to start", lambda: str(monitor.snapshot()["traffic"]), check=check)
+        wait_until(lambda: monitor.count_subscribers("/fleet/orders") > 0, 30.0, "the dispatcher's subscription")
+        orders = _short_orders(layout, spec["starts"], 8)
+        monitor.submit(orders + [{"pick": "dock0", "drop": "dock0", "request_id": "bad"}])
+        wait_until(lambda: sum(1 for o in monitor.order_list() if o["state"] != "queued") >= 8, 30.0,
+                   "8 orders assigned", lambda: str(monitor.order_list()), check=check)
+        refused = [r for r in monitor.replies if r.get("request_id") == "bad"]
+        assert refused and not refused[0]["accepted"] and "same station" in refused[0]["reason"]
+
+        # Kill a7 (its own process) while it works on its order, restart it from its state file.
+        victim = processes.by_name("vehicle_a7")
+        wait_until(lambda: any(o["agv"] == "a7" and o["state"] in ("assigned", "picking", "carrying")
+                               for o in monitor.order_list()), 30.0, "a7 to work on an order")
+        killed.add(victim.pid)
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(10.0)
+        restarted = processes.start(node_command("vehicle", "vehicle_a7", params_file=params), "vehicle_a7")
+        restarted.wait_for_log("resuming from", 30.0)
+
+        def all_done():
+            return sum(1 for o in monitor.order_list() if o["state"] == "done") >= 8
+
+        wait_until(all_done, 150.0, "8 orders done",
+                   lambda: str([(o["id"], o["agv"], o["state"]) for o in monitor.order_list()]), check=check)
+        snap = monitor.snapshot()
+        assert snap["min_separation"] is not None
+        assert snap["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9, snap
+        assert snap["orders_failed"] == 0
+        assert snap["orders_refused"] == 1
+        for o in monitor.order_list():
+            assert [s for s, _ in o["history"]] == ["queued", "assigned", "picking", "carrying", "done"], o
+            seen = [v for v, _ in monitor.visits_of(o["agv"])]
+            assert o["pick"] in seen, (o, seen)
+            k = seen.index(o["pick"])
+            assert o["drop"] in seen[k + 1:], (o, seen)
+        assert monitor.vehicle_status["a7"]["resumed"] is True
+    finally:
+        monitor.close()
