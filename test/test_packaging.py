@@ -14,7 +14,7 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = "agv_graph_control"
-EXECUTABLES = ("vehicle", "supervisor", "monitor", "scheduler")
+EXECUTABLES = ("vehicle", "supervisor", "monitor", "scheduler", "traffic", "dispatcher")
 
 
 def _shipped(exe: str) -> bool:

@@ -1,0 +1,45 @@
+"""The fleet demo for users with a full ROS 2 install (ros2 launch agv_graph_control fleet_launch.py).
+
+Reads the fleet config (default config/fleet_demo.yaml, or ``config:=PATH``), writes the
+nodes' params file into ``workdir:=DIR`` (default a new temporary folder; the vehicles' state
+files and the dispatcher's queue file go there too) and starts the traffic supervisor, the
+dispatcher and one vehicle process per AGV. The pip route has no launch package: use
+``agv run config/fleet_demo.yaml`` there (which can also host K vehicles per process).
+"""
+
+import os
+import tempfile
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context):
+    from pathlib import Path
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.nodes.fleet_runner import plan
+
+    spec = read_fleet_config(Path(LaunchConfiguration("config").perform(context)),
+                             {"vehicles_per_process": 1})
+    workdir = LaunchConfiguration("workdir").perform(context) or tempfile.mkdtemp(prefix="agv-fleet-")
+    params, procs = plan(spec, Path(workdir))
+    out = []
+    for name, _ in procs:
+        exe = "vehicle" if name.startswith("vehicle_") else name
+        out.append(Node(package="agv_graph_control", executable=exe, name=name, parameters=[str(params)],
+                        output="screen", emulate_tty=True))
+    return out
+
+
+def generate_launch_description():
+    default = os.path.join(get_package_share_directory("agv_graph_control"), "config", "fleet_demo.yaml")
+    return LaunchDescription([
+        DeclareLaunchArgument("config", default_value=default, description="fleet config (a 'fleet:' YAML)"),
+        DeclareLaunchArgument("workdir", default_value="", description="folder for the params, state and "
+                              "queue files (default: a new temporary folder)"),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,110 @@
+"""The fleet's run config, its plan of processes and its launch file (no ROS started)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+from agv_graph_control.cli.run_fleet import FleetConfigError, is_fleet_config, read_fleet_config
+from agv_graph_control.nodes.fleet_runner import plan
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "config" / "fleet_demo.yaml"
+
+
+def _write(tmp_path, data) -> Path:
+    p = tmp_path / "fleet.yaml"
+    p.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return p
+
+
+def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
+    assert is_fleet_config(DEMO)
+    assert not is_fleet_config(REPO / "config" / "circulating.yaml")
+    spec = read_fleet_config(DEMO)
+    assert len(spec["ids"]) >= 8 and spec["layout"] == "warehouse"
+    assert spec["orders"]["stream"].startswith("random:")
+    assert len(set(spec["starts"])) == len(spec["ids"])
+
+
+@pytest.mark.parametrize("fleet, orders, match", [
+    ({"agvs": 60}, {}, "stations"),
+    ({"agvs": 8, "max_sped": 1.0}, {}, "fleet.max_sped' is not a setting; did you mean 'max_speed'"),
+    ({"agvs": 8, "min_separation": 2.0}, {}, "min_separation 2 must be in"),
+    ({"agvs": 8, "vehicles_per_process": 0}, {}, "vehicles_per_process"),
+    ({"agvs": 8}, {"list": [["dock0", "dock0"]]}, "same station"),
+    ({"agvs": 8}, {"list": [["dock0", "nowhere"]]}, "nowhere"),
+    ({"agvs": 8}, {"stream": "poisson:3"}, "random:SEED"),
+])
+def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
+    with pytest.raises(FleetConfigError, match=match):
+        read_fleet_config(_write(tmp_path, {"fleet": fleet, "orders": orders}))
+
+
+def test_agv_run_refuses_a_bad_fleet_config_before_starting_anything(tmp_path):
+    bad = _write(tmp_path, {"fleet": {"agvs": 60}})
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(bad)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "stations" in res.stderr, res.stderr
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating",
+                          "--vehicles-per-process", "2"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "fleet configs" in res.stderr, res.stderr
+
+
+def test_plan_hosts_k_vehicles_per_process_and_writes_a_params_file_rcl_can_read(tmp_path):
+    spec = read_fleet_config(DEMO, {"vehicles_per_process": 3})
+    params, procs = plan(spec, tmp_path)
+    names = [n for n, _ in procs]
+    assert names[:2] == ["traffic", "dispatcher"]
+    hosts = [args for n, args in procs if n.startswith("vehicles_")]
+    assert len(hosts) == 3  # 8 vehicles, 3 per process
+    hosted = [v for args in hosts for v in args[args.index("--nodes") + 1].split(",")]
+    assert hosted == [f"vehicle_{a}" for a in spec["ids"]]
+    text = params.read_text()
+    assert "&" not in text and "*id" not in text  # no YAML aliases: rcl refuses them
+    data = yaml.safe_load(text)
+    v = data["vehicle_a0"]["ros__parameters"]
+    assert v["state_file"].startswith(str(tmp_path)) and v["agv_id"] == "a0"
+    assert data["traffic"]["ros__parameters"]["agv_ids"] == spec["ids"]
+    one = plan(read_fleet_config(DEMO, {"vehicles_per_process": 1}), tmp_path / "one")[1]
+    assert sum(1 for n, _ in one if n.startswith("vehicle_")) == len(spec["ids"])
+
+
+class _Recorder:
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, tmp_path):
+    import importlib.util
+
+    mods = {n: types.ModuleType(n) for n in ("launch", "launch.actions", "launch.substitutions",
+                                             "launch_ros", "launch_ros.actions")}
+    mods["launch"].LaunchDescription = _Recorder
+    mods["launch.actions"].DeclareLaunchArgument = _Recorder
+    mods["launch.actions"].OpaqueFunction = _Recorder
+
+    class LaunchConfiguration(_Recorder):
+        def perform(self, context):
+            return context[self.args[0]]
+    mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
+    mods["launch_ros.actions"].Node = _Recorder
+    for n, m in mods.items():
+        monkeypatch.setitem(sys.modules, n, m)
+    aip = pytest.importorskip("ament_index_python.packages")
+    monkeypatch.setattr(aip, "get_package_share_directory", lambda pkg: str(REPO))
+    spec = importlib.util.spec_from_file_location("fleet_launch", REPO / "launch" / "fleet_launch.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ld = mod.generate_launch_description()
+    opaque = ld.args[0][-1]
+    built = opaque.kwargs["function"]({"config": str(DEMO), "workdir": str(tmp_path)})
+    exes = [(n.kwargs["executable"], n.kwargs["name"]) for n in built]
+    assert exes[:2] == [("traffic", "traffic"), ("dispatcher", "dispatcher")]
+    assert [e for e, _ in exes[2:]] == ["vehicle"] * 8
+    assert Path(built[0].kwargs["parameters"][0]).is_file()
