@@ -54,6 +54,11 @@ def register(subparsers) -> None:
     f.add_argument("--separation", type=float, default=None, help="delta in metres (default 1)")
     f.add_argument("--dwell", type=float, default=None, help="dwell at each station in seconds (default 2)")
     f.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    f.add_argument("--ros", action="store_true",
+                   help="run the field method as the ROS fleet (traffic supervisor, dispatcher, vehicles) "
+                   "for --duration wall seconds per size, against the simulated run of the same instance")
+    f.add_argument("--vehicles-per-process", type=int, default=4, metavar="K",
+                   help="with --ros: vehicle nodes per process (default 4)")
     f.set_defaults(func=run_fleet)
 
     p = kinds.add_parser(
@@ -75,6 +80,10 @@ def register(subparsers) -> None:
 
 
 def run_fleet(args) -> int:
+    if getattr(args, "ros", False):
+        from agv_graph_control.cli.bench_fleet_ros import run
+
+        return run(args)
     from dataclasses import replace
 
     from agv_graph_control.cli._common import fail, print_json

@@ -1,0 +1,38 @@
+"""``agv bench fleet --ros``: argument checks and printing (the runs: `agv_graph_control.nodes.fleet_bench`)."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+
+def run(args) -> int:
+    from agv_graph_control.cli._common import fail, print_json
+    from agv_graph_control.fleet.benchmark import parse_int_list
+
+    try:
+        sizes = parse_int_list(args.agvs, "--agvs")
+    except ValueError as exc:
+        return fail(str(exc), args.json)
+    if len(args.graph) != 1:
+        return fail("--ros runs one layout: give --graph once", args.json)
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        return fail(f"--duration {args.duration}: give a positive number of seconds", args.json)
+    k = args.vehicles_per_process
+    if k < 1:
+        return fail(f"--vehicles-per-process {k}: give a whole number >= 1", args.json)
+    from agv_graph_control.cli.run_fleet import FleetConfigError
+    from agv_graph_control.nodes.fleet_bench import bench_fleet_ros, format_rows
+
+    def progress(text):
+        print(text, file=sys.stderr, flush=True)
+
+    try:
+        rows = bench_fleet_ros(args.graph[0], sizes, args.duration, vehicles_per_process=k, progress=progress)
+    except FleetConfigError as exc:
+        return fail(str(exc), args.json)
+    if args.json:
+        print_json(rows)
+    else:
+        print(format_rows(rows))
+    return 1 if any(r["safety_violated"] or r["failure"] for r in rows) else 0
