@@ -122,4 +122,8 @@ FLEET_TOPIC_TABLE = (
      "control loop rate, step and state-to-command latency percentiles"),
     (FLEET_REPORT_SERVICE, "std_srvs/srv/Trigger", "service", "dispatcher",
      "the queue as JSON in the response's message"),
+    ("/fleet/markers", "visualization_msgs/msg/MarkerArray", "latched", "traffic",
+     "2 Hz, frame 'map': layout, stations, junction regions, AGVs coloured by their order's stage, "
+     "their movement authorities and lines to their goals"),
 )
+FLEET_MARKERS = "/fleet/markers"

@@ -11,9 +11,11 @@ import time
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
 from agv_graph_control.control.stamped_state import StateError, state_from_fields
@@ -50,6 +52,13 @@ parameters (read at start-up):
 topics: subscribes /agv/<id>/state, /fleet/assignments; publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
 """
+
+
+#: AGV colours in the fleet markers, by the stage of its order (None: no order).
+STAGE_COLORS = {None: (0.55, 0.55, 0.55), "to_pick": (0.15, 0.35, 0.85), "picking": (0.1, 0.7, 0.8),
+                "to_drop": (0.9, 0.5, 0.1), "dropping": (0.85, 0.75, 0.1)}
+#: Points per route segment in the authority markers.
+SEGMENT_POINTS = 6
 
 
 class TrafficNode(Node):
@@ -107,7 +116,10 @@ class TrafficNode(Node):
         self.progress_pub = self.create_publisher(String, topics.FLEET_PROGRESS, QOS["event"])
         self.status_pub = self.create_publisher(String, topics.FLEET_STATUS, QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        self.marker_pub = self.create_publisher(MarkerArray, topics.FLEET_MARKERS, QOS["latched"])
+        self.last_authority = {}
         self.create_timer(1.0 / self.rate, self.step)
+        self.create_timer(0.5, self.publish_markers)
         self.create_timer(0.5, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or spec}, method "
@@ -195,6 +207,7 @@ class TrafficNode(Node):
             msg.name, msg.position, msg.effort = g.authority.to_lists()
             msg.velocity = g.speeds
             self.cmd_pubs[g.agv_id].publish(msg)
+            self.last_authority[g.agv_id] = g.authority
         t_pub = time.perf_counter()
         for g in result.grants:
             self._latency.append(t_pub - self.latest[g.agv_id][3])
@@ -246,6 +259,68 @@ class TrafficNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
         self.diag_pub.publish(arr)
+
+
+    def markers(self) -> MarkerArray:
+        """The fleet for RViz (frame 'map'): layout, stations, junction regions, AGVs coloured by
+        their order's stage, their labels, their movement authorities and lines to their goals."""
+        arr = MarkerArray()
+        stamp = self.get_clock().now().to_msg()
+        g, lay = self.graph, self.fleet.layout
+
+        def marker(ns, mid, mtype, scale, rgb, alpha=1.0):
+            m = Marker()
+            m.header.frame_id = "map"
+            m.header.stamp = stamp
+            m.ns, m.id, m.type, m.action = ns, mid, mtype, Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = float(scale)
+            m.color = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=alpha)
+            return m
+
+        def pt(x, y, z=0.0):
+            return Point(x=float(x), y=float(y), z=float(z))
+
+        edges = marker("layout", 0, Marker.LINE_LIST, 0.08, (0.5, 0.5, 0.5))
+        for e in g.edges.values():
+            pts = e.points
+            for p, q in zip(pts[:-1], pts[1:]):
+                edges.points += [pt(*p[:2]), pt(*q[:2])]
+        stations = marker("stations", 0, Marker.CUBE_LIST, 0.5, (0.3, 0.3, 0.3))
+        stations.points = [pt(*g.vertices[n][:2]) for n in lay.station_names]
+        regions = marker("junction_regions", 0, Marker.SPHERE_LIST, 2 * self.fleet.settings.fleet.separation,
+                         (0.6, 0.2, 0.6), 0.25)
+        regions.scale.z = 0.05
+        regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
+        arr.markers = [edges, stations, regions]
+        auth = marker("authorities", 0, Marker.LINE_LIST, 0.2, (0.1, 0.6, 0.2), 0.8)
+        goals = marker("goals", 0, Marker.LINE_LIST, 0.05, (0.2, 0.2, 0.2), 0.6)
+        for k, i in enumerate(self.agv_ids):
+            v = self.latest[i]
+            if v is None:
+                continue
+            st = self.fleet.agv_status(k)
+            x, y = g.position_xy(v[0].edge, v[0].position)[:2]
+            body = marker("agvs", k, Marker.SPHERE, 0.8, STAGE_COLORS.get(st["stage"], STAGE_COLORS[None]))
+            body.pose.position = pt(x, y, 0.4)
+            label = marker("agv_labels", k, Marker.TEXT_VIEW_FACING, 0.6, (0.0, 0.0, 0.0))
+            label.pose.position = pt(x, y, 1.2)
+            label.text = f"{i} {st['order'] or ''}".strip()
+            arr.markers += [body, label]
+            if st["goal"] is not None:
+                goals.points += [pt(x, y), pt(*g.vertices[st["goal"]][:2])]
+            a = self.last_authority.get(i)
+            if a is not None:
+                for seg in a.segments:
+                    ps = [g.position_xy(seg.edge, seg.start + (seg.end - seg.start) * j / SEGMENT_POINTS)[:2]
+                          for j in range(SEGMENT_POINTS + 1)]
+                    for p, q in zip(ps[:-1], ps[1:]):
+                        auth.points += [pt(*p, 0.1), pt(*q, 0.1)]
+        arr.markers += [auth, goals]
+        return arr
+
+    def publish_markers(self) -> None:
+        self.marker_pub.publish(self.markers())
 
 
 def main(args=None) -> int:

@@ -1,0 +1,66 @@
+"""The traffic node in-process (no other process, no discovery): start, grants, status, markers."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+
+def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(ros_env):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.traffic import STAGE_COLORS, TrafficNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = TrafficNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse")])
+        sent = []
+        for i, pub in node.cmd_pubs.items():
+            pub.publish = lambda msg, i=i: sent.append((i, msg))
+
+        def state(i, edge, pos, t):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+            m.name, m.position, m.velocity, m.effort = [edge], [pos], [0.0], [0.0]
+            node.on_state(i, m)
+
+        t = node.clock()
+        state("a0", "spur0_1e", 1.0, t)      # a0 in mid-spur: not docked
+        state("a1", "spur0_1w", 2.5, t)
+        node.step()
+        assert not node.fleet.started and "a0" in node.start_reason and not sent
+        state("a0", "spur0_1e", 2.5, t + 0.05)  # docked at r0_1e
+        node.on_assignments(String(data=json.dumps(
+            {"seq": 1, "agvs": {"a0": {"order": "o1", "pick": "r1_1w", "drop": "dock2", "stage": "to_pick"},
+                                "a1": None}})))
+        node.step()
+        assert node.fleet.started and node.start_reason is None
+        assert {i for i, _ in sent} == {"a0", "a1"}
+        msg = dict(sent)["a0"]
+        assert msg.name[0] == "spur0_1e" and len(msg.effort) == 1 and msg.header.stamp.sec == int(t + 0.05)
+        status = node.status()
+        assert status["agvs"]["a0"]["order"] == "o1" and status["agvs"]["a0"]["goal"] == "r1_1w"
+        assert status["agvs"]["a1"]["station"] == "r0_1w"
+        arr = node.markers()
+        by_ns = {}
+        for m in arr.markers:
+            by_ns.setdefault(m.ns, []).append(m)
+        assert {"layout", "stations", "junction_regions", "agvs", "agv_labels", "authorities",
+                "goals"} <= set(by_ns)
+        assert len(by_ns["stations"][0].points) == len(node.fleet.layout.stations)
+        colors = {round(m.color.b, 2) for m in by_ns["agvs"]}
+        assert round(STAGE_COLORS["to_pick"][2], 2) in colors and round(STAGE_COLORS[None][2], 2) in colors
+        assert len(by_ns["goals"][0].points) == 2  # a0 -> its pick station; a1 has no goal
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
