@@ -27,10 +27,25 @@ def run(args) -> int:
     def progress(text):
         print(text, file=sys.stderr, flush=True)
 
+    import tempfile
+    from pathlib import Path
+
+    import yaml
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+
+    specs = []
     try:
-        rows = bench_fleet_ros(args.graph[0], sizes, args.duration, vehicles_per_process=k, progress=progress)
+        with tempfile.TemporaryDirectory(prefix="agv-fleet-bench-") as tmp:
+            for n in sizes:
+                cfg = Path(tmp) / f"fleet{n}.yaml"
+                cfg.write_text(yaml.safe_dump({"fleet": {"graph": args.graph[0], "agvs": int(n), "seed": 0,
+                                                         "vehicles_per_process": k},
+                                               "orders": {"stream": "random:1", "in_flight": int(n)}}))
+                specs.append(read_fleet_config(cfg))
     except FleetConfigError as exc:
         return fail(str(exc), args.json)
+    rows = bench_fleet_ros(specs, args.duration, seed=0, order_seed=1, progress=progress)
     if args.json:
         print_json(rows)
     else:

@@ -22,24 +22,18 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def bench_fleet_ros(graph: str, sizes, duration: float, *, seed: int = 0, order_seed: int = 1,
-                    vehicles_per_process: int = 4, progress=None) -> list[dict]:
-    """One row per fleet size (see the module docstring)."""
-    import yaml
-
-    from agv_graph_control.cli.run_fleet import read_fleet_config
+def bench_fleet_ros(specs, duration: float, *, seed: int = 0, order_seed: int = 1, progress=None) -> list[dict]:
+    """One row per fleet spec (`agv_graph_control.cli.run_fleet.read_fleet_config`, one per size;
+    see the module docstring)."""
     from agv_graph_control.fleet.simulator import FleetSettings, simulate
     from agv_graph_control.nodes.fleet_runner import run_fleet
     from agv_graph_control.nodes.runner import ros_environment
 
     rows = []
-    for n in sizes:
+    for spec in specs:
+        n = len(spec["ids"])
+        vehicles_per_process = int(spec["fleet"]["vehicles_per_process"])
         with tempfile.TemporaryDirectory(prefix="agv-fleet-bench-") as tmp:
-            cfg = Path(tmp) / "fleet.yaml"
-            cfg.write_text(yaml.safe_dump({"fleet": {"graph": graph, "agvs": int(n), "seed": seed,
-                                                     "vehicles_per_process": vehicles_per_process},
-                                           "orders": {"stream": f"random:{order_seed}", "in_flight": int(n)}}))
-            spec = read_fleet_config(cfg)
             f = spec["fleet"]
             if progress:
                 progress(f"N = {n}: ROS run of {duration:g} s")
