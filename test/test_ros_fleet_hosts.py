@@ -1,0 +1,115 @@
+"""The fleet across two "machines": network namespaces joined by a veth pair, DDS discovery over UDP.
+
+Namespace A ("the server") runs the traffic supervisor, the dispatcher and a probe; namespace B
+("the vehicle computer") runs the two vehicles (one process, two nodes). Their only link is the
+veth pair (198.18.0.0/15, the benchmarking range); shared memory is switched off
+(FASTDDS_BUILTIN_TRANSPORTS=UDPv4) so that every message crosses it. Asserted: orders done,
+the separation floor kept; printed: the command latency the vehicles measure across the link.
+Needs root and ``ip``; skipped with the reason otherwise. Namespaces and links are deleted after.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+PROBE = r"""
+import json, sys, time
+from agv_graph_control.graph import load_graph
+from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+ids, orders, floor = json.loads(sys.argv[1]), json.loads(sys.argv[2]), float(sys.argv[3])
+m = FleetMonitor(ids, load_graph("warehouse"), node_name="host_probe")
+deadline = time.monotonic() + 90.0
+submitted = False
+try:
+    while time.monotonic() < deadline:
+        s = m.snapshot()
+        if not submitted and (s["traffic"] or {}).get("started") and m.count_subscribers("/fleet/orders"):
+            m.submit(orders)
+            submitted = True
+        if s["orders_completed"] >= len(orders):
+            break
+        time.sleep(0.2)
+    s = m.snapshot()
+    s["latency"] = {a: {k: v.get(k) for k in ("cmd_latency_ms_p50", "cmd_latency_ms_p99", "cmd_rate_hz")}
+                    for a, v in m.vehicle_status.items()}
+    s.pop("traffic", None)
+    print("RESULT " + json.dumps(s), flush=True)
+finally:
+    m.close()
+"""
+
+
+def _ip(*args, check=True):
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=check)
+
+
+@pytest.fixture
+def two_hosts():
+    if os.geteuid() != 0:
+        pytest.skip("needs root to create network namespaces")
+    if shutil.which("ip") is None:
+        pytest.skip("needs the ip command (iproute2)")
+    tag = f"agv{os.getpid() % 100000}"
+    ns = (f"{tag}a", f"{tag}b")
+    links = (f"{tag}va", f"{tag}vb")
+    octet = os.getpid() % 250
+    addrs = (f"198.18.{octet}.1/24", f"198.18.{octet}.2/24")
+    made = []
+    try:
+        for n in ns:
+            r = _ip("netns", "add", n, check=False)
+            if r.returncode != 0:
+                pytest.skip(f"cannot create a network namespace: {r.stderr.strip()}")
+            made.append(n)
+        _ip("link", "add", links[0], "type", "veth", "peer", "name", links[1])
+        for n, link, addr in zip(ns, links, addrs):
+            _ip("link", "set", link, "netns", n)
+            _ip("-n", n, "addr", "add", addr, "dev", link)
+            _ip("-n", n, "link", "set", link, "up")
+            _ip("-n", n, "link", "set", "lo", "up")
+            _ip("-n", n, "route", "add", "224.0.0.0/4", "dev", link)  # DDS discovery multicast
+        yield ns
+    finally:
+        for n in made:
+            _ip("netns", "del", n, check=False)  # deletes the veth pair with it
+
+
+def test_fleet_with_supervisors_and_vehicles_on_two_hosts(two_hosts, processes, tmp_path, ros_env):
+    import yaml
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.process_client import node_command, wait_until
+
+    ns_a, ns_b = two_hosts
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump({"fleet": {"graph": "warehouse", "agvs": 2, "seed": 3, "dwell": 1.0,
+                                             "max_speed": 2.0, "max_acceleration": 1.0, "deceleration": 4.0}}))
+    spec = read_fleet_config(cfg)
+    params, _ = plan(spec, tmp_path / "run")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+
+    def on(n, args):
+        return ["ip", "netns", "exec", n, *args]
+
+    processes.start(on(ns_a, node_command("traffic", "traffic", params_file=params)), "traffic", env=env)
+    processes.start(on(ns_a, node_command("dispatcher", "dispatcher", params_file=params)), "dispatcher", env=env)
+    processes.start(on(ns_b, vehicle_host_command([f"vehicle_{a}" for a in spec["ids"]], params)),
+                    "vehicles", env=env)
+    orders = [{"pick": "r0_2e", "drop": "r0_3e"}, {"pick": "r5_2w", "drop": "r5_3w"}]
+    probe = processes.start(on(ns_a, [sys.executable, "-c", PROBE, json.dumps(spec["ids"]), json.dumps(orders),
+                                      str(spec["fleet"]["min_separation"])]), "probe", env=env)
+    wait_until(lambda: probe.poll() is not None, 150.0, "the probe to finish", probe.log_tail)
+    line = [x for x in probe.log().splitlines() if x.startswith("RESULT ")]
+    assert line, probe.log_tail(30)
+    res = json.loads(line[-1][len("RESULT "):])
+    print("cross-host command latency (ms):", res["latency"])
+    assert res["orders_completed"] == len(orders), res
+    assert res["min_separation"] is None or res["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9
+    assert sorted(res["agvs_seen"]) == sorted(spec["ids"])  # the vehicles' states crossed the link
