@@ -174,3 +174,31 @@ def test_the_order_stream_replays_after_a_restart(layout, tmp_path):
     assert [(o.pick, o.drop) for o in r.orders.values()] == [(o.pick, o.drop) for o in ref.orders.values()]
     assert [(o.pick, o.drop) for o in r.orders.values()][:2] == first
     assert np.all([o.order_id.startswith("g") for o in r.orders.values()])
+
+
+# ---------------------------------------------------------------------- regions
+@pytest.mark.parametrize("name, k", [("warehouse", 1), ("warehouse", 3), ("warehouse", 5), ("loop_spurs", 2)])
+def test_regions_partition_every_vertex_and_edge_into_connected_regions(name, k):
+    from agv_graph_control.control.regions import partition
+
+    lay = FleetLayout(load_graph(name))
+    p = partition(lay, k)
+    assert p.k == k and np.all(p.vertex_region >= 0)
+    assert sorted(set(p.vertex_region.tolist())) == list(range(k))
+    for r in range(k):
+        verts = set(np.flatnonzero(p.vertex_region == r).tolist())
+        # Connected through its own edges (an edge belongs to its tail's region).
+        inner = [(int(a), int(b)) for a, b, er in zip(lay.tail, lay.head, p.edge_region)
+                 if er == r and a in verts and b in verts]
+        seen, todo = {int(p.seeds[r])}, [int(p.seeds[r])]
+        while todo:
+            u = todo.pop()
+            for a, b in inner:
+                for x, y in ((a, b), (b, a)):
+                    if x == u and y not in seen:
+                        seen.add(y)
+                        todo.append(y)
+        assert seen == verts, (r, verts - seen)
+    assert (p.border.sum() == 0) == (k == 1)
+    with pytest.raises(ValueError, match="regions"):
+        partition(lay, 10 ** 4)
