@@ -202,3 +202,55 @@ def test_regions_partition_every_vertex_and_edge_into_connected_regions(name, k)
     assert (p.border.sum() == 0) == (k == 1)
     with pytest.raises(ValueError, match="regions"):
         partition(lay, 10 ** 4)
+
+
+# ---------------------------------------------------------------------- hand-over between regions
+@pytest.mark.parametrize("seed", range(6))
+def test_handover_never_two_commanders_and_always_one_owner_under_loss(seed):
+    from agv_graph_control.control.handover import RegionSide, owner
+
+    rng = np.random.default_rng(seed)
+    dt, validity = 0.1, 0.5
+    sides = {"A": RegionSide("A", validity), "B": RegionSide("B", validity)}
+    sides["A"].take_initial("x")
+    wire = []  # (deliver at step, to, message)
+    handovers = [(5, "A", "B"), (150, "B", "A"), (300, "A", "B")]
+    abort_at = 8 if seed == 0 else None  # seed 0: A takes its first offer back before any accept
+    commanded = {"A": 0, "B": 0}
+    first_b = []
+    for step in range(500):
+        t = step * dt
+        for at, frm, to in handovers:
+            if step == at and sides[frm].owns("x") and "x" not in sides[frm].offering:
+                sides[frm].offer("x", to)
+        if step == abort_at and "x" in sides["A"].offering:
+            m = sides["A"].abort("x")
+            wire.append((step + 1, "B", m))
+        for name, s in sides.items():
+            for to, m in s.outbox(t):
+                wire.append((step + int(rng.integers(0, 4)), to, m))
+        due = [w for w in wire if w[0] <= step]
+        wire = [w for w in wire if w[0] > step]
+        rng.shuffle(due)
+        for _, to, m in due:
+            if rng.random() < 0.4:
+                continue  # lost
+            copies = 2 if rng.random() < 0.2 else 1
+            for _ in range(copies):
+                for back_to, answer in sides[to].receive(m, t):
+                    wire.append((step + int(rng.integers(0, 4)), back_to, answer))
+        now = [n for n, s in sides.items() if s.commands("x", t)]
+        assert len(now) <= 1, (step, now)
+        for n in now:
+            sides[n].note_command("x", t)
+            commanded[n] += 1
+            if n == "B" and not first_b:
+                first_b.append(step)
+        assert owner("x", sides.values()) in ("A", "B")
+        # A supervisor that commands is the owner (the token holder).
+        for n in now:
+            assert owner("x", sides.values()) == n
+    # Every hand-over completed: A -> B -> A -> B (seed 0: the first one aborted, then A -> B).
+    assert owner("x", sides.values()) == "B" and sides["B"].commands("x", 500 * dt)
+    assert commanded["A"] > 0 and commanded["B"] > 0
+    assert len(first_b) == 1 and first_b[0] >= (300 if abort_at else 5)
