@@ -62,7 +62,10 @@ class DispatcherNode(Node):
                           "long (s)", lo=0.1, hi=1e6)
         refuse_changes(self)
         self.agv_ids = [topics.check_agv_id(i) for i in ids]
-        check_state_file(path)  # the same checks: folder exists and is writable
+        try:
+            check_state_file(path)  # the same checks: the folder exists and is writable
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("state_file", "queue_file")) from None
         self.layout = FleetLayout(load_graph(spec))
         self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, in_flight, timeout)
         if self.queue.resumed:

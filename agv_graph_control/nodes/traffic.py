@@ -105,6 +105,7 @@ class TrafficNode(Node):
         self._periods = collections.deque(maxlen=1000)
         self._last_step = None
         self.events = 0
+        self.step_errors = 0
         self.assignment_seq = None
         self.assignments = {}
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
@@ -200,7 +201,15 @@ class TrafficNode(Node):
             self._apply(self.assignments)
         except (ValueError, KeyError, TypeError, AttributeError, LayoutError):
             pass  # reported when it arrived
-        result = self.fleet.step(now, states)
+        try:
+            result = self.fleet.step(now, states)
+        except Exception as exc:  # a bug of the method: no command this step, the vehicles stop on
+            # their authorities; keep running and say so (a dead supervisor would say less)
+            self.step_errors += 1
+            if self._due("step_error", 1.0):
+                self.get_logger().error(f"control step failed ({type(exc).__name__}: {exc}); no commands "
+                                        f"this step ({self.step_errors} so far)")
+            return
         for g in result.grants:
             msg = JointState()
             msg.header.stamp = self.latest[g.agv_id][2]
@@ -239,6 +248,7 @@ class TrafficNode(Node):
             d["last_seen"] = self.last_seen[i]
             agvs[i] = d
         return {"started": self.fleet.started, "reason": self.start_reason, "steps": self.fleet.steps,
+                "step_errors": self.step_errors,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
                 "method": self.fleet.statistics()}
 
