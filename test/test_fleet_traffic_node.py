@@ -64,3 +64,49 @@ def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from agv_graph_control.nodes.dispatcher import DispatcherNode
+
+    path = str(tmp_path / "queue.json")
+    params = [Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+              Parameter("queue_file", value=path)]
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = DispatcherNode(context=ctx, parameter_overrides=params)
+        replies, tables = [], []
+        node.reply_pub.publish = lambda m: replies.append(json.loads(m.data))
+        node.assign_pub.publish = lambda m: tables.append(json.loads(m.data))
+        node.on_orders(String(data=json.dumps([{"pick": "r0_1e", "drop": "dock1", "request_id": "r1"},
+                                               {"pick": "r0_1e", "drop": "mars", "request_id": "r2"}])))
+        node.on_orders(String(data="{not json"))
+        assert [(r["request_id"], r["accepted"]) for r in replies] == [("r1", True), ("r2", False), (None, False)]
+        assert "mars" in replies[1]["reason"] and "not JSON" in replies[2]["reason"]
+        # The traffic supervisor reports a0 docked and idle: it gets the order.
+        node.on_traffic(String(data=json.dumps({"started": True, "agvs": {
+            "a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": 1.0},
+            "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": 1.0}}})))
+        node.tick()
+        assert tables[-1]["agvs"]["a0"]["order"] == "o1" and tables[-1]["agvs"]["a1"] is None
+        node.on_progress(String(data=json.dumps({"agv": "a0", "order": "o1", "event": "arrived",
+                                                 "stage": "picking"})))
+        report = node.on_report(Trigger.Request(), Trigger.Response())
+        data = json.loads(report.message)
+        assert report.success and data["orders"][0]["state"] == "picking" and data["refused"] == 2
+        node.destroy_node()
+        # A restart loses nothing: the same order, state and AGV, published again.
+        node = DispatcherNode(context=ctx, parameter_overrides=params)
+        assert node.queue.resumed and node.queue.orders["o1"].state == "picking"
+        assert node.queue.assignments()["a0"]["order"] == "o1"
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -98,6 +98,7 @@ class DispatcherNode(Node):
         try:
             data = json.loads(msg.data)
         except ValueError as exc:
+            self.queue.refused += 1
             self._reply(None, False, None, f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}")
             return
         items = data if isinstance(data, list) else [data]
