@@ -102,7 +102,17 @@ def test_fleet_with_supervisors_and_vehicles_on_two_hosts(two_hosts, processes, 
     processes.start(on(ns_a, node_command("dispatcher", "dispatcher", params_file=params)), "dispatcher", env=env)
     processes.start(on(ns_b, vehicle_host_command([f"vehicle_{a}" for a in spec["ids"]], params)),
                     "vehicles", env=env)
-    orders = [{"pick": "r0_2e", "drop": "r0_3e"}, {"pick": "r5_2w", "drop": "r5_3w"}]
+    # Short orders next to the AGVs' start stations (a random pair can take over 90 s here).
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.graph import load_graph
+
+    lay = FleetLayout(load_graph("warehouse"))
+    taken, orders = set(spec["starts"]), []
+    for s in spec["starts"]:
+        near = sorted((n for n in lay.station_names if n not in taken),
+                      key=lambda n: lay.distance[lay.graph.vertex_index(s), lay.graph.vertex_index(n)])
+        taken.update(near[:2])
+        orders.append({"pick": near[0], "drop": near[1]})
     probe = processes.start(on(ns_a, [sys.executable, "-c", PROBE, json.dumps(spec["ids"]), json.dumps(orders),
                                       str(spec["fleet"]["min_separation"])]), "probe", env=env)
     wait_until(lambda: probe.poll() is not None, 150.0, "the probe to finish", probe.log_tail)
