@@ -216,3 +216,16 @@ def test_single_mode_is_registered_lazily():
     from agv_graph_control.control.modes import MODES
 
     assert {"circulating", "navigate", "pattern", "blocking_zones", "single"} <= set(MODES)
+
+
+def test_a_word_switch_in_a_dock_does_not_report_the_dock_again(Y):
+    """Issue 17: the scheduler switches words when the last letter docks; the dock the AGVs
+    sit in at the switch is not a new event (it was reported twice: (x3y2)(x3y2))."""
+    c = make_controller("pattern", {"graph": Y, "dock_tol": 1e-3, "goal": "(x1)(y2)(x3y2)", "max_speed": 1.0})
+    docked = [("e3", 0.9996), ("e2", 0.9996)]
+    assert [e.symbol for e in c.step(10.0, docked).events] == ["(x3y2)"]
+    c.set_goal("(x1y2)(x2y1)")
+    assert c.step(10.01, docked).events == []
+    assert c.step(10.02, docked).events == []
+    # Leaving and docking elsewhere is reported as before.
+    assert c.step(10.5, [("e1", 0.9996), ("e2", 0.9996)]).events[0].symbol == "(x1y2)"

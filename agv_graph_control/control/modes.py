@@ -277,8 +277,10 @@ class WordFieldController(YFieldController):
         self._future = self._pool.submit(self._make_field, text)
 
     def _install(self, field) -> None:
+        # The detector is not reset: the docking events are those of the AGVs' path, which goes
+        # on through a word switch. (A reset reported the dock the AGVs sat in at the switch a
+        # second time, e.g. (x3y2)(x3y2), since a switch happens when a word's last letter docks.)
         self.field = field
-        self.detector.reset()
 
     def _swap(self, wait: bool = False) -> None:
         fut = self._future
