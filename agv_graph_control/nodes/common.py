@@ -78,7 +78,17 @@ QOS = {
     "event": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 100),
     "latched": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 1),
     "diagnostics": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
+    # User inputs (goals, jobs): volatile, so that `ros2 topic pub` (volatile by default) matches;
+    # a transient-local publisher (the scheduler's word goal) matches it as well.
+    "input": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
 }
+
+
+def diagnostic_values(values: dict) -> list:
+    """``diagnostic_msgs/KeyValue`` list of a status: a missing value (None) reads ``n/a``, never ``None``."""
+    from diagnostic_msgs.msg import KeyValue
+
+    return [KeyValue(key=str(k), value="n/a" if v is None else str(v)) for k, v in values.items()]
 
 
 def declare(node, name, default, description, *, lo=None, hi=None):

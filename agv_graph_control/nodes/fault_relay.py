@@ -63,14 +63,14 @@ class FaultRelayNode(Node):
                 else:
                     src, dst, qos = topics.state_topic(i) + "_raw", topics.state_topic(i), QOS["sensor"]
                 link = FaultyLink(seed=seed * 1000 + 2 * k + (kind == "state"))
-                pub = self.create_publisher(JointState, dst, qos)
-                self.create_subscription(JointState, src, lambda m, link=link, pub=pub: self.on_message(link, pub, m),
+                pub = self.create_publisher(JointState, topics.relative(dst), qos)
+                self.create_subscription(JointState, topics.relative(src), lambda m, link=link, pub=pub: self.on_message(link, pub, m),
                                          qos)
                 self.links[dst] = (link, pub)
         self.fault = LinkFault()
         self.last_error = None
-        self.status_pub = self.create_publisher(String, STATUS_TOPIC, QOS["latched"])
-        self.create_subscription(String, FAULT_TOPIC, self.on_fault, QOS["latched"])
+        self.status_pub = self.create_publisher(String, topics.relative(STATUS_TOPIC), QOS["latched"])
+        self.create_subscription(String, topics.relative(FAULT_TOPIC), self.on_fault, QOS["latched"])
         self.create_timer(1.0 / rate, self.deliver)
         self.create_timer(1.0, self.publish_status)
         self.publish_status()

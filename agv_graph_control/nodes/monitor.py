@@ -109,12 +109,13 @@ class MonitorNode(Node):
         self.vehicle_stops = {i: 0 for i in self.agv_ids}
         #: Skipped messages per topic (not a JSON object, or a field of the wrong type).
         self.malformed = collections.Counter()
-        self.create_subscription(String, topics.CSPACE, self.on_cspace, QOS["latched"])
-        self.create_subscription(String, topics.EVENTS, self.on_event, QOS["event"])
+        rel = topics.relative  # relative names: a node namespace applies
+        self.create_subscription(String, rel(topics.CSPACE), self.on_cspace, QOS["latched"])
+        self.create_subscription(String, rel(topics.EVENTS), self.on_event, QOS["event"])
         for i in self.agv_ids:
-            self.create_subscription(JointState, topics.state_topic(i),
+            self.create_subscription(JointState, rel(topics.state_topic(i)),
                                      lambda m, i=i: self.on_state(i, m), QOS["sensor"])
-            self.create_subscription(String, topics.status_topic(i),
+            self.create_subscription(String, rel(topics.status_topic(i)),
                                      lambda m, i=i: self.on_status(i, m), QOS["latched"])
 
     def now(self) -> float:

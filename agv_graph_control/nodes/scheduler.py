@@ -25,7 +25,11 @@ supervisor's docking events on /agv/events, counts completed repetitions,
 advances the queue and publishes its progress on /agv/scheduler/status (latched
 JSON). A bad job is refused there with the grammar's message; the running job
 continues and nothing queued is lost. When the queue runs out the last word stays
-the goal and the status says idle.
+the goal and the status says idle. The supervisor subscribes to the word goal
+volatile (so that a plain `ros2 topic pub` reaches it too): the scheduler watches
+its goal echo /agv/supervisor/goal and sends the goal again while the supervisor
+has not accepted (nor refused) it, e.g. a supervisor started after the scheduler.
+Topic names are relative: a node namespace applies.
 
 usage: scheduler [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
@@ -46,6 +50,10 @@ per job, 1000 jobs waiting: beyond that the message or job is refused with the r
 #: publisher, but a late-joining scheduler gets no history it would miscount.
 EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+
+#: Seconds after sending a goal before an echo without it makes the scheduler send it again.
+RESEND_GRACE = 0.5
 
 
 class SchedulerNode(Node):
@@ -71,22 +79,67 @@ class SchedulerNode(Node):
                 self.queue.submit(text)
             except (WordError, JobError) as exc:
                 raise ValueError(f"parameter jobs: {exc}") from None
-        self.goal_pub = self.create_publisher(String, topics.WORD_GOAL, QOS["latched"])
-        self.status_pub = self.create_publisher(String, topics.SCHEDULER_STATUS, QOS["latched"])
-        self.create_subscription(String, topics.EVENTS, self.on_event, EVENTS_QOS)
-        self.create_subscription(String, topics.SCHEDULER_JOBS, self.on_jobs, QOS["event"])
-        self.create_timer(period, self.publish_status)
+        rel = topics.relative  # relative names: a node namespace applies
+        self.goal_pub = self.create_publisher(String, rel(topics.WORD_GOAL), QOS["latched"])
+        self.status_pub = self.create_publisher(String, rel(topics.SCHEDULER_STATUS), QOS["latched"])
+        self.create_subscription(String, rel(topics.EVENTS), self.on_event, EVENTS_QOS)
+        # Volatile: `ros2 topic pub` (volatile by default) matches it.
+        self.create_subscription(String, rel(topics.SCHEDULER_JOBS), self.on_jobs, QOS["input"])
+        #: The supervisor's goal echo (latched): what it accepted last, and its last refusal.
+        self.supervisor_goal = None
+        self.goal_resends = 0
+        self._sent_at = -float("inf")
+        self.create_subscription(String, rel(topics.SUPERVISOR_GOAL), self.on_supervisor_goal, QOS["latched"])
+        self.create_timer(period, self.on_timer)
         self.published_goal = None
         self.publish_goal()
         self.publish_status()
         if self.queue.goal is None:
             self.get_logger().info(f"no jobs yet; send one on {topics.SCHEDULER_JOBS}, e.g. '(x1)(y1)*2'")
 
+    def on_supervisor_goal(self, msg: String) -> None:
+        try:
+            echo = json.loads(msg.data)
+            if not isinstance(echo, dict):
+                raise TypeError("not a JSON object")
+        except (ValueError, TypeError) as exc:
+            self.get_logger().warning(f"ignoring malformed goal echo {msg.data[:80]!r}: {exc}")
+            return
+        self.supervisor_goal = echo
+        self.resend_goal()
+
+    def resend_goal(self) -> bool:
+        """Send the goal again if the supervisor's echo shows it neither accepted nor refused it.
+
+        The supervisor's goal subscription is volatile: a goal published before it started
+        (or before discovery matched the two) never reached it. Returns True if sent.
+        """
+        echo, goal = self.supervisor_goal, self.published_goal
+        if echo is None or goal is None or echo.get("goal") == goal:
+            return False
+        if time.monotonic() - self._sent_at < RESEND_GRACE:
+            return False  # just sent: the echo may predate it
+        refusal = echo.get("last_refusal")
+        if isinstance(refusal, dict) and refusal.get("goal") == goal:
+            return False  # refused: the supervisor's reason is on its echo and /diagnostics
+        self.goal_pub.publish(String(data=goal))
+        self._sent_at = time.monotonic()
+        self.goal_resends += 1
+        if self.goal_resends == 1 or self.goal_resends % 10 == 0:
+            self.get_logger().info(f"the supervisor has not taken the word goal {goal} yet (its goal: "
+                                   f"{echo.get('goal') or 'none'}): sent it again (#{self.goal_resends})")
+        return True
+
+    def on_timer(self) -> None:
+        self.resend_goal()
+        self.publish_status()
+
     def publish_goal(self) -> None:
         goal = self.queue.goal
         if goal is None or goal.text == self.published_goal:
             return
         self.goal_pub.publish(String(data=goal.text))
+        self._sent_at = time.monotonic()
         self.published_goal = goal.text
         job = self.queue.current
         self.get_logger().info(f"word goal {goal.text} (job {job.id}, {job.repetitions} repetitions)")
@@ -97,6 +150,8 @@ class SchedulerNode(Node):
         st["last_refusal"] = self.last_refusal
         st["last_event"] = self.last_event
         st["uptime"] = round(time.monotonic() - self.started, 3)
+        st["supervisor_goal"] = None if self.supervisor_goal is None else self.supervisor_goal.get("goal")
+        st["goal_resends"] = self.goal_resends
         self.status_pub.publish(String(data=json.dumps(st)))
 
     def _refuse(self, text: str, exc: Exception) -> None:
@@ -138,10 +193,28 @@ class SchedulerNode(Node):
         self.last_event = symbol
         if changes:
             if "repetition" in changes:
-                self.get_logger().info(f"repetition complete ({', '.join(changes)})")
+                self.get_logger().info(self.progress_text(changes))
             if "next_job" in changes:
                 self.publish_goal()
             self.publish_status()
+
+
+    def progress_text(self, changes) -> str:
+        """A completed repetition in words, e.g. 'job 1 (x1)(y2): repetition 2 of 2 done; job
+        complete, next job 2: (x1y2)(x2y1) x2'."""
+        if "next_job" in changes:
+            done = self.queue.finished[-1]
+        else:
+            done = self.queue.current
+        text = f"job {done.id} {done.word.text}: repetition {done.done} of {done.repetitions} done"
+        if "job_done" in changes:
+            text += "; job complete"
+            nxt = self.queue.current
+            if "next_job" in changes:
+                text += f", next job {nxt.id}: {nxt.word.text} x{nxt.repetitions}"
+            else:
+                text += f"; no job waiting: {done.word.text} stays the goal"
+        return text
 
 
 def main(args=None) -> int:

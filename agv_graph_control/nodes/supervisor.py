@@ -5,11 +5,12 @@ from __future__ import annotations
 import collections
 import json
 import math
+import re
 import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -17,7 +18,8 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import (QOS, declare, diagnostic_values, main_for, refuse_changes,
+                                             stamp_seconds)
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
@@ -59,8 +61,10 @@ parameters (read at start-up):
   goal            string    mode goal (navigate: 'x=e1:0.6,y=e3:0.3')
   marker_rate_hz  double    /agv/markers rate (default 5)
 
-topics: subscribes /agv/<id>/state; publishes /agv/<id>/cmd, /agv/cspace,
-/agv/events, /agv/markers, /diagnostics. See docs/ros.md.
+topics: subscribes /agv/<id>/state and the mode's goal topic (volatile: a plain
+ros2 topic pub matches); publishes /agv/<id>/cmd, /agv/cspace, /agv/events,
+/agv/markers, /agv/supervisor/goal (the goal accepted last, the last refusal),
+/diagnostics. Names are relative: a node namespace applies. See docs/ros.md.
 """
 
 _COLORS = ((0.85, 0.2, 0.15), (0.15, 0.35, 0.85), (0.1, 0.6, 0.2), (0.7, 0.5, 0.1))
@@ -149,20 +153,33 @@ class SupervisorNode(Node):
         self.steps = 0
         self._step_latency = collections.deque(maxlen=2000)
         self.last_goal_error = None
+        #: The goal accepted last (text), counts, and the last refusal {goal, reason, t} (or None).
+        self.accepted_goal = None
+        self.goals_accepted = 0
+        self.goal_refusals = 0
+        self.last_refusal = None
+        self._seen_goal_error = None
+        rel = topics.relative
 
-        self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
+        self.cmd_pubs = {i: self.create_publisher(JointState, rel(topics.command_topic(i)), QOS["command"])
                          for i in self.agv_ids}
         for i in self.agv_ids:
-            self.create_subscription(JointState, topics.state_topic(i),
+            self.create_subscription(JointState, rel(topics.state_topic(i)),
                                      lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
-        self.cspace_pub = self.create_publisher(String, topics.CSPACE, QOS["latched"])
-        self.events_pub = self.create_publisher(String, topics.EVENTS, QOS["event"])
-        self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, QOS["latched"])
+        self.cspace_pub = self.create_publisher(String, rel(topics.CSPACE), QOS["latched"])
+        self.events_pub = self.create_publisher(String, rel(topics.EVENTS), QOS["event"])
+        self.marker_pub = self.create_publisher(MarkerArray, rel(topics.MARKERS), QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
+        self.goal_pub = None
         if self.controller.goal_topic:
-            self.create_subscription(String, self.controller.goal_topic, self.on_goal, QOS["latched"])
+            # Volatile (QOS["input"]): matches `ros2 topic pub` and the scheduler's latched
+            # publisher alike; the latest goal lives on as the latched echo on
+            # /agv/supervisor/goal, which the scheduler watches to resend a goal missed at start.
+            self.goal_pub = self.create_publisher(String, rel(topics.SUPERVISOR_GOAL), QOS["latched"])
+            self.create_subscription(String, rel(self.controller.goal_topic), self.on_goal, QOS["input"])
             if goal:
                 self._set_goal(goal)
+            self.publish_goal_status()
         self.create_timer(1.0 / self.rate_hz, self.watchdog)
         self.create_timer(1.0 / cspace_rate, self.publish_cspace)
         self.create_timer(1.0 / marker_rate, self.publish_markers)
@@ -175,12 +192,52 @@ class SupervisorNode(Node):
         try:
             self.controller.set_goal(text)
             self.last_goal_error = None
+            self.accepted_goal = text
+            self.goals_accepted += 1
             self.get_logger().info(f"goal set: {text}")
         except (ValueError, AssertionError) as exc:  # ModeError, or a mode's own check
             self.last_goal_error = str(exc)
-            self.get_logger().error(f"goal refused: {exc}")
+            self._refused(text, str(exc))
+            return
+        self.publish_goal_status()
+
+    def _refused(self, text: str, reason: str) -> None:
+        """Record a refused goal: the supervisor's log, its goal echo, /agv/cspace and /diagnostics."""
+        self.goal_refusals += 1
+        self.last_refusal = {"goal": text if len(text) <= 200 else text[:197] + "...", "reason": reason,
+                             "t": round(self.now(), 3)}
+        self.get_logger().error(f"goal refused: {reason}")
+        self.publish_goal_status()
+
+    def _check_goal_build(self) -> None:
+        """A word whose field failed to build in the background is a refusal too (tuning time_optimal)."""
+        err = getattr(self.controller, "goal_error", None)
+        if err and err != self._seen_goal_error:
+            self._seen_goal_error = err
+            self.last_goal_error = err
+            m = re.match(r"word '([^']*)'", err)
+            word = m.group(1) if m else ""
+            if word == self.accepted_goal:
+                self.accepted_goal = None
+            self._refused(word, err)
+        elif not err:
+            self._seen_goal_error = None
+
+    def goal_status(self) -> dict:
+        """The goal echo: the goal accepted last, the counts and the last refusal."""
+        return {"mode": self.mode, "goal": self.accepted_goal, "goals_accepted": self.goals_accepted,
+                "refusals": self.goal_refusals, "last_refusal": self.last_refusal}
+
+    def publish_goal_status(self) -> None:
+        if self.goal_pub is not None:
+            self.goal_pub.publish(String(data=json.dumps(self.goal_status())))
 
     def on_goal(self, msg: String) -> None:
+        if msg.data == self.accepted_goal and self.controller.goal_topic == topics.WORD_GOAL:
+            # The word it realizes already (the scheduler's resend crossing its echo): a new
+            # field of the same word would only restart the limit cycle.
+            self.publish_goal_status()
+            return
         self._set_goal(msg.data)
 
     # ------------------------------------------------------------------ control
@@ -397,7 +454,8 @@ class SupervisorNode(Node):
              "scale": self.scale,
              "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
              "min_separation": self.min_separation,
-             "refused_states": self.refused_states}
+             "refused_states": self.refused_states,
+             "accepted_goal": self.accepted_goal, "last_refusal": self.last_refusal}
         if all(v is not None for v in self.latest.values()):
             try:
                 d.update(self.controller.status(self.positions()))
@@ -409,12 +467,14 @@ class SupervisorNode(Node):
         return d
 
     def publish_cspace(self) -> None:
+        self._check_goal_build()
         self.cspace_pub.publish(String(data=json.dumps(self.cspace())))
 
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = "agv_graph_control/supervisor"
-        st.hardware_id = "supervisor"
+        ns = self.get_namespace().rstrip("/")
+        st.name = f"agv_graph_control{ns}/supervisor"
+        st.hardware_id = f"{ns.lstrip('/')}/supervisor" if ns else "supervisor"
         if self.stop_reason is None:
             st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
         elif self.stop_reason.startswith("waiting"):
@@ -424,7 +484,8 @@ class SupervisorNode(Node):
         now_mono = time.monotonic()
         values = {"mode": self.mode, "stops": self.stops, "events": len(self.events),
                   "scale": self.scale, "min_separation": self.min_separation,
-                  "min_separation_seen": self.min_sep_seen, "control_steps": self.steps,
+                  "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,
+                  "control_steps": self.steps,
                   **self.step_latency_ms()}
         now = self.clock()
         for i, v in self.latest.items():
@@ -433,7 +494,12 @@ class SupervisorNode(Node):
         values["refused_states"] = self.refused_states
         if self.last_goal_error:
             values["goal_error"] = self.last_goal_error
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        if self.goal_pub is not None:
+            values["goal"] = self.accepted_goal
+            values["goal_refusals"] = self.goal_refusals
+            r = self.last_refusal
+            values["last_refusal"] = None if r is None else f"{r['goal']!r} at t={r['t']:g}: {r['reason']}"
+        st.values = diagnostic_values(values)
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]

@@ -82,6 +82,9 @@ class SystemProbe(Node):
         The ROS domain of the probe's own Context (default: ``ROS_DOMAIN_ID``).
     node_name : str
         The probe's node name.
+    namespace : str, optional
+        The probe's node namespace: the ``/agv/...`` topics it names are taken relative to it
+        (``/agv/cspace`` is ``/NS/agv/cspace`` under namespace ``NS``, as for the nodes).
 
     Notes
     -----
@@ -91,7 +94,7 @@ class SystemProbe(Node):
     """
 
     def __init__(self, agv_ids: Sequence[str] = ("x", "y"), graph: str = "Y", mode: str | None = None,
-                 *, domain_id: int | None = None, node_name: str = "system_probe"):
+                 *, domain_id: int | None = None, node_name: str = "system_probe", namespace: str = ""):
         self.agv_ids = [topics.check_agv_id(i) for i in agv_ids]
         self.graph = load_graph(graph)
         self.mode = mode
@@ -100,7 +103,7 @@ class SystemProbe(Node):
         rclpy.init(args=[], context=context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         try:
-            super().__init__(node_name, context=context)
+            super().__init__(node_name, namespace=namespace, context=context)
         except BaseException:
             rclpy.try_shutdown(context=context)
             raise
@@ -135,6 +138,8 @@ class SystemProbe(Node):
 
         ``qos`` names a profile of `agv_graph_control.nodes.common.QOS`. Subscribing twice to
         one topic is a no-op. ``callback(msg)``, optional, runs after the message is recorded.
+        A ``/agv/...`` name is subscribed relative (the probe's namespace applies) and kept
+        under the name given.
         """
         with self._lock:
             if topic in self._messages:
@@ -147,12 +152,12 @@ class SystemProbe(Node):
             if callback is not None:
                 callback(msg)
 
-        self.create_subscription(msg_type, topic, on_message, QOS[qos])
+        self.create_subscription(msg_type, topics.relative(topic), on_message, QOS[qos])
 
     def publisher(self, msg_type, topic: str, qos: str):
         """A publisher on ``topic`` (one per topic, kept)."""
         if topic not in self._probe_publishers:
-            self._probe_publishers[topic] = self.create_publisher(msg_type, topic, QOS[qos])
+            self._probe_publishers[topic] = self.create_publisher(msg_type, topics.relative(topic), QOS[qos])
         return self._probe_publishers[topic]
 
     def get(self, topic: str) -> list:

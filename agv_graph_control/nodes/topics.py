@@ -4,7 +4,14 @@ QoS names used here: ``sensor`` (best effort, volatile, keep last 5), ``command`
 (reliable, volatile, keep last 1; the vehicle subscribes with ``command_queue``, keep
 last 100, so that a flood of bad commands cannot push out a good one), ``event`` (reliable, transient local, keep
 last 100), ``latched`` (reliable, transient local, keep last 1), ``diagnostics``
-(reliable, volatile, keep last 10: what diagnostic_aggregator and rqt expect).
+(reliable, volatile, keep last 10: what diagnostic_aggregator and rqt expect), ``input``
+(reliable, volatile, keep last 10: the user inputs, so that a plain ``ros2 topic pub``, which
+publishes volatile, matches; a transient-local publisher matches it too).
+
+The names below are those in the root namespace. The nodes create every ``/agv/...`` topic
+under its relative name (`relative`), so that a node namespace (``agv run --namespace NS``,
+``-r __ns:=/NS``) puts it under ``/NS/agv/...``; ``/diagnostics`` stays absolute (the
+convention of diagnostic_aggregator), its statuses named after the node's namespace.
 """
 
 from __future__ import annotations
@@ -24,6 +31,13 @@ PATTERN = "/agv/pattern"
 WORD_GOAL = "/agv/word_goal"
 SCHEDULER_JOBS = "/agv/scheduler/jobs"
 SCHEDULER_STATUS = "/agv/scheduler/status"
+# The supervisor's goal echo: the goal it accepted last and its last refusal (latched).
+SUPERVISOR_GOAL = "/agv/supervisor/goal"
+
+
+def relative(name: str) -> str:
+    """The name a node creates a topic under: ``/agv/...`` relative (a namespace applies), others as given."""
+    return name[1:] if name.startswith("/agv/") else name
 
 
 def state_topic(agv_id: str) -> str:
@@ -81,12 +95,15 @@ TOPIC_TABLE = (
      "the graph (edges, vertices) and the AGVs for RViz, frame 'map'"),
     (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "supervisor, vehicle",
      "standard diagnostics, 1 Hz: stops, separation, state ages, refused commands"),
-    (NAV_GOAL, "std_msgs/msg/String", "latched", "user",
+    (NAV_GOAL, "std_msgs/msg/String", "input", "user",
      "goal of mode navigate, 'x=EDGE:DIST,y=EDGE:DIST'"),
-    (PATTERN, "std_msgs/msg/String", "latched", "user", "block of mode single, e.g. 'a,b,c'"),
-    (WORD_GOAL, "std_msgs/msg/String", "latched", "scheduler",
+    (PATTERN, "std_msgs/msg/String", "input", "user", "block of mode single, e.g. 'a,b,c'"),
+    (WORD_GOAL, "std_msgs/msg/String", "input (scheduler publishes latched)", "scheduler, user",
      "word goal of modes pattern and blocking_zones, e.g. '(x1)(y2)(x3y2)'"),
-    (SCHEDULER_JOBS, "std_msgs/msg/String", "event", "user",
+    (SUPERVISOR_GOAL, "std_msgs/msg/String", "latched", "supervisor",
+     "JSON: goal (the goal accepted last, or null), goals_accepted, refusals, last_refusal "
+     "({goal, reason, t} or null); on start and on every goal received"),
+    (SCHEDULER_JOBS, "std_msgs/msg/String", "input", "user",
      "jobs: 'WORD', 'WORD*N', 'N*WORD' or JSON {\"word\": ..., \"repetitions\": N}"),
     (SCHEDULER_STATUS, "std_msgs/msg/String", "latched", "scheduler",
      "JSON: current, pending and finished jobs, refusals with the grammar's message, idle"),

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, declare, diagnostic_values, main_for, refuse_changes, stamp_seconds
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
 from agv_graph_control.control.movement_authority import (DEFAULT_MIN_SEPARATION,
@@ -153,12 +153,13 @@ class VehicleNode(Node):
         # (receipt time, state-to-command latency) of the last accepted commands.
         self._latency = collections.deque(maxlen=2000)
 
-        self.state_pub = self.create_publisher(JointState, topics.state_topic(self.agv_id), QOS["sensor"])
-        self.status_pub = self.create_publisher(String, topics.status_topic(self.agv_id), QOS["latched"])
+        rel = topics.relative  # relative names: a node namespace applies (docs/ros.md)
+        self.state_pub = self.create_publisher(JointState, rel(topics.state_topic(self.agv_id)), QOS["sensor"])
+        self.status_pub = self.create_publisher(String, rel(topics.status_topic(self.agv_id)), QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
-        self._cmd_sub = self.create_subscription(JointState, topics.command_topic(self.agv_id),
+        self._cmd_sub = self.create_subscription(JointState, rel(topics.command_topic(self.agv_id)),
                                                  self.on_command, QOS["command_queue"])
-        self.create_subscription(JointState, topics.displace_topic(self.agv_id), self.on_displace,
+        self.create_subscription(JointState, rel(topics.displace_topic(self.agv_id)), self.on_displace,
                                  QOS["command"])
         self.peer_states = {}
         self._peer_subs = {}
@@ -205,13 +206,15 @@ class VehicleNode(Node):
             return
         self.peer_states[agv_id] = None
         self._peer_subs[agv_id] = self.create_subscription(
-            JointState, topics.state_topic(agv_id), lambda m, i=agv_id: self.on_peer_state(i, m), QOS["sensor"])
+            JointState, topics.relative(topics.state_topic(agv_id)), lambda m, i=agv_id: self.on_peer_state(i, m), QOS["sensor"])
         self.get_logger().info(f"watching peer {agv_id}")
 
     def discover(self) -> None:
         """Watch every other vehicle's state topic in the domain (``peers`` empty)."""
         for name, _types in self.get_topic_names_and_types():
-            m = _STATE_TOPIC.match(name)
+            # Only this namespace's vehicles: /NS/agv/<id>/state under namespace /NS.
+            ns = self.get_namespace().rstrip("/")
+            m = _STATE_TOPIC.match(name[len(ns):]) if name.startswith(ns + "/agv/") else None
             if m:
                 self._watch(m.group(1))
 
@@ -468,15 +471,16 @@ class VehicleNode(Node):
 
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = f"agv_graph_control/vehicle/{self.agv_id}"
-        st.hardware_id = self.agv_id
+        ns = self.get_namespace().rstrip("/")
+        st.name = f"agv_graph_control{ns}/vehicle/{self.agv_id}"
+        st.hardware_id = f"{ns.lstrip('/')}/{self.agv_id}" if ns else self.agv_id
         if self.mode == "protective_stop":
             st.level, st.message = DiagnosticStatus.WARN, f"protective stop: {self.reason}"
         elif self.refused:
             st.level, st.message = DiagnosticStatus.WARN, f"{self.refused} command(s) refused"
         else:
             st.level, st.message = DiagnosticStatus.OK, self.mode
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in self.status().items()]
+        st.values = diagnostic_values(self.status())
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
