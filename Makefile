@@ -18,7 +18,7 @@ STRESS_BUSY_LOOPS ?= 2
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml resource/agv_graph_control $(wildcard resource/lib/*)
+$(STAMP): requirements.txt setup.py setup.cfg package.xml resource/agv_graph_control $(wildcard resource/lib/*) $(wildcard launch/*.py)
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
@@ -27,7 +27,11 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml resource/agv_graph_con
 	mkdir -p $(VENV)/share/ament_index/resource_index/packages $(VENV)/lib/agv_graph_control $(VENV)/share/agv_graph_control
 	cp resource/agv_graph_control $(VENV)/share/ament_index/resource_index/packages/agv_graph_control
 	for f in resource/lib/*; do ln -sfn "$(CURDIR)/$$f" $(VENV)/lib/agv_graph_control/; done
-	for f in package.xml launch config; do ln -sfn "$(CURDIR)/$$f" $(VENV)/share/agv_graph_control/; done
+	for f in package.xml config; do ln -sfn "$(CURDIR)/$$f" $(VENV)/share/agv_graph_control/; done
+	@# ros2 launch finds launch files with os.walk, which does not enter a linked folder:
+	@# share/<pkg>/launch is a real folder of links to the files.
+	rm -f $(VENV)/share/agv_graph_control/launch; mkdir -p $(VENV)/share/agv_graph_control/launch
+	for f in launch/*.py; do ln -sfn "$(CURDIR)/$$f" $(VENV)/share/agv_graph_control/launch/; done
 	$(VPY) -c "import rclpy, numpy, scipy, yaml, agv_graph_control"
 	touch $@
 

@@ -1,36 +1,40 @@
-"""Any agv_graph_control system from a params file, for users with a full ROS 2 install.
+"""Any agv_graph_control system from a params file, with ros2launch (ros2 launch).
 
     ros2 launch agv_graph_control agv_launch.py config:=pattern_demo
-    ros2 launch agv_graph_control agv_launch.py config:=/path/to/my_system.yaml
+    ros2 launch agv_graph_control agv_launch.py config:=/path/to/my_system.yaml namespace:=fleet_a
 
 Starts one node per top-level key of the file, exactly as ``agv run`` does: the part
 of the key before the first '_' names the executable (vehicle_x -> vehicle,
-supervisor, scheduler, monitor), the key is the node's name, and the whole file is
-its params file. ``config`` is a path or the name of a bundled config
-(circulating, pattern_demo, single_demo, blocking_zones_demo).
+supervisor, scheduler, monitor), the key is the node's name, and the file (checked as
+``agv run`` checks it) is its params file. ``config`` is a path or the name of a bundled
+config (circulating, pattern_demo, navigate_demo, single_demo, blocking_zones_demo).
+``namespace`` (default none) puts every node and its topics under /NAMESPACE, so
+that several systems share one ROS_DOMAIN_ID. Works with a full ROS 2 install and
+with the pip route once launch and launch_ros are installed beside the package
+(they are not on PyPI: build them from source); ``agv run`` needs neither.
 """
-
-from pathlib import Path
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from agv_graph_control.cli.run import find_config, read_config
+from agv_graph_control.cli.run import launch_nodes
 
 
 def _nodes(context):
-    path = find_config(LaunchConfiguration("config").perform(context))
-    nodes, _ = read_config(Path(path))
-    return [Node(package="agv_graph_control", executable=kind, name=name, parameters=[str(path)],
-                 output="screen", emulate_tty=True)
-            for name, kind, _ in nodes]
+    specs = launch_nodes(LaunchConfiguration("config").perform(context),
+                         LaunchConfiguration("namespace").perform(context))
+    return [Node(package="agv_graph_control", executable=kind, name=name, namespace=ns,
+                 parameters=[params], output="screen", emulate_tty=True)
+            for name, kind, params, ns in specs]
 
 
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("config", default_value="circulating",
                               description="params file path, or the name of a bundled config"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="ROS namespace of every node and topic (default: none)"),
         OpaqueFunction(function=_nodes),
     ])

@@ -1,31 +1,38 @@
-"""Circulating demo for users with a full ROS 2 install (ros2 launch agv_graph_control circulating_launch.py).
+"""The circulating demo with ros2launch: ros2 launch agv_graph_control circulating_launch.py.
 
-Starts the two vehicles and the supervisor with the bundled params file
-config/circulating.yaml (or the one given as ``config:=PATH``). The pip route
-has no launch package: use ``agv run`` there.
+Starts the two vehicles and the supervisor of the bundled params file
+config/circulating.yaml (or of the one given as ``config:=PATH``, with nodes
+vehicle_x, vehicle_y and supervisor), under ``namespace:=NS`` if given. Works with a
+full ROS 2 install and with the pip route once launch and launch_ros are installed
+beside the package; ``agv run`` needs neither. ``agv_launch.py`` starts any config.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from agv_graph_control.cli.run import launch_nodes
+
+
+def _nodes(context):
+    specs = launch_nodes(LaunchConfiguration("config").perform(context),
+                         LaunchConfiguration("namespace").perform(context))
+    return [Node(package="agv_graph_control", executable=kind, name=name, namespace=ns,
+                 parameters=[params], output="screen", emulate_tty=True)
+            for name, kind, params, ns in specs]
 
 
 def generate_launch_description():
     default = os.path.join(get_package_share_directory("agv_graph_control"), "config",
                            "circulating.yaml")
-    config = LaunchConfiguration("config")
-    nodes = [
-        Node(package="agv_graph_control", executable=exe, name=name, parameters=[config],
-             output="screen", emulate_tty=True)
-        for exe, name in (("vehicle", "vehicle_x"), ("vehicle", "vehicle_y"),
-                          ("supervisor", "supervisor"))
-    ]
     return LaunchDescription([
         DeclareLaunchArgument("config", default_value=default,
                               description="ROS params file with vehicle_x, vehicle_y, supervisor"),
-        *nodes,
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="ROS namespace of every node and topic (default: none)"),
+        OpaqueFunction(function=_nodes),
     ])

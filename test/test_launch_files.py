@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 import types
 from pathlib import Path
@@ -53,18 +54,46 @@ def _load(name):
     ("single_demo", [("vehicle", "vehicle_x"), ("supervisor", "supervisor")]),
 ])
 def test_agv_launch_starts_the_nodes_of_a_config(fake_launch, config, nodes):
+    import yaml
+
     mod = _load("agv_launch")
     ld = mod.generate_launch_description()
-    opaque = ld.args[0][1]
-    built = opaque.kwargs["function"]({"config": config})
+    opaque = ld.args[0][-1]
+    built = opaque.kwargs["function"]({"config": config, "namespace": ""})
     assert [(n.kwargs["executable"], n.kwargs["name"]) for n in built] == nodes
-    params = built[0].kwargs["parameters"][0]
-    assert params.endswith(f"{config}.yaml") and Path(params).is_file()
+    assert all(n.kwargs["namespace"] is None for n in built)
+    params = Path(built[0].kwargs["parameters"][0])
+    try:
+        # Every node's section applies in any namespace (a bare name matches the root one only).
+        data = yaml.safe_load(params.read_text())
+        assert {f"/**/{name}" for _, name in nodes} <= set(data)
+    finally:
+        params.unlink()
 
 
-def test_circulating_launch_builds(fake_launch, monkeypatch):
+def test_the_launch_files_take_a_namespace(fake_launch, monkeypatch):
     aip = pytest.importorskip("ament_index_python.packages")
     monkeypatch.setattr(aip, "get_package_share_directory", lambda pkg: str(REPO))
-    ld = _load("circulating_launch").generate_launch_description()
-    names = [a.kwargs.get("name") for a in ld.args[0] if "executable" in a.kwargs]
-    assert names == ["vehicle_x", "vehicle_y", "supervisor"]
+    for name in ("agv_launch", "circulating_launch"):
+        ld = _load(name).generate_launch_description()
+        declared = {a.args[0]: a.kwargs["default_value"] for a in ld.args[0][:-1]}
+        assert declared["namespace"] == ""
+        config = declared["config"]
+        built = ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "fleet_a"})
+        for node in built:
+            Path(node.kwargs["parameters"][0]).unlink(missing_ok=True)
+        assert [n.kwargs["name"] for n in built] == ["vehicle_x", "vehicle_y", "supervisor"]
+        assert {n.kwargs["namespace"] for n in built} == {"fleet_a"}
+        with pytest.raises(ValueError, match="--namespace 'no way'"):
+            ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "no way"})
+
+
+def test_ros2_launch_finds_every_launch_file_in_the_venv():
+    """ros2launch looks a launch file up with os.walk under share/<pkg>, which does not enter a
+    linked folder: `make venv` lays out share/<pkg>/launch as a real folder (of links to the files)."""
+    share = Path(sys.prefix) / "share" / "agv_graph_control"
+    if not (share / "package.xml").exists():
+        pytest.skip("not the project venv (make venv)")
+    assert (share / "launch").is_dir() and not (share / "launch").is_symlink()
+    found = {f for _, _, files in os.walk(share) for f in files if f.endswith("_launch.py")}
+    assert found == {p.name for p in (REPO / "launch").glob("*_launch.py")}

@@ -229,3 +229,41 @@ def test_a_word_switch_in_a_dock_does_not_report_the_dock_again(Y):
     assert c.step(10.02, docked).events == []
     # Leaving and docking elsewhere is reported as before.
     assert c.step(10.5, [("e1", 0.9996), ("e2", 0.9996)]).events[0].symbol == "(x1y2)"
+
+
+def test_the_run_summary_cuts_the_word_between_symbols():
+    import io
+
+    from agv_graph_control.cli.run import _print_summary, tail_of_word
+
+    word = "(x1)(y2)(x3y2)" * 20
+    tail = tail_of_word(word)
+    assert tail.startswith("...(") and word.endswith(tail[3:]) and len(tail) <= 96
+    assert tail_of_word("(x1)(y2)") == "(x1)(y2)"
+    single = " ".join(["goal spur_n@0.95", "goal top@0.5"] * 10)
+    tail = tail_of_word(single, 40)
+    assert tail.startswith("... goal ") and single.endswith(tail[4:]) and len(tail) <= 40
+    out = io.StringIO()
+    _print_summary({"config": "c", "duration": 1.0, "ended_by": "duration", "docking_events": 60,
+                    "word": word, "min_separation": 0.1, "min_separation_allowed": 0.05,
+                    "protective_stops": 0, "vehicle_protective_stops": 0, "refused_commands": {},
+                    "logs": None, "domain_id": 3, "failure": None, "safety_violated": False,
+                    "namespace": "/fleet_a"}, out)
+    line = next(ln for ln in out.getvalue().splitlines() if "docking events" in ln)
+    assert line.split()[-1].startswith("...(") and "namespace         /fleet_a" in out.getvalue()
+
+
+def test_namespaces_are_checked_and_key_the_params_file():
+    import yaml
+
+    from agv_graph_control.cli.run import ConfigError, check_namespace, find_config, node_params_yaml, read_config
+
+    assert check_namespace(None) == "" and check_namespace("/fleet_a/") == "/fleet_a"
+    assert check_namespace("site1/fleet_a") == "/site1/fleet_a"
+    for bad in ("1fleet", "fleet a", "a//b", "fleet-a"):
+        with pytest.raises(ConfigError, match="ROS name tokens"):
+            check_namespace(bad)
+    nodes, common = read_config(find_config("circulating"))
+    data = yaml.safe_load(node_params_yaml(nodes, common, "/fleet_a"))
+    assert set(data) == {"/**", "/fleet_a/vehicle_x", "/fleet_a/vehicle_y", "/fleet_a/supervisor"}
+    assert set(yaml.safe_load(node_params_yaml(nodes, common))) == {"/**", "vehicle_x", "vehicle_y", "supervisor"}

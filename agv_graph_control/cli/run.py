@@ -19,6 +19,7 @@ import importlib.util
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -91,6 +92,8 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
 
 #: Parameters every rclpy node declares itself.
 _BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+#: One token of a ROS namespace.
+_NS_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 #: Strings that the ROS params-file parser (YAML 1.1) reads as booleans unless quoted.
 _ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false False FALSE on On ON off Off OFF"
                           .split())
@@ -236,12 +239,25 @@ def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
     return vehicles
 
 
-def node_params_yaml(nodes, common: dict) -> str:
+def check_namespace(namespace: str | None) -> str:
+    """``NS`` or ``a/b`` as an absolute ROS namespace (``/NS``); '' for none; ConfigError if invalid."""
+    ns = str(namespace or "").strip("/")
+    if not ns:
+        return ""
+    if not all(_NS_TOKEN.match(t) for t in ns.split("/")):
+        raise ConfigError(f"--namespace {namespace!r}: give ROS name tokens separated by '/', each a "
+                          "letter or '_' followed by letters, digits and '_', e.g. fleet_a or site1/fleet_a")
+    return "/" + ns
+
+
+def node_params_yaml(nodes, common: dict, namespace: str = "") -> str:
     """The config as the node processes read it: strings the ROS parser would take for booleans quoted.
 
     PyYAML (the runner's reader) reads ``[x, y]`` as two strings, the ROS params-file
     parser reads the ``y`` as a boolean; writing the file the nodes read with such
-    strings quoted makes both read the same values.
+    strings quoted makes both read the same values. With a ``namespace`` (``/NS``, see
+    `check_namespace`) each node's section is keyed by its fully qualified name
+    (``/NS/vehicle_x``): a bare ``vehicle_x`` matches only the node in the root namespace.
     """
     import yaml
 
@@ -257,8 +273,31 @@ def node_params_yaml(nodes, common: dict) -> str:
     if common:
         data["/**"] = {"ros__parameters": dict(common)}
     for name, _, params in nodes:
-        data[name] = {"ros__parameters": dict(params)}
+        data[f"{namespace}/{name}" if namespace else name] = {"ros__parameters": dict(params)}
     return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
+
+
+def launch_nodes(spec: str, namespace: str = "") -> list[tuple[str, str, str, str | None]]:
+    """What the launch files start for config ``spec`` (a path or a bundled name) under ``namespace``.
+
+    Returns ``[(name, executable, params_file, namespace)]``: the config checked as ``agv run``
+    checks it, written as the nodes read it (`node_params_yaml`, strings the ROS parser
+    would take for booleans quoted) into a new file in the temporary folder, each node
+    section keyed ``/**/NAME`` so that it applies in any namespace (``namespace:=NS`` and an
+    enclosing PushRosNamespace alike). ``namespace`` is relative (``NS``), None for none.
+    """
+    import tempfile
+
+    path = find_config(spec)
+    nodes, common = read_config(path)
+    settings = run_settings(nodes, common, path)
+    check_parameters(nodes, common, path)
+    check_system(nodes, common, settings, path)
+    ns = check_namespace(namespace).lstrip("/") or None
+    fd, params = tempfile.mkstemp(prefix=f"agv-launch-{path.stem}-", suffix=".yaml")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(node_params_yaml(nodes, common, "/**"))
+    return [(name, kind, params, ns) for name, kind, _ in nodes]
 
 
 def run_settings(nodes, common: dict, path) -> dict:
@@ -309,11 +348,33 @@ def run_settings(nodes, common: dict, path) -> dict:
     return {"node": name, "agv_ids": ids, "graph": graph, "min_separation": min_sep}
 
 
+def tail_of_word(word: str, width: int = 96) -> str:
+    """The end of the run's word in at most ``width`` characters, cut between symbols.
+
+    Grammar symbols (``(x1)(y2)``) are kept whole, other events (single mode's
+    ``goal EDGE@DIST``, space separated) too; '...' marks the cut.
+    """
+    if len(word) <= width:
+        return word
+    # single mode's events read "goal EDGE@DIST": one event, two words
+    parts = re.findall(r"\([^()]*\)" if word.startswith("(") else r"goal \S+|\S+", word)
+    sep = "" if word.startswith("(") else " "
+    kept, size = [], 3  # the '...'
+    for p in reversed(parts):
+        if size + len(p) + len(sep) > width:
+            break
+        kept.append(p)
+        size += len(p) + len(sep)
+    return "..." + sep + sep.join(reversed(kept))
+
+
 def _print_summary(s: dict, out) -> None:
     out.write("\n== agv run summary\n")
     out.write(f"  config            {s['config']}\n")
+    if s.get("namespace"):
+        out.write(f"  namespace         {s['namespace']}\n")
     out.write(f"  duration          {s['duration']:.1f} s (ended by {s['ended_by']})\n")
-    out.write(f"  docking events    {s['docking_events']}  {s['word'][-96:]}\n")
+    out.write(f"  docking events    {s['docking_events']}  {tail_of_word(s['word'])}\n")
     ms = s["min_separation"]
     out.write(f"  min separation    {'-' if ms is None else f'{ms:.4f}'} "
               f"(allowed {s['min_separation_allowed']:g})\n")
@@ -339,6 +400,7 @@ def _handler(args) -> int:
         check_parameters(nodes, common, config)
         check_system(nodes, common, settings, config)
         check_output_paths(args.record, args.log_dir)
+        namespace = check_namespace(getattr(args, "namespace", None))
         remaps = parse_remaps(getattr(args, "remap", ()), [n for n, _, _ in nodes])
     except ConfigError as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
@@ -351,7 +413,8 @@ def _handler(args) -> int:
                                  settings["min_separation"], args.duration,
                                  show=not args.no_monitor and not args.json,
                                  record=args.record, log_dir=args.log_dir,
-                                 node_params=node_params_yaml(nodes, common), remaps=remaps)
+                                 node_params=node_params_yaml(nodes, common, namespace), remaps=remaps,
+                                 namespace=namespace)
     except (ValueError, OSError) as exc:  # what the checks above cannot see (e.g. the monitor refusing)
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
@@ -426,4 +489,8 @@ def register(subparsers) -> None:
                         "between two nodes: supervisor:/agv/x/cmd:=/agv/x/cmd_raw")
     parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs, kept (default: a new temp folder, removed after a run that "
                         "ended well, kept and named in the summary after a failure or a violation)")
+    parser.add_argument("--namespace", default=None, metavar="NS",
+                        help="run every node and topic under the ROS namespace NS (/NS/agv/...), so that "
+                        "several systems share one ROS_DOMAIN_ID without cross-talk (/diagnostics stays "
+                        "global, its statuses named /NS/...)")
     parser.set_defaults(func=_handler)

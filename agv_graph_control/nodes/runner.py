@@ -79,7 +79,7 @@ def stop_children(children, timeout: float = 5.0) -> None:
 
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
-               out=sys.stdout, node_params: str | None = None, remaps=None) -> dict:
+               out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "") -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.cli.run.read_config`);
@@ -88,7 +88,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     (written into the log folder). ``remaps``, optional, maps a node name to ROS remapping
     rules ``FROM:=TO`` for it (e.g. a fault relay between two nodes). The log folder is ``log_dir`` if given (kept), else a new
     temporary folder, removed after a run that ended well and kept after a failure or a
-    violation (the summary's ``logs`` says where, or None when removed).
+    violation (the summary's ``logs`` says where, or None when removed). ``namespace``
+    (``/NS``, optional) puts every node, the monitor's too, under that ROS namespace
+    (``-r __ns:=/NS``); ``node_params`` must then key the nodes by ``/NS/name``.
     A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
     """
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-run-"))
@@ -120,11 +122,13 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     refused = False
     start = time.monotonic()
     try:
-        node = MonitorNode(recorder=recorder, context=context,
+        node = MonitorNode(recorder=recorder, context=context, namespace=namespace or None,
                            parameter_overrides=[Parameter("agv_ids", value=ids),
                                                 Parameter("graph", value=graph)])
         executor.add_node(node)
-        children = [Child(name, kind, params_path, logs, watch_read, (remaps or {}).get(name, ()))
+        ns_rule = [f"__ns:={namespace}"] if namespace else []
+        children = [Child(name, kind, params_path, logs, watch_read,
+                          ns_rule + list((remaps or {}).get(name, ())))
                     for name, kind, _ in nodes]
         os.close(watch_read)
         watch_read = None
@@ -194,4 +198,5 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         "logs": str(logs) if kept else None,
         "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
+        "namespace": namespace or None,
     }
