@@ -8,11 +8,15 @@ the pattern supervisor and the navigate supervisor share one domain without cros
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from agv_graph_control.nodes.common import QOS
+
+REPO = Path(__file__).resolve().parents[1]
 
 #: What `ros2 topic pub` offers (Jazzy ros2cli): reliable, volatile, keep last.
 TOPIC_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -141,3 +145,21 @@ def test_the_scheduler_logs_progress_in_words():
     text = f.progress_text(changes)
     assert text == f"job 1 {word}: repetition 1 of 1 done; job complete, next job 2: (x1y2)(x2y1) x2"
     assert "job_done" not in text and "next_job" not in text
+
+
+def test_the_navigate_demo_runs(ros_env, processes, tmp_path):
+    """config/navigate_demo.yaml, as `agv run config/navigate_demo.yaml` runs it: the AGVs head
+    for the goal of the supervisor's section, apart."""
+    import json
+    import sys
+
+    rec = tmp_path / "nav.jsonl"
+    p = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(REPO / "config" / "navigate_demo.yaml"),
+                         "--duration", "8", "--no-monitor", "--json", "--record", str(rec)], "navigate_demo")
+    assert p.wait(120.0) == 0, p.log()
+    summary = json.loads(next(line for line in p.log().splitlines() if line.startswith("{")))
+    assert summary["failure"] is None and not summary["safety_violated"]
+    # The navigation function (Phi of the recorded cspace) falls as the AGVs near the goal.
+    phi = [r["phi"] for r in map(json.loads, rec.read_text().splitlines())
+           if r.get("kind") == "cspace" and r.get("phi") is not None]
+    assert len(phi) > 10 and phi[-1] < 0.5 * phi[0], phi[::10]

@@ -198,7 +198,6 @@ class SchedulerNode(Node):
                 self.publish_goal()
             self.publish_status()
 
-
     def progress_text(self, changes) -> str:
         """A completed repetition in words, e.g. 'job 1 (x1)(y2): repetition 2 of 2 done; job
         complete, next job 2: (x1y2)(x2y1) x2'."""

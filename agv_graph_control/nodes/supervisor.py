@@ -204,7 +204,8 @@ class SupervisorNode(Node):
     def _refused(self, text: str, reason: str) -> None:
         """Record a refused goal: the supervisor's log, its goal echo, /agv/cspace and /diagnostics."""
         self.goal_refusals += 1
-        self.last_refusal = {"goal": text if len(text) <= 200 else text[:197] + "...", "reason": reason,
+        # Kept whole up to the longest job text (the scheduler compares it with its goal).
+        self.last_refusal = {"goal": text if len(text) <= 1100 else text[:1097] + "...", "reason": reason,
                              "t": round(self.now(), 3)}
         self.get_logger().error(f"goal refused: {reason}")
         self.publish_goal_status()
