@@ -88,4 +88,6 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
     assert sched.poll() is None
     assert recovery < 90
     goals = [m.data for _, m in probe.get(topics.WORD_GOAL)]
-    assert goals == words  # each word goal published once, in queue order
+    # Each word goal in queue order; the scheduler may send one again until the supervisor's
+    # echo (/agv/supervisor/goal) shows it taken (a goal sent before the supervisor matched).
+    assert [g for k, g in enumerate(goals) if k == 0 or g != goals[k - 1]] == words, goals
