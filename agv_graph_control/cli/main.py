@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = (
     "agv_graph_control.cli.plot",
     "agv_graph_control.cli.bench",
     "agv_graph_control.cli.graph",
+    "agv_graph_control.cli.vda5050",
 )
 
 

@@ -1,0 +1,127 @@
+"""``agv vda5050 {agv,bridge,broker}``: a simulated VDA 5050 AGV, the bridge node, a loopback broker.
+
+docs/vda5050.md: the mapping between movement authorities and VDA 5050 orders, and how to
+connect a real AGV.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+
+def _agv(args) -> int:
+    from agv_graph_control.control.movement_authority import default_deceleration
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.vda5050.agv import SimulatedAgv
+    from agv_graph_control.vda5050.mqtt import run_agv
+    from agv_graph_control.vda5050.protocol import topic_name
+
+    for name in ("max_speed", "rate_hz"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            print(f"agv vda5050 agv: error: --{name.replace('_', '-')} {v}: give a positive number", file=sys.stderr)
+            return 2
+    try:
+        graph = load_graph(args.graph)
+        edge, position = graph.check_position(args.edge, args.position)
+        topic_name(args.interface, args.manufacturer, args.serial, "state")
+    except (OSError, ValueError) as exc:
+        print(f"agv vda5050 agv: error: {exc}", file=sys.stderr)
+        return 2
+    decel = args.deceleration or default_deceleration(args.max_speed)
+    agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
+                       args.map_id or graph.name or "graph")
+    return run_agv(agv, args.host, args.port, args.rate_hz, args.interface, duration=args.duration,
+                   log=lambda text: print(text, flush=True))
+
+
+def _bridge(args) -> int:
+    try:
+        from agv_graph_control.nodes.vda5050_bridge import main
+    except ImportError as exc:
+        print(f"agv vda5050 bridge: error: needs ROS 2 (rclpy): {exc}; use the project's .venv (make venv)",
+              file=sys.stderr)
+        return 2
+    from agv_graph_control.process_client import ros_parameter
+
+    params = {"agv_ids": list(args.agv_ids), "broker_host": args.host, "broker_port": args.port,
+              "graph": args.graph, "manufacturer": args.manufacturer, "interface_name": args.interface,
+              "lead_time": args.lead_time}
+    if args.serial_numbers:
+        params["serial_numbers"] = list(args.serial_numbers)
+    argv = ["vda5050_bridge", "--ros-args"]
+    for k, v in params.items():
+        argv += ["-p", f"{k}:={ros_parameter(v)}"]
+    return main(argv)
+
+
+def _broker(args) -> int:
+    import signal
+    import tempfile
+    import time
+
+    from agv_graph_control.vda5050.broker import Broker
+
+    try:
+        broker = Broker(args.folder or tempfile.mkdtemp(prefix="agv-mosquitto-"), args.port).start()
+    except (FileNotFoundError, RuntimeError, TimeoutError) as exc:
+        print(f"agv vda5050 broker: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"mosquitto on 127.0.0.1:{broker.port} (config {broker.config}); Ctrl-C ends it", flush=True)
+    stop = {"now": False}
+    old = signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    try:
+        while not stop["now"] and broker.proc.alive():
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        broker.stop()
+        signal.signal(signal.SIGTERM, old)
+    return 0
+
+
+def _common(p) -> None:
+    from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, DEFAULT_MANUFACTURER
+
+    p.add_argument("--host", default="127.0.0.1", help="MQTT broker host (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=1883, help="MQTT broker port (default 1883)")
+    p.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
+    p.add_argument("--manufacturer", default=DEFAULT_MANUFACTURER, help="VDA 5050 manufacturer (default %(default)s)")
+    p.add_argument("--interface", default=DEFAULT_INTERFACE, help="first topic level (default %(default)s)")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "vda5050", help="VDA 5050 (2.x): a simulated AGV, the bridge to the supervisor, a loopback broker",
+        description="Drive VDA 5050 AGVs with the traffic controller: `agv vda5050 broker` starts mosquitto "
+        "on a loopback port, `agv vda5050 agv` a simulated AGV (the package's vehicle kinematics behind "
+        "MQTT), `agv vda5050 bridge` the ROS node that makes VDA 5050 AGVs look like vehicle nodes to the "
+        "supervisor. See docs/vda5050.md.")
+    sub = parser.add_subparsers(dest="vda_command", metavar="WHAT", required=True)
+    agv = sub.add_parser("agv", help="run a simulated VDA 5050 AGV until Ctrl-C")
+    agv.add_argument("--serial", required=True, help="serialNumber (use the supervisor's AGV id, e.g. x)")
+    agv.add_argument("--edge", default="e1", help="start edge (default e1)")
+    agv.add_argument("--position", type=float, default=0.5, help="start distance from the edge's tail (default 0.5)")
+    agv.add_argument("--max-speed", dest="max_speed", type=float, default=1.0, help="speed limit (default 1)")
+    agv.add_argument("--deceleration", type=float, default=0.0,
+                     help="braking deceleration (default 0: stop from max speed within 1/16)")
+    agv.add_argument("--rate-hz", dest="rate_hz", type=float, default=50.0, help="state rate (default 50)")
+    agv.add_argument("--map-id", dest="map_id", default="", help="mapId (default: the graph's name)")
+    agv.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    _common(agv)
+    agv.set_defaults(func=_agv)
+    bridge = sub.add_parser("bridge", help="run the vda5050_bridge ROS node until Ctrl-C")
+    bridge.add_argument("--agv-ids", dest="agv_ids", nargs="+", default=["x", "y"],
+                        help="the supervisor's AGV ids (default x y)")
+    bridge.add_argument("--serial-numbers", dest="serial_numbers", nargs="+", default=None,
+                        help="serialNumber per AGV id (default: the ids)")
+    bridge.add_argument("--lead-time", dest="lead_time", type=float, default=0.2,
+                        help="seconds of travel released ahead of the AGV (default 0.2)")
+    _common(bridge)
+    bridge.set_defaults(func=_bridge)
+    broker = sub.add_parser("broker", help="run mosquitto on a loopback port until Ctrl-C")
+    broker.add_argument("--port", type=int, default=1883, help="port (default 1883; 0: a free one)")
+    broker.add_argument("--folder", default=None, help="folder for its config and log (default: a temp folder)")
+    broker.set_defaults(func=_broker)

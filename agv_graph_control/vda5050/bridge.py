@@ -1,0 +1,276 @@
+"""The bridge's decisions for one VDA 5050 AGV (pure Python: no rclpy, no MQTT).
+
+`VdaVehicle` stands for one AGV towards the supervisor exactly as a vehicle node does: it
+takes movement authorities (`offer`) and gives stamped states with the stamp of the authority
+it holds (`state_for_supervisor`). Towards the AGV it sends orders and instant actions
+(returned as ``(topic, message)`` pairs for the transport to publish).
+
+It holds an authority (reports its stamp) only while the AGV's whole released base lies on
+that authority's route: so the AGV, which never drives past its base, stays where the
+supervisor's ledger expects. Therefore
+
+* an authority that reaches at least as far as the base is held, and the base is extended
+  towards its limit (an order update);
+* one that would need the base to shrink or turn (VDA 5050 cannot take back a released base)
+  is answered with ``cancelOrder``: the AGV brakes inside the base, and once it reports the
+  order cancelled and stands still it holds nothing and gets a new order;
+* when the held authority expires, or the supervisor commands speed 0, the AGV gets
+  ``stopPause`` (a vehicle node brakes then), and ``startPause`` with the next authority taken
+  that commands a speed;
+* a ``connection`` that is not ``ONLINE``, or a lost broker, stops the forwarding of states (the
+  supervisor sees the state go stale and stops); on reconnection a clean resume: a left-over
+  order is cancelled, and states are forwarded again once the AGV holds no order.
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+
+from agv_graph_control.control.movement_authority import TOL, stopping_distance
+from agv_graph_control.vda5050.mapping import OrderPlanner, locate_directed, stamped_from_state
+from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, decode
+
+#: Seconds of travel at the commanded speed released beyond the AGV (plus the stopping distance).
+DEFAULT_LEAD_TIME = 0.2
+
+
+class VdaVehicle:
+    """One VDA 5050 AGV behind the bridge.
+
+    Parameters
+    ----------
+    agv_id : str
+        The supervisor's id of the AGV.
+    graph : GuidePathGraph
+    manufacturer, serial : str
+        The AGV's VDA 5050 manufacturer and serialNumber.
+    deceleration : float
+        Braking deceleration assumed until the AGV's factsheet gives ``decelerationMax``.
+    lead_time : float
+        See `DEFAULT_LEAD_TIME`.
+    map_id : str
+        ``mapId`` of the order nodes.
+    """
+
+    def __init__(self, agv_id: str, graph, manufacturer: str, serial: str, deceleration: float,
+                 lead_time: float = DEFAULT_LEAD_TIME, map_id: str = "graph"):
+        self.agv_id, self.graph = agv_id, graph
+        self.manufacturer, self.serial = manufacturer, serial
+        self.deceleration = float(deceleration)
+        self.lead_time = float(lead_time)
+        self.header = Header(manufacturer, serial)
+        self.sequencer = Sequencer()
+        self.planner = OrderPlanner(graph, map_id, f"{agv_id}")
+        self.held = None               # MovementAuthority held (reported in every state)
+        self.connection = "UNKNOWN"    # the AGV's last connectionState
+        self.broker_up = False
+        self.resync = True             # a clean start is needed before states are forwarded
+        self.cancel_id: str | None = None
+        self.paused = False            # this bridge paused the AGV
+        self.last_msg: dict | None = None
+        self.last_state = None         # StampedState of the last state message
+        self.factsheet: dict | None = None
+        self._ids = itertools.count(1)
+        self.counts = collections.Counter()
+        self.last_refusal: str | None = None
+        self.agv_errors: list = []
+        self.mode, self.reason = "waiting", "no state from the AGV yet"
+        self.protective_stops = 0
+
+    def _set_mode(self, mode: str, reason: str | None) -> None:
+        if mode == "protective_stop" and self.mode != "protective_stop":
+            self.protective_stops += 1
+        self.mode, self.reason = mode, reason
+
+    # ------------------------------------------------------------------ helpers
+    def _action(self, kind: str, now: float) -> tuple[str, dict]:
+        aid = f"{self.agv_id}-{kind}-{next(self._ids)}"
+        if kind == "cancelOrder":
+            self.cancel_id = aid
+        return "instantActions", {**self.header.make("instantActions", now),
+                                  "actions": [{"actionId": aid, "actionType": kind, "blockingType": "HARD"}]}
+
+    def refuse(self, why: str) -> str:
+        self.counts["refused_messages"] += 1
+        self.last_refusal = why
+        return why
+
+    @property
+    def online(self) -> bool:
+        return self.broker_up and self.connection == "ONLINE"
+
+    def held_stamp(self) -> float:
+        return 0.0 if self.held is None else self.held.stamp
+
+    # ------------------------------------------------------------------ from the AGV
+    def on_message(self, topic: str, payload, now: float) -> tuple[list, str | None]:
+        """Take one MQTT message of this AGV: (messages to send, refusal reason or None)."""
+        try:
+            msg = decode(topic, payload, self.manufacturer, self.serial)
+        except MessageError as exc:
+            return [], self.refuse(str(exc))
+        broken = topic == "connection" and msg.get("connectionState") == "CONNECTIONBROKEN"
+        why = self.sequencer.check(topic, msg)
+        if why is not None and not broken:  # a last will carries the headerId of its connect
+            return [], self.refuse(why)
+        if topic == "connection":
+            return self._on_connection(msg, now), None
+        if topic == "factsheet":
+            self.factsheet = msg
+            dec = msg["physicalParameters"].get("decelerationMax")
+            if isinstance(dec, (int, float)) and dec > 0:
+                self.deceleration = float(dec)
+            return [], None
+        if topic == "state":
+            return self._on_state(msg, now)
+        return [], None  # visualization: validated, nothing to do
+
+    def _on_connection(self, msg: dict, now: float) -> list:
+        state = msg["connectionState"]
+        was = self.connection
+        self.connection = state
+        if state != "ONLINE":
+            self.resync = True
+            self._set_mode("protective_stop", f"AGV connection {state}")
+            return [self._action("stopPause", now)] if self.broker_up else []
+        if was != "ONLINE":
+            self.resync = True
+        return []
+
+    def broker_lost(self) -> None:
+        self.broker_up = False
+        self.resync = True
+        self._set_mode("protective_stop", "MQTT broker unreachable")
+
+    def broker_back(self) -> None:
+        self.broker_up = True
+        self.sequencer.reset()  # the AGV may have restarted meanwhile
+
+    def _on_state(self, msg: dict, now: float) -> tuple[list, str | None]:
+        try:
+            st = stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry)
+        except ValueError as exc:
+            return [], self.refuse(f"state: {exc}")
+        if self.last_state is not None and st.stamp <= self.last_state.stamp:
+            return [], self.refuse(f"state: timestamp {msg['timestamp']} is not newer than the last one")
+        self.last_msg, self.last_state = msg, st
+        self.agv_errors = msg.get("errors", [])
+        self.counts["states"] += 1
+        out = []
+        has_order = bool(msg["nodeStates"] or msg["edgeStates"])
+        if self.cancel_id is not None:
+            done = any(a["actionId"] == self.cancel_id and a["actionStatus"] in ("FINISHED", "FAILED")
+                       for a in msg["actionStates"])
+            if done and not has_order and not msg["driving"]:
+                self.cancel_id = None
+                self.planner.clear()
+                self.held = None
+                self.resync = False
+        elif self.resync and self.online:
+            if has_order:
+                out.append(self._action("cancelOrder", now))
+            else:
+                self.planner.clear()
+                self.held = None
+                self.resync = False
+        if self.cancel_id is None and not has_order and self.planner.active and not msg["driving"] \
+                and msg.get("orderId") != self.planner.order_id:
+            # The AGV lost the order it was sent (restarted): start afresh.
+            self.planner.clear()
+            self.held = None
+        if not self.online:
+            self._set_mode("protective_stop", f"AGV connection {self.connection}" if self.broker_up
+                           else "MQTT broker unreachable")
+        elif self.resync:
+            self._set_mode("protective_stop", "resuming: cancelling the order left from before")
+        elif self.cancel_id is not None:
+            self._set_mode("moving", "braking: cancelling an order the supervisor shortened")
+        else:
+            self._set_mode("moving" if msg["driving"] else "waiting",
+                           None if msg["driving"] else ("paused" if msg.get("paused") else "no base ahead"))
+        return out, None
+
+    def state_for_supervisor(self):
+        """(StampedState, held stamp) to publish now, or None while the AGV must look stale."""
+        if self.last_state is None or not self.online or self.resync:
+            return None
+        return self.last_state, self.held_stamp()
+
+    # ------------------------------------------------------------------ from the supervisor
+    def offer(self, authority, speeds, now: float) -> tuple[list, str | None]:
+        """Consider a movement authority: (messages to send, None if held or why not)."""
+        if self.held is not None and authority.stamp <= self.held.stamp:
+            self.counts["outdated"] += 1
+            return [], "outdated"
+        if now >= authority.expiry:
+            self.counts["expired"] += 1
+            return [], "expired"
+        if not self.online or self.resync or self.last_state is None:
+            self.counts["not_connected"] += 1
+            return [], "the AGV is not connected (or resuming)"
+        if self.cancel_id is not None:
+            self.counts["not_covering"] += 1
+            return [], "cancelling the order: waiting for the AGV to stop"
+        st = self.last_state
+        segs = authority.segments
+        s_agv = authority.locate(self.graph, st.edge, st.position)
+        if s_agv is None:
+            self.counts["not_covering"] += 1
+            return self._shrink(now, f"the route does not cover the AGV at {st.edge}:{st.position:.4g}")
+        s_lim = authority.length
+        if self.planner.active:
+            s_end = locate_directed(self.graph, segs, self.planner.base_end, self.planner.base_direction)
+            if s_end is None or s_end > s_lim + TOL or s_end < s_agv - 1e-6:
+                self.counts["not_covering"] += 1
+                return self._shrink(now, "the authority ends short of (or away from) the released base")
+        k = authority.point_at(s_agv)[0]
+        v = max([abs(x) for x in speeds[k:]] or [0.0])
+        lead = v * self.lead_time + stopping_distance(v, self.deceleration)
+        s_to = min(s_lim, s_agv + lead)
+        out = []
+        if v > 0.0:
+            order = self.planner.plan(segs, speeds, s_agv, s_to, lambda: self.header.make("order", now))
+            if order is not None:
+                out.append(("order", order))
+                self.counts["orders"] += 1
+        self.held = authority
+        self.counts["accepted"] += 1
+        if v == 0.0:
+            # The supervisor stops the AGV: brake now (as a vehicle node does), not at the base end.
+            if not self.paused:
+                self.paused = True
+                out.append(self._action("stopPause", now))
+        elif self.paused or (self.last_msg or {}).get("paused"):
+            self.paused = False
+            out.append(self._action("startPause", now))
+        return out, None
+
+    def _shrink(self, now: float, why: str) -> tuple[list, str]:
+        self.last_refusal = why
+        if self.planner.active:
+            return [self._action("cancelOrder", now)], why
+        return [], why
+
+    def tick(self, now: float) -> list:
+        """Pause the AGV when the authority it holds has expired (a vehicle node brakes then)."""
+        if self.held is not None and now >= self.held.expiry and not self.paused and self.online:
+            self.paused = True
+            self.counts["expiry_pauses"] += 1
+            return [self._action("stopPause", now)]
+        return []
+
+    def status(self) -> dict:
+        a = self.held
+        return {"agv_id": self.agv_id, "state": self.mode, "reason": self.reason, "vda5050": True,
+                "serialNumber": self.serial, "connection": self.connection, "broker": self.broker_up,
+                "edge": None if self.last_state is None else self.last_state.edge,
+                "position": None if self.last_state is None else self.last_state.position,
+                "commands": self.counts["accepted"], "refused": self.counts["refused_messages"],
+                "outdated": self.counts["outdated"], "expired": self.counts["expired"],
+                "not_covering": self.counts["not_covering"], "orders": self.counts["orders"],
+                "order": self.planner.order_id, "order_update": self.planner.update_id,
+                "expiry_pauses": self.counts["expiry_pauses"], "last_refusal": self.last_refusal,
+                "agv_errors": self.agv_errors[-3:], "protective_stops": self.protective_stops,
+                "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
+                                                     "edges": a.edges}}

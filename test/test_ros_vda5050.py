@@ -1,0 +1,75 @@
+"""The circulating demo through the VDA 5050 bridge: two simulated VDA 5050 AGVs, a real broker.
+
+mosquitto (started here on a free loopback port with its own config in tmp_path, ended by its
+PID), two `agv vda5050 agv` processes, the `vda5050_bridge` node and the supervisor. Checked:
+docking events with every separation at or above min_separation (stamped states), then a
+broker restart: the supervisor stops (the states go stale), and after the restart the AGVs'
+orders are cleanly restarted and the docking events go on, still with no violation.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from agv_graph_control.vda5050.broker import INSTALL_HINT, Broker, find_mosquitto
+
+pytestmark = pytest.mark.skipif(find_mosquitto() is None,
+                                reason=f"needs the MQTT broker mosquitto: {INSTALL_HINT}")
+
+MIN_SEP = 0.1
+
+
+def _agv(processes, serial: str, edge: str, position: float, port: int):
+    return processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "agv",
+                            "--serial", serial, "--edge", edge, "--position", str(position),
+                            "--port", str(port)], f"agv_{serial}")
+
+
+def _alive(processes) -> None:
+    dead = processes.dead()
+    if dead:
+        raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
+
+
+def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_probe, tmp_path):
+    broker = Broker(tmp_path / "broker").start()
+    try:
+        agvs = [_agv(processes, "x", "e1", 0.2, broker.port), _agv(processes, "y", "e1", 0.6, broker.port)]
+        bridge = processes.node("vda5050_bridge", "vda5050_bridge",
+                                {"agv_ids": ["x", "y"], "broker_port": broker.port})
+        processes.node("supervisor", "supervisor",
+                       {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
+                        "min_separation": MIN_SEP, "dock_tol": 0.001})
+        ros_probe.check = lambda: _alive(processes)
+        syms = ros_probe.wait_for_events(4, timeout=60.0)
+        sep = ros_probe.min_separation()
+        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        before = len(ros_probe.stops())
+        status = ros_probe.statuses()
+        assert status["x"]["vda5050"] and status["x"]["orders"] > 0, status
+
+        broker.stop()
+        ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
+                                       for s in ros_probe.stops()[before:]), 30.0,
+                           "the supervisor's protective stop for stale states")
+        ros_probe.wait_for(lambda: all(d.get("state") == "protective_stop" and "broker" in (d.get("reason") or "")
+                                       for d in ros_probe.statuses().values()), 30.0,
+                           "both AGVs reported stopped for the lost broker")
+        for p in agvs:
+            p.wait_for_log("lost the broker", 30.0)
+
+        broker.start()
+        n = len(ros_probe.symbols())
+        ros_probe.wait_for_events(n + 3, timeout=60.0)
+        sep = ros_probe.min_separation()
+        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        status = ros_probe.statuses()
+        for i in ("x", "y"):
+            assert status[i]["connection"] == "ONLINE" and status[i]["broker"], status[i]
+        assert "lost the MQTT broker" in bridge.log()
+        print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
+              f"min separation {sep:.4f}; statuses {status}")
+    finally:
+        broker.stop()

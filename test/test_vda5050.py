@@ -1,0 +1,364 @@
+"""VDA 5050 core (no ROS, no broker): schemas, sequencing, refusals, the authority -> order mapping.
+
+The simulated AGV and the bridge's core are wired together here by plain function calls, the
+messages encoded and decoded as on the wire.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+
+import pytest
+
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.movement_authority import (TOL, default_deceleration, grant, point_to_region,
+                                                          route_speeds)
+from agv_graph_control.graph import load_graph
+from agv_graph_control.vda5050.agv import SimulatedAgv
+from agv_graph_control.vda5050.bridge import VdaVehicle
+from agv_graph_control.vda5050.mapping import locate_directed
+from agv_graph_control.vda5050.protocol import (Header, MessageError, Sequencer, decode, encode,
+                                                 format_timestamp, parse_timestamp, parse_topic, topic_name)
+from agv_graph_control.vda5050.schemas import SCHEMAS, TOPICS, schema_errors
+
+G = load_graph("Y")
+DEC = default_deceleration(1.0)
+T0 = 1_800_000_000.0
+
+
+class Loop:
+    """One simulated AGV and the bridge's `VdaVehicle` for it, messages passed by hand."""
+
+    def __init__(self, edge="e1", position=0.5):
+        self.t = T0
+        self.agv = SimulatedAgv(G, "acme", "x", edge, position, 1.0, DEC, "Y")
+        self.br = VdaVehicle("x", G, "acme", "x", DEC, map_id="Y")
+        self.br.broker_back()
+        self.refusals = []
+        self.deliver(self.br.on_message("connection", encode(self.agv.connection("ONLINE", self.t)), self.t)[0])
+        self.state()
+
+    def deliver(self, out):
+        for topic, msg in out:
+            why = self.agv.on_message(topic, encode(msg), self.t)
+            if why:
+                self.refusals.append(why)
+
+    def state(self):
+        out, why = self.br.on_message("state", encode(self.agv.state(self.t)), self.t)
+        assert why is None, why
+        self.deliver(out)
+        return self.br.state_for_supervisor()
+
+    def step(self, dt=0.02):
+        self.t += dt
+        self.agv.step(dt)
+        self.deliver(self.br.tick(self.t))
+        return self.state()
+
+    def command(self, motion, claims=None):
+        got = self.br.state_for_supervisor()
+        assert got is not None
+        st, _ = got
+        a, m = grant(G, st, motion, claims or {}, 0.1, 0.5, DEC, 1.0)
+        out, why = self.br.offer(a, route_speeds(a, m), self.t)
+        self.deliver(out)
+        return a, why, out
+
+
+def order_msg(header, order_id="o1", update=0, nodes=None, edges=None):
+    nodes = nodes if nodes is not None else [
+        {"nodeId": "e1@0.5", "sequenceId": 0, "released": True, "actions": []},
+        {"nodeId": "e1@0.8", "sequenceId": 2, "released": True, "actions": []}]
+    edges = edges if edges is not None else [
+        {"edgeId": "e1", "sequenceId": 1, "released": True, "startNodeId": nodes[0]["nodeId"],
+         "endNodeId": nodes[-1]["nodeId"], "maxSpeed": 0.5, "actions": []}]
+    return {**header.make("order", T0), "orderId": order_id, "orderUpdateId": update, "nodes": nodes, "edges": edges}
+
+
+# ---------------------------------------------------------------------- framing
+def test_topic_names_follow_interface_version_manufacturer_serial_topic():
+    assert topic_name("uagv", "acme", "x", "order") == "uagv/v2/acme/x/order"
+    assert parse_topic("uagv/v2/acme/x/state") == ("uagv", "v2", "acme", "x", "state")
+    with pytest.raises(ValueError, match="MQTT topic level"):
+        topic_name("uagv", "ac/me", "x", "order")
+    with pytest.raises(ValueError, match="unknown VDA 5050 topic"):
+        topic_name("uagv", "acme", "x", "orders")
+    with pytest.raises(MessageError, match="topic"):
+        parse_topic("uagv/v2/acme/x/y/state")
+
+
+def test_timestamps_round_trip_and_bad_ones_are_refused():
+    assert parse_timestamp(format_timestamp(T0 + 0.123456)) == pytest.approx(T0 + 0.123456, abs=1e-6)
+    assert parse_timestamp("1991-03-11T11:40:03.12Z") == pytest.approx(668691603.12)
+    for bad in ("2026-12-15 10:00:00", "yesterday", 17):
+        with pytest.raises(MessageError, match="ISO 8601"):
+            parse_timestamp(bad)
+
+
+def test_every_message_the_agv_and_the_bridge_send_is_valid_and_every_schema_is_checked():
+    loop = Loop()
+    agv = loop.agv
+    sent = {"state": agv.state(T0), "connection": agv.connection("ONLINE", T0),
+            "visualization": agv.visualization(T0), "factsheet": agv.factsheet(T0, 0.02)}
+    loop.step()
+    _, _, out = loop.command(Motion("e1", 0.5))
+    kinds = {k: m for k, m in out}
+    assert "order" in kinds
+    sent["order"] = kinds["order"]
+    sent["instantActions"] = loop.br._action("stopPause", T0)[1]
+    assert set(sent) == set(TOPICS) == set(SCHEMAS)
+    for topic, msg in sent.items():
+        assert schema_errors(topic, msg) == [], topic
+        decode(topic, encode(msg))
+    # A required field missing, a wrong enum, a wrong type: each named.
+    bad = dict(sent["state"])
+    del bad["driving"]
+    assert any("'driving' is a required property" in e for e in schema_errors("state", bad))
+    bad = dict(sent["connection"], connectionState="GONE")
+    assert any(e.startswith("connectionState:") for e in schema_errors("connection", bad))
+    bad = json.loads(json.dumps(sent["order"]))
+    bad["nodes"][0]["sequenceId"] = "zero"
+    assert any(e.startswith("nodes[0].sequenceId:") for e in schema_errors("order", bad))
+
+
+def test_header_ids_must_increase_per_topic_and_a_restarted_sender_starts_again():
+    seq = Sequencer()
+    h = Header("acme", "x")
+    m0, m1, m2 = (dict(h.make("state", T0 + k), _t=T0 + k) for k in range(3))
+    assert seq.check("state", m1) is None
+    assert "duplicate" in seq.check("state", dict(m1))
+    assert "out of order" in seq.check("state", m0)
+    assert seq.check("order", dict(m0)) is None  # per topic
+    assert seq.check("state", m2) is None
+    restarted = dict(Header("acme", "x").make("state", T0 + 10), _t=T0 + 10)
+    assert seq.check("state", restarted) is None
+    replayed = dict(restarted, headerId=0, _t=T0 + 5)  # an older "restart": a replay
+    assert "duplicate" in seq.check("state", replayed)
+
+
+def test_decode_refuses_junk_other_agvs_and_other_versions():
+    h = Header("acme", "x")
+    with pytest.raises(MessageError, match="not JSON"):
+        decode("order", b"{nope")
+    with pytest.raises(MessageError, match="JSON object"):
+        decode("order", b"[1, 2]")
+    with pytest.raises(MessageError, match="schema violation"):
+        decode("order", encode({**h.make("order", T0), "orderId": "o"}))
+    with pytest.raises(MessageError, match="serialNumber 'x' is not this AGV's"):
+        decode("order", encode(order_msg(h)), "acme", "z")
+    with pytest.raises(MessageError, match="major version 2"):
+        decode("order", encode(dict(order_msg(h), version="1.1.0")))
+
+
+# ---------------------------------------------------------------------- the AGV refuses
+def test_refused_orders_never_move_the_agv_and_say_why():
+    agv = SimulatedAgv(G, "acme", "x", "e1", 0.5, 1.0, DEC, "Y")
+    h = Header("acme", "x")
+
+    def run(msg, topic="order"):
+        why = agv.on_message(topic, encode(msg) if isinstance(msg, dict) else msg, T0)
+        for _ in range(10):
+            agv.step(0.02)
+        return why
+
+    cases = [
+        (b"not json", "not JSON"),
+        ({**h.make("order", T0), "orderId": "o1"}, "schema violation"),
+        (order_msg(h, nodes=[{"nodeId": "e1@0.9", "sequenceId": 0, "released": True, "actions": []},
+                             {"nodeId": "e1@0.95", "sequenceId": 2, "released": True, "actions": []}]),
+         "first node e1@0.9 is 0.4 from the AGV"),
+        (order_msg(h, nodes=[{"nodeId": "e1@0.5", "sequenceId": 0, "released": True, "actions": []},
+                             {"nodeId": "v2", "sequenceId": 2, "released": True, "actions": []}]),
+         "node v2 is not on edge e1"),
+        (order_msg(h, nodes=[{"nodeId": "e1@0.5", "sequenceId": 0, "released": True, "actions": []},
+                             {"nodeId": "e1@0.8", "sequenceId": 1, "released": True, "actions": []}]),
+         "alternate by sequenceId"),
+    ]
+    for msg, reason in cases:
+        why = run(msg)
+        assert why is not None and reason in why, (why, reason)
+        assert (agv.kin.edge, agv.kin.position) == ("e1", 0.5)
+    assert [e["errorType"] for e in agv.state(T0)["errors"]][-2:] == ["orderError", "orderError"]
+    # A replayed header is refused even when the order itself is fine.
+    good = order_msg(h)
+    assert run(dict(good, headerId=0)) is not None and (agv.kin.edge, agv.kin.position) == ("e1", 0.5)
+    assert run(good) is None
+    assert agv.kin.position == pytest.approx(0.5 + 10 * 0.02 * 0.5)
+    # Same orderId: an older update is refused, a repeated one discarded, one that does not
+    # start at the last base node refused; a new orderId while the order is active refused.
+    up_nodes = [{"nodeId": "e1@0.8", "sequenceId": 2, "released": True, "actions": []},
+                {"nodeId": "v1", "sequenceId": 4, "released": True, "actions": []}]
+    up_edges = [{"edgeId": "e1", "sequenceId": 3, "released": True, "startNodeId": "e1@0.8", "endNodeId": "v1",
+                 "maxSpeed": 0.5, "actions": []}]
+    up2 = order_msg(h, update=2, nodes=up_nodes, edges=up_edges)
+    assert run(up2) is None
+    pos = agv.kin.position
+    assert "orderUpdateId 1 is older" in run(order_msg(h, update=1, nodes=up2["nodes"], edges=up2["edges"]))
+    assert run(dict(up2, headerId=h.make("order", T0)["headerId"])) is None  # same update: discarded
+    bad_stitch = order_msg(h, update=3, nodes=[dict(n, sequenceId=n["sequenceId"] + 2) for n in up_nodes],
+                           edges=[dict(up_edges[0], sequenceId=5)])
+    assert "must start at the last base node" in run(bad_stitch)
+    assert "still active" in run(order_msg(h, order_id="o2"))
+    assert agv.kin.position > pos  # only the accepted base moved it
+    assert agv.state(T0)["orderUpdateId"] == 2
+
+
+def test_instant_actions_pause_resume_and_cancel():
+    agv = SimulatedAgv(G, "acme", "x", "e1", 0.5, 1.0, DEC, "Y")
+    h = Header("acme", "x")
+    assert agv.on_message("order", encode(order_msg(h)), T0) is None
+
+    def act(kind):
+        return agv.on_message("instantActions", encode({**h.make("instantActions", T0), "actions": [
+            {"actionId": f"a{kind}", "actionType": kind, "blockingType": "HARD"}]}), T0)
+
+    agv.step(0.1)
+    assert act("stopPause") is None
+    for _ in range(20):
+        agv.step(0.02)
+    here = agv.kin.position
+    agv.step(0.1)
+    assert agv.kin.position == here and agv.state(T0)["paused"]
+    act("startPause")
+    agv.step(0.1)
+    assert agv.kin.position > here
+    act("cancelOrder")
+    for _ in range(20):
+        agv.step(0.02)
+    st = agv.state(T0)
+    assert st["nodeStates"] == [] and st["edgeStates"] == [] and not st["driving"]
+    assert any(a["actionType"] == "cancelOrder" and a["actionStatus"] == "FINISHED" for a in st["actionStates"])
+    act("liftFork")
+    assert agv.state(T0)["actionStates"][-1]["actionStatus"] == "FAILED"
+
+
+# ---------------------------------------------------------------------- the mapping
+def test_an_authority_becomes_an_order_whose_base_ends_at_the_limit_and_updates_extend_it():
+    loop = Loop("e1", 0.5)
+    a, why, out = loop.command(Motion("e1", -1.0, "e2", 1.0))
+    assert why is None
+    (kind, order), = [o for o in out if o[0] == "order"]
+    base = [n for n in order["nodes"] if n["released"]]
+    horizon = [n for n in order["nodes"] if not n["released"]]
+    assert base[0]["nodeId"] == "e1@0.5" and base[0]["sequenceId"] == 0
+    lead = 1.0 * loop.br.lead_time + 1.0 / (2 * DEC)
+    assert base[-1]["nodeId"] == f"e1@{0.5 - lead!r}"
+    # The horizon is the rest of the route: to v0 and along e2 up to the authority's limit, then to v2.
+    assert [n["nodeId"] for n in horizon][0] == "v0"
+    assert horizon[-1]["nodeId"] == "v2" and a.limit[0] == "e2"
+    assert [e["sequenceId"] for e in order["edges"]] == [n["sequenceId"] + 1 for n in order["nodes"][:-1]]
+    assert all(e["maxSpeed"] == 1.0 for e in order["edges"])
+    for _ in range(5):
+        loop.step()
+    a2, why, out = loop.command(Motion("e1", -1.0, "e2", 1.0))
+    (kind, update), = [o for o in out if o[0] == "order"]
+    assert update["orderId"] == order["orderId"] and update["orderUpdateId"] == 1
+    assert update["nodes"][0]["nodeId"] == base[-1]["nodeId"]
+    assert update["nodes"][0]["sequenceId"] == base[-1]["sequenceId"]
+    assert loop.refusals == []
+    assert loop.agv.state(loop.t)["orderUpdateId"] == 1
+
+
+def test_the_agv_state_becomes_the_stamped_state_with_the_held_stamp():
+    loop = Loop("e1", 0.5)
+    a, _, _ = loop.command(Motion("e1", 1.0))
+    got = None
+    for _ in range(10):
+        got = loop.step()
+    st, held = got
+    assert held == a.stamp or held > a.stamp - 1  # the stamp of an authority it was given
+    assert st.edge == loop.agv.kin.edge and st.position == pytest.approx(loop.agv.kin.position, abs=1e-9)
+    assert st.velocity == pytest.approx(loop.agv.kin.velocity) and st.velocity > 0
+    assert st.stamp == pytest.approx(loop.t, abs=1e-6)
+
+
+def test_a_shorter_authority_cancels_the_order_and_an_expired_one_pauses():
+    loop = Loop("e1", 0.2)
+    loop.command(Motion("e1", 1.0))
+    for _ in range(5):
+        loop.step()
+        loop.command(Motion("e1", 1.0))
+    # Another AGV's claim just ahead: the new authority ends short of the released base.
+    claims = {"y": [("e1", 0.42, 0.42)]}
+    loop.step()
+    a, why, out = loop.command(Motion("e1", 1.0), claims)
+    assert why is not None and "short of" in why and [m["actions"][0]["actionType"] for k, m in out] == ["cancelOrder"]
+    for _ in range(20):
+        loop.step()
+    assert loop.br.planner.order_id is None and loop.br.held is None
+    assert loop.agv.kin.velocity == 0.0 and loop.agv.kin.position < 0.42 - 0.1 + 0.11
+    # Resumes with a new order; then no more commands: the authority expires -> stopPause.
+    a, why, out = loop.command(Motion("e1", 1.0))
+    assert why is None and [k for k, _ in out] == ["order"]
+    assert out[0][1]["orderId"] != "x-1"
+    pauses = 0
+    for _ in range(40):
+        loop.step()
+        pauses = loop.br.counts["expiry_pauses"]
+    assert pauses == 1 and loop.agv.paused and loop.agv.kin.velocity == 0.0
+    assert loop.agv.kin.position <= a.limit[1] + TOL
+
+
+def test_a_broken_connection_makes_the_state_stale_and_the_resume_is_clean():
+    loop = Loop("e1", 0.2)
+    loop.command(Motion("e1", 1.0))
+    loop.step()
+    will = loop.agv.connection("CONNECTIONBROKEN", loop.t)
+    will["headerId"] = 0  # a last will carries the headerId of its connect: taken all the same
+    out, why = loop.br.on_message("connection", encode(will), loop.t)
+    assert why is None and [m["actions"][0]["actionType"] for _, m in out] == ["stopPause"]
+    loop.deliver(out)
+    assert loop.step() is None  # no state for the supervisor: it sees it go stale
+    loop.br.on_message("connection", encode(loop.agv.connection("ONLINE", loop.t)), loop.t)
+    # The order left from before the break is cancelled before states flow again.
+    assert loop.step() is None
+    for _ in range(20):
+        if loop.step() is not None:
+            break
+    st, held = loop.br.state_for_supervisor()
+    assert held == 0.0 and loop.br.planner.order_id is None and not loop.agv.has_order
+    a, why, out = loop.command(Motion("e1", 1.0))
+    assert why is None and [k for k, _ in out] == ["order", "instantActions"]  # new order, startPause
+
+
+def test_invalid_state_messages_are_refused_and_not_forwarded():
+    loop = Loop("e1", 0.5)
+    st0 = loop.br.state_for_supervisor()
+    msg = loop.agv.state(loop.t + 0.02)
+    msg["lastNodeSequenceId"] = -1
+    out, why = loop.br.on_message("state", encode(msg), loop.t + 0.02)
+    assert "schema violation" in why and "lastNodeSequenceId" in why
+    msg = loop.agv.state(loop.t + 0.04)
+    msg["agvPosition"]["x"] += 1.0
+    out, why = loop.br.on_message("state", encode(msg), loop.t + 0.04)
+    assert "off the guide-path graph" in why
+    assert loop.br.state_for_supervisor() == st0
+    assert loop.br.status()["refused"] == 2
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_agv_stays_on_the_route_of_the_authority_the_bridge_holds(seed):
+    """Random speeds, stops and claims: the AGV is always inside the held authority's route."""
+    rng = random.Random(seed)
+    loop = Loop("e1", 0.5)
+    speed = -0.8
+    for k in range(300):
+        got = loop.step(rng.choice((0.01, 0.02, 0.03)))
+        st, held = got
+        if loop.br.held is not None:
+            a = loop.br.held
+            off = point_to_region(G, loop.agv.kin.edge, loop.agv.kin.position, a.intervals())
+            assert off <= 1e-9, (k, a, loop.agv.kin.edge, loop.agv.kin.position)
+        if rng.random() < 0.15:
+            speed = rng.choice((-1.0, -0.5, -0.1, 0.0, 0.3, 1.0))
+        claims = {"y": [("e3", 0.3, 0.3)]} if rng.random() < 0.2 else {}
+        if rng.random() < 0.9:  # some commands are lost
+            if st.edge == "e1":
+                m = Motion("e1", speed, "e2", abs(speed)) if speed < 0 else Motion("e1", speed)
+            else:
+                m = Motion(st.edge, speed)
+            loop.command(m, claims)
+    assert loop.refusals == [], loop.refusals[:3]
+    assert loop.br.counts["orders"] > 10
