@@ -29,6 +29,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-paho-mqtt</exec_depend>
+  <exec_depend>python3-jsonschema</exec_depend>
+  <exec_depend>mosquitto</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -6,7 +6,7 @@ from setuptools import find_packages, setup
 
 PACKAGE = "agv_graph_control"
 #: Node executables: ``ros2 run agv_graph_control <name>``.
-NODES = ("vehicle", "supervisor", "monitor", "scheduler")
+NODES = ("vehicle", "supervisor", "monitor", "scheduler", "vda5050_bridge")
 
 
 def files(pattern):

@@ -23,7 +23,11 @@ import sys
 from pathlib import Path
 
 #: Executables the runner can start.
-NODE_KINDS = ("vehicle", "supervisor", "scheduler")
+NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv")
+#: A ``vda5050agv_<id>`` section is a simulated VDA 5050 AGV instead of a vehicle node (not a
+#: ROS node: `agv vda5050 agv`); the runner adds a broker and one ``vda5050_bridge`` node.
+VDA5050_AGV_PARAMETERS = frozenset({"agv_id", "graph", "initial_edge", "initial_position", "max_speed",
+                                    "deceleration", "rate_hz"})
 DEFAULT_CONFIG = "circulating"
 
 
@@ -104,6 +108,8 @@ def known_parameters(kind: str) -> frozenset:
     ``self.declare_parameter("NAME", ...)``), so that a new parameter is known as soon
     as a node declares it; test_cli_errors checks the list against a running node.
     """
+    if kind == "vda5050agv":
+        return VDA5050_AGV_PARAMETERS | _BUILTIN_PARAMETERS
     spec = importlib.util.find_spec(f"agv_graph_control.nodes.{kind}")
     tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
     names = set(_BUILTIN_PARAMETERS)
@@ -180,7 +186,7 @@ def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
                           f"other's ends; give at most {shortest:g}")
     vehicles = []
     for name, kind, params in nodes:
-        if kind != "vehicle":
+        if kind not in ("vehicle", "vda5050agv"):
             continue
 
         def get(key, default, params=params):

@@ -7,6 +7,7 @@ connect a real AGV.
 from __future__ import annotations
 
 import math
+import os
 import sys
 
 
@@ -30,6 +31,10 @@ def _agv(args) -> int:
         print(f"agv vda5050 agv: error: {exc}", file=sys.stderr)
         return 2
     decel = args.deceleration or default_deceleration(args.max_speed)
+    if os.environ.get("AGV_RUNNER_PID"):  # started by `agv run`: end with it, however it ends
+        from agv_graph_control.nodes.common import watch_runner
+
+        watch_runner(lambda text: print(text, flush=True))
     agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
                        args.map_id or graph.name or "graph")
     return run_agv(agv, args.host, args.port, args.rate_hz, args.interface, duration=args.duration,

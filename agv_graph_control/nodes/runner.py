@@ -72,6 +72,41 @@ class Child(NodeProcess):
                          pass_fds=() if parent_pipe is None else (parent_pipe,))
 
 
+def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None):
+    """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node.
+
+    Returns ``(broker, processes)``; the processes end with the runner like its other children.
+    """
+    from agv_graph_control.process_client import node_command
+    from agv_graph_control.vda5050.broker import Broker
+
+    broker = Broker(log_dir / "mosquitto").start()
+    env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
+    extra = {}
+    if parent_pipe is not None:
+        env[RUNNER_PIPE_ENV] = str(parent_pipe)
+        extra["pass_fds"] = (parent_pipe,)
+    procs, ids = [], []
+    flags = {"max_speed": "--max-speed", "deceleration": "--deceleration", "rate_hz": "--rate-hz"}
+    for name, _, p in vda_nodes:
+        agv_id = str(p.get("agv_id", "x"))
+        ids.append(agv_id)
+        args = [sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "agv", "--serial", agv_id,
+                "--edge", str(p.get("initial_edge", "e1")), "--position", str(p.get("initial_position", 0.5)),
+                "--graph", str(p.get("graph", graph)), "--port", str(broker.port)]
+        for key, flag in flags.items():
+            if key in p:
+                args += [flag, str(p[key])]
+        proc = NodeProcess(name, args, log_dir / f"{name}.log", env=env, **extra)
+        proc.kind = "vda5050agv"
+        procs.append(proc)
+    bridge = NodeProcess("vda5050_bridge", node_command("vda5050_bridge", "vda5050_bridge", params={
+        "agv_ids": ids, "broker_port": broker.port, "graph": graph}), log_dir / "vda5050_bridge.log",
+        env=env, **extra)
+    bridge.kind = "vda5050_bridge"
+    return broker, procs + [bridge]
+
+
 def stop_children(children, timeout: float = 5.0) -> None:
     """SIGINT every child, wait up to ``timeout``, then SIGKILL what is left (by PID)."""
     stop_all(children, timeout)
@@ -111,6 +146,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         recorder = RunRecorder(record, {"source": "agv run", "config": str(config), "agv_ids": ids,
                                         "graph": graph, "min_separation": min_sep})
     children = []
+    broker = None
     watch_read, watch_write = os.pipe()
     context = rclpy.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -125,7 +161,11 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                                                 Parameter("graph", value=graph)])
         executor.add_node(node)
         children = [Child(name, kind, params_path, logs, watch_read, (remaps or {}).get(name, ()))
-                    for name, kind, _ in nodes]
+                    for name, kind, _ in nodes if kind != "vda5050agv"]
+        vda = [n for n in nodes if n[1] == "vda5050agv"]
+        if vda:
+            broker, extra = start_vda5050(vda, graph, logs, watch_read)
+            children += extra
         os.close(watch_read)
         watch_read = None
         start = time.monotonic()
@@ -161,6 +201,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         events = [e.get("symbol") for e in node.events]
     finally:
         stop_children(children)
+        if broker is not None:
+            broker.stop()
         for fd in (watch_read, watch_write):
             if fd is not None:
                 os.close(fd)

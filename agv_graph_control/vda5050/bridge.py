@@ -33,6 +33,8 @@ from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, 
 
 #: Seconds of travel at the commanded speed released beyond the AGV (plus the stopping distance).
 DEFAULT_LEAD_TIME = 0.2
+#: An order or update the AGV's state has not acknowledged after this long (s) was lost or refused.
+ACK_TIMEOUT = 0.5
 
 
 class VdaVehicle:
@@ -77,6 +79,7 @@ class VdaVehicle:
         self.agv_errors: list = []
         self.mode, self.reason = "waiting", "no state from the AGV yet"
         self.protective_stops = 0
+        self.pending: collections.deque = collections.deque()   # (orderId, orderUpdateId, time sent)
 
     def _set_mode(self, mode: str, reason: str | None) -> None:
         if mode == "protective_stop" and self.mode != "protective_stop":
@@ -174,11 +177,23 @@ class VdaVehicle:
                 self.planner.clear()
                 self.held = None
                 self.resync = False
-        if self.cancel_id is None and not has_order and self.planner.active and not msg["driving"] \
-                and msg.get("orderId") != self.planner.order_id:
-            # The AGV lost the order it was sent (restarted): start afresh.
-            self.planner.clear()
-            self.held = None
+        pending = self.pending
+        while pending and (pending[0][0] != self.planner.order_id or (
+                msg.get("orderId") == pending[0][0] and msg.get("orderUpdateId", -1) >= pending[0][1])):
+            pending.popleft()
+        if pending and now - pending[0][2] > ACK_TIMEOUT and self.cancel_id is None and not self.resync:
+            # An order (update) sent was lost or refused: what the AGV holds is a prefix of what
+            # this bridge released, so it is still inside the held authority; start afresh.
+            self.counts["orders_not_taken"] += 1
+            errs = "; ".join(e.get("errorDescription", e["errorType"]) for e in msg.get("errors", [])[-1:])
+            self.last_refusal = (f"order {pending[0][0]} update {pending[0][1]} not taken by the AGV within "
+                                 f"{ACK_TIMEOUT:g} s{f' ({errs})' if errs else ''}: restarting the order")
+            pending.clear()
+            if has_order:
+                out.append(self._action("cancelOrder", now))
+            else:
+                self.planner.clear()
+                self.held = None
         if not self.online:
             self._set_mode("protective_stop", f"AGV connection {self.connection}" if self.broker_up
                            else "MQTT broker unreachable")
@@ -233,6 +248,7 @@ class VdaVehicle:
             order = self.planner.plan(segs, speeds, s_agv, s_to, lambda: self.header.make("order", now))
             if order is not None:
                 out.append(("order", order))
+                self.pending.append((order["orderId"], order["orderUpdateId"], now))
                 self.counts["orders"] += 1
         self.held = authority
         self.counts["accepted"] += 1
