@@ -362,3 +362,46 @@ def test_the_agv_stays_on_the_route_of_the_authority_the_bridge_holds(seed):
             loop.command(m, claims)
     assert loop.refusals == [], loop.refusals[:3]
     assert loop.br.counts["orders"] > 10
+
+
+def test_a_lost_order_update_is_noticed_and_the_order_restarted():
+    from agv_graph_control.vda5050.bridge import ACK_TIMEOUT
+
+    loop = Loop("e1", 0.2)
+    loop.command(Motion("e1", 1.0))
+    for _ in range(3):
+        loop.step()
+        loop.command(Motion("e1", 1.0))
+    real = loop.deliver
+    loop.deliver = lambda out: real([o for o in out if o[0] != "order"])  # updates lost on the way
+    for _ in range(int(ACK_TIMEOUT / 0.02) + 10):
+        loop.step()
+        loop.command(Motion("e1", 1.0))
+    assert loop.br.counts["orders_not_taken"] >= 1 and "not taken by the AGV" in loop.br.last_refusal
+    loop.deliver = real
+    for _ in range(30):
+        loop.step()
+        loop.command(Motion("e1", 1.0))
+    assert loop.agv.kin.velocity > 0 and loop.agv.order_id == loop.br.planner.order_id != "x-1"
+
+
+def test_the_runner_config_with_vda5050_agvs_is_checked_like_vehicles(tmp_path):
+    from agv_graph_control.cli.run import (ConfigError, check_parameters, check_system, find_config,
+                                           read_config, run_settings)
+
+    path = find_config("circulating_vda5050")
+    nodes, common = read_config(path)
+    assert sorted(k for _, k, _ in nodes) == ["supervisor", "vda5050agv", "vda5050agv"]
+    settings = run_settings(nodes, common, path)
+    check_parameters(nodes, common, path)
+    assert [v["agv_id"] for v in check_system(nodes, common, settings, path)] == ["x", "y"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(path.read_text().replace("initial_position: 0.6", "initial_position: 0.25"))
+    nodes, common = read_config(bad)
+    with pytest.raises(ConfigError, match="under min_separation"):
+        check_system(nodes, common, run_settings(nodes, common, bad), bad)
+    bad.write_text(path.read_text().replace("initial_edge: \"e1\"\n    initial_position: 0.2",
+                                            "initial_edge: \"e1\"\n    state_file: x.json\n    initial_position: 0.2"))
+    nodes, common = read_config(bad)
+    with pytest.raises(ConfigError, match="unknown parameter 'state_file'"):
+        check_parameters(nodes, common, bad)
