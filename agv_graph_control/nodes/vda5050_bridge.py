@@ -158,9 +158,10 @@ class Vda5050BridgeNode(Node):
             self._send(agv_id, out)
             if why is not None:
                 self.get_logger().warning(f"{agv_id}: refused {kind}: {why}", throttle_duration_sec=2.0)
-            if v.connection != before:
-                log = self.get_logger().info if v.connection == "ONLINE" else self.get_logger().warning
-                log(f"{agv_id}: connection {v.connection}")
+            if v.connection != before and v.connection == "ONLINE":
+                self.get_logger().info(f"{agv_id}: connection ONLINE")
+            elif v.connection != before:
+                self.get_logger().warning(f"{agv_id}: connection {v.connection}")
             if kind == "state" and why is None:
                 self.publish_state(agv_id)
             self.publish_status(agv_id)
