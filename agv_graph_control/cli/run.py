@@ -21,10 +21,15 @@ import sys
 from pathlib import Path
 
 # The parameters each node declares: its typed settings (test_cli_errors checks a running node).
-from agv_graph_control.control.settings import SupervisorSettings, known_parameters  # noqa: F401  (re-exported)
+from agv_graph_control.control.settings import BUILTIN_PARAMETERS, SupervisorSettings
+from agv_graph_control.control.settings import known_parameters as _node_parameters
 
 #: Executables the runner can start.
-NODE_KINDS = ("vehicle", "supervisor", "scheduler")
+NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv")
+#: A ``vda5050agv_<id>`` section is a simulated VDA 5050 AGV instead of a vehicle node (not a
+#: ROS node: `agv vda5050 agv`); the runner adds a broker and one ``vda5050_bridge`` node.
+VDA5050_AGV_PARAMETERS = frozenset({"agv_id", "graph", "initial_edge", "initial_position", "max_speed",
+                                    "deceleration", "rate_hz"})
 DEFAULT_CONFIG = "circulating"
 
 
@@ -99,6 +104,13 @@ _ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false Fal
                           .split())
 
 
+def known_parameters(kind: str) -> frozenset:
+    """Parameter names a config section of ``kind`` may set (`control.settings`; a VDA 5050 AGV its own)."""
+    if kind == "vda5050agv":
+        return VDA5050_AGV_PARAMETERS | BUILTIN_PARAMETERS
+    return _node_parameters(kind)
+
+
 def _nearest(name: str, known) -> str:
     close = difflib.get_close_matches(str(name), sorted(known), n=1, cutoff=0.5)
     return f"did you mean {close[0]!r}? " if close else ""
@@ -157,7 +169,7 @@ def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
                           f"other's ends; give at most {shortest:g}")
     vehicles = []
     for name, kind, params in nodes:
-        if kind != "vehicle":
+        if kind not in ("vehicle", "vda5050agv"):
             continue
 
         def get(key, default, params=params):
