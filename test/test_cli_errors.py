@@ -166,10 +166,13 @@ def test_a_min_separation_longer_than_an_edge_is_refused(tmp_path):
 def test_every_bundled_config_passes_the_checks():
     from agv_graph_control.cli.run import config_dirs
 
+    from agv_graph_control.cli.run_fleet import is_fleet_config, read_fleet_config
+
     configs = [c for d in config_dirs()[:1] for c in sorted(d.glob("*.yaml"))]
     assert len(configs) >= 5
     for c in configs:
-        assert _check(c)
+        # A fleet config (a top-level 'fleet:' section) has its own reader and checks.
+        assert read_fleet_config(c) if is_fleet_config(c) else _check(c)
 
 
 @pytest.fixture

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 # The parameters each node declares: its typed settings (test_cli_errors checks a running node).
+from agv_graph_control.cli._common import ConfigError, check_output_paths  # noqa: F401  (re-exported)
 from agv_graph_control.control.settings import BUILTIN_PARAMETERS, SupervisorSettings
 from agv_graph_control.control.settings import known_parameters as _node_parameters
 
@@ -31,10 +32,6 @@ NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv")
 VDA5050_AGV_PARAMETERS = frozenset({"agv_id", "graph", "initial_edge", "initial_position", "max_speed",
                                     "deceleration", "rate_hz"})
 DEFAULT_CONFIG = "circulating"
-
-
-class ConfigError(ValueError):
-    """A run config that cannot be used; the message says what would be right."""
 
 
 def config_dirs() -> list[Path]:
@@ -439,31 +436,6 @@ def parse_remaps(rules, names) -> dict:
             raise ConfigError(f"--remap {rule!r}: no node {node!r} in the config; nodes: {', '.join(names)}")
         out.setdefault(node, []).append(f"{src}:={dst}")
     return out
-
-
-def check_output_paths(record: str | None, log_dir: str | None) -> None:
-    """Refuse, before anything starts, a recording or log folder that cannot be written."""
-    if record:
-        folder = os.path.dirname(os.path.abspath(record))
-        if os.path.isdir(record):
-            raise ConfigError(f"--record {record}: is a folder; give a file path, e.g. "
-                              f"{os.path.join(record, 'run.jsonl')}")
-        if not os.path.isdir(folder):
-            raise ConfigError(f"--record {record}: folder {folder} does not exist; create it or give a "
-                              "file in an existing folder")
-        if not os.access(folder, os.W_OK):
-            raise ConfigError(f"--record {record}: folder {folder} is not writable; give a file in a "
-                              "writable folder")
-    if log_dir:
-        try:
-            os.makedirs(log_dir, exist_ok=True)
-            probe = os.path.join(log_dir, f".agv-write-test-{os.getpid()}")
-            with open(probe, "w", encoding="utf-8"):
-                pass
-            os.remove(probe)
-        except OSError as exc:
-            raise ConfigError(f"--log-dir {log_dir}: cannot write there ({exc.strerror or exc}); give a "
-                              "writable folder (it is created if missing)") from None
 
 
 def register(subparsers) -> None:

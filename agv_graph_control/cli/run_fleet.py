@@ -190,7 +190,7 @@ def handle(args, config: Path) -> int:
     k = getattr(args, "vehicles_per_process", None)
     try:
         spec = read_fleet_config(config, {"vehicles_per_process": k})
-        from agv_graph_control.cli.run import check_output_paths
+        from agv_graph_control.cli._common import check_output_paths
 
         check_output_paths(None, args.log_dir)
     except (FleetConfigError, ValueError) as exc:

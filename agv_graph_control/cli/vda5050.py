@@ -6,39 +6,13 @@ connect a real AGV.
 
 from __future__ import annotations
 
-import math
-import os
 import sys
 
 
 def _agv(args) -> int:
-    from agv_graph_control.control.movement_authority import default_deceleration
-    from agv_graph_control.graph import load_graph
-    from agv_graph_control.vda5050.agv import SimulatedAgv
-    from agv_graph_control.vda5050.mqtt import run_agv
-    from agv_graph_control.vda5050.protocol import topic_name
+    from agv_graph_control.nodes.vda5050_agv import run
 
-    for name in ("max_speed", "rate_hz"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            print(f"agv vda5050 agv: error: --{name.replace('_', '-')} {v}: give a positive number", file=sys.stderr)
-            return 2
-    try:
-        graph = load_graph(args.graph)
-        edge, position = graph.check_position(args.edge, args.position)
-        topic_name(args.interface, args.manufacturer, args.serial, "state")
-    except (OSError, ValueError) as exc:
-        print(f"agv vda5050 agv: error: {exc}", file=sys.stderr)
-        return 2
-    decel = args.deceleration or default_deceleration(args.max_speed)
-    if os.environ.get("AGV_RUNNER_PID"):  # started by `agv run`: end with it, however it ends
-        from agv_graph_control.nodes.common import watch_runner
-
-        watch_runner(lambda text: print(text, flush=True))
-    agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
-                       args.map_id or graph.name or "graph")
-    return run_agv(agv, args.host, args.port, args.rate_hz, args.interface, duration=args.duration,
-                   log=lambda text: print(text, flush=True))
+    return run(args)
 
 
 def _bridge(args) -> int:
@@ -88,13 +62,9 @@ def _broker(args) -> int:
 
 
 def _common(p) -> None:
-    from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, DEFAULT_MANUFACTURER
+    from agv_graph_control.nodes.vda5050_agv import add_common_arguments
 
-    p.add_argument("--host", default="127.0.0.1", help="MQTT broker host (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=1883, help="MQTT broker port (default 1883)")
-    p.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
-    p.add_argument("--manufacturer", default=DEFAULT_MANUFACTURER, help="VDA 5050 manufacturer (default %(default)s)")
-    p.add_argument("--interface", default=DEFAULT_INTERFACE, help="first topic level (default %(default)s)")
+    add_common_arguments(p)
 
 
 def register(subparsers) -> None:
@@ -106,16 +76,9 @@ def register(subparsers) -> None:
         "supervisor. See docs/vda5050.md.")
     sub = parser.add_subparsers(dest="vda_command", metavar="WHAT", required=True)
     agv = sub.add_parser("agv", help="run a simulated VDA 5050 AGV until Ctrl-C")
-    agv.add_argument("--serial", required=True, help="serialNumber (use the supervisor's AGV id, e.g. x)")
-    agv.add_argument("--edge", default="e1", help="start edge (default e1)")
-    agv.add_argument("--position", type=float, default=0.5, help="start distance from the edge's tail (default 0.5)")
-    agv.add_argument("--max-speed", dest="max_speed", type=float, default=1.0, help="speed limit (default 1)")
-    agv.add_argument("--deceleration", type=float, default=0.0,
-                     help="braking deceleration (default 0: stop from max speed within 1/16)")
-    agv.add_argument("--rate-hz", dest="rate_hz", type=float, default=50.0, help="state rate (default 50)")
-    agv.add_argument("--map-id", dest="map_id", default="", help="mapId (default: the graph's name)")
-    agv.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
-    _common(agv)
+    from agv_graph_control.nodes.vda5050_agv import add_arguments
+
+    add_arguments(agv)
     agv.set_defaults(func=_agv)
     bridge = sub.add_parser("bridge", help="run the vda5050_bridge ROS node until Ctrl-C")
     bridge.add_argument("--agv-ids", dest="agv_ids", nargs="+", default=["x", "y"],

@@ -91,7 +91,7 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
     for name, _, p in vda_nodes:
         agv_id = str(p.get("agv_id", "x"))
         ids.append(agv_id)
-        args = [sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "agv", "--serial", agv_id,
+        args = [sys.executable, "-m", "agv_graph_control.nodes.vda5050_agv", "--serial", agv_id,
                 "--edge", str(p.get("initial_edge", "e1")), "--position", str(p.get("initial_position", 0.5)),
                 "--graph", str(p.get("graph", graph)), "--port", str(broker.port)]
         for key, flag in flags.items():

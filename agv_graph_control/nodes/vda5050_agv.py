@@ -1,0 +1,79 @@
+"""The simulated VDA 5050 AGV as a process: `agv vda5050 agv`, and what `agv run` starts for a
+``vda5050agv_<id>`` section (``python -m agv_graph_control.nodes.vda5050_agv ...``).
+
+Not a ROS node: the package's vehicle kinematics behind MQTT (`vda5050.agv`, `vda5050.mqtt`). It
+lives beside the runner that starts it, so that nothing below the CLI starts the CLI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+
+def add_common_arguments(p) -> None:
+    """Broker, graph and topic options shared with `agv vda5050 bridge`."""
+    from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, DEFAULT_MANUFACTURER
+
+    p.add_argument("--host", default="127.0.0.1", help="MQTT broker host (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=1883, help="MQTT broker port (default 1883)")
+    p.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
+    p.add_argument("--manufacturer", default=DEFAULT_MANUFACTURER, help="VDA 5050 manufacturer (default %(default)s)")
+    p.add_argument("--interface", default=DEFAULT_INTERFACE, help="first topic level (default %(default)s)")
+
+
+def add_arguments(agv) -> None:
+    """The options of `agv vda5050 agv`."""
+    agv.add_argument("--serial", required=True, help="serialNumber (use the supervisor's AGV id, e.g. x)")
+    agv.add_argument("--edge", default="e1", help="start edge (default e1)")
+    agv.add_argument("--position", type=float, default=0.5, help="start distance from the edge's tail (default 0.5)")
+    agv.add_argument("--max-speed", dest="max_speed", type=float, default=1.0, help="speed limit (default 1)")
+    agv.add_argument("--deceleration", type=float, default=0.0,
+                     help="braking deceleration (default 0: stop from max speed within 1/16)")
+    agv.add_argument("--rate-hz", dest="rate_hz", type=float, default=50.0, help="state rate (default 50)")
+    agv.add_argument("--map-id", dest="map_id", default="", help="mapId (default: the graph's name)")
+    agv.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    add_common_arguments(agv)
+
+
+def run(args) -> int:
+    """Run the simulated AGV until Ctrl-C, ``--duration`` or the runner's end; 2 on bad options."""
+    from agv_graph_control.control.movement_authority import default_deceleration
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.vda5050.agv import SimulatedAgv
+    from agv_graph_control.vda5050.mqtt import run_agv
+    from agv_graph_control.vda5050.protocol import topic_name
+
+    for name in ("max_speed", "rate_hz"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            print(f"agv vda5050 agv: error: --{name.replace('_', '-')} {v}: give a positive number", file=sys.stderr)
+            return 2
+    try:
+        graph = load_graph(args.graph)
+        edge, position = graph.check_position(args.edge, args.position)
+        topic_name(args.interface, args.manufacturer, args.serial, "state")
+    except (OSError, ValueError) as exc:
+        print(f"agv vda5050 agv: error: {exc}", file=sys.stderr)
+        return 2
+    decel = args.deceleration or default_deceleration(args.max_speed)
+    if os.environ.get("AGV_RUNNER_PID"):  # started by `agv run`: end with it, however it ends
+        from agv_graph_control.nodes.common import watch_runner
+
+        watch_runner(lambda text: print(text, flush=True))
+    agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
+                       args.map_id or graph.name or "graph")
+    return run_agv(agv, args.host, args.port, args.rate_hz, args.interface, duration=args.duration,
+                   log=lambda text: print(text, flush=True))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="agv vda5050 agv", description="a simulated VDA 5050 AGV")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
