@@ -225,3 +225,81 @@ def test_route_speeds_follow_the_route_also_for_a_turn_onto_the_same_edge(Y):
     # A point route (at a station, told to go on) stands.
     a, m = grant(Y, _state("x", "e1", 1.0), Motion("e1", 0.5), {}, 0.05, 0.5, DECEL, 1.0)
     assert a.length == 0.0 and route_speeds(a, m) == [0.0]
+
+
+# ---------------------------------------------------------------------- what authorities cost in period
+def test_the_horizon_sets_the_route_length_and_the_validity_the_expiry(Y):
+    st = _state("x", "e1", 0.2, 1.0)
+    long_, _ = grant(Y, st, Motion("e1", 1.0), {}, 0.05, 0.5, DECEL, 1.0)
+    short, _ = grant(Y, st, Motion("e1", 1.0), {}, 0.05, 0.5, DECEL, 1.0, horizon=0.04)
+    assert long_.length == pytest.approx(0.5 + 1 / 16)
+    assert short.length == pytest.approx(0.04 + 1 / 16)
+    assert short.expiry == long_.expiry == pytest.approx(1.5)
+    # a horizon beyond the validity is the validity: a route is never travelled after it expires
+    capped, _ = grant(Y, st, Motion("e1", 1.0), {}, 0.05, 0.3, DECEL, 1.0, horizon=2.0)
+    assert capped.length == pytest.approx(0.3 + 1 / 16)
+    with pytest.raises(ValueError, match="horizon"):
+        grant(Y, st, Motion("e1", 1.0), {}, 0.05, 0.5, DECEL, 1.0, horizon=float("nan"))
+
+
+def test_reaching_the_limit_costs_the_braking_not_a_tick(Y):
+    """The step is exact in time: from full speed, the limit 0.1 ahead is reached after
+    (0.1 - v^2/2a)/v + v/a, to within one tick, and never passed."""
+    for decel in (8.0, 200.0, math.inf):
+        k = VehicleKinematics(Y, "e2", 0.2, max_speed=1.0)
+        k.offer(MovementAuthority((Segment("e2", 0.2, 1.0),), 1.0, 10.0), [1.0], 1.0, decel)
+        k.follow(0.005, decel)
+        k.offer(MovementAuthority((Segment("e2", k.position, k.position + 0.1),), 2.0, 10.0), [1.0], 2.0, decel)
+        limit, t = k.position + 0.1, 0.0
+        while k.velocity > 0.0:
+            k.follow(0.005, decel)
+            t += 0.005
+            assert k.position <= limit + 1e-12
+        expected = 0.1 if math.isinf(decel) else (0.1 - 0.5 / decel) + 1.0 / decel
+        assert k.position == pytest.approx(limit) and abs(t - expected) <= 0.005 + 1e-9, (decel, t, expected)
+
+
+def _cross_v0(Y, horizon, decel, steps=100, dt=0.005, m=0.05):
+    """A tuned lap's junction crossing at full speed: x (e1:0.1) passes v0 onto e2, y (e3:0.2)
+    passes it 0.1 later onto e1 (delta = 0.1 apart). Returns y's least speed and the least
+    true separation."""
+    x = VehicleKinematics(Y, "e1", 0.1, 1.0)
+    y = VehicleKinematics(Y, "e3", 0.2, 1.0)
+    veh, led = {"x": x, "y": y}, {"x": AuthorityLedger(), "y": AuthorityLedger()}
+    route = {"x": ("e1", "e2"), "y": ("e3", "e1")}
+    t, least_speed, least_sep = 1.0, math.inf, math.inf
+    for n in range(steps):
+        t += dt
+        states = {i: (StampedState(i, k.edge, k.position, k.velocity, t), k.held_stamp) for i, k in veh.items()}
+        for i, k in veh.items():
+            st, held = states[i]
+            led[i].update(st, held)
+            j = "y" if i == "x" else "x"
+            claims = {j: led[j].claim(Y, *states[j])}
+            first, then = route[i]
+            if st.edge == first and st.position > 1e-9:
+                motion = Motion(first, -1.0, then, 1.0)
+            else:
+                motion = Motion(then, 1.0)
+            a, mo = grant(Y, st, motion, claims, m, 0.5, decel, 1.0, horizon=horizon)
+            led[i].record(a)
+            k.offer(a, route_speeds(a, mo), t, decel)
+        for k in veh.values():
+            k.follow(dt, decel, go=k.authority_valid(t))
+        if n > 1:
+            least_speed = min(least_speed, abs(y.velocity))
+        least_sep = min(least_sep, separation_at_common_time(
+            {i: StampedState(i, k.edge, k.position, 0.0, t) for i, k in veh.items()}, Y))
+    assert y.edge == "e1" and x.edge == "e2"  # both crossed
+    return least_speed, least_sep
+
+
+def test_a_junction_crossing_at_the_lap_separation_keeps_full_speed_when_routes_fit_the_slack(Y):
+    """x then y through v0, 0.1 apart (a tuned lap's delta) at full speed, min_separation 0.05. y's
+    limit stays min_separation behind x's claim, which starts at x: y keeps full speed when its
+    stopping distance fits the slack delta - min_separation (decel 200: 0.0025), and brakes when
+    it does not (decel 8: 1/16). Separation holds either way."""
+    speed, sep = _cross_v0(Y, horizon=0.04, decel=200.0)
+    assert speed == pytest.approx(1.0) and sep >= 0.05 - 1e-9
+    speed, sep = _cross_v0(Y, horizon=0.04, decel=DECEL, steps=200)
+    assert speed < 0.95 and sep >= 0.05 - 1e-9

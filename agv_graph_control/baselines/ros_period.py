@@ -55,14 +55,41 @@ class RosPeriod:
     summary: dict
 
 
+#: Stopping distance from full speed (edge lengths) of the vehicles the period is measured with:
+#: the time-tuned lap stops and starts at once, and each stop costs ``v / (2 deceleration)`` of
+#: braking (0.0025 time units at full speed); at the vehicles' default (1/16) the braking is
+#: longer than the tuned field's tracking tube and the lap is lost (docs/ros.md).
+PERIOD_STOPPING_DISTANCE = 0.0025
+#: Control periods of travel an authority's route covers ahead (the supervisor's
+#: ``authority_horizon`` is this over ``rate_hz``: 0.04 s at 200 Hz), so that the claims stay
+#: within the slack between the lap's separation and ``min_separation`` while a vehicle whose
+#: commands are late by less than that does not brake (docs/ros.md, "Movement authorities and
+#: the period").
+PERIOD_HORIZON_PERIODS = 8
+
+
 def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_separation: float,
-                start_x=("e1", 0.3), start_y=("e2", 0.4), extra: dict | None = None) -> str:
-    """A ROS params file for the pattern system of one word (the runner's format)."""
+                start_x=("e1", 0.3), start_y=("e2", 0.4), extra: dict | None = None,
+                stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
+                authority_horizon: float | None = -1.0) -> str:
+    """A ROS params file for the pattern system of one word (the runner's format).
+
+    ``stopping_distance`` (edge lengths from full speed, None: the vehicles' default) sets
+    the common ``deceleration`` of the vehicles and the supervisor; ``authority_horizon``
+    (s; None: the supervisor's default; negative: `PERIOD_HORIZON_PERIODS` control periods)
+    the length of the routes.
+    """
+    if authority_horizon is not None and authority_horizon < 0.0:
+        authority_horizon = PERIOD_HORIZON_PERIODS / float(rate_hz)
     sup = {"mode": "pattern", "agv_ids": ["x", "y"], "goal": word, "dwell": float(dwell),
            "time_scale": float(time_scale), "max_speed": float(time_scale), "state_timeout": 0.5,
            "min_separation": float(min_separation), "dock_tol": 0.001, "dock_min_hold": min(0.05, 0.5 * dwell)}
     sup.update(extra or {})
+    if authority_horizon is not None:
+        sup["authority_horizon"] = float(authority_horizon)
     common = {"graph": "Y", "max_speed": float(time_scale), "rate_hz": float(rate_hz)}
+    if stopping_distance is not None:
+        common["deceleration"] = float(time_scale) ** 2 / (2.0 * float(stopping_distance))
 
     def section(name, params):
         return {name: {"ros__parameters": params}}
@@ -106,7 +133,9 @@ def _laps(symbols: list[int], letters: list[int]) -> int:
 
 def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, time_scale: float = 1.0,
                        rate_hz: float = 50.0, min_separation: float = 0.02, extra: dict | None = None,
-                       timeout: float | None = None, until_laps: int | None = None) -> RosPeriod:
+                       timeout: float | None = None, until_laps: int | None = None,
+                       stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
+                       authority_horizon: float | None = -1.0) -> RosPeriod:
     """Run the ROS system on ``word`` for ``duration`` seconds and measure its settled lap.
 
     Parameters
@@ -131,6 +160,10 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
     until_laps : int, optional
         End the run (SIGINT, as Ctrl-C) as soon as the word has been spelled this many
         times; ``duration`` is then the deadline. Default: run for ``duration``.
+    stopping_distance, authority_horizon : float or None
+        As in `params_file`: the vehicles' stopping distance from full speed (default
+        `PERIOD_STOPPING_DISTANCE`) and the routes' horizon (default `PERIOD_HORIZON_PERIODS`
+        control periods); None for the nodes' defaults.
 
     Returns
     -------
@@ -146,7 +179,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         cfg = os.path.join(tmp, "pattern.yaml")
         rec = os.path.join(tmp, "run.jsonl")
         with open(cfg, "w") as f:
-            f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra))
+            f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra,
+                                stopping_distance=stopping_distance, authority_horizon=authority_horizon))
         cmd = [sys.executable, "-m", "agv_graph_control.cli.main", "run", cfg, "--duration", str(duration),
                "--record", rec, "--no-monitor", "--json", "--log-dir", os.path.join(tmp, "logs")]
         letters = list(w.letters)

@@ -331,6 +331,10 @@ class VehicleKinematics:
         max_speed), capped so that it can always stop at ``deceleration`` before the limit;
         without ``go`` (authority expired, no command, protective stop) it brakes. It slows
         down at ``deceleration`` at most, speeds up at once, and never leaves the route.
+        The step is exact in continuous time (`_advance`): within the tick the vehicle
+        cruises, then brakes at ``deceleration`` where it must, so that reaching the limit
+        costs the braking itself (``v / (2 deceleration)`` against an instant stop), not a
+        tick-sized safety slack.
 
         Returns
         -------
@@ -351,18 +355,14 @@ class VehicleKinematics:
         target = min(self.route_speeds[k], self.max_speed) if go else 0.0
         remaining = a.length - s
         if w < 0.0:
-            w_new = min(0.0, w + deceleration * dt)
+            travel, w_new = _brake(w, deceleration, dt)
         else:
-            if math.isinf(deceleration):
-                cap = remaining / dt
-            else:
-                ad = deceleration * dt
-                cap = -ad + math.sqrt(ad * ad + 2.0 * deceleration * remaining)
-            wanted = min(target, cap)
-            w_new = wanted if wanted >= w else max(wanted, w - deceleration * dt)
-        s_new = s + w_new * dt
-        if s_new >= a.length or s_new <= 0.0:
-            s_new, w_new = min(max(s_new, 0.0), a.length), 0.0
+            travel, w_new = _advance(w, target, remaining, deceleration, dt)
+        s_new = s + travel
+        if s_new >= a.length - TOL_ROUTE or s_new <= 0.0:
+            s_new = min(max(s_new, 0.0), a.length)
+            if s_new >= a.length - TOL_ROUTE or w_new < 0.0:
+                w_new = 0.0
         k2, edge, d = a.point_at(s_new)
         crossed = None
         if edge != self.edge:
@@ -372,6 +372,64 @@ class VehicleKinematics:
         self.velocity = w_new * a.segments[k2].direction
         self.route_speed = w_new
         return crossed
+
+
+#: Route positions this close to the limit count as having reached it (edge length units).
+TOL_ROUTE = 1e-12
+
+
+def _brake(w: float, deceleration: float, dt: float) -> tuple[float, float]:
+    """(signed travel, end speed) of ``dt`` seconds of braking at ``deceleration`` from speed ``w``."""
+    if math.isinf(deceleration) or abs(w) <= deceleration * dt:
+        return (0.0 if math.isinf(deceleration) else math.copysign(w * w / (2.0 * deceleration), w)), 0.0
+    sign = 1.0 if w > 0.0 else -1.0
+    v = abs(w)
+    return sign * (v * dt - 0.5 * deceleration * dt * dt), sign * (v - deceleration * dt)
+
+
+def _advance(w: float, target: float, remaining: float, deceleration: float, dt: float) -> tuple[float, float]:
+    """(travel, end speed) of ``dt`` seconds towards a limit ``remaining`` ahead, in continuous time.
+
+    The vehicle goes from speed ``w >= 0`` to ``target >= 0`` (at once when faster, braking at
+    ``deceleration`` when slower), cruises, and brakes at ``deceleration`` to stop exactly at
+    the limit when it must: at every instant its speed v obeys v**2 <= 2 deceleration
+    (distance left), so it never passes the limit and never brakes harder than
+    ``deceleration``. A vehicle already too fast to stop in time (it cannot happen on an
+    accepted authority) brakes at ``deceleration`` and is stopped at the limit.
+    """
+    remaining = max(0.0, remaining)
+    if math.isinf(deceleration):
+        if target * dt >= remaining:
+            return remaining, 0.0
+        return target * dt, target
+    a = deceleration
+    if w * w > 2.0 * a * remaining * (1.0 + 1e-12) + 1e-15:
+        travel, v = _brake(w, a, dt)
+        return (remaining, 0.0) if travel >= remaining else (travel, v)
+    x, t, v = 0.0, 0.0, w
+    if target < v:
+        # Slowing down to the target: below the braking envelope, which it cannot meet while slowing.
+        t1 = min((v - target) / a, dt)
+        x += v * t1 - 0.5 * a * t1 * t1
+        v -= a * t1
+        t += t1
+        if t >= dt:
+            return min(x, remaining), max(v, 0.0)
+    else:
+        v = min(target, math.sqrt(2.0 * a * remaining))
+    # Cruise at v up to the point from which braking at a stops at the limit.
+    x_brake = remaining - v * v / (2.0 * a)
+    if x_brake > x:
+        if v <= 0.0:
+            return x, 0.0
+        t2 = (x_brake - x) / v
+        if t + t2 >= dt:
+            return x + v * (dt - t), v
+        x, t = x_brake, t + t2
+    t3 = dt - t
+    if v <= a * t3:
+        return remaining, 0.0
+    return min(x + v * t3 - 0.5 * a * t3 * t3, remaining), v - a * t3
 
 
 # ---------------------------------------------------------------------- state file

@@ -413,7 +413,7 @@ def plan_route(graph, state, motion, horizon: float, rear: float) -> tuple[tuple
 
 
 def grant(graph, state, motion, claims: Mapping[str, list], min_separation: float, validity: float,
-          deceleration: float, max_speed: float):
+          deceleration: float, max_speed: float, horizon: float | None = None):
     """The movement authority (and the motion trimmed to it) for one AGV.
 
     Parameters
@@ -426,17 +426,29 @@ def grant(graph, state, motion, claims: Mapping[str, list], min_separation: floa
         Every other AGV's claim (`AuthorityLedger.claim`).
     min_separation, validity, deceleration, max_speed : float
         The supervisor's settings.
+    horizon : float, optional
+        Seconds of travel the route covers beyond the state (before the stopping distance):
+        the time within which the next command is expected. Default (None): ``validity``.
+        A vehicle whose next command comes later reaches the limit and stops there (safe, at
+        a cost in period); a shorter route is a smaller claim, so the other AGVs may come
+        closer (see docs/ros.md, "Movement authorities and the period").
 
     Returns
     -------
     (MovementAuthority, Motion)
         The route covers where the vehicle may be when the command arrives (up to
-        ``validity`` after the state) and, ahead, ``validity`` of travel plus the stopping
+        ``horizon`` after the state) and, ahead, ``horizon`` of travel plus the stopping
         distance; it is cut where it would come closer than ``min_separation`` to a claim
-        (or, when the vehicle is already closer, closer than it is).
+        (or, when the vehicle is already closer, closer than it is). The authority expires
+        ``validity`` after the state's stamp.
     """
     from agv_graph_control.control.kinematics import Motion
 
+    if horizon is None:
+        horizon = validity
+    if not (math.isfinite(horizon) and horizon >= 0.0):
+        raise ValueError(f"authority horizon {horizon!r}: give seconds >= 0")
+    reach = min(float(horizon), float(validity))
     u = min(abs(motion.speed), max_speed)
     v = min(abs(state.velocity), max_speed)
     w = max(u, v)
@@ -444,15 +456,15 @@ def grant(graph, state, motion, claims: Mapping[str, list], min_separation: floa
         # Standing still: a route along the current velocity, to brake on.
         sign = (state.velocity > 0) - (state.velocity < 0)
         motion = Motion(state.edge, 0.0)
-        horizon = v * validity + stopping_distance(v, deceleration)
+        ahead = v * reach + stopping_distance(v, deceleration)
         probe = Motion(state.edge, float(sign))
-        segs, origin = plan_route(graph, state, probe, horizon, 0.0) if sign else \
+        segs, origin = plan_route(graph, state, probe, ahead, 0.0) if sign else \
             ((Segment(state.edge, state.position, state.position),), 0.0)
     else:
         against = state.velocity * motion.speed < 0.0 and motion.edge == state.edge
-        rear = v * validity + stopping_distance(v, deceleration) if against else 0.0
-        horizon = w * validity + stopping_distance(w, deceleration)
-        segs, origin = plan_route(graph, state, motion, horizon, rear)
+        rear = v * reach + stopping_distance(v, deceleration) if against else 0.0
+        ahead = w * reach + stopping_distance(w, deceleration)
+        segs, origin = plan_route(graph, state, motion, ahead, rear)
     forbidden: dict = {}
     for region in claims.values():
         here = point_to_region(graph, state.edge, state.position, region)

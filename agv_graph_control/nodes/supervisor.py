@@ -53,6 +53,9 @@ parameters (read at start-up):
   state_timeout   double    a state older than this (stamp or arrival) is stale, s (default 0.5)
   min_separation  double    least along-graph distance kept between AGVs (default 0.05)
   authority_validity double seconds an authority is valid after its state's stamp (default 0.5)
+  authority_horizon double  seconds of travel a route covers ahead, plus the stopping
+                            distance (default 0: authority_validity); shorter routes are
+                            smaller claims (docs/ros.md, "Movement authorities and the period")
   deceleration    double    the vehicles' braking deceleration, sizes the routes (default 0:
                             the one that stops them from max_speed within 1/16)
   dock_tol        double    docking tolerance in edge lengths, (0, 0.5) (default 1e-3)
@@ -89,6 +92,9 @@ class SupervisorNode(Node):
         self.validity = declare(self, "authority_validity", DEFAULT_VALIDITY,
                                 "seconds a movement authority is valid after its state's stamp",
                                 lo=1e-3, hi=60.0)
+        self.horizon = declare(self, "authority_horizon", 0.0,
+                               "seconds of travel an authority's route covers ahead (plus the stopping "
+                               "distance); 0: authority_validity", lo=0.0, hi=60.0) or None
         self.deceleration = declare(self, "deceleration", 0.0,
                                     "the vehicles' braking deceleration (edge lengths per s^2); 0: the "
                                     "one that stops them from max_speed within 1/16", lo=0.0,
@@ -357,12 +363,12 @@ class SupervisorNode(Node):
             motion = Motion(st.edge, 0.0)
         try:
             authority, motion = grant(self.graph, st, motion, claims, self.min_separation, self.validity,
-                                      self.deceleration, self.max_speed)
+                                      self.deceleration, self.max_speed, self.horizon)
         except ValueError as exc:  # a motion the vehicle cannot start from where it is
             self.get_logger().error(f"mode {self.mode}: motion {motion} for {agv_id}: {exc}",
                                     throttle_duration_sec=1.0)
             authority, motion = grant(self.graph, st, Motion(st.edge, 0.0), claims, self.min_separation,
-                                      self.validity, self.deceleration, self.max_speed)
+                                      self.validity, self.deceleration, self.max_speed, self.horizon)
         self.ledgers[agv_id].record(authority)
         self.send(agv_id, authority, motion, stamp if stamp is not None else header_stamp)
 
