@@ -198,6 +198,10 @@ def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels
 def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None) -> None:
     """Measure each valued word's lap over ROS (mode pattern, tuning time_optimal, 200 Hz).
 
+    The vehicles brake from full speed within `ros_period.PERIOD_STOPPING_DISTANCE` and the
+    routes cover 8 control periods (`ros_period.params_file`); a run ends after 4 laps of
+    the word or after ``duration`` seconds.
+
     Adds ``ours_ros`` (the settled lap in time units, None if the run did not settle
     into the word), ``ours_ros_over_t_star``, ``ours_ros_over_sim`` and
     ``ours_ros_min_separation`` to each row with a T*.
@@ -210,7 +214,8 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
             progress(i, len(todo), f"{row['word']} over ROS")
         res = measure_ros_period(row["word"], dwell=tau, duration=duration, rate_hz=200.0,
                                  min_separation=0.5 * delta,
-                                 extra={"tuning": "time_optimal", "pattern_separation": delta})
+                                 extra={"tuning": "time_optimal", "pattern_separation": delta},
+                                 until_laps=4)
         row["ours_ros"] = res.period
         row["ours_ros_over_t_star"] = _ratio(res.period, row["t_star"])
         row["ours_ros_over_sim"] = _ratio(res.period, row.get("ours_sim"))
