@@ -196,6 +196,10 @@ class SupervisorSettings(NodeSettings):
     authority_validity: float = parameter(DEFAULT_VALIDITY, "seconds an authority is valid after the stamp "
                                           "of the state it answers; a vehicle that hears nothing stops "
                                           "within it (plus its stopping time)", "s", 1e-3, 60.0)
+    authority_horizon: float = parameter(0.0, "seconds of travel an authority's route covers ahead, plus the "
+                                         "stopping distance (0: `authority_validity`); shorter routes are "
+                                         "smaller claims (docs/ros.md, \"Movement authorities and the "
+                                         "period\")", "s", 0.0, 60.0)
     deceleration: float = parameter(0.0, "the vehicles' braking deceleration (0: as the vehicles' default, "
                                     "from `max_speed`): sizes the routes; not a safety setting (each vehicle "
                                     "brakes within its route at its own deceleration)",

@@ -74,6 +74,7 @@ class SupervisorNode(Node):
         cspace_rate, marker_rate = st.cspace_rate_hz, st.marker_rate_hz
         self.min_separation, self.validity, self.time_scale = st.min_separation, st.authority_validity, st.time_scale
         self.deceleration = st.deceleration or default_deceleration(self.max_speed)
+        self.horizon = st.authority_horizon or None  # 0: routes as long as the validity
         refuse_changes(self)
         if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
@@ -378,12 +379,12 @@ class SupervisorNode(Node):
             motion = Motion(st.edge, 0.0)
         try:
             authority, motion = grant(self.graph, st, motion, claims, self.min_separation, self.validity,
-                                      self.deceleration, self.max_speed)
+                                      self.deceleration, self.max_speed, self.horizon)
         except ValueError as exc:  # a motion the vehicle cannot start from where it is
             self.get_logger().error(f"mode {self.mode}: motion {motion} for {agv_id}: {exc}",
                                     throttle_duration_sec=1.0)
             authority, motion = grant(self.graph, st, Motion(st.edge, 0.0), claims, self.min_separation,
-                                      self.validity, self.deceleration, self.max_speed)
+                                      self.validity, self.deceleration, self.max_speed, self.horizon)
         self.ledgers[agv_id].record(authority)
         self.send(agv_id, authority, motion, stamp if stamp is not None else header_stamp)
 
