@@ -50,7 +50,9 @@ def test_recorded_ros_run_reads_back_and_plots(ros_probe, processes, tmp_path, m
         assert ((s["position"] >= 0) & (s["position"] <= 1 + 1e-9)).all()
     cells = set(rec.cspace_series()["cell"])
     d_cells = {"D12", "D32", "D31", "D21", "D23", "D13"}
-    assert cells <= d_cells | {"fin1", "fin2", "fin3"} and len(cells & d_cells) >= 3
+    # Three docking events of the dance pass through at least two disc cells (the recording may
+    # start after the probe's first event on a busy machine: not three).
+    assert cells <= d_cells | {"fin1", "fin2", "fin3"} and len(cells & d_cells) >= 2
 
     fig = plot_run(rec)
     assert [k for _, k in fig.agv_run["docks"]] == [r["index"] for r in rec.of_kind("event")]

@@ -124,7 +124,9 @@ def _settled_word(res, run):
 def test_chord_controller_limit_cycle_traces_its_word(letters, seed):
     """Paper, monotone patterns theorem: the chord field's limit cycle docks exactly the word."""
     fld = PatternField(format_word(letters), dwell=0.2, parameters=FAST_CHORDS)
-    res = simulate(fld, *random_starts(1, seed), 10.0 + 3.0 * len(letters))
+    # Two whole laps after the approach: a lap of the chords is up to about 3 s per letter at
+    # this omega ((x1)(x1y2)(x3y1): 8.85 s), so 3 s per letter in all was too short (Hypothesis).
+    res = simulate(fld, *random_starts(1, seed), 10.0 + 10.0 * len(letters))
     assert not res.collided.any()
     assert same_cycle(_settled_word(res, 0), fld.word)
 

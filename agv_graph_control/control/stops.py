@@ -25,6 +25,8 @@ class StopKind(str, enum.Enum):
     MODE = "mode"
     #: A controller failed (a ValueError of its own): protective stop, resumed when a step succeeds.
     CONTROLLER = "controller error"
+    #: The node is ending (the runner lost, SIGINT, SIGTERM): every vehicle stopped before exit.
+    HALT = "halt"
 
     @property
     def waiting(self) -> bool:

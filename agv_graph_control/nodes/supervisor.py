@@ -224,7 +224,7 @@ class SupervisorNode(Node):
     def _cause(self, now_mono: float, now: float | None = None) -> tuple[StopKind, str] | None:
         """(kind, reason) of a protective stop for missing or stale states, or None."""
         if self._halt is not None:
-            return "halt", self._halt
+            return StopKind.HALT, self._halt
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
             return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
@@ -399,7 +399,7 @@ class SupervisorNode(Node):
         """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop of
         every vehicle with ``reason``, published, and a standstill authority to each."""
         self._halt = f"{reason}: stopping every vehicle before exit"
-        self._set_stop(self._halt, "halt")
+        self._set_stop(self._halt, StopKind.HALT)
         for i in self.agv_ids:
             if self.latest[i] is not None:
                 self.command(i, None)

@@ -229,8 +229,14 @@ class SimulatedAgv:
             kin.route_speeds = [min(float(e.get("maxSpeed", kin.max_speed)), kin.max_speed) for e in base]
             s0 = self.since_node
             kin.edge, kin.position = segs[0].edge, segs[0].start + segs[0].direction * min(s0, segs[0].length)
+            route = kin.authority
             kin.follow(dt, self.deceleration, go)
-            s1 = min(max(s0 + kin.route_speed * dt, 0.0), kin.authority.length)
+            # Where the step really went along the base (the kinematics' step is exact in
+            # continuous time: its travel is not the end speed times dt).
+            s1 = route.locate(self.graph, kin.edge, kin.position)
+            if s1 is None:
+                s1 = s0 + kin.route_speed * dt
+            s1 = min(max(s1, 0.0), route.length)
             # Nodes passed: every edge whose end lies at or behind s1.
             acc = 0.0
             passed = 0
