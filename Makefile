@@ -17,7 +17,7 @@ FAST_MARKERS ?= not ros and not slow
 # The stress tier: the ROS tests with this many busy loops beside them.
 STRESS_BUSY_LOOPS ?= 2
 
-.PHONY: venv demo test test-fast test-stress bench faults figures clean
+.PHONY: venv broker demo test test-fast test-stress bench faults figures clean
 
 venv: $(STAMP)
 
@@ -43,7 +43,16 @@ demo: venv
 
 # pytest exits 5 when it collects no test; anything else non-zero is a failure.
 # One file: make test TESTS=test/test_packaging.py
-test: venv
+# The MQTT broker of the VDA 5050 tests (docs/vda5050.md), from Debian when it is missing and
+# this is root; otherwise those tests skip, naming the install command.
+broker:
+	@command -v mosquitto >/dev/null || test -x /usr/sbin/mosquitto || { \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	        { apt-get update -q && apt-get install -y -q mosquitto; } || \
+	        echo "warning: could not install mosquitto: the VDA 5050 broker tests will skip"; \
+	    else echo "note: no mosquitto (apt-get install -y mosquitto as root): the VDA 5050 broker tests will skip"; fi; }
+
+test: venv broker
 	$(VPY) -m pytest $(PYTEST_ARGS) -n $(PYTEST_WORKERS) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
