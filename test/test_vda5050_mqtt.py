@@ -90,7 +90,10 @@ def test_an_agv_process_on_a_broker_drives_survives_a_broker_restart_and_its_wil
         assert drv.v.deceleration == pytest.approx(default_deceleration(1.0))
         broker.stop()
         wait_until(lambda: "lost the broker" in agv.log(), 30.0, "the AGV noticing the lost broker")
-        assert drv.v.state_for_supervisor() is None  # the supervisor would see the state go stale
+        # The bridge side hears of the lost broker through its own client, which may be later than
+        # the AGV on a busy machine: wait for it (the supervisor would see the state go stale).
+        wait_until(lambda: drv.v.state_for_supervisor() is None, 30.0, "the bridge withholding the state",
+                   lambda: f"{drv.v.status()}")
         broker.start()
         wait_until(lambda: drv.v.state_for_supervisor() is not None, 30.0, "a clean resume after the restart",
                    lambda: f"{drv.v.status()}")
