@@ -121,6 +121,28 @@ QOS = {
 }
 
 
+class LogThrottle:
+    """``throttle(key, period)`` is True at most every ``period`` seconds per ``key``.
+
+    rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call (about a
+    millisecond): too slow for a path a flood of messages takes.
+    """
+
+    def __init__(self):
+        self._last = {}
+
+    def __call__(self, key: str, period: float) -> bool:
+        now = time.monotonic()
+        if now - self._last.get(key, float("-inf")) < period:
+            return False
+        self._last[key] = now
+        return True
+
+    def mark(self, key: str) -> None:
+        """Count ``key`` as logged now (a message logged unthrottled starts its period)."""
+        self._last[key] = time.monotonic()
+
+
 def diagnostic_values(values: dict) -> list:
     """``diagnostic_msgs/KeyValue`` list of a status: a missing value (None) reads ``n/a``, never ``None``."""
     from diagnostic_msgs.msg import KeyValue

@@ -18,8 +18,8 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (QOS, declare_settings, diagnostic_values, main_for, refuse_changes,
-                                             stamp_seconds)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, main_for,
+                                             refuse_changes, stamp_seconds)
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
@@ -98,7 +98,7 @@ class SupervisorNode(Node):
         self.watch = SeparationWatch(self.graph)
         tables(self.graph)  # built now, not in the first control step
         self.refused_states = 0
-        self._last_log = {}
+        self._due = LogThrottle()  # per-key log throttle
         self.outdated_states = 0
         self.stop_reason = "waiting for the state of every vehicle"
         self._stop_kind = StopKind.WAITING
@@ -206,14 +206,6 @@ class SupervisorNode(Node):
     def positions(self):
         return [(self.latest[i][0].edge, self.latest[i][0].position) for i in self.agv_ids]
 
-    def _due(self, key: str, period: float) -> bool:
-        """True at most every ``period`` seconds per ``key`` (rclpy's throttle costs a frame inspection per call)."""
-        now = time.monotonic()
-        if now - self._last_log.get(key, -math.inf) < period:
-            return False
-        self._last_log[key] = now
-        return True
-
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
         return self.get_clock().now().nanoseconds * 1e-9
@@ -250,7 +242,7 @@ class SupervisorNode(Node):
             if self.stop_reason is None or self._stop_kind.waiting:
                 self.stops += 1
             if kind != self._stop_kind:
-                self._last_log["stop"] = time.monotonic()
+                self._due.mark("stop")
                 self.get_logger().warning(f"protective stop of all vehicles: {reason}")
             elif self._due("stop", 5.0):
                 self.get_logger().warning(f"protective stop of all vehicles (still): {reason}")

@@ -21,7 +21,7 @@ from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, liv
 from agv_graph_control.control.stamped_state import StateError, state_from_fields
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import LogThrottle, QOS, declare, main_for, refuse_changes, stamp_seconds
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -99,7 +99,7 @@ class TrafficNode(Node):
         self.last_seen = {i: None for i in self.agv_ids}
         self.refused_states = 0
         self.start_reason = "waiting for the states of every AGV"
-        self._last_log = {}
+        self._due = LogThrottle()  # per-key log throttle
         self._step_times = collections.deque(maxlen=1000)
         self._latency = collections.deque(maxlen=4000)   # state receipt -> command publication (s)
         self._periods = collections.deque(maxlen=1000)
@@ -126,13 +126,6 @@ class TrafficNode(Node):
         self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or spec}, method "
                                f"{method}, separation {sep:g} m (authorities {min_sep:g} m), "
                                f"{self.rate:g} Hz")
-
-    def _due(self, key: str, period: float) -> bool:
-        now = time.monotonic()
-        if now - self._last_log.get(key, -math.inf) < period:
-            return False
-        self._last_log[key] = now
-        return True
 
     def clock(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -17,8 +17,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (QOS, declare_settings, diagnostic_values, main_for, refuse_changes,
-                                             stamp_seconds)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, main_for,
+                                             refuse_changes, stamp_seconds)
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
@@ -110,7 +110,7 @@ class VehicleNode(Node):
         self._status_counts = None
         self._status_time = 0.0
         self._counts_changed = False
-        self._last_log = {}
+        self._due = LogThrottle()  # per-key log throttle
         # (receipt time, state-to-command latency) of the last accepted commands.
         self._latency = collections.deque(maxlen=2000)
 
@@ -146,18 +146,6 @@ class VehicleNode(Node):
                                f"{stopping_distance(self.max_speed, self.deceleration):.4g}), "
                                f"{self.rate_hz:g} Hz, peers "
                                f"{', '.join(peers) if peers else 'discovered'}")
-
-    def _due(self, key: str, period: float) -> bool:
-        """True at most every ``period`` seconds per ``key``.
-
-        rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call
-        (about a millisecond): too slow for a path a flood of messages takes.
-        """
-        now = time.monotonic()
-        if now - self._last_log.get(key, -math.inf) < period:
-            return False
-        self._last_log[key] = now
-        return True
 
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
