@@ -112,8 +112,11 @@ def test_goals_and_jobs_from_a_volatile_publisher(ros_env, processes):
         assert values["step_latency_ms_p50"] == "n/a"
         assert not [(st.name, kv.key) for arr in diagnostics for st in arr.status for kv in st.values
                     if kv.value == "None"]
-        assert {st.name for arr in diagnostics for st in arr.status} == {"agv_graph_control/n/supervisor",
-                                                                         "agv_graph_control/w/supervisor"}
+        # Both supervisors report, each under its namespace (the second may come a period later).
+        names = {"agv_graph_control/n/supervisor", "agv_graph_control/w/supervisor"}
+        nav.wait_for(lambda: {st.name for arr in list(diagnostics) for st in arr.status} >= names, 30.0,
+                     "diagnostics from both supervisors")
+        assert {st.name for arr in list(diagnostics) for st in arr.status} == names
         assert not processes.dead(), [p.describe() for p in processes.dead()]
     finally:
         word.close()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import threading
 import time
 from typing import Callable, Sequence
@@ -22,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from agv_graph_control.control.stamped_state import StampedState, separation_at_common_time
+from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
 from agv_graph_control.control.stops import StopKind
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
@@ -114,6 +115,7 @@ class SystemProbe(Node):
         self._latest: dict[str, StampedState] = {}
         self._min_separation: float | None = None
         self._separations: list[float] = []
+        self._watch = SeparationWatch(self.graph)
         self._stops: list[Stop] = []
         self._stopped: dict[str, bool] = {}
         for i in self.agv_ids:
@@ -178,14 +180,11 @@ class SystemProbe(Node):
                              float(msg.velocity[0]) if msg.velocity else 0.0, _stamp_seconds(msg.header.stamp))
         with self._lock:
             self._latest[agv_id] = state
-            states = {i: self._latest[i] for i in self.agv_ids if i in self._latest}
-        if len(states) < 2 or len(states) < len(self.agv_ids):
-            return
-        try:
-            d = float(separation_at_common_time(states, self.graph))
-        except (KeyError, ValueError):  # a state off the graph: not a separation
-            return
-        with self._lock:
+            if state.edge not in self.graph.edges or not all(map(math.isfinite, (state.position, state.velocity))):
+                return  # a state off the graph: not a separation
+            d = self._watch.add(state)
+            if math.isinf(d):
+                return
             self._separations.append(d)
             if self._min_separation is None or d < self._min_separation:
                 self._min_separation = d
@@ -229,12 +228,13 @@ class SystemProbe(Node):
         return {i: (s.edge, s.position) for i, s in self.states().items()}
 
     def min_separation(self) -> float | None:
-        """The least along-graph separation seen, from stamped states brought to one time.
+        """The least along-graph separation of the sampled trajectories seen so far.
 
-        Evaluated on every state received: the latest state of every AGV, each moved with
-        its velocity to the newest stamp among them
-        (`agv_graph_control.control.stamped_state.separation_at_common_time`). None until a
-        state of every AGV has arrived.
+        Each state received is judged at its own stamp against the other AGVs' positions
+        interpolated between their states around that stamp
+        (`agv_graph_control.control.stamped_state.SeparationWatch`, as the supervisor, the
+        monitor and recordings judge it), so a state delivered late on a busy machine is not
+        mistaken for a near miss. None until a separation could be judged.
         """
         with self._lock:
             return self._min_separation
