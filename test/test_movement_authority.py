@@ -80,6 +80,27 @@ def test_grant_below_min_separation_allows_only_moving_away(Y):
     assert away.length == pytest.approx(0.5)  # to v0: the motion names no next edge
 
 
+def test_grant_inside_or_on_another_claim_allows_no_route_into_it(Y):
+    # x stands inside y's claim (a late state, an overlap at start): a radius of "no closer than
+    # now" is 0 there, which must not mean "no constraint" (it granted a route through y).
+    inside = {"y": [("e1", 0.4, 0.9)]}
+    for speed in (1.0, -1.0):
+        a, _ = grant(Y, _state("x", "e1", 0.5), Motion("e1", speed), inside, 0.05, 0.5, DECEL, 1.0)
+        assert a.length == pytest.approx(0.0, abs=1e-8), speed
+    # On the claim's end: into it refused, away from it granted.
+    end = {"y": [("e1", 0.5, 0.9)]}
+    into, _ = grant(Y, _state("x", "e1", 0.5), Motion("e1", 1.0), end, 0.05, 0.5, DECEL, 1.0)
+    assert into.length == pytest.approx(0.0, abs=1e-8)
+    away, _ = grant(Y, _state("x", "e1", 0.5), Motion("e1", -1.0), end, 0.05, 0.5, DECEL, 1.0)
+    assert away.length == pytest.approx(0.5)
+    # At the junction, on a claim that reaches v0 along e2: onto e2 refused, out along e1 granted.
+    at_v0 = {"y": [("e2", 0.0, 0.3)]}
+    onto, _ = grant(Y, _state("x", "e1", 0.0), Motion("e2", 1.0), at_v0, 0.05, 0.5, DECEL, 1.0)
+    assert onto.length == pytest.approx(0.0, abs=1e-8)
+    out, _ = grant(Y, _state("x", "e1", 0.0), Motion("e1", 1.0), at_v0, 0.05, 0.5, DECEL, 1.0)
+    assert out.length > 0.4
+
+
 def test_vehicle_stops_at_or_before_the_limit_and_brakes_at_its_deceleration(Y):
     k = VehicleKinematics(Y, "e1", 0.1, max_speed=1.0)
     a = MovementAuthority((Segment("e1", 0.1, 0.6),), 1.0, 10.0)

@@ -469,6 +469,12 @@ def grant(graph, state, motion, claims: Mapping[str, list], min_separation: floa
     for region in claims.values():
         here = point_to_region(graph, state.edge, state.position, region)
         radius = max(0.0, min(min_separation, here))
+        if radius <= TOL:
+            # In (or on) the other's claim: no closer than it is means not into the claim.
+            # A radius of 0 would forbid nothing and grant a route through the other AGV.
+            for f, lo, hi in region:
+                forbidden.setdefault(f, []).append((lo, hi))
+            continue
         for k, spans in forbidden_intervals(graph, region, radius).items():
             forbidden.setdefault(k, []).extend(spans)
     segs = clip_route(segs, origin, forbidden)
