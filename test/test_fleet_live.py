@@ -98,6 +98,8 @@ def test_start_needs_every_agv_docked_at_its_own_station():
     mid = {"a0": (StampedState("a0", "spur0_1e", 1.0, 0.0, 1.0), 0.0),
            "a1": (StampedState("a1", "spur0_1w", 2.5, 0.0, 1.0), 0.0)}
     assert "not docked at a station" in fleet.start_refusal(mid)
+    # The traffic node reports statistics on a timer, also while it waits to start.
+    assert fleet.statistics() == {}
 
 
 # ---------------------------------------------------------------------- the order queue

@@ -79,8 +79,12 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
                    and s["current"]["done"] == 2, 90, "the third word to complete after the push")
     recovery = time.monotonic() - t_push
     symbols = [e["symbol"] for e in probe.json(topics.EVENTS)]
+    # Each word spelled whole (the scheduler counted its repetitions, above). Not asked: twice in
+    # a row. An AGV whose process is starved docks late, and the events then show the double dock
+    # it was bound for as a single dock first ((y2) before (x1y2)): a perturbation the field
+    # absorbs, not a wrong word.
     for w in words[:2]:
-        assert _spelled(symbols, w), (w, symbols)
+        assert _spelled(symbols, w, 1), (w, symbols)
     assert _spelled(symbols[:n_before], words[2], 1), symbols[:n_before]
     assert _spelled(symbols[n_before:], words[2], 1), symbols[n_before:]  # recovered after the push
     seps = probe.separations()

@@ -68,7 +68,7 @@ def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
     probe = rclpy.create_node("probe", context=ctx)
     nodes.append(probe)
     last, events = {}, []
-    probe.create_subscription(String, "/agv/cspace", lambda m: last.update(json.loads(m.data)),
+    probe.create_subscription(String, "/agv/cspace", lambda m: (last.clear(), last.update(json.loads(m.data))),
                               QOS["latched"])
     probe.create_subscription(String, "/agv/events", lambda m: events.append(json.loads(m.data)),
                               QOS["event"])

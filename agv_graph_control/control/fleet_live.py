@@ -414,7 +414,8 @@ class LiveFleet:
                 "dwelling": bool(self.dwelling[k])}
 
     def statistics(self) -> dict:
-        return dict(self.method.statistics())
+        """The method's counters; empty until `start` (the method is reset only there)."""
+        return dict(self.method.statistics()) if self.started else {}
 
 
 def live_settings(**kwargs) -> LiveSettings:
