@@ -208,7 +208,7 @@ def test_the_nodes_read_unquoted_ids_of_the_hint_as_strings(context, tmp_path):
     assert veh.declare_parameter("agv_id", "x").value == "y"
 
 
-@pytest.mark.parametrize("kind", ["vehicle", "supervisor", "scheduler"])
+@pytest.mark.parametrize("kind", ["vehicle", "supervisor", "scheduler", "traffic", "dispatcher", "fault_relay"])
 def test_known_parameters_are_what_a_running_node_declares(context, kind):
     import importlib
 

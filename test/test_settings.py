@@ -11,21 +11,32 @@ import sys
 import pytest
 
 from agv_graph_control.control.modes import ModeError, make_controller
-from agv_graph_control.control.settings import (BUILTIN_PARAMETERS, NODE_SETTINGS, SupervisorSettings,
-                                                VehicleSettings, help_text, known_parameters, markdown_table)
+from agv_graph_control.control.settings import (BUILTIN_PARAMETERS, CONTROL_SETTINGS, SupervisorSettings,
+                                                TrafficSettings, VehicleSettings, help_text, markdown_table)
 from agv_graph_control.graph import load_graph
+from agv_graph_control.nodes.parameters import NODE_SETTINGS, known_parameters
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: Where each executable's parameter table is (docs/ros.md unless named here).
+DOC_OF = {"vda5050_bridge": "vda5050.md", "vda5050agv": "vda5050.md"}
+#: The executables with a ``--help`` of their own (python -m agv_graph_control.nodes.NAME).
+EXECUTABLES = ["vehicle", "supervisor", "scheduler", "traffic", "dispatcher", "fault_relay", "vda5050_bridge"]
 
 
 @pytest.mark.parametrize("kind", sorted(NODE_SETTINGS))
 def test_docs_table_is_the_generated_one(kind):
-    text = open(os.path.join(REPO, "docs", "ros.md"), encoding="utf-8").read()
-    m = re.search(rf"<!-- parameters: {kind} [^\n]*-->\n(.*?)\n<!-- /parameters -->", text, re.S)
-    assert m, f"docs/ros.md has no generated parameter table for {kind}"
-    assert m.group(1) == markdown_table(NODE_SETTINGS[kind]), (
-        "docs/ros.md's table differs from control.settings; regenerate it with "
-        f"markdown_table(NODE_SETTINGS[{kind!r}])")
+    doc = DOC_OF.get(kind, "ros.md")
+    text = open(os.path.join(REPO, "docs", doc), encoding="utf-8").read()
+    found = re.findall(rf"<!-- parameters: {kind} [^\n]*-->\n(.*?)\n<!-- /parameters -->", text, re.S)
+    assert len(found) == 1, f"docs/{doc} has {len(found)} generated parameter tables for {kind}, not one"
+    assert found[0] == markdown_table(NODE_SETTINGS[kind]), (
+        f"docs/{doc}'s table differs from the settings; regenerate it with "
+        f"markdown_table(NODE_SETTINGS[{kind!r}]) (agv_graph_control.nodes.parameters)")
+
+
+def test_every_executable_has_its_settings():
+    assert set(EXECUTABLES) | {"monitor", "vda5050agv"} == set(NODE_SETTINGS)
+    assert all(NODE_SETTINGS[k] is v for k, v in CONTROL_SETTINGS.items())
 
 
 @pytest.mark.parametrize("kind", sorted(NODE_SETTINGS))
@@ -50,7 +61,7 @@ def test_out_of_range_values_are_refused_naming_the_range():
         s.rate_hz = 1.0
 
 
-@pytest.mark.parametrize("kind", ["vehicle", "supervisor", "scheduler"])
+@pytest.mark.parametrize("kind", EXECUTABLES)
 def test_help_of_the_executable_lists_every_parameter(kind):
     """`--help` (generated from the settings) names all of them, with defaults and ranges."""
     res = subprocess.run([sys.executable, "-m", f"agv_graph_control.nodes.{kind}", "--help"],
@@ -87,8 +98,39 @@ def test_blocking_zones_design_separation_is_apart_from_the_safety_threshold():
         make_controller("blocking_zones", _word_params(min_separation=0.1, junction_radius=0.05))
 
 
-def test_agv_run_checks_names_with_the_settings():
+def test_agv_run_checks_names_with_the_settings(tmp_path):
     from agv_graph_control.cli import run
+    from agv_graph_control.cli._common import ConfigError
 
     assert run.known_parameters("supervisor") == known_parameters("supervisor")
-    assert run._BUILTIN_PARAMETERS == BUILTIN_PARAMETERS  # written twice until cli/run.py settles
+    assert run.known_parameters("vda5050agv") == NODE_SETTINGS["vda5050agv"].names() | BUILTIN_PARAMETERS
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("supervisor:\n  ros__parameters: {agv_ids: [x]}\n"
+                   "vda5050agv_x:\n  ros__parameters: {agv_id: x, max_sped: 1.0}\n")
+    nodes, common = run.read_config(cfg)
+    with pytest.raises(ConfigError, match=r"node 'vda5050agv_x': unknown parameter 'max_sped'; did you mean "
+                       r"'max_speed'\?"):
+        run.check_parameters(nodes, common, cfg)
+
+
+def test_fleet_config_defaults_are_the_nodes_defaults():
+    """A fleet config's keys that are traffic or dispatcher parameters default to the node's default."""
+    from agv_graph_control.cli.run_fleet import FLEET_DEFAULTS, ORDER_DEFAULTS
+    from agv_graph_control.control.settings import DispatcherSettings
+
+    t, d = TrafficSettings(), DispatcherSettings()
+    shared = set(FLEET_DEFAULTS) & t.names()
+    assert shared >= {"separation", "min_separation", "max_speed", "control_rate", "validity", "state_timeout"}
+    assert all(FLEET_DEFAULTS[k] == getattr(t, k) for k in shared)
+    assert all(ORDER_DEFAULTS[k] == getattr(d, k) for k in set(ORDER_DEFAULTS) & d.names())
+    assert FLEET_DEFAULTS["command_timeout"] == VehicleSettings().command_timeout
+    # the traffic node's defaults are the live fleet's and the simulator's
+    from agv_graph_control.control.fleet_live import live_settings
+
+    live = live_settings(separation=t.separation, max_speed=t.max_speed, max_acceleration=t.max_acceleration,
+                         dwell=t.dwell, time_step=1.0 / t.control_rate, min_separation=t.min_separation,
+                         validity=t.validity, deceleration=t.deceleration, state_timeout=t.state_timeout,
+                         method=t.method)
+    from agv_graph_control.control.fleet_live import LiveSettings
+
+    assert live == LiveSettings().validated()

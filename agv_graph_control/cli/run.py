@@ -23,14 +23,13 @@ from pathlib import Path
 # The parameters each node declares: its typed settings (test_cli_errors checks a running node).
 from agv_graph_control.cli._common import ConfigError, check_output_paths  # noqa: F401  (re-exported)
 from agv_graph_control.control.settings import BUILTIN_PARAMETERS, SupervisorSettings
-from agv_graph_control.control.settings import known_parameters as _node_parameters
+from agv_graph_control.nodes.parameters import known_parameters  # noqa: F401  (re-exported)
 
 #: Executables the runner can start.
 NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv")
 #: A ``vda5050agv_<id>`` section is a simulated VDA 5050 AGV instead of a vehicle node (not a
-#: ROS node: `agv vda5050 agv`); the runner adds a broker and one ``vda5050_bridge`` node.
-VDA5050_AGV_PARAMETERS = frozenset({"agv_id", "graph", "initial_edge", "initial_position", "max_speed",
-                                    "deceleration", "rate_hz"})
+#: ROS node: `agv vda5050 agv`, its parameters `vda5050.settings.Vda5050AgvSettings`); the runner
+#: adds a broker and one ``vda5050_bridge`` node.
 DEFAULT_CONFIG = "circulating"
 
 
@@ -93,19 +92,12 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
 
 
 #: Parameters every rclpy node declares itself.
-_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+_BUILTIN_PARAMETERS = BUILTIN_PARAMETERS
 #: One token of a ROS namespace.
 _NS_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 #: Strings that the ROS params-file parser (YAML 1.1) reads as booleans unless quoted.
 _ROS_BOOLEANS = frozenset("y Y yes Yes YES n N no No NO true True TRUE false False FALSE on On ON off Off OFF"
                           .split())
-
-
-def known_parameters(kind: str) -> frozenset:
-    """Parameter names a config section of ``kind`` may set (`control.settings`; a VDA 5050 AGV its own)."""
-    if kind == "vda5050agv":
-        return VDA5050_AGV_PARAMETERS | BUILTIN_PARAMETERS
-    return _node_parameters(kind)
 
 
 def _nearest(name: str, known) -> str:

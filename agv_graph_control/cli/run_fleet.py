@@ -36,13 +36,20 @@ import math
 import sys
 from pathlib import Path
 
-#: Keys of each section and their defaults.
-FLEET_DEFAULTS = {"graph": "warehouse", "agvs": 8, "seed": 0, "method": "field", "separation": 1.0,
-                  "min_separation": 0.8, "max_speed": 1.0, "max_acceleration": 0.5, "deceleration": 2.0,
-                  "dwell": 2.0, "control_rate": 10.0, "validity": 0.5, "vehicle_rate": 20.0,
-                  "vehicles_per_process": 1, "command_timeout": 0.5, "vehicle_min_separation": 0.5,
-                  "state_timeout": 0.5}
-ORDER_DEFAULTS = {"stream": "", "in_flight": 0, "list": [], "agv_timeout": 30.0}
+from agv_graph_control.control.settings import DispatcherSettings, TrafficSettings, VehicleSettings
+from agv_graph_control.fleet.simulator import FleetSettings
+
+#: Keys of each section and their defaults: the traffic node's and the dispatcher's parameters of
+#: the same names (`control.settings`), and the keys of the fleet config alone.
+FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettings.seed,
+                  **{k: getattr(TrafficSettings, k) for k in (
+                      "method", "separation", "min_separation", "max_speed", "max_acceleration",
+                      "deceleration", "dwell", "control_rate", "validity")},
+                  "vehicle_rate": 20.0, "vehicles_per_process": 1,
+                  "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
+                  "state_timeout": TrafficSettings.state_timeout}
+ORDER_DEFAULTS = {"stream": DispatcherSettings.stream, "in_flight": DispatcherSettings.in_flight, "list": [],
+                  "agv_timeout": DispatcherSettings.agv_timeout}
 RUN_DEFAULTS = {"duration": None}
 
 

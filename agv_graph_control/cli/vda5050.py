@@ -81,15 +81,17 @@ def register(subparsers) -> None:
     add_arguments(agv)
     agv.set_defaults(func=_agv)
     bridge = sub.add_parser("bridge", help="run the vda5050_bridge ROS node until Ctrl-C")
-    bridge.add_argument("--agv-ids", dest="agv_ids", nargs="+", default=["x", "y"],
-                        help="the supervisor's AGV ids (default x y)")
+    from agv_graph_control.vda5050.settings import Vda5050BridgeSettings as B
+
+    bridge.add_argument("--agv-ids", dest="agv_ids", nargs="+", default=list(B.agv_ids),
+                        help=f"the supervisor's AGV ids (default {' '.join(B.agv_ids)})")
     bridge.add_argument("--serial-numbers", dest="serial_numbers", nargs="+", default=None,
                         help="serialNumber per AGV id (default: the ids)")
-    bridge.add_argument("--lead-time", dest="lead_time", type=float, default=0.2,
-                        help="seconds of travel released ahead of the AGV (default 0.2)")
+    bridge.add_argument("--lead-time", dest="lead_time", type=float, default=B.lead_time,
+                        help="seconds of travel released ahead of the AGV (default %(default)s)")
     _common(bridge)
     bridge.set_defaults(func=_bridge)
     broker = sub.add_parser("broker", help="run mosquitto on a loopback port until Ctrl-C")
-    broker.add_argument("--port", type=int, default=1883, help="port (default 1883; 0: a free one)")
+    broker.add_argument("--port", type=int, default=B.broker_port, help="port (default %(default)s; 0: a free one)")
     broker.add_argument("--folder", default=None, help="folder for its config and log (default: a temp folder)")
     broker.set_defaults(func=_broker)

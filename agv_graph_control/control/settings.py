@@ -1,11 +1,14 @@
 """Typed settings of the ROS nodes: every parameter's default, range, unit and meaning, once.
 
 Pure Python (no rclpy). One frozen dataclass per node (`SupervisorSettings`,
-`VehicleSettings`, `SchedulerSettings`, `MonitorSettings`); each field is a ROS parameter
+`VehicleSettings`, `SchedulerSettings`, `MonitorSettings`, the fleet's `TrafficSettings` and
+`DispatcherSettings`, the test-only `FaultRelaySettings`; the VDA 5050 bridge's and simulated
+AGV's are `agv_graph_control.vda5050.settings`); each field is a ROS parameter
 made with `parameter` (default, range, unit, description). From them come the nodes'
 ``declare_parameter`` calls with their descriptors and ranges (`nodes.common.declare_settings`),
 the parameter list of each executable's ``--help`` (`help_text`), the run-config check of
-unknown names (`known_parameters`, used by ``agv run``) and the tables of docs/ros.md
+unknown names (`agv_graph_control.nodes.parameters.known_parameters`, used by ``agv run``), the
+fleet config's defaults (`agv_graph_control.nodes.fleet_config`) and the tables of docs/*.md
 (`markdown_table`; test_settings checks that the docs hold exactly these tables).
 
 The safety threshold ``min_separation`` (the protective stop, the authorities' distance) is
@@ -20,11 +23,19 @@ import math
 import textwrap
 from dataclasses import dataclass
 
+from agv_graph_control.control.fleet_live import LiveSettings
 from agv_graph_control.control.movement_authority import DEFAULT_MIN_SEPARATION, DEFAULT_VALIDITY
+from agv_graph_control.fleet.simulator import FleetSettings
 from agv_graph_control.grammar.symbols import DOCK_TOL
 
 #: Parameters every rclpy node declares itself (accepted in a run config for every node).
 BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+#: The two AGVs of the Y-graph systems, and their graph.
+PAIR_IDS = ("x", "y")
+PAIR_GRAPH = "Y"
+#: A fleet node's AGVs and layout when none are given.
+FLEET_IDS = ("a0", "a1")
+FLEET_GRAPH = "warehouse"
 
 
 @dataclass(frozen=True)
@@ -140,8 +151,8 @@ class VehicleSettings(NodeSettings):
 
     node = "vehicle"
 
-    agv_id: str = parameter("x", "id, topic token: a letter, then letters, digits, `_`")
-    graph: str = parameter("Y", "`Y` or the path of a graph YAML file")
+    agv_id: str = parameter(PAIR_IDS[0], "id, topic token: a letter, then letters, digits, `_`")
+    graph: str = parameter(PAIR_GRAPH, "`Y` or the path of a graph YAML file")
     initial_edge: str = parameter("e1", "start edge; ignored when `state_file` exists")
     initial_position: float = parameter(0.5, "start distance from the edge's tail; ignored when `state_file` "
                                         "exists", "edge lengths", 0.0, 1e9)
@@ -182,8 +193,8 @@ class SupervisorSettings(NodeSettings):
                           "(section 6, a goal of two positions); `pattern` (a realizable word as a limit "
                           "cycle, docs/grammar.md); `blocking_zones` (the baseline, a word); `single` (one "
                           "AGV on any graph, a block); `--help` lists the registered modes")
-    graph: str = parameter("Y", "`Y` or the path of a graph YAML file (the two-AGV modes need `Y`)")
-    agv_ids: tuple = parameter(("x", "y"), "vehicles, in the mode's order (x, y)")
+    graph: str = parameter(PAIR_GRAPH, "`Y` or the path of a graph YAML file (the two-AGV modes need `Y`)")
+    agv_ids: tuple = parameter(PAIR_IDS, "vehicles, in the mode's order (x, y)")
     max_speed: float = parameter(1.0, "every AGV's speed limit", "edge lengths/s", 1e-6, 100.0)
     rate_hz: float = parameter(50.0, "stale-state watchdog rate", "Hz", 1.0, 2000.0)
     cspace_rate_hz: float = parameter(20.0, "`/agv/cspace` rate", "Hz", 0.1, 1000.0)
@@ -259,18 +270,74 @@ class MonitorSettings(NodeSettings):
 
     node = "monitor"
 
-    agv_ids: tuple = parameter(("x", "y"), "AGV ids to show")
-    graph: str = parameter("Y", "`Y` or the path of a graph YAML file")
+    agv_ids: tuple = parameter(PAIR_IDS, "AGV ids to show")
+    graph: str = parameter(PAIR_GRAPH, "`Y` or the path of a graph YAML file")
 
 
-#: executable -> its settings class.
-NODE_SETTINGS = {cls.node: cls for cls in (VehicleSettings, SupervisorSettings, SchedulerSettings,
-                                           MonitorSettings)}
+@dataclass(frozen=True)
+class TrafficSettings(NodeSettings):
+    """Parameters of the fleet's ``traffic`` node; the defaults are the live fleet's
+    (`control.fleet_live.LiveSettings`) and the simulator's (`fleet.simulator.FleetSettings`)."""
+
+    node = "traffic"
+
+    agv_ids: tuple = parameter(FLEET_IDS, "the AGVs (ids, topic tokens)")
+    graph: str = parameter(FLEET_GRAPH, "the layout: a graph YAML path or a bundled name")
+    method: str = parameter(LiveSettings.method, "the fleet method (a name of `fleet.simulator.METHODS`)")
+    separation: float = parameter(FleetSettings.separation, "the fleet controller's separation delta",
+                                  "m", 1e-6, 1e6)
+    min_separation: float = parameter(LiveSettings.min_separation, "the movement authorities' floor, at most "
+                                      "`separation` (the field keeps delta in the nominal timing, the "
+                                      "authorities this whatever the timing)", "m", 1e-6, 1e6)
+    max_speed: float = parameter(FleetSettings.max_speed, "v_max, every AGV's speed limit", "m/s", 1e-6, 100.0)
+    max_acceleration: float = parameter(FleetSettings.max_acceleration, "the method's acceleration limit",
+                                        "m/s^2", 1e-6, 1e6)
+    deceleration: float = parameter(LiveSettings.deceleration, "the vehicles' braking deceleration (at "
+                                    "least `max_acceleration`)", "m/s^2", 1e-6, 1e6)
+    dwell: float = parameter(FleetSettings.dwell, "dwell at the pick and drop stations", "s", 0.0, 3600.0)
+    control_rate: float = parameter(1.0 / FleetSettings.time_step, "control steps per second (the method's "
+                                    "time step is its inverse, as in the simulator)", "Hz", 0.5, 200.0)
+    validity: float = parameter(LiveSettings.validity, "seconds an authority is valid after the stamp of the "
+                                "state it answers", "s", 1e-3, 60.0)
+    state_timeout: float = parameter(LiveSettings.state_timeout, "an older state is not answered (its AGV "
+                                     "is not commanded)", "s", 1e-3, 3600.0)
 
 
-def known_parameters(kind: str) -> frozenset:
-    """Parameter names the executable ``kind`` declares (with rclpy's own)."""
-    return NODE_SETTINGS[kind].names() | BUILTIN_PARAMETERS
+@dataclass(frozen=True)
+class DispatcherSettings(NodeSettings):
+    """Parameters of the fleet's ``dispatcher`` node."""
+
+    node = "dispatcher"
+
+    agv_ids: tuple = parameter(FLEET_IDS, "the AGVs (ids, topic tokens)")
+    graph: str = parameter(FLEET_GRAPH, "the layout: a graph YAML path or a bundled name")
+    queue_file: str = parameter("", "JSON file the queue is persisted to on every change (its folder must "
+                                "exist and be writable); empty: none")
+    stream: str = parameter("", "`random:SEED` generates orders (a closed system, as `agv simulate fleet "
+                            "--orders random:SEED`); empty: none")
+    in_flight: int = parameter(0, "generated orders kept queued or active", "", 0, 100000)
+    agv_timeout: float = parameter(30.0, "an active order fails when its AGV is silent this long", "s",
+                                   0.1, 1e6)
+
+
+@dataclass(frozen=True)
+class FaultRelaySettings(NodeSettings):
+    """Parameters of the ``fault_relay`` node (tests and the fault campaign only)."""
+
+    node = "fault_relay"
+
+    agv_ids: tuple = parameter(PAIR_IDS, "AGV ids whose topics are relayed")
+    links: tuple = parameter(("cmd", "state"), "the relayed links: `cmd` (`/agv/<id>/cmd_raw` -> "
+                             "`/agv/<id>/cmd`), `state` (`/agv/<id>/state_raw` -> `/agv/<id>/state`)")
+    seed: int = parameter(0, "seed of the links' random generators", "", 0, 2**31 - 1)
+    rate_hz: float = parameter(1000.0, "delivery timer of delayed messages", "Hz", 10.0, 5000.0)
+
+
+#: executable -> its settings class, for the nodes of this layer (the whole table, the VDA 5050
+#: ones included: `agv_graph_control.nodes.parameters.NODE_SETTINGS`).
+CONTROL_SETTINGS = {cls.node: cls for cls in (VehicleSettings, SupervisorSettings, SchedulerSettings,
+                                              MonitorSettings, TrafficSettings, DispatcherSettings,
+                                              FaultRelaySettings)}
 
 
 def help_text(cls, width: int = 96) -> str:

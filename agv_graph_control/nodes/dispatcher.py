@@ -12,9 +12,10 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from agv_graph_control.control.dispatch import OrderQueue, OrderRefused
+from agv_graph_control.control.settings import DispatcherSettings, help_text
 from agv_graph_control.fleet.layout import FleetLayout
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
 
 DESCRIPTION = """dispatcher: transport orders of the fleet (agv_graph_control).
 
@@ -31,13 +32,7 @@ returns the queue as JSON.
 
 usage: dispatcher [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  agv_ids      string[]  the AGVs (default a0, a1)
-  graph        string    the layout (default warehouse)
-  queue_file   string    JSON file persisting the queue ('' = none; its folder must exist)
-  stream       string    'random:SEED' generates orders (closed system), '' none (default '')
-  in_flight    integer   generated orders kept queued or active (default 0)
-  agv_timeout  double    an active order fails when its AGV is silent this long, s (default 30)
+%s
 
 topics: subscribes /fleet/orders, /fleet/order_request, /fleet/progress, /fleet/status;
 publishes /fleet/assignments, /fleet/order_status, /fleet/order_reply, /diagnostics;
@@ -53,21 +48,17 @@ class DispatcherNode(Node):
         from agv_graph_control.control.kinematics import check_state_file
         from agv_graph_control.graph import load_graph
 
-        ids = declare(self, "agv_ids", ["a0", "a1"], "the AGVs")
-        spec = declare(self, "graph", "warehouse", "the layout (graph YAML path or bundled name)")
-        path = declare(self, "queue_file", "", "JSON file persisting the queue ('' = none)")
-        stream = declare(self, "stream", "", "'random:SEED' generates orders, '' none")
-        in_flight = declare(self, "in_flight", 0, "generated orders kept queued or active", lo=0, hi=100000)
-        timeout = declare(self, "agv_timeout", 30.0, "an active order fails when its AGV is silent this "
-                          "long (s)", lo=0.1, hi=1e6)
+        # Every parameter: control.settings.DispatcherSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, DispatcherSettings)
+        path, stream = st.queue_file, st.stream
         refuse_changes(self)
-        self.agv_ids = [topics.check_agv_id(i) for i in ids]
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         try:
             check_state_file(path)  # the same checks: the folder exists and is writable
         except ValueError as exc:
             raise ValueError(str(exc).replace("state_file", "queue_file")) from None
-        self.layout = FleetLayout(load_graph(spec))
-        self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, in_flight, timeout)
+        self.layout = FleetLayout(load_graph(st.graph))
+        self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, st.in_flight, st.agv_timeout)
         if self.queue.resumed:
             c = self.queue.counts()
             self.get_logger().info(f"resuming from {path}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
@@ -191,7 +182,7 @@ class DispatcherNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``dispatcher`` executable."""
-    return main_for(DispatcherNode, DESCRIPTION, args)
+    return main_for(DispatcherNode, DESCRIPTION % help_text(DispatcherSettings), args)
 
 
 if __name__ == "__main__":

@@ -6,14 +6,14 @@ import json
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from agv_graph_control.control.settings import FaultRelaySettings, help_text
 from agv_graph_control.faults import FaultyLink, LinkFault
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
 
 #: Where the relay takes its fault (latched JSON, see `agv_graph_control.faults.LinkFault`).
 FAULT_TOPIC = "/agv/fault_relay/fault"
@@ -31,13 +31,9 @@ every message at once, unchanged. A fault arrives as JSON on /agv/fault_relay/fa
 e.g. {"drop": 0.3} or {"delay": 0.1, "jitter": 0.03, "duplicate": 0.1, "reorder": 0.1}
 or {"freeze": true} ({} ends it); a bad one is refused on /agv/fault_relay/status.
 
-usage: fault_relay [--help] --ros-args [-p NAME:=VALUE ...]
+usage: fault_relay [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  agv_ids   string[]  AGV ids whose topics are relayed (default [x, y])
-  links     string[]  which: cmd, state (default both)
-  seed      int       seed of the links' random generators (default 0)
-  rate_hz   double    delivery timer for delayed messages, [10, 5000] (default 1000)
+%s
 """
 
 
@@ -46,11 +42,10 @@ class FaultRelayNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("fault_relay", **kwargs)
-        ids = [topics.check_agv_id(i) for i in declare(self, "agv_ids", ["x", "y"], "AGV ids relayed")]
-        links = self.declare_parameter(
-            "links", ["cmd", "state"], ParameterDescriptor(description="relayed links: cmd, state")).value
-        seed = declare(self, "seed", 0, "seed of the random generators", lo=0, hi=2**31 - 1)
-        rate = declare(self, "rate_hz", 1000.0, "delivery timer (Hz)", lo=10.0, hi=5000.0)
+        # Every parameter: control.settings.FaultRelaySettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, FaultRelaySettings)
+        ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        links, seed, rate = st.links, st.seed, st.rate_hz
         refuse_changes(self)
         bad = sorted(set(links) - {"cmd", "state"})
         if bad or not links:
@@ -113,7 +108,7 @@ class FaultRelayNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``fault_relay`` executable."""
-    return main_for(FaultRelayNode, DESCRIPTION, args)
+    return main_for(FaultRelayNode, DESCRIPTION % help_text(FaultRelaySettings), args)
 
 
 if __name__ == "__main__":

@@ -86,13 +86,16 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
     if parent_pipe is not None:
         env[RUNNER_PIPE_ENV] = str(parent_pipe)
         extra["pass_fds"] = (parent_pipe,)
+    from agv_graph_control.vda5050.settings import Vda5050AgvSettings as A
+
     procs, ids = [], []
     flags = {"max_speed": "--max-speed", "deceleration": "--deceleration", "rate_hz": "--rate-hz"}
     for name, _, p in vda_nodes:
-        agv_id = str(p.get("agv_id", "x"))
+        agv_id = str(p.get("agv_id", A.agv_id))
         ids.append(agv_id)
         args = [sys.executable, "-m", "agv_graph_control.nodes.vda5050_agv", "--serial", agv_id,
-                "--edge", str(p.get("initial_edge", "e1")), "--position", str(p.get("initial_position", 0.5)),
+                "--edge", str(p.get("initial_edge", A.initial_edge)),
+                "--position", str(p.get("initial_position", A.initial_position)),
                 "--graph", str(p.get("graph", graph)), "--port", str(broker.port)]
         for key, flag in flags.items():
             if key in p:

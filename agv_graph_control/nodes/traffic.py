@@ -18,10 +18,12 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
+from agv_graph_control.control.settings import TrafficSettings, help_text
 from agv_graph_control.control.stamped_state import StateError, state_from_fields
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import LogThrottle, QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, main_for, refuse_changes,
+                                            stamp_seconds)
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -35,19 +37,7 @@ min_separation apart whatever the delays. Takes orders from the dispatcher
 
 usage: traffic [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  agv_ids           string[]  the AGVs (default a0, a1)
-  graph             string    the layout: a graph YAML path or a bundled name (default warehouse)
-  method            string    fleet method (default field)
-  separation        double    fleet separation delta, m (default 1.0)
-  min_separation    double    the authorities' floor, m, at most separation (default 0.8)
-  max_speed         double    v_max, m/s (default 1.0)
-  max_acceleration  double    the method's acceleration limit, m/s^2 (default 0.5)
-  deceleration      double    the vehicles' braking deceleration, m/s^2 (default 2.0)
-  dwell             double    dwell at pick and drop, s (default 2.0)
-  control_rate      double    control steps per second (default 10; the method's time step)
-  validity          double    authority validity after the state's stamp, s (default 0.5)
-  state_timeout     double    an older state is not answered, s (default 0.5)
+%s
 
 topics: subscribes /agv/<id>/state, /fleet/assignments; publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
@@ -68,30 +58,20 @@ class TrafficNode(Node):
         super().__init__("traffic", **kwargs)
         from agv_graph_control.graph import load_graph
 
-        ids = declare(self, "agv_ids", ["a0", "a1"], "the AGVs")
-        spec = declare(self, "graph", "warehouse", "the layout (graph YAML path or bundled name)")
-        method = declare(self, "method", "field", "fleet method (fleet.simulator.METHODS)")
-        sep = declare(self, "separation", 1.0, "fleet separation delta (m)", lo=1e-6, hi=1e6)
-        min_sep = declare(self, "min_separation", 0.8, "movement authorities' floor (m)", lo=1e-6, hi=1e6)
-        vmax = declare(self, "max_speed", 1.0, "v_max (m/s)", lo=1e-6, hi=100.0)
-        accel = declare(self, "max_acceleration", 0.5, "the method's acceleration limit (m/s^2)",
-                        lo=1e-6, hi=1e6)
-        decel = declare(self, "deceleration", 2.0, "the vehicles' braking deceleration (m/s^2)",
-                        lo=1e-6, hi=1e6)
-        dwell = declare(self, "dwell", 2.0, "dwell at pick and drop (s)", lo=0.0, hi=3600.0)
-        self.rate = declare(self, "control_rate", 10.0, "control steps per second", lo=0.5, hi=200.0)
-        validity = declare(self, "validity", 0.5, "authority validity (s)", lo=1e-3, hi=60.0)
-        timeout = declare(self, "state_timeout", 0.5, "older states are not answered (s)", lo=1e-3, hi=3600.0)
+        # Every parameter: control.settings.TrafficSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, TrafficSettings)
+        self.rate = st.control_rate
         refuse_changes(self)
-        self.agv_ids = [topics.check_agv_id(i) for i in ids]
+        self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         if len(set(self.agv_ids)) != len(self.agv_ids):
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids")
-        self.graph = load_graph(spec)
+        self.graph = load_graph(st.graph)
         try:
-            settings = live_settings(separation=sep, max_speed=vmax, max_acceleration=accel,
-                                     dwell=dwell, time_step=1.0 / self.rate, min_separation=min_sep,
-                                     validity=validity, deceleration=decel, state_timeout=timeout,
-                                     method=method)
+            settings = live_settings(separation=st.separation, max_speed=st.max_speed,
+                                     max_acceleration=st.max_acceleration, dwell=st.dwell,
+                                     time_step=1.0 / self.rate, min_separation=st.min_separation,
+                                     validity=st.validity, deceleration=st.deceleration,
+                                     state_timeout=st.state_timeout, method=st.method)
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
@@ -123,8 +103,8 @@ class TrafficNode(Node):
         self.create_timer(0.5, self.publish_markers)
         self.create_timer(0.5, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
-        self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or spec}, method "
-                               f"{method}, separation {sep:g} m (authorities {min_sep:g} m), "
+        self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or st.graph}, method "
+                               f"{st.method}, separation {st.separation:g} m (authorities {st.min_separation:g} m), "
                                f"{self.rate:g} Hz")
 
     def clock(self) -> float:
@@ -328,7 +308,7 @@ class TrafficNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``traffic`` executable."""
-    return main_for(TrafficNode, DESCRIPTION, args)
+    return main_for(TrafficNode, DESCRIPTION % help_text(TrafficSettings), args)
 
 
 if __name__ == "__main__":

@@ -14,25 +14,30 @@ import sys
 
 
 def add_common_arguments(p) -> None:
-    """Broker, graph and topic options shared with `agv vda5050 bridge`."""
-    from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, DEFAULT_MANUFACTURER
+    """Broker, graph and topic options shared with `agv vda5050 bridge` (defaults: the bridge's settings)."""
+    from agv_graph_control.vda5050.settings import Vda5050BridgeSettings as B
 
-    p.add_argument("--host", default="127.0.0.1", help="MQTT broker host (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=1883, help="MQTT broker port (default 1883)")
-    p.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
-    p.add_argument("--manufacturer", default=DEFAULT_MANUFACTURER, help="VDA 5050 manufacturer (default %(default)s)")
-    p.add_argument("--interface", default=DEFAULT_INTERFACE, help="first topic level (default %(default)s)")
+    p.add_argument("--host", default=B.broker_host, help="MQTT broker host (default %(default)s)")
+    p.add_argument("--port", type=int, default=B.broker_port, help="MQTT broker port (default %(default)s)")
+    p.add_argument("--graph", default=B.graph, help="'Y' or a graph YAML path (default %(default)s)")
+    p.add_argument("--manufacturer", default=B.manufacturer, help="VDA 5050 manufacturer (default %(default)s)")
+    p.add_argument("--interface", default=B.interface_name, help="first topic level (default %(default)s)")
 
 
 def add_arguments(agv) -> None:
-    """The options of `agv vda5050 agv`."""
+    """The options of `agv vda5050 agv` (defaults: `vda5050.settings.Vda5050AgvSettings`)."""
+    from agv_graph_control.vda5050.settings import Vda5050AgvSettings as A
+
     agv.add_argument("--serial", required=True, help="serialNumber (use the supervisor's AGV id, e.g. x)")
-    agv.add_argument("--edge", default="e1", help="start edge (default e1)")
-    agv.add_argument("--position", type=float, default=0.5, help="start distance from the edge's tail (default 0.5)")
-    agv.add_argument("--max-speed", dest="max_speed", type=float, default=1.0, help="speed limit (default 1)")
-    agv.add_argument("--deceleration", type=float, default=0.0,
-                     help="braking deceleration (default 0: stop from max speed within 1/16)")
-    agv.add_argument("--rate-hz", dest="rate_hz", type=float, default=50.0, help="state rate (default 50)")
+    agv.add_argument("--edge", default=A.initial_edge, help="start edge (default %(default)s)")
+    agv.add_argument("--position", type=float, default=A.initial_position,
+                     help="start distance from the edge's tail (default %(default)s)")
+    agv.add_argument("--max-speed", dest="max_speed", type=float, default=A.max_speed,
+                     help="speed limit (default %(default)s)")
+    agv.add_argument("--deceleration", type=float, default=A.deceleration,
+                     help="braking deceleration (default %(default)s: stop from max speed within 1/16)")
+    agv.add_argument("--rate-hz", dest="rate_hz", type=float, default=A.rate_hz,
+                     help="state rate (default %(default)s)")
     agv.add_argument("--map-id", dest="map_id", default="", help="mapId (default: the graph's name)")
     agv.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
     add_common_arguments(agv)

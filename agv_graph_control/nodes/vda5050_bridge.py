@@ -5,16 +5,16 @@ from __future__ import annotations
 import queue
 import sys
 
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.parameter import Parameter
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.kinematics import CommandError, motion_from_lists
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists, default_deceleration
+from agv_graph_control.control.settings import help_text
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.vda5050.settings import Vda5050BridgeSettings
 
 DESCRIPTION = """vda5050_bridge: drives VDA 5050 (2.x) AGVs from the supervisor (agv_graph_control).
 
@@ -32,20 +32,7 @@ schemas; refused ones are counted in the status and never move an AGV. See docs/
 
 usage: vda5050_bridge [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
-parameters (read at start-up):
-  agv_ids         string[]  AGV ids of the supervisor (default [x, y])
-  serial_numbers  string[]  VDA 5050 serialNumber per AGV id (default: the ids)
-  manufacturer    string    VDA 5050 manufacturer (default agv_graph_control)
-  interface_name  string    first topic level (default uagv)
-  broker_host     string    MQTT broker (default 127.0.0.1)
-  broker_port     integer   (default 1883)
-  graph           string    'Y' or a graph YAML path (default Y); its coordinates are the map's
-  map_id          string    mapId of the order nodes (default: the graph's name)
-  max_speed       double    the AGVs' speed limit, sizes the default deceleration (default 1.0)
-  deceleration    double    braking deceleration until the factsheet gives decelerationMax
-                            (default 0: the one that stops from max_speed within 1/16)
-  lead_time       double    seconds of travel released ahead of the AGV (default 0.2)
-  rate_hz         double    authority-expiry watchdog rate, [1, 1000] (default 100)
+%s
 """
 
 
@@ -55,25 +42,18 @@ class Vda5050BridgeNode(Node):
     def __init__(self, **kwargs):
         super().__init__("vda5050_bridge", **kwargs)
         from agv_graph_control.graph import load_graph
-        from agv_graph_control.vda5050.bridge import DEFAULT_LEAD_TIME, VdaVehicle
+        from agv_graph_control.vda5050.bridge import VdaVehicle
         from agv_graph_control.vda5050.mqtt import MqttLink
-        from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, DEFAULT_MANUFACTURER, topic_name
+        from agv_graph_control.vda5050.protocol import topic_name
 
-        ids = [topics.check_agv_id(i) for i in declare(self, "agv_ids", ["x", "y"], "AGV ids of the supervisor")]
-        serials = self.declare_parameter(
-            "serial_numbers", Parameter.Type.STRING_ARRAY,
-            ParameterDescriptor(description="VDA 5050 serialNumber per AGV id (default: the ids)")).value
-        self.manufacturer = declare(self, "manufacturer", DEFAULT_MANUFACTURER, "VDA 5050 manufacturer")
-        self.interface = declare(self, "interface_name", DEFAULT_INTERFACE, "first MQTT topic level")
-        host = declare(self, "broker_host", "127.0.0.1", "MQTT broker host")
-        port = declare(self, "broker_port", 1883, "MQTT broker port", lo=1, hi=65535)
-        spec = declare(self, "graph", "Y", "'Y' or the path of a graph YAML file")
-        map_id = declare(self, "map_id", "", "mapId of the order nodes (default: the graph's name)")
-        max_speed = declare(self, "max_speed", 1.0, "the AGVs' speed limit", lo=1e-6, hi=100.0)
-        decel = declare(self, "deceleration", 0.0, "braking deceleration until the factsheet tells "
-                        "(0: stop from max_speed within 1/16)", lo=0.0, hi=1e6) or default_deceleration(max_speed)
-        lead = declare(self, "lead_time", DEFAULT_LEAD_TIME, "seconds of travel released ahead", lo=0.0, hi=60.0)
-        rate = declare(self, "rate_hz", 100.0, "authority-expiry watchdog rate (Hz)", lo=1.0, hi=1000.0)
+        # Every parameter: vda5050.settings.Vda5050BridgeSettings (default, range, unit, meaning).
+        st = self.settings = declare_settings(self, Vda5050BridgeSettings)
+        ids = [topics.check_agv_id(i) for i in st.agv_ids]
+        serials = st.serial_numbers
+        self.manufacturer, self.interface = st.manufacturer, st.interface_name
+        host, port, spec, map_id, lead = st.broker_host, st.broker_port, st.graph, st.map_id, st.lead_time
+        decel = st.deceleration or default_deceleration(st.max_speed)
+        rate = st.rate_hz
         refuse_changes(self)
         serials = list(serials or ids)
         if len(serials) != len(ids):
@@ -215,7 +195,7 @@ class Vda5050BridgeNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``vda5050_bridge`` executable."""
-    return main_for(Vda5050BridgeNode, DESCRIPTION, args)
+    return main_for(Vda5050BridgeNode, DESCRIPTION % help_text(Vda5050BridgeSettings), args)
 
 
 if __name__ == "__main__":
