@@ -397,9 +397,10 @@ on the shared 2-core machine with other work running). Regenerate with `make fau
 
 ## How a run goes
 
-`agv run` starts the vehicles and the supervisor of the mode, with the supervisor's commands and
-the vehicles' states remapped through a fault relay (`agv_graph_control.nodes.fault_relay`,
-started by the campaign, never by `agv run` itself): `/agv/<id>/cmd_raw -> /agv/<id>/cmd` and
+The runner (`python -m agv_graph_control.nodes.runner`: the checks and the run of `agv run
+--no-monitor --json`, as a process of its own) starts the vehicles and the supervisor of the mode,
+with the supervisor's commands and the vehicles' states remapped through a fault relay
+(`agv_graph_control.nodes.fault_relay`, started by the campaign, never by the runner itself): `/agv/<id>/cmd_raw -> /agv/<id>/cmd` and
 `/agv/<id>/state_raw -> /agv/<id>/state`. With no fault the relay forwards every message at once
 (one extra hop, in every run, the reference included). The campaign waits for the first event
 of the mode, runs {warmup:g} s more, applies the fault, and measures for {window:g} s from the

@@ -15,7 +15,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from agv_graph_control.cli.run import launch_nodes
+from agv_graph_control.nodes.run_config import launch_nodes
 
 
 def _nodes(context):

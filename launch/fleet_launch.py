@@ -20,7 +20,7 @@ from launch_ros.actions import Node
 def _nodes(context):
     from pathlib import Path
 
-    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.nodes.fleet_config import read_fleet_config
     from agv_graph_control.nodes.fleet_runner import plan
 
     spec = read_fleet_config(Path(LaunchConfiguration("config").perform(context)),

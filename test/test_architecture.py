@@ -24,17 +24,7 @@ DOC = os.path.join(REPO, "docs", "ARCHITECTURE.md")
 #: keyed by (the importer's layer, the module imported), or a CLI subprocess, keyed by (file,
 #: "subprocess: ..."). The test fails when one of them is gone (remove it here) as well as on
 #: any violation not listed.
-PENDING = {
-    ("launch", "agv_graph_control.cli.run"):
-        "the launch files read the run config with cli/run.py (find_config, read_config), which "
-        "another branch was rewriting when this check was written; it moves below nodes/ after the merge",
-    ("launch", "agv_graph_control.cli.run_fleet"):
-        "the fleet launch file reads the fleet config with cli/run_fleet.py (read_fleet_config), like "
-        "the run config above: both readers move below nodes/ together",
-    ("agv_graph_control/nodes/fault_campaign.py", "subprocess: agv_graph_control.cli.main"):
-        "the fault campaign starts `agv run` with subprocess.Popen (a fifth process starter); it is to "
-        "run the system through nodes.runner / process_client, or move above cli as measuring code",
-}
+PENDING: dict = {}  # empty since the config readers moved to nodes/ and the campaign runs nodes.runner
 
 
 def declared_layers() -> list[str]:

@@ -240,3 +240,35 @@ def test_main_for_gives_exit_2_for_any_start_up_refusal(ros_env, capsys, error):
 
     assert main_for(Refusing, "help", ["refusing"]) == 2
     assert "Refusing: refused to start:" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- the runner as a process
+def _runner(*args, timeout=120):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "agv_graph_control.nodes.runner", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_the_runner_process_refuses_a_bad_config_as_agv_run_does(tmp_path):
+    """What the fault campaign starts instead of the CLI: the same checks before anything starts."""
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("supervisor:\n  ros__parameters: {agv_ids: [x], min_separaton: 0.1}\n"
+                   "vehicle_x:\n  ros__parameters: {agv_id: x}\n")
+    res = _runner(str(cfg), "--duration", "1")
+    assert res.returncode == 2, res.stderr
+    assert "node 'supervisor': unknown parameter 'min_separaton'; did you mean 'min_separation'?" in res.stderr
+    assert main(["run", str(cfg), "--duration", "1", "--no-monitor"]) == 2
+    res = _runner(str(cfg), "--remap", "nobody:/a:=/b")
+    assert res.returncode == 2 and "unknown parameter" in res.stderr  # the config is checked first
+
+
+def test_the_runner_process_runs_a_config_and_prints_its_summary(ros_env, tmp_path):
+    res = _runner("circulating", "--duration", "3", "--log-dir", str(tmp_path / "logs"),
+                  "--remap", "supervisor:/agv/markers:=/agv/markers_elsewhere")
+    assert res.returncode == 0, res.stdout + res.stderr
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    assert summary["ended_by"] == "duration" and summary["failure"] is None
+    assert not summary["safety_violated"] and set(summary["pids"]) == {"vehicle_x", "vehicle_y", "supervisor"}
+    assert summary["logs"] == str(tmp_path / "logs")

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import contextvars
 import json
-import os
 import sys
 import time
 
 import numpy as np
+
+from agv_graph_control.nodes.run_config import ConfigError, check_output_paths  # noqa: F401  (re-exported)
 
 
 #: The running subcommand (its argparse ``prog``, e.g. ``"agv simulate single"``): set by
@@ -138,30 +139,3 @@ def print_summary(title: str, summary: dict, elapsed: float | None = None) -> No
         print(f"  wall time           {elapsed:.2f} s")
 
 
-class ConfigError(ValueError):
-    """A run config that cannot be used; the message says what would be right."""
-
-
-def check_output_paths(record: str | None, log_dir: str | None) -> None:
-    """Refuse, before anything starts, a recording or log folder that cannot be written."""
-    if record:
-        folder = os.path.dirname(os.path.abspath(record))
-        if os.path.isdir(record):
-            raise ConfigError(f"--record {record}: is a folder; give a file path, e.g. "
-                              f"{os.path.join(record, 'run.jsonl')}")
-        if not os.path.isdir(folder):
-            raise ConfigError(f"--record {record}: folder {folder} does not exist; create it or give a "
-                              "file in an existing folder")
-        if not os.access(folder, os.W_OK):
-            raise ConfigError(f"--record {record}: folder {folder} is not writable; give a file in a "
-                              "writable folder")
-    if log_dir:
-        try:
-            os.makedirs(log_dir, exist_ok=True)
-            probe = os.path.join(log_dir, f".agv-write-test-{os.getpid()}")
-            with open(probe, "w", encoding="utf-8"):
-                pass
-            os.remove(probe)
-        except OSError as exc:
-            raise ConfigError(f"--log-dir {log_dir}: cannot write there ({exc.strerror or exc}); give a "
-                              "writable folder (it is created if missing)") from None

@@ -21,7 +21,7 @@ def run(args) -> int:
     k = args.vehicles_per_process
     if k < 1:
         return fail(f"--vehicles-per-process {k}: give a whole number >= 1", args.json)
-    from agv_graph_control.cli.run_fleet import FleetConfigError
+    from agv_graph_control.nodes.fleet_config import FleetConfigError
     from agv_graph_control.nodes.fleet_bench import bench_fleet_ros, format_rows
 
     def progress(text):
@@ -32,7 +32,7 @@ def run(args) -> int:
 
     import yaml
 
-    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.nodes.fleet_config import read_fleet_config
 
     specs = []
     try:

@@ -1,7 +1,8 @@
 """The fault campaign: every mode under every fault of `agv_graph_control.faults.FAULTS`, measured.
 
-Each run of a cell: ``agv run`` starts the system (vehicles and supervisor, remapped through a
-`fault_relay` process started here), this process watches the vehicles' own stamped
+Each run of a cell: the runner (`agv_graph_control.nodes.runner`, as a process: what ``agv run``
+runs) starts the system (vehicles and supervisor, remapped through a `fault_relay` process
+started here), this process watches the vehicles' own stamped
 states (``/agv/<id>/state_raw``, before the relay: the true positions), the supervisor's
 stops, the vehicles' statuses and the docking events, applies the fault once the system
 docks, and summarizes the run (`agv_graph_control.faults.run_metrics`). ``agv bench
@@ -91,7 +92,7 @@ def cell_config(mode: str) -> str:
 
 
 def remap_args(ids=AGV_IDS) -> list:
-    """``agv run --remap`` rules that put the relay between the supervisor and the vehicles."""
+    """The runner's ``--remap`` rules (as ``agv run``'s) that put the relay between the supervisor and the vehicles."""
     out = []
     for agv in ids:
         out += ["--remap", f"supervisor:{topics.command_topic(agv)}:={topics.command_topic(agv)}_raw",
@@ -303,9 +304,8 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
                               "-p", f"agv_ids:={json.dumps(list(ids))}"], stdout=subprocess.DEVNULL,
                              stderr=open(workdir / f"relay-{mode}-{fault.name}.log", "w"),
                              stdin=subprocess.DEVNULL, start_new_session=True)
-    runner = subprocess.Popen([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),
-                               "--no-monitor", "--json", "--duration", "300", "--log-dir", str(logs),
-                               *remap_args(ids)],
+    runner = subprocess.Popen([sys.executable, "-m", "agv_graph_control.nodes.runner", str(cfg),
+                               "--duration", "300", "--log-dir", str(logs), *remap_args(ids)],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                               start_new_session=True, text=True)
     kids = {}

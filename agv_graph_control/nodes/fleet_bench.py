@@ -23,7 +23,7 @@ def _children_cpu() -> float:
 
 
 def bench_fleet_ros(specs, duration: float, *, seed: int = 0, order_seed: int = 1, progress=None) -> list[dict]:
-    """One row per fleet spec (`agv_graph_control.cli.run_fleet.read_fleet_config`, one per size;
+    """One row per fleet spec (`agv_graph_control.nodes.fleet_config.read_fleet_config`, one per size;
     see the module docstring)."""
     from agv_graph_control.fleet.simulator import FleetSettings, simulate
     from agv_graph_control.nodes.fleet_runner import run_fleet

@@ -1,6 +1,6 @@
 """The ROS side of ``agv run FLEET_CONFIG``: the fleet's processes, the monitor, the summary.
 
-`plan` turns a checked fleet spec (`agv_graph_control.cli.run_fleet.read_fleet_config`)
+`plan` turns a checked fleet spec (`agv_graph_control.nodes.fleet_config.read_fleet_config`)
 into the params file the nodes read and the command line of every process: the traffic
 supervisor, the dispatcher, and the vehicles (one process each, or K vehicle nodes per
 process on a multi-threaded executor, `agv_graph_control.nodes.vehicles`). `run_fleet`

@@ -2,8 +2,8 @@
 
 `run_system` starts every node of a run config as its own OS process, watches the
 system with a `MonitorNode` in this process (its own Context), ends everything in
-order and returns the summary; `agv_graph_control.cli.run` reads the config and
-prints the summary.
+order and returns the summary; `agv_graph_control.nodes.run_config` reads and checks the
+config, `agv_graph_control.cli.run` prints the summary.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "") -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
-    ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.cli.run.read_config`);
+    ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.nodes.run_config.read_config`);
     ``ids``, ``graph`` and ``min_sep`` are the supervisor's, for the monitor node.
     ``node_params``, optional, is the params-file text the nodes read instead of ``config``
     (written into the log folder). ``remaps``, optional, maps a node name to ROS remapping
@@ -245,3 +245,55 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
         "namespace": namespace or None,
     }
+
+
+def run_checked(run, duration: float | None, *, show: bool = False, record: str | None = None,
+                log_dir: str | None = None, out=sys.stdout) -> dict:
+    """`run_system` for a checked run config (`agv_graph_control.nodes.run_config.check_run`)."""
+    st = run.settings
+    return run_system(run.path, run.nodes, st["agv_ids"], st["graph"], st["min_separation"], duration,
+                      show=show, record=record, log_dir=log_dir, out=out, node_params=run.node_params(),
+                      remaps=run.remaps, namespace=run.namespace)
+
+
+def exit_code(summary: dict) -> int:
+    """``agv run``'s exit code for a run's summary: 2 a node refused to start, 1 a safety
+    violation or a failure, else 0."""
+    if summary.get("refused_to_start") and not summary["safety_violated"]:
+        return 2
+    return 1 if summary["safety_violated"] or summary["failure"] else 0
+
+
+def main(argv=None) -> int:
+    """``python -m agv_graph_control.nodes.runner CONFIG [--duration T] [--log-dir DIR] [--remap R]...``.
+
+    The runner as a process of its own, for measuring code below the CLI (the fault campaign
+    kills it as one of its faults): the checks and the run of ``agv run CONFIG --no-monitor
+    --json``, the summary as one JSON line on stdout, the same exit codes (2 for a bad config,
+    with the reason on stderr).
+    """
+    import argparse
+    import json
+
+    from agv_graph_control.nodes.run_config import ConfigError, check_run, find_config
+
+    p = argparse.ArgumentParser(prog="python -m agv_graph_control.nodes.runner",
+                                description="run a system's run config (as agv run --no-monitor --json)")
+    p.add_argument("config")
+    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--log-dir", default=None)
+    p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO")
+    args = p.parse_args(argv)
+    try:
+        checked = check_run(find_config(args.config), None, args.log_dir, None, args.remap)
+        with ros_environment():
+            summary = run_checked(checked, args.duration, log_dir=args.log_dir)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary), flush=True)
+    return exit_code(summary)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -21,7 +21,7 @@ import weakref
 from pathlib import Path
 from typing import Mapping
 
-from agv_graph_control.cli.run import ConfigError, find_config, read_config, run_settings
+from agv_graph_control.nodes.run_config import ConfigError, find_config, read_config, run_settings
 from agv_graph_control.process_client import NodeProcess, ProcessGroup, STOP_TIMEOUT
 
 #: Seconds `AgvSystem.start` waits for every vehicle's state and the supervisor's cspace.
@@ -41,7 +41,7 @@ def merge_overrides(nodes, common: dict, overrides: Mapping | None) -> dict:
     Parameters
     ----------
     nodes : list of (name, kind, params)
-        From `agv_graph_control.cli.run.read_config`.
+        From `agv_graph_control.nodes.run_config.read_config`.
     common : dict
         The config's ``/**`` parameters.
     overrides : mapping node name -> {parameter: value}, optional

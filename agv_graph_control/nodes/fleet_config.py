@@ -1,0 +1,174 @@
+"""Fleet configs (``agv run FLEET_CONFIG``, ``launch/fleet_launch.py``): read and checked, pure Python.
+
+A fleet config has a top-level ``fleet:`` section. ``agv run`` (`agv_graph_control.cli.run_fleet`),
+the fleet launch file and the benchmarks read it here, each importing downward.
+
+A fleet config is not a params file (eight or more vehicles would be eight near-identical
+sections): it names the layout, the fleet size and the settings once, and the runner
+writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.plan`).
+
+.. code-block:: yaml
+
+    fleet:
+      graph: warehouse        # a bundled layout name or a graph YAML path
+      agvs: 8                 # or a list of ids
+      seed: 0                 # start stations, as `agv simulate fleet --seed`
+      method: field
+      separation: 1.0         # delta of the fleet controller (m)
+      min_separation: 0.8     # floor kept by the movement authorities (m)
+      max_speed: 1.0
+      max_acceleration: 0.5
+      deceleration: 2.0       # the vehicles' braking
+      dwell: 2.0
+      control_rate: 10.0
+      validity: 0.5
+      vehicle_rate: 20.0
+      vehicles_per_process: 4
+    orders:
+      stream: random:1        # generated orders ('' for none)
+      in_flight: 8            # generated orders kept queued or active
+      list: []                # explicit orders [[PICK, DROP], ...], submitted at start
+    run:
+      duration: 120           # default of --duration
+
+The keys that are parameters of the ``traffic`` or ``dispatcher`` node (``separation``,
+``control_rate``, ``in_flight``...) default to the node's default (`control.settings`).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from agv_graph_control.control.settings import DispatcherSettings, TrafficSettings, VehicleSettings
+from agv_graph_control.fleet.simulator import FleetSettings
+
+#: Keys of each section and their defaults: the traffic node's and the dispatcher's parameters of
+#: the same names (`control.settings`), and the keys of the fleet config alone.
+FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettings.seed,
+                  **{k: getattr(TrafficSettings, k) for k in (
+                      "method", "separation", "min_separation", "max_speed", "max_acceleration",
+                      "deceleration", "dwell", "control_rate", "validity")},
+                  "vehicle_rate": 20.0, "vehicles_per_process": 1,
+                  "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
+                  "state_timeout": TrafficSettings.state_timeout}
+ORDER_DEFAULTS = {"stream": DispatcherSettings.stream, "in_flight": DispatcherSettings.in_flight, "list": [],
+                  "agv_timeout": DispatcherSettings.agv_timeout}
+RUN_DEFAULTS = {"duration": None}
+
+
+class FleetConfigError(ValueError):
+    """A fleet config that cannot be used; the message says what would be right."""
+
+
+def is_fleet_config(path: Path) -> bool:
+    """True if ``path`` is a YAML mapping with a top-level ``fleet`` key."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and "fleet" in data
+
+
+def _section(data: dict, key: str, defaults: dict, where: str) -> dict:
+    body = data.get(key) or {}
+    if not isinstance(body, dict):
+        raise FleetConfigError(f"{where}: '{key}' must be a mapping")
+    unknown = set(body) - set(defaults)
+    if unknown:
+        import difflib
+
+        bad = sorted(unknown)[0]
+        near = difflib.get_close_matches(bad, sorted(defaults), n=1)
+        raise FleetConfigError(f"{where}: '{key}.{bad}' is not a setting"
+                               f"{f'; did you mean {near[0]!r}?' if near else ''} ({key} has: "
+                               f"{', '.join(sorted(defaults))})")
+    return {**defaults, **body}
+
+
+def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
+    """The checked fleet spec ``{"fleet", "orders", "run", "ids", "starts", "config"}``.
+
+    Raises
+    ------
+    FleetConfigError
+        Unknown keys, bad numbers, a layout or fleet size the layout refuses (with the
+        layout's reason), unknown stations in the order list.
+    """
+    import yaml
+
+    from agv_graph_control.fleet.layout import FleetLayout, LayoutError
+    from agv_graph_control.fleet.simulator import start_stations
+    from agv_graph_control.graph import load_graph
+
+    where = f"fleet config {path}"
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        raise FleetConfigError(f"cannot read {where}: {exc}") from None
+    if not isinstance(data, dict) or set(data) - {"fleet", "orders", "run"}:
+        raise FleetConfigError(f"{where}: top-level keys are fleet, orders and run, got "
+                               f"{', '.join(map(str, data)) if isinstance(data, dict) else type(data).__name__}")
+    fleet = _section(data, "fleet", FLEET_DEFAULTS, where)
+    orders = _section(data, "orders", ORDER_DEFAULTS, where)
+    run = _section(data, "run", RUN_DEFAULTS, where)
+    fleet.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    for k, v in fleet.items():
+        if k in ("graph", "method", "agvs"):
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise FleetConfigError(f"{where}: fleet.{k} = {v!r}: give a non-negative number")
+    k = fleet["vehicles_per_process"]
+    if int(k) != k or k < 1:
+        raise FleetConfigError(f"{where}: vehicles_per_process {k!r}: give a whole number >= 1")
+    try:
+        graph = load_graph(str(fleet["graph"]))
+        layout = FleetLayout(graph)
+    except (OSError, ValueError) as exc:
+        raise FleetConfigError(f"{where}: graph {fleet['graph']!r}: {exc}") from None
+    agvs = fleet["agvs"]
+    if isinstance(agvs, list):
+        ids = [str(a) for a in agvs]
+    elif isinstance(agvs, int) and not isinstance(agvs, bool) and agvs >= 1:
+        ids = [f"a{i}" for i in range(agvs)]
+    else:
+        raise FleetConfigError(f"{where}: fleet.agvs {agvs!r}: give a number of AGVs or a list of ids")
+    from agv_graph_control.nodes.topics import check_agv_id
+
+    try:
+        ids = [check_agv_id(i) for i in ids]
+    except ValueError as exc:
+        raise FleetConfigError(f"{where}: fleet.agvs: {exc}") from None
+    if len(set(ids)) != len(ids):
+        raise FleetConfigError(f"{where}: fleet.agvs: ids must be distinct")
+    why = layout.refusal(len(ids), float(fleet["separation"]))
+    if why is not None:
+        raise FleetConfigError(f"{where}: {why}")
+    if not 0 < fleet["min_separation"] <= fleet["separation"]:
+        raise FleetConfigError(f"{where}: min_separation {fleet['min_separation']:g} must be in (0, "
+                               f"separation = {fleet['separation']:g}]")
+    if fleet["vehicle_min_separation"] > fleet["min_separation"]:
+        raise FleetConfigError(f"{where}: vehicle_min_separation {fleet['vehicle_min_separation']:g} must be "
+                               f"at most min_separation {fleet['min_separation']:g} (the vehicles' own stop "
+                               "must not fire before the supervisor's floor)")
+    from agv_graph_control.control.dispatch import OrderRefused, parse_order
+
+    items = orders["list"] or []
+    if not isinstance(items, list):
+        raise FleetConfigError(f"{where}: orders.list must be a list of [PICK, DROP]")
+    for n, item in enumerate(items):
+        if not isinstance(item, (list, tuple)) or len(item) != 2:
+            raise FleetConfigError(f"{where}: orders.list[{n}] = {item!r}: write [PICK, DROP]")
+        try:
+            parse_order({"pick": item[0], "drop": item[1]}, layout)
+        except OrderRefused as exc:
+            raise FleetConfigError(f"{where}: orders.list[{n}]: {exc}") from None
+    if orders["stream"]:
+        kind, _, seed = str(orders["stream"]).partition(":")
+        if kind != "random" or not seed.lstrip("-").isdigit():
+            raise FleetConfigError(f"{where}: orders.stream {orders['stream']!r}: give random:SEED or ''")
+    starts = start_stations(layout, len(ids), int(fleet["seed"]))
+    return {"fleet": fleet, "orders": orders, "run": run, "ids": ids, "config": str(path),
+            "starts": [layout.station_names[s] for s in starts], "layout": layout.name}
