@@ -110,3 +110,41 @@ def test_separation_watch_takes_a_silent_agv_where_it_was(Y):
     w.add(StampedState("x", "e1", 0.4, 0.0, 1.0 + SILENT_AFTER / 2))
     assert w.least == math.inf
     assert w.add(StampedState("x", "e1", 0.5, 0.0, 1.0 + SILENT_AFTER)) == pytest.approx(0.1)
+
+
+def _state_msg(names, positions, velocities=(), effort=(), sec=12, nanosec=500_000_000):
+    JointState = pytest.importorskip("sensor_msgs.msg").JointState
+    m = JointState()
+    m.name, m.position, m.velocity, m.effort = list(names), list(positions), list(velocities), list(effort)
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    return m
+
+
+def test_one_parser_reads_a_state_message_checked_or_as_seen(Y):
+    pytest.importorskip("rclpy")
+    from agv_graph_control.nodes.common import held_authority, state_from_message
+
+    st = state_from_message("x", _state_msg(["e2"], [0.25], [-0.5]), Y)
+    assert st == StampedState("x", "e2", 0.25, -0.5, 12.5)
+    assert state_from_message("x", _state_msg(["e2"], [0.25]), Y).velocity == 0.0
+    with pytest.raises(StateError, match="off edge 'e2'"):
+        state_from_message("x", _state_msg(["e2"], [3.0]), Y)
+    # an observer's view (no graph): the layout only, the values as sent
+    assert state_from_message("y", _state_msg(["nowhere"], [3.0], [1.0])) == StampedState("y", "nowhere", 3.0, 1.0, 12.5)
+    with pytest.raises(StateError, match="a state names 1 edge"):
+        state_from_message("y", _state_msg(["e1", "e2"], [0.1]))
+    assert held_authority(_state_msg(["e1"], [0.1], effort=[7.25])) == 7.25
+    assert held_authority(_state_msg(["e1"], [0.1], effort=[float("nan")])) == 0.0
+    assert held_authority(_state_msg(["e1"], [0.1], effort=[1.0, 2.0])) == 0.0
+
+
+def test_no_node_parses_the_state_layout_itself():
+    """Every reader of /agv/<id>/state goes through nodes.common.state_from_message."""
+    import os
+    import re
+
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "agv_graph_control", "nodes")
+    for f in sorted(os.listdir(folder)):
+        if f.endswith(".py") and f != "common.py":
+            text = open(os.path.join(folder, f), encoding="utf-8").read()
+            assert not re.search(r"state_from_fields\(|StampedState\(|msg\.effort\[0\]", text), f

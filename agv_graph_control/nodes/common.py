@@ -255,6 +255,40 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def state_from_message(agv_id: str, msg, graph=None):
+    """The `StampedState` of a ``/agv/<id>/state`` message (``sensor_msgs/JointState``): the one parser
+    of the state layout, used by every node and observer.
+
+    With ``graph`` the state is checked (`control.stamped_state.state_from_fields`: one edge of the
+    graph, a position on it, at most one velocity, a finite speed, a positive stamp). Without, only
+    its layout (one edge name and one position; a missing velocity reads 0), for observers that
+    keep what they see (the probe, the monitors of a run): nothing in its values is checked.
+
+    Raises
+    ------
+    control.stamped_state.StateError
+        The message is not such a state (and with ``graph``: why not).
+    """
+    from agv_graph_control.control.stamped_state import StampedState, StateError, state_from_fields
+
+    if graph is not None:
+        return state_from_fields(agv_id, msg.name, msg.position, msg.velocity, stamp_seconds(msg.header.stamp),
+                                 graph)
+    if len(msg.name) != 1 or len(msg.position) != 1:
+        raise StateError(f"a state names 1 edge and 1 position; got names {list(msg.name)}, positions "
+                         f"{list(msg.position)}")
+    return StampedState(agv_id, msg.name[0], float(msg.position[0]),
+                        float(msg.velocity[0]) if msg.velocity else 0.0, stamp_seconds(msg.header.stamp))
+
+
+def held_authority(msg) -> float:
+    """The stamp of the movement authority a vehicle's state says it holds (``effort[0]``; 0 for none
+    or for anything else than one finite number)."""
+    import math
+
+    return float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
+
+
 def plain_args(argv):
     """The arguments outside ``--ros-args ... [--]`` (without argv[0]); None if the ROS ones are bad.
 

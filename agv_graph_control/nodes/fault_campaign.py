@@ -27,7 +27,8 @@ from std_msgs.msg import String
 
 from agv_graph_control import faults as fm
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS
+from agv_graph_control.control.stamped_state import StateError
+from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: Modes of the campaign: the supervisor parameters of each (as in the bundled demo configs).
 MODES = {
@@ -164,12 +165,12 @@ class _Watch:
         self.goal_pub = self.node.create_publisher(String, "/agv/nav_goal", QOS["latched"])
 
     def on_state(self, agv, msg) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1:
+        try:
+            st = state_from_message(agv, msg)  # unchecked: the true positions, as sent
+        except StateError:
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 - self.offset
-        vel = float(msg.velocity[0]) if msg.velocity else 0.0
-        self.states[agv].append((stamp, msg.name[0], float(msg.position[0]), vel))
-        self.last_state[agv] = (time.monotonic(), msg.name[0], float(msg.position[0]), vel)
+        self.states[agv].append((st.stamp - self.offset, st.edge, st.position, st.velocity))
+        self.last_state[agv] = (time.monotonic(), st.edge, st.position, st.velocity)
 
     def _json(self, msg):
         try:

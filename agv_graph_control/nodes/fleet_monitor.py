@@ -21,9 +21,9 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from agv_graph_control.control.stamped_state import StampedState, SeparationWatch
+from agv_graph_control.control.stamped_state import SeparationWatch, StateError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, stamp_seconds
+from agv_graph_control.nodes.common import QOS, state_from_message
 
 
 class FleetMonitor(Node):
@@ -84,10 +84,12 @@ class FleetMonitor(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, a: str, msg: JointState) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1 or msg.name[0] not in self._vertex_of:
+        try:
+            st = state_from_message(a, msg)  # unchecked but for the edge: it keeps what it sees
+        except StateError:
             return
-        st = StampedState(a, msg.name[0], float(msg.position[0]),
-                          float(msg.velocity[0]) if msg.velocity else 0.0, stamp_seconds(msg.header.stamp))
+        if st.edge not in self._vertex_of:
+            return
         with self._lock:
             self.state_count += 1
             self.states[a] = st

@@ -128,12 +128,11 @@ class MonitorNode(Node):
             self.recorder.write(kind, self.now(), data)
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
-        from agv_graph_control.control.stamped_state import StateError, state_from_fields
-        from agv_graph_control.nodes.common import stamp_seconds
+        from agv_graph_control.control.stamped_state import StateError
+        from agv_graph_control.nodes.common import state_from_message
 
         try:
-            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
-                                   stamp_seconds(msg.header.stamp), self.graph)
+            st = state_from_message(agv_id, msg, self.graph)
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)

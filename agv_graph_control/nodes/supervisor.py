@@ -18,16 +18,15 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, main_for,
-                                             refuse_changes, stamp_seconds)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, held_authority,
+                                             main_for, refuse_changes, state_from_message)
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
                                                           route_speeds, separating_speed)
 from agv_graph_control.control.settings import SupervisorSettings, help_text
 from agv_graph_control.control.stops import StopKind
-from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, separation_at_common_time,
-                                                     state_from_fields, tables)
+from agv_graph_control.control.stamped_state import SeparationWatch, StateError, separation_at_common_time, tables
 
 #: Speed of the recovery from a separation under min_separation, as a fraction of max_speed.
 RECOVERY_SPEED = 0.5
@@ -253,8 +252,7 @@ class SupervisorNode(Node):
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
-                                   stamp_seconds(msg.header.stamp), self.graph)
+            st = state_from_message(agv_id, msg, self.graph)
         except StateError as exc:
             self.refused_states += 1
             if self._due("refused_state", 1.0):
@@ -264,7 +262,7 @@ class SupervisorNode(Node):
         if old is not None and st.stamp <= old[0].stamp:
             self.outdated_states += 1  # a duplicate or a reordered state
             return
-        held = float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
+        held = held_authority(msg)
         t_in = time.perf_counter()
         self.latest[agv_id] = (st, held, msg.header.stamp, time.monotonic())
         self.ledgers[agv_id].update(st, held)

@@ -23,11 +23,11 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
+from agv_graph_control.control.stamped_state import SeparationWatch, StampedState, StateError
 from agv_graph_control.control.stops import StopKind
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS
+from agv_graph_control.nodes.common import QOS, state_from_message
 from agv_graph_control.process_client import wait_until
 
 #: The topic each mode reads its run-time goal from (``set_goal``); test_testing_api checks
@@ -63,10 +63,6 @@ def _json_object(text: str) -> dict | None:
     except ValueError:
         return None
     return value if isinstance(value, dict) else None
-
-
-def _stamp_seconds(stamp) -> float:
-    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 class SystemProbe(Node):
@@ -174,10 +170,10 @@ class SystemProbe(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, agv_id: str, msg: JointState) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1:
+        try:
+            state = state_from_message(agv_id, msg)  # unchecked: the probe keeps what it sees
+        except StateError:
             return
-        state = StampedState(agv_id, msg.name[0], float(msg.position[0]),
-                             float(msg.velocity[0]) if msg.velocity else 0.0, _stamp_seconds(msg.header.stamp))
         with self._lock:
             self._latest[agv_id] = state
             if state.edge not in self.graph.edges or not all(map(math.isfinite, (state.position, state.velocity))):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import collections
 import json
-import math
 import sys
 import time
 
@@ -19,11 +18,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
 from agv_graph_control.control.settings import TrafficSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, state_from_fields
+from agv_graph_control.control.stamped_state import StateError
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, main_for, refuse_changes,
-                                            stamp_seconds)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, held_authority, main_for,
+                                            refuse_changes, state_from_message)
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -113,8 +112,7 @@ class TrafficNode(Node):
     # ------------------------------------------------------------------ inputs
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
-                                   stamp_seconds(msg.header.stamp), self.graph)
+            st = state_from_message(agv_id, msg, self.graph)
         except StateError as exc:
             self.refused_states += 1
             if self._due("state", 1.0):
@@ -123,7 +121,7 @@ class TrafficNode(Node):
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
             return
-        held = float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
+        held = held_authority(msg)
         self.latest[agv_id] = (st, held, msg.header.stamp, time.perf_counter())
         self.last_seen[agv_id] = time.time()
 

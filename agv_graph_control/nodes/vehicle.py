@@ -18,13 +18,13 @@ from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, main_for,
-                                             refuse_changes, stamp_seconds)
+                                             refuse_changes, stamp_seconds, state_from_message)
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, bring_to_time, state_from_fields, tables
+from agv_graph_control.control.stamped_state import StateError, bring_to_time, tables
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
@@ -171,8 +171,7 @@ class VehicleNode(Node):
 
     def on_peer_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_fields(agv_id, msg.name, msg.position, msg.velocity,
-                                   stamp_seconds(msg.header.stamp), self.graph)
+            st = state_from_message(agv_id, msg, self.graph)
         except StateError:
             return
         old = self.peer_states.get(agv_id)
