@@ -19,7 +19,6 @@ import math
 import re
 import sys
 
-from agv_graph_control.control.settings import BUILTIN_PARAMETERS as _BUILTIN_PARAMETERS  # noqa: F401
 from agv_graph_control.nodes.run_config import (  # noqa: F401  (re-exported: the config readers and checks)
     DEFAULT_CONFIG, NODE_KINDS, ConfigError, check_namespace, check_output_paths, check_parameters, check_run,
     check_system, config_dirs, find_config, known_parameters, launch_nodes, node_params_yaml, parse_remaps,

@@ -19,5 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="view refreshes per second (default 5)")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
-    parser.add_argument("--agv-ids", default="x,y", help="comma-separated AGV ids (default x,y)")
-    parser.add_argument("--graph", default="Y", help="'Y' or a graph YAML path (default Y)")
+    from agv_graph_control.control.settings import MonitorSettings as M
+
+    parser.add_argument("--agv-ids", default=",".join(M.agv_ids), help="comma-separated AGV ids (default %(default)s)")
+    parser.add_argument("--graph", default=M.graph, help="'Y' or a graph YAML path (default %(default)s)")
