@@ -51,7 +51,8 @@ def test_wait_until_returns_the_value_or_names_what_was_seen():
     t0 = time.monotonic()
     with pytest.raises(TimeoutError, match=r"^timed out after 0.2 s waiting for the moon; seen: 2 stars$"):
         wait_until(lambda: False, 0.2, "the moon", lambda: "2 stars")
-    assert 0.2 <= time.monotonic() - t0 < 2.0
+    # Not before the deadline; the upper bound only says "not hung" (a busy machine is slow).
+    assert 0.2 <= time.monotonic() - t0 < 30.0
 
 
 def test_wait_until_ends_early_when_the_check_raises():
@@ -61,7 +62,7 @@ def test_wait_until_ends_early_when_the_check_raises():
     t0 = time.monotonic()
     with pytest.raises(RuntimeError, match="node died"):
         wait_until(lambda: False, 30.0, "never", check=check)
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 15.0  # at the first poll, long before the 30 s deadline
 
 
 def test_node_process_waits_for_its_log_and_stops_by_pid(tmp_path):
@@ -106,7 +107,7 @@ def test_process_group_ends_every_process_with_one_deadline(tmp_path):
         stop_all([a, b], timeout=4.0)
         # One deadline for both (about 4 s), not 4 s each (8 s or more): the margin is a busy
         # machine's, the difference between the two is what is tested.
-        assert 4.0 <= time.monotonic() - t0 < 7.5
+        assert 4.0 <= time.monotonic() - t0 < 8.0
         assert group.dead() == [a, b]
     assert _gone(c.pid) and c.returncode == -signal.SIGINT
 

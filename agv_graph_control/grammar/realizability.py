@@ -263,19 +263,19 @@ def _dock_angles(letters, orders) -> np.ndarray:
 def _chord_crossings(angles) -> list[tuple[int, int]]:
     """Pairs (j, m) of non-adjacent chords q_j q_{j+1}, q_m q_{m+1} whose endpoints interleave."""
     n = len(angles)
-    t = np.mod(angles, 2 * math.pi)
-    out = []
     if n < 4:
-        return out
-    for j in range(n):
-        a, b = sorted((t[j], t[(j + 1) % n]))
-        for m in range(j + 1, n):
-            if (m - j) % n in (1, n - 1):
-                continue
-            c, d = t[m], t[(m + 1) % n]
-            if (a < c < b) != (a < d < b):
-                out.append((j, m))
-    return out
+        return []
+    t = np.mod(np.asarray(angles, dtype=float), 2 * math.pi)
+    nxt = np.roll(t, -1)
+    a, b = np.minimum(t, nxt), np.maximum(t, nxt)   # chord j spans (a[j], b[j])
+    # All pairs at once (a Python double loop took seconds on a 48-letter word): chord m's ends
+    # t[m], nxt[m] on either side of chord j's span, for j < m not adjacent (cyclically).
+    inside_c = (a[:, None] < t[None, :]) & (t[None, :] < b[:, None])
+    inside_d = (a[:, None] < nxt[None, :]) & (nxt[None, :] < b[:, None])
+    j, m = np.triu_indices(n, 1)
+    gap = m - j
+    keep = (gap != 1) & (gap != n - 1) & (inside_c[j, m] != inside_d[j, m])
+    return list(zip(j[keep].tolist(), m[keep].tolist()))
 
 
 def _all_orders(letters):
