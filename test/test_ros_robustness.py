@@ -185,7 +185,9 @@ def _vehicle(ctx, **params):
     return node
 
 
-def _move(node, seconds):
+def _move(node, until, timeout=30.0):
+    """Tick the moving vehicle until ``until()`` (a deadline, not a fixed time: a busy machine
+    ticks less often); return the number of ticks."""
     # The vehicle moves only on a movement authority (issue 10): one along e1, valid for a minute.
     from agv_graph_control.control.movement_authority import MovementAuthority, Segment
 
@@ -193,10 +195,14 @@ def _move(node, seconds):
     assert node.kin.offer(MovementAuthority((Segment("e1", here, 1.0),), node.clock(), 60.0), [0.5],
                           node.clock(), node.deceleration) is None
     node._last_cmd = time.monotonic() + 60.0
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    end = time.monotonic() + timeout
+    ticks = 0
+    while not until():
+        assert time.monotonic() < end, f"not within {timeout:g} s of ticking ({ticks} ticks)"
         node.tick()
+        ticks += 1
         time.sleep(0.002)
+    return ticks
 
 
 def test_vehicle_saves_on_change_at_most_every_50_ms(ctx, tmp_path, monkeypatch):
@@ -206,9 +212,15 @@ def test_vehicle_saves_on_change_at_most_every_50_ms(ctx, tmp_path, monkeypatch)
     node = _vehicle(ctx, state_file=str(path), initial_position=0.1, rate_hz=2000.0)
     writes = []
     real = vehicle.save_state
-    monkeypatch.setattr(vehicle, "save_state", lambda *a: (writes.append(a), real(*a)))
-    _move(node, 0.3)
-    assert 3 <= len(writes) <= 8, len(writes)  # ~ 0.3 s / 0.05 s, not one per tick
+    # Each write's time on the vehicle's own clock (it sets the next due time just before writing).
+    monkeypatch.setattr(vehicle, "save_state",
+                        lambda *a: (writes.append(node._next_save - vehicle.SAVE_PERIOD), real(*a)))
+    ticks = _move(node, lambda: len(writes) >= 4)
+    # Moving, the position changes on every tick: still no two writes closer than 50 ms (a busy
+    # machine only makes them further apart), so not one per tick.
+    gaps = [b - a for a, b in zip(writes, writes[1:])]
+    assert min(gaps) >= vehicle.SAVE_PERIOD - 1e-9, gaps
+    assert ticks > len(writes), (ticks, len(writes))
     n = len(writes)
     node.kin.stop()
     for _ in range(20):
@@ -229,7 +241,7 @@ def test_vehicle_keeps_running_when_the_state_file_cannot_be_written(ctx, tmp_pa
 
     monkeypatch.setattr(vehicle, "save_state", full)
     start = node.kin.position
-    _move(node, 0.2)
+    _move(node, lambda: node.save_errors >= 2)
     assert node.kin.position > start
     assert node.save_errors >= 2 and "No space left" in node.last_save_error
     assert node.status()["state_file_errors"] == node.save_errors
