@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 
 AGV = [sys.executable, "-m", "agv_graph_control.cli.main"]
@@ -10,10 +11,16 @@ NAMESPACES = ("fleet_a", "fleet_b")
 
 
 def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, processes, ros_probe):
-    runs = {ns: processes.start(AGV + ["run", "circulating", "--namespace", ns, "--duration", "12",
+    from std_msgs.msg import String
+
+    # --duration is only a deadline: each run is ended (Ctrl-C) once both have docked, not after a
+    # fixed time that a busy machine may spend starting the nodes.
+    runs = {ns: processes.start(AGV + ["run", "circulating", "--namespace", ns, "--duration", "200",
                                        "--no-monitor", "--json"], f"run_{ns}")
             for ns in NAMESPACES}
     probe = ros_probe  # in the root namespace: sees both systems' graphs
+    for ns in NAMESPACES:
+        probe.subscribe(String, f"/{ns}/agv/events", "event")
 
     def publishers(topic):
         return [(i.node_namespace, i.node_name) for i in probe.get_publishers_info_by_topic(topic)]
@@ -46,9 +53,14 @@ def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, pr
     seen = {"wrong": []}
     try:
         # Discovery reports endpoints before their node names: wait until the graph is complete.
-        probe.wait_for(cross_talk, 60.0, "both systems, each alone in its namespace")
+        probe.wait_for(cross_talk, 90.0, "both systems, each alone in its namespace")
     except TimeoutError:
         raise AssertionError("; ".join(seen["wrong"])) from None
+    # Two docking events in each namespace: the runner's own monitor has the first one by then.
+    probe.wait_for(lambda: all(len(probe.get(f"/{ns}/agv/events")) >= 2 for ns in NAMESPACES), 120.0,
+                   "two docking events in each namespace")
+    for ns in NAMESPACES:
+        runs[ns].send_signal(signal.SIGINT)
     for ns in NAMESPACES:
         p = runs[ns]
         assert p.wait(60.0) == 0, p.log()

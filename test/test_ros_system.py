@@ -128,7 +128,7 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
 
     # The monitor, as a script would use it.
     res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "monitor", "--once",
-                          "--json", "--timeout", "15"], capture_output=True, text=True, timeout=60)
+                          "--json", "--timeout", "40"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     snap = json.loads(res.stdout)
     assert set(snap["agvs"]) == {"x", "y"}

@@ -150,16 +150,32 @@ def test_the_scheduler_logs_progress_in_words():
     assert "job_done" not in text and "next_job" not in text
 
 
-def test_the_navigate_demo_runs(ros_env, processes, tmp_path):
+def test_the_navigate_demo_runs(ros_env, processes, ros_probe, tmp_path):
     """config/navigate_demo.yaml, as `agv run config/navigate_demo.yaml` runs it: the AGVs head
     for the goal of the supervisor's section, apart."""
     import json
+    import signal
     import sys
 
     rec = tmp_path / "nav.jsonl"
+    # --duration is only a deadline: the run is ended (Ctrl-C) once the probe has seen Phi fall,
+    # not after a fixed time that a busy machine may spend starting the nodes.
     p = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(REPO / "config" / "navigate_demo.yaml"),
-                         "--duration", "8", "--no-monitor", "--json", "--record", str(rec)], "navigate_demo")
-    assert p.wait(120.0) == 0, p.log()
+                         "--duration", "200", "--no-monitor", "--json", "--record", str(rec)], "navigate_demo")
+
+    def phi_fell():
+        phi = [d["Phi"] for d in ros_probe.json("/agv/cspace") if d.get("Phi") is not None]
+        return len(phi) > 10 and phi[-1] < 0.25 * phi[0]
+
+    def running():
+        if p.poll() is not None:
+            raise RuntimeError(f"agv run ended early: {p.describe()}")
+
+    ros_probe.check = running
+    ros_probe.wait_for(phi_fell, 120.0, "Phi on /agv/cspace to fall to a quarter")
+    ros_probe.check = None
+    p.send_signal(signal.SIGINT)
+    assert p.wait(60.0) == 0, p.log()
     summary = json.loads(next(line for line in p.log().splitlines() if line.startswith("{")))
     assert summary["failure"] is None and not summary["safety_violated"]
     # The navigation function (Phi of the recorded cspace) falls as the AGVs near the goal.
