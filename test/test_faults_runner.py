@@ -77,16 +77,24 @@ def test_kill_9_of_the_runner_ends_every_node(processes, ros_probe, tmp_path):
         log = (logs / f"{name}.log").read_text(errors="replace")
         assert "Traceback" not in log, log
         assert "runner lost" in log, log
+    # The nodes' last messages were sent before they exited; the probe's thread may take them in
+    # later on a busy machine: wait for them (a deadline), then judge the last ones.
     for agv in ("x", "y"):
         # The vehicle's last status: a protective stop naming the lost runner ...
+        ros_probe.wait_for(lambda agv=agv: any("runner lost" in (d.get("reason") or "")
+                                               for d in ros_probe.json(topics.status_topic(agv))), 20,
+                           f"{agv}'s status naming the lost runner")
         statuses = [d for d in ros_probe.json(topics.status_topic(agv))]
         assert statuses and statuses[-1]["state"] == "protective_stop", statuses[-1:]
         assert "runner lost" in statuses[-1]["reason"]
         # ... and its last state: at rest.
+        ros_probe.wait_for(lambda agv=agv: [m for t, m in ros_probe.get(topics.state_topic(agv))
+                                            if t >= killed and m.velocity[0] == 0.0], 20,
+                           f"a state of {agv} at rest after the kill")
         states = [m for t, m in ros_probe.get(topics.state_topic(agv)) if t >= killed]
         assert states and states[-1].velocity[0] == 0.0, states[-1:]
-    stops = [d.get("stop") or "" for d in ros_probe.json(topics.CSPACE)]
-    assert any("runner lost" in s for s in stops), stops[-3:]
+    ros_probe.wait_for(lambda: any("runner lost" in (d.get("stop") or "") for d in ros_probe.json(topics.CSPACE)),
+                       20, "the supervisor's stop naming the lost runner")
 
 
 def test_a_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp_path):

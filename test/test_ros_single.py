@@ -76,8 +76,9 @@ def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
     for n in (vehicle, sup, probe):
         ex.add_node(n)
 
-    # spur_w, then its G-iterates: d b a, then the block twice round (>= 16 letters)
-    assert _spin_until(ex, lambda: last.get("letters", 0) >= 16, 40.0), last
+    # spur_w, then its G-iterates: d b a, then the block twice round (>= 16 letters). The events
+    # come on their own topic, taken by the executor in any order with /agv/cspace: spin until both.
+    assert _spin_until(ex, lambda: last.get("letters", 0) >= 16 and len(events) >= 15, 90.0), (last, len(events))
     assert last["block"] == BLOCK.split(",")
     assert last["observed"][:4] == ["spur_w", "d", "b", "a"]
     assert last["observed"] == last["expected"] and last["match"] is True
@@ -87,7 +88,7 @@ def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
     # a new block at run time: the orbit restarts from the AGV's edge and follows the new G
     pub.publish(String(data="c,bottom,left,d"))
     assert _spin_until(ex, lambda: last.get("block") == ["c", "bottom", "left", "d"]
-                       and last.get("letters", 0) >= 8, 40.0), last
+                       and last.get("letters", 0) >= 8, 90.0), last
     assert last["observed"] == last["expected"] and last["match"] is True
     assert set(last["observed"][-4:]) == {"c", "bottom", "left", "d"}
 

@@ -33,6 +33,9 @@ PARENT_DEATH_SIGNAL = signal.SIGUSR1
 HALT_TIMEOUT = 2.0
 #: Time a node keeps spinning after its stop, so that its last messages leave the process.
 HALT_FLUSH = 0.2
+#: Longest time a node then waits for every subscriber to acknowledge its last messages on
+#: the reliable topics (a fixed flush alone may end first on a busy machine).
+HALT_ACK_TIMEOUT = 2.0
 
 
 class HaltRequest:
@@ -295,6 +298,23 @@ def halt_node(node, executor, reason: str) -> None:
         node.get_logger().error(f"stop before exit not completed within {HALT_TIMEOUT:g} s; exiting")
     flush_end = time.monotonic() + HALT_FLUSH
     _spin_until(executor, lambda: time.monotonic() >= flush_end, None)
+    _wait_acked(node, HALT_ACK_TIMEOUT)
+
+
+def _wait_acked(node, timeout: float) -> None:
+    """Wait (at most ``timeout`` s in all) until the subscribers have acknowledged every message
+    of the node's reliable publishers (best-effort ones return at once)."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout
+    for pub in list(getattr(node, "publishers", ())):
+        left = end - time.monotonic()
+        if left <= 0.0:
+            return
+        try:
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        except Exception:  # a publisher already destroyed, or a middleware without acknowledgements
+            continue
 
 
 def _install_stop_signals(request, runner_pid):
