@@ -80,8 +80,10 @@ def test_eight_agvs_orders_done_safely_and_a_vehicle_killed_and_restarted(proces
         monitor.submit(orders + [{"pick": "dock0", "drop": "dock0", "request_id": "bad"}])
         wait_until(lambda: sum(1 for o in monitor.order_list() if o["state"] != "queued") >= 8, 30.0,
                    "8 orders assigned", lambda: str(monitor.order_list()), check=check)
-        refused = [r for r in monitor.replies if r.get("request_id") == "bad"]
-        assert refused and not refused[0]["accepted"] and "same station" in refused[0]["reason"]
+        # The reply is on its own topic (/fleet/order_reply): it may come after the order list.
+        refused = wait_until(lambda: [r for r in monitor.replies if r.get("request_id") == "bad"], 30.0,
+                             "the reply to the bad order", lambda: str(monitor.replies), check=check)
+        assert not refused[0]["accepted"] and "same station" in refused[0]["reason"], refused
 
         # Kill a7 (its own process) while it works on its order, restart it from its state file.
         victim = processes.by_name("vehicle_a7")

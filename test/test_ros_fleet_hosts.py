@@ -24,7 +24,7 @@ from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes.fleet_monitor import FleetMonitor
 ids, orders, floor = json.loads(sys.argv[1]), json.loads(sys.argv[2]), float(sys.argv[3])
 m = FleetMonitor(ids, load_graph("warehouse"), node_name="host_probe")
-deadline = time.monotonic() + 90.0
+deadline = time.monotonic() + 180.0
 submitted = False
 try:
     while time.monotonic() < deadline:
@@ -115,7 +115,8 @@ def test_fleet_with_supervisors_and_vehicles_on_two_hosts(two_hosts, processes, 
         orders.append({"pick": near[0], "drop": near[1]})
     probe = processes.start(on(ns_a, [sys.executable, "-c", PROBE, json.dumps(spec["ids"]), json.dumps(orders),
                                       str(spec["fleet"]["min_separation"])]), "probe", env=env)
-    wait_until(lambda: probe.poll() is not None, 150.0, "the probe to finish", probe.log_tail)
+    # The probe's own deadline (180 s) is for orders that take 18 s on this machine (docs/ros.md).
+    wait_until(lambda: probe.poll() is not None, 240.0, "the probe to finish", probe.log_tail)
     line = [x for x in probe.log().splitlines() if x.startswith("RESULT ")]
     assert line, probe.log_tail(30)
     res = json.loads(line[-1][len("RESULT "):])

@@ -47,8 +47,10 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         sep = ros_probe.min_separation()
         assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
         before = len(ros_probe.stops())
-        status = ros_probe.statuses()
-        assert status["x"]["vda5050"] and status["x"]["orders"] > 0, status
+        # The statuses are on their own topics: wait for one that has counted the orders.
+        status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()).get("x", {}).get("orders", 0) > 0 and st,
+                                    30.0, "x's status counting its orders")
+        assert status["x"]["vda5050"], status
 
         broker.stop()
         ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
@@ -65,9 +67,10 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         ros_probe.wait_for_events(n + 3, timeout=60.0)
         sep = ros_probe.min_separation()
         assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
-        status = ros_probe.statuses()
-        for i in ("x", "y"):
-            assert status[i]["connection"] == "ONLINE" and status[i]["broker"], status[i]
+        # The statuses are on their own topics, maybe later than the events: wait for both online.
+        status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()) and all(
+            st.get(i, {}).get("connection") == "ONLINE" and st[i].get("broker") for i in ("x", "y")) and st,
+            30.0, "both AGVs' statuses online with the broker")
         assert "lost the MQTT broker" in bridge.log()
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
               f"min separation {sep:.4f}; statuses {status}")
