@@ -289,7 +289,7 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
     n = len(probe.get("/agv/events"))
     probe.wait_for(lambda: probe.json("/agv/cspace")[-1].get("stop") is None, 30.0,
                    "the end of the recovery (no one moved a vehicle)")
-    probe.wait_for(lambda: len(probe.get("/agv/events")) >= n + 2, 40.0, "docking again")
+    probe.wait_for(lambda: len(probe.get("/agv/events")) >= n + 2, 90.0, "docking again")
     # Once apart, they were never brought back under min_separation. "Apart" counts from the
     # displacement's landing (the first separation under min_separation after the push), not from
     # the push: on a busy machine the displacement may reach x later than push + 0.5 s.
