@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -362,7 +363,29 @@ def test_nan_command_flood_does_not_push_out_the_supervisors_commands(ros_probe,
     assert _least_separation(probe) >= 0.05 - 1e-9
 
 
-def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env, tmp_path):
+def _travelled(recording) -> dict:
+    """Each AGV's distance along its edges in a recording."""
+    out = {}
+    for i, series in recording.vehicle_series().items():
+        out[i] = sum(abs(b - a) for a, b, ea, eb in zip(series["position"][:-1], series["position"][1:],
+                                                        series["edge"][:-1], series["edge"][1:]) if ea == eb)
+    return out
+
+
+def _travelled_so_far(path) -> dict:
+    """`_travelled` of the complete lines of a recording still being written."""
+    from agv_graph_control.recording import parse_lines
+
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    except OSError:
+        return {}
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]  # the line being written
+    return _travelled(parse_lines(lines)) if lines else {}
+
+
+def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env, processes, tmp_path):
     """The issue's first case: (x1)(y1), time_optimal, pattern_separation 0.1, min_separation 0.05, 200 Hz."""
     from agv_graph_control.baselines.ros_period import params_file
     from agv_graph_control.recording import read_recording
@@ -373,22 +396,33 @@ def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env
     rec = tmp_path / "run.jsonl"
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
-        res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),
-                              "--duration", "25", "--record", str(rec), "--no-monitor", "--json",
-                              "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=200)
+        # At least 25 s of the pattern, and on until both AGVs have travelled (--duration is only a
+        # deadline: a busy machine may spend much of a fixed duration starting the nodes).
+        runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),
+                                  "--duration", "170", "--record", str(rec), "--no-monitor", "--json",
+                                  "--log-dir", str(tmp_path / "logs")], "agv_run")
+        start = time.monotonic()
+        seen = {}
+        while runner.poll() is None:
+            if time.monotonic() - start >= 25.0:
+                seen = _travelled_so_far(rec)
+                if len(seen) == 2 and min(seen.values()) > 0.5:
+                    break
+            assert time.monotonic() - start < 150.0, f"the AGVs travelled only {seen} in 150 s"
+            time.sleep(1.0)  # polling (the recording grows by 400 states a second)
+        code = processes.end(runner, signal.SIGINT, timeout=30.0)
     finally:
         for p in busy:
             p.kill()
             p.wait(timeout=10)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    out = processes.log(runner)
+    assert code == 0, out[-4000:]
+    summary = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
     least = read_recording(rec).least_separation(Y)
     assert least is not None and least >= 0.05 - 1e-9, least
     assert not summary["safety_violated"] and summary["min_separation"] >= 0.05 - 1e-9, summary
     # Not a standstill: both AGVs travelled (on a busy machine the pattern is slow, not stopped).
-    for i, series in read_recording(rec).vehicle_series().items():
-        travelled = sum(abs(b - a) for a, b, ea, eb in zip(series["position"][:-1], series["position"][1:],
-                                                           series["edge"][:-1], series["edge"][1:]) if ea == eb)
+    for i, travelled in _travelled(read_recording(rec)).items():
         assert travelled > 0.5, (i, travelled)
 
 
