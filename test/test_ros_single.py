@@ -113,7 +113,7 @@ def test_supervisor_and_vehicle_processes_run_mode_single(processes, ros_probe):
         got = ros_probe.json("/agv/cspace")
         return got and got[-1].get("letters", 0) >= 10 and got[-1]
 
-    last = ros_probe.wait_for(enough, 60.0, "10 observed edges on /agv/cspace")
+    last = ros_probe.wait_for(enough, 120.0, "10 observed edges on /agv/cspace")  # includes the start
     assert sup.poll() is None, processes.log(sup)
     assert last["observed"][:3] == ["bottom", "c", "b"]
     assert last["observed"] == last["expected"] and last["match"] is True
