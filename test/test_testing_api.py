@@ -218,9 +218,12 @@ def test_busy_loops_run_beside_the_session():
     children = []
     for task in os.listdir(f"/proc/{me}/task"):
         children += open(f"/proc/{me}/task/{task}/children").read().split()
-    busy = [int(c) for c in children if b"while True" in open(f"/proc/{c}/cmdline", "rb").read()]
+    busy = [int(c) for c in children if b"getppid" in open(f"/proc/{c}/cmdline", "rb").read()]
     assert len(busy) == 2
     open(os.environ["PIDS_FILE"], "w").write(" ".join(map(str, busy)))
+    if os.environ.get("HANG"):
+        import time
+        time.sleep(120)
 '''
 
 
@@ -238,6 +241,25 @@ def test_the_busy_loops_option_starts_and_ends_its_processes_by_pid(tmp_path):
     assert code == 0, p.log()
     pids = [int(x) for x in pids_file.read_text().split()]
     assert len(pids) == 2 and all(_gone(pid) for pid in pids)
+
+
+@pytest.mark.slow
+def test_the_busy_loops_end_with_a_session_killed_by_a_signal(tmp_path):
+    """A session that cannot run its cleanup (SIGKILL) must not leave its busy loops behind."""
+    (tmp_path / "test_busy.py").write_text(BUSY_TEST)
+    pids_file = tmp_path / "pids"
+    p = NodeProcess("user_pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                    "--agv-busy-loops", "2", "test_busy.py"], tmp_path / "pytest.log",
+                    env=dict(os.environ, PIDS_FILE=str(pids_file), HANG="1"), cwd=tmp_path)
+    try:
+        wait_until(lambda: pids_file.exists() and len(pids_file.read_text().split()) == 2, 120.0,
+                   "the session's busy loops")
+        pids = [int(x) for x in pids_file.read_text().split()]
+        os.kill(p.pid, signal.SIGKILL)
+        wait_until(lambda: all(_gone(pid) for pid in pids), 60.0, "the busy loops to end",
+                   lambda: os.popen(f"ps -o pid,ppid,stat,cmd -p {pids[0]},{pids[1]},{p.pid}").read())
+    finally:
+        p.stop()
 
 
 @pytest.mark.slow

@@ -25,8 +25,14 @@ _SYSTEMS = pytest.StashKey[list]()
 
 
 _BUSY = pytest.StashKey[object]()
-#: One busy loop: a process that keeps one core busy until it is ended (by its PID).
-BUSY_LOOP = "while True:\n    pass\n"
+
+
+def busy_loop(parent: int) -> str:
+    """The code of one busy loop: it keeps one core busy until it is ended (by its PID) or
+    process ``parent`` (the session, which a signal may kill before its cleanup) is gone.
+    The parent's PID is written in: a loop still starting when its parent dies must see it."""
+    return (f"import os\nwhile os.getppid() == {int(parent)}:\n"
+            "    for _ in range(200000):\n        pass\n")
 
 
 def pytest_addoption(parser) -> None:
@@ -43,6 +49,7 @@ def pytest_configure(config) -> None:
     if n < 0:
         raise pytest.UsageError(f"--agv-busy-loops {n}: give a number of busy processes >= 0")
     if n:
+        import os
         import sys
         import tempfile
 
@@ -50,7 +57,7 @@ def pytest_configure(config) -> None:
 
         group = ProcessGroup(tempfile.mkdtemp(prefix="agv-busy-"))
         for k in range(n):
-            group.start([sys.executable, "-c", BUSY_LOOP], f"busy{k}")
+            group.start([sys.executable, "-c", busy_loop(os.getpid())], f"busy{k}")
         config.stash[_BUSY] = group
 
 
