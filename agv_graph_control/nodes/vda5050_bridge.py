@@ -14,7 +14,10 @@ from std_msgs.msg import String
 from agv_graph_control.control.kinematics import CommandError, motion_from_lists
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists, default_deceleration
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, LogThrottle, declare, main_for, refuse_changes, stamp_seconds
+
+#: Commands taken per wake-up of a command subscription (the queued ones behind the first).
+DRAIN_LIMIT = 200
 
 DESCRIPTION = """vda5050_bridge: drives VDA 5050 (2.x) AGVs from the supervisor (agv_graph_control).
 
@@ -86,12 +89,13 @@ class Vda5050BridgeNode(Node):
         self._topic = lambda i, kind: topic_name(self.interface, self.manufacturer,  # noqa: E731
                                                  self.vehicles[i].serial, kind)
         self.inbox: queue.Queue = queue.Queue()
-        self.state_pubs, self.status_pubs, self._status_key = {}, {}, {}
+        self._due = LogThrottle()  # per-key log throttle (rclpy's is too slow for a flood)
+        self.state_pubs, self.status_pubs, self._status_key, self._cmd_subs = {}, {}, {}, {}
         for i in ids:
             self.state_pubs[i] = self.create_publisher(JointState, topics.state_topic(i), QOS["sensor"])
             self.status_pubs[i] = self.create_publisher(String, topics.status_topic(i), QOS["latched"])
-            self.create_subscription(JointState, topics.command_topic(i), lambda m, i=i: self.on_command(i, m),
-                                     QOS["command_queue"])
+            self._cmd_subs[i] = self.create_subscription(JointState, topics.command_topic(i),
+                                                         lambda m, i=i: self.on_command(i, m), QOS["command_queue"])
         self._wake = self.create_guard_condition(self.drain)
         subs = [f"{self.interface}/+/{self.manufacturer}/{v.serial}/{k}" for v in self.vehicles.values()
                 for k in ("state", "connection", "factsheet", "visualization")]
@@ -147,7 +151,8 @@ class Vda5050BridgeNode(Node):
             try:
                 _, _, _, serial, kind = parse_topic(topic)
             except MessageError as exc:
-                self.get_logger().warning(f"refused: {exc}", throttle_duration_sec=5.0)
+                if self._due("topic", 5.0):
+                    self.get_logger().warning(f"refused: {exc}")
                 continue
             agv_id = self.by_serial.get(serial)
             if agv_id is None:
@@ -156,8 +161,8 @@ class Vda5050BridgeNode(Node):
             before = v.connection
             out, why = v.on_message(kind, payload, now)
             self._send(agv_id, out)
-            if why is not None:
-                self.get_logger().warning(f"{agv_id}: refused {kind}: {why}", throttle_duration_sec=2.0)
+            if why is not None and self._due(f"refused {agv_id} {kind}", 2.0):
+                self.get_logger().warning(f"{agv_id}: refused {kind}: {why}")
             if v.connection != before and v.connection == "ONLINE":
                 self.get_logger().info(f"{agv_id}: connection ONLINE")
             elif v.connection != before:
@@ -178,6 +183,27 @@ class Vda5050BridgeNode(Node):
         self.state_pubs[agv_id].publish(msg)
 
     def on_command(self, agv_id: str, msg: JointState) -> None:
+        """Take ``msg`` and every command queued behind it.
+
+        The executor hands over one message per wake-up; on a busy machine its wake-ups (two
+        command subscriptions, the MQTT inbox, the watchdog) fall behind the supervisor's
+        commands, which then wait in the queue past their validity: every authority would
+        arrive expired and the AGVs stand. So each wake-up drains the queue, in order.
+        """
+        self.take_command(agv_id, msg)
+        sub = self._cmd_subs[agv_id]
+        for _ in range(DRAIN_LIMIT):
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(JointState, False)
+            except Exception:  # rclpy's InvalidHandle at shutdown, or an RCLError
+                return
+            if got is None:
+                return
+            self.take_command(agv_id, got[0])
+
+    def take_command(self, agv_id: str, msg: JointState) -> None:
+        """Check one command and offer its authority to the AGV's `VdaVehicle`."""
         v = self.vehicles[agv_id]
         try:
             motion_from_lists(msg.name, msg.velocity)
@@ -185,12 +211,13 @@ class Vda5050BridgeNode(Node):
         except (CommandError, AuthorityError) as exc:
             v.counts["refused_commands"] += 1
             v.last_refusal = str(exc)
-            self.get_logger().warning(f"{agv_id}: refused command: {exc}", throttle_duration_sec=1.0)
+            if self._due(f"refused {agv_id}", 1.0):
+                self.get_logger().warning(f"{agv_id}: refused command: {exc}")
             return
         out, why = v.offer(a, list(msg.velocity), self.clock())
         self._send(agv_id, out)
-        if why not in (None, "outdated"):
-            self.get_logger().info(f"{agv_id}: authority not taken: {why}", throttle_duration_sec=1.0)
+        if why not in (None, "outdated") and self._due(f"not taken {agv_id}", 1.0):
+            self.get_logger().info(f"{agv_id}: authority not taken: {why}")
 
     def tick(self) -> None:
         now = self.clock()
@@ -203,11 +230,11 @@ class Vda5050BridgeNode(Node):
         import json
 
         for i in ([agv_id] if agv_id else list(self.vehicles)):
-            d = self.vehicles[i].status()
-            key = (d["state"], d["reason"], d["refused"], d["connection"])
+            v = self.vehicles[i]
+            key = (v.mode, v.reason, v.counts["refused_messages"], v.connection)
             if force or key != self._status_key.get(i):
                 self._status_key[i] = key
-                self.status_pubs[i].publish(String(data=json.dumps(d)))
+                self.status_pubs[i].publish(String(data=json.dumps(v.status())))
 
     def close(self) -> None:
         self.link.stop()

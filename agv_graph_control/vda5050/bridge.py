@@ -35,6 +35,8 @@ from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, 
 DEFAULT_LEAD_TIME = 0.2
 #: An order or update the AGV's state has not acknowledged after this long (s) was lost or refused.
 ACK_TIMEOUT = 0.5
+#: The last this many states and commands give the ages in the status.
+AGE_WINDOW = 200
 
 
 class VdaVehicle:
@@ -80,6 +82,10 @@ class VdaVehicle:
         self.mode, self.reason = "waiting", "no state from the AGV yet"
         self.protective_stops = 0
         self.pending: collections.deque = collections.deque()   # (orderId, orderUpdateId, time sent)
+        # Ages (s) at receipt: of the AGV's states (its timestamp to now) and of the authorities
+        # (the stamp of the state they answer to now: the whole loop). Reported in the status.
+        self.state_ages: collections.deque = collections.deque(maxlen=AGE_WINDOW)
+        self.command_ages: collections.deque = collections.deque(maxlen=AGE_WINDOW)
 
     def _set_mode(self, mode: str, reason: str | None) -> None:
         if mode == "protective_stop" and self.mode != "protective_stop":
@@ -158,6 +164,7 @@ class VdaVehicle:
         if self.last_state is not None and st.stamp <= self.last_state.stamp:
             return [], self.refuse(f"state: timestamp {msg['timestamp']} is not newer than the last one")
         self.last_msg, self.last_state = msg, st
+        self.state_ages.append(now - st.stamp)
         self.agv_errors = msg.get("errors", [])
         self.counts["states"] += 1
         out = []
@@ -215,6 +222,7 @@ class VdaVehicle:
     # ------------------------------------------------------------------ from the supervisor
     def offer(self, authority, speeds, now: float) -> tuple[list, str | None]:
         """Consider a movement authority: (messages to send, None if held or why not)."""
+        self.command_ages.append(now - authority.stamp)
         if self.held is not None and authority.stamp <= self.held.stamp:
             self.counts["outdated"] += 1
             return [], "outdated"
@@ -288,5 +296,12 @@ class VdaVehicle:
                 "order": self.planner.order_id, "order_update": self.planner.update_id,
                 "expiry_pauses": self.counts["expiry_pauses"], "last_refusal": self.last_refusal,
                 "agv_errors": self.agv_errors[-3:], "protective_stops": self.protective_stops,
+                "age_ms": {"state": _median_max_ms(self.state_ages), "command": _median_max_ms(self.command_ages)},
                 "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
                                                      "edges": a.edges}}
+
+
+def _median_max_ms(ages) -> list | None:
+    """[median, max] of ages (s) in ms, or None without any."""
+    xs = sorted(ages)
+    return [round(xs[len(xs) // 2] * 1e3, 1), round(xs[-1] * 1e3, 1)] if xs else None

@@ -23,8 +23,12 @@ from dataclasses import dataclass, field
 from agv_graph_control.control.movement_authority import TOL, Segment
 from agv_graph_control.control.stamped_state import StampedState
 
-#: Shortest base extension worth an order update (edge lengths).
+#: Shortest base extension worth an order update (edge lengths); a base is never left shorter
+#: than this of the authority's limit (it is released to the limit instead).
 MIN_EXTENSION = 1e-3
+#: A point this close (edge lengths) to a vertex is that vertex: the order names it so, and a
+#: state there reports the vertex exactly (not a rounding error short of a dead end).
+VERTEX_SNAP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,7 @@ class Point:
 
 def node_id(graph, p: Point) -> str:
     """The order node id of a point: its vertex name, or ``<edge>@<dist>``."""
-    v = graph.vertex_at(p.edge, p.dist, 1e-6)
+    v = graph.vertex_at(p.edge, p.dist, VERTEX_SNAP)
     return v if v is not None else f"{p.edge}@{float(p.dist)!r}"
 
 
@@ -191,7 +195,11 @@ class OrderPlanner:
         return self.order_id is not None
 
     def clear(self) -> None:
-        """The order is over (cancelled or lost): the next authority starts a new order."""
+        """The order is over (cancelled or lost): the next authority starts a new order.
+
+        Its geometry is kept (until the order after the next one starts): the AGV's states
+        name the old order until it has taken the new one.
+        """
         self.order_id, self.base_end, self.base_end_id, self.base_direction = None, None, None, 0
 
     def _node(self, p: Point, seq: int, released: bool, geo: OrderGeometry) -> dict:
@@ -237,9 +245,17 @@ class OrderPlanner:
         (which the caller found on the route at or before ``s_to``). ``header()`` gives the
         message header (called only when there is something to send).
         """
+        total = sum(g.length for g in segments)
+        # An extension shorter than MIN_EXTENSION is not worth an update, but a base must not
+        # stop short of the limit by less than that either: the sliver would never be released
+        # (no update extends it) and the AGV would stand a hair short of the limit for good,
+        # the mode waiting for it to arrive (a dead end). Such a base is released to the limit.
+        if total - s_to < MIN_EXTENSION:
+            s_to = total
+        least = VERTEX_SNAP if s_to >= total else MIN_EXTENSION
         if self.active:
             s_from = locate_directed(self.graph, segments, self.base_end, self.base_direction)
-            if s_from is None or s_to <= s_from + MIN_EXTENSION:
+            if s_from is None or s_to <= s_from + least:
                 return None
             geo = self.geometry[self.order_id]
             self.update_id += 1
@@ -252,14 +268,16 @@ class OrderPlanner:
                                              start=self.base_end)
             nodes.insert(0, stitch)
         else:
-            if s_to <= s_agv + MIN_EXTENSION:
+            if s_to <= s_agv + least:
                 return None
             self.count += 1
+            last = f"{self.prefix}-{self.count - 1}"
             self.order_id = f"{self.prefix}-{self.count}"
             self.update_id = 0
             geo = OrderGeometry(self.order_id)
-            # Keep the geometry of the last order too: states may still name it.
-            self.geometry = {k: v for k, v in self.geometry.items() if k == self.order_id} | {self.order_id: geo}
+            # Keep the geometry of the last order too: states name it until the AGV has taken
+            # this one (without it the bridge would fall back to the AGV's projected position).
+            self.geometry = {k: v for k, v in self.geometry.items() if k == last} | {self.order_id: geo}
             nodes, edges, seq = self._pieces(segments, speeds, s_agv, s_to, geo, 0, True)
         self.seq = seq
         last_k = route_breaks(segments, s_to, s_to)[-1][1]
@@ -268,7 +286,6 @@ class OrderPlanner:
         self.base_direction = segments[last_k].direction
         # The horizon: the rest of the route, and of its last edge up to the vertex it heads for.
         seg = segments[-1]
-        total = sum(g.length for g in segments)
         seq_h, tail = seq, self.base_end
         if total - s_to > MIN_EXTENSION:
             h_nodes, h_edges, seq_h = self._pieces(segments, speeds, s_to, total, geo, seq, False,
@@ -292,8 +309,9 @@ def stamped_from_state(agv_id: str, msg: dict, graph, geometry: dict) -> Stamped
 
     The position is the last node of the order (``lastNodeSequenceId``) moved on by
     ``distanceSinceLastNode`` along the order edge that follows it; without a known order,
-    ``agvPosition`` projected onto the graph. The signed velocity is ``|velocity.vx|`` in the
-    direction of that order edge (0 when not ``driving``). The stamp is the header's timestamp.
+    ``agvPosition`` projected onto the graph. A position within `VERTEX_SNAP` of a vertex is
+    that vertex. The signed velocity is ``|velocity.vx|`` in the direction of that order edge
+    (0 when not ``driving``). The stamp is the header's timestamp.
 
     Raises
     ------
@@ -301,6 +319,17 @@ def stamped_from_state(agv_id: str, msg: dict, graph, geometry: dict) -> Stamped
         A state that does not place the AGV on the graph (no known order and no initialized
         ``agvPosition``, or a position more than 0.05 off the graph).
     """
+    state = _state_from_message(agv_id, msg, graph, geometry)
+    length = graph.edges[state.edge].length
+    if state.position <= VERTEX_SNAP or state.position >= length - VERTEX_SNAP:
+        # At a vertex (within rounding): report the vertex itself. A dead end reported a
+        # rounding error short of it would be, to the supervisor, a dock not yet reached.
+        end = 0.0 if state.position <= VERTEX_SNAP else length
+        state = StampedState(agv_id, state.edge, end, state.velocity, state.stamp)
+    return state
+
+
+def _state_from_message(agv_id: str, msg: dict, graph, geometry: dict) -> StampedState:
     stamp = float(msg["_t"])
     geo = geometry.get(msg.get("orderId"))
     speed = abs(float((msg.get("velocity") or {}).get("vx", 0.0))) if msg.get("driving") else 0.0
