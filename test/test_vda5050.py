@@ -385,6 +385,62 @@ def test_a_lost_order_update_is_noticed_and_the_order_restarted():
     assert loop.agv.kin.velocity > 0 and loop.agv.order_id == loop.br.planner.order_id != "x-1"
 
 
+def test_an_agv_at_a_dead_end_is_reported_exactly_there_and_driven_on():
+    # agvPosition at the dead end of e2 projects to 0.9999999999999998: a dock not yet reached
+    # to the supervisor, whose circulating field then waits, with no stop, for the AGV to cover
+    # the last 2e-16 (after a broker restart both AGVs stood like that at x1y2 for good).
+    loop = Loop("e2", 1.0)
+    st, held = loop.br.state_for_supervisor()
+    assert (st.edge, st.position, held) == ("e2", 1.0, 0.0)
+    a, why, out = loop.command(Motion("e2", -1.0))
+    assert why is None and [k for k, _ in out] == ["order"] and out[0][1]["nodes"][0]["nodeId"] == "v2"
+    for _ in range(10):
+        st, _ = loop.step()
+        loop.command(Motion("e2", -1.0))
+    assert st.position < 0.95 and loop.refusals == []
+
+
+def test_a_base_never_stops_a_sliver_short_of_the_limit():
+    # 0.0005 short of a dead end (less than MIN_EXTENSION): the last piece is released all the
+    # same, and the AGV arrives exactly at the dead end.
+    from agv_graph_control.vda5050.mapping import MIN_EXTENSION
+
+    loop = Loop("e2", 1.0 - MIN_EXTENSION / 2)
+    a, why, out = loop.command(Motion("e2", 1.0))
+    assert why is None and [k for k, _ in out] == ["order"], out
+    assert [n["nodeId"] for n in out[0][1]["nodes"] if n["released"]][-1] == "v2"
+    for _ in range(20):
+        st, _ = loop.step()
+        loop.command(Motion("e2", 1.0))
+    assert (st.edge, st.position) == ("e2", 1.0) and loop.refusals == []
+    # An update too: a base that ends just short of a limit that moved on by less than that.
+    from agv_graph_control.control.movement_authority import Segment
+    from agv_graph_control.vda5050.mapping import OrderPlanner
+
+    planner = OrderPlanner(G, "Y", "p")
+    header = lambda: Header("acme", "x").make("order", T0)  # noqa: E731
+    short = [Segment("e2", 0.5, 1.0 - MIN_EXTENSION / 2)]
+    assert planner.plan(short, [1.0], 0.0, short[0].length, header) is not None
+    full = [Segment("e2", 0.5, 1.0)]
+    update = planner.plan(full, [1.0], 0.0, full[0].length, header)
+    assert update is not None and update["orderUpdateId"] == 1 and update["nodes"][-1]["nodeId"] == "v2"
+
+
+def test_the_last_orders_geometry_is_kept_while_the_agv_may_still_name_it():
+    loop = Loop("e1", 0.2)
+    loop.command(Motion("e1", 1.0))
+    for _ in range(3):
+        loop.step()
+    loop.br.planner.clear()  # as after a cancelled order
+    loop.br.planner.plan(loop.br.held.segments, [1.0] * len(loop.br.held.segments), 0.0, 0.1,
+                         lambda: loop.br.header.make("order", loop.t))
+    assert set(loop.br.planner.geometry) == {"x-1", "x-2"}
+    # The AGV has not taken x-2 yet: its state, naming x-1, is still read through x-1's nodes.
+    st, _ = loop.step()
+    assert loop.agv.order_id == "x-1"
+    assert st.velocity > 0 and st.position == pytest.approx(loop.agv.kin.position, abs=1e-9)
+
+
 def test_the_runner_config_with_vda5050_agvs_is_checked_like_vehicles(tmp_path):
     from agv_graph_control.cli.run import (ConfigError, check_parameters, check_system, find_config,
                                            read_config, run_settings)
