@@ -4,7 +4,9 @@ mosquitto (started here on a free loopback port with its own config in tmp_path,
 PID), two `agv vda5050 agv` processes, the `vda5050_bridge` node and the supervisor. Checked:
 docking events with every separation at or above min_separation (stamped states), then a
 broker restart: the supervisor stops (the states go stale), and after the restart the AGVs'
-orders are cleanly restarted and the docking events go on, still with no violation.
+orders are cleanly restarted and the docking events go on, still with no violation. On a busy
+machine this found a standstill after the restart (an AGV reported a rounding error short of a
+dead end, docs/vda5050.md "Connection"); the bridge's status ``age_ms`` is printed.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         before = len(ros_probe.stops())
         status = ros_probe.statuses()
         assert status["x"]["vda5050"] and status["x"]["orders"] > 0, status
+        orders = {i: status[i]["orders"] for i in ("x", "y")}
 
         broker.stop()
         ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
@@ -68,8 +71,11 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         status = ros_probe.statuses()
         for i in ("x", "y"):
             assert status[i]["connection"] == "ONLINE" and status[i]["broker"], status[i]
+            # Driven on by orders sent after the reconnection, with nothing refused either way.
+            assert status[i]["orders"] > orders[i] and status[i]["refused"] == 0, status[i]
         assert "lost the MQTT broker" in bridge.log()
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
-              f"min separation {sep:.4f}; statuses {status}")
+              f"min separation {sep:.4f}; " + "; ".join(
+                  f"{i}: orders {d['orders']}, expired {d['expired']}, age_ms {d['age_ms']}" for i, d in status.items()))
     finally:
         broker.stop()

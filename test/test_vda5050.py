@@ -385,6 +385,30 @@ def test_a_lost_order_update_is_noticed_and_the_order_restarted():
     assert loop.agv.kin.velocity > 0 and loop.agv.order_id == loop.br.planner.order_id != "x-1"
 
 
+def test_a_lost_cancel_order_is_sent_again():
+    from agv_graph_control.vda5050.bridge import ACK_TIMEOUT
+
+    loop = Loop("e1", 0.2)
+    for _ in range(5):
+        loop.command(Motion("e1", 1.0))
+        loop.step()
+    real = loop.deliver
+    loop.deliver = lambda out: real([o for o in out if o[0] != "instantActions"])  # lost on the way
+    a, why, out = loop.command(Motion("e1", 1.0), {"y": [("e1", 0.42, 0.42)]})
+    assert "short of" in why and loop.br.cancel_id is not None
+    for _ in range(int(ACK_TIMEOUT / 0.02) + 5):
+        loop.step()
+    resent = loop.br.counts["cancels_resent"]
+    assert resent >= 1 and loop.agv.has_order and loop.br.held is not None  # sent again, lost again
+    loop.deliver = real
+    for _ in range(int(ACK_TIMEOUT / 0.02) + 30):
+        loop.step()
+    assert loop.br.counts["cancels_resent"] > resent and loop.br.cancel_id is None and not loop.agv.has_order
+    assert loop.br.held is None
+    a, why, out = loop.command(Motion("e1", 1.0))  # a new order (and startPause: the expiry's pause)
+    assert why is None and [k for k, _ in out][:1] == ["order"] and loop.refusals == []
+
+
 def test_an_agv_at_a_dead_end_is_reported_exactly_there_and_driven_on():
     # agvPosition at the dead end of e2 projects to 0.9999999999999998: a dock not yet reached
     # to the supervisor, whose circulating field then waits, with no stop, for the AGV to cover

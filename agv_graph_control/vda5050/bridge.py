@@ -71,6 +71,7 @@ class VdaVehicle:
         self.broker_up = False
         self.resync = True             # a clean start is needed before states are forwarded
         self.cancel_id: str | None = None
+        self.cancel_sent = 0.0         # when that cancelOrder was sent
         self.paused = False            # this bridge paused the AGV
         self.last_msg: dict | None = None
         self.last_state = None         # StampedState of the last state message
@@ -96,7 +97,7 @@ class VdaVehicle:
     def _action(self, kind: str, now: float) -> tuple[str, dict]:
         aid = f"{self.agv_id}-{kind}-{next(self._ids)}"
         if kind == "cancelOrder":
-            self.cancel_id = aid
+            self.cancel_id, self.cancel_sent = aid, now
         return "instantActions", {**self.header.make("instantActions", now),
                                   "actions": [{"actionId": aid, "actionType": kind, "blockingType": "HARD"}]}
 
@@ -177,6 +178,12 @@ class VdaVehicle:
                 self.planner.clear()
                 self.held = None
                 self.resync = False
+            elif now - self.cancel_sent > ACK_TIMEOUT and not any(a["actionId"] == self.cancel_id
+                                                                   for a in msg["actionStates"]):
+                # Lost (QoS 0, or sent as the broker went away): the AGV would keep its order
+                # and this bridge would wait for its end for good. Send it again.
+                self.counts["cancels_resent"] += 1
+                out.append(self._action("cancelOrder", now))
         elif self.resync and self.online:
             if has_order:
                 out.append(self._action("cancelOrder", now))
@@ -294,7 +301,8 @@ class VdaVehicle:
                 "outdated": self.counts["outdated"], "expired": self.counts["expired"],
                 "not_covering": self.counts["not_covering"], "orders": self.counts["orders"],
                 "order": self.planner.order_id, "order_update": self.planner.update_id,
-                "expiry_pauses": self.counts["expiry_pauses"], "last_refusal": self.last_refusal,
+                "expiry_pauses": self.counts["expiry_pauses"], "cancels_resent": self.counts["cancels_resent"],
+                "last_refusal": self.last_refusal,
                 "agv_errors": self.agv_errors[-3:], "protective_stops": self.protective_stops,
                 "age_ms": {"state": _median_max_ms(self.state_ages), "command": _median_max_ms(self.command_ages)},
                 "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
