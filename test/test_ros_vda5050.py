@@ -35,16 +35,21 @@ def _alive(processes) -> None:
         raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
 
 
+def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
+    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge)."""
+    agvs = [_agv(processes, "x", *x, port), _agv(processes, "y", *y, port)]
+    bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
+    processes.node("supervisor", "supervisor",
+                   {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
+                    "min_separation": MIN_SEP, "dock_tol": 0.001})
+    ros_probe.check = lambda: _alive(processes)
+    return agvs, bridge
+
+
 def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_probe, tmp_path):
     broker = Broker(tmp_path / "broker").start()
     try:
-        agvs = [_agv(processes, "x", "e1", 0.2, broker.port), _agv(processes, "y", "e1", 0.6, broker.port)]
-        bridge = processes.node("vda5050_bridge", "vda5050_bridge",
-                                {"agv_ids": ["x", "y"], "broker_port": broker.port})
-        processes.node("supervisor", "supervisor",
-                       {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
-                        "min_separation": MIN_SEP, "dock_tol": 0.001})
-        ros_probe.check = lambda: _alive(processes)
+        agvs, bridge = _system(processes, ros_probe, broker.port)
         syms = ros_probe.wait_for_events(4, timeout=60.0)
         sep = ros_probe.min_separation()
         assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
@@ -77,5 +82,19 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
               f"min separation {sep:.4f}; " + "; ".join(
                   f"{i}: orders {d['orders']}, expired {d['expired']}, age_ms {d['age_ms']}" for i, d in status.items()))
+    finally:
+        broker.stop()
+
+
+def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_path):
+    # Where the AGVs stood for good after a broker restart on a busy machine: the dead ends of
+    # e1 and e2, with no order (the bridge places them by their agvPosition).
+    broker = Broker(tmp_path / "broker").start()
+    try:
+        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0))
+        syms = ros_probe.wait_for_events(3, timeout=60.0)
+        sep = ros_probe.min_separation()
+        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        assert syms[0] == "(x1y2)" and ros_probe.statuses()["x"]["orders"] > 0, syms
     finally:
         broker.stop()
