@@ -80,8 +80,8 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
             assert status[i]["orders"] > orders[i] and status[i]["refused"] == 0, status[i]
         assert "lost the MQTT broker" in bridge.log()
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
-              f"min separation {sep:.4f}; " + "; ".join(
-                  f"{i}: orders {d['orders']}, expired {d['expired']}, age_ms {d['age_ms']}" for i, d in status.items()))
+              f"min separation {sep:.4f}; " + "; ".join(f"{i}: orders {d['orders']}, expired {d['expired']}, "
+                                                         f"age_ms {d['age_ms']}" for i, d in status.items()))
     finally:
         broker.stop()
 
