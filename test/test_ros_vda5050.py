@@ -4,7 +4,9 @@ mosquitto (started here on a free loopback port with its own config in tmp_path,
 PID), two `agv vda5050 agv` processes, the `vda5050_bridge` node and the supervisor. Checked:
 docking events with every separation at or above min_separation (stamped states), then a
 broker restart: the supervisor stops (the states go stale), and after the restart the AGVs'
-orders are cleanly restarted and the docking events go on, still with no violation.
+orders are cleanly restarted and the docking events go on, still with no violation. On a busy
+machine this found a standstill after the restart (an AGV reported a rounding error short of a
+dead end, docs/vda5050.md "Connection"); the bridge's status ``age_ms`` is printed.
 """
 
 from __future__ import annotations
@@ -33,24 +35,30 @@ def _alive(processes) -> None:
         raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
 
 
+def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
+    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge)."""
+    agvs = [_agv(processes, "x", *x, port), _agv(processes, "y", *y, port)]
+    bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
+    processes.node("supervisor", "supervisor",
+                   {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
+                    "min_separation": MIN_SEP, "dock_tol": 0.001})
+    ros_probe.check = lambda: _alive(processes)
+    return agvs, bridge
+
+
 def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_probe, tmp_path):
     broker = Broker(tmp_path / "broker").start()
     try:
-        agvs = [_agv(processes, "x", "e1", 0.2, broker.port), _agv(processes, "y", "e1", 0.6, broker.port)]
-        bridge = processes.node("vda5050_bridge", "vda5050_bridge",
-                                {"agv_ids": ["x", "y"], "broker_port": broker.port})
-        processes.node("supervisor", "supervisor",
-                       {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
-                        "min_separation": MIN_SEP, "dock_tol": 0.001})
-        ros_probe.check = lambda: _alive(processes)
+        agvs, bridge = _system(processes, ros_probe, broker.port)
         syms = ros_probe.wait_for_events(4, timeout=60.0)
         sep = ros_probe.min_separation()
         assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
         before = len(ros_probe.stops())
         # The statuses are on their own topics: wait for one that has counted the orders.
-        status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()).get("x", {}).get("orders", 0) > 0 and st,
-                                    30.0, "x's status counting its orders")
+        status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()).get("x", {}).get("orders", 0) > 0
+                                    and "y" in st and st, 30.0, "x's status counting its orders")
         assert status["x"]["vda5050"], status
+        orders = {i: status[i]["orders"] for i in ("x", "y")}
 
         broker.stop()
         ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
@@ -67,12 +75,32 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         ros_probe.wait_for_events(n + 3, timeout=60.0)
         sep = ros_probe.min_separation()
         assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
-        # The statuses are on their own topics, maybe later than the events: wait for both online.
+        # The statuses are on their own topics, maybe later than the events: wait for both online
+        # and driven on by orders sent after the reconnection.
         status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()) and all(
-            st.get(i, {}).get("connection") == "ONLINE" and st[i].get("broker") for i in ("x", "y")) and st,
-            30.0, "both AGVs' statuses online with the broker")
+            st.get(i, {}).get("connection") == "ONLINE" and st[i].get("broker") and st[i]["orders"] > orders[i]
+            for i in ("x", "y")) and st, 30.0, "both AGVs' statuses online with the broker, with new orders")
+        for i in ("x", "y"):
+            assert status[i]["refused"] == 0, status[i]  # nothing refused either way
         assert "lost the MQTT broker" in bridge.log()
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
-              f"min separation {sep:.4f}; statuses {status}")
+              f"min separation {sep:.4f}; " + "; ".join(f"{i}: orders {d['orders']}, expired {d['expired']}, "
+                                                         f"age_ms {d['age_ms']}" for i, d in status.items()))
+    finally:
+        broker.stop()
+
+
+def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_path):
+    # Where the AGVs stood for good after a broker restart on a busy machine: the dead ends of
+    # e1 and e2, with no order (the bridge places them by their agvPosition).
+    broker = Broker(tmp_path / "broker").start()
+    try:
+        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0))
+        syms = ros_probe.wait_for_events(3, timeout=60.0)
+        sep = ros_probe.min_separation()
+        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        assert syms[0] == "(x1y2)", syms
+        ros_probe.wait_for(lambda: ros_probe.statuses().get("x", {}).get("orders", 0) > 0, 30.0,
+                           "x's status counting its orders")
     finally:
         broker.stop()
