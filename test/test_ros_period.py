@@ -17,6 +17,9 @@ pytestmark = pytest.mark.timeout(180)
 #: The lap over ROS against the simulated one: behaviour, not timing (a busy machine samples the
 #: field more coarsely); docs/benchmarks.md has the measured figures.
 LAP_TOLERANCE = 0.10
+#: The chord lap's mean over ROS against the simulated one. Measured under load (time_scale 1,
+#: default routes): see docs/testing.md.
+CHORD_LAP_TOLERANCE = 0.15
 
 
 def test_params_file_is_a_runner_config():
@@ -36,20 +39,28 @@ def test_params_file_is_a_runner_config():
 
 
 def test_ros_period_matches_simulation(ros_env):
+    """The chord controller's lap over ROS is its event-exact simulated lap (busy machine included).
+
+    Measured, not timed: the lap is the mean over the run of back-to-back spellings, in the
+    supervisor's field time. time_scale 1 keeps the delays of a busy machine (tens of ms) small in
+    field time; the routes are the supervisor's default (the whole validity), so that a late
+    command does not stop a vehicle (the 8-period routes of the time-tuned harness stopped them
+    15 % of the time under load, laps +16 %); a single dock is a letter only when held half the
+    dwell (a pair's departure commands taken 80 ms apart left one AGV docked alone).
+    """
     word, dwell = "(x1)(x1y2)", 0.5
-    ros = measure_ros_period(word, dwell=dwell, duration=90.0, time_scale=2.0, rate_hz=200.0, until_laps=4)
+    ros = measure_ros_period(word, dwell=dwell, duration=75.0, time_scale=1.0, rate_hz=200.0, until_laps=4,
+                             authority_horizon=None)
     assert ros.safety_ok, ros
-    assert ros.matches and ros.laps >= 3, ros
+    assert ros.matches and ros.settled >= 3, ros
     # the same controller (the supervisor's live-control parameters), simulated event-exactly
     f = PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control())
-    res = simulate(f, 1, 0.3, 2, 0.4, 80.0)
+    res = simulate(f, 1, 0.3, 2, 0.4, 30.0)
     cycle, sim_period = last_lap(debounce_events(res.events[0]))
     assert sorted(cycle) == [0, 1]
-    # Not slower than simulated (what the authorities could cost). Faster is possible: with two busy
-    # loops one run measured 5.81 against 6.56 (the sampled chord controller reaches a dock in fewer,
-    # larger steps than its exponential approach in the event-exact simulation); the lower bound only
-    # catches a lap that is not the word's.
-    assert 0.8 * sim_period <= ros.period <= (1.0 + LAP_TOLERANCE) * sim_period, (ros.period, sim_period)
+    print(f"chord lap over ROS {ros.period:.3f} (laps {ros.summary['lap_times']}) against simulated "
+          f"{sim_period:.3f}: x{ros.period / sim_period:.3f}; {ros.summary['duration']} s")
+    assert ros.period == pytest.approx(sim_period, rel=CHORD_LAP_TOLERANCE), (ros.period, sim_period, ros)
 
 
 def test_time_tuned_pattern_over_ros_keeps_its_simulated_period(ros_env):

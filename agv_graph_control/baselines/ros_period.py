@@ -17,9 +17,9 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from agv_graph_control.grammar.cycles import last_lap
+from agv_graph_control.grammar.cycles import last_lap, spelling_laps
 from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.grammar.words import parse_monotone
 from agv_graph_control.graph import load_graph
@@ -36,8 +36,9 @@ class RosPeriod:
     word : str
         Canonical word.
     period : float or None
-        Lap time in field time units (supervisor time times ``time_scale``); None if
-        the events did not settle into the word.
+        Lap time in field time units (supervisor time times ``time_scale``): the mean lap of
+        the last run of back-to-back spellings (`grammar.cycles.spelling_laps`); None if the
+        events did not settle into the word.
     cycle : list of str
         The last lap's docking symbols (rotated to start at the word's first letter
         when it is the word).
@@ -45,13 +46,19 @@ class RosPeriod:
         The settled lap is the word.
     laps : int
         Complete spellings of the word seen.
+    settled : int
+        Spellings in the last run of back-to-back spellings (what ``period`` averages over:
+        ``settled - 1`` laps).
     safety_ok : bool
         The recorded states came no closer than the supervisor's minimum separation.
     summary : dict
         ``min_separation`` (least recorded, None without two stamped AGVs),
         ``min_separation_allowed``, ``safety_violated``, ``docking_events``, ``duration``
         (seconds run) and ``ended_by`` (``"laps"`` or ``"duration"``), the keys of
-        ``agv run --json`` that a period measurement needs.
+        ``agv run --json`` that a period measurement needs, and ``lap_times`` (the laps
+        ``period`` is the mean of).
+    events : list of (float, str)
+        The recorded docking events (field time, symbol), in order: what the lap was read from.
     """
 
     word: str
@@ -61,6 +68,8 @@ class RosPeriod:
     laps: int
     safety_ok: bool
     summary: dict
+    settled: int = 0
+    events: list = field(default_factory=list)
 
 
 #: Stopping distance from full speed (edge lengths) of the vehicles the period is measured with:
@@ -74,24 +83,33 @@ PERIOD_STOPPING_DISTANCE = 0.0025
 #: commands are late by less than that does not brake (docs/ros.md, "Movement authorities and
 #: the period").
 PERIOD_HORIZON_PERIODS = 8
+#: A single dock held for less than this fraction of the dwell is not a letter (the supervisor's
+#: ``dock_min_hold``): a pattern holds each of its letters for the whole dwell, and on a busy
+#: machine the transients last as long as the two vehicles' reactions differ in wall time
+#: (measured: vehicle_y took a departure command 80 ms after vehicle_x, so y sat docked alone
+#: for 0.11 time units at time_scale 2 and (y2) was reported between (x1y2) and (x1)).
+PERIOD_MIN_HOLD_OF_DWELL = 0.5
 
 
 def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_separation: float,
                 start_x=("e1", 0.3), start_y=("e2", 0.4), extra: dict | None = None,
                 stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
-                authority_horizon: float | None = -1.0) -> str:
+                authority_horizon: float | None = -1.0, dock_min_hold: float | None = None) -> str:
     """A ROS params file for the pattern system of one word (the runner's format).
 
     ``stopping_distance`` (edge lengths from full speed, None: the vehicles' default) sets
     the common ``deceleration`` of the vehicles and the supervisor; ``authority_horizon``
     (s; None: the supervisor's default; negative: `PERIOD_HORIZON_PERIODS` control periods)
-    the length of the routes.
+    the length of the routes; ``dock_min_hold`` (field time; None: `PERIOD_MIN_HOLD_OF_DWELL`
+    of ``dwell``) how long a single dock must be held to be a letter.
     """
+    if dock_min_hold is None:
+        dock_min_hold = PERIOD_MIN_HOLD_OF_DWELL * float(dwell)
     if authority_horizon is not None and authority_horizon < 0.0:
         authority_horizon = PERIOD_HORIZON_PERIODS / float(rate_hz)
     sup = {"mode": "pattern", "agv_ids": ["x", "y"], "goal": word, "dwell": float(dwell),
            "time_scale": float(time_scale), "max_speed": float(time_scale), "state_timeout": 0.5,
-           "min_separation": float(min_separation), "dock_tol": 0.001, "dock_min_hold": min(0.05, 0.5 * dwell)}
+           "min_separation": float(min_separation), "dock_tol": 0.001, "dock_min_hold": float(dock_min_hold)}
     sup.update(extra or {})
     if authority_horizon is not None:
         sup["authority_horizon"] = float(authority_horizon)
@@ -182,7 +200,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         Hard limit on the run (default duration + 90 s).
     until_laps : int, optional
         End the run (SIGINT to every process, by PID) as soon as the word has been spelled
-        this many times; ``duration`` is then the deadline. Default: run for ``duration``.
+        this many times back to back (`grammar.cycles.spelling_laps`); ``duration`` is then
+        the deadline. Default: run for ``duration``.
     stopping_distance, authority_horizon : float or None
         As in `params_file`: the vehicles' stopping distance from full speed (default
         `PERIOD_STOPPING_DISTANCE`) and the routes' horizon (default `PERIOD_HORIZON_PERIODS`
@@ -214,7 +233,7 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
             start = time.monotonic()
 
             def laps() -> int:
-                return _laps([k for _, k in _recorded_events(rec)], letters)
+                return spelling_laps(_recorded_events(rec), letters)[0]
 
             def done() -> bool:
                 if group.dead():
@@ -244,7 +263,9 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
     summary = {"min_separation": least, "min_separation_allowed": float(min_separation),
                "safety_violated": bool(violated), "docking_events": len(events),
                "duration": round(elapsed, 3), "ended_by": ended_by}
-    cycle, period = last_lap(events)
+    cycle, _ = last_lap(events)
+    settled, lap_times, period = spelling_laps(events, letters)
+    summary["lap_times"] = [round(t, 4) for t in lap_times]
     matches = bool(cycle) and sorted(cycle) == sorted(letters) and len(cycle) == len(letters)
     if matches:
         i = cycle.index(letters[0])
@@ -254,7 +275,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
     laps_seen = _laps([k for _, k in events], letters)
     return RosPeriod(word=w.text, period=float(period) if (matches and period) else None,
                      cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps_seen,
-                     safety_ok=not violated, summary=summary)
+                     safety_ok=not violated, summary=summary, settled=settled,
+                     events=[(round(t, 4), SYMBOLS[k]) for t, k in events])
 
 
 def _monitor_command(record: str) -> list[str]:

@@ -81,3 +81,49 @@ def canonical_rotation(cycle):
         return cycle
     c = list(cycle)
     return min(c[i:] + c[:i] for i in range(len(c)))
+
+
+def spelling_laps(events, letters):
+    """Lap times of the last run of back-to-back spellings of a word.
+
+    A spelling is ``letters`` entered in order by consecutive events; a run is spellings that
+    follow each other with no other event between them. For the last run of ``k`` spellings,
+    each letter's ``k - 1`` laps are the differences of its entry times; the lap of the run is
+    their mean, ``(t_last - t_first) / (k - 1)`` averaged over the letters. Averaging over the
+    run, not the last lap only, is what a sampled (live) system needs: its dock approaches end
+    in a threshold, and how late one of them crosses it moves one lap against the next.
+
+    Parameters
+    ----------
+    events : list of (float, int)
+        Docking events (time, symbol) of one run, in time order.
+    letters : sequence of int
+        The word's symbol indices, in order.
+
+    Returns
+    -------
+    spellings : int
+        ``k``, the spellings in the last run (0 if the word is never spelled).
+    laps : list of float
+        The ``k - 1`` laps of the run, each the mean over the letters of that lap.
+    period : float or None
+        The mean lap of the run; None for fewer than two spellings.
+    """
+    letters = list(letters)
+    n = len(letters)
+    syms = [s for _, s in events]
+    times = [t for t, _ in events]
+    starts = [i for i in range(len(syms) - n + 1) if n and syms[i:i + n] == letters]
+    if not starts:
+        return 0, [], None
+    run = [starts[-1]]
+    for i in reversed(starts[:-1]):
+        if i + n != run[0]:
+            break
+        run.insert(0, i)
+    k = len(run)
+    if k < 2:
+        return k, [], None
+    laps = [sum(times[b + j] - times[a + j] for j in range(n)) / n for a, b in zip(run, run[1:])]
+    period = sum((times[run[-1] + j] - times[run[0] + j]) for j in range(n)) / (n * (k - 1))
+    return k, laps, period

@@ -34,6 +34,11 @@ DRAIN_LIMIT = 200
 PEER_SAMPLES = 8
 #: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
 DISCOVERY_PERIOD = 1.0
+#: Longest time one tick advances the vehicle (s), at least 5 control periods. A tick that a busy
+#: machine delays by less than this moves the vehicle by the time that passed (measured at load 10:
+#: gaps of 50-80 ms in which a cap of 5 periods, 25 ms at 200 Hz, moved it 25 ms, so the AGVs ran
+#: slow against the supervisor's clock); a longer silence (a frozen process) is not travelled.
+MAX_TICK = 0.1
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
 DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
@@ -315,7 +320,7 @@ class VehicleNode(Node):
 
     def tick(self) -> None:
         mono = time.monotonic()
-        dt = min(mono - self._last_tick, 5.0 / self.rate_hz)
+        dt = min(mono - self._last_tick, max(5.0 / self.rate_hz, MAX_TICK))
         self._last_tick = mono
         now = self.clock()
         kin = self.kin
