@@ -32,6 +32,8 @@ def test_params_file_is_a_runner_config():
     # One deceleration for the vehicles and the supervisor; routes of 8 control periods.
     assert doc["/**"]["ros__parameters"]["deceleration"] == pytest.approx(4.0 / (2 * 0.0025))
     assert sup["authority_horizon"] == pytest.approx(8 / 50.0)
+    # A single dock is a letter once held half the dwell (transients of a busy machine are shorter).
+    assert sup["dock_min_hold"] == pytest.approx(0.25)
     plain = yaml.safe_load(params_file("(x1)(y1)", 0.5, 2.0, 50.0, 0.02, stopping_distance=None,
                                        authority_horizon=None))
     assert "deceleration" not in plain["/**"]["ros__parameters"]

@@ -35,9 +35,9 @@ PEER_SAMPLES = 8
 #: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
 DISCOVERY_PERIOD = 1.0
 #: Longest time one tick advances the vehicle (s), at least 5 control periods. A tick that a busy
-#: machine delays by less than this moves the vehicle by the time that passed (measured at load 10:
-#: gaps of 50-80 ms in which a cap of 5 periods, 25 ms at 200 Hz, moved it 25 ms, so the AGVs ran
-#: slow against the supervisor's clock); a longer silence (a frozen process) is not travelled.
+#: machine delays by less than this moves the vehicle by the time that passed (measured at load
+#: 10-15: gaps of 50-80 ms in which a cap of 5 periods, 25 ms at 200 Hz, moved it 25 ms, 1-7 % of
+#: its time lost against the supervisor's clock); a longer silence (a frozen process) is not travelled.
 MAX_TICK = 0.1
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
