@@ -17,9 +17,13 @@ pytestmark = pytest.mark.timeout(180)
 #: The lap over ROS against the simulated one: behaviour, not timing (a busy machine samples the
 #: field more coarsely); docs/benchmarks.md has the measured figures.
 LAP_TOLERANCE = 0.10
-#: The chord lap's mean over ROS against the simulated one. Measured under load (time_scale 1,
-#: default routes): see docs/testing.md.
-CHORD_LAP_TOLERANCE = 0.15
+#: The chord lap's mean over ROS against the simulated one: never shorter by more than this (the
+#: ROS system cannot outrun its field; a shorter lap means a part of the word skipped) ...
+CHORD_LAP_SHORTER = 0.15
+#: ... and longer by at most this factor. A busy machine adds its delays at every dock (measured
+#: x0.988 to x1.107 at load 4-15, docs/testing.md); the bound catches lost time or stops, not
+#: the last percent, which `benchmarks/ros_periods.py` measures on a quiet machine.
+CHORD_LAP_LONGER = 1.5
 
 
 def test_params_file_is_a_runner_config():
@@ -62,7 +66,8 @@ def test_ros_period_matches_simulation(ros_env):
     assert sorted(cycle) == [0, 1]
     print(f"chord lap over ROS {ros.period:.3f} (laps {ros.summary['lap_times']}) against simulated "
           f"{sim_period:.3f}: x{ros.period / sim_period:.3f}; {ros.summary['duration']} s")
-    assert ros.period == pytest.approx(sim_period, rel=CHORD_LAP_TOLERANCE), (ros.period, sim_period, ros)
+    assert (1.0 - CHORD_LAP_SHORTER) * sim_period <= ros.period <= CHORD_LAP_LONGER * sim_period, \
+        (ros.period, sim_period, ros)
 
 
 def test_time_tuned_pattern_over_ros_keeps_its_simulated_period(ros_env):
