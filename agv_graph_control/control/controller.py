@@ -75,6 +75,14 @@ class Controller(ABC):
         """Configuration-space state for the ``/agv/cspace`` topic (JSON-serializable)."""
         return {}
 
+    def parse_goal(self, text: str):
+        """The goal of ``text`` in the form `set_goal` takes, parsed once at the boundary.
+
+        The text itself by default; a word mode returns a parsed
+        `~agv_graph_control.grammar.words.Word`. Raises `ModeError` if it is malformed.
+        """
+        return text
+
     def set_goal(self, text: str) -> None:
-        """Accept a goal (mode-specific text); raise `ModeError` if it is malformed."""
+        """Accept a goal (mode-specific text, or what `parse_goal` made of it); raise `ModeError` if it is malformed."""
         raise ModeError(f"mode {type(self).__name__} takes no goal")

@@ -21,6 +21,7 @@ import numpy as np
 from agv_graph_control.control.controller import ControlOutput, Controller, GoalKind, ModeError  # noqa: F401
 from agv_graph_control.control.docking import DockingDetector, DockingEvent  # noqa: F401
 from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.grammar.words import Word, orientation, parse_word
 
 
 def _y_indices(graph) -> dict:
@@ -186,6 +187,11 @@ class WordFieldController(YFieldController):
     until a word is known every step returns a `ControlOutput` that is ``waiting`` (zero
     motions), which the supervisor reports as waiting (zero commands, not a protective stop).
 
+    A word's text is parsed once, by `parse_goal` (the mode's ``parse_word``, which also checks
+    what the mode needs: realizable for ``pattern``); `set_goal` takes the parsed
+    `~agv_graph_control.grammar.words.Word` (or text, which it parses with `parse_goal`), and
+    ``make_field`` is called with the Word, never with text.
+
     With ``build_in_background`` a new word's field is built in a worker thread (the
     time-tuned field runs a time-optimal search, up to a second): the word is checked at
     once (a bad word is refused by `set_goal`), the previous word keeps running until the
@@ -194,10 +200,11 @@ class WordFieldController(YFieldController):
 
     goal_kind = GoalKind.WORD
 
-    def __init__(self, make_field, graph, dock_tol: float, goal: str, mode: str, min_hold: float = 0.0,
-                 check_word=None, build_in_background: bool = False):
+    def __init__(self, make_field: Callable[[Word], object], graph, dock_tol: float, goal: str, mode: str,
+                 min_hold: float = 0.0, parse_word: Callable[[str], Word] | None = None,
+                 build_in_background: bool = False):
         self._make_field, self._mode = make_field, mode
-        self._check_word = check_word
+        self._parse_word = parse_word or _parse_plain_word
         self.index = _y_indices(graph)
         self.graph = graph
         self.detector = DockingDetector(dock_tol, min_hold=min_hold)
@@ -215,17 +222,27 @@ class WordFieldController(YFieldController):
             if self._future is not None:  # the start-up word: wait for it (errors refuse the start)
                 self._swap(wait=True)
 
-    def set_goal(self, text: str) -> None:
+    def parse_goal(self, text: str) -> Word:
+        """The word of a goal's text, parsed once (`ModeError` saying why if the mode refuses it)."""
         try:
-            if self._check_word is not None:
-                self._check_word(text)
+            return self._parse_word(text)
+        except ValueError as exc:
+            raise ModeError(f"word {text!r} refused by mode {self._mode}: {exc}") from None
+
+    def set_goal(self, goal: str | Word) -> None:
+        """Realize ``goal``: a `Word` from `parse_goal`, or its text (parsed here, once)."""
+        if isinstance(goal, Word):
+            word, text = goal, goal.text
+        else:
+            word, text = self.parse_goal(goal), goal
+        try:
             if self._pool is None:
-                self._install(self._make_field(text))
+                self._install(self._make_field(word))
                 return
         except ValueError as exc:
             raise ModeError(f"word {text!r} refused by mode {self._mode}: {exc}") from None
         self.pending_word = text
-        self._future = self._pool.submit(self._make_field, text)
+        self._future = self._pool.submit(self._make_field, word)
 
     def _install(self, field) -> None:
         # The detector is not reset: the docking events are those of the AGVs' path, which goes
@@ -272,6 +289,12 @@ class WordFieldController(YFieldController):
         return d
 
 
+def _parse_plain_word(text: str) -> Word:
+    """Any word (its letters and `~agv_graph_control.grammar.words.orientation`); the field checks the rest."""
+    letters = parse_word(text)
+    return Word(letters, orientation(letters))
+
+
 def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
     """Refuse a ``dock_min_hold`` that no single dock of ``dwell`` field time can last."""
     hold = float(params["dock_min_hold"])
@@ -313,7 +336,7 @@ def _pattern(params: dict) -> Controller:
                             separation=separation)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
-                               min_hold=params["dock_min_hold"], check_word=parse_realizable,
+                               min_hold=params["dock_min_hold"], parse_word=parse_realizable,
                                build_in_background=tuning == "time_optimal")
 
 

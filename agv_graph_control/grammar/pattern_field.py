@@ -27,7 +27,7 @@ from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordCon
                                               decode_mode)
 from agv_graph_control.grammar.cycles import MIN_HOLD, debounce_events, last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
-from agv_graph_control.grammar.words import Word, is_monotone, parse_monotone, parse_word
+from agv_graph_control.grammar.words import Word, is_monotone, orientation, parse_monotone, parse_word
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 
@@ -106,12 +106,15 @@ class PatternField(ConfigurationField):
         self.word_version = 0
 
     def _controller(self, word, winding, params):
-        letters = word.letters if isinstance(word, Word) else parse_word(word)
+        if not isinstance(word, Word):  # parsed here, once: the controllers below take the Word
+            letters = parse_word(word)
+            word = Word(letters, orientation(letters))
+        letters = word.letters
         if not is_monotone(letters):
             # not monotone: through the fins, if realizable at all (WordError with the obstruction)
             from agv_graph_control.grammar.fin_patterns import FinPatternField
 
-            return FinPatternField(letters, dwell=params.dwell, separation=self.separation,
+            return FinPatternField(word, dwell=params.dwell, separation=self.separation,
                                   tuning="time_optimal" if self.tuning == "time_optimal" else "grid")
         if self.tuning == "time_optimal":
             from agv_graph_control.grammar.time_tuned import TimeTunedField

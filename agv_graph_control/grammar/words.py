@@ -91,8 +91,9 @@ def parse_word(text) -> tuple[int, ...]:
 
     Parameters
     ----------
-    text : str or sequence of int
-        The word, e.g. ``"(x1)(y2)(x3y2)"``, or already a sequence of symbol indices.
+    text : str, Word or sequence of int
+        The word, e.g. ``"(x1)(y2)(x3y2)"``, or already a sequence of symbol indices; a
+        :class:`Word` (parsed already) gives its letters without a second parse.
 
     Returns
     -------
@@ -104,6 +105,8 @@ def parse_word(text) -> tuple[int, ...]:
     WordError
         If the text is not a word of at least ``MIN_LETTERS`` letters.
     """
+    if isinstance(text, Word):
+        return text.letters
     if not isinstance(text, str):
         try:
             letters = tuple(int(k) for k in text)

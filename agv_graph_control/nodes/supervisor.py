@@ -111,6 +111,7 @@ class SupervisorNode(Node):
         self._halt = None  # why the node stops before it exits (`halt`)
         #: The goal accepted last (text), counts, and the last refusal {goal, reason, t} (or None).
         self.accepted_goal = None
+        self._accepted_spelling = None  # str() of the accepted goal as parsed (canonical for a word)
         self.goals_accepted = 0
         self.goal_refusals = 0
         self.last_refusal = None
@@ -147,9 +148,12 @@ class SupervisorNode(Node):
     # ------------------------------------------------------------------ goals
     def _set_goal(self, text: str) -> None:
         try:
-            self.controller.set_goal(text)
+            # Parsed once, here at the node's boundary (a word mode: a Word the field is built from).
+            goal = self.controller.parse_goal(text)
+            self.controller.set_goal(goal)
             self.last_goal_error = None
             self.accepted_goal = text
+            self._accepted_spelling = str(goal)
             self.goals_accepted += 1
             self.get_logger().info(f"goal set: {text}")
         except (ValueError, AssertionError) as exc:  # ModeError, or a mode's own check
@@ -175,8 +179,9 @@ class SupervisorNode(Node):
             self.last_goal_error = err
             m = re.match(r"word '([^']*)'", err)
             word = m.group(1) if m else ""
-            if word == self.accepted_goal:
-                self.accepted_goal = None
+            if word == self._accepted_spelling and self.accepted_goal is not None:
+                # the build error spells the word canonically; the refusal names it as it was sent
+                word, self.accepted_goal = self.accepted_goal, None
             self._refused(word, err)
         elif not err:
             self._seen_goal_error = None
