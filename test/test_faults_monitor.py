@@ -62,3 +62,18 @@ def test_a_malformed_vehicle_status_is_counted_and_skipped(monitor, text):
     monitor.on_status("x", _msg('{"state": "protective_stop", "refused": 2}'))
     assert monitor.vehicle_stops["x"] == 1 and monitor.snapshot()["agvs"]["x"] is None
     monitor.render()
+
+
+def test_vehicle_stops_are_counted_by_kind(monitor):
+    monitor.on_status("x", _msg('{"state": "protective_stop", "reason": "peer y too close", "stop_kind": "peer"}'))
+    monitor.on_status("x", _msg('{"state": "protective_stop", "reason": "peer y too close", "stop_kind": "peer"}'))
+    monitor.on_status("x", _msg('{"state": "moving"}'))
+    monitor.on_status("x", _msg('{"state": "protective_stop", "reason": "no valid command for 0.5 s", '
+                                '"stop_kind": "command timeout"}'))
+    monitor.on_status("x", _msg('{"state": "waiting", "stop_kind": null}'))
+    monitor.on_status("x", _msg('{"state": "protective_stop", "reason": "from an older vehicle"}'))
+    snap = monitor.snapshot()
+    assert snap["vehicle_stops"]["x"] == 3
+    assert snap["vehicle_stop_kinds"] == {"peer": 1, "command timeout": 1, "unknown": 1}
+    monitor.on_status("x", _msg('{"state": "protective_stop", "stop_kind": 3}'))  # not a string: skipped
+    assert monitor.malformed["/agv/x/status"] == 1

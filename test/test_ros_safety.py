@@ -148,6 +148,29 @@ def test_vehicle_stops_for_a_peer_ahead_but_not_for_one_moving_away(ctx):
     # The same peer standing: braking from 1 takes 1/16, the separation would fall under 0.05.
     veh.peer_states = {"y": StampedState("y", "e1", 0.4, 0.0, now)}
     assert "peer y too close" in veh.peer_hazard(now, 0.02, True)
+
+
+def test_the_vehicle_status_names_its_stop_kind(ctx):
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+    from agv_graph_control.control.stops import VehicleStop
+
+    veh = _node(ctx, "VehicleNode", agv_id="x", initial_edge="e1", initial_position=0.3)
+    assert veh.status()["state"] == "waiting" and veh.status()["stop_kind"] is None
+    now = veh.clock()
+    veh.kin.offer(MovementAuthority((Segment("e1", 0.3, 1.0),), now, 5.0), [1.0], now, veh.deceleration)
+    veh._last_cmd = time.monotonic()
+    veh.peer_states = {"y": StampedState("y", "e1", 0.32, 0.0, now)}
+    veh.tick()
+    st = veh.status()
+    assert (st["state"], st["stop_kind"]) == ("protective_stop", "peer") and "peer y too close" in st["reason"]
+    assert veh.stop_kind is VehicleStop.PEER
+    veh.peer_states = {}
+    veh.tick()
+    assert (veh.status()["state"], veh.status()["stop_kind"]) == ("moving", None)
+    veh.halt("runner lost")
+    veh.tick()
+    st = veh.status()
+    assert (st["state"], st["stop_kind"]) == ("protective_stop", "halt") and st["reason"].startswith("runner lost")
     # Far enough ahead: no stop.
     veh.peer_states = {"y": StampedState("y", "e1", 0.45, 0.0, now)}
     assert veh.peer_hazard(now, 0.02, True) is None

@@ -45,3 +45,27 @@ class StopKind(str, enum.Enum):
             return not cls(kind).waiting
         except ValueError:
             return True
+
+
+class VehicleState(str, enum.Enum):
+    """The ``state`` of a vehicle's status (``/agv/<id>/status``); the value is what the JSON carries."""
+
+    #: No movement authority yet (or none that covers the vehicle): at rest, not a protective stop.
+    WAITING = "waiting"
+    #: Following its authority (possibly braking, when the latest does not cover it).
+    MOVING = "moving"
+    #: Braking to rest on the vehicle's own decision; ``stop_kind`` says why.
+    PROTECTIVE_STOP = "protective_stop"
+
+
+class VehicleStop(str, enum.Enum):
+    """Why a vehicle makes its own protective stop (``stop_kind`` of its status; ``reason`` is for people)."""
+
+    #: A peer's predicted separation falls below ``min_separation`` within the stopping distance.
+    PEER = "peer"
+    #: No valid command for ``command_timeout``.
+    COMMAND_TIMEOUT = "command timeout"
+    #: The movement authority expired (commands fresh, but none renewed it).
+    AUTHORITY_EXPIRED = "authority expired"
+    #: The node is ending (the runner lost, SIGINT, SIGTERM): braking to rest before exit.
+    HALT = "halt"

@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.settings import MonitorSettings
-from agv_graph_control.control.stops import StopKind
+from agv_graph_control.control.stops import StopKind, VehicleState, VehicleStop
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
@@ -29,7 +29,8 @@ _CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop":
                   "separation": _NUMBER, "min_separation_seen": _NUMBER, "min_separation": _NUMBER,
                   "last_symbol": str}
 _EVENT_FIELDS = {"symbol": str, "index": int, "t": _NUMBER, "inferred": bool, "n": int}
-_STATUS_FIELDS = {"state": str, "reason": str, "refused": int, "agv_id": str}
+_VEHICLE_STOPS = {k.value for k in VehicleStop}
+_STATUS_FIELDS = {"state": str, "reason": str, "stop_kind": str, "refused": int, "agv_id": str}
 
 
 def json_object(text: str, fields: dict, required=()) -> tuple[dict | None, str | None]:
@@ -109,6 +110,8 @@ class MonitorNode(Node):
         self.min_separation = math.inf
         self.stop_active = None
         self.vehicle_stops = {i: 0 for i in self.agv_ids}
+        #: Vehicle protective stops by `VehicleStop` value ("unknown" for a status without a known kind).
+        self.vehicle_stop_kinds = collections.Counter()
         #: Skipped messages per topic (not a JSON object, or a field of the wrong type).
         self.malformed = collections.Counter()
         rel = topics.relative  # relative names: a node namespace applies
@@ -157,8 +160,11 @@ class MonitorNode(Node):
         if d is None:
             return
         old = self.status[agv_id]
-        if d.get("state") == "protective_stop" and (old is None or old.get("state") != "protective_stop"):
+        stopped = VehicleState.PROTECTIVE_STOP.value
+        if d.get("state") == stopped and (old is None or old.get("state") != stopped):
             self.vehicle_stops[agv_id] += 1
+            kind = d.get("stop_kind")
+            self.vehicle_stop_kinds[kind if kind in _VEHICLE_STOPS else "unknown"] += 1
         self.status[agv_id] = d
 
     def on_cspace(self, msg: String) -> None:
@@ -204,6 +210,7 @@ class MonitorNode(Node):
             "stop": cs.get("stop"),
             "supervisor_stops": cs.get("stops", 0),
             "vehicle_stops": dict(self.vehicle_stops),
+            "vehicle_stop_kinds": dict(self.vehicle_stop_kinds),
             "events": len(self.events),
             "malformed_messages": dict(self.malformed),
             "word": "".join(e.get("symbol", "") for e in self.events[-12:]),

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.stamped_state import SeparationWatch, StampedState, StateError
-from agv_graph_control.control.stops import StopKind
+from agv_graph_control.control.stops import StopKind, VehicleState
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
@@ -50,11 +50,16 @@ class Stop:
         The stop reason as published.
     t : float
         Receipt time (``time.monotonic()``).
+    kind : str or None
+        The ``stop_kind`` as published: a `~agv_graph_control.control.stops.StopKind` value for the
+        supervisor, a `~agv_graph_control.control.stops.VehicleStop` value for a vehicle (None if
+        the message had none).
     """
 
     source: str
     reason: str
     t: float
+    kind: str | None = None
 
 
 def _json_object(text: str) -> dict | None:
@@ -187,17 +192,19 @@ class SystemProbe(Node):
 
     def _on_status(self, agv_id: str, msg: String) -> None:
         d = _json_object(msg.data) or {}
-        self._note_stop(agv_id, d.get("state") == "protective_stop", d.get("reason"))
+        self._note_stop(agv_id, d.get("state") == VehicleState.PROTECTIVE_STOP.value, d.get("reason"),
+                        d.get("stop_kind"))
 
     def _on_cspace(self, msg: String) -> None:
         d = _json_object(msg.data) or {}
         stop = d.get("stop")
-        self._note_stop("supervisor", StopKind.is_protective(d.get("stop_kind"), stop), stop)
+        self._note_stop("supervisor", StopKind.is_protective(d.get("stop_kind"), stop), stop, d.get("stop_kind"))
 
-    def _note_stop(self, source: str, active: bool, reason) -> None:
+    def _note_stop(self, source: str, active: bool, reason, kind=None) -> None:
         with self._lock:
             if active and not self._stopped.get(source):
-                self._stops.append(Stop(source, str(reason or ""), time.monotonic()))
+                self._stops.append(Stop(source, str(reason or ""), time.monotonic(),
+                                        kind if isinstance(kind, str) else None))
             self._stopped[source] = active
 
     # ------------------------------------------------------------------ views

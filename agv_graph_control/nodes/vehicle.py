@@ -25,6 +25,7 @@ from agv_graph_control.control.movement_authority import (AuthorityError, author
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
 from agv_graph_control.control.stamped_state import StateError, bring_to_time, tables
+from agv_graph_control.control.stops import VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
@@ -101,8 +102,9 @@ class VehicleNode(Node):
         self.unfit = 0             # authorities that do not cover the vehicle (it brakes)
         self.accepted = 0
         self.last_refusal = None
-        self.mode = "waiting"
+        self.mode = VehicleState.WAITING.value
         self.reason = "no command received yet"
+        self.stop_kind: VehicleStop | None = None  # why, while in a protective stop
         self.protective_stops = 0
         self._last_cmd = None
         self._last_tick = time.monotonic()
@@ -298,18 +300,21 @@ class VehicleNode(Node):
                                   f"(perturbation #{self.displacements})")
 
     # ------------------------------------------------------------------ integration
-    def _set_mode(self, mode: str, reason: str | None) -> None:
+    def _set_mode(self, state: VehicleState, reason: str | None, kind: VehicleStop | None = None) -> None:
+        mode = state.value
         if (mode, reason) == (self.mode, self.reason):
             return
-        kind_changed = mode != self.mode or (reason or "")[:12] != (self.reason or "")[:12]
-        if mode == "protective_stop" and self.mode != "protective_stop":
+        stopped = VehicleState.PROTECTIVE_STOP.value
+        kind_changed = mode != self.mode or kind != self.stop_kind
+        if mode == stopped and self.mode != stopped:
             self.protective_stops += 1
             self.get_logger().warning(f"protective stop: {reason}")
-        elif mode == "moving" and self.mode == "protective_stop":
+        elif mode == VehicleState.MOVING.value and self.mode == stopped:
             self.get_logger().info(f"resuming (was: {self.reason})")
-        elif kind_changed and mode == "protective_stop":
+        elif kind_changed and mode == stopped:
             self.get_logger().warning(f"protective stop: {reason}", throttle_duration_sec=1.0)
         self.mode, self.reason = mode, reason
+        self.stop_kind = kind if state is VehicleState.PROTECTIVE_STOP else None
         self.publish_status()
 
     def tick(self) -> None:
@@ -322,23 +327,25 @@ class VehicleNode(Node):
         go = kin.authority_valid(now) and fresh
         hazard = None if self._halt is not None else self.peer_hazard(now, dt, go)
         if self._halt is not None:
-            self._set_mode("protective_stop", f"{self._halt}: braking to rest before exit")
+            self._set_mode(VehicleState.PROTECTIVE_STOP, f"{self._halt}: braking to rest before exit",
+                           VehicleStop.HALT)
             go = False
         elif hazard is not None:
-            self._set_mode("protective_stop", hazard)
+            self._set_mode(VehicleState.PROTECTIVE_STOP, hazard, VehicleStop.PEER)
             go = False
         elif kin.authority is None:
-            if self.mode != "waiting" or self._last_cmd is not None:
-                self._set_mode("waiting", "no movement authority (waiting for a command that covers "
+            if self.mode != VehicleState.WAITING.value or self._last_cmd is not None:
+                self._set_mode(VehicleState.WAITING, "no movement authority (waiting for a command that covers "
                                f"{kin.edge}:{kin.position:.4g})")
         elif go:
-            self._set_mode("moving", None)
+            self._set_mode(VehicleState.MOVING, None)
         elif not fresh:
-            self._set_mode("protective_stop", f"no valid command for {self.command_timeout:g} s")
+            self._set_mode(VehicleState.PROTECTIVE_STOP, f"no valid command for {self.command_timeout:g} s",
+                           VehicleStop.COMMAND_TIMEOUT)
         elif kin.brake_request:
-            self._set_mode("moving", "braking: the latest authority does not cover the vehicle")
+            self._set_mode(VehicleState.MOVING, "braking: the latest authority does not cover the vehicle")
         else:
-            self._set_mode("protective_stop", "movement authority expired")
+            self._set_mode(VehicleState.PROTECTIVE_STOP, "movement authority expired", VehicleStop.AUTHORITY_EXPIRED)
         kin.follow(dt, self.deceleration, go)
         if self._counts_changed and mono - self._status_time >= 0.1:
             self._counts_changed = False
@@ -383,6 +390,7 @@ class VehicleNode(Node):
     def status(self) -> dict:
         a = self.kin.authority
         return {"agv_id": self.agv_id, "state": self.mode, "reason": self.reason,
+                "stop_kind": None if self.stop_kind is None else self.stop_kind.value,
                 "edge": self.kin.edge, "position": self.kin.position,
                 "commands": self.accepted, "refused": self.refused, "outdated": self.outdated,
                 "expired": self.expired, "not_covering": self.unfit,
@@ -429,7 +437,7 @@ class VehicleNode(Node):
         ns = self.get_namespace().rstrip("/")
         st.name = f"agv_graph_control{ns}/vehicle/{self.agv_id}"
         st.hardware_id = f"{ns.lstrip('/')}/{self.agv_id}" if ns else self.agv_id
-        if self.mode == "protective_stop":
+        if self.mode == VehicleState.PROTECTIVE_STOP.value:
             st.level, st.message = DiagnosticStatus.WARN, f"protective stop: {self.reason}"
         elif self.refused:
             st.level, st.message = DiagnosticStatus.WARN, f"{self.refused} command(s) refused"
