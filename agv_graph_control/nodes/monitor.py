@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.settings import MonitorSettings
+from agv_graph_control.control.payloads import CSPACE, EVENT, VEHICLE_STATUS, Payload
 from agv_graph_control.control.stops import StopKind, VehicleState, VehicleStop
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
@@ -21,41 +22,29 @@ from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (t
 
 _RATE_WINDOW = 2.0
 
-_NUMBER = (int, float)
-#: Field -> accepted types (besides null) of the JSON objects on each topic the monitor reads.
-#: A message that is not a JSON object, or has a field of another type, is counted and skipped.
-_CSPACE_FIELDS = {"t": _NUMBER, "mode": str, "cell": str, "symbol": str, "stop": str, "stop_kind": str, "stops": int,
-                  "events": int, "scale": _NUMBER, "r": _NUMBER, "theta": _NUMBER, "Phi": _NUMBER,
-                  "separation": _NUMBER, "min_separation_seen": _NUMBER, "min_separation": _NUMBER,
-                  "last_symbol": str}
-_EVENT_FIELDS = {"symbol": str, "index": int, "t": _NUMBER, "inferred": bool, "n": int}
 _VEHICLE_STOPS = {k.value for k in VehicleStop}
-_STATUS_FIELDS = {"state": str, "reason": str, "stop_kind": str, "refused": int, "agv_id": str}
 
 
-def json_object(text: str, fields: dict, required=()) -> tuple[dict | None, str | None]:
+#: Field names read here, each checked against its schema in control.payloads at import.
+_STATE, _STOP_KIND, _REFUSED = (VEHICLE_STATUS.key(k) for k in ("state", "stop_kind", "refused"))
+_STOP, _CSPACE_KIND, _STOPS, _SEEN = (CSPACE.key(k) for k in ("stop", "stop_kind", "stops", "min_separation_seen"))
+_CELL, _SEPARATION = CSPACE.key("cell"), CSPACE.key("separation")
+#: Recording key -> the field it takes (``cspace`` and ``event`` records of `agv_graph_control.recording`).
+_CSPACE_RECORD = {k: CSPACE.key(f) for k, f in {"cell": "cell", "r": "r", "theta": "theta", "phi": "Phi",
+                                                "separation": "separation", "symbol": "symbol"}.items()}
+_EVENT_RECORD = {k: EVENT.key(f) for k, f in {"symbol": "symbol", "index": "index", "inferred": "inferred",
+                                              "supervisor_t": "t"}.items()}
+
+
+def json_object(text: str, payload: Payload, required=()) -> tuple[dict | None, str | None]:
     """Parse a JSON message that must be an object; return ``(object, None)`` or ``(None, why)``.
 
-    ``fields`` maps a key to the types its value may have (null is always allowed, bool
-    is not a number); keys in ``required`` must be present and not null.
+    ``payload`` is the topic's schema (`agv_graph_control.control.payloads`): its declared
+    fields must have their types (null is always allowed, bool is not a number); keys in
+    ``required`` must be present and not null. A message that is not a JSON object, or has a
+    field of another type, is counted and skipped by the monitor.
     """
-    try:
-        d = json.loads(text)
-    except (ValueError, RecursionError) as exc:
-        return None, f"not JSON ({type(exc).__name__})"
-    if not isinstance(d, dict):
-        return None, f"a JSON {type(d).__name__}, not an object"
-    for key in required:
-        if d.get(key) is None:
-            return None, f"no {key!r}"
-    for key, types in fields.items():
-        v = d.get(key)
-        if v is None:
-            continue
-        if (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,))) \
-                or not isinstance(v, types):
-            return None, f"{key!r} is {v!r}"
-    return d, None
+    return payload.parse(text, required)
 
 
 class _Rate:
@@ -146,8 +135,8 @@ class MonitorNode(Node):
         self._record("vehicle_state", {"agv_id": agv_id, "edge": st.edge, "position": st.position,
                                        "velocity": st.velocity, "stamp": st.stamp})
 
-    def _parse(self, topic: str, msg: String, fields: dict, required=()) -> dict | None:
-        d, why = json_object(msg.data, fields, required)
+    def _parse(self, topic: str, msg: String, payload: Payload, required=()) -> dict | None:
+        d, why = json_object(msg.data, payload, required)
         if d is None:
             self.malformed[topic] += 1
             text = msg.data if len(msg.data) <= 60 else msg.data[:57] + "..."
@@ -156,40 +145,37 @@ class MonitorNode(Node):
         return d
 
     def on_status(self, agv_id: str, msg: String) -> None:
-        d = self._parse(topics.status_topic(agv_id), msg, _STATUS_FIELDS)
+        d = self._parse(topics.status_topic(agv_id), msg, VEHICLE_STATUS)
         if d is None:
             return
         old = self.status[agv_id]
         stopped = VehicleState.PROTECTIVE_STOP.value
-        if d.get("state") == stopped and (old is None or old.get("state") != stopped):
+        if d.get(_STATE) == stopped and (old is None or old.get(_STATE) != stopped):
             self.vehicle_stops[agv_id] += 1
-            kind = d.get("stop_kind")
+            kind = d.get(_STOP_KIND)
             self.vehicle_stop_kinds[kind if kind in _VEHICLE_STOPS else "unknown"] += 1
         self.status[agv_id] = d
 
     def on_cspace(self, msg: String) -> None:
-        d = self._parse(topics.CSPACE, msg, _CSPACE_FIELDS)
+        d = self._parse(topics.CSPACE, msg, CSPACE)
         if d is None:
             return
         self.cspace = d
         self.cspace_rate.tick(time.monotonic())
-        stop = d.get("stop")
-        active = StopKind.is_protective(d.get("stop_kind"), stop)
+        stop = d.get(_STOP)
+        active = StopKind.is_protective(d.get(_CSPACE_KIND), stop)
         if active != bool(self.stop_active):
             self._record("protective_stop", {"reason": stop or "", "active": active})
             self.stop_active = stop if active else None
-        if "cell" in d:
-            self._record("cspace", {"cell": d.get("cell"), "r": d.get("r"), "theta": d.get("theta"),
-                                    "phi": d.get("Phi"), "separation": d.get("separation"),
-                                    "symbol": d.get("symbol")})
+        if _CELL in d:
+            self._record("cspace", {k: d.get(f) for k, f in _CSPACE_RECORD.items()})
 
     def on_event(self, msg: String) -> None:
-        d = self._parse(topics.EVENTS, msg, _EVENT_FIELDS, required=("symbol",))
+        d = self._parse(topics.EVENTS, msg, EVENT, required=("symbol",))
         if d is None:
             return
         self.events.append(d)
-        self._record("event", {"symbol": d.get("symbol"), "index": d.get("index"),
-                               "inferred": d.get("inferred"), "supervisor_t": d.get("t")})
+        self._record("event", {k: d.get(f) for k, f in _EVENT_RECORD.items()})
 
     # ------------------------------------------------------------------ views
     def snapshot(self) -> dict:
@@ -200,15 +186,15 @@ class MonitorNode(Node):
             "t": round(self.now(), 3),
             "agvs": {i: {"edge": s[0], "position": s[1], "velocity": s[2],
                          "rate_hz": round(self.rates[i].hz(now), 2),
-                         "status": (self.status[i] or {}).get("state"),
-                         "refused": (self.status[i] or {}).get("refused", 0)}
+                         "status": (self.status[i] or {}).get(_STATE),
+                         "refused": (self.status[i] or {}).get(_REFUSED, 0)}
                      if s is not None else None for i, s in self.states.items()},
             "cspace": self.cspace,
             "cspace_rate_hz": round(self.cspace_rate.hz(now), 2),
-            "separation": cs.get("separation"),
+            "separation": cs.get(_SEPARATION),
             "min_separation_seen": self.min_separation_seen(),
-            "stop": cs.get("stop"),
-            "supervisor_stops": cs.get("stops", 0),
+            "stop": cs.get(_STOP),
+            "supervisor_stops": cs.get(_STOPS, 0),
             "vehicle_stops": dict(self.vehicle_stops),
             "vehicle_stop_kinds": dict(self.vehicle_stop_kinds),
             "events": len(self.events),
@@ -219,7 +205,7 @@ class MonitorNode(Node):
     def min_separation_seen(self):
         """Smallest separation seen: on the state topics here, or by the supervisor (every step)."""
         seen = [self.min_separation]
-        sup = (self.cspace or {}).get("min_separation_seen")
+        sup = (self.cspace or {}).get(_SEEN)
         if sup is not None:
             seen.append(float(sup))
         m = min(seen)

@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.stamped_state import SeparationWatch, StampedState, StateError
+from agv_graph_control.control.payloads import CSPACE, EVENT, VEHICLE_STATUS
 from agv_graph_control.control.stops import StopKind, VehicleState
 from agv_graph_control.graph import load_graph
 from agv_graph_control.nodes import topics
@@ -60,6 +61,12 @@ class Stop:
     reason: str
     t: float
     kind: str | None = None
+
+
+#: The field names read here, from their schemas (control.payloads).
+_STATE, _REASON, _VEHICLE_KIND = (VEHICLE_STATUS.key(k) for k in ("state", "reason", "stop_kind"))
+_STOP, _STOP_KIND = CSPACE.key("stop"), CSPACE.key("stop_kind")
+_SYMBOL = EVENT.key("symbol")
 
 
 def _json_object(text: str) -> dict | None:
@@ -192,13 +199,13 @@ class SystemProbe(Node):
 
     def _on_status(self, agv_id: str, msg: String) -> None:
         d = _json_object(msg.data) or {}
-        self._note_stop(agv_id, d.get("state") == VehicleState.PROTECTIVE_STOP.value, d.get("reason"),
-                        d.get("stop_kind"))
+        self._note_stop(agv_id, d.get(_STATE) == VehicleState.PROTECTIVE_STOP.value, d.get(_REASON),
+                        d.get(_VEHICLE_KIND))
 
     def _on_cspace(self, msg: String) -> None:
         d = _json_object(msg.data) or {}
-        stop = d.get("stop")
-        self._note_stop("supervisor", StopKind.is_protective(d.get("stop_kind"), stop), stop, d.get("stop_kind"))
+        stop, kind = d.get(_STOP), d.get(_STOP_KIND)
+        self._note_stop("supervisor", StopKind.is_protective(kind, stop), stop, kind)
 
     def _note_stop(self, source: str, active: bool, reason, kind=None) -> None:
         with self._lock:
@@ -210,11 +217,11 @@ class SystemProbe(Node):
     # ------------------------------------------------------------------ views
     def events(self) -> list[dict]:
         """The docking events received on ``/agv/events`` (JSON objects with a ``symbol``), in order."""
-        return [e for e in self.json(topics.EVENTS) if "symbol" in e]
+        return [e for e in self.json(topics.EVENTS) if _SYMBOL in e]
 
     def symbols(self) -> list[str]:
         """The docking symbols received so far, in order."""
-        return [str(e["symbol"]) for e in self.events()]
+        return [str(e[_SYMBOL]) for e in self.events()]
 
     def cspace(self) -> dict | None:
         """The latest configuration-space state (``/agv/cspace``), or None before the first."""

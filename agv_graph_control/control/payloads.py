@@ -1,0 +1,248 @@
+"""The JSON payloads of the system's status topics, defined once (pure Python, no rclpy).
+
+Each `Payload` lists its fields: name, the JSON types its value may have (null is always
+allowed) and what it means. Everything else is generated from it or checked against it:
+
+* the field tables of docs/ros.md, between ``<!-- payload: NAME -->`` markers
+  (`markdown_table`; test_control_payloads checks that the docs hold exactly these tables);
+* the monitor's type checks (`Payload.parse`: a message with a field of another type is
+  counted and skipped) and the field names the monitor and the tests' probe read
+  (`Payload.key`, which refuses a name the payload does not declare);
+* test_control_payloads builds real payloads with the nodes' own code and checks each
+  against its schema (`Payload.problems`: undeclared keys, wrong types).
+
+The payloads are named, not bound to topics: ``cspace`` is ``/agv/cspace``, ``event`` one
+message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node and
+``scheduler_status`` ``/agv/scheduler/status`` (``nodes/topics`` holds the topic names).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+#: JSON number (a bool is not one).
+NUMBER = (int, float)
+
+_TYPE_NAMES = {str: "string", int: "integer", float: "number", bool: "boolean", list: "array", dict: "object"}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One key of a JSON payload.
+
+    Attributes
+    ----------
+    name : str
+        The key.
+    types : tuple of type
+        The Python types of the value once decoded (``str``, ``int``, ``float``, ``bool``,
+        ``list``, ``dict``); null is always allowed.
+    meaning : str
+        What it means (one sentence, for the docs table).
+    modes : str
+        For ``cspace``: the supervisor modes that publish it ("" for every mode).
+    """
+
+    name: str
+    types: tuple
+    meaning: str
+    modes: str = ""
+
+    @property
+    def type_text(self) -> str:
+        """The JSON type(s) as the docs name them."""
+        names = [_TYPE_NAMES[t] for t in self.types]
+        if names == ["integer", "number"]:
+            names = ["number"]
+        return " or ".join(names)
+
+    def accepts(self, value) -> bool:
+        """True if ``value`` (decoded JSON) is null or of one of `types` (a bool only if bool is listed)."""
+        if value is None:
+            return True
+        if isinstance(value, bool):
+            return bool in self.types
+        return isinstance(value, self.types)
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A JSON object published on one topic: its fields, in the order of the docs table."""
+
+    name: str
+    publisher: str
+    fields: tuple
+
+    def __post_init__(self):
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names):
+            raise ValueError(f"payload {self.name}: a field is declared twice")
+
+    def field(self, name: str) -> Field:
+        """The declared field ``name``; KeyError naming the payload otherwise."""
+        for f in self.fields:
+            if f.name == name:
+                return f
+        raise KeyError(f"payload {self.name} has no field {name!r}; its fields: "
+                       f"{', '.join(f.name for f in self.fields)}")
+
+    def key(self, name: str) -> str:
+        """``name``, once checked to be a declared field (readers name keys through this)."""
+        return self.field(name).name
+
+    @property
+    def types(self) -> dict:
+        """Field name -> accepted types (the form `parse` checks)."""
+        return {f.name: f.types for f in self.fields}
+
+    def problems(self, obj: dict, extra_ok: bool = False) -> list[str]:
+        """What in ``obj`` disagrees with the schema: undeclared keys (unless ``extra_ok``), wrong types."""
+        if not isinstance(obj, dict):
+            return [f"{self.name}: a JSON {type(obj).__name__}, not an object"]
+        out = []
+        declared = {f.name: f for f in self.fields}
+        for key, value in obj.items():
+            f = declared.get(key)
+            if f is None:
+                if not extra_ok:
+                    out.append(f"{self.name}: key {key!r} is not declared in control.payloads")
+            elif not f.accepts(value):
+                out.append(f"{self.name}: {key!r} is {value!r}, not {f.type_text}")
+        return out
+
+    def parse(self, text: str, required=()) -> tuple[dict | None, str | None]:
+        """Decode a message that must be a JSON object; ``(object, None)`` or ``(None, why)``.
+
+        Declared fields must have their types (null is allowed); undeclared keys are kept (a
+        newer publisher may add some); keys in ``required`` must be present and not null.
+        """
+        try:
+            d = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            return None, f"not JSON ({type(exc).__name__})"
+        if not isinstance(d, dict):
+            return None, f"a JSON {type(d).__name__}, not an object"
+        for key in required:
+            if d.get(self.key(key)) is None:
+                return None, f"no {key!r}"
+        for f in self.fields:
+            if not f.accepts(d.get(f.name)):
+                return None, f"{f.name!r} is {d.get(f.name)!r}"
+        return d, None
+
+
+def _f(name, types, meaning, modes=""):
+    return Field(name, types if isinstance(types, tuple) else (types,), meaning, modes)
+
+
+_Y = "circulating, navigate, pattern, blocking_zones"
+_WORD = "pattern, blocking_zones"
+
+CSPACE = Payload("cspace", "supervisor", (
+    _f("t", NUMBER, "time since the supervisor started (s)"),
+    _f("mode", str, "the supervisor's mode"),
+    _f("agv_ids", list, "the AGVs it controls"),
+    _f("positions", dict, "id -> [edge, distance] of each AGV's latest state (null before the first)"),
+    _f("stop", str, "why the mode is not running (a protective stop or waiting), null while running"),
+    _f("stop_kind", str, "the stop's `control.stops.StopKind` value, null while running"),
+    _f("stops", int, "protective stops so far"),
+    _f("events", int, "docking events so far"),
+    _f("last_symbol", str, "the symbol docked last, null before the first event"),
+    _f("scale", NUMBER, "common factor of the commanded speeds: time_scale, lowered so that no AGV exceeds max_speed"),
+    _f("min_separation_seen", NUMBER, "least separation of the states received, each judged at its stamp; null before one could be judged"),
+    _f("min_separation", NUMBER, "the protective-stop distance (parameter)"),
+    _f("refused_states", int, "states refused (malformed or off the graph)"),
+    _f("accepted_goal", str, "the goal taken last, as sent, or null"),
+    _f("last_refusal", dict, "`goal`, `reason`, `t` of the last goal refused, or null"),
+    _f("separation", NUMBER, "separation of the states brought to one time (once every state arrived)"),
+    _f("error", str, "why the mode's status could not be computed (instead of its fields)"),
+    _f("cell", str, "cell of the configuration: `D12`...`D13` or `fin1`...`fin3`", _Y),
+    _f("fin", bool, "true on a fin (one AGV at v0's side of a double dock)", _Y),
+    _f("r", NUMBER, "radius of the configuration on the disc D (null on fins)", _Y),
+    _f("theta", NUMBER, "angle on the disc D (null on fins)", _Y),
+    _f("Phi", NUMBER, "the field's Lyapunov function, null where undefined", _Y + ", single"),
+    _f("symbol", str, "the symbol docked now, or null", _Y),
+    _f("field_mode", int, "the field's held discrete mode, or null", _Y),
+    _f("goal", (str, dict), "navigate: the goal `x=EDGE:DIST,y=EDGE:DIST`; single: `edge`, `dist` of the "
+                            "current goal", "navigate, single"),
+    _f("goal_distance", NUMBER, "product distance to the goal", "navigate"),
+    _f("arrived", bool, "true once at the goal", "navigate"),
+    _f("word", str, "the word realized now (canonical spelling), or null", _WORD),
+    _f("pending_word", str, "a word whose field is being built, or null", _WORD),
+    _f("goal_error", str, "why the last word's field failed to build, or null", _WORD),
+    _f("block", list, "the block of edges being realized", "single"),
+    _f("levels", list, "the levels of the block's partition (lists of edges)", "single"),
+    _f("unreachable", list, "edges the block cannot reach", "single"),
+    _f("state", list, "the hybrid state, or null before the first step", "single"),
+    _f("level", int, "level of the current edge", "single"),
+    _f("alpha", NUMBER, "the hybrid controller's alpha", "single"),
+    _f("letters", int, "letters observed so far", "single"),
+    _f("observed", list, "the last letters observed", "single"),
+    _f("expected", list, "the last letters expected", "single"),
+    _f("match", bool, "true while the observed letters are the expected ones", "single"),
+))
+
+EVENT = Payload("event", "supervisor", (
+    _f("symbol", str, "the symbol entered, e.g. `(x1y2)`"),
+    _f("index", int, "its index k (disc angle k pi/6)"),
+    _f("t", NUMBER, "time since the supervisor started (s)"),
+    _f("inferred", bool, "a double dock passed between two samples (inferred, not sampled)"),
+    _f("n", int, "running count of events"),
+))
+
+VEHICLE_STATUS = Payload("vehicle_status", "vehicle", (
+    _f("agv_id", str, "the vehicle"),
+    _f("state", str, "`waiting`, `moving` or `protective_stop` (`control.stops.VehicleState`)"),
+    _f("reason", str, "why, for people (null while moving freely)"),
+    _f("stop_kind", str, "in a protective stop: `peer`, `command timeout`, `authority expired` or `halt` "
+                         "(`control.stops.VehicleStop`); null otherwise"),
+    _f("edge", str, "the edge it is on"),
+    _f("position", NUMBER, "distance from the edge's tail"),
+    _f("commands", int, "commands taken"),
+    _f("refused", int, "malformed commands (dropped)"),
+    _f("outdated", int, "duplicate and reordered commands (dropped)"),
+    _f("expired", int, "authorities expired on arrival (dropped)"),
+    _f("not_covering", int, "authorities that do not cover the vehicle (it brakes)"),
+    _f("last_refusal", str, "why the last command was refused, or null"),
+    _f("resumed", bool, "started from its state file"),
+    _f("protective_stops", int, "protective stops so far"),
+    _f("authority", dict, "the authority held: `limit`, `expiry`, `edges`; or null"),
+    _f("peers", list, "the peers it watches"),
+    _f("state_file_errors", int, "failed writes of the state file"),
+    _f("cmd_rate_hz", NUMBER, "accepted commands per second over the last 5 s"),
+    _f("cmd_latency_ms_p50", NUMBER, "median state-to-command latency over the last 5 s (ms), or null"),
+    _f("cmd_latency_ms_p99", NUMBER, "99th percentile of that latency (ms), or null"),
+))
+
+SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
+    _f("current", dict, "the current job: `id`, `word`, `repetitions`, `done`, `letters_seen`; or null"),
+    _f("pending", list, "the jobs waiting, each as `current`"),
+    _f("finished", list, "the jobs completed, each as `current`"),
+    _f("refused", int, "jobs refused so far"),
+    _f("idle", bool, "the current job is complete and nothing is pending (its word stays the goal)"),
+    _f("goal", str, "the word goal published last"),
+    _f("last_refusal", dict, "`job`, `error` (the grammar's message), `suggestions` (close realizable words); "
+                             "or null"),
+    _f("last_event", str, "the docking symbol seen last"),
+    _f("uptime", NUMBER, "seconds since the node started"),
+    _f("supervisor_goal", str, "the goal the supervisor's echo says it took"),
+    _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
+))
+
+#: name -> payload.
+PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS)}
+
+
+def markdown_table(payload: Payload) -> str:
+    """The docs table of ``payload`` (docs/ros.md holds it between ``<!-- payload: NAME -->`` markers)."""
+    with_modes = any(f.modes for f in payload.fields)
+    head = "| field | type | meaning |" + (" modes |" if with_modes else "")
+    rule = "|---|---|---|" + ("---|" if with_modes else "")
+    rows = []
+    for f in payload.fields:
+        row = f"| `{f.name}` | {f.type_text} | {f.meaning} |"
+        if with_modes:
+            row += f" {f.modes or 'all'} |"
+        rows.append(row)
+    return "\n".join([head, rule, *rows])

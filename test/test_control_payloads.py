@@ -1,0 +1,173 @@
+"""The JSON payloads are defined once (control/payloads.py): docs tables, and real payloads checked.
+
+The payloads are built by the nodes' own code (`SupervisorNode.cspace`, `publish_event`,
+`VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the node: no
+ROS graph, no process.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import re
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+from agv_graph_control.control.docking import DockingEvent
+from agv_graph_control.control.kinematics import VehicleKinematics
+from agv_graph_control.control.modes import make_controller
+from agv_graph_control.control.payloads import (CSPACE, EVENT, PAYLOADS, SCHEDULER_STATUS, VEHICLE_STATUS, Field,
+                                                Payload, markdown_table)
+from agv_graph_control.control.stamped_state import StampedState
+from agv_graph_control.control.stops import StopKind, VehicleStop
+from agv_graph_control.grammar.jobs import JobQueue
+from agv_graph_control.graph import load_graph, ygraph
+
+ROS_MD = Path(__file__).resolve().parents[1] / "docs" / "ros.md"
+
+
+def _nodes(name):
+    return pytest.importorskip(f"agv_graph_control.nodes.{name}")
+
+
+class _Pub:
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, msg):
+        self.sent.append(json.loads(msg.data))
+
+
+_LOG = types.SimpleNamespace(info=lambda *a, **k: None, warning=lambda *a, **k: None, error=lambda *a, **k: None)
+
+
+@pytest.mark.parametrize("name", sorted(PAYLOADS))
+def test_the_docs_hold_the_generated_table(name):
+    text = ROS_MD.read_text()
+    found = re.findall(rf"<!-- payload: {name} [^\n]*-->\n(.*?)\n<!-- /payload -->", text, re.S)
+    assert len(found) == 1, f"docs/ros.md needs exactly one '<!-- payload: {name} ... -->' table"
+    assert found[0] == markdown_table(PAYLOADS[name]), (
+        f"docs/ros.md's {name} table is not the generated one: paste markdown_table(PAYLOADS[{name!r}]) "
+        "(agv_graph_control.control.payloads)")
+
+
+def test_the_schema_refuses_what_it_does_not_declare():
+    p = Payload("p", "me", (Field("n", (int,), "a count"), Field("x", (int, float), "a number"),
+                            Field("ok", (bool,), "a flag")))
+    assert p.problems({"n": 1, "x": 0.5, "ok": True}) == [] and p.problems({"n": None}) == []
+    assert p.problems({"n": True}) == ["p: 'n' is True, not integer"]  # a bool is not a number
+    assert p.problems({"x": "1"}) == ["p: 'x' is '1', not number"]
+    assert p.problems({"other": 1}) == ["p: key 'other' is not declared in control.payloads"]
+    assert p.problems({"other": 1}, extra_ok=True) == []
+    assert p.parse('{"n": 2, "other": [1]}') == ({"n": 2, "other": [1]}, None)
+    assert p.parse('{"n": "2"}') == (None, "'n' is '2'")
+    assert p.parse("[1]") == (None, "a JSON list, not an object")
+    assert p.parse("{") == (None, "not JSON (JSONDecodeError)")
+    assert p.parse('{"x": 1}', required=("n",)) == (None, "no 'n'")
+    with pytest.raises(KeyError, match="payload p has no field 'm'; its fields: n, x, ok"):
+        p.key("m")
+    with pytest.raises(ValueError, match="declared twice"):
+        Payload("q", "me", (Field("n", (int,), ""), Field("n", (int,), "")))
+
+
+def _supervisor(controller, mode, agv_ids, positions, graph):
+    sup = _nodes("supervisor").SupervisorNode
+    now = time.monotonic()
+    latest = {i: (StampedState(i, e, d, 0.0, 1.0), 0.0, None, now) for i, (e, d) in zip(agv_ids, positions)}
+    node = types.SimpleNamespace(
+        mode=mode, agv_ids=agv_ids, latest=latest, stop_reason=None, _stop_kind=None, stops=0, events=[],
+        scale=1.0, min_sep_seen=float("inf"), min_separation=0.05, refused_states=0, accepted_goal=None,
+        last_refusal=None, controller=controller, graph=graph, t0=now, events_pub=_Pub(),
+        get_logger=lambda: _LOG)
+    for name in ("now", "positions", "states", "separation", "cspace", "publish_event"):
+        setattr(node, name, getattr(sup, name).__get__(node))
+    return node
+
+
+MODES = [
+    ("circulating", {}, [("e1", 0.5), ("e2", 0.25)]),
+    ("navigate", {"goal": "x=e1:0.6,y=e3:0.3"}, [("e1", 0.5), ("e2", 0.25)]),
+    ("pattern", {"goal": "(x1)(y2)(x3y2)"}, [("e1", 0.5), ("e2", 0.25)]),
+    ("pattern", {"goal": ""}, [("e1", 0.5), ("e2", 0.25)]),  # waiting for a word
+    ("blocking_zones", {"goal": "(x1)(y1)"}, [("e1", 0.5), ("e2", 0.25)]),
+    ("single", {"goal": "spur_n,top,right,spur_e,b,a", "agv_ids": ["x"]}, [("spur_w", 0.3)]),
+]
+
+
+@pytest.mark.parametrize("mode, params, positions", MODES, ids=[f"{m}-{p.get('goal')!r}" for m, p, _ in MODES])
+def test_the_supervisor_payloads_match_the_schema(mode, params, positions):
+    graph = load_graph("demo") if mode == "single" else ygraph()
+    agv_ids = params.get("agv_ids", ["x", "y"])
+    controller = make_controller(mode, {"graph": graph, **params, "agv_ids": agv_ids})
+    node = _supervisor(controller, mode, agv_ids, positions, graph)
+    controller.step(0.0, positions)
+    controller.step(0.05, positions)
+    d = node.cspace()
+    assert CSPACE.problems(d) == [], d
+    declared_for_all = {f.name for f in CSPACE.fields if not f.modes} - {"error"}
+    assert declared_for_all <= set(d), declared_for_all - set(d)
+    # Every field of this mode is declared for it (the docs' modes column is right).
+    for key in d:
+        modes = CSPACE.field(key).modes
+        assert not modes or mode in modes.split(", "), (key, modes)
+    node.stop_reason, node._stop_kind, node.stops = "state of x stale", StopKind.STALE, 1
+    node.accepted_goal = params.get("goal") or None
+    node.last_refusal = {"goal": "bad", "reason": "why", "t": 1.5}
+    node.publish_event(DockingEvent(1.25, 3, True))
+    node.min_sep_seen = 0.3
+    d = node.cspace()
+    assert CSPACE.problems(d) == [] and d["stop_kind"] == "stale" and d["last_symbol"] == "(x3y2)"
+    assert CSPACE.parse(json.dumps(d)) == (d, None)  # what the monitor reads
+    [event] = node.events_pub.sent
+    assert EVENT.problems(event) == [] and set(event) == {f.name for f in EVENT.fields}
+    assert EVENT.parse(json.dumps(event), required=("symbol",)) == (event, None)
+
+
+def test_the_vehicle_status_matches_the_schema():
+    veh = _nodes("vehicle").VehicleNode
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    graph = ygraph()
+    kin = VehicleKinematics(graph, "e1", 0.3, 1.0)
+    node = types.SimpleNamespace(agv_id="x", mode="waiting", reason="no command received yet", stop_kind=None,
+                                 kin=kin, accepted=0, refused=0, outdated=0, expired=0, unfit=0,
+                                 last_refusal=None, resumed=False, protective_stops=0, peer_states={},
+                                 save_errors=0, _latency=collections.deque())
+    node.command_stats = veh.command_stats.__get__(node)
+    d = veh.status(node)
+    assert VEHICLE_STATUS.problems(d) == [] and set(d) == {f.name for f in VEHICLE_STATUS.fields}
+    kin.offer(MovementAuthority((Segment("e1", 0.3, 1.0),), 1.0, 5.0), [1.0], 1.0, 4.0)
+    now = time.monotonic()
+    node._latency.extend([(now - 0.2, 0.004), (now - 0.1, 0.006), (now, 0.005)])
+    node.mode, node.reason, node.stop_kind = "protective_stop", "peer y too close: ...", VehicleStop.PEER
+    node.last_refusal, node.peer_states = "command for edge 'e9': not an edge", {"y": None}
+    d = veh.status(node)
+    assert VEHICLE_STATUS.problems(d) == [] and d["stop_kind"] == "peer" and d["authority"]["edges"]
+    assert VEHICLE_STATUS.parse(json.dumps(d)) == (d, None)
+
+
+def test_the_scheduler_status_matches_the_schema():
+    sched = _nodes("scheduler").SchedulerNode
+    from agv_graph_control.grammar.words import WordError
+
+    queue = JobQueue()
+    node = types.SimpleNamespace(queue=queue, published_goal=None, last_refusal=None, last_event=None,
+                                 started=time.monotonic(), supervisor_goal=None, goal_resends=0,
+                                 status_pub=_Pub(), get_logger=lambda: _LOG)
+    sched.publish_status(node)
+    queue.submit("(x1)(y2)*2")
+    queue.submit("(x1)(y1)")
+    node.published_goal, node.last_event = queue.goal.text, "(x1)"
+    node.supervisor_goal, node.goal_resends = {"goal": "(x1)(y2)"}, 1
+    try:
+        queue.submit("(x1)(x1)")
+    except WordError as exc:
+        sched._refuse(node, "(x1)(x1)", exc)
+    sched.publish_status(node)
+    for d in node.status_pub.sent:
+        assert SCHEDULER_STATUS.problems(d) == [], d
+        assert set(d) == {f.name for f in SCHEDULER_STATUS.fields}
+    assert node.status_pub.sent[-1]["last_refusal"]["job"] == "(x1)(x1)"
