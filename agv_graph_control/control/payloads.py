@@ -158,7 +158,7 @@ CSPACE = Payload("cspace", "supervisor", (
     _f("separation", NUMBER, "separation of the states brought to one time (once every state arrived)"),
     _f("error", str, "why the mode's status could not be computed (instead of its fields)"),
     _f("cell", str, "cell of the configuration: `D12`...`D13` or `fin1`...`fin3`", _Y),
-    _f("fin", bool, "true on a fin (one AGV at v0's side of a double dock)", _Y),
+    _f("fin", bool, "true on a fin (both AGVs on the interior of one edge)", _Y),
     _f("r", NUMBER, "radius of the configuration on the disc D (null on fins)", _Y),
     _f("theta", NUMBER, "angle on the disc D (null on fins)", _Y),
     _f("Phi", NUMBER, "the field's Lyapunov function, null where undefined", _Y + ", single"),
