@@ -46,6 +46,56 @@ HISTORY = 1000
 _SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
 
 
+#: How `check_zone_layout` names the values in its messages: the controller's own arguments.
+ARGUMENT_NAMES = {"separation": "separation", "junction_radius": "junction radius", "gate": "gate",
+                  "dock_tol": "docking tolerance"}
+
+
+def check_zone_layout(separation: float, junction_radius: float, gate: float, dock_tol: float,
+                      min_separation: float | None = None, names: dict | None = None) -> None:
+    """Refuse a zone layout that cannot keep the AGVs apart or leaves no room for the gate.
+
+    The one check of a blocking-zone layout, used by `BlockingZoneController` and, at
+    start-up, by the supervisor's mode ``blocking_zones`` (`agv_graph_control.control.modes`),
+    which names the values by their parameters.
+
+    Parameters
+    ----------
+    separation : float
+        delta, the separation the layout is designed for.
+    junction_radius : float
+        Radius of the junction zone J: at least ``separation`` (and ``min_separation``).
+    gate, dock_tol : float
+        The gate before a dock must lie between the docking tolerance and the edge length
+        beyond J, ``1 - junction_radius``.
+    min_separation : float, optional
+        The protective-stop distance of a live system, checked against the radius too.
+    names : dict, optional
+        How the messages name ``separation``, ``junction_radius``, ``gate``, ``dock_tol``
+        (default `ARGUMENT_NAMES`).
+
+    Raises
+    ------
+    ValueError
+        Naming the value that is wrong and what would be right.
+    """
+    n = {**ARGUMENT_NAMES, **(names or {})}
+    r, radius = n["junction_radius"], float(junction_radius)
+    if min_separation is not None and radius < min_separation:
+        raise ValueError(f"{r} {radius:g} is below min_separation {min_separation:g}: two AGVs just outside "
+                         "the junction zone on different edges would be closer than min_separation; set "
+                         f"{r} >= {min_separation:g} (or lower min_separation)")
+    if radius < separation:
+        raise ValueError(f"{r} {radius:g} is below {n['separation']} {separation:g}, the separation the zone "
+                         "layout is designed for: one AGV in the junction zone and one just outside it could "
+                         f"be closer than that; set {r} >= {separation:g} (or lower {n['separation']})")
+    if not dock_tol < gate < 1.0 - radius:
+        fix = (f"lower {n['dock_tol']}" if not dock_tol < gate else f"set {r} below {1.0 - gate:g}")
+        raise ValueError(f"{r} {radius:g} leaves no room for the {n['gate']} {gate:g}: it must lie between "
+                         f"{n['dock_tol']} {dock_tol:g} and the edge length beyond the junction zone, "
+                         f"{1.0 - radius:g}; {fix}")
+
+
 class ZoneLayout:
     """The blocking zones of the Y-graph: J (radius ``radius``) and ``segments`` zones per edge beyond it."""
 
@@ -158,15 +208,9 @@ class BlockingZoneController(ConfigurationField):
         if len(set(self.letters)) != len(self.letters):
             raise ValueError(f"word {format_word(self.letters)} repeats a letter; blocking-zone control "
                              "realizes words of distinct letters")
-        if junction_radius < separation:
-            raise ValueError(f"junction radius {junction_radius:g} is below the separation {separation:g}: "
-                             "one AGV in J and one just outside it could then be closer than delta; use a "
-                             f"radius >= {separation:g}")
         if dwell < 0 or speed <= 0:
             raise ValueError(f"dwell must be >= 0 and speed > 0, got dwell {dwell}, speed {speed}")
-        if not dock_tol < gate < 1 - junction_radius:
-            raise ValueError(f"gate {gate:g} must lie between the docking tolerance {dock_tol:g} and the "
-                             f"edge length beyond J ({1 - junction_radius:g})")
+        check_zone_layout(separation, junction_radius, gate, dock_tol)
         self.layout = ZoneLayout(junction_radius, segments, tol)
         self.dwell, self.separation, self.speed = float(dwell), float(separation), float(speed)
         self.gate, self.margin, self.dock_tol, self.tol = gate, margin, dock_tol, tol

@@ -345,26 +345,21 @@ _BZ_GATE = 0.05
 
 
 def _blocking_zones(params: dict) -> Controller:
-    from agv_graph_control.control.blocking_zones import BlockingZoneController
+    from agv_graph_control.control.blocking_zones import BlockingZoneController, check_zone_layout
 
     dwell = float(params["dwell"])
-    min_separation = float(params["min_separation"])
     # The design separation of the zone layout, apart from the safety threshold min_separation.
     separation = float(params["zone_separation"])
     radius = float(params["junction_radius"])
-    # Checked here, at start-up, rather than when the first word arrives (and blamed on it).
-    if radius < min_separation:
-        raise ModeError(f"junction_radius {radius:g} is below min_separation {min_separation:g}: two "
-                        "AGVs just outside the junction zone on different edges would be closer than "
-                        f"min_separation; set junction_radius >= {min_separation:g} (or lower min_separation)")
-    if radius < separation:
-        raise ModeError(f"junction_radius {radius:g} is below zone_separation {separation:g}, the separation "
-                        f"the zone layout is designed for; set junction_radius >= {separation:g} (or lower "
-                        "zone_separation)")
-    if not float(params["dock_tol"]) < _BZ_GATE < 1.0 - radius:
-        raise ModeError(f"junction_radius {radius:g} leaves no room for the zone gate {_BZ_GATE:g} on an "
-                        f"edge of length 1 (with dock_tol {float(params['dock_tol']):g}); set "
-                        f"junction_radius below {1.0 - _BZ_GATE:g}")
+    # Checked here, at start-up, rather than when the first word arrives (and blamed on it): the
+    # controller's own check, with min_separation, naming the parameters.
+    try:
+        check_zone_layout(separation, radius, _BZ_GATE, float(params["dock_tol"]),
+                          min_separation=float(params["min_separation"]),
+                          names={"separation": "zone_separation", "junction_radius": "junction_radius",
+                                 "gate": "zone gate", "dock_tol": "dock_tol"})
+    except ValueError as exc:
+        raise ModeError(str(exc)) from None
     _check_min_hold(params, "blocking_zones", dwell)
 
     def make(word):
