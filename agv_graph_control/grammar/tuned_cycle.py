@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, is_fin, normalize
+from agv_graph_control.ygraph.configuration import SECTOR_OF, SIGMA_OF, is_fin, normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
@@ -29,11 +29,10 @@ from agv_graph_control.ygraph.pushforward import push_forward
 TWO_PI = 2.0 * np.pi
 
 #: Sector n and orientation sigma of each cell D_ij, indexed [i, j] (0 elsewhere).
-SECTOR = np.zeros((4, 4), dtype=np.int64)
-SIGMA = np.zeros((4, 4), dtype=np.int64)
-for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
-    SECTOR[_i, _j] = _n
-    SIGMA[_i, _j] = _s
+#: (From the one table, `agv_graph_control.ygraph.configuration.SECTOR_OF` / ``SIGMA_OF``; read-only.)
+SECTOR = np.maximum(SECTOR_OF, 0)
+SECTOR.setflags(write=False)
+SIGMA = SIGMA_OF
 
 #: Configurations with ||x| - |y|| below this are on the line |x| = |y| (see :func:`state_side`).
 LINE_TOL = 1e-12

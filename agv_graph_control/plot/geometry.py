@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, is_fin, normalize
+from agv_graph_control.ygraph.configuration import CELL_NAMES, SECTOR_CELLS, is_fin, normalize
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 
 TWO_PI = 2.0 * math.pi
@@ -36,7 +36,7 @@ TWO_PI = 2.0 * math.pi
 
 def cell_names() -> list:
     """Names of the six cells in disc-sector order n = 0..5 (sector [n pi/3, (n+1) pi/3])."""
-    return [f"D{i}{j}" for i, j, _ in SECTOR_CELLS]
+    return list(CELL_NAMES[:6])
 
 
 def disc_point(r, theta):

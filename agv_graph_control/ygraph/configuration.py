@@ -26,9 +26,15 @@ SECTOR_CELLS = ((1, 2, +1), (3, 2, -1), (3, 1, +1), (2, 1, -1), (2, 3, +1), (1, 
 CELL_NAMES = ("D12", "D32", "D31", "D21", "D23", "D13",
               "fin1", "fin1", "fin2", "fin2", "fin3", "fin3")
 
-_SECTOR_OF = np.full((4, 4), -1, dtype=np.int64)
+#: Sector n of the cell D_ij, indexed [i, j] (-1 off the cells: i == j or an index 0); read-only.
+SECTOR_OF = np.full((4, 4), -1, dtype=np.int64)
+#: Orientation sigma of the cell D_ij, indexed [i, j] (0 off the cells); read-only.
+SIGMA_OF = np.zeros((4, 4), dtype=np.int64)
 for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
-    _SECTOR_OF[_i, _j] = _n
+    SECTOR_OF[_i, _j] = _n
+    SIGMA_OF[_i, _j] = _s
+SECTOR_OF.setflags(write=False)
+SIGMA_OF.setflags(write=False)
 
 
 def red(k):
@@ -165,12 +171,12 @@ def classify(ix, a, iy, b):
     fin = is_fin(ix, iy)
     code = np.where(fin, 6 + 2 * (ix - 1) + (a > b), code)
     cell = (~fin) & (ix != 0) & (iy != 0)
-    code = np.where(cell, _SECTOR_OF[ix, iy], code)
+    code = np.where(cell, SECTOR_OF[ix, iy], code)
     # x at v0, y on e_j: the counterclockwise cell is D_{j+1, j}; y at v0, x on e_i: D_{i, i+1}.
     xv = (ix == 0) & (iy != 0)
-    code = np.where(xv, _SECTOR_OF[red(iy + 1), np.where(xv, iy, 1)], code)
+    code = np.where(xv, SECTOR_OF[red(iy + 1), np.where(xv, iy, 1)], code)
     yv = (iy == 0) & (ix != 0)
-    code = np.where(yv, _SECTOR_OF[np.where(yv, ix, 1), red(ix + 1)], code)
+    code = np.where(yv, SECTOR_OF[np.where(yv, ix, 1), red(ix + 1)], code)
     return code
 
 

@@ -25,7 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import SECTOR_CELLS, VERTEX_TOL, normalize, parse_position, split_pair
+from agv_graph_control.ygraph.configuration import (SECTOR_OF, SIGMA_OF, VERTEX_TOL, normalize, parse_position,
+                                                    split_pair)
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
@@ -508,11 +509,7 @@ _ANGLE_X_AT_V0 = np.array([np.nan, BRANCH_ANGLE_X_AT_V0[1], BRANCH_ANGLE_X_AT_V0
 _ANGLE_Y_AT_V0 = np.array([np.nan, BRANCH_ANGLE_Y_AT_V0[1], BRANCH_ANGLE_Y_AT_V0[2],
                            BRANCH_ANGLE_Y_AT_V0[3]])
 # Sector number and orientation of the cell D_ij, indexed [i, j] (-1 / 0 off the cells).
-_SECTOR = np.full((4, 4), -1, dtype=np.int64)
-_SIGMA = np.zeros((4, 4), dtype=np.int64)
-for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
-    _SECTOR[_i, _j] = _n
-    _SIGMA[_i, _j] = _s
+_SECTOR, _SIGMA = SECTOR_OF, SIGMA_OF
 
 
 class NavigationField(ConfigurationField):
