@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Sequence, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: Distances below this (in the graph's length unit) count as "at the vertex".
 VERTEX_TOL = 1e-9
@@ -334,7 +337,7 @@ class GuidePathGraph:
         raise GraphError(f"unknown edge '{name}' (known edges: {known}"
                          f"{', ...' if len(self.edge_names) > 16 else ''})")
 
-    def edge_index(self, names) -> np.ndarray | int:
+    def edge_index(self, names: str | Iterable[str] | np.ndarray) -> np.ndarray | int:
         """Integer index (position in `edge_names`) of one edge name or an array of names."""
         if isinstance(names, str):
             self.edge(names)
@@ -410,7 +413,7 @@ class GuidePathGraph:
             return e.head
         return None
 
-    def position_xy(self, edge, dist) -> np.ndarray:
+    def position_xy(self, edge: str | ArrayLike, dist: ArrayLike) -> np.ndarray:
         """Planar embedding of positions.
 
         Parameters
@@ -450,7 +453,7 @@ class GuidePathGraph:
             self._vdist = shortest_path(dense, method="D", directed=False)
         return self._vdist
 
-    def distance(self, p, q) -> np.ndarray | float:
+    def distance(self, p: tuple[str | ArrayLike, ArrayLike], q: tuple[str | ArrayLike, ArrayLike]) -> np.ndarray | float:
         """Shortest along-graph distance between positions ``p = (edge, dist)`` and ``q``.
 
         Edges and distances may be arrays (broadcast); returns a float for scalar input.

@@ -28,7 +28,7 @@ from typing import Mapping
 from .guide_path import GraphError, GuidePathGraph
 
 
-def is_open_rmf(data) -> bool:
+def is_open_rmf(data: object) -> bool:
     """True when ``data`` looks like an Open-RMF nav graph (a ``levels`` mapping, no ``edges``)."""
     return (isinstance(data, Mapping) and "levels" in data and "edges" not in data
             and isinstance(data["levels"], Mapping))

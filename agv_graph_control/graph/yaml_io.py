@@ -67,7 +67,7 @@ def _edge_items(edges) -> list:
                      "{name, tail, head(, length)}")
 
 
-def graph_from_dict(data, allow_disconnected: bool = False, level: str | None = None,
+def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str | None = None,
                     source: str = "") -> GuidePathGraph:
     """Build a graph from parsed YAML (native or Open-RMF)."""
     where = f" in {source}" if source else ""
@@ -118,7 +118,7 @@ def bundled_graph_dirs() -> list[Path]:
     return [d for d in (here, share) if d.is_dir()]
 
 
-def read_graph_file(path, allow_disconnected: bool = False,
+def read_graph_file(path: str | os.PathLike, allow_disconnected: bool = False,
                     level: str | None = None) -> GuidePathGraph:
     """Load a graph from a YAML file (native or Open-RMF, detected from its keys)."""
     p = Path(path)
@@ -152,7 +152,7 @@ def read_graph_file(path, allow_disconnected: bool = False,
     return graph
 
 
-def load_graph(spec, allow_disconnected: bool = False, level: str | None = None) -> GuidePathGraph:
+def load_graph(spec: str | os.PathLike | Mapping | GuidePathGraph, allow_disconnected: bool = False, level: str | None = None) -> GuidePathGraph:
     """Load a guide-path graph.
 
     Parameters

@@ -11,7 +11,8 @@ from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.sim.semiflow import SimulationResult
 
 
-def random_starts(n: int, seed: int = 0, fin_fraction: float = 1.0 / 3.0):
+def random_starts(n: int, seed: int = 0,
+                  fin_fraction: float = 1.0 / 3.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Random configurations of two AGVs on the Y-graph, a given fraction of them on the fins.
 
     Parameters

@@ -9,8 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field as dc_field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
+
+    from agv_graph_control.ygraph.navigation import NavigationField
 
 #: Integration steps allowed per run before it stalls (see :func:`run_navigation`).
 MAX_STEPS_PER_RUN = 200_000
@@ -57,8 +65,10 @@ class NavigationRuns:
     steps: np.ndarray = dc_field(default=None)
 
 
-def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | None = None,
-                   chunk: float = 5.0, progress=None, max_steps: int = MAX_STEPS_PER_RUN) -> NavigationRuns:
+def run_navigation(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, duration: float,
+                   *, max_step: float | None = None, chunk: float = 5.0,
+                   progress: Callable[[float], object] | None = None,
+                   max_steps: int = MAX_STEPS_PER_RUN) -> NavigationRuns:
     """Simulate a navigation field until every run arrives, collides, stalls or reaches ``duration``.
 
     The semiflow simulator runs in chunks of ``chunk`` time units; runs that arrived or
@@ -132,7 +142,7 @@ def run_navigation(field, ix, a, iy, b, duration: float, *, max_step: float | No
     return NavigationRuns(arrived, arrival_time, collided, sep_min, lyap_up, ix, a, iy, b, t, stalled, steps)
 
 
-def saddle_distance(field, ix, a, iy, b):
+def saddle_distance(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Distance in the disc from each configuration on D to the saddle (NaN on fins)."""
     from agv_graph_control.ygraph.homeomorphism import F_inverse
 
@@ -141,8 +151,8 @@ def saddle_distance(field, ix, a, iy, b):
     return np.hypot(r * np.cos(t) - r_s * math.cos(t_s), r * np.sin(t) - r_s * math.sin(t_s))
 
 
-def summarize_navigation(field, runs: NavigationRuns, extra: dict | None = None,
-                         start_separation=None) -> dict:
+def summarize_navigation(field: NavigationField, runs: NavigationRuns, extra: dict | None = None,
+                         start_separation: ArrayLike | None = None) -> dict:
     """The JSON summary: ``runs``, ``arrived``, ``stalled`` (runs that used their step budget),
     ``collisions``, ``min_separation``, ``max_arrival_time`` (None if no run arrived) and the
     rest documented in docs/navigation.md."""

@@ -38,6 +38,7 @@ of every run is bounded: a run whose error control asks for a step below
 from __future__ import annotations
 
 from dataclasses import dataclass, field as dc_field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,6 +46,11 @@ from agv_graph_control.grammar.cycles import canonical_rotation, last_lap  # noq
 from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
 from agv_graph_control.ygraph.configuration import is_fin, normalize, separation
 from agv_graph_control.ygraph.field import ConfigurationField
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
 
 #: Default local error per step, relative to the scale max(|x|, |y|) (see :func:`simulate`).
 ERROR_TOL = 1e-9
@@ -257,10 +263,10 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
     return s, ta, tb
 
 
-def simulate(fld: ConfigurationField, ix, a, iy, b, duration: float, *, dock_tol: float = DOCK_TOL,
-             max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
-             mode=None, t0: float = 0.0, max_iterations: int | None = None,
-             progress=None, min_hold: float = 1e-9, error_tol: float = ERROR_TOL,
+def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, duration: float, *,
+             dock_tol: float = DOCK_TOL, max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
+             mode: ArrayLike | None = None, t0: float = 0.0, max_iterations: int | None = None,
+             progress: Callable[[float], object] | None = None, min_hold: float = 1e-9, error_tol: float = ERROR_TOL,
              relative_tol: float = RELATIVE_TOL, min_step: float = MIN_STEP,
              max_steps: int | None = None) -> SimulationResult:
     """Integrate a field from one or many initial configurations.

@@ -15,9 +15,13 @@ Arrival times and positions follow in closed form (`time_to`, `distance_after`).
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from typing import Mapping, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
+    from numpy.typing import ArrayLike
 
 
 class EdgePointField:
@@ -42,7 +46,7 @@ class EdgePointField:
         edge; default their midpoint.
     """
 
-    def __init__(self, graph, edge: str, goal: float | None = None, speed: float = 1.0,
+    def __init__(self, graph: GuidePathGraph, edge: str, goal: float | None = None, speed: float = 1.0,
                  ramp: float | None = None, scale: float = 1.0,
                  splits: Mapping[str, float] | None = None):
         e = graph.edge(edge)
@@ -123,25 +127,25 @@ class EdgePointField:
         direction = np.where(np.isnan(gd), np.nan, direction)
         return ei, d, gd, direction
 
-    def goal_distance(self, edge, dist):
+    def goal_distance(self, edge: str | ArrayLike, dist: ArrayLike) -> np.ndarray | float:
         """Length ``d`` of the field's route from ``(edge, dist)`` to the goal (NaN outside N)."""
         return self._route(edge, dist)[2]
 
-    def in_domain(self, edge, dist):
+    def in_domain(self, edge: str | ArrayLike, dist: ArrayLike) -> np.ndarray | bool:
         """True on the neighbourhood ``N(e)`` where the field is defined."""
         return ~np.isnan(self.goal_distance(edge, dist))
 
-    def lyapunov(self, edge, dist):
+    def lyapunov(self, edge: str | ArrayLike, dist: ArrayLike) -> np.ndarray | float:
         """``Phi = scale * d`` (NaN outside the domain)."""
         return self.scale * self.goal_distance(edge, dist)
 
-    def speed_at(self, d):
+    def speed_at(self, d: ArrayLike) -> np.ndarray | float:
         """Speed as a function of the goal distance ``d``."""
         if isinstance(d, float):
             return self.speed * min(1.0, d / self.ramp)
         return self.speed * np.minimum(1.0, np.asarray(d, dtype=float) / self.ramp)
 
-    def velocity(self, edge, dist):
+    def velocity(self, edge: str | ArrayLike, dist: ArrayLike) -> np.ndarray | float:
         """Signed ``d(dist)/dt`` along the edge (+ = toward its head); NaN outside the domain."""
         _, _, gd, direction = self._route(edge, dist)
         return direction * self.speed_at(gd)
@@ -161,7 +165,7 @@ class EdgePointField:
         return out
 
     # ------------------------------------------------------------------ closed forms
-    def time_to(self, d0, d1):
+    def time_to(self, d0: ArrayLike, d1: ArrayLike) -> np.ndarray | float:
         """Time for the goal distance to fall from ``d0`` to ``d1 <= d0`` (inf if ``d1 = 0 < d0``)."""
         d0 = np.asarray(d0, dtype=float)
         d1 = np.asarray(d1, dtype=float)
@@ -174,7 +178,7 @@ class EdgePointField:
         out = lin + expo
         return float(out) if out.ndim == 0 else out
 
-    def distance_after(self, d0, t):
+    def distance_after(self, d0: ArrayLike, t: ArrayLike) -> np.ndarray | float:
         """Goal distance a time ``t >= 0`` after it was ``d0``."""
         d0 = np.asarray(d0, dtype=float)
         t = np.asarray(t, dtype=float)

@@ -9,10 +9,13 @@ phase is -1.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from typing import NamedTuple, Sequence, TYPE_CHECKING
 
 from .language import BlockError, parse_block
 from .levels import LevelPartition, least_legal_successor, level_partition
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
 class State(NamedTuple):
@@ -41,7 +44,7 @@ class GraphController:
         Edges from which the block cannot be reached; G is undefined there.
     """
 
-    def __init__(self, graph, block):
+    def __init__(self, graph: GuidePathGraph, block: str | Sequence[str]):
         self.graph = graph
         self.block, self.goals = parse_block(graph, block)
         self.partition: LevelPartition = level_partition(graph, self.block)
@@ -88,7 +91,7 @@ class GraphController:
 
     __call__ = successor
 
-    def orbit(self, start, n: int) -> list[State]:
+    def orbit(self, start: str | State | tuple, n: int) -> list[State]:
         """The first ``n`` states of the orbit of G from ``start`` (an edge or a `State`)."""
         s = self.initial_state(start) if isinstance(start, str) else State(*start)
         out = []
@@ -97,7 +100,7 @@ class GraphController:
             s = self.successor(s)
         return out
 
-    def edge_orbit(self, start, n: int) -> list[str]:
+    def edge_orbit(self, start: str | State | tuple, n: int) -> list[str]:
         """Edges of the first ``n`` G-iterates from ``start``."""
         return [s.edge for s in self.orbit(start, n)]
 

@@ -13,11 +13,14 @@ The switch is latched: the state only moves forward, so the AGV cannot chatter b
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Sequence, TYPE_CHECKING
 
 from .edge_point_field import EdgePointField, prepares
 from .graph_controller import GraphController, State
 from .language import BlockError
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
 class OutsideDomainError(ValueError):
@@ -95,7 +98,7 @@ class HybridController:
         A parameter out of range, with the allowed range.
     """
 
-    def __init__(self, graph, block, speed: float = 1.0, alpha: float = 0.5,
+    def __init__(self, graph: GuidePathGraph, block: str | Sequence[str], speed: float = 1.0, alpha: float = 0.5,
                  capture: float = 0.5, goal_fraction: float = 0.5, ramp: float | None = None,
                  vertex_tol: float = 1e-9):
         for name, val in (("alpha", alpha), ("capture", capture), ("goal_fraction", goal_fraction)):

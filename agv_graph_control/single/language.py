@@ -8,21 +8,24 @@ docks at the far end of an edge and comes back along it adds no letter.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Sequence, TYPE_CHECKING
 
 from agv_graph_control.graph import GraphError
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
 class BlockError(ValueError):
     """A pattern block is not a closed legal cycle of the graph; the message says why."""
 
 
-def is_legal(graph, e: str, f: str) -> bool:
+def is_legal(graph: GuidePathGraph, e: str, f: str) -> bool:
     """True when ``e f`` is a legal block: the two edges share a vertex."""
     return graph.share_vertex(e, f)
 
 
-def first_illegal(graph, seq: Sequence[str], closed: bool = False):
+def first_illegal(graph: GuidePathGraph, seq: Sequence[str], closed: bool = False) -> int | None:
     """Index ``k`` of the first pair ``seq[k], seq[k+1]`` that does not meet, or None.
 
     With ``closed=True`` the pair ``seq[-1], seq[0]`` is checked last (index ``len - 1``).
@@ -35,7 +38,7 @@ def first_illegal(graph, seq: Sequence[str], closed: bool = False):
     return None
 
 
-def is_excursion(graph, seq: Sequence[str]) -> bool:
+def is_excursion(graph: GuidePathGraph, seq: Sequence[str]) -> bool:
     """True when every two consecutive edges of ``seq`` share a vertex."""
     return first_illegal(graph, seq) is None
 
@@ -45,7 +48,7 @@ def _ends(graph, e: str) -> str:
     return f"{edge.tail}-{edge.head}"
 
 
-def parse_block(graph, spec) -> tuple[tuple[str, ...], tuple[float | None, ...]]:
+def parse_block(graph: GuidePathGraph, spec: str | Sequence[str]) -> tuple[tuple[str, ...], tuple[float | None, ...]]:
     """Parse and check a block.
 
     Parameters

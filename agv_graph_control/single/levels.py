@@ -9,7 +9,10 @@ reached (another component of a disconnected graph).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,7 @@ class LevelPartition:
         return self.levels[self.level_of[edge]].index(edge)
 
 
-def level_partition(graph, block: Sequence[str]) -> LevelPartition:
+def level_partition(graph: GuidePathGraph, block: Sequence[str]) -> LevelPartition:
     """Level partition of ``graph``'s edges for a block (MATH.md section 8)."""
     first: list[str] = []
     for e in block:
@@ -57,7 +60,7 @@ def level_partition(graph, block: Sequence[str]) -> LevelPartition:
     return LevelPartition(tuple(levels), unreachable, level_of)
 
 
-def least_legal_successor(graph, partition: LevelPartition, edge: str) -> int:
+def least_legal_successor(graph: GuidePathGraph, partition: LevelPartition, edge: str) -> int:
     """``L(e^p_i)`` for ``p > 0``: the least ``j`` (0-based) with ``e^p_i e^{p-1}_j`` legal.
 
     The bound is ``j < M_{p-1}``, the size of the level below (E14; the paper prints ``M_p``).

@@ -7,7 +7,8 @@ import numpy as np
 from agv_graph_control.graph import GuidePathGraph
 
 
-def random_graph(rng, n_vertices, extra_edges, parallel=0, loops=0):
+def random_graph(rng: np.random.Generator, n_vertices: int, extra_edges: int, parallel: int = 0,
+                 loops: int = 0) -> GuidePathGraph:
     """A connected random graph: a spanning tree plus extra, parallel and homoclinic edges."""
     verts = {f"v{k}": tuple(np.round(rng.uniform(-5, 5, 2), 3)) for k in range(n_vertices)}
     edges = []
@@ -25,7 +26,8 @@ def random_graph(rng, n_vertices, extra_edges, parallel=0, loops=0):
     return GuidePathGraph(verts, edges)
 
 
-def random_block(rng, graph, max_len=6, tries=200):
+def random_block(rng: np.random.Generator, graph: GuidePathGraph, max_len: int = 6,
+                 tries: int = 200) -> list[str]:
     """A random closed legal cycle (consecutive letters distinct and sharing a vertex)."""
     names = list(graph.edges)
     for _ in range(tries):

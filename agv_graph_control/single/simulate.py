@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Sequence, TYPE_CHECKING
 
 import numpy as np
 
 from .hybrid_controller import HybridController
 from .language import realizes
+
+if TYPE_CHECKING:
+    from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
 @dataclass
@@ -69,9 +73,10 @@ class SingleRun:
         return out
 
 
-def simulate_single(graph, block, start, duration: float | None = None,
+def simulate_single(graph: GuidePathGraph, block: str | Sequence[str], start: tuple[str, float],
+                    duration: float | None = None,
                     letters: int | None = None, sample_dt: float | None = None,
-                    controller: HybridController | None = None, **controller_kw) -> SingleRun:
+                    controller: HybridController | None = None, **controller_kw: float) -> SingleRun:
     """Simulate one AGV under the hybrid controller, event-exactly.
 
     Parameters
