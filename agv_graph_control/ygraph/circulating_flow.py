@@ -17,14 +17,21 @@ Rows of MATH.md 5.1 (a = |x|, b = |y|):
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.optimize import brentq
 
 from .configuration import is_fin, next_edge, normalize
 from .field import ConfigurationField, FieldValue
 
+if TYPE_CHECKING:
+    from typing import Callable
 
-def circulating_lyapunov(ix, a, iy, b):
+    from numpy.typing import ArrayLike
+
+
+def circulating_lyapunov(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Phi = 1 - | |x| - |y| | on fins and 1 - max(|x|, |y|) on D."""
     ix, a, iy, b = normalize(ix, a, iy, b)
     return np.where(is_fin(ix, iy), 1.0 - np.abs(a - b), 1.0 - np.maximum(a, b))
@@ -41,10 +48,11 @@ class CirculatingFlow(ConfigurationField):
 
     name = "circulating"
 
-    def default_side(self, ix, a, iy, b, mode):
+    def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         return _default_side(*normalize(ix, a, iy, b))
 
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         fin = is_fin(ix, iy)
         cw_cell = (ix != 0) & (iy != 0) & (ix == next_edge(iy))  # D32, D21, D13
         lower = side < 0  # |x| < |y|: rows A or B
@@ -56,7 +64,8 @@ class CirculatingFlow(ConfigurationField):
         exit_y = np.where((iy == 0) & row_d, next_edge(ix), 0)
         return FieldValue(da, db, exit_x, exit_y)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         # Every row is da = ca a(1-a) + cb b, db = dc b(1-b) + dd a with constant coefficients.
         z = np.zeros(np.shape(ix))
         v = self.evaluate(ix, z + 0.5, iy, z + 0.25, side, mode)  # rows are told apart by side and cell
@@ -70,7 +79,8 @@ class CirculatingFlow(ConfigurationField):
             return ca * a * (1.0 - a) + cb * b, dc * b * (1.0 - b) + dd * a
         return rate
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         return circulating_lyapunov(ix, a, iy, b)
 
 
@@ -103,7 +113,7 @@ def _crossing_time(near, far):
     return float(np.log1p(z / far))
 
 
-def exact_solution(ix: int, a: float, iy: int, b: float, t: float):
+def exact_solution(ix: int, a: float, iy: int, b: float, t: float) -> tuple[int, float, int, float]:
     """The closed-form solution of the circulating flow from one start (MATH.md 5.1).
 
     Parameters

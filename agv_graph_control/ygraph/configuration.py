@@ -14,7 +14,12 @@ The unfinned part D = {iota(x) != iota(y)} is made of six cells D_ij, coded
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: Distances below this are snapped to the vertex v0 (index undefined).
 VERTEX_TOL = 1e-12
@@ -37,7 +42,7 @@ SECTOR_OF.setflags(write=False)
 SIGMA_OF.setflags(write=False)
 
 
-def red(k):
+def red(k: ArrayLike) -> np.ndarray:
     """Reduce an integer (array) to the edge indices {1, 2, 3}: ((k - 1) mod 3) + 1."""
     return (np.asarray(k) - 1) % 3 + 1
 
@@ -46,22 +51,23 @@ _NEXT = np.array([0, 2, 3, 1], dtype=np.int64)
 _PREV = np.array([0, 3, 1, 2], dtype=np.int64)
 
 
-def next_edge(i):
+def next_edge(i: ArrayLike) -> np.ndarray:
     """red(i + 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
     return _NEXT[np.asarray(i, dtype=np.int64)]
 
 
-def prev_edge(i):
+def prev_edge(i: ArrayLike) -> np.ndarray:
     """red(i - 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
     return _PREV[np.asarray(i, dtype=np.int64)]
 
 
-def third(i, j):
+def third(i: ArrayLike, j: ArrayLike) -> np.ndarray:
     """The third edge index, 6 - i - j."""
     return 6 - np.asarray(i) - np.asarray(j)
 
 
-def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
+def normalize(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+              tol: float = VERTEX_TOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Snap AGVs within ``tol`` of v0 to the vertex (index 0) and return int/float arrays.
 
     Parameters
@@ -87,7 +93,7 @@ def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
     return ix, a, iy, b
 
 
-def is_fin(ix, iy):
+def is_fin(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     """True where both AGVs are on the interior of one edge (a fin).
 
     Parameters
@@ -103,7 +109,8 @@ def is_fin(ix, iy):
     return (ix == np.asarray(iy)) & (ix != 0)
 
 
-def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
+def is_collision(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 tol: float = VERTEX_TOL) -> np.ndarray:
     """True where the two AGVs occupy the same point (the diagonal Delta).
 
     Parameters
@@ -121,7 +128,7 @@ def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
     return ((ix == 0) & (iy == 0)) | (is_fin(ix, iy) & (np.abs(a - b) <= tol))
 
 
-def separation(ix, a, iy, b):
+def separation(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Along-graph distance between the AGVs.
 
     Parameters
@@ -138,7 +145,7 @@ def separation(ix, a, iy, b):
     return np.where(is_fin(ix, iy), np.abs(a - b), a + b)
 
 
-def sigma(ix, iy):
+def sigma(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     """Orientation of the cell: +1 where iota(y) = iota(x) + 1, -1 where iota(x) = iota(y) + 1.
 
     Zero on fins and where an AGV is at v0 (the cell is then decided by the
@@ -150,7 +157,7 @@ def sigma(ix, iy):
     return np.where(on_edges & (iy == next_edge(ix)), 1, np.where(on_edges, -1, 0))
 
 
-def classify(ix, a, iy, b):
+def classify(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Cell code of each configuration (see the module docstring).
 
     Parameters
@@ -180,13 +187,13 @@ def classify(ix, a, iy, b):
     return code
 
 
-def cell_name(code) -> str:
+def cell_name(code: int) -> str:
     """Human name of a cell code: ``"D12"`` .. ``"D13"``, ``"fin1"`` .. ``"fin3"``, or ``"collision"``."""
     code = int(code)
     return CELL_NAMES[code] if 0 <= code < 12 else "collision"
 
 
-def fin_order(code) -> str | None:
+def fin_order(code: int) -> str | None:
     """For a fin code, which AGV is nearer v0: ``"|x|<|y|"`` or ``"|y|<|x|"``; None for cells."""
     code = int(code)
     if code < 6:

@@ -7,12 +7,19 @@ fins (where F is not defined) combine a disc field with a fin rule.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .configuration import is_fin
 from .field import ConfigurationField, FieldValue
 from .homeomorphism import F_inverse
 from .pushforward import push_forward
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
 
 
 class DiscField(ConfigurationField):
@@ -30,13 +37,14 @@ class DiscField(ConfigurationField):
         Name for logs.
     """
 
-    def __init__(self, rate, fin_rate=None, name: str = "disc field"):
+    def __init__(self, rate: Callable, fin_rate: Callable | None = None, name: str = "disc field"):
         super().__init__()
         self.rate = rate
         self.fin_rate = fin_rate
         self.name = name
 
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         ix, a, iy, b, side = np.broadcast_arrays(np.asarray(ix), np.asarray(a, float), np.asarray(iy),
                                                  np.asarray(b, float), np.asarray(side))
         fin = is_fin(ix, iy)

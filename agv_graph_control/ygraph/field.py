@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 import numpy as np
 
 from .configuration import normalize
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
 
 
 class FieldValue(NamedTuple):
@@ -50,7 +55,8 @@ class ConfigurationField(ABC):
         self._held_mode = None
 
     @abstractmethod
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         """Intrinsic velocities on one smooth piece.
 
         Parameters
@@ -68,7 +74,8 @@ class ConfigurationField(ABC):
         FieldValue
         """
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The field on one smooth piece, as a function (a, b) -> (da, db).
 
         The edges, the side of |x| = |y| and the mode are held fixed; the
@@ -81,11 +88,12 @@ class ConfigurationField(ABC):
             return v.da, v.db
         return rate
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Discrete mode to start in (default 0)."""
         return np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape, dtype=np.int64)
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         """The latched switching law.
 
         Parameters
@@ -104,7 +112,7 @@ class ConfigurationField(ABC):
         """
         return mode
 
-    def guard(self, ix, a, iy, b, mode):
+    def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """Switching functions the integrator locates exactly.
 
         Parameters
@@ -122,11 +130,12 @@ class ConfigurationField(ABC):
         """
         return None
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """The field's Lyapunov function (for its current goal), NaN where it has none."""
         return np.full(np.broadcast(np.asarray(a), np.asarray(b)).shape, np.nan)
 
-    def default_side(self, ix, a, iy, b, mode):
+    def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         """The smooth piece a configuration is in; on |x| = |y|, the side the field moves it to."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         side = np.where(a > b, 1, -1)
@@ -138,7 +147,8 @@ class ConfigurationField(ABC):
             side = np.where(tie, np.where(normal > 0, -1, 1), side)
         return side
 
-    def velocity(self, ix, a, iy, b, side=None, mode=None) -> FieldValue:
+    def velocity(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike | None = None,
+                 mode: ArrayLike | None = None) -> FieldValue:
         """Intrinsic velocities; ``mode`` defaults to the one held by :meth:`observe`."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
@@ -148,7 +158,7 @@ class ConfigurationField(ABC):
             side = self.default_side(ix, a, iy, b, mode)
         return self.evaluate(ix, a, iy, b, np.broadcast_to(side, a.shape), np.broadcast_to(mode, a.shape))
 
-    def observe(self, t, ix, a, iy, b) -> None:
+    def observe(self, t: float, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> None:
         """Update the held mode of a live system from its observed configuration."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         held = self._held_mode
@@ -158,7 +168,7 @@ class ConfigurationField(ABC):
             self._held_mode = self.update_mode(t, held, ix, a, iy, b)
 
     @property
-    def mode(self):
+    def mode(self) -> np.ndarray | None:
         """The mode held for a live system (None before the first :meth:`observe`)."""
         return self._held_mode
 

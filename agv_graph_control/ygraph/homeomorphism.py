@@ -8,9 +8,14 @@ requires, kept for cross-checking.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .configuration import SECTOR_CELLS, VERTEX_TOL, normalize, red, sigma
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 TWO_PI = 2.0 * np.pi
 _CELL_X = np.array([c[0] for c in SECTOR_CELLS])
@@ -18,7 +23,7 @@ _CELL_Y = np.array([c[1] for c in SECTOR_CELLS])
 _CELL_SIGMA = np.array([c[2] for c in SECTOR_CELLS])
 
 
-def parity(theta):
+def parity(theta: ArrayLike) -> np.ndarray:
     """The parity function P(theta) = (-1)^(floor(3 theta/pi) + floor(6 theta/pi)).
 
     P = +1 exactly where |y| <= |x|.
@@ -28,7 +33,8 @@ def parity(theta):
     return np.where(np.mod(k, 2) == 0, 1, -1)
 
 
-def F(r, theta, tol: float = VERTEX_TOL):
+def F(r: ArrayLike, theta: ArrayLike,
+      tol: float = VERTEX_TOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Map disc coordinates (r, theta) to configurations (ix, a, iy, b) in D.
 
     Parameters
@@ -57,7 +63,8 @@ def F(r, theta, tol: float = VERTEX_TOL):
     return normalize(_CELL_X[n], a, _CELL_Y[n], b, tol)
 
 
-def F_paper(r, theta, tol: float = 1e-9):
+def F_paper(r: ArrayLike, theta: ArrayLike,
+            tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The paper's eq_Homeo, with the index reduction and v0 snapping MATH.md 1.2 requires."""
     r, theta = np.broadcast_arrays(np.asarray(r, dtype=float), np.asarray(theta, dtype=float))
     t = np.mod(theta, TWO_PI)
@@ -71,7 +78,7 @@ def F_paper(r, theta, tol: float = 1e-9):
     return normalize(ix, a, iy, b, tol)
 
 
-def F_inverse(ix, a, iy, b):
+def F_inverse(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Map configurations in D to disc coordinates (r, theta), theta in [0, 2 pi).
 
     Uses atan2 (so |x| = 0 is allowed) and ignores the stored index of an AGV
@@ -94,6 +101,6 @@ def F_inverse(ix, a, iy, b):
     return np.where(valid, r, np.nan), np.where(valid, theta, np.nan)
 
 
-def cell_sigma(ix, iy):
+def cell_sigma(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     """Orientation sigma of the cell (re-exported for the push-forward)."""
     return sigma(ix, iy)

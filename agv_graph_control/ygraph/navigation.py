@@ -21,7 +21,7 @@ instead. Goal AGVs must be strictly inside their edges (not at v0, not at the en
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +30,11 @@ from agv_graph_control.ygraph.configuration import (SECTOR_OF, SIGMA_OF, VERTEX_
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
 
 #: Disc angle of the branch line "x at v0, y on e_j", keyed by j.
 BRANCH_ANGLE_X_AT_V0 = {2: math.pi / 3, 1: math.pi, 3: 5 * math.pi / 3}
@@ -55,7 +60,7 @@ def _disc_terms(qx, qy, goal_q, k):
     return qx, qy, dx, dy, g, n2, beta
 
 
-def disc_potential(qx, qy, goal_q, k=3):
+def disc_potential(qx: ArrayLike, qy: ArrayLike, goal_q: tuple[float, float], k: float = 3) -> np.ndarray:
     """Navigation function phi of the punctured disc.
 
     Parameters
@@ -80,7 +85,8 @@ def disc_potential(qx, qy, goal_q, k=3):
     return np.where(s > 0, out, 0.0)
 
 
-def disc_gradient(qx, qy, goal_q, k=3):
+def disc_gradient(qx: ArrayLike, qy: ArrayLike, goal_q: tuple[float, float],
+                  k: float = 3) -> tuple[np.ndarray, np.ndarray]:
     """Euclidean gradient of :func:`disc_potential` in the disc.
 
     Returns
@@ -101,7 +107,8 @@ def disc_gradient(qx, qy, goal_q, k=3):
     return np.where(ok, gx, 0.0), np.where(ok, gy, 0.0)
 
 
-def disc_field(r, theta, goal_q, k=3):
+def disc_field(r: ArrayLike, theta: ArrayLike, goal_q: tuple[float, float],
+               k: float = 3) -> tuple[np.ndarray, np.ndarray]:
     """Negative gradient of phi in polar coordinates of the disc metric.
 
     Parameters
@@ -124,7 +131,8 @@ def disc_field(r, theta, goal_q, k=3):
     return rdot, thetadot
 
 
-def ray_potential(s, angle, goal_q, k=3):
+def ray_potential(s: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
+                  k: float = 3) -> tuple[np.ndarray, np.ndarray]:
     """Disc potential along a ray and its radial derivative.
 
     Parameters
@@ -147,7 +155,8 @@ def ray_potential(s, angle, goal_q, k=3):
     return p, gx * c + gy * sn
 
 
-def fin_potential(near, far, angle, goal_q, k=3):
+def fin_potential(near: ArrayLike, far: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
+                  k: float = 3) -> np.ndarray:
     """Corrected fin extension ``1 - (1 - P(far)) (1 - near/far)``.
 
     Parameters
@@ -164,7 +173,8 @@ def fin_potential(near, far, angle, goal_q, k=3):
         return 1.0 - (1.0 - p) * (1.0 - near / far)
 
 
-def fin_field(near, far, angle, goal_q, k=3):
+def fin_field(near: ArrayLike, far: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
+              k: float = 3) -> tuple[np.ndarray, np.ndarray]:
     """Negative Euclidean gradient of :func:`fin_potential` in (near, far).
 
     Returns
@@ -190,7 +200,7 @@ def _fin_extension_field(near, far, p, dp):
         return -(1.0 - p) / far, -dp * (1.0 - ratio) + (1.0 - p) * ratio / far
 
 
-def saddle_point(goal_q, k=3):
+def saddle_point(goal_q: tuple[float, float], k: float = 3) -> tuple[float, float, float]:
     """The saddle of phi, on the ray opposite the goal.
 
     phi is symmetric under reflection in the line through 0 and q_d, so thetadot = 0 on
@@ -281,7 +291,8 @@ def _apart(ix, a, iy, b, min_separation):
     return f"x=e{ix}:{a:.6g},y=e{iy}:{b:.6g}"
 
 
-def validate_goal(goal_x, goal_y, min_separation: float = 0.0) -> NavigationGoal:
+def validate_goal(goal_x: str | tuple[int, float], goal_y: str | tuple[int, float],
+                  min_separation: float = 0.0) -> NavigationGoal:
     """Check a goal pair and return it with its disc coordinates.
 
     Parameters
@@ -361,7 +372,7 @@ def parse_goal(text: str, min_separation: float = 0.0) -> NavigationGoal:
     return validate_goal(x, y, min_separation)
 
 
-def goal_distance(ix, a, iy, b, goal: NavigationGoal):
+def goal_distance(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal) -> np.ndarray:
     """Product distance to the goal: the larger of the two along-graph distances.
 
     An AGV on the goal's edge is ``| |p| - |p_g| |`` away, otherwise ``|p| + |p_g|``.
@@ -372,7 +383,8 @@ def goal_distance(ix, a, iy, b, goal: NavigationGoal):
     return np.maximum(dx, dy)
 
 
-def arrived(ix, a, iy, b, goal: NavigationGoal, tol: float = ARRIVAL_TOL):
+def arrived(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal,
+            tol: float = ARRIVAL_TOL) -> np.ndarray:
     """True where the configuration is within product distance ``tol`` of the goal."""
     return goal_distance(ix, a, iy, b, goal) <= tol
 
@@ -431,22 +443,22 @@ class FinGoalModel:
         self.theta_seam = (BRANCH_ANGLE_X_AT_V0 if self.near_is_x else BRANCH_ANGLE_Y_AT_V0)[self.edge]
         self.c0, self.dc0 = (float(v) for v in self.C(0.0))
 
-    def B(self, t):
+    def B(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """B(t) and B'(t)."""
         return _cap(t, self.t_g, 0.0)
 
-    def C(self, u):
+    def C(self, u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """C(u) and C'(u)."""
         return _cap(u, self.u_g, self.c0_target)
 
-    def psi(self, theta, center=None):
+    def psi(self, theta: ArrayLike, center: ArrayLike | None = None) -> np.ndarray:
         """Angle ccw from the seam, continued from the sheet of ``center`` (default theta)."""
         theta = np.asarray(theta, dtype=float)
         center = theta if center is None else np.asarray(center, dtype=float)
         pc = np.mod(center - self.theta_seam, 2 * np.pi)
         return pc + (np.mod(theta - center + np.pi, 2 * np.pi) - np.pi)
 
-    def w(self, psi):
+    def w(self, psi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """w(psi) and w'(psi)."""
         psi = np.asarray(psi, dtype=float)
         pm, k = self.PSI_MIN, self.KAPPA
@@ -456,11 +468,12 @@ class FinGoalModel:
         dg = np.where(first, c1 * np.cos(c1 * psi), -c2 * np.cos(c2 * (2 * np.pi - psi)))
         return 1.0 - k * g, -k * dg
 
-    def disc_value(self, r, theta, center=None):
+    def disc_value(self, r: ArrayLike, theta: ArrayLike, center: ArrayLike | None = None) -> np.ndarray:
         """Phi on D at polar disc coordinates."""
         return 1.0 - self.c0 * self.B(r)[0] * self.w(self.psi(theta, center))[0]
 
-    def disc_field(self, r, theta, center=None):
+    def disc_field(self, r: ArrayLike, theta: ArrayLike,
+                   center: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(rdot, thetadot) = minus the disc-metric gradient of Phi on D."""
         r = np.asarray(r, dtype=float)
         b, db = self.B(r)
@@ -469,18 +482,18 @@ class FinGoalModel:
             thetadot = np.where(r > 0, self.c0 * b * dw / (r * r), 0.0)
         return self.c0 * db * w, thetadot
 
-    def ray(self, s, angle):
+    def ray(self, s: ArrayLike, angle: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Phi on D along a ray, and its radial derivative."""
         b, db = self.B(s)
         w, _ = self.w(self.psi(angle))
         return 1.0 - self.c0 * b * w, -self.c0 * db * w
 
-    def fin_value(self, near, far):
+    def fin_value(self, near: ArrayLike, far: ArrayLike) -> np.ndarray:
         """Phi on the goal fin T."""
         with np.errstate(divide="ignore", invalid="ignore"):
             return 1.0 - self.B(far)[0] * self.C(near / far)[0]
 
-    def fin_field(self, near, far):
+    def fin_field(self, near: ArrayLike, far: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Minus the Euclidean gradient of Phi_T in (near, far)."""
         b, db = self.B(far)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -488,13 +501,13 @@ class FinGoalModel:
             c, dc = self.C(u)
             return b * dc / far, db * c - b * dc * u / far
 
-    def seam_field(self, far):
+    def seam_field(self, far: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Speeds on R: the near AGV leaves v0 into the fin, the far one moves along e_i."""
         b, db = self.B(far)
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(far > 0, b * self.dc0 / far, 0.0), self.c0 * db
 
-    def saddle(self):
+    def saddle(self) -> tuple[float, float, float]:
         """(r, theta, Phi) of the saddle."""
         theta = float(np.mod(self.theta_seam + self.PSI_MIN, 2 * np.pi))
         return self.t_g, theta, float(self.disc_value(self.t_g, theta))
@@ -556,7 +569,8 @@ class NavigationField(ConfigurationField):
 
     name = "navigate"
 
-    def __init__(self, goal_x, goal_y, k: float = 3, *, max_speed: float | None = None,
+    def __init__(self, goal_x: str | tuple[int, float], goal_y: str | tuple[int, float], k: float = 3, *,
+                 max_speed: float | None = None,
                  slow_below: float | None = None, arrival_tol: float = ARRIVAL_TOL,
                  min_separation: float = 0.0):
         k = float(k)
@@ -616,7 +630,7 @@ class NavigationField(ConfigurationField):
         return float(np.max(np.abs(np.linalg.eigvals(jac))))
 
     @classmethod
-    def from_string(cls, text: str, k: float = 3, **kwargs) -> "NavigationField":
+    def from_string(cls, text: str, k: float = 3, **kwargs: object) -> "NavigationField":
         """Build from ``"x=EDGE:DIST,y=EDGE:DIST"``; keywords as for the constructor."""
         g = parse_goal(text, kwargs.get("min_separation", 0.0))
         return cls((g.ix, g.a), (g.iy, g.b), k, **kwargs)
@@ -679,7 +693,8 @@ class NavigationField(ConfigurationField):
             d_far = np.where(goal_fin, g_far, d_far)
         return d_near, d_far
 
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         """Intrinsic velocities at normalized configurations.
 
         ``side`` selects the push-forward piece on D; on a fin the piece is fixed by which
@@ -729,7 +744,8 @@ class NavigationField(ConfigurationField):
         da, db = self._rescale(da, db)
         return FieldValue(da, db, exit_x, exit_y)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The field on one smooth piece, continued analytically past its ends.
 
         With the edges and the side held, the cell formula of F^-1 and of the
@@ -776,7 +792,8 @@ class NavigationField(ConfigurationField):
             return da, db
         return rate
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """The navigation function Phi in [0, 1] (1 at collisions and on the boundary)."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         fin = (ix == iy) & (ix != 0) & (a != b)
@@ -801,13 +818,14 @@ class NavigationField(ConfigurationField):
             out[fin] = val
         return out
 
-    def saddle(self):
+    def saddle(self) -> tuple[float, float, float]:
         """``(r, theta, Phi)`` of the saddle, the only critical point besides the goal."""
         if self.fin_model is not None:
             return self.fin_model.saddle()
         return saddle_point(self.goal_q, self.k)
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         """Latch arrival: mode 0 = on the way, 1 = has come within ``arrival_tol`` of the goal.
 
         The mode only records arrival (for the simulator's event and the supervisor's
@@ -816,12 +834,12 @@ class NavigationField(ConfigurationField):
         near = goal_distance(ix, a, iy, b, self.goal) <= self.arrival_tol * (1.0 + 1e-9)
         return np.where(near, 1, np.asarray(mode)).astype(np.int64)
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """1 where a configuration starts within ``arrival_tol`` of the goal, else 0."""
         return self.update_mode(0.0, np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape,
                                               dtype=np.int64), ix, a, iy, b)
 
-    def guard(self, ix, a, iy, b, mode):
+    def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """``goal distance - arrival_tol`` before arrival (mode 0): its zero is the arrival,
         located by the simulator; constant afterwards, so no event repeats."""
         g = goal_distance(ix, a, iy, b, self.goal) - self.arrival_tol
@@ -833,11 +851,12 @@ class NavigationField(ConfigurationField):
         m = self.mode
         return None if m is None else bool(np.all(np.asarray(m) == 1))
 
-    def arrived(self, ix, a, iy, b, tol: float | None = None):
+    def arrived(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                tol: float | None = None) -> np.ndarray:
         """True where the configuration is within product distance ``tol`` (default
         ``arrival_tol``) of the goal."""
         return arrived(ix, a, iy, b, self.goal, self.arrival_tol if tol is None else tol)
 
-    def goal_distance(self, ix, a, iy, b):
+    def goal_distance(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Product distance to the goal (see :func:`goal_distance`)."""
         return goal_distance(ix, a, iy, b, self.goal)

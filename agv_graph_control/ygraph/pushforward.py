@@ -13,12 +13,19 @@ at speed (3/2)|thetadot| r, so the semiflow lemma holds.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .configuration import next_edge, normalize, prev_edge, sigma
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def push_forward(ix, a, iy, b, rdot, thetadot, side=None, normalized=False):
+
+def push_forward(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, rdot: ArrayLike, thetadot: ArrayLike,
+                 side: ArrayLike | None = None,
+                 normalized: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Intrinsic velocities of a disc field at configurations in D.
 
     Parameters
@@ -69,7 +76,8 @@ def push_forward(ix, a, iy, b, rdot, thetadot, side=None, normalized=False):
     return da, db, exit_x, exit_y
 
 
-def pull_back(ix, a, iy, b, da, db):
+def pull_back(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, da: ArrayLike,
+              db: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Disc velocities of intrinsic velocities on D (the inverse of :func:`push_forward`).
 
     Parameters
