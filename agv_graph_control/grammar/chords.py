@@ -50,6 +50,7 @@ Modes are int64: ``phase + 8 letter + 128 round(t_dwell_start / 1e-6)``.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -64,6 +65,11 @@ from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
 
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
+
 TWO_PI = 2.0 * np.pi
 
 PHASE_TRAVEL, PHASE_PLUNGE, PHASE_DWELL, PHASE_ENTRY, PHASE_DEPART = 0, 1, 2, 3, 4
@@ -74,14 +80,14 @@ _TIME_STRIDE = 128
 TIME_QUANTUM = 1e-6
 
 
-def encode_mode(phase, letter, t_start=0.0):
+def encode_mode(phase: ArrayLike, letter: ArrayLike, t_start: ArrayLike = 0.0) -> np.ndarray:
     """Pack (phase, letter index, dwell start time) into an int64 mode."""
     ticks = np.round(np.asarray(t_start, float) / TIME_QUANTUM).astype(np.int64)
     return (np.asarray(phase, np.int64) + _LETTER_STRIDE * np.asarray(letter, np.int64)
             + _TIME_STRIDE * ticks)
 
 
-def decode_mode(mode):
+def decode_mode(mode: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unpack an int64 mode into (phase, letter index, dwell start time)."""
     mode = np.asarray(mode, np.int64)
     base = np.mod(mode, _TIME_STRIDE)
@@ -173,7 +179,7 @@ class ChordParameters:
         return asdict(self)
 
     @classmethod
-    def for_live_control(cls, **overrides) -> "ChordParameters":
+    def for_live_control(cls, **overrides: float) -> "ChordParameters":
         """Parameters for a controller sampled at a finite rate (e.g. a 20 Hz ROS supervisor).
 
         The default ``approach_width`` gives the corner alignment a rate omega /
@@ -210,8 +216,8 @@ class ChordController(ConfigurationField):
 
     name = "pattern"
 
-    def __init__(self, word, winding: int | None = None, parameters: ChordParameters | None = None,
-                 **overrides):
+    def __init__(self, word: str | Word, winding: int | None = None, parameters: ChordParameters | None = None,
+                 **overrides: float):
         super().__init__()
         p = parameters or ChordParameters()
         if overrides:
@@ -258,32 +264,33 @@ class ChordController(ConfigurationField):
         """Canonical spelling of the word."""
         return self.word.text
 
-    def angle_error(self, theta, letter):
+    def angle_error(self, theta: ArrayLike, letter: ArrayLike) -> np.ndarray:
         """Remaining angle d from theta to the dock of ``letter`` along its chord, in (-w, 2 pi - w]."""
         s = self.directions[letter]
         return _wrap_forward(s * (self.dock_angles[letter] - theta), self.params.bump_width)
 
-    def nearest_letter(self, theta):
+    def nearest_letter(self, theta: ArrayLike) -> np.ndarray:
         """For each angle, the letter whose dock is reached first along its own chord."""
         theta = np.asarray(theta, float)
         d = self.angle_error(theta[..., None], np.arange(self.letters.size))
         return np.argmin(d, axis=-1).astype(np.int64)
 
-    def chord_radius(self, d, letter):
+    def chord_radius(self, d: ArrayLike, letter: ArrayLike) -> np.ndarray:
         """f_j as a function of the remaining angle d, and df/dd."""
         p = self.params
         lo, hi = self.base_radius[letter], self.peak_radius[letter]
         z = d / p.bump_width
         return lo + (hi - lo) * smooth_bump(z), (hi - lo) * smooth_bump_derivative(z) / p.bump_width
 
-    def angular_rate(self, theta, phase, letter):
+    def angular_rate(self, theta: ArrayLike, phase: ArrayLike, letter: ArrayLike) -> np.ndarray:
         """thetadot of mode (phase, letter): omega tanh(d / approach_width) along the chord, 0 when departing."""
         p = self.params
         d = self.angle_error(theta, letter)
         return np.where(phase == PHASE_DEPART, 0.0,
                         self.directions[letter] * p.omega * np.tanh(d / p.approach_width))
 
-    def disc_field(self, R, theta, phase, letter, thetadot=None):
+    def disc_field(self, R: ArrayLike, theta: ArrayLike, phase: ArrayLike, letter: ArrayLike,
+                   thetadot: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(Rdot, thetadot) of mode (phase, letter) at disc points (R, theta), saturated at R = 1."""
         p = self.params
         if thetadot is None:
@@ -307,7 +314,8 @@ class ChordController(ConfigurationField):
         return phase, letter
 
     # -- ConfigurationField -----------------------------------------------------------------------
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         ix, a, iy, b = normalize(ix, a, iy, b)
         mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
         fin = is_fin(ix, iy)
@@ -326,7 +334,8 @@ class ChordController(ConfigurationField):
             ex, ey = np.where(fin, v.exit_x, ex), np.where(fin, v.exit_y, ey)
         return FieldValue(da, db, ex, ey)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The field of one step, continued analytically past the step's branch line and |x| = |y|.
 
         For two AGVs on two edges, the cell formulas of F^-1 and of the push-forward are
@@ -407,7 +416,7 @@ class ChordController(ConfigurationField):
             return da, db
         return rate
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """``entry`` on the fins; elsewhere ``depart`` or ``travel`` toward the nearest letter.
 
         A pair that starts docked at that letter starts its dwell at the first
@@ -418,7 +427,8 @@ class ChordController(ConfigurationField):
         phase, letter, _ = decode_mode(self.update_mode(0.0, mode, ix, a, iy, b))
         return encode_mode(np.where(phase == PHASE_DWELL, PHASE_TRAVEL, phase), letter)
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         """The latched switching law (module docstring); ``t`` is the time of the observation."""
         p = self.params
         ix, a, iy, b = normalize(ix, a, iy, b)
@@ -464,7 +474,8 @@ class ChordController(ConfigurationField):
         new_t0 = np.where(new_phase == PHASE_DWELL, new_t0, 0.0)
         return encode_mode(new_phase, letter, new_t0)
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """Psi_j = |R/f_j - 1| + |d_j| on chord j (departing or travelling); NaN plunging, docked, on a fin.
 
         This is the paper's funnel Psi^j = Phi^j + distance to the chord's end, with the
@@ -485,7 +496,7 @@ class ChordController(ConfigurationField):
         chord = ok & ((phase == PHASE_TRAVEL) | (phase == PHASE_DEPART))
         return np.where(chord, np.abs(np.where(ok, R, 1.0) / f - 1.0) + np.abs(d), np.nan)
 
-    def next_switch_time(self, t, mode):
+    def next_switch_time(self, t: float, mode: ArrayLike) -> np.ndarray:
         """When the switching law next changes the mode by the clock alone: the end of a dwell.
 
         ``inf`` where no dwell is pending. The integrator does not step past it
@@ -495,7 +506,7 @@ class ChordController(ConfigurationField):
         return np.where(phase == PHASE_DWELL, t0 + self.params.dwell, np.inf)
 
     # -- reporting --------------------------------------------------------------------------------
-    def describe_mode(self, mode, t=None) -> dict:
+    def describe_mode(self, mode: ArrayLike, t: float | None = None) -> dict:
         """A held mode as a dict: ``phase``, ``letter`` (index), ``target`` (symbol), ``dwell_left``."""
         phase, letter, t0 = (int(np.asarray(v).ravel()[0]) if i < 2 else float(np.asarray(v).ravel()[0])
                              for i, v in enumerate(decode_mode(mode)))

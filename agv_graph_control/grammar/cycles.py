@@ -7,11 +7,16 @@ tests alike.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from typing import Sequence
+
 #: Docking events held for less than this (time units) are dropped by :func:`debounce_events`.
 MIN_HOLD = 1e-9
 
 
-def debounce_events(events, min_hold: float = MIN_HOLD):
+def debounce_events(events: Sequence[tuple[float, int]], min_hold: float = MIN_HOLD) -> list[tuple[float, int]]:
     """Drop docking events that another event follows within ``min_hold``.
 
     When both AGVs reach a double dock together, their docking thresholds are
@@ -41,7 +46,8 @@ def debounce_events(events, min_hold: float = MIN_HOLD):
     return out
 
 
-def last_lap(events, min_repeats: int = 2):
+def last_lap(events: Sequence[tuple[float, int]],
+             min_repeats: int = 2) -> tuple[list[int] | None, float | None]:
     """The docking cycle an event sequence has settled into.
 
     Parameters
@@ -71,7 +77,7 @@ def last_lap(events, min_repeats: int = 2):
     return None, None
 
 
-def canonical_rotation(cycle):
+def canonical_rotation(cycle: Sequence[int]) -> list[int]:
     """Rotate a cycle of symbol indices to its lexicographically least rotation.
 
     For distinct symbols that is the rotation starting at the smallest one; with a repeated

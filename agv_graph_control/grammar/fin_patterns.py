@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -56,6 +57,11 @@ from agv_graph_control.grammar.realizability import parse_realizable as words_pa
 from agv_graph_control.ygraph.configuration import is_fin, normalize
 from agv_graph_control.ygraph.configuration import separation as pair_separation
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+if TYPE_CHECKING:
+    from typing import Callable, Sequence
+
+    from numpy.typing import ArrayLike
 
 PHASE_ENTRY, PHASE_CAPTURE, PHASE_TRACK, PHASE_PAUSE = 0, 1, 2, 3
 PHASE_NAMES = ("entry", "capture", "track", "pause")
@@ -86,7 +92,7 @@ class WordNotRealizable(WordError):
     """A word no cycle of the full configuration space can spell (``str()`` says why)."""
 
 
-def parse_realizable(text) -> tuple:
+def parse_realizable(text: str | Word | Sequence[int]) -> tuple:
     """Parse a word and require it to be realizable (``grammar.realizability.parse_realizable``); its letters.
 
     Raises
@@ -304,7 +310,8 @@ class FinPatternField(ConfigurationField):
     #: The values of ``tuning``.
     TUNINGS = ("grid", "time_optimal")
 
-    def __init__(self, word, dwell: float = 0.5, separation: float = 0.2, speed: float = 1.0,
+    def __init__(self, word: str | Word | Sequence[int], dwell: float = 0.5, separation: float = 0.2,
+                 speed: float = 1.0,
                  reentry_error: float = 0.1, seed: int = 0, tuning: str = "grid"):
         super().__init__()
         from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
@@ -460,7 +467,7 @@ class FinPatternField(ConfigurationField):
         L4 = 4 * self.n_waypoints
         return mode % 4, (mode % L4) // 4, mode // L4
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         shape = np.broadcast(np.asarray(a), np.asarray(b)).shape
         return np.broadcast_to(self._encode(PHASE_ENTRY, self.entry), shape).copy()
 
@@ -509,7 +516,8 @@ class FinPatternField(ConfigurationField):
         err = np.where(lead, np.where(sy != 0, np.abs(lag_y), np.abs(hy)), np.where(sx != 0, np.abs(lag_x), np.abs(hx)))
         return da, db, err
 
-    def tracking_error(self, ix, a, iy, b, mode):
+    def tracking_error(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                       mode: ArrayLike) -> np.ndarray:
         """Tracking error on segment j (track and pause phases), NaN in the other phases."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         phase, j, _ = self._decode(np.broadcast_to(mode, a.shape))
@@ -520,7 +528,8 @@ class FinPatternField(ConfigurationField):
         return np.where(phase >= PHASE_TRACK, err, np.nan)
 
     # -- the field --------------------------------------------------------------------------------
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
         a, b = np.asarray(a, float), np.asarray(b, float)
         shape = np.broadcast(ix, a, iy, b, np.asarray(mode)).shape
@@ -555,7 +564,8 @@ class FinPatternField(ConfigurationField):
             exit_x[nav], exit_y[nav] = v.exit_x, v.exit_y
         return FieldValue(da, db, exit_x, exit_y)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """Closed form on one step: constants (track, pause), linear (capture), the circulating flow (entry)."""
         ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
         shape = np.broadcast(ix, iy, np.asarray(mode)).shape
@@ -585,7 +595,7 @@ class FinPatternField(ConfigurationField):
             return da, db
         return rate
 
-    def guard(self, ix, a, iy, b, mode):
+    def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """Zero at the end of a segment: the leading AGV's signed distance to its target position."""
         ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
         a, b = np.asarray(a, float), np.asarray(b, float)
@@ -606,7 +616,8 @@ class FinPatternField(ConfigurationField):
         g = np.where(phase == PHASE_TRACK, g, 1.0)
         return g[..., None]
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         ix, a, iy, b = normalize(ix, a, iy, b)
         mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
         phase, j, ticks = self._decode(mode)
@@ -648,7 +659,7 @@ class FinPatternField(ConfigurationField):
         new = np.where(lost, self._encode(PHASE_ENTRY, self.entry), new)
         return new.astype(np.int64)
 
-    def next_switch_time(self, t, mode):
+    def next_switch_time(self, t: float, mode: ArrayLike) -> np.ndarray:
         """The end of the current pause (absolute time; ``inf`` outside pauses).
 
         The integrator does not step past it (``sim.semiflow``), so a pause lasts exactly its hold.
@@ -662,7 +673,8 @@ class FinPatternField(ConfigurationField):
         ticks = np.round(np.asarray(t) / TICK).astype(np.int64)
         return np.where(pause, self._encode(PHASE_PAUSE, k, ticks), self._encode(PHASE_TRACK, k))
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """The circulating flow's Phi during entry, NaN during capture, the tracking error on the cycle."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
@@ -676,14 +688,14 @@ class FinPatternField(ConfigurationField):
             out[nav] = self.circulating.lyapunov(ix[nav], a[nav], iy[nav], b[nav])
         return out
 
-    def default_side(self, ix, a, iy, b, mode):
+    def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         ix, a, iy, b = normalize(ix, a, iy, b)
         phase = self._decode(np.broadcast_to(mode, a.shape))[0]
         return np.where(phase == PHASE_ENTRY, self.circulating.default_side(ix, a, iy, b, mode),
                         np.where(a > b, 1, -1))
 
     # -- descriptions -----------------------------------------------------------------------------
-    def describe_mode(self, mode, t=None) -> dict:
+    def describe_mode(self, mode: ArrayLike, t: float | None = None) -> dict:
         """Phase, waypoint and (in a pause, with ``t``) the dwell left, for status reports."""
         phase, j, ticks = (int(np.asarray(v).ravel()[0]) for v in self._decode(mode))
         out = {"phase": PHASE_NAMES[phase], "waypoint": j, "waypoints": self.n_waypoints}
@@ -691,7 +703,7 @@ class FinPatternField(ConfigurationField):
             out["dwell_left"] = max(0.0, float(self.hold[j]) - (float(t) - ticks * TICK))
         return out
 
-    def is_docked_mode(self, mode):
+    def is_docked_mode(self, mode: ArrayLike) -> np.ndarray:
         """True in a pause (a docking being held)."""
         return self._decode(mode)[0] == PHASE_PAUSE
 

@@ -19,9 +19,12 @@ The paper's proposition applied to zone-centre angles (``centre_gaps``) mispredi
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 from .words import orientation as word_orientation
+
+if TYPE_CHECKING:
+    from typing import Sequence
 
 #: Units of the integer angles below, in radians.
 UNIT = math.pi / 6.0
@@ -45,7 +48,7 @@ def _ccw_gap(start: int, end: int) -> int:
     return 12 if g == 0 else g
 
 
-def supremal_gaps(letters, orientation: int | None = None) -> tuple[int, ...]:
+def supremal_gaps(letters: Sequence[int], orientation: int | None = None) -> tuple[int, ...]:
     """Supremal gaps G_j from letter j to letter j+1 (cyclically), in units of pi/6.
 
     Parameters
@@ -75,7 +78,7 @@ def supremal_gaps(letters, orientation: int | None = None) -> tuple[int, ...]:
     return tuple(gaps)
 
 
-def centre_gaps(letters, orientation: int | None = None) -> tuple[int, ...]:
+def centre_gaps(letters: Sequence[int], orientation: int | None = None) -> tuple[int, ...]:
     """The paper's gap angles with zone-centre representatives, in units of pi/6 (for comparison)."""
     letters = tuple(int(k) for k in letters)
     if orientation is None:
@@ -123,7 +126,7 @@ class GapAnalysis(NamedTuple):
         return self.winding * self.orientation
 
 
-def analyze_gaps(letters, orientation: int | None = None) -> GapAnalysis:
+def analyze_gaps(letters: Sequence[int], orientation: int | None = None) -> GapAnalysis:
     """Supremal gaps, W_d for both windings and the W_d-optimal winding of a monotone word."""
     letters = tuple(int(k) for k in letters)
     if orientation is None:

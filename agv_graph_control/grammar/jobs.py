@@ -180,7 +180,7 @@ class JobQueue:
         """The word the AGVs should realize now."""
         return None if self.current is None else self.current.word
 
-    def on_event(self, symbol) -> list[str]:
+    def on_event(self, symbol: str | int) -> list[str]:
         """Follow one docking event (symbol name or index); return what changed.
 
         Returns

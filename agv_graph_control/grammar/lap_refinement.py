@@ -21,9 +21,14 @@ in the conventions of :class:`~agv_graph_control.grammar.time_tuned.ReferenceLap
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Protocol
+
 import numpy as np
 
 from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, symbol_docks
+
+if TYPE_CHECKING:
+    from typing import Sequence
 
 #: Least distance of an undocked AGV from its dock on a refined lap, and so the duration of a corner
 #: swap: 2.5 docking tolerances, so that the leaving AGV crosses the docking threshold (1 - DOCK_TOL)
@@ -33,7 +38,26 @@ SWAP = 2.5 * DOCK_TOL
 _SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
 
 
-def corner_lap(letters, dwell: float, corner, swap: float = SWAP):
+class GridLap(Protocol):
+    """What :func:`retime_lap` reads of a lap (`agv_graph_control.grammar.time_tuned.ReferenceLap`,
+    which imports this module, so it is named here by its shape)."""
+
+    period: float
+    frame_x: np.ndarray
+    p0x: np.ndarray
+    vx: np.ndarray
+    frame_y: np.ndarray
+    p0y: np.ndarray
+    vy: np.ndarray
+    length: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of segments."""
+
+
+def corner_lap(letters: Sequence[int], dwell: float, corner: tuple[int, int],
+               swap: float = SWAP) -> tuple[np.ndarray, ...]:
     """The lap of a degenerate word at its corner (x at v_i, y at v_j): each dock held tau, moves of ``swap``.
 
     Letter (x_i): x at its dock, y ``swap`` short of v_j; (y_j) the mirror; (x_i y_j) both docked.
@@ -61,7 +85,8 @@ def _visits(lap):
     return np.array([_SYMBOL_OF.get((int(i), int(j)), -1) for i, j in zip(dx, dy)], np.int64)
 
 
-def retime_lap(lap, dwell: float, separation: float, swap: float = SWAP):
+def retime_lap(lap: GridLap, dwell: float, separation: float,
+               swap: float = SWAP) -> tuple[np.ndarray, ...] | None:
     """The fastest lap with the combinatorics of ``lap`` (a linear program), or None if it is no faster.
 
     Parameters

@@ -21,6 +21,8 @@ no stop and no particular place.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
@@ -31,8 +33,14 @@ from agv_graph_control.grammar.words import Word, is_monotone, orientation, pars
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 
+if TYPE_CHECKING:
+    from typing import Callable, Sequence
 
-def observed_cycle(events, min_repeats: int = 2):
+    from numpy.typing import ArrayLike
+
+
+def observed_cycle(events: Sequence[tuple[float, int]],
+                   min_repeats: int = 2) -> tuple[list[int] | None, float | None]:
     """The docking cycle a run settled into, after :func:`debounce_events`.
 
     Returns
@@ -45,7 +53,7 @@ def observed_cycle(events, min_repeats: int = 2):
     return last_lap(debounce_events(events), min_repeats=min_repeats)
 
 
-def same_cycle(cycle, word) -> bool:
+def same_cycle(cycle: Sequence[int], word: str | Word) -> bool:
     """True if ``cycle`` (symbol indices) is ``word`` up to a rotation."""
     if cycle is None:
         return False
@@ -89,7 +97,7 @@ class PatternField(ConfigurationField):
 
     name = "pattern"
 
-    def __init__(self, word, dwell: float = 1.0, winding: int | None = None,
+    def __init__(self, word: str | Word, dwell: float = 1.0, winding: int | None = None,
                  parameters: ChordParameters | None = None, tuning: str = "chords",
                  separation: float = 0.1):
         super().__init__()
@@ -139,7 +147,7 @@ class PatternField(ConfigurationField):
         """Dwell time per docking."""
         return self._params.dwell
 
-    def set_word(self, word, winding: int | None = None) -> Word:
+    def set_word(self, word: str | Word, winding: int | None = None) -> Word:
         """Switch to a new word; the next :meth:`observe` re-enters it from the current configuration.
 
         Raises
@@ -164,28 +172,32 @@ class PatternField(ConfigurationField):
         self._held_mode = mode
 
     # -- ConfigurationField, delegated --------------------------------------------------------------
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         return self.controller.evaluate(ix, a, iy, b, side, mode)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         return self.controller.piece(ix, iy, side, mode)
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         return self.controller.initial_mode(ix, a, iy, b)
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         return self.controller.update_mode(t, mode, ix, a, iy, b)
 
-    def guard(self, ix, a, iy, b, mode):
+    def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         return self.controller.guard(ix, a, iy, b, mode)
 
-    def next_switch_time(self, t, mode):
+    def next_switch_time(self, t: float, mode: ArrayLike) -> np.ndarray:
         """The controller's next clock-timed switch (``inf`` for none); see ``sim.semiflow``."""
         nxt = getattr(self.controller, "next_switch_time", None)
         mode = np.asarray(mode, np.int64)
         return np.full(mode.shape, np.inf) if nxt is None else nxt(t, mode)
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """The chord Lyapunov function Psi_j; ``mode`` defaults to the held mode of a live system."""
         if mode is None and self._held_mode is not None:
             shape = np.broadcast(np.asarray(a), np.asarray(b)).shape
@@ -193,11 +205,12 @@ class PatternField(ConfigurationField):
                 mode = self._held_mode
         return self.controller.lyapunov(ix, a, iy, b, mode)
 
-    def default_side(self, ix, a, iy, b, mode):
+    def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         return self.controller.default_side(ix, a, iy, b, mode)
 
     # -- live status --------------------------------------------------------------------------------
-    def status(self, t=None, ix=None, a=None, iy=None, b=None) -> dict:
+    def status(self, t: float | None = None, ix: ArrayLike | None = None, a: ArrayLike | None = None,
+               iy: ArrayLike | None = None, b: ArrayLike | None = None) -> dict:
         """What the held mode means, for logs and status topics.
 
         Keys: ``word``, ``dwell``, ``winding``, ``phase`` (travel, depart, plunge, dwell,

@@ -25,12 +25,15 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 import numpy as np
 
 from .symbols import SYMBOLS, symbol_docks
 from .words import Word, WordError, format_word, is_monotone, orientation, parse_word
+
+if TYPE_CHECKING:
+    from typing import Sequence
 
 #: Most orderings of repeated single-dock letters searched exhaustively by :func:`crossing_number`.
 EXACT_ORDERINGS = 40320
@@ -150,7 +153,7 @@ class Realizability(NamedTuple):
         }
 
 
-def primitive_root(letters) -> tuple[tuple, int]:
+def primitive_root(letters: Sequence[int]) -> tuple[tuple, int]:
     """The shortest word u and the largest k with ``letters == u * k``."""
     letters = tuple(letters)
     n = len(letters)
@@ -200,7 +203,7 @@ def _suggest(letters, limit: int = 4) -> tuple:
     return tuple(found[:limit])
 
 
-def decide(letters) -> tuple[bool, Obstruction | None]:
+def decide(letters: Sequence[int]) -> tuple[bool, Obstruction | None]:
     """Decide realizability: linear time, no search.
 
     Parameters
@@ -288,7 +291,7 @@ def _all_orders(letters):
     return reps, [list(itertools.permutations(range(letters.count(k)))) for k in reps]
 
 
-def crossing_number(letters) -> tuple[int, bool, np.ndarray]:
+def crossing_number(letters: Sequence[int]) -> tuple[int, bool, np.ndarray]:
     """Fewest self-crossings in D of a closed curve docking the word on the boundary circle.
 
     Arcs j and m of such a curve whose endpoints interleave on the circle (and that share
@@ -347,7 +350,7 @@ def _crossing_ray(angles, j, m) -> int:
     return int(round(phi / (math.pi / 3.0))) % 6
 
 
-def analyze(letters) -> Realizability:
+def analyze(letters: Sequence[int]) -> Realizability:
     """Monotone, realizable, the construction's fin jumps, or the obstruction.
 
     Parameters
@@ -491,7 +494,7 @@ def count_cyclic_classes_by_enumeration(n: int) -> dict:
     return out
 
 
-def parse_realizable(text) -> Word:
+def parse_realizable(text: str | Word | Sequence[int]) -> Word:
     """Parse a word and require it to be realizable on the full configuration space.
 
     Monotone words and every other word in which no double dock occurs twice

@@ -19,11 +19,14 @@ of :mod:`grammar.realizability`.
 from __future__ import annotations
 
 import heapq
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 import numpy as np
 
 from .symbols import docked_symbol
+
+if TYPE_CHECKING:
+    from typing import Sequence
 
 
 class Grid(NamedTuple):
@@ -157,7 +160,7 @@ def build_grid(m: int) -> Grid:
     return Grid(m, configs, np.asarray(symbol), neighbours, conflicts)
 
 
-def docking_sequence(grid: Grid, cycle) -> tuple:
+def docking_sequence(grid: Grid, cycle: Sequence[int]) -> tuple:
     """Docked symbols along a closed vertex sequence, undocked vertices dropped, repeats merged (cyclic)."""
     seq = [int(grid.symbol[v]) for v in cycle if grid.symbol[v] >= 0]
     out = [k for i, k in enumerate(seq) if i == 0 or k != seq[i - 1]]
@@ -166,7 +169,7 @@ def docking_sequence(grid: Grid, cycle) -> tuple:
     return tuple(out)
 
 
-def is_simple_cycle(grid: Grid, cycle) -> bool:
+def is_simple_cycle(grid: Grid, cycle: Sequence[int]) -> bool:
     """True if the closed vertex sequence is an embedded curve of C.
 
     Consecutive vertices (cyclically) must be grid neighbours, no vertex may repeat, and no
@@ -229,7 +232,8 @@ def _segment(grid: Grid, source: int, here: int, target: int | None, goal: int |
     return None
 
 
-def find_cycle(grid: Grid, letters, attempts: int = 400, seed: int = 0):
+def find_cycle(grid: Grid, letters: Sequence[int], attempts: int = 400,
+               seed: int = 0) -> tuple[list[int] | None, int]:
     """A simple grid cycle docking ``letters`` in order, or None.
 
     Randomized segment search: each attempt draws random vertex weights, picks a start in

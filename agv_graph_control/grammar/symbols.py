@@ -8,9 +8,14 @@ centre lies on a branch line (the other AGV at v0).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from agv_graph_control.ygraph.configuration import normalize
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: The twelve symbols in the cyclic (figure) order: index k is at angle k pi/6.
 SYMBOLS = ("(x1)", "(x1y2)", "(y2)", "(x3y2)", "(x3)", "(x3y1)",
@@ -45,7 +50,7 @@ def symbol_index(name: str) -> int:
                      "(x i: AGV x docked at v_i; x i y j with i != j: both docked)")
 
 
-def symbol_angle(k):
+def symbol_angle(k: ArrayLike) -> np.ndarray:
     """Disc angle k pi/6 of symbol k (the centre of its docking zone)."""
     return np.asarray(k) * np.pi / 6.0
 
@@ -56,7 +61,8 @@ def symbol_docks(k: int) -> tuple[int, int]:
     return int(dx), int(dy)
 
 
-def docked_symbol(ix, a, iy, b, tol: float = DOCK_TOL):
+def docked_symbol(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                  tol: float = DOCK_TOL) -> np.ndarray:
     """The symbol docked at each configuration.
 
     Parameters

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,6 +49,11 @@ from agv_graph_control.grammar.lap_refinement import SWAP, corner_lap, retime_la
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
 
 #: Resolution of the pause start time stored in a tracking mode.
 TIME_QUANTUM = 1e-6
@@ -119,7 +125,7 @@ class ReferenceLap:
         Lap time at full speed.
     """
 
-    def __init__(self, samples, n: int):
+    def __init__(self, samples: ArrayLike, n: int):
         steps = []
         for (p, q) in zip(samples[:-1], samples[1:]):
             row = []
@@ -150,7 +156,8 @@ class ReferenceLap:
                   np.array([s[2] for s in segs], float) / n)
 
     @classmethod
-    def from_segments(cls, frame_x, p0x, vx, frame_y, p0y, vy, length, n: int = 0) -> "ReferenceLap":
+    def from_segments(cls, frame_x: ArrayLike, p0x: ArrayLike, vx: ArrayLike, frame_y: ArrayLike,
+                      p0y: ArrayLike, vy: ArrayLike, length: ArrayLike, n: int = 0) -> "ReferenceLap":
         """A lap given by its segments (frames, start distances, signed speeds <= 1, durations)."""
         lap = cls.__new__(cls)
         lap._set(n, frame_x, p0x, vx, frame_y, p0y, vy, length)
@@ -193,14 +200,15 @@ class ReferenceLap:
         """Number of segments."""
         return int(self.length.size)
 
-    def frame_coordinates(self, j, ix, a, iy, b):
+    def frame_coordinates(self, j: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                          b: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Signed positions of x and y in the frames of segments j (negative: beyond v0 on another edge)."""
         fx, fy = self.frame_x[j], self.frame_y[j]
         px = np.where((fx == 0) | (ix == fx) | (ix == 0), a, -a)
         py = np.where((fy == 0) | (iy == fy) | (iy == 0), b, -b)
         return px, py
 
-    def parameter(self, j, px, py):
+    def parameter(self, j: ArrayLike, px: ArrayLike, py: ArrayLike) -> np.ndarray:
         """Segment parameter u (time at full speed since the segment's start) read off the moving AGVs."""
         vx, vy = self.vx[j], self.vy[j]
         mx, my = vx != 0, vy != 0
@@ -208,7 +216,8 @@ class ReferenceLap:
         uy = (py - self.p0y[j]) / np.where(my, vy, 1.0) * my
         return np.where(mx & my, 0.5 * (ux + uy), ux + uy)
 
-    def tracking(self, j, ix, a, iy, b, hold_start=False):
+    def tracking(self, j: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 hold_start: bool = False) -> tuple[np.ndarray, ...]:
         """(u, clipped u, reference x, reference y, px, py, error) on segments j.
 
         With ``hold_start`` (True where a run is being captured) the reference is the segment's start.
@@ -221,7 +230,7 @@ class ReferenceLap:
         err = np.maximum(np.abs(rx - px), np.abs(ry - py))
         return u, uc, rx, ry, px, py, err
 
-    def nearest(self, ix, a, iy, b):
+    def nearest(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Segment and error of the point of gamma nearest to each configuration (max of the two AGVs)."""
         ix, a, iy, b = (np.asarray(v).ravel() for v in (ix, a, iy, b))
         j = np.arange(self.size)[None, :]
@@ -275,7 +284,7 @@ class TimeTunedField(ConfigurationField):
 
     name = "time_tuned"
 
-    def __init__(self, word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
+    def __init__(self, word: str | Word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
                  parameters: ChordParameters | None = None, margin: float = DEFAULT_MARGIN,
                  gain: float = 8.0, tube: float | None = None, entry: float | None = None,
                  steps: int | None = None, refine: bool = True):
@@ -338,11 +347,11 @@ class TimeTunedField(ConfigurationField):
         """The lap time of the tracking mode on gamma, without pause release delays (None if degenerate)."""
         return None if self.reference is None else self.reference.period / (1.0 - self.margin)
 
-    def is_tracking(self, mode):
+    def is_tracking(self, mode: ArrayLike) -> np.ndarray:
         """True where a mode is a tracking mode (on or near the time-optimal lap)."""
         return np.asarray(mode, np.int64) < 0
 
-    def in_pause(self, mode):
+    def in_pause(self, mode: ArrayLike) -> np.ndarray:
         """True where a mode tracks a pause of the lap (a dwell hold of both AGVs)."""
         mode = np.asarray(mode, np.int64)
         if self.reference is None:
@@ -350,7 +359,7 @@ class TimeTunedField(ConfigurationField):
         j, _ = _decode(mode, self.reference.size)
         return (mode < 0) & self.reference.pause[j]
 
-    def is_docked_mode(self, mode):
+    def is_docked_mode(self, mode: ArrayLike) -> np.ndarray:
         """True where a mode holds the current letter docked: the chord's dwell, or a tracked segment
         that starts docked with every docked AGV standing still."""
         from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
@@ -378,7 +387,8 @@ class TimeTunedField(ConfigurationField):
         exit_y = np.where((iy == 0) & (db > 0), fy, 0)
         return da, db, exit_x, exit_y
 
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         ix, a, iy, b, side, mode = np.broadcast_arrays(np.asarray(ix), np.asarray(a, float), np.asarray(iy),
                                                        np.asarray(b, float), np.asarray(side),
                                                        np.asarray(mode, np.int64))
@@ -396,7 +406,8 @@ class TimeTunedField(ConfigurationField):
         ex[c], ey[c] = v.exit_x, v.exit_y
         return FieldValue(da, db, ex, ey)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The chord controller's closed form (speeds capped) in chord modes, the tracking law otherwise."""
         mode = np.asarray(mode, np.int64)
         trk = mode < 0
@@ -421,7 +432,7 @@ class TimeTunedField(ConfigurationField):
             return da, db
         return mixed
 
-    def default_side(self, ix, a, iy, b, mode):
+    def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         """The chord controller's side in chord modes; the side the tracking law moves to otherwise."""
         mode = np.asarray(mode, np.int64)
         if not (mode < 0).any():
@@ -431,7 +442,7 @@ class TimeTunedField(ConfigurationField):
             side = np.where(mode >= 0, self.chords.default_side(ix, a, iy, b, np.where(mode >= 0, mode, 0)), side)
         return side
 
-    def guard(self, ix, a, iy, b, mode):
+    def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """The end of the tracked segment (L_j - u), 1 on pauses and in chord modes; shape (..., 1)."""
         mode = np.asarray(mode, np.int64)
         out = np.ones(np.broadcast(np.asarray(a), np.asarray(b), mode).shape, float)
@@ -443,7 +454,7 @@ class TimeTunedField(ConfigurationField):
         out = np.where((mode < 0) & ~ref.pause[j] & (ticks != CAPTURE), ref.length[j] - u, out)
         return out[..., None]
 
-    def initial_mode(self, ix, a, iy, b):
+    def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Tracking (pause start unknown until the first update) within ``entry`` of gamma, else chords."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         shape = np.broadcast(a, b).shape
@@ -454,7 +465,8 @@ class TimeTunedField(ConfigurationField):
         j, err = j.reshape(shape), err.reshape(shape)
         return np.where(err < self.entry, _encode(j, np.full(shape, -1), self.reference.size), mode)
 
-    def update_mode(self, t, mode, ix, a, iy, b):
+    def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
+                    b: ArrayLike) -> np.ndarray:
         """The latched switching law (module docstring).
 
         Tracking: a moving segment ends when u reaches its length, a pause when its time
@@ -537,7 +549,7 @@ class TimeTunedField(ConfigurationField):
             new = np.where(leave, cm, new)
         return new
 
-    def next_switch_time(self, t, mode):
+    def next_switch_time(self, t: float, mode: ArrayLike) -> np.ndarray:
         """When the switching law next changes the mode by the clock alone: the end of a tracked pause.
 
         The integrator does not step past it (``sim.semiflow``), so a pause is released at its
@@ -552,7 +564,8 @@ class TimeTunedField(ConfigurationField):
         end = ticks * TIME_QUANTUM + self.reference.length[j] / (1.0 - self.margin)
         return np.where(timed, end, out)
 
-    def tracking_error(self, ix, a, iy, b, mode):
+    def tracking_error(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                       mode: ArrayLike) -> np.ndarray:
         """V: the larger of the two AGVs' distances to their reference points (to the segment start while
         capturing); NaN in chord modes."""
         ix, a, iy, b = normalize(ix, a, iy, b)
@@ -563,7 +576,8 @@ class TimeTunedField(ConfigurationField):
         err = self.reference.tracking(j, ix, a, iy, b, ticks == CAPTURE)[-1]
         return np.where(mode < 0, err, np.nan)
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """Psi_j of the chords in chord modes (>= 0); V - 2 while capturing, V - 4 while tracking.
 
         V (:meth:`tracking_error`, at most 2) never rises along the tracking flow nor at a segment
@@ -585,7 +599,7 @@ class TimeTunedField(ConfigurationField):
         v = self.tracking_error(ix, a, iy, b, mode) - np.where(ticks == CAPTURE, 2.0, 4.0)
         return np.where(mode < 0, v, out)
 
-    def describe_mode(self, mode, t=None) -> dict:
+    def describe_mode(self, mode: ArrayLike, t: float | None = None) -> dict:
         """A held mode as a dict: ``phase`` ("track" or "pause" on the time-optimal lap, else the chord's)."""
         m = int(np.asarray(mode).ravel()[0])
         if m >= 0 or self.reference is None:

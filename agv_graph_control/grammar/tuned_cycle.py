@@ -18,6 +18,8 @@ dock while f >= 1 and leaves when the cycle turns inward.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
@@ -25,6 +27,13 @@ from agv_graph_control.ygraph.configuration import SECTOR_OF, SIGMA_OF, is_fin, 
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 from agv_graph_control.ygraph.pushforward import push_forward
+
+if TYPE_CHECKING:
+    from typing import Callable
+
+    from numpy.typing import ArrayLike
+
+    from agv_graph_control.grammar.words import Word
 
 TWO_PI = 2.0 * np.pi
 
@@ -38,7 +47,8 @@ SIGMA = SIGMA_OF
 LINE_TOL = 1e-12
 
 
-def state_side(a, b, sig, thetadot, ix, iy):
+def state_side(a: ArrayLike, b: ArrayLike, sig: ArrayLike, thetadot: ArrayLike, ix: ArrayLike,
+               iy: ArrayLike) -> np.ndarray:
     """Which push-forward formula applies: +1 where |y| < |x|, -1 where |x| < |y|.
 
     Decided by the state: the corrected push-forward has a continuous normal
@@ -55,14 +65,16 @@ def state_side(a, b, sig, thetadot, ix, iy):
     return np.where(np.asarray(ix) == 0, -1, np.where(np.asarray(iy) == 0, 1, side))
 
 
-def cell_angle(a, b, n, sig):
+def cell_angle(a: ArrayLike, b: ArrayLike, n: ArrayLike, sig: ArrayLike) -> np.ndarray:
     """Disc angle of the cell formula of F^-1, valid (analytically continued) slightly past the cell."""
     phi = np.arctan2(b, a)
     return np.mod(n * (np.pi / 3.0) + np.where(sig > 0, (2.0 / 3.0) * phi, np.pi / 3.0 - (2.0 / 3.0) * phi),
                   TWO_PI)
 
 
-def analytic_piece(ix, iy, side, mode, angular, radial, fin_piece, evaluate):
+def analytic_piece(ix: ArrayLike, iy: ArrayLike, side: ArrayLike, mode: ArrayLike, angular: Callable,
+                   radial: Callable, fin_piece: Callable,
+                   evaluate: Callable) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """One integration step's field of a disc field pushed into D, as (a, b) -> (da, db).
 
     For two AGVs on two edges the cell formulas of F^-1 and of the push-forward are
@@ -121,7 +133,7 @@ def analytic_piece(ix, iy, side, mode, angular, radial, fin_piece, evaluate):
     return rate
 
 
-def tuned_radial_rate(R, f, fdot, gain: float = 1.0):
+def tuned_radial_rate(R: ArrayLike, f: ArrayLike, fdot: ArrayLike, gain: float = 1.0) -> np.ndarray:
     """Radial speed that makes u = R/f logistic: gain R (1 - R/f) + R fdot/f.
 
     With fdot = f'(theta) omega and gain 1 this is eq_PushCycle.
@@ -131,19 +143,19 @@ def tuned_radial_rate(R, f, fdot, gain: float = 1.0):
     return gain * R * (1.0 - R / f) + R * np.asarray(fdot, float) / f
 
 
-def saturate_at_boundary(R, rdot):
+def saturate_at_boundary(R: ArrayLike, rdot: ArrayLike) -> np.ndarray:
     """Rdot <- min(Rdot, 0) where R >= 1 (the AGV at its dock waits instead of leaving its edge)."""
     R = np.asarray(R, float)
     rdot = np.asarray(rdot, float)
     return np.where(R >= 1.0, np.minimum(rdot, 0.0), rdot)
 
 
-def cycle_lyapunov(R, f):
+def cycle_lyapunov(R: ArrayLike, f: ArrayLike) -> np.ndarray:
     """V = |R/f - 1|, non-increasing along every tuned field with this f."""
     return np.abs(np.asarray(R, float) / np.asarray(f, float) - 1.0)
 
 
-def smooth_bump(z):
+def smooth_bump(z: ArrayLike) -> np.ndarray:
     """(1 - z^2)^3 for |z| < 1, else 0: a C^2 bump of height 1 and half-width 1.
 
     C^2 so that a Runge-Kutta step across its edge keeps its accuracy.
@@ -152,7 +164,7 @@ def smooth_bump(z):
     return np.where(np.abs(z) < 1.0, (1.0 - z * z) ** 3, 0.0)
 
 
-def smooth_bump_derivative(z):
+def smooth_bump_derivative(z: ArrayLike) -> np.ndarray:
     """Derivative of :func:`smooth_bump`."""
     z = np.asarray(z, float)
     return np.where(np.abs(z) < 1.0, -6.0 * z * (1.0 - z * z) ** 2, 0.0)
@@ -179,7 +191,7 @@ class BumpProfile:
         Half-width of each bump, radians.
     """
 
-    def __init__(self, centres, peaks, base: float = 0.85, width: float = 0.2):
+    def __init__(self, centres: ArrayLike, peaks: ArrayLike, base: float = 0.85, width: float = 0.2):
         self.centres = np.asarray(centres, float).ravel()
         self.peaks = np.broadcast_to(np.asarray(peaks, float), self.centres.shape).copy()
         self.base = float(base)
@@ -196,7 +208,7 @@ class BumpProfile:
         z = _wrap(np.asarray(theta, float)[..., None] - self.centres) / self.width
         return self.base + np.sum((self.peaks - self.base) * smooth_bump(z), axis=-1)
 
-    def derivative(self, theta):
+    def derivative(self, theta: ArrayLike) -> np.ndarray:
         """f'(theta)."""
         z = _wrap(np.asarray(theta, float)[..., None] - self.centres) / self.width
         return np.sum((self.peaks - self.base) * smooth_bump_derivative(z), axis=-1) / self.width
@@ -220,7 +232,7 @@ class TunedCycleField(ConfigurationField):
 
     name = "tuned-cycle"
 
-    def __init__(self, profile, omega: float = 0.5, gain: float = 1.0):
+    def __init__(self, profile: BumpProfile, omega: float = 0.5, gain: float = 1.0):
         super().__init__()
         if omega == 0:
             raise ValueError("omega must be nonzero (its sign is the direction of the cycle)")
@@ -229,7 +241,7 @@ class TunedCycleField(ConfigurationField):
         self.gain = float(gain)
         self._fins = CirculatingFlow()
 
-    def disc_field(self, R, theta):
+    def disc_field(self, R: ArrayLike, theta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(Rdot, thetadot) in the disc model, saturated at R = 1."""
         f = self.profile(theta)
         rdot = tuned_radial_rate(R, f, self.profile.derivative(theta) * self.omega, self.gain)
@@ -240,7 +252,8 @@ class TunedCycleField(ConfigurationField):
         return saturate_at_boundary(R, tuned_radial_rate(R, f, self.profile.derivative(theta) * thetadot,
                                                          self.gain))
 
-    def evaluate(self, ix, a, iy, b, side, mode) -> FieldValue:
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
         ix, a, iy, b = normalize(ix, a, iy, b)
         fin = is_fin(ix, iy)
         R, theta = F_inverse(ix, a, iy, b)
@@ -255,12 +268,14 @@ class TunedCycleField(ConfigurationField):
             ex, ey = np.where(fin, v.exit_x, ex), np.where(fin, v.exit_y, ey)
         return FieldValue(da, db, ex, ey)
 
-    def piece(self, ix, iy, side, mode):
+    def piece(self, ix: ArrayLike, iy: ArrayLike, side: ArrayLike,
+              mode: ArrayLike) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The field of one step, continued analytically (see :func:`analytic_piece`)."""
         return analytic_piece(ix, iy, side, mode, lambda th: np.full(np.shape(th), self.omega),
                               self._radial, self._fins.piece, self.evaluate)
 
-    def lyapunov(self, ix, a, iy, b, mode=None):
+    def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 mode: ArrayLike | None = None) -> np.ndarray:
         """V = |R/f(theta) - 1| on D; NaN on the fins and on R = 1, where the saturation holds R."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         R, theta = F_inverse(ix, a, iy, b)
@@ -268,7 +283,7 @@ class TunedCycleField(ConfigurationField):
         return np.where(ok, cycle_lyapunov(np.where(ok, R, 1.0), self.profile(np.where(ok, theta, 0.0))), np.nan)
 
 
-def word_cycle(word, omega: float = 0.5, base: float = 0.85, peak: float = 1.05, width: float = 0.2,
+def word_cycle(word: str | Word, omega: float = 0.5, base: float = 0.85, peak: float = 1.05, width: float = 0.2,
                offset: float = np.pi / 12.0, gain: float = 1.0) -> TunedCycleField:
     """The plain tuned cycle (no switching) of a word of single-dock letters, winding +-1.
 

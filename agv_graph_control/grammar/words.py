@@ -15,9 +15,12 @@ blanks and commas separate letters; inside brackets they do not.
 from __future__ import annotations
 
 import re
-from typing import NamedTuple
+from typing import NamedTuple, TYPE_CHECKING
 
 from .symbols import SYMBOLS
+
+if TYPE_CHECKING:
+    from typing import Sequence
 
 #: Fewest letters a pattern word may have.
 MIN_LETTERS = 2
@@ -46,7 +49,7 @@ class WordError(ValueError):
         Monotone words close to the given one (non-monotone words only).
     """
 
-    def __init__(self, message: str, word: str, canonical: str | None = None, suggestions=()):
+    def __init__(self, message: str, word: str, canonical: str | None = None, suggestions: Sequence[str] = ()):
         super().__init__(message)
         self.word = word
         self.canonical = canonical
@@ -86,7 +89,7 @@ def _symbol_from_text(token: str, source: str) -> int:
     return _NAME_TO_INDEX[name]
 
 
-def parse_word(text) -> tuple[int, ...]:
+def parse_word(text: str | Word | Sequence[int]) -> tuple[int, ...]:
     """Parse a word into symbol indices, without checking monotonicity.
 
     Parameters
@@ -158,12 +161,12 @@ def parse_word(text) -> tuple[int, ...]:
     return letters
 
 
-def format_word(letters) -> str:
+def format_word(letters: Sequence[int]) -> str:
     """Canonical spelling of a word given by symbol indices: ``"(x1)(y2)(x3y2)"``."""
     return "".join(SYMBOLS[int(k)] for k in letters)
 
 
-def canonical(text) -> str:
+def canonical(text: str | Word | Sequence[int]) -> str:
     """Canonical spelling of a word (parsed, not checked for monotonicity)."""
     return format_word(parse_word(text))
 
@@ -175,7 +178,7 @@ def _is_cyclically_increasing(letters) -> bool:
     return descents <= 1
 
 
-def orientation(letters) -> int:
+def orientation(letters: Sequence[int]) -> int:
     """+1 (counterclockwise), -1 (clockwise) or 0 (not monotone) for distinct or repeated letters.
 
     A word of two distinct letters is reported +1 (it is monotone both ways).
@@ -190,7 +193,7 @@ def orientation(letters) -> int:
     return 0
 
 
-def is_monotone(letters) -> bool:
+def is_monotone(letters: Sequence[int]) -> bool:
     """True if the letters are distinct and appear in the cyclic order in one orientation."""
     return orientation(letters) != 0
 
@@ -285,7 +288,7 @@ def _longest_monotone_subsequence(letters):
     return tuple(keep)
 
 
-def nearest_monotone(letters, limit: int = 5) -> list[tuple[int, ...]]:
+def nearest_monotone(letters: Sequence[int], limit: int = 5) -> list[tuple[int, ...]]:
     """Monotone words close to a word: drop one letter, or move one letter to another place.
 
     Parameters
@@ -357,7 +360,7 @@ class MonotonicityReport(NamedTuple):
     suggestions: tuple
 
 
-def check_monotone(letters) -> MonotonicityReport:
+def check_monotone(letters: Sequence[int]) -> MonotonicityReport:
     """Explain whether a word is monotone, naming the letters out of order if not."""
     letters = tuple(letters)
     word = format_word(letters)
@@ -413,7 +416,7 @@ class Word(NamedTuple):
         return len(self.letters)
 
 
-def parse_monotone(text) -> Word:
+def parse_monotone(text: str | Word | Sequence[int]) -> Word:
     """Parse a word and require it to be monotone.
 
     Raises
