@@ -14,7 +14,12 @@ The unfinned part D = {iota(x) != iota(y)} is made of six cells D_ij, coded
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: Distances below this are snapped to the vertex v0 (index undefined).
 VERTEX_TOL = 1e-12
@@ -26,12 +31,18 @@ SECTOR_CELLS = ((1, 2, +1), (3, 2, -1), (3, 1, +1), (2, 1, -1), (2, 3, +1), (1, 
 CELL_NAMES = ("D12", "D32", "D31", "D21", "D23", "D13",
               "fin1", "fin1", "fin2", "fin2", "fin3", "fin3")
 
-_SECTOR_OF = np.full((4, 4), -1, dtype=np.int64)
+#: Sector n of the cell D_ij, indexed [i, j] (-1 off the cells: i == j or an index 0); read-only.
+SECTOR_OF = np.full((4, 4), -1, dtype=np.int64)
+#: Orientation sigma of the cell D_ij, indexed [i, j] (0 off the cells); read-only.
+SIGMA_OF = np.zeros((4, 4), dtype=np.int64)
 for _n, (_i, _j, _s) in enumerate(SECTOR_CELLS):
-    _SECTOR_OF[_i, _j] = _n
+    SECTOR_OF[_i, _j] = _n
+    SIGMA_OF[_i, _j] = _s
+SECTOR_OF.setflags(write=False)
+SIGMA_OF.setflags(write=False)
 
 
-def red(k):
+def red(k: ArrayLike) -> np.ndarray:
     """Reduce an integer (array) to the edge indices {1, 2, 3}: ((k - 1) mod 3) + 1."""
     return (np.asarray(k) - 1) % 3 + 1
 
@@ -40,22 +51,23 @@ _NEXT = np.array([0, 2, 3, 1], dtype=np.int64)
 _PREV = np.array([0, 3, 1, 2], dtype=np.int64)
 
 
-def next_edge(i):
+def next_edge(i: ArrayLike) -> np.ndarray:
     """red(i + 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
     return _NEXT[np.asarray(i, dtype=np.int64)]
 
 
-def prev_edge(i):
+def prev_edge(i: ArrayLike) -> np.ndarray:
     """red(i - 1) for edge indices i in {1, 2, 3} (0 stays 0)."""
     return _PREV[np.asarray(i, dtype=np.int64)]
 
 
-def third(i, j):
+def third(i: ArrayLike, j: ArrayLike) -> np.ndarray:
     """The third edge index, 6 - i - j."""
     return 6 - np.asarray(i) - np.asarray(j)
 
 
-def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
+def normalize(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+              tol: float = VERTEX_TOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Snap AGVs within ``tol`` of v0 to the vertex (index 0) and return int/float arrays.
 
     Parameters
@@ -81,7 +93,7 @@ def normalize(ix, a, iy, b, tol: float = VERTEX_TOL):
     return ix, a, iy, b
 
 
-def is_fin(ix, iy):
+def is_fin(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     """True where both AGVs are on the interior of one edge (a fin).
 
     Parameters
@@ -97,7 +109,8 @@ def is_fin(ix, iy):
     return (ix == np.asarray(iy)) & (ix != 0)
 
 
-def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
+def is_collision(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
+                 tol: float = VERTEX_TOL) -> np.ndarray:
     """True where the two AGVs occupy the same point (the diagonal Delta).
 
     Parameters
@@ -115,7 +128,7 @@ def is_collision(ix, a, iy, b, tol: float = VERTEX_TOL):
     return ((ix == 0) & (iy == 0)) | (is_fin(ix, iy) & (np.abs(a - b) <= tol))
 
 
-def separation(ix, a, iy, b):
+def separation(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Along-graph distance between the AGVs.
 
     Parameters
@@ -132,7 +145,7 @@ def separation(ix, a, iy, b):
     return np.where(is_fin(ix, iy), np.abs(a - b), a + b)
 
 
-def sigma(ix, iy):
+def sigma(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     """Orientation of the cell: +1 where iota(y) = iota(x) + 1, -1 where iota(x) = iota(y) + 1.
 
     Zero on fins and where an AGV is at v0 (the cell is then decided by the
@@ -144,7 +157,7 @@ def sigma(ix, iy):
     return np.where(on_edges & (iy == next_edge(ix)), 1, np.where(on_edges, -1, 0))
 
 
-def classify(ix, a, iy, b):
+def classify(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Cell code of each configuration (see the module docstring).
 
     Parameters
@@ -165,22 +178,22 @@ def classify(ix, a, iy, b):
     fin = is_fin(ix, iy)
     code = np.where(fin, 6 + 2 * (ix - 1) + (a > b), code)
     cell = (~fin) & (ix != 0) & (iy != 0)
-    code = np.where(cell, _SECTOR_OF[ix, iy], code)
+    code = np.where(cell, SECTOR_OF[ix, iy], code)
     # x at v0, y on e_j: the counterclockwise cell is D_{j+1, j}; y at v0, x on e_i: D_{i, i+1}.
     xv = (ix == 0) & (iy != 0)
-    code = np.where(xv, _SECTOR_OF[red(iy + 1), np.where(xv, iy, 1)], code)
+    code = np.where(xv, SECTOR_OF[red(iy + 1), np.where(xv, iy, 1)], code)
     yv = (iy == 0) & (ix != 0)
-    code = np.where(yv, _SECTOR_OF[np.where(yv, ix, 1), red(ix + 1)], code)
+    code = np.where(yv, SECTOR_OF[np.where(yv, ix, 1), red(ix + 1)], code)
     return code
 
 
-def cell_name(code) -> str:
+def cell_name(code: int) -> str:
     """Human name of a cell code: ``"D12"`` .. ``"D13"``, ``"fin1"`` .. ``"fin3"``, or ``"collision"``."""
     code = int(code)
     return CELL_NAMES[code] if 0 <= code < 12 else "collision"
 
 
-def fin_order(code) -> str | None:
+def fin_order(code: int) -> str | None:
     """For a fin code, which AGV is nearer v0: ``"|x|<|y|"`` or ``"|y|<|x|"``; None for cells."""
     code = int(code)
     if code < 6:
