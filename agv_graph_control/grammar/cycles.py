@@ -89,7 +89,8 @@ def canonical_rotation(cycle: Sequence[int]) -> list[int]:
     return min(c[i:] + c[:i] for i in range(len(c)))
 
 
-def spelling_laps(events, letters):
+def spelling_laps(events: Sequence[tuple[float, int]],
+                  letters: Sequence[int]) -> tuple[int, list[float], float | None]:
     """Lap times of the last run of back-to-back spellings of a word.
 
     A spelling is ``letters`` entered in order by consecutive events; a run is spellings that
