@@ -300,7 +300,8 @@ class LiveFleet:
                 "station": self.layout.vertex_names[vertex], "t": round(t - self.t0, 3)}
 
     # ------------------------------------------------------------------ control
-    def step(self, t: float, states, now_state_time: float | None = None) -> StepResult:
+    def step(self, t: float, states, now_state_time: float | None = None,
+             commanded=None) -> StepResult:
         """One control step at time ``t`` (s, the states' clock).
 
         Parameters
@@ -310,12 +311,16 @@ class LiveFleet:
         now_state_time : float, optional
             Now on the states' clock (default ``t``): a state older than ``state_timeout``
             is not answered.
+        commanded : set of str, optional
+            The AGVs this supervisor grants authorities to (default: all). The others are
+            commanded by other supervisors (regions): their claims are their envelopes
+            (`envelope_radius`), whatever those supervisors grant concurrently.
 
         Returns
         -------
         StepResult
-            The grants for the AGVs whose state is new since the last step, and the order
-            events.
+            The grants for the commanded AGVs whose state is new since the last step, and the
+            order events (of every AGV: the caller publishes those of its own).
         """
         c0 = time.perf_counter()
         s = self.settings
@@ -336,13 +341,14 @@ class LiveFleet:
         cmd = self.method.command(state.t, state)
         self.steps += 1
         grants = []
+        mine = set(self.ids) if commanded is None else set(commanded)
         for k, a in enumerate(self.ids):
             st, held = states[a]
-            if st.stamp <= self.answered[a] or now - st.stamp > s.state_timeout:
+            if a not in mine or st.stamp <= self.answered[a] or now - st.stamp > s.state_timeout:
                 continue
             self.answered[a] = st.stamp
             motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
-            grants.append(self._grant(a, st, motion, states))
+            grants.append(self._grant(a, st, motion, states, mine))
         return StepResult(grants, events, time.perf_counter() - c0)
 
     def _motion(self, k: int, st: StampedState, speed: float, nxt: int) -> Motion:
@@ -356,27 +362,48 @@ class LiveFleet:
         nspeed = abs(speed) if lay.tail[nxt] == vertex else -abs(speed)
         return Motion(st.edge, speed, lay.edge_names[nxt], nspeed)
 
-    def claims(self, agv_id: str, states, reach: float) -> dict:
+    def envelope_radius(self, stamp: float, other_stamp: float) -> float:
+        """How far from its stamped position another AGV may claim while an authority lives.
+
+        An authority granted now from a state stamped ``stamp`` lives until ``stamp +
+        validity``. Any authority another supervisor grants the other AGV (state stamped
+        ``other_stamp``) and that is valid in that time answers a state stamped in
+        ``[other_stamp - validity, stamp + validity]``, where the AGV is at most ``v_max``
+        times that span from its stamped position, and extends at most ``v_max validity +
+        v_max^2 / (2 deceleration)`` from it (`movement_authority.grant`: ahead, and behind
+        against the motion).
+        """
+        s = self.settings
+        v = s.fleet.max_speed
+        span = max(s.validity, stamp + s.validity - other_stamp)
+        return v * span + v * s.validity + v * v / (2.0 * s.deceleration) + 1e-6
+
+    def claims(self, agv_id: str, states, reach: float, commanded=None) -> dict:
         """The claims of the other AGVs that may come within ``reach`` of ``agv_id``'s position.
 
+        An AGV this supervisor commands claims what its ledger says (`AuthorityLedger.claim`).
+        An AGV it does not command (``commanded`` names the ones it does; default all), or one
+        that holds an authority the ledger does not know, claims its *envelope*: every point
+        within `envelope_radius` of its stamped position. So an authority granted here keeps
+        ``min_separation`` from whatever a concurrent supervisor grants (docs/ros.md, "Regions").
         A claim is left out only when the triangle inequality proves it farther than
         ``reach`` (its extent around its AGV's position bounded from its intervals' ends).
-        A claim the ledger cannot bound (an authority another supervisor granted) is the
-        AGV's whole reach at full speed for the validity: its position widened below.
         """
         tab = tables(self.graph)
         st = states[agv_id][0]
+        mine = None if commanded is None else set(commanded)
         out = {}
         for b in self.ids:
             if b == agv_id:
                 continue
             sb, held = states[b]
-            c = self.ledgers[b].claim(self.graph, sb, held)
+            c = self.ledgers[b].claim(self.graph, sb, held) if mine is None or b in mine else None
             d = tab.distance(st.edge, st.position, sb.edge, sb.position)
             if c is None:
-                # Unknown authority held: this AGV may be anywhere it could reach at v_max.
-                c = [(sb.edge, sb.position, sb.position)]
-                d -= self.settings.fleet.max_speed * (self.settings.validity + 60.0)
+                r = self.envelope_radius(st.stamp, sb.stamp)
+                if d - r > reach:
+                    continue
+                c = ball(self.graph, sb.edge, sb.position, r)
             else:
                 ext = 0.0
                 for e, lo, hi in c:
@@ -387,12 +414,92 @@ class LiveFleet:
                 out[b] = c
         return out
 
-    def _grant(self, a: str, st: StampedState, motion: Motion, states) -> Grant:
+    def record(self, agv_id: str, authority: MovementAuthority) -> None:
+        """Note an authority another supervisor granted ``agv_id`` (heard on its command topic)."""
+        if agv_id in self.ledgers:
+            self.ledgers[agv_id].record(authority)
+
+    # ------------------------------------------------------------------ snapshot
+    def snapshot(self) -> bytes:
+        """The controller's state (the method's included) as bytes, for `restore`.
+
+        The layout and the graph are not in it (`restore` takes them from the restoring side,
+        which must run the same layout); the ledgers are not either (a restored supervisor
+        takes every held authority as unknown until it grants one).
+        """
+        import io
+        import pickle
+
+        lay = self.layout
+        oriented = getattr(lay, "_circulation", (None,))[0]
+        keep = {"method": self.method, "orders": self.orders, "finished": self.finished,
+                "goal": self.goal, "dwelling": self.dwelling, "dwell_end": self.dwell_end,
+                "docked": self.docked, "t0": self.t0, "steps": self.steps, "ids": self.ids,
+                "layout_name": lay.name, "n_edges": lay.n_edges, "n_vertices": lay.n_vertices}
+
+        class _P(pickle.Pickler):
+            def persistent_id(self, obj):
+                if obj is lay:
+                    return "layout"
+                if oriented is not None and obj is oriented:
+                    return "oriented"
+                if obj is lay.graph:
+                    return "graph"
+                return None
+
+        buf = io.BytesIO()
+        _P(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(keep)
+        return buf.getvalue()
+
+    def restore(self, data: bytes) -> None:
+        """Continue from a `snapshot` (this supervisor's own, or another region's replica).
+
+        Raises
+        ------
+        ValueError
+            The snapshot is of another fleet or layout, or unreadable.
+        """
+        import io
+        import pickle
+
+        lay = self.layout
+
+        class _U(pickle.Unpickler):
+            def persistent_load(self, pid):
+                if pid == "layout":
+                    return lay
+                if pid == "graph":
+                    return lay.graph
+                if pid == "oriented":
+                    cached = getattr(lay, "_circulation", None)
+                    if cached is None or cached[0] is None:
+                        from agv_graph_control.fleet.orientation import orient
+
+                        direction, cost, two_way = orient(lay)
+                        cached = (FleetLayout(lay.graph, direction=direction), cost / two_way if two_way else 1.0)
+                        lay._circulation = cached
+                    return cached[0]
+                raise pickle.UnpicklingError(f"unknown reference {pid!r}")
+
+        try:
+            d = _U(io.BytesIO(data)).load()
+            if d["ids"] != self.ids or (d["n_edges"], d["n_vertices"]) != (lay.n_edges, lay.n_vertices):
+                raise ValueError("the snapshot is of another fleet or layout")
+        except ValueError:
+            raise
+        except Exception as exc:  # unpickling errors of every kind
+            raise ValueError(f"unreadable fleet snapshot ({type(exc).__name__}: {exc})") from None
+        self.method, self.orders, self.finished = d["method"], d["orders"], d["finished"]
+        self.goal, self.dwelling, self.dwell_end = d["goal"], d["dwelling"], d["dwell_end"]
+        self.docked, self.t0, self.steps = d["docked"], d["t0"], d["steps"]
+        self.started = True
+
+    def _grant(self, a: str, st: StampedState, motion: Motion, states, commanded=None) -> Grant:
         s = self.settings
         v = s.fleet.max_speed
         reach = v * s.validity + v * v / (2.0 * s.deceleration) + 2 * abs(st.velocity) * s.validity \
             + s.min_separation + 1e-6
-        claims = self.claims(a, states, reach)
+        claims = self.claims(a, states, reach, commanded)
         try:
             authority, motion = grant(self.graph, st, motion, claims, s.min_separation, s.validity,
                                       s.deceleration, v)
@@ -415,6 +522,23 @@ class LiveFleet:
 
     def statistics(self) -> dict:
         return dict(self.method.statistics())
+
+
+def ball(graph, edge: str, position: float, radius: float) -> list:
+    """Every point within along-graph distance ``radius`` of (edge, position), as a region
+    (a list of (edge, lo, hi) intervals, the form of `AuthorityLedger.claim`)."""
+    tab = tables(graph)
+    out = []
+    for name, (t, h, length) in tab.ends.items():
+        dt = tab.distance(edge, position, name, 0.0)
+        dh = tab.distance(edge, position, name, length)
+        if name == edge:
+            out.append((name, max(0.0, position - radius), min(length, position + radius)))
+        if dt < radius:
+            out.append((name, 0.0, min(length, radius - dt)))
+        if dh < radius:
+            out.append((name, max(0.0, length - (radius - dh)), length))
+    return out
 
 
 def live_settings(**kwargs) -> LiveSettings:

@@ -1,0 +1,223 @@
+"""Region supervisors without ROS: two replicas of the live fleet controller, each commanding its own
+AGVs, handing them over at the border through a lossy, duplicating, reordering wire; one region
+killed and restarted from its state file and the other region's replica."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agv_graph_control.control.fleet_live import LiveFleet, ball, live_settings
+from agv_graph_control.control.handover import owner
+from agv_graph_control.control.kinematics import VehicleKinematics
+from agv_graph_control.control.region_control import RegionControl, decode, encode, HandoverMessageError
+from agv_graph_control.control.regions import explicit_partition, partition
+from agv_graph_control.control.dispatch import OrderQueue
+from agv_graph_control.control.stamped_state import SeparationWatch, StampedState, tables
+from agv_graph_control.fleet.layout import FleetLayout
+from agv_graph_control.fleet.simulator import docked_positions, start_stations
+from agv_graph_control.graph import load_graph
+
+
+def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05):
+    """Two region supervisors over simulated vehicles; the wire loses ``loss`` of the hand-over
+    messages, duplicates 20 % and delays each by 0-3 steps (reordering). ``kill``: (start, length)
+    of region 1's death; it restarts from its state file and region 0's snapshot.
+
+    Returns a dict of what was seen.
+    """
+    rng = np.random.default_rng(seed)
+    g = load_graph("warehouse")
+    ids = [f"a{i}" for i in range(agvs)]
+    settings = live_settings(max_speed=2.0, max_acceleration=1.0, deceleration=4.0, dwell=1.0)
+    lay = FleetLayout(g)
+    part = partition(lay, 2)
+    edge, dist = docked_positions(lay, start_stations(lay, agvs, seed))
+    veh = {a: VehicleKinematics(g, lay.edge_names[edge[k]], float(dist[k]), 2.0) for k, a in enumerate(ids)}
+    t = 1000.0
+    states = {a: (StampedState(a, v.edge, v.position, 0.0, t), 0.0) for a, v in veh.items()}
+    plain = {a: s for a, (s, _) in states.items()}
+
+    def new_region(r):
+        fleet = LiveFleet(g, ids, settings)
+        ctl = RegionControl(lay, part, r, ids, settings.validity, tmp_path / f"region{r}.json")
+        return fleet, ctl
+
+    regions = {}
+    for r in (0, 1):
+        fleet, ctl = new_region(r)
+        fleet.start(t, states)
+        ctl.start(plain)
+        regions[r] = [fleet, ctl]
+    queue = OrderQueue(lay, ids, stream="random:3", in_flight=agvs)
+    watch = SeparationWatch(g)
+    wire, pending = [], []
+    seen = {"owners": {a: set() for a in ids}, "handovers": 0, "done": 0, "commanded_by_two": 0,
+            "no_owner": 0, "moved_while_dead": set(), "stood_while_dead": set(), "moved_after": set(),
+            "lost": 0, "both_commanded": []}
+    dead = False
+    dead_owned = set()
+    pos_at_kill = {}
+    per_step = int(round(0.1 / vehicle_dt))
+    for step in range(int(duration / vehicle_dt)):
+        t = round(t + vehicle_dt, 6)
+        rel = t - 1000.0
+        for a, v in veh.items():
+            v.follow(vehicle_dt, 4.0, v.authority_valid(t))
+            states[a] = (StampedState(a, v.edge, v.position, v.velocity, t), v.held_stamp)
+            watch.add(states[a][0])
+        for _, gr in [p for p in pending if p[0] <= t]:
+            veh[gr.agv_id].offer(gr.authority, gr.speeds, t, 4.0)
+            for r, (fleet, _) in regions.items():
+                if not (dead and r == 1):
+                    fleet.record(gr.agv_id, gr.authority)
+        pending = [p for p in pending if p[0] > t]
+        if kill and not dead and kill[0] <= rel < kill[0] + kill[1]:
+            dead = True
+            dead_owned = set(regions[1][1].side.owned)
+            pos_at_kill = {a: (veh[a].edge, veh[a].position) for a in ids}
+        if dead and "settled" not in seen and rel >= kill[0] + 2.0:
+            # 2 s after the kill every authority region 1 granted has expired: its AGVs stand.
+            seen["settled"] = {a: (veh[a].edge, veh[a].position) for a in ids}
+        if dead and rel >= kill[0] + kill[1]:
+            dead = False
+            for a in ids:
+                moved = (veh[a].edge, veh[a].position) != seen["settled"][a]
+                (seen["moved_while_dead"] if moved else seen["stood_while_dead"]).add(a)
+            # Restart: ownership from the state file, the method from region 0's replica.
+            fleet, ctl = new_region(1)
+            assert ctl.load()
+            fleet.restore(regions[0][0].snapshot())
+            regions[1] = [fleet, ctl]
+            seen["resumed_owned"] = set(ctl.side.owned)
+            seen["restart_step"] = step
+            pos_at_kill = {a: (veh[a].edge, veh[a].position) for a in ids}
+        if step % per_step:
+            continue
+        plain = {a: s for a, (s, _) in states.items()}
+        # The wire: deliver what is due (shuffled, some lost, some twice).
+        due = [w for w in wire if w[0] <= step]
+        wire = [w for w in wire if w[0] > step]
+        rng.shuffle(due)
+        live = {r: v for r, v in regions.items() if not (dead and r == 1)}
+        for _, text in due:
+            if rng.random() < loss:
+                seen["lost"] += 1
+                continue
+            to, m = decode(text)
+            for _ in range(2 if rng.random() < 0.2 else 1):
+                for r, (fleet, ctl) in live.items():
+                    for back_to, answer in ctl.receive(to, m, t, plain):
+                        wire.append((step + per_step * int(rng.integers(1, 4)), encode(back_to, answer)))
+        stations = {a: regions[0][0].agv_status(k)["station"] if regions[0][0].order_of(a) is None else None
+                    for k, a in enumerate(ids)}
+        queue.assign(stations, t)
+        commanders = {a: [] for a in ids}
+        for r, (fleet, ctl) in live.items():
+            for a, o in queue.assignments().items():
+                if o is not None:
+                    fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
+            for to, m in ctl.plan(t, plain) + ctl.outbox(t):
+                wire.append((step + per_step * int(rng.integers(1, 4)), encode(to, m)))
+            mine = ctl.commanded(t)
+            for a in mine:
+                commanders[a].append(r)
+            res = fleet.step(t, states, commanded=mine)
+            ctl.note_commands([gr.agv_id for gr in res.grants], t)
+            pending += [(t + 0.03, gr) for gr in res.grants]
+            for ev in res.events:
+                if ev["agv"] in ctl.side.owned:
+                    queue.on_progress(ev, t)
+                    seen["done"] += ev["event"] == "done"
+        seen["commanded_by_two"] += sum(len(c) > 1 for c in commanders.values())
+        sides = [ctl.side for _, ctl in regions.values()]
+        for a in ids:
+            o = owner(a, sides)
+            if o is None:
+                seen["no_owner"] += 1
+            else:
+                seen["owners"][a].add(o)
+        if "restart_step" in seen:
+            for a in seen["resumed_owned"]:
+                if (veh[a].edge, veh[a].position) != pos_at_kill[a]:
+                    seen["moved_after"].add(a)
+    seen["handovers"] = sum(ctl.handovers_in for _, ctl in regions.values())
+    seen["least"] = watch.least
+    seen["min_separation"] = settings.min_separation
+    seen["dead_owned"] = dead_owned
+    seen["queue"] = queue
+    return seen
+
+
+def test_two_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation_kept(tmp_path):
+    seen = run_regions(tmp_path, agvs=6, duration=60.0, seed=0, loss=0.3)
+    assert seen["lost"] > 0
+    assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
+    assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
+    assert seen["handovers"] >= 1
+    assert any(len(o) == 2 for o in seen["owners"].values()), seen["owners"]
+    assert seen["done"] >= 2, seen["done"]
+
+
+def test_a_killed_region_stops_its_agvs_the_other_goes_on_and_the_restart_resumes(tmp_path):
+    seen = run_regions(tmp_path, agvs=6, duration=50.0, seed=1, loss=0.2, kill=(20.0, 8.0))
+    assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
+    assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
+    # The dead region's AGVs stood still once their authorities expired (2 s after the kill on),
+    # the restart took them back from the state file, the other region's AGVs went on, and the
+    # restarted region's moved again.
+    assert seen["dead_owned"], "region 1 owned no AGV when it was killed"
+    assert seen["resumed_owned"] == seen["dead_owned"]
+    assert seen["dead_owned"] <= seen["stood_while_dead"], seen
+    assert seen["moved_while_dead"] - seen["dead_owned"], seen
+    assert seen["moved_after"], seen
+
+
+def test_the_envelope_ball_and_the_partition_refusals():
+    g = load_graph("warehouse")
+    lay = FleetLayout(g)
+    tab = tables(g)
+    e = lay.edge_names[0]
+    reg = ball(g, e, 0.5, 3.0)
+    rng = np.random.default_rng(0)
+    names = list(lay.edge_names)
+    for _ in range(300):
+        f = names[int(rng.integers(len(names)))]
+        p = float(rng.uniform(0.0, tab.ends[f][2]))
+        inside = any(n == f and lo - 1e-9 <= p <= hi + 1e-9 for n, lo, hi in reg)
+        assert inside == (tab.distance(e, 0.5, f, p) <= 3.0 + 1e-9) or abs(tab.distance(e, 0.5, f, p) - 3.0) < 1e-6
+    p2 = partition(lay, 2)
+    groups = [[lay.vertex_names[v] for v in np.flatnonzero(p2.vertex_region == r)] for r in range(2)]
+    ex = explicit_partition(lay, groups)
+    assert np.array_equal(ex.vertex_region, p2.vertex_region) and np.array_equal(ex.border, p2.border)
+    with pytest.raises(ValueError, match="not a vertex"):
+        explicit_partition(lay, [groups[0] + ["nowhere"], groups[1]])
+    with pytest.raises(ValueError, match="in no region"):
+        explicit_partition(lay, [groups[0], groups[1][:-1]])
+    with pytest.raises(ValueError, match="regions 0 and 1"):
+        explicit_partition(lay, [groups[0], groups[1] + groups[0][:1]])
+    split = [groups[0][:1] + groups[1][:1], groups[0][1:] + groups[1][1:]]
+    with pytest.raises(ValueError, match="not connected"):
+        explicit_partition(lay, split)
+    with pytest.raises(HandoverMessageError, match="kind"):
+        decode('{"kind": "steal", "agv": "a0", "epoch": 1, "sender": "r0", "to": "r1"}')
+    with pytest.raises(HandoverMessageError, match="epoch"):
+        decode('{"kind": "offer", "agv": "a0", "epoch": -1, "sender": "r0", "to": "r1"}')
+
+
+def test_a_region_state_file_of_another_region_is_refused(tmp_path):
+    g = load_graph("warehouse")
+    lay = FleetLayout(g)
+    part = partition(lay, 2)
+    ids = ["a0", "a1"]
+    f = tmp_path / "r.json"
+    a = RegionControl(lay, part, 0, ids, 0.5, f)
+    a.start({"a0": StampedState("a0", lay.edge_names[0], 0.0, 0.0, 1.0),
+             "a1": StampedState("a1", lay.edge_names[1], 0.0, 0.0, 1.0)})
+    b = RegionControl(lay, part, 1, ids, 0.5, f)
+    with pytest.raises(ValueError, match="region 0 of 2"):
+        b.load()
+    c = RegionControl(lay, part, 0, ids, 0.5, f)
+    assert c.load() and c.side.owned == a.side.owned
+    with pytest.raises(ValueError, match="give 0 to 1"):
+        RegionControl(lay, part, 2, ids, 0.5)
