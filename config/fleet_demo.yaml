@@ -19,6 +19,7 @@ fleet:
   validity: 0.5             # movement authority validity (s)
   vehicle_rate: 20.0        # vehicle integration and state rate (Hz)
   vehicles_per_process: 4
+  regions: 1                # traffic supervisors by region (2: traffic_r0, traffic_r1; docs/ros.md)
 orders:
   stream: random:1          # as `agv simulate fleet --orders random:1`
   in_flight: 8              # generated orders kept queued or active

@@ -2,8 +2,9 @@
 
 Reads the fleet config (default config/fleet_demo.yaml, or ``config:=PATH``), writes the
 nodes' params file into ``workdir:=DIR`` (default a new temporary folder; the vehicles' state
-files and the dispatcher's queue file go there too) and starts the traffic supervisor, the
-dispatcher and one vehicle process per AGV. The pip route has no launch package: use
+files, the dispatcher's queue file and the region supervisors' state files go there too) and
+starts the traffic supervisor (one per region with ``fleet.regions`` > 1), the dispatcher and
+one vehicle process per AGV. The pip route has no launch package: use
 ``agv run config/fleet_demo.yaml`` there (which can also host K vehicles per process).
 """
 
@@ -29,7 +30,7 @@ def _nodes(context):
     params, procs = plan(spec, Path(workdir))
     out = []
     for name, _ in procs:
-        exe = "vehicle" if name.startswith("vehicle_") else name
+        exe = "vehicle" if name.startswith("vehicle_") else "traffic" if name.startswith("traffic") else name
         out.append(Node(package="agv_graph_control", executable=exe, name=name, parameters=[str(params)],
                         output="screen", emulate_tty=True))
     return out

@@ -40,6 +40,9 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8}, {"list": [["dock0", "dock0"]]}, "same station"),
     ({"agvs": 8}, {"list": [["dock0", "nowhere"]]}, "nowhere"),
     ({"agvs": 8}, {"stream": "poisson:3"}, "random:SEED"),
+    ({"agvs": 8, "regions": 0}, {}, "fleet.regions: 0 regions: give 1 to 34"),
+    ({"agvs": 8, "regions": "two"}, {}, "fleet.regions: give a number of regions"),
+    ({"agvs": 8, "regions": [["dock0"], ["nowhere"]]}, {}, "'nowhere' is not a vertex"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):
@@ -108,3 +111,18 @@ def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, t
     assert exes[:2] == [("traffic", "traffic"), ("dispatcher", "dispatcher")]
     assert [e for e, _ in exes[2:]] == ["vehicle"] * 8
     assert Path(built[0].kwargs["parameters"][0]).is_file()
+
+
+def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp_path):
+    spec = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 4, "regions": 2}}))
+    params, procs = plan(spec, tmp_path / "run")
+    names = [n for n, _ in procs]
+    assert names[:3] == ["traffic_r0", "traffic_r1", "dispatcher"]
+    data = yaml.safe_load(params.read_text())
+    assert "traffic" not in data
+    r0, r1 = data["traffic_r0"]["ros__parameters"], data["traffic_r1"]["ros__parameters"]
+    assert (r0["regions"], r0["region"], r1["region"]) == (2, 0, 1)
+    assert r0["partition"] == r1["partition"] and len(r0["partition"]) == 90
+    assert r0["state_file"] != r1["state_file"]
+    one = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 4}}))
+    assert [n for n, _ in plan(one, tmp_path / "one")[1]][:1] == ["traffic"]

@@ -21,6 +21,7 @@ writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.pla
       validity: 0.5
       vehicle_rate: 20.0
       vehicles_per_process: 4
+      regions: 1              # traffic supervisors, one per region (or a list of vertex-name lists)
     orders:
       stream: random:1        # generated orders ('' for none)
       in_flight: 8            # generated orders kept queued or active
@@ -41,7 +42,7 @@ FLEET_DEFAULTS = {"graph": "warehouse", "agvs": 8, "seed": 0, "method": "field",
                   "min_separation": 0.8, "max_speed": 1.0, "max_acceleration": 0.5, "deceleration": 2.0,
                   "dwell": 2.0, "control_rate": 10.0, "validity": 0.5, "vehicle_rate": 20.0,
                   "vehicles_per_process": 1, "command_timeout": 0.5, "vehicle_min_separation": 0.5,
-                  "state_timeout": 0.5}
+                  "state_timeout": 0.5, "regions": 1}
 ORDER_DEFAULTS = {"stream": "", "in_flight": 0, "list": [], "agv_timeout": 30.0}
 RUN_DEFAULTS = {"duration": None}
 
@@ -105,7 +106,7 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     run = _section(data, "run", RUN_DEFAULTS, where)
     fleet.update({k: v for k, v in (overrides or {}).items() if v is not None})
     for k, v in fleet.items():
-        if k in ("graph", "method", "agvs"):
+        if k in ("graph", "method", "agvs", "regions"):
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise FleetConfigError(f"{where}: fleet.{k} = {v!r}: give a non-negative number")
@@ -117,6 +118,7 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         layout = FleetLayout(graph)
     except (OSError, ValueError) as exc:
         raise FleetConfigError(f"{where}: graph {fleet['graph']!r}: {exc}") from None
+    fleet["partition"] = _regions(fleet["regions"], layout, where)
     agvs = fleet["agvs"]
     if isinstance(agvs, list):
         ids = [str(a) for a in agvs]
@@ -163,11 +165,31 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
             "starts": [layout.station_names[s] for s in starts], "layout": layout.name}
 
 
+def _regions(value, layout, where: str) -> list | None:
+    """Check ``fleet.regions``: a number of regions (computed) or a list of vertex-name lists; the
+    partition as lists of vertex names (None for one region)."""
+    from agv_graph_control.control.regions import explicit_partition, partition
+
+    try:
+        if isinstance(value, list):
+            p = explicit_partition(layout, value)
+        elif isinstance(value, int) and not isinstance(value, bool):
+            p = partition(layout, value)
+        else:
+            raise ValueError("give a number of regions or a list of regions, each a list of vertex names")
+    except ValueError as exc:
+        raise FleetConfigError(f"{where}: fleet.regions: {exc}") from None
+    if p.k == 1:
+        return None
+    return [[layout.vertex_names[v] for v in range(layout.n_vertices) if p.vertex_region[v] == r]
+            for r in range(p.k)]
+
+
 def print_summary(s: dict, out) -> None:
     out.write("\n== agv run summary (fleet)\n")
     out.write(f"  config            {s['config']}\n")
     out.write(f"  fleet             {s['agvs']} AGVs on {s['layout']}, method {s['method']}, "
-              f"{s['vehicles_per_process']} vehicle(s) per process\n")
+              f"{s['vehicles_per_process']} vehicle(s) per process, {s.get('regions', 1)} region(s)\n")
     out.write(f"  duration          {s['duration']:.1f} s (ended by {s['ended_by']})\n")
     out.write(f"  orders            done {s['orders_completed']}, failed {s['orders_failed']}, refused "
               f"{s['orders_refused']}; throughput {s['throughput']:.4f} /s ({3600 * s['throughput']:.0f} /h)\n")

@@ -118,6 +118,9 @@ QOS = {
     # User inputs (goals, jobs): volatile, so that `ros2 topic pub` (volatile by default) matches;
     # a transient-local publisher (the scheduler's word goal) matches it as well.
     "input": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
+    # Between region supervisors (hand-overs, replicas): reliable, volatile (a restarted region
+    # is not replayed stale messages; the protocol retransmits what still matters), deep.
+    "handover": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 100),
 }
 
 

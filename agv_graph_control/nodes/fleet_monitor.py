@@ -55,6 +55,10 @@ class FleetMonitor(Node):
         self._stop_last: dict = {a: 0 for a in self.agv_ids}
         self.vehicle_status: dict = {}
         self.traffic: dict | None = None
+        # Region supervisors: the latest status of each, and the checks of ownership made on
+        # every one received (an AGV commanded by two regions at once, or owned by none).
+        self.regions: dict = {}
+        self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}}
         self.orders: dict | None = None
         self.replies: list = []
         self.progress: list = []
@@ -118,7 +122,42 @@ class FleetMonitor(Node):
         except ValueError:
             return
         with self._lock:
-            self.traffic = d
+            if not isinstance(d, dict) or d.get("region") is None:
+                self.traffic = d
+                return
+            self.regions[int(d["region"])] = d
+            k = int(d.get("regions", 1))
+            merged = dict(self.regions.get(0) or d)
+            merged["started"] = len(self.regions) >= k and all(x.get("started") for x in self.regions.values())
+            merged["regions"] = {str(r): x for r, x in sorted(self.regions.items())}
+            self.traffic = merged
+            if merged["started"]:
+                self._check_ownership()
+
+    def _check_ownership(self) -> None:
+        """On the latest status of every region: no AGV commanded by two, every AGV owned (the
+        owner: the region holding it at the highest epoch, `control.handover.owner`)."""
+        o = self.ownership
+        o["checks"] += 1
+        now = round(time.monotonic(), 3)
+        by = {}
+        best = {}
+        for r, d in self.regions.items():
+            for a in d.get("commanding", []):
+                by.setdefault(a, []).append(r)
+            for a, e in (d.get("owned") or {}).items():
+                if a not in best or e > best[a][0]:
+                    best[a] = (e, r)
+        for a, rs in by.items():
+            if len(rs) > 1:
+                o["two_commanders"].append((now, a, rs))
+        for a in self.agv_ids:
+            if a not in best:
+                o["no_owner"].append((now, a))
+            else:
+                o["owners"].setdefault(a, [])
+                if not o["owners"][a] or o["owners"][a][-1] != best[a][1]:
+                    o["owners"][a].append(best[a][1])
 
     def _on_orders(self, msg: String) -> None:
         try:
@@ -161,6 +200,8 @@ class FleetMonitor(Node):
                     "orders_failed": int(counts.get("failed", 0)),
                     "orders_refused": int(orders.get("refused", 0) or 0),
                     "traffic": self.traffic, "states": self.state_count,
+                    "ownership": {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
+                                  for k, v in self.ownership.items()},
                     "agvs_seen": sorted(self.states)}
 
     def order_list(self) -> list:

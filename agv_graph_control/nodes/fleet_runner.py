@@ -46,12 +46,22 @@ def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
     workdir.mkdir(parents=True, exist_ok=True)
     common = {"graph": str(f["graph"])}
     data = {"/**": {"ros__parameters": common}}
-    data["traffic"] = {"ros__parameters": {
+    traffic = {
         "agv_ids": ids, "method": str(f["method"]), "separation": float(f["separation"]),
         "min_separation": float(f["min_separation"]), "max_speed": float(f["max_speed"]),
         "max_acceleration": float(f["max_acceleration"]), "deceleration": float(f["deceleration"]),
         "dwell": float(f["dwell"]), "control_rate": float(f["control_rate"]),
-        "validity": float(f["validity"]), "state_timeout": float(f["state_timeout"])}}
+        "validity": float(f["validity"]), "state_timeout": float(f["state_timeout"])}
+    groups = f.get("partition")
+    traffic_names = traffic_node_names(spec)
+    if not groups:
+        data["traffic"] = {"ros__parameters": traffic}
+    else:
+        entries = [f"{v}={r}" for r, g in enumerate(groups) for v in g]
+        for r, name in enumerate(traffic_names):
+            data[name] = {"ros__parameters": {**traffic, "regions": len(groups), "region": r,
+                                              "partition": entries,
+                                              "state_file": str(workdir / f"{name}.json")}}
     data["dispatcher"] = {"ros__parameters": {
         "agv_ids": ids, "queue_file": str(workdir / "queue.json"), "stream": str(o["stream"] or ""),
         "in_flight": int(o["in_flight"]), "agv_timeout": float(o["agv_timeout"])}}
@@ -67,8 +77,8 @@ def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
             return True
 
     params.write_text(yaml.dump(data, Dumper=Dumper, sort_keys=False), encoding="utf-8")
-    procs = [("traffic", node_command("traffic", "traffic", params_file=params)),
-             ("dispatcher", node_command("dispatcher", "dispatcher", params_file=params))]
+    procs = [(n, node_command("traffic", n, params_file=params)) for n in traffic_names]
+    procs.append(("dispatcher", node_command("dispatcher", "dispatcher", params_file=params)))
     k = int(f["vehicles_per_process"])
     if k <= 1:
         procs += [(n, node_command("vehicle", n, params_file=params)) for n in names]
@@ -77,6 +87,12 @@ def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
             group = names[j:j + k]
             procs.append((f"vehicles_{j // k}", vehicle_host_command(group, params)))
     return params, procs
+
+
+def traffic_node_names(spec: dict) -> list[str]:
+    """The traffic supervisors' node names: ``traffic``, or ``traffic_r0`` ... one per region."""
+    groups = spec["fleet"].get("partition")
+    return ["traffic"] if not groups else [f"traffic_r{r}" for r in range(len(groups))]
 
 
 def vehicle_host_command(names, params: Path) -> list[str]:
@@ -163,6 +179,8 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     return {
         "config": spec["config"], "layout": spec["layout"], "agvs": len(spec["ids"]),
         "method": f["method"], "vehicles_per_process": int(f["vehicles_per_process"]),
+        "regions": len(f.get("partition") or [None]),
+        "handovers": sum(int((x or {}).get("handovers_in", 0)) for x in (tr.get("regions") or {}).values()),
         "duration": round(elapsed, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),

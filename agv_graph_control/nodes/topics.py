@@ -151,5 +151,17 @@ FLEET_TOPIC_TABLE = (
     ("/fleet/markers", "visualization_msgs/msg/MarkerArray", "latched", "traffic",
      "2 Hz, frame 'map': layout, stations, junction regions, AGVs coloured by their order's stage, "
      "their movement authorities and lines to their goals"),
+    ("/fleet/handover", "std_msgs/msg/String", "handover", "traffic (regions)",
+     "JSON {kind: offer/accept/release/ack/abort, agv, epoch, sender, to, t} between region supervisors"),
+    ("/fleet/replica_request", "std_msgs/msg/String", "handover", "traffic (regions)",
+     "JSON {from}: a resuming region asks for a replica of the fleet controller"),
+    ("/fleet/replica", "std_msgs/msg/String", "handover", "traffic (regions)",
+     "JSON {to, from, data}: the controller's snapshot, base64"),
 )
 FLEET_MARKERS = "/fleet/markers"
+#: Between the region supervisors (``traffic`` with regions > 1): the hand-over messages (JSON,
+#: `agv_graph_control.control.region_control.encode`), a restarted region's request for a replica
+#: of the fleet controller and the answers (docs/ros.md, "Regions").
+FLEET_HANDOVER = "/fleet/handover"
+FLEET_REPLICA_REQUEST = "/fleet/replica_request"
+FLEET_REPLICA = "/fleet/replica"

@@ -1,12 +1,16 @@
-"""The ``traffic`` node: the fleet traffic supervisor (one region: the whole layout)."""
+"""The ``traffic`` node: the fleet traffic supervisor (the whole layout, or one region of it)."""
 
 from __future__ import annotations
 
+import base64
 import collections
 import json
 import math
+import os
 import sys
 import time
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -18,6 +22,8 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
+from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists
+from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
 from agv_graph_control.control.stamped_state import StateError, state_from_fields
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
@@ -48,8 +54,23 @@ parameters (read at start-up):
   control_rate      double    control steps per second (default 10; the method's time step)
   validity          double    authority validity after the state's stamp, s (default 0.5)
   state_timeout     double    an older state is not answered, s (default 0.5)
+  regions           int       regions of the layout, one supervisor each (default 1: the whole layout)
+  region            int       this supervisor's region, 0 to regions - 1 (default 0)
+  partition         string[]  an explicit partition, entries VERTEX=REGION for every vertex
+                              (default: computed, `control.regions.partition`)
+  state_file        string    where the region's ownership and a snapshot of the controller are
+                              kept, to resume after a restart (default '': nowhere)
+  resume_wait       double    on a resume, seconds to wait for another region's replica of the
+                              controller before using its own snapshot (default 5)
+  handover_drop     double    TESTS ONLY: drop this share of the received hand-over messages
+                              (default 0)
 
-topics: subscribes /agv/<id>/state, /fleet/assignments; publishes /agv/<id>/cmd,
+With regions > 1 every region runs the controller on every AGV's state and grants
+authorities only to the AGVs it owns, against the envelopes of the others; an AGV leaving
+the region is handed over (offer, accept, release) on /fleet/handover.
+
+topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /agv/<id>/cmd,
+/fleet/handover, /fleet/replica_request, /fleet/replica); publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
 """
 
@@ -82,6 +103,18 @@ class TrafficNode(Node):
         self.rate = declare(self, "control_rate", 10.0, "control steps per second", lo=0.5, hi=200.0)
         validity = declare(self, "validity", 0.5, "authority validity (s)", lo=1e-3, hi=60.0)
         timeout = declare(self, "state_timeout", 0.5, "older states are not answered (s)", lo=1e-3, hi=3600.0)
+        k = declare(self, "regions", 1, "regions of the layout, one supervisor each", lo=1, hi=1000)
+        region = declare(self, "region", 0, "this supervisor's region (0 to regions - 1)", lo=0, hi=999)
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.parameter import Parameter
+
+        groups = self.declare_parameter("partition", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            description="explicit partition: VERTEX=REGION for every vertex (default computed)")).value or ()
+        state_file = declare(self, "state_file", "", "the region's state file ('' for none)")
+        self.resume_wait = declare(self, "resume_wait", 5.0, "seconds to wait for a replica on a resume",
+                                   lo=0.0, hi=600.0)
+        self.handover_drop = declare(self, "handover_drop", 0.0, "TESTS ONLY: share of received hand-over "
+                                     "messages dropped", lo=0.0, hi=1.0)
         refuse_changes(self)
         self.agv_ids = [topics.check_agv_id(i) for i in ids]
         if len(set(self.agv_ids)) != len(self.agv_ids):
@@ -95,6 +128,17 @@ class TrafficNode(Node):
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
+        self.region = None   # RegionControl when regions > 1
+        self.state_file = Path(state_file) if state_file else None
+        self.resume = None   # while resuming: {"since": mono, "asked": mono, "replica": bytes | None}
+        self.replicas_sent = 0
+        self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
+        self.handover_dropped = 0
+        self.handover_refused = 0
+        if k > 1 or groups:
+            self.region = self._region_control(int(k), int(region), groups, validity)
+        elif region != 0:
+            raise ValueError(f"region {region}: with regions = 1 the only region is 0")
         self.latest = {i: None for i in self.agv_ids}   # id -> (StampedState, held, header stamp, mono)
         self.last_seen = {i: None for i in self.agv_ids}
         self.refused_states = 0
@@ -114,6 +158,27 @@ class TrafficNode(Node):
             self.create_subscription(JointState, topics.state_topic(i),
                                      lambda m, i=i: self.on_state(i, m), QOS["sensor"])
         self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
+        if self.region is not None:
+            # Every region hears every authority granted (its ledgers know the AGVs it takes over),
+            # the hand-over messages, and replica requests and answers.
+            for i in self.agv_ids:
+                self.create_subscription(JointState, topics.command_topic(i),
+                                         lambda m, i=i: self.on_authority(i, m), QOS["command_queue"])
+            self.handover_pub = self.create_publisher(String, topics.FLEET_HANDOVER, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_HANDOVER, self.on_handover, QOS["handover"])
+            self.replica_pub = self.create_publisher(String, topics.FLEET_REPLICA, QOS["handover"])
+            self.replica_request_pub = self.create_publisher(String, topics.FLEET_REPLICA_REQUEST, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_REPLICA, self.on_replica, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_REPLICA_REQUEST, self.on_replica_request,
+                                     QOS["handover"])
+            if self.region.load():
+                self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+                self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
+                                       f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'})")
+        elif self.state_file is not None and self._snapshot_path().exists():
+            self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+        if self.state_file is not None:
+            self.create_timer(1.0, self.save_snapshot)
         self.progress_pub = self.create_publisher(String, topics.FLEET_PROGRESS, QOS["event"])
         self.status_pub = self.create_publisher(String, topics.FLEET_STATUS, QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
@@ -123,9 +188,34 @@ class TrafficNode(Node):
         self.create_timer(0.5, self.publish_markers)
         self.create_timer(0.5, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
+        where = "" if self.region is None else (f", region {self.region.region} of {self.region.partition.k} "
+                                                  f"({int(np.sum(self.region.partition.vertex_region == self.region.region))} vertices)")
         self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or spec}, method "
                                f"{method}, separation {sep:g} m (authorities {min_sep:g} m), "
-                               f"{self.rate:g} Hz")
+                               f"{self.rate:g} Hz{where}")
+
+    def _region_control(self, k: int, region: int, groups, validity: float) -> RegionControl:
+        from agv_graph_control.control.regions import explicit_partition, partition
+
+        lay = self.fleet.layout
+        if groups:
+            table: dict = {}
+            for entry in groups:
+                name, sep_, r = str(entry).rpartition("=")
+                if not sep_ or not r.strip().isdigit():
+                    raise ValueError(f"partition entry {entry!r}: write VERTEX=REGION (REGION a number)")
+                table.setdefault(int(r), []).append(name)
+            if sorted(table) != list(range(len(table))):
+                raise ValueError(f"partition: regions {sorted(table)}; number them 0 to {len(table) - 1}")
+            if len(table) != k:
+                raise ValueError(f"partition has {len(table)} regions but regions = {k}: give the same number")
+            part = explicit_partition(lay, [table[r] for r in range(k)])
+        else:
+            part = partition(lay, k)
+        return RegionControl(lay, part, region, self.agv_ids, validity, self.state_file)
+
+    def _snapshot_path(self) -> Path:
+        return self.state_file.with_name(self.state_file.name + ".fleet")
 
     def clock(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -146,6 +236,117 @@ class TrafficNode(Node):
         held = float(msg.effort[0]) if len(msg.effort) == 1 and math.isfinite(msg.effort[0]) else 0.0
         self.latest[agv_id] = (st, held, msg.header.stamp, time.perf_counter())
         self.last_seen[agv_id] = time.time()
+
+    def on_authority(self, agv_id: str, msg: JointState) -> None:
+        """An authority granted to ``agv_id`` (by any region): into the ledger."""
+        try:
+            a = authority_from_lists(msg.name, msg.position, msg.effort, stamp_seconds(msg.header.stamp),
+                                     self.graph)
+        except AuthorityError:
+            return  # the vehicle refuses it as well
+        self.fleet.record(agv_id, a)
+        self.last_authority[agv_id] = a
+
+    def _plain_states(self) -> dict:
+        return {i: v[0] for i, v in self.latest.items() if v is not None}
+
+    def _send(self, messages) -> None:
+        for to, m in messages:
+            self.handover_pub.publish(String(data=encode(to, m)))
+
+    def on_handover(self, msg: String) -> None:
+        try:
+            to, m = decode(msg.data)
+        except HandoverMessageError as exc:
+            self.handover_refused += 1
+            if self._due("handover", 1.0):
+                self.get_logger().warning(f"refused hand-over message {msg.data[:80]!r}: {exc}")
+            return
+        if to != self.region.name or self.resume is not None:
+            return
+        if self.handover_drop > 0.0 and self._rng.random() < self.handover_drop:
+            self.handover_dropped += 1
+            return
+        side = self.region.side
+        before, was = dict(side.owned), (dict(side.offering), dict(side.releasing))
+        answers = self.region.receive(to, m, self.clock(), self._plain_states())  # state file written
+        # The status first, the answers after: a release's ack reaches the old owner (which then
+        # reports the AGV gone) only after this region has reported it taken.
+        if (dict(side.offering), dict(side.releasing), dict(side.owned)) != (*was, before):
+            self.publish_status()
+        self._send(answers)
+        if self.region.side.owned != before:
+            got = set(self.region.side.owned) - set(before)
+            gone = set(before) - set(self.region.side.owned)
+            self.get_logger().info(f"region {self.region.name}: "
+                                   + ", ".join([f"took {a} (epoch {self.region.side.owned[a]})" for a in sorted(got)]
+                                               + [f"handed {a} over" for a in sorted(gone)]))
+
+    def on_replica_request(self, msg: String) -> None:
+        try:
+            who = str(json.loads(msg.data)["from"])
+        except (ValueError, KeyError, TypeError):
+            return
+        if who == self.region.name or self.resume is not None or not self.fleet.started:
+            return
+        data = base64.b64encode(self.fleet.snapshot()).decode("ascii")
+        self.replica_pub.publish(String(data=json.dumps({"to": who, "from": self.region.name, "data": data})))
+        self.replicas_sent += 1
+
+    def on_replica(self, msg: String) -> None:
+        if self.resume is None:
+            return
+        try:
+            d = json.loads(msg.data)
+            if d.get("to") != self.region.name:
+                return
+            self.resume["replica"] = base64.b64decode(d["data"])
+            self.resume["replica_from"] = str(d.get("from"))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.get_logger().warning(f"refused a replica: {exc}")
+
+    def save_snapshot(self) -> None:
+        """Keep a snapshot of the controller next to the state file (1 Hz, atomically)."""
+        if not self.fleet.started or self.resume is not None:
+            return
+        path = self._snapshot_path()
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "wb") as f:
+                f.write(self.fleet.snapshot())
+            os.replace(tmp, path)
+        except OSError as exc:
+            if self._due("snapshot", 10.0):
+                self.get_logger().error(f"cannot write the snapshot {path}: {exc}")
+
+    def _try_resume(self, now: float, states) -> str | None:
+        """Resume a restarted supervisor: a replica from a running region, else its own snapshot.
+        None once resumed, else why not yet."""
+        missing = [a for a in self.agv_ids if a not in states]
+        if missing:
+            return f"resuming: waiting for the states of {', '.join(missing)}"
+        r = self.resume
+        mono = time.monotonic()
+        data, source = r["replica"], f"the replica of region {r.get('replica_from')}"
+        if data is None and self.region is not None and mono - r["since"] < self.resume_wait:
+            if r["asked"] is None or mono - r["asked"] >= 0.5:
+                self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name})))
+                r["asked"] = mono
+            return "resuming: waiting for another region's replica of the controller"
+        if data is None:
+            path = self._snapshot_path()
+            try:
+                data, source = path.read_bytes(), f"its own snapshot {path}"
+            except OSError:
+                data = None
+        if data is None:
+            raise FleetStartError("no replica and no snapshot to resume from: delete the state file and start "
+                                  "with every AGV docked")
+        self.fleet.restore(data)
+        self.resume = None
+        self.get_logger().info(f"resumed from {source} without waiting for docked AGVs")
+        return None
 
     def on_assignments(self, msg: String) -> None:
         try:
@@ -176,6 +377,17 @@ class TrafficNode(Node):
         self._last_step = mono
         states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
         now = self.clock()
+        if self.resume is not None:
+            try:
+                why = self._try_resume(now, states)
+            except (FleetStartError, ValueError) as exc:
+                why = str(exc)
+            if why is not None:
+                self.start_reason = why
+                if self._due("start", 5.0):
+                    self.get_logger().info(f"not started: {why}")
+                return
+            self.start_reason = None
         if not self.fleet.started:
             why = self.fleet.start_refusal(states)
             if why is None:
@@ -189,13 +401,27 @@ class TrafficNode(Node):
                     self.get_logger().info(f"not started: {why}")
                 return
             self.start_reason = None
+            if self.region is not None and not self.region.started:
+                self.region.start(self._plain_states())
+                self.get_logger().info(f"region {self.region.name} takes "
+                                       f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'}")
             self.get_logger().info("every AGV docked at its own station: the fleet starts")
+        commanded = None
+        if self.region is not None:
+            if len(states) < len(self.agv_ids):
+                return  # a state missing since the resume: no step without every AGV's
+            before = dict(self.region.side.owned)
+            self._send(self.region.plan(now, self._plain_states()) + self.region.outbox(now))
+            commanded = self.region.commanded(now)
+            if self.region.side.owned != before or self.region.side.offering != getattr(self, "_offering", None):
+                self._offering = dict(self.region.side.offering)
+                self.publish_status()
         try:
             self._apply(self.assignments)
         except (ValueError, KeyError, TypeError, AttributeError, LayoutError):
             pass  # reported when it arrived
         try:
-            result = self.fleet.step(now, states)
+            result = self.fleet.step(now, states, commanded=commanded)
         except Exception as exc:  # a bug of the method: no command this step, the vehicles stop on
             # their authorities; keep running and say so (a dead supervisor would say less)
             self.step_errors += 1
@@ -213,7 +439,11 @@ class TrafficNode(Node):
         t_pub = time.perf_counter()
         for g in result.grants:
             self._latency.append(t_pub - self.latest[g.agv_id][3])
+        if self.region is not None:
+            self.region.note_commands([g.agv_id for g in result.grants], now)
         for ev in result.events:
+            if self.region is not None and ev["agv"] not in self.region.side.owned:
+                continue  # the owner's replica reports it
             self.events += 1
             self.progress_pub.publish(String(data=json.dumps(ev)))
         self._step_times.append(time.perf_counter() - mono)
@@ -240,7 +470,13 @@ class TrafficNode(Node):
                          velocity=round(v[0].velocity, 4), state_age=round(now - v[0].stamp, 3))
             d["last_seen"] = self.last_seen[i]
             agvs[i] = d
-        return {"started": self.fleet.started, "reason": self.start_reason, "steps": self.fleet.steps,
+        extra = {}
+        if self.region is not None:
+            extra = self.region.status(now)
+            extra.update(handover_dropped=self.handover_dropped, handover_refused=self.handover_refused,
+                         replicas_sent=self.replicas_sent, node=self.get_name())
+        return {**extra, "started": self.fleet.started and self.resume is None, "reason": self.start_reason,
+                "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
                 "method": self.fleet.statistics()}
@@ -250,13 +486,14 @@ class TrafficNode(Node):
 
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = "agv_graph_control/traffic"
-        st.hardware_id = "traffic"
-        if not self.fleet.started:
+        st.name = f"agv_graph_control/{self.get_name()}"
+        st.hardware_id = self.get_name()
+        if not self.fleet.started or self.resume is not None:
             st.level, st.message = DiagnosticStatus.WARN, f"not started: {self.start_reason}"
         else:
             st.level, st.message = DiagnosticStatus.OK, f"{self.fleet.steps} steps"
-        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method")}
+        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method", "owned", "offering",
+                                                                     "releasing", "commanding")}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in flat.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -323,6 +560,8 @@ class TrafficNode(Node):
         return arr
 
     def publish_markers(self) -> None:
+        if self.region is not None and self.region.region != 0:
+            return  # region 0 draws the whole fleet (it hears every authority)
         self.marker_pub.publish(self.markers())
 
 

@@ -1,0 +1,135 @@
+"""Two traffic supervisors by region over ROS 2, real processes: hand-overs under message loss, a
+region supervisor killed (SIGKILL) and restarted from its state file.
+
+Six AGVs on the warehouse layout split into two regions (`control.regions.partition`), a stream
+of random orders (most cross the border), each region dropping 30 % of the hand-over messages it
+receives (`handover_drop`). Asserted: an AGV handed over (seen in both regions' status), hand-over
+messages dropped, no two AGVs ever closer than the authorities' floor (from the stamped states),
+on every region status received no AGV commanded by two regions and none owned by none; region
+1 SIGKILLed while it commands a moving AGV: its AGVs come to a stop and stay, region 0's go on;
+restarted, it owns what its state file says and its AGVs move again.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+
+from agv_graph_control.process_client import wait_until
+
+pytestmark = pytest.mark.ros
+
+
+def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes, tmp_path):
+    import yaml
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.process_client import node_command
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
+                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 3, "regions": 2},
+        "orders": {"stream": "random:1", "in_flight": 6}}))
+    spec = read_fleet_config(cfg)
+    workdir = tmp_path / "run"
+    params, procs = plan(spec, workdir)
+    assert [n for n, _ in procs][:2] == ["traffic_r0", "traffic_r1"]
+    names = [f"vehicle_{a}" for a in spec["ids"]]
+    graph = load_graph("warehouse")
+    monitor = FleetMonitor(spec["ids"], graph, node_name="test_regions_monitor")
+    drop = {"handover_drop": 0.3}
+
+    def traffic(r):
+        return processes.start(node_command("traffic", f"traffic_r{r}", params_file=params, params=drop),
+                               f"traffic_r{r}")
+
+    try:
+        traffic(0)
+        traffic(1)
+        processes.start(node_command("dispatcher", "dispatcher", params_file=params), "dispatcher")
+        processes.start(vehicle_host_command(names[0:3], params), "vehicles_0")
+        processes.start(vehicle_host_command(names[3:6], params), "vehicles_1")
+        killed = set()
+
+        def check():
+            dead = [p for p in processes.dead() if p.pid not in killed]
+            if dead:
+                raise AssertionError(f"{dead[0].name} died:\n{dead[0].log_tail(20)}")
+
+        def regions():
+            return (monitor.snapshot()["traffic"] or {}).get("regions") or {}
+
+        wait_until(lambda: (monitor.snapshot()["traffic"] or {}).get("started"), 60.0,
+                   "both region supervisors to start", lambda: str(monitor.snapshot()["traffic"]), check=check)
+
+        def handed_over():
+            own = monitor.snapshot()["ownership"]["owners"]
+            return [a for a, seq in own.items() if len(set(seq)) >= 2]
+
+        wait_until(lambda: handed_over() and sum(r.get("handover_dropped", 0) for r in regions().values()) > 0,
+                   60.0, "an AGV handed over with hand-over messages dropped",
+                   lambda: str(monitor.snapshot()["ownership"]), check=check)
+
+        # Kill region 1 while it commands an AGV that moves.
+        def r1_moving():
+            r1 = regions().get("1") or {}
+            states = dict(monitor.states)
+            return [a for a in r1.get("commanding", []) if a in states and abs(states[a].velocity) > 0.05]
+
+        wait_until(r1_moving, 60.0, "region 1 to command a moving AGV", lambda: str(regions().get("1")),
+                   check=check)
+        victim = processes.by_name("traffic_r1")
+        killed.add(victim.pid)
+        kill_time = time.monotonic()
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(10.0)
+        persisted = json.loads((workdir / "traffic_r1.json").read_text())
+        theirs = set(persisted["owned"])
+        assert theirs, persisted
+        ours = set(spec["ids"]) - theirs
+
+        def standing(ids):
+            states = dict(monitor.states)
+            return all(a in states and states[a].velocity == 0.0 for a in ids)
+
+        wait_until(lambda: standing(theirs), 20.0, f"region 1's AGVs {sorted(theirs)} to stop",
+                   lambda: str({a: monitor.states[a] for a in theirs}), check=check)
+        stopped = {a: (monitor.states[a].edge, monitor.states[a].position) for a in theirs}
+        at_stop = {a: (monitor.states[a].edge, monitor.states[a].position) for a in ours}
+        wait_until(lambda: any((monitor.states[a].edge, monitor.states[a].position) != at_stop[a] for a in ours),
+                   30.0, "region 0's AGVs to go on", check=check)
+        assert {a: (monitor.states[a].edge, monitor.states[a].position) for a in theirs} == stopped
+
+        restarted = traffic(1)
+        restarted.wait_for_log("resumed from", 30.0)
+        wait_until(lambda: (regions().get("1") or {}).get("resumed") and (regions().get("1") or {}).get("started"),
+                   30.0, "region 1 to report its resume", lambda: str(regions().get("1")), check=check)
+        assert set(regions()["1"]["owned"]) >= theirs - set(regions()["0"].get("owned", {}))
+        wait_until(lambda: any((monitor.states[a].edge, monitor.states[a].position) != stopped[a] for a in theirs),
+                   40.0, f"region 1's AGVs {sorted(theirs)} to move again", check=check)
+
+        snap = monitor.snapshot()
+        assert snap["min_separation"] is not None
+        assert snap["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9, snap["min_separation"]
+        own = snap["ownership"]
+        assert own["checks"] > 10
+        assert own["two_commanders"] == [], own["two_commanders"][:5]
+        assert own["no_owner"] == [], (own["no_owner"][:5], own["owners"], kill_time)
+        assert snap["orders_failed"] == 0
+        for r in ("0", "1"):
+            assert regions()[r]["step_errors"] == 0, regions()[r]
+        print(f"\nregions: handed over {handed_over()}, dropped "
+              f"{[regions()[r].get('handover_dropped') for r in ('0', '1')]}, hand-overs in "
+              f"{[regions()[r].get('handovers_in') for r in ('0', '1')]}, killed region owned {sorted(theirs)}, "
+              f"{own['checks']} ownership checks, least separation {snap['min_separation']:.3f} m, "
+              f"orders done {snap['orders_completed']}; restart: "
+              f"{[ln for ln in restarted.log_tail(40).splitlines() if 'resum' in ln][-1:]}")
+    finally:
+        monitor.close()
