@@ -1,7 +1,6 @@
 """Hand-over of an AGV between two region supervisors: offer, accept, release (pure Python).
 
-Only the protocol is built so far (issue 16: the region supervisors that would run it are
-still open). Messages may be lost, duplicated or reordered; each side retransmits its last
+The region supervisors (`agv_graph_control.control.region_control`) run it. Messages may be lost, duplicated or reordered; each side retransmits its last
 message every step until the answer arrives, and every message carries the hand-over's
 *epoch* (above the owner's), so stale messages are recognised and dropped.
 
@@ -43,7 +42,9 @@ class RegionSide:
     ----------
     name : str
     validity : float
-        The movement authorities' validity (s).
+        The movement authorities' validity (s): the new owner commands from ``t + validity``
+        on, ``t`` the old owner's last command. 0: from the release on (safe when the new owner
+        grants against envelopes, `agv_graph_control.control.region_control`).
     """
 
     def __init__(self, name: str, validity: float):

@@ -82,10 +82,19 @@ class RegionControl:
         This region's index, in ``[0, partition.k)``.
     agv_ids : sequence of str
     validity : float
-        The movement authorities' validity (s): the new owner commands an AGV only once the
-        old owner's last authority has expired.
+        The movement authorities' validity (s).
     state_file : path, optional
         Where the ownership is kept (JSON, written atomically on every change); None: nowhere.
+    wait_for_expiry : bool
+        If True, the new owner commands an AGV only once the old owner's last authority has
+        expired (the protocol's conservative default, `RegionSide`), at the cost of a stop at
+        every hand-over. Default False: it commands from the release on, which is safe here
+        because every region grants against the *envelopes* of the AGVs it does not command
+        (`LiveFleet.claims`): an authority the old owner granted, still valid and even unknown
+        to the new owner, keeps ``min_separation`` from everything the new owner grants its
+        other AGVs, and the vehicle takes only the newest authority (the new owner's answer a
+        newer state). Never two commanders either way: the old owner stops at the accept,
+        before it sends the release.
 
     Raises
     ------
@@ -94,7 +103,7 @@ class RegionControl:
     """
 
     def __init__(self, layout, partition: Partition, region: int, agv_ids, validity: float,
-                 state_file=None):
+                 state_file=None, wait_for_expiry: bool = False):
         if not 0 <= int(region) < partition.k:
             raise ValueError(f"region {region!r}: give 0 to {partition.k - 1} ({partition.k} regions)")
         self.layout = layout
@@ -102,7 +111,8 @@ class RegionControl:
         self.region = int(region)
         self.name = region_name(region)
         self.ids = list(agv_ids)
-        self.side = RegionSide(self.name, validity)
+        # RegionSide's validity only sets when a new owner may start: t_last + validity.
+        self.side = RegionSide(self.name, validity if wait_for_expiry else 0.0)
         self.path = Path(state_file) if state_file else None
         self.started = False
         self.resumed = False
