@@ -38,6 +38,7 @@ def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(
         state("a1", "spur0_1w", 2.5, t)
         node.step()
         assert not node.fleet.started and "a0" in node.start_reason and not sent
+        assert node.status()["started"] is False  # the status before the start (the method not reset)
         state("a0", "spur0_1e", 2.5, t + 0.05)  # docked at r0_1e
         node.on_assignments(String(data=json.dumps(
             {"seq": 1, "agvs": {"a0": {"order": "o1", "pick": "r1_1w", "drop": "dock2", "stage": "to_pick"},

@@ -64,13 +64,15 @@ parameters (read at start-up):
                               controller before using its own snapshot (default 5)
   handover_drop     double    TESTS ONLY: drop this share of the received hand-over messages
                               (default 0)
+  hear_authorities  bool      regions: also record the authorities the other regions grant
+                              (default false: their AGVs claim their envelopes)
 
 With regions > 1 every region runs the controller on every AGV's state and grants
 authorities only to the AGVs it owns, against the envelopes of the others; an AGV leaving
 the region is handed over (offer, accept, release) on /fleet/handover.
 
-topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /agv/<id>/cmd,
-/fleet/handover, /fleet/replica_request, /fleet/replica); publishes /agv/<id>/cmd,
+topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /fleet/handover,
+/fleet/replica_request, /fleet/replica; /agv/<id>/cmd with hear_authorities); publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
 """
 
@@ -115,6 +117,9 @@ class TrafficNode(Node):
                                    lo=0.0, hi=600.0)
         self.handover_drop = declare(self, "handover_drop", 0.0, "TESTS ONLY: share of received hand-over "
                                      "messages dropped", lo=0.0, hi=1.0)
+        self.hear_authorities = declare(self, "hear_authorities", False, "regions: record the authorities "
+                                        "the other regions grant (tighter claims for ~1 round trip after a "
+                                        "hand-over, 10 Hz per AGV more callbacks)")
         refuse_changes(self)
         self.agv_ids = [topics.check_agv_id(i) for i in ids]
         if len(set(self.agv_ids)) != len(self.agv_ids):
@@ -159,11 +164,13 @@ class TrafficNode(Node):
                                      lambda m, i=i: self.on_state(i, m), QOS["sensor"])
         self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
         if self.region is not None:
-            # Every region hears every authority granted (its ledgers know the AGVs it takes over),
-            # the hand-over messages, and replica requests and answers.
-            for i in self.agv_ids:
-                self.create_subscription(JointState, topics.command_topic(i),
-                                         lambda m, i=i: self.on_authority(i, m), QOS["command_queue"])
+            # Every region hears every AGV's state (above), the hand-over messages, and replica
+            # requests and answers. Not the others' authorities: an AGV it does not command
+            # claims its envelope (LiveFleet.claims), which covers any authority granted to it.
+            if self.hear_authorities:
+                for i in self.agv_ids:
+                    self.create_subscription(JointState, topics.command_topic(i),
+                                             lambda m, i=i: self.on_authority(i, m), QOS["command_queue"])
             self.handover_pub = self.create_publisher(String, topics.FLEET_HANDOVER, QOS["handover"])
             self.create_subscription(String, topics.FLEET_HANDOVER, self.on_handover, QOS["handover"])
             self.replica_pub = self.create_publisher(String, topics.FLEET_REPLICA, QOS["handover"])
@@ -479,7 +486,7 @@ class TrafficNode(Node):
                 "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
-                "method": self.fleet.statistics()}
+                "method": self.fleet.statistics() if self.fleet.started else {}}
 
     def publish_status(self) -> None:
         self.status_pub.publish(String(data=json.dumps(self.status())))
