@@ -111,3 +111,54 @@ def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_restarted_traffic_node_resumes_from_its_snapshot_with_agvs_away_from_stations(ros_env, tmp_path):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    params = [Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+              Parameter("state_file", value=str(tmp_path / "traffic.json"))]
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        def make():
+            n = TrafficNode(context=ctx, parameter_overrides=params)
+            sent = []
+            for i, pub in n.cmd_pubs.items():
+                pub.publish = lambda msg, i=i: sent.append((i, msg))
+            return n, sent
+
+        def state(n, i, edge, pos, t):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+            m.name, m.position, m.velocity, m.effort = [edge], [pos], [0.0], [0.0]
+            n.on_state(i, m)
+
+        node, sent = make()
+        assert node.resume is None  # no snapshot yet: a fresh start, every AGV docked
+        t = node.clock()
+        state(node, "a0", "spur0_1e", 2.5, t)
+        state(node, "a1", "spur0_1w", 2.5, t)
+        node.step()
+        assert node.fleet.started
+        node.save_snapshot()
+        node.destroy_node()
+        # Restarted while a0 is in mid-spur: it resumes from the snapshot, not waiting for a dock.
+        node, sent = make()
+        assert node.resume is not None
+        t = node.clock()
+        state(node, "a0", "spur0_1e", 1.0, t)
+        state(node, "a1", "spur0_1w", 2.5, t)
+        node.step()
+        assert node.resume is None and node.fleet.started and node.start_reason is None
+        assert {i for i, _ in sent} == {"a0", "a1"}
+        assert node.status()["started"] is True
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
