@@ -109,9 +109,10 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
 
         restarted = traffic(1)
         restarted.wait_for_log("resumed from", 30.0)
+        # It took back exactly what its state file said when it was killed.
+        assert f"(owns {', '.join(sorted(theirs))})" in restarted.log_tail(60), restarted.log_tail(60)
         wait_until(lambda: (regions().get("1") or {}).get("resumed") and (regions().get("1") or {}).get("started"),
                    30.0, "region 1 to report its resume", lambda: str(regions().get("1")), check=check)
-        assert set(regions()["1"]["owned"]) >= theirs - set(regions()["0"].get("owned", {}))
         wait_until(lambda: any((monitor.states[a].edge, monitor.states[a].position) != stopped[a] for a in theirs),
                    40.0, f"region 1's AGVs {sorted(theirs)} to move again", check=check)
 

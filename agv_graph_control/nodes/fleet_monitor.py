@@ -71,7 +71,9 @@ class FleetMonitor(Node):
                                      QOS["sensor"])
             self.create_subscription(String, topics.status_topic(a), lambda m, a=a: self._on_status(a, m),
                                      QOS["latched"])
-        self.create_subscription(String, topics.FLEET_STATUS, self._on_traffic, QOS["latched"])
+        # A deep queue: with one supervisor per region several publishers share the topic, and a
+        # depth of 1 would let one region's status overwrite another's before it is read.
+        self.create_subscription(String, topics.FLEET_STATUS, self._on_traffic, QOS["event"])
         self.create_subscription(String, topics.FLEET_ORDER_STATUS, self._on_orders, QOS["latched"])
         self.create_subscription(String, topics.FLEET_ORDER_REPLY, self._on_reply, QOS["event"])
         self.create_subscription(String, topics.FLEET_PROGRESS, self._on_progress, QOS["event"])
