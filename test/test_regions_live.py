@@ -221,3 +221,32 @@ def test_a_region_state_file_of_another_region_is_refused(tmp_path):
     assert c.load() and c.side.owned == a.side.owned
     with pytest.raises(ValueError, match="give 0 to 1"):
         RegionControl(lay, part, 2, ids, 0.5)
+
+
+def test_an_agv_that_comes_back_before_the_ack_has_one_owner_and_one_commander():
+    # A hands x to B, B's ack is lost; x comes back: B offers it to A, which takes it at a higher
+    # epoch while its own release is still unacknowledged. A must command x again, and a late copy
+    # of A's old release must not give x back to B.
+    from agv_graph_control.control.handover import Message, RegionSide
+
+    a, b = RegionSide("A", 0.0), RegionSide("B", 0.0)
+    a.take_initial("x")
+    a.offer("x", "B")
+    (_, offer1), = a.outbox(0.0)
+    (_, accept1), = b.receive(offer1, 0.1)
+    (_, release1), = a.receive(accept1, 0.2)
+    b.receive(release1, 0.3)            # B owns x at epoch 1; its ack is lost
+    assert owner("x", [a, b]) == "B" and b.commands("x", 0.3) and not a.commands("x", 0.3)
+    b.offer("x", "A")
+    (_, offer2), = b.outbox(1.0)
+    (_, accept2), = a.receive(offer2, 1.1)
+    (_, release2), = b.receive(accept2, 1.2)
+    (_, ack2), = a.receive(release2, 1.3)
+    b.receive(ack2, 1.4)
+    assert owner("x", [a, b]) == "A" and a.commands("x", 1.4) and not b.commands("x", 1.4)
+    assert a.outbox(1.5) == [] and "x" not in b.owned
+    # The late copy of A's first release reaches B: acknowledged, not taken.
+    assert b.receive(release1, 1.6) == [("A", Message("ack", "x", release1.epoch, "B"))]
+    assert "x" not in b.owned and a.commands("x", 1.6)
+    a.receive(Message("ack", "x", release1.epoch, "B"), 1.7)
+    assert owner("x", [a, b]) == "A" and a.commands("x", 1.7)

@@ -521,7 +521,8 @@ class LiveFleet:
                 "dwelling": bool(self.dwelling[k])}
 
     def statistics(self) -> dict:
-        return dict(self.method.statistics())
+        """The method's counters; empty until `start` (the method is reset only there)."""
+        return dict(self.method.statistics()) if self.started else {}
 
 
 def ball(graph, edge: str, position: float, radius: float) -> list:

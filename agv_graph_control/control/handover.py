@@ -118,17 +118,24 @@ class RegionSide:
                 return [(to, Message("release", a, e, self.name, self.releasing[a][2]))]
             return []
         if m.kind == "release":
-            if self.owned.get(a, -1) < m.epoch:
+            # Taken only above every epoch this side held or offered: a late copy of a release
+            # for an AGV this side has since handed on (at a higher epoch) is acknowledged only.
+            if self.owned.get(a, -1) < m.epoch and self.tried.get(a, -1) < m.epoch:
                 self.owned[a] = m.epoch
                 self.start_at[a] = m.t + self.validity
                 self.accepting.pop(a, None)
+                # A hand-over of its own still unacknowledged (the AGV came back before the ack):
+                # superseded by this higher epoch.
+                self.releasing.pop(a, None)
+                self.offering.pop(a, None)
             return [(m.sender, Message("ack", a, m.epoch, self.name))]
         if m.kind == "ack":
             r = self.releasing.get(a)
             if r is not None and r[1] == m.epoch:
                 del self.releasing[a]
-                del self.owned[a]
-                self.start_at.pop(a, None)
+                if self.owned.get(a, -1) < m.epoch:
+                    del self.owned[a]
+                    self.start_at.pop(a, None)
             return []
         raise ValueError(f"unknown message kind {m.kind!r}")
 

@@ -1,7 +1,8 @@
 """The fault campaign: every mode under every fault of `agv_graph_control.faults.FAULTS`, measured.
 
-Each run of a cell: ``agv run`` starts the system (vehicles and supervisor, remapped through a
-`fault_relay` process started here), this process watches the vehicles' own stamped
+Each run of a cell: the runner (`agv_graph_control.nodes.runner`, as a process: what ``agv run``
+runs) starts the system (vehicles and supervisor, remapped through a `fault_relay` process
+started here), this process watches the vehicles' own stamped
 states (``/agv/<id>/state_raw``, before the relay: the true positions), the supervisor's
 stops, the vehicles' statuses and the docking events, applies the fault once the system
 docks, and summarizes the run (`agv_graph_control.faults.run_metrics`). ``agv bench
@@ -26,7 +27,8 @@ from std_msgs.msg import String
 
 from agv_graph_control import faults as fm
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS
+from agv_graph_control.control.stamped_state import StateError
+from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: Modes of the campaign: the supervisor parameters of each (as in the bundled demo configs).
 MODES = {
@@ -91,7 +93,7 @@ def cell_config(mode: str) -> str:
 
 
 def remap_args(ids=AGV_IDS) -> list:
-    """``agv run --remap`` rules that put the relay between the supervisor and the vehicles."""
+    """The runner's ``--remap`` rules (as ``agv run``'s) that put the relay between the supervisor and the vehicles."""
     out = []
     for agv in ids:
         out += ["--remap", f"supervisor:{topics.command_topic(agv)}:={topics.command_topic(agv)}_raw",
@@ -163,12 +165,12 @@ class _Watch:
         self.goal_pub = self.node.create_publisher(String, "/agv/nav_goal", QOS["latched"])
 
     def on_state(self, agv, msg) -> None:
-        if len(msg.name) != 1 or len(msg.position) != 1:
+        try:
+            st = state_from_message(agv, msg)  # unchecked: the true positions, as sent
+        except StateError:
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 - self.offset
-        vel = float(msg.velocity[0]) if msg.velocity else 0.0
-        self.states[agv].append((stamp, msg.name[0], float(msg.position[0]), vel))
-        self.last_state[agv] = (time.monotonic(), msg.name[0], float(msg.position[0]), vel)
+        self.states[agv].append((st.stamp - self.offset, st.edge, st.position, st.velocity))
+        self.last_state[agv] = (time.monotonic(), st.edge, st.position, st.velocity)
 
     def _json(self, msg):
         try:
@@ -303,9 +305,8 @@ def run_cell(mode: str, fault: fm.Fault, workdir: Path, log=print) -> dict:
                               "-p", f"agv_ids:={json.dumps(list(ids))}"], stdout=subprocess.DEVNULL,
                              stderr=open(workdir / f"relay-{mode}-{fault.name}.log", "w"),
                              stdin=subprocess.DEVNULL, start_new_session=True)
-    runner = subprocess.Popen([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),
-                               "--no-monitor", "--json", "--duration", "300", "--log-dir", str(logs),
-                               *remap_args(ids)],
+    runner = subprocess.Popen([sys.executable, "-m", "agv_graph_control.nodes.runner", str(cfg),
+                               "--duration", "300", "--log-dir", str(logs), *remap_args(ids)],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                               start_new_session=True, text=True)
     kids = {}
