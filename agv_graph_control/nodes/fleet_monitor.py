@@ -26,6 +26,10 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
 
 
+#: A region's status older than this (s) is not used for the ownership checks.
+STATUS_FRESH = 1.5
+
+
 class FleetMonitor(Node):
     """Watch a fleet on the documented topics (docs/ros.md, "The fleet").
 
@@ -58,6 +62,7 @@ class FleetMonitor(Node):
         # Region supervisors: the latest status of each, and the checks of ownership made on
         # every one received (an AGV commanded by two regions at once, or owned by none).
         self.regions: dict = {}
+        self._region_seen: dict = {}
         self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}}
         self.orders: dict | None = None
         self.replies: list = []
@@ -130,6 +135,7 @@ class FleetMonitor(Node):
                 self.traffic = d
                 return
             self.regions[int(d["region"])] = d
+            self._region_seen[int(d["region"])] = time.monotonic()
             k = int(d.get("regions", 1))
             merged = dict(self.regions.get(0) or d)
             merged["started"] = len(self.regions) >= k and all(x.get("started") for x in self.regions.values())
@@ -140,10 +146,18 @@ class FleetMonitor(Node):
 
     def _check_ownership(self) -> None:
         """On the latest status of every region: no AGV commanded by two, every AGV owned (the
-        owner: the region holding it at the highest epoch, `control.handover.owner`)."""
+        owner: the region holding it at the highest epoch, `control.handover.owner`).
+
+        Only when every region's status is recent (at most `STATUS_FRESH` s old, statuses come at
+        2 Hz): a killed region's last status is stale, and a restarted one's may reach this
+        monitor after the other region heard from it (its writer is discovered anew).
+        """
         o = self.ownership
+        t = time.monotonic()
+        if any(t - seen > STATUS_FRESH for seen in self._region_seen.values()):
+            return
         o["checks"] += 1
-        now = round(time.monotonic(), 3)
+        now = round(t, 3)
         by = {}
         best = {}
         for r, d in self.regions.items():
@@ -157,7 +171,8 @@ class FleetMonitor(Node):
                 o["two_commanders"].append((now, a, rs))
         for a in self.agv_ids:
             if a not in best:
-                o["no_owner"].append((now, a))
+                o["no_owner"].append((now, a, {r: (d.get("owned"), d.get("started"), d.get("resumed"))
+                                               for r, d in self.regions.items()}))
             else:
                 o["owners"].setdefault(a, [])
                 if not o["owners"][a] or o["owners"][a][-1] != best[a][1]:
