@@ -301,6 +301,20 @@ class TrafficSettings(NodeSettings):
                                 "state it answers", "s", 1e-3, 60.0)
     state_timeout: float = parameter(LiveSettings.state_timeout, "an older state is not answered (its AGV "
                                      "is not commanded)", "s", 1e-3, 3600.0)
+    regions: int = parameter(1, "regions of the layout, one traffic supervisor each (1: the whole layout)",
+                             "", 1, 1000)
+    region: int = parameter(0, "this supervisor's region, 0 to `regions` - 1", "", 0, 999)
+    partition: tuple = parameter((), "an explicit partition: VERTEX=REGION for every vertex; empty: computed "
+                                 "(`control.regions.partition`)")
+    state_file: str = parameter("", "where the region's ownership and a snapshot of the controller are kept, "
+                                "to resume after a restart; empty: nowhere")
+    resume_wait: float = parameter(5.0, "on a resume, how long to wait for another region's replica of the "
+                                   "controller before using its own snapshot", "s", 0.0, 600.0)
+    handover_drop: float = parameter(0.0, "TESTS ONLY: share of the received hand-over messages dropped", "",
+                                     0.0, 1.0)
+    hear_authorities: bool = parameter(False, "regions: also record the authorities the other regions grant "
+                                       "(tighter claims for about a round trip after a hand-over; false: their "
+                                       "AGVs claim their envelopes)")
 
 
 @dataclass(frozen=True)

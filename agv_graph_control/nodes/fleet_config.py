@@ -24,6 +24,7 @@ writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.pla
       validity: 0.5
       vehicle_rate: 20.0
       vehicles_per_process: 4
+      regions: 1              # traffic supervisors, one per region (or a list of vertex-name lists)
     orders:
       stream: random:1        # generated orders ('' for none)
       in_flight: 8            # generated orders kept queued or active
@@ -51,7 +52,7 @@ FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettin
                       "deceleration", "dwell", "control_rate", "validity")},
                   "vehicle_rate": 20.0, "vehicles_per_process": 1,
                   "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
-                  "state_timeout": TrafficSettings.state_timeout}
+                  "state_timeout": TrafficSettings.state_timeout, "regions": 1}
 ORDER_DEFAULTS = {"stream": DispatcherSettings.stream, "in_flight": DispatcherSettings.in_flight, "list": [],
                   "agv_timeout": DispatcherSettings.agv_timeout}
 RUN_DEFAULTS = {"duration": None}
@@ -116,7 +117,7 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     run = _section(data, "run", RUN_DEFAULTS, where)
     fleet.update({k: v for k, v in (overrides or {}).items() if v is not None})
     for k, v in fleet.items():
-        if k in ("graph", "method", "agvs"):
+        if k in ("graph", "method", "agvs", "regions"):
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise FleetConfigError(f"{where}: fleet.{k} = {v!r}: give a non-negative number")
@@ -128,6 +129,7 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         layout = FleetLayout(graph)
     except (OSError, ValueError) as exc:
         raise FleetConfigError(f"{where}: graph {fleet['graph']!r}: {exc}") from None
+    fleet["partition"] = _regions(fleet["regions"], layout, where)
     agvs = fleet["agvs"]
     if isinstance(agvs, list):
         ids = [str(a) for a in agvs]
@@ -172,3 +174,23 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     starts = start_stations(layout, len(ids), int(fleet["seed"]))
     return {"fleet": fleet, "orders": orders, "run": run, "ids": ids, "config": str(path),
             "starts": [layout.station_names[s] for s in starts], "layout": layout.name}
+
+
+def _regions(value, layout, where: str) -> list | None:
+    """Check ``fleet.regions``: a number of regions (computed) or a list of vertex-name lists; the
+    partition as lists of vertex names (None for one region)."""
+    from agv_graph_control.control.regions import explicit_partition, partition
+
+    try:
+        if isinstance(value, list):
+            p = explicit_partition(layout, value)
+        elif isinstance(value, int) and not isinstance(value, bool):
+            p = partition(layout, value)
+        else:
+            raise ValueError("give a number of regions or a list of regions, each a list of vertex names")
+    except ValueError as exc:
+        raise FleetConfigError(f"{where}: fleet.regions: {exc}") from None
+    if p.k == 1:
+        return None
+    return [[layout.vertex_names[v] for v in range(layout.n_vertices) if p.vertex_region[v] == r]
+            for r in range(p.k)]

@@ -26,6 +26,10 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
 
 
+#: A region's status older than this (s) is not used for the ownership checks.
+STATUS_FRESH = 1.5
+
+
 class FleetMonitor(Node):
     """Watch a fleet on the documented topics (docs/ros.md, "The fleet").
 
@@ -55,6 +59,11 @@ class FleetMonitor(Node):
         self._stop_last: dict = {a: 0 for a in self.agv_ids}
         self.vehicle_status: dict = {}
         self.traffic: dict | None = None
+        # Region supervisors: the latest status of each, and the checks of ownership made on
+        # every one received (an AGV commanded by two regions at once, or owned by none).
+        self.regions: dict = {}
+        self._region_seen: dict = {}
+        self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}}
         self.orders: dict | None = None
         self.replies: list = []
         self.progress: list = []
@@ -67,7 +76,9 @@ class FleetMonitor(Node):
                                      QOS["sensor"])
             self.create_subscription(String, topics.status_topic(a), lambda m, a=a: self._on_status(a, m),
                                      QOS["latched"])
-        self.create_subscription(String, topics.FLEET_STATUS, self._on_traffic, QOS["latched"])
+        # A deep queue: with one supervisor per region several publishers share the topic, and a
+        # depth of 1 would let one region's status overwrite another's before it is read.
+        self.create_subscription(String, topics.FLEET_STATUS, self._on_traffic, QOS["event"])
         self.create_subscription(String, topics.FLEET_ORDER_STATUS, self._on_orders, QOS["latched"])
         self.create_subscription(String, topics.FLEET_ORDER_REPLY, self._on_reply, QOS["event"])
         self.create_subscription(String, topics.FLEET_PROGRESS, self._on_progress, QOS["event"])
@@ -120,7 +131,52 @@ class FleetMonitor(Node):
         except ValueError:
             return
         with self._lock:
-            self.traffic = d
+            if not isinstance(d, dict) or d.get("region") is None:
+                self.traffic = d
+                return
+            self.regions[int(d["region"])] = d
+            self._region_seen[int(d["region"])] = time.monotonic()
+            k = int(d.get("regions", 1))
+            merged = dict(self.regions.get(0) or d)
+            merged["started"] = len(self.regions) >= k and all(x.get("started") for x in self.regions.values())
+            merged["regions"] = {str(r): x for r, x in sorted(self.regions.items())}
+            self.traffic = merged
+            if merged["started"]:
+                self._check_ownership()
+
+    def _check_ownership(self) -> None:
+        """On the latest status of every region: no AGV commanded by two, every AGV owned (the
+        owner: the region holding it at the highest epoch, `control.handover.owner`).
+
+        Only when every region's status is recent (at most `STATUS_FRESH` s old, statuses come at
+        2 Hz): a killed region's last status is stale, and a restarted one's may reach this
+        monitor after the other region heard from it (its writer is discovered anew).
+        """
+        o = self.ownership
+        t = time.monotonic()
+        if any(t - seen > STATUS_FRESH for seen in self._region_seen.values()):
+            return
+        o["checks"] += 1
+        now = round(t, 3)
+        by = {}
+        best = {}
+        for r, d in self.regions.items():
+            for a in d.get("commanding", []):
+                by.setdefault(a, []).append(r)
+            for a, e in (d.get("owned") or {}).items():
+                if a not in best or e > best[a][0]:
+                    best[a] = (e, r)
+        for a, rs in by.items():
+            if len(rs) > 1:
+                o["two_commanders"].append((now, a, rs))
+        for a in self.agv_ids:
+            if a not in best:
+                o["no_owner"].append((now, a, {r: (d.get("owned"), d.get("started"), d.get("resumed"))
+                                               for r, d in self.regions.items()}))
+            else:
+                o["owners"].setdefault(a, [])
+                if not o["owners"][a] or o["owners"][a][-1] != best[a][1]:
+                    o["owners"][a].append(best[a][1])
 
     def _on_orders(self, msg: String) -> None:
         try:
@@ -163,6 +219,8 @@ class FleetMonitor(Node):
                     "orders_failed": int(counts.get("failed", 0)),
                     "orders_refused": int(orders.get("refused", 0) or 0),
                     "traffic": self.traffic, "states": self.state_count,
+                    "ownership": {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
+                                  for k, v in self.ownership.items()},
                     "agvs_seen": sorted(self.states)}
 
     def order_list(self) -> list:

@@ -1,11 +1,15 @@
-"""The ``traffic`` node: the fleet traffic supervisor (one region: the whole layout)."""
+"""The ``traffic`` node: the fleet traffic supervisor (the whole layout, or one region of it)."""
 
 from __future__ import annotations
 
+import base64
 import collections
 import json
+import os
 import sys
 import time
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -17,12 +21,14 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
+from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists
+from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
 from agv_graph_control.control.settings import TrafficSettings, help_text
 from agv_graph_control.control.stamped_state import StateError
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, held_authority, main_for,
-                                            refuse_changes, state_from_message)
+                                            refuse_changes, stamp_seconds, state_from_message)
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -38,7 +44,12 @@ usage: traffic [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
 %s
 
-topics: subscribes /agv/<id>/state, /fleet/assignments; publishes /agv/<id>/cmd,
+With regions > 1 every region runs the controller on every AGV's state and grants
+authorities only to the AGVs it owns, against the envelopes of the others; an AGV leaving
+the region is handed over (offer, accept, release) on /fleet/handover.
+
+topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /fleet/handover,
+/fleet/replica_request, /fleet/replica; /agv/<id>/cmd with hear_authorities); publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
 """
 
@@ -74,6 +85,20 @@ class TrafficNode(Node):
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
+        self.region = None   # RegionControl when regions > 1
+        k, region, groups, validity = st.regions, st.region, st.partition, st.validity
+        self.resume_wait, self.handover_drop, self.hear_authorities = (st.resume_wait, st.handover_drop,
+                                                                       st.hear_authorities)
+        self.state_file = Path(st.state_file) if st.state_file else None
+        self.resume = None   # while resuming: {"since": mono, "asked": mono, "replica": bytes | None}
+        self.replicas_sent = 0
+        self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
+        self.handover_dropped = 0
+        self.handover_refused = 0
+        if k > 1 or groups:
+            self.region = self._region_control(int(k), int(region), groups, validity)
+        elif region != 0:
+            raise ValueError(f"region {region}: with regions = 1 the only region is 0")
         self.latest = {i: None for i in self.agv_ids}   # id -> (StampedState, held, header stamp, mono)
         self.last_seen = {i: None for i in self.agv_ids}
         self.refused_states = 0
@@ -93,6 +118,29 @@ class TrafficNode(Node):
             self.create_subscription(JointState, topics.state_topic(i),
                                      lambda m, i=i: self.on_state(i, m), QOS["sensor"])
         self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
+        if self.region is not None:
+            # Every region hears every AGV's state (above), the hand-over messages, and replica
+            # requests and answers. Not the others' authorities: an AGV it does not command
+            # claims its envelope (LiveFleet.claims), which covers any authority granted to it.
+            if self.hear_authorities:
+                for i in self.agv_ids:
+                    self.create_subscription(JointState, topics.command_topic(i),
+                                             lambda m, i=i: self.on_authority(i, m), QOS["command_queue"])
+            self.handover_pub = self.create_publisher(String, topics.FLEET_HANDOVER, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_HANDOVER, self.on_handover, QOS["handover"])
+            self.replica_pub = self.create_publisher(String, topics.FLEET_REPLICA, QOS["handover"])
+            self.replica_request_pub = self.create_publisher(String, topics.FLEET_REPLICA_REQUEST, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_REPLICA, self.on_replica, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_REPLICA_REQUEST, self.on_replica_request,
+                                     QOS["handover"])
+            if self.region.load():
+                self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+                self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
+                                       f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'})")
+        elif self.state_file is not None and self._snapshot_path().exists():
+            self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+        if self.state_file is not None:
+            self.create_timer(1.0, self.save_snapshot)
         self.progress_pub = self.create_publisher(String, topics.FLEET_PROGRESS, QOS["event"])
         self.status_pub = self.create_publisher(String, topics.FLEET_STATUS, QOS["latched"])
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QOS["diagnostics"])
@@ -102,9 +150,34 @@ class TrafficNode(Node):
         self.create_timer(0.5, self.publish_markers)
         self.create_timer(0.5, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
+        where = "" if self.region is None else (f", region {self.region.region} of {self.region.partition.k} "
+                                                  f"({int(np.sum(self.region.partition.vertex_region == self.region.region))} vertices)")
         self.get_logger().info(f"traffic: {len(self.agv_ids)} AGVs on {self.graph.name or st.graph}, method "
                                f"{st.method}, separation {st.separation:g} m (authorities {st.min_separation:g} m), "
-                               f"{self.rate:g} Hz")
+                               f"{self.rate:g} Hz{where}")
+
+    def _region_control(self, k: int, region: int, groups, validity: float) -> RegionControl:
+        from agv_graph_control.control.regions import explicit_partition, partition
+
+        lay = self.fleet.layout
+        if groups:
+            table: dict = {}
+            for entry in groups:
+                name, sep_, r = str(entry).rpartition("=")
+                if not sep_ or not r.strip().isdigit():
+                    raise ValueError(f"partition entry {entry!r}: write VERTEX=REGION (REGION a number)")
+                table.setdefault(int(r), []).append(name)
+            if sorted(table) != list(range(len(table))):
+                raise ValueError(f"partition: regions {sorted(table)}; number them 0 to {len(table) - 1}")
+            if len(table) != k:
+                raise ValueError(f"partition has {len(table)} regions but regions = {k}: give the same number")
+            part = explicit_partition(lay, [table[r] for r in range(k)])
+        else:
+            part = partition(lay, k)
+        return RegionControl(lay, part, region, self.agv_ids, validity, self.state_file)
+
+    def _snapshot_path(self) -> Path:
+        return self.state_file.with_name(self.state_file.name + ".fleet")
 
     def clock(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -124,6 +197,117 @@ class TrafficNode(Node):
         held = held_authority(msg)
         self.latest[agv_id] = (st, held, msg.header.stamp, time.perf_counter())
         self.last_seen[agv_id] = time.time()
+
+    def on_authority(self, agv_id: str, msg: JointState) -> None:
+        """An authority granted to ``agv_id`` (by any region): into the ledger."""
+        try:
+            a = authority_from_lists(msg.name, msg.position, msg.effort, stamp_seconds(msg.header.stamp),
+                                     self.graph)
+        except AuthorityError:
+            return  # the vehicle refuses it as well
+        self.fleet.record(agv_id, a)
+        self.last_authority[agv_id] = a
+
+    def _plain_states(self) -> dict:
+        return {i: v[0] for i, v in self.latest.items() if v is not None}
+
+    def _send(self, messages) -> None:
+        for to, m in messages:
+            self.handover_pub.publish(String(data=encode(to, m)))
+
+    def on_handover(self, msg: String) -> None:
+        try:
+            to, m = decode(msg.data)
+        except HandoverMessageError as exc:
+            self.handover_refused += 1
+            if self._due("handover", 1.0):
+                self.get_logger().warning(f"refused hand-over message {msg.data[:80]!r}: {exc}")
+            return
+        if to != self.region.name or self.resume is not None:
+            return
+        if self.handover_drop > 0.0 and self._rng.random() < self.handover_drop:
+            self.handover_dropped += 1
+            return
+        side = self.region.side
+        before, was = dict(side.owned), (dict(side.offering), dict(side.releasing))
+        answers = self.region.receive(to, m, self.clock(), self._plain_states())  # state file written
+        # The status first, the answers after: a release's ack reaches the old owner (which then
+        # reports the AGV gone) only after this region has reported it taken.
+        if (dict(side.offering), dict(side.releasing), dict(side.owned)) != (*was, before):
+            self.publish_status()
+        self._send(answers)
+        if self.region.side.owned != before:
+            got = set(self.region.side.owned) - set(before)
+            gone = set(before) - set(self.region.side.owned)
+            self.get_logger().info(f"region {self.region.name}: "
+                                   + ", ".join([f"took {a} (epoch {self.region.side.owned[a]})" for a in sorted(got)]
+                                               + [f"handed {a} over" for a in sorted(gone)]))
+
+    def on_replica_request(self, msg: String) -> None:
+        try:
+            who = str(json.loads(msg.data)["from"])
+        except (ValueError, KeyError, TypeError):
+            return
+        if who == self.region.name or self.resume is not None or not self.fleet.started:
+            return
+        data = base64.b64encode(self.fleet.snapshot()).decode("ascii")
+        self.replica_pub.publish(String(data=json.dumps({"to": who, "from": self.region.name, "data": data})))
+        self.replicas_sent += 1
+
+    def on_replica(self, msg: String) -> None:
+        if self.resume is None:
+            return
+        try:
+            d = json.loads(msg.data)
+            if d.get("to") != self.region.name:
+                return
+            self.resume["replica"] = base64.b64decode(d["data"])
+            self.resume["replica_from"] = str(d.get("from"))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.get_logger().warning(f"refused a replica: {exc}")
+
+    def save_snapshot(self) -> None:
+        """Keep a snapshot of the controller next to the state file (1 Hz, atomically)."""
+        if not self.fleet.started or self.resume is not None:
+            return
+        path = self._snapshot_path()
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "wb") as f:
+                f.write(self.fleet.snapshot())
+            os.replace(tmp, path)
+        except OSError as exc:
+            if self._due("snapshot", 10.0):
+                self.get_logger().error(f"cannot write the snapshot {path}: {exc}")
+
+    def _try_resume(self, now: float, states) -> str | None:
+        """Resume a restarted supervisor: a replica from a running region, else its own snapshot.
+        None once resumed, else why not yet."""
+        missing = [a for a in self.agv_ids if a not in states]
+        if missing:
+            return f"resuming: waiting for the states of {', '.join(missing)}"
+        r = self.resume
+        mono = time.monotonic()
+        data, source = r["replica"], f"the replica of region {r.get('replica_from')}"
+        if data is None and self.region is not None and mono - r["since"] < self.resume_wait:
+            if r["asked"] is None or mono - r["asked"] >= 0.5:
+                self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name})))
+                r["asked"] = mono
+            return "resuming: waiting for another region's replica of the controller"
+        if data is None:
+            path = self._snapshot_path()
+            try:
+                data, source = path.read_bytes(), f"its own snapshot {path}"
+            except OSError:
+                data = None
+        if data is None:
+            raise FleetStartError("no replica and no snapshot to resume from: delete the state file and start "
+                                  "with every AGV docked")
+        self.fleet.restore(data)
+        self.resume = None
+        self.get_logger().info(f"resumed from {source} without waiting for docked AGVs")
+        return None
 
     def on_assignments(self, msg: String) -> None:
         try:
@@ -154,6 +338,17 @@ class TrafficNode(Node):
         self._last_step = mono
         states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
         now = self.clock()
+        if self.resume is not None:
+            try:
+                why = self._try_resume(now, states)
+            except (FleetStartError, ValueError) as exc:
+                why = str(exc)
+            if why is not None:
+                self.start_reason = why
+                if self._due("start", 5.0):
+                    self.get_logger().info(f"not started: {why}")
+                return
+            self.start_reason = None
         if not self.fleet.started:
             why = self.fleet.start_refusal(states)
             if why is None:
@@ -167,13 +362,27 @@ class TrafficNode(Node):
                     self.get_logger().info(f"not started: {why}")
                 return
             self.start_reason = None
+            if self.region is not None and not self.region.started:
+                self.region.start(self._plain_states())
+                self.get_logger().info(f"region {self.region.name} takes "
+                                       f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'}")
             self.get_logger().info("every AGV docked at its own station: the fleet starts")
+        commanded = None
+        if self.region is not None:
+            if len(states) < len(self.agv_ids):
+                return  # a state missing since the resume: no step without every AGV's
+            before = dict(self.region.side.owned)
+            self._send(self.region.plan(now, self._plain_states()) + self.region.outbox(now))
+            commanded = self.region.commanded(now)
+            if self.region.side.owned != before or self.region.side.offering != getattr(self, "_offering", None):
+                self._offering = dict(self.region.side.offering)
+                self.publish_status()
         try:
             self._apply(self.assignments)
         except (ValueError, KeyError, TypeError, AttributeError, LayoutError):
             pass  # reported when it arrived
         try:
-            result = self.fleet.step(now, states)
+            result = self.fleet.step(now, states, commanded=commanded)
         except Exception as exc:  # a bug of the method: no command this step, the vehicles stop on
             # their authorities; keep running and say so (a dead supervisor would say less)
             self.step_errors += 1
@@ -191,7 +400,11 @@ class TrafficNode(Node):
         t_pub = time.perf_counter()
         for g in result.grants:
             self._latency.append(t_pub - self.latest[g.agv_id][3])
+        if self.region is not None:
+            self.region.note_commands([g.agv_id for g in result.grants], now)
         for ev in result.events:
+            if self.region is not None and ev["agv"] not in self.region.side.owned:
+                continue  # the owner's replica reports it
             self.events += 1
             self.progress_pub.publish(String(data=json.dumps(ev)))
         self._step_times.append(time.perf_counter() - mono)
@@ -218,23 +431,30 @@ class TrafficNode(Node):
                          velocity=round(v[0].velocity, 4), state_age=round(now - v[0].stamp, 3))
             d["last_seen"] = self.last_seen[i]
             agvs[i] = d
-        return {"started": self.fleet.started, "reason": self.start_reason, "steps": self.fleet.steps,
+        extra = {}
+        if self.region is not None:
+            extra = self.region.status(now)
+            extra.update(handover_dropped=self.handover_dropped, handover_refused=self.handover_refused,
+                         replicas_sent=self.replicas_sent, node=self.get_name())
+        return {**extra, "started": self.fleet.started and self.resume is None, "reason": self.start_reason,
+                "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
-                "method": self.fleet.statistics()}
+                "method": self.fleet.statistics() if self.fleet.started else {}}
 
     def publish_status(self) -> None:
         self.status_pub.publish(String(data=json.dumps(self.status())))
 
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = "agv_graph_control/traffic"
-        st.hardware_id = "traffic"
-        if not self.fleet.started:
+        st.name = f"agv_graph_control/{self.get_name()}"
+        st.hardware_id = self.get_name()
+        if not self.fleet.started or self.resume is not None:
             st.level, st.message = DiagnosticStatus.WARN, f"not started: {self.start_reason}"
         else:
             st.level, st.message = DiagnosticStatus.OK, f"{self.fleet.steps} steps"
-        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method")}
+        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method", "owned", "offering",
+                                                                     "releasing", "commanding")}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in flat.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -301,6 +521,8 @@ class TrafficNode(Node):
         return arr
 
     def publish_markers(self) -> None:
+        if self.region is not None and self.region.region != 0:
+            return  # region 0 draws the whole fleet (it hears every authority)
         self.marker_pub.publish(self.markers())
 
 
