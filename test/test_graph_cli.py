@@ -29,3 +29,29 @@ def test_refusal_exit_2(tmp_path, capsys):
     assert main(["graph", "show", str(p), "--json"]) == 2
     got = json.loads(capsys.readouterr().out)
     assert set(got) == {"error"} and "edge 'ab' has length -2.0" in got["error"]
+
+
+def test_show_counts_in_the_singular(tmp_path, capsys):
+    p = tmp_path / "one.yaml"
+    p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\n")
+    assert main(["graph", "show", str(p)]) == 0
+    assert "2 vertices, 1 edge, total length 1" in capsys.readouterr().out
+
+
+def test_a_graph_not_found_lists_the_bundled_layouts(capsys):
+    assert main(["graph", "show", "no_such_layout"]) == 2
+    err = capsys.readouterr().err
+    assert "graph file 'no_such_layout' not found" in err
+    assert "demo" in err and "warehouse" in err and "loop_spurs" in err
+
+
+def test_output_into_a_closed_pipe_ends_without_a_traceback():
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "agv_graph_control.cli.main", "graph", "show", "demo"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # the reader is gone before the command writes (as `agv graph show demo | true`)
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err

@@ -54,8 +54,9 @@ def _show(args) -> int:
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
-    print(f"graph {info['name'] or '(unnamed)'}: {len(info['vertices'])} vertices, "
-          f"{len(info['edges'])} edges, total length {info['total_length']:g}")
+    nv, ne = len(info['vertices']), len(info['edges'])
+    print(f"graph {info['name'] or '(unnamed)'}: {nv} vert{'ex' if nv == 1 else 'ices'}, "
+          f"{ne} edge{'' if ne == 1 else 's'}, total length {info['total_length']:g}")
     print("vertices:")
     w = max(len(v["name"]) for v in info["vertices"])
     for v in info["vertices"]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: Subcommand modules, in the order ``agv --help`` lists them.
@@ -59,9 +60,14 @@ def main(argv: list[str] | None = None) -> int:
 
     COMMAND.set(getattr(args, "_agv_command", parser.prog))
     try:
-        return int(func(args) or 0)
+        rc = int(func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        return rc
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `agv ... | head`: the reader left; no traceback, the shell's SIGPIPE code
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -125,8 +125,10 @@ def read_graph_file(path, allow_disconnected: bool = False,
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
+        names = sorted({f.stem for d in bundled_graph_dirs() for f in d.glob("*.yaml")})
         raise GraphError(f"graph file '{path}' not found; give 'Y' for the built-in Y-graph, a "
-                         "YAML path, or the name of a bundled layout") from None
+                         "YAML path, or the name of a bundled layout"
+                         + (f" ({', '.join(names)})" if names else "")) from None
     except UnicodeDecodeError as exc:
         raise GraphError(f"graph file '{path}' is not UTF-8 text (byte {exc.start}: {exc.reason}); give "
                          "a YAML graph file (native or Open-RMF) or 'Y'") from None
