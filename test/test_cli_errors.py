@@ -272,3 +272,12 @@ def test_the_runner_process_runs_a_config_and_prints_its_summary(ros_env, tmp_pa
     assert summary["ended_by"] == "duration" and summary["failure"] is None
     assert not summary["safety_violated"] and set(summary["pids"]) == {"vehicle_x", "vehicle_y", "supervisor"}
     assert summary["logs"] == str(tmp_path / "logs")
+
+
+@pytest.mark.parametrize("word", ["(x1)(y2)", "(x1)(y2)(x3y2)"])
+def test_a_time_optimal_separation_out_of_range_is_refused_for_every_word(capsys, word):
+    # (x1)(y2) is a corner word: its lap skips the grid that checked the separation, so 5 used to pass
+    code = main(["simulate", "pattern", "--word", word, "--tuning", "time_optimal", "--separation", "5",
+                 "--starts", "1"])
+    assert code == 2
+    assert "separation delta must be in (0, 1) edge lengths, got 5" in capsys.readouterr().err

@@ -88,7 +88,7 @@ def run(args) -> int:
                       f"{args.duration:g} time units each", summary, elapsed)
         if fins:
             ref = summary["reference"]
-            print(f"  reference cycle     {ref['waypoints']} waypoints on the grid 1/5, fins {', '.join(ref['fins'])}, "
+            print(f"  reference cycle     {ref['waypoints']} waypoints on the grid 1/5, fins {', '.join(ref['fins']) or 'none'}, "
                   f"period on it {ref['cycle_period']:.4g}")
         print(f"  realizes the word   {'yes' if matches else 'no'}")
     return 1 if summary["collisions"] else 0

@@ -288,6 +288,9 @@ class TimeTunedField(ConfigurationField):
             raise ValueError(f"margin eps must be in [0, 1), got {margin}")
         if gain <= 0:
             raise ValueError(f"gain k must be > 0, got {gain}")
+        if not 0 < separation < 1:  # also for corner words, which never reach grid_steps
+            raise ValueError(f"separation delta must be in (0, 1) edge lengths, got {separation:g}; "
+                             "for example 0.1")
         from agv_graph_control.plan.time_optimal import common_corner
 
         corner = common_corner(tuple(w.letters))
