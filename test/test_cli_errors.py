@@ -281,3 +281,10 @@ def test_a_time_optimal_separation_out_of_range_is_refused_for_every_word(capsys
                  "--starts", "1"])
     assert code == 2
     assert "separation delta must be in (0, 1) edge lengths, got 5" in capsys.readouterr().err
+
+
+def test_agv_run_given_a_graph_file_says_it_is_a_graph(capsys, tmp_path):
+    p = tmp_path / "layout.yaml"
+    p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\n")
+    err = _refused(capsys, "run", str(p), "--duration", "1")
+    assert "is a guide-path graph" in err and "agv graph show" in err

@@ -69,6 +69,10 @@ def read_config(path: Path) -> tuple[list[tuple[str, str, dict]], dict]:
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"config {path}: expected a ROS params file, a mapping of node names "
                           "to {ros__parameters: {...}}")
+    if "vertices" in data or "levels" in data:
+        raise ConfigError(f"config {path} is a guide-path graph (it has 'vertices' or 'levels'), not a ROS "
+                          "params file: give a run config (e.g. single_demo, fleet_demo) whose nodes name "
+                          "the graph in their 'graph' parameter, or inspect it with 'agv graph show'")
     nodes, common = [], {}
     for name, body in data.items():
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} \
