@@ -24,8 +24,8 @@ def register(subparsers) -> None:
                     "when every run arrived without collision and Phi never rose, 1 otherwise, 2 for a "
                     "refused goal or option.")
     p.add_argument("--goal", required=True, metavar="x=EDGE:DIST,y=EDGE:DIST",
-                   help="the goal pair, the AGVs on different edges with distances in (0, 1), "
-                        "e.g. x=e1:0.6,y=e3:0.3")
+                   help="the goal pair, distances in (0, 1), the AGVs on different edges or on one "
+                        "(a goal on a fin, docs/navigation.md), e.g. x=e1:0.6,y=e3:0.3 or x=e2:0.3,y=e2:0.6")
     add_batch_arguments(p, starts=100, duration=300.0)
     p.add_argument("--k", type=float, default=3.0, help="exponent kappa of the navigation function (default 3)")
     p.add_argument("--tol", type=float, default=1e-3,
