@@ -272,3 +272,19 @@ def test_the_runner_process_runs_a_config_and_prints_its_summary(ros_env, tmp_pa
     assert summary["ended_by"] == "duration" and summary["failure"] is None
     assert not summary["safety_violated"] and set(summary["pids"]) == {"vehicle_x", "vehicle_y", "supervisor"}
     assert summary["logs"] == str(tmp_path / "logs")
+
+
+@pytest.mark.parametrize("word", ["(x1)(y2)", "(x1)(y2)(x3y2)"])
+def test_a_time_optimal_separation_out_of_range_is_refused_for_every_word(capsys, word):
+    # (x1)(y2) is a corner word: its lap skips the grid that checked the separation, so 5 used to pass
+    code = main(["simulate", "pattern", "--word", word, "--tuning", "time_optimal", "--separation", "5",
+                 "--starts", "1"])
+    assert code == 2
+    assert "separation delta must be in (0, 1) edge lengths, got 5" in capsys.readouterr().err
+
+
+def test_agv_run_given_a_graph_file_says_it_is_a_graph(capsys, tmp_path):
+    p = tmp_path / "layout.yaml"
+    p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\n")
+    err = _refused(capsys, "run", str(p), "--duration", "1")
+    assert "is a guide-path graph" in err and "agv graph show" in err
