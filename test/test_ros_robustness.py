@@ -35,7 +35,7 @@ def _agv(*args, timeout=60):
 @pytest.mark.parametrize("params, words", [
     ("graph: nope.yaml", r"node 'supervisor': graph 'nope.yaml'"),
     ("agv_ids: ['x-1']", r"node 'supervisor': agv_ids: agv_id 'x-1': must start with a letter"),
-    ("agv_ids: [x, x]", r"agv_ids \['x', 'x'\]: give distinct ids"),
+    ("agv_ids: [x, x]", r"agv_ids: \['x', 'x'\]: give distinct ids"),
     ("agv_ids: x", r"agv_ids 'x': give a list"),
     ("min_separation: abc", r"node 'supervisor': min_separation 'abc': give a non-negative number"),
     ("min_separation: -1.0", r"min_separation -1.0: give a non-negative number"),

@@ -137,14 +137,12 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         ids = [f"a{i}" for i in range(agvs)]
     else:
         raise FleetConfigError(f"{where}: fleet.agvs {agvs!r}: give a number of AGVs or a list of ids")
-    from agv_graph_control.nodes.topics import check_agv_id
+    from agv_graph_control.nodes.topics import check_agv_ids
 
     try:
-        ids = [check_agv_id(i) for i in ids]
+        ids = check_agv_ids(ids)
     except ValueError as exc:
         raise FleetConfigError(f"{where}: fleet.agvs: {exc}") from None
-    if len(set(ids)) != len(ids):
-        raise FleetConfigError(f"{where}: fleet.agvs: ids must be distinct")
     why = layout.refusal(len(ids), float(fleet["separation"]))
     if why is not None:
         raise FleetConfigError(f"{where}: {why}")

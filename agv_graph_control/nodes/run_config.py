@@ -294,7 +294,7 @@ def run_settings(nodes, common: dict, path) -> dict:
     """
     from agv_graph_control.control.settings import SupervisorSettings
     from agv_graph_control.graph import load_graph
-    from agv_graph_control.nodes.topics import check_agv_id
+    from agv_graph_control.nodes.topics import check_agv_ids
 
     name, _, sup = next(n for n in nodes if n[1] == "supervisor")
 
@@ -307,11 +307,9 @@ def run_settings(nodes, common: dict, path) -> dict:
     if not isinstance(ids, list) or not ids:
         raise ConfigError(f"{where}: agv_ids {ids!r}: give a list of AGV ids, e.g. [x, y]")
     try:
-        ids = [check_agv_id(i) for i in ids]
+        ids = check_agv_ids(ids)
     except ValueError as exc:
         raise ConfigError(f"{where}: agv_ids: {exc}") from None
-    if len(set(ids)) != len(ids):
-        raise ConfigError(f"{where}: agv_ids {ids}: give distinct ids")
     graph = str(get("graph", defaults.graph))
     try:
         load_graph(graph)

@@ -77,6 +77,14 @@ def check_agv_id(agv_id: str) -> str:
     return str(agv_id)
 
 
+def check_agv_ids(agv_ids) -> list[str]:
+    """The ids, each checked by `check_agv_id`; ValueError if one is bad or two are the same."""
+    ids = [check_agv_id(i) for i in agv_ids]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"{ids}: give distinct ids")
+    return ids
+
+
 #: (topic, type, QoS name, publisher, meaning): the table of docs/ros.md.
 TOPIC_TABLE = (
     ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor", "vehicle",

@@ -331,6 +331,13 @@ class TrafficNode(Node):
                                       str(a.get("stage", "to_pick")))
 
     # ------------------------------------------------------------------ control
+    def _not_started(self, why: str | None) -> bool:
+        """Record why the fleet has not started (None: it may); log it now and then."""
+        self.start_reason = why
+        if why is not None and self._due("start", 5.0):
+            self.get_logger().info(f"not started: {why}")
+        return why is not None
+
     def step(self) -> None:
         mono = time.perf_counter()
         if self._last_step is not None:
@@ -343,12 +350,8 @@ class TrafficNode(Node):
                 why = self._try_resume(now, states)
             except (FleetStartError, ValueError) as exc:
                 why = str(exc)
-            if why is not None:
-                self.start_reason = why
-                if self._due("start", 5.0):
-                    self.get_logger().info(f"not started: {why}")
+            if self._not_started(why):
                 return
-            self.start_reason = None
         if not self.fleet.started:
             why = self.fleet.start_refusal(states)
             if why is None:
@@ -356,12 +359,8 @@ class TrafficNode(Node):
                     self.fleet.start(now, states)
                 except FleetStartError as exc:
                     why = str(exc)
-            if why is not None:
-                self.start_reason = why
-                if self._due("start", 5.0):
-                    self.get_logger().info(f"not started: {why}")
+            if self._not_started(why):
                 return
-            self.start_reason = None
             if self.region is not None and not self.region.started:
                 self.region.start(self._plain_states())
                 self.get_logger().info(f"region {self.region.name} takes "
