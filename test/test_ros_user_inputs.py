@@ -163,16 +163,32 @@ def test_the_navigate_demo_runs(ros_env, processes, ros_probe, tmp_path):
     p = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(REPO / "config" / "navigate_demo.yaml"),
                          "--duration", "200", "--no-monitor", "--json", "--record", str(rec)], "navigate_demo")
 
+    def recorded_phi():
+        # The runner's recorder flushes every line; its own subscription may match after the
+        # probe's on a busy machine, so the run ends only once the recording holds the fall too.
+        if not rec.exists():
+            return []
+        out = []
+        for line in rec.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except ValueError:  # a line being written
+                continue
+            if r.get("kind") == "cspace" and r.get("phi") is not None:
+                out.append(r["phi"])
+        return out
+
     def phi_fell():
         phi = [d["Phi"] for d in ros_probe.json("/agv/cspace") if d.get("Phi") is not None]
-        return len(phi) > 10 and phi[-1] < 0.25 * phi[0]
+        seen = recorded_phi()
+        return (len(phi) > 10 and phi[-1] < 0.25 * phi[0] and len(seen) > 10 and seen[-1] < 0.5 * seen[0])
 
     def running():
         if p.poll() is not None:
             raise RuntimeError(f"agv run ended early: {p.describe()}")
 
     ros_probe.check = running
-    ros_probe.wait_for(phi_fell, 120.0, "Phi on /agv/cspace to fall to a quarter")
+    ros_probe.wait_for(phi_fell, 120.0, "Phi on /agv/cspace to fall to a quarter, and to half in the recording")
     ros_probe.check = None
     p.send_signal(signal.SIGINT)
     assert p.wait(60.0) == 0, p.log()
