@@ -247,8 +247,8 @@ def test_spoofed_command_flood_cannot_drive_one_agv_into_another(ros_probe, proc
     probe = ros_probe
     _listen(probe)
     _vehicles(processes, {"x": ("e1", 0.3), "y": ("e1", 0.6)}, command_timeout=1.0)
-    probe.wait_for(lambda: "y" in _status(probe, "x").get("peers", []) and _latest(probe, "y"), 60.0,
-                   "x to discover y")
+    probe.wait_for(lambda: "y" in _status(probe, "x").get("peers", []) and _latest(probe, "y")
+                   and _latest(probe, "x"), 60.0, "x to discover y (and both states at the probe)")
     pub = probe.publisher(JointState, "/agv/x/cmd", "command")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0, "x's command subscription")
 

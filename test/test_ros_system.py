@@ -171,7 +171,8 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
     n_x = len(probe.get("/agv/x/state"))
     x_hold = probe.get("/agv/x/state")[-1][1].position[0]
     probe.wait_for(lambda: len(probe.get("/agv/x/state")) >= n_x + 10, 30.0, "ten more states of x")
-    assert [m.position[0] for _, m in probe.get("/agv/x/state")[n_x - 1:]] == [x_hold] * 11
+    held = [m.position[0] for _, m in probe.get("/agv/x/state")[n_x - 1:]]  # more may have come since
+    assert len(held) >= 11 and held == [x_hold] * len(held), held
     with open(files["y"]) as f:
         saved = json.load(f)
 
