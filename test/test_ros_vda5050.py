@@ -43,7 +43,16 @@ def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
                    {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
                     "min_separation": MIN_SEP, "dock_tol": 0.001})
     ros_probe.check = lambda: _alive(processes)
+    # Events may come before the probe's state subscription has matched the bridge (the AGVs may
+    # start docked): wait for the states, so that the separations judged later are there.
+    ros_probe.wait_ready(60.0)
     return agvs, bridge
+
+
+def _judged_separation(ros_probe) -> float:
+    """The least separation seen, once the probe has judged one (it needs both AGVs' states)."""
+    ros_probe.wait_for(lambda: ros_probe.min_separation() is not None, 30.0, "a judged separation")
+    return ros_probe.min_separation()
 
 
 def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_probe, tmp_path):
@@ -51,8 +60,8 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
     try:
         agvs, bridge = _system(processes, ros_probe, broker.port)
         syms = ros_probe.wait_for_events(4, timeout=60.0)
-        sep = ros_probe.min_separation()
-        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        sep = _judged_separation(ros_probe)
+        assert sep >= MIN_SEP, ros_probe.describe()
         before = len(ros_probe.stops())
         # The statuses are on their own topics: wait for one that has counted the orders.
         status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()).get("x", {}).get("orders", 0) > 0
@@ -73,8 +82,8 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         broker.start()
         n = len(ros_probe.symbols())
         ros_probe.wait_for_events(n + 3, timeout=60.0)
-        sep = ros_probe.min_separation()
-        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        sep = _judged_separation(ros_probe)
+        assert sep >= MIN_SEP, ros_probe.describe()
         # The statuses are on their own topics, maybe later than the events: wait for both online
         # and driven on by orders sent after the reconnection.
         status = ros_probe.wait_for(lambda: (st := ros_probe.statuses()) and all(
@@ -97,8 +106,8 @@ def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_p
     try:
         _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0))
         syms = ros_probe.wait_for_events(3, timeout=60.0)
-        sep = ros_probe.min_separation()
-        assert sep is not None and sep >= MIN_SEP, ros_probe.describe()
+        sep = _judged_separation(ros_probe)
+        assert sep >= MIN_SEP, ros_probe.describe()
         assert syms[0] == "(x1y2)", syms
         ros_probe.wait_for(lambda: ros_probe.statuses().get("x", {}).get("orders", 0) > 0, 30.0,
                            "x's status counting its orders")
