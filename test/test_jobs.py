@@ -27,7 +27,7 @@ def test_parse_job(text, word, reps):
     ("{not json", JobError, "not valid JSON"),
     # not monotone is fine now (through the fins); a double dock twice is not realizable
     ("(x1y2)(y1)(x1y2)(x3)", WordError, "not realizable"),
-    ("(x9)", WordError, ""),
+    ("(x9)", WordError, "docking stations v1, v2, v3 only"),
 ])
 def test_parse_job_refusals(text, err, words):
     with pytest.raises(err, match=words.replace("*", r"\*").replace("(", r"\(")):
