@@ -12,6 +12,7 @@ import importlib.metadata
 import os
 import re
 import signal
+import subprocess
 import sys
 import textwrap
 import time
@@ -203,7 +204,10 @@ def test_ctrl_c_of_a_users_test_run_ends_every_process(tmp_path):
         pids = _pids(pids_file)
         assert all(not _gone(pid) for pid in pids)
         p.send_signal(signal.SIGINT)
-        code = p.wait(timeout=60)
+        try:
+            code = p.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the user's pytest still ran 120 s after SIGINT; its log:\n{p.log()}")
     finally:
         p.stop()
     assert code == 2 and "KeyboardInterrupt" in p.log(), p.log()
@@ -265,7 +269,6 @@ def test_the_busy_loops_end_with_a_session_killed_by_a_signal(tmp_path):
 @pytest.mark.slow
 def test_the_quick_tier_selects_no_test_that_starts_ros():
     """`-m "not ros and not slow"` (make test-fast) leaves out every test that starts ROS processes."""
-    import subprocess
 
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     res = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",

@@ -355,7 +355,14 @@ class SystemProbe(Node):
             return
         self._closing.set()
         self._thread.join(timeout=5.0)
-        self._probe_executor.shutdown()
+        if self._thread.is_alive():
+            # A busy machine can keep spin_once in a callback for long: shutting the Context down
+            # wakes its wait; destroying the node under a thread still waiting on it can hang.
+            rclpy.try_shutdown(context=self.context)
+            self._thread.join(timeout=10.0)
+            if self._thread.is_alive():
+                return  # a daemon thread: it ends with the process
+        self._probe_executor.shutdown(timeout_sec=5.0)
         self.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
