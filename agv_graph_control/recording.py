@@ -292,6 +292,40 @@ def read_recording(path: str | os.PathLike) -> Recording:
                                  "by 'agv monitor --record FILE'") from None
 
 
+def read_recording_so_far(path: str | os.PathLike) -> Recording | None:
+    """The complete lines of a recording still being written (`agv run --record` while it runs).
+
+    A test that asserts on a recording waits on the recording itself, read as it grows: the
+    runner's recorder is a subscriber of its own, which may match and receive later than the
+    test's probe. The last line is left out while it has no newline (being written).
+
+    Returns
+    -------
+    Recording or None
+        None while the file or its header line is not there yet.
+
+    Raises
+    ------
+    RecordingError
+        As `read_recording`, for a complete line that is not a record.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except FileNotFoundError:
+        return None
+    data = data[:data.rfind(b"\n") + 1]  # up to the last complete line
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise RecordingError(f"{path}: not a UTF-8 text file; a recording is JSON lines as written "
+                             "by 'agv monitor --record FILE'") from None
+    if not any(line.strip() for line in lines):
+        return None
+    return parse_lines(lines, source=path)
+
+
 def parse_lines(lines: Iterable[str], source: str = "<recording>") -> Recording:
     """Parse recording lines (see :func:`read_recording`). Blank lines are skipped."""
     header = None

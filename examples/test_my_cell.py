@@ -22,7 +22,8 @@ def test_my_cell_circulates_safely(agv_system):
     symbols = probe.wait_for_events(7, timeout=90)      # TimeoutError naming what was seen
     assert len(symbols) >= 7
     assert consecutive([e["index"] for e in probe.events()])
-    assert probe.min_separation() >= system.settings["min_separation"]
+    # The states come on their own topic: wait until those of the events' time have been judged.
+    assert probe.wait_for_separation(timeout=30) >= system.settings["min_separation"]
     assert not [s for s in probe.stops() if "separation" in s.reason]
 
 
@@ -40,5 +41,5 @@ def test_my_cell_recovers_from_a_push(agv_system):
     probe.displace("x", f"{edge}:{target}")
     probe.wait_for_events(n + 4, timeout=90)            # it keeps docking after the push
     assert consecutive([e["index"] for e in probe.events()[n + 1:]])
-    assert probe.min_separation() > 0.0
+    assert probe.wait_for_separation(timeout=30) > 0.0
     assert all(system.node(name).alive() for name in system.pids)

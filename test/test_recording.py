@@ -10,6 +10,7 @@ from agv_graph_control.recording import (
     RunRecorder,
     parse_lines,
     read_recording,
+    read_recording_so_far,
 )
 
 
@@ -79,6 +80,23 @@ def test_truncated_run_is_readable(tmp_path):
     assert len(read_recording(path).records) == 1
     rec.close()
     rec.close()
+
+
+def test_a_recording_being_written_reads_up_to_its_last_complete_line(tmp_path):
+    path = tmp_path / "run.jsonl"
+    assert read_recording_so_far(path) is None  # not there yet
+    path.write_bytes(b'{"kind": "header", "ver')
+    assert read_recording_so_far(path) is None  # its header is being written
+    path.write_text('{"kind": "header", "version": 1}\n{"kind": "event", "t": 0.5, "symbol": "(x1)"}\n'
+                    '{"kind": "event", "t": 0.6, "sym')
+    rec = read_recording_so_far(path)
+    assert [r["symbol"] for r in rec.of_kind("event")] == ["(x1)"]
+    with open(path, "a") as f:
+        f.write('bol": "(x2)"}\n')
+    assert [r["symbol"] for r in read_recording_so_far(path).of_kind("event")] == ["(x1)", "(x2)"]
+    path.write_text('{"kind": "header", "version": 1}\n[1]\n')
+    with pytest.raises(RecordingError, match="line 2: expected a JSON object"):
+        read_recording_so_far(path)  # a complete line that is not a record is an error, not "later"
 
 
 @pytest.mark.parametrize(

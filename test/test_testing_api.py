@@ -98,12 +98,16 @@ def test_agv_system_runs_the_circulating_config_and_ends_every_process():
         pids, log_dir = dict(system.pids), system.log_dir
         assert set(pids) == {"vehicle_x", "vehicle_y", "supervisor"}
         assert set(system.logs) == set(pids) and "mode circulating" in system.log("supervisor")
+        assert system.probe.min_separation() is not None  # start() waited for one (wait_ready)
         symbols = system.probe.wait_for_events(3, timeout=90)
+        t_events = system.probe.get_clock().now().nanoseconds * 1e-9
         assert len(symbols) >= 3 and symbols == system.probe.symbols()[:len(symbols)]
         assert len(system.probe.wait_for_events(0, timeout=0.1)) >= 3  # what is there, at once
         k = system.probe.wait_for_symbol(symbols[1], timeout=1)
         assert k == 1
-        assert system.probe.min_separation() >= 0.1
+        # The states come on their own topic, maybe after the events: judged up to now, then read.
+        assert system.probe.wait_for_separation(timeout=30) >= 0.1
+        assert all(s.stamp >= t_events for s in system.probe.states().values())
         assert set(system.probe.positions()) == {"x", "y"}
         assert system.probe.cspace()["mode"] == "circulating"
         with pytest.raises(TimeoutError, match=r"timed out after 0.5 s waiting for docking symbol \(nope\) "
@@ -111,6 +115,51 @@ def test_agv_system_runs_the_circulating_config_and_ends_every_process():
             system.probe.wait_for_symbol("(nope)", timeout=0.5)
     assert all(_gone(pid) for pid in pids.values())
     assert not log_dir.exists()  # its own temporary folder, removed after a clean run
+
+
+def _state(edge: str, position: float, stamp: float):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=[edge], position=[position], velocity=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp * 1e9), 1_000_000_000)
+    return msg
+
+
+def test_wait_for_separation_waits_for_the_states_stamped_up_to_the_call(ros_probe):
+    """A judged separation is not enough: the states stamped before the call must all be in."""
+    import threading
+
+    probe = ros_probe
+    now = lambda: probe.get_clock().now().nanoseconds * 1e-9  # noqa: E731
+    t = now() - 1.0
+    probe._on_state("x", _state("e1", 0.2, t))  # the states' callback, as if received
+    probe._on_state("y", _state("e1", 0.7, t))
+    assert probe.min_separation() == pytest.approx(0.5)
+    # Judged, but nothing stamped since the call: the wait says what it waited for.
+    with pytest.raises(TimeoutError, match=r"waiting for the states of x, y stamped from now on .*min "
+                                           r"separation 0\.5000"):
+        probe.wait_for_separation(timeout=0.3)
+    # Vehicles publishing (here: a thread), closer now: the wait returns the least of the run so far.
+    stop = threading.Event()
+
+    def publish():
+        while not stop.is_set():
+            probe._on_state("x", _state("e1", 0.3, now()))
+            probe._on_state("y", _state("e1", 0.4, now()))
+            stop.wait(0.01)
+
+    feeder = threading.Thread(target=publish, daemon=True)
+    feeder.start()
+    try:
+        assert probe.wait_for_separation(timeout=30) == pytest.approx(0.1)
+    finally:
+        stop.set()
+        feeder.join(timeout=5)
+    from agv_graph_control.testing import SystemProbe
+
+    with SystemProbe(("x",), node_name="single_probe") as lone:
+        with pytest.raises(ValueError, match="a separation needs two AGVs; this probe watches x"):
+            lone.wait_for_separation(timeout=1)
 
 
 @pytest.mark.ros
@@ -132,6 +181,9 @@ def test_a_node_that_dies_ends_the_wait_at_once_naming_it(tmp_path):
     assert (tmp_path / "vehicle_y.1.log").is_file()
 
 
+# The issue's "done when", word for word: min_separation() right after the events is a number
+# because start() waited for a judged separation (wait_ready); docs/testing.md advises
+# wait_for_separation() for the states of the events' time.
 USER_TEST = '''
 import json, os
 

@@ -320,9 +320,45 @@ class SystemProbe(Node):
         return self.wait_for(self.cspace, timeout, "a configuration-space state on /agv/cspace")
 
     def wait_ready(self, timeout: float) -> None:
-        """Wait until every AGV's state and a configuration-space state have arrived."""
-        self.wait_for(lambda: self.cspace() is not None and set(self.agv_ids) <= set(self.states()),
-                      timeout, f"the states of {', '.join(self.agv_ids)} and /agv/cspace")
+        """Wait until every AGV's state, a configuration-space state and (with two AGVs or more)
+        a judged separation have arrived: `min_separation` is a number from then on."""
+        def ready():
+            return (self.cspace() is not None and set(self.agv_ids) <= set(self.states())
+                    and (len(self.agv_ids) < 2 or self.min_separation() is not None))
+
+        sep = ", a judged separation" if len(self.agv_ids) >= 2 else ""
+        self.wait_for(ready, timeout, f"the states of {', '.join(self.agv_ids)}{sep} and /agv/cspace")
+
+    def wait_for_separation(self, timeout: float) -> float:
+        """Wait until every state stamped before this call has been judged; return `min_separation`.
+
+        The states come on their own topics, in any order with the docking events, statuses and
+        everything else: right after a wait for something else, states stamped before it may
+        still be on their way, and the least separation of that time not judged yet. This waits
+        until every AGV has a state stamped at or after the call (each AGV's states arrive in
+        order, so every earlier one has come and been judged against the others), then returns
+        the least separation of the whole run so far. Every AGV must be publishing its state
+        (a stopped vehicle does; a killed or frozen one makes this time out).
+
+        Raises
+        ------
+        ValueError
+            With fewer than two AGVs (there is no separation).
+        TimeoutError
+            If some AGV's states stamped after the call do not come within ``timeout`` s.
+        """
+        if len(self.agv_ids) < 2:
+            raise ValueError(f"a separation needs two AGVs; this probe watches {', '.join(self.agv_ids)}")
+        since = self.get_clock().now().nanoseconds * 1e-9
+
+        def judged():
+            sep, states = self.min_separation(), self.states()
+            if sep is None or not all(i in states and states[i].stamp >= since for i in self.agv_ids):
+                return None
+            return (sep,)  # truthy even for a separation of 0
+
+        return self.wait_for(judged, timeout, f"the states of {', '.join(self.agv_ids)} stamped from "
+                                              f"now on (a separation judged up to now)")[0]
 
     # ------------------------------------------------------------------ sending
     def _send(self, msg_type, topic: str, qos: str, msg, timeout: float) -> None:

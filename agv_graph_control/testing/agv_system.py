@@ -24,7 +24,8 @@ from typing import Mapping
 from agv_graph_control.nodes.run_config import ConfigError, find_config, read_config, run_settings
 from agv_graph_control.process_client import NodeProcess, ProcessGroup, STOP_TIMEOUT
 
-#: Seconds `AgvSystem.start` waits for every vehicle's state and the supervisor's cspace.
+#: Seconds `AgvSystem.start` waits for every vehicle's state, the supervisor's cspace and a
+#: judged separation (`SystemProbe.wait_ready`).
 READY_TIMEOUT = 60.0
 _RUNNING: "weakref.WeakSet[AgvSystem]" = weakref.WeakSet()
 
@@ -83,7 +84,8 @@ class AgvSystem:
         Where the node logs and the merged params file go. Default: a new temporary folder,
         removed by `stop` unless the system failed (then kept, and its path printed).
     ready_timeout : float
-        Seconds `start` waits for every vehicle's state and ``/agv/cspace``.
+        Seconds `start` waits for every vehicle's state, ``/agv/cspace`` and (two AGVs or
+        more) a judged separation (`SystemProbe.wait_ready`).
 
     Attributes
     ----------
@@ -102,7 +104,7 @@ class AgvSystem:
     --------
     >>> with AgvSystem("circulating") as system:             # doctest: +SKIP
     ...     symbols = system.probe.wait_for_events(6, timeout=60)
-    ...     assert system.probe.min_separation() >= 0.1
+    ...     assert system.probe.wait_for_separation(timeout=30) >= 0.1
     """
 
     def __init__(self, config: str | os.PathLike = "circulating", overrides: Mapping | None = None, *,
