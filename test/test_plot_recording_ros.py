@@ -20,7 +20,7 @@ if importlib.util.find_spec("rclpy") is None:
 
 from agv_graph_control.plot.run_plot import plot_run  # noqa: E402
 from agv_graph_control.plot._mpl import save_figure  # noqa: E402
-from agv_graph_control.recording import read_recording  # noqa: E402
+from agv_graph_control.recording import read_recording, read_recording_so_far  # noqa: E402
 
 
 def test_recorded_ros_run_reads_back_and_plots(ros_probe, processes, tmp_path, monkeypatch):
@@ -28,10 +28,24 @@ def test_recorded_ros_run_reads_back_and_plots(ros_probe, processes, tmp_path, m
     record = tmp_path / "run.jsonl"
     runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", "--record",
                               str(record), "--json", "--log-dir", str(tmp_path / "logs")], "agv_run")
-    # Until three docking events and enough states (not a fixed duration), then Ctrl-C.
+    d_cells = {"D12", "D32", "D31", "D21", "D23", "D13"}
+
+    def recorded():
+        # What the assertions below read, in the recording as it grows: the runner's recorder is
+        # a subscriber of its own, which may match and receive later than the probe.
+        rec = read_recording_so_far(record)
+        if rec is None:
+            return False
+        kinds = rec.kinds
+        return (len(rec.of_kind("event")) >= 2 and kinds.get("vehicle_state", 0) > 50 and kinds.get("cspace", 0) > 50
+                and set(rec.vehicle_series()) == {"x", "y"} and len(set(rec.cspace_series()["cell"]) & d_cells) >= 2)
+
+    # Until three docking events and enough states at the probe and in the recording (not a fixed
+    # duration), then Ctrl-C.
     ros_probe.wait_for(lambda: len(ros_probe.events()) >= 3 and len(ros_probe.get("/agv/x/state")) > 60
-                       and len(ros_probe.get("/agv/cspace")) > 60, 120.0,
-                       "three docking events, 60 states of x and 60 configuration-space states")
+                       and len(ros_probe.get("/agv/cspace")) > 60 and recorded(), 120.0,
+                       "three docking events, 60 states of x and 60 configuration-space states, and in the "
+                       "recording 2 events, the states of x and y, 50 cspace states in 2 disc cells")
     assert processes.end(runner, signal.SIGINT, timeout=30.0) == 0, processes.log(runner)
     out = processes.log(runner)
     summary = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
@@ -49,7 +63,6 @@ def test_recorded_ros_run_reads_back_and_plots(ros_probe, processes, tmp_path, m
     for s in vs.values():
         assert ((s["position"] >= 0) & (s["position"] <= 1 + 1e-9)).all()
     cells = set(rec.cspace_series()["cell"])
-    d_cells = {"D12", "D32", "D31", "D21", "D23", "D13"}
     # Three docking events of the dance pass through at least two disc cells (the recording may
     # start after the probe's first event on a busy machine: not three).
     assert cells <= d_cells | {"fin1", "fin2", "fin3"} and len(cells & d_cells) >= 2

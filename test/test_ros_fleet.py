@@ -106,14 +106,20 @@ def test_eight_agvs_orders_done_safely_and_a_vehicle_killed_and_restarted(proces
         assert snap["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9, snap
         assert snap["orders_failed"] == 0
         assert snap["orders_refused"] == 1
-        for o in monitor.order_list():
-            if o["state"] != "done":
-                continue
+        done = [o for o in monitor.order_list() if o["state"] == "done"]
+        for o in done:
             assert [s for s, _ in o["history"]] == ["queued", "assigned", "picking", "carrying", "done"], o
+
+        # The visits come from the AGVs' states, the statuses from their own topics: maybe later
+        # than the order list. Wait for them, then judge.
+        def visited(o):
             seen = [v for v, _ in monitor.visits_of(o["agv"])]
-            assert o["pick"] in seen, (o, seen)
-            k = seen.index(o["pick"])
-            assert o["drop"] in seen[k + 1:], (o, seen)
-        assert monitor.vehicle_status["a7"]["resumed"] is True
+            return o["pick"] in seen and o["drop"] in seen[seen.index(o["pick"]) + 1:]
+
+        wait_until(lambda: all(map(visited, done)), 30.0, "each done order's AGV seen at its pick, then its drop",
+                   lambda: str([(o["agv"], o["pick"], o["drop"], [v for v, _ in monitor.visits_of(o["agv"])])
+                                for o in done if not visited(o)]), check=check)
+        wait_until(lambda: (monitor.vehicle_status.get("a7") or {}).get("resumed") is True, 30.0,
+                   "a7's status saying it resumed", lambda: str(monitor.vehicle_status.get("a7")), check=check)
     finally:
         monitor.close()

@@ -10,13 +10,16 @@ AGV = [sys.executable, "-m", "agv_graph_control.cli.main"]
 NAMESPACES = ("fleet_a", "fleet_b")
 
 
-def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, processes, ros_probe):
+def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, processes, ros_probe, tmp_path):
     from std_msgs.msg import String
+
+    from agv_graph_control.recording import read_recording_so_far
 
     # --duration is only a deadline: each run is ended (Ctrl-C) once both have docked, not after a
     # fixed time that a busy machine may spend starting the nodes.
+    records = {ns: tmp_path / f"{ns}.jsonl" for ns in NAMESPACES}
     runs = {ns: processes.start(AGV + ["run", "circulating", "--namespace", ns, "--duration", "200",
-                                       "--no-monitor", "--json"], f"run_{ns}")
+                                       "--no-monitor", "--json", "--record", str(records[ns])], f"run_{ns}")
             for ns in NAMESPACES}
     probe = ros_probe  # in the root namespace: sees both systems' graphs
     for ns in NAMESPACES:
@@ -56,9 +59,14 @@ def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, pr
         probe.wait_for(cross_talk, 90.0, "both systems, each alone in its namespace")
     except TimeoutError:
         raise AssertionError("; ".join(seen["wrong"])) from None
-    # Two docking events in each namespace: the runner's own monitor has the first one by then.
-    probe.wait_for(lambda: all(len(probe.get(f"/{ns}/agv/events")) >= 2 for ns in NAMESPACES), 120.0,
-                   "two docking events in each namespace")
+    # Two docking events in each namespace, and one in each runner's own recording (its monitor is
+    # a subscriber of its own, which may match and receive later than the probe).
+    def recorded(ns) -> int:
+        rec = read_recording_so_far(records[ns])
+        return 0 if rec is None else len(rec.of_kind("event"))
+
+    probe.wait_for(lambda: all(len(probe.get(f"/{ns}/agv/events")) >= 2 and recorded(ns) >= 1 for ns in NAMESPACES),
+                   120.0, "two docking events in each namespace, one in each runner's recording")
     for ns in NAMESPACES:
         runs[ns].send_signal(signal.SIGINT)
     for ns in NAMESPACES:

@@ -30,8 +30,10 @@ def _goal_error(probe, text):
 
 
 def _arrived(probe):
+    """The latest cspace state if it reports the arrival (else None)."""
     got = probe.json("/agv/cspace")
-    return bool(got) and got[-1].get("arrived") is True and got[-1].get("goal_distance", 1.0) < 2e-3
+    ok = bool(got) and got[-1].get("arrived") is True and got[-1].get("goal_distance", 1.0) < 2e-3
+    return got[-1] if ok else None
 
 
 def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
@@ -52,22 +54,22 @@ def test_navigate_reaches_parameter_goal_then_topic_goals(ros_probe, processes):
                                                 "min_separation": 0.02, "max_speed": 1.0})
 
     probe.wait_for(lambda: _goal_error(probe, goal_a) < 2e-3, 90.0, f"arrival at {goal_a}")
-    probe.wait_for(lambda: _arrived(probe), 30.0, "the supervisor's arrival report")
-    status = probe.json("/agv/cspace")[-1]
+    # The report itself (a later cspace state may come before the assertions).
+    status = probe.wait_for(lambda: _arrived(probe), 30.0, "the supervisor's arrival report")
     assert status["mode"] == "navigate" and status["stop"] is None
     assert status["Phi"] < 1e-4
 
     pub = probe.publisher(String, GOAL_TOPIC, "latched")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0, "the supervisor's goal subscription")
     pub.publish(String(data=goal_b))
-    probe.wait_for(lambda: not _arrived(probe), 30.0, "the new goal to be taken (arrival cleared)")
+    probe.wait_for(lambda: _arrived(probe) is None, 30.0, "the new goal to be taken (arrival cleared)")
     probe.wait_for(lambda: _goal_error(probe, goal_b) < 2e-3, 90.0, f"arrival at {goal_b}")
     probe.wait_for(lambda: _arrived(probe), 30.0, "the arrival report for the topic goal")
 
     # a goal on a fin: both AGVs on e2, x nearer v0 (x goes in, y follows onto e2, x re-enters)
     goal_c = "x=e2:0.3,y=e2:0.6"
     pub.publish(String(data=goal_c))
-    probe.wait_for(lambda: not _arrived(probe), 30.0, "the fin goal to be taken")
+    probe.wait_for(lambda: _arrived(probe) is None, 30.0, "the fin goal to be taken")
     probe.wait_for(lambda: _goal_error(probe, goal_c) < 2e-3, 90.0, f"arrival at {goal_c}")
     probe.wait_for(lambda: _arrived(probe), 30.0, "the arrival report for the fin goal")
 

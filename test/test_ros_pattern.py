@@ -82,6 +82,9 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
     probe.wait_for(lambda: (s := _status(probe)).get("idle") and s["current"]["word"] == words[2]
                    and s["current"]["done"] == 2, 90, "the third word to complete after the push")
     recovery = time.monotonic() - t_push
+    # As above: the scheduler's count came first; wait for the probe's own events of the word.
+    probe.wait_for(lambda: _spelled([e["symbol"] for e in probe.json(topics.EVENTS)][n_before:], words[2], 1),
+                   30, f"the events of {words[2]} after the push at the probe")
     symbols = [e["symbol"] for e in probe.json(topics.EVENTS)]
     # Each word spelled whole (the scheduler counted its repetitions, above). Not asked: twice in
     # a row. An AGV whose process is starved docks late, and the events then show the double dock

@@ -268,8 +268,9 @@ def test_spoofed_command_flood_cannot_drive_one_agv_into_another(ros_probe, proc
         pub.publish(msg)
         sent += 1
         time.sleep(0.004)
-    xs = [m.position[0] for _, m in probe.get("/agv/x/state")]
-    assert max(xs) > 0.45, "the spoofed commands did move x"
+    # The stop came on x's status; its states are another topic, maybe later: wait for them.
+    probe.wait_for(lambda: max(m.position[0] for _, m in probe.get("/agv/x/state")) > 0.45, 30.0,
+                   "x's states showing that the spoofed commands moved it past 0.45")
     least = _least_separation(probe)
     assert least >= 0.05 - 1e-9, least
     stops = [s for s in probe.json("/agv/x/status") if s["state"] == "protective_stop"]
@@ -297,10 +298,15 @@ def test_displacement_onto_the_other_agv_recovers_by_itself(ros_probe, processes
     # conflict): try again at y's next dock, until the supervisor has had to stop.
     # The recovery may be over before the probe reads its reason (a latched topic keeps the
     # last message): the stop count says that it happened.
-    stops = probe.json("/agv/cspace")[-1]["stops"]
+    # /agv/cspace and y's states are topics of their own, maybe later than the events: wait.
+    stops = probe.wait_for(lambda: probe.json("/agv/cspace"), 30.0, "a cspace state")[-1]["stops"]
+
+    def y_docked():
+        y = _latest(probe, "y")
+        return y is not None and y.velocity[0] == 0.0 and y.position[0] > 0.99 and y
+
     for attempt in range(6):
-        y = probe.wait_for(lambda: (_latest(probe, "y").velocity[0] == 0.0 and _latest(probe, "y").position[0] > 0.99
-                                    and _latest(probe, "y")), 30.0, "y docked")
+        y = probe.wait_for(y_docked, 30.0, "y docked")
         pub.publish(JointState(name=[y.name[0]], position=[y.position[0]]))
         push_stamp = probe.get_clock().now().nanoseconds * 1e-9
         try:
@@ -339,6 +345,8 @@ def test_nan_command_flood_does_not_push_out_the_supervisors_commands(ros_probe,
     probe.wait_for(lambda: len(probe.get("/agv/events")) >= 1, 90.0, "a docking event")
     pub = probe.publisher(JointState, "/agv/x/cmd", "command")
     probe.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0, "x's command subscription")
+    # The rates below start from a status of each vehicle received before the flood.
+    probe.wait_for(lambda: all(probe.get(f"/agv/{i}/status") for i in "xy"), 30.0, "both vehicles' statuses")
     n_events = len(probe.get("/agv/events"))
     stop = threading.Event()
     sent = [0]
@@ -397,15 +405,10 @@ def _travelled(recording) -> dict:
 
 def _travelled_so_far(path) -> dict:
     """`_travelled` of the complete lines of a recording still being written."""
-    from agv_graph_control.recording import parse_lines
+    from agv_graph_control.recording import read_recording_so_far
 
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    except OSError:
-        return {}
-    if lines and not lines[-1].endswith("\n"):
-        lines = lines[:-1]  # the line being written
-    return _travelled(parse_lines(lines)) if lines else {}
+    rec = read_recording_so_far(path)
+    return {} if rec is None else _travelled(rec)
 
 
 def test_time_tuned_pattern_at_200_hz_keeps_separation_on_a_busy_machine(ros_env, processes, tmp_path):

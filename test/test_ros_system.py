@@ -64,19 +64,28 @@ def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, pr
     runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating",
                               "--json", "--log-dir", str(tmp_path / "logs"),
                               "--record", str(tmp_path / "run.jsonl")], "agv_run")
-    # Until 14 docking events (a whole lap and two more) instead of a fixed duration: the runner's
-    # own monitor is another subscriber, which may not have the probe's latest event yet at the
-    # SIGINT, but has the one before it (a docking interval earlier).
-    ros_probe.wait_for(lambda: len(ros_probe.events()) >= 14, 120.0, "14 docking events")
+    # Until 14 docking events (a whole lap and two more) instead of a fixed duration, at the probe
+    # and in the runner's recording: the runner's own monitor is another subscriber, which may
+    # match and receive later than the probe (it records each event as it counts it).
+    from agv_graph_control.recording import read_recording_so_far
+
+    def recorded_events() -> int:
+        rec = read_recording_so_far(tmp_path / "run.jsonl")
+        return 0 if rec is None else len(rec.of_kind("event"))
+
+    ros_probe.wait_for(lambda: len(ros_probe.events()) >= 14 and recorded_events() >= 14, 120.0,
+                       "14 docking events at the probe and in the runner's recording")
     assert processes.end(runner, signal.SIGINT, timeout=30.0) == 0, processes.log(runner)
     summary = _summary(processes.log(runner))
     assert summary["ended_by"] == "signal SIGINT"
+    # The runner counted up to its SIGINT; the probe's last ones may still be on their way.
+    ros_probe.wait_for(lambda: len(ros_probe.events()) >= summary["docking_events"], 30.0,
+                       f"the runner's {summary['docking_events']} docking events at the probe")
     ks = [e["index"] for e in ros_probe.json("/agv/events")]
     assert len(ks) >= 14, ks
     assert _consecutive(ks), ks
     assert set(ks) == set(range(12))
-    # The runner's count and the probe's differ at most by what was in flight at the SIGINT.
-    assert 13 <= summary["docking_events"] <= len(ks) + 1, (summary["docking_events"], len(ks))
+    assert 14 <= summary["docking_events"] <= len(ks), (summary["docking_events"], len(ks))
     assert not summary["safety_violated"]
     # A protective stop may only come from a stale state (a starved process on a loaded
     # machine), never from the separation: the circulating flow keeps the AGVs apart.
@@ -93,9 +102,8 @@ def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, pr
     rec = read_recording(tmp_path / "run.jsonl")
     recorded, heard = [label for _, label in rec.events()], [e["symbol"] for e in ros_probe.json("/agv/events")]
     assert len(recorded) == summary["docking_events"]
-    # The same events in the same order; either subscriber may lack the other's last one.
-    common = min(len(recorded), len(heard))
-    assert common >= 13 and recorded[:common] == heard[:common], (recorded, heard)
+    # The same events in the same order (the probe heard on after the runner's SIGINT).
+    assert len(recorded) >= 14 and heard[:len(recorded)] == recorded, (recorded, heard)
     assert set(rec.agv_ids()) == {"x", "y"}
 
 
@@ -203,10 +211,10 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
                      if t > t_kill and m.velocity[0] == 0.0)
         print(f"{who} at rest {t_stop - t_kill:.3f} s after the supervisor was killed "
               f"(command_timeout {command_timeout:g} s)")
-        probe.wait_for(lambda who=who: probe.json(f"/agv/{who}/status")[-1]["state"] == "protective_stop",
-                       30.0, f"{who}'s protective-stop status")
+        st = probe.wait_for(lambda who=who: (d := probe.json(f"/agv/{who}/status")[-1])["state"] == "protective_stop"
+                            and d, 30.0, f"{who}'s protective-stop status")
         # Whichever runs out first (the authority's validity or command_timeout) names the stop.
-        reason = probe.json(f"/agv/{who}/status")[-1]["reason"]
+        reason = st["reason"]
         assert "no valid command" in reason or "movement authority expired" in reason, reason
 
 

@@ -166,17 +166,10 @@ def test_the_navigate_demo_runs(ros_env, processes, ros_probe, tmp_path):
     def recorded_phi():
         # The runner's recorder flushes every line; its own subscription may match after the
         # probe's on a busy machine, so the run ends only once the recording holds the fall too.
-        if not rec.exists():
-            return []
-        out = []
-        for line in rec.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except ValueError:  # a line being written
-                continue
-            if r.get("kind") == "cspace" and r.get("phi") is not None:
-                out.append(r["phi"])
-        return out
+        from agv_graph_control.recording import read_recording_so_far
+
+        got = read_recording_so_far(rec)
+        return [] if got is None else [r["phi"] for r in got.of_kind("cspace") if r.get("phi") is not None]
 
     def phi_fell():
         phi = [d["Phi"] for d in ros_probe.json("/agv/cspace") if d.get("Phi") is not None]

@@ -91,7 +91,7 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
             for i in ("x", "y")) and st, 30.0, "both AGVs' statuses online with the broker, with new orders")
         for i in ("x", "y"):
             assert status[i]["refused"] == 0, status[i]  # nothing refused either way
-        assert "lost the MQTT broker" in bridge.log()
+        bridge.wait_for_log("lost the MQTT broker", 30.0)  # its log, not inferred from the statuses
         print(f"\nevents before the restart {len(syms)}, after {len(ros_probe.symbols()) - n}; "
               f"min separation {sep:.4f}; " + "; ".join(f"{i}: orders {d['orders']}, expired {d['expired']}, "
                                                          f"age_ms {d['age_ms']}" for i, d in status.items()))

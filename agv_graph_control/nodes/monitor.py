@@ -212,8 +212,10 @@ class MonitorNode(Node):
         return None if math.isinf(m) else m
 
     def ready(self) -> bool:
-        """True once a configuration-space state and every vehicle's state have arrived."""
-        return self.cspace is not None and all(s is not None for s in self.states.values())
+        """True once a configuration-space state and every vehicle's state and status have arrived
+        (the status comes on its own topic, maybe after the states: a snapshot has both)."""
+        return (self.cspace is not None and all(s is not None for s in self.states.values())
+                and all(d is not None for d in self.status.values()))
 
     def render(self, width: int = 30) -> str:
         """The terminal view (plain text)."""
