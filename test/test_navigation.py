@@ -165,6 +165,27 @@ def test_fin_potential_properties():
             assert np.max(np.abs(d_near[ok] + fd[ok])) < 1e-5
 
 
+def test_the_field_on_a_fin_is_the_tested_fin_formula():
+    """NavigationField's velocity and Phi on a fin are fin_field and fin_potential (issue 12)."""
+    rng = np.random.default_rng(6)
+    for gx_, gy_ in GOALS[:3]:
+        field = NavigationField(gx_, gy_)
+        q = field.goal.q
+        for e in (1, 2, 3):
+            far = rng.uniform(0.05, 0.99, 200)
+            near = far * rng.uniform(0.01, 0.99, 200)
+            ix = np.full(200, e)
+            for x_near in (True, False):
+                a, b = (near, far) if x_near else (far, near)
+                angle = (BRANCH_ANGLE_X_AT_V0 if x_near else BRANCH_ANGLE_Y_AT_V0)[e]
+                v = field.evaluate(ix, a, ix, b, np.ones(200, dtype=np.int64), np.zeros(200, dtype=np.int64))
+                d_near, d_far = fin_field(near, far, angle, q)
+                np.testing.assert_allclose(v.da if x_near else v.db, d_near, rtol=0, atol=1e-15)
+                np.testing.assert_allclose(v.db if x_near else v.da, d_far, rtol=0, atol=1e-15)
+                np.testing.assert_allclose(field.lyapunov(ix, a, ix, b), fin_potential(near, far, angle, q),
+                                           rtol=0, atol=1e-15)
+
+
 def test_fin_meets_disc_on_branch_line():
     """At x = v0 the fin and the disc potentials agree (continuity of Phi on C)."""
     field = NavigationField("e2:0.45", "e3:0.7")

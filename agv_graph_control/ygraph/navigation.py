@@ -1,34 +1,39 @@
-"""Navigation function for two AGVs on the Y-graph (MATH.md section 6.2).
+"""Navigation function for two AGVs on the Y-graph (MATH.md section 6.2): the field.
 
-The paper's Corollary "sphereworld" compactifies the unfinned part D to an annulus and
-extends Phi onto the fins by Phi(0, y) / (1 - |x|); that extension collides (MATH.md E11,
-E12). This module implements the corrected construction instead:
+`NavigationField` pushes the negative gradient of the navigation function Phi into intrinsic
+velocities: on D the disc-metric gradient of ``phi`` through the corrected push-forward of
+MATH.md section 3, on the fins the Euclidean gradient of the corrected fin extension. Phi
+takes values in [0, 1]: 1 on the boundary (an AGV at the end of its edge), at the collision
+x = y = v0 and on the fin diagonals, 0 only at the goal. A goal with both AGVs on one edge
+(on a fin, which the paper does not cover) uses `FinGoalModel` instead. Goal AGVs must be
+strictly inside their edges (not at v0, not at the end).
 
-* on D, in the disc model q = F^-1(x, y) = (r cos theta, r sin theta),
-  ``phi(q) = g / (g^k + beta)^(1/k)``, ``g = |q - q_d|^2``, ``beta = (1 - |q|^2) |q|^2``,
-  whose negative gradient **in the disc metric** is pushed into intrinsic velocities with
-  the corrected formula of MATH.md section 3;
-* on a fin (both AGVs on e_i, the near AGV at distance s, the far one at distance t),
-  ``Phi_fin = 1 - (1 - P(t)) (1 - s/t)`` with P the disc potential along the branch
-  line the fin is attached to, and its Euclidean gradient in (s, t).
+The module is in three parts; this one re-exports the other two, so every name keeps its
+import path ``agv_graph_control.ygraph.navigation``:
 
-Phi takes values in [0, 1]: 1 on the boundary (an AGV at the end of its edge), at the
-collision x = y = v0 and on the fin diagonals, 0 only at the goal. A goal with both AGVs
-on one edge (on a fin, which the paper does not cover) uses :class:`FinGoalModel`
-instead. Goal AGVs must be strictly inside their edges (not at v0, not at the end).
+* `ygraph.navigation_function`: Phi's pieces (disc model, fin extension, saddle,
+  `FinGoalModel`), the formulas the field runs and the tests check;
+* `ygraph.navigation_goal`: `NavigationGoal`, `validate_goal`, `parse_goal`,
+  `goal_distance`, `arrived`, `ARRIVAL_TOL`;
+* here: `NavigationField`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, TYPE_CHECKING
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agv_graph_control.ygraph.configuration import (SECTOR_OF, SIGMA_OF, VERTEX_TOL, normalize, parse_position,
-                                                    split_pair)
+from agv_graph_control.ygraph.configuration import SECTOR_OF, SIGMA_OF, normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
 from agv_graph_control.ygraph.homeomorphism import F_inverse
+from agv_graph_control.ygraph.navigation_function import (BRANCH_ANGLE_X_AT_V0, BRANCH_ANGLE_Y_AT_V0, FinGoalModel,
+                                                          disc_field, disc_gradient, disc_potential,
+                                                          fin_extension_field, fin_extension_value, fin_field,
+                                                          fin_potential, ray_potential, saddle_point)
+from agv_graph_control.ygraph.navigation_goal import (ARRIVAL_TOL, NavigationGoal, arrived, goal_distance,
+                                                      parse_goal, validate_goal)
 from agv_graph_control.ygraph.pushforward import push_forward
 
 if TYPE_CHECKING:
@@ -36,481 +41,10 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-#: Disc angle of the branch line "x at v0, y on e_j", keyed by j.
-BRANCH_ANGLE_X_AT_V0 = {2: math.pi / 3, 1: math.pi, 3: 5 * math.pi / 3}
-#: Disc angle of the branch line "y at v0, x on e_i", keyed by i.
-BRANCH_ANGLE_Y_AT_V0 = {1: 0.0, 3: 2 * math.pi / 3, 2: 4 * math.pi / 3}
-
-#: Default arrival tolerance: product distance (max of the two along-graph distances).
-ARRIVAL_TOL = 1e-3
-
-
-# --------------------------------------------------------------------------------------
-# Disc model
-# --------------------------------------------------------------------------------------
-
-def _disc_terms(qx, qy, goal_q, k):
-    qx = np.asarray(qx, dtype=float)
-    qy = np.asarray(qy, dtype=float)
-    dx = qx - goal_q[0]
-    dy = qy - goal_q[1]
-    g = dx * dx + dy * dy
-    n2 = qx * qx + qy * qy
-    beta = (1.0 - n2) * n2
-    return qx, qy, dx, dy, g, n2, beta
-
-
-def disc_potential(qx: ArrayLike, qy: ArrayLike, goal_q: tuple[float, float], k: float = 3) -> np.ndarray:
-    """Navigation function phi of the punctured disc.
-
-    Parameters
-    ----------
-    qx, qy : array_like
-        Cartesian disc coordinates, ``|q| <= 1``.
-    goal_q : tuple of float
-        Cartesian disc coordinates of the goal, ``0 < |q_d| < 1``.
-    k : float
-        Exponent kappa (> 0).
-
-    Returns
-    -------
-    ndarray
-        ``g / (g^k + beta)^(1/k)``; 1 at the origin and on ``|q| = 1``, 0 at the goal.
-    """
-    _, _, _, _, g, _, beta = _disc_terms(qx, qy, goal_q, k)
-    s = g ** k + beta
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = g / s ** (1.0 / k)
-    # 0/0 only at the goal itself, where phi = 0 by continuity.
-    return np.where(s > 0, out, 0.0)
-
-
-def disc_gradient(qx: ArrayLike, qy: ArrayLike, goal_q: tuple[float, float],
-                  k: float = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Euclidean gradient of :func:`disc_potential` in the disc.
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(d phi/d qx, d phi/d qy)``; zero at the origin and at the goal.
-    """
-    qx, qy, dx, dy, g, n2, beta = _disc_terms(qx, qy, goal_q, k)
-    s = g ** k + beta
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s1 = s ** (-1.0 / k)
-        c = (1.0 / k) * g * s ** (-1.0 / k - 1.0)
-        gk1 = k * g ** (k - 1.0)
-        w = 2.0 * (1.0 - 2.0 * n2)
-        gx = s1 * 2.0 * dx - c * (gk1 * 2.0 * dx + w * qx)
-        gy = s1 * 2.0 * dy - c * (gk1 * 2.0 * dy + w * qy)
-    ok = s > 0
-    return np.where(ok, gx, 0.0), np.where(ok, gy, 0.0)
-
-
-def disc_field(r: ArrayLike, theta: ArrayLike, goal_q: tuple[float, float],
-               k: float = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Negative gradient of phi in polar coordinates of the disc metric.
-
-    Parameters
-    ----------
-    r, theta : array_like
-        Polar disc coordinates, ``0 < r <= 1``.
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(rdot, thetadot) = (-d phi/dr, -(1/r^2) d phi/dtheta)``.
-    """
-    r = np.asarray(r, dtype=float)
-    theta = np.asarray(theta, dtype=float)
-    c, s = np.cos(theta), np.sin(theta)
-    gx, gy = disc_gradient(r * c, r * s, goal_q, k)
-    rdot = -(gx * c + gy * s)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        thetadot = np.where(r > 0, -(-gx * s + gy * c) / r, 0.0)
-    return rdot, thetadot
-
-
-def ray_potential(s: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
-                  k: float = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Disc potential along a ray and its radial derivative.
-
-    Parameters
-    ----------
-    s : array_like
-        Distance from the origin along the ray.
-    angle : array_like
-        Angle of the ray (a branch line, for the fin fields).
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(P(s), P'(s))``.
-    """
-    s = np.asarray(s, dtype=float)
-    c, sn = np.cos(angle), np.sin(angle)
-    qx, qy = s * c, s * sn
-    p = disc_potential(qx, qy, goal_q, k)
-    gx, gy = disc_gradient(qx, qy, goal_q, k)
-    return p, gx * c + gy * sn
-
-
-def fin_potential(near: ArrayLike, far: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
-                  k: float = 3) -> np.ndarray:
-    """Corrected fin extension ``1 - (1 - P(far)) (1 - near/far)``.
-
-    Parameters
-    ----------
-    near, far : array_like
-        Distances from v0 of the AGV nearer to v0 and of the farther one, ``near < far``.
-    angle : array_like
-        Disc angle of the branch line the fin is attached to (the near AGV at v0).
-    """
-    near = np.asarray(near, dtype=float)
-    far = np.asarray(far, dtype=float)
-    p, _ = ray_potential(far, angle, goal_q, k)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return 1.0 - (1.0 - p) * (1.0 - near / far)
-
-
-def fin_field(near: ArrayLike, far: ArrayLike, angle: ArrayLike, goal_q: tuple[float, float],
-              k: float = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Negative Euclidean gradient of :func:`fin_potential` in (near, far).
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(d near/dt, d far/dt)``; ``d near/dt = -(1 - P)/far < 0``, so the near AGV
-        always runs into v0 and the fin is left transversally.
-    """
-    near = np.asarray(near, dtype=float)
-    far = np.asarray(far, dtype=float)
-    p, dp = ray_potential(far, angle, goal_q, k)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = near / far
-        d_near = -(1.0 - p) / far
-        d_far = -dp * (1.0 - ratio) + (1.0 - p) * ratio / far
-    return d_near, d_far
-
-
-def _fin_extension_field(near, far, p, dp):
-    """Negative gradient of ``1 - (1 - P(far)) (1 - near/far)`` given P and P' at far."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = near / far
-        return -(1.0 - p) / far, -dp * (1.0 - ratio) + (1.0 - p) * ratio / far
-
-
-def saddle_point(goal_q: tuple[float, float], k: float = 3) -> tuple[float, float, float]:
-    """The saddle of phi, on the ray opposite the goal.
-
-    phi is symmetric under reflection in the line through 0 and q_d, so thetadot = 0 on
-    the opposite ray, and that ray (the saddle's stable manifold) flows into the saddle.
-
-    Returns
-    -------
-    tuple of float
-        ``(r, theta, phi)`` of the saddle.
-    """
-    from scipy.optimize import brentq
-
-    theta = math.atan2(goal_q[1], goal_q[0]) + math.pi
-    theta %= 2 * math.pi
-
-    def dphi_dr(s):
-        return float(ray_potential(s, theta, goal_q, k)[1])
-
-    # Along this ray phi falls from 1 at the origin (a maximum) to the saddle and rises
-    # back to 1 at the rim, so dphi/dr changes sign from - to + exactly once.
-    r = brentq(dphi_dr, 1e-6, 1.0 - 1e-9, xtol=1e-14)
-    return r, theta, float(disc_potential(r * math.cos(theta), r * math.sin(theta),
-                                          goal_q, k))
-
-
-# --------------------------------------------------------------------------------------
-# Goals
-# --------------------------------------------------------------------------------------
-
-class NavigationGoal(NamedTuple):
-    """A validated goal pair: intrinsic coordinates and its disc point."""
-
-    ix: int
-    a: float
-    iy: int
-    b: float
-    r: float
-    theta: float
-
-    @property
-    def on_fin(self) -> bool:
-        """True for a goal with both AGVs on one edge."""
-        return self.ix == self.iy
-
-    @property
-    def q(self) -> tuple[float, float]:
-        """Cartesian disc coordinates of the goal."""
-        return (self.r * math.cos(self.theta), self.r * math.sin(self.theta))
-
-    def __str__(self) -> str:
-        return f"x=e{self.ix}:{self.a:.10g},y=e{self.iy}:{self.b:.10g}"
-
-
-def _as_position(value, name):
-    if isinstance(value, str):
-        try:
-            return parse_position(value)
-        except ValueError as exc:
-            raise ValueError(f"goal {name}: {exc}") from None
-    try:
-        index, dist = value
-        index, dist = int(index), float(dist)
-    except (TypeError, ValueError):
-        raise ValueError(f"goal {name}={value!r}: expected EDGE:DIST such as 'e1:0.6' "
-                         "or a pair (edge index, distance)") from None
-    if not math.isfinite(dist) or not 0.0 <= dist <= 1.0:
-        raise ValueError(f"goal {name}={value!r}: distance {dist} is outside [0, 1]")
-    if dist == 0.0:
-        return 0, 0.0
-    if index not in (1, 2, 3):
-        raise ValueError(f"goal {name}={value!r}: edge index {index} is not 1, 2 or 3")
-    return index, dist
-
-
-def _apart(ix, a, iy, b, min_separation):
-    """A goal like (ix, a, iy, b) with the AGVs ``min_separation`` apart, as text."""
-    # a little more than min_separation, so that the 6-digit text is still far enough apart
-    target = min_separation * (1.0 + 1e-3) + 1e-5
-    if ix == iy:
-        near, far = min(a, b), max(a, b)
-        if near + target <= 0.95:
-            far = near + target
-        else:
-            near = max(far - target, 0.0)
-        a, b = (near, far) if a < b else (far, near)
-    else:
-        a, b = (v * target / (a + b) for v in (a, b))
-    return f"x=e{ix}:{a:.6g},y=e{iy}:{b:.6g}"
-
-
-def validate_goal(goal_x: str | tuple[int, float], goal_y: str | tuple[int, float],
-                  min_separation: float = 0.0) -> NavigationGoal:
-    """Check a goal pair and return it with its disc coordinates.
-
-    Parameters
-    ----------
-    goal_x, goal_y : str or tuple
-        ``"e1:0.6"`` or ``(1, 0.6)`` for each AGV.
-    min_separation : float
-        Smallest along-graph distance between the goal's AGVs (the separation the
-        system keeps, e.g. the supervisor's ``min_separation``). Closer goals are
-        refused: the field's well at the goal contracts at a rate of about 2 / sep^2
-        (a fin goal 1e-7 apart needs steps of 5e-15), and the supervisor would stop
-        the AGVs before they got there.
-
-    Returns
-    -------
-    NavigationGoal
-
-    Raises
-    ------
-    ValueError
-        If the goal is a collision, puts an AGV at v0 or at the end of its edge, or has
-        the AGVs closer than ``min_separation``. The message says what is wrong and what
-        is accepted. Goals with both AGVs on one edge (a fin) are accepted; their disc
-        coordinates are NaN.
-    """
-    ix, a = _as_position(goal_x, "x")
-    iy, b = _as_position(goal_y, "y")
-    # a distance the configuration code snaps to v0 is v0
-    ix, a = (0, 0.0) if a < VERTEX_TOL else (ix, a)
-    iy, b = (0, 0.0) if b < VERTEX_TOL else (iy, b)
-    text = f"goal x={'v0' if ix == 0 else f'e{ix}:{a:.10g}'}, y={'v0' if iy == 0 else f'e{iy}:{b:.10g}'}"
-    if ix == 0 and iy == 0:
-        raise ValueError(f"{text} is the collision x = y = v0; put the two AGVs on two "
-                         "different edges, e.g. x=e1:0.6,y=e3:0.3")
-    if ix == iy and a == b:
-        raise ValueError(f"{text} is a collision (both AGVs at the same point); put the two "
-                         "AGVs on two different edges, e.g. x=e1:0.6,y=e3:0.3")
-    if ix == 0 or iy == 0:
-        who = "x" if ix == 0 else "y"
-        raise ValueError(f"{text} puts AGV {who} at v0: the goal then lies on a branch line and "
-                         "the saddle's stable manifold is the opposite branch line, where a "
-                         "whole fin is attached, so a set of starts of positive measure would "
-                         f"never arrive; give {who} a distance in (0, 1) on an edge of its own")
-    if a >= 1.0 or b >= 1.0:
-        who = "x" if a >= 1.0 else "y"
-        raise ValueError(f"{text} puts AGV {who} at the end of its edge: the navigation function "
-                         "equals 1 on the whole boundary |x| = 1 or |y| = 1, so no goal there "
-                         f"is a minimum; give {who} a distance below 1, e.g. 0.95")
-    sep = abs(a - b) if ix == iy else a + b
-    if sep < min_separation:
-        stiff = (f", and the goal's well would contract at a rate of about 2/sep^2 = {2.0 / sep ** 2:.3g} "
-                 "per time unit" if ix == iy else "")
-        raise ValueError(f"{text} has the AGVs {sep:.6g} apart along the graph, closer than the separation "
-                         f"{min_separation:g} the system keeps (min_separation): the supervisor would stop "
-                         f"them before the goal{stiff}; give a goal with them at least {min_separation:g} "
-                         f"apart, e.g. {_apart(ix, a, iy, b, min_separation)}")
-    if ix == iy:
-        return NavigationGoal(ix, a, iy, b, math.nan, math.nan)
-    r, theta = F_inverse(ix, a, iy, b)
-    return NavigationGoal(ix, a, iy, b, float(r), float(theta))
-
-
-def parse_goal(text: str, min_separation: float = 0.0) -> NavigationGoal:
-    """Parse and validate a goal pair.
-
-    Accepted forms: ``"x=e1:0.6,y=e3:0.3"`` (commas, semicolons or spaces between the
-    parts, in any order) or two bare positions ``"e1:0.6 e3:0.3"`` (x first).
-
-    ``min_separation`` is passed to :func:`validate_goal`.
-
-    Raises
-    ------
-    ValueError
-        On a malformed string or a goal :func:`validate_goal` refuses.
-    """
-    x, y = split_pair(text, "goal")
-    return validate_goal(x, y, min_separation)
-
-
-def goal_distance(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal) -> np.ndarray:
-    """Product distance to the goal: the larger of the two along-graph distances.
-
-    An AGV on the goal's edge is ``| |p| - |p_g| |`` away, otherwise ``|p| + |p_g|``.
-    """
-    ix, a, iy, b = normalize(ix, a, iy, b)
-    dx = np.where(ix == goal.ix, np.abs(a - goal.a), a + goal.a)
-    dy = np.where(iy == goal.iy, np.abs(b - goal.b), b + goal.b)
-    return np.maximum(dx, dy)
-
-
-def arrived(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal,
-            tol: float = ARRIVAL_TOL) -> np.ndarray:
-    """True where the configuration is within product distance ``tol`` of the goal."""
-    return goal_distance(ix, a, iy, b, goal) <= tol
-
-
-# --------------------------------------------------------------------------------------
-# Goals on a fin
-# --------------------------------------------------------------------------------------
-
-def _cap(t, t0, low):
-    """A C^1 cap on [0, 1]: ``low`` at 0, maximum 1 at t0 (and only there), 0 at 1.
-
-    Two parabolas, ``1 - (1 - low) ((t0 - t)/t0)^2`` below t0 and ``1 - ((t - t0)/(1 - t0))^2``
-    above. Returns the value and the derivative.
-    """
-    t = np.asarray(t, dtype=float)
-    below = t <= t0
-    v_lo = (t0 - t) / t0
-    v_hi = (t - t0) / (1.0 - t0)
-    val = np.where(below, 1.0 - (1.0 - low) * v_lo ** 2, 1.0 - v_hi ** 2)
-    der = np.where(below, 2.0 * (1.0 - low) * v_lo / t0, -2.0 * v_hi / (1.0 - t0))
-    return val, der
-
-
-class FinGoalModel:
-    """Navigation function for a goal with both AGVs on one edge e_i (a goal on a fin).
-
-    Write s < t for the distances of the AGV nearer v0 and of the farther one, and
-    u = s/t. The goal fin T is glued to D along the seam R, the branch line where the
-    near AGV is at v0 and the far one on e_i (disc angle theta_R). With psi = the angle
-    counterclockwise from theta_R:
-
-    * on T: ``Phi = 1 - B(t) C(u)``;
-    * on D: ``Phi = 1 - c0 B(r) w(psi)``, with ``c0 = C(0) = 1 - u_g/2``, so it meets
-      Phi_T on R (this c0 keeps the well of C at the goal no narrower than u_g).
-
-    ``B`` (a C^1 cap, see :func:`_cap`) is 0 at t = 0 and t = 1 and has its only maximum
-    1 at the goal's t_g. ``C`` rises from c0 at u = 0 to its only maximum 1 at the goal's
-    u_g and falls to 0 at u = 1 (the fin diagonal). ``w = 1 - kappa g(psi)`` has a kinked
-    maximum 1 on R and its only minimum at psi_m = pi + 0.3 (not a branch line).
-
-    The critical points are the goal (a minimum, on T) and one saddle at (t_g, theta_R +
-    psi_m) in D. The D flow meets R transversally from both sides, in finite time; on R
-    the near AGV leaves v0 into the fin. Phi is 1 on the fin diagonal, at t = 0 (the
-    collision x = y = v0) and on the rim.
-    """
-
-    KAPPA = 0.5
-    PSI_MIN = math.pi + 0.3
-
-    def __init__(self, goal: NavigationGoal):
-        self.edge = goal.ix
-        self.near_is_x = goal.a < goal.b
-        s_g, t_g = min(goal.a, goal.b), max(goal.a, goal.b)
-        self.t_g, self.u_g = t_g, s_g / t_g
-        self.c0_target = 1.0 - 0.5 * self.u_g
-        self.theta_seam = (BRANCH_ANGLE_X_AT_V0 if self.near_is_x else BRANCH_ANGLE_Y_AT_V0)[self.edge]
-        self.c0, self.dc0 = (float(v) for v in self.C(0.0))
-
-    def B(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """B(t) and B'(t)."""
-        return _cap(t, self.t_g, 0.0)
-
-    def C(self, u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """C(u) and C'(u)."""
-        return _cap(u, self.u_g, self.c0_target)
-
-    def psi(self, theta: ArrayLike, center: ArrayLike | None = None) -> np.ndarray:
-        """Angle ccw from the seam, continued from the sheet of ``center`` (default theta)."""
-        theta = np.asarray(theta, dtype=float)
-        center = theta if center is None else np.asarray(center, dtype=float)
-        pc = np.mod(center - self.theta_seam, 2 * np.pi)
-        return pc + (np.mod(theta - center + np.pi, 2 * np.pi) - np.pi)
-
-    def w(self, psi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """w(psi) and w'(psi)."""
-        psi = np.asarray(psi, dtype=float)
-        pm, k = self.PSI_MIN, self.KAPPA
-        first = psi <= pm
-        c1, c2 = np.pi / (2 * pm), np.pi / (2 * (2 * np.pi - pm))
-        g = np.where(first, np.sin(c1 * psi), np.sin(c2 * (2 * np.pi - psi)))
-        dg = np.where(first, c1 * np.cos(c1 * psi), -c2 * np.cos(c2 * (2 * np.pi - psi)))
-        return 1.0 - k * g, -k * dg
-
-    def disc_value(self, r: ArrayLike, theta: ArrayLike, center: ArrayLike | None = None) -> np.ndarray:
-        """Phi on D at polar disc coordinates."""
-        return 1.0 - self.c0 * self.B(r)[0] * self.w(self.psi(theta, center))[0]
-
-    def disc_field(self, r: ArrayLike, theta: ArrayLike,
-                   center: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(rdot, thetadot) = minus the disc-metric gradient of Phi on D."""
-        r = np.asarray(r, dtype=float)
-        b, db = self.B(r)
-        w, dw = self.w(self.psi(theta, center))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            thetadot = np.where(r > 0, self.c0 * b * dw / (r * r), 0.0)
-        return self.c0 * db * w, thetadot
-
-    def ray(self, s: ArrayLike, angle: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Phi on D along a ray, and its radial derivative."""
-        b, db = self.B(s)
-        w, _ = self.w(self.psi(angle))
-        return 1.0 - self.c0 * b * w, -self.c0 * db * w
-
-    def fin_value(self, near: ArrayLike, far: ArrayLike) -> np.ndarray:
-        """Phi on the goal fin T."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return 1.0 - self.B(far)[0] * self.C(near / far)[0]
-
-    def fin_field(self, near: ArrayLike, far: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Minus the Euclidean gradient of Phi_T in (near, far)."""
-        b, db = self.B(far)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = near / far
-            c, dc = self.C(u)
-            return b * dc / far, db * c - b * dc * u / far
-
-    def seam_field(self, far: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Speeds on R: the near AGV leaves v0 into the fin, the far one moves along e_i."""
-        b, db = self.B(far)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(far > 0, b * self.dc0 / far, 0.0), self.c0 * db
-
-    def saddle(self) -> tuple[float, float, float]:
-        """(r, theta, Phi) of the saddle."""
-        theta = float(np.mod(self.theta_seam + self.PSI_MIN, 2 * np.pi))
-        return self.t_g, theta, float(self.disc_value(self.t_g, theta))
+__all__ = ["ARRIVAL_TOL", "BRANCH_ANGLE_X_AT_V0", "BRANCH_ANGLE_Y_AT_V0", "FinGoalModel", "NavigationField",
+           "NavigationGoal", "arrived", "disc_field", "disc_gradient", "disc_potential", "fin_extension_field",
+           "fin_extension_value", "fin_field", "fin_potential", "goal_distance", "parse_goal", "ray_potential",
+           "saddle_point", "validate_goal"]
 
 
 # --------------------------------------------------------------------------------------
@@ -685,7 +219,7 @@ class NavigationField(ConfigurationField):
         edge = np.clip(ix, 1, 3)
         angle = np.where(x_near, _ANGLE_X_AT_V0[edge], _ANGLE_Y_AT_V0[edge])
         p, dp = self._ray(far, angle)
-        d_near, d_far = _fin_extension_field(near, far, p, dp)
+        d_near, d_far = fin_extension_field(near, far, p, dp)
         goal_fin = self._goal_fin(ix, iy, x_near)
         if np.any(goal_fin):
             g_near, g_far = self.fin_model.fin_field(near, far)
@@ -810,8 +344,7 @@ class NavigationField(ConfigurationField):
             edge = np.clip(fix, 1, 3)
             angle = np.where(x_near, _ANGLE_X_AT_V0[edge], _ANGLE_Y_AT_V0[edge])
             p, _ = self._ray(far, angle)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                val = 1.0 - (1.0 - p) * (1.0 - near / far)
+            val = fin_extension_value(near, far, p)
             goal_fin = self._goal_fin(fix, fiy, x_near)
             if np.any(goal_fin):
                 val = np.where(goal_fin, self.fin_model.fin_value(near, far), val)
