@@ -17,9 +17,12 @@ from agv_graph_control.nodes.run_config import ConfigError, check_output_paths  
 COMMAND = contextvars.ContextVar("agv_command", default="agv")
 
 
-def error(message: str) -> None:
-    """Print a user error the one way: ``agv <command>: error: MESSAGE`` on stderr (argparse's form)."""
-    print(f"{COMMAND.get()}: error: {message}", file=sys.stderr)
+def error(message: str, prog: str | None = None) -> None:
+    """Print a user error the one way: ``agv <command>: error: MESSAGE`` on stderr (argparse's form).
+
+    ``prog`` names the command where its handler may run without `cli.main` (default: `COMMAND`).
+    """
+    print(f"{prog or COMMAND.get()}: error: {message}", file=sys.stderr)
 
 
 def json_error(message: str, **payload) -> None:
@@ -27,12 +30,49 @@ def json_error(message: str, **payload) -> None:
     print(json.dumps({"error": message, **payload}, default=_jsonable))
 
 
-def fail(message: str, as_json: bool = False, **payload) -> int:
+def fail(message: str, as_json: bool = False, prog: str | None = None, **payload) -> int:
     """Report a user error (stderr, and as JSON on stdout when JSON was asked) and return 2."""
     if as_json:
         json_error(message, **payload)
-    error(message)
+    error(message, prog)
     return 2
+
+
+#: ``agv run``'s name in its errors: for a run config (`cli.run`) and a fleet config
+#: (`cli.run_fleet`) alike, also when a test calls the handler directly.
+RUN_PROG = "agv run"
+
+
+def run_and_print(start, as_json: bool, print_summary, prog: str = RUN_PROG) -> dict | None:
+    """Run a ROS system on an isolated domain and print its summary (``agv run``, both kinds).
+
+    Parameters
+    ----------
+    start : callable
+        ``start()`` runs the system and returns its summary dict (`nodes.runner.run_checked`,
+        `nodes.fleet_runner.run_fleet`); it runs inside `nodes.runner.ros_environment`.
+    as_json : bool
+        Print the summary as one JSON line, else with ``print_summary(summary, sys.stdout)``.
+
+    Returns
+    -------
+    dict or None
+        The summary; None after printing, as ``prog``'s error, a ValueError or OSError that
+        the config checks could not see (e.g. the monitor refusing the graph): exit 2.
+    """
+    from agv_graph_control.nodes.runner import ros_environment
+
+    try:
+        with ros_environment():
+            summary = start()
+    except (ValueError, OSError) as exc:
+        error(str(exc), prog)
+        return None
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print_summary(summary, sys.stdout)
+    return summary
 
 
 def _jsonable(value):

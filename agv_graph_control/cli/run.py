@@ -14,11 +14,10 @@ part of the name before the first ``_`` is its executable (``vehicle_x`` ->
 
 from __future__ import annotations
 
-import json
 import math
 import re
-import sys
 
+from agv_graph_control.cli._common import RUN_PROG, fail, run_and_print
 from agv_graph_control.nodes.run_config import (  # noqa: F401  (re-exported: the config readers and checks)
     DEFAULT_CONFIG, NODE_KINDS, ConfigError, check_namespace, check_output_paths, check_parameters, check_run,
     check_system, config_dirs, find_config, known_parameters, launch_nodes, node_params_yaml, parse_remaps,
@@ -67,44 +66,33 @@ def _print_summary(s: dict, out) -> None:
 
 def _handler(args) -> int:
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
-        print(f"agv run: error: --duration {args.duration}: give a positive number of seconds",
-              file=sys.stderr)
-        return 2
+        return fail(f"--duration {args.duration}: give a positive number of seconds", prog=RUN_PROG)
     try:
         config = find_config(args.config)
     except ConfigError as exc:
-        print(f"agv run: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(str(exc), prog=RUN_PROG)
     from agv_graph_control.cli import run_fleet
 
     if run_fleet.is_fleet_config(config):  # a fleet config (docs/fleet.md, "The fleet over ROS 2")
         return run_fleet.handle(args, config)
     if getattr(args, "vehicles_per_process", None) is not None:
-        print("agv run: error: --vehicles-per-process applies to fleet configs (a top-level 'fleet:' "
-              "section, e.g. config/fleet_demo.yaml)", file=sys.stderr)
-        return 2
+        return fail("--vehicles-per-process applies to fleet configs (a top-level 'fleet:' section, "
+                    "e.g. config/fleet_demo.yaml)", prog=RUN_PROG)
     try:
         checked = check_run(config, args.record, args.log_dir, getattr(args, "namespace", None),
                             getattr(args, "remap", ()))
     except ConfigError as exc:
-        print(f"agv run: error: {exc}", file=sys.stderr)
-        return 2
-    from agv_graph_control.nodes.runner import exit_code, ros_environment, run_checked
+        return fail(str(exc), prog=RUN_PROG)
+    from agv_graph_control.nodes.runner import exit_code, run_checked
 
-    try:
-        with ros_environment():
-            summary = run_checked(checked, args.duration, show=not args.no_monitor and not args.json,
-                                  record=args.record, log_dir=args.log_dir)
-    except (ValueError, OSError) as exc:  # what the checks above cannot see (e.g. the monitor refusing)
-        print(f"agv run: error: {exc}", file=sys.stderr)
+    summary = run_and_print(lambda: run_checked(checked, args.duration, show=not args.no_monitor and not args.json,
+                                                record=args.record, log_dir=args.log_dir),
+                            args.json, _print_summary)
+    if summary is None:
         return 2
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        _print_summary(summary, sys.stdout)
     code = exit_code(summary)
     if code == 2:
-        print(f"agv run: error: a node refused to start: {summary['failure']}", file=sys.stderr)
+        fail(f"a node refused to start: {summary['failure']}", prog=RUN_PROG)
     return code
 
 

@@ -7,10 +7,9 @@ the nodes read (`agv_graph_control.nodes.fleet_runner.plan`). This module prints
 
 from __future__ import annotations
 
-import json
-import sys
 from pathlib import Path
 
+from agv_graph_control.cli._common import RUN_PROG, check_output_paths, fail, run_and_print
 from agv_graph_control.nodes.fleet_config import (  # noqa: F401  (re-exported)
     FLEET_DEFAULTS, ORDER_DEFAULTS, RUN_DEFAULTS, FleetConfigError, is_fleet_config, read_fleet_config)
 
@@ -43,25 +42,14 @@ def handle(args, config: Path) -> int:
     k = getattr(args, "vehicles_per_process", None)
     try:
         spec = read_fleet_config(config, {"vehicles_per_process": k})
-        from agv_graph_control.cli._common import check_output_paths
-
         check_output_paths(None, args.log_dir)
     except (FleetConfigError, ValueError) as exc:
-        print(f"agv run: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(str(exc), prog=RUN_PROG)
     duration = args.duration if args.duration is not None else spec["run"]["duration"]
     from agv_graph_control.nodes.fleet_runner import run_fleet
-    from agv_graph_control.nodes.runner import ros_environment
+    from agv_graph_control.nodes.runner import exit_code
 
-    try:
-        with ros_environment():
-            summary = run_fleet(spec, duration, show=not args.no_monitor and not args.json,
-                                log_dir=args.log_dir)
-    except (ValueError, OSError) as exc:
-        print(f"agv run: error: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print_summary(summary, sys.stdout)
-    return 1 if summary["safety_violated"] or summary["failure"] else 0
+    summary = run_and_print(lambda: run_fleet(spec, duration, show=not args.no_monitor and not args.json,
+                                              log_dir=args.log_dir),
+                            args.json, print_summary)
+    return 2 if summary is None else exit_code(summary)

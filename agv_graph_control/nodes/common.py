@@ -103,6 +103,51 @@ def watch_runner(request, log=None) -> int | None:
     return pid
 
 
+# The runner's side of `watch_runner`, shared by `agv run` (`nodes.runner`) and the fleet
+# runner (`nodes.fleet_runner`).
+def runner_child_env(parent_pipe: int | None = None) -> tuple[dict, dict]:
+    """The environment and `subprocess.Popen` keywords of a process a runner starts.
+
+    The child then ends itself when this process dies, even by SIGKILL (`watch_runner`: a
+    parent-death signal, and the end of the pipe ``parent_pipe`` whose only writer is this
+    process). Returns ``(env, popen)``; ``popen`` passes the pipe's read end (empty without one).
+    """
+    env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
+    popen: dict = {}
+    if parent_pipe is not None:
+        env[RUNNER_PIPE_ENV] = str(parent_pipe)
+        popen["pass_fds"] = (parent_pipe,)
+    return env, popen
+
+
+def dead_child(children, elapsed: float) -> tuple[object, str] | None:
+    """The first of a runner's ``children`` (`process_client.NodeProcess`) that has exited and
+    the failure to report for it, or None while all run (``elapsed``: seconds since the start)."""
+    for c in children:
+        if c.proc.poll() is not None:
+            return c, (f"node {c.name} exited with code {c.proc.returncode} after {elapsed:.1f} s; "
+                       f"its log ({c.log_path}) ends:\n{c.log_tail()}")
+    return None
+
+
+def catch_stop_signals() -> tuple[dict, dict]:
+    """Make SIGINT and SIGTERM set ``stop["signal"]`` instead of ending this process (a runner
+    then ends its children in order). Returns ``(stop, previous)``; `restore_signals(previous)`
+    puts the previous handlers back."""
+    stop: dict = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    return stop, {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def restore_signals(previous: dict) -> None:
+    """Put back the signal handlers `catch_stop_signals` replaced."""
+    for s, h in previous.items():
+        signal.signal(s, h)
+
+
 def _profile(reliability, durability, depth):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=reliability, durability=durability)

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from agv_graph_control.nodes.common import RUNNER_PID_ENV, RUNNER_PIPE_ENV
+from agv_graph_control.nodes.common import catch_stop_signals, dead_child, restore_signals, runner_child_env
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
@@ -109,12 +109,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
 
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-fleet-"))
     logs.mkdir(parents=True, exist_ok=True)
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, old = catch_stop_signals()
     children: list[NodeProcess] = []
     watch_read, watch_write = os.pipe()
     monitor = None
@@ -124,9 +119,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     try:
         monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])))
         params, procs = plan(spec, logs)
-        env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid()), RUNNER_PIPE_ENV: str(watch_read)})
+        env, popen = runner_child_env(watch_read)
         for name, args in procs:
-            children.append(NodeProcess(name, args, logs / f"{name}.log", env=env, pass_fds=(watch_read,)))
+            children.append(NodeProcess(name, args, logs / f"{name}.log", env=env, **popen))
         os.close(watch_read)
         watch_read = None
         submitted = False
@@ -135,11 +130,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         while stop["signal"] is None:
             time.sleep(0.05)
             now = time.monotonic()
-            dead = [c for c in children if c.proc.poll() is not None]
+            dead = dead_child(children, now - start)
             if dead:
-                c = dead[0]
-                failure = (f"node {c.name} exited with code {c.proc.returncode} after {now - start:.1f} s; "
-                           f"its log ({c.log_path}) ends:\n{c.log_tail()}")
+                failure = dead[1]
                 break
             snap = monitor.snapshot()
             started = bool((snap["traffic"] or {}).get("started"))
@@ -165,8 +158,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                 os.close(fd)
         if monitor is not None:
             monitor.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals(old)
     elapsed = time.monotonic() - start
     f = spec["fleet"]
     least = snap.get("min_separation")

@@ -22,7 +22,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from agv_graph_control.nodes.common import RUNNER_PID_ENV, RUNNER_PIPE_ENV, shutdown
+from agv_graph_control.nodes.common import (catch_stop_signals, dead_child, restore_signals, runner_child_env,
+                                            shutdown)
 from agv_graph_control.nodes.monitor import MonitorNode
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
@@ -61,15 +62,11 @@ class Child(NodeProcess):
         args = node_command(kind, name, params_file=config)
         for rule in remaps:
             args += ["-r", rule]
-        # The child ends itself when this process dies, even by SIGKILL (main_for: a
-        # parent-death signal, and the end of a pipe whose only writer is this process).
-        env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
-        if parent_pipe is not None:
-            env[RUNNER_PIPE_ENV] = str(parent_pipe)
+        # The child ends itself when this process dies, even by SIGKILL (runner_child_env).
+        env, popen = runner_child_env(parent_pipe)
         # Own session (NodeProcess): a terminal Ctrl-C reaches only the runner, which ends the
         # children in order.
-        super().__init__(name, args, log_dir / f"{name}.log", env=env,
-                         pass_fds=() if parent_pipe is None else (parent_pipe,))
+        super().__init__(name, args, log_dir / f"{name}.log", env=env, **popen)
 
 
 def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None):
@@ -81,11 +78,7 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
     from agv_graph_control.vda5050.broker import Broker
 
     broker = Broker(log_dir / "mosquitto").start()
-    env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid())})
-    extra = {}
-    if parent_pipe is not None:
-        env[RUNNER_PIPE_ENV] = str(parent_pipe)
-        extra["pass_fds"] = (parent_pipe,)
+    env, extra = runner_child_env(parent_pipe)
     from agv_graph_control.vda5050.settings import Vda5050AgvSettings as A
 
     procs, ids = [], []
@@ -138,12 +131,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         params_path = logs / "params.yaml"
         params_path.write_text(node_params, encoding="utf-8")
 
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, old = catch_stop_signals()
     recorder = None
     if record:
         from agv_graph_control.recording import RunRecorder
@@ -181,11 +169,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         while stop["signal"] is None:
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
-            dead = [c for c in children if c.proc.poll() is not None]
+            dead = dead_child(children, now - start)
             if dead:
-                c = dead[0]
-                failure = (f"node {c.name} exited with code {c.proc.returncode} after "
-                           f"{now - start:.1f} s; its log ({c.log_path}) ends:\n{c.log_tail()}")
+                c, failure = dead
                 refused = c.proc.returncode == REFUSED_TO_START
                 break
             if duration is not None and now - start >= duration:
@@ -216,8 +202,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         shutdown(node, executor, context)
         if recorder is not None:
             recorder.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals(old)
     elapsed = time.monotonic() - start
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
