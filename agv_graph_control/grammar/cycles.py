@@ -3,6 +3,12 @@
 Pure functions of event lists ``[(t, symbol)]`` (symbol indices of `grammar.symbols`), used by
 the simulation (`sim.semiflow`, `sim.batch`), the pattern fields, the ROS measurements and the
 tests alike.
+
+Debouncing has one rule, `add_event`: the integrator applies it as it records events
+(`sim.semiflow.simulate`) and `debounce_events` applies it to a recorded list. The live
+supervisor's `control.docking.DockingDetector` cannot take back an event it has published, so
+it waits instead: a single dock is reported once it has been held ``min_hold`` (of sampled
+time), a double dock at once (it may be seen for one sample only).
 """
 
 from __future__ import annotations
@@ -36,14 +42,38 @@ def debounce_events(events: Sequence[tuple[float, int]], min_hold: float = MIN_H
     -------
     list of (float, int)
     """
-    out = []
-    for i, (t, k) in enumerate(events):
-        if i + 1 < len(events) and events[i + 1][0] - t < min_hold:
-            continue
-        if out and out[-1][1] == k:
-            continue
-        out.append((t, k))
+    out: list[tuple[float, int]] = []
+    for t, k in events:
+        add_event(out, t, k, min_hold)
     return out
+
+
+def add_event(events: list[tuple[float, int]], t: float, symbol: int, min_hold: float = MIN_HOLD,
+              keep_first: bool = False) -> None:
+    """Record docking event ``(t, symbol)`` in ``events`` (in place), debounced.
+
+    The one debouncing rule: the event recorded last is taken back when this one follows it
+    within ``min_hold`` (with ``keep_first``, never the list's first event); then ``symbol`` is
+    recorded unless it equals the last symbol kept (a word never repeats a letter). Recording a
+    list's events one by one gives `debounce_events` of it.
+
+    Parameters
+    ----------
+    events : list of (float, int)
+        The events recorded so far, in time order; changed in place.
+    t : float
+        Time of the new event (not before the last one).
+    symbol : int
+        Its symbol index.
+    min_hold : float
+        Shortest time a symbol must be held to count.
+    keep_first : bool
+        Never take back the first event (the integrator's: the dock a run starts in).
+    """
+    if events and t - events[-1][0] < min_hold and (not keep_first or len(events) > 1):
+        events.pop()
+    if not events or events[-1][1] != symbol:
+        events.append((t, symbol))
 
 
 def last_lap(events: Sequence[tuple[float, int]],

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agv_graph_control.grammar.cycles import canonical_rotation, last_lap  # noqa: F401  (re-exported)
+from agv_graph_control.grammar.cycles import MIN_HOLD, add_event, canonical_rotation, last_lap  # noqa: F401  (re-exported)
 from agv_graph_control.grammar.symbols import DOCK_TOL, docked_symbol
 from agv_graph_control.ygraph.configuration import is_fin, normalize, separation
 from agv_graph_control.ygraph.field import ConfigurationField
@@ -266,7 +266,7 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
 def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, duration: float, *,
              dock_tol: float = DOCK_TOL, max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
              mode: ArrayLike | None = None, t0: float = 0.0, max_iterations: int | None = None,
-             progress: Callable[[float], object] | None = None, min_hold: float = 1e-9, error_tol: float = ERROR_TOL,
+             progress: Callable[[float], object] | None = None, min_hold: float = MIN_HOLD, error_tol: float = ERROR_TOL,
              relative_tol: float = RELATIVE_TOL, min_step: float = MIN_STEP,
              max_steps: int | None = None) -> SimulationResult:
     """Integrate a field from one or many initial configurations.
@@ -299,7 +299,8 @@ def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike
         Called now and then with the fraction of the duration all runs have passed.
     min_hold : float
         A docked symbol held for less than this before the next one is entered is
-        not reported (it is the rounding artefact of two simultaneous docks).
+        not reported (it is the rounding artefact of two simultaneous docks;
+        `grammar.cycles.add_event`, the one debouncing rule).
     error_tol : float
         Local error allowed per step, relative to the scale ``max(|x|, |y|)``.
     relative_tol : float
@@ -580,13 +581,9 @@ def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike
         sym_new = docked_symbol(ix[k], a[k], iy[k], b[k], dock_tol)
         changed = (sym_new != sym[k]) & (sym_new >= 0)
         for kk, sn in zip(k[changed], sym_new[changed]):
-            ev_k = events[kk]
-            if ev_k and t[kk] - ev_k[-1][0] < min_hold and len(ev_k) > 1:
-                # Both AGVs reaching a double dock cross their thresholds a few rounding
-                # units apart; the single dock seen in between is not a docking.
-                ev_k.pop()
-            if not ev_k or ev_k[-1][1] != sn:
-                ev_k.append((float(t[kk]), int(sn)))
+            # Both AGVs reaching a double dock cross their thresholds a few rounding units
+            # apart; the single dock seen in between is not a docking.
+            add_event(events[kk], float(t[kk]), int(sn), min_hold, keep_first=True)
         sym[k] = sym_new
         if record:
             for kk in k:
