@@ -230,18 +230,23 @@ def true_separations(graph, states: dict, pair=("x", "y"), max_gap: float = 0.05
     max_gap : float
         A state of one AGV is paired with the other's state nearest in stamp, if within
         ``max_gap`` s; the nearer one's position is moved to the common stamp with its
-        velocity, clamped to its edge.
+        velocity, clamped to its edge (`control.stamped_state.bring_to_time`, its slack not
+        subtracted: the states are the true positions), and the distance is the one every
+        node uses (`control.stamped_state.tables(graph).distance`).
 
     Returns
     -------
     list of (stamp, separation)
-        Sorted by stamp.
+        Sorted by stamp. A pair naming an edge the graph does not have is left out.
     """
     import bisect
+
+    from agv_graph_control.control.stamped_state import StampedState, bring_to_time, tables
 
     a, b = (sorted(states.get(i, [])) for i in pair)
     if not a or not b:
         return []
+    tab = tables(graph)
     tb = [s[0] for s in b]
     out = []
     for t, edge, pos, vel in a:
@@ -250,13 +255,10 @@ def true_separations(graph, states: dict, pair=("x", "y"), max_gap: float = 0.05
         if abs(tb[best] - t) > max_gap:
             continue
         s_t, e2, p2, v2 = b[best]
-        length = graph.edges[e2].length
-        p2 = min(max(p2 + v2 * (t - s_t), 0.0), length)
-        try:
-            d = float(graph.distance((edge, pos), (e2, p2)))
-        except ValueError:
+        if edge not in tab.ends or e2 not in tab.ends:
             continue
-        out.append((t, d))
+        e2, p2, _ = bring_to_time(StampedState(pair[1], e2, p2, v2, s_t), graph, t)
+        out.append((t, float(tab.distance(edge, pos, e2, p2))))
     return out
 
 

@@ -3,9 +3,13 @@
 A vehicle's state is only true at its ``stamp``: by the time another node compares it with
 the state of another vehicle, both have moved. Every node that judges safety (the
 supervisor, the vehicles' own protective stop, the monitor, the recording and the runner's
-summary) therefore uses the one function `separation_at_common_time`: it brings every state
-to one time ``t`` along its edge with its velocity and returns the least along-graph
-distance between two AGVs, as a lower bound.
+summary) therefore uses this module: `separation_at_common_time` brings every state to one
+time ``t`` along its edge with its velocity and returns the least along-graph distance between
+two AGVs, as a lower bound; `SeparationWatch` judges every state of a run at its own stamp
+(the least separation of a run: supervisor, monitor, probe, recording, fleet monitor); the
+fault campaign's series (`faults.true_separations`) and the vehicles' own prediction use its
+`bring_to_time` and `GraphTables.distance` too, so there is one along-graph distance and one
+way to bring a state to a time.
 
 Bringing a state forward is clamped conservatively: a vehicle extrapolated past the end of
 its edge is put at that vertex with a *slack* (the distance it may have gone beyond it,
