@@ -1,8 +1,11 @@
 """The JSON payloads are defined once (control/payloads.py): docs tables, and real payloads checked.
 
 The payloads are built by the nodes' own code (`SupervisorNode.cspace`, `publish_event`,
-`VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the node: no
-ROS graph, no process.
+`goal_status`, `VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the
+node, or by the pure code the fleet's nodes publish (`OrderQueue.snapshot`,
+`RegionControl.status`, `region_control.encode`): no ROS graph, no process. The dispatcher's
+and the traffic node's own payloads are checked in test_fleet_traffic_node, the progress
+events in test_fleet_live.
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ import pytest
 from agv_graph_control.control.docking import DockingEvent
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.modes import make_controller
-from agv_graph_control.control.payloads import (CSPACE, EVENT, PAYLOADS, SCHEDULER_STATUS, VEHICLE_STATUS, Field,
-                                                Payload, markdown_table)
+from agv_graph_control.control.payloads import (CSPACE, EVENT, FLEET_STATUS, GOAL_ECHO, HANDOVER, ORDER_STATUS,
+                                                PAYLOADS, SCHEDULER_STATUS, VEHICLE_STATUS, Field, Payload,
+                                                markdown_table)
 from agv_graph_control.control.stamped_state import StampedState
 from agv_graph_control.control.stops import StopKind, VehicleStop
 from agv_graph_control.grammar.jobs import JobQueue
@@ -171,3 +175,38 @@ def test_the_scheduler_status_matches_the_schema():
         assert SCHEDULER_STATUS.problems(d) == [], d
         assert set(d) == {f.name for f in SCHEDULER_STATUS.fields}
     assert node.status_pub.sent[-1]["last_refusal"]["job"] == "(x1)(x1)"
+
+
+def test_the_goal_echo_matches_the_schema():
+    sup = _nodes("supervisor").SupervisorNode
+    node = types.SimpleNamespace(mode="pattern", accepted_goal=None, goals_accepted=0, goal_refusals=0,
+                                 last_refusal=None)
+    d = sup.goal_status(node)
+    assert GOAL_ECHO.problems(d) == [] and set(d) == {f.name for f in GOAL_ECHO.fields}
+    node.accepted_goal, node.goals_accepted, node.goal_refusals = "(x1)(y2)", 2, 1
+    node.last_refusal = {"goal": "(x1)(x1)", "reason": "a letter twice", "t": 3.5}
+    d = sup.goal_status(node)
+    assert GOAL_ECHO.problems(d) == [] and GOAL_ECHO.parse(json.dumps(d)) == (d, None)
+
+
+def test_the_fleet_payloads_of_the_pure_core_match_the_schema():
+    from agv_graph_control.control.dispatch import OrderQueue
+    from agv_graph_control.control.handover import Message
+    from agv_graph_control.control.region_control import RegionControl, encode
+    from agv_graph_control.control.regions import partition
+    from agv_graph_control.fleet.layout import FleetLayout
+
+    lay = FleetLayout(load_graph("warehouse"))
+    ids = ["a0", "a1"]
+    queue = OrderQueue(lay, ids)
+    queue.submit({"pick": "r0_1e", "drop": "dock1"}, 1.0)
+    snap = queue.snapshot()
+    assert ORDER_STATUS.problems(snap) == [] and set(snap) == {f.name for f in ORDER_STATUS.fields}
+    region = RegionControl(lay, partition(lay, 2), 0, ids, 0.5)
+    region.start({"a0": StampedState("a0", lay.edge_names[0], 0.0, 0.0, 1.0),
+                  "a1": StampedState("a1", lay.edge_names[1], 0.0, 0.0, 1.0)})
+    status = region.status(1.0)
+    assert FLEET_STATUS.problems(status) == [], status
+    assert all(FLEET_STATUS.field(k).meaning.startswith("regions only") for k in status)
+    msg = json.loads(encode("r1", Message("release", "a0", 3, "r0", 2.5)))
+    assert HANDOVER.problems(msg) == [] and set(msg) == {f.name for f in HANDOVER.fields}

@@ -72,6 +72,10 @@ def test_live_fleet_completes_orders_and_keeps_the_separation_with_delayed_comma
     for o in finished:
         assert [s for s, _ in o.history] == ["queued", "assigned", "picking", "carrying", "done"]
     assert {(e["order"], e["agv"]) for e in done} == {(o.order_id, o.agv) for o in finished}
+    # The events are /fleet/progress messages: each as control.payloads declares it.
+    from agv_graph_control.control.payloads import PROGRESS
+
+    assert all(PROGRESS.problems(e) == [] and set(e) == {f.name for f in PROGRESS.fields} for e in done)
 
 
 def test_a_stalled_supervisor_stops_the_fleet_within_its_authorities():

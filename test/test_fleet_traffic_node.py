@@ -50,6 +50,9 @@ def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(
         assert msg.name[0] == "spur0_1e" and len(msg.effort) == 1 and msg.header.stamp.sec == int(t + 0.05)
         status = node.status()
         assert status["agvs"]["a0"]["order"] == "o1" and status["agvs"]["a0"]["goal"] == "r1_1w"
+        from agv_graph_control.control.payloads import FLEET_STATUS  # the /fleet/status schema
+
+        assert FLEET_STATUS.problems(json.loads(json.dumps(status))) == [], status
         assert status["agvs"]["a1"]["station"] == "r0_1w"
         arr = node.markers()
         by_ns = {}
@@ -102,6 +105,10 @@ def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path)
         report = node.on_report(Trigger.Request(), Trigger.Response())
         data = json.loads(report.message)
         assert report.success and data["orders"][0]["state"] == "picking" and data["refused"] == 2
+        from agv_graph_control.control.payloads import ASSIGNMENTS, ORDER_REPLY, ORDER_STATUS
+
+        assert all(ORDER_REPLY.problems(r) == [] for r in replies), replies
+        assert all(ASSIGNMENTS.problems(t) == [] for t in tables) and ORDER_STATUS.problems(data) == []
         node.destroy_node()
         # A restart loses nothing: the same order, state and AGV, published again.
         node = DispatcherNode(context=ctx, parameter_overrides=params)

@@ -12,8 +12,11 @@ allowed) and what it means. Everything else is generated from it or checked agai
   against its schema (`Payload.problems`: undeclared keys, wrong types).
 
 The payloads are named, not bound to topics: ``cspace`` is ``/agv/cspace``, ``event`` one
-message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node and
-``scheduler_status`` ``/agv/scheduler/status`` (``nodes/topics`` holds the topic names).
+message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node,
+``scheduler_status`` ``/agv/scheduler/status`` and ``goal_echo`` ``/agv/supervisor/goal``; of
+the fleet, ``order_reply``, ``order_status``, ``assignments``, ``progress``, ``fleet_status``
+and ``handover`` are ``/fleet/<name>`` (``fleet_status`` is ``/fleet/status``), ``nodes/topics``
+holds the topic names.
 """
 
 from __future__ import annotations
@@ -230,8 +233,87 @@ SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
     _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
 ))
 
+GOAL_ECHO = Payload("goal_echo", "supervisor", (
+    _f("mode", str, "the supervisor's mode"),
+    _f("goal", str, "the goal taken last, as sent (the latest goal, for late joiners), or null"),
+    _f("goals_accepted", int, "goals taken so far"),
+    _f("refusals", int, "goals refused so far"),
+    _f("last_refusal", dict, "`goal` (the input), `reason`, `t` of the last goal refused, or null"),
+))
+
+# The fleet (docs/ros.md, "The fleet over ROS 2"): dispatcher and traffic supervisor.
+_ID = (str, int, float)
+
+ORDER_REPLY = Payload("order_reply", "dispatcher", (
+    _f("request_id", _ID, "the request's `request_id` (null for an order sent on /fleet/orders)"),
+    _f("accepted", bool, "true if the order (or the cancel) was taken"),
+    _f("order", _ID, "the order's id (as sent, for a refused one), or null"),
+    _f("state", str, "the order's state once taken, or null"),
+    _f("reason", str, "why it was refused, or the order's reason; or null"),
+))
+
+ORDER_STATUS = Payload("order_status", "dispatcher", (
+    _f("counts", dict, "order state -> number of orders in it"),
+    _f("refused", int, "orders refused so far"),
+    _f("generated", int, "orders the stream generated so far"),
+    _f("orders", list, "the latest orders: `id`, `pick`, `drop`, `state`, `agv`, `reason`, `history`"),
+))
+
+ASSIGNMENTS = Payload("assignments", "dispatcher", (
+    _f("seq", int, "sequence number, raised on every change"),
+    _f("agvs", dict, "AGV id -> `order`, `pick`, `drop`, `stage` (`to_pick` or `to_drop`), or null"),
+))
+
+PROGRESS = Payload("progress", "traffic", (
+    _f("agv", str, "the AGV"),
+    _f("order", str, "its order"),
+    _f("event", str, "`arrived`, `picked` or `done`"),
+    _f("stage", str, "the order's stage after the event"),
+    _f("station", str, "the station it is at"),
+    _f("t", NUMBER, "time since the fleet started (s)"),
+))
+
+FLEET_STATUS = Payload("fleet_status", "traffic", (
+    _f("started", bool, "true once every AGV was docked at a station and the fleet method started"),
+    _f("reason", str, "why it has not started, or null"),
+    _f("steps", int, "control steps so far"),
+    _f("step_errors", int, "control steps that raised (the AGVs then stop)"),
+    _f("events", int, "progress events published"),
+    _f("agvs", dict, "AGV id -> `order`, `stage`, `goal`, `station`, `dwelling`, `last_seen`, and once a state "
+                     "came `edge`, `position`, `velocity`, `state_age`"),
+    _f("control_rate_hz", NUMBER, "control steps per second"),
+    _f("step_ms_p50", NUMBER, "median control step time (ms), or null"),
+    _f("step_ms_p99", NUMBER, "99th percentile of the step time (ms), or null"),
+    _f("state_to_command_ms_p50", NUMBER, "median time from a state's arrival to its command (ms), or null"),
+    _f("state_to_command_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
+    _f("method", dict, "the fleet method's counters (empty before the start)"),
+    _f("region", int, "regions only: this supervisor's region"),
+    _f("regions", int, "regions only: the number of regions"),
+    _f("owned", dict, "regions only: AGV id -> epoch of the AGVs this region owns"),
+    _f("commanding", list, "regions only: the AGVs it commands now"),
+    _f("offering", dict, "regions only: AGV id -> hand-over offered (target region, epoch)"),
+    _f("releasing", dict, "regions only: AGV id -> hand-over being released (target region, epoch)"),
+    _f("handovers_in", int, "regions only: AGVs taken over so far"),
+    _f("handovers_out", int, "regions only: AGVs handed over so far"),
+    _f("resumed", bool, "regions only: started from its state file"),
+    _f("handover_dropped", int, "regions only: hand-over messages dropped (malformed or not addressed here)"),
+    _f("handover_refused", int, "regions only: hand-over messages refused"),
+    _f("replicas_sent", int, "regions only: controller replicas sent to a resuming region"),
+    _f("node", str, "regions only: the node's name"),
+))
+
+HANDOVER = Payload("handover", "traffic", (
+    _f("kind", str, "`offer`, `accept`, `release`, `ack` or `abort`"),
+    _f("agv", str, "the AGV handed over"),
+    _f("epoch", int, "the ownership epoch the message is about"),
+    _f("sender", str, "the sending region, `rK`"),
+    _f("to", str, "the region it is addressed to, `rJ`"),
+    _f("t", NUMBER, "for a release: the time of the sender's last command to the AGV"),
+))
+
 #: name -> payload.
-PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS)}
+PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS, GOAL_ECHO, ORDER_REPLY,
+                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER)}
 
 
 def markdown_table(payload: Payload) -> str:
