@@ -1,7 +1,7 @@
 """The JSON payloads are defined once (control/payloads.py): docs tables, and real payloads checked.
 
 The payloads are built by the nodes' own code (`SupervisorNode.cspace`, `publish_event`,
-`goal_status`, `VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the
+`goal_status`, `diagnostics`, `VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the
 node, or by the pure code the fleet's nodes publish (`OrderQueue.snapshot`,
 `RegionControl.status`, `region_control.encode`): no ROS graph, no process. The dispatcher's
 and the traffic node's own payloads are checked in test_fleet_traffic_node, the progress
@@ -23,8 +23,8 @@ from agv_graph_control.control.docking import DockingEvent
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.modes import make_controller
 from agv_graph_control.control.payloads import (CSPACE, EVENT, FLEET_STATUS, GOAL_ECHO, HANDOVER, ORDER_STATUS,
-                                                PAYLOADS, SCHEDULER_STATUS, VEHICLE_STATUS, Field, Payload,
-                                                markdown_table)
+                                                PAYLOADS, SCHEDULER_STATUS, SUPERVISOR_DIAGNOSTICS, VEHICLE_STATUS, Field,
+                                                Payload, markdown_table)
 from agv_graph_control.control.stamped_state import StampedState
 from agv_graph_control.control.stops import StopKind, VehicleStop
 from agv_graph_control.grammar.jobs import JobQueue
@@ -210,3 +210,27 @@ def test_the_fleet_payloads_of_the_pure_core_match_the_schema():
     assert all(FLEET_STATUS.field(k).meaning.startswith("regions only") for k in status)
     msg = json.loads(encode("r1", Message("release", "a0", 3, "r0", 2.5)))
     assert HANDOVER.problems(msg) == [] and set(msg) == {f.name for f in HANDOVER.fields}
+
+
+def test_the_supervisor_diagnostics_match_the_schema():
+    sup = _nodes("supervisor").SupervisorNode
+    now = time.monotonic()
+    node = types.SimpleNamespace(
+        mode="pattern", stops=1, events=[1, 2], scale=0.5, min_separation=0.05, min_sep_seen=float("inf"),
+        steps=10, _step_latency=collections.deque(), clock=lambda: 2.0, refused_states=0, last_goal_error=None,
+        goal_pub=None, accepted_goal=None, goal_refusals=0, last_refusal=None,
+        latest={"x": (StampedState("x", "e1", 0.5, 0.0, 1.5), 0.0, None, now), "y": None})
+    node.step_latency_ms = sup.step_latency_ms.__get__(node)
+    d = sup.diagnostics(node)
+    assert SUPERVISOR_DIAGNOSTICS.problems(d) == [], d
+    assert d["state_age_x"] == "0.5000" and d["state_age_y"] == "never" and "goal" not in d
+    node.goal_pub, node.accepted_goal, node.goal_refusals = object(), "(x1)(y2)", 1
+    node.last_refusal, node.last_goal_error = {"goal": "(x1)(x1)", "reason": "twice", "t": 2.0}, "no field"
+    node._step_latency.extend([0.002, 0.003])
+    node.min_sep_seen = 0.4
+    d = sup.diagnostics(node)
+    assert SUPERVISOR_DIAGNOSTICS.problems(d) == [], d
+    declared = {f.name for f in SUPERVISOR_DIAGNOSTICS.fields}
+    assert {SUPERVISOR_DIAGNOSTICS.field(k).name for k in d} == declared  # every field, templates filled
+    with pytest.raises(KeyError):
+        SUPERVISOR_DIAGNOSTICS.field("state_age_")  # a template needs its id

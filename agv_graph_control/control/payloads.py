@@ -82,11 +82,22 @@ class Payload:
         if len(set(names)) != len(names):
             raise ValueError(f"payload {self.name}: a field is declared twice")
 
-    def field(self, name: str) -> Field:
-        """The declared field ``name``; KeyError naming the payload otherwise."""
+    def _declared(self, key: str) -> Field | None:
+        """The field of ``key``: the one of that name, or a template ``prefix_<id>`` it fills."""
         for f in self.fields:
-            if f.name == name:
+            if f.name == key:
                 return f
+        for f in self.fields:
+            if f.name.endswith("<id>") and key.startswith(f.name[:-4]) and len(key) > len(f.name) - 4:
+                return f
+        return None
+
+    def field(self, name: str) -> Field:
+        """The declared field ``name`` (or the template ``prefix_<id>`` it fills); KeyError
+        naming the payload otherwise."""
+        f = self._declared(name)
+        if f is not None:
+            return f
         raise KeyError(f"payload {self.name} has no field {name!r}; its fields: "
                        f"{', '.join(f.name for f in self.fields)}")
 
@@ -104,9 +115,8 @@ class Payload:
         if not isinstance(obj, dict):
             return [f"{self.name}: a JSON {type(obj).__name__}, not an object"]
         out = []
-        declared = {f.name: f for f in self.fields}
         for key, value in obj.items():
-            f = declared.get(key)
+            f = self._declared(key)
             if f is None:
                 if not extra_ok:
                     out.append(f"{self.name}: key {key!r} is not declared in control.payloads")
@@ -311,9 +321,31 @@ HANDOVER = Payload("handover", "traffic", (
     _f("t", NUMBER, "for a release: the time of the sender's last command to the AGV"),
 ))
 
+# The values of a diagnostic status (`/diagnostics`), before they become strings (`n/a` for null;
+# `nodes.common.diagnostic_values`). A vehicle's values are its `VEHICLE_STATUS`.
+SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
+    _f("mode", str, "the supervisor's mode"),
+    _f("stops", int, "protective stops so far"),
+    _f("events", int, "docking events so far"),
+    _f("scale", NUMBER, "common factor of the commanded speeds"),
+    _f("min_separation", NUMBER, "the protective-stop distance (parameter)"),
+    _f("min_separation_seen", NUMBER, "least separation of the states received, each judged at its stamp; null before one"),
+    _f("control_steps", int, "control steps so far"),
+    _f("step_latency_ms_p50", NUMBER, "median time from a state's receipt to its command's publication (ms), or null"),
+    _f("step_latency_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
+    _f("state_age_<id>", str, "age (s) of AGV <id>'s latest state by its stamp, `never` before one"),
+    _f("state_arrival_age_<id>", str, "seconds since AGV <id>'s latest state arrived, `never` before one"),
+    _f("refused_states", int, "states refused (malformed or off the graph)"),
+    _f("goal_error", str, "why the last word's field failed to build (only after a failure)"),
+    _f("goal", str, "modes with a goal: the goal taken last, or null"),
+    _f("goal_refusals", int, "modes with a goal: goals refused so far"),
+    _f("last_refusal", str, "modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null"),
+))
+
 #: name -> payload.
 PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS, GOAL_ECHO, ORDER_REPLY,
-                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER)}
+                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER,
+                                SUPERVISOR_DIAGNOSTICS)}
 
 
 def markdown_table(payload: Payload) -> str:

@@ -444,17 +444,8 @@ class SupervisorNode(Node):
         self._check_goal_build()
         self.cspace_pub.publish(String(data=json.dumps(self.cspace())))
 
-    def publish_diagnostics(self) -> None:
-        st = DiagnosticStatus()
-        ns = self.get_namespace().rstrip("/")
-        st.name = f"agv_graph_control{ns}/supervisor"
-        st.hardware_id = f"{ns.lstrip('/')}/supervisor" if ns else "supervisor"
-        if self.stop_reason is None:
-            st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
-        elif self._stop_kind.waiting:
-            st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
-        else:
-            st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"
+    def diagnostics(self) -> dict:
+        """The values of the supervisor's diagnostic status (`control.payloads.SUPERVISOR_DIAGNOSTICS`)."""
         now_mono = time.monotonic()
         values = {"mode": self.mode, "stops": self.stops, "events": len(self.events),
                   "scale": self.scale, "min_separation": self.min_separation,
@@ -473,7 +464,20 @@ class SupervisorNode(Node):
             values["goal_refusals"] = self.goal_refusals
             r = self.last_refusal
             values["last_refusal"] = None if r is None else f"{r['goal']!r} at t={r['t']:g}: {r['reason']}"
-        st.values = diagnostic_values(values)
+        return values
+
+    def publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        ns = self.get_namespace().rstrip("/")
+        st.name = f"agv_graph_control{ns}/supervisor"
+        st.hardware_id = f"{ns.lstrip('/')}/supervisor" if ns else "supervisor"
+        if self.stop_reason is None:
+            st.level, st.message = DiagnosticStatus.OK, f"{self.mode}: running"
+        elif self._stop_kind.waiting:
+            st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
+        else:
+            st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"
+        st.values = diagnostic_values(self.diagnostics())
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
