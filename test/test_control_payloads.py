@@ -234,3 +234,13 @@ def test_the_supervisor_diagnostics_match_the_schema():
     assert {SUPERVISOR_DIAGNOSTICS.field(k).name for k in d} == declared  # every field, templates filled
     with pytest.raises(KeyError):
         SUPERVISOR_DIAGNOSTICS.field("state_age_")  # a template needs its id
+
+
+def test_an_event_names_its_symbol_by_index_where_index_and_name_agree():
+    from agv_graph_control.control.payloads import event_symbol
+
+    assert event_symbol({"symbol": "(x3y2)", "index": 3}) == 3  # the detector's event: no parse
+    assert event_symbol({"symbol": "(x1)"}) == "(x1)"  # hand-written: the name, parsed downstream
+    assert event_symbol({"symbol": "(x1)", "index": 3}) == "(x1)"  # disagreeing: the name, as before
+    assert event_symbol({"symbol": "goal top@0.5", "index": 1}) == "goal top@0.5"  # mode single's visit
+    assert event_symbol({"symbol": "(x1)", "index": True}) == "(x1)"

@@ -348,6 +348,21 @@ PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS,
                                 SUPERVISOR_DIAGNOSTICS)}
 
 
+def event_symbol(event: dict):
+    """The docking symbol of an ``event`` payload: its index where the index and the name agree
+    (the supervisor's detector sends both), else the name as sent (a hand-written event, or one
+    that is not a docking symbol: mode single's goal visits), for `grammar.symbols.symbol_index`.
+
+    The index is taken by a lookup of its name, not by parsing the name back.
+    """
+    from agv_graph_control.grammar.symbols import SYMBOLS
+
+    k, name = event.get(EVENT.key("index")), event.get(EVENT.key("symbol"))
+    if isinstance(k, int) and not isinstance(k, bool) and 0 <= k < len(SYMBOLS) and SYMBOLS[k] == name:
+        return k
+    return name
+
+
 def markdown_table(payload: Payload) -> str:
     """The docs table of ``payload`` (docs/ros.md holds it between ``<!-- payload: NAME -->`` markers)."""
     with_modes = any(f.modes for f in payload.fields)

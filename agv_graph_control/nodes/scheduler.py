@@ -9,11 +9,14 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from agv_graph_control.control.payloads import EVENT, event_symbol
 from agv_graph_control.control.settings import SchedulerSettings, help_text
 from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
+
+_EVENT_SYMBOL = EVENT.key("symbol")
 
 DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
 
@@ -171,12 +174,12 @@ class SchedulerNode(Node):
     def on_event(self, msg: String) -> None:
         try:
             event = json.loads(msg.data)
-            symbol = event["symbol"]
+            symbol = event[_EVENT_SYMBOL]
         except (json.JSONDecodeError, KeyError, TypeError):
             self.get_logger().warning(f"ignoring malformed docking event {msg.data!r}")
             return
         try:
-            changes = self.queue.on_event(symbol)
+            changes = self.queue.on_event(event_symbol(event))
         except ValueError as exc:
             self.get_logger().warning(f"ignoring docking event {msg.data!r}: {exc}")
             return

@@ -43,8 +43,11 @@ def run_geometry(recording):
     X, Y = geo.disc_point(r, cs["theta"])
     docks = []
     other = []
+    from agv_graph_control.control.payloads import event_symbol
+
     for rec in recording.of_kind("event"):
-        k = _symbol_k(rec.get("symbol"))
+        # A recorded docking event carries the detector's index beside the name (nodes/monitor).
+        k = _symbol_k(event_symbol(rec))
         if k is not None:
             docks.append((float(rec["t"]), k))
         else:
