@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agv_graph_control.control.blocking_zones import (_SYMBOL_OF, HISTORY, JUNCTION, BlockingZoneController,  # noqa: F401
-                                                      ZoneLayout, _advance, _Route)
+from agv_graph_control.control.blocking_zones import _SYMBOL_OF, HISTORY, BlockingZoneController  # noqa: F401
+from agv_graph_control.control.zone_layout import JUNCTION, ZoneLayout, _advance, _Route  # noqa: F401
 from agv_graph_control.grammar.symbols import SYMBOLS, symbol_docks
 from agv_graph_control.grammar.words import format_word, parse_word
 from agv_graph_control.plan.cspace_grid import YGrid, steps_of
