@@ -1,8 +1,11 @@
 """The JSON payloads are defined once (control/payloads.py): docs tables, and real payloads checked.
 
 The payloads are built by the nodes' own code (`SupervisorNode.cspace`, `publish_event`,
-`VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the node: no
-ROS graph, no process.
+`goal_status`, `diagnostics`, `VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the
+node, or by the pure code the fleet's nodes publish (`OrderQueue.snapshot`,
+`RegionControl.status`, `region_control.encode`): no ROS graph, no process. The dispatcher's
+and the traffic node's own payloads are checked in test_fleet_traffic_node, the progress
+events in test_fleet_live.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import pytest
 from agv_graph_control.control.docking import DockingEvent
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.modes import make_controller
-from agv_graph_control.control.payloads import (CSPACE, EVENT, PAYLOADS, SCHEDULER_STATUS, VEHICLE_STATUS, Field,
+from agv_graph_control.control.payloads import (CSPACE, EVENT, FLEET_STATUS, GOAL_ECHO, HANDOVER, ORDER_STATUS,
+                                                PAYLOADS, SCHEDULER_STATUS, SUPERVISOR_DIAGNOSTICS, VEHICLE_STATUS, Field,
                                                 Payload, markdown_table)
 from agv_graph_control.control.stamped_state import StampedState
 from agv_graph_control.control.stops import StopKind, VehicleStop
@@ -171,3 +175,72 @@ def test_the_scheduler_status_matches_the_schema():
         assert SCHEDULER_STATUS.problems(d) == [], d
         assert set(d) == {f.name for f in SCHEDULER_STATUS.fields}
     assert node.status_pub.sent[-1]["last_refusal"]["job"] == "(x1)(x1)"
+
+
+def test_the_goal_echo_matches_the_schema():
+    sup = _nodes("supervisor").SupervisorNode
+    node = types.SimpleNamespace(mode="pattern", accepted_goal=None, goals_accepted=0, goal_refusals=0,
+                                 last_refusal=None)
+    d = sup.goal_status(node)
+    assert GOAL_ECHO.problems(d) == [] and set(d) == {f.name for f in GOAL_ECHO.fields}
+    node.accepted_goal, node.goals_accepted, node.goal_refusals = "(x1)(y2)", 2, 1
+    node.last_refusal = {"goal": "(x1)(x1)", "reason": "a letter twice", "t": 3.5}
+    d = sup.goal_status(node)
+    assert GOAL_ECHO.problems(d) == [] and GOAL_ECHO.parse(json.dumps(d)) == (d, None)
+
+
+def test_the_fleet_payloads_of_the_pure_core_match_the_schema():
+    from agv_graph_control.control.dispatch import OrderQueue
+    from agv_graph_control.control.handover import Message
+    from agv_graph_control.control.region_control import RegionControl, encode
+    from agv_graph_control.control.regions import partition
+    from agv_graph_control.fleet.layout import FleetLayout
+
+    lay = FleetLayout(load_graph("warehouse"))
+    ids = ["a0", "a1"]
+    queue = OrderQueue(lay, ids)
+    queue.submit({"pick": "r0_1e", "drop": "dock1"}, 1.0)
+    snap = queue.snapshot()
+    assert ORDER_STATUS.problems(snap) == [] and set(snap) == {f.name for f in ORDER_STATUS.fields}
+    region = RegionControl(lay, partition(lay, 2), 0, ids, 0.5)
+    region.start({"a0": StampedState("a0", lay.edge_names[0], 0.0, 0.0, 1.0),
+                  "a1": StampedState("a1", lay.edge_names[1], 0.0, 0.0, 1.0)})
+    status = region.status(1.0)
+    assert FLEET_STATUS.problems(status) == [], status
+    assert all(FLEET_STATUS.field(k).meaning.startswith("regions only") for k in status)
+    msg = json.loads(encode("r1", Message("release", "a0", 3, "r0", 2.5)))
+    assert HANDOVER.problems(msg) == [] and set(msg) == {f.name for f in HANDOVER.fields}
+
+
+def test_the_supervisor_diagnostics_match_the_schema():
+    sup = _nodes("supervisor").SupervisorNode
+    now = time.monotonic()
+    node = types.SimpleNamespace(
+        mode="pattern", stops=1, events=[1, 2], scale=0.5, min_separation=0.05, min_sep_seen=float("inf"),
+        steps=10, _step_latency=collections.deque(), clock=lambda: 2.0, refused_states=0, last_goal_error=None,
+        goal_pub=None, accepted_goal=None, goal_refusals=0, last_refusal=None,
+        latest={"x": (StampedState("x", "e1", 0.5, 0.0, 1.5), 0.0, None, now), "y": None})
+    node.step_latency_ms = sup.step_latency_ms.__get__(node)
+    d = sup.diagnostics(node)
+    assert SUPERVISOR_DIAGNOSTICS.problems(d) == [], d
+    assert d["state_age_x"] == "0.5000" and d["state_age_y"] == "never" and "goal" not in d
+    node.goal_pub, node.accepted_goal, node.goal_refusals = object(), "(x1)(y2)", 1
+    node.last_refusal, node.last_goal_error = {"goal": "(x1)(x1)", "reason": "twice", "t": 2.0}, "no field"
+    node._step_latency.extend([0.002, 0.003])
+    node.min_sep_seen = 0.4
+    d = sup.diagnostics(node)
+    assert SUPERVISOR_DIAGNOSTICS.problems(d) == [], d
+    declared = {f.name for f in SUPERVISOR_DIAGNOSTICS.fields}
+    assert {SUPERVISOR_DIAGNOSTICS.field(k).name for k in d} == declared  # every field, templates filled
+    with pytest.raises(KeyError):
+        SUPERVISOR_DIAGNOSTICS.field("state_age_")  # a template needs its id
+
+
+def test_an_event_names_its_symbol_by_index_where_index_and_name_agree():
+    from agv_graph_control.control.payloads import event_symbol
+
+    assert event_symbol({"symbol": "(x3y2)", "index": 3}) == 3  # the detector's event: no parse
+    assert event_symbol({"symbol": "(x1)"}) == "(x1)"  # hand-written: the name, parsed downstream
+    assert event_symbol({"symbol": "(x1)", "index": 3}) == "(x1)"  # disagreeing: the name, as before
+    assert event_symbol({"symbol": "goal top@0.5", "index": 1}) == "goal top@0.5"  # mode single's visit
+    assert event_symbol({"symbol": "(x1)", "index": True}) == "(x1)"

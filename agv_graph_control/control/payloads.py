@@ -12,8 +12,11 @@ allowed) and what it means. Everything else is generated from it or checked agai
   against its schema (`Payload.problems`: undeclared keys, wrong types).
 
 The payloads are named, not bound to topics: ``cspace`` is ``/agv/cspace``, ``event`` one
-message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node and
-``scheduler_status`` ``/agv/scheduler/status`` (``nodes/topics`` holds the topic names).
+message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node,
+``scheduler_status`` ``/agv/scheduler/status`` and ``goal_echo`` ``/agv/supervisor/goal``; of
+the fleet, ``order_reply``, ``order_status``, ``assignments``, ``progress``, ``fleet_status``
+and ``handover`` are ``/fleet/<name>`` (``fleet_status`` is ``/fleet/status``), ``nodes/topics``
+holds the topic names.
 """
 
 from __future__ import annotations
@@ -79,11 +82,22 @@ class Payload:
         if len(set(names)) != len(names):
             raise ValueError(f"payload {self.name}: a field is declared twice")
 
-    def field(self, name: str) -> Field:
-        """The declared field ``name``; KeyError naming the payload otherwise."""
+    def _declared(self, key: str) -> Field | None:
+        """The field of ``key``: the one of that name, or a template ``prefix_<id>`` it fills."""
         for f in self.fields:
-            if f.name == name:
+            if f.name == key:
                 return f
+        for f in self.fields:
+            if f.name.endswith("<id>") and key.startswith(f.name[:-4]) and len(key) > len(f.name) - 4:
+                return f
+        return None
+
+    def field(self, name: str) -> Field:
+        """The declared field ``name`` (or the template ``prefix_<id>`` it fills); KeyError
+        naming the payload otherwise."""
+        f = self._declared(name)
+        if f is not None:
+            return f
         raise KeyError(f"payload {self.name} has no field {name!r}; its fields: "
                        f"{', '.join(f.name for f in self.fields)}")
 
@@ -101,9 +115,8 @@ class Payload:
         if not isinstance(obj, dict):
             return [f"{self.name}: a JSON {type(obj).__name__}, not an object"]
         out = []
-        declared = {f.name: f for f in self.fields}
         for key, value in obj.items():
-            f = declared.get(key)
+            f = self._declared(key)
             if f is None:
                 if not extra_ok:
                     out.append(f"{self.name}: key {key!r} is not declared in control.payloads")
@@ -230,8 +243,124 @@ SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
     _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
 ))
 
+GOAL_ECHO = Payload("goal_echo", "supervisor", (
+    _f("mode", str, "the supervisor's mode"),
+    _f("goal", str, "the goal taken last, as sent (the latest goal, for late joiners), or null"),
+    _f("goals_accepted", int, "goals taken so far"),
+    _f("refusals", int, "goals refused so far"),
+    _f("last_refusal", dict, "`goal` (the input), `reason`, `t` of the last goal refused, or null"),
+))
+
+# The fleet (docs/ros.md, "The fleet over ROS 2"): dispatcher and traffic supervisor.
+_ID = (str, int, float)
+
+ORDER_REPLY = Payload("order_reply", "dispatcher", (
+    _f("request_id", _ID, "the request's `request_id` (null for an order sent on /fleet/orders)"),
+    _f("accepted", bool, "true if the order (or the cancel) was taken"),
+    _f("order", _ID, "the order's id (as sent, for a refused one), or null"),
+    _f("state", str, "the order's state once taken, or null"),
+    _f("reason", str, "why it was refused, or the order's reason; or null"),
+))
+
+ORDER_STATUS = Payload("order_status", "dispatcher", (
+    _f("counts", dict, "order state -> number of orders in it"),
+    _f("refused", int, "orders refused so far"),
+    _f("generated", int, "orders the stream generated so far"),
+    _f("orders", list, "the latest orders: `id`, `pick`, `drop`, `state`, `agv`, `reason`, `history`"),
+))
+
+ASSIGNMENTS = Payload("assignments", "dispatcher", (
+    _f("seq", int, "sequence number, raised on every change"),
+    _f("agvs", dict, "AGV id -> `order`, `pick`, `drop`, `stage` (`to_pick` or `to_drop`), or null"),
+))
+
+PROGRESS = Payload("progress", "traffic", (
+    _f("agv", str, "the AGV"),
+    _f("order", str, "its order"),
+    _f("event", str, "`arrived`, `picked` or `done`"),
+    _f("stage", str, "the order's stage after the event"),
+    _f("station", str, "the station it is at"),
+    _f("t", NUMBER, "time since the fleet started (s)"),
+))
+
+FLEET_STATUS = Payload("fleet_status", "traffic", (
+    _f("started", bool, "true once every AGV was docked at a station and the fleet method started"),
+    _f("reason", str, "why it has not started, or null"),
+    _f("steps", int, "control steps so far"),
+    _f("step_errors", int, "control steps that raised (the AGVs then stop)"),
+    _f("events", int, "progress events published"),
+    _f("agvs", dict, "AGV id -> `order`, `stage`, `goal`, `station`, `dwelling`, `last_seen`, and once a state "
+                     "came `edge`, `position`, `velocity`, `state_age`"),
+    _f("control_rate_hz", NUMBER, "control steps per second"),
+    _f("step_ms_p50", NUMBER, "median control step time (ms), or null"),
+    _f("step_ms_p99", NUMBER, "99th percentile of the step time (ms), or null"),
+    _f("state_to_command_ms_p50", NUMBER, "median time from a state's arrival to its command (ms), or null"),
+    _f("state_to_command_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
+    _f("method", dict, "the fleet method's counters (empty before the start)"),
+    _f("region", int, "regions only: this supervisor's region"),
+    _f("regions", int, "regions only: the number of regions"),
+    _f("owned", dict, "regions only: AGV id -> epoch of the AGVs this region owns"),
+    _f("commanding", list, "regions only: the AGVs it commands now"),
+    _f("offering", dict, "regions only: AGV id -> hand-over offered (target region, epoch)"),
+    _f("releasing", dict, "regions only: AGV id -> hand-over being released (target region, epoch)"),
+    _f("handovers_in", int, "regions only: AGVs taken over so far"),
+    _f("handovers_out", int, "regions only: AGVs handed over so far"),
+    _f("resumed", bool, "regions only: started from its state file"),
+    _f("handover_dropped", int, "regions only: hand-over messages dropped (malformed or not addressed here)"),
+    _f("handover_refused", int, "regions only: hand-over messages refused"),
+    _f("replicas_sent", int, "regions only: controller replicas sent to a resuming region"),
+    _f("node", str, "regions only: the node's name"),
+))
+
+HANDOVER = Payload("handover", "traffic", (
+    _f("kind", str, "`offer`, `accept`, `release`, `ack` or `abort`"),
+    _f("agv", str, "the AGV handed over"),
+    _f("epoch", int, "the ownership epoch the message is about"),
+    _f("sender", str, "the sending region, `rK`"),
+    _f("to", str, "the region it is addressed to, `rJ`"),
+    _f("t", NUMBER, "for a release: the time of the sender's last command to the AGV"),
+))
+
+# The values of a diagnostic status (`/diagnostics`), before they become strings (`n/a` for null;
+# `nodes.common.diagnostic_values`). A vehicle's values are its `VEHICLE_STATUS`.
+SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
+    _f("mode", str, "the supervisor's mode"),
+    _f("stops", int, "protective stops so far"),
+    _f("events", int, "docking events so far"),
+    _f("scale", NUMBER, "common factor of the commanded speeds"),
+    _f("min_separation", NUMBER, "the protective-stop distance (parameter)"),
+    _f("min_separation_seen", NUMBER, "least separation of the states received, each judged at its stamp; null before one"),
+    _f("control_steps", int, "control steps so far"),
+    _f("step_latency_ms_p50", NUMBER, "median time from a state's receipt to its command's publication (ms), or null"),
+    _f("step_latency_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
+    _f("state_age_<id>", str, "age (s) of AGV <id>'s latest state by its stamp, `never` before one"),
+    _f("state_arrival_age_<id>", str, "seconds since AGV <id>'s latest state arrived, `never` before one"),
+    _f("refused_states", int, "states refused (malformed or off the graph)"),
+    _f("goal_error", str, "why the last word's field failed to build (only after a failure)"),
+    _f("goal", str, "modes with a goal: the goal taken last, or null"),
+    _f("goal_refusals", int, "modes with a goal: goals refused so far"),
+    _f("last_refusal", str, "modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null"),
+))
+
 #: name -> payload.
-PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS)}
+PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS, GOAL_ECHO, ORDER_REPLY,
+                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER,
+                                SUPERVISOR_DIAGNOSTICS)}
+
+
+def event_symbol(event: dict):
+    """The docking symbol of an ``event`` payload: its index where the index and the name agree
+    (the supervisor's detector sends both), else the name as sent (a hand-written event, or one
+    that is not a docking symbol: mode single's goal visits), for `grammar.symbols.symbol_index`.
+
+    The index is taken by a lookup of its name, not by parsing the name back.
+    """
+    from agv_graph_control.grammar.symbols import SYMBOLS
+
+    k, name = event.get(EVENT.key("index")), event.get(EVENT.key("symbol"))
+    if isinstance(k, int) and not isinstance(k, bool) and 0 <= k < len(SYMBOLS) and SYMBOLS[k] == name:
+        return k
+    return name
 
 
 def markdown_table(payload: Payload) -> str:
