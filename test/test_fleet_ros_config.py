@@ -43,6 +43,7 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "regions": 0}, {}, "fleet.regions: 0 regions: give 1 to 34"),
     ({"agvs": 8, "regions": "two"}, {}, "fleet.regions: give a number of regions"),
     ({"agvs": 8, "regions": [["dock0"], ["nowhere"]]}, {}, "'nowhere' is not a vertex"),
+    ({"agvs": 8, "regions": 2, "method": "zones"}, {}, "method 'zones' cannot run in regions"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):

@@ -421,77 +421,120 @@ class LiveFleet:
 
     # ------------------------------------------------------------------ snapshot
     def snapshot(self) -> bytes:
-        """The controller's state (the method's included) as bytes, for `restore`.
+        """The controller's state (the method's included) as JSON text (UTF-8), for `restore`.
 
-        The layout and the graph are not in it (`restore` takes them from the restoring side,
-        which must run the same layout); the ledgers are not either (a restored supervisor
-        takes every held authority as unknown until it grants one).
+        The format is `agv_graph_control.fleet.replica` (plain values and typed arrays, never a
+        pickle: a replica crosses the network). The layout and the graph are not in it (a
+        fingerprint is: `restore` takes them from the restoring side, which must run the same
+        layout and settings); the ledgers are not either (a restored supervisor takes every
+        held authority as unknown until it grants one).
+
+        Raises
+        ------
+        ReplicaError
+            The method has no replica format (`fleet.replica.replicable`), or the fleet has not
+            started.
         """
-        import io
-        import pickle
+        from agv_graph_control.fleet import replica
 
-        lay = self.layout
-        oriented = getattr(lay, "_circulation", (None,))[0]
-        keep = {"method": self.method, "orders": self.orders, "finished": self.finished,
-                "goal": self.goal, "dwelling": self.dwelling, "dwell_end": self.dwell_end,
-                "docked": self.docked, "t0": self.t0, "steps": self.steps, "ids": self.ids,
-                "layout_name": lay.name, "n_edges": lay.n_edges, "n_vertices": lay.n_vertices}
+        if not self.started:
+            raise replica.ReplicaError("the fleet has not started: nothing to replicate")
+        d = {"format": replica.FORMAT, "version": replica.VERSION,
+             "layout": replica.layout_fingerprint(self.layout), "ids": list(self.ids),
+             "method": self.method.name, "settings": self._settings_fingerprint(),
+             "fleet": {"orders": [None if o is None else [o.order_id, int(o.pick), int(o.drop), o.stage]
+                                  for o in self.orders],
+                       "finished": sorted(self.finished),
+                       "goal": replica.encode_array(self.goal), "dwelling": replica.encode_array(self.dwelling),
+                       "dwell_end": replica.encode_array(self.dwell_end),
+                       "docked": replica.encode_array(self.docked),
+                       "t0": float(self.t0), "steps": int(self.steps)},
+             "state": replica.method_state(self.method)}
+        return replica.dumps(d).encode("utf-8")
 
-        class _P(pickle.Pickler):
-            def persistent_id(self, obj):
-                if obj is lay:
-                    return "layout"
-                if oriented is not None and obj is oriented:
-                    return "oriented"
-                if obj is lay.graph:
-                    return "graph"
-                return None
+    def _settings_fingerprint(self) -> dict:
+        f = self.settings.fleet
+        return {"separation": f.separation, "max_speed": f.max_speed, "max_acceleration": f.max_acceleration,
+                "dwell": f.dwell, "time_step": f.time_step, "method": self.settings.method}
 
-        buf = io.BytesIO()
-        _P(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(keep)
-        return buf.getvalue()
+    def _fresh_method(self):
+        """A new method reset on this layout from a docked start (the template a replica fills)."""
+        from agv_graph_control.fleet.simulator import docked_positions, start_stations
 
-    def restore(self, data: bytes) -> None:
+        m = make_method(self.settings.method)
+        edge, dist = docked_positions(self.layout, start_stations(self.layout, self.n, 0))
+        m.reset(self.layout, FleetState(self.layout, self.settings.fleet, edge, dist), self.settings.fleet)
+        return m
+
+    def restore(self, data) -> None:
         """Continue from a `snapshot` (this supervisor's own, or another region's replica).
+
+        Every field is parsed and checked (`fleet.replica`) before anything changes: a replica
+        refused leaves this controller as it was.
 
         Raises
         ------
         ValueError
-            The snapshot is of another fleet or layout, or unreadable.
+            (`fleet.replica.ReplicaError`) The snapshot is of another fleet, layout or settings,
+            or malformed; the message names the field.
         """
-        import io
-        import pickle
+        from agv_graph_control.fleet import replica as rp
 
+        d = rp.loads(data)
         lay = self.layout
-
-        class _U(pickle.Unpickler):
-            def persistent_load(self, pid):
-                if pid == "layout":
-                    return lay
-                if pid == "graph":
-                    return lay.graph
-                if pid == "oriented":
-                    cached = getattr(lay, "_circulation", None)
-                    if cached is None or cached[0] is None:
-                        from agv_graph_control.fleet.orientation import orient
-
-                        direction, cost, two_way = orient(lay)
-                        cached = (FleetLayout(lay.graph, direction=direction), cost / two_way if two_way else 1.0)
-                        lay._circulation = cached
-                    return cached[0]
-                raise pickle.UnpicklingError(f"unknown reference {pid!r}")
-
-        try:
-            d = _U(io.BytesIO(data)).load()
-            if d["ids"] != self.ids or (d["n_edges"], d["n_vertices"]) != (lay.n_edges, lay.n_vertices):
-                raise ValueError("the snapshot is of another fleet or layout")
-        except ValueError:
-            raise
-        except Exception as exc:  # unpickling errors of every kind
-            raise ValueError(f"unreadable fleet snapshot ({type(exc).__name__}: {exc})") from None
-        self.method, self.orders, self.finished = d["method"], d["orders"], d["finished"]
-        self.goal, self.dwelling, self.dwell_end = d["goal"], d["dwelling"], d["dwell_end"]
-        self.docked, self.t0, self.steps = d["docked"], d["t0"], d["steps"]
+        if d.get("layout") != rp.layout_fingerprint(lay):
+            raise rp.ReplicaError(f"the replica is of layout {d.get('layout')!r}, this supervisor runs "
+                                  f"{rp.layout_fingerprint(lay)!r}")
+        if d.get("ids") != self.ids:
+            raise rp.ReplicaError(f"the replica is of AGVs {str(d.get('ids'))[:200]}, this fleet is {self.ids}")
+        if d.get("method") != self.method.name or d.get("settings") != self._settings_fingerprint():
+            raise rp.ReplicaError(f"the replica runs method {d.get('method')!r} with settings "
+                                  f"{str(d.get('settings'))[:200]}, this supervisor {self.method.name!r} with "
+                                  f"{self._settings_fingerprint()}: run every region with the same settings")
+        f = d.get("fleet")
+        if not isinstance(f, dict):
+            raise rp.ReplicaError("fleet: expected an object")
+        n, nv = self.n, lay.n_vertices
+        station = set(int(v) for v in lay.stations)
+        orders = f.get("orders")
+        if not isinstance(orders, list) or len(orders) != n:
+            raise rp.ReplicaError(f"fleet.orders: expected a list of {n} orders or nulls")
+        new_orders = []
+        for k, o in enumerate(orders):
+            if o is None:
+                new_orders.append(None)
+                continue
+            if (not isinstance(o, list) or len(o) != 4 or not isinstance(o[0], str) or len(o[0]) > 200
+                    or any(isinstance(x, bool) or not isinstance(x, int) or x not in station for x in o[1:3])
+                    or o[3] not in STAGES):
+                raise rp.ReplicaError(f"fleet.orders[{k}]: {str(o)[:120]}, expected [order id, pick station "
+                                      f"vertex, drop station vertex, stage ({', '.join(STAGES)})]")
+            new_orders.append(Order(o[0], int(o[1]), int(o[2]), o[3]))
+        finished = f.get("finished")
+        if not isinstance(finished, list) or len(finished) > 10_000_000 or not all(
+                isinstance(x, str) and len(x) <= 200 for x in finished):
+            raise rp.ReplicaError("fleet.finished: expected a list of order ids")
+        goal = rp.decode_array(f.get("goal"), "fleet.goal", "i8", 1, n)
+        dwelling = rp.decode_array(f.get("dwelling"), "fleet.dwelling", "b1", 1, n)
+        dwell_end = rp.decode_array(f.get("dwell_end"), "fleet.dwell_end", "f8", 1, n)
+        docked = rp.decode_array(f.get("docked"), "fleet.docked", "i8", 1, n)
+        for name, a in (("goal", goal), ("dwelling", dwelling), ("dwell_end", dwell_end), ("docked", docked)):
+            if a.shape != (n,):
+                raise rp.ReplicaError(f"fleet.{name}: {a.size} values, expected {n}")
+        for name, a in (("goal", goal), ("docked", docked)):
+            if np.any((a < -1) | (a >= nv)):
+                raise rp.ReplicaError(f"fleet.{name}: a vertex index out of 0..{nv - 1} (or -1)")
+        if not np.all(np.isfinite(dwell_end)):
+            raise rp.ReplicaError("fleet.dwell_end: every value must be finite")
+        t0 = rp.finite("fleet.t0", f.get("t0"))
+        steps = f.get("steps")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise rp.ReplicaError(f"fleet.steps: {steps!r}, expected a whole number >= 0")
+        method = self._fresh_method()
+        rp.load_method_state(method, d.get("state"), n)
+        self.method, self.orders, self.finished = method, new_orders, set(finished)
+        self.goal, self.dwelling, self.dwell_end = goal, dwelling, dwell_end
+        self.docked, self.t0, self.steps = docked, t0, steps
         self.started = True
 
     def _grant(self, a: str, st: StampedState, motion: Motion, states, commanded=None) -> Grant:

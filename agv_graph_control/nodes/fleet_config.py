@@ -130,6 +130,12 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     except (OSError, ValueError) as exc:
         raise FleetConfigError(f"{where}: graph {fleet['graph']!r}: {exc}") from None
     fleet["partition"] = _regions(fleet["regions"], layout, where)
+    from agv_graph_control.fleet.replica import SPECS
+
+    if fleet["partition"] and str(fleet["method"]) not in SPECS:
+        raise FleetConfigError(f"{where}: method {fleet['method']!r} cannot run in regions (its state has no "
+                               f"replica format for the region supervisors): use method {', '.join(SPECS)}, "
+                               "or regions: 1")
     agvs = fleet["agvs"]
     if isinstance(agvs, list):
         ids = [str(a) for a in agvs]

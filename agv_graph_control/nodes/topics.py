@@ -164,7 +164,7 @@ FLEET_TOPIC_TABLE = (
     ("/fleet/replica_request", "std_msgs/msg/String", "handover", "traffic (regions)",
      "JSON {from}: a resuming region asks for a replica of the fleet controller"),
     ("/fleet/replica", "std_msgs/msg/String", "handover", "traffic (regions)",
-     "JSON {to, from, data}: the controller's snapshot, base64"),
+     "JSON {to, from, data}: data the controller's replica, JSON text of fleet.replica (validated, never a pickle)"),
 )
 FLEET_MARKERS = "/fleet/markers"
 #: Between the region supervisors (``traffic`` with regions > 1): the hand-over messages (JSON,

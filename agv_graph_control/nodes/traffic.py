@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 import collections
 import json
 import os
@@ -25,6 +24,7 @@ from agv_graph_control.control.movement_authority import AuthorityError, authori
 from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
 from agv_graph_control.control.settings import TrafficSettings, help_text
 from agv_graph_control.control.stamped_state import StateError
+from agv_graph_control.fleet import replica
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, held_authority, main_for,
@@ -95,6 +95,9 @@ class TrafficNode(Node):
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
         self.handover_refused = 0
+        if (k > 1 or groups or self.state_file is not None) and not replica.replicable(self.fleet.method):
+            raise ValueError(f"method {st.method!r} cannot run in regions or resume from a state file (its "
+                             f"state has no replica format): use method {', '.join(replica.SPECS)}")
         if k > 1 or groups:
             self.region = self._region_control(int(k), int(region), groups, validity)
         elif region != 0:
@@ -250,21 +253,27 @@ class TrafficNode(Node):
             return
         if who == self.region.name or self.resume is not None or not self.fleet.started:
             return
-        data = base64.b64encode(self.fleet.snapshot()).decode("ascii")
+        data = self.fleet.snapshot().decode("utf-8")   # fleet.replica JSON, never a pickle
         self.replica_pub.publish(String(data=json.dumps({"to": who, "from": self.region.name, "data": data})))
         self.replicas_sent += 1
 
     def on_replica(self, msg: String) -> None:
         if self.resume is None:
             return
+        # Hostile input: bounded, parsed as JSON, the replica itself checked field by field when
+        # it is restored (LiveFleet.restore, fleet.replica); never unpickled.
         try:
+            if len(msg.data) > replica.MAX_BYTES + 1000:
+                raise ValueError(f"{len(msg.data)} characters, at most {replica.MAX_BYTES}")
             d = json.loads(msg.data)
-            if d.get("to") != self.region.name:
+            if not isinstance(d, dict) or d.get("to") != self.region.name:
                 return
-            self.resume["replica"] = base64.b64decode(d["data"])
-            self.resume["replica_from"] = str(d.get("from"))
-        except (ValueError, KeyError, TypeError) as exc:
-            self.get_logger().warning(f"refused a replica: {exc}")
+            if not isinstance(d.get("data"), str):
+                raise ValueError("data: the replica's JSON text")
+            self.resume["replica"] = d["data"]
+            self.resume["replica_from"] = str(d.get("from"))[:40]
+        except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            self.get_logger().warning(f"refused a replica: {str(exc)[:200]}")
 
     def save_snapshot(self) -> None:
         """Keep a snapshot of the controller next to the state file (1 Hz, atomically)."""
