@@ -162,3 +162,84 @@ def test_a_restarted_traffic_node_resumes_from_its_snapshot_with_agvs_away_from_
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_env):
+    """Two region nodes in-process: r1 told that r0 reserved a0's leg along another route asks r0
+    (and only r0) for its replica and takes it; broken decisions and replicas are refused."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.fleet import replica
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    nodes = []
+    try:
+        for r in (0, 1):
+            nodes.append(TrafficNode(context=ctx, parameter_overrides=[
+                Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+                Parameter("regions", value=2), Parameter("region", value=r)]))
+        r0, r1 = nodes
+        out = {0: [], 1: []}
+        for k, n in enumerate(nodes):
+            n.replica_request_pub.publish = lambda m, k=k: out[k].append(("request", json.loads(m.data)))
+            n.replica_pub.publish = lambda m, k=k: out[k].append(("replica", json.loads(m.data)))
+            n.decisions_pub.publish = lambda m, k=k: out[k].append(("decisions", json.loads(m.data)))
+            n.handover_pub.publish = lambda m: None
+            for pub in n.cmd_pubs.values():
+                pub.publish = lambda m: None
+        t = r0.clock()
+        assign = String(data=json.dumps({"seq": 1, "agvs": {
+            "a0": {"order": "o1", "pick": "dock3", "drop": "dock2", "stage": "to_pick"}, "a1": None}}))
+        for step in range(3):
+            for n in nodes:
+                for i, edge in (("a0", "spur0_1e"), ("a1", "spur0_1w")):
+                    m = JointState()
+                    tt = t + 0.1 * step
+                    m.header.stamp.sec, m.header.stamp.nanosec = int(tt), int((tt % 1) * 1e9)
+                    m.name, m.position, m.velocity, m.effort = [edge], [2.5], [0.0], [0.0]
+                    n.on_state(i, m)
+                n.on_assignments(assign)
+                n.step()
+        assert r0.fleet.started and r1.fleet.started
+        r0.publish_decisions()
+        sent = out[0][-1][1]
+        route = sent["decisions"]["legs"]["a0"]
+        assert len(route) > 2 and r1.fleet.method.in_flight[0]
+        # The same decisions: nothing to do.
+        r1.on_decisions(String(data=json.dumps(sent)))
+        assert r1.disagreements == 0 and not out[1]
+        # Hostile or broken decisions: refused, nothing asked.
+        for bad in ("{", json.dumps({"from": "r0", "decisions": {"legs": {"a0": [1, 10 ** 9]}, "waiting": {},
+                                                                    "junctions": {}}}),
+                    json.dumps({"from": "zz", "decisions": sent["decisions"]})):
+            r1.on_decisions(String(data=bad))
+        assert r1.decisions_refused == 3 and not out[1]
+        # r0 reserved a0's leg along another route: r1 asks r0 for its replica.
+        other = dict(sent, decisions=dict(sent["decisions"], legs={"a0": [route[0], route[-1]]}))
+        r1.on_decisions(String(data=json.dumps(other)))
+        assert r1.disagreements == 1 and "reserved along" in r1.status()["last_disagreement"]
+        assert out[1] == [("request", {"from": "r1", "of": "r0"})]
+        # r0 answers a request for its own replica only.
+        r0.on_replica_request(String(data=json.dumps({"from": "r1", "of": "r2"})))
+        assert not [x for x in out[0] if x[0] == "replica"]
+        r0.on_replica_request(String(data=json.dumps({"from": "r1", "of": "r0"})))
+        answer = [x[1] for x in out[0] if x[0] == "replica"][-1]
+        assert answer["to"] == "r1" and answer["from"] == "r0"
+        # A broken replica is refused (and r1 unchanged); r0's is taken.
+        before = r1.fleet.snapshot()
+        r1.on_replica(String(data=json.dumps(dict(answer, data=answer["data"].replace('"i8"', '"f8"', 1)))))
+        assert r1.resync_refused == 1 and r1.resyncs == 0 and r1.fleet.snapshot() == before
+        r1.last_resync = -float("inf")
+        r1.on_decisions(String(data=json.dumps(other)))
+        r1.on_replica(String(data=json.dumps(answer)))
+        assert r1.resyncs == 1 and r1.resync is None
+        assert replica.decisions(r1.fleet.method, r1.agv_ids) == replica.decisions(r0.fleet.method, r0.agv_ids)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -130,7 +130,9 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
               f"{[regions()[r].get('handover_dropped') for r in ('0', '1')]}, hand-overs in "
               f"{[regions()[r].get('handovers_in') for r in ('0', '1')]}, killed region owned {sorted(theirs)}, "
               f"{own['checks']} ownership checks, least separation {snap['min_separation']:.3f} m, "
-              f"orders done {snap['orders_completed']}; restart: "
+              f"orders done {snap['orders_completed']}, replica disagreements "
+              f"{[regions()[r].get('disagreements') for r in ('0', '1')]}, resyncs "
+              f"{[regions()[r].get('resyncs') for r in ('0', '1')]}; restart: "
               f"{[ln for ln in restarted.log_tail(40).splitlines() if 'resum' in ln][-1:]}")
     finally:
         monitor.close()

@@ -20,7 +20,8 @@ def print_summary(s: dict, out) -> None:
     out.write(f"  config            {s['config']}\n")
     out.write(f"  fleet             {s['agvs']} AGVs on {s['layout']}, method {s['method']}, "
               f"{s['vehicles_per_process']} vehicle(s) per process, {s.get('regions', 1)} region(s)"
-              f"{'' if s.get('regions', 1) == 1 else ', %d hand-overs' % s.get('handovers', 0)}\n")
+              f"{'' if s.get('regions', 1) == 1 else ', %d hand-overs' % s.get('handovers', 0)}"
+              f"{'' if s.get('regions', 1) == 1 else ', %d replica disagreements (%d resynchronised)' % (s.get('replica_disagreements', 0), s.get('replica_resyncs', 0))}\n")
     out.write(f"  duration          {s['duration']:.1f} s (ended by {s['ended_by']})\n")
     out.write(f"  orders            done {s['orders_completed']}, failed {s['orders_failed']}, refused "
               f"{s['orders_refused']}; throughput {s['throughput']:.4f} /s ({3600 * s['throughput']:.0f} /h)\n")

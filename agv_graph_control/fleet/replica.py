@@ -327,3 +327,114 @@ def finite(name: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise ReplicaError(f"{name}: {v!r}, expected a finite number")
     return float(v)
+
+
+# ---------------------------------------------------------------------- disagreeing replicas
+#: Seconds one replica may have an AGV in flight on a leg that another still has waiting for
+#: it (docked at the leg's start, wanting its goal) before that counts as a disagreement (a
+#: replica one step behind, or a reservation attempt put off one step, is not one).
+ASYMMETRY_GRACE = 2.0
+#: Longest route accepted in a decisions message (vertices).
+MAX_ROUTE = 10_000
+
+
+def decisions(method, ids) -> dict:
+    """The decisions of a ``field`` method that every region's replica must share.
+
+    ``legs``: agv -> the vertices of its reserved route (AGVs in flight); ``waiting``: agv ->
+    [vertex docked at, vertex wanted] (docked, wanting a route); ``junctions``: vertex -> [first,
+    second] (junctions with two AGVs admitted, in passage order). JSON values, for
+    `/fleet/decisions`.
+    """
+    legs, waiting, junctions = {}, {}, {}
+    target = np.where(method.override >= 0, method.override, method.leg_goal)
+    for i, a in enumerate(ids):
+        if method.in_flight[i]:
+            m = int(method.route_len[i])
+            legs[a] = [int(v) for v in method.route_v[i, :m + 1]]
+        elif target[i] >= 0 and target[i] != method.docked_at[i]:
+            waiting[a] = [int(method.docked_at[i]), int(target[i])]
+    reg = method.regions
+    for v in np.flatnonzero((reg.first >= 0) & (reg.second >= 0)):
+        junctions[str(int(v))] = [ids[int(reg.first[v])], ids[int(reg.second[v])]]
+    return {"legs": legs, "waiting": waiting, "junctions": junctions}
+
+
+def parse_decisions(d, ids, n_vertices: int) -> dict:
+    """Check a decisions object received from another region (`decisions`); `ReplicaError`
+    saying what is wrong. Returns it with tuples for routes and pairs."""
+    known = set(ids)
+
+    def vertex(x, where):
+        if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x < n_vertices:
+            raise ReplicaError(f"{where}: {x!r} is not a vertex index (0 to {n_vertices - 1})")
+        return x
+
+    if not isinstance(d, dict) or set(d) != {"legs", "waiting", "junctions"}:
+        raise ReplicaError("decisions: an object with legs, waiting and junctions")
+    out = {"legs": {}, "waiting": {}, "junctions": {}}
+    for key in out:
+        if not isinstance(d[key], dict):
+            raise ReplicaError(f"decisions.{key}: an object")
+    for a, route in d["legs"].items():
+        if a not in known or not isinstance(route, list) or not 2 <= len(route) <= MAX_ROUTE:
+            raise ReplicaError(f"decisions.legs[{a[:40]!r}]: an AGV of the fleet and a route of 2 or more vertices")
+        out["legs"][a] = tuple(vertex(v, f"decisions.legs[{a!r}]") for v in route)
+    for a, pair in d["waiting"].items():
+        if a not in known or not isinstance(pair, list) or len(pair) != 2:
+            raise ReplicaError(f"decisions.waiting[{a[:40]!r}]: an AGV of the fleet and [docked, wanted]")
+        out["waiting"][a] = tuple(vertex(v, f"decisions.waiting[{a!r}]") for v in pair)
+    for v, pair in d["junctions"].items():
+        if not (isinstance(v, str) and v.isdigit()) or not isinstance(pair, list) or len(pair) != 2 \
+                or not set(pair) <= known or pair[0] == pair[1]:
+            raise ReplicaError(f"decisions.junctions[{str(v)[:20]!r}]: a vertex and two distinct AGVs")
+        out["junctions"][vertex(int(v), "decisions.junctions")] = tuple(pair)
+    return out
+
+
+class ReplicaWatch:
+    """Finds where two regions' replicas of the fleet method have decided differently.
+
+    Compared, each time another region's `decisions` arrive, with this region's own:
+
+    * the same leg (start and goal) reserved along different routes (the replicas reserved
+      from different states: one of them commands its AGV along a route the other does not know);
+    * the same two AGVs admitted to a junction in the opposite passage order;
+    * an AGV in flight on a leg in one replica and still waiting for that leg in the other,
+      for longer than ``grace`` seconds.
+
+    The first two cannot come from one replica being a step behind the other (a leg is reserved
+    once; a pair is admitted once), so they count at once.
+    """
+
+    def __init__(self, grace: float = ASYMMETRY_GRACE):
+        self.grace = float(grace)
+        self._since: dict = {}
+
+    def compare(self, t: float, other: str, mine: dict, theirs: dict) -> list[str]:
+        """The disagreements with region ``other`` at time ``t`` (empty: none), as sentences."""
+        out = []
+        for a, route in theirs["legs"].items():
+            own = mine["legs"].get(a)
+            if own is not None and tuple(own) != route and (own[0], own[-1]) == (route[0], route[-1]):
+                out.append(f"{a}'s leg {route[0]}->{route[-1]} is reserved along {list(own)} here and "
+                           f"{list(route)} in {other}")
+        for v, pair in theirs["junctions"].items():
+            own = mine["junctions"].get(v, mine["junctions"].get(str(v)))
+            if own is not None and tuple(own) == pair[::-1]:
+                out.append(f"junction {v}: {own[0]} passes first here, {pair[0]} in {other}")
+        live = set()
+        for a, here, there in ([(a, r, theirs["waiting"].get(a)) for a, r in mine["legs"].items()]
+                               + [(a, r, tuple(mine["waiting"].get(a, ())) or None)
+                                  for a, r in theirs["legs"].items()]):
+            if there is None or (here[0], here[-1]) != tuple(there):
+                continue
+            key = (other, a, here[0], here[-1])
+            live.add(key)
+            since = self._since.setdefault(key, t)
+            if t - since > self.grace:
+                out.append(f"{a}'s leg {here[0]}->{here[-1]} has been in flight in one replica and waiting "
+                           f"in the other ({other}) for {t - since:.1f} s")
+        for key in [k for k in self._since if k[0] == other and k not in live]:
+            del self._since[key]
+        return out

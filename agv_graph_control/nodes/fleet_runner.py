@@ -181,6 +181,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "method": f["method"], "vehicles_per_process": int(f["vehicles_per_process"]),
         "regions": len(f.get("partition") or [None]),
         "handovers": sum(int((x or {}).get("handovers_in", 0)) for x in (tr.get("regions") or {}).values()),
+        "replica_disagreements": sum(int((x or {}).get("disagreements", 0))
+                                     for x in (tr.get("regions") or {}).values()),
+        "replica_resyncs": sum(int((x or {}).get("resyncs", 0)) for x in (tr.get("regions") or {}).values()),
         "duration": round(elapsed, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),

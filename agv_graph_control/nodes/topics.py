@@ -165,6 +165,8 @@ FLEET_TOPIC_TABLE = (
      "JSON {from}: a resuming region asks for a replica of the fleet controller"),
     ("/fleet/replica", "std_msgs/msg/String", "handover", "traffic (regions)",
      "JSON {to, from, data}: data the controller's replica, JSON text of fleet.replica (validated, never a pickle)"),
+    ("/fleet/decisions", "std_msgs/msg/String", "handover", "traffic (regions)",
+     "JSON {from, t, decisions: {legs, waiting, junctions}} at 2 Hz: the replica's decisions, compared by the others"),
 )
 FLEET_MARKERS = "/fleet/markers"
 #: Between the region supervisors (``traffic`` with regions > 1): the hand-over messages (JSON,
@@ -173,3 +175,5 @@ FLEET_MARKERS = "/fleet/markers"
 FLEET_HANDOVER = "/fleet/handover"
 FLEET_REPLICA_REQUEST = "/fleet/replica_request"
 FLEET_REPLICA = "/fleet/replica"
+#: Each region's decisions (`fleet.replica.decisions`), 2 Hz, compared by the others.
+FLEET_DECISIONS = "/fleet/decisions"

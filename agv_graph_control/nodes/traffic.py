@@ -49,7 +49,7 @@ authorities only to the AGVs it owns, against the envelopes of the others; an AG
 the region is handed over (offer, accept, release) on /fleet/handover.
 
 topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /fleet/handover,
-/fleet/replica_request, /fleet/replica; /agv/<id>/cmd with hear_authorities); publishes /agv/<id>/cmd,
+/fleet/replica_request, /fleet/replica, /fleet/decisions; /agv/<id>/cmd with hear_authorities); publishes /agv/<id>/cmd,
 /fleet/progress, /fleet/status, /diagnostics. See docs/ros.md.
 """
 
@@ -59,6 +59,11 @@ STAGE_COLORS = {None: (0.55, 0.55, 0.55), "to_pick": (0.15, 0.35, 0.85), "pickin
                 "to_drop": (0.9, 0.5, 0.1), "dropping": (0.85, 0.75, 0.1)}
 #: Points per route segment in the authority markers.
 SEGMENT_POINTS = 6
+#: Regions: how often each publishes its replica's decisions (s), the least time between two
+#: resynchronisations of a region's replica, and how long it waits for the replica it asked for.
+DECISIONS_PERIOD = 0.5
+RESYNC_INTERVAL = 2.0
+RESYNC_TIMEOUT = 2.0
 
 
 class TrafficNode(Node):
@@ -95,6 +100,13 @@ class TrafficNode(Node):
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
         self.handover_refused = 0
+        self.resync = None          # while resynchronising: {"of", "asked", "why"}
+        self.last_resync = -float("inf")
+        self.disagreements = 0
+        self.resyncs = 0
+        self.resync_refused = 0
+        self.decisions_refused = 0
+        self.last_disagreement = None
         if (k > 1 or groups or self.state_file is not None) and not replica.replicable(self.fleet.method):
             raise ValueError(f"method {st.method!r} cannot run in regions or resume from a state file (its "
                              f"state has no replica format): use method {', '.join(replica.SPECS)}")
@@ -136,6 +148,12 @@ class TrafficNode(Node):
             self.create_subscription(String, topics.FLEET_REPLICA, self.on_replica, QOS["handover"])
             self.create_subscription(String, topics.FLEET_REPLICA_REQUEST, self.on_replica_request,
                                      QOS["handover"])
+            # Replicas that disagree (fleet.replica.ReplicaWatch): found by comparing decisions,
+            # ended by taking the lower region's replica (or any other's after a failed step).
+            self.watch = replica.ReplicaWatch()
+            self.decisions_pub = self.create_publisher(String, topics.FLEET_DECISIONS, QOS["handover"])
+            self.create_subscription(String, topics.FLEET_DECISIONS, self.on_decisions, QOS["handover"])
+            self.create_timer(DECISIONS_PERIOD, self.publish_decisions)
             if self.region.load():
                 self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
                 self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
@@ -248,17 +266,20 @@ class TrafficNode(Node):
 
     def on_replica_request(self, msg: String) -> None:
         try:
-            who = str(json.loads(msg.data)["from"])
-        except (ValueError, KeyError, TypeError):
+            d = json.loads(msg.data)
+            who, of = str(d["from"]), d.get("of")
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
             return
         if who == self.region.name or self.resume is not None or not self.fleet.started:
             return
+        if of is not None and of != self.region.name:
+            return  # a resynchronising region asks one region for its replica
         data = self.fleet.snapshot().decode("utf-8")   # fleet.replica JSON, never a pickle
         self.replica_pub.publish(String(data=json.dumps({"to": who, "from": self.region.name, "data": data})))
         self.replicas_sent += 1
 
     def on_replica(self, msg: String) -> None:
-        if self.resume is None:
+        if self.resume is None and self.resync is None:
             return
         # Hostile input: bounded, parsed as JSON, the replica itself checked field by field when
         # it is restored (LiveFleet.restore, fleet.replica); never unpickled.
@@ -270,10 +291,74 @@ class TrafficNode(Node):
                 return
             if not isinstance(d.get("data"), str):
                 raise ValueError("data: the replica's JSON text")
-            self.resume["replica"] = d["data"]
-            self.resume["replica_from"] = str(d.get("from"))[:40]
+            if self.resume is not None:
+                self.resume["replica"] = d["data"]
+                self.resume["replica_from"] = str(d.get("from"))[:40]
+                return
+            if d.get("from") != self.resync["of"]:
+                return
+            why, self.resync = self.resync["why"], None
+            self.last_resync = time.monotonic()
+            self.fleet.restore(d["data"])   # checked field by field; unchanged if refused
+            self.resyncs += 1
+            self.get_logger().warning(f"region {self.region.name}: took the replica of region {d['from']} "
+                                      f"({why}); {self.resyncs} resynchronisations so far")
         except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            self.resync_refused += 1
             self.get_logger().warning(f"refused a replica: {str(exc)[:200]}")
+
+    # ------------------------------------------------------------------ replicas that disagree
+    def publish_decisions(self) -> None:
+        if not self.fleet.started or self.resume is not None:
+            return
+        d = {"from": self.region.name, "t": self.clock(),
+             "decisions": replica.decisions(self.fleet.method, self.agv_ids)}
+        self.decisions_pub.publish(String(data=json.dumps(d)))
+
+    def on_decisions(self, msg: String) -> None:
+        """Another region's decisions: compared with this replica's (`fleet.replica.ReplicaWatch`).
+
+        A disagreement with a lower region makes this one take that region's replica; safety
+        never waits for it (authorities and envelopes do not depend on the method)."""
+        if not self.fleet.started or self.resume is not None:
+            return
+        try:
+            if len(msg.data) > 1_000_000:
+                raise ValueError(f"{len(msg.data)} characters")
+            d = json.loads(msg.data)
+            other = d["from"]
+            if other == self.region.name:
+                return
+            if not isinstance(other, str) or not other.startswith("r") or not other[1:].isdigit():
+                raise ValueError(f"from {str(other)[:20]!r}: a region name rK")
+            theirs = replica.parse_decisions(d["decisions"], self.agv_ids, self.fleet.layout.n_vertices)
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
+            self.decisions_refused += 1
+            if self._due("decisions", 5.0):
+                self.get_logger().warning(f"refused a decisions message: {str(exc)[:200]}")
+            return
+        mine = replica.parse_decisions(replica.decisions(self.fleet.method, self.agv_ids), self.agv_ids,
+                                       self.fleet.layout.n_vertices)
+        reasons = self.watch.compare(self.clock(), other, mine, theirs)
+        if not reasons:
+            return
+        self.disagreements += 1
+        self.last_disagreement = reasons[0][:300]
+        if self._due("disagree", 2.0):
+            self.get_logger().warning(f"region {self.region.name}: the replica disagrees with region {other}'s: "
+                                      + "; ".join(reasons[:3]))
+        if int(other[1:]) < self.region.region:
+            self._resync(other, reasons[0])
+
+    def _resync(self, of: str, why: str) -> None:
+        """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s)."""
+        mono = time.monotonic()
+        if self.resync is not None and mono - self.resync["asked"] < RESYNC_TIMEOUT:
+            return
+        if mono - self.last_resync < RESYNC_INTERVAL:
+            return
+        self.resync = {"of": of, "asked": mono, "why": why[:200]}
+        self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name, "of": of})))
 
     def save_snapshot(self) -> None:
         """Keep a snapshot of the controller next to the state file (1 Hz, atomically)."""
@@ -397,6 +482,11 @@ class TrafficNode(Node):
             if self._due("step_error", 1.0):
                 self.get_logger().error(f"control step failed ({type(exc).__name__}: {exc}); no commands "
                                         f"this step ({self.step_errors} so far)")
+            if self.region is not None:
+                # Most likely this replica disagrees with the owner's (an AGV off the route it
+                # planned): take the replica of the lowest other region.
+                other = 1 if self.region.region == 0 else 0
+                self._resync(f"r{other}", f"control step failed ({type(exc).__name__})")
             return
         for g in result.grants:
             msg = JointState()
@@ -443,7 +533,10 @@ class TrafficNode(Node):
         if self.region is not None:
             extra = self.region.status(now)
             extra.update(handover_dropped=self.handover_dropped, handover_refused=self.handover_refused,
-                         replicas_sent=self.replicas_sent, node=self.get_name())
+                         replicas_sent=self.replicas_sent, node=self.get_name(),
+                         disagreements=self.disagreements, resyncs=self.resyncs,
+                         resync_refused=self.resync_refused, decisions_refused=self.decisions_refused,
+                         last_disagreement=self.last_disagreement)
         return {**extra, "started": self.fleet.started and self.resume is None, "reason": self.start_reason,
                 "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
