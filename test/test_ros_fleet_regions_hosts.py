@@ -1,0 +1,157 @@
+"""Three traffic regions on three "machines": network namespaces joined by veth pairs, DDS over UDP.
+
+Each namespace is one machine: it runs one region supervisor (`traffic_rK`) and two of the six
+vehicles (one process); the first also runs the dispatcher and a probe. The machines are joined
+in a triangle of veth pairs (each pair its own /30 in 198.18.0.0/15, the benchmarking range:
+traffic only between the namespaces), shared memory is off (FASTDDS_BUILTIN_TRANSPORTS=UDPv4) so
+every message between machines crosses a link, and discovery is unicast: each machine has
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and ``ROS_STATIC_PEERS`` = the other two machines'
+addresses (docs/ros.md, "Several machines"). Asserted: the three regions start, AGVs are handed
+over between regions on different machines, on every region status the monitor received no AGV
+had two commanders nor none, the separation floor holds (stamped states), an order is done, no
+control step failed. Printed: the regions' hand-overs, replica disagreements and the vehicles'
+command latency. Needs root and ``ip``; skipped with the reason otherwise. Every process is
+ended by PID (the ``processes`` fixture), then every namespace (and with it its links) deleted,
+also on failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+PROBE = r"""
+import json, sys, time
+from agv_graph_control.graph import load_graph
+from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+ids, k = json.loads(sys.argv[1]), int(sys.argv[2])
+m = FleetMonitor(ids, load_graph("warehouse"), node_name="regions_host_probe")
+deadline = time.monotonic() + 150.0
+def regions():
+    return (m.snapshot()["traffic"] or {}).get("regions") or {}
+def handed():
+    own = m.snapshot()["ownership"].get("owners", {})
+    return sorted(a for a, seq in own.items() if len(set(seq)) >= 2)
+try:
+    while time.monotonic() < deadline:
+        r = regions()
+        if (len(r) == k and all(x.get("started") for x in r.values()) and handed()
+                and m.snapshot()["orders_completed"] >= 1):
+            break
+        time.sleep(0.2)
+    s = m.snapshot()
+    s["handed_over"] = handed()
+    s["regions"] = {n: {key: x.get(key) for key in ("started", "owned", "handovers_in", "handovers_out",
+                                                    "step_errors", "disagreements", "resyncs", "node")}
+                    for n, x in regions().items()}
+    s["latency"] = {a: {key: v.get(key) for key in ("cmd_latency_ms_p50", "cmd_latency_ms_p99")}
+                    for a, v in m.vehicle_status.items()}
+    s.pop("traffic", None)
+    print("RESULT " + json.dumps(s), flush=True)
+finally:
+    m.close()
+"""
+
+
+def _ip(*args, check=True):
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=check)
+
+
+@pytest.fixture
+def three_hosts():
+    """Three namespaces in a triangle of veth pairs; yields [(namespace, [peer addresses])]."""
+    if os.geteuid() != 0:
+        pytest.skip("needs root to create network namespaces (ip netns add)")
+    if shutil.which("ip") is None:
+        pytest.skip("needs the ip command (iproute2) for network namespaces")
+    tag = f"agvr{os.getpid() % 100000}"
+    names = [f"{tag}{c}" for c in "abc"]
+    octet = random.Random(os.getpid()).randrange(256)   # 198.18.<octet>.0/28: three /30 links
+    made = []
+    try:
+        for n in names:
+            r = _ip("netns", "add", n, check=False)
+            if r.returncode != 0:
+                pytest.skip(f"ip netns is unavailable here: {r.stderr.strip()}")
+            made.append(n)
+            _ip("-n", n, "link", "set", "lo", "up")
+        peers = {n: [] for n in names}
+        for k, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
+            a, b = names[i], names[j]
+            la, lb = f"{tag}{i}{j}", f"{tag}{j}{i}"
+            addr_a, addr_b = f"198.18.{octet}.{4 * k + 1}", f"198.18.{octet}.{4 * k + 2}"
+            _ip("link", "add", la, "type", "veth", "peer", "name", lb)
+            for ns, link, addr in ((a, la, addr_a), (b, lb, addr_b)):
+                _ip("link", "set", link, "netns", ns)
+                _ip("-n", ns, "addr", "add", f"{addr}/30", "dev", link)
+                _ip("-n", ns, "link", "set", link, "up")
+            peers[a].append(addr_b)
+            peers[b].append(addr_a)
+        yield [(n, peers[n]) for n in names]
+    finally:
+        for n in made:
+            _ip("netns", "del", n, check=False)  # deletes its ends of the veth pairs with it
+
+
+def test_three_regions_on_three_hosts_hand_agvs_over_across_the_links(three_hosts, processes, tmp_path):
+    import yaml
+
+    from agv_graph_control.nodes.fleet_config import read_fleet_config
+    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.process_client import node_command, wait_until
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
+                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 2, "regions": 3},
+        "orders": {"stream": "random:1", "in_flight": 6}}))
+    spec = read_fleet_config(cfg)
+    params, procs = plan(spec, tmp_path / "run")
+    assert [n for n, _ in procs][:3] == ["traffic_r0", "traffic_r1", "traffic_r2"]
+    names = [f"vehicle_{a}" for a in spec["ids"]]
+
+    def on(host, args, name):
+        ns, peers = host
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_STATIC_PEERS=";".join(peers),
+                   FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+        return processes.start(["ip", "netns", "exec", ns, *args], name, env=env)
+
+    for r, host in enumerate(three_hosts):
+        on(host, node_command("traffic", f"traffic_r{r}", params_file=params), f"traffic_r{r}")
+        on(host, vehicle_host_command(names[2 * r:2 * r + 2], params), f"vehicles_{r}")
+    on(three_hosts[0], node_command("dispatcher", "dispatcher", params_file=params), "dispatcher")
+    probe = on(three_hosts[0], [sys.executable, "-c", PROBE, json.dumps(spec["ids"]), "3"], "probe")
+
+    def check():
+        dead = [p for p in processes.dead() if p is not probe]
+        if dead:
+            raise AssertionError(f"{dead[0].name} died:\n{dead[0].log_tail(20)}")
+
+    # The probe's own deadline is 150 s (a hand-over and an order take 20-40 s here).
+    wait_until(lambda: probe.poll() is not None, 200.0, "the probe to finish", probe.log_tail, check=check)
+    line = [x for x in probe.log().splitlines() if x.startswith("RESULT ")]
+    assert line, probe.log_tail(30)
+    res = json.loads(line[-1][len("RESULT "):])
+    print(f"\nthree hosts: handed over {res['handed_over']}, regions "
+          f"{ {n: (x['handovers_in'], x['disagreements'], x['resyncs']) for n, x in res['regions'].items()} } "
+          f"(hand-overs in, replica disagreements, resyncs), {res['ownership'].get('checks')} ownership checks, "
+          f"least separation {res['min_separation']}, orders done {res['orders_completed']}, "
+          f"command latency (ms) {res['latency']}")
+    assert sorted(res["regions"]) == ["0", "1", "2"] and all(x["started"] for x in res["regions"].values()), res
+    assert sorted(res["agvs_seen"]) == sorted(spec["ids"])       # every vehicle's states crossed a link
+    assert res["handed_over"], res["ownership"]
+    assert res["orders_completed"] >= 1, res["orders"]
+    own = res["ownership"]
+    assert own["checks"] > 10
+    assert own["two_commanders"] == [] and own["no_owner"] == [], own
+    assert res["min_separation"] is not None
+    assert res["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9
+    assert all(x["step_errors"] == 0 for x in res["regions"].values()), res["regions"]
