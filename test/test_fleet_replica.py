@@ -198,3 +198,32 @@ def test_a_method_without_a_replica_format_says_so():
     with pytest.raises(replica.ReplicaError, match="no replica format"):
         run.fleet.snapshot()
     assert not replica.replicable(run.fleet.method) and replica.replicable(LiveRun(agvs=3).fleet.method)
+
+
+def test_grant_now_answers_a_taken_over_agv_between_steps_as_a_step_would():
+    """`LiveFleet.grant_now` (a region answering an AGV it has just taken over): a grant from the
+    last command against the current claims, only for commanded AGVs with a state not yet answered."""
+    run = LiveRun(agvs=6, seed=1)
+    for _ in range(200):
+        run.tick([run.fleet])
+    moving = [a for a in run.ids if abs(run.veh[a].velocity) > 0.1]
+    assert moving
+    a = moving[0]
+    others = set(run.ids) - {a}
+    # The next step answered every AGV but a: a region that did not command a then.
+    for _ in range(2):
+        run.t = round(run.t + 0.05, 6)
+        for v in run.veh.values():
+            v.follow(0.05, 4.0, v.authority_valid(run.t))
+    states = run.states()
+    res = run.fleet.step(run.t, states, commanded=others)
+    assert a not in {g.agv_id for g in res.grants}
+    assert run.fleet.grant_now([a], states, run.t, commanded=others) == []      # not commanded here
+    got = run.fleet.grant_now([a], states, run.t, commanded=set(run.ids))
+    assert [g.agv_id for g in got] == [a]
+    g = got[0]
+    assert g.authority.stamp == states[a][0].stamp
+    seg = g.authority.segments[0]
+    assert seg.edge == states[a][0].edge and min(seg.start, seg.end) <= states[a][0].position <= max(seg.start, seg.end)
+    assert g.motion.speed != 0.0   # it keeps going (the last step's command for it)
+    assert run.fleet.grant_now([a], states, run.t) == []                      # that state is answered

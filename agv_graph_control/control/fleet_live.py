@@ -339,6 +339,7 @@ class LiveFleet:
         state.goal[:] = self.goal
         state.dwelling[:] = self.dwelling
         cmd = self.method.command(state.t, state)
+        self._last_command = (np.asarray(cmd.speed, dtype=float).copy(), np.asarray(cmd.next_edge).copy())
         self.steps += 1
         grants = []
         mine = set(self.ids) if commanded is None else set(commanded)
@@ -350,6 +351,44 @@ class LiveFleet:
             motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
             grants.append(self._grant(a, st, motion, states, mine))
         return StepResult(grants, events, time.perf_counter() - c0)
+
+    def grant_now(self, agvs, states, now_state_time: float, commanded=None) -> list:
+        """Grants for ``agvs`` between two steps, from the method's last command (no method step).
+
+        A region that has just taken an AGV over (the release arrived) answers it at once
+        instead of at its next step: the old owner stopped commanding it at the accept, and every
+        period the vehicle waits for the new owner eats into its authority's validity (an
+        authority that expires first is a protective stop). The grant is made as in `step`,
+        against the current claims and envelopes, from the AGV's latest stamped state: as safe as
+        any other; only the motion asked for is the method's decision of the last step.
+
+        Returns
+        -------
+        list of Grant
+            For each of ``agvs`` commanded here, with a state newer than the last one answered
+            and not older than ``state_timeout``.
+        """
+        if not self.started or getattr(self, "_last_command", None) is None:
+            return []
+        speed, nxt = self._last_command
+        s = self.settings
+        mine = set(self.ids) if commanded is None else set(commanded)
+        if any(states.get(a) is None for a in self.ids):
+            return []
+        for a in self.ids:
+            self.ledgers[a].update(*states[a])
+        out = []
+        for a in agvs:
+            if a not in mine or a not in self.slot:
+                continue
+            st, held = states[a]
+            if st.stamp <= self.answered[a] or now_state_time - st.stamp > s.state_timeout:
+                continue
+            k = self.slot[a]
+            self.answered[a] = st.stamp
+            motion = self._motion(k, st, float(speed[k]), int(nxt[k]))
+            out.append(self._grant(a, st, motion, states, mine))
+        return out
 
     def _motion(self, k: int, st: StampedState, speed: float, nxt: int) -> Motion:
         if self.dwelling[k] or speed == 0.0:

@@ -100,6 +100,7 @@ class TrafficNode(Node):
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
         self.handover_refused = 0
+        self.takeover_grants = 0    # AGVs answered at once on a take-over (between steps)
         self.resync = None          # while resynchronising: {"of", "asked", "why"}
         self.last_resync = -float("inf")
         self.disagreements = 0
@@ -260,6 +261,19 @@ class TrafficNode(Node):
         if self.region.side.owned != before:
             got = set(self.region.side.owned) - set(before)
             gone = set(before) - set(self.region.side.owned)
+            if got and self.fleet.started:
+                # Taken over: answer it now, not at the next step (the old owner stopped
+                # commanding it at the accept; waiting eats into its authority's validity).
+                states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
+                now = self.clock()
+                try:
+                    grants = self.fleet.grant_now(sorted(got), states, now, commanded=self.region.commanded(now))
+                except Exception as exc:  # as in step: no command now, the next step tries again
+                    grants = []
+                    if self._due("grant_now", 1.0):
+                        self.get_logger().error(f"immediate grant failed ({type(exc).__name__}: {exc})")
+                self._publish_grants(grants, now)
+                self.takeover_grants += len(grants)
             self.get_logger().info(f"region {self.region.name}: "
                                    + ", ".join([f"took {a} (epoch {self.region.side.owned[a]})" for a in sorted(got)]
                                                + [f"handed {a} over" for a in sorted(gone)]))
@@ -488,7 +502,16 @@ class TrafficNode(Node):
                 other = 1 if self.region.region == 0 else 0
                 self._resync(f"r{other}", f"control step failed ({type(exc).__name__})")
             return
-        for g in result.grants:
+        self._publish_grants(result.grants, now)
+        for ev in result.events:
+            if self.region is not None and ev["agv"] not in self.region.side.owned:
+                continue  # the owner's replica reports it
+            self.events += 1
+            self.progress_pub.publish(String(data=json.dumps(ev)))
+        self._step_times.append(time.perf_counter() - mono)
+
+    def _publish_grants(self, grants, now: float) -> None:
+        for g in grants:
             msg = JointState()
             msg.header.stamp = self.latest[g.agv_id][2]
             msg.name, msg.position, msg.effort = g.authority.to_lists()
@@ -496,16 +519,10 @@ class TrafficNode(Node):
             self.cmd_pubs[g.agv_id].publish(msg)
             self.last_authority[g.agv_id] = g.authority
         t_pub = time.perf_counter()
-        for g in result.grants:
+        for g in grants:
             self._latency.append(t_pub - self.latest[g.agv_id][3])
         if self.region is not None:
-            self.region.note_commands([g.agv_id for g in result.grants], now)
-        for ev in result.events:
-            if self.region is not None and ev["agv"] not in self.region.side.owned:
-                continue  # the owner's replica reports it
-            self.events += 1
-            self.progress_pub.publish(String(data=json.dumps(ev)))
-        self._step_times.append(time.perf_counter() - mono)
+            self.region.note_commands([g.agv_id for g in grants], now)
 
     # ------------------------------------------------------------------ reporting
     def loop_stats(self) -> dict:
@@ -535,6 +552,7 @@ class TrafficNode(Node):
             extra.update(handover_dropped=self.handover_dropped, handover_refused=self.handover_refused,
                          replicas_sent=self.replicas_sent, node=self.get_name(),
                          disagreements=self.disagreements, resyncs=self.resyncs,
+                         takeover_grants=self.takeover_grants,
                          resync_refused=self.resync_refused, decisions_refused=self.decisions_refused,
                          last_disagreement=self.last_disagreement)
         return {**extra, "started": self.fleet.started and self.resume is None, "reason": self.start_reason,
