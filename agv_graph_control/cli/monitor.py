@@ -10,7 +10,10 @@ import sys
 
 def _handler(args) -> int:
     try:
-        from agv_graph_control.nodes.monitor import run
+        if getattr(args, "fleet", None):
+            from agv_graph_control.nodes.fleet_view import run
+        else:
+            from agv_graph_control.nodes.monitor import run
     except ImportError as exc:  # no rclpy in this Python
         return _needs_ros(exc)(args)
     return run(args)
@@ -33,4 +36,7 @@ def register(subparsers) -> None:
     from agv_graph_control.nodes.monitor_args import add_arguments
 
     add_arguments(parser)
+    parser.add_argument("--fleet", metavar="CONFIG", default=None,
+                        help="watch the fleet of this fleet config instead (orders per hour, waits, stops, "
+                        "least separation, regions: one line per refresh; --once, --json, --duration, --refresh)")
     parser.set_defaults(func=_handler)

@@ -1,0 +1,131 @@
+"""``agv monitor --fleet CONFIG``: a live view of a running fleet (pure Python: the figures and the
+line; the ROS side is `agv_graph_control.nodes.fleet_monitor.FleetMonitor`).
+
+Every refresh it reads the monitor's snapshot and prints one line (or with ``--json`` one JSON
+object): orders done and per hour since the view started, orders by state, AGVs waiting now (an
+active order, standing, not dwelling) and the AGV-seconds waited so far, protective stops, the
+least separation from the stamped states, and with regions the hand-overs, the replica
+disagreements and resyncs, and the ownership checks (two commanders, no owner).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+#: Below this speed (m/s) an AGV counts as standing.
+STANDING = 1e-3
+
+
+class FleetView:
+    """The figures of the live view, from successive `FleetMonitor.snapshot` dicts."""
+
+    def __init__(self, t0: float | None = None):
+        self.t0 = time.monotonic() if t0 is None else float(t0)
+        self.done0 = None
+        self.waited = 0.0       # AGV-seconds waited (an active order, standing, not dwelling)
+        self._last = None
+
+    def update(self, snap: dict, states: dict, t: float | None = None) -> dict:
+        """The view at time ``t`` (monotonic s) from a snapshot and the AGVs' latest states
+        (agv -> StampedState)."""
+        t = time.monotonic() if t is None else float(t)
+        done = int(snap.get("orders_completed", 0))
+        if self.done0 is None:
+            self.done0 = done
+        tr = snap.get("traffic") or {}
+        agvs = tr.get("agvs") or {}
+        waiting = sorted(a for a, d in agvs.items()
+                         if (d or {}).get("order") and not d.get("dwelling")
+                         and a in states and abs(states[a].velocity) <= STANDING)
+        if self._last is not None:   # those waiting at the last sample waited since then
+            self.waited += self._last[1] * max(0.0, t - self._last[0])
+        self._last = (t, len(waiting))
+        elapsed = t - self.t0
+        regions = tr.get("regions") or {}
+        own = snap.get("ownership") or {}
+        view = {"elapsed": round(elapsed, 1), "started": bool(tr.get("started")),
+                "orders_done": done, "orders_per_hour": round(3600.0 * (done - self.done0) / elapsed, 1)
+                if elapsed > 1.0 else None,
+                "orders": snap.get("orders", {}), "waiting": waiting, "waited_agv_s": round(self.waited, 1),
+                "protective_stops": int(snap.get("protective_stops", 0)),
+                "min_separation": snap.get("min_separation"), "agvs_seen": len(snap.get("agvs_seen", [])),
+                "control_rate_hz": tr.get("control_rate_hz")}
+        if regions:
+            view["regions"] = {r: {"owned": sorted((x.get("owned") or {})), "started": x.get("started")}
+                               for r, x in regions.items()}
+            view["handovers"] = sum(int(x.get("handovers_in", 0) or 0) for x in regions.values())
+            view["replica_disagreements"] = sum(int(x.get("disagreements", 0) or 0) for x in regions.values())
+            view["replica_resyncs"] = sum(int(x.get("resyncs", 0) or 0) for x in regions.values())
+            view["two_commanders"] = len(own.get("two_commanders", []))
+            view["no_owner"] = len(own.get("no_owner", []))
+        return view
+
+
+def render(view: dict) -> str:
+    """One line of the live view."""
+    ms = view["min_separation"]
+    o = view["orders"] or {}
+    active = ", ".join(f"{k} {v}" for k, v in o.items() if v and k not in ("done",))
+    rate = "-" if view["orders_per_hour"] is None else f"{view['orders_per_hour']:.0f}/h"
+    line = (f"t={view['elapsed']:7.1f} {'running ' if view['started'] else 'starting'} "
+            f"done {view['orders_done']} ({rate})  [{active or 'no active order'}]  "
+            f"waiting {len(view['waiting'])} ({view['waited_agv_s']:.0f} AGV-s)  stops {view['protective_stops']}  "
+            f"least sep {'-' if ms is None else f'{ms:.3f} m'}  loop {view['control_rate_hz'] or 0} Hz")
+    if "regions" in view:
+        owned = " ".join(f"r{r}:{len(x['owned'])}" for r, x in sorted(view["regions"].items()))
+        line += (f"  regions {owned} hand-overs {view['handovers']} replica disagreements "
+                 f"{view['replica_disagreements']} ({view['replica_resyncs']} resynced)"
+                 f"{'  TWO COMMANDERS %d' % view['two_commanders'] if view['two_commanders'] else ''}"
+                 f"{'  NO OWNER %d' % view['no_owner'] if view['no_owner'] else ''}")
+    return line
+
+
+def run(args, out=sys.stdout) -> int:
+    """``agv monitor --fleet CONFIG``: watch the fleet of CONFIG on this shell's ROS_DOMAIN_ID."""
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_config import FleetConfigError, read_fleet_config
+
+    if args.refresh <= 0 or (args.duration is not None and args.duration <= 0):
+        print("--refresh and --duration must be positive numbers of seconds", file=sys.stderr)
+        return 2
+    try:
+        spec = read_fleet_config(args.fleet)
+    except FleetConfigError as exc:
+        print(f"agv monitor --fleet: {exc}", file=sys.stderr)
+        return 2
+    try:
+        from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    except ImportError as exc:  # no rclpy in this Python
+        print(f"agv monitor: error: needs ROS 2 (rclpy): {exc}; source ROS 2 Jazzy or use the project's .venv "
+              "(make venv)", file=sys.stderr)
+        return 2
+
+    monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), node_name="agv_fleet_monitor")
+    view = FleetView()
+    period = 1.0 / args.refresh
+    end = None if args.duration is None else time.monotonic() + args.duration
+    timeout = time.monotonic() + (args.timeout if args.timeout else 10.0)
+    try:
+        while end is None or time.monotonic() < end:
+            time.sleep(period)
+            snap = monitor.snapshot()
+            v = view.update(snap, dict(monitor.states))
+            if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"])):
+                if time.monotonic() > timeout:
+                    print(f"agv monitor --fleet: no running fleet heard in {args.timeout:g} s "
+                          f"({v['agvs_seen']} of {len(spec['ids'])} AGVs, supervisor "
+                          f"{'started' if v['started'] else 'not started or not heard'}): is it running on "
+                          "this ROS_DOMAIN_ID?", file=sys.stderr)
+                    return 1
+                continue
+            out.write((json.dumps(v) if args.json else render(v)) + "\n")
+            out.flush()
+            if args.once:
+                return 0
+    except KeyboardInterrupt:
+        pass
+    finally:
+        monitor.close()
+    return 0
