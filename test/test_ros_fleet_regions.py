@@ -43,7 +43,12 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
     assert [n for n, _ in procs][:2] == ["traffic_r0", "traffic_r1"]
     names = [f"vehicle_{a}" for a in spec["ids"]]
     graph = load_graph("warehouse")
-    monitor = FleetMonitor(spec["ids"], graph, node_name="test_regions_monitor")
+    from agv_graph_control.recording import RunRecorder
+
+    record = tmp_path / "run.jsonl"
+    recorder = RunRecorder(record, {"source": "test", "fleet": True, "graph": "warehouse", "agv_ids": spec["ids"],
+                                    "min_separation": spec["fleet"]["min_separation"], "regions": 2})
+    monitor = FleetMonitor(spec["ids"], graph, node_name="test_regions_monitor", recorder=recorder)
     drop = {"handover_drop": 0.3}
 
     def traffic(r):
@@ -76,6 +81,19 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
         wait_until(lambda: handed_over() and sum(r.get("handover_dropped", 0) for r in regions().values()) > 0,
                    60.0, "an AGV handed over with hand-over messages dropped",
                    lambda: str(monitor.snapshot()["ownership"]), check=check)
+
+        # agv monitor --fleet sees the running fleet: both regions, every AGV.
+        import sys
+
+        view = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "monitor", "--fleet", str(cfg),
+                                "--once", "--json", "--timeout", "30"], "agv_monitor_fleet")
+        killed.add(view.pid)   # it exits by itself
+        wait_until(lambda: view.poll() is not None, 45.0, "agv monitor --fleet --once to print", view.log_tail,
+                   check=check)
+        lines = [ln for ln in view.log().splitlines() if ln.startswith("{")]
+        assert view.poll() == 0 and lines, view.log_tail(20)
+        seen = json.loads(lines[-1])
+        assert sorted(seen["regions"]) == ["0", "1"] and seen["agvs_seen"] == 6 and seen["started"], seen
 
         # Kill region 1 while it commands an AGV that moves.
         def r1_moving():
@@ -135,4 +153,20 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
               f"{[regions()[r].get('resyncs') for r in ('0', '1')]}; restart: "
               f"{[ln for ln in restarted.log_tail(40).splitlines() if 'resum' in ln][-1:]}")
     finally:
-        monitor.close()
+        monitor.close()   # closes the recording
+    # The recording (agv run --record does the same) holds every AGV's states and region 1's
+    # AGVs' protective stops after the kill; `agv plot run` draws it.
+    from agv_graph_control.recording import read_recording
+
+    rec = read_recording(record)
+    assert sorted(rec.vehicle_series()) == sorted(spec["ids"])
+    stopped = {r["agv_id"] for r in rec.of_kind("protective_stop") if r["active"]}
+    assert stopped & theirs, (stopped, theirs)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.plot.fleet_plot import plot_fleet_recording
+
+    drawn = plot_fleet_recording(rec).agv_fleet_run
+    # Its least separation samples the latest recorded states (not one instant): close to the judged one.
+    assert len(drawn["least"]) > 10 and abs(drawn["least"].min() - snap["min_separation"]) < 0.5

@@ -66,9 +66,11 @@ def register(subparsers) -> None:
     common(p, "field")
 
     p = sub.add_parser("run", help="a recorded run: orbit, separation and Phi over time",
-                       description="Draw a run recorded with 'agv monitor --record FILE': its orbit in "
+                       description="Draw a run recorded with 'agv monitor --record FILE' or 'agv run --record FILE': its orbit in "
                        "the configuration space, separation and Phi over time, protective stops "
-                       "and docking events.")
+                       "and docking events; for a fleet run (agv run FLEET_CONFIG --record FILE) every AGV's "
+                       "path on the layout, the least separation over time, each AGV's protective stops "
+                       "and the orders done.")
     p.add_argument("recording", metavar="RECORDING", help="the recording file (JSON lines)")
     common(p, "run")
     p = sub.add_parser("fleet", help="a fleet run: layout, AGVs, routes, junction regions (and a GIF)",
@@ -168,8 +170,14 @@ def _build(what: str, args):
         return _fleet(args)
     if what == "run":
         from agv_graph_control.plot.run_plot import plot_run
+        from agv_graph_control.recording import read_recording
 
-        return plot_run(args.recording)
+        rec = read_recording(args.recording)
+        if rec.header.get("fleet"):
+            from agv_graph_control.plot.fleet_plot import plot_fleet_recording
+
+            return plot_fleet_recording(rec)
+        return plot_run(rec)
     raise ValueError(f"unknown picture {what!r}")
 
 

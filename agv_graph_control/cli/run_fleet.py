@@ -46,7 +46,7 @@ def handle(args, config: Path) -> int:
         spec = read_fleet_config(config, {"vehicles_per_process": k})
         from agv_graph_control.cli._common import check_output_paths
 
-        check_output_paths(None, args.log_dir)
+        check_output_paths(getattr(args, "record", None), args.log_dir)
     except (FleetConfigError, ValueError) as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2
@@ -57,7 +57,7 @@ def handle(args, config: Path) -> int:
     try:
         with ros_environment():
             summary = run_fleet(spec, duration, show=not args.no_monitor and not args.json,
-                                log_dir=args.log_dir)
+                                log_dir=args.log_dir, record=getattr(args, "record", None))
     except (ValueError, OSError) as exc:
         print(f"agv run: error: {exc}", file=sys.stderr)
         return 2

@@ -40,7 +40,12 @@ class FleetMonitor(Node):
     node_name : str
     """
 
-    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor"):
+    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None):
+        # recorder: a `recording.RunRecorder` (agv run --record): every state, stop and order
+        # event it receives, written from the monitor's spin thread only.
+        self.recorder = recorder
+        self._t0 = time.monotonic()
+        self._stopped = {}
         self.agv_ids = list(agv_ids)
         self.graph = graph
         context = rclpy.Context()
@@ -105,6 +110,10 @@ class FleetMonitor(Node):
             self.state_count += 1
             self.states[a] = st
             self.watch.add(st)
+            if self.recorder is not None:
+                self.recorder.write("vehicle_state", time.monotonic() - self._t0,
+                                    {"agv_id": a, "edge": st.edge, "position": st.position,
+                                     "velocity": st.velocity, "stamp": st.stamp})
             tail, head, length = self._vertex_of[st.edge]
             v = tail if st.position <= 1e-3 else head if st.position >= length - 1e-3 else None
             if v is not None and abs(st.velocity) <= 1e-3:
@@ -124,6 +133,12 @@ class FleetMonitor(Node):
             self._stop_last[a] = n
             self.stops[a] = self._stop_base[a] + n
             self.vehicle_status[a] = d
+            stopped = d.get("state") == "protective_stop"
+            if self.recorder is not None and stopped != self._stopped.get(a, False):
+                self.recorder.write("protective_stop", time.monotonic() - self._t0,
+                                    {"agv_id": a, "reason": str(d.get("reason") or ""), "active": stopped,
+                                     "stop_kind": d.get("stop_kind")})
+            self._stopped[a] = stopped
 
     def _on_traffic(self, msg: String) -> None:
         try:
@@ -201,6 +216,9 @@ class FleetMonitor(Node):
             return
         with self._lock:
             self.progress.append(d)
+            if self.recorder is not None and isinstance(d, dict):
+                self.recorder.write("order_event", time.monotonic() - self._t0,
+                                    {k: d.get(k) for k in ("order", "agv", "event", "stage", "station")})
 
     # ------------------------------------------------------------------ reading
     def submit(self, orders) -> None:
@@ -234,6 +252,8 @@ class FleetMonitor(Node):
     def close(self) -> None:
         self._closing.set()
         self._thread.join(timeout=5.0)
+        if self.recorder is not None:
+            self.recorder.close()
         self._executor.shutdown()
         self.destroy_node()
         rclpy.try_shutdown(context=self.context)

@@ -102,7 +102,7 @@ def vehicle_host_command(names, params: Path) -> list[str]:
 
 
 def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir: str | None = None,
-              out=sys.stdout) -> dict:
+              out=sys.stdout, record: str | None = None) -> dict:
     """Start the fleet of ``spec``, watch it, end it; the summary dict."""
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.fleet_monitor import FleetMonitor
@@ -122,7 +122,16 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     start = time.monotonic()
     snap = {}
     try:
-        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])))
+        recorder = None
+        if record:
+            from agv_graph_control.recording import RunRecorder
+
+            recorder = RunRecorder(record, {"source": "agv run", "fleet": True, "config": str(spec["config"]),
+                                            "graph": str(spec["fleet"]["graph"]), "agv_ids": list(spec["ids"]),
+                                            "min_separation": float(spec["fleet"]["min_separation"]),
+                                            "separation": float(spec["fleet"]["separation"]),
+                                            "regions": len(spec["fleet"].get("partition") or [None])})
+        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), recorder=recorder)
         params, procs = plan(spec, logs)
         env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid()), RUNNER_PIPE_ENV: str(watch_read)})
         for name, args in procs:

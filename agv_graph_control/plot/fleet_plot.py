@@ -209,3 +209,122 @@ def plot_throughput(rows, layouts=None):
             ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def fleet_recording_series(recording, graph, step: float = 0.5) -> dict:
+    """What `plot_fleet_recording` draws, from a fleet recording (``agv run FLEET --record``).
+
+    Returns
+    -------
+    dict
+        ``paths`` (agv -> (x, y) arrays of its recorded positions), ``t`` and ``least`` (the least
+        along-graph distance between any two AGVs, each at its latest recorded state, every
+        ``step`` s), ``stops`` (agv -> [(t_start, t_end, reason)]) and ``done`` (times of
+        ``done`` order events).
+    """
+    from agv_graph_control.control.stamped_state import tables
+
+    tab = tables(graph)
+    series = recording.vehicle_series()
+    paths = {}
+    for a, s in series.items():
+        xy = np.array([graph.position_xy(e, float(p))[:2] for e, p in zip(s["edge"], s["position"])
+                       if e in graph.edges and np.isfinite(p)])
+        paths[a] = xy.reshape(-1, 2)
+    t_all = [t for s in series.values() for t in s["t"]]
+    ts, least = [], []
+    if len(series) >= 2 and t_all:
+        ids = sorted(series)
+        idx = {a: 0 for a in ids}
+        for t in np.arange(min(t_all), max(t_all) + 1e-9, step):
+            pos = {}
+            for a in ids:
+                s = series[a]
+                while idx[a] + 1 < len(s["t"]) and s["t"][idx[a] + 1] <= t:
+                    idx[a] += 1
+                if s["t"][idx[a]] <= t and s["edge"][idx[a]] in graph.edges:
+                    pos[a] = (s["edge"][idx[a]], float(s["position"][idx[a]]))
+            if len(pos) < 2:
+                continue
+            names = sorted(pos)
+            best = min(tab.distance(*pos[a], *pos[b]) for i, a in enumerate(names) for b in names[i + 1:])
+            ts.append(float(t))
+            least.append(best)
+    stops: dict = {}
+    open_at: dict = {}
+    end = max(t_all) if t_all else 0.0
+    for r in recording.of_kind("protective_stop"):
+        a = r.get("agv_id")
+        if a is None:
+            continue
+        if r["active"] and a not in open_at:
+            open_at[a] = (float(r["t"]), str(r.get("reason", "")))
+        elif not r["active"] and a in open_at:
+            t0, why = open_at.pop(a)
+            stops.setdefault(a, []).append((t0, float(r["t"]), why))
+    for a, (t0, why) in open_at.items():
+        stops.setdefault(a, []).append((t0, end, why))
+    done = [float(r["t"]) for r in recording.of_kind("order_event") if r.get("event") == "done"]
+    return {"paths": paths, "t": np.array(ts), "least": np.array(least), "stops": stops, "done": done}
+
+
+def plot_fleet_recording(recording, title: str | None = None):
+    """Draw a recorded fleet run: every AGV's path on the layout, the least separation over time
+    (with the authorities' floor), each AGV's protective stops and the orders done.
+
+    Parameters
+    ----------
+    recording : Recording
+        Read from a file written by ``agv run FLEET_CONFIG --record FILE`` (header ``fleet``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig.agv_fleet_run`` holds `fleet_recording_series`.
+    """
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.graph import load_graph
+
+    hdr = recording.header
+    layout = FleetLayout(load_graph(str(hdr["graph"])))
+    graph = layout.graph
+    g = fleet_recording_series(recording, graph)
+    fig = new_figure((14.0, 7.0))
+    ax = fig.add_axes([0.03, 0.08, 0.46, 0.84])
+    _draw_layout(ax, layout, float(hdr.get("separation", 1.0)))
+    ids = sorted(g["paths"])
+    for k, a in enumerate(ids):
+        xy = g["paths"][a]
+        if len(xy):
+            color = f"C{k % 10}"
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=color, lw=1.2, alpha=0.7, zorder=3, label=a)
+            ax.plot(*xy[0], "o", color="white", mec=color, ms=7, zorder=4)
+            ax.plot(*xy[-1], "s", color=color, ms=6, zorder=4)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    if len(ids) <= 20:
+        ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.08), ncol=min(len(ids), 8), frameon=False,
+                  fontsize=8)
+    ax.set_title(title or f"Recorded fleet run on {hdr['graph']}: {len(ids)} AGVs, {hdr.get('regions', 1)} "
+                 "region(s)\npaths (white dot: start, square: end)", fontsize=10)
+    a1 = fig.add_axes([0.56, 0.56, 0.41, 0.36])
+    if len(g["t"]):
+        a1.plot(g["t"], g["least"], "-", color="#1b9e77", lw=1.4, label="least separation")
+    floor = hdr.get("min_separation")
+    if floor is not None:
+        a1.axhline(float(floor), color="#d62728", ls="--", lw=1.0, label=f"authorities' floor {float(floor):g} m")
+    for t in g["done"]:
+        a1.axvline(t, color="#999999", lw=0.6, alpha=0.6)
+    a1.set_ylabel("m")
+    a1.set_title("least along-graph distance between two AGVs (grey: an order done)", fontsize=9)
+    a1.legend(fontsize=8, loc="upper right")
+    a2 = fig.add_axes([0.56, 0.08, 0.41, 0.36], sharex=a1)
+    for k, a in enumerate(ids):
+        for t0, t1, _why in g["stops"].get(a, []):
+            a2.plot([t0, max(t1, t0 + 0.1)], [k, k], "-", color="#d62728", lw=5, solid_capstyle="butt")
+    a2.set_yticks(range(len(ids)))
+    a2.set_yticklabels(ids, fontsize=7)
+    a2.set_xlabel("time [s]")
+    a2.set_title(f"protective stops ({sum(len(v) for v in g['stops'].values())})", fontsize=9)
+    fig.agv_fleet_run = g
+    return fig

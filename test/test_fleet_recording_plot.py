@@ -1,0 +1,56 @@
+"""A fleet run's recording (``agv run FLEET --record``) drawn by ``agv plot run``: paths, the least
+separation over time, protective stops and orders done (pure: a recording written here)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+
+def _recording(path):
+    from agv_graph_control.recording import RunRecorder
+
+    with RunRecorder(path, {"source": "agv run", "fleet": True, "graph": "warehouse", "agv_ids": ["a0", "a1", "a2"],
+                            "min_separation": 0.8, "separation": 1.0, "regions": 2}) as rec:
+        for k in range(21):
+            t = 0.1 * k
+            rec.write("vehicle_state", t, {"agv_id": "a0", "edge": "aisle1_1", "position": 0.5 + 0.1 * k,
+                                           "velocity": 1.0, "stamp": 100 + t})
+            rec.write("vehicle_state", t + 0.01, {"agv_id": "a1", "edge": "aisle1_1", "position": 4.0,
+                                                  "velocity": 0.0, "stamp": 100 + t})
+            rec.write("vehicle_state", t + 0.02, {"agv_id": "a2", "edge": "spur0_1e", "position": 2.5,
+                                                  "velocity": 0.0, "stamp": 100 + t})
+        rec.write("protective_stop", 0.5, {"agv_id": "a1", "reason": "movement authority expired", "active": True})
+        rec.write("protective_stop", 1.2, {"agv_id": "a1", "reason": "", "active": False})
+        rec.write("protective_stop", 1.8, {"agv_id": "a2", "reason": "no valid command", "active": True})
+        rec.write("order_event", 1.5, {"agv": "a0", "order": "o1", "event": "done", "stage": None, "station": "x"})
+
+
+def test_a_fleet_recording_is_drawn_with_paths_separation_stops_and_orders(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.plot.fleet_plot import plot_fleet_recording
+    from agv_graph_control.recording import read_recording
+
+    path = tmp_path / "run.jsonl"
+    _recording(path)
+    g = plot_fleet_recording(read_recording(path)).agv_fleet_run
+    assert sorted(g["paths"]) == ["a0", "a1", "a2"] and len(g["paths"]["a0"]) == 21
+    # Sampled every 0.5 s once two AGVs were heard: a0 closes in on a1 along aisle1_1, from 3 m at
+    # t = 0.5 to 1.5 m at t = 2 (a2 is farther).
+    assert g["least"][0] == pytest.approx(3.0, abs=1e-6) and g["least"][-1] == pytest.approx(1.5, abs=1e-6)
+    assert g["stops"]["a1"] == [(0.5, 1.2, "movement authority expired")]
+    assert g["stops"]["a2"][0][:2] == (1.8, pytest.approx(2.02))   # still stopped at the end
+    assert g["done"] == [1.5]
+
+
+def test_agv_plot_run_draws_a_fleet_recording(tmp_path):
+    from agv_graph_control.cli.main import main
+
+    path = tmp_path / "run.jsonl"
+    _recording(path)
+    out = tmp_path / "run.png"
+    assert main(["plot", "run", str(path), "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
