@@ -243,3 +243,46 @@ def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_en
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_resuming_region_refuses_a_broken_replica_and_asks_again(ros_env, tmp_path):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    state = tmp_path / "traffic_r1.json"
+    state.write_text(json.dumps({"region": 1, "regions": 2, "owned": {"a1": 0}}))
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = TrafficNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+            Parameter("regions", value=2), Parameter("region", value=1), Parameter("state_file", value=str(state))])
+        asked = []
+        node.replica_request_pub.publish = lambda m: asked.append(json.loads(m.data))
+        assert node.resume is not None
+        t = node.clock()
+        for i, edge in (("a0", "spur0_1e"), ("a1", "spur0_1w")):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+            m.name, m.position, m.velocity, m.effort = [edge], [1.0], [0.0], [0.0]
+            node.on_state(i, m)
+        node.step()
+        assert asked == [{"from": "r1"}]
+        for bad in ('{"format": "agv_graph_control/fleet-replica", "version": 1, "layout": {}}', "\x80garbage"):
+            node.on_replica(String(data=json.dumps({"to": "r1", "from": "r0", "data": bad})))
+            node.step()
+            assert not node.fleet.started and "refused the replica of region r0" in node.start_reason
+            assert node.resume is not None and node.resume["replica"] is None
+        node.resume["asked"] = None
+        node.step()
+        assert len(asked) == 2   # it asks again
+        assert node.status()["resync_refused"] == 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

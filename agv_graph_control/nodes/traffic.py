@@ -412,7 +412,16 @@ class TrafficNode(Node):
         if data is None:
             raise FleetStartError("no replica and no snapshot to resume from: delete the state file and start "
                                   "with every AGV docked")
-        self.fleet.restore(data)
+        try:
+            self.fleet.restore(data)   # checked field by field (fleet.replica); unchanged if refused
+        except ValueError as exc:
+            if r["replica"] is None:
+                raise ValueError(f"cannot resume from {source}: {exc}; delete it (and the state file) to start "
+                                 "afresh with every AGV docked") from None
+            # A replica refused (malformed, or another fleet's): ask again, or fall back to the snapshot.
+            r["replica"] = None
+            self.resync_refused += 1
+            raise FleetStartError(f"refused {source}: {str(exc)[:200]}; asking again") from None
         self.resume = None
         self.get_logger().info(f"resumed from {source} without waiting for docked AGVs")
         return None
