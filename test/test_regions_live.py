@@ -19,7 +19,7 @@ from agv_graph_control.fleet.simulator import docked_positions, start_stations
 from agv_graph_control.graph import load_graph
 
 
-def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05):
+def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05, k=2):
     """Two region supervisors over simulated vehicles; the wire loses ``loss`` of the hand-over
     messages, duplicates 20 % and delays each by 0-3 steps (reordering). ``kill``: (start, length)
     of region 1's death; it restarts from its state file and region 0's snapshot.
@@ -31,7 +31,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
     ids = [f"a{i}" for i in range(agvs)]
     settings = live_settings(max_speed=2.0, max_acceleration=1.0, deceleration=4.0, dwell=1.0)
     lay = FleetLayout(g)
-    part = partition(lay, 2)
+    part = partition(lay, k)
     edge, dist = docked_positions(lay, start_stations(lay, agvs, seed))
     veh = {a: VehicleKinematics(g, lay.edge_names[edge[k]], float(dist[k]), 2.0) for k, a in enumerate(ids)}
     t = 1000.0
@@ -44,7 +44,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
         return fleet, ctl
 
     regions = {}
-    for r in (0, 1):
+    for r in range(k):
         fleet, ctl = new_region(r)
         fleet.start(t, states)
         ctl.start(plain)
@@ -159,6 +159,17 @@ def test_two_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation
     assert seen["done"] >= 2, seen["done"]
 
 
+def test_three_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation_kept(tmp_path):
+    seen = run_regions(tmp_path, agvs=6, duration=60.0, seed=0, loss=0.3, k=3)
+    assert seen["lost"] > 0
+    assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
+    assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
+    owners = {r for o in seen["owners"].values() for r in o}
+    assert owners == {"r0", "r1", "r2"}, seen["owners"]          # every region commanded AGVs
+    assert sum(len(o) >= 2 for o in seen["owners"].values()) >= 2, seen["owners"]
+    assert seen["done"] >= 2, seen["done"]
+
+
 def test_a_killed_region_stops_its_agvs_the_other_goes_on_and_the_restart_resumes(tmp_path):
     seen = run_regions(tmp_path, agvs=6, duration=50.0, seed=1, loss=0.2, kill=(20.0, 8.0))
     assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
@@ -208,7 +219,7 @@ def test_the_envelope_ball_and_the_partition_refusals():
 def test_a_region_state_file_of_another_region_is_refused(tmp_path):
     g = load_graph("warehouse")
     lay = FleetLayout(g)
-    part = partition(lay, 2)
+    part = partition(lay, k)
     ids = ["a0", "a1"]
     f = tmp_path / "r.json"
     a = RegionControl(lay, part, 0, ids, 0.5, f)
