@@ -219,7 +219,7 @@ def test_the_envelope_ball_and_the_partition_refusals():
 def test_a_region_state_file_of_another_region_is_refused(tmp_path):
     g = load_graph("warehouse")
     lay = FleetLayout(g)
-    part = partition(lay, k)
+    part = partition(lay, 2)
     ids = ["a0", "a1"]
     f = tmp_path / "r.json"
     a = RegionControl(lay, part, 0, ids, 0.5, f)
