@@ -19,7 +19,8 @@ def print_summary(s: dict, out) -> None:
     out.write(f"  config            {s['config']}\n")
     out.write(f"  fleet             {s['agvs']} AGVs on {s['layout']}, method {s['method']}, "
               f"{s['vehicles_per_process']} vehicle(s) per process, {s.get('regions', 1)} region(s)"
-              f"{'' if s.get('regions', 1) == 1 else ', %d hand-overs' % s.get('handovers', 0)}\n")
+              f"{'' if s.get('regions', 1) == 1 else ', %d hand-overs' % s.get('handovers', 0)}"
+              f"{'' if s.get('regions', 1) == 1 else ', %d replica disagreements (%d resynchronised)' % (s.get('replica_disagreements', 0), s.get('replica_resyncs', 0))}\n")
     out.write(f"  duration          {s['duration']:.1f} s (ended by {s['ended_by']})\n")
     out.write(f"  orders            done {s['orders_completed']}, failed {s['orders_failed']}, refused "
               f"{s['orders_refused']}; throughput {s['throughput']:.4f} /s ({3600 * s['throughput']:.0f} /h)\n")
@@ -42,7 +43,7 @@ def handle(args, config: Path) -> int:
     k = getattr(args, "vehicles_per_process", None)
     try:
         spec = read_fleet_config(config, {"vehicles_per_process": k})
-        check_output_paths(None, args.log_dir)
+        check_output_paths(getattr(args, "record", None), args.log_dir)
     except (FleetConfigError, ValueError) as exc:
         return fail(str(exc), prog=RUN_PROG)
     duration = args.duration if args.duration is not None else spec["run"]["duration"]
@@ -50,6 +51,6 @@ def handle(args, config: Path) -> int:
     from agv_graph_control.nodes.runner import exit_code
 
     summary = run_and_print(lambda: run_fleet(spec, duration, show=not args.no_monitor and not args.json,
-                                              log_dir=args.log_dir),
+                                              log_dir=args.log_dir, record=getattr(args, "record", None)),
                             args.json, print_summary)
     return 2 if summary is None else exit_code(summary)

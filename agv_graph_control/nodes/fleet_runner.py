@@ -102,7 +102,7 @@ def vehicle_host_command(names, params: Path) -> list[str]:
 
 
 def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir: str | None = None,
-              out=sys.stdout) -> dict:
+              out=sys.stdout, record: str | None = None) -> dict:
     """Start the fleet of ``spec``, watch it, end it; the summary dict."""
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.fleet_monitor import FleetMonitor
@@ -117,7 +117,16 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     start = time.monotonic()
     snap = {}
     try:
-        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])))
+        recorder = None
+        if record:
+            from agv_graph_control.recording import RunRecorder
+
+            recorder = RunRecorder(record, {"source": "agv run", "fleet": True, "config": str(spec["config"]),
+                                            "graph": str(spec["fleet"]["graph"]), "agv_ids": list(spec["ids"]),
+                                            "min_separation": float(spec["fleet"]["min_separation"]),
+                                            "separation": float(spec["fleet"]["separation"]),
+                                            "regions": len(spec["fleet"].get("partition") or [None])})
+        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), recorder=recorder)
         params, procs = plan(spec, logs)
         env, popen = runner_child_env(watch_read)
         for name, args in procs:
@@ -173,6 +182,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "method": f["method"], "vehicles_per_process": int(f["vehicles_per_process"]),
         "regions": len(f.get("partition") or [None]),
         "handovers": sum(int((x or {}).get("handovers_in", 0)) for x in (tr.get("regions") or {}).values()),
+        "replica_disagreements": sum(int((x or {}).get("disagreements", 0))
+                                     for x in (tr.get("regions") or {}).values()),
+        "replica_resyncs": sum(int((x or {}).get("resyncs", 0)) for x in (tr.get("regions") or {}).values()),
         "duration": round(elapsed, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),
