@@ -1,11 +1,16 @@
 """Measure the ROS column of docs/benchmarks.md for the words of benchmarks/ros_words.txt.
 
 Usage: ``flock /tmp/agv-heavy.lock .venv/bin/python benchmarks/ros_periods.py [--words FILE]
-[--duration S] [--out JSON]``. Runs each word over ROS (`baselines.bench.add_ros_periods`: mode
-pattern, tuning time_optimal, 200 Hz, under movement authorities), compares the lap with T* and
-the simulated lap from the rows of an earlier ``bench_patterns.py --json`` run or of the page's
-table (``--sim-from docs/benchmarks.md``), and writes JSON rows that ``bench_patterns.py --ros-from``
-merges.
+[--duration S] [--budget S] [--out JSON] [--fresh]``, repeated until it says that every word is
+measured, then ``benchmarks/ros_periods.py --merge-only``. Runs each word over ROS
+(`baselines.bench.add_ros_periods`: mode pattern, tuning time_optimal, 200 Hz, under movement
+authorities), compares the lap with T* and the simulated lap of the page's table (``--sim-from
+docs/benchmarks.md``), and writes JSON rows; ``--merge-only`` writes them into the page.
+
+Resumable: the JSON of ``--out`` is rewritten after every word, a word already in it (same tau,
+separation and duration) is not run again, and no word is started that could end after
+``--budget`` seconds (default 220: one hold of the shared lock is at most about 4 minutes). Each
+row records the 1-minute load average before and after its run.
 """
 
 from __future__ import annotations
@@ -74,10 +79,23 @@ def merge_into_page(path: str, doc: dict) -> None:
             head = []  # past the first table
         out.append(line)
     text = "\n".join(out)
-    note = (f"Measured on {doc['date']} under movement authorities (vehicles stopping from full speed within "
-            f"0.0025, routes of 8 control periods: `baselines.ros_period.params_file`), each word until 4 laps "
-            f"or {doc.get('duration', 60):g} s, 1-minute load average {doc['load_average_1min']:.1f} after the "
-            f"runs, by `{doc['command']}` (merged into this page).")
+    rws = list(rows.values())
+    dates = sorted(r["date"] for r in rws if r.get("date")) or [doc["date"]]
+    lo, hi = doc.get("load_average_range") or [doc["load_average_1min"]] * 2
+    when = dates[0] if dates[0] == dates[-1] else f"{dates[0]} to {dates[-1]}"
+    note = (f"Measured {when} under movement authorities (vehicles stopping from full speed within "
+            f"0.0025, routes of 8 control periods: `baselines.ros_period.params_file`), each word until 4 "
+            f"back-to-back spellings or {doc.get('duration', 60):g} s, its lap the mean over the settled run, on "
+            f"the shared 2-core machine with other sessions running: 1-minute load average {lo:.1f} to {hi:.1f} "
+            f"(before and after each word's run; per word in `benchmarks/ros_periods.json`), by `{doc['command']}` "
+            f"(resumed until every word was measured, then `--merge-only`). Laps per word (time units; the "
+            f"mean is the cell, `-` where the last lap read from the events was not the word): " + "; ".join(
+                f"`{r['word']}` " + (", ".join(f"{t:g}" for t in r.get("ours_ros_lap_times") or []) or "none")
+                + f" ({r.get('ours_ros_settled', 0)} back-to-back spellings, load {r.get('load_before', 0):.1f}"
+                f"-{r.get('load_after', 0):.1f})" for r in rws)
+            + ". A lap far above the simulated one is a lap on which the AGVs fell off the tuned lap to the chord "
+            "controller (tracking error above 0.2 delta, which a state or command late by 40 ms gives at full "
+            "speed) and were captured back at a later dock.")
     start = text.index("*ROS/sim* compares it with the simulated lap.")
     end = text.index("\n", start)
     text = text[:start] + "*ROS/sim* compares it with the simulated lap. " + note + text[end:]
@@ -89,14 +107,40 @@ def merge_into_page(path: str, doc: dict) -> None:
         fh.write(text)
 
 
+def _write_json(path: str, doc: dict) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=1)
+    os.replace(tmp, path)
+
+
+def load_previous(path: str, settings: dict) -> dict:
+    """The rows already measured in ``path`` with the same ``settings`` (word -> row); {} if none."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return {}
+    if any(doc.get(k) != v for k, v in settings.items()):
+        return {}
+    return {r["word"]: r for r in doc.get("rows", []) if "ours_ros" in r}
+
+
+#: Seconds a word's run may take beyond its --duration (starting and ending five processes).
+START_STOP_SECONDS = 25.0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--words", default=os.path.join(HERE, "ros_words.txt"))
     ap.add_argument("--sim-from", default=os.path.join(os.path.dirname(HERE), "docs", "benchmarks.md"))
-    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--duration", type=float, default=60.0, help="deadline of one word's run (s)")
+    ap.add_argument("--budget", type=float, default=220.0,
+                    help="start no word that could end later than this many seconds after the start")
     ap.add_argument("--tau", type=float, default=0.5)
     ap.add_argument("--separation", type=float, default=0.1)
     ap.add_argument("--out", default=os.path.join(HERE, "ros_periods.json"))
+    ap.add_argument("--fresh", action="store_true", help="measure every word again (ignore --out)")
     ap.add_argument("--merge-only", action="store_true",
                     help="no runs: merge the JSON of --out into the page of --sim-from")
     args = ap.parse_args(argv)
@@ -110,26 +154,44 @@ def main(argv=None) -> int:
                 r[key] = None if r.get("ours_ros") is None or not sim.get(ref) else r["ours_ros"] / sim[ref]
         merge_into_page(args.sim_from, doc)
         return 0
+    settings = {"tau": args.tau, "separation": args.separation, "duration": args.duration}
+    done = {} if args.fresh else load_previous(args.out, settings)
     sims = sim_rows(args.sim_from)
-    rows = []
+    words = []
     for w in read_words(args.words):
         word = parse_monotone(w).text
         if word not in sims:
             print(f"{word}: not in the table of {args.sim_from}; skipped", file=sys.stderr)
             continue
-        rows.append({"word": word, **sims[word]})
-    t0 = time.time()
-    add_ros_periods(rows, args.tau, args.separation, args.duration,
-                    lambda i, n, what: print(f"[{i + 1}/{n}] {what}", file=sys.stderr, flush=True))
-    for r in rows:
-        print(f"{r['word']}: ROS {r.get('ours_ros')}, ROS/T* {r.get('ours_ros_over_t_star')}, "
-              f"ROS/sim {r.get('ours_ros_over_sim')}, least separation {r.get('ours_ros_min_separation')}, "
-              f"safety {'ok' if r.get('ours_ros_safety_ok') else 'violated'}")
-    doc = {"command": "flock /tmp/agv-heavy.lock .venv/bin/python benchmarks/ros_periods.py " + " ".join(argv or sys.argv[1:]),
-           "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-           "seconds": round(time.time() - t0, 1), "duration": args.duration, "load_average_1min": os.getloadavg()[0], "rows": rows}
-    with open(args.out, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=1)
+        words.append(word)
+    t0 = time.monotonic()
+    todo = [w for w in words if w not in done]
+    for i, word in enumerate(todo):
+        if time.monotonic() - t0 + args.duration + START_STOP_SECONDS > args.budget:
+            break
+        row = {"word": word, **sims[word], "load_before": round(os.getloadavg()[0], 2),
+               "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
+        print(f"[{i + 1}/{len(todo)}] {word} over ROS (load {row['load_before']})", file=sys.stderr, flush=True)
+        add_ros_periods([row], args.tau, args.separation, args.duration)
+        row["load_after"] = round(os.getloadavg()[0], 2)
+        done[word] = row
+        print(f"{word}: ROS {row.get('ours_ros')}, ROS/T* {row.get('ours_ros_over_t_star')}, "
+              f"ROS/sim {row.get('ours_ros_over_sim')}, laps {row.get('ours_ros_lap_times')}, least separation "
+              f"{row.get('ours_ros_min_separation')}, safety {'ok' if row.get('ours_ros_safety_ok') else 'violated'}, "
+              f"load {row['load_before']} -> {row['load_after']}", flush=True)
+        rows = [done[w] for w in words if w in done]
+        loads = [x for r in rows for x in (r.get("load_before"), r.get("load_after")) if x is not None]
+        _write_json(args.out, {
+            "command": "flock /tmp/agv-heavy.lock .venv/bin/python benchmarks/ros_periods.py "
+                       + " ".join(argv if argv is not None else sys.argv[1:]),
+            "date": row["date"], **settings, "load_average_1min": max(loads),
+            "load_average_range": [min(loads), max(loads)], "rows": rows})
+    missing = [w for w in words if w not in done]
+    if missing:
+        print(f"{len(missing)} of {len(words)} words still to measure ({', '.join(missing)}): run again",
+              file=sys.stderr)
+        return 3
+    print(f"all {len(words)} words measured in {args.out}; merge with --merge-only", file=sys.stderr)
     return 0
 
 

@@ -249,7 +249,9 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
 
     Adds ``ours_ros`` (the settled lap in time units, None if the run did not settle
     into the word), ``ours_ros_over_t_star``, ``ours_ros_over_sim`` and
-    ``ours_ros_min_separation`` to each row with a T*.
+    ``ours_ros_min_separation`` to each row with a T*, and what the lap was read from:
+    ``ours_ros_settled`` (back-to-back spellings), ``ours_ros_lap_times``, ``ours_ros_ended_by``
+    (``"laps"`` or ``"duration"``) and ``ours_ros_seconds`` (wall time of the run).
     """
     from agv_graph_control.baselines.ros_period import measure_ros_period
 
@@ -266,6 +268,10 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
         row["ours_ros_over_sim"] = _ratio(res.period, row.get("ours_sim"))
         row["ours_ros_min_separation"] = res.summary.get("min_separation")
         row["ours_ros_safety_ok"] = res.safety_ok
+        row["ours_ros_settled"] = res.settled
+        row["ours_ros_lap_times"] = res.summary.get("lap_times", [])
+        row["ours_ros_ended_by"] = res.summary.get("ended_by")
+        row["ours_ros_seconds"] = res.summary.get("duration")
 
 
 def _f(v, digits=3):
