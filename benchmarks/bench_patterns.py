@@ -20,7 +20,8 @@ REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 
 from agv_graph_control.baselines.bench import (RADII, TARGET, bench_words, explain,  # noqa: E402
-                                               format_table, read_words, split)
+                                               format_table, read_words, split, zone_comparison)
+from agv_graph_control.grammar.symbols import SYMBOLS  # noqa: E402
 
 ROS_KEYS = ("ours_ros", "ours_ros_over_t_star", "ours_ros_min_separation", "ours_ros_safety_ok")
 
@@ -95,13 +96,87 @@ def ros_findings(rows) -> list:
         lt = min(r["ours_ros_over_t_star"] for r in ok)
         ht = max(r["ours_ros_over_t_star"] for r in ok)
         seps = [r["ours_ros_min_separation"] for r in ok if r.get("ours_ros_min_separation") is not None]
-        out[0] += (f"; their laps are {lo:.3f} to {hi:.3f} times the simulated ones ({lt:.3f} to {ht:.3f} T\*)"
+        out[0] += (f"; their laps are {lo:.3f} to {hi:.3f} times the simulated ones ({lt:.3f} to {ht:.3f} T\\*)"
                    + (f", least separation seen {min(seps):.3f}" if seps else ""))
     out[0] += "; per word (least separation, supervisor safety check): " + ", ".join(
         f"`{r['word']}` ({r['ours_ros_min_separation']:.3f}, {'ok' if r.get('ours_ros_safety_ok') else 'violated'})"
         for r in ros if r.get("ours_ros_min_separation") is not None) + "."
     return out
 
+
+
+def zone_findings(rows) -> list:
+    """The findings lines on ours against the zone optimum (and against the zone laps computed)."""
+    cells = [(r["word"], c) for r in rows for c in zone_comparison(r)]
+    if not cells:
+        return []
+    worst = max(c["ours"] / c["optimum"] for _, c in cells)
+    above = [(w, c) for w, c in cells if c["above"]]
+    line = f"* Ours against the zone optimum: at most {worst:.4f}; "
+    if not above:
+        return [line + "ours <= the zone optimum at every radius on every word."]
+    proven = [(w, c) for w, c in above if c["unattainable"]]
+    line += (f"ours <= the zone optimum on {len(cells) - len(above)} of {len(cells)} (word, radius) pairs. "
+             f"Above it on {len(above)}: " + ", ".join(
+                 f"`{w}` (r = {c['radius']}: ours {c['ours']:.4g} = {c['ours'] / c['optimum']:.4f} x the optimum "
+                 f"{c['optimum']:g}; the best zone lap computed {c['best_zone_lap']:g})" for w, c in above) + ".")
+    out = [line]
+    if proven:
+        out.append(f"* On {len(proven)} of these {len(above)} pairs the zone optimum is a period that **no lap "
+                   "attains**, the zone controllers' included (section \"Below the zone optimum\"): it equals "
+                   "the lower bound n tau + forced travel, and the word has a transition that takes positive "
+                   "time beyond that bound, so \"ours <= the zone optimum\" cannot be met there by any "
+                   "controller. Ours is at or below every zone lap computed (grid optima 1/10-1/40, reactive "
+                   f"runs 1/20-1/80) on {sum(c['ours_below_best'] for _, c in proven)} of them.")
+    other = [(w, c) for w, c in above if not c["unattainable"]]
+    if other:
+        out.append("* Not shown unattainable (open): " + ", ".join(f"`{w}` (r = {c['radius']})" for w, c in other)
+                   + ".")
+    out.append(f"* Ours against the best zone lap computed at each radius: ours <= it on "
+               f"{sum(c['ours_below_best'] for _, c in cells)} of {len(cells)} pairs.")
+    return out
+
+
+def zone_section(rows) -> list:
+    """The page's section on the pairs where ours is above the zone optimum, and why (a proof per word)."""
+    from agv_graph_control.baselines.bench import lap_lower_bound
+    from agv_graph_control.grammar.words import parse_word
+
+    words = []
+    for r in rows:
+        cs = [c for c in zone_comparison(r) if c["above"] and c["unattainable"]]
+        if cs:
+            bound, strict = lap_lower_bound(parse_word(r["word"]), r["tau"])
+            words.append((r, cs, bound, strict))
+    if not words:
+        return []
+    out = ["", "## Below the zone optimum: where no lap can be", "",
+           "Claim: on the words below, every lap (of any controller: ours, the zone controllers, any safe "
+           "motion) is longer than the zone optimum at the radii listed, so no tuning can bring ours to or "
+           "below it. Proof (`baselines.bench.lap_lower_bound`): a lap of an n-letter word is n visits, in "
+           "order, each at least tau long, and the n transitions between them; these are consecutive pieces "
+           "of the period. A transition in which an AGV goes from dock v_i to dock v_k != v_i passes v0: at "
+           "least 2 edge lengths at speed <= 1. So T >= B = n tau + the sum of these travels. A transition "
+           "from a single dock of one AGV to a single dock of the other, such as (x1) to (y2), takes positive "
+           "time: if the first visit ended at the instant the second began, both AGVs would be docked at "
+           "that instant (x at v1 by continuity, y at v2), which is the symbol (x1y2), not a letter of the "
+           "word (or, at one vertex, a collision). Hence T > B for every lap. On these words T\\* and the "
+           "zone optimum at the radii listed equal B: each is an infimum that no lap attains, and ours, a "
+           "lap, is above it. What ours spends above B is the moves between letters at a shared corner: "
+           "2.5 docking tolerances each (0.0025 at dock_tol 1e-3; `grammar.lap_refinement`), two on "
+           "(x1)(y2), three on (x1)(x1y2)(y2); smaller docking tolerances bring it down, never to 0. The "
+           "zone laps actually computed (grid motions under the zone rule, reactive runs) are further "
+           "above B, by grid steps. A fair reading of the table on these pairs is therefore ours against "
+           "the best zone lap computed (last column), and the 1 % target against B.",
+           "",
+           "| word | B = n tau + travel | transitions taking positive time | radii | ours | ours - B | "
+           "best zone lap computed |",
+           "|---|---|---|---|---|---|---|"]
+    for r, cs, bound, strict in words:
+        out.append(f"| `{r['word']}` | {bound:g} | " + ", ".join(f"{SYMBOLS[a]} to {SYMBOLS[b]}" for a, b in strict)
+                   + f" | {', '.join(c['radius'] for c in cs)} | {r['ours_sim']:.4g} | {r['ours_sim'] - bound:.4f} | "
+                   + ", ".join(f"{c['best_zone_lap']:g}" for c in cs) + " |")
+    return out
 
 def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) -> str:
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -129,9 +204,6 @@ def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) ->
         for rad, z in r["zones"].items():
             if z["reactive"] is not None and z["optimum"] is not None and z["reactive"] > z["optimum"] + 1e-9:
                 behind.append((r["word"], rad, z["reactive"], z["optimum"]))
-    zone_cells = [(r, rad, z) for r in rows for rad, z in r["zones"].items() if z.get("ours_over_optimum")]
-    above = [(r["word"], rad, z) for r, rad, z in zone_cells if z["ours_over_optimum"] > 1.0 + 1e-9]
-    worst = max((z["ours_over_optimum"] for _, _, z in zone_cells), default=None)
     out = [
         "# Benchmarks: T*, time-tuned patterns and blocking-zone control",
         "",
@@ -190,12 +262,7 @@ def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) ->
         f"{sum(bool(r['within_target']) for r in degenerate)} of {len(degenerate)} degenerate ones"
         + (f" (ours/T\\* from {min(ratios):.4f} to {max(ratios):.4f})" if ratios else "") + "; the chord "
         f"controller, retimed, on {chords_within} valued words.",
-        (f"* Ours against the zone optimum: at most {worst:.4f}; " if worst is not None else "* ")
-        + ("ours <= the zone optimum at every radius on every word." if not above else
-           f"ours <= the zone optimum on {len(zone_cells) - len(above)} of {len(zone_cells)} (word, radius) "
-           "pairs; above it: " + ", ".join(f"`{w}` (r = {rad}: {z['ours_over_optimum']:.4f}, the optimum "
-                                          f"{z['optimum']:g} being an infimum that no lap attains)"
-                                          for w, rad, z in above) + "."),
+        *zone_findings(rows),
         f"* Recovery from the displacement: {min(recov):.2f} to {max(recov):.2f} time units." if recov else "",
         f"* Largest AGV speed measured on our laps: {max(speeds):.4f}." if speeds else "",
         f"* Least separation on our laps (valued words): {min(seps):.4f}." if seps else "",
@@ -238,6 +305,7 @@ def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) ->
                 "corner swap (2.5 docking tolerances, 0.0025, per swap) where T\\* is a limit or an infimum; "
                 "the price of the chord controller's safety and reactivity alone is the chords column (its "
                 "own lap, even retimed to full speed)."]
+    out += zone_section(rows)
     if degenerate:
         out += ["", "Degenerate words (T\\* = n tau, an infimum): "
                 + ", ".join(f"`{r['word']}` ({r['t_star']:g})" for r in degenerate) + "."]

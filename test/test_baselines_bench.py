@@ -100,3 +100,51 @@ def test_bench_row_of_a_word_through_the_fins_with_a_repeated_letter():
     ours = fin_tuned_period(parse_word("(x1)(y2)(x1)(y3)"), 0.5, 0.1, duration=26.0)
     assert ours["ours_sim"] == pytest.approx(5.0, abs=1e-6)
     assert ours["ours_lyapunov_increases"] == 0 and ours["ours_min_separation"] >= 0.1 - 1e-12
+
+
+@pytest.mark.parametrize("word, bound, strict", [
+    ("(x1)(y2)", 1.0, 2), ("(x1)(x1y2)(y2)", 1.5, 1), ("(x1)(y2)(y1)(x2)", 6.0, 2), ("(x1)(x3)(x2)", 7.5, 0)])
+def test_lap_lower_bound_is_below_every_grid_lap(word, bound, strict):
+    """B = n tau + forced travel bounds every lap the T* search finds (grid laps are real laps), strictly
+    when a transition takes positive time; where no transition does, B can be attained ((x1)(x3)(x2))."""
+    from agv_graph_control.baselines.bench import lap_lower_bound
+    from agv_graph_control.plan.time_optimal import time_optimal_bound
+
+    letters = parse_word(word)
+    b, s = lap_lower_bound(letters, 0.5)
+    assert b == pytest.approx(bound) and len(s) == strict
+    res = time_optimal_bound(letters, 0.5, 0.1, levels=2)
+    laps = [g.period for g in res.grids if g.period is not None]
+    assert laps and all(p > b + 1e-9 if s else p >= b - 1e-9 for p in laps), (laps, b)
+    # halving h takes the grid laps towards B (docs/benchmarks.md: T* = B on these words)
+    assert laps == sorted(laps, reverse=True) and laps[-1] - b <= 0.5 * (laps[0] - b) + 1e-9
+
+
+def test_zone_comparison_reads_unattainable_optima():
+    from agv_graph_control.baselines.bench import zone_comparison
+
+    row = {"word": "(x1)(y2)", "tau": 0.5, "ours_sim": 1.005,
+           "zones": {"0.1": {"optimum": 1.0, "optimum_grids": [(10, 1.2), (40, 1.05)], "reactive_grids": [(80, 1.05)]}}}
+    (c,) = zone_comparison(row)
+    assert c["above"] and c["unattainable"] and c["best_zone_lap"] == 1.05 and c["ours_below_best"]
+    row = {"word": "(x1)(y1)", "tau": 0.5, "ours_sim": 5.2,
+           "zones": {"0.1": {"optimum": 5.4, "optimum_grids": [(10, 5.4)], "reactive_grids": []}}}
+    (c,) = zone_comparison(row)
+    assert not c["above"] and not c["unattainable"] and c["ours_below_best"]
+
+
+def test_page_says_why_ours_is_above_an_unattainable_zone_optimum():
+    import sys
+
+    sys.path.insert(0, os.path.join(REPO, "benchmarks"))
+    from bench_patterns import zone_findings, zone_section
+
+    rows = [{"word": "(x1)(y2)", "tau": 0.5, "ours_sim": 1.005,
+             "zones": {"0.1": {"optimum": 1.0, "optimum_grids": [(40, 1.05)], "reactive_grids": [(80, 1.05)]}}},
+            {"word": "(x1)(y1)", "tau": 0.5, "ours_sim": 5.2,
+             "zones": {"0.1": {"optimum": 5.4, "optimum_grids": [(40, 5.4)], "reactive_grids": []}}}]
+    lines = zone_findings(rows)
+    assert "on 1 of 2 (word, radius) pairs" in lines[0] and "no lap" in lines[1]
+    assert lines[-1].endswith("ours <= it on 2 of 2 pairs.")
+    table = [ln for ln in zone_section(rows) if ln.startswith("| `")]
+    assert table == ["| `(x1)(y2)` | 1 | (x1) to (y2), (y2) to (x1) | 0.1 | 1.005 | 0.0050 | 1.05 |"]

@@ -354,3 +354,67 @@ def explain(row) -> str | None:
     return (f"ours {row['ours_sim']:.4f} = {row['ours_over_t_star']:.4f} T* = grid {parts['grid']:.4f} x "
             f"refinement {parts['refinement']:.4f} x margin {parts['margin']:.4f} x pause releases "
             f"{parts['pause_delay']:.4f}.")
+
+
+def _leg(a: int, b: int) -> float:
+    """Least travel of one AGV from dock a to dock b on the Y-graph (0: not docked, no constraint)."""
+    return 2.0 if a and b and a != b else 0.0
+
+
+def lap_lower_bound(letters, tau: float) -> tuple[float, list]:
+    """A lower bound on the period of every lap of ``letters``, and its transitions that take positive time.
+
+    A lap of a cyclic word is a sequence of visits (each at least ``tau``, MATH.md) and of the
+    transitions between consecutive visits; they are consecutive pieces of the period, so
+    T >= n tau + sum of the least transition times. A transition's least time used here: the
+    larger of the two AGVs' least travels (an AGV docked at v_i in one letter and at v_k != v_i
+    in the next goes through v0: 2 edge lengths; any other change: 0). A transition from a single
+    dock of one AGV to a single dock of the other (such as (x1) to (y2), the pair of a corner) takes
+    *positive* time although its bound is 0: at the instant it ended both AGVs would be docked,
+    which is a third symbol (or a collision), not part of the word.
+
+    Returns
+    -------
+    (bound, strict)
+        ``bound`` = n tau + the transitions' least times; ``strict`` the (from, to) symbol pairs of
+        the transitions that take positive time beyond their bound. When ``strict`` is not empty,
+        every lap is longer than ``bound``: a period equal to ``bound`` (T* or a zone optimum) is an
+        infimum that no lap attains, ours and the zone controllers' included.
+    """
+    letters = [int(k) for k in letters]
+    n = len(letters)
+    bound, strict = n * float(tau), []
+    for i in range(n):
+        a, b = letters[i], letters[(i + 1) % n]
+        (ax, ay), (bx, by) = symbol_docks(a), symbol_docks(b)
+        bound += max(_leg(ax, bx), _leg(ay, by))
+        if (ax and not ay and by and not bx) or (ay and not ax and bx and not by):
+            strict.append((a, b))
+    return bound, strict
+
+
+def zone_comparison(row) -> list:
+    """Ours against the blocking zones at each radius: one dict per radius with an optimum.
+
+    Keys: ``radius``, ``ours``, ``optimum``, ``above`` (ours > optimum), ``best_zone_lap`` (the
+    shortest zone lap actually computed: every grid value of the zone-rule search and every
+    reactive run is a real lap), ``ours_below_best`` and ``unattainable`` (the optimum equals
+    `lap_lower_bound` with a transition that takes positive time: no lap is at or below it).
+    """
+    from agv_graph_control.grammar.words import parse_word
+
+    ours = row.get("ours_sim")
+    if ours is None:
+        return []
+    bound, strict = lap_lower_bound(parse_word(row["word"]), row["tau"])
+    out = []
+    for rad, z in row["zones"].items():
+        opt = z.get("optimum")
+        if opt is None:
+            continue
+        laps = [p for _, p in (z.get("optimum_grids") or [])] + [p for _, p in (z.get("reactive_grids") or [])]
+        best = min(laps) if laps else None
+        out.append({"radius": rad, "ours": ours, "optimum": opt, "above": ours > opt + 1e-9,
+                    "best_zone_lap": best, "ours_below_best": best is not None and ours <= best + 1e-9,
+                    "unattainable": bool(strict) and abs(opt - bound) < 1e-9, "bound": bound})
+    return out
