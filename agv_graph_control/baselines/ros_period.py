@@ -176,7 +176,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
                        rate_hz: float = 50.0, min_separation: float = 0.02, extra: dict | None = None,
                        timeout: float | None = None, until_laps: int | None = None,
                        stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
-                       authority_horizon: float | None = -1.0) -> RosPeriod:
+                       authority_horizon: float | None = -1.0, dock_min_hold: float | None = None,
+                       keep_recording: str | None = None) -> RosPeriod:
     """Run the ROS system on ``word`` for ``duration`` seconds and measure its settled lap.
 
     Parameters
@@ -206,6 +207,10 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         As in `params_file`: the vehicles' stopping distance from full speed (default
         `PERIOD_STOPPING_DISTANCE`) and the routes' horizon (default `PERIOD_HORIZON_PERIODS`
         control periods); None for the nodes' defaults.
+    dock_min_hold : float, optional
+        As in `params_file` (default: `PERIOD_MIN_HOLD_OF_DWELL` of the dwell).
+    keep_recording : str, optional
+        Copy the run's recording (JSON lines, `agv_graph_control.recording`) to this path.
 
     Returns
     -------
@@ -223,7 +228,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         rec = os.path.join(tmp, "run.jsonl")
         with open(cfg, "w") as f:
             f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra,
-                                stopping_distance=stopping_distance, authority_horizon=authority_horizon))
+                                stopping_distance=stopping_distance, authority_horizon=authority_horizon,
+                                dock_min_hold=dock_min_hold))
         group = ProcessGroup(os.path.join(tmp, "logs"), env=env)
         ended_by = "duration"
         try:
@@ -259,6 +265,10 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
                                f"{monitor.log_tail(20)}")
         events = _recorded_events(rec)
         least = read_recording(rec).least_separation(load_graph("Y"))
+        if keep_recording:
+            import shutil
+
+            shutil.copyfile(rec, keep_recording)
     violated = least is not None and least < min_separation
     summary = {"min_separation": least, "min_separation_allowed": float(min_separation),
                "safety_violated": bool(violated), "docking_events": len(events),
@@ -277,6 +287,72 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
                      cycle=[SYMBOLS[k] for k in (cycle or [])], matches=matches, laps=laps_seen,
                      safety_ok=not violated, summary=summary, settled=settled,
                      events=[(round(t, 4), SYMBOLS[k]) for t, k in events])
+
+
+def out_of_order(events, letters) -> list:
+    """The events, from the first docking of the word's first letter on, that are not the word's next letter.
+
+    ``events`` as `RosPeriod.events` ((t, symbol name)) or (t, symbol index); ``letters`` the
+    word's symbol indices. Empty when the run spelled the word in order (any number of times,
+    the last spelling possibly unfinished): what a busy machine must still guarantee.
+    """
+    from agv_graph_control.grammar.symbols import symbol_index
+
+    idx = [(t, symbol_index(k) if isinstance(k, str) else int(k)) for t, k in events]
+    letters = [int(k) for k in letters]
+    start = next((i for i, (_, k) in enumerate(idx) if k == letters[0]), None)
+    if start is None:
+        return []
+    bad, pos = [], 0
+    for t, k in idx[start + 1:]:
+        nxt = letters[(pos + 1) % len(letters)]
+        if k == nxt:
+            pos = (pos + 1) % len(letters)
+        else:
+            bad.append((t, k))
+    return bad
+
+
+def single_dock_visits(recording, tol: float = 0.001, time_scale: float = 1.0) -> list[tuple[str, float, bool]]:
+    """The visits of single-dock symbols in a recording, as the supervisor's latest states show them.
+
+    The recorded ``vehicle_state`` records of x and y are merged in the order the monitor received
+    them (its clock, like the supervisor's, is receipt time); after each, the
+    pair is the latest state of each AGV (what the supervisor steps on). A visit of a single dock
+    (one AGV docked, within ``tol`` of the leaf, the other not) lasts from the first such pair to
+    the first pair that is not that symbol.
+
+    Returns
+    -------
+    list of (symbol, duration, next_to_double, before, after)
+        Duration in field time (receipt seconds times ``time_scale``); ``next_to_double``: the
+        visit began or ended at a double dock (where a pair's transients are, which the
+        supervisor's ``dock_min_hold`` is for); ``before``, ``after``: the symbols the pair was
+        docked at just before and after (None: not docked).
+    """
+    from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
+    from agv_graph_control.ygraph.configuration import normalize
+
+    states = sorted((r["t"], r["agv_id"], r["edge"], float(r["position"]))
+                    for r in recording.of_kind("vehicle_state") if r.get("agv_id") in ("x", "y"))
+    latest, seq = {}, []
+    for t, agv, edge, pos in states:
+        latest[agv] = (int(edge[1:]) if edge and edge[0] == "e" else 0, pos)
+        if len(latest) == 2:
+            (ix, a), (iy, b) = latest["x"], latest["y"]
+            k = int(docked_symbol(*normalize(ix, a, iy, b), tol))
+            if not seq or seq[-1][1] != k:
+                seq.append((t, k))
+    out = []
+    for i, (t, k) in enumerate(seq):
+        if k < 0 or k % 2 == 1 or i + 1 >= len(seq):
+            continue
+        before = seq[i - 1][1] if i > 0 else -1
+        after = seq[i + 1][1]
+        out.append((SYMBOLS[k], (seq[i + 1][0] - t) * float(time_scale),
+                    bool((before >= 0 and before % 2 == 1) or (after >= 0 and after % 2 == 1)),
+                    SYMBOLS[before] if before >= 0 else None, SYMBOLS[after] if after >= 0 else None))
+    return out
 
 
 def _monitor_command(record: str) -> list[str]:
