@@ -79,10 +79,14 @@ def _word_params(**kw):
 def test_modes_take_their_missing_defaults_from_the_settings():
     d = SupervisorSettings()
     c = make_controller("blocking_zones", _word_params())
-    assert c.detector.min_hold == d.dock_min_hold
+    # dock_min_hold negative by default: half the dwell in the word modes, 0.05 in circulating
+    assert d.dock_min_hold < 0 and c.detector.min_hold == 0.5 * d.dwell
     c.set_goal("(x1)(y1)")
     assert c.field.dwell == d.dwell and c.field.separation == d.zone_separation
-    assert make_controller("pattern", _word_params()).detector.min_hold == d.dock_min_hold
+    assert make_controller("pattern", _word_params()).detector.min_hold == 0.5 * d.dwell
+    assert make_controller("pattern", _word_params(dwell=0.2)).detector.min_hold == pytest.approx(0.1)
+    assert make_controller("pattern", _word_params(dock_min_hold=0.05)).detector.min_hold == 0.05
+    assert make_controller("circulating", _word_params()).detector.min_hold == 0.05
 
 
 def test_blocking_zones_design_separation_is_apart_from_the_safety_threshold():

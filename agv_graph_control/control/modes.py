@@ -295,13 +295,29 @@ def _parse_plain_word(text: str) -> Word:
     return Word(letters, orientation(letters))
 
 
-def _check_min_hold(params: dict, mode: str, dwell: float) -> None:
-    """Refuse a ``dock_min_hold`` that no single dock of ``dwell`` field time can last."""
+#: ``dock_min_hold`` of mode ``circulating`` when the parameter is negative (its default): the flow
+#: has no dwell to take a fraction of.
+CIRCULATING_MIN_HOLD = 0.05
+#: Fraction of ``dwell`` a single dock must last in modes ``pattern`` and ``blocking_zones`` when
+#: ``dock_min_hold`` is negative (its default). Their letters are each held for ``dwell`` (measured
+#: over ROS: at least 1.06 dwell); the transients of a pair (one AGV docking or leaving before the
+#: other) last as long as the two vehicles' reactions differ in wall time, times ``time_scale``:
+#: measured up to 0.03 at time_scale 1 and 0.09 at time_scale 2 (load 6-13,
+#: ``benchmarks/dock_holds.py``), where the former default 0.05 reported letters out of order.
+MIN_HOLD_OF_DWELL = 0.5
+
+
+def _check_min_hold(params: dict, mode: str, dwell: float) -> float:
+    """The ``dock_min_hold`` of a word mode (negative: `MIN_HOLD_OF_DWELL` of ``dwell``); refuse one that
+    no single dock of ``dwell`` field time can last."""
     hold = float(params["dock_min_hold"])
+    if hold < 0.0:
+        return MIN_HOLD_OF_DWELL * float(dwell)
     if hold > 0.0 and not hold < dwell:
         raise ModeError(f"dock_min_hold {hold:g} is not below dwell {dwell:g}: in mode {mode} an AGV "
                         f"stays docked about dwell for each letter, so no dock would count as an event; "
                         "lower dock_min_hold or raise dwell")
+    return hold
 
 
 def _pattern(params: dict) -> Controller:
@@ -310,7 +326,7 @@ def _pattern(params: dict) -> Controller:
     from agv_graph_control.grammar.realizability import parse_realizable
 
     dwell = float(params["dwell"])
-    _check_min_hold(params, "pattern", dwell)
+    min_hold = _check_min_hold(params, "pattern", dwell)
     tuning = str(params["tuning"])
     if tuning not in PatternField.TUNINGS:
         raise ModeError(f"tuning {tuning!r}: use one of {', '.join(PatternField.TUNINGS)}")
@@ -336,7 +352,7 @@ def _pattern(params: dict) -> Controller:
                             separation=separation)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
-                               min_hold=params["dock_min_hold"], parse_word=parse_realizable,
+                               min_hold=min_hold, parse_word=parse_realizable,
                                build_in_background=tuning == "time_optimal")
 
 
@@ -360,7 +376,7 @@ def _blocking_zones(params: dict) -> Controller:
                                  "gate": "zone gate", "dock_tol": "dock_tol"})
     except ValueError as exc:
         raise ModeError(str(exc)) from None
-    _check_min_hold(params, "blocking_zones", dwell)
+    min_hold = _check_min_hold(params, "blocking_zones", dwell)
 
     def make(word):
         # gate/margin/slow_distance: a sampled loop must not overshoot a gate or a zone boundary.
@@ -370,7 +386,7 @@ def _blocking_zones(params: dict) -> Controller:
                                       slow_distance=0.1)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"],
-                               "blocking_zones", min_hold=params["dock_min_hold"])
+                               "blocking_zones", min_hold=min_hold)
 
 
 def _single(params: dict) -> Controller:
@@ -409,7 +425,8 @@ def _circulating(params: dict) -> Controller:
 
     # On D, r = L(r0, t) along the circulating flow (MATH.md 5.1): never decreasing.
     return YFieldController(CirculatingFlow(), params["graph"], params["dock_tol"], monotone_radius=True,
-                            min_hold=params["dock_min_hold"])
+                            min_hold=CIRCULATING_MIN_HOLD if float(params["dock_min_hold"]) < 0.0
+                            else float(params["dock_min_hold"]))
 
 
 register_mode("circulating", _circulating)

@@ -238,10 +238,12 @@ class SupervisorSettings(NodeSettings):
                                        "edge lengths", 0.0, 0.99)
     time_scale: float = parameter(1.0, "field time units per second: the field runs this much faster than "
                                   "real time (speeds still capped at `max_speed`)", "1/s", 0.01, 100.0)
-    dock_min_hold: float = parameter(0.05, "field time a single dock must last to be reported (shorter ones "
-                                     "are transients of sampled control); double docks always count; modes "
-                                     "`pattern` and `blocking_zones` refuse to start unless it is below "
-                                     "`dwell` (or 0)", "field time units", 0.0, 60.0)
+    dock_min_hold: float = parameter(-1.0, "field time a single dock must last to be reported (shorter ones "
+                                     "are transients of sampled control: one AGV of a pair docking or leaving "
+                                     "before the other); double docks always count; negative: half the "
+                                     "`dwell` in modes `pattern` and `blocking_zones`, 0.05 in mode "
+                                     "`circulating`; modes `pattern` and `blocking_zones` refuse to start "
+                                     "unless it is below `dwell` (or 0)", "field time units", -1.0, 60.0)
 
     def mode_params(self) -> dict:
         """The mode's parameters (`control.modes.make_controller`), without the graph object."""
