@@ -331,7 +331,11 @@ def _pattern(params: dict) -> Controller:
     if tuning not in PatternField.TUNINGS:
         raise ModeError(f"tuning {tuning!r}: use one of {', '.join(PatternField.TUNINGS)}")
     separation = float(params["pattern_separation"])
+    swap = float(params["pattern_swap"])
     if tuning == "time_optimal":
+        if not swap < 0.5 * separation:
+            raise ModeError(f"pattern_swap {swap:g} is not below half the pattern separation {separation:g}; "
+                            "lower pattern_swap or raise pattern_separation")
         from agv_graph_control.grammar.time_tuned import grid_steps
 
         try:
@@ -349,7 +353,7 @@ def _pattern(params: dict) -> Controller:
     def make(word):
         # Sampled control: the corner alignment must be slower than the control rate.
         return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
-                            separation=separation)
+                            separation=separation, swap=swap)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
                                min_hold=min_hold, parse_word=parse_realizable,

@@ -90,6 +90,9 @@ class PatternField(ConfigurationField):
     separation : float
         delta of the time-optimal lap (``tuning="time_optimal"`` only), a multiple of 1/n for
         some n <= 80; the fin controller's cycle keeps 0.2, so there it must be at most 0.2.
+    swap : float, optional
+        The time-tuned lap's moves between letters at one corner (``TimeTunedField(swap=)``,
+        monotone words with ``tuning="time_optimal"`` only); None: its default.
     """
 
     #: The values of ``tuning``.
@@ -99,12 +102,13 @@ class PatternField(ConfigurationField):
 
     def __init__(self, word: str | Word, dwell: float = 1.0, winding: int | None = None,
                  parameters: ChordParameters | None = None, tuning: str = "chords",
-                 separation: float = 0.1):
+                 separation: float = 0.1, swap: float | None = None):
         super().__init__()
         if tuning not in self.TUNINGS:
             raise ValueError(f"unknown tuning {tuning!r}; use one of {', '.join(self.TUNINGS)}")
         self.tuning = tuning
         self.separation = float(separation)
+        self.swap = None if swap is None else float(swap)
         self._winding = winding
         base = parameters or ChordParameters()
         self._params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
@@ -127,8 +131,9 @@ class PatternField(ConfigurationField):
         if self.tuning == "time_optimal":
             from agv_graph_control.grammar.time_tuned import TimeTunedField
 
+            extra = {} if self.swap is None else {"swap": self.swap}
             return TimeTunedField(word, dwell=params.dwell, separation=self.separation, winding=winding,
-                                  parameters=params)
+                                  parameters=params, **extra)
         return ChordController(word, winding=winding, parameters=params)
 
     # -- the word -----------------------------------------------------------------------------------

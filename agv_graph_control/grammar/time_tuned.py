@@ -280,6 +280,13 @@ class TimeTunedField(ConfigurationField):
         lap), 0 < entry < tube < delta / 2; tracking keeps the AGVs at least delta - 2 tube apart.
     steps : int, optional
         Reference grid (default :func:`grid_steps`).
+    swap : float
+        Time (at full speed) of a move between two letters at one corner, such as x leaving v1 while
+        y reaches v2 (default `grammar.lap_refinement.SWAP`, 2.5 docking tolerances: the least the
+        event-exact simulation resolves). A sampled system sees the two AGVs at instants a few
+        control periods apart, and with the default gap (0.5 docking tolerance between one AGV
+        leaving and the other arriving) it sees both docked, a symbol not in the word; live control
+        needs a swap of several control periods (the supervisor's ``pattern_swap``).
     """
 
     name = "time_tuned"
@@ -287,7 +294,7 @@ class TimeTunedField(ConfigurationField):
     def __init__(self, word: str | Word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
                  parameters: ChordParameters | None = None, margin: float = DEFAULT_MARGIN,
                  gain: float = 8.0, tube: float | None = None, entry: float | None = None,
-                 steps: int | None = None, refine: bool = True):
+                 steps: int | None = None, refine: bool = True, swap: float = SWAP):
         super().__init__()
         w = word if isinstance(word, Word) else parse_monotone(word)
         base = parameters or ChordParameters()
@@ -307,6 +314,8 @@ class TimeTunedField(ConfigurationField):
         # safe, and it takes over where the chord controller's corner approach is slow.
         tube = (0.45 if corner else 0.2) * separation if tube is None else float(tube)
         entry = (0.4 if corner else 0.1) * separation if entry is None else float(entry)
+        if not 0 < swap < 0.5 * separation:
+            raise ValueError(f"swap {swap:g} must be in (0, separation / 2 = {0.5 * separation:g})")
         if not 0 < entry < tube < 0.5 * separation:
             raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation / 2 "
                              f"({0.5 * separation:g}) so that tracking stays collision-free")
@@ -321,7 +330,7 @@ class TimeTunedField(ConfigurationField):
         self.corner = corner
         self.grid_period = None
         if self.degenerate:
-            self.reference = ReferenceLap.from_segments(*corner_lap(w.letters, float(dwell), corner))
+            self.reference = ReferenceLap.from_segments(*corner_lap(w.letters, float(dwell), corner, float(swap)))
         else:
             n = steps or grid_steps(dwell, separation)
             samples = _schedule(tuple(int(k) for k in w.letters), float(dwell), float(separation), int(n))
@@ -329,7 +338,7 @@ class TimeTunedField(ConfigurationField):
                 raise ValueError(f"no safe motion realizes {w.text} with delta = {separation:g}")
             grid = ReferenceLap(samples, n)
             self.grid_period = grid.period
-            fine = retime_lap(grid, float(dwell), float(separation)) if refine else None
+            fine = retime_lap(grid, float(dwell), float(separation), swap=float(swap)) if refine else None
             self.reference = grid if fine is None else ReferenceLap.from_segments(*fine, n=n)
 
     # -- the word -----------------------------------------------------------------------------------
