@@ -230,6 +230,11 @@ class SupervisorSettings(NodeSettings):
     pattern_separation: float = parameter(0.1, "mode `pattern`, `time_optimal`: the design separation delta "
                                           "the tuned lap keeps (a multiple of 0.0125); `min_separation` "
                                           "must be at most half of it", "edge lengths", 0.0125, 0.5)
+    pattern_swap: float = parameter(0.02, "mode `pattern`, `time_optimal`: time at full speed of the tuned "
+                                    "lap's moves between letters at one corner (x leaving its dock while y "
+                                    "reaches its own); shorter than the skew between the two AGVs' states "
+                                    "(a few control periods), the supervisor sees both docked, a symbol not "
+                                    "in the word; below half `pattern_separation`", "time units", 0.0025, 0.2)
     junction_radius: float = parameter(0.1, "mode `blocking_zones`: the junction zone reaches this far along "
                                        "every edge; checked at start-up: >= `min_separation`, >= "
                                        "`zone_separation` and below 0.95", "edge lengths", 0.0, 0.99)
@@ -238,10 +243,12 @@ class SupervisorSettings(NodeSettings):
                                        "edge lengths", 0.0, 0.99)
     time_scale: float = parameter(1.0, "field time units per second: the field runs this much faster than "
                                   "real time (speeds still capped at `max_speed`)", "1/s", 0.01, 100.0)
-    dock_min_hold: float = parameter(0.05, "field time a single dock must last to be reported (shorter ones "
-                                     "are transients of sampled control); double docks always count; modes "
-                                     "`pattern` and `blocking_zones` refuse to start unless it is below "
-                                     "`dwell` (or 0)", "field time units", 0.0, 60.0)
+    dock_min_hold: float = parameter(-1.0, "field time a single dock must last to be reported (shorter ones "
+                                     "are transients of sampled control: one AGV of a pair docking or leaving "
+                                     "before the other); double docks always count; negative: half the "
+                                     "`dwell` in modes `pattern` and `blocking_zones`, 0.05 in mode "
+                                     "`circulating`; modes `pattern` and `blocking_zones` refuse to start "
+                                     "unless it is below `dwell` (or 0)", "field time units", -1.0, 60.0)
 
     def mode_params(self) -> dict:
         """The mode's parameters (`control.modes.make_controller`), without the graph object."""
@@ -249,7 +256,7 @@ class SupervisorSettings(NodeSettings):
                 "max_speed": self.max_speed, "dwell": self.dwell, "dock_min_hold": self.dock_min_hold,
                 "junction_radius": self.junction_radius, "zone_separation": self.zone_separation,
                 "min_separation": self.min_separation, "tuning": self.tuning,
-                "pattern_separation": self.pattern_separation}
+                "pattern_separation": self.pattern_separation, "pattern_swap": self.pattern_swap}
 
 
 @dataclass(frozen=True)
