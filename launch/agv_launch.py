@@ -9,7 +9,9 @@ supervisor, scheduler, monitor), the key is the node's name, and the file (check
 ``agv run`` checks it) is its params file. ``config`` is a path or the name of a bundled
 config (circulating, pattern_demo, navigate_demo, single_demo, blocking_zones_demo).
 ``namespace`` (default none) puts every node and its topics under /NAMESPACE, so
-that several systems share one ROS_DOMAIN_ID. Works with a full ROS 2 install and
+that several systems share one ROS_DOMAIN_ID. ``autostart:=false`` starts the managed
+nodes (vehicles, supervisor) unconfigured, for ``ros2 lifecycle set`` (default: they configure
+and activate themselves). Works with a full ROS 2 install and
 with the pip route once launch and launch_ros are installed beside the package
 (they are not on PyPI: build them from source); ``agv run`` needs neither.
 """
@@ -24,7 +26,8 @@ from agv_graph_control.nodes.run_config import launch_nodes
 
 def _nodes(context):
     specs = launch_nodes(LaunchConfiguration("config").perform(context),
-                         LaunchConfiguration("namespace").perform(context))
+                         LaunchConfiguration("namespace").perform(context),
+                         LaunchConfiguration("autostart").perform(context))
     return [Node(package="agv_graph_control", executable=kind, name=name, namespace=ns,
                  parameters=[params], output="screen", emulate_tty=True)
             for name, kind, params, ns in specs]
@@ -36,5 +39,8 @@ def generate_launch_description():
                               description="params file path, or the name of a bundled config"),
         DeclareLaunchArgument("namespace", default_value="",
                               description="ROS namespace of every node and topic (default: none)"),
+        DeclareLaunchArgument("autostart", default_value="true",
+                              description="false: the managed nodes (vehicles, supervisor) start "
+                              "unconfigured, for ros2 lifecycle set"),
         OpaqueFunction(function=_nodes),
     ])

@@ -135,7 +135,8 @@ def test_the_vehicle_status_matches_the_schema():
     node = types.SimpleNamespace(agv_id="x", mode="waiting", reason="no command received yet", stop_kind=None,
                                  kin=kin, accepted=0, refused=0, outdated=0, expired=0, unfit=0,
                                  last_refusal=None, resumed=False, protective_stops=0, peer_states={},
-                                 save_errors=0, _latency=collections.deque())
+                                 save_errors=0, _latency=collections.deque(), lifecycle_state="active",
+                                 commands_ignored=0)
     node.command_stats = veh.command_stats.__get__(node)
     d = veh.status(node)
     assert VEHICLE_STATUS.problems(d) == [] and set(d) == {f.name for f in VEHICLE_STATUS.fields}

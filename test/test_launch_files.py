@@ -59,7 +59,7 @@ def test_agv_launch_starts_the_nodes_of_a_config(fake_launch, config, nodes):
     mod = _load("agv_launch")
     ld = mod.generate_launch_description()
     opaque = ld.args[0][-1]
-    built = opaque.kwargs["function"]({"config": config, "namespace": ""})
+    built = opaque.kwargs["function"]({"config": config, "namespace": "", "autostart": "true"})
     assert [(n.kwargs["executable"], n.kwargs["name"]) for n in built] == nodes
     assert all(n.kwargs["namespace"] is None for n in built)
     params = Path(built[0].kwargs["parameters"][0])
@@ -79,13 +79,40 @@ def test_the_launch_files_take_a_namespace(fake_launch, monkeypatch):
         declared = {a.args[0]: a.kwargs["default_value"] for a in ld.args[0][:-1]}
         assert declared["namespace"] == ""
         config = declared["config"]
-        built = ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "fleet_a"})
+        built = ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "fleet_a", "autostart": "true"})
         for node in built:
             Path(node.kwargs["parameters"][0]).unlink(missing_ok=True)
         assert [n.kwargs["name"] for n in built] == ["vehicle_x", "vehicle_y", "supervisor"]
         assert {n.kwargs["namespace"] for n in built} == {"fleet_a"}
         with pytest.raises(ValueError, match="--namespace 'no way'"):
-            ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "no way"})
+            ld.args[0][-1].kwargs["function"]({"config": config, "namespace": "no way", "autostart": "true"})
+
+
+def test_the_launch_files_take_autostart(fake_launch, monkeypatch):
+    """autostart:=false: the managed nodes (vehicles, supervisor) start unconfigured, for
+    ros2 lifecycle set; the others (scheduler) are not managed and keep their parameters."""
+    import yaml
+
+    aip = pytest.importorskip("ament_index_python.packages")
+    monkeypatch.setattr(aip, "get_package_share_directory", lambda pkg: str(REPO))
+    for name, config in (("agv_launch", "pattern_demo"), ("circulating_launch", None)):
+        ld = _load(name).generate_launch_description()
+        declared = {a.args[0]: a.kwargs["default_value"] for a in ld.args[0][:-1]}
+        assert declared["autostart"] == "true"
+        for value, expect in (("false", False), ("true", None)):
+            built = ld.args[0][-1].kwargs["function"]({"config": config or declared["config"], "namespace": "",
+                                                       "autostart": value})
+            params = Path(built[0].kwargs["parameters"][0])
+            try:
+                data = yaml.safe_load(params.read_text())
+            finally:
+                params.unlink()
+            for n in built:
+                section = data[f"/**/{n.kwargs['name']}"]["ros__parameters"]
+                managed = n.kwargs["executable"] in ("vehicle", "supervisor")
+                assert section.get("autostart") == (expect if managed else None), (n.kwargs["name"], value)
+        with pytest.raises(ValueError, match="autostart: 'maybe' is not a boolean"):
+            ld.args[0][-1].kwargs["function"]({"config": declared["config"], "namespace": "", "autostart": "maybe"})
 
 
 def test_ros2_launch_finds_every_launch_file_in_the_venv():

@@ -193,7 +193,8 @@ EVENT = Payload("event", "supervisor", (
 
 VEHICLE_STATUS = Payload("vehicle_status", "vehicle", (
     _f("agv_id", str, "the vehicle"),
-    _f("state", str, "`waiting`, `moving` or `protective_stop` (`control.stops.VehicleState`)"),
+    _f("state", str, "`waiting`, `moving`, `protective_stop` or `inactive` (lifecycle: braking to rest, commands "
+                     "ignored) (`control.stops.VehicleState`)"),
     _f("reason", str, "why, for people (null while moving freely)"),
     _f("stop_kind", str, "in a protective stop: `peer`, `command timeout`, `authority expired` or `halt` "
                          "(`control.stops.VehicleStop`); null otherwise"),
@@ -210,6 +211,8 @@ VEHICLE_STATUS = Payload("vehicle_status", "vehicle", (
     _f("authority", dict, "the authority held: `limit`, `expiry`, `edges`; or null"),
     _f("peers", list, "the peers it watches"),
     _f("state_file_errors", int, "failed writes of the state file"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive`, `active`, `finalized`..."),
+    _f("commands_ignored", int, "commands that came while inactive (ignored)"),
     _f("cmd_rate_hz", NUMBER, "accepted commands per second over the last 5 s"),
     _f("cmd_latency_ms_p50", NUMBER, "median state-to-command latency over the last 5 s (ms), or null"),
     _f("cmd_latency_ms_p99", NUMBER, "99th percentile of that latency (ms), or null"),

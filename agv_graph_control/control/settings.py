@@ -181,6 +181,9 @@ class VehicleSettings(NodeSettings):
                                 "changes, at most every 0.05 s, and at shutdown; its folder must exist and "
                                 "be writable. One vehicle per file (it holds `FILE.lock` while it runs); "
                                 "a file written by another AGV is refused at start-up")
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
+                                "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
+                                "\"Managed nodes\")")
 
 
 @dataclass(frozen=True)
@@ -242,6 +245,9 @@ class SupervisorSettings(NodeSettings):
                                      "are transients of sampled control); double docks always count; modes "
                                      "`pattern` and `blocking_zones` refuse to start unless it is below "
                                      "`dwell` (or 0)", "field time units", 0.0, 60.0)
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
+                                "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
+                                "\"Managed nodes\")")
 
     def mode_params(self) -> dict:
         """The mode's parameters (`control.modes.make_controller`), without the graph object."""

@@ -27,11 +27,14 @@ class StopKind(str, enum.Enum):
     CONTROLLER = "controller error"
     #: The node is ending (the runner lost, SIGINT, SIGTERM): every vehicle stopped before exit.
     HALT = "halt"
+    #: The supervisor is not active (lifecycle configured or deactivated): standstill authorities
+    #: to every vehicle, a controlled stop (not a protective one).
+    INACTIVE = "inactive"
 
     @property
     def waiting(self) -> bool:
         """True for the kinds that are waiting, not a protective stop."""
-        return self in (StopKind.WAITING, StopKind.WAITING_FOR_GOAL)
+        return self in (StopKind.WAITING, StopKind.WAITING_FOR_GOAL, StopKind.INACTIVE)
 
     @classmethod
     def is_protective(cls, kind, reason=None) -> bool:
@@ -56,6 +59,9 @@ class VehicleState(str, enum.Enum):
     MOVING = "moving"
     #: Braking to rest on the vehicle's own decision; ``stop_kind`` says why.
     PROTECTIVE_STOP = "protective_stop"
+    #: A managed node not active (lifecycle configured or deactivated): brakes to rest on its
+    #: route and ignores commands, a controlled stop (not a protective one).
+    INACTIVE = "inactive"
 
 
 class VehicleStop(str, enum.Enum):

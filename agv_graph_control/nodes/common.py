@@ -216,22 +216,28 @@ def declare_settings(node, settings_class):
     return settings_class.from_values(values)
 
 
-def refuse_changes(node, apply=None):
+def refuse_changes(node, apply=None, open_while=None):
     """Refuse run-time parameter changes with a reason (the parameters are read at start-up).
 
     Register it after the last `declare`. ``apply``, optional, maps a parameter name to
     ``f(value) -> str | None`` for the few parameters a node can change safely at run time:
     it applies the value and returns None, or returns the reason for refusing it.
+    ``open_while``, optional: while ``open_while()`` is true every change is accepted (a
+    managed node while unconfigured: it reads its parameters at configure, `nodes.managed`).
     """
     apply = dict(apply or {})
 
     def check(params):
+        if open_while is not None and open_while():
+            return SetParametersResult(successful=True)
         static = [p.name for p in params if p.name not in apply]
         if static:
             return SetParametersResult(
                 successful=False,
                 reason=f"{', '.join(static)}: read at start-up only; restart the node with the "
-                "new value (--ros-args -p NAME:=VALUE)")
+                "new value (--ros-args -p NAME:=VALUE)" + (
+                    "" if open_while is None else ", or set it while the node is unconfigured "
+                    "(ros2 lifecycle set NODE deactivate, then cleanup; configure reads it)"))
         for p in params:
             why = apply[p.name](p.value)
             if why:
@@ -433,6 +439,8 @@ def main_for(node_class, description: str, argv=None) -> int:
         gc.collect()
         gc.freeze()
         request = HaltRequest()
+        if hasattr(node, "bind_exit"):  # a managed node: its lifecycle shutdown ends the process
+            node.bind_exit(request.request)
         saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
         watch_runner(request.request, node.get_logger().warning)
         # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but

@@ -257,7 +257,35 @@ def node_params_yaml(nodes, common: dict, namespace: str = "") -> str:
     return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
 
 
-def launch_nodes(spec: str, namespace: str = "") -> list[tuple[str, str, str, str | None]]:
+def managed_kinds() -> frozenset:
+    """The executables that are managed (lifecycle) nodes: those with an ``autostart`` parameter."""
+    from agv_graph_control.nodes.parameters import NODE_SETTINGS
+
+    return frozenset(k for k, cls in NODE_SETTINGS.items() if "autostart" in cls.names())
+
+
+def with_autostart(nodes, autostart: bool):
+    """``nodes`` with ``autostart`` set in every managed node's section when it is false (else as given)."""
+    if autostart:
+        return nodes
+    managed = managed_kinds()
+    return [(name, kind, {**params, "autostart": False} if kind in managed else params)
+            for name, kind, params in nodes]
+
+
+def parse_bool(text, what: str) -> bool:
+    """A launch argument or option read as a boolean (``true``/``false``, any case)."""
+    if isinstance(text, bool):
+        return text
+    t = str(text).strip().lower()
+    if t in ("true", "1", "yes", "on"):
+        return True
+    if t in ("false", "0", "no", "off"):
+        return False
+    raise ConfigError(f"{what}: {text!r} is not a boolean; give true or false")
+
+
+def launch_nodes(spec: str, namespace: str = "", autostart="true") -> list[tuple[str, str, str, str | None]]:
     """What the launch files start for config ``spec`` (a path or a bundled name) under ``namespace``.
 
     Returns ``[(name, executable, params_file, namespace)]``: the config checked as ``agv run``
@@ -265,6 +293,8 @@ def launch_nodes(spec: str, namespace: str = "") -> list[tuple[str, str, str, st
     would take for booleans quoted) into a new file in the temporary folder, each node
     section keyed ``/**/NAME`` so that it applies in any namespace (``namespace:=NS`` and an
     enclosing PushRosNamespace alike). ``namespace`` is relative (``NS``), None for none.
+    ``autostart`` false (``autostart:=false``) starts the managed nodes (vehicles, supervisor)
+    unconfigured, for ``ros2 lifecycle set`` (docs/ros.md, "Managed nodes").
     """
     import tempfile
 
@@ -274,6 +304,7 @@ def launch_nodes(spec: str, namespace: str = "") -> list[tuple[str, str, str, st
     check_parameters(nodes, common, path)
     check_system(nodes, common, settings, path)
     ns = check_namespace(namespace).lstrip("/") or None
+    nodes = with_autostart(nodes, parse_bool(autostart, "autostart"))
     fd, params = tempfile.mkstemp(prefix=f"agv-launch-{path.stem}-", suffix=".yaml")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         f.write(node_params_yaml(nodes, common, "/**"))

@@ -12,14 +12,14 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, held_authority,
-                                             main_for, refuse_changes, state_from_message)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, diagnostic_values, held_authority, main_for,
+                                             state_from_message)
+from agv_graph_control.nodes.managed import ManagedNode
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
@@ -58,15 +58,23 @@ ros2 topic pub matches); publishes /agv/<id>/cmd, /agv/cspace, /agv/events,
 _COLORS = ((0.85, 0.2, 0.15), (0.15, 0.35, 0.85), (0.1, 0.6, 0.2), (0.7, 0.5, 0.1))
 
 
-class SupervisorNode(Node):
-    """Thin ROS adapter over a `agv_graph_control.control.modes.Controller`."""
+class SupervisorNode(ManagedNode):
+    """Thin ROS adapter over a `agv_graph_control.control.modes.Controller`.
+
+    A managed node (`agv_graph_control.nodes.managed`): its parameters are read at configure;
+    inactive, it answers every state with a standstill authority (stop kind ``inactive``).
+    """
 
     def __init__(self, **kwargs):
-        super().__init__("supervisor", **kwargs)
+        self._halt = None  # why the node stops before it exits (`halt`)
+        # Every parameter: control.settings.SupervisorSettings (default, range, unit, meaning).
+        super().__init__("supervisor", SupervisorSettings, **kwargs)
+
+    def configure(self) -> None:
+        """Read the parameters and build the controller (lifecycle configure)."""
         from agv_graph_control.graph import load_graph
 
-        # Every parameter: control.settings.SupervisorSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, SupervisorSettings)
+        st = self.settings
         self.mode, spec, goal = st.mode, st.graph, st.goal
         self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         self.max_speed, self.rate_hz, self.state_timeout = st.max_speed, st.rate_hz, st.state_timeout
@@ -74,7 +82,6 @@ class SupervisorNode(Node):
         self.min_separation, self.validity, self.time_scale = st.min_separation, st.authority_validity, st.time_scale
         self.deceleration = st.deceleration or default_deceleration(self.max_speed)
         self.horizon = st.authority_horizon or None  # 0: routes as long as the validity
-        refuse_changes(self)
         if len(set(self.agv_ids)) != len(self.agv_ids) or not self.agv_ids:
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids, e.g. ['x', 'y']")
         self.graph = load_graph(spec)
@@ -108,7 +115,6 @@ class SupervisorNode(Node):
         self.steps = 0
         self._step_latency = collections.deque(maxlen=2000)
         self.last_goal_error = None
-        self._halt = None  # why the node stops before it exits (`halt`)
         #: The goal accepted last (text), counts, and the last refusal {goal, reason, t} (or None).
         self.accepted_goal = None
         self._accepted_spelling = None  # str() of the accepted goal as parsed (canonical for a word)
@@ -144,6 +150,17 @@ class SupervisorNode(Node):
         self.create_timer(1.0, self.publish_diagnostics)
         self.get_logger().info(f"mode {self.mode} on graph {self.graph.name or spec}, AGVs "
                                f"{', '.join(self.agv_ids)}, min_separation {self.min_separation:g}")
+
+    def deactivate(self) -> None:
+        """A controlled stop (lifecycle deactivate): standstill authorities to every vehicle, now
+        and in answer to every state until activated."""
+        self._set_stop(self._inactive_reason(), StopKind.INACTIVE)
+        for i in self.agv_ids:
+            if self.latest[i] is not None:
+                self.command(i, None)
+
+    def _inactive_reason(self) -> str:
+        return "inactive (lifecycle): every vehicle commanded to stand still; activate to resume"
 
     # ------------------------------------------------------------------ goals
     def _set_goal(self, text: str) -> None:
@@ -221,6 +238,8 @@ class SupervisorNode(Node):
         """(kind, reason) of a protective stop for missing or stale states, or None."""
         if self._halt is not None:
             return StopKind.HALT, self._halt
+        if not self.active:
+            return StopKind.INACTIVE, self._inactive_reason()
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
             return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
@@ -394,6 +413,8 @@ class SupervisorNode(Node):
         """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop of
         every vehicle with ``reason``, published, and a standstill authority to each."""
         self._halt = f"{reason}: stopping every vehicle before exit"
+        if not self.configured:
+            return
         self._set_stop(self._halt, StopKind.HALT)
         for i in self.agv_ids:
             if self.latest[i] is not None:
@@ -415,7 +436,7 @@ class SupervisorNode(Node):
         cause = self._cause(time.monotonic())
         if cause is not None:
             self._set_stop(cause[1], cause[0])
-        elif self._stop_kind in (StopKind.STALE, StopKind.WAITING):
+        elif self._stop_kind in (StopKind.STALE, StopKind.WAITING, StopKind.INACTIVE):
             self._set_stop(None)
 
     def cspace(self) -> dict:

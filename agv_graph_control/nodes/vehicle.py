@@ -12,13 +12,13 @@ import time
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, diagnostic_values, main_for,
-                                             refuse_changes, stamp_seconds, state_from_message)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, diagnostic_values, main_for, stamp_seconds,
+                                             state_from_message)
+from agv_graph_control.nodes.managed import ManagedNode
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, save_state)
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
@@ -68,22 +68,33 @@ the vehicle jumps to name=[edge], position=[distance]). See docs/ros.md.
 """
 
 
-class VehicleNode(Node):
-    """Thin ROS adapter over `agv_graph_control.control.kinematics.VehicleKinematics`."""
+class VehicleNode(ManagedNode):
+    """Thin ROS adapter over `agv_graph_control.control.kinematics.VehicleKinematics`.
+
+    A managed node (`agv_graph_control.nodes.managed`): its parameters are read at configure;
+    inactive, it brakes to rest, ignores commands and keeps publishing its state and status.
+    """
 
     def __init__(self, **kwargs):
-        super().__init__("vehicle", **kwargs)
+        self._lock = None
+        self.state_file = ""
+        self._halt = None           # why the node stops before it exits (`halt`)
+        self._halted = False        # at rest, and that state published, since the halt
+        self.commands_ignored = 0   # commands that came while inactive
+        # Every parameter: control.settings.VehicleSettings (default, range, unit, meaning).
+        super().__init__("vehicle", VehicleSettings, **kwargs)
+
+    def configure(self) -> None:
+        """Read the parameters and build the vehicle (lifecycle configure)."""
         from agv_graph_control.graph import load_graph
 
-        # Every parameter: control.settings.VehicleSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, VehicleSettings)
+        st = self.settings
         self.agv_id = topics.check_agv_id(st.agv_id)
         spec, edge, position, peers = st.graph, st.initial_edge, st.initial_position, list(st.peers)
         self.max_speed, self.rate_hz, self.command_timeout = st.max_speed, st.rate_hz, st.command_timeout
         self.deceleration = st.deceleration or default_deceleration(self.max_speed)
         self.min_separation, self.clock_bound, self.peer_timeout = st.min_separation, st.clock_bound, st.peer_timeout
         self.state_file = st.state_file
-        refuse_changes(self)
         self.graph = load_graph(spec)
         check_state_file(self.state_file)
         self._lock = lock_state_file(self.state_file, self.agv_id) if self.state_file else None
@@ -107,8 +118,8 @@ class VehicleNode(Node):
         self.unfit = 0             # authorities that do not cover the vehicle (it brakes)
         self.accepted = 0
         self.last_refusal = None
-        self.mode = VehicleState.WAITING.value
-        self.reason = "no command received yet"
+        self.mode = VehicleState.INACTIVE.value
+        self.reason = "inactive (lifecycle): configured, not activated"
         self.stop_kind: VehicleStop | None = None  # why, while in a protective stop
         self.protective_stops = 0
         self._last_cmd = None
@@ -135,8 +146,6 @@ class VehicleNode(Node):
         for i in peers or []:
             self._watch(topics.check_agv_id(i))
         self.displacements = 0
-        self._halt = None           # why the node stops before it exits (`halt`)
-        self._halted = False        # at rest, and that state published, since the halt
         self._saved = None          # (edge, position) last written to state_file
         self._next_save = 0.0
         self.save_errors = 0
@@ -153,6 +162,33 @@ class VehicleNode(Node):
                                f"{stopping_distance(self.max_speed, self.deceleration):.4g}), "
                                f"{self.rate_hz:g} Hz, peers "
                                f"{', '.join(peers) if peers else 'discovered'}")
+
+    def activate(self) -> str | None:
+        """Take commands again (lifecycle activate); refused while still braking from a deactivation."""
+        if self.kin.velocity != 0.0:
+            return f"still braking (speed {abs(self.kin.velocity):.3g}); activate once at rest"
+        self.kin.authority = None   # only an authority received from now on moves it
+        self.kin.route_speed = 0.0
+        self._last_cmd = None
+        self.mode, self.reason = VehicleState.WAITING.value, "no command received yet"
+        self.publish_status(force=True)
+        return None
+
+    def deactivate(self) -> None:
+        """A controlled stop (lifecycle deactivate): brake to rest on the held route, ignore commands."""
+        self.tick_inactive_reason()
+        self.publish_status(force=True)
+
+    def tick_inactive_reason(self) -> None:
+        moving = self.kin.velocity != 0.0
+        self.mode = VehicleState.INACTIVE.value
+        self.reason = ("inactive (lifecycle): braking to rest, commands ignored" if moving else
+                       "inactive (lifecycle): at rest, commands ignored until activated")
+        self.stop_kind = None
+
+    def release(self) -> None:
+        """Free the state file (lifecycle cleanup): saved, then unlocked."""
+        self.close()
 
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
@@ -257,6 +293,9 @@ class VehicleNode(Node):
 
     def take_command(self, msg: JointState) -> None:
         """Check one command and offer its authority to the kinematics (counted either way)."""
+        if not self.active:
+            self.commands_ignored += 1
+            return
         try:
             motion_from_lists(msg.name, msg.velocity)
             authority = authority_from_lists(msg.name, msg.position, msg.effort,
@@ -330,11 +369,17 @@ class VehicleNode(Node):
         kin = self.kin
         fresh = self._last_cmd is not None and mono - self._last_cmd <= self.command_timeout
         go = kin.authority_valid(now) and fresh
-        hazard = None if self._halt is not None else self.peer_hazard(now, dt, go)
+        hazard = None if self._halt is not None or not self.active else self.peer_hazard(now, dt, go)
         if self._halt is not None:
             self._set_mode(VehicleState.PROTECTIVE_STOP, f"{self._halt}: braking to rest before exit",
                            VehicleStop.HALT)
             go = False
+        elif not self.active:
+            go = False
+            before = self.reason
+            self.tick_inactive_reason()
+            if self.reason != before:
+                self.publish_status()
         elif hazard is not None:
             self._set_mode(VehicleState.PROTECTIVE_STOP, hazard, VehicleStop.PEER)
             go = False
@@ -405,6 +450,7 @@ class VehicleNode(Node):
                                                      "edges": a.edges},
                 "peers": sorted(self.peer_states),
                 "state_file_errors": self.save_errors,
+                "lifecycle": self.lifecycle_state, "commands_ignored": self.commands_ignored,
                 **self.command_stats()}
 
     def command_stats(self, window: float = 5.0) -> dict:
@@ -462,10 +508,12 @@ class VehicleNode(Node):
 
     def halted(self) -> bool:
         """True once the vehicle is at rest after `halt` and has published that state."""
-        return self._halted
+        return self._halted or not self.configured
 
     def close(self) -> None:
         """Save the final position and release the state file (called on shutdown)."""
+        if not self.configured:
+            return
         self._save(force=True)
         if self._lock is not None:
             self._lock.close()
