@@ -28,6 +28,15 @@ from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 #: A child that exits with this code refused to start (a bad parameter: `main_for`).
 REFUSED_TO_START = 2
+#: Longest time from the start of the children until the system is up (every vehicle's state
+#: and the supervisor's /agv/cspace seen): ``--duration`` counts from then; a run with a
+#: duration whose system is not up by this time ends as a failure.
+STARTUP_TIMEOUT = 60.0
+
+
+def system_up(monitor) -> bool:
+    """True once the monitor has seen every vehicle's state and the supervisor's /agv/cspace."""
+    return monitor.cspace is not None and all(s is not None for s in monitor.states.values())
 
 
 @contextlib.contextmanager
@@ -160,6 +169,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     failure = None
     refused = False
     start = time.monotonic()
+    up = None
     try:
         node = MonitorNode(recorder=recorder, context=context, namespace=namespace or None,
                            parameter_overrides=[Parameter("agv_ids", value=ids),
@@ -176,6 +186,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         os.close(watch_read)
         watch_read = None
         start = time.monotonic()
+        up = None  # when the system was up: --duration counts from then, not from the starts
         tty = show and out.isatty()
         next_draw = start
         while stop["signal"] is None:
@@ -188,7 +199,16 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                            f"{now - start:.1f} s; its log ({c.log_path}) ends:\n{c.log_tail()}")
                 refused = c.proc.returncode == REFUSED_TO_START
                 break
-            if duration is not None and now - start >= duration:
+            if up is None and system_up(node):
+                up = now
+            if duration is not None and up is not None and now - up >= duration:
+                break
+            if duration is not None and up is None and now - start >= STARTUP_TIMEOUT:
+                seen = node.snapshot()
+                missing = [i for i, a in seen["agvs"].items() if a is None]
+                failure = (f"the system was not up within {STARTUP_TIMEOUT:g} s of its start: no state from "
+                           f"{', '.join(missing) or '-'}{'' if seen['cspace'] else ', no /agv/cspace'} "
+                           "(a node not configured? autostart false needs ros2 lifecycle set)")
                 break
             if show and now >= next_draw:
                 next_draw = now + (0.2 if tty else 1.0)
@@ -218,7 +238,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
             recorder.close()
         for s, h in old.items():
             signal.signal(s, h)
-    elapsed = time.monotonic() - start
+    end = time.monotonic()
+    elapsed = end - (up if up is not None else start)
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
     kept = bool(log_dir) or violated or failure is not None
@@ -227,6 +248,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     return {
         "config": str(config),
         "duration": round(elapsed, 3),
+        "startup": None if up is None else round(up - start, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),
         "docking_events": len(events),
