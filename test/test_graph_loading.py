@@ -98,6 +98,13 @@ def test_homoclinic_edge_is_subdivided():
      r"name 'ab' appears twice"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: [{name: ab, tail: A, head: B}, {name: ab, tail: B, head: A}]\n",
      r"edge name 'ab' is used twice"),
+    # A vertex and an edge of one name: a position given by name ('--start A') would be ambiguous.
+    ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {A: [A, B]}\n",
+     r"edge name 'A' is also a vertex name: a position written 'A' \(e.g. --start A\) would mean either"),
+    ("vertices: {A: [0, 0], B: [1, 0], L.a: [5, 5]}\nedges: {ab: [A, B], L: [A, A, 2.0], x: [A, L.a]}\n",
+     r"cannot subdivide homoclinic edge 'L': name 'L.a' is taken by a vertex; rename it"),
+    ("vertices: {A: [0, 0], B: [1, 0], L.1: [5, 5]}\nedges: {ab: [A, B], x: [A, L.1], L: [A, A, 2.0]}\n",
+     r"cannot subdivide homoclinic edge 'L': name 'L.1' is taken by a vertex; rename it"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {}\n", r"needs at least one edge"),
     ("vertices: {A: [0, 0], B: [1, 0]}\n", r"has no 'edges'"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\nlanes: []\n",

@@ -107,7 +107,8 @@ class GuidePathGraph:
     Raises
     ------
     GraphError
-        Unknown vertex, non-positive or non-finite length, duplicate name, no edges, a
+        Unknown vertex, non-positive or non-finite length, duplicate name, a name both a
+        vertex's and an edge's (a position given by name would be ambiguous), no edges, a
         disconnected graph (unless allowed). The message names the offending item.
 
     Notes
@@ -169,6 +170,10 @@ class GuidePathGraph:
             raise GraphError("an edge has an empty name; every edge needs a unique name")
         if ename in self.edges or ename in self.subdivided:
             raise GraphError(f"edge name '{ename}' is used twice; edge names must be unique")
+        if ename in self.vertices:
+            raise GraphError(f"edge name '{ename}' is also a vertex name: a position written '{ename}' "
+                             f"(e.g. --start {ename}) would mean either the vertex or the edge's midpoint; "
+                             "give the edge and the vertex different names")
         for end in (tail, head):
             if end not in self.vertices:
                 known = ", ".join(sorted(self.vertices)[:12])
@@ -221,16 +226,16 @@ class GuidePathGraph:
         names = (f"{ename}.1", f"{ename}.2", f"{ename}.3")
         mids = (f"{ename}.a", f"{ename}.b")
         for m, c in zip(mids, cuts[1:3]):
-            if m in self.vertices:
-                raise GraphError(f"cannot subdivide homoclinic edge '{ename}': vertex name '{m}' "
-                                 "is taken; rename that vertex")
+            if m in self.vertices or m in self.edges:
+                raise GraphError(f"cannot subdivide homoclinic edge '{ename}': name '{m}' "
+                                 f"is taken by a {'vertex' if m in self.vertices else 'edge'}; rename it")
             self.vertices[m] = (float(np.interp(c, cum, poly[:, 0])),
                                 float(np.interp(c, cum, poly[:, 1])))
         ends = (vertex, *mids, vertex)
         for k in range(3):
-            if names[k] in self.edges:
-                raise GraphError(f"cannot subdivide homoclinic edge '{ename}': edge name "
-                                 f"'{names[k]}' is taken; rename that edge")
+            if names[k] in self.edges or names[k] in self.vertices:
+                raise GraphError(f"cannot subdivide homoclinic edge '{ename}': name '{names[k]}' is taken "
+                                 f"by {'an edge' if names[k] in self.edges else 'a vertex'}; rename it")
             lo, hi = cuts[k], cuts[k + 1]
             keep = (cum > lo) & (cum < hi)
             seg = [(float(np.interp(lo, cum, poly[:, 0])), float(np.interp(lo, cum, poly[:, 1])))]
