@@ -278,3 +278,20 @@ def test_rounding_of_a_stopping_speed_does_not_carry_an_agv_past_its_vertex():
                     FleetSettings(duration=275.0, seed=1))
     res = sim.run()
     assert res.collisions == 0 and res.duration == pytest.approx(275.0)
+
+
+def test_a_gap_short_of_the_separation_by_the_simulators_own_rounding_is_no_collision():
+    # Campaign instance 300 (benchmarks/fleet_campaign.py): prioritized planning keeps gaps of
+    # exactly the separation; the vertex snap took 1.0000000011e-9 m off one at t = 51.3 s, which
+    # was counted as a collision. Genuine ones still count (the test above).
+    from agv_graph_control.fleet.random_layouts import random_layout
+    from agv_graph_control.fleet.simulator import COLLISION_TOL, Perturbation, Simulator, make_method
+
+    lay = FleetLayout(random_layout(300))
+    perturb = (Perturbation(agv=0, start=36.002918284609706, duration=8.11645277922607, speed_factor=0.0),
+               Perturbation(agv=0, start=9.88062475918489, duration=5.378440039581331, speed_factor=0.5),
+               Perturbation(agv=1, start=6.507691894524723, duration=17.53133881493226, speed_factor=0.5))
+    res = Simulator(lay, make_method("prioritized"), 12, "random:300", FleetSettings(duration=60.0, seed=300),
+                    perturb).run()
+    assert res.collisions == 0
+    assert 1.0 - COLLISION_TOL <= res.min_separation < 1.0  # the rounding is there, and within the tolerance

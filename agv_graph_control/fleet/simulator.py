@@ -25,6 +25,12 @@ from .orders import OrderBook, OrderSpec, parse_orders
 
 #: Positions within this distance of a vertex count as at the vertex.
 AT_VERTEX_TOL = 1e-9
+#: A gap counts as a collision when it is below the separation by more than this. The simulator
+#: itself moves an AGV by up to `AT_VERTEX_TOL` when it snaps it to a vertex, so two AGVs that a
+#: method keeps exactly at the separation can be brought up to 2 `AT_VERTEX_TOL` closer by the
+#: simulator's rounding alone (prioritized planning, which plans gaps of exactly the separation,
+#: showed a gap 1.0000000011e-9 short of it in campaign instance 300).
+COLLISION_TOL = 2 * AT_VERTEX_TOL + 1e-12
 
 
 class FleetMethodError(RuntimeError):
@@ -548,7 +554,7 @@ class Simulator:
 
     def _check(self) -> None:
         st, s = self.state, self.settings
-        least, pairs = st.index.closest_pairs(s.separation - 1e-9)
+        least, pairs = st.index.closest_pairs(s.separation - COLLISION_TOL)
         self.min_sep = min(self.min_sep, least)
         now = set(pairs)
         self.collisions += len(now - self.active_pairs)
