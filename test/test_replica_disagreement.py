@@ -129,3 +129,60 @@ def test_decisions_from_the_network_are_checked():
                      ({**good, "junctions": {"-1": ["a0", "a1"]}}, "two distinct")):
         with pytest.raises(replica.ReplicaError, match=why):
             replica.parse_decisions(bad, ids, 10)
+
+
+def test_two_commanding_replicas_resynchronise_without_ping_pong():
+    """A commands half the AGVs, B (hearing assignments late, some states old) the other half, as two
+    region supervisors do; B takes A's replica on a disagreement, either takes the other's on a
+    failed step. Each disagreement ends at once (no region keeps failing or re-asking)."""
+    run = LiveRun(agvs=8, seed=2)
+    a_fleet, nv = run.fleet, run.lay.n_vertices
+    b_fleet = LiveFleet(run.g, run.ids, run.settings)
+    b_fleet.start(run.t, run.states())
+    own = {"A": set(run.ids[:4]), "B": set(run.ids[4:])}
+    rng = np.random.default_rng(2)
+    watch = replica.ReplicaWatch()
+    prev = run.states()
+    resyncs = errors = streak = longest = 0
+    for step in range(900):
+        for _ in range(2):
+            run.t = round(run.t + 0.05, 6)
+            for v in run.veh.values():
+                v.follow(0.05, 4.0, v.authority_valid(run.t))
+        states = run.states()
+        stations = {a: a_fleet.agv_status(k)["station"] if a_fleet.order_of(a) is None else None
+                    for k, a in enumerate(run.ids)}
+        run.queue.assign(stations, run.t)
+        run.assign(a_fleet)
+        for a, o in run.queue.assignments().items():
+            if o is not None and rng.random() < 0.3:
+                b_fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
+        mixed = {a: (prev[a] if rng.random() < 0.3 else states[a]) for a in run.ids}
+        prev = states
+        bad = False
+        for name, fleet, other, st, t in (("A", a_fleet, b_fleet, states, run.t),
+                                          ("B", b_fleet, a_fleet, mixed, run.t - 0.02)):
+            try:
+                res = fleet.step(t, st, commanded=own[name])
+            except IndexError:
+                errors += 1
+                bad = True
+                fleet.restore(other.snapshot())
+                resyncs += 1
+                continue
+            for g in res.grants:
+                run.veh[g.agv_id].offer(g.authority, g.speeds, run.t, 4.0)
+            for ev in res.events:
+                if ev["agv"] in own[name]:
+                    run.queue.on_progress(ev, run.t)
+        if watch.compare(run.t, "r0", replica.parse_decisions(replica.decisions(b_fleet.method, run.ids), run.ids, nv),
+                         replica.parse_decisions(replica.decisions(a_fleet.method, run.ids), run.ids, nv)):
+            bad = True
+            b_fleet.restore(a_fleet.snapshot())
+            resyncs += 1
+        streak = streak + 1 if bad else 0
+        longest = max(longest, streak)
+    print(f"\ntwo commanders: {resyncs} resyncs, {errors} failed steps, longest disagreement {longest} steps, "
+          f"{run.queue.snapshot()['counts']['done']} orders done")
+    assert resyncs >= 1 and longest <= 2 and errors <= resyncs
+    assert run.queue.snapshot()["counts"]["done"] >= 8
