@@ -206,6 +206,15 @@ def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_en
                 n.on_assignments(assign)
                 n.step()
         assert r0.fleet.started and r1.fleet.started
+        # Markers: region 0 the whole fleet, region 1 only the authorities it granted.
+        own1 = set(r1.region.side.owned)
+        full = {m.ns: m for m in r0.markers().markers}
+        assert {"layout", "agvs", "authorities_r0"} <= set(full)
+        mine = r1.markers(authorities_only=True).markers
+        assert [m.ns for m in mine] == ["authorities_r1"]
+        # Both AGVs start in region 0: it drew their authorities; region 1 granted none.
+        assert set(r0.region.side.owned) == {"a0", "a1"} and not own1
+        assert full["authorities_r0"].points and not mine[0].points
         r0.publish_decisions()
         sent = out[0][-1][1]
         route = sent["decisions"]["legs"]["a0"]

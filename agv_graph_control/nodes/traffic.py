@@ -590,9 +590,12 @@ class TrafficNode(Node):
         self.diag_pub.publish(arr)
 
 
-    def markers(self) -> MarkerArray:
+    def markers(self, authorities_only: bool = False) -> MarkerArray:
         """The fleet for RViz (frame 'map'): layout, stations, junction regions, AGVs coloured by
-        their order's stage, their labels, their movement authorities and lines to their goals."""
+        their order's stage, their labels, their movement authorities and lines to their goals.
+
+        With regions every region draws the authorities it granted (namespace ``authorities_rK``),
+        and region 0 the rest (``authorities_only`` for the others)."""
         arr = MarkerArray()
         stamp = self.get_clock().now().to_msg()
         g, lay = self.graph, self.fleet.layout
@@ -622,11 +625,17 @@ class TrafficNode(Node):
         regions.scale.z = 0.05
         regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
         arr.markers = [edges, stations, regions]
-        auth = marker("authorities", 0, Marker.LINE_LIST, 0.2, (0.1, 0.6, 0.2), 0.8)
+        ns = "authorities" if self.region is None else f"authorities_{self.region.name}"
+        auth = marker(ns, 0, Marker.LINE_LIST, 0.2, (0.1, 0.6, 0.2), 0.8)
+        if authorities_only:
+            arr.markers = []
         goals = marker("goals", 0, Marker.LINE_LIST, 0.05, (0.2, 0.2, 0.2), 0.6)
         for k, i in enumerate(self.agv_ids):
             v = self.latest[i]
             if v is None:
+                continue
+            if authorities_only:
+                self._authority_points(auth, i, g, pt)
                 continue
             st = self.fleet.agv_status(k)
             x, y = g.position_xy(v[0].edge, v[0].position)[:2]
@@ -638,20 +647,24 @@ class TrafficNode(Node):
             arr.markers += [body, label]
             if st["goal"] is not None:
                 goals.points += [pt(x, y), pt(*g.vertices[st["goal"]][:2])]
-            a = self.last_authority.get(i)
-            if a is not None:
-                for seg in a.segments:
-                    ps = [g.position_xy(seg.edge, seg.start + (seg.end - seg.start) * j / SEGMENT_POINTS)[:2]
-                          for j in range(SEGMENT_POINTS + 1)]
-                    for p, q in zip(ps[:-1], ps[1:]):
-                        auth.points += [pt(*p, 0.1), pt(*q, 0.1)]
-        arr.markers += [auth, goals]
+            self._authority_points(auth, i, g, pt)
+        arr.markers += [auth] if authorities_only else [auth, goals]
         return arr
 
+    def _authority_points(self, auth, i: str, g, pt) -> None:
+        a = self.last_authority.get(i)
+        if a is None or (self.region is not None and not self.hear_authorities and i not in self.region.side.owned):
+            return  # with regions: only the authorities this region granted (the others draw theirs)
+        for seg in a.segments:
+            ps = [g.position_xy(seg.edge, seg.start + (seg.end - seg.start) * j / SEGMENT_POINTS)[:2]
+                  for j in range(SEGMENT_POINTS + 1)]
+            for p, q in zip(ps[:-1], ps[1:]):
+                auth.points += [pt(*p, 0.1), pt(*q, 0.1)]
+
     def publish_markers(self) -> None:
-        if self.region is not None and self.region.region != 0:
-            return  # region 0 draws the whole fleet (it hears every authority)
-        self.marker_pub.publish(self.markers())
+        # Region 0 draws the whole fleet from its replica; every other region only the
+        # authorities it granted, in its own namespace.
+        self.marker_pub.publish(self.markers(authorities_only=self.region is not None and self.region.region != 0))
 
 
 def main(args=None) -> int:
