@@ -613,22 +613,21 @@ class TrafficNode(Node):
         def pt(x, y, z=0.0):
             return Point(x=float(x), y=float(y), z=float(z))
 
-        edges = marker("layout", 0, Marker.LINE_LIST, 0.08, (0.5, 0.5, 0.5))
-        for e in g.edges.values():
-            pts = e.points
-            for p, q in zip(pts[:-1], pts[1:]):
-                edges.points += [pt(*p[:2]), pt(*q[:2])]
-        stations = marker("stations", 0, Marker.CUBE_LIST, 0.5, (0.3, 0.3, 0.3))
-        stations.points = [pt(*g.vertices[n][:2]) for n in lay.station_names]
-        regions = marker("junction_regions", 0, Marker.SPHERE_LIST, 2 * self.fleet.settings.fleet.separation,
-                         (0.6, 0.2, 0.6), 0.25)
-        regions.scale.z = 0.05
-        regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
-        arr.markers = [edges, stations, regions]
+        if not authorities_only:
+            edges = marker("layout", 0, Marker.LINE_LIST, 0.08, (0.5, 0.5, 0.5))
+            for e in g.edges.values():
+                pts = e.points
+                for p, q in zip(pts[:-1], pts[1:]):
+                    edges.points += [pt(*p[:2]), pt(*q[:2])]
+            stations = marker("stations", 0, Marker.CUBE_LIST, 0.5, (0.3, 0.3, 0.3))
+            stations.points = [pt(*g.vertices[n][:2]) for n in lay.station_names]
+            regions = marker("junction_regions", 0, Marker.SPHERE_LIST, 2 * self.fleet.settings.fleet.separation,
+                             (0.6, 0.2, 0.6), 0.25)
+            regions.scale.z = 0.05
+            regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
+            arr.markers = [edges, stations, regions]
         ns = "authorities" if self.region is None else f"authorities_{self.region.name}"
         auth = marker(ns, 0, Marker.LINE_LIST, 0.2, (0.1, 0.6, 0.2), 0.8)
-        if authorities_only:
-            arr.markers = []
         goals = marker("goals", 0, Marker.LINE_LIST, 0.05, (0.2, 0.2, 0.2), 0.6)
         for k, i in enumerate(self.agv_ids):
             v = self.latest[i]
