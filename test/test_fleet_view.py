@@ -49,3 +49,12 @@ def test_agv_monitor_fleet_refuses_a_config_that_is_not_a_fleet(tmp_path, capsys
     assert main(["monitor", "--fleet", str(bad), "--once"]) == 2
     assert "max_sped" in capsys.readouterr().err
     assert main(["monitor", "--fleet", str(bad), "--refresh", "0"]) == 2
+
+
+def test_agv_monitor_fleet_refuses_a_recording_in_a_missing_folder(tmp_path, capsys):
+    from agv_graph_control.cli.main import main
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text("fleet: {agvs: 2}\n")
+    assert main(["monitor", "--fleet", str(cfg), "--once", "--record", str(tmp_path / "nowhere" / "r.jsonl")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -5,7 +5,8 @@ Every refresh it reads the monitor's snapshot and prints one line (or with ``--j
 object): orders done and per hour since the view started, orders by state, AGVs waiting now (an
 active order, standing, not dwelling) and the AGV-seconds waited so far, protective stops, the
 least separation from the stamped states, and with regions the hand-overs, the replica
-disagreements and resyncs, and the ownership checks (two commanders, no owner).
+disagreements and resyncs, and the ownership checks (two commanders, no owner). ``--record FILE``
+writes what it receives as a fleet recording (``agv plot run FILE`` draws it).
 """
 
 from __future__ import annotations
@@ -102,7 +103,23 @@ def run(args, out=sys.stdout) -> int:
               "(make venv)", file=sys.stderr)
         return 2
 
-    monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), node_name="agv_fleet_monitor")
+    recorder = None
+    if getattr(args, "record", None):
+        from agv_graph_control.nodes.run_config import ConfigError, check_output_paths
+        from agv_graph_control.recording import RunRecorder
+
+        try:
+            check_output_paths(args.record, None)
+        except ConfigError as exc:
+            print(f"agv monitor --fleet: {exc}", file=sys.stderr)
+            return 2
+        recorder = RunRecorder(args.record, {"source": "agv monitor", "fleet": True, "config": str(spec["config"]),
+                                             "graph": str(spec["fleet"]["graph"]), "agv_ids": list(spec["ids"]),
+                                             "min_separation": float(spec["fleet"]["min_separation"]),
+                                             "separation": float(spec["fleet"]["separation"]),
+                                             "regions": len(spec["fleet"].get("partition") or [None])})
+    monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), node_name="agv_fleet_monitor",
+                           recorder=recorder)
     view = FleetView()
     period = 1.0 / args.refresh
     end = None if args.duration is None else time.monotonic() + args.duration
