@@ -8,6 +8,7 @@ system cannot dock, and cleans up on Ctrl-C.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import os
 import re
@@ -207,6 +208,9 @@ def test_ctrl_c_of_a_users_test_run_ends_every_process(tmp_path):
         try:
             code = p.wait(timeout=120)
         except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGABRT)  # pytest's faulthandler prints every thread's stack
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=10)
             pytest.fail(f"the user's pytest still ran 120 s after SIGINT; its log:\n{p.log()}")
     finally:
         p.stop()
