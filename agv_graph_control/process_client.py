@@ -108,6 +108,13 @@ def wait_until(predicate: Callable[[], object], timeout: float, what: str,
         time.sleep(POLL_PERIOD)
 
 
+#: The environment names through which a starter tells the nodes it starts to end with it
+#: (`agv_graph_control.nodes.common.watch_runner`): its process id, and the read end of a pipe
+#: whose only writer is the starter (EOF when it is gone, however it ended).
+RUNNER_PID_ENV = "AGV_RUNNER_PID"
+RUNNER_PIPE_ENV = "AGV_RUNNER_PIPE"
+
+
 class NodeProcess:
     """One OS process (usually a ROS node) with its log file, ended by its PID.
 
@@ -242,6 +249,11 @@ def stop_all(processes: Iterable[NodeProcess], timeout: float = STOP_TIMEOUT) ->
 class ProcessGroup:
     """The processes one caller started; `stop_all` (or leaving a ``with`` block) ends them all.
 
+    Every process gets the watch environment (`RUNNER_PID_ENV`, `RUNNER_PIPE_ENV`): the
+    package's nodes end with their protective stop when this process is gone, even SIGKILLed.
+    Linux sends the parent-death signal when the *thread* that started a node exits, so start
+    the nodes from a thread that lives as long as they should (the main thread, usually).
+
     Parameters
     ----------
     log_dir : path
@@ -255,6 +267,18 @@ class ProcessGroup:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = None if env is None else dict(env)
         self.processes: list[NodeProcess] = []
+        self._watch: tuple[int, int] | None = None  # (read end, write end) of the watch pipe
+
+    def _watched(self, popen: dict) -> dict:
+        """``popen`` with the watch environment: a node started so ends with this process even if
+        it is SIGKILLed (parent-death signal and the pipe's EOF; `nodes.common.watch_runner`),
+        instead of running on as an orphan on a ROS domain that the next user then shares."""
+        if self._watch is None:
+            self._watch = os.pipe()
+        read = self._watch[0]
+        env = dict(os.environ if popen.get("env") is None else popen["env"])
+        env[RUNNER_PID_ENV], env[RUNNER_PIPE_ENV] = str(os.getpid()), str(read)
+        return dict(popen, env=env, pass_fds=tuple(popen.get("pass_fds", ())) + (read,))
 
     def _log_path(self, name: str) -> Path:
         k = sum(1 for p in self.processes if p.name == name)
@@ -263,7 +287,7 @@ class ProcessGroup:
     def start(self, args: Sequence[str], name: str, **popen) -> NodeProcess:
         """Start any command as process ``name``."""
         popen.setdefault("env", self.env)
-        p = NodeProcess(name, args, self._log_path(name), **popen)
+        p = NodeProcess(name, args, self._log_path(name), **self._watched(popen))
         self.processes.append(p)
         return p
 
@@ -286,6 +310,10 @@ class ProcessGroup:
     def stop_all(self, timeout: float = STOP_TIMEOUT) -> None:
         """End every process of the group by PID (SIGINT, then SIGKILL after ``timeout``)."""
         stop_all(self.processes, timeout)
+        if self._watch is not None and not any(p.alive() for p in self.processes):
+            for fd in self._watch:
+                os.close(fd)
+            self._watch = None
 
     def __enter__(self) -> "ProcessGroup":
         return self

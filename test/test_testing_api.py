@@ -286,3 +286,35 @@ def test_the_quick_tier_selects_no_test_that_starts_ros():
                  "test/test_ros_period.py::test_ros", "test/test_ros_period.py::test_time_tuned")
     assert not [i for i in ids if i.startswith(ros_files)]
     assert not [i for i in ids if "test_testing_api.py::test_a_users_test_file" in i]
+
+
+HOLDER = '''
+import sys, time
+from agv_graph_control.process_client import ProcessGroup
+
+group = ProcessGroup(sys.argv[1])
+node = group.node("vehicle", "vehicle_x", {"agv_id": "x", "edge": "e1", "position": 0.5})
+node.wait_for_log("AGV x at", 60.0)
+print(node.pid, flush=True)
+time.sleep(600)
+'''
+
+
+@pytest.mark.ros
+def test_nodes_of_a_process_group_end_when_its_holder_is_killed(ros_env, tmp_path):
+    # A test process killed by SIGKILL (a CI timeout, a second Ctrl-C) cannot end its nodes: they
+    # used to run on as orphans on a ROS domain that the next test was then given, and talked to it.
+    script = tmp_path / "holder.py"
+    script.write_text(HOLDER)
+    holder = NodeProcess("holder", [sys.executable, str(script), str(tmp_path / "logs")], tmp_path / "holder.log")
+    try:
+        wait_until(lambda: holder.log().strip().isdigit() or holder.poll() is not None, 90.0,
+                   "the holder's node up", holder.log_tail)
+        pid = int(holder.log().strip())
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+        wait_until(lambda: _gone(pid), 30.0, f"the node (pid {pid}) gone after its holder's SIGKILL",
+                   lambda: (tmp_path / "logs" / "vehicle_x.log").read_text()[-2000:])
+    finally:
+        holder.stop()
+    assert "runner lost" in (tmp_path / "logs" / "vehicle_x.log").read_text()  # its own protective stop

@@ -16,10 +16,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
-#: Set by the runner (`agv_graph_control.nodes.runner`) in the environment of every node it
-#: starts: its process id, and the read end of a pipe whose only writer is the runner.
-RUNNER_PID_ENV = "AGV_RUNNER_PID"
-RUNNER_PIPE_ENV = "AGV_RUNNER_PIPE"
+#: Set by the runner (`agv_graph_control.nodes.runner`, and every `process_client.ProcessGroup`)
+#: in the environment of every node it starts: its process id, and the read end of a pipe whose
+#: only writer is the runner.
+from agv_graph_control.process_client import RUNNER_PID_ENV, RUNNER_PIPE_ENV  # noqa: E402
 _PR_SET_PDEATHSIG = 1
 #: The parent-death signal of a node the runner started (`watch_runner`). Not SIGTERM: Linux
 #: sends it when the runner's *thread* that started the node exits, and while a SIGKILLed
