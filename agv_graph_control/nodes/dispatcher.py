@@ -12,10 +12,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from agv_graph_control.control.dispatch import OrderQueue, OrderRefused
+from agv_graph_control.control.payloads import FLEET_STATUS
 from agv_graph_control.control.settings import DispatcherSettings, help_text
 from agv_graph_control.fleet.layout import FleetLayout
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
+
+#: The /fleet/status keys the dispatcher reads (control.payloads.FLEET_STATUS).
+_STATUS_AGVS, _STATUS_STARTED = FLEET_STATUS.key("agvs"), FLEET_STATUS.key("started")
 
 DESCRIPTION = """dispatcher: transport orders of the fleet (agv_graph_control).
 
@@ -125,7 +129,7 @@ class DispatcherNode(Node):
     def on_traffic(self, msg: String) -> None:
         try:
             data = json.loads(msg.data)
-            agvs = data["agvs"] if data.get("started") else {}
+            agvs = data[_STATUS_AGVS] if data.get(_STATUS_STARTED) else {}
         except (ValueError, KeyError, TypeError, AttributeError):
             return
         self.stations = {a: (d.get("station") if d.get("order") is None and not d.get("dwelling") else None)

@@ -9,7 +9,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from agv_graph_control.control.payloads import EVENT, event_symbol
+from agv_graph_control.control.payloads import EVENT, GOAL_ECHO, event_symbol
 from agv_graph_control.control.settings import SchedulerSettings, help_text
 from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
@@ -17,6 +17,7 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
 
 _EVENT_SYMBOL = EVENT.key("symbol")
+_ECHO_GOAL, _ECHO_REFUSAL = GOAL_ECHO.key("goal"), GOAL_ECHO.key("last_refusal")
 
 DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
 
@@ -108,11 +109,11 @@ class SchedulerNode(Node):
         (or before discovery matched the two) never reached it. Returns True if sent.
         """
         echo, goal = self.supervisor_goal, self.published_goal
-        if echo is None or goal is None or echo.get("goal") == goal:
+        if echo is None or goal is None or echo.get(_ECHO_GOAL) == goal:
             return False
         if time.monotonic() - self._sent_at < RESEND_GRACE:
             return False  # just sent: the echo may predate it
-        refusal = echo.get("last_refusal")
+        refusal = echo.get(_ECHO_REFUSAL)
         if isinstance(refusal, dict) and refusal.get("goal") == goal:
             return False  # refused: the supervisor's reason is on its echo and /diagnostics
         self.goal_pub.publish(String(data=goal))
@@ -120,7 +121,7 @@ class SchedulerNode(Node):
         self.goal_resends += 1
         if self.goal_resends == 1 or self.goal_resends % 10 == 0:
             self.get_logger().info(f"the supervisor has not taken the word goal {goal} yet (its goal: "
-                                   f"{echo.get('goal') or 'none'}): sent it again (#{self.goal_resends})")
+                                   f"{echo.get(_ECHO_GOAL) or 'none'}): sent it again (#{self.goal_resends})")
         return True
 
     def on_timer(self) -> None:
@@ -143,7 +144,7 @@ class SchedulerNode(Node):
         st["last_refusal"] = self.last_refusal
         st["last_event"] = self.last_event
         st["uptime"] = round(time.monotonic() - self.started, 3)
-        st["supervisor_goal"] = None if self.supervisor_goal is None else self.supervisor_goal.get("goal")
+        st["supervisor_goal"] = None if self.supervisor_goal is None else self.supervisor_goal.get(_ECHO_GOAL)
         st["goal_resends"] = self.goal_resends
         self.status_pub.publish(String(data=json.dumps(st)))
 
