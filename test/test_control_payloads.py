@@ -3,7 +3,8 @@
 The payloads are built by the nodes' own code (`SupervisorNode.cspace`, `publish_event`,
 `goal_status`, `diagnostics`, `VehicleNode.status`, `SchedulerNode.publish_status`) run on a stand-in for the
 node, or by the pure code the fleet's nodes publish (`OrderQueue.snapshot`,
-`RegionControl.status`, `region_control.encode`): no ROS graph, no process. The dispatcher's
+`RegionControl.status`, `region_control.encode`, the traffic node's replica exchange on a
+stand-in): no ROS graph, no process. The dispatcher's
 and the traffic node's own payloads are checked in test_fleet_traffic_node, the progress
 events in test_fleet_live.
 """
@@ -244,3 +245,26 @@ def test_an_event_names_its_symbol_by_index_where_index_and_name_agree():
     assert event_symbol({"symbol": "(x1)", "index": 3}) == "(x1)"  # disagreeing: the name, as before
     assert event_symbol({"symbol": "goal top@0.5", "index": 1}) == "goal top@0.5"  # mode single's visit
     assert event_symbol({"symbol": "(x1)", "index": True}) == "(x1)"
+
+
+def test_the_replica_exchange_matches_the_schema():
+    from std_msgs.msg import String
+
+    from agv_graph_control.control.payloads import REPLICA, REPLICA_REQUEST
+
+    traffic = _nodes("traffic").TrafficNode
+    region = types.SimpleNamespace(name="r1")
+    # A restarted region asks for a replica (its states are in, no replica yet)...
+    asking = types.SimpleNamespace(agv_ids=["a0"], region=region, resume_wait=30.0, replica_request_pub=_Pub(),
+                                   resume={"replica": None, "since": time.monotonic(), "asked": None})
+    assert "waiting for another region's replica" in traffic._try_resume(asking, 0.0, {"a0": object()})
+    [request] = asking.replica_request_pub.sent
+    assert REPLICA_REQUEST.problems(request) == [] and set(request) == {"from"}
+    # ... and a running region answers it.
+    running = types.SimpleNamespace(region=types.SimpleNamespace(name="r0"), resume=None, replicas_sent=0,
+                                    fleet=types.SimpleNamespace(started=True, snapshot=lambda: b"state"),
+                                    replica_pub=_Pub())
+    traffic.on_replica_request(running, String(data=json.dumps(request)))
+    [replica] = running.replica_pub.sent
+    assert REPLICA.problems(replica) == [] and set(replica) == {f.name for f in REPLICA.fields}
+    assert replica["to"] == "r1" and running.replicas_sent == 1

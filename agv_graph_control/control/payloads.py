@@ -14,8 +14,8 @@ allowed) and what it means. Everything else is generated from it or checked agai
 The payloads are named, not bound to topics: ``cspace`` is ``/agv/cspace``, ``event`` one
 message of ``/agv/events``, ``vehicle_status`` ``/agv/<id>/status`` of a vehicle node,
 ``scheduler_status`` ``/agv/scheduler/status`` and ``goal_echo`` ``/agv/supervisor/goal``; of
-the fleet, ``order_reply``, ``order_status``, ``assignments``, ``progress``, ``fleet_status``
-and ``handover`` are ``/fleet/<name>`` (``fleet_status`` is ``/fleet/status``), ``nodes/topics``
+the fleet, ``order_reply``, ``order_status``, ``assignments``, ``progress``, ``fleet_status``,
+``handover``, ``replica_request`` and ``replica`` are ``/fleet/<name>`` (``fleet_status`` is ``/fleet/status``), ``nodes/topics``
 holds the topic names.
 """
 
@@ -321,6 +321,16 @@ HANDOVER = Payload("handover", "traffic", (
     _f("t", NUMBER, "for a release: the time of the sender's last command to the AGV"),
 ))
 
+REPLICA_REQUEST = Payload("replica_request", "traffic", (
+    _f("from", str, "the resuming region asking for a replica of the controller, `rK`"),
+))
+
+REPLICA = Payload("replica", "traffic", (
+    _f("to", str, "the region that asked, `rK`"),
+    _f("from", str, "the running region that answers, `rJ`"),
+    _f("data", str, "base64 of the controller's snapshot (`LiveFleet.snapshot`)"),
+))
+
 # The values of a diagnostic status (`/diagnostics`), before they become strings (`n/a` for null;
 # `nodes.common.diagnostic_values`). A vehicle's values are its `VEHICLE_STATUS`.
 SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
@@ -344,8 +354,8 @@ SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
 
 #: name -> payload.
 PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS, GOAL_ECHO, ORDER_REPLY,
-                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER,
-                                SUPERVISOR_DIAGNOSTICS)}
+                                ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER, REPLICA_REQUEST,
+                                REPLICA, SUPERVISOR_DIAGNOSTICS)}
 
 
 def event_symbol(event: dict):
