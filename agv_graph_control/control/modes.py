@@ -131,9 +131,9 @@ class YFieldController(Controller):
             r = theta = None
         else:
             r, theta = (float(v) for v in F_inverse(ix, a, iy, b))
-        phi = float(self.field.lyapunov(ix, a, iy, b))
+        mode = self.field.mode  # the live layer holds the mode; the field's Lyapunov function is pure
+        phi = float(self.field.lyapunov(ix, a, iy, b, mode))
         k = int(docked_symbol(ix, a, iy, b, self.detector.tol))
-        mode = self.field.mode
         return {
             "cell": cell_name(classify(ix, a, iy, b)),
             "fin": fin,

@@ -675,10 +675,14 @@ class FinPatternField(ConfigurationField):
 
     def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                  mode: ArrayLike | None = None) -> np.ndarray:
-        """The circulating flow's Phi during entry, NaN during capture, the tracking error on the cycle."""
+        """The circulating flow's Phi during entry, NaN during capture, the tracking error on the cycle.
+
+        Pure: ``mode`` is the one given (a live system passes the mode it holds); None is the
+        initial mode of the configuration.
+        """
         ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
-            mode = self._held_mode if self._held_mode is not None else self.initial_mode(ix, a, iy, b)
+            mode = self.initial_mode(ix, a, iy, b)
         mode = np.broadcast_to(mode, a.shape)
         phase, _, _ = self._decode(mode)
         out = self.tracking_error(ix, a, iy, b, mode)

@@ -198,11 +198,8 @@ class PatternField(ConfigurationField):
 
     def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                  mode: ArrayLike | None = None) -> np.ndarray:
-        """The chord Lyapunov function Psi_j; ``mode`` defaults to the held mode of a live system."""
-        if mode is None and self._held_mode is not None:
-            shape = np.broadcast(np.asarray(a), np.asarray(b)).shape
-            if np.shape(self._held_mode) == shape:
-                mode = self._held_mode
+        """The chord Lyapunov function Psi_j in ``mode`` (pure: a live system passes the mode it
+        holds, as `control.modes.YFieldController.status` does; None: the controller's default)."""
         return self.controller.lyapunov(ix, a, iy, b, mode)
 
     def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
