@@ -56,6 +56,23 @@ def _cell(v):
     return "-" if v is None else f"{round(float(v), 4):g}"
 
 
+def _swap_note(rows, tau: float, delta: float) -> str:
+    """Which words' tuned laps the supervisor's ``pattern_swap`` makes longer than the simulated one."""
+    from agv_graph_control.control.settings import SupervisorSettings
+    from agv_graph_control.grammar.time_tuned import TimeTunedField
+
+    swap = SupervisorSettings().pattern_swap
+    longer = []
+    for r in rows:
+        sim = TimeTunedField(r["word"], dwell=tau, separation=delta).reference.period
+        live = TimeTunedField(r["word"], dwell=tau, separation=delta, swap=swap).reference.period
+        if live > sim + 1e-9:
+            longer.append(f"`{r['word']}` {live:.4g} against {sim:.4g}")
+    return (f"The supervisor makes the tuned lap's corner swaps in `pattern_swap` = {swap:g} time units "
+            "(the simulation: 0.0025; docs/ros.md)" + (", which makes the tuned lap of " + ", ".join(longer)
+                                                       if longer else ", which changes none of these laps") + ".")
+
+
 def merge_into_page(path: str, doc: dict) -> None:
     """Write the ROS cells, the ROS note and the ROS findings line of ``doc`` into the page at ``path``."""
     from bench_patterns import ros_findings  # benchmarks/ is on sys.path when run as a script
@@ -93,7 +110,8 @@ def merge_into_page(path: str, doc: dict) -> None:
                 f"`{r['word']}` " + (", ".join(f"{t:g}" for t in r.get("ours_ros_lap_times") or []) or "none")
                 + f" ({r.get('ours_ros_settled', 0)} back-to-back spellings, load {r.get('load_before', 0):.1f}"
                 f"-{r.get('load_after', 0):.1f})" for r in rws)
-            + ". A lap far above the simulated one is a lap on which the AGVs fell off the tuned lap to the chord "
+            + ". " + _swap_note(rws, doc.get("tau", 0.5), doc.get("separation", 0.1))
+            + " A lap far above the simulated one is a lap on which the AGVs fell off the tuned lap to the chord "
             "controller (tracking error above 0.2 delta, which a state or command late by 40 ms gives at full "
             "speed) and were captured back at a later dock.")
     start = text.index("*ROS/sim* compares it with the simulated lap.")
