@@ -224,12 +224,15 @@ def test_a_word_switch_in_a_dock_does_not_report_the_dock_again(Y):
     sit in at the switch is not a new event (it was reported twice: (x3y2)(x3y2))."""
     c = make_controller("pattern", {"graph": Y, "dock_tol": 1e-3, "goal": "(x1)(y2)(x3y2)", "max_speed": 1.0})
     docked = [("e3", 0.9996), ("e2", 0.9996)]
-    assert [e.symbol for e in c.step(10.0, docked).events] == ["(x3y2)"]
+    # a word mode reports a dock once held dock_min_hold (half the dwell, 0.5), with its entry time
+    assert c.step(10.0, docked).events == []
+    assert [(e.symbol, e.t) for e in c.step(10.5, docked).events] == [("(x3y2)", 10.0)]
     c.set_goal("(x1y2)(x2y1)")
-    assert c.step(10.01, docked).events == []
-    assert c.step(10.02, docked).events == []
+    assert c.step(10.51, docked).events == []
+    assert c.step(11.2, docked).events == []
     # Leaving and docking elsewhere is reported as before.
-    assert c.step(10.5, [("e1", 0.9996), ("e2", 0.9996)]).events[0].symbol == "(x1y2)"
+    assert c.step(11.5, [("e1", 0.9996), ("e2", 0.9996)]).events == []
+    assert c.step(12.0, [("e1", 0.9996), ("e2", 0.9996)]).events[0].symbol == "(x1y2)"
 
 
 def test_the_run_summary_cuts_the_word_between_symbols():

@@ -79,14 +79,22 @@ class DockingDetector:
         A single-dock symbol is reported (with its entry time) only once it has been
         held this long; shorter visits are transients of sampled control, such as one
         AGV of a pair reaching a double dock a sample before the other. Double docks
-        always count. Whatever min_hold, a symbol equal to the last one reported is
-        not reported again (a word never repeats a letter).
+        always count (unless ``hold_doubles``). Whatever min_hold, a symbol equal to the last
+        one reported is not reported again (a word never repeats a letter).
+    hold_doubles : bool
+        Double docks too must be held ``min_hold`` (observed, not inferred between samples). For
+        controllers that hold every letter for a dwell (modes ``pattern`` and ``blocking_zones``):
+        there a double dock seen for less is a corner the pair passes, one AGV leaving its dock
+        while the other reaches its own, seen both docked because the two vehicles' reactions
+        differ (docs/ros.md, "Corner swaps of the time-tuned lap").
     """
 
-    def __init__(self, tol: float = DOCK_TOL, monotone_radius: bool = False, min_hold: float = 0.0):
+    def __init__(self, tol: float = DOCK_TOL, monotone_radius: bool = False, min_hold: float = 0.0,
+                 hold_doubles: bool = False):
         self.tol = float(tol)
         self.monotone_radius = bool(monotone_radius)
         self.min_hold = float(min_hold)
+        self.hold_doubles = bool(hold_doubles) and self.min_hold > 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -112,7 +120,7 @@ class DockingDetector:
             t0, ix0, a0, iy0, b0, k0 = prev
             same_cell = ix == ix0 and iy == iy0 and ix != 0 and iy != 0 and ix != iy
             double, x_only, y_only = _cell_symbols(ix, iy) if same_cell else (-1, -1, -1)
-            if same_cell and k != double and k0 != double:
+            if same_cell and k != double and k0 != double and not self.hold_doubles:
                 s = segment_enters_box((a0, b0), (a, b), 1.0 - self.tol)
                 if s is None and self.monotone_radius and {k0, k} == {x_only, y_only}:
                     d0, d1 = a0 - b0, a - b
@@ -135,7 +143,7 @@ class DockingDetector:
             ev = DockingEvent(t, k, False)
             # Single docks must last min_hold; double docks are points of the boundary and
             # may be seen for one sample only.
-            if k % 2 == 1 or self.min_hold <= 0.0:
+            if (k % 2 == 1 and not self.hold_doubles) or self.min_hold <= 0.0:
                 self._report(events, ev)
             else:
                 self._pending = ev

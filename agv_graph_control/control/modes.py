@@ -207,7 +207,8 @@ class WordFieldController(YFieldController):
         self._parse_word = parse_word or _parse_plain_word
         self.index = _y_indices(graph)
         self.graph = graph
-        self.detector = DockingDetector(dock_tol, min_hold=min_hold)
+        # Every letter is held for the dwell: a double dock seen for less than min_hold is a corner passed.
+        self.detector = DockingDetector(dock_tol, min_hold=min_hold, hold_doubles=True)
         self.field = None
         self.pending_word = None
         self.goal_error = None

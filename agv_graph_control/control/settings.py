@@ -230,11 +230,11 @@ class SupervisorSettings(NodeSettings):
     pattern_separation: float = parameter(0.1, "mode `pattern`, `time_optimal`: the design separation delta "
                                           "the tuned lap keeps (a multiple of 0.0125); `min_separation` "
                                           "must be at most half of it", "edge lengths", 0.0125, 0.5)
-    pattern_swap: float = parameter(0.02, "mode `pattern`, `time_optimal`: time at full speed of the tuned "
+    pattern_swap: float = parameter(0.0025, "mode `pattern`, `time_optimal`: time at full speed of the tuned "
                                     "lap's moves between letters at one corner (x leaving its dock while y "
-                                    "reaches its own); shorter than the skew between the two AGVs' states "
-                                    "(a few control periods), the supervisor sees both docked, a symbol not "
-                                    "in the word; below half `pattern_separation`", "time units", 0.0025, 0.2)
+                                    "reaches its own; the simulation's 2.5 docking tolerances by default); the "
+                                    "pair may be seen both docked there, which the word modes' hold on double "
+                                    "docks drops; below half `pattern_separation`", "time units", 0.0025, 0.2)
     junction_radius: float = parameter(0.1, "mode `blocking_zones`: the junction zone reaches this far along "
                                        "every edge; checked at start-up: >= `min_separation`, >= "
                                        "`zone_separation` and below 0.95", "edge lengths", 0.0, 0.99)
