@@ -6,7 +6,8 @@ from setuptools import find_packages, setup
 
 PACKAGE = "agv_graph_control"
 #: Node executables: ``ros2 run agv_graph_control <name>``.
-NODES = ("vehicle", "supervisor", "monitor", "scheduler", "traffic", "dispatcher", "vda5050_bridge")
+NODES = ("vehicle", "supervisor", "monitor", "scheduler", "traffic", "dispatcher", "vda5050_bridge",
+         "clock")
 
 
 def files(pattern):

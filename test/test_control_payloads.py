@@ -81,7 +81,7 @@ def _supervisor(controller, mode, agv_ids, positions, graph):
         mode=mode, agv_ids=agv_ids, latest=latest, stop_reason=None, _stop_kind=None, stops=0, events=[],
         scale=1.0, min_sep_seen=float("inf"), min_separation=0.05, refused_states=0, accepted_goal=None,
         last_refusal=None, controller=controller, graph=graph, t0=now, events_pub=_Pub(),
-        get_logger=lambda: _LOG)
+        get_logger=lambda: _LOG, seconds=time.monotonic)
     for name in ("now", "positions", "states", "separation", "cspace", "publish_event"):
         setattr(node, name, getattr(sup, name).__get__(node))
     return node
@@ -136,7 +136,7 @@ def test_the_vehicle_status_matches_the_schema():
                                  kin=kin, accepted=0, refused=0, outdated=0, expired=0, unfit=0,
                                  last_refusal=None, resumed=False, protective_stops=0, peer_states={},
                                  save_errors=0, _latency=collections.deque(), lifecycle_state="active",
-                                 commands_ignored=0)
+                                 commands_ignored=0, seconds=time.monotonic)
     node.command_stats = veh.command_stats.__get__(node)
     d = veh.status(node)
     assert VEHICLE_STATUS.problems(d) == [] and set(d) == {f.name for f in VEHICLE_STATUS.fields}

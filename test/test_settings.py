@@ -20,7 +20,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Where each executable's parameter table is (docs/ros.md unless named here).
 DOC_OF = {"vda5050_bridge": "vda5050.md", "vda5050agv": "vda5050.md"}
 #: The executables with a ``--help`` of their own (python -m agv_graph_control.nodes.NAME).
-EXECUTABLES = ["vehicle", "supervisor", "scheduler", "traffic", "dispatcher", "fault_relay", "vda5050_bridge"]
+EXECUTABLES = ["vehicle", "supervisor", "scheduler", "traffic", "dispatcher", "fault_relay", "vda5050_bridge",
+               "clock"]
 
 
 @pytest.mark.parametrize("kind", sorted(NODE_SETTINGS))

@@ -353,11 +353,25 @@ class FaultRelaySettings(NodeSettings):
     rate_hz: float = parameter(1000.0, "delivery timer of delayed messages", "Hz", 10.0, 5000.0)
 
 
+@dataclass(frozen=True)
+class ClockSettings(NodeSettings):
+    """Parameters of the ``clock`` node: the simulated time of a ``use_sim_time`` run."""
+
+    node = "clock"
+
+    real_time_factor: float = parameter(1.0, "simulated seconds per wall-clock second (2: twice as fast as "
+                                        "real time)", "", 0.01, 100.0)
+    rate_hz: float = parameter(200.0, "`/clock` messages per wall-clock second; each advances the time by "
+                               "`real_time_factor` / `rate_hz` (keep that step below the nodes' periods)",
+                               "Hz", 1.0, 5000.0)
+    start_time: float = parameter(1000.0, "the simulated time of the first message", "s", 1e-3, 1e9)
+
+
 #: executable -> its settings class, for the nodes of this layer (the whole table, the VDA 5050
 #: ones included: `agv_graph_control.nodes.parameters.NODE_SETTINGS`).
 CONTROL_SETTINGS = {cls.node: cls for cls in (VehicleSettings, SupervisorSettings, SchedulerSettings,
                                               MonitorSettings, TrafficSettings, DispatcherSettings,
-                                              FaultRelaySettings)}
+                                              FaultRelaySettings, ClockSettings)}
 
 
 def help_text(cls, width: int = 96) -> str:

@@ -124,6 +124,9 @@ QOS = {
     # Between region supervisors (hand-overs, replicas): reliable, volatile (a restarted region
     # is not replayed stale messages; the protocol retransmits what still matters), deep.
     "handover": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 100),
+    # /clock (the clock node): reliable matches rclpy's best-effort time source and a reliable
+    # `ros2 topic echo` alike; only the latest time matters.
+    "clock": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 1),
 }
 
 

@@ -27,6 +27,7 @@ unconfigured for ``ros2 lifecycle set`` or a manager.
 
 from __future__ import annotations
 
+import time
 import traceback
 
 from rclpy.exceptions import ParameterUninitializedException
@@ -85,6 +86,15 @@ class ManagedNode(LifecycleNode):
     def lifecycle_state(self) -> str:
         """The label of the current lifecycle state (``unconfigured``, ``inactive``, ``active``...)."""
         return self._state_machine.current_state[1]
+
+    def seconds(self) -> float:
+        """Now for the node's logic (durations, watchdogs, integration), in seconds: the node clock
+        while it runs on simulated time (``use_sim_time`` and a ``/clock``), else the monotonic clock
+        (the system clock, which stamps the messages, may jump)."""
+        clock = self.get_clock()
+        if clock.ros_time_is_active:
+            return clock.now().nanoseconds * 1e-9
+        return time.monotonic()
 
     def bind_exit(self, request) -> None:
         """``request(reason)`` ends the process (`common.main_for` binds its stop request)."""

@@ -24,7 +24,7 @@ class ConfigError(ValueError):
 
 
 #: Executables the runner can start.
-NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv")
+NODE_KINDS = ("vehicle", "supervisor", "scheduler", "vda5050agv", "clock")
 #: A ``vda5050agv_<id>`` section is a simulated VDA 5050 AGV instead of a vehicle node (not a
 #: ROS node: `agv vda5050 agv`, its parameters `vda5050.settings.Vda5050AgvSettings`); the runner
 #: adds a broker and one ``vda5050_bridge`` node.

@@ -224,10 +224,13 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                               f"symbol={cs.get('symbol') or '-'}  events={snap['events']}  "
                               f"stop={cs.get('stop') or 'none'}\n")
                 out.flush()
+        ended = time.monotonic()
         snap = node.snapshot()
         events = [e.get("symbol") for e in node.events]
     finally:
-        stop_children(children)
+        # The clock last: on simulated time the others need it to brake to rest before they exit.
+        stop_children([c for c in children if getattr(c, "kind", "") != "clock"])
+        stop_children([c for c in children if getattr(c, "kind", "") == "clock"])
         if broker is not None:
             broker.stop()
         for fd in (watch_read, watch_write):
@@ -238,8 +241,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
             recorder.close()
         for s, h in old.items():
             signal.signal(s, h)
-    end = time.monotonic()
-    elapsed = end - (up if up is not None else start)
+    elapsed = ended - (up if up is not None else start)
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
     kept = bool(log_dir) or violated or failure is not None

@@ -97,7 +97,7 @@ class SupervisorNode(ManagedNode):
         if goal and self.controller.goal_kind is None:
             raise ValueError(f"mode {self.mode!r} takes no goal; leave 'goal' empty")
 
-        self.t0 = time.monotonic()
+        self.t0 = None  # set by the first `now` with a clock running (simulated time may not be yet)
         # id -> (StampedState, stamp of the authority it holds, header stamp, receipt time)
         self.latest = {i: None for i in self.agv_ids}
         self.ledgers = {i: AuthorityLedger() for i in self.agv_ids}
@@ -222,7 +222,13 @@ class SupervisorNode(ManagedNode):
 
     # ------------------------------------------------------------------ control
     def now(self) -> float:
-        return time.monotonic() - self.t0
+        """Seconds since the supervisor's time began (its first reading with a clock running)."""
+        t = self.seconds()
+        if self.t0 is None:
+            if t <= 0.0:  # use_sim_time before the first /clock
+                return 0.0
+            self.t0 = t
+        return t - self.t0
 
     def positions(self):
         return [(self.latest[i][0].edge, self.latest[i][0].position) for i in self.agv_ids]
@@ -288,7 +294,7 @@ class SupervisorNode(ManagedNode):
             return
         held = held_authority(msg)
         t_in = time.perf_counter()
-        self.latest[agv_id] = (st, held, msg.header.stamp, time.monotonic())
+        self.latest[agv_id] = (st, held, msg.header.stamp, self.seconds())
         self.ledgers[agv_id].update(st, held)
         self.watch.add(st)
         self.min_sep_seen = self.watch.least
@@ -313,7 +319,7 @@ class SupervisorNode(ManagedNode):
         The command's header stamp is ``stamp``, that of the state it answers; the
         authority expires ``authority_validity`` after it.
         """
-        now_mono = time.monotonic()
+        now_mono = self.seconds()
         cause = self._cause(now_mono)
         k = self.agv_ids.index(agv_id)
         motion = None
@@ -325,7 +331,7 @@ class SupervisorNode(ManagedNode):
                 motion = Motion(self.latest[agv_id][0].edge, self._separating_speed(agv_id))
             else:
                 try:
-                    out = self.controller.step(self.time_scale * (now_mono - self.t0), self.positions())
+                    out = self.controller.step(self.time_scale * self.now(), self.positions())
                 except ModeError as exc:
                     cause = (StopKind.MODE, str(exc))
                 except (ValueError, AssertionError) as exc:
@@ -433,7 +439,7 @@ class SupervisorNode(ManagedNode):
         self.get_logger().info(f"docked {ev.symbol} at t={ev.t:.3f}")
 
     def watchdog(self) -> None:
-        cause = self._cause(time.monotonic())
+        cause = self._cause(self.seconds())
         if cause is not None:
             self._set_stop(cause[1], cause[0])
         elif self._stop_kind in (StopKind.STALE, StopKind.WAITING, StopKind.INACTIVE):
@@ -476,7 +482,7 @@ class SupervisorNode(ManagedNode):
             st.level, st.message = DiagnosticStatus.WARN, self.stop_reason
         else:
             st.level, st.message = DiagnosticStatus.ERROR, f"protective stop: {self.stop_reason}"
-        now_mono = time.monotonic()
+        now_mono = self.seconds()
         values = {"mode": self.mode, "stops": self.stops, "events": len(self.events),
                   "scale": self.scale, "min_separation": self.min_separation,
                   "min_separation_seen": None if math.isinf(self.min_sep_seen) else self.min_sep_seen,

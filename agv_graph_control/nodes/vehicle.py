@@ -123,7 +123,7 @@ class VehicleNode(ManagedNode):
         self.stop_kind: VehicleStop | None = None  # why, while in a protective stop
         self.protective_stops = 0
         self._last_cmd = None
-        self._last_tick = time.monotonic()
+        self._last_tick = self.seconds()
         self._status_text = None
         self._status_counts = None
         self._status_time = 0.0
@@ -326,7 +326,7 @@ class VehicleNode(ManagedNode):
             self._counts_changed = True
             return
         self.accepted += 1
-        self._last_cmd = time.monotonic()
+        self._last_cmd = self.seconds()
         self._latency.append((self._last_cmd, self.clock() - authority.stamp))
 
     def on_displace(self, msg: JointState) -> None:
@@ -362,7 +362,7 @@ class VehicleNode(ManagedNode):
         self.publish_status()
 
     def tick(self) -> None:
-        mono = time.monotonic()
+        mono = self.seconds()
         dt = min(mono - self._last_tick, max(5.0 / self.rate_hz, MAX_TICK))
         self._last_tick = mono
         now = self.clock()
@@ -459,7 +459,7 @@ class VehicleNode(ManagedNode):
         The latency is measured from the stamp of the state a command answers
         (the supervisor copies it into the command's header) to its receipt here.
         """
-        now = time.monotonic()
+        now = self.seconds()
         recent = [(t, lat) for t, lat in self._latency if now - t <= window]
         if len(recent) < 2:
             return {"cmd_rate_hz": 0.0, "cmd_latency_ms_p50": None, "cmd_latency_ms_p99": None}
@@ -477,7 +477,7 @@ class VehicleNode(ManagedNode):
         d = self.status()
         key = json.dumps({k: d[k] for k in ("state", "reason")})
         counts = (d["refused"], d["not_covering"], d["last_refusal"])
-        now = time.monotonic()
+        now = self.seconds()
         if force or key != self._status_text or (counts != self._status_counts
                                                   and now - self._status_time >= 0.1):
             self._status_text, self._status_counts, self._status_time = key, counts, now
