@@ -14,8 +14,16 @@ and measures, over a window after a warm-up:
   command's publication, from the supervisor's diagnostics) and one transport
   hop (a state's stamp to its receipt by the probe).
 
-Usage: ``python benchmarks/bench_ros.py [--rates 50 200] [--window 10] [--json]``.
+Usage: ``python benchmarks/bench_ros.py [--rates 50 200] [--window 10] [--transports ...] [--json]``.
 Targets (issue 3): 200 Hz held within 1 %, p99 latency <= 2 ms on loopback.
+
+``--transports`` (issue 17) runs the same measurement, side by side, over several ways of
+carrying the messages: ``default`` (Fast DDS's builtin transports: shared memory between the
+processes of one host, UDP beside it), ``udp`` (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: UDP
+loopback only), ``shm`` (``FASTDDS_BUILTIN_TRANSPORTS=SHM``: shared memory only) and
+``composed`` (the two vehicles and the supervisor as nodes of one process, one executor: rclpy
+has no intra-process shortcut, so the messages still go through the middleware, within one
+participant).
 """
 
 from __future__ import annotations
@@ -42,8 +50,43 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(rate: float, warmup: float, window: float) -> dict:
-    """Run the system at ``rate`` Hz and return the measured figures."""
+#: --transports: the Fast DDS builtin transports each one sets (None: as it is).
+TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "composed": None}
+
+
+def composed_child(rate: float) -> int:
+    """The three nodes of `NODES` in this one process, spun by one executor (``--composed-child``)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.supervisor import SupervisorNode
+    from agv_graph_control.nodes.vehicle import VehicleNode
+
+    rclpy.init()
+    classes = {"vehicle": VehicleNode, "supervisor": SupervisorNode}
+    nodes = [classes[k](cli_args=["--ros-args", "-r", f"__node:={n}"],
+                        parameter_overrides=[Parameter(key, value=v) for key, v in {"rate_hz": float(rate),
+                                                                                   **p}.items()])
+             for k, n, p in NODES]
+    ex = SingleThreadedExecutor()
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.close()
+            n.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def measure(rate: float, warmup: float, window: float, transport: str = "default") -> dict:
+    """Run the system at ``rate`` Hz over ``transport`` (`TRANSPORTS`) and return the measured figures."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
@@ -52,9 +95,18 @@ def measure(rate: float, warmup: float, window: float) -> dict:
 
     from agv_graph_control.nodes.common import QOS
 
-    log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-")
+    log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-{transport}-")
+    saved = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
+    if TRANSPORTS[transport] is None:
+        os.environ.pop("FASTDDS_BUILTIN_TRANSPORTS", None)
+    else:
+        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
     group = ProcessGroup(log_dir)
-    procs = [(group.node(k, n, {"rate_hz": float(rate), **p}), n) for k, n, p in NODES]
+    if transport == "composed":
+        procs = [(group.start([sys.executable, os.path.abspath(__file__), "--composed-child", str(rate)],
+                              "composed"), "composed")]
+    else:
+        procs = [(group.node(k, n, {"rate_hz": float(rate), **p}), n) for k, n, p in NODES]
     ctx = rclpy.Context()
     rclpy.init(args=[], context=ctx)
     node = rclpy.create_node("bench_probe", context=ctx)
@@ -118,6 +170,11 @@ def measure(rate: float, warmup: float, window: float) -> dict:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         group.stop_all(timeout=10.0)
+        if saved is None:
+            os.environ.pop("FASTDDS_BUILTIN_TRANSPORTS", None)
+        else:
+            os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = saved
+
     def num(v):
         try:
             return float(v)
@@ -125,7 +182,7 @@ def measure(rate: float, warmup: float, window: float) -> dict:
             return None
 
     hop_ms = sorted(hop)
-    out = {"rate_hz": rate, "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
+    out = {"rate_hz": rate, "transport": transport, "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
            "supervisor_step_ms_p50": num(supervisor_diag.get("step_latency_ms_p50")),
            "supervisor_step_ms_p99": num(supervisor_diag.get("step_latency_ms_p99")),
            "state_hop_ms_p50": round(hop_ms[len(hop_ms) // 2], 4) if hop_ms else None,
@@ -147,8 +204,13 @@ def main(argv=None) -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0])
     ap.add_argument("--warmup", type=float, default=3.0)
     ap.add_argument("--window", type=float, default=10.0)
+    ap.add_argument("--transports", nargs="+", default=["default"], choices=sorted(TRANSPORTS),
+                    help="run each rate over each of these, side by side (default: default)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--composed-child", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.composed_child is not None:
+        return composed_child(args.composed_child)
     if args.window < 5.0 or args.warmup <= 0 or any(r <= 0 or r > 2000 for r in args.rates):
         print("--window >= 5 s (the vehicles' latency window), --warmup > 0, rates in (0, 2000]",
               file=sys.stderr)
@@ -162,13 +224,14 @@ def main(argv=None) -> int:
         if "ROS_DOMAIN_ID" not in os.environ:
             os.environ["ROS_DOMAIN_ID"] = str(stack.enter_context(domain_id()))
         for r in args.rates:
-            results.append(measure(r, args.warmup, args.window))
+            for tr in args.transports:
+                results.append(measure(r, args.warmup, args.window, tr))
     if args.json:
         print(json.dumps({"load_average_1min": load, "results": results}))
         return 0
     print(f"ROS system benchmark (loopback, {os.cpu_count()} cores, window {args.window:g} s)")
     print(f"load average before the run: {load:.2f} (1 min)")
-    print(f"{'rate':>6} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
+    print(f"{'rate':>6} {'transport':>9} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
           f"{'lat p50 ms':>10} {'lat p99 ms':>10}")
     for res in results:
         for i in "xy":
@@ -177,7 +240,7 @@ def main(argv=None) -> int:
             p50 = "-" if d["latency_ms_p50"] is None else f"{d['latency_ms_p50']:.3f}"
             p99 = "-" if d["latency_ms_p99"] is None else f"{d['latency_ms_p99']:.3f}"
             vc = "-" if d["cmd_hz_vehicle"] is None else f"{d['cmd_hz_vehicle']:.2f}"
-            print(f"{res['rate_hz']:6.0f} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
+            print(f"{res['rate_hz']:6.0f} {res['transport']:>9} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
                   f"{held:6.2f}% {vc:>11} {p50:>10} {p99:>10}")
         cpu = ", ".join(f"{n} {v:.1f}%" for n, v in res["cpu_percent"].items())
         print(f"{'':6} CPU (% of one core): {cpu}")
