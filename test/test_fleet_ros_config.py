@@ -43,6 +43,7 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "regions": 0}, {}, "fleet.regions: 0 regions: give 1 to 34"),
     ({"agvs": 8, "regions": "two"}, {}, "fleet.regions: give a number of regions"),
     ({"agvs": 8, "regions": [["dock0"], ["nowhere"]]}, {}, "'nowhere' is not a vertex"),
+    ({"agvs": 8, "vehicle_kind": "mqtt"}, {}, "fleet.vehicle_kind 'mqtt': give one of node, vda5050"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):
@@ -76,6 +77,32 @@ def test_plan_hosts_k_vehicles_per_process_and_writes_a_params_file_rcl_can_read
     assert data["traffic"]["ros__parameters"]["agv_ids"] == spec["ids"]
     one = plan(read_fleet_config(DEMO, {"vehicles_per_process": 1}), tmp_path / "one")[1]
     assert sum(1 for n, _ in one if n.startswith("vehicle_")) == len(spec["ids"])
+
+
+def test_a_vda5050_fleet_plans_no_vehicle_node_and_one_simulated_agv_each(tmp_path, monkeypatch):
+    """fleet.vehicle_kind vda5050: the traffic supervisor and the dispatcher as always, and instead of
+    the vehicle nodes one simulated VDA 5050 AGV per AGV, docked at its start, and one bridge with
+    the fleet's speed and deceleration (the broker is not started here)."""
+    from agv_graph_control.nodes import fleet_runner, runner
+
+    spec = read_fleet_config(DEMO, {"vehicle_kind": "vda5050", "vehicles_per_process": 1})
+    _, procs = plan(spec, tmp_path)
+    assert [n for n, _ in procs] == ["traffic", "dispatcher"]
+    seen = {}
+
+    def fake_start(agvs, graph, log_dir, pipe, bridge_params=None):
+        seen.update(agvs=agvs, graph=graph, bridge=bridge_params)
+        return None, []
+    monkeypatch.setattr(runner, "start_vda5050", fake_start)
+    fleet_runner.start_vda_fleet(spec, tmp_path, None)
+    assert [n for n, _, _ in seen["agvs"]] == [f"vda5050agv_{a}" for a in spec["ids"]]
+    assert all(k == "vda5050agv" for _, k, _ in seen["agvs"]) and seen["graph"] == "warehouse"
+    assert seen["bridge"] == {"max_speed": spec["fleet"]["max_speed"], "deceleration": spec["fleet"]["deceleration"]}
+    first = seen["agvs"][0][2]
+    from agv_graph_control.graph import load_graph
+
+    e = load_graph("warehouse").edges[first["initial_edge"]]
+    assert spec["starts"][0] == (e.tail if first["initial_position"] == 0.0 else e.head)
 
 
 class _Recorder:

@@ -52,7 +52,9 @@ FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettin
                       "deceleration", "dwell", "control_rate", "validity")},
                   "vehicle_rate": 20.0, "vehicles_per_process": 1,
                   "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
-                  "state_timeout": TrafficSettings.state_timeout, "regions": 1}
+                  "state_timeout": TrafficSettings.state_timeout, "regions": 1, "vehicle_kind": "node"}
+#: ``fleet.vehicle_kind``: vehicle nodes, or simulated VDA 5050 AGVs behind one bridge (docs/vda5050.md).
+VEHICLE_KINDS = ("node", "vda5050")
 ORDER_DEFAULTS = {"stream": DispatcherSettings.stream, "in_flight": DispatcherSettings.in_flight, "list": [],
                   "agv_timeout": DispatcherSettings.agv_timeout}
 RUN_DEFAULTS = {"duration": None}
@@ -117,10 +119,13 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     run = _section(data, "run", RUN_DEFAULTS, where)
     fleet.update({k: v for k, v in (overrides or {}).items() if v is not None})
     for k, v in fleet.items():
-        if k in ("graph", "method", "agvs", "regions"):
+        if k in ("graph", "method", "agvs", "regions", "vehicle_kind"):
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise FleetConfigError(f"{where}: fleet.{k} = {v!r}: give a non-negative number")
+    if fleet["vehicle_kind"] not in VEHICLE_KINDS:
+        raise FleetConfigError(f"{where}: fleet.vehicle_kind {fleet['vehicle_kind']!r}: give one of "
+                               f"{', '.join(VEHICLE_KINDS)} (vda5050: simulated VDA 5050 AGVs behind one bridge)")
     k = fleet["vehicles_per_process"]
     if int(k) != k or k < 1:
         raise FleetConfigError(f"{where}: vehicles_per_process {k!r}: give a whole number >= 1")

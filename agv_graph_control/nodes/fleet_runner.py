@@ -80,13 +80,27 @@ def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
     procs = [(n, node_command("traffic", n, params_file=params)) for n in traffic_names]
     procs.append(("dispatcher", node_command("dispatcher", "dispatcher", params_file=params)))
     k = int(f["vehicles_per_process"])
-    if k <= 1:
+    if f.get("vehicle_kind") == "vda5050":
+        pass  # no vehicle nodes: simulated VDA 5050 AGVs and their bridge (`start_vda_fleet`)
+    elif k <= 1:
         procs += [(n, node_command("vehicle", n, params_file=params)) for n in names]
     else:
         for j in range(0, len(names), k):
             group = names[j:j + k]
             procs.append((f"vehicles_{j // k}", vehicle_host_command(group, params)))
     return params, procs
+
+
+def start_vda_fleet(spec: dict, workdir: Path, parent_pipe: int | None):
+    """``fleet.vehicle_kind: vda5050``: a loopback broker, one simulated VDA 5050 AGV per AGV (docked at
+    its start station, the vehicle nodes' kinematics) and one bridge; ``(broker, processes)``."""
+    from agv_graph_control.nodes.runner import start_vda5050
+
+    f = spec["fleet"]
+    agvs = [(f"vda5050agv_{a}", "vda5050agv", vehicle_params(spec, a, s, Path(workdir)))
+            for a, s in zip(spec["ids"], spec["starts"])]
+    return start_vda5050(agvs, str(f["graph"]), Path(workdir), parent_pipe,
+                         bridge_params={"max_speed": float(f["max_speed"]), "deceleration": float(f["deceleration"])})
 
 
 def traffic_node_names(spec: dict) -> list[str]:
@@ -118,6 +132,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     children: list[NodeProcess] = []
     watch_read, watch_write = os.pipe()
     monitor = None
+    broker = None
     failure = None
     start = time.monotonic()
     snap = {}
@@ -127,6 +142,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         env = dict(os.environ, **{RUNNER_PID_ENV: str(os.getpid()), RUNNER_PIPE_ENV: str(watch_read)})
         for name, args in procs:
             children.append(NodeProcess(name, args, logs / f"{name}.log", env=env, pass_fds=(watch_read,)))
+        if spec["fleet"].get("vehicle_kind") == "vda5050":
+            broker, extra = start_vda_fleet(spec, logs, watch_read)
+            children += extra
         os.close(watch_read)
         watch_read = None
         submitted = False
@@ -160,6 +178,8 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         snap = monitor.snapshot()
     finally:
         stop_all(children, 10.0)
+        if broker is not None:
+            broker.stop()
         for fd in (watch_read, watch_write):
             if fd is not None:
                 os.close(fd)

@@ -81,9 +81,10 @@ class Child(NodeProcess):
                          pass_fds=() if parent_pipe is None else (parent_pipe,))
 
 
-def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None):
+def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None, bridge_params=None):
     """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node.
 
+    ``bridge_params``, optional: more parameters of the bridge (e.g. the fleet's ``max_speed``).
     Returns ``(broker, processes)``; the processes end with the runner like its other children.
     """
     from agv_graph_control.process_client import node_command
@@ -113,7 +114,8 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
         proc.kind = "vda5050agv"
         procs.append(proc)
     bridge = NodeProcess("vda5050_bridge", node_command("vda5050_bridge", "vda5050_bridge", params={
-        "agv_ids": ids, "broker_port": broker.port, "graph": graph}), log_dir / "vda5050_bridge.log",
+        "agv_ids": ids, "broker_port": broker.port, "graph": graph, **(bridge_params or {})}),
+        log_dir / "vda5050_bridge.log",
         env=env, **extra)
     bridge.kind = "vda5050_bridge"
     return broker, procs + [bridge]
