@@ -25,6 +25,7 @@ writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.pla
       vehicle_rate: 20.0
       vehicles_per_process: 4
       regions: 1              # traffic supervisors, one per region (or a list of vertex-name lists)
+      vehicle_kind: node      # vda5050: simulated VDA 5050 AGVs behind one bridge (docs/vda5050.md)
     orders:
       stream: random:1        # generated orders ('' for none)
       in_flight: 8            # generated orders kept queued or active
