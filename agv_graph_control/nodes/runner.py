@@ -78,9 +78,10 @@ class Child(NodeProcess):
         super().__init__(name, args, log_dir / f"{name}.log", env=env, **popen)
 
 
-def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None):
+def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None, bridge_params=None):
     """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node.
 
+    ``bridge_params``, optional: more parameters of the bridge (e.g. the fleet's ``max_speed``).
     Returns ``(broker, processes)``; the processes end with the runner like its other children.
     """
     from agv_graph_control.process_client import node_command
@@ -106,7 +107,8 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
         proc.kind = "vda5050agv"
         procs.append(proc)
     bridge = NodeProcess("vda5050_bridge", node_command("vda5050_bridge", "vda5050_bridge", params={
-        "agv_ids": ids, "broker_port": broker.port, "graph": graph}), log_dir / "vda5050_bridge.log",
+        "agv_ids": ids, "broker_port": broker.port, "graph": graph, **(bridge_params or {})}),
+        log_dir / "vda5050_bridge.log",
         env=env, **extra)
     bridge.kind = "vda5050_bridge"
     return broker, procs + [bridge]
@@ -210,10 +212,13 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                               f"symbol={cs.get('symbol') or '-'}  events={snap['events']}  "
                               f"stop={cs.get('stop') or 'none'}\n")
                 out.flush()
+        ended = time.monotonic()
         snap = node.snapshot()
         events = [e.get("symbol") for e in node.events]
     finally:
-        stop_children(children)
+        # The clock last: on simulated time the others need it to brake to rest before they exit.
+        stop_children([c for c in children if getattr(c, "kind", "") != "clock"])
+        stop_children([c for c in children if getattr(c, "kind", "") == "clock"])
         if broker is not None:
             broker.stop()
         for fd in (watch_read, watch_write):
@@ -223,8 +228,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         if recorder is not None:
             recorder.close()
         restore_signals(old)
-    end = time.monotonic()
-    elapsed = end - (up if up is not None else start)
+    elapsed = ended - (up if up is not None else start)
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
     kept = bool(log_dir) or violated or failure is not None
