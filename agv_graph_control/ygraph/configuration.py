@@ -84,8 +84,10 @@ def normalize(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
     ix, a, iy, b : ndarray
         Broadcast arrays with ``ix = 0`` exactly where ``a = 0``.
     """
-    ix, a, iy, b = np.broadcast_arrays(np.asarray(ix, dtype=np.int64), np.asarray(a, dtype=float),
-                                       np.asarray(iy, dtype=np.int64), np.asarray(b, dtype=float))
+    ix, a, iy, b = (np.asarray(ix, dtype=np.int64), np.asarray(a, dtype=float),
+                    np.asarray(iy, dtype=np.int64), np.asarray(b, dtype=float))
+    if not ix.shape == a.shape == iy.shape == b.shape:  # (the simulator's calls: one shape, no copy)
+        ix, a, iy, b = np.broadcast_arrays(ix, a, iy, b)
     a = np.where(a < tol, 0.0, a)
     b = np.where(b < tol, 0.0, b)
     ix = np.where(a == 0.0, 0, ix)
