@@ -12,6 +12,18 @@ from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate
 from agv_graph_control.ygraph.homeomorphism import F_inverse
 
+# Simulated durations: what each test's checks need (measured; the runs are deterministic), plus a margin.
+#: The two dwell runs show the word twice by t = 30.6 (dwell 0.5) and 35.1 (dwell 2.0, whose last
+#: dwell ends at 37.1): the last two dwells and both laps are inside 42.
+DWELL_DURATION = 42.0
+#: After the change at t = 40 the four runs have spelled the new word twice (period 21.5) by
+#: 40.1 to 40.9 time units (the first new lap ends by 19.4).
+CHANGE_DURATION = 46.0
+#: After the displacement at t = 50 the word is spelled twice again 40.3 time units later.
+RECOVERY_DURATION = 46.0
+#: Three dwells (t = 7.5, 15.0, 22.1 to 22.6) and the chords between both letters, both ways.
+LYAPUNOV_DURATION = 23.0
+
 
 def first_full_lap_time(events, word, after):
     """End time of the first complete lap of ``word`` (any rotation) among events after ``after``."""
@@ -57,7 +69,7 @@ def test_dwell_is_held_and_adds_to_the_period():
     periods = {}
     for dwell in (0.5, 2.0):
         fld = PatternField("(x1y2)(x2y1)", dwell=dwell)
-        res = simulate(fld, [1], [0.5], [2], [0.3], 70.0, max_step=0.02, record=True)
+        res = simulate(fld, [1], [0.5], [2], [0.3], DWELL_DURATION, max_step=0.02, record=True)
         cycle, periods[dwell] = observed_cycle(res.events[0])
         assert same_cycle(cycle, fld.word)
         tr = res.trajectory[0]
@@ -84,7 +96,7 @@ def test_word_change_at_run_time_without_stop_or_collision():
     first = simulate(fld, ix, a, iy, b, 40.0, max_step=0.02)
     assert not first.collided.any()
     fld.set_word("(x1y2)(x3)(x2y1)(y3)")
-    second = simulate(fld, first.ix, first.a, first.iy, first.b, 60.0, max_step=0.02, t0=40.0)
+    second = simulate(fld, first.ix, first.a, first.iy, first.b, CHANGE_DURATION, max_step=0.02, t0=40.0)
     assert not second.collided.any() and second.min_separation.min() > 0.05
     for run in range(4):
         cycle, _ = observed_cycle(second.events[run])
@@ -113,7 +125,7 @@ def test_perturbation_is_rejected():
     ix, a, iy, b = res.ix.copy(), res.a.copy(), res.iy.copy(), res.b.copy()
     ix[:] = iy
     a[:] = 0.5 * b
-    again = simulate(fld, ix, a, iy, b, 60.0, max_step=0.02, mode=res.mode, t0=50.0)
+    again = simulate(fld, ix, a, iy, b, RECOVERY_DURATION, max_step=0.02, mode=res.mode, t0=50.0)
     assert not again.collided.any() and again.min_separation.min() > 0.0
     done = first_full_lap_time(again.events[0], fld.word, 50.0)
     assert done is not None and done - 50.0 < 2.0 * period
@@ -149,7 +161,7 @@ def test_live_interface_observe_velocity_status():
 @pytest.mark.slow
 def test_lyapunov_is_monotone_along_chords_and_nan_when_docked():
     c = ChordController("(x1)(y1)")
-    res = simulate(c, [3], [0.7], [1], [0.2], 30.0, max_step=0.02, record=True)
+    res = simulate(c, [3], [0.7], [1], [0.2], LYAPUNOV_DURATION, max_step=0.02, record=True)
     tr = res.trajectory[0]
     m = tr[:, 5].astype(np.int64)
     phase, letter, _ = decode_mode(m)
