@@ -83,7 +83,9 @@ def test_retimed_lap_is_the_larger_travel():
 
 @pytest.mark.slow
 def test_pattern_lap_is_measured_and_not_below_the_bound():
-    res = pattern_period("(x1)(x3y2)", 0.5)
+    # 40 time units: the 7 dockings pattern_period needs (3 laps) come by 32.6 (measured; the default
+    # duration, 68, simulates 3 more laps).
+    res = pattern_period("(x1)(x3y2)", 0.5, duration=40.0)
     assert res.realized and res.min_separation > 0.1
     # T* = 5 here; the field docks within its docking tolerance 1e-3, so it may save up to
     # a few thousandths on each docking, never more.

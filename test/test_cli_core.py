@@ -87,9 +87,10 @@ def test_simulate_circulating_human_and_errors(capsys):
 @pytest.mark.slow
 def test_simulate_pattern_time_tuned(capsys):
     code, out, _ = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
-                       "--starts", "4", "--duration", "40", "--json")
+                       "--starts", "4", "--duration", "25", "--json")
     rep = json.loads(out)
     assert code == 0 and rep["matches_word"] and rep["collisions"] == 0 and rep["tuning"] == "time_optimal"
+    assert rep["runs_without_cycle"] == 0  # all four starts on the lap (measured: by 18 time units)
     assert rep["period"] == pytest.approx(5.2, abs=1e-6)  # T* = 5.2 at full speed (no margin since issue 13)
     code, out, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
                          "--separation", "0.11", "--starts", "1")
