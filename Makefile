@@ -11,6 +11,8 @@ PYTEST_ARGS ?= -q --timeout=300
 # Test processes (pytest-xdist): one per core of the 2-core CI machine. Every ROS test has its own
 # ROS_DOMAIN_ID per worker session, so workers never see each other's nodes. PYTEST_WORKERS=0: one process.
 PYTEST_WORKERS ?= 2
+# worksteal: an idle worker takes half of the other's queue (test/conftest.py puts the long tests first).
+PYTEST_DIST ?= worksteal
 TESTS ?= test/ examples/
 # The quick tier: no ROS processes, no long CPU-bound test (markers: setup.cfg, docs/testing.md).
 FAST_MARKERS ?= not ros and not slow
@@ -53,7 +55,7 @@ broker:
 	    else echo "note: no mosquitto (apt-get install -y mosquitto as root): the VDA 5050 broker tests will skip"; fi; }
 
 test: venv broker
-	$(VPY) -m pytest $(PYTEST_ARGS) -n $(PYTEST_WORKERS) $(TESTS); rc=$$?; \
+	$(VPY) -m pytest $(PYTEST_ARGS) -n $(PYTEST_WORKERS) $$(test "$(PYTEST_WORKERS)" = 0 || echo --dist $(PYTEST_DIST)) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The edit loop: the pure core only (docs/testing.md has the measured time).

@@ -25,10 +25,23 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROS_FIXTURES = {"ros_env", "ros_probe", "processes", "agv_system"}
 
 
-def pytest_collection_modifyitems(items):
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """pytest-xdist (controller): tell each worker the --dist mode (a worker's own option says "no")."""
+    node.workerinput["agv_dist"] = node.config.getoption("dist")
+
+
+def pytest_collection_modifyitems(config, items):
     for item in items:
         if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.ros)
+    if getattr(config, "workerinput", {}).get("agv_dist") == "worksteal":
+        # `make test`: the long tests first (ROS, then the slow CPU-bound ones), each group in
+        # collection order. The first worker starts on them while the second runs the quick tests,
+        # then steals from the end of the first one's queue: no long test is left for the end, and
+        # two ROS systems seldom run at once. Only with worksteal: xdist's default (load) hands
+        # each worker a fixed first block, and would leave every ROS test to one worker.
+        items.sort(key=lambda item: 0 if item.get_closest_marker("ros") else 1 if item.get_closest_marker("slow") else 2)
 
 
 def _have_rclpy() -> bool:
