@@ -64,7 +64,8 @@ def test_bump_profile_values_and_overlap_check():
 def test_plain_tuned_cycle_docks_a_single_dock_word(word):
     fld = word_cycle(word, omega=0.5)
     ix, a, iy, b = random_starts(3, 2)
-    res = simulate(fld, ix, a, iy, b, 45.0, max_step=0.02)
+    # 34 time units: every start has docked the word twice at its lap 4 pi by 28.1 (measured).
+    res = simulate(fld, ix, a, iy, b, 34.0, max_step=0.02)
     assert not res.collided.any()
     assert (res.a <= 1.0).all() and (res.b <= 1.0).all()
     for ev in res.events:
