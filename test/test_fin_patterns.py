@@ -151,7 +151,8 @@ def test_time_optimal_tuning_tracks_the_optimal_lap():
     assert f.tuned and f.mesh == 40 and f.period == pytest.approx(6.05, abs=1e-9)
     assert f.min_separation >= 0.1 - 1e-12
     ix, a, iy, b = random_starts(4, 8)
-    r = simulate(f, ix, a, iy, b, duration=40.0, max_step=0.05)
+    # 28 time units: the four starts are on the lap by 20.7 (measured), one lap and a margin after.
+    r = simulate(f, ix, a, iy, b, duration=28.0, max_step=0.05)
     assert not r.collided.any() and int(np.sum(r.lyapunov_increases)) == 0
     for ev in r.events:
         cycle, period = last_lap(debounce_events(ev))
