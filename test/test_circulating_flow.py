@@ -57,7 +57,9 @@ def test_batch_agrees_with_closed_form():
 @pytest.fixture(scope="module")
 def long_batch():
     ix, a, iy, b = random_starts(300, seed=3)
-    return (ix, a, iy, b), simulate(FLOW, ix, a, iy, b, 80.0)
+    # 46 time units: every one of the 300 starts has docked the twelve symbols in the figure order
+    # twice, at the lap 12, by 32.9 (measured; median 29.3), one lap and a margin after.
+    return (ix, a, iy, b), simulate(FLOW, ix, a, iy, b, 46.0)
 
 
 @pytest.mark.slow
