@@ -24,6 +24,8 @@ CHORD_LAP_SHORTER = 0.15
 #: x0.988 to x1.107 at load 4-15, docs/testing.md); the bound catches lost time or stops, not
 #: the last percent, which `benchmarks/ros_periods.py` measures on a quiet machine.
 CHORD_LAP_LONGER = 1.5
+#: Deadline of the time-tuned run (s): 3 laps of 5.2 s take about 16 s once the nodes run.
+TUNED_DURATION = 60.0
 
 
 def test_params_file_is_a_runner_config():
@@ -55,7 +57,8 @@ def test_ros_period_matches_simulation(ros_env):
     dwell (a pair's departure commands taken 80 ms apart left one AGV docked alone).
     """
     word, dwell = "(x1)(x1y2)", 0.5
-    ros = measure_ros_period(word, dwell=dwell, duration=75.0, time_scale=1.0, rate_hz=200.0, until_laps=4,
+    # Ends at 3 back-to-back spellings (the 2 laps whose mean is compared), the count asserted below.
+    ros = measure_ros_period(word, dwell=dwell, duration=75.0, time_scale=1.0, rate_hz=200.0, until_laps=3,
                              authority_horizon=None)
     assert ros.safety_ok, ros
     assert ros.matches and ros.settled >= 3, ros
@@ -73,14 +76,16 @@ def test_ros_period_matches_simulation(ros_env):
 def test_time_tuned_pattern_over_ros_keeps_its_simulated_period(ros_env):
     """Tuning time_optimal over ROS at 200 Hz under authorities: the word settles into its simulated lap."""
     word, dwell, delta = "(x1)(y1)", 0.5, 0.1
-    ros = measure_ros_period(word, dwell=dwell, duration=90.0, rate_hz=200.0, min_separation=0.05,
-                             extra={"tuning": "time_optimal", "pattern_separation": delta}, until_laps=4)
+    # Ends at the 3 spellings asserted below (a lap of 5.2 s: about 16 s plus the start); a run that
+    # lost the tuned lap used to take the whole 90 s to xfail.
+    ros = measure_ros_period(word, dwell=dwell, duration=TUNED_DURATION, rate_hz=200.0, min_separation=0.05,
+                             extra={"tuning": "time_optimal", "pattern_separation": delta}, until_laps=3)
     assert ros.safety_ok, ros
     assert ros.summary["min_separation"] >= 0.05
     if not (ros.matches and ros.laps >= 3):
         # Measured (issue 13, open): under two busy loops the word was spelled 1 or 2 times in
         # 90 s once the lap was lost to the chords (safety held, asserted above).
-        pytest.xfail(f"the time-tuned word did not settle within 90 s on this machine: {ros}")
+        pytest.xfail(f"the time-tuned word did not settle within {TUNED_DURATION:g} s on this machine: {ros}")
     f = PatternField(word, dwell=dwell, tuning="time_optimal", separation=delta)
     res = simulate(f, 1, 0.3, 2, 0.4, 60.0)
     cycle, sim_period = last_lap(debounce_events(res.events[0]))
