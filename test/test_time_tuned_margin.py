@@ -64,7 +64,9 @@ def test_lyapunov_never_rises_from_anywhere_at_the_default_step(word):
     from agv_graph_control.sim.batch import random_starts
 
     starts = random_starts(4, seed=11)
-    res = simulate(fld, *starts, 30.0)
+    # 20 time units: every start is on the lap (twice, at its period, tracking) by 13.1 (measured,
+    # all three words): the chords, the capture and the tracking all come before.
+    res = simulate(fld, *starts, 20.0)
     assert not res.collided.any()
     # chords (Psi >= 0) -> capture (V - 2) -> tracking (V - 4): one function, never rising
     assert np.all(res.lyapunov_increases == 0), res.lyapunov_increases
