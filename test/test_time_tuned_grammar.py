@@ -29,7 +29,9 @@ WORDS = [
 def test_grammar_words_safe_and_realized(word):
     fld = TimeTunedField(word, 0.5, 0.1)
     starts = random_starts(3, 4)
-    duration = 25.0 + 2.5 * (fld.period or 10.0)
+    # Every start of every word is tracking its lap (twice, at its period) by 4.8 to 23.7 time units
+    # (measured; periods 1.0 to 10.5): 10 + 2 periods leaves at least 6.4 (was 25 + 2.5 periods).
+    duration = 10.0 + 2.0 * (fld.period or 10.0)
     res = simulate(fld, *starts, duration, max_step=0.02)
     assert not res.collided.any()
     assert res.min_separation.min() > 0.05
