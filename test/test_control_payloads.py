@@ -219,7 +219,7 @@ def test_the_supervisor_diagnostics_match_the_schema():
     now = time.monotonic()
     node = types.SimpleNamespace(
         mode="pattern", stops=1, events=[1, 2], scale=0.5, min_separation=0.05, min_sep_seen=float("inf"),
-        steps=10, _step_latency=collections.deque(), clock=lambda: 2.0, refused_states=0, last_goal_error=None,
+        steps=10, _step_latency=collections.deque(), clock=lambda: 2.0, seconds=time.monotonic, refused_states=0, last_goal_error=None,
         goal_pub=None, accepted_goal=None, goal_refusals=0, last_refusal=None,
         latest={"x": (StampedState("x", "e1", 0.5, 0.0, 1.5), 0.0, None, now), "y": None})
     node.step_latency_ms = sup.step_latency_ms.__get__(node)

@@ -23,7 +23,7 @@ def test_protective_or_waiting(kind, reason, protective):
 
 
 def test_values_are_the_published_kinds():
-    assert {k.value for k in StopKind if k.waiting} == {"waiting", "waiting for goal"}
+    assert {k.value for k in StopKind if k.waiting} == {"waiting", "waiting for goal", "inactive"}
     assert StopKind("stale") is StopKind.STALE and StopKind.STALE == "stale"
 
 
@@ -31,6 +31,6 @@ def test_vehicle_states_and_stops_are_the_published_strings():
     from agv_graph_control.control.stops import VehicleState, VehicleStop
 
     # The vehicle status JSON carries these values: they stay stable.
-    assert [s.value for s in VehicleState] == ["waiting", "moving", "protective_stop"]
+    assert [s.value for s in VehicleState] == ["waiting", "moving", "protective_stop", "inactive"]
     assert [k.value for k in VehicleStop] == ["peer", "command timeout", "authority expired", "halt"]
     assert VehicleStop("peer") is VehicleStop.PEER and VehicleState.PROTECTIVE_STOP == "protective_stop"
