@@ -190,14 +190,22 @@ def test_waits_long(agv_system):
 '''
 
 
+#: Start Python (the arguments after ``-c`` this) with SIGINT at its default disposition.
+SIGINT_DEFAULT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                  "os.execv(sys.executable, [sys.executable] + sys.argv[1:])")
+
+
 @pytest.mark.ros
 def test_ctrl_c_of_a_users_test_run_ends_every_process(tmp_path):
     user = tmp_path / "usertest"
     user.mkdir()
     (user / "test_interrupted.py").write_text(INTERRUPTED_TEST)
     pids_file = tmp_path / "pids"
-    p = NodeProcess("user_pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                                    "test_interrupted.py"], tmp_path / "pytest.log",
+    # As from a terminal: SIGINT at its default. A shell without job control starts background
+    # jobs with SIGINT ignored, and the ignore is inherited down to this pytest, which would then
+    # never see the Ctrl-C (its stack, dumped after 120 s, still in the test's wait).
+    p = NodeProcess("user_pytest", [sys.executable, "-c", SIGINT_DEFAULT, "-m", "pytest", "-q", "-p",
+                                    "no:cacheprovider", "test_interrupted.py"], tmp_path / "pytest.log",
                     env=dict(os.environ, PIDS_FILE=str(pids_file)), cwd=user)
     try:
         wait_until(lambda: pids_file.exists() and pids_file.read_text().endswith("\n"), 120,
