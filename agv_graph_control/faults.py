@@ -446,6 +446,19 @@ def _provenance(mode: str, samples: list) -> str:
     return f"| {mode} | {len(samples)} | {span} | {', '.join(commits)} |"
 
 
+#: Heading of the hand-written part of docs/reliability.md, which a rewrite keeps.
+NOTES_HEADING = "## Notes on this measurement"
+
+
+def keep_notes(new_report: str, old_text: str) -> str:
+    """``new_report`` followed by the hand-written notes of ``old_text`` (from `NOTES_HEADING` to
+    the end), so that ``make faults`` rewrites the measured part only."""
+    at = old_text.find(NOTES_HEADING)
+    if at < 0:
+        return new_report
+    return new_report.rstrip("\n") + "\n\n" + old_text[at:]
+
+
 def report_markdown(rows, modes, command: str, mode_text: dict | None = None,
                     warmup: float = 2.0, window: float = 12.0) -> str:
     """docs/reliability.md: how the campaign runs, and its table (``rows``: cells of `aggregate`

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from agv_graph_control.faults import (FAULTS, FaultError, FaultyLink, LinkFault, aggregate, markdown_table,
-                                      report_markdown,
+                                      keep_notes, report_markdown,
                                       run_metrics, select, throughput_loss, true_separations,
                                       violation_episodes)
 from agv_graph_control.graph import load_graph
@@ -121,3 +121,10 @@ def test_the_report_has_one_line_per_cell():
                           {"pattern": ("two AGVs", "docking events")})
     assert "Total violations: **0**" in doc and "commit(s) abc1234" in doc
     assert "| pattern | two AGVs | docking events |" in doc
+
+
+def test_a_rewritten_report_keeps_the_hand_written_notes():
+    old = "# Reliability\n\n| old table |\n\n## Notes on this measurement\n\n- written by hand\n"
+    new = keep_notes("# Reliability\n\n| new table |\n", old)
+    assert new == "# Reliability\n\n| new table |\n\n## Notes on this measurement\n\n- written by hand\n"
+    assert keep_notes("# only measured\n", "# no notes here\n") == "# only measured\n"

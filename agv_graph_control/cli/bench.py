@@ -240,8 +240,10 @@ def run_faults(args) -> int:
         return 130
     mine = [r for r in rows if r["mode"] in modes and r["fault"] in {f.name for f in faults}]
     if args.doc:
-        Path(args.doc).write_text(fm.report_markdown(rows, list(fc.MODES), "make faults", fc.MODE_TEXT,
-                                                     fc.WARMUP, fc.WINDOW), encoding="utf-8")
+        doc = Path(args.doc)
+        old = doc.read_text(encoding="utf-8") if doc.exists() else ""
+        doc.write_text(fm.keep_notes(fm.report_markdown(rows, list(fc.MODES), "make faults", fc.MODE_TEXT,
+                                                        fc.WARMUP, fc.WINDOW), old), encoding="utf-8")
         log(f"wrote {args.doc}")
     if args.json:
         print(json.dumps(mine))
