@@ -138,9 +138,12 @@ class BlockingZoneController(ConfigurationField):
         return None
 
     # --------------------------------------------------------------- observe
-    def observe(self, t, ix, a, iy, b) -> None:
-        """Update the phase, the reservations and the plan from the configuration at time t."""
-        ix, a, iy, b = (np.asarray(z).reshape(()) for z in normalize(ix, a, iy, b))
+    def observe(self, t, ix, a, iy, b, *, normalized: bool = False) -> None:
+        """Update the phase, the reservations and the plan from the configuration at time t
+        (``normalized``: already normalized, as a live controller's step does once)."""
+        if not normalized:
+            ix, a, iy, b = normalize(ix, a, iy, b)
+        ix, a, iy, b = (np.asarray(z).reshape(()) for z in (ix, a, iy, b))
         pos = [(int(ix), float(a)), (int(iy), float(b))]
         self._pos = pos
         sym = self._symbol_at(pos)
@@ -309,7 +312,9 @@ class BlockingZoneController(ConfigurationField):
         supervisor asks, to continue a motion past the vertex), the AGV leaves on its
         route's next edge if its stop point lies beyond v0.
         """
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._evaluate_normalized(*normalize(ix, a, iy, b), side, mode)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode) -> FieldValue:
         da, db = np.zeros(a.shape), np.zeros(a.shape)
         ex, ey = np.zeros(a.shape, dtype=np.int64), np.zeros(a.shape, dtype=np.int64)
         if self.routes[0] is None:
@@ -333,6 +338,9 @@ class BlockingZoneController(ConfigurationField):
                 ev[at_v0] = route.legs[1][0] if beyond else 0
         return FieldValue(da, db, ex, ey)
 
-    def velocity(self, ix, a, iy, b, side=None, mode=None) -> FieldValue:
-        """Velocities of the live system (after :meth:`observe`)."""
+    def velocity(self, ix, a, iy, b, side=None, mode=None, *, normalized: bool = False) -> FieldValue:
+        """Velocities of the live system (after :meth:`observe`; ``normalized`` as there)."""
+        if normalized:
+            return self._evaluate_normalized(np.asarray(ix), np.asarray(a, float), np.asarray(iy),
+                                             np.asarray(b, float), None, None)
         return self.evaluate(ix, a, iy, b, None, None)

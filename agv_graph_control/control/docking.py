@@ -62,8 +62,9 @@ def segment_enters_box(p0, p1, lo: float, hi: float = 1.0) -> float | None:
 @lru_cache(maxsize=None)
 def _cell_symbols(ix: int, iy: int) -> tuple[int, int, int]:
     """(x i y j, x i alone, y j alone) for the cell D_ij."""
-    return (int(docked_symbol(ix, 1.0, iy, 1.0)), int(docked_symbol(ix, 1.0, iy, 0.5)),
-            int(docked_symbol(ix, 0.5, iy, 1.0)))
+    # (normalized by construction: both AGVs on edges, away from v0)
+    return (int(docked_symbol(ix, 1.0, iy, 1.0, normalized=True)), int(docked_symbol(ix, 1.0, iy, 0.5, normalized=True)),
+            int(docked_symbol(ix, 0.5, iy, 1.0, normalized=True)))
 
 
 class DockingDetector:
@@ -111,10 +112,14 @@ class DockingDetector:
             events.append(ev)
             self.reported = ev.index
 
-    def update(self, t: float, ix: int, a: float, iy: int, b: float) -> list[DockingEvent]:
-        """Feed one sample; return the symbols entered since the previous one, in order."""
+    def update(self, t: float, ix: int, a: float, iy: int, b: float, *,
+               normalized: bool = False) -> list[DockingEvent]:
+        """Feed one sample; return the symbols entered since the previous one, in order.
+
+        ``normalized``: the sample is already normalized (a live controller's, once per step).
+        """
         events = []
-        k = int(docked_symbol(ix, a, iy, b, self.tol))
+        k = int(docked_symbol(ix, a, iy, b, self.tol, normalized=normalized))
         prev = self._prev
         if prev is not None:
             t0, ix0, a0, iy0, b0, k0 = prev

@@ -62,19 +62,27 @@ class YFieldController(Controller):
         self.index = _y_indices(graph)
         self.detector = DockingDetector(dock_tol, monotone_radius, min_hold)
 
-    def configuration(self, positions):
-        """(ix, a, iy, b) of two positions, with index 0 at v0 (scalar `normalize`)."""
-        from agv_graph_control.ygraph.configuration import VERTEX_TOL
+    def normalized(self, positions) -> tuple:
+        """(ix, a, iy, b) of two positions as `normalize`-d 0-d arrays (index 0 at v0).
+
+        The one normalization of a control step: `step` passes these (and configurations built
+        from them) down with ``normalized=True``, so no function below normalizes again.
+        """
+        from agv_graph_control.ygraph.configuration import VERTEX_TOL, normalize
 
         (ex, dx), (ey, dy) = positions
         a, b = float(dx), float(dy)
-        ix = 0 if a < VERTEX_TOL else self.index[ex]
-        iy = 0 if b < VERTEX_TOL else self.index[ey]
-        return ix, (0.0 if ix == 0 else a), iy, (0.0 if iy == 0 else b)
+        return normalize(0 if a < VERTEX_TOL else self.index[ex], a, 0 if b < VERTEX_TOL else self.index[ey], b)
+
+    def configuration(self, positions):
+        """(ix, a, iy, b) of two positions, with index 0 at v0, as Python scalars."""
+        ix, a, iy, b = self.normalized(positions)
+        return int(ix), float(a), int(iy), float(b)
 
     def step(self, t, positions) -> ControlOutput:
-        ix, a, iy, b = self.configuration(positions)
-        self.field.observe(t, ix, a, iy, b)
+        cfg = self.normalized(positions)
+        ix, a, iy, b = int(cfg[0]), float(cfg[1]), int(cfg[2]), float(cfg[3])
+        self.field.observe(t, *cfg, normalized=True)
         # One vectorized call: the configuration, then x moved to v0, then y moved to v0,
         # which give the edge (and speed) to continue on after reaching v0.
         cix = np.array([ix, 0, ix])
@@ -85,13 +93,13 @@ class YFieldController(Controller):
         mode = None if held is None else np.broadcast_to(held, (3,))
         if ix == 0 and iy == 0:
             raise ModeError("collision: both AGVs are at v0")
-        v = self.field.velocity(cix, ca, ciy, cb, mode=mode)
+        v = self.field.velocity(cix, ca, ciy, cb, mode=mode, normalized=True)
         mx = self._motion(positions[0][0], ix, v.da[0], v.exit_x[0], v.da[1], v.exit_x[1],
                           lookahead=iy != 0)
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
                           lookahead=ix != 0)
-        events = self.detector.update(t, ix, a, iy, b)
-        return ControlOutput([mx, my], events, self._separation(ix, a, iy, b),
+        events = self.detector.update(t, ix, a, iy, b, normalized=True)
+        return ControlOutput([mx, my], events, self._separation(ix, a, iy, b, normalized=True),
                              self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
 
     @staticmethod
@@ -112,10 +120,10 @@ class YFieldController(Controller):
         return float(da + db)
 
     @staticmethod
-    def _separation(ix, a, iy, b) -> float:
+    def _separation(ix, a, iy, b, normalized: bool = False) -> float:
         from agv_graph_control.ygraph.configuration import separation
 
-        return float(separation(ix, a, iy, b))
+        return float(separation(ix, a, iy, b, normalized=normalized))
 
     def separation(self, positions) -> float:
         return self._separation(*self.configuration(positions))

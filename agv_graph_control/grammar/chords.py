@@ -316,10 +316,12 @@ class ChordController(ConfigurationField):
     # -- ConfigurationField -----------------------------------------------------------------------
     def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
                  mode: ArrayLike) -> FieldValue:
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._evaluate_normalized(*normalize(ix, a, iy, b), side, mode)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode):
         mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
         fin = is_fin(ix, iy)
-        R, theta = F_inverse(ix, a, iy, b)
+        R, theta = F_inverse(ix, a, iy, b, normalized=True)
         ok = np.isfinite(R)
         R0, th0 = np.where(ok, R, 0.5), np.where(ok, theta, 0.0)
         phase, letter = self._effective(th0, mode)
@@ -327,9 +329,9 @@ class ChordController(ConfigurationField):
         side = state_side(a, b, SIGMA[ix, iy], thetadot, ix, iy)
         rdot, thetadot = self.disc_field(R0, th0, phase, letter, thetadot)
         da, db, ex, ey = push_forward(ix, a, iy, b, np.where(ok, rdot, 0.0), np.where(ok, thetadot, 0.0),
-                                      side=side)
+                                      side=side, normalized=True)
         if np.any(fin):
-            v = self._fins.evaluate(ix, a, iy, b, side, np.zeros_like(mode))
+            v = self._fins._evaluate_normalized(ix, a, iy, b, side, np.zeros_like(mode))
             da, db = np.where(fin, v.da, da), np.where(fin, v.db, db)
             ex, ey = np.where(fin, v.exit_x, ex), np.where(fin, v.exit_y, ey)
         return FieldValue(da, db, ex, ey)
@@ -422,29 +424,33 @@ class ChordController(ConfigurationField):
         A pair that starts docked at that letter starts its dwell at the first
         :meth:`update_mode` (which knows the time).
         """
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._initial_mode_normalized(*normalize(ix, a, iy, b))
+
+    def _initial_mode_normalized(self, ix, a, iy, b):
         mode = encode_mode(np.full(a.shape, PHASE_ENTRY), np.zeros(a.shape, np.int64))
-        phase, letter, _ = decode_mode(self.update_mode(0.0, mode, ix, a, iy, b))
+        phase, letter, _ = decode_mode(self._update_mode_normalized(0.0, mode, ix, a, iy, b))
         return encode_mode(np.where(phase == PHASE_DWELL, PHASE_TRAVEL, phase), letter)
 
     def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
                     b: ArrayLike) -> np.ndarray:
         """The latched switching law (module docstring); ``t`` is the time of the observation."""
+        return self._update_mode_normalized(t, mode, *normalize(ix, a, iy, b))
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b):
         p = self.params
-        ix, a, iy, b = normalize(ix, a, iy, b)
         mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
         t = np.broadcast_to(np.asarray(t, float), a.shape)
         phase, letter, t0 = decode_mode(mode)
         letter = np.clip(letter, 0, self.letters.size - 1)
         fin = is_fin(ix, iy)
-        R, theta = F_inverse(ix, a, iy, b)
+        R, theta = F_inverse(ix, a, iy, b, normalized=True)
         R = np.where(np.isfinite(R), R, 1.0)
         th0 = np.where(np.isfinite(theta), theta, 0.0)
         phase = np.where(fin, PHASE_ENTRY, phase)
         enter = (phase == PHASE_ENTRY) & ~fin
         letter = np.where(enter, self.nearest_letter(th0), letter)
         phase = np.where(enter, PHASE_DEPART, phase)
-        sym = docked_symbol(ix, a, iy, b)
+        sym = docked_symbol(ix, a, iy, b, normalized=True)
         on_target = sym == self.letters[letter]
         # a finished dwell moves on to the next letter first, so the tests below see its chord
         dwell = phase == PHASE_DWELL

@@ -519,7 +519,9 @@ class FinPatternField(ConfigurationField):
     def tracking_error(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                        mode: ArrayLike) -> np.ndarray:
         """Tracking error on segment j (track and pause phases), NaN in the other phases."""
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._tracking_error_normalized(*normalize(ix, a, iy, b), mode)
+
+    def _tracking_error_normalized(self, ix, a, iy, b, mode):
         phase, j, _ = self._decode(np.broadcast_to(mode, a.shape))
         tgt = self._target(phase, j)
         dx, _, dy, _ = self._distances(ix, a, iy, b, tgt)
@@ -618,7 +620,9 @@ class FinPatternField(ConfigurationField):
 
     def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
                     b: ArrayLike) -> np.ndarray:
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._update_mode_normalized(t, mode, *normalize(ix, a, iy, b))
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b):
         mode = np.broadcast_to(np.asarray(mode, np.int64), a.shape)
         phase, j, ticks = self._decode(mode)
         t = np.broadcast_to(np.asarray(t, float), a.shape)
@@ -654,7 +658,7 @@ class FinPatternField(ConfigurationField):
         pause_done = (phase == PHASE_PAUSE) & (t - ticks * TICK >= self.hold[j] - 1e-12)
         new = np.where(pause_done, self._encode(PHASE_TRACK, j), new)
         # disturbed: back to entry
-        err = self.tracking_error(ix, a, iy, b, new)
+        err = self._tracking_error_normalized(ix, a, iy, b, new)
         lost = np.isfinite(err) & (err > self.reentry_error)
         new = np.where(lost, self._encode(PHASE_ENTRY, self.entry), new)
         return new.astype(np.int64)
@@ -693,9 +697,11 @@ class FinPatternField(ConfigurationField):
         return out
 
     def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._default_side_normalized(*normalize(ix, a, iy, b), mode)
+
+    def _default_side_normalized(self, ix, a, iy, b, mode):
         phase = self._decode(np.broadcast_to(mode, a.shape))[0]
-        return np.where(phase == PHASE_ENTRY, self.circulating.default_side(ix, a, iy, b, mode),
+        return np.where(phase == PHASE_ENTRY, self.circulating._default_side_normalized(ix, a, iy, b, mode),
                         np.where(a > b, 1, -1))
 
     # -- descriptions -----------------------------------------------------------------------------

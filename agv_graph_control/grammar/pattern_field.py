@@ -210,6 +210,19 @@ class PatternField(ConfigurationField):
     def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         return self.controller.default_side(ix, a, iy, b, mode)
 
+    # at normalized configurations (the live controller's, once per step): delegated too
+    def _initial_mode_normalized(self, ix, a, iy, b):
+        return self.controller._initial_mode_normalized(ix, a, iy, b)
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b):
+        return self.controller._update_mode_normalized(t, mode, ix, a, iy, b)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode):
+        return self.controller._evaluate_normalized(ix, a, iy, b, side, mode)
+
+    def _default_side_normalized(self, ix, a, iy, b, mode):
+        return self.controller._default_side_normalized(ix, a, iy, b, mode)
+
     # -- live status --------------------------------------------------------------------------------
     def status(self, t: float | None = None, ix: ArrayLike | None = None, a: ArrayLike | None = None,
                iy: ArrayLike | None = None, b: ArrayLike | None = None) -> dict:

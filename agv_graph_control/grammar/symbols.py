@@ -62,7 +62,7 @@ def symbol_docks(k: int) -> tuple[int, int]:
 
 
 def docked_symbol(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
-                  tol: float = DOCK_TOL) -> np.ndarray:
+                  tol: float = DOCK_TOL, *, normalized: bool = False) -> np.ndarray:
     """The symbol docked at each configuration.
 
     Parameters
@@ -71,13 +71,17 @@ def docked_symbol(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
         Configurations.
     tol : float
         An AGV is docked at v_i when it is on e_i at distance >= 1 - tol from v0.
+    normalized : bool
+        The configurations are already normalized arrays of one shape (a live controller's,
+        normalized once per step): `normalize` is not applied again.
 
     Returns
     -------
     ndarray of int
         Symbol index k (at disc angle k pi/6), -1 where no AGV is docked.
     """
-    ix, a, iy, b = normalize(ix, a, iy, b)
+    if not normalized:
+        ix, a, iy, b = normalize(ix, a, iy, b)
     dx = np.where(a >= 1.0 - tol, ix, 0)
     dy = np.where(b >= 1.0 - tol, iy, 0)
     return _TABLE[dx, dy]

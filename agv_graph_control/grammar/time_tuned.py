@@ -401,18 +401,24 @@ class TimeTunedField(ConfigurationField):
 
     def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
                  mode: ArrayLike) -> FieldValue:
+        return self._evaluate(ix, a, iy, b, side, mode, self.chords.evaluate)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode):
+        return self._evaluate(ix, a, iy, b, side, mode, self.chords._evaluate_normalized)
+
+    def _evaluate(self, ix, a, iy, b, side, mode, chords_evaluate):
         ix, a, iy, b, side, mode = np.broadcast_arrays(np.asarray(ix), np.asarray(a, float), np.asarray(iy),
                                                        np.asarray(b, float), np.asarray(side),
                                                        np.asarray(mode, np.int64))
         trk = mode < 0
         if not trk.any():
-            v = self.chords.evaluate(ix, a, iy, b, side, mode)
+            v = chords_evaluate(ix, a, iy, b, side, mode)
             return FieldValue(*_capped(v.da, v.db), v.exit_x, v.exit_y)
         da, db, ex, ey = self._track(ix, a, iy, b, np.where(trk, mode, -1))
         if trk.all():
             return FieldValue(da, db, ex, ey)
         c = ~trk
-        v = self.chords.evaluate(ix[c], a[c], iy[c], b[c], side[c], mode[c])
+        v = chords_evaluate(ix[c], a[c], iy[c], b[c], side[c], mode[c])
         da, db, ex, ey = (np.array(x) for x in (da, db, ex, ey))
         da[c], db[c] = _capped(v.da, v.db)
         ex[c], ey[c] = v.exit_x, v.exit_y
@@ -454,6 +460,16 @@ class TimeTunedField(ConfigurationField):
             side = np.where(mode >= 0, self.chords.default_side(ix, a, iy, b, np.where(mode >= 0, mode, 0)), side)
         return side
 
+    def _default_side_normalized(self, ix, a, iy, b, mode):
+        mode = np.asarray(mode, np.int64)
+        if not (mode < 0).any():
+            return self.chords._default_side_normalized(ix, a, iy, b, mode)
+        side = np.asarray(self._tie_side(ix, a, iy, b, mode))
+        if (mode >= 0).any():
+            side = np.where(mode >= 0, self.chords._default_side_normalized(ix, a, iy, b, np.where(mode >= 0, mode, 0)),
+                            side)
+        return side
+
     def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """The end of the tracked segment (L_j - u), 1 on pauses and in chord modes; shape (..., 1)."""
         mode = np.asarray(mode, np.int64)
@@ -468,9 +484,11 @@ class TimeTunedField(ConfigurationField):
 
     def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Tracking (pause start unknown until the first update) within ``entry`` of gamma, else chords."""
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._initial_mode_normalized(*normalize(ix, a, iy, b))
+
+    def _initial_mode_normalized(self, ix, a, iy, b):
         shape = np.broadcast(a, b).shape
-        mode = np.asarray(self.chords.initial_mode(ix, a, iy, b), np.int64).reshape(shape)
+        mode = np.asarray(self.chords._initial_mode_normalized(ix, a, iy, b), np.int64).reshape(shape)
         if self.reference is None:
             return mode
         j, err = self.reference.nearest(*(np.broadcast_to(v, shape) for v in (ix, a, iy, b)))
@@ -488,16 +506,18 @@ class TimeTunedField(ConfigurationField):
         docked AGV holds, the other moves along the graph to where gamma has it when its
         stay at that dock begins, and tracking starts there (the full stay follows).
         """
+        return self._update_mode_normalized(t, mode, *normalize(ix, a, iy, b))
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b):
         from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
         from agv_graph_control.grammar.symbols import docked_symbol
 
-        ix, a, iy, b = normalize(ix, a, iy, b)
         shape = np.broadcast(a, b, np.asarray(mode)).shape
         ix, a, iy, b = (np.broadcast_to(v, shape).ravel() for v in (ix, a, iy, b))
         mode = np.broadcast_to(np.asarray(mode, np.int64), shape).ravel().copy()
         t = np.broadcast_to(np.asarray(t, float), shape).ravel()
         if self.reference is None:
-            return np.asarray(self.chords.update_mode(t, mode, ix, a, iy, b), np.int64).reshape(shape)
+            return np.asarray(self.chords._update_mode_normalized(t, mode, ix, a, iy, b), np.int64).reshape(shape)
         ref, S = self.reference, self.reference.size
         trk = np.nonzero(mode < 0)[0]
         ch = np.nonzero(mode >= 0)[0]
@@ -505,12 +525,12 @@ class TimeTunedField(ConfigurationField):
             mode[trk] = self._update_tracking(t[trk], mode[trk], ix[trk], a[trk], iy[trk], b[trk])
         if ch.size:
             tt, cix, ca, ciy, cb = t[ch], ix[ch], a[ch], iy[ch], b[ch]
-            cm = np.asarray(self.chords.update_mode(tt, mode[ch], cix, ca, ciy, cb), np.int64)
+            cm = np.asarray(self.chords._update_mode_normalized(tt, mode[ch], cix, ca, ciy, cb), np.int64)
             jn, err = ref.nearest(cix, ca, ciy, cb)
             tn = np.round(tt / TIME_QUANTUM)
             new = np.where(err < self.entry, _encode(jn, np.where(ref.pause[jn], tn, 0), S), cm)
             phase, letter, _ = decode_mode(cm)
-            sym = np.asarray(docked_symbol(cix, ca, ciy, cb)).ravel()
+            sym = np.asarray(docked_symbol(cix, ca, ciy, cb, normalized=True)).ravel()
             target = self.chords.letters[np.clip(letter, 0, self.chords.letters.size - 1)]
             jc = ref.capture[np.where(sym >= 0, sym, 0)]
             cap = (err >= self.entry) & (phase == PHASE_DWELL) & (sym == target) & (sym >= 0) & (jc >= 0)
@@ -534,7 +554,8 @@ class TimeTunedField(ConfigurationField):
             err0 = ref.tracking(j, ix, a, iy, b, True)[-1]
             caught = cap & (err0 < self.entry)
             ticks = np.where(caught, np.where(ref.pause[j], tq, 0), ticks)
-            lost = cap & ~caught & (np.asarray(docked_symbol(ix, a, iy, b)).ravel() != ref.start_symbol[j])
+            lost = cap & ~caught & (np.asarray(docked_symbol(ix, a, iy, b, normalized=True)).ravel()
+                                    != ref.start_symbol[j])
             if self.corner is not None:
                 lost &= ~((ix == self.corner[0]) & (iy == self.corner[1]))
         else:
@@ -556,8 +577,8 @@ class TimeTunedField(ConfigurationField):
         new = _encode(j, np.where(cap | ref.pause[j], ticks, 0), S)
         leave = lost | (~cap & (err > self.tube))
         if leave.any():
-            cm = self.chords.initial_mode(ix, a, iy, b)
-            cm = self.chords.update_mode(t, cm, ix, a, iy, b)
+            cm = self.chords._initial_mode_normalized(ix, a, iy, b)
+            cm = self.chords._update_mode_normalized(t, cm, ix, a, iy, b)
             new = np.where(leave, cm, new)
         return new
 

@@ -51,6 +51,9 @@ class CirculatingFlow(ConfigurationField):
     def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         return _default_side(*normalize(ix, a, iy, b))
 
+    def _default_side_normalized(self, ix, a, iy, b, mode):
+        return _default_side(ix, a, iy, b)
+
     def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
                  mode: ArrayLike) -> FieldValue:
         fin = is_fin(ix, iy)

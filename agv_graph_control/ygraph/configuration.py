@@ -130,20 +130,25 @@ def is_collision(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
     return ((ix == 0) & (iy == 0)) | (is_fin(ix, iy) & (np.abs(a - b) <= tol))
 
 
-def separation(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
+def separation(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
+               normalized: bool = False) -> np.ndarray:
     """Along-graph distance between the AGVs.
 
     Parameters
     ----------
     ix, a, iy, b : array_like
         Configurations.
+    normalized : bool
+        The configurations are already :func:`normalize`-d arrays of one shape (a live
+        controller's, normalized once per step): not normalized again.
 
     Returns
     -------
     ndarray
         | |x| - |y| | where both are on one edge (a fin), |x| + |y| otherwise.
     """
-    ix, a, iy, b = normalize(ix, a, iy, b)
+    if not normalized:
+        ix, a, iy, b = normalize(ix, a, iy, b)
     return np.where(is_fin(ix, iy), np.abs(a - b), a + b)
 
 
@@ -159,13 +164,16 @@ def sigma(ix: ArrayLike, iy: ArrayLike) -> np.ndarray:
     return np.where(on_edges & (iy == next_edge(ix)), 1, np.where(on_edges, -1, 0))
 
 
-def classify(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
+def classify(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
+             normalized: bool = False) -> np.ndarray:
     """Cell code of each configuration (see the module docstring).
 
     Parameters
     ----------
     ix, a, iy, b : array_like
         Configurations.
+    normalized : bool
+        Already :func:`normalize`-d arrays of one shape: not normalized again.
 
     Returns
     -------
@@ -175,7 +183,8 @@ def classify(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.nda
         cells; it is reported in the one counterclockwise of the line (the cell the
         circulating flow enters).
     """
-    ix, a, iy, b = normalize(ix, a, iy, b)
+    if not normalized:
+        ix, a, iy, b = normalize(ix, a, iy, b)
     code = np.full(ix.shape, -1, dtype=np.int64)
     fin = is_fin(ix, iy)
     code = np.where(fin, 6 + 2 * (ix - 1) + (a > b), code)

@@ -137,35 +137,68 @@ class ConfigurationField(ABC):
 
     def default_side(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray:
         """The smooth piece a configuration is in; on |x| = |y|, the side the field moves it to."""
-        ix, a, iy, b = normalize(ix, a, iy, b)
+        return self._tie_side(*normalize(ix, a, iy, b), mode)
+
+    def _tie_side(self, ix, a, iy, b, mode):
+        # default_side at normalized configurations
         side = np.where(a > b, 1, -1)
         tie = a == b
         if np.any(tie):
-            up = self.evaluate(ix, a, iy, b, np.ones_like(side), mode)
-            lo = self.evaluate(ix, a, iy, b, -np.ones_like(side), mode)
+            up = self._evaluate_normalized(ix, a, iy, b, np.ones_like(side), mode)
+            lo = self._evaluate_normalized(ix, a, iy, b, -np.ones_like(side), mode)
             normal = (up.db - up.da) + (lo.db - lo.da)  # > 0: moves into |x| < |y|
             side = np.where(tie, np.where(normal > 0, -1, 1), side)
         return side
 
+    # -- entry points at normalized configurations ------------------------------------------------
+    # A live controller (control.modes.YFieldController) normalizes the measured configuration
+    # once per control step and calls these with `normalize`-d arrays of one shape. Each gives
+    # what the public method of the same name gives there (`normalize` is idempotent), without
+    # normalizing again; the defaults call the public methods, and a field whose methods
+    # normalize inside overrides the ones it needs.
+    def _initial_mode_normalized(self, ix, a, iy, b):
+        return self.initial_mode(ix, a, iy, b)
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b):
+        return self.update_mode(t, mode, ix, a, iy, b)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode):
+        return self.evaluate(ix, a, iy, b, side, mode)
+
+    def _default_side_normalized(self, ix, a, iy, b, mode):
+        if type(self).default_side is ConfigurationField.default_side:
+            return self._tie_side(ix, a, iy, b, mode)
+        return self.default_side(ix, a, iy, b, mode)  # a field's own rule
+
     def velocity(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike | None = None,
-                 mode: ArrayLike | None = None) -> FieldValue:
-        """Intrinsic velocities; ``mode`` defaults to the one held by :meth:`observe`."""
-        ix, a, iy, b = normalize(ix, a, iy, b)
+                 mode: ArrayLike | None = None, *, normalized: bool = False) -> FieldValue:
+        """Intrinsic velocities; ``mode`` defaults to the one held by :meth:`observe`.
+
+        ``normalized``: the configurations are already `normalize`-d arrays of one shape (a live
+        controller's, normalized once per step): they are not normalized again.
+        """
+        if not normalized:
+            ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
             held = self._held_mode
-            mode = held if held is not None and np.shape(held) == a.shape else self.initial_mode(ix, a, iy, b)
+            mode = held if held is not None and np.shape(held) == a.shape else \
+                self._initial_mode_normalized(ix, a, iy, b)
         if side is None:
-            side = self.default_side(ix, a, iy, b, mode)
-        return self.evaluate(ix, a, iy, b, np.broadcast_to(side, a.shape), np.broadcast_to(mode, a.shape))
+            side = self._default_side_normalized(ix, a, iy, b, mode)
+        return self._evaluate_normalized(ix, a, iy, b, np.broadcast_to(side, a.shape),
+                                         np.broadcast_to(mode, a.shape))
 
-    def observe(self, t: float, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> None:
-        """Update the held mode of a live system from its observed configuration."""
-        ix, a, iy, b = normalize(ix, a, iy, b)
+    def observe(self, t: float, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
+                normalized: bool = False) -> None:
+        """Update the held mode of a live system from its observed configuration (``normalized``:
+        already `normalize`-d arrays, see :meth:`velocity`)."""
+        if not normalized:
+            ix, a, iy, b = normalize(ix, a, iy, b)
         held = self._held_mode
         if held is None or np.shape(held) != a.shape:
-            self._held_mode = self.initial_mode(ix, a, iy, b)
+            self._held_mode = self._initial_mode_normalized(ix, a, iy, b)
         else:
-            self._held_mode = self.update_mode(t, held, ix, a, iy, b)
+            self._held_mode = self._update_mode_normalized(t, held, ix, a, iy, b)
 
     @property
     def mode(self) -> np.ndarray | None:

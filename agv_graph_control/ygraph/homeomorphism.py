@@ -78,17 +78,20 @@ def F_paper(r: ArrayLike, theta: ArrayLike,
     return normalize(ix, a, iy, b, tol)
 
 
-def F_inverse(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def F_inverse(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
+              normalized: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Map configurations in D to disc coordinates (r, theta), theta in [0, 2 pi).
 
     Uses atan2 (so |x| = 0 is allowed) and ignores the stored index of an AGV
-    at v0. Fins and the collision give NaN.
+    at v0. Fins and the collision give NaN. With ``normalized`` the configurations are
+    already normalized arrays of one shape (`normalize` is not applied again).
 
     Returns
     -------
     r, theta : ndarray
     """
-    ix, a, iy, b = normalize(ix, a, iy, b)
+    if not normalized:
+        ix, a, iy, b = normalize(ix, a, iy, b)
     phi = np.arctan2(b, a)
     ccw = (ix == 0) | ((iy != 0) & (iy == red(ix + 1)))  # iota(y) = iota(x) + 1 or x = v0
     cw = (iy == 0) | ((ix != 0) & (ix == red(iy + 1)))   # iota(x) = iota(y) + 1 or y = v0

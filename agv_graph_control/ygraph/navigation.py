@@ -236,6 +236,13 @@ class NavigationField(ConfigurationField):
         gradient vanishes, gets zero velocity. For a goal on a fin, an AGV at v0 on the
         seam of the goal's fin leaves into that fin.
         """
+        return self._evaluate(ix, a, iy, b, side, mode, normalized=False)
+
+    def _evaluate_normalized(self, ix, a, iy, b, side, mode):
+        return self._evaluate(ix, a, iy, b, side, mode, normalized=True)
+
+    def _evaluate(self, ix, a, iy, b, side, mode, normalized):
+        # normalized: F^-1 and the push-forward do not normalize again (same values there)
         fin = (ix == iy) & (ix != 0) & (a != b)
         seam = self._seam(ix, iy)
         disc = ((ix != iy) | ((ix == 0) & (iy == 0))) & ~seam
@@ -245,7 +252,7 @@ class NavigationField(ConfigurationField):
         exit_y = np.zeros(a.shape, dtype=np.int64)
 
         if np.any(disc):
-            r, theta = F_inverse(ix[disc], a[disc], iy[disc], b[disc])
+            r, theta = F_inverse(ix[disc], a[disc], iy[disc], b[disc], normalized=normalized)
             ok = np.isfinite(r) & (r > 0)
             r, theta = np.where(ok, r, 0.5), np.where(ok, theta, 0.0)
             center = self._cell_center(ix[disc], iy[disc], theta)
@@ -254,7 +261,7 @@ class NavigationField(ConfigurationField):
             thetadot = np.where(ok, thetadot, 0.0)
             sd = np.broadcast_to(np.asarray(side), a.shape)[disc]
             pda, pdb, pex, pey = push_forward(ix[disc], a[disc], iy[disc], b[disc],
-                                              rdot, thetadot, side=sd)
+                                              rdot, thetadot, side=sd, normalized=normalized)
             da[disc], db[disc], exit_x[disc], exit_y[disc] = pda, pdb, pex, pey
 
         if np.any(fin):
@@ -364,13 +371,19 @@ class NavigationField(ConfigurationField):
         The mode only records arrival (for the simulator's event and the supervisor's
         report); the field itself does not depend on it.
         """
-        near = goal_distance(ix, a, iy, b, self.goal) <= self.arrival_tol * (1.0 + 1e-9)
+        return self._update_mode_normalized(t, mode, ix, a, iy, b, normalized=False)
+
+    def _update_mode_normalized(self, t, mode, ix, a, iy, b, normalized=True):
+        near = goal_distance(ix, a, iy, b, self.goal, normalized=normalized) <= self.arrival_tol * (1.0 + 1e-9)
         return np.where(near, 1, np.asarray(mode)).astype(np.int64)
 
     def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
         """1 where a configuration starts within ``arrival_tol`` of the goal, else 0."""
         return self.update_mode(0.0, np.zeros(np.broadcast(np.asarray(a), np.asarray(b)).shape,
                                               dtype=np.int64), ix, a, iy, b)
+
+    def _initial_mode_normalized(self, ix, a, iy, b):
+        return self._update_mode_normalized(0.0, np.zeros(a.shape, dtype=np.int64), ix, a, iy, b)
 
     def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """``goal distance - arrival_tol`` before arrival (mode 0): its zero is the arrival,

@@ -170,12 +170,15 @@ def parse_goal(text: str, min_separation: float = 0.0) -> NavigationGoal:
     return validate_goal(x, y, min_separation)
 
 
-def goal_distance(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal) -> np.ndarray:
+def goal_distance(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, goal: NavigationGoal, *,
+                  normalized: bool = False) -> np.ndarray:
     """Product distance to the goal: the larger of the two along-graph distances.
 
     An AGV on the goal's edge is ``| |p| - |p_g| |`` away, otherwise ``|p| + |p_g|``.
+    ``normalized``: the configurations are already normalized arrays (not normalized again).
     """
-    ix, a, iy, b = normalize(ix, a, iy, b)
+    if not normalized:
+        ix, a, iy, b = normalize(ix, a, iy, b)
     dx = np.where(ix == goal.ix, np.abs(a - goal.a), a + goal.a)
     dy = np.where(iy == goal.iy, np.abs(b - goal.b), b + goal.b)
     return np.maximum(dx, dy)
