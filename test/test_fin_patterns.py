@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.cli.main import main
 from agv_graph_control.grammar.fin_patterns import (PHASE_ENTRY, PHASE_TRACK, FinPatternField, WordNotRealizable,
                                                     parse_realizable)
@@ -98,13 +99,14 @@ def test_refusals():
 def test_pattern_field_runs_non_monotone_words_on_the_fins():
     pf = PatternField(WORD, dwell=0.5)
     assert isinstance(pf.controller, FinPatternField)
-    pf.observe(0.0, 1, 0.5, 2, 0.5)
-    assert pf.status()["phase"] == "entry"
+    live = LiveField(pf)
+    live.observe(0.0, 1, 0.5, 2, 0.5)
+    assert pf.status(live.mode)["phase"] == "entry"
     with pytest.raises(WordError):
-        pf.set_word("(x1y2)(x3)(x1y2)(y1)")
-    assert pf.text == WORD
-    pf.set_word("(x1)(y2)(x3y2)")
-    assert not isinstance(pf.controller, FinPatternField)
+        live.switch(PatternField("(x1y2)(x3)(x1y2)(y1)", dwell=0.5))
+    assert live.field.text == WORD
+    live.switch(PatternField("(x1)(y2)(x3y2)", dwell=0.5))
+    assert not isinstance(live.field.controller, FinPatternField)
 
 
 def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
@@ -164,6 +166,7 @@ def test_time_optimal_tuning_tracks_the_optimal_lap():
 def test_live_sampled_control_at_20_hz_realizes_the_word():
     # the supervisor's use: observe + velocity once per tick, the command held over the tick
     pf = PatternField(WORD, dwell=0.5)
+    live = LiveField(pf)
     ix, a, iy, b, t, dt = 1, 0.5, 2, 0.5, 0.0, 0.05
     events, last, phases = [], -1, []
     for _ in range(int(40 / dt)):
@@ -171,9 +174,9 @@ def test_live_sampled_control_at_20_hz_realizes_the_word():
             a, ix = 0.0, 0
         if b <= 1e-12:
             b, iy = 0.0, 0
-        pf.observe(t, ix, a, iy, b)
-        phases.append(pf.status()["phase"])
-        v = pf.velocity(ix, a, iy, b)
+        live.observe(t, ix, a, iy, b)
+        phases.append(pf.status(live.mode)["phase"])
+        v = live.velocity(ix, a, iy, b)
         da, db = float(np.ravel(v.da)[0]), float(np.ravel(v.db)[0])
         if ix == 0 and da > 0:
             ix = int(np.ravel(v.exit_x)[0])

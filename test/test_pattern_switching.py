@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.grammar.chords import (PHASE_DEPART, PHASE_DWELL, PHASE_ENTRY, PHASE_NAMES, PHASE_TRAVEL,
                                               ChordController, ChordParameters, decode_mode, encode_mode)
 from agv_graph_control.grammar.pattern_field import (PatternField, debounce_events, observed_cycle,
@@ -95,7 +96,7 @@ def test_word_change_at_run_time_without_stop_or_collision():
     ix, a, iy, b = random_starts(4, 11)
     first = simulate(fld, ix, a, iy, b, 40.0, max_step=0.02)
     assert not first.collided.any()
-    fld.set_word("(x1y2)(x3)(x2y1)(y3)")
+    fld = PatternField("(x1y2)(x3)(x2y1)(y3)", dwell=0.5)  # a new word: a new field
     second = simulate(fld, first.ix, first.a, first.iy, first.b, CHANGE_DURATION, max_step=0.02, t0=40.0)
     assert not second.collided.any() and second.min_separation.min() > 0.05
     for run in range(4):
@@ -107,12 +108,13 @@ def test_word_change_at_run_time_without_stop_or_collision():
 
 def test_bad_word_keeps_the_current_word():
     fld = PatternField("(x1)(y2)", dwell=0.5)
-    fld.observe(0.0, 1, 0.5, 2, 0.3)
-    mode = fld.mode
+    live = LiveField(fld)
+    live.observe(0.0, 1, 0.5, 2, 0.3)
+    mode = live.mode
     # a non-monotone word is realizable through the fins now; a double dock twice is not
     with pytest.raises(WordError, match="not realizable"):
-        fld.set_word("(x1y2)(y1)(x1y2)(x3)")
-    assert fld.text == "(x1)(y2)" and fld.mode == mode and fld.word_version == 0
+        live.switch(PatternField("(x1y2)(y1)(x1y2)(x3)", dwell=0.5))
+    assert live.field.text == "(x1)(y2)" and live.mode == mode and live.field is fld
 
 
 @pytest.mark.slow
@@ -135,27 +137,28 @@ def test_perturbation_is_rejected():
 
 def test_live_interface_observe_velocity_status():
     fld = PatternField("(x1)(x3)(x2)", dwell=1.0)
-    assert fld.status()["phase"] == "none"
-    fld.observe(0.0, 1, 0.4, 2, 0.2)
-    st = fld.status(0.0, 1, 0.4, 2, 0.2)
+    live = LiveField(fld)  # the live layer holds the mode; the field's status reads the one given
+    assert fld.status(live.mode)["phase"] == "none"
+    live.observe(0.0, 1, 0.4, 2, 0.2)
+    st = fld.status(live.mode, 0.0, 1, 0.4, 2, 0.2)
     assert st["phase"] in PHASE_NAMES and st["target"] in ("(x1)", "(x3)", "(x2)") and st["docked"] is None
-    v = fld.velocity(1, 0.4, 2, 0.2)
+    v = live.velocity(1, 0.4, 2, 0.2)
     assert np.isfinite(v.da) and np.isfinite(v.db)
     # docked at the target with the clock running: dwell, then leave
     c = fld.controller
     k = int(np.argmin(np.abs(c.dock_angles - c.dock_angles[0])))
     from agv_graph_control.ygraph.homeomorphism import F
     ix, a, iy, b = F(1.0, c.dock_angles[k])
-    fld.reset()
-    fld.observe(5.0, ix, a, iy, b)          # first observe: travel toward the nearest letter
-    fld.observe(5.1, ix, a, iy, b)          # docked there: dwell starts at 5.1
-    assert fld.is_docked_phase()
-    assert fld.status(5.6)["dwell_left"] == pytest.approx(0.5)
-    fld.observe(6.2, ix, a, iy, b)
-    assert not fld.is_docked_phase()
-    assert fld.status()["letter"] == (k + 1) % 3
-    fld.set_word("(x1y2)(x2y1)")
-    assert fld.mode is None and fld.word_version == 1
+    live.reset()
+    live.observe(5.0, ix, a, iy, b)          # first observe: travel toward the nearest letter
+    live.observe(5.1, ix, a, iy, b)          # docked there: dwell starts at 5.1
+    assert fld.is_docked_phase(live.mode)
+    assert fld.status(live.mode, 5.6)["dwell_left"] == pytest.approx(0.5)
+    live.observe(6.2, ix, a, iy, b)
+    assert not fld.is_docked_phase(live.mode)
+    assert fld.status(live.mode)["letter"] == (k + 1) % 3
+    live.switch(PatternField("(x1y2)(x2y1)", dwell=1.0))
+    assert live.mode is None and live.field.text == "(x1y2)(x2y1)"
 
 
 @pytest.mark.slow

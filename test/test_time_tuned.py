@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
 from agv_graph_control.grammar.symbols import docked_symbol
 from agv_graph_control.grammar.lap_refinement import SWAP
@@ -171,18 +172,23 @@ def test_pattern_field_option_live_interface_and_word_change():
     assert fld.controller.name == "time_tuned"
     r = fld.controller.reference
     ix, a, iy, b = r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0]
-    fld.observe(0.0, ix, a, iy, b)
-    assert int(fld.mode) < 0
-    v = fld.velocity(ix, a, iy, b)
+    live = LiveField(fld)  # the live layer holds the mode
+    live.observe(0.0, ix, a, iy, b)
+    assert int(live.mode) < 0
+    v = live.velocity(ix, a, iy, b)
     assert max(abs(float(v.da)), abs(float(v.db))) <= 1.0
-    st = fld.status(0.0, ix, a, iy, b)
+    st = fld.status(live.mode, 0.0, ix, a, iy, b)
     assert st["phase"] in ("track", "pause") and st["word"] == "(x1)(y1)"
-    assert fld.is_docked_phase() == bool(r.docked[0])
+    assert fld.is_docked_phase(live.mode) == bool(r.docked[0])
     # a run through PatternField (guards delegated) has the same lap as the field itself
     res = simulate(fld, [ix], [a], [iy], [b], 2 * fld.controller.period + 1.0)
     cycle, lap = observed_cycle(res.events[0])
     assert same_cycle(cycle, fld.word) and lap == pytest.approx(fld.controller.period, abs=0.05)
-    fld.set_word("(x1y2)(x2y1)")
+    # a new word: a new field, switched to by the live layer (the one way a word changes)
+    live.switch(PatternField("(x1y2)(x2y1)", dwell=TAU, tuning=fld.tuning, separation=fld.separation))
+    fld = live.field
+    assert live.mode is None
     assert fld.tuning == "time_optimal" and fld.controller.reference.period == pytest.approx(5.4)
-    fld.set_dwell(1.0)
+    live.switch(fld.with_dwell(1.0), keep_mode=True)
+    fld = live.field
     assert fld.controller.dwell == 1.0 and fld.controller.reference.period > 5.4

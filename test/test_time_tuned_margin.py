@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.baselines.pattern_period import RECOVERED, recovery_time, time_tuned_period
 from agv_graph_control.grammar.lap_refinement import SWAP, retime_lap
 from agv_graph_control.grammar.pattern_field import PatternField, observed_cycle, same_cycle
@@ -112,8 +113,9 @@ def test_displaced_agv_returns_to_the_lap_and_the_bench_times_it():
     fld = PatternField("(x1)(y1)", dwell=TAU, tuning="time_optimal", separation=DELTA)
     r = fld.controller.reference
     j = int(np.argmax(np.where(r.frame_x > 0, r.p0x, 0)))
-    fld.observe(0.0, r.frame_x[j], r.p0x[j], r.frame_y[j], r.p0y[j])
-    state = (0.0, r.frame_x[j], r.p0x[j], r.frame_y[j], r.p0y[j], int(fld.mode))
+    live = LiveField(fld)
+    live.observe(0.0, r.frame_x[j], r.p0x[j], r.frame_y[j], r.p0y[j])
+    state = (0.0, r.frame_x[j], r.p0x[j], r.frame_y[j], r.p0y[j], int(live.mode))
     back, sep, collided = recovery_time(fld, state, 20.0)
     assert not collided and back is not None and back > 0.0
     assert RECOVERED < 0.01 * DELTA
@@ -124,8 +126,9 @@ def test_degenerate_word_displaced_from_its_corner_returns():
     # (x 0.94, y 0.99, no docking for 40 time units); on the corner edges the pair is captured directly
     fld = PatternField("(x1)(x1y2)(y2)", dwell=TAU, tuning="time_optimal", separation=DELTA)
     r = fld.controller.reference
-    fld.observe(0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0])
-    state = (0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0], int(fld.mode))
+    live = LiveField(fld)
+    live.observe(0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0])
+    state = (0.0, r.frame_x[0], r.p0x[0], r.frame_y[0], r.p0y[0], int(live.mode))
     back, sep, collided = recovery_time(fld, state, 20.0)
     assert not collided and back is not None and back < 3.0
     assert sep > 1.0  # near two different leaves the whole time

@@ -18,8 +18,8 @@ off its dock. So no zone other than w_{p+1} is touched in between. An AGV that
 is not docked in w_{p+1} parks at the gate of its next dock, unless the other
 AGV needs that edge, in which case it parks just outside J on a free edge.
 
-:class:`BlockingZoneController` is the live controller (``observe`` then
-``velocity``, like every field). The zones themselves, their one check and the legs an AGV
+:class:`BlockingZoneController` is a live controller (``observe`` then
+``velocity``, like `agv_graph_control.control.live_field.LiveField`; not a pure field). The zones themselves, their one check and the legs an AGV
 drives are `agv_graph_control.control.zone_layout` (re-exported here). Its exact grid
 simulation and the best period any zone controller could achieve are the baseline's measuring
 side, `agv_graph_control.baselines.blocking_zones`.
@@ -37,7 +37,7 @@ from agv_graph_control.control.zone_layout import (ARGUMENT_NAMES, JUNCTION, Zon
 from agv_graph_control.grammar.symbols import SYMBOLS, symbol_docks
 from agv_graph_control.grammar.words import format_word, parse_word
 from agv_graph_control.ygraph.configuration import normalize
-from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
+from agv_graph_control.ygraph.field import FieldValue
 
 #: Zone entries and violations a live controller remembers.
 HISTORY = 1000
@@ -45,8 +45,13 @@ HISTORY = 1000
 _SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
 
 
-class BlockingZoneController(ConfigurationField):
+class BlockingZoneController:
     """The reactive blocking-zone controller for a word (a live controller with latched reservations).
+
+    Not a pure field: its state (phase, reservations, routes) is that of one live pair, updated by
+    :meth:`observe`; :meth:`velocity` gives the velocities towards the stop points it planned. It
+    has the methods of `agv_graph_control.control.live_field.LiveField` (``mode`` is None: it has
+    no latched mode array; ``lyapunov`` is NaN), so `control.modes.YFieldController` drives it.
 
     Parameters
     ----------
@@ -86,7 +91,6 @@ class BlockingZoneController(ConfigurationField):
     def __init__(self, word, dwell: float = 0.0, separation: float = 0.1, junction_radius: float = 0.1,
                  segments: int = 1, speed: float = 1.0, gate: float = 0.02, margin: float = 0.02,
                  dock_tol: float = 1e-3, tol: float = 1e-6, slow_distance: float = 0.0):
-        super().__init__()
         self.letters = parse_word(word)
         if len(set(self.letters)) != len(self.letters):
             raise ValueError(f"word {format_word(self.letters)} repeats a letter; blocking-zone control "
@@ -107,8 +111,11 @@ class BlockingZoneController(ConfigurationField):
         return format_word(self.letters)
 
     # ----------------------------------------------------------------- state
+    #: A live controller has no mode array (the one of `LiveField`).
+    mode = None
+
     def reset(self) -> None:
-        super().reset()
+        """Forget the phase, the reservations and the history."""
         self.phase = None          # index of the letter last reached
         self.t_enter = 0.0         # when its zone was entered
         self.entries = deque(maxlen=HISTORY)     # (time, letter index) of the last zone entries
@@ -337,6 +344,10 @@ class BlockingZoneController(ConfigurationField):
                 dv[at_v0] = speed if beyond else 0.0
                 ev[at_v0] = route.legs[1][0] if beyond else 0
         return FieldValue(da, db, ex, ey)
+
+    def lyapunov(self, ix, a, iy, b, mode=None) -> np.ndarray:
+        """None known: NaN (a reactive controller without a Lyapunov function)."""
+        return np.full(np.broadcast(np.asarray(a), np.asarray(b)).shape, np.nan)
 
     def velocity(self, ix, a, iy, b, side=None, mode=None, *, normalized: bool = False) -> FieldValue:
         """Velocities of the live system (after :meth:`observe`; ``normalized`` as there)."""

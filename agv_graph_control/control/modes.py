@@ -21,6 +21,7 @@ import numpy as np
 from agv_graph_control.control.controller import ControlOutput, Controller, GoalKind, ModeError  # noqa: F401
 from agv_graph_control.control.docking import DockingDetector, DockingEvent  # noqa: F401
 from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.grammar.words import Word, orientation, parse_word
 
 
@@ -38,13 +39,26 @@ def _nonzero(value: float) -> float:
     return float(value) if math.isfinite(value) else 0.0
 
 
+def _live(field):
+    """The live layer of ``field``: a `LiveField` holding the mode of a pure field; a live
+    controller (the blocking-zone controller) is its own; None stays None."""
+    from agv_graph_control.ygraph.field import ConfigurationField
+
+    return LiveField(field) if isinstance(field, ConfigurationField) else field
+
+
 class YFieldController(Controller):
     """Two AGVs (x, y) on the Y-graph driven by a `ConfigurationField`.
 
+    The controller holds the live state: `live` is a `~agv_graph_control.control.live_field.LiveField`
+    over the pure field (its latched mode), or the field itself when that is a live controller
+    (`~agv_graph_control.control.blocking_zones.BlockingZoneController`). Setting `field` (a new
+    goal, a new word) starts a new live state: the next step chooses the mode afresh.
+
     Parameters
     ----------
-    field : agv_graph_control.ygraph.field.ConfigurationField
-        The field (its `observe` is called on every step).
+    field : agv_graph_control.ygraph.field.ConfigurationField or BlockingZoneController
+        The field (the live layer's `observe` is called on every step).
     graph : GuidePathGraph
         Must be the Y-graph.
     dock_tol : float
@@ -57,10 +71,20 @@ class YFieldController(Controller):
     n_agvs = 2
 
     def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0):
-        self.field = field
+        self.live = _live(field)
         self.graph = graph
         self.index = _y_indices(graph)
         self.detector = DockingDetector(dock_tol, monotone_radius, min_hold)
+
+    @property
+    def field(self):
+        """The field driven (None until a word mode has its word)."""
+        live = self.live
+        return live.field if isinstance(live, LiveField) else live
+
+    @field.setter
+    def field(self, field) -> None:
+        self.live = _live(field)
 
     def normalized(self, positions) -> tuple:
         """(ix, a, iy, b) of two positions as `normalize`-d 0-d arrays (index 0 at v0).
@@ -82,18 +106,16 @@ class YFieldController(Controller):
     def step(self, t, positions) -> ControlOutput:
         cfg = self.normalized(positions)
         ix, a, iy, b = int(cfg[0]), float(cfg[1]), int(cfg[2]), float(cfg[3])
-        self.field.observe(t, *cfg, normalized=True)
+        self.live.observe(t, *cfg, normalized=True)
         # One vectorized call: the configuration, then x moved to v0, then y moved to v0,
         # which give the edge (and speed) to continue on after reaching v0.
         cix = np.array([ix, 0, ix])
         ca = np.array([a, 0.0, a])
         ciy = np.array([iy, iy, 0])
         cb = np.array([b, b, 0.0])
-        held = self.field.mode
-        mode = None if held is None else np.broadcast_to(held, (3,))
         if ix == 0 and iy == 0:
             raise ModeError("collision: both AGVs are at v0")
-        v = self.field.velocity(cix, ca, ciy, cb, mode=mode, normalized=True)
+        v = self.live.velocity(cix, ca, ciy, cb, normalized=True)  # in the held mode
         mx = self._motion(positions[0][0], ix, v.da[0], v.exit_x[0], v.da[1], v.exit_x[1],
                           lookahead=iy != 0)
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
@@ -139,8 +161,8 @@ class YFieldController(Controller):
             r = theta = None
         else:
             r, theta = (float(v) for v in F_inverse(ix, a, iy, b))
-        mode = self.field.mode  # the live layer holds the mode; the field's Lyapunov function is pure
-        phi = float(self.field.lyapunov(ix, a, iy, b, mode))
+        mode = self.live.mode  # the live layer holds the mode; the field's Lyapunov function is pure
+        phi = float(self.live.lyapunov(ix, a, iy, b))
         k = int(docked_symbol(ix, a, iy, b, self.detector.tol))
         return {
             "cell": cell_name(classify(ix, a, iy, b)),
@@ -184,7 +206,7 @@ class NavigateController(YFieldController):
         d = super().status(positions)
         d["goal"] = str(self.field.goal)
         d["goal_distance"] = float(self.field.goal_distance(*self.configuration(positions)))
-        d["arrived"] = bool(self.field.has_arrived)
+        d["arrived"] = bool(self.field.has_arrived(self.live.mode))
         return d
 
 

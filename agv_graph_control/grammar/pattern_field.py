@@ -1,22 +1,22 @@
-"""The field the supervisor's ``pattern`` mode runs: a word, a dwell time, and word changes at run time.
+"""The field the supervisor's ``pattern`` mode runs: a word and a dwell time.
 
-:class:`PatternField` is a :class:`~agv_graph_control.ygraph.field.ConfigurationField`
+:class:`PatternField` is a pure :class:`~agv_graph_control.ygraph.field.ConfigurationField`
 whose discrete state (the latched mode of the chord controller,
 :mod:`.chords`) says which letter the pair is heading for, and whether it is
 departing, travelling, plunging into a corner or docked. Live use (one pair of
-AGVs)::
+AGVs) holds the mode in `agv_graph_control.control.live_field.LiveField`::
 
-    field = PatternField("(x1)(y2)(x3y2)", dwell=2.0)
-    every tick:  field.observe(t, ix, a, iy, b)        # latch the mode from the measured pose
-                 v = field.velocity(ix, a, iy, b)        # FieldValue(da, db, exit_x, exit_y)
-    at any time: field.set_word("(x1y2)(x2y1)")          # WordError if not monotone; the old word stays
+    live = LiveField(PatternField("(x1)(y2)(x3y2)", dwell=2.0))
+    every tick:  live.observe(t, ix, a, iy, b)          # latch the mode from the measured pose
+                 v = live.velocity(ix, a, iy, b)        # FieldValue(da, db, exit_x, exit_y)
+                 live.field.status(live.mode, t, ix, a, iy, b)
+    a new word:  live.switch(PatternField("(x1y2)(x2y1)", dwell=2.0))   # WordError: the old word stays
 
 ``observe`` expects the time ``t`` (seconds, any origin, non-decreasing) and
 the configuration in the array conventions of ``docs/ARCHITECTURE.md``
-(scalars for one pair). After :meth:`PatternField.set_word` the next
-``observe`` chooses, from wherever the AGVs are, the letter of the new word
-whose dock is nearest along its chord, and goes there first: the switch needs
-no stop and no particular place.
+(scalars for one pair). After a switch the next ``observe`` chooses, from
+wherever the AGVs are, the letter of the new word whose dock is nearest along
+its chord, and goes there first: the switch needs no stop and no particular place.
 """
 
 from __future__ import annotations
@@ -109,13 +109,10 @@ class PatternField(ConfigurationField):
         self.tuning = tuning
         self.separation = float(separation)
         self.swap = None if swap is None else float(swap)
-        self._winding = winding
         base = parameters or ChordParameters()
         self._params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
         self._params.validate()
         self.controller = self._controller(word, winding, self._params)
-        #: Incremented by every successful :meth:`set_word`.
-        self.word_version = 0
 
     def _controller(self, word, winding, params):
         if not isinstance(word, Word):  # parsed here, once: the controllers below take the Word
@@ -152,29 +149,16 @@ class PatternField(ConfigurationField):
         """Dwell time per docking."""
         return self._params.dwell
 
-    def set_word(self, word: str | Word, winding: int | None = None) -> Word:
-        """Switch to a new word; the next :meth:`observe` re-enters it from the current configuration.
+    def with_dwell(self, dwell: float) -> PatternField:
+        """The same word and settings with another dwell time (a new field).
 
-        Raises
-        ------
-        WordError
-            If the word does not parse or is not realizable; the current word is kept.
+        A live system switches to it keeping its mode
+        (`agv_graph_control.control.live_field.LiveField.switch` with ``keep_mode=True``): the new
+        dwell takes effect at once, also for a docking in progress.
         """
-        ctrl = self._controller(word, self._winding if winding is None else winding, self._params)
-        self.controller = ctrl
-        self.word_version += 1
-        self._held_mode = None
-        return ctrl.word
-
-    def set_dwell(self, dwell: float) -> None:
-        """Change the dwell time (takes effect at once, also for a docking in progress)."""
-        params = ChordParameters(**{**self._params.as_dict(), "dwell": float(dwell)})
-        params.validate()
-        self._params = params
-        mode = self._held_mode
-        ctrl = self._controller(self.controller.word, self.controller.winding, params)
-        self.controller = ctrl
-        self._held_mode = mode
+        return PatternField(self.controller.word, dwell=dwell, winding=self.controller.winding,
+                            parameters=self._params, tuning=self.tuning, separation=self.separation,
+                            swap=self.swap)
 
     # -- ConfigurationField, delegated --------------------------------------------------------------
     def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
@@ -223,18 +207,17 @@ class PatternField(ConfigurationField):
     def _default_side_normalized(self, ix, a, iy, b, mode):
         return self.controller._default_side_normalized(ix, a, iy, b, mode)
 
-    # -- live status --------------------------------------------------------------------------------
-    def status(self, t: float | None = None, ix: ArrayLike | None = None, a: ArrayLike | None = None,
-               iy: ArrayLike | None = None, b: ArrayLike | None = None) -> dict:
-        """What the held mode means, for logs and status topics.
+    # -- status of a mode ---------------------------------------------------------------------------
+    def status(self, mode: ArrayLike | None, t: float | None = None, ix: ArrayLike | None = None,
+               a: ArrayLike | None = None, iy: ArrayLike | None = None, b: ArrayLike | None = None) -> dict:
+        """What a (held) mode means, for logs and status topics.
 
         Keys: ``word``, ``dwell``, ``winding``, ``phase`` (travel, depart, plunge, dwell,
-        entry, or ``"none"`` before the first observe), ``letter`` (index into the word),
-        ``target`` (its symbol), ``dwell_left`` (while docked, if ``t`` is given) and,
-        if the configuration is given, ``docked`` (the symbol docked now, or None).
+        entry, or ``"none"`` for ``mode`` None: before the first observe), ``letter`` (index
+        into the word), ``target`` (its symbol), ``dwell_left`` (while docked, if ``t`` is
+        given) and, if the configuration is given, ``docked`` (the symbol docked now, or None).
         """
         out = {"word": self.text, "dwell": self.dwell, "winding": self.controller.winding}
-        mode = self._held_mode
         if mode is None:
             out.update(phase="none", letter=None, target=None)
         else:
@@ -244,9 +227,8 @@ class PatternField(ConfigurationField):
             out["docked"] = SYMBOLS[k] if k >= 0 else None
         return out
 
-    def is_docked_phase(self) -> bool:
-        """True while the held mode is a dwell (the target letter is docked)."""
-        mode = self._held_mode
+    def is_docked_phase(self, mode: ArrayLike | None) -> bool:
+        """True while ``mode`` (a held mode) is a dwell (the target letter is docked)."""
         if mode is not None and hasattr(self.controller, "is_docked_mode"):
             return bool(np.asarray(self.controller.is_docked_mode(mode)).ravel()[0])
         return mode is not None and int(np.asarray(decode_mode(mode)[0]).ravel()[0]) == PHASE_DWELL

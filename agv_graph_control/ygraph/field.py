@@ -43,16 +43,13 @@ class ConfigurationField(ABC):
     Modes are explicit arrays so that a batch of independent runs can be
     simulated at once: :meth:`initial_mode` gives the mode to start in,
     :meth:`update_mode` the latched switching law, applied by the simulator after
-    every accepted step and at every located :meth:`guard` zero. For a single
-    live system (the ROS supervisor) :meth:`observe` and :meth:`velocity` keep the
-    mode inside the object.
+    every accepted step and at every located :meth:`guard` zero. The field holds no
+    state: a single live system (the ROS supervisor) holds its latched mode in
+    `agv_graph_control.control.live_field.LiveField`.
     """
 
     #: Short name used in logs and CLI output.
     name = "field"
-
-    def __init__(self) -> None:
-        self._held_mode = None
 
     @abstractmethod
     def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
@@ -172,7 +169,8 @@ class ConfigurationField(ABC):
 
     def velocity(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike | None = None,
                  mode: ArrayLike | None = None, *, normalized: bool = False) -> FieldValue:
-        """Intrinsic velocities; ``mode`` defaults to the one held by :meth:`observe`.
+        """Intrinsic velocities of a batch in ``mode`` (None: :meth:`initial_mode`); ``side`` None:
+        :meth:`default_side`.
 
         ``normalized``: the configurations are already `normalize`-d arrays of one shape (a live
         controller's, normalized once per step): they are not normalized again.
@@ -180,31 +178,8 @@ class ConfigurationField(ABC):
         if not normalized:
             ix, a, iy, b = normalize(ix, a, iy, b)
         if mode is None:
-            held = self._held_mode
-            mode = held if held is not None and np.shape(held) == a.shape else \
-                self._initial_mode_normalized(ix, a, iy, b)
+            mode = self._initial_mode_normalized(ix, a, iy, b)
         if side is None:
             side = self._default_side_normalized(ix, a, iy, b, mode)
         return self._evaluate_normalized(ix, a, iy, b, np.broadcast_to(side, a.shape),
                                          np.broadcast_to(mode, a.shape))
-
-    def observe(self, t: float, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
-                normalized: bool = False) -> None:
-        """Update the held mode of a live system from its observed configuration (``normalized``:
-        already `normalize`-d arrays, see :meth:`velocity`)."""
-        if not normalized:
-            ix, a, iy, b = normalize(ix, a, iy, b)
-        held = self._held_mode
-        if held is None or np.shape(held) != a.shape:
-            self._held_mode = self._initial_mode_normalized(ix, a, iy, b)
-        else:
-            self._held_mode = self._update_mode_normalized(t, held, ix, a, iy, b)
-
-    @property
-    def mode(self) -> np.ndarray | None:
-        """The mode held for a live system (None before the first :meth:`observe`)."""
-        return self._held_mode
-
-    def reset(self) -> None:
-        """Forget the held mode."""
-        self._held_mode = None

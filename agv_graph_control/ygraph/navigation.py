@@ -391,11 +391,10 @@ class NavigationField(ConfigurationField):
         g = goal_distance(ix, a, iy, b, self.goal) - self.arrival_tol
         return np.where(np.asarray(mode) == 0, g, 1.0)[..., None]
 
-    @property
-    def has_arrived(self) -> bool | None:
-        """For a live system: whether the goal has been reached (None before any observe)."""
-        m = self.mode
-        return None if m is None else bool(np.all(np.asarray(m) == 1))
+    @staticmethod
+    def has_arrived(mode: ArrayLike | None) -> bool | None:
+        """Whether a (held) mode says the goal has been reached (None for no mode: before any observe)."""
+        return None if mode is None else bool(np.all(np.asarray(mode) == 1))
 
     def arrived(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                 tol: float | None = None) -> np.ndarray:
