@@ -189,3 +189,23 @@ def test_cli_refuses_options(capsys, option, value, words):
     code = main(["simulate", "navigate", "--goal", "x=e1:0.6,y=e3:0.3", option, value])
     assert code == 2
     assert words in capsys.readouterr().err
+
+
+def test_arrival_times_are_the_integrators_located_events():
+    # the terminal event of the integrator (the arrival mode latched) is the first recorded row
+    # within arrival_tol, what run_navigation re-scanned the trajectory for before (issue 12)
+    from agv_graph_control.sim.navigation_batch import run_navigation
+    from agv_graph_control.sim.semiflow import simulate
+
+    field = NavigationField.from_string("x=e1:0.6,y=e3:0.3", max_speed=1.0)
+    ix, a, iy, b = random_starts(8, 4)
+    runs = run_navigation(field, ix, a, iy, b, 5.0, chunk=5.0)
+    assert runs.arrived.sum() >= 4
+    res = simulate(field, ix, a, iy, b, 5.0, max_step=field.step_limit(), record=True)
+    for j in range(8):
+        tr = res.trajectory[j]
+        d = field.goal_distance(tr[:, 1].astype(np.int64), tr[:, 2], tr[:, 3].astype(np.int64), tr[:, 4])
+        first = np.nonzero(d <= field.arrival_tol * (1 + 1e-9))[0]
+        assert runs.arrived[j] == (first.size > 0)
+        if first.size:
+            assert runs.arrival_time[j] == tr[first[0], 0] == runs.t[j]

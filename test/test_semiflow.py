@@ -131,3 +131,36 @@ def test_the_earliest_of_two_guards_is_located_first():
     stop = tr[np.argmin(np.abs(tr[:, 4] - 0.2825))]
     assert stop[0] == pytest.approx(0.2725, abs=1e-9)     # y at 0.2825 after 0.2725 time units
     assert res.a[0] == pytest.approx(0.9 - 3 * 0.2725, abs=1e-9)
+
+
+# -- the integrator as a batch-state object (issue 12) ------------------------------------------------
+
+def test_the_semiflow_object_stepped_by_hand_is_simulate():
+    from agv_graph_control.grammar.pattern_field import PatternField
+    from agv_graph_control.sim.semiflow import Semiflow
+
+    fld = PatternField("(x1)(y2)(x3y2)", dwell=0.3)
+    start = ([1, 3, 2], [0.5, 0.2, 0.9], [2, 3, 0], [0.25, 0.7, 0.0])
+    want = simulate(fld, *start, 3.0, record=True)
+    flow = Semiflow(fld, *start, record=True)
+    while flow.step(3.0, 10 ** 6):
+        pass
+    got = flow.result()
+    for name in ("t", "ix", "a", "iy", "b", "mode", "min_separation", "run_steps"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    assert got.events == want.events and got.passages == want.passages and got.steps == want.steps
+    assert all(np.array_equal(p, q) for p, q in zip(got.trajectory, want.trajectory))
+    assert not got.terminated.any() and np.isnan(got.terminal_time).all()
+
+
+def test_a_terminal_event_ends_its_run_at_the_located_instant():
+    # x reaches the shuttle's turn |x| = 0.75 at t = 0.15 (|x| = 0.6 + t), where its mode turns inward
+    fld = Shuttle()
+    res = simulate(fld, [1, 1], [0.6, 0.2], [2, 2], [0.5, 0.5], 2.0, max_step=0.05,
+                   terminal=lambda t, before, after, *cfg: (after == 1) & (before == 0))
+    free = simulate(fld, [1, 1], [0.6, 0.2], [2, 2], [0.5, 0.5], 2.0, max_step=0.05, record=True)
+    assert res.terminated.all()
+    for j in range(2):
+        turn = free.trajectory[j][np.nonzero(free.trajectory[j][:, 5] == 1)[0][0], 0]  # first row in mode 1
+        assert res.terminal_time[j] == turn == res.t[j]
+    assert res.terminal_time[0] == pytest.approx(0.15, abs=1e-9) and res.terminal_time[1] == pytest.approx(0.55, abs=1e-9)

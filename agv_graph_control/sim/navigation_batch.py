@@ -43,7 +43,7 @@ class NavigationRuns:
     ix, a, iy, b : ndarray (n,)
         Final configurations (the arrival configuration for arrived runs).
     t : ndarray (n,)
-        Time each run ended.
+        Time each run ended (its arrival time for arrived runs).
     stalled : ndarray of bool (n,)
         Runs stopped before arriving because they used their step budget or the
         error control asked for a step below the simulator's ``min_step``.
@@ -73,8 +73,11 @@ def run_navigation(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: Arra
 
     The semiflow simulator runs in chunks of ``chunk`` time units; runs that arrived or
     collided leave the batch. Arrival is the zero of the field's guard
-    ``goal distance - arrival_tol``, which the simulator locates exactly, so the
-    arrival time is that of the step ending on it.
+    ``goal distance - arrival_tol``, which the simulator locates exactly: the step ending
+    on it latches the arrival mode, a terminal event of the integrator
+    (`agv_graph_control.sim.semiflow.Semiflow`, ``terminal``), so the run ends there and its
+    arrival time is the integrator's (no trajectory is recorded or scanned). A run's
+    observations (separation, Lyapunov increases, steps) cover it up to its arrival.
 
     Parameters
     ----------
@@ -121,14 +124,10 @@ def run_navigation(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: Arra
         if act.size == 0:
             break
         h = min(chunk, duration - now)
-        res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, record=True, t0=now,
-                       max_steps=max_steps - steps[act])
-        for j, k in enumerate(act):
-            if res.mode[j] == 1:
-                tr = res.trajectory[j]
-                d = field.goal_distance(tr[:, 1].astype(np.int64), tr[:, 2], tr[:, 3].astype(np.int64), tr[:, 4])
-                arrived[k] = True
-                arrival_time[k] = tr[np.nonzero(d <= tol * (1 + 1e-9))[0][0], 0]
+        res = simulate(field, ix[act], a[act], iy[act], b[act], h, max_step=max_step, t0=now,
+                       max_steps=max_steps - steps[act], terminal=_arrival)
+        arrived[act[res.terminated]] = True
+        arrival_time[act[res.terminated]] = res.terminal_time[res.terminated]
         ix[act], a[act], iy[act], b[act] = res.ix, res.a, res.iy, res.b
         t[act] = res.t
         collided[act] = res.collided
@@ -140,6 +139,11 @@ def run_navigation(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: Arra
         if progress is not None:
             progress(now / duration)
     return NavigationRuns(arrived, arrival_time, collided, sep_min, lyap_up, ix, a, iy, b, t, stalled, steps)
+
+
+def _arrival(t, mode_before, mode_after, ix, a, iy, b):
+    """The integrator's terminal event of a navigation run: the arrival mode (1) latched."""
+    return mode_after == 1
 
 
 def saddle_distance(field: NavigationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:

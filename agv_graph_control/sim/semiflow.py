@@ -96,6 +96,10 @@ class SimulationResult:
         Accepted steps of each run.
     rejected_steps : int
         Steps retried shorter by the error control (all runs together).
+    terminated : ndarray of bool (n,) or None
+        Runs ended by the ``terminal`` hook (see `Semiflow`).
+    terminal_time : ndarray (n,) or None
+        When they ended (the time of the step whose end the hook named; NaN for the others).
     """
 
     t: np.ndarray
@@ -114,6 +118,8 @@ class SimulationResult:
     stalled: np.ndarray | None = dc_field(default=None)
     run_steps: np.ndarray | None = dc_field(default=None)
     rejected_steps: int = 0
+    terminated: np.ndarray | None = dc_field(default=None)
+    terminal_time: np.ndarray | None = dc_field(default=None)
 
 
 class _Evaluator:
@@ -263,12 +269,423 @@ def _locate(step_to, guards_at, sel, which, g_lo, s_hi, g_hi, s0, event_tol):
     return s, ta, tb
 
 
+class _Rows:
+    """The rows of one iteration (the runs still going) and what is held fixed during their step."""
+
+    __slots__ = ("k", "ix", "a", "iy", "b", "side", "mode", "hold_x", "hold_y", "scale", "h_cap", "ref", "g0")
+
+    def take(self, keep: np.ndarray) -> _Rows:
+        out = _Rows()
+        for name in self.__slots__:
+            setattr(out, name, getattr(self, name)[keep])
+        return out
+
+
+class Semiflow:
+    """The batch state of an event-exact integration (what :func:`simulate` runs).
+
+    Holds n independent runs: their time, configuration, smooth piece and mode, step size,
+    docking events, passages through v0, observations (separation, Lyapunov function) and,
+    with ``record``, their trajectories. One iteration (:meth:`step`) takes one
+    error-controlled step of every run still going, in four parts:
+
+    * *step*: a Runge-Kutta step with its error estimate, retried shorter until the error is
+      allowed (:meth:`_advance`);
+    * *locate*: the first event a step crosses, located on the step fraction (:meth:`_locate`);
+    * *transition*: the event applied (an AGV at v0, a side of |x| = |y| changed, an AGV
+      held at its dock, a collision), then the field's switching law and the vertices left
+      (:meth:`_transition`, :meth:`leave_vertex`);
+    * *observe*: separation, Lyapunov increases, docking events and the trajectory row
+      (:meth:`_observe`).
+
+    Parameters are those of :func:`simulate`, and ``terminal``: optional
+    ``terminal(t, mode_before, mode_after, ix, a, iy, b) -> bool array``, called on the rows
+    of every accepted step after the switching law; a run where it is true ends there (a
+    terminal event, such as a navigation goal's arrival, whose time the integrator located):
+    its time is ``terminal_time`` and ``terminated`` is true.
+    """
+
+    def __init__(self, fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, *,
+                 dock_tol: float = DOCK_TOL, max_step: float = 0.02, event_tol: float = 1e-12,
+                 record: bool = False, mode: ArrayLike | None = None, t0: float = 0.0,
+                 min_hold: float = MIN_HOLD, error_tol: float = ERROR_TOL, relative_tol: float = RELATIVE_TOL,
+                 min_step: float = MIN_STEP,
+                 terminal: Callable[..., np.ndarray] | None = None) -> None:
+        ix, a, iy, b = (np.array(v).ravel() for v in normalize(ix, a, iy, b))
+        a = a.astype(float)
+        b = b.astype(float)
+        n = a.shape[0]
+        if np.any((ix == 0) & (iy == 0)):
+            raise ValueError("an initial configuration is the collision x = y = v0")
+        if np.any(is_fin(ix, iy) & (a == b)):
+            raise ValueError("an initial configuration has both AGVs at the same point of one edge (a collision)")
+        if not (max_step > 0 and min_step >= 0 and error_tol > 0 and relative_tol >= 0):
+            raise ValueError(f"max_step {max_step} and error_tol {error_tol} must be positive, min_step {min_step} "
+                             f"and relative_tol {relative_tol} non-negative")
+        self.field = fld
+        self.ev = _Evaluator(fld)
+        self.dock_tol, self.max_step, self.event_tol = dock_tol, max_step, event_tol
+        self.min_hold, self.error_tol, self.relative_tol, self.min_step = min_hold, error_tol, relative_tol, min_step
+        self.record = record
+        self.terminal = terminal
+        self.n = n
+        self.ix, self.a, self.iy, self.b = ix, a, iy, b
+        mode = np.array(fld.initial_mode(ix, a, iy, b) if mode is None else mode, dtype=np.int64).ravel()
+        self.mode = np.broadcast_to(mode, (n,)).copy()
+        self.side = np.asarray(fld.default_side(ix, a, iy, b, self.mode), dtype=np.int64).ravel().copy()
+        self.t0 = float(t0)
+        self.t = np.full(n, float(t0))
+        self.alive = np.ones(n, dtype=bool)
+        self.collided = np.zeros(n, dtype=bool)
+        self.stalled = np.zeros(n, dtype=bool)
+        self.terminated = np.zeros(n, dtype=bool)
+        self.terminal_time = np.full(n, np.nan)
+        self.run_steps = np.zeros(n, dtype=np.int64)
+        self.h_next = np.full(n, float(max_step))
+        self.rejected = 0
+        self.iterations = 0
+        self.events: list = [[] for _ in range(n)]
+        self.passages: list = [[] for _ in range(n)]
+        self.traj = [[] for _ in range(n)] if record else None
+        self.sep_min = separation(ix, a, iy, b).astype(float)
+        lyap = np.asarray(fld.lyapunov(ix, a, iy, b, self.mode), float).ravel()
+        self.lyap = np.broadcast_to(lyap, (n,)).copy()
+        self.lyap_up = np.zeros(n, dtype=np.int64)
+        self.sym = docked_symbol(ix, a, iy, b, dock_tol).ravel()
+        for k in np.nonzero(self.sym >= 0)[0]:
+            self.events[k].append((float(self.t[k]), int(self.sym[k])))
+        fg0 = fld.guard(ix, a, iy, b, self.mode)
+        self.n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
+        self.clock = getattr(fld, "next_switch_time", None)
+        self.leave_vertex(self.alive.copy())
+
+    # -- the loop -----------------------------------------------------------------------------------
+    def active(self, t_end: float) -> np.ndarray:
+        """Runs still going before ``t_end``."""
+        return self.alive & (self.t < t_end - 1e-13)
+
+    def step(self, t_end: float, max_steps: ArrayLike) -> bool:
+        """One iteration: a step of every run still going before ``t_end`` (runs that have taken
+        ``max_steps`` steps stall); False if none was going."""
+        act = self.active(t_end)
+        if not act.any():
+            return False
+        self.iterations += 1
+        self._iterate(act, t_end, np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (self.n,)))
+        return True
+
+    def run(self, duration: float, *, max_iterations: int | None = None,
+            progress: Callable[[float], object] | None = None, max_steps: ArrayLike | None = None) -> SimulationResult:
+        """Integrate every run to ``t0 + duration`` (see :func:`simulate`) and return the result."""
+        t_end = self.t0 + float(duration)
+        if max_steps is None:
+            max_steps = int(20 * duration / self.max_step) + 100000
+        max_steps = np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (self.n,))
+        while True:
+            act = self.active(t_end)
+            if not act.any():
+                break
+            self.iterations += 1
+            if progress is not None and self.iterations % 50 == 0:
+                progress(float((np.min(np.where(self.alive, self.t, t_end)) - self.t0) / max(duration, 1e-300)))
+            if max_iterations is not None and self.iterations > max_iterations:
+                raise RuntimeError(f"simulation of {self.field.name!r} did not finish in {max_iterations} iterations")
+            self._iterate(act, t_end, max_steps)
+        return self.result()
+
+    def result(self) -> SimulationResult:
+        """The state as a `SimulationResult`."""
+        trajectory = None
+        if self.record:
+            trajectory = [np.array(rows, dtype=float).reshape(-1, 6) for rows in self.traj]
+        return SimulationResult(t=self.t, ix=self.ix, a=self.a, iy=self.iy, b=self.b, mode=self.mode,
+                                events=self.events, passages=self.passages, min_separation=self.sep_min,
+                                collided=self.collided, lyapunov_increases=self.lyap_up, steps=self.iterations,
+                                trajectory=trajectory, stalled=self.stalled, run_steps=self.run_steps,
+                                rejected_steps=self.rejected, terminated=self.terminated,
+                                terminal_time=self.terminal_time)
+
+    def _iterate(self, act, t_end, max_steps) -> None:
+        over = act & (self.run_steps >= max_steps)
+        if over.any():
+            self.stalled[over] = True
+            self.alive[over] = False
+            act = act & ~over
+            if not act.any():
+                return
+        r = self._prepare(np.nonzero(act)[0], t_end)
+        taken = self._advance(r)
+        if taken is None:
+            return
+        r, a1, b1, frac, crossed, h = taken
+        coll = self._transition(r, a1, b1, frac, crossed, h)
+        self._observe(r.k, coll)
+
+    # -- step ---------------------------------------------------------------------------------------
+    def _prepare(self, k, t_end) -> _Rows:
+        """The rows of this iteration and what their step holds fixed."""
+        ix, a, iy, b, side, mode, t = self.ix, self.a, self.iy, self.b, self.side, self.mode, self.t
+        # A step that starts on |x| = |y| (or past it, after a mode switch changed the field)
+        # takes the side the field moves it to.
+        on_line = (side[k] * (a[k] - b[k]) <= 0) & ~is_fin(ix[k], iy[k]) & (ix[k] != 0) & (iy[k] != 0)
+        if on_line.any():
+            kk = k[on_line]
+            side[kk] = np.asarray(self.field.default_side(ix[kk], a[kk], iy[kk], b[kk], mode[kk])).ravel()
+        r = _Rows()
+        r.k = k
+        r.ix, r.a, r.iy, r.b, r.side, r.mode = ix[k], a[k], iy[k], b[k], side[k], mode[k]
+        # tolerances scale with the configuration's distance from the collision x = y = v0
+        r.scale = np.minimum(np.maximum(r.a, r.b), 1.0)
+        h_cap = np.minimum(self.max_step, t_end - t[k])
+        if self.clock is not None:  # a step ends at the field's next clock-timed switch, not past it
+            ts = np.asarray(self.clock(t[k], mode[k]), float).ravel()
+            h_cap = np.where((ts > t[k] + 1e-12) & (ts < t[k] + h_cap), ts - t[k], h_cap)
+        r.h_cap = h_cap
+        ref = np.ones((k.size, self.n_guards))
+        ref[:, _G_XDOCK] = _signs(r.a - (1.0 - self.dock_tol))
+        ref[:, _G_YDOCK] = _signs(r.b - (1.0 - self.dock_tol))
+        if self.n_guards > _N_FIXED:
+            ref[:, _N_FIXED:] = _signs(np.asarray(self.field.guard(r.ix, r.a, r.iy, r.b, r.mode),
+                                                  float).reshape(k.size, -1))
+        r.ref = ref
+        r.hold_x, r.hold_y, _, _ = self.ev.holds(r.ix, r.a, r.iy, r.b, r.side, r.mode)
+        r.g0 = _guards(self.ev, r.ix, r.a, r.iy, r.b, r.side, r.mode, r.hold_x, r.hold_y, ref, self.dock_tol)
+        return r
+
+    def _attempt(self, r: _Rows, j, hj):
+        """One error-controlled try of the rows ``j`` (indices into ``r``) with steps ``hj``."""
+        ev = self.ev
+        rate_j = ev.piece(r.ix[j], r.iy[j], r.side[j], r.mode[j], r.hold_x[j], r.hold_y[j])
+        a1, b1, err = ev.rk4_error(rate_j, r.a[j], r.b[j], hj)
+        g1 = _guards(ev, r.ix[j], a1, r.iy[j], b1, r.side[j], r.mode[j], r.hold_x[j], r.hold_y[j], r.ref[j],
+                     self.dock_tol)
+        crossed = (r.g0[j] > 0) & (g1 <= 0)
+        hit = crossed.any(axis=1)
+        frac = np.ones(j.size)
+        if hit.any():
+            s_loc, ja, jb, e_err = self._locate(r, j[hit], g1[hit], hj[hit], crossed[hit])
+            a1, b1, err = np.array(a1), np.array(b1), np.array(err)
+            a1[hit], b1[hit], err[hit] = ja, jb, e_err
+            frac[hit] = s_loc
+        disp = np.maximum(np.abs(a1 - r.a[j]), np.abs(b1 - r.b[j]))
+        allowed = self.error_tol * r.scale[j] + self.relative_tol * disp
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(err > 0, err / allowed, 0.0)
+        return a1, b1, frac, crossed, ratio
+
+    def _advance(self, r: _Rows):
+        """Error-controlled steps of the rows: a rejected step is retried shorter; rows whose step
+        falls below ``min_step`` stall. Returns the rows that stepped with their end states,
+        step fractions (events), guards crossed and step lengths, or None."""
+        n_rows = r.k.size
+        a1 = np.empty(n_rows)
+        b1 = np.empty(n_rows)
+        frac = np.ones(n_rows)
+        crossed = np.zeros((n_rows, self.n_guards), dtype=bool)
+        h_try = np.minimum(self.h_next[r.k], r.h_cap)
+        h = h_try.copy()
+        done = np.zeros(n_rows, dtype=bool)
+        stall = np.zeros(n_rows, dtype=bool)
+        todo = np.arange(n_rows)
+        for _ in range(60):
+            ra, rb, rf, rc, ratio = self._attempt(r, todo, h_try[todo])
+            ok = ratio <= 1.0
+            acc = todo[ok]
+            a1[acc], b1[acc], frac[acc], crossed[acc] = ra[ok], rb[ok], rf[ok], rc[ok]
+            h[acc] = h_try[acc]
+            with np.errstate(divide="ignore"):
+                grow = np.minimum(4.0, 0.9 * np.where(ratio[ok] > 0, ratio[ok], 1e-300) ** -0.25)
+            proposed = np.minimum(self.max_step, h_try[acc] * grow)
+            # a step cut to the end of the duration says nothing against the step held so far
+            capped = h_try[acc] >= r.h_cap[acc]
+            self.h_next[r.k[acc]] = np.where(capped, np.maximum(proposed, self.h_next[r.k[acc]]), proposed)
+            done[acc] = True
+            bad = todo[~ok]
+            if bad.size == 0:
+                break
+            self.rejected += bad.size
+            shrink = np.clip(0.9 * ratio[~ok] ** -0.25, 0.1, 0.5)
+            h_try[bad] = h_try[bad] * rf[~ok] * shrink
+            low = h_try[bad] < self.min_step
+            stall[bad[low]] = True
+            todo = bad[~low]
+            if todo.size == 0:
+                break
+        stall |= ~done
+        if stall.any():
+            self.stalled[r.k[stall]] = True
+            self.alive[r.k[stall]] = False
+        keep = ~stall
+        r = r.take(keep)
+        if r.k.size == 0:
+            return None
+        return r, a1[keep], b1[keep], frac[keep], crossed[keep], h[keep]
+
+    # -- locate -------------------------------------------------------------------------------------
+    def _locate(self, r: _Rows, jh, g1h, hh, crossed_h):
+        """The first event of each step that crossed one (rows ``jh`` of ``r``, steps ``hh``):
+        the fraction of the step where it happens, the state there and the error of the step
+        cut short there."""
+        ev, dock_tol = self.ev, self.dock_tol
+        g0h = r.g0[jh]
+        scale = r.scale[jh]
+        etol = self.event_tol * scale
+        with np.errstate(divide="ignore", invalid="ignore"):
+            est = np.where(crossed_h, g0h / (g0h - g1h), np.inf)
+        which = np.argmin(est, axis=1)
+        rows = np.arange(jh.size)
+        rate_h = ev.piece(r.ix[jh], r.iy[jh], r.side[jh], r.mode[jh], r.hold_x[jh], r.hold_y[jh])
+
+        def guards_at(sel, ta, tb):
+            jj = jh[sel]
+            return _guards(ev, r.ix[jj], ta, r.iy[jj], tb, r.side[jj], r.mode[jj], r.hold_x[jj], r.hold_y[jj],
+                           r.ref[jj], dock_tol)
+
+        def step_to(sel, frac_):
+            jj = jh[sel]
+            piece = rate_h if sel.all() else ev.piece(r.ix[jj], r.iy[jj], r.side[jj], r.mode[jj], r.hold_x[jj],
+                                                      r.hold_y[jj])
+            return ev.rk4(piece, r.a[jj], r.b[jj], hh[sel] * frac_)
+
+        everyone = np.ones(jh.size, dtype=bool)
+        s_loc, ja, jb = _locate(step_to, guards_at, everyone, which, g0h[rows, which], np.ones(jh.size),
+                                g1h[rows, which], np.clip(est[rows, which], 0.0, 1.0), etol)
+        # The linear estimate may have picked a later guard: one that crossed before the
+        # located instant is located on [0, s] instead.
+        for _ in range(4):
+            gall = guards_at(everyone, ja, jb)
+            earlier = (g0h > 0) & (gall < -1e-9 * scale[:, None])
+            earlier[rows, which] = False
+            again = earlier.any(axis=1)
+            if not again.any():
+                break
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est2 = np.where(earlier, g0h / (g0h - gall), np.inf)
+            which = np.where(again, np.argmin(est2, axis=1), which)
+            sel = again
+            s2, ja2, jb2 = _locate(step_to, guards_at, sel, which[sel], g0h[sel, which[sel]], s_loc[sel],
+                                   gall[sel, which[sel]],
+                                   np.clip(est2[sel, which[sel]], 0, 1) * s_loc[sel], etol[sel])
+            s_loc[sel], ja[sel], jb[sel] = s2, ja2, jb2
+        # the error of the step actually taken: the one cut short at the event
+        _, _, e_err = ev.rk4_error(rate_h, r.a[jh], r.b[jh], hh * s_loc)
+        return s_loc, ja, jb, e_err
+
+    # -- transition ---------------------------------------------------------------------------------
+    def leave_vertex(self, sel: np.ndarray) -> None:
+        """AGVs at v0 (of the runs ``sel``) that the field moves off the vertex take the edge it names."""
+        ix, iy, a, b, mode, t, passages = self.ix, self.iy, self.a, self.b, self.mode, self.t, self.passages
+        for who in ("x", "y"):
+            at = sel & ((ix == 0) if who == "x" else (iy == 0))
+            if not at.any():
+                continue
+            k = np.nonzero(at)[0]
+            s = np.full(k.shape, -1 if who == "x" else 1)
+            _, _, v = self.ev.raw(ix[k], a[k], iy[k], b[k], s, mode[k])
+            speed = np.asarray(v.da if who == "x" else v.db, float)
+            ex = np.asarray(v.exit_x if who == "x" else v.exit_y)
+            go = speed > 0
+            if np.any(go & (ex == 0)):
+                raise RuntimeError(f"field {self.field.name!r} moves {who} off v0 without naming an exit edge")
+            for kk, e in zip(k[go], ex[go]):
+                if who == "x":
+                    ix[kk] = e
+                else:
+                    iy[kk] = e
+                if passages[kk] and passages[kk][-1][0] == t[kk] and passages[kk][-1][1] == who \
+                        and passages[kk][-1][3] == 0:
+                    passages[kk][-1] = passages[kk][-1][:3] + (int(e),)
+                else:
+                    passages[kk].append((float(t[kk]), who, 0, int(e)))
+            self.side[k[go]] = s[go]
+
+    def _transition(self, r: _Rows, a1, b1, frac, crossed, h) -> np.ndarray:
+        """Accept the steps, snap located events onto their surfaces and apply them; then the
+        switching law, the terminal events and the vertices left. Returns the collided rows."""
+        ix, iy, a, b, side, t, k = self.ix, self.iy, self.a, self.b, self.side, self.t, r.k
+        h = h * frac
+        self.run_steps[k] += 1
+        t[k] = t[k] + h
+        a[k] = np.clip(a1, 0.0, 1.0)
+        b[k] = np.clip(b1, 0.0, 1.0)
+        kix, kiy = ix[k], iy[k]
+        ka, kb = a[k], b[k]
+        gnow = _guards(self.ev, kix, ka, kiy, kb, r.side, r.mode, r.hold_x, r.hold_y, r.ref, self.dock_tol)
+        tol = (1e-9 * r.scale)[:, None]
+        # a guard counts only if the state came to it during this step (not one just left)
+        came = crossed | (r.g0 > tol)
+        xv = (kix != 0) & (gnow[:, _G_XV] <= tol[:, 0]) & came[:, _G_XV]
+        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol[:, 0]) & came[:, _G_YV]
+        for sel, who in ((xv, "x"), (yv, "y")):
+            for kk in k[sel]:
+                old = int(ix[kk] if who == "x" else iy[kk])
+                self.passages[kk].append((float(t[kk]), who, old, 0))
+        a[k[xv]] = 0.0
+        ix[k[xv]] = 0
+        b[k[yv]] = 0.0
+        iy[k[yv]] = 0
+        both = (ix[k] == 0) & (iy[k] == 0)
+        diag = (gnow[:, _G_DIAG] <= tol[:, 0]) & came[:, _G_DIAG] & ~xv & ~yv
+        fin_hit = diag & is_fin(kix, kiy)
+        coll = both | fin_hit
+        if coll.any():
+            self.collided[k[coll]] = True
+            self.alive[k[coll]] = False
+        flip = diag & ~fin_hit
+        side[k[flip]] = -side[k[flip]]
+        mid = 0.5 * (a[k[flip]] + b[k[flip]])  # onto the line exactly: the next step starts there
+        a[k[flip]] = mid
+        b[k[flip]] = mid
+        a[k[(gnow[:, _G_XEND] <= tol[:, 0]) & came[:, _G_XEND]]] = 1.0
+        b[k[(gnow[:, _G_YEND] <= tol[:, 0]) & came[:, _G_YEND]]] = 1.0
+        side[k[xv]] = -1
+        side[k[yv]] = 1
+        # hybrid switching law, terminal events, then vertices left
+        before = self.mode[k]
+        newmode = np.asarray(self.field.update_mode(t[k], before, ix[k], a[k], iy[k], b[k]), dtype=np.int64)
+        self.mode[k] = np.broadcast_to(newmode, k.shape)
+        if self.terminal is not None:
+            end = np.broadcast_to(np.asarray(self.terminal(t[k], before, self.mode[k], ix[k], a[k], iy[k], b[k]),
+                                             bool), k.shape) & self.alive[k]
+            self.terminated[k[end]] = True
+            self.terminal_time[k[end]] = t[k[end]]
+        stepped = np.zeros(self.n, dtype=bool)
+        stepped[k] = True
+        self.leave_vertex(stepped & self.alive)
+        if self.terminal is not None:
+            self.alive[self.terminated] = False
+        return coll
+
+    # -- observe ------------------------------------------------------------------------------------
+    def _observe(self, k, coll) -> None:
+        """Observations of the accepted states of the runs ``k``."""
+        ix, iy, a, b, t = self.ix, self.iy, self.a, self.b, self.t
+        sep = separation(ix[k], a[k], iy[k], b[k])
+        self.sep_min[k] = np.minimum(self.sep_min[k], np.where(coll, 0.0, sep))
+        ly = np.asarray(self.field.lyapunov(ix[k], a[k], iy[k], b[k], self.mode[k]), float)
+        ly = np.broadcast_to(ly, k.shape)
+        up = np.isfinite(ly) & np.isfinite(self.lyap[k]) & (ly > self.lyap[k] + 1e-9)
+        self.lyap_up[k[up]] += 1
+        self.lyap[k] = ly
+        sym_new = docked_symbol(ix[k], a[k], iy[k], b[k], self.dock_tol)
+        changed = (sym_new != self.sym[k]) & (sym_new >= 0)
+        for kk, sn in zip(k[changed], sym_new[changed]):
+            # Both AGVs reaching a double dock cross their thresholds a few rounding units
+            # apart; the single dock seen in between is not a docking.
+            add_event(self.events[kk], float(t[kk]), int(sn), self.min_hold, keep_first=True)
+        self.sym[k] = sym_new
+        if self.record:
+            for kk in k:
+                self.traj[kk].append((t[kk], ix[kk], a[kk], iy[kk], b[kk], self.mode[kk]))
+
+
 def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, duration: float, *,
              dock_tol: float = DOCK_TOL, max_step: float = 0.02, event_tol: float = 1e-12, record: bool = False,
              mode: ArrayLike | None = None, t0: float = 0.0, max_iterations: int | None = None,
              progress: Callable[[float], object] | None = None, min_hold: float = MIN_HOLD, error_tol: float = ERROR_TOL,
              relative_tol: float = RELATIVE_TOL, min_step: float = MIN_STEP,
-             max_steps: int | None = None) -> SimulationResult:
+             max_steps: int | None = None,
+             terminal: Callable[..., np.ndarray] | None = None) -> SimulationResult:
     """Integrate a field from one or many initial configurations.
 
     Parameters
@@ -311,287 +728,16 @@ def simulate(fld: ConfigurationField, ix: ArrayLike, a: ArrayLike, iy: ArrayLike
     max_steps : int or array_like of int, optional
         Steps allowed per run (or for each run) before it stalls (default: 20 duration /
         max_step + 100000).
+    terminal : callable, optional
+        ``terminal(t, mode_before, mode_after, ix, a, iy, b) -> bool array`` on the rows of
+        every accepted step, after the switching law: a run where it is true ends there
+        (`SimulationResult.terminated`, at `SimulationResult.terminal_time`), see `Semiflow`.
 
     Returns
     -------
     SimulationResult
     """
-    ix, a, iy, b = (np.array(v).ravel() for v in normalize(ix, a, iy, b))
-    a = a.astype(float)
-    b = b.astype(float)
-    n = a.shape[0]
-    if np.any((ix == 0) & (iy == 0)):
-        raise ValueError("an initial configuration is the collision x = y = v0")
-    if np.any(is_fin(ix, iy) & (a == b)):
-        raise ValueError("an initial configuration has both AGVs at the same point of one edge (a collision)")
-    if not (max_step > 0 and min_step >= 0 and error_tol > 0 and relative_tol >= 0):
-        raise ValueError(f"max_step {max_step} and error_tol {error_tol} must be positive, min_step {min_step} "
-                         f"and relative_tol {relative_tol} non-negative")
-    ev = _Evaluator(fld)
-    mode = np.array(fld.initial_mode(ix, a, iy, b) if mode is None else mode, dtype=np.int64).ravel()
-    mode = np.broadcast_to(mode, (n,)).copy()
-    side = np.asarray(fld.default_side(ix, a, iy, b, mode), dtype=np.int64).ravel().copy()
-    t = np.full(n, float(t0))
-    t_end = float(t0) + float(duration)
-    alive = np.ones(n, dtype=bool)
-    collided = np.zeros(n, dtype=bool)
-    stalled = np.zeros(n, dtype=bool)
-    run_steps = np.zeros(n, dtype=np.int64)
-    h_next = np.full(n, float(max_step))
-    rejected = 0
-    events: list = [[] for _ in range(n)]
-    passages: list = [[] for _ in range(n)]
-    traj = [[] for _ in range(n)] if record else None
-    sep_min = separation(ix, a, iy, b).astype(float)
-    lyap = np.asarray(fld.lyapunov(ix, a, iy, b, mode), float).ravel()
-    lyap = np.broadcast_to(lyap, (n,)).copy()
-    lyap_up = np.zeros(n, dtype=np.int64)
-    sym = docked_symbol(ix, a, iy, b, dock_tol).ravel()
-    for k in np.nonzero(sym >= 0)[0]:
-        events[k].append((float(t[k]), int(sym[k])))
-    fg0 = fld.guard(ix, a, iy, b, mode)
-    n_guards = _N_FIXED + (0 if fg0 is None else np.asarray(fg0).reshape(n, -1).shape[1])
-    clock = getattr(fld, "next_switch_time", None)
-    if max_steps is None:
-        max_steps = int(20 * duration / max_step) + 100000
-    max_steps = np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (n,))
-    iterations = 0
-
-    def leave_vertex(sel):
-        """AGVs at v0 that the field moves off the vertex take the edge it names."""
-        nonlocal ix, iy
-        for who in ("x", "y"):
-            at = sel & ((ix == 0) if who == "x" else (iy == 0))
-            if not at.any():
-                continue
-            k = np.nonzero(at)[0]
-            s = np.full(k.shape, -1 if who == "x" else 1)
-            _, _, v = ev.raw(ix[k], a[k], iy[k], b[k], s, mode[k])
-            speed = np.asarray(v.da if who == "x" else v.db, float)
-            ex = np.asarray(v.exit_x if who == "x" else v.exit_y)
-            go = speed > 0
-            if np.any(go & (ex == 0)):
-                raise RuntimeError(f"field {fld.name!r} moves {who} off v0 without naming an exit edge")
-            for kk, e in zip(k[go], ex[go]):
-                if who == "x":
-                    ix[kk] = e
-                else:
-                    iy[kk] = e
-                if passages[kk] and passages[kk][-1][0] == t[kk] and passages[kk][-1][1] == who \
-                        and passages[kk][-1][3] == 0:
-                    passages[kk][-1] = passages[kk][-1][:3] + (int(e),)
-                else:
-                    passages[kk].append((float(t[kk]), who, 0, int(e)))
-            side[k[go]] = s[go]
-
-    leave_vertex(alive.copy())
-    while True:
-        act = alive & (t < t_end - 1e-13)
-        if not act.any():
-            break
-        iterations += 1
-        if progress is not None and iterations % 50 == 0:
-            progress(float((np.min(np.where(alive, t, t_end)) - t0) / max(duration, 1e-300)))
-        if max_iterations is not None and iterations > max_iterations:
-            raise RuntimeError(f"simulation of {fld.name!r} did not finish in {max_iterations} iterations")
-        over = act & (run_steps >= max_steps)
-        if over.any():
-            stalled[over] = True
-            alive[over] = False
-            act = act & ~over
-            if not act.any():
-                continue
-        k = np.nonzero(act)[0]
-        # A step that starts on |x| = |y| (or past it, after a mode switch changed the field)
-        # takes the side the field moves it to.
-        on_line = (side[k] * (a[k] - b[k]) <= 0) & ~is_fin(ix[k], iy[k]) & (ix[k] != 0) & (iy[k] != 0)
-        if on_line.any():
-            kk = k[on_line]
-            side[kk] = np.asarray(fld.default_side(ix[kk], a[kk], iy[kk], b[kk], mode[kk])).ravel()
-        kix, ka, kiy, kb, ks, km = ix[k], a[k], iy[k], b[k], side[k], mode[k]
-        # tolerances scale with the configuration's distance from the collision x = y = v0
-        scale = np.minimum(np.maximum(ka, kb), 1.0)
-        h_cap = np.minimum(max_step, t_end - t[k])
-        if clock is not None:  # a step ends at the field's next clock-timed switch, not past it
-            ts = np.asarray(clock(t[k], mode[k]), float).ravel()
-            h_cap = np.where((ts > t[k] + 1e-12) & (ts < t[k] + h_cap), ts - t[k], h_cap)
-        ref = np.ones((k.size, n_guards))
-        ref[:, _G_XDOCK] = _signs(ka - (1.0 - dock_tol))
-        ref[:, _G_YDOCK] = _signs(kb - (1.0 - dock_tol))
-        if n_guards > _N_FIXED:
-            ref[:, _N_FIXED:] = _signs(np.asarray(fld.guard(kix, ka, kiy, kb, km), float).reshape(k.size, -1))
-        hx, hy, _, _ = ev.holds(kix, ka, kiy, kb, ks, km)
-        g0 = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
-
-        def attempt(j, hj):
-            """One error-controlled try of the rows ``j`` (indices into k) with steps ``hj``."""
-            rate_j = ev.piece(kix[j], kiy[j], ks[j], km[j], hx[j], hy[j])
-            a1, b1, err = ev.rk4_error(rate_j, ka[j], kb[j], hj)
-            g1 = _guards(ev, kix[j], a1, kiy[j], b1, ks[j], km[j], hx[j], hy[j], ref[j], dock_tol)
-            crossed = (g0[j] > 0) & (g1 <= 0)
-            hit = crossed.any(axis=1)
-            frac = np.ones(j.size)
-            if hit.any():
-                jh = j[hit]
-                g0h, g1h, hh = g0[jh], g1[hit], hj[hit]
-                etol = event_tol * scale[jh]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    est = np.where(crossed[hit], g0h / (g0h - g1h), np.inf)
-                which = np.argmin(est, axis=1)
-                rows = np.arange(jh.size)
-                rate_h = ev.piece(kix[jh], kiy[jh], ks[jh], km[jh], hx[jh], hy[jh])
-
-                def guards_at(sel, ta, tb):
-                    jj = jh[sel]
-                    return _guards(ev, kix[jj], ta, kiy[jj], tb, ks[jj], km[jj], hx[jj], hy[jj], ref[jj],
-                                   dock_tol)
-
-                def step_to(sel, frac_):
-                    jj = jh[sel]
-                    piece = rate_h if sel.all() else ev.piece(kix[jj], kiy[jj], ks[jj], km[jj], hx[jj], hy[jj])
-                    return ev.rk4(piece, ka[jj], kb[jj], hh[sel] * frac_)
-
-                everyone = np.ones(jh.size, dtype=bool)
-                s_loc, ja, jb = _locate(step_to, guards_at, everyone, which, g0h[rows, which], np.ones(jh.size),
-                                        g1h[rows, which], np.clip(est[rows, which], 0.0, 1.0), etol)
-                # The linear estimate may have picked a later guard: one that crossed before the
-                # located instant is located on [0, s] instead.
-                for _ in range(4):
-                    gall = guards_at(everyone, ja, jb)
-                    earlier = (g0h > 0) & (gall < -1e-9 * scale[jh][:, None])
-                    earlier[rows, which] = False
-                    again = earlier.any(axis=1)
-                    if not again.any():
-                        break
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        est2 = np.where(earlier, g0h / (g0h - gall), np.inf)
-                    which = np.where(again, np.argmin(est2, axis=1), which)
-                    sel = again
-                    s2, ja2, jb2 = _locate(step_to, guards_at, sel, which[sel], g0h[sel, which[sel]], s_loc[sel],
-                                           gall[sel, which[sel]],
-                                           np.clip(est2[sel, which[sel]], 0, 1) * s_loc[sel], etol[sel])
-                    s_loc[sel], ja[sel], jb[sel] = s2, ja2, jb2
-                # the error of the step actually taken: the one cut short at the event
-                ea, eb, e_err = ev.rk4_error(rate_h, ka[jh], kb[jh], hh * s_loc)
-                a1, b1, err = np.array(a1), np.array(b1), np.array(err)
-                a1[hit], b1[hit], err[hit] = ja, jb, e_err
-                frac[hit] = s_loc
-            disp = np.maximum(np.abs(a1 - ka[j]), np.abs(b1 - kb[j]))
-            allowed = error_tol * scale[j] + relative_tol * disp
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(err > 0, err / allowed, 0.0)
-            return a1, b1, frac, crossed, ratio
-
-        # error-controlled steps: rows whose step is rejected are retried shorter
-        a1 = np.empty(k.size)
-        b1 = np.empty(k.size)
-        frac = np.ones(k.size)
-        crossed = np.zeros((k.size, n_guards), dtype=bool)
-        h_try = np.minimum(h_next[k], h_cap)
-        h = h_try.copy()
-        done = np.zeros(k.size, dtype=bool)
-        stall = np.zeros(k.size, dtype=bool)
-        todo = np.arange(k.size)
-        for _ in range(60):
-            ra, rb, rf, rc, ratio = attempt(todo, h_try[todo])
-            ok = ratio <= 1.0
-            acc = todo[ok]
-            a1[acc], b1[acc], frac[acc], crossed[acc] = ra[ok], rb[ok], rf[ok], rc[ok]
-            h[acc] = h_try[acc]
-            with np.errstate(divide="ignore"):
-                grow = np.minimum(4.0, 0.9 * np.where(ratio[ok] > 0, ratio[ok], 1e-300) ** -0.25)
-            proposed = np.minimum(max_step, h_try[acc] * grow)
-            # a step cut to the end of the duration says nothing against the step held so far
-            capped = h_try[acc] >= h_cap[acc]
-            h_next[k[acc]] = np.where(capped, np.maximum(proposed, h_next[k[acc]]), proposed)
-            done[acc] = True
-            bad = todo[~ok]
-            if bad.size == 0:
-                break
-            rejected += bad.size
-            shrink = np.clip(0.9 * ratio[~ok] ** -0.25, 0.1, 0.5)
-            h_try[bad] = h_try[bad] * rf[~ok] * shrink
-            low = h_try[bad] < min_step
-            stall[bad[low]] = True
-            todo = bad[~low]
-            if todo.size == 0:
-                break
-        stall |= ~done
-        if stall.any():
-            stalled[k[stall]] = True
-            alive[k[stall]] = False
-        keep = ~stall
-        k, a1, b1, frac, crossed, h, g0, ref = (v[keep] for v in (k, a1, b1, frac, crossed, h, g0, ref))
-        kix, ka, kiy, kb, ks, km, hx, hy, scale = (v[keep] for v in (kix, ka, kiy, kb, ks, km, hx, hy, scale))
-        if k.size == 0:
-            continue
-        h = h * frac
-        run_steps[k] += 1
-        # accept the step
-        t[k] = t[k] + h
-        a[k] = np.clip(a1, 0.0, 1.0)
-        b[k] = np.clip(b1, 0.0, 1.0)
-        kix, kiy = ix[k], iy[k]
-        # snap located events onto their surfaces and apply the transitions
-        ka, kb = a[k], b[k]
-        gnow = _guards(ev, kix, ka, kiy, kb, ks, km, hx, hy, ref, dock_tol)
-        tol = (1e-9 * scale)[:, None]
-        # a guard counts only if the state came to it during this step (not one just left)
-        came = crossed | (g0 > tol)
-        xv = (kix != 0) & (gnow[:, _G_XV] <= tol[:, 0]) & came[:, _G_XV]
-        yv = (kiy != 0) & (gnow[:, _G_YV] <= tol[:, 0]) & came[:, _G_YV]
-        for sel, who in ((xv, "x"), (yv, "y")):
-            for kk in k[sel]:
-                old = int(ix[kk] if who == "x" else iy[kk])
-                passages[kk].append((float(t[kk]), who, old, 0))
-        a[k[xv]] = 0.0
-        ix[k[xv]] = 0
-        b[k[yv]] = 0.0
-        iy[k[yv]] = 0
-        both = (ix[k] == 0) & (iy[k] == 0)
-        diag = (gnow[:, _G_DIAG] <= tol[:, 0]) & came[:, _G_DIAG] & ~xv & ~yv
-        fin_hit = diag & is_fin(kix, kiy)
-        coll = both | fin_hit
-        if coll.any():
-            collided[k[coll]] = True
-            alive[k[coll]] = False
-        flip = diag & ~fin_hit
-        side[k[flip]] = -side[k[flip]]
-        mid = 0.5 * (a[k[flip]] + b[k[flip]])  # onto the line exactly: the next step starts there
-        a[k[flip]] = mid
-        b[k[flip]] = mid
-        a[k[(gnow[:, _G_XEND] <= tol[:, 0]) & came[:, _G_XEND]]] = 1.0
-        b[k[(gnow[:, _G_YEND] <= tol[:, 0]) & came[:, _G_YEND]]] = 1.0
-        side[k[xv]] = -1
-        side[k[yv]] = 1
-        # hybrid switching law, then vertices left
-        newmode = np.asarray(fld.update_mode(t[k], mode[k], ix[k], a[k], iy[k], b[k]), dtype=np.int64)
-        mode[k] = np.broadcast_to(newmode, k.shape)
-        stepped = np.zeros(n, dtype=bool)
-        stepped[k] = True
-        leave_vertex(stepped & alive)
-        # observations of the accepted state
-        sep = separation(ix[k], a[k], iy[k], b[k])
-        sep_min[k] = np.minimum(sep_min[k], np.where(coll, 0.0, sep))
-        ly = np.asarray(fld.lyapunov(ix[k], a[k], iy[k], b[k], mode[k]), float)
-        ly = np.broadcast_to(ly, k.shape)
-        up = np.isfinite(ly) & np.isfinite(lyap[k]) & (ly > lyap[k] + 1e-9)
-        lyap_up[k[up]] += 1
-        lyap[k] = ly
-        sym_new = docked_symbol(ix[k], a[k], iy[k], b[k], dock_tol)
-        changed = (sym_new != sym[k]) & (sym_new >= 0)
-        for kk, sn in zip(k[changed], sym_new[changed]):
-            # Both AGVs reaching a double dock cross their thresholds a few rounding units
-            # apart; the single dock seen in between is not a docking.
-            add_event(events[kk], float(t[kk]), int(sn), min_hold, keep_first=True)
-        sym[k] = sym_new
-        if record:
-            for kk in k:
-                traj[kk].append((t[kk], ix[kk], a[kk], iy[kk], b[kk], mode[kk]))
-    trajectory = None
-    if record:
-        trajectory = [np.array(rows, dtype=float).reshape(-1, 6) for rows in traj]
-    return SimulationResult(t=t, ix=ix, a=a, iy=iy, b=b, mode=mode, events=events, passages=passages,
-                            min_separation=sep_min, collided=collided, lyapunov_increases=lyap_up,
-                            steps=iterations, trajectory=trajectory, stalled=stalled, run_steps=run_steps,
-                            rejected_steps=rejected)
+    flow = Semiflow(fld, ix, a, iy, b, dock_tol=dock_tol, max_step=max_step, event_tol=event_tol, record=record,
+                    mode=mode, t0=t0, min_hold=min_hold, error_tol=error_tol, relative_tol=relative_tol,
+                    min_step=min_step, terminal=terminal)
+    return flow.run(duration, max_iterations=max_iterations, progress=progress, max_steps=max_steps)
