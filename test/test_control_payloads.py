@@ -269,3 +269,10 @@ def test_the_replica_exchange_matches_the_schema():
     [replica] = running.replica_pub.sent
     assert REPLICA.problems(replica) == [] and set(replica) == {f.name for f in REPLICA.fields}
     assert replica["to"] == "r1" and running.replicas_sent == 1
+
+
+def test_the_dispatcher_diagnostics_name_the_queues_order_states():
+    from agv_graph_control.control.dispatch import ORDER_STATES
+    from agv_graph_control.control.payloads import DISPATCHER_DIAGNOSTICS
+
+    assert tuple(f.name for f in DISPATCHER_DIAGNOSTICS.fields) == ORDER_STATES + ("refused",)

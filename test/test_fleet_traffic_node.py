@@ -53,6 +53,15 @@ def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(
         from agv_graph_control.control.payloads import FLEET_STATUS  # the /fleet/status schema
 
         assert FLEET_STATUS.problems(json.loads(json.dumps(status))) == [], status
+        from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS  # the /diagnostics values
+
+        diag = node.diagnostics()
+        assert TRAFFIC_DIAGNOSTICS.problems(diag) == [], diag
+        assert diag["started"] is True and not {"agvs", "method", "owned", "commanding"} & set(diag)
+        published = []
+        node.diag_pub.publish = published.append
+        node.publish_diagnostics()
+        assert [kv.key for kv in published[0].status[0].values] == list(diag)
         assert status["agvs"]["a1"]["station"] == "r0_1w"
         arr = node.markers()
         by_ns = {}
@@ -109,6 +118,16 @@ def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path)
 
         assert all(ORDER_REPLY.problems(r) == [] for r in replies), replies
         assert all(ASSIGNMENTS.problems(t) == [] for t in tables) and ORDER_STATUS.problems(data) == []
+        from agv_graph_control.control.payloads import DISPATCHER_DIAGNOSTICS  # the /diagnostics values
+
+        diag = node.diagnostics()
+        assert DISPATCHER_DIAGNOSTICS.problems(diag) == [], diag
+        assert set(diag) == {f.name for f in DISPATCHER_DIAGNOSTICS.fields}
+        assert diag["picking"] == 1 and diag["refused"] == 2
+        published = []
+        node.diag_pub.publish = published.append
+        node.publish_diagnostics()
+        assert {kv.key: kv.value for kv in published[0].status[0].values} == {k: str(v) for k, v in diag.items()}
         node.destroy_node()
         # A restart loses nothing: the same order, state and AGV, published again.
         node = DispatcherNode(context=ctx, parameter_overrides=params)

@@ -6,7 +6,8 @@ allowed) and what it means. Everything else is generated from it or checked agai
 * the field tables of docs/ros.md, between ``<!-- payload: NAME -->`` markers
   (`markdown_table`; test_control_payloads checks that the docs hold exactly these tables);
 * the monitor's type checks (`Payload.parse`: a message with a field of another type is
-  counted and skipped) and the field names the monitor and the tests' probe read
+  counted and skipped) and the field names the monitors (``monitor``, ``fleet_monitor``), the
+  scheduler, the dispatcher and the tests' probe read
   (`Payload.key`, which refuses a name the payload does not declare);
 * test_control_payloads builds real payloads with the nodes' own code and checks each
   against its schema (`Payload.problems`: undeclared keys, wrong types).
@@ -355,10 +356,23 @@ SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
     _f("last_refusal", str, "modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null"),
 ))
 
+# The dispatcher's: how many orders are in each state, and the refused. The states are
+# `control.dispatch.ORDER_STATES` (not imported: this module stays light for every node;
+# test_control_payloads checks they agree).
+_ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
+DISPATCHER_DIAGNOSTICS = Payload("dispatcher_diagnostics", "dispatcher", tuple(
+    _f(state, int, f"orders {state} now") for state in _ORDER_STATES) + (
+    _f("refused", int, "orders refused so far"),
+))
+
+# The traffic node's: the flat fields of its `fleet_status` (every one but the objects and arrays).
+TRAFFIC_DIAGNOSTICS = Payload("traffic_diagnostics", "traffic", tuple(
+    f for f in FLEET_STATUS.fields if not set(f.types) & {dict, list}))
+
 #: name -> payload.
 PAYLOADS = {p.name: p for p in (CSPACE, EVENT, VEHICLE_STATUS, SCHEDULER_STATUS, GOAL_ECHO, ORDER_REPLY,
                                 ORDER_STATUS, ASSIGNMENTS, PROGRESS, FLEET_STATUS, HANDOVER, REPLICA_REQUEST,
-                                REPLICA, SUPERVISOR_DIAGNOSTICS)}
+                                REPLICA, SUPERVISOR_DIAGNOSTICS, DISPATCHER_DIAGNOSTICS, TRAFFIC_DIAGNOSTICS)}
 
 
 def event_symbol(event: dict):

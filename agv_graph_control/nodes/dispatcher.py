@@ -169,6 +169,10 @@ class DispatcherNode(Node):
             self.assign_pub.publish(String(data=json.dumps({"seq": self.seq, "agvs": table})))
         self.status_pub.publish(String(data=json.dumps(self.queue.snapshot())))
 
+    def diagnostics(self) -> dict:
+        """The values of the dispatcher's diagnostic status (`control.payloads.DISPATCHER_DIAGNOSTICS`)."""
+        return {**self.queue.counts(), "refused": self.queue.refused}
+
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
         st.name = "agv_graph_control/dispatcher"
@@ -176,8 +180,7 @@ class DispatcherNode(Node):
         c = self.queue.counts()
         st.level = DiagnosticStatus.WARN if self.save_errors else DiagnosticStatus.OK
         st.message = ", ".join(f"{k} {v}" for k, v in c.items())
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        st.values.append(KeyValue(key="refused", value=str(self.queue.refused)))
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in self.diagnostics().items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]

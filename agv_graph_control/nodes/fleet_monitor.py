@@ -21,6 +21,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
 from agv_graph_control.control.stamped_state import SeparationWatch, StateError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
@@ -28,6 +29,16 @@ from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: A region's status older than this (s) is not used for the ownership checks.
 STATUS_FRESH = 1.5
+
+
+# The keys read here, named through their schemas (control.payloads): a key renamed there fails
+# at import, not silently at run time.
+_V_STOPS, _V_STATE, _V_REASON, _V_STOP_KIND = (VEHICLE_STATUS.key(k) for k in
+                                               ("protective_stops", "state", "reason", "stop_kind"))
+_F_REGION, _F_REGIONS, _F_STARTED, _F_COMMANDING, _F_OWNED, _F_RESUMED = (
+    FLEET_STATUS.key(k) for k in ("region", "regions", "started", "commanding", "owned", "resumed"))
+_O_COUNTS, _O_REFUSED, _O_ORDERS = (ORDER_STATUS.key(k) for k in ("counts", "refused", "orders"))
+_PROGRESS_RECORDED = tuple(PROGRESS.key(k) for k in ("order", "agv", "event", "stage", "station"))
 
 
 class FleetMonitor(Node):
@@ -126,18 +137,18 @@ class FleetMonitor(Node):
             d = json.loads(msg.data)
         except ValueError:
             return
-        n = int(d.get("protective_stops", 0) or 0)
+        n = int(d.get(_V_STOPS, 0) or 0)
         with self._lock:
             if n < self._stop_last[a]:       # a restarted vehicle counts from 0 again
                 self._stop_base[a] += self._stop_last[a]
             self._stop_last[a] = n
             self.stops[a] = self._stop_base[a] + n
             self.vehicle_status[a] = d
-            stopped = d.get("state") == "protective_stop"
+            stopped = d.get(_V_STATE) == "protective_stop"
             if self.recorder is not None and stopped != self._stopped.get(a, False):
                 self.recorder.write("protective_stop", time.monotonic() - self._t0,
-                                    {"agv_id": a, "reason": str(d.get("reason") or ""), "active": stopped,
-                                     "stop_kind": d.get("stop_kind")})
+                                    {"agv_id": a, "reason": str(d.get(_V_REASON) or ""), "active": stopped,
+                                     "stop_kind": d.get(_V_STOP_KIND)})
             self._stopped[a] = stopped
 
     def _on_traffic(self, msg: String) -> None:
@@ -146,17 +157,17 @@ class FleetMonitor(Node):
         except ValueError:
             return
         with self._lock:
-            if not isinstance(d, dict) or d.get("region") is None:
+            if not isinstance(d, dict) or d.get(_F_REGION) is None:
                 self.traffic = d
                 return
-            self.regions[int(d["region"])] = d
-            self._region_seen[int(d["region"])] = time.monotonic()
-            k = int(d.get("regions", 1))
+            self.regions[int(d[_F_REGION])] = d
+            self._region_seen[int(d[_F_REGION])] = time.monotonic()
+            k = int(d.get(_F_REGIONS, 1))
             merged = dict(self.regions.get(0) or d)
-            merged["started"] = len(self.regions) >= k and all(x.get("started") for x in self.regions.values())
-            merged["regions"] = {str(r): x for r, x in sorted(self.regions.items())}
+            merged[_F_STARTED] = len(self.regions) >= k and all(x.get(_F_STARTED) for x in self.regions.values())
+            merged[_F_REGIONS] = {str(r): x for r, x in sorted(self.regions.items())}
             self.traffic = merged
-            if merged["started"]:
+            if merged[_F_STARTED]:
                 self._check_ownership()
 
     def _check_ownership(self) -> None:
@@ -176,9 +187,9 @@ class FleetMonitor(Node):
         by = {}
         best = {}
         for r, d in self.regions.items():
-            for a in d.get("commanding", []):
+            for a in d.get(_F_COMMANDING, []):
                 by.setdefault(a, []).append(r)
-            for a, e in (d.get("owned") or {}).items():
+            for a, e in (d.get(_F_OWNED) or {}).items():
                 if a not in best or e > best[a][0]:
                     best[a] = (e, r)
         for a, rs in by.items():
@@ -186,7 +197,7 @@ class FleetMonitor(Node):
                 o["two_commanders"].append((now, a, rs))
         for a in self.agv_ids:
             if a not in best:
-                o["no_owner"].append((now, a, {r: (d.get("owned"), d.get("started"), d.get("resumed"))
+                o["no_owner"].append((now, a, {r: (d.get(_F_OWNED), d.get(_F_STARTED), d.get(_F_RESUMED))
                                                for r, d in self.regions.items()}))
             else:
                 o["owners"].setdefault(a, [])
@@ -218,7 +229,7 @@ class FleetMonitor(Node):
             self.progress.append(d)
             if self.recorder is not None and isinstance(d, dict):
                 self.recorder.write("order_event", time.monotonic() - self._t0,
-                                    {k: d.get(k) for k in ("order", "agv", "event", "stage", "station")})
+                                    {k: d.get(k) for k in _PROGRESS_RECORDED})
 
     # ------------------------------------------------------------------ reading
     def submit(self, orders) -> None:
@@ -229,13 +240,13 @@ class FleetMonitor(Node):
         with self._lock:
             least = self.watch.least
             orders = self.orders or {}
-            counts = orders.get("counts", {})
+            counts = orders.get(_O_COUNTS, {})
             return {"min_separation": None if math.isinf(least) else float(least),
                     "protective_stops": int(sum(self.stops.values())),
                     "protective_stops_per_agv": dict(self.stops),
                     "orders": counts, "orders_completed": int(counts.get("done", 0)),
                     "orders_failed": int(counts.get("failed", 0)),
-                    "orders_refused": int(orders.get("refused", 0) or 0),
+                    "orders_refused": int(orders.get(_O_REFUSED, 0) or 0),
                     "traffic": self.traffic, "states": self.state_count,
                     "ownership": {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
                                   for k, v in self.ownership.items()},
@@ -243,7 +254,7 @@ class FleetMonitor(Node):
 
     def order_list(self) -> list:
         with self._lock:
-            return list((self.orders or {}).get("orders", []))
+            return list((self.orders or {}).get(_O_ORDERS, []))
 
     def visits_of(self, a: str) -> list:
         with self._lock:

@@ -21,6 +21,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists
+from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS
 from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
 from agv_graph_control.control.settings import TrafficSettings, help_text
 from agv_graph_control.control.stamped_state import StateError
@@ -573,6 +574,11 @@ class TrafficNode(Node):
     def publish_status(self) -> None:
         self.status_pub.publish(String(data=json.dumps(self.status())))
 
+    def diagnostics(self) -> dict:
+        """The values of the diagnostic status (`control.payloads.TRAFFIC_DIAGNOSTICS`): the status's
+        flat fields."""
+        return {k: v for k, v in self.status().items() if k in TRAFFIC_DIAGNOSTICS.types}
+
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
         st.name = f"agv_graph_control/{self.get_name()}"
@@ -581,9 +587,7 @@ class TrafficNode(Node):
             st.level, st.message = DiagnosticStatus.WARN, f"not started: {self.start_reason}"
         else:
             st.level, st.message = DiagnosticStatus.OK, f"{self.fleet.steps} steps"
-        flat = {k: v for k, v in self.status().items() if k not in ("agvs", "method", "owned", "offering",
-                                                                     "releasing", "commanding")}
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in flat.items()]
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in self.diagnostics().items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
