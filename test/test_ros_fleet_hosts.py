@@ -5,18 +5,18 @@ Namespace A ("the server") runs the traffic supervisor, the dispatcher and a pro
 veth pair (198.18.0.0/15, the benchmarking range); shared memory is switched off
 (FASTDDS_BUILTIN_TRANSPORTS=UDPv4) so that every message crosses it. Asserted: orders done,
 the separation floor kept; printed: the command latency the vehicles measure across the link.
-Needs root and ``ip``; skipped with the reason otherwise. Namespaces and links are deleted after.
+Needs root and ``ip``; skipped with the reason otherwise. Namespaces and links are deleted after
+(`netns.network_hosts`, shared with ``test_ros_fleet_regions_hosts.py``).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
-import subprocess
 import sys
 
 import pytest
+from netns import network_hosts
 
 PROBE = r"""
 import json, sys, time
@@ -45,39 +45,11 @@ finally:
 """
 
 
-def _ip(*args, check=True):
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=check)
-
-
 @pytest.fixture
 def two_hosts():
-    if os.geteuid() != 0:
-        pytest.skip("needs root to create network namespaces")
-    if shutil.which("ip") is None:
-        pytest.skip("needs the ip command (iproute2)")
-    tag = f"agv{os.getpid() % 100000}"
-    ns = (f"{tag}a", f"{tag}b")
-    links = (f"{tag}va", f"{tag}vb")
-    octet = os.getpid() % 250
-    addrs = (f"198.18.{octet}.1/24", f"198.18.{octet}.2/24")
-    made = []
-    try:
-        for n in ns:
-            r = _ip("netns", "add", n, check=False)
-            if r.returncode != 0:
-                pytest.skip(f"cannot create a network namespace: {r.stderr.strip()}")
-            made.append(n)
-        _ip("link", "add", links[0], "type", "veth", "peer", "name", links[1])
-        for n, link, addr in zip(ns, links, addrs):
-            _ip("link", "set", link, "netns", n)
-            _ip("-n", n, "addr", "add", addr, "dev", link)
-            _ip("-n", n, "link", "set", link, "up")
-            _ip("-n", n, "link", "set", "lo", "up")
-            _ip("-n", n, "route", "add", "224.0.0.0/4", "dev", link)  # DDS discovery multicast
-        yield ns
-    finally:
-        for n in made:
-            _ip("netns", "del", n, check=False)  # deletes the veth pair with it
+    """Two namespaces joined by a veth pair, multicast routed over it (`netns.network_hosts`)."""
+    with network_hosts(2, multicast=True) as hosts:
+        yield [h.name for h in hosts]
 
 
 def test_fleet_with_supervisors_and_vehicles_on_two_hosts(two_hosts, processes, tmp_path, ros_env):

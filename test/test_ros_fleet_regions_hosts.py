@@ -12,19 +12,17 @@ had two commanders nor none, the separation floor holds (stamped states), an ord
 control step failed. Printed: the regions' hand-overs, replica disagreements and the vehicles'
 command latency. Needs root and ``ip``; skipped with the reason otherwise. Every process is
 ended by PID (the ``processes`` fixture), then every namespace (and with it its links) deleted,
-also on failure.
+also on failure (`netns.network_hosts`, shared with ``test_ros_fleet_hosts.py``).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import random
-import shutil
-import subprocess
 import sys
 
 import pytest
+from netns import network_hosts
 
 pytestmark = pytest.mark.ros
 
@@ -61,44 +59,12 @@ finally:
 """
 
 
-def _ip(*args, check=True):
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=check)
-
-
 @pytest.fixture
 def three_hosts():
-    """Three namespaces in a triangle of veth pairs; yields [(namespace, [peer addresses])]."""
-    if os.geteuid() != 0:
-        pytest.skip("needs root to create network namespaces (ip netns add)")
-    if shutil.which("ip") is None:
-        pytest.skip("needs the ip command (iproute2) for network namespaces")
-    tag = f"agvr{os.getpid() % 100000}"
-    names = [f"{tag}{c}" for c in "abc"]
-    octet = random.Random(os.getpid()).randrange(256)   # 198.18.<octet>.0/28: three /30 links
-    made = []
-    try:
-        for n in names:
-            r = _ip("netns", "add", n, check=False)
-            if r.returncode != 0:
-                pytest.skip(f"ip netns is unavailable here: {r.stderr.strip()}")
-            made.append(n)
-            _ip("-n", n, "link", "set", "lo", "up")
-        peers = {n: [] for n in names}
-        for k, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
-            a, b = names[i], names[j]
-            la, lb = f"{tag}{i}{j}", f"{tag}{j}{i}"
-            addr_a, addr_b = f"198.18.{octet}.{4 * k + 1}", f"198.18.{octet}.{4 * k + 2}"
-            _ip("link", "add", la, "type", "veth", "peer", "name", lb)
-            for ns, link, addr in ((a, la, addr_a), (b, lb, addr_b)):
-                _ip("link", "set", link, "netns", ns)
-                _ip("-n", ns, "addr", "add", f"{addr}/30", "dev", link)
-                _ip("-n", ns, "link", "set", link, "up")
-            peers[a].append(addr_b)
-            peers[b].append(addr_a)
-        yield [(n, peers[n]) for n in names]
-    finally:
-        for n in made:
-            _ip("netns", "del", n, check=False)  # deletes its ends of the veth pairs with it
+    """Three namespaces in a triangle of veth pairs (`netns.network_hosts`); yields
+    [(namespace, [peer addresses])]."""
+    with network_hosts(3) as hosts:
+        yield [(h.name, h.peers) for h in hosts]
 
 
 def test_three_regions_on_three_hosts_hand_agvs_over_across_the_links(three_hosts, processes, tmp_path):
