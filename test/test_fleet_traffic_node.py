@@ -173,7 +173,8 @@ def test_a_restarted_traffic_node_resumes_from_its_snapshot_with_agvs_away_from_
 
 def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_env):
     """Two region nodes in-process: r1 told that r0 reserved a0's leg along another route asks r0
-    (and only r0) for its replica and takes it; broken decisions and replicas are refused."""
+    (and only r0) for its replica and takes it; broken decisions and replicas are refused; r0 told
+    the same by r1 asks r1 and keeps its own AGVs' decisions."""
     import rclpy
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
@@ -255,6 +256,19 @@ def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_en
         r1.on_replica(String(data=json.dumps(answer)))
         assert r1.resyncs == 1 and r1.resync is None
         assert replica.decisions(r1.fleet.method, r1.agv_ids) == replica.decisions(r0.fleet.method, r0.agv_ids)
+        # r0 told that r1 has another route for a0 (r0's own AGV) asks r1 too, and takes r1's replica
+        # keeping its own AGVs (fleet.replica.keep_own): its decisions about a0 and a1 stay its own.
+        mine = replica.decisions(r0.fleet.method, r0.agv_ids)
+        r1.publish_decisions()
+        sent1 = out[1][-1][1]
+        assert sent1["from"] == "r1"
+        r0.on_decisions(String(data=json.dumps(dict(sent1, decisions=dict(sent1["decisions"],
+                                                                          legs={"a0": [route[0], route[-1]]})))))
+        assert r0.disagreements == 1 and out[0][-1] == ("request", {"from": "r0", "of": "r1"})
+        r1.on_replica_request(String(data=json.dumps({"from": "r0", "of": "r1"})))
+        answer1 = [x[1] for x in out[1] if x[0] == "replica"][-1]
+        r0.on_replica(String(data=json.dumps(answer1)))
+        assert r0.resyncs == 1 and replica.decisions(r0.fleet.method, r0.agv_ids) == mine
     finally:
         for n in nodes:
             n.destroy_node()

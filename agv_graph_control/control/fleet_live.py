@@ -505,11 +505,16 @@ class LiveFleet:
         m.reset(self.layout, FleetState(self.layout, self.settings.fleet, edge, dist), self.settings.fleet)
         return m
 
-    def restore(self, data) -> None:
+    def restore(self, data, keep=(), own_decides: bool = False) -> None:
         """Continue from a `snapshot` (this supervisor's own, or another region's replica).
 
         Every field is parsed and checked (`fleet.replica`) before anything changes: a replica
-        refused leaves this controller as it was.
+        refused leaves this controller as it was. ``keep``: AGVs whose state (order, dwell,
+        route, admissions) stays this controller's own (a region resynchronising with another
+        takes that region's view of the AGVs it commands and keeps its own of the others:
+        `fleet.replica.keep_own`); only when already started. ``own_decides``: with ``keep``,
+        this region is lower than the replica's, so its own order of a junction pair of AGVs of
+        the two regions is kept (`fleet.replica.junction_pairs`).
 
         Raises
         ------
@@ -571,7 +576,15 @@ class LiveFleet:
             raise rp.ReplicaError(f"fleet.steps: {steps!r}, expected a whole number >= 0")
         method = self._fresh_method()
         rp.load_method_state(method, d.get("state"), n)
-        self.method, self.orders, self.finished = method, new_orders, set(finished)
+        kept = [self.slot[a] for a in keep if a in self.slot] if self.started else []
+        if kept:
+            rp.keep_own(method, self.method, kept, own_decides)
+            for k in kept:
+                new_orders[k] = self.orders[k]
+                goal[k], dwelling[k], dwell_end[k], docked[k] = (self.goal[k], self.dwelling[k],
+                                                                  self.dwell_end[k], self.docked[k])
+        done = set(finished) | (self.finished if kept else set())
+        self.method, self.orders, self.finished = method, new_orders, done
         self.goal, self.dwelling, self.dwell_end = goal, dwelling, dwell_end
         self.docked, self.t0, self.steps = docked, t0, steps
         self.started = True

@@ -438,3 +438,106 @@ class ReplicaWatch:
         for key in [k for k in self._since if k[0] == other and k not in live]:
             del self._since[key]
         return out
+
+
+# ---------------------------------------------------------------------- a resync that keeps one's own
+#: Per-AGV rows of the field method (2-D route tables, then per-AGV values).
+_ROUTE_TABLES = (("route_e", -1), ("route_a", -1), ("route_v", -1), ("route_cum", 0.0))
+_PER_AGV = ("route_len", "k", "forward", "in_flight", "docked_at", "override", "leg_goal", "leg_time",
+            "tried_version", "grant_time", "regions.ahead", "regions.behind", "regions.overtaken",
+            "regions.request_time", "regions.request_vertex")
+
+
+def keep_own(new, old, slots, own_decides: bool = False) -> None:
+    """In ``new`` (a field method just loaded from another region's replica), put back what ``old``
+    (this region's own replica) says of the AGVs in ``slots`` (the ones this region commands).
+
+    The owner's decisions about its own AGVs are the ones they are carrying out (their routes,
+    their admissions): a replica taken whole could hold another route for one of them, and the
+    next step would fail on it (`FieldMethod._progress`). So the route tables and per-AGV values
+    of those AGVs come from ``old``, those of every other AGV from ``new``; then the reserved
+    lanes and the station holders are recounted from every AGV's route.
+
+    Junctions (`junction_pairs`): the admitted AGVs of a junction are this region's own ones as
+    ``old`` has them and the others as ``new`` has them (at most two: the others first, an own AGV
+    without a place asks again). Their passage order is decided by one replica, the same one in
+    both regions of a pair, so that two regions merging each other's replicas end with the same
+    order: both own, ``old``; neither own, ``new``; one own and one not (the pair of AGVs of two
+    regions), the replica of the *lower* region, ``old`` if ``own_decides`` (this region is the
+    lower one) else ``new``. (Without that rule each region kept its own order of such a pair and
+    took the other's for the other AGV: two regions resynchronising swapped their orders and kept
+    disagreeing at every step.) The union of two regions' views may break the method's invariants,
+    which only costs progress: safety is the authorities' and envelopes' (docs/ros.md, "Regions").
+    """
+    slots = [int(i) for i in slots]
+    if not slots:
+        return
+    from .field_method import HOPS
+
+    cap = max(new.route_e.shape[1], old.route_e.shape[1])
+    if new.route_e.shape[1] < cap:
+        new._grow(cap - HOPS - 3)
+    reg, oreg = new.regions, old.regions
+    own = set(slots)
+    touched = np.flatnonzero(np.isin(reg.first, slots) | np.isin(reg.second, slots)
+                             | np.isin(oreg.first, slots) | np.isin(oreg.second, slots))
+    pairs = {int(v): junction_pairs(old, new, v, own, own_decides) for v in touched}
+    for i in slots:
+        for name, fill in _ROUTE_TABLES:
+            row = getattr(new, name)[i]
+            src = getattr(old, name)[i]
+            row[:] = fill
+            row[:src.shape[0]] = src
+        for name in _PER_AGV:
+            _get(new, name)[i] = _get(old, name)[i]
+        new.route_arcs_store[i] = np.array(old.route_arcs_store[i], dtype=np.int64)
+    for v, (admitted, dropped) in pairs.items():
+        reg.first[v] = admitted[0] if admitted else -1
+        reg.second[v] = admitted[1] if len(admitted) > 1 else -1
+        for i in dropped:   # no place: it asks again
+            if reg.ahead[i] == v:
+                reg.ahead[i] = -1
+            if reg.behind[i] == v:
+                reg.behind[i] = -1
+    # Reserved lanes and station holders, recounted from every AGV's route.
+    count = np.zeros_like(new.arc_count)
+    holder = np.full_like(new.holder, -1)
+    for j in range(new.n):
+        if new.in_flight[j]:
+            m, k = int(new.route_len[j]), int(new.k[j])
+            np.add.at(count, np.asarray(new.route_arcs_store[j][k:m], dtype=np.int64), 1)
+            holder[new.route_v[j, m]] = j
+            if k == 0:
+                holder[new.route_v[j, 0]] = j
+        elif new.docked_at[j] >= 0:
+            holder[new.docked_at[j]] = j
+    new.arc_count[:] = count
+    new.holder[:] = holder
+    new.version += 1
+
+
+def junction_pairs(old, new, v: int, own, own_decides: bool) -> tuple[list, list]:
+    """The admitted AGVs of junction ``v`` after `keep_own`, in passage order, and the own AGVs
+    left without a place: ``(admitted, dropped)``.
+
+    ``own``: this region's AGVs (slots). The members are the own AGVs ``old`` admits and the
+    others ``new`` admits, the others first when there are more than two. Each pair is ordered by
+    its deciding replica (``old`` for own pairs, ``new`` for the others' pairs, for a mixed pair
+    ``old`` if ``own_decides`` else ``new``), an AGV absent from it after the ones present, ties
+    by the other replica.
+    """
+    pn = [int(a) for a in (new.regions.first[v], new.regions.second[v]) if a >= 0]
+    po = [int(a) for a in (old.regions.first[v], old.regions.second[v]) if a >= 0]
+    others = [a for a in pn if a not in own]
+    mine = [a for a in po if a in own]
+    members = (others + mine)[:2]
+    dropped = [a for a in mine if a not in members]
+    kinds = {a in own for a in members}
+    decide_old = kinds == {True} or (kinds == {True, False} and own_decides)
+    first, second = (po, pn) if decide_old else (pn, po)
+
+    def rank(a, pair):
+        return pair.index(a) if a in pair else 2
+
+    members.sort(key=lambda a: (rank(a, first), rank(a, second)))
+    return members, dropped
