@@ -121,5 +121,11 @@ def test_eight_agvs_orders_done_safely_and_a_vehicle_killed_and_restarted(proces
                                 for o in done if not visited(o)]), check=check)
         wait_until(lambda: (monitor.vehicle_status.get("a7") or {}).get("resumed") is True, 30.0,
                    "a7's status saying it resumed", lambda: str(monitor.vehicle_status.get("a7")), check=check)
+        # Every vehicle watches every other one: a0 and a4 through their process's peer hub (one
+        # subscription per peer for the process, nodes/peer_hub.py), a6 through its own.
+        for a in ("a0", "a4", "a6"):
+            wait_until(lambda a=a: (set((monitor.vehicle_status.get(a) or {}).get("peers", ()))
+                                    == set(spec["ids"]) - {a}), 30.0, f"{a} watching the 7 other vehicles", lambda a=a: str(monitor.vehicle_status.get(a)),
+                       check=check)
     finally:
         monitor.close()

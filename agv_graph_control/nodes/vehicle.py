@@ -24,7 +24,7 @@ from agv_graph_control.control.kinematics import (CommandError, VehicleKinematic
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, bring_to_time, tables
+from agv_graph_control.control.stamped_state import StampedState, StateError, bring_to_time, tables
 from agv_graph_control.control.stops import VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -40,6 +40,8 @@ DISCOVERY_PERIOD = 1.0
 #: 10-15: gaps of 50-80 ms in which a cap of 5 periods, 25 ms at 200 Hz, moved it 25 ms, 1-7 % of
 #: its time lost against the supervisor's clock); a longer silence (a frozen process) is not travelled.
 MAX_TICK = 0.1
+#: Margin (m) by which the prefilter's lower bound must clear min_separation (rounding of the samples).
+PREFILTER_MARGIN = 1e-6
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
 DESCRIPTION = """vehicle: one AGV on a guide-path graph (agv_graph_control).
@@ -75,7 +77,12 @@ class VehicleNode(ManagedNode):
     inactive, it brakes to rest, ignores commands and keeps publishing its state and status.
     """
 
+    #: Skip, in `peer_hazard`, the peers that cannot come within min_separation (same result, less work).
+    peer_prefilter = True
+
     def __init__(self, **kwargs):
+        # Several vehicle nodes in one process share one subscription per peer (`nodes.peer_hub`).
+        self._hub = kwargs.pop("peer_hub", None)
         self._lock = None
         self.state_file = ""
         self._halt = None           # why the node stops before it exits (`halt`)
@@ -143,6 +150,11 @@ class VehicleNode(ManagedNode):
         self.peer_states = {}
         self._peer_subs = {}
         self.discover_peers = not peers
+        self._peer_only = {topics.check_agv_id(i) for i in peers} or None   # with the hub: read only these
+        if self._hub is not None and not self._hub.attach(spec, self.graph, self.discover_peers, self.agv_id):
+            self.get_logger().warning(f"graph {spec} is not that of this process's other vehicles "
+                                      f"({self._hub.graph_spec}): watching the peers itself")
+            self._hub = None
         for i in peers or []:
             self._watch(topics.check_agv_id(i))
         self.displacements = 0
@@ -152,7 +164,7 @@ class VehicleNode(ManagedNode):
         self.last_save_error = None
         self.create_timer(1.0 / self.rate_hz, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
-        if self.discover_peers:
+        if self.discover_peers and self._hub is None:
             self.create_timer(DISCOVERY_PERIOD, self.discover)
         self._save(force=True)
         self.publish_status(force=True)
@@ -196,6 +208,10 @@ class VehicleNode(ManagedNode):
 
     # ------------------------------------------------------------------ peers
     def _watch(self, agv_id: str) -> None:
+        if self._hub is not None:
+            if agv_id != self.agv_id:
+                self._hub.watch(agv_id)
+            return
         if agv_id == self.agv_id or agv_id in self._peer_subs:
             return
         self.peer_states[agv_id] = None
@@ -221,6 +237,13 @@ class VehicleNode(ManagedNode):
         if old is None or st.stamp > old.stamp:
             self.peer_states[agv_id] = st
 
+    def peers(self) -> list:
+        """``[(agv_id, newest StampedState or None)]`` of the peers it watches (its own or the hub's)."""
+        if self._hub is None:
+            return list(self.peer_states.items())
+        only = self._peer_only
+        return [(i, st) for i, st in self._hub.states.items() if i != self.agv_id and (only is None or i in only)]
+
     def peer_hazard(self, now: float, dt: float, go: bool) -> str | None:
         """Why the vehicle must stop for a peer now, or None.
 
@@ -231,7 +254,8 @@ class VehicleNode(ManagedNode):
         by the overshoot. Stop if the separation would fall under min_separation and below
         what it is now: moving away from a peer is always allowed.
         """
-        if not self.peer_states:
+        peers = self.peers()
+        if not peers:
             return None
         kin = self.kin
         a = kin.authority
@@ -245,22 +269,38 @@ class VehicleNode(ManagedNode):
         samples = PEER_SAMPLES
         taus = [t_stop * j / samples for j in range(samples + 1)]
         tab = tables(self.graph)
-        if s is None or w == 0.0:
-            mine = [(kin.edge, kin.position)] * len(taus)
-        else:
+        mine = None   # its own samples, made for the first peer that needs them
+
+        def own_samples():
+            if s is None or w == 0.0:
+                return [(kin.edge, kin.position)] * len(taus)
             sign = 1.0 if w > 0.0 else -1.0
             v = abs(w)
-            mine = []
+            out = []
             for tau in taus:
                 braking = max(0.0, tau - dt)
                 travel = v * min(tau, dt) + v * braking - 0.5 * self.deceleration * braking * braking
                 _, e, d = a.point_at(s + sign * max(0.0, min(travel, v * dt + v * v / (2 * self.deceleration))))
-                mine.append((e, d))
-        for i, st in self.peer_states.items():
+                out.append((e, d))
+            return out
+
+        reach = 0.0 if s is None or w == 0.0 else abs(w) * dt + w * w / (2 * self.deceleration)
+        for i, st in peers:
             if st is None:
                 continue
             # Sampling: between two instants the pair may come closer by half their relative travel.
             step = (abs(w) + abs(st.velocity)) * t_stop / samples / 2.0
+            if self.peer_prefilter:
+                # A peer farther than both can close within t_stop cannot be a hazard: skipped with
+                # the result the samples below would give (the argument: docs/ros.md, "Peer watching").
+                t_lo = min(now, st.stamp + self.peer_timeout)
+                t_hi = min(now + t_stop, st.stamp + self.peer_timeout)
+                drift = abs(st.velocity) * (max(abs(t_lo - st.stamp), abs(t_hi - st.stamp)) + self.clock_bound)
+                if (tab.distance(kin.edge, kin.position, st.edge, st.position) - reach - drift - step
+                        >= self.min_separation + PREFILTER_MARGIN):
+                    continue
+            if mine is None:
+                mine = own_samples()
             dist = []
             for tau, (e, d) in zip(taus, mine):
                 pe, pp, slack = bring_to_time(st, self.graph, min(now + tau, st.stamp + self.peer_timeout),
@@ -409,6 +449,8 @@ class VehicleNode(ManagedNode):
         msg.velocity = [kin.velocity]
         msg.effort = [kin.held_stamp]
         self.state_pub.publish(msg)
+        if self._hub is not None:   # the other vehicles of this process read it from the hub
+            self._hub.offer(self.agv_id, StampedState(self.agv_id, kin.edge, kin.position, kin.velocity, now))
         if self._halt is not None and kin.velocity == 0.0:
             self._halted = True
 
@@ -448,7 +490,7 @@ class VehicleNode(ManagedNode):
                 "protective_stops": self.protective_stops,
                 "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
                                                      "edges": a.edges},
-                "peers": sorted(self.peer_states),
+                "peers": sorted(i for i, _ in self.peers()),
                 "state_file_errors": self.save_errors,
                 "lifecycle": self.lifecycle_state, "commands_ignored": self.commands_ignored,
                 **self.command_stats()}

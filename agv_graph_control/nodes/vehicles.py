@@ -2,7 +2,9 @@
 
 For large fleets on few cores (``agv run --vehicles-per-process K``): each AGV is still its
 own `VehicleNode` (its own name, parameters, topics, state file and protective stop),
-but K of them share one Python process and one executor instead of K processes.
+but K of them share one Python process and one executor instead of K processes, and one
+subscription per peer state topic (`agv_graph_control.nodes.peer_hub`, node ``<first NAME>_peers``):
+each state message is received and parsed once per process, not once per vehicle node.
 
 usage: python -m agv_graph_control.nodes.vehicles --nodes NAME[,NAME...] --ros-args --params-file FILE
 
@@ -24,6 +26,7 @@ from agv_graph_control.nodes.topics import check_agv_id
 
 def main(args=None) -> int:
     """Entry point: exit 0 after a clean shutdown, 2 for bad arguments or a vehicle refusing to start."""
+    from agv_graph_control.nodes.peer_hub import PeerHub
     from agv_graph_control.nodes.vehicle import VehicleNode
 
     argv = list(sys.argv if args is None else args)
@@ -50,10 +53,12 @@ def main(args=None) -> int:
         return 2
     nodes = []
     executor = None
+    hub = None
     try:
         try:
+            hub = PeerHub(f"{names[0]}_peers")
             for n in names:
-                nodes.append(VehicleNode(cli_args=["--ros-args", "-r", f"__node:={n}"]))
+                nodes.append(VehicleNode(cli_args=["--ros-args", "-r", f"__node:={n}"], peer_hub=hub))
         except (KeyboardInterrupt, ExternalShutdownException):
             return 0
         except Exception as exc:  # a parameter refused (the message says which)
@@ -63,6 +68,7 @@ def main(args=None) -> int:
         gc.freeze()
         watch_runner(nodes[0].get_logger().warning)
         executor = MultiThreadedExecutor(num_threads=min(4, max(2, len(nodes))))
+        executor.add_node(hub)
         for node in nodes:
             executor.add_node(node)
         try:
@@ -75,6 +81,8 @@ def main(args=None) -> int:
         for node in nodes:
             node.close()
             node.destroy_node()
+        if hub is not None:
+            hub.destroy_node()
         rclpy.try_shutdown()
     return 0
 
