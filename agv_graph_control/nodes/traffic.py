@@ -150,7 +150,7 @@ class TrafficNode(Node):
             self.create_subscription(String, topics.FLEET_REPLICA_REQUEST, self.on_replica_request,
                                      QOS["handover"])
             # Replicas that disagree (fleet.replica.ReplicaWatch): found by comparing decisions,
-            # ended by taking the other's replica, keeping its own AGVs (on_decisions).
+            # ended by a resync (on_decisions, on_replica).
             self.watch = replica.ReplicaWatch()
             self.decisions_pub = self.create_publisher(String, topics.FLEET_DECISIONS, QOS["handover"])
             self.create_subscription(String, topics.FLEET_DECISIONS, self.on_decisions, QOS["handover"])
@@ -313,11 +313,16 @@ class TrafficNode(Node):
                 return
             why, self.resync = self.resync["why"], None
             self.last_resync = time.monotonic()
-            # Checked field by field (unchanged if refused); the AGVs this region owns keep their
-            # routes, orders and admissions (fleet.replica.keep_own): they are carrying them out.
-            # A junction pair of an AGV of each region: the lower region's order (junction_pairs).
-            self.fleet.restore(d["data"], keep=set(self.region.side.owned),
-                               own_decides=self.region.region < int(str(d["from"])[1:]))
+            # Checked field by field (unchanged if refused). With two regions the AGVs this region
+            # owns keep their routes, orders and admissions (fleet.replica.keep_own: they are
+            # carrying them out; every other AGV is the other region's), and a junction pair of an
+            # AGV of each region takes the lower region's order (junction_pairs). With more, the
+            # other AGVs are not all the replica's region's: the replica is taken whole.
+            if self.region.partition.k == 2:
+                self.fleet.restore(d["data"], keep=set(self.region.side.owned),
+                                   own_decides=self.region.region < int(str(d["from"])[1:]))
+            else:
+                self.fleet.restore(d["data"])
             self.resyncs += 1
             self.get_logger().warning(f"region {self.region.name}: took the replica of region {d['from']} "
                                       f"({why}); {self.resyncs} resynchronisations so far")
@@ -336,10 +341,12 @@ class TrafficNode(Node):
     def on_decisions(self, msg: String) -> None:
         """Another region's decisions: compared with this replica's (`fleet.replica.ReplicaWatch`).
 
-        A disagreement makes this region take the other's replica, keeping its own AGVs
-        (`fleet.replica.keep_own`: each region's view of its own AGVs wins, and of a junction pair
-        of AGVs of two regions the lower region's), so both end with the same decisions; safety
-        never waits for it (authorities and envelopes do not depend on the method)."""
+        With two regions a disagreement makes this region take the other's replica, keeping its
+        own AGVs (`fleet.replica.keep_own`: each region's view of its own AGVs wins, and of a
+        junction pair of AGVs of the two regions the lower region's), so both end with the same
+        decisions. With more regions a disagreement with a lower region makes this one take that
+        region's replica whole (so region 0's decisions win). Safety never waits for either
+        (authorities and envelopes do not depend on the method)."""
         if not self.fleet.started or self.resume is not None:
             return
         try:
@@ -367,7 +374,8 @@ class TrafficNode(Node):
         if self._due("disagree", 2.0):
             self.get_logger().warning(f"region {self.region.name}: the replica disagrees with region {other}'s: "
                                       + "; ".join(reasons[:3]))
-        self._resync(other, reasons[0])
+        if self.region.partition.k == 2 or int(other[1:]) < self.region.region:
+            self._resync(other, reasons[0])
 
     def _resync(self, of: str, why: str) -> None:
         """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s)."""
