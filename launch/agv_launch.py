@@ -10,7 +10,7 @@ supervisor, scheduler, monitor), the key is the node's name, and the file (check
 config (circulating, pattern_demo, navigate_demo, single_demo, blocking_zones_demo).
 ``namespace`` (default none) puts every node and its topics under /NAMESPACE, so
 that several systems share one ROS_DOMAIN_ID. ``autostart:=false`` starts the managed
-nodes (vehicles, supervisor) unconfigured, for ``ros2 lifecycle set`` (default: they configure
+nodes (vehicles, supervisor, scheduler) unconfigured, for ``ros2 lifecycle set`` (default: they configure
 and activate themselves). Works with a full ROS 2 install and
 with the pip route once launch and launch_ros are installed beside the package
 (they are not on PyPI: build them from source); ``agv run`` needs neither.
@@ -40,7 +40,7 @@ def generate_launch_description():
         DeclareLaunchArgument("namespace", default_value="",
                               description="ROS namespace of every node and topic (default: none)"),
         DeclareLaunchArgument("autostart", default_value="true",
-                              description="false: the managed nodes (vehicles, supervisor) start "
+                              description="false: the managed nodes (vehicles, supervisor, scheduler) start "
                               "unconfigured, for ros2 lifecycle set"),
         OpaqueFunction(function=_nodes),
     ])

@@ -162,7 +162,7 @@ def test_the_scheduler_status_matches_the_schema():
     queue = JobQueue()
     node = types.SimpleNamespace(queue=queue, published_goal=None, last_refusal=None, last_event=None,
                                  started=time.monotonic(), supervisor_goal=None, goal_resends=0,
-                                 status_pub=_Pub(), get_logger=lambda: _LOG)
+                                 status_pub=_Pub(), get_logger=lambda: _LOG, lifecycle_state="active")
     sched.publish_status(node)
     queue.submit("(x1)(y2)*2")
     queue.submit("(x1)(y1)")

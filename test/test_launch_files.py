@@ -89,8 +89,8 @@ def test_the_launch_files_take_a_namespace(fake_launch, monkeypatch):
 
 
 def test_the_launch_files_take_autostart(fake_launch, monkeypatch):
-    """autostart:=false: the managed nodes (vehicles, supervisor) start unconfigured, for
-    ros2 lifecycle set; the others (scheduler) are not managed and keep their parameters."""
+    """autostart:=false: the managed nodes (vehicles, supervisor, scheduler; traffic and dispatcher
+    too) start unconfigured, for ros2 lifecycle set; the others keep their parameters."""
     import yaml
 
     aip = pytest.importorskip("ament_index_python.packages")
@@ -109,7 +109,7 @@ def test_the_launch_files_take_autostart(fake_launch, monkeypatch):
                 params.unlink()
             for n in built:
                 section = data[f"/**/{n.kwargs['name']}"]["ros__parameters"]
-                managed = n.kwargs["executable"] in ("vehicle", "supervisor")
+                managed = n.kwargs["executable"] in ("vehicle", "supervisor", "scheduler", "traffic", "dispatcher")
                 assert section.get("autostart") == (expect if managed else None), (n.kwargs["name"], value)
         with pytest.raises(ValueError, match="autostart: 'maybe' is not a boolean"):
             ld.args[0][-1].kwargs["function"]({"config": declared["config"], "namespace": "", "autostart": "maybe"})

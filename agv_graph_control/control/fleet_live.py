@@ -390,6 +390,33 @@ class LiveFleet:
             out.append(self._grant(a, st, motion, states, mine))
         return out
 
+    def standstill(self, states, now_state_time: float, commanded=None) -> list:
+        """Standstill grants (the route to brake on, no motion) for the commanded AGVs, no method step.
+
+        What the traffic node sends while it is inactive (lifecycle): each AGV commanded here with a
+        state newer than the last one answered (and not older than ``state_timeout``) gets an
+        authority for ``Motion(edge, 0)``, granted against the others' claims as in `step`.
+
+        Returns
+        -------
+        list of Grant
+            Empty unless every AGV has a state (the claims need them all).
+        """
+        s = self.settings
+        mine = set(self.ids) if commanded is None else set(commanded)
+        if any(states.get(a) is None for a in self.ids):
+            return []
+        for a in self.ids:
+            self.ledgers[a].update(*states[a])
+        out = []
+        for a in self.ids:
+            st, _ = states[a]
+            if a not in mine or st.stamp <= self.answered[a] or now_state_time - st.stamp > s.state_timeout:
+                continue
+            self.answered[a] = st.stamp
+            out.append(self._grant(a, st, Motion(st.edge, 0.0), states, mine))
+        return out
+
     def _motion(self, k: int, st: StampedState, speed: float, nxt: int) -> Motion:
         if self.dwelling[k] or speed == 0.0:
             return Motion(st.edge, 0.0)

@@ -244,6 +244,8 @@ SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
     _f("uptime", NUMBER, "seconds since the node started"),
     _f("supervisor_goal", str, "the goal the supervisor's echo says it took"),
     _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive` (no goal sent, no event counted), "
+                         "`active`..."),
 ))
 
 GOAL_ECHO = Payload("goal_echo", "supervisor", (
@@ -313,6 +315,8 @@ FLEET_STATUS = Payload("fleet_status", "traffic", (
     _f("handover_refused", int, "regions only: hand-over messages refused"),
     _f("replicas_sent", int, "regions only: controller replicas sent to a resuming region"),
     _f("node", str, "regions only: the node's name"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive` (standstill authorities only), "
+                         "`active`..."),
 ))
 
 HANDOVER = Payload("handover", "traffic", (

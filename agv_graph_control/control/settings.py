@@ -275,6 +275,9 @@ class SchedulerSettings(NodeSettings):
                             "wait for jobs on `/agv/scheduler/jobs`")
     default_repetitions: int = parameter(1, "repetitions of a job given without a count", "", 1, 1_000_000)
     status_period: float = parameter(1.0, "seconds between periodic status messages", "s", 0.05, 3600.0)
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
+                                "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
+                                "\"Managed nodes\")")
 
 
 @dataclass(frozen=True)
@@ -328,6 +331,9 @@ class TrafficSettings(NodeSettings):
     hear_authorities: bool = parameter(False, "regions: also record the authorities the other regions grant "
                                        "(tighter claims for about a round trip after a hand-over; false: their "
                                        "AGVs claim their envelopes)")
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
+                                "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
+                                "\"Managed nodes\")")
 
 
 @dataclass(frozen=True)
@@ -345,6 +351,9 @@ class DispatcherSettings(NodeSettings):
     in_flight: int = parameter(0, "generated orders kept queued or active", "", 0, 100000)
     agv_timeout: float = parameter(30.0, "an active order fails when its AGV is silent this long", "s",
                                    0.1, 1e6)
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
+                                "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
+                                "\"Managed nodes\")")
 
 
 @dataclass(frozen=True)

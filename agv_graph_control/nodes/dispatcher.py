@@ -7,7 +7,6 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -16,7 +15,8 @@ from agv_graph_control.control.payloads import FLEET_STATUS
 from agv_graph_control.control.settings import DispatcherSettings, help_text
 from agv_graph_control.fleet.layout import FleetLayout
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, main_for
+from agv_graph_control.nodes.managed import ManagedNode
 
 #: The /fleet/status keys the dispatcher reads (control.payloads.FLEET_STATUS).
 _STATUS_AGVS, _STATUS_STARTED = FLEET_STATUS.key("agvs"), FLEET_STATUS.key("started")
@@ -44,18 +44,25 @@ service /fleet/report. See docs/ros.md.
 """
 
 
-class DispatcherNode(Node):
-    """Thin ROS adapter over `agv_graph_control.control.dispatch.OrderQueue`."""
+class DispatcherNode(ManagedNode):
+    """Thin ROS adapter over `agv_graph_control.control.dispatch.OrderQueue`.
+
+    A managed node (`agv_graph_control.nodes.managed`): its parameters (and the queue file) are
+    read at configure; inactive, it takes orders and follows the orders in flight but assigns
+    none (the queued ones wait for activation).
+    """
 
     def __init__(self, **kwargs):
-        super().__init__("dispatcher", **kwargs)
+        # Every parameter: control.settings.DispatcherSettings (default, range, unit, meaning).
+        super().__init__("dispatcher", DispatcherSettings, **kwargs)
+
+    def configure(self) -> None:
+        """Read the parameters and the queue file (lifecycle configure)."""
         from agv_graph_control.control.kinematics import check_state_file
         from agv_graph_control.graph import load_graph
 
-        # Every parameter: control.settings.DispatcherSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, DispatcherSettings)
+        st = self.settings
         path, stream = st.queue_file, st.stream
-        refuse_changes(self)
         self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         try:
             check_state_file(path)  # the same checks: the folder exists and is writable
@@ -145,7 +152,8 @@ class DispatcherNode(Node):
     def tick(self) -> None:
         t = time.time()
         changed = self.queue.check_agvs(self.last_seen, t)
-        changed |= self.queue.assign(self.stations, t)
+        if self.active:  # inactive (lifecycle): queued orders wait
+            changed |= self.queue.assign(self.stations, t)
         if changed:
             # Taken until the traffic supervisor reports again (no AGV gets two orders).
             for a, v in self.queue.assignments().items():
@@ -175,9 +183,11 @@ class DispatcherNode(Node):
         st.hardware_id = "dispatcher"
         c = self.queue.counts()
         st.level = DiagnosticStatus.WARN if self.save_errors else DiagnosticStatus.OK
-        st.message = ", ".join(f"{k} {v}" for k, v in c.items())
+        st.message = ", ".join(f"{k} {v}" for k, v in c.items()) + ("" if self.active else
+                                                                     "; inactive (lifecycle): assigning none")
         st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
         st.values.append(KeyValue(key="refused", value=str(self.queue.refused)))
+        st.values.append(KeyValue(key="lifecycle", value=self.lifecycle_state))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]

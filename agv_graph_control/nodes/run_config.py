@@ -293,8 +293,8 @@ def launch_nodes(spec: str, namespace: str = "", autostart="true") -> list[tuple
     would take for booleans quoted) into a new file in the temporary folder, each node
     section keyed ``/**/NAME`` so that it applies in any namespace (``namespace:=NS`` and an
     enclosing PushRosNamespace alike). ``namespace`` is relative (``NS``), None for none.
-    ``autostart`` false (``autostart:=false``) starts the managed nodes (vehicles, supervisor)
-    unconfigured, for ``ros2 lifecycle set`` (docs/ros.md, "Managed nodes").
+    ``autostart`` false (``autostart:=false``) starts the managed nodes (vehicles, supervisor,
+    scheduler) unconfigured, for ``ros2 lifecycle set`` (docs/ros.md, "Managed nodes").
     """
     import tempfile
 

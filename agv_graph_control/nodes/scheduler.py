@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import time
 
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
@@ -14,7 +13,8 @@ from agv_graph_control.control.settings import SchedulerSettings, help_text
 from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare_settings, main_for, refuse_changes
+from agv_graph_control.nodes.common import QOS, main_for
+from agv_graph_control.nodes.managed import ManagedNode
 
 _EVENT_SYMBOL = EVENT.key("symbol")
 _ECHO_GOAL, _ECHO_REFUSAL = GOAL_ECHO.key("goal"), GOAL_ECHO.key("last_refusal")
@@ -55,15 +55,22 @@ EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
 RESEND_GRACE = 0.5
 
 
-class SchedulerNode(Node):
-    """Thin ROS adapter over `agv_graph_control.grammar.jobs.JobQueue`."""
+class SchedulerNode(ManagedNode):
+    """Thin ROS adapter over `agv_graph_control.grammar.jobs.JobQueue`.
+
+    A managed node (`agv_graph_control.nodes.managed`): its parameters (the initial jobs) are read
+    at configure; inactive, it queues jobs and publishes its status, but sends no word goal and
+    counts no docking event; activate sends the current goal.
+    """
 
     def __init__(self, **kwargs):
-        super().__init__("scheduler", **kwargs)
         # Every parameter: control.settings.SchedulerSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, SchedulerSettings)
+        super().__init__("scheduler", SchedulerSettings, **kwargs)
+
+    def configure(self) -> None:
+        """Read the parameters and queue the initial jobs (lifecycle configure)."""
+        st = self.settings
         jobs, reps, period = list(st.jobs), st.default_repetitions, st.status_period
-        refuse_changes(self)
         self.queue = JobQueue(reps)
         self.last_refusal = None
         self.last_event = None
@@ -86,10 +93,21 @@ class SchedulerNode(Node):
         self.create_subscription(String, rel(topics.SUPERVISOR_GOAL), self.on_supervisor_goal, QOS["latched"])
         self.create_timer(period, self.on_timer)
         self.published_goal = None
+        self.publish_status()
+
+    def activate(self) -> None:
+        """Lifecycle activate: send the current word goal (again: the supervisor may have another)."""
+        self.published_goal = None
+        self.active = True  # publish_goal sends only while active
         self.publish_goal()
         self.publish_status()
         if self.queue.goal is None:
             self.get_logger().info(f"no jobs yet; send one on {topics.SCHEDULER_JOBS}, e.g. '(x1)(y1)*2'")
+
+    def deactivate(self) -> None:
+        """Lifecycle deactivate: no more goals sent, docking events not counted (the supervisor keeps
+        the goal it has)."""
+        self.publish_status()
 
     def on_supervisor_goal(self, msg: String) -> None:
         try:
@@ -109,7 +127,7 @@ class SchedulerNode(Node):
         (or before discovery matched the two) never reached it. Returns True if sent.
         """
         echo, goal = self.supervisor_goal, self.published_goal
-        if echo is None or goal is None or echo.get(_ECHO_GOAL) == goal:
+        if not self.active or echo is None or goal is None or echo.get(_ECHO_GOAL) == goal:
             return False
         if time.monotonic() - self._sent_at < RESEND_GRACE:
             return False  # just sent: the echo may predate it
@@ -130,7 +148,7 @@ class SchedulerNode(Node):
 
     def publish_goal(self) -> None:
         goal = self.queue.goal
-        if goal is None or goal.text == self.published_goal:
+        if not self.active or goal is None or goal.text == self.published_goal:
             return
         self.goal_pub.publish(String(data=goal.text))
         self._sent_at = time.monotonic()
@@ -146,6 +164,7 @@ class SchedulerNode(Node):
         st["uptime"] = round(time.monotonic() - self.started, 3)
         st["supervisor_goal"] = None if self.supervisor_goal is None else self.supervisor_goal.get(_ECHO_GOAL)
         st["goal_resends"] = self.goal_resends
+        st["lifecycle"] = self.lifecycle_state
         self.status_pub.publish(String(data=json.dumps(st)))
 
     def _refuse(self, text: str, exc: Exception) -> None:
@@ -173,6 +192,8 @@ class SchedulerNode(Node):
         self.publish_status()
 
     def on_event(self, msg: String) -> None:
+        if not self.active:
+            return  # inactive: the word is not followed (its repetitions are not counted)
         try:
             event = json.loads(msg.data)
             symbol = event[_EVENT_SYMBOL]

@@ -14,7 +14,6 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -27,8 +26,9 @@ from agv_graph_control.control.stamped_state import StateError
 from agv_graph_control.fleet import replica
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import (LogThrottle, QOS, declare_settings, held_authority, main_for,
-                                            refuse_changes, stamp_seconds, state_from_message)
+from agv_graph_control.nodes.common import (LogThrottle, QOS, held_authority, main_for, stamp_seconds,
+                                            state_from_message)
+from agv_graph_control.nodes.managed import ManagedNode
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -66,17 +66,24 @@ RESYNC_INTERVAL = 2.0
 RESYNC_TIMEOUT = 2.0
 
 
-class TrafficNode(Node):
-    """Thin ROS adapter over `agv_graph_control.control.fleet_live.LiveFleet`."""
+class TrafficNode(ManagedNode):
+    """Thin ROS adapter over `agv_graph_control.control.fleet_live.LiveFleet`.
+
+    A managed node (`agv_graph_control.nodes.managed`): its parameters are read at configure;
+    inactive, it runs no control step and answers every new state of the AGVs it commands with
+    a standstill authority (its order events wait; a region takes no AGV over meanwhile).
+    """
 
     def __init__(self, **kwargs):
-        super().__init__("traffic", **kwargs)
+        # Every parameter: control.settings.TrafficSettings (default, range, unit, meaning).
+        super().__init__("traffic", TrafficSettings, **kwargs)
+
+    def configure(self) -> None:
+        """Read the parameters and build the fleet controller (lifecycle configure)."""
         from agv_graph_control.graph import load_graph
 
-        # Every parameter: control.settings.TrafficSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, TrafficSettings)
+        st = self.settings
         self.rate = st.control_rate
-        refuse_changes(self)
         self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         if len(set(self.agv_ids)) != len(self.agv_ids):
             raise ValueError(f"agv_ids {self.agv_ids}: give distinct ids")
@@ -245,8 +252,8 @@ class TrafficNode(Node):
             if self._due("handover", 1.0):
                 self.get_logger().warning(f"refused hand-over message {msg.data[:80]!r}: {exc}")
             return
-        if to != self.region.name or self.resume is not None:
-            return
+        if to != self.region.name or self.resume is not None or not self.active:
+            return  # inactive: offers stay unanswered (as to a dead region), the AGVs stay with their owner
         if self.handover_drop > 0.0 and self._rng.random() < self.handover_drop:
             self.handover_dropped += 1
             return
@@ -323,7 +330,7 @@ class TrafficNode(Node):
 
     # ------------------------------------------------------------------ replicas that disagree
     def publish_decisions(self) -> None:
-        if not self.fleet.started or self.resume is not None:
+        if not self.fleet.started or self.resume is not None or not self.active:
             return
         d = {"from": self.region.name, "t": self.clock(),
              "decisions": replica.decisions(self.fleet.method, self.agv_ids)}
@@ -334,7 +341,7 @@ class TrafficNode(Node):
 
         A disagreement with a lower region makes this one take that region's replica; safety
         never waits for it (authorities and envelopes do not depend on the method)."""
-        if not self.fleet.started or self.resume is not None:
+        if not self.fleet.started or self.resume is not None or not self.active:
             return
         try:
             if len(msg.data) > 1_000_000:
@@ -462,6 +469,9 @@ class TrafficNode(Node):
         self._last_step = mono
         states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
         now = self.clock()
+        if not self.active:  # lifecycle inactive: no control step, standstill authorities
+            self.hold(states, now)
+            return
         if self.resume is not None:
             try:
                 why = self._try_resume(now, states)
@@ -519,6 +529,31 @@ class TrafficNode(Node):
             self.progress_pub.publish(String(data=json.dumps(ev)))
         self._step_times.append(time.perf_counter() - mono)
 
+    def _held(self, now: float) -> set | None:
+        """The AGVs this node commands (None: all; with regions the ones it owns and has not released)."""
+        if self.region is None:
+            return None
+        return self.region.commanded(now) if self.region.started else set()
+
+    def hold(self, states, now: float) -> None:
+        """Answer every new state of the AGVs commanded here with a standstill authority."""
+        if len(states) < len(self.agv_ids):
+            return  # an AGV without a state has no authority from here to stand on either
+        commanded = self._held(now)
+        try:
+            grants = self.fleet.standstill(states, now, commanded=commanded)
+        except Exception as exc:  # noqa: BLE001 - as in step: no command now, the vehicles stop anyway
+            if self._due("hold_error", 1.0):
+                self.get_logger().error(f"standstill grant failed ({type(exc).__name__}: {exc})")
+            return
+        self._publish_grants(grants, now)
+
+    def deactivate(self) -> None:
+        """A controlled stop (lifecycle deactivate): standstill authorities to the AGVs commanded here,
+        now and in answer to every state until activated."""
+        self.hold({i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}, self.clock())
+        self.publish_status()
+
     def _publish_grants(self, grants, now: float) -> None:
         for g in grants:
             msg = JointState()
@@ -564,7 +599,8 @@ class TrafficNode(Node):
                          takeover_grants=self.takeover_grants,
                          resync_refused=self.resync_refused, decisions_refused=self.decisions_refused,
                          last_disagreement=self.last_disagreement)
-        return {**extra, "started": self.fleet.started and self.resume is None, "reason": self.start_reason,
+        return {**extra, "lifecycle": self.lifecycle_state, "started": self.fleet.started and self.resume is None,
+                "reason": self.start_reason,
                 "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),

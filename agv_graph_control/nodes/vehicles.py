@@ -8,17 +8,28 @@ usage: python -m agv_graph_control.nodes.vehicles --nodes NAME[,NAME...] --ros-a
 
 Each NAME is a node name; its parameters are the section NAME of the params file (and
 ``/**``), exactly as for ``vehicle --ros-args -r __node:=NAME --params-file FILE``.
+
+Stopping is as for one vehicle (`common.main_for`): Ctrl-C, SIGTERM or the runner's death brakes
+every vehicle to rest, then the process exits 0. A lifecycle shutdown of one vehicle
+(``ros2 lifecycle set /NAME shutdown``) brakes that one to rest and leaves it finalized (its
+state still published, commands ignored) while the others run; the shutdown of the last one
+ends the process, cleanly, as a standalone vehicle's does.
 """
 
 from __future__ import annotations
 
 import gc
+import os
+import signal
 import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
-from agv_graph_control.nodes.common import plain_args, watch_runner
+from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, halt_node, plain_args,
+                                            watch_runner)
+from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
 
@@ -44,12 +55,14 @@ def main(args=None) -> int:
         print(f"vehicles: node name: {exc}", file=sys.stderr)
         return 2
     try:
-        rclpy.init(args=argv)
+        # No rclpy signal handlers: Ctrl-C is a stop request (every vehicle brakes), as in main_for.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # malformed --ros-args
         print(f"cannot start: {exc}", file=sys.stderr)
         return 2
     nodes = []
     executor = None
+    saved = {}
     try:
         try:
             for n in names:
@@ -61,15 +74,37 @@ def main(args=None) -> int:
             return 2
         gc.collect()
         gc.freeze()
-        watch_runner(nodes[0].get_logger().warning)
+        request = HaltRequest()
+        finalized: set = set()
+
+        def on_shutdown(node):
+            def end(reason: str) -> None:  # a lifecycle shutdown (from the node's service callback)
+                node.halt(reason)          # it brakes to rest on the executor, finalized
+                finalized.add(node.get_name())
+                if len(finalized) == len(nodes):
+                    request.request(f"{reason}, the last vehicle of this process")
+            return end
+
+        for node in nodes:
+            node.bind_exit(on_shutdown(node))
+        saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
+        watch_runner(request.request, nodes[0].get_logger().warning)
         executor = MultiThreadedExecutor(num_threads=min(4, max(2, len(nodes))))
         for node in nodes:
             executor.add_node(node)
         try:
-            executor.spin()
+            _spin_until(executor, request.is_set, None)
+            if request.reason is not None:
+                nodes[0].get_logger().warning(f"stopping {len(nodes)} vehicles: {request.reason}")
+                for node in nodes:  # all brake at once, on the executor
+                    node.halt(request.reason)
+                for node in nodes:
+                    halt_node(node, executor, request.reason)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
     finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
         if executor is not None:
             executor.shutdown()
         for node in nodes:
