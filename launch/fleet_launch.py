@@ -4,7 +4,8 @@ Reads the fleet config (default config/fleet_demo.yaml, or ``config:=PATH``), wr
 nodes' params file into ``workdir:=DIR`` (default a new temporary folder; the vehicles' state
 files, the dispatcher's queue file and the region supervisors' state files go there too) and
 starts the traffic supervisor (one per region with ``fleet.regions`` > 1), the dispatcher and
-one vehicle process per AGV. The pip route has no launch package: use
+one vehicle process per AGV. ``autostart:=false`` starts them unconfigured (managed nodes), for
+``ros2 lifecycle set``. The pip route has no launch package: use
 ``agv run config/fleet_demo.yaml`` there (which can also host K vehicles per process).
 """
 
@@ -23,11 +24,13 @@ def _nodes(context):
 
     from agv_graph_control.nodes.fleet_config import read_fleet_config
     from agv_graph_control.nodes.fleet_runner import plan
+    from agv_graph_control.nodes.run_config import parse_bool
 
     spec = read_fleet_config(Path(LaunchConfiguration("config").perform(context)),
                              {"vehicles_per_process": 1})
     workdir = LaunchConfiguration("workdir").perform(context) or tempfile.mkdtemp(prefix="agv-fleet-")
-    params, procs = plan(spec, Path(workdir))
+    params, procs = plan(spec, Path(workdir), parse_bool(LaunchConfiguration("autostart").perform(context),
+                                                          "autostart"))
     out = []
     for name, _ in procs:
         exe = "vehicle" if name.startswith("vehicle_") else "traffic" if name.startswith("traffic") else name
@@ -42,5 +45,8 @@ def generate_launch_description():
         DeclareLaunchArgument("config", default_value=default, description="fleet config (a 'fleet:' YAML)"),
         DeclareLaunchArgument("workdir", default_value="", description="folder for the params, state and "
                               "queue files (default: a new temporary folder)"),
+        DeclareLaunchArgument("autostart", default_value="true",
+                              description="false: the managed nodes (traffic, dispatcher, vehicles) start "
+                              "unconfigured, for ros2 lifecycle set"),
         OpaqueFunction(function=_nodes),
     ])

@@ -134,11 +134,19 @@ def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, t
     spec.loader.exec_module(mod)
     ld = mod.generate_launch_description()
     opaque = ld.args[0][-1]
-    built = opaque.kwargs["function"]({"config": str(DEMO), "workdir": str(tmp_path)})
+    built = opaque.kwargs["function"]({"config": str(DEMO), "workdir": str(tmp_path), "autostart": "true"})
     exes = [(n.kwargs["executable"], n.kwargs["name"]) for n in built]
     assert exes[:2] == [("traffic", "traffic"), ("dispatcher", "dispatcher")]
     assert [e for e, _ in exes[2:]] == ["vehicle"] * 8
-    assert Path(built[0].kwargs["parameters"][0]).is_file()
+    params = Path(built[0].kwargs["parameters"][0])
+    assert "autostart" not in params.read_text()
+    # autostart:=false: every node section (ROS params-file form: NAME: {ros__parameters: ...})
+    # starts its managed node unconfigured; the /** section stays as it was.
+    built = opaque.kwargs["function"]({"config": str(DEMO), "workdir": str(tmp_path / "off"), "autostart": "false"})
+    data = yaml.safe_load(Path(built[0].kwargs["parameters"][0]).read_text())
+    assert {n.kwargs["name"] for n in built} == set(data) - {"/**"}
+    assert all(data[n.kwargs["name"]]["ros__parameters"]["autostart"] is False for n in built)
+    assert "autostart" not in data["/**"]["ros__parameters"]
 
 
 def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp_path):

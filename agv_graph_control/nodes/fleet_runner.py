@@ -37,8 +37,12 @@ def vehicle_params(spec: dict, agv_id: str, start: str, state_dir: Path) -> dict
             "min_separation": float(f["vehicle_min_separation"])}
 
 
-def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
-    """Write ``workdir/fleet_params.yaml``; return it and ``[(process name, command line)]``."""
+def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[tuple[str, list[str]]]]:
+    """Write ``workdir/fleet_params.yaml``; return it and ``[(process name, command line)]``.
+
+    ``autostart`` false (the fleet launch file's ``autostart:=false``) starts the managed nodes
+    (traffic, dispatcher, vehicles) unconfigured, for ``ros2 lifecycle set`` (docs/ros.md).
+    """
     import yaml
 
     f, o, ids = spec["fleet"], spec["orders"], spec["ids"]
@@ -70,6 +74,10 @@ def plan(spec: dict, workdir: Path) -> tuple[Path, list[tuple[str, list[str]]]]:
         name = f"vehicle_{a}"
         names.append(name)
         data[name] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
+    if not autostart:
+        for name, section in data.items():
+            if name != "/**":
+                section["ros__parameters"]["autostart"] = False
     params = workdir / "fleet_params.yaml"
 
     class Dumper(yaml.SafeDumper):
