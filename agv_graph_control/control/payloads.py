@@ -245,6 +245,8 @@ SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
     _f("uptime", NUMBER, "seconds since the node started"),
     _f("supervisor_goal", str, "the goal the supervisor's echo says it took"),
     _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive` (no goal sent, no event counted), "
+                         "`active`..."),
 ))
 
 GOAL_ECHO = Payload("goal_echo", "supervisor", (
@@ -314,6 +316,8 @@ FLEET_STATUS = Payload("fleet_status", "traffic", (
     _f("handover_refused", int, "regions only: hand-over messages refused"),
     _f("replicas_sent", int, "regions only: controller replicas sent to a resuming region"),
     _f("node", str, "regions only: the node's name"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive` (standstill authorities only), "
+                         "`active`..."),
 ))
 
 HANDOVER = Payload("handover", "traffic", (
@@ -363,6 +367,7 @@ _ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
 DISPATCHER_DIAGNOSTICS = Payload("dispatcher_diagnostics", "dispatcher", tuple(
     _f(state, int, f"orders {state} now") for state in _ORDER_STATES) + (
     _f("refused", int, "orders refused so far"),
+    _f("lifecycle", str, "the managed node's lifecycle state: `inactive` (assigning none), `active`, ..."),
 ))
 
 # The traffic node's: the flat fields of its `fleet_status` (every one but the objects and arrays).
