@@ -92,8 +92,8 @@ def test_word_realized_from_random_starts_including_fins(word):
     starts = random_starts(4, seed=7)
     res = simulate(fld, *starts, 35.0)
     assert not res.collided.any()
-    # never closer than the start, nor than delta - 2 tube while tracking
-    assert np.all(res.min_separation >= np.minimum(separation(*starts), DELTA - 2 * fld.tube) - 1e-9)
+    # never closer than the start, nor than delta - tube while tracking
+    assert np.all(res.min_separation >= np.minimum(separation(*starts), DELTA - fld.tube) - 1e-9)
     for run in range(4):
         cycle, period = observed_cycle(res.events[run])
         assert same_cycle(cycle, fld.word), (run, cycle)
@@ -159,8 +159,8 @@ def test_bad_input_is_refused_with_what_would_be_right():
         TimeTunedField("(x1)(x3)(x2)(y1)(y1)", TAU, DELTA)
     with pytest.raises(ValueError, match="separation delta = 0.123 is not a multiple"):
         TimeTunedField("(x1)(y1)", TAU, 0.123)
-    with pytest.raises(ValueError, match="separation / 2"):
-        TimeTunedField("(x1)(y1)", TAU, DELTA, tube=0.08)
+    with pytest.raises(ValueError, match="tube"):
+        TimeTunedField("(x1)(y1)", TAU, DELTA, tube=0.12)
     with pytest.raises(ValueError, match="tuning"):
         PatternField("(x1)(y1)", 0.5, tuning="fastest")
 

@@ -41,7 +41,7 @@ def _near_lap(fld, n, seed, size):
 def test_tracking_error_never_rises_and_keeps_the_separation(word):
     fld = TimeTunedField(word, TAU, DELTA)
     assert fld.margin == DEFAULT_MARGIN == 0.0
-    ix, a, iy, b = _near_lap(fld, 12, seed=3, size=0.9 * fld.entry)
+    ix, a, iy, b = _near_lap(fld, 12, seed=3, size=0.45 * fld.entry)
     mode0 = fld.initial_mode(ix, a, iy, b)
     assert np.all(mode0 < 0)  # all start in the tracking mode
     v0 = fld.tracking_error(ix, a, iy, b, mode0)
@@ -53,8 +53,8 @@ def test_tracking_error_never_rises_and_keeps_the_separation(word):
         assert np.all(m < 0), "left the tracking mode"
         v = fld.tracking_error(x_e.astype(int), x_d, y_e.astype(int), y_d, m)
         assert np.all(np.diff(np.r_[v0[k], v]) <= 1e-9)
-        # separation >= delta - 2 V(0) (the lap's separation is >= delta, |q - gamma| <= V)
-        assert res.min_separation[k] >= DELTA - 2 * v0[k] - 1e-9
+        # separation >= delta - W(0) (the lap's separation is >= delta, the separation is 1-Lipschitz in each AGV)
+        assert res.min_separation[k] >= DELTA - v0[k] - 1e-9
         assert v[-1] < 1e-3 * v0[k] + 1e-9  # and the error dies out
 
 

@@ -14,7 +14,12 @@ Near gamma the field is the phase-locked flow
 
 on segment j, where u(q) is the segment parameter read off the moving AGVs'
 positions (so the flow is autonomous on a moving segment) and a pause is timed
-by the latched mode. On gamma the correction vanishes, so the cycle is traced
+by the latched mode. Where both AGVs move, u is the parameter of the one behind
+(the *lagger*): the phase slides with a late AGV, which keeps full speed, and the
+AGV ahead waits for it (speed (1 - eps - k Delta / 2 - k_w (Delta - Delta_w)^+)^+ along
+its segment, Delta the lead of its parameter; no reversal; a segment ends when the mean of the
+two parameters reaches its length), so a delay costs its own length and is
+absorbed on the lap, not handed to the chords. On gamma the correction vanishes, so the cycle is traced
 at (1 - eps) of full speed: its period is T_n / (1 - eps) plus at most one
 integration step (or control tick) per pause, where T_n is the grid lap
 (T* for words whose bound is attained on the grid). The segment ends are
@@ -25,10 +30,10 @@ Away from gamma the field is the chord controller of the word
 (:class:`~agv_graph_control.grammar.chords.ChordController`), which realizes the word
 safely from anywhere, slowed where needed so that neither AGV exceeds speed 1 (both
 speeds scaled by one factor: the same orbits, so the same dockings and separations). The switch is latched with hysteresis: the tracking mode is
-left when the tracking error (the larger of the two AGVs' along-graph distances to
+left when the tracking error W (the sum of the two AGVs' along-graph distances to
 their reference points) exceeds ``tube`` and entered when the configuration comes
-within ``entry`` of some point of gamma. With both below delta / 2, tracking
-keeps the AGVs more than delta - 2 tube apart.
+within ``entry`` of some point of gamma. The separation is 1-Lipschitz in each AGV,
+so tracking keeps the AGVs at least delta - tube apart (docs/grammar.md, "Delays").
 
 Modes: chord modes are the chord controller's (>= 0); a tracking mode is
 ``-1 - j - S (ticks + 2)`` for segment j of S, ``ticks`` the start time of a pause
@@ -57,6 +62,9 @@ if TYPE_CHECKING:
 
 #: Resolution of the pause start time stored in a tracking mode.
 TIME_QUANTUM = 1e-6
+
+#: A moving segment ends when its parameter is within this of its length.
+_END_TOL = 1e-9
 
 #: ``ticks`` value of a tracking mode that is capturing: moving onto the start of its segment.
 CAPTURE = -2
@@ -208,13 +216,25 @@ class ReferenceLap:
         py = np.where((fy == 0) | (iy == fy) | (iy == 0), b, -b)
         return px, py
 
-    def parameter(self, j: ArrayLike, px: ArrayLike, py: ArrayLike) -> np.ndarray:
-        """Segment parameter u (time at full speed since the segment's start) read off the moving AGVs."""
+    def own_parameters(self, j: ArrayLike, px: ArrayLike, py: ArrayLike) -> tuple[np.ndarray, ...]:
+        """(u_x, u_y, moving x, moving y): each moving AGV's own parameter on segments j (0 if it stands)."""
         vx, vy = self.vx[j], self.vy[j]
         mx, my = vx != 0, vy != 0
         ux = (px - self.p0x[j]) / np.where(mx, vx, 1.0) * mx
         uy = (py - self.p0y[j]) / np.where(my, vy, 1.0) * my
+        return ux, uy, mx, my
+
+    def progress(self, j: ArrayLike, px: ArrayLike, py: ArrayLike) -> np.ndarray:
+        """Where segments j end (at ``progress == length``): the one mover's parameter, or where both
+        move the mean of theirs (the segment ends when the pair, on average, is at its end)."""
+        ux, uy, mx, my = self.own_parameters(j, px, py)
         return np.where(mx & my, 0.5 * (ux + uy), ux + uy)
+
+    def parameter(self, j: ArrayLike, px: ArrayLike, py: ArrayLike) -> np.ndarray:
+        """Segment parameter u (time at full speed since the segment's start) read off the moving AGVs:
+        the one mover's own, or where both move the smaller (the AGV behind sets the phase)."""
+        ux, uy, mx, my = self.own_parameters(j, px, py)
+        return np.where(mx & my, np.minimum(ux, uy), ux + uy)
 
     def tracking(self, j: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                  hold_start: bool = False) -> tuple[np.ndarray, ...]:
@@ -227,11 +247,11 @@ class ReferenceLap:
         uc = np.where(hold_start, 0.0, np.clip(u, 0.0, self.length[j]))
         rx = self.p0x[j] + self.vx[j] * uc
         ry = self.p0y[j] + self.vy[j] * uc
-        err = np.maximum(np.abs(rx - px), np.abs(ry - py))
+        err = np.abs(rx - px) + np.abs(ry - py)
         return u, uc, rx, ry, px, py, err
 
     def nearest(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Segment and error of the point of gamma nearest to each configuration (max of the two AGVs)."""
+        """Segment and error of the point of gamma nearest to each configuration (sum of the two AGVs')."""
         ix, a, iy, b = (np.asarray(v).ravel() for v in (ix, a, iy, b))
         j = np.arange(self.size)[None, :]
         *_, err = self.tracking(j, ix[:, None], a[:, None], iy[:, None], b[:, None])
@@ -275,9 +295,16 @@ class TimeTunedField(ConfigurationField):
         eps: the lap is traced at (1 - eps) of full speed.
     gain : float
         k, rate (1 / time unit) of the correction toward the reference.
+    wait_gain, wait_lead : float, optional
+        k_w and Delta_w: where both AGVs move, the one ahead by Delta (segment parameter) moves at
+        (1 - eps - k Delta / 2 - k_w (Delta - Delta_w)^+)^+ of full speed (the other keeps 1 - eps),
+        so that however long the other is held up, its lead stays below
+        Delta_w + (1 - eps - k Delta_w / 2) / (k / 2 + k_w) (defaults 10 / delta and 0.1 delta:
+        0.19 delta at delta = 0.1, k = 8).
     tube, entry : float, optional
-        Hysteresis radii (default 0.2 and 0.1 delta; 0.45 and 0.4 delta for a degenerate word's corner
-        lap), 0 < entry < tube < delta / 2; tracking keeps the AGVs at least delta - 2 tube apart.
+        Hysteresis radii on the tracking error W (the sum of the two AGVs' distances to their
+        reference points; default 0.4 and 0.2 delta; 0.9 and 0.8 delta for a degenerate word's corner
+        lap), 0 < entry < tube < delta; tracking keeps the AGVs at least delta - tube apart.
     steps : int, optional
         Reference grid (default :func:`grid_steps`).
     swap : float
@@ -294,7 +321,8 @@ class TimeTunedField(ConfigurationField):
     def __init__(self, word: str | Word, dwell: float = 1.0, separation: float = 0.1, winding: int | None = None,
                  parameters: ChordParameters | None = None, margin: float = DEFAULT_MARGIN,
                  gain: float = 8.0, tube: float | None = None, entry: float | None = None,
-                 steps: int | None = None, refine: bool = True, swap: float = SWAP):
+                 steps: int | None = None, refine: bool = True, swap: float = SWAP,
+                 wait_gain: float | None = None, wait_lead: float | None = None):
         super().__init__()
         w = word if isinstance(word, Word) else parse_monotone(word)
         base = parameters or ChordParameters()
@@ -312,18 +340,23 @@ class TimeTunedField(ConfigurationField):
         corner = common_corner(tuple(w.letters))
         # The corner lap keeps the AGVs near two different leaves (about 2 apart): a wide tube is as
         # safe, and it takes over where the chord controller's corner approach is slow.
-        tube = (0.45 if corner else 0.2) * separation if tube is None else float(tube)
-        entry = (0.4 if corner else 0.1) * separation if entry is None else float(entry)
+        tube = (0.9 if corner else 0.4) * separation if tube is None else float(tube)
+        entry = (0.8 if corner else 0.2) * separation if entry is None else float(entry)
+        wait_gain = 10.0 / separation if wait_gain is None else float(wait_gain)
+        wait_lead = 0.1 * separation if wait_lead is None else float(wait_lead)
+        if wait_gain <= 0 or wait_lead < 0:
+            raise ValueError(f"wait_gain k_w must be > 0 and wait_lead >= 0, got {wait_gain:g}, {wait_lead:g}")
         if not 0 < swap < 0.5 * separation:
             raise ValueError(f"swap {swap:g} must be in (0, separation / 2 = {0.5 * separation:g})")
-        if not 0 < entry < tube < 0.5 * separation:
-            raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation / 2 "
-                             f"({0.5 * separation:g}) so that tracking stays collision-free")
+        if not 0 < entry < tube < separation:
+            raise ValueError(f"need 0 < entry ({entry:g}) < tube ({tube:g}) < separation ({separation:g}) "
+                             "so that tracking stays collision-free (it keeps separation - tube)")
         self.chords = ChordController(w, winding=winding, parameters=params)
         self.dwell = float(dwell)
         self.separation = float(separation)
         self.margin = float(margin)
         self.gain = float(gain)
+        self.wait_gain, self.wait_lead = wait_gain, wait_lead
         self.tube, self.entry = tube, entry
         self.degenerate = corner is not None
         #: (i, j): the corner x = v_i, y = v_j of a degenerate word (None otherwise).
@@ -392,6 +425,16 @@ class TimeTunedField(ConfigurationField):
         s = np.where(cap, 0.0, 1.0 - self.margin)
         wx = np.clip(s * ref.vx[j] + self.gain * (rx - px), -1.0, 1.0)
         wy = np.clip(s * ref.vy[j] + self.gain * (ry - py), -1.0, 1.0)
+        # both moving: the AGV ahead (parameter lead lead > 0) waits for the one behind, which sets the
+        # phase and keeps (1 - eps) of full speed; no reversal (docs/grammar.md, "Delays")
+        ux, uy, mx, my = ref.own_parameters(j, px, py)
+        both = mx & my & ~cap
+        ahead_x = ux > uy
+        lead = ux - uy
+        lead = np.abs(lead)
+        wait = np.clip(s - 0.5 * self.gain * lead - self.wait_gain * np.maximum(0.0, lead - self.wait_lead), 0.0, 1.0)
+        wx = np.where(both & ahead_x & (lead > 0), ref.vx[j] * wait, wx)
+        wy = np.where(both & ~ahead_x & (lead > 0), ref.vy[j] * wait, wy)
         fx, fy = ref.frame_x[j], ref.frame_y[j]
         da = np.where((fx == 0) | (ix == fx) | (ix == 0), wx, -wx)
         db = np.where((fy == 0) | (iy == fy) | (iy == 0), wy, -wy)
@@ -462,8 +505,9 @@ class TimeTunedField(ConfigurationField):
             return out[..., None]
         ref = self.reference
         j, ticks = _decode(mode, ref.size)
-        u, *_ = ref.tracking(j, ix, a, iy, b)
-        out = np.where((mode < 0) & ~ref.pause[j] & (ticks != CAPTURE), ref.length[j] - u, out)
+        px, py = ref.frame_coordinates(j, ix, a, iy, b)
+        end = ref.length[j] - ref.progress(j, px, py)
+        out = np.where((mode < 0) & ~ref.pause[j] & (ticks != CAPTURE), end, out)
         return out[..., None]
 
     def initial_mode(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike) -> np.ndarray:
@@ -542,12 +586,12 @@ class TimeTunedField(ConfigurationField):
         cap = ticks == CAPTURE
         hold = 1.0 / (1.0 - self.margin)
         for _ in range(4):
-            u = ref.tracking(j, ix, a, iy, b)[0]
+            u = ref.progress(j, *ref.frame_coordinates(j, ix, a, iy, b))
             ticks = np.where(ref.pause[j] & (ticks == -1), tq, ticks)
             done = ~cap & np.where(ref.pause[j],
                                    (ticks >= 0) & (t - ticks * TIME_QUANTUM >= ref.length[j] * hold
                                                    - 0.5 * TIME_QUANTUM),
-                                   u >= ref.length[j] - 1e-9)
+                                   u >= ref.length[j] - _END_TOL)
             if not done.any():
                 break
             j = np.where(done, (j + 1) % S, j)
@@ -578,8 +622,8 @@ class TimeTunedField(ConfigurationField):
 
     def tracking_error(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                        mode: ArrayLike) -> np.ndarray:
-        """V: the larger of the two AGVs' distances to their reference points (to the segment start while
-        capturing); NaN in chord modes."""
+        """W: the sum of the two AGVs' distances to their reference points (to the segment start while
+        capturing); NaN in chord modes. The separation is at least delta - W while tracking."""
         ix, a, iy, b = normalize(ix, a, iy, b)
         mode = np.broadcast_to(np.asarray(mode, np.int64), np.broadcast(a, b).shape)
         if self.reference is None:
@@ -590,11 +634,12 @@ class TimeTunedField(ConfigurationField):
 
     def lyapunov(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
                  mode: ArrayLike | None = None) -> np.ndarray:
-        """Psi_j of the chords in chord modes (>= 0); V - 2 while capturing, V - 4 while tracking.
+        """Psi_j of the chords in chord modes (>= 0); W - 4 while capturing, W - 8 while tracking.
 
-        V (:meth:`tracking_error`, at most 2) never rises along the tracking flow nor at a segment
-        switch (docs/grammar.md, "The margin"); the offsets make every hand-over chords -> capture
-        -> tracking a fall, so the one function never rises on a run that is not disturbed.
+        W (:meth:`tracking_error`, at most 4) never rises along the tracking flow nor at a segment
+        switch (docs/grammar.md, "The margin" and "Delays"); the offsets make every hand-over
+        chords -> capture -> tracking a fall, so the one function never rises on a run that is not
+        disturbed.
         """
         if mode is None:
             return self.chords.lyapunov(ix, a, iy, b, None)
@@ -608,7 +653,7 @@ class TimeTunedField(ConfigurationField):
         if self.reference is None or not trk.any():
             return out
         _, ticks = _decode(np.where(mode < 0, mode, -1), self.reference.size)
-        v = self.tracking_error(ix, a, iy, b, mode) - np.where(ticks == CAPTURE, 2.0, 4.0)
+        v = self.tracking_error(ix, a, iy, b, mode) - np.where(ticks == CAPTURE, 4.0, 8.0)
         return np.where(mode < 0, v, out)
 
     def describe_mode(self, mode: ArrayLike, t: float | None = None) -> dict:
