@@ -143,6 +143,7 @@ def test_the_vehicle_status_matches_the_schema():
                                  save_errors=0, _latency=collections.deque(), lifecycle_state="active",
                                  commands_ignored=0, seconds=time.monotonic)
     node.command_stats = veh.command_stats.__get__(node)
+    node.peers = lambda: list(node.peer_states.items())
     d = veh.status(node)
     assert VEHICLE_STATUS.problems(d) == [] and set(d) == {f.name for f in VEHICLE_STATUS.fields}
     kin.offer(MovementAuthority((Segment("e1", 0.3, 1.0),), 1.0, 5.0), [1.0], 1.0, 4.0)
@@ -275,4 +276,4 @@ def test_the_dispatcher_diagnostics_name_the_queues_order_states():
     from agv_graph_control.control.dispatch import ORDER_STATES
     from agv_graph_control.control.payloads import DISPATCHER_DIAGNOSTICS
 
-    assert tuple(f.name for f in DISPATCHER_DIAGNOSTICS.fields) == ORDER_STATES + ("refused",)
+    assert tuple(f.name for f in DISPATCHER_DIAGNOSTICS.fields) == ORDER_STATES + ("refused", "lifecycle")

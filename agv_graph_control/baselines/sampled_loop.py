@@ -174,7 +174,7 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
             inbox[i].append((t + delay, auth, route_speeds(auth, mo)))
         true = ctl.separation([(veh[i].edge, veh[i].position) for i in ids])
         out.min_separation = min(out.min_separation, true)
-        mode = ctl.field.mode
+        mode = ctl.live.mode
         trk = bool(mode is not None and int(np.asarray(mode).ravel()[0]) < 0)
         if was_tracking and not trk:
             out.fallbacks.append(ts * t)

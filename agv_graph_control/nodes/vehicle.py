@@ -24,7 +24,7 @@ from agv_graph_control.control.kinematics import (CommandError, VehicleKinematic
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
-from agv_graph_control.control.stamped_state import StampedState, StateError, bring_to_time, tables
+from agv_graph_control.control.stamped_state import StateError, bring_to_time, tables
 from agv_graph_control.control.stops import VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -449,8 +449,8 @@ class VehicleNode(ManagedNode):
         msg.velocity = [kin.velocity]
         msg.effort = [kin.held_stamp]
         self.state_pub.publish(msg)
-        if self._hub is not None:   # the other vehicles of this process read it from the hub
-            self._hub.offer(self.agv_id, StampedState(self.agv_id, kin.edge, kin.position, kin.velocity, now))
+        if self._hub is not None:   # the other vehicles of this process read it from the hub, as sent
+            self._hub.offer(self.agv_id, state_from_message(self.agv_id, msg))
         if self._halt is not None and kin.velocity == 0.0:
             self._halted = True
 
