@@ -14,7 +14,12 @@ livelock by the definition of docs/fleet_design.md 3. The peers get short runs o
     .venv/bin/python benchmarks/fleet_campaign.py --minutes 5 [--resume] [--json FILE] [--out FILE]
 
 With ``--resume`` it continues the campaign stored in the JSON (from its next seed, adding to
-its counts), so that a long campaign runs in pieces under the shared lock.
+its counts), so that a long campaign runs in pieces under the shared lock. Every piece records
+the commit it ran on (``code`` in the JSON: first seed and commit of each piece).
+
+With ``--long-only`` it runs only the long runs (every ``--long-every``-th instance, field
+method) and keeps them in their own JSON (``--long-json``, resumable the same way): a re-check
+of the long runs after a change to the method, without the short runs.
 """
 
 from __future__ import annotations
@@ -72,13 +77,106 @@ def run(layout, method, n, k, settings, perturb, check_invariants=False):
     return sim.result(), bad
 
 
+def commit() -> str:
+    """The commit of the code that runs (with ``+dirty`` when it differs from it), or '?'."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "-C", REPO, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no",
+                                "agv_graph_control", "benchmarks/fleet_campaign.py"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "?"
+    return (head or "?") + ("+dirty" if dirty else "")
+
+
+def long_run(layout, n, k, settings, count):
+    """The long run of instance k: 1.2 deadlock windows, its own perturbations (seed [k, 7])."""
+    w = default_window(layout, settings)
+    long = replace(settings, seed=k, duration=1.2 * w)
+    perturb_long = random_perturbations(np.random.default_rng([k, 7]), n, long.duration, count=count)
+    r, _ = run(layout, "field", n, k, long, perturb_long)
+    return r
+
+
+def long_only(args) -> int:
+    """Only the long runs (``--long-only``): every ``--long-every``-th instance, field method."""
+    settings = FleetSettings(duration=args.duration)
+    st = {"first_seed": args.start, "next_seed": args.start, "long_every": args.long_every,
+          "duration": args.duration, "runs": 0, "refused_instances": 0, "deadlocks": 0,
+          "livelocks": 0, "collisions": 0, "collision_runs": 0, "errors": 0, "orders": 0,
+          "min_separation": None, "max_wait_over_window": 0.0, "worst": None, "failures": [],
+          "minutes": 0.0, "code": []}
+    if args.resume and os.path.exists(args.long_json):
+        with open(args.long_json, encoding="utf-8") as fh:
+            st = json.load(fh)
+        for key in ("long_every", "duration"):
+            if st.get(key) != getattr(args, key):
+                raise SystemExit(f"--resume: the stored long runs used --{key.replace('_', '-')} "
+                                 f"{st.get(key)}, not {getattr(args, key)}; give the same or a new --long-json")
+    st["code"].append([st["next_seed"], commit()])
+    cpu0 = time.process_time()
+    minutes0 = st["minutes"]
+    t_end = time.monotonic() + 60.0 * args.minutes
+    k = st["next_seed"]
+    k += (-k) % args.long_every
+    last = args.start + args.count
+    while time.monotonic() < t_end and k < last:
+        try:
+            layout, n, perturb = instance(k, args.duration)
+            refused = n < 2 or layout.refusal(n, settings.separation) is not None
+        except (LayoutError, ValueError):
+            refused = True
+        if refused:
+            st["refused_instances"] += 1
+        else:
+            try:
+                r = long_run(layout, n, k, settings, len(perturb))
+            except Exception:  # noqa: BLE001 - every failure is counted and shown
+                st["errors"] += 1
+                st["failures"].append({"instance": k, "error": traceback.format_exc(limit=3)})
+            else:
+                st["runs"] += 1
+                st["orders"] += r.orders_completed
+                st["deadlocks"] += int(r.deadlock)
+                st["livelocks"] += int(r.livelock)
+                st["collisions"] += r.collisions
+                st["collision_runs"] += int(r.collisions > 0)
+                if r.min_separation is not None:
+                    st["min_separation"] = min(r.min_separation, st["min_separation"] or math.inf)
+                ratio = r.max_wait / r.window
+                if ratio > st["max_wait_over_window"]:
+                    st["max_wait_over_window"] = ratio
+                    st["worst"] = {"instance": k, "edges": layout.n_edges, "agvs": n,
+                                   "max_wait": r.max_wait, "window": r.window,
+                                   "orders": r.orders_completed}
+                if r.deadlock or r.livelock or r.collisions:
+                    st["failures"].append({"instance": k, "edges": layout.n_edges, "agvs": n,
+                                           "deadlock": r.deadlock, "livelock": r.livelock,
+                                           "collisions": r.collisions, "max_wait": r.max_wait,
+                                           "window": r.window})
+                print(f"long run {k}: {layout.n_edges} edges, N = {n}, {r.orders_completed} orders, "
+                      f"max wait {r.max_wait:.0f} s of W = {r.window:.0f} s, deadlock {r.deadlock}, "
+                      f"livelock {r.livelock}, collisions {r.collisions}", flush=True)
+        k += args.long_every
+        st["next_seed"] = k
+        st["minutes"] = round(minutes0 + (time.process_time() - cpu0) / 60.0, 2)
+        with open(args.long_json, "w", encoding="utf-8") as fh:
+            json.dump(st, fh)
+    print(json.dumps({a: b for a, b in st.items() if a != "failures"}))
+    return 0
+
+
 def new_stats():
     return {"instances": 0, "collision_runs": 0, "collisions": 0, "invariant_runs": 0,
             "long_runs": 0, "deadlocks": 0, "livelocks": 0, "errors": 0, "orders": 0,
             "agv_seconds": 0.0, "min_separation": math.inf}
 
 
-def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, first=0) -> None:
+def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, first=0,
+                 code=None) -> None:
     """Write the JSON (the state a ``--resume`` continues from) and the markdown page."""
     import copy
 
@@ -92,7 +190,7 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
                "minutes": round(minutes, 2),
                "edges": [int(min(sizes["edges"], default=0)), int(max(sizes["edges"], default=0))],
                "agvs": [int(min(sizes["agvs"], default=0)), int(max(sizes["agvs"], default=0))],
-               "sizes": sizes, "methods": stats, "examples": examples}
+               "sizes": sizes, "methods": stats, "examples": examples, "code": code or []}
     with open(args.json, "w", encoding="utf-8") as fh:
         json.dump(summary, fh)
     f = stats.get("field", new_stats())
@@ -133,6 +231,32 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
                 json.dumps({a: b for a, b in e.items() if a != "error"}) + (" error" if "error" in e else "")
                 for e in ex))
     lines.append("")
+    if code:
+        lines.append("Code: " + "; ".join(f"from seed {a}: commit {c}" for a, c in code) + ".")
+        lines.append("")
+    long_json = getattr(args, "long_json", None)
+    if long_json and os.path.exists(long_json):
+        with open(long_json, encoding="utf-8") as fh:
+            lj = json.load(fh)
+        sep = "-" if lj["min_separation"] is None else f"{lj['min_separation']:.3f}"
+        lines += [f"**Long runs re-checked alone** (`--long-only`, seeds {lj['first_seed']}..{lj['next_seed'] - 1}, "
+                  f"every {lj['long_every']}-th; code: "
+                  + "; ".join(f"from seed {a}: commit {c}" for a, c in lj["code"]) + f"): {lj['runs']} long runs "
+                  f"({lj['refused_instances']} instances refused), {lj['deadlocks']} deadlocks, "
+                  f"{lj['livelocks']} livelocks, {lj['collisions']} collisions, {lj['errors']} errors, "
+                  f"{lj['orders']} orders, least separation {sep} m; longest wait "
+                  f"{lj['max_wait_over_window']:.2f} W" + (f" (instance {lj['worst']['instance']}: "
+                                                           f"{lj['worst']['agvs']} AGVs, {lj['worst']['edges']} edges, "
+                                                           f"{lj['worst']['max_wait']:.0f} s of W = {lj['worst']['window']:.0f} s)"
+                                                           if lj["worst"] else "") + ".", ""]
+        for f in lj["failures"][:5]:
+            lines.append("long-only failure: " + json.dumps({a: b for a, b in f.items() if a != "error"})
+                         + (" error" if "error" in f else ""))
+        lines.append("")
+    notes = os.path.join(HERE, "fleet_campaign_notes.md")
+    if os.path.exists(notes):
+        with open(notes, encoding="utf-8") as fh:
+            lines.append(fh.read().rstrip() + "\n")
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
 
@@ -167,7 +291,7 @@ def merge(args) -> int:
     seeds = ", ".join(f"{p['first_seed']}..{p['last_seed']}" for p in parts)
     write_report(args, stats, examples, sizes, sum(p["refused_instances"] for p in parts),
                  sum(p["instances"] for p in parts), parts[0]["next_seed"],
-                 sum(p["minutes"] for p in parts), seeds)
+                 sum(p["minutes"] for p in parts), seeds, [c for p in parts for c in p.get("code", [])])
     with open(args.out, encoding="utf-8") as fh:
         print(fh.read())
     return 0
@@ -187,12 +311,18 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet_campaign.md"))
     ap.add_argument("--resume", action="store_true",
                     help="continue the campaign stored in --json (next seed, counts added)")
+    ap.add_argument("--long-only", action="store_true",
+                    help="run only the long runs (every --long-every-th instance, field method) into "
+                         "--long-json, resumable with --resume; the page (--out) is not rewritten")
+    ap.add_argument("--long-json", default=os.path.join(HERE, "fleet_campaign_long.json"))
     ap.add_argument("--merge", nargs="+", metavar="JSON",
                     help="write the page (--out) and --json from the sum of these campaigns "
                          "(pieces run in parallel with distinct --start seeds), running nothing")
     args = ap.parse_args(argv)
     if args.merge:
         return merge(args)
+    if args.long_only:
+        return long_only(args)
     methods = [m for m in args.methods.split(",") if m]
     settings = FleetSettings(duration=args.duration)
     stats = {m: new_stats() for m in methods}
@@ -202,6 +332,7 @@ def main(argv=None) -> int:
     k = first = args.start
     done = 0
     minutes = 0.0
+    code: list = []
     if args.resume and os.path.exists(args.json):
         with open(args.json, encoding="utf-8") as fh:
             old = json.load(fh)
@@ -217,6 +348,8 @@ def main(argv=None) -> int:
         sizes = old.get("sizes", sizes)
         refused, done, minutes = old["refused_instances"], old["instances"], old.get("minutes", 0.0)
         k, first = old["next_seed"], old["first_seed"]
+        code = old.get("code", [])
+    code.append([k, commit()])
     cpu0 = time.process_time()
     t_end = time.monotonic() + 60.0 * args.minutes
 
@@ -260,11 +393,7 @@ def main(argv=None) -> int:
                              check_invariants=(m == "field"))
                 record(m, st, r, layout, n, k, bad)
                 if m == "field" and k % args.long_every == 0:
-                    w = default_window(layout, settings)
-                    long = replace(settings, seed=k, duration=1.2 * w)
-                    perturb_long = random_perturbations(np.random.default_rng([k, 7]), n, long.duration,
-                                                        count=len(perturb))
-                    r2, _ = run(layout, m, n, k, long, perturb_long)
+                    r2 = long_run(layout, n, k, settings, len(perturb))
                     st["long_runs"] += 1
                     record(m, st, r2, layout, n, k)
                     st["deadlocks"] += int(r2.deadlock)
@@ -280,13 +409,13 @@ def main(argv=None) -> int:
         k += 1
         if done % 20 == 0:
             write_report(args, stats, examples, sizes, refused, done, k,
-                         minutes + (time.process_time() - cpu0) / 60.0, first)
+                         minutes + (time.process_time() - cpu0) / 60.0, first, code)
         if done % 100 == 0:
             print(f"{done} instances (seed {k - 1}): " + "; ".join(
                 f"{m} {s['instances']} runs, {s['collision_runs']} with collisions, {s['deadlocks']} deadlocks"
                 for m, s in stats.items()), flush=True)
     write_report(args, stats, examples, sizes, refused, done, k,
-                 minutes + (time.process_time() - cpu0) / 60.0, first)
+                 minutes + (time.process_time() - cpu0) / 60.0, first, code)
     with open(args.out, encoding="utf-8") as fh:
         print(fh.read())
     return 0

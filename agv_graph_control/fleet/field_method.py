@@ -4,8 +4,10 @@ Each AGV is docked (at a station, no reservation) or in flight along a reserved 
 goal station. Speeds come from the following field (`fleet.lanes`) with the budgets: the AGV
 ahead along the route, the goal, the stop line before a junction it is not admitted to, and
 the virtual platoon gap behind the first AGV of its junction pair (`fleet.junction`). A route
-is granted only while the union of the reserved directed lanes stays acyclic and consistent in
-direction, which makes waiting acyclic (Lemma 5); a freeze bounds every wait (Theorem 1).
+is granted only while the reserved directed lanes stay consistent in direction and every
+strongly connected set of them holds fewer AGVs than its least cycle weight, which makes waiting
+acyclic (Lemma 5); a fairness rule that protects the next grant of the oldest overdue leg bounds
+every wait (Theorem 1).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import math
 import numpy as np
 
 from .junction import JunctionRegions
-from .lanes import barrier_speed, horizon
+from .lanes import barrier_speed, braking_distance, horizon
 from .layout import FleetLayout
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
@@ -137,6 +139,9 @@ class FieldMethod(FleetMethod):
         self.arc_len = np.concatenate([lay.length, lay.length])[
             np.argsort(np.concatenate([2 * np.arange(lay.n_edges), 2 * np.arange(lay.n_edges) + 1]))]
         self.spur_arc = np.repeat(lay.is_spur, 2)
+        ends = lay.is_junction[lay.tail].astype(float) + lay.is_junction[lay.head]
+        self.arc_w = np.repeat(np.maximum(lay.length / settings.separation - ends, 0.0), 2)
+        self._set_cache = None
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
                       "freezes": 0, "admissions": 0, "circulation_routes": 0}
         self._frozen = False
@@ -146,25 +151,32 @@ class FieldMethod(FleetMethod):
         lay = lay or self.layout
         return np.array([lay.arc_between(u, w) for u, w in zip(verts[:-1], verts[1:])], dtype=int)
 
-    def _consistent(self, arcs: np.ndarray) -> bool:
+    def _consistent(self, arcs: np.ndarray, guard: np.ndarray | None = None) -> bool:
         """Direction consistency and the cycle capacity of the reserved union (4.3).
 
-        No arc of the route may have its opposite reserved, and every strongly connected set
-        of reserved lanes (with the route added) may be used by at most `cycle_cap` AGVs in
-        flight (their remaining routes), the route's AGV included.
+        No arc of the route may have its opposite reserved, and every strongly connected set K
+        of reserved lanes (with the route added) may be used by at most c(K) AGVs in flight
+        (their remaining routes), the route's AGV included: `cycle_cap` (the layout's girth
+        bound) or, for a set holding more, its own `_set_capacity`. With ``guard`` (the arcs of
+        the route the fairness rule protects, 4.3) the union must stay consistent with that
+        route added too, counted as one more AGV in flight.
         """
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
         core = arcs[~self.spur_arc[arcs]]
+        gcore = np.zeros(0, dtype=int) if guard is None else guard[~self.spur_arc[guard]]
         if np.any(self.arc_count[core ^ 1] > 0):
             self._why = "direction"
+            return False
+        if gcore.size and (np.any(self.arc_count[gcore ^ 1] > 0) or np.isin(core ^ 1, gcore).any()):
+            self._why = "guard"
             return False
         self._why = "capacity"
         if self.cycle_cap is None:
             return True  # a tree: no cycle can form
         held = np.flatnonzero((self.arc_count > 0) & ~self.spur_arc)
-        union = np.union1d(held, core)
+        union = np.union1d(np.union1d(held, core), gcore)
         if union.size < 2:
             return True
         nv = self.layout.n_vertices
@@ -189,10 +201,61 @@ class FieldMethod(FleetMethod):
         inside = (ls == ld) & (sizes[ls] > 1)
         pairs = np.unique(owner[inside] * ncomp + ls[inside])
         count = np.bincount(pairs % ncomp, minlength=ncomp)
-        cl, cd = labels[self.arc_src[core]], labels[self.arc_dst[core]]
-        mine = np.unique(cl[(cl == cd) & (sizes[cl] > 1)])
-        count[mine] += 1
-        return bool(count.max(initial=0) <= self.cycle_cap)
+        for route in (core, gcore):
+            cl, cd = labels[self.arc_src[route]], labels[self.arc_dst[route]]
+            mine = np.unique(cl[(cl == cd) & (sizes[cl] > 1)])
+            count[mine] += 1
+        over = np.flatnonzero(count > self.cycle_cap)
+        for comp in over:
+            # The girth bound c is for the whole layout; a strongly connected set K of the
+            # reserved lanes may hold more AGVs: up to its own least cycle weight (Lemma 5).
+            inside = union[(labels[self.arc_src[union]] == comp) & (labels[self.arc_dst[union]] == comp)]
+            if count[comp] > self._set_capacity(inside):
+                if gcore.size:
+                    self._why = "guard"
+                return False
+        return True
+
+    def _set_capacity(self, arcs: np.ndarray) -> int:
+        """Most AGVs in flight on the strongly connected set of reserved lanes ``arcs``:
+        ``ceil(g_K) - 1``, g_K the least weight of a directed cycle inside it (weights as for
+        `FleetLayout.cycle_capacity`; docs/fleet_design.md 4.3, condition 3).
+
+        Every cycle of a strongly connected digraph passes through a vertex with two arcs out,
+        or the digraph is a single cycle; so one Dijkstra pass from those vertices suffices
+        (condition 2 leaves no edge reserved both ways, so no cycle runs along one edge and
+        back). The last result is kept: a step often checks the same set several times.
+        """
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        arcs = np.unique(arcs)
+        key = arcs.tobytes()
+        cached = self._set_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        src, dst, w = self.arc_src[arcs], self.arc_dst[arcs], self.arc_w[arcs]
+        nv = self.layout.n_vertices
+        out = np.bincount(src, minlength=nv)
+        branch = np.flatnonzero(out >= 2)
+        if branch.size == 0:
+            g = float(w.sum())  # a single directed cycle
+        else:
+            pair = src * nv + dst  # parallel arcs: keep the lightest
+            order = np.lexsort((w, pair))
+            first = np.ones(order.size, dtype=bool)
+            first[1:] = pair[order][1:] != pair[order][:-1]
+            keep = order[first]
+            # Zero weights would read as "no arc" in a sparse matrix: shift them by a hair.
+            mat = csr_matrix((np.maximum(w[keep], 1e-12), (src[keep], dst[keep])), shape=(nv, nv))
+            dist = dijkstra(mat, directed=True, indices=branch)
+            row = np.full(nv, -1)
+            row[branch] = np.arange(branch.size)
+            into = row[dst] >= 0  # arcs u -> s closing a cycle through a branch vertex s
+            g = float(np.min(dist[row[dst[into]], src[into]] + w[into], initial=math.inf))
+        cap = max(int(math.ceil(g - 1e-9)) - 1, 0) if math.isfinite(g) else self.n
+        self._set_cache = (key, cap)
+        return cap
 
     def _detour(self, start: int, goal: int):
         """Shortest route avoiding arcs whose opposite is reserved (None if there is none)."""
@@ -250,23 +313,25 @@ class FieldMethod(FleetMethod):
     def _target(self, state: FleetState) -> np.ndarray:
         return np.where(self.override >= 0, self.override, state.goal)
 
-    def _try(self, i: int, goal: int, t: float) -> bool:
+    def _try(self, i: int, goal: int, t: float, guard: np.ndarray | None = None) -> bool:
         lay = self.layout
         if self.holder[goal] >= 0 and self.holder[goal] != i:
             return False
         start = int(self.docked_at[i])
         verts = lay.route(start, goal)
         arcs = self._route_arcs(verts)
-        if not self._consistent(arcs) and self._why == "direction" and self.circulation is not None:
+        ok = self._consistent(arcs, guard)
+        if not ok and self._why == "direction" and self.circulation is not None:
             # Hybrid: the shortest route meets a reservation head-on; the circulation's route
             # (consistent with every other circulation route) instead, if it is consistent now.
-            verts = self.circulation.route(start, goal)
-            arcs = self._route_arcs(verts, self.circulation)
-            if self._consistent(arcs):
+            verts_c = self.circulation.route(start, goal)
+            arcs_c = self._route_arcs(verts_c, self.circulation)
+            if self._consistent(arcs_c, guard):
                 self.stats["circulation_routes"] += 1
-                self._grant(i, verts, arcs, t)
+                self._grant(i, verts_c, arcs_c, t)
                 return True
-        if not self._consistent(arcs):
+            ok = self._consistent(arcs, guard)  # restores _why for the shortest route
+        if not ok:
             if self._why != "direction" or self._detours_left <= 0:
                 return False
             self._detours_left -= 1
@@ -275,16 +340,21 @@ class FieldMethod(FleetMethod):
                 return False
             arcs = self._route_arcs(verts)
             longer = lay.length[arcs // 2].sum() / max(lay.distance[start, goal], 1e-12)
-            if longer > DETOUR_FACTOR or not self._consistent(arcs):
+            if longer > DETOUR_FACTOR or not self._consistent(arcs, guard):
                 return False
             self.stats["detours"] += 1
         self._grant(i, verts, arcs, t)
         return True
 
-    def _free_station(self, i: int, towards: int = -1) -> int:
-        """The free station nearest to AGV ``i`` (by way of it, towards ``towards``), or -1."""
+    def _free_station(self, i: int, towards: int = -1, avoid=()) -> int:
+        """The free station nearest to AGV ``i`` (by way of it, towards ``towards``), or -1.
+
+        Stations in ``avoid`` (those the fairness rule protects, 4.3) are never chosen.
+        """
         lay = self.layout
         free = lay.stations[self.holder[lay.stations] < 0]
+        if len(avoid):
+            free = free[~np.isin(free, np.asarray(avoid, dtype=int))]
         if free.size == 0:
             return -1
         d = lay.distance[self.docked_at[i], free]
@@ -292,14 +362,42 @@ class FieldMethod(FleetMethod):
             d = d + lay.distance[free, towards]
         return int(free[np.argmin(d)])
 
+    def _guard(self, t: float, state: FleetState, oldest: int, target: np.ndarray):
+        """The fairness rule's protected grant for the overdue leg of AGV ``oldest`` (4.3).
+
+        Returns ``(agent, arcs, stations)``: the next grant the overdue leg needs -- the
+        eviction of the docked AGV holding its goal, or its own route -- and the stations no
+        other grant may take (its goal, and the eviction's free station). Sends that docked AGV
+        to a free station if its dwell is over and it has none (``override``).
+        """
+        lay = self.layout
+        g = int(state.goal[oldest])
+        h = int(self.holder[g])
+        if h >= 0 and h != oldest and not self.in_flight[h] and self.docked_at[h] == g \
+                and not state.dwelling[h]:
+            f = int(self.override[h])
+            if f < 0 or (self.holder[f] >= 0 and self.holder[f] != h):
+                f = self._free_station(h, int(state.goal[h]), avoid=(g,))
+                if f < 0:
+                    return None  # every other station is held; one frees when an AGV arrives
+                if self.override[h] < 0:
+                    self.stats["evictions"] += 1
+                self.override[h] = f
+                target[h] = f
+            verts = lay.route(g, f)
+            return h, self._route_arcs(verts), (g, f)
+        verts = lay.route(int(self.docked_at[oldest]), g)
+        return oldest, self._route_arcs(verts), (g,)
+
     def _reservations(self, t: float, state: FleetState) -> None:
-        """Grant route reservations to docked AGVs (docs/fleet_design.md 4.3, with the freeze)."""
+        """Grant route reservations to docked AGVs (docs/fleet_design.md 4.3, with the
+        fairness rule)."""
         target = self._target(state)
         docked = ~self.in_flight
-        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
         changed = state.goal != self.leg_goal
         self.leg_goal[changed] = state.goal[changed]
         self.leg_time[changed] = t
+        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
         waiting = np.flatnonzero(want)
         if waiting.size == 0:
             self._frozen = False
@@ -313,41 +411,56 @@ class FieldMethod(FleetMethod):
             return
         waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
         oldest = int(waiting[0])
-        oldest_frozen = t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
-        if oldest_frozen:
-            # Freeze: only the oldest leg (and the evictions it needs, and evictions under
-            # way) may be granted; the oldest itself goes straight for its goal.
+        overdue = t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
+        guard = None
+        if overdue:
+            # Fairness: the oldest leg goes straight for its goal (never evicted), and its next
+            # grant (the eviction of its goal's holder, or its own route) is protected: every
+            # other grant must leave the reserved lanes consistent with that route added and
+            # may not take its stations.
             self.override[oldest] = -1
             target[oldest] = state.goal[oldest]
             if not self._frozen:
                 self.stats["freezes"] += 1
-        self._frozen = oldest_frozen
-        evicted = waiting[(self.override[waiting] >= 0)]
-        normal = waiting[self.override[waiting] < 0]
-        if oldest_frozen:
-            normal = normal[normal == oldest]
+            guard = self._guard(t, state, oldest, target)
+            if guard is not None:
+                want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+                waiting = np.flatnonzero(want)
+                waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
+        self._frozen = overdue
+        protected = guard[2] if guard is not None else ()
+        agent = guard[0] if guard is not None else -1
+        evicted = waiting[(self.override[waiting] >= 0) & (waiting != agent)]
+        normal = waiting[(self.override[waiting] < 0) & (waiting != agent)]
+        first = np.array([agent] if agent >= 0 and want[agent] else [], dtype=int)
         attempts = 0
         self._detours_left = DETOURS_PER_STEP
-        for i in np.concatenate([evicted, normal]):
+        for i in np.concatenate([first, evicted, normal]):
             if attempts >= self.attempts_per_step:
                 break
             i = int(i)
+            mine = i == agent
             g = int(target[i])
+            if not mine and g in protected:
+                if self.override[i] >= 0:
+                    f = self._free_station(i, int(state.goal[i]), avoid=protected)
+                    if f >= 0:
+                        self.override[i] = f
+                continue
             h = int(self.holder[g])
             if h >= 0 and h != i:
                 if self.override[i] >= 0:
                     # The free station it was sent to has been taken meanwhile: another one.
-                    f = self._free_station(i, int(state.goal[i]))
+                    f = self._free_station(i, int(state.goal[i]), avoid=protected)
                     if f >= 0:
                         self.override[i] = f
                     continue
                 if not self.in_flight[h] and not state.dwelling[h] and self.docked_at[h] == g \
-                        and self.override[h] < 0 and not (oldest_frozen and h == oldest):
+                        and self.override[h] < 0 and not (overdue and h == oldest):
                     tg = int(target[h])
                     other = int(self.holder[tg]) if tg >= 0 else -1
-                    stuck = tg < 0 or (other >= 0 and other != h)
-                    if stuck or oldest_frozen:
-                        f = self._free_station(h, tg)
+                    if tg < 0 or (other >= 0 and other != h):
+                        f = self._free_station(h, tg, avoid=protected)
                         if f >= 0:
                             self.override[h] = f
                             self.stats["evictions"] += 1
@@ -355,7 +468,7 @@ class FieldMethod(FleetMethod):
             if self.tried_version[i] == self.version:
                 continue
             attempts += 1
-            if not self._try(i, g, t):
+            if not self._try(i, g, t, None if (agent < 0 or mine) else guard[1]):
                 self.tried_version[i] = self.version
                 self.stats["refused_attempts"] += 1
 
@@ -425,6 +538,14 @@ class FieldMethod(FleetMethod):
         m = k + 1 + int(ahead[0])
         to_next = lay.length[e] - along
         return -(to_next + float(self.route_cum[i, m] - self.route_cum[i, k + 1]))
+
+    def _can_follow(self, state: FleetState, q: int, p: int, v: int) -> bool:
+        """Whether AGV ``q`` can keep the virtual platoon gap behind ``p`` through junction
+        ``v`` (4.2): its braking distance B(|v_q|) within s_p - s_q - delta (Lemma 1)."""
+        s = self.settings
+        gap = self._coordinate(state, p, v) - self._coordinate(state, q, v) - s.separation
+        stop = float(braking_distance(abs(float(state.speed[q])), s.max_acceleration, s.time_step))
+        return stop <= gap + 1e-12
 
     def _budgets(self, state: FleetState, fl: np.ndarray):
         """Budgets of the AGVs ``fl`` in flight, and the junction each should request (or -1)."""
@@ -503,7 +624,8 @@ class FieldMethod(FleetMethod):
             agents, verts = fl[ask], request[ask]
             self.regions.request(agents, verts, t)
             admitted = self.regions.admit(
-                agents, verts, lambda i, v: self._coordinate(state, i, v), state.edge)
+                agents, verts, lambda i, v: self._coordinate(state, i, v), state.edge,
+                lambda q, p, v: self._can_follow(state, q, p, v))
             if admitted:
                 self.stats["admissions"] += len(admitted)
                 budget, _ = self._budgets(state, fl)
@@ -520,8 +642,8 @@ class FieldMethod(FleetMethod):
         """The invariants the proofs of docs/fleet_design.md 4.3 rest on, checked now.
 
         Returns the violated ones (empty when all hold): no lane reserved in both directions
-        (condition 2), at most ``cycle_cap`` AGVs in flight with remaining arcs in any strongly
-        connected set of reserved lanes (condition 3), non-negative arc counts, at most two AGVs
+        (condition 2), at most c(K) AGVs in flight with remaining arcs in any strongly
+        connected set K of reserved lanes (condition 3), non-negative arc counts, at most two AGVs
         per junction region (a second only with a first), and every AGV in flight holding its
         goal station. Costs one strong-components pass, O(V + E + N K).
         """
@@ -533,7 +655,8 @@ class FieldMethod(FleetMethod):
         if both.size:
             out.append(f"lanes reserved in both directions: edges {sorted(set((both // 2).tolist()))[:5]}")
         elif not self._consistent(np.zeros(0, dtype=int)):
-            out.append(f"more than {self.cycle_cap} AGVs in flight on a cycle of reserved lanes")
+            out.append("more AGVs in flight on a strongly connected set of reserved lanes than its "
+                       "least cycle weight admits (condition 3)")
         reg = self.regions
         if np.any((reg.second >= 0) & (reg.first < 0)):
             out.append("a junction region has a second AGV without a first")

@@ -127,7 +127,7 @@ class JunctionRegions:
         self.request_vertex[agents[new]] = vertices[new]
         self.request_time[agents[new]] = t
 
-    def admit(self, agents, vertices, dist_to, edge) -> list[int]:
+    def admit(self, agents, vertices, dist_to, edge, can_follow=None) -> list[int]:
         """Admit requesters oldest first while a region has a free slot; returns the admitted.
 
         Parameters
@@ -139,6 +139,11 @@ class JunctionRegions:
             before v).
         edge : ndarray of int
             Current edge of every AGV.
+        can_follow : callable, optional
+            ``can_follow(q, p, v)``: whether AGV q, as the second of the pair, can still keep
+            the virtual platoon gap behind p (its braking distance within s_p - s_q - delta,
+            the precondition of Lemma 1). An order it rules out is not taken; when it rules
+            out both, the requester is not admitted now (it stays at its stop line).
         """
         admitted = []
         order = np.lexsort((agents, self.request_time[agents]))
@@ -147,22 +152,30 @@ class JunctionRegions:
             if self.ahead[i] == v or self.behind[i] == v or self.second[v] >= 0:
                 continue
             p = int(self.first[v])
-            self.ahead[i] = v
-            self.request_vertex[i] = -1
-            self.request_time[i] = np.inf
-            admitted.append(i)
             if p < 0:
+                self._admit(i, v, admitted)
                 self.first[v] = i
                 continue
-            self.decisions += 1
             sp, si = dist_to(p, v), dist_to(i, v)
-            if self.behind[p] == v or edge[p] == edge[i]:
-                i_first = si > sp
+            y_decision = False
+            forced = self.behind[p] == v or edge[p] == edge[i]
+            if forced:
+                i_first = si > sp  # the one ahead goes first: no choice
             elif self.overtaken[p] != self.overtaken[i]:
                 i_first = bool(self.overtaken[i])
             else:
-                self.y_decisions += 1
+                y_decision = True
                 i_first = not bool(x_passes_first(-sp, -si, self.scale))
+            if can_follow is not None:
+                ok_i_first, ok_p_first = can_follow(p, i, v), can_follow(i, p, v)
+                if not (ok_i_first if i_first else ok_p_first):
+                    if forced or not (ok_i_first or ok_p_first):
+                        continue  # no feasible order yet: i waits at its stop line
+                    i_first = ok_i_first  # the one order the pair can still keep
+                    y_decision = False
+            self._admit(i, v, admitted)
+            self.decisions += 1
+            self.y_decisions += int(y_decision)
             if i_first:
                 self.first[v], self.second[v] = i, p
                 self.overtaken[p] = True
@@ -171,3 +184,9 @@ class JunctionRegions:
                 if self.behind[p] != v and edge[p] != edge[i]:
                     self.overtaken[i] = True
         return admitted
+
+    def _admit(self, i: int, v: int, admitted: list) -> None:
+        self.ahead[i] = v
+        self.request_vertex[i] = -1
+        self.request_time[i] = np.inf
+        admitted.append(i)
