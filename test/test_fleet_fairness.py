@@ -77,9 +77,11 @@ def test_an_overdue_leg_protects_its_next_grant_and_the_rest_of_the_fleet_goes_o
     st.t = 5.0
     m.leg_time[0] = st.t - 2.0 * m.fair_wait  # AGV 0's leg is overdue; the others are young
     m.leg_time[1:] = st.t - 1.0
-    m.command(st.t, st)
+    for _ in range(3):  # the AGVs stand still: only the reservations change
+        m.command(st.t, st)
+        st.t = round(st.t + s.time_step, 12)
+    assert m.in_flight[2], "the rest of the fleet is frozen"
     assert m.in_flight[1] and m.override[1] not in (vi["s1"], -1)  # the protected eviction
-    assert m.in_flight[2]  # the rest of the fleet is not frozen
     assert not m.in_flight[0] and not m.in_flight[3]  # s1 is still held by AGV 1 (on its spur)
     assert m._frozen and m.invariant_violations() == []
     assert np.all(m.override[m.override >= 0] != vi["s1"])
