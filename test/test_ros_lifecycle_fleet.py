@@ -154,6 +154,24 @@ def test_traffic_and_dispatcher_through_the_lifecycle_and_the_vehicles_process_e
         assert change_state(probe, "traffic", Transition.TRANSITION_ACTIVATE)
         probe.wait_for(lambda: probe.positions()[agv] != rest, WAIT, f"{agv} moving again")
 
+        # The vehicles process, the fleet running: the vehicle shut down brakes to rest and holds
+        # still, finalized (the traffic node still commands it), while the process runs on.
+        other = next(a for a in IDS if a != agv)
+        assert change_state(probe, f"vehicle_{agv}", Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        assert get_state(probe, f"vehicle_{agv}") == "finalized"
+        probe.wait_for(lambda: probe.statuses().get(agv, {}).get("lifecycle") == "finalized"
+                       and "the process runs on" in (probe.statuses()[agv].get("reason") or ""), WAIT,
+                       f"{agv}'s status saying finalized, the process running on")
+        probe.wait_for(lambda: probe.states()[agv].velocity == 0.0, WAIT, f"{agv} at rest")
+        rest = probe.positions()[agv]
+        n_st, n_cmd = len(probe.get(f"/agv/{agv}/state")), len(probe.get(f"/agv/{agv}/cmd"))
+        probe.wait_for(lambda: len(probe.get(f"/agv/{agv}/state")) >= n_st + 10
+                       and len(probe.get(f"/agv/{agv}/cmd")) >= n_cmd + 3, WAIT,
+                       f"10 more states of {agv}, 3 more commands to it")
+        assert all((m.name[0], m.position[0], m.velocity[0]) == (rest[0], rest[1], 0.0)
+                   for _, m in probe.get(f"/agv/{agv}/state")[n_st:])
+        assert host.poll() is None, host.log_tail(20)
+
         # Deactivate, clean up and shut down both; each process exits 0.
         for n, p in (("dispatcher", dispatcher), ("traffic", traffic)):
             assert change_state(probe, n, Transition.TRANSITION_DEACTIVATE), n
@@ -164,21 +182,12 @@ def test_traffic_and_dispatcher_through_the_lifecycle_and_the_vehicles_process_e
             assert "lifecycle shutdown" in p.log()
         probe.check = lambda: None
 
-        # The vehicles process: the first vehicle shut down is finalized and held still; the
-        # last one's shutdown ends the process cleanly.
-        assert change_state(probe, "vehicle_a0", Transition.TRANSITION_ACTIVE_SHUTDOWN)
-        assert get_state(probe, "vehicle_a0") == "finalized"
-        probe.wait_for(lambda: probe.statuses().get("a0", {}).get("lifecycle") == "finalized", WAIT,
-                       "a0's status saying finalized")
-        assert host.poll() is None, host.log_tail(20)
-        n_a0 = len(probe.get("/agv/a0/state"))
-        probe.wait_for(lambda: len(probe.get("/agv/a0/state")) >= n_a0 + 10, WAIT, "10 more states of a0")
-        assert all(m.velocity[0] == 0.0 for _, m in probe.get("/agv/a0/state")[n_a0:])
-        assert host.poll() is None, host.log_tail(20)
-        assert change_state(probe, "vehicle_a1", Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        # The shutdown of the process's last vehicle ends the process cleanly.
+        assert change_state(probe, f"vehicle_{other}", Transition.TRANSITION_ACTIVE_SHUTDOWN)
         assert host.wait(timeout=WAIT) == 0, host.log_tail(20)
         assert "the last vehicle of this process" in host.log()
-        assert probe.min_separation() is None or probe.min_separation() >= spec["fleet"]["min_separation"] - 1e-9
+        probe.wait_for(lambda: probe.min_separation() is not None, WAIT, "a judged separation")
+        assert probe.min_separation() >= spec["fleet"]["min_separation"] - 1e-9, probe.min_separation()
     finally:
         probe.close()
 

@@ -371,7 +371,7 @@ class VehicleNode(ManagedNode):
         go = kin.authority_valid(now) and fresh
         hazard = None if self._halt is not None or not self.active else self.peer_hazard(now, dt, go)
         if self._halt is not None:
-            self._set_mode(VehicleState.PROTECTIVE_STOP, f"{self._halt}: braking to rest before exit",
+            self._set_mode(VehicleState.PROTECTIVE_STOP, f"{self._halt}: {self._halt_then}",
                            VehicleStop.HALT)
             go = False
         elif not self.active:
@@ -501,10 +501,13 @@ class VehicleNode(ManagedNode):
         self.diag_pub.publish(arr)
         self.publish_status(force=True)
 
-    def halt(self, reason: str) -> None:
+    def halt(self, reason: str, exiting: bool = True) -> None:
         """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop
-        with ``reason`` (e.g. "runner lost"), braking at `deceleration` whatever the commands."""
+        with ``reason`` (e.g. "runner lost"), braking at `deceleration` whatever the commands.
+        ``exiting`` false: the process runs on (a finalized vehicle among others, `nodes.vehicles`)."""
         self._halt = reason
+        self._halt_then = ("braking to rest before exit" if exiting else
+                           "braking to rest, then standing (finalized; the process runs on for its other vehicles)")
 
     def halted(self) -> bool:
         """True once the vehicle is at rest after `halt` and has published that state."""

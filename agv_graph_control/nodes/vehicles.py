@@ -33,6 +33,20 @@ from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
 
+def _wait_for_callbacks(executor) -> None:
+    """Wait for the callbacks still running on the executor's threads, before ``executor.shutdown()``
+    destroys its guard conditions and the nodes are destroyed.
+
+    rclpy 7.1's ``Executor.shutdown`` does not wait for them (its wait is skipped once it has
+    marked itself shut down), and a callback that then meets a destroyed entity leaves "The
+    following exception was never retrieved: cannot use Destroyable because destruction was
+    requested" at the end of the log.
+    """
+    pool = getattr(executor, "_executor", None)  # MultiThreadedExecutor's ThreadPoolExecutor
+    if pool is not None:
+        pool.shutdown(wait=True)
+
+
 def main(args=None) -> int:
     """Entry point: exit 0 after a clean shutdown, 2 for bad arguments or a vehicle refusing to start."""
     from agv_graph_control.nodes.vehicle import VehicleNode
@@ -79,9 +93,10 @@ def main(args=None) -> int:
 
         def on_shutdown(node):
             def end(reason: str) -> None:  # a lifecycle shutdown (from the node's service callback)
-                node.halt(reason)          # it brakes to rest on the executor, finalized
                 finalized.add(node.get_name())
-                if len(finalized) == len(nodes):
+                last = len(finalized) == len(nodes)
+                node.halt(reason, exiting=last)  # it brakes to rest on the executor, finalized
+                if last:
                     request.request(f"{reason}, the last vehicle of this process")
             return end
 
@@ -106,6 +121,7 @@ def main(args=None) -> int:
         for s, h in saved.items():
             signal.signal(s, h)
         if executor is not None:
+            _wait_for_callbacks(executor)
             executor.shutdown()
         for node in nodes:
             node.close()
