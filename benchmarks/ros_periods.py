@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from agv_graph_control.baselines.bench import add_ros_periods, read_words  # noqa: E402
+from agv_graph_control.baselines.bench import ROS_MIN_SEPARATION_OF_DELTA, add_ros_periods, read_words  # noqa: E402
 from agv_graph_control.grammar.words import parse_monotone  # noqa: E402
 
 
@@ -54,6 +54,12 @@ def sim_rows(path: str) -> dict:
 
 def _cell(v):
     return "-" if v is None else f"{round(float(v), 4):g}"
+
+
+def _tube_of(min_separation_of_delta: float) -> float:
+    from agv_graph_control.control.modes import pattern_tube
+
+    return round(pattern_tube(1.0, min_separation_of_delta), 4)
 
 
 def _swap_note(rows, tau: float, delta: float) -> str:
@@ -100,8 +106,11 @@ def merge_into_page(path: str, doc: dict) -> None:
     dates = sorted(r["date"] for r in rws if r.get("date")) or [doc["date"]]
     lo, hi = doc.get("load_average_range") or [doc["load_average_1min"]] * 2
     when = dates[0] if dates[0] == dates[-1] else f"{dates[0]} to {dates[-1]}"
+    ms = doc.get("min_separation_of_delta", 0.5)
     note = (f"Measured {when} under movement authorities (vehicles stopping from full speed within "
-            f"0.0025, routes of 8 control periods: `baselines.ros_period.params_file`), each word until 4 "
+            f"0.0025, routes of 8 control periods: `baselines.ros_period.params_file`), min_separation "
+            f"{ms:g} delta (the lap's tracking tube {_tube_of(ms):g} delta, `control.modes.pattern_tube`), "
+            f"each word until 4 "
             f"back-to-back spellings or {doc.get('duration', 60):g} s, its lap the mean over the settled run, on "
             f"the shared 2-core machine with other sessions running: 1-minute load average {lo:.1f} to {hi:.1f} "
             f"(before and after each word's run; per word in `benchmarks/ros_periods.json`), by `{doc['command']}` "
@@ -112,8 +121,9 @@ def merge_into_page(path: str, doc: dict) -> None:
                 f"-{r.get('load_after', 0):.1f})" for r in rws)
             + ". " + _swap_note(rws, doc.get("tau", 0.5), doc.get("separation", 0.1))
             + " A lap far above the simulated one is a lap on which the AGVs fell off the tuned lap to the chord "
-            "controller (tracking error above 0.2 delta, which a state or command late by 40 ms gives at full "
-            "speed) and were captured back at a later dock.")
+            "controller (summed tracking error above the tube: a late vehicle is waited for on the lap, "
+            "docs/grammar.md \"Delays\", but an actuation delay d at a reversal of the lap costs 2 d of error) "
+            "and were captured back at a later dock.")
     start = text.index("*ROS/sim* compares it with the simulated lap.")
     end = text.index("\n", start)
     text = text[:start] + "*ROS/sim* compares it with the simulated lap. " + note + text[end:]
@@ -172,7 +182,8 @@ def main(argv=None) -> int:
                 r[key] = None if r.get("ours_ros") is None or not sim.get(ref) else r["ours_ros"] / sim[ref]
         merge_into_page(args.sim_from, doc)
         return 0
-    settings = {"tau": args.tau, "separation": args.separation, "duration": args.duration}
+    settings = {"tau": args.tau, "separation": args.separation, "duration": args.duration,
+                "min_separation_of_delta": ROS_MIN_SEPARATION_OF_DELTA}
     done = {} if args.fresh else load_previous(args.out, settings)
     sims = sim_rows(args.sim_from)
     words = []

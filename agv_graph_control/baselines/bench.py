@@ -240,6 +240,12 @@ def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels
     return rows
 
 
+#: ``min_separation`` of the ROS column, as a fraction of delta: 0.2, so that the time-tuned lap has
+#: a tube of 0.7 delta (`control.modes.pattern_tube`; at the product
+#: default, min_separation = delta / 2, it is 0.4 delta, and a late vehicle leaves the lap sooner).
+ROS_MIN_SEPARATION_OF_DELTA = 0.2
+
+
 def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None) -> None:
     """Measure each valued word's lap over ROS (mode pattern, tuning time_optimal, 200 Hz).
 
@@ -260,7 +266,7 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
         if progress is not None:
             progress(i, len(todo), f"{row['word']} over ROS")
         res = measure_ros_period(row["word"], dwell=tau, duration=duration, rate_hz=200.0,
-                                 min_separation=0.5 * delta,
+                                 min_separation=ROS_MIN_SEPARATION_OF_DELTA * delta,
                                  extra={"tuning": "time_optimal", "pattern_separation": delta},
                                  until_laps=4)
         row["ours_ros"] = res.period

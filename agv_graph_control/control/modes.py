@@ -290,6 +290,14 @@ class WordFieldController(YFieldController):
         return d
 
 
+def pattern_tube(separation: float, min_separation: float) -> float:
+    """Tracking tube of the time-tuned lap in mode ``pattern``: the slack separation - min_separation
+    less a tenth of the separation, within [0.4, 0.9] separation (0.4: the field's default, at
+    min_separation = separation / 2). Tracking keeps the AGVs at least separation - tube apart."""
+    slack = float(separation) - float(min_separation) - 0.1 * float(separation)
+    return float(min(0.9 * separation, max(0.4 * separation, slack)))
+
+
 def _parse_plain_word(text: str) -> Word:
     """Any word (its letters and `~agv_graph_control.grammar.words.orientation`); the field checks the rest."""
     letters = parse_word(text)
@@ -351,10 +359,14 @@ def _pattern(params: dict) -> Controller:
                             f"{separation:g} apart and tracking may come to 0.6 of it; lower "
                             "min_separation or raise pattern_separation")
 
+    # The time-tuned lap's tube: the slack above min_separation, so that a late vehicle stays on the
+    # lap (docs/grammar.md, "Delays"); tracking keeps separation - tube > min_separation.
+    tube = pattern_tube(separation, float(params["min_separation"])) if tuning == "time_optimal" else None
+
     def make(word):
         # Sampled control: the corner alignment must be slower than the control rate.
         return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
-                            separation=separation, swap=swap)
+                            separation=separation, swap=swap, tube=tube)
 
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
                                min_hold=min_hold, parse_word=parse_realizable,

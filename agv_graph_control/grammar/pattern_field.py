@@ -63,6 +63,13 @@ def same_cycle(cycle: Sequence[int], word: str | Word) -> bool:
     return len(cycle) == n and any(cycle[i:] + cycle[:i] == letters for i in range(n))
 
 
+def _at_one_corner(word: Word) -> bool:
+    """True for a degenerate word (its letters at one corner): its corner lap keeps its own tube."""
+    from agv_graph_control.plan.time_optimal import common_corner
+
+    return common_corner(tuple(word.letters)) is not None
+
+
 class PatternField(ConfigurationField):
     """A realizable word realized as an attracting cycle, changeable at run time.
 
@@ -93,6 +100,9 @@ class PatternField(ConfigurationField):
     swap : float, optional
         The time-tuned lap's moves between letters at one corner (``TimeTunedField(swap=)``,
         monotone words with ``tuning="time_optimal"`` only); None: its default.
+    tube : float, optional
+        The time-tuned lap's tracking tube on the summed error (``TimeTunedField(tube=)``, same
+        words); None: its default. Tracking keeps the AGVs at least ``separation - tube`` apart.
     """
 
     #: The values of ``tuning``.
@@ -102,13 +112,14 @@ class PatternField(ConfigurationField):
 
     def __init__(self, word: str | Word, dwell: float = 1.0, winding: int | None = None,
                  parameters: ChordParameters | None = None, tuning: str = "chords",
-                 separation: float = 0.1, swap: float | None = None):
+                 separation: float = 0.1, swap: float | None = None, tube: float | None = None):
         super().__init__()
         if tuning not in self.TUNINGS:
             raise ValueError(f"unknown tuning {tuning!r}; use one of {', '.join(self.TUNINGS)}")
         self.tuning = tuning
         self.separation = float(separation)
         self.swap = None if swap is None else float(swap)
+        self.tube = None if tube is None else float(tube)
         self._winding = winding
         base = parameters or ChordParameters()
         self._params = ChordParameters(**{**base.as_dict(), "dwell": float(dwell)})
@@ -132,6 +143,8 @@ class PatternField(ConfigurationField):
             from agv_graph_control.grammar.time_tuned import TimeTunedField
 
             extra = {} if self.swap is None else {"swap": self.swap}
+            if self.tube is not None and not _at_one_corner(word):
+                extra["tube"] = self.tube
             return TimeTunedField(word, dwell=params.dwell, separation=self.separation, winding=winding,
                                   parameters=params, **extra)
         return ChordController(word, winding=winding, parameters=params)
