@@ -57,3 +57,19 @@ def test_bad_timing_faults_are_refused():
         run_loop(WORD, duration=0.1, stalls=[("z", 1.0, 0.04)])
     with pytest.raises(ValueError, match="late_prob"):
         run_loop(WORD, duration=0.1, late_prob=1.5)
+
+
+def test_the_tube_is_the_slack_above_min_separation_and_absorbs_a_delay_at_a_reversal():
+    from agv_graph_control.control.modes import pattern_tube
+
+    assert pattern_tube(0.1, 0.05) == pytest.approx(0.04)  # the field's default, at the defaults
+    assert pattern_tube(0.1, 0.02) == pytest.approx(0.07)
+    assert pattern_tube(0.1, 0.0) == pytest.approx(0.09)
+    # (x1y2)(x2y1) reverses one AGV next to the other: a 20 ms actuation delay costs 2 d = 0.04 of
+    # error there, which the default tube (0.04) does not hold; with the slack of min_separation 0.02
+    # the pair stays on the lap and above min_separation
+    res = run_loop("(x1y2)(x2y1)", TAU, DELTA, 0.02, duration=DURATION + 4.0, delay=0.02)
+    assert res.fallbacks == []
+    assert res.min_separation >= 0.02
+    spellings, _, _ = spelling_laps(res.events, list(parse_monotone("(x1y2)(x2y1)").letters))
+    assert spellings >= 2
