@@ -146,224 +146,236 @@ class Payload:
         return d, None
 
 
-def _f(name, types, meaning, modes=""):
-    return Field(name, types if isinstance(types, tuple) else (types,), meaning, modes)
+#: JSON type names (as the docs tables name them) -> the Python types of `Field.types`.
+_TYPES = {"string": (str,), "integer": (int,), "number": NUMBER, "boolean": (bool,), "array": (list,),
+          "object": (dict,)}
+#: Abbreviations of the ``modes`` column: the Y-graph modes and the word modes.
+_MODES = {"Y": "circulating, navigate, pattern, blocking_zones", "WORD": "pattern, blocking_zones"}
 
 
-_Y = "circulating, navigate, pattern, blocking_zones"
-_WORD = "pattern, blocking_zones"
+def _table(text: str) -> tuple:
+    """The fields of a payload from its table, one field a line: ``name | type | meaning``, and for
+    ``cspace`` ``| modes`` (the supervisor modes that publish it; ``Y``, ``WORD`` as in `_MODES`).
 
-CSPACE = Payload("cspace", "supervisor", (
-    _f("t", NUMBER, "time since the supervisor started (s)"),
-    _f("mode", str, "the supervisor's mode"),
-    _f("agv_ids", list, "the AGVs it controls"),
-    _f("positions", dict, "id -> [edge, distance] of each AGV's latest state (null before the first)"),
-    _f("stop", str, "why the mode is not running (a protective stop or waiting), null while running"),
-    _f("stop_kind", str, "the stop's `control.stops.StopKind` value, null while running"),
-    _f("stops", int, "protective stops so far"),
-    _f("events", int, "docking events so far"),
-    _f("last_symbol", str, "the symbol docked last, null before the first event"),
-    _f("scale", NUMBER, "common factor of the commanded speeds: time_scale, lowered so that no AGV exceeds max_speed"),
-    _f("min_separation_seen", NUMBER, "least separation of the states received, each judged at its stamp; null before one could be judged"),
-    _f("min_separation", NUMBER, "the protective-stop distance (parameter)"),
-    _f("refused_states", int, "states refused (malformed or off the graph)"),
-    _f("accepted_goal", str, "the goal taken last, as sent, or null"),
-    _f("last_refusal", dict, "`goal`, `reason`, `t` of the last goal refused, or null"),
-    _f("separation", NUMBER, "separation of the states brought to one time (once every state arrived)"),
-    _f("error", str, "why the mode's status could not be computed (instead of its fields)"),
-    _f("cell", str, "cell of the configuration: `D12`...`D13` or `fin1`...`fin3`", _Y),
-    _f("fin", bool, "true on a fin (both AGVs on the interior of one edge)", _Y),
-    _f("r", NUMBER, "radius of the configuration on the disc D (null on fins)", _Y),
-    _f("theta", NUMBER, "angle on the disc D (null on fins)", _Y),
-    _f("Phi", NUMBER, "the field's Lyapunov function, null where undefined", _Y + ", single"),
-    _f("symbol", str, "the symbol docked now, or null", _Y),
-    _f("field_mode", int, "the field's held discrete mode, or null", _Y),
-    _f("goal", (str, dict), "navigate: the goal `x=EDGE:DIST,y=EDGE:DIST`; single: `edge`, `dist` of the "
-                            "current goal", "navigate, single"),
-    _f("goal_distance", NUMBER, "product distance to the goal", "navigate"),
-    _f("arrived", bool, "true once at the goal", "navigate"),
-    _f("word", str, "the word realized now (canonical spelling), or null", _WORD),
-    _f("pending_word", str, "a word whose field is being built, or null", _WORD),
-    _f("goal_error", str, "why the last word's field failed to build, or null", _WORD),
-    _f("block", list, "the block of edges being realized", "single"),
-    _f("levels", list, "the levels of the block's partition (lists of edges)", "single"),
-    _f("unreachable", list, "edges the block cannot reach", "single"),
-    _f("state", list, "the hybrid state, or null before the first step", "single"),
-    _f("level", int, "level of the current edge", "single"),
-    _f("alpha", NUMBER, "the hybrid controller's alpha", "single"),
-    _f("letters", int, "letters observed so far", "single"),
-    _f("observed", list, "the last letters observed", "single"),
-    _f("expected", list, "the last letters expected", "single"),
-    _f("match", bool, "true while the observed letters are the expected ones", "single"),
-))
+    A type is a JSON type name of `_TYPES`, or several joined by `` or ``. The docs tables
+    (`markdown_table`) are generated back from these fields.
+    """
+    fields = []
+    for line in text.strip("\n").splitlines():
+        parts = [p.strip() for p in line.split(" | ")]
+        if len(parts) not in (3, 4):
+            raise ValueError(f"payload table row {line!r}: use 'name | type | meaning [| modes]'")
+        name, types, meaning = parts[:3]
+        modes = ", ".join(_MODES.get(m.strip(), m.strip()) for m in parts[3].split(",")) if len(parts) == 4 else ""
+        fields.append(Field(name, sum((_TYPES[t] for t in types.split(" or ")), ()), meaning, modes))
+    return tuple(fields)
 
-EVENT = Payload("event", "supervisor", (
-    _f("symbol", str, "the symbol entered, e.g. `(x1y2)`"),
-    _f("index", int, "its index k (disc angle k pi/6)"),
-    _f("t", NUMBER, "time since the supervisor started (s)"),
-    _f("inferred", bool, "a double dock passed between two samples (inferred, not sampled)"),
-    _f("n", int, "running count of events"),
-))
 
-VEHICLE_STATUS = Payload("vehicle_status", "vehicle", (
-    _f("agv_id", str, "the vehicle"),
-    _f("state", str, "`waiting`, `moving`, `protective_stop` or `inactive` (lifecycle: braking to rest, commands "
-                     "ignored) (`control.stops.VehicleState`)"),
-    _f("reason", str, "why, for people (null while moving freely)"),
-    _f("stop_kind", str, "in a protective stop: `peer`, `command timeout`, `authority expired` or `halt` "
-                         "(`control.stops.VehicleStop`); null otherwise"),
-    _f("edge", str, "the edge it is on"),
-    _f("position", NUMBER, "distance from the edge's tail"),
-    _f("commands", int, "commands taken"),
-    _f("refused", int, "malformed commands (dropped)"),
-    _f("outdated", int, "duplicate and reordered commands (dropped)"),
-    _f("expired", int, "authorities expired on arrival (dropped)"),
-    _f("not_covering", int, "authorities that do not cover the vehicle (it brakes)"),
-    _f("last_refusal", str, "why the last command was refused, or null"),
-    _f("resumed", bool, "started from its state file"),
-    _f("protective_stops", int, "protective stops so far"),
-    _f("authority", dict, "the authority held: `limit`, `expiry`, `edges`; or null"),
-    _f("peers", list, "the peers it watches"),
-    _f("state_file_errors", int, "failed writes of the state file"),
-    _f("lifecycle", str, "the managed node's lifecycle state: `inactive`, `active`, `finalized`..."),
-    _f("commands_ignored", int, "commands that came while inactive (ignored)"),
-    _f("cmd_rate_hz", NUMBER, "accepted commands per second over the last 5 s"),
-    _f("cmd_latency_ms_p50", NUMBER, "median state-to-command latency over the last 5 s (ms), or null"),
-    _f("cmd_latency_ms_p99", NUMBER, "99th percentile of that latency (ms), or null"),
-))
+CSPACE = Payload("cspace", "supervisor", _table("""
+t                   | number           | time since the supervisor started (s)
+mode                | string           | the supervisor's mode
+agv_ids             | array            | the AGVs it controls
+positions           | object           | id -> [edge, distance] of each AGV's latest state (null before the first)
+stop                | string           | why the mode is not running (a protective stop or waiting), null while running
+stop_kind           | string           | the stop's `control.stops.StopKind` value, null while running
+stops               | integer          | protective stops so far
+events              | integer          | docking events so far
+last_symbol         | string           | the symbol docked last, null before the first event
+scale               | number           | common factor of the commanded speeds: time_scale, lowered so that no AGV exceeds max_speed
+min_separation_seen | number           | least separation of the states received, each judged at its stamp; null before one could be judged
+min_separation      | number           | the protective-stop distance (parameter)
+refused_states      | integer          | states refused (malformed or off the graph)
+accepted_goal       | string           | the goal taken last, as sent, or null
+last_refusal        | object           | `goal`, `reason`, `t` of the last goal refused, or null
+separation          | number           | separation of the states brought to one time (once every state arrived)
+error               | string           | why the mode's status could not be computed (instead of its fields)
+cell                | string           | cell of the configuration: `D12`...`D13` or `fin1`...`fin3` | Y
+fin                 | boolean          | true on a fin (both AGVs on the interior of one edge) | Y
+r                   | number           | radius of the configuration on the disc D (null on fins) | Y
+theta               | number           | angle on the disc D (null on fins) | Y
+Phi                 | number           | the field's Lyapunov function, null where undefined | Y, single
+symbol              | string           | the symbol docked now, or null | Y
+field_mode          | integer          | the field's held discrete mode, or null | Y
+goal                | string or object | navigate: the goal `x=EDGE:DIST,y=EDGE:DIST`; single: `edge`, `dist` of the current goal | navigate, single
+goal_distance       | number           | product distance to the goal | navigate
+arrived             | boolean          | true once at the goal | navigate
+word                | string           | the word realized now (canonical spelling), or null | WORD
+pending_word        | string           | a word whose field is being built, or null | WORD
+goal_error          | string           | why the last word's field failed to build, or null | WORD
+block               | array            | the block of edges being realized | single
+levels              | array            | the levels of the block's partition (lists of edges) | single
+unreachable         | array            | edges the block cannot reach | single
+state               | array            | the hybrid state, or null before the first step | single
+level               | integer          | level of the current edge | single
+alpha               | number           | the hybrid controller's alpha | single
+letters             | integer          | letters observed so far | single
+observed            | array            | the last letters observed | single
+expected            | array            | the last letters expected | single
+match               | boolean          | true while the observed letters are the expected ones | single
+"""))
 
-SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", (
-    _f("current", dict, "the current job: `id`, `word`, `repetitions`, `done`, `letters_seen`; or null"),
-    _f("pending", list, "the jobs waiting, each as `current`"),
-    _f("finished", list, "the jobs completed, each as `current`"),
-    _f("refused", int, "jobs refused so far"),
-    _f("idle", bool, "the current job is complete and nothing is pending (its word stays the goal)"),
-    _f("goal", str, "the word goal published last"),
-    _f("last_refusal", dict, "`job`, `error` (the grammar's message), `suggestions` (close realizable words); "
-                             "or null"),
-    _f("last_event", str, "the docking symbol seen last"),
-    _f("uptime", NUMBER, "seconds since the node started"),
-    _f("supervisor_goal", str, "the goal the supervisor's echo says it took"),
-    _f("goal_resends", int, "times the goal was sent again (the supervisor had not taken it)"),
-))
+EVENT = Payload("event", "supervisor", _table("""
+symbol   | string  | the symbol entered, e.g. `(x1y2)`
+index    | integer | its index k (disc angle k pi/6)
+t        | number  | time since the supervisor started (s)
+inferred | boolean | a double dock passed between two samples (inferred, not sampled)
+n        | integer | running count of events
+"""))
 
-GOAL_ECHO = Payload("goal_echo", "supervisor", (
-    _f("mode", str, "the supervisor's mode"),
-    _f("goal", str, "the goal taken last, as sent (the latest goal, for late joiners), or null"),
-    _f("goals_accepted", int, "goals taken so far"),
-    _f("refusals", int, "goals refused so far"),
-    _f("last_refusal", dict, "`goal` (the input), `reason`, `t` of the last goal refused, or null"),
-))
+VEHICLE_STATUS = Payload("vehicle_status", "vehicle", _table("""
+agv_id             | string  | the vehicle
+state              | string  | `waiting`, `moving`, `protective_stop` or `inactive` (lifecycle: braking to rest, commands ignored) (`control.stops.VehicleState`)
+reason             | string  | why, for people (null while moving freely)
+stop_kind          | string  | in a protective stop: `peer`, `command timeout`, `authority expired` or `halt` (`control.stops.VehicleStop`); null otherwise
+edge               | string  | the edge it is on
+position           | number  | distance from the edge's tail
+commands           | integer | commands taken
+refused            | integer | malformed commands (dropped)
+outdated           | integer | duplicate and reordered commands (dropped)
+expired            | integer | authorities expired on arrival (dropped)
+not_covering       | integer | authorities that do not cover the vehicle (it brakes)
+last_refusal       | string  | why the last command was refused, or null
+resumed            | boolean | started from its state file
+protective_stops   | integer | protective stops so far
+authority          | object  | the authority held: `limit`, `expiry`, `edges`; or null
+peers              | array   | the peers it watches
+state_file_errors  | integer | failed writes of the state file
+lifecycle          | string  | the managed node's lifecycle state: `inactive`, `active`, `finalized`...
+commands_ignored   | integer | commands that came while inactive (ignored)
+cmd_rate_hz        | number  | accepted commands per second over the last 5 s
+cmd_latency_ms_p50 | number  | median state-to-command latency over the last 5 s (ms), or null
+cmd_latency_ms_p99 | number  | 99th percentile of that latency (ms), or null
+"""))
+
+SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", _table("""
+current         | object  | the current job: `id`, `word`, `repetitions`, `done`, `letters_seen`; or null
+pending         | array   | the jobs waiting, each as `current`
+finished        | array   | the jobs completed, each as `current`
+refused         | integer | jobs refused so far
+idle            | boolean | the current job is complete and nothing is pending (its word stays the goal)
+goal            | string  | the word goal published last
+last_refusal    | object  | `job`, `error` (the grammar's message), `suggestions` (close realizable words); or null
+last_event      | string  | the docking symbol seen last
+uptime          | number  | seconds since the node started
+supervisor_goal | string  | the goal the supervisor's echo says it took
+goal_resends    | integer | times the goal was sent again (the supervisor had not taken it)
+"""))
+
+GOAL_ECHO = Payload("goal_echo", "supervisor", _table("""
+mode           | string  | the supervisor's mode
+goal           | string  | the goal taken last, as sent (the latest goal, for late joiners), or null
+goals_accepted | integer | goals taken so far
+refusals       | integer | goals refused so far
+last_refusal   | object  | `goal` (the input), `reason`, `t` of the last goal refused, or null
+"""))
 
 # The fleet (docs/ros.md, "The fleet over ROS 2"): dispatcher and traffic supervisor.
-_ID = (str, int, float)
 
-ORDER_REPLY = Payload("order_reply", "dispatcher", (
-    _f("request_id", _ID, "the request's `request_id` (null for an order sent on /fleet/orders)"),
-    _f("accepted", bool, "true if the order (or the cancel) was taken"),
-    _f("order", _ID, "the order's id (as sent, for a refused one), or null"),
-    _f("state", str, "the order's state once taken, or null"),
-    _f("reason", str, "why it was refused, or the order's reason; or null"),
-))
+ORDER_REPLY = Payload("order_reply", "dispatcher", _table("""
+request_id | string or number | the request's `request_id` (null for an order sent on /fleet/orders)
+accepted   | boolean          | true if the order (or the cancel) was taken
+order      | string or number | the order's id (as sent, for a refused one), or null
+state      | string           | the order's state once taken, or null
+reason     | string           | why it was refused, or the order's reason; or null
+"""))
 
-ORDER_STATUS = Payload("order_status", "dispatcher", (
-    _f("counts", dict, "order state -> number of orders in it"),
-    _f("refused", int, "orders refused so far"),
-    _f("generated", int, "orders the stream generated so far"),
-    _f("orders", list, "the latest orders: `id`, `pick`, `drop`, `state`, `agv`, `reason`, `history`"),
-))
+ORDER_STATUS = Payload("order_status", "dispatcher", _table("""
+counts    | object  | order state -> number of orders in it
+refused   | integer | orders refused so far
+generated | integer | orders the stream generated so far
+orders    | array   | the latest orders: `id`, `pick`, `drop`, `state`, `agv`, `reason`, `history`
+"""))
 
-ASSIGNMENTS = Payload("assignments", "dispatcher", (
-    _f("seq", int, "sequence number, raised on every change"),
-    _f("agvs", dict, "AGV id -> `order`, `pick`, `drop`, `stage` (`to_pick` or `to_drop`), or null"),
-))
+ASSIGNMENTS = Payload("assignments", "dispatcher", _table("""
+seq  | integer | sequence number, raised on every change
+agvs | object  | AGV id -> `order`, `pick`, `drop`, `stage` (`to_pick` or `to_drop`), or null
+"""))
 
-PROGRESS = Payload("progress", "traffic", (
-    _f("agv", str, "the AGV"),
-    _f("order", str, "its order"),
-    _f("event", str, "`arrived`, `picked` or `done`"),
-    _f("stage", str, "the order's stage after the event"),
-    _f("station", str, "the station it is at"),
-    _f("t", NUMBER, "time since the fleet started (s)"),
-))
+PROGRESS = Payload("progress", "traffic", _table("""
+agv     | string | the AGV
+order   | string | its order
+event   | string | `arrived`, `picked` or `done`
+stage   | string | the order's stage after the event
+station | string | the station it is at
+t       | number | time since the fleet started (s)
+"""))
 
-FLEET_STATUS = Payload("fleet_status", "traffic", (
-    _f("started", bool, "true once every AGV was docked at a station and the fleet method started"),
-    _f("reason", str, "why it has not started, or null"),
-    _f("steps", int, "control steps so far"),
-    _f("step_errors", int, "control steps that raised (the AGVs then stop)"),
-    _f("events", int, "progress events published"),
-    _f("agvs", dict, "AGV id -> `order`, `stage`, `goal`, `station`, `dwelling`, `last_seen`, and once a state "
-                     "came `edge`, `position`, `velocity`, `state_age`"),
-    _f("control_rate_hz", NUMBER, "control steps per second"),
-    _f("step_ms_p50", NUMBER, "median control step time (ms), or null"),
-    _f("step_ms_p99", NUMBER, "99th percentile of the step time (ms), or null"),
-    _f("state_to_command_ms_p50", NUMBER, "median time from a state's arrival to its command (ms), or null"),
-    _f("state_to_command_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
-    _f("method", dict, "the fleet method's counters (empty before the start)"),
-    _f("region", int, "regions only: this supervisor's region"),
-    _f("regions", int, "regions only: the number of regions"),
-    _f("owned", dict, "regions only: AGV id -> epoch of the AGVs this region owns"),
-    _f("commanding", list, "regions only: the AGVs it commands now"),
-    _f("offering", dict, "regions only: AGV id -> hand-over offered (target region, epoch)"),
-    _f("releasing", dict, "regions only: AGV id -> hand-over being released (target region, epoch)"),
-    _f("handovers_in", int, "regions only: AGVs taken over so far"),
-    _f("handovers_out", int, "regions only: AGVs handed over so far"),
-    _f("resumed", bool, "regions only: started from its state file"),
-    _f("handover_dropped", int, "regions only: hand-over messages dropped (malformed or not addressed here)"),
-    _f("handover_refused", int, "regions only: hand-over messages refused"),
-    _f("replicas_sent", int, "regions only: controller replicas sent to a resuming region"),
-    _f("node", str, "regions only: the node's name"),
-))
+FLEET_STATUS = Payload("fleet_status", "traffic", _table("""
+started                 | boolean | true once every AGV was docked at a station and the fleet method started
+reason                  | string  | why it has not started, or null
+steps                   | integer | control steps so far
+step_errors             | integer | control steps that raised (the AGVs then stop)
+events                  | integer | progress events published
+agvs                    | object  | AGV id -> `order`, `stage`, `goal`, `station`, `dwelling`, `last_seen`, and once a state came `edge`, `position`, `velocity`, `state_age`
+control_rate_hz         | number  | control steps per second
+step_ms_p50             | number  | median control step time (ms), or null
+step_ms_p99             | number  | 99th percentile of the step time (ms), or null
+state_to_command_ms_p50 | number  | median time from a state's arrival to its command (ms), or null
+state_to_command_ms_p99 | number  | 99th percentile of that time (ms), or null
+method                  | object  | the fleet method's counters (empty before the start)
+region                  | integer | regions only: this supervisor's region
+regions                 | integer | regions only: the number of regions
+owned                   | object  | regions only: AGV id -> epoch of the AGVs this region owns
+commanding              | array   | regions only: the AGVs it commands now
+offering                | object  | regions only: AGV id -> hand-over offered (target region, epoch)
+releasing               | object  | regions only: AGV id -> hand-over being released (target region, epoch)
+handovers_in            | integer | regions only: AGVs taken over so far
+handovers_out           | integer | regions only: AGVs handed over so far
+resumed                 | boolean | regions only: started from its state file
+handover_dropped        | integer | regions only: hand-over messages dropped (malformed or not addressed here)
+handover_refused        | integer | regions only: hand-over messages refused
+replicas_sent           | integer | regions only: controller replicas sent to a resuming region
+node                    | string  | regions only: the node's name
+"""))
 
-HANDOVER = Payload("handover", "traffic", (
-    _f("kind", str, "`offer`, `accept`, `release`, `ack` or `abort`"),
-    _f("agv", str, "the AGV handed over"),
-    _f("epoch", int, "the ownership epoch the message is about"),
-    _f("sender", str, "the sending region, `rK`"),
-    _f("to", str, "the region it is addressed to, `rJ`"),
-    _f("t", NUMBER, "for a release: the time of the sender's last command to the AGV"),
-))
+HANDOVER = Payload("handover", "traffic", _table("""
+kind   | string  | `offer`, `accept`, `release`, `ack` or `abort`
+agv    | string  | the AGV handed over
+epoch  | integer | the ownership epoch the message is about
+sender | string  | the sending region, `rK`
+to     | string  | the region it is addressed to, `rJ`
+t      | number  | for a release: the time of the sender's last command to the AGV
+"""))
 
-REPLICA_REQUEST = Payload("replica_request", "traffic", (
-    _f("from", str, "the resuming region asking for a replica of the controller, `rK`"),
-))
+REPLICA_REQUEST = Payload("replica_request", "traffic", _table("""
+from | string | the resuming region asking for a replica of the controller, `rK`
+"""))
 
-REPLICA = Payload("replica", "traffic", (
-    _f("to", str, "the region that asked, `rK`"),
-    _f("from", str, "the running region that answers, `rJ`"),
-    _f("data", str, "the controller's replica as JSON text (`LiveFleet.snapshot`, `fleet/replica.py`: typed arrays, every field checked before use)"),
-))
+REPLICA = Payload("replica", "traffic", _table("""
+to   | string | the region that asked, `rK`
+from | string | the running region that answers, `rJ`
+data | string | the controller's replica as JSON text (`LiveFleet.snapshot`, `fleet/replica.py`: typed arrays, every field checked before use)
+"""))
 
 # The values of a diagnostic status (`/diagnostics`), before they become strings (`n/a` for null;
 # `nodes.common.diagnostic_values`). A vehicle's values are its `VEHICLE_STATUS`.
-SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", (
-    _f("mode", str, "the supervisor's mode"),
-    _f("stops", int, "protective stops so far"),
-    _f("events", int, "docking events so far"),
-    _f("scale", NUMBER, "common factor of the commanded speeds"),
-    _f("min_separation", NUMBER, "the protective-stop distance (parameter)"),
-    _f("min_separation_seen", NUMBER, "least separation of the states received, each judged at its stamp; null before one"),
-    _f("control_steps", int, "control steps so far"),
-    _f("step_latency_ms_p50", NUMBER, "median time from a state's receipt to its command's publication (ms), or null"),
-    _f("step_latency_ms_p99", NUMBER, "99th percentile of that time (ms), or null"),
-    _f("state_age_<id>", str, "age (s) of AGV <id>'s latest state by its stamp, `never` before one"),
-    _f("state_arrival_age_<id>", str, "seconds since AGV <id>'s latest state arrived, `never` before one"),
-    _f("refused_states", int, "states refused (malformed or off the graph)"),
-    _f("goal_error", str, "why the last word's field failed to build (only after a failure)"),
-    _f("goal", str, "modes with a goal: the goal taken last, or null"),
-    _f("goal_refusals", int, "modes with a goal: goals refused so far"),
-    _f("last_refusal", str, "modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null"),
-))
+SUPERVISOR_DIAGNOSTICS = Payload("supervisor_diagnostics", "supervisor", _table("""
+mode                   | string  | the supervisor's mode
+stops                  | integer | protective stops so far
+events                 | integer | docking events so far
+scale                  | number  | common factor of the commanded speeds
+min_separation         | number  | the protective-stop distance (parameter)
+min_separation_seen    | number  | least separation of the states received, each judged at its stamp; null before one
+control_steps          | integer | control steps so far
+step_latency_ms_p50    | number  | median time from a state's receipt to its command's publication (ms), or null
+step_latency_ms_p99    | number  | 99th percentile of that time (ms), or null
+state_age_<id>         | string  | age (s) of AGV <id>'s latest state by its stamp, `never` before one
+state_arrival_age_<id> | string  | seconds since AGV <id>'s latest state arrived, `never` before one
+refused_states         | integer | states refused (malformed or off the graph)
+goal_error             | string  | why the last word's field failed to build (only after a failure)
+goal                   | string  | modes with a goal: the goal taken last, or null
+goal_refusals          | integer | modes with a goal: goals refused so far
+last_refusal           | string  | modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null
+"""))
 
 # The dispatcher's: how many orders are in each state, and the refused. The states are
 # `control.dispatch.ORDER_STATES` (not imported: this module stays light for every node;
 # test_control_payloads checks they agree).
 _ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
 DISPATCHER_DIAGNOSTICS = Payload("dispatcher_diagnostics", "dispatcher", tuple(
-    _f(state, int, f"orders {state} now") for state in _ORDER_STATES) + (
-    _f("refused", int, "orders refused so far"),
-))
+    Field(state, (int,), f"orders {state} now") for state in _ORDER_STATES) + _table("""
+refused | integer | orders refused so far
+"""))
 
 # The traffic node's: the flat fields of its `fleet_status` (every one but the objects and arrays).
 TRAFFIC_DIAGNOSTICS = Payload("traffic_diagnostics", "traffic", tuple(
