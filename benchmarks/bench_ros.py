@@ -57,8 +57,10 @@ TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "composed": None}
 def composed_child(rate: float) -> int:
     """The three nodes of `NODES` in this one process, spun by one executor (``--composed-child``)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.common import shutdown_nodes, spin_nodes
 
     from agv_graph_control.nodes.supervisor import SupervisorNode
     from agv_graph_control.nodes.vehicle import VehicleNode
@@ -70,18 +72,10 @@ def composed_child(rate: float) -> int:
                                                                                    **p}.items()])
              for k, n, p in NODES]
     ex = SingleThreadedExecutor()
-    for n in nodes:
-        ex.add_node(n)
     try:
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_nodes(ex, nodes)
     finally:
-        ex.shutdown()
-        for n in nodes:
-            n.close()
-            n.destroy_node()
-        rclpy.try_shutdown()
+        shutdown_nodes(nodes, ex)
     return 0
 
 

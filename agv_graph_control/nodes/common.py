@@ -300,14 +300,30 @@ def shutdown(node=None, executor=None, context=None) -> None:
 
     Every argument is optional; the shared teardown of `main_for`, the monitor and the runner.
     """
+    shutdown_nodes(() if node is None else (node,), executor, context)
+
+
+def shutdown_nodes(nodes, executor=None, context=None) -> None:
+    """`shutdown` of several nodes on one executor (the ``vehicles`` executable, the ROS benchmark):
+    the executor, every node (its ``close()`` first), then the context."""
     if executor is not None:
         executor.shutdown()
-    if node is not None:
+    for node in nodes:
         close = getattr(node, "close", None)
         if close is not None:
             close()
         node.destroy_node()
     rclpy.try_shutdown(context=context)
+
+
+def spin_nodes(executor, nodes) -> None:
+    """Add ``nodes`` to ``executor`` and spin it until Ctrl-C or an external shutdown."""
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
 
 
 def stamp_seconds(stamp) -> float:

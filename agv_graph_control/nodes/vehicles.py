@@ -18,7 +18,7 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
-from agv_graph_control.nodes.common import plain_args, watch_runner
+from agv_graph_control.nodes.common import plain_args, shutdown_nodes, spin_nodes, watch_runner
 from agv_graph_control.nodes.topics import check_agv_id
 
 
@@ -63,19 +63,9 @@ def main(args=None) -> int:
         gc.freeze()
         watch_runner(nodes[0].get_logger().warning)
         executor = MultiThreadedExecutor(num_threads=min(4, max(2, len(nodes))))
-        for node in nodes:
-            executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        spin_nodes(executor, nodes)
     finally:
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shutdown_nodes(nodes, executor)
     return 0
 
 
