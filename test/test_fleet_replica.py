@@ -47,9 +47,9 @@ class LiveRun:
             if o is not None:
                 fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
 
-    def tick(self, fleets):
-        """0.1 s: the vehicles move, every fleet steps on the same states; the first one's grants
-        and events drive the world. Returns each fleet's (agv, authority route) list."""
+    def advance(self):
+        """0.1 s of the world: the vehicles move and the queue assigns the AGVs idle at stations;
+        returns the states the fleets step on."""
         for _ in range(2):
             self.t = round(self.t + 0.05, 6)
             for v in self.veh.values():
@@ -58,16 +58,27 @@ class LiveRun:
         stations = {a: self.fleet.agv_status(k)["station"] if self.fleet.order_of(a) is None else None
                     for k, a in enumerate(self.ids)}
         self.queue.assign(stations, self.t)
+        return states
+
+    def drive(self, res):
+        """The driving fleet's step acts on the world: its grants go to the vehicles, its events to
+        the queue."""
+        for g in res.grants:
+            self.veh[g.agv_id].offer(g.authority, g.speeds, self.t, 4.0)
+        for ev in res.events:
+            self.queue.on_progress(ev, self.t)
+
+    def tick(self, fleets):
+        """0.1 s: the vehicles move, every fleet steps on the same states; the first one's grants
+        and events drive the world. Returns each fleet's (agv, authority route) list."""
+        states = self.advance()
         out = []
         for k, fleet in enumerate(fleets):
             self.assign(fleet)
             res = fleet.step(self.t, states)
             out.append([(g.agv_id, g.authority.to_lists(), g.speeds) for g in res.grants])
             if k == 0:
-                for g in res.grants:
-                    self.veh[g.agv_id].offer(g.authority, g.speeds, self.t, 4.0)
-                for ev in res.events:
-                    self.queue.on_progress(ev, self.t)
+                self.drive(res)
         return out
 
 

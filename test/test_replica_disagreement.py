@@ -36,20 +36,10 @@ def run_pair(resync: bool, steps=900, seed=1, late=0.5):
     streak = 0
     nv = run.lay.n_vertices
     for step in range(steps):
-        for _ in range(2):
-            run.t = round(run.t + 0.05, 6)
-            for v in run.veh.values():
-                v.follow(0.05, 4.0, v.authority_valid(run.t))
-        states = run.states()
-        stations = {a: run.fleet.agv_status(k)["station"] if run.fleet.order_of(a) is None else None
-                    for k, a in enumerate(run.ids)}
-        run.queue.assign(stations, run.t)
+        states = run.advance()  # the world of test_fleet_replica, driven by run.fleet
         run.assign(run.fleet)
         res = run.fleet.step(run.t, states)
-        for g in res.grants:
-            run.veh[g.agv_id].offer(g.authority, g.speeds, run.t, 4.0)
-        for ev in res.events:
-            run.queue.on_progress(ev, run.t)
+        run.drive(res)
         for a, o in run.queue.assignments().items():
             if o is not None and rng.random() < late:
                 b.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
