@@ -104,7 +104,7 @@ def run_realizes(syms, letters) -> bool:
 
 
 def run_word(letters, starts: int, seed: int, duration: float, max_step: float, dwell: float) -> dict:
-    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.sim.batch import random_starts, summarize
     from agv_graph_control.sim.semiflow import simulate
 

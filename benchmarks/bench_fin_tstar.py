@@ -29,8 +29,8 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from agv_graph_control.baselines.time_optimal import time_optimal_bound  # noqa: E402
-from agv_graph_control.grammar.fin_patterns import FinPatternField  # noqa: E402
-from agv_graph_control.grammar.pattern_field import debounce_events  # noqa: E402
+from agv_graph_control.patterns.fin_patterns import FinPatternField  # noqa: E402
+from agv_graph_control.patterns.pattern_field import debounce_events  # noqa: E402
 from agv_graph_control.grammar.words import format_word, parse_word  # noqa: E402
 from agv_graph_control.sim.batch import random_starts  # noqa: E402
 from agv_graph_control.sim.semiflow import simulate  # noqa: E402

@@ -59,7 +59,7 @@ def _cell(v):
 def _swap_note(rows, tau: float, delta: float) -> str:
     """Which words' tuned laps the supervisor's ``pattern_swap`` makes longer than the simulated one."""
     from agv_graph_control.control.settings import SupervisorSettings
-    from agv_graph_control.grammar.time_tuned import TimeTunedField
+    from agv_graph_control.patterns.time_tuned import TimeTunedField
 
     swap = SupervisorSettings().pattern_swap
     longer = []

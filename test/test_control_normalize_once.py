@@ -65,7 +65,7 @@ def test_one_normalize_per_control_step(mode, params):
 
 
 def _fields():
-    from agv_graph_control.grammar.pattern_field import PatternField
+    from agv_graph_control.patterns.pattern_field import PatternField
     from agv_graph_control.ygraph.circulating_flow import CirculatingFlow
     from agv_graph_control.ygraph.navigation import NavigationField
 

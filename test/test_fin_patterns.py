@@ -1,4 +1,4 @@
-"""The fin controller (grammar.fin_patterns): any realizable word as an attracting cycle through the fins."""
+"""The fin controller (patterns.fin_patterns): any realizable word as an attracting cycle through the fins."""
 
 import json
 
@@ -7,9 +7,9 @@ import pytest
 
 from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.cli.main import main
-from agv_graph_control.grammar.fin_patterns import (PHASE_ENTRY, PHASE_TRACK, FinPatternField, WordNotRealizable,
+from agv_graph_control.patterns.fin_patterns import (PHASE_ENTRY, PHASE_TRACK, FinPatternField, WordNotRealizable,
                                                     parse_realizable)
-from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, same_cycle
 from agv_graph_control.grammar.realizability_grid import build_grid, docking_sequence, is_simple_cycle
 from agv_graph_control.grammar.symbols import docked_symbol
 from agv_graph_control.grammar.words import WordError, parse_word
@@ -237,7 +237,7 @@ def test_when_the_grid_search_gives_up_the_time_optimal_lap_is_tracked(monkeypat
     # sweep failure: no grid cycle of (x1y2)(x2y3)(y2)(y3)(x3y2)(x1y3) on meshes 1/5..1/8 in 3000
     # attempts each (79 s, ValueError). The randomized search proves nothing when it fails; the field
     # now tracks the word's time-optimal lap at separation 0.2 instead (here the failure is forced)
-    from agv_graph_control.grammar import fin_patterns
+    from agv_graph_control.patterns import fin_patterns
 
     def gives_up(letters, m, seed=0, **kw):
         raise ValueError("no embedded grid cycle found (forced)")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from agv_graph_control.grammar.pattern_field import observed_cycle, same_cycle
-from agv_graph_control.grammar.tuned_cycle import (BumpProfile, cycle_lyapunov, saturate_at_boundary,
+from agv_graph_control.patterns.pattern_field import observed_cycle, same_cycle
+from agv_graph_control.patterns.tuned_cycle import (BumpProfile, cycle_lyapunov, saturate_at_boundary,
                                                    tuned_radial_rate, word_cycle)
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate

@@ -169,7 +169,7 @@ def test_an_event_is_not_located_again_at_a_docking_threshold():
     """The tuned cycle at omega 2 left a run one rounding unit above the docking threshold
     1 - dock_tol after locating it, and the next step located the same crossing again, in
     steps of 1e-16 forever (found by test_properties_grammar)."""
-    from agv_graph_control.grammar.tuned_cycle import word_cycle
+    from agv_graph_control.patterns.tuned_cycle import word_cycle
 
     res = simulate(word_cycle("(x1)(y2)(x3)", omega=2.0), *random_starts(2, seed=0), 3.0, max_steps=2000)
     assert not res.stalled.any() and res.t == pytest.approx([3.0, 3.0])

@@ -7,8 +7,8 @@ import pytest
 from agv_graph_control.control.modes import ModeError, make_controller
 from agv_graph_control.control.settings import SupervisorSettings
 from agv_graph_control.graph import load_graph
-from agv_graph_control.grammar.lap_refinement import SWAP
-from agv_graph_control.grammar.time_tuned import TimeTunedField
+from agv_graph_control.patterns.lap_refinement import SWAP
+from agv_graph_control.patterns.time_tuned import TimeTunedField
 
 
 def test_a_corner_swap_lasts_swap_and_costs_it_per_corner():

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from agv_graph_control.control.live_field import LiveField
-from agv_graph_control.grammar.chords import (PHASE_DEPART, PHASE_DWELL, PHASE_ENTRY, PHASE_NAMES, PHASE_TRAVEL,
+from agv_graph_control.patterns.chords import (PHASE_DEPART, PHASE_DWELL, PHASE_ENTRY, PHASE_NAMES, PHASE_TRAVEL,
                                               ChordController, ChordParameters, decode_mode, encode_mode)
-from agv_graph_control.grammar.pattern_field import (PatternField, debounce_events, observed_cycle,
+from agv_graph_control.patterns.pattern_field import (PatternField, debounce_events, observed_cycle,
                                                      same_cycle)
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.sim.batch import random_starts

@@ -9,7 +9,7 @@ per lap equal to the word's W_d for the winding used (12 - G for winding 0,
 
 import pytest
 
-from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
+from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate
 

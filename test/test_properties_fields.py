@@ -18,11 +18,11 @@
 import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from agv_graph_control.grammar.chords import (PHASE_DEPART, PHASE_PLUNGE, PHASE_TRAVEL, ChordController,
+from agv_graph_control.patterns.chords import (PHASE_DEPART, PHASE_PLUNGE, PHASE_TRAVEL, ChordController,
                                               ChordParameters, encode_mode)
-from agv_graph_control.grammar.pattern_field import PatternField
-from agv_graph_control.grammar.time_tuned import TimeTunedField
-from agv_graph_control.grammar.tuned_cycle import word_cycle
+from agv_graph_control.patterns.pattern_field import PatternField
+from agv_graph_control.patterns.time_tuned import TimeTunedField
+from agv_graph_control.patterns.tuned_cycle import word_cycle
 from agv_graph_control.grammar.words import format_word
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.navigation_batch import run_navigation

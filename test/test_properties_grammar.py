@@ -14,11 +14,11 @@ from collections import deque
 import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from agv_graph_control.grammar.chords import ChordParameters
+from agv_graph_control.patterns.chords import ChordParameters
 from agv_graph_control.grammar.gap_angles import analyze_gaps
-from agv_graph_control.grammar.pattern_field import PatternField, observed_cycle, same_cycle
-from agv_graph_control.grammar.time_tuned import TimeTunedField
-from agv_graph_control.grammar.tuned_cycle import word_cycle
+from agv_graph_control.patterns.pattern_field import PatternField, observed_cycle, same_cycle
+from agv_graph_control.patterns.time_tuned import TimeTunedField
+from agv_graph_control.patterns.tuned_cycle import word_cycle
 from agv_graph_control.grammar.words import format_word, is_monotone, parse_monotone
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate

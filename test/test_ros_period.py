@@ -8,9 +8,9 @@ import pytest
 pytest.importorskip("rclpy")
 
 from agv_graph_control.baselines.ros_period import measure_ros_period, out_of_order, params_file  # noqa: E402
-from agv_graph_control.grammar.chords import ChordParameters  # noqa: E402
-from agv_graph_control.grammar.pattern_field import PatternField, debounce_events  # noqa: E402
-from agv_graph_control.grammar.time_tuned import TimeTunedField  # noqa: E402
+from agv_graph_control.patterns.chords import ChordParameters  # noqa: E402
+from agv_graph_control.patterns.pattern_field import PatternField, debounce_events  # noqa: E402
+from agv_graph_control.patterns.time_tuned import TimeTunedField  # noqa: E402
 from agv_graph_control.grammar.words import parse_monotone  # noqa: E402
 from agv_graph_control.sim.semiflow import last_lap, simulate  # noqa: E402
 

@@ -136,7 +136,7 @@ def test_the_earliest_of_two_guards_is_located_first():
 # -- the integrator as a batch-state object (issue 12) ------------------------------------------------
 
 def test_the_semiflow_object_stepped_by_hand_is_simulate():
-    from agv_graph_control.grammar.pattern_field import PatternField
+    from agv_graph_control.patterns.pattern_field import PatternField
     from agv_graph_control.sim.semiflow import Semiflow
 
     fld = PatternField("(x1)(y2)(x3y2)", dwell=0.3)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from agv_graph_control.control.live_field import LiveField
-from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
+from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, observed_cycle, same_cycle
 from agv_graph_control.grammar.symbols import docked_symbol
-from agv_graph_control.grammar.lap_refinement import SWAP
-from agv_graph_control.grammar.time_tuned import CAPTURE, ReferenceLap, TimeTunedField, _decode, _encode
+from agv_graph_control.patterns.lap_refinement import SWAP
+from agv_graph_control.patterns.time_tuned import CAPTURE, ReferenceLap, TimeTunedField, _decode, _encode
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.baselines.pattern_period import travel
 from agv_graph_control.sim.batch import random_starts

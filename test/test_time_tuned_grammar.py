@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import pytest
 
-from agv_graph_control.grammar.pattern_field import observed_cycle, same_cycle
-from agv_graph_control.grammar.time_tuned import TimeTunedField
+from agv_graph_control.patterns.pattern_field import observed_cycle, same_cycle
+from agv_graph_control.patterns.time_tuned import TimeTunedField
 from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate
 

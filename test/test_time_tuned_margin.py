@@ -13,9 +13,9 @@ import pytest
 
 from agv_graph_control.control.live_field import LiveField
 from agv_graph_control.baselines.pattern_period import RECOVERED, recovery_time, time_tuned_period
-from agv_graph_control.grammar.lap_refinement import SWAP, retime_lap
-from agv_graph_control.grammar.pattern_field import PatternField, observed_cycle, same_cycle
-from agv_graph_control.grammar.time_tuned import DEFAULT_MARGIN, ReferenceLap, TimeTunedField, _schedule
+from agv_graph_control.patterns.lap_refinement import SWAP, retime_lap
+from agv_graph_control.patterns.pattern_field import PatternField, observed_cycle, same_cycle
+from agv_graph_control.patterns.time_tuned import DEFAULT_MARGIN, ReferenceLap, TimeTunedField, _schedule
 from agv_graph_control.sim.semiflow import simulate
 from agv_graph_control.ygraph.configuration import separation
 

@@ -12,7 +12,7 @@ import importlib
 import inspect
 import pkgutil
 
-PACKAGES = ("ygraph", "sim", "grammar", "graph", "single")
+PACKAGES = ("ygraph", "sim", "grammar", "patterns", "graph", "single")
 
 
 

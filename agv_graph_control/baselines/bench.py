@@ -117,8 +117,8 @@ def fin_tuned_period(letters, tau: float, delta: float, duration: float = 60.0) 
     """
     import numpy as np
 
-    from agv_graph_control.grammar.fin_patterns import FinPatternField
-    from agv_graph_control.grammar.pattern_field import debounce_events
+    from agv_graph_control.patterns.fin_patterns import FinPatternField
+    from agv_graph_control.patterns.pattern_field import debounce_events
     from agv_graph_control.sim.semiflow import simulate
 
     f = FinPatternField(letters, dwell=tau, separation=delta, tuning="time_optimal")
@@ -131,7 +131,7 @@ def fin_tuned_period(letters, tau: float, delta: float, duration: float = 60.0) 
     return {"ours_sim": period, "ours_max_speed": float(f.speed), "ours_min_separation": f.min_separation,
             "ours_run_min_separation": float(np.min(r.min_separation)),
             "ours_lyapunov_increases": int(np.sum(r.lyapunov_increases)),
-            "ours_reason": ("the time-tuned fin controller (grammar.fin_patterns, tuning time_optimal): "
+            "ours_reason": ("the time-tuned fin controller (patterns.fin_patterns, tuning time_optimal): "
                             + ("its lap" if f.tuned else "the grid cycle") + (", entered over a bridge" if f.bridged
                                                                               else "")
                             + ("" if ok else "; did not settle into the word in the run"))}
@@ -326,7 +326,7 @@ def split(row) -> dict | None:
     """Where the time of our lap goes, relative to T*: grid, refinement, margin and pause release factors.
 
     ours / T* = (T_n / T*) (T_ref / T_n) (1 / (1 - eps)) (ours / (T_ref / (1 - eps))): the grid lap's
-    excess over T*, the retiming off the grid (``grammar.lap_refinement``), the speed margin, and
+    excess over T*, the retiming off the grid (``patterns.lap_refinement``), the speed margin, and
     the pause releases (a pause ends at its exact time; the factor measures what remains). None
     unless the lap tracked the reference; for a degenerate word the grid factors are the corner lap's.
     """

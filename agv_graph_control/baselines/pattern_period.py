@@ -108,14 +108,14 @@ def pattern_period(word, dwell: float, *, duration: float | None = None, start=(
     max_step : float
         Largest integration step.
     parameters : dict or None
-        Chord parameters to change from their defaults (``grammar.chords.ChordParameters``).
+        Chord parameters to change from their defaults (``patterns.chords.ChordParameters``).
 
     Returns
     -------
     PatternPeriod
     """
-    from agv_graph_control.grammar.chords import PHASE_DWELL, ChordParameters, decode_mode
-    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.patterns.chords import PHASE_DWELL, ChordParameters, decode_mode
+    from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.grammar.words import parse_monotone
     from agv_graph_control.sim.semiflow import simulate
 
@@ -156,7 +156,7 @@ def tuned_pattern_period(word, dwell: float, separation: float, radii=None, **kw
     return chord of a winding 0 word). The fastest candidate that realizes the word with
     separation >= delta is returned; its ``reason`` lists what the others gave.
     """
-    from agv_graph_control.grammar.chords import ChordParameters
+    from agv_graph_control.patterns.chords import ChordParameters
 
     default = ChordParameters().radius
     radii = radii if radii is not None else sorted({default, 0.3, separation}, reverse=True)
@@ -209,7 +209,7 @@ class TunedLap:
     grid_lap : float or None
         T_n, the T* search's optimal lap on its grid at full speed (None for a degenerate word).
     reference_lap : float or None
-        The lap the field tracks: T_n retimed off the grid (``grammar.lap_refinement``), or the
+        The lap the field tracks: T_n retimed off the grid (``patterns.lap_refinement``), or the
         corner lap of a degenerate word.
     margin : float
         eps: the reference is traced at (1 - eps) of full speed.
@@ -337,7 +337,7 @@ def time_tuned_period(word, dwell: float, separation: float = 0.1, *, duration: 
     -------
     TunedLap
     """
-    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.grammar.words import parse_monotone
     from agv_graph_control.sim.semiflow import simulate
     from agv_graph_control.ygraph.configuration import separation as sep_of

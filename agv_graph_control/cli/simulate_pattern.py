@@ -33,8 +33,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agv_graph_control.grammar.chords import ChordParameters
-    from agv_graph_control.grammar.pattern_field import PatternField, debounce_events, same_cycle
+    from agv_graph_control.patterns.chords import ChordParameters
+    from agv_graph_control.patterns.pattern_field import PatternField, debounce_events, same_cycle
     from agv_graph_control.grammar.symbols import SYMBOLS
     from agv_graph_control.grammar.words import WordError
 

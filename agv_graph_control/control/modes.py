@@ -352,8 +352,8 @@ def _check_min_hold(params: dict, mode: str, dwell: float) -> float:
 
 
 def _pattern(params: dict) -> Controller:
-    from agv_graph_control.grammar.chords import ChordParameters
-    from agv_graph_control.grammar.pattern_field import PatternField
+    from agv_graph_control.patterns.chords import ChordParameters
+    from agv_graph_control.patterns.pattern_field import PatternField
     from agv_graph_control.grammar.realizability import parse_realizable
 
     dwell = float(params["dwell"])
@@ -367,7 +367,7 @@ def _pattern(params: dict) -> Controller:
         if not swap < 0.5 * separation:
             raise ModeError(f"pattern_swap {swap:g} is not below half the pattern separation {separation:g}; "
                             "lower pattern_swap or raise pattern_separation")
-        from agv_graph_control.grammar.time_tuned import grid_steps
+        from agv_graph_control.patterns.time_tuned import grid_steps
 
         try:
             grid_steps(dwell, separation)

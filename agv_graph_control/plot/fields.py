@@ -44,7 +44,7 @@ def make_field(kind: str, argument: str | None, dwell: float = 0.5):
     if kind == "pattern":
         if not argument:
             raise ValueError("'pattern' needs a word of docking symbols, e.g. agv plot field pattern '(x1)(y2)(x3)'")
-        from agv_graph_control.grammar.pattern_field import PatternField
+        from agv_graph_control.patterns.pattern_field import PatternField
 
         f = PatternField(argument, dwell=dwell)
         return f, f"pattern field of the word {f.text} (dwell {dwell:g})"

@@ -2,7 +2,7 @@
 
 :func:`plot_fin_pattern` draws C as :func:`cspace_plot.plot_cspace` does (D flat, the fins standing
 up and down on the branch lines) and over it the reference cycle of a
-:class:`~agv_graph_control.grammar.fin_patterns.FinPatternField`: its stretches on the fins (the
+:class:`~agv_graph_control.patterns.fin_patterns.FinPatternField`: its stretches on the fins (the
 jumps: one AGV on the other's edge behind it) thick and coloured, the rest on D dark, the dockings
 numbered in the word's order, and optionally simulated orbits.
 """

@@ -22,7 +22,7 @@ switching surfaces (:meth:`TimeTunedField.guard`), located exactly by the
 integrator.
 
 Away from gamma the field is the chord controller of the word
-(:class:`~agv_graph_control.grammar.chords.ChordController`), which realizes the word
+(:class:`~agv_graph_control.patterns.chords.ChordController`), which realizes the word
 safely from anywhere, slowed where needed so that neither AGV exceeds speed 1 (both
 speeds scaled by one factor: the same orbits, so the same dockings and separations). The switch is latched with hysteresis: the tracking mode is
 left when the tracking error (the larger of the two AGVs' along-graph distances to
@@ -44,8 +44,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agv_graph_control.grammar.chords import ChordController, ChordParameters
-from agv_graph_control.grammar.lap_refinement import SWAP, corner_lap, retime_lap
+from agv_graph_control.patterns.chords import ChordController, ChordParameters
+from agv_graph_control.patterns.lap_refinement import SWAP, corner_lap, retime_lap
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.configuration import normalize
 from agv_graph_control.ygraph.field import ConfigurationField, FieldValue
@@ -282,7 +282,7 @@ class TimeTunedField(ConfigurationField):
         Reference grid (default :func:`grid_steps`).
     swap : float
         Time (at full speed) of a move between two letters at one corner, such as x leaving v1 while
-        y reaches v2 (default `grammar.lap_refinement.SWAP`, 2.5 docking tolerances: the least the
+        y reaches v2 (default `patterns.lap_refinement.SWAP`, 2.5 docking tolerances: the least the
         event-exact simulation resolves). A sampled system sees the two AGVs at instants a few
         control periods apart, and with the default gap (0.5 docking tolerance between one AGV
         leaving and the other arriving) it sees both docked, a symbol not in the word; live control
@@ -374,7 +374,7 @@ class TimeTunedField(ConfigurationField):
     def is_docked_mode(self, mode: ArrayLike) -> np.ndarray:
         """True where a mode holds the current letter docked: the chord's dwell, or a tracked segment
         that starts docked with every docked AGV standing still."""
-        from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+        from agv_graph_control.patterns.chords import PHASE_DWELL, decode_mode
 
         mode = np.asarray(mode, np.int64)
         chord = decode_mode(np.where(mode >= 0, mode, 0))[0] == PHASE_DWELL
@@ -509,7 +509,7 @@ class TimeTunedField(ConfigurationField):
         return self._update_mode_normalized(t, mode, *normalize(ix, a, iy, b))
 
     def _update_mode_normalized(self, t, mode, ix, a, iy, b):
-        from agv_graph_control.grammar.chords import PHASE_DWELL, decode_mode
+        from agv_graph_control.patterns.chords import PHASE_DWELL, decode_mode
         from agv_graph_control.grammar.symbols import docked_symbol
 
         shape = np.broadcast(a, b, np.asarray(mode)).shape

@@ -56,7 +56,7 @@ import numpy as np
 
 from agv_graph_control.grammar.gap_angles import analyze_gaps
 from agv_graph_control.grammar.symbols import DOCK_TOL, SYMBOLS, docked_symbol
-from agv_graph_control.grammar.tuned_cycle import (SECTOR, SIGMA, cell_angle, saturate_at_boundary, smooth_bump,
+from agv_graph_control.patterns.tuned_cycle import (SECTOR, SIGMA, cell_angle, saturate_at_boundary, smooth_bump,
                                                    smooth_bump_derivative, state_side, tuned_radial_rate)
 from agv_graph_control.grammar.words import Word, parse_monotone
 from agv_graph_control.ygraph.circulating_flow import CirculatingFlow

@@ -297,7 +297,7 @@ def word_cycle(word: str | Word, omega: float = 0.5, base: float = 0.85, peak: f
     ValueError
         For a double-dock letter: a cycle crossing a corner point with thetadot != 0
         docks the neighbouring single-dock symbols just before and after it, so such
-        words need the chord controller (:class:`~agv_graph_control.grammar.chords.ChordController`),
+        words need the chord controller (:class:`~agv_graph_control.patterns.chords.ChordController`),
         which stops the angle at the corner.
     """
     from agv_graph_control.grammar.symbols import SYMBOLS

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agv_graph_control.grammar.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
+from agv_graph_control.patterns.chords import (PHASE_DWELL, PHASE_NAMES, ChordController, ChordParameters,
                                               decode_mode)
 from agv_graph_control.grammar.cycles import MIN_HOLD, debounce_events, last_lap
 from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
@@ -68,7 +68,7 @@ class PatternField(ConfigurationField):
 
     Monotone words run on the chord controller (or, time-tuned, on their time-optimal lap);
     realizable words that are not monotone run on the fin controller
-    (:class:`~agv_graph_control.grammar.fin_patterns.FinPatternField`: its embedded grid cycle, or
+    (:class:`~agv_graph_control.patterns.fin_patterns.FinPatternField`: its embedded grid cycle, or
     with ``tuning="time_optimal"`` the word's time-optimal lap).
 
     Parameters
@@ -85,7 +85,7 @@ class PatternField(ConfigurationField):
         Shape and speed (``omega``, ``radius``, ...); ``dwell`` overrides its dwell.
     tuning : {"chords", "time_optimal"}
         ``"chords"`` (default): the chord controller. ``"time_optimal"``: the time-tuned field
-        (:class:`~agv_graph_control.grammar.time_tuned.TimeTunedField`): the word's time-optimal
+        (:class:`~agv_graph_control.patterns.time_tuned.TimeTunedField`): the word's time-optimal
         lap tracked at speed <= 1, the chord controller away from it.
     separation : float
         delta of the time-optimal lap (``tuning="time_optimal"`` only), a multiple of 1/n for
@@ -121,12 +121,12 @@ class PatternField(ConfigurationField):
         letters = word.letters
         if not is_monotone(letters):
             # not monotone: through the fins, if realizable at all (WordError with the obstruction)
-            from agv_graph_control.grammar.fin_patterns import FinPatternField
+            from agv_graph_control.patterns.fin_patterns import FinPatternField
 
             return FinPatternField(word, dwell=params.dwell, separation=self.separation,
                                   tuning="time_optimal" if self.tuning == "time_optimal" else "grid")
         if self.tuning == "time_optimal":
-            from agv_graph_control.grammar.time_tuned import TimeTunedField
+            from agv_graph_control.patterns.time_tuned import TimeTunedField
 
             extra = {} if self.swap is None else {"swap": self.swap}
             return TimeTunedField(word, dwell=params.dwell, separation=self.separation, winding=winding,

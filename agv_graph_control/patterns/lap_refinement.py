@@ -16,7 +16,7 @@ motion but the dwell: :func:`corner_lap` stands at the corner, each letter's
 dock held for tau, and moves between letters by :data:`SWAP`.
 
 Both return segments as arrays ``(frame_x, p0x, vx, frame_y, p0y, vy, length)``
-in the conventions of :class:`~agv_graph_control.grammar.time_tuned.ReferenceLap`.
+in the conventions of :class:`~agv_graph_control.patterns.time_tuned.ReferenceLap`.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ _SYMBOL_OF = {symbol_docks(k): k for k in range(len(SYMBOLS))}
 
 
 class GridLap(Protocol):
-    """What :func:`retime_lap` reads of a lap (`agv_graph_control.grammar.time_tuned.ReferenceLap`,
+    """What :func:`retime_lap` reads of a lap (`agv_graph_control.patterns.time_tuned.ReferenceLap`,
     which imports this module, so it is named here by its shape)."""
 
     period: float
