@@ -259,6 +259,7 @@ last_event      | string  | the docking symbol seen last
 uptime          | number  | seconds since the node started
 supervisor_goal | string  | the goal the supervisor's echo says it took
 goal_resends    | integer | times the goal was sent again (the supervisor had not taken it)
+lifecycle       | string  | the managed node's lifecycle state: `inactive` (no goal sent, no event counted), `active`...
 """))
 
 GOAL_ECHO = Payload("goal_echo", "supervisor", _table("""
@@ -326,6 +327,7 @@ handover_dropped        | integer | regions only: hand-over messages dropped (ma
 handover_refused        | integer | regions only: hand-over messages refused
 replicas_sent           | integer | regions only: controller replicas sent to a resuming region
 node                    | string  | regions only: the node's name
+lifecycle               | string           | the managed node's lifecycle state: `inactive` (standstill authorities only), `active`...
 """))
 
 HANDOVER = Payload("handover", "traffic", _table("""
@@ -375,6 +377,7 @@ _ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
 DISPATCHER_DIAGNOSTICS = Payload("dispatcher_diagnostics", "dispatcher", tuple(
     Field(state, (int,), f"orders {state} now") for state in _ORDER_STATES) + _table("""
 refused | integer | orders refused so far
+lifecycle | string  | the managed node's lifecycle state: `inactive` (assigning none), `active`, ...
 """))
 
 # The traffic node's: the flat fields of its `fleet_status` (every one but the objects and arrays).

@@ -2,28 +2,42 @@
 
 For large fleets on few cores (``agv run --vehicles-per-process K``): each AGV is still its
 own `VehicleNode` (its own name, parameters, topics, state file and protective stop),
-but K of them share one Python process and one executor instead of K processes.
+but K of them share one Python process and one executor instead of K processes, and one
+subscription per peer state topic (`agv_graph_control.nodes.peer_hub`, node ``<first NAME>_peers``):
+each state message is received and parsed once per process, not once per vehicle node.
 
 usage: python -m agv_graph_control.nodes.vehicles --nodes NAME[,NAME...] --ros-args --params-file FILE
 
 Each NAME is a node name; its parameters are the section NAME of the params file (and
 ``/**``), exactly as for ``vehicle --ros-args -r __node:=NAME --params-file FILE``.
+
+Stopping is as for one vehicle (`common.main_for`): Ctrl-C, SIGTERM or the runner's death brakes
+every vehicle to rest, then the process exits 0. A lifecycle shutdown of one vehicle
+(``ros2 lifecycle set /NAME shutdown``) brakes that one to rest and leaves it finalized (its
+state still published, commands ignored) while the others run; the shutdown of the last one
+ends the process, cleanly, as a standalone vehicle's does.
 """
 
 from __future__ import annotations
 
 import gc
+import os
+import signal
 import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
-from agv_graph_control.nodes.common import plain_args, shutdown_nodes, spin_nodes, watch_runner
+from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, halt_node, plain_args,
+                                            watch_runner)
+from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
 
 def main(args=None) -> int:
     """Entry point: exit 0 after a clean shutdown, 2 for bad arguments or a vehicle refusing to start."""
+    from agv_graph_control.nodes.peer_hub import PeerHub
     from agv_graph_control.nodes.vehicle import VehicleNode
 
     argv = list(sys.argv if args is None else args)
@@ -44,16 +58,20 @@ def main(args=None) -> int:
         print(f"vehicles: node name: {exc}", file=sys.stderr)
         return 2
     try:
-        rclpy.init(args=argv)
+        # No rclpy signal handlers: Ctrl-C is a stop request (every vehicle brakes), as in main_for.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # malformed --ros-args
         print(f"cannot start: {exc}", file=sys.stderr)
         return 2
     nodes = []
     executor = None
+    hub = None
+    saved = {}
     try:
         try:
+            hub = PeerHub(f"{names[0]}_peers")
             for n in names:
-                nodes.append(VehicleNode(cli_args=["--ros-args", "-r", f"__node:={n}"]))
+                nodes.append(VehicleNode(cli_args=["--ros-args", "-r", f"__node:={n}"], peer_hub=hub))
         except (KeyboardInterrupt, ExternalShutdownException):
             return 0
         except Exception as exc:  # a parameter refused (the message says which)
@@ -61,11 +79,46 @@ def main(args=None) -> int:
             return 2
         gc.collect()
         gc.freeze()
-        watch_runner(nodes[0].get_logger().warning)
+        request = HaltRequest()
+        finalized: set = set()
+
+        def on_shutdown(node):
+            def end(reason: str) -> None:  # a lifecycle shutdown (from the node's service callback)
+                node.halt(reason)          # it brakes to rest on the executor, finalized
+                finalized.add(node.get_name())
+                if len(finalized) == len(nodes):
+                    request.request(f"{reason}, the last vehicle of this process")
+            return end
+
+        for node in nodes:
+            node.bind_exit(on_shutdown(node))
+        saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
+        watch_runner(request.request, nodes[0].get_logger().warning)
         executor = MultiThreadedExecutor(num_threads=min(4, max(2, len(nodes))))
-        spin_nodes(executor, nodes)
+        executor.add_node(hub)
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            _spin_until(executor, request.is_set, None)
+            if request.reason is not None:
+                nodes[0].get_logger().warning(f"stopping {len(nodes)} vehicles: {request.reason}")
+                for node in nodes:  # all brake at once, on the executor
+                    node.halt(request.reason)
+                for node in nodes:
+                    halt_node(node, executor, request.reason)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
     finally:
-        shutdown_nodes(nodes, executor)
+        for s, h in saved.items():
+            signal.signal(s, h)
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.close()
+            node.destroy_node()
+        if hub is not None:
+            hub.destroy_node()
+        rclpy.try_shutdown()
     return 0
 
 
