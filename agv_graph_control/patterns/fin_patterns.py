@@ -530,14 +530,18 @@ class FinPatternField(ConfigurationField):
         return np.where(phase >= PHASE_TRACK, err, np.nan)
 
     # -- the field --------------------------------------------------------------------------------
-    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
-                 mode: ArrayLike) -> FieldValue:
+    def _batch(self, ix, a, iy, b, mode):
+        """Configurations and modes broadcast to one shape: (shape, ix, a, iy, b, phase, j, target)."""
         ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
         a, b = np.asarray(a, float), np.asarray(b, float)
         shape = np.broadcast(ix, a, iy, b, np.asarray(mode)).shape
         ix, a, iy, b = (np.broadcast_to(v, shape) for v in (ix, a, iy, b))
         phase, j, _ = self._decode(np.broadcast_to(mode, shape))
-        tgt = self._target(phase, j)
+        return shape, ix, a, iy, b, phase, j, self._target(phase, j)
+
+    def evaluate(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, side: ArrayLike,
+                 mode: ArrayLike) -> FieldValue:
+        shape, ix, a, iy, b, phase, j, tgt = self._batch(ix, a, iy, b, mode)
         dx, sx, dy, sy = self._distances(ix, a, iy, b, tgt)
         # capture (starts within CAPTURE_DISTANCE < CAPTURE_RADIUS): linear towards the waypoint,
         # continuous there, so a step may end past it without a reversal
@@ -599,12 +603,7 @@ class FinPatternField(ConfigurationField):
 
     def guard(self, ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike, mode: ArrayLike) -> np.ndarray | None:
         """Zero at the end of a segment: the leading AGV's signed distance to its target position."""
-        ix, iy = np.asarray(ix, np.int64), np.asarray(iy, np.int64)
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        shape = np.broadcast(ix, a, iy, b, np.asarray(mode)).shape
-        ix, a, iy, b = (np.broadcast_to(v, shape) for v in (ix, a, iy, b))
-        phase, j, _ = self._decode(np.broadcast_to(mode, shape))
-        tgt = self._target(phase, j)
+        shape, ix, a, iy, b, phase, j, tgt = self._batch(ix, a, iy, b, mode)
         lead = np.where(phase == PHASE_TRACK, self.lead_x[j], True)
         # signed coordinate along the leader's own motion: positive before its target, negative after
         ti = np.where(lead, self.wx[tgt], self.wy[tgt])
