@@ -65,7 +65,7 @@ def _tube_of(min_separation_of_delta: float) -> float:
 def _swap_note(rows, tau: float, delta: float) -> str:
     """Which words' tuned laps the supervisor's ``pattern_swap`` makes longer than the simulated one."""
     from agv_graph_control.control.settings import SupervisorSettings
-    from agv_graph_control.grammar.time_tuned import TimeTunedField
+    from agv_graph_control.patterns.time_tuned import TimeTunedField
 
     swap = SupervisorSettings().pattern_swap
     longer = []

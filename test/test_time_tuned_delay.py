@@ -14,7 +14,7 @@ import pytest
 
 from agv_graph_control.baselines.sampled_loop import perturbation_cost, run_loop
 from agv_graph_control.grammar.cycles import spelling_laps
-from agv_graph_control.grammar.time_tuned import TimeTunedField
+from agv_graph_control.patterns.time_tuned import TimeTunedField
 from agv_graph_control.grammar.words import parse_monotone
 
 WORD, TAU, DELTA, MIN_SEP = "(x1)(y1)", 0.5, 0.1, 0.05
