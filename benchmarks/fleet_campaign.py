@@ -239,7 +239,7 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
         with open(long_json, encoding="utf-8") as fh:
             lj = json.load(fh)
         sep = "-" if lj["min_separation"] is None else f"{lj['min_separation']:.3f}"
-        lines += [f"**Long runs re-checked alone** (`--long-only`, seeds {lj['first_seed']}..{lj['next_seed'] - 1}, "
+        lines += [f"**Long runs re-checked alone** (`--long-only`, seeds {lj['first_seed']}..{lj['next_seed'] - lj['long_every']}, "
                   f"every {lj['long_every']}-th; code: "
                   + "; ".join(f"from seed {a}: commit {c}" for a, c in lj["code"]) + f"): {lj['runs']} long runs "
                   f"({lj['refused_instances']} instances refused), {lj['deadlocks']} deadlocks, "
