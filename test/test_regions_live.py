@@ -40,6 +40,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
 
     def new_region(r):
         fleet = LiveFleet(g, ids, settings)
+        fleet.first_region = r == 0          # the yield rule, as the traffic node sets it
         ctl = RegionControl(lay, part, r, ids, settings.validity, tmp_path / f"region{r}.json")
         return fleet, ctl
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from agv_graph_control.control.fleet_live import LiveFleet
+from agv_graph_control.control.stamped_state import tables
 from agv_graph_control.fleet import replica
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -132,30 +133,32 @@ def test_decisions_from_the_network_are_checked():
             replica.parse_decisions(bad, ids, 10)
 
 
-def test_two_commanding_replicas_resynchronise_without_ping_pong():
+def two_commanders(seed, first_region=True, steps=900):
     """A commands half the AGVs, B (hearing assignments late, some states old) the other half, as two
     region supervisors do; B takes A's replica on a disagreement, either takes the other's on a
-    failed step, each keeping its own AGVs (``keep``, as the traffic node does). Each disagreement
-    ends at once (no region keeps failing or re-asking).
-
-    Seed 4 (6 resyncs). Seeds 2 and 5 end, with or without ``keep``, in a deadlock that is not the
-    replicas': the halves are fixed here (not by location), and two AGVs of different regions
-    standing 2.27 m apart each lie inside the other's envelope (2.5 m), so neither region can
-    grant its AGV a move (docs/ros.md, "Regions": AGVs of two regions keep their envelope apart)."""
-    run = LiveRun(agvs=8, seed=4)
+    failed step, each keeping its own AGVs (``keep``, as the traffic node does). A is the lower
+    region (``first_region``: the yield rule of `LiveFleet.claims`). Returns the counts and the
+    least separation of any two vehicles over the run."""
+    run = LiveRun(agvs=8, seed=seed)
     a_fleet, nv = run.fleet, run.lay.n_vertices
+    a_fleet.first_region = first_region
     b_fleet = LiveFleet(run.g, run.ids, run.settings)
     b_fleet.start(run.t, run.states())
     own = {"A": set(run.ids[:4]), "B": set(run.ids[4:])}
-    rng = np.random.default_rng(4)
+    rng = np.random.default_rng(seed)
     watch = replica.ReplicaWatch()
+    tab = tables(run.g)
     prev = run.states()
     resyncs = errors = streak = longest = 0
-    for step in range(900):
+    least = np.inf
+    for step in range(steps):
         for _ in range(2):
             run.t = round(run.t + 0.05, 6)
             for v in run.veh.values():
                 v.follow(0.05, 4.0, v.authority_valid(run.t))
+        vs = list(run.veh.values())
+        least = min([least] + [tab.distance(p.edge, p.position, q.edge, q.position)
+                               for i, p in enumerate(vs) for q in vs[i + 1:]])
         states = run.states()
         stations = {a: a_fleet.agv_status(k)["station"] if a_fleet.order_of(a) is None else None
                     for k, a in enumerate(run.ids)}
@@ -192,10 +195,35 @@ def test_two_commanding_replicas_resynchronise_without_ping_pong():
             resyncs += 2
         streak = streak + 1 if bad else 0
         longest = max(longest, streak)
-    print(f"\ntwo commanders: {resyncs} resyncs, {errors} failed steps, longest disagreement {longest} steps, "
-          f"{run.queue.snapshot()['counts']['done']} orders done")
-    assert resyncs >= 1 and longest <= 2 and errors <= resyncs
-    assert run.queue.snapshot()["counts"]["done"] >= 8
+    return {"resyncs": resyncs, "errors": errors, "longest": longest, "least": least,
+            "done": run.queue.snapshot()["counts"]["done"], "floor": run.settings.min_separation}
+
+
+def test_two_commanding_replicas_resynchronise_without_ping_pong():
+    """Each disagreement between two commanding replicas ends at once (no region keeps failing or
+    re-asking). Seed 4: 4 resyncs, 11 orders."""
+    out = two_commanders(4)
+    print(f"\ntwo commanders: {out}")
+    assert out["resyncs"] >= 1 and out["longest"] <= 2 and out["errors"] <= out["resyncs"]
+    assert out["done"] >= 8
+    assert out["least"] >= out["floor"] - 1e-6
+
+
+@pytest.mark.parametrize("seed", [2, 5])
+def test_two_regions_agvs_standing_in_each_other_s_envelope_do_not_deadlock(seed):
+    """Seeds 2 and 5 of the two commanders: two AGVs of different regions come to stand 2.27 m apart
+    (seed 2: on the two spurs of junction a4_4, both wanting the aisle), each inside the other's
+    2.5 m envelope. With every foreign AGV claiming its whole envelope neither region can grant a
+    move (4 and 3 orders done, none after step 610 / 655 of 900). With the yield rule (the lower
+    region claims only the position of a standing foreign AGV whose held authority is fresh,
+    `LiveFleet.claims`) the lower region's AGV passes, the other follows: 8 and 7 orders, and no
+    two vehicles ever closer than the authorities' floor."""
+    old = two_commanders(seed, first_region=False)
+    new = two_commanders(seed)
+    print(f"\nseed {seed}: envelopes only {old}; yield rule {new}")
+    assert old["done"] <= 4                      # the deadlock this rule ends
+    assert new["done"] >= 6 and new["errors"] <= new["resyncs"]
+    assert new["least"] >= new["floor"] - 1e-6
 
 
 def test_a_resync_keeps_the_routes_of_the_agvs_the_region_commands():
@@ -300,3 +328,31 @@ def test_two_regions_merging_each_other_s_replica_agree_on_a_junction_pair(owner
     want = {"mixed": (i, j), "both_lower": (i, j), "both_higher": (j, i)}[owners]
     assert mine["junctions"][v] == theirs["junctions"][v] == (ids[want[0]], ids[want[1]])
     assert a.method.invariant_violations() == [] and b.method.invariant_violations() == []
+
+
+def test_the_yield_rule_shrinks_a_foreign_claim_only_when_its_proof_holds():
+    """`LiveFleet.claims` in the lowest region: a foreign AGV standing, with a held authority stamped
+    no earlier than ``validity`` before the state the grant answers, claims its position; moving,
+    holding none or an older one, or holding one this region granted (before a hand-over) and
+    still valid, it claims its envelope, and so does every foreign AGV in a higher region."""
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+    from agv_graph_control.control.stamped_state import StampedState
+
+    run = LiveRun(agvs=2, seed=0)
+    fleet, (a, b), t = run.fleet, run.ids, run.t
+    st = StampedState(a, "spur4_4e", 1.06, 0.0, t)
+
+    def claim(velocity=0.0, held=t - 0.1, first=True):
+        fleet.first_region = first
+        sb = StampedState(b, "spur4_4w", 1.24, velocity, t)
+        return fleet.claims(a, {a: (st, 0.0), b: (sb, held)}, 10.0, commanded={a}).get(b)
+
+    point = [("spur4_4w", 1.24, 1.24)]
+    assert claim() == point
+    assert claim(held=t - fleet.settings.validity) == point
+    for kw in ({"velocity": 0.5}, {"held": 0.0}, {"held": t - 0.6}, {"first": False}):
+        c = claim(**kw)
+        assert c != point and any(e == "spur4_4e" for e, _, _ in c), kw     # the envelope reaches a
+    fleet.ledgers[b].record(MovementAuthority((Segment("spur4_4w", 1.24, 1.24),), t - 0.2, 0.5))
+    assert claim() != point
+    fleet.first_region = False

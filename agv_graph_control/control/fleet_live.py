@@ -169,6 +169,9 @@ class LiveFleet:
         self.t0 = 0.0
         self.docked = np.full(n, -1, dtype=int)      # station vertex each AGV last docked at
         self.steps = 0
+        # True in the lowest region (r0) of several: a standing foreign AGV whose held authority
+        # is fresh claims only its position (`claims`; docs/ros.md "Regions", the yield rule).
+        self.first_region = False
         self.window = default_window(self.layout, s.fleet)
         tables(graph)
 
@@ -465,6 +468,8 @@ class LiveFleet:
             sb, held = states[b]
             c = self.ledgers[b].claim(self.graph, sb, held) if mine is None or b in mine else None
             d = tab.distance(st.edge, st.position, sb.edge, sb.position)
+            if c is None and mine is not None and b not in mine and self._stands_for(st, sb, held, b):
+                c = [(sb.edge, sb.position, sb.position)]
             if c is None:
                 r = self.envelope_radius(st.stamp, sb.stamp)
                 if d - r > reach:
@@ -479,6 +484,23 @@ class LiveFleet:
             if d <= reach:
                 out[b] = c
         return out
+
+    def _stands_for(self, st: StampedState, sb: StampedState, held: float, b: str) -> bool:
+        """Whether foreign AGV ``b`` claims only its stamped position against a grant answering ``st``.
+
+        The yield rule between regions (docs/ros.md, "Regions"): only in the lowest region
+        (`first_region`), whose foreign AGVs are all commanded by higher regions, and those always
+        claim the full envelope of this region's AGVs. ``b`` stands (velocity 0 at ``sb``), holds an
+        authority stamped ``held >= st.stamp - validity`` (so every authority it follows from
+        ``sb`` on, that one or a newer one, lives while the grant does and was cut by its region
+        against this AGV's envelope, or pins ``b`` where it stands), and this region knows no
+        authority of its own for ``b`` that is still valid (one granted before a hand-over).
+        """
+        if not self.first_region or sb.velocity != 0.0 or held <= 0.0:
+            return False
+        if held < st.stamp - self.settings.validity:
+            return False
+        return not any(x.expiry > sb.stamp for x in self.ledgers[b].granted.values())
 
     def record(self, agv_id: str, authority: MovementAuthority) -> None:
         """Note an authority another supervisor granted ``agv_id`` (heard on its command topic)."""

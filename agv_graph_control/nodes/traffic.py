@@ -121,6 +121,7 @@ class TrafficNode(ManagedNode):
                              f"state has no replica format): use method {', '.join(replica.SPECS)}")
         if k > 1 or groups:
             self.region = self._region_control(int(k), int(region), groups, validity)
+            self.fleet.first_region = int(region) == 0   # the yield rule (docs/ros.md, "Regions")
         elif region != 0:
             raise ValueError(f"region {region}: with regions = 1 the only region is 0")
         self.latest = {i: None for i in self.agv_ids}   # id -> (StampedState, held, header stamp, mono)
