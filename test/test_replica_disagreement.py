@@ -331,10 +331,12 @@ def test_two_regions_merging_each_other_s_replica_agree_on_a_junction_pair(owner
 
 
 def test_the_yield_rule_shrinks_a_foreign_claim_only_when_its_proof_holds():
-    """`LiveFleet.claims` in the lowest region: a foreign AGV standing, with a held authority stamped
-    no earlier than ``validity`` before the state the grant answers, claims its position; moving,
-    holding none or an older one, or holding one this region granted (before a hand-over) and
-    still valid, it claims its envelope, and so does every foreign AGV in a higher region."""
+    """`LiveFleet.claims` in the lowest region: a standing foreign AGV claims its position when its
+    held authority is stamped no earlier than ``validity`` before the state the grant answers, or
+    its state is no older than that one; else the ball it may still cover on an older authority
+    (``v_max`` times the states' age difference plus the stopping distance). Moving, or holding an
+    authority this region granted (before a hand-over) and still valid, it claims its envelope, and
+    so does every foreign AGV in a higher region."""
     from agv_graph_control.control.movement_authority import MovementAuthority, Segment
     from agv_graph_control.control.stamped_state import StampedState
 
@@ -342,17 +344,24 @@ def test_the_yield_rule_shrinks_a_foreign_claim_only_when_its_proof_holds():
     fleet, (a, b), t = run.fleet, run.ids, run.t
     st = StampedState(a, "spur4_4e", 1.06, 0.0, t)
 
-    def claim(velocity=0.0, held=t - 0.1, first=True):
+    def claim(velocity=0.0, held=t - 0.1, first=True, age=0.0):
         fleet.first_region = first
-        sb = StampedState(b, "spur4_4w", 1.24, velocity, t)
+        sb = StampedState(b, "spur4_4w", 1.24, velocity, t - age)
         return fleet.claims(a, {a: (st, 0.0), b: (sb, held)}, 10.0, commanded={a}).get(b)
+
+    def reaches_a(c):
+        return any(e == "spur4_4e" for e, _, _ in c)
 
     point = [("spur4_4w", 1.24, 1.24)]
     assert claim() == point
     assert claim(held=t - fleet.settings.validity) == point
-    for kw in ({"velocity": 0.5}, {"held": 0.0}, {"held": t - 0.6}, {"first": False}):
+    assert claim(held=0.0) == point and claim(held=t - 0.6) == point        # b's state is as new as a's
+    near = claim(held=t - 0.6, age=0.1)                                       # 0.2 m + 0.5 m of braking
+    assert near != point and not reaches_a(near)
+    assert max(hi for _, _, hi in near) == pytest.approx(1.24 + 0.7, abs=1e-3)
+    for kw in ({"velocity": 0.5}, {"first": False}, {"velocity": 0.5, "held": 0.0}):
         c = claim(**kw)
-        assert c != point and any(e == "spur4_4e" for e, _, _ in c), kw     # the envelope reaches a
+        assert c != point and reaches_a(c), kw                                # the envelope reaches a
     fleet.ledgers[b].record(MovementAuthority((Segment("spur4_4w", 1.24, 1.24),), t - 0.2, 0.5))
-    assert claim() != point
+    assert reaches_a(claim())
     fleet.first_region = False

@@ -468,8 +468,11 @@ class LiveFleet:
             sb, held = states[b]
             c = self.ledgers[b].claim(self.graph, sb, held) if mine is None or b in mine else None
             d = tab.distance(st.edge, st.position, sb.edge, sb.position)
-            if c is None and mine is not None and b not in mine and self._stands_for(st, sb, held, b):
-                c = [(sb.edge, sb.position, sb.position)]
+            rho = self._stands_for(st, sb, held, b) if c is None and mine is not None and b not in mine else None
+            if rho is not None:
+                if d - rho > reach:
+                    continue
+                c = [(sb.edge, sb.position, sb.position)] if rho == 0.0 else ball(self.graph, sb.edge, sb.position, rho)
             if c is None:
                 r = self.envelope_radius(st.stamp, sb.stamp)
                 if d - r > reach:
@@ -485,22 +488,31 @@ class LiveFleet:
                 out[b] = c
         return out
 
-    def _stands_for(self, st: StampedState, sb: StampedState, held: float, b: str) -> bool:
-        """Whether foreign AGV ``b`` claims only its stamped position against a grant answering ``st``.
+    def _stands_for(self, st: StampedState, sb: StampedState, held: float, b: str) -> float | None:
+        """The radius foreign AGV ``b`` claims around its stamped position against a grant answering
+        ``st`` under the yield rule, or None for its whole envelope.
 
         The yield rule between regions (docs/ros.md, "Regions"): only in the lowest region
         (`first_region`), whose foreign AGVs are all commanded by higher regions, and those always
-        claim the full envelope of this region's AGVs. ``b`` stands (velocity 0 at ``sb``), holds an
-        authority stamped ``held >= st.stamp - validity`` (so every authority it follows from
-        ``sb`` on, that one or a newer one, lives while the grant does and was cut by its region
-        against this AGV's envelope, or pins ``b`` where it stands), and this region knows no
-        authority of its own for ``b`` that is still valid (one granted before a hand-over).
+        claim the full envelope of this region's AGVs. ``b`` stands (velocity 0 at ``sb``) and this
+        region knows no authority of its own for ``b`` that is still valid (one granted before a
+        hand-over). Every authority ``b`` may follow from ``sb`` on that lives while the grant
+        does (stamped at or after ``st.stamp - validity``) was cut by its region against this
+        AGV's envelope, or pins ``b`` where it stands. An older one (possible only if ``held`` is
+        older than ``st.stamp - validity`` and ``sb`` older than ``st.stamp``) expires before
+        ``st.stamp``: ``b`` covers at most ``v_max (st.stamp - sb.stamp)`` on it and then brakes,
+        so the radius is that plus the stopping distance (0 when no such authority can exist).
         """
-        if not self.first_region or sb.velocity != 0.0 or held <= 0.0:
-            return False
-        if held < st.stamp - self.settings.validity:
-            return False
-        return not any(x.expiry > sb.stamp for x in self.ledgers[b].granted.values())
+        if not self.first_region or sb.velocity != 0.0:
+            return None
+        if any(x.expiry > sb.stamp for x in self.ledgers[b].granted.values()):
+            return None
+        s = self.settings
+        if held > 0.0 and held >= st.stamp - s.validity or sb.stamp >= st.stamp:
+            return 0.0
+        v = s.fleet.max_speed
+        rho = v * (st.stamp - sb.stamp) + v * v / (2.0 * s.deceleration) + 1e-6
+        return rho if rho < self.envelope_radius(st.stamp, sb.stamp) else None
 
     def record(self, agv_id: str, authority: MovementAuthority) -> None:
         """Note an authority another supervisor granted ``agv_id`` (heard on its command topic)."""
