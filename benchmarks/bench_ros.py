@@ -24,12 +24,18 @@ loopback only), ``shm`` (``FASTDDS_BUILTIN_TRANSPORTS=SHM``: shared memory only)
 ``composed`` (the two vehicles and the supervisor as nodes of one process, one executor: rclpy
 has no intra-process shortcut, so the messages still go through the middleware, within one
 participant).
+
+``--executors`` (issue 17) runs each of those with each executor of the nodes
+(``AGV_EXECUTOR``, `agv_graph_control.nodes.common.make_executor`): ``events`` (rclpy's
+``EventsExecutor``, the default) and ``single`` (rclpy's ``SingleThreadedExecutor``). The probe of
+this benchmark always spins the events executor. The load average is printed before each variant.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
 import sys
@@ -37,6 +43,7 @@ import tempfile
 import threading
 import time
 
+from agv_graph_control.nodes.common import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS
 from agv_graph_control.process_client import ProcessGroup
 
 NODES = (("vehicle", "vehicle_x", {"agv_id": "x", "initial_edge": "e1", "initial_position": 0.2}),
@@ -55,10 +62,13 @@ TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "composed": None}
 
 
 def composed_child(rate: float) -> int:
-    """The three nodes of `NODES` in this one process, spun by one executor (``--composed-child``)."""
+    """The three nodes of `NODES` in this one process, spun by one executor (``--composed-child``;
+    the executor `agv_graph_control.nodes.common.make_executor` picks from ``AGV_EXECUTOR``)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.common import make_executor
 
     from agv_graph_control.nodes.supervisor import SupervisorNode
     from agv_graph_control.nodes.vehicle import VehicleNode
@@ -69,11 +79,14 @@ def composed_child(rate: float) -> int:
                         parameter_overrides=[Parameter(key, value=v) for key, v in {"rate_hz": float(rate),
                                                                                    **p}.items()])
              for k, n, p in NODES]
-    ex = SingleThreadedExecutor()
+    gc.collect()
+    gc.freeze()  # as main_for does
+    ex = make_executor()
     for n in nodes:
         ex.add_node(n)
     try:
-        ex.spin()
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -85,18 +98,22 @@ def composed_child(rate: float) -> int:
     return 0
 
 
-def measure(rate: float, warmup: float, window: float, transport: str = "default") -> dict:
-    """Run the system at ``rate`` Hz over ``transport`` (`TRANSPORTS`) and return the measured figures."""
+def measure(rate: float, warmup: float, window: float, transport: str = "default",
+            executor: str = "single") -> dict:
+    """Run the system at ``rate`` Hz over ``transport`` (`TRANSPORTS`), its nodes spun by ``executor``
+    (`agv_graph_control.nodes.common.EXECUTORS`), and return the measured figures."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from agv_graph_control.nodes.common import QOS
+    from agv_graph_control.nodes.common import QOS, make_executor
 
-    log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-{transport}-")
+    load_before = os.getloadavg()[0]
+    log_dir = tempfile.mkdtemp(prefix=f"bench-ros-{int(rate)}-{transport}-{executor}-")
     saved = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
+    saved_executor = os.environ.get(EXECUTOR_ENV)
+    os.environ[EXECUTOR_ENV] = executor
     if TRANSPORTS[transport] is None:
         os.environ.pop("FASTDDS_BUILTIN_TRANSPORTS", None)
     else:
@@ -146,7 +163,9 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
         node.create_subscription(JointState, f"/agv/{i}/cmd", counter(f"{i}/cmd"), QOS["command"])
         node.create_subscription(String, f"/agv/{i}/status",
                                  lambda m, i=i: status.__setitem__(i, json.loads(m.data)), QOS["latched"])
-    ex = SingleThreadedExecutor(context=ctx)
+    # The probe is an instrument: the cheaper executor, whatever the nodes run (its hop figure
+    # includes its own wake-up).
+    ex = make_executor(context=ctx, kind="events")
     ex.add_node(node)
     stop = threading.Event()
     th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
@@ -174,6 +193,10 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
             os.environ.pop("FASTDDS_BUILTIN_TRANSPORTS", None)
         else:
             os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = saved
+        if saved_executor is None:
+            os.environ.pop(EXECUTOR_ENV, None)
+        else:
+            os.environ[EXECUTOR_ENV] = saved_executor
 
     def num(v):
         try:
@@ -182,7 +205,8 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
             return None
 
     hop_ms = sorted(hop)
-    out = {"rate_hz": rate, "transport": transport, "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
+    out = {"rate_hz": rate, "transport": transport, "executor": executor, "load_average_1min": load_before,
+           "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
            "supervisor_step_ms_p50": num(supervisor_diag.get("step_latency_ms_p50")),
            "supervisor_step_ms_p99": num(supervisor_diag.get("step_latency_ms_p99")),
            "state_hop_ms_p50": round(hop_ms[len(hop_ms) // 2], 4) if hop_ms else None,
@@ -206,6 +230,9 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=float, default=10.0)
     ap.add_argument("--transports", nargs="+", default=["default"], choices=sorted(TRANSPORTS),
                     help="run each rate over each of these, side by side (default: default)")
+    ap.add_argument("--executors", nargs="+", default=[DEFAULT_EXECUTOR], choices=EXECUTORS,
+                    help="spin the nodes with each of these (AGV_EXECUTOR), side by side (default: "
+                         f"{DEFAULT_EXECUTOR})")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--composed-child", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -225,13 +252,14 @@ def main(argv=None) -> int:
             os.environ["ROS_DOMAIN_ID"] = str(stack.enter_context(domain_id()))
         for r in args.rates:
             for tr in args.transports:
-                results.append(measure(r, args.warmup, args.window, tr))
+                for ex in args.executors:
+                    results.append(measure(r, args.warmup, args.window, tr, ex))
     if args.json:
         print(json.dumps({"load_average_1min": load, "results": results}))
         return 0
     print(f"ROS system benchmark (loopback, {os.cpu_count()} cores, window {args.window:g} s)")
     print(f"load average before the run: {load:.2f} (1 min)")
-    print(f"{'rate':>6} {'transport':>9} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
+    print(f"{'rate':>6} {'transport':>9} {'executor':>8} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
           f"{'lat p50 ms':>10} {'lat p99 ms':>10}")
     for res in results:
         for i in "xy":
@@ -240,10 +268,11 @@ def main(argv=None) -> int:
             p50 = "-" if d["latency_ms_p50"] is None else f"{d['latency_ms_p50']:.3f}"
             p99 = "-" if d["latency_ms_p99"] is None else f"{d['latency_ms_p99']:.3f}"
             vc = "-" if d["cmd_hz_vehicle"] is None else f"{d['cmd_hz_vehicle']:.2f}"
-            print(f"{res['rate_hz']:6.0f} {res['transport']:>9} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
+            print(f"{res['rate_hz']:6.0f} {res['transport']:>9} {res['executor']:>8} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
                   f"{held:6.2f}% {vc:>11} {p50:>10} {p99:>10}")
         cpu = ", ".join(f"{n} {v:.1f}%" for n, v in res["cpu_percent"].items())
-        print(f"{'':6} CPU (% of one core): {cpu}")
+        print(f"{'':6} CPU (% of one core): {cpu}; load average before this variant "
+              f"{res['load_average_1min']:.2f}")
 
         def ms(v):
             return "-" if v is None else f"{v:.3f}"

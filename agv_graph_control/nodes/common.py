@@ -365,6 +365,62 @@ def plain_args(argv):
         return None
 
 
+#: The environment variable that picks the executor of every node process (`make_executor`).
+EXECUTOR_ENV = "AGV_EXECUTOR"
+#: `EXECUTOR_ENV` values: rclpy's ``SingleThreadedExecutor`` (a wait set rebuilt in Python on every
+#: wake-up) and ``rclpy.experimental.EventsExecutor`` (rmw event callbacks queued in C++).
+EXECUTORS = ("events", "single")
+#: The executor of a node process when `EXECUTOR_ENV` is unset (docs/ros.md, "Executors").
+DEFAULT_EXECUTOR = "events"
+
+
+def executor_kind(environ=None) -> str:
+    """The executor `EXECUTOR_ENV` names (`DEFAULT_EXECUTOR` when unset or empty).
+
+    Raises
+    ------
+    ValueError
+        A value that is not one of `EXECUTORS` (the message names the accepted ones).
+    """
+    value = (os.environ if environ is None else environ).get(EXECUTOR_ENV, "").strip().lower()
+    if not value:
+        return DEFAULT_EXECUTOR
+    if value not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={value!r}: give one of {', '.join(EXECUTORS)} "
+                         f"(unset: {DEFAULT_EXECUTOR})")
+    return value
+
+
+def make_executor(context=None, kind: str | None = None):
+    """A single-threaded executor for one node process (``kind`` None: `executor_kind`).
+
+    Both kinds run the callbacks one at a time in the spinning thread, so a node's callbacks never
+    overlap; `_spin_until` drives them with ``spin_once`` either way (``spin()`` is not used: the
+    events executor's does not return on a shutdown from another thread).
+    """
+    kind = executor_kind() if kind is None else kind
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"executor {kind!r}: give one of {', '.join(EXECUTORS)}")
+
+
+def executor_for(node, kind: str) -> str:
+    """The executor kind ``node`` runs with when ``kind`` is asked: ``single`` for a node with a guard
+    condition (the VDA 5050 bridge's wake-up), which rclpy's events executor cannot wait on (it
+    raises "Guard conditions not supported"); said once in the node's log."""
+    if kind == "events" and list(node.guards):
+        node.get_logger().info(f"{EXECUTOR_ENV}: the single-threaded executor (this node waits on a guard "
+                               "condition, which the events executor does not support)")
+        return "single"
+    return kind
+
+
 def _spin_until(executor, done, timeout: float | None) -> None:
     """Spin ``executor`` until ``done()`` or ``timeout`` seconds (None: no limit)."""
     end = None if timeout is None else time.monotonic() + timeout
@@ -441,7 +497,6 @@ def main_for(node_class, description: str, argv=None) -> int:
     """
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterException)
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     argv = list(sys.argv if argv is None else argv)
@@ -455,6 +510,11 @@ def main_for(node_class, description: str, argv=None) -> int:
         print(f"unexpected argument(s) {' '.join(plain)}; give parameters as "
               "--ros-args -p NAME:=VALUE or --ros-args --params-file FILE (see --help)",
               file=sys.stderr)
+        return 2
+    try:
+        kind = executor_kind()
+    except ValueError as exc:
+        print(f"cannot start: {exc}", file=sys.stderr)
         return 2
     try:
         # No rclpy signal handlers: Ctrl-C before the node runs is a KeyboardInterrupt, after
@@ -491,9 +551,7 @@ def main_for(node_class, description: str, argv=None) -> int:
             node.bind_exit(request.request)
         saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
         watch_runner(request.request, node.get_logger().warning)
-        # rclpy.experimental.EventsExecutor (Jazzy 7.1.6) would be cheaper per callback, but
-        # it never ran these nodes' timers and spun at 50 % CPU here: the plain executor it is.
-        executor = SingleThreadedExecutor()
+        executor = make_executor(kind=executor_for(node, kind))
         executor.add_node(node)
         try:
             _spin_until(executor, request.is_set, None)
