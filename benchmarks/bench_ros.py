@@ -21,9 +21,9 @@ Targets (issue 3): 200 Hz held within 1 %, p99 latency <= 2 ms on loopback.
 carrying the messages: ``default`` (Fast DDS's builtin transports: shared memory between the
 processes of one host, UDP beside it), ``udp`` (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: UDP
 loopback only), ``shm`` (``FASTDDS_BUILTIN_TRANSPORTS=SHM``: shared memory only) and
-``composed`` (the two vehicles and the supervisor as nodes of one process, one executor: rclpy
-has no intra-process shortcut, so the messages still go through the middleware, within one
-participant).
+``composed`` (the two vehicles and the supervisor as nodes of one process, one executor, as
+``agv run --compose`` runs them: rclpy has no intra-process shortcut, so the messages still go
+through the middleware, within one participant).
 
 ``--executors`` (issue 17) runs each of those with each executor of the nodes
 (``AGV_EXECUTOR``, `agv_graph_control.nodes.common.make_executor`): ``events`` (rclpy's
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import gc
 import json
 import os
 import sys
@@ -61,41 +60,14 @@ def _cpu_seconds(pid: int) -> float:
 TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "composed": None}
 
 
-def composed_child(rate: float) -> int:
-    """The three nodes of `NODES` in this one process, spun by one executor (``--composed-child``;
-    the executor `agv_graph_control.nodes.common.make_executor` picks from ``AGV_EXECUTOR``)."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.parameter import Parameter
-
-    from agv_graph_control.nodes.common import make_executor
-
-    from agv_graph_control.nodes.supervisor import SupervisorNode
-    from agv_graph_control.nodes.vehicle import VehicleNode
-
-    rclpy.init()
-    classes = {"vehicle": VehicleNode, "supervisor": SupervisorNode}
-    nodes = [classes[k](cli_args=["--ros-args", "-r", f"__node:={n}"],
-                        parameter_overrides=[Parameter(key, value=v) for key, v in {"rate_hz": float(rate),
-                                                                                   **p}.items()])
-             for k, n, p in NODES]
-    gc.collect()
-    gc.freeze()  # as main_for does
-    ex = make_executor()
-    for n in nodes:
-        ex.add_node(n)
-    try:
-        while rclpy.ok():
-            ex.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        ex.shutdown()
-        for n in nodes:
-            n.close()
-            n.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def composed_command(rate: float, log_dir: str) -> list[str]:
+    """The three nodes of `NODES` as one process (``agv run --compose``'s `agv_graph_control.nodes.composed`)."""
+    params = {name: {"ros__parameters": {"rate_hz": float(rate), **p}} for _, name, p in NODES}
+    path = os.path.join(log_dir, "composed.yaml")
+    with open(path, "w") as f:
+        json.dump(params, f)  # JSON is YAML
+    return [sys.executable, "-m", "agv_graph_control.nodes.composed", "--nodes",
+            ",".join(f"{k}:{n}" for k, n, _ in NODES), "--ros-args", "--params-file", path]
 
 
 def measure(rate: float, warmup: float, window: float, transport: str = "default",
@@ -120,8 +92,7 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
         os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
     group = ProcessGroup(log_dir)
     if transport == "composed":
-        procs = [(group.start([sys.executable, os.path.abspath(__file__), "--composed-child", str(rate)],
-                              "composed"), "composed")]
+        procs = [(group.start(composed_command(rate, log_dir), "composed"), "composed")]
     else:
         procs = [(group.node(k, n, {"rate_hz": float(rate), **p}), n) for k, n, p in NODES]
     ctx = rclpy.Context()
@@ -234,10 +205,7 @@ def main(argv=None) -> int:
                     help="spin the nodes with each of these (AGV_EXECUTOR), side by side (default: "
                          f"{DEFAULT_EXECUTOR})")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--composed-child", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.composed_child is not None:
-        return composed_child(args.composed_child)
     if args.window < 5.0 or args.warmup <= 0 or any(r <= 0 or r > 2000 for r in args.rates):
         print("--window >= 5 s (the vehicles' latency window), --warmup > 0, rates in (0, 2000]",
               file=sys.stderr)

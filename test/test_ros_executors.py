@@ -9,6 +9,7 @@ is asserted here (`benchmarks/bench_ros.py` prints the latencies).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -29,6 +30,27 @@ def test_executor_kind_reads_the_environment():
     assert executor_kind({EXECUTOR_ENV: ""}) == DEFAULT_EXECUTOR
     with pytest.raises(ValueError, match="give one of events, single"):
         executor_kind({EXECUTOR_ENV: "multi"})
+
+
+def test_agv_run_compose_refuses_what_it_cannot_compose(capsys):
+    from agv_graph_control.cli.main import main
+
+    assert main(["run", "fleet_demo", "--compose"]) == 2
+    assert "--compose applies to run configs" in capsys.readouterr().err
+    assert main(["run", "circulating", "--compose", "--remap", "supervisor:/agv/x/cmd:=/agv/x/cmd_raw"]) == 2
+    assert "--remap names supervisor, which --compose puts into one process" in capsys.readouterr().err
+
+
+def test_composed_refuses_a_bad_node_list():
+    from agv_graph_control.nodes.composed import main, parse_nodes
+
+    assert parse_nodes("vehicle:vehicle_x, supervisor:supervisor") == [("vehicle", "vehicle_x"),
+                                                                      ("supervisor", "supervisor")]
+    for bad, words in (("scheduler:scheduler", "KIND one of vehicle, supervisor"),
+                       ("vehicle_x", "give KIND:NAME"), ("vehicle:a,vehicle:a", "every node name once")):
+        with pytest.raises(ValueError, match=words):
+            parse_nodes(bad)
+    assert main(["composed", "--nodes", "monitor:m"]) == 2
 
 
 def test_a_bad_executor_refuses_the_start_with_the_accepted_values(ros_env):
@@ -87,3 +109,73 @@ def test_the_circulating_system_at_200_hz_runs_and_stops_safely_on_each_executor
         assert last["state"] == "protective_stop", last
         ros_probe.wait_for(lambda i=i: ros_probe.get(f"/agv/{i}/state")[-1][1].velocity[0] == 0.0, 30.0,
                            f"{i}'s last state at rest")
+
+
+def _summary(log: str) -> dict:
+    """The ``agv run --json`` summary: the last line of its output that is a JSON object."""
+    for line in reversed(log.strip().splitlines()):
+        if line.startswith("{"):
+            return json.loads(line)
+    raise AssertionError(f"no JSON summary in the runner's output:\n{log[-2000:]}")
+
+
+def _halted(probe, who: str) -> dict:
+    """Wait for ``who``'s halt status and for its last state to be at rest; return the status."""
+    last = probe.wait_for(lambda: (d := (probe.json(f"/agv/{who}/status") or [{}])[-1]).get("stop_kind") == "halt"
+                          and d, 30.0, f"{who}'s halt status")
+    probe.wait_for(lambda: probe.get(f"/agv/{who}/state")[-1][1].velocity[0] == 0.0, 30.0,
+                   f"{who}'s last state at rest")
+    return last
+
+
+def test_agv_run_compose_runs_the_circulating_demo_in_one_process(ros_probe, processes, tmp_path):
+    runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating", "--compose",
+                              "--json", "--log-dir", str(tmp_path / "logs")], "agv_run")
+    ros_probe.wait_for_events(4, 120.0)
+    ks = [e["index"] for e in ros_probe.events()]
+    assert all((k1 - k0) % 12 == 1 for k0, k1 in zip(ks, ks[1:])), ks
+    least = ros_probe.wait_for_separation(30.0)
+    assert processes.end(runner, signal.SIGINT, timeout=60.0) == 0, processes.log(runner)
+    summary = _summary(processes.log(runner))
+    assert set(summary["pids"]) == {"composed"}, summary["pids"]  # one process for the three nodes
+    assert not summary["safety_violated"] and summary["failure"] is None, summary
+    assert least >= summary["min_separation_allowed"], least
+    for who in "xy":
+        assert _halted(ros_probe, who)["state"] == "protective_stop"
+    log = (tmp_path / "logs" / "composed.log").read_text()
+    assert "composed: vehicle_x, vehicle_y, supervisor in process" in log, log[-2000:]
+
+
+def test_a_callback_error_in_the_composed_supervisor_stops_every_vehicle(ros_probe, processes, tmp_path):
+    """A bug of the supervisor (an exception in its control step, injected once the probe has seen
+    both vehicles moving) ends the composed process only after each vehicle of it has braked to
+    rest and said so."""
+    params = {"/**": {"ros__parameters": {"graph": "Y", "rate_hz": 200.0, "min_separation": MIN_SEP}},
+              "vehicle_x": {"ros__parameters": {"agv_id": "x", "initial_edge": "e1", "initial_position": 0.2}},
+              "vehicle_y": {"ros__parameters": {"agv_id": "y", "initial_edge": "e1", "initial_position": 0.6}},
+              "supervisor": {"ros__parameters": {"mode": "circulating", "agv_ids": ["x", "y"]}}}
+    path = tmp_path / "composed.yaml"
+    path.write_text(json.dumps(params))  # JSON is YAML
+    trigger = tmp_path / "break-the-supervisor"
+    script = (
+        "import os, sys\n"
+        "from agv_graph_control.nodes import composed, supervisor\n"
+        "control = supervisor.SupervisorNode.control\n"
+        "def broken(self, *a, **kw):\n"
+        f"    if os.path.exists({str(trigger)!r}):\n"
+        "        raise RuntimeError('injected supervisor bug')\n"
+        "    return control(self, *a, **kw)\n"
+        "supervisor.SupervisorNode.control = broken\n"
+        "sys.exit(composed.main(['composed', '--nodes', 'vehicle:vehicle_x,vehicle:vehicle_y,supervisor:supervisor', "
+        f"'--ros-args', '--params-file', {str(path)!r}]))\n")
+    proc = processes.start([sys.executable, "-c", script], "composed")
+    ros_probe.wait_for(lambda: all((s := ros_probe.statuses().get(i)) and s["state"] == "moving" for i in "xy"),
+                       90.0, "both composed vehicles moving")
+    trigger.write_text("now")
+    ros_probe.wait_for(lambda: proc.poll() is not None, 120.0, "the composed process to end after the injected bug")
+    assert proc.returncode == 1, processes.log(proc)
+    log = processes.log(proc)
+    assert "callback error, stopping every node of this process" in log and "injected supervisor bug" in log, log[-3000:]
+    for who in "xy":
+        st = _halted(ros_probe, who)
+        assert st["state"] == "protective_stop" and "callback error" in st["reason"], st

@@ -75,6 +75,9 @@ def _handler(args) -> int:
     from agv_graph_control.cli import run_fleet
 
     if run_fleet.is_fleet_config(config):  # a fleet config (docs/fleet.md, "The fleet over ROS 2")
+        if getattr(args, "compose", False):
+            return fail("--compose applies to run configs (a supervisor and its vehicles); a fleet config "
+                        "hosts its vehicles together with --vehicles-per-process K", prog=RUN_PROG)
         return run_fleet.handle(args, config)
     if getattr(args, "vehicles_per_process", None) is not None:
         return fail("--vehicles-per-process applies to fleet configs (a top-level 'fleet:' section, "
@@ -84,10 +87,17 @@ def _handler(args) -> int:
                             getattr(args, "remap", ()))
     except ConfigError as exc:
         return fail(str(exc), prog=RUN_PROG)
-    from agv_graph_control.nodes.runner import exit_code, run_checked
+    from agv_graph_control.nodes.runner import COMPOSED_KINDS, exit_code, run_checked
 
+    compose = bool(getattr(args, "compose", False))
+    if compose:
+        named = sorted(n for n, k, _ in checked.nodes if k in COMPOSED_KINDS and n in (checked.remaps or {}))
+        if named:
+            return fail(f"--remap names {', '.join(named)}, which --compose puts into one process (where a "
+                        "node's own remap rules cannot be given): run without --compose to remap them",
+                        prog=RUN_PROG)
     summary = run_and_print(lambda: run_checked(checked, args.duration, show=not args.no_monitor and not args.json,
-                                                record=args.record, log_dir=args.log_dir),
+                                                record=args.record, log_dir=args.log_dir, compose=compose),
                             args.json, _print_summary)
     if summary is None:
         return 2
@@ -127,4 +137,8 @@ def register(subparsers) -> None:
                         help="run every node and topic under the ROS namespace NS (/NS/agv/...), so that "
                         "several systems share one ROS_DOMAIN_ID without cross-talk (/diagnostics stays "
                         "global, its statuses named /NS/...)")
+    parser.add_argument("--compose", action="store_true",
+                        help="run the vehicles and the supervisor as nodes of one process (one events "
+                        "executor: the shortest state-to-command round trip; a crash of that process "
+                        "ends them all, docs/ros.md \"Executors and composition\")")
     parser.set_defaults(func=_handler)

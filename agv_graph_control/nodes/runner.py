@@ -78,6 +78,25 @@ class Child(NodeProcess):
         super().__init__(name, args, log_dir / f"{name}.log", env=env, **popen)
 
 
+class ComposedChild(NodeProcess):
+    """The vehicles and the supervisor of a run as nodes of one process (`nodes.composed`, ``agv run --compose``)."""
+
+    kind = "composed"
+
+    def __init__(self, nodes, config: Path, log_dir: Path, parent_pipe: int | None = None, ns_rule=()):
+        spec = ",".join(f"{kind}:{name}" for name, kind in nodes)
+        args = [sys.executable, "-m", "agv_graph_control.nodes.composed", "--nodes", spec, "--ros-args",
+                "--params-file", str(config)]
+        for rule in ns_rule:
+            args += ["-r", rule]
+        env, popen = runner_child_env(parent_pipe)
+        super().__init__("composed", args, log_dir / "composed.log", env=env, **popen)
+
+
+#: The node kinds ``agv run --compose`` puts into one process (`ComposedChild`).
+COMPOSED_KINDS = ("vehicle", "supervisor")
+
+
 def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None, bridge_params=None):
     """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node.
 
@@ -121,7 +140,8 @@ def stop_children(children, timeout: float = 5.0) -> None:
 
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
-               out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "") -> dict:
+               out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "",
+               compose: bool = False) -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.nodes.run_config.read_config`);
@@ -134,6 +154,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     (``/NS``, optional) puts every node, the monitor's too, under that ROS namespace
     (``-r __ns:=/NS``); ``node_params`` must then key the nodes by ``/NS/name``.
     A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
+    ``compose``: the vehicles and the supervisor as nodes of one process (`ComposedChild`; the
+    other nodes, e.g. a scheduler, each in its own); ``remaps`` must then not name them.
     """
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-run-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -166,9 +188,12 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                                                 Parameter("graph", value=graph)])
         executor.add_node(node)
         ns_rule = [f"__ns:={namespace}"] if namespace else []
+        together = [(name, kind) for name, kind, _ in nodes if compose and kind in COMPOSED_KINDS]
         children = [Child(name, kind, params_path, logs, watch_read,
                           ns_rule + list((remaps or {}).get(name, ())))
-                    for name, kind, _ in nodes if kind != "vda5050agv"]
+                    for name, kind, _ in nodes if kind != "vda5050agv" and (name, kind) not in together]
+        if together:
+            children.insert(0, ComposedChild(together, params_path, logs, watch_read, ns_rule))
         vda = [n for n in nodes if n[1] == "vda5050agv"]
         if vda:
             broker, extra = start_vda5050(vda, graph, logs, watch_read)
@@ -259,12 +284,12 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
 
 
 def run_checked(run, duration: float | None, *, show: bool = False, record: str | None = None,
-                log_dir: str | None = None, out=sys.stdout) -> dict:
+                log_dir: str | None = None, out=sys.stdout, compose: bool = False) -> dict:
     """`run_system` for a checked run config (`agv_graph_control.nodes.run_config.check_run`)."""
     st = run.settings
     return run_system(run.path, run.nodes, st["agv_ids"], st["graph"], st["min_separation"], duration,
                       show=show, record=record, log_dir=log_dir, out=out, node_params=run.node_params(),
-                      remaps=run.remaps, namespace=run.namespace)
+                      remaps=run.remaps, namespace=run.namespace, compose=compose)
 
 
 def exit_code(summary: dict) -> int:
