@@ -402,7 +402,22 @@ def make_executor(context=None, kind: str | None = None):
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor(context=context)
+        # Its constructor enables faulthandler on sys.stderr, which needs a file descriptor: a
+        # node run in a process whose sys.stderr is replaced (pytest's capture) reports crashes
+        # on the process's own stderr instead.
+        saved = sys.stderr
+        try:
+            try:
+                saved.fileno()
+            except (AttributeError, ValueError, OSError):
+                if sys.__stderr__ is None:
+                    kind = "single"
+                else:
+                    sys.stderr = sys.__stderr__
+            if kind == "events":
+                return EventsExecutor(context=context)
+        finally:
+            sys.stderr = saved
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
