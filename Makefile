@@ -60,7 +60,7 @@ test: venv broker
 
 # The edit loop: the pure core only (docs/testing.md has the measured time).
 test-fast: venv
-	$(VPY) -m pytest $(PYTEST_ARGS) -m "$(FAST_MARKERS)" $(TESTS)
+	$(VPY) -m pytest $(PYTEST_ARGS) -m "$(FAST_MARKERS)" -n $(PYTEST_WORKERS) $(TESTS)
 
 # The ROS tests on a loaded machine: STRESS_BUSY_LOOPS busy processes beside them (the
 # pytest plugin's --agv-busy-loops starts them and ends them by PID).

@@ -145,6 +145,7 @@ def _violations() -> list[tuple[tuple[str, str], str]]:
     return out
 
 
+@pytest.mark.slow
 def test_every_import_points_down_the_declared_order():
     """Module-level and function-level imports alike, and no CLI started from below it."""
     found = _violations()
@@ -154,6 +155,7 @@ def test_every_import_points_down_the_declared_order():
     assert not gone, f"fixed, so remove them from PENDING: {gone}"
 
 
+@pytest.mark.slow
 def test_no_module_imports_itself_through_a_circle():
     """No cycle among modules (function-level imports included): Tarjan's strongly connected components."""
     mods = _modules()

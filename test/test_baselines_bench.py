@@ -93,6 +93,7 @@ def test_pattern_lap_is_measured_and_not_below_the_bound():
     assert res.dwell_time == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_bench_row_of_a_word_through_the_fins_with_a_repeated_letter():
     # not monotone, (x1) twice: read from a word file, T* searched, the time-tuned fin controller's lap
     from agv_graph_control.baselines.bench import bench_word, fin_tuned_period

@@ -62,6 +62,7 @@ def test_a_file_that_is_not_utf8_is_refused_by_every_command(capsys, not_utf8):
     assert "is not UTF-8 text" in _refused(capsys, "plot", "graph", "--graph", not_utf8)
 
 
+@pytest.mark.slow
 def test_a_graph_nested_too_deeply_is_refused(capsys, tmp_path):
     path = tmp_path / "deep.yaml"
     path.write_text("[" * 100_000)
@@ -251,6 +252,7 @@ def _runner(*args, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_the_runner_process_refuses_a_bad_config_as_agv_run_does(tmp_path):
     """What the fault campaign starts instead of the CLI: the same checks before anything starts."""
     cfg = tmp_path / "bad.yaml"

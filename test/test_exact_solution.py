@@ -75,6 +75,7 @@ def _small_starts():
     return starts
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("t", [5.0, 17.3, 20.0])
 def test_small_radius_starts_match_the_semiflow(t):
     _check_against_reference(_small_starts(), t)
@@ -105,6 +106,7 @@ def configurations(draw):
     return tuple(v.item() if hasattr(v, "item") else v for v in normalize(ix, a, iy, b))
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(st.lists(configurations(), min_size=4, max_size=4), st.floats(0.0, 20.0))
 def test_random_starts_match_the_semiflow(starts, t):

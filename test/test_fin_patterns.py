@@ -53,6 +53,7 @@ def _run(f, n=6, duration=36.0, seed=5):
     return (ix, a, iy, b), simulate(f, ix, a, iy, b, duration=duration, max_step=0.05)
 
 
+@pytest.mark.slow
 def test_every_start_settles_on_the_word_safely(field):
     starts, r = _run(field)
     assert np.any(is_fin(starts[0], starts[2]))  # some starts on fins
@@ -71,6 +72,7 @@ def test_every_start_settles_on_the_word_safely(field):
     assert np.all(separation(r.ix, r.a, r.iy, r.b) >= 0.2 - 1e-9)
 
 
+@pytest.mark.slow
 def test_a_displaced_pair_re_enters_and_recovers(field):
     _, r = _run(field, n=4, duration=20.0, seed=2)
     ix, a, iy, b, mode = r.ix.copy(), r.a.copy(), r.iy.copy(), r.b.copy(), r.mode.copy()
@@ -109,6 +111,7 @@ def test_pattern_field_runs_non_monotone_words_on_the_fins():
     assert not isinstance(live.field.controller, FinPatternField)
 
 
+@pytest.mark.slow
 def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
     code = main(["simulate", "pattern", "--word", "(x1)(y1)(x1)(y1)", "--starts", "4", "--duration", "40",
                  "--seed", "3", "--max-step", "0.05", "--json"])
@@ -121,6 +124,7 @@ def test_simulate_pattern_cli_on_a_word_through_the_fins(capsys):
     assert code == 2 and "fin controller" in json.loads(capsys.readouterr().out)["error"]
 
 
+@pytest.mark.slow
 def test_plot_field_pattern_draws_the_cycle_through_the_fins(tmp_path, capsys):
     out = str(tmp_path / "fins")
     assert main(["plot", "field", "pattern", WORD, "--duration", "15", "--out", out]) == 0
@@ -147,6 +151,7 @@ def test_supervisor_pattern_mode_accepts_a_word_through_the_fins():
         make_controller("pattern", {**params, "goal": "(x1y2)(y1)(x1y2)(x3)"})
 
 
+@pytest.mark.slow
 def test_time_optimal_tuning_tracks_the_optimal_lap():
     f = FinPatternField(WORD, dwell=0.5, separation=0.1, tuning="time_optimal")
     # the lap of the grid h = 1/40 (6.05; T* = 6.0, docs/grammar.md)
@@ -209,6 +214,7 @@ def _settles(f, starts, duration, period, letters):
         assert ev[-1][0] - ev[-1 - n][0] == pytest.approx(period, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_a_cycle_with_no_docked_waypoint_on_d_is_entered_over_a_bridge():
     # sweep failure (benchmarks/bench_fin_sweep.py): the grid cycle of (x1)(x2)(y2)(y1) docks on fin
     # edges and with the other AGV at v0 only, so entry had no capture point (IndexError)
@@ -222,6 +228,7 @@ def test_a_cycle_with_no_docked_waypoint_on_d_is_entered_over_a_bridge():
     _settles(f, random_starts(4, 5), 40.0, f.period, parse_word("(x1)(x2)(y2)(y1)"))
 
 
+@pytest.mark.slow
 def test_time_optimal_tuning_reaches_laps_that_dock_only_on_fins_and_repeated_letters():
     # (x1)(y1)(y2)(x2): its optimal lap docks only on fin edges (10.6 % above T* on the grid cycle
     # before the bridge); now the lap itself, T* = 10.2, exactly (pauses end at next_switch_time)
@@ -233,6 +240,7 @@ def test_time_optimal_tuning_reaches_laps_that_dock_only_on_fins_and_repeated_le
     assert g.tuned and g.period == pytest.approx(10.4, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_when_the_grid_search_gives_up_the_time_optimal_lap_is_tracked(monkeypatch):
     # sweep failure: no grid cycle of (x1y2)(x2y3)(y2)(y3)(x3y2)(x1y3) on meshes 1/5..1/8 in 3000
     # attempts each (79 s, ValueError). The randomized search proves nothing when it fails; the field

@@ -82,6 +82,7 @@ def test_lane_capacity_binds_on_a_long_bridge():
     assert b.binding == "flow"
 
 
+@pytest.mark.slow
 def test_bounds_are_monotone_in_fleet_size_and_flow_never_above_the_others():
     g = load_graph("warehouse")
     st = [v for v in g.vertices if g.degree(v) == 1]

@@ -10,6 +10,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from agv_graph_control.fleet import FleetLayout, FleetSettings, Simulator
 from agv_graph_control.fleet.field_method import FieldMethod
@@ -87,6 +88,7 @@ def test_an_overdue_leg_protects_its_next_grant_and_the_rest_of_the_fleet_goes_o
     assert np.all(m.override[m.override >= 0] != vi["s1"])
 
 
+@pytest.mark.slow
 def test_crafted_ring_with_a_zero_weight_triangle_is_live():
     # 40-vertex one-way ring, 42 stations, 41 AGVs (the layout's limit): with the girth bound
     # c = 0 of the triangle the whole ring admitted only acyclic reservations, and the freeze

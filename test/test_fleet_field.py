@@ -99,6 +99,7 @@ def run_checked(layout, agvs, orders="random:0", duration=120.0, seed=0, perturb
     return sim.result(), m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,agvs", [("demo", 2), ("loop_spurs", 6), ("warehouse", 10)])
 def test_shipped_layouts_safe_and_live(name, agvs):
     res, m = run_checked(FleetLayout(name), agvs, "random:3", duration=150.0)
@@ -109,6 +110,7 @@ def test_shipped_layouts_safe_and_live(name, agvs):
     assert m.stats["grants"] >= agvs
 
 
+@pytest.mark.slow
 def test_one_way_ring_with_full_fleet():
     lay = FleetLayout(ring_with_spurs(one_way=["ab", "bc", "cd", "da"]))
     res, m = run_checked(lay, 3, "random:1", duration=150.0)
@@ -116,6 +118,7 @@ def test_one_way_ring_with_full_fleet():
     assert res.orders_completed >= 5
 
 
+@pytest.mark.slow
 def test_swap_of_two_stations_completes():
     lay = FleetLayout(ring_with_spurs())
     spec = orders_from_dict({"agvs": [["sb", "sa"], ["sa", "sb"], ["sc", "sd"]]}, lay, 3)
@@ -124,6 +127,7 @@ def test_swap_of_two_stations_completes():
     assert res.orders_completed >= 3
 
 
+@pytest.mark.slow
 def test_perturbed_agvs_stay_separated_and_orders_still_complete():
     lay = FleetLayout("warehouse")
     rng = np.random.default_rng(4)

@@ -78,6 +78,7 @@ def test_live_fleet_completes_orders_and_keeps_the_separation_with_delayed_comma
     assert all(PROGRESS.problems(e) == [] and set(e) == {f.name for f in PROGRESS.fields} for e in done)
 
 
+@pytest.mark.slow
 def test_a_stalled_supervisor_stops_the_fleet_within_its_authorities():
     # The supervisor sends nothing for 5 s in mid-run: the vehicles stop on their
     # authorities (no separation below the floor), and the fleet carries on afterwards.

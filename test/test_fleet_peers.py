@@ -141,6 +141,7 @@ def test_agv_bench_fleet_refuses_bad_arguments(capsys, argv, message):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
     from agv_graph_control.cli.main import main
 

@@ -46,6 +46,7 @@ def test_a_fleet_recording_is_drawn_with_paths_separation_stops_and_orders(tmp_p
     assert g["done"] == [1.5]
 
 
+@pytest.mark.slow
 def test_agv_plot_run_draws_a_fleet_recording(tmp_path):
     from agv_graph_control.cli.main import main
 

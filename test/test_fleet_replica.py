@@ -92,6 +92,7 @@ def running():
     return run
 
 
+@pytest.mark.slow
 def test_a_restored_replica_continues_exactly_as_the_original():
     run = LiveRun(agvs=6, seed=1)
     checked = 0

@@ -51,6 +51,7 @@ def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, 
         read_fleet_config(_write(tmp_path, {"fleet": fleet, "orders": orders}))
 
 
+@pytest.mark.slow
 def test_agv_run_refuses_a_bad_fleet_config_before_starting_anything(tmp_path):
     bad = _write(tmp_path, {"fleet": {"agvs": 60}})
     res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(bad)],

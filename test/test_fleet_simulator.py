@@ -266,6 +266,7 @@ def test_random_perturbations_and_settings_validation():
         FleetSettings(max_acceleration=-1.0).validated()
 
 
+@pytest.mark.slow
 def test_rounding_of_a_stopping_speed_does_not_carry_an_agv_past_its_vertex():
     # Regression (benchmark, warehouse, 20 AGVs, seed 1): an AGV braking from -0.05 m/s to a
     # stop at a vertex kept -2e-15 m/s (v - a dt + a dt in floating point), crept 1e-16 m past

@@ -191,6 +191,7 @@ def test_cli_refuses_options(capsys, option, value, words):
     assert words in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_arrival_times_are_the_integrators_located_events():
     # the terminal event of the integrator (the arrival mode latched) is the first recorded row
     # within arrival_tol, what run_navigation re-scanned the trajectory for before (issue 12)

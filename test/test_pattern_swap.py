@@ -11,6 +11,7 @@ from agv_graph_control.patterns.lap_refinement import SWAP
 from agv_graph_control.patterns.time_tuned import TimeTunedField
 
 
+@pytest.mark.slow
 def test_a_corner_swap_lasts_swap_and_costs_it_per_corner():
     # (x1)(y2)(y1)(x2): two moves at a corner per lap, so the lap is 6 + 2 swap (T* = 6, a limit)
     for swap in (SWAP, 0.02):

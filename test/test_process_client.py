@@ -92,6 +92,7 @@ def test_wait_for_log_of_a_process_that_exits_says_how_it_ended(tmp_path):
         p.wait_for_log("ready", 30.0)
 
 
+@pytest.mark.slow
 def test_process_group_ends_every_process_with_one_deadline(tmp_path):
     with ProcessGroup(tmp_path) as group:
         a = group.start([sys.executable, "-c", STUBBORN], "stubborn")

@@ -16,6 +16,7 @@
 """
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from agv_graph_control.patterns.chords import (PHASE_DEPART, PHASE_PLUNGE, PHASE_TRAVEL, ChordController,
@@ -131,6 +132,7 @@ def _no_rise(res):
     assert not res.stalled.any()
 
 
+@pytest.mark.slow
 @settings(max_examples=2, deadline=None)
 @given(SEEDS)
 def test_lyapunov_circulating(seed):
@@ -140,6 +142,7 @@ def test_lyapunov_circulating(seed):
 goal_positions = st.tuples(st.integers(1, 3), st.floats(0.1, 0.9))
 
 
+@pytest.mark.slow
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(goal_positions, goal_positions, st.sampled_from([None, 1.0]), SEEDS)
 def test_lyapunov_navigation(gx, gy, max_speed, seed):
@@ -151,6 +154,7 @@ def test_lyapunov_navigation(gx, gy, max_speed, seed):
     assert not runs.collided.any() and runs.lyapunov_increases.sum() == 0 and not runs.stalled.any()
 
 
+@pytest.mark.slow
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=5), SEEDS)
 def test_lyapunov_chord_field(letters, seed):
@@ -158,12 +162,14 @@ def test_lyapunov_chord_field(letters, seed):
     _no_rise(simulate(fld, *random_starts(3, seed), 6.0))
 
 
+@pytest.mark.slow
 @settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=5, alphabet=(0, 2, 4, 6, 8, 10)), SEEDS)
 def test_lyapunov_tuned_cycle(letters, seed):
     _no_rise(simulate(word_cycle(format_word(letters), omega=2.0), *random_starts(3, seed), 6.0))
 
 
+@pytest.mark.slow
 @settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=4), SEEDS)
 def test_lyapunov_time_tuned(letters, seed):

@@ -12,6 +12,7 @@
 from collections import deque
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from agv_graph_control.patterns.chords import ChordParameters
@@ -119,6 +120,7 @@ def _settled_word(res, run):
     return cycle
 
 
+@pytest.mark.slow
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=3), st.integers(0, 1000))
 def test_chord_controller_limit_cycle_traces_its_word(letters, seed):
@@ -131,6 +133,7 @@ def test_chord_controller_limit_cycle_traces_its_word(letters, seed):
     assert same_cycle(_settled_word(res, 0), fld.word)
 
 
+@pytest.mark.slow
 @settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(monotone_words(max_size=3, alphabet=(0, 2, 4, 6, 8, 10)), st.integers(0, 1000))
 def test_tuned_cycle_limit_cycle_traces_its_word(letters, seed):

@@ -80,6 +80,7 @@ def test_counts_table_values():
         assert c["distinct"] <= c["realizable"]
 
 
+@pytest.mark.slow
 def test_crossing_number_is_zero_exactly_for_monotone_words():
     rng = np.random.default_rng(3)
     five = _cyclic_words(5)

@@ -72,6 +72,7 @@ def run_pair(resync: bool, steps=900, seed=1, late=0.5):
     return seen
 
 
+@pytest.mark.slow
 def test_replicas_disagree_and_the_watch_finds_it():
     alone = run_pair(resync=False)
     print("\nwithout resync:", {k: v for k, v in alone.items() if k != "reasons"}, alone["reasons"][:2])
@@ -79,6 +80,7 @@ def test_replicas_disagree_and_the_watch_finds_it():
     assert any("reserved along" in r for r in alone["reasons"])
 
 
+@pytest.mark.slow
 def test_taking_the_lower_regions_replica_ends_each_disagreement_at_once():
     fixed = run_pair(resync=True)
     print("\nwith resync:", {k: v for k, v in fixed.items() if k != "reasons"}, fixed["reasons"][:2])

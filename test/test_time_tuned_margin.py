@@ -59,6 +59,7 @@ def test_tracking_error_never_rises_and_keeps_the_separation(word):
         assert v[-1] < 1e-3 * v0[k] + 1e-9  # and the error dies out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("word", ["(x1)(y1)", "(x1)(y2)(y1)(x2)", "(x1)(y2)"])
 def test_lyapunov_never_rises_from_anywhere_at_the_default_step(word):
     fld = TimeTunedField(word, TAU, DELTA)
@@ -103,6 +104,7 @@ def test_retimed_lap_removes_the_grid_where_t_star_is_a_limit():
     assert retime_lap(grid, TAU, DELTA) is None
 
 
+@pytest.mark.slow
 def test_displaced_agv_returns_to_the_lap_and_the_bench_times_it():
     lap = time_tuned_period("(x1)(y2)(x2)", TAU, DELTA)
     assert lap.realized and lap.tracking and lap.lyapunov_increases == 0

@@ -77,6 +77,7 @@ class Driver:
             return None if st is None else (st.edge, st.position)
 
 
+@pytest.mark.slow
 def test_an_agv_process_on_a_broker_drives_survives_a_broker_restart_and_its_will_is_heard(tmp_path):
     broker = Broker(tmp_path / "broker").start()
     agv = NodeProcess("agv_x", [sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "agv",
