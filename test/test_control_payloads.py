@@ -277,3 +277,34 @@ def test_the_dispatcher_diagnostics_name_the_queues_order_states():
     from agv_graph_control.control.payloads import DISPATCHER_DIAGNOSTICS
 
     assert tuple(f.name for f in DISPATCHER_DIAGNOSTICS.fields) == ORDER_STATES + ("refused", "lifecycle")
+
+
+def test_the_scheduler_resends_a_lost_goal_but_respects_a_later_override():
+    """The scheduler sends its word goal again while the supervisor's echo lacks it (a goal
+    published before the supervisor's volatile subscription matched), not once the supervisor
+    took it and then took another goal (a user's word goal straight to it), and again to a
+    restarted supervisor (its count of goals taken starts again)."""
+    from std_msgs.msg import String
+
+    sched = _nodes("scheduler").SchedulerNode
+    sent = []
+    node = types.SimpleNamespace(active=True, published_goal="(x1)(y2)", supervisor_goal=None, _sent_at=-1e9,
+                                 _taken_as=None, goal_resends=0, get_logger=lambda: _LOG,
+                                 goal_pub=types.SimpleNamespace(publish=lambda m: sent.append(m.data)))
+    node.resend_goal = lambda: sched.resend_goal(node)
+
+    def echo(goal, accepted):
+        node._sent_at = -1e9  # past the grace after a send
+        sched.on_supervisor_goal(node, String(data=json.dumps({"mode": "pattern", "goal": goal,
+                                                                "goals_accepted": accepted, "refusals": 0,
+                                                                "last_refusal": None})))
+
+    echo(None, 0)
+    assert sent == ["(x1)(y2)"]                   # lost: sent again
+    echo("(x1)(y2)", 1)
+    assert sent == ["(x1)(y2)"] and node._taken_as == 1
+    echo("(x1y2)(x2y1)", 2)                       # a user's goal taken after it: respected
+    echo("(x1y2)(x2y1)", 2)
+    assert sent == ["(x1)(y2)"]
+    echo("(x1)(x3y2)", 1)                         # a restarted supervisor, its own default goal
+    assert sent == ["(x1)(y2)", "(x1)(y2)"]

@@ -18,6 +18,7 @@ from agv_graph_control.nodes.managed import ManagedNode
 
 _EVENT_SYMBOL = EVENT.key("symbol")
 _ECHO_GOAL, _ECHO_REFUSAL = GOAL_ECHO.key("goal"), GOAL_ECHO.key("last_refusal")
+_ECHO_ACCEPTED = GOAL_ECHO.key("goals_accepted")
 
 DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
 
@@ -90,6 +91,7 @@ class SchedulerNode(ManagedNode):
         self.supervisor_goal = None
         self.goal_resends = 0
         self._sent_at = -float("inf")
+        self._taken_as = None  # the supervisor's goals_accepted when its echo first showed our goal
         self.create_subscription(String, rel(topics.SUPERVISOR_GOAL), self.on_supervisor_goal, QOS["latched"])
         self.create_timer(period, self.on_timer)
         self.published_goal = None
@@ -118,6 +120,9 @@ class SchedulerNode(ManagedNode):
             self.get_logger().warning(f"ignoring malformed goal echo {msg.data[:80]!r}: {exc}")
             return
         self.supervisor_goal = echo
+        if self.published_goal is not None and echo.get(_ECHO_GOAL) == self.published_goal \
+                and self._taken_as is None:
+            self._taken_as = echo.get(_ECHO_ACCEPTED)
         self.resend_goal()
 
     def resend_goal(self) -> bool:
@@ -134,6 +139,12 @@ class SchedulerNode(ManagedNode):
         refusal = echo.get(_ECHO_REFUSAL)
         if isinstance(refusal, dict) and refusal.get("goal") == goal:
             return False  # refused: the supervisor's reason is on its echo and /diagnostics
+        taken, count = self._taken_as, echo.get(_ECHO_ACCEPTED)
+        if isinstance(taken, int) and isinstance(count, int) and count > taken:
+            # Taken, then another goal taken after it (a user's word goal straight to the
+            # supervisor): an override to respect, not a lost message. A restarted supervisor
+            # counts from 0 again (count <= taken) and is sent the goal again.
+            return False
         self.goal_pub.publish(String(data=goal))
         self._sent_at = time.monotonic()
         self.goal_resends += 1
@@ -153,6 +164,7 @@ class SchedulerNode(ManagedNode):
         self.goal_pub.publish(String(data=goal.text))
         self._sent_at = time.monotonic()
         self.published_goal = goal.text
+        self._taken_as = None
         job = self.queue.current
         self.get_logger().info(f"word goal {goal.text} (job {job.id}, {job.repetitions} repetitions)")
 
