@@ -375,11 +375,9 @@ class LiveFleet:
             return []
         speed, nxt = self._last_command
         s = self.settings
-        mine = set(self.ids) if commanded is None else set(commanded)
-        if any(states.get(a) is None for a in self.ids):
+        mine = self._claims_from(states, commanded)
+        if mine is None:
             return []
-        for a in self.ids:
-            self.ledgers[a].update(*states[a])
         out = []
         for a in agvs:
             if a not in mine or a not in self.slot:
@@ -392,6 +390,15 @@ class LiveFleet:
             motion = self._motion(k, st, float(speed[k]), int(nxt[k]))
             out.append(self._grant(a, st, motion, states, mine))
         return out
+
+    def _claims_from(self, states, commanded) -> set | None:
+        """The AGVs commanded here, after every AGV's ledger took its state; None while an AGV has
+        no state yet (the claims need them all)."""
+        if any(states.get(a) is None for a in self.ids):
+            return None
+        for a in self.ids:
+            self.ledgers[a].update(*states[a])
+        return set(self.ids) if commanded is None else set(commanded)
 
     def standstill(self, states, now_state_time: float, commanded=None) -> list:
         """Standstill grants (the route to brake on, no motion) for the commanded AGVs, no method step.
@@ -406,11 +413,9 @@ class LiveFleet:
             Empty unless every AGV has a state (the claims need them all).
         """
         s = self.settings
-        mine = set(self.ids) if commanded is None else set(commanded)
-        if any(states.get(a) is None for a in self.ids):
+        mine = self._claims_from(states, commanded)
+        if mine is None:
             return []
-        for a in self.ids:
-            self.ledgers[a].update(*states[a])
         out = []
         for a in self.ids:
             st, _ = states[a]
