@@ -7,14 +7,12 @@ probe is the lifecycle client. Every wait is bounded and waits for the very data
 every process is ended by its PID (conftest fixtures).
 """
 
-import time
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
 from lifecycle_msgs.msg import Transition  # noqa: E402
-from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
@@ -23,28 +21,17 @@ WAIT = 30.0  # generous: a busy machine
 
 
 def _call(probe, srv_type, name, request, timeout=WAIT):
-    client = probe.create_client(srv_type, name)
-    try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise TimeoutError(f"service {name} not available within {timeout:g} s")
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.01)
-        if not future.done():
-            raise TimeoutError(f"no answer from {name} within {timeout:g} s")
-        return future.result()
-    finally:
-        probe.destroy_client(client)
+    """A request that may be repeated (`SystemProbe.call`: one client per service, asked again
+    when an answer is lost)."""
+    return probe.call(srv_type, name, request, timeout)
 
 
 def get_state(probe, node) -> str:
-    return _call(probe, GetState, f"/{node}/get_state", GetState.Request()).current_state.label
+    return probe.lifecycle_state(f"/{node}", WAIT)
 
 
 def change_state(probe, node, transition_id) -> bool:
-    return _call(probe, ChangeState, f"/{node}/change_state",
-                 ChangeState.Request(transition=Transition(id=transition_id))).success
+    return probe.change_lifecycle_state(f"/{node}", transition_id, WAIT)
 
 
 def set_double(probe, node, name, value):

@@ -37,6 +37,12 @@ GOAL_TOPICS = {"navigate": topics.NAV_GOAL, "single": topics.PATTERN,
                "pattern": topics.WORD_GOAL, "blocking_zones": topics.WORD_GOAL}
 #: Seconds `publish_job`, `set_goal` and `displace` wait for a subscriber by default.
 SUBSCRIBER_TIMEOUT = 10.0
+#: Seconds `call` and the lifecycle methods wait in all, and for one answer before asking again.
+SERVICE_TIMEOUT = 30.0
+SERVICE_ATTEMPT = 5.0
+#: The state each lifecycle transition (lifecycle_msgs/Transition id) ends in when it succeeds.
+TRANSITION_GOALS = {1: "inactive", 2: "unconfigured", 3: "active", 4: "inactive",
+                    5: "finalized", 6: "finalized", 7: "finalized"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +126,7 @@ class SystemProbe(Node):
         self._lock = threading.Lock()
         self._messages: dict[str, list] = {}
         self._probe_publishers: dict[str, object] = {}
+        self._service_clients: dict[str, object] = {}
         self._latest: dict[str, StampedState] = {}
         self._min_separation: float | None = None
         self._separations: list[float] = []
@@ -384,6 +391,98 @@ class SystemProbe(Node):
         self._send(JointState, topics.displace_topic(topics.check_agv_id(agv_id)), "command",
                    JointState(name=[edge], position=[float(dist)]), timeout)
 
+    # ------------------------------------------------------------------ services
+    def _client(self, srv_type, name: str, timeout: float):
+        """The probe's one client of service ``name``, once the service is there."""
+        with self._lock:
+            client = self._service_clients.get(name)
+            if client is None:
+                client = self._service_clients[name] = self.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=max(timeout, 0.0)):
+            raise TimeoutError(f"service {name} not available within {timeout:g} s")
+        return client
+
+    def _answer(self, client, request, timeout: float):
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.01)
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)
+        return None
+
+    def call(self, srv_type, name: str, request, timeout: float = SERVICE_TIMEOUT,
+             attempt: float = SERVICE_ATTEMPT):
+        """The response of service ``name`` (relative to the probe's namespace) to ``request``.
+
+        A request that may be sent twice (a query, setting a parameter): Fast DDS drops a
+        response when the server has not yet matched the client's response reader (it waits
+        100 ms; ros2/rmw_fastrtps#390), which a busy machine does to a new client. So the probe
+        keeps one client per service, and asks again when ``attempt`` s pass without an answer,
+        until ``timeout``. Lifecycle transitions are not to be repeated: use
+        `change_lifecycle_state`.
+        """
+        end = time.monotonic() + timeout
+        client = self._client(srv_type, name, timeout)
+        while True:
+            left = end - time.monotonic()
+            answer = self._answer(client, request, min(attempt, max(left, 0.0)))
+            if answer is not None:
+                return answer
+            if time.monotonic() >= end:
+                raise TimeoutError(f"no answer from {name} within {timeout:g} s")
+
+    def lifecycle_state(self, node: str, timeout: float = SERVICE_TIMEOUT) -> str:
+        """The label of managed node ``node``'s lifecycle state (``unconfigured``, ``active``, ...)."""
+        from lifecycle_msgs.srv import GetState
+
+        return self.call(GetState, f"{node}/get_state", GetState.Request(), timeout).current_state.label
+
+    def change_lifecycle_state(self, node: str, transition: int, timeout: float = SERVICE_TIMEOUT,
+                               attempt: float = SERVICE_ATTEMPT) -> bool:
+        """Ask managed node ``node`` for a transition (a lifecycle_msgs/Transition id); True if made.
+
+        Sent once (a transition repeated would be refused, or made twice). If its answer is
+        lost (see `call`), the node's state decides: made once it is the transition's goal
+        state; not made if it is still where it started ``attempt`` s later (a refused or failed
+        transition). After a shutdown, a node whose lifecycle services are gone has shut down.
+        """
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        end = time.monotonic() + timeout
+        name = f"{node}/change_state"
+        client = self._client(ChangeState, name, timeout)
+        start = self.lifecycle_state(node, timeout)
+        answer = self._answer(client, ChangeState.Request(transition=Transition(id=transition)),
+                              min(attempt, max(end - time.monotonic(), 0.0)))
+        if answer is not None:
+            return bool(answer.success)
+        goal = TRANSITION_GOALS.get(transition)
+        unchanged_since = time.monotonic()
+        while time.monotonic() < end:
+            try:
+                now = self.lifecycle_state(node, min(attempt, max(end - time.monotonic(), 0.0)))
+            except TimeoutError:
+                if goal == "finalized" and not self.service_is_ready_for(f"{node}/get_state"):
+                    return True
+                continue
+            if now == goal:
+                return True
+            if now != start:
+                unchanged_since = time.monotonic()   # transitional: still going
+            elif time.monotonic() - unchanged_since >= attempt:
+                return False
+            time.sleep(0.05)
+        raise TimeoutError(f"no answer from {name} within {timeout:g} s, and {node} is still {start!r}")
+
+    def service_is_ready_for(self, name: str) -> bool:
+        """Whether some node serves ``name`` now (by the probe's view of the graph)."""
+        with self._lock:
+            client = self._service_clients.get(name)
+        return client is not None and client.service_is_ready()
+
     # ------------------------------------------------------------------ end
     def close(self) -> None:
         """Stop spinning, destroy the node and shut its Context down (idempotent)."""
@@ -399,6 +498,8 @@ class SystemProbe(Node):
             if self._thread.is_alive():
                 return  # a daemon thread: it ends with the process
         self._probe_executor.shutdown(timeout_sec=5.0)
+        for client in self._service_clients.values():
+            self.destroy_client(client)
         self.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
