@@ -36,6 +36,26 @@ def _separations(probe, ids=("x", "y")) -> list[float]:
     return [d for d in map(watch.add, states) if not math.isinf(d)]
 
 
+def _near_miss(probe, ids=("x", "y"), around: int = 6) -> str:
+    """The states around the least separation of `_separations`, for a failure's message:
+    each state as (AGV, edge, position, velocity, stamp, receipt time) and the separation judged
+    with it, so that a true near miss and a stale or foreign state can be told apart."""
+    from agv_graph_control.nodes.common import stamp_seconds
+
+    rows = sorted(((stamp_seconds(m.header.stamp), t, i, m.name[0], m.position[0],
+                    m.velocity[0] if m.velocity else 0.0) for i in ids for t, m in probe.get(f"/agv/{i}/state")))
+    watch = SeparationWatch(Y)
+    judged = [watch.add(StampedState(i, e, p, v, st)) for st, _, i, e, p, v in rows]
+    if not judged:
+        return "no states"
+    k = min(range(len(judged)), key=judged.__getitem__)
+    t0 = rows[0][0]
+    lines = [f"{i} {e}:{p:.4f} v {v:+.3f} stamp {st - t0:.3f} received {t - rows[0][1]:.3f} -> {d:.4f}"
+             for (st, t, i, e, p, v), d in zip(rows[max(0, k - around):k + around], judged[max(0, k - around):k + around])]
+    counts = {i: probe.count_publishers(f"/agv/{i}/state") for i in ids}
+    return f"least {judged[k]:.4f} at state {k} of {len(rows)}; publishers now {counts}:\n" + "\n".join(lines)
+
+
 def _consecutive(ks) -> bool:
     return all((k1 - k0) % 12 == 1 for k0, k1 in zip(ks, ks[1:]))
 
@@ -94,7 +114,7 @@ def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, pr
     assert all("stale" in str(r) for r in reasons), reasons
     seps = _separations(ros_probe)
     assert len(seps) > 100  # 14 docking events take seconds of states at 50 Hz (thousands)
-    assert min(seps) >= summary["min_separation_allowed"]
+    assert min(seps) >= summary["min_separation_allowed"], _near_miss(ros_probe)
     # The summary also counts the supervisor's view of every control step since the start.
     assert summary["min_separation_allowed"] <= summary["min_separation"] <= min(seps) + 0.05
     from agv_graph_control.recording import read_recording
@@ -199,7 +219,7 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
     ks = [e["index"] for e in probe.json("/agv/events")[n_events:]]
     assert _consecutive(ks[1:]), ks
     seps = _separations(probe)
-    assert min(seps) >= min_sep
+    assert min(seps) >= min_sep, _near_miss(probe)
 
     # Kill the supervisor: every vehicle stops by itself (command_timeout or the authority's
     # validity; the latency at the probe is printed).
