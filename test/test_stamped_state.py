@@ -112,6 +112,35 @@ def test_separation_watch_takes_a_silent_agv_where_it_was(Y):
     assert w.add(StampedState("x", "e1", 0.5, 0.0, 1.0 + SILENT_AFTER)) == pytest.approx(0.1)
 
 
+def test_separation_watch_draws_no_path_across_a_gap(Y):
+    # The failure of test_vehicle_killed_restarted_and_supervisor_killed at 7b603d2 (0.0006 against
+    # 0.1): y killed at e1:0.2, restarted, and first heard of 3 s later at e1:0.95, after driving
+    # there; x crossed e1 meanwhile, away from where y stood. A straight line from y's last state to
+    # its next one says they met; they never came nearer than x's states to y at rest.
+    from agv_graph_control.control.stamped_state import SeparationWatch
+
+    y_states = [StampedState("y", "e1", 0.2, 1.0, 10.0), StampedState("y", "e1", 0.95, 1.0, 13.0)]
+    x_states = [StampedState("x", "e1", 0.9 - 0.1 * k, -0.2, 10.0 + 0.5 * k) for k in range(1, 6)]
+
+    def least(order):
+        w = SeparationWatch(Y)
+        for st in order:
+            w.add(st)
+        return w.least
+
+    arrived = sorted(y_states + x_states, key=lambda s: s.stamp)
+    # x at e1:0.4 at 12.5 s is 0.2 from y where it stood; the line would put y at 0.825 then.
+    assert least(arrived) == pytest.approx(0.2)
+    # The same whatever the order: y's second state before x's, or after.
+    assert least(y_states + x_states) == pytest.approx(0.2)
+    assert least(x_states + y_states) == pytest.approx(0.2)
+    # A short gap is still interpolated (y at 0.8 at 10.3 s between 0.2 at 10.0 s and 0.95 at 10.375 s).
+    w = SeparationWatch(Y)
+    for st in (StampedState("y", "e1", 0.2, 2.0, 10.0), StampedState("y", "e1", 0.95, 2.0, 10.375)):
+        w.add(st)
+    assert w.add(StampedState("x", "e1", 0.9, 0.0, 10.3)) == pytest.approx(0.1)
+
+
 def _state_msg(names, positions, velocities=(), effort=(), sec=12, nanosec=500_000_000):
     JointState = pytest.importorskip("sensor_msgs.msg").JointState
     m = JointState()

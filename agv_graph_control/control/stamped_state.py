@@ -239,7 +239,12 @@ class SeparationWatch:
     that one was delayed (and, past a vertex, conservatively). Here each state is compared at
     its own stamp with the other AGV's position interpolated between its two states around
     that stamp, as soon as both have arrived; so the minimum is the true one of the sampled
-    trajectories. An AGV silent for `SILENT_AFTER` seconds is taken where it last was.
+    trajectories. An AGV silent for `SILENT_AFTER` seconds is taken where it last was, and so
+    is one whose next state came more than `SILENT_AFTER` later (a restart, or states this
+    watcher did not hear): across such a gap its path is unknown, and a straight line from
+    where it stopped to where it was next heard of would be a path it never drove. The rule is
+    the same whether the next state has arrived or not, so the result does not depend on the
+    order of arrival.
 
     Parameters
     ----------
@@ -271,7 +276,13 @@ class SeparationWatch:
                 lo = mid
             else:
                 hi = mid
-        return position_between(states[lo], states[hi], t, self.graph)
+        return self._path(states[lo], states[hi], t)
+
+    def _path(self, a: StampedState, b: StampedState, t: float):
+        """Where the AGV of consecutive states ``a``, ``b`` was at ``t`` (a gap: where it was at ``a``)."""
+        if b.stamp - a.stamp > SILENT_AFTER:
+            return a.edge, a.position, 0.0
+        return position_between(a, b, t, self.graph)
 
     def _pair(self, p, q) -> float:
         return max(0.0, tables(self.graph).distance(p[0], p[1], q[0], q[1]) - p[2] - q[2])
@@ -297,7 +308,6 @@ class SeparationWatch:
                     if q.stamp <= prev.stamp:
                         break
                     if q.stamp < state.stamp:
-                        best = min(best, self._pair((q.edge, q.position, 0.0),
-                                                    position_between(prev, state, q.stamp, self.graph)))
+                        best = min(best, self._pair((q.edge, q.position, 0.0), self._path(prev, state, q.stamp)))
         self.least = min(self.least, best)
         return best
