@@ -18,7 +18,7 @@ import numpy as np
 
 from .junction import JunctionRegions
 from .lanes import barrier_speed, braking_distance, horizon
-from .layout import FleetLayout
+from .layout import FleetLayout, least_directed_cycle
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 #: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
@@ -221,38 +221,17 @@ class FieldMethod(FleetMethod):
         ``ceil(g_K) - 1``, g_K the least weight of a directed cycle inside it (weights as for
         `FleetLayout.cycle_capacity`; docs/fleet_design.md 4.3, condition 3).
 
-        Every cycle of a strongly connected digraph passes through a vertex with two arcs out,
-        or the digraph is a single cycle; so one Dijkstra pass from those vertices suffices
-        (condition 2 leaves no edge reserved both ways, so no cycle runs along one edge and
-        back). The last result is kept: a step often checks the same set several times.
+        The least cycle weight is `fleet.layout.least_directed_cycle` (condition 2 leaves no
+        edge reserved both ways, so no cycle runs along one edge and back). The last result is
+        kept: a step often checks the same set several times.
         """
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import dijkstra
-
         arcs = np.unique(arcs)
         key = arcs.tobytes()
         cached = self._set_cache
         if cached is not None and cached[0] == key:
             return cached[1]
-        src, dst, w = self.arc_src[arcs], self.arc_dst[arcs], self.arc_w[arcs]
-        nv = self.layout.n_vertices
-        out = np.bincount(src, minlength=nv)
-        branch = np.flatnonzero(out >= 2)
-        if branch.size == 0:
-            g = float(w.sum())  # a single directed cycle
-        else:
-            pair = src * nv + dst  # parallel arcs: keep the lightest
-            order = np.lexsort((w, pair))
-            first = np.ones(order.size, dtype=bool)
-            first[1:] = pair[order][1:] != pair[order][:-1]
-            keep = order[first]
-            # Zero weights would read as "no arc" in a sparse matrix: shift them by a hair.
-            mat = csr_matrix((np.maximum(w[keep], 1e-12), (src[keep], dst[keep])), shape=(nv, nv))
-            dist = dijkstra(mat, directed=True, indices=branch)
-            row = np.full(nv, -1)
-            row[branch] = np.arange(branch.size)
-            into = row[dst] >= 0  # arcs u -> s closing a cycle through a branch vertex s
-            g = float(np.min(dist[row[dst[into]], src[into]] + w[into], initial=math.inf))
+        g = least_directed_cycle(self.arc_src[arcs], self.arc_dst[arcs], self.arc_w[arcs],
+                                 self.layout.n_vertices)
         cap = max(int(math.ceil(g - 1e-9)) - 1, 0) if math.isfinite(g) else self.n
         self._set_cache = (key, cap)
         return cap

@@ -19,6 +19,43 @@ class LayoutError(ValueError):
     """A layout, or a fleet on it, is refused; the message says what is wrong and what is right."""
 
 
+def least_directed_cycle(src, dst, weight, n_vertices: int) -> float:
+    """Least total ``weight`` (>= 0 per arc) of a directed cycle of the arcs ``src -> dst``,
+    which must form one strongly connected set (inf if empty).
+
+    In a strongly connected digraph every cycle passes through a vertex with two arcs out (a
+    cycle of single-out vertices has no arc leaving it, so it is the whole digraph); so one
+    Dijkstra pass from the branching vertices, closed by the arcs into them, finds the least
+    cycle. Used for the cycle capacity of a strongly connected set of reserved lanes
+    (docs/fleet_design.md 4.3, condition 3; `fleet.zones`, docs/fleet_peers.md).
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    src = np.asarray(src, dtype=int)
+    dst = np.asarray(dst, dtype=int)
+    w = np.asarray(weight, dtype=float)
+    if src.size == 0:
+        return math.inf
+    nv = int(n_vertices)
+    out = np.bincount(src, minlength=nv)
+    branch = np.flatnonzero(out >= 2)
+    if branch.size == 0:
+        return float(w.sum())  # a single directed cycle
+    pair = src * nv + dst  # parallel arcs: keep the lightest
+    order = np.lexsort((w, pair))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = pair[order][1:] != pair[order][:-1]
+    keep = order[first]
+    # Zero weights would read as "no arc" in a sparse matrix: shift them by a hair.
+    mat = csr_matrix((np.maximum(w[keep], 1e-12), (src[keep], dst[keep])), shape=(nv, nv))
+    dist = dijkstra(mat, directed=True, indices=branch)
+    row = np.full(nv, -1)
+    row[branch] = np.arange(branch.size)
+    into = row[dst] >= 0  # arcs u -> s closing a cycle through a branch vertex s
+    return float(np.min(dist[row[dst[into]], src[into]] + w[into], initial=math.inf))
+
+
 @dataclass(frozen=True)
 class FleetLimits:
     """Why a fleet of a given size is (or is not) admissible on a layout.

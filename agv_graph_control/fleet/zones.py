@@ -15,18 +15,29 @@ hold; and releases a zone once its ball has left it.
 
 Deadlock avoidance (reservation, banker's-style, Reveliotis/Fanti): routes are shortest paths
 on the two-way lanes (``zones``) or on the field method's one-way circulation of the layout's
-cycles (``zones_oneway``, `fleet.orientation`, where routes stretch at most 2.5x); a docked AGV may start a trip only when its route reservation is granted: its
-goal station is free (nobody docked at it, going to it or still leaving its spur), no lane of
-the route is reserved in the opposite direction (no head-on meeting), and every strongly
-connected set of reserved lanes is used by at most ``ceil(girth / h) - 1`` AGVs in flight,
-h the longest stretch of zones one AGV holds or waits for (its ball, its claims ahead, one
-junction block). A cycle of waiting AGVs would hold every zone of a directed cycle of the
-reserved lanes (each waits for the zone right after its own), at least girth long, so it needs
-more AGVs than that: **no deadlock**. A request waiting longer than a freeze time stops all
-other grants until it is granted; an AGV whose goal is held by a docked AGV that waits itself
-is sent to a free station first (one exists: N <= S - 1). The rules are the field method's
-(docs/fleet_design.md 4.3) with the zones' own h, so the comparison isolates the junction: here a
-junction block admits one AGV at a time.
+cycles (``zones_oneway``, `fleet.orientation`, where routes stretch at most 2.5x); a docked AGV
+may start a trip only when its route reservation is granted: its goal station is free (nobody
+docked at it, going to it or still leaving its spur), no lane of the route is reserved in the
+opposite direction (no head-on meeting), and every strongly connected set K of reserved lanes
+is used by at most ``c(K) = ceil(g(K) / h) - 1`` AGVs in flight, g(K) the length of the shortest
+directed cycle inside K and h a bound on the stretch of route one waiting AGV spans (its ball
+behind, its claims ahead and the block it waits for: `hold_bound`). A cycle of waiting AGVs
+spans a closed walk along the reserved lanes from each one's stretch to the next (each waits
+for a zone the next holds), at least g(K) long, so it needs more than c(K) AGVs: **no
+deadlock** (docs/fleet_peers.md, with the proof). The layout's girth bound
+``ceil(girth / h) - 1`` is checked first, the set's own g(K) only for a set holding more.
+
+Fairness (the field method's rule, docs/fleet_design.md 4.3): the age of a request is the time
+since its order leg began, kept through detours. When the oldest waiting leg is older than
+T_f (one longest order) it is *overdue*: it goes straight for its goal g, and its **next grant**
+q is protected -- the trip of the docked AGV holding g to a free station (by way of its own
+goal), or else the overdue leg's own route. While it is overdue no other grant takes g or
+that free station, every other grant must keep the reserved lanes consistent with q added (q
+counted as one more AGV in flight), and q is tried first; the rest of the fleet goes on. While
+an AGV has been in flight longer than 2 T_f nothing is granted. Otherwise an AGV whose goal is
+held by a docked AGV that waits itself is sent to a free station first (one exists: N <= S - 1).
+The rules are the field method's with the zones' own h, so the comparison isolates the
+junction: here a junction block admits one AGV at a time.
 """
 
 from __future__ import annotations
@@ -38,12 +49,43 @@ import numpy as np
 
 from .discrete import discretize
 from .lanes import barrier_speed, horizon
-from .layout import FleetLayout
+from .layout import FleetLayout, least_directed_cycle
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 #: Orient the layout's cycles one way (as the field method does) when routes get at most this
 #: much longer on average.
 MAX_STRETCH = 2.5
+
+
+def hold_bound(layout: FleetLayout, dg, half: float, reach: float) -> float:
+    """A bound h on the stretch of route one waiting AGV spans in a cycle of waiting AGVs
+    (docs/fleet_peers.md, "Blocking zones"): from where the AGV before it waits (a zone this one
+    holds, entered at its vertex if a junction block) to where it waits itself (the zone it
+    waits for, at its vertex if a junction block).
+
+    An AGV at route coordinate s holds zones from s - half - c on (a zone is released once its
+    ball has left it; c the longest cell, a junction block's vertex at least c past its start),
+    up to the end of the last block it claimed, which started before s + reach; a block is the
+    junction blocks up to the next lane segment, so it ends before s + reach + J + c, J the
+    longest run of junction blocks along a route; and it waits for a zone of the next block, at
+    most J further. So its stretch is below ``half + reach + 2 c + 2 J``. A junction block is two
+    cells along a route; consecutive ones chain through edges of exactly two cells between two
+    junctions, so J is 2 c times the most junctions of one connected piece of such edges (a
+    route visits each at most once).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    c = float(dg.max_cell)
+    if not layout.is_junction.any():
+        return half + reach + 2.0 * c
+    two = np.array([len(dg.edge_nodes[e]) == 3 and layout.is_junction[layout.tail[e]]
+                    and layout.is_junction[layout.head[e]] for e in range(layout.n_edges)], dtype=bool)
+    nv = layout.n_vertices
+    m = coo_matrix((np.ones(int(two.sum())), (layout.tail[two], layout.head[two])), shape=(nv, nv))
+    _, labels = connected_components(m, directed=False)
+    chain = int(np.bincount(labels[layout.is_junction]).max())
+    return half + reach + 2.0 * c + 2.0 * (2.0 * c * chain)
 
 
 @dataclass
@@ -97,12 +139,7 @@ class ZonesMethod(FleetMethod):
         self.dg = dg = discretize(lay.graph, s.separation)
         self.half = 0.5 * s.separation
         self.reach = self.half + horizon(s.separation, s.max_speed, s.max_acceleration, s.time_step) + 0.2
-        # Longest stretch of zones an AGV in flight holds or waits for: the ball behind (half
-        # delta, rounded to a cell), the claims ahead (reach, rounded to a cell) and one
-        # junction block (two cells).
-        self.hold_max = self.reach + self.half + 4.0 * dg.max_cell
-        self.cycle_cap = (None if not math.isfinite(lay.girth)
-                          else max(int(math.ceil(lay.girth / self.hold_max)) - 1, 0))
+        self.cycle_cap = None  # set below, once the zones are known
         # Zone of every cell: the junction's block next to a junction, else its own.
         V = lay.n_vertices
         self.zone_of_cell: dict[tuple[int, int], int] = {}
@@ -119,6 +156,18 @@ class ZonesMethod(FleetMethod):
                     nxt += 1
                 self.zone_of_cell[(a, b)] = self.zone_of_cell[(b, a)] = z
         self.n_zones = nxt
+        # The stretch of route a waiting AGV spans (docs/fleet_peers.md), and the layout's girth
+        # bound c from it; a strongly connected set holding more is checked against its own
+        # shortest directed cycle (`_set_capacity`).
+        self.hold_max = hold_bound(lay, dg, self.half, self.reach)
+        self.cycle_cap = (None if not math.isfinite(lay.girth)
+                          else max(int(math.ceil(lay.girth / self.hold_max)) - 1, 0))
+        self.arc_src = np.where(np.arange(2 * lay.n_edges) % 2 == 0, np.repeat(lay.tail, 2),
+                                np.repeat(lay.head, 2))
+        self.arc_dst = np.where(np.arange(2 * lay.n_edges) % 2 == 0, np.repeat(lay.head, 2),
+                                np.repeat(lay.tail, 2))
+        self.arc_len = np.repeat(lay.length, 2).astype(float)
+        self._set_cache = None
         self.is_junction_zone = np.zeros(nxt, dtype=bool)
         self.is_junction_zone[:V] = lay.is_junction
         self.holder = np.full(nxt, -1, dtype=int)
@@ -136,16 +185,21 @@ class ZonesMethod(FleetMethod):
         self.arc_count = np.zeros(2 * lay.n_edges, dtype=int)
         self.goal_of = {}  # station vertex -> AGV going there
         self.leaving = {}  # station vertex -> AGV still on its spur
-        self.request_since = np.full(n, np.nan)
-        self.grants = self.refusals = self.detours = self.freezes = 0
+        self.leg_goal = np.full(n, -2, dtype=int)  # the goal whose leg `leg_time` dates
+        self.leg_time = np.zeros(n)  # start of every AGV's current order leg
+        self.grant_time = np.zeros(n)
+        self.evict_to = np.full(n, -1, dtype=int)  # free station of a protected eviction
+        self.overdue = False
+        self.grants = self.refusals = self.detours = self.freezes = self.evictions = 0
+        self.in_flight_holds = 0
+        self._held_back = False
         # Reservations change only when a trip is granted, a lane released or an AGV docks:
         # a refused request is tried again only after such a change.
         self.version = 0
         self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        # The same freeze time as the field method (FAIRNESS = 1 longest order): at 1/2 the freeze
-        # serialized both methods at high density (docs/fleet_design.md 6).
-        self.freeze_after = 1.0 * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
+        # The same fairness time T_f as the field method (one longest order).
+        self.fair_wait = 1.0 * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
 
     # ------------------------------------------------------------------ zones
     def _dock_zone(self, v: int) -> int:
@@ -184,21 +238,34 @@ class ZonesMethod(FleetMethod):
                      arcs=arcs)
 
     # ------------------------------------------------------------------ reservations
-    def _capacity_ok(self, i: int, arcs) -> bool:
-        """Every strongly connected set of reserved lanes (the route added) is used by at
-        most `cycle_cap` AGVs in flight, this one included (module docstring)."""
-        if self.cycle_cap is None or not arcs:
-            return True
+    def _capacity_ok(self, i: int, arcs, guard=None) -> bool:
+        """Direction consistency and the cycle capacity of the reserved lanes with the route
+        ``arcs`` of AGV ``i`` added (module docstring; docs/fleet_peers.md).
+
+        No arc of the route may have its opposite reserved, and every strongly connected set K
+        of reserved lanes may be used by at most c(K) AGVs in flight (their remaining reserved
+        arcs), this one included. With ``guard`` (the arcs of the grant the fairness rule
+        protects) the union must stay consistent with that route added too, counted as one
+        more AGV in flight.
+        """
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
         lay = self.layout
+        arcs = np.asarray([a for a in arcs if not lay.is_spur[a // 2]], dtype=int)
+        gcore = (np.zeros(0, dtype=int) if guard is None else
+                 np.asarray([a for a in guard if not lay.is_spur[a // 2]], dtype=int))
+        if np.any(self.arc_count[arcs ^ 1] > 0):
+            return False
+        if gcore.size and (np.any(self.arc_count[gcore ^ 1] > 0) or np.isin(arcs ^ 1, gcore).any()):
+            return False
+        if self.cycle_cap is None:
+            return True  # a tree: no cycle can form
         used = np.flatnonzero(self.arc_count > 0)
-        allarcs = np.unique(np.concatenate([used, np.asarray(arcs, dtype=int)]))
-        e = allarcs // 2
-        fwd = allarcs % 2 == 0
-        src = np.where(fwd, lay.tail[e], lay.head[e])
-        dst = np.where(fwd, lay.head[e], lay.tail[e])
+        allarcs = np.unique(np.concatenate([used, arcs, gcore]))
+        if allarcs.size < 2:
+            return True
+        src, dst = self.arc_src[allarcs], self.arc_dst[allarcs]
         nv = lay.n_vertices
         m = coo_matrix((np.ones(len(src)), (src, dst)), shape=(nv, nv)).tocsr()
         ncomp, labels = connected_components(m, directed=True, connection="strong")
@@ -206,19 +273,34 @@ class ZonesMethod(FleetMethod):
             return True  # acyclic
         sizes = np.bincount(labels, minlength=ncomp)
         count = np.zeros(ncomp, dtype=int)
-        owners = [(k, [a for a, _ in tr.arcs]) for k, tr in enumerate(self.trip) if tr is not None]
-        owners.append((i, list(arcs)))
-        for _, own in owners:
-            own = np.asarray(own, dtype=int)
+        owners = [np.asarray([a for a, _ in tr.arcs], dtype=int) for k, tr in enumerate(self.trip)
+                  if tr is not None and k != i]
+        owners += [arcs, gcore]
+        for own in owners:
             if own.size == 0:
                 continue
-            oe = own // 2
-            of = own % 2 == 0
-            ls = labels[np.where(of, lay.tail[oe], lay.head[oe])]
-            ld = labels[np.where(of, lay.head[oe], lay.tail[oe])]
+            ls, ld = labels[self.arc_src[own]], labels[self.arc_dst[own]]
             comps = np.unique(ls[(ls == ld) & (sizes[ls] > 1)])
             count[comps] += 1
-        return bool(count.max(initial=0) <= self.cycle_cap)
+        for comp in np.flatnonzero(count > self.cycle_cap):
+            inside = allarcs[(labels[src] == comp) & (labels[dst] == comp)]
+            if count[comp] > self._set_capacity(inside):
+                return False
+        return True
+
+    def _set_capacity(self, arcs: np.ndarray) -> int:
+        """Most AGVs in flight on the strongly connected set of reserved lanes ``arcs``:
+        ``ceil(g_K / h) - 1``, g_K the length of its shortest directed cycle
+        (`fleet.layout.least_directed_cycle`), h `hold_max`. The last result is kept."""
+        arcs = np.unique(arcs)
+        key = arcs.tobytes()
+        if self._set_cache is not None and self._set_cache[0] == key:
+            return self._set_cache[1]
+        g = least_directed_cycle(self.arc_src[arcs], self.arc_dst[arcs], self.arc_len[arcs],
+                                 self.layout.n_vertices)
+        cap = max(int(math.ceil(g / self.hold_max - 1e-9)) - 1, 0) if math.isfinite(g) else len(self.trip)
+        self._set_cache = (key, cap)
+        return cap
 
     def _route(self, start: int, goal: int):
         """A shortest route, else a shortest one avoiding lanes reserved the other way."""
@@ -248,7 +330,7 @@ class ZonesMethod(FleetMethod):
         at = np.flatnonzero(self.docked_at == v)
         return bool(np.all(at == i))
 
-    def _try_grant(self, i: int, goal: int) -> bool:
+    def _try_grant(self, i: int, goal: int, t: float = 0.0, guard=None) -> bool:
         start = int(self.docked_at[i])
         if not self._station_free(goal, i):
             return False
@@ -257,7 +339,7 @@ class ZonesMethod(FleetMethod):
             return False
         trip = self._build_trip(start, goal, verts)
         arcs = [a for a, _ in trip.arcs]
-        if any(self.arc_count[a ^ 1] > 0 for a in arcs) or not self._capacity_ok(i, arcs):
+        if not self._capacity_ok(i, arcs, guard):
             return False
         for a in arcs:
             self.arc_count[a] += 1
@@ -268,57 +350,152 @@ class ZonesMethod(FleetMethod):
         self.docked_at[i] = -1
         # The dock zone is the first zone of the route and stays held.
         trip.first = trip.last = 0
+        self.grant_time[i] = t
+        self.evict_to[i] = -1
         self.grants += 1
         return True
 
-    def _free_station(self, i: int, start: int) -> int:
+    def _free_station(self, i: int, start: int, towards: int = -1, avoid=()) -> int:
+        """The free station nearest to ``start`` (by way of it, towards ``towards``), never one
+        in ``avoid`` (those the fairness rule protects); -1 if there is none."""
         lay = self.layout
         best, best_d = -1, math.inf
         for v in lay.stations:
             v = int(v)
-            if v == start or not self._station_free(v, i):
+            if v == start or v in avoid or not self._station_free(v, i):
                 continue
-            d = lay.distance[start, v]
+            d = lay.distance[start, v] + (lay.distance[v, towards] if towards >= 0 else 0.0)
             if d < best_d:
                 best, best_d = v, d
         return best
 
+    def _guard(self, state: FleetState, oldest: int):
+        """The fairness rule's protected grant for the overdue leg of AGV ``oldest``.
+
+        Returns ``(agent, goal, arcs, stations)``: the next grant the overdue leg needs -- the
+        trip of the docked AGV holding its goal (dwell over) to a free station by way of its
+        own goal, or the overdue leg's own shortest route -- and the stations no other grant
+        may take; None if the goal's holder has no free station to go to (then no grant at all
+        can happen until an AGV arrives somewhere).
+        """
+        lay = self.layout
+        g = int(state.goal[oldest])
+        here = np.flatnonzero((self.docked_at == g) & (np.arange(state.n) != oldest))
+        if here.size and not state.dwelling[int(here[0])]:
+            h = int(here[0])
+            f = int(self.evict_to[h])
+            if f < 0 or f == g or not self._station_free(f, h):
+                f = self._free_station(h, g, int(state.goal[h]), avoid=(g,))
+                if f < 0:
+                    return None
+                if self.evict_to[h] < 0:
+                    self.evictions += 1
+                self.evict_to[h] = f
+            verts = lay.route(g, f)
+            return h, f, [lay.arc_between(a, b) for a, b in zip(verts[:-1], verts[1:])], (g, f)
+        start = int(self.docked_at[oldest])
+        verts = lay.route(start, g)
+        return oldest, g, [lay.arc_between(a, b) for a, b in zip(verts[:-1], verts[1:])], (g,)
+
     def _requests(self, t: float, state: FleetState) -> None:
+        """Grant route reservations to docked AGVs (module docstring): the field method's rules
+        (docs/fleet_design.md 4.3) -- evictions of a docked AGV that blocks a goal, the
+        fairness rule, the hold while an AGV is in flight too long."""
         n = state.n
-        want = [i for i in range(n) if self.trip[i] is None and not state.dwelling[i]
-                and state.goal[i] >= 0 and self.docked_at[i] >= 0 and self.docked_at[i] != state.goal[i]]
-        for i in want:
-            if math.isnan(self.request_since[i]):
-                self.request_since[i] = t
-        if not want:
+        changed = state.goal != self.leg_goal
+        self.leg_goal[changed] = state.goal[changed]
+        self.leg_time[changed] = t
+        target = np.where(self.evict_to >= 0, self.evict_to, state.goal)
+        docked = np.array([tr is None for tr in self.trip]) & (self.docked_at >= 0)
+        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+        if not want.any():
+            self.overdue = False
             return
-        want.sort(key=lambda k: (self.request_since[k], k))
-        oldest = want[0]
-        frozen = t - self.request_since[oldest] > self.freeze_after
-        if frozen:
+        flying = ~docked
+        if np.any(flying & (t - self.grant_time > 2.0 * self.fair_wait)):
+            # No grant until the AGVs in flight too long have arrived.
+            if not self._held_back:
+                self.in_flight_holds += 1
+            self._held_back = True
+            return
+        self._held_back = False
+        waiting = np.flatnonzero(want)
+        waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
+        oldest = int(waiting[0])
+        overdue = t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
+        if overdue and not self.overdue:
             self.freezes += 1
-        for i in want:
-            goal = int(state.goal[i])
-            if frozen and i != oldest:
-                blocker = [k for k in want if self.docked_at[k] == int(state.goal[oldest])]
-                if i not in blocker:
+        self.overdue = overdue
+        guard = None
+        if overdue:
+            self.evict_to[oldest] = -1  # straight for its goal, never evicted
+            guard = self._guard(state, oldest)
+            target = np.where(self.evict_to >= 0, self.evict_to, state.goal)
+            want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+            waiting = np.flatnonzero(want)
+            waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
+        agent, protected = (int(guard[0]), guard[3]) if guard is not None else (-1, ())
+        evicted = waiting[(self.evict_to[waiting] >= 0) & (waiting != agent)]
+        normal = waiting[(self.evict_to[waiting] < 0) & (waiting != agent)]
+        first = np.array([agent] if agent >= 0 and want[agent] else [], dtype=int)
+        for i in np.concatenate([first, evicted, normal]):
+            i = int(i)
+            mine = i == agent
+            g = int(target[i])
+            if (not mine and g in protected) or not self._station_free(g, i):
+                if self.evict_to[i] >= 0:
+                    # The free station it was sent to has been taken meanwhile: another one.
+                    f = self._free_station(i, int(self.docked_at[i]), int(state.goal[i]), avoid=protected)
+                    if f >= 0:
+                        self.evict_to[i] = f
                     continue
-            held_by_docked = bool(np.any((self.docked_at == goal) & (np.arange(n) != i)))
-            late = held_by_docked and t - self.request_since[i] > 2.0 * self.settings.dwell + 1.0
-            if self.tried[i] == (self.version, goal, late):
+                if g in protected and not mine:
+                    continue
+                # Its goal is held by a docked AGV whose own goal is taken: evict that one to a
+                # free station by way of its goal; this one waits.
+                here = np.flatnonzero((self.docked_at == g) & docked & (np.arange(n) != i))
+                if here.size:
+                    h = int(here[0])
+                    tg = int(state.goal[h])
+                    if not state.dwelling[h] and self.evict_to[h] < 0 and not (overdue and h == oldest) \
+                            and (tg < 0 or not self._station_free(tg, h)):
+                        f = self._free_station(h, g, tg, avoid=protected)
+                        if f >= 0:
+                            self.evict_to[h] = f
+                            self.evictions += 1
+                continue
+            if self.tried[i] == (self.version, g):
                 continue  # nothing changed since its last refusal
-            self.tried[i] = (self.version, goal, late)
-            if late:
-                # Its goal is taken by a docked AGV: go to a free station meanwhile.
-                alt = self._free_station(i, int(self.docked_at[i]))
-                if alt >= 0:
-                    goal = alt
-            if self._try_grant(i, goal):
-                if goal != int(state.goal[i]):
+            self.tried[i] = (self.version, g)
+            if self._try_grant(i, g, t, None if (agent < 0 or mine) else guard[2]):
+                if g != int(state.goal[i]):
                     self.detours += 1
-                self.request_since[i] = np.nan
             else:
                 self.refusals += 1
+
+    def invariant_violations(self) -> list[str]:
+        """The invariants the deadlock proof rests on (docs/fleet_peers.md), checked now:
+        non-negative arc counts, no lane reserved in both directions, at most c(K) AGVs in
+        flight with remaining reserved arcs in any strongly connected set K of reserved lanes,
+        and at most one AGV per zone. Empty when all hold."""
+        out = []
+        if np.any(self.arc_count < 0):
+            out.append("an arc reservation count is negative")
+        lay = self.layout
+        core = np.flatnonzero((self.arc_count > 0) & ~np.repeat(lay.is_spur, 2))
+        both = core[self.arc_count[core ^ 1] > 0]
+        if both.size:
+            out.append(f"lanes reserved in both directions: edges {sorted(set((both // 2).tolist()))[:5]}")
+        elif not self._capacity_ok(-1, []):
+            out.append("more AGVs in flight on a strongly connected set of reserved lanes than its "
+                       "shortest cycle admits")
+        held = {}
+        for i, tr in enumerate(self.trip):
+            zs = [self.dock_zone[i]] if tr is None else tr.zones[tr.first:tr.last + 1]
+            for z in zs:
+                if held.setdefault(int(z), i) != i:
+                    out.append(f"zone {int(z)} is held by AGVs {held[int(z)]} and {i}")
+        return out
 
     # ------------------------------------------------------------------ motion
     def _coordinate(self, i: int, state: FleetState) -> float:
@@ -423,7 +600,9 @@ class ZonesMethod(FleetMethod):
 
     def statistics(self) -> dict:
         return {"grants": self.grants, "refused_attempts": self.refusals, "detours": self.detours,
-                "freezes": self.freezes, "zones": int(self.n_zones), "cycle_cap": self.cycle_cap,
+                "freezes": self.freezes, "evictions": self.evictions,
+                "in_flight_holds": self.in_flight_holds, "zones": int(self.n_zones),
+                "cycle_cap": self.cycle_cap, "hold_bound": self.hold_max,
                 "oriented_edges": self.oriented_edges}
 
 
