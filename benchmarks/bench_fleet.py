@@ -65,7 +65,10 @@ def findings(rows, comp) -> list[str]:
                        f"(lowest ratio {min(p['field_over_best_peer'] for p in per if p['field_over_best_peer']):.2f})."
                        if any(p["field_over_best_peer"] for p in per) else f"* **{lay}**: no peer ratio.")
         top = per[-1]
-        if top["field_over_zones"] is not None:
+        if limit is not None and limit <= 1:
+            out.append(f"  The layout admits one AGV (limit {limit}): nothing to coordinate, the 1.3x target "
+                       "at the highest density does not apply.")
+        elif top["field_over_zones"] is not None:
             verdict = "meets" if top["field_over_zones"] >= 1.3 else "misses"
             out.append(f"  At the highest measured density (N = {top['agvs']}, limit {limit}) field/zones = "
                        f"{top['field_over_zones']:.2f}: {verdict} the 1.3x target.")
@@ -188,8 +191,9 @@ def main(argv=None) -> int:
         "",
         "Methods: **field** (docs/fleet_design.md); **zones** (`fleet/zones.py`: openTCS-style exclusive junction",
         "blocks and lane segments claimed ahead along the route and released behind, shortest routes on the",
-        "two-way lanes, route reservations with direction consistency and a cycle-capacity rule computed from",
-        "the zones' own hold length); **zones_oneway** (the same zones on the field method's one-way",
+        "two-way lanes, route reservations with direction consistency and a cycle capacity per strongly",
+        "connected set of reserved lanes from the zones' own hold bound, the field method's evictions and",
+        "fairness rule: docs/fleet_peers.md); **zones_oneway** (the same zones on the field method's one-way",
         "circulation, so that field and zones differ only at the junctions); **prioritized**",
         "(`fleet/prioritized.py`: space-time reservation table on the delta-grid, planning rounds, execution",
         "by an action dependency graph); **pibt** (`fleet/pibt.py`: synchronous PIBT steps with aging priorities",
@@ -200,8 +204,8 @@ def main(argv=None) -> int:
         "that AGV's last drop (1.8 to 1.9 times lower than letting empty trips be free, docs/fleet_peers.md);",
         "the order time bound is the loaded leg rest to rest plus both dwells (the measured order time also",
         "holds the empty leg to the pick). The field method runs with its defaults (`orientation=\"auto\"`:",
-        "two-way lanes up to 0.4 AGVs per station, the one-way circulation above; freeze time one longest",
-        "order). Where the field method loses time, measured: docs/fleet_design.md section 6.",
+        "two-way lanes up to 0.4 AGVs per station, the one-way circulation above; fairness time T_f one",
+        "longest order). Where the field method loses time, measured: docs/fleet_design.md section 6.",
         "",
         "Protocol deviation: the background asks for a window of at least 20 orders per AGV after a",
         "warm-up of two orders per AGV. With orders of 90 to 150 s that is about an hour of simulated time",
@@ -225,6 +229,9 @@ def main(argv=None) -> int:
         ctable,
         "",
         *findings(rows, comp),
+        "",
+        "Why the targets are missed where they are, measured: docs/fleet_design.md section 6 (\"The",
+        "targets on the shipped layouts\").",
         "",
         "The safety campaign on seeded random layouts (collisions and deadlocks per method) is",
         "`benchmarks/fleet_campaign.py`, its last result `docs/fleet_campaign.md`; the peers, the bounds",
