@@ -126,6 +126,7 @@ def main(argv=None) -> int:
             done = old["rows"]
     t0 = time.perf_counter()
     skipped = False
+    missing = 0
     rows = []
     for spec in args.layouts:
         name, _, ns = spec.partition(":")
@@ -137,6 +138,7 @@ def main(argv=None) -> int:
                     rows.append(have[0])
                     continue
                 if args.page_only:
+                    missing += 1
                     continue
                 if args.minutes is not None and time.perf_counter() - t0 > 60.0 * args.minutes:
                     skipped = True
@@ -238,8 +240,9 @@ def main(argv=None) -> int:
         "and their proofs: `docs/fleet_peers.md`.",
         "",
         f"Measured on {machine()}, {datetime.date.today().isoformat()}"
-        + (" (page rebuilt from the measured rows; the runs were cut by a time limit, rows not "
-           "measured are left out)." if args.page_only else
+        + ((f" (page rebuilt from the rows of {os.path.relpath(args.json, REPO)}, measured in pieces with "
+            "--resume; " + (f"{missing} rows not measured are left out)." if missing else
+                            "every row measured).")) if args.page_only else
            f", in {time.perf_counter() - t0:.0f} s of wall time for the runs not resumed (the machine "
            "was shared with other jobs)."),
         "",
