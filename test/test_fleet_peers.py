@@ -103,7 +103,8 @@ def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
 
     sim = Simulator(lay, make_method("zones_oneway"), 3, "random:0", FleetSettings(duration=60, seed=0))
     m = sim.method
-    # girth 104 m (the loop), h = reach + delta/2 + 4 cells: fewer AGVs than girth / h.
+    # girth 104 m (the loop), h = zones.hold_bound (delta/2 + reach + 6 cells here): fewer AGVs
+    # than girth / h.
     assert m.cycle_cap == int(np.ceil(104.0 / m.hold_max)) - 1
     assert 0 < m.cycle_cap < 104.0 / m.hold_max
     plain = Simulator(lay, make_method("zones"), 3, "random:0",
