@@ -409,6 +409,69 @@ def test_a_lost_cancel_order_is_sent_again():
     assert why is None and [k for k, _ in out][:1] == ["order"] and loop.refusals == []
 
 
+def test_hold_brings_the_agv_to_rest_takes_no_authority_and_resume_starts_a_new_order():
+    # The bridge node's lifecycle deactivation (and its state before the first activation).
+    loop = Loop("e1", 0.2)
+    for _ in range(5):
+        loop.command(Motion("e1", 1.0))
+        loop.step()
+    assert loop.agv.kin.velocity > 0.0 and loop.agv.has_order
+    held = loop.br.held
+    out = loop.br.hold(loop.t)
+    assert [m["actions"][0]["actionType"] for _, m in out] == ["stopPause", "cancelOrder"]
+    loop.deliver(out)
+    assert loop.br.mode == "inactive" and "braking" in loop.br.reason and not loop.br.at_rest()
+    # Inactive: no authority taken, no order sent, however many come.
+    for _ in range(30):
+        got = loop.step()
+        assert got is not None  # its states still go to the supervisor
+        a, why, out = loop.command(Motion("e1", 1.0))
+        assert out == [] and "inactive" in why
+        assert loop.agv.kin.position <= held.limit[1] + TOL  # never past the authority held at the hold
+    assert loop.br.counts["commands_ignored"] == 30
+    assert loop.agv.kin.velocity == 0.0 and not loop.agv.has_order and loop.br.at_rest()
+    assert loop.br.held is None and loop.br.state_for_supervisor()[1] == 0.0  # holds nothing
+    assert loop.br.mode == "inactive" and "at rest" in loop.br.reason
+    rest = loop.agv.kin.position
+    for _ in range(10):
+        loop.step()
+    assert loop.agv.kin.position == rest
+    # Resumed: the next authority is a new order from where it stands, and startPause.
+    loop.br.resume()
+    a, why, out = loop.command(Motion("e1", 1.0))
+    assert why is None and [k for k, _ in out] == ["order", "instantActions"], out
+    assert out[0][1]["orderUpdateId"] == 0 and out[1][1]["actions"][0]["actionType"] == "startPause"
+    for _ in range(5):
+        loop.step()
+        loop.command(Motion("e1", 1.0))
+    assert loop.agv.kin.position > rest and loop.refusals == []
+
+
+def test_hold_of_an_agv_without_an_order_only_pauses_it_and_offline_sends_nothing():
+    loop = Loop("e1", 0.5)
+    out = loop.br.hold(loop.t)
+    assert [m["actions"][0]["actionType"] for _, m in out] == ["stopPause"] and loop.br.at_rest()
+    loop.br.broker_lost()
+    assert loop.br.hold(loop.t) == [] and loop.br.at_rest()  # nothing can be sent; resync on return
+
+
+def test_a_cancel_that_failed_for_lack_of_an_order_is_sent_again_when_the_order_arrives_after_it():
+    loop = Loop("e1", 0.2)
+    real = loop.deliver
+    late = []
+    loop.deliver = late.extend  # the first order is late on the way
+    a, why, out = loop.command(Motion("e1", 1.0))
+    assert why is None and [k for k, _ in out] == ["order"]
+    loop.deliver = real
+    loop.deliver(loop.br.hold(loop.t))  # stopPause, cancelOrder: the AGV has no order yet -> FAILED
+    loop.deliver(late)                  # ... and then the order arrives
+    assert loop.agv.has_order
+    for _ in range(10):
+        loop.step()
+    assert loop.br.counts["cancels_resent"] >= 1 and loop.br.cancel_id is None
+    assert not loop.agv.has_order and loop.agv.kin.velocity == 0.0 and loop.br.at_rest()
+
+
 def test_an_agv_at_a_dead_end_is_reported_exactly_there_and_driven_on():
     # agvPosition at the dead end of e2 projects to 0.9999999999999998: a dock not yet reached
     # to the supervisor, whose circulating field then waits, with no stop, for the AGV to cover

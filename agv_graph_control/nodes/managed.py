@@ -20,7 +20,8 @@ node of ROS 2. Its life:
   makes its usual stop before exit (a vehicle brakes to rest).
 
 With the parameter ``autostart`` (default true) the node configures and activates itself at
-start, as before it was managed (the runner and the launch files rely on it); a configure error
+start (a node whose activation waits for something, `ManagedNode.activates_at_start` false,
+activates itself once it has it), as before it was managed (the runner and the launch files rely on it); a configure error
 then refuses the start (exit 2, the reason on stderr). With ``autostart: false`` it waits
 unconfigured for ``ros2 lifecycle set`` or a manager.
 """
@@ -65,6 +66,11 @@ class ManagedNode(LifecycleNode):
     took beside ROS entities, e.g. a file lock).
     """
 
+    #: With ``autostart``: activate right after the configure at start. False: the subclass
+    #: activates itself (``trigger_activate``) once it has what activation needs (the VDA 5050
+    #: bridge: its broker, reached asynchronously), staying inactive until then.
+    activates_at_start = True
+
     def __init__(self, node_name: str, settings_class, **kwargs):
         super().__init__(node_name, **kwargs)
         self.settings_class = settings_class
@@ -78,7 +84,7 @@ class ManagedNode(LifecycleNode):
         if self._autostarting:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise self._configure_error or ValueError("configure failed")
-            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            if self.activates_at_start and self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError("activate failed: " + str(self._configure_error))
             self._autostarting = False
 

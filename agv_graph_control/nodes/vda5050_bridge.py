@@ -5,7 +5,6 @@ from __future__ import annotations
 import queue
 import sys
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -13,7 +12,8 @@ from agv_graph_control.control.kinematics import CommandError, motion_from_lists
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists, default_deceleration
 from agv_graph_control.control.settings import help_text
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, LogThrottle, declare_settings, main_for, refuse_changes, stamp_seconds
+from agv_graph_control.nodes.common import QOS, LogThrottle, main_for, stamp_seconds
+from agv_graph_control.nodes.managed import ManagedNode
 from agv_graph_control.vda5050.settings import Vda5050BridgeSettings
 
 #: Commands taken per wake-up of a command subscription (the queued ones behind the first).
@@ -31,7 +31,12 @@ of the authority the bridge holds for it. An expired authority or a commanded st
 stopPause, a shorter authority cancelOrder. A lost broker, or a connection that is not
 ONLINE, stops the states (the supervisor stops); on reconnection a left-over order is
 cancelled before the states resume. Every message is validated against the VDA 5050
-schemas; refused ones are counted in the status and never move an AGV. See docs/vda5050.md.
+schemas; refused ones are counted in the status and never move an AGV.
+
+A managed (lifecycle) node: configure connects to the broker; inactive it sends no order
+(stopPause and cancelOrder bring every AGV to rest) and still forwards the states;
+activate needs the broker and every AGV at rest; autostart (default) activates it once
+the broker is reached; its stop before exit is the same controlled stop. See docs/vda5050.md.
 
 usage: vda5050_bridge [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
@@ -39,25 +44,51 @@ usage: vda5050_bridge [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FI
 """
 
 
-class Vda5050BridgeNode(Node):
-    """Thin ROS adapter over `agv_graph_control.vda5050.bridge.VdaVehicle` (one per AGV) and MQTT."""
+class Vda5050BridgeNode(ManagedNode):
+    """Thin ROS adapter over `agv_graph_control.vda5050.bridge.VdaVehicle` (one per AGV) and MQTT.
+
+    A managed node (`agv_graph_control.nodes.managed`): configure reads the parameters, creates
+    the topics and connects to the broker; inactive, it takes no authority and sends no order
+    (every reachable AGV is brought to rest, `VdaVehicle.hold`) while its states still reach the
+    supervisor; activate needs the broker and every reachable AGV at rest; with ``autostart`` it
+    activates itself once the broker is reached. Its stop before exit (`halt`) is the same
+    controlled stop.
+    """
+
+    #: With autostart, activate once the broker is reached (`_autoactivate`), not at construction.
+    activates_at_start = False
 
     def __init__(self, **kwargs):
-        super().__init__("vda5050_bridge", **kwargs)
+        self.link = None
+        self.vehicles = {}
+        self._wake = None
+        self._autoactivate = False
+        self._halting = None
+        # Every parameter: vda5050.settings.Vda5050BridgeSettings (default, range, unit, meaning).
+        super().__init__("vda5050_bridge", Vda5050BridgeSettings, **kwargs)
+        self._autoactivate = bool(self.settings.autostart) and self.configured
+        self._guard()  # before the executor is chosen (`common.executor_for`), whatever the state
+
+    def _guard(self):
+        if self._wake is None:  # one for the node's life: the MQTT thread's wake-up of `drain`
+            self._wake = self.create_guard_condition(self.drain)
+        return self._wake
+
+    def configure(self) -> None:
+        """Read the parameters, create the topics, connect to the broker (lifecycle configure)."""
         from agv_graph_control.graph import load_graph
         from agv_graph_control.vda5050.bridge import VdaVehicle
         from agv_graph_control.vda5050.mqtt import MqttLink
         from agv_graph_control.vda5050.protocol import topic_name
 
-        # Every parameter: vda5050.settings.Vda5050BridgeSettings (default, range, unit, meaning).
-        st = self.settings = declare_settings(self, Vda5050BridgeSettings)
+        st = self.settings
         ids = [topics.check_agv_id(i) for i in st.agv_ids]
         serials = st.serial_numbers
         self.manufacturer, self.interface = st.manufacturer, st.interface_name
         host, port, spec, map_id, lead = st.broker_host, st.broker_port, st.graph, st.map_id, st.lead_time
+        self.broker = f"{host}:{port}"
         decel = st.deceleration or default_deceleration(st.max_speed)
         rate = st.rate_hz
-        refuse_changes(self)
         serials = list(serials or ids)
         if len(serials) != len(ids):
             raise ValueError(f"serial_numbers {serials}: give one per AGV id {ids}")
@@ -65,6 +96,8 @@ class Vda5050BridgeNode(Node):
         map_id = map_id or self.graph.name or "graph"
         self.vehicles = {i: VdaVehicle(i, self.graph, self.manufacturer, s, decel, lead, map_id)
                          for i, s in zip(ids, serials)}
+        for v in self.vehicles.values():
+            v.active = False  # until activated: no authority taken, no order sent
         self.by_serial = {s: i for i, s in zip(ids, serials)}
         self._topic = lambda i, kind: topic_name(self.interface, self.manufacturer,  # noqa: E731
                                                  self.vehicles[i].serial, kind)
@@ -76,30 +109,89 @@ class Vda5050BridgeNode(Node):
             self.status_pubs[i] = self.create_publisher(String, topics.status_topic(i), QOS["latched"])
             self._cmd_subs[i] = self.create_subscription(JointState, topics.command_topic(i),
                                                          lambda m, i=i: self.on_command(i, m), QOS["command_queue"])
-        self._wake = self.create_guard_condition(self.drain)
+        wake = self._guard()
         subs = [f"{self.interface}/+/{self.manufacturer}/{v.serial}/{k}" for v in self.vehicles.values()
                 for k in ("state", "connection", "factsheet", "visualization")]
+        inbox = self.inbox
+
+        def event(what):  # paho's thread: into this configuration's inbox, then wake the ROS thread
+            inbox.put((what, None, None))
+            wake.trigger()
+
+        def message(topic, payload):
+            inbox.put(("msg", topic, payload))
+            wake.trigger()
+
         self.link = MqttLink(f"agv_graph_control-bridge-{'-'.join(serials)}-{id(self) & 0xffff:x}", host, port,
-                             subs, self._from_mqtt, lambda: self._event("up"), lambda: self._event("down"))
+                             subs, message, lambda: event("up"), lambda: event("down"))
         self.create_timer(1.0 / rate, self.tick)
         self.create_timer(1.0, lambda: self.publish_status(force=True))
         self.link.start()
         for i in ids:
             self.publish_status(i, force=True)
         self.get_logger().info(f"VDA 5050 bridge for {', '.join(f'{i}={self.vehicles[i].serial}' for i in ids)} "
-                               f"on {host}:{port} ({self.interface}/v2/{self.manufacturer}/...), graph "
-                               f"{self.graph.name or spec}, lead_time {lead:g} s")
+                               f"on {self.broker} ({self.interface}/v2/{self.manufacturer}/...), graph "
+                               f"{self.graph.name or spec}, lead_time {lead:g} s"
+                               + ("; activates once the broker is reached" if self._autostarting else ""))
+
+    def activation_refusal(self) -> str | None:
+        """Why the bridge cannot be activated now, or None: it needs the broker (else it cannot
+        reach the AGVs) and every reachable AGV at rest (none still braking from a deactivation)."""
+        if self.link is None or not self.link.connected.is_set():
+            return (f"not connected to the MQTT broker at {self.broker}: the AGVs cannot be reached; "
+                    "activate once it is (the log says 'connected to the MQTT broker')")
+        moving = [i for i, v in self.vehicles.items() if not v.at_rest()]
+        if moving:
+            return (f"still bringing {', '.join(moving)} to rest (stopPause, cancelOrder); activate once "
+                    "they stand")
+        return None
+
+    def activate(self) -> str | None:
+        """Take the supervisor's authorities again (lifecycle activate)."""
+        why = self.activation_refusal()
+        if why is not None:
+            return why
+        self._autoactivate = False
+        for i, v in self.vehicles.items():
+            v.resume()
+            self.publish_status(i, force=True)
+        return None
+
+    def deactivate(self) -> None:
+        """A controlled stop (lifecycle deactivate): no authority taken, every reachable AGV brought
+        to rest (``stopPause``, ``cancelOrder``) and then holding no order."""
+        self.hold_all()
+
+    def hold_all(self) -> None:
+        now = self.clock()
+        for i, v in self.vehicles.items():
+            self._send(i, v.hold(now))
+            self.publish_status(i, force=True)
+
+    def release(self) -> None:
+        """Disconnect from the broker (lifecycle cleanup); the AGVs stay as they are (at rest after a
+        deactivation, holding no order)."""
+        self._autoactivate = False
+        if self.link is not None:
+            self.link.stop()
+            self.link = None
+        self.vehicles = {}
+
+    def halt(self, reason: str) -> None:
+        """Stop before exit (`common.main_for`): the controlled stop of every reachable AGV."""
+        self._halting = reason
+        if self.link is not None and self.vehicles:
+            self.get_logger().info(f"bringing {', '.join(self.vehicles)} to rest before exit ({reason})")
+            self.hold_all()
+
+    def halted(self) -> bool:
+        """True once every reachable AGV reports itself at rest after `halt` (or none can be reached)."""
+        return self.link is None or all(v.at_rest() for v in self.vehicles.values())
 
     # ------------------------------------------------------------------ MQTT (paho's thread)
-    def _from_mqtt(self, topic: str, payload: bytes) -> None:
-        self.inbox.put(("msg", topic, payload))
-        self._wake.trigger()
-
-    def _event(self, what: str) -> None:
-        self.inbox.put((what, None, None))
-        self._wake.trigger()
-
     def _send(self, agv_id: str, out) -> None:
+        if self.link is None:
+            return
         for kind, msg in out:
             self.link.publish(self._topic(agv_id, kind), msg, kind)
 
@@ -110,7 +202,7 @@ class Vda5050BridgeNode(Node):
     def drain(self) -> None:
         from agv_graph_control.vda5050.protocol import MessageError, parse_topic
 
-        while True:
+        while self.link is not None:
             try:
                 what, topic, payload = self.inbox.get_nowait()
             except queue.Empty:
@@ -120,6 +212,7 @@ class Vda5050BridgeNode(Node):
                 self.get_logger().info("connected to the MQTT broker")
                 for v in self.vehicles.values():
                     v.broker_back()
+                self._try_autoactivate()
                 continue
             if what == "down":
                 self.get_logger().warning("lost the MQTT broker: every VDA 5050 AGV's state goes stale "
@@ -196,7 +289,7 @@ class Vda5050BridgeNode(Node):
             return
         out, why = v.offer(a, list(msg.velocity), self.clock())
         self._send(agv_id, out)
-        if why not in (None, "outdated") and self._due(f"not taken {agv_id}", 1.0):
+        if why not in (None, "outdated") and v.active and self._due(f"not taken {agv_id}", 1.0):
             self.get_logger().info(f"{agv_id}: authority not taken: {why}")
 
     def tick(self) -> None:
@@ -205,6 +298,13 @@ class Vda5050BridgeNode(Node):
             out = v.tick(now)
             if out:
                 self._send(i, out)
+        self._try_autoactivate()
+
+    def _try_autoactivate(self) -> None:
+        """With ``autostart``: activate once activation has what it needs (the broker)."""
+        if self._autoactivate and self.lifecycle_state == "inactive" and self.activation_refusal() is None:
+            self._autoactivate = False
+            self.trigger_activate()
 
     def publish_status(self, agv_id: str | None = None, force: bool = False) -> None:
         import json
@@ -214,10 +314,14 @@ class Vda5050BridgeNode(Node):
             key = (v.mode, v.reason, v.counts["refused_messages"], v.connection)
             if force or key != self._status_key.get(i):
                 self._status_key[i] = key
-                self.status_pubs[i].publish(String(data=json.dumps(v.status())))
+                self.status_pubs[i].publish(String(data=json.dumps({**v.status(),
+                                                                    "lifecycle": self.lifecycle_state})))
 
     def close(self) -> None:
-        self.link.stop()
+        """Disconnect at exit (after `halt`)."""
+        if self.link is not None:
+            self.link.stop()
+            self.link = None
 
 
 def main(args=None) -> int:

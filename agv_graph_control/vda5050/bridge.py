@@ -19,7 +19,12 @@ supervisor's ledger expects. Therefore
   that commands a speed;
 * a ``connection`` that is not ``ONLINE``, or a lost broker, stops the forwarding of states (the
   supervisor sees the state go stale and stops); on reconnection a clean resume: a left-over
-  order is cancelled, and states are forwarded again once the AGV holds no order.
+  order is cancelled, and states are forwarded again once the AGV holds no order;
+* inactive (`hold`: the bridge node's lifecycle deactivation, and its state until the first
+  activation) it takes no authority and sends no order: ``stopPause`` and ``cancelOrder`` bring the
+  AGV to rest inside its released base, after which it holds no order (and nothing: stamp 0); its
+  states still go to the supervisor, as a vehicle node's do while inactive. `resume` (activation)
+  takes authorities again: the next one starts a new order where the AGV stands.
 """
 
 from __future__ import annotations
@@ -81,6 +86,7 @@ class VdaVehicle:
         self.last_refusal: str | None = None
         self.agv_errors: list = []
         self.mode, self.reason = "waiting", "no state from the AGV yet"
+        self.active = True             # takes authorities (False: `hold`, the node inactive)
         self.protective_stops = 0
         self.pending: collections.deque = collections.deque()   # (orderId, orderUpdateId, time sent)
         # Ages (s) at receipt: of the AGV's states (its timestamp to now) and of the authorities
@@ -112,6 +118,55 @@ class VdaVehicle:
 
     def held_stamp(self) -> float:
         return 0.0 if self.held is None else self.held.stamp
+
+    def has_order(self) -> bool:
+        """Whether the AGV (its last state) or this bridge (the order it released) has an order."""
+        m = self.last_msg or {}
+        return self.planner.active or bool(m.get("nodeStates") or m.get("edgeStates"))
+
+    def at_rest(self) -> bool:
+        """Nothing to wait for: the AGV stands with no cancel under way, or it cannot be reached
+        (offline: on reconnection its left-over order is cancelled before anything else)."""
+        if not self.online:
+            return True
+        return self.cancel_id is None and not (self.last_msg or {}).get("driving", False)
+
+    # ------------------------------------------------------------------ lifecycle
+    def hold(self, now: float) -> list:
+        """Stop taking authorities and bring the AGV to rest (a controlled stop): the messages to send.
+
+        ``stopPause`` (brake now, as a vehicle node brakes when deactivated) and, if it has an
+        order, ``cancelOrder`` (once the AGV reports it done and stands, this bridge holds
+        nothing, so that only a new order started after `resume` moves it). Offline, nothing
+        can be sent: the reconnection cancels a left-over order anyway (`resync`).
+        """
+        self.active = False
+        out = []
+        if self.online:
+            if not self.paused:
+                self.paused = True
+                out.append(self._action("stopPause", now))
+            if self.has_order() and self.cancel_id is None:
+                out.append(self._action("cancelOrder", now))
+            elif not self.has_order():
+                self.held = None  # no order: it cannot move, and holds nothing
+        self.pending.clear()
+        self._inactive_mode()
+        return out
+
+    def resume(self) -> None:
+        """Take authorities again (the node activated); the next one that moves the AGV sends
+        ``startPause`` with its new order."""
+        self.active = True
+        if self.mode == "inactive":
+            self._set_mode("waiting", "no command received yet")
+
+    def _inactive_mode(self) -> None:
+        if not self.online:
+            return  # the protective stop says more
+        moving = not self.at_rest()
+        self._set_mode("inactive", "inactive (lifecycle): braking to rest, commands ignored" if moving else
+                       "inactive (lifecycle): at rest, commands ignored until activated")
 
     # ------------------------------------------------------------------ from the AGV
     def on_message(self, topic: str, payload, now: float) -> tuple[list, str | None]:
@@ -178,6 +233,11 @@ class VdaVehicle:
                 self.planner.clear()
                 self.held = None
                 self.resync = False
+            elif done and has_order:
+                # FAILED ("no order to cancel") and yet an order: one sent just before the cancel
+                # reached the AGV after it. Cancel that one.
+                self.counts["cancels_resent"] += 1
+                out.append(self._action("cancelOrder", now))
             elif now - self.cancel_sent > ACK_TIMEOUT and not any(a["actionId"] == self.cancel_id
                                                                    for a in msg["actionStates"]):
                 # Lost (QoS 0, or sent as the broker went away): the AGV would keep its order
@@ -211,6 +271,8 @@ class VdaVehicle:
         if not self.online:
             self._set_mode("protective_stop", f"AGV connection {self.connection}" if self.broker_up
                            else "MQTT broker unreachable")
+        elif not self.active:
+            self._inactive_mode()
         elif self.resync:
             self._set_mode("protective_stop", "resuming: cancelling the order left from before")
         elif self.cancel_id is not None:
@@ -230,6 +292,9 @@ class VdaVehicle:
     def offer(self, authority, speeds, now: float) -> tuple[list, str | None]:
         """Consider a movement authority: (messages to send, None if held or why not)."""
         self.command_ages.append(now - authority.stamp)
+        if not self.active:
+            self.counts["commands_ignored"] += 1
+            return [], "inactive (lifecycle): commands ignored until activated"
         if self.held is not None and authority.stamp <= self.held.stamp:
             self.counts["outdated"] += 1
             return [], "outdated"
@@ -301,6 +366,7 @@ class VdaVehicle:
                 "outdated": self.counts["outdated"], "expired": self.counts["expired"],
                 "not_covering": self.counts["not_covering"], "orders": self.counts["orders"],
                 "order": self.planner.order_id, "order_update": self.planner.update_id,
+                "commands_ignored": self.counts["commands_ignored"],
                 "expiry_pauses": self.counts["expiry_pauses"], "cancels_resent": self.counts["cancels_resent"],
                 "last_refusal": self.last_refusal,
                 "agv_errors": self.agv_errors[-3:], "protective_stops": self.protective_stops,

@@ -44,6 +44,9 @@ class Vda5050BridgeSettings(NodeSettings):
     lead_time: float = parameter(DEFAULT_LEAD_TIME, "seconds of travel at the commanded speed released "
                                  "ahead of the AGV (plus the stopping distance)", "s", 0.0, 60.0)
     rate_hz: float = parameter(100.0, "authority-expiry watchdog rate", "Hz", 1.0, 1000.0)
+    autostart: bool = parameter(True, "managed (lifecycle) node: configure at start and activate once the "
+                                "broker is reached; false: start unconfigured and wait for `ros2 lifecycle "
+                                "set` (docs/vda5050.md, \"Lifecycle\")")
 
 
 @dataclass(frozen=True)
