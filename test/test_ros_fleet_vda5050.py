@@ -5,24 +5,53 @@ What ``agv run FLEET_CONFIG`` starts for such a config (`fleet_runner.plan` and
 5050 AGV per AGV docked at its start station, one bridge, the traffic supervisor and the
 dispatcher. Three AGVs on loop_spurs, one short order each. Asserted, each after a bounded wait
 for the very data: no two AGVs closer than the authorities' floor (judged from the stamped
-states the bridge publishes), at least one order done with its whole history and its AGV seen at
-its pick and then its drop, every AGV's commands from the traffic node alone and its states from
+states the bridge publishes), every order done with its whole history and an AGV seen at its
+pick and then its drop, every AGV's commands from the traffic node alone and its states from
 the bridge alone, the dispatcher's assignments and the traffic node's orders in agreement (no
 AGV with two orders, no order on two AGVs), nothing refused by the bridge.
+
+Mid-run, the orders under way and an AGV moving, the broker is killed (SIGKILL: no clean
+shutdown, no will published by it) and restarted on its port (`test_ros_vda5050.broker_outage`):
+every AGV's bridge status makes its protective stop for the lost broker; no AGV moves beyond the
+authority it held when the broker went (the broker stays down until the traffic node sees every
+AGV's state older than the authorities' validity; the first state after the restart lies on that
+route, between where it was and the limit, and shows it standing); after the restart every AGV is
+ONLINE again with new orders and every order completes, with the separations above.
 """
 
 from __future__ import annotations
 
 import pytest
 
+import signal
+import time
+
 from agv_graph_control.process_client import wait_until
 from agv_graph_control.vda5050.broker import INSTALL_HINT, find_mosquitto
+from test_ros_vda5050 import _alive, broker_outage
 
 pytestmark = [pytest.mark.ros,
               pytest.mark.skipif(find_mosquitto() is None, reason=f"needs the MQTT broker mosquitto: {INSTALL_HINT}")]
 
 WAIT = 30.0   # generous: a busy machine
 DONE_WAIT = 90.0  # one short order takes about 15 s on a quiet machine
+
+
+class _StateLog:
+    """Every stamped state the monitor receives, in order (its ``recorder`` hook, from its spin thread)."""
+
+    def __init__(self):
+        self.rows = []
+
+    def write(self, kind, _t, data) -> None:
+        if kind == "vehicle_state":
+            self.rows.append(data)
+
+    def close(self) -> None:
+        pass
+
+    def first_after(self, agv: str, stamp: float):
+        return next((r for r in list(self.rows) if r["agv_id"] == agv and r["stamp"] > stamp), None)
 
 
 def _short_orders(layout, starts):
@@ -60,18 +89,18 @@ def test_a_fleet_through_the_vda5050_bridge_does_orders_safely(processes, tmp_pa
     params, procs = plan(spec, tmp_path / "run")
     assert [n for n, _ in procs] == ["traffic", "dispatcher"]  # no vehicle nodes: the bridge stands in
     graph = load_graph("loop_spurs")
-    monitor = FleetMonitor(ids, graph, node_name="test_vda_fleet_monitor")
+    log = _StateLog()
+    monitor = FleetMonitor(ids, graph, node_name="test_vda_fleet_monitor", recorder=log)
     broker = None
     try:
         for name, args in procs:
             processes.start(args, name)
         broker, vda = start_vda_fleet(spec, tmp_path / "run", None)
         processes.processes.extend(vda)  # ended by PID with the others
+        agvs = [p for p in vda if p.kind == "vda5050agv"]
 
         def check():
-            dead = processes.dead()
-            if dead:
-                raise AssertionError(f"{dead[0].name} ended:\n{dead[0].log_tail(20)}")
+            _alive(processes)
 
         wait_until(lambda: (monitor.snapshot()["traffic"] or {}).get("started"), 60.0,
                    "the traffic supervisor to start (every VDA 5050 AGV docked)",
@@ -96,10 +125,52 @@ def test_a_fleet_through_the_vda5050_bridge_does_orders_safely(processes, tmp_pa
                                 check=check)
         assert len(set(orders.values())) == len(orders) and len(set(on.values())) == len(on)
 
+        # The broker killed mid-run (an AGV moving) and restarted.
+        wait_until(lambda: any(abs(st.velocity) > 0.05 for st in list(monitor.states.values())), WAIT,
+                   "an AGV moving", check=check)
+        counts = {a: (monitor.vehicle_status.get(a) or {}).get("orders", 0) for a in ids}
+        stops = monitor.snapshot()["protective_stops_per_agv"]
+        killed = time.monotonic()
+        gone = max(spec["fleet"]["validity"], spec["fleet"]["state_timeout"])
+
+        def stale():  # the traffic node's view, while the broker is gone: every authority expired
+            tr = ((monitor.snapshot()["traffic"] or {}).get("agvs") or {})
+            return all((tr.get(a) or {}).get("state_age", 0.0) > gone for a in ids)
+
+        held = broker_outage(broker, agvs, lambda: {a: monitor.vehicle_status.get(a) or {} for a in ids}, check,
+                             sig=signal.SIGKILL, during=lambda: wait_until(
+                                 stale, WAIT, f"the traffic status: every AGV's state older than {gone:g} s",
+                                 lambda: str((monitor.snapshot()["traffic"] or {}).get("agvs")), check=check))
+        restarted = time.time()  # states stamped after this went through the new broker
+        outage = time.monotonic() - killed
+        back = wait_until(lambda: (st := {a: monitor.vehicle_status.get(a) or {} for a in ids}) and all(
+            d.get("connection") == "ONLINE" and d.get("broker") and d.get("orders", 0) > counts[a]
+            for a, d in st.items()) and st, WAIT, "every AGV online with the broker again, with new orders",
+            lambda: str({a: monitor.vehicle_status.get(a) for a in ids}), check=check)
+        t_back = time.monotonic() - killed
+        assert all(monitor.snapshot()["protective_stops_per_agv"][a] > stops[a] for a in ids), monitor.snapshot()
+        resumed = []
+        for a in ids:
+            # Nothing moved it beyond the authority it held when the broker went: its first state
+            # through the new broker is on that route, between where it was and the limit, standing.
+            first_back = wait_until(lambda: log.first_after(a, restarted), WAIT, f"a state of {a} after the restart")
+            p0, p1 = (held[a]["edge"], held[a]["position"]), (first_back["edge"], first_back["position"])
+            auth = held[a]["authority"]
+            if auth is None:
+                assert graph.distance(p0, p1) <= 1e-9, (a, held[a], first_back)
+            else:
+                lim = tuple(auth["limit"])
+                assert p1[0] in auth["edges"], (a, auth, first_back)
+                assert graph.distance(p0, p1) <= graph.distance(p0, lim) + 1e-6, (a, auth, held[a], first_back)
+                assert graph.distance(p1, lim) <= graph.distance(p0, lim) + 1e-6, (a, auth, held[a], first_back)
+            assert first_back["velocity"] == 0.0, (a, first_back)
+            resumed.append(f"{a} {p0[0]}:{p0[1]:.3f} -> {p1[0]}:{p1[1]:.3f} (limit "
+                           f"{'-' if auth is None else '%s:%.3f' % tuple(auth['limit'])})")
+
         def done():
             return [o for o in monitor.order_list() if o["state"] == "done"]
 
-        wait_until(done, DONE_WAIT, "an order done",
+        wait_until(lambda: len(done()) == len(ids), DONE_WAIT, "every order done after the restart",
                    lambda: str([(o["id"], o["agv"], o["state"]) for o in monitor.order_list()]), check=check)
         for o in done():
             assert [s for s, _ in o["history"]] == ["queued", "assigned", "picking", "carrying", "done"], o
@@ -137,7 +208,9 @@ def test_a_fleet_through_the_vda5050_bridge_does_orders_safely(processes, tmp_pa
                         lambda: str({a: monitor.vehicle_status.get(a) for a in ids}), check=check)
         for a in ids:
             assert st[a]["refused"] == 0, st[a]
-        print(f"\n{len(done())} order(s) done, least separation {snap['min_separation']:.3f} m (floor {floor:g}), "
+        print(f"\nbroker down {outage:.2f} s (SIGKILL to restarted), resumed " + ", ".join(resumed) + "; back "
+              f"online with new orders {t_back:.2f} s after the kill")
+        print(f"{len(done())} order(s) done, least separation {snap['min_separation']:.3f} m (floor {floor:g}), "
               + "; ".join(f"{a}: {d['orders']} VDA orders, {d['commands']} commands" for a, d in st.items()))
     finally:
         monitor.close()

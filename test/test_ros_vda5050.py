@@ -11,10 +11,12 @@ dead end, docs/vda5050.md "Connection"); the bridge's status ``age_ms`` is print
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import pytest
 
+from agv_graph_control.process_client import wait_until
 from agv_graph_control.vda5050.broker import INSTALL_HINT, Broker, find_mosquitto
 
 pytestmark = pytest.mark.skipif(find_mosquitto() is None,
@@ -49,6 +51,28 @@ def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
     return agvs, bridge
 
 
+def broker_outage(broker, agvs, statuses, check=None, sig=signal.SIGTERM, during=None,
+                  timeout: float = 30.0) -> dict:
+    """Stop ``broker`` (``sig``), wait for the protective stop, call ``during()``, start the broker
+    again on its port.
+
+    The protective stop: every AGV's bridge status (``statuses()``: AGV id -> status) in
+    ``protective_stop`` for the lost broker, and every AGV process (``agvs``) logging the loss.
+    Returns those statuses (what the bridge held when the broker went: position, authority).
+    """
+    broker.stop(sig=sig)
+    stopped = wait_until(lambda: (st := statuses()) and all(
+        d.get("state") == "protective_stop" and "broker" in (d.get("reason") or "") for d in st.values()) and st,
+        timeout, "every AGV's bridge status in a protective stop for the lost broker", lambda: str(statuses()),
+        check=check)
+    for p in agvs:
+        p.wait_for_log("lost the broker", timeout)
+    if during is not None:
+        during()
+    broker.start()
+    return stopped
+
+
 def _judged_separation(ros_probe) -> float:
     """The least separation seen, once the probe has judged one (it needs both AGVs' states)."""
     ros_probe.wait_for(lambda: ros_probe.min_separation() is not None, 30.0, "a judged separation")
@@ -69,17 +93,9 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         assert status["x"]["vda5050"], status
         orders = {i: status[i]["orders"] for i in ("x", "y")}
 
-        broker.stop()
-        ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
-                                       for s in ros_probe.stops()[before:]), 30.0,
-                           "the supervisor's protective stop for stale states")
-        ros_probe.wait_for(lambda: all(d.get("state") == "protective_stop" and "broker" in (d.get("reason") or "")
-                                       for d in ros_probe.statuses().values()), 30.0,
-                           "both AGVs reported stopped for the lost broker")
-        for p in agvs:
-            p.wait_for_log("lost the broker", 30.0)
-
-        broker.start()
+        broker_outage(broker, agvs, ros_probe.statuses, ros_probe.check, during=lambda: ros_probe.wait_for(
+            lambda: any(s.source == "supervisor" and "stale" in s.reason for s in ros_probe.stops()[before:]),
+            30.0, "the supervisor's protective stop for stale states"))
         n = len(ros_probe.symbols())
         ros_probe.wait_for_events(n + 3, timeout=60.0)
         sep = _judged_separation(ros_probe)

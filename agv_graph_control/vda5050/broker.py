@@ -77,9 +77,11 @@ class Broker:
                    check=check)
         return self
 
-    def stop(self, timeout: float = 10.0) -> None:
+    def stop(self, timeout: float = 10.0, sig: int = signal.SIGTERM) -> None:
+        """End the broker (``sig``: SIGTERM, a clean shutdown; SIGKILL, a crash: no will is published,
+        every client sees its connection drop) and wait until its port is closed."""
         if self.proc is not None:
-            self.proc.stop(signal.SIGTERM, timeout)
+            self.proc.stop(sig, timeout)
             self.proc = None
         deadline = time.monotonic() + timeout
         while port_open("127.0.0.1", self.port) and time.monotonic() < deadline:
