@@ -37,14 +37,17 @@ def _alive(processes) -> None:
         raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
 
 
-def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
-    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge)."""
+def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6), then=None):
+    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge).
+    ``then(bridge)``, optional, is called once they are started (before their states are awaited)."""
     agvs = [_agv(processes, "x", *x, port), _agv(processes, "y", *y, port)]
     bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
     processes.node("supervisor", "supervisor",
                    {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
                     "min_separation": MIN_SEP, "dock_tol": 0.001})
     ros_probe.check = lambda: _alive(processes)
+    if then is not None:
+        then(bridge)
     # Events may come before the probe's state subscription has matched the bridge (the AGVs may
     # start docked): wait for the states, so that the separations judged later are there.
     ros_probe.wait_ready(60.0)
@@ -117,10 +120,21 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
 
 def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_path):
     # Where the AGVs stood for good after a broker restart on a busy machine: the dead ends of
-    # e1 and e2, with no order (the bridge places them by their agvPosition).
-    broker = Broker(tmp_path / "broker").start()
+    # e1 and e2, with no order (the bridge places them by their agvPosition). The broker starts
+    # after the bridge: with autostart it waits inactive, and activates itself once it is reached.
+    from test_ros_lifecycle import get_state
+
+    broker = Broker(tmp_path / "broker")
+
+    def start_broker(bridge):
+        bridge.wait_for_log("activates once the broker is reached", 30.0)
+        assert get_state(ros_probe, "vda5050_bridge") == "inactive"
+        broker.start()
+
     try:
-        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0))
+        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0), then=start_broker)
+        ros_probe.wait_for(lambda: get_state(ros_probe, "vda5050_bridge") == "active", 30.0,
+                           "the bridge active (it activated itself once the broker was reached)")
         syms = ros_probe.wait_for_events(3, timeout=60.0)
         sep = _judged_separation(ros_probe)
         assert sep >= MIN_SEP, ros_probe.describe()
