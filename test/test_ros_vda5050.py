@@ -11,10 +11,12 @@ dead end, docs/vda5050.md "Connection"); the bridge's status ``age_ms`` is print
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import pytest
 
+from agv_graph_control.process_client import wait_until
 from agv_graph_control.vda5050.broker import INSTALL_HINT, Broker, find_mosquitto
 
 pytestmark = pytest.mark.skipif(find_mosquitto() is None,
@@ -35,18 +37,43 @@ def _alive(processes) -> None:
         raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
 
 
-def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6)):
-    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge)."""
+def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6), then=None):
+    """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge).
+    ``then(bridge)``, optional, is called once they are started (before their states are awaited)."""
     agvs = [_agv(processes, "x", *x, port), _agv(processes, "y", *y, port)]
     bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
     processes.node("supervisor", "supervisor",
                    {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
                     "min_separation": MIN_SEP, "dock_tol": 0.001})
     ros_probe.check = lambda: _alive(processes)
+    if then is not None:
+        then(bridge)
     # Events may come before the probe's state subscription has matched the bridge (the AGVs may
     # start docked): wait for the states, so that the separations judged later are there.
     ros_probe.wait_ready(60.0)
     return agvs, bridge
+
+
+def broker_outage(broker, agvs, statuses, check=None, sig=signal.SIGTERM, during=None,
+                  timeout: float = 30.0) -> dict:
+    """Stop ``broker`` (``sig``), wait for the protective stop, call ``during()``, start the broker
+    again on its port.
+
+    The protective stop: every AGV's bridge status (``statuses()``: AGV id -> status) in
+    ``protective_stop`` for the lost broker, and every AGV process (``agvs``) logging the loss.
+    Returns those statuses (what the bridge held when the broker went: position, authority).
+    """
+    broker.stop(sig=sig)
+    stopped = wait_until(lambda: (st := statuses()) and all(
+        d.get("state") == "protective_stop" and "broker" in (d.get("reason") or "") for d in st.values()) and st,
+        timeout, "every AGV's bridge status in a protective stop for the lost broker", lambda: str(statuses()),
+        check=check)
+    for p in agvs:
+        p.wait_for_log("lost the broker", timeout)
+    if during is not None:
+        during()
+    broker.start()
+    return stopped
 
 
 def _judged_separation(ros_probe) -> float:
@@ -69,17 +96,9 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
         assert status["x"]["vda5050"], status
         orders = {i: status[i]["orders"] for i in ("x", "y")}
 
-        broker.stop()
-        ros_probe.wait_for(lambda: any(s.source == "supervisor" and "stale" in s.reason
-                                       for s in ros_probe.stops()[before:]), 30.0,
-                           "the supervisor's protective stop for stale states")
-        ros_probe.wait_for(lambda: all(d.get("state") == "protective_stop" and "broker" in (d.get("reason") or "")
-                                       for d in ros_probe.statuses().values()), 30.0,
-                           "both AGVs reported stopped for the lost broker")
-        for p in agvs:
-            p.wait_for_log("lost the broker", 30.0)
-
-        broker.start()
+        broker_outage(broker, agvs, ros_probe.statuses, ros_probe.check, during=lambda: ros_probe.wait_for(
+            lambda: any(s.source == "supervisor" and "stale" in s.reason for s in ros_probe.stops()[before:]),
+            30.0, "the supervisor's protective stop for stale states"))
         n = len(ros_probe.symbols())
         ros_probe.wait_for_events(n + 3, timeout=60.0)
         sep = _judged_separation(ros_probe)
@@ -101,10 +120,21 @@ def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_prob
 
 def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_path):
     # Where the AGVs stood for good after a broker restart on a busy machine: the dead ends of
-    # e1 and e2, with no order (the bridge places them by their agvPosition).
-    broker = Broker(tmp_path / "broker").start()
+    # e1 and e2, with no order (the bridge places them by their agvPosition). The broker starts
+    # after the bridge: with autostart it waits inactive, and activates itself once it is reached.
+    from test_ros_lifecycle import get_state
+
+    broker = Broker(tmp_path / "broker")
+
+    def start_broker(bridge):
+        bridge.wait_for_log("activates once the broker is reached", 30.0)
+        assert get_state(ros_probe, "vda5050_bridge") == "inactive"
+        broker.start()
+
     try:
-        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0))
+        _system(processes, ros_probe, broker.port, x=("e1", 1.0), y=("e2", 1.0), then=start_broker)
+        ros_probe.wait_for(lambda: get_state(ros_probe, "vda5050_bridge") == "active", 30.0,
+                           "the bridge active (it activated itself once the broker was reached)")
         syms = ros_probe.wait_for_events(3, timeout=60.0)
         sep = _judged_separation(ros_probe)
         assert sep >= MIN_SEP, ros_probe.describe()
