@@ -162,7 +162,7 @@ def test_the_scheduler_status_matches_the_schema():
 
     queue = JobQueue()
     node = types.SimpleNamespace(queue=queue, published_goal=None, last_refusal=None, last_event=None,
-                                 started=time.monotonic(), supervisor_goal=None, goal_resends=0,
+                                 started=time.monotonic(), seconds=time.monotonic, supervisor_goal=None, goal_resends=0,
                                  status_pub=_Pub(), get_logger=lambda: _LOG, lifecycle_state="active")
     sched.publish_status(node)
     queue.submit("(x1)(y2)*2")
@@ -258,7 +258,7 @@ def test_the_replica_exchange_matches_the_schema():
     region = types.SimpleNamespace(name="r1")
     # A restarted region asks for a replica (its states are in, no replica yet)...
     asking = types.SimpleNamespace(agv_ids=["a0"], region=region, resume_wait=30.0, replica_request_pub=_Pub(),
-                                   resume={"replica": None, "since": time.monotonic(), "asked": None})
+                                   resume={"replica": None, "since": None, "asked": None}, seconds=time.monotonic)
     assert "waiting for another region's replica" in traffic._try_resume(asking, 0.0, {"a0": object()})
     [request] = asking.replica_request_pub.sent
     assert REPLICA_REQUEST.problems(request) == [] and set(request) == {"from"}
@@ -289,7 +289,7 @@ def test_the_scheduler_resends_a_lost_goal_but_respects_a_later_override():
     sched = _nodes("scheduler").SchedulerNode
     sent = []
     node = types.SimpleNamespace(active=True, published_goal="(x1)(y2)", supervisor_goal=None, _sent_at=-1e9,
-                                 _taken_as=None, goal_resends=0, get_logger=lambda: _LOG,
+                                 _taken_as=None, goal_resends=0, get_logger=lambda: _LOG, seconds=time.monotonic,
                                  goal_pub=types.SimpleNamespace(publish=lambda m: sent.append(m.data)))
     node.resend_goal = lambda: sched.resend_goal(node)
 

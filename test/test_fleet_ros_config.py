@@ -45,6 +45,9 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "regions": [["dock0"], ["nowhere"]]}, {}, "'nowhere' is not a vertex"),
     ({"agvs": 8, "regions": 2, "method": "zones"}, {}, "method 'zones' cannot run in regions"),
     ({"agvs": 8, "vehicle_kind": "mqtt"}, {}, "fleet.vehicle_kind 'mqtt': give one of node, vda5050"),
+    ({"agvs": 8, "real_time_factor": 0}, {}, r"fleet.real_time_factor = 0: give a number in \[0.01, 100\]"),
+    ({"agvs": 8, "real_time_factor": "fast"}, {}, "real_time_factor = 'fast'"),
+    ({"agvs": 8, "real_time_factor": 2, "vehicle_kind": "vda5050"}, {}, "real_time_factor needs vehicle_kind node"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):
@@ -163,3 +166,16 @@ def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp
     assert r0["state_file"] != r1["state_file"]
     one = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 4}}))
     assert [n for n, _ in plan(one, tmp_path / "one")[1]][:1] == ["traffic"]
+
+
+def test_a_fleet_on_simulated_time_plans_a_clock_first_and_every_node_on_use_sim_time(tmp_path):
+    spec = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 8, "real_time_factor": 4}}))
+    params, procs = plan(spec, tmp_path / "run", autostart=False)
+    assert [n for n, _ in procs][:3] == ["clock", "traffic", "dispatcher"]
+    data = yaml.safe_load(params.read_text())
+    assert data["/**"]["ros__parameters"]["use_sim_time"] is True
+    assert data["clock"]["ros__parameters"] == {"real_time_factor": 4.0}  # the clock is not managed
+    assert all(d["ros__parameters"]["autostart"] is False for n, d in data.items() if n not in ("/**", "clock"))
+    # Wall time (the default): no clock, no use_sim_time.
+    params, procs = plan(read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 8}})), tmp_path / "wall")
+    assert "clock" not in [n for n, _ in procs] and "use_sim_time" not in params.read_text()

@@ -50,7 +50,8 @@ def _print_summary(s: dict, out) -> None:
     if s.get("namespace"):
         out.write(f"  namespace         {s['namespace']}\n")
     up = "" if s.get("startup") is None else f"; counted from the system up, {s['startup']:.1f} s after the start"
-    out.write(f"  duration          {s['duration']:.1f} s (ended by {s['ended_by']}{up})\n")
+    sim = (f" simulated ({s['wall_duration']:.1f} s of wall time)" if s.get("clock") == "simulated" else "")
+    out.write(f"  duration          {s['duration']:.1f} s{sim} (ended by {s['ended_by']}{up})\n")
     out.write(f"  docking events    {s['docking_events']}  {tail_of_word(s['word'])}\n")
     ms = s["min_separation"]
     out.write(f"  min separation    {'-' if ms is None else f'{ms:.4f}'} "
@@ -120,7 +121,8 @@ def register(subparsers) -> None:
                         help=f"ROS params file, or a bundled config name (default {DEFAULT_CONFIG})")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds to run, counted from the system up (every vehicle's state and "
-                        "/agv/cspace seen; a system not up within 60 s is a failure) (default: until Ctrl-C)")
+                        "/agv/cspace seen; a system not up within 60 s is a failure); simulated seconds when "
+                        "the system runs on use_sim_time (default: until Ctrl-C)")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="write states, cspace, events and stops to FILE (JSON lines)")
     parser.add_argument("--no-monitor", action="store_true", help="do not show the live view")

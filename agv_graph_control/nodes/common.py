@@ -326,6 +326,22 @@ def spin_nodes(executor, nodes) -> None:
         pass
 
 
+def node_seconds(node) -> float:
+    """Now for a node's logic (durations, watchdogs, timeouts, the runner's ``--duration``), in
+    seconds: the node's ROS clock while it runs on simulated time (``use_sim_time`` true; 0.0
+    until the first ``/clock`` arrives), else the monotonic clock (the system clock, which stamps
+    the messages, may jump). Use `node_simulated` to tell which."""
+    clock = node.get_clock()
+    if clock.ros_time_is_active:
+        return clock.now().nanoseconds * 1e-9
+    return time.monotonic()
+
+
+def node_simulated(node) -> bool:
+    """True while ``node`` runs on simulated time (its ``use_sim_time`` parameter true)."""
+    return bool(node.get_clock().ros_time_is_active)
+
+
 def stamp_seconds(stamp) -> float:
     """A builtin_interfaces/Time as float seconds."""
     return stamp.sec + stamp.nanosec * 1e-9

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String
@@ -94,9 +93,14 @@ class DispatcherNode(ManagedNode):
                                f"{len(self.layout.stations)} stations, queue file {path or '(none)'}, "
                                f"stream {stream or '(none)'}")
 
+    def clock(self) -> float:
+        """The ROS clock (s): simulated time with ``use_sim_time``, else the system clock. Order
+        times and the traffic node's ``last_seen`` (its clock too) are compared on it."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
     # ------------------------------------------------------------------ inputs
     def on_orders(self, msg: String) -> None:
-        t = time.time()
+        t = self.clock()
         try:
             data = json.loads(msg.data)
         except ValueError as exc:
@@ -128,7 +132,7 @@ class DispatcherNode(ManagedNode):
             ev = json.loads(msg.data)
         except ValueError:
             return
-        if isinstance(ev, dict) and self.queue.on_progress(ev, time.time()):
+        if isinstance(ev, dict) and self.queue.on_progress(ev, self.clock()):
             o = self.queue.orders[str(ev["order"])]
             self.get_logger().info(f"order {o.order_id} ({o.agv}): {o.state}")
             self.changed()
@@ -150,7 +154,7 @@ class DispatcherNode(ManagedNode):
 
     # ------------------------------------------------------------------ assignment
     def tick(self) -> None:
-        t = time.time()
+        t = self.clock()
         changed = self.queue.check_agvs(self.last_seen, t)
         if self.active:  # inactive (lifecycle): queued orders wait
             changed |= self.queue.assign(self.stations, t)

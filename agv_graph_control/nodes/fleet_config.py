@@ -26,6 +26,8 @@ writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.pla
       vehicles_per_process: 4
       regions: 1              # traffic supervisors, one per region (or a list of vertex-name lists)
       vehicle_kind: node      # vda5050: simulated VDA 5050 AGVs behind one bridge (docs/vda5050.md)
+      real_time_factor: null  # a number: every node on simulated time (use_sim_time), a clock node
+                              # publishing /clock that many times as fast as real time
     orders:
       stream: random:1        # generated orders ('' for none)
       in_flight: 8            # generated orders kept queued or active
@@ -53,7 +55,8 @@ FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettin
                       "deceleration", "dwell", "control_rate", "validity")},
                   "vehicle_rate": 20.0, "vehicles_per_process": 1,
                   "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
-                  "state_timeout": TrafficSettings.state_timeout, "regions": 1, "vehicle_kind": "node"}
+                  "state_timeout": TrafficSettings.state_timeout, "regions": 1, "vehicle_kind": "node",
+                  "real_time_factor": None}
 #: ``fleet.vehicle_kind``: vehicle nodes, or simulated VDA 5050 AGVs behind one bridge (docs/vda5050.md).
 VEHICLE_KINDS = ("node", "vda5050")
 ORDER_DEFAULTS = {"stream": DispatcherSettings.stream, "in_flight": DispatcherSettings.in_flight, "list": [],
@@ -120,10 +123,21 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     run = _section(data, "run", RUN_DEFAULTS, where)
     fleet.update({k: v for k, v in (overrides or {}).items() if v is not None})
     for k, v in fleet.items():
-        if k in ("graph", "method", "agvs", "regions", "vehicle_kind"):
+        if k in ("graph", "method", "agvs", "regions", "vehicle_kind", "real_time_factor"):
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise FleetConfigError(f"{where}: fleet.{k} = {v!r}: give a non-negative number")
+    rtf = fleet["real_time_factor"]
+    if rtf is not None:
+        from agv_graph_control.control.settings import ClockSettings
+
+        lo, hi = next((s.lo, s.hi) for s in ClockSettings.specs() if s.name == "real_time_factor")
+        if isinstance(rtf, bool) or not isinstance(rtf, (int, float)) or not lo <= rtf <= hi:
+            raise FleetConfigError(f"{where}: fleet.real_time_factor = {rtf!r}: give a number in [{lo:g}, {hi:g}] "
+                                   "(simulated seconds per wall second), or null for wall time")
+        if fleet["vehicle_kind"] == "vda5050":
+            raise FleetConfigError(f"{where}: fleet.real_time_factor needs vehicle_kind node: the simulated "
+                                   "VDA 5050 AGVs run on the wall clock (their MQTT loop has no /clock)")
     if fleet["vehicle_kind"] not in VEHICLE_KINDS:
         raise FleetConfigError(f"{where}: fleet.vehicle_kind {fleet['vehicle_kind']!r}: give one of "
                                f"{', '.join(VEHICLE_KINDS)} (vda5050: simulated VDA 5050 AGVs behind one bridge)")

@@ -24,7 +24,7 @@ from std_msgs.msg import String
 from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
 from agv_graph_control.control.stamped_state import SeparationWatch, StateError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, state_from_message
+from agv_graph_control.nodes.common import QOS, node_seconds, state_from_message
 
 
 #: A region's status older than this (s) is not used for the ownership checks.
@@ -49,20 +49,28 @@ class FleetMonitor(Node):
     agv_ids : sequence of str
     graph : GuidePathGraph
     node_name : str
+    recorder : agv_graph_control.recording.RunRecorder, optional
+    sim_time : bool
+        On simulated time (``use_sim_time``): its times (`now`, the records', the visits', the
+        freshness of the region statuses) follow ``/clock``.
     """
 
-    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None):
+    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None, sim_time: bool = False):
         # recorder: a `recording.RunRecorder` (agv run --record): every state, stop and order
         # event it receives, written from the monitor's spin thread only.
         self.recorder = recorder
-        self._t0 = time.monotonic()
+        self.sim_time = bool(sim_time)
+        self._t0 = None if self.sim_time else time.monotonic()  # on simulated time: the first /clock
         self._stopped = {}
         self.agv_ids = list(agv_ids)
         self.graph = graph
         context = rclpy.Context()
         rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
         try:
-            super().__init__(node_name, context=context)
+            from rclpy.parameter import Parameter
+
+            super().__init__(node_name, context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=self.sim_time)])
         except BaseException:
             rclpy.try_shutdown(context=context)
             raise
@@ -109,6 +117,25 @@ class FleetMonitor(Node):
         while not self._closing.is_set() and self.context.ok():
             self._executor.spin_once(timeout_sec=0.05)
 
+    # ------------------------------------------------------------------ time
+    def seconds(self) -> float:
+        """The monitor's clock (`common.node_seconds`): simulated seconds on simulated time."""
+        return node_seconds(self)
+
+    def now(self) -> float:
+        """Seconds since the monitor's first reading of its clock (the records' ``t``)."""
+        s = self.seconds()
+        if self._t0 is None:
+            if s <= 0.0:  # simulated time, no /clock yet
+                return 0.0
+            self._t0 = s
+        return s - self._t0
+
+    def elapsed(self, start: float, wall_now: float) -> float:
+        """The run's time since ``start``: wall seconds (``wall_now - start``, monotonic), or on
+        simulated time the simulated seconds since the monitor's first ``/clock``."""
+        return self.now() if self.sim_time else wall_now - start
+
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, a: str, msg: JointState) -> None:
         try:
@@ -122,7 +149,7 @@ class FleetMonitor(Node):
             self.states[a] = st
             self.watch.add(st)
             if self.recorder is not None:
-                self.recorder.write("vehicle_state", time.monotonic() - self._t0,
+                self.recorder.write("vehicle_state", self.now(),
                                     {"agv_id": a, "edge": st.edge, "position": st.position,
                                      "velocity": st.velocity, "stamp": st.stamp})
             tail, head, length = self._vertex_of[st.edge]
@@ -130,7 +157,7 @@ class FleetMonitor(Node):
             if v is not None and abs(st.velocity) <= 1e-3:
                 seen = self.visits[a]
                 if not seen or seen[-1][0] != v:
-                    seen.append((v, time.time()))
+                    seen.append((v, self.seconds()))
 
     def _on_status(self, a: str, msg: String) -> None:
         try:
@@ -146,7 +173,7 @@ class FleetMonitor(Node):
             self.vehicle_status[a] = d
             stopped = d.get(_V_STATE) == "protective_stop"
             if self.recorder is not None and stopped != self._stopped.get(a, False):
-                self.recorder.write("protective_stop", time.monotonic() - self._t0,
+                self.recorder.write("protective_stop", self.now(),
                                     {"agv_id": a, "reason": str(d.get(_V_REASON) or ""), "active": stopped,
                                      "stop_kind": d.get(_V_STOP_KIND)})
             self._stopped[a] = stopped
@@ -161,7 +188,7 @@ class FleetMonitor(Node):
                 self.traffic = d
                 return
             self.regions[int(d[_F_REGION])] = d
-            self._region_seen[int(d[_F_REGION])] = time.monotonic()
+            self._region_seen[int(d[_F_REGION])] = self.seconds()
             k = int(d.get(_F_REGIONS, 1))
             merged = dict(self.regions.get(0) or d)
             merged[_F_STARTED] = len(self.regions) >= k and all(x.get(_F_STARTED) for x in self.regions.values())
@@ -179,7 +206,7 @@ class FleetMonitor(Node):
         monitor after the other region heard from it (its writer is discovered anew).
         """
         o = self.ownership
-        t = time.monotonic()
+        t = self.seconds()
         if any(t - seen > STATUS_FRESH for seen in self._region_seen.values()):
             return
         o["checks"] += 1
@@ -228,7 +255,7 @@ class FleetMonitor(Node):
         with self._lock:
             self.progress.append(d)
             if self.recorder is not None and isinstance(d, dict):
-                self.recorder.write("order_event", time.monotonic() - self._t0,
+                self.recorder.write("order_event", self.now(),
                                     {k: d.get(k) for k in _PROGRESS_RECORDED})
 
     # ------------------------------------------------------------------ reading

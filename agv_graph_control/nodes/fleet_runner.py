@@ -42,6 +42,8 @@ def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[
 
     ``autostart`` false (the fleet launch file's ``autostart:=false``) starts the managed nodes
     (traffic, dispatcher, vehicles) unconfigured, for ``ros2 lifecycle set`` (docs/ros.md).
+    ``fleet.real_time_factor`` set: every node on simulated time (``/**: use_sim_time: true``)
+    and a ``clock`` process first, publishing ``/clock`` that many times as fast as real time.
     """
     import yaml
 
@@ -50,6 +52,10 @@ def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[
     workdir.mkdir(parents=True, exist_ok=True)
     common = {"graph": str(f["graph"])}
     data = {"/**": {"ros__parameters": common}}
+    rtf = f.get("real_time_factor")
+    if rtf is not None:
+        common["use_sim_time"] = True
+        data["clock"] = {"ros__parameters": {"real_time_factor": float(rtf)}}
     traffic = {
         "agv_ids": ids, "method": str(f["method"]), "separation": float(f["separation"]),
         "min_separation": float(f["min_separation"]), "max_speed": float(f["max_speed"]),
@@ -76,7 +82,7 @@ def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[
         data[name] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
     if not autostart:
         for name, section in data.items():
-            if name != "/**":
+            if name not in ("/**", "clock"):  # the clock is not a managed node
                 section["ros__parameters"]["autostart"] = False
     params = workdir / "fleet_params.yaml"
 
@@ -85,7 +91,8 @@ def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[
             return True
 
     params.write_text(yaml.dump(data, Dumper=Dumper, sort_keys=False), encoding="utf-8")
-    procs = [(n, node_command("traffic", n, params_file=params)) for n in traffic_names]
+    procs = [("clock", node_command("clock", "clock", params_file=params))] if rtf is not None else []
+    procs += [(n, node_command("traffic", n, params_file=params)) for n in traffic_names]
     procs.append(("dispatcher", node_command("dispatcher", "dispatcher", params_file=params)))
     k = int(f["vehicles_per_process"])
     if f.get("vehicle_kind") == "vda5050":
@@ -125,7 +132,12 @@ def vehicle_host_command(names, params: Path) -> list[str]:
 
 def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir: str | None = None,
               out=sys.stdout, record: str | None = None) -> dict:
-    """Start the fleet of ``spec``, watch it, end it; the summary dict."""
+    """Start the fleet of ``spec``, watch it, end it; the summary dict.
+
+    With ``fleet.real_time_factor`` (simulated time) the monitor follows ``/clock`` too: ``duration``,
+    the summary's ``duration`` and ``throughput`` are in simulated seconds, counted from the
+    monitor's first ``/clock`` (``wall_duration``: the wall seconds of the run).
+    """
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.fleet_monitor import FleetMonitor
 
@@ -149,7 +161,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                                             "min_separation": float(spec["fleet"]["min_separation"]),
                                             "separation": float(spec["fleet"]["separation"]),
                                             "regions": len(spec["fleet"].get("partition") or [None])})
-        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), recorder=recorder)
+        sim_time = spec["fleet"].get("real_time_factor") is not None
+        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), recorder=recorder,
+                               sim_time=sim_time)
         params, procs = plan(spec, logs)
         env, popen = runner_child_env(watch_read)
         for name, args in procs:
@@ -175,19 +189,23 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                     monitor.count_subscribers("/fleet/orders") > 0:
                 monitor.submit([{"pick": p, "drop": d} for p, d in spec["orders"]["list"]])
                 submitted = True
-            if duration is not None and now - start >= duration:
+            if duration is not None and monitor.elapsed(start, now) >= duration:
                 break
             if show and now >= next_draw:
                 next_draw = now + 2.0
                 tr = snap["traffic"] or {}
                 ms = snap["min_separation"]
-                out.write(f"t={now - start:6.1f}  {'running' if started else 'starting: ' + str(tr.get('reason'))}"
+                out.write(f"t={monitor.elapsed(start, now):6.1f}  {'running' if started else 'starting: ' + str(tr.get('reason'))}"
                           f"  orders {snap['orders']}  least sep {'-' if ms is None else f'{ms:.3f}'}"
                           f"  stops {snap['protective_stops']}  loop {tr.get('control_rate_hz', 0)} Hz\n")
                 out.flush()
         snap = monitor.snapshot()
+        ended = time.monotonic()  # the run ends with its loop, not after the teardown
+        elapsed = monitor.elapsed(start, ended)
     finally:
-        stop_all(children, 10.0)
+        # The clock last: on simulated time the vehicles need it to brake to rest before they exit.
+        stop_all([c for c in children if c.name != "clock"], 10.0)
+        stop_all([c for c in children if c.name == "clock"], 10.0)
         if broker is not None:
             broker.stop()
         for fd in (watch_read, watch_write):
@@ -196,7 +214,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         if monitor is not None:
             monitor.close()
         restore_signals(old)
-    elapsed = time.monotonic() - start
+    wall = ended - start
     f = spec["fleet"]
     least = snap.get("min_separation")
     violated = least is not None and least < float(f["min_separation"]) - 1e-9
@@ -214,6 +232,8 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                                      for x in (tr.get("regions") or {}).values()),
         "replica_resyncs": sum(int((x or {}).get("resyncs", 0)) for x in (tr.get("regions") or {}).values()),
         "duration": round(elapsed, 3),
+        "clock": "simulated" if f.get("real_time_factor") is not None else "wall",
+        "wall_duration": round(wall, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),
         "orders_completed": done, "orders_failed": snap.get("orders_failed", 0),

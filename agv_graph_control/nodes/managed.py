@@ -27,13 +27,12 @@ unconfigured for ``ros2 lifecycle set`` or a manager.
 
 from __future__ import annotations
 
-import time
 import traceback
 
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from agv_graph_control.nodes.common import declare_settings, refuse_changes
+from agv_graph_control.nodes.common import declare_settings, node_seconds, refuse_changes
 
 
 def read_settings(node, settings_class):
@@ -91,10 +90,7 @@ class ManagedNode(LifecycleNode):
         """Now for the node's logic (durations, watchdogs, integration), in seconds: the node clock
         while it runs on simulated time (``use_sim_time`` and a ``/clock``), else the monotonic clock
         (the system clock, which stamps the messages, may jump)."""
-        clock = self.get_clock()
-        if clock.ros_time_is_active:
-            return clock.now().nanoseconds * 1e-9
-        return time.monotonic()
+        return node_seconds(self)
 
     def bind_exit(self, request) -> None:
         """``request(reason)`` ends the process (`common.main_for` binds its stop request)."""

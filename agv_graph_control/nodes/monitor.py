@@ -17,7 +17,7 @@ from agv_graph_control.control.settings import MonitorSettings
 from agv_graph_control.control.payloads import CSPACE, EVENT, VEHICLE_STATUS, Payload
 from agv_graph_control.control.stops import StopKind, VehicleState, VehicleStop
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, declare_settings, shutdown
+from agv_graph_control.nodes.common import QOS, declare_settings, node_seconds, node_simulated, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
 
 _RATE_WINDOW = 2.0
@@ -86,7 +86,9 @@ class MonitorNode(Node):
         self.agv_ids = [topics.check_agv_id(i) for i in st.agv_ids]
         self.graph = load_graph(st.graph)
         self.recorder = recorder
-        self.t0 = time.monotonic()
+        # The origin of `now`: the first reading of the node clock (on simulated time, the first
+        # /clock: until then the ROS clock reads 0).
+        self._origin = None if node_simulated(self) else node_seconds(self)
         self.states = {i: None for i in self.agv_ids}
         self.status = {i: None for i in self.agv_ids}
         self.rates = {i: _Rate() for i in self.agv_ids}
@@ -112,8 +114,22 @@ class MonitorNode(Node):
             self.create_subscription(String, rel(topics.status_topic(i)),
                                      lambda m, i=i: self.on_status(i, m), QOS["latched"])
 
+    def seconds(self) -> float:
+        """The monitor's clock (`common.node_seconds`): simulated seconds with ``use_sim_time``."""
+        return node_seconds(self)
+
+    def simulated(self) -> bool:
+        """True when the monitor runs on simulated time (``use_sim_time``)."""
+        return node_simulated(self)
+
     def now(self) -> float:
-        return time.monotonic() - self.t0
+        """Seconds since the monitor's first reading of its clock (the records' and views' ``t``)."""
+        s = self.seconds()
+        if self._origin is None:
+            if s <= 0.0:  # simulated time, no /clock yet
+                return 0.0
+            self._origin = s
+        return s - self._origin
 
     def _record(self, kind, data) -> None:
         if self.recorder is not None:
@@ -128,7 +144,7 @@ class MonitorNode(Node):
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)
-        self.rates[agv_id].tick(time.monotonic())
+        self.rates[agv_id].tick(self.seconds())
         # Each state against the others' nearest in time: the true least separation.
         self.separation_watch.add(st)
         self.min_separation = self.separation_watch.least
@@ -161,7 +177,7 @@ class MonitorNode(Node):
         if d is None:
             return
         self.cspace = d
-        self.cspace_rate.tick(time.monotonic())
+        self.cspace_rate.tick(self.seconds())
         stop = d.get(_STOP)
         active = StopKind.is_protective(d.get(_CSPACE_KIND), stop)
         if active != bool(self.stop_active):
@@ -179,8 +195,8 @@ class MonitorNode(Node):
 
     # ------------------------------------------------------------------ views
     def snapshot(self) -> dict:
-        """Everything the monitor knows, JSON-serializable."""
-        now = time.monotonic()
+        """Everything the monitor knows, JSON-serializable (times and rates on the monitor's clock)."""
+        now = self.seconds()
         cs = self.cspace or {}
         return {
             "t": round(self.now(), 3),

@@ -415,6 +415,12 @@ class CheckedRun:
         """The params file the nodes read (`node_params_yaml`, under the namespace)."""
         return node_params_yaml(self.nodes, self.common, self.namespace)
 
+    def sim_time(self) -> bool:
+        """True when the supervisor runs on simulated time (``use_sim_time`` in its section or in
+        ``/**``): the runner's monitor and ``--duration`` then follow ``/clock`` too."""
+        sup = next(p for _, k, p in self.nodes if k == "supervisor")
+        return parse_bool(sup.get("use_sim_time", self.common.get("use_sim_time", False)), "use_sim_time")
+
 
 def check_run(path: Path, record: str | None = None, log_dir: str | None = None, namespace: str | None = None,
               remap_rules=()) -> CheckedRun:
@@ -433,7 +439,9 @@ def check_run(path: Path, record: str | None = None, log_dir: str | None = None,
     check_output_paths(record, log_dir)
     ns = check_namespace(namespace)
     remaps = parse_remaps(remap_rules, [n for n, _, _ in nodes])
-    return CheckedRun(Path(path), nodes, common, settings, ns, remaps)
+    run = CheckedRun(Path(path), nodes, common, settings, ns, remaps)
+    run.sim_time()  # a use_sim_time that is not a boolean is refused here, before anything starts
+    return run
 
 
 def known_parameters(kind: str) -> frozenset:

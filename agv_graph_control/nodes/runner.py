@@ -141,7 +141,7 @@ def stop_children(children, timeout: float = 5.0) -> None:
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
                out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "",
-               compose: bool = False) -> dict:
+               compose: bool = False, sim_time: bool = False) -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.nodes.run_config.read_config`);
@@ -156,6 +156,10 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     A ValueError (e.g. the monitor refusing the graph) propagates after the teardown.
     ``compose``: the vehicles and the supervisor as nodes of one process (`ComposedChild`; the
     other nodes, e.g. a scheduler, each in its own); ``remaps`` must then not name them.
+    ``sim_time``: the system runs on simulated time (``use_sim_time``, a ``/clock``): the monitor
+    takes its time from ``/clock`` too, and ``duration`` and the summary's ``duration`` are
+    simulated seconds (``wall_duration`` the wall seconds the same span took; the start-up
+    timeout stays on the wall clock, a clock that never ticks must not hang the run).
     """
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-run-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -182,10 +186,12 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     refused = False
     start = time.monotonic()
     up = None
+    run_up = None  # the monitor's clock (simulated with sim_time) when the system was up
     try:
         node = MonitorNode(recorder=recorder, context=context, namespace=namespace or None,
                            parameter_overrides=[Parameter("agv_ids", value=ids),
-                                                Parameter("graph", value=graph)])
+                                                Parameter("graph", value=graph),
+                                                Parameter("use_sim_time", value=bool(sim_time))])
         executor.add_node(node)
         ns_rule = [f"__ns:={namespace}"] if namespace else []
         together = [(name, kind) for name, kind, _ in nodes if compose and kind in COMPOSED_KINDS]
@@ -212,16 +218,18 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                 c, failure = dead
                 refused = c.proc.returncode == REFUSED_TO_START
                 break
-            if up is None and system_up(node):
+            if up is None and system_up(node) and (not sim_time or node.seconds() > 0.0):
                 up = now
-            if duration is not None and up is not None and now - up >= duration:
+                run_up = node.seconds()
+            if duration is not None and up is not None and node.seconds() - run_up >= duration:
                 break
             if duration is not None and up is None and now - start >= STARTUP_TIMEOUT:
                 seen = node.snapshot()
                 missing = [i for i, a in seen["agvs"].items() if a is None]
                 failure = (f"the system was not up within {STARTUP_TIMEOUT:g} s of its start: no state from "
                            f"{', '.join(missing) or '-'}{'' if seen['cspace'] else ', no /agv/cspace'} "
-                           "(a node not configured? autostart false needs ros2 lifecycle set)")
+                           "(a node not configured? autostart false needs ros2 lifecycle set"
+                           f"{'; on simulated time: no /clock? a clock section starts one' if sim_time else ''})")
                 break
             if show and now >= next_draw:
                 next_draw = now + (0.2 if tty else 1.0)
@@ -238,6 +246,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
                               f"stop={cs.get('stop') or 'none'}\n")
                 out.flush()
         ended = time.monotonic()
+        run_ended = node.seconds()
         snap = node.snapshot()
         events = [e.get("symbol") for e in node.events]
     finally:
@@ -253,7 +262,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         if recorder is not None:
             recorder.close()
         restore_signals(old)
-    elapsed = ended - (up if up is not None else start)
+    wall = ended - (up if up is not None else start)
+    elapsed = wall if not sim_time else (run_ended - run_up if run_up is not None else node.now())
     min_seen = snap["min_separation_seen"]
     violated = min_seen is not None and min_seen < min_sep
     kept = bool(log_dir) or violated or failure is not None
@@ -262,6 +272,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     return {
         "config": str(config),
         "duration": round(elapsed, 3),
+        "clock": "simulated" if sim_time else "wall",
+        "wall_duration": round(wall, 3),
         "startup": None if up is None else round(up - start, 3),
         "ended_by": ("signal " + signal.Signals(stop["signal"]).name) if stop["signal"] else
                     ("failure" if failure else "duration"),
@@ -289,7 +301,7 @@ def run_checked(run, duration: float | None, *, show: bool = False, record: str 
     st = run.settings
     return run_system(run.path, run.nodes, st["agv_ids"], st["graph"], st["min_separation"], duration,
                       show=show, record=record, log_dir=log_dir, out=out, node_params=run.node_params(),
-                      remaps=run.remaps, namespace=run.namespace, compose=compose)
+                      remaps=run.remaps, namespace=run.namespace, compose=compose, sim_time=run.sim_time())
 
 
 def exit_code(summary: dict) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -75,7 +74,8 @@ class SchedulerNode(ManagedNode):
         self.queue = JobQueue(reps)
         self.last_refusal = None
         self.last_event = None
-        self.started = time.monotonic()
+        now = self.seconds()  # the node clock (simulated with use_sim_time: 0 until the first /clock)
+        self.started = now if now > 0.0 else None
         for text in jobs:
             try:
                 self.queue.submit(text)
@@ -134,7 +134,7 @@ class SchedulerNode(ManagedNode):
         echo, goal = self.supervisor_goal, self.published_goal
         if not self.active or echo is None or goal is None or echo.get(_ECHO_GOAL) == goal:
             return False
-        if time.monotonic() - self._sent_at < RESEND_GRACE:
+        if self.seconds() - self._sent_at < RESEND_GRACE:
             return False  # just sent: the echo may predate it
         refusal = echo.get(_ECHO_REFUSAL)
         if isinstance(refusal, dict) and refusal.get("goal") == goal:
@@ -146,7 +146,7 @@ class SchedulerNode(ManagedNode):
             # counts from 0 again (count <= taken) and is sent the goal again.
             return False
         self.goal_pub.publish(String(data=goal))
-        self._sent_at = time.monotonic()
+        self._sent_at = self.seconds()
         self.goal_resends += 1
         if self.goal_resends == 1 or self.goal_resends % 10 == 0:
             self.get_logger().info(f"the supervisor has not taken the word goal {goal} yet (its goal: "
@@ -162,7 +162,7 @@ class SchedulerNode(ManagedNode):
         if not self.active or goal is None or goal.text == self.published_goal:
             return
         self.goal_pub.publish(String(data=goal.text))
-        self._sent_at = time.monotonic()
+        self._sent_at = self.seconds()
         self.published_goal = goal.text
         self._taken_as = None
         job = self.queue.current
@@ -173,7 +173,10 @@ class SchedulerNode(ManagedNode):
         st["goal"] = self.published_goal
         st["last_refusal"] = self.last_refusal
         st["last_event"] = self.last_event
-        st["uptime"] = round(time.monotonic() - self.started, 3)
+        now = self.seconds()
+        if self.started is None and now > 0.0:
+            self.started = now
+        st["uptime"] = round(now - self.started, 3) if self.started is not None else 0.0
         st["supervisor_goal"] = None if self.supervisor_goal is None else self.supervisor_goal.get(_ECHO_GOAL)
         st["goal_resends"] = self.goal_resends
         st["lifecycle"] = self.lifecycle_state

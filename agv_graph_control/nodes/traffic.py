@@ -165,11 +165,11 @@ class TrafficNode(ManagedNode):
             self.create_subscription(String, topics.FLEET_DECISIONS, self.on_decisions, QOS["handover"])
             self.create_timer(DECISIONS_PERIOD, self.publish_decisions)
             if self.region.load():
-                self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+                self.resume = {"since": None, "asked": None, "replica": None}  # since: the first try
                 self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
                                        f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'})")
         elif self.state_file is not None and self._snapshot_path().exists():
-            self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
+            self.resume = {"since": None, "asked": None, "replica": None}
         if self.state_file is not None:
             self.create_timer(1.0, self.save_snapshot)
         self.progress_pub = self.create_publisher(String, topics.FLEET_PROGRESS, QOS["event"])
@@ -227,7 +227,7 @@ class TrafficNode(ManagedNode):
             return
         held = held_authority(msg)
         self.latest[agv_id] = (st, held, msg.header.stamp, time.perf_counter())
-        self.last_seen[agv_id] = time.time()
+        self.last_seen[agv_id] = self.clock()  # the ROS clock (simulated or system): the dispatcher compares
 
     def on_authority(self, agv_id: str, msg: JointState) -> None:
         """An authority granted to ``agv_id`` (by any region): into the ledger."""
@@ -321,7 +321,7 @@ class TrafficNode(ManagedNode):
             if d.get("from") != self.resync["of"]:
                 return
             why, self.resync = self.resync["why"], None
-            self.last_resync = time.monotonic()
+            self.last_resync = self.seconds()
             # Checked field by field (unchanged if refused). With two regions the AGVs this region
             # owns keep their routes, orders and admissions (fleet.replica.keep_own: they are
             # carrying them out; every other AGV is the other region's), and a junction pair of an
@@ -387,8 +387,8 @@ class TrafficNode(ManagedNode):
             self._resync(other, reasons[0])
 
     def _resync(self, of: str, why: str) -> None:
-        """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s)."""
-        mono = time.monotonic()
+        """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s, on the node clock)."""
+        mono = self.seconds()
         if self.resync is not None and mono - self.resync["asked"] < RESYNC_TIMEOUT:
             return
         if mono - self.last_resync < RESYNC_INTERVAL:
@@ -414,11 +414,13 @@ class TrafficNode(ManagedNode):
     def _try_resume(self, now: float, states) -> str | None:
         """Resume a restarted supervisor: a replica from a running region, else its own snapshot.
         None once resumed, else why not yet."""
+        r = self.resume
+        mono = self.seconds()  # the node clock: on simulated time the wait for a replica is simulated too
+        if r["since"] is None:  # the first step (on simulated time the clock reads 0 until /clock)
+            r["since"] = mono
         missing = [a for a in self.agv_ids if a not in states]
         if missing:
             return f"resuming: waiting for the states of {', '.join(missing)}"
-        r = self.resume
-        mono = time.monotonic()
         data, source = r["replica"], f"the replica of region {r.get('replica_from')}"
         if data is None and self.region is not None and mono - r["since"] < self.resume_wait:
             if r["asked"] is None or mono - r["asked"] >= 0.5:
