@@ -11,7 +11,8 @@ config (circulating, pattern_demo, navigate_demo, single_demo, blocking_zones_de
 ``namespace`` (default none) puts every node and its topics under /NAMESPACE, so
 that several systems share one ROS_DOMAIN_ID. ``autostart:=false`` starts the managed
 nodes (vehicles, supervisor, scheduler) unconfigured, for ``ros2 lifecycle set`` (default: they configure
-and activate themselves). Works with a full ROS 2 install and
+and activate themselves). A config with simulated VDA 5050 AGVs (``vda5050agv_*`` sections) is
+refused: their broker and bridge are started by ``agv run``. Works with a full ROS 2 install and
 with the pip route once launch and launch_ros are installed beside the package
 (they are not on PyPI: build them from source); ``agv run`` needs neither.
 """

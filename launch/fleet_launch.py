@@ -4,9 +4,13 @@ Reads the fleet config (default config/fleet_demo.yaml, or ``config:=PATH``), wr
 nodes' params file into ``workdir:=DIR`` (default a new temporary folder; the vehicles' state
 files, the dispatcher's queue file and the region supervisors' state files go there too) and
 starts the traffic supervisor (one per region with ``fleet.regions`` > 1), the dispatcher and
-one vehicle process per AGV. ``autostart:=false`` starts them unconfigured (managed nodes), for
-``ros2 lifecycle set``. The pip route has no launch package: use
-``agv run config/fleet_demo.yaml`` there (which can also host K vehicles per process).
+one vehicle process per AGV (and a ``clock`` node first with ``fleet.real_time_factor``: simulated
+time). ``autostart:=false`` starts the managed ones unconfigured, for ``ros2 lifecycle set``
+(docs/ros.md, "ros2 launch with autostart:=false"). A fleet of ``vehicle_kind: vda5050`` is refused
+(its broker and bridge are started by ``agv run``). Works with a full ROS 2 install and with the
+pip route once launch and launch_ros are installed beside the package (they are not on PyPI:
+build them from source); ``agv run config/fleet_demo.yaml`` needs neither (and can also host K
+vehicles per process).
 """
 
 import os
@@ -28,6 +32,12 @@ def _nodes(context):
 
     spec = read_fleet_config(Path(LaunchConfiguration("config").perform(context)),
                              {"vehicles_per_process": 1})
+    if spec["fleet"].get("vehicle_kind") == "vda5050":
+        from agv_graph_control.nodes.fleet_config import FleetConfigError
+
+        raise FleetConfigError(f"{spec['config']}: vehicle_kind vda5050 runs simulated VDA 5050 AGVs behind an "
+                               "MQTT broker and the vda5050_bridge node, which this launch file does not start: "
+                               f"run agv run {spec['config']}")
     workdir = LaunchConfiguration("workdir").perform(context) or tempfile.mkdtemp(prefix="agv-fleet-")
     params, procs = plan(spec, Path(workdir), parse_bool(LaunchConfiguration("autostart").perform(context),
                                                           "autostart"))

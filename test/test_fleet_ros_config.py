@@ -151,6 +151,14 @@ def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, t
     assert {n.kwargs["name"] for n in built} == set(data) - {"/**"}
     assert all(data[n.kwargs["name"]]["ros__parameters"]["autostart"] is False for n in built)
     assert "autostart" not in data["/**"]["ros__parameters"]
+    # A fleet of simulated VDA 5050 AGVs needs a broker and the bridge (agv run): refused, saying so.
+    vda = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "vehicle_kind": "vda5050"}})
+    with pytest.raises(FleetConfigError, match="which this launch file does not start: run agv run"):
+        opaque.kwargs["function"]({"config": str(vda), "workdir": str(tmp_path / "vda"), "autostart": "true"})
+    # On simulated time the clock node starts first (executable clock), not managed.
+    sim = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "real_time_factor": 4}})
+    built = opaque.kwargs["function"]({"config": str(sim), "workdir": str(tmp_path / "sim"), "autostart": "false"})
+    assert (built[0].kwargs["executable"], built[0].kwargs["name"]) == ("clock", "clock")
 
 
 def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp_path):

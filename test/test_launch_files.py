@@ -124,3 +124,13 @@ def test_ros2_launch_finds_every_launch_file_in_the_venv():
     assert (share / "launch").is_dir() and not (share / "launch").is_symlink()
     found = {f for _, _, files in os.walk(share) for f in files if f.endswith("_launch.py")}
     assert found == {p.name for p in (REPO / "launch").glob("*_launch.py")}
+
+
+def test_agv_launch_refuses_a_config_of_simulated_vda5050_agvs(fake_launch):
+    from agv_graph_control.nodes.run_config import ConfigError
+
+    mod = _load("agv_launch")
+    opaque = mod.generate_launch_description().args[0][-1]
+    with pytest.raises(ConfigError, match=r"vda5050agv_x, vda5050agv_y are simulated VDA 5050 AGVs, not ROS nodes.*"
+                                          r"run agv run circulating_vda5050"):
+        opaque.kwargs["function"]({"config": "circulating_vda5050", "namespace": "", "autostart": "true"})

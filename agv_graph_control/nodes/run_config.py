@@ -304,6 +304,11 @@ def launch_nodes(spec: str, namespace: str = "", autostart="true") -> list[tuple
     check_parameters(nodes, common, path)
     check_system(nodes, common, settings, path)
     ns = check_namespace(namespace).lstrip("/") or None
+    vda = [name for name, kind, _ in nodes if kind == "vda5050agv"]
+    if vda:
+        raise ConfigError(f"config {path}: {', '.join(vda)} are simulated VDA 5050 AGVs, not ROS nodes: a launch "
+                          "file cannot start them (they need an MQTT broker and the vda5050_bridge node, which "
+                          f"agv run starts): run agv run {spec}")
     nodes = with_autostart(nodes, parse_bool(autostart, "autostart"))
     fd, params = tempfile.mkstemp(prefix=f"agv-launch-{path.stem}-", suffix=".yaml")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
