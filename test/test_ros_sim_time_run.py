@@ -132,3 +132,10 @@ def test_a_use_sim_time_that_is_not_a_boolean_is_refused_before_anything_starts(
         check_run(cfg)
     assert check_run(find_config("circulating_sim_time")).sim_time()
     assert not check_run(find_config("circulating")).sim_time()
+
+    vda = tmp_path / "vda.yaml"
+    vda.write_text(find_config("circulating_vda5050").read_text(encoding="utf-8").replace(
+        "/**:\n  ros__parameters:\n", "/**:\n  ros__parameters:\n    use_sim_time: true\n", 1), encoding="utf-8")
+    assert "use_sim_time: true" in vda.read_text(encoding="utf-8")
+    with pytest.raises(ConfigError, match="use_sim_time with simulated VDA 5050 AGVs"):
+        check_run(vda)

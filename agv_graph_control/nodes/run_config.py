@@ -445,7 +445,10 @@ def check_run(path: Path, record: str | None = None, log_dir: str | None = None,
     ns = check_namespace(namespace)
     remaps = parse_remaps(remap_rules, [n for n, _, _ in nodes])
     run = CheckedRun(Path(path), nodes, common, settings, ns, remaps)
-    run.sim_time()  # a use_sim_time that is not a boolean is refused here, before anything starts
+    # A use_sim_time that is not a boolean is refused here, before anything starts.
+    if run.sim_time() and any(k == "vda5050agv" for _, k, _ in nodes):
+        raise ConfigError(f"config {path}: use_sim_time with simulated VDA 5050 AGVs (vda5050agv_* sections): "
+                          "they run on the wall clock (their MQTT loop has no /clock); set use_sim_time false")
     return run
 
 
