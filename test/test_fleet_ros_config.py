@@ -45,6 +45,9 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "regions": [["dock0"], ["nowhere"]]}, {}, "'nowhere' is not a vertex"),
     ({"agvs": 8, "regions": 2, "method": "zones"}, {}, "method 'zones' cannot run in regions"),
     ({"agvs": 8, "vehicle_kind": "mqtt"}, {}, "fleet.vehicle_kind 'mqtt': give one of node, vda5050"),
+    ({"agvs": 8, "real_time_factor": 0}, {}, r"fleet.real_time_factor = 0: give a number in \[0.01, 100\]"),
+    ({"agvs": 8, "real_time_factor": "fast"}, {}, "real_time_factor = 'fast'"),
+    ({"agvs": 8, "real_time_factor": 2, "vehicle_kind": "vda5050"}, {}, "real_time_factor needs vehicle_kind node"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):
@@ -148,6 +151,14 @@ def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, t
     assert {n.kwargs["name"] for n in built} == set(data) - {"/**"}
     assert all(data[n.kwargs["name"]]["ros__parameters"]["autostart"] is False for n in built)
     assert "autostart" not in data["/**"]["ros__parameters"]
+    # A fleet of simulated VDA 5050 AGVs needs a broker and the bridge (agv run): refused, saying so.
+    vda = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "vehicle_kind": "vda5050"}})
+    with pytest.raises(FleetConfigError, match="which this launch file does not start: run agv run"):
+        opaque.kwargs["function"]({"config": str(vda), "workdir": str(tmp_path / "vda"), "autostart": "true"})
+    # On simulated time the clock node starts first (executable clock), not managed.
+    sim = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "real_time_factor": 4}})
+    built = opaque.kwargs["function"]({"config": str(sim), "workdir": str(tmp_path / "sim"), "autostart": "false"})
+    assert (built[0].kwargs["executable"], built[0].kwargs["name"]) == ("clock", "clock")
 
 
 def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp_path):
@@ -163,3 +174,16 @@ def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp
     assert r0["state_file"] != r1["state_file"]
     one = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 4}}))
     assert [n for n, _ in plan(one, tmp_path / "one")[1]][:1] == ["traffic"]
+
+
+def test_a_fleet_on_simulated_time_plans_a_clock_first_and_every_node_on_use_sim_time(tmp_path):
+    spec = read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 8, "real_time_factor": 4}}))
+    params, procs = plan(spec, tmp_path / "run", autostart=False)
+    assert [n for n, _ in procs][:3] == ["clock", "traffic", "dispatcher"]
+    data = yaml.safe_load(params.read_text())
+    assert data["/**"]["ros__parameters"]["use_sim_time"] is True
+    assert data["clock"]["ros__parameters"] == {"real_time_factor": 4.0}  # the clock is not managed
+    assert all(d["ros__parameters"]["autostart"] is False for n, d in data.items() if n not in ("/**", "clock"))
+    # Wall time (the default): no clock, no use_sim_time.
+    params, procs = plan(read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 8}})), tmp_path / "wall")
+    assert "clock" not in [n for n, _ in procs] and "use_sim_time" not in params.read_text()

@@ -304,6 +304,11 @@ def launch_nodes(spec: str, namespace: str = "", autostart="true") -> list[tuple
     check_parameters(nodes, common, path)
     check_system(nodes, common, settings, path)
     ns = check_namespace(namespace).lstrip("/") or None
+    vda = [name for name, kind, _ in nodes if kind == "vda5050agv"]
+    if vda:
+        raise ConfigError(f"config {path}: {', '.join(vda)} are simulated VDA 5050 AGVs, not ROS nodes: a launch "
+                          "file cannot start them (they need an MQTT broker and the vda5050_bridge node, which "
+                          f"agv run starts): run agv run {spec}")
     nodes = with_autostart(nodes, parse_bool(autostart, "autostart"))
     fd, params = tempfile.mkstemp(prefix=f"agv-launch-{path.stem}-", suffix=".yaml")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -415,6 +420,12 @@ class CheckedRun:
         """The params file the nodes read (`node_params_yaml`, under the namespace)."""
         return node_params_yaml(self.nodes, self.common, self.namespace)
 
+    def sim_time(self) -> bool:
+        """True when the supervisor runs on simulated time (``use_sim_time`` in its section or in
+        ``/**``): the runner's monitor and ``--duration`` then follow ``/clock`` too."""
+        sup = next(p for _, k, p in self.nodes if k == "supervisor")
+        return parse_bool(sup.get("use_sim_time", self.common.get("use_sim_time", False)), "use_sim_time")
+
 
 def check_run(path: Path, record: str | None = None, log_dir: str | None = None, namespace: str | None = None,
               remap_rules=()) -> CheckedRun:
@@ -433,7 +444,12 @@ def check_run(path: Path, record: str | None = None, log_dir: str | None = None,
     check_output_paths(record, log_dir)
     ns = check_namespace(namespace)
     remaps = parse_remaps(remap_rules, [n for n, _, _ in nodes])
-    return CheckedRun(Path(path), nodes, common, settings, ns, remaps)
+    run = CheckedRun(Path(path), nodes, common, settings, ns, remaps)
+    # A use_sim_time that is not a boolean is refused here, before anything starts.
+    if run.sim_time() and any(k == "vda5050agv" for _, k, _ in nodes):
+        raise ConfigError(f"config {path}: use_sim_time with simulated VDA 5050 AGVs (vda5050agv_* sections): "
+                          "they run on the wall clock (their MQTT loop has no /clock); set use_sim_time false")
+    return run
 
 
 def known_parameters(kind: str) -> frozenset:
