@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import gc
 import os
-import signal
 import sys
 import time
 import traceback
@@ -33,7 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from agv_graph_control.nodes.common import (HALT_ACK_TIMEOUT, HALT_FLUSH, HALT_TIMEOUT, HaltRequest, _install_stop_signals,
                                             _wait_acked, executor_for, executor_kind, make_executor, plain_args,
-                                            watch_runner)
+                                            restore_signals, shutdown_nodes, watch_runner)
 from agv_graph_control.process_client import RUNNER_PID_ENV
 
 #: The node kinds one composed process hosts.
@@ -181,16 +180,8 @@ def main(args=None) -> int:
             nodes[0].get_logger().warning(f"stopping: {request.reason}")
             halt_nodes(nodes, executor, request.reason)
     finally:
-        for s, h in saved.items():
-            signal.signal(s, h)
-        if executor is not None:
-            executor.shutdown()
-        for n in nodes:
-            close = getattr(n, "close", None)  # the vehicle saves its position, frees its state file
-            if close is not None:
-                close()
-            n.destroy_node()
-        rclpy.try_shutdown()
+        restore_signals(saved)
+        shutdown_nodes(nodes, executor)  # the vehicle's close() saves its position, frees its state file
     return code
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import gc
 import os
-import signal
 import sys
 
 import rclpy
@@ -30,7 +29,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, halt_node, plain_args,
-                                            watch_runner)
+                                            restore_signals, shutdown_nodes, watch_runner)
 from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
@@ -124,17 +123,10 @@ def main(args=None) -> int:
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
     finally:
-        for s, h in saved.items():
-            signal.signal(s, h)
+        restore_signals(saved)
         if executor is not None:
             _wait_for_callbacks(executor)
-            executor.shutdown()
-        for node in nodes:
-            node.close()
-            node.destroy_node()
-        if hub is not None:
-            hub.destroy_node()
-        rclpy.try_shutdown()
+        shutdown_nodes(nodes + ([hub] if hub is not None else []), executor)
     return 0
 
 
