@@ -68,7 +68,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
              duration: float = 20.0, rate_hz: float = 200.0, time_scale: float = 1.0, delay: float = 0.0,
              stalls: Sequence[tuple[str, float, float]] = (), late_prob: float = 0.0, late_max: float = 0.0,
              seed: int = 0, start: Sequence[tuple[str, float]] = (("e1", 0.3), ("e2", 0.4)),
-             validity: float = 0.5, extra: dict | None = None) -> LoopResult:
+             validity: float = 0.5, extra: dict | None = None, offer_first: bool = False,
+             horizon_periods: int = HORIZON_PERIODS) -> LoopResult:
     """Run the time-tuned pattern of ``word`` as the live system does, with timing faults.
 
     Parameters
@@ -94,7 +95,15 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     validity : float
         Expiry of a movement authority (s).
     extra : dict, optional
-        Further supervisor parameters (for example ``pattern_swap``).
+        Further supervisor parameters (for example ``pattern_swap``, ``pattern_lookahead``).
+    offer_first : bool
+        Order of a vehicle's tick. False (the default): it moves over the tick on the command it
+        holds, then takes the commands that arrived (a command acts one tick after the state it
+        answers, plus ``delay``). True: it takes them first, as `nodes.vehicle` does (its callback
+        takes a command on arrival, the next tick moves on it over the whole time since the last
+        tick), so a command that arrives within the tick acts from the state it answers.
+    horizon_periods : int
+        Control periods of travel a route covers (`HORIZON_PERIODS`, as `baselines.ros_period`).
 
     Returns
     -------
@@ -128,7 +137,7 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     ts = float(time_scale)
     decel = ts ** 2 / (2.0 * STOPPING_DISTANCE)
     dt = 1.0 / float(rate_hz)
-    horizon = HORIZON_PERIODS * dt
+    horizon = int(horizon_periods) * dt
     max_tick = max(5 * dt, 0.1)
     veh = {i: VehicleKinematics(graph, e, p, ts) for i, (e, p) in zip(ids, start)}
     ledger = {i: AuthorityLedger() for i in ids}
@@ -153,10 +162,14 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
             v = veh[i]
             due = [c for c in inbox[i] if c[0] <= t]
             inbox[i] = [c for c in inbox[i] if c[0] > t]
+            if offer_first:
+                for _, auth, speeds in due:
+                    v.offer(auth, speeds, t, decel)
             v.follow(min(t - last_tick[i], max_tick), decel, go=v.authority_valid(t))
             last_tick[i] = t
-            for _, auth, speeds in due:
-                v.offer(auth, speeds, t, decel)
+            if not offer_first:
+                for _, auth, speeds in due:
+                    v.offer(auth, speeds, t, decel)
             latest[i] = StampedState(i, v.edge, v.position, v.velocity, t)
             held[i] = v.held_stamp
         for i in ids:

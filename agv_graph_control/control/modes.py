@@ -69,12 +69,26 @@ class YFieldController(Controller):
     """
 
     n_agvs = 2
+    #: Prediction horizon h (field time units, >= 0): the field is evaluated where the AGVs will be
+    #: h later under the motions last commanded (`predict_position`), at time t + h; 0: at the
+    #: measured positions (docs/grammar.md, "Predictive commands").
+    lookahead = 0.0
 
-    def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0):
+    def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0,
+                 lookahead: float = 0.0):
         self.live = _live(field)
         self.graph = graph
         self.index = _y_indices(graph)
         self.detector = DockingDetector(dock_tol, monotone_radius, min_hold)
+        self.set_lookahead(lookahead)
+
+    def set_lookahead(self, lookahead: float) -> None:
+        """Set the prediction horizon h (field time units; 0 turns prediction off)."""
+        h = float(lookahead)
+        if not (math.isfinite(h) and h >= 0.0):
+            raise ModeError(f"lookahead {lookahead!r} must be a finite number >= 0 (field time units)")
+        self.lookahead = h
+        self._commanded = None
 
     @property
     def field(self):
@@ -103,10 +117,34 @@ class YFieldController(Controller):
         ix, a, iy, b = self.normalized(positions)
         return int(ix), float(a), int(iy), float(b)
 
+    def predicted(self, positions) -> list:
+        """Where the AGVs will be ``lookahead`` from now under the motions last commanded
+        (`predict_position`; the measured positions before any command, or with no lookahead)."""
+        if self.lookahead <= 0.0 or self._commanded is None:
+            return list(positions)
+        # Never predicted into a dock: an AGV heading for its leaf is predicted to stop LEAF_GAP short of
+        # it and both AGVs to that instant, so that a dock is entered (and a dwell begins) when measured.
+        h = self.lookahead
+        for (e, p), m in zip(positions, self._commanded):
+            v = m.speed if m.edge == e else (m.next_speed if m.next_edge == e else 0.0)
+            if v > 0.0 and p < 1.0:
+                h = min(h, max(0.0, (1.0 - LEAF_GAP - float(p)) / v))
+        out = [predict_position(e, p, m, h) for (e, p), m in zip(positions, self._commanded)]
+        # a prediction of both AGVs at v0 (never a real configuration) falls back to the measurement
+        from agv_graph_control.ygraph.configuration import VERTEX_TOL
+
+        return list(positions) if all(p < VERTEX_TOL for _, p in out) else out
+
     def step(self, t, positions) -> ControlOutput:
-        cfg = self.normalized(positions)
+        true = self.normalized(positions)
+        measured = positions
+        if self.lookahead > 0.0 and self._commanded is not None:
+            positions = self.predicted(positions)
+            cfg = self.normalized(positions)
+        else:
+            cfg = true
         ix, a, iy, b = int(cfg[0]), float(cfg[1]), int(cfg[2]), float(cfg[3])
-        self.live.observe(t, *cfg, normalized=True)
+        self.live.observe(t + self.lookahead, *cfg, normalized=True)
         # One vectorized call: the configuration, then x moved to v0, then y moved to v0,
         # which give the edge (and speed) to continue on after reaching v0.
         cix = np.array([ix, 0, ix])
@@ -120,6 +158,12 @@ class YFieldController(Controller):
                           lookahead=iy != 0)
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
                           lookahead=ix != 0)
+        if self.lookahead > 0.0:
+            # the predicted motions, as motions a vehicle can start from where it is measured
+            mx, my = (motion_from(e, p, m) for (e, p), m in zip(measured, (mx, my)))
+            self._commanded = (mx, my)
+            ix, a, iy, b = int(true[0]), float(true[1]), int(true[2]), float(true[3])
+        # events and the separation are the measured configuration's
         events = self.detector.update(t, ix, a, iy, b, normalized=True)
         return ControlOutput([mx, my], events, self._separation(ix, a, iy, b, normalized=True),
                              self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
@@ -174,6 +218,54 @@ class YFieldController(Controller):
             "symbol": SYMBOLS[k] if k >= 0 else None,
             "field_mode": None if mode is None else int(np.asarray(mode).ravel()[0]),
         }
+
+
+#: An AGV heading for its leaf is predicted to stop this short of it (edge lengths; twice the default
+#: docking tolerance): docks are entered as measured (`YFieldController.predicted`).
+LEAF_GAP = 2e-3
+
+
+def predict_position(edge: str, position: float, motion: Motion, h: float) -> tuple[str, float]:
+    """Where an AGV at ``(edge, position)`` of the Y-graph is ``h`` field time units on under ``motion``.
+
+    It moves along ``motion.edge`` (from v0 when that is not its edge) at ``motion.speed``; it stops
+    at the leaf (position 1), and at v0 unless the motion continues on ``next_edge`` (at
+    ``next_speed``). This is the motion a vehicle follows within its route, without the braking.
+    """
+    from agv_graph_control.ygraph.configuration import VERTEX_TOL
+
+    if edge != motion.edge and edge == motion.next_edge:  # already past v0, onto the next edge
+        motion = Motion(edge, motion.next_speed)
+    e = motion.edge
+    p = float(position) if e == edge else 0.0
+    if e != edge and float(position) >= VERTEX_TOL:
+        return edge, float(position)  # a motion that does not start here: no prediction
+    v = float(motion.speed)
+    q = p + v * h
+    if q >= 1.0:
+        return e, 1.0
+    if q > 0.0:
+        return e, q
+    left = h - (p / -v if v < 0.0 else 0.0)
+    if motion.next_edge is not None and motion.next_speed > 0.0 and left > 0.0:
+        return motion.next_edge, min(1.0, motion.next_speed * left)
+    return e, 0.0
+
+
+def motion_from(edge: str, position: float, motion: Motion) -> Motion:
+    """``motion`` (computed for a predicted position) as a motion an AGV at ``(edge, position)`` can start.
+
+    A motion on another edge than the AGV's (the prediction passed v0) goes through v0: toward it
+    on the AGV's edge, then on along ``motion.edge`` when that leads away from v0 (else it ends at v0).
+    """
+    from agv_graph_control.ygraph.configuration import VERTEX_TOL
+
+    if motion.edge == edge or float(position) < VERTEX_TOL:
+        return motion
+    s = abs(float(motion.speed))
+    if motion.speed > 0.0:
+        return Motion(edge, -s, motion.edge, float(motion.speed))
+    return Motion(edge, -s)
 
 
 class NavigateController(YFieldController):
@@ -232,7 +324,8 @@ class WordFieldController(YFieldController):
 
     def __init__(self, make_field: Callable[[Word], object], graph, dock_tol: float, goal: str, mode: str,
                  min_hold: float = 0.0, parse_word: Callable[[str], Word] | None = None,
-                 build_in_background: bool = False):
+                 build_in_background: bool = False, lookahead: float = 0.0):
+        self.set_lookahead(lookahead)
         self._make_field, self._mode = make_field, mode
         self._parse_word = parse_word or _parse_plain_word
         self.index = _y_indices(graph)
@@ -398,9 +491,12 @@ def _pattern(params: dict) -> Controller:
         return PatternField(word, dwell=dwell, parameters=ChordParameters.for_live_control(), tuning=tuning,
                             separation=separation, swap=swap, tube=tube)
 
+    # Predictive commands (docs/grammar.md, "Predictive commands"): the delay in seconds, the
+    # controller's horizon in field time.
+    lookahead = float(params["pattern_lookahead"]) * float(params["time_scale"]) if tuning == "time_optimal" else 0.0
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
                                min_hold=min_hold, parse_word=parse_realizable,
-                               build_in_background=tuning == "time_optimal")
+                               build_in_background=tuning == "time_optimal", lookahead=lookahead)
 
 
 #: Gate of the blocking-zone controller in live control (edge lengths before a zone boundary).

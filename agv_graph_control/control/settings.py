@@ -238,6 +238,11 @@ class SupervisorSettings(NodeSettings):
                                     "reaches its own; the simulation's 2.5 docking tolerances by default); the "
                                     "pair may be seen both docked there, which the word modes' hold on double "
                                     "docks drops; below half `pattern_separation`", "time units", 0.0025, 0.2)
+    pattern_lookahead: float = parameter(0.0, "mode `pattern`, `time_optimal`: predictive commands: the "
+                                         "field is evaluated where the AGVs will be this long after a "
+                                         "state's stamp, under the motions last commanded (the state-to-"
+                                         "actuation delay, plus the braking; docs/grammar.md, \"Predictive "
+                                         "commands\"); 0: at the measured positions", "s", 0.0, 0.5)
     junction_radius: float = parameter(0.1, "mode `blocking_zones`: the junction zone reaches this far along "
                                        "every edge; checked at start-up: >= `min_separation`, >= "
                                        "`zone_separation` and below 0.95", "edge lengths", 0.0, 0.99)
@@ -262,7 +267,8 @@ class SupervisorSettings(NodeSettings):
                 "max_speed": self.max_speed, "dwell": self.dwell, "dock_min_hold": self.dock_min_hold,
                 "junction_radius": self.junction_radius, "zone_separation": self.zone_separation,
                 "min_separation": self.min_separation, "tuning": self.tuning,
-                "pattern_separation": self.pattern_separation, "pattern_swap": self.pattern_swap}
+                "pattern_separation": self.pattern_separation, "pattern_swap": self.pattern_swap,
+                "pattern_lookahead": self.pattern_lookahead, "time_scale": self.time_scale}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,117 @@
+"""Predictive commands of mode ``pattern`` (issue 13): the field evaluated where the AGVs will be.
+
+`control.modes.YFieldController` with a ``lookahead`` h evaluates its field at the configuration
+the motions last commanded reach h later (`predict_position`), never predicted into a dock, and
+commands motions a vehicle can start from where it is measured (`motion_from`); docking events
+and the separation stay the measured ones. Pure: `baselines.sampled_loop.run_loop` runs the
+supervisor's controller, its movement authorities and the vehicles' kinematics at 200 Hz
+(docs/grammar.md, "Predictive commands").
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from agv_graph_control.baselines.sampled_loop import run_loop
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.modes import (LEAF_GAP, ModeError, YFieldController, make_controller,
+                                             motion_from, predict_position)
+from agv_graph_control.control.settings import SupervisorSettings
+from agv_graph_control.grammar.cycles import debounce_events, spelling_laps
+from agv_graph_control.grammar.symbols import docked_symbol
+from agv_graph_control.grammar.words import parse_monotone
+from agv_graph_control.graph import load_graph
+
+WORD = "(x1y2)(x2y1)"  # T* 5.4 at tau 0.5, delta 0.1: twelve reversals of one AGV next to the other per lap
+T_STAR = 5.4
+TAU = 0.5
+
+
+def test_predict_position_follows_the_motion_within_the_edge_and_through_v0():
+    assert predict_position("e1", 0.5, Motion("e1", 1.0), 0.1) == ("e1", pytest.approx(0.6))
+    assert predict_position("e1", 0.95, Motion("e1", 1.0), 0.1) == ("e1", 1.0)  # stops at the leaf
+    assert predict_position("e1", 0.5, Motion("e1", -0.5), 0.1) == ("e1", pytest.approx(0.45))
+    # through v0 onto the next edge, for the time left
+    assert predict_position("e1", 0.02, Motion("e1", -1.0, "e3", 1.0), 0.05) == ("e3", pytest.approx(0.03))
+    # no next edge: it stops at v0
+    assert predict_position("e1", 0.02, Motion("e1", -1.0), 0.05) == ("e1", 0.0)
+    # from v0 along another edge
+    assert predict_position("e1", 0.0, Motion("e2", 1.0), 0.05) == ("e2", pytest.approx(0.05))
+    # already past v0 on the next edge: the next speed
+    assert predict_position("e3", 0.01, Motion("e1", -1.0, "e3", 1.0), 0.05) == ("e3", pytest.approx(0.06))
+    # a motion that does not start where the AGV is: no prediction
+    assert predict_position("e2", 0.4, Motion("e1", 1.0), 0.05) == ("e2", 0.4)
+
+
+def test_motion_from_turns_a_predicted_motion_into_one_the_vehicle_can_start():
+    assert motion_from("e1", 0.3, Motion("e1", -1.0)) == Motion("e1", -1.0)
+    assert motion_from("e1", 0.0, Motion("e3", 1.0)) == Motion("e3", 1.0)  # at v0 any edge
+    # predicted past v0 onto e3: toward v0 on e1, then on along e3
+    assert motion_from("e1", 0.004, Motion("e3", 0.8)) == Motion("e1", -0.8, "e3", 0.8)
+    # predicted past v0 and coming back to it: toward v0, ending there
+    assert motion_from("e1", 0.004, Motion("e3", -0.5)) == Motion("e1", -0.5)
+
+
+def test_lookahead_is_checked_and_off_by_default():
+    assert SupervisorSettings().pattern_lookahead == 0.0
+    with pytest.raises(ValueError, match="pattern_lookahead out of range"):
+        SupervisorSettings(pattern_lookahead=-0.01)
+    ctl = make_controller("pattern", {"graph": load_graph("Y"), "goal": WORD, "dwell": TAU,
+                                      "tuning": "time_optimal", "pattern_lookahead": 0.004, "time_scale": 2.0})
+    assert ctl.lookahead == pytest.approx(0.008)  # seconds times time_scale: field time units
+    with pytest.raises(ModeError, match="lookahead"):
+        ctl.set_lookahead(float("nan"))
+    # the chord tuning has no prediction
+    chords = make_controller("pattern", {"graph": load_graph("Y"), "goal": WORD, "dwell": TAU,
+                                         "pattern_lookahead": 0.004})
+    assert chords.lookahead == 0.0
+
+
+def test_events_and_separation_are_the_measured_configurations():
+    """A predicted dock is not reported; the separation is the measured one."""
+    ctl = make_controller("pattern", {"graph": load_graph("Y"), "goal": "(x1)(y1)", "dwell": TAU,
+                                      "tuning": "time_optimal", "pattern_lookahead": 0.05,
+                                      "min_separation": 0.02})
+    assert isinstance(ctl, YFieldController)
+    pos = [("e1", 0.9), ("e2", 0.4)]
+    out = ctl.step(0.0, pos)
+    for k in range(1, 10):  # x heads for v1 at full speed: predicted LEAF_GAP short of it at most
+        pos = [("e1", min(1.0 - LEAF_GAP / 2, 0.9 + 0.01 * k)), ("e2", 0.4)]
+        assert ctl.predicted(pos)[0][1] <= 1.0 - LEAF_GAP + 1e-12
+        out = ctl.step(0.01 * k, pos)
+        assert out.events == []
+    assert out.separation == pytest.approx(ctl.separation(pos))
+
+
+def _run(lookahead):
+    return run_loop(WORD, dwell=TAU, min_separation=0.02, duration=18.0, extra={"pattern_lookahead": lookahead})
+
+
+def _lap_and_stays(res):
+    letters = [int(k) for k in parse_monotone(WORD).letters]
+    settled, _, lap = spelling_laps(debounce_events(res.events), letters)
+    seq = []
+    for t, ex, px, ey, py, _ in res.trace:
+        s = int(docked_symbol(int(ex[1]) if px > 1e-9 else 0, px, int(ey[1]) if py > 1e-9 else 0, py, 1e-3))
+        if not seq or seq[-1][1] != s:
+            seq.append((t, s))
+    stays = [t1 - t0 for (t0, s), (t1, _) in zip(seq, seq[1:]) if s in letters and t0 > 1.0]
+    return settled, lap, stays
+
+
+def test_predictive_commands_take_back_the_reversal_delay():
+    """In the loop a command acts one control period (5 ms) after the state it answers: a reversal of
+    one AGV next to the other overshoots and costs the pair twice that (lap 5.64, 1.045 T*); with the
+    field evaluated 10 ms ahead (one period and the braking) the lap is within 1 % of T*, on the lap
+    (no fallback to the chords), the authorities keep min_separation, and every dock is still held
+    for the dwell (the prediction never anticipates a dock)."""
+    plain = _run(0.0)
+    _, plain_lap, _ = _lap_and_stays(plain)
+    assert plain_lap is not None and plain_lap > 1.03 * T_STAR  # what predictive commands remove
+    res = _run(0.01)
+    settled, lap, stays = _lap_and_stays(res)
+    assert settled >= 2 and lap is not None
+    assert lap <= 1.01 * T_STAR, f"lap {lap:.4f} with predictive commands, {plain_lap:.4f} without"
+    assert res.fallbacks == []
+    assert res.min_separation >= 0.02
+    assert len(stays) >= 2 and min(stays) >= TAU - 1e-9, stays
