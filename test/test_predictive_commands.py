@@ -83,12 +83,13 @@ def test_events_and_separation_are_the_measured_configurations():
     assert out.separation == pytest.approx(ctl.separation(pos))
 
 
-def _run(lookahead):
-    return run_loop(WORD, dwell=TAU, min_separation=0.02, duration=18.0, extra={"pattern_lookahead": lookahead})
+def _run(lookahead, word=WORD, **kw):
+    return run_loop(word, dwell=TAU, min_separation=0.02, duration=18.0, extra={"pattern_lookahead": lookahead},
+                    **kw)
 
 
-def _lap_and_stays(res):
-    letters = [int(k) for k in parse_monotone(WORD).letters]
+def _lap_and_stays(res, word=WORD):
+    letters = [int(k) for k in parse_monotone(word).letters]
     settled, _, lap = spelling_laps(debounce_events(res.events), letters)
     seq = []
     for t, ex, px, ey, py, _ in res.trace:
@@ -115,3 +116,19 @@ def test_predictive_commands_take_back_the_reversal_delay():
     assert res.fallbacks == []
     assert res.min_separation >= 0.02
     assert len(stays) >= 2 and min(stays) >= TAU - 1e-9, stays
+
+
+def test_a_departure_is_never_anticipated_so_every_letter_keeps_its_dwell():
+    """With the vehicle node's order a command taken within a tick acts from the state it answers
+    (no delay left to predict but the braking): a lookahead of 7.5 ms then anticipated x's departure
+    from (x1) and y's from (y2) and cut their stays to 0.49-0.495 (a lap of 5.99 below T* = 6); a docked
+    AGV now leaves a letter only once the measured letter has lasted the dwell."""
+    word = "(x1)(y2)(y1)(x2)"
+    plain = _run(0.0, word, offer_first=True)
+    _, plain_lap, _ = _lap_and_stays(plain, word)
+    res = _run(0.0075, word, offer_first=True)
+    settled, lap, stays = _lap_and_stays(res, word)
+    assert settled >= 2 and lap is not None and plain_lap is not None
+    assert len(stays) >= 4 and min(stays) >= TAU - 1e-9, stays
+    assert 6.0 <= lap <= plain_lap + 1e-9, (lap, plain_lap)
+    assert res.fallbacks == [] and res.min_separation >= 0.02

@@ -75,20 +75,44 @@ class YFieldController(Controller):
     lookahead = 0.0
 
     def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0,
-                 lookahead: float = 0.0):
+                 lookahead: float = 0.0, dwell: float = 0.0):
         self.live = _live(field)
         self.graph = graph
         self.index = _y_indices(graph)
         self.detector = DockingDetector(dock_tol, monotone_radius, min_hold)
-        self.set_lookahead(lookahead)
+        self.set_lookahead(lookahead, dwell)
 
-    def set_lookahead(self, lookahead: float) -> None:
-        """Set the prediction horizon h (field time units; 0 turns prediction off)."""
+    def set_lookahead(self, lookahead: float, dwell: float = 0.0) -> None:
+        """Set the prediction horizon h (field time units; 0 turns prediction off) and the dwell its
+        departures keep (a docked AGV leaves a letter of the field's word only once the measured
+        letter has lasted ``dwell``: a departure is never anticipated)."""
         h = float(lookahead)
         if not (math.isfinite(h) and h >= 0.0):
             raise ModeError(f"lookahead {lookahead!r} must be a finite number >= 0 (field time units)")
+        if not (math.isfinite(float(dwell)) and float(dwell) >= 0.0):
+            raise ModeError(f"dwell {dwell!r} must be a finite number >= 0 (field time units)")
         self.lookahead = h
+        self.guard_dwell = float(dwell)
         self._commanded = None
+        self._docked = (-1, 0.0)  # the measured docked symbol and since when (field time)
+
+    def _hold_departures(self, t: float, true, motions, positions) -> list:
+        """``motions`` with every AGV that would leave a letter of the word held for less than the dwell
+        (measured) kept standing: with prediction a departure would otherwise act up to the lookahead
+        early when the real delay is shorter, and cut the dwell."""
+        from agv_graph_control.grammar.symbols import docked_symbol
+
+        k = int(docked_symbol(*true, self.detector.tol, normalized=True))
+        if k != self._docked[0]:
+            self._docked = (k, t)
+        word = getattr(self.field, "word", None)
+        letters = getattr(word, "letters", ())
+        if k < 0 or self.guard_dwell <= 0.0 or k not in [int(x) for x in letters] \
+                or t - self._docked[1] >= self.guard_dwell:
+            return list(motions)
+        tol = self.detector.tol
+        return [Motion(e, 0.0) if (m.edge == e and p >= 1.0 - tol and m.speed < 0.0) else m
+                for m, (e, p) in zip(motions, positions)]
 
     @property
     def field(self):
@@ -159,8 +183,10 @@ class YFieldController(Controller):
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
                           lookahead=ix != 0)
         if self.lookahead > 0.0:
-            # the predicted motions, as motions a vehicle can start from where it is measured
-            mx, my = (motion_from(e, p, m) for (e, p), m in zip(measured, (mx, my)))
+            # the predicted motions, as motions a vehicle can start from where it is measured, and into
+            # a dock at full speed
+            mx, my = (into_dock(e, p, motion_from(e, p, m)) for (e, p), m in zip(measured, (mx, my)))
+            mx, my = self._hold_departures(t, true, (mx, my), measured)
             self._commanded = (mx, my)
             ix, a, iy, b = int(true[0]), float(true[1]), int(true[2]), float(true[3])
         # events and the separation are the measured configuration's
@@ -252,6 +278,23 @@ def predict_position(edge: str, position: float, motion: Motion, h: float) -> tu
     return e, 0.0
 
 
+#: Within this of the leaf it heads for (edge lengths), an AGV goes in at full speed (`into_dock`).
+DOCK_SNAP = 0.02
+
+
+def into_dock(edge: str, position: float, motion: Motion, snap: float = DOCK_SNAP) -> Motion:
+    """``motion``, but at full speed (1) where it heads an AGV within ``snap`` into the leaf of its edge.
+
+    The field pulls an AGV that is short of its dock at a segment switch (late, or the one its partner
+    waited for) toward it at k times the distance, so the last thousandths take a quarter of a time unit
+    and a dwell counted from the dock's entry may fall below the supervisor's ``dock_min_hold``; the
+    vehicle's route ends at the leaf and it brakes onto it, so full speed loses nothing there.
+    """
+    if motion.edge == edge and 1.0 - snap <= float(position) < 1.0 and 0.0 < motion.speed < 1.0:
+        return Motion(edge, 1.0)
+    return motion
+
+
 def motion_from(edge: str, position: float, motion: Motion) -> Motion:
     """``motion`` (computed for a predicted position) as a motion an AGV at ``(edge, position)`` can start.
 
@@ -324,8 +367,8 @@ class WordFieldController(YFieldController):
 
     def __init__(self, make_field: Callable[[Word], object], graph, dock_tol: float, goal: str, mode: str,
                  min_hold: float = 0.0, parse_word: Callable[[str], Word] | None = None,
-                 build_in_background: bool = False, lookahead: float = 0.0):
-        self.set_lookahead(lookahead)
+                 build_in_background: bool = False, lookahead: float = 0.0, dwell: float = 0.0):
+        self.set_lookahead(lookahead, dwell)
         self._make_field, self._mode = make_field, mode
         self._parse_word = parse_word or _parse_plain_word
         self.index = _y_indices(graph)
@@ -496,7 +539,8 @@ def _pattern(params: dict) -> Controller:
     lookahead = float(params["pattern_lookahead"]) * float(params["time_scale"]) if tuning == "time_optimal" else 0.0
     return WordFieldController(make, params["graph"], params["dock_tol"], params["goal"], "pattern",
                                min_hold=min_hold, parse_word=parse_realizable,
-                               build_in_background=tuning == "time_optimal", lookahead=lookahead)
+                               build_in_background=tuning == "time_optimal", lookahead=lookahead,
+                               dwell=dwell if lookahead > 0.0 else 0.0)
 
 
 #: Gate of the blocking-zone controller in live control (edge lengths before a zone boundary).
