@@ -26,7 +26,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from agv_graph_control.baselines.bench import ROS_MIN_SEPARATION_OF_DELTA, add_ros_periods, read_words  # noqa: E402
+from agv_graph_control.baselines.bench import (ROS_MIN_SEPARATION_OF_DELTA, ROS_PATTERN_LOOKAHEAD,  # noqa: E402
+                                               add_ros_periods, read_words)
 from agv_graph_control.grammar.words import parse_monotone  # noqa: E402
 
 
@@ -110,7 +111,9 @@ def merge_into_page(path: str, doc: dict) -> None:
     note = (f"Measured {when} under movement authorities (vehicles stopping from full speed within "
             f"0.0025, routes of 8 control periods: `baselines.ros_period.params_file`), min_separation "
             f"{ms:g} delta (the lap's tracking tube {_tube_of(ms):g} delta, `control.modes.pattern_tube`), "
-            f"each word until 4 "
+            + (f"predictive commands (`pattern_lookahead` {doc['pattern_lookahead'] * 1e3:g} ms, docs/grammar.md "
+               "\"Predictive commands\"), " if doc.get("pattern_lookahead") else "")
+            + f"each word until 4 "
             f"back-to-back spellings or {doc.get('duration', 60):g} s, its lap the mean over the settled run, on "
             f"the shared 2-core machine with other sessions running: 1-minute load average {lo:.1f} to {hi:.1f} "
             f"(before and after each word's run; per word in `benchmarks/ros_periods.json`), by `{doc['command']}` "
@@ -183,7 +186,7 @@ def main(argv=None) -> int:
         merge_into_page(args.sim_from, doc)
         return 0
     settings = {"tau": args.tau, "separation": args.separation, "duration": args.duration,
-                "min_separation_of_delta": ROS_MIN_SEPARATION_OF_DELTA}
+                "min_separation_of_delta": ROS_MIN_SEPARATION_OF_DELTA, "pattern_lookahead": ROS_PATTERN_LOOKAHEAD}
     done = {} if args.fresh else load_previous(args.out, settings)
     sims = sim_rows(args.sim_from)
     words = []

@@ -244,14 +244,21 @@ def bench_words(words, tau: float = 0.5, delta: float = 0.1, radii=RADII, levels
 #: a tube of 0.7 delta (`control.modes.pattern_tube`; at the product
 #: default, min_separation = delta / 2, it is 0.4 delta, and a late vehicle leaves the lap sooner).
 ROS_MIN_SEPARATION_OF_DELTA = 0.2
+#: ``pattern_lookahead`` (s) of the ROS column: predictive commands (docs/grammar.md, "Predictive
+#: commands"). A vehicle node takes a command on arrival and moves on it over the whole tick since its
+#: last, so a round trip shorter than the 5 ms period leaves no delay but the braking (stopping
+#: distance 0.0025 from full speed): in the sampled loop with that order the laps were within
+#: 1.0009-1.0033 T* at 7.5 ms (1.0040-1.0254 without; five words of the ROS column).
+ROS_PATTERN_LOOKAHEAD = 0.0075
 
 
 def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None) -> None:
     """Measure each valued word's lap over ROS (mode pattern, tuning time_optimal, 200 Hz).
 
     The vehicles brake from full speed within `ros_period.PERIOD_STOPPING_DISTANCE` and the
-    routes cover 8 control periods (`ros_period.params_file`); a run ends after 4 laps of
-    the word or after ``duration`` seconds.
+    routes cover 8 control periods (`ros_period.params_file`); the supervisor commands
+    predictively (`ROS_PATTERN_LOOKAHEAD`); a run ends after 4 laps of the word or after
+    ``duration`` seconds.
 
     Adds ``ours_ros`` (the settled lap in time units, None if the run did not settle
     into the word), ``ours_ros_over_t_star``, ``ours_ros_over_sim`` and
@@ -267,7 +274,8 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
             progress(i, len(todo), f"{row['word']} over ROS")
         res = measure_ros_period(row["word"], dwell=tau, duration=duration, rate_hz=200.0,
                                  min_separation=ROS_MIN_SEPARATION_OF_DELTA * delta,
-                                 extra={"tuning": "time_optimal", "pattern_separation": delta},
+                                 extra={"tuning": "time_optimal", "pattern_separation": delta,
+                                        "pattern_lookahead": ROS_PATTERN_LOOKAHEAD},
                                  until_laps=4)
         row["ours_ros"] = res.period
         row["ours_ros_over_t_star"] = _ratio(res.period, row["t_star"])
