@@ -239,10 +239,11 @@ class SupervisorSettings(NodeSettings):
                                     "pair may be seen both docked there, which the word modes' hold on double "
                                     "docks drops; below half `pattern_separation`", "time units", 0.0025, 0.2)
     pattern_lookahead: float = parameter(0.0, "mode `pattern`, `time_optimal`: predictive commands: the "
-                                         "field is evaluated where the AGVs will be this long after a "
-                                         "state's stamp, under the motions last commanded (the state-to-"
-                                         "actuation delay, plus the braking; docs/grammar.md, \"Predictive "
-                                         "commands\"); 0: at the measured positions", "s", 0.0, 0.5)
+                                         "field is evaluated where the AGVs will be this long on, under the "
+                                         "motions last commanded (set it to the state-to-actuation delay plus "
+                                         "the braking; never into a dock, and no departure from a letter "
+                                         "before its dwell: docs/grammar.md, \"Predictive commands\"); 0: "
+                                         "at the measured positions", "s", 0.0, 0.5)
     junction_radius: float = parameter(0.1, "mode `blocking_zones`: the junction zone reaches this far along "
                                        "every edge; checked at start-up: >= `min_separation`, >= "
                                        "`zone_separation` and below 0.95", "edge lengths", 0.0, 0.99)
