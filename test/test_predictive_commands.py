@@ -132,3 +132,12 @@ def test_a_departure_is_never_anticipated_so_every_letter_keeps_its_dwell():
     assert len(stays) >= 4 and min(stays) >= TAU - 1e-9, stays
     assert 6.0 <= lap <= plain_lap + 1e-9, (lap, plain_lap)
     assert res.fallbacks == [] and res.min_separation >= 0.02
+
+
+def test_the_loop_can_step_per_state_as_the_supervisor_does():
+    """`run_loop(per_state=True)`: a control step on each vehicle's state, commanding that vehicle only."""
+    res = run_loop("(x1)(y1)", dwell=TAU, min_separation=0.02, duration=6.0, offer_first=True, per_state=True,
+                   extra={"pattern_lookahead": 0.0075})
+    events = [k for _, k in debounce_events(res.events)]
+    assert len(events) >= 2 and set(events) <= {int(k) for k in parse_monotone("(x1)(y1)").letters}
+    assert res.min_separation >= 0.02 and res.fallbacks == []

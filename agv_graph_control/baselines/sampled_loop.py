@@ -69,7 +69,7 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
              stalls: Sequence[tuple[str, float, float]] = (), late_prob: float = 0.0, late_max: float = 0.0,
              seed: int = 0, start: Sequence[tuple[str, float]] = (("e1", 0.3), ("e2", 0.4)),
              validity: float = 0.5, extra: dict | None = None, offer_first: bool = False,
-             horizon_periods: int = HORIZON_PERIODS) -> LoopResult:
+             horizon_periods: int = HORIZON_PERIODS, per_state: bool = False) -> LoopResult:
     """Run the time-tuned pattern of ``word`` as the live system does, with timing faults.
 
     Parameters
@@ -104,6 +104,9 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
         tick), so a command that arrives within the tick acts from the state it answers.
     horizon_periods : int
         Control periods of travel a route covers (`HORIZON_PERIODS`, as `baselines.ros_period`).
+    per_state : bool
+        Step the supervisor on each vehicle's state as it comes and command that vehicle only (as
+        `nodes.supervisor` does) instead of once per tick for both.
 
     Returns
     -------
@@ -151,6 +154,25 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     tracking, times = [], []
     was_tracking = None
     n = int(round(duration * rate_hz))
+
+    def supervise(t, agvs):
+        # one control step on the latest states, commanding ``agvs`` (as nodes/supervisor, per state)
+        for i in ids:
+            ledger[i].update(latest[i], held[i])
+        res = ctl.step(ts * t, [(latest[i].edge, latest[i].position) for i in ids])
+        out.events.extend((ts * t, int(e.index)) for e in res.events)
+        top = max(max(abs(m.speed), abs(m.next_speed)) for m in res.motions)
+        scale = ts if top <= 1.0 else ts / top
+        for m, i in zip(res.motions, ids):
+            if i not in agvs:
+                continue
+            j = "y" if i == "x" else "x"
+            motion = Motion(m.edge, m.speed * scale, m.next_edge, m.next_speed * scale)
+            claims = {j: ledger[j].claim(graph, latest[j], 0.0)}
+            auth, mo = grant(graph, latest[i], motion, claims, float(min_separation), validity, decel, ts, horizon)
+            ledger[i].record(auth)
+            inbox[i].append((t + delay, auth, route_speeds(auth, mo)))
+
     for k in range(1, n + 1):
         t = k * dt
         for i in ids:
@@ -172,19 +194,10 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
                     v.offer(auth, speeds, t, decel)
             latest[i] = StampedState(i, v.edge, v.position, v.velocity, t)
             held[i] = v.held_stamp
-        for i in ids:
-            ledger[i].update(latest[i], held[i])
-        res = ctl.step(ts * t, [(latest[i].edge, latest[i].position) for i in ids])
-        out.events += [(ts * t, int(e.index)) for e in res.events]
-        top = max(max(abs(m.speed), abs(m.next_speed)) for m in res.motions)
-        scale = ts if top <= 1.0 else ts / top
-        for m, i in zip(res.motions, ids):
-            j = "y" if i == "x" else "x"
-            motion = Motion(m.edge, m.speed * scale, m.next_edge, m.next_speed * scale)
-            claims = {j: ledger[j].claim(graph, latest[j], 0.0)}
-            auth, mo = grant(graph, latest[i], motion, claims, float(min_separation), validity, decel, ts, horizon)
-            ledger[i].record(auth)
-            inbox[i].append((t + delay, auth, route_speeds(auth, mo)))
+            if per_state:
+                supervise(t, [i])
+        if not per_state:
+            supervise(t, ids)
         true = ctl.separation([(veh[i].edge, veh[i].position) for i in ids])
         out.min_separation = min(out.min_separation, true)
         mode = ctl.live.mode
