@@ -10,7 +10,8 @@ import pytest
 from agv_graph_control.control.fleet_live import LiveFleet, ball, live_settings
 from agv_graph_control.control.handover import owner
 from agv_graph_control.control.kinematics import VehicleKinematics
-from agv_graph_control.control.region_control import RegionControl, decode, encode, HandoverMessageError
+from agv_graph_control.control.region_control import (RegionControl, decode, encode, HandoverMessageError,
+                                                       ownership_findings)
 from agv_graph_control.control.regions import explicit_partition, partition
 from agv_graph_control.control.dispatch import OrderQueue
 from agv_graph_control.control.stamped_state import SeparationWatch, StampedState, tables
@@ -48,14 +49,19 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
     for r in range(k):
         fleet, ctl = new_region(r)
         fleet.start(t, states)
-        ctl.start(plain)
+        ctl.start(plain, t)
         regions[r] = [fleet, ctl]
     queue = OrderQueue(lay, ids, stream="random:3", in_flight=agvs)
     watch = SeparationWatch(g)
     wire, pending = [], []
     seen = {"owners": {a: set() for a in ids}, "handovers": 0, "done": 0, "commanded_by_two": 0,
             "no_owner": 0, "moved_while_dead": set(), "stood_while_dead": set(), "moved_after": set(),
-            "lost": 0, "both_commanded": []}
+            "lost": 0, "both_commanded": [], "apparent": 0, "findings": []}
+    # Each region's statuses of the last 0.8 s: a watcher holding, of every region, one of them
+    # (any age: statuses of two writers arrive in any order) must find no two commanders and no
+    # AGV without an owner (`ownership_findings`), where two lists naming one AGV are common.
+    made = {r: [] for r in range(k)}
+    pick = np.random.default_rng(seed + 1000)   # its own draws: the scenario stays the same
     dead = False
     dead_owned = set()
     pos_at_kill = {}
@@ -131,6 +137,12 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
                     queue.on_progress(ev, t)
                     seen["done"] += ev["event"] == "done"
         seen["commanded_by_two"] += sum(len(c) > 1 for c in commanders.values())
+        for r, (_, ctl) in live.items():
+            made[r] = made[r][-7:] + [ctl.status(t)]
+        if not dead and "restart_step" not in seen:
+            found = ownership_findings({r: x[int(pick.integers(len(x)))] for r, x in made.items()}, ids)
+            seen["findings"] += found["two_commanders"] + found["no_owner"]
+            seen["apparent"] += len(found["apparent"]) + len(found["apparent_no_owner"])
         sides = [ctl.side for _, ctl in regions.values()]
         for a in ids:
             o = owner(a, sides)
@@ -155,6 +167,8 @@ def test_two_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation
     assert seen["lost"] > 0
     assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
     assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
+    # The regions' statuses, combined at random ages, show no overlap, where the lists alone would.
+    assert seen["findings"] == [] and seen["apparent"] > 0, (seen["findings"][:3], seen["apparent"])
     assert seen["handovers"] >= 1
     assert any(len(o) == 2 for o in seen["owners"].values()), seen["owners"]
     assert seen["done"] >= 2, seen["done"]
@@ -165,6 +179,7 @@ def test_three_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separati
     assert seen["lost"] > 0
     assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
     assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
+    assert seen["findings"] == [] and seen["apparent"] > 0, (seen["findings"][:3], seen["apparent"])
     owners = {r for o in seen["owners"].values() for r in o}
     assert owners == {"r0", "r1", "r2"}, seen["owners"]          # every region commanded AGVs
     assert sum(len(o) >= 2 for o in seen["owners"].values()) >= 2, seen["owners"]

@@ -108,7 +108,9 @@ def test_three_regions_on_three_hosts_hand_agvs_over_across_the_links(three_host
     res = json.loads(line[-1][len("RESULT "):])
     print(f"\nthree hosts: handed over {res['handed_over']}, regions "
           f"{ {n: (x['handovers_in'], x['disagreements'], x['resyncs']) for n, x in res['regions'].items()} } "
-          f"(hand-overs in, replica disagreements, resyncs), {res['ownership'].get('checks')} ownership checks, "
+          f"(hand-overs in, replica disagreements, resyncs), {res['ownership'].get('checks')} ownership checks "
+          f"({res['ownership'].get('apparent')} with two lists naming one AGV at disjoint times, "
+          f"{res['ownership'].get('apparent_no_owner')} with none at disjoint times), "
           f"least separation {res['min_separation']}, orders done {res['orders_completed']}, "
           f"command latency (ms) {res['latency']}")
     assert sorted(res["regions"]) == ["0", "1", "2"] and all(x["started"] for x in res["regions"].values()), res

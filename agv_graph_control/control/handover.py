@@ -17,6 +17,11 @@ So at most one supervisor commands the AGV at any time, and at every time it has
 owner: O until N has the release (O's last authority lets the AGV stop safely meanwhile), N
 after. Invariants checked by ``test/test_fleet_live.py`` under random loss, duplication and
 reordering.
+
+Each side also notes *since when* its role for an AGV holds (``since``: the time it took the
+AGV, began releasing it, or gave it up), so that a watcher combining the sides' reports made at
+different times can tell two commanding intervals that overlap from two reports of different
+ages (`agv_graph_control.control.region_control.ownership_findings`).
 """
 
 from __future__ import annotations
@@ -57,6 +62,9 @@ class RegionSide:
         self.accepting: dict[str, tuple] = {}  # agv -> (from, epoch)
         self.last_command: dict[str, float] = {}
         self.tried: dict[str, int] = {}        # agv -> epoch of its last offer
+        # agv -> time of the last change of this side's role for it: took it (initially or on a
+        # release), began releasing it (the accept: it stops commanding), gave it up (the ack).
+        self.since: dict[str, float] = {}
 
     # ------------------------------------------------------------------ queries
     def commands(self, agv: str, t: float) -> bool:
@@ -71,9 +79,16 @@ class RegionSide:
     def note_command(self, agv: str, t: float) -> None:
         self.last_command[agv] = t
 
+    def commanding_since(self, agv: str) -> float:
+        """Since when this side commands ``agv`` without a break (call while `commands` is true):
+        the time it took it, or the ``start_at`` after it, whichever is later."""
+        return max(self.since.get(agv, -float("inf")), self.start_at.get(agv, -float("inf")))
+
     # ------------------------------------------------------------------ actions
-    def take_initial(self, agv: str) -> None:
+    def take_initial(self, agv: str, t: float = 0.0) -> None:
+        """Own ``agv`` at epoch 0 from time ``t`` on (the fresh start of the fleet)."""
         self.owned[agv] = 0
+        self.since[agv] = float(t)
 
     def offer(self, agv: str, to: str) -> None:
         """Start handing ``agv`` over to region ``to`` (it must be owned, no hand-over under way)."""
@@ -115,6 +130,7 @@ class RegionSide:
             if a in self.offering and self.offering[a][1] == m.epoch:
                 to, e = self.offering.pop(a)
                 self.releasing[a] = (to, e, self.last_command.get(a, t))
+                self.since[a] = t   # no longer commanding it
                 return [(to, Message("release", a, e, self.name, self.releasing[a][2]))]
             return []
         if m.kind == "release":
@@ -123,6 +139,7 @@ class RegionSide:
             if self.owned.get(a, -1) < m.epoch and self.tried.get(a, -1) < m.epoch:
                 self.owned[a] = m.epoch
                 self.start_at[a] = m.t + self.validity
+                self.since[a] = t
                 self.accepting.pop(a, None)
                 # A hand-over of its own still unacknowledged (the AGV came back before the ack):
                 # superseded by this higher epoch.
@@ -136,6 +153,7 @@ class RegionSide:
                 if self.owned.get(a, -1) < m.epoch:
                     del self.owned[a]
                     self.start_at.pop(a, None)
+                    self.since[a] = t   # given up
             return []
         raise ValueError(f"unknown message kind {m.kind!r}")
 

@@ -318,6 +318,9 @@ region                  | integer | regions only: this supervisor's region
 regions                 | integer | regions only: the number of regions
 owned                   | object  | regions only: AGV id -> epoch of the AGVs this region owns
 commanding              | array   | regions only: the AGVs it commands now
+stamp                   | number  | regions only: the time (s, the supervisor's clock) at which this status was made
+commanding_since        | object  | regions only: AGV id -> since when (s) it commands it without a break, for every AGV in `commanding`
+unowned_since           | object  | regions only: AGV id -> since when (s) it has not owned it, for every AGV not in `owned`
 offering                | object  | regions only: AGV id -> hand-over offered (target region, epoch)
 releasing               | object  | regions only: AGV id -> hand-over being released (target region, epoch)
 handovers_in            | integer | regions only: AGVs taken over so far

@@ -15,13 +15,19 @@ which those are, with the offer/accept/release protocol of
   comes back before an accept; a region accepts an AGV it has a state of, located in it;
 * the state (owned AGVs and their epochs, offers, releases, the epochs tried) is written to the
   region's state file atomically *before* any message that depends on it is sent, so a killed and
-  restarted region resumes with the same ownership and never takes back an AGV it released.
+  restarted region resumes with the same ownership and never takes back an AGV it released;
+* its status (`RegionControl.status`) says at which time it was made (``stamp``), since when the
+  region commands each AGV it commands and since when it has not owned each other AGV, so that a
+  watcher holding the latest status of every region (made at different times, arrived in any
+  order) counts two commanders, or no owner, only for intervals that truly overlap
+  (`ownership_findings`).
 
 Messages travel as JSON objects ``{"kind", "agv", "epoch", "sender", "to", "t"}`` (docs/ros.md).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -116,6 +122,7 @@ class RegionControl:
         self.path = Path(state_file) if state_file else None
         self.started = False
         self.resumed = False
+        self.started_at = 0.0    # the time of the start (or resume): since when it owned no other AGV
         self._written = None
         self.handovers_out = 0   # AGVs released to another region (acknowledged)
         self.handovers_in = 0    # AGVs taken from another region
@@ -127,8 +134,8 @@ class RegionControl:
         return location_region(self.partition, self.layout, self.edge_index[state.edge], state.position)
 
     # ------------------------------------------------------------------ start, state file
-    def load(self) -> bool:
-        """Resume from the state file if there is one; True if it did.
+    def load(self, t: float = 0.0) -> bool:
+        """Resume from the state file if there is one (at time ``t``); True if it did.
 
         Raises
         ------
@@ -146,6 +153,7 @@ class RegionControl:
             offering = {str(a): (str(to), int(e)) for a, (to, e) in d.get("offering", {}).items()}
             releasing = {str(a): (str(to), int(e), float(tl)) for a, (to, e, tl) in d.get("releasing", {}).items()}
             tried = {str(a): int(e) for a, e in d.get("tried", {}).items()}
+            since = {str(a): float(x) for a, x in d.get("since", {}).items()}
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"region state file {self.path} is unreadable ({exc}): delete it to start "
                              "afresh (only when every AGV is docked)") from None
@@ -159,15 +167,21 @@ class RegionControl:
                              "fleet changed; delete the file (with every AGV docked)")
         s = self.side
         s.owned, s.start_at, s.offering, s.releasing, s.tried = owned, start_at, offering, releasing, tried
+        # A file written before `since` was kept: its roles hold from the resume on (later than the
+        # truth: a watcher may miss an overlap from before the kill, never count a false one).
+        s.since = {**{a: float(t) for a in owned}, **since}
+        self.started_at = float(t)
         self.started = self.resumed = True
         self._written = self._text()
         return True
 
-    def start(self, states) -> None:
-        """A fresh start: take the AGVs located in this region (``states``: agv_id -> StampedState)."""
+    def start(self, states, t: float = 0.0) -> None:
+        """A fresh start at time ``t``: take the AGVs located in this region (``states``: agv_id ->
+        StampedState)."""
         for a in self.ids:
             if self.location(states[a]) == self.region:
-                self.side.take_initial(a)
+                self.side.take_initial(a, t)
+        self.started_at = float(t)
         self.started = True
         self.save()
 
@@ -175,7 +189,7 @@ class RegionControl:
         s = self.side
         return json.dumps({"region": self.region, "regions": self.partition.k, "owned": s.owned,
                            "start_at": s.start_at, "offering": s.offering, "releasing": s.releasing,
-                           "tried": s.tried}, sort_keys=True)
+                           "tried": s.tried, "since": s.since}, sort_keys=True)
 
     def save(self) -> None:
         """Write the state file if the state changed (atomically: write, then rename)."""
@@ -252,13 +266,92 @@ class RegionControl:
         return self.side.outbox(t) if self.started else []
 
     def status(self, t: float) -> dict:
+        """The ownership part of the region's status at time ``t`` (docs/ros.md, ``fleet_status``)."""
         s = self.side
+        commanding = sorted(self.commanded(t))
         return {"region": self.region, "regions": self.partition.k, "owned": dict(s.owned),
-                "commanding": sorted(self.commanded(t)),
+                "commanding": commanding, "stamp": float(t),
+                "commanding_since": {a: _finite(s.commanding_since(a), self.started_at) for a in commanding},
+                "unowned_since": {a: s.since.get(a, self.started_at) for a in self.ids if a not in s.owned},
                 "offering": {a: list(v) for a, v in s.offering.items()},
                 "releasing": {a: [v[0], v[1]] for a, v in s.releasing.items()},
                 "handovers_in": self.handovers_in, "handovers_out": self.handovers_out,
                 "resumed": self.resumed}
+
+
+def _finite(x: float, otherwise: float) -> float:
+    return x if math.isfinite(x) else float(otherwise)
+
+
+def _interval(d: dict, key: str, agv: str) -> tuple[float, float]:
+    """``[since, stamp]`` of ``agv`` in status ``d`` under ``key``; a bound the status does not give
+    is infinite (a status without them is taken to hold at every time)."""
+    lo = (d.get(key) or {}).get(agv)
+    hi = d.get("stamp")
+    return (-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
+
+
+def ownership_findings(statuses: dict, agv_ids, clock_bound: float = 0.0) -> dict:
+    """Check the ownership reported in the latest status of every region.
+
+    Each region's status holds at its ``stamp``, and its roles since the times it gives: region R
+    commanded AGV a throughout ``[commanding_since[a], stamp]`` and owned no a throughout
+    ``[unowned_since[a], stamp]``. Statuses reach a watcher in any order and at different ages (a
+    status of the old owner made before a hand-over beside the new owner's made after it), so
+    two lists naming one AGV are not yet two commanders: two are counted only if their commanding
+    intervals overlap by more than ``clock_bound`` (the bound on the difference between the
+    regions' clocks, as the vehicles' ``clock_bound``), and no owner only if the intervals of
+    every region's not owning the AGV do.
+
+    Parameters
+    ----------
+    statuses : dict
+        region -> its latest status (`RegionControl.status` fields).
+    agv_ids : sequence of str
+    clock_bound : float
+        Bound (s) on the difference between the regions' clocks.
+
+    Returns
+    -------
+    dict
+        ``two_commanders``: ``[(agv, [regions], {region: [since, stamp]})]`` commanded by two for
+        overlapping times; ``apparent``: the same for AGVs listed by two whose intervals are
+        disjoint (reports of different ages); ``no_owner``: ``[(agv, {region: [since, stamp]})]``;
+        ``apparent_no_owner``: the same for AGVs no status lists as owned whose intervals of not
+        owning are disjoint; ``owners``: agv -> (epoch, region) holding it at the highest epoch.
+    """
+    bound = float(clock_bound)
+    by: dict = {}
+    best: dict = {}
+    for r, d in statuses.items():
+        for a in d.get("commanding", []):
+            by.setdefault(a, {})[r] = _interval(d, "commanding_since", a)
+        for a, e in (d.get("owned") or {}).items():
+            if a not in best or e > best[a][0]:
+                best[a] = (e, r)
+    two, apparent = [], []
+    for a, ivs in by.items():
+        if len(ivs) < 2:
+            continue
+        both = sorted({r for p, q in itertools.combinations(sorted(ivs), 2)
+                       if min(ivs[p][1], ivs[q][1]) - max(ivs[p][0], ivs[q][0]) > bound for r in (p, q)})
+        table = {r: list(iv) for r, iv in sorted(ivs.items())}
+        if both:
+            two.append((a, both, table))
+        else:
+            apparent.append((a, sorted(ivs), table))
+    none, unowned_apparent = [], []
+    for a in agv_ids:
+        if a in best or not statuses:
+            continue
+        ivs = {r: _interval(d, "unowned_since", a) for r, d in sorted(statuses.items())}
+        table = {r: list(iv) for r, iv in ivs.items()}
+        if min(iv[1] for iv in ivs.values()) - max(iv[0] for iv in ivs.values()) > bound:
+            none.append((a, table))
+        else:
+            unowned_apparent.append((a, table))
+    return {"two_commanders": two, "apparent": apparent, "no_owner": none,
+            "apparent_no_owner": unowned_apparent, "owners": best}
 
 
 def region_of_vertices(partition: Partition, layout) -> dict:

@@ -22,6 +22,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
+from agv_graph_control.control.region_control import ownership_findings
+from agv_graph_control.control.settings import VehicleSettings
 from agv_graph_control.control.stamped_state import SeparationWatch, StateError
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
@@ -29,6 +31,12 @@ from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: A region's status older than this (s) is not used for the ownership checks.
 STATUS_FRESH = 1.5
+#: The default bound (s) on the difference between the region supervisors' clocks in the ownership
+#: checks: the vehicles' default ``clock_bound`` (one machine: 0; across machines: what the time
+#: synchronisation guarantees).
+CLOCK_BOUND = VehicleSettings().clock_bound
+#: How many of the apparent two-commander cases (refuted by the intervals) are kept as examples.
+APPARENT_KEPT = 5
 
 
 # The keys read here, named through their schemas (control.payloads): a key renamed there fails
@@ -49,12 +57,18 @@ class FleetMonitor(Node):
     agv_ids : sequence of str
     graph : GuidePathGraph
     node_name : str
+    recorder : RunRecorder, optional
+    clock_bound : float
+        Bound (s) on the difference between the region supervisors' clocks, for the ownership
+        checks (`control.region_control.ownership_findings`).
     """
 
-    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None):
+    def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None,
+                 clock_bound: float = CLOCK_BOUND):
         # recorder: a `recording.RunRecorder` (agv run --record): every state, stop and order
         # event it receives, written from the monitor's spin thread only.
         self.recorder = recorder
+        self.clock_bound = float(clock_bound)
         self._t0 = time.monotonic()
         self._stopped = {}
         self.agv_ids = list(agv_ids)
@@ -76,10 +90,12 @@ class FleetMonitor(Node):
         self.vehicle_status: dict = {}
         self.traffic: dict | None = None
         # Region supervisors: the latest status of each, and the checks of ownership made on
-        # every one received (an AGV commanded by two regions at once, or owned by none).
+        # every one received (an AGV commanded by two regions at once, or owned by none; and the
+        # apparent cases, two lists of different ages naming one AGV, counted with a few examples).
         self.regions: dict = {}
         self._region_seen: dict = {}
-        self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}}
+        self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}, "apparent": 0,
+                          "apparent_examples": [], "apparent_no_owner": 0}
         self.orders: dict | None = None
         self.replies: list = []
         self.progress: list = []
@@ -176,7 +192,10 @@ class FleetMonitor(Node):
 
         Only when every region's status is recent (at most `STATUS_FRESH` s old, statuses come at
         2 Hz): a killed region's last status is stale, and a restarted one's may reach this
-        monitor after the other region heard from it (its writer is discovered anew).
+        monitor after the other region heard from it (its writer is discovered anew). The latest
+        statuses were made at different times and arrive in any order (DDS orders the samples of
+        one writer, not those of two): two commanders, or no owner, are counted only for intervals
+        that truly overlap (`control.region_control.ownership_findings`, within `clock_bound`).
         """
         o = self.ownership
         t = time.monotonic()
@@ -184,22 +203,19 @@ class FleetMonitor(Node):
             return
         o["checks"] += 1
         now = round(t, 3)
-        by = {}
-        best = {}
-        for r, d in self.regions.items():
-            for a in d.get(_F_COMMANDING, []):
-                by.setdefault(a, []).append(r)
-            for a, e in (d.get(_F_OWNED) or {}).items():
-                if a not in best or e > best[a][0]:
-                    best[a] = (e, r)
-        for a, rs in by.items():
-            if len(rs) > 1:
-                o["two_commanders"].append((now, a, rs))
+        found = ownership_findings(self.regions, self.agv_ids, self.clock_bound)
+        best = found["owners"]
+        for a, rs, intervals in found["two_commanders"]:
+            o["two_commanders"].append((now, a, rs, intervals))
+        o["apparent"] += len(found["apparent"])
+        room = APPARENT_KEPT - len(o["apparent_examples"])
+        o["apparent_examples"] += [(now, *x) for x in found["apparent"][:max(room, 0)]]
+        o["apparent_no_owner"] += len(found["apparent_no_owner"])
+        for a, intervals in found["no_owner"]:
+            o["no_owner"].append((now, a, {r: (d.get(_F_OWNED), d.get(_F_STARTED), d.get(_F_RESUMED),
+                                               intervals.get(r)) for r, d in self.regions.items()}))
         for a in self.agv_ids:
-            if a not in best:
-                o["no_owner"].append((now, a, {r: (d.get(_F_OWNED), d.get(_F_STARTED), d.get(_F_RESUMED))
-                                               for r, d in self.regions.items()}))
-            else:
+            if a in best:
                 o["owners"].setdefault(a, [])
                 if not o["owners"][a] or o["owners"][a][-1] != best[a][1]:
                     o["owners"][a].append(best[a][1])

@@ -164,7 +164,7 @@ class TrafficNode(ManagedNode):
             self.decisions_pub = self.create_publisher(String, topics.FLEET_DECISIONS, QOS["handover"])
             self.create_subscription(String, topics.FLEET_DECISIONS, self.on_decisions, QOS["handover"])
             self.create_timer(DECISIONS_PERIOD, self.publish_decisions)
-            if self.region.load():
+            if self.region.load(self.clock()):
                 self.resume = {"since": time.monotonic(), "asked": None, "replica": None}
                 self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
                                        f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'})")
@@ -504,7 +504,7 @@ class TrafficNode(ManagedNode):
             if self._not_started(why):
                 return
             if self.region is not None and not self.region.started:
-                self.region.start(self._plain_states())
+                self.region.start(self._plain_states(), now)
                 self.get_logger().info(f"region {self.region.name} takes "
                                        f"{', '.join(sorted(self.region.side.owned)) or 'no AGV'}")
             self.get_logger().info("every AGV docked at its own station: the fleet starts")
