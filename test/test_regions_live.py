@@ -20,10 +20,14 @@ from agv_graph_control.fleet.simulator import docked_positions, start_stations
 from agv_graph_control.graph import load_graph
 
 
-def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05, k=2):
+def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05, k=2,
+                state_lag=None, grant_delay=None):
     """Two region supervisors over simulated vehicles; the wire loses ``loss`` of the hand-over
     messages, duplicates 20 % and delays each by 0-3 steps (reordering). ``kill``: (start, length)
-    of region 1's death; it restarts from its state file and region 0's snapshot.
+    of region 1's death; it restarts from its state file and region 0's snapshot. ``state_lag``:
+    region -> how many vehicle steps old the states it sees are (default 0: every region sees the
+    newest); ``grant_delay``: region -> (low, high) of the uniform delay of its authorities to the
+    vehicles (default 0.03 s).
 
     Returns a dict of what was seen.
     """
@@ -56,7 +60,10 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
     wire, pending = [], []
     seen = {"owners": {a: set() for a in ids}, "handovers": 0, "done": 0, "commanded_by_two": 0,
             "no_owner": 0, "moved_while_dead": set(), "stood_while_dead": set(), "moved_after": set(),
-            "lost": 0, "both_commanded": [], "apparent": 0, "findings": []}
+            "lost": 0, "both_commanded": [], "apparent": 0, "findings": [],
+            "took": {a: [] for a in ids}, "back_to_older": []}
+    lag = {r: int((state_lag or {}).get(r, 0)) for r in range(k)}
+    history = []
     # Each region's statuses of the last 0.8 s: a watcher holding, of every region, one of them
     # (any age: statuses of two writers arrive in any order) must find no two commanders and no
     # AGV without an owner (`ownership_findings`), where two lists naming one AGV are common.
@@ -73,8 +80,14 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
             v.follow(vehicle_dt, 4.0, v.authority_valid(t))
             states[a] = (StampedState(a, v.edge, v.position, v.velocity, t), v.held_stamp)
             watch.add(states[a][0])
-        for _, gr in [p for p in pending if p[0] <= t]:
-            veh[gr.agv_id].offer(gr.authority, gr.speeds, t, 4.0)
+        history = history[-max(lag.values()):] + [dict(states)] if max(lag.values()) else [dict(states)]
+        for _, gr, r_from, epoch in sorted([p for p in pending if p[0] <= t], key=lambda p: p[0]):
+            if veh[gr.agv_id].offer(gr.authority, gr.speeds, t, 4.0) is None:
+                took = seen["took"][gr.agv_id]
+                if took and epoch < took[-1][2]:
+                    # The vehicle took an authority of an older owner after one of a newer owner.
+                    seen["back_to_older"].append((gr.agv_id, t, took[-1], (r_from, gr.authority.stamp, epoch)))
+                took.append((r_from, gr.authority.stamp, epoch))
             for r, (fleet, _) in regions.items():
                 if not (dead and r == 1):
                     fleet.record(gr.agv_id, gr.authority)
@@ -102,6 +115,8 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
         if step % per_step:
             continue
         plain = {a: s for a, (s, _) in states.items()}
+        seen_by = {r: history[max(0, len(history) - 1 - lag[r])] for r in range(k)}
+        plain_by = {r: {a: s for a, (s, _) in x.items()} for r, x in seen_by.items()}
         # The wire: deliver what is due (shuffled, some lost, some twice).
         due = [w for w in wire if w[0] <= step]
         wire = [w for w in wire if w[0] > step]
@@ -114,7 +129,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
             to, m = decode(text)
             for _ in range(2 if rng.random() < 0.2 else 1):
                 for r, (fleet, ctl) in live.items():
-                    for back_to, answer in ctl.receive(to, m, t, plain):
+                    for back_to, answer in ctl.receive(to, m, t, plain_by[r]):
                         wire.append((step + per_step * int(rng.integers(1, 4)), encode(back_to, answer)))
         stations = {a: regions[0][0].agv_status(k)["station"] if regions[0][0].order_of(a) is None else None
                     for k, a in enumerate(ids)}
@@ -124,14 +139,16 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
             for a, o in queue.assignments().items():
                 if o is not None:
                     fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
-            for to, m in ctl.plan(t, plain) + ctl.outbox(t):
+            for to, m in ctl.plan(t, plain_by[r]) + ctl.outbox(t):
                 wire.append((step + per_step * int(rng.integers(1, 4)), encode(to, m)))
             mine = ctl.commanded(t)
             for a in mine:
                 commanders[a].append(r)
-            res = fleet.step(t, states, commanded=mine)
+            res = fleet.step(t, seen_by[r], commanded=mine)
             ctl.note_commands([gr.agv_id for gr in res.grants], t)
-            pending += [(t + 0.03, gr) for gr in res.grants]
+            lo, hi = (grant_delay or {}).get(r, (0.03, 0.03))
+            pending += [(t + (lo if hi == lo else float(pick.uniform(lo, hi))), gr, r, ctl.side.owned.get(gr.agv_id, -1))
+                        for gr in res.grants]
             for ev in res.events:
                 if ev["agv"] in ctl.side.owned:
                     queue.on_progress(ev, t)
@@ -169,6 +186,23 @@ def test_two_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation
     assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
     # The regions' statuses, combined at random ages, show no overlap, where the lists alone would.
     assert seen["findings"] == [] and seen["apparent"] > 0, (seen["findings"][:3], seen["apparent"])
+    # No vehicle took an authority of an older owner after one of a newer owner.
+    assert seen["back_to_older"] == [] and all(seen["took"].values())
+
+
+def test_a_lagging_region_and_late_authorities_never_send_a_vehicle_back_to_its_old_owner(tmp_path):
+    """Region 1 sees every state 0.15 s late and region 0's authorities reach the vehicles 0.01-0.15 s
+    after they were granted (reordered against region 1's): the vehicles take authorities newest
+    stamp first (`VehicleKinematics.offer`), and the authorities they take of successive owners are
+    never back to an older one, the separation holds, no two commanders, every hand-over done."""
+    seen = run_regions(tmp_path, agvs=6, duration=40.0, seed=0, loss=0.3, state_lag={1: 3},
+                       grant_delay={0: (0.01, 0.15)})
+    assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
+    assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0 and seen["findings"] == []
+    assert seen["handovers"] >= 2, seen["handovers"]
+    assert seen["back_to_older"] == [], seen["back_to_older"][:3]
+    # Both regions' authorities reached vehicles handed over between them.
+    assert any(len({r for r, _, _ in took}) == 2 for took in seen["took"].values()), seen["took"]
     assert seen["handovers"] >= 1
     assert any(len(o) == 2 for o in seen["owners"].values()), seen["owners"]
     assert seen["done"] >= 2, seen["done"]
@@ -180,6 +214,7 @@ def test_three_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separati
     assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
     assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0
     assert seen["findings"] == [] and seen["apparent"] > 0, (seen["findings"][:3], seen["apparent"])
+    assert seen["back_to_older"] == []
     owners = {r for o in seen["owners"].values() for r in o}
     assert owners == {"r0", "r1", "r2"}, seen["owners"]          # every region commanded AGVs
     assert sum(len(o) >= 2 for o in seen["owners"].values()) >= 2, seen["owners"]
