@@ -110,7 +110,8 @@ def test_three_regions_on_three_hosts_hand_agvs_over_across_the_links(three_host
           f"{ {n: (x['handovers_in'], x['disagreements'], x['resyncs']) for n, x in res['regions'].items()} } "
           f"(hand-overs in, replica disagreements, resyncs), {res['ownership'].get('checks')} ownership checks "
           f"({res['ownership'].get('apparent')} with two lists naming one AGV at disjoint times, "
-          f"{res['ownership'].get('apparent_no_owner')} with none at disjoint times), "
+          f"{res['ownership'].get('apparent_no_owner')} with none at disjoint times, first "
+          f"{(res['ownership'].get('apparent_examples') or [None])[0]}), "
           f"least separation {res['min_separation']}, orders done {res['orders_completed']}, "
           f"command latency (ms) {res['latency']}")
     assert sorted(res["regions"]) == ["0", "1", "2"] and all(x["started"] for x in res["regions"].values()), res
