@@ -32,7 +32,7 @@ def check(regions, clock_bound=CLOCK_BOUND):
     import time
 
     m = SimpleNamespace(regions=regions, _region_seen={r: time.monotonic() for r in regions}, agv_ids=IDS,
-                        clock_bound=clock_bound,
+                        clock_bound=clock_bound, seconds=time.monotonic,
                         ownership={"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}, "apparent": 0,
                                    "apparent_examples": [], "apparent_no_owner": 0})
     FleetMonitor._check_ownership(m)
