@@ -143,6 +143,10 @@ class LiveFleet:
         The layout or the method refuses the fleet (the message says why).
     """
 
+    #: Test, for each grant, only the AGVs that may come within its reach (`ClaimBook`, an index of
+    #: the positions by edge); False: every other AGV (the all-pairs test). The claims are the same.
+    claim_index = True
+
     def __init__(self, graph, agv_ids, settings: LiveSettings | None = None):
         self.settings = s = (settings or LiveSettings()).validated()
         self.graph = graph
@@ -346,13 +350,15 @@ class LiveFleet:
         self.steps += 1
         grants = []
         mine = set(self.ids) if commanded is None else set(commanded)
+        book = None
         for k, a in enumerate(self.ids):
             st, held = states[a]
             if a not in mine or st.stamp <= self.answered[a] or now - st.stamp > s.state_timeout:
                 continue
             self.answered[a] = st.stamp
             motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
-            grants.append(self._grant(a, st, motion, states, mine))
+            book = book or ClaimBook(self, states, mine)
+            grants.append(self._grant(a, st, motion, states, mine, book))
         return StepResult(grants, events, time.perf_counter() - c0)
 
     def grant_now(self, agvs, states, now_state_time: float, commanded=None) -> list:
@@ -379,6 +385,7 @@ class LiveFleet:
         if mine is None:
             return []
         out = []
+        book = None
         for a in agvs:
             if a not in mine or a not in self.slot:
                 continue
@@ -388,7 +395,8 @@ class LiveFleet:
             k = self.slot[a]
             self.answered[a] = st.stamp
             motion = self._motion(k, st, float(speed[k]), int(nxt[k]))
-            out.append(self._grant(a, st, motion, states, mine))
+            book = book or ClaimBook(self, states, mine)
+            out.append(self._grant(a, st, motion, states, mine, book))
         return out
 
     def _claims_from(self, states, commanded) -> set | None:
@@ -417,12 +425,14 @@ class LiveFleet:
         if mine is None:
             return []
         out = []
+        book = None
         for a in self.ids:
             st, _ = states[a]
             if a not in mine or st.stamp <= self.answered[a] or now_state_time - st.stamp > s.state_timeout:
                 continue
             self.answered[a] = st.stamp
-            out.append(self._grant(a, st, Motion(st.edge, 0.0), states, mine))
+            book = book or ClaimBook(self, states, mine)
+            out.append(self._grant(a, st, Motion(st.edge, 0.0), states, mine, book))
         return out
 
     def _motion(self, k: int, st: StampedState, speed: float, nxt: int) -> Motion:
@@ -452,7 +462,7 @@ class LiveFleet:
         span = max(s.validity, stamp + s.validity - other_stamp)
         return v * span + v * s.validity + v * v / (2.0 * s.deceleration) + 1e-6
 
-    def claims(self, agv_id: str, states, reach: float, commanded=None) -> dict:
+    def claims(self, agv_id: str, states, reach: float, commanded=None, book: "ClaimBook | None" = None) -> dict:
         """The claims of the other AGVs that may come within ``reach`` of ``agv_id``'s position.
 
         An AGV this supervisor commands claims what its ledger says (`AuthorityLedger.claim`).
@@ -462,34 +472,35 @@ class LiveFleet:
         ``min_separation`` from whatever a concurrent supervisor grants (docs/ros.md, "Regions").
         A claim is left out only when the triangle inequality proves it farther than
         ``reach`` (its extent around its AGV's position bounded from its intervals' ends).
+
+        ``book``: the step's `ClaimBook` of these ``states`` (its commanded set is used, not
+        ``commanded``); each AGV's ledger claim is then computed once per step, and only the AGVs
+        it lists as possibly within reach are tested (the same result as testing every AGV).
         """
+        if book is None:
+            book = ClaimBook(self, states, commanded)
         tab = tables(self.graph)
         st = states[agv_id][0]
-        mine = None if commanded is None else set(commanded)
+        mine = book.mine
         out = {}
-        for b in self.ids:
-            if b == agv_id:
-                continue
+        for b in book.candidates(agv_id, st, reach):
             sb, held = states[b]
-            c = self.ledgers[b].claim(self.graph, sb, held) if mine is None or b in mine else None
+            own = mine is None or b in mine
+            c, ext = book.ledger_claim(b) if own else (None, 0.0)
             d = tab.distance(st.edge, st.position, sb.edge, sb.position)
-            rho = self._stands_for(st, sb, held, b) if c is None and mine is not None and b not in mine else None
+            rho = self._stands_for(st, sb, held, b) if c is None and not own else None
             if rho is not None:
                 if d - rho > reach:
                     continue
                 c = [(sb.edge, sb.position, sb.position)] if rho == 0.0 else ball(self.graph, sb.edge, sb.position, rho)
             if c is None:
                 r = self.envelope_radius(st.stamp, sb.stamp)
-                if d - r > reach:
-                    continue
-                c = ball(self.graph, sb.edge, sb.position, r)
-            else:
-                ext = 0.0
-                for e, lo, hi in c:
-                    ext = max(ext, max(tab.distance(sb.edge, sb.position, e, lo),
-                                       tab.distance(sb.edge, sb.position, e, hi)) + 0.5 * (hi - lo))
-                d -= ext
-            if d <= reach:
+                if d - r <= reach and d <= reach:
+                    out[b] = ball(self.graph, sb.edge, sb.position, r)
+                continue
+            if rho is not None:
+                ext = 0.0 if rho == 0.0 else _extent(tab, sb, c)
+            if d - ext <= reach:
                 out[b] = c
         return out
 
@@ -655,12 +666,13 @@ class LiveFleet:
         self.docked, self.t0, self.steps = docked, t0, steps
         self.started = True
 
-    def _grant(self, a: str, st: StampedState, motion: Motion, states, commanded=None) -> Grant:
+    def _grant(self, a: str, st: StampedState, motion: Motion, states, commanded=None,
+               book: ClaimBook | None = None) -> Grant:
         s = self.settings
         v = s.fleet.max_speed
         reach = v * s.validity + v * v / (2.0 * s.deceleration) + 2 * abs(st.velocity) * s.validity \
             + s.min_separation + 1e-6
-        claims = self.claims(a, states, reach, commanded)
+        claims = self.claims(a, states, reach, commanded, book)
         try:
             authority, motion = grant(self.graph, st, motion, claims, s.min_separation, s.validity,
                                       s.deceleration, v)
@@ -670,6 +682,8 @@ class LiveFleet:
             authority, motion = grant(self.graph, st, Motion(st.edge, 0.0), claims, s.min_separation,
                                       s.validity, s.deceleration, v)
         self.ledgers[a].record(authority)
+        if book is not None:
+            book.refresh(a)
         return Grant(a, authority, motion, route_speeds(authority, motion), st)
 
     # ------------------------------------------------------------------ reporting
@@ -686,12 +700,96 @@ class LiveFleet:
         return dict(self.method.statistics()) if self.started else {}
 
 
+def _extent(tab, sb: StampedState, claim) -> float:
+    """A bound on the distance from ``sb``'s position to any point of ``claim`` (its intervals'
+    farther end plus half their length: the triangle inequality)."""
+    ext = 0.0
+    for e, lo, hi in claim:
+        ext = max(ext, max(tab.distance(sb.edge, sb.position, e, lo),
+                           tab.distance(sb.edge, sb.position, e, hi)) + 0.5 * (hi - lo))
+    return ext
+
+
+class ClaimBook:
+    """The claims of one control step: each AGV's ledger claim computed once, and the AGVs by edge.
+
+    `LiveFleet.claims` tests, for a grant to AGV a, only the AGVs `candidates` lists: those whose
+    position is within the grant's reach plus ``cap`` of a's (`near_positions.NearPositions`), and
+    every AGV whose claim may extend farther than ``cap`` from its position (``wide``: a long
+    ledger claim, or the envelope of an old state). Every other AGV b is farther than reach + cap
+    from a, and its claim lies within cap of b's position, so the all-pairs test leaves it out as
+    well: the claims are the same (`test/test_claim_index.py` checks it on random instances).
+
+    Valid for one ``states`` mapping while only `LiveFleet._grant` changes the ledgers (it calls
+    `refresh` for the AGV it granted to); a ledger that changed otherwise has its claim computed
+    again (its version differs) but may be missing from ``wide``: make a new book.
+    """
+
+    def __init__(self, fleet: "LiveFleet", states, commanded=None):
+        self.fleet, self.states = fleet, states
+        self.mine = None if commanded is None else set(commanded)
+        self._claims: dict = {}    # agv -> (ledger version, claim or None, extent)
+        # Every AGV's own claim lies within this of its position, but for the ``wide`` ones: twice
+        # the envelope of a fresh state (a ledger claim is at most a route, shorter than that).
+        self.cap = 2.0 * fleet.envelope_radius(0.0, 0.0)
+        ids = fleet.ids
+        self.newest = max(states[b][0].stamp for b in ids)
+        self.wide: set = set()
+        self.near = None
+        if fleet.claim_index:
+            from agv_graph_control.control.near_positions import NearPositions
+
+            self.near = NearPositions(fleet.layout, [states[b][0].edge for b in ids],
+                                      [states[b][0].position for b in ids], fleet.edge_index)
+        for b in ids:
+            self.refresh(b)
+
+    def ledger_claim(self, b: str) -> tuple:
+        """``(claim, extent)`` of ``b``'s ledger (claim None: it holds an authority unknown here)."""
+        led = self.fleet.ledgers[b]
+        got = self._claims.get(b)
+        if got is None or got[0] != led.version:
+            sb, held = self.states[b]
+            c = led.claim(self.fleet.graph, sb, held)
+            got = self._claims[b] = (led.version, c, None if c is None else _extent(tables(self.fleet.graph), sb, c))
+        return got[1], got[2]
+
+    def refresh(self, b: str) -> None:
+        """Bound how far ``b``'s claim may extend from its position again (its ledger changed)."""
+        sb, _ = self.states[b]
+        c, ext = self.ledger_claim(b) if self.mine is None or b in self.mine else (None, None)
+        # An envelope (or a yield-rule ball, smaller) answers a state at most as new as the newest.
+        x = ext if c is not None else self.fleet.envelope_radius(self.newest, sb.stamp)
+        if x > self.cap:
+            self.wide.add(b)
+        else:
+            self.wide.discard(b)
+
+    def candidates(self, a: str, st: StampedState, reach: float) -> list:
+        """The AGVs other than ``a`` whose claims may come within ``reach`` of ``st``, in fleet order."""
+        fleet = self.fleet
+        if self.near is None:
+            return [b for b in fleet.ids if b != a]
+        ids = fleet.ids
+        found = {ids[k] for k in self.near.within(st.edge, st.position, reach + self.cap)} | self.wide
+        found.discard(a)
+        return sorted(found, key=fleet.slot.__getitem__)
+
+
 def ball(graph, edge: str, position: float, radius: float) -> list:
     """Every point within along-graph distance ``radius`` of (edge, position), as a region
     (a list of (edge, lo, hi) intervals, the form of `AuthorityLedger.claim`)."""
     tab = tables(graph)
     out = []
-    for name, (t, h, length) in tab.ends.items():
+    # The point's edge and those with an end within radius of it, in the graph's edge order (the
+    # others get no interval: the loop over every edge gives the same region).
+    t0, h0, length0 = tab.ends[edge]
+    near = {edge}
+    for v, off in ((t0, position), (h0, length0 - position)):
+        for u in tab.vertices_within(v, radius - off + 1e-9)[1]:
+            near.update(name for name, _ in tab.incident[u])
+    for name in sorted(near, key=tab.edge_rank.__getitem__):
+        t, h, length = tab.ends[name]
         dt = tab.distance(edge, position, name, 0.0)
         dh = tab.distance(edge, position, name, length)
         if name == edge:

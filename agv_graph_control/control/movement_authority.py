@@ -276,7 +276,19 @@ def forbidden_intervals(graph, region, radius: float) -> dict:
     if radius <= 0.0 or not region:
         return out
     tab = tables(graph)
-    for name, (t, h, length) in tab.ends.items():
+    # Only the edges of the region and those with an end within ``radius`` of it can get a span
+    # (the test below is strict, so a vertex a little farther is harmless): found from the vertices
+    # near the intervals' edge ends instead of a loop over the whole graph, and visited in the
+    # graph's edge order, so the result is the one that loop gives.
+    near = {f for f, _, _ in region}
+    for f, lo, hi in region:
+        t, h, length = tab.ends[f]
+        for v, room in ((t, radius - lo), (h, radius - (length - hi))):
+            for u in tab.vertices_within(v, room + TOL)[1]:
+                near.update(name for name, _ in tab.incident[u])
+    ends = tab.ends
+    for name in sorted(near, key=tab.edge_rank.__getitem__):
+        t, h, length = ends[name]
         spans = []
         for f, lo, hi in region:
             dt = _vertex_to_interval(tab, t, (f, lo, hi))
@@ -514,9 +526,12 @@ class AuthorityLedger:
 
     def __init__(self):
         self.granted: dict = {}
+        #: Counts the changes of ``granted``: a claim computed at one version holds until the next.
+        self.version = 0
 
     def record(self, authority: MovementAuthority) -> None:
         self.granted[authority.stamp] = authority
+        self.version += 1
 
     def known(self, held: float) -> bool:
         """True unless the vehicle holds an authority this supervisor did not grant."""
@@ -527,6 +542,7 @@ class AuthorityLedger:
         for stamp in [s for s, a in self.granted.items()
                       if s < held or (s > held and a.expiry <= state.stamp)]:
             del self.granted[stamp]
+            self.version += 1
 
     def claim(self, graph, state, held: float) -> list | None:
         """Region the AGV may reach from ``state`` on; None when it holds an unknown authority."""

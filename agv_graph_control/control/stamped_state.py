@@ -19,6 +19,7 @@ difference of the vehicles' clocks widens each state by ``|velocity| * clock_bou
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Mapping
@@ -127,6 +128,33 @@ class GraphTables:
             np.minimum(D, D[:, k:k + 1] + D[k:k + 1, :], out=D)
         self.D = D.tolist()
         self.ends = {n: (self.vidx[e.tail], self.vidx[e.head], float(e.length)) for n, e in graph.edges.items()}
+        #: Position of each edge in the order of `ends` (a result built over a subset of the edges
+        #: lists them in that order, as a loop over all of them would).
+        self.edge_rank = {n: k for k, n in enumerate(self.ends)}
+        #: ``incident[v]``: ``(edge, 0)`` for every edge whose tail is v, ``(edge, 1)`` whose head is.
+        self.incident = [[] for _ in range(n)]
+        for name, (t, h, _) in self.ends.items():
+            self.incident[t].append((name, 0))
+            self.incident[h].append((name, 1))
+        # Per vertex, every vertex it reaches, nearest first (`vertices_within`): built once.
+        self._near = None
+
+    def vertices_within(self, v: int, radius: float) -> tuple[list, list]:
+        """``(distances, vertices)``: the vertices at along-graph distance at most ``radius`` from
+        vertex ``v``, nearest first (empty for a negative ``radius``).
+
+        The balls of the claim checks and of `movement_authority.forbidden_intervals`: what lies
+        near a point is found from the vertices near its edge's ends, not by a loop over the graph.
+        """
+        if self._near is None:
+            near = []
+            for row in self.D:
+                order = sorted((d, u) for u, d in enumerate(row) if d < math.inf)
+                near.append(([d for d, _ in order], [u for _, u in order]))
+            self._near = near
+        ds, us = self._near[v]
+        k = bisect.bisect_right(ds, radius)
+        return ds[:k], us[:k]
 
     def distance(self, e1: str, d1: float, e2: str, d2: float) -> float:
         """Shortest along-graph distance between (e1, d1) and (e2, d2)."""

@@ -1,0 +1,178 @@
+"""The traffic supervisor's claim checks, linear in the fleet size, give the all-pairs answers.
+
+* `NearPositions.within` lists exactly the positions within a radius (up to rounding), on the
+  warehouse and on random layouts of each family;
+* `forbidden_intervals` and `ball`, which now visit only the edges near the region, give what the
+  loop over every edge gives (the reference loops are copied here from before the change);
+* `LiveFleet.claims` with the index (`ClaimBook`) gives the claims of the all-pairs test, for
+  every AGV of live runs with ledgers, foreign AGVs, old states and unknown authorities, and two
+  fleets stepping on the same states, one with the index and one without, grant the same
+  authorities at every step.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agv_graph_control.control.fleet_live import ClaimBook, LiveFleet, ball
+from agv_graph_control.control.movement_authority import _vertex_to_interval, forbidden_intervals
+from agv_graph_control.control.near_positions import NearPositions
+from agv_graph_control.control.stamped_state import StampedState, tables
+from agv_graph_control.fleet.layout import FleetLayout
+from agv_graph_control.fleet.random_layouts import random_layout
+from agv_graph_control.graph import load_graph
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_fleet_replica import LiveRun  # noqa: E402
+
+
+def _graphs():
+    return [load_graph("warehouse")] + [random_layout(seed, 40, kind)
+                                        for seed, kind in ((1, "grid"), (2, "ring"), (3, "planar"))]
+
+
+def _random_point(rng, graph):
+    names = graph.edge_names
+    e = names[int(rng.integers(len(names)))]
+    length = float(graph.edges[e].length)
+    r = rng.random()
+    return e, (0.0 if r < 0.1 else length if r < 0.2 else float(rng.uniform(0.0, length)))
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_near_positions_lists_exactly_the_positions_within_the_radius(k):
+    g = _graphs()[k]
+    rng = np.random.default_rng(k)
+    lay, tab = FleetLayout(g), tables(g)
+    pts = [_random_point(rng, g) for _ in range(150)]
+    near = NearPositions(lay, [e for e, _ in pts], [d for _, d in pts])
+    hits = 0
+    for _ in range(150):
+        e, d = _random_point(rng, g)
+        dist = [tab.distance(e, d, f, x) for f, x in pts]
+        # Random radii, and radii exactly at a position's distance (the boundary is in the ball).
+        for radius in (float(rng.uniform(0.0, 12.0)), dist[int(rng.integers(len(pts)))], 0.0):
+            got = near.within(e, d, radius)
+            want = [j for j, x in enumerate(dist) if x <= radius]
+            assert set(want) <= set(got), (e, d, radius)
+            assert all(dist[j] <= radius + 1e-6 for j in got), (e, d, radius)
+            assert got == sorted(set(got))
+            hits += len(want)
+    assert hits > 1000   # not vacuous: many positions found
+
+
+def _forbidden_every_edge(graph, region, radius):
+    """`forbidden_intervals` as it was: every edge of the graph visited."""
+    out = {}
+    if radius <= 0.0 or not region:
+        return out
+    tab = tables(graph)
+    for name, (t, h, length) in tab.ends.items():
+        spans = []
+        for f, lo, hi in region:
+            dt = _vertex_to_interval(tab, t, (f, lo, hi))
+            dh = _vertex_to_interval(tab, h, (f, lo, hi))
+            if dt < radius:
+                spans.append((-1.0, radius - dt))
+            if dh < radius:
+                spans.append((length - (radius - dh), length + 1.0))
+            if f == name:
+                spans.append((lo - radius, hi + radius))
+        if spans:
+            out[name] = spans
+    return out
+
+
+def _ball_every_edge(graph, edge, position, radius):
+    """`ball` as it was: every edge of the graph visited."""
+    tab = tables(graph)
+    out = []
+    for name, (t, h, length) in tab.ends.items():
+        dt = tab.distance(edge, position, name, 0.0)
+        dh = tab.distance(edge, position, name, length)
+        if name == edge:
+            out.append((name, max(0.0, position - radius), min(length, position + radius)))
+        if dt < radius:
+            out.append((name, 0.0, min(length, radius - dt)))
+        if dh < radius:
+            out.append((name, max(0.0, length - (radius - dh)), length))
+    return out
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_forbidden_intervals_and_balls_visit_only_near_edges_with_the_same_result(k):
+    g = _graphs()[k]
+    rng = np.random.default_rng(10 + k)
+    spans = 0
+    for _ in range(300):
+        region = []
+        for _ in range(int(rng.integers(1, 5))):
+            e, d = _random_point(rng, g)
+            length = float(g.edges[e].length)
+            hi = d if rng.random() < 0.3 else min(length, d + float(rng.uniform(0.0, 3.0)))
+            region.append((e, d, hi))
+        radius = float(rng.choice([0.0, 0.3, 0.8, float(rng.uniform(0.0, 6.0))]))
+        got, want = forbidden_intervals(g, region, radius), _forbidden_every_edge(g, region, radius)
+        assert got == want and list(got) == list(want)
+        spans += sum(map(len, got.values()))
+        e, d = _random_point(rng, g)
+        assert ball(g, e, d, radius) == _ball_every_edge(g, e, d, radius)
+    assert spans > 300
+
+
+def _variants(run, rng, states):
+    """The states of a run as the claim checks meet them: all commanded, or a region's share with
+    old states, unknown held authorities and the yield rule."""
+    yield states, None
+    ids = run.ids
+    mine = {a for a in ids if rng.random() < 0.5}
+    varied = {}
+    for a, (st, held) in states.items():
+        age = float(rng.choice([0.0, 0.0, 0.1, 0.4, 1.5]))
+        if rng.random() < 0.15:
+            held = st.stamp - 0.05          # an authority no ledger here knows
+        varied[a] = (StampedState(a, st.edge, st.position, st.velocity, st.stamp - age), held)
+    yield varied, mine
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_indexed_claims_are_the_all_pairs_claims(seed):
+    """Over a live run of 12 AGVs: at every 4th step, for every AGV and every state variant, the
+    claims with the index equal those of the all-pairs test; two fleets, one with the index, step
+    on the same states and grant the same authorities every step."""
+    run = LiveRun(agvs=12, seed=seed)
+    plain = LiveFleet(run.g, run.ids, run.settings)
+    plain.claim_index = False
+    plain.start(run.t, run.states())
+    rng = np.random.default_rng(seed)
+    s = run.settings
+    v = s.fleet.max_speed
+    compared = pruned = kept = 0
+    for step in range(240):
+        ours, theirs = run.tick([run.fleet, plain])
+        assert ours == theirs, step
+        if step % 4:
+            continue
+        for states, mine in _variants(run, rng, run.states()):
+            for first in ((False, True) if mine is not None else (False,)):
+                run.fleet.first_region = first
+                for a in run.ids:
+                    st = states[a][0]
+                    for reach in (v * s.validity + v * v / (2 * s.deceleration) + 2 * abs(st.velocity) * s.validity
+                                  + s.min_separation + 1e-6, float(rng.uniform(0.0, 8.0))):
+                        book = ClaimBook(run.fleet, states, mine)
+                        run.fleet.claim_index = False
+                        want = run.fleet.claims(a, states, reach, mine)
+                        run.fleet.claim_index = True
+                        got = run.fleet.claims(a, states, reach, mine, book)
+                        assert got == want and list(got) == list(want), (step, a, reach, mine)
+                        compared += 1
+                        kept += len(want)
+                        pruned += len(run.ids) - 1 - len(book.candidates(a, st, reach))
+        run.fleet.first_region = False
+    assert compared > 1000 and kept > 500      # claims were found, and compared
+    assert pruned > compared * 3               # and the index left most AGVs out
