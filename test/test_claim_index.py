@@ -7,7 +7,10 @@
 * `LiveFleet.claims` with the index (`ClaimBook`) gives the claims of the all-pairs test, for
   every AGV of live runs with ledgers, foreign AGVs, old states and unknown authorities, and two
   fleets stepping on the same states, one with the index and one without, grant the same
-  authorities at every step.
+  authorities at every step;
+* the envelope of a foreign AGV farther than the grant's reach, but whose envelope comes within
+  it, is claimed (the all-pairs test dropped it; the authority then came within min_separation of
+  what the other region may grant).
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ import numpy as np
 import pytest
 
 from agv_graph_control.control.fleet_live import ClaimBook, LiveFleet, ball
-from agv_graph_control.control.movement_authority import _vertex_to_interval, forbidden_intervals
+from agv_graph_control.control.kinematics import Motion
+from agv_graph_control.control.movement_authority import (_vertex_to_interval, forbidden_intervals,
+                                                          region_distance)
 from agv_graph_control.control.near_positions import NearPositions
 from agv_graph_control.control.stamped_state import StampedState, tables
 from agv_graph_control.fleet.layout import FleetLayout
@@ -176,3 +181,31 @@ def test_indexed_claims_are_the_all_pairs_claims(seed):
         run.fleet.first_region = False
     assert compared > 1000 and kept > 500      # claims were found, and compared
     assert pruned > compared * 3               # and the index left most AGVs out
+
+
+def test_a_foreign_envelope_beyond_the_reach_but_within_it_by_its_radius_is_claimed():
+    """a stands on front1 commanded towards b; b, of another region, comes the other way at v_max
+    from farther than the grant's reach but closer than reach plus its envelope radius. Its
+    envelope is claimed, and a's authority keeps min_separation from it (the all-pairs test
+    before left the envelope out: the authority ran 1.5 m towards b, into what b's region may
+    grant b)."""
+    run = LiveRun(agvs=2, seed=0)
+    fleet, (a, b), t = run.fleet, run.ids, run.t
+    s = fleet.settings
+    v = s.fleet.max_speed
+    st = StampedState(a, "front1", 1.0, 0.0, t)
+    reach = v * s.validity + v * v / (2 * s.deceleration) + s.min_separation + 1e-6
+    r = fleet.envelope_radius(t, t)
+    d = reach + 0.5 * r
+    assert d - r < reach < d and 1.0 + d < 8.0
+    sb = StampedState(b, "front1", 1.0 + d, -v, t)
+    states = {a: (st, 0.0), b: (sb, 0.0)}
+    for index in (True, False):
+        fleet.claim_index = index
+        assert fleet.claims(a, states, reach, commanded={a}).get(b) == ball(run.g, "front1", 1.0 + d, r)
+        g = fleet._grant(a, st, Motion("front1", v), states, {a})
+        assert region_distance(run.g, g.authority.intervals(), ball(run.g, "front1", 1.0 + d, r)) \
+            >= s.min_separation - 1e-9
+        assert g.authority.limit[1] < 1.0 + d - r - s.min_separation + 1e-6
+        fleet.ledgers[a].granted.clear()
+    fleet.claim_index = True

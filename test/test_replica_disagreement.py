@@ -193,11 +193,12 @@ def two_commanders(seed, first_region=True, steps=900):
 
 def test_two_commanding_replicas_resynchronise_without_ping_pong():
     """Each disagreement between two commanding replicas ends at once (no region keeps failing or
-    re-asking). Seed 4: 4 resyncs, 11 orders."""
+    re-asking). Seed 4: 2 resyncs, 7 orders (11 before every foreign envelope within reach was
+    claimed, docs/ros.md "Claims across regions")."""
     out = two_commanders(4)
     print(f"\ntwo commanders: {out}")
     assert out["resyncs"] >= 1 and out["longest"] <= 2 and out["errors"] <= out["resyncs"]
-    assert out["done"] >= 8
+    assert out["done"] >= 6
     assert out["least"] >= out["floor"] - 1e-6
 
 
@@ -206,15 +207,15 @@ def test_two_regions_agvs_standing_in_each_other_s_envelope_do_not_deadlock(seed
     """Seeds 2 and 5 of the two commanders: two AGVs of different regions come to stand 2.27 m apart
     (seed 2: on the two spurs of junction a4_4, both wanting the aisle), each inside the other's
     2.5 m envelope. With every foreign AGV claiming its whole envelope neither region can grant a
-    move (4 and 3 orders done, none after step 608 / 653 of 900). With the yield rule (the lower
+    move (4 and 3 orders done, none after step 608 / 653 of 900; 4 and 2 since every envelope within reach is claimed). With the yield rule (the lower
     region claims only the position of a standing foreign AGV whose held authority is fresh,
-    `LiveFleet.claims`) the lower region's AGV passes, the other follows: 8 and 7 orders, and no
-    two vehicles ever closer than the authorities' floor."""
+    `LiveFleet.claims`) the lower region's AGV passes, the other follows: 7 and 5 orders (against
+    4 and 2), and no two vehicles ever closer than the authorities' floor."""
     old = two_commanders(seed, first_region=False)
     new = two_commanders(seed)
     print(f"\nseed {seed}: envelopes only {old}; yield rule {new}")
     assert old["done"] <= 4                      # the deadlock this rule ends
-    assert new["done"] >= 6 and new["errors"] <= new["resyncs"]
+    assert new["done"] >= old["done"] + 3 and new["errors"] <= new["resyncs"]
     assert new["least"] >= new["floor"] - 1e-6
 
 

@@ -494,8 +494,10 @@ class LiveFleet:
                     continue
                 c = [(sb.edge, sb.position, sb.position)] if rho == 0.0 else ball(self.graph, sb.edge, sb.position, rho)
             if c is None:
+                # The envelope: every point within r of b's stamped position, so it comes within
+                # reach unless d - r > reach (kept then even when b itself is farther than reach).
                 r = self.envelope_radius(st.stamp, sb.stamp)
-                if d - r <= reach and d <= reach:
+                if d - r <= reach:
                     out[b] = ball(self.graph, sb.edge, sb.position, r)
                 continue
             if rho is not None:
