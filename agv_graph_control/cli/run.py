@@ -131,8 +131,8 @@ def register(subparsers) -> None:
     parser.add_argument("--log-dir", default=None, help="folder for the nodes' logs, kept (default: a new temp folder, removed after a run that "
                         "ended well, kept and named in the summary after a failure or a violation)")
     parser.add_argument("--vehicles-per-process", type=int, default=None, metavar="K",
-                        help="fleet configs: run K vehicle nodes per process on a multi-threaded "
-                        "executor (default: the config's vehicles_per_process)")
+                        help="fleet configs: run K vehicle nodes per process on one executor "
+                        "(default: the config's vehicles_per_process)")
     parser.add_argument("--namespace", default=None, metavar="NS",
                         help="run every node and topic under the ROS namespace NS (/NS/agv/...), so that "
                         "several systems share one ROS_DOMAIN_ID without cross-talk (/diagnostics stays "

@@ -374,23 +374,60 @@ def _advance(w: float, target: float, remaining: float, deceleration: float, dt:
 
 
 # ---------------------------------------------------------------------- state file
-def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
-    """Write the vehicle's position to ``path`` atomically (write, then rename).
+#: Longest record `save_state` writes in place (one page: written whole or not at all).
+IN_PLACE_MAX = 4096
+#: State files `save_state` keeps open for writing in place: path -> (fd, inode, record size).
+_IN_PLACE: dict = {}
 
-    It survives the death of the process at any instant (not a power loss: no fsync). The text
-    is encoded first and written by one ``os.write`` (no text-file object, no chunked
-    ``json.dump``): about half the CPU per write, which a vehicle pays up to 20 times a second.
+
+def save_state(path: str, agv_id: str, edge: str, position: float) -> None:
+    """Write the vehicle's position to ``path`` so that it survives the death of the process at any
+    instant (not a power loss: no fsync).
+
+    The first write (and any write that does not fit) goes to a temporary file renamed over
+    ``path``: the file is there whole or not at all. The record is padded with spaces (still JSON)
+    to a size with room for longer positions and edge names, and the file is kept open: the next
+    writes overwrite the record in place with one ``pwrite`` of at most one page, which the death
+    of the process cannot cut in half (the kernel copies a page into the page cache whole before it
+    acts on a kill). That is a few microseconds instead of a create, a write and a rename (60-90 us
+    of CPU and 0.15-1.3 ms of wall time per write on this machine's ext4), which a vehicle pays up to
+    20 times a second. A file removed or replaced meanwhile (another inode at ``path``) is written
+    anew by the rename, and so is one of another size. `release_state` closes it (the vehicle's shutdown); only the process that
+    holds the state file's lock (`lock_state_file`) writes it, so no reader meets a write half done.
     """
-    tmp = f"{path}.tmp{os.getpid()}"
     data = json.dumps({"agv_id": agv_id, "edge": edge, "position": position}).encode("utf-8")
+    held = _IN_PLACE.get(path)
+    if held is not None:
+        fd, ino, size = held
+        try:
+            st = os.stat(path)
+            same = st.st_ino == ino and st.st_size == size
+        except OSError:
+            same = False
+        if same and len(data) <= size and os.pwrite(fd, data.ljust(size), 0) == size:
+            return
+        release_state(path)
+    size = -(-(len(data) + 64) // 64) * 64     # room for a longer position or edge name
+    record = data.ljust(size) if size <= IN_PLACE_MAX else data
+    tmp = f"{path}.tmp{os.getpid()}"
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)   # as open(tmp, "w")
     try:
-        view = memoryview(data)
+        view = memoryview(record)
         while view:
             view = view[os.write(fd, view):]
     finally:
         os.close(fd)
     os.replace(tmp, path)
+    if size <= IN_PLACE_MAX:
+        fd = os.open(path, os.O_WRONLY)
+        _IN_PLACE[path] = (fd, os.fstat(fd).st_ino, size)
+
+
+def release_state(path: str) -> None:
+    """Close the state file `save_state` keeps open for ``path`` (nothing if none)."""
+    held = _IN_PLACE.pop(path, None)
+    if held is not None:
+        os.close(held[0])
 
 
 def lock_state_file(path: str, agv_id: str):

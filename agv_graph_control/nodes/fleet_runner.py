@@ -3,7 +3,7 @@
 `plan` turns a checked fleet spec (`agv_graph_control.nodes.fleet_config.read_fleet_config`)
 into the params file the nodes read and the command line of every process: the traffic
 supervisor, the dispatcher, and the vehicles (one process each, or K vehicle nodes per
-process on a multi-threaded executor, `agv_graph_control.nodes.vehicles`). `run_fleet`
+process on one executor, `agv_graph_control.nodes.vehicles`). `run_fleet`
 starts them, watches them with a `FleetMonitor`, ends them by PID and returns the summary.
 """
 

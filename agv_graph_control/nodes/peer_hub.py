@@ -38,9 +38,10 @@ class PeerHub(Node):
 
     A vehicle node given the hub (``VehicleNode(peer_hub=hub)``) calls `attach` at configure with its
     graph; the first graph attached is the hub's, and a vehicle on another graph keeps its own
-    subscriptions. `states` is read from any thread (the multi-threaded executor runs the vehicles'
-    ticks beside the hub's callbacks): new AGVs are added under a lock by replacing the mapping,
-    so a reader iterates a mapping that no other thread resizes; states are written under it too.
+    subscriptions. `states` may be read from any thread (a multi-threaded executor would run the
+    vehicles' ticks beside the hub's callbacks): new AGVs are added under a lock by replacing the
+    mapping, so a reader iterates a mapping that no other thread resizes; states are written under
+    it too.
     """
 
     def __init__(self, node_name: str, **kwargs):

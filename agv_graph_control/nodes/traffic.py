@@ -668,18 +668,23 @@ class TrafficNode(ManagedNode):
             return Point(x=float(x), y=float(y), z=float(z))
 
         if not authorities_only:
-            edges = marker("layout", 0, Marker.LINE_LIST, 0.08, (0.5, 0.5, 0.5))
-            for e in g.edges.values():
-                pts = e.points
-                for p, q in zip(pts[:-1], pts[1:]):
-                    edges.points += [pt(*p[:2]), pt(*q[:2])]
-            stations = marker("stations", 0, Marker.CUBE_LIST, 0.5, (0.3, 0.3, 0.3))
-            stations.points = [pt(*g.vertices[n][:2]) for n in lay.station_names]
-            regions = marker("junction_regions", 0, Marker.SPHERE_LIST, 2 * self.fleet.settings.fleet.separation,
-                             (0.6, 0.2, 0.6), 0.25)
-            regions.scale.z = 0.05
-            regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
-            arr.markers = [edges, stations, regions]
+            static = getattr(self, "_static_markers", None)
+            if static is None:   # the layout does not change: built once, restamped on each publish
+                edges = marker("layout", 0, Marker.LINE_LIST, 0.08, (0.5, 0.5, 0.5))
+                for e in g.edges.values():
+                    pts = e.points
+                    for p, q in zip(pts[:-1], pts[1:]):
+                        edges.points += [pt(*p[:2]), pt(*q[:2])]
+                stations = marker("stations", 0, Marker.CUBE_LIST, 0.5, (0.3, 0.3, 0.3))
+                stations.points = [pt(*g.vertices[n][:2]) for n in lay.station_names]
+                regions = marker("junction_regions", 0, Marker.SPHERE_LIST,
+                                 2 * self.fleet.settings.fleet.separation, (0.6, 0.2, 0.6), 0.25)
+                regions.scale.z = 0.05
+                regions.points = [pt(*g.vertices[lay.vertex_names[v]][:2]) for v in lay.junctions]
+                static = self._static_markers = [edges, stations, regions]
+            for m in static:
+                m.header.stamp = stamp
+            arr.markers = list(static)
         ns = "authorities" if self.region is None else f"authorities_{self.region.name}"
         auth = marker(ns, 0, Marker.LINE_LIST, 0.2, (0.1, 0.6, 0.2), 0.8)
         goals = marker("goals", 0, Marker.LINE_LIST, 0.05, (0.2, 0.2, 0.2), 0.6)
@@ -708,11 +713,19 @@ class TrafficNode(ManagedNode):
         a = self.last_authority.get(i)
         if a is None or (self.region is not None and not self.hear_authorities and i not in self.region.side.owned):
             return  # with regions: only the authorities this region granted (the others draw theirs)
-        for seg in a.segments:
-            ps = [g.position_xy(seg.edge, seg.start + (seg.end - seg.start) * j / SEGMENT_POINTS)[:2]
-                  for j in range(SEGMENT_POINTS + 1)]
-            for p, q in zip(ps[:-1], ps[1:]):
-                auth.points += [pt(*p, 0.1), pt(*q, 0.1)]
+        cache = self.__dict__.setdefault("_route_points", {})   # route -> its points (standing AGVs keep one)
+        points = cache.get(a.segments)
+        if points is None:
+            points = []
+            for seg in a.segments:
+                ps = [g.position_xy(seg.edge, seg.start + (seg.end - seg.start) * j / SEGMENT_POINTS)[:2]
+                      for j in range(SEGMENT_POINTS + 1)]
+                for p, q in zip(ps[:-1], ps[1:]):
+                    points += [pt(*p, 0.1), pt(*q, 0.1)]
+            if len(cache) >= 4 * len(self.agv_ids) + 16:
+                cache.clear()
+            cache[a.segments] = points
+        auth.points += points
 
     def publish_markers(self) -> None:
         # Region 0 draws the whole fleet from its replica; every other region only the

@@ -20,7 +20,8 @@ from agv_graph_control.nodes.common import (LogThrottle, QOS, diagnostic_values,
                                              state_from_message)
 from agv_graph_control.nodes.managed import ManagedNode
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
-                                                   load_state, lock_state_file, motion_from_lists, save_state)
+                                                   load_state, lock_state_file, motion_from_lists, release_state,
+                                                   save_state)
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
@@ -511,19 +512,19 @@ class VehicleNode(ManagedNode):
                 "cmd_latency_ms_p50": round(float(np.percentile(lat, 50)), 4),
                 "cmd_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
 
-    def publish_status(self, force: bool = False) -> None:
+    def publish_status(self, force: bool = False, status: dict | None = None) -> None:
         """Publish the status on a change of state or reason, and of the counts at most every 0.1 s.
 
-        A flood of bad commands must not become a flood of statuses.
+        A flood of bad commands must not become a flood of statuses. The status (``status``, or
+        `status`) is built only when it is published.
         """
-        d = self.status()
-        key = json.dumps({k: d[k] for k in ("state", "reason")})
-        counts = (d["refused"], d["not_covering"], d["last_refusal"])
+        key = (self.mode, self.reason)
+        counts = (self.refused, self.unfit, self.last_refusal)
         now = self.seconds()
         if force or key != self._status_text or (counts != self._status_counts
                                                   and now - self._status_time >= 0.1):
             self._status_text, self._status_counts, self._status_time = key, counts, now
-            self.status_pub.publish(String(data=json.dumps(d)))
+            self.status_pub.publish(String(data=json.dumps(self.status() if status is None else status)))
 
     def publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
@@ -536,12 +537,13 @@ class VehicleNode(ManagedNode):
             st.level, st.message = DiagnosticStatus.WARN, f"{self.refused} command(s) refused"
         else:
             st.level, st.message = DiagnosticStatus.OK, self.mode
-        st.values = diagnostic_values(self.status())
+        status = self.status()
+        st.values = diagnostic_values(status)
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
         self.diag_pub.publish(arr)
-        self.publish_status(force=True)
+        self.publish_status(force=True, status=status)
 
     def halt(self, reason: str, exiting: bool = True) -> None:
         """Stop before exiting (`agv_graph_control.nodes.common.main_for`): a protective stop
@@ -560,6 +562,8 @@ class VehicleNode(ManagedNode):
         if not self.configured:
             return
         self._save(force=True)
+        if self.state_file:
+            release_state(self.state_file)
         if self._lock is not None:
             self._lock.close()
             self._lock = None

@@ -1,10 +1,17 @@
-"""The ``vehicles`` executable: several vehicle nodes in one process, on a multi-threaded executor.
+"""The ``vehicles`` executable: several vehicle nodes in one process, on one executor.
 
 For large fleets on few cores (``agv run --vehicles-per-process K``): each AGV is still its
 own `VehicleNode` (its own name, parameters, topics, state file and protective stop),
 but K of them share one Python process and one executor instead of K processes, and one
 subscription per peer state topic (`agv_graph_control.nodes.peer_hub`, node ``<first NAME>_peers``):
 each state message is received and parsed once per process, not once per vehicle node.
+
+The executor is the one every node process spins (`common.make_executor`, ``AGV_EXECUTOR``:
+rclpy's events executor by default, ``single`` the single-threaded one). It was rclpy's
+``MultiThreadedExecutor``, which rebuilt its wait set of every entity of the K + 1 nodes in
+Python on each wake-up and handed each callback to a thread pool: about half of the process's
+CPU at 32 AGVs, 8 per process (docs/fleet.md), for no parallelism (one interpreter lock). The
+callbacks of the process now run one at a time, as those of one vehicle process always did.
 
 usage: python -m agv_graph_control.nodes.vehicles --nodes NAME[,NAME...] --ros-args --params-file FILE
 
@@ -26,18 +33,19 @@ import signal
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, halt_node, plain_args,
-                                            watch_runner)
+from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, executor_kind,
+                                            halt_node, make_executor, plain_args, watch_runner)
 from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
 
 def _wait_for_callbacks(executor) -> None:
-    """Wait for the callbacks still running on the executor's threads, before ``executor.shutdown()``
-    destroys its guard conditions and the nodes are destroyed.
+    """Wait for the callbacks still running on the executor's threads (a multi-threaded executor;
+    the others run them in the spinning thread), before ``executor.shutdown()`` destroys its guard
+    conditions and the nodes are destroyed.
 
     rclpy 7.1's ``Executor.shutdown`` does not wait for them (its wait is skipped once it has
     marked itself shut down), and a callback that then meets a destroyed entity leaves "The
@@ -70,6 +78,11 @@ def main(args=None) -> int:
             check_agv_id(n)
     except ValueError as exc:
         print(f"vehicles: node name: {exc}", file=sys.stderr)
+        return 2
+    try:
+        kind = executor_kind()
+    except ValueError as exc:
+        print(f"vehicles: cannot start: {exc}", file=sys.stderr)
         return 2
     try:
         # No rclpy signal handlers: Ctrl-C is a stop request (every vehicle brakes), as in main_for.
@@ -109,7 +122,7 @@ def main(args=None) -> int:
             node.bind_exit(on_shutdown(node))
         saved = _install_stop_signals(request, os.environ.get(RUNNER_PID_ENV))
         watch_runner(request.request, nodes[0].get_logger().warning)
-        executor = MultiThreadedExecutor(num_threads=min(4, max(2, len(nodes))))
+        executor = make_executor(kind=kind)
         executor.add_node(hub)
         for node in nodes:
             executor.add_node(node)
