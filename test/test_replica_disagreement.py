@@ -207,7 +207,8 @@ def test_two_regions_agvs_standing_in_each_other_s_envelope_do_not_deadlock(seed
     """Seeds 2 and 5 of the two commanders: two AGVs of different regions come to stand 2.27 m apart
     (seed 2: on the two spurs of junction a4_4, both wanting the aisle), each inside the other's
     2.5 m envelope. With every foreign AGV claiming its whole envelope neither region can grant a
-    move (4 and 3 orders done, none after step 608 / 653 of 900; 4 and 2 since every envelope within reach is claimed). With the yield rule (the lower
+    move (4 and 3 orders done, none after step 608 / 653 of 900; 4 and 2 since every envelope
+    within reach is claimed). With the yield rule (the lower
     region claims only the position of a standing foreign AGV whose held authority is fresh,
     `LiveFleet.claims`) the lower region's AGV passes, the other follows: 7 and 5 orders (against
     4 and 2), and no two vehicles ever closer than the authorities' floor."""
