@@ -95,6 +95,21 @@ def findings(rows, comp) -> list[str]:
     return out
 
 
+#: The section of the page that `agv bench fleet --ros` measures, kept when the page is rebuilt.
+ROS_SECTION = "## The fleet over ROS 2"
+
+
+def kept_ros_section(path: str) -> str:
+    """The page's ROS section (from its heading to the end), as it stands in ``path``, or ""."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except OSError:
+        return ""
+    at = text.find("\n" + ROS_SECTION)
+    return "" if at < 0 else text[at:].rstrip("\n") + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--layouts", nargs="+", default=list(DEFAULT_LAYOUTS), metavar="NAME:N1,N2",
@@ -248,8 +263,9 @@ def main(argv=None) -> int:
         "",
     ]
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    kept = kept_ros_section(args.out)
     with open(args.out, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(page))
+        fh.write("\n".join(page) + kept)
     print(f"wrote {args.out} and {png}")
     return 0
 

@@ -164,3 +164,21 @@ def test_peers_refuse_edges_too_short_for_their_grid(layouts, method, factor):
     assert m.refusal(lay, 2, FleetSettings(separation=1.0)) is None
     why = m.refusal(lay, 2, FleetSettings(separation=3.1 / factor))
     assert why and "shorter than" in why and method in why
+
+
+def test_rebuilding_the_fleet_page_keeps_its_ros_section(tmp_path):
+    # benchmarks/bench_fleet.py writes docs/fleet.md from its rows; the section `agv bench fleet
+    # --ros` measured (by hand, under the lock) follows them and must survive a rebuild.
+    import importlib.util
+    import os
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_fleet", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "bench_fleet.py"))
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    page = tmp_path / "fleet.md"
+    assert bench.kept_ros_section(str(page)) == ""
+    page.write_text("# Fleet\n\n| rows |\n\n## The fleet over ROS 2 on this machine\n\n| N | Hz |\n| 8 | 10 |\n\n")
+    assert bench.kept_ros_section(str(page)) == "\n## The fleet over ROS 2 on this machine\n\n| N | Hz |\n| 8 | 10 |\n"
+    page.write_text("# Fleet\n\n| rows |\n")
+    assert bench.kept_ros_section(str(page)) == ""
