@@ -78,8 +78,11 @@ def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(r
         states = [r for r in records if r["kind"] == "vehicle_state" and r["agv_id"] == agv]
         assert states, agv
         _assert_on_the_stamps_clock(states, agv)
-        # The recording spans the simulated duration (and the start-up before it).
-        assert states[-1]["t"] - states[0]["t"] >= duration - 0.5, (agv, states[0], states[-1])
+        # The recording spans simulated seconds: on the wall clock at 4x it would span a quarter of
+        # the duration. Not the whole duration: a busy machine hears the first states late and
+        # still holds the last ones in the monitor's queue when the run ends (a run at load 6-9 with
+        # a duration of 9.64 simulated s recorded x's states over 7.16 of them).
+        assert states[-1]["t"] - states[0]["t"] >= duration / 2, (agv, states[0], states[-1])
     # Docking events in simulated time: each event the monitor heard live keeps one offset between
     # its t (the monitor's clock) and the supervisor's own t (its simulated time). The events
     # docked before the monitor matched the events topic arrive at once as its history (measured
