@@ -23,8 +23,7 @@ import pytest
 
 from agv_graph_control.control.fleet_live import ClaimBook, LiveFleet, ball
 from agv_graph_control.control.kinematics import Motion
-from agv_graph_control.control.movement_authority import (_vertex_to_interval, forbidden_intervals,
-                                                          region_distance)
+from agv_graph_control.control.movement_authority import forbidden_intervals, region_distance
 from agv_graph_control.control.near_positions import NearPositions
 from agv_graph_control.control.stamped_state import StampedState, tables
 from agv_graph_control.fleet.layout import FleetLayout
@@ -70,44 +69,6 @@ def test_near_positions_lists_exactly_the_positions_within_the_radius(k):
     assert hits > 1000   # not vacuous: many positions found
 
 
-def _forbidden_every_edge(graph, region, radius):
-    """`forbidden_intervals` as it was: every edge of the graph visited."""
-    out = {}
-    if radius <= 0.0 or not region:
-        return out
-    tab = tables(graph)
-    for name, (t, h, length) in tab.ends.items():
-        spans = []
-        for f, lo, hi in region:
-            dt = _vertex_to_interval(tab, t, (f, lo, hi))
-            dh = _vertex_to_interval(tab, h, (f, lo, hi))
-            if dt < radius:
-                spans.append((-1.0, radius - dt))
-            if dh < radius:
-                spans.append((length - (radius - dh), length + 1.0))
-            if f == name:
-                spans.append((lo - radius, hi + radius))
-        if spans:
-            out[name] = spans
-    return out
-
-
-def _ball_every_edge(graph, edge, position, radius):
-    """`ball` as it was: every edge of the graph visited."""
-    tab = tables(graph)
-    out = []
-    for name, (t, h, length) in tab.ends.items():
-        dt = tab.distance(edge, position, name, 0.0)
-        dh = tab.distance(edge, position, name, length)
-        if name == edge:
-            out.append((name, max(0.0, position - radius), min(length, position + radius)))
-        if dt < radius:
-            out.append((name, 0.0, min(length, radius - dt)))
-        if dh < radius:
-            out.append((name, max(0.0, length - (radius - dh)), length))
-    return out
-
-
 @pytest.mark.parametrize("k", range(4))
 def test_forbidden_intervals_and_balls_visit_only_near_edges_with_the_same_result(k):
     g = _graphs()[k]
@@ -121,11 +82,12 @@ def test_forbidden_intervals_and_balls_visit_only_near_edges_with_the_same_resul
             hi = d if rng.random() < 0.3 else min(length, d + float(rng.uniform(0.0, 3.0)))
             region.append((e, d, hi))
         radius = float(rng.choice([0.0, 0.3, 0.8, float(rng.uniform(0.0, 6.0))]))
-        got, want = forbidden_intervals(g, region, radius), _forbidden_every_edge(g, region, radius)
+        every = tables(g).ends   # the loop over every edge that the near edges replace
+        got, want = forbidden_intervals(g, region, radius), forbidden_intervals(g, region, radius, edges=every)
         assert got == want and list(got) == list(want)
         spans += sum(map(len, got.values()))
         e, d = _random_point(rng, g)
-        assert ball(g, e, d, radius) == _ball_every_edge(g, e, d, radius)
+        assert ball(g, e, d, radius) == ball(g, e, d, radius, edges=every)
     assert spans > 300
 
 

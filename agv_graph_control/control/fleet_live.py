@@ -778,18 +778,21 @@ class ClaimBook:
         return sorted(found, key=fleet.slot.__getitem__)
 
 
-def ball(graph, edge: str, position: float, radius: float) -> list:
+def ball(graph, edge: str, position: float, radius: float, edges=None) -> list:
     """Every point within along-graph distance ``radius`` of (edge, position), as a region
-    (a list of (edge, lo, hi) intervals, the form of `AuthorityLedger.claim`)."""
+    (a list of (edge, lo, hi) intervals, the form of `AuthorityLedger.claim`). ``edges``: the
+    edges to look at (default: the point's edge and those with an end within ``radius``; every
+    edge of the graph gives the same region, `test_claim_index` checks it)."""
     tab = tables(graph)
     out = []
-    # The point's edge and those with an end within radius of it, in the graph's edge order (the
-    # others get no interval: the loop over every edge gives the same region).
-    t0, h0, length0 = tab.ends[edge]
-    near = {edge}
-    for v, off in ((t0, position), (h0, length0 - position)):
-        for u in tab.vertices_within(v, radius - off + 1e-9)[1]:
-            near.update(name for name, _ in tab.incident[u])
+    if edges is None:
+        t0, h0, length0 = tab.ends[edge]
+        near = {edge}
+        for v, off in ((t0, position), (h0, length0 - position)):
+            for u in tab.vertices_within(v, radius - off + 1e-9)[1]:
+                near.update(name for name, _ in tab.incident[u])
+    else:
+        near = set(edges)
     for name in sorted(near, key=tab.edge_rank.__getitem__):
         t, h, length = tab.ends[name]
         dt = tab.distance(edge, position, name, 0.0)

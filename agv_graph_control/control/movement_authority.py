@@ -267,25 +267,30 @@ def region_distance(graph, a, b) -> float:
     return best
 
 
-def forbidden_intervals(graph, region, radius: float) -> dict:
+def forbidden_intervals(graph, region, radius: float, edges=None) -> dict:
     """Points closer than ``radius`` to ``region``: edge -> list of open intervals (lo, hi).
 
     An interval reaching an end of its edge includes that end (its bound lies beyond it).
+    ``edges``: the edges to look at (default: those that can get an interval, found near the
+    region; every edge of the graph gives the same result, `test_claim_index` checks it).
     """
     out: dict = {}
     if radius <= 0.0 or not region:
         return out
     tab = tables(graph)
-    # Only the edges of the region and those with an end within ``radius`` of it can get a span
-    # (the test below is strict, so a vertex a little farther is harmless): found from the vertices
-    # near the intervals' edge ends instead of a loop over the whole graph, and visited in the
-    # graph's edge order, so the result is the one that loop gives.
-    near = {f for f, _, _ in region}
-    for f, lo, hi in region:
-        t, h, length = tab.ends[f]
-        for v, room in ((t, radius - lo), (h, radius - (length - hi))):
-            for u in tab.vertices_within(v, room + TOL)[1]:
-                near.update(name for name, _ in tab.incident[u])
+    if edges is None:
+        # Only the edges of the region and those with an end within ``radius`` of it can get a
+        # span (the test below is strict, so a vertex a little farther is harmless): found from
+        # the vertices near the intervals' edge ends instead of a loop over the whole graph, and
+        # visited in the graph's edge order, so the result is the one that loop gives.
+        near = {f for f, _, _ in region}
+        for f, lo, hi in region:
+            t, h, length = tab.ends[f]
+            for v, room in ((t, radius - lo), (h, radius - (length - hi))):
+                for u in tab.vertices_within(v, room + TOL)[1]:
+                    near.update(name for name, _ in tab.incident[u])
+    else:
+        near = set(edges)
     ends = tab.ends
     for name in sorted(near, key=tab.edge_rank.__getitem__):
         t, h, length = ends[name]
