@@ -7,6 +7,10 @@
     graph: "Y"
     max_speed: 1.0
     rate_hz: 200.0
+    # Vehicles stop from full speed within 0.0025 (as baselines.ros_period): the tuned lap reverses
+    # AGVs at full speed, and the default braking (within 1/16) overshoots a reversal past the lap's
+    # tracking tube, so the pair falls back to the chords, next to v0 at min_separation (issue 13).
+    deceleration: 200.0
 
 vehicle_x:
   ros__parameters:
@@ -34,6 +38,7 @@ supervisor:
     state_timeout: 0.3
     min_separation: 0.02
     dock_tol: 0.001
+    authority_horizon: 0.04  # routes of 8 control periods (baselines.ros_period)
 
 scheduler:
   ros__parameters:

@@ -69,7 +69,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
              stalls: Sequence[tuple[str, float, float]] = (), late_prob: float = 0.0, late_max: float = 0.0,
              seed: int = 0, start: Sequence[tuple[str, float]] = (("e1", 0.3), ("e2", 0.4)),
              validity: float = 0.5, extra: dict | None = None, offer_first: bool = False,
-             horizon_periods: int = HORIZON_PERIODS, per_state: bool = False) -> LoopResult:
+             horizon_periods: int = HORIZON_PERIODS, per_state: bool = False,
+             stopping_distance: float = STOPPING_DISTANCE) -> LoopResult:
     """Run the time-tuned pattern of ``word`` as the live system does, with timing faults.
 
     Parameters
@@ -107,6 +108,9 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     per_state : bool
         Step the supervisor on each vehicle's state as it comes and command that vehicle only (as
         `nodes.supervisor` does) instead of once per tick for both.
+    stopping_distance : float
+        Distance (edge lengths, > 0) in which the vehicles stop from full speed: their deceleration,
+        and the supervisor's (`STOPPING_DISTANCE`, as `baselines.ros_period`).
 
     Returns
     -------
@@ -115,7 +119,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     Raises
     ------
     ValueError
-        For a negative delay, a stall of an unknown AGV or a probability outside [0, 1].
+        For a negative delay, a stall of an unknown AGV, a probability outside [0, 1] or a
+        stopping distance that is not positive.
     """
     from agv_graph_control.control.kinematics import Motion, VehicleKinematics
     from agv_graph_control.control.modes import make_controller
@@ -127,6 +132,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
         raise ValueError(f"delay must be >= 0 s, got {delay}")
     if not 0.0 <= late_prob <= 1.0 or late_max < 0:
         raise ValueError(f"late_prob must be in [0, 1] and late_max >= 0, got {late_prob}, {late_max}")
+    if not stopping_distance > 0:
+        raise ValueError(f"stopping_distance must be > 0 (edge lengths), got {stopping_distance}")
     ids = ("x", "y")
     for agv, _, length in stalls:
         if agv not in ids or length < 0:
@@ -138,7 +145,7 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
               "tuning": "time_optimal", "pattern_separation": float(separation), **(extra or {})}
     ctl = make_controller("pattern", params)
     ts = float(time_scale)
-    decel = ts ** 2 / (2.0 * STOPPING_DISTANCE)
+    decel = ts ** 2 / (2.0 * float(stopping_distance))
     dt = 1.0 / float(rate_hz)
     horizon = int(horizon_periods) * dt
     max_tick = max(5 * dt, 0.1)
