@@ -141,3 +141,15 @@ def test_the_loop_can_step_per_state_as_the_supervisor_does():
     events = [k for _, k in debounce_events(res.events)]
     assert len(events) >= 2 and set(events) <= {int(k) for k in parse_monotone("(x1)(y1)").letters}
     assert res.min_separation >= 0.02 and res.fallbacks == []
+
+
+def test_the_chords_dock_a_pair_that_starts_off_the_lap():
+    """A word that starts where another ended ((x3y2), the fast demo's switch to (x1y2)(x2y1)) is reached
+    under the chord controller. Its corner switching law chattered when `into_dock` ran y, within 0.02 of
+    its leaf, at full speed (off the chord to the double dock): x at 0.88 of e2 and y at 0.98 of e1
+    for 17 s over ROS and in this loop, never docked. `into_dock` now acts on the tuned lap only."""
+    res = run_loop(WORD, dwell=TAU, min_separation=0.02, duration=7.0, offer_first=True, per_state=True,
+                   start=(("e3", 1.0), ("e2", 1.0)), extra={"pattern_lookahead": 0.0075})
+    events = [k for _, k in debounce_events(res.events)]
+    assert events[:1] == [7], f"no dock at (x2y1) from (x3y2): events {events}"
+    assert res.min_separation >= 0.02

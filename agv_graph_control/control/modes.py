@@ -183,9 +183,12 @@ class YFieldController(Controller):
         my = self._motion(positions[1][0], iy, v.db[0], v.exit_y[0], v.db[2], v.exit_y[2],
                           lookahead=ix != 0)
         if self.lookahead > 0.0:
-            # the predicted motions, as motions a vehicle can start from where it is measured, and into
-            # a dock at full speed
-            mx, my = (into_dock(e, p, motion_from(e, p, m)) for (e, p), m in zip(measured, (mx, my)))
+            # the predicted motions, as motions a vehicle can start from where it is measured, and, on the
+            # tuned lap, into a dock at full speed (not under the chords: there it pushed the pair off the
+            # chord to a double dock, their switching law sent it back, and the pair never docked)
+            mx, my = (motion_from(e, p, m) for (e, p), m in zip(measured, (mx, my)))
+            if self._tracking():
+                mx, my = (into_dock(e, p, m) for (e, p), m in zip(measured, (mx, my)))
             mx, my = self._hold_departures(t, true, (mx, my), measured)
             self._commanded = (mx, my)
             ix, a, iy, b = int(true[0]), float(true[1]), int(true[2]), float(true[3])
@@ -193,6 +196,11 @@ class YFieldController(Controller):
         events = self.detector.update(t, ix, a, iy, b, normalized=True)
         return ControlOutput([mx, my], events, self._separation(ix, a, iy, b, normalized=True),
                              self._separation_rate(ix, a, iy, b, v.da[0], v.db[0]))
+
+    def _tracking(self) -> bool:
+        """Whether the held mode tracks the time-tuned lap (a negative mode; the chords' are >= 0)."""
+        mode = getattr(self.live, "mode", None)
+        return mode is not None and int(np.asarray(mode).ravel()[0]) < 0
 
     @staticmethod
     def _motion(edge, i, d, exit_i, d_at_v0, exit_at_v0, lookahead) -> Motion:
