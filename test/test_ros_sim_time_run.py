@@ -46,11 +46,13 @@ def _records(path: Path) -> list[dict]:
 
 def _assert_on_the_stamps_clock(states, what):
     """Every state record's ``t`` (the monitor's clock) keeps one offset to the state's stamp (the
-    vehicle's clock) within a fraction of a second: both simulated. On the wall clock at 4x the
-    offset would drift by 3 s for every wall second of the run."""
+    vehicle's clock) within 1.5 s: both simulated. On the wall clock at 4x the offset would drift by
+    3 s for every wall second of the run (the runs here take 2 wall seconds or more). Not less: the
+    monitor receives a state up to a few tenths of a wall second late on a busy machine, which is
+    4 times as many simulated seconds (0.52 in a stress run, one busy loop per xdist worker)."""
     offsets = [r["stamp"] - r["t"] for r in states]
     assert all(START <= r["stamp"] < START + 10_000 for r in states), (what, states[:1], states[-1:])
-    assert max(offsets) - min(offsets) < 0.5, (what, min(offsets), max(offsets))
+    assert max(offsets) - min(offsets) < 1.5, (what, min(offsets), max(offsets))
 
 
 def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_env, tmp_path):
