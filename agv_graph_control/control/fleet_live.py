@@ -352,10 +352,9 @@ class LiveFleet:
         mine = set(self.ids) if commanded is None else set(commanded)
         book = None
         for k, a in enumerate(self.ids):
-            st, held = states[a]
-            if a not in mine or st.stamp <= self.answered[a] or now - st.stamp > s.state_timeout:
+            st = self._to_answer(a, states, now) if a in mine else None
+            if st is None:
                 continue
-            self.answered[a] = st.stamp
             motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
             book = book or ClaimBook(self, states, mine)
             grants.append(self._grant(a, st, motion, states, mine, book))
@@ -380,7 +379,6 @@ class LiveFleet:
         if not self.started or getattr(self, "_last_command", None) is None:
             return []
         speed, nxt = self._last_command
-        s = self.settings
         mine = self._claims_from(states, commanded)
         if mine is None:
             return []
@@ -389,15 +387,23 @@ class LiveFleet:
         for a in agvs:
             if a not in mine or a not in self.slot:
                 continue
-            st, held = states[a]
-            if st.stamp <= self.answered[a] or now_state_time - st.stamp > s.state_timeout:
+            st = self._to_answer(a, states, now_state_time)
+            if st is None:
                 continue
             k = self.slot[a]
-            self.answered[a] = st.stamp
             motion = self._motion(k, st, float(speed[k]), int(nxt[k]))
             book = book or ClaimBook(self, states, mine)
             out.append(self._grant(a, st, motion, states, mine, book))
         return out
+
+    def _to_answer(self, a: str, states, now_state_time: float) -> StampedState | None:
+        """``a``'s state if it is newer than the last one answered and not older than
+        ``state_timeout`` (it is then the one answered); None otherwise."""
+        st = states[a][0]
+        if st.stamp <= self.answered[a] or now_state_time - st.stamp > self.settings.state_timeout:
+            return None
+        self.answered[a] = st.stamp
+        return st
 
     def _claims_from(self, states, commanded) -> set | None:
         """The AGVs commanded here, after every AGV's ledger took its state; None while an AGV has
@@ -420,17 +426,15 @@ class LiveFleet:
         list of Grant
             Empty unless every AGV has a state (the claims need them all).
         """
-        s = self.settings
         mine = self._claims_from(states, commanded)
         if mine is None:
             return []
         out = []
         book = None
         for a in self.ids:
-            st, _ = states[a]
-            if a not in mine or st.stamp <= self.answered[a] or now_state_time - st.stamp > s.state_timeout:
+            st = self._to_answer(a, states, now_state_time) if a in mine else None
+            if st is None:
                 continue
-            self.answered[a] = st.stamp
             book = book or ClaimBook(self, states, mine)
             out.append(self._grant(a, st, Motion(st.edge, 0.0), states, mine, book))
         return out
