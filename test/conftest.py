@@ -6,6 +6,12 @@
   that domain, for tests that start their own nodes;
 * ``processes``: a `ProcessGroup` whose every process is ended by its PID at teardown.
 
+A SIGTERM (``timeout`` cutting a run short, a CI runner cancelling it) ends the session the way an
+interrupt does (`pytest.exit`), so that every fixture's finalizer still runs: the processes the
+tests started are ended by their PIDs, the network namespaces of ``netns.network_hosts`` deleted.
+Without it Python dies at once on SIGTERM, and the children (each in its own process group, so the
+signal does not reach them) and the namespaces stay behind. A second SIGTERM kills at once.
+
 The fixture ``agv_system`` (a whole run config) comes from the package's pytest plugin.
 Tests using these fixtures are marked ``ros``; they are skipped when rclpy is not
 importable (for example under the system Python before ``make venv``).
@@ -42,6 +48,23 @@ def pytest_collection_modifyitems(config, items):
         # two ROS systems seldom run at once. Only with worksteal: xdist's default (load) hands
         # each worker a fixed first block, and would leave every ROS test to one worker.
         items.sort(key=lambda item: 0 if item.get_closest_marker("ros") else 1 if item.get_closest_marker("slow") else 2)
+
+
+def _on_sigterm(signum, frame):
+    """SIGTERM: end the session as an interrupt does, with every fixture's finalizer (module doc)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # a second one kills at once
+    pytest.exit(f"SIGTERM (signal {signum}): the session ends, its fixtures' finalizers run "
+                "(processes ended by PID, namespaces deleted)", returncode=128 + signal.SIGTERM)
+
+
+def pytest_configure(config):
+    # Only in the main thread (signal handlers can be set nowhere else), and only if no one else
+    # (an embedding runner) set a handler already.
+    import threading
+
+    if (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None)):
+        signal.signal(signal.SIGTERM, _on_sigterm)
 
 
 def _have_rclpy() -> bool:
