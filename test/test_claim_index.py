@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agv_graph_control.control.fleet_live import ClaimBook, LiveFleet, ball
+from agv_graph_control.control.fleet_live import ClaimBook, LiveFleet, YieldRule, ball
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.movement_authority import forbidden_intervals, region_distance
 from agv_graph_control.control.near_positions import NearPositions
@@ -96,7 +96,9 @@ def _variants(run, rng, states):
     old states, unknown held authorities and the yield rule."""
     yield states, None
     ids = run.ids
-    mine = {a for a in ids if rng.random() < 0.5}
+    # Some taken from another region lately (since when: the hand-over guards of the yield rule).
+    mine = {a: (-np.inf if rng.random() < 0.6 else states[a][0].stamp - float(rng.choice([0.0, 0.3, 2.0])))
+            for a in ids if rng.random() < 0.5}
     varied = {}
     for a, (st, held) in states.items():
         age = float(rng.choice([0.0, 0.0, 0.1, 0.4, 1.5]))
@@ -125,8 +127,8 @@ def test_indexed_claims_are_the_all_pairs_claims(seed):
         if step % 4:
             continue
         for states, mine in _variants(run, rng, run.states()):
-            for first in ((False, True) if mine is not None else (False,)):
-                run.fleet.first_region = first
+            for rule in (tuple(YieldRule) if mine is not None else (YieldRule.OFF,)):
+                run.fleet.yield_rule = rule
                 for a in run.ids:
                     st = states[a][0]
                     for reach in (v * s.validity + v * v / (2 * s.deceleration) + 2 * abs(st.velocity) * s.validity
@@ -140,7 +142,7 @@ def test_indexed_claims_are_the_all_pairs_claims(seed):
                         compared += 1
                         kept += len(want)
                         pruned += len(run.ids) - 1 - len(book.candidates(a, st, reach))
-        run.fleet.first_region = False
+        run.fleet.yield_rule = YieldRule.OFF
     assert compared > 1000 and kept > 500      # claims were found, and compared
     assert pruned > compared * 3               # and the index left most AGVs out
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agv_graph_control.control.fleet_live import LiveFleet, ball, live_settings
+from agv_graph_control.control.fleet_live import LiveFleet, YieldRule, ball, live_settings
 from agv_graph_control.control.handover import owner
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.region_control import (RegionControl, decode, encode, HandoverMessageError,
@@ -21,7 +21,7 @@ from agv_graph_control.graph import load_graph
 
 
 def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05, k=2,
-                state_lag=None, grant_delay=None):
+                state_lag=None, grant_delay=None, rule=YieldRule.PAIRWISE):
     """Two region supervisors over simulated vehicles; the wire loses ``loss`` of the hand-over
     messages, duplicates 20 % and delays each by 0-3 steps (reordering). ``kill``: (start, length)
     of region 1's death; it restarts from its state file and region 0's snapshot. ``state_lag``:
@@ -45,7 +45,8 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
 
     def new_region(r):
         fleet = LiveFleet(g, ids, settings)
-        fleet.first_region = r == 0          # the yield rule, as the traffic node sets it
+        # The yield rule as the traffic node sets it (PAIRWISE); LOWEST_REGION: the rule before.
+        fleet.yield_rule = rule if rule is not YieldRule.LOWEST_REGION or r == 0 else YieldRule.OFF
         ctl = RegionControl(lay, part, r, ids, settings.validity, tmp_path / f"region{r}.json")
         return fleet, ctl
 
@@ -141,7 +142,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
                     fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
             for to, m in ctl.plan(t, plain_by[r]) + ctl.outbox(t):
                 wire.append((step + per_step * int(rng.integers(1, 4)), encode(to, m)))
-            mine = ctl.commanded(t)
+            mine = ctl.commanding(t)   # with since when, for the yield rule's hand-over guards
             for a in mine:
                 commanders[a].append(r)
             res = fleet.step(t, seen_by[r], commanded=mine)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agv_graph_control.control.fleet_live import LiveFleet
+from agv_graph_control.control.fleet_live import LiveFleet, YieldRule
 from agv_graph_control.control.stamped_state import tables
 from agv_graph_control.fleet import replica
 
@@ -125,16 +125,18 @@ def test_decisions_from_the_network_are_checked():
             replica.parse_decisions(bad, ids, 10)
 
 
-def two_commanders(seed, first_region=True, steps=900):
+def two_commanders(seed, rule=YieldRule.PAIRWISE, steps=900):
     """A commands half the AGVs, B (hearing assignments late, some states old) the other half, as two
     region supervisors do; B takes A's replica on a disagreement, either takes the other's on a
     failed step, each keeping its own AGVs (``keep``, as the traffic node does). A is the lower
-    region (``first_region``: the yield rule of `LiveFleet.claims`). Returns the counts and the
-    least separation of any two vehicles over the run."""
+    region; ``rule``: the yield rule of `LiveFleet.claims` in both (``LOWEST_REGION``: in A only,
+    the rule before regions6). Returns the counts and the least separation of any two vehicles
+    over the run."""
     run = LiveRun(agvs=8, seed=seed)
     a_fleet, nv = run.fleet, run.lay.n_vertices
-    a_fleet.first_region = first_region
+    a_fleet.yield_rule = rule
     b_fleet = LiveFleet(run.g, run.ids, run.settings)
+    b_fleet.yield_rule = YieldRule.OFF if rule is YieldRule.LOWEST_REGION else rule
     b_fleet.start(run.t, run.states())
     own = {"A": set(run.ids[:4]), "B": set(run.ids[4:])}
     rng = np.random.default_rng(seed)
@@ -212,7 +214,7 @@ def test_two_regions_agvs_standing_in_each_other_s_envelope_do_not_deadlock(seed
     region claims only the position of a standing foreign AGV whose held authority is fresh,
     `LiveFleet.claims`) the lower region's AGV passes, the other follows: 7 and 5 orders (against
     4 and 2), and no two vehicles ever closer than the authorities' floor."""
-    old = two_commanders(seed, first_region=False)
+    old = two_commanders(seed, rule=YieldRule.OFF)
     new = two_commanders(seed)
     print(f"\nseed {seed}: envelopes only {old}; yield rule {new}")
     assert old["done"] <= 4                      # the deadlock this rule ends
@@ -325,37 +327,59 @@ def test_two_regions_merging_each_other_s_replica_agree_on_a_junction_pair(owner
 
 
 def test_the_yield_rule_shrinks_a_foreign_claim_only_when_its_proof_holds():
-    """`LiveFleet.claims` in the lowest region: a standing foreign AGV claims its position when its
-    held authority is stamped no earlier than ``validity`` before the state the grant answers, or
-    its state is no older than that one; else the ball it may still cover on an older authority
-    (``v_max`` times the states' age difference plus the stopping distance). Moving, or holding an
-    authority this region granted (before a hand-over) and still valid, it claims its envelope, and
-    so does every foreign AGV in a higher region."""
+    """`LiveFleet.claims` with the pairwise rule: in a grant to a, a standing foreign AGV b after a in
+    the fleet's order claims its position when its held authority is stamped no earlier than
+    ``validity`` before the state the grant answers, or its state is no older than that one; else
+    the ball it may still cover on an older authority (``v_max`` times the states' age difference
+    plus the stopping distance). Moving, holding an authority this region granted (before a
+    hand-over) and still valid, before a in the order, with the rule off, or while a was taken from
+    another region less than ``validity`` ago (or the controller runs for less), it claims its
+    envelope."""
     from agv_graph_control.control.movement_authority import MovementAuthority, Segment
     from agv_graph_control.control.stamped_state import StampedState
 
     run = LiveRun(agvs=2, seed=0)
     fleet, (a, b), t = run.fleet, run.ids, run.t
     st = StampedState(a, "spur4_4e", 1.06, 0.0, t)
+    v = fleet.settings.validity
 
-    def claim(velocity=0.0, held=t - 0.1, first=True, age=0.0):
-        fleet.first_region = first
+    def claim(velocity=0.0, held=t - 0.1, rule=YieldRule.PAIRWISE, age=0.0, since=-np.inf, swap=False):
+        fleet.yield_rule = rule
         sb = StampedState(b, "spur4_4w", 1.24, velocity, t - age)
-        return fleet.claims(a, {a: (st, 0.0), b: (sb, held)}, 10.0, commanded={a}).get(b)
+        states = {a: (st, 0.0), b: (sb, held)}
+        if swap:   # the grant to b (after a in the order), a standing foreign AGV
+            sa = StampedState(a, "spur4_4e", 1.06, 0.0, t - age)
+            states = {a: (sa, held), b: (StampedState(b, "spur4_4w", 1.24, velocity, t), 0.0)}
+            return fleet.claims(b, states, 10.0, commanded={b: since}).get(a)
+        return fleet.claims(a, states, 10.0, commanded={a: since}).get(b)
 
     def reaches_a(c):
         return any(e == "spur4_4e" for e, _, _ in c)
 
     point = [("spur4_4w", 1.24, 1.24)]
     assert claim() == point
-    assert claim(held=t - fleet.settings.validity) == point
+    assert claim(held=t - v) == point
     assert claim(held=0.0) == point and claim(held=t - 0.6) == point        # b's state is as new as a's
+    assert claim(rule=YieldRule.LOWEST_REGION) == point
+    assert claim(since=t - v - 0.02) == point                                 # a taken over long enough ago
     near = claim(held=t - 0.6, age=0.1)                                       # 0.2 m + 0.5 m of braking
     assert near != point and not reaches_a(near)
     assert max(hi for _, _, hi in near) == pytest.approx(1.24 + 0.7, abs=1e-3)
-    for kw in ({"velocity": 0.5}, {"first": False}, {"velocity": 0.5, "held": 0.0}):
+    for kw in ({"velocity": 0.5}, {"rule": YieldRule.OFF}, {"velocity": 0.5, "held": 0.0},
+               {"since": t - 0.1}, {"since": t - v}):
         c = claim(**kw)
         assert c != point and reaches_a(c), kw                                # the envelope reaches a
+    # The grant to b, the later AGV: a's claim is never shrunk (pairwise), only in LOWEST_REGION.
+    c = claim(swap=True)
+    assert c != [("spur4_4e", 1.06, 1.06)] and any(e == "spur4_4w" for e, _, _ in c)
+    assert claim(swap=True, rule=YieldRule.LOWEST_REGION) == [("spur4_4e", 1.06, 1.06)]
+    # A controller that has run for less than validity (a restarted region): its own authorities
+    # of b from before the restart are unknown to it, so no shrinking yet.
+    fleet._born = t - 0.1
+    assert reaches_a(claim())
+    fleet._born = t - v - 0.02
+    assert claim() == point
+    fleet._born = None
     fleet.ledgers[b].record(MovementAuthority((Segment("spur4_4w", 1.24, 1.24),), t - 0.2, 0.5))
     assert reaches_a(claim())
-    fleet.first_region = False
+    fleet.yield_rule = YieldRule.OFF

@@ -25,8 +25,10 @@ for the dispatcher.
 
 from __future__ import annotations
 
+import enum
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -45,6 +47,29 @@ SNAP_TOL = 1e-3
 ARRIVE_SPEED = 1e-3
 #: Stages of an AGV's order.
 STAGES = ("to_pick", "picking", "to_drop", "dropping")
+
+
+class YieldRule(enum.Enum):
+    """Which foreign AGVs standing near an AGV of this region claim less than their envelope.
+
+    docs/ros.md, "Regions", the yield rule: a standing foreign AGV ``b`` claims only its stamped
+    position (or a small ball) in a grant to this region's AGV ``a`` when the rule's conditions
+    hold (`LiveFleet._stands_for`); which pairs ``(a, b)`` it applies to:
+
+    * ``OFF``: none (a single supervisor, or envelopes only);
+    * ``PAIRWISE``: every pair in which ``a`` comes before ``b`` in the fleet's order of AGVs
+      (every region of several: the traffic node's choice). No region needs to know who
+      commands ``b``: for any two AGVs only the grants to the earlier one may shrink the later
+      one's claim, whichever regions command them, through hand-overs, dead regions and stale
+      statuses alike;
+    * ``LOWEST_REGION``: every foreign ``b`` (the rule before issue 16's regions6, set only in
+      region 0 of several; kept to measure against: with three or more regions two AGVs of two
+      higher regions can still deadlock).
+    """
+
+    OFF = "off"
+    PAIRWISE = "pairwise"
+    LOWEST_REGION = "lowest_region"
 
 
 class FleetStartError(RuntimeError):
@@ -146,6 +171,10 @@ class LiveFleet:
     #: Test, for each grant, only the AGVs that may come within its reach (`ClaimBook`, an index of
     #: the positions by edge); False: every other AGV (the all-pairs test). The claims are the same.
     claim_index = True
+    #: Bound (s) on the difference between the clocks of the regions and the vehicles (the
+    #: vehicles' default ``clock_bound``): the yield rule's hand-over guards (`_stands_for`,
+    #: `ClaimBook.ledger_claim`) keep this much margin, three times where three clocks meet.
+    clock_bound = 0.005
 
     def __init__(self, graph, agv_ids, settings: LiveSettings | None = None):
         self.settings = s = (settings or LiveSettings()).validated()
@@ -173,9 +202,10 @@ class LiveFleet:
         self.t0 = 0.0
         self.docked = np.full(n, -1, dtype=int)      # station vertex each AGV last docked at
         self.steps = 0
-        # True in the lowest region (r0) of several: a standing foreign AGV whose held authority
-        # is fresh claims only its position (`claims`; docs/ros.md "Regions", the yield rule).
-        self.first_region = False
+        # Regions: which standing foreign AGVs claim only their position (`claims`; docs/ros.md
+        # "Regions", the yield rule). The traffic node sets PAIRWISE in every region of several.
+        self.yield_rule = YieldRule.OFF
+        self._born = None      # the states' time of this controller's first grant call
         self.window = default_window(self.layout, s.fleet)
         tables(graph)
 
@@ -318,10 +348,14 @@ class LiveFleet:
         now_state_time : float, optional
             Now on the states' clock (default ``t``): a state older than ``state_timeout``
             is not answered.
-        commanded : set of str, optional
+        commanded : set of str, or mapping str -> float, optional
             The AGVs this supervisor grants authorities to (default: all). The others are
             commanded by other supervisors (regions): their claims are their envelopes
-            (`envelope_radius`), whatever those supervisors grant concurrently.
+            (`envelope_radius`), whatever those supervisors grant concurrently. A mapping gives,
+            for each, the time (the states' clock) since which this supervisor has commanded it
+            without a break, ``-inf`` when no other supervisor ever did
+            (`RegionControl.commanding`); a set means ``-inf`` for all. The yield rule's
+            hand-over guards use it (`_stands_for`, `ClaimBook.ledger_claim`).
 
         Returns
         -------
@@ -332,6 +366,8 @@ class LiveFleet:
         c0 = time.perf_counter()
         s = self.settings
         now = t if now_state_time is None else now_state_time
+        if self._born is None:
+            self._born = now
         for a in self.ids:
             st, held = states[a]
             self.ledgers[a].update(st, held)
@@ -356,7 +392,7 @@ class LiveFleet:
             if st is None:
                 continue
             motion = self._motion(k, st, float(cmd.speed[k]), int(cmd.next_edge[k]))
-            book = book or ClaimBook(self, states, mine)
+            book = book or ClaimBook(self, states, mine if commanded is None else commanded)
             grants.append(self._grant(a, st, motion, states, mine, book))
         return StepResult(grants, events, time.perf_counter() - c0)
 
@@ -379,7 +415,7 @@ class LiveFleet:
         if not self.started or getattr(self, "_last_command", None) is None:
             return []
         speed, nxt = self._last_command
-        mine = self._claims_from(states, commanded)
+        mine = self._claims_from(states, commanded, now_state_time)
         if mine is None:
             return []
         out = []
@@ -392,7 +428,7 @@ class LiveFleet:
                 continue
             k = self.slot[a]
             motion = self._motion(k, st, float(speed[k]), int(nxt[k]))
-            book = book or ClaimBook(self, states, mine)
+            book = book or ClaimBook(self, states, mine if commanded is None else commanded)
             out.append(self._grant(a, st, motion, states, mine, book))
         return out
 
@@ -405,11 +441,13 @@ class LiveFleet:
         self.answered[a] = st.stamp
         return st
 
-    def _claims_from(self, states, commanded) -> set | None:
+    def _claims_from(self, states, commanded, now: float) -> set | None:
         """The AGVs commanded here, after every AGV's ledger took its state; None while an AGV has
         no state yet (the claims need them all)."""
         if any(states.get(a) is None for a in self.ids):
             return None
+        if self._born is None:
+            self._born = now
         for a in self.ids:
             self.ledgers[a].update(*states[a])
         return set(self.ids) if commanded is None else set(commanded)
@@ -426,7 +464,7 @@ class LiveFleet:
         list of Grant
             Empty unless every AGV has a state (the claims need them all).
         """
-        mine = self._claims_from(states, commanded)
+        mine = self._claims_from(states, commanded, now_state_time)
         if mine is None:
             return []
         out = []
@@ -435,7 +473,7 @@ class LiveFleet:
             st = self._to_answer(a, states, now_state_time) if a in mine else None
             if st is None:
                 continue
-            book = book or ClaimBook(self, states, mine)
+            book = book or ClaimBook(self, states, mine if commanded is None else commanded)
             out.append(self._grant(a, st, Motion(st.edge, 0.0), states, mine, book))
         return out
 
@@ -492,7 +530,7 @@ class LiveFleet:
             own = mine is None or b in mine
             c, ext = book.ledger_claim(b) if own else (None, 0.0)
             d = tab.distance(st.edge, st.position, sb.edge, sb.position)
-            rho = self._stands_for(st, sb, held, b) if c is None and not own else None
+            rho = self._stands_for(agv_id, st, b, sb, held, book) if c is None and not own else None
             if rho is not None:
                 if d - rho > reach:
                     continue
@@ -510,26 +548,36 @@ class LiveFleet:
                 out[b] = c
         return out
 
-    def _stands_for(self, st: StampedState, sb: StampedState, held: float, b: str) -> float | None:
-        """The radius foreign AGV ``b`` claims around its stamped position against a grant answering
-        ``st`` under the yield rule, or None for its whole envelope.
+    def _stands_for(self, a: str, st: StampedState, b: str, sb: StampedState, held: float,
+                    book: "ClaimBook") -> float | None:
+        """The radius foreign AGV ``b`` claims around its stamped position against a grant to ``a``
+        answering ``st`` under the yield rule, or None for its whole envelope.
 
-        The yield rule between regions (docs/ros.md, "Regions"): only in the lowest region
-        (`first_region`), whose foreign AGVs are all commanded by higher regions, and those always
-        claim the full envelope of this region's AGVs. ``b`` stands (velocity 0 at ``sb``) and this
-        region knows no authority of its own for ``b`` that is still valid (one granted before a
-        hand-over). Every authority ``b`` may follow from ``sb`` on that lives while the grant
-        does (stamped at or after ``st.stamp - validity``) was cut by its region against this
-        AGV's envelope, or pins ``b`` where it stands. An older one (possible only if ``held`` is
-        older than ``st.stamp - validity`` and ``sb`` older than ``st.stamp``) expires before
-        ``st.stamp``: ``b`` covers at most ``v_max (st.stamp - sb.stamp)`` on it and then brakes,
-        so the radius is that plus the stopping distance (0 when no such authority can exist).
+        The yield rule between regions (docs/ros.md, "Regions"), for the pairs `yield_rule` names
+        (``PAIRWISE``: ``a`` before ``b`` in the fleet's order, so that no grant to ``b`` ever
+        shrinks ``a``'s claim). (1) ``b`` stands (velocity 0 at ``sb``); (3) this region knows no
+        authority of its own for ``b`` still valid (one granted before a hand-over); (4) this
+        region has commanded ``a`` since at least ``validity + 3 clock_bound`` before ``st``, and
+        this controller has run that long (no authority granted by an earlier commander of ``a``,
+        cut against ``a``'s ledger there, nor one of its own from before a restart, lives now).
+        Every authority ``b`` may follow from ``sb`` on that lives while the grant does (stamped at
+        or after ``st.stamp - validity``) was then cut by its region against ``a``'s envelope, or
+        pins ``b`` where it stands. An older one (possible only if ``held`` is older than
+        ``st.stamp - validity`` and ``sb`` older than ``st.stamp``) expires before ``st.stamp``:
+        ``b`` covers at most ``v_max (st.stamp - sb.stamp)`` on it and then brakes, so the radius
+        is that plus the stopping distance (0 when no such authority can exist).
         """
-        if not self.first_region or sb.velocity != 0.0:
+        rule = self.yield_rule
+        if rule is YieldRule.OFF or sb.velocity != 0.0:
+            return None
+        if rule is YieldRule.PAIRWISE and self.slot[b] < self.slot[a]:
+            return None
+        s = self.settings
+        since = max(book.since.get(a, -math.inf), -math.inf if self._born is None else self._born)
+        if st.stamp < since + s.validity + 3.0 * self.clock_bound:
             return None
         if any(x.expiry > sb.stamp for x in self.ledgers[b].granted.values()):
             return None
-        s = self.settings
         if held > 0.0 and held >= st.stamp - s.validity or sb.stamp >= st.stamp:
             return 0.0
         v = s.fleet.max_speed
@@ -734,6 +782,10 @@ class ClaimBook:
     def __init__(self, fleet: "LiveFleet", states, commanded=None):
         self.fleet, self.states = fleet, states
         self.mine = None if commanded is None else set(commanded)
+        # agv -> since when this supervisor commands it, for the AGVs it took from another
+        # (`LiveFleet.step`'s ``commanded`` as a mapping; -inf entries are left out).
+        self.since = {} if not isinstance(commanded, Mapping) else {
+            a: float(x) for a, x in commanded.items() if math.isfinite(float(x))}
         self._claims: dict = {}    # agv -> (ledger version, claim or None, extent)
         # Every AGV's own claim lies within this of its position, but for the ``wide`` ones: twice
         # the envelope of a fresh state (a ledger claim is at most a route, shorter than that).
@@ -751,12 +803,21 @@ class ClaimBook:
             self.refresh(b)
 
     def ledger_claim(self, b: str) -> tuple:
-        """``(claim, extent)`` of ``b``'s ledger (claim None: it holds an authority unknown here)."""
+        """``(claim, extent)`` of ``b``'s ledger (claim None: it holds an authority unknown here).
+
+        An AGV taken from another region (``since``) whose held authority does not answer a state
+        stamped after it was taken (plus `LiveFleet.clock_bound`) counts as holding an unknown one:
+        it may still take an authority of its old owner, which the ledger does not know (and which
+        may have been cut by the yield rule against a claim this region's other AGVs no longer
+        keep). Once it holds a newer one, every authority of the old owner is older: never taken.
+        """
         led = self.fleet.ledgers[b]
         got = self._claims.get(b)
         if got is None or got[0] != led.version:
             sb, held = self.states[b]
             c = led.claim(self.fleet.graph, sb, held)
+            if c is not None and b in self.since and held <= self.since[b] + self.fleet.clock_bound:
+                c = None
             got = self._claims[b] = (led.version, c, None if c is None else _extent(tables(self.fleet.graph), sb, c))
         return got[1], got[2]
 

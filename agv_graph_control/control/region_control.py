@@ -211,6 +211,14 @@ class RegionControl:
         """The AGVs this region grants authorities to at time ``t``."""
         return {a for a in self.ids if self.side.commands(a, t)}
 
+    def commanding(self, t: float) -> dict:
+        """The AGVs this region grants authorities to at time ``t``, each with the time since which
+        it has commanded it without a break if it took it from another region (a release), else
+        ``-inf`` (taken at the fresh start: no other region ever commanded it). What
+        `LiveFleet.step` takes as ``commanded`` for the yield rule's hand-over guards."""
+        s = self.side
+        return {a: (s.commanding_since(a) if a in s.start_at else -math.inf) for a in self.commanded(t)}
+
     def owned(self) -> dict:
         """agv -> epoch of the AGVs this region holds (those being released included)."""
         return dict(self.side.owned)

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, live_settings
+from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, YieldRule, live_settings
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists
 from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS
 from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
@@ -121,7 +121,7 @@ class TrafficNode(ManagedNode):
                              f"state has no replica format): use method {', '.join(replica.SPECS)}")
         if k > 1 or groups:
             self.region = self._region_control(int(k), int(region), groups, validity)
-            self.fleet.first_region = int(region) == 0   # the yield rule (docs/ros.md, "Regions")
+            self.fleet.yield_rule = YieldRule.PAIRWISE   # the yield rule (docs/ros.md, "Regions")
         elif region != 0:
             raise ValueError(f"region {region}: with regions = 1 the only region is 0")
         self.latest = {i: None for i in self.agv_ids}   # id -> (StampedState, held, header stamp, mono)
@@ -276,7 +276,7 @@ class TrafficNode(ManagedNode):
                 states = {i: (v[0], v[1]) for i, v in self.latest.items() if v is not None}
                 now = self.clock()
                 try:
-                    grants = self.fleet.grant_now(sorted(got), states, now, commanded=self.region.commanded(now))
+                    grants = self.fleet.grant_now(sorted(got), states, now, commanded=self.region.commanding(now))
                 except Exception as exc:  # as in step: no command now, the next step tries again
                     grants = []
                     if self._due("grant_now", 1.0):
@@ -516,7 +516,7 @@ class TrafficNode(ManagedNode):
                 return  # a state missing since the resume: no step without every AGV's
             before = dict(self.region.side.owned)
             self._send(self.region.plan(now, self._plain_states()) + self.region.outbox(now))
-            commanded = self.region.commanded(now)
+            commanded = self.region.commanding(now)
             if self.region.side.owned != before or self.region.side.offering != getattr(self, "_offering", None):
                 self._offering = dict(self.region.side.offering)
                 self.publish_status()
@@ -546,11 +546,11 @@ class TrafficNode(ManagedNode):
             self.progress_pub.publish(String(data=json.dumps(ev)))
         self._step_times.append(time.perf_counter() - mono)
 
-    def _held(self, now: float) -> set | None:
+    def _held(self, now: float) -> dict | set | None:
         """The AGVs this node commands (None: all; with regions the ones it owns and has not released)."""
         if self.region is None:
             return None
-        return self.region.commanded(now) if self.region.started else set()
+        return self.region.commanding(now) if self.region.started else set()
 
     def hold(self, states, now: float) -> None:
         """Answer every new state of the AGVs commanded here with a standstill authority."""
