@@ -806,7 +806,7 @@ class ClaimBook:
         """``(claim, extent)`` of ``b``'s ledger (claim None: it holds an authority unknown here).
 
         An AGV taken from another region (``since``) whose held authority does not answer a state
-        stamped after it was taken (plus `LiveFleet.clock_bound`) counts as holding an unknown one:
+        stamped after it was taken (plus 3 `LiveFleet.clock_bound`) counts as holding an unknown one:
         it may still take an authority of its old owner, which the ledger does not know (and which
         may have been cut by the yield rule against a claim this region's other AGVs no longer
         keep). Once it holds a newer one, every authority of the old owner is older: never taken.
@@ -816,7 +816,7 @@ class ClaimBook:
         if got is None or got[0] != led.version:
             sb, held = self.states[b]
             c = led.claim(self.fleet.graph, sb, held)
-            if c is not None and b in self.since and held <= self.since[b] + self.fleet.clock_bound:
+            if c is not None and b in self.since and held <= self.since[b] + 3.0 * self.fleet.clock_bound:
                 c = None
             got = self._claims[b] = (led.version, c, None if c is None else _extent(tables(self.fleet.graph), sb, c))
         return got[1], got[2]
