@@ -97,6 +97,15 @@ def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, 
     assert r.collisions == 0 and not r.deadlock
 
 
+def test_pibt_never_waits_at_the_base_of_an_occupied_spur(layouts):
+    # Regression (the 1,200 s runs' PIBT deadlocks): an AGV bound elsewhere stayed at the base
+    # of a spur another AGV was leaving, and a third AGV bound for that spur waited behind it:
+    # the AGVs on that lane stood still from t = 67 s on (max wait 173 s by t = 240 s).
+    r = simulate(layouts["loop_spurs"], "pibt", 8, orders="random:0", duration=240.0, seed=0)
+    assert r.collisions == 0 and r.extra["hold_violations"] == 0
+    assert r.max_wait < 60.0
+
+
 def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
     lay = layouts["loop_spurs"]
     import agv_graph_control.fleet.benchmark  # noqa: F401  (registers zones_oneway)

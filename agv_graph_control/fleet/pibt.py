@@ -139,7 +139,12 @@ class PibtMethod(FleetMethod):
             if any(u != i for u in self._users.get(s, ())):
                 return True
         for s2 in self.base_spurs.get(c, ()):
-            if self.spur_leaf[s2] == self._goal[i] and any(u != i for u in self._users.get(s2, ())):
+            inside = any(u != i for u in self._users.get(s2, ()))
+            if inside and (self.spur_leaf[s2] == self._goal[i] or c == here):
+                # Never wait at the base of a spur another AGV is in: its only way out. (Only
+                # the AGVs bound for the spur used to be kept off it; one bound elsewhere could
+                # stay there, the one inside could not leave, and a third bound for the spur
+                # waited behind: a cycle, the deadlocks of the 1,200 s runs.)
                 return True
         return False
 
