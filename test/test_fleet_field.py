@@ -118,6 +118,46 @@ def test_one_way_ring_with_full_fleet():
     assert res.orders_completed >= 5
 
 
+def _first_arrival(staging: bool, goals):
+    """loop_spurs, seed 0 (AGV 0 docked at dock_s2, AGV 1 at dock_n3), AGV 0 granted first:
+    the time AGV 1 leaves its dock and the time it reaches its first goal, and the run."""
+    lay = FleetLayout("loop_spurs")
+    spec = orders_from_dict({"agvs": [[goals[0], "dock_s7"], [goals[1], "dock_n7"]]}, lay, 2)
+    sim = Simulator(lay, FieldMethod(staging=staging), 2, spec, FleetSettings(duration=150.0, seed=0))
+    start = lay.stations[lay.station_names.index("dock_n3")]
+    goal = lay.stations[lay.station_names.index(goals[1])]
+    left = arrived = None
+    while arrived is None and sim.state.t < 150.0:
+        sim.step()
+        here = sim.state.at_vertex()
+        if left is None and here[1] != start:
+            left = sim.state.t
+        if sim.state.dwelling[1] and here[1] == goal:
+            arrived = sim.state.t
+    return left, arrived, sim
+
+
+@pytest.mark.parametrize("goals, why", [
+    (("dock_s0", "dock_s0"), "goal held"),    # AGV 0 is on its way to AGV 1's goal
+    (("dock_n0", "dock_s1"), "head-on"),      # AGV 0 reserved the west side the other way
+])
+def test_staging_waits_nearer_the_goal_and_arrives_earlier(goals, why):
+    # 4.5: AGV 1's route cannot be granted at t = 0 (its goal is held, or it meets AGV 0's
+    # reservation head-on); with staging it drives to a free station nearer its goal at once
+    # and waits there, without it waits docked. Arrival times here: 51.3 s against 64.8 s
+    # (goal held), 70.9 s against 79.9 s (head-on).
+    left, arrived, sim = _first_arrival(True, goals)
+    left0, arrived0, sim0 = _first_arrival(False, goals)
+    assert sim.method.stats["stagings"] >= 1 and sim0.method.stats["stagings"] == 0
+    assert left < 1.0 < left0, why
+    assert arrived is not None and arrived0 is not None
+    assert arrived < arrived0 - 5.0, why
+    for s in (sim, sim0):
+        r = s.result()
+        assert r.collisions == 0 and not r.deadlock
+        assert s.method.invariant_violations() == []
+
+
 @pytest.mark.slow
 def test_swap_of_two_stations_completes():
     lay = FleetLayout(ring_with_spurs())

@@ -36,6 +36,11 @@ FAIRNESS = 1.0
 CIRCULATE_ABOVE = 0.4
 #: Look-ahead hops along a route beyond the current edge.
 HOPS = 3
+#: Staging (4.5): least time a wait at a free station nearer the goal must save (s), over the
+#: rest-to-rest estimate, before it is taken instead of waiting where the AGV stands.
+STAGE_GAIN = 2.0
+#: Staging only while at least this many other stations are free (one stays free for evictions).
+STAGE_FREE = 2
 
 
 class FieldMethod(FleetMethod):
@@ -45,12 +50,20 @@ class FieldMethod(FleetMethod):
     ----------
     attempts_per_step : int
         Reservation attempts per control step.
+    orientation : {"auto", "circulate", "hybrid", "none"}
+        How routes use the one-way circulation (docs/fleet_design.md 4.4).
+    fairness : float
+        The fairness time T_f as a multiple of the longest order (4.3).
+    staging : bool
+        Wait for a held goal or a head-on reservation at a free station nearer the goal when
+        that saves at least `STAGE_GAIN` seconds (4.5); False: wait where the AGV is docked.
     """
 
     name = "field"
 
     def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto",
-                 fairness: float = FAIRNESS):
+                 fairness: float = FAIRNESS, staging: bool = True):
+        self.staging = bool(staging)
         if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
             raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
                              "longest order, a positive number (default {FAIRNESS})")
@@ -143,7 +156,8 @@ class FieldMethod(FleetMethod):
         self.arc_w = np.repeat(np.maximum(lay.length / settings.separation - ends, 0.0), 2)
         self._set_cache = None
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
-                      "freezes": 0, "admissions": 0, "circulation_routes": 0}
+                      "freezes": 0, "admissions": 0, "circulation_routes": 0,
+                      "stagings": 0}
         self._frozen = False
 
     # ------------------------------------------------------------------ reservations
@@ -325,6 +339,93 @@ class FieldMethod(FleetMethod):
         self._grant(i, verts, arcs, t)
         return True
 
+    def _along(self, state: FleetState, j: int) -> float:
+        """Distance AGV ``j`` (in flight) has covered along its route."""
+        e = int(state.edge[j])
+        d = float(state.dist[j])
+        along = d if self.forward[j] else float(self.layout.length[e]) - d
+        return float(self.route_cum[j, self.k[j]]) + along
+
+    def _held_wait(self, state: FleetState, h: int, g: int) -> float:
+        """A lower bound on the time until station ``g``, held by AGV ``h``, is free (4.5)."""
+        lay, s = self.layout, self.settings
+        spur = lay.station_edge[lay.station_of_vertex[g]]
+        out = float(lay.length[spur]) / s.max_speed if spur >= 0 else 0.0
+        if not self.in_flight[h]:
+            return out  # docked at g (its dwell left is not known here): it has to leave the spur
+        m = int(self.route_len[h])
+        if int(self.route_v[h, m]) != g:
+            return 0.0  # leaving g: off the spur soon
+        rest = float(self.route_cum[h, m]) - self._along(state, h)
+        return rest / s.max_speed + s.dwell + out
+
+    def _headon_wait(self, state: FleetState, i: int, g: int) -> float:
+        """A lower bound on the time until no reservation opposes AGV ``i``'s shortest route to
+        ``g``: every AGV with an opposed arc ahead must drive past the last one (4.5)."""
+        lay = self.layout
+        verts = lay.route(int(self.docked_at[i]), g)
+        arcs = self._route_arcs(verts)
+        opposed = arcs[~self.spur_arc[arcs]] ^ 1
+        wait = 0.0
+        for j in np.flatnonzero(self.in_flight):
+            j = int(j)
+            k, m = int(self.k[j]), int(self.route_len[j])
+            hit = np.flatnonzero(np.isin(self.route_a[j, k:m], opposed))
+            if hit.size:
+                end = float(self.route_cum[j, k + int(hit[-1]) + 1])
+                wait = max(wait, (end - self._along(state, j)) / self.settings.max_speed)
+        return wait
+
+    def _travel_time(self, d):
+        """Rest-to-rest time over distance ``d`` at v_max and a_max (the ideal, no stops)."""
+        s = self.settings
+        v, a = s.max_speed, s.max_acceleration
+        d = np.asarray(d, dtype=float)
+        if a is None:
+            return d / v
+        return np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(np.maximum(d, 0.0) / a))
+
+    def _stage(self, i: int, g: int, t: float, state: FleetState, wait: float, avoid,
+               guard) -> int:
+        """Staging (docs/fleet_design.md 4.5): grant AGV ``i`` (docked, dwell over, its route to
+        ``g`` not grantable now, ``wait`` a lower bound on how long that lasts) a route to the
+        free station f that saves it most time -- ``wait + T(d(s, g)) - max(T(d(s, f)), wait)
+        - T(d(f, g))``, at least `STAGE_GAIN`, with d(f, g) < d(s, g) -- if that route meets
+        conditions 1-3 (and the fairness rule's guard). Returns the reservation checks spent
+        (at most 2)."""
+        lay = self.layout
+        start = int(self.docked_at[i])
+        free = lay.stations[self.holder[lay.stations] < 0]
+        if len(avoid):
+            free = free[~np.isin(free, np.asarray(avoid, dtype=int))]
+        free = free[(free != g) & (free != start)]
+        if free.size < STAGE_FREE:
+            return 0  # keep a free station for the evictions (4.3)
+        d_sg = float(lay.distance[start, g])
+        d_sf = lay.distance[start, free]
+        d_fg = lay.distance[free, g]
+        ok = np.isfinite(d_sf) & np.isfinite(d_fg) & (d_fg < d_sg - 1e-9)
+        if not ok.any():
+            return 0
+        free, d_sf, d_fg = free[ok], d_sf[ok], d_fg[ok]
+        gain = wait + self._travel_time(d_sg) - np.maximum(self._travel_time(d_sf), wait) \
+            - self._travel_time(d_fg)
+        best = np.argsort(-gain, kind="stable")[:2]
+        tries = 0
+        for b in best:
+            if gain[b] < STAGE_GAIN:
+                break
+            f = int(free[b])
+            verts = lay.route(start, f)
+            arcs = self._route_arcs(verts)
+            tries += 1
+            if self._consistent(arcs, guard):
+                self.override[i] = f
+                self.stats["stagings"] += 1
+                self._grant(i, verts, arcs, t)
+                return tries
+        return tries
+
     def _free_station(self, i: int, towards: int = -1, avoid=()) -> int:
         """The free station nearest to AGV ``i`` (by way of it, towards ``towards``), or -1.
 
@@ -413,6 +514,7 @@ class FieldMethod(FleetMethod):
         normal = waiting[(self.override[waiting] < 0) & (waiting != agent)]
         first = np.array([agent] if agent >= 0 and want[agent] else [], dtype=int)
         attempts = 0
+        late = oldest if overdue else -1  # the overdue leg goes straight for its goal
         self._detours_left = DETOURS_PER_STEP
         for i in np.concatenate([first, evicted, normal]):
             if attempts >= self.attempts_per_step:
@@ -443,6 +545,14 @@ class FieldMethod(FleetMethod):
                         if f >= 0:
                             self.override[h] = f
                             self.stats["evictions"] += 1
+                if self.staging and not mine and i != late and self.tried_version[i] != self.version \
+                        and attempts < self.attempts_per_step:
+                    # Staging (4.5): wait for the goal's holder at a free station nearer the goal.
+                    tries = self._stage(i, g, t, state, self._held_wait(state, h, g), protected,
+                                        None if agent < 0 else guard[1])
+                    attempts += tries
+                    if tries and not self.in_flight[i]:
+                        self.tried_version[i] = self.version
                 continue
             if self.tried_version[i] == self.version:
                 continue
@@ -450,6 +560,12 @@ class FieldMethod(FleetMethod):
             if not self._try(i, g, t, None if (agent < 0 or mine) else guard[1]):
                 self.tried_version[i] = self.version
                 self.stats["refused_attempts"] += 1
+                if self.staging and not mine and i != late and self.override[i] < 0 \
+                        and self._why == "direction" \
+                        and attempts < self.attempts_per_step:
+                    wait = self._headon_wait(state, i, g)
+                    attempts += self._stage(i, g, t, state, wait, protected,
+                                            None if agent < 0 else guard[1])
 
     # ------------------------------------------------------------------ progress
     def _progress(self, state: FleetState) -> None:
