@@ -97,11 +97,15 @@ def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, 
     assert r.collisions == 0 and not r.deadlock
 
 
-def test_pibt_never_waits_at_the_base_of_an_occupied_spur(layouts):
-    # Regression (the 1,200 s runs' PIBT deadlocks): an AGV bound elsewhere stayed at the base
-    # of a spur another AGV was leaving, and a third AGV bound for that spur waited behind it:
-    # the AGVs on that lane stood still from t = 67 s on (max wait 173 s by t = 240 s).
-    r = simulate(layouts["loop_spurs"], "pibt", 8, orders="random:0", duration=240.0, seed=0)
+@pytest.mark.parametrize("orders, seed, duration", [("random:0", 0, 240.0), ("random:2", 2, 520.0)])
+def test_pibt_never_waits_at_the_base_of_an_occupied_spur(layouts, orders, seed, duration):
+    # Regression (the 1,200 s runs' PIBT deadlocks). Seed 0: an AGV bound elsewhere stayed at
+    # the base of a spur another AGV was leaving, and a third AGV bound for that spur waited
+    # behind it: the AGVs on that lane stood still from t = 67 s on (max wait 173 s by 240 s).
+    # Seed 2, with that fixed: the AGV on the base had nowhere to go, the AGVs around it having
+    # decided first (the one bound for the spur staying next to the base); the one leaving the
+    # spur now decides first, and the one on the base makes room (max wait 134 s by 520 s).
+    r = simulate(layouts["loop_spurs"], "pibt", 8, orders=orders, duration=duration, seed=seed)
     assert r.collisions == 0 and r.extra["hold_violations"] == 0
     assert r.max_wait < 60.0
 

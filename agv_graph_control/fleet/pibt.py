@@ -7,7 +7,8 @@ first, ties at random); a candidate occupied by an undecided AGV j makes j inher
 and decide first, with the asker's node and staying excluded; if j finds no node, the asker
 tries its next candidate. Priorities age: an AGV's priority is the time since it last reached a
 goal (plus a random tie-break), so every AGV eventually becomes the highest (rotating
-priorities; Okumura et al. Thm. 1 under biconnectivity).
+priorities; Okumura et al. Thm. 1 under biconnectivity); an AGV leaving a spur decides before
+every other (its only way out is the spur's base, whose occupant must make room).
 
 Adaptations to continuous execution (`fleet.peer_execution`): a decided move becomes a hold of
 the target node, appended after the holds already on it; an AGV may enter a node that is
@@ -15,7 +16,7 @@ being vacated (following) only when its holder is already moving out with its ow
 granted, or decided to move out in this round; a move into the current node of an AGV on the
 decision stack is refused (no rotations: a cycle of followers would wait for each other in
 execution). Dead-end spurs: an AGV enters a station's spur only when the spur is empty and the
-station is its goal, and does not stop at the spur's base while another AGV is inside (so the
+station is its goal, and no AGV stays at a spur's base while another AGV is inside (so the
 one inside can always get out). These keep the execution's waiting relation acyclic (no
 deadlock of the execution); PIBT's own reachability guarantee needs biconnected graphs, which
 layouts with spurs are not: it is measured, not proven, here.
@@ -112,6 +113,13 @@ class PibtMethod(FleetMethod):
             if s >= 0:
                 self._users.setdefault(s, set()).add(i)
         prio = (t - self.last_goal_time) + self.tiebreak
+        # An AGV leaving a spur (inside it, bound elsewhere) decides first: the spur's base is
+        # its only way out, and whoever stands there must make room (it may not stay, _blocked)
+        # before the others' choices leave it nowhere to go.
+        sp = self.spur_of_node[cur]
+        leaf = np.asarray(self.spur_leaf)[np.maximum(sp, 0)]
+        leaving = (sp >= 0) & (leaf != self._goal)
+        prio = np.where(leaving, prio + 1e9, prio)
         prio = np.where((state.goal >= 0) & ~state.dwelling, prio, -1.0)
         for i in np.flatnonzero(state.dwelling | (state.goal < 0)):
             self._decided[i] = cur[i]  # docked for the dwell, or idle: stays
