@@ -95,6 +95,42 @@ def findings(rows, comp) -> list[str]:
     return out
 
 
+#: The long runs' rows (measured by ``--duration 1200 --layouts ... --json`` this file), shown
+#: on the page in their own section when the file exists.
+LONG_JSON = os.path.join(HERE, "fleet_results_1200s.json")
+#: The command that measured them (shown with them).
+LONG_COMMAND = ("benchmarks/bench_fleet.py --duration 1200 --layouts warehouse:2,8 loop_spurs:2,8 "
+                "--json benchmarks/fleet_results_1200s.json --out /tmp/fleet_1200.md --figure /tmp/fleet_1200")
+
+
+def long_runs(path: str) -> list[str]:
+    """The page's section of longer runs from the rows in ``path`` (none if it is missing)."""
+    if not path or not os.path.exists(path):
+        return []
+    with open(path, encoding="utf-8") as fh:
+        data = json.load(fh)
+    rows = data.get("rows") or []
+    if not rows:
+        return []
+    comp = compare(rows)
+    return [
+        f"## Longer runs: {data['duration']:g} s, seeds 0..{data['seeds'] - 1}",
+        "",
+        f"The rows of `{os.path.relpath(path, REPO)}`, measured by `{LONG_COMMAND}` (the same protocol, "
+        "three times longer, so the warm-up of two orders per AGV is reached in more runs and the window "
+        "after it holds three times as many orders). Where these and the shorter rows above differ, "
+        "these are the better estimate.",
+        "",
+        format_table(rows),
+        "",
+        format_comparison(comp),
+        "",
+        # These runs stop below the layouts' limits: the line on the highest density is the 400 s one.
+        *[line for line in findings(rows, comp) if "highest measured density" not in line],
+        "",
+    ]
+
+
 #: The section of the page that `agv bench fleet --ros` measures, kept when the page is rebuilt.
 ROS_SECTION = "## The fleet over ROS 2"
 
@@ -120,6 +156,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "fleet.md"))
     ap.add_argument("--json", default=os.path.join(HERE, "fleet_results.json"))
     ap.add_argument("--figure", default=os.path.join(REPO, "docs", "figures", "fleet_throughput"))
+    ap.add_argument("--long-json", default=LONG_JSON,
+                    help="rows of longer runs shown in their own section (default: %(default)s; '' for none)")
     ap.add_argument("--resume", action="store_true",
                     help="keep the rows of --json already measured with the same settings")
     ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
@@ -249,6 +287,7 @@ def main(argv=None) -> int:
         "",
         *findings(rows, comp),
         "",
+        *long_runs(args.long_json),
         "Why the targets are missed where they are, measured: docs/fleet_design.md section 6 (\"The",
         "targets on the shipped layouts\").",
         "",

@@ -195,3 +195,27 @@ def test_rebuilding_the_fleet_page_keeps_its_ros_section(tmp_path):
     assert bench.kept_ros_section(str(page)) == "\n## The fleet over ROS 2 on this machine\n\n| N | Hz |\n| 8 | 10 |\n"
     page.write_text("# Fleet\n\n| rows |\n")
     assert bench.kept_ros_section(str(page)) == ""
+
+
+def test_bench_fleet_page_shows_the_longer_runs(tmp_path):
+    # The 1,200 s rows (benchmarks/fleet_results_1200s.json) get their own section of the page,
+    # built from the file at every rebuild; no file, no section.
+    import importlib.util
+    import json
+    import os
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_fleet", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "bench_fleet.py"))
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.long_runs(str(tmp_path / "missing.json")) == []
+    with open(bench.LONG_JSON, encoding="utf-8") as fh:
+        data = json.load(fh)
+    rows = [r for r in data["rows"] if r["layout"] == "loop_spurs" and r["agvs"] == 2]
+    path = tmp_path / "long.json"
+    path.write_text(json.dumps({"duration": 1200.0, "seeds": 5, "rows": rows}))
+    text = "\n".join(bench.long_runs(str(path)))
+    assert text.startswith("## Longer runs: 1200 s, seeds 0..4")
+    assert "| loop_spurs | 2 | field |" in text and "| loop_spurs | 2 | pibt |" in text
+    assert "highest measured density" not in text
+
