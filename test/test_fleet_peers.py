@@ -97,6 +97,19 @@ def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, 
     assert r.collisions == 0 and not r.deadlock
 
 
+@pytest.mark.parametrize("orders, seed, duration", [("random:0", 0, 240.0), ("random:2", 2, 520.0)])
+def test_pibt_never_waits_at_the_base_of_an_occupied_spur(layouts, orders, seed, duration):
+    # Regression (the 1,200 s runs' PIBT deadlocks). Seed 0: an AGV bound elsewhere stayed at
+    # the base of a spur another AGV was leaving, and a third AGV bound for that spur waited
+    # behind it: the AGVs on that lane stood still from t = 67 s on (max wait 173 s by 240 s).
+    # Seed 2, with that fixed: the AGV on the base had nowhere to go, the AGVs around it having
+    # decided first (the one bound for the spur staying next to the base); the one leaving the
+    # spur now decides first, and the one on the base makes room (max wait 134 s by 520 s).
+    r = simulate(layouts["loop_spurs"], "pibt", 8, orders=orders, duration=duration, seed=seed)
+    assert r.collisions == 0 and r.extra["hold_violations"] == 0
+    assert r.max_wait < 60.0
+
+
 def test_zones_cycle_capacity_counts_the_zones_one_agv_holds(layouts):
     lay = layouts["loop_spurs"]
     import agv_graph_control.fleet.benchmark  # noqa: F401  (registers zones_oneway)
@@ -182,3 +195,27 @@ def test_rebuilding_the_fleet_page_keeps_its_ros_section(tmp_path):
     assert bench.kept_ros_section(str(page)) == "\n## The fleet over ROS 2 on this machine\n\n| N | Hz |\n| 8 | 10 |\n"
     page.write_text("# Fleet\n\n| rows |\n")
     assert bench.kept_ros_section(str(page)) == ""
+
+
+def test_bench_fleet_page_shows_the_longer_runs(tmp_path):
+    # The 1,200 s rows (benchmarks/fleet_results_1200s.json) get their own section of the page,
+    # built from the file at every rebuild; no file, no section.
+    import importlib.util
+    import json
+    import os
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_fleet", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "bench_fleet.py"))
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.long_runs(str(tmp_path / "missing.json")) == []
+    with open(bench.LONG_JSON, encoding="utf-8") as fh:
+        data = json.load(fh)
+    rows = [r for r in data["rows"] if r["layout"] == "loop_spurs" and r["agvs"] == 2]
+    path = tmp_path / "long.json"
+    path.write_text(json.dumps({"duration": 1200.0, "seeds": 5, "rows": rows}))
+    text = "\n".join(bench.long_runs(str(path)))
+    assert text.startswith("## Longer runs: 1200 s, seeds 0..4")
+    assert "| loop_spurs | 2 | field |" in text and "| loop_spurs | 2 | pibt |" in text
+    assert "highest measured density" not in text
+
