@@ -35,6 +35,9 @@ def k_commanders(seed: int, k: int, rule: YieldRule, steps: int, agvs: int = 8) 
     run = LiveRun(agvs=agvs, seed=seed)
     fleets = [run.fleet] + [LiveFleet(run.g, run.ids, run.settings) for _ in range(k - 1)]
     for r, f in enumerate(fleets):
+        # The standstill this test is built on is the field method's without staging (docs/
+        # fleet_design.md 4.5): a staged AGV waits at another station, and other AGVs meet.
+        f.method.staging = False
         if r:
             f.start(run.t, run.states())
         f.yield_rule = rule if rule is not YieldRule.LOWEST_REGION or r == 0 else YieldRule.OFF
