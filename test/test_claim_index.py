@@ -113,7 +113,7 @@ def test_indexed_claims_are_the_all_pairs_claims(seed):
     """Over a live run of 12 AGVs: at every 4th step, for every AGV and every state variant, the
     claims with the index equal those of the all-pairs test; two fleets, one with the index, step
     on the same states and grant the same authorities every step."""
-    run = LiveRun(agvs=12, seed=seed)
+    run = LiveRun(agvs=12, seed=seed, staging=False)
     plain = LiveFleet(run.g, run.ids, run.settings)
     plain.claim_index = False
     plain.start(run.t, run.states())
@@ -153,7 +153,7 @@ def test_a_foreign_envelope_beyond_the_reach_but_within_it_by_its_radius_is_clai
     envelope is claimed, and a's authority keeps min_separation from it (the all-pairs test
     before left the envelope out: the authority ran 1.5 m towards b, into what b's region may
     grant b)."""
-    run = LiveRun(agvs=2, seed=0)
+    run = LiveRun(agvs=2, seed=0, staging=False)
     fleet, (a, b), t = run.fleet, run.ids, run.t
     s = fleet.settings
     v = s.fleet.max_speed

@@ -26,10 +26,10 @@ SETTINGS = dict(max_speed=2.0, max_acceleration=1.0, deceleration=4.0, dwell=1.0
 class LiveRun:
     """A live fleet controller over simulated vehicles (commands delivered the next tick)."""
 
-    def __init__(self, agvs=6, seed=0, method="field"):
+    def __init__(self, agvs=6, seed=0, method="field", staging=True):
         self.g = load_graph("warehouse")
         self.ids = [f"a{i}" for i in range(agvs)]
-        self.settings = live_settings(method=method, **SETTINGS)
+        self.settings = live_settings(method=method, staging=staging, **SETTINGS)
         self.lay = FleetLayout(self.g)
         edge, dist = docked_positions(self.lay, start_stations(self.lay, agvs, seed))
         self.veh = {a: VehicleKinematics(self.g, self.lay.edge_names[edge[k]], float(dist[k]), 2.0)

@@ -23,6 +23,7 @@ def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(
     try:
         node = TrafficNode(context=ctx, parameter_overrides=[
             Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse")])
+        assert node.fleet.method.staging   # one region: the field method of `agv simulate fleet`
         sent = []
         for i, pub in node.cmd_pubs.items():
             pub.publish = lambda msg, i=i: sent.append((i, msg))
@@ -211,6 +212,9 @@ def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_en
                 Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
                 Parameter("regions", value=2), Parameter("region", value=r)]))
         r0, r1 = nodes
+        # Regions run the field method without staging (LiveSettings.staging: two regions could
+        # stage their AGVs at one station).
+        assert not r0.fleet.method.staging and not r1.fleet.method.staging
         out = {0: [], 1: []}
         for k, n in enumerate(nodes):
             n.replica_request_pub.publish = lambda m, k=k: out[k].append(("request", json.loads(m.data)))

@@ -32,12 +32,9 @@ def k_commanders(seed: int, k: int, rule: YieldRule, steps: int, agvs: int = 8) 
     (and the steps they were done at), the least distance of two vehicles over every 0.05 s, the
     floor, and the pairs of standing AGVs of two regions left inside each other's envelope (plus
     the floor) at the end, with their regions."""
-    run = LiveRun(agvs=agvs, seed=seed)
+    run = LiveRun(agvs=agvs, seed=seed, staging=False)
     fleets = [run.fleet] + [LiveFleet(run.g, run.ids, run.settings) for _ in range(k - 1)]
     for r, f in enumerate(fleets):
-        # The standstill this test is built on is the field method's without staging (docs/
-        # fleet_design.md 4.5): a staged AGV waits at another station, and other AGVs meet.
-        f.method.staging = False
         if r:
             f.start(run.t, run.states())
         f.yield_rule = rule if rule is not YieldRule.LOWEST_REGION or r == 0 else YieldRule.OFF
@@ -100,7 +97,7 @@ def test_an_agv_taken_from_another_region_claims_its_envelope_until_it_holds_a_n
     bound) may still take one of its old owner's, which the ledger does not know: it claims its
     envelope, even when the ledger knows the held one; once it holds one stamped later, the ledger's
     claim. `RegionControl.commanding` gives ``since`` only for AGVs taken on a release."""
-    run = LiveRun(agvs=2, seed=0)
+    run = LiveRun(agvs=2, seed=0, staging=False)
     fleet, (a, b), t = run.fleet, run.ids, run.t
     held = MovementAuthority((Segment("spur4_4w", 1.24, 1.24),), t - 0.05, 0.5)
     fleet.ledgers[b].record(held)

@@ -27,7 +27,7 @@ from test_fleet_replica import LiveRun  # noqa: E402
 
 
 def run_pair(resync: bool, steps=900, seed=1, late=0.5):
-    run = LiveRun(agvs=8, seed=seed)
+    run = LiveRun(agvs=8, seed=seed, staging=False)
     b = LiveFleet(run.g, run.ids, run.settings)
     b.start(run.t, run.states())
     rng = np.random.default_rng(seed)
@@ -92,7 +92,7 @@ def test_taking_the_lower_regions_replica_ends_each_disagreement_at_once():
 
 
 def test_a_replica_one_step_behind_is_no_disagreement():
-    run = LiveRun(agvs=8, seed=2)
+    run = LiveRun(agvs=8, seed=2, staging=False)
     b = LiveFleet(run.g, run.ids, run.settings)
     b.start(run.t, run.states())
     watch = replica.ReplicaWatch()
@@ -132,7 +132,7 @@ def two_commanders(seed, rule=YieldRule.PAIRWISE, steps=900):
     region; ``rule``: the yield rule of `LiveFleet.claims` in both (``LOWEST_REGION``: in A only,
     the rule before regions6). Returns the counts and the least separation of any two vehicles
     over the run."""
-    run = LiveRun(agvs=8, seed=seed)
+    run = LiveRun(agvs=8, seed=seed, staging=False)
     a_fleet, nv = run.fleet, run.lay.n_vertices
     a_fleet.yield_rule = rule
     b_fleet = LiveFleet(run.g, run.ids, run.settings)
@@ -226,7 +226,7 @@ def test_a_resync_keeps_the_routes_of_the_agvs_the_region_commands():
     """The other region's replica has another route for an AGV this region drives (past the point
     where the routes part): taken whole, the next step fails on it; taken with ``keep`` (the
     region's own AGVs, `fleet.replica.keep_own`), the step runs and the AGV keeps its route."""
-    run = LiveRun(agvs=6, seed=1)
+    run = LiveRun(agvs=6, seed=1, staging=False)
     a_fleet = run.fleet
     b = None
     for step in range(600):
@@ -292,7 +292,7 @@ def test_two_regions_merging_each_other_s_replica_agree_on_a_junction_pair(owner
     They must end with one order: the owner's if both AGVs are one region's, the lower region's
     (r0, A) if one AGV is each region's (`fleet.replica.junction_pairs`). Without that rule the
     mixed pair is swapped (each keeps its own AGV's place and takes the other's), and they disagree."""
-    run = LiveRun(agvs=8, seed=2)
+    run = LiveRun(agvs=8, seed=2, staging=False)
     nv, ids = run.lay.n_vertices, run.ids
     reg = run.fleet.method.regions
     v = None
@@ -338,7 +338,7 @@ def test_the_yield_rule_shrinks_a_foreign_claim_only_when_its_proof_holds():
     from agv_graph_control.control.movement_authority import MovementAuthority, Segment
     from agv_graph_control.control.stamped_state import StampedState
 
-    run = LiveRun(agvs=2, seed=0)
+    run = LiveRun(agvs=2, seed=0, staging=False)
     fleet, (a, b), t = run.fleet, run.ids, run.t
     st = StampedState(a, "spur4_4e", 1.06, 0.0, t)
     v = fleet.settings.validity

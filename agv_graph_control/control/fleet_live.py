@@ -96,6 +96,10 @@ class LiveSettings:
         A state older than this (s) is taken as standing still (its AGV is not commanded).
     method : str
         The fleet method (a name of ``fleet.simulator.METHODS``).
+    staging : bool
+        The field method's staging (docs/fleet_design.md 4.5). Off where several regions run the
+        controller: each picks a free station for its own AGVs from its own view, two regions may
+        pick the same one, and their merged replicas then break the hold of goal stations.
     """
 
     fleet: FleetSettings = field(default_factory=FleetSettings)
@@ -104,6 +108,7 @@ class LiveSettings:
     deceleration: float = 2.0
     state_timeout: float = 0.5
     method: str = "field"
+    staging: bool = True
 
     def validated(self) -> "LiveSettings":
         """Check every field; `ValueError` naming the bad one and the right range."""
@@ -184,7 +189,7 @@ class LiveFleet:
         self.n = n = len(self.ids)
         self.slot = {a: k for k, a in enumerate(self.ids)}
         why = self.layout.refusal(n, s.fleet.separation)
-        self.method = make_method(s.method)
+        self.method = self._new_method()
         if why is None:
             why = self.method.refusal(self.layout, n, s.fleet)
         if why is not None:
@@ -627,11 +632,15 @@ class LiveFleet:
         return {"separation": f.separation, "max_speed": f.max_speed, "max_acceleration": f.max_acceleration,
                 "dwell": f.dwell, "time_step": f.time_step, "method": self.settings.method}
 
+    def _new_method(self):
+        s = self.settings
+        return make_method(s.method, staging=s.staging) if s.method == "field" else make_method(s.method)
+
     def _fresh_method(self):
         """A new method reset on this layout from a docked start (the template a replica fills)."""
         from agv_graph_control.fleet.simulator import docked_positions, start_stations
 
-        m = make_method(self.settings.method)
+        m = self._new_method()
         edge, dist = docked_positions(self.layout, start_stations(self.layout, self.n, 0))
         m.reset(self.layout, FleetState(self.layout, self.settings.fleet, edge, dist), self.settings.fleet)
         return m

@@ -94,7 +94,8 @@ class TrafficNode(ManagedNode):
                                      max_acceleration=st.max_acceleration, dwell=st.dwell,
                                      time_step=1.0 / self.rate, min_separation=st.min_separation,
                                      validity=st.validity, deceleration=st.deceleration,
-                                     state_timeout=st.state_timeout, method=st.method)
+                                     state_timeout=st.state_timeout, method=st.method,
+                                     staging=not (st.regions > 1 or st.partition))
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
