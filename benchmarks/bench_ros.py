@@ -29,6 +29,13 @@ through the middleware, within one participant).
 (``AGV_EXECUTOR``, `agv_graph_control.nodes.common.make_executor`): ``events`` (rclpy's
 ``EventsExecutor``, the default) and ``single`` (rclpy's ``SingleThreadedExecutor``). The probe of
 this benchmark always spins the events executor. The load average is printed before each variant.
+
+``--scheduling`` (issues 13 and 17) runs each variant under each scheduling of the node processes
+(their ``realtime_priority``, `agv_graph_control.control.realtime.Scheduling.parse`): e.g.
+``--scheduling "fifo 40" other`` measures real-time against normal scheduling side by side; what each
+process actually ran under is reported (`agv_graph_control.nodes.realtime.observed`).
+``--busy-loops N`` runs N busy processes (``while True: pass``, nice 0) beside the whole benchmark,
+ended by their PIDs, for a loaded machine on purpose. The probe always runs at normal priority.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ import tempfile
 import threading
 import time
 
+from agv_graph_control.control.realtime import DEFAULT as DEFAULT_SCHEDULING, Scheduling
 from agv_graph_control.nodes.common import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS
 from agv_graph_control.process_client import ProcessGroup
 
@@ -60,9 +68,9 @@ def _cpu_seconds(pid: int) -> float:
 TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "composed": None}
 
 
-def composed_command(rate: float, log_dir: str) -> list[str]:
+def composed_command(rate: float, log_dir: str, extra: dict | None = None) -> list[str]:
     """The three nodes of `NODES` as one process (``agv run --compose``'s `agv_graph_control.nodes.composed`)."""
-    params = {name: {"ros__parameters": {"rate_hz": float(rate), **p}} for _, name, p in NODES}
+    params = {name: {"ros__parameters": {"rate_hz": float(rate), **p, **(extra or {})}} for _, name, p in NODES}
     path = os.path.join(log_dir, "composed.yaml")
     with open(path, "w") as f:
         json.dump(params, f)  # JSON is YAML
@@ -71,9 +79,11 @@ def composed_command(rate: float, log_dir: str) -> list[str]:
 
 
 def measure(rate: float, warmup: float, window: float, transport: str = "default",
-            executor: str = "single") -> dict:
+            executor: str = "single", scheduling: str = DEFAULT_SCHEDULING.text) -> dict:
     """Run the system at ``rate`` Hz over ``transport`` (`TRANSPORTS`), its nodes spun by ``executor``
-    (`agv_graph_control.nodes.common.EXECUTORS`), and return the measured figures."""
+    (`agv_graph_control.nodes.common.EXECUTORS`) under ``scheduling`` (``fifo 40``, ``other``: their
+    ``realtime_priority``), and return the measured figures."""
+    from agv_graph_control.nodes.realtime import observed
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -91,10 +101,12 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
     else:
         os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
     group = ProcessGroup(log_dir)
+    sched = Scheduling.parse(scheduling)
+    extra = {"realtime_priority": sched.priority}
     if transport == "composed":
-        procs = [(group.start(composed_command(rate, log_dir), "composed"), "composed")]
+        procs = [(group.start(composed_command(rate, log_dir, extra), "composed"), "composed")]
     else:
-        procs = [(group.node(k, n, {"rate_hz": float(rate), **p}), n) for k, n, p in NODES]
+        procs = [(group.node(k, n, {"rate_hz": float(rate), **p, **extra}), n) for k, n, p in NODES]
     ctx = rclpy.Context()
     rclpy.init(args=[], context=ctx)
     node = rclpy.create_node("bench_probe", context=ctx)
@@ -144,6 +156,7 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
     th.start()
     try:
         time.sleep(warmup)
+        ran_under = {n: observed(p.pid) for p, n in procs}
         cpu0 = {n: _cpu_seconds(p.pid) for p, n in procs}
         counting.set()
         t0 = time.monotonic()
@@ -176,7 +189,8 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
             return None
 
     hop_ms = sorted(hop)
-    out = {"rate_hz": rate, "transport": transport, "executor": executor, "load_average_1min": load_before,
+    out = {"rate_hz": rate, "transport": transport, "executor": executor, "scheduling": sched.text,
+           "ran_under": ran_under, "load_average_1min": load_before,
            "window_s": round(elapsed, 3), "all_alive": all(alive.values()),
            "supervisor_step_ms_p50": num(supervisor_diag.get("step_latency_ms_p50")),
            "supervisor_step_ms_p99": num(supervisor_diag.get("step_latency_ms_p99")),
@@ -204,8 +218,21 @@ def main(argv=None) -> int:
     ap.add_argument("--executors", nargs="+", default=[DEFAULT_EXECUTOR], choices=EXECUTORS,
                     help="spin the nodes with each of these (AGV_EXECUTOR), side by side (default: "
                          f"{DEFAULT_EXECUTOR})")
+    ap.add_argument("--scheduling", nargs="+", default=[DEFAULT_SCHEDULING.text], metavar="SCHED",
+                    help="run each variant with the node processes under each of these ('fifo 40', 'other'), "
+                         f"side by side (default: {DEFAULT_SCHEDULING.text}, the nodes' default)")
+    ap.add_argument("--busy-loops", type=int, default=0, metavar="N",
+                    help="N busy processes beside the benchmark (a loaded machine), ended by PID")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    try:
+        schedulings = [Scheduling.parse(x).text for x in args.scheduling]
+    except ValueError as exc:
+        print(f"--scheduling: {exc}", file=sys.stderr)
+        return 2
+    if args.busy_loops < 0:
+        print("--busy-loops: give a number of busy processes >= 0", file=sys.stderr)
+        return 2
     if args.window < 5.0 or args.warmup <= 0 or any(r <= 0 or r > 2000 for r in args.rates):
         print("--window >= 5 s (the vehicles' latency window), --warmup > 0, rates in (0, 2000]",
               file=sys.stderr)
@@ -218,17 +245,25 @@ def main(argv=None) -> int:
     with contextlib.ExitStack() as stack:
         if "ROS_DOMAIN_ID" not in os.environ:
             os.environ["ROS_DOMAIN_ID"] = str(stack.enter_context(domain_id()))
+        if args.busy_loops:
+            from agv_graph_control.testing.pytest_plugin import busy_loop
+
+            busy = ProcessGroup(tempfile.mkdtemp(prefix="bench-ros-busy-"))
+            stack.callback(busy.stop_all, 5.0)
+            for k in range(args.busy_loops):
+                busy.start([sys.executable, "-c", busy_loop(os.getpid())], f"busy{k}")
         for r in args.rates:
             for tr in args.transports:
                 for ex in args.executors:
-                    results.append(measure(r, args.warmup, args.window, tr, ex))
+                    for sc in schedulings:
+                        results.append(measure(r, args.warmup, args.window, tr, ex, sc))
     if args.json:
         print(json.dumps({"load_average_1min": load, "results": results}))
         return 0
     print(f"ROS system benchmark (loopback, {os.cpu_count()} cores, window {args.window:g} s)")
-    print(f"load average before the run: {load:.2f} (1 min)")
-    print(f"{'rate':>6} {'transport':>9} {'executor':>8} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} {'held':>7} {'veh. cmd Hz':>11} "
-          f"{'lat p50 ms':>10} {'lat p99 ms':>10}")
+    print(f"load average before the run: {load:.2f} (1 min); {args.busy_loops} busy loops beside it")
+    print(f"{'rate':>6} {'transport':>9} {'executor':>8} {'sched':>7} {'AGV':>3} {'state Hz':>9} {'cmd Hz':>8} "
+          f"{'held':>7} {'veh. cmd Hz':>11} {'lat p50 ms':>10} {'lat p99 ms':>10}")
     for res in results:
         for i in "xy":
             d = res[i]
@@ -236,11 +271,13 @@ def main(argv=None) -> int:
             p50 = "-" if d["latency_ms_p50"] is None else f"{d['latency_ms_p50']:.3f}"
             p99 = "-" if d["latency_ms_p99"] is None else f"{d['latency_ms_p99']:.3f}"
             vc = "-" if d["cmd_hz_vehicle"] is None else f"{d['cmd_hz_vehicle']:.2f}"
-            print(f"{res['rate_hz']:6.0f} {res['transport']:>9} {res['executor']:>8} {i:>3} {d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
+            print(f"{res['rate_hz']:6.0f} {res['transport']:>9} {res['executor']:>8} {res['scheduling']:>7} {i:>3} "
+                  f"{d['state_hz']:9.2f} {d['cmd_hz_probe']:8.2f} "
                   f"{held:6.2f}% {vc:>11} {p50:>10} {p99:>10}")
         cpu = ", ".join(f"{n} {v:.1f}%" for n, v in res["cpu_percent"].items())
         print(f"{'':6} CPU (% of one core): {cpu}; load average before this variant "
-              f"{res['load_average_1min']:.2f}")
+              f"{res['load_average_1min']:.2f}; ran under: "
+              f"{', '.join(f'{n} {v}' for n, v in res['ran_under'].items())}")
 
         def ms(v):
             return "-" if v is None else f"{v:.3f}"

@@ -138,6 +138,13 @@ def test_agv_run_compose_runs_the_circulating_demo_in_one_process(ros_probe, pro
     assert processes.end(runner, signal.SIGINT, timeout=60.0) == 0, processes.log(runner)
     summary = _summary(processes.log(runner))
     assert set(summary["pids"]) == {"composed"}, summary["pids"]  # one process for the three nodes
+    # What the composed process ran under (docs/ros.md, "Real-time scheduling"): SCHED_FIFO 40 where
+    # this machine permits it, else normal scheduling with the refusal quoted.
+    from agv_graph_control.nodes.realtime import rt_permitted
+
+    assert set(summary["realtime"]) == {"composed"}, summary
+    assert summary["realtime"]["composed"] == "fifo 40" if rt_permitted() else \
+        summary["realtime"]["composed"].startswith("other (refused: EPERM"), summary["realtime"]
     assert not summary["safety_violated"] and summary["failure"] is None, summary
     assert least >= summary["min_separation_allowed"], least
     for who in "xy":

@@ -59,6 +59,8 @@ def _print_summary(s: dict, out) -> None:
     out.write(f"  protective stops  supervisor {s['protective_stops']}, vehicles "
               f"{s['vehicle_protective_stops']}\n")
     out.write(f"  refused commands  {s['refused_commands']}\n")
+    if s.get("realtime"):
+        out.write(f"  scheduling        {', '.join(f'{k} {v}' for k, v in s['realtime'].items())}\n")
     logs = s["logs"] or "removed (the run ended well; --log-dir DIR keeps them)"
     out.write(f"  logs              {logs} (ROS_DOMAIN_ID {s['domain_id']})\n")
     if s["failure"]:

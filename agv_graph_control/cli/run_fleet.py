@@ -28,6 +28,8 @@ def print_summary(s: dict, out) -> None:
     out.write(f"  least separation  {'-' if ms is None else f'{ms:.3f}'} m (authorities keep "
               f"{s['min_separation_allowed']:g}, the fleet controller {s['separation']:g})\n")
     out.write(f"  protective stops  {s['protective_stops']}\n")
+    if s.get("realtime"):
+        out.write(f"  scheduling        {', '.join(f'{k} {v}' for k, v in s['realtime'].items())}\n")
     loop = s.get("control_loop") or {}
     out.write(f"  control loop      {loop.get('control_rate_hz') or 0:.1f} Hz, step p99 "
               f"{loop.get('step_ms_p99')} ms, state->command p99 {loop.get('state_to_command_ms_p99')} ms\n")

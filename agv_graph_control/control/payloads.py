@@ -245,6 +245,7 @@ commands_ignored   | integer | commands that came while inactive (ignored)
 cmd_rate_hz        | number  | accepted commands per second over the last 5 s
 cmd_latency_ms_p50 | number  | median state-to-command latency over the last 5 s (ms), or null
 cmd_latency_ms_p99 | number  | 99th percentile of that latency (ms), or null
+realtime           | string  | its process's scheduling: `fifo 40`, `other`, or `other (fifo 40 refused: WHY)` (parameter `realtime_priority`, docs/ros.md "Real-time scheduling")
 """))
 
 SCHEDULER_STATUS = Payload("scheduler_status", "scheduler", _table("""
@@ -331,6 +332,7 @@ handover_refused        | integer | regions only: hand-over messages refused
 replicas_sent           | integer | regions only: controller replicas sent to a resuming region
 node                    | string  | regions only: the node's name
 lifecycle               | string           | the managed node's lifecycle state: `inactive` (standstill authorities only), `active`...
+realtime                | string  | its process's scheduling: `fifo 40`, `other`, or `other (fifo 40 refused: WHY)` (parameter `realtime_priority`)
 """))
 
 HANDOVER = Payload("handover", "traffic", _table("""
@@ -371,6 +373,7 @@ goal_error             | string  | why the last word's field failed to build (on
 goal                   | string  | modes with a goal: the goal taken last, or null
 goal_refusals          | integer | modes with a goal: goals refused so far
 last_refusal           | string  | modes with a goal: `'INPUT' at t=T: REASON` of the last refusal, or null
+realtime               | string  | its process's scheduling: `fifo 40`, `other`, or `other (fifo 40 refused: WHY)` (parameter `realtime_priority`)
 """))
 
 # The dispatcher's: how many orders are in each state, and the refused. The states are

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from agv_graph_control.control.fleet_live import LiveSettings
 from agv_graph_control.control.movement_authority import DEFAULT_MIN_SEPARATION, DEFAULT_VALIDITY
+from agv_graph_control.control.realtime import DEFAULT_PRIORITY, MAX_PRIORITY
 from agv_graph_control.fleet.simulator import FleetSettings
 from agv_graph_control.grammar.symbols import DOCK_TOL
 
@@ -33,6 +34,17 @@ BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"
 #: The two AGVs of the Y-graph systems, and their graph.
 PAIR_IDS = ("x", "y")
 PAIR_GRAPH = "Y"
+#: The ``realtime_priority`` parameter's text, for every control node (`control.realtime`).
+_REALTIME_TEXT = ("the process's scheduling, applied once its nodes are made: SCHED_FIFO at this real-time "
+                  "priority on every thread, best effort (refused: one warning, normal priority); 0: normal "
+                  "scheduling (docs/ros.md, \"Real-time scheduling\"). A process of several nodes takes the "
+                  "highest")
+
+
+def _realtime_parameter():
+    return parameter(DEFAULT_PRIORITY, _REALTIME_TEXT, "", 0, MAX_PRIORITY)
+
+
 #: A fleet node's AGVs and layout when none are given.
 FLEET_IDS = ("a0", "a1")
 FLEET_GRAPH = "warehouse"
@@ -184,6 +196,7 @@ class VehicleSettings(NodeSettings):
     autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
                                 "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
                                 "\"Managed nodes\")")
+    realtime_priority: int = _realtime_parameter()
 
 
 @dataclass(frozen=True)
@@ -261,6 +274,7 @@ class SupervisorSettings(NodeSettings):
     autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
                                 "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
                                 "\"Managed nodes\")")
+    realtime_priority: int = _realtime_parameter()
 
     def mode_params(self) -> dict:
         """The mode's parameters (`control.modes.make_controller`), without the graph object."""
@@ -341,6 +355,7 @@ class TrafficSettings(NodeSettings):
     autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
                                 "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
                                 "\"Managed nodes\")")
+    realtime_priority: int = _realtime_parameter()
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: in the environment of every node it starts: its process id, and the read end of a pipe whose
 #: only writer is the runner.
 from agv_graph_control.process_client import RUNNER_PID_ENV, RUNNER_PIPE_ENV  # noqa: E402
+from agv_graph_control.nodes.realtime import apply_for_nodes  # noqa: E402
 _PR_SET_PDEATHSIG = 1
 #: The parent-death signal of a node the runner started (`watch_runner`). Not SIGTERM: Linux
 #: sends it when the runner's *thread* that started the node exits, and while a SIGKILLed
@@ -600,6 +601,8 @@ def main_for(node_class, description: str, argv=None) -> int:
         watch_runner(request.request, node.get_logger().warning)
         executor = make_executor(kind=executor_for(node, kind))
         executor.add_node(node)
+        # A control node's process runs SCHED_FIFO from here on, best effort (`nodes.realtime`).
+        apply_for_nodes([node])
         try:
             _spin_until(executor, request.is_set, None)
             if request.reason is not None:

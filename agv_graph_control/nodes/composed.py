@@ -33,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 from agv_graph_control.nodes.common import (HALT_ACK_TIMEOUT, HALT_FLUSH, HALT_TIMEOUT, HaltRequest, _install_stop_signals,
                                             _wait_acked, executor_for, executor_kind, make_executor, plain_args,
                                             restore_signals, shutdown_nodes, watch_runner)
+from agv_graph_control.nodes.realtime import apply_for_nodes
 from agv_graph_control.process_client import RUNNER_PID_ENV
 
 #: The node kinds one composed process hosts.
@@ -164,6 +165,7 @@ def main(args=None) -> int:
         executor = make_executor(kind="single" if "single" in kinds else kind)
         for n in nodes:
             executor.add_node(n)
+        apply_for_nodes(nodes)  # SCHED_FIFO at the highest realtime_priority of its nodes, best effort
         nodes[0].get_logger().info(f"composed: {', '.join(n.get_name() for n in nodes)} in process "
                                    f"{os.getpid()}, one {kind} executor")
         try:

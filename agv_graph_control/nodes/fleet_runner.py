@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from agv_graph_control.nodes.common import catch_stop_signals, dead_child, restore_signals, runner_child_env
+from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
@@ -201,6 +202,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                 out.flush()
         snap = monitor.snapshot()
         ended = time.monotonic()  # the run ends with its loop, not after the teardown
+        realtime = scheduling_report(children)  # while the children still run
         elapsed = monitor.elapsed(start, ended)
     finally:
         # The clock last: on simulated time the vehicles need it to brake to rest before they exit.
@@ -250,4 +252,6 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "logs": str(logs) if kept else None,
         "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
+        # control process -> its scheduling: "fifo 40", "other", "other (refused: WHY)" (docs/ros.md)
+        "realtime": realtime,
     }

@@ -25,6 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from agv_graph_control.nodes.common import (catch_stop_signals, dead_child, restore_signals, runner_child_env,
                                             shutdown)
 from agv_graph_control.nodes.monitor import MonitorNode
+from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 #: A child that exits with this code refused to start (a bad parameter: `main_for`).
@@ -248,6 +249,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         ended = time.monotonic()
         run_ended = node.seconds()
         snap = node.snapshot()
+        realtime = scheduling_report(children)  # while the children still run
         events = [e.get("symbol") for e in node.events]
     finally:
         # The clock last: on simulated time the others need it to brake to rest before they exit.
@@ -292,6 +294,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
         "namespace": namespace or None,
+        # control process -> its scheduling: "fifo 40", "other", "other (refused: WHY)" (docs/ros.md)
+        "realtime": realtime,
     }
 
 

@@ -20,6 +20,7 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, diagnostic_values, held_authority, main_for,
                                              state_from_message)
 from agv_graph_control.nodes.managed import ManagedNode
+from agv_graph_control.nodes.realtime import process_status
 from agv_graph_control.control.kinematics import Motion
 from agv_graph_control.control.modes import MODES, ModeError, make_controller
 from agv_graph_control.control.movement_authority import (AuthorityLedger, default_deceleration, grant,
@@ -491,6 +492,7 @@ class SupervisorNode(ManagedNode):
             values["goal_refusals"] = self.goal_refusals
             r = self.last_refusal
             values["last_refusal"] = None if r is None else f"{r['goal']!r} at t={r['t']:g}: {r['reason']}"
+        values["realtime"] = process_status()
         return values
 
     def publish_diagnostics(self) -> None:

@@ -30,6 +30,7 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, held_authority, main_for, stamp_seconds,
                                             state_from_message)
 from agv_graph_control.nodes.managed import ManagedNode
+from agv_graph_control.nodes.realtime import process_status
 
 DESCRIPTION = """traffic: the fleet traffic supervisor (agv_graph_control).
 
@@ -616,7 +617,8 @@ class TrafficNode(ManagedNode):
                          takeover_grants=self.takeover_grants,
                          resync_refused=self.resync_refused, decisions_refused=self.decisions_refused,
                          last_disagreement=self.last_disagreement)
-        return {**extra, "lifecycle": self.lifecycle_state, "started": self.fleet.started and self.resume is None,
+        return {**extra, "lifecycle": self.lifecycle_state, "realtime": process_status(),
+                "started": self.fleet.started and self.resume is None,
                 "reason": self.start_reason,
                 "steps": self.fleet.steps,
                 "step_errors": self.step_errors,

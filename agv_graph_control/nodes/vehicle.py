@@ -19,6 +19,7 @@ from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import (LogThrottle, QOS, diagnostic_values, main_for, stamp_seconds,
                                              state_from_message)
 from agv_graph_control.nodes.managed import ManagedNode
+from agv_graph_control.nodes.realtime import process_status
 from agv_graph_control.control.kinematics import (CommandError, VehicleKinematics, check_state_file,
                                                    load_state, lock_state_file, motion_from_lists, release_state,
                                                    save_state)
@@ -494,7 +495,7 @@ class VehicleNode(ManagedNode):
                 "peers": sorted(i for i, _ in self.peers()),
                 "state_file_errors": self.save_errors,
                 "lifecycle": self.lifecycle_state, "commands_ignored": self.commands_ignored,
-                **self.command_stats()}
+                **self.command_stats(), "realtime": process_status()}
 
     def command_stats(self, window: float = 5.0) -> dict:
         """Rate of accepted commands and their state-to-command latency over the last ``window`` s.

@@ -38,6 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 from agv_graph_control.nodes.common import (HaltRequest, _install_stop_signals, _spin_until, executor_kind,
                                             halt_node, make_executor, plain_args, restore_signals, shutdown_nodes,
                                             watch_runner)
+from agv_graph_control.nodes.realtime import apply_for_nodes
 from agv_graph_control.process_client import RUNNER_PID_ENV
 from agv_graph_control.nodes.topics import check_agv_id
 
@@ -126,6 +127,7 @@ def main(args=None) -> int:
         executor.add_node(hub)
         for node in nodes:
             executor.add_node(node)
+        apply_for_nodes(nodes)  # SCHED_FIFO at the highest realtime_priority of its vehicles, best effort
         try:
             _spin_until(executor, request.is_set, None)
             if request.reason is not None:
