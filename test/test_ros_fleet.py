@@ -76,6 +76,13 @@ def test_eight_agvs_orders_done_safely_and_a_vehicle_killed_and_restarted(proces
         wait_until(lambda: (monitor.snapshot()["traffic"] or {}).get("started"), 60.0,
                    "the traffic supervisor to start", lambda: str(monitor.snapshot()["traffic"]), check=check)
         wait_until(lambda: monitor.count_subscribers("/fleet/orders") > 0, 30.0, "the dispatcher's subscription")
+        # The control processes run SCHED_FIFO 40 where this machine permits it, the dispatcher not.
+        from agv_graph_control.nodes.realtime import report, rt_permitted
+
+        sched = report(processes.processes)
+        assert set(sched) == {"traffic", "vehicles_0", "vehicles_1", "vehicle_a6", "vehicle_a7"}, sched
+        if rt_permitted():
+            assert set(sched.values()) == {"fifo 40"}, sched
         orders = _short_orders(layout, spec["starts"], 8)
         monitor.submit(orders + [{"pick": "dock0", "drop": "dock0", "request_id": "bad"}])
         wait_until(lambda: sum(1 for o in monitor.order_list() if o["state"] != "queued") >= 8, 30.0,
