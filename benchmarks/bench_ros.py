@@ -155,6 +155,13 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
                           daemon=True)
     th.start()
     try:
+        # The warm-up counts from when every node process has applied its scheduling (a slow start-up
+        # under load would otherwise put the first part of the window at normal priority).
+        from agv_graph_control.nodes.realtime import REFUSED
+        from agv_graph_control.process_client import wait_until
+
+        wait_until(lambda: all("scheduling: " in p.log() or REFUSED in p.log() for p, _ in procs), 60.0,
+                   "every node process to apply its scheduling", lambda: str([p.log_tail(2) for p, _ in procs]))
         time.sleep(warmup)
         ran_under = {n: observed(p.pid) for p, n in procs}
         cpu0 = {n: _cpu_seconds(p.pid) for p, n in procs}
