@@ -126,23 +126,25 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
 
     supervisor_diag = {}
     hop = []  # one-hop transport latency: a vehicle's state stamp to its receipt here (ms)
+    stamps = {"x": [], "y": []}  # the stamps of the states received (s): the vehicles' tick gaps
 
     def on_diag(msg):
         for st in msg.status:
             if st.name == "agv_graph_control/supervisor":
                 supervisor_diag.update({kv.key: kv.value for kv in st.values})
 
-    def on_state(msg, count=None):
+    def on_state(msg, count=None, agv=None):
         if counting.is_set():
             sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             with lock:
                 hop.append((node.get_clock().now().nanoseconds - sent) * 1e-6)
+                stamps[agv].append(sent * 1e-9)
         count(msg)
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QOS["diagnostics"])
     for i in "xy":
         node.create_subscription(JointState, f"/agv/{i}/state",
-                                 lambda m, c=counter(f"{i}/state"): on_state(m, c), QOS["sensor"])
+                                 lambda m, c=counter(f"{i}/state"), i=i: on_state(m, c, i), QOS["sensor"])
         node.create_subscription(JointState, f"/agv/{i}/cmd", counter(f"{i}/cmd"), QOS["command"])
         node.create_subscription(String, f"/agv/{i}/status",
                                  lambda m, i=i: status.__setitem__(i, json.loads(m.data)), QOS["latched"])
@@ -204,6 +206,15 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
            "state_hop_ms_p50": round(hop_ms[len(hop_ms) // 2], 4) if hop_ms else None,
            "state_hop_ms_p99": round(hop_ms[int(0.99 * (len(hop_ms) - 1))], 4) if hop_ms else None,
            "cpu_percent": {n: round(100.0 * (cpu1[n] - cpu0[n]) / elapsed, 1) for n in cpu0}}
+    def gaps(agv):
+        """The gaps between consecutive state stamps of ``agv`` received here (ms): p50, p99, max
+        (a vehicle's tick gaps, issue 13; a state the probe missed shows as a longer gap)."""
+        t = sorted(stamps[agv])
+        g = sorted(1e3 * (b - a) for a, b in zip(t, t[1:]))
+        if not g:
+            return None, None, None
+        return (round(g[len(g) // 2], 3), round(g[int(0.99 * (len(g) - 1))], 3), round(g[-1], 3))
+
     for i in "xy":
         st = status.get(i, {})
         out[i] = {"state_hz": round(counts[f"{i}/state"] / elapsed, 2),
@@ -211,7 +222,8 @@ def measure(rate: float, warmup: float, window: float, transport: str = "default
                   "cmd_hz_vehicle": st.get("cmd_rate_hz"),
                   "latency_ms_p50": st.get("cmd_latency_ms_p50"),
                   "latency_ms_p99": st.get("cmd_latency_ms_p99"),
-                  "refused": st.get("refused")}
+                  "refused": st.get("refused"),
+                  "state_gap_ms_p50_p99_max": gaps(i)}
     return out
 
 
@@ -288,6 +300,8 @@ def main(argv=None) -> int:
 
         def ms(v):
             return "-" if v is None else f"{v:.3f}"
+        gap = "; ".join(f"{i} {res[i]['state_gap_ms_p50_p99_max']}" for i in "xy")
+        print(f"{'':6} state stamp gaps (ms, p50 p99 max): {gap}")
         print(f"{'':6} supervisor step (state received -> command published) p50 "
               f"{ms(res['supervisor_step_ms_p50'])} ms, p99 {ms(res['supervisor_step_ms_p99'])} ms; "
               f"one transport hop (state stamp -> probe) p50 {ms(res['state_hop_ms_p50'])} ms, "
