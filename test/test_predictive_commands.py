@@ -153,3 +153,49 @@ def test_the_chords_dock_a_pair_that_starts_off_the_lap():
     events = [k for _, k in debounce_events(res.events)]
     assert events[:1] == [7], f"no dock at (x2y1) from (x3y2): events {events}"
     assert res.min_separation >= 0.02
+
+
+def test_an_agv_that_reports_standing_is_predicted_where_it_stands():
+    """The prediction follows the motion last commanded, except for an AGV that has reported standing
+    (velocity 0) for the lookahead while commanded to move: it is predicted where it stands. Within the
+    first lookahead the command is trusted (a start from rest, a reversal through speed 0, acts that late)."""
+    ctl = make_controller("pattern", {"graph": load_graph("Y"), "goal": "(x1)(y1)", "dwell": TAU,
+                                      "tuning": "time_optimal", "pattern_lookahead": 0.01,
+                                      "min_separation": 0.02})
+    h = ctl.lookahead
+    pos = [("e1", 0.5), ("e2", 0.4)]
+    ctl.step(0.0, pos, [0.0, 0.0])
+    ctl._commanded = (Motion("e1", 1.0), Motion("e2", -0.5))  # the motions last commanded
+    # x moves as commanded, y stands: within the first lookahead both are predicted by their commands
+    got = ctl.predicted(pos, [1.0, 0.0], 0.0)
+    assert got[0] == ("e1", pytest.approx(0.5 + h)) and got[1] == ("e2", pytest.approx(0.4 - 0.5 * h))
+    got = ctl.predicted(pos, [1.0, 0.0], 0.5 * h)
+    assert got[1] == ("e2", pytest.approx(0.4 - 0.5 * h))
+    # y has stood for the lookahead: predicted where it stands; x, moving, still by its command
+    got = ctl.predicted(pos, [1.0, 0.0], h)
+    assert got == [("e1", pytest.approx(0.5 + h)), ("e2", 0.4)]
+    # it moves again: its command is trusted again at once
+    assert ctl.predicted(pos, [1.0, -0.5], 2 * h)[1] == ("e2", pytest.approx(0.4 - 0.5 * h))
+    # without reported velocities (a caller that has none): the commands alone, as before
+    assert ctl.predicted(pos)[1] == ("e2", pytest.approx(0.4 - 0.5 * h))
+    # a motion commanded at rest is no disagreement
+    ctl._commanded = (Motion("e1", 1.0), Motion("e2", 0.0))
+    assert ctl.predicted(pos, [0.0, 0.0], 3 * h)[1] == ("e2", 0.4)
+
+
+def test_a_held_vehicle_is_not_predicted_to_move_on():
+    """x stands for 0.4 s from 4 s of `(x1)(y1)` (it publishes, but a protective stop of its own keeps it
+    still), while the field, evaluated at where it is predicted, commands it on. Predicted by the motion last
+    commanded alone, x is h (7.5 ms at full speed) ahead of where it stands for the whole hold, and y,
+    which waits for it under the lead law, comes that much closer: least separation 0.0737. With the
+    reported velocities it is predicted where it stands after the lookahead: 0.0811, and the reports change
+    nothing where every vehicle follows its commands."""
+    kw = dict(dwell=TAU, min_separation=0.02, duration=5.0, extra={"pattern_lookahead": 0.0075},
+              offer_first=True, per_state=True)
+    held = [("x", 4.0, 0.4)]
+    old = run_loop("(x1)(y1)", holds=held, report_velocities=False, **kw)
+    new = run_loop("(x1)(y1)", holds=held, **kw)
+    assert new.min_separation >= old.min_separation + 0.005, (new.min_separation, old.min_separation)
+    assert new.fallbacks == [] and new.min_separation >= 0.02
+    free = run_loop("(x1)(y1)", **{**kw, "duration": 4.5})
+    assert free.events == run_loop("(x1)(y1)", report_velocities=False, **{**kw, "duration": 4.5}).events

@@ -13,7 +13,13 @@ busy machine makes:
   last one), and when it runs again it advances by the time that passed, at most
   ``max(5 ticks, 0.1 s)`` and never past its route (as `nodes.vehicle` does);
 * **random late steps**: at every tick, with probability ``late_prob``, a vehicle stalls for a
-  time drawn uniformly in ``[0, late_max]`` (seeded).
+  time drawn uniformly in ``[0, late_max]`` (seeded);
+* **holds** ``holds``: ``(agv, start, duration)``, the vehicle runs and publishes its state but
+  stands (it brakes at its deceleration and stays), whatever it is commanded, as in a protective
+  stop of its own: its states stop moving while the commanded motion says it moves.
+
+The supervisor's controller gets the positions and the velocities of the latest states
+(``report_velocities``), as `nodes.supervisor` passes them.
 
 Each tick the vehicles that run move and publish, then the supervisor steps on the latest states.
 The docking events, the true least separation and every hand-over from the time-tuned lap to the
@@ -70,7 +76,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
              seed: int = 0, start: Sequence[tuple[str, float]] = (("e1", 0.3), ("e2", 0.4)),
              validity: float = 0.5, extra: dict | None = None, offer_first: bool = False,
              horizon_periods: int = HORIZON_PERIODS, per_state: bool = False,
-             stopping_distance: float = STOPPING_DISTANCE) -> LoopResult:
+             stopping_distance: float = STOPPING_DISTANCE, holds: Sequence[tuple[str, float, float]] = (),
+             report_velocities: bool = True) -> LoopResult:
     """Run the time-tuned pattern of ``word`` as the live system does, with timing faults.
 
     Parameters
@@ -111,6 +118,11 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     stopping_distance : float
         Distance (edge lengths, > 0) in which the vehicles stop from full speed: their deceleration,
         and the supervisor's (`STOPPING_DISTANCE`, as `baselines.ros_period`).
+    holds : sequence of (agv, start, duration)
+        Vehicle holds (seconds): the vehicle publishes but stands, whatever its commands.
+    report_velocities : bool
+        Give the controller the reported velocities with the positions (as the supervisor does);
+        False: positions only (the prediction then follows the motions last commanded alone).
 
     Returns
     -------
@@ -135,9 +147,10 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
     if not stopping_distance > 0:
         raise ValueError(f"stopping_distance must be > 0 (edge lengths), got {stopping_distance}")
     ids = ("x", "y")
-    for agv, _, length in stalls:
-        if agv not in ids or length < 0:
-            raise ValueError(f"a stall is (agv 'x' or 'y', start, duration >= 0), got ({agv!r}, ..., {length})")
+    for kind, faults in (("stall", stalls), ("hold", holds)):
+        for agv, _, length in faults:
+            if agv not in ids or length < 0:
+                raise ValueError(f"a {kind} is (agv 'x' or 'y', start, duration >= 0), got ({agv!r}, ..., {length})")
     graph = load_graph("Y")
     params = {"graph": graph, "agv_ids": list(ids), "dock_tol": 0.001, "goal": word, "dwell": float(dwell),
               "max_speed": float(time_scale), "time_scale": float(time_scale),
@@ -166,7 +179,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
         # one control step on the latest states, commanding ``agvs`` (as nodes/supervisor, per state)
         for i in ids:
             ledger[i].update(latest[i], held[i])
-        res = ctl.step(ts * t, [(latest[i].edge, latest[i].position) for i in ids])
+        res = ctl.step(ts * t, [(latest[i].edge, latest[i].position) for i in ids],
+                       [latest[i].velocity / ts for i in ids] if report_velocities else None)
         out.events.extend((ts * t, int(e.index)) for e in res.events)
         top = max(max(abs(m.speed), abs(m.next_speed)) for m in res.motions)
         scale = ts if top <= 1.0 else ts / top
@@ -194,7 +208,8 @@ def run_loop(word: str, dwell: float = 0.5, separation: float = 0.1, min_separat
             if offer_first:
                 for _, auth, speeds in due:
                     v.offer(auth, speeds, t, decel)
-            v.follow(min(t - last_tick[i], max_tick), decel, go=v.authority_valid(t))
+            held_here = any(a == i and s <= t < s + d for a, s, d in holds)
+            v.follow(min(t - last_tick[i], max_tick), decel, go=v.authority_valid(t) and not held_here)
             last_tick[i] = t
             if not offer_first:
                 for _, auth, speeds in due:

@@ -1,6 +1,7 @@
 """The supervisor's controller interface: what every mode implements (pure Python, no rclpy).
 
-The supervisor's loop knows only `Controller`: positions in, one `Motion` per AGV out
+The supervisor's loop knows only `Controller`: positions (and the velocities reported with
+them) in, one `Motion` per AGV out
 (`ControlOutput`). A controller names the kind of goal it takes at run time (`GoalKind`);
 the ROS side (`agv_graph_control.nodes.topics.goal_topic`) maps the kind to a topic.
 """
@@ -64,8 +65,15 @@ class Controller(ABC):
     goal_kind: GoalKind | None = None
 
     @abstractmethod
-    def step(self, t: float, positions) -> ControlOutput:
-        """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``."""
+    def step(self, t: float, positions, velocities=None) -> ControlOutput:
+        """Motions for the AGVs at ``positions`` (list of (edge, dist)) at time ``t``.
+
+        ``velocities`` are the velocities the AGVs reported with those positions (their stamped
+        states), in ``positions`` order: signed along each AGV's edge, positive towards its head,
+        edge lengths per unit of ``t``; None where the caller has none. A controller that predicts
+        (mode ``pattern``'s predictive commands) uses them so that a vehicle that stands is not
+        predicted to move on; the others ignore them.
+        """
 
     @abstractmethod
     def separation(self, positions) -> float:

@@ -70,8 +70,9 @@ class YFieldController(Controller):
 
     n_agvs = 2
     #: Prediction horizon h (field time units, >= 0): the field is evaluated where the AGVs will be
-    #: h later under the motions last commanded (`predict_position`), at time t + h; 0: at the
-    #: measured positions (docs/grammar.md, "Predictive commands").
+    #: h later under the motions last commanded (`predict_position`; an AGV that has reported
+    #: standing for h while commanded to move: where it stands), at time t + h; 0: at the measured
+    #: positions (docs/grammar.md, "Predictive commands").
     lookahead = 0.0
 
     def __init__(self, field, graph, dock_tol: float, monotone_radius: bool = False, min_hold: float = 0.0,
@@ -94,6 +95,7 @@ class YFieldController(Controller):
         self.lookahead = h
         self.guard_dwell = float(dwell)
         self._commanded = None
+        self._standing = [None, None]  # per AGV: since when (field time) it reports standing while commanded to move
         self._docked = (-1, 0.0)  # the measured docked symbol and since when (field time)
 
     def _hold_departures(self, t: float, true, motions, positions) -> list:
@@ -141,29 +143,49 @@ class YFieldController(Controller):
         ix, a, iy, b = self.normalized(positions)
         return int(ix), float(a), int(iy), float(b)
 
-    def predicted(self, positions) -> list:
+    def predicted(self, positions, velocities=None, t: float | None = None) -> list:
         """Where the AGVs will be ``lookahead`` from now under the motions last commanded
-        (`predict_position`; the measured positions before any command, or with no lookahead)."""
+        (`predict_position`; the measured positions before any command, or with no lookahead).
+
+        With ``velocities`` (reported with ``positions``): an AGV that has reported standing (speed at
+        most `STANDING_SPEED`) for ``lookahead`` or longer (field time, counted from the first such
+        state at ``t``; at once when ``t`` is None) while commanded to move is predicted where it was
+        measured, not moved on by its command (a protective stop of its own, a route cut short, a
+        stuck vehicle). Within the first ``lookahead`` the command is trusted: that is the delay after
+        which a new command acts (a start from rest, a reversal through speed 0), the delay predicted
+        (docs/grammar.md, "Predictive commands", (vii)).
+        """
         if self.lookahead <= 0.0 or self._commanded is None:
             return list(positions)
+        motions = list(self._commanded)
+        if velocities is not None:
+            for k, ((e, _), m, v) in enumerate(zip(positions, motions, velocities)):
+                moving = max(abs(m.speed), abs(m.next_speed)) > STANDING_SPEED
+                if not (moving and abs(float(v)) <= STANDING_SPEED):
+                    self._standing[k] = None
+                    continue
+                if t is not None and self._standing[k] is None:
+                    self._standing[k] = float(t)
+                if t is None or float(t) - self._standing[k] >= self.lookahead:
+                    motions[k] = Motion(e, 0.0)
         # Never predicted into a dock: an AGV heading for its leaf is predicted to stop LEAF_GAP short of
         # it and both AGVs to that instant, so that a dock is entered (and a dwell begins) when measured.
         h = self.lookahead
-        for (e, p), m in zip(positions, self._commanded):
+        for (e, p), m in zip(positions, motions):
             v = m.speed if m.edge == e else (m.next_speed if m.next_edge == e else 0.0)
             if v > 0.0 and p < 1.0:
                 h = min(h, max(0.0, (1.0 - LEAF_GAP - float(p)) / v))
-        out = [predict_position(e, p, m, h) for (e, p), m in zip(positions, self._commanded)]
+        out = [predict_position(e, p, m, h) for (e, p), m in zip(positions, motions)]
         # a prediction of both AGVs at v0 (never a real configuration) falls back to the measurement
         from agv_graph_control.ygraph.configuration import VERTEX_TOL
 
         return list(positions) if all(p < VERTEX_TOL for _, p in out) else out
 
-    def step(self, t, positions) -> ControlOutput:
+    def step(self, t, positions, velocities=None) -> ControlOutput:
         true = self.normalized(positions)
         measured = positions
         if self.lookahead > 0.0 and self._commanded is not None:
-            positions = self.predicted(positions)
+            positions = self.predicted(positions, velocities, t)
             cfg = self.normalized(positions)
         else:
             cfg = true
@@ -284,6 +306,11 @@ def predict_position(edge: str, position: float, motion: Motion, h: float) -> tu
     if motion.next_edge is not None and motion.next_speed > 0.0 and left > 0.0:
         return motion.next_edge, min(1.0, motion.next_speed * left)
     return e, 0.0
+
+
+#: An AGV that reports a speed at most this (edge lengths per field time unit) stands
+#: (`YFieldController.predicted`; the vehicles report exactly 0 at rest).
+STANDING_SPEED = 1e-6
 
 
 #: Within this of the leaf it heads for (edge lengths), an AGV goes in at full speed (`into_dock`).
@@ -441,7 +468,7 @@ class WordFieldController(YFieldController):
         self.goal_error = None
         self._install(field)
 
-    def step(self, t, positions) -> ControlOutput:
+    def step(self, t, positions, velocities=None) -> ControlOutput:
         self._swap()
         if self.field is None:
             if self.pending_word is not None:
@@ -450,7 +477,7 @@ class WordFieldController(YFieldController):
                 why = "waiting for a word goal (parameter 'goal' or a word goal at run time)"
             return ControlOutput([Motion(e, 0.0) for e, _ in positions], [], self.separation(positions),
                                  0.0, waiting=why)
-        return super().step(t, positions)
+        return super().step(t, positions, velocities)
 
     def status(self, positions) -> dict:
         if self.field is None:

@@ -66,7 +66,8 @@ class SingleModeController(Controller):
         self.hybrid = self._make(text)
         self.pattern = text
 
-    def step(self, t: float, positions) -> ControlOutput:
+    def step(self, t: float, positions, velocities=None) -> ControlOutput:
+        # velocities: unused (the hybrid controller does not predict)
         (edge, dist), = positions
         try:
             c = self.hybrid.command(edge, float(dist))

@@ -233,6 +233,10 @@ class SupervisorNode(ManagedNode):
     def positions(self):
         return [(self.latest[i][0].edge, self.latest[i][0].position) for i in self.agv_ids]
 
+    def velocities(self):
+        """The velocities reported with `positions`, in field time units (the controller's)."""
+        return [self.latest[i][0].velocity / self.time_scale for i in self.agv_ids]
+
     def clock(self) -> float:
         """Now on the clock that stamps the states (s)."""
         return self.get_clock().now().nanoseconds * 1e-9
@@ -331,7 +335,7 @@ class SupervisorNode(ManagedNode):
                 motion = Motion(self.latest[agv_id][0].edge, self._separating_speed(agv_id))
             else:
                 try:
-                    out = self.controller.step(self.time_scale * self.now(), self.positions())
+                    out = self.controller.step(self.time_scale * self.now(), self.positions(), self.velocities())
                 except ModeError as exc:
                     cause = (StopKind.MODE, str(exc))
                 except (ValueError, AssertionError) as exc:
