@@ -1,7 +1,7 @@
 """Measure the ROS column of docs/benchmarks.md for the words of benchmarks/ros_words.txt.
 
 Usage: ``flock /tmp/agv-heavy.lock .venv/bin/python benchmarks/ros_periods.py [--words FILE]
-[--duration S] [--budget S] [--out JSON] [--fresh]``, repeated until it says that every word is
+[--duration S] [--budget S] [--out JSON] [--fresh] [--lookahead S] [--realtime-priority N]``, repeated until it says that every word is
 measured, then ``benchmarks/ros_periods.py --merge-only``. Runs each word over ROS
 (`baselines.bench.add_ros_periods`: mode pattern, tuning time_optimal, 200 Hz, under movement
 authorities), compares the lap with T* and the simulated lap of the page's table (``--sim-from
@@ -80,6 +80,19 @@ def _swap_note(rows, tau: float, delta: float) -> str:
                                                        if longer else ", which changes none of these laps") + ".")
 
 
+def _scheduling_note(doc: dict) -> str:
+    """How the control processes were scheduled (``realtime_priority``; None: the nodes' default)."""
+    if "realtime_priority" not in doc:
+        return ""
+    from agv_graph_control.control.settings import SupervisorSettings
+
+    prio = doc["realtime_priority"]
+    prio = SupervisorSettings().realtime_priority if prio is None else int(prio)
+    return (f"the vehicles and the supervisor under SCHED_FIFO {prio} (`realtime_priority`, docs/ros.md "
+            "\"Real-time scheduling\"), " if prio > 0 else "the vehicles and the supervisor at normal priority "
+            "(`realtime_priority` 0), ")
+
+
 def merge_into_page(path: str, doc: dict) -> None:
     """Write the ROS cells, the ROS note and the ROS findings line of ``doc`` into the page at ``path``."""
     from bench_patterns import ros_findings  # benchmarks/ is on sys.path when run as a script
@@ -113,6 +126,7 @@ def merge_into_page(path: str, doc: dict) -> None:
             f"{ms:g} delta (the lap's tracking tube {_tube_of(ms):g} delta, `control.modes.pattern_tube`), "
             + (f"predictive commands (`pattern_lookahead` {doc['pattern_lookahead'] * 1e3:g} ms, docs/grammar.md "
                "\"Predictive commands\"), " if doc.get("pattern_lookahead") else "")
+            + _scheduling_note(doc)
             + f"each word until 4 "
             f"back-to-back spellings or {doc.get('duration', 60):g} s, its lap the mean over the settled run, on "
             f"the shared 2-core machine with other sessions running: 1-minute load average {lo:.1f} to {hi:.1f} "
@@ -172,6 +186,10 @@ def main(argv=None) -> int:
     ap.add_argument("--separation", type=float, default=0.1)
     ap.add_argument("--out", default=os.path.join(HERE, "ros_periods.json"))
     ap.add_argument("--fresh", action="store_true", help="measure every word again (ignore --out)")
+    ap.add_argument("--lookahead", type=float, default=ROS_PATTERN_LOOKAHEAD,
+                    help="pattern_lookahead (s) of the supervisor, 0: no predictive commands")
+    ap.add_argument("--realtime-priority", type=int, default=None,
+                    help="realtime_priority of every node (0: normal scheduling; default: the nodes' default)")
     ap.add_argument("--merge-only", action="store_true",
                     help="no runs: merge the JSON of --out into the page of --sim-from")
     args = ap.parse_args(argv)
@@ -186,7 +204,8 @@ def main(argv=None) -> int:
         merge_into_page(args.sim_from, doc)
         return 0
     settings = {"tau": args.tau, "separation": args.separation, "duration": args.duration,
-                "min_separation_of_delta": ROS_MIN_SEPARATION_OF_DELTA, "pattern_lookahead": ROS_PATTERN_LOOKAHEAD}
+                "min_separation_of_delta": ROS_MIN_SEPARATION_OF_DELTA, "pattern_lookahead": args.lookahead,
+                "realtime_priority": args.realtime_priority}
     done = {} if args.fresh else load_previous(args.out, settings)
     sims = sim_rows(args.sim_from)
     words = []
@@ -204,7 +223,8 @@ def main(argv=None) -> int:
         row = {"word": word, **sims[word], "load_before": round(os.getloadavg()[0], 2),
                "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
         print(f"[{i + 1}/{len(todo)}] {word} over ROS (load {row['load_before']})", file=sys.stderr, flush=True)
-        add_ros_periods([row], args.tau, args.separation, args.duration)
+        add_ros_periods([row], args.tau, args.separation, args.duration, lookahead=args.lookahead,
+                        realtime_priority=args.realtime_priority)
         row["load_after"] = round(os.getloadavg()[0], 2)
         done[word] = row
         print(f"{word}: ROS {row.get('ours_ros')}, ROS/T* {row.get('ours_ros_over_t_star')}, "

@@ -42,20 +42,23 @@ def test_a_run_resumes_and_starts_no_word_past_its_budget(tmp_path, monkeypatch)
     out = tmp_path / "ros.json"
     ran, clock = [], [0.0]
 
-    def fake(rows, tau, delta, duration):  # a run that takes 30 s
+    def fake(rows, tau, delta, duration, lookahead, realtime_priority):  # a run that takes 30 s
+        assert (lookahead, realtime_priority) == (0.005, 0)  # --lookahead, --realtime-priority
         ran.append(rows[0]["word"])
         clock[0] += 30.0
         rows[0].update(ours_ros=5.3, ours_ros_lap_times=[5.3], ours_ros_settled=2)
 
     monkeypatch.setattr(ros_periods, "add_ros_periods", fake)
     monkeypatch.setattr(ros_periods.time, "monotonic", lambda: clock[0])
-    args = ["--words", str(words), "--sim-from", str(page), "--out", str(out), "--duration", "10"]
+    args = ["--words", str(words), "--sim-from", str(page), "--out", str(out), "--duration", "10",
+            "--lookahead", "0.005", "--realtime-priority", "0"]
     # a budget that fits one word (30 s run + 10 s deadline + start/stop > 40): one is measured and
     # written, and the script asks to be run again
     assert ros_periods.main([*args, "--budget", "40"]) == 3
     assert ran == ["(x1)(y1)"]
     doc = json.loads(out.read_text())
     assert [r["word"] for r in doc["rows"]] == ["(x1)(y1)"] and doc["duration"] == 10.0
+    assert (doc["pattern_lookahead"], doc["realtime_priority"]) == (0.005, 0)
     assert "load_before" in doc["rows"][0] and "load_after" in doc["rows"][0]
     # resumed: only the word still missing runs
     assert ros_periods.main([*args, "--budget", "40"]) == 0
@@ -73,13 +76,14 @@ def test_merge_writes_measured_cells_and_the_load(tmp_path):
     page.write_text(PAGE)
     out = tmp_path / "ros.json"
     out.write_text(json.dumps({"command": "cmd", "date": "d", "duration": 60.0, "load_average_1min": 3.5,
-                               "load_average_range": [2.0, 3.5],
+                               "load_average_range": [2.0, 3.5], "realtime_priority": 0,
                                "rows": [_row("(x1)(y1)", 5.3, [5.3]), _row("(x1)(x3)(x2)", None, [])]}))
     assert ros_periods.main(["--merge-only", "--out", str(out), "--sim-from", str(page)]) == 0
     text = page.read_text()
     assert "| `(x1)(y1)` | 5.2 | 5.2 | 5.3 | 1.0192 | 1.0192 |" in text
     assert "| `(x1)(x3)(x2)` | 7.5 | 7.5 | - | - | - |" in text
     assert "load average 2.0 to 3.5" in text and "Old note" not in text
+    assert "supervisor at normal priority (`realtime_priority` 0)" in text
     assert "* Over ROS, 1 of 2 words settled" in text
 
 

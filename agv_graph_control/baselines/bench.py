@@ -252,13 +252,15 @@ ROS_MIN_SEPARATION_OF_DELTA = 0.2
 ROS_PATTERN_LOOKAHEAD = 0.0075
 
 
-def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None) -> None:
+def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, progress=None,
+                    lookahead: float = ROS_PATTERN_LOOKAHEAD, realtime_priority: int | None = None) -> None:
     """Measure each valued word's lap over ROS (mode pattern, tuning time_optimal, 200 Hz).
 
     The vehicles brake from full speed within `ros_period.PERIOD_STOPPING_DISTANCE` and the
     routes cover 8 control periods (`ros_period.params_file`); the supervisor commands
     predictively (`ROS_PATTERN_LOOKAHEAD`); a run ends after 4 laps of the word or after
-    ``duration`` seconds.
+    ``duration`` seconds. ``lookahead`` is the ``pattern_lookahead`` (s, 0: none), ``realtime_priority``
+    every node's (None: the nodes' default; 0: normal scheduling).
 
     Adds ``ours_ros`` (the settled lap in time units, None if the run did not settle
     into the word), ``ours_ros_over_t_star``, ``ours_ros_over_sim`` and
@@ -275,8 +277,9 @@ def add_ros_periods(rows, tau: float, delta: float, duration: float = 40.0, prog
         res = measure_ros_period(row["word"], dwell=tau, duration=duration, rate_hz=200.0,
                                  min_separation=ROS_MIN_SEPARATION_OF_DELTA * delta,
                                  extra={"tuning": "time_optimal", "pattern_separation": delta,
-                                        "pattern_lookahead": ROS_PATTERN_LOOKAHEAD},
-                                 until_laps=4)
+                                        "pattern_lookahead": float(lookahead)},
+                                 until_laps=4, common=None if realtime_priority is None
+                                 else {"realtime_priority": int(realtime_priority)})
         row["ours_ros"] = res.period
         row["ours_ros_over_t_star"] = _ratio(res.period, row["t_star"])
         row["ours_ros_over_sim"] = _ratio(res.period, row.get("ours_sim"))

@@ -94,14 +94,16 @@ PERIOD_MIN_HOLD_OF_DWELL = 0.5
 def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_separation: float,
                 start_x=("e1", 0.3), start_y=("e2", 0.4), extra: dict | None = None,
                 stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
-                authority_horizon: float | None = -1.0, dock_min_hold: float | None = None) -> str:
+                authority_horizon: float | None = -1.0, dock_min_hold: float | None = None,
+                common: dict | None = None) -> str:
     """A ROS params file for the pattern system of one word (the runner's format).
 
     ``stopping_distance`` (edge lengths from full speed, None: the vehicles' default) sets
     the common ``deceleration`` of the vehicles and the supervisor; ``authority_horizon``
     (s; None: the supervisor's default; negative: `PERIOD_HORIZON_PERIODS` control periods)
     the length of the routes; ``dock_min_hold`` (field time; None: `PERIOD_MIN_HOLD_OF_DWELL`
-    of ``dwell``) how long a single dock must be held to be a letter.
+    of ``dwell``) how long a single dock must be held to be a letter; ``common`` more parameters
+    of every node (for example ``realtime_priority``).
     """
     if dock_min_hold is None:
         dock_min_hold = PERIOD_MIN_HOLD_OF_DWELL * float(dwell)
@@ -113,7 +115,8 @@ def params_file(word: str, dwell: float, time_scale: float, rate_hz: float, min_
     sup.update(extra or {})
     if authority_horizon is not None:
         sup["authority_horizon"] = float(authority_horizon)
-    common = {"graph": "Y", "max_speed": float(time_scale), "rate_hz": float(rate_hz)}
+    common_extra = common
+    common = {"graph": "Y", "max_speed": float(time_scale), "rate_hz": float(rate_hz), **(common_extra or {})}
     if stopping_distance is not None:
         common["deceleration"] = float(time_scale) ** 2 / (2.0 * float(stopping_distance))
 
@@ -177,7 +180,7 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
                        timeout: float | None = None, until_laps: int | None = None,
                        stopping_distance: float | None = PERIOD_STOPPING_DISTANCE,
                        authority_horizon: float | None = -1.0, dock_min_hold: float | None = None,
-                       keep_recording: str | None = None) -> RosPeriod:
+                       keep_recording: str | None = None, common: dict | None = None) -> RosPeriod:
     """Run the ROS system on ``word`` for ``duration`` seconds and measure its settled lap.
 
     Parameters
@@ -211,6 +214,8 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         As in `params_file` (default: `PERIOD_MIN_HOLD_OF_DWELL` of the dwell).
     keep_recording : str, optional
         Copy the run's recording (JSON lines, `agv_graph_control.recording`) to this path.
+    common : dict, optional
+        More parameters of every node (`params_file`), for example ``{"realtime_priority": 0}``.
 
     Returns
     -------
@@ -227,7 +232,7 @@ def measure_ros_period(word: str, dwell: float = 0.5, duration: float = 60.0, ti
         cfg = os.path.join(tmp, "pattern.yaml")
         rec = os.path.join(tmp, "run.jsonl")
         with open(cfg, "w") as f:
-            f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra,
+            f.write(params_file(w.text, dwell, time_scale, rate_hz, min_separation, extra=extra, common=common,
                                 stopping_distance=stopping_distance, authority_horizon=authority_horizon,
                                 dock_min_hold=dock_min_hold))
         group = ProcessGroup(os.path.join(tmp, "logs"), env=env)
