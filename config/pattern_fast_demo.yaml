@@ -39,6 +39,8 @@ supervisor:
     min_separation: 0.02
     dock_tol: 0.001
     authority_horizon: 0.04  # routes of 8 control periods (baselines.ros_period)
+    # Predictive commands (docs/grammar.md): with reported velocities and SCHED_FIFO, as safe and faster: least separation 0.093-0.096 against 0.079-0.083, no stops, lap of (x1y2)(x2y1) 5.48 against 5.60 (docs/ros.md).
+    pattern_lookahead: 0.0075
 
 scheduler:
   ros__parameters:

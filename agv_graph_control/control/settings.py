@@ -253,7 +253,8 @@ class SupervisorSettings(NodeSettings):
                                     "docks drops; below half `pattern_separation`", "time units", 0.0025, 0.2)
     pattern_lookahead: float = parameter(0.0, "mode `pattern`, `time_optimal`: predictive commands: the "
                                          "field is evaluated where the AGVs will be this long on, under the "
-                                         "motions last commanded (set it to the state-to-actuation delay plus "
+                                         "motions last commanded (an AGV that has reported standing for this "
+                                         "long: where it stands; set it to the state-to-actuation delay plus "
                                          "the braking; never into a dock, and no departure from a letter "
                                          "before its dwell: docs/grammar.md, \"Predictive commands\"); 0: "
                                          "at the measured positions", "s", 0.0, 0.5)
