@@ -29,8 +29,8 @@ class FleetView:
         self._last = None
 
     def update(self, snap: dict, states: dict, t: float | None = None) -> dict:
-        """The view at time ``t`` (monotonic s) from a snapshot and the AGVs' latest states
-        (agv -> StampedState)."""
+        """The view at time ``t`` (monotonic s; on simulated time the monitor's `FleetMonitor.now`,
+        with ``t0`` 0) from a snapshot and the AGVs' latest states (agv -> StampedState)."""
         t = time.monotonic() if t is None else float(t)
         done = int(snap.get("orders_completed", 0))
         if self.done0 is None:
@@ -70,7 +70,7 @@ def render(view: dict) -> str:
     o = view["orders"] or {}
     active = ", ".join(f"{k} {v}" for k, v in o.items() if v and k not in ("done",))
     rate = "-" if view["orders_per_hour"] is None else f"{view['orders_per_hour']:.0f}/h"
-    line = (f"t={view['elapsed']:7.1f} {'running ' if view['started'] else 'starting'} "
+    line = (f"t={view['elapsed']:7.1f}{' sim' if view.get('clock') == 'simulated' else ''} {'running ' if view['started'] else 'starting'} "
             f"done {view['orders_done']} ({rate})  [{active or 'no active order'}]  "
             f"waiting {len(view['waiting'])} ({view['waited_agv_s']:.0f} AGV-s)  stops {view['protective_stops']}  "
             f"least sep {'-' if ms is None else f'{ms:.3f} m'}  loop {view['control_rate_hz'] or 0} Hz")
@@ -118,17 +118,38 @@ def run(args, out=sys.stdout) -> int:
                                              "min_separation": float(spec["fleet"]["min_separation"]),
                                              "separation": float(spec["fleet"]["separation"]),
                                              "regions": len(spec["fleet"].get("partition") or [None])})
+    # Simulated time (`--use-sim-time`, by default when the config sets fleet.real_time_factor, as
+    # `agv run` does): the view's times, orders per hour and --duration follow /clock, counted from
+    # the monitor's first /clock; the refresh and the waits for the fleet and the clock stay wall seconds.
+    sim = getattr(args, "use_sim_time", None)
+    sim = spec["fleet"].get("real_time_factor") is not None if sim is None else bool(sim)
     monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), node_name="agv_fleet_monitor",
-                           recorder=recorder)
-    view = FleetView()
+                           recorder=recorder, sim_time=sim)
+    view = FleetView(t0=0.0) if sim else FleetView()
     period = 1.0 / args.refresh
-    end = None if args.duration is None else time.monotonic() + args.duration
-    timeout = time.monotonic() + (args.timeout if args.timeout else 10.0)
+    wait = args.timeout if args.timeout else 10.0
+    started = time.monotonic()
+    end = None if args.duration is None or sim else started + args.duration
+    timeout = started + wait
+    clock_warned = False
     try:
-        while end is None or time.monotonic() < end:
+        while True:
+            if end is not None and time.monotonic() >= end:
+                break
             time.sleep(period)
             snap = monitor.snapshot()
-            v = view.update(snap, dict(monitor.states))
+            t = monitor.now() if sim else None
+            if sim and monitor.seconds() <= 0.0 and time.monotonic() > timeout and not clock_warned:
+                clock_warned = True
+                print(f"agv monitor --fleet: on simulated time and no /clock was heard within {wait:g} s: is the "
+                      "fleet running on this ROS_DOMAIN_ID (its clock starts with it when the config sets "
+                      "fleet.real_time_factor)? For a fleet on the wall clock give --no-use-sim-time",
+                      file=sys.stderr, flush=True)
+                if args.duration is not None and not args.once:
+                    return 1
+            v = view.update(snap, dict(monitor.states), t)
+            v["clock"] = "simulated" if sim else "wall"
+            done = sim and args.duration is not None and t >= args.duration
             if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"])):
                 if time.monotonic() > timeout:
                     print(f"agv monitor --fleet: no running fleet heard in {args.timeout:g} s "
@@ -139,7 +160,7 @@ def run(args, out=sys.stdout) -> int:
                 continue
             out.write((json.dumps(v) if args.json else render(v)) + "\n")
             out.flush()
-            if args.once:
+            if args.once or done:
                 return 0
     except KeyboardInterrupt:
         pass

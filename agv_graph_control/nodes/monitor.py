@@ -200,6 +200,10 @@ class MonitorNode(Node):
         cs = self.cspace or {}
         return {
             "t": round(self.now(), 3),
+            # What t, the rates and the stamp are in: "simulated" (use_sim_time, /clock) or "wall".
+            "clock": "simulated" if self.simulated() else "wall",
+            # The monitor's ROS clock now (s): the simulated time on simulated time, else the system clock.
+            "stamp": round(self.get_clock().now().nanoseconds * 1e-9, 3),
             "agvs": {i: {"edge": s[0], "position": s[1], "velocity": s[2],
                          "rate_hz": round(self.rates[i].hz(now), 2),
                          "status": (self.status[i] or {}).get(_STATE),
@@ -237,7 +241,8 @@ class MonitorNode(Node):
         """The terminal view (plain text)."""
         snap = self.snapshot()
         cs = snap["cspace"] or {}
-        lines = [f"agv_graph_control monitor   t={snap['t']:.1f} s   mode={cs.get('mode', '?')}"]
+        sim = " simulated" if snap["clock"] == "simulated" else ""
+        lines = [f"agv_graph_control monitor   t={snap['t']:.1f}{sim} s   mode={cs.get('mode', '?')}"]
         marks = {}
         for i, s in self.states.items():
             if s is not None:
@@ -295,18 +300,41 @@ def run(args, ros_args=None) -> int:
     node = None
     executor = SingleThreadedExecutor(context=context)
     code = 0
+    overrides = [Parameter("agv_ids", value=ids), Parameter("graph", value=args.graph)]
+    if getattr(args, "use_sim_time", None) is not None:  # else the ROS arguments' (-p use_sim_time:=true)
+        overrides.append(Parameter("use_sim_time", value=bool(args.use_sim_time)))
+    tty = sys.stdout.isatty() and not args.json
+
+    def draw():
+        if args.json:
+            print(json.dumps(node.snapshot()), flush=True)
+        elif tty:
+            print("\x1b[H\x1b[2J" + node.render(), flush=True)
+        else:
+            print(node.render() + "\n", flush=True)
+
     try:
-        node = MonitorNode(recorder=recorder, context=context,
-                           parameter_overrides=[Parameter("agv_ids", value=ids),
-                                                Parameter("graph", value=args.graph)])
+        node = MonitorNode(recorder=recorder, context=context, parameter_overrides=overrides)
         executor.add_node(node)
+        # On simulated time --duration counts simulated seconds from the first /clock (node.now()'s
+        # origin); the refresh and the --once and --timeout waits stay on the wall clock.
+        sim = node.simulated()
+        clock_warned = False
         start = time.monotonic()
         next_draw = start
         ready_at = None
-        tty = sys.stdout.isatty() and not args.json
         while context.ok():
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
+            if sim and node.seconds() <= 0.0 and now - start > args.timeout and not clock_warned:
+                clock_warned = True
+                why = (f"monitor: use_sim_time is on and no /clock was heard within {args.timeout:g} s: is "
+                       "the system's clock running on the ROS_DOMAIN_ID this shell uses (a run config's "
+                       "clock section, a fleet's fleet.real_time_factor)? Without a /clock, drop --use-sim-time")
+                print(why, file=sys.stderr, flush=True)
+                if args.duration is not None and not args.once:
+                    code = 1
+                    break
             if args.once:
                 # One second after everything was heard, so that the rates mean something.
                 if node.ready() and ready_at is None:
@@ -321,16 +349,12 @@ def run(args, ros_args=None) -> int:
                     code = 1
                     break
                 continue
-            if args.duration is not None and now - start >= args.duration:
+            if args.duration is not None and (node.now() if sim else now - start) >= args.duration:
+                draw()  # the view at the end of the duration
                 break
             if now >= next_draw:
                 next_draw = now + 1.0 / args.refresh
-                if args.json:
-                    print(json.dumps(node.snapshot()), flush=True)
-                elif tty:
-                    print("\x1b[H\x1b[2J" + node.render(), flush=True)
-                else:
-                    print(node.render() + "\n", flush=True)
+                draw()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

@@ -12,9 +12,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "supervisor were heard, then exit (exit 1 after --timeout without them)")
     parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
     parser.add_argument("--timeout", type=float, default=10.0,
-                        help="with --once: seconds to wait for the system (default 10)")
+                        help="with --once: seconds to wait for the system; with --use-sim-time: wall seconds "
+                        "to wait for the first /clock (default 10)")
     parser.add_argument("--duration", type=float, default=None,
-                        help="stop after this many seconds (default: until Ctrl-C)")
+                        help="stop after this many seconds, simulated ones with --use-sim-time, counted from "
+                        "the first /clock (default: until Ctrl-C)")
+    parser.add_argument("--use-sim-time", action=argparse.BooleanOptionalAction, default=None,
+                        help="take the time from /clock (use_sim_time, as the nodes of a simulated-time run): "
+                        "--duration, t and the rates in simulated seconds (default: the wall clock; with "
+                        "--fleet: simulated when the config sets fleet.real_time_factor; the monitor "
+                        "executable also takes --ros-args -p use_sim_time:=true)")
     parser.add_argument("--refresh", type=float, default=5.0,
                         help="view refreshes per second (default 5)")
     parser.add_argument("--record", metavar="FILE", default=None,
