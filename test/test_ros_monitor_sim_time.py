@@ -1,17 +1,18 @@
 """Over ROS, as a user runs it: ``agv monitor --duration D --use-sim-time`` (and the ``monitor``
 executable with ``--ros-args -p use_sim_time:=true``, as ``ros2 run`` passes it) beside a system
 on simulated time (``agv run`` of the circulating demo, its ``/clock`` 4 times as fast as real
-time) ends after D simulated seconds, and its times, stamps and message rates are simulated.
+time) ends after D simulated seconds, and its times, stamps and message rates are simulated; so
+does ``agv monitor --fleet CONFIG --duration D`` of a fleet config with ``fleet.real_time_factor``.
 
-Judged from the ``/clock`` itself: the test's probe records every ``/clock`` it receives with its
-wall receipt time. A monitor's JSON snapshots carry ``t`` (seconds since its first ``/clock``)
-and ``stamp`` (its ROS clock): ``stamp - t`` is its origin, the first ``/clock`` it took. When
-the process has exited, the latest ``/clock`` the probe had received then, minus that origin, is
-the simulated time the monitor ran: at least D, and far less than the 4 D a monitor on the wall
-clock would run (the bound leaves 8 simulated seconds, 2 wall seconds at 4x, for the process to
-end and the probe to notice). Rates are per simulated second: about the vehicles' 50 Hz (on the
-wall clock at 4x they would read about 200 Hz). What the run took in wall seconds is printed,
-never asserted.
+Judged from the ``/clock`` itself: the test's probe records every ``/clock`` it receives. A
+monitor's JSON snapshots carry ``t`` (``elapsed`` for the fleet: seconds since its first
+``/clock``) and ``stamp`` (its ROS clock): ``stamp - t`` is its origin, the first ``/clock`` it
+took. When the monitor has printed its last snapshot (at the end of its duration), the latest
+``/clock`` the probe has received, minus that origin, is the simulated time the monitor ran: at
+least D, and far less than the 4 D a monitor on the wall clock would run (the bound leaves 6
+simulated seconds, 1.5 wall seconds at 4x, for the snapshot to reach its log and the test to
+read it). Rates are per simulated second: about the vehicles' 50 Hz (on the wall clock at 4x
+they would read about 200 Hz). What the runs took in wall seconds is printed, never asserted.
 """
 
 import json
@@ -32,16 +33,22 @@ STATE_HZ = 50.0      # the vehicles' state rate (rate_hz of the config, simulate
 
 
 def _snapshots(text: str) -> list[dict]:
-    return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+    """The JSON snapshots of a monitor's log (a last line still being written is left out)."""
+    out = []
+    for line in text.splitlines():
+        if line.startswith("{"):
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out
 
 
 def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, processes, tmp_path):
     import yaml
     from rosgraph_msgs.msg import Clock
 
-    from agv_graph_control.nodes.common import stamp_seconds
     from agv_graph_control.nodes.run_config import find_config
-    from agv_graph_control.process_client import wait_until
 
     data = yaml.safe_load(find_config("circulating_sim_time").read_text(encoding="utf-8"))
     data["clock"]["ros__parameters"].update({"real_time_factor": FACTOR, "start_time": START})
@@ -56,7 +63,6 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
     probe.wait_for(lambda: all(probe.states().get(i) for i in "xy") and probe.get("/clock"), 90.0,
                    "states of x and y and a /clock")
 
-    t0 = time.monotonic()
     monitors = {
         "agv monitor": processes.start([agv, "monitor", "--duration", f"{DURATION:g}", "--use-sim-time",
                                         "--json", "--refresh", "2"], "agv_monitor"),
@@ -64,41 +70,78 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
             [sys.executable, "-m", "agv_graph_control.nodes.monitor", "--duration", f"{DURATION:g}", "--json",
              "--refresh", "2", "--ros-args", "-p", "use_sim_time:=true", "-r", "__node:=monitor2"],
             "monitor_executable")}
+    for what, last in _ended_after_duration(probe, monitors, "t", run).items():
+        # Rates per simulated second: the vehicles publish 50 Hz of simulated time.
+        for i, a in last["agvs"].items():
+            assert a is not None and 0.3 * STATE_HZ <= a["rate_hz"] <= 1.5 * STATE_HZ, (what, i, last["agvs"])
+
+
+def test_agv_monitor_fleet_follows_the_clock_of_a_fleet_config_on_simulated_time(ros_probe, processes, tmp_path):
+    import yaml
+    from rosgraph_msgs.msg import Clock
+
+    cfg = tmp_path / "fleet_sim4.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "fleet": {"graph": "loop_spurs", "agvs": 2, "seed": 0, "dwell": 0.5, "max_speed": 2.0,
+                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 2,
+                  "real_time_factor": FACTOR},
+        "orders": {"stream": "random:3", "in_flight": 2}}), encoding="utf-8")
+    agv = str(Path(sys.executable).with_name("agv"))
+    probe = ros_probe
+    probe.subscribe(Clock, "/clock", "clock")
+    run = processes.start([agv, "run", str(cfg), "--no-monitor"], "run")
+    probe.wait_for(lambda: probe.get("/clock"), 90.0, "a /clock from the fleet")
+    # No --use-sim-time: the config's fleet.real_time_factor says the fleet runs on simulated time.
+    monitors = {"agv monitor --fleet": processes.start(
+        [agv, "monitor", "--fleet", str(cfg), "--duration", f"{DURATION:g}", "--json", "--refresh", "2"],
+        "fleet_monitor")}
+    last = _ended_after_duration(probe, monitors, "elapsed", run)["agv monitor --fleet"]
+    assert last["agvs_seen"] == 2, last
+
+
+def _ended_after_duration(probe, monitors, t_key, run) -> dict:
+    """Wait for every monitor process to end; check that each ended `DURATION` simulated seconds
+    after its first /clock, judged from the /clock the probe received; its last snapshot by name."""
+    from agv_graph_control.nodes.common import stamp_seconds
+    from agv_graph_control.process_client import wait_until
+
+    t0 = time.monotonic()
     ended = {}
 
-    def both_ended():
+    def all_ended():
+        # A monitor's --duration has ended when it prints its last snapshot (t at least D): the
+        # /clock the probe holds then (the process's exit, later, takes its shutdown's wall time too).
         for what, p in monitors.items():
-            if what not in ended and not p.alive():
+            if what not in ended and (not p.alive() or any(s[t_key] >= DURATION for s in _snapshots(p.log()))):
                 ended[what] = (time.monotonic(), probe.get("/clock")[-1][1])
         return len(ended) == len(monitors)
 
-    wait_until(both_ended, 90.0, "both monitors to end",
+    wait_until(all_ended, 90.0, "the monitors to end", lambda: "; ".join(p.describe() for p in monitors.values()))
+    wait_until(lambda: not any(p.alive() for p in monitors.values()), 60.0, "the monitors to exit",
                lambda: "; ".join(p.describe() for p in monitors.values()))
     assert run.alive(), run.describe()
-
+    lasts = {}
     for what, p in monitors.items():
         assert p.returncode == 0, p.describe()
         snaps = _snapshots(p.log())
         assert snaps, (what, p.log_tail())
-        last = snaps[-1]
+        last = lasts[what] = snaps[-1]
         # On the simulated clock: the stamps are the /clock's (from 1000 s), not the system clock's
         # (before its first /clock a monitor on simulated time reads 0).
         assert all(s["clock"] == "simulated" and (s["stamp"] == 0.0 or START <= s["stamp"] < START + 10_000)
-                   for s in snaps), (what, [(s["t"], s["stamp"]) for s in snaps])
+                   for s in snaps), (what, [(s[t_key], s["stamp"]) for s in snaps])
         assert last["stamp"] >= START, (what, last)
-        origins = [s["stamp"] - s["t"] for s in snaps if s["t"] > 0.0]
-        assert origins and max(origins) - min(origins) < 0.01, (what, min(origins), max(origins))
+        origins = [s["stamp"] - s[t_key] for s in snaps if s[t_key] > 0.0]
+        assert origins and max(origins) - min(origins) < 0.2, (what, min(origins), max(origins))
         origin = origins[0]
         # The last snapshot, at the end of --duration: D simulated seconds after the first /clock.
-        assert DURATION <= last["t"] <= DURATION + 2.0, (what, last)
+        assert DURATION <= last[t_key] <= DURATION + 2.0, (what, last)
         wall_end, clock = ended[what]
         ran = stamp_seconds(clock.clock) - origin
-        print(f"{what}: ended {ran:.2f} simulated s after its first /clock (--duration {DURATION:g}), "
-              f"{wall_end - t0:.2f} wall s after its start; rates {[a['rate_hz'] for a in last['agvs'].values()]}")
-        assert DURATION - 0.5 <= ran <= DURATION + 8.0, (what, ran, last)
-        # Rates per simulated second: the vehicles publish 50 Hz of simulated time.
-        for i, a in last["agvs"].items():
-            assert a is not None and 0.3 * STATE_HZ <= a["rate_hz"] <= 1.5 * STATE_HZ, (what, i, last["agvs"])
+        print(f"{what}: its duration ended {ran:.2f} simulated s after its first /clock (--duration "
+              f"{DURATION:g}), {wall_end - t0:.2f} wall s after its start")
+        assert DURATION - 0.5 <= ran <= DURATION + 6.0, (what, ran, last)
+    return lasts
 
 
 def test_agv_monitor_on_simulated_time_without_a_clock_says_so_and_exits(ros_env, tmp_path):

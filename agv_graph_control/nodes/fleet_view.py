@@ -148,7 +148,8 @@ def run(args, out=sys.stdout) -> int:
                 if args.duration is not None and not args.once:
                     return 1
             v = view.update(snap, dict(monitor.states), t)
-            v["clock"] = "simulated" if sim else "wall"
+            v["clock"] = "simulated" if sim else "wall"  # what elapsed and orders_per_hour are in
+            v["stamp"] = round(monitor.get_clock().now().nanoseconds * 1e-9, 3)  # the monitor's ROS clock
             done = sim and args.duration is not None and t >= args.duration
             if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"])):
                 if time.monotonic() > timeout:
