@@ -144,3 +144,22 @@ def test_a_use_sim_time_that_is_not_a_boolean_is_refused_before_anything_starts(
     assert "use_sim_time: true" in vda.read_text(encoding="utf-8")
     with pytest.raises(ConfigError, match="use_sim_time with simulated VDA 5050 AGVs"):
         check_run(vda)
+
+
+def test_agv_run_refuses_simulated_time_with_simulated_vda5050_agvs_saying_why_and_what_instead(tmp_path, capsys):
+    """Known and deliberate: simulated VDA 5050 AGVs run on the wall clock, as real ones do. ``agv
+    run`` (the command a user types) refuses a run config or a fleet config that asks for simulated
+    time with them, before anything starts, saying why and what to run instead."""
+    from agv_graph_control.cli.main import main
+    from agv_graph_control.nodes.run_config import find_config
+
+    vda = tmp_path / "vda_sim.yaml"
+    vda.write_text(find_config("circulating_vda5050").read_text(encoding="utf-8").replace(
+        "/**:\n  ros__parameters:\n", "/**:\n  ros__parameters:\n    use_sim_time: true\n", 1), encoding="utf-8")
+    fleet = tmp_path / "fleet_vda_sim.yaml"
+    fleet.write_text("fleet: {agvs: 2, vehicle_kind: vda5050, real_time_factor: 4}\n", encoding="utf-8")
+    for cfg, instead in ((vda, "set use_sim_time false, or run vehicle nodes"),
+                         (fleet, "set real_time_factor null (wall time), or vehicle_kind node")):
+        assert main(["run", str(cfg), "--duration", "5"]) == 2
+        err = capsys.readouterr().err
+        assert "run on the wall clock, as real VDA 5050 AGVs do" in err and instead in err, err

@@ -137,7 +137,9 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
                                    "(simulated seconds per wall second), or null for wall time")
         if fleet["vehicle_kind"] == "vda5050":
             raise FleetConfigError(f"{where}: fleet.real_time_factor needs vehicle_kind node: the simulated "
-                                   "VDA 5050 AGVs run on the wall clock (their MQTT loop has no /clock)")
+                                   "VDA 5050 AGVs run on the wall clock, as real VDA 5050 AGVs do (their MQTT "
+                                   "loop has no /clock); set real_time_factor null (wall time), or vehicle_kind "
+                                   "node for simulated time")
     if fleet["vehicle_kind"] not in VEHICLE_KINDS:
         raise FleetConfigError(f"{where}: fleet.vehicle_kind {fleet['vehicle_kind']!r}: give one of "
                                f"{', '.join(VEHICLE_KINDS)} (vda5050: simulated VDA 5050 AGVs behind one bridge)")

@@ -448,7 +448,9 @@ def check_run(path: Path, record: str | None = None, log_dir: str | None = None,
     # A use_sim_time that is not a boolean is refused here, before anything starts.
     if run.sim_time() and any(k == "vda5050agv" for _, k, _ in nodes):
         raise ConfigError(f"config {path}: use_sim_time with simulated VDA 5050 AGVs (vda5050agv_* sections): "
-                          "they run on the wall clock (their MQTT loop has no /clock); set use_sim_time false")
+                          "they run on the wall clock, as real VDA 5050 AGVs do (their MQTT loop has no /clock); set "
+                          "use_sim_time false, or run vehicle nodes (vehicle_<id> sections, e.g. "
+                          "config/circulating_sim_time.yaml) for simulated time")
     return run
 
 
