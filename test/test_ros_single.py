@@ -72,7 +72,13 @@ def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
                               QOS["latched"])
     probe.create_subscription(String, "/agv/events", lambda m: events.append(json.loads(m.data)),
                               QOS["event"])
-    pub = probe.create_publisher(String, "/agv/pattern", QOS["latched"])
+    # What `ros2 topic pub /agv/pattern std_msgs/msg/String "{data: ...}"` offers: reliable, volatile
+    # (issue 17: the supervisor's goal subscription is volatile, so that it matches).
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    pub = probe.create_publisher(String, "/agv/pattern", QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE))
     for n in (vehicle, sup, probe):
         ex.add_node(n)
 
@@ -86,6 +92,7 @@ def test_single_agv_realizes_its_block_on_the_demo_layout(ros):
     assert len(events) >= 15 and events[0]["symbol"].startswith("goal spur_w@")
 
     # a new block at run time: the orbit restarts from the AGV's edge and follows the new G
+    assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 30.0)  # as ros2 topic pub waits
     pub.publish(String(data="c,bottom,left,d"))
     assert _spin_until(ex, lambda: last.get("block") == ["c", "bottom", "left", "d"]
                        and last.get("letters", 0) >= 8, 90.0), last
