@@ -2,8 +2,8 @@
 
 mosquitto on a free loopback port (config in tmp_path, ended by its PID), one `agv vda5050
 agv` process, and in this process a paho link with a `VdaVehicle` granting authorities as the
-supervisor would: the AGV drives; its last will says CONNECTIONBROKEN when it is killed; a
-broker restart is survived with a clean resume.
+supervisor would: the AGV drives; a broker restart is survived with a clean resume; its last will
+says CONNECTIONBROKEN when it is killed, and restarted it reconnects and is driven on.
 """
 
 from __future__ import annotations
@@ -106,6 +106,22 @@ def test_an_agv_process_on_a_broker_drives_survives_a_broker_restart_and_its_wil
         wait_until(lambda: drv.v.connection == "CONNECTIONBROKEN", 30.0, "the last will CONNECTIONBROKEN",
                    lambda: f"{drv.v.status()}")
         assert drv.v.state_for_supervisor() is None
+        # The AGV comes back (restarted where it stood, as a real AGV reconnects): ONLINE, its
+        # states flow again after the old order is cancelled, and a new order drives it on.
+        orders = drv.v.counts["orders"]
+        edge, position = drv.where()
+        agv = NodeProcess("agv_x", [sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "agv",
+                                    "--serial", "x", "--edge", edge, "--position", f"{position:.4f}",
+                                    "--port", str(broker.port)], tmp_path / "agv_x.2.log")
+        wait_until(lambda: drv.v.connection == "ONLINE" and drv.v.state_for_supervisor() is not None, 30.0,
+                   "the reconnected AGV's states forwarded again", lambda: f"{drv.v.status()}, log: {agv.log_tail()}")
+        wait_until(lambda: drv.v.counts["orders"] > orders, 30.0, "a new order for the reconnected AGV",
+                   lambda: f"{drv.where()}, {drv.v.status()}")
+        back = drv.where()
+        print(f"\nkilled at {edge}:{position:.3f}; reconnected, new orders {drv.v.counts['orders'] - orders}")
+        if edge == "e1" or position < 0.85:  # the driver grants motion up to e2:0.9
+            wait_until(lambda: (w := drv.where()) is not None and (w[0] != back[0] or abs(w[1] - back[1]) > 1e-3),
+                       30.0, "the reconnected AGV driven on", lambda: f"{back} -> {drv.where()}, {drv.v.status()}")
         assert not [r for r in drv.refusals if "schema" in r], drv.refusals[:3]
     finally:
         drv.link.stop()
