@@ -58,3 +58,16 @@ def test_agv_monitor_fleet_refuses_a_recording_in_a_missing_folder(tmp_path, cap
     cfg.write_text("fleet: {agvs: 2}\n")
     assert main(["monitor", "--fleet", str(cfg), "--once", "--record", str(tmp_path / "nowhere" / "r.jsonl")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_agv_monitor_refuses_a_namespace_for_a_fleet_and_a_bad_one(tmp_path, capsys):
+    from agv_graph_control.cli.main import main
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text("fleet: {agvs: 2}\n")
+    assert main(["monitor", "--fleet", str(cfg), "--once", "--namespace", "fleet_a"]) == 2
+    assert "a fleet runs on the global names" in capsys.readouterr().err
+    assert main(["run", str(cfg), "--namespace", "fleet_a"]) == 2   # agv run does not start it either
+    assert "run a second fleet on another ROS_DOMAIN_ID" in capsys.readouterr().err
+    assert main(["monitor", "--namespace", "9bad", "--once"]) == 2
+    assert "--namespace '9bad': give ROS name tokens" in capsys.readouterr().err

@@ -79,6 +79,10 @@ def _handler(args) -> int:
         if getattr(args, "compose", False):
             return fail("--compose applies to run configs (a supervisor and its vehicles); a fleet config "
                         "hosts its vehicles together with --vehicles-per-process K", prog=RUN_PROG)
+        if getattr(args, "namespace", None) or getattr(args, "remap", None):
+            return fail("--namespace and --remap apply to run configs (a supervisor and its vehicles); a fleet "
+                        "config runs on the global names (/fleet/..., /agv/<id>/...): run a second fleet on "
+                        "another ROS_DOMAIN_ID", prog=RUN_PROG)
         return run_fleet.handle(args, config)
     if getattr(args, "vehicles_per_process", None) is not None:
         return fail("--vehicles-per-process applies to fleet configs (a top-level 'fleet:' section, "

@@ -91,6 +91,10 @@ def run(args, out=sys.stdout) -> int:
     if args.refresh <= 0 or (args.duration is not None and args.duration <= 0):
         print("--refresh and --duration must be positive numbers of seconds", file=sys.stderr)
         return 2
+    if getattr(args, "namespace", None):
+        print("agv monitor --fleet: --namespace applies to the two-AGV view; a fleet runs on the global names "
+              "(/fleet/..., /agv/<id>/...): watch a second fleet on its own ROS_DOMAIN_ID", file=sys.stderr)
+        return 2
     try:
         spec = read_fleet_config(args.fleet)
     except FleetConfigError as exc:

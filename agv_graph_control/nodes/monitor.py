@@ -286,6 +286,13 @@ def run(args, ros_args=None) -> int:
     except ValueError as exc:
         print(f"--agv-ids: {exc}", file=sys.stderr)
         return 2
+    from agv_graph_control.nodes.run_config import ConfigError, check_namespace
+
+    try:
+        namespace = check_namespace(getattr(args, "namespace", None))
+    except ConfigError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
     recorder = None
     if args.record:
         from agv_graph_control.recording import RunRecorder
@@ -314,7 +321,8 @@ def run(args, ros_args=None) -> int:
             print(node.render() + "\n", flush=True)
 
     try:
-        node = MonitorNode(recorder=recorder, context=context, parameter_overrides=overrides)
+        node = MonitorNode(recorder=recorder, context=context, parameter_overrides=overrides,
+                           **({"namespace": namespace} if namespace else {}))
         executor.add_node(node)
         # On simulated time --duration counts simulated seconds from the first /clock (node.now()'s
         # origin); the refresh and the --once and --timeout waits stay on the wall clock.

@@ -28,5 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write what is received to FILE as JSON lines (agv_graph_control.recording)")
     from agv_graph_control.control.settings import MonitorSettings as M
 
+    parser.add_argument("--namespace", default=None, metavar="NS",
+                        help="watch the system run under the ROS namespace NS (agv run --namespace NS: "
+                        "/NS/agv/...; the monitor executable also takes --ros-args -r __ns:=/NS)")
     parser.add_argument("--agv-ids", default=",".join(M.agv_ids), help="comma-separated AGV ids (default %(default)s)")
     parser.add_argument("--graph", default=M.graph, help="'Y' or a graph YAML path (default %(default)s)")
