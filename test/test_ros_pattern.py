@@ -93,6 +93,10 @@ def test_pattern_mode_realizes_queued_words(ros_probe, processes):
     for w in words[:2]:
         assert _spelled(symbols, w, 1), (w, symbols)
     assert _spelled(symbols[:n_before], words[2], 1), symbols[:n_before]
+    # Issue 17: a word switch happens as the last letter docks, and the dock the AGVs sit in then
+    # is not reported again ((x3y2)(x3y2) in the run summary). Before the push the stream holds two
+    # switches, (x1)(x1y2) -> (x1y2)(x2y1) and -> (x1)(y2)(x3y2): no symbol back to back.
+    assert all(a != b for a, b in zip(symbols[:n_before], symbols[1:n_before])), symbols[:n_before]
     assert _spelled(symbols[n_before:], words[2], 1), symbols[n_before:]  # recovered after the push
     seps = probe.separations()
     assert seps and min(seps) > 0.01, min(seps)
