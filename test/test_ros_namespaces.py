@@ -1,4 +1,5 @@
-"""Issue 17: two systems in one ROS domain under two namespaces (`agv run --namespace`), no cross-talk."""
+"""Issue 17: two systems in one ROS domain under two namespaces (`agv run --namespace`), no cross-talk;
+`agv monitor --namespace` watches one of them."""
 
 from __future__ import annotations
 
@@ -67,6 +68,15 @@ def test_two_circulating_systems_share_a_domain_under_two_namespaces(ros_env, pr
 
     probe.wait_for(lambda: all(len(probe.get(f"/{ns}/agv/events")) >= 2 and recorded(ns) >= 1 for ns in NAMESPACES),
                    120.0, "two docking events in each namespace, one in each runner's recording")
+    # `agv monitor --namespace NS` watches one of them (nothing is published outside the namespaces,
+    # checked above: a monitor in the root namespace would hear nothing).
+    import subprocess
+
+    watch = subprocess.run(AGV + ["monitor", "--namespace", NAMESPACES[0], "--once", "--json", "--timeout", "40"],
+                           capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert watch.returncode == 0, watch.stderr[-2000:]
+    snap = json.loads(watch.stdout.strip().splitlines()[-1])
+    assert all(snap["agvs"][i] is not None for i in ("x", "y")) and snap["cspace"]["mode"] == "circulating", snap
     for ns in NAMESPACES:
         runs[ns].send_signal(signal.SIGINT)
     for ns in NAMESPACES:

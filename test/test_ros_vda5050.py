@@ -1,7 +1,8 @@
 """The circulating demo through the VDA 5050 bridge: two simulated VDA 5050 AGVs, a real broker.
 
 mosquitto (started here on a free loopback port with its own config in tmp_path, ended by its
-PID), two `agv vda5050 agv` processes, the `vda5050_bridge` node and the supervisor. Checked:
+PID), two `agv vda5050 agv` processes, the bridge (`agv vda5050 bridge`, the `vda5050_bridge`
+node) and the supervisor. Checked:
 docking events with every separation at or above min_separation (stamped states), then a
 broker restart: the supervisor stops (the states go stale), and after the restart the AGVs'
 orders are cleanly restarted and the docking events go on, still with no violation. On a busy
@@ -37,11 +38,16 @@ def _alive(processes) -> None:
         raise RuntimeError("a process ended: " + "; ".join(p.describe() for p in dead))
 
 
-def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6), then=None):
+def _system(processes, ros_probe, port: int, x=("e1", 0.2), y=("e1", 0.6), then=None, cli=False):
     """The two simulated AGVs, the bridge and the circulating supervisor; (AGV processes, bridge).
-    ``then(bridge)``, optional, is called once they are started (before their states are awaited)."""
+    ``then(bridge)``, optional, is called once they are started (before their states are awaited).
+    ``cli``: the bridge as ``agv vda5050 bridge`` starts it, else as the node executable."""
     agvs = [_agv(processes, "x", *x, port), _agv(processes, "y", *y, port)]
-    bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
+    if cli:
+        bridge = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "vda5050", "bridge",
+                                  "--agv-ids", "x", "y", "--port", str(port)], "vda5050_bridge")
+    else:
+        bridge = processes.node("vda5050_bridge", "vda5050_bridge", {"agv_ids": ["x", "y"], "broker_port": port})
     processes.node("supervisor", "supervisor",
                    {"mode": "circulating", "agv_ids": ["x", "y"], "state_timeout": 0.3,
                     "min_separation": MIN_SEP, "dock_tol": 0.001})
@@ -85,7 +91,7 @@ def _judged_separation(ros_probe) -> float:
 def test_circulating_through_the_bridge_and_a_broker_restart(processes, ros_probe, tmp_path):
     broker = Broker(tmp_path / "broker").start()
     try:
-        agvs, bridge = _system(processes, ros_probe, broker.port)
+        agvs, bridge = _system(processes, ros_probe, broker.port, cli=True)  # `agv vda5050 bridge`
         syms = ros_probe.wait_for_events(4, timeout=60.0)
         sep = _judged_separation(ros_probe)
         assert sep >= MIN_SEP, ros_probe.describe()
@@ -143,3 +149,22 @@ def test_two_agvs_standing_at_dead_ends_circulate_on(processes, ros_probe, tmp_p
                            "x's status counting its orders")
     finally:
         broker.stop()
+
+
+def test_agv_run_circulating_vda5050_runs_the_demo_through_the_bridge(ros_env, tmp_path):
+    """`agv run circulating_vda5050`, as a user types it: the runner starts the loopback broker, the
+    two simulated VDA 5050 AGVs, the bridge and the supervisor from the config's sections; the demo
+    docks through the bridge, the separation kept, and everything ends at --duration."""
+    import json
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "run", "circulating_vda5050",
+                           "--duration", "10", "--json", "--no-monitor"], capture_output=True, text=True,
+                          timeout=180, stdin=subprocess.DEVNULL)
+    assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-3000:])
+    s = json.loads(done.stdout.strip().splitlines()[-1])
+    print(f"\nagv run circulating_vda5050: {s['docking_events']} docking events in {s['duration']} s, "
+          f"least separation {s['min_separation']}, startup {s['startup']} s")
+    assert s["ended_by"] == "duration" and s["failure"] is None and not s["safety_violated"], s
+    assert s["docking_events"] >= 1 and s["min_separation"] >= s["min_separation_allowed"], s
+    assert {"vda5050agv_x", "vda5050agv_y", "vda5050_bridge", "supervisor"} <= set(s["pids"]), s["pids"]

@@ -334,9 +334,9 @@ def run(args, ros_args=None) -> int:
         while context.ok():
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
-            if sim and node.seconds() <= 0.0 and now - start > args.timeout and not clock_warned:
+            if sim and not clock_warned and node.seconds() <= 0.0 and now - start > (args.timeout or 10.0):
                 clock_warned = True
-                why = (f"monitor: use_sim_time is on and no /clock was heard within {args.timeout:g} s: is "
+                why = (f"monitor: use_sim_time is on and no /clock was heard within {args.timeout or 10.0:g} s: is "
                        "the system's clock running on the ROS_DOMAIN_ID this shell uses (a run config's "
                        "clock section, a fleet's fleet.real_time_factor)? Without a /clock, drop --use-sim-time")
                 print(why, file=sys.stderr, flush=True)
