@@ -62,6 +62,9 @@ def register(subparsers) -> None:
                    "for --duration wall seconds per size, against the simulated run of the same instance")
     f.add_argument("--vehicles-per-process", type=int, default=4, metavar="K",
                    help="with --ros: vehicle nodes per process (default 4)")
+    f.add_argument("--spread", type=int, default=8, metavar="K",
+                   help="with --ros: simulated runs per size that each hold one AGV for 0.3 s once, "
+                   "to show how much the simulated count itself moves (default 8; 0: none)")
     f.set_defaults(func=run_fleet)
 
     p = kinds.add_parser(

@@ -21,6 +21,8 @@ def run(args) -> int:
     k = args.vehicles_per_process
     if k < 1:
         return fail(f"--vehicles-per-process {k}: give a whole number >= 1", args.json)
+    if args.spread < 0:
+        return fail(f"--spread {args.spread}: give a whole number >= 0 (0: no perturbed runs)", args.json)
     from agv_graph_control.nodes.fleet_config import FleetConfigError
     from agv_graph_control.nodes.fleet_bench import bench_fleet_ros, format_rows
 
@@ -45,7 +47,7 @@ def run(args) -> int:
                 specs.append(read_fleet_config(cfg))
     except FleetConfigError as exc:
         return fail(str(exc), args.json)
-    rows = bench_fleet_ros(specs, args.duration, seed=0, order_seed=1, progress=progress)
+    rows = bench_fleet_ros(specs, args.duration, seed=0, order_seed=1, spread=args.spread, progress=progress)
     if args.json:
         print_json(rows)
     else:

@@ -174,6 +174,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         os.close(watch_read)
         watch_read = None
         submitted = False
+        started_after = None
         start = time.monotonic()
         next_draw = start
         while stop["signal"] is None:
@@ -185,6 +186,8 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                 break
             snap = monitor.snapshot()
             started = bool((snap["traffic"] or {}).get("started"))
+            if started and started_after is None:
+                started_after = monitor.elapsed(start, now)
             if started and not submitted and spec["orders"]["list"] and \
                     monitor.count_subscribers("/fleet/orders") > 0:
                 monitor.submit([{"pick": p, "drop": d} for p, d in spec["orders"]["list"]])
@@ -247,6 +250,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "control_loop": {k: tr.get(k) for k in ("control_rate_hz", "step_ms_p50", "step_ms_p99",
                                                  "state_to_command_ms_p50", "state_to_command_ms_p99")},
         "started": bool(tr.get("started")),
+        # When the traffic node reported itself started (every AGV heard, the first grants): the
+        # run's seconds before it are the processes' start and DDS discovery, not traffic.
+        "started_after": None if started_after is None else round(started_after, 3),
         "logs": str(logs) if kept else None,
         "pids": {c.name: c.proc.pid for c in children},
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
