@@ -301,7 +301,7 @@ def test_supervisor_turns_a_failing_controller_into_a_protective_stop(ctx):
                    "y": (StampedState("y", "e2", 0.25, 0.0, stamp), 0.0, header, now)}
     real = node.controller.step
     for exc in (ValueError("no field here"), AssertionError("broken invariant"), ModeError("bad goal")):
-        def fail(t, positions, exc=exc):
+        def fail(t, positions, velocities=None, exc=exc):
             raise exc
 
         node.controller.step = fail
