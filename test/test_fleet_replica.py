@@ -14,7 +14,7 @@ import pytest
 from agv_graph_control.control.dispatch import OrderQueue
 from agv_graph_control.control.fleet_live import LiveFleet, live_settings
 from agv_graph_control.control.kinematics import VehicleKinematics
-from agv_graph_control.control.stamped_state import StampedState
+from agv_graph_control.control.stamped_state import StampedState, tables
 from agv_graph_control.fleet import replica
 from agv_graph_control.fleet.layout import FleetLayout
 from agv_graph_control.fleet.simulator import docked_positions, start_stations
@@ -38,6 +38,8 @@ class LiveRun:
         self.fleet = LiveFleet(self.g, self.ids, self.settings)
         self.fleet.start(self.t, self.states())
         self.queue = OrderQueue(self.lay, self.ids, stream="random:3", in_flight=agvs)
+        self.tab = tables(self.g)
+        self.least = np.inf   # least distance of two vehicles at any 0.05 s of `advance`
 
     def states(self):
         return {a: (StampedState(a, v.edge, v.position, v.velocity, self.t), v.held_stamp) for a, v in self.veh.items()}
@@ -48,12 +50,15 @@ class LiveRun:
                 fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
 
     def advance(self):
-        """0.1 s of the world: the vehicles move and the queue assigns the AGVs idle at stations;
-        returns the states the fleets step on."""
+        """0.1 s of the world: the vehicles move (``least`` kept over every 0.05 s) and the queue
+        assigns the AGVs idle at stations; returns the states the fleets step on."""
         for _ in range(2):
             self.t = round(self.t + 0.05, 6)
             for v in self.veh.values():
                 v.follow(0.05, 4.0, v.authority_valid(self.t))
+            vs = list(self.veh.values())
+            self.least = min([self.least] + [self.tab.distance(p.edge, p.position, q.edge, q.position)
+                                             for i, p in enumerate(vs) for q in vs[i + 1:]])
         states = self.states()
         stations = {a: self.fleet.agv_status(k)["station"] if self.fleet.order_of(a) is None else None
                     for k, a in enumerate(self.ids)}

@@ -11,7 +11,6 @@ the fleet goes on. The separation floor holds at every vehicle step of both.
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -41,19 +40,9 @@ def k_commanders(seed: int, k: int, rule: YieldRule, steps: int, agvs: int = 8) 
     own = [set(run.ids[r::k]) for r in range(k)]
     region = {a: r for r in range(k) for a in own[r]}
     tab = tables(run.g)
-    least, done_at = math.inf, []
+    done_at = []
     for step in range(steps):
-        for _ in range(2):
-            run.t = round(run.t + 0.05, 6)
-            for v in run.veh.values():
-                v.follow(0.05, 4.0, v.authority_valid(run.t))
-            vs = list(run.veh.values())
-            least = min([least] + [tab.distance(p.edge, p.position, q.edge, q.position)
-                                   for i, p in enumerate(vs) for q in vs[i + 1:]])
-        states = run.states()
-        stations = {a: run.fleet.agv_status(j)["station"] if run.fleet.order_of(a) is None else None
-                    for j, a in enumerate(run.ids)}
-        run.queue.assign(stations, run.t)
+        states = run.advance()
         for f in fleets:
             run.assign(f)
         for r, f in enumerate(fleets):
@@ -71,7 +60,7 @@ def k_commanders(seed: int, k: int, rule: YieldRule, steps: int, agvs: int = 8) 
     stuck = [(a, b, region[a], region[b]) for i, a in enumerate(run.ids) for b in run.ids[i + 1:]
              if region[a] != region[b] and veh[a].velocity == 0.0 and veh[b].velocity == 0.0
              and tab.distance(veh[a].edge, veh[a].position, veh[b].edge, veh[b].position) <= reach + 1e-3]
-    return {"done": len(done_at), "done_at": done_at, "least": least, "floor": s.min_separation, "stuck": stuck}
+    return {"done": len(done_at), "done_at": done_at, "least": run.least, "floor": s.min_separation, "stuck": stuck}
 
 
 def test_three_regions_agvs_standing_in_each_other_s_envelope_do_not_deadlock():

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from agv_graph_control.control.fleet_live import LiveFleet, YieldRule
-from agv_graph_control.control.stamped_state import tables
 from agv_graph_control.fleet import replica
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -141,22 +140,10 @@ def two_commanders(seed, rule=YieldRule.PAIRWISE, steps=900):
     own = {"A": set(run.ids[:4]), "B": set(run.ids[4:])}
     rng = np.random.default_rng(seed)
     watch = replica.ReplicaWatch()
-    tab = tables(run.g)
     prev = run.states()
     resyncs = errors = streak = longest = 0
-    least = np.inf
     for step in range(steps):
-        for _ in range(2):
-            run.t = round(run.t + 0.05, 6)
-            for v in run.veh.values():
-                v.follow(0.05, 4.0, v.authority_valid(run.t))
-        vs = list(run.veh.values())
-        least = min([least] + [tab.distance(p.edge, p.position, q.edge, q.position)
-                               for i, p in enumerate(vs) for q in vs[i + 1:]])
-        states = run.states()
-        stations = {a: a_fleet.agv_status(k)["station"] if a_fleet.order_of(a) is None else None
-                    for k, a in enumerate(run.ids)}
-        run.queue.assign(stations, run.t)
+        states = run.advance()   # a_fleet is run.fleet
         run.assign(a_fleet)
         for a, o in run.queue.assignments().items():
             if o is not None and rng.random() < 0.3:
@@ -189,7 +176,7 @@ def two_commanders(seed, rule=YieldRule.PAIRWISE, steps=900):
             resyncs += 2
         streak = streak + 1 if bad else 0
         longest = max(longest, streak)
-    return {"resyncs": resyncs, "errors": errors, "longest": longest, "least": least,
+    return {"resyncs": resyncs, "errors": errors, "longest": longest, "least": run.least,
             "done": run.queue.snapshot()["counts"]["done"], "floor": run.settings.min_separation}
 
 

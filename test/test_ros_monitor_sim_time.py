@@ -26,7 +26,8 @@ pytest.importorskip("rclpy")
 
 pytestmark = pytest.mark.ros
 
-FACTOR = 4.0
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_ros_sim_time_run import FACTOR, sim_time_fleet_config  # noqa: E402
 START = 1000.0       # the clock's first time (s): far from the system clock's 1.8e9 s
 DURATION = 8.0       # the monitors' --duration (simulated s)
 STATE_HZ = 50.0      # the vehicles' state rate (rate_hz of the config, simulated Hz)
@@ -77,15 +78,9 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
 
 
 def test_agv_monitor_fleet_follows_the_clock_of_a_fleet_config_on_simulated_time(ros_probe, processes, tmp_path):
-    import yaml
     from rosgraph_msgs.msg import Clock
 
-    cfg = tmp_path / "fleet_sim4.yaml"
-    cfg.write_text(yaml.safe_dump({
-        "fleet": {"graph": "loop_spurs", "agvs": 2, "seed": 0, "dwell": 0.5, "max_speed": 2.0,
-                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 2,
-                  "real_time_factor": FACTOR},
-        "orders": {"stream": "random:3", "in_flight": 2}}), encoding="utf-8")
+    cfg = sim_time_fleet_config(tmp_path)
     agv = str(Path(sys.executable).with_name("agv"))
     probe = ros_probe
     probe.subscribe(Clock, "/clock", "clock")

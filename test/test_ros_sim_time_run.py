@@ -97,7 +97,9 @@ def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(r
     assert max(offsets) - min(offsets) < 0.5, live
 
 
-def test_a_fleet_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_env, tmp_path):
+def sim_time_fleet_config(tmp_path: Path) -> Path:
+    """A 2-AGV fleet config on loop_spurs whose clock runs at `FACTOR` (also used by
+    test_ros_monitor_sim_time)."""
     import yaml
 
     cfg = tmp_path / "fleet_sim4.yaml"
@@ -106,6 +108,11 @@ def test_a_fleet_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_en
                   "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 2,
                   "real_time_factor": FACTOR},
         "orders": {"stream": "random:3", "in_flight": 2}}), encoding="utf-8")
+    return cfg
+
+
+def test_a_fleet_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_env, tmp_path):
+    cfg = sim_time_fleet_config(tmp_path)
     duration = 40.0
     rec = tmp_path / "fleet.jsonl"
     s = _agv_run(cfg, duration, rec)
