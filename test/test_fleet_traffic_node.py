@@ -226,6 +226,9 @@ def test_a_region_whose_replica_disagrees_takes_the_lower_regions_replica(ros_en
         t = r0.clock()
         assign = String(data=json.dumps({"seq": 1, "agvs": {
             "a0": {"order": "o1", "pick": "dock3", "drop": "dock2", "stage": "to_pick"}, "a1": None}}))
+        # Each region has heard the other's status (not started): the fresh start may go ahead.
+        for n, other in ((r0, r1), (r1, r0)):
+            n.on_region_status(String(data=json.dumps(other.status())))
         for step in range(3):
             for n in nodes:
                 for i, edge in (("a0", "spur0_1e"), ("a1", "spur0_1w")):

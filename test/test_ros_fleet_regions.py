@@ -172,3 +172,85 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
     drawn = plot_fleet_recording(rec).agv_fleet_run
     # Its least separation samples the latest recorded states (not one instant): close to the judged one.
     assert len(drawn["least"]) > 10 and abs(drawn["least"].min() - snap["min_separation"]) < 0.5
+
+
+def test_a_region_started_late_joins_the_running_fleet(processes, tmp_path):
+    """Region 0 alone does not start (it waits for region 1's status). Region 1 comes up
+    inactive (lifecycle: configured, no control step): region 0 starts and its AGVs move. Region 1
+    activated late finds the fleet running and joins it from region 0's replica (no docked fleet
+    needed): it takes the AGVs in its region that region 0 does not own and commands them; on
+    every pair of region statuses no AGV is commanded by two regions and none is owned by none.
+    Before the join existed, region 1 refused its start for good ("not docked at a station")."""
+    import yaml
+    from lifecycle_msgs.msg import Transition
+
+    from agv_graph_control.cli.run_fleet import read_fleet_config
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.process_client import node_command
+    from agv_graph_control.testing import SystemProbe
+
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
+                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 3, "regions": 2},
+        "orders": {"stream": "random:1", "in_flight": 6}}))
+    spec = read_fleet_config(cfg)
+    params, _ = plan(spec, tmp_path / "run")
+    names = [f"vehicle_{a}" for a in spec["ids"]]
+    monitor = FleetMonitor(spec["ids"], load_graph("warehouse"), node_name="test_regions_join_monitor")
+    probe = SystemProbe(spec["ids"], graph="warehouse", node_name="test_regions_join_probe")
+    wait = 60.0
+    try:
+        r0 = processes.start(node_command("traffic", "traffic_r0", params_file=params), "traffic_r0")
+        processes.start(node_command("dispatcher", "dispatcher", params_file=params), "dispatcher")
+        processes.start(vehicle_host_command(names[0:3], params), "vehicles_0")
+        processes.start(vehicle_host_command(names[3:6], params), "vehicles_1")
+
+        def check():
+            if processes.dead():
+                raise AssertionError(f"{processes.dead()[0].name} died:\n{processes.dead()[0].log_tail(20)}")
+
+        def regions():
+            return (monitor.snapshot()["traffic"] or {}).get("regions") or {}
+
+        wait_until(lambda: all(a in monitor.states for a in spec["ids"]), wait, "every AGV's state", check=check)
+        r0.wait_for_log("waiting for the status of region(s) r1", wait)
+        assert not (regions().get("0") or {}).get("started"), regions()
+        r1 = processes.start(node_command("traffic", "traffic_r1", params_file=params,
+                                          params={"autostart": False}), "traffic_r1")
+        assert probe.change_lifecycle_state("/traffic_r1", Transition.TRANSITION_CONFIGURE, wait)
+        wait_until(lambda: (regions().get("0") or {}).get("started"), wait, "region 0 to start",
+                   lambda: str(regions()), check=check)
+        ours = set(regions()["0"]["owned"])
+        assert ours and ours != set(spec["ids"]), regions()["0"]
+
+        def moved(ids, since):
+            return [a for a in ids if a in monitor.states and
+                    (monitor.states[a].edge, monitor.states[a].position) != since[a]]
+
+        docked = {a: (monitor.states[a].edge, monitor.states[a].position) for a in spec["ids"]}
+        wait_until(lambda: moved(ours, docked), wait, "an AGV of region 0 to leave its station", check=check)
+        assert probe.change_lifecycle_state("/traffic_r1", Transition.TRANSITION_ACTIVATE, wait)
+        r1.wait_for_log("joined the running fleet", wait)
+        wait_until(lambda: (regions().get("1") or {}).get("started"), wait, "region 1 to report its start",
+                   lambda: str(regions().get("1")), check=check)
+        r1_status = regions()["1"]
+        assert r1_status["joined"] and not r1_status["resumed"], r1_status
+        theirs = set(r1_status["owned"])
+        assert theirs and not theirs & set(regions()["0"]["owned"]), regions()
+        wait_until(lambda: moved(theirs, docked), wait, f"region 1's AGVs {sorted(theirs)} to move", check=check)
+        wait_until(lambda: monitor.snapshot()["ownership"]["checks"] > 5, wait, "ownership checks on both regions",
+                   check=check)
+        snap = monitor.snapshot()
+        assert snap["min_separation"] >= spec["fleet"]["min_separation"] - 1e-9, snap["min_separation"]
+        own = snap["ownership"]
+        assert own["two_commanders"] == [] and own["no_owner"] == [], own
+        for r in ("0", "1"):
+            assert regions()[r]["step_errors"] == 0, regions()[r]
+        print(f"\nregion 1 joined: took {sorted(theirs)}; region 0 owned {sorted(ours)} at its start; "
+              f"{own['checks']} ownership checks; least separation {snap['min_separation']:.3f} m")
+    finally:
+        probe.close()
+        monitor.close()

@@ -122,6 +122,7 @@ class RegionControl:
         self.path = Path(state_file) if state_file else None
         self.started = False
         self.resumed = False
+        self.joined = False      # started by joining a fleet other regions had started (`join`)
         self.started_at = 0.0    # the time of the start (or resume): since when it owned no other AGV
         self._written = None
         self.handovers_out = 0   # AGVs released to another region (acknowledged)
@@ -184,6 +185,47 @@ class RegionControl:
         self.started_at = float(t)
         self.started = True
         self.save()
+
+    def join_refusal(self, states, owned_elsewhere, t: float, commanded_within: float) -> str | None:
+        """Why this region cannot yet join a fleet that other regions have started, or None.
+
+        Parameters
+        ----------
+        states : dict
+            agv_id -> (StampedState, held): ``held`` the stamp of the authority the vehicle holds.
+        owned_elsewhere : set of str
+            The AGVs the other regions report owning (their latest statuses).
+        t : float
+            Now, on the clock of the authorities' stamps.
+        commanded_within : float
+            An AGV whose authority is younger than this (s) is being commanded by someone.
+
+        An AGV located here that no region reports owning but that holds a young authority is
+        commanded by a region whose status is older than its authority: wait until its
+        authority is old (nobody commands it) or its owner's status names it.
+        """
+        for a in self.ids:
+            st, held = states[a]
+            if a in owned_elsewhere or self.location(st) != self.region:
+                continue
+            if held > 0.0 and t - held < commanded_within:
+                return (f"joining: {a} is in region {self.name} and holds an authority {t - held:.2f} s old "
+                        "that no region's status accounts for; waiting for it to expire")
+        return None
+
+    def join(self, states, owned_elsewhere, t: float = 0.0) -> list[str]:
+        """Join, at time ``t``, a fleet that other regions started: take the AGVs located in this
+        region that no other region owns (``states``: agv_id -> StampedState). Those were docked
+        here at the fleet's start and nobody has commanded them since (no region takes an AGV
+        but at its start or by a hand-over, and this one answered none); the AGVs another region
+        owns stay its own until it hands them over. Returns the AGVs taken."""
+        taken = [a for a in self.ids if a not in owned_elsewhere and self.location(states[a]) == self.region]
+        for a in taken:
+            self.side.take_initial(a, t)
+        self.started_at = float(t)
+        self.started = self.joined = True
+        self.save()
+        return taken
 
     def _text(self) -> str:
         s = self.side
@@ -284,7 +326,7 @@ class RegionControl:
                 "offering": {a: list(v) for a, v in s.offering.items()},
                 "releasing": {a: [v[0], v[1]] for a, v in s.releasing.items()},
                 "handovers_in": self.handovers_in, "handovers_out": self.handovers_out,
-                "resumed": self.resumed}
+                "resumed": self.resumed, "joined": self.joined}
 
 
 def _finite(x: float, otherwise: float) -> float:

@@ -48,7 +48,9 @@ usage: traffic [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
 With regions > 1 every region runs the controller on every AGV's state and grants
 authorities only to the AGVs it owns, against the envelopes of the others; an AGV leaving
-the region is handed over (offer, accept, release) on /fleet/handover.
+the region is handed over (offer, accept, release) on /fleet/handover. A region starts
+afresh once it hears every other region's status and none started; one that finds the
+fleet running joins it (a running region's replica, the AGVs in its region no one owns).
 
 topics: subscribes /agv/<id>/state, /fleet/assignments (regions: /fleet/handover,
 /fleet/replica_request, /fleet/replica, /fleet/decisions; /agv/<id>/cmd with hear_authorities); publishes /agv/<id>/cmd,
@@ -66,6 +68,11 @@ SEGMENT_POINTS = 6
 DECISIONS_PERIOD = 0.5
 RESYNC_INTERVAL = 2.0
 RESYNC_TIMEOUT = 2.0
+#: Regions: a region's status (published every 0.5 s) counts as current this long (s, node clock);
+#: a fresh start or a join needs a current status of every other region.
+STATUS_CURRENT = 2.0
+#: The longest region status read (characters): hostile input is bounded.
+STATUS_MAX_CHARS = 1_000_000
 
 
 class TrafficNode(ManagedNode):
@@ -106,6 +113,8 @@ class TrafficNode(ManagedNode):
                                                                        st.hear_authorities)
         self.state_file = Path(st.state_file) if st.state_file else None
         self.resume = None   # while resuming: {"since": mono, "asked": mono, "replica": bytes | None}
+        #            (and "join": True while joining a fleet other regions started)
+        self.region_statuses = {}   # regions: other region -> (node clock at receipt, started, owned AGVs)
         self.replicas_sent = 0
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
@@ -166,6 +175,9 @@ class TrafficNode(ManagedNode):
             self.decisions_pub = self.create_publisher(String, topics.FLEET_DECISIONS, QOS["handover"])
             self.create_subscription(String, topics.FLEET_DECISIONS, self.on_decisions, QOS["handover"])
             self.create_timer(DECISIONS_PERIOD, self.publish_decisions)
+            # The other regions' statuses: whether they started and what they own, for a safe
+            # fresh start or join (`_region_start`).
+            self.create_subscription(String, topics.FLEET_STATUS, self.on_region_status, QOS["latched"])
             if self.region.load(self.clock()):
                 self.resume = {"since": None, "asked": None, "replica": None}  # since: the first try
                 self.get_logger().info(f"region {self.region.name}: resuming from {self.state_file} (owns "
@@ -288,6 +300,55 @@ class TrafficNode(ManagedNode):
             self.get_logger().info(f"region {self.region.name}: "
                                    + ", ".join([f"took {a} (epoch {self.region.side.owned[a]})" for a in sorted(got)]
                                                + [f"handed {a} over" for a in sorted(gone)]))
+
+    def on_region_status(self, msg: String) -> None:
+        """Another region's status: whether it started and the AGVs it owns (hostile input:
+        bounded, every field checked; anything else is ignored)."""
+        if len(msg.data) > STATUS_MAX_CHARS:
+            return
+        try:
+            d = json.loads(msg.data)
+            r, k = d["region"], d["regions"]
+            if type(r) is not int or k != self.region.partition.k or not 0 <= r < k or r == self.region.region:
+                return
+            started, owned = d["started"], d["owned"]
+            if type(started) is not bool or not isinstance(owned, dict):
+                return
+        except (ValueError, KeyError, TypeError, RecursionError):
+            return
+        self.region_statuses[r] = (self.seconds(), started, frozenset(str(a) for a in owned))
+
+    def _silent_regions(self) -> list[str]:
+        """The other regions without a current status (`STATUS_CURRENT`)."""
+        now = self.seconds()
+        return [f"r{r}" for r in range(self.region.partition.k) if r != self.region.region
+                and (r not in self.region_statuses or now - self.region_statuses[r][0] > STATUS_CURRENT)]
+
+    def _region_start(self, states, now: float) -> str | None:
+        """With regions, before a fresh start: None if this region may start afresh, else why not.
+
+        A fresh start needs every AGV docked, a current status of every other region, none of
+        them started, and no AGV holding a young authority. Where another region has started, or
+        some AGV is being commanded, this region joins instead (`_try_resume`, "join"): a fresh
+        start then would take AGVs by where they are, and some may be another region's.
+        """
+        silent = self._silent_regions()
+        started = sorted(f"r{r}" for r, (_, s, _) in self.region_statuses.items() if s and f"r{r}" not in silent)
+        young = sorted(a for a, (_, held) in states.items() if held > 0.0 and now - held < self._commanded_within())
+        if started or young:
+            self.resume = {"since": None, "asked": None, "replica": None, "join": True}
+            self.get_logger().info(f"region {self.region.name}: the fleet is already running ("
+                                   + (f"region(s) {', '.join(started)} started" if started else
+                                      f"{', '.join(young)} commanded") + "): joining it")
+            return "joining the running fleet"
+        if silent:
+            return (f"waiting for the status of region(s) {', '.join(silent)}: the fleet starts when every "
+                    "region's supervisor is up (and every AGV docked)")
+        return None
+
+    def _commanded_within(self) -> float:
+        """An AGV whose authority is younger than this (s) is being commanded by some region."""
+        return self.settings.validity + 1.0
 
     def on_replica_request(self, msg: String) -> None:
         try:
@@ -423,6 +484,8 @@ class TrafficNode(ManagedNode):
         missing = [a for a in self.agv_ids if a not in states]
         if missing:
             return f"resuming: waiting for the states of {', '.join(missing)}"
+        if r.get("join"):
+            return self._try_join(now, states)
         data, source = r["replica"], f"the replica of region {r.get('replica_from')}"
         if data is None and self.region is not None and mono - r["since"] < self.resume_wait:
             if r["asked"] is None or mono - r["asked"] >= 0.5:
@@ -450,6 +513,37 @@ class TrafficNode(ManagedNode):
             raise FleetStartError(f"refused {source}: {str(exc)[:200]}; asking again") from None
         self.resume = None
         self.get_logger().info(f"resumed from {source} without waiting for docked AGVs")
+        return None
+
+    def _try_join(self, now: float, states) -> str | None:
+        """Join a fleet other regions started: their replica of the controller, then the AGVs in
+        this region that none of them owns (`RegionControl.join`). None once joined, else why not yet."""
+        r, mono = self.resume, self.seconds()
+        silent = self._silent_regions()
+        if silent:
+            return (f"joining: waiting for the status of region(s) {', '.join(silent)} (to know the AGVs they own; "
+                    "a region joins only with every region's supervisor up)")
+        elsewhere = set().union(*(owned for _, _, owned in self.region_statuses.values()))
+        why = self.region.join_refusal(states, elsewhere, now, self._commanded_within())
+        if why is not None:
+            return why
+        if r["replica"] is None:
+            if r["asked"] is None or mono - r["asked"] >= 0.5:
+                self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name})))
+                r["asked"] = mono
+            return "joining: waiting for a running region's replica of the controller"
+        try:
+            self.fleet.restore(r["replica"])   # checked field by field (fleet.replica); unchanged if refused
+        except ValueError as exc:
+            r["replica"] = None
+            self.resync_refused += 1
+            raise FleetStartError(f"refused the replica of region {r.get('replica_from')}: {str(exc)[:200]}; "
+                                  "asking again") from None
+        taken = self.region.join(self._plain_states(), elsewhere, now)
+        self.resume = None
+        self.publish_status()
+        self.get_logger().info(f"region {self.region.name} joined the running fleet from the replica of region "
+                               f"{r.get('replica_from')}: takes {', '.join(taken) or 'no AGV'}")
         return None
 
     def on_assignments(self, msg: String) -> None:
@@ -500,6 +594,13 @@ class TrafficNode(ManagedNode):
                 return
         if not self.fleet.started:
             why = self.fleet.start_refusal(states)
+            if self.region is not None and not self.region.started:
+                # Before the docking check's verdict: a region that finds the fleet running joins it.
+                gate = self._region_start(states, now) if len(states) == len(self.agv_ids) else None
+                if self.resume is not None:
+                    self._not_started(gate)
+                    return
+                why = why or gate
             if why is None:
                 try:
                     self.fleet.start(now, states)
