@@ -23,25 +23,34 @@ from agv_graph_control.process_client import wait_until
 pytestmark = pytest.mark.ros
 
 
-def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes, tmp_path):
+def region_fleet(tmp_path, regions: int = 2, vehicles_per_process: int = 3):
+    """A fleet config of six AGVs on the warehouse in ``regions`` regions with a random order
+    stream, its params file and processes (`fleet_runner.plan`): (spec, params, procs, names)."""
     import yaml
 
-    from agv_graph_control.cli.run_fleet import read_fleet_config
-    from agv_graph_control.graph import load_graph
-    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
-    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
-    from agv_graph_control.process_client import node_command
+    from agv_graph_control.nodes.fleet_config import read_fleet_config
+    from agv_graph_control.nodes.fleet_runner import plan
 
     cfg = tmp_path / "fleet.yaml"
     cfg.write_text(yaml.safe_dump({
         "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
-                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 3, "regions": 2},
+                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": vehicles_per_process,
+                  "regions": regions},
         "orders": {"stream": "random:1", "in_flight": 6}}))
     spec = read_fleet_config(cfg)
-    workdir = tmp_path / "run"
-    params, procs = plan(spec, workdir)
-    assert [n for n, _ in procs][:2] == ["traffic_r0", "traffic_r1"]
-    names = [f"vehicle_{a}" for a in spec["ids"]]
+    params, procs = plan(spec, tmp_path / "run")
+    assert [n for n, _ in procs][:regions] == [f"traffic_r{r}" for r in range(regions)]
+    return spec, params, procs, [f"vehicle_{a}" for a in spec["ids"]]
+
+
+def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes, tmp_path):
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.fleet_runner import vehicle_host_command
+    from agv_graph_control.process_client import node_command
+
+    spec, params, procs, names = region_fleet(tmp_path)
+    cfg, workdir = tmp_path / "fleet.yaml", tmp_path / "run"
     graph = load_graph("warehouse")
     from agv_graph_control.recording import RunRecorder
 
@@ -181,24 +190,15 @@ def test_a_region_started_late_joins_the_running_fleet(processes, tmp_path):
     needed): it takes the AGVs in its region that region 0 does not own and commands them; on
     every pair of region statuses no AGV is commanded by two regions and none is owned by none.
     Before the join existed, region 1 refused its start for good ("not docked at a station")."""
-    import yaml
     from lifecycle_msgs.msg import Transition
 
-    from agv_graph_control.cli.run_fleet import read_fleet_config
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.fleet_monitor import FleetMonitor
-    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.nodes.fleet_runner import vehicle_host_command
     from agv_graph_control.process_client import node_command
     from agv_graph_control.testing import SystemProbe
 
-    cfg = tmp_path / "fleet.yaml"
-    cfg.write_text(yaml.safe_dump({
-        "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
-                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 3, "regions": 2},
-        "orders": {"stream": "random:1", "in_flight": 6}}))
-    spec = read_fleet_config(cfg)
-    params, _ = plan(spec, tmp_path / "run")
-    names = [f"vehicle_{a}" for a in spec["ids"]]
+    spec, params, _, names = region_fleet(tmp_path)
     monitor = FleetMonitor(spec["ids"], load_graph("warehouse"), node_name="test_regions_join_monitor")
     probe = SystemProbe(spec["ids"], graph="warehouse", node_name="test_regions_join_probe")
     wait = 60.0

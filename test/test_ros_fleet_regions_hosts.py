@@ -68,21 +68,11 @@ def three_hosts():
 
 
 def test_three_regions_on_three_hosts_hand_agvs_over_across_the_links(three_hosts, processes, tmp_path):
-    import yaml
-
-    from agv_graph_control.nodes.fleet_config import read_fleet_config
-    from agv_graph_control.nodes.fleet_runner import plan, vehicle_host_command
+    from agv_graph_control.nodes.fleet_runner import vehicle_host_command
     from agv_graph_control.process_client import node_command, wait_until
+    from test_ros_fleet_regions import region_fleet
 
-    cfg = tmp_path / "fleet.yaml"
-    cfg.write_text(yaml.safe_dump({
-        "fleet": {"graph": "warehouse", "agvs": 6, "seed": 0, "dwell": 1.0, "max_speed": 2.0,
-                  "max_acceleration": 1.0, "deceleration": 4.0, "vehicles_per_process": 2, "regions": 3},
-        "orders": {"stream": "random:1", "in_flight": 6}}))
-    spec = read_fleet_config(cfg)
-    params, procs = plan(spec, tmp_path / "run")
-    assert [n for n, _ in procs][:3] == ["traffic_r0", "traffic_r1", "traffic_r2"]
-    names = [f"vehicle_{a}" for a in spec["ids"]]
+    spec, params, procs, names = region_fleet(tmp_path, regions=3, vehicles_per_process=2)
 
     def on(host, args, name):
         ns, peers = host
