@@ -21,18 +21,29 @@ from agv_graph_control.graph import load_graph
 
 
 def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, vehicle_dt=0.05, k=2,
-                state_lag=None, grant_delay=None, rule=YieldRule.PAIRWISE):
+                state_lag=None, grant_delay=None, rule=YieldRule.PAIRWISE, layout="warehouse", late=None):
     """Two region supervisors over simulated vehicles; the wire loses ``loss`` of the hand-over
     messages, duplicates 20 % and delays each by 0-3 steps (reordering). ``kill``: (start, length)
     of region 1's death; it restarts from its state file and region 0's snapshot. ``state_lag``:
     region -> how many vehicle steps old the states it sees are (default 0: every region sees the
     newest); ``grant_delay``: region -> (low, high) of the uniform delay of its authorities to the
-    vehicles (default 0.03 s).
+    vehicles (default 0.03 s). ``late``: (region, seconds): that region's supervisor comes up that
+    long after the others' fresh start and joins the running fleet as the traffic node does
+    (`TrafficNode._try_join`): every 0.1 s it holds one status of every other region (any of its
+    last 2 s, the node's STATUS_CURRENT, each drawn at random: statuses of several writers arrive
+    in any order and age), asks `RegionControl.join_refusal` with the union of their ``owned`` and
+    the vehicles' held-authority stamps, and, once it says None, takes the replica of a running
+    region (drawn at random): at once (made after that region's last step, as the node's answer
+    between two steps) or at the next control step (one step old: the answer arrived after that
+    region stepped again), when the refusal is asked again; then it restores the replica and calls
+    `RegionControl.join`.
+    Until then its controller hears every authority (`LiveFleet.record`) and answers no hand-over
+    message (`receive` before the start: nothing). ``layout``: the graph (a name in config/graphs).
 
     Returns a dict of what was seen.
     """
     rng = np.random.default_rng(seed)
-    g = load_graph("warehouse")
+    g = load_graph(layout)
     ids = [f"a{i}" for i in range(agvs)]
     settings = live_settings(max_speed=2.0, max_acceleration=1.0, deceleration=4.0, dwell=1.0)
     lay = FleetLayout(g)
@@ -51,24 +62,31 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
         return fleet, ctl
 
     regions = {}
+    late_r, late_after = (None, 0.0) if late is None else (int(late[0]), float(late[1]))
     for r in range(k):
         fleet, ctl = new_region(r)
-        fleet.start(t, states)
-        ctl.start(plain, t)
+        if r != late_r:
+            fleet.start(t, states)
+            ctl.start(plain, t)
         regions[r] = [fleet, ctl]
+    jrng = np.random.default_rng(seed + 2000)   # the late region's draws: the scenario stays the same
+    join = {"replica": None, "due": None, "refusals": [], "taken": None, "at": None, "from": None}
     queue = OrderQueue(lay, ids, stream="random:3", in_flight=agvs)
     watch = SeparationWatch(g)
     wire, pending = [], []
     seen = {"owners": {a: set() for a in ids}, "handovers": 0, "done": 0, "commanded_by_two": 0,
             "no_owner": 0, "moved_while_dead": set(), "stood_while_dead": set(), "moved_after": set(),
             "lost": 0, "both_commanded": [], "apparent": 0, "findings": [],
-            "took": {a: [] for a in ids}, "back_to_older": []}
+            "took": {a: [] for a in ids}, "back_to_older": [], "unowned_before_join": set(),
+            "commanded_without_owner": set(), "moved_after_join": set(), "done_after_join": [],
+            "owner_ties": set()}
     lag = {r: int((state_lag or {}).get(r, 0)) for r in range(k)}
     history = []
     # Each region's statuses of the last 0.8 s: a watcher holding, of every region, one of them
     # (any age: statuses of two writers arrive in any order) must find no two commanders and no
     # AGV without an owner (`ownership_findings`), where two lists naming one AGV are common.
     made = {r: [] for r in range(k)}
+    heard = {r: [] for r in range(k)}   # the last 2 s of them: what a late region may hold (STATUS_CURRENT)
     pick = np.random.default_rng(seed + 1000)   # its own draws: the scenario stays the same
     dead = False
     dead_owned = set()
@@ -91,7 +109,7 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
                 took.append((r_from, gr.authority.stamp, epoch))
             for r, (fleet, _) in regions.items():
                 if not (dead and r == 1):
-                    fleet.record(gr.agv_id, gr.authority)
+                    fleet.record(gr.agv_id, gr.authority)   # also a late region's, before it joins
         pending = [p for p in pending if p[0] > t]
         if kill and not dead and kill[0] <= rel < kill[0] + kill[1]:
             dead = True
@@ -122,7 +140,12 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
         due = [w for w in wire if w[0] <= step]
         wire = [w for w in wire if w[0] > step]
         rng.shuffle(due)
-        live = {r: v for r, v in regions.items() if not (dead and r == 1)}
+        if late_r is not None and join["at"] is None and rel >= late_after:
+            _try_join(regions, late_r, heard, seen_by[late_r], t, step, per_step, settings, jrng, join)
+            if join["at"] is not None:
+                seen["join"] = join
+                seen["at_join"] = {a: (veh[a].edge, veh[a].position) for a in ids}
+        live = {r: v for r, v in regions.items() if not (dead and r == 1) and v[1].started}
         for _, text in due:
             if rng.random() < loss:
                 seen["lost"] += 1
@@ -132,7 +155,8 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
                 for r, (fleet, ctl) in live.items():
                     for back_to, answer in ctl.receive(to, m, t, plain_by[r]):
                         wire.append((step + per_step * int(rng.integers(1, 4)), encode(back_to, answer)))
-        stations = {a: regions[0][0].agv_status(k)["station"] if regions[0][0].order_of(a) is None else None
+        ref = next(f for f, _ in live.values())   # region 0's replica, or the first running one
+        stations = {a: ref.agv_status(k)["station"] if ref.order_of(a) is None else None
                     for k, a in enumerate(ids)}
         queue.assign(stations, t)
         commanders = {a: [] for a in ids}
@@ -154,20 +178,37 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
                 if ev["agv"] in ctl.side.owned:
                     queue.on_progress(ev, t)
                     seen["done"] += ev["event"] == "done"
+                    if ev["event"] == "done" and join["at"] is not None:
+                        seen["done_after_join"].append((ev["agv"], r))
         seen["commanded_by_two"] += sum(len(c) > 1 for c in commanders.values())
         for r, (_, ctl) in live.items():
             made[r] = made[r][-7:] + [ctl.status(t)]
+            heard[r] = heard[r][-19:] + [made[r][-1]]
         if not dead and "restart_step" not in seen:
-            found = ownership_findings({r: x[int(pick.integers(len(x)))] for r, x in made.items()}, ids)
-            seen["findings"] += found["two_commanders"] + found["no_owner"]
+            found = ownership_findings({r: x[int(pick.integers(len(x)))] for r, x in made.items() if x}, ids)
+            # Before a late region joins, the AGVs docked in it have no owner (nobody commands them).
+            seen["findings"] += found["two_commanders"] + (found["no_owner"] if late_r is None or join["at"] else [])
             seen["apparent"] += len(found["apparent"]) + len(found["apparent_no_owner"])
         sides = [ctl.side for _, ctl in regions.values()]
+        if late_r is not None and join["at"] is not None:
+            for a in ids:   # exactly one owner: the highest epoch held by one region only
+                epochs = [x.owned[a] for x in sides if a in x.owned]
+                if epochs and epochs.count(max(epochs)) > 1:
+                    seen["owner_ties"].add(a)
         for a in ids:
             o = owner(a, sides)
-            if o is None:
+            if o is None and late_r is not None and join["at"] is None:
+                seen["unowned_before_join"].add(a)
+                if veh[a].held_stamp > 0.0:
+                    seen["commanded_without_owner"].add(a)   # the join's premise broken
+            elif o is None:
                 seen["no_owner"] += 1
             else:
                 seen["owners"][a].add(o)
+        if join["at"] is not None:
+            for a in join["taken"]:
+                if (veh[a].edge, veh[a].position) != seen["at_join"][a]:
+                    seen["moved_after_join"].add(a)
         if "restart_step" in seen:
             for a in seen["resumed_owned"]:
                 if (veh[a].edge, veh[a].position) != pos_at_kill[a]:
@@ -178,6 +219,32 @@ def run_regions(tmp_path, agvs=6, duration=150.0, seed=0, loss=0.3, kill=None, v
     seen["dead_owned"] = dead_owned
     seen["queue"] = queue
     return seen
+
+
+def _try_join(regions, late, heard, states, t, step, per_step, settings, rng, join):
+    """One control step of the late region before it has joined, as `TrafficNode._try_join`: the
+    others' statuses (one of each, of any age among their last), the refusal, the replica asked for
+    and restored, the join. Fills ``join`` (``at``: the time it joined)."""
+    fleet, ctl = regions[late]
+    others = [r for r in regions if r != late]
+    held = {r: heard[r][int(rng.integers(len(heard[r])))] for r in others}
+    elsewhere = set().union(*(set(d["owned"]) for d in held.values()))
+    why = ctl.join_refusal(states, elsewhere, t, settings.validity + 1.0)
+    if why is not None:
+        join["refusals"].append((t, why))
+        return
+    if join["replica"] is None:
+        src = others[int(rng.integers(len(others)))]
+        join["replica"], join["from"] = regions[src][0].snapshot(), src
+        join["due"] = step + per_step * int(rng.integers(0, 2))
+    if step < join["due"]:
+        return
+    fleet.restore(join["replica"])
+    plain = {a: s for a, (s, _) in states.items()}
+    join["taken"] = ctl.join(plain, elsewhere, t)
+    join["at"], join["elsewhere"] = t, elsewhere
+    # AGVs of other regions located here at the join: the join must leave them to their owners.
+    join["passed_over"] = sorted(a for a, s in plain.items() if ctl.location(s) == late and a not in join["taken"])
 
 
 def test_two_regions_hand_agvs_over_under_loss_with_one_owner_and_the_separation_kept(tmp_path):
@@ -313,3 +380,49 @@ def test_an_agv_that_comes_back_before_the_ack_has_one_owner_and_one_commander()
     assert "x" not in b.owned and a.commands("x", 1.6)
     a.receive(Message("ack", "x", release1.epoch, "B"), 1.7)
     assert owner("x", [a, b]) == "A" and a.commands("x", 1.7)
+
+
+#: (layout, regions, the late region, its delay (s), seed, whether an AGV of another region stands
+#: in the late region when it joins). Measured 2026-12-16 (30 s runs): the cases marked True have
+#: one or more AGVs of another region in the late region at the join (the join must leave them).
+LATE_CASES = [
+    ("warehouse", 2, 0, 1.5, 0, False),
+    ("warehouse", 2, 0, 5.0, 2, True),
+    ("warehouse", 2, 1, 8.0, 1, True),
+    ("warehouse", 3, 0, 5.0, 1, True),
+    ("warehouse", 3, 2, 1.5, 1, False),
+    ("warehouse", 3, 2, 8.0, 2, True),
+    ("loop_spurs", 2, 0, 8.0, 1, True),
+    ("loop_spurs", 2, 1, 1.5, 2, False),
+    ("loop_spurs", 3, 0, 5.0, 1, True),
+    ("loop_spurs", 3, 2, 5.0, 0, False),
+]
+
+
+@pytest.mark.parametrize("layout,k,late,delay,seed,passes_over", LATE_CASES,
+                         ids=[f"{c[0]}-k{c[1]}-late{c[2]}-{c[3]}s-seed{c[4]}" for c in LATE_CASES])
+def test_a_region_that_comes_up_late_joins_with_one_owner_per_agv_and_the_separation_kept(
+        tmp_path, layout, k, late, delay, seed, passes_over):
+    """The join (docs/ros.md, "Regions", "Starting, and a region that comes up late"): the other
+    regions start afresh without region ``late``; ``delay`` s later it joins as the node does
+    (`_try_join`: statuses of random ages, `join_refusal`, a running region's replica, `join`).
+    Before the join the AGVs nobody owns are exactly those docked in the late region, and none of
+    them ever holds an authority; the join takes exactly those, and leaves the AGVs of other regions
+    that drove in meanwhile to their owners (which hand them over once it answers). At every step
+    the separation holds and no AGV has two commanders; after the join every AGV has exactly one
+    owner (the region statuses, at random ages, agree), and every AGV it took moves again."""
+    seen = run_regions(tmp_path, agvs=6, duration=40.0, seed=seed, loss=0.3, k=k, layout=layout,
+                       late=(late, delay))
+    assert "join" in seen, "the late region never joined"
+    join = seen["join"]
+    assert join["at"] - 1000.0 >= delay - 1e-9 and join["refusals"] == [], join["refusals"][:3]
+    assert seen["least"] >= seen["min_separation"] - 1e-9, seen["least"]
+    assert seen["commanded_by_two"] == 0 and seen["no_owner"] == 0 and seen["owner_ties"] == set(), seen
+    assert seen["findings"] == [], seen["findings"][:3]
+    assert seen["commanded_without_owner"] == set(), seen["commanded_without_owner"]
+    assert set(join["taken"]) == seen["unowned_before_join"] and join["taken"], (join, seen["unowned_before_join"])
+    assert not set(join["taken"]) & join["elsewhere"]
+    assert bool(join["passed_over"]) == passes_over, join["passed_over"]
+    assert set(join["taken"]) <= seen["moved_after_join"], (join["taken"], seen["moved_after_join"])
+    assert seen["back_to_older"] == [], seen["back_to_older"][:3]
+
