@@ -140,6 +140,49 @@ def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path)
         rclpy.try_shutdown(context=ctx)
 
 
+def test_the_dispatcher_assigns_by_a_started_regions_status_while_another_waits_to_join(ros_env, tmp_path):
+    """With regions, the status of a region not started (coming up late) alternates with a
+    started region's: it must not empty the dispatcher's table (it did, in step with the tick, and
+    no order was assigned: found by test_a_region_started_late_joins_the_running_fleet)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.dispatcher import DispatcherNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = DispatcherNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+            Parameter("queue_file", value=str(tmp_path / "queue.json"))])
+        tables = []
+        node.assign_pub.publish = lambda m: tables.append(json.loads(m.data))
+        node.on_orders(String(data=json.dumps([{"pick": "r0_1e", "drop": "dock1"}])))
+        idle = {"a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": 1.0},
+                "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": 1.0}}
+
+        def status(region, started):
+            return String(data=json.dumps({"region": region, "regions": 2, "started": started, "agvs": idle}))
+
+        # Neither region started: nothing is assigned.
+        for r in (0, 1):
+            node.on_traffic(status(r, False))
+        node.tick()
+        assert not any(v for t in tables for v in t["agvs"].values())
+        # Region 0 started, region 1's status (not started) arrives last: the order is assigned.
+        node.on_traffic(status(0, True))
+        node.on_traffic(status(1, False))
+        node.on_traffic(String(data=json.dumps({"region": "r9", "started": False})))   # ignored
+        node.tick()
+        assert tables[-1]["agvs"]["a0"]["order"] == "o1", tables[-1]
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_a_restarted_traffic_node_resumes_from_its_snapshot_with_agvs_away_from_stations(ros_env, tmp_path):
     import rclpy
     from rclpy.parameter import Parameter

@@ -229,6 +229,10 @@ def _try_join(regions, late, heard, states, t, step, per_step, settings, rng, jo
     others = [r for r in regions if r != late]
     held = {r: heard[r][int(rng.integers(len(heard[r])))] for r in others}
     elsewhere = set().union(*(set(d["owned"]) for d in held.values()))
+    epochs = {}
+    for d in held.values():
+        for a, e in d["epochs"].items():
+            epochs[a] = max(e, epochs.get(a, -1))
     why = ctl.join_refusal(states, elsewhere, t, settings.validity + 1.0)
     if why is not None:
         join["refusals"].append((t, why))
@@ -241,7 +245,7 @@ def _try_join(regions, late, heard, states, t, step, per_step, settings, rng, jo
         return
     fleet.restore(join["replica"])
     plain = {a: s for a, (s, _) in states.items()}
-    join["taken"] = ctl.join(plain, elsewhere, t)
+    join["taken"] = ctl.join(plain, elsewhere, t, epochs)
     join["at"], join["elsewhere"] = t, elsewhere
     # AGVs of other regions located here at the join: the join must leave them to their owners.
     join["passed_over"] = sorted(a for a, s in plain.items() if ctl.location(s) == late and a not in join["taken"])

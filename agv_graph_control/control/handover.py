@@ -85,9 +85,10 @@ class RegionSide:
         return max(self.since.get(agv, -float("inf")), self.start_at.get(agv, -float("inf")))
 
     # ------------------------------------------------------------------ actions
-    def take_initial(self, agv: str, t: float = 0.0) -> None:
-        """Own ``agv`` at epoch 0 from time ``t`` on (the fresh start of the fleet)."""
-        self.owned[agv] = 0
+    def take_initial(self, agv: str, t: float = 0.0, epoch: int = 0) -> None:
+        """Own ``agv`` at ``epoch`` from time ``t`` on (0: the fresh start of the fleet; a region
+        joining a running fleet takes it above every epoch the other regions report)."""
+        self.owned[agv] = int(epoch)
         self.since[agv] = float(t)
 
     def offer(self, agv: str, to: str) -> None:

@@ -328,6 +328,7 @@ handovers_in            | integer | regions only: AGVs taken over so far
 handovers_out           | integer | regions only: AGVs handed over so far
 resumed                 | boolean | regions only: started from its state file
 joined                  | boolean | regions only: started by joining a fleet other regions had started (it took the AGVs in its region that no region owned)
+epochs                  | object  | regions only: AGV id -> the highest epoch this region has held or offered it at (a joining region takes an AGV above every one reported)
 handover_dropped        | integer | regions only: hand-over messages dropped (malformed or not addressed here)
 handover_refused        | integer | regions only: hand-over messages refused
 replicas_sent           | integer | regions only: controller replicas sent to a resuming region

@@ -37,6 +37,7 @@ import numpy as np
 
 from agv_graph_control.control.handover import Message, RegionSide
 from agv_graph_control.control.regions import Partition, location_region
+from agv_graph_control.fleet.simulator import AT_VERTEX_TOL
 
 #: Message kinds of the hand-over protocol.
 KINDS = ("offer", "accept", "release", "ack", "abort")
@@ -186,6 +187,14 @@ class RegionControl:
         self.started = True
         self.save()
 
+    def docked(self, state) -> bool:
+        """True if the AGV of ``state`` (a `StampedState`) stands on a station vertex."""
+        e = self.edge_index[state.edge]
+        ln = float(self.layout.length[e])
+        v = (self.layout.tail[e] if state.position <= AT_VERTEX_TOL else
+             self.layout.head[e] if state.position >= ln - AT_VERTEX_TOL else -1)
+        return v >= 0 and self.layout.station_of_vertex[v] >= 0
+
     def join_refusal(self, states, owned_elsewhere, t: float, commanded_within: float) -> str | None:
         """Why this region cannot yet join a fleet that other regions have started, or None.
 
@@ -200,10 +209,20 @@ class RegionControl:
         commanded_within : float
             An AGV whose authority is younger than this (s) is being commanded by someone.
 
-        An AGV located here that no region reports owning but that holds a young authority is
-        commanded by a region whose status is older than its authority: wait until its
-        authority is old (nobody commands it) or its owner's status names it.
+        An AGV no region owns is docked where it was at the fleet's start (nobody has commanded
+        it); one that is not was commanded by a region that lost its state (restarted without
+        its state file): refused, saying what to do, as the join would take it at a stale epoch
+        or not at all (one being handed over, located in another region). The refusal is
+        checked again every step (statuses of different ages may both miss an AGV being handed
+        over). An AGV located here that no region reports owning but that holds a young
+        authority is commanded by a region whose status is older than its authority: wait until
+        its authority is old (nobody commands it) or its owner's status names it.
         """
+        lost = [a for a in self.ids if a not in owned_elsewhere and not self.docked(states[a][0])]
+        if lost:
+            return (f"joining: {', '.join(lost)} owned by no region and not docked at a station: a region that "
+                    "commanded it lost its state (restarted without its state file?); restart that region "
+                    "with its state file, or stop the fleet, dock every AGV and delete every region's state file")
         for a in self.ids:
             st, held = states[a]
             if a in owned_elsewhere or self.location(st) != self.region:
@@ -213,15 +232,18 @@ class RegionControl:
                         "that no region's status accounts for; waiting for it to expire")
         return None
 
-    def join(self, states, owned_elsewhere, t: float = 0.0) -> list[str]:
+    def join(self, states, owned_elsewhere, t: float = 0.0, epochs=None) -> list[str]:
         """Join, at time ``t``, a fleet that other regions started: take the AGVs located in this
         region that no other region owns (``states``: agv_id -> StampedState). Those were docked
         here at the fleet's start and nobody has commanded them since (no region takes an AGV
         but at its start or by a hand-over, and this one answered none); the AGVs another region
-        owns stay its own until it hands them over. Returns the AGVs taken."""
+        owns stay its own until it hands them over. Each is taken above the highest epoch the
+        other regions report for it (``epochs``: agv_id -> epoch, their statuses' ``epochs``), so
+        that its next hand-over is taken wherever it was offered before. Returns the AGVs taken."""
+        epochs = epochs or {}
         taken = [a for a in self.ids if a not in owned_elsewhere and self.location(states[a]) == self.region]
         for a in taken:
-            self.side.take_initial(a, t)
+            self.side.take_initial(a, t, epochs.get(a, -1) + 1)
         self.started_at = float(t)
         self.started = self.joined = True
         self.save()
@@ -326,7 +348,15 @@ class RegionControl:
                 "offering": {a: list(v) for a, v in s.offering.items()},
                 "releasing": {a: [v[0], v[1]] for a, v in s.releasing.items()},
                 "handovers_in": self.handovers_in, "handovers_out": self.handovers_out,
-                "resumed": self.resumed, "joined": self.joined}
+                "resumed": self.resumed, "joined": self.joined, "epochs": self.epochs()}
+
+    def epochs(self) -> dict:
+        """agv -> the highest epoch this region has held or offered it at (AGVs it has known only)."""
+        s = self.side
+        known = dict(s.tried)
+        for a, e in s.owned.items():
+            known[a] = max(e, known.get(a, -1))
+        return known
 
 
 def _finite(x: float, otherwise: float) -> float:

@@ -19,6 +19,7 @@ from agv_graph_control.nodes.managed import ManagedNode
 
 #: The /fleet/status keys the dispatcher reads (control.payloads.FLEET_STATUS).
 _STATUS_AGVS, _STATUS_STARTED = FLEET_STATUS.key("agvs"), FLEET_STATUS.key("started")
+_STATUS_REGION = FLEET_STATUS.key("region")
 
 DESCRIPTION = """dispatcher: transport orders of the fleet (agv_graph_control).
 
@@ -84,6 +85,7 @@ class DispatcherNode(ManagedNode):
         self.create_subscription(String, topics.FLEET_ORDERS, self.on_orders, QOS["command_queue"])
         self.create_subscription(String, topics.FLEET_ORDER_REQUEST, self.on_orders, QOS["command_queue"])
         self.create_subscription(String, topics.FLEET_PROGRESS, self.on_progress, QOS["event"])
+        self.region_started = {}   # regions: region -> whether its latest status says started
         self.create_subscription(String, topics.FLEET_STATUS, self.on_traffic, QOS["latched"])
         self.create_service(Trigger, topics.FLEET_REPORT_SERVICE, self.on_report)
         self.create_timer(0.5, self.tick)
@@ -138,9 +140,21 @@ class DispatcherNode(ManagedNode):
             self.changed()
 
     def on_traffic(self, msg: String) -> None:
+        # With regions every region publishes a status of every AGV (each runs a replica): the
+        # latest of a started region is taken, and one of a region not started (one coming up
+        # late) counts only when no region has started. Else a region waiting to join would
+        # empty the table twice a second, in step with this node's tick, and no order be assigned.
         try:
             data = json.loads(msg.data)
-            agvs = data[_STATUS_AGVS] if data.get(_STATUS_STARTED) else {}
+            started = bool(data.get(_STATUS_STARTED))
+            region = data.get(_STATUS_REGION)
+            if region is not None:
+                if type(region) is not int or not 0 <= region < 1000:
+                    return
+                self.region_started[region] = started
+                if not started and any(self.region_started.values()):
+                    return
+            agvs = data[_STATUS_AGVS] if started else {}
         except (ValueError, KeyError, TypeError, AttributeError):
             return
         self.stations = {a: (d.get("station") if d.get("order") is None and not d.get("dwelling") else None)

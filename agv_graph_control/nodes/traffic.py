@@ -114,7 +114,7 @@ class TrafficNode(ManagedNode):
         self.state_file = Path(st.state_file) if st.state_file else None
         self.resume = None   # while resuming: {"since": mono, "asked": mono, "replica": bytes | None}
         #            (and "join": True while joining a fleet other regions started)
-        self.region_statuses = {}   # regions: other region -> (node clock at receipt, started, owned AGVs)
+        self.region_statuses = {}   # regions: other region -> (node clock at receipt, started, owned AGVs, epochs)
         self.replicas_sent = 0
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
@@ -311,12 +311,14 @@ class TrafficNode(ManagedNode):
             r, k = d["region"], d["regions"]
             if type(r) is not int or k != self.region.partition.k or not 0 <= r < k or r == self.region.region:
                 return
-            started, owned = d["started"], d["owned"]
-            if type(started) is not bool or not isinstance(owned, dict):
+            started, owned, epochs = d["started"], d["owned"], d.get("epochs", {})
+            if type(started) is not bool or not isinstance(owned, dict) or not isinstance(epochs, dict):
                 return
+            known = set(self.agv_ids)
+            epochs = {a: e for a, e in epochs.items() if a in known and type(e) is int and 0 <= e < 2 ** 53}
         except (ValueError, KeyError, TypeError, RecursionError):
             return
-        self.region_statuses[r] = (self.seconds(), started, frozenset(str(a) for a in owned))
+        self.region_statuses[r] = (self.seconds(), started, frozenset(str(a) for a in owned), epochs)
 
     def _silent_regions(self) -> list[str]:
         """The other regions without a current status (`STATUS_CURRENT`)."""
@@ -333,7 +335,7 @@ class TrafficNode(ManagedNode):
         start then would take AGVs by where they are, and some may be another region's.
         """
         silent = self._silent_regions()
-        started = sorted(f"r{r}" for r, (_, s, _) in self.region_statuses.items() if s and f"r{r}" not in silent)
+        started = sorted(f"r{r}" for r, (_, s, _, _) in self.region_statuses.items() if s and f"r{r}" not in silent)
         young = sorted(a for a, (_, held) in states.items() if held > 0.0 and now - held < self._commanded_within())
         if started or young:
             self.resume = {"since": None, "asked": None, "replica": None, "join": True}
@@ -523,7 +525,11 @@ class TrafficNode(ManagedNode):
         if silent:
             return (f"joining: waiting for the status of region(s) {', '.join(silent)} (to know the AGVs they own; "
                     "a region joins only with every region's supervisor up)")
-        elsewhere = set().union(*(owned for _, _, owned in self.region_statuses.values()))
+        elsewhere = set().union(*(owned for _, _, owned, _ in self.region_statuses.values()))
+        epochs = {}
+        for _, _, _, theirs in self.region_statuses.values():
+            for a, e in theirs.items():
+                epochs[a] = max(e, epochs.get(a, -1))
         why = self.region.join_refusal(states, elsewhere, now, self._commanded_within())
         if why is not None:
             return why
@@ -539,7 +545,7 @@ class TrafficNode(ManagedNode):
             self.resync_refused += 1
             raise FleetStartError(f"refused the replica of region {r.get('replica_from')}: {str(exc)[:200]}; "
                                   "asking again") from None
-        taken = self.region.join(self._plain_states(), elsewhere, now)
+        taken = self.region.join(self._plain_states(), elsewhere, now, epochs)
         self.resume = None
         self.publish_status()
         self.get_logger().info(f"region {self.region.name} joined the running fleet from the replica of region "
