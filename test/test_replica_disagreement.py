@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agv_graph_control.fleet.simulator import FleetMethodError
+
 from agv_graph_control.control.fleet_live import LiveFleet, YieldRule
 from agv_graph_control.fleet import replica
 
@@ -49,7 +51,7 @@ def run_pair(resync: bool, steps=900, seed=1, late=0.5):
         failed = False
         try:
             b.step(run.t - 0.02, mixed)
-        except IndexError:
+        except FleetMethodError:   # off the route it holds (field_method._progress)
             seen["errors"] += 1
             failed = True
         theirs = replica.parse_decisions(replica.decisions(run.fleet.method, run.ids), run.ids, nv)
@@ -155,7 +157,7 @@ def two_commanders(seed, rule=YieldRule.PAIRWISE, steps=900):
                                           ("B", b_fleet, a_fleet, mixed, run.t - 0.02)):
             try:
                 res = fleet.step(t, st, commanded=own[name])
-            except IndexError:
+            except FleetMethodError:   # off the route it holds (field_method._progress)
                 errors += 1
                 bad = True
                 fleet.restore(other.snapshot(), keep=own[name], own_decides=name == "A")   # as the node does
@@ -254,7 +256,7 @@ def test_a_resync_keeps_the_routes_of_the_agvs_the_region_commands():
     whole = LiveFleet(run.g, run.ids, run.settings)
     whole.restore(mine)
     whole.restore(theirs)
-    with pytest.raises(IndexError):
+    with pytest.raises(FleetMethodError, match="past the end of the route"):
         whole.step(run.t, states)
     kept = LiveFleet(run.g, run.ids, run.settings)
     kept.restore(mine)

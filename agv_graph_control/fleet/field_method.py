@@ -19,7 +19,7 @@ import numpy as np
 from .junction import JunctionRegions
 from .lanes import barrier_speed, braking_distance, horizon
 from .layout import FleetLayout, least_directed_cycle
-from .simulator import Command, FleetMethod, FleetSettings, FleetState
+from .simulator import Command, FleetMethod, FleetMethodError, FleetSettings, FleetState
 
 #: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
 ATTEMPTS_PER_STEP = 3
@@ -590,6 +590,12 @@ class FieldMethod(FleetMethod):
                 self.k[i] = k + 1
                 self.version += 1
             k = int(self.k[i])
+            if k >= self.route_len[i]:
+                # Only a controller state older than the AGV's move gets here (a replica restored
+                # one step late: the AGV had finished this route and taken another).
+                raise FleetMethodError(
+                    f"AGV {i} is on edge {lay.edge_names[int(state.edge[i])]}, past the end of the route "
+                    "this controller holds for it: its state is older than the AGV's (take a current replica)")
             self.forward[i] = (self.route_arcs_store[i][k] % 2) == 0
         # Release regions R past the junction.
         beh = fl[self.regions.behind[fl] >= 0]
