@@ -385,3 +385,73 @@ def test_a_resuming_region_refuses_a_broken_replica_and_asks_again(ros_env, tmp_
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_region_node_joins_a_running_fleet_and_refuses_where_a_region_lost_its_state(ros_env):
+    """In-process: region 1 hears region 0's status (started) and joins from its replica; a
+    region 1 that finds an AGV no region owns away from every station refuses, saying why."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    nodes = []
+
+    def region(r):
+        n = TrafficNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse"),
+            Parameter("regions", value=2), Parameter("region", value=r)])
+        nodes.append(n)
+        n.sent = []
+        n.replica_request_pub.publish = lambda m: n.sent.append(("request", json.loads(m.data)))
+        n.replica_pub.publish = lambda m: n.sent.append(("replica", json.loads(m.data)))
+        n.decisions_pub.publish = n.handover_pub.publish = lambda m: None
+        for pub in n.cmd_pubs.values():
+            pub.publish = lambda m: None
+        return n
+
+    def states(n, where):
+        t = n.clock()
+        for i, (edge, pos) in where.items():
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+            m.name, m.position, m.velocity, m.effort = [edge], [pos], [0.0], [0.0]
+            n.on_state(i, m)
+
+    docked = {"a0": ("spur0_1e", 2.5), "a1": ("spur0_1w", 2.5)}
+    try:
+        r0, r1 = region(0), region(1)
+        r0.on_region_status(String(data=json.dumps(r1.status())))   # region 1 up, not started
+        states(r0, docked)
+        r0.step()
+        assert r0.fleet.started and r0.status()["started"]
+        # Region 1 finds region 0 started: it joins (asks for a replica), never a fresh start.
+        r1.on_region_status(String(data=json.dumps(r0.status())))
+        states(r1, docked)
+        r1.step()   # finds the fleet running
+        r1.step()   # asks for a replica
+        assert not r1.fleet.started and r1.resume and r1.resume.get("join"), r1.start_reason
+        assert ("request", {"from": "r1"}) in r1.sent and "replica" in r1.start_reason
+        r0.on_replica_request(String(data=json.dumps({"from": "r1"})))
+        r1.on_replica(String(data=json.dumps([x for k, x in r0.sent if k == "replica"][-1])))
+        r1.step()
+        st = r1.status()
+        assert st["started"] and st["joined"] and not st["resumed"], st["reason"]
+        assert not set(st["owned"]) & set(r0.status()["owned"])     # both AGVs are region 0's
+        # A region 1 coming up where no region owns a1 and a1 stands away from every station.
+        lost = region(1)
+        mine = r0.status()
+        lost.on_region_status(String(data=json.dumps(dict(mine, owned={"a0": 0}))))
+        states(lost, {"a0": docked["a0"], "a1": ("spur0_1w", 1.0)})
+        lost.step()
+        lost.step()
+        assert not lost.status()["started"]
+        assert "a1 owned by no region and not docked" in lost.start_reason and "state file" in lost.start_reason
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
