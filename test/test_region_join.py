@@ -108,11 +108,10 @@ def test_a_joining_region_takes_each_agv_above_the_epochs_reported_so_its_next_h
     r1.take_initial("x", 5.0, epoch=r0.tried["x"] + 1)
     r0.owned.pop("x")                       # x is r1's now (r0 had handed it over)
     r1.offer("x", "r0")
-    (_, o), = r1.outbox(6.0)
-    (_, a), = r0.receive(o, 6.1)
-    (_, rel), = r1.receive(a, 6.2)
-    (_, ack), = r0.receive(rel, 6.3)
-    r1.receive(ack, 6.4)
+    wire, t, sides = r1.outbox(6.0), 6.0, {"r0": r0, "r1": r1}
+    while wire:                             # offer, accept, release, ack
+        t += 0.1
+        wire = [x for to, m in wire for x in sides[to].receive(m, t)]
     assert owner("x", [r0, r1]) == "r0"
 
 
