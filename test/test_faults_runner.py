@@ -61,9 +61,11 @@ def test_kill_9_of_the_runner_ends_every_node(processes, ros_probe, tmp_path):
     logs = tmp_path / "logs"
     runner = processes.start(AGV + ["run", "circulating", "--no-monitor", "--log-dir", str(logs)], "runner")
     kids = _wait(lambda: len(k := _children(runner.pid)) == 3 and k, 60, "the runner's three nodes")
-    # Moving, and heard by the probe (its subscriptions matched), before the kill.
+    # Moving, and heard by the probe (its subscriptions matched, the supervisor's /agv/cspace's
+    # too: its stop is judged below), before the kill.
     ros_probe.wait_for(lambda: all(s.velocity != 0.0 for s in ros_probe.states().values())
-                       and len(ros_probe.states()) == 2, 90, "both vehicles moving")
+                       and len(ros_probe.states()) == 2 and ros_probe.cspace() is not None, 90,
+                       "both vehicles moving and the supervisor's /agv/cspace")
     os.kill(runner.pid, signal.SIGKILL)
     killed = time.monotonic()
     runner.wait(timeout=10)

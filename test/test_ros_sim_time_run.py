@@ -50,8 +50,13 @@ def _assert_on_the_stamps_clock(states, what):
     3 s for every wall second of the run (the runs here take 2 wall seconds or more). Not less: the
     monitor receives a state up to a few tenths of a wall second late on a busy machine, which is
     4 times as many simulated seconds (0.52 in a stress run, one busy loop per xdist worker)."""
-    offsets = [r["stamp"] - r["t"] for r in states]
     assert all(START <= r["stamp"] < START + 10_000 for r in states), (what, states[:1], states[-1:])
+    # Until its first /clock the monitor's clock reads 0 (t = 0.0): states it received before
+    # that (its discovery of the clock's publisher may come seconds after the vehicles' on a busy
+    # machine: 5.6 simulated s in one stress run) have no simulated time of receipt to judge.
+    timed = [r for r in states if r["t"] > 0.0]
+    assert len(timed) >= 20, (what, len(timed), len(states))
+    offsets = [r["stamp"] - r["t"] for r in timed]
     assert max(offsets) - min(offsets) < 1.5, (what, min(offsets), max(offsets))
 
 
