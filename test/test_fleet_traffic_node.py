@@ -451,6 +451,13 @@ def test_a_region_node_joins_a_running_fleet_and_refuses_where_a_region_lost_its
         lost.step()
         assert not lost.status()["started"]
         assert "a1 owned by no region and not docked" in lost.start_reason and "state file" in lost.start_reason
+        # The running region stops reporting a start (and no AGV holds a young authority): the
+        # region waiting to join goes back to the fresh start instead of waiting for good.
+        lost.on_region_status(String(data=json.dumps(dict(mine, owned={"a0": 0}, started=False))))
+        lost.step()
+        assert lost.resume is None and "no region runs the fleet" in lost.start_reason, lost.start_reason
+        lost.step()
+        assert "not docked" in lost.start_reason and not lost.status()["started"], lost.start_reason
     finally:
         for n in nodes:
             n.destroy_node()

@@ -525,6 +525,12 @@ class TrafficNode(ManagedNode):
         if silent:
             return (f"joining: waiting for the status of region(s) {', '.join(silent)} (to know the AGVs they own; "
                     "a region joins only with every region's supervisor up)")
+        if not any(started for _, started, _, _ in self.region_statuses.values()) and not any(
+                held > 0.0 and now - held < self._commanded_within() for _, held in states.values()):
+            # Nobody runs the fleet (the region that had, or the authorities that said so, are
+            # gone): back to the fresh start, which says what it waits for.
+            self.resume = None
+            return "no region runs the fleet any more: a fresh start, once every AGV is docked"
         elsewhere = set().union(*(owned for _, _, owned, _ in self.region_statuses.values()))
         epochs = {}
         for _, _, _, theirs in self.region_statuses.values():
