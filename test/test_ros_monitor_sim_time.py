@@ -8,8 +8,8 @@ Judged from the ``/clock`` itself: the test's probe records every ``/clock`` it 
 monitor's JSON snapshots carry ``t`` (``elapsed`` for the fleet: seconds since its first
 ``/clock``) and ``stamp`` (its ROS clock): ``stamp - t`` is its origin, the first ``/clock`` it
 took. When the monitor has printed its last snapshot (at the end of its duration), the latest
-``/clock`` the probe has received, minus that origin, is the simulated time the monitor ran: at
-least D, and far less than the 4 D a monitor on the wall clock would run (the bound leaves 6
+``/clock`` the probe has received, minus that origin, bounds the simulated time the monitor ran:
+far less than the 4 D a monitor on the wall clock would run (its last ``t`` says at least D) (the bound leaves 6
 simulated seconds, 1.5 wall seconds at 4x, for the snapshot to reach its log and the test to
 read it). Rates are per simulated second: about the vehicles' 50 Hz (on the wall clock at 4x
 they would read about 200 Hz). What the runs took in wall seconds is printed, never asserted.
@@ -140,7 +140,11 @@ def _ended_after_duration(probe, monitors, t_key, run) -> dict:
         ran = stamp_seconds(clock.clock) - origin
         print(f"{what}: its duration ended {ran:.2f} simulated s after its first /clock (--duration "
               f"{DURATION:g}), {wall_end - t0:.2f} wall s after its start")
-        assert DURATION - 0.5 <= ran <= DURATION + 6.0, (what, ran, last)
+        # Far less than the 4 D a monitor on the wall clock would run. Not judged from below here:
+        # the probe's latest /clock lags the monitor's by its own receive delay (6.36 simulated s
+        # for --duration 8 in a fresh-clone run beside a stress run); "at least D" is the last
+        # snapshot's own t, on the /clock (above).
+        assert ran <= DURATION + 6.0, (what, ran, last)
     return lasts
 
 
