@@ -105,3 +105,45 @@ def test_crafted_ring_with_a_zero_weight_triangle_is_live():
     assert not res.deadlock and not res.livelock, (res.max_wait, res.window)
     assert res.max_wait < res.window
     assert m.invariant_violations() == []
+
+
+def _off_the_way_scene(h_wants_a_station):
+    """A 10-vertex one-way ring: AGV 0 at s0 wants s1, held by AGV 1 (dwell over), whose goal s5
+    is held by AGV 5 (dwelling); s2, s3, s4 are held by dwelling AGVs, so the free stations s6
+    and s7 lie off AGV 1's way (a lap), s8 is free too. AGV 6 at s9 wants s8 when
+    ``h_wants_a_station`` (granted at once: an AGV in flight), else it dwells."""
+    lay = one_way_ring(10)
+    vi = {name: k for k, name in enumerate(lay.vertex_names)}
+    at = [int(np.flatnonzero(lay.stations == vi[f"s{k}"])[0]) for k in (0, 1, 2, 3, 4, 5, 9)]
+    s = FleetSettings()
+    st = FleetState(lay, s, *docked_positions(lay, np.array(at)))
+    st.goal[:] = [vi["s1"], vi["s5"], -1, -1, -1, -1, vi["s8"] if h_wants_a_station else -1]
+    st.dwelling[2:6] = True
+    st.dwelling[6] = not h_wants_a_station
+    m = FieldMethod(orientation="none")
+    m.reset(lay, st, s)
+    st.t = 5.0
+    m.leg_time[:] = st.t - 1.0
+    m.leg_time[6] = st.t - 2.0  # AGV 6 is served first
+    for _ in range(3):  # the AGVs stand still: only the reservations change
+        m.command(st.t, st)
+        st.t = round(st.t + s.time_step, 12)
+    return m, vi
+
+
+def test_on_one_way_lanes_an_eviction_goes_only_to_a_station_on_the_way_while_agvs_move():
+    # The eviction to s6 would send AGV 1 a lap round the ring (s1 -> s6 -> s5) and take a free
+    # station; the old rule did so, the requester then went to s1. With an AGV in flight it
+    # waits for its own goal instead.
+    m, vi = _off_the_way_scene(h_wants_a_station=True)
+    assert m.in_flight[6] and m.stats["evictions"] == 0
+    assert m.override[1] == -1 and not m.in_flight[1] and not m.in_flight[0]
+    assert m.invariant_violations() == [] and m.layout.one_way_lanes
+
+
+def test_with_no_agv_in_flight_the_eviction_off_the_way_is_made():
+    # Nothing moves, so nothing would free a station: AGV 1 is sent to a free station off its
+    # way (s6, the least d(s1, f) + d(f, s5)), and AGV 0 follows to s1 once AGV 1 is off the spur.
+    m, vi = _off_the_way_scene(h_wants_a_station=False)
+    assert m.stats["evictions"] == 1 and m.override[1] == vi["s6"] and m.in_flight[1]
+    assert m.invariant_violations() == []

@@ -145,6 +145,8 @@ class FleetLayout:
         self.is_junction = self.degree >= 3
         self.is_spur = np.zeros(self.n_edges, dtype=bool)
         self.is_spur[self.station_edge[self.station_edge >= 0]] = True
+        #: Every lane (edge that is no station's spur) one-way: the circulation, or drawn so.
+        self.one_way_lanes = bool(np.all(self.direction[~self.is_spur] != 0))
         self._routing()
         self.girth = self.shortest_cycle(self.length)
 
@@ -250,6 +252,19 @@ class FleetLayout:
     def arc_between(self, u: int, w: int) -> int:
         """The (shortest) allowed arc from vertex ``u`` to the adjacent vertex ``w``."""
         return self.arc_of_pair[(int(u), int(w))]
+
+    def on_the_way(self, start: int, station: int, goal: int, separation: float) -> bool:
+        """Whether ``station`` lies on a shortest route from vertex ``start`` to ``goal``, up
+        to its own spur and ``separation``: ``d(start, station) + d(station, goal) <=
+        d(start, goal) + 2 l + separation``, l the length of the station's spur (0 without one).
+
+        An eviction to a station off the way costs, on one-way lanes, up to a lap of the cycle
+        through it (docs/fleet_design.md 4.3).
+        """
+        spur = self.station_edge[self.station_of_vertex[station]]
+        room = 2.0 * float(self.length[spur]) if spur >= 0 else 0.0
+        via = float(self.distance[start, station] + self.distance[station, goal])
+        return via <= float(self.distance[start, goal]) + room + float(separation)
 
     def station_distances(self) -> np.ndarray:
         """Along-graph distances between stations, shape (S, S)."""
