@@ -136,7 +136,7 @@ def long_runs(path: str) -> list[str]:
         f"The rows of `{os.path.relpath(path, REPO)}`, measured by `{LONG_COMMAND}`: runs meant to meet "
         "the protocol of docs/FLEET-BACKGROUND.md (a warm-up until every AGV has completed "
         f"two orders, then a window of at least {PROTOCOL_WINDOW_ORDERS} orders per AGV), on the fleet "
-        f"sizes below half the layouts' limits and loop_spurs N = 8. The warm-up was reached in {warm} of "
+        f"sizes below half the layouts' limits and loop_spurs N = 8 (every method), and loop_spurs N = 15 (its limit: field and pibt only, `--layouts loop_spurs:15 --methods field,pibt`). The warm-up was reached in {warm} of "
         f"{runs} runs. {held} Where these and the 400 s rows above differ, these are the better estimate.",
         "",
         format_table(rows),
@@ -267,7 +267,9 @@ def main(argv=None) -> int:
         "two-way lanes, route reservations with direction consistency and a cycle capacity per strongly",
         "connected set of reserved lanes from the zones' own hold bound, the field method's evictions and",
         "fairness rule: docs/fleet_peers.md); **zones_oneway** (the same zones on the field method's one-way",
-        "circulation, so that field and zones differ only at the junctions); **prioritized**",
+        "circulation, so that field and zones differ at the junctions and in one rule: on one-way lanes",
+        "the field method evicts only to a station on the way while AGVs are in flight, docs/fleet_design.md",
+        "4.3, since 2026-12-16); **prioritized**",
         "(`fleet/prioritized.py`: space-time reservation table on the delta-grid, planning rounds, execution",
         "by an action dependency graph); **pibt** (`fleet/pibt.py`: synchronous PIBT steps with aging priorities",
         "on the delta-grid, executed by an action dependency graph). The upper bound is the least of the",
