@@ -136,3 +136,27 @@ def test_zones_at_the_loops_limit_serves_the_fleet():
     r = sim.result()
     assert r.collisions == 0 and not r.deadlock and not r.livelock
     assert r.orders_completed >= 5
+
+
+@pytest.mark.parametrize("in_flight", [True, False])
+def test_on_one_way_lanes_zones_evicts_only_on_the_way_while_agvs_move(in_flight):
+    # The scene of test_fleet_fairness: AGV 0 at s0 wants s1, held by AGV 1, whose goal s5 is held
+    # by a dwelling AGV; s2-s4 are held, so the free stations s6-s8 are off AGV 1's way (a lap).
+    # With AGV 6 in flight (s9 -> s8) AGV 1 waits (the old rule evicted it); with none, it goes.
+    lay = one_way_ring(10)
+    m = ZonesMethod()
+    st, vi = _start(lay, m, ["s0", "s1", "s2", "s3", "s4", "s5", "s9"],
+                    ["s1", "s5", "s2", "s3", "s4", "s5", "s8" if in_flight else "s9"])
+    st.dwelling[2:6] = True
+    st.dwelling[6] = not in_flight
+    st.t = 5.0
+    m.leg_goal[:] = st.goal
+    m.leg_time[:] = st.t - 1.0
+    m.leg_time[6] = st.t - 2.0
+    for k in range(3):
+        m.command(st.t, st)
+        st.t = round(st.t + 0.1, 12)
+    assert (m.trip[6] is not None) == in_flight
+    assert m.evictions == (0 if in_flight else 1)
+    assert (m.trip[1] is None) == in_flight
+    assert m.invariant_violations() == []
