@@ -22,7 +22,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 
-from agv_graph_control.fleet.benchmark import (DEFAULT_METHODS, bench_fleet, compare,  # noqa: E402
+from agv_graph_control.fleet.benchmark import (DEFAULT_METHODS, PEERS, bench_fleet, compare,  # noqa: E402
                                                format_comparison, format_table)
 from agv_graph_control.fleet.simulator import FleetSettings  # noqa: E402
 
@@ -58,7 +58,8 @@ def findings(rows, comp) -> list[str]:
         worse = [p for p in per if p["field_over_best_peer"] is not None and p["field_over_best_peer"] < 1.0]
         if worse:
             out.append(f"* **{lay}**: field is below the best peer at N = "
-                       + ", ".join(f"{p['agvs']} ({p['best_peer']}: field/peer = {p['field_over_best_peer']:.2f})"
+                       + ", ".join(f"{p['agvs']} ({p['best_peer']}: field/peer = "
+                                   f"{p['field_over_best_peer']:.{3 if p['field_over_best_peer'] > 0.995 else 2}f})"
                                    for p in worse) + ".")
         else:
             out.append(f"* **{lay}**: field is at least the best peer at every measured N "
@@ -136,7 +137,7 @@ def long_runs(path: str) -> list[str]:
         f"The rows of `{os.path.relpath(path, REPO)}`, measured by `{LONG_COMMAND}`: runs meant to meet "
         "the protocol of docs/FLEET-BACKGROUND.md (a warm-up until every AGV has completed "
         f"two orders, then a window of at least {PROTOCOL_WINDOW_ORDERS} orders per AGV), on the fleet "
-        f"sizes below half the layouts' limits and loop_spurs N = 8 (every method), and loop_spurs N = 15 (its limit: field and pibt only, `--layouts loop_spurs:15 --methods field,pibt`). The warm-up was reached in {warm} of "
+        f"sizes below half the layouts' limits and loop_spurs N = 8 and 15 (its limit; `--layouts loop_spurs:15`, run on 2026-12-16). The warm-up was reached in {warm} of "
         f"{runs} runs. {held} Where these and the 400 s rows above differ, these are the better estimate.",
         "",
         format_table(rows),
@@ -145,6 +146,63 @@ def long_runs(path: str) -> list[str]:
         "",
         # These runs stop below the layouts' limits: the line on the highest density is the 400 s one.
         *[line for line in findings(rows, comp) if "highest measured density" not in line],
+        "",
+    ]
+
+
+#: Rows of 1,200 s runs at the layouts' limits (``--duration 1200 --layouts loop_spurs:15 warehouse:53``).
+DENSE_JSON = os.path.join(HERE, "fleet_results_dense_1200s.json")
+
+
+def _rows_of(path: str) -> tuple[float | None, list[dict]]:
+    if not path or not os.path.exists(path):
+        return None, []
+    with open(path, encoding="utf-8") as fh:
+        data = json.load(fh)
+    return data.get("duration"), [r for r in data.get("rows") or [] if not r.get("refused")]
+
+
+def best_estimates(rows: list[dict], paths: list[str]) -> tuple[list[dict], dict]:
+    """Per (layout, N) the rows of the longest runs that have the field method and a peer:
+    those of the JSON files in ``paths`` (longer runs first), else ``rows``. Returns the rows
+    and, per (layout, N), the duration they were measured with."""
+    sets = sorted((_rows_of(p) for p in paths), key=lambda d: -(d[0] or 0))
+    chosen, source = [], {}
+    everything = rows + [r for _, cand in sets for r in cand]
+    layouts = list(dict.fromkeys(r["layout"] for r in everything))
+    keys = sorted({(r["layout"], r["agvs"]) for r in everything},
+                  key=lambda k: (layouts.index(k[0]), k[1]))
+    for key in keys:
+        for duration, cand in sets:
+            at = [r for r in cand if (r["layout"], r["agvs"]) == key]
+            if any(r["method"] == "field" for r in at) and any(r["method"] in PEERS for r in at):
+                chosen += at
+                source[key] = duration
+                break
+        else:
+            chosen += [r for r in rows if (r["layout"], r["agvs"]) == key]
+            source[key] = None
+    return chosen, source
+
+
+def verdict(rows: list[dict], duration: float, paths: list[str]) -> list[str]:
+    """The page's section on the targets from the best estimate of every row."""
+    best, source = best_estimates(rows, paths)
+    comp = compare(best)
+    by = {}
+    for key, d in source.items():
+        by.setdefault(d or duration, []).append(f"{key[0]} N = {key[1]}")
+    where = "; ".join(f"{d:g} s: " + ", ".join(v) for d, v in sorted(by.items(), key=lambda x: -x[0]))
+    return [
+        "## The targets, from the longest runs of every row",
+        "",
+        "Every (layout, N) from its longest runs that have the field method and a peer (the protocol's "
+        "5,400 s runs below, the 1,200 s runs at the limits in "
+        f"`{os.path.relpath(DENSE_JSON, REPO)}`, else the table above): {where}.",
+        "",
+        format_comparison(comp),
+        "",
+        *findings(best, comp),
         "",
     ]
 
@@ -176,6 +234,9 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", default=os.path.join(REPO, "docs", "figures", "fleet_throughput"))
     ap.add_argument("--long-json", default=LONG_JSON,
                     help="rows of longer runs shown in their own section (default: %(default)s; '' for none)")
+    ap.add_argument("--dense-json", default=DENSE_JSON,
+                    help="rows of 1,200 s runs at the layouts' limits, used by the page's verdict "
+                         "(default: %(default)s; '' for none)")
     ap.add_argument("--resume", action="store_true",
                     help="keep the rows of --json already measured with the same settings")
     ap.add_argument("--quick", action="store_true", help="2 seeds of 200 s (a smoke run)")
@@ -309,6 +370,7 @@ def main(argv=None) -> int:
         "",
         *findings(rows, comp),
         "",
+        *verdict(rows, args.duration, [p for p in (args.long_json, args.dense_json) if p]),
         *long_runs(args.long_json),
         "Why the targets are missed where they are, measured: docs/fleet_design.md section 6 (\"The",
         "targets on the shipped layouts\").",
