@@ -112,13 +112,18 @@ LONG_COMMAND = ("benchmarks/bench_fleet.py --duration 5400 --layouts warehouse:2
 PROTOCOL_WINDOW_ORDERS = 20
 
 
-def long_runs(path: str) -> list[str]:
-    """The page's section of the protocol's runs from the rows in ``path`` (none if it is missing)."""
+def _rows_of(path: str) -> tuple[dict, list[dict]]:
+    """The JSON of rows at ``path`` ({} if there is none) and its rows that were not refused."""
     if not path or not os.path.exists(path):
-        return []
+        return {}, []
     with open(path, encoding="utf-8") as fh:
         data = json.load(fh)
-    rows = [r for r in data.get("rows") or [] if not r.get("refused")]
+    return data, [r for r in data.get("rows") or [] if not r.get("refused")]
+
+
+def long_runs(path: str) -> list[str]:
+    """The page's section of the protocol's runs from the rows in ``path`` (none if it is missing)."""
+    data, rows = _rows_of(path)
     if not rows:
         return []
     comp = compare(rows)
@@ -154,19 +159,12 @@ def long_runs(path: str) -> list[str]:
 DENSE_JSON = os.path.join(HERE, "fleet_results_dense_1200s.json")
 
 
-def _rows_of(path: str) -> tuple[float | None, list[dict]]:
-    if not path or not os.path.exists(path):
-        return None, []
-    with open(path, encoding="utf-8") as fh:
-        data = json.load(fh)
-    return data.get("duration"), [r for r in data.get("rows") or [] if not r.get("refused")]
-
-
 def best_estimates(rows: list[dict], paths: list[str]) -> tuple[list[dict], dict]:
     """Per (layout, N) the rows of the longest runs that have the field method and a peer:
     those of the JSON files in ``paths`` (longer runs first), else ``rows``. Returns the rows
     and, per (layout, N), the duration they were measured with."""
-    sets = sorted((_rows_of(p) for p in paths), key=lambda d: -(d[0] or 0))
+    sets = sorted(((data.get("duration"), rows) for data, rows in map(_rows_of, paths)),
+                  key=lambda d: -(d[0] or 0))
     chosen, source = [], {}
     everything = rows + [r for _, cand in sets for r in cand]
     layouts = list(dict.fromkeys(r["layout"] for r in everything))

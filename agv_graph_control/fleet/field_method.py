@@ -436,16 +436,6 @@ class FieldMethod(FleetMethod):
                 return tries
         return tries
 
-    def _may_evict(self, h: int, f: int, goal: int) -> bool:
-        """Whether docked AGV ``h`` may be sent to the free station ``f`` on its way to ``goal``
-        to make room for a requester (the evictions of 4.3; the fairness rule's protected
-        eviction does not ask): always, but on one-way lanes (`FleetLayout.one_way_lanes`),
-        where ``f`` has to be on the way (`FleetLayout.on_the_way`) while any AGV is in flight.
-        """
-        lay = self.layout
-        return (not lay.one_way_lanes or not self.in_flight.any()
-                or lay.on_the_way(int(self.docked_at[h]), f, goal, self.settings.separation))
-
     def _free_station(self, i: int, towards: int = -1, avoid=()) -> int:
         """The free station nearest to AGV ``i`` (by way of it, towards ``towards``), or -1.
 
@@ -562,7 +552,9 @@ class FieldMethod(FleetMethod):
                     other = int(self.holder[tg]) if tg >= 0 else -1
                     if tg < 0 or (other >= 0 and other != h):
                         f = self._free_station(h, tg, avoid=protected)
-                        if f >= 0 and (tg < 0 or self._may_evict(h, f, tg)):
+                        if f >= 0 and (tg < 0 or self.layout.may_evict(
+                                int(self.docked_at[h]), f, tg, self.settings.separation,
+                                bool(self.in_flight.any()))):
                             self.override[h] = f
                             self.stats["evictions"] += 1
                 if self.staging and not mine and i != late and self.tried_version[i] != self.version \

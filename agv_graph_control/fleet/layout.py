@@ -253,14 +253,16 @@ class FleetLayout:
         """The (shortest) allowed arc from vertex ``u`` to the adjacent vertex ``w``."""
         return self.arc_of_pair[(int(u), int(w))]
 
-    def on_the_way(self, start: int, station: int, goal: int, separation: float) -> bool:
-        """Whether ``station`` lies on a shortest route from vertex ``start`` to ``goal``, up
-        to its own spur and ``separation``: ``d(start, station) + d(station, goal) <=
-        d(start, goal) + 2 l + separation``, l the length of the station's spur (0 without one).
-
-        An eviction to a station off the way costs, on one-way lanes, up to a lap of the cycle
-        through it (docs/fleet_design.md 4.3).
+    def may_evict(self, start: int, station: int, goal: int, separation: float, moving: bool) -> bool:
+        """Whether an AGV docked at vertex ``start``, bound for ``goal``, may be sent to the free
+        ``station`` to make room (docs/fleet_design.md 4.3): always, but on one-way lanes
+        (`one_way_lanes`) while AGVs are ``moving`` only if the station lies on its way, up to
+        its own spur and ``separation``: ``d(start, station) + d(station, goal) <= d(start, goal)
+        + 2 l + separation``, l the length of the station's spur (0 without one). Off the way
+        is, on one-way lanes, up to a lap of the cycle through the station.
         """
+        if not (self.one_way_lanes and moving):
+            return True
         spur = self.station_edge[self.station_of_vertex[station]]
         room = 2.0 * float(self.length[spur]) if spur >= 0 else 0.0
         via = float(self.distance[start, station] + self.distance[station, goal])

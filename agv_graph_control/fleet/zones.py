@@ -460,10 +460,8 @@ class ZonesMethod(FleetMethod):
                     if not state.dwelling[h] and self.evict_to[h] < 0 and not (overdue and h == oldest) \
                             and (tg < 0 or not self._station_free(tg, h)):
                         f = self._free_station(h, g, tg, avoid=protected)
-                        lay = self.layout
-                        if f >= 0 and tg >= 0 and lay.one_way_lanes \
-                                and any(tr is not None for tr in self.trip) \
-                                and not lay.on_the_way(g, f, tg, self.settings.separation):
+                        if f >= 0 and tg >= 0 and not self.layout.may_evict(
+                                g, f, tg, self.settings.separation, any(tr is not None for tr in self.trip)):
                             f = -1  # off the way on one-way lanes: wait (docs/fleet_design.md 4.3)
                         if f >= 0:
                             self.evict_to[h] = f
