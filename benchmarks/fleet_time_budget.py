@@ -65,8 +65,8 @@ def _record_refusals(method) -> None:
     method._last_refusal = {}
     inner = method._try
 
-    def tried(i, goal, t, guard=None):
-        ok = inner(i, goal, t, guard)
+    def tried(i, *args, **kwargs):
+        ok = inner(i, *args, **kwargs)
         if not ok:
             method._last_refusal[i] = getattr(method, "_why", None)
         return ok

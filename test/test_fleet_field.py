@@ -118,13 +118,13 @@ def test_one_way_ring_with_full_fleet():
     assert res.orders_completed >= 5
 
 
-def _first_arrival(staging: bool, goals, creep: bool = False, track=None):
+def _first_arrival(staging: bool, goals, creep: bool = False, track=None, hold: bool = False):
     """loop_spurs, seed 0 (AGV 0 docked at dock_s2, AGV 1 at dock_n3), AGV 0 granted first:
     the time AGV 1 leaves its dock and the time it reaches its first goal, and the run.
     ``track(sim)`` is called after every step."""
     lay = FleetLayout("loop_spurs")
     spec = orders_from_dict({"agvs": [[goals[0], "dock_s7"], [goals[1], "dock_n7"]]}, lay, 2)
-    sim = Simulator(lay, FieldMethod(staging=staging, creep=creep), 2, spec,
+    sim = Simulator(lay, FieldMethod(staging=staging, creep=creep, hold=hold), 2, spec,
                     FleetSettings(duration=150.0, seed=0))
     start = lay.stations[lay.station_names.index("dock_n3")]
     goal = lay.stations[lay.station_names.index(goals[1])]
@@ -200,6 +200,123 @@ def test_staging_waits_nearer_the_goal_and_arrives_earlier(goals, why):
         r = s.result()
         assert r.collisions == 0 and not r.deadlock
         assert s.method.invariant_violations() == []
+
+
+def test_holding_short_of_an_opposed_lane_arrives_earlier():
+    # 4.7: AGV 1's shortest route meets AGV 0's reservation head-on at t = 0. Holding, it is
+    # granted the lanes up to the junction before the opposed lane at once and claims the rest;
+    # it stands at that junction's stop line (never nearer than delta, never admitted to it),
+    # nobody else routes over its lanes, and the claim becomes a reservation only when no
+    # reservation opposes it. It arrives at 64.4 s, against 68.9 s staging with creep (the
+    # defaults without holding) and 79.9 s docked.
+    lay = FleetLayout("loop_spurs")
+    delta = FleetSettings().separation
+    held, ends = [], []
+
+    def track(sim):
+        m, st = sim.method, sim.state
+        assert m.invariant_violations() == []
+        if m.hold_at[1] >= 0:
+            k, h = int(m.k[1]), int(m.hold_at[1])
+            v = int(m.route_v[1, h])
+            assert m.in_flight[1] and k < h and m.regions.ahead[1] != v
+            left = m.route_cum[1, h] - m._along(st, 1)
+            assert left >= delta - 1e-9
+            held.append(left)
+            lanes = m.route_e[1, k:h]
+            if m.in_flight[0]:
+                assert not np.isin(m.route_e[0, m.k[0]:m.route_len[0]], lanes[~lay.is_spur[lanes]]).any()
+        elif held and not ends:
+            claim = m.route_a[1, m.k[1]:m.route_len[1]]
+            claim = claim[~lay.is_spur[claim // 2]]
+            ends.append(st.t)
+            mine = np.zeros_like(m.arc_count)
+            np.add.at(mine, claim, 1)
+            assert np.all(m.arc_count[claim ^ 1] - mine[claim ^ 1] == 0)
+
+    left, arrived, sim = _first_arrival(True, ("dock_n0", "dock_s1"), creep=True, track=track,
+                                        hold=True)
+    _, staged, _ = _first_arrival(True, ("dock_n0", "dock_s1"), creep=True)
+    assert sim.method.stats["holds"] == 1 and sim.method.stats["stagings"] == 0
+    assert left < 1.0 and held and ends
+    assert min(held) == pytest.approx(delta, abs=1e-6)     # it drove up to the stop line
+    assert arrived is not None and staged is not None and arrived < staged - 3.0
+    r = sim.result()
+    assert r.collisions == 0 and not r.deadlock
+
+
+def test_holding_is_not_replicated_and_off_where_the_fleet_exceeds_the_cycle_capacity():
+    from agv_graph_control.fleet.replica import ReplicaError, method_state, replicable
+
+    m = FieldMethod()
+    Simulator(FleetLayout("loop_spurs"), m, 2, "random:0", FleetSettings(duration=1.0))
+    assert m.holding and not replicable(m)
+    with pytest.raises(ReplicaError, match="hold=False"):
+        method_state(m)
+    m = FieldMethod(hold=False)
+    Simulator(FleetLayout("loop_spurs"), m, 2, "random:0", FleetSettings(duration=1.0))
+    assert replicable(m) and method_state(m)["arrays"]
+    # Holding needs N <= c (4.7): a ring of 3 m sides has c = 3, one of 2.5 m sides c = 1.
+    for side, cap, on in ((3.0, 3, True), (2.5, 1, False)):
+        lay = FleetLayout(ring_with_spurs(side=side))
+        assert lay.cycle_capacity(FleetSettings().separation) == cap
+        m = FieldMethod()
+        res = Simulator(lay, m, 2, "random:0", FleetSettings(duration=100.0)).run()
+        assert m.holding is on and res.collisions == 0 and not res.deadlock
+
+
+def test_a_claim_is_activated_without_counting_its_holder_twice():
+    # 4.7, H5: with N = c condition 3 cannot refuse an activation. A ring of 3 m sides (c = 3),
+    # 3 AGVs, all clockwise: two ordinary routes and a holder on sa-a-b claiming b-c-sc. The
+    # holder is in flight with the claim in its remaining route; counted once more as a new
+    # route, the set read 4 > c and the activation was refused (found in review).
+    lay = FleetLayout(ring_with_spurs(side=3.0))
+    assert lay.cycle_capacity(1.0) == 3
+    names = {n: i for i, n in enumerate(lay.vertex_names)}
+    spec = orders_from_dict({"agvs": [["sc", "sa"], ["sd", "sb"], ["sb", "sc"]]}, lay, 3)
+    m = FieldMethod(orientation="none")
+    Simulator(lay, m, 3, spec, FleetSettings(duration=1.0))
+    at = {lay.vertex_names[v]: i for i, v in enumerate(m.docked_at)}
+    m.holder[:] = -1
+
+    def grant(agv, *path, hold=-1):
+        verts = [names[x] for x in path]
+        m._grant(at[agv], verts, m._route_arcs(verts), 0.0, hold=hold)
+
+    grant("sb", "sb", "b", "c", "d", "sd")
+    grant("sc", "sc", "c", "d", "a", "sa")
+    grant("sa", "sa", "a", "b", "c", "sc", hold=2)
+    assert m.invariant_violations() == []
+    m._activate()
+    assert m.hold_at[at["sa"]] == -1
+    assert m.invariant_violations() == []
+
+
+@pytest.mark.parametrize("k", [15, 19, 25, 30, 41, 42, 47, 50])
+def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
+    # The campaign's instance k (benchmarks/fleet_campaign.py: random layout, fleet, orders and
+    # perturbations from seed k) with HOLD_GAIN = 0, so that AGVs hold whenever H1-H5 allow
+    # (4.7): every invariant, the holds' included, after every step, no collision, and the
+    # orders go on (each of these instances holds at least once in 120 s).
+    import os
+    import sys
+
+    from agv_graph_control.fleet import field_method
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, os.path.join(repo, "benchmarks"))
+    import fleet_campaign
+
+    monkeypatch.setattr(field_method, "HOLD_GAIN", 0.0)
+    layout, n, perturb = fleet_campaign.instance(k, 120.0)
+    m = FieldMethod()
+    sim = Simulator(layout, m, n, f"random:{k}", FleetSettings(duration=120.0, seed=k), perturb)
+    while sim.state.t < 120.0 - 1e-9:
+        sim.step()
+        assert m.invariant_violations() == [], (k, sim.state.t)
+    r = sim.result()
+    assert m.holding and m.stats["holds"] >= 1
+    assert r.collisions == 0 and r.orders_completed >= 1
 
 
 @pytest.mark.slow

@@ -7,7 +7,8 @@ the virtual platoon gap behind the first AGV of its junction pair (`fleet.juncti
 is granted only while the reserved directed lanes stay consistent in direction and every
 strongly connected set of them holds fewer AGVs than its least cycle weight, which makes waiting
 acyclic (Lemma 5); a fairness rule that protects the next grant of the oldest overdue leg bounds
-every wait (Theorem 1).
+every wait (Theorem 1). An AGV whose route meets a reservation head-on may drive to the junction
+before the opposed lane and hold there, its route's rest claimed (4.7).
 """
 
 from __future__ import annotations
@@ -41,6 +42,13 @@ HOPS = 3
 STAGE_GAIN = 2.0
 #: Staging only while at least this many other stations are free (one stays free for evictions).
 STAGE_FREE = 2
+#: Holding (4.7): least time of its head-on wait an AGV must be able to drive towards its goal
+#: (s) before it holds short of the opposed lane instead of waiting docked (measured: 4 s was
+#: neutral or better on every shipped layout, 0 s cost 1.6 % on the warehouse at N = 8).
+HOLD_GAIN = 4.0
+#: Holding: least length beyond 2 delta of the lane a holder stops on (m), far above the
+#: following field's stopping margin (5e-10 m) and the region release tolerance.
+HOLD_CLEARANCE = 1e-6
 
 
 class FieldMethod(FleetMethod):
@@ -61,13 +69,20 @@ class FieldMethod(FleetMethod):
         A docked AGV that waits for its grant drives up its own dock spur to the stop line
         delta before the spur's base and waits there (4.6); False: it waits on the station
         vertex.
+    hold : bool
+        A docked AGV whose shortest route meets a reservation head-on is granted the lanes up
+        to the junction before the first opposed lane, holds short of it and claims the rest
+        until the opposed reservations are released (4.7); used only while the fleet is no
+        larger than the layout's cycle capacity. False: it waits docked (or stages).
     """
 
     name = "field"
 
     def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto",
-                 fairness: float = FAIRNESS, staging: bool = True, creep: bool = True):
+                 fairness: float = FAIRNESS, staging: bool = True, creep: bool = True,
+                 hold: bool = True):
         self.staging = bool(staging)
+        self.hold = bool(hold)
         self.creep = bool(creep)
         if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
             raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
@@ -132,6 +147,11 @@ class FieldMethod(FleetMethod):
         self.route_a = np.full((n, cap), -1, dtype=int)
         self.cycle_cap = lay.cycle_capacity(settings.separation)
         self.arc_count = np.zeros(2 * lay.n_edges, dtype=int)
+        # Holding (4.7): the route index of the junction an AGV holds short of (-1: none), and
+        # the claimed arcs beyond it, reserved for it but not yet driven.
+        self.hold_at = np.full(n, -1, dtype=int)
+        self.claim_count = np.zeros(2 * lay.n_edges, dtype=int)
+        self.holding = self.hold and (self.cycle_cap is None or n <= self.cycle_cap)
         self.holder = np.full(lay.n_vertices, -1, dtype=int)  # station vertex -> AGV
         here = state.at_vertex()
         self.holder[here] = np.arange(n)
@@ -162,7 +182,7 @@ class FieldMethod(FleetMethod):
         self._set_cache = None
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
                       "freezes": 0, "admissions": 0, "circulation_routes": 0,
-                      "stagings": 0, "creeps": 0}
+                      "stagings": 0, "creeps": 0, "holds": 0}
         self._frozen = False
 
     # ------------------------------------------------------------------ reservations
@@ -170,7 +190,8 @@ class FieldMethod(FleetMethod):
         lay = lay or self.layout
         return np.array([lay.arc_between(u, w) for u, w in zip(verts[:-1], verts[1:])], dtype=int)
 
-    def _consistent(self, arcs: np.ndarray, guard: np.ndarray | None = None) -> bool:
+    def _consistent(self, arcs: np.ndarray, guard: np.ndarray | None = None,
+                    counted: bool = False) -> bool:
         """Direction consistency and the cycle capacity of the reserved union (4.3).
 
         No arc of the route may have its opposite reserved, and every strongly connected set K
@@ -178,7 +199,9 @@ class FieldMethod(FleetMethod):
         (their remaining routes), the route's AGV included: `cycle_cap` (the layout's girth
         bound) or, for a set holding more, its own `_set_capacity`. With ``guard`` (the arcs of
         the route the fairness rule protects, 4.3) the union must stay consistent with that
-        route added too, counted as one more AGV in flight.
+        route added too, counted as one more AGV in flight. ``counted``: the route's AGV is
+        in flight already with these arcs in its remaining route (a holder's claim, 4.7), so it
+        is not counted again.
         """
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
@@ -188,7 +211,14 @@ class FieldMethod(FleetMethod):
         if np.any(self.arc_count[core ^ 1] > 0):
             self._why = "direction"
             return False
-        if gcore.size and (np.any(self.arc_count[gcore ^ 1] > 0) or np.isin(core ^ 1, gcore).any()):
+        holders = np.flatnonzero(self.hold_at >= 0)
+        if holders.size and (np.any(self.claim_count[core ^ 1] > 0)
+                             or np.any(self._held_lanes(holders)[core // 2])):
+            self._why = "direction"  # opposed to a claim, or on a holder's lanes (4.7)
+            return False
+        if gcore.size and (np.any(self.arc_count[gcore ^ 1] > 0) or np.isin(core ^ 1, gcore).any()
+                           or np.any(self.claim_count[gcore ^ 1] > 0)
+                           or (holders.size and np.any(self._held_lanes(holders)[gcore // 2]))):
             self._why = "guard"
             return False
         self._why = "capacity"
@@ -220,7 +250,7 @@ class FieldMethod(FleetMethod):
         inside = (ls == ld) & (sizes[ls] > 1)
         pairs = np.unique(owner[inside] * ncomp + ls[inside])
         count = np.bincount(pairs % ncomp, minlength=ncomp)
-        for route in (core, gcore):
+        for route in ((gcore,) if counted else (core, gcore)):
             cl, cd = labels[self.arc_src[route]], labels[self.arc_dst[route]]
             mine = np.unique(cl[(cl == cd) & (sizes[cl] > 1)])
             count[mine] += 1
@@ -255,14 +285,85 @@ class FieldMethod(FleetMethod):
         self._set_cache = (key, cap)
         return cap
 
+    def _held_lanes(self, holders: np.ndarray) -> np.ndarray:
+        """Edge mask of the lanes the AGVs ``holders`` still have to drive before the junction
+        they hold short of (4.7): nobody else's route may use them."""
+        mask = np.zeros(self.layout.n_edges, dtype=bool)
+        for j in holders:
+            mask[self.route_e[j, self.k[j]:self.hold_at[j]]] = True
+        mask[self.layout.is_spur] = False
+        return mask
+
+    def _hold(self, i: int, verts, arcs, t: float, state: FleetState,
+              guard: np.ndarray | None, wait: float | None = None) -> bool:
+        """Holding (docs/fleet_design.md 4.7): grant AGV ``i`` the lanes of its route ``verts``
+        (arcs ``arcs``) up to the junction v before the first arc opposed by a reservation, and
+        claim the rest, if v is not the spur's base, nobody else has those lanes, no claim
+        opposes the rest, no AGV that opposes the rest holds itself, the lanes meet conditions
+        2-3 (and the fairness rule's guard), and it drives at least `HOLD_GAIN` seconds of its
+        wait (``wait``: the head-on wait's lower bound, if known). Returns whether it was
+        granted."""
+        lay = self.layout
+        lane = ~self.spur_arc[arcs]
+        hit = np.flatnonzero(lane & (self.arc_count[arcs ^ 1] > 0))
+        if hit.size == 0:
+            return False
+        m0 = int(hit[0])
+        # At its stop line the holder must be released from the junction behind it (R past it,
+        # 4.2) so that nobody waits for it there: its last lane longer than 2 delta.
+        if m0 < 2 or not lay.is_junction[verts[m0]] \
+                or lay.length[arcs[m0 - 1] // 2] < 2.0 * self.radius + HOLD_CLEARANCE:
+            return False
+        # Worth it only if it drives at least HOLD_GAIN seconds of its wait (the head-on wait's
+        # lower bound of 4.5) that it would otherwise stand docked.
+        w = self._headon_wait(state, i, int(verts[-1])) if wait is None else wait
+        drive = float(self._travel_time(lay.length[arcs[:m0] // 2].sum() - self.radius))
+        if min(w, drive) < HOLD_GAIN:
+            return False
+        mine, rest = arcs[:m0][lane[:m0]], arcs[m0:][lane[m0:]]
+        if np.any(self.arc_count[mine] > 0) or np.any(self.arc_count[mine ^ 1] > 0) \
+                or np.any(self.claim_count[mine] > 0) or np.any(self.claim_count[mine ^ 1] > 0) \
+                or np.any(self.claim_count[rest ^ 1] > 0):
+            return False
+        for j in np.flatnonzero(self.hold_at >= 0):
+            if np.isin(self.route_a[j, self.k[j]:self.hold_at[j]], rest ^ 1).any():
+                return False  # an opposed reservation of a holder: it waits itself
+        if guard is not None:
+            g = guard[~self.spur_arc[guard]]
+            if np.isin(rest ^ 1, g).any() or np.isin(mine // 2, g // 2).any():
+                return False
+        if not self._consistent(arcs[:m0], guard):
+            return False
+        self._grant(i, verts, arcs, t, hold=m0)
+        self.stats["holds"] += 1
+        return True
+
+    def _activate(self) -> None:
+        """End the holds whose claimed arcs meet conditions 2-3 now: they become reserved (4.7)."""
+        for i in np.flatnonzero(self.hold_at >= 0):
+            i = int(i)
+            claim = self.route_a[i, self.hold_at[i]:self.route_len[i]]
+            self.claim_count[claim] -= 1
+            if self._consistent(claim, counted=True):
+                self.arc_count[claim] += 1
+                self.hold_at[i] = -1
+                self.version += 1
+            else:
+                self.claim_count[claim] += 1
+
     def _detour(self, start: int, goal: int):
-        """Shortest route avoiding arcs whose opposite is reserved (None if there is none)."""
+        """Shortest route avoiding arcs whose opposite is reserved or claimed, and the lanes of
+        holders (None if there is none)."""
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
         lay = self.layout
-        ok = self.arc_allowed & ~((self.arc_count[np.arange(2 * lay.n_edges) ^ 1] > 0)
+        back = np.arange(2 * lay.n_edges) ^ 1
+        ok = self.arc_allowed & ~(((self.arc_count[back] > 0) | (self.claim_count[back] > 0))
                                   & ~self.spur_arc)
+        holders = np.flatnonzero(self.hold_at >= 0)
+        if holders.size:
+            ok &= ~np.repeat(self._held_lanes(holders), 2)
         arcs = np.flatnonzero(ok)
         nv = lay.n_vertices
         mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])),
@@ -287,7 +388,7 @@ class FieldMethod(FleetMethod):
         self.route_v = np.pad(self.route_v, pad, constant_values=-1)
         self.route_cum = np.pad(self.route_cum, pad)
 
-    def _grant(self, i: int, verts, arcs, t: float) -> None:
+    def _grant(self, i: int, verts, arcs, t: float, hold: int = -1) -> None:
         lay = self.layout
         m = len(arcs)
         self._grow(m)
@@ -298,7 +399,12 @@ class FieldMethod(FleetMethod):
         self.route_len[i] = m
         self.k[i] = 0
         self.forward[i] = (arcs[0] % 2) == 0
-        self.arc_count[arcs] += 1
+        if hold >= 0:
+            self.arc_count[arcs[:hold]] += 1
+            self.claim_count[arcs[hold:]] += 1
+        else:
+            self.arc_count[arcs] += 1
+        self.hold_at[i] = hold
         self.route_arcs_store[i] = arcs
         self.route_a[i, :m] = arcs
         self.route_a[i, m:] = -1
@@ -311,7 +417,8 @@ class FieldMethod(FleetMethod):
     def _target(self, state: FleetState) -> np.ndarray:
         return np.where(self.override >= 0, self.override, state.goal)
 
-    def _try(self, i: int, goal: int, t: float, guard: np.ndarray | None = None) -> bool:
+    def _try(self, i: int, goal: int, t: float, state: FleetState,
+             guard: np.ndarray | None = None) -> bool:
         lay = self.layout
         if self.holder[goal] >= 0 and self.holder[goal] != i:
             return False
@@ -330,17 +437,35 @@ class FieldMethod(FleetMethod):
                 return True
             ok = self._consistent(arcs, guard)  # restores _why for the shortest route
         if not ok:
-            if self._why != "direction" or self._detours_left <= 0:
+            if self._why != "direction":
                 return False
-            self._detours_left -= 1
-            verts = self._detour(start, goal)
-            if verts is None:
-                return False
-            arcs = self._route_arcs(verts)
-            longer = lay.length[arcs // 2].sum() / max(lay.distance[start, goal], 1e-12)
-            if longer > DETOUR_FACTOR or not self._consistent(arcs, guard):
-                return False
-            self.stats["detours"] += 1
+            why, held = "direction", False
+            if self._detours_left > 0:
+                self._detours_left -= 1
+                detour = self._detour(start, goal)
+                d_arcs = None if detour is None else self._route_arcs(detour)
+                if d_arcs is not None and lay.length[d_arcs // 2].sum() \
+                        / max(lay.distance[start, goal], 1e-12) <= DETOUR_FACTOR:
+                    if self.holding:
+                        # Hold (4.7) rather than detour when the detour costs more time than the
+                        # head-on wait's lower bound (4.5).
+                        wait = self._headon_wait(state, i, goal)
+                        extra = float(self._travel_time(lay.length[d_arcs // 2].sum())
+                                      - self._travel_time(lay.distance[start, goal]))
+                        if extra > wait:
+                            held = True
+                            if self._hold(i, verts, arcs, t, state, guard, wait):
+                                return True
+                    if self._consistent(d_arcs, guard):
+                        self.stats["detours"] += 1
+                        self._grant(i, detour, d_arcs, t)
+                        return True
+                    why = self._why
+            # No detour: hold short of the opposed lane on the shortest route (4.7).
+            if self.holding and not held and self._hold(i, verts, arcs, t, state, guard):
+                return True
+            self._why = why
+            return False
         self._grant(i, verts, arcs, t)
         return True
 
@@ -569,7 +694,7 @@ class FieldMethod(FleetMethod):
             if self.tried_version[i] == self.version:
                 continue
             attempts += 1
-            if not self._try(i, g, t, None if (agent < 0 or mine) else guard[1]):
+            if not self._try(i, g, t, state, None if (agent < 0 or mine) else guard[1]):
                 self.tried_version[i] = self.version
                 self.stats["refused_attempts"] += 1
                 if self.staging and not mine and i != late and self.override[i] < 0 \
@@ -671,6 +796,15 @@ class FieldMethod(FleetMethod):
         to_next = np.where(fwd, lay.length[e] - d, d)
         route_len = self.route_len[fl]
         budget = to_next + self.route_cum[fl, route_len] - self.route_cum[fl, k + 1]
+        hold = self.hold_at[fl]
+        holds = hold >= 0
+        if holds.any():
+            # A holder (4.7) drives only to the stop line of the junction it holds short of and
+            # does not request it: its look-ahead ends there.
+            short = to_next + self.route_cum[fl, np.maximum(hold, 0)] - self.route_cum[fl, k + 1] \
+                - self.radius
+            budget = np.where(holds, np.minimum(budget, short), budget)
+            route_len = np.where(holds, hold, route_len)
         lead = index.neighbour_on_edge(fl, fwd)
         has = lead >= 0
         gap = np.where(has, np.abs(state.dist[np.maximum(lead, 0)] - d), np.inf)
@@ -719,11 +853,15 @@ class FieldMethod(FleetMethod):
         # Only the front AGV of an edge may request (the one behind waits for it).
         front = (lead < 0) | (reg.ahead[np.maximum(lead, 0)] == request) | (request < 0)
         request = np.where(front, request, -1)
+        if holds.any():
+            request = np.where(holds & (request == self.route_v[fl, np.maximum(hold, 0)]), -1, request)
         return budget, request
 
     def command(self, t: float, state: FleetState) -> Command:
         s = self.settings
         self._progress(state)
+        if self.holding:
+            self._activate()
         self._reservations(t, state)
         n = self.n
         speed = np.zeros(n)
@@ -799,6 +937,25 @@ class FieldMethod(FleetMethod):
         elif not self._consistent(np.zeros(0, dtype=int)):
             out.append("more AGVs in flight on a strongly connected set of reserved lanes than its "
                        "least cycle weight admits (condition 3)")
+        holders = np.flatnonzero(self.hold_at >= 0)
+        if np.any(self.claim_count < 0):
+            out.append("a claim count is negative")
+        if holders.size:
+            claimed = np.flatnonzero((self.claim_count > 0) & ~self.spur_arc)
+            if np.any(self.claim_count[claimed ^ 1] > 0):
+                out.append("lanes claimed in both directions (4.7)")
+            lanes = self._held_lanes(holders)
+            for j in holders:
+                mine = self.route_a[j, self.k[j]:self.hold_at[j]]
+                if np.isin(mine ^ 1, claimed).any():
+                    out.append(f"AGV {j} holds a lane opposed to a claim (4.7)")
+                held = self.route_e[j, self.k[j]:self.hold_at[j]]
+                for o in np.flatnonzero(self.in_flight & (np.arange(self.n) != j)):
+                    # Its reserved arcs (a holder's claim may wait for these lanes: 4.7).
+                    end = self.hold_at[o] if self.hold_at[o] >= 0 else self.route_len[o]
+                    ahead = self.route_e[o, self.k[o]:end]
+                    if np.any(lanes[ahead] & np.isin(ahead, held)):
+                        out.append(f"AGV {o} has a reservation on the lanes AGV {j} holds (4.7)")
         reg = self.regions
         if np.any((reg.second >= 0) & (reg.first < 0)):
             out.append("a junction region has a second AGV without a first")

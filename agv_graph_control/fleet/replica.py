@@ -127,8 +127,9 @@ SPECS = {"field": (FIELD_ARRAYS, FIELD_COUNTS, FIELD_FLAGS)}
 
 
 def replicable(method) -> bool:
-    """Whether ``method`` (a `FleetMethod`) has a replica format."""
-    return getattr(method, "name", None) in SPECS
+    """Whether ``method`` (a `FleetMethod`) has a replica format (not the field method with
+    holding, docs/fleet_design.md 4.7: its claims are not in the format)."""
+    return getattr(method, "name", None) in SPECS and not getattr(method, "hold", False)
 
 
 def _get(obj, dotted: str):
@@ -154,6 +155,9 @@ def layout_fingerprint(layout) -> dict:
 def method_state(method) -> dict:
     """The dynamic state of a reset ``method`` as plain JSON values (`ReplicaError` if the
     method has no replica format)."""
+    if getattr(method, "name", None) in SPECS and getattr(method, "hold", False):
+        raise ReplicaError("the field method with holding (hold=True, docs/fleet_design.md 4.7) "
+                           "has no replica format: its claims are not in it; use FieldMethod(hold=False)")
     if not replicable(method):
         raise ReplicaError(f"method {getattr(method, 'name', method)!r} has no replica format "
                            f"(replicable: {', '.join(SPECS)})")

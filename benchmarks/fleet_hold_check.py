@@ -1,0 +1,107 @@
+"""Holding under stress: the safety campaign's instances with the field method's holds (docs/fleet_design.md
+4.7) taken at every chance.
+
+Instance k is the campaign's (`benchmarks/fleet_campaign.py`: random layout, fleet size, orders,
+perturbations, all from seed k). Each gets a short run of the field method with
+``HOLD_GAIN`` set to ``--gain`` (0: hold whenever H1-H5 allow, far more often than the default
+4 s) and the invariants checked after every step (`FieldMethod.invariant_violations`, which
+include the holds'); every ``--long-every``-th instance also a long run of 1.2 deadlock
+windows. Prints the counts: runs, runs in which holding was on (N <= c) and in which an AGV held,
+holds, collisions, runs with an invariant violation, long runs, deadlocks, livelocks.
+
+    .venv/bin/python benchmarks/fleet_hold_check.py --minutes 8 [--start 0] [--gain 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+from fleet_campaign import instance  # noqa: E402
+
+from agv_graph_control.fleet import field_method  # noqa: E402
+from agv_graph_control.fleet.layout import LayoutError  # noqa: E402
+from agv_graph_control.fleet.simulator import (FleetSettings, Simulator, default_window,  # noqa: E402
+                                               random_perturbations)
+
+import numpy as np  # noqa: E402
+
+
+def one_run(layout, n, k, settings, perturb, check):
+    m = field_method.FieldMethod()
+    sim = Simulator(layout, m, n, f"random:{k}", settings, perturb)
+    bad = []
+    for _ in range(int(round(settings.duration / settings.time_step))):
+        sim.step()
+        if check:
+            v = m.invariant_violations()
+            if v and not bad:
+                bad.append(f"instance {k}, t={sim.state.t:.1f}: " + "; ".join(v))
+    return sim.result(), m, bad
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=5.0)
+    ap.add_argument("--start", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of a short run")
+    ap.add_argument("--long-every", type=int, default=10)
+    ap.add_argument("--gain", type=float, default=0.0, help="HOLD_GAIN for the runs (s; default 0)")
+    ap.add_argument("--json", default="", help="write the counts here too")
+    args = ap.parse_args(argv)
+    field_method.HOLD_GAIN = args.gain
+    settings = FleetSettings(duration=args.duration)
+    c = {"first_seed": args.start, "gain": args.gain, "runs": 0, "holding_on": 0, "runs_with_holds": 0,
+         "holds": 0, "collisions": 0, "invariant_runs": 0, "long_runs": 0, "long_runs_with_holds": 0,
+         "deadlocks": 0, "livelocks": 0, "refused": 0, "examples": []}
+    t_end = time.monotonic() + 60.0 * args.minutes
+    k = args.start
+    while time.monotonic() < t_end:
+        try:
+            layout, n, perturb = instance(k, args.duration)
+            refused = n < 2 or layout.refusal(n, settings.separation) is not None
+        except (LayoutError, ValueError):
+            refused = True
+        if refused:
+            c["refused"] += 1
+            k += 1
+            continue
+        r, m, bad = one_run(layout, n, k, replace(settings, seed=k), perturb, True)
+        c["runs"] += 1
+        c["holding_on"] += int(m.holding)
+        c["runs_with_holds"] += int(m.stats["holds"] > 0)
+        c["holds"] += m.stats["holds"]
+        c["collisions"] += r.collisions
+        c["invariant_runs"] += int(bool(bad))
+        c["examples"].extend(bad[:1] if len(c["examples"]) < 5 else [])
+        if k % args.long_every == 0 and m.holding:
+            long = replace(settings, seed=k, duration=1.2 * default_window(layout, settings))
+            pl = random_perturbations(np.random.default_rng([k, 7]), n, long.duration, count=len(perturb))
+            r2, m2, _ = one_run(layout, n, k, long, pl, False)
+            c["long_runs"] += 1
+            c["long_runs_with_holds"] += int(m2.stats["holds"] > 0)
+            c["deadlocks"] += int(r2.deadlock)
+            c["livelocks"] += int(r2.livelock)
+            c["collisions"] += r2.collisions
+            if r2.deadlock or r2.livelock or r2.collisions:
+                c["examples"].append(f"instance {k} long: deadlock {r2.deadlock}, livelock {r2.livelock}, "
+                                     f"collisions {r2.collisions}")
+        k += 1
+        c["next_seed"] = k
+    print(json.dumps(c))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(c, fh)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
