@@ -43,8 +43,9 @@ STAGE_GAIN = 2.0
 #: Staging only while at least this many other stations are free (one stays free for evictions).
 STAGE_FREE = 2
 #: Holding (4.7): least time of its head-on wait an AGV must be able to drive towards its goal
-#: (s) before it holds short of the opposed lane instead of waiting docked (measured: 4 s was
-#: neutral or better on every shipped layout, 0 s cost 1.6 % on the warehouse at N = 8).
+#: (s) before it holds short of the opposed lane instead of waiting docked (measured with the hold
+#: tried before the detour: 0 s cost 1.6 % on the warehouse at N = 8, 4 s was neutral or better on
+#: every shipped layout; with the hold after it, as now, 0, 2 and 4 s measured alike).
 HOLD_GAIN = 4.0
 #: Holding: least length beyond 2 delta of the lane a holder stops on (m), far above the
 #: following field's stopping margin (5e-10 m) and the region release tolerance.
@@ -924,8 +925,10 @@ class FieldMethod(FleetMethod):
         Returns the violated ones (empty when all hold): no lane reserved in both directions
         (condition 2), at most c(K) AGVs in flight with remaining arcs in any strongly
         connected set K of reserved lanes (condition 3), non-negative arc counts, at most two AGVs
-        per junction region (a second only with a first), and every AGV in flight holding its
-        goal station. Costs one strong-components pass, O(V + E + N K).
+        per junction region (a second only with a first), every AGV in flight holding its
+        goal station, and for holding (4.7): non-negative claim counts, no lane claimed both
+        ways, no holder's lane opposed to a claim, and nobody else's reservation on a holder's
+        remaining lanes. Costs one strong-components pass, O(V + E + N K).
         """
         out = []
         if np.any(self.arc_count < 0):
