@@ -61,6 +61,26 @@ def instance(k: int, duration: float):
     return layout, n, perturb
 
 
+def admitted_instance(k: int, duration: float, separation: float):
+    """Instance k as `instance` gives it, or None when it is refused (no layout, fewer than two
+    AGVs, or the layout's limits)."""
+    try:
+        layout, n, perturb = instance(k, duration)
+        if n < 2 or layout.refusal(n, separation) is not None:
+            return None
+    except (LayoutError, ValueError):
+        return None
+    return layout, n, perturb
+
+
+def long_settings(layout, n, k, settings, count):
+    """Settings and perturbations of instance k's long run: 1.2 deadlock windows, its own
+    perturbations (seed [k, 7])."""
+    w = default_window(layout, settings)
+    long = replace(settings, seed=k, duration=1.2 * w)
+    return long, random_perturbations(np.random.default_rng([k, 7]), n, long.duration, count=count)
+
+
 def run(layout, method, n, k, settings, perturb, check_invariants=False):
     """One run; with ``check_invariants`` (field method) the invariants of docs/fleet_design.md
     4.3 are checked after every step. Returns the result and the violations found."""
@@ -94,9 +114,7 @@ def commit() -> str:
 
 def long_run(layout, n, k, settings, count):
     """The long run of instance k: 1.2 deadlock windows, its own perturbations (seed [k, 7])."""
-    w = default_window(layout, settings)
-    long = replace(settings, seed=k, duration=1.2 * w)
-    perturb_long = random_perturbations(np.random.default_rng([k, 7]), n, long.duration, count=count)
+    long, perturb_long = long_settings(layout, n, k, settings, count)
     r, _ = run(layout, "field", n, k, long, perturb_long)
     return r
 
@@ -124,14 +142,11 @@ def long_only(args) -> int:
     k += (-k) % args.long_every
     last = args.start + args.count
     while time.monotonic() < t_end and k < last:
-        try:
-            layout, n, perturb = instance(k, args.duration)
-            refused = n < 2 or layout.refusal(n, settings.separation) is not None
-        except (LayoutError, ValueError):
-            refused = True
-        if refused:
+        inst = admitted_instance(k, args.duration, settings.separation)
+        if inst is None:
             st["refused_instances"] += 1
         else:
+            layout, n, perturb = inst
             try:
                 r = long_run(layout, n, k, settings, len(perturb))
             except Exception:  # noqa: BLE001 - every failure is counted and shown

@@ -25,14 +25,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from fleet_campaign import instance  # noqa: E402
+from fleet_campaign import admitted_instance, long_settings  # noqa: E402
 
 from agv_graph_control.fleet import field_method  # noqa: E402
-from agv_graph_control.fleet.layout import LayoutError  # noqa: E402
-from agv_graph_control.fleet.simulator import (FleetSettings, Simulator, default_window,  # noqa: E402
-                                               random_perturbations)
-
-import numpy as np  # noqa: E402
+from agv_graph_control.fleet.simulator import FleetSettings, Simulator  # noqa: E402
 
 
 def one_run(layout, n, k, settings, perturb, check):
@@ -65,15 +61,12 @@ def main(argv=None) -> int:
     t_end = time.monotonic() + 60.0 * args.minutes
     k = args.start
     while time.monotonic() < t_end:
-        try:
-            layout, n, perturb = instance(k, args.duration)
-            refused = n < 2 or layout.refusal(n, settings.separation) is not None
-        except (LayoutError, ValueError):
-            refused = True
-        if refused:
+        inst = admitted_instance(k, args.duration, settings.separation)
+        if inst is None:
             c["refused"] += 1
             k += 1
             continue
+        layout, n, perturb = inst
         r, m, bad = one_run(layout, n, k, replace(settings, seed=k), perturb, True)
         c["runs"] += 1
         c["holding_on"] += int(m.holding)
@@ -83,8 +76,7 @@ def main(argv=None) -> int:
         c["invariant_runs"] += int(bool(bad))
         c["examples"].extend(bad[:1] if len(c["examples"]) < 5 else [])
         if k % args.long_every == 0 and m.holding:
-            long = replace(settings, seed=k, duration=1.2 * default_window(layout, settings))
-            pl = random_perturbations(np.random.default_rng([k, 7]), n, long.duration, count=len(perturb))
+            long, pl = long_settings(layout, n, k, settings, len(perturb))
             r2, m2, _ = one_run(layout, n, k, long, pl, False)
             c["long_runs"] += 1
             c["long_runs_with_holds"] += int(m2.stats["holds"] > 0)
