@@ -29,7 +29,9 @@ pytestmark = pytest.mark.ros
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ros_sim_time_run import FACTOR, sim_time_fleet_config  # noqa: E402
 START = 1000.0       # the clock's first time (s): far from the system clock's 1.8e9 s
-DURATION = 8.0       # the monitors' --duration (simulated s)
+# The monitors' --duration (simulated s): 6 wall seconds at 4x, time for DDS discovery on a busy
+# machine (with 8 s, 2 wall seconds, a loaded fresh-clone run heard neither vehicle).
+DURATION = 24.0
 STATE_HZ = 50.0      # the vehicles' state rate (rate_hz of the config, simulated Hz)
 
 
@@ -74,7 +76,7 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
     for what, last in _ended_after_duration(probe, monitors, "t", run).items():
         # Rates per simulated second: the vehicles publish 50 Hz of simulated time. A vehicle the
         # monitor has not yet discovered (DDS discovery on a busy machine can take longer than the
-        # 2 wall seconds of its duration at 4x) shows None and has no rate to judge; at least one has.
+        # 6 wall seconds of its duration at 4x) shows None and has no rate to judge; at least one has.
         heard = {i: a for i, a in last["agvs"].items() if a is not None}
         assert heard, (what, last["agvs"])
         for i, a in heard.items():
@@ -95,7 +97,7 @@ def test_agv_monitor_fleet_follows_the_clock_of_a_fleet_config_on_simulated_time
         [agv, "monitor", "--fleet", str(cfg), "--duration", f"{DURATION:g}", "--json", "--refresh", "2"],
         "fleet_monitor")}
     last = _ended_after_duration(probe, monitors, "elapsed", run)["agv monitor --fleet"]
-    # Both AGVs, unless DDS discovery of one took longer than the monitor's 2 wall seconds.
+    # Both AGVs, unless DDS discovery of one took longer than the monitor's 6 wall seconds.
     assert 1 <= last["agvs_seen"] <= 2, last
 
 
