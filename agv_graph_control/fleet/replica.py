@@ -126,10 +126,22 @@ FIELD_FLAGS = ("_frozen",)
 SPECS = {"field": (FIELD_ARRAYS, FIELD_COUNTS, FIELD_FLAGS)}
 
 
+def _not_replicable(method) -> str | None:
+    """Why ``method`` has no replica format, or None if it has one."""
+    name = getattr(method, "name", None)
+    if name not in SPECS:
+        return (f"method {getattr(method, 'name', method)!r} has no replica format "
+                f"(replicable: {', '.join(SPECS)})")
+    if getattr(method, "hold", False):
+        return ("the field method with holding (hold=True, docs/fleet_design.md 4.7) has no replica "
+                "format: its claims are not in it; use FieldMethod(hold=False)")
+    return None
+
+
 def replicable(method) -> bool:
     """Whether ``method`` (a `FleetMethod`) has a replica format (not the field method with
     holding, docs/fleet_design.md 4.7: its claims are not in the format)."""
-    return getattr(method, "name", None) in SPECS and not getattr(method, "hold", False)
+    return _not_replicable(method) is None
 
 
 def _get(obj, dotted: str):
@@ -155,12 +167,9 @@ def layout_fingerprint(layout) -> dict:
 def method_state(method) -> dict:
     """The dynamic state of a reset ``method`` as plain JSON values (`ReplicaError` if the
     method has no replica format)."""
-    if getattr(method, "name", None) in SPECS and getattr(method, "hold", False):
-        raise ReplicaError("the field method with holding (hold=True, docs/fleet_design.md 4.7) "
-                           "has no replica format: its claims are not in it; use FieldMethod(hold=False)")
-    if not replicable(method):
-        raise ReplicaError(f"method {getattr(method, 'name', method)!r} has no replica format "
-                           f"(replicable: {', '.join(SPECS)})")
+    why = _not_replicable(method)
+    if why is not None:
+        raise ReplicaError(why)
     arrays, counts, flags = SPECS[method.name]
     out = {"arrays": {k: encode_array(_get(method, k)) for k in arrays},
            "counts": {k: int(_get(method, k)) for k in counts},
