@@ -1,15 +1,17 @@
 """Holding under stress: the safety campaign's instances with the field method's holds (docs/fleet_design.md
-4.7) taken at every chance.
+4.7) and give-ways (4.8) taken at every chance.
 
 Instance k is the campaign's (`benchmarks/fleet_campaign.py`: random layout, fleet size, orders,
 perturbations, all from seed k). Each gets a short run of the field method with
 ``HOLD_GAIN`` set to ``--gain`` (0: hold whenever H1-H5 allow, far more often than the default
-4 s) and the invariants checked after every step (`FieldMethod.invariant_violations`, which
-include the holds'); every ``--long-every``-th instance also a long run of 1.2 deadlock
-windows. Prints the counts: runs, runs in which holding was on (N <= c) and in which an AGV held,
-holds, collisions, runs with an invariant violation, long runs, deadlocks, livelocks.
+4 s) and ``GIVE_WAY_GAIN`` to ``--give-way-gain`` (default -1e9: give way whenever G1-G5 allow,
+even where it costs time) and the invariants checked after every step
+(`FieldMethod.invariant_violations`, which include the holds'); every ``--long-every``-th instance
+also a long run of 1.2 deadlock windows. Prints the counts: runs, runs in which holding was on
+(N <= c), in which an AGV held and in which one gave way, holds, give-ways, collisions, runs with
+an invariant violation, long runs, deadlocks, livelocks.
 
-    .venv/bin/python benchmarks/fleet_hold_check.py --minutes 8 [--start 0] [--gain 0]
+    .venv/bin/python benchmarks/fleet_hold_check.py --minutes 8 [--start 0] [--gain 0] [--give-way-gain -1e9]
 """
 
 from __future__ import annotations
@@ -51,12 +53,17 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of a short run")
     ap.add_argument("--long-every", type=int, default=10)
     ap.add_argument("--gain", type=float, default=0.0, help="HOLD_GAIN for the runs (s; default 0)")
+    ap.add_argument("--give-way-gain", type=float, default=-1e9,
+                    help="GIVE_WAY_GAIN for the runs (s; default -1e9: at every chance)")
     ap.add_argument("--json", default="", help="write the counts here too")
     args = ap.parse_args(argv)
     field_method.HOLD_GAIN = args.gain
+    field_method.GIVE_WAY_GAIN = args.give_way_gain
     settings = FleetSettings(duration=args.duration)
-    c = {"first_seed": args.start, "gain": args.gain, "runs": 0, "holding_on": 0, "runs_with_holds": 0,
-         "holds": 0, "collisions": 0, "invariant_runs": 0, "long_runs": 0, "long_runs_with_holds": 0,
+    c = {"first_seed": args.start, "gain": args.gain, "give_way_gain": args.give_way_gain, "runs": 0,
+         "holding_on": 0, "runs_with_holds": 0, "holds": 0, "runs_with_give_ways": 0, "give_ways": 0,
+         "collisions": 0, "invariant_runs": 0, "long_runs": 0, "long_runs_with_holds": 0,
+         "long_runs_with_give_ways": 0,
          "deadlocks": 0, "livelocks": 0, "refused": 0, "examples": []}
     t_end = time.monotonic() + 60.0 * args.minutes
     k = args.start
@@ -72,6 +79,8 @@ def main(argv=None) -> int:
         c["holding_on"] += int(m.holding)
         c["runs_with_holds"] += int(m.stats["holds"] > 0)
         c["holds"] += m.stats["holds"]
+        c["runs_with_give_ways"] += int(m.stats["give_ways"] > 0)
+        c["give_ways"] += m.stats["give_ways"]
         c["collisions"] += r.collisions
         c["invariant_runs"] += int(bool(bad))
         c["examples"].extend(bad[:1] if len(c["examples"]) < 5 else [])
@@ -80,6 +89,7 @@ def main(argv=None) -> int:
             r2, m2, _ = one_run(layout, n, k, long, pl, False)
             c["long_runs"] += 1
             c["long_runs_with_holds"] += int(m2.stats["holds"] > 0)
+            c["long_runs_with_give_ways"] += int(m2.stats["give_ways"] > 0)
             c["deadlocks"] += int(r2.deadlock)
             c["livelocks"] += int(r2.livelock)
             c["collisions"] += r2.collisions

@@ -319,6 +319,74 @@ def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
     assert r.collisions == 0 and r.orders_completed >= 1
 
 
+def test_giving_way_lets_the_docked_agv_go_first():
+    # 4.8: loop_spurs, seed 43 (AGV 0 docked at dock_s7, AGV 1 at dock_s2). AGV 0 is granted
+    # first, west along the south side to dock_s0; AGV 1's route east to dock_s4 meets it head-on
+    # on south3-south4, with nothing to hold short of or detour by. Giving way, AGV 0 becomes a
+    # holder short of s4 (it cannot reach s4 before AGV 1 has passed: 15.5 m against 12 m), AGV 1
+    # goes at once and arrives at 16.9 s instead of 41.4 s, AGV 0 at 39.4 s either way.
+    lay = FleetLayout("loop_spurs")
+    delta = FleetSettings().separation
+    s4 = lay.vertex_names.index("s4")
+
+    def run(give_way):
+        spec = orders_from_dict({"agvs": [["dock_s0", "dock_s7"], ["dock_s4", "dock_s2"]]}, lay, 2)
+        m = FieldMethod(give_way=give_way)
+        sim = Simulator(lay, m, 2, spec, FleetSettings(duration=60.0, seed=43))
+        assert [lay.station_names[s] for s in sim.starts] == ["dock_s7", "dock_s2"]
+        goals = [lay.stations[lay.station_names.index(g)] for g in ("dock_s0", "dock_s4")]
+        arrived, held = {}, []
+        while sim.state.t < 60.0 - 1e-9 and len(arrived) < 2:
+            sim.step()
+            st = sim.state
+            assert m.invariant_violations() == []
+            if m.hold_at[0] >= 0:
+                h = int(m.hold_at[0])
+                assert int(m.route_v[0, h]) == s4 and m.regions.ahead[0] != s4
+                held.append(float(m.route_cum[0, h]) - m._along(st, 0))
+                assert held[-1] >= delta - 1e-9    # never past the stop line
+            here = st.at_vertex()
+            for a in (0, 1):
+                if a not in arrived and st.dwelling[a] and here[a] == goals[a]:
+                    arrived[a] = st.t
+        r = sim.result()
+        assert r.collisions == 0 and not r.deadlock
+        return arrived, held, m
+
+    arrived, held, m = run(True)
+    arrived0, held0, m0 = run(False)
+    assert m.stats["give_ways"] == 1 and m0.stats["give_ways"] == 0 and not held0
+    assert held and min(held) > delta                 # AGV 1 was through before AGV 0 got there
+    assert arrived[1] < 20.0 < 40.0 < arrived0[1]
+    assert arrived[0] == pytest.approx(arrived0[0], abs=0.5)
+
+
+@pytest.mark.parametrize("k", [0, 1, 11, 25, 30, 45, 50])
+def test_giving_way_at_every_chance_on_campaign_instances(k, monkeypatch):
+    # The campaign's instance k with GIVE_WAY_GAIN = -1e9, so that AGVs give way whenever the
+    # conditions of 4.8 allow, even where it costs time: every invariant after every step, no
+    # collision, and the orders go on (each of these instances gives way at least once in 120 s).
+    import os
+    import sys
+
+    from agv_graph_control.fleet import field_method
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, os.path.join(repo, "benchmarks"))
+    import fleet_campaign
+
+    monkeypatch.setattr(field_method, "GIVE_WAY_GAIN", -1e9)
+    layout, n, perturb = fleet_campaign.instance(k, 120.0)
+    m = FieldMethod()
+    sim = Simulator(layout, m, n, f"random:{k}", FleetSettings(duration=120.0, seed=k), perturb)
+    while sim.state.t < 120.0 - 1e-9:
+        sim.step()
+        assert m.invariant_violations() == [], (k, sim.state.t)
+    r = sim.result()
+    assert m.holding and m.stats["give_ways"] >= 1
+    assert r.collisions == 0 and r.orders_completed >= 1
+
+
 @pytest.mark.slow
 def test_swap_of_two_stations_completes():
     lay = FleetLayout(ring_with_spurs())

@@ -50,6 +50,11 @@ HOLD_GAIN = 4.0
 #: Holding: least length beyond 2 delta of the lane a holder stops on (m), far above the
 #: following field's stopping margin (5e-10 m) and the region release tolerance.
 HOLD_CLEARANCE = 1e-6
+#: Giving way (4.8): least time the docked AGV's head-on wait must exceed the delays it causes
+#: (s) before AGVs in flight towards it hold short so that it goes first.
+GIVE_WAY_GAIN = 1.0
+#: Giving way: most times an AGV holds short for others during one grant (bounds its delays).
+GIVE_WAY_LIMIT = 3
 
 
 class FieldMethod(FleetMethod):
@@ -75,15 +80,20 @@ class FieldMethod(FleetMethod):
         to the junction before the first opposed lane, holds short of it and claims the rest
         until the opposed reservations are released (4.7); used only while the fleet is no
         larger than the layout's cycle capacity. False: it waits docked (or stages).
+    give_way : bool
+        With holding: the AGVs in flight whose reservations meet a docked AGV's route head-on
+        hold short of it instead, so that the docked AGV goes first, when that saves more time
+        than it costs (4.8). False: the docked AGV waits for them (or holds, detours, stages).
     """
 
     name = "field"
 
     def __init__(self, attempts_per_step: int = ATTEMPTS_PER_STEP, orientation: str = "auto",
                  fairness: float = FAIRNESS, staging: bool = True, creep: bool = True,
-                 hold: bool = True):
+                 hold: bool = True, give_way: bool = True):
         self.staging = bool(staging)
         self.hold = bool(hold)
+        self.give_way = bool(give_way)
         self.creep = bool(creep)
         if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
             raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
@@ -153,6 +163,8 @@ class FieldMethod(FleetMethod):
         self.hold_at = np.full(n, -1, dtype=int)
         self.claim_count = np.zeros(2 * lay.n_edges, dtype=int)
         self.holding = self.hold and (self.cycle_cap is None or n <= self.cycle_cap)
+        # Giving way (4.8): how often the AGV has held short for others since its grant.
+        self.gave_way = np.zeros(n, dtype=int)
         self.holder = np.full(lay.n_vertices, -1, dtype=int)  # station vertex -> AGV
         here = state.at_vertex()
         self.holder[here] = np.arange(n)
@@ -183,7 +195,7 @@ class FieldMethod(FleetMethod):
         self._set_cache = None
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
                       "freezes": 0, "admissions": 0, "circulation_routes": 0,
-                      "stagings": 0, "creeps": 0, "holds": 0}
+                      "stagings": 0, "creeps": 0, "holds": 0, "give_ways": 0}
         self._frozen = False
 
     # ------------------------------------------------------------------ reservations
@@ -339,6 +351,104 @@ class FieldMethod(FleetMethod):
         self.stats["holds"] += 1
         return True
 
+    def _give_way(self, i: int, verts, arcs, t: float, state: FleetState,
+                  guard: np.ndarray | None) -> bool:
+        """Giving way (docs/fleet_design.md 4.8): let docked AGV ``i`` go first on its shortest
+        route ``verts`` (arcs ``arcs``), which meets reservations of AGVs in flight head-on.
+
+        Each AGV j in flight whose remaining route has an arc opposed to it becomes a holder
+        (4.7) short of the junction v before its first such arc, its route from v on claimed:
+        if j has not reached that arc, can still stop at v's stop line, has given way fewer than
+        `GIVE_WAY_LIMIT` times since its grant, its lane before v is longer than 2 delta, and
+        nobody else has its lanes up to v; a holder already short of its opposed arcs keeps
+        holding. Only when ``i``'s head-on wait (its lower bound, 4.5) exceeds the sum of the
+        delays this causes (each j at best against ``i`` at best) by `GIVE_WAY_GAIN`, and
+        ``i``'s route meets conditions 2-3 (and the fairness rule's guard) with those
+        reservations turned into claims. Returns whether ``i`` was granted.
+        """
+        lay, s = self.layout, self.settings
+        lane = ~self.spur_arc[arcs]
+        opposed = arcs[lane] ^ 1
+        holders = np.flatnonzero(self.hold_at >= 0)
+        reach = np.concatenate([[0.0], np.cumsum(lay.length[arcs // 2])])
+        plan, delay = [], 0.0
+        for j in np.flatnonzero(self.in_flight):
+            j = int(j)
+            k, m = int(self.k[j]), int(self.route_len[j])
+            hit = np.flatnonzero(np.isin(self.route_a[j, k:m], opposed))
+            if hit.size == 0:
+                continue
+            p = k + int(hit[0])
+            if self.gave_way[j] >= GIVE_WAY_LIMIT or p == k:
+                return False
+            if self.hold_at[j] >= 0:
+                # A holder whose claim (4.7) meets i's route: i may go before the claim is
+                # activated if it does not oppose the lanes the holder still drives.
+                h = int(self.hold_at[j])
+                if p < h:
+                    return False
+                claim = self.route_a[j, h:m]
+                to_stop = float(self.route_cum[j, h]) - self._along(state, j) - self.radius
+                core = claim[~self.spur_arc[claim]]
+                cross = np.flatnonzero(lane & np.isin(arcs ^ 1, core))
+                clear = float(self._travel_time(reach[int(cross[-1]) + 1] + self.radius))
+                delay += max(0.0, clear - max(to_stop, 0.0) / s.max_speed)
+                plan.append((j, -1, claim))
+                continue
+            v, last = int(self.route_v[j, p]), int(self.route_a[j, p - 1])
+            if not lay.is_junction[v] or self.spur_arc[last] or self.regions.ahead[j] == v \
+                    or lay.length[last // 2] < 2.0 * self.radius + HOLD_CLEARANCE:
+                return False
+            to_stop = float(self.route_cum[j, p]) - self._along(state, j) - self.radius
+            speed = abs(float(state.speed[j]))
+            if speed * s.time_step + float(braking_distance(speed, s.max_acceleration, s.time_step)) \
+                    > to_stop - HOLD_CLEARANCE:
+                return False  # too late to stop short of v
+            mine = self.route_a[j, k:p]
+            mine = mine[~self.spur_arc[mine]]
+            rest = self.route_a[j, p:m]
+            core = rest[~self.spur_arc[rest]]
+            if np.any(self.arc_count[mine] > 1) or np.any(self.claim_count[mine] > 0) \
+                    or np.any(self.claim_count[mine ^ 1] > 0) or np.any(self.claim_count[core ^ 1] > 0):
+                return False
+            for h in holders:
+                if np.isin(self.route_a[h, self.k[h]:self.hold_at[h]], core ^ 1).any():
+                    return False
+            if guard is not None:
+                g = guard[~self.spur_arc[guard]]
+                if np.isin(core ^ 1, g).any() or np.isin(mine // 2, g // 2).any():
+                    return False
+            # j's delay: i must have driven past the last of its arcs opposed to j's claim
+            # before j arrives at its stop line (both at best).
+            cross = np.flatnonzero(lane & np.isin(arcs ^ 1, core))
+            clear = float(self._travel_time(reach[int(cross[-1]) + 1] + self.radius))
+            delay += max(0.0, clear - max(to_stop, 0.0) / s.max_speed)
+            plan.append((j, p, rest))
+        if not plan:
+            return False
+        if self._headon_wait(state, i, int(verts[-1])) - delay < GIVE_WAY_GAIN:
+            return False
+        for j, p, rest in plan:
+            if p < 0:
+                self.claim_count[rest] -= 1
+            else:
+                self.arc_count[rest] -= 1
+                self.hold_at[j] = p
+        if not self._consistent(arcs, guard):
+            for j, p, rest in plan:
+                if p < 0:
+                    self.claim_count[rest] += 1
+                else:
+                    self.arc_count[rest] += 1
+                    self.hold_at[j] = -1
+            return False
+        self._grant(i, verts, arcs, t)
+        for j, p, rest in plan:
+            self.claim_count[rest] += 1
+            self.gave_way[j] += 1
+        self.stats["give_ways"] += len(plan)
+        return True
+
     def _activate(self) -> None:
         """End the holds whose claimed arcs meet conditions 2-3 now: they become reserved (4.7)."""
         for i in np.flatnonzero(self.hold_at >= 0):
@@ -410,6 +520,7 @@ class FieldMethod(FleetMethod):
         self.route_a[i, :m] = arcs
         self.route_a[i, m:] = -1
         self.in_flight[i] = True
+        self.gave_way[i] = 0
         self.holder[verts[-1]] = i
         self.grant_time[i] = t
         self.version += 1
@@ -441,6 +552,8 @@ class FieldMethod(FleetMethod):
             if self._why != "direction":
                 return False
             why, held = "direction", False
+            if self.holding and self.give_way and self._give_way(i, verts, arcs, t, state, guard):
+                return True
             if self._detours_left > 0:
                 self._detours_left -= 1
                 detour = self._detour(start, goal)
@@ -928,7 +1041,8 @@ class FieldMethod(FleetMethod):
         per junction region (a second only with a first), every AGV in flight holding its
         goal station, and for holding (4.7): non-negative claim counts, no lane claimed both
         ways, no holder's lane opposed to a claim, and nobody else's reservation on a holder's
-        remaining lanes. Costs one strong-components pass, O(V + E + N K).
+        remaining lanes; for giving way (4.8): at most `GIVE_WAY_LIMIT` per grant. Costs one
+        strong-components pass, O(V + E + N K).
         """
         out = []
         if np.any(self.arc_count < 0):
@@ -959,6 +1073,8 @@ class FieldMethod(FleetMethod):
                     ahead = self.route_e[o, self.k[o]:end]
                     if np.any(lanes[ahead] & np.isin(ahead, held)):
                         out.append(f"AGV {o} has a reservation on the lanes AGV {j} holds (4.7)")
+        if np.any(self.gave_way > GIVE_WAY_LIMIT):
+            out.append(f"an AGV gave way more than GIVE_WAY_LIMIT = {GIVE_WAY_LIMIT} times in one grant (4.8)")
         reg = self.regions
         if np.any((reg.second >= 0) & (reg.first < 0)):
             out.append("a junction region has a second AGV without a first")
