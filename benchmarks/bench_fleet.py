@@ -97,6 +97,14 @@ def findings(rows, comp) -> list[str]:
     if over:
         out.append("* ABOVE THE UPPER BOUND (a bug): " + ", ".join(
             f"{r['layout']} N={r['agvs']} {r['method']}" for r in over))
+    near = [r for r in rows if not r.get("refused") and not r.get("over_bound") and r.get("upper_bound")
+            and r["throughput"] > r["upper_bound"] * (1 + 1e-9)]
+    if near:
+        out.append("* Above the upper bound by less than the window's boundary term N/W (each AGV may "
+                   "complete one order it began before the window; the bound is a long-run rate, and a "
+                   "row is a bug only above bound + N/W): " + ", ".join(
+                       f"{r['layout']} N={r['agvs']} {r['method']} ({r['throughput']:.4f} against "
+                       f"{r['upper_bound']:.4f} + {r['window_allowance']:.4f})" for r in near) + ".")
     return out
 
 
@@ -341,7 +349,9 @@ def main(argv=None) -> int:
         "longest order; staging: an AGV whose route cannot be granted yet waits at a free station nearer",
         "its goal when that saves time, docs/fleet_design.md 4.5; holding: an AGV whose route meets a",
         "reservation head-on drives to the junction before the opposed lane and waits there, its route's",
-        "rest claimed, 4.7). Where the field method loses time, measured: docs/fleet_design.md section 6.",
+        "rest claimed, 4.7; giving way: the AGVs in flight that such a route meets head-on hold short",
+        "instead, so that the docked AGV goes first, when that saves time, 4.8). Where the field method",
+        "loses time, measured: docs/fleet_design.md section 6.",
         "",
         "Protocol deviation: the background asks for a window of at least 20 orders per AGV after a",
         "warm-up of two orders per AGV. With orders of 90 to 150 s that is about an hour of simulated time",

@@ -133,3 +133,23 @@ def test_empty_trips_from_the_last_drop_bound_a_simulated_run():
     assert 0 < r.throughput <= b.upper_bound * 1.25
     assert b.upper_bound < throughput_bound(lay.graph, lay.station_names, 1, 1.0, 1.0, 2.0,
                                             0.5).upper_bound
+
+
+def test_a_short_window_may_read_above_the_rate_bound_by_its_boundary_term_only():
+    # In a window of length W each AGV may complete one order begun before it, so a run's
+    # throughput can exceed the long-run rate bound by up to N / W (2 AGVs, W = 200 s: 0.01
+    # orders/s) without a bug; above that the row is flagged.
+    from agv_graph_control.fleet.benchmark import summarize_runs
+
+    def runs(thr):
+        return [{"layout": "x", "method": "field", "agvs": 2, "throughput": t, "duration": 400.0,
+                 "warmup": 200.0, "orders_completed": 5, "mean_order_time": 80.0,
+                 "max_order_time": 90.0, "min_separation": 1.0, "max_wait": 1.0,
+                 "protective_stops": 0, "collisions": 0, "deadlock": False, "livelock": False,
+                 "warmup_reached": True, "wall_time": 1.0} for t in thr]
+
+    near = summarize_runs(runs([0.025, 0.030]), 0.0229)
+    assert near["window_allowance"] == pytest.approx(0.01)
+    assert near["throughput"] > 0.0229 and not near["over_bound"]
+    assert summarize_runs(runs([0.035, 0.036]), 0.0229)["over_bound"]
+    assert not summarize_runs(runs([0.02, 0.021]), 0.0229)["over_bound"]

@@ -319,6 +319,12 @@ def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
     assert r.collisions == 0 and r.orders_completed >= 1
 
 
+@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "2"])
+def test_a_bad_fairness_time_is_refused_with_the_default(bad):
+    with pytest.raises(ValueError, match=r"fairness=.*positive number \(default 1\.0\)"):
+        FieldMethod(fairness=bad)
+
+
 def test_giving_way_lets_the_docked_agv_go_first():
     # 4.8: loop_spurs, seed 43 (AGV 0 docked at dock_s7, AGV 1 at dock_s2). AGV 0 is granted
     # first, west along the south side to dock_s0; AGV 1's route east to dock_s4 meets it head-on

@@ -635,8 +635,8 @@ class LiveFleet:
     def _new_method(self):
         s = self.settings
         # No creep (docs/fleet_design.md 4.6): live, a docked AGV stays on its station vertex, where
-        # the regions, the replicas and a fresh start locate the docked AGVs. No holding (4.7): its
-        # claims are not in the replica format the regions exchange.
+        # the regions, the replicas and a fresh start locate the docked AGVs. No holding (4.7), so no
+        # giving way (4.8): its claims are not in the replica format the regions exchange.
         return make_method(s.method, staging=s.staging, creep=False, hold=False) if s.method == "field" \
             else make_method(s.method)
 

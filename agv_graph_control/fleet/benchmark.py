@@ -93,8 +93,13 @@ def summarize_runs(runs: list[dict], bound: float | None) -> dict:
         "window_orders_per_agv": float(min(r["throughput"] * (r["duration"] - r["warmup"]) / r["agvs"]
                                            for r in ok)),
         "wall_time": float(sum(r["wall_time"] for r in ok)),
-        "over_bound": bool(bound is not None and thr.mean() > bound * (1 + 1e-9)),
+        # In a window of length W each AGV may complete one order it began before the window, so
+        # a run can read up to N / W above the long-run rate bound without a bug.
+        "window_allowance": float(np.mean([r["agvs"] / max(r["duration"] - r["warmup"], 1e-9)
+                                           for r in ok])),
     })
+    base["over_bound"] = bool(bound is not None
+                              and thr.mean() > bound * (1 + 1e-9) + base["window_allowance"])
     return base
 
 

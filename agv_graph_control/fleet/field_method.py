@@ -97,7 +97,7 @@ class FieldMethod(FleetMethod):
         self.creep = bool(creep)
         if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
             raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
-                             "longest order, a positive number (default {FAIRNESS})")
+                             f"longest order, a positive number (default {FAIRNESS})")
         self.fairness = float(fairness)
         if orientation not in ("auto", "circulate", "hybrid", "none"):
             raise ValueError(f"orientation={orientation!r}: choose 'auto' (the one-way "
