@@ -367,6 +367,44 @@ def test_giving_way_lets_the_docked_agv_go_first():
     assert arrived[0] == pytest.approx(arrived0[0], abs=0.5)
 
 
+def test_giving_way_keeps_the_fairness_guard():
+    # 4.8, G5 for a holder that keeps holding (found in review): H holds short of s3 on dock_s1 ->
+    # dock_s7, its claim opposed by X's reservation dock_n7 -> dock_s3; the protected route q
+    # (dock_n6 -> dock_s6) needs s7 -> s6, which H's claim opposes, so the guard refuses every
+    # other grant. A's route dock_s5 -> dock_s4 opposes H's claim too: giving way would have
+    # passed the guard (H's claim lifted for the check) and delayed H, hence q. Without the guard
+    # the same give-way is made.
+    from agv_graph_control.fleet.simulator import FleetState, docked_positions
+
+    lay = FleetLayout("loop_spurs")
+
+    def station(name):
+        return int(lay.stations[lay.station_names.index(name)])
+
+    def scene():
+        starts = np.array([lay.station_names.index(n) for n in ("dock_s1", "dock_n7", "dock_s5", "dock_n6")])
+        s = FleetSettings().validated()
+        state = FleetState(lay, s, *docked_positions(lay, starts))
+        state.goal[:] = [station(g) for g in ("dock_s7", "dock_s3", "dock_s4", "dock_s6")]
+        m = FieldMethod()
+        m.reset(lay, state, s)
+        for i, a, b, hold in ((1, "dock_n7", "dock_s3", -1), (0, "dock_s1", "dock_s7", 3)):
+            verts = lay.route(station(a), station(b))
+            m._grant(i, verts, m._route_arcs(verts), 0.0, hold=hold)
+        assert m.holding and m.hold_at[0] == 3 and m.invariant_violations() == []
+        m._detours_left = 1  # as `_reservations` sets it for each step's attempts
+        return m, state
+
+    m, state = scene()
+    q = m._route_arcs(lay.route(station("dock_n6"), station("dock_s6")))
+    assert not m._consistent(np.zeros(0, dtype=int), q) and m._why == "guard"
+    assert not m._try(2, station("dock_s4"), 1.0, state, guard=q)
+    assert m.stats["give_ways"] == 0 and not m.in_flight[2]
+    m, state = scene()
+    assert m._try(2, station("dock_s4"), 1.0, state)
+    assert m.stats["give_ways"] == 1 and m.hold_at[0] == 3 and m.invariant_violations() == []
+
+
 @pytest.mark.parametrize("k", [0, 1, 11, 25, 30, 45, 50])
 def test_giving_way_at_every_chance_on_campaign_instances(k, monkeypatch):
     # The campaign's instance k with GIVE_WAY_GAIN = -1e9, so that AGVs give way whenever the

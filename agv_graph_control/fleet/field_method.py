@@ -390,6 +390,10 @@ class FieldMethod(FleetMethod):
                 claim = self.route_a[j, h:m]
                 to_stop = float(self.route_cum[j, h]) - self._along(state, j) - self.radius
                 core = claim[~self.spur_arc[claim]]
+                if guard is not None and np.isin(core ^ 1, guard[~self.spur_arc[guard]]).any():
+                    # G5: the claim opposes the protected route q, so the guard refuses every
+                    # grant until it is activated (lifting it for i's check would let i delay it).
+                    return False
                 cross = np.flatnonzero(lane & np.isin(arcs ^ 1, core))
                 clear = float(self._travel_time(reach[int(cross[-1]) + 1] + self.radius))
                 delay += max(0.0, clear - max(to_stop, 0.0) / s.max_speed)
@@ -1041,8 +1045,8 @@ class FieldMethod(FleetMethod):
         per junction region (a second only with a first), every AGV in flight holding its
         goal station, and for holding (4.7): non-negative claim counts, no lane claimed both
         ways, no holder's lane opposed to a claim, and nobody else's reservation on a holder's
-        remaining lanes; for giving way (4.8): at most `GIVE_WAY_LIMIT` per grant. Costs one
-        strong-components pass, O(V + E + N K).
+        remaining lanes, and no holder admitted to the junction it holds short of (4.7, 4.8).
+        Costs one strong-components pass, O(V + E + N K).
         """
         out = []
         if np.any(self.arc_count < 0):
@@ -1073,8 +1077,9 @@ class FieldMethod(FleetMethod):
                     ahead = self.route_e[o, self.k[o]:end]
                     if np.any(lanes[ahead] & np.isin(ahead, held)):
                         out.append(f"AGV {o} has a reservation on the lanes AGV {j} holds (4.7)")
-        if np.any(self.gave_way > GIVE_WAY_LIMIT):
-            out.append(f"an AGV gave way more than GIVE_WAY_LIMIT = {GIVE_WAY_LIMIT} times in one grant (4.8)")
+        if holders.size and np.any(self.regions.ahead[holders]
+                                   == self.route_v[holders, self.hold_at[holders]]):
+            out.append("a holder is admitted to the junction it holds short of (4.7, 4.8)")
         reg = self.regions
         if np.any((reg.second >= 0) & (reg.first < 0)):
             out.append("a junction region has a second AGV without a first")
