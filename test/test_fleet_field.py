@@ -292,12 +292,9 @@ def test_a_claim_is_activated_without_counting_its_holder_twice():
     assert m.invariant_violations() == []
 
 
-@pytest.mark.parametrize("k", [15, 19, 25, 30, 41, 42, 47, 50])
-def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
-    # The campaign's instance k (benchmarks/fleet_campaign.py: random layout, fleet, orders and
-    # perturbations from seed k) with HOLD_GAIN = 0, so that AGVs hold whenever H1-H5 allow
-    # (4.7): every invariant, the holds' included, after every step, no collision, and the
-    # orders go on (each of these instances holds at least once in 120 s).
+def _campaign_run_checked(k, monkeypatch, gain, value):
+    """The campaign's instance k (benchmarks/fleet_campaign.py), 120 s of the field method with
+    ``field_method.<gain> = value``, every invariant checked after every step."""
     import os
     import sys
 
@@ -307,14 +304,23 @@ def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
     sys.path.insert(0, os.path.join(repo, "benchmarks"))
     import fleet_campaign
 
-    monkeypatch.setattr(field_method, "HOLD_GAIN", 0.0)
+    monkeypatch.setattr(field_method, gain, value)
     layout, n, perturb = fleet_campaign.instance(k, 120.0)
     m = FieldMethod()
     sim = Simulator(layout, m, n, f"random:{k}", FleetSettings(duration=120.0, seed=k), perturb)
     while sim.state.t < 120.0 - 1e-9:
         sim.step()
         assert m.invariant_violations() == [], (k, sim.state.t)
-    r = sim.result()
+    return m, sim.result()
+
+
+@pytest.mark.parametrize("k", [15, 19, 25, 30, 41, 42, 47, 50])
+def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
+    # The campaign's instance k (benchmarks/fleet_campaign.py: random layout, fleet, orders and
+    # perturbations from seed k) with HOLD_GAIN = 0, so that AGVs hold whenever H1-H5 allow
+    # (4.7): every invariant, the holds' included, after every step, no collision, and the
+    # orders go on (each of these instances holds at least once in 120 s).
+    m, r = _campaign_run_checked(k, monkeypatch, "HOLD_GAIN", 0.0)
     assert m.holding and m.stats["holds"] >= 1
     assert r.collisions == 0 and r.orders_completed >= 1
 
@@ -410,23 +416,7 @@ def test_giving_way_at_every_chance_on_campaign_instances(k, monkeypatch):
     # The campaign's instance k with GIVE_WAY_GAIN = -1e9, so that AGVs give way whenever the
     # conditions of 4.8 allow, even where it costs time: every invariant after every step, no
     # collision, and the orders go on (each of these instances gives way at least once in 120 s).
-    import os
-    import sys
-
-    from agv_graph_control.fleet import field_method
-
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    sys.path.insert(0, os.path.join(repo, "benchmarks"))
-    import fleet_campaign
-
-    monkeypatch.setattr(field_method, "GIVE_WAY_GAIN", -1e9)
-    layout, n, perturb = fleet_campaign.instance(k, 120.0)
-    m = FieldMethod()
-    sim = Simulator(layout, m, n, f"random:{k}", FleetSettings(duration=120.0, seed=k), perturb)
-    while sim.state.t < 120.0 - 1e-9:
-        sim.step()
-        assert m.invariant_violations() == [], (k, sim.state.t)
-    r = sim.result()
+    m, r = _campaign_run_checked(k, monkeypatch, "GIVE_WAY_GAIN", -1e9)
     assert m.holding and m.stats["give_ways"] >= 1
     assert r.collisions == 0 and r.orders_completed >= 1
 
