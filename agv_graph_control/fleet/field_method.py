@@ -361,7 +361,7 @@ class FieldMethod(FleetMethod):
         if j has not reached that arc, can still stop at v's stop line, has given way fewer than
         `GIVE_WAY_LIMIT` times since its grant, its lane before v is longer than 2 delta, and
         nobody else has its lanes up to v; a holder already short of its opposed arcs keeps
-        holding. Only when ``i``'s head-on wait (its lower bound, 4.5) exceeds the sum of the
+        holding, if its claim opposes no arc of the fairness rule's protected route. Only when ``i``'s head-on wait (its lower bound, 4.5) exceeds the sum of the
         delays this causes (each j at best against ``i`` at best) by `GIVE_WAY_GAIN`, and
         ``i``'s route meets conditions 2-3 (and the fairness rule's guard) with those
         reservations turned into claims. Returns whether ``i`` was granted.
