@@ -4,7 +4,7 @@
 Instance k is the campaign's (`benchmarks/fleet_campaign.py`: random layout, fleet size, orders,
 perturbations, all from seed k). Each gets a short run of the field method with
 ``HOLD_GAIN`` set to ``--gain`` (0: hold whenever H1-H5 allow, far more often than the default
-4 s) and ``GIVE_WAY_GAIN`` to ``--give-way-gain`` (default -1e9: give way whenever G1-G5 allow,
+4 s) and ``GIVE_WAY_GAIN`` to ``--give-way-gain`` (default -1e9: give way whenever G1-G7 allow,
 even where it costs time) and the invariants checked after every step
 (`FieldMethod.invariant_violations`, which include the holds'); every ``--long-every``-th instance
 also a long run of 1.2 deadlock windows. Prints the counts: runs, runs in which holding was on

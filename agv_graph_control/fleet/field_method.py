@@ -333,22 +333,32 @@ class FieldMethod(FleetMethod):
         drive = float(self._travel_time(lay.length[arcs[:m0] // 2].sum() - self.radius))
         if min(w, drive) < HOLD_GAIN:
             return False
-        mine, rest = arcs[:m0][lane[:m0]], arcs[m0:][lane[m0:]]
-        if np.any(self.arc_count[mine] > 0) or np.any(self.arc_count[mine ^ 1] > 0) \
-                or np.any(self.claim_count[mine] > 0) or np.any(self.claim_count[mine ^ 1] > 0) \
-                or np.any(self.claim_count[rest ^ 1] > 0):
-            return False
-        for j in np.flatnonzero(self.hold_at >= 0):
-            if np.isin(self.route_a[j, self.k[j]:self.hold_at[j]], rest ^ 1).any():
-                return False  # an opposed reservation of a holder: it waits itself
-        if guard is not None:
-            g = guard[~self.spur_arc[guard]]
-            if np.isin(rest ^ 1, g).any() or np.isin(mine // 2, g // 2).any():
-                return False
-        if not self._consistent(arcs[:m0], guard):
+        if not self._may_hold(arcs[:m0][lane[:m0]], arcs[m0:][lane[m0:]], guard) \
+                or not self._consistent(arcs[:m0], guard):
             return False
         self._grant(i, verts, arcs, t, hold=m0)
         self.stats["holds"] += 1
+        return True
+
+    def _may_hold(self, mine: np.ndarray, claim: np.ndarray, guard: np.ndarray | None,
+                  own: int = 0) -> bool:
+        """H2-H4 of a hold (4.7), which are G3-G5 of giving way (4.8), for the lane arcs ``mine``
+        of the prefix and ``claim`` of the claim: nobody else has a reservation (``own``: the
+        holder's own count on its prefix, 1 if it is in flight on it) or a claim on a prefix lane,
+        either way; no claim and no holder's prefix opposes the claim (such a holder waits itself);
+        with ``guard``, the claim opposes no arc of the protected route and the prefix shares no
+        lane with it."""
+        if np.any(self.arc_count[mine] > own) or np.any(self.arc_count[mine ^ 1] > 0) \
+                or np.any(self.claim_count[mine] > 0) or np.any(self.claim_count[mine ^ 1] > 0) \
+                or np.any(self.claim_count[claim ^ 1] > 0):
+            return False
+        for j in np.flatnonzero(self.hold_at >= 0):
+            if np.isin(self.route_a[j, self.k[j]:self.hold_at[j]], claim ^ 1).any():
+                return False
+        if guard is not None:
+            g = guard[~self.spur_arc[guard]]
+            if np.isin(claim ^ 1, g).any() or np.isin(mine // 2, g // 2).any():
+                return False
         return True
 
     def _give_way(self, i: int, verts, arcs, t: float, state: FleetState,
@@ -360,16 +370,17 @@ class FieldMethod(FleetMethod):
         (4.7) short of the junction v before its first such arc, its route from v on claimed:
         if j has not reached that arc, can still stop at v's stop line, has given way fewer than
         `GIVE_WAY_LIMIT` times since its grant, its lane before v is longer than 2 delta, and
-        nobody else has its lanes up to v; a holder already short of its opposed arcs keeps
-        holding, if its claim opposes no arc of the fairness rule's protected route. Only when ``i``'s head-on wait (its lower bound, 4.5) exceeds the sum of the
-        delays this causes (each j at best against ``i`` at best) by `GIVE_WAY_GAIN`, and
+        nobody else has its lanes up to v (`_may_hold`); a holder already short of its opposed
+        arcs keeps holding, if its claim opposes no arc of the fairness rule's protected route.
+        Only when ``i``'s head-on wait (its lower bound, 4.5) exceeds the sum of the delays this
+        causes (each j at best against ``i`` at best) by `GIVE_WAY_GAIN`, and
         ``i``'s route meets conditions 2-3 (and the fairness rule's guard) with those
         reservations turned into claims. Returns whether ``i`` was granted.
         """
         lay, s = self.layout, self.settings
         lane = ~self.spur_arc[arcs]
         opposed = arcs[lane] ^ 1
-        holders = np.flatnonzero(self.hold_at >= 0)
+        g = None if guard is None else guard[~self.spur_arc[guard]]
         reach = np.concatenate([[0.0], np.cumsum(lay.length[arcs // 2])])
         plan, delay = [], 0.0
         for j in np.flatnonzero(self.in_flight):
@@ -381,53 +392,36 @@ class FieldMethod(FleetMethod):
             p = k + int(hit[0])
             if self.gave_way[j] >= GIVE_WAY_LIMIT or p == k:
                 return False
-            if self.hold_at[j] >= 0:
-                # A holder whose claim (4.7) meets i's route: i may go before the claim is
-                # activated if it does not oppose the lanes the holder still drives.
-                h = int(self.hold_at[j])
-                if p < h:
+            h = int(self.hold_at[j])
+            stop = h if h >= 0 else p
+            to_stop = float(self.route_cum[j, stop]) - self._along(state, j) - self.radius
+            claim = self.route_a[j, stop:m]
+            core = claim[~self.spur_arc[claim]]
+            if h >= 0:
+                # A holder whose claim meets i's route keeps holding, if i's route does not oppose
+                # the lanes it still drives and (G5) its claim opposes no arc of the protected
+                # route: the guard refuses every grant until that claim is activated (lifting it
+                # for i's check would let i delay it).
+                if p < h or (g is not None and np.isin(core ^ 1, g).any()):
                     return False
-                claim = self.route_a[j, h:m]
-                to_stop = float(self.route_cum[j, h]) - self._along(state, j) - self.radius
-                core = claim[~self.spur_arc[claim]]
-                if guard is not None and np.isin(core ^ 1, guard[~self.spur_arc[guard]]).any():
-                    # G5: the claim opposes the protected route q, so the guard refuses every
-                    # grant until it is activated (lifting it for i's check would let i delay it).
+            else:
+                v, last = int(self.route_v[j, p]), int(self.route_a[j, p - 1])
+                if not lay.is_junction[v] or self.spur_arc[last] or self.regions.ahead[j] == v \
+                        or lay.length[last // 2] < 2.0 * self.radius + HOLD_CLEARANCE:
                     return False
-                cross = np.flatnonzero(lane & np.isin(arcs ^ 1, core))
-                clear = float(self._travel_time(reach[int(cross[-1]) + 1] + self.radius))
-                delay += max(0.0, clear - max(to_stop, 0.0) / s.max_speed)
-                plan.append((j, -1, claim))
-                continue
-            v, last = int(self.route_v[j, p]), int(self.route_a[j, p - 1])
-            if not lay.is_junction[v] or self.spur_arc[last] or self.regions.ahead[j] == v \
-                    or lay.length[last // 2] < 2.0 * self.radius + HOLD_CLEARANCE:
-                return False
-            to_stop = float(self.route_cum[j, p]) - self._along(state, j) - self.radius
-            speed = abs(float(state.speed[j]))
-            if speed * s.time_step + float(braking_distance(speed, s.max_acceleration, s.time_step)) \
-                    > to_stop - HOLD_CLEARANCE:
-                return False  # too late to stop short of v
-            mine = self.route_a[j, k:p]
-            mine = mine[~self.spur_arc[mine]]
-            rest = self.route_a[j, p:m]
-            core = rest[~self.spur_arc[rest]]
-            if np.any(self.arc_count[mine] > 1) or np.any(self.claim_count[mine] > 0) \
-                    or np.any(self.claim_count[mine ^ 1] > 0) or np.any(self.claim_count[core ^ 1] > 0):
-                return False
-            for h in holders:
-                if np.isin(self.route_a[h, self.k[h]:self.hold_at[h]], core ^ 1).any():
-                    return False
-            if guard is not None:
-                g = guard[~self.spur_arc[guard]]
-                if np.isin(core ^ 1, g).any() or np.isin(mine // 2, g // 2).any():
+                speed = abs(float(state.speed[j]))
+                if speed * s.time_step + float(braking_distance(speed, s.max_acceleration, s.time_step)) \
+                        > to_stop - HOLD_CLEARANCE:
+                    return False  # too late to stop short of v
+                mine = self.route_a[j, k:p]
+                if not self._may_hold(mine[~self.spur_arc[mine]], core, guard, own=1):
                     return False
             # j's delay: i must have driven past the last of its arcs opposed to j's claim
             # before j arrives at its stop line (both at best).
             cross = np.flatnonzero(lane & np.isin(arcs ^ 1, core))
             clear = float(self._travel_time(reach[int(cross[-1]) + 1] + self.radius))
             delay += max(0.0, clear - max(to_stop, 0.0) / s.max_speed)
-            plan.append((j, p, rest))
+            plan.append((j, p if h < 0 else -1, claim))
         if not plan:
             return False
         if self._headon_wait(state, i, int(verts[-1])) - delay < GIVE_WAY_GAIN:
