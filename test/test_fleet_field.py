@@ -327,7 +327,7 @@ def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
 
 @pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "2"])
 def test_a_bad_fairness_time_is_refused_with_the_default(bad):
-    with pytest.raises(ValueError, match=r"fairness=.*positive number \(default 1\.0\)"):
+    with pytest.raises(ValueError, match=r"fairness=.*positive number \(default 2\.0\)"):
         FieldMethod(fairness=bad)
 
 

@@ -109,6 +109,24 @@ def test_an_overdue_leg_protects_its_next_grant_and_the_rest_of_the_fleet_goes_o
     assert all(tr is None or tr.goal != vi["s1"] for tr in m.trip)
 
 
+@pytest.mark.parametrize("name, orientation", [("zones", "none"), ("zones_oneway", "circulate")])
+def test_the_zones_peers_have_the_field_methods_fairness_time(name, orientation):
+    # One default (field_method.FAIRNESS): the comparison of field and zones isolates the
+    # junction only while both serve an overdue leg after the same time T_f, two longest orders
+    # of the lanes they drive on.
+    lay = FleetLayout("loop_spurs")
+    s = FleetSettings()
+    fair = {}
+    field = make_method("field", orientation=orientation)
+    for key, m in (("field", field), (name, make_method(name))):
+        m.reset(lay, FleetState(lay, s, *docked_positions(lay, np.arange(4))), s)
+        fair[key] = m.fair_wait
+    assert fair[name] == pytest.approx(fair["field"])
+    if orientation == "none":
+        longest = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
+        assert fair[name] == pytest.approx(2.0 * (2.0 * longest / s.max_speed + 2.0 * s.dwell))
+
+
 def test_a_requester_waits_and_the_docked_agv_on_its_goal_is_evicted():
     # AGV 0 wants s1, held by AGV 1, which wants s0 (held by AGV 0): a swap. The old rule sent
     # the requester away to a free station; now the holder is evicted by way of its goal.

@@ -30,8 +30,11 @@ DETOURS_PER_STEP = 1
 DETOUR_FACTOR = 1.5
 #: Orient the layout's cycles one way when routes get at most this much longer on average.
 MAX_STRETCH = 2.5
-#: The freeze time T_f as a multiple of the longest order 2 D / v_max + 2 tau (4.3).
-FAIRNESS = 1.0
+#: The fairness time T_f as a multiple of the longest order 2 D / v_max + 2 tau (4.3). Two: the
+#: in-flight freeze 2 T_f stays below the deadlock window W of five longest orders, and one cost
+#: 5 % at warehouse N = 20 and 8 % at N = 53 (docs/fleet_design.md section 6). The zones peers
+#: use the same value.
+FAIRNESS = 2.0
 #: orientation="auto" circulates one way when N exceeds this fraction of the stations (measured
 #: crossover on the shipped layouts, docs/fleet_design.md 4.4); below it every lane is two-way.
 CIRCULATE_ABOVE = 0.4

@@ -29,13 +29,14 @@ deadlock** (docs/fleet_peers.md, with the proof). The layout's girth bound
 
 Fairness (the field method's rule, docs/fleet_design.md 4.3): the age of a request is the time
 since its order leg began, kept through detours. When the oldest waiting leg is older than
-T_f (one longest order) it is *overdue*: it goes straight for its goal g, and its **next grant**
-q is protected -- the trip of the docked AGV holding g to a free station (by way of its own
-goal), or else the overdue leg's own route. While it is overdue no other grant takes g or
-that free station, every other grant must keep the reserved lanes consistent with q added (q
-counted as one more AGV in flight), and q is tried first; the rest of the fleet goes on. While
-an AGV has been in flight longer than 2 T_f nothing is granted. Otherwise an AGV whose goal is
-held by a docked AGV that waits itself is sent to a free station first (one exists: N <= S - 1).
+T_f (`field_method.FAIRNESS` longest orders) it is *overdue*: it goes straight for its goal g,
+and its **next grant** q is protected -- the trip of the docked AGV holding g to a free station
+(by way of its own goal), or else the overdue leg's own route. While it is overdue no other
+grant takes g or that free station, every other grant must keep the reserved lanes consistent
+with q added (q counted as one more AGV in flight), and q is tried first; the rest of the fleet
+goes on. While an AGV has been in flight longer than 2 T_f nothing is granted. Otherwise an AGV
+whose goal is held by a docked AGV that waits itself is sent to a free station first (one
+exists: N <= S - 1).
 The rules are the field method's with the zones' own h, so the comparison isolates the
 junction: here a junction block admits one AGV at a time.
 """
@@ -48,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .discrete import discretize
+from .field_method import FAIRNESS
 from .lanes import barrier_speed, horizon
 from .layout import FleetLayout, least_directed_cycle
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
@@ -198,8 +200,8 @@ class ZonesMethod(FleetMethod):
         self.version = 0
         self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        # The same fairness time T_f as the field method (one longest order).
-        self.fair_wait = 1.0 * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
+        # The same fairness time T_f as the field method.
+        self.fair_wait = FAIRNESS * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
 
     # ------------------------------------------------------------------ zones
     def _dock_zone(self, v: int) -> int:
