@@ -50,10 +50,28 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--method", "teleport"], "unknown fleet method"),
     (["--graph", "demo", "--agvs", "2", "--duration", "-1"], "--duration must be a positive number"),
     (["--graph", "demo", "--agvs", "2", "--dwell", "-1"], "--dwell must be >= 0"),
+    (["--graph", "demo", "--agvs", "2", "--fairness", "0"], "a positive number (default 1.0)"),
+    (["--graph", "demo", "--agvs", "2", "--fairness", "nan"], "a positive number (default 1.0)"),
+    (["--graph", "demo", "--agvs", "2", "--method", "pibt", "--fairness", "2"],
+     "--fairness applies to the methods with the fairness rule (field, zones), not to pibt"),
 ])
 def test_refusals_exit_2(capsys, argv, message):
     assert main(["simulate", "fleet", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_fairness_time_reaches_the_method(capsys):
+    # Warehouse, 20 AGVs, 300 s: with T_f a twentieth of the longest order (about 8 s) the oldest
+    # waiting leg is protected almost at once and the rest of the fleet is held back for it.
+    argv = ["simulate", "fleet", "--graph", "warehouse", "--agvs", "20", "--duration", "300",
+            "--json"]
+    runs = {}
+    for extra in ([], ["--fairness", "1"], ["--fairness", "0.05"]):
+        code, out = _json(capsys, argv + extra)
+        assert code == 0 and out["collisions"] == 0
+        runs[tuple(extra)] = out
+    assert runs[()] == {**runs[("--fairness", "1")], "wall_time": runs[()]["wall_time"]}
+    assert runs[("--fairness", "0.05")]["orders_completed"] < runs[()]["orders_completed"]
 
 
 def test_unknown_station_in_orders_file_exit_2(tmp_path, capsys):

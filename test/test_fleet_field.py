@@ -325,9 +325,9 @@ def test_holding_at_every_chance_on_campaign_instances(k, monkeypatch):
     assert r.collisions == 0 and r.orders_completed >= 1
 
 
-@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "2"])
+@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "2", True])
 def test_a_bad_fairness_time_is_refused_with_the_default(bad):
-    with pytest.raises(ValueError, match=r"fairness=.*positive number \(default 2\.0\)"):
+    with pytest.raises(ValueError, match=r"fairness=.*positive number \(default 1\.0\)"):
         FieldMethod(fairness=bad)
 
 

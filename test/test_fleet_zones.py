@@ -17,6 +17,7 @@ import agv_graph_control.fleet.benchmark  # noqa: F401  (registers zones_oneway)
 from agv_graph_control.fleet import FleetLayout, FleetSettings, Simulator, make_method
 from agv_graph_control.fleet.layout import least_directed_cycle
 from agv_graph_control.fleet.simulator import FleetState, docked_positions
+from agv_graph_control.fleet.field_method import FAIRNESS
 from agv_graph_control.fleet.zones import ZonesMethod, hold_bound
 from test_fleet_fairness import one_way_ring
 
@@ -124,7 +125,12 @@ def test_the_zones_peers_have_the_field_methods_fairness_time(name, orientation)
     assert fair[name] == pytest.approx(fair["field"])
     if orientation == "none":
         longest = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        assert fair[name] == pytest.approx(2.0 * (2.0 * longest / s.max_speed + 2.0 * s.dwell))
+        assert fair[name] == pytest.approx(FAIRNESS * (2.0 * longest / s.max_speed + 2.0 * s.dwell))
+    # A user's T_f reaches both alike, and a bad one is refused by both alike.
+    assert make_method(name, fairness=3.0).fairness == make_method("field", fairness=3.0).fairness
+    for method in ("field", name):
+        with pytest.raises(ValueError, match=r"fairness=0: .*positive number \(default "):
+            make_method(method, fairness=0)
 
 
 def test_a_requester_waits_and_the_docked_agv_on_its_goal_is_evicted():

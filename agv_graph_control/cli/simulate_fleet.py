@@ -39,8 +39,16 @@ def register(subparsers) -> None:
     parser.add_argument("--time-step", type=float, default=0.1, help="step (default 0.1 s)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the start stations (default 0)")
+    parser.add_argument("--fairness", type=float, default=None, metavar="F",
+                        help="field and zones: the fairness time T_f in longest orders, after "
+                        "which the oldest waiting leg is served first (default 1; larger: more "
+                        "throughput in a dense fleet, longer worst waits, docs/fleet_design.md "
+                        "4.3 and section 6)")
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.set_defaults(func=run)
+
+#: The methods that have the fairness rule (docs/fleet_design.md 4.3, docs/fleet_peers.md).
+FAIR_METHODS = ("field", "zones")
 
 
 def _pair_frequencies(spec, layout):
@@ -81,8 +89,14 @@ def run(args) -> int:
         layout = FleetLayout(load_graph(args.graph, level=args.level))
     except GraphError as exc:
         return fail(f"graph refused: {exc}", as_json)
+    options = {}
+    if args.fairness is not None:
+        if args.method not in FAIR_METHODS:
+            return fail(f"--fairness applies to the methods with the fairness rule "
+                        f"({', '.join(FAIR_METHODS)}), not to {args.method}", as_json)
+        options["fairness"] = args.fairness
     try:
-        method = make_method(args.method)
+        method = make_method(args.method, **options)
     except ValueError as exc:
         return fail(str(exc), as_json)
     settings = FleetSettings(separation=args.separation, max_speed=args.speed,

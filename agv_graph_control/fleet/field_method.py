@@ -30,11 +30,30 @@ DETOURS_PER_STEP = 1
 DETOUR_FACTOR = 1.5
 #: Orient the layout's cycles one way when routes get at most this much longer on average.
 MAX_STRETCH = 2.5
-#: The fairness time T_f as a multiple of the longest order 2 D / v_max + 2 tau (4.3). Two: the
-#: in-flight freeze 2 T_f stays below the deadlock window W of five longest orders, and one cost
-#: 5 % at warehouse N = 20 and 8 % at N = 53 (docs/fleet_design.md section 6). The zones peers
-#: use the same value.
-FAIRNESS = 2.0
+#: The fairness time T_f as a multiple of the longest order 2 D / v_max + 2 tau (4.3), for the
+#: field method and the zones peers. Two gains 7 % at warehouse N = 20 and 8 % at N = 53 but
+#: doubles the longest wait on random layouts (docs/fleet_design.md section 6): one is kept.
+FAIRNESS = 1.0
+
+
+def fairness_multiple(fairness) -> float:
+    """The fairness time T_f's multiple of the longest order, checked.
+
+    Parameters
+    ----------
+    fairness : float
+        A finite positive number.
+
+    Returns
+    -------
+    float
+        ``fairness``; `ValueError` with the default when it is not a finite positive number.
+    """
+    if isinstance(fairness, bool) or not (isinstance(fairness, (int, float))
+                                          and math.isfinite(fairness) and fairness > 0):
+        raise ValueError(f"fairness={fairness!r}: the fairness time as a multiple of the "
+                         f"longest order, a positive number (default {FAIRNESS})")
+    return float(fairness)
 #: orientation="auto" circulates one way when N exceeds this fraction of the stations (measured
 #: crossover on the shipped layouts, docs/fleet_design.md 4.4); below it every lane is two-way.
 CIRCULATE_ABOVE = 0.4
@@ -98,10 +117,7 @@ class FieldMethod(FleetMethod):
         self.hold = bool(hold)
         self.give_way = bool(give_way)
         self.creep = bool(creep)
-        if not (isinstance(fairness, (int, float)) and math.isfinite(fairness) and fairness > 0):
-            raise ValueError(f"fairness={fairness!r}: the freeze time as a multiple of the "
-                             f"longest order, a positive number (default {FAIRNESS})")
-        self.fairness = float(fairness)
+        self.fairness = fairness_multiple(fairness)
         if orientation not in ("auto", "circulate", "hybrid", "none"):
             raise ValueError(f"orientation={orientation!r}: choose 'auto' (the one-way "
                              "circulation above CIRCULATE_ABOVE AGVs per station, else two-way), "

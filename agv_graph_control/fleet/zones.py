@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .discrete import discretize
-from .field_method import FAIRNESS
+from .field_method import FAIRNESS, fairness_multiple
 from .lanes import barrier_speed, horizon
 from .layout import FleetLayout, least_directed_cycle
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
@@ -113,11 +113,12 @@ class ZonesMethod(FleetMethod):
 
     name = "zones"
 
-    def __init__(self, orientation: str = "none"):
+    def __init__(self, orientation: str = "none", fairness: float = FAIRNESS):
         if orientation not in ("auto", "none"):
             raise ValueError(f"orientation={orientation!r}: choose 'none' (two-way lanes, shortest "
                              "routes) or 'auto' (the field method's one-way circulation where it pays)")
         self.orientation = orientation
+        self.fairness = fairness_multiple(fairness)
 
     def refusal(self, layout, agvs: int, settings: FleetSettings) -> str | None:
         """Edges shorter than twice delta are refused (junction blocks must reach delta into every edge)."""
@@ -200,8 +201,8 @@ class ZonesMethod(FleetMethod):
         self.version = 0
         self.tried = [None] * n
         self.D = float(np.max(lay.station_distances()[np.isfinite(lay.station_distances())]))
-        # The same fairness time T_f as the field method.
-        self.fair_wait = FAIRNESS * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
+        # The fairness time T_f of the field method (the same default, field_method.FAIRNESS).
+        self.fair_wait = self.fairness * (2.0 * self.D / s.max_speed + 2.0 * s.dwell)
 
     # ------------------------------------------------------------------ zones
     def _dock_zone(self, v: int) -> int:
@@ -618,5 +619,5 @@ class OneWayZonesMethod(ZonesMethod):
 
     name = "zones_oneway"
 
-    def __init__(self):
-        super().__init__(orientation="auto")
+    def __init__(self, fairness: float = FAIRNESS):
+        super().__init__(orientation="auto", fairness=fairness)
