@@ -31,6 +31,18 @@ def test_human_summary(capsys):
     assert main(["simulate", "fleet", "--graph", "demo", "--agvs", "2", "--duration", "40"]) == 0
     text = capsys.readouterr().out
     assert "orders completed" in text and "collisions        0" in text
+    # 40 s: no AGV has completed two orders, and the summary says what that means.
+    assert "warm-up not reached" in text and "give a longer --duration" in text
+
+
+def test_the_largest_step_at_the_separation_runs_for_every_method(capsys):
+    # One step may move an AGV exactly delta (1 m per 1 s step): allowed, and safe.
+    for method in ("field", "zones", "prioritized", "pibt"):
+        code, out = _json(capsys, ["simulate", "fleet", "--graph", "loop_spurs", "--agvs", "6",
+                                   "--duration", "300", "--time-step", "1.0", "--method", method,
+                                   "--json"])
+        assert out["collisions"] == 0 and out["min_separation"] >= 1.0 - 1e-6, method
+        assert out["orders_completed"] >= 1, method
 
 
 def test_orders_file_with_station_sequences(tmp_path, capsys):
@@ -50,6 +62,14 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--method", "teleport"], "unknown fleet method"),
     (["--graph", "demo", "--agvs", "2", "--duration", "-1"], "--duration must be a positive number"),
     (["--graph", "demo", "--agvs", "2", "--dwell", "-1"], "--dwell must be >= 0"),
+    (["--graph", "demo", "--agvs", "2", "--seed", "-1"], "seed must be a non-negative integer"),
+    (["--graph", "demo", "--agvs", "2", "--orders", "random:-1"], "non-negative integer seed"),
+    (["--graph", "demo", "--agvs", "2", "--orders", "random:"], "non-negative integer seed"),
+    (["--graph", "demo", "--agvs", "2", "--time-step", "1.5"],
+     "moves an AGV 1.5 m in one step, more than the separation 1 m: give a time_step of at most 1 s"),
+    (["--graph", "demo", "--agvs", "2", "--speed", "15", "--acceleration", "0"],
+     "more than the separation 1 m: give a time_step of at most 0.0666667 s"),
+    (["--graph", "demo", "--agvs", "2", "--duration", "0.04"], "shorter than one time step"),
     (["--graph", "demo", "--agvs", "2", "--fairness", "0"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--fairness", "nan"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--method", "pibt", "--fairness", "2"],

@@ -99,9 +99,13 @@ def run(args) -> int:
         method = make_method(args.method, **options)
     except ValueError as exc:
         return fail(str(exc), as_json)
-    settings = FleetSettings(separation=args.separation, max_speed=args.speed,
-                             max_acceleration=args.acceleration or None, dwell=args.dwell,
-                             time_step=args.time_step, duration=args.duration, seed=args.seed)
+    try:
+        settings = FleetSettings(separation=args.separation, max_speed=args.speed,
+                                 max_acceleration=args.acceleration or None, dwell=args.dwell,
+                                 time_step=args.time_step, duration=args.duration,
+                                 seed=args.seed).validated()
+    except ValueError as exc:
+        return fail(f"settings refused: {exc}", as_json)
     why = layout.refusal(args.agvs, args.separation)
     if why is not None:
         return fail(why, as_json)
@@ -146,6 +150,9 @@ def _print(out: dict) -> None:
         f"  orders completed  {out['orders_completed']}",
         f"  throughput        {num(out['throughput'], '{:.4f}')} orders/s after warm-up "
         f"{out['warmup']:.0f} s (upper bound {num(out['upper_bound_throughput'], '{:.4f}')})",
+        *([] if out["warmup_reached"] else [
+            "                    warm-up not reached (an AGV completed fewer than two orders): "
+            "a short window can read above the bound; give a longer --duration"]),
         f"  mean order time   {num(out['mean_order_time'], '{:.1f}')} s "
         f"(max {num(out['max_order_time'], '{:.1f}')} s), max wait {out['max_wait']:.1f} s",
         f"  collisions        {out['collisions']}, least separation "

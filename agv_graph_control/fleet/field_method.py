@@ -629,18 +629,27 @@ class FieldMethod(FleetMethod):
         """A lower bound on the time until no reservation opposes AGV ``i``'s shortest route to
         ``g``: every AGV with an opposed arc ahead must drive past the last one (4.5)."""
         lay = self.layout
+        flying = np.flatnonzero(self.in_flight)
+        if flying.size == 0:
+            return 0.0
         verts = lay.route(int(self.docked_at[i]), g)
         arcs = self._route_arcs(verts)
-        opposed = arcs[~self.spur_arc[arcs]] ^ 1
-        wait = 0.0
-        for j in np.flatnonzero(self.in_flight):
-            j = int(j)
-            k, m = int(self.k[j]), int(self.route_len[j])
-            hit = np.flatnonzero(np.isin(self.route_a[j, k:m], opposed))
-            if hit.size:
-                end = float(self.route_cum[j, k + int(hit[-1]) + 1])
-                wait = max(wait, (end - self._along(state, j)) / self.settings.max_speed)
-        return wait
+        # One extra False entry: the routes' padding (-1) indexes it.
+        opposed = np.zeros(2 * lay.n_edges + 1, dtype=bool)
+        opposed[arcs[~self.spur_arc[arcs]] ^ 1] = True
+        ahead = self.route_a[flying]
+        col = np.arange(ahead.shape[1])
+        hit = opposed[ahead] & (col >= self.k[flying, None]) & (col < self.route_len[flying, None])
+        met = hit.any(axis=1)
+        if not met.any():
+            return 0.0
+        j = flying[met]
+        last = ahead.shape[1] - 1 - np.argmax(hit[met, ::-1], axis=1)  # each one's last opposed arc
+        e = state.edge[j]
+        on_edge = np.where(self.forward[j], state.dist[j], lay.length[e] - state.dist[j])
+        along = self.route_cum[j, self.k[j]] + on_edge
+        rest = (self.route_cum[j, last + 1] - along) / self.settings.max_speed
+        return max(0.0, float(rest.max()))
 
     def _travel_time(self, d):
         """Rest-to-rest time over distance ``d`` at v_max and a_max (the ideal, no stops)."""

@@ -53,12 +53,11 @@ def parse_orders(text, layout: FleetLayout, agvs: int) -> OrderSpec:
     """Parse ``random:SEED`` or the path of an orders YAML file; `OrderError` if malformed."""
     text = str(text).strip()
     if text.startswith("random"):
-        _, _, seed = text.partition(":")
-        try:
-            return OrderSpec("random", seed=int(seed or 0))
-        except ValueError:
-            raise OrderError(f"cannot read orders {text!r}: write random:SEED with an integer "
-                             "seed, e.g. random:3, or the path of an orders YAML file") from None
+        name, colon, seed = text.partition(":")
+        if name == "random" and (not colon or seed.strip().isdigit()):
+            return OrderSpec("random", seed=int(seed) if colon else 0)
+        raise OrderError(f"cannot read orders {text!r}: write random:SEED with a non-negative "
+                         "integer seed, e.g. random:3, or the path of an orders YAML file")
     import yaml
 
     path = Path(text)

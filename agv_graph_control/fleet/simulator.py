@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import operator
 import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field, replace
@@ -86,6 +87,22 @@ class FleetSettings:
                              f"{self.max_acceleration!r}")
         if self.window is not None and not (math.isfinite(self.window) and self.window > 0):
             raise ValueError(f"window must be a positive number or None, got {self.window!r}")
+        step = self.max_speed * self.time_step
+        if step > self.separation * (1.0 + 1e-12):
+            # The junction regions have radius delta: a longer step could pass one unseen.
+            raise ValueError(f"time_step {self.time_step:g} s at max_speed {self.max_speed:g} m/s "
+                             f"moves an AGV {step:g} m in one step, more than the separation "
+                             f"{self.separation:g} m: give a time_step of at most "
+                             f"{self.separation / self.max_speed:g} s (or a lower max_speed)")
+        if self.duration < self.time_step:
+            raise ValueError(f"duration {self.duration:g} s is shorter than one time step "
+                             f"({self.time_step:g} s): nothing would be simulated")
+        try:
+            seed = operator.index(self.seed)
+        except TypeError:
+            seed = -1
+        if isinstance(self.seed, bool) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         return self
 
 
