@@ -7,7 +7,7 @@ perturbations (stops and slow-downs of random AGVs, `simulator.random_perturbati
 instance gets a short run (``--duration``) of the field method in which collisions are counted
 and the invariants of its deadlock proof are checked after every step
 (`FieldMethod.invariant_violations`); every ``--long-every``-th instance also a long run of 1.2
-times the simulator's deadlock window W = 5 (2 D / v_max + 2 tau), which sees a deadlock or a
+times the simulator's deadlock window W (five longest orders), which sees a deadlock or a
 livelock by the definition of docs/fleet_design.md 3. The peers get short runs on every
 ``--peer-every``-th instance.
 
@@ -226,7 +226,8 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
              "  reserved both ways, the cycle capacity of the reserved lanes, at most two AGVs per junction",
              "  region, every AGV in flight holds its goal) checked after every step.",
              f"* **Long runs** (every {args.long_every}-th instance, field method): 1.2 times the deadlock window",
-             "  W = 5 (2 D / v_max + 2 tau) of the simulator, D the largest station distance, so that a deadlock",
+             "  W = 5 (2 D / v_max + 2 tau) of the simulator, D the largest station distance (as it was when they ran;",
+             "  since 2026-12-16 W counts each leg's acceleration too, 20 s more at these settings), so that a deadlock",
              "  or a livelock (docs/fleet_design.md 3) would be seen.",
              f"* Peers: short runs on every {args.peer_every}-th instance (collisions, errors).", "",
              "| method | short runs | runs with collisions | collisions | runs with invariant violations | long runs | deadlocks | livelocks | errors | orders | least separation (m) |",

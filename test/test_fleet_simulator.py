@@ -264,6 +264,38 @@ def test_random_perturbations_and_settings_validation():
         FleetSettings(separation=0.0).validated()
     with pytest.raises(ValueError, match="max_acceleration"):
         FleetSettings(max_acceleration=-1.0).validated()
+    # One step moves an AGV at most delta; exactly delta is allowed.
+    FleetSettings(time_step=1.0).validated()
+    with pytest.raises(ValueError, match=r"moves an AGV 1\.5 m in one step.*at most 0\.5 s"):
+        FleetSettings(time_step=0.75, max_speed=2.0).validated()
+    with pytest.raises(ValueError, match="shorter than one time step"):
+        FleetSettings(duration=0.05).validated()
+    for seed in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            FleetSettings(seed=seed).validated()
+    FleetSettings(seed=np.int64(3)).validated()
+
+
+def test_the_window_counts_the_acceleration_of_each_leg():
+    # W = five longest orders, each leg rest to rest: with v_max = 10 m/s and a = 0.5 m/s^2 no
+    # leg of loop_spurs reaches v_max (v^2 / a = 200 m), so a leg of D takes 2 sqrt(D / a). With
+    # D / v_max instead W read 58 s, the longest order took 90 s, and a fleet that kept
+    # completing orders was reported livelocked.
+    from agv_graph_control.fleet.simulator import default_window
+
+    lay = FleetLayout("loop_spurs")
+    d = lay.station_distances()
+    big = float(np.max(d[np.isfinite(d)]))
+    s = FleetSettings(max_speed=10.0, dwell=0.0, duration=300.0)
+    assert big < 10.0 ** 2 / 0.5
+    assert default_window(lay, s) == pytest.approx(5.0 * 2.0 * 2.0 * np.sqrt(big / 0.5))
+    fast = FleetSettings(max_speed=2.0, dwell=1.0)  # v^2 / a = 8 m: v_max reached
+    assert default_window(lay, fast) == pytest.approx(5.0 * (2.0 * (big / 2.0 + 2.0 / 0.5) + 2.0))
+    slow = FleetSettings(max_speed=10.0, max_acceleration=None, dwell=0.0)
+    assert default_window(lay, slow) == pytest.approx(5.0 * 2.0 * big / 10.0)
+    r = Simulator(lay, make_method("field"), 4, "random:0", s).run()
+    assert r.orders_completed >= 10 and r.max_order_time < r.window
+    assert not r.livelock and not r.deadlock and r.collisions == 0
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .junction import JunctionRegions
-from .lanes import barrier_speed, braking_distance, horizon
+from .lanes import barrier_speed, braking_distance, horizon, rest_to_rest_time
 from .layout import FleetLayout, least_directed_cycle
 from .simulator import Command, FleetMethod, FleetMethodError, FleetSettings, FleetState
 
@@ -653,12 +653,7 @@ class FieldMethod(FleetMethod):
 
     def _travel_time(self, d):
         """Rest-to-rest time over distance ``d`` at v_max and a_max (the ideal, no stops)."""
-        s = self.settings
-        v, a = s.max_speed, s.max_acceleration
-        d = np.asarray(d, dtype=float)
-        if a is None:
-            return d / v
-        return np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(np.maximum(d, 0.0) / a))
+        return rest_to_rest_time(d, self.settings.max_speed, self.settings.max_acceleration)
 
     def _stage(self, i: int, g: int, t: float, state: FleetState, wait: float, avoid,
                guard) -> int:

@@ -11,6 +11,31 @@ from __future__ import annotations
 import numpy as np
 
 
+def rest_to_rest_time(distance, max_speed: float, accel: float | None):
+    """Least time to cover ``distance`` from rest to rest at speeds up to ``max_speed``.
+
+    Parameters
+    ----------
+    distance : float or array_like
+        Distances along the graph (m), >= 0.
+    max_speed : float
+        v_max (m/s).
+    accel : float or None
+        Acceleration and braking limit a (m/s^2); None: speeds change at once.
+
+    Returns
+    -------
+    numpy.ndarray or float
+        ``d / v + v / a`` when the AGV reaches v_max (``d >= v^2 / a``), else ``2 sqrt(d / a)``;
+        ``d / v`` without an acceleration limit.
+    """
+    d = np.maximum(np.asarray(distance, dtype=float), 0.0)
+    v = float(max_speed)
+    if accel is None:
+        return d / v
+    return np.where(d >= v * v / accel, d / v + v / accel, 2.0 * np.sqrt(d / accel))
+
+
 def braking_distance(v, accel: float | None, dt: float):
     """Distance covered from speed ``v`` when the speed is lowered by ``accel dt`` every step.
 

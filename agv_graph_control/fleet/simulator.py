@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from .lanes import rest_to_rest_time
 from .layout import FleetLayout, LayoutError
 from .orders import OrderBook, OrderSpec, parse_orders
 
@@ -60,8 +61,9 @@ class FleetSettings:
     seed : int
         Seed of the start stations (and of the order stream unless the orders give one).
     window : float or None
-        W, the deadlock and livelock window (s); None: 5 (2 D / v_max + 2 tau), D the largest
-        distance between stations (five times the longest order, empty leg plus loaded leg).
+        W, the deadlock and livelock window (s); None: 5 (2 T(D) + 2 tau), D the largest
+        distance between stations and T(D) its rest-to-rest time at v_max and the acceleration
+        limit (five times the longest order, empty leg plus loaded leg).
     """
 
     separation: float = 1.0
@@ -401,10 +403,12 @@ def docked_positions(layout: FleetLayout, stations: np.ndarray):
 
 
 def default_window(layout: FleetLayout, settings: FleetSettings) -> float:
-    """W = 5 (2 D / v_max + 2 tau), D the largest along-graph distance between stations."""
+    """W = 5 (2 T(D) + 2 tau): five longest orders, D the largest along-graph distance between
+    stations and T(D) its rest-to-rest time at v_max and the acceleration limit."""
     d = layout.station_distances()
     big = float(np.max(d[np.isfinite(d)])) if d.size else 0.0
-    return 5.0 * (2.0 * big / settings.max_speed + 2.0 * settings.dwell)
+    leg = float(rest_to_rest_time(big, settings.max_speed, settings.max_acceleration))
+    return 5.0 * (2.0 * leg + 2.0 * settings.dwell)
 
 
 class Simulator:

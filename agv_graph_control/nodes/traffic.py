@@ -107,6 +107,9 @@ class TrafficNode(ManagedNode):
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
+        except ValueError as exc:
+            raise ValueError(f"the fleet settings are refused: {exc} (the time step is "
+                             f"1 / control_rate = {1.0 / self.rate:g} s)") from None
         self.region = None   # RegionControl when regions > 1
         k, region, groups, validity = st.regions, st.region, st.partition, st.validity
         self.resume_wait, self.handover_drop, self.hear_authorities = (st.resume_wait, st.handover_drop,
