@@ -290,3 +290,26 @@ def test_agv_run_given_a_graph_file_says_it_is_a_graph(capsys, tmp_path):
     p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\n")
     err = _refused(capsys, "run", str(p), "--duration", "1")
     assert "is a guide-path graph" in err and "agv graph show" in err
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "fleet", "--graph", "demo", "--agvs", "2.5", "--json"],
+    ["simulate", "fleet", "--graph", "demo", "--agvs", "2", "--fairness", "abc", "--json"],
+    ["graph", "show", "--json"],
+])
+def test_a_usage_error_with_json_is_one_json_object_too(argv, capsys):
+    # README, "CLI conventions": exit 2, argparse's message on stderr, and with --json also
+    # {"error": MESSAGE} on stdout -- for argparse's own errors as for the commands' refusals.
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    out, err = capsys.readouterr()
+    message = json.loads(out)["error"]
+    assert message and message in err and "usage:" in err
+
+
+def test_a_usage_error_without_json_prints_no_json(capsys):
+    with pytest.raises(SystemExit):
+        main(["simulate", "fleet", "--graph", "demo", "--agvs", "2.5"])
+    out, err = capsys.readouterr()
+    assert out == "" and "invalid int value: '2.5'" in err

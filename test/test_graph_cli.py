@@ -20,6 +20,19 @@ def test_show_text(capsys):
     assert "4 vertices, 3 edges" in out and "e2  v0 -> v2  length 1" in out
 
 
+def test_show_marks_one_way_edges_and_lists_the_stations(tmp_path, capsys):
+    f = tmp_path / "ow.yaml"
+    f.write_text("vertices: {A: [0, 0], B: [4, 0], C: [8, 0]}\nedges: {ab: [A, B], bc: [B, C]}\n"
+                 "one_way: [ab]\nstations: [A, C]\n")
+    assert main(["graph", "show", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "ab  A -> B  length 4  one-way (tail to head only)" in out
+    assert "bc  B -> C  length 4\n" in out and "stations: A, C" in out
+    assert main(["graph", "show", str(f), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert [e["one_way"] for e in info["edges"]] == [True, False] and info["stations"] == ["A", "C"]
+
+
 def test_refusal_exit_2(tmp_path, capsys):
     p = tmp_path / "bad.yaml"
     p.write_text("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B, -2]}\n")

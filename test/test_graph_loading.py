@@ -105,6 +105,10 @@ def test_homoclinic_edge_is_subdivided():
      r"cannot subdivide homoclinic edge 'L': name 'L.a' is taken by a vertex; rename it"),
     ("vertices: {A: [0, 0], B: [1, 0], L.1: [5, 5]}\nedges: {ab: [A, B], x: [A, L.1], L: [A, A, 2.0]}\n",
      r"cannot subdivide homoclinic edge 'L': name 'L.1' is taken by a vertex; rename it"),
+    ("vertices: {A: [0, 0], B: [1, 0], C: [2, 0]}\nedges: {ab: [A, B], bc: [B, C]}\n"
+     "stations: [A, C, A]\n", r"'stations' lists the vertex 'A' more than once; list each once"),
+    ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\none_way: [ba]\n",
+     r"'one_way' names unknown edge 'ba'; every entry must be the name of an edge of the graph"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {}\n", r"needs at least one edge"),
     ("vertices: {A: [0, 0], B: [1, 0]}\n", r"has no 'edges'"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\nlanes: []\n",

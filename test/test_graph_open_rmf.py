@@ -67,7 +67,7 @@ def test_disconnected_lanes_refused(tmp_path):
 def test_several_levels_need_a_choice(tmp_path):
     lvl = "    vertices:\n      - [0, 0, {name: a}]\n      - [1, 0, {name: b}]\n    lanes:\n      - [0, 1, {}]\n"
     path = _rmf(tmp_path, "levels:\n  L1:\n" + lvl + "  L2:\n" + lvl)
-    with pytest.raises(GraphError, match=r"has levels L1, L2; choose one"):
+    with pytest.raises(GraphError, match=r"has levels L1, L2; choose one with --level"):
         load_graph(path)
     assert load_graph(path, level="L2").source_level == "L2"
     with pytest.raises(GraphError, match=r"has no level 'L3' \(levels: L1, L2\)"):

@@ -29,12 +29,15 @@ def register(subparsers) -> None:
 
 def describe(graph) -> dict:
     """JSON-ready description of a loaded graph."""
+    one_way = getattr(graph, "one_way", frozenset())
     return {
         "name": graph.name,
         "vertices": [{"name": v, "x": x, "y": y, "degree": graph.degree(v)}
                      for v, (x, y) in graph.vertices.items()],
-        "edges": [{"name": e.name, "tail": e.tail, "head": e.head, "length": e.length}
+        "edges": [{"name": e.name, "tail": e.tail, "head": e.head, "length": e.length,
+                   "one_way": e.name in one_way}
                   for e in graph.edges.values()],
+        "stations": list(getattr(graph, "stations", ()) or ()),
         "subdivided": {k: list(v) for k, v in graph.subdivided.items()},
         "components": graph.components(),
         "total_length": float(sum(e.length for e in graph.edges.values())),
@@ -64,7 +67,10 @@ def _show(args) -> int:
     print("edges:")
     w = max(len(e["name"]) for e in info["edges"])
     for e in info["edges"]:
-        print(f"  {e['name']:<{w}}  {e['tail']} -> {e['head']}  length {e['length']:g}")
+        way = "  one-way (tail to head only)" if e["one_way"] else ""
+        print(f"  {e['name']:<{w}}  {e['tail']} -> {e['head']}  length {e['length']:g}{way}")
+    if info["stations"]:
+        print(f"stations: {', '.join(info['stations'])}")
     for orig, pieces in info["subdivided"].items():
         print(f"homoclinic edge {orig} subdivided into {', '.join(pieces)}")
     if len(info["components"]) > 1:

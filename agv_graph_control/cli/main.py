@@ -27,8 +27,22 @@ SUBCOMMAND_MODULES = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with the README's convention for usage errors too: with ``--json`` among the
+    arguments the error is also one JSON object ``{"error": MESSAGE}`` on stdout."""
+
+    json_requested = False
+
+    def error(self, message):
+        if _Parser.json_requested:
+            from agv_graph_control.cli._common import json_error
+
+            json_error(message)
+        super().error(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="agv",
         description="Safe cooperative AGV traffic control on guide-path graphs "
         "(Ghrist & Koditschek), as a math core, simulators and ROS 2 nodes.",
@@ -51,6 +65,7 @@ def _name_commands(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    _Parser.json_requested = "--json" in (sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:

@@ -324,9 +324,10 @@ class FleetLayout:
         if lim.reasons:
             return f"layout '{self.name}' is refused: " + "; ".join(lim.reasons)
         if agvs < 1 or agvs > lim.max_agvs:
-            return (f"{agvs} AGVs on layout '{self.name}': the fleet size must be 1 to "
-                    f"{lim.max_agvs} (one fewer than its {len(self.stations)} stations, so that "
-                    "a docked AGV can always be sent to a free station)")
+            sizes = "1" if lim.max_agvs == 1 else f"1 to {lim.max_agvs}"
+            return (f"{agvs} AGVs on layout '{self.name}': the fleet size must be {sizes} (one "
+                    f"fewer than its {len(self.stations)} stations, so that a docked AGV can "
+                    "always be sent to a free station)")
         return None
 
     def __repr__(self) -> str:

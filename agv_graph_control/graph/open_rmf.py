@@ -54,7 +54,7 @@ def from_open_rmf(data: Mapping, level: str | None = None,
     if level is None:
         if len(names) > 1:
             raise GraphError(f"the Open-RMF nav graph has levels {', '.join(names)}; choose one "
-                             "(lanes do not join levels)")
+                             "with --level (lanes do not join levels)")
         level = names[0]
     if level not in levels:
         raise GraphError(f"the Open-RMF nav graph has no level '{level}' "

@@ -104,10 +104,13 @@ def _name_list(value, key: str, kind: str, known, where: str) -> tuple[str, ...]
     names = tuple(str(v) for v in value)
     for n in names:
         if n not in known:
-            raise GraphError(f"'{key}'{where} names unknown {kind} '{n}'; every entry must be a "
-                             f"{kind} of the graph")
-    if len(set(names)) != len(names):
-        raise GraphError(f"'{key}'{where} lists a {kind} twice; list each once")
+            article = "an" if kind[0] in "aeiou" else "a"
+            raise GraphError(f"'{key}'{where} names unknown {kind} '{n}'; every entry must be "
+                             f"the name of {article} {kind} of the graph")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise GraphError(f"'{key}'{where} lists the {kind} '{twice[0]}' more than once; list "
+                         "each once")
     return names
 
 
