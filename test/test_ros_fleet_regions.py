@@ -179,8 +179,14 @@ def test_two_regions_hand_over_under_loss_and_a_killed_region_resumes(processes,
     from agv_graph_control.plot.fleet_plot import plot_fleet_recording
 
     drawn = plot_fleet_recording(rec).agv_fleet_run
-    # Its least separation samples the latest recorded states (not one instant): close to the judged one.
-    assert len(drawn["least"]) > 10 and abs(drawn["least"].min() - snap["min_separation"]) < 0.5
+    # Its least separation samples every AGV's latest recorded state every 0.5 s (the drawing's
+    # step), not one instant: two AGVs close in or part by at most 2 v_max per second between
+    # samples, so the drawn least is the judged one to within 2 v_max 0.5 s (2 m here; 0.50 m
+    # was seen with two busy loops, so a tighter bound needs a quiet machine).
+    resolution = 2.0 * spec["fleet"]["max_speed"] * 0.5
+    assert len(drawn["least"]) > 10
+    assert abs(drawn["least"].min() - snap["min_separation"]) <= resolution, (
+        drawn["least"].min(), snap["min_separation"])
 
 
 def test_a_region_started_late_joins_the_running_fleet(processes, tmp_path):
