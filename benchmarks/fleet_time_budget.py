@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from dataclasses import replace
@@ -39,6 +38,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from agv_graph_control.fleet import FleetLayout, Simulator, make_method  # noqa: E402
+from agv_graph_control.fleet.lanes import rest_to_rest_time  # noqa: E402
 from agv_graph_control.fleet.simulator import FleetSettings  # noqa: E402
 
 CATEGORIES = ("moving", "wait_docked", "wait_away", "dwelling", "idle")
@@ -124,10 +124,8 @@ def run_one(layout: FleetLayout, method_name: str, agvs: int, seed: int, duratio
                 legs["driven"] += driven
                 legs["shortest"] += float(layout.distance[v0, v1])
                 legs["moving_time"] += float(leg_moving[i])
-                vm, a = s.max_speed, s.max_acceleration
-                ideal = driven / vm + (vm / a if a and driven >= vm * vm / a else
-                                       (2 * math.sqrt(driven / a) - driven / vm if a else 0.0))
-                legs["ideal_time"] += ideal
+                legs["ideal_time"] += float(rest_to_rest_time(driven, s.max_speed,
+                                                              s.max_acceleration))
         ended = was_dwelling & ~st.dwelling
         leg_start_vertex[ended] = here[ended]
         leg_odo[ended] = sim.odometer[ended]

@@ -277,6 +277,9 @@ def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "40", "--out", str(out)]) == 2
     assert "fleet size must be 1 to 15" in capsys.readouterr().err
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--seed", "-1",
+                 "--out", str(out)]) == 2
+    assert "seed must be a non-negative integer, got -1" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("method, factor", [("zones", 2.0), ("prioritized", 1.0), ("pibt", 1.0)])

@@ -113,8 +113,8 @@ def test_an_overdue_leg_protects_its_next_grant_and_the_rest_of_the_fleet_goes_o
 @pytest.mark.parametrize("name, orientation", [("zones", "none"), ("zones_oneway", "circulate")])
 def test_the_zones_peers_have_the_field_methods_fairness_time(name, orientation):
     # One default (field_method.FAIRNESS): the comparison of field and zones isolates the
-    # junction only while both serve an overdue leg after the same time T_f, two longest orders
-    # of the lanes they drive on.
+    # junction only while both serve an overdue leg after the same time T_f, FAIRNESS longest
+    # orders of the lanes they drive on.
     lay = FleetLayout("loop_spurs")
     s = FleetSettings()
     fair = {}

@@ -189,8 +189,6 @@ def _fleet(args):
         raise ValueError(f"--frames {args.frames}: must be 1..8")
     if not 0 < args.duration <= 3600:
         raise ValueError(f"--duration {args.duration}: must be in (0, 3600] seconds")
-    if args.seed < 0:
-        raise ValueError(f"--seed {args.seed}: must be a non-negative integer")
     layout = FleetLayout(args.graph)
     method = make_method(args.method)
     settings = FleetSettings(duration=args.duration, seed=args.seed)

@@ -94,11 +94,6 @@ def run(args) -> int:
         if args.method not in FAIR_METHODS:
             return fail(f"--fairness applies to the methods with the fairness rule "
                         f"({', '.join(FAIR_METHODS)}), not to {args.method}", as_json)
-        if not (math.isfinite(args.fairness) and args.fairness > 0):
-            from agv_graph_control.fleet.field_method import FAIRNESS
-
-            return fail(f"--fairness {args.fairness:g}: give the fairness time in longest "
-                        f"orders, a positive number (default {FAIRNESS})", as_json)
         options["fairness"] = args.fairness
     try:
         method = make_method(args.method, **options)
