@@ -108,5 +108,22 @@ def test_finite_order_file_completes_and_leaves_the_fleet_idle(tmp_path, capsys)
     code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
                                "--orders", str(f), "--duration", "200", "--json"])
     assert code == 0
-    assert out["orders_completed"] == 3
+    assert out["orders_completed"] == 3 and out["orders_listed"] == 3
+    assert 0 < out["all_orders_completed_at"] < 200
     assert out["deadlock"] is False and out["livelock"] is False
+    # The summary says the list ran out, and when; a run too short for it says what is open.
+    assert main(["simulate", "fleet", "--graph", "demo", "--agvs", "2", "--orders", str(f),
+                 "--duration", "200"]) == 0
+    assert "3 of the file's 3, the last at t = " in capsys.readouterr().out
+    code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
+                               "--orders", str(f), "--duration", "20", "--json"])
+    assert out["orders_listed"] == 3 and out["all_orders_completed_at"] is None
+    assert main(["simulate", "fleet", "--graph", "demo", "--agvs", "2", "--orders", str(f),
+                 "--duration", "20"]) == 0
+    assert "still open at the end: give a longer --duration" in capsys.readouterr().out
+
+
+def test_endless_orders_have_no_list_length(capsys):
+    code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
+                               "--duration", "60", "--json"])
+    assert out["orders_listed"] is None and out["all_orders_completed_at"] is None

@@ -107,6 +107,8 @@ def test_homoclinic_edge_is_subdivided():
      r"cannot subdivide homoclinic edge 'L': name 'L.1' is taken by a vertex; rename it"),
     ("vertices: {A: [0, 0], B: [1, 0], C: [2, 0]}\nedges: {ab: [A, B], bc: [B, C]}\n"
      "stations: [A, C, A]\n", r"'stations' lists the vertex 'A' more than once; list each once"),
+    ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\nstations: []\n",
+     r"'stations' is an empty list; list the station vertices, or leave the key out"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B]}\none_way: [ba]\n",
      r"'one_way' names unknown edge 'ba'; every entry must be the name of an edge of the graph"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {}\n", r"needs at least one edge"),

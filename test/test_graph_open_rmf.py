@@ -72,3 +72,20 @@ def test_several_levels_need_a_choice(tmp_path):
     assert load_graph(path, level="L2").source_level == "L2"
     with pytest.raises(GraphError, match=r"has no level 'L3' \(levels: L1, L2\)"):
         load_graph(path, level="L3")
+
+
+def test_duplicated_waypoint_name_refused(tmp_path):
+    # Open-RMF's own parser refuses it; renaming one silently would send orders for 'dock' to
+    # whichever came first.
+    body = ("levels:\n  L1:\n    vertices:\n      - [0, 0, {name: dock}]\n      - [3, 0, {name: b}]\n"
+            "      - [6, 0, {name: dock}]\n    lanes:\n      - [0, 1, {}]\n      - [1, 2, {}]\n")
+    with pytest.raises(GraphError, match=r"vertices 0 and 2 of level 'L1' are both named 'dock'; "
+                                         r"waypoint names must be unique"):
+        load_graph(_rmf(tmp_path, body))
+
+
+def test_unnamed_vertices_get_distinct_names(tmp_path):
+    body = ("levels:\n  L1:\n    vertices:\n      - [0, 0, {name: L1_v2}]\n      - [3, 0]\n"
+            "      - [6, 0, {name: ''}]\n    lanes:\n      - [0, 1, {}]\n      - [1, 2, {}]\n")
+    g = load_graph(_rmf(tmp_path, body))
+    assert set(g.vertices) == {"L1_v2", "L1_v1", "L1_v2#2"}

@@ -23,8 +23,10 @@ def register(subparsers) -> None:
     parser.add_argument("--agvs", type=int, required=True, metavar="N", help="fleet size")
     parser.add_argument("--orders", default="random:0", metavar="random:SEED|FILE",
                         help="order stream: uniform random pairs of stations (default "
-                        "random:0), or a YAML file with 'orders: [[PICK, DROP], ...]' or "
-                        "'agvs: [[S1, S2, ...], ...]'")
+                        "random:0), or a YAML file with 'orders: [[PICK, DROP], ...]' (run "
+                        "once, N in flight) or 'agvs: [[S1, S2, S3, S4, ...], ...]' (one "
+                        "sequence of an even number of stations per AGV, read as the orders "
+                        "(S1, S2), (S3, S4), ... and repeated)")
     parser.add_argument("--duration", type=float, default=600.0, metavar="T",
                         help="simulated time in seconds (default 600)")
     parser.add_argument("--method", default="field",
@@ -140,6 +142,17 @@ def _upper_bound(layout, args, spec):
     return float(bound.upper_bound)
 
 
+def _of_listed(out: dict) -> str:
+    listed = out["orders_listed"]
+    if listed is None:
+        return ""
+    if out["all_orders_completed_at"] is not None:
+        return (f" of the file's {listed}, the last at t = {out['all_orders_completed_at']:.1f} s "
+                "(the fleet idled after it)")
+    return (f" of the file's {listed} ({listed - out['orders_completed']} still open at the end: "
+            "give a longer --duration)")
+
+
 def _print(out: dict) -> None:
     def num(v, fmt="{:.3f}"):
         return "-" if v is None else fmt.format(v)
@@ -147,7 +160,7 @@ def _print(out: dict) -> None:
     lines = [
         f"fleet: {out['agvs']} AGVs, method {out['method']}, layout {out['layout']}, "
         f"{out['duration']:g} s simulated in {out['wall_time']:.1f} s",
-        f"  orders completed  {out['orders_completed']}",
+        f"  orders completed  {out['orders_completed']}" + _of_listed(out),
         f"  throughput        {num(out['throughput'], '{:.4f}')} orders/s after warm-up "
         f"{out['warmup']:.0f} s (upper bound {num(out['upper_bound_throughput'], '{:.4f}')})",
         *([] if out["warmup_reached"] else [

@@ -374,6 +374,8 @@ class FleetResult:
     steps: int
     wall_time: float
     upper_bound_throughput: float | None = None
+    orders_listed: int | None = None
+    all_orders_completed_at: float | None = None
     extra: dict = field(default_factory=dict)
     trajectory: dict | None = field(default=None, repr=False)
 
@@ -620,6 +622,9 @@ class Simulator:
         span = t_end - warm
         throughput = after / span if span > 0 else 0.0
         ot = np.asarray(ob.order_times)
+        # A finite list of orders (an orders file): how many, and when the last one completed.
+        listed = len(ob.spec.pairs) if ob.spec.kind == "pairs" else None
+        done_at = float(times.max()) if listed is not None and times.size >= listed else None
         return FleetResult(
             method=self.method.name, layout=self.layout.name, agvs=st.n, duration=t_end,
             time_step=s.time_step, separation=s.separation, max_speed=s.max_speed,
@@ -632,7 +637,8 @@ class Simulator:
             min_separation=None if math.isinf(self.min_sep) else self.min_sep,
             deadlock=self.deadlock, livelock=self.livelock,
             protective_stops=self.protective_stops, window=self.window, steps=self.steps,
-            wall_time=wall_time, extra=dict(self.method.statistics()),
+            wall_time=wall_time, orders_listed=listed, all_orders_completed_at=done_at,
+            extra=dict(self.method.statistics()),
             trajectory=self.trajectory)
 
 

@@ -76,8 +76,14 @@ def from_open_rmf(data: Mapping, level: str | None = None,
             attrs = {"name": attrs}
         if not isinstance(attrs, Mapping):
             attrs = {}
-        name = str(attrs.get("name") or "").strip() or f"{level}_v{k}"
+        given = str(attrs.get("name") or "").strip()
+        name = given or f"{level}_v{k}"
         if name in coords:
+            if given:
+                first = info[name]["index"]
+                raise GraphError(f"vertices {first} and {k} of level '{level}' are both named "
+                                 f"'{given}'; waypoint names must be unique (Open-RMF refuses a "
+                                 f"duplicated waypoint name too): rename one, or leave it unnamed")
             name = f"{name}#{k}"
         try:
             xy = (float(v[0]), float(v[1]))

@@ -89,6 +89,10 @@ def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str 
                              "'vertices' (NAME: [x, y]) and 'edges' (NAME: [TAIL, HEAD])")
     graph = GuidePathGraph(data["vertices"], _edge_items(data["edges"]),
                            name=data.get("name", ""), allow_disconnected=allow_disconnected)
+    if data.get("stations", None) == []:
+        # Silently reading an empty list as "the leaves" would surprise; refuse and say both ways.
+        raise GraphError(f"'stations'{where} is an empty list; list the station vertices, or "
+                         "leave the key out to use the graph's leaves (vertices of degree 1)")
     graph.stations = _name_list(data.get("stations"), "stations", "vertex", graph.vertices, where)
     one_way = _name_list(data.get("one_way"), "one_way", "edge", graph.edges, where)
     graph.one_way = frozenset(one_way)
