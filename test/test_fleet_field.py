@@ -1,5 +1,7 @@
 """The field method: barrier, Y-graph passage order, reservations, safety and liveness (docs/fleet_design.md 4)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -516,3 +518,27 @@ def test_invariant_check_holds_along_a_run_and_sees_a_broken_reservation():
     m.arc_count[2 * e] += 1
     m.arc_count[2 * e + 1] += 1
     assert any("both directions" in v for v in m.invariant_violations())
+
+
+def test_the_circulation_keeps_declared_one_way_edges_forward():
+    # A one-way outer ring with a two-way chord: reversing the cycle closed by the chord once
+    # flipped three declared one-way edges, and the field method refused a valid layout.
+    from agv_graph_control.fleet.orientation import orient
+    from agv_graph_control.graph import graph_from_dict
+
+    ring = "abcdef"
+    pos = {"a": [0, 0], "b": [10, 0], "c": [20, 0], "d": [20, 10], "e": [10, 10], "f": [0, 10]}
+    spur = {"a": [0, -4], "b": [10, -4], "c": [20, -4], "d": [20, 14], "e": [10, 14], "f": [0, 14]}
+    edges = {f"{u}{w}": [u, w] for u, w in zip(ring, ring[1:] + ring[0])}
+    edges["be"] = ["b", "e"]
+    edges.update({f"spur_{v}": [v, f"s{v}"] for v in ring})
+    graph = graph_from_dict({"vertices": {**pos, **{f"s{v}": p for v, p in spur.items()}},
+                             "edges": edges, "one_way": [k for k in edges if len(k) == 2
+                                                         and k != "be"]})
+    lay = FleetLayout(graph)
+    direction, cost, _ = orient(lay)
+    assert direction is not None and np.all(direction[lay.one_way] == 1)
+    assert math.isfinite(cost)
+    res, _ = run_checked(lay, 5, "random:1", duration=200.0)
+    assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
+    assert res.extra["orientation"] == "circulate"

@@ -154,14 +154,18 @@ def orient(layout: FleetLayout):
 
 
 def _cycle_through(layout: FleetLayout, direction, e: int):
-    """Edges of the directed cycle made of edge ``e`` and a shortest way back (None if none)."""
+    """Edges of the directed cycle made of edge ``e`` and a shortest way back on edges that are
+    not declared one-way (None if none)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
     if direction[e] == 0:
         return None
     u, v = (layout.tail[e], layout.head[e]) if direction[e] > 0 else (layout.head[e], layout.tail[e])
-    fwd, back = direction > 0, direction < 0
+    # The way back avoids the declared one-way edges: the cycle is reversed, and they must
+    # keep their direction.
+    free = ~np.asarray(layout.one_way, dtype=bool)
+    fwd, back = (direction > 0) & free, (direction < 0) & free
     idx = np.arange(layout.n_edges)
     keep_f, keep_b = fwd & (idx != e), back & (idx != e)
     src = np.concatenate([layout.tail[keep_f], layout.head[keep_b]])
