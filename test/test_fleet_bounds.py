@@ -153,3 +153,15 @@ def test_a_short_window_may_read_above_the_rate_bound_by_its_boundary_term_only(
     assert near["throughput"] > 0.0229 and not near["over_bound"]
     assert summarize_runs(runs([0.035, 0.036]), 0.0229)["over_bound"]
     assert not summarize_runs(runs([0.02, 0.021]), 0.0229)["over_bound"]
+
+
+def test_a_failed_flow_lp_leaves_the_other_bounds():
+    # Lengths near 1e300 m: HiGHS refuses the model; the run still gets a (weaker) valid bound.
+    g = GuidePathGraph({"h": (0, 0), "a": (1e300, 1e300), "b": (-1e300, 1e300)},
+                       [("e1", "h", "a"), ("e2", "h", "b")])
+    b = throughput_bound(g, ["a", "b"], 1, speed=1.0, separation=1.0, dwell=1.0)
+    assert b.flow == math.inf and b.flow_failure
+    assert b.upper_bound == min(b.no_interaction, b.stations) and b.binding != "flow"
+    ok = throughput_bound(GuidePathGraph({"A": (0, 0), "B": (10, 0)}, [("ab", "A", "B")]),
+                          ["A", "B"], 1, speed=1.0, separation=1.0, dwell=1.0)
+    assert ok.flow_failure is None

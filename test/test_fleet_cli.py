@@ -61,7 +61,7 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--orders", "random:x"], "random:SEED"),
     (["--graph", "demo", "--agvs", "2", "--method", "teleport"], "unknown fleet method"),
     (["--graph", "demo", "--agvs", "2", "--duration", "-1"], "--duration must be a positive number"),
-    (["--graph", "demo", "--agvs", "2", "--dwell", "-1"], "--dwell must be >= 0"),
+    (["--graph", "demo", "--agvs", "2", "--dwell", "-1"], "--dwell must be a finite number >= 0"),
     (["--graph", "demo", "--agvs", "2", "--seed", "-1"], "seed must be a non-negative integer"),
     (["--graph", "demo", "--agvs", "2", "--orders", "random:-1"], "non-negative integer seed"),
     (["--graph", "demo", "--agvs", "2", "--orders", "random:"], "non-negative integer seed"),
@@ -70,6 +70,11 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--speed", "15", "--acceleration", "0"],
      "more than the separation 1 m: give a time_step of at most 0.0666667 s"),
     (["--graph", "demo", "--agvs", "2", "--duration", "0.04"], "shorter than one time step"),
+    (["--graph", "demo", "--agvs", "2", "--duration", "1e308"],
+     "is more than the 1e+08 steps a run may have: give a duration of at most 1e+07 s"),
+    (["--graph", "demo", "--agvs", "2", "--dwell", "inf"], "--dwell must be a finite number >= 0"),
+    (["--graph", "demo", "--agvs", "2", "--acceleration", "inf"],
+     "--acceleration must be a finite number >= 0 (0: no limit)"),
     (["--graph", "demo", "--agvs", "2", "--fairness", "0"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--fairness", "nan"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--method", "pibt", "--fairness", "2"],
@@ -127,3 +132,11 @@ def test_endless_orders_have_no_list_length(capsys):
     code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
                                "--duration", "60", "--json"])
     assert out["orders_listed"] is None and out["all_orders_completed_at"] is None
+
+
+def test_an_orders_file_that_is_not_text_exit_2(tmp_path, capsys):
+    f = tmp_path / "bin.yaml"
+    f.write_bytes(b"\xff\xfe\x00")
+    code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
+                               "--orders", str(f), "--json"])
+    assert code == 2 and "is not UTF-8 text (byte 0" in out["error"]

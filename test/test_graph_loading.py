@@ -94,6 +94,14 @@ def test_homoclinic_edge_is_subdivided():
      r"disconnected.*vertex 'C' has no edge"),
     ("vertices: {A: [0, 0], B: [1]}\nedges: {ab: [A, B]}\n",
      r"coordinates of vertex 'B' must be a pair of numbers"),
+    ("vertices: {A: [0, 0], B: [true, 0]}\nedges: {ab: [A, B]}\n",
+     r"coordinates of vertex 'B' must be a pair of numbers"),
+    ("vertices: {A: [0, 0], B: [1, '3']}\nedges: {ab: [A, B]}\n",
+     r"coordinates of vertex 'B' must be a pair of numbers"),
+    ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B, true]}\n",
+     r"edge 'ab' has length True; a length must be a positive number"),
+    ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B, '7']}\n",
+     r"edge 'ab' has length '7'; a length must be a positive number"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: {ab: [A, B], ab: [B, A]}\n",
      r"name 'ab' appears twice"),
     ("vertices: {A: [0, 0], B: [1, 0]}\nedges: [{name: ab, tail: A, head: B}, {name: ab, tail: B, head: A}]\n",
@@ -157,3 +165,9 @@ def test_positions_parse_and_refuse():
         g.parse_position("nowhere")
     with pytest.raises(GraphError, match=r"vertex 'v2' is not an end of edge 'e1'"):
         g.other_end("e1", "v2")
+
+
+def test_a_level_on_a_native_graph_is_refused():
+    with pytest.raises(GraphError, match=r"warehouse.yaml: a level \('L1'\) was chosen, but "
+                                         r"the graph is a native graph, which has no levels"):
+        load_graph("warehouse", level="L1")

@@ -43,6 +43,9 @@ def test_one_directional_lane_and_unnamed_vertex(tmp_path):
     ("      - [0, 2, {}]\n", r"lane 0 of level 'L1' refers to unknown vertex 2 \(the level has vertices 0..1\)"),
     ("      - [0, 1, {}]\n      - [1, 1, {}]\n", r"lane 1 of level 'L1' starts and ends at vertex 1"),
     ("      - [0, x, {}]\n", r"lane 0 of level 'L1' has non-integer vertex indices"),
+    ("      - [0.9, 1, {}]\n", r"lane 0 of level 'L1' has non-integer vertex indices \[0.9, 1\]"),
+    ("      - [true, 1, {}]\n", r"lane 0 of level 'L1' has non-integer vertex indices"),
+    ("      - ['0', 1, {}]\n", r"lane 0 of level 'L1' has non-integer vertex indices"),
     ("      []\n", r"level 'L1' of the Open-RMF nav graph has no lanes"),
 ])
 def test_bad_lanes_refused(tmp_path, lanes, message):
@@ -89,3 +92,13 @@ def test_unnamed_vertices_get_distinct_names(tmp_path):
             "      - [6, 0, {name: ''}]\n    lanes:\n      - [0, 1, {}]\n      - [1, 2, {}]\n")
     g = load_graph(_rmf(tmp_path, body))
     assert set(g.vertices) == {"L1_v2", "L1_v1", "L1_v2#2"}
+
+
+def test_generated_lane_names_are_unique(tmp_path):
+    # 'a' to 'b-c' and 'a-b' to 'c' both spell 'a-b-c'; Open-RMF lanes have no names to fix.
+    body = ("levels:\n  L1:\n    vertices:\n      - [0, 0, {name: a}]\n      - [5, 0, {name: b-c}]\n"
+            "      - [10, 0, {name: a-b}]\n      - [15, 0, {name: c}]\n"
+            "    lanes:\n      - [0, 1, {}]\n      - [1, 2, {}]\n      - [2, 3, {}]\n")
+    g = load_graph(_rmf(tmp_path, body))
+    assert set(g.edges) == {"a-b-c", "b-c-a-b", "a-b-c#2"}
+    assert (g.edges["a-b-c#2"].tail, g.edges["a-b-c#2"].head) == ("a-b", "c")

@@ -83,9 +83,10 @@ def run(args) -> int:
             return fail(f"--{name.replace('_', '-')} must be a positive number, got {value}",
                         as_json)
     if not (math.isfinite(args.dwell) and args.dwell >= 0):
-        return fail(f"--dwell must be >= 0, got {args.dwell}", as_json)
+        return fail(f"--dwell must be a finite number >= 0, got {args.dwell}", as_json)
     if not (math.isfinite(args.acceleration) and args.acceleration >= 0):
-        return fail(f"--acceleration must be >= 0 (0: no limit), got {args.acceleration}",
+        return fail(f"--acceleration must be a finite number >= 0 (0: no limit), got "
+                    f"{args.acceleration}",
                     as_json)
     try:
         layout = FleetLayout(load_graph(args.graph, level=args.level))
@@ -171,6 +172,6 @@ def _print(out: dict) -> None:
         f"  collisions        {out['collisions']}, least separation "
         f"{num(out['min_separation'])} (delta {out['separation']:g})",
         f"  deadlock          {'YES' if out['deadlock'] else 'no'}, livelock "
-        f"{'YES' if out['livelock'] else 'no'} (window {out['window']:.0f} s)",
+        f"{'YES' if out['livelock'] else 'no'} (window {out['window']:.6g} s)",
     ]
     print("\n".join(lines), file=sys.stdout)

@@ -141,7 +141,8 @@ class ThroughputBound:
     Attributes
     ----------
     no_interaction, stations, flow : float
-        The three bounds of the module docstring.
+        The three bounds of the module docstring; ``flow`` is inf when the LP solver failed
+        (``flow_failure`` says why) and the least of the other two is then the bound.
     upper_bound : float
         Their minimum.
     binding : str
@@ -153,6 +154,8 @@ class ThroughputBound:
         empty trip (0 with ``empty_trips="free"``).
     empty_trips : str
         ``"free"`` or ``"from_drop"`` (module docstring).
+    flow_failure : str or None
+        The solver's message when the flow LP could not be solved (lengths of 1e300 m, say).
     """
 
     no_interaction: float
@@ -163,6 +166,7 @@ class ThroughputBound:
     mean_order_time: float
     mean_cycle_time: float = 0.0
     empty_trips: str = "free"
+    flow_failure: str | None = None
 
     def as_dict(self) -> dict:
         """Plain dict (for JSON)."""
@@ -358,11 +362,13 @@ def throughput_bound(graph: GuidePathGraph, stations, agvs: int, speed: float, s
             upper[var(c, e + E)] = 0.0
     res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq,
                   bounds=np.stack([np.zeros(nvar), upper], axis=1), method="highs")
-    if res.status != 0:
-        raise RuntimeError(f"the flow LP failed: {res.message}")
-    flow = float(res.x[0])
+    # The other two bounds hold whatever the LP does; a failed solve (badly scaled lengths)
+    # weakens the bound instead of losing the run's report.
+    failure = None if res.status == 0 else str(res.message)
+    flow = float(res.x[0]) if failure is None else math.inf
     bounds = {"no_interaction": no_interaction, "stations": stations_bound, "flow": flow}
     binding = min(bounds, key=bounds.get)
     return ThroughputBound(no_interaction=no_interaction, stations=stations_bound, flow=flow,
                            upper_bound=float(bounds[binding]), binding=binding, mean_order_time=mean_order,
-                           mean_cycle_time=mean_cycle, empty_trips=empty_trips)
+                           mean_cycle_time=mean_cycle, empty_trips=empty_trips,
+                           flow_failure=failure)

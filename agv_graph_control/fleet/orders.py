@@ -66,6 +66,10 @@ def parse_orders(text, layout: FleetLayout, agvs: int) -> OrderSpec:
     except FileNotFoundError:
         raise OrderError(f"orders file '{text}' not found; give random:SEED or a YAML file "
                          "with 'orders: [[PICK, DROP], ...]' or 'agvs: [[S1, S2, ...], ...]'") from None
+    except UnicodeDecodeError as exc:
+        raise OrderError(f"orders file '{text}' is not UTF-8 text (byte {exc.start}: "
+                         f"{exc.reason}); give a YAML file with 'orders: [[PICK, DROP], ...]' "
+                         "or 'agvs: [[S1, S2, ...], ...]'") from None
     except (OSError, yaml.YAMLError) as exc:
         raise OrderError(f"cannot read orders file '{text}': {exc}") from None
     return orders_from_dict(data, layout, agvs, source=text)

@@ -33,6 +33,8 @@ AT_VERTEX_TOL = 1e-9
 #: simulator's rounding alone (prioritized planning, which plans gaps of exactly the separation,
 #: showed a gap 1.0000000011e-9 short of it in campaign instance 300).
 COLLISION_TOL = 2 * AT_VERTEX_TOL + 1e-12
+#: Most steps of one run (10^7 s of simulated time at the default 0.1 s step: months).
+MAX_STEPS = 10**8
 
 
 class FleetMethodError(RuntimeError):
@@ -82,7 +84,7 @@ class FleetSettings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if not (math.isfinite(self.dwell) and self.dwell >= 0):
-            raise ValueError(f"dwell must be >= 0, got {self.dwell!r}")
+            raise ValueError(f"dwell must be a finite number >= 0, got {self.dwell!r}")
         if self.max_acceleration is not None and not (
                 math.isfinite(self.max_acceleration) and self.max_acceleration > 0):
             raise ValueError(f"max_acceleration must be a positive number or None, got "
@@ -99,6 +101,13 @@ class FleetSettings:
         if self.duration < self.time_step:
             raise ValueError(f"duration {self.duration:g} s is shorter than one time step "
                              f"({self.time_step:g} s): nothing would be simulated")
+        steps = self.duration / self.time_step
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration {self.duration:g} s at a time_step of "
+                             f"{self.time_step:g} s is more than the {MAX_STEPS:.0e} steps a "
+                             "run may have: "
+                             f"give a duration of at most {MAX_STEPS * self.time_step:g} s "
+                             "(or a longer time_step)")
         try:
             seed = operator.index(self.seed)
         except TypeError:

@@ -9,6 +9,7 @@ integer edge indices, and distances) and broadcasts.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence, TYPE_CHECKING
 
@@ -71,11 +72,18 @@ class Edge:
     points: tuple = field(default=(), compare=False, repr=False)
 
 
+def _real(value) -> float:
+    """A number as float; `TypeError` for anything else (YAML's true and "7" included)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(value)
+    return float(value)
+
+
 def _finite_xy(value, what: str) -> tuple[float, float]:
     try:
         if isinstance(value, (str, bytes)) or len(value) != 2:
             raise TypeError
-        x, y = float(value[0]), float(value[1])
+        x, y = _real(value[0]), _real(value[1])
     except (TypeError, ValueError):
         raise GraphError(f"{what} must be a pair of numbers [x, y], got {value!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
@@ -183,8 +191,8 @@ class GuidePathGraph:
             _finite_xy(p, f"point {k} of edge '{ename}'") for k, p in enumerate(pts)]
         if length is not None:
             try:
-                length = float(length)
-            except (TypeError, ValueError):
+                length = _real(length)
+            except TypeError:
                 raise GraphError(f"edge '{ename}' has length {length!r}; a length must be a "
                                  "positive number") from None
             if not math.isfinite(length) or length <= 0.0:

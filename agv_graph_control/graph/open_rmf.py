@@ -23,6 +23,7 @@ direction only is a one-way edge (``graph.one_way``, travelled from tail to head
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Mapping
 
 from .guide_path import GraphError, GuidePathGraph
@@ -86,6 +87,8 @@ def from_open_rmf(data: Mapping, level: str | None = None,
                                  f"duplicated waypoint name too): rename one, or leave it unnamed")
             name = f"{name}#{k}"
         try:
+            if not all(isinstance(c, numbers.Real) and not isinstance(c, bool) for c in v[:2]):
+                raise TypeError(v[:2])
             xy = (float(v[0]), float(v[1]))
         except (TypeError, ValueError):
             raise GraphError(f"vertex {k} ('{name}') of level '{level}' has non-numeric "
@@ -95,10 +98,14 @@ def from_open_rmf(data: Mapping, level: str | None = None,
         info[name] = {"index": k, **{str(a): b for a, b in attrs.items() if a != "name"}}
     edges: dict[frozenset, tuple[str, str, str]] = {}
     directions: dict[frozenset, set] = {}
+    names_used: set[str] = set()
     for k, lane in enumerate(lanes):
         if not isinstance(lane, (list, tuple)) or len(lane) < 2:
             raise GraphError(f"lane {k} of level '{level}' must be [i, j, {{...}}], got {lane!r}")
         try:
+            # A float, "2" or true is a typo that int() would quietly turn into another lane.
+            if not all(isinstance(x, int) and not isinstance(x, bool) for x in lane[:2]):
+                raise TypeError(lane[:2])
             i, j = int(lane[0]), int(lane[1])
         except (TypeError, ValueError):
             raise GraphError(f"lane {k} of level '{level}' has non-integer vertex indices "
@@ -118,7 +125,12 @@ def from_open_rmf(data: Mapping, level: str | None = None,
         key = frozenset((i, j))
         directions.setdefault(key, set()).add((i, j))
         if key not in edges:
-            edges[key] = (f"{a}-{b}", a, b)
+            ename = f"{a}-{b}"
+            if ename in names_used:
+                # Waypoint names with '-' can spell one name twice ('a'-'b-c', 'a-b'-'c').
+                ename = f"{ename}#{k}"
+            names_used.add(ename)
+            edges[key] = (ename, a, b)
     if not edges:
         raise GraphError(f"level '{level}' of the Open-RMF nav graph has no lanes")
     used = {v for _, a, b in edges.values() for v in (a, b)}

@@ -76,6 +76,10 @@ def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str 
                          f"Open-RMF 'levels' nav graph){where}, got {type(data).__name__}")
     if is_open_rmf(data):
         return from_open_rmf(data, level=level, allow_disconnected=allow_disconnected)
+    if level is not None:
+        raise GraphError(f"a level ('{level}') was chosen, but the graph{where} is a native "
+                         "graph, which has no levels (an Open-RMF nav graph has): leave "
+                         "--level out")
     unknown = set(data) - {"name", "vertices", "edges", "description", "stations", "one_way"}
     if unknown:
         names = sorted(map(str, unknown))
