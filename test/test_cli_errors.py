@@ -313,3 +313,18 @@ def test_a_usage_error_without_json_prints_no_json(capsys):
         main(["simulate", "fleet", "--graph", "demo", "--agvs", "2.5"])
     out, err = capsys.readouterr()
     assert out == "" and "invalid int value: '2.5'" in err
+
+
+@pytest.mark.parametrize("argv, usage", [
+    (["plot", "fleet", "--bogus"], "usage: agv plot fleet"),
+    (["simulate", "fleet", "--graph", "demo", "--agvs", "2", "--foo"], "usage: agv simulate fleet"),
+    (["graph", "show", "demo", "extra"], "usage: agv graph show"),
+])
+def test_an_unknown_argument_is_reported_with_its_commands_usage(argv, usage, capsys):
+    # argparse reports a subcommand's unknown arguments from the top-level parser, with
+    # 'usage: agv [-h] COMMAND ...', which does not list the options the user was looking for.
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert usage in err and "unrecognized arguments: " + argv[-1] in err

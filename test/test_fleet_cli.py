@@ -78,7 +78,7 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--fairness", "0"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--fairness", "nan"], "a positive number (default 1.0)"),
     (["--graph", "demo", "--agvs", "2", "--method", "pibt", "--fairness", "2"],
-     "--fairness applies to the methods with the fairness rule (field, zones), not to pibt"),
+     "--fairness applies to the methods with the fairness rule (field, zones, zones_oneway), not to pibt"),
 ])
 def test_refusals_exit_2(capsys, argv, message):
     assert main(["simulate", "fleet", *argv]) == 2

@@ -282,6 +282,30 @@ def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
     assert "seed must be a non-negative integer, got -1" in capsys.readouterr().err
 
 
+def test_agv_plot_fleet_draws_any_run_agv_simulate_fleet_makes(tmp_path, capsys):
+    # The run options are agv simulate fleet's: an Open-RMF level, orders, separation, method.
+    from agv_graph_control.cli.main import main
+
+    lvl = "    vertices: [[0, 0, {name: a}], [6, 0, {name: b}]]\n    lanes: [[0, 1], [1, 0]]\n"
+    nav = tmp_path / "nav.yaml"
+    nav.write_text("levels:\n  L1:\n" + lvl + "  L2:\n" + lvl)
+    orders = tmp_path / "orders.yaml"
+    orders.write_text("orders:\n  - [sa, sc]\n")
+    out = str(tmp_path / "p")
+    assert main(["plot", "fleet", "--graph", str(nav), "--level", "L2", "--agvs", "1",
+                 "--duration", "20", "--frames", "1", "--out", out]) == 0
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--method",
+                 "zones_oneway", "--separation", "1.4", "--dwell", "3", "--orders", "random:5",
+                 "--duration", "20", "--frames", "1", "--out", out]) == 0
+    capsys.readouterr()
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--orders",
+                 str(orders), "--out", out]) == 2
+    assert "orders refused" in capsys.readouterr().err
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--separation", "4",
+                 "--out", out]) == 2
+    assert "separation" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("method, factor", [("zones", 2.0), ("prioritized", 1.0), ("pibt", 1.0)])
 def test_peers_refuse_edges_too_short_for_their_grid(layouts, method, factor):
     lay = layouts["loop_spurs"]  # shortest edge 3 m (the spurs)

@@ -33,6 +33,17 @@ class _Parser(argparse.ArgumentParser):
 
     json_requested = False
 
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras and self._subcommand and not any(
+                isinstance(a, argparse._SubParsersAction) for a in self._actions):
+            # Report an unknown option with the usage of the command it was given to ('agv plot
+            # fleet'), not with the top-level usage argparse would print.
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+    _subcommand = False
+
     def error(self, message):
         if _Parser.json_requested:
             from agv_graph_control.cli._common import json_error
@@ -60,6 +71,7 @@ def _name_commands(parser: argparse.ArgumentParser) -> None:
         if isinstance(action, argparse._SubParsersAction):
             for child in action.choices.values():
                 child.set_defaults(_agv_command=child.prog)
+                child._subcommand = True
                 _name_commands(child)
 
 

@@ -81,9 +81,12 @@ def register(subparsers) -> None:
     p.add_argument("--graph", default="warehouse", metavar="FILE",
                    help="a YAML or Open-RMF file, or a bundled layout name (default warehouse)")
     p.add_argument("--agvs", type=int, default=8, help="fleet size (default 8)")
-    p.add_argument("--method", default="field", help="field | zones | prioritized | pibt (default field)")
     p.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the start stations and orders (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the start stations, and of the orders unless --orders (default 0)")
+    from .simulate_fleet import add_run_arguments
+
+    add_run_arguments(p, orders_default=None)
     p.add_argument("--frames", type=int, default=4, help="snapshots in the picture (default 4)")
     p.add_argument("--gif", default=None, metavar="PATH", help="also write the run as a GIF")
     common(p, "fleet")
@@ -182,17 +185,17 @@ def _build(what: str, args):
 
 
 def _fleet(args):
-    from agv_graph_control.fleet import FleetLayout, FleetSettings, Simulator, make_method
+    from agv_graph_control.fleet import Simulator
     from agv_graph_control.plot.fleet_plot import animate_fleet_run, plot_fleet_run
+
+    from .simulate_fleet import prepare_run
 
     if not 1 <= args.frames <= 8:
         raise ValueError(f"--frames {args.frames}: must be 1..8")
     if not 0 < args.duration <= 3600:
         raise ValueError(f"--duration {args.duration}: must be in (0, 3600] seconds")
-    layout = FleetLayout(args.graph)
-    method = make_method(args.method)
-    settings = FleetSettings(duration=args.duration, seed=args.seed)
-    sim = Simulator(layout, method, args.agvs, f"random:{args.seed}", settings, record_every=1.0)
+    layout, method, spec, settings = prepare_run(args)
+    sim = Simulator(layout, method, args.agvs, spec, settings, record_every=1.0)
     result = sim.run()
     fig = plot_fleet_run(layout, result, settings.separation, frames=args.frames)
     if args.gif:

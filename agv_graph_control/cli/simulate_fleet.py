@@ -19,18 +19,30 @@ def register(subparsers) -> None:
     parser.add_argument("--graph", required=True, metavar="FILE|NAME",
                         help="a YAML layout (native or Open-RMF) or a bundled name such as "
                         "'warehouse', 'loop_spurs', 'demo'")
-    parser.add_argument("--level", default=None, help="Open-RMF level to import")
     parser.add_argument("--agvs", type=int, required=True, metavar="N", help="fleet size")
-    parser.add_argument("--orders", default="random:0", metavar="random:SEED|FILE",
-                        help="order stream: uniform random pairs of stations (default "
-                        "random:0), or a YAML file with 'orders: [[PICK, DROP], ...]' (run "
-                        "once, N in flight) or 'agvs: [[S1, S2, S3, S4, ...], ...]' (one "
-                        "sequence of an even number of stations per AGV, read as the orders "
-                        "(S1, S2), (S3, S4), ... and repeated)")
     parser.add_argument("--duration", type=float, default=600.0, metavar="T",
                         help="simulated time in seconds (default 600)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the start stations (default 0)")
+    add_run_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.set_defaults(func=run)
+
+
+def add_run_arguments(parser, orders_default: str | None = "random:0") -> None:
+    """The options of a fleet run besides graph, fleet size, duration and seed (shared with
+    ``agv plot fleet``, so that a picture can show any run ``agv simulate fleet`` makes)."""
+    parser.add_argument("--level", default=None, help="Open-RMF level to import")
+    parser.add_argument("--orders", default=orders_default, metavar="random:SEED|FILE",
+                        help="order stream: uniform random pairs of stations (default "
+                        f"{orders_default or 'random:SEED with --seed'}), or a YAML file with "
+                        "'orders: [[PICK, DROP], ...]' (run once, N in flight) or 'agvs: [[S1, "
+                        "S2, S3, S4, ...], ...]' (one sequence of an even number of stations "
+                        "per AGV, read as the orders (S1, S2), (S3, S4), ... and repeated)")
     parser.add_argument("--method", default="field",
-                        help="field (default), zones, prioritized or pibt")
+                        help="field (default), zones, zones_oneway, prioritized or pibt (pibt "
+                        "is complete only where every two adjacent vertices lie on a cycle: "
+                        "on a tree it can deadlock, and the run reports it)")
     parser.add_argument("--separation", type=float, default=1.0, metavar="D",
                         help="least along-graph distance between AGVs, delta (default 1 m)")
     parser.add_argument("--dwell", type=float, default=2.0, metavar="T",
@@ -39,18 +51,15 @@ def register(subparsers) -> None:
     parser.add_argument("--acceleration", type=float, default=0.5,
                         help="acceleration limit (default 0.5 m/s^2; 0: none)")
     parser.add_argument("--time-step", type=float, default=0.1, help="step (default 0.1 s)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the start stations (default 0)")
     parser.add_argument("--fairness", type=float, default=None, metavar="F",
                         help="field and zones: the fairness time T_f in longest orders, after "
                         "which the oldest waiting leg is served first (default 1; larger: more "
                         "throughput in a dense fleet, longer worst waits, docs/fleet_design.md "
                         "4.3 and section 6)")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.set_defaults(func=run)
+
 
 #: The methods that have the fairness rule (docs/fleet_design.md 4.3, docs/fleet_peers.md).
-FAIR_METHODS = ("field", "zones")
+FAIR_METHODS = ("field", "zones", "zones_oneway")
 
 
 def _pair_frequencies(spec, layout):
@@ -71,54 +80,71 @@ def _pair_frequencies(spec, layout):
     return p / p.sum()
 
 
-def run(args) -> int:
-    from agv_graph_control.fleet import (FleetLayout, FleetSettings, LayoutError, OrderError,
-                                         Simulator, make_method, parse_orders)
+class RunRefused(ValueError):
+    """A fleet run's options refused; the message says what is wrong and what would be right."""
+
+
+def prepare_run(args):
+    """Parse a fleet run's options once: ``(layout, method, orders spec, settings)``.
+
+    Raises
+    ------
+    RunRefused
+        For a bad option, graph, fleet size or order, with the reason.
+    """
+    from agv_graph_control.fleet import (FleetLayout, FleetSettings, OrderError, make_method,
+                                         parse_orders)
     from agv_graph_control.graph import GraphError, load_graph
 
-    as_json = args.json
     for name in ("duration", "separation", "speed", "time_step"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
-            return fail(f"--{name.replace('_', '-')} must be a positive number, got {value}",
-                        as_json)
+            raise RunRefused(f"--{name.replace('_', '-')} must be a positive number, got {value}")
     if not (math.isfinite(args.dwell) and args.dwell >= 0):
-        return fail(f"--dwell must be a finite number >= 0, got {args.dwell}", as_json)
+        raise RunRefused(f"--dwell must be a finite number >= 0, got {args.dwell}")
     if not (math.isfinite(args.acceleration) and args.acceleration >= 0):
-        return fail(f"--acceleration must be a finite number >= 0 (0: no limit), got "
-                    f"{args.acceleration}",
-                    as_json)
+        raise RunRefused(f"--acceleration must be a finite number >= 0 (0: no limit), got "
+                         f"{args.acceleration}")
     try:
         layout = FleetLayout(load_graph(args.graph, level=args.level))
     except GraphError as exc:
-        return fail(f"graph refused: {exc}", as_json)
+        raise RunRefused(f"graph refused: {exc}") from None
     options = {}
     if args.fairness is not None:
         if args.method not in FAIR_METHODS:
-            return fail(f"--fairness applies to the methods with the fairness rule "
-                        f"({', '.join(FAIR_METHODS)}), not to {args.method}", as_json)
+            raise RunRefused(f"--fairness applies to the methods with the fairness rule "
+                             f"({', '.join(FAIR_METHODS)}), not to {args.method}")
         options["fairness"] = args.fairness
     try:
         method = make_method(args.method, **options)
     except ValueError as exc:
-        return fail(str(exc), as_json)
+        raise RunRefused(str(exc)) from None
     try:
         settings = FleetSettings(separation=args.separation, max_speed=args.speed,
                                  max_acceleration=args.acceleration or None, dwell=args.dwell,
                                  time_step=args.time_step, duration=args.duration,
                                  seed=args.seed).validated()
     except ValueError as exc:
-        return fail(f"settings refused: {exc}", as_json)
+        raise RunRefused(f"settings refused: {exc}") from None
     why = layout.refusal(args.agvs, args.separation)
     if why is not None:
-        return fail(why, as_json)
+        raise RunRefused(why)
+    orders = args.orders if args.orders is not None else f"random:{args.seed}"
     try:
-        spec = parse_orders(args.orders, layout, args.agvs)
+        spec = parse_orders(orders, layout, args.agvs)
     except OrderError as exc:
-        return fail(f"orders refused: {exc}", as_json)
+        raise RunRefused(f"orders refused: {exc}") from None
+    return layout, method, spec, settings
+
+
+def run(args) -> int:
+    from agv_graph_control.fleet import LayoutError, OrderError, Simulator
+
+    as_json = args.json
     try:
+        layout, method, spec, settings = prepare_run(args)
         sim = Simulator(layout, method, args.agvs, spec, settings)
-    except (LayoutError, OrderError) as exc:
+    except (RunRefused, LayoutError, OrderError) as exc:
         return fail(str(exc), as_json)
     result = sim.run()
     result.upper_bound_throughput = _upper_bound(layout, args, spec)

@@ -18,10 +18,7 @@ import numpy as np
 
 from .bounds import throughput_bound
 from .layout import FleetLayout, LayoutError
-from .simulator import METHODS, FleetSettings, register_method, simulate
-
-if "zones_oneway" not in METHODS:
-    register_method("zones_oneway", "agv_graph_control.fleet.zones:OneWayZonesMethod")
+from .simulator import FleetSettings, simulate
 
 #: Bounds computed in this process, by (layout, N, settings): the flow LP takes seconds.
 _BOUNDS: dict = {}

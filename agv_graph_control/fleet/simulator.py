@@ -324,6 +324,7 @@ class FleetMethod(ABC):
 METHODS: dict[str, str] = {
     "field": "agv_graph_control.fleet.field_method:FieldMethod",
     "zones": "agv_graph_control.fleet.zones:ZonesMethod",
+    "zones_oneway": "agv_graph_control.fleet.zones:OneWayZonesMethod",
     "prioritized": "agv_graph_control.fleet.prioritized:PrioritizedMethod",
     "pibt": "agv_graph_control.fleet.pibt:PibtMethod",
 }

@@ -127,9 +127,10 @@ def plot_fleet_run(layout, result, separation: float = 1.0, frames: int = 4):
             handles, labels = ax.get_legend_handles_labels()
             leg.remove()
     fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False, fontsize=9)
+    least = ("least separation -" if result.min_separation is None  # never two on one edge
+             else f"least separation {result.min_separation:.2f} m")
     fig.suptitle(f"{result.method} on {layout.name}: {result.agvs} AGVs, {result.orders_completed} "
-                 f"orders in {result.duration:.0f} s, {result.collisions} collisions, least "
-                 f"separation {result.min_separation if result.min_separation is not None else float('nan'):.2f} m",
+                 f"orders in {result.duration:.0f} s, {result.collisions} collisions, {least}",
                  fontsize=10)
     return fig
 
