@@ -542,3 +542,21 @@ def test_the_circulation_keeps_declared_one_way_edges_forward():
     res, _ = run_checked(lay, 5, "random:1", duration=200.0)
     assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
     assert res.extra["orientation"] == "circulate"
+
+
+@pytest.mark.parametrize("k", [1, 7, 11])
+def test_random_layouts_with_declared_one_way_lanes_safe_and_live(k):
+    # The campaign's layouts are two-way; a declared one-way lane is a user's (the circulation
+    # bug above slipped through for that reason). Every method, the field method's invariants
+    # checked at every step; the simulator refuses a one-way lane travelled backwards.
+    from agv_graph_control.fleet import make_method
+    from agv_graph_control.fleet.random_layouts import random_layout, with_one_way_lanes
+
+    lay = FleetLayout(with_one_way_lanes(random_layout(k, 40), k))
+    n = max(2, lay.limits(1.0).max_agvs // 2)
+    res, _ = run_checked(lay, n, f"random:{k}", duration=200.0, seed=k)
+    assert res.collisions == 0 and not res.deadlock and res.orders_completed >= 1
+    for name in ("zones", "zones_oneway", "pibt"):
+        r = Simulator(lay, make_method(name), n, f"random:{k}",
+                      FleetSettings(duration=200.0, seed=k)).run()
+        assert r.collisions == 0 and not r.deadlock and r.orders_completed >= 1, name

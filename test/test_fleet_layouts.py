@@ -135,3 +135,21 @@ def test_locate_and_cell_position_agree():
     assert dg.cell_position(u, v, f * dg.length(u, v)) == (e, pytest.approx(3.3))
     assert dg.nearest_node(e, 3.3) == u and dg.nearest_node(e, 3.2) == u
     assert dg.nearest_node(e, 3.9) == v
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_random_one_way_lanes_keep_every_station_reachable(kind):
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.random_layouts import with_one_way_lanes
+
+    graph = random_layout(4, 40, kind)
+    one_way = with_one_way_lanes(graph, 4, fraction=0.7)
+    assert one_way.name == f"{graph.name}-oneway" and one_way.one_way
+    assert one_way.lengths.sum() == pytest.approx(graph.lengths.sum())
+    lay, two_way = FleetLayout(one_way), FleetLayout(graph)
+    assert np.all(np.isfinite(lay.station_distances()))
+    assert np.all(lay.station_distances() >= two_way.station_distances() - 1e-9)
+    assert not any(two_way.is_spur[two_way.edge_names.index(e)] for e in one_way.one_way)
+    assert with_one_way_lanes(graph, 4, fraction=0.0).one_way == frozenset()
+    with pytest.raises(ValueError, match=r"must be in \[0, 1\]"):
+        with_one_way_lanes(graph, 4, fraction=1.5)

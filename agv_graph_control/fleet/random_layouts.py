@@ -225,3 +225,56 @@ def _planar(rng, n_edges: int):
         spur_angles[i].append(math.atan2(math.sin(a), math.cos(a)))
         load[i] += 1
     return vertices, edges
+
+
+def with_one_way_lanes(graph: GuidePathGraph, seed: int,
+                       fraction: float | None = None) -> GuidePathGraph:
+    """The layout with a random part of its lanes declared one-way, every station still
+    reaching every other.
+
+    The declared directions are those of a seeded Robbins orientation
+    (`fleet.orientation.depth_first_orientation`), which is strongly connected on the lanes
+    that are not bridges; any part of it keeps every vertex reachable from every other, since
+    the lanes left two-way can still be travelled as it orients them. Bridges (spurs) stay
+    two-way. An edge declared against its drawing is redrawn from head to tail.
+
+    Parameters
+    ----------
+    graph : GuidePathGraph
+        A connected layout (`random_layout`).
+    seed : int
+        Seed of the orientation and of the choice of lanes.
+    fraction : float, optional
+        Share of the non-bridge lanes declared one-way, in [0, 1]; default: drawn uniformly
+        from [0.2, 1].
+
+    Returns
+    -------
+    GuidePathGraph
+        Named ``NAME-oneway``, with the same vertices, lengths and stations.
+    """
+    from .layout import FleetLayout
+    from .orientation import depth_first_orientation
+
+    rng = np.random.default_rng([int(seed), 5050])
+    if fraction is None:
+        fraction = float(rng.uniform(0.2, 1.0))
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"fraction={fraction}: the share of one-way lanes must be in [0, 1]")
+    layout = FleetLayout(graph)
+    direction, bridge = depth_first_orientation(layout, seed=int(seed))
+    chosen = ~bridge & (rng.random(layout.n_edges) < fraction)
+    edges, one_way = [], []
+    for e, name in enumerate(layout.edge_names):
+        edge = graph.edges[name]
+        tail, head, points = edge.tail, edge.head, list(edge.points[1:-1])
+        if chosen[e]:
+            one_way.append(name)
+            if direction[e] < 0:
+                tail, head, points = head, tail, points[::-1]
+        edges.append({"name": name, "tail": tail, "head": head, "length": edge.length,
+                      **({"points": points} if points else {})})
+    out = GuidePathGraph(dict(graph.vertices), edges, name=f"{graph.name}-oneway")
+    out.stations = tuple(getattr(graph, "stations", ()) or ())
+    out.one_way = frozenset(one_way)
+    return out
