@@ -52,10 +52,10 @@ def add_run_arguments(parser, orders_default: str | None = "random:0") -> None:
                         help="acceleration limit (default 0.5 m/s^2; 0: none)")
     parser.add_argument("--time-step", type=float, default=0.1, help="step (default 0.1 s)")
     parser.add_argument("--fairness", type=float, default=None, metavar="F",
-                        help="field and zones: the fairness time T_f in longest orders, after "
-                        "which the oldest waiting leg is served first (default 1; larger: more "
-                        "throughput in a dense fleet, longer worst waits, docs/fleet_design.md "
-                        "4.3 and section 6)")
+                        help="field, zones and zones_oneway: the fairness time T_f in longest "
+                        "orders, after which the oldest waiting leg is served first (default 1; "
+                        "larger: more throughput in a dense fleet, longer worst waits, "
+                        "docs/fleet_design.md 4.3 and section 6)")
 
 
 #: The methods that have the fairness rule (docs/fleet_design.md 4.3, docs/fleet_peers.md).
