@@ -328,3 +328,19 @@ def test_an_unknown_argument_is_reported_with_its_commands_usage(argv, usage, ca
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert usage in err and "unrecognized arguments: " + argv[-1] in err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "circulating", "--starts", "2", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["simulate", "pattern", "--word", "(x1)(y2)", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["simulate", "pattern", "--word", "(x1)(y2)", "--starts", "100000000", "--duration", "1"],
+     "--starts must be from 1 to 100000"),
+    (["simulate", "circulating", "--max-step", "1e-9"], "--max-step must be in [1e-05, 0.5]"),
+    (["simulate", "pattern", "--word", "(x1)(y2)", "--duration", "1e9"], "at most 100000"),
+])
+def test_batch_simulations_refuse_unbounded_work_and_bad_seeds(argv, words, capsys):
+    # A negative seed reached numpy (a traceback); 1e8 starts took 12 GB; 1e9 time units or a
+    # 1e-9 step ran without end.
+    assert main([*argv, "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert words in err and words in json.loads(out)["error"]

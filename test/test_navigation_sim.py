@@ -183,7 +183,11 @@ def test_cli_refuses_goal(capsys, goal, words):
     ("--tol", "0", "--tol must be in (0, 1)"),
     ("--k", "-1", "--k must be a positive number"),
     ("--max-speed", "0", "--max-speed must be a positive speed"),
-    ("--starts", "0", "--starts must be at least 1"),
+    ("--starts", "0", "--starts must be from 1 to 100000"),
+    ("--starts", "100000000", "--starts must be from 1 to 100000"),
+    ("--seed", "-1", "--seed must be a non-negative integer"),
+    ("--duration", "1e9", "--duration must be a positive number of time units, at most 100000"),
+    ("--max-step", "1e-9", "--max-step must be in [1e-05, 0.5]"),
 ])
 def test_cli_refuses_options(capsys, option, value, words):
     code = main(["simulate", "navigate", "--goal", "x=e1:0.6,y=e3:0.3", option, value])

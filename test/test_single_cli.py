@@ -54,7 +54,8 @@ def test_open_rmf_graph(capsys):
     (["--pattern", "e1,e2", "--alpha", "2"], "alpha must lie strictly between 0 and 1"),
     (["--pattern", "e1,e2", "--start", "e3:7"], "start refused: distance 7.0 is off edge 'e3'"),
     (["--graph", "nope.yaml", "--pattern", "e1"], "graph refused: graph file 'nope.yaml' not found"),
-    (["--pattern", "e1,e2", "--duration", "-1"], "--duration must be positive"),
+    (["--pattern", "e1,e2", "--duration", "-1"], "--duration must be a positive finite number"),
+    (["--pattern", "e1,e2", "--duration", "inf"], "--duration must be a positive finite number"),
 ])
 def test_refusals_exit_2(capsys, argv, message):
     assert main(["simulate", "single", *argv]) == 2

@@ -62,8 +62,16 @@ def test_single_edge_block_converges_to_its_goal():
     assert r.edges == ["left", "d", "b", "spur_e"] == r.expected
     assert r.final[0] == "spur_e" and r.final[1] == pytest.approx(2.0, abs=1e-6)
     assert r.lyapunov_increases == 0
+    # No duration: the approach is exponential, so the run ends within SETTLED of the goal, at
+    # the time the field takes to get there (it reported t_end 0 from a start off the goal).
+    from agv_graph_control.single.simulate import SETTLED
+
     r2 = simulate_single(load_graph("demo"), "spur_e@2.0", ("left", 1.0))
-    assert r2.converged and r2.final == ("spur_e", 2.0)
+    assert r2.converged and r2.final[0] == "spur_e"
+    assert abs(r2.final[1] - 2.0) <= SETTLED * (1 + 1e-6)
+    assert 0 < r2.t_end < r.t_end and r2.lyapunov_increases == 0
+    r3 = simulate_single(load_graph("demo"), "spur_e@2.0", ("spur_e", 0.0))
+    assert r3.converged and 0 < r3.t_end < r2.t_end
 
 
 def test_switch_is_latched():

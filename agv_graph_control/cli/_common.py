@@ -125,15 +125,24 @@ def add_batch_arguments(parser, starts: int = 100, duration: float = 60.0) -> No
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+#: Bounds of a batch simulation's work: the runs are integrated side by side, so memory grows
+#: with --starts and time with --starts x --duration / --max-step.
+MAX_STARTS, MAX_BATCH_DURATION, MIN_MAX_STEP = 100_000, 100_000.0, 1e-5
+
+
 def check_batch_arguments(args) -> str | None:
-    """A message if --starts/--duration (and --max-step, where the command has it) are out of range."""
-    if args.starts < 1:
-        return f"--starts must be at least 1 (got {args.starts})"
-    if not np.isfinite(args.duration) or args.duration <= 0:
-        return f"--duration must be a positive number of time units (got {args.duration})"
+    """A message if --starts/--seed/--duration (and --max-step, where the command has it) are out
+    of range."""
+    if not 1 <= args.starts <= MAX_STARTS:
+        return f"--starts must be from 1 to {MAX_STARTS} (got {args.starts})"
+    if args.seed < 0:
+        return f"--seed must be a non-negative integer (got {args.seed})"
+    if not np.isfinite(args.duration) or not 0 < args.duration <= MAX_BATCH_DURATION:
+        return (f"--duration must be a positive number of time units, at most "
+                f"{MAX_BATCH_DURATION:g} (got {args.duration})")
     step = getattr(args, "max_step", None)
-    if step is not None and not (0 < step <= 0.5):
-        return f"--max-step must be in (0, 0.5] (got {step})"
+    if step is not None and not (MIN_MAX_STEP <= step <= 0.5):
+        return f"--max-step must be in [{MIN_MAX_STEP:g}, 0.5] (got {step})"
     return None
 
 

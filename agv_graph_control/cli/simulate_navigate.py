@@ -52,8 +52,6 @@ def run(args) -> int:
     msg = check_batch_arguments(args)
     if msg:
         return fail(msg, args.json)
-    if args.max_step is not None and not (0 < args.max_step <= 0.5):
-        return fail(f"--max-step must be in (0, 0.5] (got {args.max_step})", args.json)
     if not (0 < args.tol < 1):
         return fail(f"--tol must be in (0, 1), e.g. 1e-3 (got {args.tol})", args.json)
     if not (args.k > 0 and math.isfinite(args.k)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from agv_graph_control.cli._common import fail
@@ -55,8 +56,8 @@ def run(args) -> int:
                            level=args.level)
     except GraphError as exc:
         return _fail(args, f"graph refused: {exc}")
-    if args.duration is not None and not args.duration > 0:
-        return _fail(args, f"--duration must be positive, got {args.duration}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        return _fail(args, f"--duration must be a positive finite number, got {args.duration}")
     if args.letters is not None and args.letters < 1:
         return _fail(args, f"--letters must be at least 1, got {args.letters}")
     if args.samples is not None and not args.samples > 0:

@@ -215,8 +215,13 @@ class GuidePathGraph:
         if inner:
             poly = np.array([(vx, vy), *inner, (vx, vy)], dtype=float)
         else:
-            # No drawing given: a circle through the vertex, of circumference `length` (or 1).
-            circ = float(length) if length is not None else 1.0
+            if length is None:
+                # Its ends are one point: no drawing gives it a length, and none is made up.
+                raise GraphError(f"edge '{ename}' is a loop at vertex '{vertex}' with neither a "
+                                 "length nor points; give it a positive 'length' (it is drawn "
+                                 "as a circle) or 'points'")
+            # No drawing given: a circle through the vertex, of circumference `length`.
+            circ = float(length)
             radius = circ / (2.0 * math.pi)
             ang = np.linspace(0.0, 2.0 * math.pi, 25)
             poly = np.stack([vx + radius * np.cos(-math.pi / 2.0 + ang),
@@ -409,6 +414,9 @@ class GuidePathGraph:
                 raise GraphError(f"cannot read position {text!r}: {exc}") from None
             return self.check_position(ename, dist)
         if text in self.vertices:
+            if not self._incident[text]:
+                raise GraphError(f"cannot start at vertex '{text}': no edge touches it (the "
+                                 "graph is disconnected); give a vertex or EDGE:DIST on an edge")
             en = self._incident[text][0]
             e = self.edges[en]
             return en, (0.0 if e.tail == text else e.length)

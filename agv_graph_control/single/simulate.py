@@ -21,6 +21,9 @@ from .language import realizes
 if TYPE_CHECKING:
     from agv_graph_control.graph.guide_path import GuidePathGraph
 
+#: Goal distance (metres) at which a run with no duration ends at a goal that G does not leave.
+SETTLED = 1e-9
+
 
 @dataclass
 class SingleRun:
@@ -43,7 +46,8 @@ class SingleRun:
     t_end : float
     final : tuple (str, float)
     converged : bool
-        The run ended at a goal that G does not leave (a block of one edge).
+        With no duration given: the run ended within `SETTLED` of a goal that G does not
+        leave (a block of one edge; the approach is exponential and never ends on its own).
     lyapunov_increases : int
         Sampled increases of the active field's Lyapunov function between events (0 expected).
     samples : dict of arrays, optional
@@ -126,9 +130,14 @@ def simulate_single(graph: GuidePathGraph, block: str | Sequence[str], start: tu
         _, _, gd, direction = f._route(edge, s)
         d0 = float(gd)
         on_goal = edge == f.edge
+        settle = False
         if on_goal:
             stays = ctrl.G.successor(ctrl.state) == ctrl.state
             target = None if stays or d0 <= rho else rho
+            if target is None and not math.isfinite(t_end):
+                # The approach to a goal G does not leave is exponential: it takes for ever.
+                # Without a duration the run ends when the goal distance is SETTLED (metres).
+                target, settle = min(d0, SETTLED), True
         else:
             via = graph.edges[edge].tail if direction < 0 else graph.edges[edge].head
             target = f.vertex_cost[via]
@@ -152,9 +161,10 @@ def simulate_single(graph: GuidePathGraph, block: str | Sequence[str], start: tu
             edge, s = f.position_at_goal_distance(edge, s, d1)
             t = t_end
             break
-        if target is None:  # at rest on a goal G does not leave
+        if settle:  # at rest on a goal G does not leave, to within SETTLED
             converged = True
-            edge, s = f.edge, f.goal
+            t += dt
+            edge, s = f.position_at_goal_distance(edge, s, target)
             break
         t += dt
         if on_goal:
