@@ -95,3 +95,12 @@ def test_simulate_pattern_time_tuned(capsys):
     code, out, err = run(capsys, "simulate", "pattern", "--word", "(x1)(y1)", "--tuning", "time_optimal",
                          "--separation", "0.11", "--starts", "1")
     assert code == 2 and "multiple of 0.0125" in err
+
+
+def test_cspace_snaps_a_point_next_to_v0_once_for_the_whole_report():
+    # e1:1e-17 is v0 to the configuration space; the report called it cell D21 (x on e2) but
+    # not on a branch line, from the raw distance.
+    from agv_graph_control.cli.cspace import describe
+
+    assert describe("e1:1e-17", "e1:0.4") == describe("v0", "e1:0.4")
+    assert describe("v0", "e1:0.4")["on_branch_line"] is True

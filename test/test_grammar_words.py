@@ -99,3 +99,12 @@ def test_parse_monotone_refuses_with_the_grammar_message():
     assert err.suggestions and "not monotone" in str(err)
     w = parse_monotone("(x3y2)(y2)(x1)")
     assert w.orientation == -1 and w.text == "(x3y2)(y2)(x1)"
+
+
+def test_of_two_agvs_in_one_fin_near_its_dock_the_outer_one_is_docked():
+    # docs/grammar.md: the (y1) zone takes in the fin's free edge; both within the tolerance
+    # used to read as the non-symbol 'x1y1' and so as no docking at all.
+    from agv_graph_control.grammar.symbols import docked_symbol, symbol_index
+
+    got = docked_symbol([1, 1, 2, 1], [0.9991, 1.0, 1.0, 0.5], [1, 1, 2, 1], [1.0, 0.9995, 0.9993, 0.9])
+    assert got.tolist() == [symbol_index("(y1)"), symbol_index("(x1)"), symbol_index("(x2)"), -1]

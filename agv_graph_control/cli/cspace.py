@@ -26,11 +26,11 @@ def describe(x: str, y: str, dock_tol: float = 1e-3) -> dict:
     from agv_graph_control.grammar.symbols import SYMBOLS, docked_symbol
     from agv_graph_control.ygraph.circulating_flow import circulating_lyapunov
     from agv_graph_control.ygraph.configuration import (cell_name, classify, fin_order, is_collision,
-                                                        parse_position, separation)
+                                                        normalize, parse_position, separation)
     from agv_graph_control.ygraph.homeomorphism import F_inverse
 
-    ix, a = parse_position(x)
-    iy, b = parse_position(y)
+    # Snapped once, so that every line of the report (cell, branch line, edge) sees one point.
+    ix, a, iy, b = (v.item() for v in normalize(*parse_position(x), *parse_position(y)))
     if is_collision(ix, a, iy, b):
         raise ValueError(f"x = {x} and y = {y} are the same point: that is a collision, not a configuration")
     code = int(classify(ix, a, iy, b))

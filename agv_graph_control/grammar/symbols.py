@@ -70,7 +70,8 @@ def docked_symbol(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
     ix, a, iy, b : array_like
         Configurations.
     tol : float
-        An AGV is docked at v_i when it is on e_i at distance >= 1 - tol from v0.
+        An AGV is docked at v_i when it is on e_i at distance >= 1 - tol from v0; of two AGVs
+        that are both that close to one v_i (in its fin), the outer one.
     normalized : bool
         The configurations are already normalized arrays of one shape (a live controller's,
         normalized once per step): `normalize` is not applied again.
@@ -84,5 +85,7 @@ def docked_symbol(ix: ArrayLike, a: ArrayLike, iy: ArrayLike, b: ArrayLike,
         ix, a, iy, b = normalize(ix, a, iy, b)
     dx = np.where(a >= 1.0 - tol, ix, 0)
     dy = np.where(b >= 1.0 - tol, iy, 0)
+    both = (dx == dy) & (dx != 0)  # no symbol docks both at one vertex
+    dx, dy = np.where(both & (a < b), 0, dx), np.where(both & (a >= b), 0, dy)
     return _TABLE[dx, dy]
 
