@@ -89,3 +89,11 @@ def test_simulate_pattern_json(capsys):
     assert rep["cycle"] == ["(x1)", "(x1y2)"] and rep["matches_word"] is True
     assert rep["runs_with_cycle"] == 3 and rep["lyapunov_increases"] == 0
     assert 5.0 < rep["period"] < 8.0
+
+
+@pytest.mark.parametrize("word", ["", "(z1)(y2)", "(x1y2)(x2y1)(x1y2)(x3)"])
+def test_analyze_json_refusal_carries_the_error_key(capsys, word):
+    # README, CLI conventions: a refusal with --json prints {"error": ...} (the report too).
+    code = main(["word", "analyze", word, "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 2 and out["error"] in (out["reason"], out["obstruction"])

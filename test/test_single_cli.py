@@ -76,3 +76,12 @@ def test_unreachable_start_is_reported(tmp_path, capsys):
     code, out = _json(capsys, ["simulate", "single", "--graph", str(p), "--allow-disconnected",
                                "--pattern", "ab", "--start", "ab:0.1", "--json"])
     assert code == 0 and out["unreachable"] == ["cd"]
+
+
+@pytest.mark.parametrize("letters", [1, 2, 3, 5])
+def test_letters_is_the_number_of_observed_edges(letters, capsys):
+    # --letters 1 and 2 both observed two edges.
+    code = main(["simulate", "single", "--graph", "Y", "--pattern", "e1,e2", "--letters",
+                 str(letters), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and len(out["edges"]) == letters

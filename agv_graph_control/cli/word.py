@@ -123,6 +123,8 @@ def _handle_analyze(args) -> int:
     text = " ".join(args.word)
     out, code = analyze(text)
     if args.json:
+        if code != 0:  # the README's convention for a refusal: {"error": ...} besides the report
+            out = {"error": out["obstruction"] or out["reason"], **out}
         print(json.dumps(out, indent=2))
     elif code == 0:
         print(format_text(out))

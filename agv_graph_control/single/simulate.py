@@ -124,7 +124,7 @@ def simulate_single(graph: GuidePathGraph, block: str | Sequence[str], start: tu
 
     if float(ctrl.field.lyapunov(edge, s)) <= ctrl.alpha:
         visit(0.0, edge, s)
-    while True:
+    while letters is None or len(ctrl.observed) < letters:
         f = ctrl.field
         rho = ctrl.capture_radius[ctrl.state]
         _, _, gd, direction = f._route(edge, s)
@@ -179,8 +179,6 @@ def simulate_single(graph: GuidePathGraph, block: str | Sequence[str], start: tu
                          "speed_in": speed_in, "speed_out": speed_out})
         ctrl.observed.append(f.edge)
         edge, s = f.edge, new_s
-        if letters is not None and len(ctrl.observed) >= letters:
-            break
     observed = list(ctrl.observed)
     expected = ctrl.G.edge_orbit(observed[0], len(observed))
     samples = None
