@@ -66,6 +66,9 @@ def test_graph_from_a_yaml_file(tmp_path):
     (["field", "circulating", "--duration", "-1"], "--duration -1.0"),
     (["graph", "--graph", "no_such_layout"], "not found"),
     (["cells", "--out", "x.jpg"], "ending in .png or .svg"),
+    (["cells", "--out", "pictures/"], "output 'pictures/' is a folder; give a file name in it"),
+    (["cells", "--out", "."], "output '.' is a folder"),
+    (["cspace", "--elev", "nan"], "--elev must be a finite angle in degrees"),
     (["cells", "--show"], "--show needs a display"),
     (["run", "/nonexistent/run.jsonl"], "cannot read /nonexistent/run.jsonl"),
 ])

@@ -7,6 +7,7 @@ optional) or opened in a window (``--show``, where a display exists).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 #: Largest --dpi: print quality is 300 to 600; beyond this a figure's pixels exhaust the memory.
@@ -145,6 +146,9 @@ def _build(what: str, args):
     if what == "cspace":
         from agv_graph_control.plot.cspace_plot import plot_cspace
 
+        for name in ("elev", "azim"):
+            if not math.isfinite(getattr(args, name)):
+                raise ValueError(f"--{name} must be a finite angle in degrees, got {getattr(args, name)}")
         return plot_cspace(elev=args.elev, azim=args.azim)
     if what == "cells":
         from agv_graph_control.plot.cspace_plot import plot_cells

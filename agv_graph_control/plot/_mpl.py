@@ -65,6 +65,9 @@ def show() -> None:
 def output_paths(out: str | os.PathLike) -> tuple[str, str]:
     """The PNG and SVG paths of an output name: ``a/b`` or ``a/b.png`` or ``a/b.svg`` -> ``a/b.png, a/b.svg``."""
     out = os.fspath(out)
+    if not os.path.basename(out) or os.path.isdir(out):
+        raise ValueError(f"output {out!r} is a folder; give a file name in it, e.g. "
+                         f"{os.path.join(out, 'picture')!r} (picture.png and picture.svg are written)")
     root, ext = os.path.splitext(out)
     if ext.lower() not in (".png", ".svg"):
         if ext:
