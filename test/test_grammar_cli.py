@@ -97,3 +97,14 @@ def test_analyze_json_refusal_carries_the_error_key(capsys, word):
     code = main(["word", "analyze", word, "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 2 and out["error"] in (out["reason"], out["obstruction"])
+
+
+def test_pattern_text_names_the_reference_cycle_it_tracks(capsys):
+    # The text said "waypoints on the grid 1/5" also when the controller fell back to a lap off
+    # the grid (the JSON said so).
+    argv = ["simulate", "pattern", "--word", "(x1)(y2)(y1)(x3)", "--starts", "1", "--duration", "15"]
+    _, text, _ = run(capsys, *argv, "--tuning", "time_optimal")
+    _, js, _ = run(capsys, *argv, "--tuning", "time_optimal", "--json")
+    ref = json.loads(js)["reference"]
+    grid = "on the grid" if ref["embedded"] else "not on the grid"
+    assert f"reference cycle     {ref['reference']}: {ref['waypoints']} waypoints (mesh {ref['mesh']:g}, {grid})" in text

@@ -88,7 +88,10 @@ def run(args) -> int:
                       f"{args.duration:g} time units each", summary, elapsed)
         if fins:
             ref = summary["reference"]
-            print(f"  reference cycle     {ref['waypoints']} waypoints on the grid 1/5, fins {', '.join(ref['fins']) or 'none'}, "
+            # The JSON's own fields: the reference may be a grid cycle or a lap off the grid.
+            grid = "on the grid" if ref["embedded"] else "not on the grid"
+            print(f"  reference cycle     {ref['reference']}: {ref['waypoints']} waypoints (mesh "
+                  f"{ref['mesh']:g}, {grid}), fins {', '.join(ref['fins']) or 'none'}, "
                   f"period on it {ref['cycle_period']:.4g}")
         print(f"  realizes the word   {'yes' if matches else 'no'}")
     return 1 if summary["collisions"] else 0
