@@ -171,3 +171,5 @@ def test_a_level_on_a_native_graph_is_refused():
     with pytest.raises(GraphError, match=r"warehouse.yaml: a level \('L1'\) was chosen, but "
                                          r"the graph is a native graph, which has no levels"):
         load_graph("warehouse", level="L1")
+    with pytest.raises(GraphError, match=r"'Y' is the built-in Y-graph, which has no levels"):
+        load_graph("Y", level="L1")

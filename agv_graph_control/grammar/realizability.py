@@ -517,7 +517,8 @@ def parse_realizable(text: str | Word | Sequence[int]) -> Word:
     ok, _ = decide(letters)
     if not ok:
         obstruction = analyze(letters).obstruction
-        close = (f" Realizable words close to it: {', '.join(obstruction.suggestions)}."
+        stop = "" if obstruction.message.rstrip().endswith(".") else "."
+        close = (f"{stop} Realizable words close to it: {', '.join(obstruction.suggestions)}."
                  if obstruction.suggestions else "")
         raise WordError(obstruction.message + close, text if isinstance(text, str) else format_word(letters),
                         format_word(letters), obstruction.suggestions)

@@ -190,6 +190,9 @@ def load_graph(spec: str | os.PathLike | Mapping | GuidePathGraph, allow_disconn
         return graph_from_dict(spec, allow_disconnected=allow_disconnected, level=level)
     text = os.fspath(spec)
     if text.strip().upper() == "Y":
+        if level is not None:
+            raise GraphError(f"a level ('{level}') was chosen, but 'Y' is the built-in Y-graph, "
+                             "which has no levels (an Open-RMF nav graph has): leave --level out")
         return ygraph()
     p = Path(text)
     if not p.exists() and p.suffix == "" and os.sep not in text:

@@ -126,8 +126,9 @@ def validate_goal(goal_x: str | tuple[int, float], goal_y: str | tuple[int, floa
         raise ValueError(f"{text} is the collision x = y = v0; put the two AGVs on two "
                          "different edges, e.g. x=e1:0.6,y=e3:0.3")
     if ix == iy and a == b:
-        raise ValueError(f"{text} is a collision (both AGVs at the same point); put the two "
-                         "AGVs on two different edges, e.g. x=e1:0.6,y=e3:0.3")
+        raise ValueError(f"{text} is a collision (both AGVs at the same point); give two "
+                         f"different points, e.g. x=e{ix}:{min(a + 0.2, 0.9):.10g},y=e{iy}:"
+                         f"{max(a - 0.2, 0.1):.10g} on this edge or x=e1:0.6,y=e3:0.3")
     if ix == 0 or iy == 0:
         who = "x" if ix == 0 else "y"
         raise ValueError(f"{text} puts AGV {who} at v0: the goal then lies on a branch line and "
