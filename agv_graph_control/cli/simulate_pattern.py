@@ -20,9 +20,13 @@ def register(subparsers) -> None:
     p.add_argument("--word", required=True, help="the word, e.g. '(x1)(y2)(x3y2)'")
     add_batch_arguments(p, starts=50, duration=100.0)
     p.add_argument("--dwell", type=float, default=0.5, help="time each docking is held (default 0.5)")
-    p.add_argument("--omega", type=float, default=None, help="angular speed along the chords (default 0.5)")
+    p.add_argument("--omega", type=float, default=None,
+                   help="angular speed along the chords (default 0.5; with --tuning time_optimal "
+                   "only the chord controller's, the fallback away from the lap)")
     p.add_argument("--winding", type=int, choices=(0, 1), default=None,
-                   help="force winding 0 or 1 (default: the W_d-optimal one, 1 for a tie)")
+                   help="force winding 0 or 1 (default: the W_d-optimal one, 1 for a tie; with "
+                   "--tuning time_optimal the lap is the time-optimal one whatever this says, and "
+                   "the winding is the fallback chord controller's)")
     p.add_argument("--tuning", choices=("chords", "time_optimal"), default="chords",
                    help="chords: the chord-switching controller (default); time_optimal: track the word's "
                         "time-optimal lap (the chords take over away from it)")
