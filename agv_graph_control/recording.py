@@ -37,6 +37,8 @@ KNOWN_KINDS = {
 }
 
 _RESERVED = ("kind", "t")
+#: Fields that hold a number (null where the writer had none: r and theta in a fin, say).
+_NUMERIC = {"vehicle_state": ("position", "velocity"), "cspace": ("r", "theta", "phi", "separation")}
 
 
 class RecordingError(ValueError):
@@ -366,6 +368,11 @@ def parse_lines(lines: Iterable[str], source: str = "<recording>") -> Recording:
         missing = [k for k in KNOWN_KINDS.get(kind, ()) if k not in obj]
         if missing:
             raise RecordingError(f"{where}: record {kind!r} lacks field(s) {', '.join(missing)}")
+        for key in _NUMERIC.get(kind, ()):
+            v = obj[key]
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise RecordingError(f"{where}: record {kind!r} needs a number (or null) as "
+                                     f"{key!r}, got {v!r}"[:300])
         obj["t"] = float(t)
         records.append(obj)
     if header is None:

@@ -112,6 +112,12 @@ def test_a_recording_being_written_reads_up_to_its_last_complete_line(tmp_path):
         ('{"kind": "header", "version": 1}\n{"t": 1.0}\n', "line 2: a record needs a string 'kind'"),
         ('{"kind": "header", "version": 1}\n{"kind": "vehicle_state", "t": 1, "agv_id": "a"}\n',
          "line 2: record 'vehicle_state' lacks field(s) edge, position, velocity"),
+        ('{"kind": "header", "version": 1}\n{"kind": "cspace", "t": 1, "cell": "D12", "r": "a", '
+         '"theta": 0, "phi": 0, "separation": 1, "symbol": null}\n',
+         "line 2: record 'cspace' needs a number (or null) as 'r', got 'a'"),
+        ('{"kind": "header", "version": 1}\n{"kind": "vehicle_state", "t": 1, "agv_id": "a", '
+         '"edge": "e1", "position": true, "velocity": 0}\n',
+         "line 2: record 'vehicle_state' needs a number (or null) as 'position', got True"),
     ],
 )
 def test_malformed_is_refused_naming_the_line(text, fragment):
