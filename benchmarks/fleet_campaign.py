@@ -228,15 +228,20 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
              f"{refused} drawn instances refused by the layout",
              f"  limits), layouts of {summary['edges'][0]} to {summary['edges'][1]} edges, N from "
              f"{summary['agvs'][0]} to {summary['agvs'][1]}; {minutes:.0f} minutes of CPU. The target of the",
-             "  issue is 10,000 instances." + (" Met." if done >= 10_000 else f" Missed: {done} of 10,000 (time)."),
+             ("  issue's 10,000 instances are on docs/fleet_campaign.md (two-way lanes); this campaign adds"
+              " one-way lanes." if args.one_way else
+              "  issue is 10,000 instances." + (" Met." if done >= 10_000 else f" Missed: {done} of 10,000 (time).")),
              f"* **Short runs** ({args.duration:g} s, every instance): collisions counted at every step, and for",
              "  the field method the invariants its deadlock proof rests on (docs/fleet_design.md 4.3: no lane",
              "  reserved both ways, the cycle capacity of the reserved lanes, at most two AGVs per junction",
              "  region, every AGV in flight holds its goal) checked after every step.",
              f"* **Long runs** (every {args.long_every}-th instance, field method): 1.2 times the deadlock window",
-             "  W = 5 (2 D / v_max + 2 tau) of the simulator, D the largest station distance (as it was when they ran;",
-             "  since 2026-12-16 W counts each leg's acceleration too, 20 s more at these settings), so that a deadlock",
-             "  or a livelock (docs/fleet_design.md 3) would be seen.",
+             *(["  W = 5 (2 T(D) + 2 tau) of the simulator, T(D) the rest-to-rest time of the largest station",
+                "  distance D at v_max and the acceleration limit, so that a deadlock or a livelock",
+                "  (docs/fleet_design.md 3) would be seen."] if args.one_way else [
+               "  W = 5 (2 D / v_max + 2 tau) of the simulator, D the largest station distance (as it was when they ran;",
+               "  since 2026-12-16 W counts each leg's acceleration too, 20 s more at these settings), so that a deadlock",
+               "  or a livelock (docs/fleet_design.md 3) would be seen."]),
              f"* Peers: short runs on every {args.peer_every}-th instance (collisions, errors).", "",
              "| method | short runs | runs with collisions | collisions | runs with invariant violations | long runs | deadlocks | livelocks | errors | orders | least separation (m) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
