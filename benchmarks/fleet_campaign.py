@@ -228,8 +228,8 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
              f"{refused} drawn instances refused by the layout",
              f"  limits), layouts of {summary['edges'][0]} to {summary['edges'][1]} edges, N from "
              f"{summary['agvs'][0]} to {summary['agvs'][1]}; {minutes:.0f} minutes of CPU. The target of the",
-             ("  issue's 10,000 instances are on docs/fleet_campaign.md (two-way lanes); this campaign adds"
-              " one-way lanes." if args.one_way else
+             ("  issue, 10,000 instances, is met on docs/fleet_campaign.md (two-way lanes); this campaign"
+              " adds one-way lanes." if args.one_way else
               "  issue is 10,000 instances." + (" Met." if done >= 10_000 else f" Missed: {done} of 10,000 (time).")),
              f"* **Short runs** ({args.duration:g} s, every instance): collisions counted at every step, and for",
              "  the field method the invariants its deadlock proof rests on (docs/fleet_design.md 4.3: no lane",
@@ -263,7 +263,7 @@ def write_report(args, stats, examples, sizes, refused, done, k, minutes=0.0, fi
     if code:
         lines.append("Code: " + "; ".join(f"from seed {a}: commit {c}" for a, c in code) + ".")
         lines.append("")
-    long_json = getattr(args, "long_json", None)
+    long_json = None if args.one_way else getattr(args, "long_json", None)  # the main campaign's
     if long_json and os.path.exists(long_json):
         with open(long_json, encoding="utf-8") as fh:
             lj = json.load(fh)
