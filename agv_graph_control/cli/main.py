@@ -32,6 +32,8 @@ class _Parser(argparse.ArgumentParser):
     arguments the error is also one JSON object ``{"error": MESSAGE}`` on stdout."""
 
     json_requested = False
+    #: Set on every (sub)subcommand's parser by `_name_commands`.
+    _subcommand = False
 
     def parse_known_args(self, args=None, namespace=None):
         namespace, extras = super().parse_known_args(args, namespace)
@@ -41,8 +43,6 @@ class _Parser(argparse.ArgumentParser):
             # fleet'), not with the top-level usage argparse would print.
             self.error(f"unrecognized arguments: {' '.join(extras)}")
         return namespace, extras
-
-    _subcommand = False
 
     def error(self, message):
         if _Parser.json_requested:
