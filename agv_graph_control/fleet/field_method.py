@@ -34,26 +34,6 @@ MAX_STRETCH = 2.5
 #: field method and the zones peers. Two gains 7 % at warehouse N = 20 and 8 % at N = 53 but
 #: doubles the longest wait on random layouts (docs/fleet_design.md section 6): one is kept.
 FAIRNESS = 1.0
-
-
-def fairness_multiple(fairness) -> float:
-    """The fairness time T_f's multiple of the longest order, checked.
-
-    Parameters
-    ----------
-    fairness : float
-        A finite positive number.
-
-    Returns
-    -------
-    float
-        ``fairness``; `ValueError` with the default when it is not a finite positive number.
-    """
-    if isinstance(fairness, bool) or not (isinstance(fairness, (int, float))
-                                          and math.isfinite(fairness) and fairness > 0):
-        raise ValueError(f"fairness={fairness!r}: the fairness time as a multiple of the "
-                         f"longest order, a positive number (default {FAIRNESS})")
-    return float(fairness)
 #: orientation="auto" circulates one way when N exceeds this fraction of the stations (measured
 #: crossover on the shipped layouts, docs/fleet_design.md 4.4); below it every lane is two-way.
 CIRCULATE_ABOVE = 0.4
@@ -77,6 +57,26 @@ HOLD_CLEARANCE = 1e-6
 GIVE_WAY_GAIN = 1.0
 #: Giving way: most times an AGV holds short for others during one grant (bounds its delays).
 GIVE_WAY_LIMIT = 3
+
+
+def fairness_multiple(fairness) -> float:
+    """The fairness time T_f's multiple of the longest order, checked.
+
+    Parameters
+    ----------
+    fairness : float
+        A finite positive number.
+
+    Returns
+    -------
+    float
+        ``fairness``; `ValueError` with the default when it is not a finite positive number.
+    """
+    if isinstance(fairness, bool) or not (isinstance(fairness, (int, float))
+                                          and math.isfinite(fairness) and fairness > 0):
+        raise ValueError(f"fairness={fairness!r}: the fairness time as a multiple of the "
+                         f"longest order, a positive number (default {FAIRNESS})")
+    return float(fairness)
 
 
 class FieldMethod(FleetMethod):

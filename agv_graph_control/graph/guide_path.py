@@ -72,7 +72,7 @@ class Edge:
     points: tuple = field(default=(), compare=False, repr=False)
 
 
-def _real(value) -> float:
+def real_number(value) -> float:
     """A number as float; `TypeError` for anything else (YAML's true and "7" included)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(value)
@@ -83,7 +83,7 @@ def _finite_xy(value, what: str) -> tuple[float, float]:
     try:
         if isinstance(value, (str, bytes)) or len(value) != 2:
             raise TypeError
-        x, y = _real(value[0]), _real(value[1])
+        x, y = real_number(value[0]), real_number(value[1])
     except (TypeError, ValueError):
         raise GraphError(f"{what} must be a pair of numbers [x, y], got {value!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
@@ -191,7 +191,7 @@ class GuidePathGraph:
             _finite_xy(p, f"point {k} of edge '{ename}'") for k, p in enumerate(pts)]
         if length is not None:
             try:
-                length = _real(length)
+                length = real_number(length)
             except TypeError:
                 raise GraphError(f"edge '{ename}' has length {length!r}; a length must be a "
                                  "positive number") from None

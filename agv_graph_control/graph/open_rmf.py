@@ -23,10 +23,9 @@ direction only is a one-way edge (``graph.one_way``, travelled from tail to head
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Mapping
 
-from .guide_path import GraphError, GuidePathGraph
+from .guide_path import GraphError, GuidePathGraph, real_number
 
 
 def is_open_rmf(data: object) -> bool:
@@ -87,9 +86,7 @@ def from_open_rmf(data: Mapping, level: str | None = None,
                                  f"duplicated waypoint name too): rename one, or leave it unnamed")
             name = f"{name}#{k}"
         try:
-            if not all(isinstance(c, numbers.Real) and not isinstance(c, bool) for c in v[:2]):
-                raise TypeError(v[:2])
-            xy = (float(v[0]), float(v[1]))
+            xy = (real_number(v[0]), real_number(v[1]))
         except (TypeError, ValueError):
             raise GraphError(f"vertex {k} ('{name}') of level '{level}' has non-numeric "
                              f"coordinates {v[:2]!r}") from None

@@ -76,10 +76,7 @@ def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str 
                          f"Open-RMF 'levels' nav graph){where}, got {type(data).__name__}")
     if is_open_rmf(data):
         return from_open_rmf(data, level=level, allow_disconnected=allow_disconnected)
-    if level is not None:
-        raise GraphError(f"a level ('{level}') was chosen, but the graph{where} is a native "
-                         "graph, which has no levels (an Open-RMF nav graph has): leave "
-                         "--level out")
+    _refuse_level(level, f"the graph{where} is a native graph")
     unknown = set(data) - {"name", "vertices", "edges", "description", "stations", "one_way"}
     if unknown:
         names = sorted(map(str, unknown))
@@ -101,6 +98,13 @@ def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str 
     one_way = _name_list(data.get("one_way"), "one_way", "edge", graph.edges, where)
     graph.one_way = frozenset(one_way)
     return graph
+
+
+def _refuse_level(level: str | None, what: str) -> None:
+    """Only an Open-RMF nav graph has levels; a chosen one is refused for any other graph."""
+    if level is not None:
+        raise GraphError(f"a level ('{level}') was chosen, but {what}, which has no levels (an "
+                         "Open-RMF nav graph has): leave --level out")
 
 
 def _name_list(value, key: str, kind: str, known, where: str) -> tuple[str, ...]:
@@ -190,9 +194,7 @@ def load_graph(spec: str | os.PathLike | Mapping | GuidePathGraph, allow_disconn
         return graph_from_dict(spec, allow_disconnected=allow_disconnected, level=level)
     text = os.fspath(spec)
     if text.strip().upper() == "Y":
-        if level is not None:
-            raise GraphError(f"a level ('{level}') was chosen, but 'Y' is the built-in Y-graph, "
-                             "which has no levels (an Open-RMF nav graph has): leave --level out")
+        _refuse_level(level, "'Y' is the built-in Y-graph")
         return ygraph()
     p = Path(text)
     if not p.exists() and p.suffix == "" and os.sep not in text:
