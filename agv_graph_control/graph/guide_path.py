@@ -72,7 +72,7 @@ class Edge:
     points: tuple = field(default=(), compare=False, repr=False)
 
 
-def real_number(value) -> float:
+def real_number(value: object) -> float:
     """A number as float; `TypeError` for anything else (YAML's true and "7" included)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(value)
