@@ -115,6 +115,12 @@ def test_agv_system_runs_the_circulating_config_and_ends_every_process():
         with pytest.raises(TimeoutError, match=r"timed out after 0.5 s waiting for docking symbol \(nope\) "
                                                r"\(event 0 on\); seen: \d+ docking events \["):
             system.probe.wait_for_symbol("(nope)", timeout=0.5)
+        # What a timeout reports of each vehicle: where, how fast, how many states, how long ago
+        # the last came, its status (a stopped vehicle and one whose states stopped coming differ).
+        seen = system.probe.describe()
+        for agv in ("x", "y"):
+            assert re.search(agv + r" e\d:\d\.\d{3} v -?\d\.\d{3} \(\d+ states, last \d+\.\d s ago, "
+                             r"status [a-z_]+\)", seen), seen
     assert all(_gone(pid) for pid in pids.values())
     assert not log_dir.exists()  # its own temporary folder, removed after a clean run
 

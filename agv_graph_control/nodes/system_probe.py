@@ -287,9 +287,19 @@ class SystemProbe(Node):
         cs = self.cspace()
         cs_text = "none" if cs is None else (f"cell {cs.get('cell', '-')}, stop {cs.get('stop')!r}, "
                                              f"stops {cs.get('stops', 0)}")
-        pos = self.positions()
-        states = ", ".join(f"{i} {pos[i][0]}:{pos[i][1]:.3f}" if i in pos else f"{i} none"
-                           for i in self.agv_ids)
+        # Position, speed, how many states and how long ago the last came, and the vehicle's
+        # status: tells a vehicle that stopped from one whose states stopped coming.
+        latest, statuses, now = self.states(), self.statuses(), time.monotonic()
+        parts = []
+        for i in self.agv_ids:
+            got = self.get(topics.state_topic(i))
+            if i not in latest or not got:
+                parts.append(f"{i} none")
+                continue
+            s, status = latest[i], statuses.get(i, {})
+            parts.append(f"{i} {s.edge}:{s.position:.3f} v {s.velocity:.3f} ({len(got)} states, last "
+                         f"{now - got[-1][0]:.1f} s ago, status {status.get(_STATE, '-')})")
+        states = ", ".join(parts)
         sep = self.min_separation()
         return (f"{len(syms)} docking events [{shown}]; cspace {cs_text}; states {states}; "
                 f"min separation {'-' if sep is None else f'{sep:.4f}'}; stops {len(self.stops())}")
