@@ -21,7 +21,8 @@ def register(subparsers) -> None:
                         "'warehouse', 'loop_spurs', 'demo'")
     parser.add_argument("--agvs", type=int, required=True, metavar="N", help="fleet size")
     parser.add_argument("--duration", type=float, default=600.0, metavar="T",
-                        help="simulated time in seconds (default 600)")
+                        help="simulated time in seconds, rounded to a whole number of steps (default "
+                        "600; the JSON's duration is the time simulated)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the start stations (default 0)")
     add_run_arguments(parser)
