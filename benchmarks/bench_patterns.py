@@ -340,7 +340,7 @@ def page(rows, tau, delta, seconds, command, chords_date=None, ros_note=None) ->
             "and delta, the fastest safe one retimed.",
             "",
             "Reproduce: `make bench` (runs `.venv/bin/python benchmarks/bench_patterns.py`; the time of "
-            "this run is at the top), or any subset with `agv bench patterns --words FILE [--tau T] "
+            "this run is at the top), or any subset with `agv bench patterns --words FILE [--dwell TAU] "
             "[--separation D] [--radii R ...] [--no-pattern] [--ros] [--json]`. The pattern columns follow "
             "the code as it is when the page is generated.", ""]
     return "\n".join(out)

@@ -23,6 +23,7 @@ def test_field_run_json(capsys):
     assert KEYS <= set(out)
     assert out["method"] == "field" and out["agvs"] == 4 and out["duration"] == pytest.approx(300)
     assert out["collisions"] == 0 and out["deadlock"] is False and out["livelock"] is False
+    assert out["liveness_judged"] is (out["duration"] > out["window"])
     assert out["orders_completed"] >= 1
     assert 0 < out["throughput"] <= out["upper_bound_throughput"]
 
@@ -33,6 +34,8 @@ def test_human_summary(capsys):
     assert "orders completed" in text and "collisions        0" in text
     # 40 s: no AGV has completed two orders, and the summary says what that means.
     assert "warm-up not reached" in text and "give a longer --duration" in text
+    # ... and 40 s is shorter than the window: deadlock and livelock are not judged.
+    assert "not judged: the run is not longer than the window" in text
 
 
 def test_the_largest_step_at_the_separation_runs_for_every_method(capsys):

@@ -122,8 +122,16 @@ def test_neighbour_on_edge_in_both_directions():
 def test_a_method_that_never_moves_is_reported_deadlocked():
     lay = FleetLayout(ring_with_spurs())
     res = Simulator(lay, Still(), 2, "random:1", settings(duration=30.0, window=10.0)).run()
-    assert res.deadlock and res.orders_completed == 0
+    assert res.deadlock and res.orders_completed == 0 and res.liveness_judged
     assert res.max_wait == pytest.approx(30.0, abs=0.2)
+
+
+def test_a_run_not_longer_than_the_window_says_its_liveness_is_not_judged():
+    """No progress for W is a deadlock: a run of at most W cannot show one, and says so."""
+    lay = FleetLayout(ring_with_spurs())
+    res = Simulator(lay, Still(), 2, "random:1", settings(duration=10.0, window=10.0)).run()
+    assert not res.deadlock and not res.livelock and not res.liveness_judged
+    assert res.as_dict()["liveness_judged"] is False
 
 
 def test_motion_without_progress_is_reported_as_livelock():

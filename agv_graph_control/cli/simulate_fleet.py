@@ -15,7 +15,9 @@ def register(subparsers) -> None:
         "transport orders, under one of the fleet methods, in the common simulator with its "
         "collision, deadlock and livelock checks (docs/fleet_design.md). Exit 0 when the run was "
         "safe and live, 1 when it had a collision, a deadlock or a livelock, 2 on a refused "
-        "graph, fleet size, station, order or parameter.")
+        "graph, fleet size, station, order or parameter. A deadlock or livelock is no progress "
+        "for the window W (five longest orders, in the output): only a run longer than W can "
+        "show one (the JSON's liveness_judged).")
     parser.add_argument("--graph", required=True, metavar="FILE|NAME",
                         help="a YAML layout (native or Open-RMF) or a bundled name such as "
                         "'warehouse', 'loop_spurs', 'demo'")
@@ -200,5 +202,8 @@ def _print(out: dict) -> None:
         f"{num(out['min_separation'])} (delta {out['separation']:g})",
         f"  deadlock          {'YES' if out['deadlock'] else 'no'}, livelock "
         f"{'YES' if out['livelock'] else 'no'} (window {out['window']:.6g} s)",
+        *([] if out["liveness_judged"] else [
+            "                    not judged: the run is not longer than the window (no progress "
+            f"for {out['window']:.6g} s is a deadlock); give --duration above it"]),
     ]
     print("\n".join(lines), file=sys.stdout)

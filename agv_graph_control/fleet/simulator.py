@@ -384,6 +384,9 @@ class FleetResult:
     steps: int
     wall_time: float
     upper_bound_throughput: float | None = None
+    #: Whether the run was longer than the window W: a deadlock or livelock is "no progress for
+    #: W", so a shorter run cannot show one and its deadlock and livelock read False unjudged.
+    liveness_judged: bool = False
     orders_listed: int | None = None
     all_orders_completed_at: float | None = None
     extra: dict = field(default_factory=dict)
@@ -647,7 +650,8 @@ class Simulator:
             min_separation=None if math.isinf(self.min_sep) else self.min_sep,
             deadlock=self.deadlock, livelock=self.livelock,
             protective_stops=self.protective_stops, window=self.window, steps=self.steps,
-            wall_time=wall_time, orders_listed=listed, all_orders_completed_at=done_at,
+            wall_time=wall_time, liveness_judged=t_end > self.window, orders_listed=listed,
+            all_orders_completed_at=done_at,
             extra=dict(self.method.statistics()),
             trajectory=self.trajectory)
 
