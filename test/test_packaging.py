@@ -54,6 +54,30 @@ def test_ci_script_runs_make_test_strictly():
     assert os.access(path, os.X_OK)
 
 
+def _other_python() -> str | None:
+    """A Python on this machine that is not 3.11, or None."""
+    import glob
+
+    names = [shutil.which(n) for n in ("python3.12", "python3.10", "python3.13", "python3.9")]
+    for path in names + sorted(glob.glob(os.path.expanduser("~/.pyenv/versions/3.*/bin/python3"))):
+        if path and subprocess.run([path, "-c", "import sys; sys.exit(sys.version_info[:2] == (3, 11))"],
+                                   capture_output=True).returncode == 0:
+            return path
+    return None
+
+
+def test_make_venv_refuses_a_python_that_is_not_3_11_and_says_what_to_do(tmp_path):
+    other = _other_python()
+    if other is None or shutil.which("make") is None:
+        pytest.skip("needs make and a Python other than 3.11 on the PATH")
+    venv = tmp_path / "venv"
+    p = subprocess.run(["make", "-C", REPO, f"PYTHON={other}", f"VENV={venv}", "venv"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode != 0
+    assert "need CPython 3.11" in p.stderr and "make PYTHON=python3.11" in p.stderr, p.stderr
+    assert not venv.exists()  # refused before anything was built
+
+
 def test_setup_cfg_puts_scripts_where_colcon_expects():
     text = open(os.path.join(REPO, "setup.cfg")).read()
     assert "script_dir=$base/lib/agv_graph_control" in text

@@ -38,5 +38,7 @@ def register(subparsers) -> None:
     add_arguments(parser)
     parser.add_argument("--fleet", metavar="CONFIG", default=None,
                         help="watch the fleet of this fleet config instead (orders per hour, waits, stops, "
-                        "least separation, regions: one line per refresh; --once, --json, --duration, --refresh)")
+                        "least separation, regions: one line per refresh; with --once, --json, --timeout, "
+                        "--duration, --refresh, --record and --use-sim-time; the other options are the "
+                        "Y-graph system's)")
     parser.set_defaults(func=_handler)

@@ -8,8 +8,9 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of the ``monitor`` executable and of ``agv monitor``."""
     parser.add_argument("--once", action="store_true",
-                        help="print one snapshot as soon as every vehicle (state and status) and the "
-                        "supervisor were heard, then exit (exit 1 after --timeout without them)")
+                        help="print one snapshot 1 s after every vehicle (state and status) and the "
+                        "supervisor were heard (so that the rates mean something), then exit (exit 1 "
+                        "after --timeout without them)")
     parser.add_argument("--json", action="store_true", help="print snapshots as JSON, one per line")
     parser.add_argument("--timeout", type=float, default=10.0,
                         help="with --once: seconds to wait for the system; with --use-sim-time: wall seconds "
