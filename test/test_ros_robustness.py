@@ -340,3 +340,94 @@ def test_main_for_separates_start_up_errors_from_run_time_errors(ros_env, capsys
     with pytest.raises(ValueError, match="a callback bug"):
         main_for(_node_class("run"), "help", ["boom"])
     assert "refused to start" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- stamps from the future
+def _joint(names, positions, stamp, velocity=(0.0,), effort=(), frame=""):
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=list(names), position=list(positions), velocity=list(velocity), effort=list(effort))
+    msg.header.stamp = Time(sec=int(stamp), nanosec=int((stamp % 1) * 1e9))
+    msg.header.frame_id = frame
+    return msg
+
+
+def test_offer_refuses_an_authority_stamped_ahead_of_the_vehicles_clock():
+    """Taken, it would make every true authority after it read as outdated (a frozen vehicle)."""
+    from agv_graph_control.control.kinematics import VehicleKinematics
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    kin = VehicleKinematics(load_graph("Y"), "e1", 0.2, 1.0)
+    forged = MovementAuthority((Segment("e1", 0.2, 1.0),), 1000.0 + 0.01, 0.5)
+    assert kin.offer(forged, [0.0], 1000.0, 8.0, clock_bound=0.005) == "future"
+    assert kin.authority is None
+    within = MovementAuthority((Segment("e1", 0.2, 1.0),), 1000.004, 0.5)   # within the clock bound
+    assert kin.offer(within, [0.0], 1000.0, 8.0, clock_bound=0.005) is None
+    true = MovementAuthority((Segment("e1", 0.2, 1.0),), 1000.02, 0.5)
+    assert kin.offer(true, [0.0], 1000.03, 8.0) is None and kin.authority is true
+
+
+def test_supervisor_refuses_a_state_from_the_future_and_keeps_taking_the_true_ones(ctx):
+    from agv_graph_control.nodes.supervisor import SupervisorNode
+
+    context, nodes = ctx
+    node = SupervisorNode(context=context)
+    nodes.append(node)
+    now = node.clock()
+    node.on_state("x", _joint(["e1"], [0.5], now + 1000.0, frame="x"))   # forged: 1000 s ahead
+    assert node.refused_states == 1 and node.latest["x"] is None
+    node.on_state("x", _joint(["e1"], [0.5], now, frame="y"))            # y's state on x's topic
+    assert node.refused_states == 2 and node.latest["x"] is None
+    node.on_state("x", _joint(["e1"], [0.5], node.clock(), frame="x"))   # the true one is taken
+    assert node.refused_states == 2 and node.latest["x"][0].position == 0.5
+    node.on_state("x", _joint(["e1"], [0.6], node.clock()))             # no frame_id: taken too
+    assert node.latest["x"][0].position == 0.6
+
+
+def test_vehicle_refuses_a_command_from_the_future_and_takes_the_true_ones_after_it(ctx):
+    node = _vehicle(ctx)
+    here = node.kin.position
+    node.take_command(_joint(["e1"], [here, 1.0], node.clock() + 1000.0, velocity=[0.0], effort=[0.5]))
+    assert node.refused == 1 and node.accepted == 0 and "ahead of the vehicle's clock" in node.last_refusal
+    node.take_command(_joint(["e1"], [here, 1.0], node.clock(), velocity=[0.0], effort=[0.5]))
+    assert node.accepted == 1 and node.outdated == 0
+
+
+def test_vehicle_refuses_a_peer_state_from_the_future(ctx):
+    node = _vehicle(ctx)
+    node.on_peer_state("z", _joint(["e2"], [0.5], node.clock() + 1000.0, frame="z"))
+    assert node.peer_states.get("z") is None
+    node.on_peer_state("z", _joint(["e2"], [0.5], node.clock(), frame="z"))
+    assert node.peer_states["z"].position == 0.5
+
+
+def test_supervisor_refuses_a_huge_goal_unread_and_keeps_its_echo_small(ctx):
+    from agv_graph_control.nodes.supervisor import MAX_GOAL_CHARS, MAX_REASON_CHARS, SupervisorNode
+
+    context, nodes = ctx
+    node = SupervisorNode(context=context)
+    nodes.append(node)
+    node._set_goal("x" * (MAX_GOAL_CHARS + 1))
+    assert node.goal_refusals == 1 and "refused unread" in node.last_refusal["reason"]
+    assert len(json.dumps(node.goal_status())) < 3000
+    node._set_goal("(x1)" * (MAX_GOAL_CHARS // 4))   # read, refused, its reason quoting it cut short
+    assert node.goal_refusals == 2
+    assert len(node.last_refusal["reason"]) <= MAX_REASON_CHARS and len(node.last_goal_error) <= MAX_REASON_CHARS
+    assert len(json.dumps(node.goal_status())) < 4000
+
+
+def test_a_peer_silent_past_its_timeout_is_still_an_obstacle_and_the_stop_says_so(ctx):
+    """A vehicle that stops publishing is still there (a crashed node's AGV): its last state
+    stays an obstacle, and the reason of the stop names the silence (a ghost id shows as one)."""
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    node = _vehicle(ctx)
+    here = node.kin.position
+    assert node.kin.edge == "e1" and here < 0.9
+    assert node.kin.offer(MovementAuthority((Segment("e1", here, 1.0),), node.clock(), 60.0), [0.5],
+                          node.clock(), node.deceleration) is None
+    node.on_peer_state("z", _joint(["e1"], [here + 0.05], node.clock() - 5.0, frame="z"))
+    why = node.peer_hazard(node.clock(), 0.02, True)
+    assert why is not None and why.startswith("peer z too close")
+    assert "silent for more than peer_timeout 1 s" in why

@@ -177,3 +177,13 @@ def test_no_node_parses_the_state_layout_itself():
         if f.endswith(".py") and f != "common.py":
             text = open(os.path.join(folder, f), encoding="utf-8").read()
             assert not re.search(r"state_from_fields\(|StampedState\(|msg\.effort\[0\]", text), f
+
+
+def test_check_not_ahead_refuses_only_a_stamp_beyond_the_bound():
+    from agv_graph_control.control.stamped_state import StampedState, StateError, check_not_ahead
+
+    st = StampedState("x", "e1", 0.5, 0.0, 100.5)
+    assert check_not_ahead(st, 100.0, 0.5) is st          # at the bound
+    with pytest.raises(StateError, match=r"stamp 0\.5 s ahead of this node's clock \(more than 0\.4 s\)"):
+        check_not_ahead(st, 100.0, 0.4)
+    assert check_not_ahead(st, 0.0, 0.1) is st            # no clock yet: not judged

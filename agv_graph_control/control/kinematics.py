@@ -239,16 +239,22 @@ class VehicleKinematics:
         """Stamp of the authority held (0 for none): reported in every state."""
         return 0.0 if self.authority is None else self.authority.stamp
 
-    def offer(self, authority, speeds, now: float, deceleration: float) -> str | None:
+    def offer(self, authority, speeds, now: float, deceleration: float,
+              clock_bound: float = 0.0) -> str | None:
         """Consider a received authority at time ``now`` (the vehicle's clock).
 
-        Returns None when it is taken; otherwise why not: ``"outdated"`` (not newer than
+        Returns None when it is taken; otherwise why not: ``"future"`` (stamped after ``now
+        + clock_bound``: an authority answers a state the vehicle published, so its stamp is
+        one of the vehicle's own and never ahead of its clock; taken, such a stamp would
+        make every true authority after it read as outdated), ``"outdated"`` (not newer than
         the held one: a duplicate or a reordered message), ``"expired"``, or the reason
         `accept` gives, in which case the vehicle brakes until a newer authority is taken
         (the supervisor's latest intent does not fit where the vehicle is).
         """
         from agv_graph_control.control.movement_authority import AuthorityError
 
+        if authority.stamp > now + clock_bound:
+            return "future"
         if self.authority is not None and authority.stamp <= self.authority.stamp:
             return "outdated"
         if now >= authority.expiry:

@@ -107,6 +107,27 @@ def state_from_fields(agv_id: str, names, positions, velocities, stamp: float, g
     return StampedState(str(agv_id), edge, min(max(d, 0.0), length), v, s)
 
 
+def check_not_ahead(state: StampedState, now: float, bound: float) -> StampedState:
+    """Refuse a state stamped more than ``bound`` seconds after ``now``; return it otherwise.
+
+    Each AGV's newest state replaces the older ones, and a state not newer than the newest is
+    dropped as a duplicate: one state stamped in the future, taken, would make every true state
+    after it read as old until that time, and stop the system. Its clock cannot be that far
+    ahead (``bound``: the clocks' difference plus what the receiver allows), so it is refused.
+    ``now`` <= 0 is no time yet (simulated time before the first ``/clock``): nothing is refused.
+
+    Raises
+    ------
+    StateError
+        The stamp is more than ``bound`` after ``now``.
+    """
+    ahead = state.stamp - float(now)
+    if now > 0.0 and ahead > bound:
+        raise StateError(f"stamp {ahead:.6g} s ahead of this node's clock (more than {bound:g} s): the "
+                         f"clocks of {state.agv_id} and this node differ that much, or the state is forged")
+    return state
+
+
 class GraphTables:
     """Plain-Python lookup tables of a graph for scalar distances in control loops.
 

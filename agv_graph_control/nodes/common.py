@@ -353,7 +353,8 @@ def state_from_message(agv_id: str, msg, graph=None):
     of the state layout, used by every node and observer.
 
     With ``graph`` the state is checked (`control.stamped_state.state_from_fields`: one edge of the
-    graph, a position on it, at most one velocity, a finite speed, a positive stamp). Without, only
+    graph, a position on it, at most one velocity, a finite speed, a positive stamp; and a
+    ``header.frame_id``, if any, that is ``agv_id``). Without, only
     its layout (one edge name and one position; a missing velocity reads 0), for observers that
     keep what they see (the probe, the monitors of a run): nothing in its values is checked.
 
@@ -365,6 +366,10 @@ def state_from_message(agv_id: str, msg, graph=None):
     from agv_graph_control.control.stamped_state import StampedState, StateError, state_from_fields
 
     if graph is not None:
+        frame = msg.header.frame_id
+        if frame and frame != agv_id:
+            raise StateError(f"a state on the topic of {agv_id} says it is {frame!r} (header.frame_id): a "
+                             f"vehicle stamps its own id, {agv_id!r}")
         return state_from_fields(agv_id, msg.name, msg.position, msg.velocity, stamp_seconds(msg.header.stamp),
                                  graph)
     if len(msg.name) != 1 or len(msg.position) != 1:

@@ -24,12 +24,16 @@ import threading
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from agv_graph_control.control.stamped_state import StateError
+from agv_graph_control.control.settings import VehicleSettings
+from agv_graph_control.control.stamped_state import StateError, check_not_ahead
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: How often the hub looks for new vehicles' state topics while a vehicle discovers its peers (s).
 DISCOVERY_PERIOD = 1.0
+#: How far ahead of the hub's clock a state may be stamped (the vehicles' defaults: the clock
+#: bound and a silent peer's timeout, as `VehicleNode.on_peer_state` allows).
+AHEAD_BOUND = VehicleSettings().clock_bound + VehicleSettings().peer_timeout
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
 
@@ -92,7 +96,8 @@ class PeerHub(Node):
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_message(agv_id, msg, self.graph)
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
+                                 self.get_clock().now().nanoseconds * 1e-9, AHEAD_BOUND)
         except StateError:
             return
         self.offer(agv_id, st)

@@ -27,10 +27,16 @@ from agv_graph_control.control.movement_authority import (AuthorityLedger, defau
                                                           route_speeds, separating_speed)
 from agv_graph_control.control.settings import SupervisorSettings, help_text
 from agv_graph_control.control.stops import StopKind
-from agv_graph_control.control.stamped_state import SeparationWatch, StateError, separation_at_common_time, tables
+from agv_graph_control.grammar.jobs import MAX_MESSAGE_CHARS
+from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, check_not_ahead,
+                                                     separation_at_common_time, tables)
 
 #: Speed of the recovery from a separation under min_separation, as a fraction of max_speed.
 RECOVERY_SPEED = 0.5
+#: Most characters of one goal message (the scheduler's limit for a message of jobs): a longer
+#: one is refused unread. Most characters of a refusal's reason kept in the echo and the log.
+MAX_GOAL_CHARS = MAX_MESSAGE_CHARS
+MAX_REASON_CHARS = 2000
 
 DESCRIPTION = """supervisor: configuration-space traffic controller (agv_graph_control).
 
@@ -55,6 +61,11 @@ ros2 topic pub matches); publishes /agv/<id>/cmd, /agv/cspace, /agv/events,
 /agv/markers, /agv/supervisor/goal (the goal accepted last, the last refusal),
 /diagnostics. Names are relative: a node namespace applies. See docs/ros.md.
 """
+
+def _short(reason: str) -> str:
+    """A refusal's reason for the echo, the diagnostics and the log: it may quote the input."""
+    return reason if len(reason) <= MAX_REASON_CHARS else reason[:MAX_REASON_CHARS - 3] + "..."
+
 
 _COLORS = ((0.85, 0.2, 0.15), (0.15, 0.35, 0.85), (0.1, 0.6, 0.2), (0.7, 0.5, 0.1))
 
@@ -165,6 +176,10 @@ class SupervisorNode(ManagedNode):
 
     # ------------------------------------------------------------------ goals
     def _set_goal(self, text: str) -> None:
+        if len(text) > MAX_GOAL_CHARS:
+            self._refused(text, f"goal of {len(text)} characters refused unread: at most {MAX_GOAL_CHARS} "
+                                "(a goal is a word, a block of edges or x=EDGE:DIST,y=EDGE:DIST)")
+            return
         try:
             # Parsed once, here at the node's boundary (a word mode: a Word the field is built from).
             goal = self.controller.parse_goal(text)
@@ -175,7 +190,7 @@ class SupervisorNode(ManagedNode):
             self.goals_accepted += 1
             self.get_logger().info(f"goal set: {text}")
         except (ValueError, AssertionError) as exc:  # ModeError, or a mode's own check
-            self.last_goal_error = str(exc)
+            self.last_goal_error = _short(str(exc))
             self._refused(text, str(exc))
             return
         self.publish_goal_status()
@@ -183,6 +198,7 @@ class SupervisorNode(ManagedNode):
     def _refused(self, text: str, reason: str) -> None:
         """Record a refused goal: the supervisor's log, its goal echo, /agv/cspace and /diagnostics."""
         self.goal_refusals += 1
+        reason = _short(reason)
         # Kept whole up to the longest job text (the scheduler compares it with its goal).
         self.last_refusal = {"goal": text if len(text) <= 1100 else text[:1097] + "...", "reason": reason,
                              "t": round(self.now(), 3)}
@@ -287,7 +303,8 @@ class SupervisorNode(ManagedNode):
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_message(agv_id, msg, self.graph)
+            # A state from further ahead than a fresh one may be old is not one of the AGV's.
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(), self.state_timeout)
         except StateError as exc:
             self.refused_states += 1
             if self._due("refused_state", 1.0):

@@ -23,7 +23,7 @@ from agv_graph_control.control.movement_authority import AuthorityError, authori
 from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS
 from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
 from agv_graph_control.control.settings import TrafficSettings, help_text
-from agv_graph_control.control.stamped_state import StateError
+from agv_graph_control.control.stamped_state import StateError, check_not_ahead
 from agv_graph_control.fleet import replica
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
@@ -233,7 +233,9 @@ class TrafficNode(ManagedNode):
     # ------------------------------------------------------------------ inputs
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_message(agv_id, msg, self.graph)
+            # A state from further ahead than a fresh one may be old is not one of the AGV's.
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(),
+                                 self.settings.state_timeout)
         except StateError as exc:
             self.refused_states += 1
             if self._due("state", 1.0):

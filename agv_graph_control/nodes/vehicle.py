@@ -26,7 +26,7 @@ from agv_graph_control.control.kinematics import (CommandError, VehicleKinematic
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, bring_to_time, tables
+from agv_graph_control.control.stamped_state import StateError, bring_to_time, check_not_ahead, tables
 from agv_graph_control.control.stops import VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -232,7 +232,10 @@ class VehicleNode(ManagedNode):
 
     def on_peer_state(self, agv_id: str, msg: JointState) -> None:
         try:
-            st = state_from_message(agv_id, msg, self.graph)
+            # A peer's clock is at most clock_bound off; a state from further ahead is refused
+            # (taken, it would hide the peer's true states until its stamp).
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(),
+                                 self.clock_bound + self.peer_timeout)
         except StateError:
             return
         old = self.peer_states.get(agv_id)
@@ -310,8 +313,12 @@ class VehicleNode(ManagedNode):
                 dist.append(tab.distance(e, d, pe, pp) - slack)
             ahead = min(dist[1:]) - step
             if ahead < self.min_separation and ahead < dist[0] - 1e-9:
+                # Constant while the peer stays silent: the status is republished on a new reason.
+                quiet = (f" (silent for more than peer_timeout {self.peer_timeout:g} s: a vehicle that stops "
+                         f"publishing is still there, at its last state {st.edge}:{st.position:.4g})"
+                         if now - st.stamp > self.peer_timeout else "")
                 return (f"peer {i} too close: predicted separation {max(ahead, 0.0):.4g} below "
-                        f"min_separation {self.min_separation:g} within the stopping distance")
+                        f"min_separation {self.min_separation:g} within the stopping distance{quiet}")
         return None
 
     # ------------------------------------------------------------------ commands
@@ -350,7 +357,17 @@ class VehicleNode(ManagedNode):
                                           "valid command and authority")
             self._counts_changed = True  # published by the next tick: a refusal must stay cheap
             return
-        why = self.kin.offer(authority, list(msg.velocity), self.clock(), self.deceleration)
+        now = self.clock()
+        why = self.kin.offer(authority, list(msg.velocity), now, self.deceleration, self.clock_bound)
+        if why == "future":
+            self.refused += 1
+            self.last_refusal = (f"command stamped {authority.stamp - now:.6g} s ahead of the vehicle's clock: "
+                                 "a command answers a state of this vehicle and carries that state's stamp")
+            if self._due("refused", 1.0):
+                self.get_logger().warning(f"refused command #{self.refused}: {self.last_refusal}; keeping "
+                                          "the last valid command and authority")
+            self._counts_changed = True
+            return
         if why == "outdated":
             self.outdated += 1
             return
