@@ -74,6 +74,33 @@ def test_agv_system_checks_config_and_overrides_before_starting_anything(tmp_pat
     system.stop()  # never started: nothing to end
 
 
+
+@pytest.mark.parametrize("overrides, words", [
+    ({"supervisor": {"min_seperation": 0.3}},
+     r"node 'supervisor': unknown parameter 'min_seperation'; did you mean 'min_separation'\? a supervisor has: "),
+    ({"/**": {"max_sped": 2.0}},
+     r"'/\*\*': parameter 'max_sped' is declared by none of the nodes \(supervisor, vehicle\); "
+     r"did you mean 'max_speed'\? known: "),
+])
+def test_agv_system_refuses_a_misspelled_override_as_agv_run_refuses_it(tmp_path, overrides, words):
+    """A misspelled parameter used to be written beside the right one and the system started on the
+    default; `agv run` refuses the same typo in a config, with the same message."""
+    import json
+
+    from agv_graph_control.nodes.run_config import check_run
+
+    with pytest.raises(ConfigError, match=r"circulating.yaml with overrides .*: " + words) as refused:
+        AgvSystem("circulating", overrides=overrides, log_dir=tmp_path / "s")
+    # What `agv run` says of a config file with the same parameter in it (before anything starts).
+    nodes, common = read_config(find_config("circulating"))
+    config = tmp_path / "typo.yaml"
+    config.write_text(json.dumps(merge_overrides(nodes, common, overrides)))
+    with pytest.raises(ConfigError) as by_run:
+        check_run(config)
+    label = f"{find_config('circulating')} with overrides {overrides}"
+    assert str(refused.value) == str(by_run.value).replace(str(config), label)
+    assert not list((tmp_path / "s").glob("*.log"))  # no node was started
+
 def test_goal_topics_of_the_probe_are_the_controllers_own():
     pytest.importorskip("rclpy")
     from agv_graph_control.control.modes import MODES, make_controller

@@ -21,7 +21,7 @@ import weakref
 from pathlib import Path
 from typing import Mapping
 
-from agv_graph_control.nodes.run_config import ConfigError, find_config, read_config, run_settings
+from agv_graph_control.nodes.run_config import ConfigError, check_run, find_config, read_config
 from agv_graph_control.process_client import NodeProcess, ProcessGroup, STOP_TIMEOUT
 
 #: Seconds `AgvSystem.start` waits for every vehicle's state, the supervisor's cspace and a
@@ -52,7 +52,9 @@ def merge_overrides(nodes, common: dict, overrides: Mapping | None) -> dict:
     ------
     ValueError
         For a node name the config does not have (naming those it has), or parameters
-        that are not a mapping.
+        that are not a mapping. Parameter names and values are not checked here: `AgvSystem`
+        checks the merged document as ``agv run`` does
+        (`agv_graph_control.nodes.run_config.check_run`).
     """
     doc = {"/**": {"ros__parameters": dict(common)}} if common else {}
     for name, _, params in nodes:
@@ -79,7 +81,10 @@ class AgvSystem:
         or the path of a ROS params file in the runner's format.
     overrides : mapping, optional
         Parameters per node name, e.g. ``{"supervisor": {"min_separation": 0.2}}``
-        (``"/**"`` for every node).
+        (``"/**"`` for every node). The config with them is checked as ``agv run`` checks a
+        config (`agv_graph_control.nodes.run_config.check_run`): a parameter no node declares
+        (``min_seperation``: "did you mean 'min_separation'?") or a value the runner would
+        refuse raises `ConfigError` before any process starts.
     log_dir : path, optional
         Where the node logs and the merged params file go. Default: a new temporary folder,
         removed by `stop` unless the system failed (then kept, and its path printed).
@@ -118,14 +123,16 @@ class AgvSystem:
         self.params_file = self.log_dir / "params.yaml"
         self.params_file.write_text(json.dumps(self.document, indent=1) + "\n", encoding="utf-8")
         try:
-            # The merged file passes the runner's own checks, as `agv run` would apply them.
-            self.nodes, merged_common = read_config(self.params_file)
-            self.settings = run_settings(self.nodes, merged_common, self.params_file)
+            # The merged file passes every check of `agv run` (`check_run`: the values the runner
+            # reads, parameter names no node declares - "did you mean ...?" - in a node's section
+            # and in '/**', the vehicles against the supervisor), before any process starts.
+            checked = check_run(self.params_file)
         except ConfigError as exc:
             if self._own_log_dir:
                 shutil.rmtree(self.log_dir, ignore_errors=True)
             label = f"{self.config} with overrides {dict(overrides)}" if overrides else str(self.config)
             raise ConfigError(str(exc).replace(str(self.params_file), label)) from None
+        self.nodes, merged_common, self.settings = checked.nodes, checked.common, checked.settings
         sup = next(p for _, k, p in self.nodes if k == "supervisor")
         self.mode = str(sup.get("mode", merged_common.get("mode", "circulating")))
         self.ready_timeout = float(ready_timeout)
