@@ -11,6 +11,12 @@ silent for longer than ``agv_timeout``). An impossible order (unknown station, p
 drop, drop unreachable from pick) is refused at submission with the reason and never
 queued.
 
+Order ids: a submitted order may bring its own (``"id"``: a non-empty string, or an integer
+kept as its decimal text); without one it gets the next free ``o<N>``, and the stream's orders
+get the next free ``g<N>``. An automatic id skips every id already known, whoever gave it, so
+no id is ever given twice and a user's ``"o3"`` blocks nothing. An id already known, any other
+id (a fraction, NaN, an object, ``""``) and unknown keys are refused with the reason.
+
 Assignment is the simulator's (`agv_graph_control.fleet.orders.OrderBook`): the queued
 orders go to the idle AGVs by `scipy.optimize.linear_sum_assignment` on the along-graph
 distance from each AGV's station to each pick station.
@@ -25,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -37,6 +44,17 @@ ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
 ACTIVE = ("assigned", "picking", "carrying")
 #: Version of the queue file.
 FILE_VERSION = 1
+#: The keys of an order (``request_id``: the order service's, echoed in its reply).
+ORDER_KEYS = ("pick", "drop", "id", "request_id")
+#: The keys of a cancel request.
+CANCEL_KEYS = ("cancel", "request_id")
+#: What an order is, for the refusals.
+#: Most characters of an order id (a longer one is refused: it is echoed in every reply and status).
+MAX_ID_CHARS = 200
+#: Most characters of one message on /fleet/orders or /fleet/order_request, and most orders in it.
+MAX_MESSAGE_CHARS = 65_536
+MAX_ORDERS_PER_MESSAGE = 1000
+_ORDER_FORM = '{"pick": STATION, "drop": STATION} (optionally "id", "request_id")'
 
 
 class OrderRefused(ValueError):
@@ -55,6 +73,8 @@ class TransportOrder:
     reason: str | None = None
     submitted: float = 0.0
     history: list = field(default_factory=list)
+    #: True for an order of the stream (``random:SEED``), which keeps ``in_flight`` of them.
+    generated: bool = False
 
     def set(self, state: str, t: float, reason: str | None = None) -> None:
         self.state = state
@@ -63,19 +83,67 @@ class TransportOrder:
         self.history.append([state, round(float(t), 3)])
 
 
+def _shown(value) -> str:
+    """``value`` as the user wrote it (JSON), cut to a readable length."""
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def check_order_id(value, what: str = "id") -> str | None:
+    """The order id ``value`` as the queue keeps it, or None for none (an automatic id).
+
+    Parameters
+    ----------
+    value : object
+        The ``"id"`` of an order as decoded from JSON: a non-empty string (kept as is), an
+        integer (kept as its decimal text: ``7`` is ``"7"``) or None.
+    what : str
+        The key, for the message.
+
+    Raises
+    ------
+    OrderRefused
+        Anything else (a boolean, a fraction, NaN, an object, a list, a blank string).
+    """
+    if value is None:
+        return None
+    if isinstance(value, str) and value.strip():
+        if len(value) > MAX_ID_CHARS:
+            raise OrderRefused(f"{what} of {len(value)} characters ({_shown(value)}): at most {MAX_ID_CHARS}")
+        return value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    automatic = ', or leave "id" out for an automatic one' if what == "id" else ""
+    raise OrderRefused(f"{what} {_shown(value)} is not an order id: give a non-empty string (e.g. \"o7\") "
+                       f"or an integer{automatic}")
+
+
+def _check_keys(data: dict, known: tuple, kind: str) -> None:
+    unknown = [k for k in data if k not in known]
+    if unknown:
+        raise OrderRefused(f"unknown key(s) {', '.join(_shown(k) for k in unknown)} in {kind}: the keys are "
+                           + ", ".join(f'"{k}"' for k in known))
+
+
 def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     """``(pick, drop, client id)`` of a submitted order, checked against the layout.
 
     Parameters
     ----------
     data : dict or str
-        ``{"pick": STATION, "drop": STATION, "id": optional}`` or its JSON text.
+        ``{"pick": STATION, "drop": STATION, "id": optional, "request_id": optional}`` or its
+        JSON text; ``id`` as `check_order_id` takes it.
+    layout : FleetLayout
 
     Raises
     ------
     OrderRefused
-        Malformed JSON, a missing field, an unknown station (the stations are listed), pick
-        equal to drop, or a drop station that cannot be reached from the pick station.
+        Malformed JSON, a missing field, an unknown key (the known ones are listed), an id that
+        is not one, an unknown station (the stations are listed), pick equal to drop, or a drop
+        station that cannot be reached from the pick station.
     """
     if isinstance(data, (str, bytes)):
         try:
@@ -83,8 +151,9 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
         except ValueError as exc:
             raise OrderRefused(f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}") from None
     if not isinstance(data, dict) or "pick" not in data or "drop" not in data:
-        raise OrderRefused(f"an order is {{\"pick\": STATION, \"drop\": STATION}} (optionally \"id\"), got "
-                           f"{json.dumps(data)[:120]}")
+        raise OrderRefused(f"an order is {_ORDER_FORM}, got {_shown(data)}")
+    _check_keys(data, ORDER_KEYS, "an order")
+    cid = check_order_id(data.get("id"))
     pick, drop = str(data["pick"]), str(data["drop"])
     for what, name in (("pick", pick), ("drop", drop)):
         try:
@@ -97,8 +166,7 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     if not math.isfinite(layout.distance[u, w]):
         raise OrderRefused(f"drop station '{drop}' cannot be reached from pick station '{pick}' along the "
                            "allowed lanes (one-way edges)")
-    cid = data.get("id")
-    return pick, drop, None if cid is None else str(cid)
+    return pick, drop, cid
 
 
 class OrderQueue:
@@ -153,7 +221,10 @@ class OrderQueue:
                 data = json.load(f)
             if data.get("version") != FILE_VERSION:
                 raise ValueError(f"version {data.get('version')!r}, expected {FILE_VERSION}")
-            self.orders = {o["order_id"]: TransportOrder(**o) for o in data["orders"]}
+            for o in data["orders"]:
+                if "generated" not in o:  # a file of before the flag: the stream's ids were g<N>
+                    o = {**o, "generated": re.fullmatch(r"g\d+", str(o["order_id"])) is not None}
+                self.orders[o["order_id"]] = TransportOrder(**o)
             self.next_id = int(data["next_id"])
             self.generated = int(data.get("generated", 0))
         except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -175,18 +246,47 @@ class OrderQueue:
         os.replace(tmp, self.path)
 
     # ------------------------------------------------------------------ submission
+    def _free_id(self, prefix: str, n: int) -> tuple[str, int]:
+        """``(prefix + str(k), k)`` for the least ``k >= n`` whose id no order has."""
+        while f"{prefix}{n}" in self.orders:
+            n += 1
+        return f"{prefix}{n}", n
+
+    def request(self, data, t: float) -> TransportOrder:
+        """Carry out one request of the order topics: ``{"cancel": ID}`` (`cancel`) or an order (`submit`).
+
+        Raises
+        ------
+        OrderRefused
+            With the reason, as `cancel` and `submit` do; also a cancel with another key than
+            `CANCEL_KEYS` or an id that is not one.
+        """
+        if isinstance(data, dict) and "cancel" in data:
+            _check_keys(data, CANCEL_KEYS, "a cancel")
+            oid = check_order_id(data["cancel"], "cancel")
+            if oid is None:
+                raise OrderRefused("cancel null: give the id of the order to cancel")
+            return self.cancel(oid, t)
+        return self.submit(data, t)
+
     def submit(self, data, t: float) -> TransportOrder:
-        """Queue an order; `OrderRefused` with the reason for an impossible one."""
+        """Queue an order; `OrderRefused` with the reason for an impossible one.
+
+        The order's id is its own (refused if already known) or the next free ``o<N>``.
+        """
         try:
             pick, drop, cid = parse_order(data, self.layout)
         except OrderRefused:
             self.refused += 1
             raise
-        oid = cid or f"o{self.next_id}"
-        if oid in self.orders:
+        if cid is None:
+            oid, self.next_id = self._free_id("o", self.next_id)
+        elif cid in self.orders:
             self.refused += 1
-            raise OrderRefused(f"order id {oid!r} is already taken (state {self.orders[oid].state}); give "
+            raise OrderRefused(f"order id {cid!r} is already taken (state {self.orders[cid].state}); give "
                                "a new id or none")
+        else:
+            oid = cid
         self.next_id += 1
         o = TransportOrder(oid, pick, drop, submitted=round(float(t), 3))
         o.set("queued", t)
@@ -212,8 +312,7 @@ class OrderQueue:
             for _ in range(self.generated):  # replay to where the stream was (a restart)
                 self._rng.integers(n)
                 self._rng.integers(n - 1)
-        live = sum(1 for o in self.orders.values()
-                   if o.order_id.startswith("g") and o.state not in ("done", "failed"))
+        live = sum(1 for o in self.orders.values() if o.generated and o.state not in ("done", "failed"))
         st = self.layout.station_names
         added = False
         s = len(st)
@@ -222,8 +321,8 @@ class OrderQueue:
             d = int(self._rng.integers(s - 1))
             d += d >= p
             self.generated += 1
-            oid = f"g{self.generated}"
-            o = TransportOrder(oid, st[p], st[d], submitted=round(float(t), 3))
+            oid, _ = self._free_id("g", self.generated)
+            o = TransportOrder(oid, st[p], st[d], submitted=round(float(t), 3), generated=True)
             o.set("queued", t)
             self.orders[oid] = o
             live += 1

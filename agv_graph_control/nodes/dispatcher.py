@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from agv_graph_control.control.dispatch import OrderQueue, OrderRefused
+from agv_graph_control.control.dispatch import (MAX_ID_CHARS, MAX_MESSAGE_CHARS, MAX_ORDERS_PER_MESSAGE, OrderQueue,
+                                                OrderRefused)
 from agv_graph_control.control.payloads import FLEET_STATUS
 from agv_graph_control.control.settings import DispatcherSettings, help_text
 from agv_graph_control.fleet.layout import FleetLayout
@@ -27,12 +29,13 @@ Takes orders {"pick": STATION, "drop": STATION, "id": optional} on /fleet/orders
 JSON String, volatile: `ros2 topic pub` works) and on the request/reply pair
 /fleet/order_request -> /fleet/order_reply (the same JSON with a "request_id"; the
 reply says accepted or the reason of the refusal). {"cancel": ID} fails an order.
-Impossible orders (unknown station, pick = drop, drop unreachable) are refused with
-the reason. Queued orders go to idle AGVs by linear_sum_assignment on the along-graph
-distance to the pick station; states: queued, assigned, picking, carrying, done,
-failed (with the reason). The queue is persisted to queue_file on every change: a
-restarted dispatcher loses nothing. The service /fleet/report (std_srvs/Trigger)
-returns the queue as JSON.
+An id is a non-empty string or an integer; without one the order gets the next free
+o<N>. Impossible orders (unknown station, pick = drop, drop unreachable, an id taken
+or not an id, an unknown key) are refused with the reason. Queued orders go to idle
+AGVs by linear_sum_assignment on the along-graph distance to the pick station;
+states: queued, assigned, picking, carrying, done, failed (with the reason). The
+queue is persisted to queue_file on every change: a restarted dispatcher loses
+nothing. The service /fleet/report (std_srvs/Trigger) returns the queue as JSON.
 
 usage: dispatcher [--help] --ros-args [-p NAME:=VALUE ...] [--params-file FILE]
 
@@ -42,6 +45,19 @@ topics: subscribes /fleet/orders, /fleet/order_request, /fleet/progress, /fleet/
 publishes /fleet/assignments, /fleet/order_status, /fleet/order_reply, /diagnostics;
 service /fleet/report. See docs/ros.md.
 """
+
+
+def _echoed(value) -> str | int | float | None:
+    """``value`` as the order reply may echo it: a string or a finite number, else None.
+
+    A refused order's id or request id can be anything (an object, NaN); the reply stays
+    within its schema (`control.payloads.ORDER_REPLY`) and strict JSON.
+    """
+    if isinstance(value, str):
+        return value if len(value) <= MAX_ID_CHARS else None   # a refused long id is not sent back
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    return value if isinstance(value, float) and math.isfinite(value) else None
 
 
 class DispatcherNode(ManagedNode):
@@ -103,6 +119,11 @@ class DispatcherNode(ManagedNode):
     # ------------------------------------------------------------------ inputs
     def on_orders(self, msg: String) -> None:
         t = self.clock()
+        if len(msg.data) > MAX_MESSAGE_CHARS:   # refused unread: the work per message is bounded
+            self.queue.refused += 1
+            self._reply(None, False, None, f"message of {len(msg.data)} characters refused unread: at most "
+                        f"{MAX_MESSAGE_CHARS}; send fewer orders per message")
+            return
         try:
             data = json.loads(msg.data)
         except ValueError as exc:
@@ -110,16 +131,19 @@ class DispatcherNode(ManagedNode):
             self._reply(None, False, None, f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}")
             return
         items = data if isinstance(data, list) else [data]
+        if len(items) > MAX_ORDERS_PER_MESSAGE:
+            self.queue.refused += 1
+            self._reply(None, False, None, f"message of {len(items)} orders refused: at most "
+                        f"{MAX_ORDERS_PER_MESSAGE} per message")
+            return
         for item in items:
-            rid = item.get("request_id") if isinstance(item, dict) else None
+            rid = _echoed(item.get("request_id")) if isinstance(item, dict) else None
             try:
-                if isinstance(item, dict) and "cancel" in item:
-                    o = self.queue.cancel(item["cancel"], t)
-                else:
-                    o = self.queue.submit(item, t)
+                o = self.queue.request(item, t)
             except OrderRefused as exc:
                 self.get_logger().warning(f"order refused: {exc}")
-                self._reply(rid, False, item.get("id") if isinstance(item, dict) else None, str(exc))
+                sent = item.get("cancel", item.get("id")) if isinstance(item, dict) else None
+                self._reply(rid, False, _echoed(sent), str(exc))
                 continue
             self.get_logger().info(f"order {o.order_id} {o.pick} -> {o.drop}: {o.state}")
             self._reply(rid, True, o.order_id, o.reason, o.state)

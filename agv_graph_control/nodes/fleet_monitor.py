@@ -24,9 +24,10 @@ from std_msgs.msg import String
 from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
 from agv_graph_control.control.region_control import ownership_findings
 from agv_graph_control.control.settings import VehicleSettings
-from agv_graph_control.control.stamped_state import SeparationWatch, StateError
+from agv_graph_control.control.stamped_state import SeparationWatch, StateError, check_not_ahead
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, node_seconds, state_from_message
+from agv_graph_control.nodes.peer_hub import AHEAD_BOUND
 
 
 #: A region's status older than this (s) is not used for the ownership checks.
@@ -154,7 +155,9 @@ class FleetMonitor(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, a: str, msg: JointState) -> None:
         try:
-            st = state_from_message(a, msg)  # unchecked but for the edge: it keeps what it sees
+            # Unchecked but for the edge and a stamp from the future (none of the AGV's).
+            st = check_not_ahead(state_from_message(a, msg), self.get_clock().now().nanoseconds * 1e-9,
+                                 AHEAD_BOUND)
         except StateError:
             return
         if st.edge not in self._vertex_of:

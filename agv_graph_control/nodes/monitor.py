@@ -136,11 +136,14 @@ class MonitorNode(Node):
             self.recorder.write(kind, self.now(), data)
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
-        from agv_graph_control.control.stamped_state import StateError
+        from agv_graph_control.control.stamped_state import StateError, check_not_ahead
         from agv_graph_control.nodes.common import state_from_message
+        from agv_graph_control.nodes.peer_hub import AHEAD_BOUND
 
         try:
-            st = state_from_message(agv_id, msg, self.graph)
+            # A state from the future is none of the AGV's (as the supervisor and the vehicles
+            # judge it): judged, it would read as a separation of the far future.
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.seconds(), AHEAD_BOUND)
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)
