@@ -344,3 +344,27 @@ def test_batch_simulations_refuse_unbounded_work_and_bad_seeds(argv, words, caps
     assert main([*argv, "--json"]) == 2
     out, err = capsys.readouterr()
     assert words in err and words in json.loads(out)["error"]
+
+
+def test_a_vehicle_on_another_graph_than_the_supervisor_is_refused(tmp_path):
+    longer = tmp_path / "y_long.yaml"
+    longer.write_text("name: Y\nvertices: {v0: [0, 0], v1: [2, 0], v2: [-1, 1.7], v3: [-1, -1.7]}\n"
+                      "edges:\n  e1: {tail: v0, head: v1, length: 2.0}\n  e2: {tail: v0, head: v2, length: 2.0}\n"
+                      "  e3: {tail: v0, head: v3, length: 2.0}\n")
+    with pytest.raises(ConfigError, match=r"node 'vehicle_x' runs on graph '.*y_long.yaml', the supervisor on "
+                                          r"'Y', and they differ .*give every node the same graph"):
+        _check(_config(tmp_path, x=f", graph: {longer}"))
+    with pytest.raises(ConfigError, match=r"node 'vehicle_x' runs on graph 'demo', the supervisor on 'Y'"):
+        _check(_config(tmp_path, x=", graph: demo, initial_edge: a"))
+    same = tmp_path / "y_same.yaml"   # the same layout by another name: taken
+    same.write_text(longer.read_text().replace("2.0", "1.0").replace("[2, 0]", "[1, 0]"))
+    assert len(_check(_config(tmp_path, x=f", graph: {same}"))) == 2
+
+
+def test_a_vehicle_watching_peers_that_are_not_the_other_agvs_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"node 'vehicle_x' watches peers 'q', which are not the other AGVs "
+                                          r"of the supervisor \(x, y\).*give peers from y, or none"):
+        _check(_config(tmp_path, x=", peers: [q]"))
+    with pytest.raises(ConfigError, match=r"watches peers 'x'"):
+        _check(_config(tmp_path, x=", peers: [x]"))
+    assert len(_check(_config(tmp_path, x=", peers: [y]"))) == 2

@@ -431,3 +431,25 @@ def test_a_peer_silent_past_its_timeout_is_still_an_obstacle_and_the_stop_says_s
     why = node.peer_hazard(node.clock(), 0.02, True)
     assert why is not None and why.startswith("peer z too close")
     assert "silent for more than peer_timeout 1 s" in why
+
+
+def test_the_monitors_take_the_true_states_and_judge_none_from_the_future(ctx):
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.monitor import MonitorNode
+
+    context, nodes = ctx
+    pair = MonitorNode(context=context)
+    nodes.append(pair)
+    now = pair.get_clock().now().nanoseconds * 1e-9
+    pair.on_state("x", _joint(["e1"], [0.5], now + 1000.0, frame="x"))
+    assert pair.states["x"] is None
+    pair.on_state("x", _joint(["e1"], [0.5], now, frame="x"))
+    assert pair.states["x"] == ("e1", 0.5, 0.0)
+    fleet = FleetMonitor(["x"], load_graph("Y"))   # in its own context
+    try:
+        fleet._on_state("x", _joint(["e1"], [0.5], now + 1000.0))
+        assert "x" not in fleet.states
+        fleet._on_state("x", _joint(["e1"], [0.4], now))
+        assert fleet.states["x"].position == 0.4
+    finally:
+        fleet.close()

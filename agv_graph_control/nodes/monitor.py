@@ -143,7 +143,8 @@ class MonitorNode(Node):
         try:
             # A state from the future is none of the AGV's (as the supervisor and the vehicles
             # judge it): judged, it would read as a separation of the far future.
-            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.seconds(), AHEAD_BOUND)
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
+                                 self.get_clock().now().nanoseconds * 1e-9, AHEAD_BOUND)  # the stamps' clock
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)

@@ -131,6 +131,11 @@ def check_parameters(nodes, common: dict, path) -> None:
                               f"{_nearest(key, known)}known: {', '.join(sorted(known - BUILTIN_PARAMETERS))}")
 
 
+def _graph_signature(graph) -> list:
+    """A graph's edges as ``(name, tail, head, length)``: two graphs with one are the same layout."""
+    return sorted((name, e.tail, e.head, round(float(e.length), 12)) for name, e in graph.edges.items())
+
+
 def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
     """Check, before anything starts, that the vehicles fit the supervisor and each other.
 
@@ -175,6 +180,24 @@ def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
                               "reads yes, no, on, off, true, false unquoted as booleans); quote the "
                               "id, e.g. agv_id: 'y'")
         agv_id = str(agv_id)
+        own = str(get("graph", V.graph))
+        if own != str(settings["graph"]):
+            try:
+                other = load_graph(own)
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"{where}: node {name!r}: graph {own!r}: {exc}") from None
+            if _graph_signature(other) != _graph_signature(graph):
+                raise ConfigError(f"{where}: node {name!r} runs on graph {own!r}, the supervisor on "
+                                  f"{settings['graph']!r}, and they differ (edges, ends or lengths): "
+                                  "positions would mean other places to each; give every node the same "
+                                  "graph (set it once under '/**')")
+        peers = get("peers", V.peers) or ()
+        strangers = [str(p) for p in peers if str(p) not in ids or str(p) == agv_id]
+        if strangers:
+            raise ConfigError(f"{where}: node {name!r} watches peers {', '.join(map(repr, strangers))}, "
+                              f"which are not the other AGVs of the supervisor ({', '.join(ids)}): its own "
+                              "protective stop would watch no real vehicle there; give peers from "
+                              f"{', '.join(i for i in ids if i != agv_id)}, or none to watch every vehicle")
         if agv_id not in ids:
             raise ConfigError(f"{where}: node {name!r} has agv_id {agv_id!r}, but the supervisor drives "
                               f"{', '.join(ids)}: it would never be commanded and the supervisor would "
