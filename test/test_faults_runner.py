@@ -115,6 +115,26 @@ def test_a_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp
     assert summary["logs"].startswith(str(tmp_path))
 
 
+def test_a_fleet_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp_path):
+    # What no check before the start can see: the dispatcher's queue file in --log-dir is unreadable
+    # (left by an earlier run); the dispatcher refuses to start (exit 2), as a run config's node does.
+    cfg = tmp_path / "fleet.yaml"
+    cfg.write_text("fleet: {graph: loop_spurs, agvs: 2, max_speed: 2.0, max_acceleration: 1.0, "
+                   "deceleration: 4.0, dwell: 0.5, vehicles_per_process: 2}\n"
+                   "orders: {stream: ''}\nrun: {duration: 60}\n", encoding="utf-8")
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "queue.json").write_text("{", encoding="utf-8")
+    p = processes.start(AGV + ["run", str(cfg), "--no-monitor", "--json", "--log-dir", str(logs)], "fleet_bad")
+    assert p.wait(timeout=120) == 2, processes.log(p)
+    log = processes.log(p)
+    assert "agv run: error: a node refused to start: node dispatcher exited with code 2" in log
+    assert "queue file" in log and "is unreadable" in log
+    summary = json.loads(next(line for line in log.splitlines() if line.startswith("{")))
+    assert summary["refused_to_start"] and summary["ended_by"] == "failure" and not summary["safety_violated"]
+    assert summary["logs"] == str(logs) and (logs / "dispatcher.log").is_file()
+
+
 def test_the_temporary_log_folder_of_a_good_run_is_removed(processes, tmp_path):
     env = dict(os.environ, TMPDIR=str(tmp_path))
     p = processes.start(AGV + ["run", "circulating", "--no-monitor", "--json", "--duration", "4"], "ok", env=env)

@@ -94,7 +94,7 @@ def _handler(args) -> int:
                             getattr(args, "remap", ()))
     except ConfigError as exc:
         return fail(str(exc), prog=RUN_PROG)
-    from agv_graph_control.nodes.runner import COMPOSED_KINDS, exit_code, run_checked
+    from agv_graph_control.nodes.runner import COMPOSED_KINDS, exit_code, refusal_message, run_checked
 
     compose = bool(getattr(args, "compose", False))
     if compose:
@@ -110,7 +110,7 @@ def _handler(args) -> int:
         return 2
     code = exit_code(summary)
     if code == 2:
-        fail(f"a node refused to start: {summary['failure']}", prog=RUN_PROG)
+        fail(refusal_message(summary), prog=RUN_PROG)
     return code
 
 

@@ -42,17 +42,23 @@ def print_summary(s: dict, out) -> None:
 
 def handle(args, config: Path) -> int:
     """``agv run`` for a fleet config: check, run, print; exit 0, 1 (violation, failure) or 2."""
+    from agv_graph_control.nodes.fleet_runner import check_parameters, run_fleet
+    from agv_graph_control.nodes.runner import exit_code, refusal_message
+
     k = getattr(args, "vehicles_per_process", None)
     try:
         spec = read_fleet_config(config, {"vehicles_per_process": k})
+        check_parameters(spec)  # what the nodes would refuse at start-up, before anything starts
         check_output_paths(getattr(args, "record", None), args.log_dir)
     except (FleetConfigError, ValueError) as exc:
         return fail(str(exc), prog=RUN_PROG)
     duration = args.duration if args.duration is not None else spec["run"]["duration"]
-    from agv_graph_control.nodes.fleet_runner import run_fleet
-    from agv_graph_control.nodes.runner import exit_code
-
     summary = run_and_print(lambda: run_fleet(spec, duration, show=not args.no_monitor and not args.json,
                                               log_dir=args.log_dir, record=getattr(args, "record", None)),
                             args.json, print_summary)
-    return 2 if summary is None else exit_code(summary)
+    if summary is None:
+        return 2
+    code = exit_code(summary)
+    if code == 2:  # a node refused to start: the same error as for a run config (cli.run)
+        fail(refusal_message(summary), prog=RUN_PROG)
+    return code

@@ -182,8 +182,12 @@ class FleetMonitor(Node):
             d = json.loads(msg.data)
         except ValueError:
             return
-        n = int(d.get(_V_STOPS, 0) or 0)
+        if not isinstance(d, dict):
+            return
+        n = d.get(_V_STOPS)
         with self._lock:
+            if type(n) is not int or n < 0:   # no counter, or not one: the last count stands
+                n = self._stop_last[a]
             if n < self._stop_last[a]:       # a restarted vehicle counts from 0 again
                 self._stop_base[a] += self._stop_last[a]
             self._stop_last[a] = n
@@ -201,13 +205,17 @@ class FleetMonitor(Node):
             d = json.loads(msg.data)
         except ValueError:
             return
+        if isinstance(d, dict) and d.get(_F_REGION) is not None and not (
+                type(d[_F_REGION]) is int and 0 <= d[_F_REGION] < 1000
+                and type(d.get(_F_REGIONS, 1)) is int):
+            return   # not a region's status (a traffic node publishes whole numbers there)
         with self._lock:
             if not isinstance(d, dict) or d.get(_F_REGION) is None:
                 self.traffic = d
                 return
-            self.regions[int(d[_F_REGION])] = d
-            self._region_seen[int(d[_F_REGION])] = self.seconds()
-            k = int(d.get(_F_REGIONS, 1))
+            self.regions[d[_F_REGION]] = d
+            self._region_seen[d[_F_REGION]] = self.seconds()
+            k = d.get(_F_REGIONS, 1)
             merged = dict(self.regions.get(0) or d)
             merged[_F_STARTED] = len(self.regions) >= k and all(x.get(_F_STARTED) for x in self.regions.values())
             merged[_F_REGIONS] = {str(r): x for r, x in sorted(self.regions.items())}

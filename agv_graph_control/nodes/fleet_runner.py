@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from agv_graph_control.nodes.common import catch_stop_signals, dead_child, restore_signals, runner_child_env
+from agv_graph_control.nodes.common import catch_stop_signals, restore_signals, runner_child_env
 from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
@@ -38,19 +38,12 @@ def vehicle_params(spec: dict, agv_id: str, start: str, state_dir: Path) -> dict
             "min_separation": float(f["vehicle_min_separation"])}
 
 
-def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[tuple[str, list[str]]]]:
-    """Write ``workdir/fleet_params.yaml``; return it and ``[(process name, command line)]``.
-
-    ``autostart`` false (the fleet launch file's ``autostart:=false``) starts the managed nodes
-    (traffic, dispatcher, vehicles) unconfigured, for ``ros2 lifecycle set`` (docs/ros.md).
-    ``fleet.real_time_factor`` set: every node on simulated time (``/**: use_sim_time: true``)
-    and a ``clock`` process first, publishing ``/clock`` that many times as fast as real time.
-    """
-    import yaml
-
+def node_parameters(spec: dict, workdir: Path, autostart: bool = True) -> dict:
+    """The params-file data of the fleet's nodes (``{node name: {"ros__parameters": {...}}}``, the
+    common ones under ``/**``); `plan` writes it, `check_parameters` checks it. Writes nothing:
+    ``workdir`` only names the nodes' state and queue files."""
     f, o, ids = spec["fleet"], spec["orders"], spec["ids"]
     workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
     common = {"graph": str(f["graph"])}
     data = {"/**": {"ros__parameters": common}}
     rtf = f.get("real_time_factor")
@@ -76,15 +69,100 @@ def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[
     data["dispatcher"] = {"ros__parameters": {
         "agv_ids": ids, "queue_file": str(workdir / "queue.json"), "stream": str(o["stream"] or ""),
         "in_flight": int(o["in_flight"]), "agv_timeout": float(o["agv_timeout"])}}
-    names = []
     for a, s in zip(ids, spec["starts"]):
-        name = f"vehicle_{a}"
-        names.append(name)
-        data[name] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
+        data[f"vehicle_{a}"] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
     if not autostart:
         for name, section in data.items():
             if name not in ("/**", "clock"):  # the clock is not a managed node
                 section["ros__parameters"]["autostart"] = False
+    return data
+
+
+#: Node parameter -> the fleet-config key it comes from (`node_parameters`), for the messages of
+#: `check_parameters`; a traffic node's parameter is the ``fleet`` key of its name.
+_CONFIG_KEYS = {
+    "vehicle": {"max_speed": "fleet.max_speed", "deceleration": "fleet.deceleration",
+                "rate_hz": "fleet.vehicle_rate", "command_timeout": "fleet.command_timeout",
+                "min_separation": "fleet.vehicle_min_separation"},
+    "dispatcher": {"in_flight": "orders.in_flight", "agv_timeout": "orders.agv_timeout",
+                   "stream": "orders.stream"},
+    "clock": {"real_time_factor": "fleet.real_time_factor"},
+    "vda5050_bridge": {"max_speed": "fleet.max_speed", "deceleration": "fleet.deceleration"},
+}
+
+
+def check_parameters(spec: dict) -> None:
+    """Check, before anything starts, the parameters the fleet's nodes would read (`node_parameters`)
+    as the nodes do at start-up: each against its node's declared range (`control.settings`, what
+    rclpy refuses), and the traffic node's fleet settings as its configure builds them (the method's
+    name, ``deceleration`` at least ``max_acceleration``, the step ``max_speed / control_rate`` at most
+    ``separation``). A value refused here would make that node refuse to start (exit 2, `run_fleet`).
+
+    Raises
+    ------
+    FleetConfigError
+        Naming the fleet-config key, its value, the node and what the node accepts.
+    """
+    from agv_graph_control.control.fleet_live import live_settings
+    from agv_graph_control.fleet.simulator import METHODS
+    from agv_graph_control.nodes.fleet_config import FleetConfigError
+    from agv_graph_control.nodes.parameters import NODE_SETTINGS
+
+    where = f"fleet config {spec.get('config', '?')}"
+    data = node_parameters(spec, Path("fleet"))
+    common = data["/**"]["ros__parameters"]
+    vda = spec["fleet"].get("vehicle_kind") == "vda5050"
+    sections = [(name, "traffic" if name.startswith("traffic") else
+                 ("vda5050agv" if vda else "vehicle") if name.startswith("vehicle_") else name,
+                 body["ros__parameters"]) for name, body in data.items() if name != "/**"]
+    if vda:  # the bridge's own parameters from the fleet (`start_vda_fleet`)
+        sections.append(("vda5050_bridge", "vda5050_bridge", {"max_speed": float(spec["fleet"]["max_speed"]),
+                                                              "deceleration": float(spec["fleet"]["deceleration"])}))
+    for name, kind, params in sections:
+        values = {**common, **params}
+        keys = _CONFIG_KEYS.get("vehicle" if kind == "vda5050agv" else kind, {})
+        for p in NODE_SETTINGS[kind].specs():
+            if p.name not in values:
+                continue
+            try:
+                p.check(values[p.name])
+            except ValueError as exc:
+                key = keys.get(p.name, f"fleet.{p.name}" if kind == "traffic" else f"{name}.{p.name}")
+                raise FleetConfigError(f"{where}: {key} = {values[p.name]:g}: node {name} would refuse to "
+                                       f"start: {exc}") from None
+    tr = data[traffic_node_names(spec)[0]]["ros__parameters"]
+    if tr["method"] not in METHODS:
+        raise FleetConfigError(f"{where}: fleet.method {tr['method']!r}: unknown fleet method; choose one of "
+                               f"{', '.join(METHODS)}")
+    step = 1.0 / tr["control_rate"]
+    try:  # as the traffic node's configure builds them (`nodes.traffic.TrafficNode.configure`)
+        live_settings(separation=tr["separation"], max_speed=tr["max_speed"],
+                      max_acceleration=tr["max_acceleration"], dwell=tr["dwell"], time_step=step,
+                      min_separation=tr["min_separation"], validity=tr["validity"],
+                      deceleration=tr["deceleration"], state_timeout=tr["state_timeout"], method=tr["method"])
+    except ValueError as exc:
+        raise FleetConfigError(f"{where}: the traffic node would refuse the fleet settings: {exc} (the time "
+                               f"step is 1 / control_rate = {step:g} s)") from None
+
+
+def plan(spec: dict, workdir: Path, autostart: bool = True) -> tuple[Path, list[tuple[str, list[str]]]]:
+    """Write ``workdir/fleet_params.yaml``; return it and ``[(process name, command line)]``.
+
+    ``autostart`` false (the fleet launch file's ``autostart:=false``) starts the managed nodes
+    (traffic, dispatcher, vehicles) unconfigured, for ``ros2 lifecycle set`` (docs/ros.md).
+    ``fleet.real_time_factor`` set: every node on simulated time (``/**: use_sim_time: true``)
+    and a ``clock`` process first, publishing ``/clock`` that many times as fast as real time.
+    The parameters are `node_parameters` (`check_parameters` checks them before a run starts).
+    """
+    import yaml
+
+    f = spec["fleet"]
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    data = node_parameters(spec, workdir, autostart)
+    rtf = f.get("real_time_factor")
+    traffic_names = traffic_node_names(spec)
+    names = [f"vehicle_{a}" for a in spec["ids"]]
     params = workdir / "fleet_params.yaml"
 
     class Dumper(yaml.SafeDumper):
@@ -138,9 +216,17 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     With ``fleet.real_time_factor`` (simulated time) the monitor follows ``/clock`` too: ``duration``,
     the summary's ``duration`` and ``throughput`` are in simulated seconds, counted from the
     monitor's first ``/clock`` (``wall_duration``: the wall seconds of the run).
+    The nodes' parameters are checked first (`check_parameters`: a FleetConfigError, a ValueError,
+    before anything starts). A node that exits ends the run as a failure; one that refused to start
+    (exit code `runner.REFUSED_TO_START`) sets ``refused_to_start``: `runner.exit_code` 2, as for a
+    run config (`runner.ended_child`). ``protective_stops`` are the vehicles' own counters (their
+    statuses' ``protective_stops``, summed over restarts: `FleetMonitor`), not the stops seen.
     """
     from agv_graph_control.graph import load_graph
     from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+    from agv_graph_control.nodes.runner import ended_child
+
+    check_parameters(spec)
 
     logs = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="agv-fleet-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -150,6 +236,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
     monitor = None
     broker = None
     failure = None
+    refused = False
     start = time.monotonic()
     snap = {}
     try:
@@ -181,9 +268,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         while stop["signal"] is None:
             time.sleep(0.05)
             now = time.monotonic()
-            dead = dead_child(children, now - start)
+            dead = ended_child(children, now - start)
             if dead:
-                failure = dead[1]
+                failure, refused = dead
                 break
             snap = monitor.snapshot()
             started = bool((snap["traffic"] or {}).get("started"))
@@ -248,7 +335,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "separation": float(f["separation"]),
         "protective_stops": snap.get("protective_stops", 0),
         "protective_stops_per_agv": snap.get("protective_stops_per_agv", {}),
-        "safety_violated": bool(violated), "failure": failure,
+        "safety_violated": bool(violated), "failure": failure, "refused_to_start": refused,
         "control_loop": {k: tr.get(k) for k in ("control_rate_hz", "step_ms_p50", "step_ms_p99",
                                                  "state_to_command_ms_p50", "state_to_command_ms_p99")},
         "started": bool(tr.get("started")),

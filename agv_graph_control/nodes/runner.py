@@ -36,6 +36,77 @@ REFUSED_TO_START = 2
 STARTUP_TIMEOUT = 60.0
 
 
+def ended_child(children, elapsed: float) -> tuple[str, bool] | None:
+    """``(failure, refused)`` for the first of a runner's ``children`` that has exited, or None
+    while all run (``elapsed``: seconds since the start). ``refused``: it exited with
+    `REFUSED_TO_START` (a bad parameter), which `exit_code` turns into exit 2. Shared by the
+    run-config runner (`run_system`) and the fleet runner (`nodes.fleet_runner.run_fleet`)."""
+    dead = dead_child(children, elapsed)
+    if dead is None:
+        return None
+    child, failure = dead
+    return failure, child.proc.returncode == REFUSED_TO_START
+
+
+class StopCount:
+    """One vehicle's protective stops, from the statuses it publishes (``/agv/<id>/status``), in order.
+
+    The vehicle counts every stop itself (the status's ``protective_stops``), while the status
+    topic is latched with depth 1: a stop that begins and ends between two statuses a listener
+    receives (a short one, 0.1 s) never shows as ``state`` ``protective_stop``. So the count is
+    the largest ``protective_stops`` seen; the stops seen to begin (``state`` turning
+    ``protective_stop``) count too, for a status without that field, and the larger of the two
+    is `value`.
+    """
+
+    def __init__(self) -> None:
+        self.largest = None   # the largest protective_stops counter seen, None before one
+        self.seen = 0         # stops seen to begin (state turning protective_stop)
+        self._stopped = False
+
+    def add(self, status: dict) -> None:
+        """Take the next status of the vehicle (its JSON object)."""
+        n = status.get("protective_stops")
+        if isinstance(n, int) and not isinstance(n, bool) and n >= 0:
+            self.largest = n if self.largest is None else max(self.largest, n)
+        stopped = status.get("state") == "protective_stop"
+        if stopped and not self._stopped:
+            self.seen += 1
+        self._stopped = stopped
+
+    @property
+    def value(self) -> int:
+        return max(self.largest or 0, self.seen)
+
+
+def vehicle_protective_stops(statuses) -> int:
+    """A vehicle's protective stops from the statuses received of it, in order (`StopCount`)."""
+    count = StopCount()
+    for status in statuses:
+        count.add(status)
+    return count.value
+
+
+class RunMonitor(MonitorNode):
+    """The runner's `MonitorNode`: also every vehicle's protective stops by its own counter
+    (`StopCount`), for the summary's ``vehicle_protective_stops``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.stop_counts = {i: StopCount() for i in self.agv_ids}
+
+    def on_status(self, agv_id: str, msg) -> None:
+        old = self.status.get(agv_id)
+        super().on_status(agv_id, msg)
+        new = self.status.get(agv_id)
+        if new is not None and new is not old:  # taken (a malformed status is skipped)
+            self.stop_counts[agv_id].add(new)
+
+    def vehicle_protective_stops(self) -> dict:
+        """AGV id -> its protective stops so far (`StopCount.value`)."""
+        return {i: c.value for i, c in self.stop_counts.items()}
+
+
 def system_up(monitor) -> bool:
     """True once the monitor has seen every vehicle's state and the supervisor's /agv/cspace."""
     return monitor.cspace is not None and all(s is not None for s in monitor.states.values())
@@ -189,10 +260,10 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
     up = None
     run_up = None  # the monitor's clock (simulated with sim_time) when the system was up
     try:
-        node = MonitorNode(recorder=recorder, context=context, namespace=namespace or None,
-                           parameter_overrides=[Parameter("agv_ids", value=ids),
-                                                Parameter("graph", value=graph),
-                                                Parameter("use_sim_time", value=bool(sim_time))])
+        node = RunMonitor(recorder=recorder, context=context, namespace=namespace or None,
+                          parameter_overrides=[Parameter("agv_ids", value=ids),
+                                               Parameter("graph", value=graph),
+                                               Parameter("use_sim_time", value=bool(sim_time))])
         executor.add_node(node)
         ns_rule = [f"__ns:={namespace}"] if namespace else []
         together = [(name, kind) for name, kind, _ in nodes if compose and kind in COMPOSED_KINDS]
@@ -214,10 +285,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         while stop["signal"] is None:
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
-            dead = dead_child(children, now - start)
+            dead = ended_child(children, now - start)
             if dead:
-                c, failure = dead
-                refused = c.proc.returncode == REFUSED_TO_START
+                failure, refused = dead
                 break
             if up is None and system_up(node) and (not sim_time or node.seconds() > 0.0):
                 up = now
@@ -249,6 +319,7 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         ended = time.monotonic()
         run_ended = node.seconds()
         snap = node.snapshot()
+        vehicle_stops = node.vehicle_protective_stops()
         realtime = scheduling_report(children)  # while the children still run
         events = [e.get("symbol") for e in node.events]
     finally:
@@ -285,7 +356,8 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         "min_separation": min_seen,
         "min_separation_allowed": min_sep,
         "protective_stops": snap["supervisor_stops"],
-        "vehicle_protective_stops": snap["vehicle_stops"],
+        # each vehicle's own counter (`StopCount`): a short stop can fall between two statuses
+        "vehicle_protective_stops": vehicle_stops,
         "refused_commands": {i: (a or {}).get("refused", 0) for i, a in snap["agvs"].items()},
         "safety_violated": bool(violated),
         "failure": failure,
@@ -316,6 +388,13 @@ def exit_code(summary: dict) -> int:
     return 1 if summary["safety_violated"] or summary["failure"] else 0
 
 
+def refusal_message(summary: dict) -> str:
+    """``agv run``'s error for a run that `exit_code` ends with 2 (a node refused to start), for a
+    run config and a fleet config alike: ``agv run: error: a node refused to start: node NAME
+    exited with code 2 ...`` and the node's log tail."""
+    return f"a node refused to start: {summary['failure']}"
+
+
 def main(argv=None) -> int:
     """``python -m agv_graph_control.nodes.runner CONFIG [--duration T] [--log-dir DIR] [--remap R]...``.
 
@@ -344,7 +423,10 @@ def main(argv=None) -> int:
         print(f"{p.prog}: error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary), flush=True)
-    return exit_code(summary)
+    code = exit_code(summary)
+    if code == 2:
+        print(f"{p.prog}: error: {refusal_message(summary)}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,181 @@
+"""The runners' summaries: the vehicles' protective stops by their own counters; a fleet config's node
+parameters checked before anything starts.
+
+The status topic (``/agv/<id>/status``) is latched with depth 1: a short stop (0.1 s) can begin and
+end between two statuses the runner receives, so counting the statuses that say
+``protective_stop`` undercounts; each status carries the vehicle's own ``protective_stops``
+counter, which the summaries take (`runner.StopCount`, `FleetMonitor`).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from agv_graph_control.nodes.runner import StopCount, vehicle_protective_stops
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _status(state, stops=None, **more):
+    d = {"agv_id": "x", "state": state, "reason": None, "stop_kind": None, **more}
+    if stops is not None:
+        d["protective_stops"] = stops
+    return d
+
+
+# ---------------------------------------------------------------- run configs (runner.StopCount)
+
+def test_a_stop_whose_start_was_never_seen_is_counted_from_the_vehicles_counter():
+    # moving, (a 0.1 s stop between two statuses: never received), moving again with the counter at 1
+    seen = [_status("waiting", 0), _status("moving", 0), _status("moving", 1)]
+    assert vehicle_protective_stops(seen) == 1
+
+
+def test_the_largest_counter_seen_is_the_count():
+    seen = [_status("moving", 0), _status("protective_stop", 1, stop_kind="peer"), _status("moving", 1),
+            _status("moving", 3), _status("protective_stop", 4, stop_kind="peer")]
+    assert vehicle_protective_stops(seen) == 4
+    assert vehicle_protective_stops([_status("moving", 5)]) == 5   # joined late: its counter so far
+
+
+def test_without_a_counter_the_stops_seen_to_begin_are_counted():
+    seen = [_status("moving"), _status("protective_stop"), _status("protective_stop"), _status("moving"),
+            _status("protective_stop")]
+    assert vehicle_protective_stops(seen) == 2
+    assert vehicle_protective_stops([]) == 0
+
+
+@pytest.mark.parametrize("bad", [True, -1, 2.5, "3", None])
+def test_a_counter_that_is_no_count_is_not_taken(bad):
+    c = StopCount()
+    c.add(_status("moving", 1))
+    c.add({**_status("moving"), "protective_stops": bad})
+    assert c.value == 1 and c.largest == 1
+
+
+@pytest.fixture
+def run_monitor(ros_env):
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.runner import RunMonitor
+
+    ctx = Context()
+    rclpy.init(args=[], context=ctx)
+    node = RunMonitor(context=ctx, parameter_overrides=[Parameter("agv_ids", value=["x", "y"])])
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_the_run_monitor_counts_a_stop_it_never_saw_begin(run_monitor):
+    from std_msgs.msg import String
+
+    for d in (_status("moving", 0), _status("moving", 1), _status("moving", 1)):
+        run_monitor.on_status("x", String(data=json.dumps(d)))
+    run_monitor.on_status("y", String(data=json.dumps({**_status("moving", 2), "agv_id": "y"})))
+    run_monitor.on_status("x", String(data="{"))   # malformed: skipped, as by the monitor
+    assert run_monitor.vehicle_protective_stops() == {"x": 1, "y": 2}
+    assert run_monitor.malformed["/agv/x/status"] == 1
+
+
+# ---------------------------------------------------------------- fleet configs (FleetMonitor)
+
+@pytest.fixture
+def fleet_monitor(ros_env):
+    pytest.importorskip("rclpy")
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+
+    m = FleetMonitor(["a0", "a1"], load_graph("loop_spurs"), node_name="test_fleet_monitor")
+    yield m
+    m.close()
+
+
+def test_the_fleet_summary_counts_a_stop_it_never_saw_begin(fleet_monitor):
+    from std_msgs.msg import String
+
+    for d in (_status("moving", 0), _status("moving", 1)):
+        fleet_monitor._on_status("a0", String(data=json.dumps({**d, "agv_id": "a0"})))
+    fleet_monitor._on_status("a1", String(data=json.dumps({**_status("moving", 0), "agv_id": "a1"})))
+    snap = fleet_monitor.snapshot()
+    assert snap["protective_stops_per_agv"] == {"a0": 1, "a1": 0} and snap["protective_stops"] == 1
+
+
+def test_the_fleet_monitor_keeps_its_counts_on_statuses_that_are_not_ones(fleet_monitor):
+    """A status without a counter is no restart (counted twice after it), junk raises nothing."""
+    from std_msgs.msg import String
+
+    fleet_monitor._on_status("a0", String(data=json.dumps({**_status("moving", 2), "agv_id": "a0"})))
+    for junk in ("[1, 2]", "3", json.dumps({"state": "moving"}), json.dumps({**_status("moving", 0),
+                                                                              "protective_stops": True})):
+        fleet_monitor._on_status("a0", String(data=junk))
+    fleet_monitor._on_status("a0", String(data=json.dumps({**_status("moving", 2), "agv_id": "a0"})))
+    assert fleet_monitor.snapshot()["protective_stops_per_agv"]["a0"] == 2
+    for junk in ('{"region": "r"}', '{"region": 1.5}', '{"region": 0, "regions": "2"}'):
+        fleet_monitor._on_traffic(String(data=junk))    # not a region's status: ignored
+    assert fleet_monitor.regions == {}
+
+
+# ---------------------------------------------------------------- fleet configs: checked before the start
+
+FLEET = {"graph": "loop_spurs", "agvs": 2, "max_speed": 2.0, "max_acceleration": 1.0, "deceleration": 4.0,
+         "dwell": 0.5}
+
+
+def _fleet_config(tmp_path, fleet=None, orders=None):
+    import yaml
+
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump({"fleet": {**FLEET, **(fleet or {})},
+                                    "orders": {"stream": "", **(orders or {})}, "run": {"duration": 5}}),
+                    encoding="utf-8")
+    return path
+
+
+BAD = [
+    ({"method": "teleport"}, None, "fleet.method 'teleport': unknown fleet method; choose one of field"),
+    ({"control_rate": 0}, None, "fleet.control_rate = 0: node traffic would refuse to start: parameter "
+                                "control_rate out of range"),
+    ({"vehicle_rate": 0}, None, "fleet.vehicle_rate = 0: node vehicle_a0 would refuse to start: parameter "
+                                "rate_hz out of range"),
+    ({"validity": 1e9}, None, "fleet.validity = 1e+09: node traffic would refuse to start"),
+    ({"deceleration": 0.1}, None, "the traffic node would refuse the fleet settings: deceleration 0.1: give "
+                                  "at least the fleet's acceleration limit 1 m/s^2"),
+    ({"control_rate": 0.5}, None, "the time step is 1 / control_rate = 2 s"),   # 2 m per step > separation 1
+    (None, {"in_flight": -1}, "orders.in_flight = -1: node dispatcher would refuse to start"),
+    (None, {"agv_timeout": 0}, "orders.agv_timeout = 0: node dispatcher would refuse to start"),
+]
+
+
+@pytest.mark.parametrize("fleet, orders, message", BAD)
+def test_a_value_a_fleet_node_would_refuse_is_refused_before_anything_starts(tmp_path, monkeypatch, capsys,
+                                                                              fleet, orders, message):
+    from agv_graph_control.cli.main import main
+    from agv_graph_control.nodes import fleet_runner
+
+    def started(*args, **kwargs):
+        raise AssertionError("the fleet was started")
+
+    monkeypatch.setattr(fleet_runner, "run_fleet", started)
+    path = _fleet_config(tmp_path, fleet, orders)
+    assert main(["run", str(path), "--duration", "5", "--no-monitor"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"agv run: error: fleet config {path}: ") and message in err, err
+
+
+@pytest.mark.parametrize("fleet", [{}, {"vehicles_per_process": 2}, {"regions": 2},
+                                   {"vehicle_kind": "vda5050"}, {"real_time_factor": 2.0}])
+def test_a_good_fleet_config_passes_the_parameter_check(tmp_path, fleet):
+    from agv_graph_control.nodes.fleet_config import read_fleet_config
+    from agv_graph_control.nodes.fleet_runner import check_parameters, node_parameters, plan
+
+    spec = read_fleet_config(_fleet_config(tmp_path, fleet))
+    check_parameters(spec)
+    params, _ = plan(spec, tmp_path / "work")
+    import yaml
+
+    assert yaml.safe_load(params.read_text(encoding="utf-8")) == node_parameters(spec, tmp_path / "work")
