@@ -27,7 +27,7 @@ def _nodes(context):
     from pathlib import Path
 
     from agv_graph_control.nodes.fleet_config import read_fleet_config
-    from agv_graph_control.nodes.fleet_runner import plan
+    from agv_graph_control.nodes.fleet_runner import check_parameters, plan
     from agv_graph_control.nodes.run_config import parse_bool
 
     spec = read_fleet_config(Path(LaunchConfiguration("config").perform(context)),
@@ -38,6 +38,7 @@ def _nodes(context):
         raise FleetConfigError(f"{spec['config']}: vehicle_kind vda5050 runs simulated VDA 5050 AGVs behind an "
                                "MQTT broker and the vda5050_bridge node, which this launch file does not start: "
                                f"run agv run {spec['config']}")
+    check_parameters(spec)  # what a node would refuse at start-up, refused before any starts (as agv run)
     workdir = LaunchConfiguration("workdir").perform(context) or tempfile.mkdtemp(prefix="agv-fleet-")
     params, procs = plan(spec, Path(workdir), parse_bool(LaunchConfiguration("autostart").perform(context),
                                                           "autostart"))

@@ -159,6 +159,11 @@ def test_fleet_launch_starts_traffic_dispatcher_and_every_vehicle(monkeypatch, t
     sim = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "real_time_factor": 4}})
     built = opaque.kwargs["function"]({"config": str(sim), "workdir": str(tmp_path / "sim"), "autostart": "false"})
     assert (built[0].kwargs["executable"], built[0].kwargs["name"]) == ("clock", "clock")
+    # A value a node would refuse at start-up is refused before any starts, as agv run does.
+    bad = _write(tmp_path, {"fleet": {"agvs": 2, "graph": "loop_spurs", "method": "teleport"}})
+    with pytest.raises(FleetConfigError, match="teleport"):
+        opaque.kwargs["function"]({"config": str(bad), "workdir": str(tmp_path / "bad"), "autostart": "true"})
+    assert not (tmp_path / "bad").exists()
 
 
 def test_plan_runs_one_traffic_supervisor_per_region_with_its_own_state_file(tmp_path):
