@@ -368,3 +368,16 @@ def test_a_vehicle_watching_peers_that_are_not_the_other_agvs_is_refused(tmp_pat
     with pytest.raises(ConfigError, match=r"watches peers 'x'"):
         _check(_config(tmp_path, x=", peers: [x]"))
     assert len(_check(_config(tmp_path, x=", peers: [y]"))) == 2
+
+
+def test_agv_run_has_each_vehicle_watch_the_other_agvs_unless_the_config_names_its_peers(tmp_path):
+    """With no peers a vehicle watches every state topic: one message on a made-up id would be an
+    obstacle for ever. A run knows its AGVs: each vehicle watches the others, and only them."""
+    from agv_graph_control.cli.run import check_run
+
+    def peers(run):
+        return {name: params.get("peers") for name, kind, params in run.nodes if kind == "vehicle"}
+
+    assert peers(check_run(_config(tmp_path))) == {"vehicle_x": ["y"], "vehicle_y": ["x"]}
+    assert "peers:\n    - 'y'" in check_run(_config(tmp_path)).node_params()  # quoted: not a boolean
+    assert peers(check_run(_config(tmp_path, y=", peers: [x]"))) == {"vehicle_x": ["y"], "vehicle_y": ["x"]}

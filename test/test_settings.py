@@ -32,7 +32,7 @@ def test_docs_table_is_the_generated_one(kind):
     assert len(found) == 1, f"docs/{doc} has {len(found)} generated parameter tables for {kind}, not one"
     assert found[0] == markdown_table(NODE_SETTINGS[kind]), (
         f"docs/{doc}'s table differs from the settings; regenerate it with "
-        f"markdown_table(NODE_SETTINGS[{kind!r}]) (agv_graph_control.nodes.parameters)")
+        f"markdown_table(NODE_SETTINGS[{kind!r}]) (control.settings.markdown_table, nodes.parameters.NODE_SETTINGS)")
 
 
 def test_every_executable_has_its_settings():

@@ -280,6 +280,25 @@ def node_params_yaml(nodes, common: dict, namespace: str = "") -> str:
     return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
 
 
+def with_peers(nodes, common: dict, ids) -> list:
+    """``nodes`` with each vehicle's ``peers`` set to the supervisor's other AGVs where the config
+    leaves it empty (in its section and in ``/**``).
+
+    A vehicle with no peers watches every ``/agv/<id>/state`` of its namespace, so one message
+    on a made-up id would become an obstacle that never moves (a silent peer stays where it
+    was last seen): in a run whose AGVs are known, the vehicles watch those and only those.
+    """
+    from agv_graph_control.control.settings import VehicleSettings
+
+    out = []
+    for name, kind, params in nodes:
+        if kind == "vehicle" and not params.get("peers", common.get("peers")):
+            me = str(params.get("agv_id", common.get("agv_id", VehicleSettings.agv_id)))
+            params = {**params, "peers": [i for i in ids if i != me]}
+        out.append((name, kind, params))
+    return out
+
+
 def managed_kinds() -> frozenset:
     """The executables that are managed (lifecycle) nodes: those with an ``autostart`` parameter."""
     from agv_graph_control.nodes.parameters import NODE_SETTINGS
@@ -332,7 +351,7 @@ def launch_nodes(spec: str, namespace: str = "", autostart="true") -> list[tuple
         raise ConfigError(f"config {path}: {', '.join(vda)} are simulated VDA 5050 AGVs, not ROS nodes: a launch "
                           "file cannot start them (they need an MQTT broker and the vda5050_bridge node, which "
                           f"agv run starts): run agv run {spec}")
-    nodes = with_autostart(nodes, parse_bool(autostart, "autostart"))
+    nodes = with_autostart(with_peers(nodes, common, settings["agv_ids"]), parse_bool(autostart, "autostart"))
     fd, params = tempfile.mkstemp(prefix=f"agv-launch-{path.stem}-", suffix=".yaml")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         f.write(node_params_yaml(nodes, common, "/**"))
@@ -467,7 +486,7 @@ def check_run(path: Path, record: str | None = None, log_dir: str | None = None,
     check_output_paths(record, log_dir)
     ns = check_namespace(namespace)
     remaps = parse_remaps(remap_rules, [n for n, _, _ in nodes])
-    run = CheckedRun(Path(path), nodes, common, settings, ns, remaps)
+    run = CheckedRun(Path(path), with_peers(nodes, common, settings["agv_ids"]), common, settings, ns, remaps)
     # A use_sim_time that is not a boolean is refused here, before anything starts.
     if run.sim_time() and any(k == "vda5050agv" for _, k, _ in nodes):
         raise ConfigError(f"config {path}: use_sim_time with simulated VDA 5050 AGVs (vda5050agv_* sections): "
