@@ -35,6 +35,8 @@ SAVE_PERIOD = 0.05
 DRAIN_LIMIT = 200
 #: Instants at which the vehicle's own protective stop compares its braking motion with a peer's.
 PEER_SAMPLES = 8
+#: Least seconds between two statuses that differ only in the reason's text (same state and kind).
+REASON_PERIOD = 0.1
 #: How often the vehicle looks for other vehicles' state topics when ``peers`` is empty (s).
 DISCOVERY_PERIOD = 1.0
 #: Longest time one tick advances the vehicle (s), at least 5 control periods. A tick that a busy
@@ -418,7 +420,13 @@ class VehicleNode(ManagedNode):
             self.get_logger().warning(f"protective stop: {reason}", throttle_duration_sec=1.0)
         self.mode, self.reason = mode, reason
         self.stop_kind = kind if state is VehicleState.PROTECTIVE_STOP else None
-        self.publish_status()
+        # A new state or kind at once; a reason whose numbers change (a predicted separation)
+        # at most every REASON_PERIOD, not every tick (the 1 Hz status carries the latest).
+        if kind_changed:
+            self._due.mark("reason")
+            self.publish_status()
+        elif self._due("reason", REASON_PERIOD):
+            self.publish_status()
 
     def tick(self) -> None:
         mono = self.seconds()
