@@ -113,6 +113,28 @@ def system_up(monitor) -> bool:
 
 
 @contextlib.contextmanager
+def _reserved(did: int):
+    """Hold domain ``did`` for the run as domain_coordinator holds the ids it hands out (a port
+    of its own per id), so that a test session beside the run is not given it; warn if another
+    process holds it already (the two would hear each other's nodes)."""
+    import socket
+
+    from domain_coordinator.impl import PORT_BASE
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        try:
+            s.bind(("", PORT_BASE + did))
+        except (OSError, OverflowError):
+            print(f"agv run: warning: ROS_DOMAIN_ID={did} is held by another process on this machine (a test "
+                  "session, another agv run): their nodes and these hear each other; give another id or "
+                  "leave ROS_DOMAIN_ID unset for a free one", file=sys.stderr, flush=True)
+        yield did
+    finally:
+        s.close()
+
+
+@contextlib.contextmanager
 def ros_environment():
     """Set an isolated ROS_DOMAIN_ID (unless one is set) and localhost-only discovery."""
     saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
@@ -125,7 +147,8 @@ def ros_environment():
                 os.environ["ROS_DOMAIN_ID"] = str(did)
                 yield did
         else:
-            yield int(saved["ROS_DOMAIN_ID"])
+            with _reserved(int(saved["ROS_DOMAIN_ID"])) as did:
+                yield did
     finally:
         for k, v in saved.items():
             if v is None:
