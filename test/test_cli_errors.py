@@ -365,8 +365,7 @@ def test_a_vehicle_watching_peers_that_are_not_the_other_agvs_is_refused(tmp_pat
     with pytest.raises(ConfigError, match=r"node 'vehicle_x' watches peers 'q', which are not the other AGVs "
                                           r"of the supervisor \(x, y\).*give peers from y, or none"):
         _check(_config(tmp_path, x=", peers: [q]"))
-    with pytest.raises(ConfigError, match=r"watches peers 'x'"):
-        _check(_config(tmp_path, x=", peers: [x]"))
+    assert len(_check(_config(tmp_path, x=", peers: [x, y]"))) == 2   # its own id: skipped, harmless
     assert len(_check(_config(tmp_path, x=", peers: [y]"))) == 2
 
 

@@ -458,20 +458,24 @@ def test_the_monitors_take_the_true_states_and_judge_none_from_the_future(ctx):
 def test_a_status_whose_reason_alone_changes_is_published_at_most_every_reason_period(ctx, monkeypatch):
     """A peer stop's reason holds a predicted separation that changes every tick: 50 statuses a
     second at 50 Hz. A new state or stop kind is published at once, a new reason alone at most
-    every REASON_PERIOD."""
+    every REASON_PERIOD, and the last one held back is sent then (by the tick)."""
     from agv_graph_control.control.stops import VehicleState, VehicleStop
     from agv_graph_control.nodes import vehicle
 
     node = _vehicle(ctx)
     sent = []
-    monkeypatch.setattr(node, "publish_status", lambda: sent.append(node.reason))
+    monkeypatch.setattr(node.status_pub, "publish", lambda m: sent.append(json.loads(m.data)["reason"]))
+    clock = [1000.0]   # the node's own seconds, stepped here (not the machine's: it may be busy)
+    monkeypatch.setattr(node, "seconds", lambda: clock[0])
     node._set_mode(VehicleState.PROTECTIVE_STOP, "peer y too close: predicted separation 0.05", VehicleStop.PEER)
     for k in range(20):
+        clock[0] += vehicle.REASON_PERIOD / 40
         node._set_mode(VehicleState.PROTECTIVE_STOP, f"peer y too close: predicted separation 0.0{k}",
                        VehicleStop.PEER)
+        node.publish_held_reason(node.seconds())
     assert len(sent) == 1 and node.reason.endswith("0.019")   # within REASON_PERIOD of the first
-    time.sleep(vehicle.REASON_PERIOD * 1.5)
-    node._set_mode(VehicleState.PROTECTIVE_STOP, "peer y too close: predicted separation 0.02", VehicleStop.PEER)
-    assert len(sent) == 2
+    clock[0] += vehicle.REASON_PERIOD
+    node.publish_held_reason(node.seconds())                  # the held reason, sent by the next tick
+    assert sent[-1].endswith("0.019") and len(sent) == 2
     node._set_mode(VehicleState.PROTECTIVE_STOP, "no valid command for 0.5 s", VehicleStop.COMMAND_TIMEOUT)
     assert len(sent) == 3 and node.protective_stops == 1   # a new kind: at once, the same stop

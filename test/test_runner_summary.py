@@ -181,18 +181,17 @@ def test_a_good_fleet_config_passes_the_parameter_check(tmp_path, fleet):
     assert yaml.safe_load(params.read_text(encoding="utf-8")) == node_parameters(spec, tmp_path / "work")
 
 
-def test_a_run_on_a_given_domain_holds_it_from_the_coordinator_and_warns_if_it_is_held(monkeypatch, capsys):
+def test_a_run_on_a_given_domain_holds_it_from_the_coordinator(monkeypatch, capsys):
     pytest.importorskip("rclpy")
     from domain_coordinator import domain_id
     from domain_coordinator.impl import PORT_BASE
 
     from agv_graph_control.nodes.runner import ros_environment
 
-    with domain_id() as held:          # e.g. a test session's domain
+    with domain_id() as held:          # held by the process that starts the run (a test session)
         monkeypatch.setenv("ROS_DOMAIN_ID", str(held))
         with ros_environment() as did:
             assert did == held
-        assert f"ROS_DOMAIN_ID={held} is held by another process" in capsys.readouterr().err
     free = next(d for d in range(150, 230) if _bindable(PORT_BASE + d))
     monkeypatch.setenv("ROS_DOMAIN_ID", str(free))
     with ros_environment() as did:

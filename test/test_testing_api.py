@@ -71,6 +71,13 @@ def test_agv_system_checks_config_and_overrides_before_starting_anything(tmp_pat
     system = AgvSystem("circulating", overrides={"supervisor": {"min_separation": 0.2}}, log_dir=tmp_path / "ok")
     assert system.settings == {"node": "supervisor", "agv_ids": ["x", "y"], "graph": "Y", "min_separation": 0.2}
     assert system.mode == "circulating" and system.processes is None and system.pids == {}
+    # The nodes read the checked config: each vehicle watches the other AGV (not every topic).
+    import yaml
+
+    written = yaml.safe_load(system.params_file.read_text())
+    assert written["vehicle_x"]["ros__parameters"]["peers"] == ["y"]
+    assert written["vehicle_y"]["ros__parameters"]["peers"] == ["x"]
+    assert written["supervisor"]["ros__parameters"]["min_separation"] == 0.2
     system.stop()  # never started: nothing to end
 
 

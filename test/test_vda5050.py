@@ -338,6 +338,26 @@ def test_invalid_state_messages_are_refused_and_not_forwarded():
     assert loop.br.status()["refused"] == 2
 
 
+def test_a_state_or_an_authority_from_the_future_is_refused_and_the_true_ones_go_on():
+    """Taken, one state stamped ahead would make every true state after it read as old, one
+    authority stamped after the AGV's last state every true authority after it as outdated."""
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+
+    loop = Loop("e1", 0.5)
+    st0 = loop.br.state_for_supervisor()
+    msg = loop.agv.state(loop.t + 1000.0)          # the AGV's clock 1000 s ahead (or a forged state)
+    out, why = loop.br.on_message("state", encode(msg), loop.t)
+    assert why is not None and "ahead of this node's clock" in why
+    assert loop.br.state_for_supervisor() == st0
+    st, _ = loop.step()                              # the true states go on
+    assert st.stamp == pytest.approx(loop.t, abs=1e-6)
+    forged = MovementAuthority((Segment("e1", 0.4, 1.0),), loop.t + 1000.0, 0.5)
+    out, why = loop.br.offer(forged, [0.5], loop.t)
+    assert out == [] and "answers no state this bridge forwarded" in why
+    a, why, out = loop.command(Motion("e1", 1.0))  # a true one after it is taken
+    assert why is None and out
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_the_agv_stays_on_the_route_of_the_authority_the_bridge_holds(seed):
     """Random speeds, stops and claims: the AGV is always inside the held authority's route."""

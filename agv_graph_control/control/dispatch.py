@@ -92,7 +92,7 @@ def _shown(value) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def check_order_id(value, what: str = "id") -> str | None:
+def check_order_id(value: object, what: str = "id") -> str | None:
     """The order id ``value`` as the queue keeps it, or None for none (an automatic id).
 
     Parameters
@@ -103,6 +103,11 @@ def check_order_id(value, what: str = "id") -> str | None:
     what : str
         The key, for the message.
 
+    Returns
+    -------
+    str or None
+        The id as text (at most `MAX_ID_CHARS` characters), None for none.
+
     Raises
     ------
     OrderRefused
@@ -110,12 +115,15 @@ def check_order_id(value, what: str = "id") -> str | None:
     """
     if value is None:
         return None
+    text = None
     if isinstance(value, str) and value.strip():
-        if len(value) > MAX_ID_CHARS:
-            raise OrderRefused(f"{what} of {len(value)} characters ({_shown(value)}): at most {MAX_ID_CHARS}")
-        return value
-    if isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
+        text = value
+    elif isinstance(value, int) and not isinstance(value, bool):
+        text = str(value)
+    if text is not None:
+        if len(text) > MAX_ID_CHARS:
+            raise OrderRefused(f"{what} of {len(text)} characters ({_shown(text)}): at most {MAX_ID_CHARS}")
+        return text
     automatic = ', or leave "id" out for an automatic one' if what == "id" else ""
     raise OrderRefused(f"{what} {_shown(value)} is not an order id: give a non-empty string (e.g. \"o7\") "
                        f"or an integer{automatic}")
@@ -148,7 +156,7 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     if isinstance(data, (str, bytes)):
         try:
             data = json.loads(data)
-        except ValueError as exc:
+        except (ValueError, RecursionError) as exc:
             raise OrderRefused(f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}") from None
     if not isinstance(data, dict) or "pick" not in data or "drop" not in data:
         raise OrderRefused(f"an order is {_ORDER_FORM}, got {_shown(data)}")
@@ -252,8 +260,20 @@ class OrderQueue:
             n += 1
         return f"{prefix}{n}", n
 
-    def request(self, data, t: float) -> TransportOrder:
+    def request(self, data: object, t: float) -> TransportOrder:
         """Carry out one request of the order topics: ``{"cancel": ID}`` (`cancel`) or an order (`submit`).
+
+        Parameters
+        ----------
+        data : object
+            One request as decoded from JSON (or its JSON text).
+        t : float
+            Now (s), on the dispatcher's clock.
+
+        Returns
+        -------
+        TransportOrder
+            The order cancelled or queued.
 
         Raises
         ------

@@ -13,13 +13,21 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 # Motion and its reading live below this module (movement_authority needs them too); re-exported.
 from agv_graph_control.control.motion import CommandError, Motion, motion_from_lists  # noqa: F401
 
+if TYPE_CHECKING:
+    from agv_graph_control.control.movement_authority import MovementAuthority
+
 #: Positions this close to an end of an edge count as "at the vertex".
 AT_VERTEX_TOL = 1e-9
+#: Rounding of a stamp read as seconds (``sec + nanosec * 1e-9`` against a clock's nanoseconds * 1e-9,
+#: up to 1e-7 s apart at 1e9 s): an authority is from the future only beyond it.
+STAMP_TOL = 1e-6
 
 
 class VehicleKinematics:
@@ -239,7 +247,7 @@ class VehicleKinematics:
         """Stamp of the authority held (0 for none): reported in every state."""
         return 0.0 if self.authority is None else self.authority.stamp
 
-    def offer(self, authority, speeds, now: float, deceleration: float,
+    def offer(self, authority: MovementAuthority, speeds: Sequence[float], now: float, deceleration: float,
               clock_bound: float = 0.0) -> str | None:
         """Consider a received authority at time ``now`` (the vehicle's clock).
 
@@ -253,7 +261,7 @@ class VehicleKinematics:
         """
         from agv_graph_control.control.movement_authority import AuthorityError
 
-        if authority.stamp > now + clock_bound:
+        if authority.stamp > now + clock_bound + STAMP_TOL:
             return "future"
         if self.authority is not None and authority.stamp <= self.authority.stamp:
             return "outdated"

@@ -186,9 +186,9 @@ class VehicleSettings(NodeSettings):
                                     "(its own authority expires sooner, so it has stopped by then)",
                                     "s", 0.0, 3600.0)
     peers: tuple = parameter((), "ids of the other vehicles whose states it watches; empty: every "
-                             "`/agv/<id>/state` topic found in the domain (looked for every second; `agv run` "
-                             "and the launch files set the supervisor's other AGVs where a config leaves it "
-                             "empty). In "
+                             "`/agv/<id>/state` topic found in the domain (looked for every second; for a run "
+                             "config of two AGVs or more `agv run` and the launch files set the supervisor's "
+                             "other AGVs where it is left empty). In "
                              "YAML quote ids such as `y` (`[\"x\", \"y\"]`): unquoted, YAML reads them "
                              "as booleans")
     state_file: str = parameter("", "JSON file the position is written to (write, then rename) when it "

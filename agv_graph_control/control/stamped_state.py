@@ -107,6 +107,12 @@ def state_from_fields(agv_id: str, names, positions, velocities, stamp: float, g
     return StampedState(str(agv_id), edge, min(max(d, 0.0), length), v, s)
 
 
+#: How far ahead of its clock an observer (a monitor, the runner's summary) takes a state: well
+#: beyond any clock difference a running system has (which the vehicles bound by clock_bound),
+#: so that it never hides a true state, and refuses only a stamp no vehicle's clock can have made.
+OBSERVER_AHEAD = 10.0
+
+
 def check_not_ahead(state: StampedState, now: float, bound: float) -> StampedState:
     """Refuse a state stamped more than ``bound`` seconds after ``now``; return it otherwise.
 
@@ -115,6 +121,20 @@ def check_not_ahead(state: StampedState, now: float, bound: float) -> StampedSta
     after it read as old until that time, and stop the system. Its clock cannot be that far
     ahead (``bound``: the clocks' difference plus what the receiver allows), so it is refused.
     ``now`` <= 0 is no time yet (simulated time before the first ``/clock``): nothing is refused.
+
+    Parameters
+    ----------
+    state : StampedState
+        A state as received.
+    now : float
+        The receiver's clock, the one that stamps the states (s).
+    bound : float
+        How far ahead of ``now`` a stamp may be (s).
+
+    Returns
+    -------
+    StampedState
+        ``state`` itself.
 
     Raises
     ------

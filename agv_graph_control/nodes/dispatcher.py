@@ -56,7 +56,7 @@ def _echoed(value) -> str | int | float | None:
     if isinstance(value, str):
         return value if len(value) <= MAX_ID_CHARS else None   # a refused long id is not sent back
     if isinstance(value, int) and not isinstance(value, bool):
-        return value
+        return value if len(str(value)) <= MAX_ID_CHARS else None
     return value if isinstance(value, float) and math.isfinite(value) else None
 
 
@@ -126,7 +126,7 @@ class DispatcherNode(ManagedNode):
             return
         try:
             data = json.loads(msg.data)
-        except ValueError as exc:
+        except (ValueError, RecursionError) as exc:  # RecursionError: brackets nested too deep
             self.queue.refused += 1
             self._reply(None, False, None, f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}")
             return
@@ -156,7 +156,7 @@ class DispatcherNode(ManagedNode):
     def on_progress(self, msg: String) -> None:
         try:
             ev = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         if isinstance(ev, dict) and self.queue.on_progress(ev, self.clock()):
             o = self.queue.orders[str(ev["order"])]
@@ -179,10 +179,11 @@ class DispatcherNode(ManagedNode):
                 if not started and any(self.region_started.values()):
                     return
             agvs = data[_STATUS_AGVS] if started else {}
-        except (ValueError, KeyError, TypeError, AttributeError):
+            stations = {a: (d.get("station") if d.get("order") is None and not d.get("dwelling") else None)
+                        for a, d in agvs.items()}
+        except (ValueError, RecursionError, KeyError, TypeError, AttributeError):
             return
-        self.stations = {a: (d.get("station") if d.get("order") is None and not d.get("dwelling") else None)
-                         for a, d in agvs.items()}
+        self.stations = stations
         self.last_seen = {a: d.get("last_seen") for a, d in agvs.items() if d.get("last_seen")}
 
     def on_report(self, request, response):

@@ -9,6 +9,7 @@ Context, spun in a thread of its own, so that a caller can simply read `snapshot
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import threading
@@ -24,10 +25,9 @@ from std_msgs.msg import String
 from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
 from agv_graph_control.control.region_control import ownership_findings
 from agv_graph_control.control.settings import VehicleSettings
-from agv_graph_control.control.stamped_state import SeparationWatch, StateError, check_not_ahead
+from agv_graph_control.control.stamped_state import OBSERVER_AHEAD, SeparationWatch, StateError, check_not_ahead
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, node_seconds, state_from_message
-from agv_graph_control.nodes.peer_hub import AHEAD_BOUND
 
 
 #: A region's status older than this (s) is not used for the ownership checks.
@@ -36,6 +36,8 @@ STATUS_FRESH = 1.5
 #: checks: the vehicles' default ``clock_bound`` (one machine: 0; across machines: what the time
 #: synchronisation guarantees).
 CLOCK_BOUND = VehicleSettings().clock_bound
+#: How many of the latest order replies and progress events the monitor keeps.
+MAX_KEPT = 10_000
 #: How many of the apparent two-commander cases (refuted by the intervals) are kept as examples.
 APPARENT_KEPT = 5
 
@@ -105,8 +107,9 @@ class FleetMonitor(Node):
         self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}, "apparent": 0,
                           "apparent_examples": [], "apparent_no_owner": 0}
         self.orders: dict | None = None
-        self.replies: list = []
-        self.progress: list = []
+        # The latest order replies and progress events (bounded: a monitor may run for days).
+        self.replies: collections.deque = collections.deque(maxlen=MAX_KEPT)
+        self.progress: collections.deque = collections.deque(maxlen=MAX_KEPT)
         self.state_count = 0
         self._vertex_of = {}
         for name, e in graph.edges.items():
@@ -157,7 +160,7 @@ class FleetMonitor(Node):
         try:
             # Unchecked but for the edge and a stamp from the future (none of the AGV's).
             st = check_not_ahead(state_from_message(a, msg), self.get_clock().now().nanoseconds * 1e-9,
-                                 AHEAD_BOUND)
+                                 OBSERVER_AHEAD)
         except StateError:
             return
         if st.edge not in self._vertex_of:
@@ -180,7 +183,7 @@ class FleetMonitor(Node):
     def _on_status(self, a: str, msg: String) -> None:
         try:
             d = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         if not isinstance(d, dict):
             return
@@ -203,7 +206,7 @@ class FleetMonitor(Node):
     def _on_traffic(self, msg: String) -> None:
         try:
             d = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         if isinstance(d, dict) and d.get(_F_REGION) is not None and not (
                 type(d[_F_REGION]) is int and 0 <= d[_F_REGION] < 1000
@@ -260,7 +263,7 @@ class FleetMonitor(Node):
     def _on_orders(self, msg: String) -> None:
         try:
             d = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         with self._lock:
             self.orders = d
@@ -268,7 +271,7 @@ class FleetMonitor(Node):
     def _on_reply(self, msg: String) -> None:
         try:
             d = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         with self._lock:
             self.replies.append(d)
@@ -276,7 +279,7 @@ class FleetMonitor(Node):
     def _on_progress(self, msg: String) -> None:
         try:
             d = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             return
         with self._lock:
             self.progress.append(d)

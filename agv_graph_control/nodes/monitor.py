@@ -136,15 +136,14 @@ class MonitorNode(Node):
             self.recorder.write(kind, self.now(), data)
 
     def on_state(self, agv_id: str, msg: JointState) -> None:
-        from agv_graph_control.control.stamped_state import StateError, check_not_ahead
+        from agv_graph_control.control.stamped_state import OBSERVER_AHEAD, StateError, check_not_ahead
         from agv_graph_control.nodes.common import state_from_message
-        from agv_graph_control.nodes.peer_hub import AHEAD_BOUND
 
         try:
             # A state from the future is none of the AGV's (as the supervisor and the vehicles
             # judge it): judged, it would read as a separation of the far future.
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
-                                 self.get_clock().now().nanoseconds * 1e-9, AHEAD_BOUND)  # the stamps' clock
+                                 self.get_clock().now().nanoseconds * 1e-9, OBSERVER_AHEAD)  # the stamps' clock
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)

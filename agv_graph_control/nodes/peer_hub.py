@@ -31,8 +31,9 @@ from agv_graph_control.nodes.common import QOS, state_from_message
 
 #: How often the hub looks for new vehicles' state topics while a vehicle discovers its peers (s).
 DISCOVERY_PERIOD = 1.0
-#: How far ahead of the hub's clock a state may be stamped (the vehicles' defaults: the clock
-#: bound and a silent peer's timeout, as `VehicleNode.on_peer_state` allows).
+#: How far ahead of the hub's clock a state may be stamped, for vehicles with the default clock
+#: bound and silent peer's timeout (as `VehicleNode.on_peer_state` allows): the hub takes the
+#: largest bound of the vehicles it serves (`attach`).
 AHEAD_BOUND = VehicleSettings().clock_bound + VehicleSettings().peer_timeout
 _STATE_TOPIC = re.compile(r"^/agv/([A-Za-z][A-Za-z0-9_]*)/state$")
 
@@ -58,11 +59,15 @@ class PeerHub(Node):
         self.local: set = set()         # the AGVs of this process (fed by `offer`, not subscribed)
         self._lock = threading.Lock()
         self._discovery = None
+        self.ahead_bound = AHEAD_BOUND  # the largest of the vehicles' (`attach`)
 
-    def attach(self, graph_spec: str, graph, discover: bool, agv_id: str) -> bool:
+    def attach(self, graph_spec: str, graph, discover: bool, agv_id: str,
+               ahead_bound: float = AHEAD_BOUND) -> bool:
         """Serve vehicle ``agv_id`` on ``graph`` (``graph_spec`` its parameter); False for another
-        graph. Its own states come by `offer`."""
+        graph. Its own states come by `offer`. ``ahead_bound``: how far ahead of the clock the
+        vehicle takes a peer's state (its clock_bound + peer_timeout); the hub takes the largest."""
         with self._lock:
+            self.ahead_bound = max(self.ahead_bound, float(ahead_bound))
             if self.graph is None:
                 self.graph_spec, self.graph = graph_spec, graph
             elif graph_spec != self.graph_spec:
@@ -97,7 +102,8 @@ class PeerHub(Node):
     def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
-                                 self.get_clock().now().nanoseconds * 1e-9, AHEAD_BOUND)
+                                 self.get_clock().now().nanoseconds * 1e-9,
+                                 self.ahead_bound)
         except StateError:
             return
         self.offer(agv_id, st)

@@ -192,7 +192,7 @@ def check_system(nodes, common: dict, settings: dict, path) -> list[dict]:
                                   "positions would mean other places to each; give every node the same "
                                   "graph (set it once under '/**')")
         peers = get("peers", V.peers) or ()
-        strangers = [str(p) for p in peers if str(p) not in ids or str(p) == agv_id]
+        strangers = [str(p) for p in peers if str(p) not in ids]   # its own id is skipped by the vehicle
         if strangers:
             raise ConfigError(f"{where}: node {name!r} watches peers {', '.join(map(repr, strangers))}, "
                               f"which are not the other AGVs of the supervisor ({', '.join(ids)}): its own "
@@ -280,9 +280,9 @@ def node_params_yaml(nodes, common: dict, namespace: str = "") -> str:
     return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
 
 
-def with_peers(nodes, common: dict, ids) -> list:
-    """``nodes`` with each vehicle's ``peers`` set to the supervisor's other AGVs where the config
-    leaves it empty (in its section and in ``/**``).
+def with_peers(nodes: list, common: dict, ids: list) -> list:
+    """``nodes`` (``[(name, kind, params)]``) with each vehicle's ``peers`` set to the supervisor's
+    other AGVs (``ids``) where the config leaves it empty (in its section and in ``/**``).
 
     A vehicle with no peers watches every ``/agv/<id>/state`` of its namespace, so one message
     on a made-up id would become an obstacle that never moves (a silent peer stays where it

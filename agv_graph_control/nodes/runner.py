@@ -15,6 +15,7 @@ import signal
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import rclpy
@@ -36,7 +37,7 @@ REFUSED_TO_START = 2
 STARTUP_TIMEOUT = 60.0
 
 
-def ended_child(children, elapsed: float) -> tuple[str, bool] | None:
+def ended_child(children: list, elapsed: float) -> tuple[str, bool] | None:
     """``(failure, refused)`` for the first of a runner's ``children`` that has exited, or None
     while all run (``elapsed``: seconds since the start). ``refused``: it exited with
     `REFUSED_TO_START` (a bad parameter), which `exit_code` turns into exit 2. Shared by the
@@ -76,10 +77,11 @@ class StopCount:
 
     @property
     def value(self) -> int:
+        """The stops: the largest counter seen, or the stops seen to begin if more."""
         return max(self.largest or 0, self.seen)
 
 
-def vehicle_protective_stops(statuses) -> int:
+def vehicle_protective_stops(statuses: Iterable[dict]) -> int:
     """A vehicle's protective stops from the statuses received of it, in order (`StopCount`)."""
     count = StopCount()
     for status in statuses:
@@ -115,8 +117,9 @@ def system_up(monitor) -> bool:
 @contextlib.contextmanager
 def _reserved(did: int):
     """Hold domain ``did`` for the run as domain_coordinator holds the ids it hands out (a port
-    of its own per id), so that a test session beside the run is not given it; warn if another
-    process holds it already (the two would hear each other's nodes)."""
+    of its own per id), so that a test session started beside the run is given another. Best
+    effort and silent: a process that started this one (a test session, the fault campaign)
+    may hold it already, which is no conflict."""
     import socket
 
     from domain_coordinator.impl import PORT_BASE
@@ -126,9 +129,7 @@ def _reserved(did: int):
         try:
             s.bind(("", PORT_BASE + did))
         except (OSError, OverflowError):
-            print(f"agv run: warning: ROS_DOMAIN_ID={did} is held by another process on this machine (a test "
-                  "session, another agv run): their nodes and these hear each other; give another id or "
-                  "leave ROS_DOMAIN_ID unset for a free one", file=sys.stderr, flush=True)
+            pass
         yield did
     finally:
         s.close()

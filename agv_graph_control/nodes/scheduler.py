@@ -116,7 +116,7 @@ class SchedulerNode(ManagedNode):
             echo = json.loads(msg.data)
             if not isinstance(echo, dict):
                 raise TypeError("not a JSON object")
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, RecursionError) as exc:
             self.get_logger().warning(f"ignoring malformed goal echo {msg.data[:80]!r}: {exc}")
             return
         self.supervisor_goal = echo
@@ -212,13 +212,13 @@ class SchedulerNode(ManagedNode):
         try:
             event = json.loads(msg.data)
             symbol = event[_EVENT_SYMBOL]
-        except (json.JSONDecodeError, KeyError, TypeError):
-            self.get_logger().warning(f"ignoring malformed docking event {msg.data!r}")
+        except (ValueError, RecursionError, KeyError, TypeError):
+            self.get_logger().warning(f"ignoring malformed docking event {msg.data[:80]!r}")
             return
         try:
             changes = self.queue.on_event(event_symbol(event))
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring docking event {msg.data!r}: {exc}")
+            self.get_logger().warning(f"ignoring docking event {msg.data[:80]!r}: {exc}")
             return
         self.last_event = symbol
         if changes:

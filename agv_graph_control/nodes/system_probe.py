@@ -78,7 +78,7 @@ _SYMBOL = EVENT.key("symbol")
 def _json_object(text: str) -> dict | None:
     try:
         value = json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):
         return None
     return value if isinstance(value, dict) else None
 

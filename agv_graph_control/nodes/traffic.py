@@ -255,6 +255,8 @@ class TrafficNode(ManagedNode):
                                      self.graph)
         except AuthorityError:
             return  # the vehicle refuses it as well
+        if a.stamp > self.clock() + self.settings.state_timeout:
+            return  # from the future: the vehicle refuses it, and kept it would never expire here
         self.fleet.record(agv_id, a)
         self.last_authority[agv_id] = a
 

@@ -155,7 +155,8 @@ class VehicleNode(ManagedNode):
         self._peer_subs = {}
         self.discover_peers = not peers
         self._peer_only = {topics.check_agv_id(i) for i in peers} or None   # with the hub: read only these
-        if self._hub is not None and not self._hub.attach(spec, self.graph, self.discover_peers, self.agv_id):
+        if self._hub is not None and not self._hub.attach(spec, self.graph, self.discover_peers, self.agv_id,
+                                                          self.clock_bound + self.peer_timeout):
             self.get_logger().warning(f"graph {spec} is not that of this process's other vehicles "
                                       f"({self._hub.graph_spec}): watching the peers itself")
             self._hub = None
@@ -421,11 +422,8 @@ class VehicleNode(ManagedNode):
         self.mode, self.reason = mode, reason
         self.stop_kind = kind if state is VehicleState.PROTECTIVE_STOP else None
         # A new state or kind at once; a reason whose numbers change (a predicted separation)
-        # at most every REASON_PERIOD, not every tick (the 1 Hz status carries the latest).
+        # at most every REASON_PERIOD, not every tick: `publish_held_reason` sends it.
         if kind_changed:
-            self._due.mark("reason")
-            self.publish_status()
-        elif self._due("reason", REASON_PERIOD):
             self.publish_status()
 
     def tick(self) -> None:
@@ -464,6 +462,7 @@ class VehicleNode(ManagedNode):
         else:
             self._set_mode(VehicleState.PROTECTIVE_STOP, "movement authority expired", VehicleStop.AUTHORITY_EXPIRED)
         kin.follow(dt, self.deceleration, go)
+        self.publish_held_reason(mono)
         if self._counts_changed and mono - self._status_time >= 0.1:
             self._counts_changed = False
             self.publish_status()
@@ -537,6 +536,12 @@ class VehicleNode(ManagedNode):
         return {"cmd_rate_hz": round((len(recent) - 1) / span, 3) if span > 0 else 0.0,
                 "cmd_latency_ms_p50": round(float(np.percentile(lat, 50)), 4),
                 "cmd_latency_ms_p99": round(float(np.percentile(lat, 99)), 4)}
+
+    def publish_held_reason(self, mono: float) -> None:
+        """Publish a reason that changed alone (same state and kind), `REASON_PERIOD` after the
+        last status at the latest (called every tick; ``mono``: `seconds`)."""
+        if (self.mode, self.reason) != self._status_text and mono - self._status_time >= REASON_PERIOD:
+            self.publish_status()
 
     def publish_status(self, force: bool = False, status: dict | None = None) -> None:
         """Publish the status on a change of state or reason, and of the counts at most every 0.1 s.

@@ -133,6 +133,9 @@ class AgvSystem:
             label = f"{self.config} with overrides {dict(overrides)}" if overrides else str(self.config)
             raise ConfigError(str(exc).replace(str(self.params_file), label)) from None
         self.nodes, merged_common, self.settings = checked.nodes, checked.common, checked.settings
+        # What the nodes read is what agv run writes: the checked config, with the vehicles'
+        # peers filled in (`run_config.with_peers`) and strings YAML would read as booleans quoted.
+        self.params_file.write_text(checked.node_params(), encoding="utf-8")
         sup = next(p for _, k, p in self.nodes if k == "supervisor")
         self.mode = str(sup.get("mode", merged_common.get("mode", "circulating")))
         self.ready_timeout = float(ready_timeout)

@@ -33,6 +33,7 @@ import collections
 import itertools
 
 from agv_graph_control.control.movement_authority import TOL, stopping_distance
+from agv_graph_control.control.stamped_state import check_not_ahead
 from agv_graph_control.vda5050.mapping import OrderPlanner, locate_directed, stamped_from_state
 from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, decode
 
@@ -42,6 +43,11 @@ DEFAULT_LEAD_TIME = 0.2
 ACK_TIMEOUT = 0.5
 #: The last this many states and commands give the ages in the status.
 AGE_WINDOW = 200
+#: How far ahead of the bridge's clock an AGV's state may be stamped (s): a clock further ahead is
+#: not synchronized (taken, one such state would make every true one after it read as old).
+STATE_AHEAD = 1.0
+#: Rounding of stamps read as seconds: an authority is from the future only beyond it.
+STAMP_TOL = 1e-6
 
 
 class VdaVehicle:
@@ -214,8 +220,9 @@ class VdaVehicle:
 
     def _on_state(self, msg: dict, now: float) -> tuple[list, str | None]:
         try:
-            st = stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry)
-        except ValueError as exc:
+            st = check_not_ahead(stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry), now,
+                                 STATE_AHEAD)
+        except ValueError as exc:   # StateError is one
             return [], self.refuse(f"state: {exc}")
         if self.last_state is not None and st.stamp <= self.last_state.stamp:
             return [], self.refuse(f"state: timestamp {msg['timestamp']} is not newer than the last one")
@@ -295,6 +302,12 @@ class VdaVehicle:
         if not self.active:
             self.counts["commands_ignored"] += 1
             return [], "inactive (lifecycle): commands ignored until activated"
+        if self.last_state is not None and authority.stamp > self.last_state.stamp + STAMP_TOL:
+            # An authority answers a state this bridge forwarded and carries its stamp: one from
+            # later would make every true authority after it read as outdated.
+            self.counts["refused_future"] += 1
+            return [], self.refuse(f"authority stamped {authority.stamp - self.last_state.stamp:.6g} s after "
+                                   "the AGV's last state: it answers no state this bridge forwarded")
         if self.held is not None and authority.stamp <= self.held.stamp:
             self.counts["outdated"] += 1
             return [], "outdated"

@@ -102,7 +102,7 @@ def decode(topic: str, payload, manufacturer: str | None = None, serial: str | N
     """
     try:
         msg = json.loads(payload)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, RecursionError) as exc:
         raise MessageError(f"{topic}: not JSON ({exc})") from None
     if not isinstance(msg, dict):
         raise MessageError(f"{topic}: a VDA 5050 message is a JSON object, got {type(msg).__name__}")
