@@ -206,6 +206,18 @@ def test_the_dispatcher_node_replies_to_bad_orders_and_loses_none(ros_env):
         assert "refused unread" in replies[0]["reason"] and f"at most {MAX_ID_CHARS}" in replies[1]["reason"]
         assert all(len(json.dumps(r)) < MAX_ID_CHARS + 1000 for r in replies) and replies[1]["order"] is None
         assert sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"]
+        # Brackets nested too deep for the JSON reader (a RecursionError, not a ValueError), and an
+        # integer id as long as the cap allows text: refused, the node keeps running.
+        replies.clear()
+        for deep in ("[" * 3000, '{"a":' * 3000):
+            node.on_orders(String(data=deep))
+            node.on_progress(String(data=deep))
+            node.on_traffic(String(data=deep))
+        node.on_traffic(String(data='{"started": true, "agvs": [1, 2]}'))
+        node.on_orders(String(data='{"pick": "r0_1e", "drop": "dock1", "id": ' + "9" * (MAX_ID_CHARS + 1) + "}"))
+        assert [r["accepted"] for r in replies] == [False, False, False]
+        assert "not JSON" in replies[0]["reason"] and f"at most {MAX_ID_CHARS}" in replies[2]["reason"]
+        assert replies[2]["order"] is None and sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"]
     finally:
         if node is not None:
             node.destroy_node()
