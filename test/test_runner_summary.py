@@ -115,9 +115,20 @@ def test_the_fleet_monitor_keeps_its_counts_on_statuses_that_are_not_ones(fleet_
         fleet_monitor._on_status("a0", String(data=junk))
     fleet_monitor._on_status("a0", String(data=json.dumps({**_status("moving", 2), "agv_id": "a0"})))
     assert fleet_monitor.snapshot()["protective_stops_per_agv"]["a0"] == 2
-    for junk in ('{"region": "r"}', '{"region": 1.5}', '{"region": 0, "regions": "2"}'):
-        fleet_monitor._on_traffic(String(data=junk))    # not a region's status: ignored
-    assert fleet_monitor.regions == {}
+    for junk in ('{"region": "r"}', '{"region": 1.5}', '{"region": 0, "regions": "2"}', "true", "[1]",
+                 '{"agvs": [1]}', '{"agvs": {"a0": 5}}', '{"started": "yes"}', "[" * 5000):
+        fleet_monitor._on_traffic(String(data=junk))    # not a traffic status: ignored
+    assert fleet_monitor.regions == {} and fleet_monitor.traffic is None
+    fleet_monitor._on_traffic(String(data='{"started": true, "agvs": {"a0": {"order": null}}}'))
+    assert fleet_monitor.traffic["started"] is True
+    # An off-layout state (a position beyond its edge) is no AGV's: not judged, not a separation.
+    from sensor_msgs.msg import JointState
+
+    now = fleet_monitor.get_clock().now()
+    msg = JointState(name=[next(iter(fleet_monitor.graph.edges))], position=[1e9], velocity=[0.0])
+    msg.header.stamp = now.to_msg()
+    fleet_monitor._on_state("a1", msg)
+    assert "a1" not in fleet_monitor.states and fleet_monitor.snapshot()["min_separation"] is None
 
 
 # ---------------------------------------------------------------- fleet configs: checked before the start

@@ -158,9 +158,10 @@ class FleetMonitor(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, a: str, msg: JointState) -> None:
         try:
-            # Unchecked but for the edge and a stamp from the future (none of the AGV's).
-            st = check_not_ahead(state_from_message(a, msg), self.get_clock().now().nanoseconds * 1e-9,
-                                 OBSERVER_AHEAD)
+            # Checked as the traffic supervisors and the vehicles check it (on the layout, finite, its
+            # own frame_id) and not from the future: a state none of them takes is no AGV's.
+            st = check_not_ahead(state_from_message(a, msg, self.graph),
+                                 self.get_clock().now().nanoseconds * 1e-9, OBSERVER_AHEAD)
         except StateError:
             return
         if st.edge not in self._vertex_of:
@@ -204,16 +205,18 @@ class FleetMonitor(Node):
             self._stopped[a] = stopped
 
     def _on_traffic(self, msg: String) -> None:
-        try:
-            d = json.loads(msg.data)
-        except (ValueError, RecursionError):
+        # A traffic status as its schema has it (control.payloads.FLEET_STATUS: an object, each
+        # declared field of its type, every AGV's entry an object): the view and the run's
+        # summary read it, and one "true" on /fleet/status ended agv run.
+        d, _why = FLEET_STATUS.parse(msg.data)
+        if d is None or not all(isinstance(v, dict) for v in (d.get(FLEET_STATUS.key("agvs")) or {}).values()):
             return
-        if isinstance(d, dict) and d.get(_F_REGION) is not None and not (
+        if (d.get(_F_REGION) is not None and not (
                 type(d[_F_REGION]) is int and 0 <= d[_F_REGION] < 1000
-                and type(d.get(_F_REGIONS, 1)) is int):
-            return   # not a region's status (a traffic node publishes whole numbers there)
+                and type(d.get(_F_REGIONS, 1)) is int)):
+            return   # not a traffic status (an object; a region's numbers are whole numbers)
         with self._lock:
-            if not isinstance(d, dict) or d.get(_F_REGION) is None:
+            if d.get(_F_REGION) is None:
                 self.traffic = d
                 return
             self.regions[d[_F_REGION]] = d
