@@ -120,6 +120,18 @@ def test_ids_that_are_not_ids_are_refused_with_what_would_be_right(layout, text)
     assert q.submit(ORDER, 1.0).order_id == "o1"   # the queue goes on
 
 
+@pytest.mark.parametrize("text", ['NaN', '{"a": 1}', '[1]', 'true', '""', '"' + "r" * 201 + '"'])
+def test_request_ids_that_are_not_ids_are_refused(layout, text):
+    """The reply echoes the request id, so that the requester can match it: one it cannot echo
+    (an object, NaN, too long) would leave an order queued that nobody knows is theirs."""
+    q = OrderQueue(layout, ["a0"])
+    with pytest.raises(OrderRefused, match="request_id"):
+        q.submit(f'{{"pick": "r0_1e", "drop": "dock1", "request_id": {text}}}', 0.0)
+    with pytest.raises(OrderRefused, match="request_id"):
+        q.request(json.loads(f'{{"cancel": "o1", "request_id": {text}}}'), 0.0)
+    assert q.orders == {}
+
+
 def test_unknown_keys_are_refused_listing_the_known_ones(layout):
     with pytest.raises(OrderRefused, match='unknown key.*"extra"') as err:
         parse_order({**ORDER, "extra": 1}, layout)
@@ -192,7 +204,8 @@ def test_the_dispatcher_node_replies_to_bad_orders_and_loses_none(ros_env):
         assert [r["accepted"] for r in replies] == [True] + [False] * 5 + [True] * 3
         assert [r["order"] for r in replies] == ["o3", None, None, 3.5, None, None, "o2", "o4", "o5"]
         assert [r["request_id"] for r in replies] == [None, None, "b", 2, None, None, None, None, "last"]
-        assert all("not an order id" in r["reason"] for r in replies[1:4] + replies[5:6])
+        assert "request_id NaN is not a request id" in replies[1]["reason"]   # its requester could not match it
+        assert all("not an order id" in r["reason"] for r in replies[2:4] + replies[5:6])
         assert '"extra"' in replies[4]["reason"]
         assert sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"] and node.queue.refused == 4
         # Bounded work per message: a huge message is refused unread, a huge id is refused and

@@ -462,3 +462,41 @@ def test_a_region_node_joins_a_running_fleet_and_refuses_where_a_region_lost_its
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_the_traffic_node_refuses_junk_on_its_inputs_and_keeps_running(ros_env):
+    """One message nested too deep (a RecursionError) on /fleet/assignments ended the node; a
+    state or an authority from the future is none of the AGVs'."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = TrafficNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse")])
+        for junk in ("[" * 5000, '{"agvs":' * 5000, "true", '{"agvs": [1]}', '{"agvs": {"a0": 5}}'):
+            node.on_assignments(String(data=junk))
+        assert node.assignments in (None, {})
+        m = JointState(name=["spur0_1e"], position=[1.0], velocity=[0.0], effort=[0.0])
+        t = node.clock() + 1000.0
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        node.on_state("a0", m)
+        assert node.latest["a0"] is None and node.refused_states == 1
+        m.name, m.position, m.velocity, m.effort = ["spur0_1e"], [0.5, 1.0], [0.0], [60.0]
+        node.on_authority("a0", m)   # a route of the cmd layout, stamped 1000 s ahead: not recorded
+        assert "a0" not in node.last_authority
+        t = node.clock()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        node.on_authority("a0", m)   # the same, stamped now: recorded
+        assert "a0" in node.last_authority
+        node.step()                  # still runs
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

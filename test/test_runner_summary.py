@@ -121,6 +121,13 @@ def test_the_fleet_monitor_keeps_its_counts_on_statuses_that_are_not_ones(fleet_
     assert fleet_monitor.regions == {} and fleet_monitor.traffic is None
     fleet_monitor._on_traffic(String(data='{"started": true, "agvs": {"a0": {"order": null}}}'))
     assert fleet_monitor.traffic["started"] is True
+    for junk in ("true", '{"counts": {"done": "x"}}', '{"counts": [1]}', '{"orders": [1]}', "[" * 5000,
+                 '{"counts": {"done": -1}}', '{"refused": "many"}'):
+        fleet_monitor._on_orders(String(data=junk))     # not a dispatcher status: ignored
+    assert fleet_monitor.orders is None and fleet_monitor.snapshot()["orders_completed"] == 0
+    fleet_monitor._on_orders(String(data='{"counts": {"done": 3, "queued": 1}, "refused": 2, "orders": []}'))
+    snap = fleet_monitor.snapshot()
+    assert snap["orders_completed"] == 3 and snap["orders_refused"] == 2
     # An off-layout state (a position beyond its edge) is no AGV's: not judged, not a separation.
     from sensor_msgs.msg import JointState
 

@@ -125,7 +125,8 @@ def check_order_id(value: object, what: str = "id") -> str | None:
             raise OrderRefused(f"{what} of {len(text)} characters ({_shown(text)}): at most {MAX_ID_CHARS}")
         return text
     automatic = ', or leave "id" out for an automatic one' if what == "id" else ""
-    raise OrderRefused(f"{what} {_shown(value)} is not an order id: give a non-empty string (e.g. \"o7\") "
+    kind = "a request id" if what == "request_id" else "an order id"
+    raise OrderRefused(f"{what} {_shown(value)} is not {kind}: give a non-empty string (e.g. \"o7\") "
                        f"or an integer{automatic}")
 
 
@@ -161,6 +162,7 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     if not isinstance(data, dict) or "pick" not in data or "drop" not in data:
         raise OrderRefused(f"an order is {_ORDER_FORM}, got {_shown(data)}")
     _check_keys(data, ORDER_KEYS, "an order")
+    check_order_id(data.get("request_id"), "request_id")   # echoed in the reply: the requester matches it
     cid = check_order_id(data.get("id"))
     pick, drop = str(data["pick"]), str(data["drop"])
     for what, name in (("pick", pick), ("drop", drop)):
@@ -283,6 +285,7 @@ class OrderQueue:
         """
         if isinstance(data, dict) and "cancel" in data:
             _check_keys(data, CANCEL_KEYS, "a cancel")
+            check_order_id(data.get("request_id"), "request_id")
             oid = check_order_id(data["cancel"], "cancel")
             if oid is None:
                 raise OrderRefused("cancel null: give the id of the order to cancel")

@@ -16,7 +16,7 @@ from agv_graph_control.control.payloads import FLEET_STATUS
 from agv_graph_control.control.settings import DispatcherSettings, help_text
 from agv_graph_control.fleet.layout import FleetLayout
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, main_for
+from agv_graph_control.nodes.common import QOS, LogThrottle, main_for
 from agv_graph_control.nodes.managed import ManagedNode
 
 #: The /fleet/status keys the dispatcher reads (control.payloads.FLEET_STATUS).
@@ -86,6 +86,7 @@ class DispatcherNode(ManagedNode):
             raise ValueError(str(exc).replace("state_file", "queue_file")) from None
         self.layout = FleetLayout(load_graph(st.graph))
         self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, st.in_flight, st.agv_timeout)
+        self._due = LogThrottle()  # refusals logged at most once a second (each one is in its reply)
         if self.queue.resumed:
             c = self.queue.counts()
             self.get_logger().info(f"resuming from {path}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
@@ -141,7 +142,8 @@ class DispatcherNode(ManagedNode):
             try:
                 o = self.queue.request(item, t)
             except OrderRefused as exc:
-                self.get_logger().warning(f"order refused: {exc}")
+                if self._due("refused", 1.0):
+                    self.get_logger().warning(f"order refused ({self.queue.refused} so far): {exc}")
                 sent = item.get("cancel", item.get("id")) if isinstance(item, dict) else None
                 self._reply(rid, False, _echoed(sent), str(exc))
                 continue

@@ -264,9 +264,14 @@ class FleetMonitor(Node):
                     o["owners"][a].append(best[a][1])
 
     def _on_orders(self, msg: String) -> None:
-        try:
-            d = json.loads(msg.data)
-        except (ValueError, RecursionError):
+        # The dispatcher's status as its schema has it (control.payloads.ORDER_STATUS), with a
+        # whole number per order state: the view and the run's summary add them up.
+        d, _why = ORDER_STATUS.parse(msg.data)
+        if d is None:
+            return
+        counts = d.get(_O_COUNTS) or {}
+        if not all(type(n) is int and n >= 0 for n in counts.values()) or \
+                not all(isinstance(o, dict) for o in d.get(_O_ORDERS) or []):
             return
         with self._lock:
             self.orders = d

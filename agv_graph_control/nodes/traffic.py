@@ -571,8 +571,9 @@ class TrafficNode(ManagedNode):
             self._apply(data["agvs"])
             self.assignments = data["agvs"]
             self.assignment_seq = data.get("seq")
-        except (ValueError, KeyError, TypeError, AttributeError, LayoutError) as exc:
-            self.get_logger().warning(f"refused assignments: {exc}")
+        except (ValueError, KeyError, TypeError, AttributeError, LayoutError, RecursionError) as exc:
+            if self._due("assignments", 1.0):
+                self.get_logger().warning(f"refused assignments: {str(exc)[:200]}")
 
     def _apply(self, table) -> None:
         """Give the fleet the dispatcher's orders (idempotent: applied again every step, so
