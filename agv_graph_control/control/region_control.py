@@ -156,7 +156,7 @@ class RegionControl:
             releasing = {str(a): (str(to), int(e), float(tl)) for a, (to, e, tl) in d.get("releasing", {}).items()}
             tried = {str(a): int(e) for a, e in d.get("tried", {}).items()}
             since = {str(a): float(x) for a, x in d.get("since", {}).items()}
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
             raise ValueError(f"region state file {self.path} is unreadable ({exc}): delete it to start "
                              "afresh (only when every AGV is docked)") from None
         if (region, k) != (self.region, self.partition.k):
