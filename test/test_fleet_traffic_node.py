@@ -9,75 +9,64 @@ import pytest
 pytest.importorskip("rclpy")
 
 
-def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(ros_env):
-    import rclpy
-    from rclpy.parameter import Parameter
+def test_traffic_node_starts_docked_agvs_grants_authorities_and_draws_the_fleet(warehouse_traffic):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from agv_graph_control.nodes.traffic import STAGE_COLORS, TrafficNode
+    from agv_graph_control.nodes.traffic import STAGE_COLORS
 
-    ctx = rclpy.Context()
-    rclpy.init(args=[], context=ctx)
-    node = None
-    try:
-        node = TrafficNode(context=ctx, parameter_overrides=[
-            Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse")])
-        assert node.fleet.method.staging   # one region: the field method of `agv simulate fleet`
-        sent = []
-        for i, pub in node.cmd_pubs.items():
-            pub.publish = lambda msg, i=i: sent.append((i, msg))
+    node = warehouse_traffic
+    assert node.fleet.method.staging   # one region: the field method of `agv simulate fleet`
+    sent = []
+    for i, pub in node.cmd_pubs.items():
+        pub.publish = lambda msg, i=i: sent.append((i, msg))
 
-        def state(i, edge, pos, t):
-            m = JointState()
-            m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
-            m.name, m.position, m.velocity, m.effort = [edge], [pos], [0.0], [0.0]
-            node.on_state(i, m)
+    def state(i, edge, pos, t):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        m.name, m.position, m.velocity, m.effort = [edge], [pos], [0.0], [0.0]
+        node.on_state(i, m)
 
-        t = node.clock()
-        state("a0", "spur0_1e", 1.0, t)      # a0 in mid-spur: not docked
-        state("a1", "spur0_1w", 2.5, t)
-        node.step()
-        assert not node.fleet.started and "a0" in node.start_reason and not sent
-        assert node.status()["started"] is False  # the status before the start (the method not reset)
-        state("a0", "spur0_1e", 2.5, t + 0.05)  # docked at r0_1e
-        node.on_assignments(String(data=json.dumps(
-            {"seq": 1, "agvs": {"a0": {"order": "o1", "pick": "r1_1w", "drop": "dock2", "stage": "to_pick"},
-                                "a1": None}})))
-        node.step()
-        assert node.fleet.started and node.start_reason is None
-        assert {i for i, _ in sent} == {"a0", "a1"}
-        msg = dict(sent)["a0"]
-        assert msg.name[0] == "spur0_1e" and len(msg.effort) == 1 and msg.header.stamp.sec == int(t + 0.05)
-        status = node.status()
-        assert status["agvs"]["a0"]["order"] == "o1" and status["agvs"]["a0"]["goal"] == "r1_1w"
-        from agv_graph_control.control.payloads import FLEET_STATUS  # the /fleet/status schema
+    t = node.clock()
+    state("a0", "spur0_1e", 1.0, t)      # a0 in mid-spur: not docked
+    state("a1", "spur0_1w", 2.5, t)
+    node.step()
+    assert not node.fleet.started and "a0" in node.start_reason and not sent
+    assert node.status()["started"] is False  # the status before the start (the method not reset)
+    state("a0", "spur0_1e", 2.5, t + 0.05)  # docked at r0_1e
+    node.on_assignments(String(data=json.dumps(
+        {"seq": 1, "agvs": {"a0": {"order": "o1", "pick": "r1_1w", "drop": "dock2", "stage": "to_pick"},
+                            "a1": None}})))
+    node.step()
+    assert node.fleet.started and node.start_reason is None
+    assert {i for i, _ in sent} == {"a0", "a1"}
+    msg = dict(sent)["a0"]
+    assert msg.name[0] == "spur0_1e" and len(msg.effort) == 1 and msg.header.stamp.sec == int(t + 0.05)
+    status = node.status()
+    assert status["agvs"]["a0"]["order"] == "o1" and status["agvs"]["a0"]["goal"] == "r1_1w"
+    from agv_graph_control.control.payloads import FLEET_STATUS  # the /fleet/status schema
 
-        assert FLEET_STATUS.problems(json.loads(json.dumps(status))) == [], status
-        from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS  # the /diagnostics values
+    assert FLEET_STATUS.problems(json.loads(json.dumps(status))) == [], status
+    from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS  # the /diagnostics values
 
-        diag = node.diagnostics()
-        assert TRAFFIC_DIAGNOSTICS.problems(diag) == [], diag
-        assert diag["started"] is True and not {"agvs", "method", "owned", "commanding"} & set(diag)
-        published = []
-        node.diag_pub.publish = published.append
-        node.publish_diagnostics()
-        assert [kv.key for kv in published[0].status[0].values] == list(diag)
-        assert status["agvs"]["a1"]["station"] == "r0_1w"
-        arr = node.markers()
-        by_ns = {}
-        for m in arr.markers:
-            by_ns.setdefault(m.ns, []).append(m)
-        assert {"layout", "stations", "junction_regions", "agvs", "agv_labels", "authorities",
-                "goals"} <= set(by_ns)
-        assert len(by_ns["stations"][0].points) == len(node.fleet.layout.stations)
-        colors = {round(m.color.b, 2) for m in by_ns["agvs"]}
-        assert round(STAGE_COLORS["to_pick"][2], 2) in colors and round(STAGE_COLORS[None][2], 2) in colors
-        assert len(by_ns["goals"][0].points) == 2  # a0 -> its pick station; a1 has no goal
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    diag = node.diagnostics()
+    assert TRAFFIC_DIAGNOSTICS.problems(diag) == [], diag
+    assert diag["started"] is True and not {"agvs", "method", "owned", "commanding"} & set(diag)
+    published = []
+    node.diag_pub.publish = published.append
+    node.publish_diagnostics()
+    assert [kv.key for kv in published[0].status[0].values] == list(diag)
+    assert status["agvs"]["a1"]["station"] == "r0_1w"
+    arr = node.markers()
+    by_ns = {}
+    for m in arr.markers:
+        by_ns.setdefault(m.ns, []).append(m)
+    assert {"layout", "stations", "junction_regions", "agvs", "agv_labels", "authorities",
+            "goals"} <= set(by_ns)
+    assert len(by_ns["stations"][0].points) == len(node.fleet.layout.stations)
+    colors = {round(m.color.b, 2) for m in by_ns["agvs"]}
+    assert round(STAGE_COLORS["to_pick"][2], 2) in colors and round(STAGE_COLORS[None][2], 2) in colors
+    assert len(by_ns["goals"][0].points) == 2  # a0 -> its pick station; a1 has no goal
 
 
 def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path):
@@ -464,13 +453,11 @@ def test_a_region_node_joins_a_running_fleet_and_refuses_where_a_region_lost_its
         rclpy.try_shutdown(context=ctx)
 
 
-def test_the_traffic_node_refuses_junk_on_its_inputs_and_keeps_running(ros_env):
-    """One message nested too deep (a RecursionError) on /fleet/assignments ended the node; a
-    state or an authority from the future is none of the AGVs'."""
+@pytest.fixture
+def warehouse_traffic(ros_env):
+    """A traffic node for a0, a1 on the warehouse, in a context of its own."""
     import rclpy
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
 
     from agv_graph_control.nodes.traffic import TrafficNode
 
@@ -480,23 +467,33 @@ def test_the_traffic_node_refuses_junk_on_its_inputs_and_keeps_running(ros_env):
     try:
         node = TrafficNode(context=ctx, parameter_overrides=[
             Parameter("agv_ids", value=["a0", "a1"]), Parameter("graph", value="warehouse")])
-        for junk in ("[" * 5000, '{"agvs":' * 5000, "true", '{"agvs": [1]}', '{"agvs": {"a0": 5}}'):
-            node.on_assignments(String(data=junk))
-        assert node.assignments in (None, {})
-        m = JointState(name=["spur0_1e"], position=[1.0], velocity=[0.0], effort=[0.0])
-        t = node.clock() + 1000.0
-        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
-        node.on_state("a0", m)
-        assert node.latest["a0"] is None and node.refused_states == 1
-        m.name, m.position, m.velocity, m.effort = ["spur0_1e"], [0.5, 1.0], [0.0], [60.0]
-        node.on_authority("a0", m)   # a route of the cmd layout, stamped 1000 s ahead: not recorded
-        assert "a0" not in node.last_authority
-        t = node.clock()
-        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
-        node.on_authority("a0", m)   # the same, stamped now: recorded
-        assert "a0" in node.last_authority
-        node.step()                  # still runs
+        yield node
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_the_traffic_node_refuses_junk_on_its_inputs_and_keeps_running(warehouse_traffic):
+    """One message nested too deep (a RecursionError) on /fleet/assignments ended the node; a
+    state or an authority from the future is none of the AGVs'."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    node = warehouse_traffic
+    for junk in ("[" * 5000, '{"agvs":' * 5000, "true", '{"agvs": [1]}', '{"agvs": {"a0": 5}}'):
+        node.on_assignments(String(data=junk))
+    assert node.assignments in (None, {})
+    m = JointState(name=["spur0_1e"], position=[1.0], velocity=[0.0], effort=[0.0])
+    t = node.clock() + 1000.0
+    m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+    node.on_state("a0", m)
+    assert node.latest["a0"] is None and node.refused_states == 1
+    m.name, m.position, m.velocity, m.effort = ["spur0_1e"], [0.5, 1.0], [0.0], [60.0]
+    node.on_authority("a0", m)   # a route of the cmd layout, stamped 1000 s ahead: not recorded
+    assert "a0" not in node.last_authority
+    t = node.clock()
+    m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+    node.on_authority("a0", m)   # the same, stamped now: recorded
+    assert "a0" in node.last_authority
+    node.step()                  # still runs
