@@ -33,6 +33,7 @@ import collections
 import itertools
 
 from agv_graph_control.control.movement_authority import TOL, stopping_distance
+from agv_graph_control.control.kinematics import STAMP_TOL
 from agv_graph_control.control.stamped_state import check_not_ahead
 from agv_graph_control.vda5050.mapping import OrderPlanner, locate_directed, stamped_from_state
 from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, decode
@@ -46,8 +47,6 @@ AGE_WINDOW = 200
 #: How far ahead of the bridge's clock an AGV's state may be stamped (s): a clock further ahead is
 #: not synchronized (taken, one such state would make every true one after it read as old).
 STATE_AHEAD = 1.0
-#: Rounding of stamps read as seconds: an authority is from the future only beyond it.
-STAMP_TOL = 1e-6
 
 
 class VdaVehicle:
