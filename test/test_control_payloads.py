@@ -263,13 +263,26 @@ def test_the_replica_exchange_matches_the_schema():
     [request] = asking.replica_request_pub.sent
     assert REPLICA_REQUEST.problems(request) == [] and set(request) == {"from"}
     # ... and a running region answers it.
+    clock = [100.0]
     running = types.SimpleNamespace(region=types.SimpleNamespace(name="r0"), resume=None, replicas_sent=0,
                                     fleet=types.SimpleNamespace(started=True, snapshot=lambda: b"state"),
-                                    replica_pub=_Pub())
+                                    replica_pub=_Pub(), _region_names={"r1", "r2"}, _replica_answered={},
+                                    replica_requests_ignored=0, seconds=lambda: clock[0])
     traffic.on_replica_request(running, String(data=json.dumps(request)))
     [replica] = running.replica_pub.sent
     assert REPLICA.problems(replica) == [] and set(replica) == {f.name for f in REPLICA.fields}
     assert replica["to"] == "r1" and running.replicas_sent == 1
+    # Hostile or repeated requests cost no snapshot: a name that is no other region of the
+    # partition, and the same region again within REPLICA_ANSWER_INTERVAL, are not answered.
+    for who in ("r9", "x", "r0"):
+        traffic.on_replica_request(running, String(data=json.dumps({"from": who})))
+    for _ in range(1000):
+        traffic.on_replica_request(running, String(data=json.dumps(request)))
+    assert running.replicas_sent == 1 and running.replica_requests_ignored == 1002  # r0 is itself: skipped
+    traffic.on_replica_request(running, String(data=json.dumps({"from": "r2"})))  # another region: answered
+    clock[0] += _nodes("traffic").REPLICA_ANSWER_INTERVAL
+    traffic.on_replica_request(running, String(data=json.dumps(request)))  # r1 asks again later: answered
+    assert running.replicas_sent == 3 and [m["to"] for m in running.replica_pub.sent] == ["r1", "r2", "r1"]
 
 
 def test_the_dispatcher_diagnostics_name_the_queues_order_states():

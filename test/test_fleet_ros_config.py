@@ -79,6 +79,10 @@ def test_plan_hosts_k_vehicles_per_process_and_writes_a_params_file_rcl_can_read
     data = yaml.safe_load(text)
     v = data["vehicle_a0"]["ros__parameters"]
     assert v["state_file"].startswith(str(tmp_path)) and v["agv_id"] == "a0"
+    # Each vehicle watches the fleet's other AGVs by name, not whatever state topic appears.
+    assert v["peers"] == [a for a in spec["ids"] if a != "a0"]
+    for a in spec["ids"]:
+        assert sorted(data[f"vehicle_{a}"]["ros__parameters"]["peers"] + [a]) == sorted(spec["ids"])
     assert data["traffic"]["ros__parameters"]["agv_ids"] == spec["ids"]
     one = plan(read_fleet_config(DEMO, {"vehicles_per_process": 1}), tmp_path / "one")[1]
     assert sum(1 for n, _ in one if n.startswith("vehicle_")) == len(spec["ids"])

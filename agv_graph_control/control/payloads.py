@@ -332,6 +332,7 @@ epochs                  | object  | regions only: AGV id -> the highest epoch th
 handover_dropped        | integer | regions only: hand-over messages dropped (malformed or not addressed here)
 handover_refused        | integer | regions only: hand-over messages refused
 replicas_sent           | integer | regions only: controller replicas sent to a resuming region
+replica_requests_ignored | integer | regions only: replica requests not answered (not from another region of the partition, or within 0.25 s of the last answer to it)
 node                    | string  | regions only: the node's name
 lifecycle               | string           | the managed node's lifecycle state: `inactive` (standstill authorities only), `active`...
 realtime                | string  | its process's scheduling: `fifo 40`, `other`, or `other (fifo 40 refused: WHY)` (parameter `realtime_priority`)

@@ -70,7 +70,12 @@ def node_parameters(spec: dict, workdir: Path, autostart: bool = True) -> dict:
         "agv_ids": ids, "queue_file": str(workdir / "queue.json"), "stream": str(o["stream"] or ""),
         "in_flight": int(o["in_flight"]), "agv_timeout": float(o["agv_timeout"])}}
     for a, s in zip(ids, spec["starts"]):
-        data[f"vehicle_{a}"] = {"ros__parameters": vehicle_params(spec, a, s, workdir)}
+        # The fleet's other AGVs, by name: a vehicle that discovered its peers would also take a
+        # state published under any other id as a vehicle, and a silent one stays an obstacle.
+        # (A fleet of one has none to give: rcl's params files cannot hold an empty list.)
+        peers = [b for b in ids if b != a]
+        data[f"vehicle_{a}"] = {"ros__parameters": {**vehicle_params(spec, a, s, workdir),
+                                                    **({"peers": peers} if peers else {})}}
     if not autostart:
         for name, section in data.items():
             if name not in ("/**", "clock"):  # the clock is not a managed node

@@ -21,7 +21,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 from agv_graph_control.control.fleet_live import FleetStartError, LiveFleet, YieldRule, live_settings
 from agv_graph_control.control.movement_authority import AuthorityError, authority_from_lists
 from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS
-from agv_graph_control.control.region_control import HandoverMessageError, RegionControl, decode, encode
+from agv_graph_control.control.region_control import (HandoverMessageError, RegionControl, decode, encode,
+                                                      region_name)
 from agv_graph_control.control.settings import TrafficSettings, help_text
 from agv_graph_control.control.stamped_state import StateError, check_not_ahead
 from agv_graph_control.fleet import replica
@@ -68,6 +69,9 @@ SEGMENT_POINTS = 6
 DECISIONS_PERIOD = 0.5
 RESYNC_INTERVAL = 2.0
 RESYNC_TIMEOUT = 2.0
+#: Regions: a region answers each other region's replica requests at most this often (s, node
+#: clock). Requesters ask again every 0.5 s at most; a flood of requests costs one snapshot each.
+REPLICA_ANSWER_INTERVAL = 0.25
 #: Regions: a region's status (published every 0.5 s) counts as current this long (s, node clock);
 #: a fresh start or a join needs a current status of every other region.
 STATUS_CURRENT = 2.0
@@ -119,6 +123,8 @@ class TrafficNode(ManagedNode):
         #            (and "join": True while joining a fleet other regions started)
         self.region_statuses = {}   # regions: other region -> (node clock at receipt, started, owned AGVs, epochs)
         self.replicas_sent = 0
+        self.replica_requests_ignored = 0   # from no other region of the partition, or too soon
+        self._replica_answered = {}         # region -> node clock of the last replica sent to it
         self._rng = np.random.default_rng(zlib.crc32(self.get_name().encode()))
         self.handover_dropped = 0
         self.handover_refused = 0
@@ -135,6 +141,7 @@ class TrafficNode(ManagedNode):
                              f"state has no replica format): use method {', '.join(replica.SPECS)}")
         if k > 1 or groups:
             self.region = self._region_control(int(k), int(region), groups, validity)
+            self._region_names = {region_name(r) for r in range(self.region.partition.k)} - {self.region.name}
             self.fleet.yield_rule = YieldRule.PAIRWISE   # the yield rule (docs/ros.md, "Regions")
         elif region != 0:
             raise ValueError(f"region {region}: with regions = 1 the only region is 0")
@@ -369,6 +376,13 @@ class TrafficNode(ManagedNode):
             return
         if of is not None and of != self.region.name:
             return  # a resynchronising region asks one region for its replica
+        # Bounded work whatever arrives: only the partition's other regions are answered, each at
+        # most every REPLICA_ANSWER_INTERVAL s (a snapshot is the whole controller's state).
+        mono = self.seconds()
+        if who not in self._region_names or mono - self._replica_answered.get(who, -1e18) < REPLICA_ANSWER_INTERVAL:
+            self.replica_requests_ignored += 1
+            return
+        self._replica_answered[who] = mono
         data = self.fleet.snapshot().decode("utf-8")   # fleet.replica JSON, never a pickle
         self.replica_pub.publish(String(data=json.dumps({"to": who, "from": self.region.name, "data": data})))
         self.replicas_sent += 1
@@ -735,6 +749,7 @@ class TrafficNode(ManagedNode):
             extra = self.region.status(now)
             extra.update(handover_dropped=self.handover_dropped, handover_refused=self.handover_refused,
                          replicas_sent=self.replicas_sent, node=self.get_name(),
+                         replica_requests_ignored=self.replica_requests_ignored,
                          disagreements=self.disagreements, resyncs=self.resyncs,
                          takeover_grants=self.takeover_grants,
                          resync_refused=self.resync_refused, decisions_refused=self.decisions_refused,
