@@ -28,6 +28,7 @@ loses nothing: it reloads the file and publishes the same assignments again.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -54,6 +55,11 @@ MAX_ID_CHARS = 200
 #: Most characters of one message on /fleet/orders or /fleet/order_request, and most orders in it.
 MAX_MESSAGE_CHARS = 65_536
 MAX_ORDERS_PER_MESSAGE = 1000
+#: Finished orders (done or failed) the queue keeps, the latest; older ones are forgotten but
+#: counted. A lifelong fleet's queue (its file, its status, its work per tick) stays bounded.
+KEEP_FINISHED = 1000
+#: States of a finished order.
+FINISHED = ("done", "failed")
 _ORDER_FORM = '{"pick": STATION, "drop": STATION} (optionally "id", "request_id")'
 
 
@@ -196,14 +202,25 @@ class OrderQueue:
         See ``stream``.
     agv_timeout : float
         An active order fails when its AGV has not been seen for this long (s).
+    keep_finished : int
+        Finished orders kept (the latest to finish); the older ones are forgotten, and counted
+        in `counts` (``forgotten``). An id is unique among the orders kept: the automatic ids
+        are never given twice, a forgotten order's own id may be given again.
     """
 
     def __init__(self, layout: FleetLayout, agv_ids, path: str | None = None, stream: str | None = None,
-                 in_flight: int = 0, agv_timeout: float = 30.0):
+                 in_flight: int = 0, agv_timeout: float = 30.0, keep_finished: int = KEEP_FINISHED):
         self.layout = layout
         self.ids = list(agv_ids)
         self.path = path or None
         self.orders: dict[str, TransportOrder] = {}
+        self.keep_finished = int(keep_finished)
+        if self.keep_finished < 0:
+            raise ValueError(f"keep_finished={keep_finished!r}: the finished orders kept, 0 or more "
+                             f"(default {KEEP_FINISHED})")
+        self._finished: collections.deque = collections.deque()   # ids of the kept finished orders, oldest first
+        self.forgotten = {state: 0 for state in FINISHED}
+        self._generated_cursor = 0   # the least k whose id g<k> may still be free
         self.next_id = 1
         self.generated = 0
         self.stream_seed = None
@@ -237,23 +254,40 @@ class OrderQueue:
                 self.orders[o["order_id"]] = TransportOrder(**o)
             self.next_id = int(data["next_id"])
             self.generated = int(data.get("generated", 0))
+            forgotten = data.get("forgotten", {})
+            self.forgotten = {state: int(forgotten.get(state, 0)) for state in FINISHED}
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"queue file {self.path} is unreadable ({exc}); move it away to start with "
                              "an empty queue") from None
         for o in self.orders.values():
             if o.state not in ORDER_STATES:
                 raise ValueError(f"queue file {self.path}: order {o.order_id} has unknown state {o.state!r}")
+        done = [o for o in self.orders.values() if o.state in FINISHED]
+        done.sort(key=lambda o: o.history[-1][1] if o.history else o.submitted)   # stable: file order on ties
+        self._finished.extend(o.order_id for o in done)
+        self._forget()
 
     def save(self) -> None:
         """Write the queue atomically (no-op without a path); OSError propagates."""
         if not self.path:
             return
         data = {"version": FILE_VERSION, "next_id": self.next_id, "generated": self.generated,
-                "orders": [asdict(o) for o in self.orders.values()]}
+                "forgotten": self.forgotten, "orders": [asdict(o) for o in self.orders.values()]}
         tmp = f"{self.path}.tmp{os.getpid()}"
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(data, f)
         os.replace(tmp, self.path)
+
+    def _finish(self, o: TransportOrder, state: str, t: float, reason: str | None = None) -> None:
+        """Set ``o`` done or failed, and forget the oldest finished orders beyond `keep_finished`."""
+        o.set(state, t, reason)
+        self._finished.append(o.order_id)
+        self._forget()
+
+    def _forget(self) -> None:
+        while len(self._finished) > self.keep_finished:
+            o = self.orders.pop(self._finished.popleft())
+            self.forgotten[o.state] += 1
 
     # ------------------------------------------------------------------ submission
     def _free_id(self, prefix: str, n: int) -> tuple[str, int]:
@@ -323,7 +357,7 @@ class OrderQueue:
             raise OrderRefused(f"no order {order_id!r} to cancel")
         if o.state in ("done", "failed"):
             raise OrderRefused(f"order {order_id!r} is already {o.state}")
-        o.set("failed", t, "cancelled by request")
+        self._finish(o, "failed", t, "cancelled by request")
         return o
 
     def _stream(self, t: float) -> bool:
@@ -344,7 +378,9 @@ class OrderQueue:
             d = int(self._rng.integers(s - 1))
             d += d >= p
             self.generated += 1
-            oid, _ = self._free_id("g", self.generated)
+            # The cursor skips, once, the ids g<k> users gave (each is looked at once, not per order).
+            oid, k = self._free_id("g", max(self.generated, self._generated_cursor))
+            self._generated_cursor = k + 1
             o = TransportOrder(oid, st[p], st[d], submitted=round(float(t), 3), generated=True)
             o.set("queued", t)
             self.orders[oid] = o
@@ -374,18 +410,21 @@ class OrderQueue:
                   "picked": "carrying", "done": "done"}.get(kind)
         if target is None or ORDER_STATES.index(target) <= ORDER_STATES.index(o.state):
             return False
-        o.set(target, t)
+        if target in FINISHED:
+            self._finish(o, target, t)
+        else:
+            o.set(target, t)
         return True
 
     def check_agvs(self, last_seen: dict, t: float) -> bool:
         """Fail the active orders of AGVs not seen for ``agv_timeout`` s; True if any failed."""
         changed = False
-        for o in self.orders.values():
+        for o in list(self.orders.values()):   # a failed order may make the oldest finished one forgotten
             if o.state in ACTIVE:
                 seen = last_seen.get(o.agv)
                 if seen is not None and t - seen > self.agv_timeout:
-                    o.set("failed", t, f"AGV {o.agv} silent for {t - seen:.0f} s (agv_timeout "
-                          f"{self.agv_timeout:g} s)")
+                    self._finish(o, "failed", t, f"AGV {o.agv} silent for {t - seen:.0f} s (agv_timeout "
+                                 f"{self.agv_timeout:g} s)")
                     changed = True
         return changed
 
@@ -427,14 +466,17 @@ class OrderQueue:
         return out
 
     def counts(self) -> dict:
+        """Order state -> orders in it; ``done`` and ``failed`` count the forgotten orders too."""
         c = {s: 0 for s in ORDER_STATES}
         for o in self.orders.values():
             c[o.state] += 1
+        for state, n in self.forgotten.items():
+            c[state] += n
         return c
 
     def snapshot(self, limit: int = 200) -> dict:
         """The queue for the status topic: counts, and the latest ``limit`` orders."""
         items = list(self.orders.values())[-limit:]
         return {"counts": self.counts(), "refused": self.refused, "generated": self.generated,
-                "orders": [{"id": o.order_id, "pick": o.pick, "drop": o.drop, "state": o.state,
+                "forgotten": dict(self.forgotten), "orders": [{"id": o.order_id, "pick": o.pick, "drop": o.drop, "state": o.state,
                             "agv": o.agv, "reason": o.reason, "history": o.history} for o in items]}

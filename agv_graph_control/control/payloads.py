@@ -282,9 +282,10 @@ reason     | string           | why it was refused, or the order's reason; or nu
 """))
 
 ORDER_STATUS = Payload("order_status", "dispatcher", _table("""
-counts    | object  | order state -> number of orders in it
+counts    | object  | order state -> number of orders in it (`done`, `failed`: every one so far, the forgotten ones too)
 refused   | integer | orders refused so far
 generated | integer | orders the stream generated so far
+forgotten | object  | `done`, `failed` -> finished orders no longer kept (the oldest beyond parameter `keep_finished`)
 orders    | array   | the latest orders: `id`, `pick`, `drop`, `state`, `agv`, `reason`, `history`
 """))
 
@@ -384,7 +385,8 @@ realtime               | string  | its process's scheduling: `fifo 40`, `other`,
 # test_control_payloads checks they agree).
 _ORDER_STATES = ("queued", "assigned", "picking", "carrying", "done", "failed")
 DISPATCHER_DIAGNOSTICS = Payload("dispatcher_diagnostics", "dispatcher", tuple(
-    Field(state, (int,), f"orders {state} now") for state in _ORDER_STATES) + _table("""
+    Field(state, (int,), f"orders {state} so far" if state in ("done", "failed") else f"orders {state} now")
+    for state in _ORDER_STATES) + _table("""
 refused | integer | orders refused so far
 lifecycle | string  | the managed node's lifecycle state: `inactive` (assigning none), `active`, ...
 """))

@@ -23,6 +23,7 @@ import math
 import textwrap
 from dataclasses import dataclass
 
+from agv_graph_control.control.dispatch import KEEP_FINISHED
 from agv_graph_control.control.fleet_live import LiveSettings
 from agv_graph_control.control.movement_authority import DEFAULT_MIN_SEPARATION, DEFAULT_VALIDITY
 from agv_graph_control.control.realtime import DEFAULT_PRIORITY, MAX_PRIORITY
@@ -376,6 +377,9 @@ class DispatcherSettings(NodeSettings):
     in_flight: int = parameter(0, "generated orders kept queued or active", "", 0, 100000)
     agv_timeout: float = parameter(30.0, "an active order fails when its AGV is silent this long", "s",
                                    0.1, 1e6)
+    keep_finished: int = parameter(KEEP_FINISHED, "finished (done, failed) orders kept in the queue, its file "
+                                   "and its status, the latest; older ones are forgotten and counted", "", 0,
+                                   1000000)
     autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
                                 "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
                                 "\"Managed nodes\")")

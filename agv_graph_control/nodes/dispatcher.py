@@ -85,7 +85,8 @@ class DispatcherNode(ManagedNode):
         except ValueError as exc:
             raise ValueError(str(exc).replace("state_file", "queue_file")) from None
         self.layout = FleetLayout(load_graph(st.graph))
-        self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, st.in_flight, st.agv_timeout)
+        self.queue = OrderQueue(self.layout, self.agv_ids, path, stream, st.in_flight, st.agv_timeout,
+                                st.keep_finished)
         self._due = LogThrottle()  # refusals logged at most once a second (each one is in its reply)
         if self.queue.resumed:
             c = self.queue.counts()
