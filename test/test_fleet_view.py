@@ -32,13 +32,26 @@ def test_the_view_counts_orders_per_hour_waits_and_regions():
     states["a0"] = StampedState("a0", "e", 1.5, 0.8, 10.0)   # a0 moves again
     later = v.update(_snap(6, agvs, regions, {"two_commanders": [], "no_owner": [(1, "a1", {})]}),
                      states, t=11.0)
-    assert later["orders_per_hour"] == pytest.approx(3600 * 2 / 11.0, abs=0.1)  # 2 done since the view began
+    assert later["orders_per_hour"] == pytest.approx(3600 * 2 / 10.0, abs=0.1)  # 2 done since the first status
     assert later["waiting"] == [] and later["waited_agv_s"] == pytest.approx(10.0)
     assert later["handovers"] == 3 and later["replica_disagreements"] == 2 and later["replica_resyncs"] == 1
     line = render(later)
-    assert "done 6 (654/h)" in line and "assigned 2, carrying 1" in line and "stops 3" in line
+    assert "done 6 (720/h)" in line and "assigned 2, carrying 1" in line and "stops 3" in line
     assert "least sep 2.250 m" in line and "regions r0:2 r1:1 hand-overs 3 replica disagreements 2 (1 resynced)" in line and "NO OWNER 1" in line
     assert "TWO COMMANDERS" not in line
+
+
+def test_orders_per_hour_count_from_the_dispatchers_first_status():
+    """A view that starts before the dispatcher's order status is heard does not take its 0 as the
+    start: a resumed queue's 500 orders done are not orders of the view's first seconds."""
+    agvs = {"a0": {"order": None, "dwelling": False}}
+    states = {"a0": StampedState("a0", "e", 1.0, 0.0, 0.0)}
+    v = FleetView(t0=0.0)
+    early = v.update({**_snap(0, agvs), "orders_heard": False, "orders_completed": 0, "orders": {}}, states, t=1.0)
+    assert early["orders_per_hour"] is None and not early["orders_heard"]
+    assert v.update(_snap(500, agvs), states, t=5.0)["orders_per_hour"] is None   # heard now: the start
+    later = v.update(_snap(503, agvs), states, t=65.0)
+    assert later["orders_per_hour"] == pytest.approx(180.0) and later["orders_heard"]
 
 
 def test_agv_monitor_fleet_refuses_a_config_that_is_not_a_fleet(tmp_path, capsys):

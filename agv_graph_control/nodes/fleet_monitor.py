@@ -308,6 +308,7 @@ class FleetMonitor(Node):
             return {"min_separation": None if math.isinf(least) else float(least),
                     "protective_stops": int(sum(self.stops.values())),
                     "protective_stops_per_agv": dict(self.stops),
+                    "orders_heard": self.orders is not None,   # the dispatcher's order status
                     "orders": counts, "orders_completed": int(counts.get("done", 0)),
                     "orders_failed": int(counts.get("failed", 0)),
                     "orders_refused": int(orders.get(_O_REFUSED, 0) or 0),

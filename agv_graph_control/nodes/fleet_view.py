@@ -33,8 +33,11 @@ class FleetView:
         with ``t0`` 0) from a snapshot and the AGVs' latest states (agv -> StampedState)."""
         t = time.monotonic() if t is None else float(t)
         done = int(snap.get("orders_completed", 0))
-        if self.done0 is None:
-            self.done0 = done
+        heard = bool(snap.get("orders_heard", True))
+        if self.done0 is None and heard:
+            # Counted from the dispatcher's first order status, which may already count orders of
+            # before the view (a resumed queue): not from the 0 of a status not heard yet.
+            self.done0, self.t_done0 = done, t
         tr = snap.get("traffic") or {}
         agvs = tr.get("agvs") or {}
         waiting = sorted(a for a, d in agvs.items()
@@ -46,9 +49,10 @@ class FleetView:
         elapsed = t - self.t0
         regions = tr.get("regions") or {}
         own = snap.get("ownership") or {}
-        view = {"elapsed": round(elapsed, 1), "started": bool(tr.get("started")),
-                "orders_done": done, "orders_per_hour": round(3600.0 * (done - self.done0) / elapsed, 1)
-                if elapsed > 1.0 else None,
+        since = None if self.done0 is None else t - self.t_done0
+        view = {"elapsed": round(elapsed, 1), "started": bool(tr.get("started")), "orders_heard": heard,
+                "orders_done": done, "orders_per_hour": round(3600.0 * (done - self.done0) / since, 1)
+                if since is not None and since > 1.0 else None,
                 "orders": snap.get("orders", {}), "waiting": waiting, "waited_agv_s": round(self.waited, 1),
                 "protective_stops": int(snap.get("protective_stops", 0)),
                 "min_separation": snap.get("min_separation"), "agvs_seen": len(snap.get("agvs_seen", [])),
@@ -155,11 +159,12 @@ def run(args, out=sys.stdout) -> int:
             v["clock"] = "simulated" if sim else "wall"  # what elapsed and orders_per_hour are in
             v["stamp"] = round(monitor.get_clock().now().nanoseconds * 1e-9, 3)  # the monitor's ROS clock
             done = sim and args.duration is not None and t >= args.duration
-            if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"])):
+            if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"]) and v["orders_heard"]):
                 if time.monotonic() > timeout:
-                    print(f"agv monitor --fleet: no running fleet heard in {args.timeout:g} s "
+                    print(f"agv monitor --fleet: no running fleet heard in {wait:g} s "
                           f"({v['agvs_seen']} of {len(spec['ids'])} AGVs, supervisor "
-                          f"{'started' if v['started'] else 'not started or not heard'}): is it running on "
+                          f"{'started' if v['started'] else 'not started or not heard'}, dispatcher's order "
+                          f"status {'heard' if v['orders_heard'] else 'not heard'}): is it running on "
                           "this ROS_DOMAIN_ID?", file=sys.stderr)
                     return 1
                 continue
