@@ -104,3 +104,11 @@ def test_keep_finished_is_checked(layout):
     assert KEEP_FINISHED == 1000
     with pytest.raises(ValueError, match="keep_finished=-1.*0 or more.*1000"):
         OrderQueue(layout, IDS, keep_finished=-1)
+
+
+@pytest.mark.parametrize("forgotten", ['[1]', '{"done": -1}', '{"done": "x"}'])
+def test_a_queue_file_with_bad_forgotten_counts_is_refused_with_what_to_do(layout, tmp_path, forgotten):
+    path = tmp_path / "queue.json"
+    path.write_text('{"version": 1, "next_id": 1, "generated": 0, "forgotten": %s, "orders": []}' % forgotten)
+    with pytest.raises(ValueError, match="unreadable.*move it away"):
+        OrderQueue(layout, IDS, str(path))

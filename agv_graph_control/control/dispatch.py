@@ -256,7 +256,9 @@ class OrderQueue:
             self.generated = int(data.get("generated", 0))
             forgotten = data.get("forgotten", {})
             self.forgotten = {state: int(forgotten.get(state, 0)) for state in FINISHED}
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+            if min(self.forgotten.values()) < 0:
+                raise ValueError(f"forgotten {forgotten!r}: counts of 0 or more")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"queue file {self.path} is unreadable ({exc}); move it away to start with "
                              "an empty queue") from None
         for o in self.orders.values():
