@@ -7,6 +7,7 @@ use their own Context.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -380,3 +381,15 @@ def test_agv_run_has_each_vehicle_watch_the_other_agvs_unless_the_config_names_i
     assert peers(check_run(_config(tmp_path))) == {"vehicle_x": ["y"], "vehicle_y": ["x"]}
     assert "peers:\n    - 'y'" in check_run(_config(tmp_path)).node_params()  # quoted: not a boolean
     assert peers(check_run(_config(tmp_path, y=", peers: [x]"))) == {"vehicle_x": ["y"], "vehicle_y": ["x"]}
+
+
+def test_a_lone_vehicle_of_a_run_discovers_no_peers_unless_the_config_says_so():
+    """One AGV (mode single): no peers to give, and discovery would take a made-up id as a vehicle."""
+    from agv_graph_control.cli.run import check_run
+    from agv_graph_control.nodes.run_config import with_peers
+
+    [vehicle] = [p for _, kind, p in check_run(Path(__file__).resolve().parents[1] / "config" / "single_demo.yaml").nodes if kind == "vehicle"]
+    assert vehicle["discover_peers"] is False and "peers" not in vehicle
+    nodes = [("vehicle_x", "vehicle", {"agv_id": "x", "discover_peers": True})]
+    assert with_peers(nodes, {}, ["x"]) == nodes   # the config's own choice stays
+    assert with_peers([("v", "vehicle", {"agv_id": "x"})], {"discover_peers": True}, ["x"])[0][2] == {"agv_id": "x"}

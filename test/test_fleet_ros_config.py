@@ -83,6 +83,8 @@ def test_plan_hosts_k_vehicles_per_process_and_writes_a_params_file_rcl_can_read
     assert v["peers"] == [a for a in spec["ids"] if a != "a0"]
     for a in spec["ids"]:
         assert sorted(data[f"vehicle_{a}"]["ros__parameters"]["peers"] + [a]) == sorted(spec["ids"])
+    lone = yaml.safe_load(plan(read_fleet_config(DEMO, {"agvs": 1}), tmp_path / "lone")[0].read_text())
+    assert lone["vehicle_a0"]["ros__parameters"]["discover_peers"] is False   # a fleet of one: none
     assert data["traffic"]["ros__parameters"]["agv_ids"] == spec["ids"]
     one = plan(read_fleet_config(DEMO, {"vehicles_per_process": 1}), tmp_path / "one")[1]
     assert sum(1 for n, _ in one if n.startswith("vehicle_")) == len(spec["ids"])

@@ -186,12 +186,15 @@ class VehicleSettings(NodeSettings):
     peer_timeout: float = parameter(1.0, "a silent peer's last state is extrapolated for at most this long "
                                     "(its own authority expires sooner, so it has stopped by then)",
                                     "s", 0.0, 3600.0)
-    peers: tuple = parameter((), "ids of the other vehicles whose states it watches; empty: every "
-                             "`/agv/<id>/state` topic found in the domain (looked for every second; for a run "
-                             "config of two AGVs or more `agv run` and the launch files set the supervisor's "
-                             "other AGVs where it is left empty). In "
+    peers: tuple = parameter((), "ids of the other vehicles whose states it watches; empty: see "
+                             "`discover_peers` (`agv run`, the launch files and fleet configs set the "
+                             "supervisor's other AGVs where it is left empty). In "
                              "YAML quote ids such as `y` (`[\"x\", \"y\"]`): unquoted, YAML reads them "
                              "as booleans")
+    discover_peers: bool = parameter(True, "with `peers` empty: watch every `/agv/<id>/state` topic found "
+                                     "in its namespace (looked for every second); false: watch none (a lone "
+                                     "vehicle; `agv run` and fleet configs set it false where the run's AGVs "
+                                     "are known, so that a state on a made-up id is no obstacle)")
     state_file: str = parameter("", "JSON file the position is written to (write, then rename) when it "
                                 "changes, at most every 0.05 s, and at shutdown; its folder must exist and "
                                 "be writable. One vehicle per file (it holds `FILE.lock` while it runs); "

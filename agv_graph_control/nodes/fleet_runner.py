@@ -72,10 +72,10 @@ def node_parameters(spec: dict, workdir: Path, autostart: bool = True) -> dict:
     for a, s in zip(ids, spec["starts"]):
         # The fleet's other AGVs, by name: a vehicle that discovered its peers would also take a
         # state published under any other id as a vehicle, and a silent one stays an obstacle.
-        # (A fleet of one has none to give: rcl's params files cannot hold an empty list.)
+        # (A fleet of one has none to give, and rcl's params files hold no empty list: it discovers none.)
         peers = [b for b in ids if b != a]
         data[f"vehicle_{a}"] = {"ros__parameters": {**vehicle_params(spec, a, s, workdir),
-                                                    **({"peers": peers} if peers else {})}}
+                                                    **({"peers": peers} if peers else {"discover_peers": False})}}
     if not autostart:
         for name, section in data.items():
             if name not in ("/**", "clock"):  # the clock is not a managed node

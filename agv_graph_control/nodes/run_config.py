@@ -286,7 +286,8 @@ def with_peers(nodes: list, common: dict, ids: list) -> list:
 
     A vehicle with no peers watches every ``/agv/<id>/state`` of its namespace, so one message
     on a made-up id would become an obstacle that never moves (a silent peer stays where it
-    was last seen): in a run whose AGVs are known, the vehicles watch those and only those.
+    was last seen): in a run whose AGVs are known, the vehicles watch those and only those (a
+    lone vehicle none: ``discover_peers`` false, unless the config sets it).
     """
     from agv_graph_control.control.settings import VehicleSettings
 
@@ -294,7 +295,11 @@ def with_peers(nodes: list, common: dict, ids: list) -> list:
     for name, kind, params in nodes:
         if kind == "vehicle" and not params.get("peers", common.get("peers")):
             me = str(params.get("agv_id", common.get("agv_id", VehicleSettings.agv_id)))
-            params = {**params, "peers": [i for i in ids if i != me]}
+            others = [i for i in ids if i != me]
+            # A lone vehicle: no peers, and none discovered (rcl's params files hold no empty list).
+            params = {**params, "peers": others} if others else (
+                params if "discover_peers" in params or "discover_peers" in common
+                else {**params, "discover_peers": False})
         out.append((name, kind, params))
     return out
 

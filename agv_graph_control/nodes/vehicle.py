@@ -153,8 +153,9 @@ class VehicleNode(ManagedNode):
                                  QOS["command"])
         self.peer_states = {}
         self._peer_subs = {}
-        self.discover_peers = not peers
-        self._peer_only = {topics.check_agv_id(i) for i in peers} or None   # with the hub: read only these
+        self.discover_peers = not peers and st.discover_peers
+        # With the hub: read only these (None: every one the hub watches, for a vehicle that discovers).
+        self._peer_only = None if self.discover_peers else {topics.check_agv_id(i) for i in peers}
         if self._hub is not None and not self._hub.attach(spec, self.graph, self.discover_peers, self.agv_id,
                                                           self.clock_bound + self.peer_timeout):
             self.get_logger().warning(f"graph {spec} is not that of this process's other vehicles "
@@ -178,7 +179,7 @@ class VehicleNode(ManagedNode):
                                f"deceleration {self.deceleration:g} (stops from max_speed within "
                                f"{stopping_distance(self.max_speed, self.deceleration):.4g}), "
                                f"{self.rate_hz:g} Hz, peers "
-                               f"{', '.join(peers) if peers else 'discovered'}")
+                               f"{', '.join(peers) if peers else 'discovered' if self.discover_peers else 'none'}")
 
     def activate(self) -> str | None:
         """Take commands again (lifecycle activate); refused while still braking from a deactivation."""
