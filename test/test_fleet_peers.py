@@ -88,6 +88,61 @@ def test_prioritized_reservation_table_has_no_overlap(layouts):
     assert sim.method.statistics()["plans"] >= 6
 
 
+Y_LONG = {"name": "y_long", "vertices": {"hub": [0, 0], "d1": [400, 0], "d2": [0, 400], "d3": [-400, 0]},
+          "edges": {"e1": ["hub", "d1"], "e2": ["hub", "d2"], "e3": ["hub", "d3"]}}
+FIG8 = {"name": "fig8", "vertices": {"c": [0, 0], "l1": [-10, 5], "l2": [-10, -5], "r1": [10, 5], "r2": [10, -5],
+                                     "dl1": [-13, 5], "dl2": [-13, -5], "dr1": [13, 5], "dr2": [13, -5]},
+        "edges": {"a": ["c", "l1"], "b": ["l1", "l2"], "cc": ["l2", "c"], "d": ["c", "r1"], "e": ["r1", "r2"],
+                  "f": ["r2", "c"], "s1": ["l1", "dl1"], "s2": ["l2", "dl2"], "s3": ["r1", "dr1"],
+                  "s4": ["r2", "dr2"]}}
+
+
+def test_prioritized_plans_trips_longer_than_its_least_window():
+    """A lone AGV on 400 m spokes (800 m trips, 1,600 ticks; the window was 1,200) never moved."""
+    from agv_graph_control.graph import graph_from_dict
+
+    res = Simulator(FleetLayout(graph_from_dict(Y_LONG)), make_method("prioritized"), 1, "random:0",
+                    FleetSettings(duration=2000.0, seed=0)).run()
+    assert res.orders_completed >= 2 and not res.deadlock and res.extra["failed_attempts"] == 0
+
+
+def test_prioritized_search_is_guided_by_the_ticks_its_cells_take(monkeypatch):
+    """At delta 0.02 the cells of an 11.18 m edge are 1.00003 delta, 3 ticks each: the heuristic
+    distance / speed said 2, and every plan of a lone AGV ran out of its budget (no order in 200 s)."""
+    import heapq
+
+    from agv_graph_control.graph import graph_from_dict
+
+    layout = FleetLayout(graph_from_dict(FIG8))
+    settings = FleetSettings(duration=30.0, seed=0, separation=0.02, max_speed=2.0, time_step=0.01, dwell=0.0)
+    res = Simulator(layout, make_method("prioritized"), 1, "random:0", settings).run()
+    assert res.extra["plans"] >= 2 and res.extra["failed_attempts"] == 0 and not res.deadlock
+    # Unhindered, the search pops about one state per cell of the trip (28 m: 1,418 cells), not
+    # its budget (283,625 pops here).
+    sim = Simulator(layout, make_method("prioritized"), 1, "random:0", settings)
+    method, pops = sim.method, []
+    inner = heapq.heappop
+    monkeypatch.setattr(heapq, "heappop", lambda h: pops.append(1) or inner(h))
+    start = method.exe.current(0)
+    goal = int(method.dg.nearest_node(*_far_station(layout, start, method)))
+    assert method._astar(0, start, goal, 0.0) is not None
+    cells = method.dg.distances_to(goal)[start] / 0.02
+    assert cells > 1000 and len(pops) < 3 * cells
+
+
+def _far_station(layout, node, method):
+    """(edge, distance) of the station farthest from delta-grid node ``node``."""
+    d = method.dg.distances_to(node)
+    far = max((int(v) for v in layout.stations), key=lambda v: d[method.dg.nearest_node(*_at(layout, v))])
+    return _at(layout, far)
+
+
+def _at(layout, v):
+    """(edge, distance) of vertex ``v`` on an edge that ends there."""
+    e = int(np.flatnonzero((layout.tail == v) | (layout.head == v))[0])
+    return e, 0.0 if layout.tail[e] == v else float(layout.length[e])
+
+
 @pytest.mark.parametrize("method", ["prioritized", "pibt"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_discrete_peers_never_stand_on_a_node_they_do_not_hold(layouts, method, seed):

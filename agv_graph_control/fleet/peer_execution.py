@@ -28,7 +28,7 @@ import bisect
 import numpy as np
 
 from .discrete import DeltaGraph
-from .lanes import barrier_speed
+from .lanes import barrier_speed, horizon
 from .simulator import Command, FleetSettings, FleetState
 
 #: Positions closer than this to a node count as at the node.
@@ -158,6 +158,8 @@ class HoldExecutor:
         nxt_edge = np.full(n, -1, dtype=int)
         sign = np.ones(n)
         lay = state.layout
+        # A budget this long already allows v_max (docs/fleet_design.md 4.1, `lanes.horizon`).
+        reach = horizon(0.0, s.max_speed, s.max_acceleration, dt)
         for i in range(n):
             k = int(self.pos[i])
             path = self.path[i]
@@ -178,25 +180,25 @@ class HoldExecutor:
                 beta = abs(dv - du)
                 nxt_edge[i] = ce
             m = k + 1
-            while m + 1 < len(path) and self.granted(i, m + 1):
+            # Granted holds beyond the reach change no speed: the walk stops there (a lone AGV on
+            # a 40 km trip holds 40,000 cells, and walked them all at every step).
+            while m + 1 < len(path) and beta < reach and self.granted(i, m + 1):
                 _, du2, dv2 = self._cell(i, m)
                 beta += abs(dv2 - du2)
                 m += 1
             budget[i] = beta
-            # The edge to take at the vertex ahead (when the path turns there).
+            # The edge to take at the vertex ahead (when the path turns there within the reach).
             if nxt_edge[i] < 0 and m >= k + 2:
-                nxt_edge[i] = self._next_edge_at_vertex(i, k, e)
+                nxt_edge[i] = self._next_edge_at_vertex(i, k, e, m)
         speed = barrier_speed(np.abs(state.speed), budget + 1e-9, s.max_speed,
                               s.max_acceleration, dt)
         speed = np.where(budget > 0, speed, 0.0)
         return Command(speed=sign * speed, next_edge=nxt_edge)
 
-    def _next_edge_at_vertex(self, i: int, k: int, edge: int) -> int:
-        """The path's edge after the vertex the AGV drives towards on ``edge`` (-1: same edge)."""
-        path = self.path[i]
-        for m in range(k + 1, len(path) - 1):
-            if not self.granted(i, m + 1):
-                return -1
+    def _next_edge_at_vertex(self, i: int, k: int, edge: int, end: int) -> int:
+        """The path's edge after the vertex the AGV drives towards on ``edge``, among the cells up
+        to its path node ``end`` (all granted); -1: none of them leaves ``edge``."""
+        for m in range(k + 1, end):
             ce, _, _ = self._cell(i, m)
             if ce != edge:
                 return ce

@@ -22,7 +22,9 @@ holds of a node are granted in plan order: the action dependency graph of Hönig
 a topological order of the dependency graph: it is acyclic, and execution is safe and
 deadlock-free under any delays (an AGV late on its plan only makes the others wait). The
 planner is complete on well-formed infrastructures (stations on dead-end spurs, which every
-admitted layout has; Čáp et al. 2015) up to the window: a trip that does not fit waits.
+admitted layout has; Čáp et al. 2015) up to the window: a trip that does not fit waits. The
+window is at least four times the longest trip between two stations (and the search's budget
+grows with it), so on any admitted layout every trip fits a window that is free enough.
 """
 
 from __future__ import annotations
@@ -38,6 +40,12 @@ from .peer_execution import HoldExecutor
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 INF = math.inf
+#: The least planning window (ticks) and A* budget (pops per plan); both grow with the layout's
+#: longest trip between two stations (`PrioritizedMethod.reset`).
+WINDOW = 1200
+EXPANSIONS = 30000
+#: The window covers this many times the ticks of the longest trip between two stations.
+WINDOW_TRIPS = 4
 
 
 class ReservationTable:
@@ -86,10 +94,11 @@ class PrioritizedMethod(FleetMethod):
 
     name = "prioritized"
 
-    def __init__(self, replan_period: float = 1.0, window: int = 1200, expansions: int = 30000):
+    def __init__(self, replan_period: float = 1.0, window: int = WINDOW, expansions: int = EXPANSIONS):
         self.replan_period = float(replan_period)
-        self.window = int(window)
-        self.expansions = int(expansions)
+        self.min_window = int(window)
+        self.min_expansions = int(expansions)
+        self.window, self.expansions = self.min_window, self.min_expansions
 
     def refusal(self, layout, agvs: int, settings: FleetSettings) -> str | None:
         """Edges shorter than delta are refused (cells of the delta-grid must be at least delta long)."""
@@ -104,6 +113,14 @@ class PrioritizedMethod(FleetMethod):
         self.settings = settings
         self.dg = dg = discretize(layout.graph, settings.separation)
         self.tick = settings.separation / (2.0 * settings.max_speed)
+        # A window shorter than a trip (600 delta at the least window) would never plan it: the
+        # AGV waited for ever, alone on a layout of 400 m spokes.
+        st = np.asarray(layout.stations, dtype=int)
+        d = layout.distance[np.ix_(st, st)] if st.size else np.zeros((0, 0))
+        longest = float(d[np.isfinite(d)].max()) if np.isfinite(d).any() else 0.0
+        trip_ticks = longest / (settings.max_speed * self.tick)
+        self.window = max(self.min_window, int(math.ceil(WINDOW_TRIPS * trip_ticks)))
+        self.expansions = max(self.min_expansions, self.min_expansions * self.window // self.min_window)
         starts = [dg.nearest_node(int(e), float(d)) for e, d in zip(state.edge, state.dist)]
         self.exe = HoldExecutor(dg, settings, state.n, starts)
         self.table = ReservationTable(dg.n_nodes)
@@ -120,18 +137,32 @@ class PrioritizedMethod(FleetMethod):
         self.station_nodes = set(int(v) for v in layout.stations)
         self.cell_ticks = {k: max(1, int(math.ceil(l / (settings.max_speed * self.tick) - 1e-9)))
                            for k, l in dg.arc_length.items()}
+        # A*'s heuristic: the fewest ticks to the goal (moves at their cell_ticks, no waiting).
+        # Distance / speed was below that wherever a cell takes more ticks than its length needs
+        # (3 ticks for 1.00003 delta), and the search then spent its budget on the gap.
+        from scipy.sparse import csr_matrix
+
+        arcs = list(self.cell_ticks)
+        n = dg.n_nodes
+        self._reverse_ticks = csr_matrix(
+            ([float(self.cell_ticks[a]) for a in arcs], ([v for _, v in arcs], [u for u, _ in arcs])),
+            shape=(n, n))
+        self._ticks_to = {}
 
     # ------------------------------------------------------------------ planning
     def _astar(self, i: int, start: int, goal: int, t0: float):
         """Space-time A* from ``(start, t0)`` to ``goal``; list of (node, tick entered) or None."""
         dg, table = self.dg, self.table
-        h_dist = dg.distances_to(goal)
-        if not math.isfinite(h_dist[start]):
+        h_ticks = self._ticks_to.get(goal)
+        if h_ticks is None:
+            from scipy.sparse.csgraph import dijkstra
+
+            h_ticks = self._ticks_to[goal] = dijkstra(self._reverse_ticks, directed=True, indices=int(goal))
+        if not math.isfinite(h_ticks[start]):
             return None
-        per_tick = self.settings.max_speed * self.tick
 
         def h(node):
-            return h_dist[node] / per_tick
+            return h_ticks[node]
 
         queue = self.exe.queue
 
