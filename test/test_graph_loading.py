@@ -173,3 +173,40 @@ def test_a_level_on_a_native_graph_is_refused():
         load_graph("warehouse", level="L1")
     with pytest.raises(GraphError, match=r"'Y' is the built-in Y-graph, which has no levels"):
         load_graph("Y", level="L1")
+
+
+def test_names_are_read_as_written_and_a_name_that_is_no_name_is_refused(tmp_path):
+    """YAML 1.1 read vertices `yes`, `no`, `on` as booleans (stations 'True', 'False'), and `1`
+    and `yes` as one name ('True' appears twice)."""
+    p = tmp_path / "g.yaml"
+    p.write_text("vertices: {hub: [0, 0], 1: [5, 0], yes: [0, 5], no: [-5, 0], on: [0, -5]}\n"
+                 "edges: {e1: [hub, 1], e2: [hub, yes], e3: [hub, no], e4: [hub, on]}\n")
+    g = load_graph(str(p))
+    assert sorted(g.vertices) == sorted(["hub", "1", "yes", "no", "on"])
+    assert g.edges["e2"].head == "yes" and g.edges["e4"].head == "on"
+    p.write_text("vertices:\n  hub: [0, 0]\n  1: [5, 0]\n  1.0: [3, 3]\nedges: {e1: [hub, 1]}\n")
+    with pytest.raises(GraphError, match=r"names '1' \(line 3\) and '1.0' \(line 4\) are one key in YAML.*quote"):
+        load_graph(str(p))
+    p.write_text("vertices: {hub: [0, 0], true: [5, 0]}\nedges: {e1: [hub, 'true']}\n")
+    with pytest.raises(GraphError, match=r"name 'true' \(line 1\) reads as a boolean in YAML; quote it"):
+        load_graph(str(p))
+    p.write_text("vertices:\n  hub: [0, 0]\n  ~: [5, 0]\nedges: {e1: [hub, x]}\n")
+    with pytest.raises(GraphError, match=r"name '~' \(line 3\) reads as null in YAML; quote it"):
+        load_graph(str(p))
+
+
+def test_an_orders_file_names_stations_as_written(tmp_path):
+    from agv_graph_control.fleet import FleetLayout
+    from agv_graph_control.fleet.orders import OrderError, parse_orders
+
+    g = tmp_path / "g.yaml"
+    g.write_text("vertices: {hub: [0, 0], yes: [5, 0], no: [0, 5], d: [-5, 0]}\n"
+                 "edges: {e1: [hub, yes], e2: [hub, no], e3: [hub, d]}\n")
+    layout = FleetLayout(load_graph(str(g)))
+    o = tmp_path / "o.yaml"
+    o.write_text("orders: [[yes, no], [no, d]]\n")
+    spec = parse_orders(str(o), layout, 1)
+    assert [[layout.station_names[k] for k in pair] for pair in spec.pairs] == [["yes", "no"], ["no", "d"]]
+    o.write_text("orders: [[yes, no]]\norders: [[no, d]]\n")
+    with pytest.raises(OrderError, match="appears twice"):
+        parse_orders(str(o), layout, 1)

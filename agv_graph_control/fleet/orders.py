@@ -60,9 +60,13 @@ def parse_orders(text, layout: FleetLayout, agvs: int) -> OrderSpec:
                          "integer seed, e.g. random:3, or the path of an orders YAML file")
     import yaml
 
+    from agv_graph_control.graph.guide_path import GraphError
+    from agv_graph_control.graph.yaml_io import NameLoader
+
     path = Path(text)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        # Station names as written: YAML 1.1 read a station `yes` as True.
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=NameLoader)
     except FileNotFoundError:
         raise OrderError(f"orders file '{text}' not found; give random:SEED or a YAML file "
                          "with 'orders: [[PICK, DROP], ...]' or 'agvs: [[S1, S2, ...], ...]'") from None
@@ -70,8 +74,8 @@ def parse_orders(text, layout: FleetLayout, agvs: int) -> OrderSpec:
         raise OrderError(f"orders file '{text}' is not UTF-8 text (byte {exc.start}: "
                          f"{exc.reason}); give a YAML file with 'orders: [[PICK, DROP], ...]' "
                          "or 'agvs: [[S1, S2, ...], ...]'") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise OrderError(f"cannot read orders file '{text}': {exc}") from None
+    except (OSError, yaml.YAMLError, GraphError, RecursionError) as exc:
+        raise OrderError(f"cannot read orders file '{text}': {str(exc)[:300]}") from None
     return orders_from_dict(data, layout, agvs, source=text)
 
 

@@ -18,6 +18,7 @@ Lengths default to the planar length of the edge's polyline (tail, ``points``...
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Mapping
@@ -28,23 +29,43 @@ from .guide_path import GraphError, GuidePathGraph, ygraph
 from .open_rmf import from_open_rmf, is_open_rmf
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses a mapping with a repeated key (PyYAML keeps the last silently)."""
+class NameLoader(yaml.SafeLoader):
+    """SafeLoader for files of names (graphs, orders): a repeated key is refused (PyYAML keeps
+    the last silently), ``yes``, ``no``, ``on`` and ``off`` are text (YAML 1.1 made them booleans:
+    a vertex ``yes`` became ``True``), and a key that is still no name (``true``, ``null``) is
+    refused with the line and the fix."""
+
+
+_BOOL_1_2 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+NameLoader.yaml_implicit_resolvers = {
+    first: [(tag, _BOOL_1_2 if tag == "tag:yaml.org,2002:bool" else rx) for tag, rx in resolvers]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
 
 
 def _construct_mapping(loader, node, deep=False):
-    seen = set()
+    seen = {}
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
+        line = key_node.start_mark.line + 1
+        text = getattr(key_node, "value", key)
+        if key is None or isinstance(key, bool):
+            raise GraphError(f"name {text or 'null'!r} (line {line}) reads as "
+                             f"{'a boolean' if isinstance(key, bool) else 'null'} in YAML; quote it "
+                             f"(\"{text}\") to use it as a name")
         if key in seen:
-            raise GraphError(f"name '{key}' appears twice in one mapping (line "
-                             f"{key_node.start_mark.line + 1}); names must be unique")
-        seen.add(key)
+            first, at = seen[key]
+            if first == text:
+                raise GraphError(f"name '{key}' appears twice in one mapping (line {line}); names must be unique")
+            raise GraphError(f"names '{first}' (line {at}) and '{text}' (line {line}) are one key in YAML "
+                             f"(the number {key!r}); quote them (\"{first}\", \"{text}\") to keep both")
+        try:
+            seen[key] = (text, line)
+        except TypeError:   # a key that is no scalar (a list, a mapping): construct_mapping says so
+            break
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
-                                 _construct_mapping)
+NameLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
 def _edge_items(edges) -> list:
@@ -152,7 +173,7 @@ def read_graph_file(path: str | os.PathLike, allow_disconnected: bool = False,
     except OSError as exc:
         raise GraphError(f"cannot read graph file '{path}': {exc.strerror}") from None
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)
+        data = yaml.load(text, Loader=NameLoader)
     except GraphError as exc:
         raise GraphError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
