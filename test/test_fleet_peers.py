@@ -303,6 +303,15 @@ def test_agv_bench_fleet_json_and_refusals(capsys):
     assert all("fleet size must be 1 to 15" in r["refused"] for r in big)
     ok = [r for r in rows if r["agvs"] == 2]
     assert all(r["collisions"] == 0 and r["upper_bound"] > 0 for r in ok)
+    # The table says why a row was refused; when every row is, nothing ran: exit 2.
+    rc = main(["bench", "fleet", "--graph", "loop_spurs", "--agvs", "2,99", "--methods", "zones",
+               "--seeds", "1", "--duration", "30"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "Refused:\n- loop_spurs N = 99 zones: " in out and "fleet size must be 1 to 15" in out
+    rc = main(["bench", "fleet", "--graph", "loop_spurs", "--agvs", "99", "--methods", "zones",
+               "--seeds", "1", "--duration", "30"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "fleet size must be 1 to 15" in out and "every row was refused" in err
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -48,7 +48,8 @@ def register(subparsers) -> None:
                    help="a layout: YAML or Open-RMF file, or a bundled name (repeatable)")
     f.add_argument("--agvs", default="2,4,8,16,32",
                    help="comma-separated fleet sizes (default 2,4,8,16,32; sizes above a layout's "
-                        "limit are reported as refused)")
+                        "limit, and layouts or settings a run refuses, are reported as refused with the "
+                        "reason; exit 2 when every row is refused)")
     f.add_argument("--methods", default="field,zones,prioritized,pibt",
                    help="comma-separated methods (default field,zones,prioritized,pibt; also "
                         "zones_oneway: blocking zones on the field method's one-way circulation)")
@@ -133,9 +134,11 @@ def run_fleet(args) -> int:
             print(text, file=sys.stderr)
 
     rows = bench_fleet(layouts, agvs, methods, args.seeds, settings, progress)
+    # Nothing could run (every row refused: the layout, its stations, the separation): exit 2.
+    code = 2 if rows and all(r.get("refused") for r in rows) else 0
     if args.json:
         print_json(rows)
-        return 0
+        return code
     print(f"delta = {settings.separation:g} m, v_max = {settings.max_speed:g} m/s, "
           f"a_max = {settings.max_acceleration} m/s^2, dwell = {settings.dwell:g} s, "
           f"{settings.duration:g} s per run, seeds 0..{args.seeds - 1}")
@@ -143,7 +146,14 @@ def run_fleet(args) -> int:
     if "field" in methods:
         print()
         print(format_comparison(compare(rows)))
-    return 0
+    refused = [r for r in rows if r.get("refused")]
+    if refused:
+        print("\nRefused:")
+        for r in refused:
+            print(f"- {r['layout']} N = {r['agvs']} {r['method']}: {r['refused']}")
+    if code:
+        error("no run could be made: every row was refused (the reasons above)")
+    return code
 
 
 def run_patterns(args) -> int:
