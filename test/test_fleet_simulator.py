@@ -336,3 +336,17 @@ def test_a_gap_short_of_the_separation_by_the_simulators_own_rounding_is_no_coll
                     perturb).run()
     assert res.collisions == 0
     assert 1.0 - COLLISION_TOL <= res.min_separation < 1.0  # the rounding is there, and within the tolerance
+
+
+@pytest.mark.parametrize("speed, separation", [(6.0, 1.0), (3.0, 1.0), (7.0, 0.3), (1.3, 0.02), (0.7, 2.5)])
+def test_the_time_step_a_refusal_suggests_is_taken(speed, separation):
+    """1/6 s was shown as 0.166667, which is refused again ("moves an AGV 1 m ... more than 1 m")."""
+    import re
+    from dataclasses import replace
+
+    settings = FleetSettings(max_speed=speed, separation=separation, time_step=2.0 * separation / speed)
+    with pytest.raises(ValueError, match="give a time_step of at most") as refused:
+        settings.validated()
+    shown = float(re.search(r"at most ([0-9.e-]+) s", str(refused.value)).group(1))
+    assert replace(settings, time_step=shown).validated().time_step == shown
+    assert shown > 0.999 * separation / speed

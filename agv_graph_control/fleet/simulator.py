@@ -94,10 +94,14 @@ class FleetSettings:
         step = self.max_speed * self.time_step
         if step > self.separation * (1.0 + 1e-12):
             # The junction regions have radius delta: a longer step could pass one unseen.
-            raise ValueError(f"time_step {self.time_step:g} s at max_speed {self.max_speed:g} m/s "
-                             f"moves an AGV {step:g} m in one step, more than the separation "
-                             f"{self.separation:g} m: give a time_step of at most "
-                             f"{self.separation / self.max_speed:g} s (or a lower max_speed)")
+            # The suggestion rounded down, so that it is taken (0.166667 for 1/6 was refused again).
+            limit = self.separation / self.max_speed
+            digits = 6 - int(math.floor(math.log10(limit)))
+            shown = math.floor(limit * 10.0 ** digits) / 10.0 ** digits
+            raise ValueError(f"time_step {self.time_step:.10g} s at max_speed {self.max_speed:.10g} m/s "
+                             f"moves an AGV {step:.10g} m in one step, more than the separation "
+                             f"{self.separation:.10g} m: give a time_step of at most "
+                             f"{shown:.7g} s (or a lower max_speed)")
         if self.duration < self.time_step:
             raise ValueError(f"duration {self.duration:g} s is shorter than one time step "
                              f"({self.time_step:g} s): nothing would be simulated")
