@@ -101,7 +101,13 @@ def test_refusals_name_the_reason():
     through = FleetLayout(ring_with_spurs(stations=["a", "sc"]))
     assert "not dead ends" in through.refusal(1, 1.0)
     one = FleetLayout(ring_with_spurs(stations=["sa"]))
-    assert "at least 2" in one.refusal(1, 1.0)
+    assert "at least 2 (list at least 2 vertices in its 'stations')" in one.refusal(1, 1.0)
+    tree = FleetLayout(graph_from_dict({"vertices": {"a": [0, 0], "b": [4, 0]}, "edges": {"ab": ["a", "b"]}}))
+    assert tree.refusal(1, 1.0) is None   # two leaves: two stations
+    loop = FleetLayout(graph_from_dict({"vertices": {"a": [0, 0], "b": [4, 0], "c": [2, 3], "d": [2, 6]},
+                                        "edges": {"ab": ["a", "b"], "bc": ["b", "c"], "ca": ["c", "a"],
+                                                  "cd": ["c", "d"]}}))
+    assert "(declare 'stations' or add dead-end spurs)" in loop.refusal(1, 1.0)
     data = {"vertices": {"a": [0, 0], "b": [4, 0], "sa": [0, -2], "sb": [4, -2]},
             "edges": {"ab": ["a", "b"], "pa": ["a", "sa"], "pb": ["b", "sb"]},
             "one_way": ["ab"]}

@@ -295,8 +295,9 @@ class FleetLayout:
         reasons = []
         s = len(self.stations)
         if s < 2:
-            reasons.append(f"the layout has {s} station(s); transport orders need at least 2 "
-                           "(declare 'stations' or add dead-end spurs)")
+            fix = ("list at least 2 vertices in its 'stations'" if self.declared_stations
+                   else "declare 'stations' or add dead-end spurs")
+            reasons.append(f"the layout has {s} station(s); transport orders need at least 2 ({fix})")
         short = np.flatnonzero(self.length < 2.0 * separation - 1e-9)
         if short.size:
             names = ", ".join(f"{self.edge_names[k]} ({self.length[k]:g})" for k in short[:6])
