@@ -344,6 +344,67 @@ def test_agv_plot_fleet_writes_picture_and_gif(tmp_path, capsys):
     assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--seed", "-1",
                  "--out", str(out)]) == 2
     assert "seed must be a non-negative integer, got -1" in capsys.readouterr().err
+    assert main(["plot", "fleet", "--graph", "loop_spurs", "--agvs", "3", "--gif", str(tmp_path / "a.png"),
+                 "--out", str(out)]) == 2   # it wrote an animated PNG under a .png name
+    assert "give a path ending in .gif" in capsys.readouterr().err
+
+
+TREE = """name: tree
+vertices:
+  r: [0, 0]
+  rr: [0, -4]
+  L: [-8, 4]
+  R: [8, 4]
+  LL: [-12, 8]
+  LR: [-4, 8]
+  RL: [4, 8]
+  RR: [12, 8]
+  t1: [-14, 11]
+  t2: [-10, 11]
+  t3: [-6, 11]
+  t4: [-2, 11]
+  t5: [2, 11]
+  t6: [6, 11]
+  t7: [10, 11]
+  t8: [14, 11]
+edges:
+  root: [r, rr]
+  l: [r, L]
+  rt: [r, R]
+  ll: [L, LL]
+  lr: [L, LR]
+  rl: [R, RL]
+  rrr: [R, RR]
+  x1: [LL, t1]
+  x2: [LL, t2]
+  x3: [LR, t3]
+  x4: [LR, t4]
+  x5: [RL, t5]
+  x6: [RL, t6]
+  x7: [RR, t7]
+  x8: [RR, t8]
+"""
+
+
+def test_agv_plot_fleet_says_when_the_run_deadlocked(tmp_path, capsys, monkeypatch):
+    """PIBT on a tree (not biconnected, where it is not complete): the title read '3 orders in
+    500 s, 0 collisions' with no word of the deadlock agv simulate fleet reports."""
+    from agv_graph_control.cli.main import main
+    from agv_graph_control.plot import fleet_plot
+
+    titles = []
+    inner = fleet_plot.plot_fleet_run
+
+    def spy(*args, **kwargs):
+        fig = inner(*args, **kwargs)
+        titles.append(fig._suptitle.get_text())
+        return fig
+    monkeypatch.setattr(fleet_plot, "plot_fleet_run", spy)
+    tree = tmp_path / "tree.yaml"
+    tree.write_text(TREE)
+    assert main(["plot", "fleet", "--graph", str(tree), "--agvs", "4", "--method", "pibt", "--duration", "500",
+                 "--out", str(tmp_path / "t")]) == 0
+    assert "DEADLOCK" in titles[0] and "the run had a deadlock" in capsys.readouterr().err
 
 
 def test_agv_plot_fleet_draws_any_run_agv_simulate_fleet_makes(tmp_path, capsys):

@@ -88,8 +88,8 @@ def register(subparsers) -> None:
     from .simulate_fleet import add_run_arguments
 
     add_run_arguments(p, orders_default=None)
-    p.add_argument("--frames", type=int, default=4, help="snapshots in the picture (default 4)")
-    p.add_argument("--gif", default=None, metavar="PATH", help="also write the run as a GIF")
+    p.add_argument("--frames", type=int, default=4, help="snapshots in the picture, 1 to 8 (default 4)")
+    p.add_argument("--gif", default=None, metavar="PATH", help="also write the run as a GIF (PATH ends in .gif)")
     common(p, "fleet")
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
@@ -196,12 +196,18 @@ def _fleet(args):
 
     if not 1 <= args.frames <= 8:
         raise ValueError(f"--frames {args.frames}: must be 1..8")
+    if args.gif and not str(args.gif).lower().endswith(".gif"):
+        raise ValueError(f"--gif {args.gif}: give a path ending in .gif (the animation is a GIF)")
     if not 0 < args.duration <= 3600:
         raise ValueError(f"--duration {args.duration}: must be in (0, 3600] seconds")
     layout, method, spec, settings = prepare_run(args)
     sim = Simulator(layout, method, args.agvs, spec, settings, record_every=1.0)
     result = sim.run()
     fig = plot_fleet_run(layout, result, settings.separation, frames=args.frames)
+    stuck = [w for w, flag in (("deadlock", result.deadlock), ("livelock", result.livelock)) if flag]
+    if stuck:   # the picture's title says it too
+        print(f"agv plot fleet: warning: the run had a {' and a '.join(stuck)} (as agv simulate fleet reports "
+              "it); its picture says so in the title", file=sys.stderr)
     if args.gif:
         try:
             print(f"wrote {animate_fleet_run(layout, result, args.gif, settings.separation)}")
