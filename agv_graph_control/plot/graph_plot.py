@@ -8,6 +8,9 @@ import numpy as np
 
 from ._mpl import EDGE_COLORS, new_figure
 
+#: One-way lanes are drawn in this colour.
+ONE_WAY_COLOR = "#e07b00"
+
 
 def graph_geometry(graph, samples: int = 60):
     """Polylines, label positions and stations of a guide-path graph.
@@ -95,12 +98,20 @@ def plot_graph(graph=None, ax=None, title: str | None = None, positions=None):
     span = float(np.max(np.ptp(allxy, axis=0))) or 1.0
     off = 0.035 * span
     palette = list(EDGE_COLORS.values())
+    one_way = set(getattr(graph, "one_way", ()) or ())
     for k, e in enumerate(geo["edges"]):
         color = palette[k % len(palette)] if len(geo["edges"]) <= 3 else "#555555"
+        if e["name"] in one_way:
+            color = ONE_WAY_COLOR
         ax.plot(e["xy"][:, 0], e["xy"][:, 1], "-", color=color, lw=3, solid_capstyle="round", zorder=1)
         m, t = e["mid"], e["direction"]
-        ax.annotate("", xy=m + 0.6 * off * t, xytext=m - 0.6 * off * t,
-                    arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.5, "mutation_scale": 22}, zorder=2)
+        # A one-way lane: two filled arrowheads (its only direction); a two-way edge: one open
+        # arrowhead (tail to head, the direction of its positions).
+        style = "-|>" if e["name"] in one_way else "->"
+        for shift in ((-0.9, 0.9) if e["name"] in one_way else (0.0,)):
+            c = m + shift * off * t
+            ax.annotate("", xy=c + 0.6 * off * t, xytext=c - 0.6 * off * t,
+                        arrowprops={"arrowstyle": style, "color": color, "lw": 1.5, "mutation_scale": 22}, zorder=2)
         normal = np.array([-t[1], t[0]])
         if abs(normal[1]) >= abs(normal[0]):
             ha, va = "center", ("bottom" if normal[1] > 0 else "top")
@@ -128,7 +139,10 @@ def plot_graph(graph=None, ax=None, title: str | None = None, positions=None):
             ax.text(*p, str(agv), ha="center", va="center", color="white", fontsize=9, zorder=6)
     ax.plot([], [], "s", ms=10, mfc="white", mec="black", label="station (AGVs dock here)")
     ax.plot([], [], "o", ms=7, color="black", label="junction")
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False, fontsize=9)
+    if one_way:
+        ax.plot([], [], "-", lw=3, color=ONE_WAY_COLOR, label="one-way lane (arrows: its direction)")
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.14), ncol=3 if one_way else 2, frameon=False,
+              fontsize=9)
     ax.set_aspect("equal")
     lo, hi = allxy.min(axis=0) - 3 * off, allxy.max(axis=0) + 3 * off
     ax.set_xlim(lo[0], hi[0])
@@ -139,5 +153,5 @@ def plot_graph(graph=None, ax=None, title: str | None = None, positions=None):
         s.set_visible(False)
     name = getattr(graph, "name", "") or "guide-path graph"
     ax.set_title(title or (f"{name}: {len(graph.vertices)} vertices, {len(graph.edges)} edges "
-                           "(arrows: tail to head)"), fontsize=11)
+                           f"(arrows: tail to head{'; orange: one-way' if one_way else ''})"), fontsize=11)
     return fig
