@@ -16,7 +16,8 @@ from agv_graph_control.fleet.simulator import docked_positions, start_stations
 from agv_graph_control.graph import load_graph
 
 
-def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None):
+def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None,
+             method="field"):
     """LiveFleet driving `VehicleKinematics` vehicles with commands delayed by ``delay`` s.
 
     ``stall``: (start, length) of a stall of the supervisor (no control step at all).
@@ -24,7 +25,7 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
     """
     g = load_graph("warehouse")
     ids = [f"a{i}" for i in range(agvs)]
-    fleet = LiveFleet(g, ids, live_settings())
+    fleet = LiveFleet(g, ids, live_settings(method=method))
     lay = fleet.layout
     edge, dist = docked_positions(lay, start_stations(lay, agvs, seed))
     veh = {a: VehicleKinematics(g, lay.edge_names[edge[k]], float(dist[k]), 1.0) for k, a in enumerate(ids)}
@@ -76,6 +77,17 @@ def test_live_fleet_completes_orders_and_keeps_the_separation_with_delayed_comma
     from agv_graph_control.control.payloads import PROGRESS
 
     assert all(PROGRESS.problems(e) == [] and set(e) == {f.name for f in PROGRESS.fields} for e in done)
+
+
+@pytest.mark.parametrize("method", ["pibt", "prioritized", "zones"])
+def test_every_method_runs_live_on_vehicles_that_stop_a_little_late(method):
+    """Over ROS the hold-based peers froze the whole fleet within seconds (0 orders in 120 s, at the
+    authorities' floor): a vehicle stops a little past where its budget ended, since its state was
+    old by then, and their executor, which took a node as reached only within 1e-6 m, lost it."""
+    done, least, fleet, queue = run_live(agvs=8, duration=120.0, delay=0.03, method=method)
+    assert len(done) >= 4, (method, fleet.statistics())
+    assert least >= fleet.settings.min_separation - 1e-9
+    assert fleet.statistics().get("hold_violations", 0) == 0
 
 
 @pytest.mark.slow

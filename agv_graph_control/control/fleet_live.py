@@ -38,6 +38,7 @@ from agv_graph_control.control.movement_authority import (AuthorityLedger, Movem
                                                           grant, route_speeds)
 from agv_graph_control.control.stamped_state import StampedState, tables
 from agv_graph_control.fleet.layout import FleetLayout, LayoutError
+from agv_graph_control.fleet.peer_execution import LIVE_NODE_TOL
 from agv_graph_control.fleet.simulator import (FleetSettings, FleetState, default_window,
                                                make_method)
 
@@ -45,6 +46,8 @@ from agv_graph_control.fleet.simulator import (FleetSettings, FleetState, defaul
 SNAP_TOL = 1e-3
 #: Below this speed (m/s) an AGV at its goal counts as arrived.
 ARRIVE_SPEED = 1e-3
+#: The methods executed by holds of delta-grid nodes (`fleet.peer_execution`).
+HOLD_METHODS = ("pibt", "prioritized")
 #: Stages of an AGV's order.
 STAGES = ("to_pick", "picking", "to_drop", "dropping")
 
@@ -637,8 +640,14 @@ class LiveFleet:
         # No creep (docs/fleet_design.md 4.6): live, a docked AGV stays on its station vertex, where
         # the regions, the replicas and a fresh start locate the docked AGVs. No holding (4.7), so no
         # giving way (4.8): its claims are not in the replica format the regions exchange.
-        return make_method(s.method, staging=s.staging, creep=False, hold=False) if s.method == "field" \
-            else make_method(s.method)
+        if s.method == "field":
+            return make_method(s.method, staging=s.staging, creep=False, hold=False)
+        if s.method in HOLD_METHODS:
+            # Their execution holds delta-grid nodes exactly; a vehicle stops a little past where
+            # its budget ended (its state was old by then), and with the simulator's tolerance the
+            # executor lost it: the whole fleet stood at the authorities' floor.
+            return make_method(s.method, node_tol=LIVE_NODE_TOL * s.fleet.separation)
+        return make_method(s.method)
 
     def _fresh_method(self):
         """A new method reset on this layout from a docked start (the template a replica fills)."""

@@ -33,6 +33,10 @@ from .simulator import Command, FleetSettings, FleetState
 
 #: Positions closer than this to a node count as at the node.
 NODE_TOL = 1e-6
+#: Live (over ROS), a vehicle stops a little past the end of its budget: its state is some
+#: milliseconds old when the budget is taken from it. A node other than a station counts as
+#: reached within this fraction of delta there (`LIVE_NODE_TOL * delta`, below half a cell).
+LIVE_NODE_TOL = 0.25
 
 
 class HoldExecutor:
@@ -45,6 +49,11 @@ class HoldExecutor:
     agvs : int
     start_nodes : sequence of int
         Node of every AGV at the start (each gets a hold of it with key ``-inf``).
+    node_tol : float
+        How close to a node an AGV counts as at it (the simulator's `NODE_TOL`; live vehicles a
+        fraction of delta, `LIVE_NODE_TOL`).
+    stations : iterable of int
+        Layout vertices reached only exactly (`NODE_TOL`): the dead ends the orders end at.
 
     Attributes
     ----------
@@ -53,8 +62,11 @@ class HoldExecutor:
     pos : ndarray of int
     """
 
-    def __init__(self, dg: DeltaGraph, settings: FleetSettings, agvs: int, start_nodes):
+    def __init__(self, dg: DeltaGraph, settings: FleetSettings, agvs: int, start_nodes,
+                 node_tol: float = NODE_TOL, stations=()):
         self.dg = dg
+        self.node_tol = float(node_tol)
+        self._stations = {int(v) for v in stations}
         self.settings = settings
         self.n = agvs
         self.queue: list[list] = [[] for _ in range(dg.n_nodes)]  # sorted (key, agent)
@@ -122,13 +134,16 @@ class HoldExecutor:
         dg = self.dg
         vtx = dg.node_vertex[node]
         lay_len = dg.graph.lengths[edge]
+        # A station is reached exactly (a dead end: nothing to overshoot); any other node within
+        # `node_tol` (live vehicles stop a little past where their budget ended).
+        tol = NODE_TOL if vtx >= 0 and vtx in self._stations else self.node_tol
         if vtx >= 0:
-            if dist <= NODE_TOL:
+            if dist <= tol:
                 return dg.graph.tail_index[edge] == vtx
-            if dist >= lay_len - NODE_TOL:
+            if dist >= lay_len - tol:
                 return dg.graph.head_index[edge] == vtx
             return False
-        return dg.node_edge[node] == edge and abs(dg.node_dist[node] - dist) <= NODE_TOL
+        return dg.node_edge[node] == edge and abs(dg.node_dist[node] - dist) <= tol
 
     def update(self, state: FleetState) -> None:
         """Advance every AGV's path position from the simulator's positions; release holds."""

@@ -46,7 +46,7 @@ import numbers
 import numpy as np
 
 from .discrete import discretize
-from .peer_execution import HoldExecutor
+from .peer_execution import NODE_TOL, HoldExecutor
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 
@@ -64,12 +64,13 @@ class PibtMethod(FleetMethod):
 
     name = "pibt"
 
-    def __init__(self, seed: int = 0, lookahead: int = 15):
+    def __init__(self, seed: int = 0, lookahead: int = 15, node_tol: float = NODE_TOL):
         if isinstance(lookahead, bool) or not isinstance(lookahead, numbers.Integral) or lookahead < 1:
             raise ValueError(f"pibt: lookahead must be an integer >= 1 (steps the plan may run ahead "
                              f"of the slowest AGV), got {lookahead!r}")
         self.seed = int(seed)
         self.lookahead = int(lookahead)
+        self.node_tol = float(node_tol)
 
     def refusal(self, layout, agvs: int, settings: FleetSettings) -> str | None:
         """Edges shorter than delta are refused (cells of the delta-grid must be at least delta long)."""
@@ -85,7 +86,7 @@ class PibtMethod(FleetMethod):
         self.dg = dg = discretize(layout.graph, settings.separation)
         self.rng = np.random.default_rng([settings.seed, self.seed, 17])
         starts = [dg.nearest_node(int(e), float(d)) for e, d in zip(state.edge, state.dist)]
-        self.exe = HoldExecutor(dg, settings, state.n, starts)
+        self.exe = HoldExecutor(dg, settings, state.n, starts, self.node_tol, layout.stations)
         self.last_goal_time = np.zeros(state.n)
         self.tiebreak = self.rng.uniform(0.0, 1.0, state.n)
         self.prev_goal = state.goal.copy()

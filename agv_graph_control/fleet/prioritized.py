@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from .discrete import discretize
-from .peer_execution import HoldExecutor
+from .peer_execution import NODE_TOL, HoldExecutor
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 INF = math.inf
@@ -94,8 +94,10 @@ class PrioritizedMethod(FleetMethod):
 
     name = "prioritized"
 
-    def __init__(self, replan_period: float = 1.0, window: int = WINDOW, expansions: int = EXPANSIONS):
+    def __init__(self, replan_period: float = 1.0, window: int = WINDOW, expansions: int = EXPANSIONS,
+                 node_tol: float = NODE_TOL):
         self.replan_period = float(replan_period)
+        self.node_tol = float(node_tol)
         self.min_window = int(window)
         self.min_expansions = int(expansions)
         self.window, self.expansions = self.min_window, self.min_expansions
@@ -122,7 +124,7 @@ class PrioritizedMethod(FleetMethod):
         self.window = max(self.min_window, int(math.ceil(WINDOW_TRIPS * trip_ticks)))
         self.expansions = max(self.min_expansions, self.min_expansions * self.window // self.min_window)
         starts = [dg.nearest_node(int(e), float(d)) for e, d in zip(state.edge, state.dist)]
-        self.exe = HoldExecutor(dg, settings, state.n, starts)
+        self.exe = HoldExecutor(dg, settings, state.n, starts, self.node_tol, layout.stations)
         self.table = ReservationTable(dg.n_nodes)
         for i, s in enumerate(starts):
             self.table.add(int(s), -INF, INF, i)
