@@ -48,10 +48,19 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "real_time_factor": 0}, {}, r"fleet.real_time_factor = 0: give a number in \[0.01, 100\]"),
     ({"agvs": 8, "real_time_factor": "fast"}, {}, "real_time_factor = 'fast'"),
     ({"agvs": 8, "real_time_factor": 2, "vehicle_kind": "vda5050"}, {}, "real_time_factor needs vehicle_kind node"),
+    ({"agvs": 8, "seed": 1.5}, {}, r"fleet.seed = 1.5: give a whole number >= 0"),
+    ({"agvs": 8}, {"stream": "", "in_flight": 5}, r"orders.in_flight 5 keeps generated orders .* no orders.stream"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):
         read_fleet_config(_write(tmp_path, {"fleet": fleet, "orders": orders}))
+
+
+@pytest.mark.parametrize("duration", ["abc", -5, 0, True, float("inf")])
+def test_a_bad_run_duration_is_refused_before_anything_starts(tmp_path, duration):
+    """run.duration 'abc' started the fleet, then the runner died on a TypeError; -5 ran for 0.1 s."""
+    with pytest.raises(FleetConfigError, match=r"run.duration = .*: give a positive number of seconds"):
+        read_fleet_config(_write(tmp_path, {"fleet": {"agvs": 2}, "run": {"duration": duration}}))
 
 
 @pytest.mark.slow

@@ -143,9 +143,15 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     if fleet["vehicle_kind"] not in VEHICLE_KINDS:
         raise FleetConfigError(f"{where}: fleet.vehicle_kind {fleet['vehicle_kind']!r}: give one of "
                                f"{', '.join(VEHICLE_KINDS)} (vda5050: simulated VDA 5050 AGVs behind one bridge)")
-    k = fleet["vehicles_per_process"]
-    if int(k) != k or k < 1:
-        raise FleetConfigError(f"{where}: vehicles_per_process {k!r}: give a whole number >= 1")
+    for key in ("vehicles_per_process", "seed"):
+        k = fleet[key]
+        if int(k) != k or k < (1 if key == "vehicles_per_process" else 0):
+            raise FleetConfigError(f"{where}: fleet.{key} = {k!r}: give a whole number >= "
+                                   f"{1 if key == 'vehicles_per_process' else 0}")
+    d = run["duration"]
+    if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0):
+        raise FleetConfigError(f"{where}: run.duration = {d!r}: give a positive number of seconds, or leave it "
+                               "out to run until Ctrl-C")
     try:
         graph = load_graph(str(fleet["graph"]))
         layout = FleetLayout(graph)
@@ -197,6 +203,10 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         kind, _, seed = str(orders["stream"]).partition(":")
         if kind != "random" or not seed.lstrip("-").isdigit():
             raise FleetConfigError(f"{where}: orders.stream {orders['stream']!r}: give random:SEED or ''")
+    elif orders["in_flight"]:
+        raise FleetConfigError(f"{where}: orders.in_flight {orders['in_flight']!r} keeps generated orders in "
+                               "flight, and there is no orders.stream to generate them: give stream random:SEED, "
+                               "or leave in_flight out")
     starts = start_stations(layout, len(ids), int(fleet["seed"]))
     return {"fleet": fleet, "orders": orders, "run": run, "ids": ids, "config": str(path),
             "starts": [layout.station_names[s] for s in starts], "layout": layout.name}
