@@ -8,6 +8,7 @@ the ids users had taken. And ids such as 3.5, NaN or an object, and unknown keys
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -120,6 +121,23 @@ def test_ids_that_are_not_ids_are_refused_with_what_would_be_right(layout, text)
     assert q.submit(ORDER, 1.0).order_id == "o1"   # the queue goes on
 
 
+@pytest.mark.parametrize("text", ['"a\\nb"', '"tab\\there"', '"\\u0007"'])
+def test_ids_with_control_characters_are_refused(layout, text):
+    """A newline in an id broke the dispatcher's log lines (the id is echoed everywhere)."""
+    q = OrderQueue(layout, ["a0"])
+    with pytest.raises(OrderRefused, match="holds control characters"):
+        q.submit(f'{{"pick": "r0_1e", "drop": "dock1", "id": {text}}}', 0.0)
+    assert q.submit({**ORDER, "id": "ünï-code"}, 1.0).order_id == "ünï-code"   # letters of any script
+
+
+@pytest.mark.parametrize("pick, words", [("null", "null is not a station name"), ('["d1"]', '["d1"] is not a station'),
+                                          ("true", "true is not a station name"), ("1.5", "1.5 is not a station")])
+def test_a_station_that_is_no_name_is_refused_naming_the_value(layout, pick, words):
+    q = OrderQueue(layout, ["a0"])
+    with pytest.raises(OrderRefused, match=rf"pick: {re.escape(words)}.*give the name of a station as a string"):
+        q.submit(f'{{"pick": {pick}, "drop": "dock1"}}', 0.0)
+
+
 @pytest.mark.parametrize("text", ['NaN', '{"a": 1}', '[1]', 'true', '""', '"' + "r" * 201 + '"'])
 def test_request_ids_that_are_not_ids_are_refused(layout, text):
     """The reply echoes the request id, so that the requester can match it: one it cannot echo
@@ -217,6 +235,10 @@ def test_the_dispatcher_node_replies_to_bad_orders_and_loses_none(ros_env):
         node.on_orders(String(data='{"pick": "r0_1e", "drop": "dock1", "id": "' + "z" * (MAX_ID_CHARS + 1) + '"}'))
         assert [r["accepted"] for r in replies] == [False, False]
         assert "refused unread" in replies[0]["reason"] and f"at most {MAX_ID_CHARS}" in replies[1]["reason"]
+        # An empty list is answered too: a request-reply client waited for a reply that never came.
+        replies.clear()
+        node.on_orders(String(data="[]"))
+        assert [r["accepted"] for r in replies] == [False] and "an empty list" in replies[0]["reason"]
         assert all(len(json.dumps(r)) < MAX_ID_CHARS + 1000 for r in replies) and replies[1]["order"] is None
         assert sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"]
         # Brackets nested too deep for the JSON reader (a RecursionError, not a ValueError), and an

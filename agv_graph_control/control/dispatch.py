@@ -127,6 +127,9 @@ def check_order_id(value: object, what: str = "id") -> str | None:
     elif isinstance(value, int) and not isinstance(value, bool):
         text = str(value)
     if text is not None:
+        if any(ord(c) < 32 or ord(c) == 127 for c in text):
+            raise OrderRefused(f"{what} {_shown(text)} holds control characters (a newline, a tab...): it is "
+                               "echoed in every reply, status and log line; give an id without them")
         if len(text) > MAX_ID_CHARS:
             raise OrderRefused(f"{what} of {len(text)} characters ({_shown(text)}): at most {MAX_ID_CHARS}")
         return text
@@ -170,6 +173,12 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     _check_keys(data, ORDER_KEYS, "an order")
     check_order_id(data.get("request_id"), "request_id")   # echoed in the reply: the requester matches it
     cid = check_order_id(data.get("id"))
+    for what in ("pick", "drop"):
+        # A station is a name; an integer is taken as one (a vertex named 5), nothing else is.
+        v = data[what]
+        if isinstance(v, bool) or not isinstance(v, (str, int)):
+            raise OrderRefused(f"{what}: {_shown(v)} is not a station name; give the name of a station as a "
+                               f"string, e.g. {json.dumps(layout.station_names[0])}")
     pick, drop = str(data["pick"]), str(data["drop"])
     for what, name in (("pick", pick), ("drop", drop)):
         try:

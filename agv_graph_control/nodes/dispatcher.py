@@ -133,6 +133,11 @@ class DispatcherNode(ManagedNode):
             self._reply(None, False, None, f"not JSON ({exc}); send {{\"pick\": STATION, \"drop\": STATION}}")
             return
         items = data if isinstance(data, list) else [data]
+        if not items:   # a request-reply client still learns that nothing was taken
+            self.queue.refused += 1
+            self._reply(None, False, None, "an empty list: send an order {\"pick\": STATION, \"drop\": STATION} "
+                        "or a list of them")
+            return
         if len(items) > MAX_ORDERS_PER_MESSAGE:
             self.queue.refused += 1
             self._reply(None, False, None, f"message of {len(items)} orders refused: at most "
@@ -144,7 +149,10 @@ class DispatcherNode(ManagedNode):
                 o = self.queue.request(item, t)
             except OrderRefused as exc:
                 if self._due("refused", 1.0):
-                    self.get_logger().warning(f"order refused ({self.queue.refused} so far): {exc}")
+                    # A refused cancel is no refused order (`refused` counts those).
+                    what = ("cancel refused" if isinstance(item, dict) and "cancel" in item
+                            else f"order refused ({self.queue.refused} so far)")
+                    self.get_logger().warning(f"{what}: {exc}")
                 sent = item.get("cancel", item.get("id")) if isinstance(item, dict) else None
                 self._reply(rid, False, _echoed(sent), str(exc))
                 continue
