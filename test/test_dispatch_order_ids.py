@@ -235,12 +235,12 @@ def test_the_dispatcher_node_replies_to_bad_orders_and_loses_none(ros_env):
         node.on_orders(String(data='{"pick": "r0_1e", "drop": "dock1", "id": "' + "z" * (MAX_ID_CHARS + 1) + '"}'))
         assert [r["accepted"] for r in replies] == [False, False]
         assert "refused unread" in replies[0]["reason"] and f"at most {MAX_ID_CHARS}" in replies[1]["reason"]
+        assert all(len(json.dumps(r)) < MAX_ID_CHARS + 1000 for r in replies) and replies[1]["order"] is None
+        assert sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"]
         # An empty list is answered too: a request-reply client waited for a reply that never came.
         replies.clear()
         node.on_orders(String(data="[]"))
         assert [r["accepted"] for r in replies] == [False] and "an empty list" in replies[0]["reason"]
-        assert all(len(json.dumps(r)) < MAX_ID_CHARS + 1000 for r in replies) and replies[1]["order"] is None
-        assert sorted(node.queue.orders) == ["o2", "o3", "o4", "o5"]
         # Brackets nested too deep for the JSON reader (a RecursionError, not a ValueError), and an
         # integer id as long as the cap allows text: refused, the node keeps running.
         replies.clear()
