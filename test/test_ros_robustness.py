@@ -479,3 +479,23 @@ def test_a_status_whose_reason_alone_changes_is_published_at_most_every_reason_p
     assert sent[-1].endswith("0.019") and len(sent) == 2
     node._set_mode(VehicleState.PROTECTIVE_STOP, "no valid command for 0.5 s", VehicleStop.COMMAND_TIMEOUT)
     assert len(sent) == 3 and node.protective_stops == 1   # a new kind: at once, the same stop
+
+
+def test_braking_to_rest_before_exit_is_no_protective_stop_in_the_count(ctx):
+    """`agv monitor --fleet` counted 8 stops at the end of a run whose summary said 0: the
+    vehicles' halt on SIGINT (stop_kind halt) raised their protective_stops counter."""
+    import json
+
+    node = _vehicle(ctx, initial_position=0.1, rate_hz=200.0)
+    sent = []
+    node.status_pub.publish = lambda m: sent.append(json.loads(m.data))
+    _move(node, lambda: node.kin.velocity > 0.2)
+    node.halt("SIGINT received")
+    end = time.monotonic() + 30.0
+    while not node.halted() and time.monotonic() < end:
+        node.tick()
+        time.sleep(0.002)
+    assert node.halted() and node.kin.velocity == 0.0
+    halts = [s for s in sent if s.get("stop_kind") == "halt"]
+    assert halts and halts[-1]["state"] == "protective_stop" and "SIGINT received" in halts[-1]["reason"]
+    assert node.protective_stops == 0 and all(s["protective_stops"] == 0 for s in sent)

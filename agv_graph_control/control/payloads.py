@@ -236,7 +236,7 @@ expired            | integer | authorities expired on arrival (dropped)
 not_covering       | integer | authorities that do not cover the vehicle (it brakes)
 last_refusal       | string  | why the last command was refused, or null
 resumed            | boolean | started from its state file
-protective_stops   | integer | protective stops so far
+protective_stops   | integer | protective stops so far (braking to rest before the node exits, `stop_kind` `halt`, is not counted)
 authority          | object  | the authority held: `limit`, `expiry`, `edges`; or null
 peers              | array   | the peers it watches
 state_file_errors  | integer | failed writes of the state file

@@ -414,7 +414,10 @@ class VehicleNode(ManagedNode):
         stopped = VehicleState.PROTECTIVE_STOP.value
         kind_changed = mode != self.mode or kind != self.stop_kind
         if mode == stopped and self.mode != stopped:
-            self.protective_stops += 1
+            # Braking to rest before the node exits is no safety event: the run's summary, read
+            # before the shutdown, never counted it, and a monitor watching on counted it.
+            if kind is not VehicleStop.HALT:
+                self.protective_stops += 1
             self.get_logger().warning(f"protective stop: {reason}")
         elif mode == VehicleState.MOVING.value and self.mode == stopped:
             self.get_logger().info(f"resuming (was: {self.reason})")
