@@ -178,8 +178,8 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     except ValueError as exc:
         raise FleetConfigError(f"{where}: fleet.agvs: {exc}") from None
     why = layout.refusal(len(ids), float(fleet["separation"]))
-    if why is not None:
-        raise FleetConfigError(f"{where}: {why}")
+    if why is not None:   # the layout's reasons name the command line's options: here the config's keys
+        raise FleetConfigError(f"{where}: {why.replace('--separation', 'fleet.separation')}")
     if not 0 < fleet["min_separation"] <= fleet["separation"]:
         raise FleetConfigError(f"{where}: min_separation {fleet['min_separation']:g} must be in (0, "
                                f"separation = {fleet['separation']:g}]")
