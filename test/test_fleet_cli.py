@@ -71,7 +71,7 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "demo", "--agvs", "2", "--time-step", "1.5"],
      "moves an AGV 1.5 m in one step, more than the separation 1 m: give a time_step of at most 1 s"),
     (["--graph", "demo", "--agvs", "2", "--speed", "15", "--acceleration", "0"],
-     "more than the separation 1 m: give a time_step of at most 0.0666667 s"),
+     "more than the separation 1 m: give a time_step of at most 0.06666666 s"),
     (["--graph", "demo", "--agvs", "2", "--duration", "0.04"], "shorter than one time step"),
     (["--graph", "demo", "--agvs", "2", "--duration", "1e308"],
      "is more than the 1e+08 steps a run may have: give a duration of at most 1e+07 s"),

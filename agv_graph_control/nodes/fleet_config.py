@@ -203,7 +203,8 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         kind, _, seed = str(orders["stream"]).partition(":")
         if kind != "random" or not seed.lstrip("-").isdigit():
             raise FleetConfigError(f"{where}: orders.stream {orders['stream']!r}: give random:SEED or ''")
-    elif orders["in_flight"]:
+    elif isinstance(orders["in_flight"], (int, float)) and not isinstance(orders["in_flight"], bool) \
+            and orders["in_flight"] > 0:   # (a bad number: the dispatcher's own check says what is right)
         raise FleetConfigError(f"{where}: orders.in_flight {orders['in_flight']!r} keeps generated orders in "
                                "flight, and there is no orders.stream to generate them: give stream random:SEED, "
                                "or leave in_flight out")
