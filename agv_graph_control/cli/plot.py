@@ -204,9 +204,8 @@ def _fleet(args):
     sim = Simulator(layout, method, args.agvs, spec, settings, record_every=1.0)
     result = sim.run()
     fig = plot_fleet_run(layout, result, settings.separation, frames=args.frames)
-    stuck = [w for w, flag in (("deadlock", result.deadlock), ("livelock", result.livelock)) if flag]
-    if stuck:   # the picture's title says it too
-        print(f"agv plot fleet: warning: the run had a {' and a '.join(stuck)} (as agv simulate fleet reports "
+    if result.stuck:   # the picture's title says it too
+        print(f"agv plot fleet: warning: the run had a {' and a '.join(result.stuck)} (as agv simulate fleet reports "
               "it); its picture says so in the title", file=sys.stderr)
     if args.gif:
         try:

@@ -402,6 +402,11 @@ class FleetResult:
         out.pop("trajectory")
         return out
 
+    @property
+    def stuck(self) -> tuple[str, ...]:
+        """``"deadlock"``, ``"livelock"``: those the run had (empty when it had neither)."""
+        return tuple(w for w, flag in (("deadlock", self.deadlock), ("livelock", self.livelock)) if flag)
+
 
 def start_stations(layout: FleetLayout, agvs: int, seed: int) -> np.ndarray:
     """Distinct random start stations (indices into ``layout.stations``)."""

@@ -143,11 +143,10 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     if fleet["vehicle_kind"] not in VEHICLE_KINDS:
         raise FleetConfigError(f"{where}: fleet.vehicle_kind {fleet['vehicle_kind']!r}: give one of "
                                f"{', '.join(VEHICLE_KINDS)} (vda5050: simulated VDA 5050 AGVs behind one bridge)")
-    for key in ("vehicles_per_process", "seed"):
+    for key, least in (("vehicles_per_process", 1), ("seed", 0)):
         k = fleet[key]
-        if int(k) != k or k < (1 if key == "vehicles_per_process" else 0):
-            raise FleetConfigError(f"{where}: fleet.{key} = {k!r}: give a whole number >= "
-                                   f"{1 if key == 'vehicles_per_process' else 0}")
+        if int(k) != k or k < least:
+            raise FleetConfigError(f"{where}: fleet.{key} = {k!r}: give a whole number >= {least}")
     d = run["duration"]
     if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0):
         raise FleetConfigError(f"{where}: run.duration = {d!r}: give a positive number of seconds, or leave it "

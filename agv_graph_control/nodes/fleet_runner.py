@@ -19,6 +19,7 @@ from pathlib import Path
 
 from agv_graph_control.nodes.common import catch_stop_signals, restore_signals, runner_child_env
 from agv_graph_control.nodes.realtime import report as scheduling_report
+from agv_graph_control.nodes.run_config import peer_params
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
@@ -72,10 +73,7 @@ def node_parameters(spec: dict, workdir: Path, autostart: bool = True) -> dict:
     for a, s in zip(ids, spec["starts"]):
         # The fleet's other AGVs, by name: a vehicle that discovered its peers would also take a
         # state published under any other id as a vehicle, and a silent one stays an obstacle.
-        # (A fleet of one has none to give, and rcl's params files hold no empty list: it discovers none.)
-        peers = [b for b in ids if b != a]
-        data[f"vehicle_{a}"] = {"ros__parameters": {**vehicle_params(spec, a, s, workdir),
-                                                    **({"peers": peers} if peers else {"discover_peers": False})}}
+        data[f"vehicle_{a}"] = {"ros__parameters": {**vehicle_params(spec, a, s, workdir), **peer_params(a, ids)}}
     if not autostart:
         for name, section in data.items():
             if name not in ("/**", "clock"):  # the clock is not a managed node

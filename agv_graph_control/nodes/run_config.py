@@ -280,6 +280,13 @@ def node_params_yaml(nodes, common: dict, namespace: str = "") -> str:
     return yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
 
 
+def peer_params(me: str, ids: list) -> dict:
+    """The parameters by which vehicle ``me`` watches the run's other AGVs ``ids``: ``peers``, or
+    for a lone vehicle ``discover_peers`` false (rcl's params files hold no empty list)."""
+    others = [i for i in ids if i != me]
+    return {"peers": others} if others else {"discover_peers": False}
+
+
 def with_peers(nodes: list, common: dict, ids: list) -> list:
     """``nodes`` (``[(name, kind, params)]``) with each vehicle's ``peers`` set to the supervisor's
     other AGVs (``ids``) where the config leaves it empty (in its section and in ``/**``).
@@ -295,11 +302,9 @@ def with_peers(nodes: list, common: dict, ids: list) -> list:
     for name, kind, params in nodes:
         if kind == "vehicle" and not params.get("peers", common.get("peers")):
             me = str(params.get("agv_id", common.get("agv_id", VehicleSettings.agv_id)))
-            others = [i for i in ids if i != me]
-            # A lone vehicle: no peers, and none discovered (rcl's params files hold no empty list).
-            params = {**params, "peers": others} if others else (
-                params if "discover_peers" in params or "discover_peers" in common
-                else {**params, "discover_peers": False})
+            watch = peer_params(me, ids)
+            if "peers" in watch or not ("discover_peers" in params or "discover_peers" in common):
+                params = {**params, **watch}   # a lone vehicle's discover_peers: the config's, if it sets one
         out.append((name, kind, params))
     return out
 

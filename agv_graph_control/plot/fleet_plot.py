@@ -129,8 +129,7 @@ def plot_fleet_run(layout, result, separation: float = 1.0, frames: int = 4):
     fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False, fontsize=9)
     least = ("least separation -" if result.min_separation is None  # never two on one edge
              else f"least separation {result.min_separation:.2f} m")
-    stuck = "".join(f", {w.upper()}" for w, flag in (("deadlock", result.deadlock), ("livelock", result.livelock))
-                    if flag)
+    stuck = "".join(f", {w.upper()}" for w in result.stuck)
     fig.suptitle(f"{result.method} on {layout.name}: {result.agvs} AGVs, {result.orders_completed} "
                  f"orders in {result.duration:.0f} s, {result.collisions} collisions, {least}{stuck}",
                  fontsize=10, color="firebrick" if stuck else "black")
