@@ -228,3 +228,53 @@ def _bindable(port: int) -> bool:
         return False
     finally:
         s.close()
+
+
+def test_the_fleet_monitor_judges_a_standing_agv_with_an_order_a_deadlock(ros_env):
+    """Its liveness (control/progress_watch.py) fed by the traffic status, states and progress events."""
+    pytest.importorskip("rclpy")
+    import time
+
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+
+    m = FleetMonitor(["a0", "a1"], load_graph("loop_spurs"), node_name="test_fleet_monitor_live",
+                     liveness=(1.0, 1.5))
+    try:
+        edge = next(iter(m.graph.edges))
+        status = {"started": True, "agvs": {"a0": {"order": "o1", "dwelling": False},
+                                            "a1": {"order": None, "dwelling": False}}}
+
+        def state(a, x):
+            msg = JointState(name=[edge], position=[x], velocity=[0.0])
+            msg.header.stamp = m.get_clock().now().to_msg()
+            m._on_state(a, msg)
+
+        m._on_traffic(String(data=json.dumps(status)))
+        state("a0", 0.1)
+        state("a1", 0.1)
+        live = m.snapshot()["liveness"]
+        assert live["window"] == 1.5 and not live["deadlock"] and not live["judged"]
+        time.sleep(0.8)
+        m._on_progress(String(data=json.dumps({"agv": "a0", "order": "o1", "event": "arrived"})))
+        time.sleep(1.0)   # a0 stood 1.8 s (or more, on a busy machine) > W: the standstill is judged first
+        m._on_traffic(String(data=json.dumps(status)))
+        live = m.snapshot()["liveness"]
+        assert live["deadlock"] and not live["livelock"] and live["judged"], live
+        assert [s[:2] for s in live["stalled"]] == [("a0", "standstill")]
+        assert live["longest_standstill"][0] == "a0" and live["longest_standstill"][1] >= 1.5
+    finally:
+        m.close()
+
+
+def test_the_fleet_summary_says_whether_the_run_was_live():
+    from agv_graph_control.cli.run_fleet import liveness_text
+
+    base = {"window": 840.0, "longest_standstill": ["a3", 31.0], "stalled": []}
+    assert liveness_text({**base, "liveness_judged": False}).startswith("not judged: the run was shorter than")
+    assert liveness_text({**base, "liveness_judged": True}).startswith("no deadlock, no livelock (window W = 840 s)")
+    text = liveness_text({**base, "liveness_judged": True, "deadlock": True, "stalled": [["a3", "standstill", 900.0]]})
+    assert text.startswith("DEADLOCK: no progress for the window W = 840 s (a3 still 900 s)"), text

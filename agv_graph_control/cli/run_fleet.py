@@ -28,6 +28,8 @@ def print_summary(s: dict, out) -> None:
     out.write(f"  least separation  {'-' if ms is None else f'{ms:.3f}'} m (authorities keep "
               f"{s['min_separation_allowed']:g}, the fleet controller {s['separation']:g})\n")
     out.write(f"  protective stops  {s['protective_stops']}\n")
+    if s.get("window"):
+        out.write(f"  liveness          {liveness_text(s)}\n")
     if s.get("realtime"):
         out.write(f"  scheduling        {', '.join(f'{k} {v}' for k, v in s['realtime'].items())}\n")
     loop = s.get("control_loop") or {}
@@ -40,8 +42,26 @@ def print_summary(s: dict, out) -> None:
     out.write(f"  safety            {'VIOLATED' if s['safety_violated'] else 'ok'}\n")
 
 
+def liveness_text(s: dict) -> str:
+    """The summary's liveness line: a deadlock or livelock and who, or that there was none, or that
+    the run was too short to tell (both are "no progress for W", as in ``agv simulate fleet``)."""
+    from agv_graph_control.nodes.fleet_runner import stalled_text
+
+    who, longest = s.get("longest_standstill") or (None, 0.0)
+    still = f"; longest standstill with an order {longest:.0f} s ({who})" if who else ""
+    found = [w for w in ("deadlock", "livelock") if s.get(w)]
+    if found:
+        return (f"{' and '.join(found).upper()}: no progress for the window W = {s['window']:.0f} s"
+                f"{' (' + stalled_text(s['stalled']) + ')' if s.get('stalled') else ''}{still}")
+    if not s.get("liveness_judged"):
+        return (f"not judged: the run was shorter than the window W = {s['window']:.0f} s (no progress for W "
+                f"is a deadlock){still}")
+    return f"no deadlock, no livelock (window W = {s['window']:.0f} s){still}"
+
+
 def handle(args, config: Path) -> int:
-    """``agv run`` for a fleet config: check, run, print; exit 0, 1 (violation, failure) or 2."""
+    """``agv run`` for a fleet config: check, run, print; exit 0, 1 (violation, failure, deadlock,
+    livelock) or 2."""
     from agv_graph_control.nodes.fleet_runner import check_parameters, run_fleet
     from agv_graph_control.nodes.runner import exit_code, refusal_message
 
@@ -59,6 +79,8 @@ def handle(args, config: Path) -> int:
     if summary is None:
         return 2
     code = exit_code(summary)
+    if code == 0 and (summary.get("deadlock") or summary.get("livelock")):
+        code = 1   # as agv simulate fleet: the run was safe, not live
     if code == 2:  # a node refused to start: the same error as for a run config (cli.run)
         fail(refusal_message(summary), prog=RUN_PROG)
     return code

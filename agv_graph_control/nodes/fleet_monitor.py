@@ -23,6 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from agv_graph_control.control.payloads import FLEET_STATUS, ORDER_STATUS, PROGRESS, VEHICLE_STATUS
+from agv_graph_control.control.progress_watch import ProgressWatch
 from agv_graph_control.control.region_control import ownership_findings
 from agv_graph_control.control.settings import VehicleSettings
 from agv_graph_control.control.stamped_state import OBSERVER_AHEAD, SeparationWatch, StateError, check_not_ahead
@@ -46,8 +47,9 @@ APPARENT_KEPT = 5
 # at import, not silently at run time.
 _V_STOPS, _V_STATE, _V_REASON, _V_STOP_KIND = (VEHICLE_STATUS.key(k) for k in
                                                ("protective_stops", "state", "reason", "stop_kind"))
-_F_REGION, _F_REGIONS, _F_STARTED, _F_COMMANDING, _F_OWNED, _F_RESUMED = (
-    FLEET_STATUS.key(k) for k in ("region", "regions", "started", "commanding", "owned", "resumed"))
+_F_REGION, _F_REGIONS, _F_STARTED, _F_COMMANDING, _F_OWNED, _F_RESUMED, _F_AGVS = (
+    FLEET_STATUS.key(k) for k in ("region", "regions", "started", "commanding", "owned", "resumed", "agvs"))
+_A_ORDER, _A_DWELLING = "order", "dwelling"   # an AGV's entry of FLEET_STATUS's `agvs`
 _O_COUNTS, _O_REFUSED, _O_ORDERS = (ORDER_STATUS.key(k) for k in ("counts", "refused", "orders"))
 _PROGRESS_RECORDED = tuple(PROGRESS.key(k) for k in ("order", "agv", "event", "stage", "station"))
 
@@ -67,10 +69,14 @@ class FleetMonitor(Node):
     clock_bound : float
         Bound (s) on the difference between the region supervisors' clocks, for the ownership
         checks (`control.region_control.ownership_findings`).
+    liveness : tuple of float, optional
+        ``(separation, window)``: judge deadlock and livelock as the simulator does
+        (`control.progress_watch.ProgressWatch`, on the monitor's clock); the snapshot's
+        ``liveness`` then says what it found.
     """
 
     def __init__(self, agv_ids, graph, node_name: str = "fleet_monitor", recorder=None, sim_time: bool = False,
-                 clock_bound: float = CLOCK_BOUND):
+                 clock_bound: float = CLOCK_BOUND, liveness: tuple | None = None):
         # recorder: a `recording.RunRecorder` (agv run --record): every state, stop and order
         # event it receives, written from the monitor's spin thread only.
         self.recorder = recorder
@@ -80,6 +86,7 @@ class FleetMonitor(Node):
         self._stopped = {}
         self.agv_ids = list(agv_ids)
         self.graph = graph
+        self.liveness = None if liveness is None else ProgressWatch(self.agv_ids, graph, *liveness)
         context = rclpy.Context()
         rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
         try:
@@ -170,6 +177,8 @@ class FleetMonitor(Node):
             self.state_count += 1
             self.states[a] = st
             self.watch.add(st)
+            if self.liveness is not None:
+                self.liveness.on_state(a, st.edge, st.position, self.seconds())
             if self.recorder is not None:
                 self.recorder.write("vehicle_state", self.now(),
                                     {"agv_id": a, "edge": st.edge, "position": st.position,
@@ -218,6 +227,7 @@ class FleetMonitor(Node):
         with self._lock:
             if d.get(_F_REGION) is None:
                 self.traffic = d
+                self._pending(d)
                 return
             self.regions[d[_F_REGION]] = d
             self._region_seen[d[_F_REGION]] = self.seconds()
@@ -228,6 +238,15 @@ class FleetMonitor(Node):
             self.traffic = merged
             if merged[_F_STARTED]:
                 self._check_ownership()
+                self._pending(merged)
+
+    def _pending(self, status: dict) -> None:
+        # Which AGVs have an order and are not dwelling, for the liveness checks (a started fleet only).
+        if self.liveness is None or not status.get(_F_STARTED):
+            return
+        agvs = status.get(_F_AGVS) or {}
+        self.liveness.on_agvs({a: d.get(_A_ORDER) is not None and not d.get(_A_DWELLING)
+                               for a, d in agvs.items()}, self.seconds())
 
     def _check_ownership(self) -> None:
         """On the latest status of every region: no AGV commanded by two, every AGV owned (the
@@ -291,6 +310,8 @@ class FleetMonitor(Node):
             return
         with self._lock:
             self.progress.append(d)
+            if self.liveness is not None and isinstance(d, dict) and isinstance(d.get("agv"), str):
+                self.liveness.on_progress(d["agv"], self.seconds())
             if self.recorder is not None and isinstance(d, dict):
                 self.recorder.write("order_event", self.now(),
                                     {k: d.get(k) for k in _PROGRESS_RECORDED})
@@ -315,7 +336,18 @@ class FleetMonitor(Node):
                     "traffic": self.traffic, "states": self.state_count,
                     "ownership": {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
                                   for k, v in self.ownership.items()},
-                    "agvs_seen": sorted(self.states)}
+                    "agvs_seen": sorted(self.states), "liveness": self._liveness()}
+
+    def _liveness(self) -> dict | None:
+        # Called with the lock held (snapshot).
+        w = self.liveness
+        if w is None:
+            return None
+        t = self.seconds()
+        stalls = w.check(t)
+        return {"window": w.window, "judged": w.judged(t), "deadlock": w.deadlock, "livelock": w.livelock,
+                "stalled": [(s.agv, s.kind, round(s.seconds, 1)) for s in stalls],
+                "longest_standstill": (w.longest.agv or None, round(w.longest.seconds, 1))}
 
     def order_list(self) -> list:
         with self._lock:

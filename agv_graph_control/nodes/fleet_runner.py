@@ -212,6 +212,24 @@ def vehicle_host_command(names, params: Path) -> list[str]:
             "--ros-args", "--params-file", str(params)]
 
 
+def liveness_window(spec: dict, graph) -> tuple[float, float]:
+    """``(delta, W)`` of the fleet of ``spec``: W the simulator's default window
+    (`fleet.simulator.default_window`) for its layout, speed, acceleration and dwell."""
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.simulator import FleetSettings, default_window
+
+    f = spec["fleet"]
+    settings = FleetSettings(separation=float(f["separation"]), max_speed=float(f["max_speed"]),
+                             max_acceleration=float(f["max_acceleration"]), dwell=float(f["dwell"]))
+    return float(f["separation"]), default_window(FleetLayout(graph), settings)
+
+
+def stalled_text(stalled) -> str:
+    """``a3 still 312 s, a5 no progress 290 s``: the stalls of a liveness report."""
+    return ", ".join(f"{a} {'still' if kind == 'standstill' else 'no progress'} {sec:.0f} s"
+                     for a, kind, sec in stalled)
+
+
 def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir: str | None = None,
               out=sys.stdout, record: str | None = None) -> dict:
     """Start the fleet of ``spec``, watch it, end it; the summary dict.
@@ -253,8 +271,9 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                                             "separation": float(spec["fleet"]["separation"]),
                                             "regions": len(spec["fleet"].get("partition") or [None])})
         sim_time = spec["fleet"].get("real_time_factor") is not None
-        monitor = FleetMonitor(spec["ids"], load_graph(str(spec["fleet"]["graph"])), recorder=recorder,
-                               sim_time=sim_time)
+        graph = load_graph(str(spec["fleet"]["graph"]))
+        monitor = FleetMonitor(spec["ids"], graph, recorder=recorder, sim_time=sim_time,
+                               liveness=liveness_window(spec, graph))
         params, procs = plan(spec, logs)
         env, popen = runner_child_env(watch_read)
         for name, args in procs:
@@ -289,9 +308,11 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
                 next_draw = now + 2.0
                 tr = snap["traffic"] or {}
                 ms = snap["min_separation"]
+                stalled = (snap.get("liveness") or {}).get("stalled")
                 out.write(f"t={monitor.elapsed(start, now):6.1f}  {'running' if started else 'starting: ' + str(tr.get('reason'))}"
                           f"  orders {snap['orders']}  least sep {'-' if ms is None else f'{ms:.3f}'}"
-                          f"  stops {snap['protective_stops']}  loop {tr.get('control_rate_hz', 0)} Hz\n")
+                          f"  stops {snap['protective_stops']}  loop {tr.get('control_rate_hz', 0)} Hz"
+                          f"{'  STALLED ' + stalled_text(stalled) if stalled else ''}\n")
                 out.flush()
         snap = monitor.snapshot()
         ended = time.monotonic()  # the run ends with its loop, not after the teardown
@@ -318,6 +339,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         shutil.rmtree(logs, ignore_errors=True)
     tr = snap.get("traffic") or {}
     done = snap.get("orders_completed", 0)
+    live = snap.get("liveness") or {}
     return {
         "config": spec["config"], "layout": spec["layout"], "agvs": len(spec["ids"]),
         "method": f["method"], "vehicles_per_process": int(f["vehicles_per_process"]),
@@ -339,6 +361,12 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         "protective_stops": snap.get("protective_stops", 0),
         "protective_stops_per_agv": snap.get("protective_stops_per_agv", {}),
         "safety_violated": bool(violated), "failure": failure, "refused_to_start": refused,
+        # The simulator's checks (docs/fleet_design.md section 3) on the live fleet: no advance by
+        # delta for the window W with an order is a deadlock, no progress of the order for W a livelock.
+        "deadlock": bool(live.get("deadlock")), "livelock": bool(live.get("livelock")),
+        "window": live.get("window"), "liveness_judged": bool(live.get("judged")),
+        "stalled": [list(x) for x in live.get("stalled") or []],
+        "longest_standstill": list(live.get("longest_standstill") or (None, 0.0)),
         "control_loop": {k: tr.get(k) for k in ("control_rate_hz", "step_ms_p50", "step_ms_p99",
                                                  "state_to_command_ms_p50", "state_to_command_ms_p99")},
         "started": bool(tr.get("started")),
