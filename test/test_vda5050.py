@@ -568,3 +568,124 @@ def test_the_runner_config_with_vda5050_agvs_is_checked_like_vehicles(tmp_path):
     nodes, common = read_config(bad)
     with pytest.raises(ConfigError, match="unknown parameter 'state_file'"):
         check_parameters(nodes, common, bad)
+
+
+# ---------------------------------------------------------------------- hostile and odd input
+def test_an_order_of_horizon_nodes_only_and_an_update_turning_back_inside_an_edge_are_refused():
+    agv = SimulatedAgv(G, "acme", "x", "e1", 0.5, 1.0, DEC, "Y")
+    h = Header("acme", "x")
+    horizon = order_msg(h, nodes=[{"nodeId": "e1@0.5", "sequenceId": 0, "released": False, "actions": []},
+                                  {"nodeId": "e1@0.8", "sequenceId": 2, "released": False, "actions": []}])
+    horizon["edges"][0]["released"] = False
+    why = agv.on_message("order", encode(horizon), T0)
+    assert why is not None and "is a horizon node" in why and not agv.has_order
+    assert agv.on_message("order", encode(order_msg(h)), T0) is None          # e1@0.5 -> e1@0.8
+    back = order_msg(h, update=1, nodes=[{"nodeId": "e1@0.8", "sequenceId": 2, "released": True, "actions": []},
+                                         {"nodeId": "e1@0.6", "sequenceId": 4, "released": True, "actions": []}],
+                     edges=[{"edgeId": "e1", "sequenceId": 3, "released": True, "startNodeId": "e1@0.8",
+                             "endNodeId": "e1@0.6", "maxSpeed": 0.5, "actions": []}])
+    why = agv.on_message("order", encode(back), T0)
+    assert why is not None and "turns back" in why and "inside edge e1" in why
+    for _ in range(200):
+        agv.step(0.02)
+    assert agv.kin.position == pytest.approx(0.8) and agv.state(T0)["orderUpdateId"] == 0
+
+
+def test_oversized_messages_are_refused_before_they_cost_and_the_factsheet_says_the_limits():
+    from agv_graph_control.vda5050.agv import MAX_ARRAY_LENS, MAX_MESSAGE_BYTES
+
+    agv = SimulatedAgv(G, "acme", "x", "e1", 0.5, 1.0, DEC, "Y")
+    h = Header("acme", "x")
+    n = MAX_ARRAY_LENS["order.nodes"] + 1
+    nodes = [{"nodeId": f"e1@{0.5 + 0.4 * k / n!r}", "sequenceId": 2 * k, "released": True, "actions": []}
+             for k in range(n)]
+    edges = [{"edgeId": "e1", "sequenceId": 2 * k + 1, "released": True, "startNodeId": nodes[k]["nodeId"],
+              "endNodeId": nodes[k + 1]["nodeId"], "actions": []} for k in range(n - 1)]
+    why = agv.on_message("order", encode(order_msg(h, nodes=nodes, edges=edges)), T0)
+    assert why is not None and f"{n} nodes" in why and "maxArrayLens" in why and not agv.has_order
+    why = agv.on_message("order", b" " * (MAX_MESSAGE_BYTES + 1), T0)
+    assert why is not None and "more than this AGV reads" in why
+    limits = agv.factsheet(T0, 0.02)["protocolLimits"]["maxArrayLens"]
+    assert limits == MAX_ARRAY_LENS
+    assert schema_errors("factsheet", agv.factsheet(T0, 0.02)) == []
+    assert agv.on_message("order", encode(order_msg(h)), T0) is None   # and a true order still goes
+
+
+def test_a_station_whose_name_has_an_at_sign_is_that_vertex(tmp_path):
+    from agv_graph_control.vda5050.mapping import Point, node_id, resolve_node
+
+    path = tmp_path / "at.yaml"
+    path.write_text("name: at\nvertices:\n  hub: [0.0, 0.0]\n  dock@2: [2.0, 0.0]\n"
+                    "edges:\n  b: [hub, dock@2, 2.0]\n")
+    g = load_graph(str(path))
+    assert node_id(g, Point("b", 2.0)) == "dock@2"
+    assert resolve_node(g, "dock@2", "b") == Point("b", 2.0)
+    agv = SimulatedAgv(g, "acme", "x", "b", 0.0, 1.0, DEC, "at")
+    order = order_msg(Header("acme", "x"), nodes=[{"nodeId": "hub", "sequenceId": 0, "released": True, "actions": []},
+                                                  {"nodeId": "dock@2", "sequenceId": 2, "released": True, "actions": []}],
+                      edges=[{"edgeId": "b", "sequenceId": 1, "released": True, "startNodeId": "hub",
+                              "endNodeId": "dock@2", "actions": []}])
+    assert agv.on_message("order", encode(order), T0) is None
+    for _ in range(400):
+        agv.step(0.02)
+    assert agv.kin.position == pytest.approx(2.0) and agv.last_node_id == "dock@2"
+
+
+@pytest.mark.parametrize("change, reason", [
+    ({"operatingMode": "MANUAL"}, "operatingMode MANUAL"),
+    ({"safetyState": {"eStop": "AUTOACK", "fieldViolation": False}}, "e-stop AUTOACK"),
+    ({"safetyState": {"eStop": "NONE", "fieldViolation": True}}, "protective field"),
+    ({"errors": [{"errorType": "hardware", "errorLevel": "FATAL", "errorDescription": "drive fault"}]},
+     "FATAL: drive fault"),
+])
+def test_an_agv_not_under_the_master_control_is_stopped_for_the_supervisor_and_gets_no_order(change, reason):
+    loop = Loop("e1", 0.5)
+    loop.t += 0.02
+    msg = {**loop.agv.state(loop.t), **change}
+    out, why = loop.br.on_message("state", encode(msg), loop.t)
+    assert why is None and out == []
+    got = loop.br.state_for_supervisor()
+    assert got is not None and got[0].stamp == pytest.approx(loop.t)   # its states still go to the others
+    status = loop.br.status()
+    assert status["state"] == "protective_stop" and reason in status["reason"]
+    a, m = grant(G, got[0], Motion("e1", 1.0), {}, 0.1, 0.5, DEC, 1.0)
+    out, why = loop.br.offer(a, route_speeds(a, m), loop.t)
+    assert out == [] and reason in why
+    loop.step()                                  # back under control (the simulated AGV's own state)
+    assert loop.br.status()["state"] != "protective_stop"
+    _, why, out = loop.command(Motion("e1", 1.0))
+    assert why is None and [t for t, _ in out] == ["order"]
+
+
+def test_a_state_on_another_map_is_refused():
+    loop = Loop("e1", 0.5)
+    st0 = loop.br.state_for_supervisor()
+    loop.t += 0.02
+    msg = loop.agv.state(loop.t)
+    msg["agvPosition"]["mapId"] = "another_hall"
+    _, why = loop.br.on_message("state", encode(msg), loop.t)
+    assert why is not None and "map 'another_hall'" in why and "map_id" in why
+    assert loop.br.state_for_supervisor() == st0
+
+
+def test_the_simulated_agv_and_the_bridge_refuse_bad_options_with_exit_2(capsys):
+    from agv_graph_control.cli.main import main
+
+    for opts, said in ((["--deceleration", "-5"], "--deceleration -5"), (["--deceleration", "nan"], "nan is not in"),
+                       (["--rate-hz", "1e9"], "rate_hz out of range"), (["--port", "70000"], "--port 70000"),
+                       (["--max-speed", "0"], "max_speed out of range")):
+        assert main(["vda5050", "agv", "--serial", "x", *opts, "--duration", "0.1"]) == 2
+        assert said in capsys.readouterr().err
+    assert main(["vda5050", "bridge", "--agv-ids", "x", "x"]) == 2
+    assert "names x twice" in capsys.readouterr().err
+
+
+def test_agv_run_refuses_a_vda5050_agv_setting_out_of_range_before_anything_starts(tmp_path):
+    from agv_graph_control.cli.run import ConfigError, check_run, find_config
+
+    text = find_config("circulating_vda5050").read_text()
+    for value in ("-5.0", ".nan"):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text.replace("    initial_position: 0.2\n", f"    initial_position: 0.2\n    deceleration: {value}\n", 1))
+        with pytest.raises(ConfigError, match=r"node 'vda5050agv_x': parameter deceleration out of range"):
+            check_run(bad)

@@ -24,9 +24,19 @@ def _bridge(args) -> int:
         return 2
     from agv_graph_control.process_client import ros_parameter
 
+    twice = sorted({a for a in args.agv_ids if args.agv_ids.count(a) > 1})
+    if twice:
+        print(f"agv vda5050 bridge: error: --agv-ids names {', '.join(twice)} twice: give each AGV once",
+              file=sys.stderr)
+        return 2
+    if args.serial_numbers and len(set(args.serial_numbers)) != len(args.serial_numbers):
+        print("agv vda5050 bridge: error: --serial-numbers repeats a serial number: two AGVs cannot share one",
+              file=sys.stderr)
+        return 2
     params = {"agv_ids": list(args.agv_ids), "broker_host": args.host, "broker_port": args.port,
               "graph": args.graph, "manufacturer": args.manufacturer, "interface_name": args.interface,
-              "lead_time": args.lead_time}
+              "lead_time": args.lead_time, "map_id": args.map_id, "max_speed": args.max_speed,
+              "deceleration": args.deceleration, "rate_hz": args.rate_hz, "autostart": args.autostart}
     if args.serial_numbers:
         params["serial_numbers"] = list(args.serial_numbers)
     argv = ["vda5050_bridge", "--ros-args"]
@@ -89,6 +99,17 @@ def register(subparsers) -> None:
                         help="serialNumber per AGV id (default: the ids)")
     bridge.add_argument("--lead-time", dest="lead_time", type=float, default=B.lead_time,
                         help="seconds of travel released ahead of the AGV (default %(default)s)")
+    bridge.add_argument("--map-id", dest="map_id", default=B.map_id,
+                        help="mapId of the order nodes and of the AGVs' positions (default: the graph's name)")
+    bridge.add_argument("--max-speed", dest="max_speed", type=float, default=B.max_speed,
+                        help="the AGVs' speed limit, sizing the default deceleration (default %(default)s)")
+    bridge.add_argument("--deceleration", type=float, default=B.deceleration,
+                        help="braking deceleration until the factsheet gives decelerationMax (default "
+                        "%(default)s: the one that stops from --max-speed within 1/16)")
+    bridge.add_argument("--rate-hz", dest="rate_hz", type=float, default=B.rate_hz,
+                        help="authority-expiry watchdog rate (default %(default)s)")
+    bridge.add_argument("--no-autostart", dest="autostart", action="store_false",
+                        help="start unconfigured (lifecycle) and wait for `ros2 lifecycle set`")
     _common(bridge)
     bridge.set_defaults(func=_bridge)
     broker = sub.add_parser("broker", help="run mosquitto on a loopback port until Ctrl-C")

@@ -129,6 +129,30 @@ def check_parameters(nodes, common: dict, path) -> None:
             raise ConfigError(f"config {path}: '/**': parameter {key!r} is declared by none of the "
                               f"nodes ({', '.join(sorted({k for _, k, _ in nodes}))}); "
                               f"{_nearest(key, known)}known: {', '.join(sorted(known - BUILTIN_PARAMETERS))}")
+    check_ranges(nodes, common, path)
+
+
+def check_ranges(nodes, common: dict, path) -> None:
+    """Refuse a number outside its parameter's range (`control.settings.ParameterSpec`) before any
+    node starts: the nodes refuse it at start-up (exit 2), but the simulated VDA 5050 AGV is no
+    ROS node, and a NaN or negative deceleration there made a run that stood still and said ok.
+
+    Raises
+    ------
+    ConfigError
+        Naming the node (or '/**'), the parameter, its value and its range.
+    """
+    from agv_graph_control.nodes.parameters import NODE_SETTINGS
+
+    for name, kind, params in nodes:
+        specs = {sp.name: sp for sp in NODE_SETTINGS[kind].specs()}
+        for where, values in ((repr(name), params), ("'/**'", common)):
+            for key, value in values.items():
+                if key in specs and not (where == "'/**'" and key in params):
+                    try:
+                        specs[key].check(value)
+                    except ValueError as exc:
+                        raise ConfigError(f"config {path}: node {where}: {exc}") from None
 
 
 def _graph_signature(graph) -> list:

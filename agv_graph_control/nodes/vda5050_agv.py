@@ -8,7 +8,6 @@ lives beside the runner that starts it, so that nothing below the CLI starts the
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
@@ -51,10 +50,21 @@ def run(args) -> int:
     from agv_graph_control.vda5050.mqtt import run_agv
     from agv_graph_control.vda5050.protocol import topic_name
 
-    for name in ("max_speed", "rate_hz"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            print(f"agv vda5050 agv: error: --{name.replace('_', '-')} {v}: give a positive number", file=sys.stderr)
+    from agv_graph_control.vda5050.settings import Vda5050AgvSettings, Vda5050BridgeSettings
+
+    # The ranges of its settings (docs/vda5050.md), as the nodes' parameters are checked: a NaN or a
+    # negative deceleration made an AGV that never moved, or moved to NaN, under a run that said ok.
+    option = {"max_speed": "--max-speed", "deceleration": "--deceleration", "rate_hz": "--rate-hz",
+              "initial_position": "--position"}
+    ranges = {sp.name: sp for sp in Vda5050AgvSettings.specs()}
+    ranges["broker_port"] = next(sp for sp in Vda5050BridgeSettings.specs() if sp.name == "broker_port")
+    values = {"max_speed": args.max_speed, "deceleration": args.deceleration, "rate_hz": args.rate_hz,
+              "initial_position": args.position, "broker_port": args.port}
+    for name, v in values.items():
+        try:
+            ranges[name].check(v)
+        except ValueError as exc:
+            print(f"agv vda5050 agv: error: {option.get(name, '--port')} {v:g}: {exc}", file=sys.stderr)
             return 2
     try:
         graph = load_graph(args.graph)

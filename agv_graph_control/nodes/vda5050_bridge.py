@@ -92,6 +92,8 @@ class Vda5050BridgeNode(ManagedNode):
         serials = list(serials or ids)
         if len(serials) != len(ids):
             raise ValueError(f"serial_numbers {serials}: give one per AGV id {ids}")
+        if len(set(ids)) != len(ids) or len(set(serials)) != len(serials):
+            raise ValueError(f"agv_ids {ids}, serial_numbers {serials}: give each AGV id and serial number once")
         self.graph = load_graph(spec)
         map_id = map_id or self.graph.name or "graph"
         self.vehicles = {i: VdaVehicle(i, self.graph, self.manufacturer, s, decel, lead, map_id)

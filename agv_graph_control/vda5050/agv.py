@@ -30,6 +30,12 @@ MAX_ERRORS = 5
 #: Action states kept in the state (the newest).
 MAX_ACTION_STATES = 20
 SUPPORTED_ACTIONS = ("stopPause", "startPause", "cancelOrder")
+#: The most bytes of one message it reads (a larger one is refused before it is parsed).
+MAX_MESSAGE_BYTES = 1_000_000
+#: The most nodes (and edges) of one order, and actions of one instantActions message: its
+#: factsheet's ``maxArrayLens``. A 50,000-node order took the loop seconds to take, and its
+#: states stopped meanwhile; real orders are a few nodes of base and horizon.
+MAX_ARRAY_LENS = {"order.nodes": 1000, "order.edges": 999, "instantActions.actions": 100}
 
 
 class SimulatedAgv:
@@ -75,10 +81,18 @@ class SimulatedAgv:
 
     def on_message(self, topic: str, payload, now: float) -> str | None:
         """Take an ``order`` or ``instantActions`` message; None if taken, else why it is refused."""
+        if isinstance(payload, (bytes, bytearray, str)) and len(payload) > MAX_MESSAGE_BYTES:
+            return self._error("validationError", f"{topic}: {len(payload)} bytes, more than this AGV reads "
+                               f"({MAX_MESSAGE_BYTES}); send shorter orders (a base and a short horizon)")
         try:
             msg = decode(topic, payload, self.manufacturer, self.serial)
         except MessageError as exc:
             return self._error("validationError", str(exc))
+        for key, most in MAX_ARRAY_LENS.items():
+            kind, _, field = key.partition(".")
+            if kind == topic and len(msg.get(field) or ()) > most:
+                return self._error("validationError", f"{topic}: {len(msg[field])} {field}, more than this AGV "
+                                   f"takes ({most}, its factsheet's maxArrayLens {key})")
         why = self.sequencer.check(topic, msg)
         if why is not None:
             return self._error("validationError", why, [("topic", topic), ("headerId", msg["headerId"])])
@@ -101,6 +115,10 @@ class SimulatedAgv:
         if len(edges) != len(nodes) - 1:
             raise MessageError(f"order {msg['orderId']}: {len(nodes)} nodes need {len(nodes) - 1} edges "
                                f"between them, got {len(edges)}")
+        if not nodes[0]["released"]:
+            raise MessageError(f"order {msg['orderId']}: its first node {nodes[0]['nodeId']} (sequenceId "
+                               f"{nodes[0]['sequenceId']}) is a horizon node: an order's base starts with its "
+                               "first node, released")
         released = True
         out_n, out_e = [], []
         for k, n in enumerate(nodes):
@@ -168,6 +186,14 @@ class SimulatedAgv:
                                    f"node {self.base_end}, got ({first['nodeId']}, {first['sequenceId']})", refs)
             keep_n = [n for n in self.nodes if n["released"] and n["sequenceId"] < first["sequenceId"]]
             keep_e = [e for e in self.edges if e["released"] and e["sequenceId"] < first["sequenceId"]]
+            if keep_e and edges:
+                # The join at the stitching node, as inside one order: no turn inside an edge.
+                s1, s2 = keep_e[-1]["_seg"], edges[0]["_seg"]
+                if self.graph.vertex_at(s1.edge, s1.end, 1e-6) is None and (
+                        s1.edge != s2.edge or s1.direction * s2.direction < 0):
+                    return self._error("orderUpdateError", f"order {oid} update {uid}: its first edge turns back "
+                                       f"at the stitching node {first['nodeId']}, inside edge {s1.edge} (a turn "
+                                       "inside an edge)", refs)
             new_n = [n for n in nodes if n["sequenceId"] > first["sequenceId"]]
             # The stitching node stays in nodeStates while it is ahead of the AGV.
             if any(n["sequenceId"] == first["sequenceId"] for n in self.nodes):
@@ -304,7 +330,7 @@ class SimulatedAgv:
                 "physicalParameters": {"speedMin": 0.0, "speedMax": self.kin.max_speed,
                                        "accelerationMax": 1e6, "decelerationMax": self.deceleration,
                                        "heightMax": 0.5, "heightMin": 0.2, "width": 0.05, "length": 0.05},
-                "protocolLimits": {"maxStringLens": {}, "maxArrayLens": {},
+                "protocolLimits": {"maxStringLens": {}, "maxArrayLens": dict(MAX_ARRAY_LENS),
                                    "timing": {"minOrderInterval": 0.0, "minStateInterval": state_interval,
                                               "defaultStateInterval": state_interval}},
                 "protocolFeatures": {"optionalParameters": [],

@@ -76,6 +76,8 @@ class VdaVehicle:
         self.header = Header(manufacturer, serial)
         self.sequencer = Sequencer()
         self.planner = OrderPlanner(graph, map_id, f"{agv_id}")
+        self.map_id = map_id
+        self.not_in_control: str | None = None   # why the AGV's last state says it takes no orders now
         self.held = None               # MovementAuthority held (reported in every state)
         self.connection = "UNKNOWN"    # the AGV's last connectionState
         self.broker_up = False
@@ -218,6 +220,12 @@ class VdaVehicle:
         self.sequencer.reset()  # the AGV may have restarted meanwhile
 
     def _on_state(self, msg: dict, now: float) -> tuple[list, str | None]:
+        pos = msg.get("agvPosition") or {}
+        if pos.get("positionInitialized") and pos.get("mapId") not in (None, self.map_id):
+            return [], self.refuse(f"state: agvPosition is on map {pos.get('mapId')!r}, this bridge's map is "
+                                   f"{self.map_id!r}: a position on another map is no place on this graph (if it is this "
+                                   "graph under another name, give the bridge that map_id: parameter map_id, "
+                                   "`agv vda5050 bridge --map-id NAME`)")
         try:
             st = check_not_ahead(stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry), now,
                                  STATE_AHEAD)
@@ -274,9 +282,14 @@ class VdaVehicle:
             else:
                 self.planner.clear()
                 self.held = None
+        self.not_in_control = not_in_control(msg)
         if not self.online:
             self._set_mode("protective_stop", f"AGV connection {self.connection}" if self.broker_up
                            else "MQTT broker unreachable")
+        elif self.not_in_control is not None:
+            # Its states are still forwarded (the others keep off it), its status says it is stopped
+            # for the supervisor's purposes, and no order goes to it (offer) until it says otherwise.
+            self._set_mode("protective_stop", self.not_in_control)
         elif not self.active:
             self._inactive_mode()
         elif self.resync:
@@ -316,6 +329,9 @@ class VdaVehicle:
         if not self.online or self.resync or self.last_state is None:
             self.counts["not_connected"] += 1
             return [], "the AGV is not connected (or resuming)"
+        if self.not_in_control is not None:
+            self.counts["not_in_control"] += 1
+            return [], self.not_in_control
         if self.cancel_id is not None:
             self.counts["not_covering"] += 1
             return [], "cancelling the order: waiting for the AGV to stop"
@@ -385,6 +401,28 @@ class VdaVehicle:
                 "age_ms": {"state": _median_max_ms(self.state_ages), "command": _median_max_ms(self.command_ages)},
                 "authority": None if a is None else {"limit": list(a.limit), "expiry": a.expiry,
                                                      "edges": a.edges}}
+
+
+#: The operating modes in which an AGV takes orders from the master control (VDA 5050 2.0, 6.10.6).
+CONTROLLED_MODES = ("AUTOMATIC", "SEMIAUTOMATIC")
+
+
+def not_in_control(state: dict) -> str | None:
+    """Why a (decoded) VDA 5050 state says the AGV is not driving under the master control now, or
+    None: an operating mode other than AUTOMATIC or SEMIAUTOMATIC, an e-stop, a protective field
+    violation, or an error of level FATAL."""
+    mode = state.get("operatingMode")
+    if mode not in CONTROLLED_MODES:
+        return f"AGV in operatingMode {mode}: not under the master control (orders are not sent)"
+    safety = state.get("safetyState") or {}
+    if safety.get("eStop", "NONE") != "NONE":
+        return f"AGV e-stop {safety['eStop']}"
+    if safety.get("fieldViolation"):
+        return "AGV protective field violated"
+    fatal = [e for e in state.get("errors") or () if e.get("errorLevel") == "FATAL"]
+    if fatal:
+        return f"AGV error FATAL: {fatal[-1].get('errorDescription') or fatal[-1].get('errorType')}"
+    return None
 
 
 def _median_max_ms(ages) -> list | None:

@@ -46,7 +46,14 @@ def node_id(graph, p: Point) -> str:
 
 
 def resolve_node(graph, nid: str, edge: str | None = None) -> Point | None:
-    """The point of a node id on ``edge`` (a vertex must be one of its ends); None if not there."""
+    """The point of a node id on ``edge`` (a vertex must be one of its ends); None if not there.
+
+    A vertex name comes first: a station may be called ``dock@2`` (a name the graph takes), and
+    is then that vertex, not a point 2 along an edge ``dock``.
+    """
+    if edge is not None and edge in graph.edges and nid in (graph.edges[edge].tail, graph.edges[edge].head):
+        ed = graph.edges[edge]
+        return Point(edge, 0.0 if nid == ed.tail else ed.length)
     if "@" in nid:
         e, _, d = nid.rpartition("@")
         try:

@@ -16,6 +16,8 @@ from agv_graph_control.vda5050.protocol import DEFAULT_INTERFACE, encode, parse_
 
 QOS = {"order": 0, "instantActions": 0, "state": 0, "visualization": 0, "connection": 1, "factsheet": 1}
 RETAIN = {"connection", "factsheet"}
+#: Seconds without the broker after which the simulated AGV says so (and again every as many).
+NO_BROKER_EVERY = 5.0
 
 
 class MqttLink:
@@ -124,6 +126,7 @@ def run_agv(agv, host: str, port: int, rate_hz: float = 50.0, interface: str = D
     period = 1.0 / rate_hz
     last = time.monotonic()
     start = last
+    quiet_until = NO_BROKER_EVERY
     n = 0
     try:
         while not stop["now"] and (duration is None or time.monotonic() - start < duration):
@@ -141,7 +144,13 @@ def run_agv(agv, host: str, port: int, rate_hz: float = 50.0, interface: str = D
             mono = time.monotonic()
             dt, last = min(mono - last, 5 * period), mono
             agv.step(dt)
-            if link.connected.is_set():
+            if not link.connected.is_set():
+                if mono - start >= quiet_until:   # say so, every NO_BROKER_EVERY s, instead of nothing
+                    quiet_until += NO_BROKER_EVERY
+                    log(f"no broker at {host}:{port} yet ({mono - start:.0f} s); still trying (is mosquitto "
+                        "running there? `agv vda5050 broker --port PORT` starts one)")
+            else:
+                quiet_until = mono - start + NO_BROKER_EVERY
                 now = time.time()
                 link.publish(t("state"), agv.state(now), "state")
                 n += 1
