@@ -79,6 +79,12 @@ def test_agv_system_checks_config_and_overrides_before_starting_anything(tmp_pat
     assert written["vehicle_y"]["ros__parameters"]["peers"] == ["x"]
     assert written["supervisor"]["ros__parameters"]["min_separation"] == 0.2
     system.stop()  # never started: nothing to end
+    # A fleet config is no run config: said so, with what to use instead.
+    with pytest.raises(ConfigError, match=r"fleet_demo.yaml is a fleet config .*fleet_runner.run_fleet"):
+        AgvSystem("fleet_demo")
+    for bad in (102, -1, 233, "7", True):
+        with pytest.raises(ValueError, match=r"domain_id .*: give a ROS domain in 0-101 or 215-232"):
+            AgvSystem("circulating", domain_id=bad)
 
 
 
@@ -418,3 +424,33 @@ def test_nodes_of_a_process_group_end_when_its_holder_is_killed(ros_env, tmp_pat
     finally:
         holder.stop()
     assert "runner lost" in (tmp_path / "logs" / "vehicle_x.log").read_text()  # its own protective stop
+
+
+@pytest.mark.ros
+def test_goals_sent_by_the_probe_are_confirmed_or_refused_with_the_supervisors_reason():
+    with AgvSystem("navigate_demo") as system:
+        probe = system.probe
+        probe.set_goal("x=e2:0.5,y=e1:0.25")        # returns once the supervisor took it
+        assert probe.json("/agv/supervisor/goal")[-1]["goal"] == "x=e2:0.5,y=e1:0.25"
+        with pytest.raises(ValueError, match=r"goal 'x=e9:0.5,y=zz' refused by the supervisor \(mode navigate\): "):
+            probe.set_goal("x=e9:0.5,y=zz")
+        probe.set_goal("x=e2:0.5,y=e1:0.25")        # the same again: taken (the echo says so)
+        start = time.monotonic()
+        with pytest.raises(ValueError, match=r"AGV 'q' is not one of this system's: x, y"):
+            probe.displace("q", "e1:0.5")
+        assert time.monotonic() - start < 1.0        # at once, not after a wait for a subscriber
+
+
+@pytest.mark.ros
+def test_agv_system_runs_a_config_with_vda5050_agvs_and_ends_every_process_and_the_broker():
+    from agv_graph_control.vda5050.broker import find_mosquitto, port_open
+
+    if find_mosquitto() is None:
+        pytest.skip("mosquitto is not installed (apt-get install -y mosquitto)")
+    with AgvSystem("circulating_vda5050") as system:
+        pids = dict(system.pids)
+        assert set(pids) == {"vda5050agv_x", "vda5050agv_y", "vda5050_bridge", "supervisor"}
+        port = system.broker.port
+        assert len(system.probe.wait_for_events(2, timeout=90)) >= 2
+        assert system.probe.wait_for_separation(timeout=30) >= 0.1
+    assert all(_gone(pid) for pid in pids.values()) and not port_open("127.0.0.1", port)

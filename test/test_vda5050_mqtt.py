@@ -8,6 +8,8 @@ says CONNECTIONBROKEN when it is killed, and restarted it reconnects and is driv
 
 from __future__ import annotations
 
+import os
+
 import signal
 import sys
 import threading
@@ -127,3 +129,39 @@ def test_an_agv_process_on_a_broker_drives_survives_a_broker_restart_and_its_wil
         drv.link.stop()
         agv.stop()
         broker.stop()
+
+
+def _dead(pid: int) -> bool:
+    """Gone, or a zombie (it ended; its new parent has not reaped it yet)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="utf-8") as f:
+            return "\nState:\tZ" in f.read()
+    except FileNotFoundError:
+        return True
+
+
+def test_the_broker_ends_with_the_process_that_started_it_even_sigkilled(tmp_path):
+    """mosquitto is no node of ours: it used to run on under PID 1 after its starter was killed."""
+    import subprocess
+
+    code = ("import sys, time\n"
+            "from agv_graph_control.vda5050.broker import Broker\n"
+            f"b = Broker({str(tmp_path / 'b')!r}).start()\n"
+            "print(b.proc.proc.pid, flush=True)\n"
+            "time.sleep(120)\n")
+    starter = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(starter.stdout.readline())
+        assert not _dead(pid)
+        starter.send_signal(signal.SIGKILL)
+        starter.wait(10)
+        deadline = time.monotonic() + 10
+        while not _dead(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _dead(pid), "mosquitto outlived the process that started it"
+    finally:
+        starter.kill()
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, UnboundLocalError):
+            pass

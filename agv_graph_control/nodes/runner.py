@@ -193,20 +193,16 @@ class ComposedChild(NodeProcess):
 COMPOSED_KINDS = ("vehicle", "supervisor")
 
 
-def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None, bridge_params=None):
-    """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node.
+def vda5050_commands(vda_nodes, graph: str, port: int, bridge_params=None) -> list[tuple[str, str, list]]:
+    """``(name, kind, command)`` of one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section and of
+    the bridge node, for a broker on ``port``: what `start_vda5050` starts (and `testing.AgvSystem`).
 
     ``bridge_params``, optional: more parameters of the bridge (e.g. the fleet's ``max_speed``).
-    Returns ``(broker, processes)``; the processes end with the runner like its other children.
     """
     from agv_graph_control.process_client import node_command
-    from agv_graph_control.vda5050.broker import Broker
-
-    broker = Broker(log_dir / "mosquitto").start()
-    env, extra = runner_child_env(parent_pipe)
     from agv_graph_control.vda5050.settings import Vda5050AgvSettings as A
 
-    procs, ids = [], []
+    out, ids = [], []
     flags = {"max_speed": "--max-speed", "deceleration": "--deceleration", "rate_hz": "--rate-hz"}
     for name, _, p in vda_nodes:
         agv_id = str(p.get("agv_id", A.agv_id))
@@ -214,19 +210,30 @@ def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None 
         args = [sys.executable, "-m", "agv_graph_control.nodes.vda5050_agv", "--serial", agv_id,
                 "--edge", str(p.get("initial_edge", A.initial_edge)),
                 "--position", str(p.get("initial_position", A.initial_position)),
-                "--graph", str(p.get("graph", graph)), "--port", str(broker.port)]
+                "--graph", str(p.get("graph", graph)), "--port", str(port)]
         for key, flag in flags.items():
             if key in p:
                 args += [flag, str(p[key])]
+        out.append((name, "vda5050agv", args))
+    out.append(("vda5050_bridge", "vda5050_bridge", node_command("vda5050_bridge", "vda5050_bridge", params={
+        "agv_ids": ids, "broker_port": port, "graph": graph, **(bridge_params or {})})))
+    return out
+
+
+def start_vda5050(vda_nodes, graph: str, log_dir: Path, parent_pipe: int | None = None, bridge_params=None):
+    """A loopback broker, one simulated VDA 5050 AGV per ``vda5050agv_<id>`` section, one bridge node
+    (`vda5050_commands`). Returns ``(broker, processes)``; the processes end with the runner like its
+    other children."""
+    from agv_graph_control.vda5050.broker import Broker
+
+    broker = Broker(log_dir / "mosquitto").start()
+    env, extra = runner_child_env(parent_pipe)
+    procs = []
+    for name, kind, args in vda5050_commands(vda_nodes, graph, broker.port, bridge_params):
         proc = NodeProcess(name, args, log_dir / f"{name}.log", env=env, **extra)
-        proc.kind = "vda5050agv"
+        proc.kind = kind
         procs.append(proc)
-    bridge = NodeProcess("vda5050_bridge", node_command("vda5050_bridge", "vda5050_bridge", params={
-        "agv_ids": ids, "broker_port": broker.port, "graph": graph, **(bridge_params or {})}),
-        log_dir / "vda5050_bridge.log",
-        env=env, **extra)
-    bridge.kind = "vda5050_bridge"
-    return broker, procs + [bridge]
+    return broker, procs
 
 
 def stop_children(children, timeout: float = 5.0) -> None:

@@ -387,16 +387,46 @@ class SystemProbe(Node):
         """Queue a job on ``/agv/scheduler/jobs`` (``WORD``, ``WORD*N``, or JSON); needs a scheduler."""
         self._send(String, topics.SCHEDULER_JOBS, "event", String(data=str(text)), timeout)
 
-    def set_goal(self, text: str, timeout: float = SUBSCRIBER_TIMEOUT) -> None:
+    def set_goal(self, text: str, timeout: float = SUBSCRIBER_TIMEOUT, wait: bool = True) -> None:
         """Send the supervisor's mode a goal: ``navigate`` ``x=e1:0.6,y=e3:0.3``, ``single``
-        a block ``a,b,c``, ``pattern``/``blocking_zones`` a word."""
+        a block ``a,b,c``, ``pattern``/``blocking_zones`` a word.
+
+        With ``wait`` (the default) it returns once the supervisor's goal echo
+        (``/agv/supervisor/goal``) says the goal was taken, and raises ValueError with the
+        supervisor's reason if it was refused (a refusal used to show only in its log). A word
+        whose field then fails to build in the background is reported there later.
+        """
         mode = self.mode or self.wait_for_cspace(timeout).get("mode")
         if mode not in GOAL_TOPICS:
             raise ValueError(f"mode {mode!r} takes no goal; modes with a goal: {', '.join(sorted(GOAL_TOPICS))}")
-        self._send(String, GOAL_TOPICS[mode], "latched", String(data=str(text)), timeout)
+        text = str(text)
+        if not wait:
+            self._send(String, GOAL_TOPICS[mode], "latched", String(data=text), timeout)
+            return
+        echo = topics.SUPERVISOR_GOAL
+        self.subscribe(String, echo, "latched")
+        before = self.wait_for(lambda: (self.json(echo) or [None])[-1], timeout, f"the supervisor's goal echo on {echo}")
+        seen = len(self.get(echo))
+        self._send(String, GOAL_TOPICS[mode], "latched", String(data=text), timeout)
+
+        def answer():
+            for d in self.json(echo)[seen:] if len(self.get(echo)) > seen else []:
+                refused = d.get("refusals", 0) > before.get("refusals", 0)
+                last = d.get("last_refusal") or {}
+                if refused and last.get("goal") in (text, text[:1097] + "..."):
+                    return ("refused", last.get("reason"))
+                if d.get("goals_accepted", 0) > before.get("goals_accepted", 0) or d.get("goal") == text:
+                    return ("accepted", None)
+            return None
+
+        verdict, reason = self.wait_for(answer, timeout, f"the supervisor's answer to goal {text!r}")
+        if verdict == "refused":
+            raise ValueError(f"goal {text!r} refused by the supervisor (mode {mode}): {reason}")
 
     def displace(self, agv_id: str, position: str, timeout: float = SUBSCRIBER_TIMEOUT) -> None:
         """Move AGV ``agv_id`` to ``"EDGE:DIST"`` at once (a perturbation, ``/agv/<id>/displace``)."""
+        if agv_id not in self.agv_ids:
+            raise ValueError(f"AGV {agv_id!r} is not one of this system's: {', '.join(self.agv_ids)}")
         edge, dist = self.graph.parse_position(position)
         self._send(JointState, topics.displace_topic(topics.check_agv_id(agv_id)), "command",
                    JointState(name=[edge], position=[float(dist)]), timeout)

@@ -91,6 +91,10 @@ class AgvSystem:
     ready_timeout : float
         Seconds `start` waits for every vehicle's state, ``/agv/cspace`` and (two AGVs or
         more) a judged separation (`SystemProbe.wait_ready`).
+    domain_id : int, optional
+        The ROS domain to run on (0-101 or 215-232, the ones free of port clashes on Linux);
+        default: a free one taken from ``domain_coordinator`` (a given one is yours to keep
+        free of other systems).
 
     Attributes
     ----------
@@ -113,8 +117,21 @@ class AgvSystem:
     """
 
     def __init__(self, config: str | os.PathLike = "circulating", overrides: Mapping | None = None, *,
-                 log_dir: str | os.PathLike | None = None, ready_timeout: float = READY_TIMEOUT):
+                 log_dir: str | os.PathLike | None = None, ready_timeout: float = READY_TIMEOUT,
+                 domain_id: int | None = None):
+        if domain_id is not None and (isinstance(domain_id, bool) or not isinstance(domain_id, int)
+                                      or not (0 <= domain_id <= 101 or 215 <= domain_id <= 232)):
+            raise ValueError(f"domain_id {domain_id!r}: give a ROS domain in 0-101 or 215-232, or None for a "
+                             "free one")
+        self._domain_wanted = domain_id
         self.config = find_config(str(config))
+        from agv_graph_control.nodes.fleet_config import is_fleet_config
+
+        if is_fleet_config(self.config):
+            raise ConfigError(f"{self.config} is a fleet config (a top-level 'fleet:' section), and AgvSystem "
+                              "starts run configs (one section per node, as config/circulating.yaml); for a "
+                              "fleet in a test: agv_graph_control.nodes.fleet_runner.run_fleet(read_fleet_config"
+                              "(PATH), DURATION, show=False) returns agv run's summary (docs/testing.md)")
         self._nodes, common = read_config(self.config)
         self.document = merge_overrides(self._nodes, common, overrides)
         self._own_log_dir = log_dir is None
@@ -142,6 +159,8 @@ class AgvSystem:
         self.probe = None
         self.processes: ProcessGroup | None = None
         self.domain_id: int | None = None
+        self.broker = None   # the loopback MQTT broker of a config with VDA 5050 AGVs
+        self._commands: dict[str, list] = {}   # the VDA 5050 processes' command lines, by name
         self._expected_exit: set[str] = set()
         self._stack = contextlib.ExitStack()
         self._failed = False
@@ -174,7 +193,8 @@ class AgvSystem:
 
         from agv_graph_control.nodes.system_probe import SystemProbe
 
-        self.domain_id = int(self._stack.enter_context(domain_id()))
+        self.domain_id = (int(self._domain_wanted) if self._domain_wanted is not None
+                          else int(self._stack.enter_context(domain_id())))
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    ROS_LOG_DIR=str(self.log_dir / "ros"))
         self.processes = ProcessGroup(self.log_dir, env=env)
@@ -182,8 +202,20 @@ class AgvSystem:
             self.probe = SystemProbe(self.settings["agv_ids"], self.settings["graph"], self.mode,
                                      domain_id=self.domain_id)
         self.probe.check = self.check
+        vda = [n for n in self.nodes if n[1] == "vda5050agv"]
+        if vda:
+            # As agv run starts them (`runner.start_vda5050`): a loopback broker, the simulated
+            # VDA 5050 AGVs and the bridge that stands in for their vehicle nodes.
+            from agv_graph_control.nodes.runner import vda5050_commands
+            from agv_graph_control.vda5050.broker import Broker
+
+            self.broker = Broker(self.log_dir / "mosquitto").start()
+            for name, _kind, args in vda5050_commands(vda, str(self.settings["graph"]), self.broker.port):
+                self._commands[name] = args
+                self.processes.start(args, name)
         for name, kind, _ in self.nodes:
-            self.processes.node(kind, name, params_file=self.params_file)
+            if kind != "vda5050agv":
+                self.processes.node(kind, name, params_file=self.params_file)
         self.probe.wait_ready(self.ready_timeout)
 
     # ------------------------------------------------------------------ nodes
@@ -224,12 +256,14 @@ class AgvSystem:
 
     def restart_node(self, name: str) -> NodeProcess:
         """Start node ``name`` again with the same parameters (after `stop_node`)."""
-        kind = next((k for n, k, _ in self.nodes if n == name), None)
+        kind = next((k for n, k, _ in self.nodes if n == name), "vda5050_bridge" if name in self._commands else None)
         if kind is None:
             raise KeyError(f"the config has no node {name!r}; its nodes: {', '.join(n for n, _, _ in self.nodes)}")
         if self.node(name).alive():
             raise RuntimeError(f"node {name} is running; stop_node({name!r}) first")
         self._expected_exit.discard(name)
+        if name in self._commands:   # a simulated VDA 5050 AGV or the bridge: no params file of its own
+            return self.processes.start(self._commands[name], name)
         return self.processes.node(kind, name, params_file=self.params_file)
 
     def describe(self) -> str:
@@ -251,6 +285,8 @@ class AgvSystem:
                           and p.returncode not in (0, -signal.SIGINT)]
                 self._failed = self._failed or bool(failed)
                 self.processes.stop_all(timeout)
+            if self.broker is not None:
+                self.broker.stop()
             self._stack.close()
             _RUNNING.discard(self)
             if self._own_log_dir:

@@ -58,7 +58,16 @@ class Broker:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.port = int(port) if port else free_port()
         self.config = self.folder / "mosquitto.conf"
+        # `user`: the user it runs as already. Started as root, mosquitto would drop to user
+        # mosquitto, and that change of credentials clears the parent-death signal (`start`).
+        import getpass
+
+        try:
+            user = f"user {getpass.getuser()}\n"
+        except (KeyError, OSError):   # no name for this uid: mosquitto's own default then
+            user = ""
         self.config.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
+                               f"{user}"
                                "log_dest stdout\nlog_type error\nlog_type warning\nlog_type notice\n",
                                encoding="utf-8")
         self.proc: NodeProcess | None = None
@@ -66,7 +75,12 @@ class Broker:
 
     def start(self, timeout: float = 30.0) -> "Broker":
         self.starts += 1
-        self.proc = NodeProcess(f"mosquitto-{self.starts}", [self.binary, "-c", str(self.config)],
+        # mosquitto is no node of ours (no `watch_runner`): a parent-death signal (util-linux's
+        # setpriv, no preexec_fn in a process with threads) ends it with the process that started
+        # it, even a SIGKILLed one, instead of leaving it to PID 1.
+        setpriv = shutil.which("setpriv")
+        wrap = [setpriv, "--pdeathsig", "TERM"] if setpriv else []
+        self.proc = NodeProcess(f"mosquitto-{self.starts}", [*wrap, self.binary, "-c", str(self.config)],
                                 self.folder / f"mosquitto-{self.starts}.log")
 
         def check():
