@@ -278,3 +278,12 @@ def test_the_fleet_summary_says_whether_the_run_was_live():
     assert liveness_text({**base, "liveness_judged": True}).startswith("no deadlock, no livelock (window W = 840 s)")
     text = liveness_text({**base, "liveness_judged": True, "deadlock": True, "stalled": [["a3", "standstill", 900.0]]})
     assert text.startswith("DEADLOCK: no progress for the window W = 840 s (a3 still 900 s)"), text
+
+
+def test_the_safety_line_says_not_judged_when_no_separation_was_measured():
+    from agv_graph_control.cli.run import safety_text
+
+    assert safety_text(True, 0.01, 2) == "VIOLATED"
+    assert safety_text(False, 0.4, 2) == "ok"
+    assert safety_text(False, None, 1) == "ok"          # one AGV: nothing to separate
+    assert safety_text(False, None, 2).startswith("not judged: no separation was measured")

@@ -65,7 +65,17 @@ def _print_summary(s: dict, out) -> None:
     out.write(f"  logs              {logs} (ROS_DOMAIN_ID {s['domain_id']})\n")
     if s["failure"]:
         out.write(f"  FAILURE: {s['failure']}\n")
-    out.write(f"  safety            {'VIOLATED' if s['safety_violated'] else 'ok'}\n")
+    out.write(f"  safety            {safety_text(s['safety_violated'], ms, len(s['refused_commands']))}\n")
+
+
+def safety_text(violated: bool, least, agvs: int) -> str:
+    """The summary's safety line: VIOLATED, ok, or not judged (two AGVs or more and no separation
+    measured: no states arrived to judge, e.g. every state refused; "ok" would claim what nobody saw)."""
+    if violated:
+        return "VIOLATED"
+    if least is None and agvs >= 2:
+        return "not judged: no separation was measured (no states of two AGVs arrived to judge)"
+    return "ok"
 
 
 def _handler(args) -> int:

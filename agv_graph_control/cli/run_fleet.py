@@ -39,7 +39,9 @@ def print_summary(s: dict, out) -> None:
               f"(ROS_DOMAIN_ID {s['domain_id']})\n")
     if s["failure"]:
         out.write(f"  FAILURE: {s['failure']}\n")
-    out.write(f"  safety            {'VIOLATED' if s['safety_violated'] else 'ok'}\n")
+    from agv_graph_control.cli.run import safety_text
+
+    out.write(f"  safety            {safety_text(s['safety_violated'], ms, s['agvs'])}\n")
 
 
 def liveness_text(s: dict) -> str:
