@@ -85,3 +85,21 @@ def test_letters_is_the_number_of_observed_edges(letters, capsys):
                  str(letters), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and len(out["edges"]) == letters
+
+
+def test_one_way_lanes_are_kept_or_the_block_and_the_start_refused(tmp_path, capsys):
+    ring = tmp_path / "ring.yaml"
+    ring.write_text("vertices: {A: [0, 0], B: [1, 0], C: [1, 1], D: [0, 1]}\n"
+                    "edges: {ab: [A, B], bc: [B, C], cd: [C, D], da: [D, A]}\none_way: [ab, bc, cd, da]\n")
+    assert main(["simulate", "single", "--graph", str(ring), "--pattern", "da,cd,bc,ab", "--start", "ab:0.5"]) == 2
+    assert "pattern refused: the block drives edge da head to tail" in capsys.readouterr().err
+    code, d = _json(capsys, ["simulate", "single", "--graph", str(ring), "--pattern", "ab,bc,cd,da", "--start",
+                             "ab:0.9", "--json"])
+    assert code == 0 and d["match"] and d["edges"][:5] == ["ab", "bc", "cd", "da", "ab"]
+    assert all(v["speed_in"] > 0 and v["speed_out"] > 0 for v in d["vertices"])   # every edge tail to head
+    spur = tmp_path / "spur.yaml"
+    spur.write_text("vertices: {a: [0, 0], b: [1, 0], c: [0, 1], d: [-1, 0]}\n"
+                    "edges: {ab: [a, b], bc: [b, c], ca: [c, a], s: [a, d]}\none_way: [ab, bc, ca, s]\n")
+    assert main(["simulate", "single", "--graph", str(spur), "--pattern", "ab,bc,ca", "--start", "s:0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "start refused: from s:0.5 the AGV would drive edge s head to tail" in err and "Traceback" not in err

@@ -96,9 +96,9 @@ def _step_loop(ctrl, start, dt, n_letters, t_max=500.0):
     t = 0.0
     while len(ctrl.observed) < n_letters and t < t_max:
         c = ctrl.command(edge, s)
-        edge = c.edge
-        if c.vertex is not None and c.edge != edge:
+        if c.vertex is not None and c.edge != edge:   # at a vertex, leaving on another edge
             s = 0.0 if g.edges[c.edge].tail == c.vertex else g.edges[c.edge].length
+        edge = c.edge
         L = g.edges[edge].length
         s_new = s + c.speed * dt
         if (s_new < 0 or s_new > L) and c.next_edge is not None:
@@ -156,3 +156,69 @@ def test_parameters_refused(kw, message):
 def test_bad_block_refused_by_controller():
     with pytest.raises(BlockError, match=r"edges 'a' and 'spur_e' do not meet"):
         HybridController(load_graph("demo"), "a,spur_e,b")
+
+
+# ---------------------------------------------------------------------- one-way lanes
+def _ring(tmp_path, one_way="[ab, bc, cd, da]"):
+    path = tmp_path / "ring.yaml"
+    path.write_text("vertices: {A: [0, 0], B: [1, 0], C: [1, 1], D: [0, 1]}\n"
+                    f"edges: {{ab: [A, B], bc: [B, C], cd: [C, D], da: [D, A]}}\none_way: {one_way}\n")
+    return load_graph(str(path))
+
+
+def test_a_block_against_one_way_lanes_is_refused_and_one_along_them_runs(tmp_path):
+    g = _ring(tmp_path)
+    with pytest.raises(BlockError, match=r"the block drives edge .* head to tail .* one-way"):
+        HybridController(g, "da,cd,bc,ab")
+    ctrl = HybridController(g, "ab,bc,cd,da")
+    assert _step_loop(ctrl, ("ab", 0.2), dt=0.01, n_letters=9) == ["ab", "bc", "cd", "da"] * 2 + ["ab"]
+    # Started past its goal on a one-way edge it goes on (the next field at once), not back.
+    assert ctrl.reset("ab", 0.9) == ctrl.G.successor(ctrl.G.initial_state("ab"))
+    assert _step_loop(ctrl, ("ab", 0.9), dt=0.01, n_letters=5) == ["ab", "bc", "cd", "da", "ab"]
+    # Only ab one-way: the reversed block still drives it head to tail.
+    with pytest.raises(BlockError, match=r"edge ab head to tail"):
+        HybridController(_ring(tmp_path, "[ab]"), "da,cd,bc,ab")
+
+
+def test_a_start_from_which_a_one_way_lane_would_be_driven_backwards_is_refused(tmp_path):
+    path = tmp_path / "spur.yaml"
+    # A ring a -> b -> c -> a, and a one-way spur s from the ring out to a dead end.
+    path.write_text("vertices: {a: [0, 0], b: [1, 0], c: [0, 1], d: [-1, 0]}\n"
+                    "edges: {ab: [a, b], bc: [b, c], ca: [c, a], s: [a, d]}\none_way: [ab, bc, ca, s]\n")
+    g = load_graph(str(path))
+    ctrl = HybridController(g, "ab,bc,ca")
+    with pytest.raises(BlockError, match=r"from s:0.5 the AGV would drive edge s head to tail"):
+        ctrl.reset("s", 0.5)       # out of the dead end means against the spur's direction
+    ctrl.reset("ca", 0.1)
+    with pytest.raises(BlockError, match=r"head to tail"):
+        ctrl.command("s", 0.5)     # moved there by hand: refused, not driven backwards
+
+
+@pytest.mark.slow
+def test_on_random_graphs_with_one_way_lanes_no_command_drives_one_backwards():
+    rng = np.random.default_rng(11)
+    ran = 0
+    for _ in range(60):
+        g = random_graph(rng, int(rng.integers(3, 8)), int(rng.integers(1, 5)))
+        g.one_way = frozenset(e for e in g.edge_names if rng.uniform() < 0.4)
+        try:
+            ctrl = HybridController(g, random_block(rng, g))
+            start = _random_start(rng, g)
+            ctrl.reset(*start)
+        except BlockError:
+            continue
+        ran += 1
+        dt = 0.05 * float(g.lengths.min())
+        edge, s = start
+        orig = ctrl.command
+
+        def checked(e, d):
+            c = orig(e, d)
+            assert not (c.edge in g.one_way and c.speed < -1e-12), (c, sorted(g.one_way))
+            assert not (c.next_edge in g.one_way and c.next_speed < -1e-12), (c, sorted(g.one_way))
+            return c
+
+        ctrl.command = checked
+        seen = _step_loop(ctrl, start, dt=dt, n_letters=ctrl.G.level(start[0]) + 2 * ctrl.G.M + 1)
+        assert seen == ctrl.G.edge_orbit(start[0], len(seen))
+    assert ran >= 10

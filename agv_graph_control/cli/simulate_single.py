@@ -73,12 +73,15 @@ def run(args) -> int:
     try:
         start = graph.parse_position(text)
         if text in graph.vertices:
-            # a vertex: start on its incident edge of least level (the field points into it)
-            cands = [e for e in graph.edges_at(text) if e in ctrl.G.partition.level_of]
-            if cands:
-                e = min(cands, key=ctrl.G.partition.level_of.get)
-                start = (e, 0.0 if graph.edges[e].tail == text else graph.edges[e].length)
+            # a vertex: start on its incident edge of least level (the field points into it),
+            # the first of them from which no one-way lane is driven head to tail
+            cands = sorted((e for e in graph.edges_at(text) if e in ctrl.G.partition.level_of),
+                           key=ctrl.G.partition.level_of.get)
+            ends = [(e, 0.0 if graph.edges[e].tail == text else graph.edges[e].length) for e in cands]
+            start = next((p for p in ends if ctrl.one_way_breach(ctrl.G.initial_state(p[0]), p[1]) is None),
+                         ends[0] if ends else start)
         ctrl.G.level(start[0])
+        ctrl.reset(*start)   # refuses a start from which a one-way lane would be driven head to tail
     except (GraphError, BlockError) as exc:
         return _fail(args, f"start refused: {exc}")
     run_ = simulate_single(graph, None, start, duration=args.duration, letters=args.letters,

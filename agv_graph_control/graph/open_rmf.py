@@ -15,7 +15,7 @@ The nav-graph YAML that Open-RMF fleet adapters read::
 Lanes are directed; a guide-path edge is undirected, so the lanes between one pair of vertices
 (either direction) become one edge, its tail the first lane's start. The edge length is the
 planar distance. Vertex names: the ``name`` attribute, or ``LEVEL_vINDEX`` when it is empty
-(a repeated name gets ``#INDEX`` appended). Edge names: ``TAIL-HEAD``. The other vertex
+(a repeated name is refused: waypoint names must be unique). Edge names: ``TAIL-HEAD``. The other vertex
 attributes are kept in ``graph.vertex_info``. A pair of vertices joined by a lane in one
 direction only is a one-way edge (``graph.one_way``, travelled from tail to head).
 """

@@ -149,9 +149,47 @@ class HybridController:
                 raise BlockError(f"the block cannot be realized with these fields: the field of "
                                  f"{tuple(s)} does not prepare the field of {tuple(nxt)} (try other "
                                  "goal points, EDGE@DIST)")
+        why = self.one_way_breach(states[0], self.fields[states[0]].goal)
+        if why is not None:
+            raise BlockError(f"the block drives {why}; the graph declares it one-way (tail to head only): "
+                             "write the block the other way round, or drop the edge from one_way")
         self.state: State | None = None
         self.observed: list[str] = []
         self.switches: list[tuple[State, State]] = []
+
+    def one_way_breach(self, state: State, dist: float, edge: str | None = None) -> str | None:
+        """How the AGV, in ``state`` at ``dist`` on ``edge`` (default the state's edge), would drive
+        a one-way edge of the graph (``graph.one_way``) head to tail on its way along the G-orbit
+        and once around the block; None if it never would.
+
+        Each field drives the AGV along its edge towards its goal, then the next field takes it
+        out through one end onto the next edge (at the switch the AGV is within the capture ball
+        of the goal, where the next field's direction on the edge is the same as at the goal).
+        """
+        one_way = getattr(self.graph, "one_way", frozenset())
+        if not one_way:
+            return None
+        seen, s, on, x = set(), state, edge or state.edge, float(dist)
+        while True:
+            if on != s.edge:   # out of edge `on` through one end, into the edge of s
+                a, b = self.graph.edges[on], self.graph.edges[s.edge]
+                w = float(self.fields[s].velocity(on, x))
+                if on in one_way and w < 0.0:
+                    return f"edge {on} head to tail (out through its tail {a.tail} towards {s.edge})"
+                vertex = a.head if w > 0.0 else a.tail
+                if s.edge in one_way and b.tail != vertex:
+                    return f"edge {s.edge} head to tail (into it at its head {vertex}, from {on})"
+                on, x = s.edge, (0.0 if b.tail == vertex else b.length)
+            if s in seen:
+                return None
+            seen.add(s)
+            f = self.fields[s]
+            if s.edge in one_way and float(f.velocity(s.edge, x)) < 0.0:
+                return f"edge {s.edge} head to tail (from {s.edge}:{x:.6g} back to its goal {f.goal:.6g})"
+            nxt = self.G.successor(s)
+            if nxt == s:
+                return None
+            x, s = f.goal, nxt
 
     # ------------------------------------------------------------------ discrete state
     @property
@@ -165,12 +203,28 @@ class HybridController:
         """Start from an AGV on ``edge``; the state is G's initial state for that edge (it
         does not depend on ``dist``).
 
-        Raises `BlockError` if the block cannot be reached from ``edge``.
+        Raises `BlockError` if the block cannot be reached from ``edge``, or (``dist`` given)
+        only by driving a one-way edge head to tail (`one_way_breach`).
         """
-        self.state = self.G.initial_state(edge)
+        self.state = self._start_state(edge, dist)
         self.observed = [edge]
         self.switches = []
         return self.state
+
+    def _start_state(self, edge: str, dist: float | None) -> State:
+        state = self.G.initial_state(edge)
+        if dist is not None:
+            why = self.one_way_breach(state, dist)
+            nxt = self.G.successor(state)
+            if why is not None and nxt != state and bool(self.fields[nxt].in_domain(edge, dist)) \
+                    and self.one_way_breach(nxt, dist, edge) is None:
+                # Past its goal on a one-way edge: on to the next field at once, as if it had
+                # switched there (going back to the goal would drive the lane head to tail).
+                return nxt
+            if why is not None:
+                raise BlockError(f"from {edge}:{float(dist):.6g} the AGV would drive {why}; the graph declares "
+                                 "it one-way: start it where the block is reached along the lanes' directions")
+        return state
 
     def switch(self) -> bool:
         """Move to ``G(state)`` (the latched switch); False when ``G(state) == state``."""
@@ -212,7 +266,7 @@ class HybridController:
         elif not bool(self.field.in_domain(edge, dist)):
             vertex = self.graph.vertex_at(edge, dist, self.vertex_tol)
             if vertex is None or self.field.exit_edge(vertex) is None:
-                self.state = self.G.initial_state(edge)
+                self.state = self._start_state(edge, dist)   # moved by hand: as from a start (one-way lanes too)
                 reinit = True
         switched = self.observe(edge, dist)
         f = self.field
@@ -236,6 +290,14 @@ class HybridController:
                 ge = self.graph.edges[f.edge]
                 next_edge = f.edge
                 next_speed = float(f.velocity(f.edge, 0.0 if ge.tail == ahead else ge.length))
+        one_way = getattr(self.graph, "one_way", frozenset())
+        if (out_edge in one_way and speed < 0.0) or (next_edge in one_way and next_speed < 0.0):
+            # Never a command against a lane's direction (the AGV was moved by hand into the
+            # active field's domain where its route to the goal runs a one-way edge backwards).
+            bad = out_edge if out_edge in one_way and speed < 0.0 else next_edge
+            raise BlockError(f"no command at ({edge}, {dist:.6g}): the field to goal edge '{f.edge}' would "
+                             f"drive one-way edge {bad} head to tail; put the AGV where the block is reached "
+                             "along the lanes' directions")
         return Command(out_edge, speed, vertex, self.state, (f.edge, f.goal),
                        float(f.lyapunov(out_edge, at)), switched, reinit, next_edge, next_speed)
 
