@@ -55,3 +55,32 @@ def test_agv_plot_run_draws_a_fleet_recording(tmp_path):
     out = tmp_path / "run.png"
     assert main(["plot", "run", str(path), "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
+
+
+def test_a_single_agv_recording_on_its_own_layout_is_drawn_on_that_layout(tmp_path):
+    """Not the Y-graph's configuration space (it used to draw an empty disc for mode single)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.cli.plot import _on_the_y_graph
+    from agv_graph_control.recording import RunRecorder, read_recording
+
+    graph = tmp_path / "mine.yaml"
+    graph.write_text("vertices: {A: [0, 0], B: [2, 0], C: [2, 2]}\nedges: {ab: [A, B], bc: [B, C]}\n")
+    path = tmp_path / "single.jsonl"
+    with RunRecorder(path, {"source": "agv run", "config": "mine_single.yaml", "graph": str(graph),
+                            "agv_ids": ["x"], "min_separation": 0.05}) as rec:
+        for k in range(20):
+            rec.write("vehicle_state", 0.1 * k, {"agv_id": "x", "edge": "ab", "position": 0.1 * k, "velocity": 1.0,
+                                                 "stamp": 100 + 0.1 * k})
+    header = read_recording(path).header
+    assert not _on_the_y_graph(header) and _on_the_y_graph({"graph": "Y"})
+    from agv_graph_control.cli.main import main
+
+    out = tmp_path / "single.png"
+    assert main(["plot", "run", str(path), "--out", str(out)]) == 0
+    from agv_graph_control.plot.fleet_plot import plot_fleet_recording
+
+    fig = plot_fleet_recording(read_recording(path))
+    assert len(fig.agv_fleet_run["paths"]["x"]) == 20
+    assert "Recorded run on" in fig.axes[0].get_title() and "fleet" not in fig.axes[0].get_title()

@@ -134,3 +134,21 @@ def test_degenerate_word_displaced_from_its_corner_returns():
     back, sep, collided = recovery_time(fld, state, 20.0)
     assert not collided and back is not None and back < 3.0
     assert sep > 1.0  # near two different leaves the whole time
+
+
+@pytest.mark.parametrize("word, separation, start", [
+    ("(x1)(y2)(x3)(y1)(x2)(y3)", 0.1, 7),   # enters tracking from the chords with x at v0, at its segment's end
+    ("(x1)(y1)", 0.5, 13),                  # starts past the end of its nearest segment (both on e2)
+])
+def test_w_does_not_rise_when_tracking_begins_past_the_end_of_the_nearest_segment(word, separation, start):
+    """Both rose once (W 0.0061 -> 0.0097, 0.098 -> 0.111): tracking began on the nearest segment
+    though the pair was already past its end, and ran that ended segment's field for a step."""
+    from agv_graph_control.patterns.pattern_field import PatternField
+    from agv_graph_control.sim.batch import random_starts
+    from agv_graph_control.sim.semiflow import simulate
+
+    fld = PatternField(word, dwell=0.5, tuning="time_optimal", separation=separation)
+    ix, a, iy, b = random_starts(50, 0)
+    k = slice(start, start + 1)
+    res = simulate(fld, ix[k], a[k], iy[k], b[k], 5.0, max_step=0.02)
+    assert res.lyapunov_increases[0] == 0 and not res.collided[0]

@@ -180,12 +180,29 @@ def _build(what: str, args):
         from agv_graph_control.recording import read_recording
 
         rec = read_recording(args.recording)
-        if rec.header.get("fleet"):
+        if rec.header.get("fleet") or not _on_the_y_graph(rec.header):
+            # The configuration-space panels are the Y-graph's: a run on another layout (mode
+            # single) is drawn as its paths on that layout, as a fleet run is.
             from agv_graph_control.plot.fleet_plot import plot_fleet_recording
 
             return plot_fleet_recording(rec)
         return plot_run(rec)
     raise ValueError(f"unknown picture {what!r}")
+
+
+def _on_the_y_graph(header: dict) -> bool:
+    """Whether a recording's graph is the Y-graph (two AGVs, its configuration space to draw)."""
+    from agv_graph_control.graph import load_graph, ygraph
+
+    spec = str(header.get("graph", "Y"))
+    if spec == "Y":
+        return True
+    try:
+        g, y = load_graph(spec), ygraph()
+    except (OSError, ValueError):
+        return True   # unreadable now: the Y-graph picture says what it can
+    return sorted((n, e.tail, e.head, e.length) for n, e in g.edges.items()) == \
+        sorted((n, e.tail, e.head, e.length) for n, e in y.edges.items())
 
 
 def _fleet(args):

@@ -15,8 +15,9 @@ def register(subparsers) -> None:
                     "third of them on the fins, and report collisions, the minimum separation, Lyapunov "
                     "increases, the docking cycle of the last lap and its period. A monotone word runs on the "
                     "chord-switching controller (MATH.md sections 4 and 7), any other realizable word on the fin "
-                    "controller (docs/grammar.md, 'Patterns through the fins'). Exit 2 for a word that does not "
-                    "parse or is not realizable.")
+                    "controller (docs/grammar.md, 'Patterns through the fins'). Exit 0 when safe and no Lyapunov "
+                    "function rose, 1 on a collision or a rise, 2 for a word that does not parse or is not "
+                    "realizable or a bad option.")
     p.add_argument("--word", required=True, help="the word, e.g. '(x1)(y2)(x3y2)'")
     add_batch_arguments(p, starts=50, duration=100.0)
     p.add_argument("--dwell", type=float, default=0.5, help="time each docking is held (default 0.5)")
@@ -30,8 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--tuning", choices=("chords", "time_optimal"), default="chords",
                    help="chords: the chord-switching controller (default); time_optimal: track the word's "
                         "time-optimal lap (the chords take over away from it)")
-    p.add_argument("--separation", type=float, default=0.1,
-                   help="with --tuning time_optimal: the separation delta the lap keeps (default 0.1)")
+    p.add_argument("--separation", type=float, default=None,
+                   help="with --tuning time_optimal: the separation delta the lap keeps (default 0.1, the "
+                   "supervisor's pattern_separation, which takes at most 0.5)")
     p.add_argument("--max-step", type=float, default=0.02, help="largest integration step (default 0.02)")
     p.set_defaults(func=run)
 
@@ -45,6 +47,13 @@ def run(args) -> int:
     msg = check_batch_arguments(args)
     if msg:
         return fail(msg, args.json)
+    from agv_graph_control.control.settings import SupervisorSettings
+
+    if args.separation is not None and args.tuning != "time_optimal":
+        return fail(f"--separation {args.separation:g} shapes the time-tuned lap: give it with --tuning "
+                    "time_optimal (the chords keep their own separation)", args.json)
+    if args.separation is None:
+        args.separation = SupervisorSettings.pattern_separation
     try:
         from agv_graph_control.grammar.words import is_monotone, parse_word
 
@@ -98,4 +107,6 @@ def run(args) -> int:
                   f"{ref['mesh']:g}, {grid}), fins {', '.join(ref['fins']) or 'none'}, "
                   f"period on it {ref['cycle_period']:.4g}")
         print(f"  realizes the word   {'yes' if matches else 'no'}")
-    return 1 if summary["collisions"] else 0
+    # As agv simulate navigate: a rise of the Lyapunov function is a broken guarantee
+    # (docs/grammar.md: it never rises, along the flow or at a switch), not a detail of the JSON.
+    return 1 if summary["collisions"] or summary.get("lyapunov_increases") else 0

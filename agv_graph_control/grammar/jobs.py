@@ -74,10 +74,10 @@ def parse_job(text: str, default_repetitions: int = 1) -> tuple[Word, int]:
     s = str(text).strip()
     if len(s) > MAX_JOB_CHARS:
         raise JobError(f"job of {len(s)} characters ({s[:24]!r}...): at most {MAX_JOB_CHARS} are "
-                       "read; a job is one monotone word (at most 12 letters) and a count, e.g. "
+                       "read; a job is one realizable word (a monotone one has at most 12 letters) and a count, e.g. "
                        "'(x1)(y1)*3'")
     if not s:
-        raise JobError("empty job: send a monotone word such as '(x1)(y1)', optionally with a count "
+        raise JobError("empty job: send a realizable word such as '(x1)(y1)', optionally with a count "
                        "'(x1)(y1)*3' or JSON {\"word\": \"(x1)(y1)\", \"repetitions\": 3}")
     reps = default_repetitions
     if s.startswith("{"):
@@ -120,8 +120,8 @@ def split_jobs(text: str) -> list[str]:
     text = str(text)
     if len(text) > MAX_MESSAGE_CHARS:
         raise JobError(f"message of {len(text)} characters ({text[:24]!r}...) refused: at most "
-                       f"{MAX_MESSAGE_CHARS} characters per message; a job is one monotone word (at "
-                       "most 12 letters) and a count, e.g. '(x1)(y1)*3'")
+                       f"{MAX_MESSAGE_CHARS} characters per message; a job is one realizable word (a "
+                       "monotone one has at most 12 letters) and a count, e.g. '(x1)(y1)*3'")
     jobs = [t.strip() for t in text.replace(";", "\n").splitlines() if t.strip()]
     if len(jobs) > MAX_JOBS_PER_MESSAGE:
         raise JobError(f"message of {len(jobs)} jobs refused: at most {MAX_JOBS_PER_MESSAGE} jobs per "

@@ -21,7 +21,7 @@ _ECHO_ACCEPTED = GOAL_ECHO.key("goals_accepted")
 
 DESCRIPTION = """scheduler: the grammar scheduler (agv_graph_control).
 
-Keeps a queue of jobs, each a monotone word and a number of repetitions, from its
+Keeps a queue of jobs, each a realizable word and a number of repetitions, from its
 parameters and at run time from /agv/scheduler/jobs. Publishes the current word
 goal on /agv/word_goal (latched) for the supervisor's pattern mode, follows the
 supervisor's docking events on /agv/events, counts completed repetitions,

@@ -549,9 +549,22 @@ class TimeTunedField(ConfigurationField):
         mode = np.asarray(self.chords._initial_mode_normalized(ix, a, iy, b), np.int64).reshape(shape)
         if self.reference is None:
             return mode
-        j, err = self.reference.nearest(*(np.broadcast_to(v, shape) for v in (ix, a, iy, b)))
+        ref = self.reference
+        q = [np.broadcast_to(v, shape) for v in (ix, a, iy, b)]
+        j, err = ref.nearest(*q)
         j, err = j.reshape(shape), err.reshape(shape)
-        return np.where(err < self.entry, _encode(j, np.full(shape, -1), self.reference.size), mode)
+        # Past the end of its nearest moving segment (both AGVs beyond it, or a mover at a
+        # vertex): start on the next one, as the first update would; else the first step runs
+        # the ended segment's field, the AGV ahead drifts on past its end and W rises at that
+        # update ((x1)(y1), delta 0.5, from two AGVs on e2: W 0.098 -> 0.111).
+        for _ in range(4):
+            u = ref.progress(j, *ref.frame_coordinates(j, *q))
+            ended = ~ref.pause[j] & (u >= ref.length[j] - _END_TOL)
+            if not ended.any():
+                break
+            j = np.where(ended, (j + 1) % ref.size, j)
+        err = ref.tracking(j, *q)[-1]
+        return np.where(err < self.entry, _encode(j, np.full(shape, -1), ref.size), mode)
 
     def update_mode(self, t: float, mode: ArrayLike, ix: ArrayLike, a: ArrayLike, iy: ArrayLike,
                     b: ArrayLike) -> np.ndarray:
@@ -598,7 +611,16 @@ class TimeTunedField(ConfigurationField):
                 on = (err >= self.entry) & (cix == self.corner[0]) & (ciy == self.corner[1])
                 jc = np.where(on, 0, jc)
                 cap = cap | on
-            mode[ch] = np.where(cap, _encode(jc, np.full(jc.shape, CAPTURE), S), new)
+            out = np.where(cap, _encode(jc, np.full(jc.shape, CAPTURE), S), new)
+            # Tracking entered at the nearest segment: if the pair is already past that segment's
+            # end (nearest by a hair at a segment's end, a mover at a vertex), go on to the next one
+            # now, as tracking would at its next update. Else W, taken on a segment that has ended,
+            # rose at that update: (x1)(y2)(x3)(y1)(x2)(y3) from a fin, W 0.0061 -> 0.0097.
+            entered = (out < 0) & ~cap
+            if entered.any():
+                k = np.nonzero(entered)[0]
+                out[k] = self._update_tracking(tt[k], out[k], cix[k], ca[k], ciy[k], cb[k])
+            mode[ch] = out
         return mode.reshape(shape)
 
     def _update_tracking(self, t, mode, ix, a, iy, b):

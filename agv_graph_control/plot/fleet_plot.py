@@ -21,11 +21,11 @@ def _edges_xy(graph, samples: int = 24):
     return out
 
 
-def _draw_layout(ax, layout, separation: float):
+def _draw_layout(ax, layout, separation: float, regions: bool = True):
     graph = layout.graph
     for xy in _edges_xy(graph):
         ax.plot(xy[:, 0], xy[:, 1], "-", color="#bbbbbb", lw=2.2, solid_capstyle="round", zorder=1)
-    for v in layout.junctions:
+    for v in (layout.junctions if regions else ()):
         x, y = graph.vertices[graph.vertex_names[v]]
         ax.add_patch(_circle(ax, (x, y), separation, fc="#fdd49e", ec="#e6550d", lw=0.8, alpha=0.6, zorder=0))
     for v in layout.stations:
@@ -277,7 +277,9 @@ def plot_fleet_recording(recording, title: str | None = None):
     Parameters
     ----------
     recording : Recording
-        Read from a file written by ``agv run FLEET_CONFIG --record FILE`` (header ``fleet``).
+        Read from a file written by ``agv run FLEET_CONFIG --record FILE`` (header ``fleet``), or by
+        ``agv run CONFIG --record FILE`` on a layout other than the Y-graph (mode ``single``): the
+        same panels without the junction regions and orders.
 
     Returns
     -------
@@ -291,9 +293,10 @@ def plot_fleet_recording(recording, title: str | None = None):
     layout = FleetLayout(load_graph(str(hdr["graph"])))
     graph = layout.graph
     g = fleet_recording_series(recording, graph)
+    fleet = bool(hdr.get("fleet"))
     fig = new_figure((14.0, 7.0))
     ax = fig.add_axes([0.03, 0.08, 0.46, 0.84])
-    _draw_layout(ax, layout, float(hdr.get("separation", 1.0)))
+    _draw_layout(ax, layout, float(hdr.get("separation", 1.0)), regions=fleet)
     ids = sorted(g["paths"])
     for k, a in enumerate(ids):
         xy = g["paths"][a]
@@ -307,8 +310,9 @@ def plot_fleet_recording(recording, title: str | None = None):
     if len(ids) <= 20:
         ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.08), ncol=min(len(ids), 8), frameon=False,
                   fontsize=8)
-    ax.set_title(title or f"Recorded fleet run on {hdr['graph']}: {len(ids)} AGVs, {hdr.get('regions', 1)} "
-                 "region(s)\npaths (white dot: start, square: end)", fontsize=10)
+    what = (f"Recorded fleet run on {hdr['graph']}: {len(ids)} AGVs, {hdr.get('regions', 1)} region(s)" if fleet
+            else f"Recorded run on {hdr['graph']} ({hdr.get('config', '')}): {len(ids)} AGV{'s' * (len(ids) != 1)}")
+    ax.set_title(title or f"{what}\npaths (white dot: start, square: end)", fontsize=10)
     a1 = fig.add_axes([0.56, 0.56, 0.41, 0.36])
     if len(g["t"]):
         a1.plot(g["t"], g["least"], "-", color="#1b9e77", lw=1.4, label="least separation")
@@ -318,7 +322,10 @@ def plot_fleet_recording(recording, title: str | None = None):
     for t in g["done"]:
         a1.axvline(t, color="#999999", lw=0.6, alpha=0.6)
     a1.set_ylabel("m")
-    a1.set_title("least along-graph distance between two AGVs (grey: an order done)", fontsize=9)
+    if len(hdr.get("agv_ids") or ids) < 2:
+        a1.text(0.5, 0.5, "one AGV: no separation to judge", ha="center", va="center", transform=a1.transAxes)
+    a1.set_title("least along-graph distance between two AGVs" + (" (grey: an order done)" if fleet else ""),
+                 fontsize=9)
     a1.legend(fontsize=8, loc="upper right")
     a2 = fig.add_axes([0.56, 0.08, 0.41, 0.36], sharex=a1)
     for k, a in enumerate(ids):
@@ -327,6 +334,9 @@ def plot_fleet_recording(recording, title: str | None = None):
     a2.set_yticks(range(len(ids)))
     a2.set_yticklabels(ids, fontsize=7)
     a2.set_xlabel("time [s]")
+    ts = [float(r["t"]) for r in recording.records if "t" in r]
+    if ts and max(ts) > min(ts):   # the run's span, also where no separation was judged (one AGV)
+        a1.set_xlim(min(ts), max(ts))
     a2.set_title(f"protective stops ({sum(len(v) for v in g['stops'].values())})", fontsize=9)
     fig.agv_fleet_run = g
     return fig
