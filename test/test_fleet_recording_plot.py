@@ -84,3 +84,22 @@ def test_a_single_agv_recording_on_its_own_layout_is_drawn_on_that_layout(tmp_pa
     fig = plot_fleet_recording(read_recording(path))
     assert len(fig.agv_fleet_run["paths"]["x"]) == 20
     assert "Recorded run on" in fig.axes[0].get_title() and "fleet" not in fig.axes[0].get_title()
+
+
+def test_agv_plot_run_draws_a_recording_cut_off_mid_line_with_a_warning(tmp_path, capsys):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.cli.main import main
+
+    path = tmp_path / "run.jsonl"
+    _recording(path)
+    text = path.read_text()
+    cut = tmp_path / "cut.jsonl"
+    cut.write_text(text[: len(text) - 40])   # the last line half written, as by a killed run
+    assert main(["plot", "run", str(cut), "--out", str(tmp_path / "cut.png")]) == 0
+    assert "its last line is incomplete" in capsys.readouterr().err
+    bad = tmp_path / "bad.jsonl"
+    lines = text.splitlines(keepends=True)
+    bad.write_text("".join(lines[:5]) + "{not json\n" + "".join(lines[5:]))   # broken inside: refused
+    assert main(["plot", "run", str(bad), "--out", str(tmp_path / "bad.png")]) == 2

@@ -103,3 +103,14 @@ def test_one_way_lanes_are_kept_or_the_block_and_the_start_refused(tmp_path, cap
     assert main(["simulate", "single", "--graph", str(spur), "--pattern", "ab,bc,ca", "--start", "s:0.5"]) == 2
     err = capsys.readouterr().err
     assert "start refused: from s:0.5 the AGV would drive edge s head to tail" in err and "Traceback" not in err
+
+
+def test_runs_are_bounded_and_a_disconnected_graph_names_the_option(tmp_path, capsys):
+    assert main(["simulate", "single", "--graph", "demo", "--pattern", "a,c", "--duration", "1e7"]) == 2
+    assert "--duration 1e+07: at most 100000" in capsys.readouterr().err
+    assert main(["simulate", "single", "--graph", "demo", "--pattern", "a,c", "--letters", "1000000"]) == 2
+    assert "--letters 1000000: at most 100000" in capsys.readouterr().err
+    g = tmp_path / "two.yaml"
+    g.write_text("vertices: {A: [0, 0], B: [1, 0], P: [5, 5], Q: [6, 5]}\nedges: {ab: [A, B], pq: [P, Q]}\n")
+    assert main(["simulate", "single", "--graph", str(g), "--pattern", "ab"]) == 2
+    assert "disconnected" in (err := capsys.readouterr().err) and "--allow-disconnected" in err

@@ -145,8 +145,8 @@ def test_moved_by_hand_reinitializes():
     ({"alpha": 1.0}, r"alpha must lie strictly between 0 and 1, got 1.0"),
     ({"capture": 0.0}, r"capture must lie strictly between 0 and 1"),
     ({"goal_fraction": 1.5}, r"goal_fraction must lie strictly between 0 and 1"),
-    ({"speed": -1.0}, r"speed must be a positive number"),
-    ({"speed": math.inf}, r"speed must be a positive number"),
+    ({"speed": -1.0}, r"speed must be a positive finite number"),
+    ({"speed": math.inf}, r"speed must be a positive finite number"),
 ])
 def test_parameters_refused(kw, message):
     with pytest.raises(ValueError, match=message):

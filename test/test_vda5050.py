@@ -689,3 +689,18 @@ def test_agv_run_refuses_a_vda5050_agv_setting_out_of_range_before_anything_star
         bad.write_text(text.replace("    initial_position: 0.2\n", f"    initial_position: 0.2\n    deceleration: {value}\n", 1))
         with pytest.raises(ConfigError, match=r"node 'vda5050agv_x': parameter deceleration out of range"):
             check_run(bad)
+
+
+def test_agv_run_refuses_a_string_where_a_list_of_strings_belongs(tmp_path):
+    from agv_graph_control.cli.run import ConfigError, check_run, find_config
+
+    text = find_config("pattern_demo").read_text()
+    import yaml
+
+    data = yaml.safe_load(text)
+    data["scheduler"]["ros__parameters"]["jobs"] = "(x1)(y2)"
+    bad = tmp_path / "jobs.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"node 'scheduler': parameter jobs is a list of strings, got '\(x1\)\(y2\)': "
+                                          r"write it as a list, jobs: \['\(x1\)\(y2\)'\]"):
+        check_run(bad)

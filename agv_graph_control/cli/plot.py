@@ -179,7 +179,7 @@ def _build(what: str, args):
         from agv_graph_control.plot.run_plot import plot_run
         from agv_graph_control.recording import read_recording
 
-        rec = read_recording(args.recording)
+        rec = _read_run(args.recording)
         if rec.header.get("fleet") or not _on_the_y_graph(rec.header):
             # The configuration-space panels are the Y-graph's: a run on another layout (mode
             # single) is drawn as its paths on that layout, as a fleet run is.
@@ -188,6 +188,25 @@ def _build(what: str, args):
             return plot_fleet_recording(rec)
         return plot_run(rec)
     raise ValueError(f"unknown picture {what!r}")
+
+
+def _read_run(path: str):
+    """The recording at ``path``; one whose last line was cut off (a run killed while writing) is
+    read up to it (`recording.read_recording_so_far`), with a warning, instead of refused."""
+    from agv_graph_control.recording import RecordingError, read_recording, read_recording_so_far
+
+    try:
+        return read_recording(path)
+    except RecordingError as exc:
+        try:
+            rec = read_recording_so_far(path)
+        except RecordingError:
+            rec = None
+        if rec is None or not rec.records:
+            raise exc from None
+        print(f"agv plot run: warning: {exc}: its last line is incomplete (the run was cut short while "
+              f"writing); drawing its {len(rec.records)} complete records", file=sys.stderr)
+        return rec
 
 
 def _on_the_y_graph(header: dict) -> bool:

@@ -27,10 +27,11 @@ def register(subparsers) -> None:
     parser.add_argument("--start", default=None, metavar="EDGE:DIST",
                         help="start position (distance from the edge's tail) or a vertex name; "
                         "default: the graph's first vertex")
-    parser.add_argument("--duration", type=float, default=None, help="simulated time to run")
+    parser.add_argument("--duration", type=float, default=None,
+                        help=f"simulated time to run (at most {MAX_DURATION:g})")
     parser.add_argument("--letters", type=int, default=None,
                         help="stop after this many observed edges (default: start level + "
-                        "2 blocks + 1, when no --duration)")
+                        f"2 blocks + 1, when no --duration; at most {MAX_LETTERS})")
     parser.add_argument("--speed", type=float, default=1.0, help="cruise speed (default 1)")
     parser.add_argument("--alpha", type=float, default=0.5, help="switching level in (0, 1)")
     parser.add_argument("--capture", type=float, default=0.5,
@@ -38,9 +39,15 @@ def register(subparsers) -> None:
     parser.add_argument("--goal-fraction", type=float, default=0.5,
                         help="default goal position as a fraction of each edge, in (0, 1)")
     parser.add_argument("--samples", type=float, default=None, metavar="DT",
-                        help="include the trajectory sampled every DT in the JSON")
+                        help="include the trajectory in the JSON, samples at most DT apart (each stretch "
+                        "between two events evenly divided) and at every event")
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.set_defaults(func=run)
+
+
+#: Bounds of a run (its every event is kept): 1e7 time units ran for minutes and 400 MB.
+MAX_DURATION = 1e5
+MAX_LETTERS = 100_000
 
 
 def _fail(args, message: str) -> int:
@@ -55,11 +62,18 @@ def run(args) -> int:
         graph = load_graph(args.graph, allow_disconnected=args.allow_disconnected,
                            level=args.level)
     except GraphError as exc:
-        return _fail(args, f"graph refused: {exc}")
+        hint = (" (--allow-disconnected simulates it anyway; the part that cannot reach the block is reported)"
+                if "disconnected" in str(exc) else "")
+        return _fail(args, f"graph refused: {exc}{hint}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(args, f"--duration must be a positive finite number, got {args.duration}")
     if args.letters is not None and args.letters < 1:
         return _fail(args, f"--letters must be at least 1, got {args.letters}")
+    if args.duration is not None and args.duration > MAX_DURATION:
+        return _fail(args, f"--duration {args.duration:g}: at most {MAX_DURATION:g} (the run is kept in memory; "
+                     "the block repeats after its first laps, so --letters says more)")
+    if args.letters is not None and args.letters > MAX_LETTERS:
+        return _fail(args, f"--letters {args.letters}: at most {MAX_LETTERS}")
     if args.samples is not None and not args.samples > 0:
         return _fail(args, f"--samples must be positive, got {args.samples}")
     try:

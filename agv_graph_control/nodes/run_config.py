@@ -133,9 +133,11 @@ def check_parameters(nodes, common: dict, path) -> None:
 
 
 def check_ranges(nodes, common: dict, path) -> None:
-    """Refuse a number outside its parameter's range (`control.settings.ParameterSpec`) before any
-    node starts: the nodes refuse it at start-up (exit 2), but the simulated VDA 5050 AGV is no
-    ROS node, and a NaN or negative deceleration there made a run that stood still and said ok.
+    """Refuse a number outside its parameter's range (`control.settings.ParameterSpec`), and a
+    string where a list of strings belongs, before any node starts: the nodes refuse them at
+    start-up (exit 2, the latter with rclpy's bare "expecting type 'STRING_ARRAY'"), but the
+    simulated VDA 5050 AGV is no ROS node, and a NaN or negative deceleration there made a run
+    that stood still and said ok.
 
     Raises
     ------
@@ -149,6 +151,12 @@ def check_ranges(nodes, common: dict, path) -> None:
         for where, values in ((repr(name), params), ("'/**'", common)):
             for key, value in values.items():
                 if key in specs and not (where == "'/**'" and key in params):
+                    if specs[key].type_name == "string[]" and not isinstance(value, (list, type(None))):
+                        raise ConfigError(f"config {path}: node {where}: parameter {key} is a list of strings, "
+                                          f"got {value!r}: write it as a list, {key}: [{value!r}]"
+                                          if isinstance(value, str) else
+                                          f"config {path}: node {where}: parameter {key} is a list of strings, "
+                                          f"got {value!r}")
                     try:
                         specs[key].check(value)
                     except ValueError as exc:

@@ -105,7 +105,7 @@ class HybridController:
             if not 0.0 < float(val) < 1.0:
                 raise ValueError(f"{name} must lie strictly between 0 and 1, got {val}")
         if not float(speed) > 0.0 or not math.isfinite(float(speed)):
-            raise ValueError(f"speed must be a positive number, got {speed}")
+            raise ValueError(f"speed must be a positive finite number, got {speed}")
         if ramp is not None and not float(ramp) > 0.0:
             raise ValueError(f"ramp must be positive, got {ramp}")
         self.graph = graph
