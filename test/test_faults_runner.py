@@ -100,16 +100,18 @@ def test_kill_9_of_the_runner_ends_every_node(processes, ros_probe, tmp_path):
 
 
 def test_a_node_refusing_to_start_gives_exit_2_and_keeps_the_logs(processes, tmp_path):
+    # What only the node can judge: a navigation goal on no edge of the graph (a value out of its
+    # parameter's range is refused before anything starts, `run_config.check_ranges`).
     cfg = tmp_path / "bad.yaml"
-    cfg.write_text("vehicle_x:\n  ros__parameters: {agv_id: x, max_speed: 0.0}\n"
+    cfg.write_text("vehicle_x:\n  ros__parameters: {agv_id: x}\n"
                    "vehicle_y:\n  ros__parameters: {agv_id: y, initial_position: 0.9}\n"
-                   "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+                   "supervisor:\n  ros__parameters: {agv_ids: [x, y], mode: navigate, goal: 'x=e9:0.5,y=e2:0.5'}\n")
     env = dict(os.environ, TMPDIR=str(tmp_path))
     p = processes.start(AGV + ["run", str(cfg), "--no-monitor", "--json", "--duration", "60"], "bad", env=env)
     assert p.wait(timeout=120) == 2
     log = processes.log(p)
-    assert "agv run: error: a node refused to start: node vehicle_x exited with code 2" in log
-    assert "max_speed out of range" in log
+    assert "agv run: error: a node refused to start: node supervisor exited with code 2" in log, log
+    assert "e9" in log
     summary = json.loads(next(line for line in log.splitlines() if line.startswith("{")))
     assert summary["logs"] and os.path.isdir(summary["logs"])
     assert summary["logs"].startswith(str(tmp_path))
@@ -142,3 +144,20 @@ def test_the_temporary_log_folder_of_a_good_run_is_removed(processes, tmp_path):
     summary = json.loads(next(line for line in processes.log(p).splitlines() if line.startswith("{")))
     assert summary["logs"] is None and not summary["failure"]
     assert not list(tmp_path.glob("agv-run-*"))
+
+
+def test_a_value_out_of_its_parameters_range_is_refused_before_any_node_starts(tmp_path):
+    from agv_graph_control.cli.run import ConfigError, check_run
+
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("vehicle_x:\n  ros__parameters: {agv_id: x, max_speed: 0.0}\n"
+                   "vehicle_y:\n  ros__parameters: {agv_id: y, initial_position: 0.9}\n"
+                   "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+    with pytest.raises(ConfigError, match=r"node 'vehicle_x': parameter max_speed out of range: 0 is not in \[1e-06, 100\]"):
+        check_run(cfg)
+    cfg.write_text("/**:\n  ros__parameters: {rate_hz: -5.0}\n"
+                   "vehicle_x:\n  ros__parameters: {agv_id: x}\n"
+                   "vehicle_y:\n  ros__parameters: {agv_id: y, initial_position: 0.9}\n"
+                   "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
+    with pytest.raises(ConfigError, match=r"node '/\*\*': parameter rate_hz out of range: -5"):
+        check_run(cfg)
