@@ -222,3 +222,13 @@ def test_on_random_graphs_with_one_way_lanes_no_command_drives_one_backwards():
         seen = _step_loop(ctrl, start, dt=dt, n_letters=ctrl.G.level(start[0]) + 2 * ctrl.G.M + 1)
         assert seen == ctrl.G.edge_orbit(start[0], len(seen))
     assert ran >= 10
+
+
+def test_a_one_way_single_edge_block_holds_its_goal_without_a_refusal(tmp_path):
+    """At its goal a field's speed is 0 up to rounding (-1e-15): no motion against the lane."""
+    ctrl = HybridController(_ring(tmp_path), "ab")
+    ctrl.reset("da", 0.2)
+    seen = _step_loop(ctrl, ("da", 0.2), dt=0.01, n_letters=3, t_max=20.0)
+    assert seen == ["da", "ab"]
+    c = ctrl.command("ab", ctrl.field.goal)
+    assert abs(c.speed) < 1e-9

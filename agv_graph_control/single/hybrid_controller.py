@@ -23,6 +23,11 @@ if TYPE_CHECKING:
     from agv_graph_control.graph.guide_path import GuidePathGraph
 
 
+#: A speed below -BACKWARDS drives an edge head to tail; at a goal a field's speed is 0 up to
+#: rounding (-1.3e-15 seen), which is no motion against a one-way lane.
+BACKWARDS = 1e-9
+
+
 class OutsideDomainError(ValueError):
     """The AGV is where the active field gives no motion; the message says where."""
 
@@ -174,7 +179,7 @@ class HybridController:
             if on != s.edge:   # out of edge `on` through one end, into the edge of s
                 a, b = self.graph.edges[on], self.graph.edges[s.edge]
                 w = float(self.fields[s].velocity(on, x))
-                if on in one_way and w < 0.0:
+                if on in one_way and w < -BACKWARDS:
                     return f"edge {on} head to tail (out through its tail {a.tail} towards {s.edge})"
                 vertex = a.head if w > 0.0 else a.tail
                 if s.edge in one_way and b.tail != vertex:
@@ -184,7 +189,7 @@ class HybridController:
                 return None
             seen.add(s)
             f = self.fields[s]
-            if s.edge in one_way and float(f.velocity(s.edge, x)) < 0.0:
+            if s.edge in one_way and float(f.velocity(s.edge, x)) < -BACKWARDS:
                 return f"edge {s.edge} head to tail (from {s.edge}:{x:.6g} back to its goal {f.goal:.6g})"
             nxt = self.G.successor(s)
             if nxt == s:
@@ -291,10 +296,10 @@ class HybridController:
                 next_edge = f.edge
                 next_speed = float(f.velocity(f.edge, 0.0 if ge.tail == ahead else ge.length))
         one_way = getattr(self.graph, "one_way", frozenset())
-        if (out_edge in one_way and speed < 0.0) or (next_edge in one_way and next_speed < 0.0):
+        if (out_edge in one_way and speed < -BACKWARDS) or (next_edge in one_way and next_speed < -BACKWARDS):
             # Never a command against a lane's direction (the AGV was moved by hand into the
             # active field's domain where its route to the goal runs a one-way edge backwards).
-            bad = out_edge if out_edge in one_way and speed < 0.0 else next_edge
+            bad = out_edge if out_edge in one_way and speed < -BACKWARDS else next_edge
             raise BlockError(f"no command at ({edge}, {dist:.6g}): the field to goal edge '{f.edge}' would "
                              f"drive one-way edge {bad} head to tail; put the AGV where the block is reached "
                              "along the lanes' directions")
