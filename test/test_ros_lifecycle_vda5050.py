@@ -138,6 +138,11 @@ def test_the_bridge_through_the_lifecycle_services(processes, ros_probe, tmp_pat
         assert change_state(probe, BRIDGE, Transition.TRANSITION_CONFIGURE)
         probe.wait_for(lambda: bridge.log().count("connected to the MQTT broker") >= 2, WAIT,
                        "the bridge connected again")
+        # As before the first activation: both AGVs online and at rest (the activation is refused
+        # while the bridge still cancels what an AGV held; on a busy machine that outlasted the log line).
+        probe.wait_for(lambda: all(_status(probe, i).get("connection") == "ONLINE" for i in IDS), WAIT,
+                       "both AGVs online again (statuses)")
+        _wait_standing_still(probe, "configured again after the cleanup")
         assert change_state(probe, BRIDGE, Transition.TRANSITION_ACTIVATE)
         _wait_moving(probe, "configured and activated after the cleanup")
         probe.check = None

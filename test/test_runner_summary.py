@@ -281,7 +281,7 @@ def test_the_fleet_summary_says_whether_the_run_was_live():
 
 
 def test_the_safety_line_says_not_judged_when_no_separation_was_measured():
-    from agv_graph_control.cli.run import safety_text
+    from agv_graph_control.cli._common import safety_text
 
     assert safety_text(True, 0.01, 2) == "VIOLATED"
     assert safety_text(False, 0.4, 2) == "ok"

@@ -651,7 +651,9 @@ def test_an_agv_not_under_the_master_control_is_stopped_for_the_supervisor_and_g
     a, m = grant(G, got[0], Motion("e1", 1.0), {}, 0.1, 0.5, DEC, 1.0)
     out, why = loop.br.offer(a, route_speeds(a, m), loop.t)
     assert out == [] and reason in why
-    loop.step()                                  # back under control (the simulated AGV's own state)
+    loop.step()                                  # back under control (the simulated AGV's own state):
+    assert loop.br.resync                        # it may have been moved, so it starts afresh
+    loop.step()                                  # (no order left: at once)
     assert loop.br.status()["state"] != "protective_stop"
     _, why, out = loop.command(Motion("e1", 1.0))
     assert why is None and [t for t, _ in out] == ["order"]
@@ -704,3 +706,50 @@ def test_agv_run_refuses_a_string_where_a_list_of_strings_belongs(tmp_path):
     with pytest.raises(ConfigError, match=r"node 'scheduler': parameter jobs is a list of strings, got '\(x1\)\(y2\)': "
                                           r"write it as a list, jobs: \['\(x1\)\(y2\)'\]"):
         check_run(bad)
+
+
+def test_an_agv_driven_by_hand_is_reported_where_it_is_and_starts_afresh_back_under_control():
+    from agv_graph_control.vda5050.mapping import Point, xy
+
+    loop = Loop("e1", 0.5)
+    _, why, _ = loop.command(Motion("e1", 1.0))
+    assert why is None
+    for _ in range(5):
+        loop.step()
+    assert loop.agv.has_order
+    loop.t += 0.05
+    msg = loop.agv.state(loop.t)                 # MANUAL, pushed by hand onto e3 (its order unchanged)
+    x, y = xy(G, Point("e3", 0.5))
+    msg.update(operatingMode="MANUAL")
+    msg["agvPosition"].update(x=x, y=y)
+    _, why = loop.br.on_message("state", encode(msg), loop.t)
+    assert why is None
+    st, _ = loop.br.state_for_supervisor()
+    assert (st.edge, round(float(st.position), 6)) == ("e3", 0.5)   # not where its order's nodes say
+    # Back under control (the simulated AGV's own state again): the left-over order is cancelled and
+    # nothing is forwarded until it holds none, as after a reconnection; then the true place again.
+    got = loop.step()
+    assert got is None and loop.br.resync
+    for _ in range(50):
+        got = loop.step()
+        if got is not None:
+            break
+    assert got is not None and not loop.agv.has_order
+    assert (got[0].edge, got[0].position) == (loop.agv.kin.edge, pytest.approx(loop.agv.kin.position))
+
+
+def test_a_vertex_named_like_a_point_inside_an_edge_is_refused_and_topic_levels_are_checked(tmp_path, capsys):
+    from agv_graph_control.cli.main import main
+
+    path = tmp_path / "at.yaml"
+    path.write_text('vertices: {"H": [0, 0], "b@2.5": [4, 0], "K": [0, 2]}\nedges: {b: [H, "b@2.5"], c: [H, K]}\n')
+    g = load_graph(str(path))
+    with pytest.raises(ValueError, match=r"vertex 'b@2.5' .* reads as a point inside an edge"):
+        VdaVehicle("x", g, "acme", "x", DEC, map_id="at")
+    with pytest.raises(ValueError, match=r"reads as a point inside an edge"):
+        SimulatedAgv(g, "acme", "x", "b", 0.5, 1.0, DEC, "at")
+    assert main(["vda5050", "agv", "--serial", "x", "--graph", str(path), "--edge", "b", "--position", "0.5"]) == 2
+    assert "rename it" in capsys.readouterr().err
+    for opts in (["--manufacturer", "a+b"], ["--serial-numbers", "S/1", "S2"], ["--interface", "u#"]):
+        assert main(["vda5050", "bridge", *opts]) == 2
+        assert "cannot be an MQTT topic level" in capsys.readouterr().err

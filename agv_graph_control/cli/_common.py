@@ -188,3 +188,11 @@ def print_summary(title: str, summary: dict, elapsed: float | None = None) -> No
         print(f"  wall time           {elapsed:.2f} s")
 
 
+def safety_text(violated: bool, least, agvs: int) -> str:
+    """The summary's safety line: VIOLATED, ok, or not judged (two AGVs or more and no separation
+    measured: no states arrived to judge, e.g. every state refused; "ok" would claim what nobody saw)."""
+    if violated:
+        return "VIOLATED"
+    if least is None and agvs >= 2:
+        return "not judged: no separation was measured (no states of two AGVs arrived to judge)"
+    return "ok"

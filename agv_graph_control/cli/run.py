@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import re
 
-from agv_graph_control.cli._common import RUN_PROG, fail, run_and_print
+from agv_graph_control.cli._common import RUN_PROG, fail, run_and_print, safety_text
 from agv_graph_control.nodes.run_config import (  # noqa: F401  (re-exported: the config readers and checks)
     DEFAULT_CONFIG, NODE_KINDS, ConfigError, check_namespace, check_output_paths, check_parameters, check_run,
     check_system, config_dirs, find_config, known_parameters, launch_nodes, node_params_yaml, parse_remaps,
@@ -67,15 +67,6 @@ def _print_summary(s: dict, out) -> None:
         out.write(f"  FAILURE: {s['failure']}\n")
     out.write(f"  safety            {safety_text(s['safety_violated'], ms, len(s['refused_commands']))}\n")
 
-
-def safety_text(violated: bool, least, agvs: int) -> str:
-    """The summary's safety line: VIOLATED, ok, or not judged (two AGVs or more and no separation
-    measured: no states arrived to judge, e.g. every state refused; "ok" would claim what nobody saw)."""
-    if violated:
-        return "VIOLATED"
-    if least is None and agvs >= 2:
-        return "not judged: no separation was measured (no states of two AGVs arrived to judge)"
-    return "ok"
 
 
 def _handler(args) -> int:

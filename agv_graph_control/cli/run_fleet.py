@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agv_graph_control.cli._common import RUN_PROG, check_output_paths, fail, run_and_print
+from agv_graph_control.cli._common import RUN_PROG, check_output_paths, fail, run_and_print, safety_text
 from agv_graph_control.nodes.fleet_config import (  # noqa: F401  (re-exported)
     FLEET_DEFAULTS, ORDER_DEFAULTS, RUN_DEFAULTS, FleetConfigError, is_fleet_config, read_fleet_config)
 
@@ -39,8 +39,6 @@ def print_summary(s: dict, out) -> None:
               f"(ROS_DOMAIN_ID {s['domain_id']})\n")
     if s["failure"]:
         out.write(f"  FAILURE: {s['failure']}\n")
-    from agv_graph_control.cli.run import safety_text
-
     out.write(f"  safety            {safety_text(s['safety_violated'], ms, s['agvs'])}\n")
 
 

@@ -33,6 +33,14 @@ def _bridge(args) -> int:
         print("agv vda5050 bridge: error: --serial-numbers repeats a serial number: two AGVs cannot share one",
               file=sys.stderr)
         return 2
+    from agv_graph_control.vda5050.protocol import topic_name
+
+    try:
+        for serial in args.serial_numbers or args.agv_ids:
+            topic_name(args.interface, args.manufacturer, serial, "state")
+    except ValueError as exc:
+        print(f"agv vda5050 bridge: error: {exc}", file=sys.stderr)
+        return 2
     params = {"agv_ids": list(args.agv_ids), "broker_host": args.host, "broker_port": args.port,
               "graph": args.graph, "manufacturer": args.manufacturer, "interface_name": args.interface,
               "lead_time": args.lead_time, "map_id": args.map_id, "max_speed": args.max_speed,

@@ -78,8 +78,12 @@ def run(args) -> int:
         from agv_graph_control.nodes.common import watch_runner
 
         watch_runner(lambda text: print(text, flush=True))
-    agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
-                       args.map_id or graph.name or "graph")
+    try:
+        agv = SimulatedAgv(graph, args.manufacturer, args.serial, edge, position, args.max_speed, decel,
+                           args.map_id or graph.name or "graph")
+    except ValueError as exc:
+        print(f"agv vda5050 agv: error: {exc}", file=sys.stderr)
+        return 2
     return run_agv(agv, args.host, args.port, args.rate_hz, args.interface, duration=args.duration,
                    log=lambda text: print(text, flush=True))
 

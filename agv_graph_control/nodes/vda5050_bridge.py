@@ -94,6 +94,8 @@ class Vda5050BridgeNode(ManagedNode):
             raise ValueError(f"serial_numbers {serials}: give one per AGV id {ids}")
         if len(set(ids)) != len(ids) or len(set(serials)) != len(serials):
             raise ValueError(f"agv_ids {ids}, serial_numbers {serials}: give each AGV id and serial number once")
+        for s in serials:   # each a level of the AGV's topics: '+', '#', '/' or a space would subscribe elsewhere
+            topic_name(self.interface, self.manufacturer, s, "state")
         self.graph = load_graph(spec)
         map_id = map_id or self.graph.name or "graph"
         self.vehicles = {i: VdaVehicle(i, self.graph, self.manufacturer, s, decel, lead, map_id)

@@ -20,7 +20,8 @@ import math
 
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.movement_authority import MovementAuthority, Segment
-from agv_graph_control.vda5050.mapping import Point, heading, node_id, project_xy, resolve_node, xy
+from agv_graph_control.vda5050.mapping import (Point, check_vertex_names, heading, node_id, project_xy,
+                                              resolve_node, xy)
 from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, decode
 
 #: How far (graph length units) the first node of a new order may be from the AGV.
@@ -54,6 +55,7 @@ class SimulatedAgv:
 
     def __init__(self, graph, manufacturer: str, serial: str, edge: str, position: float,
                  max_speed: float, deceleration: float, map_id: str = "graph"):
+        check_vertex_names(graph)
         self.graph, self.manufacturer, self.serial, self.map_id = graph, manufacturer, serial, map_id
         self.kin = VehicleKinematics(graph, edge, position, max_speed)
         self.deceleration = float(deceleration)

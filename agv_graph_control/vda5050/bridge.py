@@ -35,7 +35,7 @@ import itertools
 from agv_graph_control.control.movement_authority import TOL, stopping_distance
 from agv_graph_control.control.kinematics import STAMP_TOL
 from agv_graph_control.control.stamped_state import check_not_ahead
-from agv_graph_control.vda5050.mapping import OrderPlanner, locate_directed, stamped_from_state
+from agv_graph_control.vda5050.mapping import OrderPlanner, check_vertex_names, locate_directed, stamped_from_state
 from agv_graph_control.vda5050.protocol import Header, MessageError, Sequencer, decode
 
 #: Seconds of travel at the commanded speed released beyond the AGV (plus the stopping distance).
@@ -69,6 +69,7 @@ class VdaVehicle:
 
     def __init__(self, agv_id: str, graph, manufacturer: str, serial: str, deceleration: float,
                  lead_time: float = DEFAULT_LEAD_TIME, map_id: str = "graph"):
+        check_vertex_names(graph)
         self.agv_id, self.graph = agv_id, graph
         self.manufacturer, self.serial = manufacturer, serial
         self.deceleration = float(deceleration)
@@ -226,9 +227,12 @@ class VdaVehicle:
                                    f"{self.map_id!r}: a position on another map is no place on this graph (if it is this "
                                    "graph under another name, give the bridge that map_id: parameter map_id, "
                                    "`agv vda5050 bridge --map-id NAME`)")
+        manual = not_in_control(msg)
         try:
-            st = check_not_ahead(stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry), now,
-                                 STATE_AHEAD)
+            # Driven by hand (or stopped by its own safety) the AGV's order says nothing of where
+            # it is: its agvPosition does, so that the other AGVs keep off it wherever it goes.
+            st = check_not_ahead(stamped_from_state(self.agv_id, msg, self.graph, self.planner.geometry,
+                                                    by_position=manual is not None), now, STATE_AHEAD)
         except ValueError as exc:   # StateError is one
             return [], self.refuse(f"state: {exc}")
         if self.last_state is not None and st.stamp <= self.last_state.stamp:
@@ -282,7 +286,11 @@ class VdaVehicle:
             else:
                 self.planner.clear()
                 self.held = None
-        self.not_in_control = not_in_control(msg)
+        if self.not_in_control is not None and manual is None:
+            # Back under control after it may have been moved: start afresh from where it is (its
+            # left-over order is cancelled, states flow once it holds none), as after a reconnection.
+            self.resync = True
+        self.not_in_control = manual
         if not self.online:
             self._set_mode("protective_stop", f"AGV connection {self.connection}" if self.broker_up
                            else "MQTT broker unreachable")

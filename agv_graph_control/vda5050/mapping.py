@@ -45,6 +45,30 @@ def node_id(graph, p: Point) -> str:
     return v if v is not None else f"{p.edge}@{float(p.dist)!r}"
 
 
+def ambiguous_vertex_names(graph) -> list[str]:
+    """Vertices whose names read as a point inside an edge, ``<edge>@<distance>`` of an edge of the
+    graph: an order node of that name would mean two places (a point the bridge releases to, and
+    the vertex), so a VDA 5050 AGV could drive past its base. Empty for a usable graph."""
+    out = []
+    for v in graph.vertices:
+        e, at, d = str(v).rpartition("@")
+        if at and e in graph.edges:
+            try:
+                float(d)
+            except ValueError:
+                continue
+            out.append(str(v))
+    return out
+
+
+def check_vertex_names(graph) -> None:
+    """ValueError naming the vertices of `ambiguous_vertex_names`, and what would be right."""
+    bad = ambiguous_vertex_names(graph)
+    if bad:
+        raise ValueError(f"vertex {', '.join(map(repr, bad))} of graph {graph.name!r} reads as a point inside an "
+                         "edge (<edge>@<distance>, how VDA 5050 order nodes name points inside edges): rename it")
+
+
 def resolve_node(graph, nid: str, edge: str | None = None) -> Point | None:
     """The point of a node id on ``edge`` (a vertex must be one of its ends); None if not there.
 
@@ -311,7 +335,7 @@ class OrderPlanner:
                 "nodes": nodes, "edges": edges}
 
 
-def stamped_from_state(agv_id: str, msg: dict, graph, geometry: dict) -> StampedState:
+def stamped_from_state(agv_id: str, msg: dict, graph, geometry: dict, by_position: bool = False) -> StampedState:
     """The stamped state of a (decoded) VDA 5050 ``state`` message.
 
     The position is the last node of the order (``lastNodeSequenceId``) moved on by
@@ -320,13 +344,16 @@ def stamped_from_state(agv_id: str, msg: dict, graph, geometry: dict) -> Stamped
     that vertex. The signed velocity is ``|velocity.vx|`` in the direction of that order edge
     (0 when not ``driving``). The stamp is the header's timestamp.
 
+    With ``by_position`` (an AGV not under the master control, driven by hand: its order's nodes
+    say nothing of where it is) the order is ignored and ``agvPosition`` is the place.
+
     Raises
     ------
     ValueError
         A state that does not place the AGV on the graph (no known order and no initialized
         ``agvPosition``, or a position more than 0.05 off the graph).
     """
-    state = _state_from_message(agv_id, msg, graph, geometry)
+    state = _state_from_message(agv_id, msg, graph, {} if by_position else geometry)
     length = graph.edges[state.edge].length
     if state.position <= VERTEX_SNAP or state.position >= length - VERTEX_SNAP:
         # At a vertex (within rounding): report the vertex itself. A dead end reported a
