@@ -35,8 +35,8 @@ def _fake_run(orders, duration, started_after):
 
 def test_a_row_counts_the_running_time_and_the_perturbed_spread(tmp_path, monkeypatch):
     spec = _spec(tmp_path)
-    # 72.5 s in all, of which 12.5 s of start-up: 60 s of traffic.
-    monkeypatch.setattr(fleet_runner, "run_fleet", _fake_run(orders=5, duration=72.5, started_after=12.5))
+    # 72.5 s in all, of which 12.5 s of start-up: 60 s of traffic (the summary's duration, from the start).
+    monkeypatch.setattr(fleet_runner, "run_fleet", _fake_run(orders=5, duration=60.0, started_after=12.5))
     (row,) = fleet_bench.bench_fleet_ros([spec], 72.5, seed=0, order_seed=1, spread=2)
 
     assert row["startup"] == 12.5 and row["running"] == 60.0

@@ -175,6 +175,22 @@ def test_silent_agvs_fail_their_orders_with_the_reason(layout):
     assert o.state == "failed" and "silent" in o.reason
 
 
+def test_a_silent_agv_is_given_no_order_until_it_is_heard_again(layout):
+    """It used to be given the next one, which then failed: orders lost while live AGVs stood idle."""
+    q = OrderQueue(layout, ["a0", "a1"], agv_timeout=5.0)
+    q.check_agvs({"a0": 0.0, "a1": 14.0}, 15.0)          # a0 silent for 15 s, a1 heard just now
+    o = q.submit({"pick": "dock1", "drop": "dock2"}, 15.0)
+    q.assign({"a0": "dock0", "a1": "dock3"}, 15.0)
+    assert o.agv == "a1" and o.state == "assigned"
+    o2 = q.submit({"pick": "dock2", "drop": "dock4"}, 15.5)
+    q.check_agvs({"a0": 0.0, "a1": 15.5}, 15.5)
+    q.assign({"a0": "dock0", "a1": None}, 15.5)            # a1 busy, a0 still silent: o2 waits
+    assert o2.state == "queued"
+    q.check_agvs({"a0": 16.0, "a1": 16.0}, 16.0)           # a0 heard again
+    q.assign({"a0": "dock0", "a1": None}, 16.0)
+    assert o2.agv == "a0" and o2.state == "assigned"
+
+
 def test_the_order_stream_replays_after_a_restart(layout, tmp_path):
     path = str(tmp_path / "q.json")
     q = OrderQueue(layout, ["a0", "a1"], path, stream="random:4", in_flight=2)

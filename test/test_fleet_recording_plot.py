@@ -103,3 +103,21 @@ def test_agv_plot_run_draws_a_recording_cut_off_mid_line_with_a_warning(tmp_path
     lines = text.splitlines(keepends=True)
     bad.write_text("".join(lines[:5]) + "{not json\n" + "".join(lines[5:]))   # broken inside: refused
     assert main(["plot", "run", str(bad), "--out", str(tmp_path / "bad.png")]) == 2
+
+
+def test_the_braking_at_the_runs_end_is_no_protective_stop_in_the_picture(tmp_path):
+    from agv_graph_control.plot.fleet_plot import fleet_recording_series
+    from agv_graph_control.recording import RunRecorder, read_recording
+    from agv_graph_control.graph import load_graph
+
+    path = tmp_path / "run.jsonl"
+    with RunRecorder(path, {"source": "agv run", "fleet": True, "graph": "warehouse", "agv_ids": ["a0"],
+                            "min_separation": 0.8, "separation": 1.0}) as rec:
+        rec.write("vehicle_state", 0.0, {"agv_id": "a0", "edge": "aisle1_1", "position": 0.5, "velocity": 0.0,
+                                         "stamp": 100.0})
+        rec.write("protective_stop", 5.0, {"agv_id": "a0", "reason": "SIGINT received: braking to rest before exit",
+                                           "active": True, "stop_kind": "halt"})
+        rec.write("vehicle_state", 5.5, {"agv_id": "a0", "edge": "aisle1_1", "position": 0.5, "velocity": 0.0,
+                                         "stamp": 105.5})
+    g = fleet_recording_series(read_recording(path), load_graph("warehouse"))
+    assert g["stops"] == {}

@@ -243,6 +243,7 @@ class OrderQueue:
                 raise ValueError(f"stream {stream!r}: the seed must be an integer, e.g. random:1") from None
         self.in_flight = int(in_flight)
         self.agv_timeout = float(agv_timeout)
+        self.silent: set = set()   # AGVs not heard for agv_timeout (`check_agvs`): given no order
         self.refused = 0
         self.resumed = False
         if self.path and os.path.exists(self.path):
@@ -340,7 +341,8 @@ class OrderQueue:
     def submit(self, data, t: float) -> TransportOrder:
         """Queue an order; `OrderRefused` with the reason for an impossible one.
 
-        The order's id is its own (refused if already known) or the next free ``o<N>``.
+        The order's id is its own (refused if already known) or ``o<N>``, N one more than the
+        number of orders submitted before it (ids of their own count too), the next free one from there.
         """
         try:
             pick, drop, cid = parse_order(data, self.layout)
@@ -428,7 +430,13 @@ class OrderQueue:
         return True
 
     def check_agvs(self, last_seen: dict, t: float) -> bool:
-        """Fail the active orders of AGVs not seen for ``agv_timeout`` s; True if any failed."""
+        """Fail the active orders of AGVs not seen for ``agv_timeout`` s; True if any failed.
+
+        Those AGVs are also kept out of `assign` until they are heard again: a silent AGV given
+        the next order only failed it, one a second with a stream (29 orders lost for one frozen
+        vehicle), while live AGVs stood idle.
+        """
+        self.silent = {a for a, seen in last_seen.items() if seen is not None and t - seen > self.agv_timeout}
         changed = False
         for o in list(self.orders.values()):   # a failed order may make the oldest finished one forgotten
             if o.state in ACTIVE:
@@ -446,7 +454,7 @@ class OrderQueue:
         """
         changed = self._stream(t)
         busy = {o.agv for o in self.orders.values() if o.state in ACTIVE}
-        idle = [a for a in self.ids if a not in busy and stations.get(a)]
+        idle = [a for a in self.ids if a not in busy and a not in self.silent and stations.get(a)]
         queued = [o for o in self.orders.values() if o.state == "queued"]
         if not idle or not queued:
             return changed

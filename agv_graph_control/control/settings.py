@@ -378,7 +378,8 @@ class DispatcherSettings(NodeSettings):
     stream: str = parameter("", "`random:SEED` generates orders (a closed system, as `agv simulate fleet "
                             "--orders random:SEED`); empty: none")
     in_flight: int = parameter(0, "generated orders kept queued or active", "", 0, 100000)
-    agv_timeout: float = parameter(30.0, "an active order fails when its AGV is silent this long", "s",
+    agv_timeout: float = parameter(30.0, "an active order fails when its AGV is silent this long, and a "
+                                   "silent AGV is given no order until it is heard again", "s",
                                    0.1, 1e6)
     keep_finished: int = parameter(KEEP_FINISHED, "finished (done, failed) orders kept in the queue, its file "
                                    "and its status, the latest; older ones are forgotten and counted", "", 0,

@@ -58,9 +58,10 @@ def bench_fleet_ros(specs, duration: float, *, seed: int = 0, order_seed: int = 
                 ros = run_fleet(spec, duration, show=False, log_dir=str(Path(tmp) / "logs"))
             cpu = _children_cpu() - cpu0
         step = 1.0 / float(f["control_rate"])
-        t = ros["duration"]
         startup = ros.get("started_after")
-        running = t - startup if startup is not None else 0.0
+        # The summary's duration counts from the fleet's start (run_fleet); the row's from the launch.
+        running = float(ros["duration"]) if startup is not None else 0.0
+        t = running + startup if startup is not None else float(ros["duration"])
         # The simulated runs last as many whole control steps as the ROS run ran.
         sim_duration = max(step, round(running / step) * step)
         settings = replace(FleetSettings(), separation=float(f["separation"]), max_speed=float(f["max_speed"]),

@@ -20,6 +20,10 @@ from pathlib import Path
 from agv_graph_control.nodes.common import catch_stop_signals, restore_signals, runner_child_env
 from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.nodes.run_config import peer_params
+
+#: Wall seconds a fleet has to start (every AGV heard and docked, the traffic supervisor's first
+#: grants) before the run ends as a failure saying what it waited for (as `runner.STARTUP_TIMEOUT`).
+STARTUP_TIMEOUT = 60.0
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
@@ -234,9 +238,12 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
               out=sys.stdout, record: str | None = None) -> dict:
     """Start the fleet of ``spec``, watch it, end it; the summary dict.
 
-    With ``fleet.real_time_factor`` (simulated time) the monitor follows ``/clock`` too: ``duration``,
-    the summary's ``duration`` and ``throughput`` are in simulated seconds, counted from the
-    monitor's first ``/clock`` (``wall_duration``: the wall seconds of the run).
+    ``duration`` and the summary's ``duration`` and ``throughput`` count from the fleet's start (the
+    traffic supervisor's ``started``; ``started_after`` says how long after the launch), as a run
+    config's count from the system up; a fleet not started within `STARTUP_TIMEOUT` wall seconds
+    ends the run as a failure saying what it waited for. With ``fleet.real_time_factor``
+    (simulated time) the monitor follows ``/clock`` too: those are simulated seconds
+    (``wall_duration``: the wall seconds of the same span).
     The nodes' parameters are checked first (`check_parameters`: a FleetConfigError, a ValueError,
     before anything starts). A node that exits ends the run as a failure; one that refused to start
     (exit code `runner.REFUSED_TO_START`) sets ``refused_to_start``: `runner.exit_code` 2, as for a
@@ -285,6 +292,7 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         watch_read = None
         submitted = False
         started_after = None
+        started_wall = 0.0
         start = time.monotonic()
         next_draw = start
         while stop["signal"] is None:
@@ -298,11 +306,17 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
             started = bool((snap["traffic"] or {}).get("started"))
             if started and started_after is None:
                 started_after = monitor.elapsed(start, now)
+                started_wall = now - start
             if started and not submitted and spec["orders"]["list"] and \
                     monitor.count_subscribers("/fleet/orders") > 0:
                 monitor.submit([{"pick": p, "drop": d} for p, d in spec["orders"]["list"]])
                 submitted = True
-            if duration is not None and monitor.elapsed(start, now) >= duration:
+            if duration is not None and started_after is not None and \
+                    monitor.elapsed(start, now) - started_after >= duration:
+                break   # --duration counts from the fleet's start, as a run config's from the system up
+            if started_after is None and now - start >= STARTUP_TIMEOUT:
+                failure = (f"the fleet did not start within {STARTUP_TIMEOUT:g} s of its launch: "
+                           f"{(snap['traffic'] or {}).get('reason') or 'no status from the traffic supervisor'}")
                 break
             if show and now >= next_draw:
                 next_draw = now + 2.0
@@ -330,7 +344,11 @@ def run_fleet(spec: dict, duration: float | None, *, show: bool = True, log_dir:
         if monitor is not None:
             monitor.close()
         restore_signals(old)
-    wall = ended - start
+    if started_after is not None:   # the run's time is the fleet's, from its start
+        elapsed = max(0.0, elapsed - started_after)
+        wall = ended - start - started_wall
+    else:
+        wall = ended - start
     f = spec["fleet"]
     least = snap.get("min_separation")
     violated = least is not None and least < float(f["min_separation"]) - 1e-9

@@ -257,8 +257,8 @@ def fleet_recording_series(recording, graph, step: float = 0.5) -> dict:
     end = max(t_all) if t_all else 0.0
     for r in recording.of_kind("protective_stop"):
         a = r.get("agv_id")
-        if a is None:
-            continue
+        if a is None or (r["active"] and r.get("stop_kind") == "halt"):
+            continue   # braking to rest before the node exits (the run's end): no protective stop, as the summary counts
         if r["active"] and a not in open_at:
             open_at[a] = (float(r["t"]), str(r.get("reason", "")))
         elif not r["active"] and a in open_at:
