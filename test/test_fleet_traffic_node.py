@@ -95,8 +95,8 @@ def test_dispatcher_node_refuses_assigns_persists_and_reports(ros_env, tmp_path)
         assert "mars" in replies[1]["reason"] and "not JSON" in replies[2]["reason"]
         # The traffic supervisor reports a0 docked and idle: it gets the order.
         node.on_traffic(String(data=json.dumps({"started": True, "agvs": {
-            "a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": 1.0},
-            "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": 1.0}}})))
+            "a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": node.clock()},
+            "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": node.clock()}}})))
         node.tick()
         assert tables[-1]["agvs"]["a0"]["order"] == "o1" and tables[-1]["agvs"]["a1"] is None
         node.on_progress(String(data=json.dumps({"agv": "a0", "order": "o1", "event": "arrived",
@@ -149,8 +149,8 @@ def test_the_dispatcher_assigns_by_a_started_regions_status_while_another_waits_
         tables = []
         node.assign_pub.publish = lambda m: tables.append(json.loads(m.data))
         node.on_orders(String(data=json.dumps([{"pick": "r0_1e", "drop": "dock1"}])))
-        idle = {"a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": 1.0},
-                "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": 1.0}}
+        idle = {"a0": {"order": None, "dwelling": False, "station": "r0_1w", "last_seen": node.clock()},
+                "a1": {"order": None, "dwelling": False, "station": "dock5", "last_seen": node.clock()}}
 
         def status(region, started):
             return String(data=json.dumps({"region": region, "regions": 2, "started": started, "agvs": idle}))
