@@ -161,3 +161,13 @@ def test_a_value_out_of_its_parameters_range_is_refused_before_any_node_starts(t
                    "supervisor:\n  ros__parameters: {agv_ids: [x, y]}\n")
     with pytest.raises(ConfigError, match=r"node '/\*\*': parameter rate_hz out of range: -5"):
         check_run(cfg)
+
+
+def test_a_word_where_a_number_belongs_is_refused_before_any_node_starts(tmp_path):
+    from agv_graph_control.cli.run import ConfigError, check_run, find_config
+
+    text = find_config("circulating_vda5050").read_text()
+    bad = tmp_path / "fast.yaml"
+    bad.write_text(text.replace("    initial_position: 0.2\n", "    initial_position: 0.2\n    max_speed: fast\n", 1))
+    with pytest.raises(ConfigError, match=r"node 'vda5050agv_x': parameter max_speed is a number \(double\), got 'fast'"):
+        check_run(bad)

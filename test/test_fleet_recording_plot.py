@@ -121,3 +121,22 @@ def test_the_braking_at_the_runs_end_is_no_protective_stop_in_the_picture(tmp_pa
                                          "stamp": 105.5})
     g = fleet_recording_series(read_recording(path), load_graph("warehouse"))
     assert g["stops"] == {}
+
+
+def test_a_header_only_recording_is_drawn_with_a_warning_and_a_disconnected_graph_with_the_option(tmp_path, capsys):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.cli.main import main
+    from agv_graph_control.recording import RunRecorder
+
+    path = tmp_path / "empty.jsonl"
+    with RunRecorder(path, {"source": "agv run", "fleet": True, "graph": "warehouse", "agv_ids": ["a0"],
+                            "min_separation": 0.8, "separation": 1.0}):
+        pass
+    assert main(["plot", "run", str(path), "--out", str(tmp_path / "e.png")]) == 0
+    assert "has its header and no record" in capsys.readouterr().err
+    g = tmp_path / "two.yaml"
+    g.write_text("vertices: {A: [0, 0], B: [1, 0], P: [5, 5], Q: [6, 5]}\nedges: {ab: [A, B], pq: [P, Q]}\n")
+    assert main(["plot", "graph", "--graph", str(g), "--out", str(tmp_path / "g")]) == 2
+    assert main(["plot", "graph", "--graph", str(g), "--allow-disconnected", "--out", str(tmp_path / "g")]) == 0

@@ -232,3 +232,20 @@ def test_a_one_way_single_edge_block_holds_its_goal_without_a_refusal(tmp_path):
     assert seen == ["da", "ab"]
     c = ctrl.command("ab", ctrl.field.goal)
     assert abs(c.speed) < 1e-9
+
+
+def test_an_agv_pushed_onto_its_block_along_the_lanes_goes_on(tmp_path):
+    """Displaced to ab:0.9 while the field of da was active: as a start it goes on, not stuck."""
+    ctrl = HybridController(_ring(tmp_path), "ab,bc,cd,da")
+    ctrl.reset("da", 0.2)
+    c = ctrl.command("ab", 0.9)
+    assert c.speed > 0 and c.state.edge in ("ab", "bc")
+
+
+def test_a_homoclinic_edge_can_be_declared_one_way_by_its_own_name(tmp_path):
+    path = tmp_path / "loop.yaml"
+    path.write_text("vertices: {A: [0, 0], C: [2, 0]}\n"
+                    "edges: {ac: [A, C], loop: {tail: C, head: C, length: 3.0, points: [[3, 1], [2, 2]]}}\n"
+                    "one_way: [loop]\n")
+    g = load_graph(str(path))
+    assert g.one_way == frozenset({"loop.1", "loop.2", "loop.3"})

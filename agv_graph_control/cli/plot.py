@@ -36,6 +36,8 @@ def register(subparsers) -> None:
     p.add_argument("--graph", default="Y", metavar="FILE",
                    help="'Y' (default), a YAML or Open-RMF file, or a bundled layout name")
     p.add_argument("--level", default=None, help="Open-RMF level to import")
+    p.add_argument("--allow-disconnected", action="store_true",
+                   help="draw a disconnected graph too (as agv graph show --allow-disconnected)")
     common(p, "graph")
 
     p = sub.add_parser("cspace", help="the configuration space in R^3: disc of six cells with six fins",
@@ -141,7 +143,7 @@ def _build(what: str, args):
         from agv_graph_control.graph import load_graph
         from agv_graph_control.plot.graph_plot import plot_graph
 
-        graph = load_graph(args.graph, level=args.level)
+        graph = load_graph(args.graph, level=args.level, allow_disconnected=args.allow_disconnected)
         return plot_graph(graph)
     if what == "cspace":
         from agv_graph_control.plot.cspace_plot import plot_cspace
@@ -196,7 +198,11 @@ def _read_run(path: str):
     from agv_graph_control.recording import RecordingError, read_recording, read_recording_so_far
 
     try:
-        return read_recording(path)
+        rec = read_recording(path)
+        if not rec.records:
+            print(f"agv plot run: warning: {path} has its header and no record (nothing was heard: did the "
+                  "run start?); the picture is empty", file=sys.stderr)
+        return rec
     except RecordingError as exc:
         try:
             rec = read_recording_so_far(path)

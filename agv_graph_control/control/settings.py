@@ -94,7 +94,7 @@ class ParameterSpec:
         if self.lo is None or isinstance(value, bool) or not isinstance(value, (int, float)):
             return
         if not (math.isfinite(value) and self.lo <= value <= self.hi):
-            raise ValueError(f"parameter {self.name} out of range: {value:g} is not in "
+            raise ValueError(f"parameter {self.name} out of range: {value:.10g} is not in "
                              f"[{self.lo:g}, {self.hi:g}]{' ' + self.unit if self.unit else ''}")
 
     def range_text(self) -> str:

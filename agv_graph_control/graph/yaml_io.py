@@ -116,8 +116,10 @@ def graph_from_dict(data: Mapping, allow_disconnected: bool = False, level: str 
         raise GraphError(f"'stations'{where} is an empty list; list the station vertices, or "
                          "leave the key out to use the graph's leaves (vertices of degree 1)")
     graph.stations = _name_list(data.get("stations"), "stations", "vertex", graph.vertices, where)
-    one_way = _name_list(data.get("one_way"), "one_way", "edge", graph.edges, where)
-    graph.one_way = frozenset(one_way)
+    # A homoclinic edge is three pieces NAME.1-3 (`GuidePathGraph`): one_way may name it whole.
+    names = {**{e: (e,) for e in graph.edges}, **graph.subdivided}
+    one_way = _name_list(data.get("one_way"), "one_way", "edge", names, where)
+    graph.one_way = frozenset(piece for e in one_way for piece in names[e])
     return graph
 
 

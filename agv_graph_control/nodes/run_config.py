@@ -157,6 +157,11 @@ def check_ranges(nodes, common: dict, path) -> None:
                                           if isinstance(value, str) else
                                           f"config {path}: node {where}: parameter {key} is a list of strings, "
                                           f"got {value!r}")
+                    kind_of = specs[key].type_name
+                    if kind_of in ("double", "integer") and (isinstance(value, (bool, str)) or
+                                                           not isinstance(value, (int, float, type(None)))):
+                        raise ConfigError(f"config {path}: node {where}: parameter {key} is a number ({kind_of}), "
+                                          f"got {value!r}: write a number, e.g. {key}: {specs[key].default!r}")
                     try:
                         specs[key].check(value)
                     except ValueError as exc:

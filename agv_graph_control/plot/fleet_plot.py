@@ -307,7 +307,7 @@ def plot_fleet_recording(recording, title: str | None = None):
             ax.plot(*xy[-1], "s", color=color, ms=6, zorder=4)
     ax.set_aspect("equal")
     ax.axis("off")
-    if len(ids) <= 20:
+    if 0 < len(ids) <= 20:
         ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.08), ncol=min(len(ids), 8), frameon=False,
                   fontsize=8)
     what = (f"Recorded fleet run on {hdr['graph']}: {len(ids)} AGVs, {hdr.get('regions', 1)} region(s)" if fleet

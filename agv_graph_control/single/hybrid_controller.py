@@ -156,8 +156,10 @@ class HybridController:
                                  "goal points, EDGE@DIST)")
         why = self.one_way_breach(states[0], self.fields[states[0]].goal)
         if why is not None:
-            raise BlockError(f"the block drives {why}; the graph declares it one-way (tail to head only): "
-                             "write the block the other way round, or drop the edge from one_way")
+            raise BlockError(f"the block drives {why}; the graph declares it one-way (tail to head only). The "
+                             "fields take each edge's shortest way out to the next one: write the block the "
+                             "other way round, or move its goals (EDGE@DIST, --goal-fraction) so that the "
+                             "shortest ways run with the lanes, or drop the edge from one_way")
         self.state: State | None = None
         self.observed: list[str] = []
         self.switches: list[tuple[State, State]] = []
@@ -227,8 +229,12 @@ class HybridController:
                 # switched there (going back to the goal would drive the lane head to tail).
                 return nxt
             if why is not None:
-                raise BlockError(f"from {edge}:{float(dist):.6g} the AGV would drive {why}; the graph declares "
-                                 "it one-way: start it where the block is reached along the lanes' directions")
+                ok = [e for e in self.graph.edge_names if e != edge and e in self.G.partition.level_of
+                      and self.one_way_breach(self.G.initial_state(e), self.fields[self.G.initial_state(e)].goal) is None]
+                raise BlockError(f"from {edge}:{float(dist):.6g} the AGV would drive {why} on the graph controller's "
+                                 "way to the block (G's least legal successors, which know no lane directions); "
+                                 "the graph declares it one-way: start it on an edge from which that way runs with "
+                                 f"the lanes{', e.g. ' + ', '.join(ok[:4]) if ok else ''}")
         return state
 
     def switch(self) -> bool:
@@ -299,6 +305,11 @@ class HybridController:
         if (out_edge in one_way and speed < -BACKWARDS) or (next_edge in one_way and next_speed < -BACKWARDS):
             # Never a command against a lane's direction (the AGV was moved by hand into the
             # active field's domain where its route to the goal runs a one-way edge backwards).
+            # From there as from a start first: it may go on along the lanes (a push onto its block).
+            if not reinit:
+                before, self.state = self.state, self._start_state(edge, dist)
+                if self.state != before:
+                    return self.command(edge, dist)
             bad = out_edge if out_edge in one_way and speed < -BACKWARDS else next_edge
             raise BlockError(f"no command at ({edge}, {dist:.6g}): the field to goal edge '{f.edge}' would "
                              f"drive one-way edge {bad} head to tail; put the AGV where the block is reached "
