@@ -69,7 +69,10 @@ def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(r
     data["clock"]["ros__parameters"].update({"real_time_factor": FACTOR, "start_time": START})
     cfg = tmp_path / "sim4.yaml"
     cfg.write_text(yaml.safe_dump(data), encoding="utf-8")
-    duration = 8.0
+    # 16 simulated s (4 wall s at 4x): the runner's monitor may match the supervisor's events topic
+    # 1.6 wall s after the system is up on a busy machine (a fresh-clone CI run beside other work
+    # heard its first event at supervisor_t 6.3 of 8), and the check below needs two events after that.
+    duration = 16.0
     rec = tmp_path / "run.jsonl"
     s = _agv_run(cfg, duration, rec)
     print(f"two-AGV run: {s['duration']} simulated s in {s['wall_duration']} wall s "

@@ -35,9 +35,6 @@ REFUSED_TO_START = 2
 #: and the supervisor's /agv/cspace seen): ``--duration`` counts from then; a run with a
 #: duration whose system is not up by this time ends as a failure.
 STARTUP_TIMEOUT = 60.0
-#: Seconds the runner waits for a state of every vehicle before it starts the supervisor anyway
-#: (which then says what it misses).
-SUPERVISOR_HOLD = 15.0
 
 
 def ended_child(children: list, elapsed: float) -> tuple[str, bool] | None:
@@ -247,7 +244,7 @@ def stop_children(children, timeout: float = 5.0) -> None:
 def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, duration: float | None,
                *, show: bool = True, record: str | None = None, log_dir: str | None = None,
                out=sys.stdout, node_params: str | None = None, remaps=None, namespace: str = "",
-               compose: bool = False, sim_time: bool = False, hold_supervisor: bool = True) -> dict:
+               compose: bool = False, sim_time: bool = False) -> dict:
     """Start the system of ``config``, watch it, end it; return the summary dict.
 
     ``nodes`` is ``[(name, kind, params)]`` (`agv_graph_control.nodes.run_config.read_config`);
@@ -301,22 +298,17 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         executor.add_node(node)
         ns_rule = [f"__ns:={namespace}"] if namespace else []
         together = [(name, kind) for name, kind, _ in nodes if compose and kind in COMPOSED_KINDS]
-        # The supervisor starts once this monitor has a state of every vehicle (at most
-        # SUPERVISOR_HOLD s later): the run, its recording and --duration then begin with the
-        # AGVs at rest. Started together, the supervisor could match the vehicles and move them
-        # before the monitor matched them: 1.1 s of motion (a fin left) was missing from a record.
-        held = [(name, kind) for name, kind, _ in nodes
-                if hold_supervisor and kind == "supervisor" and (name, kind) not in together]
         children = [Child(name, kind, params_path, logs, watch_read,
                           ns_rule + list((remaps or {}).get(name, ())))
-                    for name, kind, _ in nodes
-                    if kind != "vda5050agv" and (name, kind) not in together and (name, kind) not in held]
+                    for name, kind, _ in nodes if kind != "vda5050agv" and (name, kind) not in together]
         if together:
             children.insert(0, ComposedChild(together, params_path, logs, watch_read, ns_rule))
         vda = [n for n in nodes if n[1] == "vda5050agv"]
         if vda:
             broker, extra = start_vda5050(vda, graph, logs, watch_read)
             children += extra
+        os.close(watch_read)
+        watch_read = None
         start = time.monotonic()
         up = None  # when the system was up: --duration counts from then, not from the starts
         tty = show and out.isatty()
@@ -324,13 +316,6 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         while stop["signal"] is None:
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
-            if held and (all(v is not None for v in node.states.values()) or now - start >= SUPERVISOR_HOLD):
-                children += [Child(name, kind, params_path, logs, watch_read,
-                                   ns_rule + list((remaps or {}).get(name, ()))) for name, kind in held]
-                held = []
-            if not held and watch_read is not None:
-                os.close(watch_read)
-                watch_read = None
             dead = ended_child(children, now - start)
             if dead:
                 failure, refused = dead
@@ -421,14 +406,9 @@ def run_checked(run, duration: float | None, *, show: bool = False, record: str 
                 log_dir: str | None = None, out=sys.stdout, compose: bool = False) -> dict:
     """`run_system` for a checked run config (`agv_graph_control.nodes.run_config.check_run`)."""
     st = run.settings
-    # With a node left unconfigured (autostart false) the states come only once someone drives the
-    # lifecycle, which may need the supervisor's services at once: no hold then.
-    manual = any(str(p.get("autostart", run.common.get("autostart", True))).lower() in ("false", "0", "no", "off")
-                 for _, _, p in run.nodes)
     return run_system(run.path, run.nodes, st["agv_ids"], st["graph"], st["min_separation"], duration,
                       show=show, record=record, log_dir=log_dir, out=out, node_params=run.node_params(),
-                      remaps=run.remaps, namespace=run.namespace, compose=compose, sim_time=run.sim_time(),
-                      hold_supervisor=not manual)
+                      remaps=run.remaps, namespace=run.namespace, compose=compose, sim_time=run.sim_time())
 
 
 def exit_code(summary: dict) -> int:
