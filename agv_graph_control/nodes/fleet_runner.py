@@ -20,11 +20,11 @@ from pathlib import Path
 from agv_graph_control.nodes.common import catch_stop_signals, restore_signals, runner_child_env
 from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.nodes.run_config import peer_params
+from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 #: Wall seconds a fleet has to start (every AGV heard and docked, the traffic supervisor's first
 #: grants) before the run ends as a failure saying what it waited for (as `runner.STARTUP_TIMEOUT`).
 STARTUP_TIMEOUT = 60.0
-from agv_graph_control.process_client import NodeProcess, node_command, stop_all
 
 
 def vehicle_params(spec: dict, agv_id: str, start: str, state_dir: Path) -> dict:
