@@ -94,3 +94,13 @@ def test_unknown_agvs_and_edges_change_nothing_and_bad_settings_are_refused(grap
     for bad in ((0.0, 5.0), (1.0, 0.0), (1.0, float("nan"))):
         with pytest.raises(ValueError, match="positive"):
             ProgressWatch(["a0"], graph, *bad)
+
+
+def test_a_clock_that_goes_back_restarts_the_clocks_instead_of_measuring_across_the_jump(graph):
+    e = next(iter(graph.edges.values()))
+    w = ProgressWatch(["a0"], graph, separation=1.0, window=10.0)
+    w.on_agvs({"a0": True}, 1000.0)
+    w.on_state("a0", e.name, 0.2, 1000.0)
+    w.on_agvs({"a0": True}, 5.0)               # a simulated clock restarted at 5
+    assert w.check(12.0) == [] and not w.deadlock
+    assert [s.kind for s in w.check(15.5)] == ["standstill"]

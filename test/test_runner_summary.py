@@ -287,3 +287,45 @@ def test_the_safety_line_says_not_judged_when_no_separation_was_measured():
     assert safety_text(False, 0.4, 2) == "ok"
     assert safety_text(False, None, 1) == "ok"          # one AGV: nothing to separate
     assert safety_text(False, None, 2).startswith("not judged: no separation was measured")
+
+
+def test_the_fleet_monitor_judges_nothing_on_simulated_time_before_the_first_clock(ros_env):
+    """Its clock reads 0 until /clock comes; a status then, and the clock's start time later, read
+    as a standstill of that long: a false DEADLOCK (exit 1) of a fleet on simulated time."""
+    pytest.importorskip("rclpy")
+    import time
+
+    from std_msgs.msg import String
+
+    from agv_graph_control.graph import load_graph
+    from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+
+    m = FleetMonitor(["a0"], load_graph("loop_spurs"), node_name="test_fleet_monitor_sim", sim_time=True,
+                     liveness=(1.0, 0.5))
+    try:
+        m._on_traffic(String(data=json.dumps({"started": True, "agvs": {"a0": {"order": "o1", "dwelling": False}}})))
+        live = m.snapshot()["liveness"]
+        assert not live["deadlock"] and not live["judged"], live
+        # Now /clock comes, at 1e6 s: the status heard at 0 must not count as a standstill since then.
+        import rclpy
+        from rosgraph_msgs.msg import Clock
+
+        ctx = rclpy.Context()
+        rclpy.init(args=[], context=ctx)
+        clock_node = rclpy.create_node("test_clock_source", context=ctx)
+        try:
+            pub = clock_node.create_publisher(Clock, "/clock", 10)
+            deadline = time.monotonic() + 20.0
+            while m.seconds() <= 0.0 and time.monotonic() < deadline:
+                msg = Clock()
+                msg.clock.sec = 1_000_000
+                pub.publish(msg)
+                time.sleep(0.05)
+            assert m.seconds() >= 1_000_000, "the monitor never heard /clock"
+            live = m.snapshot()["liveness"]
+            assert not live["deadlock"] and live["stalled"] == [], live
+        finally:
+            clock_node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    finally:
+        m.close()

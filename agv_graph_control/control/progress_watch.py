@@ -60,6 +60,7 @@ class ProgressWatch:
         self._mark: dict = {}                       # agv -> when it last advanced by delta (or was not pending)
         self._progress: dict = {}                   # agv -> when its order last progressed (or it had none)
         self._started: float | None = None
+        self._latest = -math.inf                    # the latest time given: a clock that goes back restarts
         self.deadlock = False
         self.livelock = False
         self.longest = Stall("", "standstill", 0.0)  # the longest standstill with an order seen
@@ -83,10 +84,23 @@ class ProgressWatch:
         # Not on neighbouring edges: states were lost on the way, so it surely moved on.
         return best if math.isfinite(best) else self.separation
 
+    def _now(self, t: float) -> None:
+        """Take ``t`` as now; a clock that went back (a simulated clock restarted) restarts every
+        AGV's clocks there, so that no standstill is measured across the jump."""
+        if t < self._latest:
+            for a in self._pending:
+                if a in self._mark:
+                    self._mark[a] = t
+                if a in self._progress:
+                    self._progress[a] = t
+            self._started = t
+        self._latest = t
+
     def on_state(self, a: str, edge: str, position: float, t: float) -> None:
         """A state of ``a`` on ``edge`` at ``position`` (m from its tail), heard at ``t``."""
         if a not in self._odometer or edge not in self._ends:
             return
+        self._now(t)
         self._odometer[a] += self._advance(a, edge, float(position))
         if self._odometer[a] >= self.separation:
             self._odometer[a] = 0.0
@@ -94,6 +108,7 @@ class ProgressWatch:
 
     def on_agvs(self, pending: dict, t: float) -> None:
         """The traffic status at ``t``: AGV id -> whether it has an order and is not dwelling."""
+        self._now(t)
         if self._started is None:
             self._started = t
         for a in self._pending:
@@ -111,10 +126,12 @@ class ProgressWatch:
     def on_progress(self, a: str, t: float) -> None:
         """A progress event of ``a``'s order (arrived, picked, done) at ``t``."""
         if a in self._pending:
+            self._now(t)
             self._progress[a] = t
 
     def check(self, t: float) -> list[Stall]:
         """Update the deadlock and livelock flags at ``t``; the AGVs stalled for W now."""
+        self._now(t)
         stalls = []
         for a, busy in self._pending.items():
             if not busy or a not in self._mark:

@@ -177,8 +177,9 @@ class FleetMonitor(Node):
             self.state_count += 1
             self.states[a] = st
             self.watch.add(st)
-            if self.liveness is not None:
-                self.liveness.on_state(a, st.edge, st.position, self.seconds())
+            t = self._liveness_time()
+            if t is not None:
+                self.liveness.on_state(a, st.edge, st.position, t)
             if self.recorder is not None:
                 self.recorder.write("vehicle_state", self.now(),
                                     {"agv_id": a, "edge": st.edge, "position": st.position,
@@ -242,11 +243,20 @@ class FleetMonitor(Node):
 
     def _pending(self, status: dict) -> None:
         # Which AGVs have an order and are not dwelling, for the liveness checks (a started fleet only).
-        if self.liveness is None or not status.get(_F_STARTED):
+        t = self._liveness_time()
+        if t is None or not status.get(_F_STARTED):
             return
         agvs = status.get(_F_AGVS) or {}
         self.liveness.on_agvs({a: d.get(_A_ORDER) is not None and not d.get(_A_DWELLING)
-                               for a, d in agvs.items()}, self.seconds())
+                               for a, d in agvs.items()}, t)
+
+    def _liveness_time(self) -> float | None:
+        # The liveness clock: None without a watch, or on simulated time before the first /clock
+        # (its 0, then the clock's start time, would read as a standstill of that long).
+        if self.liveness is None:
+            return None
+        t = self.seconds()
+        return t if t > 0.0 else None
 
     def _check_ownership(self) -> None:
         """On the latest status of every region: no AGV commanded by two, every AGV owned (the
@@ -310,8 +320,9 @@ class FleetMonitor(Node):
             return
         with self._lock:
             self.progress.append(d)
-            if self.liveness is not None and isinstance(d, dict) and isinstance(d.get("agv"), str):
-                self.liveness.on_progress(d["agv"], self.seconds())
+            t = self._liveness_time()
+            if t is not None and isinstance(d, dict) and isinstance(d.get("agv"), str):
+                self.liveness.on_progress(d["agv"], t)
             if self.recorder is not None and isinstance(d, dict):
                 self.recorder.write("order_event", self.now(),
                                     {k: d.get(k) for k in _PROGRESS_RECORDED})
@@ -343,7 +354,10 @@ class FleetMonitor(Node):
         w = self.liveness
         if w is None:
             return None
-        t = self.seconds()
+        t = self._liveness_time()
+        if t is None:   # no clock yet: nothing judged
+            return {"window": w.window, "judged": False, "deadlock": False, "livelock": False, "stalled": [],
+                    "longest_standstill": (None, 0.0)}
         stalls = w.check(t)
         return {"window": w.window, "judged": w.judged(t), "deadlock": w.deadlock, "livelock": w.livelock,
                 "stalled": [(s.agv, s.kind, round(s.seconds, 1)) for s in stalls],
