@@ -218,16 +218,16 @@ def _read_run(path: str):
 def _on_the_y_graph(header: dict) -> bool:
     """Whether a recording's graph is the Y-graph (two AGVs, its configuration space to draw)."""
     from agv_graph_control.graph import load_graph, ygraph
+    from agv_graph_control.nodes.run_config import _graph_signature as signature
 
     spec = str(header.get("graph", "Y"))
     if spec == "Y":
         return True
     try:
-        g, y = load_graph(spec), ygraph()
+        g = load_graph(spec)
     except (OSError, ValueError):
         return True   # unreadable now: the Y-graph picture says what it can
-    return sorted((n, e.tail, e.head, e.length) for n, e in g.edges.items()) == \
-        sorted((n, e.tail, e.head, e.length) for n, e in y.edges.items())
+    return signature(g) == signature(ygraph())
 
 
 def _fleet(args):

@@ -53,7 +53,7 @@ class ProgressWatch:
             raise ValueError(f"separation and window must be positive numbers, got {separation!r}, {window!r}")
         self.separation = float(separation)
         self.window = float(window)
-        self._ends = {name: (e.tail, e.head, float(e.length)) for name, e in graph.edges.items()}
+        self._graph = graph
         self._last: dict = {}                       # agv -> (edge, position) of its latest state
         self._odometer = {a: 0.0 for a in agv_ids}  # along-graph distance since its last mark
         self._pending = {a: False for a in agv_ids}  # an order, not dwelling (traffic status)
@@ -66,23 +66,10 @@ class ProgressWatch:
         self.longest = Stall("", "standstill", 0.0)  # the longest standstill with an order seen
 
     def _advance(self, a: str, edge: str, position: float) -> float:
-        """How far ``a`` moved along the graph since its latest state (delta when it jumped)."""
+        """How far ``a`` moved along the graph since its latest state (`GuidePathGraph.distance`)."""
         last = self._last.get(a)
         self._last[a] = (edge, position)
-        if last is None:
-            return 0.0
-        e0, p0 = last
-        if e0 == edge:
-            return abs(position - p0)
-        t0, h0, l0 = self._ends[e0]
-        t1, h1, l1 = self._ends[edge]
-        best = math.inf
-        for v0, d0 in ((t0, p0), (h0, l0 - p0)):
-            for v1, d1 in ((t1, position), (h1, l1 - position)):
-                if v0 == v1:
-                    best = min(best, d0 + d1)
-        # Not on neighbouring edges: states were lost on the way, so it surely moved on.
-        return best if math.isfinite(best) else self.separation
+        return 0.0 if last is None else float(self._graph.distance(last, (edge, position)))
 
     def _now(self, t: float) -> None:
         """Take ``t`` as now; a clock that went back (a simulated clock restarted) restarts every
@@ -98,7 +85,7 @@ class ProgressWatch:
 
     def on_state(self, a: str, edge: str, position: float, t: float) -> None:
         """A state of ``a`` on ``edge`` at ``position`` (m from its tail), heard at ``t``."""
-        if a not in self._odometer or edge not in self._ends:
+        if a not in self._odometer or edge not in self._graph.edges:
             return
         self._now(t)
         self._odometer[a] += self._advance(a, edge, float(position))
