@@ -151,13 +151,11 @@ def check_ranges(nodes, common: dict, path) -> None:
         for where, values in ((repr(name), params), ("'/**'", common)):
             for key, value in values.items():
                 if key in specs and not (where == "'/**'" and key in params):
-                    if specs[key].type_name == "string[]" and not isinstance(value, (list, type(None))):
-                        raise ConfigError(f"config {path}: node {where}: parameter {key} is a list of strings, "
-                                          f"got {value!r}: write it as a list, {key}: [{value!r}]"
-                                          if isinstance(value, str) else
-                                          f"config {path}: node {where}: parameter {key} is a list of strings, "
-                                          f"got {value!r}")
                     kind_of = specs[key].type_name
+                    if kind_of == "string[]" and not isinstance(value, (list, type(None))):
+                        hint = f": write it as a list, {key}: [{value!r}]" if isinstance(value, str) else ""
+                        raise ConfigError(f"config {path}: node {where}: parameter {key} is a list of strings, "
+                                          f"got {value!r}{hint}")
                     if kind_of in ("double", "integer") and (isinstance(value, (bool, str)) or
                                                            not isinstance(value, (int, float, type(None)))):
                         raise ConfigError(f"config {path}: node {where}: parameter {key} is a number ({kind_of}), "

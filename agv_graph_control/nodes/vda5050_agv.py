@@ -54,17 +54,16 @@ def run(args) -> int:
 
     # The ranges of its settings (docs/vda5050.md), as the nodes' parameters are checked: a NaN or a
     # negative deceleration made an AGV that never moved, or moved to NaN, under a run that said ok.
-    option = {"max_speed": "--max-speed", "deceleration": "--deceleration", "rate_hz": "--rate-hz",
-              "initial_position": "--position"}
-    ranges = {sp.name: sp for sp in Vda5050AgvSettings.specs()}
-    ranges["broker_port"] = next(sp for sp in Vda5050BridgeSettings.specs() if sp.name == "broker_port")
-    values = {"max_speed": args.max_speed, "deceleration": args.deceleration, "rate_hz": args.rate_hz,
-              "initial_position": args.position, "broker_port": args.port}
-    for name, v in values.items():
+    # The AGV's own ranges; only the broker's port is the bridge's setting (the AGV's win where both have one).
+    ranges = {sp.name: sp for sp in (*Vda5050BridgeSettings.specs(), *Vda5050AgvSettings.specs())}
+    options = {"max_speed": ("--max-speed", args.max_speed), "deceleration": ("--deceleration", args.deceleration),
+               "rate_hz": ("--rate-hz", args.rate_hz), "initial_position": ("--position", args.position),
+               "broker_port": ("--port", args.port)}
+    for name, (flag, v) in options.items():
         try:
             ranges[name].check(v)
         except ValueError as exc:
-            print(f"agv vda5050 agv: error: {option.get(name, '--port')} {v:g}: {exc}", file=sys.stderr)
+            print(f"agv vda5050 agv: error: {flag} {v:g}: {exc}", file=sys.stderr)
             return 2
     try:
         graph = load_graph(args.graph)
