@@ -104,3 +104,32 @@ def test_cspace_snaps_a_point_next_to_v0_once_for_the_whole_report():
 
     assert describe("e1:1e-17", "e1:0.4") == describe("v0", "e1:0.4")
     assert describe("v0", "e1:0.4")["on_branch_line"] is True
+
+
+def test_with_json_stdout_holds_the_json_alone_whatever_writes_to_its_descriptor():
+    # Fast DDS writes its transport errors to file descriptor 1, below Python; a child process
+    # inherits it. With --json both go to stderr, so that stdout parses as the one JSON object.
+    import subprocess
+    import sys
+
+    script = (
+        "import os, subprocess, sys\n"
+        "import agv_graph_control.cli.cspace as cspace\n"
+        "from agv_graph_control.cli.main import main\n"
+        "real = cspace.run\n"
+        "def noisy(args):\n"
+        "    os.write(1, b'RTPS_TRANSPORT_SHM Error Failed init_port\\n')\n"
+        "    subprocess.run([sys.executable, '-c', 'print(\"child noise\")'], check=True)\n"
+        "    return real(args)\n"
+        "cspace.run = noisy\n"
+        "sys.argv = ['agv'] + sys.argv[1:]\n"
+        "sys.exit(main())\n")
+    for argv, parses in ((["--json"], True), ([], False)):
+        done = subprocess.run([sys.executable, "-c", script, "cspace", "--x", "e1:0.5", "--y", "e2:0.25",
+                               *argv], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        if parses:
+            assert json.loads(done.stdout)["cell"] == "D12"
+            assert "Failed init_port" in done.stderr and "child noise" in done.stderr
+        else:  # without --json nothing is moved
+            assert "Failed init_port" in done.stdout and "child noise" in done.stdout

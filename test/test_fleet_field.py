@@ -444,6 +444,41 @@ def test_perturbed_agvs_stay_separated_and_orders_still_complete():
     assert res.orders_completed >= 1
 
 
+def _completed_after(sim, t):
+    return int(np.count_nonzero(np.asarray(sim.orders.completed_times) > t))
+
+
+@pytest.mark.slow
+def test_an_agv_out_of_service_in_flight_is_routed_around_and_not_waited_for():
+    # AGV 0 stands for good from t = 100 s in mid-flight, the method told so (a vehicle gone
+    # silent, 4.9): the others are routed around it and the fairness rule does not wait for it,
+    # so orders go on being completed. Before, the fairness rule granted nothing once it had been
+    # in flight for 2 T_f (it might be coming): no order was completed after t = 500 s.
+    lay = FleetLayout("warehouse")
+    m = FieldMethod()
+    sim = Simulator(lay, m, 8, "random:0", FleetSettings(duration=900.0, seed=0),
+                    (Perturbation(0, 100.0, 1e9, 0.0, out_of_service=True),))
+    for step in range(9000):
+        sim.step()
+        if step % 100 == 0:
+            assert m.invariant_violations() == []
+    assert sim.collisions == 0 and m.in_flight[0]
+    assert m._blocked is not None and m.stats["blocked_detours"] > 0
+    assert _completed_after(sim, 100.0 + 2 * m.fair_wait + 50.0) >= 2
+
+
+@pytest.mark.slow
+def test_an_agv_back_in_service_finishes_its_route_and_the_fleet_recovers():
+    lay = FleetLayout("warehouse")
+    m = FieldMethod()
+    sim = Simulator(lay, m, 8, "random:0", FleetSettings(duration=1000.0, seed=0),
+                    (Perturbation(0, 100.0, 250.0, 0.0, out_of_service=True),))
+    res = sim.run()
+    assert res.collisions == 0 and not res.deadlock and not res.livelock
+    assert m._blocked is None and m.invariant_violations() == []
+    assert _completed_after(sim, 600.0) >= 8
+
+
 def test_without_acceleration_limit_safe_too():
     res, _ = run_checked(FleetLayout("loop_spurs"), 5, "random:2", duration=120.0,
                          max_acceleration=None)

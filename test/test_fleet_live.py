@@ -17,10 +17,13 @@ from agv_graph_control.graph import load_graph
 
 
 def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None,
-             method="field"):
+             method="field", silent=None, seen=None):
     """LiveFleet driving `VehicleKinematics` vehicles with commands delayed by ``delay`` s.
 
     ``stall``: (start, length) of a stall of the supervisor (no control step at all).
+    ``silent``: (agv id, start, length): that vehicle's states are not heard meanwhile (it drives
+    on what it holds). ``seen``: a list that gets (t, whether the field method has blocked edges,
+    i.e. sees an AGV out of service) per step.
     Returns (done events, least separation, fleet, queue).
     """
     g = load_graph("warehouse")
@@ -40,6 +43,9 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
         t = round(t + vehicle_dt, 6)
         for a, v in veh.items():
             v.follow(vehicle_dt, 2.0, v.authority_valid(t))
+            if silent and a == silent[0] and silent[1] <= t - 1000.0 < silent[1] + silent[2]:
+                watch.add(StampedState(a, v.edge, v.position, v.velocity, t))
+                continue
             states[a] = (StampedState(a, v.edge, v.position, v.velocity, t), v.held_stamp)
             watch.add(states[a][0])
         for td, gr in [p for p in pending if p[0] <= t]:
@@ -55,6 +61,8 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
                 if o is not None:
                     fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
             res = fleet.step(t, states)
+            if seen is not None:
+                seen.append((t - 1000.0, fleet.method._blocked is not None))
             pending += [(t + delay, gr) for gr in res.grants]
             for ev in res.events:
                 queue.on_progress(ev, t)
@@ -88,6 +96,20 @@ def test_every_method_runs_live_on_vehicles_that_stop_a_little_late(method):
     assert len(done) >= 4, (method, fleet.statistics())
     assert least >= fleet.settings.min_separation - 1e-9
     assert fleet.statistics().get("hold_violations", 0) == 0
+
+
+def test_a_vehicle_gone_silent_is_out_of_service_for_the_method_until_it_is_heard_again():
+    # a0 is not heard from 20 s to 45 s: it stops within its authority; after
+    # out_of_service_after the method routes around it (its edges blocked), and once it is heard
+    # again it is in service and the fleet goes on.
+    seen = []
+    done, least, fleet, _ = run_live(agvs=6, duration=90.0, silent=("a0", 20.0, 25.0), seen=seen)
+    assert least >= fleet.settings.min_separation - 1e-9
+    after = fleet.settings.out_of_service_after
+    out = [t for t, blocked in seen if blocked]
+    assert out and min(out) == pytest.approx(20.0 + after, abs=0.2) and max(out) < 45.0
+    assert not any(blocked for t, blocked in seen if t < 20.0 + after - 0.2 or t > 45.2)
+    assert len(done) >= 2
 
 
 @pytest.mark.slow

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
 import os
 import sys
 
@@ -75,9 +76,28 @@ def _name_commands(parser: argparse.ArgumentParser) -> None:
                 _name_commands(child)
 
 
+def _keep_stdout_for_json() -> None:
+    """Give stdout to the JSON alone: whatever writes to file descriptor 1 below Python (Fast DDS
+    logs its transport errors there, ``RTPS_TRANSPORT_SHM ... Failed init_port``), and every child
+    process started from here, writes to stderr instead; ``sys.stdout`` keeps the real stdout."""
+    if sys.stdout is not sys.__stdout__ or sys.stdout is None:
+        return  # not the process's own stdout (a test's capture): leave it alone
+    try:
+        sys.stdout.flush()
+        json_out = os.dup(1)
+        os.dup2(2, 1)
+    except (OSError, ValueError):
+        return
+    sys.stdout = sys.__stdout__ = io.TextIOWrapper(
+        os.fdopen(json_out, "wb", closefd=True), encoding=sys.stdout.encoding,
+        errors=sys.stdout.errors, line_buffering=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     _Parser.json_requested = "--json" in (sys.argv[1:] if argv is None else argv)
+    if _Parser.json_requested and argv is None:
+        _keep_stdout_for_json()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:

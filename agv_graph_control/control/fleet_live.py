@@ -97,6 +97,10 @@ class LiveSettings:
         The vehicles' braking deceleration (m/s^2), at least the fleet's acceleration limit.
     state_timeout : float
         A state older than this (s) is taken as standing still (its AGV is not commanded).
+    out_of_service_after : float
+        A state older than this (s) makes its AGV *out of service* for the method
+        (`FleetState.out_of_service`, docs/fleet_design.md 4.9): the others are routed around it
+        and nobody waits for it, until it is heard again.
     method : str
         The fleet method (a name of ``fleet.simulator.METHODS``).
     staging : bool
@@ -110,6 +114,7 @@ class LiveSettings:
     validity: float = 0.5
     deceleration: float = 2.0
     state_timeout: float = 0.5
+    out_of_service_after: float = 5.0
     method: str = "field"
     staging: bool = True
 
@@ -127,6 +132,9 @@ class LiveSettings:
                              f"limit {accel:g} m/s^2")
         if not (self.state_timeout > 0.0):
             raise ValueError(f"state_timeout {self.state_timeout!r}: give a positive number of seconds")
+        if not (self.state_timeout <= self.out_of_service_after <= 3600.0):
+            raise ValueError(f"out_of_service_after {self.out_of_service_after!r}: give seconds from "
+                             f"state_timeout ({self.state_timeout:g}) to 3600")
         return self
 
 
@@ -380,11 +388,11 @@ class LiveFleet:
             st, held = states[a]
             self.ledgers[a].update(st, held)
         edge, dist, speed = self._arrays(states)
-        for k, a in enumerate(self.ids):
-            if now - states[a][0].stamp > s.state_timeout:
-                speed[k] = 0.0  # silent: taken to stand where it was
+        age = np.array([now - states[a][0].stamp for a in self.ids])
+        speed[age > s.state_timeout] = 0.0  # silent: taken to stand where it was
         state = FleetState(self.layout, s.fleet, edge, dist)
         state.speed[:] = speed
+        state.out_of_service[:] = age > s.out_of_service_after
         state.t = round(t - self.t0, 6)
         events = self._orders(t, state)
         state.goal[:] = self.goal

@@ -345,6 +345,10 @@ class TrafficSettings(NodeSettings):
                                 "state it answers", "s", 1e-3, 60.0)
     state_timeout: float = parameter(LiveSettings.state_timeout, "an older state is not answered (its AGV "
                                      "is not commanded)", "s", 1e-3, 3600.0)
+    out_of_service_after: float = parameter(LiveSettings.out_of_service_after, "an AGV whose state is older "
+                                            "is out of service: the others are routed around it and nobody "
+                                            "waits for it, until it is heard again (at least "
+                                            "`state_timeout`)", "s", 1e-3, 3600.0)
     regions: int = parameter(1, "regions of the layout, one traffic supervisor each (1: the whole layout)",
                              "", 1, 1000)
     region: int = parameter(0, "this supervisor's region, 0 to `regions` - 1", "", 0, 999)

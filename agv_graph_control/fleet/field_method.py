@@ -212,9 +212,14 @@ class FieldMethod(FleetMethod):
         ends = lay.is_junction[lay.tail].astype(float) + lay.is_junction[lay.head]
         self.arc_w = np.repeat(np.maximum(lay.length / settings.separation - ends, 0.0), 2)
         self._set_cache = None
+        # Edges an AGV out of service stands on or next to (4.9); None while every AGV is in service.
+        self._blocked = None
+        self._blocked_version = 0
+        self._open_cache: dict = {}
         self.stats = {"grants": 0, "refused_attempts": 0, "detours": 0, "evictions": 0,
                       "freezes": 0, "admissions": 0, "circulation_routes": 0,
-                      "stagings": 0, "creeps": 0, "holds": 0, "give_ways": 0}
+                      "stagings": 0, "creeps": 0, "holds": 0, "give_ways": 0,
+                      "blocked_detours": 0}
         self._frozen = False
 
     # ------------------------------------------------------------------ reservations
@@ -238,6 +243,9 @@ class FieldMethod(FleetMethod):
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
+        if self._blocked is not None and np.any(self._blocked[arcs // 2]):
+            self._why = "blocked"  # past an AGV out of service (4.9)
+            return False
         core = arcs[~self.spur_arc[arcs]]
         gcore = np.zeros(0, dtype=int) if guard is None else guard[~self.spur_arc[guard]]
         if np.any(self.arc_count[core ^ 1] > 0):
@@ -480,8 +488,8 @@ class FieldMethod(FleetMethod):
                 self.claim_count[claim] += 1
 
     def _detour(self, start: int, goal: int):
-        """Shortest route avoiding arcs whose opposite is reserved or claimed, and the lanes of
-        holders (None if there is none)."""
+        """Shortest route avoiding arcs whose opposite is reserved or claimed, the lanes of
+        holders and the edges blocked by AGVs out of service (None if there is none)."""
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -492,6 +500,8 @@ class FieldMethod(FleetMethod):
         holders = np.flatnonzero(self.hold_at >= 0)
         if holders.size:
             ok &= ~np.repeat(self._held_lanes(holders), 2)
+        if self._blocked is not None:
+            ok &= ~np.repeat(self._blocked, 2)
         arcs = np.flatnonzero(ok)
         nv = lay.n_vertices
         mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])),
@@ -565,6 +575,18 @@ class FieldMethod(FleetMethod):
                 self._grant(i, verts_c, arcs_c, t)
                 return True
             ok = self._consistent(arcs, guard)  # restores _why for the shortest route
+        if not ok and self._why == "blocked":
+            # An AGV out of service stands on the route (4.9): any route around it, however long,
+            # beats waiting for a vehicle that may never move again.
+            detour = self._detour(start, goal)
+            if detour is None:
+                return False
+            d_arcs = self._route_arcs(detour)
+            if not self._consistent(d_arcs, guard):
+                return False
+            self.stats["blocked_detours"] += 1
+            self._grant(i, detour, d_arcs, t)
+            return True
         if not ok:
             if self._why != "direction":
                 return False
@@ -707,6 +729,15 @@ class FieldMethod(FleetMethod):
             free = free[~np.isin(free, np.asarray(avoid, dtype=int))]
         if free.size == 0:
             return -1
+        if self._blocked is not None:
+            # Only stations it can reach around the AGVs out of service (4.9).
+            d = self._open_paths(int(self.docked_at[i]))[0][free]
+            free, d = free[np.isfinite(d)], d[np.isfinite(d)]
+            if free.size == 0:
+                return -1
+            if towards >= 0 and np.isfinite(self._open_paths(towards)[0][free]).all():
+                d = d + self._open_paths(towards)[0][free]  # from f on it is the same graph
+            return int(free[np.argmin(d)])
         d = lay.distance[self.docked_at[i], free]
         if towards >= 0:
             d = d + lay.distance[free, towards]
@@ -723,6 +754,8 @@ class FieldMethod(FleetMethod):
         lay = self.layout
         g = int(state.goal[oldest])
         h = int(self.holder[g])
+        if h >= 0 and state.out_of_service[h]:
+            return None  # the leg waits for a vehicle out of service: no grant of others helps (4.9)
         if h >= 0 and h != oldest and not self.in_flight[h] and self.docked_at[h] == g \
                 and not state.dwelling[h]:
             f = int(self.override[h])
@@ -733,11 +766,55 @@ class FieldMethod(FleetMethod):
                 if self.override[h] < 0:
                     self.stats["evictions"] += 1
                 self.override[h] = f
+                self.tried_version[h] = -1  # a new request: tried at once
                 target[h] = f
-            verts = lay.route(g, f)
-            return h, self._route_arcs(verts), (g, f)
-        verts = lay.route(int(self.docked_at[oldest]), g)
-        return oldest, self._route_arcs(verts), (g,)
+            verts = self._open_route(g, f)
+            return None if verts is None else (h, self._route_arcs(verts), (g, f))
+        verts = self._open_route(int(self.docked_at[oldest]), g)
+        return None if verts is None else (oldest, self._route_arcs(verts), (g,))
+
+    def _servable(self, i: int, state: FleetState) -> bool:
+        """Whether docked AGV ``i``'s leg can be served while AGVs are out of service: its goal
+        is not held by one of them and a route to it avoids their blocked edges (4.9)."""
+        g = int(state.goal[i])
+        if g < 0:
+            return False
+        h = int(self.holder[g])
+        if h >= 0 and h != i and state.out_of_service[h]:
+            return False
+        return self._open_route(int(self.docked_at[i]), g) is not None
+
+    def _open_route(self, start: int, goal: int):
+        """The shortest route from ``start`` to ``goal``; while AGVs are out of service, the
+        shortest that avoids their blocked edges (None if there is none: 4.9)."""
+        if self._blocked is None:
+            return self.layout.route(start, goal)
+        dist, pred = self._open_paths(start)
+        if not math.isfinite(dist[goal]):
+            return None
+        path = [goal]
+        while path[-1] != start:
+            path.append(int(pred[path[-1]]))
+        return path[::-1]
+
+    def _open_paths(self, start: int):
+        """Distances and predecessors from ``start`` over the arcs that avoid the blocked edges
+        (4.9); cached until the blocked edges change."""
+        key = (start, self._blocked_version)
+        hit = self._open_cache.get(key)
+        if hit is not None:
+            return hit
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        arcs = np.flatnonzero(self.arc_allowed & ~np.repeat(self._blocked, 2))
+        nv = self.layout.n_vertices
+        mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])), shape=(nv, nv))
+        hit = dijkstra(mat, directed=True, indices=start, return_predecessors=True)
+        if len(self._open_cache) > 4 * self.n + 64:
+            self._open_cache.clear()
+        self._open_cache[key] = hit
+        return hit
 
     def _reservations(self, t: float, state: FleetState) -> None:
         """Grant route reservations to docked AGVs (docs/fleet_design.md 4.3, with the
@@ -747,12 +824,13 @@ class FieldMethod(FleetMethod):
         changed = state.goal != self.leg_goal
         self.leg_goal[changed] = state.goal[changed]
         self.leg_time[changed] = t
-        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+        want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at) & ~state.out_of_service
         waiting = np.flatnonzero(want)
         if waiting.size == 0:
             self._frozen = False
             return
-        flight_age = np.where(self.in_flight, t - self.grant_time, 0.0)
+        # AGVs out of service, and those whose route passes one, are not waited for (4.9).
+        flight_age = np.where(self.in_flight & ~self._stuck(state), t - self.grant_time, 0.0)
         if np.any(flight_age > 2.0 * self.fair_wait):
             # Freeze: no grant until the AGVs in flight too long have arrived.
             if not self._frozen:
@@ -761,7 +839,10 @@ class FieldMethod(FleetMethod):
             return
         waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
         oldest = int(waiting[0])
-        overdue = t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
+        if self._blocked is not None:
+            # The fairness rule serves the oldest leg that can be served at all (4.9).
+            oldest = next((int(i) for i in waiting if self._servable(int(i), state)), -1)
+        overdue = oldest >= 0 and t - self.leg_time[oldest] > self.fair_wait and state.goal[oldest] >= 0
         guard = None
         if overdue:
             # Fairness: the oldest leg goes straight for its goal (never evicted), and its next
@@ -774,7 +855,8 @@ class FieldMethod(FleetMethod):
                 self.stats["freezes"] += 1
             guard = self._guard(t, state, oldest, target)
             if guard is not None:
-                want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at)
+                want = docked & ~state.dwelling & (target >= 0) & (target != self.docked_at) \
+                    & ~state.out_of_service
                 waiting = np.flatnonzero(want)
                 waiting = waiting[np.lexsort((waiting, self.leg_time[waiting]))]
         self._frozen = overdue
@@ -797,6 +879,7 @@ class FieldMethod(FleetMethod):
                     f = self._free_station(i, int(state.goal[i]), avoid=protected)
                     if f >= 0:
                         self.override[i] = f
+                        self.tried_version[i] = -1  # a new request: tried at once
                 continue
             h = int(self.holder[g])
             if h >= 0 and h != i:
@@ -805,17 +888,20 @@ class FieldMethod(FleetMethod):
                     f = self._free_station(i, int(state.goal[i]), avoid=protected)
                     if f >= 0:
                         self.override[i] = f
+                        self.tried_version[i] = -1  # a new request: tried at once
                     continue
                 if not self.in_flight[h] and not state.dwelling[h] and self.docked_at[h] == g \
                         and self.override[h] < 0 and not (overdue and h == oldest):
                     tg = int(target[h])
                     other = int(self.holder[tg]) if tg >= 0 else -1
-                    if tg < 0 or (other >= 0 and other != h):
+                    if tg < 0 or (other >= 0 and other != h) or (
+                            self._blocked is not None and not self._servable(h, state)):
                         f = self._free_station(h, tg, avoid=protected)
                         if f >= 0 and (tg < 0 or self.layout.may_evict(
                                 int(self.docked_at[h]), f, tg, self.settings.separation,
                                 bool(self.in_flight.any()))):
                             self.override[h] = f
+                            self.tried_version[h] = -1  # a new request: tried at once
                             self.stats["evictions"] += 1
                 if self.staging and not mine and i != late and self.tried_version[i] != self.version \
                         and attempts < self.attempts_per_step:
@@ -992,9 +1078,63 @@ class FieldMethod(FleetMethod):
             request = np.where(holds & (request == self.route_v[fl, np.maximum(hold, 0)]), -1, request)
         return budget, request
 
+    def _blocked_edges(self, state: FleetState) -> np.ndarray | None:
+        """Edges no new route may use while AGVs are out of service (4.9).
+
+        Those an AGV out of service stands on and the rest of its route (reserved for it until it
+        is back), every edge at a vertex it is within a junction region's admission distance of,
+        and, until nothing changes, the remaining routes of the AGVs in flight that use a blocked
+        edge (they wait for it: a route behind them would wait too).
+        """
+        out = np.flatnonzero(state.out_of_service)
+        if out.size == 0:
+            return None
+        lay = self.layout
+        blocked = np.zeros(lay.n_edges, dtype=bool)
+        e = state.edge[out]
+        blocked[e] = True
+        near = self.radius + self.look
+        ends = np.concatenate([lay.tail[e][state.dist[out] <= near],
+                               lay.head[e][lay.length[e] - state.dist[out] <= near]])
+        if ends.size:
+            blocked |= np.isin(lay.tail, ends) | np.isin(lay.head, ends)
+        fl = np.flatnonzero(self.in_flight)
+        if fl.size == 0:
+            return blocked
+        cols = np.arange(self.route_e.shape[1])
+        mask = (cols[None, :] >= self.k[fl, None]) & (cols[None, :] < self.route_len[fl, None])
+        rest = np.where(mask, self.route_e[fl], -1)
+        stuck = state.out_of_service[fl].copy()
+        while True:
+            blocked[rest[stuck][rest[stuck] >= 0]] = True
+            now = stuck | np.any(mask & blocked[np.maximum(rest, 0)], axis=1)
+            if np.array_equal(now, stuck):
+                return blocked
+            stuck = now
+
+    def _stuck(self, state: FleetState) -> np.ndarray:
+        """AGVs out of service, and AGVs in flight whose remaining route uses a blocked edge."""
+        stuck = state.out_of_service.copy()
+        if self._blocked is None:
+            return stuck
+        fl = np.flatnonzero(self.in_flight)
+        if fl.size:
+            cols = np.arange(self.route_e.shape[1])
+            mask = (cols[None, :] >= self.k[fl, None]) & (cols[None, :] < self.route_len[fl, None])
+            hit = np.where(mask, self._blocked[np.maximum(self.route_e[fl], 0)], False)
+            stuck[fl] |= hit.any(axis=1)
+        return stuck
+
     def command(self, t: float, state: FleetState) -> Command:
         s = self.settings
         self._progress(state)
+        blocked = self._blocked_edges(state)
+        if (blocked is None) != (self._blocked is None) or (
+                blocked is not None and not np.array_equal(blocked, self._blocked)):
+            self.version += 1  # every refused request is tried again
+            self._blocked_version += 1
+            self._open_cache = {}
+        self._blocked = blocked
         if self.holding:
             self._activate()
         self._reservations(t, state)
@@ -1007,7 +1147,7 @@ class FieldMethod(FleetMethod):
         if fl.size == 0:
             return Command(speed, nxt)
         budget, request = self._budgets(state, fl)
-        ask = np.flatnonzero(request >= 0)
+        ask = np.flatnonzero((request >= 0) & ~state.out_of_service[fl])
         if ask.size:
             agents, verts = fl[ask], request[ask]
             self.regions.request(agents, verts, t)

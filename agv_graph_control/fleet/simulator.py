@@ -124,12 +124,17 @@ class FleetSettings:
 @dataclass(frozen=True)
 class Perturbation:
     """AGV ``agv`` is slowed to ``speed_factor`` of its commanded speed (0: stopped, at once)
-    during ``[start, start + duration)``."""
+    during ``[start, start + duration)``.
+
+    With ``out_of_service`` the method is told so (`FleetState.out_of_service`), as the live
+    controller tells it of a vehicle gone silent: an AGV that stands for an unknown time.
+    """
 
     agv: int
     start: float
     duration: float
     speed_factor: float = 0.0
+    out_of_service: bool = False
 
 
 def random_perturbations(rng, agvs: int, duration: float, count: int,
@@ -263,6 +268,9 @@ class FleetState:
         Docked at its goal for the dwell (its command is ignored).
     stopped : ndarray of bool
         Held by a perturbation this step.
+    out_of_service : ndarray of bool
+        Known to stand for an unknown time (a vehicle gone silent; a perturbation marked so):
+        the method must not wait for it to move (docs/fleet_design.md 4.9).
     index : PositionIndex
         Of the current positions.
     """
@@ -277,6 +285,7 @@ class FleetState:
         self.goal = np.full(len(self.edge), -1, dtype=int)
         self.dwelling = np.zeros(len(self.edge), dtype=bool)
         self.stopped = np.zeros(len(self.edge), dtype=bool)
+        self.out_of_service = np.zeros(len(self.edge), dtype=bool)
         self.index = PositionIndex(layout, self.edge, self.dist)
 
     @property
@@ -496,9 +505,11 @@ class Simulator:
         nxt = np.asarray(cmd.next_edge, dtype=int)
         st.stopped[:] = False
         factor = np.ones(st.n)
+        st.out_of_service[:] = False
         for p in self.perturbations:
             if p.start <= st.t < p.start + p.duration:
                 factor[p.agv] = min(factor[p.agv], p.speed_factor)
+                st.out_of_service[p.agv] |= p.out_of_service
         st.stopped = factor < 1.0
         v = v_cmd
         if s.max_acceleration is not None:

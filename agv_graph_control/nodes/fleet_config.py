@@ -22,6 +22,7 @@ writes the params file the nodes read (`agv_graph_control.nodes.fleet_runner.pla
       dwell: 2.0
       control_rate: 10.0
       validity: 0.5
+      out_of_service_after: 5.0  # an AGV silent this long is routed around, not waited for
       vehicle_rate: 20.0
       vehicles_per_process: 4
       regions: 1              # traffic supervisors, one per region (or a list of vertex-name lists)
@@ -55,7 +56,8 @@ FLEET_DEFAULTS = {"graph": TrafficSettings.graph, "agvs": 8, "seed": FleetSettin
                       "deceleration", "dwell", "control_rate", "validity")},
                   "vehicle_rate": 20.0, "vehicles_per_process": 1,
                   "command_timeout": VehicleSettings.command_timeout, "vehicle_min_separation": 0.5,
-                  "state_timeout": TrafficSettings.state_timeout, "regions": 1, "vehicle_kind": "node",
+                  "state_timeout": TrafficSettings.state_timeout,
+                  "out_of_service_after": TrafficSettings.out_of_service_after, "regions": 1, "vehicle_kind": "node",
                   "real_time_factor": None}
 #: ``fleet.vehicle_kind``: vehicle nodes, or simulated VDA 5050 AGVs behind one bridge (docs/vda5050.md).
 VEHICLE_KINDS = ("node", "vda5050")

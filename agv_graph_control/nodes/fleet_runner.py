@@ -60,7 +60,8 @@ def node_parameters(spec: dict, workdir: Path, autostart: bool = True) -> dict:
         "min_separation": float(f["min_separation"]), "max_speed": float(f["max_speed"]),
         "max_acceleration": float(f["max_acceleration"]), "deceleration": float(f["deceleration"]),
         "dwell": float(f["dwell"]), "control_rate": float(f["control_rate"]),
-        "validity": float(f["validity"]), "state_timeout": float(f["state_timeout"])}
+        "validity": float(f["validity"]), "state_timeout": float(f["state_timeout"]),
+        "out_of_service_after": float(f["out_of_service_after"])}
     groups = f.get("partition")
     traffic_names = traffic_node_names(spec)
     if not groups:
@@ -146,7 +147,8 @@ def check_parameters(spec: dict) -> None:
         live_settings(separation=tr["separation"], max_speed=tr["max_speed"],
                       max_acceleration=tr["max_acceleration"], dwell=tr["dwell"], time_step=step,
                       min_separation=tr["min_separation"], validity=tr["validity"],
-                      deceleration=tr["deceleration"], state_timeout=tr["state_timeout"], method=tr["method"])
+                      deceleration=tr["deceleration"], state_timeout=tr["state_timeout"],
+                      out_of_service_after=tr["out_of_service_after"], method=tr["method"])
     except ValueError as exc:
         raise FleetConfigError(f"{where}: the traffic node would refuse the fleet settings: {exc} (the time "
                                f"step is 1 / control_rate = {step:g} s)") from None

@@ -106,7 +106,8 @@ class TrafficNode(ManagedNode):
                                      max_acceleration=st.max_acceleration, dwell=st.dwell,
                                      time_step=1.0 / self.rate, min_separation=st.min_separation,
                                      validity=st.validity, deceleration=st.deceleration,
-                                     state_timeout=st.state_timeout, method=st.method,
+                                     state_timeout=st.state_timeout,
+                                     out_of_service_after=st.out_of_service_after, method=st.method,
                                      staging=not (st.regions > 1 or st.partition))
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
