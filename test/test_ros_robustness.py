@@ -499,3 +499,45 @@ def test_braking_to_rest_before_exit_is_no_protective_stop_in_the_count(ctx):
     halts = [s for s in sent if s.get("stop_kind") == "halt"]
     assert halts and halts[-1]["state"] == "protective_stop" and "SIGINT received" in halts[-1]["reason"]
     assert node.protective_stops == 0 and all(s["protective_stops"] == 0 for s in sent)
+
+
+def test_two_writers_of_one_state_topic_stop_the_supervisor_and_the_vehicles(ctx):
+    """Forged states beside the true ones (no forged command) drove x into y (helper A, 2026-12-17):
+    the supervisor took the forged ones, stamped ahead, as the newest. Two writers on one state
+    topic are now a protective stop of the supervisor, a peer hazard of the vehicles and a hold of
+    the traffic supervisor, told from the DDS sequence numbers over a real subscription."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from agv_graph_control.control.stops import StopKind
+    from agv_graph_control.nodes.common import QOS
+    from agv_graph_control.nodes.supervisor import SupervisorNode
+
+    context, nodes = ctx
+    sup = SupervisorNode(context=context)
+    veh = _vehicle(ctx, agv_id="y", peers=["x"], initial_edge="e2")
+    src = Node("writers", context=context)
+    nodes += [sup, src]
+    true_pub = src.create_publisher(JointState, "/agv/x/state", QOS["sensor"])
+    forged_pub = src.create_publisher(JointState, "/agv/x/state", QOS["sensor"])
+    ex = rclpy.executors.SingleThreadedExecutor(context=context)
+    for n in (sup, veh, src):
+        ex.add_node(n)
+
+    def send(pubs, until, timeout=30.0):
+        end = time.monotonic() + timeout
+        while not until():
+            assert time.monotonic() < end, "not within the time"
+            for p in pubs:
+                p.publish(_joint(["e1"], [0.3], sup.clock(), frame="x"))
+                ex.spin_once(timeout_sec=0.005)
+
+    send([true_pub], lambda: sup.latest["x"] is not None and veh.peer_states.get("x") is not None)
+    assert sup._cause(sup.seconds()) is None or sup._cause(sup.seconds())[0] != StopKind.CONFLICTING_STATES
+    assert veh.peer_conflict() is None
+    send([forged_pub, true_pub], lambda: sup.writers.conflicts(time.monotonic()) and veh.peer_conflict())
+    kind, why = sup._cause(sup.seconds())
+    assert kind == StopKind.CONFLICTING_STATES and "two writers publish /agv/x/state" in why
+    assert "/agv/x/state" in veh.peer_hazard(veh.clock(), 0.02, True)
+    ex.shutdown()

@@ -81,7 +81,7 @@ def test_the_prefilter_gives_the_full_check_s_answer_and_skips_most_peers(monkey
             me = SimpleNamespace(kin=kin, graph=graph, max_speed=1.0, deceleration=2.0,
                                  min_separation=rng.choice([0.5, 0.8]) if on else me.min_separation,
                                  peer_timeout=1.0, clock_bound=0.005, peer_prefilter=on,
-                                 peers=lambda p=peers: p)
+                                 peers=lambda p=peers: p, peer_conflict=lambda: None)
             go, dt = case % 5 != 0, 0.05
             calls["n"] = 0
             answers[on] = VehicleNode.peer_hazard(me, now, dt, go)

@@ -308,6 +308,7 @@ started                 | boolean | true once every AGV was docked at a station 
 reason                  | string  | why it has not started, or null
 steps                   | integer | control steps so far
 step_errors             | integer | control steps that raised (the AGVs then stop)
+conflict                | string  | why every AGV is held now: two writers publish an AGV's state topic (a forged or a duplicated vehicle), or null
 events                  | integer | progress events published
 agvs                    | object  | AGV id -> `order`, `stage`, `goal`, `station`, `dwelling`, `last_seen`, and once a state came `edge`, `position`, `velocity`, `state_age`
 control_rate_hz         | number  | control steps per second

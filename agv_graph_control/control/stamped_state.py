@@ -148,6 +148,63 @@ def check_not_ahead(state: StampedState, now: float, bound: float) -> StampedSta
     return state
 
 
+class WriterWatch:
+    """Two writers of one AGV's state topic, told from the DDS publication sequence numbers.
+
+    A writer numbers its samples 1, 2, 3, ...; a subscription receives one writer's samples in
+    increasing order (a best-effort reader drops an older one, a reliable one delivers in order),
+    and a writer that restarts begins again at 1, once. A second writer on the topic (a forged
+    vehicle, or a vehicle started twice) interleaves its numbers with the first's: the numbers go
+    back again and again. ``backsteps`` steps back within ``window`` seconds are a conflict,
+    which lasts until no step back has been seen for ``hold`` seconds. Whoever sees a conflict
+    cannot tell the AGV's true states from the others and stops (docs/ros.md, "Forged states").
+
+    Parameters
+    ----------
+    backsteps : int
+        Steps back of the sequence numbers that make a conflict.
+    window, hold : float
+        Seconds (any monotonic clock the caller uses for ``now``).
+    """
+
+    def __init__(self, backsteps: int = 3, window: float = 5.0, hold: float = 5.0):
+        self.backsteps, self.window, self.hold = int(backsteps), float(window), float(hold)
+        self._last: dict[str, int] = {}
+        self._back: dict[str, list[float]] = {}
+        self._since: dict[str, float] = {}   # AGV -> the last step back of a conflict
+
+    def observe(self, agv_id: str, sequence_number, now: float) -> None:
+        """One received sample of ``agv_id``'s state topic (``sequence_number`` None: unknown)."""
+        if sequence_number is None:
+            return
+        seq = int(sequence_number)
+        last = self._last.get(agv_id)
+        self._last[agv_id] = seq
+        if last is None or seq > last:
+            return
+        back = [t for t in self._back.get(agv_id, []) if now - t <= self.window] + [now]
+        self._back[agv_id] = back[-self.backsteps:]
+        if len(back) >= self.backsteps or agv_id in self._since:
+            self._since[agv_id] = now
+
+    def conflicts(self, now: float) -> tuple[str, ...]:
+        """The AGVs whose state topics have two writers now, sorted."""
+        since = list(self._since.items())   # one C call: safe beside another thread's observe
+        for a, t in since:
+            if now - t > self.hold:
+                self._since.pop(a, None)
+        return tuple(sorted(a for a, t in since if now - t <= self.hold))
+
+    def reason(self, now: float, topic_of) -> str | None:
+        """Why to stop for a conflict now (``topic_of(agv_id)``: its state topic's name), or None."""
+        who = self.conflicts(now)
+        if not who:
+            return None
+        return (f"two writers publish {', '.join(topic_of(a) for a in who)} (a forged or a duplicated "
+                f"vehicle): the true states cannot be told from the others; stopped until one writer "
+                f"is heard for {self.hold:g} s")
+
+
 class GraphTables:
     """Plain-Python lookup tables of a graph for scalar distances in control loops.
 

@@ -25,6 +25,9 @@ class StopKind(str, enum.Enum):
     MODE = "mode"
     #: A controller failed (a ValueError of its own): protective stop, resumed when a step succeeds.
     CONTROLLER = "controller error"
+    #: Two writers publish one AGV's state topic (`control.stamped_state.WriterWatch`): its true
+    #: states cannot be told from forged or duplicated ones: protective stop.
+    CONFLICTING_STATES = "conflicting states"
     #: The node is ending (the runner lost, SIGINT, SIGTERM): every vehicle stopped before exit.
     HALT = "halt"
     #: The supervisor is not active (lifecycle configured or deactivated): standstill authorities

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import re
 import threading
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from agv_graph_control.control.settings import VehicleSettings
-from agv_graph_control.control.stamped_state import StateError, check_not_ahead
+from agv_graph_control.control.stamped_state import StateError, WriterWatch, check_not_ahead
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, state_from_message
 
@@ -55,6 +56,7 @@ class PeerHub(Node):
         self.graph = None
         self.states: dict = {}          # agv_id -> newest StampedState (or None before the first)
         self.received = 0               # state messages taken, for the status of the vehicles
+        self.writers = WriterWatch()    # two writers on a watched state topic
         self._subs = {}
         self.local: set = set()         # the AGVs of this process (fed by `offer`, not subscribed)
         self._lock = threading.Lock()
@@ -87,7 +89,8 @@ class PeerHub(Node):
                 return
             self.states = {**self.states, agv_id: None}
             self._subs[agv_id] = self.create_subscription(
-                JointState, topics.relative(topics.state_topic(agv_id)), lambda m, i=agv_id: self.on_state(i, m),
+                JointState, topics.relative(topics.state_topic(agv_id)),
+                lambda m, info, i=agv_id: self.on_state(i, m, info),
                 QOS["sensor"])
         self.get_logger().info(f"watching {agv_id} for the vehicles of this process")
 
@@ -99,7 +102,8 @@ class PeerHub(Node):
             if m:
                 self.watch(m.group(1))
 
-    def on_state(self, agv_id: str, msg: JointState) -> None:
+    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
+        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
         try:
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
                                  self.get_clock().now().nanoseconds * 1e-9,

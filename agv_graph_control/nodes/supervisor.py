@@ -28,7 +28,7 @@ from agv_graph_control.control.movement_authority import (AuthorityLedger, defau
 from agv_graph_control.control.settings import SupervisorSettings, help_text
 from agv_graph_control.control.stops import StopKind
 from agv_graph_control.grammar.jobs import MAX_MESSAGE_CHARS
-from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, check_not_ahead,
+from agv_graph_control.control.stamped_state import (SeparationWatch, StateError, WriterWatch, check_not_ahead,
                                                      separation_at_common_time, tables)
 
 #: Speed of the recovery from a separation under min_separation, as a fraction of max_speed.
@@ -138,9 +138,10 @@ class SupervisorNode(ManagedNode):
 
         self.cmd_pubs = {i: self.create_publisher(JointState, rel(topics.command_topic(i)), QOS["command"])
                          for i in self.agv_ids}
+        self.writers = WriterWatch()
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
-                                     lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
+                                     lambda msg, info, i=i: self.on_state(i, msg, info), QOS["sensor"])
         self.cspace_pub = self.create_publisher(String, rel(topics.CSPACE), QOS["latched"])
         self.events_pub = self.create_publisher(String, rel(topics.EVENTS), QOS["event"])
         self.marker_pub = self.create_publisher(MarkerArray, rel(topics.MARKERS), QOS["latched"])
@@ -267,6 +268,9 @@ class SupervisorNode(ManagedNode):
             return StopKind.HALT, self._halt
         if not self.active:
             return StopKind.INACTIVE, self._inactive_reason()
+        forged = self.writers.reason(time.monotonic(), topics.state_topic)
+        if forged is not None:
+            return StopKind.CONFLICTING_STATES, forged
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
             return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
@@ -301,7 +305,8 @@ class SupervisorNode(ManagedNode):
         if changed:
             self.publish_cspace()
 
-    def on_state(self, agv_id: str, msg: JointState) -> None:
+    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
+        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
         try:
             # A state from further ahead than a fresh one may be old is not one of the AGV's.
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(), self.state_timeout)

@@ -24,7 +24,7 @@ from agv_graph_control.control.payloads import TRAFFIC_DIAGNOSTICS
 from agv_graph_control.control.region_control import (HandoverMessageError, RegionControl, decode, encode,
                                                       region_name)
 from agv_graph_control.control.settings import TrafficSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, check_not_ahead
+from agv_graph_control.control.stamped_state import StateError, WriterWatch, check_not_ahead
 from agv_graph_control.fleet import replica
 from agv_graph_control.fleet.layout import LayoutError
 from agv_graph_control.nodes import topics
@@ -161,9 +161,11 @@ class TrafficNode(ManagedNode):
         self.assignments = {}
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
                          for i in self.agv_ids}
+        self.writers = WriterWatch()
+        self.conflict_reason = None
         for i in self.agv_ids:
             self.create_subscription(JointState, topics.state_topic(i),
-                                     lambda m, i=i: self.on_state(i, m), QOS["sensor"])
+                                     lambda m, info, i=i: self.on_state(i, m, info), QOS["sensor"])
         self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
         if self.region is not None:
             # Every region hears every AGV's state (above), the hand-over messages, and replica
@@ -239,7 +241,8 @@ class TrafficNode(ManagedNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ------------------------------------------------------------------ inputs
-    def on_state(self, agv_id: str, msg: JointState) -> None:
+    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
+        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
         try:
             # A state from further ahead than a fresh one may be old is not one of the AGV's.
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(),
@@ -620,6 +623,14 @@ class TrafficNode(ManagedNode):
         if not self.active:  # lifecycle inactive: no control step, standstill authorities
             self.hold(states, now)
             return
+        forged = self.writers.reason(time.monotonic(), topics.state_topic)
+        self.conflict_reason = forged
+        if forged is not None:
+            # Whose states are true cannot be told: standstill authorities to every AGV it commands.
+            if self._due("conflict", 5.0):
+                self.get_logger().error(f"every AGV held: {forged}")
+            self.hold(states, now)
+            return
         if self.resume is not None:
             try:
                 why = self._try_resume(now, states)
@@ -760,6 +771,7 @@ class TrafficNode(ManagedNode):
                 "reason": self.start_reason,
                 "steps": self.fleet.steps,
                 "step_errors": self.step_errors,
+                "conflict": self.conflict_reason,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
                 "method": self.fleet.statistics() if self.fleet.started else {}}
 

@@ -26,7 +26,8 @@ from agv_graph_control.control.kinematics import (CommandError, VehicleKinematic
 from agv_graph_control.control.movement_authority import (AuthorityError, authority_from_lists, default_deceleration,
                                                           stopping_distance)
 from agv_graph_control.control.settings import VehicleSettings, help_text
-from agv_graph_control.control.stamped_state import StateError, bring_to_time, check_not_ahead, tables
+from agv_graph_control.control.stamped_state import (StateError, WriterWatch, bring_to_time, check_not_ahead,
+                                                     tables)
 from agv_graph_control.control.stops import VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
@@ -152,6 +153,7 @@ class VehicleNode(ManagedNode):
         self.create_subscription(JointState, rel(topics.displace_topic(self.agv_id)), self.on_displace,
                                  QOS["command"])
         self.peer_states = {}
+        self.writers = WriterWatch()  # two writers on a peer's state topic (the hub has its own)
         self._peer_subs = {}
         self.discover_peers = not peers and st.discover_peers
         # With the hub: read only these (None: every one the hub watches, for a vehicle that discovers).
@@ -222,7 +224,8 @@ class VehicleNode(ManagedNode):
             return
         self.peer_states[agv_id] = None
         self._peer_subs[agv_id] = self.create_subscription(
-            JointState, topics.relative(topics.state_topic(agv_id)), lambda m, i=agv_id: self.on_peer_state(i, m), QOS["sensor"])
+            JointState, topics.relative(topics.state_topic(agv_id)),
+            lambda m, info, i=agv_id: self.on_peer_state(i, m, info), QOS["sensor"])
         self.get_logger().info(f"watching peer {agv_id}")
 
     def discover(self) -> None:
@@ -234,7 +237,8 @@ class VehicleNode(ManagedNode):
             if m:
                 self._watch(m.group(1))
 
-    def on_peer_state(self, agv_id: str, msg: JointState) -> None:
+    def on_peer_state(self, agv_id: str, msg: JointState, info=None) -> None:
+        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
         try:
             # A peer's clock is at most clock_bound off; a state from further ahead is refused
             # (taken, it would hide the peer's true states until its stamp).
@@ -253,6 +257,16 @@ class VehicleNode(ManagedNode):
         only = self._peer_only
         return [(i, st) for i, st in self._hub.states.items() if i != self.agv_id and (only is None or i in only)]
 
+    def peer_conflict(self) -> str | None:
+        """Why not to trust a peer's states: two writers on its state topic (`WriterWatch`), or None."""
+        watch = self.writers if self._hub is None else self._hub.writers
+        only = self._peer_only if self._hub is not None else None
+        who = [a for a in watch.conflicts(time.monotonic()) if a != self.agv_id and (only is None or a in only)]
+        if not who:
+            return None
+        return (f"two writers publish {', '.join(topics.state_topic(a) for a in who)} (a forged or a "
+                f"duplicated vehicle): that peer's true states cannot be told from the others")
+
     def peer_hazard(self, now: float, dt: float, go: bool) -> str | None:
         """Why the vehicle must stop for a peer now, or None.
 
@@ -266,6 +280,9 @@ class VehicleNode(ManagedNode):
         peers = self.peers()
         if not peers:
             return None
+        forged = self.peer_conflict()
+        if forged is not None:
+            return forged
         kin = self.kin
         a = kin.authority
         s = None if a is None else a.locate(self.graph, kin.edge, kin.position)
