@@ -162,7 +162,7 @@ def test_the_scheduler_status_matches_the_schema():
 
     queue = JobQueue()
     node = types.SimpleNamespace(queue=queue, published_goal=None, last_refusal=None, last_event=None,
-                                 started=time.monotonic(), seconds=time.monotonic, supervisor_goal=None, goal_resends=0,
+                                 refused_events=0, started=time.monotonic(), seconds=time.monotonic, supervisor_goal=None, goal_resends=0,
                                  status_pub=_Pub(), get_logger=lambda: _LOG, lifecycle_state="active")
     sched.publish_status(node)
     queue.submit("(x1)(y2)*2")
@@ -290,6 +290,28 @@ def test_the_dispatcher_diagnostics_name_the_queues_order_states():
     from agv_graph_control.control.payloads import DISPATCHER_DIAGNOSTICS
 
     assert tuple(f.name for f in DISPATCHER_DIAGNOSTICS.fields) == ORDER_STATES + ("refused", "lifecycle")
+
+
+def test_the_scheduler_ignores_malformed_docking_events_and_counts_them():
+    """One `{"symbol": null}` on /agv/events killed the scheduler (TypeError), and with it `agv run`;
+    numbers were taken as symbols (`{"symbol": 0}`, `{"symbol": 6}` made a repetition of (x1)(y1))."""
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.common import LogThrottle
+
+    sched = _nodes("scheduler").SchedulerNode
+    queue = JobQueue()
+    queue.submit("(x1)(y1)*2")
+    node = types.SimpleNamespace(active=True, queue=queue, refused_events=0, last_event=None, _due=LogThrottle(),
+                                 get_logger=lambda: _LOG, publish_goal=lambda: None, publish_status=lambda: None,
+                                 progress_text=lambda changes: "")
+    for bad in ('{"symbol": null}', '{"symbol": 0}', '{"symbol": 6}', '{"symbol": [1]}', '{"symbol": {}}',
+                '{"symbol": 1e400}', '{"symbol": true}', '{"symbol": "(zz)"}', '[]', 'not json', '{}'):
+        sched.on_event(node, String(data=bad))
+    assert node.refused_events == 11 and queue.current.done == 0 and node.last_event is None
+    for good in ('{"symbol": "(x1)"}', '{"symbol": "(y1)", "index": 6}', '{"symbol": "(x1)"}'):
+        sched.on_event(node, String(data=good))
+    assert node.refused_events == 11 and queue.current.done == 1 and node.last_event == "(x1)"
 
 
 def test_the_scheduler_resends_a_lost_goal_but_respects_a_later_override():

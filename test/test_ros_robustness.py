@@ -541,3 +541,36 @@ def test_two_writers_of_one_state_topic_stop_the_supervisor_and_the_vehicles(ctx
     assert kind == StopKind.CONFLICTING_STATES and "two writers publish /agv/x/state" in why
     assert "/agv/x/state" in veh.peer_hazard(veh.clock(), 0.02, True)
     ex.shutdown()
+
+
+def test_a_burst_of_jobs_is_queued_whole(ctx):
+    """30 jobs sent at once kept 10 (the jobs subscription was keep-last 10): the rest vanished
+    without a refusal. Its depth is now 1000; a publisher as deep loses none either."""
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes import topics
+    from agv_graph_control.nodes.common import QOS
+    from agv_graph_control.nodes.scheduler import SchedulerNode
+
+    context, nodes = ctx
+    sched = SchedulerNode(context=context)
+    src = Node("jobs_burst", context=context)
+    nodes += [sched, src]
+    pub = src.create_publisher(String, topics.SCHEDULER_JOBS, QOS["input_queue"])
+    ex = rclpy.executors.SingleThreadedExecutor(context=context)
+    for n in (sched, src):
+        ex.add_node(n)
+    end = time.monotonic() + 30.0
+    while pub.get_subscription_count() == 0:
+        assert time.monotonic() < end
+        ex.spin_once(timeout_sec=0.05)
+    for _ in range(30):
+        pub.publish(String(data="(x1)(y1)"))
+    end = time.monotonic() + 30.0
+    while len(sched.queue.pending) + (sched.queue.current is not None) < 30:
+        assert time.monotonic() < end, f"{len(sched.queue.pending)} pending"
+        ex.spin_once(timeout_sec=0.05)
+    assert sched.queue.refused == 0
+    ex.shutdown()

@@ -257,6 +257,7 @@ idle            | boolean | the current job is complete and nothing is pending (
 goal            | string  | the word goal published last
 last_refusal    | object  | `job`, `error` (the grammar's message), `suggestions` (close realizable words); or null
 last_event      | string  | the docking symbol seen last
+refused_events  | integer | docking events ignored so far: malformed (not a JSON object, a `symbol` that is not a string) or not one of the twelve symbols
 uptime          | number  | seconds since the node started
 supervisor_goal | string  | the goal the supervisor's echo says it took
 goal_resends    | integer | times the goal was sent again (the supervisor had not taken it)

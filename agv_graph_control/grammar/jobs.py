@@ -189,7 +189,12 @@ class JobQueue:
             ``"repetition"`` when a repetition completed, ``"job_done"`` when the
             current job completed, ``"next_job"`` when the goal changed.
         """
-        k = symbol_index(symbol) if isinstance(symbol, str) else int(symbol)
+        if isinstance(symbol, str):
+            k = symbol_index(symbol)
+        elif isinstance(symbol, int) and not isinstance(symbol, bool):
+            k = symbol
+        else:
+            raise ValueError(f"docking symbol {symbol!r}: give a symbol's name, e.g. '(x1y2)', or its index 0..11")
         if not 0 <= k < len(SYMBOLS):
             raise ValueError(f"symbol index {k} out of range 0..11")
         job = self.current

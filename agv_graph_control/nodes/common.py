@@ -167,6 +167,9 @@ QOS = {
     # User inputs (goals, jobs): volatile, so that `ros2 topic pub` (volatile by default) matches;
     # a transient-local publisher (the scheduler's word goal) matches it as well.
     "input": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
+    # Jobs for the scheduler: every message counts (a burst of 30 kept 10 of them at depth 10).
+    # A publisher's own depth bounds a burst as well: DDS drops what it overwrites unread.
+    "input_queue": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 1000),
     # Between region supervisors (hand-overs, replicas): reliable, volatile (a restarted region
     # is not replayed stale messages; the protocol retransmits what still matters), deep.
     "handover": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 100),

@@ -12,7 +12,7 @@ from agv_graph_control.control.settings import SchedulerSettings, help_text
 from agv_graph_control.grammar.jobs import JobError, JobQueue, split_jobs
 from agv_graph_control.grammar.words import WordError
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, main_for
+from agv_graph_control.nodes.common import QOS, LogThrottle, main_for
 from agv_graph_control.nodes.managed import ManagedNode
 
 _EVENT_SYMBOL = EVENT.key("symbol")
@@ -74,6 +74,8 @@ class SchedulerNode(ManagedNode):
         self.queue = JobQueue(reps)
         self.last_refusal = None
         self.last_event = None
+        self.refused_events = 0
+        self._due = LogThrottle()
         now = self.seconds()  # the node clock (simulated with use_sim_time: 0 until the first /clock)
         self.started = now if now > 0.0 else None
         for text in jobs:
@@ -86,7 +88,7 @@ class SchedulerNode(ManagedNode):
         self.status_pub = self.create_publisher(String, rel(topics.SCHEDULER_STATUS), QOS["latched"])
         self.create_subscription(String, rel(topics.EVENTS), self.on_event, EVENTS_QOS)
         # Volatile: `ros2 topic pub` (volatile by default) matches it.
-        self.create_subscription(String, rel(topics.SCHEDULER_JOBS), self.on_jobs, QOS["input"])
+        self.create_subscription(String, rel(topics.SCHEDULER_JOBS), self.on_jobs, QOS["input_queue"])
         #: The supervisor's goal echo (latched): what it accepted last, and its last refusal.
         self.supervisor_goal = None
         self.goal_resends = 0
@@ -173,6 +175,7 @@ class SchedulerNode(ManagedNode):
         st["goal"] = self.published_goal
         st["last_refusal"] = self.last_refusal
         st["last_event"] = self.last_event
+        st["refused_events"] = self.refused_events
         now = self.seconds()
         if self.started is None and now > 0.0:
             self.started = now
@@ -209,16 +212,19 @@ class SchedulerNode(ManagedNode):
     def on_event(self, msg: String) -> None:
         if not self.active:
             return  # inactive: the word is not followed (its repetitions are not counted)
-        try:
-            event = json.loads(msg.data)
-            symbol = event[_EVENT_SYMBOL]
-        except (ValueError, RecursionError, KeyError, TypeError):
-            self.get_logger().warning(f"ignoring malformed docking event {msg.data[:80]!r}")
+        event, why = EVENT.parse(msg.data, required=(_EVENT_SYMBOL,))
+        if event is None:
+            self.refused_events += 1
+            if self._due("event", 1.0):
+                self.get_logger().warning(f"ignoring malformed docking event {msg.data[:80]!r}: {why}")
             return
+        symbol = event[_EVENT_SYMBOL]
         try:
             changes = self.queue.on_event(event_symbol(event))
-        except ValueError as exc:
-            self.get_logger().warning(f"ignoring docking event {msg.data[:80]!r}: {exc}")
+        except (ValueError, TypeError) as exc:
+            self.refused_events += 1
+            if self._due("event", 1.0):
+                self.get_logger().warning(f"ignoring docking event {msg.data[:80]!r}: {exc}")
             return
         self.last_event = symbol
         if changes:
