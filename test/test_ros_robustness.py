@@ -455,6 +455,22 @@ def test_the_monitors_take_the_true_states_and_judge_none_from_the_future(ctx):
         fleet.close()
 
 
+def test_the_monitor_counts_no_event_of_an_unknown_docking_symbol(ctx):
+    """Forged events `{"symbol": "(zz)"}` made the summary's word `(x1)(y2)(zz)(zz)(zz)`."""
+    from std_msgs.msg import String
+
+    from agv_graph_control.nodes.monitor import MonitorNode
+
+    context, nodes = ctx
+    mon = MonitorNode(context=context)
+    nodes.append(mon)
+    for data in ('{"symbol": "(x1)", "index": 0}', '{"symbol": "(zz)"}', '{"symbol": 5}',
+                 '{"symbol": "spur_n"}'):   # the last: a goal visit of mode single
+        mon.on_event(String(data=data))
+    assert [e["symbol"] for e in mon.events] == ["(x1)", "spur_n"]
+    assert mon.malformed["/agv/events"] == 2
+
+
 def test_a_status_whose_reason_alone_changes_is_published_at_most_every_reason_period(ctx, monkeypatch):
     """A peer stop's reason holds a predicted separation that changes every tick: 50 statuses a
     second at 50 Hz. A new state or stop kind is published at once, a new reason alone at most

@@ -16,6 +16,7 @@ from std_msgs.msg import String
 from agv_graph_control.control.settings import MonitorSettings
 from agv_graph_control.control.payloads import CSPACE, EVENT, VEHICLE_STATUS, Payload
 from agv_graph_control.control.stops import StopKind, VehicleState, VehicleStop
+from agv_graph_control.grammar.symbols import SYMBOLS
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, node_seconds, node_simulated, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
@@ -192,6 +193,13 @@ class MonitorNode(Node):
     def on_event(self, msg: String) -> None:
         d = self._parse(topics.EVENTS, msg, EVENT, required=("symbol",))
         if d is None:
+            return
+        sym = d.get("symbol")
+        if sym.startswith("(") and sym not in SYMBOLS:
+            # Not one of the twelve docking symbols (mode single's goal visits are edge names).
+            self.malformed[topics.EVENTS] += 1
+            self.get_logger().warning(f"skipped an event of no docking symbol on {topics.EVENTS}: {sym[:40]!r}; "
+                                      f"{self.malformed[topics.EVENTS]} so far", throttle_duration_sec=5.0)
             return
         self.events.append(d)
         self._record("event", {k: d.get(f) for k, f in _EVENT_RECORD.items()})
