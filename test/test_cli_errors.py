@@ -393,3 +393,12 @@ def test_a_lone_vehicle_of_a_run_discovers_no_peers_unless_the_config_says_so():
     nodes = [("vehicle_x", "vehicle", {"agv_id": "x", "discover_peers": True})]
     assert with_peers(nodes, {}, ["x"]) == nodes   # the config's own choice stays
     assert with_peers([("v", "vehicle", {"agv_id": "x"})], {"discover_peers": True}, ["x"])[0][2] == {"agv_id": "x"}
+
+
+def test_a_misspelled_mode_is_refused_before_the_start_naming_the_nearest_mode(tmp_path):
+    from agv_graph_control.nodes.run_config import ConfigError, check_run
+
+    cfg = tmp_path / "typo.yaml"
+    cfg.write_text("supervisor:\n  ros__parameters: {mode: circulatng}\n")
+    with pytest.raises(ConfigError, match="mode 'circulatng' is no mode; did you mean 'circulating'"):
+        check_run(cfg)

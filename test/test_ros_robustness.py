@@ -521,7 +521,7 @@ def test_two_writers_of_one_state_topic_stop_the_supervisor_and_the_vehicles(ctx
     """Forged states beside the true ones (no forged command) drove x into y (helper A, 2026-12-17):
     the supervisor took the forged ones, stamped ahead, as the newest. Two writers on one state
     topic are now a protective stop of the supervisor, a peer hazard of the vehicles and a hold of
-    the traffic supervisor, told from the DDS sequence numbers over a real subscription."""
+    the traffic supervisor: over a real subscription, the states of the two writers interleave."""
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -546,10 +546,18 @@ def test_two_writers_of_one_state_topic_stop_the_supervisor_and_the_vehicles(ctx
         while not until():
             assert time.monotonic() < end, "not within the time"
             for p in pubs:
-                p.publish(_joint(["e1"], [0.3], sup.clock(), frame="x"))
+                if p is true_pub:
+                    p.publish(_joint(["e1"], [0.3], sup.clock(), frame="x"))
+                else:   # forged: elsewhere, stamped 0.2 s ahead (within state_timeout)
+                    p.publish(_joint(["e3"], [0.9], sup.clock() + 0.2, frame="x"))
                 ex.spin_once(timeout_sec=0.005)
 
     send([true_pub], lambda: sup.latest["x"] is not None and veh.peer_states.get("x") is not None)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:   # the true writer alone for a while: no conflict
+        send([true_pub], lambda: True)
+        true_pub.publish(_joint(["e1"], [0.3], sup.clock(), frame="x"))
+        ex.spin_once(timeout_sec=0.01)
     assert sup._cause(sup.seconds()) is None or sup._cause(sup.seconds())[0] != StopKind.CONFLICTING_STATES
     assert veh.peer_conflict() is None
     send([forged_pub, true_pub], lambda: sup.writers.conflicts(time.monotonic()) and veh.peer_conflict())

@@ -189,28 +189,30 @@ def test_check_not_ahead_refuses_only_a_stamp_beyond_the_bound():
     assert check_not_ahead(st, 0.0, 0.1) is st            # no clock yet: not judged
 
 
-def test_two_writers_on_one_state_topic_are_told_by_their_sequence_numbers():
+def test_two_writers_on_one_state_topic_are_told_from_their_states(Y):
     from agv_graph_control.control.stamped_state import WriterWatch
 
-    w = WriterWatch(backsteps=3, window=5.0, hold=5.0)
-    for k in range(1, 200):          # one writer; losses leave gaps, never a step back
-        w.observe("y", 2 * k, 0.01 * k)
-    w.observe("y", 1, 2.0)           # the vehicle restarted: its new writer begins at 1, once
-    for k in range(2, 100):
-        w.observe("y", k, 2.0 + 0.01 * k)
-    w.observe("x", None, 3.0)        # no sequence number known: nothing to tell
-    assert w.conflicts(3.0) == () and w.reason(3.0, str) is None
-    # A second writer (forged states at 100 Hz beside the true ones at 50 Hz) interleaves.
-    t, true, forged = 4.0, 100, 5000
-    for _ in range(30):
-        forged += 1
-        w.observe("y", forged, t)
-        t += 0.01
-        if forged % 2 == 0:
-            true += 1
-            w.observe("y", true, t)
+    w = WriterWatch(Y, anomalies=3, window=5.0, hold=5.0)
+    t = 0.0
+    for k in range(1, 50):           # one vehicle at 0.5 speed along e1; losses leave gaps
+        t += 0.02 * (1 + k % 3)
+        w.observe(StampedState("y", "e1", min(0.05 + 0.5 * t, 1.0), 0.5, 1000.0 + t), t)
+    w.observe(StampedState("y", "e2", 0.3, 0.0, 1000.0 + t + 0.02), t)   # displaced: once
+    for k in range(1, 50):
+        w.observe(StampedState("y", "e2", 0.3, 0.0, 1000.0 + t + 0.02 * (k + 1)), t + 0.02 * k)
+    t += 1.0
+    assert w.conflicts(t) == () and w.reason(t, str) is None
+    # A forged stream beside the true one: states stamped ahead, elsewhere.
+    for k in range(10):
+        w.observe(StampedState("y", "e1", 1.0, 0.0, 1000.0 + t + 0.25), t)      # forged
+        w.observe(StampedState("y", "e2", 0.3, 0.0, 1000.0 + t), t + 0.01)      # true: behind it
+        t += 0.02
     assert w.conflicts(t) == ("y",)
     assert "two writers publish /agv/y/state" in w.reason(t, lambda a: f"/agv/{a}/state")
-    for k in range(1, 50):           # only the true writer again: the conflict lasts `hold` seconds
-        w.observe("y", true + k, t + 0.1 * k)
     assert w.conflicts(t + 4.9) == ("y",) and w.conflicts(t + 5.2) == ()
+    # Stamped now, at once, both: every state is newer, but out of reach of the one before.
+    v = WriterWatch(Y)
+    for k in range(10):
+        v.observe(StampedState("x", "e1", 1.0, 0.0, 2000.0 + 0.02 * k), 0.02 * k)
+        v.observe(StampedState("x", "e2", 0.3, 0.0, 2000.0 + 0.02 * k + 0.001), 0.02 * k + 0.001)
+    assert v.conflicts(0.3) == ("x",)

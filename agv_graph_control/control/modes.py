@@ -704,7 +704,11 @@ def make_controller(mode: str, params: dict) -> Controller:
     try:
         factory = MODES[mode]
     except KeyError:
-        raise ModeError(f"unknown mode {mode!r}; known modes: {', '.join(sorted(MODES))}") from None
+        import difflib
+
+        near = difflib.get_close_matches(str(mode), sorted(MODES), n=1)
+        raise ModeError(f"unknown mode {mode!r}{f'; did you mean {near[0]!r}?' if near else ''}; known modes: "
+                        f"{', '.join(sorted(MODES))}") from None
     return factory({**SupervisorSettings().mode_params(), **params})
 
 

@@ -149,43 +149,56 @@ def check_not_ahead(state: StampedState, now: float, bound: float) -> StampedSta
 
 
 class WriterWatch:
-    """Two writers of one AGV's state topic, told from the DDS publication sequence numbers.
+    """Two writers of one AGV's state topic, told from the states themselves.
 
-    A writer numbers its samples 1, 2, 3, ...; a subscription receives one writer's samples in
-    increasing order (a best-effort reader drops an older one, a reliable one delivers in order),
-    and a writer that restarts begins again at 1, once. A second writer on the topic (a forged
-    vehicle, or a vehicle started twice) interleaves its numbers with the first's: the numbers go
-    back again and again. ``backsteps`` steps back within ``window`` seconds are a conflict,
-    which lasts until no step back has been seen for ``hold`` seconds. Whoever sees a conflict
-    cannot tell the AGV's true states from the others and stops (docs/ros.md, "Forged states").
+    One vehicle's states arrive with increasing stamps (a best-effort reader drops an older one,
+    a reliable one delivers in order), and each lies within reach of the one before: at most
+    ``max(|v_before|, |v_now|)`` times the time between their stamps, plus ``tolerance``, along
+    the graph. A second writer on the topic (a forged vehicle beside the true one, or a vehicle
+    started twice) interleaves its states with the first's: again and again a state is not newer
+    than the last one (stamped behind it), or is out of reach of it (somewhere else). A restart
+    or a displacement breaks the rule once. ``anomalies`` breaks within ``window`` seconds are a
+    conflict, which lasts until no break has been seen for ``hold`` seconds. Whoever sees a
+    conflict cannot tell the AGV's true states from the others and stops (docs/ros.md, "Forged
+    states"). A forger that silences the true vehicle, or follows its true path, is not seen.
 
     Parameters
     ----------
-    backsteps : int
-        Steps back of the sequence numbers that make a conflict.
+    graph : GuidePathGraph
+        For the distances between states.
+    anomalies : int
+        Breaks of the rule that make a conflict.
     window, hold : float
         Seconds (any monotonic clock the caller uses for ``now``).
+    tolerance : float
+        Slack of the reach (edge lengths): clocks, rounding.
     """
 
-    def __init__(self, backsteps: int = 3, window: float = 5.0, hold: float = 5.0):
-        self.backsteps, self.window, self.hold = int(backsteps), float(window), float(hold)
-        self._last: dict[str, int] = {}
-        self._back: dict[str, list[float]] = {}
-        self._since: dict[str, float] = {}   # AGV -> the last step back of a conflict
+    def __init__(self, graph, anomalies: int = 3, window: float = 5.0, hold: float = 5.0,
+                 tolerance: float = 0.05):
+        self.tables = tables(graph)
+        self.anomalies, self.window, self.hold = int(anomalies), float(window), float(hold)
+        self.tolerance = float(tolerance)
+        self._last: dict[str, StampedState] = {}
+        self._breaks: dict[str, list[float]] = {}
+        self._since: dict[str, float] = {}   # AGV -> the last break of a conflict
 
-    def observe(self, agv_id: str, sequence_number, now: float) -> None:
-        """One received sample of ``agv_id``'s state topic (``sequence_number`` None: unknown)."""
-        if sequence_number is None:
+    def observe(self, state: StampedState, now: float) -> None:
+        """One received (and checked) state of ``state.agv_id``."""
+        a = state.agv_id
+        last = self._last.get(a)
+        if last is None:
+            self._last[a] = state
             return
-        seq = int(sequence_number)
-        last = self._last.get(agv_id)
-        self._last[agv_id] = seq
-        if last is None or seq > last:
-            return
-        back = [t for t in self._back.get(agv_id, []) if now - t <= self.window] + [now]
-        self._back[agv_id] = back[-self.backsteps:]
-        if len(back) >= self.backsteps or agv_id in self._since:
-            self._since[agv_id] = now
+        if state.stamp > last.stamp:
+            reach = max(abs(last.velocity), abs(state.velocity)) * (state.stamp - last.stamp) + self.tolerance
+            self._last[a] = state
+            if self.tables.distance(last.edge, last.position, state.edge, state.position) <= reach:
+                return
+        breaks = [t for t in self._breaks.get(a, []) if now - t <= self.window] + [now]
+        self._breaks[a] = breaks[-self.anomalies:]
+        if len(breaks) >= self.anomalies or a in self._since:
+            self._since[a] = now
 
     def conflicts(self, now: float) -> tuple[str, ...]:
         """The AGVs whose state topics have two writers now, sorted."""

@@ -362,9 +362,13 @@ def run(args, ros_args=None) -> int:
                     print(json.dumps(node.snapshot()) if args.json else node.render(), flush=True)
                     break
                 if now - start > args.timeout:
-                    print(f"monitor: nothing heard from {'/agv/cspace' if node.cspace is None else 'every vehicle'}"
-                          f" within {args.timeout:g} s (is the system running on ROS_DOMAIN_ID "
-                          "this shell uses?)", file=sys.stderr)
+                    missing = ([topics.CSPACE] if node.cspace is None else []) + [
+                        topics.state_topic(i) for i, s in node.states.items() if s is None]
+                    heard_any = node.cspace is not None or any(s is not None for s in node.states.values())
+                    hint = ("is the system running on the ROS_DOMAIN_ID this shell uses?" if not heard_any else
+                            "the rest was heard: are these the system's AGV ids (--agv-ids) and is that node running?")
+                    print(f"monitor: nothing heard on {', '.join(missing)} within {args.timeout:g} s ({hint})",
+                          file=sys.stderr)
                     code = 1
                     break
                 continue

@@ -56,7 +56,7 @@ class PeerHub(Node):
         self.graph = None
         self.states: dict = {}          # agv_id -> newest StampedState (or None before the first)
         self.received = 0               # state messages taken, for the status of the vehicles
-        self.writers = WriterWatch()    # two writers on a watched state topic
+        self.writers = None             # two writers on a watched state topic (`attach` makes it)
         self._subs = {}
         self.local: set = set()         # the AGVs of this process (fed by `offer`, not subscribed)
         self._lock = threading.Lock()
@@ -72,6 +72,7 @@ class PeerHub(Node):
             self.ahead_bound = max(self.ahead_bound, float(ahead_bound))
             if self.graph is None:
                 self.graph_spec, self.graph = graph_spec, graph
+                self.writers = WriterWatch(graph)
             elif graph_spec != self.graph_spec:
                 return False
             self.local.add(agv_id)
@@ -90,7 +91,7 @@ class PeerHub(Node):
             self.states = {**self.states, agv_id: None}
             self._subs[agv_id] = self.create_subscription(
                 JointState, topics.relative(topics.state_topic(agv_id)),
-                lambda m, info, i=agv_id: self.on_state(i, m, info),
+                lambda m, i=agv_id: self.on_state(i, m),
                 QOS["sensor"])
         self.get_logger().info(f"watching {agv_id} for the vehicles of this process")
 
@@ -102,14 +103,15 @@ class PeerHub(Node):
             if m:
                 self.watch(m.group(1))
 
-    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
-        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
+    def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph),
                                  self.get_clock().now().nanoseconds * 1e-9,
                                  self.ahead_bound)
         except StateError:
             return
+        if self.writers is not None:
+            self.writers.observe(st, time.monotonic())
         self.offer(agv_id, st)
 
     def offer(self, agv_id: str, st) -> None:

@@ -144,9 +144,17 @@ def check_ranges(nodes, common: dict, path) -> None:
     ConfigError
         Naming the node (or '/**'), the parameter, its value and its range.
     """
+    from agv_graph_control.control.modes import MODES
     from agv_graph_control.nodes.parameters import NODE_SETTINGS
 
     for name, kind, params in nodes:
+        mode = params.get("mode")
+        if kind == "supervisor" and mode is not None and mode not in MODES:
+            import difflib
+
+            near = difflib.get_close_matches(str(mode), sorted(MODES), n=1)
+            raise ConfigError(f"config {path}: node {name!r}: mode {mode!r} is no mode"
+                              f"{f'; did you mean {near[0]!r}?' if near else ''} (modes: {', '.join(sorted(MODES))})")
         specs = {sp.name: sp for sp in NODE_SETTINGS[kind].specs()}
         for where, values in ((repr(name), params), ("'/**'", common)):
             for key, value in values.items():

@@ -138,10 +138,10 @@ class SupervisorNode(ManagedNode):
 
         self.cmd_pubs = {i: self.create_publisher(JointState, rel(topics.command_topic(i)), QOS["command"])
                          for i in self.agv_ids}
-        self.writers = WriterWatch()
+        self.writers = WriterWatch(self.graph)
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
-                                     lambda msg, info, i=i: self.on_state(i, msg, info), QOS["sensor"])
+                                     lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
         self.cspace_pub = self.create_publisher(String, rel(topics.CSPACE), QOS["latched"])
         self.events_pub = self.create_publisher(String, rel(topics.EVENTS), QOS["event"])
         self.marker_pub = self.create_publisher(MarkerArray, rel(topics.MARKERS), QOS["latched"])
@@ -305,8 +305,7 @@ class SupervisorNode(ManagedNode):
         if changed:
             self.publish_cspace()
 
-    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
-        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
+    def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
             # A state from further ahead than a fresh one may be old is not one of the AGV's.
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(), self.state_timeout)
@@ -315,6 +314,7 @@ class SupervisorNode(ManagedNode):
             if self._due("refused_state", 1.0):
                 self.get_logger().warning(f"refused state of {agv_id} (#{self.refused_states}): {exc}")
             return
+        self.writers.observe(st, time.monotonic())
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
             self.outdated_states += 1  # a duplicate or a reordered state

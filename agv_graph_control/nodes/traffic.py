@@ -161,11 +161,11 @@ class TrafficNode(ManagedNode):
         self.assignments = {}
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
                          for i in self.agv_ids}
-        self.writers = WriterWatch()
+        self.writers = WriterWatch(self.graph)
         self.conflict_reason = None
         for i in self.agv_ids:
             self.create_subscription(JointState, topics.state_topic(i),
-                                     lambda m, info, i=i: self.on_state(i, m, info), QOS["sensor"])
+                                     lambda m, i=i: self.on_state(i, m), QOS["sensor"])
         self.create_subscription(String, topics.FLEET_ASSIGNMENTS, self.on_assignments, QOS["latched"])
         if self.region is not None:
             # Every region hears every AGV's state (above), the hand-over messages, and replica
@@ -241,8 +241,7 @@ class TrafficNode(ManagedNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ------------------------------------------------------------------ inputs
-    def on_state(self, agv_id: str, msg: JointState, info=None) -> None:
-        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
+    def on_state(self, agv_id: str, msg: JointState) -> None:
         try:
             # A state from further ahead than a fresh one may be old is not one of the AGV's.
             st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(),
@@ -252,6 +251,7 @@ class TrafficNode(ManagedNode):
             if self._due("state", 1.0):
                 self.get_logger().warning(f"refused state of {agv_id}: {exc}")
             return
+        self.writers.observe(st, time.monotonic())
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
             return

@@ -153,7 +153,7 @@ class VehicleNode(ManagedNode):
         self.create_subscription(JointState, rel(topics.displace_topic(self.agv_id)), self.on_displace,
                                  QOS["command"])
         self.peer_states = {}
-        self.writers = WriterWatch()  # two writers on a peer's state topic (the hub has its own)
+        self.writers = WriterWatch(self.graph)  # two writers on a peer's state topic (the hub has its own)
         self._peer_subs = {}
         self.discover_peers = not peers and st.discover_peers
         # With the hub: read only these (None: every one the hub watches, for a vehicle that discovers).
@@ -225,7 +225,7 @@ class VehicleNode(ManagedNode):
         self.peer_states[agv_id] = None
         self._peer_subs[agv_id] = self.create_subscription(
             JointState, topics.relative(topics.state_topic(agv_id)),
-            lambda m, info, i=agv_id: self.on_peer_state(i, m, info), QOS["sensor"])
+            lambda m, i=agv_id: self.on_peer_state(i, m), QOS["sensor"])
         self.get_logger().info(f"watching peer {agv_id}")
 
     def discover(self) -> None:
@@ -237,8 +237,7 @@ class VehicleNode(ManagedNode):
             if m:
                 self._watch(m.group(1))
 
-    def on_peer_state(self, agv_id: str, msg: JointState, info=None) -> None:
-        self.writers.observe(agv_id, (info or {}).get("publication_sequence_number"), time.monotonic())
+    def on_peer_state(self, agv_id: str, msg: JointState) -> None:
         try:
             # A peer's clock is at most clock_bound off; a state from further ahead is refused
             # (taken, it would hide the peer's true states until its stamp).
@@ -246,6 +245,7 @@ class VehicleNode(ManagedNode):
                                  self.clock_bound + self.peer_timeout)
         except StateError:
             return
+        self.writers.observe(st, time.monotonic())
         old = self.peer_states.get(agv_id)
         if old is None or st.stamp > old.stamp:
             self.peer_states[agv_id] = st
@@ -259,7 +259,7 @@ class VehicleNode(ManagedNode):
 
     def peer_conflict(self) -> str | None:
         """Why not to trust a peer's states: two writers on its state topic (`WriterWatch`), or None."""
-        watch = self.writers if self._hub is None else self._hub.writers
+        watch = self.writers if self._hub is None or self._hub.writers is None else self._hub.writers
         only = self._peer_only if self._hub is not None else None
         who = [a for a in watch.conflicts(time.monotonic()) if a != self.agv_id and (only is None or a in only)]
         if not who:
@@ -416,7 +416,7 @@ class VehicleNode(ManagedNode):
                                  f"and positions {list(msg.position)}")
             self.kin.displace(msg.name[0], msg.position[0])
         except ValueError as exc:
-            self.get_logger().warning(f"refused displacement: {exc}")
+            self.get_logger().warning(f"refused displacement: {exc}", throttle_duration_sec=1.0)
             return
         self.displacements += 1
         self._save(force=True)
