@@ -83,10 +83,17 @@ def findings(rows, comp) -> list[str]:
             else:
                 out.append("  Below half the limit field is within 20 % of the upper bound at every measured N.")
     bad = [r for r in rows if not r.get("refused") and (r["collisions"] or r["deadlocks"])]
+    unjudged = [r for r in rows if not r.get("refused") and not r.get("liveness_judged", r["seeds"])]
     if bad:
         out.append("* Collisions or deadlocks: " + "; ".join(
             f"{r['layout']} N={r['agvs']} {r['method']}: {r['collisions']} collisions, {r['deadlocks']} deadlocks"
             for r in bad) + ".")
+    elif unjudged:
+        windows = sorted({(r["layout"], round(r.get("window") or 0.0)) for r in unjudged})
+        out.append("* No collision in any run of any method. Deadlocks and livelocks are judged only in runs "
+                   "longer than the window W (" + ", ".join(f"{lay} {w} s" for lay, w in windows) + "): "
+                   f"{len(unjudged)} of {len(rows)} rows here are shorter (`not judged`); the longer runs "
+                   "below judge them.")
     else:
         out.append("* No collision and no deadlock in any run of any method.")
     live = [r for r in rows if not r.get("refused") and r.get("livelocks")]
@@ -120,6 +127,21 @@ LONG_COMMAND = ("benchmarks/bench_fleet.py --duration 5400 --layouts warehouse:2
 PROTOCOL_WINDOW_ORDERS = 20
 
 
+def with_judgement(rows: list[dict], duration: float | None) -> list[dict]:
+    """Give rows measured before the benchmark counted them their ``window`` W (the layout's,
+    `fleet.simulator.default_window`) and ``liveness_judged`` (the runs longer than W)."""
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.simulator import FleetSettings, default_window
+
+    for r in rows:
+        if "liveness_judged" in r or r.get("refused") or duration is None:
+            continue
+        w = default_window(FleetLayout(r.get("layout_spec") or r["layout"]), FleetSettings(duration=duration))
+        r["window"] = w
+        r["liveness_judged"] = r["seeds"] if duration > w else 0
+    return rows
+
+
 def _rows_of(path: str) -> tuple[dict, list[dict]]:
     """The JSON of rows at ``path`` ({} if there is none) and its rows that were not refused."""
     if not path or not os.path.exists(path):
@@ -134,6 +156,7 @@ def long_runs(path: str) -> list[str]:
     data, rows = _rows_of(path)
     if not rows:
         return []
+    with_judgement(rows, data.get("duration"))
     comp = compare(rows)
     runs = sum(r["seeds"] for r in rows)
     warm = sum(r.get("warmup_reached", 0) for r in rows)
@@ -292,6 +315,7 @@ def main(argv=None) -> int:
     if skipped:
         print(f"time budget of {args.minutes:g} minutes spent; continue with --resume", flush=True)
         return 0
+    with_judgement(rows, args.duration)
     spec_order = [s.partition(":")[0] for s in args.layouts]
     rows.sort(key=lambda r: (spec_order.index(r["layout_spec"]), r["agvs"],
                              methods.index(r["method"]) if r["method"] in methods else 99))

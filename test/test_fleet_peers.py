@@ -498,3 +498,21 @@ def test_a_benchmark_row_reports_the_orders_per_agv_its_window_held():
     held = [r["throughput"] * (r["duration"] - r["warmup"]) / 2 for r in runs]
     assert row["window_orders_per_agv"] == pytest.approx(min(held))
     assert all(h == pytest.approx(round(h * 2) / 2) for h in held)  # whole orders, over 2 AGVs
+
+
+def test_bench_rows_say_which_runs_could_judge_a_deadlock():
+    """A run shorter than the window W cannot show a deadlock: its row said 0 (helper B, 2026-12-17)."""
+    from agv_graph_control.fleet.benchmark import deadlocks_text, summarize_runs
+
+    def run(judged, deadlock=False):
+        return {"layout": "star", "method": "pibt", "agvs": 3, "refused": None, "throughput": 0.0,
+                "orders_completed": 0, "mean_order_time": None, "max_order_time": None, "max_wait": 117.6,
+                "protective_stops": 0, "min_separation": 1.0, "collisions": 0, "deadlock": deadlock,
+                "livelock": False, "warmup_reached": False, "duration": 130.0, "warmup": 65.0, "wall_time": 1.0,
+                "liveness_judged": judged, "window": 140.0}
+
+    short = summarize_runs([run(False), run(False)], None)
+    assert short["liveness_judged"] == 0 and deadlocks_text(short) == "not judged (runs < W = 140 s)"
+    mixed = summarize_runs([run(True, True), run(False)], None)
+    assert deadlocks_text(mixed) == "1 (1 of 2 runs judged)"
+    assert deadlocks_text(summarize_runs([run(True), run(True)], None)) == "0"

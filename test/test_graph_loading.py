@@ -210,3 +210,17 @@ def test_an_orders_file_names_stations_as_written(tmp_path):
     o.write_text("orders: [[yes, no]]\norders: [[no, d]]\n")
     with pytest.raises(OrderError, match="appears twice"):
         parse_orders(str(o), layout, 1)
+
+
+def test_a_number_yaml_reads_as_text_is_refused_saying_how_to_write_it(tmp_path):
+    from agv_graph_control.graph import GraphError, load_graph
+
+    f = tmp_path / "sci.yaml"
+    f.write_text("vertices: {a: [0, 0], b: [1e3, 0]}\nedges: {ab: [a, b, 1.0e12]}\n")
+    with pytest.raises(GraphError, match=r"'1e3' is text in YAML 1.1.*write 1000.0 or 1.0e\+3"):
+        load_graph(f)
+    f.write_text("vertices: {a: [0, 0], b: [1000, 0]}\nedges: {ab: [a, b, 1.0e12]}\n")
+    with pytest.raises(GraphError, match=r"length '1.0e12'.*write 1000000000000.0 or 1.0e\+12"):
+        load_graph(f)
+    f.write_text("vertices: {a: [0, 0], b: [1000, 0]}\nedges: {ab: [a, b, 1.0e+12]}\n")
+    assert load_graph(f).edges["ab"].length == 1e12

@@ -85,6 +85,9 @@ def summarize_runs(runs: list[dict], bound: float | None) -> dict:
         "collisions": int(sum(r["collisions"] for r in ok)),
         "deadlocks": int(sum(bool(r["deadlock"]) for r in ok)),
         "livelocks": int(sum(bool(r["livelock"]) for r in ok)),
+        # Runs longer than the window W: only those can show a deadlock or a livelock at all.
+        "liveness_judged": int(sum(bool(r.get("liveness_judged")) for r in ok)),
+        "window": float(max(r.get("window") or 0.0 for r in ok)),
         "warmup_reached": int(sum(bool(r["warmup_reached"]) for r in ok)),
         # The protocol's window (docs/FLEET-BACKGROUND: at least 20 orders per AGV after the warm-up).
         "window_orders_per_agv": float(min(r["throughput"] * (r["duration"] - r["warmup"]) / r["agvs"]
@@ -202,8 +205,19 @@ def format_table(rows: list[dict]) -> str:
             f"| {r['layout']} | {r['agvs']} | {r['method']} | {r['throughput']:.4f} ± "
             f"{r['throughput_std']:.4f} | {r['throughput_min']:.4f}-{r['throughput_max']:.4f} | {ub} | "
             f"{mot} / {mx} | {ob} | {r['max_wait']:.1f} | {r['protective_stops']:.1f} | {sep} | "
-            f"{r['collisions']} | {r['deadlocks']} |")
+            f"{r['collisions']} | {deadlocks_text(r)} |")
     return "\n".join(lines)
+
+
+def deadlocks_text(row: dict) -> str:
+    """A row's deadlocks for the tables: the count over the runs long enough to show one (longer
+    than the window W); ``not judged`` when no run was (its zero would say nothing)."""
+    judged = row.get("liveness_judged", row.get("seeds"))
+    if not judged:
+        return f"not judged (runs < W = {row['window']:.0f} s)" if row.get("window") else "not judged"
+    if judged < row.get("seeds", judged):
+        return f"{row['deadlocks']} ({judged} of {row['seeds']} runs judged)"
+    return str(row["deadlocks"])
 
 
 def format_comparison(comp: list[dict]) -> str:

@@ -79,13 +79,31 @@ def real_number(value: object) -> float:
     return float(value)
 
 
+def number_text_hint(value: object) -> str:
+    """For text that reads as a number (``1e3``, ``1.0e12``: text to YAML 1.1, which PyYAML reads),
+    how to write it as a number; else ``""``."""
+    if not isinstance(value, str):
+        return ""
+    try:
+        x = float(value)
+    except ValueError:
+        return ""
+    if not math.isfinite(x):
+        return ""
+    mantissa, exponent = f"{x:.6e}".split("e")
+    short = f"{mantissa.rstrip('0').rstrip('.')}"
+    short = (short if "." in short else short + ".0") + f"e{int(exponent):+d}"
+    return f" ('{value}' is text in YAML 1.1, which needs a dot and a signed exponent: write {x!r} or {short})"
+
+
 def _finite_xy(value, what: str) -> tuple[float, float]:
     try:
         if isinstance(value, (str, bytes)) or len(value) != 2:
             raise TypeError
         x, y = real_number(value[0]), real_number(value[1])
     except (TypeError, ValueError):
-        raise GraphError(f"{what} must be a pair of numbers [x, y], got {value!r}") from None
+        hint = next((h for h in map(number_text_hint, value if isinstance(value, (list, tuple)) else ()) if h), "")
+        raise GraphError(f"{what} must be a pair of numbers [x, y], got {value!r}{hint}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise GraphError(f"{what} must be finite numbers, got {value!r}")
     return x, y
@@ -194,7 +212,7 @@ class GuidePathGraph:
                 length = real_number(length)
             except TypeError:
                 raise GraphError(f"edge '{ename}' has length {length!r}; a length must be a "
-                                 "positive number") from None
+                                 f"positive number{number_text_hint(length)}") from None
             if not math.isfinite(length) or length <= 0.0:
                 raise GraphError(f"edge '{ename}' has length {length!r}; a length must be a "
                                  "positive finite number")
