@@ -125,6 +125,14 @@ def test_runner_circulating_demo_docks_the_twelve_symbols_in_order(ros_probe, pr
     # The same events in the same order (the probe heard on after the runner's SIGINT).
     assert len(recorded) >= 14 and heard[:len(recorded)] == recorded, (recorded, heard)
     assert set(rec.agv_ids()) == {"x", "y"}
+    # The recording has the start: the supervisor waits for the recorder (its start gate), so each
+    # AGV's first recorded state is where the config starts it, at rest (before: up to 2.3 s of
+    # motion were missing in 6 of 8 runs).
+    first = {}
+    for r in stops:
+        if r.get("kind") == "vehicle_state":
+            first.setdefault(r["agv_id"], (r["edge"], round(r["position"], 6), r["velocity"]))
+    assert first == {"x": ("e1", 0.2, 0.0), "y": ("e1", 0.6, 0.0)}, first
 
 
 def _state(probe, who):

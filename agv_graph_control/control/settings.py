@@ -278,6 +278,9 @@ class SupervisorSettings(NodeSettings):
                                      "`dwell` in modes `pattern` and `blocking_zones`, 0.05 in mode "
                                      "`circulating`; modes `pattern` and `blocking_zones` refuse to start "
                                      "unless it is below `dwell` (or 0)", "field time units", -1.0, 60.0)
+    start_gate: str = parameter("", "a topic (relative name, `std_msgs/String`, latched): the mode waits, "
+                                "commanding standstill, until a message arrives on it (`agv run --record` "
+                                "sets it, so that the recording has the start); empty: no gate")
     autostart: bool = parameter(True, "managed (lifecycle) node: configure and activate at start; false: "
                                 "start unconfigured and wait for `ros2 lifecycle set` (docs/ros.md, "
                                 "\"Managed nodes\")")

@@ -22,9 +22,10 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
 
-from agv_graph_control.nodes.common import (catch_stop_signals, dead_child, restore_signals, runner_child_env,
-                                            shutdown)
+from agv_graph_control.nodes.common import (QOS, catch_stop_signals, dead_child, restore_signals,
+                                            runner_child_env, shutdown)
 from agv_graph_control.nodes.monitor import MonitorNode
 from agv_graph_control.nodes.realtime import report as scheduling_report
 from agv_graph_control.process_client import NodeProcess, node_command, stop_all
@@ -35,6 +36,8 @@ REFUSED_TO_START = 2
 #: and the supervisor's /agv/cspace seen): ``--duration`` counts from then; a run with a
 #: duration whose system is not up by this time ends as a failure.
 STARTUP_TIMEOUT = 60.0
+#: The supervisor's start gate under ``agv run --record`` (relative: a namespace applies).
+START_GATE = "run/start_gate"
 
 
 def ended_child(children: list, elapsed: float) -> tuple[str, bool] | None:
@@ -162,11 +165,13 @@ class Child(NodeProcess):
     """One node process of a run config, its log in ``log_dir/<name>.log`` (the shared process client)."""
 
     def __init__(self, name: str, kind: str, config: Path, log_dir: Path, parent_pipe: int | None = None,
-                 remaps=()):
+                 remaps=(), params=()):
         self.kind = kind
         args = node_command(kind, name, params_file=config)
         for rule in remaps:
             args += ["-r", rule]
+        for rule in params:
+            args += ["-p", rule]
         # The child ends itself when this process dies, even by SIGKILL (runner_child_env).
         env, popen = runner_child_env(parent_pipe)
         # Own session (NodeProcess): a terminal Ctrl-C reaches only the runner, which ends the
@@ -298,9 +303,15 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         executor.add_node(node)
         ns_rule = [f"__ns:={namespace}"] if namespace else []
         together = [(name, kind) for name, kind, _ in nodes if compose and kind in COMPOSED_KINDS]
+        # With --record the supervisor waits for the recorder (its start gate): before, the monitor
+        # matched a vehicle's state topic up to 2.3 s after the motion began (6 of 8 runs).
+        gated = bool(record) and not together and not any(
+            kind == "supervisor" and p.get("start_gate") for _, kind, p in nodes)
         children = [Child(name, kind, params_path, logs, watch_read,
-                          ns_rule + list((remaps or {}).get(name, ())))
+                          ns_rule + list((remaps or {}).get(name, ())),
+                          [f"start_gate:={START_GATE}"] if gated and kind == "supervisor" else ())
                     for name, kind, _ in nodes if kind != "vda5050agv" and (name, kind) not in together]
+        gate_pub = node.create_publisher(String, START_GATE, QOS["latched"]) if gated else None
         if together:
             children.insert(0, ComposedChild(together, params_path, logs, watch_read, ns_rule))
         vda = [n for n in nodes if n[1] == "vda5050agv"]
@@ -320,6 +331,9 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
             if dead:
                 failure, refused = dead
                 break
+            if gate_pub is not None and system_up(node):
+                gate_pub.publish(String(data="start"))  # latched: the supervisor gets it when it matches
+                gate_pub = None
             if up is None and system_up(node) and (not sim_time or node.seconds() > 0.0):
                 up = now
                 run_up = node.seconds()

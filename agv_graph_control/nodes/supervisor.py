@@ -142,6 +142,10 @@ class SupervisorNode(ManagedNode):
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
                                      lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
+        self.start_gate = st.start_gate or None
+        self._gate_open = self.start_gate is None
+        if self.start_gate is not None:
+            self.create_subscription(String, self.start_gate, self._open_gate, QOS["latched"])
         self.cspace_pub = self.create_publisher(String, rel(topics.CSPACE), QOS["latched"])
         self.events_pub = self.create_publisher(String, rel(topics.EVENTS), QOS["event"])
         self.marker_pub = self.create_publisher(MarkerArray, rel(topics.MARKERS), QOS["latched"])
@@ -171,6 +175,11 @@ class SupervisorNode(ManagedNode):
         for i in self.agv_ids:
             if self.latest[i] is not None:
                 self.command(i, None)
+
+    def _open_gate(self, msg: String) -> None:
+        if not self._gate_open:
+            self._gate_open = True
+            self.get_logger().info(f"start gate {self.start_gate} opened")
 
     def _inactive_reason(self) -> str:
         return "inactive (lifecycle): every vehicle commanded to stand still; activate to resume"
@@ -271,6 +280,8 @@ class SupervisorNode(ManagedNode):
         forged = self.writers.reason(time.monotonic(), topics.state_topic)
         if forged is not None:
             return StopKind.CONFLICTING_STATES, forged
+        if not self._gate_open:
+            return StopKind.WAITING, f"waiting for the start gate {self.start_gate} (agv run --record's recorder)"
         missing = [i for i in self.agv_ids if self.latest[i] is None]
         if missing:
             return StopKind.WAITING, f"waiting for the state of {', '.join(missing)}"
