@@ -60,7 +60,7 @@ def test_orders_file_with_station_sequences(tmp_path, capsys):
     (["--graph", "nowhere.yaml", "--agvs", "2"], "graph refused"),
     (["--graph", "demo", "--agvs", "3"], "fleet size must be 1 to 2"),
     (["--graph", "demo", "--agvs", "0"], "fleet size must be 1 to 2"),
-    (["--graph", "Y", "--agvs", "2"], "shorter than twice the separation"),
+    (["--graph", "Y", "--agvs", "2"], "shorter than 2 delta = "),
     (["--graph", "demo", "--agvs", "2", "--orders", "random:x"], "random:SEED"),
     (["--graph", "demo", "--agvs", "2", "--method", "teleport"], "unknown fleet method"),
     (["--graph", "demo", "--agvs", "2", "--duration", "-1"], "--duration must be a positive number"),
@@ -143,3 +143,16 @@ def test_an_orders_file_that_is_not_text_exit_2(tmp_path, capsys):
     code, out = _json(capsys, ["simulate", "fleet", "--graph", "demo", "--agvs", "2",
                                "--orders", str(f), "--json"])
     assert code == 2 and "is not UTF-8 text (byte 0" in out["error"]
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--methods", "field,field"], "--methods: field given twice"),
+    (["--spread", "3"], "--spread only applies with --ros"),
+    (["--vehicles-per-process", "2", "--spread", "1"], "--vehicles-per-process, --spread only apply with --ros"),
+    (["--duration", "-1"], "--duration must be a positive number"),
+])
+def test_bench_fleet_refuses_options_that_would_do_nothing_or_twice(capsys, extra, words):
+    argv = ["bench", "fleet", "--graph", "loop_spurs", "--agvs", "2", "--methods", "field", "--seeds", "1",
+            "--duration", "10"]
+    code = main(argv + extra + ["--json"])
+    assert code == 2 and words in json.loads(capsys.readouterr().out)["error"]

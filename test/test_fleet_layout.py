@@ -97,7 +97,7 @@ def test_fleet_limit_is_one_fewer_than_the_stations():
 
 def test_refusals_name_the_reason():
     lay = FleetLayout(ring_with_spurs())
-    assert "shorter than twice the separation" in lay.refusal(2, 1.5)
+    assert "shorter than 2 delta = " in lay.refusal(2, 1.5)
     through = FleetLayout(ring_with_spurs(stations=["a", "sc"]))
     assert "not dead ends" in through.refusal(1, 1.0)
     one = FleetLayout(ring_with_spurs(stations=["sa"]))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 
 from agv_graph_control.cli._common import error
+from agv_graph_control.cli.bench_fleet_ros import ROS_SPREAD, ROS_VEHICLES_PER_PROCESS
 
 
 def register(subparsers) -> None:
@@ -61,11 +62,11 @@ def register(subparsers) -> None:
     f.add_argument("--ros", action="store_true",
                    help="run the field method as the ROS fleet (traffic supervisor, dispatcher, vehicles) "
                    "for --duration wall seconds per size, against the simulated run of the same instance")
-    f.add_argument("--vehicles-per-process", type=int, default=4, metavar="K",
-                   help="with --ros: vehicle nodes per process (default 4)")
-    f.add_argument("--spread", type=int, default=8, metavar="K",
+    f.add_argument("--vehicles-per-process", type=int, default=None, metavar="K",
+                   help=f"with --ros: vehicle nodes per process (default {ROS_VEHICLES_PER_PROCESS})")
+    f.add_argument("--spread", type=int, default=None, metavar="K",
                    help="with --ros: simulated runs per size that each hold one AGV for 0.3 s once, "
-                   "to show how much the simulated count itself moves (default 8; 0: none)")
+                   f"to show how much the simulated count itself moves (default {ROS_SPREAD}; 0: none)")
     f.set_defaults(func=run_fleet)
 
     p = kinds.add_parser(
@@ -112,6 +113,16 @@ def run_fleet(args) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if not methods or unknown:
         return fail(f"--methods: unknown {unknown or methods}; choose from {', '.join(METHODS)}", args.json)
+    twice = sorted({m for m in methods if methods.count(m) > 1})
+    if twice:
+        return fail(f"--methods: {', '.join(twice)} given twice; name each method once", args.json)
+    if not args.ros:
+        given = [o for o, v in (("--vehicles-per-process", args.vehicles_per_process), ("--spread", args.spread))
+                 if v is not None]
+        if given:
+            return fail(f"{', '.join(given)} only appl{'y' if len(given) > 1 else 'ies'} with --ros (the ROS "
+                        "fleet); add --ros or leave "
+                        f"{'them' if len(given) > 1 else 'it'} out", args.json)
     if not 1 <= args.seeds <= 100:
         return fail(f"--seeds must be 1..100, got {args.seeds}", args.json)
     settings = FleetSettings(duration=args.duration)
@@ -119,7 +130,10 @@ def run_fleet(args) -> int:
     try:
         settings = replace(settings, **over).validated()
     except ValueError as exc:
-        return fail(str(exc), args.json)
+        msg = str(exc)
+        if msg.split(" ", 1)[0] in ("duration", "separation", "dwell"):
+            msg = "--" + msg  # the option's name, as `agv simulate fleet` says it
+        return fail(msg, args.json)
     from agv_graph_control.fleet.layout import FleetLayout
 
     layouts = []

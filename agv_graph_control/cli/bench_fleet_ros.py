@@ -5,6 +5,10 @@ from __future__ import annotations
 import math
 import sys
 
+#: Defaults of ``agv bench fleet --ros``: vehicle nodes per process, and perturbed simulated runs.
+ROS_VEHICLES_PER_PROCESS = 4
+ROS_SPREAD = 8
+
 
 def run(args) -> int:
     from agv_graph_control.cli._common import fail, print_json
@@ -18,11 +22,12 @@ def run(args) -> int:
         return fail("--ros runs one layout: give --graph once", args.json)
     if not (math.isfinite(args.duration) and args.duration > 0):
         return fail(f"--duration {args.duration}: give a positive number of seconds", args.json)
-    k = args.vehicles_per_process
+    k = ROS_VEHICLES_PER_PROCESS if args.vehicles_per_process is None else args.vehicles_per_process
+    spread = ROS_SPREAD if args.spread is None else args.spread
     if k < 1:
         return fail(f"--vehicles-per-process {k}: give a whole number >= 1", args.json)
-    if args.spread < 0:
-        return fail(f"--spread {args.spread}: give a whole number >= 0 (0: no perturbed runs)", args.json)
+    if spread < 0:
+        return fail(f"--spread {spread}: give a whole number >= 0 (0: no perturbed runs)", args.json)
     from agv_graph_control.nodes.fleet_config import FleetConfigError
     from agv_graph_control.nodes.fleet_bench import bench_fleet_ros, format_rows
 
@@ -47,7 +52,7 @@ def run(args) -> int:
                 specs.append(read_fleet_config(cfg))
     except FleetConfigError as exc:
         return fail(str(exc), args.json)
-    rows = bench_fleet_ros(specs, args.duration, seed=0, order_seed=1, spread=args.spread, progress=progress)
+    rows = bench_fleet_ros(specs, args.duration, seed=0, order_seed=1, spread=spread, progress=progress)
     if args.json:
         print_json(rows)
     else:

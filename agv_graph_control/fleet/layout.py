@@ -301,8 +301,8 @@ class FleetLayout:
         short = np.flatnonzero(self.length < 2.0 * separation - 1e-9)
         if short.size:
             names = ", ".join(f"{self.edge_names[k]} ({self.length[k]:g})" for k in short[:6])
-            reasons.append(f"edge(s) {names} are shorter than twice the separation "
-                           f"{2 * separation:g}; junction regions of radius delta must not "
+            reasons.append(f"edge(s) {names} are shorter than 2 delta = {2 * separation:g} (twice the "
+                           f"separation {separation:g}); junction regions of radius delta must not "
                            "overlap (use a smaller --separation or longer edges)")
         if s >= 2:
             d = self.station_distances()
