@@ -140,3 +140,25 @@ def test_a_header_only_recording_is_drawn_with_a_warning_and_a_disconnected_grap
     g.write_text("vertices: {A: [0, 0], B: [1, 0], P: [5, 5], Q: [6, 5]}\nedges: {ab: [A, B], pq: [P, Q]}\n")
     assert main(["plot", "graph", "--graph", str(g), "--out", str(tmp_path / "g")]) == 2
     assert main(["plot", "graph", "--graph", str(g), "--allow-disconnected", "--out", str(tmp_path / "g")]) == 0
+
+
+def test_the_fleet_picture_draws_one_way_lanes_in_their_colour_with_their_direction():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from agv_graph_control.fleet.layout import FleetLayout
+    from agv_graph_control.fleet.simulator import docked_positions, start_stations
+    from agv_graph_control.plot.fleet_plot import plot_fleet_frame
+    from agv_graph_control.plot.graph_plot import ONE_WAY_COLOR
+    from test_fleet_layout import ring_with_spurs
+
+    lay = FleetLayout(ring_with_spurs(one_way=["ab", "bc", "cd", "da"]))
+    edge, dist = docked_positions(lay, start_stations(lay, 2, 0))
+    import numpy as np
+
+    fig = plot_fleet_frame(lay, edge, dist, np.full(2, -1))
+    ax = fig.axes[0]
+    lanes = [ln for ln in ax.lines if matplotlib.colors.same_color(ln.get_color(), ONE_WAY_COLOR) and len(ln.get_xdata()) > 2]
+    arrows = [t for t in ax.texts if getattr(t, "arrow_patch", None) is not None]
+    assert len(lanes) == 4 and len(arrows) == 4
+    assert "one-way lane (arrow: its direction)" in [t.get_text() for t in ax.get_legend().get_texts()]

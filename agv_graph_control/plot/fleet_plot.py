@@ -22,9 +22,19 @@ def _edges_xy(graph, samples: int = 24):
 
 
 def _draw_layout(ax, layout, separation: float, regions: bool = True):
+    from .graph_plot import ONE_WAY_COLOR
+
     graph = layout.graph
-    for xy in _edges_xy(graph):
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="#bbbbbb", lw=2.2, solid_capstyle="round", zorder=1)
+    one_way = {layout.edge_names[k] for k in np.flatnonzero(layout.one_way)}
+    for name, xy in zip(graph.edges, _edges_xy(graph)):
+        lane = name in one_way
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=ONE_WAY_COLOR if lane else "#bbbbbb", lw=2.2,
+                solid_capstyle="round", zorder=1)
+        if lane:  # its one direction, tail to head, as `agv plot graph` draws it
+            m = len(xy) // 2
+            ax.annotate("", xy=xy[m + 1], xytext=xy[m - 1],
+                        arrowprops={"arrowstyle": "-|>", "color": ONE_WAY_COLOR, "lw": 1.2, "mutation_scale": 14},
+                        zorder=2)
     for v in (layout.junctions if regions else ()):
         x, y = graph.vertices[graph.vertex_names[v]]
         ax.add_patch(_circle(ax, (x, y), separation, fc="#fdd49e", ec="#e6550d", lw=0.8, alpha=0.6, zorder=0))
@@ -106,7 +116,12 @@ def plot_fleet_frame(layout, edge, dist, goal, separation: float = 1.0, ax=None,
     ax.plot([], [], "s", ms=6, mfc="white", mec="black", label="station")
     ax.plot([], [], "o", ms=9, color="#fdd49e", mec="#e6550d", label="junction region (radius delta)")
     ax.plot([], [], "*", ms=9, color="C0", label="goal (route drawn)")
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.1), ncol=3, frameon=False, fontsize=8)
+    if np.any(layout.one_way):
+        from .graph_plot import ONE_WAY_COLOR
+
+        ax.plot([], [], "-", lw=2.2, color=ONE_WAY_COLOR, label="one-way lane (arrow: its direction)")
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.1), ncol=4 if np.any(layout.one_way) else 3,
+              frameon=False, fontsize=8)
     ax.set_title(title or f"{layout.name}: {n} AGVs", fontsize=10)
     return fig
 
