@@ -516,3 +516,16 @@ def test_bench_rows_say_which_runs_could_judge_a_deadlock():
     mixed = summarize_runs([run(True, True), run(False)], None)
     assert deadlocks_text(mixed) == "1 (1 of 2 runs judged)"
     assert deadlocks_text(summarize_runs([run(True), run(True)], None)) == "0"
+
+
+@pytest.mark.parametrize("method", ["pibt", "prioritized"])
+def test_an_agv_without_an_order_moves_off_the_station_another_is_sent_to(method, tmp_path):
+    """An orders file with fewer orders than AGVs: the AGV without one stood on the order's drop
+    station for ever (0 of 1 orders in 1,000 s, deadlock and livelock flags; helper B, 2026-12-17)."""
+    from agv_graph_control.fleet.simulator import simulate
+
+    orders = tmp_path / "one.yaml"
+    orders.write_text("orders:\n  - [dock_s2, dock_n3]\n")   # dock_n3: where the other AGV starts (seed 0)
+    res = simulate("loop_spurs", method, 2, orders=str(orders), duration=200.0, seed=0)
+    assert res.orders_completed == 1 and res.collisions == 0
+    assert res.all_orders_completed_at is not None and res.all_orders_completed_at < 120.0

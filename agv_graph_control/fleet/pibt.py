@@ -88,6 +88,9 @@ class PibtMethod(FleetMethod):
         starts = [dg.nearest_node(int(e), float(d)) for e, d in zip(state.edge, state.dist)]
         self.exe = HoldExecutor(dg, settings, state.n, starts, self.node_tol, layout.stations)
         self.last_goal_time = np.zeros(state.n)
+        # An AGV without an order that stands on another AGV's goal station is sent to a free
+        # station (its goal until it is there): staying, it would keep that order from completing.
+        self.aside = np.full(state.n, -1, dtype=int)
         self.tiebreak = self.rng.uniform(0.0, 1.0, state.n)
         self.prev_goal = state.goal.copy()
         # Spurs: the dead end of each station, its nodes except the base (`_dead_end`).
@@ -152,6 +155,22 @@ class PibtMethod(FleetMethod):
         return inside, int(nodes[-1]), inside, int(nodes[-1])
 
     # ------------------------------------------------------------------ PIBT
+    def _aside(self, state: FleetState, cur: np.ndarray) -> np.ndarray:
+        """The AGVs without an order that move aside this round (to ``self.aside``), as a mask."""
+        idle = (state.goal < 0) & ~state.dwelling
+        self.aside[~idle | (self.aside == cur)] = -1
+        wanted = {int(g) for g in state.goal[state.goal >= 0]}
+        taken = wanted | {int(c) for c in cur} | {int(a) for a in self.aside if a >= 0}
+        for i in np.flatnonzero(idle & (self.aside < 0)):
+            if int(cur[i]) not in wanted:
+                continue
+            d = self.dg.distances_to(int(cur[i]))
+            free = [int(v) for v in self.layout.stations if int(v) not in taken and np.isfinite(d[int(v)])]
+            if free:
+                self.aside[i] = min(free, key=lambda v: d[v])
+                taken.add(int(self.aside[i]))
+        return self.aside >= 0
+
     def _to_goal(self, goal: int) -> np.ndarray:
         return self.dg.distances_to(goal)
 
@@ -179,6 +198,8 @@ class PibtMethod(FleetMethod):
         self._decided = np.full(n, -2, dtype=int)  # -2 undecided, else the chosen node
         self._reserved: dict[int, int] = {}
         self._goal = np.where(state.goal >= 0, state.goal, cur)
+        movers = self._aside(state, cur)
+        self._goal[movers] = self.aside[movers]
         self._users: dict[int, set] = {}
         for i in range(n):
             s = int(self.spur_of_node[cur[i]])
@@ -193,7 +214,8 @@ class PibtMethod(FleetMethod):
         leaving = (sp >= 0) & (leaf != self._goal)
         prio = np.where(leaving, prio + 1e9, prio)
         prio = np.where((state.goal >= 0) & ~state.dwelling, prio, -1.0)
-        for i in np.flatnonzero(state.dwelling | (state.goal < 0)):
+        prio[movers] = 0.0  # below every AGV with an order, above the ones that stay
+        for i in np.flatnonzero((state.dwelling | (state.goal < 0)) & ~movers):
             self._decided[i] = cur[i]  # docked for the dwell, or idle: stays
             self._reserved[int(cur[i])] = int(i)
         for i in sorted(range(n), key=lambda k: -prio[k]):

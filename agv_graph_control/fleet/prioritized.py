@@ -135,6 +135,7 @@ class PrioritizedMethod(FleetMethod):
         self.planned = 0
         self.failed = 0
         self.detours = 0
+        self.asides = 0  # trips of AGVs without an order off a station another AGV is sent to
         self.rounds = 0
         self.station_nodes = set(int(v) for v in layout.stations)
         self.cell_ticks = {k: max(1, int(math.ceil(l / (settings.max_speed * self.tick) - 1e-9)))
@@ -249,6 +250,18 @@ class PrioritizedMethod(FleetMethod):
             start = exe.current(i)
             goal = int(state.goal[i])
             holder = self.table.open_holder(goal)
+            if holder >= 0 and holder != i and state.goal[holder] < 0 and not state.dwelling[holder] \
+                    and exe.remaining(holder) == 0:
+                # The goal is held by an AGV without an order: it moves aside to a free station
+                # (it would stay there for ever), and this AGV plans once the goal is free.
+                f = self._free_station(holder, exe.current(holder))
+                path = None if f < 0 else self._astar(holder, exe.current(holder), f, float(now_tick))
+                if path is not None:
+                    self._commit(holder, path)
+                    self.planned += 1
+                    self.asides += 1
+                self.failed += 1
+                continue
             if holder >= 0 and holder != i:
                 if math.isnan(self.blocked_since[i]):
                     self.blocked_since[i] = t
