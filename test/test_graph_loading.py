@@ -217,10 +217,19 @@ def test_a_number_yaml_reads_as_text_is_refused_saying_how_to_write_it(tmp_path)
 
     f = tmp_path / "sci.yaml"
     f.write_text("vertices: {a: [0, 0], b: [1e3, 0]}\nedges: {ab: [a, b, 1.0e12]}\n")
-    with pytest.raises(GraphError, match=r"'1e3' is text in YAML 1.1.*write 1000.0 or 1.0e\+3"):
+    with pytest.raises(GraphError, match=r"'1e3' is text: quoted, or a number YAML 1.1 does not read.*write 1000.0 or 1.0e\+3"):
         load_graph(f)
     f.write_text("vertices: {a: [0, 0], b: [1000, 0]}\nedges: {ab: [a, b, 1.0e12]}\n")
     with pytest.raises(GraphError, match=r"length '1.0e12'.*write 1000000000000.0 or 1.0e\+12"):
         load_graph(f)
     f.write_text("vertices: {a: [0, 0], b: [1000, 0]}\nedges: {ab: [a, b, 1.0e+12]}\n")
     assert load_graph(f).edges["ab"].length == 1e12
+
+
+def test_a_quoted_number_is_refused_saying_to_drop_the_quotes(tmp_path):
+    from agv_graph_control.graph import GraphError, load_graph
+
+    f = tmp_path / "quoted.yaml"
+    f.write_text("vertices: {a: [0, 0], b: [1, 0]}\nedges: {ab: [a, b, \"1000\"]}\n")
+    with pytest.raises(GraphError, match=r"'1000' is text: it is quoted; write it without the quotes"):
+        load_graph(f)

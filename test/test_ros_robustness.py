@@ -464,11 +464,16 @@ def test_the_monitor_counts_no_event_of_an_unknown_docking_symbol(ctx):
     context, nodes = ctx
     mon = MonitorNode(context=context)
     nodes.append(mon)
+    mon.cspace = {"mode": "circulating"}
     for data in ('{"symbol": "(x1)", "index": 0}', '{"symbol": "(zz)"}', '{"symbol": 5}',
-                 '{"symbol": "spur_n"}'):   # the last: a goal visit of mode single
+                 '{"symbol": "hello"}', '{"symbol": ""}'):
         mon.on_event(String(data=data))
-    assert [e["symbol"] for e in mon.events] == ["(x1)", "spur_n"]
-    assert mon.malformed["/agv/events"] == 2
+    assert [e["symbol"] for e in mon.events] == ["(x1)"]
+    assert mon.malformed["/agv/events"] == 4
+    mon.cspace = {"mode": "single"}   # mode single: goal visits name edges
+    mon.on_event(String(data='{"symbol": "spur_n"}'))
+    mon.on_event(String(data='{"symbol": "%s"}' % ("z" * 1000)))
+    assert [e["symbol"] for e in mon.events] == ["(x1)", "spur_n"] and mon.malformed["/agv/events"] == 5
 
 
 def test_a_status_whose_reason_alone_changes_is_published_at_most_every_reason_period(ctx, monkeypatch):

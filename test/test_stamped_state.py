@@ -216,3 +216,22 @@ def test_two_writers_on_one_state_topic_are_told_from_their_states(Y):
         v.observe(StampedState("x", "e1", 1.0, 0.0, 2000.0 + 0.02 * k), 0.02 * k)
         v.observe(StampedState("x", "e2", 0.3, 0.0, 2000.0 + 0.02 * k + 0.001), 0.02 * k + 0.001)
     assert v.conflicts(0.3) == ("x",)
+
+
+def test_a_forger_claiming_a_huge_velocity_breaks_the_rule_where_the_speed_limit_is_known(Y):
+    from agv_graph_control.control.stamped_state import WriterWatch
+
+    # Between every two true states (y standing at e2:0.3) a forged one at e1:1.0 claiming 1e6:
+    # with the claimed velocity each is "within reach"; with the limit it is not.
+    for limit, caught in ((None, ()), (1.0, ("y",))):
+        w = WriterWatch(Y, max_speed=limit)
+        t = 0.0
+        for _ in range(10):
+            w.observe(StampedState("y", "e2", 0.3, 0.0, 1000.0 + t), t)
+            w.observe(StampedState("y", "e1", 1.0, 1e6, 1000.0 + t + 0.001), t + 0.001)
+            t += 0.02
+        assert w.conflicts(t) == caught
+    w = WriterWatch(Y, max_speed=1.0)   # a true vehicle at its speed limit is no conflict
+    for k in range(100):
+        w.observe(StampedState("y", "e1", 0.01 * k, 1.0, 1000.0 + 0.01 * k), 0.01 * k)
+    assert w.conflicts(1.0) == ()

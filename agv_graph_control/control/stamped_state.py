@@ -172,11 +172,19 @@ class WriterWatch:
         Seconds (any monotonic clock the caller uses for ``now``).
     tolerance : float
         Slack of the reach (edge lengths): clocks, rounding.
+    max_speed : float, optional
+        The AGVs' speed limit, where the watcher knows it: a state claiming more than
+        `SPEED_MARGIN` times it breaks the rule, and the reach is computed with at most that
+        speed (a forger claiming a huge velocity would otherwise reach everywhere).
     """
 
+    #: How far above ``max_speed`` a claimed velocity may be (measurement, rounding).
+    SPEED_MARGIN = 1.5
+
     def __init__(self, graph, anomalies: int = 3, window: float = 5.0, hold: float = 5.0,
-                 tolerance: float = 0.05):
+                 tolerance: float = 0.05, max_speed: float | None = None):
         self.tables = tables(graph)
+        self.limit = None if max_speed is None else self.SPEED_MARGIN * float(max_speed)
         self.anomalies, self.window, self.hold = int(anomalies), float(window), float(hold)
         self.tolerance = float(tolerance)
         self._last: dict[str, StampedState] = {}
@@ -191,9 +199,13 @@ class WriterWatch:
             self._last[a] = state
             return
         if state.stamp > last.stamp:
-            reach = max(abs(last.velocity), abs(state.velocity)) * (state.stamp - last.stamp) + self.tolerance
+            speed = max(abs(last.velocity), abs(state.velocity))
+            plausible = self.limit is None or abs(state.velocity) <= self.limit
+            if self.limit is not None:
+                speed = min(speed, self.limit)
+            reach = speed * (state.stamp - last.stamp) + self.tolerance
             self._last[a] = state
-            if self.tables.distance(last.edge, last.position, state.edge, state.position) <= reach:
+            if plausible and self.tables.distance(last.edge, last.position, state.edge, state.position) <= reach:
                 return
         breaks = [t for t in self._breaks.get(a, []) if now - t <= self.window] + [now]
         self._breaks[a] = breaks[-self.anomalies:]

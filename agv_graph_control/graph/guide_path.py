@@ -90,10 +90,13 @@ def number_text_hint(value: object) -> str:
         return ""
     if not math.isfinite(x):
         return ""
+    if "e" not in value.lower():
+        return f" ('{value}' is text: it is quoted; write it without the quotes)"
     mantissa, exponent = f"{x:.6e}".split("e")
     short = f"{mantissa.rstrip('0').rstrip('.')}"
     short = (short if "." in short else short + ".0") + f"e{int(exponent):+d}"
-    return f" ('{value}' is text in YAML 1.1, which needs a dot and a signed exponent: write {x!r} or {short})"
+    return (f" ('{value}' is text: quoted, or a number YAML 1.1 does not read, which needs a dot and a "
+            f"signed exponent: write {x!r} or {short})")
 
 
 def _finite_xy(value, what: str) -> tuple[float, float]:

@@ -17,6 +17,9 @@ from agv_graph_control.control.settings import MonitorSettings
 from agv_graph_control.control.payloads import CSPACE, EVENT, VEHICLE_STATUS, Payload
 from agv_graph_control.control.stops import StopKind, VehicleState, VehicleStop
 from agv_graph_control.grammar.symbols import SYMBOLS
+
+#: The longest goal visit of mode single an event may name (an edge name; hostile input is bounded).
+MAX_VISIT_CHARS = 200
 from agv_graph_control.nodes import topics
 from agv_graph_control.nodes.common import QOS, declare_settings, node_seconds, node_simulated, shutdown
 from agv_graph_control.nodes.monitor_args import add_arguments  # noqa: F401  (the executable's options)
@@ -195,8 +198,10 @@ class MonitorNode(Node):
         if d is None:
             return
         sym = d.get("symbol")
-        if sym.startswith("(") and sym not in SYMBOLS:
-            # Not one of the twelve docking symbols (mode single's goal visits are edge names).
+        # Until the supervisor's mode is heard, a visit-like name may be mode single's.
+        single = self.cspace is None or self.cspace.get("mode") == "single"
+        if sym not in SYMBOLS and (not single or sym.startswith("(") or len(sym) > MAX_VISIT_CHARS):
+            # Not one of the twelve docking symbols; mode single's goal visits are edge names.
             self.malformed[topics.EVENTS] += 1
             self.get_logger().warning(f"skipped an event of no docking symbol on {topics.EVENTS}: {sym[:40]!r}; "
                                       f"{self.malformed[topics.EVENTS]} so far", throttle_duration_sec=5.0)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import re
 import threading
-import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -28,7 +27,7 @@ from sensor_msgs.msg import JointState
 from agv_graph_control.control.settings import VehicleSettings
 from agv_graph_control.control.stamped_state import StateError, WriterWatch, check_not_ahead
 from agv_graph_control.nodes import topics
-from agv_graph_control.nodes.common import QOS, state_from_message
+from agv_graph_control.nodes.common import QOS, node_seconds, state_from_message
 
 #: How often the hub looks for new vehicles' state topics while a vehicle discovers its peers (s).
 DISCOVERY_PERIOD = 1.0
@@ -111,7 +110,7 @@ class PeerHub(Node):
         except StateError:
             return
         if self.writers is not None:
-            self.writers.observe(st, time.monotonic())
+            self.writers.observe(st, node_seconds(self))
         self.offer(agv_id, st)
 
     def offer(self, agv_id: str, st) -> None:

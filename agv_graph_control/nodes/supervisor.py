@@ -138,7 +138,7 @@ class SupervisorNode(ManagedNode):
 
         self.cmd_pubs = {i: self.create_publisher(JointState, rel(topics.command_topic(i)), QOS["command"])
                          for i in self.agv_ids}
-        self.writers = WriterWatch(self.graph)
+        self.writers = WriterWatch(self.graph, max_speed=self.max_speed)
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
                                      lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
@@ -277,7 +277,7 @@ class SupervisorNode(ManagedNode):
             return StopKind.HALT, self._halt
         if not self.active:
             return StopKind.INACTIVE, self._inactive_reason()
-        forged = self.writers.reason(time.monotonic(), topics.state_topic)
+        forged = self.writers.reason(self.seconds(), topics.state_topic)
         if forged is not None:
             return StopKind.CONFLICTING_STATES, forged
         if not self._gate_open:
@@ -325,7 +325,7 @@ class SupervisorNode(ManagedNode):
             if self._due("refused_state", 1.0):
                 self.get_logger().warning(f"refused state of {agv_id} (#{self.refused_states}): {exc}")
             return
-        self.writers.observe(st, time.monotonic())
+        self.writers.observe(st, self.seconds())
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
             self.outdated_states += 1  # a duplicate or a reordered state

@@ -161,7 +161,7 @@ class TrafficNode(ManagedNode):
         self.assignments = {}
         self.cmd_pubs = {i: self.create_publisher(JointState, topics.command_topic(i), QOS["command"])
                          for i in self.agv_ids}
-        self.writers = WriterWatch(self.graph)
+        self.writers = WriterWatch(self.graph, max_speed=st.max_speed)
         self.conflict_reason = None
         for i in self.agv_ids:
             self.create_subscription(JointState, topics.state_topic(i),
@@ -251,7 +251,7 @@ class TrafficNode(ManagedNode):
             if self._due("state", 1.0):
                 self.get_logger().warning(f"refused state of {agv_id}: {exc}")
             return
-        self.writers.observe(st, time.monotonic())
+        self.writers.observe(st, self.seconds())
         old = self.latest[agv_id]
         if old is not None and st.stamp <= old[0].stamp:
             return
@@ -623,7 +623,7 @@ class TrafficNode(ManagedNode):
         if not self.active:  # lifecycle inactive: no control step, standstill authorities
             self.hold(states, now)
             return
-        forged = self.writers.reason(time.monotonic(), topics.state_topic)
+        forged = self.writers.reason(self.seconds(), topics.state_topic)
         self.conflict_reason = forged
         if forged is not None:
             # Whose states are true cannot be told: standstill authorities to every AGV it commands.

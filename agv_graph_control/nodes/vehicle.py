@@ -245,7 +245,7 @@ class VehicleNode(ManagedNode):
                                  self.clock_bound + self.peer_timeout)
         except StateError:
             return
-        self.writers.observe(st, time.monotonic())
+        self.writers.observe(st, self.seconds())
         old = self.peer_states.get(agv_id)
         if old is None or st.stamp > old.stamp:
             self.peer_states[agv_id] = st
@@ -261,7 +261,7 @@ class VehicleNode(ManagedNode):
         """Why not to trust a peer's states: two writers on its state topic (`WriterWatch`), or None."""
         watch = self.writers if self._hub is None or self._hub.writers is None else self._hub.writers
         only = self._peer_only if self._hub is not None else None
-        who = [a for a in watch.conflicts(time.monotonic()) if a != self.agv_id and (only is None or a in only)]
+        who = [a for a in watch.conflicts(self.seconds()) if a != self.agv_id and (only is None or a in only)]
         if not who:
             return None
         return (f"two writers publish {', '.join(topics.state_topic(a) for a in who)} (a forged or a "
