@@ -159,7 +159,18 @@ def run(args, out=sys.stdout) -> int:
             v["clock"] = "simulated" if sim else "wall"  # what elapsed and orders_per_hour are in
             v["stamp"] = round(monitor.get_clock().now().nanoseconds * 1e-9, 3)  # the monitor's ROS clock
             done = sim and args.duration is not None and t >= args.duration
-            if args.once and not (v["started"] and v["agvs_seen"] == len(spec["ids"]) and v["orders_heard"]):
+            running = v["started"] and v["orders_heard"] and v["agvs_seen"] > 0
+            if args.once and not (running and v["agvs_seen"] == len(spec["ids"])):
+                if running and time.monotonic() > timeout:
+                    # A silent vehicle (stopped, crashed) is never heard by a monitor started after
+                    # it went quiet: the fleet runs on, and the view says who is missing.
+                    missing = sorted(set(spec["ids"]) - set(monitor.states))
+                    v["agvs_not_heard"] = missing
+                    print(f"agv monitor --fleet: not heard in {wait:g} s: {', '.join(missing)} (silent, or not "
+                          "yet discovered); the view is of the others", file=sys.stderr)
+                    out.write((json.dumps(v) if args.json else render(v)) + "\n")
+                    out.flush()
+                    return 0
                 if time.monotonic() > timeout:
                     print(f"agv monitor --fleet: no running fleet heard in {wait:g} s "
                           f"({v['agvs_seen']} of {len(spec['ids'])} AGVs, supervisor "
