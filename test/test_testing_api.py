@@ -82,9 +82,10 @@ def test_agv_system_checks_config_and_overrides_before_starting_anything(tmp_pat
     # A fleet config is no run config: said so, with what to use instead.
     with pytest.raises(ConfigError, match=r"fleet_demo.yaml is a fleet config .*fleet_runner.run_fleet"):
         AgvSystem("fleet_demo")
-    for bad in (102, -1, 233, "7", True):
-        with pytest.raises(ValueError, match=r"domain_id .*: give a ROS domain in 0-101 or 215-232"):
+    for bad in (-1, 233, "7", True):
+        with pytest.raises(ValueError, match=r"domain_id .*: give a ROS domain in 0-232"):
             AgvSystem("circulating", domain_id=bad)
+    AgvSystem("circulating", domain_id=179).stop()   # as agv run takes it (never started)
 
 
 

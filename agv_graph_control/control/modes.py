@@ -427,9 +427,9 @@ class NavigateController(YFieldController):
         from agv_graph_control.ygraph.navigation import NavigationField
 
         if not goal:
-            raise ModeError("mode navigate needs a goal: set the supervisor parameter 'goal' "
-                            "(or send a navigation goal at run time) to the two goal positions, e.g. "
-                            "'x=e1:0.6,y=e3:0.3'")
+            raise ModeError("mode navigate needs a goal to start with: set the supervisor parameter 'goal' "
+                            "to the two goal positions, e.g. 'x=e1:0.6,y=e3:0.3' (later goals can be sent "
+                            "on /agv/nav_goal)")
         try:
             return NavigationField.from_string(goal, min_separation=self.min_separation)
         except ValueError as exc:

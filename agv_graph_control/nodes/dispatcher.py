@@ -205,7 +205,12 @@ class DispatcherNode(ManagedNode):
     # ------------------------------------------------------------------ assignment
     def tick(self) -> None:
         t = self.clock()
+        before = {k for k, o in self.queue.orders.items() if o.state == "failed"}
         changed = self.queue.check_agvs(self.last_seen, t)
+        if changed:
+            for k, o in self.queue.orders.items():
+                if o.state == "failed" and k not in before:
+                    self.get_logger().warning(f"order {o.order_id} ({o.agv}): failed: {o.reason}")
         if self.active:  # inactive (lifecycle): queued orders wait
             changed |= self.queue.assign(self.stations, t)
         if changed:

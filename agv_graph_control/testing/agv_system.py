@@ -120,9 +120,11 @@ class AgvSystem:
                  log_dir: str | os.PathLike | None = None, ready_timeout: float = READY_TIMEOUT,
                  domain_id: int | None = None):
         if domain_id is not None and (isinstance(domain_id, bool) or not isinstance(domain_id, int)
-                                      or not (0 <= domain_id <= 101 or 215 <= domain_id <= 232)):
-            raise ValueError(f"domain_id {domain_id!r}: give a ROS domain in 0-101 or 215-232, or None for a "
-                             "free one")
+                                      or not 0 <= domain_id <= 232):
+            # 102-214 are allowed, as agv run allows them, although on Linux their ports can meet the
+            # ephemeral ones (ROS 2 docs, "The ROS_DOMAIN_ID"): 0-101 and 215-232 are the safe ranges.
+            raise ValueError(f"domain_id {domain_id!r}: give a ROS domain in 0-232 (0-101 and 215-232 "
+                             "never meet the ephemeral ports), or None for a free one")
         self._domain_wanted = domain_id
         self.config = find_config(str(config))
         from agv_graph_control.nodes.fleet_config import is_fleet_config
