@@ -17,7 +17,7 @@ from agv_graph_control.graph import load_graph
 
 
 def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None,
-             method="field", silent=None, seen=None):
+             method="field", silent=None, seen=None, **live):
     """LiveFleet driving `VehicleKinematics` vehicles with commands delayed by ``delay`` s.
 
     ``stall``: (start, length) of a stall of the supervisor (no control step at all).
@@ -28,7 +28,7 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
     """
     g = load_graph("warehouse")
     ids = [f"a{i}" for i in range(agvs)]
-    fleet = LiveFleet(g, ids, live_settings(method=method))
+    fleet = LiveFleet(g, ids, live_settings(method=method, **live))
     lay = fleet.layout
     edge, dist = docked_positions(lay, start_stations(lay, agvs, seed))
     veh = {a: VehicleKinematics(g, lay.edge_names[edge[k]], float(dist[k]), 1.0) for k, a in enumerate(ids)}
@@ -110,6 +110,11 @@ def test_a_vehicle_gone_silent_is_out_of_service_for_the_method_until_it_is_hear
     assert out and min(out) == pytest.approx(20.0 + after, abs=0.2) and max(out) < 45.0
     assert not any(blocked for t, blocked in seen if t < 20.0 + after - 0.2 or t > 45.2)
     assert len(done) >= 2
+    # With regions the marking is off (each region would judge the silence from its own states).
+    seen = []
+    done, least, fleet, _ = run_live(agvs=6, duration=50.0, silent=("a0", 20.0, 25.0), seen=seen,
+                                     out_of_service=False)
+    assert least >= fleet.settings.min_separation - 1e-9 and not any(blocked for _, blocked in seen)
 
 
 @pytest.mark.slow

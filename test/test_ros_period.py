@@ -101,7 +101,9 @@ def test_time_tuned_pattern_over_ros_is_safe_and_spells_its_word(ros_env):
 
 def _stays(path: str, tol: float = 1e-3, gap: float = 0.012) -> list[tuple[str, float]]:
     """(symbol, duration) of every docked stay in a recording, read from the vehicles' stamped states;
-    a stay next to a gap of the record (no state for ``gap`` s) is left out (its ends are unknown)."""
+    a stay next to a gap of the record (no state for ``gap`` s) is left out (its ends are unknown),
+    and so is the first (it began before the record: `agv run --record` holds the motion until the
+    recorder hears every vehicle, so the record starts with the AGVs standing at their starts)."""
     import json
 
     states = []
@@ -111,7 +113,7 @@ def _stays(path: str, tol: float = 1e-3, gap: float = 0.012) -> list[tuple[str, 
             if r.get("kind") == "vehicle_state":
                 states.append(r)
     states.sort(key=lambda r: r["stamp"])
-    cur, sym, since, prev, gap_before, out = {}, None, None, None, False, []
+    cur, sym, since, prev, gap_before, out = {}, None, None, None, True, []
     for r in states:
         t = r["stamp"]
         hole = prev is not None and t - prev > gap

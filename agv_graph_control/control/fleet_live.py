@@ -101,6 +101,10 @@ class LiveSettings:
         A state older than this (s) makes its AGV *out of service* for the method
         (`FleetState.out_of_service`, docs/fleet_design.md 4.9): the others are routed around it
         and nobody waits for it, until it is heard again.
+    out_of_service : bool
+        Whether AGVs are marked out of service at all. Off where several regions run the
+        controller (as staging): each region would judge the silence from its own view of the
+        states, and the regions' replicas of the method would then differ.
     method : str
         The fleet method (a name of ``fleet.simulator.METHODS``).
     staging : bool
@@ -115,6 +119,7 @@ class LiveSettings:
     deceleration: float = 2.0
     state_timeout: float = 0.5
     out_of_service_after: float = 5.0
+    out_of_service: bool = True
     method: str = "field"
     staging: bool = True
 
@@ -392,7 +397,7 @@ class LiveFleet:
         speed[age > s.state_timeout] = 0.0  # silent: taken to stand where it was
         state = FleetState(self.layout, s.fleet, edge, dist)
         state.speed[:] = speed
-        state.out_of_service[:] = age > s.out_of_service_after
+        state.out_of_service[:] = (age > s.out_of_service_after) if s.out_of_service else False
         state.t = round(t - self.t0, 6)
         events = self._orders(t, state)
         state.goal[:] = self.goal

@@ -351,7 +351,7 @@ class TrafficSettings(NodeSettings):
     out_of_service_after: float = parameter(LiveSettings.out_of_service_after, "an AGV whose state is older "
                                             "is out of service: the others are routed around it and nobody "
                                             "waits for it, until it is heard again (at least "
-                                            "`state_timeout`)", "s", 1e-3, 3600.0)
+                                            "`state_timeout`; not with regions)", "s", 1e-3, 3600.0)
     regions: int = parameter(1, "regions of the layout, one traffic supervisor each (1: the whole layout)",
                              "", 1, 1000)
     region: int = parameter(0, "this supervisor's region, 0 to `regions` - 1", "", 0, 999)

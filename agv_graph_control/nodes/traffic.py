@@ -108,7 +108,8 @@ class TrafficNode(ManagedNode):
                                      validity=st.validity, deceleration=st.deceleration,
                                      state_timeout=st.state_timeout,
                                      out_of_service_after=st.out_of_service_after, method=st.method,
-                                     staging=not (st.regions > 1 or st.partition))
+                                     staging=not (st.regions > 1 or st.partition),
+                                     out_of_service=not (st.regions > 1 or st.partition))
             self.fleet = LiveFleet(self.graph, self.agv_ids, settings)
         except LayoutError as exc:
             raise ValueError(f"the fleet is refused: {exc}") from None
