@@ -52,6 +52,10 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "separation": 5.0, "min_separation": 4.0, "vehicle_min_separation": 0.5}, {},
      r"use a smaller fleet.separation or longer edges"),
     ({"agvs": 8}, {"stream": "", "in_flight": 5}, r"orders.in_flight 5 keeps generated orders .* no orders.stream"),
+    ({"agvs": 8}, {"in_flight": 2.5}, r"orders.in_flight 2.5: give a whole number of orders, 0 or more"),
+    ({"agvs": 8}, {"in_flight": True}, r"orders.in_flight True: give a whole number"),
+    ({"agvs": ["a0", True]}, {}, r"fleet.agvs: True reads as a boolean in YAML .* quote the id"),
+    ({"agvs": ["a0", None]}, {}, r"fleet.agvs: None reads as null in YAML"),
 ])
 def test_bad_fleet_configs_are_refused_with_the_reason(tmp_path, fleet, orders, match):
     with pytest.raises(FleetConfigError, match=match):

@@ -167,6 +167,11 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
                                "or regions: 1")
     agvs = fleet["agvs"]
     if isinstance(agvs, list):
+        odd = [a for a in agvs if isinstance(a, bool) or a is None]
+        if odd:
+            raise FleetConfigError(f"{where}: fleet.agvs: {odd[0]!r} reads as {'null' if odd[0] is None else 'a boolean'} "
+                                   "in YAML (an unquoted yes, no, on, off, true, false or null); quote the id, e.g. "
+                                   "\"yes\"")
         ids = [str(a) for a in agvs]
     elif isinstance(agvs, int) and not isinstance(agvs, bool) and agvs >= 1:
         ids = [f"a{i}" for i in range(agvs)]
@@ -200,6 +205,9 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
             parse_order({"pick": item[0], "drop": item[1]}, layout)
         except OrderRefused as exc:
             raise FleetConfigError(f"{where}: orders.list[{n}]: {exc}") from None
+    inf = orders["in_flight"]
+    if isinstance(inf, bool) or not isinstance(inf, int) or inf < 0:
+        raise FleetConfigError(f"{where}: orders.in_flight {inf!r}: give a whole number of orders, 0 or more")
     if orders["stream"]:
         kind, _, seed = str(orders["stream"]).partition(":")
         if kind != "random" or not seed.lstrip("-").isdigit():
