@@ -84,3 +84,15 @@ def test_agv_monitor_refuses_a_namespace_for_a_fleet_and_a_bad_one(tmp_path, cap
     assert "run a second fleet on another ROS_DOMAIN_ID" in capsys.readouterr().err
     assert main(["monitor", "--namespace", "9bad", "--once"]) == 2
     assert "--namespace '9bad': give ROS name tokens" in capsys.readouterr().err
+
+
+def test_a_supervisor_whose_status_stopped_is_shown_silent_not_running():
+    """A frozen (SIGSTOP) or killed traffic supervisor showed `running ... loop 9.965 Hz`, the rate
+    of its last status, for as long as it was gone."""
+    agvs = {"a0": {"order": "o1", "dwelling": False}}
+    states = {"a0": StampedState("a0", "e", 1.0, 0.0, 0.0)}
+    v = FleetView(t0=0.0)
+    fresh = v.update({**_snap(1, agvs), "traffic_status_age": 0.4}, states, t=1.0)
+    assert "running" in render(fresh) and "SILENT" not in render(fresh)
+    stale = v.update({**_snap(1, agvs), "traffic_status_age": 12.0}, states, t=13.0)
+    assert "SUPERVISOR SILENT 12 s" in render(stale) and stale["traffic_status_age"] == 12.0

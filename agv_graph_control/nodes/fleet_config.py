@@ -206,7 +206,7 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
         except OrderRefused as exc:
             raise FleetConfigError(f"{where}: orders.list[{n}]: {exc}") from None
     inf = orders["in_flight"]
-    if isinstance(inf, bool) or not isinstance(inf, int) or inf < 0:
+    if isinstance(inf, bool) or not isinstance(inf, int):   # (a negative one: the dispatcher's range check)
         raise FleetConfigError(f"{where}: orders.in_flight {inf!r}: give a whole number of orders, 0 or more")
     if orders["stream"]:
         kind, _, seed = str(orders["stream"]).partition(":")

@@ -111,6 +111,7 @@ class FleetMonitor(Node):
         # apparent cases, two lists of different ages naming one AGV, counted with a few examples).
         self.regions: dict = {}
         self._region_seen: dict = {}
+        self._traffic_seen: float | None = None
         self.ownership = {"checks": 0, "two_commanders": [], "no_owner": [], "owners": {}, "apparent": 0,
                           "apparent_examples": [], "apparent_no_owner": 0}
         self.orders: dict | None = None
@@ -228,6 +229,7 @@ class FleetMonitor(Node):
         with self._lock:
             if d.get(_F_REGION) is None:
                 self.traffic = d
+                self._traffic_seen = self.seconds()
                 self._pending(d)
                 return
             self.regions[d[_F_REGION]] = d
@@ -347,7 +349,16 @@ class FleetMonitor(Node):
                     "traffic": self.traffic, "states": self.state_count,
                     "ownership": {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
                                   for k, v in self.ownership.items()},
-                    "agvs_seen": sorted(self.states), "liveness": self._liveness()}
+                    "agvs_seen": sorted(self.states), "liveness": self._liveness(),
+                    "traffic_status_age": self._status_age()}
+
+    def _status_age(self) -> float | None:
+        """Seconds since the traffic supervisor's last status (with regions: the stalest region's),
+        None before one; statuses come every 0.5 s, so an age above `STATUS_FRESH` is a supervisor
+        that stalls, or has died (its last status would otherwise read as running)."""
+        now = self.seconds()
+        seen = list(self._region_seen.values()) or ([self._traffic_seen] if self._traffic_seen is not None else [])
+        return round(now - min(seen), 3) if seen else None
 
     def _liveness(self) -> dict | None:
         # Called with the lock held (snapshot).

@@ -15,6 +15,8 @@ import json
 import sys
 import time
 
+from agv_graph_control.nodes.fleet_monitor import STATUS_FRESH
+
 #: Below this speed (m/s) an AGV counts as standing.
 STANDING = 1e-3
 
@@ -56,7 +58,8 @@ class FleetView:
                 "orders": snap.get("orders", {}), "waiting": waiting, "waited_agv_s": round(self.waited, 1),
                 "protective_stops": int(snap.get("protective_stops", 0)),
                 "min_separation": snap.get("min_separation"), "agvs_seen": len(snap.get("agvs_seen", [])),
-                "control_rate_hz": tr.get("control_rate_hz")}
+                "control_rate_hz": tr.get("control_rate_hz"),
+                "traffic_status_age": snap.get("traffic_status_age")}
         if regions:
             view["regions"] = {r: {"owned": sorted((x.get("owned") or {})), "started": x.get("started")}
                                for r, x in regions.items()}
@@ -74,7 +77,10 @@ def render(view: dict) -> str:
     o = view["orders"] or {}
     active = ", ".join(f"{k} {v}" for k, v in o.items() if v and k not in ("done",))
     rate = "-" if view["orders_per_hour"] is None else f"{view['orders_per_hour']:.0f}/h"
-    line = (f"t={view['elapsed']:7.1f}{' sim' if view.get('clock') == 'simulated' else ''} {'running ' if view['started'] else 'starting'} "
+    age = view.get("traffic_status_age")
+    stale = age is not None and age > STATUS_FRESH
+    state = (f"SUPERVISOR SILENT {age:.0f} s" if stale else "running " if view["started"] else "starting")
+    line = (f"t={view['elapsed']:7.1f}{' sim' if view.get('clock') == 'simulated' else ''} {state} "
             f"done {view['orders_done']} ({rate})  [{active or 'no active order'}]  "
             f"waiting {len(view['waiting'])} ({view['waited_agv_s']:.0f} AGV-s)  stops {view['protective_stops']}  "
             f"least sep {'-' if ms is None else f'{ms:.3f} m'}  loop {view['control_rate_hz'] or 0} Hz")
