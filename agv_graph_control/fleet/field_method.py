@@ -19,7 +19,7 @@ import numpy as np
 
 from .junction import JunctionRegions
 from .lanes import barrier_speed, braking_distance, horizon, rest_to_rest_time
-from .layout import FleetLayout, least_directed_cycle
+from .layout import FleetLayout, least_directed_cycle, route_from_predecessors
 from .simulator import Command, FleetMethod, FleetMethodError, FleetSettings, FleetState
 
 #: Route reservation attempts per step (each costs one strong-components pass, O(V + E)).
@@ -507,12 +507,7 @@ class FieldMethod(FleetMethod):
         mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])),
                          shape=(nv, nv))
         dist, pred = dijkstra(mat, directed=True, indices=start, return_predecessors=True)
-        if not math.isfinite(dist[goal]):
-            return None
-        path = [goal]
-        while path[-1] != start:
-            path.append(int(pred[path[-1]]))
-        return path[::-1]
+        return route_from_predecessors(dist, pred, start, goal)
 
     def _grow(self, m: int) -> None:
         """Widen the route arrays to hold a route of ``m`` edges (plus the look-ahead)."""
@@ -790,12 +785,7 @@ class FieldMethod(FleetMethod):
         if self._blocked is None:
             return self.layout.route(start, goal)
         dist, pred = self._open_paths(start)
-        if not math.isfinite(dist[goal]):
-            return None
-        path = [goal]
-        while path[-1] != start:
-            path.append(int(pred[path[-1]]))
-        return path[::-1]
+        return route_from_predecessors(dist, pred, start, goal)
 
     def _open_paths(self, start: int):
         """Distances and predecessors from ``start`` over the arcs that avoid the blocked edges

@@ -19,6 +19,17 @@ class LayoutError(ValueError):
     """A layout, or a fleet on it, is refused; the message says what is wrong and what is right."""
 
 
+def route_from_predecessors(dist: np.ndarray, pred: np.ndarray, start: int, goal: int) -> list[int] | None:
+    """The vertices from ``start`` to ``goal`` of a shortest-path tree (scipy's ``dijkstra`` from
+    ``start`` with ``return_predecessors``), or None when ``goal`` is unreachable."""
+    if not math.isfinite(dist[goal]):
+        return None
+    path = [int(goal)]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    return path[::-1]
+
+
 def least_directed_cycle(src, dst, weight, n_vertices: int) -> float:
     """Least total ``weight`` (>= 0 per arc) of a directed cycle of the arcs ``src -> dst``,
     which must form one strongly connected set (inf if empty).

@@ -51,7 +51,7 @@ import numpy as np
 from .discrete import discretize
 from .field_method import FAIRNESS, fairness_multiple
 from .lanes import barrier_speed, horizon
-from .layout import FleetLayout, least_directed_cycle
+from .layout import FleetLayout, least_directed_cycle, route_from_predecessors
 from .simulator import Command, FleetMethod, FleetSettings, FleetState
 
 #: Orient the layout's cycles one way (as the field method does) when routes get at most this
@@ -320,12 +320,7 @@ class ZonesMethod(FleetMethod):
         ok |= lay.is_spur[arc // 2]
         m = csr_matrix((ln[ok], (src[ok], dst[ok])), shape=(lay.n_vertices, lay.n_vertices))
         dist, pred = dijkstra(m, directed=True, indices=start, return_predecessors=True)
-        if not math.isfinite(dist[goal]):
-            return None
-        path = [goal]
-        while path[-1] != start:
-            path.append(int(pred[path[-1]]))
-        return path[::-1]
+        return route_from_predecessors(dist, pred, start, goal)
 
     def _station_free(self, v: int, i: int) -> bool:
         if self.goal_of.get(v, i) != i or self.leaving.get(v, i) != i:
