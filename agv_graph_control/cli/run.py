@@ -66,10 +66,6 @@ def _print_summary(s: dict, out) -> None:
     if s["failure"]:
         out.write(f"  FAILURE: {s['failure']}\n")
     out.write(f"  safety            {safety_text(s['safety_violated'], ms, len(s['refused_commands']))}\n")
-    if s.get("conflicting_states"):
-        topics_ = ", ".join(f"/agv/{a}/state" for a in s["conflicting_states"])
-        out.write(f"  forged states     two writers on {topics_}: the separations judged include states that "
-                  "were not the vehicle's (docs/ros.md, \"Forged states\")\n")
 
 
 

@@ -102,12 +102,6 @@ class MonitorNode(Node):
         from agv_graph_control.control.stamped_state import SeparationWatch
 
         self.separation_watch = SeparationWatch(self.graph)
-        from agv_graph_control.control.stamped_state import WriterWatch
-
-        # Two writers on a state topic (docs/ros.md, "Forged states"): the separations judged then
-        # include states that were not the vehicle's; the summary says so.
-        self.writers = WriterWatch(self.graph)
-        self.conflicting = set()
         self.min_separation = math.inf
         self.stop_active = None
         self.vehicle_stops = {i: 0 for i in self.agv_ids}
@@ -156,12 +150,6 @@ class MonitorNode(Node):
                                  self.get_clock().now().nanoseconds * 1e-9, OBSERVER_AHEAD)  # the stamps' clock
         except StateError:
             return
-        now = self.seconds()
-        self.writers.observe(st, now)
-        if agv_id not in self.conflicting and agv_id in self.writers.conflicts(now):
-            self.conflicting.add(agv_id)
-            self.get_logger().warning(f"two writers publish {topics.state_topic(agv_id)}: the separations "
-                                      "judged include states that were not the vehicle's")
         self.states[agv_id] = (st.edge, st.position, st.velocity)
         self.rates[agv_id].tick(self.seconds())
         # Each state against the others' nearest in time: the true least separation.
@@ -241,7 +229,6 @@ class MonitorNode(Node):
             "cspace_rate_hz": round(self.cspace_rate.hz(now), 2),
             "separation": cs.get(_SEPARATION),
             "min_separation_seen": self.min_separation_seen(),
-            "conflicting_states": sorted(self.conflicting),
             "stop": cs.get(_STOP),
             "supervisor_stops": cs.get(_STOPS, 0),
             "vehicle_stops": dict(self.vehicle_stops),

@@ -399,9 +399,6 @@ def run_system(config: Path, nodes, ids: list[str], graph: str, min_sep: float, 
         # grammar symbols concatenate into a word; other events (single mode) are listed
         "word": ("" if all(str(s).startswith("(") for s in events) else " ").join(str(s or "") for s in events),
         "min_separation": min_seen,
-        # AGVs whose state topic had two writers (forged or duplicated states): the separations
-        # judged include states that were not the vehicle's.
-        "conflicting_states": snap.get("conflicting_states", []),
         "min_separation_allowed": min_sep,
         "protective_stops": snap["supervisor_stops"],
         # each vehicle's own counter (`StopCount`): a short stop can fall between two statuses
