@@ -448,16 +448,21 @@ def _completed_after(sim, t):
     return int(np.count_nonzero(np.asarray(sim.orders.completed_times) > t))
 
 
+def _out_of_service_run(duration, length):
+    """The field method on the warehouse, 8 AGVs, AGV 0 out of service from t = 100 s for ``length``."""
+    m = FieldMethod()
+    sim = Simulator(FleetLayout("warehouse"), m, 8, "random:0", FleetSettings(duration=duration, seed=0),
+                    (Perturbation(0, 100.0, length, 0.0, out_of_service=True),))
+    return m, sim
+
+
 @pytest.mark.slow
 def test_an_agv_out_of_service_in_flight_is_routed_around_and_not_waited_for():
     # AGV 0 stands for good from t = 100 s in mid-flight, the method told so (a vehicle gone
     # silent, 4.9): the others are routed around it and the fairness rule does not wait for it,
     # so orders go on being completed. Before, the fairness rule granted nothing once it had been
     # in flight for 2 T_f (it might be coming): no order was completed after t = 500 s.
-    lay = FleetLayout("warehouse")
-    m = FieldMethod()
-    sim = Simulator(lay, m, 8, "random:0", FleetSettings(duration=900.0, seed=0),
-                    (Perturbation(0, 100.0, 1e9, 0.0, out_of_service=True),))
+    m, sim = _out_of_service_run(900.0, 1e9)
     for step in range(9000):
         sim.step()
         if step % 100 == 0:
@@ -469,10 +474,7 @@ def test_an_agv_out_of_service_in_flight_is_routed_around_and_not_waited_for():
 
 @pytest.mark.slow
 def test_an_agv_back_in_service_finishes_its_route_and_the_fleet_recovers():
-    lay = FleetLayout("warehouse")
-    m = FieldMethod()
-    sim = Simulator(lay, m, 8, "random:0", FleetSettings(duration=1000.0, seed=0),
-                    (Perturbation(0, 100.0, 250.0, 0.0, out_of_service=True),))
+    m, sim = _out_of_service_run(1000.0, 250.0)
     res = sim.run()
     assert res.collisions == 0 and not res.deadlock and not res.livelock
     assert m._blocked is None and m.invariant_violations() == []
