@@ -16,12 +16,15 @@ PYTEST_WORKERS ?= 2
 # worksteal: an idle worker takes half of the other's queue (test/conftest.py puts the long tests first).
 PYTEST_DIST ?= worksteal
 TESTS ?= test/ examples/
+# What make test (CI) runs: every test but the further cases of the sweeps (marker extended,
+# make test-extended; docs/testing.md).
+TEST_MARKERS ?= not extended
 # The quick tier: no ROS processes, no long CPU-bound test (markers: setup.cfg, docs/testing.md).
-FAST_MARKERS ?= not ros and not slow
+FAST_MARKERS ?= not ros and not slow and not extended
 # The stress tier: the ROS tests with this many busy loops beside them.
 STRESS_BUSY_LOOPS ?= 2
 
-.PHONY: venv broker demo test test-fast test-stress bench faults figures clean
+.PHONY: venv broker demo test test-fast test-extended test-stress bench faults figures clean
 
 venv: $(STAMP)
 
@@ -60,12 +63,16 @@ broker:
 	    else echo "note: no mosquitto (apt-get install -y mosquitto as root): the VDA 5050 broker tests will skip"; fi; }
 
 test: venv broker
-	$(VPY) -m pytest $(PYTEST_ARGS) -n $(PYTEST_WORKERS) $$(test "$(PYTEST_WORKERS)" = 0 || echo --dist $(PYTEST_DIST)) $(TESTS); rc=$$?; \
+	$(VPY) -m pytest $(PYTEST_ARGS) -m "$(TEST_MARKERS)" -n $(PYTEST_WORKERS) $$(test "$(PYTEST_WORKERS)" = 0 || echo --dist $(PYTEST_DIST)) $(TESTS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The edit loop: the pure core only (docs/testing.md has the measured time).
 test-fast: venv
 	$(VPY) -m pytest $(PYTEST_ARGS) -m "$(FAST_MARKERS)" -n $(PYTEST_WORKERS) $(TESTS)
+
+# The further cases of the sweeps (words, goals, late regions) that make test leaves out.
+test-extended: venv
+	$(VPY) -m pytest $(PYTEST_ARGS) -m extended -n $(PYTEST_WORKERS) $(TESTS)
 
 # The ROS tests on a loaded machine: STRESS_BUSY_LOOPS busy processes beside them (the
 # pytest plugin's --agv-busy-loops starts them and ends them by PID).

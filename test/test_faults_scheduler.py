@@ -26,10 +26,11 @@ def test_a_huge_job_is_refused_quickly_and_docking_goes_on(ros_probe, processes,
     probe.subscribe(String, topics.SCHEDULER_STATUS, "latched")
     jobs = probe.publisher(String, topics.SCHEDULER_JOBS, "event")
     cfg = tmp_path / "pattern.yaml"
-    cfg.write_text("/**:\n  ros__parameters: {graph: 'Y', rate_hz: 50.0}\n"
+    # Field time at 3 units a second (a lap of (x1)(y1) takes about 19 units: 6 s).
+    cfg.write_text("/**:\n  ros__parameters: {graph: 'Y', rate_hz: 50.0, max_speed: 3.0}\n"
                    "vehicle_x:\n  ros__parameters: {agv_id: 'x', initial_edge: e1, initial_position: 0.3}\n"
                    "vehicle_y:\n  ros__parameters: {agv_id: 'y', initial_edge: e2, initial_position: 0.4}\n"
-                   "supervisor:\n  ros__parameters: {mode: pattern, agv_ids: ['x', 'y'], dwell: 0.3, "
+                   "supervisor:\n  ros__parameters: {mode: pattern, agv_ids: ['x', 'y'], dwell: 0.3, time_scale: 3.0, "
                    "state_timeout: 1.0, min_separation: 0.02}\n"
                    "scheduler:\n  ros__parameters: {jobs: ['(x1)(y1)*1000'], status_period: 0.2}\n")
     runner = processes.start([sys.executable, "-m", "agv_graph_control.cli.main", "run", str(cfg),

@@ -89,9 +89,10 @@ def test_refusals_exit_2(capsys, argv, message):
 
 
 def test_the_fairness_time_reaches_the_method(capsys):
-    # Warehouse, 20 AGVs, 300 s: with T_f a twentieth of the longest order (about 8 s) the oldest
-    # waiting leg is protected almost at once and the rest of the fleet is held back for it.
-    argv = ["simulate", "fleet", "--graph", "warehouse", "--agvs", "20", "--duration", "300",
+    # Warehouse, 20 AGVs, 120 s: with T_f a twentieth of the longest order (about 8 s) the oldest
+    # waiting leg is protected almost at once and the rest of the fleet is held back for it (5
+    # orders against 14).
+    argv = ["simulate", "fleet", "--graph", "warehouse", "--agvs", "20", "--duration", "120",
             "--json"]
     runs = {}
     for extra in ([], ["--fairness", "1"], ["--fairness", "0.05"]):

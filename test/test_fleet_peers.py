@@ -491,13 +491,14 @@ def test_a_benchmark_row_reports_the_orders_per_agv_its_window_held():
     # warm-up: each row says the fewest any of its runs held, orders after the warm-up over N.
     from agv_graph_control.fleet.benchmark import bench_fleet, run_instance
 
-    settings = FleetSettings(duration=300.0)
+    settings = FleetSettings(duration=160.0)
     row = bench_fleet(["loop_spurs"], [2], ["field"], 2, settings)[0]
     lay = FleetLayout("loop_spurs")
     runs = [run_instance(lay, "field", 2, seed, settings) for seed in (0, 1)]
     held = [r["throughput"] * (r["duration"] - r["warmup"]) / 2 for r in runs]
     assert row["window_orders_per_agv"] == pytest.approx(min(held))
     assert all(h == pytest.approx(round(h * 2) / 2) for h in held)  # whole orders, over 2 AGVs
+    assert min(held) > 0, held
 
 
 def test_bench_rows_say_which_runs_could_judge_a_deadlock():

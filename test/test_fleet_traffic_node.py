@@ -497,3 +497,32 @@ def test_the_traffic_node_refuses_junk_on_its_inputs_and_keeps_running(warehouse
     node.on_authority("a0", m)   # the same, stamped now: recorded
     assert "a0" in node.last_authority
     node.step()                  # still runs
+
+
+def test_after_failed_steps_a_region_asks_each_other_region_in_turn_for_its_replica(ros_env):
+    """Three regions on three hosts: r0 and r1 both failed their steps (their replicas older than an
+    AGV's move) and each asked only the other (r0 asked r1, r1 asked r0), whose replica was no better:
+    1,374 failed steps each, no order done, while r2's was good. Now each other region in turn."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from agv_graph_control.nodes.traffic import TrafficNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    node = None
+    try:
+        node = TrafficNode(context=ctx, parameter_overrides=[
+            Parameter("agv_ids", value=["a0", "a1", "a2"]), Parameter("graph", value="warehouse"),
+            Parameter("regions", value=3), Parameter("region", value=1)])
+        asked = []
+        node.replica_request_pub.publish = lambda m: asked.append(json.loads(m.data))
+        for _ in range(3):
+            node._resync(None, "control step failed (FleetMethodError)")
+            node._resync(None, "control step failed (FleetMethodError)")   # one request at a time
+            node.resync, node.last_resync = None, -float("inf")            # the answer refused, the interval over
+        assert asked == [{"from": "r1", "of": "r0"}, {"from": "r1", "of": "r2"}, {"from": "r1", "of": "r0"}]
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -60,7 +60,8 @@ def test_bump_profile_values_and_overlap_check():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("word", ["(x1)(y2)(x3)(y1)(x2)(y3)", "(x1)(x3)(x2)", "(y3)(x2)(y1)(x3)"])
+@pytest.mark.parametrize("word", ["(x1)(y2)(x3)(y1)(x2)(y3)", pytest.param("(x1)(x3)(x2)", marks=pytest.mark.extended),
+                                  pytest.param("(y3)(x2)(y1)(x3)", marks=pytest.mark.extended)])
 def test_plain_tuned_cycle_docks_a_single_dock_word(word):
     fld = word_cycle(word, omega=0.5)
     ix, a, iy, b = random_starts(3, 2)

@@ -16,10 +16,14 @@ from agv_graph_control.ygraph.navigation import NavigationField, saddle_point
 
 GOALS = [("e1:0.6", "e3:0.3"), ("e2:0.5", "e1:0.25"), ("e3:0.9", "e2:0.1"), ("e1:0.05", "e2:0.3")]
 FIN_GOALS = [("e2:0.3", "e2:0.6"), ("e1:0.8", "e1:0.2"), ("e3:0.05", "e3:0.9")]
+#: The goals `make test` runs from random starts (two on edges, one on a fin); the others are
+#: the `extended` tier's (docs/testing.md).
+SWEPT = [pytest.param(g) if g in (GOALS[0], GOALS[3], FIN_GOALS[0]) else pytest.param(g, marks=pytest.mark.extended)
+         for g in GOALS + FIN_GOALS]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("goal", GOALS + FIN_GOALS)
+@pytest.mark.parametrize("goal", SWEPT)
 def test_random_starts_arrive_safely(goal):
     """A third of the starts on fins: all arrive, none collides, Phi never rises."""
     field = NavigationField(*goal, max_speed=1.0)

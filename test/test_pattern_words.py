@@ -15,12 +15,12 @@ from agv_graph_control.sim.semiflow import simulate
 
 WORDS = [
     # word, winding used, duration
-    ("(x1)(y1)", 0, 45.0),
+    pytest.param("(x1)(y1)", 0, 45.0, marks=pytest.mark.extended),
     ("(x1)(x1y2)", 0, 20.0),
-    ("(x1)(y2)(x3y2)", 0, 38.0),
+    pytest.param("(x1)(y2)(x3y2)", 0, 38.0, marks=pytest.mark.extended),
     ("(x3y2)(y2)(x1)", 0, 38.0),                      # clockwise
-    ("(x1)(x1y2)(y2)(x3)(y1)", 0, 60.0),
-    ("(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)", 0, 70.0),
+    pytest.param("(x1)(x1y2)(y2)(x3)(y1)", 0, 60.0, marks=pytest.mark.extended),
+    pytest.param("(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)", 0, 70.0, marks=pytest.mark.extended),
 ]
 
 

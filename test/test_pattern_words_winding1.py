@@ -5,12 +5,12 @@ import pytest
 from test_pattern_words import check_word
 
 WORDS = [
-    ("(x1y2)(x2y1)", 1, 50.0),                        # tie
+    pytest.param("(x1y2)(x2y1)", 1, 50.0, marks=pytest.mark.extended),      # tie
     ("(x1)(y2)(y1)(x2)", 1, 55.0),                    # tie, length 4
-    ("(x1y2)(x3y1)(x2y3)", 1, 60.0),
-    ("(x1)(x3y2)(y1)(x2y3)", 1, 60.0),
+    pytest.param("(x1y2)(x3y1)(x2y3)", 1, 60.0, marks=pytest.mark.extended),
+    pytest.param("(x1)(x3y2)(y1)(x2y3)", 1, 60.0, marks=pytest.mark.extended),
     ("(x1y2)(x3)(x2y1)(y3)(x1y3)", 1, 70.0),
-    ("(x1)(y2)(x3)(y1)(x2)(y3)", 1, 60.0),
+    pytest.param("(x1)(y2)(x3)(y1)(x2)(y3)", 1, 60.0, marks=pytest.mark.extended),
 ]
 
 

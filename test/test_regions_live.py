@@ -403,8 +403,14 @@ LATE_CASES = [
 ]
 
 
-@pytest.mark.parametrize("layout,k,late,delay,seed,passes_over", LATE_CASES,
-                         ids=[f"{c[0]}-k{c[1]}-late{c[2]}-{c[3]}s-seed{c[4]}" for c in LATE_CASES])
+#: The cases `make test` runs (one of each layout with an AGV passing over, one without); the
+#: others are the `extended` tier's.
+LATE_IN_MAKE_TEST = (1, 3, 6, 7)
+
+
+@pytest.mark.parametrize("layout,k,late,delay,seed,passes_over", [
+    pytest.param(*c, id=f"{c[0]}-k{c[1]}-late{c[2]}-{c[3]}s-seed{c[4]}",
+                 marks=() if i in LATE_IN_MAKE_TEST else pytest.mark.extended) for i, c in enumerate(LATE_CASES)])
 def test_a_region_that_comes_up_late_joins_with_one_owner_per_agv_and_the_separation_kept(
         tmp_path, layout, k, late, delay, seed, passes_over):
     """The join (docs/ros.md, "Regions", "Starting, and a region that comes up late"): the other

@@ -256,8 +256,14 @@ def test_a_resync_keeps_the_routes_of_the_agvs_the_region_commands():
     whole = LiveFleet(run.g, run.ids, run.settings)
     whole.restore(mine)
     whole.restore(theirs)
+    held = whole.snapshot()
     with pytest.raises(FleetMethodError, match="past the end of the route"):
         whole.step(run.t, states)
+    # Refused before any arc was released: the controller is the one it was, and its replica is one
+    # another region takes (advanced past the route's end, it was refused: "a route of 9 arcs at
+    # index 9", and two regions that both failed refused each other's for ever).
+    assert whole.snapshot() == held
+    LiveFleet(run.g, run.ids, run.settings).restore(whole.snapshot())
     kept = LiveFleet(run.g, run.ids, run.settings)
     kept.restore(mine)
     kept.restore(theirs, keep={run.ids[b]})

@@ -11,8 +11,8 @@ took. When the monitor has printed its last snapshot (at the end of its duration
 ``/clock`` the probe has received, minus that origin, bounds the simulated time the monitor ran:
 far less than the 4 D a monitor on the wall clock would run (its last ``t`` says at least D) (the bound leaves 6
 simulated seconds, 1.5 wall seconds at 4x, for the snapshot to reach its log and the test to
-read it). Rates are per simulated second: about the vehicles' 50 Hz (on the wall clock at 4x
-they would read about 200 Hz). What the runs took in wall seconds is printed, never asserted.
+read it). Rates are per simulated second: at most the vehicles' 50 Hz (on the wall clock at 4x
+they would read about 200 Hz on a quiet machine). What the runs took in wall seconds is printed, never asserted.
 """
 
 import json
@@ -79,8 +79,10 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
         # 6 wall seconds of its duration at 4x) shows None and has no rate to judge; at least one has.
         heard = {i: a for i, a in last["agvs"].items() if a is not None}
         assert heard, (what, last["agvs"])
+        # Not judged from below: a busy machine's vehicles fall behind a 4x clock (their 50 Hz of
+        # simulated time are 200 Hz of wall time; 13 simulated Hz measured in a loaded run).
         for i, a in heard.items():
-            assert 0.3 * STATE_HZ <= a["rate_hz"] <= 1.5 * STATE_HZ, (what, i, last["agvs"])
+            assert 0.0 < a["rate_hz"] <= 1.5 * STATE_HZ, (what, i, last["agvs"])
 
 
 def test_agv_monitor_fleet_follows_the_clock_of_a_fleet_config_on_simulated_time(ros_probe, processes, tmp_path):

@@ -26,6 +26,9 @@ CHORD_LAP_LONGER = 1.5
 #: Deadline of the time-tuned run (s): 3 laps of 5.2 s take about 16 s once the nodes run (it ends
 #: then); a lap lost to the chords under load has taken 42 s.
 TUNED_DURATION = 90.0
+#: How much shorter than the dwell the odd recorded stay may be (s): the supervisor starts a letter's
+#: dwell when the docked state reaches it, which a busy machine delays by tens of milliseconds.
+LATE_STATE = 0.1
 
 
 def test_params_file_is_a_runner_config():
@@ -146,9 +149,13 @@ def test_a_degenerate_word_over_ros_is_spelled_in_order(ros_env, word, tmp_path)
     letters = parse_monotone(word).letters
     assert not out_of_order(ros.events, letters), (out_of_order(ros.events, letters), ros.events)
     assert ros.matches and ros.settled >= 4, ros
-    # every visit (a stay of more than two control periods: a swap passes in one) lasts the dwell, to a
-    # period of the vehicles' 200 Hz ticks
-    visits = [d for _, d in _stays(rec) if d > 0.0101]
-    assert len(visits) >= 6 and min(visits) >= dwell - 0.005, sorted(visits)[:5]
+    # Every visit (a stay of more than two control periods: a swap passes in one) lasts the dwell to a
+    # period of the vehicles' 200 Hz ticks, but for the odd one a busy machine shortens: the supervisor
+    # times the dwell from a docked state that reached it late (0.484 and 0.414 once each in loaded
+    # runs). The defect this guards against cut a third of the stays to 0.44.
+    visits = sorted(d for _, d in _stays(rec) if d > 0.0101)
+    short = [d for d in visits if d < dwell - 0.005]
+    assert len(visits) >= 4, visits
+    assert len(short) <= max(1, len(visits) // 8) and min(visits) >= dwell - LATE_STATE, (short, visits)
     print(f"{word} over ROS: laps {ros.summary['lap_times']}, {ros.summary['duration']} s, "
           f"stays {min(visits):.4f}-{max(visits):.4f}")

@@ -27,10 +27,10 @@ WORDS = [
     # word, T*, what it covers
     ("(x1)(y1)", 5.2),                                # hand-over, length 2, winding 0
     ("(x1y2)(x2y1)", 5.4),                            # swap, winding 1
-    ("(x2y3)(x3y1)(x1y2)", 7.8),                      # length 3, clockwise
+    pytest.param("(x2y3)(x3y1)(x1y2)", 7.8, marks=pytest.mark.extended),  # length 3, clockwise
     ("(x1)(y2)(y1)(x2)", 6.0),                        # length 4, T* a limit
-    ("(x1)(y2)(x3)(y1)(x2)", 7.5),                    # length 5, alternating
-    ("(y3)(x2)(y1)(x3)(y2)(x1)", 7.5),                # length 6, clockwise alternating
+    pytest.param("(x1)(y2)(x3)(y1)(x2)", 7.5, marks=pytest.mark.extended),  # length 5, alternating
+    pytest.param("(y3)(x2)(y1)(x3)(y2)(x1)", 7.5, marks=pytest.mark.extended),  # length 6, clockwise alternating
     ("(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)(y1)(x2y1)(x2)(x2y3)(y3)(x1y3)", 15.0),  # all twelve letters
 ]
 
@@ -87,7 +87,8 @@ def test_each_zone_is_held_for_the_dwell():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("word", ["(x1)(y1)", "(x1y2)(x2y1)", "(x1)(y2)(x3)(y1)(x2)(y3)"])
+@pytest.mark.parametrize("word", ["(x1)(y1)", pytest.param("(x1y2)(x2y1)", marks=pytest.mark.extended),
+                                  "(x1)(y2)(x3)(y1)(x2)(y3)"])
 def test_word_realized_from_random_starts_including_fins(word):
     fld = TimeTunedField(word, TAU, DELTA)
     starts = random_starts(4, seed=7)

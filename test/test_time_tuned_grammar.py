@@ -17,11 +17,13 @@ from agv_graph_control.sim.batch import random_starts
 from agv_graph_control.sim.semiflow import simulate
 
 # (x1)(y1), (x1y2)(x2y1) and (x1)(y2)(x3)(y1)(x2)(y3) are run from random starts in test_time_tuned.py.
-WORDS = [
+# `make test` runs three of the words (a single and a double dock, six letters with winding 0, five
+# with winding 1); the others are the `extended` tier's (docs/testing.md).
+IN_MAKE_TEST = ("(x1)(x1y2)", "(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)", "(x1y2)(x3)(x2y1)(y3)(x1y3)")
+WORDS = [w if w in IN_MAKE_TEST else pytest.param(w, marks=pytest.mark.extended) for w in (
     "(x1)(x1y2)", "(x1)(y2)(x3y2)", "(x3y2)(y2)(x1)", "(x1)(x1y2)(y2)(x3)(y1)",
     "(x1)(x1y2)(y2)(x3y2)(x3)(x3y1)", "(x1)(y2)(y1)(x2)", "(x1y2)(x3y1)(x2y3)",
-    "(x1)(x3y2)(y1)(x2y3)", "(x1y2)(x3)(x2y1)(y3)(x1y3)",
-]
+    "(x1)(x3y2)(y1)(x2y3)", "(x1y2)(x3)(x2y1)(y3)(x1y3)")]
 
 
 @pytest.mark.slow

@@ -38,7 +38,8 @@ def _near_lap(fld, n, seed, size):
     return ix[keep], a[keep], iy[keep], b[keep]
 
 
-@pytest.mark.parametrize("word", ["(x1)(y1)", "(x1y2)(x2y1)", "(x1)(y2)(y1)(x2)", "(x1)(x3)(x2)"])
+@pytest.mark.parametrize("word", ["(x1)(y1)", pytest.param("(x1y2)(x2y1)", marks=pytest.mark.extended),
+                                  "(x1)(y2)(y1)(x2)", pytest.param("(x1)(x3)(x2)", marks=pytest.mark.extended)])
 def test_tracking_error_never_rises_and_keeps_the_separation(word):
     fld = TimeTunedField(word, TAU, DELTA)
     assert fld.margin == DEFAULT_MARGIN == 0.0
@@ -60,7 +61,7 @@ def test_tracking_error_never_rises_and_keeps_the_separation(word):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("word", ["(x1)(y1)", "(x1)(y2)(y1)(x2)", "(x1)(y2)"])
+@pytest.mark.parametrize("word", ["(x1)(y1)", pytest.param("(x1)(y2)(y1)(x2)", marks=pytest.mark.extended), "(x1)(y2)"])
 def test_lyapunov_never_rises_from_anywhere_at_the_default_step(word):
     fld = TimeTunedField(word, TAU, DELTA)
     from agv_graph_control.sim.batch import random_starts

@@ -925,6 +925,15 @@ class FieldMethod(FleetMethod):
         moved = fl[state.edge[fl] != self.route_e[fl, self.k[fl]]]
         for i in moved:
             i = int(i)
+            if not np.any(self.route_e[i, int(self.k[i]):int(self.route_len[i])] == state.edge[i]):
+                # Only a controller state older than the AGV's move gets here (a replica restored
+                # one step late: the AGV had finished this route and taken another). Refused before
+                # any arc is released: the state stays the consistent one a replica can be taken
+                # from (advanced past its route's end, two regions' replicas were refused by each
+                # other for ever: 1,374 failed steps each, no order done).
+                raise FleetMethodError(
+                    f"AGV {i} is on edge {lay.edge_names[int(state.edge[i])]}, past the end of the route "
+                    "this controller holds for it: its state is older than the AGV's (take a current replica)")
             while state.edge[i] != self.route_e[i, self.k[i]] and self.k[i] < self.route_len[i]:
                 k = int(self.k[i])
                 arc = self.route_arcs_store[i][k]
@@ -938,12 +947,6 @@ class FieldMethod(FleetMethod):
                 self.k[i] = k + 1
                 self.version += 1
             k = int(self.k[i])
-            if k >= self.route_len[i]:
-                # Only a controller state older than the AGV's move gets here (a replica restored
-                # one step late: the AGV had finished this route and taken another).
-                raise FleetMethodError(
-                    f"AGV {i} is on edge {lay.edge_names[int(state.edge[i])]}, past the end of the route "
-                    "this controller holds for it: its state is older than the AGV's (take a current replica)")
             self.forward[i] = (self.route_arcs_store[i][k] % 2) == 0
         # Release regions R past the junction.
         beh = fl[self.regions.behind[fl] >= 0]

@@ -133,6 +133,7 @@ class TrafficNode(ManagedNode):
         self.takeover_grants = 0    # AGVs answered at once on a take-over (between steps)
         self.resync = None          # while resynchronising: {"of", "asked", "why"}
         self.last_resync = -float("inf")
+        self._resync_turn = -1          # the last other region asked after a failed step (in turn)
         self.disagreements = 0
         self.resyncs = 0
         self.resync_refused = 0
@@ -477,13 +478,18 @@ class TrafficNode(ManagedNode):
         if self.region.partition.k == 2 or int(other[1:]) < self.region.region:
             self._resync(other, reasons[0])
 
-    def _resync(self, of: str, why: str) -> None:
-        """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s, on the node clock)."""
+    def _resync(self, of: str | None, why: str) -> None:
+        """Ask region ``of`` for its replica (at most every RESYNC_INTERVAL s, on the node clock);
+        None: each other region in turn, the lowest first (after a failed step)."""
         mono = self.seconds()
         if self.resync is not None and mono - self.resync["asked"] < RESYNC_TIMEOUT:
             return
         if mono - self.last_resync < RESYNC_INTERVAL:
             return
+        if of is None:
+            others = sorted(self._region_names, key=lambda name: int(name[1:]))
+            self._resync_turn += 1
+            of = others[self._resync_turn % len(others)]
         self.resync = {"of": of, "asked": mono, "why": why[:200]}
         self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name, "of": of})))
 
@@ -684,9 +690,9 @@ class TrafficNode(ManagedNode):
                                         f"this step ({self.step_errors} so far)")
             if self.region is not None:
                 # Most likely this replica disagrees with the owner's (an AGV off the route it
-                # planned): take the replica of the lowest other region.
-                other = 1 if self.region.region == 0 else 0
-                self._resync(f"r{other}", f"control step failed ({type(exc).__name__})")
+                # planned): take another region's replica, each other region in turn, so that a
+                # region whose own replica is no better (it fails too) is not the only one asked.
+                self._resync(None, f"control step failed ({type(exc).__name__})")
             return
         self._publish_grants(result.grants, now)
         for ev in result.events:
