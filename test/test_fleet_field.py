@@ -462,8 +462,9 @@ def test_an_agv_out_of_service_in_flight_is_routed_around_and_not_waited_for():
     # silent, 4.9): the others are routed around it and the fairness rule does not wait for it,
     # so orders go on being completed. Before, the fairness rule granted nothing once it had been
     # in flight for 2 T_f (it might be coming): no order was completed after t = 500 s.
-    m, sim = _out_of_service_run(900.0, 1e9)
-    for step in range(9000):
+    # 700 s: 6 orders completed after 100 + 2 T_f + 50 = 458 s (measured).
+    m, sim = _out_of_service_run(700.0, 1e9)
+    for step in range(7000):
         sim.step()
         if step % 100 == 0:
             assert m.invariant_violations() == []
