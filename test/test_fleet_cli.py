@@ -95,12 +95,16 @@ def test_the_fairness_time_reaches_the_method(capsys):
     argv = ["simulate", "fleet", "--graph", "warehouse", "--agvs", "20", "--duration", "120",
             "--json"]
     runs = {}
-    for extra in ([], ["--fairness", "1"], ["--fairness", "0.05"]):
+    for extra in ([], ["--fairness", "0.05"]):
         code, out = _json(capsys, argv + extra)
         assert code == 0 and out["collisions"] == 0
         runs[tuple(extra)] = out
-    assert runs[()] == {**runs[("--fairness", "1")], "wall_time": runs[()]["wall_time"]}
     assert runs[("--fairness", "0.05")]["orders_completed"] < runs[()]["orders_completed"]
+    # The default is T_f = 1: the same run to the last figure (shorter: the equality holds at any length).
+    short = [a if a != "120" else "40" for a in argv]
+    code, default = _json(capsys, short)
+    code_one, one = _json(capsys, short + ["--fairness", "1"])
+    assert code == code_one == 0 and default == {**one, "wall_time": default["wall_time"]}
 
 
 def test_unknown_station_in_orders_file_exit_2(tmp_path, capsys):

@@ -81,7 +81,9 @@ def test_a_node_with_a_guard_condition_falls_back_to_the_single_threaded_executo
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.mark.parametrize("kind", EXECUTORS)
+# The default executor runs every other ROS test of the suite: its case here is `extended`.
+@pytest.mark.parametrize("kind", [pytest.param(k, marks=pytest.mark.extended) if k == DEFAULT_EXECUTOR else k
+                                  for k in EXECUTORS])
 def test_the_circulating_system_at_200_hz_runs_and_stops_safely_on_each_executor(ros_probe, processes, kind):
     env = dict(os.environ, **{EXECUTOR_ENV: kind})
     common = {"graph": "Y", "rate_hz": 200.0, "min_separation": MIN_SEP}

@@ -76,6 +76,9 @@ def test_ros_period_matches_simulation(ros_env):
         (ros.period, sim_period, ros)
 
 
+# `extended`: the degenerate words below run tuning time_optimal over ROS at 200 Hz too (safety, order,
+# progress), and test_ros_safety.py its (x1)(y1) safety on a busy machine.
+@pytest.mark.extended
 def test_time_tuned_pattern_over_ros_is_safe_and_spells_its_word(ros_env):
     """Tuning time_optimal over ROS at 200 Hz under authorities: what a busy machine still guarantees.
 
