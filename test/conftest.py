@@ -37,10 +37,23 @@ def pytest_configure_node(node):
     node.workerinput["agv_dist"] = node.config.getoption("dist")
 
 
+#: The long simulations of the two-AGV Y-graph mathematics (the patterns, words, tuned laps,
+#: navigation and their pictures; issues 4-13, unchanged since): their `slow` tests are
+#: `extended` (make test-extended), so that CI keeps within its 20 minutes on a loaded 2-core
+#: machine (docs/testing.md). Their quick tests stay in make test.
+Y_GRAPH_SIMULATIONS = frozenset(f"test_{name}.py" for name in (
+    "time_tuned", "time_tuned_grammar", "time_tuned_margin", "pattern_words", "pattern_words_winding1",
+    "pattern_switching", "fin_patterns", "navigation_sim", "exact_solution", "grammar_tuned_cycle",
+    "properties_grammar", "properties_fields", "baselines_blocking_zones", "baselines_bench", "plot_geometry",
+    "pushforward", "circulating_flow"))
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.ros)
+        elif item.path.name in Y_GRAPH_SIMULATIONS and item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.extended)
     if getattr(config, "workerinput", {}).get("agv_dist") == "worksteal":
         # `make test`: the long tests first (ROS, then the slow CPU-bound ones), each group in
         # collection order. The first worker starts on them while the second runs the quick tests,

@@ -52,6 +52,8 @@ def two_hosts():
         yield [h.name for h in hosts]
 
 
+# `extended`: test_ros_fleet_regions_hosts.py runs a fleet across hosts (three, with regions) in CI.
+@pytest.mark.extended
 def test_fleet_with_supervisors_and_vehicles_on_two_hosts(two_hosts, processes, tmp_path, ros_env):
     import yaml
 

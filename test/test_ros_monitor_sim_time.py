@@ -85,6 +85,8 @@ def test_agv_monitor_follows_clock_for_its_duration_times_and_rates(ros_probe, p
             assert 0.0 < a["rate_hz"] <= 1.5 * STATE_HZ, (what, i, last["agvs"])
 
 
+# `extended`: CI runs a fleet on simulated time (test_ros_sim_time_run.py) and the monitor on it (above).
+@pytest.mark.extended
 def test_agv_monitor_fleet_follows_the_clock_of_a_fleet_config_on_simulated_time(ros_probe, processes, tmp_path):
     from rosgraph_msgs.msg import Clock
 

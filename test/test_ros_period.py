@@ -49,6 +49,9 @@ def test_params_file_is_a_runner_config():
     assert "authority_horizon" not in plain["supervisor"]["ros__parameters"]
 
 
+# `extended`: a measure more than a check (benchmarks/ros_periods.py prints it); the degenerate words
+# below check a word spelled over ROS in order in CI.
+@pytest.mark.extended
 def test_ros_period_matches_simulation(ros_env):
     """The chord controller's lap over ROS is its event-exact simulated lap (busy machine included).
 

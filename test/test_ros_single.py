@@ -109,6 +109,8 @@ def test_bad_block_refused_at_start(ros):
             Parameter("agv_ids", value=["x"]), Parameter("goal", value="a,spur_e")])
 
 
+# `extended`: the test above runs mode single over ROS in CI.
+@pytest.mark.extended
 def test_supervisor_and_vehicle_processes_run_mode_single(processes, ros_probe):
     ros_probe.subscribe(String, "/agv/cspace", "latched")
     processes.node("vehicle", "vehicle_x", {"agv_id": "x", "graph": DEMO, "initial_edge": "bottom",

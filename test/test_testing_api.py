@@ -135,7 +135,9 @@ def test_goal_topics_of_the_probe_are_the_controllers_own():
 
 
 # ---------------------------------------------------------------------- ROS
+# `extended`: the user's test file below runs agv_system on a config and checks every process ended.
 @pytest.mark.ros
+@pytest.mark.extended
 def test_agv_system_runs_the_circulating_config_and_ends_every_process():
     with AgvSystem("circulating") as system:
         pids, log_dir = dict(system.pids), system.log_dir
