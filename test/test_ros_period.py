@@ -28,7 +28,7 @@ CHORD_LAP_LONGER = 1.5
 TUNED_DURATION = 90.0
 #: How much shorter than the dwell the odd recorded stay may be (s): the supervisor starts a letter's
 #: dwell when the docked state reaches it, which a busy machine delays by tens of milliseconds.
-LATE_STATE = 0.1
+LATE_STATE = 0.25
 
 
 def test_params_file_is_a_runner_config():
@@ -157,8 +157,8 @@ def test_a_degenerate_word_over_ros_is_spelled_in_order(ros_env, word, tmp_path)
     assert ros.matches and ros.settled >= 4, ros
     # Every visit (a stay of more than two control periods: a swap passes in one) lasts the dwell to a
     # period of the vehicles' 200 Hz ticks, but for the odd one a busy machine shortens: the supervisor
-    # times the dwell from a docked state that reached it late (0.484 and 0.414 once each in loaded
-    # runs). The defect this guards against cut a third of the stays to 0.44.
+    # times the dwell from a docked state that reached it late (0.484, 0.414 and 0.384 once each in
+    # loaded runs). The defect this guards against cut a third of the stays to 0.44.
     visits = sorted(d for _, d in _stays(rec) if d > 0.0101)
     short = [d for d in visits if d < dwell - 0.005]
     assert len(visits) >= 4, visits
