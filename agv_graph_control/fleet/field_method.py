@@ -925,7 +925,9 @@ class FieldMethod(FleetMethod):
         moved = fl[state.edge[fl] != self.route_e[fl, self.k[fl]]]
         for i in moved:
             i = int(i)
-            if not np.any(self.route_e[i, int(self.k[i]):int(self.route_len[i])] == state.edge[i]):
+            k0 = int(self.k[i])
+            ahead = np.flatnonzero(self.route_e[i, k0:int(self.route_len[i])] == state.edge[i])
+            if ahead.size == 0:
                 # Only a controller state older than the AGV's move gets here (a replica restored
                 # one step late: the AGV had finished this route and taken another). Refused before
                 # any arc is released: the state stays the consistent one a replica can be taken
@@ -934,8 +936,8 @@ class FieldMethod(FleetMethod):
                 raise FleetMethodError(
                     f"AGV {i} is on edge {lay.edge_names[int(state.edge[i])]}, past the end of the route "
                     "this controller holds for it: its state is older than the AGV's (take a current replica)")
-            while state.edge[i] != self.route_e[i, self.k[i]] and self.k[i] < self.route_len[i]:
-                k = int(self.k[i])
+            # The arcs passed: from the route index to the AGV's edge, its first occurrence ahead.
+            for k in range(k0, k0 + int(ahead[0])):
                 arc = self.route_arcs_store[i][k]
                 self.arc_count[arc] -= 1
                 v = int(self.route_v[i, k + 1])

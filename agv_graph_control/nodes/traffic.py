@@ -144,7 +144,9 @@ class TrafficNode(ManagedNode):
                              f"state has no replica format): use method {', '.join(replica.SPECS)}")
         if k > 1 or groups:
             self.region = self._region_control(int(k), int(region), groups, validity)
-            self._region_names = {region_name(r) for r in range(self.region.partition.k)} - {self.region.name}
+            # The partition's other regions, lowest first (the order a failed step asks them in).
+            self._region_names = tuple(region_name(r) for r in range(self.region.partition.k)
+                                       if r != self.region.region)
             self.fleet.yield_rule = YieldRule.PAIRWISE   # the yield rule (docs/ros.md, "Regions")
         elif region != 0:
             raise ValueError(f"region {region}: with regions = 1 the only region is 0")
@@ -487,9 +489,8 @@ class TrafficNode(ManagedNode):
         if mono - self.last_resync < RESYNC_INTERVAL:
             return
         if of is None:
-            others = sorted(self._region_names, key=lambda name: int(name[1:]))
             self._resync_turn += 1
-            of = others[self._resync_turn % len(others)]
+            of = self._region_names[self._resync_turn % len(self._region_names)]
         self.resync = {"of": of, "asked": mono, "why": why[:200]}
         self.replica_request_pub.publish(String(data=json.dumps({"from": self.region.name, "of": of})))
 
