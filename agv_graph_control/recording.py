@@ -213,6 +213,7 @@ class Recording:
                 continue
             watch.add(StampedState(str(r["agv_id"]), r["edge"], _num(r["position"]),
                                    0.0 if math.isnan(_num(r["velocity"])) else _num(r["velocity"]), float(stamp)))
+        watch.settle()  # the record is whole: an AGV it hears no more of stood where it was last
         return None if math.isinf(watch.least) else float(watch.least)
 
     def cspace_series(self) -> dict:

@@ -603,3 +603,87 @@ def test_a_burst_of_jobs_is_queued_whole(ctx):
         ex.spin_once(timeout_sec=0.05)
     assert sched.queue.refused == 0
     ex.shutdown()
+
+
+@pytest.mark.parametrize("judge", ["monitor", "supervisor", "fleet_monitor"])
+def test_a_judge_starved_of_cpu_hears_every_state_late_and_sees_no_false_meeting(ctx, judge):
+    """At load 11 the fleet monitor judged 0.718 m against a floor of 0.8 (helper D, session 20):
+    starved for 0.5-1 s, it had lost every AGV's states of that time (keep last 5), and across the
+    hole it took an AGV driving at 2 m/s as standing where it was before. The judges now read the
+    states with a deep queue (QoS sensor_record) and wait for the counterpart of a state instead of
+    taking the other AGV as standing. Here y drives 0.3 ahead of x up e1 for 2 s while the judge
+    is not spun at all; then it is, and hears x's and y's queued states in whatever order."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from agv_graph_control.nodes.common import QOS
+
+    context, nodes = ctx
+    executors = [rclpy.executors.SingleThreadedExecutor(context=context)]
+    if judge == "monitor":
+        from agv_graph_control.nodes.monitor import MonitorNode
+
+        node = MonitorNode(context=context)
+        least = lambda: node.min_separation  # noqa: E731
+        executors[0].add_node(node)
+    elif judge == "supervisor":
+        from agv_graph_control.nodes.supervisor import SupervisorNode
+
+        node = SupervisorNode(context=context)
+        least = lambda: node.min_sep_seen  # noqa: E731
+        executors[0].add_node(node)
+    else:
+        from agv_graph_control.nodes.fleet_monitor import FleetMonitor
+
+        # It spins in its own thread: holding its lock starves it (its state callback waits).
+        node = FleetMonitor(["x", "y"], load_graph("Y"), node_name="starved_fleet_monitor")
+        least = lambda: node.watch.least  # noqa: E731
+    if judge != "fleet_monitor":
+        nodes.append(node)
+    src = Node("states_source", context=context)
+    nodes.append(src)
+    pubs = {i: src.create_publisher(JointState, f"/agv/{i}/state", QOS["sensor"]) for i in "xy"}
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for ex in executors:
+                ex.spin_once(timeout_sec=0.002)
+
+    end = time.monotonic() + 30.0
+    while not all(p.get_subscription_count() >= 1 for p in pubs.values()):
+        assert time.monotonic() < end, "the judge's state subscriptions were not matched"
+        spin(0.05)
+    spin(0.5)
+    speed, k = 0.2, 0
+
+    def publish(k):
+        t = time.time()
+        tau = k / 50.0
+        for i, start in (("x", 0.1), ("y", 0.4)):
+            pubs[i].publish(_joint(["e1"], [start + speed * tau], t, velocity=(speed,), frame=i))
+
+    while k < 10:   # heard as they come
+        publish(k)
+        k += 1
+        spin(0.02)
+    starve = node._lock if judge == "fleet_monitor" else None
+    try:
+        if starve is not None:
+            starve.acquire()
+        while k <= 110:   # 2 s, the judge starved: nothing of it runs
+            publish(k)
+            k += 1
+            time.sleep(0.02)
+    finally:
+        if starve is not None:
+            starve.release()
+    spin(3.0)
+    try:
+        assert least() == pytest.approx(0.3, abs=1e-6), least()
+    finally:
+        for ex in executors:
+            ex.shutdown()
+        if judge == "fleet_monitor":
+            node.close()

@@ -103,13 +103,44 @@ def test_separation_watch_interpolates_through_a_vertex(Y):
 
 
 def test_separation_watch_takes_a_silent_agv_where_it_was(Y):
-    from agv_graph_control.control.stamped_state import SILENT_AFTER, SeparationWatch
+    from agv_graph_control.control.stamped_state import SETTLED_AFTER, SILENT_AFTER, SeparationWatch
 
     w = SeparationWatch(Y)
     w.add(StampedState("y", "e1", 0.6, 0.5, 1.0))
     w.add(StampedState("x", "e1", 0.4, 0.0, 1.0 + SILENT_AFTER / 2))
+    w.add(StampedState("x", "e1", 0.5, 0.0, 1.0 + SILENT_AFTER))
+    # y may only be late: nothing is judged against where it was last heard of, yet.
     assert w.least == math.inf
-    assert w.add(StampedState("x", "e1", 0.5, 0.0, 1.0 + SILENT_AFTER)) == pytest.approx(0.1)
+    w.add(StampedState("x", "e1", 0.45, 0.0, 1.0 + SETTLED_AFTER))
+    # Now its silence is real: x's states from SILENT_AFTER after y's last one on, against y at 0.6.
+    assert w.least == pytest.approx(0.1)
+    assert w.add(StampedState("x", "e1", 0.55, 0.0, 2.0 + SETTLED_AFTER)) == pytest.approx(0.05)
+
+
+def test_separation_watch_is_not_fooled_by_a_watcher_starved_of_cpu(Y):
+    # x follows y up e1 at 0.3 apart, both at 0.1/s, states at 50 Hz. A watcher that was starved
+    # for 2 s hears x's queued states before y's: x at 0.5 at 12 s is 0.1 short of where y was at
+    # 10 s, but y was at 0.8 by then. Judging x against y's last state heard would say 0.1.
+    from agv_graph_control.control.stamped_state import SeparationWatch
+
+    def states(agv, start):
+        return [StampedState(agv, "e1", start + 0.1 * (k / 50), 0.1, 8.0 + k / 50) for k in range(201)]
+
+    x, y = states("x", 0.1), states("y", 0.4)
+    for order in (x[:101] + y[:101] + x[101:] + y[101:],  # starved at 10 s, x's queue first
+                  y[:101] + x[:101] + x[101:] + y[101:],
+                  sorted(x + y, key=lambda s: s.stamp)):
+        w = SeparationWatch(Y)
+        for st in order:
+            w.add(st)
+        w.settle()
+        assert w.least == pytest.approx(0.3)
+    # A watcher that hears nothing more of y, for good, judges x against where y stands.
+    w = SeparationWatch(Y)
+    for st in y[:101] + x:
+        w.add(st)
+    w.settle()
+    assert w.least == pytest.approx(0.1)
 
 
 def test_separation_watch_draws_no_path_across_a_gap(Y):

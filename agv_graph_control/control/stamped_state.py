@@ -353,8 +353,12 @@ def separation_at_common_time(states: Mapping[str, StampedState], graph, t: floa
     return float(max(0.0, best))
 
 
-#: A vehicle silent for this long (s) is taken to stand where its last state put it.
+#: A gap (s) between two states of one AGV across which its path is unknown: it is taken to stand
+#: where the first of them put it.
 SILENT_AFTER = 0.5
+#: How far (s) the newest stamp a watcher has heard must be past an AGV's last state before its
+#: silence is taken as real, not as states still queued for a watcher that was starved of CPU.
+SETTLED_AFTER = 3.0
 
 
 def position_between(a: StampedState, b: StampedState, t: float, graph) -> tuple[str, float, float]:
@@ -390,34 +394,41 @@ class SeparationWatch:
     that one was delayed (and, past a vertex, conservatively). Here each state is compared at
     its own stamp with the other AGV's position interpolated between its two states around
     that stamp, as soon as both have arrived; so the minimum is the true one of the sampled
-    trajectories. An AGV silent for `SILENT_AFTER` seconds is taken where it last was, and so
-    is one whose next state came more than `SILENT_AFTER` later (a restart, or states this
-    watcher did not hear): across such a gap its path is unknown, and a straight line from
-    where it stopped to where it was next heard of would be a path it never drove. The rule is
-    the same whether the next state has arrived or not, so the result does not depend on the
-    order of arrival.
+    trajectories. Across a gap of more than `SILENT_AFTER` seconds between two states of an
+    AGV (a restart, or states this watcher did not hear) its path is unknown, and a straight
+    line from where it stopped to where it was next heard of would be a path it never drove:
+    it is taken to stand where it was before the gap. A state whose counterpart has not arrived
+    yet waits for it: a watcher starved of CPU hears one AGV's queued states before another's,
+    and judging those against where the other was last heard of would report a meeting that
+    never was. Only when the watcher has heard of `SETTLED_AFTER` seconds past an AGV's last
+    state is its silence taken as real: the states of the others from `SILENT_AFTER` after it on
+    are judged against where it stands. The rules are the same whatever the order in which the
+    states arrive, so the result does not depend on it (except for a silence that `settle` ends
+    before its next state came).
 
     Parameters
     ----------
     graph : GuidePathGraph
     history : int
-        States kept per AGV.
+        States kept per AGV (enough for `SETTLED_AFTER` seconds at the states' rate).
     """
 
-    def __init__(self, graph, history: int = 256):
+    def __init__(self, graph, history: int = 2048):
         import collections
 
         self.graph = graph
         self.history: dict = collections.defaultdict(lambda: collections.deque(maxlen=history))
         self.least = math.inf
+        self.newest = -math.inf
+        self._silent: dict = {}  # agv_id -> stamp of the last state it was taken silent after
 
-    def _at(self, states, t: float):
+    def _at(self, agv_id, states, t: float):
         """(edge, position, slack) of the AGV with ``states`` at ``t``, or None if not yet known."""
         if not states or t < states[0].stamp:
             return None
         last = states[-1]
         if t >= last.stamp:
-            if t == last.stamp or t - last.stamp >= SILENT_AFTER:
+            if t == last.stamp or (t - last.stamp >= SILENT_AFTER and self._silent.get(agv_id) == last.stamp):
                 return last.edge, last.position, 0.0
             return None
         lo, hi = 0, len(states) - 1
@@ -450,7 +461,7 @@ class SeparationWatch:
         for agv_id, states in self.history.items():
             if agv_id == state.agv_id or not states:
                 continue
-            other = self._at(states, state.stamp)
+            other = self._at(agv_id, states, state.stamp)
             if other is not None:
                 best = min(best, self._pair(here, other))
             if prev is not None:
@@ -460,5 +471,37 @@ class SeparationWatch:
                         break
                     if q.stamp < state.stamp:
                         best = min(best, self._pair((q.edge, q.position, 0.0), self._path(prev, state, q.stamp)))
+        if state.stamp > self.newest:
+            self.newest = state.stamp
+            best = min(best, self.settle(self.newest - SETTLED_AFTER))
+        self.least = min(self.least, best)
+        return best
+
+    def settle(self, until: float = math.inf) -> float:
+        """Take every AGV not heard of since ``until`` (default: any) as silent for good.
+
+        The states of the other AGVs from `SILENT_AFTER` after its last one on are judged against
+        where it stands, and so are their later states as they arrive. A watcher calls it with no
+        argument when no more states will come (the end of a record).
+
+        Returns
+        -------
+        float
+            The least separation so judged (inf if none).
+        """
+        best = math.inf
+        for agv_id, states in self.history.items():
+            if not states or states[-1].stamp > until or self._silent.get(agv_id) == states[-1].stamp:
+                continue
+            last = states[-1]
+            self._silent[agv_id] = last.stamp
+            here = (last.edge, last.position, 0.0)
+            for other_id, others in self.history.items():
+                if other_id == agv_id:
+                    continue
+                for q in reversed(others):
+                    if q.stamp < last.stamp + SILENT_AFTER:
+                        break
+                    best = min(best, self._pair((q.edge, q.position, 0.0), here))
         self.least = min(self.least, best)
         return best

@@ -124,7 +124,7 @@ class FleetMonitor(Node):
             self._vertex_of[name] = (e.tail, e.head, float(e.length))
         for a in self.agv_ids:
             self.create_subscription(JointState, topics.state_topic(a), lambda m, a=a: self._on_state(a, m),
-                                     QOS["sensor"])
+                                     QOS["sensor_record"])
             self.create_subscription(String, topics.status_topic(a), lambda m, a=a: self._on_status(a, m),
                                      QOS["latched"])
         # A deep queue: with one supervisor per region several publishers share the topic, and a

@@ -114,7 +114,7 @@ class MonitorNode(Node):
         self.create_subscription(String, rel(topics.EVENTS), self.on_event, QOS["event"])
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
-                                     lambda m, i=i: self.on_state(i, m), QOS["sensor"])
+                                     lambda m, i=i: self.on_state(i, m), QOS["sensor_record"])
             self.create_subscription(String, rel(topics.status_topic(i)),
                                      lambda m, i=i: self.on_status(i, m), QOS["latched"])
 

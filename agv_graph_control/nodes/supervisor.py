@@ -142,6 +142,10 @@ class SupervisorNode(ManagedNode):
         for i in self.agv_ids:
             self.create_subscription(JointState, rel(topics.state_topic(i)),
                                      lambda msg, i=i: self.on_state(i, msg), QOS["sensor"])
+            # The separation of the run is judged from every state, late ones too: the control
+            # above wants the freshest state and may lose some when starved of CPU.
+            self.create_subscription(JointState, rel(topics.state_topic(i)),
+                                     lambda msg, i=i: self.on_recorded_state(i, msg), QOS["sensor_record"])
         self.start_gate = st.start_gate or None
         self._gate_open = self.start_gate is None
         if self.start_gate is not None:
@@ -334,10 +338,18 @@ class SupervisorNode(ManagedNode):
         t_in = time.perf_counter()
         self.latest[agv_id] = (st, held, msg.header.stamp, self.seconds())
         self.ledgers[agv_id].update(st, held)
-        self.watch.add(st)
-        self.min_sep_seen = self.watch.least
         self.control(agv_id, msg.header.stamp)
         self._step_latency.append(time.perf_counter() - t_in)
+
+    def on_recorded_state(self, agv_id: str, msg: JointState) -> None:
+        """Every state as it was queued, for the separation judged over the run (`SeparationWatch`);
+        a state `on_state` refuses (and counts) is left out here too."""
+        try:
+            st = check_not_ahead(state_from_message(agv_id, msg, self.graph), self.clock(), self.state_timeout)
+        except StateError:
+            return
+        self.watch.add(st)
+        self.min_sep_seen = self.watch.least
 
     def step_latency_ms(self) -> dict:
         """Median and p99 (ms) of the last steps from a state's receipt to its command's publication."""

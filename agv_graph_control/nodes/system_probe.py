@@ -134,7 +134,7 @@ class SystemProbe(Node):
         self._stops: list[Stop] = []
         self._stopped: dict[str, bool] = {}
         for i in self.agv_ids:
-            self.subscribe(JointState, topics.state_topic(i), "sensor",
+            self.subscribe(JointState, topics.state_topic(i), "sensor_record",
                            lambda m, i=i: self._on_state(i, m))
             self.subscribe(String, topics.status_topic(i), "latched", lambda m, i=i: self._on_status(i, m))
         self.subscribe(String, topics.CSPACE, "latched", self._on_cspace)

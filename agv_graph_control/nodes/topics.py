@@ -1,6 +1,7 @@
 """Topic names and QoS of the ROS system: the contract of docs/ros.md (pure Python).
 
-QoS names used here: ``sensor`` (best effort, volatile, keep last 5), ``command``
+QoS names used here: ``sensor`` (best effort, volatile, keep last 5; the monitors read it
+with ``sensor_record``, keep last 250), ``command``
 (reliable, volatile, keep last 1; the vehicle subscribes with ``command_queue``, keep
 last 100, so that a flood of bad commands cannot push out a good one), ``event`` (reliable, transient local, keep
 last 100), ``latched`` (reliable, transient local, keep last 1), ``diagnostics``
@@ -87,7 +88,7 @@ def check_agv_ids(agv_ids) -> list[str]:
 
 #: (topic, type, QoS name, publisher, meaning): the table of docs/ros.md.
 TOPIC_TABLE = (
-    ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor", "vehicle",
+    ("/agv/<id>/state", "sensor_msgs/msg/JointState", "sensor (the monitors read it with sensor_record)", "vehicle",
      "position of AGV <id>: name=[edge], position=[distance from the edge's tail], "
      "velocity=[signed speed, + towards the head], effort=[stamp (s) of the movement authority "
      "it holds, 0 for none]; header.stamp = when it was there; at rate_hz"),
