@@ -49,6 +49,9 @@ def test_the_demo_is_a_fleet_of_at_least_eight_on_the_warehouse():
     ({"agvs": 8, "real_time_factor": "fast"}, {}, "real_time_factor = 'fast'"),
     ({"agvs": 8, "real_time_factor": 2, "vehicle_kind": "vda5050"}, {}, "real_time_factor needs vehicle_kind node"),
     ({"agvs": 8, "seed": 1.5}, {}, r"fleet.seed = 1.5: give a whole number >= 0"),
+    ({"agvs": 8, "vehicle_min_separation": 0}, {}, r"vehicle_min_separation 0 would turn the vehicles' own "
+     r"protective stop off .* give a positive distance, at most min_separation 0.8"),
+    ({"agvs": 8, "vehicle_min_separation": 0.9}, {}, r"vehicle_min_separation 0.9 must be at most min_separation 0.8"),
     ({"agvs": 8, "separation": 5.0, "min_separation": 4.0, "vehicle_min_separation": 0.5}, {},
      r"use a smaller fleet.separation or longer edges"),
     ({"agvs": 8}, {"stream": "", "in_flight": 5}, r"orders.in_flight 5 keeps generated orders .* no orders.stream"),

@@ -71,10 +71,12 @@ def _state_msg(node, edge, position, velocity=0.0, stamp=None):
 def test_supervisor_refuses_a_state_off_its_edge(ctx, position):
     sup = _node(ctx, "SupervisorNode")
     sup.on_state("x", _state_msg(sup, "e1", position))
-    assert sup.latest["x"] is None and sup.refused_states == 1
+    sup.on_recorded_state("x", _state_msg(sup, "e1", position))   # its judge's subscription
+    assert sup.latest["x"] is None and sup.refused_states == 1 and not sup.watch.history["x"]
     now = sup.clock()
-    sup.on_state("x", _state_msg(sup, "e1", 0.5, stamp=now))
-    sup.on_state("y", _state_msg(sup, "e2", 0.5, stamp=now))
+    for i, e in (("x", "e1"), ("y", "e2")):
+        sup.on_state(i, _state_msg(sup, e, 0.5, stamp=now))
+        sup.on_recorded_state(i, _state_msg(sup, e, 0.5, stamp=now))
     assert sup.latest["x"][0].position == 0.5 and sup.min_sep_seen == pytest.approx(1.0)
 
 
@@ -178,6 +180,46 @@ def test_the_vehicle_status_names_its_stop_kind(ctx):
     # Too close already, but moving away from it: allowed.
     veh.peer_states = {"y": StampedState("y", "e1", 0.28, 0.0, now)}
     assert veh.peer_hazard(now, 0.02, True) is None
+
+
+def test_a_vehicle_held_at_rest_by_its_authority_says_waiting_not_moving(ctx):
+    """A fleet AGV docked for minutes under an authority of speed 0 (or with its limit where it
+    stands) said ``moving`` (helper D, session 20). After `HELD_AFTER` at rest it says
+    ``waiting``, with the reason; a new authority that moves it says ``moving`` at once."""
+    from agv_graph_control.control.movement_authority import MovementAuthority, Segment
+    from agv_graph_control.control.stops import HELD_AFTER
+
+    veh = _node(ctx, "VehicleNode", agv_id="x", initial_edge="e1", initial_position=0.3)
+
+    def offer(segment, speed):
+        now = veh.clock()
+        assert veh.kin.offer(MovementAuthority((segment,), now, 30.0), [speed], now, veh.deceleration) is None
+        veh._last_cmd = time.monotonic()
+
+    def tick_for(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            veh._last_cmd = time.monotonic()
+            veh.tick()
+            time.sleep(0.01)
+        return veh.status()
+
+    # Speed 0 on a route ahead; a standstill route; the limit reached.
+    for segment, speed in ((Segment("e1", 0.3, 1.0), 0.0), (Segment("e1", 0.3, 0.3), 0.0),
+                           (Segment("e1", 0.1, 0.3), 1.0)):
+        offer(segment, speed)
+        veh.tick()
+        assert veh.status()["state"] == "moving"   # not yet HELD_AFTER at rest
+        st = tick_for(HELD_AFTER + 0.2)
+        assert (st["state"], st["stop_kind"]) == ("waiting", None), st
+        assert st["reason"] == "held at rest by its movement authority at e1:0.3", st
+        assert veh.kin.position == 0.3
+        offer(Segment("e1", 0.3, 1.0), 0.5)
+        veh.tick()
+        assert (veh.status()["state"], veh.status()["reason"]) == ("moving", None)
+        tick_for(0.1)
+        assert veh.kin.position > 0.3 and veh.status()["state"] == "moving"
+        veh.kin.position, veh.kin.velocity, veh.kin.route_speed = 0.3, 0.0, 0.0   # back, at rest
 
 
 def test_monitor_judges_separation_at_the_states_stamps(ctx):

@@ -172,9 +172,11 @@ def test_vehicle_killed_restarted_and_supervisor_killed(ros_probe, processes, tm
     assert all(a["rate_hz"] > 5.0 for a in snap["agvs"].values()), snap["agvs"]
     assert snap["cspace"]["mode"] == "circulating"
     # A stop may only be the stale-state one (state_timeout 0.3 s: a starved process on a busy
-    # machine); without it both vehicles move.
+    # machine); without it both vehicles move, or one stands docked at the end of its edge, held
+    # there by its authority (`waiting`, HELD_AFTER at rest).
     if snap["stop"] is None:
-        assert all(a["status"] == "moving" for a in snap["agvs"].values()), snap["agvs"]
+        assert all(a["status"] == "moving" or (a["status"] == "waiting" and a["position"] in (0.0, 1.0))
+                   for a in snap["agvs"].values()), snap["agvs"]
     else:
         assert "stale" in snap["stop"], snap["stop"]
     assert snap["events"] >= 3

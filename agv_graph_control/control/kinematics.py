@@ -279,6 +279,18 @@ class VehicleKinematics:
         """True while an authority is held, unexpired at ``now``, and no brake is requested."""
         return self.authority is not None and now < self.authority.expiry and not self.brake_request
 
+    def held_at_rest(self) -> bool:
+        """True when the vehicle is at rest and its authority keeps it there: its limit is where
+        the vehicle stands, or the commanded speed of the route edge it is on is 0."""
+        a = self.authority
+        if a is None or self.velocity != 0.0:
+            return False
+        s = a.locate(self.graph, self.edge, self.position)
+        if s is None:
+            return False
+        k, _, _ = a.point_at(s)
+        return a.length - s <= TOL_ROUTE or min(self.route_speeds[k], self.max_speed) <= 0.0
+
     def follow(self, dt: float, deceleration: float, go: bool = True) -> str | None:
         """Advance ``dt`` seconds along the held authority's route.
 

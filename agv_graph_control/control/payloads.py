@@ -224,7 +224,7 @@ n        | integer | running count of events
 
 VEHICLE_STATUS = Payload("vehicle_status", "vehicle", _table("""
 agv_id             | string  | the vehicle
-state              | string  | `waiting`, `moving`, `protective_stop` or `inactive` (lifecycle: braking to rest, commands ignored) (`control.stops.VehicleState`)
+state              | string  | `waiting` (no authority that covers it, or held at rest by its authority for 0.5 s), `moving`, `protective_stop` or `inactive` (lifecycle: braking to rest, commands ignored) (`control.stops.VehicleState`)
 reason             | string  | why, for people (null while moving freely)
 stop_kind          | string  | in a protective stop: `peer`, `command timeout`, `authority expired` or `halt` (`control.stops.VehicleStop`); null otherwise
 edge               | string  | the edge it is on

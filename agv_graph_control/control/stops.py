@@ -53,10 +53,17 @@ class StopKind(str, enum.Enum):
             return True
 
 
+#: Seconds at rest under an authority that keeps the vehicle there before its status says
+#: ``waiting`` instead of ``moving`` (a turn at a dock's end, at rest for one tick, stays ``moving``).
+HELD_AFTER = 0.5
+
+
 class VehicleState(str, enum.Enum):
     """The ``state`` of a vehicle's status (``/agv/<id>/status``); the value is what the JSON carries."""
 
-    #: No movement authority yet (or none that covers the vehicle): at rest, not a protective stop.
+    #: No movement authority yet (or none that covers the vehicle), or one that has held the
+    #: vehicle at rest for `HELD_AFTER` seconds (its limit reached, or speed 0 where it stands): at
+    #: rest, not a protective stop.
     WAITING = "waiting"
     #: Following its authority (possibly braking, when the latest does not cover it).
     MOVING = "moving"

@@ -189,6 +189,11 @@ def read_fleet_config(path: Path, overrides: dict | None = None) -> dict:
     if not 0 < fleet["min_separation"] <= fleet["separation"]:
         raise FleetConfigError(f"{where}: min_separation {fleet['min_separation']:g} must be in (0, "
                                f"separation = {fleet['separation']:g}]")
+    if not fleet["vehicle_min_separation"] > 0:
+        raise FleetConfigError(f"{where}: vehicle_min_separation {fleet['vehicle_min_separation']:g} would turn "
+                               "the vehicles' own protective stop off (they would drive into each other on "
+                               "a late or forged command): give a positive distance, at most min_separation "
+                               f"{fleet['min_separation']:g}")
     if fleet["vehicle_min_separation"] > fleet["min_separation"]:
         raise FleetConfigError(f"{where}: vehicle_min_separation {fleet['vehicle_min_separation']:g} must be "
                                f"at most min_separation {fleet['min_separation']:g} (the vehicles' own stop "

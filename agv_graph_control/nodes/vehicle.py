@@ -28,7 +28,7 @@ from agv_graph_control.control.movement_authority import (AuthorityError, author
 from agv_graph_control.control.settings import VehicleSettings, help_text
 from agv_graph_control.control.stamped_state import (StateError, WriterWatch, bring_to_time, check_not_ahead,
                                                      tables)
-from agv_graph_control.control.stops import VehicleState, VehicleStop
+from agv_graph_control.control.stops import HELD_AFTER, VehicleState, VehicleStop
 
 #: Shortest time between two writes of the state file while the vehicle moves (s).
 SAVE_PERIOD = 0.05
@@ -131,6 +131,7 @@ class VehicleNode(ManagedNode):
         self.accepted = 0
         self.last_refusal = None
         self.mode = VehicleState.INACTIVE.value
+        self._held_since = None  # since when the held authority has kept the vehicle at rest
         self.reason = "inactive (lifecycle): configured, not activated"
         self.stop_kind: VehicleStop | None = None  # why, while in a protective stop
         self.protective_stops = 0
@@ -456,6 +457,8 @@ class VehicleNode(ManagedNode):
         fresh = self._last_cmd is not None and mono - self._last_cmd <= self.command_timeout
         go = kin.authority_valid(now) and fresh
         hazard = None if self._halt is not None or not self.active else self.peer_hazard(now, dt, go)
+        held = go and hazard is None and kin.held_at_rest()
+        self._held_since = (mono if self._held_since is None else self._held_since) if held else None
         if self._halt is not None:
             self._set_mode(VehicleState.PROTECTIVE_STOP, f"{self._halt}: {self._halt_then}",
                            VehicleStop.HALT)
@@ -473,6 +476,9 @@ class VehicleNode(ManagedNode):
             if self.mode != VehicleState.WAITING.value or self._last_cmd is not None:
                 self._set_mode(VehicleState.WAITING, "no movement authority (waiting for a command that covers "
                                f"{kin.edge}:{kin.position:.4g})")
+        elif go and held and mono - self._held_since >= HELD_AFTER:
+            self._set_mode(VehicleState.WAITING, "held at rest by its movement authority at "
+                           f"{kin.edge}:{kin.position:.4g}")
         elif go:
             self._set_mode(VehicleState.MOVING, None)
         elif not fresh:
