@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from agv_graph_control.control.dispatch import OrderQueue, OrderRefused, parse_order
+from agv_graph_control.control.dispatch import OrderQueue, OrderRefused, check_service, parse_order
 from agv_graph_control.control.fleet_live import LiveFleet, live_settings
 from agv_graph_control.control.kinematics import VehicleKinematics
 from agv_graph_control.control.stamped_state import SeparationWatch, StampedState
@@ -17,13 +17,16 @@ from agv_graph_control.graph import load_graph
 
 
 def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_seed=1, stall=None,
-             method="field", silent=None, seen=None, **live):
+             method="field", silent=None, seen=None, crashed=(), service=True, **live):
     """LiveFleet driving `VehicleKinematics` vehicles with commands delayed by ``delay`` s.
 
     ``stall``: (start, length) of a stall of the supervisor (no control step at all).
     ``silent``: (agv id, start, length): that vehicle's states are not heard meanwhile (it drives
     on what it holds). ``seen``: a list that gets (t, whether the field method has blocked edges,
-    i.e. sees an AGV out of service) per step.
+    i.e. sees an AGV out of service) per step. ``crashed``: (start, agv ids): those vehicles stop
+    where they are at ``start`` and are never heard again (a vehicle process killed for good).
+    ``service``: the queue is given what the fleet can still serve (`LiveFleet.service`), as the
+    dispatcher is by the traffic status.
     Returns (done events, least separation, fleet, queue).
     """
     g = load_graph("warehouse")
@@ -42,6 +45,8 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
     for step in range(int(duration / vehicle_dt)):
         t = round(t + vehicle_dt, 6)
         for a, v in veh.items():
+            if crashed and a in crashed[1] and t - 1000.0 >= crashed[0]:
+                continue   # stands where it stopped, and says nothing
             v.follow(vehicle_dt, 2.0, v.authority_valid(t))
             if silent and a == silent[0] and silent[1] <= t - 1000.0 < silent[1] + silent[2]:
                 watch.add(StampedState(a, v.edge, v.position, v.velocity, t))
@@ -56,10 +61,15 @@ def run_live(agvs=6, duration=120.0, delay=0.03, vehicle_dt=0.05, seed=0, order_
         if step % per_step == 0:
             stations = {a: fleet.agv_status(k)["station"] if fleet.order_of(a) is None else None
                         for k, a in enumerate(ids)}
-            queue.assign(stations, t)
+            queue.check_agvs({a: states[a][0].stamp for a in ids}, t)
+            # As the dispatcher reads it: through the JSON of the traffic status.
+            svc = check_service(json.loads(json.dumps(fleet.service()))) if service else None
+            queue.assign(stations, t, svc)
             for a, o in queue.assignments().items():
                 if o is not None:
                     fleet.assign(a, o["order"], o["pick"], o["drop"], o["stage"])
+                else:
+                    fleet.assign(a, None)
             res = fleet.step(t, states)
             if seen is not None:
                 seen.append((t - 1000.0, fleet.method._blocked is not None))
@@ -115,6 +125,53 @@ def test_a_vehicle_gone_silent_is_out_of_service_for_the_method_until_it_is_hear
     done, least, fleet, _ = run_live(agvs=6, duration=50.0, silent=("a0", 20.0, 25.0), seen=seen,
                                      out_of_service=False)
     assert least >= fleet.settings.min_separation - 1e-9 and not any(blocked for _, blocked in seen)
+
+
+def test_the_fleet_goes_on_serving_what_it_can_while_vehicles_are_out_of_service_for_good():
+    """Four of eight vehicles killed for good (helper, session 22, over ROS with 1 and 3 regions
+    alike; and in the simulator): the four others stood still from then on, for 150 s and more,
+    their orders' stations held by the dead AGVs or cut off by them. The dispatcher now gives an
+    AGV only an order it can serve and takes back the order of one that waits docked for a leg it
+    cannot serve; the orders it cannot serve stay queued, none is lost."""
+    dead = ("a0", "a1", "a2", "a3")
+    runs = {}
+    for service in (False, True):
+        done, least, fleet, queue = run_live(agvs=8, duration=400.0, crashed=(50.0, dead), service=service)
+        assert least >= fleet.settings.min_separation - 1e-9
+        after = [e for e in done if float(e["t"]) > 50.0 + 30.0 and e["agv"] not in dead]
+        runs[service] = (len(after), queue)
+    assert runs[True][0] >= 2 * max(runs[False][0], 1), {k: v[0] for k, v in runs.items()}
+    queue = runs[True][1]
+    # Nothing lost: every order is queued, under way, done or failed (the dead AGVs' own, with the reason).
+    states = [o.state for o in queue.orders.values()]
+    assert set(states) <= {"queued", "assigned", "picking", "carrying", "done", "failed"}
+    failed = [o for o in queue.orders.values() if o.state == "failed"]
+    assert failed and all(o.agv in dead and "silent" in o.reason for o in failed)
+    put_back = [o for o in queue.orders.values() if any(r == "queued" for r, _ in o.history[1:])]
+    assert all(o.reason and o.reason.startswith("put back") for o in put_back if o.state == "queued")
+
+
+def test_the_order_queue_gives_only_orders_that_can_be_served(layout):
+    st = list(layout.station_names)
+    q = OrderQueue(layout, ["a", "b"])
+    for pick, drop in ((st[0], st[1]), (st[2], st[3]), (st[4], st[5])):
+        q.submit({"pick": pick, "drop": drop}, 0.0)
+    groups = {s: 0 for s in st}
+    groups[st[2]] = 7   # cut off
+    service = check_service({"held": [st[4]], "groups": groups, "waiting": []})
+    assert q.assign({"a": st[10], "b": st[11]}, 1.0, service)
+    given = {o.pick: o.agv for o in q.orders.values() if o.state == "assigned"}
+    assert set(given) == {st[0]}   # the cut-off pick and the held one stay queued
+    # b was given nothing it can serve; an AGV in a group of its own gets nothing.
+    assert not q.assign({"b": st[2]}, 2.0, check_service({"held": [], "groups": groups, "waiting": []}))
+    # The AGV that waits docked for a leg it cannot serve gets its order taken back.
+    a_order = next(o for o in q.orders.values() if o.state == "assigned")
+    assert q.assign({}, 3.0, check_service({"held": [], "groups": {s: 0 for s in st}, "waiting": [a_order.agv]}))
+    assert a_order.state in ("queued", "assigned") and a_order.history[-2][0] in ("queued", "assigned")
+    assert any(r == "queued" for r, _ in a_order.history[1:])
+    # Without the traffic supervisor's word (null, malformed), every order counts as servable.
+    for bad in (None, [], {"held": "x", "groups": {}, "waiting": []}, {"held": [], "groups": {"a": 1.5}, "waiting": []}):
+        assert check_service(bad) is None
 
 
 @pytest.mark.slow

@@ -58,6 +58,9 @@ MAX_ORDERS_PER_MESSAGE = 1000
 #: Finished orders (done or failed) the queue keeps, the latest; older ones are forgotten but
 #: counted. A lifelong fleet's queue (its file, its status, its work per tick) stays bounded.
 KEEP_FINISHED = 1000
+#: While AGVs are out of service, the stream draws a station pair up to this many times for one
+#: order that an idle AGV can serve.
+STREAM_REDRAWS = 50
 #: States of a finished order.
 FINISHED = ("done", "failed")
 _ORDER_FORM = '{"pick": STATION, "drop": STATION} (optionally "id", "request_id")'
@@ -194,6 +197,21 @@ def parse_order(data, layout: FleetLayout) -> tuple[str, str, str | None]:
     return pick, drop, cid
 
 
+def check_service(data) -> dict | None:
+    """The ``service`` of a traffic status (`LiveFleet.service`), read once at the boundary:
+    ``{"held": set, "groups": {station: int}, "waiting": set}``, or None when it is null or not
+    of that form (then every order counts as servable, as before AGVs went out of service)."""
+    if not isinstance(data, dict):
+        return None
+    held, groups, waiting = data.get("held"), data.get("groups"), data.get("waiting")
+    if not (isinstance(held, list) and isinstance(groups, dict) and isinstance(waiting, list)):
+        return None
+    if not all(isinstance(x, str) for x in held + waiting) or not all(
+            isinstance(k, str) and type(v) is int for k, v in groups.items()):
+        return None
+    return {"held": set(held), "groups": dict(groups), "waiting": set(waiting)}
+
+
 class OrderQueue:
     """The dispatcher's orders: submission, assignment, progress, persistence.
 
@@ -232,6 +250,7 @@ class OrderQueue:
         self._generated_cursor = 0   # the least k whose id g<k> may still be free
         self.next_id = 1
         self.generated = 0
+        self.draws = 0   # station pairs drawn by the stream (more than generated while AGVs are out of service)
         self.stream_seed = None
         if stream:
             kind, _, seed = str(stream).partition(":")
@@ -264,6 +283,7 @@ class OrderQueue:
                 self.orders[o["order_id"]] = TransportOrder(**o)
             self.next_id = int(data["next_id"])
             self.generated = int(data.get("generated", 0))
+            self.draws = int(data.get("draws", self.generated))
             forgotten = data.get("forgotten", {})
             self.forgotten = {state: int(forgotten.get(state, 0)) for state in FINISHED}
             if min(self.forgotten.values()) < 0:
@@ -283,7 +303,7 @@ class OrderQueue:
         """Write the queue atomically (no-op without a path); OSError propagates."""
         if not self.path:
             return
-        data = {"version": FILE_VERSION, "next_id": self.next_id, "generated": self.generated,
+        data = {"version": FILE_VERSION, "next_id": self.next_id, "generated": self.generated, "draws": self.draws,
                 "forgotten": self.forgotten, "orders": [asdict(o) for o in self.orders.values()]}
         tmp = f"{self.path}.tmp{os.getpid()}"
         with open(tmp, "w", encoding="utf-8") as f:
@@ -373,23 +393,38 @@ class OrderQueue:
         self._finish(o, "failed", t, "cancelled by request")
         return o
 
-    def _stream(self, t: float) -> bool:
+    def _stream(self, t: float, service: dict | None = None, wanted: set | None = None) -> bool:
+        """Keep ``in_flight`` generated orders queued or active.
+
+        While AGVs are out of service (``service``), a queued order that cannot be served now is
+        kept but not counted (at most ``in_flight`` more are kept so), and a pair is drawn again,
+        up to `STREAM_REDRAWS` times, until it can be served from a station of a group in
+        ``wanted`` (the groups where idle AGVs stand): a layout cut into pieces by AGVs out of
+        service still gives every piece that has an AGV its orders.
+        """
         if self.stream_seed is None:
             return False
         if self._rng is None:
             self._rng = np.random.default_rng(self.stream_seed)
             n = len(self.layout.station_names)
-            for _ in range(self.generated):  # replay to where the stream was (a restart)
+            for _ in range(self.draws):  # replay to where the stream was (a restart)
                 self._rng.integers(n)
                 self._rng.integers(n - 1)
-        live = sum(1 for o in self.orders.values() if o.generated and o.state not in ("done", "failed"))
+        live = [o for o in self.orders.values() if o.generated and o.state not in FINISHED]
+        kept = sum(1 for o in live if o.state == "queued" and not self._servable_order(o, service))
         st = self.layout.station_names
         added = False
         s = len(st)
-        while live < self.in_flight:
-            p = int(self._rng.integers(s))
-            d = int(self._rng.integers(s - 1))
-            d += d >= p
+        while len(live) - kept < self.in_flight and len(live) < 2 * self.in_flight:
+            for _ in range(STREAM_REDRAWS if service and wanted else 1):
+                p = int(self._rng.integers(s))
+                d = int(self._rng.integers(s - 1))
+                d += d >= p
+                self.draws += 1
+                if not (service and wanted) or (st[p] not in service["held"] and st[d] not in service["held"]
+                                                and service["groups"].get(st[p]) in wanted
+                                                and service["groups"].get(st[d]) == service["groups"].get(st[p])):
+                    break
             self.generated += 1
             # The cursor skips, once, the ids g<k> users gave (each is looked at once, not per order).
             oid, k = self._free_id("g", max(self.generated, self._generated_cursor))
@@ -397,9 +432,23 @@ class OrderQueue:
             o = TransportOrder(oid, st[p], st[d], submitted=round(float(t), 3), generated=True)
             o.set("queued", t)
             self.orders[oid] = o
-            live += 1
+            live.append(o)
+            if not self._servable_order(o, service):
+                kept += 1
             added = True
         return added
+
+    @staticmethod
+    def _servable_order(o: TransportOrder, service: dict | None, at: str | None = None) -> bool:
+        """Whether order ``o`` can be served now (by an AGV docked at station ``at``, if given),
+        by the traffic supervisor's ``service`` (`LiveFleet.service`; None: everything can)."""
+        if not service:
+            return True
+        groups, held = service["groups"], service["held"]
+        if o.pick in held or o.drop in held:
+            return False
+        g = groups.get(o.pick)
+        return g is not None and groups.get(o.drop) == g and (at is None or groups.get(at) == g)
 
     # ------------------------------------------------------------------ progress
     def active_order(self, agv: str) -> TransportOrder | None:
@@ -447,15 +496,33 @@ class OrderQueue:
                     changed = True
         return changed
 
-    def assign(self, stations: dict, t: float) -> bool:
+    def assign(self, stations: dict, t: float, service: dict | None = None) -> bool:
         """Give queued orders to idle AGVs (``stations``: agv -> station it is docked at, or None).
 
-        Returns True if anything changed (a generated order or an assignment).
+        ``service``: while AGVs are out of service, what the traffic supervisor can still serve
+        (`LiveFleet.service`, checked by `check_service`): an order is given only to an AGV that
+        can serve it, and the order of an AGV that waits docked for a leg it cannot serve (its
+        pick held by an AGV out of service, or cut off by one) goes back to the queue unless it is
+        carrying a load; nothing is lost, the order is served when it can be.
+
+        Returns True if anything changed (a generated order, an assignment, an order put back).
         """
-        changed = self._stream(t)
+        changed = False
+        if service:
+            waiting = set(service["waiting"])
+            for o in self.orders.values():
+                if o.state == "assigned" and o.agv in waiting:
+                    o.set("queued", t, f"put back: AGV {o.agv} cannot reach it while AGVs are out of service")
+                    o.agv = None
+                    changed = True
         busy = {o.agv for o in self.orders.values() if o.state in ACTIVE}
-        idle = [a for a in self.ids if a not in busy and a not in self.silent and stations.get(a)]
+        idle = [a for a in self.ids if a not in busy and a not in self.silent and stations.get(a)
+                and not (service and a in service["waiting"])]
+        wanted = {service["groups"].get(stations[a]) for a in idle} if service else None
+        changed |= self._stream(t, service, wanted)
         queued = [o for o in self.orders.values() if o.state == "queued"]
+        if service:
+            queued = [o for o in queued if self._servable_order(o, service)]
         if not idle or not queued:
             return changed
         from scipy.optimize import linear_sum_assignment
@@ -464,15 +531,21 @@ class OrderQueue:
         rows = [g.vertex_index(stations[a]) for a in idle]
         cols = [g.vertex_index(o.pick) for o in queued]
         cost = self.layout.distance[np.ix_(rows, cols)]
+        if service:
+            can = np.array([[self._servable_order(o, service, stations[a]) for o in queued] for a in idle])
+            cost = np.where(can, cost, np.inf)
         cost = np.where(np.isfinite(cost), cost, 1e12)
         # Older orders first: a small penalty per place in the queue keeps the assignment FIFO-fair.
         cost = cost + 1e-3 * np.arange(len(queued))[None, :]
         r, c = linear_sum_assignment(cost)
         for i, j in zip(r, c):
+            if cost[i, j] >= 1e12:
+                continue  # no AGV here can serve it now (out of service, cut off, unreachable)
             o = queued[j]
             o.agv = idle[i]
             o.set("assigned", t)
-        return True
+            changed = True
+        return changed
 
     # ------------------------------------------------------------------ views
     def assignments(self) -> dict:

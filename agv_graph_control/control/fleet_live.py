@@ -403,6 +403,7 @@ class LiveFleet:
         state.goal[:] = self.goal
         state.dwelling[:] = self.dwelling
         cmd = self.method.command(state.t, state)
+        self._last_state = state
         self._last_command = (np.asarray(cmd.speed, dtype=float).copy(), np.asarray(cmd.next_edge).copy())
         self.steps += 1
         grants = []
@@ -783,6 +784,26 @@ class LiveFleet:
                 "goal": None if self.goal[k] < 0 else self.layout.vertex_names[self.goal[k]],
                 "station": None if dv < 0 else self.layout.vertex_names[dv],
                 "dwelling": bool(self.dwelling[k])}
+
+    def service(self) -> dict | None:
+        """While AGVs are out of service (docs/fleet_design.md 4.9), what can still be served:
+        ``held`` (the stations an AGV out of service holds), ``groups`` (station -> label: an
+        order can be served by an AGV docked at a station of the same label as its pick and drop)
+        and ``waiting`` (the docked AGVs whose current leg cannot be served until those AGVs are
+        back); None while every AGV is in service, before the start, or for a method that does
+        not route around AGVs out of service (`FieldMethod.service`)."""
+        fn = getattr(self.method, "service", None)
+        state = getattr(self, "_last_state", None)
+        if fn is None or state is None or not self.started:
+            return None
+        out = fn(state)
+        if out is None:
+            return None
+        held, group, waiting = out
+        names = self.layout.vertex_names
+        return {"held": sorted(names[v] for v in held),
+                "groups": {names[v]: int(group[v]) for v in self.layout.stations},
+                "waiting": sorted(self.ids[k] for k in waiting)}
 
     def statistics(self) -> dict:
         """The method's counters; empty until `start` (the method is reset only there)."""

@@ -318,6 +318,7 @@ step_ms_p99             | number  | 99th percentile of the step time (ms), or nu
 state_to_command_ms_p50 | number  | median time from a state's arrival to its command (ms), or null
 state_to_command_ms_p99 | number  | 99th percentile of that time (ms), or null
 method                  | object  | the fleet method's counters (empty before the start)
+service                 | object  | while AGVs are out of service (the field method routes around them): `held` (stations an AGV out of service holds), `groups` (station -> label: an AGV docked at a station serves an order whose pick and drop have its label) and `waiting` (docked AGVs whose leg cannot be served until those AGVs are back); null otherwise
 region                  | integer | regions only: this supervisor's region
 regions                 | integer | regions only: the number of regions
 owned                   | object  | regions only: AGV id -> epoch of the AGVs this region owns

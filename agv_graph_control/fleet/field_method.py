@@ -779,6 +779,34 @@ class FieldMethod(FleetMethod):
             return False
         return self._open_route(int(self.docked_at[i]), g) is not None
 
+    def service(self, state: FleetState):
+        """What a dispatcher can still have served while AGVs are out of service (4.9).
+
+        Returns
+        -------
+        None, or (held, group, unservable)
+            None while every AGV is in service. Else ``held``: the station vertices an AGV out of
+            service holds; ``group``: per vertex, the label of its strongly connected set of the
+            lanes that avoid the blocked edges (a leg from u to w, and back, can be routed only if
+            ``group[u] == group[w]``); ``unservable``: the docked AGVs whose current leg cannot be
+            served (`_servable`), which wait until the AGVs out of service are back.
+        """
+        if self._blocked is None:
+            return None
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        arcs = np.flatnonzero(self.arc_allowed & ~np.repeat(self._blocked, 2))
+        nv = self.layout.n_vertices
+        mat = csr_matrix((np.ones(arcs.size), (self.arc_src[arcs], self.arc_dst[arcs])), shape=(nv, nv))
+        _, group = connected_components(mat, directed=True, connection="strong")
+        stations = self.layout.stations
+        h = self.holder[stations]
+        held = stations[(h >= 0) & state.out_of_service[np.maximum(h, 0)]]
+        docked = np.flatnonzero(~self.in_flight & (state.goal >= 0) & ~state.out_of_service & ~state.dwelling)
+        unservable = np.array([i for i in docked if not self._servable(int(i), state)], dtype=int)
+        return held, group, unservable
+
     def _open_route(self, start: int, goal: int):
         """The shortest route from ``start`` to ``goal``; while AGVs are out of service, the
         shortest that avoids their blocked edges (None if there is none: 4.9)."""

@@ -10,7 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from agv_graph_control.control.dispatch import (MAX_ID_CHARS, MAX_MESSAGE_CHARS, MAX_ORDERS_PER_MESSAGE, OrderQueue,
+from agv_graph_control.control.dispatch import (check_service, MAX_ID_CHARS, MAX_MESSAGE_CHARS, MAX_ORDERS_PER_MESSAGE, OrderQueue,
                                                 OrderRefused)
 from agv_graph_control.control.payloads import FLEET_STATUS
 from agv_graph_control.control.settings import DispatcherSettings, help_text
@@ -93,6 +93,7 @@ class DispatcherNode(ManagedNode):
             self.get_logger().info(f"resuming from {path}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
         self.stations = {}
         self.last_seen = {}
+        self.service = None   # what can be served while AGVs are out of service (the traffic status)
         self.seq = 0
         self.save_errors = 0
         self._assigned = None
@@ -196,6 +197,7 @@ class DispatcherNode(ManagedNode):
             return
         self.stations = stations
         self.last_seen = {a: d.get("last_seen") for a, d in agvs.items() if d.get("last_seen")}
+        self.service = check_service(data.get("service")) if started else None
 
     def on_report(self, request, response):
         response.success = True
@@ -212,7 +214,7 @@ class DispatcherNode(ManagedNode):
                 if o.state == "failed" and k not in before:
                     self.get_logger().warning(f"order {o.order_id} ({o.agv}): failed: {o.reason}")
         if self.active:  # inactive (lifecycle): queued orders wait
-            changed |= self.queue.assign(self.stations, t)
+            changed |= self.queue.assign(self.stations, t, self.service)
         if changed:
             # Taken until the traffic supervisor reports again (no AGV gets two orders).
             for a, v in self.queue.assignments().items():

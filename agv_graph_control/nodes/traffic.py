@@ -781,6 +781,7 @@ class TrafficNode(ManagedNode):
                 "step_errors": self.step_errors,
                 "conflict": self.conflict_reason,
                 "events": self.events, "agvs": agvs, **self.loop_stats(),
+                "service": self.fleet.service() if self.fleet.started else None,
                 "method": self.fleet.statistics() if self.fleet.started else {}}
 
     def publish_status(self) -> None:
