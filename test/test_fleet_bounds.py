@@ -165,3 +165,79 @@ def test_a_failed_flow_lp_leaves_the_other_bounds():
     ok = throughput_bound(GuidePathGraph({"A": (0, 0), "B": (10, 0)}, [("ab", "A", "B")]),
                           ["A", "B"], 1, speed=1.0, separation=1.0, dwell=1.0)
     assert ok.flow_failure is None
+
+
+_DEAD_END = """name: dead_end_corridor
+vertices:
+  a: [0, 0]
+  b: [8, 0]
+  c: [8, 8]
+  d: [0, 8]
+  m: [8, 4]
+  e1: [12, 4]
+  e2: [16, 4]
+  e3: [20, 4]
+  e4: [24, 4]
+  t1: [12, 7]
+  t2: [16, 7]
+  t3: [20, 7]
+  t4: [27, 4]
+  u1: [12, 1]
+  u2: [16, 1]
+  x: [-3, 0]
+  y: [-3, 8]
+edges:
+  ab: [a, b]
+  bm: [b, m]
+  mc: [m, c]
+  cd: [c, d]
+  da: [d, a]
+  me1: [m, e1]
+  e12: [e1, e2]
+  e23: [e2, e3]
+  e34: [e3, e4]
+  st1: [e1, t1]
+  st2: [e2, t2]
+  st3: [e3, t3]
+  st4: [e4, t4]
+  su1: [e1, u1]
+  su2: [e2, u2]
+  sx: [a, x]
+  sy: [d, y]
+"""
+
+
+def test_agvs_that_repeat_their_own_sequences_are_bounded_by_their_own_cycles(tmp_path):
+    """`agvs: [[x, t4], [t1, u1]]` measured 0.0621 orders/s against a bound of 0.0435 (helper,
+    session 22): the bound weighted the two orders equally, but the AGV of the short order
+    completes it three times as often. Each AGV's own cycle bounds it now."""
+    import json
+    import subprocess
+    import sys
+
+    from agv_graph_control.fleet.bounds import cycle_bound
+    from agv_graph_control.fleet.layout import FleetLayout
+
+    graph = tmp_path / "dead_end.yaml"
+    graph.write_text(_DEAD_END)
+    orders = tmp_path / "seq.yaml"
+    orders.write_text("agvs:\n  - [x, t4]\n  - [t1, u1]\n")
+    lay = FleetLayout(str(graph))
+    D = lay.station_distances()
+    i = {n: k for k, n in enumerate(lay.station_names)}
+    by_hand = sum(1.0 / (2 * rest_to_rest_time(D[i[p], i[q]], 1.0, 0.5) + 2 * 2.0)
+                  for p, q in (("x", "t4"), ("t1", "u1")))
+    assert cycle_bound(D, [[i["x"], i["t4"]], [i["t1"], i["u1"]]], 1.0, 2.0, 0.5) == pytest.approx(by_hand)
+    # Two orders in one sequence: both legs and both empty legs of the cycle, four dwells.
+    two = 2.0 / (sum(rest_to_rest_time(D[i[p], i[q]], 1.0, None) for p, q in
+                     (("x", "t4"), ("t4", "t1"), ("t1", "u1"), ("u1", "x"))) + 4 * 2.0)
+    assert cycle_bound(D, [[i["x"], i["t4"], i["t1"], i["u1"]]], 1.0, 2.0) == pytest.approx(two)
+    for method in ("field", "pibt"):
+        res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "simulate", "fleet",
+                              "--graph", str(graph), "--agvs", "2", "--orders", str(orders),
+                              "--duration", "600", "--method", method, "--json"],
+                             capture_output=True, text=True, timeout=300)
+        out = json.loads(res.stdout)
+        assert out["upper_bound_throughput"] == pytest.approx(by_hand)
+        # Each AGV may complete one order it began before the measured span (duration - warm-up).
+        assert 0 < out["throughput"] <= out["upper_bound_throughput"] + 2 / (out["duration"] - out["warmup"]), out

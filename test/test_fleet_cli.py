@@ -161,3 +161,45 @@ def test_bench_fleet_refuses_options_that_would_do_nothing_or_twice(capsys, extr
             "--duration", "10"]
     code = main(argv + extra + ["--json"])
     assert code == 2 and words in json.loads(capsys.readouterr().out)["error"]
+
+
+def test_names_the_terminal_cannot_encode_print_as_escapes_not_a_traceback(tmp_path):
+    """A layout named 倉庫 under a latin-1 locale ended `agv simulate fleet` and `agv bench fleet`
+    in a UnicodeEncodeError (helper, session 22)."""
+    import os
+    import subprocess
+    import sys
+
+    graph = tmp_path / "uni.yaml"
+    graph.write_text("name: 倉庫\nvertices:\n  Kreuzung: [0, 0]\n  Dock_α: [4, 0]\n  Dock_β: [0, 4]\n"
+                     "  Dock_γ: [-4, 0]\nedges:\n  e1: [Kreuzung, Dock_α]\n  e2: [Kreuzung, Dock_β]\n"
+                     "  e3: [Kreuzung, Dock_γ]\n", encoding="utf-8")
+    env = dict(os.environ, PYTHONIOENCODING="latin-1")
+    for argv in (["simulate", "fleet", "--graph", str(graph), "--agvs", "2", "--duration", "30"],
+                 ["bench", "fleet", "--graph", str(graph), "--agvs", "2", "--seeds", "1", "--duration", "30",
+                  "--methods", "field"]):
+        res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", *argv], env=env,
+                             capture_output=True, timeout=300)
+        assert res.returncode == 0 and b"Traceback" not in res.stderr, res.stderr.decode("latin-1")
+        assert b"\\u5009\\u5eab" in res.stdout, res.stdout
+
+
+@pytest.mark.parametrize("text, words", [
+    ('orders:\n  - [null, "true"]\n', "order 0: a station reads as null in YAML"),
+    ('orders:\n  - ["null", true]\n', "order 0: a station reads as a boolean in YAML"),
+    ('agvs:\n  - ["null", ~]\n', "AGV 0: a station reads as null in YAML"),
+    ('orders:\n  - ["null", 1.5]\n', "order 0: 1.5 is not a station name"),
+])
+def test_an_unquoted_null_or_boolean_station_in_an_orders_file_is_refused_with_quote_it(tmp_path, capsys, text,
+                                                                                         words):
+    """Stations named null and true exist; unquoted in an orders file they read as None and True,
+    and the refusal said "'None' is not a station" (helper, session 22)."""
+    graph = tmp_path / "names.yaml"
+    graph.write_text('vertices:\n  k: [0, 0]\n  "null": [4, 0]\n  "true": [0, 4]\n  d: [-4, 0]\n'
+                     'edges:\n  e1: [k, "null"]\n  e2: [k, "true"]\n  e3: [k, d]\n')
+    orders = tmp_path / "orders.yaml"
+    orders.write_text(text)
+    code = main(["simulate", "fleet", "--graph", str(graph), "--agvs", "1", "--orders", str(orders)])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err, err
+    assert "quote the station name" in err or "not a station name" in err

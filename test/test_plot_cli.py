@@ -97,3 +97,23 @@ def test_bad_pattern_word_exits_2(tmp_path, capsys, word, fragment):
     assert main(["plot", "field", "pattern", word, "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("agv plot field: error: ") and fragment in err
+
+
+def test_characters_the_font_lacks_are_said_once_not_in_matplotlib_warnings(tmp_path):
+    """A layout named 倉庫 printed four matplotlib UserWarnings with their source lines (helper,
+    session 22); now one line says which characters are drawn as boxes and what to install."""
+    import subprocess
+    import sys
+
+    graph = tmp_path / "uni.yaml"
+    graph.write_text("name: 倉庫\nvertices:\n  k: [0, 0]\n  d1: [4, 0]\n  d2: [0, 4]\n  d3: [-4, 0]\n"
+                     "edges:\n  e1: [k, d1]\n  e2: [k, d2]\n  e3: [k, d3]\n", encoding="utf-8")
+    res = subprocess.run([sys.executable, "-m", "agv_graph_control.cli.main", "plot", "fleet", "--graph",
+                          str(graph), "--agvs", "2", "--duration", "20", "--out", str(tmp_path / "p")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "UserWarning" not in res.stderr and "missing from font" not in res.stderr, res.stderr
+    warned = [ln for ln in res.stderr.splitlines() if "no glyph" in ln]
+    # None where the machine has a font with them (fonts-noto-cjk).
+    assert len(warned) <= 1 and all("倉" in w and "庫" in w for w in warned), res.stderr
+    assert (tmp_path / "p.png").exists()

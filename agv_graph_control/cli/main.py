@@ -93,7 +93,19 @@ def _keep_stdout_for_json() -> None:
         errors=sys.stdout.errors, line_buffering=True)
 
 
+def _printable_streams() -> None:
+    """Print what the terminal or pipe cannot encode (a layout named 倉庫 under a latin-1 locale)
+    as escapes, instead of ending the command in a UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        _printable_streams()
     parser = build_parser()
     _Parser.json_requested = "--json" in (sys.argv[1:] if argv is None else argv)
     if _Parser.json_requested and argv is None:

@@ -102,6 +102,27 @@ def _fail(message: str) -> int:
 
 
 def _handle(args: argparse.Namespace) -> int:
+    """Draw, with matplotlib's warnings of characters its font lacks said once, in one line."""
+    import re
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:   # the filters in force still apply
+        rc = _draw(args)
+    missing = set()
+    for w in caught:
+        m = re.match(r"Glyph (\d+) .*missing from font", str(w.message))
+        if m:
+            missing.add(chr(int(m.group(1))))
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    if missing:
+        print(f"agv plot: warning: the font has no glyph for {''.join(sorted(missing))} (in the names): "
+              "drawn as boxes; install a font that has them (e.g. fonts-noto-cjk) and matplotlib uses it",
+              file=sys.stderr)
+    return rc
+
+
+def _draw(args: argparse.Namespace) -> int:
     if not 0 < args.dpi <= MAX_DPI:
         return _fail(f"--dpi {args.dpi}: must be an integer from 1 to {MAX_DPI}, e.g. 130 (300 for print)")
     from agv_graph_control.plot import _mpl

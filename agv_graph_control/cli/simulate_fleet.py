@@ -161,8 +161,12 @@ def run(args) -> int:
 
 
 def _upper_bound(layout, args, spec):
-    from agv_graph_control.fleet.bounds import throughput_bound
+    from agv_graph_control.fleet.bounds import cycle_bound, throughput_bound
 
+    if spec.kind == "sequences":
+        # Each AGV repeats its own sequence at its own rate: the pairs' mix is not the file's.
+        return cycle_bound(layout.station_distances(), spec.sequences, args.speed, args.dwell,
+                           args.acceleration or None)
     bound = throughput_bound(layout.graph, layout.station_names, args.agvs, args.speed,
                              args.separation, args.dwell, args.acceleration or None,
                              pairs=_pair_frequencies(spec, layout),
@@ -179,6 +183,8 @@ def _of_listed(out: dict) -> str:
     if out["all_orders_completed_at"] is not None:
         return (f" of the file's {listed}, the last at t = {out['all_orders_completed_at']:.1f} s "
                 "(the fleet idled after it)")
+    if out["deadlock"] or out["livelock"]:   # waiting longer would not finish them
+        return f" of the file's {listed} ({listed - out['orders_completed']} still open at the end)"
     return (f" of the file's {listed} ({listed - out['orders_completed']} still open at the end: "
             "give a longer --duration)")
 
@@ -195,7 +201,8 @@ def _print(out: dict) -> None:
         f"{out['warmup']:.0f} s (upper bound {num(out['upper_bound_throughput'], '{:.4f}')})",
         *([] if out["warmup_reached"] else [
             "                    warm-up not reached (an AGV completed fewer than two orders): "
-            "a short window can read above the bound; give a longer --duration"]),
+            "a short window can read above the bound" + (
+                "" if out["all_orders_completed_at"] is not None else "; give a longer --duration")]),
         f"  mean order time   {num(out['mean_order_time'], '{:.1f}')} s "
         f"(max {num(out['max_order_time'], '{:.1f}')} s), max wait {out['max_wait']:.1f} s",
         f"  collisions        {out['collisions']}, least separation "

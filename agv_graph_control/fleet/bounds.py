@@ -173,6 +173,41 @@ class ThroughputBound:
         return asdict(self)
 
 
+def cycle_bound(station_distance, sequences, speed: float, dwell: float,
+                acceleration: float | None = None) -> float:
+    """Upper bound on the throughput (orders/s) of AGVs that each repeat their own sequence.
+
+    AGV k repeats the orders ``(S1, S2), (S3, S4), ...`` of its sequence: once per cycle it
+    drives every loaded leg and every empty leg (a drop to the next pick, the last drop to the
+    first pick) at best rest to rest at v_max (`lanes.rest_to_rest_time`) and dwells ``dwell``
+    at each of its stations, whatever the other AGVs do; so it completes at most n_k orders per
+    cycle time T_k, and the fleet at most the sum of n_k / T_k. The station and flow bounds of
+    `throughput_bound` need the fleet's order mix, which here depends on each AGV's own rate:
+    they are not applied.
+
+    Parameters
+    ----------
+    station_distance : ndarray, shape (S, S)
+        Along-graph distance between stations (`FleetLayout.station_distances`).
+    sequences : sequence of sequences of int
+        Station indices per AGV, an even number each.
+    speed, dwell : float
+        v_max (m/s) and the dwell at each station (s).
+    acceleration : float, optional
+        Acceleration and braking limit (m/s^2); None: none.
+    """
+    from .lanes import rest_to_rest_time
+
+    D = np.asarray(station_distance, dtype=float)
+    total = 0.0
+    for seq in sequences:
+        seq = [int(s) for s in seq]
+        legs = [D[a, b] for a, b in zip(seq, seq[1:] + seq[:1]) if a != b]
+        cycle = float(np.sum(rest_to_rest_time(np.array(legs), speed, acceleration))) + dwell * len(seq)
+        total += math.inf if cycle <= 0.0 else (len(seq) // 2) / cycle
+    return total
+
+
 def uniform_pairs(n_stations: int) -> np.ndarray:
     """Probability matrix of (pick, drop): uniform over ordered pairs of distinct stations."""
     if n_stations < 2:

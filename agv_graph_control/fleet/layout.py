@@ -312,9 +312,14 @@ class FleetLayout:
         short = np.flatnonzero(self.length < 2.0 * separation - 1e-9)
         if short.size:
             names = ", ".join(f"{self.edge_names[k]} ({self.length[k]:g})" for k in short[:6])
+            ends = np.concatenate([self.tail[short], self.head[short]])
+            waypoints = sorted({self.vertex_names[v] for v in ends if self.degree[v] == 2})
+            hint = (f"; waypoints of degree 2 count too ({', '.join(waypoints[:6])}): join the edges "
+                    "through them into one" if waypoints else "")
             reasons.append(f"edge(s) {names} are shorter than 2 delta = {2 * separation:g} (twice the "
-                           f"separation {separation:g}); junction regions of radius delta must not "
-                           "overlap (use a smaller --separation or longer edges)")
+                           f"separation {separation:g}): the fleet's lane following and junction regions "
+                           "see at most one vertex within delta of an AGV (use a smaller --separation or "
+                           f"longer edges{hint})")
         if s >= 2:
             d = self.station_distances()
             bad = np.argwhere(~np.isfinite(d))

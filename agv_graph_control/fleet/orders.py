@@ -80,6 +80,13 @@ def parse_orders(text, layout: FleetLayout, agvs: int) -> OrderSpec:
 
 
 def _station(layout: FleetLayout, name, where: str) -> int:
+    if name is None or isinstance(name, bool):
+        raise OrderError(f"{where}: a station reads as {'null' if name is None else 'a boolean'} in YAML "
+                         "(an unquoted null, ~, true or false); quote the station name, e.g. \"null\" "
+                         "or \"true\"")
+    if not isinstance(name, (str, int)):
+        raise OrderError(f"{where}: {name!r} is not a station name; give the name of a station, e.g. "
+                         f"{layout.station_names[0]!r}")
     try:
         return layout.station_index(str(name))
     except LayoutError as exc:
