@@ -45,19 +45,23 @@ def _records(path: Path) -> list[dict]:
 
 
 def _assert_on_the_stamps_clock(states, what):
-    """Every state record's ``t`` (the monitor's clock) keeps one offset to the state's stamp (the
+    """The state records' ``t`` (the monitor's clock) keep one offset to the states' stamps (the
     vehicle's clock) within 1.5 s: both simulated. On the wall clock at 4x the offset would drift by
-    3 s for every wall second of the run (the runs here take 2 wall seconds or more). Not less: the
-    monitor receives a state up to a few tenths of a wall second late on a busy machine, which is
-    4 times as many simulated seconds (0.52 in a stress run, one busy loop per xdist worker)."""
+    3 s for every wall second of the run (the runs here take 2 wall seconds or more). Judged on the
+    states received soonest in each half of the run (the largest offset, stamp - t): the monitor
+    reads the states with a deep queue (QoS sensor_record), so a monitor starved on a busy machine
+    receives the queued ones late, 4 times as many simulated seconds (5.0 in a stress run, one
+    busy loop per xdist worker), where the shallow queue used to drop them."""
     assert all(START <= r["stamp"] < START + 10_000 for r in states), (what, states[:1], states[-1:])
     # Until its first /clock the monitor's clock reads 0 (t = 0.0): states it received before
     # that (its discovery of the clock's publisher may come seconds after the vehicles' on a busy
     # machine: 5.6 simulated s in one stress run) have no simulated time of receipt to judge.
     timed = [r for r in states if r["t"] > 0.0]
     assert len(timed) >= 20, (what, len(timed), len(states))
-    offsets = [r["stamp"] - r["t"] for r in timed]
-    assert max(offsets) - min(offsets) < 1.5, (what, min(offsets), max(offsets))
+    timed.sort(key=lambda r: r["stamp"])
+    half = len(timed) // 2
+    soonest = [max(r["stamp"] - r["t"] for r in part) for part in (timed[:half], timed[half:])]
+    assert abs(soonest[1] - soonest[0]) < 1.5, (what, soonest)
 
 
 def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_env, tmp_path):

@@ -151,7 +151,9 @@ class MonitorNode(Node):
         except StateError:
             return
         self.states[agv_id] = (st.edge, st.position, st.velocity)
-        self.rates[agv_id].tick(self.seconds())
+        # On the stamps: the states are read with a deep queue, and a monitor starved of CPU
+        # receives a second of them at once; their receipt would read as a rate of hundreds of Hz.
+        self.rates[agv_id].tick(st.stamp)
         # Each state against the others' nearest in time: the true least separation.
         self.separation_watch.add(st)
         self.min_separation = self.separation_watch.least
@@ -213,6 +215,7 @@ class MonitorNode(Node):
     def snapshot(self) -> dict:
         """Everything the monitor knows, JSON-serializable (times and rates on the monitor's clock)."""
         now = self.seconds()
+        stamp_now = self.get_clock().now().nanoseconds * 1e-9   # the states' rates are on their stamps
         cs = self.cspace or {}
         return {
             "t": round(self.now(), 3),
@@ -221,7 +224,7 @@ class MonitorNode(Node):
             # The monitor's ROS clock now (s): the simulated time on simulated time, else the system clock.
             "stamp": round(self.get_clock().now().nanoseconds * 1e-9, 3),
             "agvs": {i: {"edge": s[0], "position": s[1], "velocity": s[2],
-                         "rate_hz": round(self.rates[i].hz(now), 2),
+                         "rate_hz": round(self.rates[i].hz(stamp_now), 2),
                          "status": (self.status[i] or {}).get(_STATE),
                          "refused": (self.status[i] or {}).get(_REFUSED, 0)}
                      if s is not None else None for i, s in self.states.items()},
