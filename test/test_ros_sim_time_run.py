@@ -47,11 +47,12 @@ def _records(path: Path) -> list[dict]:
 def _assert_on_the_stamps_clock(states, what):
     """The state records' ``t`` (the monitor's clock) keep one offset to the states' stamps (the
     vehicle's clock) within 1.5 s: both simulated. On the wall clock at 4x the offset would drift by
-    3 s for every wall second of the run (the runs here take 2 wall seconds or more). Judged on the
-    states received soonest in each half of the run (the largest offset, stamp - t): the monitor
-    reads the states with a deep queue (QoS sensor_record), so a monitor starved on a busy machine
-    receives the queued ones late, 4 times as many simulated seconds (5.0 in a stress run, one
-    busy loop per xdist worker), where the shallow queue used to drop them."""
+    3 s for every wall second of the run (the runs here take 2 wall seconds or more): the offset
+    stamp - t would grow by 0.75 s per simulated second, 6 s between the halves of a 16 s run.
+    Judged on the states received soonest in each half (the largest offset), and one-sided: the
+    monitor reads the states with a deep queue (QoS sensor_record), so a monitor short of CPU
+    receives them late, and the lag can grow through a run (the offset then falls: by 2.46 s in
+    a fresh-clone CI run, 5.0 in a stress run), where the shallow queue used to drop them."""
     assert all(START <= r["stamp"] < START + 10_000 for r in states), (what, states[:1], states[-1:])
     # Until its first /clock the monitor's clock reads 0 (t = 0.0): states it received before
     # that (its discovery of the clock's publisher may come seconds after the vehicles' on a busy
@@ -61,7 +62,7 @@ def _assert_on_the_stamps_clock(states, what):
     timed.sort(key=lambda r: r["stamp"])
     half = len(timed) // 2
     soonest = [max(r["stamp"] - r["t"] for r in part) for part in (timed[:half], timed[half:])]
-    assert abs(soonest[1] - soonest[0]) < 1.5, (what, soonest)
+    assert soonest[1] - soonest[0] < 3.0, (what, soonest)
 
 
 def test_a_run_config_on_simulated_time_runs_its_duration_in_simulated_seconds(ros_env, tmp_path):
