@@ -411,7 +411,7 @@ class OrderQueue:
                 self._rng.integers(n)
                 self._rng.integers(n - 1)
         live = [o for o in self.orders.values() if o.generated and o.state not in FINISHED]
-        kept = sum(1 for o in live if o.state == "queued" and not self._servable_order(o, service))
+        kept = sum(1 for o in live if o.state == "queued" and not self._servable(o.pick, o.drop, service))
         st = self.layout.station_names
         added = False
         s = len(st)
@@ -421,9 +421,8 @@ class OrderQueue:
                 d = int(self._rng.integers(s - 1))
                 d += d >= p
                 self.draws += 1
-                if not (service and wanted) or (st[p] not in service["held"] and st[d] not in service["held"]
-                                                and service["groups"].get(st[p]) in wanted
-                                                and service["groups"].get(st[d]) == service["groups"].get(st[p])):
+                if not (service and wanted) or (self._servable(st[p], st[d], service)
+                                                and service["groups"].get(st[p]) in wanted):
                     break
             self.generated += 1
             # The cursor skips, once, the ids g<k> users gave (each is looked at once, not per order).
@@ -433,22 +432,20 @@ class OrderQueue:
             o.set("queued", t)
             self.orders[oid] = o
             live.append(o)
-            if not self._servable_order(o, service):
+            if not self._servable(o.pick, o.drop, service):
                 kept += 1
             added = True
         return added
 
     @staticmethod
-    def _servable_order(o: TransportOrder, service: dict | None, at: str | None = None) -> bool:
-        """Whether order ``o`` can be served now (by an AGV docked at station ``at``, if given),
-        by the traffic supervisor's ``service`` (`LiveFleet.service`; None: everything can)."""
+    def _servable(pick: str, drop: str, service: dict | None) -> bool:
+        """Whether an order from ``pick`` to ``drop`` can be served now, by the traffic
+        supervisor's ``service`` (`LiveFleet.service`; None: everything can)."""
         if not service:
             return True
         groups, held = service["groups"], service["held"]
-        if o.pick in held or o.drop in held:
-            return False
-        g = groups.get(o.pick)
-        return g is not None and groups.get(o.drop) == g and (at is None or groups.get(at) == g)
+        g = groups.get(pick)
+        return pick not in held and drop not in held and g is not None and groups.get(drop) == g
 
     # ------------------------------------------------------------------ progress
     def active_order(self, agv: str) -> TransportOrder | None:
@@ -509,9 +506,8 @@ class OrderQueue:
         """
         changed = False
         if service:
-            waiting = set(service["waiting"])
             for o in self.orders.values():
-                if o.state == "assigned" and o.agv in waiting:
+                if o.state == "assigned" and o.agv in service["waiting"]:
                     o.set("queued", t, f"put back: AGV {o.agv} cannot reach it while AGVs are out of service")
                     o.agv = None
                     changed = True
@@ -522,7 +518,7 @@ class OrderQueue:
         changed |= self._stream(t, service, wanted)
         queued = [o for o in self.orders.values() if o.state == "queued"]
         if service:
-            queued = [o for o in queued if self._servable_order(o, service)]
+            queued = [o for o in queued if self._servable(o.pick, o.drop, service)]
         if not idle or not queued:
             return changed
         from scipy.optimize import linear_sum_assignment
@@ -531,8 +527,9 @@ class OrderQueue:
         rows = [g.vertex_index(stations[a]) for a in idle]
         cols = [g.vertex_index(o.pick) for o in queued]
         cost = self.layout.distance[np.ix_(rows, cols)]
-        if service:
-            can = np.array([[self._servable_order(o, service, stations[a]) for o in queued] for a in idle])
+        if service:   # the queued ones can be served: from the group of their pick only
+            groups = service["groups"]
+            can = np.array([[groups.get(stations[a]) == groups[o.pick] for o in queued] for a in idle])
             cost = np.where(can, cost, np.inf)
         cost = np.where(np.isfinite(cost), cost, 1e12)
         # Older orders first: a small penalty per place in the queue keeps the assignment FIFO-fair.

@@ -223,6 +223,7 @@ class LiveFleet:
         self.t0 = 0.0
         self.docked = np.full(n, -1, dtype=int)      # station vertex each AGV last docked at
         self.steps = 0
+        self._last_state = None   # the FleetState of the last step (`service`)
         # Regions: which standing foreign AGVs claim only their position (`claims`; docs/ros.md
         # "Regions", the yield rule). The traffic node sets PAIRWISE in every region of several.
         self.yield_rule = YieldRule.OFF
@@ -793,7 +794,7 @@ class LiveFleet:
         back); None while every AGV is in service, before the start, or for a method that does
         not route around AGVs out of service (`FieldMethod.service`)."""
         fn = getattr(self.method, "service", None)
-        state = getattr(self, "_last_state", None)
+        state = self._last_state
         if fn is None or state is None or not self.started:
             return None
         out = fn(state)

@@ -793,13 +793,9 @@ class FieldMethod(FleetMethod):
         """
         if self._blocked is None:
             return None
-        from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
-        arcs = np.flatnonzero(self.arc_allowed & ~np.repeat(self._blocked, 2))
-        nv = self.layout.n_vertices
-        mat = csr_matrix((np.ones(arcs.size), (self.arc_src[arcs], self.arc_dst[arcs])), shape=(nv, nv))
-        _, group = connected_components(mat, directed=True, connection="strong")
+        _, group = connected_components(self._open_lanes(), directed=True, connection="strong")
         stations = self.layout.stations
         h = self.holder[stations]
         held = stations[(h >= 0) & state.out_of_service[np.maximum(h, 0)]]
@@ -815,6 +811,14 @@ class FieldMethod(FleetMethod):
         dist, pred = self._open_paths(start)
         return route_from_predecessors(dist, pred, start, goal)
 
+    def _open_lanes(self):
+        """The arcs that avoid the blocked edges (4.9) as a sparse matrix of their lengths."""
+        from scipy.sparse import csr_matrix
+
+        arcs = np.flatnonzero(self.arc_allowed & ~np.repeat(self._blocked, 2))
+        nv = self.layout.n_vertices
+        return csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])), shape=(nv, nv))
+
     def _open_paths(self, start: int):
         """Distances and predecessors from ``start`` over the arcs that avoid the blocked edges
         (4.9); cached until the blocked edges change."""
@@ -822,13 +826,9 @@ class FieldMethod(FleetMethod):
         hit = self._open_cache.get(key)
         if hit is not None:
             return hit
-        from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
-        arcs = np.flatnonzero(self.arc_allowed & ~np.repeat(self._blocked, 2))
-        nv = self.layout.n_vertices
-        mat = csr_matrix((self.arc_len[arcs], (self.arc_src[arcs], self.arc_dst[arcs])), shape=(nv, nv))
-        hit = dijkstra(mat, directed=True, indices=start, return_predecessors=True)
+        hit = dijkstra(self._open_lanes(), directed=True, indices=start, return_predecessors=True)
         if len(self._open_cache) > 4 * self.n + 64:
             self._open_cache.clear()
         self._open_cache[key] = hit

@@ -157,9 +157,10 @@ def _profile(reliability, durability, depth):
 #: Named QoS profiles (see agv_graph_control.nodes.topics).
 QOS = {
     "sensor": _profile(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 5),
-    # The judges of a run (the monitors, the system probe) read the states deep: starved of CPU
-    # for a while they still hear every state late instead of a hole in the trajectory, which
-    # `SeparationWatch` could only take as an AGV standing where it was before the hole.
+    # The judges of a run (the monitors, the system probe, the supervisor's judgement) read the
+    # states deep: starved of CPU for a while they still hear every state late instead of a hole
+    # in the trajectory, which `SeparationWatch` could only take as an AGV standing where it was
+    # before the hole.
     "sensor_record": _profile(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 250),
     "command": _profile(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 1),
     # The vehicle's side of /agv/<id>/cmd: a deep queue, so that a flood of bad commands
