@@ -145,6 +145,7 @@ def test_the_fleet_goes_on_serving_what_it_can_while_vehicles_are_out_of_service
     # Nothing lost: every order is queued, under way, done or failed (the dead AGVs' own, with the reason).
     states = [o.state for o in queue.orders.values()]
     assert set(states) <= {"queued", "assigned", "picking", "carrying", "done", "failed"}
+    assert len(queue.orders) == queue.generated and not any(queue.forgotten.values())   # none vanished
     failed = [o for o in queue.orders.values() if o.state == "failed"]
     assert failed and all(o.agv in dead and "silent" in o.reason for o in failed)
     put_back = [o for o in queue.orders.values() if any(r == "queued" for r, _ in o.history[1:])]
